@@ -1,0 +1,1 @@
+"""The teleoperation loop's LeafSystems, one per module."""
