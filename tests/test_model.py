@@ -1,0 +1,107 @@
+"""Our Baxter model against the official description, and the model files against their generator."""
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import MultibodyPlant
+
+from drake_baxter import baxter_spec as spec
+from drake_baxter.model import READY_POSE, add_baxter, arm_position_indices, models_dir
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def official_plant(official_urdf_text):
+    plant = MultibodyPlant(0.0)
+    (instance,) = Parser(plant).AddModelsFromString(official_urdf_text, "urdf")
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base"))
+    plant.Finalize()
+    return plant, plant.CreateDefaultContext()
+
+
+def test_model_files_match_generator(tmp_path):
+    """The committed models/ files are exactly what tools/make_baxter_models.py writes."""
+    module_spec = importlib.util.spec_from_file_location("make_models", ROOT / "tools" / "make_baxter_models.py")
+    module = importlib.util.module_from_spec(module_spec)
+    module_spec.loader.exec_module(module)
+    for path in module.write_models(tmp_path):
+        assert path.read_text() == (models_dir() / path.name).read_text(), path.name
+
+
+def test_instances_joints_and_ports(baxter_plant):
+    """Three named instances, 15 revolute joints, and a 14-entry desired-state port per arm."""
+    plant, instances, _ = baxter_plant
+    assert plant.GetModelInstanceName(instances.torso) == "baxter_torso"
+    assert plant.num_positions() == 15
+    discrete = MultibodyPlant(0.001)
+    discrete_instances = add_baxter(discrete)
+    discrete.Finalize()
+    for side in spec.SIDES:
+        assert plant.GetModelInstanceName(instances.arms[side]) == f"baxter_{side}_arm"
+        assert discrete.get_desired_state_input_port(discrete_instances.arms[side]).size() == 14
+        for frame in ("hand", "gripper", "upper_shoulder"):
+            plant.GetFrameByName(f"{side}_{frame}", instances.arms[side])
+        assert not plant.is_gravity_enabled(instances.arms[side])
+
+
+@pytest.mark.parametrize("side", spec.SIDES)
+def test_joint_limits_equal_official(side, baxter_plant, official_plant):
+    """Every arm joint's position, velocity and effort limits equal the official URDF's."""
+    ours, _, _ = baxter_plant
+    official, _ = official_plant
+    for name in spec.arm_joint_names(side):
+        a, b = ours.GetJointByName(name), official.GetJointByName(name)
+        assert a.position_lower_limits()[0] == b.position_lower_limits()[0]
+        assert a.position_upper_limits()[0] == b.position_upper_limits()[0]
+        assert a.velocity_upper_limits()[0] == b.velocity_upper_limits()[0]
+        actuator_effort = ours.get_joint_actuator(
+            [i for i in ours.GetJointActuatorIndices() if ours.get_joint_actuator(i).joint().name() == name][0]
+        ).effort_limit()
+        assert actuator_effort == spec.arm_limits().effort[spec.arm_joint_names(side).index(name)]
+
+
+@pytest.mark.parametrize("side", spec.SIDES)
+@pytest.mark.parametrize("frame", ["hand", "gripper"])
+def test_hand_pose_equals_official(side, frame, baxter_plant, official_plant):
+    """The hand and gripper frames' poses in base agree with the official URDF to 1e-9 at 100 random configurations."""
+    ours, _, ours_context = baxter_plant
+    official, official_context = official_plant
+    limits = spec.arm_limits()
+    rng = np.random.default_rng(7)
+    ours_idx = arm_position_indices(ours, side)
+    official_idx = arm_position_indices(official, side)
+    for _ in range(100):
+        q = rng.uniform(limits.lower, limits.upper)
+        x_ours = np.zeros(ours.num_positions())
+        x_ours[ours_idx] = q
+        x_official = np.zeros(official.num_positions())
+        x_official[official_idx] = q
+        ours.SetPositions(ours_context, x_ours)
+        official.SetPositions(official_context, x_official)
+        X_a = ours.GetFrameByName(f"{side}_{frame}").CalcPose(ours_context, ours.GetFrameByName("base"))
+        X_b = official.GetFrameByName(f"{side}_{frame}").CalcPose(
+            official_context, official.GetFrameByName("base"))
+        assert np.abs(X_a.translation() - X_b.translation()).max() < 1e-9
+        assert (X_a.rotation().inverse() @ X_b.rotation()).ToAngleAxis().angle() < 1e-9
+
+
+@pytest.mark.parametrize("side", spec.SIDES)
+def test_link_masses_equal_official(side, baxter_plant, official_plant):
+    """Each moving arm link carries the official mass."""
+    ours, _, _ = baxter_plant
+    official, _ = official_plant
+    for link in ("upper_shoulder", "lower_shoulder", "upper_elbow", "lower_elbow",
+                 "upper_forearm", "lower_forearm", "wrist", "hand"):
+        name = f"{side}_{link}"
+        assert ours.GetBodyByName(name).default_mass() == pytest.approx(
+            official.GetBodyByName(name).default_mass(), rel=1e-12)
+
+
+def test_ready_pose_within_limits():
+    """The ready pose is inside the joint limits of both arms."""
+    for side in spec.SIDES:
+        spec.arm_limits().check_within(READY_POSE[side])

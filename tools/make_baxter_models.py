@@ -1,0 +1,220 @@
+"""Writes our Baxter model files, ``models/baxter_torso.urdf`` and ``models/baxter_{right,left}_arm.urdf``.
+
+The numbers (joint origins, axes, limits, masses, inertias) are Baxter's
+published facts (see drake_baxter/baxter_spec.py); the geometry is our own
+set of primitives sized to the real links. PD gains of Drake's implicit PD
+position controller are chosen per joint from the arm's inertia at the ready
+pose and its published viscous damping b: p = I w^2 + b w, d = max(2 I w - b, 0)
+with w = ``BANDWIDTH_RAD_S``, so that every joint servo's slowest pole sits near
+w whether inertia (shoulder) or damping (wrist) dominates, like Baxter's joint
+position mode.
+
+Run from the project root:  python tools/make_baxter_models.py
+``tests/test_model.py`` checks that the committed files equal this output.
+"""
+
+from __future__ import annotations
+
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from drake_baxter import baxter_spec as spec  # noqa: E402
+
+HALF_PI = "1.57079632679"  # as published, 4.9e-12 rad from pi/2
+#: Servo bandwidth of every arm joint [rad/s] (critically damped second order).
+BANDWIDTH_RAD_S = 25.0
+#: Joint viscous damping [N m s/rad], as published.
+JOINT_DAMPING = 0.7
+
+# (link, parent, joint suffix, xyz, rpy) of one arm, shoulder to wrist.
+_CHAIN = [
+    ("upper_shoulder", "arm_mount", "s0", spec.S0_IN_MOUNT, ("0", "0", "0")),
+    ("lower_shoulder", "upper_shoulder", "s1", (spec.D1, 0.0, spec.L1), (f"-{HALF_PI}", "0", "0")),
+    ("upper_elbow", "lower_shoulder", "e0", (spec.L2_E0, 0.0, 0.0), (HALF_PI, "0", HALF_PI)),
+    ("lower_elbow", "upper_elbow", "e1", (spec.D3, 0.0, spec.L2_E1), (f"-{HALF_PI}", f"-{HALF_PI}", "0")),
+    ("upper_forearm", "lower_elbow", "w0", (spec.L4_W0, 0.0, 0.0), (HALF_PI, "0", HALF_PI)),
+    ("lower_forearm", "upper_forearm", "w1", (spec.D5, 0.0, spec.L4_W1), (f"-{HALF_PI}", f"-{HALF_PI}", "0")),
+    ("wrist", "lower_forearm", "w2", (spec.W1_TO_W2, 0.0, 0.0), (HALF_PI, "0", HALF_PI)),
+]
+
+# Published mass [kg], centre of mass [m] and inertia about it
+# (ixx, ixy, ixz, iyy, iyz, izz) [kg m^2], in each link's frame.
+_INERTIA = {
+    "upper_shoulder": (5.70044, (0.01783, 0.00086, 0.19127),
+                       (0.04709102262, 0.00012787556, 0.00614870039, 0.03766976455, 0.00078086899, 0.03595988478)),
+    "lower_shoulder": (3.22698, (0.06845, 0.00269, -0.00529),
+                       (0.01175209419, -0.00030096398, 0.00207675762, 0.0278859752, -0.00018821993, 0.02078749298)),
+    "upper_elbow": (4.31272, (-0.00276, 0.00132, 0.18086),
+                    (0.02661733557, 0.00029270634, 0.00392189887, 0.02844355207, 0.0010838933, 0.01248008322)),
+    "lower_elbow": (2.07206, (0.02611, 0.00159, -0.01117),
+                    (0.00711582686, 0.00036036173, 0.0007459496, 0.01318227876, -0.00019663418, 0.00926852064)),
+    "upper_forearm": (2.24665, (-0.00168, 0.0046, 0.13952),
+                      (0.01667742825, 0.00018403705, 0.00018657629, 0.01675457264, -0.00064732352, 0.0037463115)),
+    "lower_forearm": (1.60979, (0.06041, 0.00697, 0.006),
+                      (0.00387607152, -0.00044384784, -0.00021115038, 0.00700537914, 0.00015348067, 0.0055275524)),
+    "wrist": (0.35093, (0.00198, 0.00125, 0.01855),
+              (0.00025289155, 0.00000575311, -0.00000159345, 0.0002688601, -0.00000519818, 0.0003074118)),
+    "hand": (0.19125, (0.01093, 0.00042, -0.01532),
+             (0.00017588, 0.00000147073, 0.0000243633, 0.00021166377, 0.00000172689, 0.00023745397)),
+}
+
+# Our primitive geometry per link: (kind, size, xyz of its centre in the link frame).
+# Cylinders run along the link's z axis; sizes follow the real links' envelope.
+_ARM_GEOMETRY = {
+    "upper_shoulder": [("cylinder", (0.06, 0.2722), (0.0, 0.0, 0.1361))],
+    "lower_shoulder": [("cylinder", (0.06, 0.12), (0.0, 0.0, 0.0))],
+    "upper_elbow": [("cylinder", (0.06, 0.385), (0.0, 0.0, 0.0855))],
+    "lower_elbow": [("cylinder", (0.06, 0.10), (0.0, 0.0, 0.0))],
+    "upper_forearm": [("cylinder", (0.06, 0.3444), (0.0, 0.0, 0.0842))],
+    "lower_forearm": [("cylinder", (0.06, 0.10), (0.0, 0.0, 0.0))],
+    "wrist": [("cylinder", (0.06, 0.165), (0.0, 0.0, 0.0))],
+    "hand": [("cylinder", (0.04, 0.0464), (0.0, 0.0, -0.0232)),
+             ("box", (0.025, 0.075, 0.035), (0.0, 0.0, 0.0175))],
+}
+_ARM_COLOR = {"right": "0.55 0.12 0.12 1", "left": "0.55 0.12 0.12 1"}
+
+
+def _fmt(values) -> str:
+    return " ".join(v if isinstance(v, str) else repr(float(v)) for v in values)
+
+
+def _geometry_xml(kind: str, size, xyz, color: str) -> str:
+    if kind == "cylinder":
+        shape = f'<cylinder radius="{size[0]!r}" length="{size[1]!r}"/>'
+    else:
+        shape = f'<box size="{_fmt(size)}"/>'
+    origin = f'<origin xyz="{_fmt(xyz)}" rpy="0 0 0"/>'
+    return (f"    <visual>{origin}<geometry>{shape}</geometry>"
+            f'<material><color rgba="{color}"/></material></visual>\n'
+            f"    <collision>{origin}<geometry>{shape}</geometry></collision>\n")
+
+
+def _inertial_xml(mass, com, inertia) -> str:
+    ixx, ixy, ixz, iyy, iyz, izz = inertia
+    return (f'    <inertial><origin xyz="{_fmt(com)}" rpy="0 0 0"/><mass value="{mass!r}"/>'
+            f'<inertia ixx="{ixx!r}" ixy="{ixy!r}" ixz="{ixz!r}" iyy="{iyy!r}" iyz="{iyz!r}" izz="{izz!r}"/>'
+            "</inertial>\n")
+
+
+def arm_urdf(side: str, gains: dict[str, tuple[float, float]] | None) -> str:
+    """One arm, rooted at ``{side}_arm_mount`` (welded to the torso by the loader)."""
+    limits = spec.arm_limits()
+    color = _ARM_COLOR[side]
+    out = [f'<?xml version="1.0"?>\n<!-- Generated by tools/make_baxter_models.py: do not edit. -->\n'
+           f'<robot name="baxter_{side}_arm" xmlns:drake="http://drake.mit.edu">\n'
+           f'  <link name="{side}_arm_mount"/>\n']
+    for i, (link, parent, joint, xyz, rpy) in enumerate(_CHAIN):
+        out.append(f'  <link name="{side}_{link}">\n')
+        out.append(_inertial_xml(*_INERTIA[link]))
+        for kind, size, gxyz in _ARM_GEOMETRY[link]:
+            out.append(_geometry_xml(kind, size, gxyz, color))
+        out.append("  </link>\n")
+        out.append(
+            f'  <joint name="{side}_{joint}" type="revolute">\n'
+            f'    <origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/>\n'
+            f'    <axis xyz="0 0 1"/>\n    <parent link="{side}_{parent}"/>\n    <child link="{side}_{link}"/>\n'
+            f'    <limit lower="{float(limits.lower[i])!r}" upper="{float(limits.upper[i])!r}" '
+            f'velocity="{float(limits.velocity[i])!r}" effort="{float(limits.effort[i])!r}"/>\n'
+            f'    <dynamics damping="{JOINT_DAMPING!r}" friction="0.0"/>\n  </joint>\n')
+    # Hand (fixed to the wrist, carries its mass and the gripper block) and the gripper tip frame.
+    out.append(f'  <link name="{side}_hand">\n' + _inertial_xml(*_INERTIA["hand"]))
+    for kind, size, gxyz in _ARM_GEOMETRY["hand"]:
+        out.append(_geometry_xml(kind, size, gxyz, "0.15 0.15 0.15 1"))
+    out.append("  </link>\n")
+    out.append(f'  <joint name="{side}_hand" type="fixed">\n    <origin xyz="0 0 {spec.W2_TO_HAND!r}" rpy="0 0 0"/>\n'
+               f'    <parent link="{side}_wrist"/>\n    <child link="{side}_hand"/>\n  </joint>\n')
+    out.append(f'  <link name="{side}_gripper"/>\n'
+               f'  <joint name="{side}_endpoint" type="fixed">\n'
+               f'    <origin xyz="0 0 {spec.HAND_TO_GRIPPER!r}" rpy="0 0 0"/>\n'
+               f'    <parent link="{side}_hand"/>\n    <child link="{side}_gripper"/>\n  </joint>\n')
+    for i, (_, _, joint, _, _) in enumerate(_CHAIN):
+        pd = ""
+        if gains is not None:
+            p, d = gains[joint]
+            pd = f'\n      <drake:controller_gains p="{p:.6g}" d="{d:.6g}"/>'
+        out.append(
+            f'  <transmission name="{side}_{joint}_transmission">\n'
+            f'    <type>transmission_interface/SimpleTransmission</type>\n'
+            f'    <joint name="{side}_{joint}"/>\n'
+            f'    <actuator name="{side}_{joint}_motor">{pd}\n    </actuator>\n  </transmission>\n')
+    out.append("</robot>\n")
+    return "".join(out)
+
+
+def torso_urdf() -> str:
+    """Pedestal, torso (the robot's ``base`` frame) and the head on its pan joint."""
+    lo, hi = spec.HEAD_PAN_LIMITS
+    grey = "0.25 0.25 0.27 1"
+    return (
+        '<?xml version="1.0"?>\n<!-- Generated by tools/make_baxter_models.py: do not edit. -->\n'
+        '<robot name="baxter_torso" xmlns:drake="http://drake.mit.edu">\n'
+        '  <link name="base">\n'
+        + _inertial_xml(35.336455, (0.0, 0.0, 0.0), (1.849155, -0.000354, -0.154188, 1.662671, 0.003292, 0.802239))
+        # Torso column and shoulder block, then the pedestal down to the floor (0.93 m below base).
+        + _geometry_xml("box", (0.30, 0.32, 0.62), (-0.04, 0.0, 0.31), grey)
+        + _geometry_xml("box", (0.22, 0.52, 0.16), (0.02, 0.0, 0.13), grey)
+        + _geometry_xml("cylinder", (0.16, 0.70), (-0.04, 0.0, -0.47), grey)
+        + _geometry_xml("box", (0.75, 0.65, 0.10), (-0.04, 0.0, -0.88), grey)
+        + "  </link>\n"
+        '  <link name="head">\n'
+        + _inertial_xml(0.547767, (0.0, 0.0, 0.0), (0.004641, 0.000159, 0.000242, 0.003295, -0.001324, 0.003415))
+        + _geometry_xml("box", (0.04, 0.28, 0.20), (0.13, 0.0, 0.0), "0.85 0.55 0.15 1")
+        + "  </link>\n"
+        '  <joint name="head_pan" type="revolute">\n'
+        f'    <origin xyz="{_fmt(spec.HEAD_PAN_IN_TORSO)}" rpy="0 0 0"/>\n'
+        '    <axis xyz="0 0 1"/>\n    <parent link="base"/>\n    <child link="head"/>\n'
+        f'    <limit lower="{lo}" upper="{hi}" velocity="2.0" effort="10.0"/>\n'
+        f'    <dynamics damping="{JOINT_DAMPING!r}" friction="0.0"/>\n  </joint>\n'
+        '  <transmission name="head_pan_transmission">\n'
+        '    <type>transmission_interface/SimpleTransmission</type>\n'
+        '    <joint name="head_pan"/>\n'
+        '    <actuator name="head_pan_motor">\n      <drake:controller_gains p="20" d="1"/>\n'
+        '    </actuator>\n  </transmission>\n'
+        '</robot>\n')
+
+
+def _gains_from_inertia(side: str) -> dict[str, tuple[float, float]]:
+    """PD gains from each joint's mass-matrix diagonal at the ready pose and its damping."""
+    from pydrake.math import RigidTransform
+    from pydrake.multibody.parsing import Parser
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from drake_baxter.model import READY_POSE
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "arm.urdf"
+        path.write_text(arm_urdf(side, gains=None))
+        plant = MultibodyPlant(0.0)
+        (instance,) = Parser(plant).AddModels(str(path))
+        plant.WeldFrames(plant.world_frame(), plant.GetFrameByName(f"{side}_arm_mount", instance),
+                         RigidTransform())
+        plant.Finalize()
+        context = plant.CreateDefaultContext()
+        plant.SetPositions(context, instance, READY_POSE[side])
+        inertia = np.diag(plant.CalcMassMatrix(context))
+    w, b = BANDWIDTH_RAD_S, JOINT_DAMPING
+    return {joint: (float(m * w * w + b * w), float(max(2.0 * m * w - b, 0.0)))
+            for (_, _, joint, _, _), m in zip(_CHAIN, inertia)}
+
+
+def write_models(directory: Path) -> list[Path]:
+    """Writes the three model files into ``directory`` and returns their paths."""
+    directory.mkdir(parents=True, exist_ok=True)
+    paths = [directory / "baxter_torso.urdf"]
+    paths[0].write_text(torso_urdf())
+    for side in spec.SIDES:
+        path = directory / f"baxter_{side}_arm.urdf"
+        path.write_text(arm_urdf(side, gains=_gains_from_inertia(side)))
+        paths.append(path)
+    return paths
+
+
+if __name__ == "__main__":
+    for written in write_models(ROOT / "models"):
+        print(f"wrote {written.relative_to(ROOT)}")
