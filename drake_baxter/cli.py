@@ -37,11 +37,83 @@ def _info(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load(args):
+    from drake_baxter.scenario import load_scenario, with_overrides
+
+    scenario = load_scenario(args.scenario)
+    if getattr(args, "duration", None) is not None:
+        scenario = with_overrides(scenario, duration_s=args.duration)
+    return scenario
+
+
+def _simulate(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from drake_baxter.simulate import simulate_to_directory
+
+    scenario = _load(args)
+    out = Path(args.out) if args.out else Path("out") / scenario.name
+    meshcat = None
+    if args.meshcat:
+        from pydrake.geometry import StartMeshcat
+        meshcat = StartMeshcat()
+        print(f"Meshcat is serving the scene at {meshcat.web_url()}", flush=True)
+    summary = simulate_to_directory(scenario, out, meshcat=meshcat, realtime_rate=1.0 if args.meshcat else 0.0)
+    print(f"{scenario.name}: {summary['duration_s']:.1f} s simulated in {summary['wall_s']:.1f} s "
+          f"(real-time factor {summary['realtime_factor']:.2f})")
+    for side, arm in summary["arms"].items():
+        print(f"  {side}: tracking error max {1000 * arm['max_tracking_error_m']:.2f} mm, "
+              f"rms {1000 * arm['rms_tracking_error_m']:.2f} mm, lag {1000 * arm['lag_s']:.0f} ms, "
+              f"limit violations {arm['limit_violations']}, max speed/limit {arm['max_joint_speed_ratio']:.2f}, "
+              f"contacts {arm['contacts']}, rejected {arm['rejected_commands']}")
+    print(f"wrote {out}/summary.json, {out}/log.npz and the plots")
+    if args.meshcat and not args.no_wait:
+        input("Simulation done; press Enter to close Meshcat. ")
+    return 0
+
+
+def _diagram(args: argparse.Namespace) -> int:
+    import shutil
+    import subprocess
+    from pathlib import Path
+
+    from drake_baxter.teleop_diagram import build_teleop_diagram
+
+    scenario = _load(args)
+    dot = build_teleop_diagram(scenario, log=False).diagram.GetGraphvizString(max_depth=1)
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    if out.suffix == ".svg" and shutil.which("dot"):
+        subprocess.run(["dot", "-Tsvg", "-o", str(out)], input=dot.encode(), check=True)
+    elif out.suffix == ".png" and shutil.which("dot"):
+        subprocess.run(["dot", "-Tpng", "-Gdpi=80", "-o", str(out)], input=dot.encode(), check=True)
+    else:
+        if out.suffix in (".svg", ".png"):
+            out = out.with_suffix(".dot")
+            print("Graphviz `dot` is not installed: writing the DOT source instead", file=sys.stderr)
+        out.write_text(dot)
+    print(f"wrote {out}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="drake-baxter", description=__doc__)
     commands = parser.add_subparsers(dest="command", required=True)
     info = commands.add_parser("info", help="print the model, its joints with limits, and the Drake version")
     info.set_defaults(run=_info)
+
+    simulate = commands.add_parser("simulate", help="run a teleoperation scenario; write log, summary, plots")
+    simulate.add_argument("--scenario", help="scenario YAML (default: diagrams/teleop_dual.yaml)")
+    simulate.add_argument("--duration", type=float, help="override the scenario's duration [s]")
+    simulate.add_argument("--meshcat", action="store_true", help="serve the scene in Meshcat, in real time")
+    simulate.add_argument("--no-wait", action="store_true", help="with --meshcat: exit when done")
+    simulate.add_argument("--out", help="output folder (default: out/<scenario name>)")
+    simulate.set_defaults(run=_simulate)
+
+    diagram = commands.add_parser("diagram", help="write the teleoperation diagram as Graphviz (SVG/PNG/DOT)")
+    diagram.add_argument("--scenario", help="scenario YAML (default: diagrams/teleop_dual.yaml)")
+    diagram.add_argument("--out", required=True, help="output path (.svg or .png with Graphviz, else .dot)")
+    diagram.set_defaults(run=_diagram)
     return parser
 
 

@@ -1,0 +1,138 @@
+"""One tick of the teleoperation motion planner (thesis 4.2 flowchart and 5.2.5), as plain numerics.
+
+Each tick: the operator's target pose advances by the commanded twist; the
+pose error from the reference angles' pose to the target, divided by the
+tick, is the end-effector twist handed to the redundancy resolution
+(:func:`drake_baxter.redundancy.resolve_rates`); the resulting joint rates
+times the tick are the step added to the previous joint command.
+
+Which angles are the reference is the wiring (``joint_feedback``):
+
+* ``"measured"``: the latest measured angles that came back over the link,
+  as the thesis's teleoperation did (5.2.5). The step computed from a lagged
+  measurement is added to the previous *command*, so between two measurement
+  updates the same remaining error is added again at every tick: integral
+  action whose gain grows with the planner rate (the vibration of 5.5).
+* ``"own_command"``: the planner's own last command (Drake's
+  DifferentialInverseKinematicsIntegrator default), plus a slow, bounded
+  correction towards the measured angles so that command and robot cannot
+  drift apart for good.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from drake_baxter.baxter_spec import ArmLimits
+from drake_baxter.kinematics import BaxterArm, orientation_error
+from drake_baxter.redundancy import RateSolution, RedundancyParams, resolve_rates
+
+__all__ = ["PlannerSettings", "PlannerTick", "planner_tick", "pose_error", "rotation_exp", "advance_target",
+           "clamp_target_lead"]
+
+JOINT_FEEDBACK = ("measured", "own_command")
+
+
+def rotation_exp(omega_dt: np.ndarray) -> np.ndarray:
+    """Rodrigues: the rotation by the rotation vector ``omega_dt`` [rad]."""
+    angle = float(np.linalg.norm(omega_dt))
+    if angle < 1e-12:
+        return np.eye(3)
+    k = omega_dt / angle
+    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+
+
+def pose_error(X: np.ndarray, X_target: np.ndarray) -> np.ndarray:
+    """[p_target - p; e_o(R, R_target)] (eq. 3.7), both poses in the same frame [m, rad]."""
+    return np.concatenate([X_target[:3, 3] - X[:3, 3], orientation_error(X[:3, :3], X_target[:3, :3])])
+
+
+def advance_target(X_target: np.ndarray, twist: np.ndarray, dt: float, control_frame: str) -> np.ndarray:
+    """The target pose after ``dt`` at ``twist`` = [v; w], in base or in the target's own axes."""
+    v, w = twist[:3], twist[3:]
+    R = X_target[:3, :3]
+    if control_frame == "end_effector":  # eq. 3.39's frame: the twist is in the end effector's axes
+        v, w = R @ v, R @ w
+    X = np.eye(4)
+    X[:3, :3] = rotation_exp(w * dt) @ R
+    X[:3, 3] = X_target[:3, 3] + v * dt
+    return X
+
+
+def clamp_target_lead(X_target: np.ndarray, X_ref: np.ndarray, max_lead_m: float,
+                      max_lead_rad: float) -> np.ndarray:
+    """Anti-windup: pulls the target back to within ``max_lead`` of the reference pose."""
+    X = X_target.copy()
+    dp = X[:3, 3] - X_ref[:3, 3]
+    distance = float(np.linalg.norm(dp))
+    if distance > max_lead_m:
+        X[:3, 3] = X_ref[:3, 3] + dp * (max_lead_m / distance)
+    R_rel = X_ref[:3, :3].T @ X[:3, :3]
+    angle = float(np.arccos(np.clip((np.trace(R_rel) - 1.0) / 2.0, -1.0, 1.0)))
+    if angle > max_lead_rad:
+        axis = np.array([R_rel[2, 1] - R_rel[1, 2], R_rel[0, 2] - R_rel[2, 0], R_rel[1, 0] - R_rel[0, 1]])
+        norm = float(np.linalg.norm(axis))
+        if norm > 1e-9:  # near pi the axis is ill-defined; leave such a target alone
+            X[:3, :3] = X_ref[:3, :3] @ rotation_exp(axis / norm * max_lead_rad)
+    return X
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Everything a planner tick needs besides its state.
+
+    Attributes:
+        method: redundancy-resolution variant (see resolve_rates).
+        params: SR damping and limit band.
+        joint_feedback: "measured" or "own_command" (module docstring).
+        control_frame: "base" or "end_effector": the frame of the twist command.
+        correction_rate: own_command: pull towards the measured angles [1/s].
+        max_correction_speed: own_command: bound of that pull [rad/s].
+        max_lead_m, max_lead_rad: anti-windup bounds of the target's lead [m, rad].
+    """
+
+    method: str = "forecast_new_safety"
+    params: RedundancyParams = RedundancyParams()
+    joint_feedback: str = "own_command"
+    control_frame: str = "base"
+    correction_rate: float = 0.5
+    max_correction_speed: float = 0.05
+    max_lead_m: float = 0.05
+    max_lead_rad: float = 0.25
+
+
+@dataclass(frozen=True)
+class PlannerTick:
+    """The outcome of one tick: the next joint command, the new target and the solver's diagnostics."""
+
+    q_command: np.ndarray
+    X_target: np.ndarray
+    solution: RateSolution
+
+
+def planner_tick(arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings, *, q_command: np.ndarray,
+                 q_measured: np.ndarray, q_prev_reference: np.ndarray, X_target: np.ndarray,
+                 twist: np.ndarray, dt: float) -> PlannerTick:
+    """One tick of the planner at period ``dt`` [s], for a valid (finite, fresh) twist [m/s, rad/s].
+
+    Args:
+        q_command: the previous joint command [rad].
+        q_measured: the latest measured joint angles delivered by the link [rad].
+        q_prev_reference: the reference angles of the previous tick (Alqasemi's conditions) [rad].
+        X_target: the operator's target pose in base before this tick.
+        twist: the commanded twist [v; w] in ``settings.control_frame``; zeros to hold.
+    """
+    q_reference = q_measured if settings.joint_feedback == "measured" else q_command
+    X_ref, J = arm.fk_and_jacobian(q_reference)
+    X_target = clamp_target_lead(advance_target(X_target, twist, dt, settings.control_frame), X_ref,
+                                 settings.max_lead_m, settings.max_lead_rad)
+    solution = resolve_rates(J, pose_error(X_ref, X_target) / dt, q_reference, q_prev_reference, dt,
+                             limits, settings.method, settings.params)
+    q_next = q_command + solution.qdot * dt
+    if settings.joint_feedback == "own_command" and settings.correction_rate > 0:
+        bound = settings.max_correction_speed * dt
+        q_next = q_next + np.clip(settings.correction_rate * dt * (q_measured - q_command), -bound, bound)
+    return PlannerTick(q_command=q_next, X_target=X_target, solution=solution)

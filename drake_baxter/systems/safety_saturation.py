@@ -1,0 +1,122 @@
+"""The robot-side guard on the joint-command stream: the safety conditions of thesis 3.8.
+
+It runs at the robot's command rate, between the link and the PD-controlled
+plant, and is the last thing a command passes: whatever arrives, what leaves
+is finite, inside the position limits (if the stream started inside them) and
+changes by at most ``velocity limit x period`` per tick. A command older than
+the robot's command timeout (Baxter: 0.2 s) makes the arm hold position.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from drake_baxter.baxter_spec import ArmLimits
+from drake_baxter.errors import ConfigurationError
+
+__all__ = ["SafetySaturation", "saturate_command"]
+
+
+def saturate_command(q_request: np.ndarray, q_current: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                     max_step: np.ndarray) -> np.ndarray:
+    """The next safe command from the current one towards a requested one [rad].
+
+    Eq. 3.40 on the command stream: no motion further past a limit (a joint
+    already past one may only move back towards the range); eq. 3.41: the step
+    is clamped to ``max_step`` = velocity limit x command period, per joint.
+    """
+    target = np.clip(q_request, np.minimum(lower, q_current), np.maximum(upper, q_current))
+    return q_current + np.clip(target - q_current, -max_step, max_step)
+
+
+class SafetySaturation(LeafSystem):
+    """Saturates one arm's joint-position command stream at the robot's command rate.
+
+    .. pydrake_system::
+
+        name: SafetySaturation
+        input_ports:
+        - q_command
+        - command_age
+        output_ports:
+        - desired_state
+        - q_safe
+        - rejected_commands
+        - timed_out
+
+    ``q_command`` (7) [rad] is the command delivered by the link;
+    ``command_age`` (1) [s] how old it is (unconnected: always fresh).
+    ``desired_state`` (14) is [q_safe; v_ff] for the plant's PD controller,
+    v_ff the command's own rate over the last tick [rad/s]. ``rejected_commands``
+    counts non-finite commands (each one holds the arm); ``timed_out`` is 1 while
+    the command is older than ``command_timeout_s`` (the arm holds).
+
+    Args:
+        q0: initial (and held) command [rad], 7 angles.
+        limits: the arm's position and velocity limits.
+        rate_hz: the robot's command rate [Hz].
+        command_timeout_s: hold when the delivered command is older than this [s].
+    """
+
+    def __init__(self, q0, limits: ArmLimits, *, rate_hz: float, command_timeout_s: float = 0.2):
+        super().__init__()
+        if not (np.isfinite(rate_hz) and rate_hz > 0):
+            raise ConfigurationError(f"SafetySaturation rate_hz must be finite and > 0, got {rate_hz!r}")
+        if not (np.isfinite(command_timeout_s) and command_timeout_s > 0):
+            raise ConfigurationError(
+                f"SafetySaturation command_timeout_s must be finite and > 0, got {command_timeout_s!r}")
+        q0 = np.asarray(q0, dtype=float)
+        limits.check_within(q0, what="SafetySaturation q0")
+        self._period = 1.0 / rate_hz
+        self._lower, self._upper = limits.lower.copy(), limits.upper.copy()
+        self._max_step = limits.velocity * self._period
+        self._timeout = command_timeout_s
+        self._q_port = self.DeclareVectorInputPort("q_command", 7)
+        self._age_port = self.DeclareVectorInputPort("command_age", 1)
+        # State: q_safe (7), v_ff (7), rejected count (1), timed-out flag (1).
+        self._state = self.DeclareDiscreteState(np.concatenate([q0, np.zeros(7), [0.0, 0.0]]))
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
+        self.DeclareVectorOutputPort("desired_state", 14, self._calc_desired_state,
+                                     prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+        self.DeclareVectorOutputPort("q_safe", 7, self._calc_q_safe,
+                                     prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+        self.DeclareVectorOutputPort("rejected_commands", 1, self._calc_rejected,
+                                     prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+        self.DeclareVectorOutputPort("timed_out", 1, self._calc_timed_out,
+                                     prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+
+    @property
+    def period(self) -> float:
+        """Command period [s]."""
+        return self._period
+
+    def _update(self, context, discrete_state):
+        x = context.get_discrete_state(self._state).get_value()
+        q_safe, rejected = x[:7], x[14]
+        q_request = self._q_port.Eval(context)
+        age = self._age_port.Eval(context)[0] if self._age_port.HasValue(context) else 0.0
+        timed_out = not (age <= self._timeout)  # a NaN age counts as stale
+        out = discrete_state.get_mutable_vector(self._state).get_mutable_value()
+        if not np.all(np.isfinite(q_request)):
+            q_next, rejected = q_safe, rejected + 1.0
+        elif timed_out:
+            q_next = q_safe
+        else:
+            q_next = saturate_command(q_request, q_safe, self._lower, self._upper, self._max_step)
+        out[:7] = q_next
+        out[7:14] = (q_next - q_safe) / self._period
+        out[14] = rejected
+        out[15] = float(timed_out)
+
+    def _calc_desired_state(self, context, output: BasicVector):
+        output.SetFromVector(context.get_discrete_state(self._state).get_value()[:14])
+
+    def _calc_q_safe(self, context, output: BasicVector):
+        output.SetFromVector(context.get_discrete_state(self._state).get_value()[:7])
+
+    def _calc_rejected(self, context, output: BasicVector):
+        output.SetAtIndex(0, context.get_discrete_state(self._state).get_value()[14])
+
+    def _calc_timed_out(self, context, output: BasicVector):
+        output.SetAtIndex(0, context.get_discrete_state(self._state).get_value()[15])

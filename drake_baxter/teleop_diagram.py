@@ -1,0 +1,221 @@
+"""The teleoperation diagram: one chain per arm around a MultibodyPlant Baxter (thesis chapter 5).
+
+Per arm, operator side to robot side and back::
+
+    HapticSource --twist, stamp--> ForecastWLNDiffIK --q_command--> command link
+        ^ force                        ^ q_measured                     | (RateMismatchDelay)
+        |                              |                                v
+    feedback link <--[q, force, distance, contact]-- robot side    SafetySaturation
+    (RateMismatchDelay)                ^                                | desired state
+                                       |                                v
+                     CollisionFeedbackEstimator <- ArmForwardKinematics <- plant (PD position servo)
+
+Subsystems are named ``{side}.haptic``, ``{side}.planner``, ``{side}.command_link``,
+``{side}.safety``, ``{side}.fk``, ``{side}.collision``, ``{side}.feedback_link``,
+so tests and tools find them with ``GetSubsystemByName``.
+"""
+
+from __future__ import annotations
+
+import zlib
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.geometry import Box as BoxShape
+from pydrake.geometry import SceneGraph
+from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant, MultibodyPlantConfig
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, MatrixGain, Multiplexer, VectorLogSink
+
+from drake_baxter import baxter_spec as spec
+from drake_baxter.collision import OrientedBox
+from drake_baxter.model import BaxterInstances, add_baxter, filter_robot_self_collisions
+from drake_baxter.planner import PlannerSettings
+from drake_baxter.redundancy import RedundancyParams
+from drake_baxter.scenario import Scenario, validate
+from drake_baxter.stylus import ScriptedStylus
+from drake_baxter.systems.arm_kinematics import ArmForwardKinematics
+from drake_baxter.systems.collision_feedback import CollisionFeedbackEstimator
+from drake_baxter.systems.forecast_wln_diff_ik import ForecastWLNDiffIK
+from drake_baxter.systems.haptic_source import HapticSource
+from drake_baxter.systems.rate_mismatch_delay import RateMismatchDelay
+from drake_baxter.systems.safety_saturation import SafetySaturation
+
+__all__ = ["TeleopDiagram", "build_teleop_diagram", "LOGGED_SIGNALS", "oriented_boxes"]
+
+#: Feedback packet layout: measured q (7), force (3), distance (1), contact (1).
+_FEEDBACK_SIZES = [7, 3, 1, 1]
+
+#: What the logs hold per arm: name -> (subsystem suffix, output port).
+LOGGED_SIGNALS = {
+    "twist_command": ("haptic", "twist_command"),
+    "clutch": ("haptic", "clutch"),
+    "gripper": ("haptic", "gripper"),
+    "command_stamp": ("haptic", "command_stamp"),
+    "rendered_force": ("haptic", "rendered_force"),
+    "haptic_rejected": ("haptic", "rejected_samples"),
+    "q_command": ("planner", "q_command"),
+    "target_pose": ("planner", "target_pose"),
+    "diagnostics": ("planner", "diagnostics"),
+    "planner_rejected": ("planner", "rejected_commands"),
+    "desired_state": ("safety", "desired_state"),
+    "safety_rejected": ("safety", "rejected_commands"),
+    "timed_out": ("safety", "timed_out"),
+    "ee_pose": ("fk", "X_WTool"),
+    "force_W": ("collision", "force_W"),
+    "distance": ("collision", "distance"),
+    "contact": ("collision", "contact"),
+}
+
+
+def oriented_boxes(scenario: Scenario) -> list[OrientedBox]:
+    """The scenario's obstacles as collision-feedback boxes."""
+    return [OrientedBox.from_xyz_rpy(box.name, box.p_WBo_W, box.rpy_WB, box.half_extents)
+            for box in scenario.obstacles]
+
+
+def _link_seed(seed: int, side: str, direction: str) -> int:
+    # Independent, reproducible streams per arm and direction from one scenario seed.
+    return (int(seed) * 1_000_003 + zlib.crc32(f"{side}/{direction}".encode())) % (2**63)
+
+
+@dataclass
+class TeleopDiagram:
+    """The built diagram and handles into it."""
+
+    diagram: Diagram
+    plant: MultibodyPlant
+    scene_graph: SceneGraph
+    instances: BaxterInstances
+    scenario: Scenario
+    #: Per side: signal name -> VectorLogSink (see LOGGED_SIGNALS, plus "state": plant q and v).
+    loggers: dict[str, dict[str, VectorLogSink]] = field(default_factory=dict)
+
+    def subsystem(self, side: str, name: str):
+        """A named subsystem of one arm's chain, e.g. ``subsystem("right", "planner")``."""
+        return self.diagram.GetSubsystemByName(f"{side}.{name}")
+
+    def set_initial_state(self, root_context) -> None:
+        """Puts each arm at its scenario q0, at rest."""
+        plant_context = self.plant.GetMyMutableContextFromRoot(root_context)
+        for arm in self.scenario.arms:
+            self.plant.SetPositions(plant_context, self.instances.arms[arm.side], np.asarray(arm.q0))
+            self.plant.SetVelocities(plant_context, self.instances.arms[arm.side], np.zeros(7))
+
+
+def _add_obstacles(plant: MultibodyPlant, boxes: list[OrientedBox]) -> None:
+    friction = CoulombFriction(0.5, 0.5)
+    for box in boxes:
+        shape = BoxShape(*(2.0 * np.asarray(box.half_extents)))
+        plant.RegisterVisualGeometry(plant.world_body(), box.X_WB, shape, f"obstacle_{box.name}",
+                                     np.array([0.55, 0.45, 0.3, 1.0]))
+        plant.RegisterCollisionGeometry(plant.world_body(), box.X_WB, shape, f"obstacle_{box.name}", friction)
+
+
+def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) -> TeleopDiagram:
+    """Builds the teleoperation diagram of ``scenario`` (validated first; not mutated)."""
+    validate(scenario)
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=scenario.robot.time_step_s, contact_model="point",
+                             discrete_contact_approximation="lagged"), builder)
+    instances = add_baxter(plant)
+    boxes = oriented_boxes(scenario)
+    _add_obstacles(plant, boxes)
+    plant.Finalize()
+    filter_robot_self_collisions(plant, scene_graph, instances)
+
+    # The torso's head pan holds still at 0.
+    head_hold = builder.AddNamedSystem("head_hold", ConstantVectorSource(np.zeros(2)))
+    builder.Connect(head_hold.get_output_port(), plant.get_desired_state_input_port(instances.torso))
+
+    handles = TeleopDiagram(diagram=None, plant=plant, scene_graph=scene_graph, instances=instances,
+                            scenario=scenario)
+    limits = spec.arm_limits()
+    omni, planner_cfg, robot = scenario.omni, scenario.planner, scenario.robot
+    planner_rate = scenario.planner_rate_hz
+    settings = PlannerSettings(
+        method=planner_cfg.method,
+        params=RedundancyParams(k0=planner_cfg.k0, w0=planner_cfg.w0, band=planner_cfg.band_rad),
+        joint_feedback=planner_cfg.joint_feedback, control_frame=omni.control_frame,
+        correction_rate=planner_cfg.correction_rate, max_correction_speed=planner_cfg.max_correction_speed,
+        max_lead_m=planner_cfg.max_target_lead_m, max_lead_rad=planner_cfg.max_target_lead_rad)
+    R_BD = RollPitchYaw(omni.rpy_BD).ToRotationMatrix().matrix()
+    collision_cfg = scenario.collision
+    for arm in scenario.arms:
+        side, q0 = arm.side, np.asarray(arm.q0, dtype=float)
+
+        def add(name, system):
+            return builder.AddNamedSystem(f"{side}.{name}", system)
+
+        haptic = add("haptic", HapticSource(
+            ScriptedStylus.from_config(arm.stylus), rate_hz=omni.rate_hz, linear_gain=omni.linear_gain,
+            angular_gain=omni.angular_gain, max_linear_speed=omni.max_linear_speed,
+            max_angular_speed=omni.max_angular_speed, R_BD=R_BD, control_frame=omni.control_frame,
+            max_force_N=collision_cfg.max_force_N))
+        planner = add("planner", ForecastWLNDiffIK(
+            side, q0, limits, rate_hz=planner_rate, settings=settings, tool=planner_cfg.tool,
+            command_timeout_s=planner_cfg.command_timeout_s))
+        command_link = add("command_link", RateMismatchDelay(
+            7, sender_rate_hz=planner_rate, receiver_rate_hz=robot.command_rate_hz,
+            delay_s=scenario.command_link.delay_s, jitter_s=scenario.command_link.jitter_s,
+            loss_probability=scenario.command_link.loss_probability,
+            seed=_link_seed(scenario.random_seed, side, "command"), initial_value=q0))
+        safety = add("safety", SafetySaturation(q0, limits, rate_hz=robot.command_rate_hz,
+                                                command_timeout_s=robot.command_timeout_s))
+        measured_q = add("measured_q", MatrixGain(np.hstack([np.eye(7), np.zeros((7, 7))])))
+        fk = add("fk", ArmForwardKinematics(side, tool=planner_cfg.tool))
+        collision = add("collision", CollisionFeedbackEstimator(
+            boxes, collision_cfg.radius_m, collision_cfg.force_model,
+            constant_force_N=collision_cfg.constant_force_N,
+            stiffness_N_per_m=collision_cfg.stiffness_N_per_m, max_force_N=collision_cfg.max_force_N))
+        packet = add("feedback_packet", Multiplexer(_FEEDBACK_SIZES))
+        initial_packet = np.concatenate([q0, np.zeros(3), [0.0, 0.0]])
+        feedback_link = add("feedback_link", RateMismatchDelay(
+            sum(_FEEDBACK_SIZES), sender_rate_hz=robot.state_rate_hz, receiver_rate_hz=planner_rate,
+            delay_s=scenario.feedback_link.delay_s, jitter_s=scenario.feedback_link.jitter_s,
+            loss_probability=scenario.feedback_link.loss_probability,
+            seed=_link_seed(scenario.random_seed, side, "feedback"), initial_value=initial_packet))
+        unpack = add("feedback_unpack", Demultiplexer(_FEEDBACK_SIZES))
+
+        builder.Connect(haptic.GetOutputPort("twist_command"), planner.GetInputPort("twist_command"))
+        builder.Connect(haptic.GetOutputPort("command_stamp"), planner.GetInputPort("command_stamp"))
+        builder.Connect(planner.GetOutputPort("q_command"), command_link.GetInputPort("input"))
+        builder.Connect(command_link.GetOutputPort("output"), safety.GetInputPort("q_command"))
+        builder.Connect(command_link.GetOutputPort("age"), safety.GetInputPort("command_age"))
+        builder.Connect(safety.GetOutputPort("desired_state"),
+                        plant.get_desired_state_input_port(instances.arms[side]))
+        builder.Connect(plant.get_state_output_port(instances.arms[side]), measured_q.get_input_port())
+        builder.Connect(measured_q.get_output_port(), fk.GetInputPort("q"))
+        builder.Connect(fk.GetOutputPort("p_WToolo_W"), collision.GetInputPort("p_WEo_W"))
+        builder.Connect(measured_q.get_output_port(), packet.get_input_port(0))
+        builder.Connect(collision.GetOutputPort("force_W"), packet.get_input_port(1))
+        builder.Connect(collision.GetOutputPort("distance"), packet.get_input_port(2))
+        builder.Connect(collision.GetOutputPort("contact"), packet.get_input_port(3))
+        builder.Connect(packet.get_output_port(), feedback_link.GetInputPort("input"))
+        builder.Connect(feedback_link.GetOutputPort("output"), unpack.get_input_port())
+        builder.Connect(unpack.get_output_port(0), planner.GetInputPort("q_measured"))
+        builder.Connect(unpack.get_output_port(1), haptic.GetInputPort("force_W"))
+
+        if log:
+            period = 1.0 / scenario.log_rate_hz
+            systems = {"haptic": haptic, "planner": planner, "safety": safety, "fk": fk, "collision": collision}
+            sinks = {}
+            for name, (owner, port_name) in LOGGED_SIGNALS.items():
+                port = systems[owner].GetOutputPort(port_name)
+                sink = add(f"log.{name}", VectorLogSink(port.size(), period))
+                builder.Connect(port, sink.get_input_port())
+                sinks[name] = sink
+            state_port = plant.get_state_output_port(instances.arms[side])
+            sinks["state"] = add("log.state", VectorLogSink(state_port.size(), period))
+            builder.Connect(state_port, sinks["state"].get_input_port())
+            handles.loggers[side] = sinks
+
+    if meshcat is not None:
+        from drake_baxter.visualization import add_meshcat_visualization
+        add_meshcat_visualization(builder, scene_graph, meshcat, handles)
+
+    handles.diagram = builder.Build()
+    handles.diagram.set_name(f"teleop[{scenario.name}]")
+    return handles
