@@ -37,8 +37,8 @@ arms:
         - {t: 0.0, p_DS_D: [0.0, 0.0, 0.0]}
         - {t: 0.5, p_DS_D: [0.0, 0.0, 0.0]}
         - {t: 1.5, p_DS_D: [0.0, -0.015, 0.0]}     # down at 0.075 m/s
-        - {t: 3.4, p_DS_D: [0.0, -0.015, 0.0]}
-        - {t: 3.9, p_DS_D: [0.0, 0.0, 0.0]}        # stop above the table
+        - {t: 3.7, p_DS_D: [0.0, -0.015, 0.0]}
+        - {t: 4.2, p_DS_D: [0.0, 0.0, 0.0]}        # stop just touching the table
         - {t: 5.0, p_DS_D: [0.0, 0.0, 0.0]}
         - {t: 5.5, p_DS_D: [-0.012, 0.0, -0.006], rpy_DS: [0.0, 0.12, 0.0]}   # inwards and forwards, turning
         - {t: 7.5, p_DS_D: [-0.012, 0.0, -0.006], rpy_DS: [0.0, 0.12, 0.0]}
@@ -49,7 +49,7 @@ arms:
         - {t: 12.5, p_DS_D: [0.0, 0.0, 0.0]}
       buttons:
         - {t: 0.4, button: 1, pressed: true}       # clutch: the zero is the pose at press
-        - {t: 4.0, button: 1, pressed: false}
+        - {t: 4.4, button: 1, pressed: false}
         - {t: 4.8, button: 1, pressed: true}
         - {t: 8.5, button: 1, pressed: false}
         - {t: 9.0, button: 2, pressed: true}       # gripper toggle
@@ -63,8 +63,8 @@ arms:
         - {t: 0.0, p_DS_D: [0.0, 0.0, 0.0]}
         - {t: 0.5, p_DS_D: [0.0, 0.0, 0.0]}
         - {t: 1.5, p_DS_D: [0.0, -0.015, 0.0]}     # down at 0.075 m/s
-        - {t: 3.4, p_DS_D: [0.0, -0.015, 0.0]}
-        - {t: 3.9, p_DS_D: [0.0, 0.0, 0.0]}        # stop above the table
+        - {t: 3.7, p_DS_D: [0.0, -0.015, 0.0]}
+        - {t: 4.2, p_DS_D: [0.0, 0.0, 0.0]}        # stop just touching the table
         - {t: 5.0, p_DS_D: [0.0, 0.0, 0.0]}
         - {t: 5.5, p_DS_D: [0.012, 0.0, -0.006], rpy_DS: [0.0, -0.12, 0.0]}   # mirrored: inwards is to the operator's right
         - {t: 7.5, p_DS_D: [0.012, 0.0, -0.006], rpy_DS: [0.0, -0.12, 0.0]}
@@ -75,7 +75,7 @@ arms:
         - {t: 12.5, p_DS_D: [0.0, 0.0, 0.0]}
       buttons:
         - {t: 0.4, button: 1, pressed: true}       # clutch: the zero is the pose at press
-        - {t: 4.0, button: 1, pressed: false}
+        - {t: 4.4, button: 1, pressed: false}
         - {t: 4.8, button: 1, pressed: true}
         - {t: 8.5, button: 1, pressed: false}
         - {t: 9.0, button: 2, pressed: true}       # gripper toggle

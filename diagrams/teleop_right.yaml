@@ -31,8 +31,8 @@ arms:
         - {t: 0.0, p_DS_D: [0.0, 0.0, 0.0]}
         - {t: 0.5, p_DS_D: [0.0, 0.0, 0.0]}
         - {t: 1.5, p_DS_D: [0.0, -0.015, 0.0]}
-        - {t: 3.4, p_DS_D: [0.0, -0.015, 0.0]}
-        - {t: 3.9, p_DS_D: [0.0, 0.0, 0.0]}
+        - {t: 3.7, p_DS_D: [0.0, -0.015, 0.0]}
+        - {t: 4.2, p_DS_D: [0.0, 0.0, 0.0]}
         - {t: 5.0, p_DS_D: [0.0, 0.0, 0.0]}
         - {t: 5.5, p_DS_D: [-0.012, 0.0, -0.006], rpy_DS: [0.0, 0.12, 0.0]}
         - {t: 7.5, p_DS_D: [-0.012, 0.0, -0.006], rpy_DS: [0.0, 0.12, 0.0]}
@@ -43,7 +43,7 @@ arms:
         - {t: 12.5, p_DS_D: [0.0, 0.0, 0.0]}
       buttons:
         - {t: 0.4, button: 1, pressed: true}
-        - {t: 4.0, button: 1, pressed: false}
+        - {t: 4.4, button: 1, pressed: false}
         - {t: 4.8, button: 1, pressed: true}
         - {t: 8.5, button: 1, pressed: false}
         - {t: 9.0, button: 2, pressed: true}

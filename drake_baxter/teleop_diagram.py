@@ -30,7 +30,7 @@ from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, Matr
 
 from drake_baxter import baxter_spec as spec
 from drake_baxter.collision import OrientedBox
-from drake_baxter.model import BaxterInstances, add_baxter, filter_robot_self_collisions
+from drake_baxter.model import READY_POSE, BaxterInstances, add_baxter, filter_robot_self_collisions
 from drake_baxter.planner import PlannerSettings
 from drake_baxter.redundancy import RedundancyParams
 from drake_baxter.scenario import Scenario, validate
@@ -97,11 +97,13 @@ class TeleopDiagram:
         return self.diagram.GetSubsystemByName(f"{side}.{name}")
 
     def set_initial_state(self, root_context) -> None:
-        """Puts each arm at its scenario q0, at rest."""
+        """Puts each driven arm at its scenario q0 and any other arm at its ready pose, at rest."""
         plant_context = self.plant.GetMyMutableContextFromRoot(root_context)
-        for arm in self.scenario.arms:
-            self.plant.SetPositions(plant_context, self.instances.arms[arm.side], np.asarray(arm.q0))
-            self.plant.SetVelocities(plant_context, self.instances.arms[arm.side], np.zeros(7))
+        q0 = {side: READY_POSE[side] for side in spec.SIDES}
+        q0.update({arm.side: np.asarray(arm.q0, dtype=float) for arm in self.scenario.arms})
+        for side, q in q0.items():
+            self.plant.SetPositions(plant_context, self.instances.arms[side], q)
+            self.plant.SetVelocities(plant_context, self.instances.arms[side], np.zeros(7))
 
 
 def _add_obstacles(plant: MultibodyPlant, boxes: list[OrientedBox]) -> None:
@@ -126,9 +128,15 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
     plant.Finalize()
     filter_robot_self_collisions(plant, scene_graph, instances)
 
-    # The torso's head pan holds still at 0.
+    # The head pan holds still at 0, and an arm the scenario does not drive holds its ready pose.
     head_hold = builder.AddNamedSystem("head_hold", ConstantVectorSource(np.zeros(2)))
     builder.Connect(head_hold.get_output_port(), plant.get_desired_state_input_port(instances.torso))
+    driven = {arm.side for arm in scenario.arms}
+    for side in spec.SIDES:
+        if side not in driven:
+            hold = builder.AddNamedSystem(f"{side}.hold", ConstantVectorSource(
+                np.concatenate([READY_POSE[side], np.zeros(7)])))
+            builder.Connect(hold.get_output_port(), plant.get_desired_state_input_port(instances.arms[side]))
 
     handles = TeleopDiagram(diagram=None, plant=plant, scene_graph=scene_graph, instances=instances,
                             scenario=scenario)

@@ -1,0 +1,130 @@
+"""The teleoperation diagram end to end: wiring, metrics, faults, and the simulate/diagram commands."""
+
+import json
+
+import numpy as np
+import pytest
+
+from drake_baxter import baxter_spec as spec
+from drake_baxter.cli import main
+from drake_baxter.scenario import load_scenario, with_overrides
+from drake_baxter.simulate import run_scenario, summarize
+from drake_baxter.teleop_diagram import build_teleop_diagram
+
+# A right-arm scenario that pushes steadily towards the robot's front and down, at full speed.
+_PUSH = """
+name: push
+duration_s: {duration}
+planner: {{rate_hz: 100.0}}
+obstacles:
+  - {{name: table, p_WBo_W: [0.85, 0.0, -0.25], half_extents: [0.3, 1.1, 0.2]}}
+arms:
+  - side: right
+    stylus:
+      keyframes:
+        - {{t: 0.0, p_DS_D: [0.0, 0.0, 0.0]}}
+        - {{t: 0.3, p_DS_D: [0.0, -0.05, -0.03]}}
+      buttons:
+        - {{t: 0.05, button: 1, pressed: true}}
+      nan_intervals: {nan}
+"""
+
+
+def _push(duration=3.0, nan="[]", **planner):
+    scenario = load_scenario(data=_PUSH.format(duration=duration, nan=nan))
+    if planner:
+        import dataclasses
+        scenario = with_overrides(scenario, planner=dataclasses.replace(scenario.planner, **planner))
+    return scenario
+
+
+def test_named_subsystems_and_ports():
+    """Each arm's chain has its named subsystems, and each arm drives its own plant input."""
+    handles = build_teleop_diagram(load_scenario())
+    for side in spec.SIDES:
+        for name in ("haptic", "planner", "command_link", "safety", "fk", "collision", "feedback_link"):
+            assert handles.subsystem(side, name).get_name() == f"{side}.{name}"
+        assert handles.plant.get_desired_state_input_port(handles.instances.arms[side]).size() == 14
+
+
+def test_default_scenario_short_run_summary():
+    """Two seconds of the default dual-arm scenario: finite logs, zero violations, millimetre tracking."""
+    scenario = with_overrides(load_scenario(), duration_s=2.0)
+    logs, wall = run_scenario(scenario, progress=False)
+    summary = summarize(scenario, logs, wall)
+    assert {"scenario", "duration_s", "wall_s", "realtime_factor", "arms"} <= summary.keys()
+    for side in spec.SIDES:
+        arm = summary["arms"][side]
+        for key in ("max_tracking_error_m", "rms_tracking_error_m", "limit_violations", "max_joint_speed_ratio",
+                    "min_manipulability", "contacts", "rejected_commands"):
+            assert key in arm
+        assert arm["limit_violations"] == 0
+        assert arm["max_tracking_error_m"] < 0.01
+        assert 0 < arm["max_joint_speed_ratio"] < 1
+        for data in logs[side].signals.values():
+            assert np.all(np.isfinite(data))
+
+
+def test_pushing_into_limits_never_commands_past_them():
+    """A sustained push into the workspace boundary never sends the plant a command past a joint limit."""
+    scenario = _push(duration=6.0, method="pinv")
+    logs, _ = run_scenario(scenario, progress=False)
+    limits = spec.arm_limits()
+    command = logs["right"].signals["desired_state"][:, :7]
+    assert np.all(command >= limits.lower) and np.all(command <= limits.upper)
+    assert np.all(np.abs(logs["right"].signals["desired_state"][:, 7:]) <= limits.velocity + 1e-9)
+    assert np.all(np.isfinite(command))
+
+
+def test_nan_stylus_samples_are_rejected_and_stop_the_arm():
+    """NaN stylus samples are counted; once the command is stale the arm stops; nothing downstream is NaN."""
+    scenario = _push(duration=2.0, nan="[[0.6, 2.0]]")
+    logs, _ = run_scenario(scenario, progress=False)
+    log = logs["right"]
+    assert log.signals["haptic_rejected"][-1, 0] > 0
+    for data in log.signals.values():
+        assert np.all(np.isfinite(data))
+    # The command freezes 0.2 s (the timeout) after the last good sample at 0.6 s, plus link latency;
+    # the servo then settles onto it.
+    frozen = log.signals["desired_state"][log.t > 0.85, :7]
+    assert np.ptp(frozen, axis=0).max() == 0.0
+    assert np.max(np.abs(log.qdot[log.t > 1.6])) < 1e-3
+    assert np.all(log.signals["twist_command"][log.t > 0.61] == 0)
+
+
+def test_lossy_jittery_link_stays_safe():
+    """With jitter and 30 % packet loss both ways, the run stays finite and inside the limits."""
+    import dataclasses
+    scenario = _push(duration=2.0)
+    lossy = dataclasses.replace(scenario.command_link, delay_s=0.02, jitter_s=0.01, loss_probability=0.3)
+    scenario = with_overrides(scenario, command_link=lossy, feedback_link=lossy)
+    logs, _ = run_scenario(scenario, progress=False)
+    summary = summarize(scenario, logs, 1.0)
+    assert summary["arms"]["right"]["limit_violations"] == 0
+    assert np.all(np.isfinite(logs["right"].signals["desired_state"]))
+
+
+def test_simulate_and_diagram_commands(tmp_path):
+    """`drake-baxter simulate` writes the log, summary and plots; `diagram` writes Graphviz."""
+    out = tmp_path / "run"
+    assert main(["simulate", "--duration", "0.5", "--out", str(out)]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["scenario"] == "teleop_dual" and summary["duration_s"] == 0.5
+    assert set(summary["arms"]) == {"right", "left"}
+    log = np.load(out / "log.npz")
+    assert "right/state" in log.files and "left/ee_pose" in log.files
+    for side in spec.SIDES:
+        for plot in ("joint_angles", "joint_velocities", "ee_path", "force_distance"):
+            assert (out / f"{side}_{plot}.png").stat().st_size > 10_000
+    dot = tmp_path / "diagram.dot"
+    assert main(["diagram", "--out", str(dot)]) == 0
+    assert "right.planner" in dot.read_text()
+
+
+def test_bad_scenario_fails_before_simulating(tmp_path, capsys):
+    """A malformed scenario file makes `simulate` exit with an error naming the field, without running."""
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("robot: {command_rate_hz: 0}\n")
+    assert main(["simulate", "--scenario", str(bad), "--out", str(tmp_path / "x")]) == 2
+    assert "robot.command_rate_hz" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
