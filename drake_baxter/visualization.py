@@ -1,0 +1,79 @@
+"""Meshcat view of a teleoperation run: the robot and obstacles, each arm's target pose and force arrow."""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.eigen_geometry import Quaternion
+from pydrake.geometry import Cylinder, Meshcat, MeshcatVisualizer, MeshcatVisualizerParams, Rgba, Role, Sphere
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import LeafSystem
+
+__all__ = ["TeleopOverlay", "add_meshcat_visualization"]
+
+#: Length of the drawn force arrow per newton [m/N].
+_ARROW_M_PER_N = 0.05
+_AXIS_LENGTH_M = 0.08
+
+
+def _pose(vector7: np.ndarray) -> RigidTransform:
+    quaternion = vector7[3:]
+    return RigidTransform(Quaternion(quaternion / np.linalg.norm(quaternion)), vector7[:3])
+
+
+class TeleopOverlay(LeafSystem):
+    """Draws, per arm, the planner's target pose (a triad) and the feedback force (an arrow), at 30 Hz.
+
+    .. pydrake_system::
+
+        name: TeleopOverlay
+        input_ports:
+        - {side}.target_pose
+        - {side}.ee_pose
+        - {side}.force_W
+    """
+
+    def __init__(self, meshcat: Meshcat, sides, publish_period: float = 1.0 / 30.0):
+        super().__init__()
+        self._meshcat = meshcat
+        self._ports = {}
+        for side in sides:
+            self._ports[side] = (self.DeclareVectorInputPort(f"{side}.target_pose", 7),
+                                 self.DeclareVectorInputPort(f"{side}.ee_pose", 7),
+                                 self.DeclareVectorInputPort(f"{side}.force_W", 3))
+            for axis, color in enumerate((Rgba(1, 0, 0, 1), Rgba(0, 1, 0, 1), Rgba(0, 0, 1, 1))):
+                path = f"/teleop/{side}/target/axis{axis}"
+                meshcat.SetObject(path, Cylinder(0.004, _AXIS_LENGTH_M), color)
+            meshcat.SetObject(f"/teleop/{side}/target/origin", Sphere(0.01), Rgba(1, 0.8, 0, 0.8))
+        self.DeclarePeriodicPublishEvent(publish_period, 0.0, self._draw)
+
+    def _draw(self, context):
+        for side, (target_port, ee_port, force_port) in self._ports.items():
+            X_WT = _pose(target_port.Eval(context))
+            self._meshcat.SetTransform(f"/teleop/{side}/target", X_WT)
+            # Cylinders run along their z axis; turn each onto its triad axis.
+            for axis, R in enumerate((RotationMatrix.MakeYRotation(np.pi / 2),
+                                      RotationMatrix.MakeXRotation(-np.pi / 2), RotationMatrix())):
+                offset = np.eye(3)[axis] * _AXIS_LENGTH_M / 2
+                self._meshcat.SetTransform(f"/teleop/{side}/target/axis{axis}", RigidTransform(R, offset))
+            p_WE = ee_port.Eval(context)[:3]
+            force = force_port.Eval(context)
+            tip = p_WE + _ARROW_M_PER_N * force
+            self._meshcat.SetLine(f"/teleop/{side}/force", np.column_stack([p_WE, tip]), 6.0,
+                                  Rgba(1.0, 0.2, 0.8, 1.0))
+
+
+def add_meshcat_visualization(builder, scene_graph, meshcat: Meshcat, handles) -> None:
+    """Adds the illustration and proximity views of the scene and the teleoperation overlay."""
+    MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
+                                   MeshcatVisualizerParams(role=Role.kIllustration, prefix="visual"))
+    MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat,
+                                   MeshcatVisualizerParams(role=Role.kProximity, prefix="collision",
+                                                           visible_by_default=False))
+    sides = [arm.side for arm in handles.scenario.arms]
+    overlay = builder.AddNamedSystem("meshcat_overlay", TeleopOverlay(meshcat, sides))
+    for side in sides:
+        diagram_name = lambda name: builder.GetSubsystemByName(f"{side}.{name}")  # noqa: E731
+        builder.Connect(diagram_name("planner").GetOutputPort("target_pose"),
+                        overlay.GetInputPort(f"{side}.target_pose"))
+        builder.Connect(diagram_name("fk").GetOutputPort("X_WTool"), overlay.GetInputPort(f"{side}.ee_pose"))
+        builder.Connect(diagram_name("collision").GetOutputPort("force_W"), overlay.GetInputPort(f"{side}.force_W"))
