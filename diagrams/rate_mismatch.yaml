@@ -16,7 +16,7 @@ planner:
 robot:
   command_rate_hz: 100.0
   state_rate_hz: 100.0
-  time_step_s: 0.001
+  time_step_s: 0.002
 command_link:
   delay_s: 0.01
 feedback_link:

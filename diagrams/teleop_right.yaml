@@ -18,8 +18,8 @@ feedback_link:
   delay_s: 0.01
 obstacles:
   - name: table
-    p_WBo_W: [0.85, 0.0, -0.25]
-    half_extents: [0.3, 1.1, 0.2]
+    p_WBo_W: [0.85, 0.0, -0.49]
+    half_extents: [0.3, 1.1, 0.44]   # top at z = -0.05 m, down to the floor
   - name: box_right
     p_WBo_W: [0.8, -0.55, 0.0]
     rpy_WB: [0.0, 0.0, 0.3]

@@ -17,7 +17,7 @@ name: push
 duration_s: {duration}
 planner: {{rate_hz: 100.0}}
 obstacles:
-  - {{name: table, p_WBo_W: [0.85, 0.0, -0.25], half_extents: [0.3, 1.1, 0.2]}}
+  - {{name: table, p_WBo_W: [0.85, 0.0, -0.49], half_extents: [0.3, 1.1, 0.44]}}
 arms:
   - side: right
     stylus:
