@@ -16,10 +16,11 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from drake_baxter import baxter_spec as spec
+from drake_baxter.collision import feedback_force
 from drake_baxter.kinematics import BaxterArm
 from drake_baxter.redundancy import manipulability
 from drake_baxter.scenario import Scenario
-from drake_baxter.teleop_diagram import TeleopDiagram, build_teleop_diagram
+from drake_baxter.teleop_diagram import TeleopDiagram, build_teleop_diagram, oriented_boxes
 from drake_baxter.vibration import oscillation_metrics
 
 __all__ = ["ArmLog", "run_scenario", "summarize", "write_outputs", "simulate_to_directory"]
@@ -75,6 +76,7 @@ def run_scenario(scenario: Scenario, *, meshcat=None, progress: bool | None = No
     else:
         simulator.AdvanceTo(duration)
     wall = time.perf_counter() - start
+    boxes = oriented_boxes(scenario)
     logs = {}
     for side, sinks in handles.loggers.items():
         signals = {}
@@ -83,8 +85,28 @@ def run_scenario(scenario: Scenario, *, meshcat=None, progress: bool | None = No
             log = sink.FindLog(context)
             t = log.sample_times().copy()
             signals[name] = log.data().T.copy()
+        signals.update(_robot_side_signals(side, signals["state"][:, :7], scenario, boxes))
         logs[side] = ArmLog(t=t, signals=signals)
     return logs, wall
+
+
+def _robot_side_signals(side: str, q: np.ndarray, scenario: Scenario, boxes) -> dict[str, np.ndarray]:
+    """The tool pose and the collision feedback at each logged joint state, as the diagram computes them."""
+    from pydrake.math import RotationMatrix
+
+    arm = BaxterArm(side, tool=scenario.planner.tool)
+    cfg = scenario.collision
+    pose = np.empty((len(q), 7))
+    force, distance, contact = np.empty((len(q), 3)), np.empty((len(q), 1)), np.empty((len(q), 1))
+    for i, qi in enumerate(q):
+        X = arm.fk(qi)
+        pose[i, :3] = X[:3, 3]
+        pose[i, 3:] = RotationMatrix(X[:3, :3]).ToQuaternion().wxyz()
+        feedback = feedback_force(X[:3, 3], cfg.radius_m, boxes, model=cfg.force_model,
+                                  constant_force_N=cfg.constant_force_N, stiffness_N_per_m=cfg.stiffness_N_per_m,
+                                  max_force_N=cfg.max_force_N)
+        force[i], distance[i, 0], contact[i, 0] = feedback.force_W, feedback.min_signed_distance, feedback.in_contact
+    return {"ee_pose": pose, "force_W": force, "distance": distance, "contact": contact}
 
 
 def commanded_path(log: ArmLog, control_frame: str) -> np.ndarray:

@@ -47,7 +47,9 @@ __all__ = ["TeleopDiagram", "build_teleop_diagram", "LOGGED_SIGNALS", "oriented_
 #: Feedback packet layout: measured q (7), force (3), distance (1), contact (1).
 _FEEDBACK_SIZES = [7, 3, 1, 1]
 
-#: What the logs hold per arm: name -> (subsystem suffix, output port).
+#: What the loggers record per arm: name -> (subsystem suffix, output port). The tool pose,
+#: force, distance and contact are pure functions of the logged joint angles; simulate.py
+#: recomputes them at the log times, so logging costs no extra Python evaluations.
 LOGGED_SIGNALS = {
     "twist_command": ("haptic", "twist_command"),
     "clutch": ("haptic", "clutch"),
@@ -62,10 +64,6 @@ LOGGED_SIGNALS = {
     "desired_state": ("safety", "desired_state"),
     "safety_rejected": ("safety", "rejected_commands"),
     "timed_out": ("safety", "timed_out"),
-    "ee_pose": ("fk", "X_WTool"),
-    "force_W": ("collision", "force_W"),
-    "distance": ("collision", "distance"),
-    "contact": ("collision", "contact"),
 }
 
 
@@ -208,7 +206,7 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
 
         if log:
             period = 1.0 / scenario.log_rate_hz
-            systems = {"haptic": haptic, "planner": planner, "safety": safety, "fk": fk, "collision": collision}
+            systems = {"haptic": haptic, "planner": planner, "safety": safety}
             sinks = {}
             for name, (owner, port_name) in LOGGED_SIGNALS.items():
                 port = systems[owner].GetOutputPort(port_name)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RotationMatrix
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from drake_baxter.baxter_spec import ArmLimits
 from drake_baxter.errors import ConfigurationError
@@ -18,17 +18,17 @@ __all__ = ["ForecastWLNDiffIK", "DIAGNOSTICS_SIZE"]
 #: Diagnostics output: [w, k, W^-1 diagonal (7, 0 = frozen joint), condition codes (7)].
 DIAGNOSTICS_SIZE = 16
 
-# Discrete state layout.
-_Q_CMD, _Q_PREV, _P_TARGET, _QUAT_TARGET, _DIAG, _REJECTED = (
-    slice(0, 7), slice(7, 14), slice(14, 17), slice(17, 21), slice(21, 37), 37)
-_STATE_SIZE = 38
 
 
-def _pose_from_state(x: np.ndarray) -> np.ndarray:
+def _pose_from_vector(target: np.ndarray) -> np.ndarray:
     X = np.eye(4)
-    X[:3, 3] = x[_P_TARGET]
-    X[:3, :3] = RotationMatrix(Quaternion(x[_QUAT_TARGET] / np.linalg.norm(x[_QUAT_TARGET]))).matrix()
+    X[:3, 3] = target[:3]
+    X[:3, :3] = RotationMatrix(Quaternion(target[3:] / np.linalg.norm(target[3:]))).matrix()
     return X
+
+
+def _pose_to_vector(X: np.ndarray) -> np.ndarray:
+    return np.concatenate([X[:3, 3], RotationMatrix(X[:3, :3]).ToQuaternion().wxyz()])
 
 
 class ForecastWLNDiffIK(LeafSystem):
@@ -82,23 +82,19 @@ class ForecastWLNDiffIK(LeafSystem):
         self._stamp_port = self.DeclareVectorInputPort("command_stamp", 1)
         self._q_measured_port = self.DeclareVectorInputPort("q_measured", 7)
 
-        X0 = self._arm.fk(q0)
-        x0 = np.zeros(_STATE_SIZE)
-        x0[_Q_CMD] = q0
-        x0[_Q_PREV] = q0
-        x0[_P_TARGET] = X0[:3, 3]
-        x0[_QUAT_TARGET] = RotationMatrix(X0[:3, :3]).ToQuaternion().wxyz()
-        x0[_DIAG][2:9] = 1.0
-        self._state = self.DeclareDiscreteState(x0)
+        # One discrete state group per output, so that outputs (and logging them) cost no Python.
+        diagnostics0 = np.zeros(DIAGNOSTICS_SIZE)
+        diagnostics0[2:9] = 1.0
+        self._q_command = self.DeclareDiscreteState(q0)
+        self._q_prev = self.DeclareDiscreteState(q0)
+        self._target = self.DeclareDiscreteState(_pose_to_vector(self._arm.fk(q0)))
+        self._diagnostics = self.DeclareDiscreteState(diagnostics0)
+        self._rejected = self.DeclareDiscreteState(1)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
-        ticket = {self.discrete_state_ticket(self._state)}
-        self.DeclareVectorOutputPort("q_command", 7, self._slice_output(_Q_CMD), prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("target_pose", 7, self._slice_output(slice(14, 21)),
-                                     prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("diagnostics", DIAGNOSTICS_SIZE, self._slice_output(_DIAG),
-                                     prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("rejected_commands", 1, self._slice_output(slice(37, 38)),
-                                     prerequisites_of_calc=ticket)
+        self.DeclareStateOutputPort("q_command", self._q_command)
+        self.DeclareStateOutputPort("target_pose", self._target)
+        self.DeclareStateOutputPort("diagnostics", self._diagnostics)
+        self.DeclareStateOutputPort("rejected_commands", self._rejected)
 
     @property
     def period(self) -> float:
@@ -110,41 +106,32 @@ class ForecastWLNDiffIK(LeafSystem):
         """The arm kinematics (and tool frame) the planner controls."""
         return self._arm
 
-    def _slice_output(self, part):
-        def calc(context, output: BasicVector):
-            output.SetFromVector(context.get_discrete_state(self._state).get_value()[part])
-        return calc
-
-    @staticmethod
-    def _write_target(out: np.ndarray, X_target: np.ndarray) -> None:
-        out[_P_TARGET] = X_target[:3, 3]
-        out[_QUAT_TARGET] = RotationMatrix(X_target[:3, :3]).ToQuaternion().wxyz()
-
     def _update(self, context, discrete_state):
-        x = context.get_discrete_state(self._state).get_value()
-        out = discrete_state.get_mutable_vector(self._state).get_mutable_value()
         twist = self._twist_port.Eval(context)
         q_measured = self._q_measured_port.Eval(context)
-        q_command = x[_Q_CMD]
+        q_command = context.get_discrete_state(self._q_command).get_value()
         if not np.all(np.isfinite(twist)):
-            out[_REJECTED] = x[_REJECTED] + 1.0
+            rejected = discrete_state.get_mutable_vector(self._rejected)
+            rejected.SetAtIndex(0, rejected.GetAtIndex(0) + 1.0)
             return  # hold: the command and target stay as they were
         if not np.all(np.isfinite(q_measured)):
             q_measured = q_command  # never let a broken measurement into the solve
         reference = q_measured if self._settings.joint_feedback == "measured" else q_command
-        out[_Q_PREV] = reference
+        q_prev = context.get_discrete_state(self._q_prev).get_value().copy()
+        discrete_state.get_mutable_vector(self._q_prev).SetFromVector(reference)
+        target = discrete_state.get_mutable_vector(self._target)
         if not (context.get_time() - self._stamp_port.Eval(context)[0] <= self._timeout):
             # Stale command: hold the command and re-anchor the target where we are,
             # so nothing is made up when commands resume.
-            self._write_target(out, self._arm.fk(reference))
+            target.SetFromVector(_pose_to_vector(self._arm.fk(reference)))
             return
         tick = planner_tick(self._arm, self._limits, self._settings, q_command=q_command,
-                            q_measured=q_measured, q_prev_reference=x[_Q_PREV], X_target=_pose_from_state(x),
+                            q_measured=q_measured, q_prev_reference=q_prev,
+                            X_target=_pose_from_vector(context.get_discrete_state(self._target).get_value()),
                             twist=twist, dt=self._period)
-        out[_Q_CMD] = tick.q_command
-        self._write_target(out, tick.X_target)
+        discrete_state.get_mutable_vector(self._q_command).SetFromVector(tick.q_command)
+        target.SetFromVector(_pose_to_vector(tick.X_target))
         weights = tick.solution.weights
-        out[21] = tick.solution.w
-        out[22] = tick.solution.k
-        out[23:30] = np.where(np.isinf(weights), 0.0, 1.0 / weights)
-        out[30:37] = tick.solution.conditions
+        discrete_state.get_mutable_vector(self._diagnostics).SetFromVector(np.concatenate([
+            [tick.solution.w, tick.solution.k], np.where(np.isinf(weights), 0.0, 1.0 / weights),
+            tick.solution.conditions]))

@@ -74,17 +74,16 @@ class SafetySaturation(LeafSystem):
         self._timeout = command_timeout_s
         self._q_port = self.DeclareVectorInputPort("q_command", 7)
         self._age_port = self.DeclareVectorInputPort("command_age", 1)
-        # State: q_safe (7), v_ff (7), rejected count (1), timed-out flag (1).
-        self._state = self.DeclareDiscreteState(np.concatenate([q0, np.zeros(7), [0.0, 0.0]]))
+        # One discrete state group per output, so that outputs (and logging them) cost no Python.
+        self._desired = self.DeclareDiscreteState(np.concatenate([q0, np.zeros(7)]))
+        self._rejected = self.DeclareDiscreteState(1)
+        self._timed_out = self.DeclareDiscreteState(1)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
-        self.DeclareVectorOutputPort("desired_state", 14, self._calc_desired_state,
-                                     prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+        self.DeclareStateOutputPort("desired_state", self._desired)
         self.DeclareVectorOutputPort("q_safe", 7, self._calc_q_safe,
-                                     prerequisites_of_calc={self.discrete_state_ticket(self._state)})
-        self.DeclareVectorOutputPort("rejected_commands", 1, self._calc_rejected,
-                                     prerequisites_of_calc={self.discrete_state_ticket(self._state)})
-        self.DeclareVectorOutputPort("timed_out", 1, self._calc_timed_out,
-                                     prerequisites_of_calc={self.discrete_state_ticket(self._state)})
+                                     prerequisites_of_calc={self.discrete_state_ticket(self._desired)})
+        self.DeclareStateOutputPort("rejected_commands", self._rejected)
+        self.DeclareStateOutputPort("timed_out", self._timed_out)
 
     @property
     def period(self) -> float:
@@ -92,31 +91,21 @@ class SafetySaturation(LeafSystem):
         return self._period
 
     def _update(self, context, discrete_state):
-        x = context.get_discrete_state(self._state).get_value()
-        q_safe, rejected = x[:7], x[14]
+        q_safe = context.get_discrete_state(self._desired).get_value()[:7]
         q_request = self._q_port.Eval(context)
         age = self._age_port.Eval(context)[0] if self._age_port.HasValue(context) else 0.0
         timed_out = not (age <= self._timeout)  # a NaN age counts as stale
-        out = discrete_state.get_mutable_vector(self._state).get_mutable_value()
         if not np.all(np.isfinite(q_request)):
-            q_next, rejected = q_safe, rejected + 1.0
+            rejected = discrete_state.get_mutable_vector(self._rejected)
+            rejected.SetAtIndex(0, rejected.GetAtIndex(0) + 1.0)
+            q_next = q_safe
         elif timed_out:
             q_next = q_safe
         else:
             q_next = saturate_command(q_request, q_safe, self._lower, self._upper, self._max_step)
-        out[:7] = q_next
-        out[7:14] = (q_next - q_safe) / self._period
-        out[14] = rejected
-        out[15] = float(timed_out)
-
-    def _calc_desired_state(self, context, output: BasicVector):
-        output.SetFromVector(context.get_discrete_state(self._state).get_value()[:14])
+        discrete_state.get_mutable_vector(self._desired).SetFromVector(
+            np.concatenate([q_next, (q_next - q_safe) / self._period]))
+        discrete_state.get_mutable_vector(self._timed_out).SetAtIndex(0, float(timed_out))
 
     def _calc_q_safe(self, context, output: BasicVector):
-        output.SetFromVector(context.get_discrete_state(self._state).get_value()[:7])
-
-    def _calc_rejected(self, context, output: BasicVector):
-        output.SetAtIndex(0, context.get_discrete_state(self._state).get_value()[14])
-
-    def _calc_timed_out(self, context, output: BasicVector):
-        output.SetAtIndex(0, context.get_discrete_state(self._state).get_value()[15])
+        output.SetFromVector(context.get_discrete_state(self._desired).get_value()[:7])

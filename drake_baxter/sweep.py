@@ -1,0 +1,572 @@
+"""The ``drake-baxter sweep`` engine: the thesis's vibration (5.5) mapped over haptic rate x robot rate x delay.
+
+Each run is one teleoperation scenario derived from a base scenario (default
+``diagrams/rate_mismatch.yaml``, the thesis's wiring) by :func:`sweep_scenario`:
+
+- ``omni.rate_hz`` = the haptic rate; ``robot.command_rate_hz`` = ``robot.state_rate_hz``
+  = the robot rate; ``command_link.delay_s`` = ``feedback_link.delay_s`` = the delay
+  (``delay_ms`` is the one-way delay, so the measurement loop sees twice it);
+- ``robot.time_step_s``: the base's step if the robot period is a whole number of them,
+  else 1 ms if it is, else the base's step (and the run fails validation, recorded with
+  its error);
+- the fix, a named wiring (:data:`FIXES`):
+
+  * ``none``: the thesis: planner at the haptic rate, each step from the measured angles;
+  * ``rate_match``: the thesis's remedy: planner decimated to the fastest rate <= the robot
+    command rate that divides the haptic rate, still from the measured angles;
+  * ``own_command``: planner at the haptic rate, integrating from its own last command
+    (Drake's DifferentialInverseKinematicsIntegrator default) with the base planner's
+    bounded, slow correction towards the measured angles;
+  * ``own_command_robot_rate``: both: own-command integration, decimated like
+    ``rate_match`` (no planner tick the robot cannot use, so 1/N of the IK solves).
+
+Runs go to a local process pool (spawn context: pydrake objects are not picklable, so
+a worker gets the base ``Scenario`` dataclass and builds its own diagram) or, with
+``scheduler``, to an existing Dask distributed cluster. Every run is deterministic (the
+base scenario's random seed), so both backends give the same rows except ``wall_s``.
+An exception in one run becomes that row's ``error``; a worker process that dies
+(a C++ abort) is retried alone before its row is marked failed.
+
+Metrics of a row (first arm of the base scenario), all recomputable from ``log.npz``:
+``oscillation_index`` and ``vibrating`` as in :mod:`drake_baxter.vibration` (share of
+joint-velocity power above 2 Hz, threshold 0.2), ``diverged`` (non-finite state, or an
+end-effector more than :data:`DIVERGED_TRACKING_ERROR_M` from the operator's path, or
+joints at their speed limit in more than 20 % of the samples), ``rms_tracking_error_m``
+and ``lag_s`` as in :func:`drake_baxter.simulate.summarize_arm`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from functools import lru_cache
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from drake_baxter.errors import ConfigurationError
+from drake_baxter.scenario import SCENARIO_DIR, Scenario, load_scenario
+
+__all__ = ["FIXES", "ROW_FIELDS", "DEFAULT_SWEEP_SCENARIO", "sweep_scenario", "run_one", "map_jobs",
+           "run_sweep", "recommend_fix", "identify_servo_lag", "analytic_loop_delay_s",
+           "analytic_stable", "plot_heatmaps", "add_arguments", "run"]
+
+#: The wirings a sweep can compare; "none" is the thesis's.
+FIXES = ("none", "rate_match", "own_command", "own_command_robot_rate")
+#: The base scenario of ``drake-baxter sweep``.
+DEFAULT_SWEEP_SCENARIO = SCENARIO_DIR / "rate_mismatch.yaml"
+#: Columns of sweep.csv (the first eleven are the issue's; the rest are diagnostics).
+ROW_FIELDS = ("haptic_hz", "robot_hz", "delay_ms", "fix", "oscillation_index", "vibrating", "diverged",
+              "rms_tracking_error_m", "lag_s", "wall_s", "error", "planner_hz", "max_tracking_error_m",
+              "sign_reversals_per_s", "max_joint_speed_ratio", "analytic_stable")
+#: An end effector this far from the operator's commanded path [m] has lost the loop.
+DIVERGED_TRACKING_ERROR_M = 0.1
+#: Joint-position step of the servo identification [rad].
+_IDENTIFICATION_STEP_RAD = 0.02
+#: The diagram's links never deliver at the sending tick: a tiny extra delay models that [s].
+_SAME_TICK_LATENCY_S = 1e-6
+
+
+# ---------------------------------------------------------------------------
+# Scenarios
+# ---------------------------------------------------------------------------
+
+def _decimated_rate(haptic_hz: float, robot_hz: float) -> float:
+    """The fastest planner rate <= robot_hz whose period is a whole number of haptic periods [Hz]."""
+    return haptic_hz / max(1, math.ceil(haptic_hz / robot_hz - 1e-9))
+
+
+def _plant_step(robot_hz: float, preferred_s: float) -> float:
+    for step in (preferred_s, 0.001):
+        ratio = 1.0 / (robot_hz * step)
+        if abs(ratio - round(ratio)) < 1e-6 * max(1.0, ratio) and round(ratio) >= 1:
+            return step
+    return preferred_s  # validate() names the mismatch
+
+
+def _hold_missing_arms(scenario: Scenario) -> Scenario:
+    """Adds an idle arm (stylus always invalid, so its planner holds q0 cheaply) for each missing side.
+
+    Drake 1.51's SAP solver aborts when an arm's PD desired-state port is left
+    unconnected, which build_teleop_diagram does for a one-arm scenario. The idle
+    arm does not touch the swept arm's loop (same metrics either way).
+    """
+    from drake_baxter import baxter_spec as spec
+    from drake_baxter.model import READY_POSE
+    from drake_baxter.scenario import ArmConfig
+    from drake_baxter.stylus import StylusScriptConfig
+
+    present = {arm.side for arm in scenario.arms}
+    idle = [ArmConfig(side=side, q0=READY_POSE[side].tolist(),
+                      stylus=StylusScriptConfig(nan_intervals=[[0.0, 1e9]]))
+            for side in spec.SIDES if side not in present]
+    return dataclasses.replace(scenario, arms=list(scenario.arms) + idle) if idle else scenario
+
+
+def sweep_scenario(base: Scenario, haptic_hz: float, robot_hz: float, delay_ms: float, fix: str,
+                   duration_s: float | None = None) -> Scenario:
+    """The validated scenario of one sweep run (see the module docstring).
+
+    Args:
+        haptic_hz, robot_hz: [Hz]; delay_ms: one-way delay of both links [ms];
+        fix: one of :data:`FIXES`; duration_s: [s], None keeps the base's.
+    Raises:
+        ConfigurationError: an unknown fix, or a combination the diagram cannot run.
+    """
+    from drake_baxter.scenario import validate
+
+    if fix not in FIXES:
+        raise ConfigurationError(f"fix must be one of {list(FIXES)}, got {fix!r}")
+    for name, value in (("haptic_hz", haptic_hz), ("robot_hz", robot_hz)):
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise ConfigurationError(f"sweep {name} must be a finite number > 0, got {value!r}")
+    if not (isinstance(delay_ms, (int, float)) and math.isfinite(delay_ms) and delay_ms >= 0):
+        raise ConfigurationError(f"sweep delay_ms must be a finite number >= 0, got {delay_ms!r}")
+    haptic_hz, robot_hz, delay_s = float(haptic_hz), float(robot_hz), float(delay_ms) / 1000.0
+    decimated = fix in ("rate_match", "own_command_robot_rate")
+    planner = dataclasses.replace(
+        base.planner, rate_hz=_decimated_rate(haptic_hz, robot_hz) if decimated else None,
+        joint_feedback="own_command" if fix.startswith("own_command") else "measured")
+    scenario = dataclasses.replace(
+        base, name=f"{base.name}_h{haptic_hz:g}_r{robot_hz:g}_d{delay_ms:g}_{fix}",
+        duration_s=base.duration_s if duration_s is None else float(duration_s),
+        omni=dataclasses.replace(base.omni, rate_hz=haptic_hz), planner=planner,
+        robot=dataclasses.replace(base.robot, command_rate_hz=robot_hz, state_rate_hz=robot_hz,
+                                  time_step_s=_plant_step(robot_hz, base.robot.time_step_s)),
+        command_link=dataclasses.replace(base.command_link, delay_s=delay_s),
+        feedback_link=dataclasses.replace(base.feedback_link, delay_s=delay_s))
+    return validate(scenario)
+
+
+# ---------------------------------------------------------------------------
+# The analysis side: servo lag, loop delay, per-cell verdict
+# ---------------------------------------------------------------------------
+
+@lru_cache(maxsize=8)
+def identify_servo_lag(time_step_s: float = 0.002) -> float:
+    """Equivalent first-order lag tau [s] of the plant's PD joint servo, from a step response.
+
+    Each arm joint of the MultibodyPlant (gravity compensated, PD position actuators)
+    gets a ``_IDENTIFICATION_STEP_RAD`` step in its desired position (desired velocity
+    0) from the ready pose; tau is the time the joint takes to cover 63.2 % of the step
+    (a first-order lag's time constant), the median over the joints of the right arm.
+    """
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource, VectorLogSink
+
+    from drake_baxter import baxter_spec as spec
+    from drake_baxter.model import READY_POSE, add_baxter, filter_robot_self_collisions
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=time_step_s, contact_model="point",
+                             discrete_contact_approximation="lagged"), builder)
+    instances = add_baxter(plant)
+    plant.Finalize()
+    filter_robot_self_collisions(plant, scene_graph, instances)
+    hold = builder.AddSystem(ConstantVectorSource(np.zeros(2)))
+    builder.Connect(hold.get_output_port(), plant.get_desired_state_input_port(instances.torso))
+    for side in spec.SIDES:
+        q_desired = READY_POSE[side] + (_IDENTIFICATION_STEP_RAD if side == "right" else 0.0)
+        source = builder.AddSystem(ConstantVectorSource(np.concatenate([q_desired, np.zeros(7)])))
+        builder.Connect(source.get_output_port(), plant.get_desired_state_input_port(instances.arms[side]))
+    sink = builder.AddSystem(VectorLogSink(14, time_step_s))
+    builder.Connect(plant.get_state_output_port(instances.arms["right"]), sink.get_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    for side in spec.SIDES:
+        plant.SetPositions(plant_context, instances.arms[side], READY_POSE[side])
+    simulator.AdvanceTo(1.0)
+    log = sink.FindLog(context)
+    t, q = log.sample_times(), log.data()[:7].T
+    progress = (q - READY_POSE["right"]) / _IDENTIFICATION_STEP_RAD
+    taus = [float(t[np.argmax(progress[:, j] >= 1.0 - math.exp(-1.0))]) for j in range(7)]
+    return float(np.median(taus))
+
+
+def analytic_loop_delay_s(scenario: Scenario) -> float:
+    """The return delay T_d [s] of the one-joint model that matches the diagram's loop.
+
+    Both links' delays, plus one robot period (SafetySaturation latches the link's output
+    one robot tick after the link delivers it), plus an infinitesimal latency (the links
+    never deliver at the sending tick).
+    """
+    return (scenario.command_link.delay_s + scenario.feedback_link.delay_s
+            + 1.0 / scenario.robot.command_rate_hz + _SAME_TICK_LATENCY_S)
+
+
+def _boundary_hz(robot_hz: float, loop_delay_s: float, tau: float) -> float:
+    from drake_baxter.rate_loop_analysis import stability_boundary
+
+    return float(stability_boundary([robot_hz], loop_delay_s, tau, 1.0, "none", model="averaged")[0])
+
+
+def analytic_stable(scenario: Scenario, tau: float) -> bool:
+    """The one-joint analysis' verdict (unit gain) on a sweep scenario's wiring.
+
+    Measured feedback: stable iff the planner rate is below the averaged boundary
+    (:func:`drake_baxter.rate_loop_analysis.stability_boundary`) at the scenario's robot
+    rate and :func:`analytic_loop_delay_s`. Own command: the small-gain certificate.
+    """
+    from drake_baxter.rate_loop_analysis import own_command_small_gain
+
+    if scenario.planner.joint_feedback == "own_command":
+        return own_command_small_gain(scenario.planner_rate_hz, 1.0, scenario.planner.correction_rate) < 1.0
+    return scenario.planner_rate_hz < _boundary_hz(scenario.robot.command_rate_hz,
+                                                   analytic_loop_delay_s(scenario), tau)
+
+
+# ---------------------------------------------------------------------------
+# One run (executed in a worker process)
+# ---------------------------------------------------------------------------
+
+def _nan_row(job: dict, error: str) -> dict:
+    row = {key: float("nan") for key in ROW_FIELDS}
+    row.update(haptic_hz=float(job["haptic_hz"]), robot_hz=float(job["robot_hz"]),
+               delay_ms=float(job["delay_ms"]), fix=job["fix"], vibrating=False, diverged=False,
+               error=error, analytic_stable=None, wall_s=0.0)
+    return row
+
+
+def run_one(job: dict) -> dict:
+    """Runs one sweep combination; never raises (a failure is returned as the row's ``error``).
+
+    Args:
+        job: ``base`` (Scenario), ``haptic_hz``, ``robot_hz``, ``delay_ms``, ``fix``,
+            ``duration_s`` (or None), ``tau`` [s] for the analytic verdict, and optionally
+            ``trace`` (True: the row also holds ``t`` and ``qdot`` arrays of the swept arm).
+    Returns:
+        A row with the :data:`ROW_FIELDS` (``error`` is "" on success).
+    """
+    try:
+        from drake_baxter import baxter_spec as spec
+        from drake_baxter.simulate import run_scenario, summarize_arm
+        from drake_baxter.vibration import oscillation_metrics
+
+        scenario = sweep_scenario(job["base"], job["haptic_hz"], job["robot_hz"], job["delay_ms"], job["fix"],
+                                  job.get("duration_s"))
+        side = scenario.arms[0].side
+        logs, wall = run_scenario(_hold_missing_arms(scenario), progress=False)
+        log = logs[side]
+        summary = summarize_arm(side, log, scenario)
+        diverged = bool(oscillation_metrics(log.t, log.qdot, speed_limit=spec.arm_limits().velocity)["diverged"]
+                        or not np.all(np.isfinite(log.signals["state"]))
+                        or summary["max_tracking_error_m"] > DIVERGED_TRACKING_ERROR_M)
+        row = _nan_row(job, "")
+        row.update(oscillation_index=summary["oscillation_index"], vibrating=summary["vibrating"],
+                   diverged=diverged, rms_tracking_error_m=summary["rms_tracking_error_m"],
+                   lag_s=summary["lag_s"], wall_s=float(wall), planner_hz=scenario.planner_rate_hz,
+                   max_tracking_error_m=summary["max_tracking_error_m"],
+                   sign_reversals_per_s=summary["sign_reversals_per_s"],
+                   max_joint_speed_ratio=summary["max_joint_speed_ratio"],
+                   analytic_stable=analytic_stable(scenario, job["tau"]))
+        if job.get("trace"):
+            row.update(t=log.t, qdot=log.qdot)
+        return row
+    except Exception as error:  # noqa: BLE001 (one bad combination must not lose the others)
+        return _nan_row(job, f"{type(error).__name__}: {error}")
+
+
+# ---------------------------------------------------------------------------
+# Backends
+# ---------------------------------------------------------------------------
+
+def _progress_bar(total: int, enabled: bool):
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="run", desc="sweep", disable=not enabled)
+
+
+def _map_local(jobs: list[dict], workers: int, bar) -> list[dict]:
+    """Process pool; a pool broken by a dying worker is rebuilt, and suspects re-run alone."""
+    results: dict[int, dict] = {}
+    pending = list(range(len(jobs)))
+    breaks = {i: 0 for i in pending}
+    context = get_context("spawn")
+    while pending:
+        alone = [i for i in pending if breaks[i] >= 1]
+        batch = alone[:1] if alone else pending
+        with ProcessPoolExecutor(max_workers=1 if alone else max(1, min(workers, len(batch))),
+                                 mp_context=context) as pool:
+            futures = {pool.submit(run_one, jobs[i]): i for i in batch}
+            for future in as_completed(futures):
+                i = futures[future]
+                try:
+                    results[i] = future.result()
+                except BrokenProcessPool:
+                    breaks[i] += 1
+                    if alone:
+                        results[i] = _nan_row(jobs[i], "worker process died (e.g. a C++ abort)")
+                    else:
+                        continue
+                bar.update(1)
+        pending = [i for i in pending if i not in results]
+    return [results[i] for i in range(len(jobs))]
+
+
+def _map_dask(jobs: list[dict], scheduler: str, bar) -> list[dict]:
+    from distributed import Client
+    from distributed import as_completed as dask_as_completed
+
+    with Client(scheduler) as client:
+        futures = client.map(run_one, jobs, pure=False)
+        index = {future.key: i for i, future in enumerate(futures)}
+        results: dict[int, dict] = {}
+        for future in dask_as_completed(futures):
+            i = index[future.key]
+            try:
+                results[i] = future.result()
+            except Exception as error:  # noqa: BLE001 (a lost worker fails only its runs)
+                results[i] = _nan_row(jobs[i], f"{type(error).__name__}: {error}")
+            bar.update(1)
+    return [results[i] for i in range(len(jobs))]
+
+
+def map_jobs(jobs: list[dict], *, workers: int | None = None, scheduler: str | None = None,
+             progress: bool = True) -> list[dict]:
+    """Runs :func:`run_one` on every job, locally (``workers`` processes) or on a Dask cluster.
+
+    Returns the rows in the order of ``jobs``, whichever backend ran them.
+    """
+    with _progress_bar(len(jobs), progress) as bar:
+        if scheduler:
+            return _map_dask(jobs, scheduler, bar)
+        return _map_local(jobs, workers or os.cpu_count() or 1, bar)
+
+
+# ---------------------------------------------------------------------------
+# The sweep
+# ---------------------------------------------------------------------------
+
+def recommend_fix(rows: list[dict]) -> str | None:
+    """The fix calm on every grid point (no error, not vibrating, not diverged), then the smallest mean lag.
+
+    Ties on lag go to the smaller mean RMS tracking error. If no fix is calm
+    everywhere, the one calm on the most grid points (then smallest lag) is returned;
+    None for no rows.
+    """
+    by_fix: dict[str, list[dict]] = {}
+    for row in rows:
+        by_fix.setdefault(row["fix"], []).append(row)
+
+    def calm(row):
+        return not row["error"] and not row["vibrating"] and not row["diverged"]
+
+    def key(fix):
+        fix_rows = by_fix[fix]
+        ok = [r for r in fix_rows if calm(r)]
+        lag = np.mean([r["lag_s"] for r in ok]) if ok else math.inf
+        rms = np.mean([r["rms_tracking_error_m"] for r in ok]) if ok else math.inf
+        return (-(len(ok) / len(fix_rows)), lag, rms, fix)
+
+    return min(by_fix, key=key) if by_fix else None
+
+
+def _check_list(name: str, values, minimum_exclusive: bool) -> list[float]:
+    values = [float(v) for v in values]
+    if not values:
+        raise ConfigurationError(f"sweep {name} must name at least one value")
+    bad = [v for v in values if not math.isfinite(v) or (v <= 0 if minimum_exclusive else v < 0)]
+    if bad:
+        bound = "> 0" if minimum_exclusive else ">= 0"
+        raise ConfigurationError(f"sweep {name} must be finite numbers {bound}, got {bad}")
+    if len(set(values)) != len(values):
+        raise ConfigurationError(f"sweep {name} has duplicates: {values}")
+    return values
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    with path.open("w", newline="") as stream:
+        writer = csv.DictWriter(stream, fieldnames=ROW_FIELDS, extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow(row)
+
+
+def _json_value(value):
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def run_sweep(base_scenario: Scenario, haptic_hz, robot_hz, delay_ms=(0.0,), fixes=FIXES,
+              duration: float | None = None, workers: int | None = None, scheduler: str | None = None,
+              out_dir: Path | str = "sweep", progress: bool = True, plots: bool = True) -> dict:
+    """Runs every (haptic rate, robot rate, delay, fix) combination and writes the outputs.
+
+    Args:
+        base_scenario: the scenario each run is derived from (:func:`sweep_scenario`).
+        haptic_hz, robot_hz: rates [Hz]; delay_ms: one-way link delays [ms];
+        fixes: names from :data:`FIXES`; duration: simulated seconds per run (None: the base's);
+        workers: local processes (default: all cores); scheduler: a Dask scheduler address
+            (then the runs go to that cluster); out_dir: where ``sweep.csv``,
+            ``sweep.json`` and the heatmaps go; plots: write the heatmaps.
+    Returns:
+        ``{"recommended_fix": NAME, "servo_lag_s": tau, "runs": [row, ...]}`` (rows in grid order,
+        as written to ``sweep.json``; NaN written as null).
+    Raises:
+        ConfigurationError: empty, non-finite, non-positive or duplicate grid values; unknown fixes.
+    """
+    haptic_hz = _check_list("haptic_hz", haptic_hz, True)
+    robot_hz = _check_list("robot_hz", robot_hz, True)
+    delay_ms = _check_list("delay_ms", delay_ms, False)
+    fixes = list(fixes)
+    unknown = [f for f in fixes if f not in FIXES]
+    if unknown or not fixes or len(set(fixes)) != len(fixes):
+        raise ConfigurationError(f"sweep fixes must be distinct names from {list(FIXES)}, got {fixes}")
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise ConfigurationError(f"sweep duration must be finite and > 0, got {duration!r}")
+    if workers is not None and workers < 1:
+        raise ConfigurationError(f"sweep workers must be >= 1, got {workers!r}")
+    tau = identify_servo_lag(base_scenario.robot.time_step_s)
+    jobs = [dict(base=base_scenario, haptic_hz=h, robot_hz=r, delay_ms=d, fix=f, duration_s=duration, tau=tau)
+            for f in fixes for d in delay_ms for r in robot_hz for h in haptic_hz]
+    start = time.perf_counter()
+    rows = map_jobs(jobs, workers=workers, scheduler=scheduler, progress=progress)
+    result = {"recommended_fix": recommend_fix(rows), "servo_lag_s": tau,
+              "total_wall_s": time.perf_counter() - start,
+              "runs": [{key: _json_value(row[key]) for key in ROW_FIELDS} for row in rows]}
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    _write_csv(out / "sweep.csv", rows)
+    (out / "sweep.json").write_text(json.dumps(result, indent=2) + "\n")
+    if plots:
+        plot_heatmaps(rows, base_scenario, tau, out)
+    return result
+
+
+# ---------------------------------------------------------------------------
+# Heatmaps
+# ---------------------------------------------------------------------------
+
+def _edges(values: np.ndarray) -> np.ndarray:
+    """Cell edges on a log axis: geometric midpoints, extended by half a step at the ends."""
+    if values.size == 1:
+        return np.array([values[0] / 1.5, values[0] * 1.5])
+    logs = np.log(values)
+    mid = 0.5 * (logs[1:] + logs[:-1])
+    return np.exp(np.concatenate([[2 * logs[0] - mid[0]], mid, [2 * logs[-1] - mid[-1]]]))
+
+
+def plot_heatmaps(rows: list[dict], base_scenario: Scenario, tau: float, out_dir: Path) -> list[Path]:
+    """One PNG per (fix, delay): oscillation index over haptic x robot rate, with the analytic boundary.
+
+    Cells: colour = oscillation index (0 to 1); text V = vibrating, D = diverged,
+    E = failed run; a cyan circle = the analysis predicts instability for that cell.
+    Measured-feedback panels carry the averaged boundary line in planner-rate terms
+    (stable to its left); own-command panels are analytically stable everywhere.
+    """
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    paths = []
+    combos = sorted({(row["fix"], row["delay_ms"]) for row in rows}, key=lambda c: (FIXES.index(c[0]), c[1]))
+    for fix, delay in combos:
+        cells = [r for r in rows if r["fix"] == fix and r["delay_ms"] == delay]
+        hs = np.array(sorted({r["haptic_hz"] for r in cells}))
+        rs = np.array(sorted({r["robot_hz"] for r in cells}))
+        grid = np.full((rs.size, hs.size), np.nan)
+        fig, ax = plt.subplots(figsize=(6.4, 4.8))
+        for r in cells:
+            i, j = int(np.searchsorted(rs, r["robot_hz"])), int(np.searchsorted(hs, r["haptic_hz"]))
+            grid[i, j] = r["oscillation_index"]
+        mesh = ax.pcolormesh(_edges(hs), _edges(rs), np.ma.masked_invalid(grid), cmap="magma_r",
+                             vmin=0.0, vmax=1.0, shading="flat")
+        for r in cells:
+            label = "E" if r["error"] else ("D" if r["diverged"] else ("V" if r["vibrating"] else ""))
+            if label:
+                ax.text(r["haptic_hz"], r["robot_hz"], label, ha="center", va="center", fontsize=10,
+                        color="tab:blue" if label == "E" else "white" if r["oscillation_index"] > 0.5 else "black")
+            if r["analytic_stable"] is False:
+                ax.plot(r["haptic_hz"], r["robot_hz"], "o", ms=16, mfc="none", mec="tab:cyan", mew=1.5)
+        if fix in ("none", "rate_match"):
+            f_r = np.geomspace(_edges(rs)[0], _edges(rs)[-1], 60)
+            probe = dataclasses.replace(base_scenario,
+                                        command_link=dataclasses.replace(base_scenario.command_link,
+                                                                         delay_s=delay / 1000.0),
+                                        feedback_link=dataclasses.replace(base_scenario.feedback_link,
+                                                                          delay_s=delay / 1000.0))
+            boundary = []
+            for rate in f_r:
+                probe = dataclasses.replace(probe, robot=dataclasses.replace(probe.robot, command_rate_hz=rate))
+                boundary.append(_boundary_hz(rate, analytic_loop_delay_s(probe), tau))
+            ax.plot(boundary, f_r, "c--", lw=2, label="analytic boundary (planner rate)")
+            ax.legend(loc="lower right", fontsize=8)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlim(_edges(hs)[0], _edges(hs)[-1])
+        ax.set_ylim(_edges(rs)[0], _edges(rs)[-1])
+        ax.set_xticks(hs, [f"{h:g}" for h in hs])
+        ax.set_yticks(rs, [f"{r:g}" for r in rs])
+        ax.minorticks_off()
+        ax.set_xlabel("haptic rate [Hz]")
+        ax.set_ylabel("robot command rate [Hz]")
+        ax.set_title(f"fix={fix}, one-way delay {delay:g} ms (tau={tau * 1000:.0f} ms)\n"
+                     "V vibrating, D diverged, E failed, circled: the analysis predicts unstable", fontsize=9)
+        fig.colorbar(mesh, ax=ax, label="oscillation index")
+        fig.tight_layout()
+        path = Path(out_dir) / f"heatmap_{fix}_delay{delay:g}ms.png"
+        fig.savefig(path, dpi=90)
+        plt.close(fig)
+        paths.append(path)
+    return paths
+
+
+# ---------------------------------------------------------------------------
+# CLI
+# ---------------------------------------------------------------------------
+
+def _float_list(text: str) -> list[float]:
+    try:
+        return [float(item) for item in text.split(",") if item.strip()]
+    except ValueError as error:
+        raise argparse.ArgumentTypeError(f"expected comma-separated numbers, got {text!r}") from error
+
+
+def _fix_list(text: str) -> list[str]:
+    fixes = [item.strip() for item in text.split(",") if item.strip()]
+    unknown = [f for f in fixes if f not in FIXES]
+    if unknown:
+        raise argparse.ArgumentTypeError(f"unknown fix {unknown}; choose from {', '.join(FIXES)}")
+    return fixes
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Adds the ``drake-baxter sweep`` options to ``parser``."""
+    parser.add_argument("--scenario", type=Path, default=DEFAULT_SWEEP_SCENARIO,
+                        help="base scenario YAML (default: diagrams/rate_mismatch.yaml)")
+    parser.add_argument("--haptic-hz", type=_float_list, required=True, help="haptic rates [Hz], e.g. 50,1000")
+    parser.add_argument("--robot-hz", type=_float_list, required=True, help="robot command rates [Hz]")
+    parser.add_argument("--delay-ms", type=_float_list, default=[0.0], help="one-way link delays [ms] (default 0)")
+    parser.add_argument("--fix", type=_fix_list, default=list(FIXES),
+                        help=f"wirings to compare (default: all of {','.join(FIXES)})")
+    parser.add_argument("--duration", type=float, default=None, help="simulated seconds per run")
+    parser.add_argument("--workers", type=int, default=None, help="local worker processes (default: all cores)")
+    parser.add_argument("--scheduler", default=None, help="Dask scheduler address, e.g. tcp://host:8786")
+    parser.add_argument("--out", type=Path, required=True, help="output directory")
+
+
+def run(args: argparse.Namespace) -> int:
+    """Runs the sweep the parsed ``args`` describe; prints the recommendation. Returns the exit code."""
+    base = load_scenario(args.scenario)
+    result = run_sweep(base, args.haptic_hz, args.robot_hz, args.delay_ms, args.fix, args.duration,
+                       args.workers, args.scheduler, args.out, progress=True)
+    failed = sum(1 for row in result["runs"] if row["error"])
+    print(f"{len(result['runs'])} runs ({failed} failed) -> {args.out}; "
+          f"recommended fix: {result['recommended_fix']}")
+    return 0 if failed == 0 else 1
