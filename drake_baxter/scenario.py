@@ -26,7 +26,7 @@ SCENARIO_DIR = Path(__file__).resolve().parents[1] / "diagrams"
 DEFAULT_SCENARIO = SCENARIO_DIR / "teleop_dual.yaml"
 
 PLANNER_METHODS = ("pinv", "wln", "wln_original", "forecast", "forecast_wln",
-                   "forecast_original", "forecast_new", "forecast_new_safety")
+                   "forecast_original", "forecast_new", "forecast_new_safety", "drake_qp")
 JOINT_FEEDBACK = ("measured", "own_command")
 CONTROL_FRAMES = ("base", "end_effector")
 FORCE_MODELS = ("constant", "spring")
@@ -59,7 +59,8 @@ class OmniConfig:
 class PlannerConfig:
     """The forecast weighted least-norm differential IK (ForecastWLNDiffIK)."""
 
-    # Redundancy-resolution variant (thesis chapter 4), one of PLANNER_METHODS.
+    # Redundancy-resolution variant (thesis chapter 4), one of PLANNER_METHODS; "drake_qp" puts
+    # Drake's DifferentialInverseKinematicsIntegrator in place of the thesis's planner.
     method: str = "forecast_new_safety"
     # Planner rate [Hz]; null runs it at the haptic rate, as the thesis did.
     rate_hz: Optional[float] = None

@@ -96,6 +96,10 @@ class TeleopDiagram:
 
     def set_initial_state(self, root_context) -> None:
         """Puts each driven arm at its scenario q0 and any other arm at its ready pose, at rest."""
+        for arm in self.scenario.arms:
+            if self.diagram.HasSubsystemNamed(f"{arm.side}.drake_diff_ik"):
+                integrator = self.diagram.GetSubsystemByName(f"{arm.side}.drake_diff_ik")
+                integrator.SetPositions(integrator.GetMyMutableContextFromRoot(root_context), np.asarray(arm.q0))
         plant_context = self.plant.GetMyMutableContextFromRoot(root_context)
         q0 = {side: READY_POSE[side] for side in spec.SIDES}
         q0.update({arm.side: np.asarray(arm.q0, dtype=float) for arm in self.scenario.arms})
@@ -111,6 +115,35 @@ def _add_obstacles(plant: MultibodyPlant, boxes: list[OrientedBox]) -> None:
         plant.RegisterVisualGeometry(plant.world_body(), box.X_WB, shape, f"obstacle_{box.name}",
                                      np.array([0.55, 0.45, 0.3, 1.0]))
         plant.RegisterCollisionGeometry(plant.world_body(), box.X_WB, shape, f"obstacle_{box.name}", friction)
+
+
+def _add_drake_qp_planner(builder, side, q0, limits, planner_rate, scenario):
+    """Drake's DifferentialInverseKinematicsIntegrator in place of ForecastWLNDiffIK (the baseline)."""
+    from pydrake.common.value import AbstractValue
+    from pydrake.systems.primitives import ConstantValueSource
+
+    from drake_baxter.systems.drake_diff_ik import TwistTarget, make_drake_diff_ik
+
+    cfg = scenario.planner
+    target = builder.AddNamedSystem(f"{side}.planner", TwistTarget(
+        side, q0, rate_hz=planner_rate, tool=cfg.tool, control_frame=scenario.omni.control_frame,
+        command_timeout_s=cfg.command_timeout_s, max_lead_m=cfg.max_target_lead_m,
+        max_lead_rad=cfg.max_target_lead_rad))
+    integrator, arm_plant = make_drake_diff_ik(side, q0, limits, rate_hz=planner_rate, tool=cfg.tool)
+    integrator = builder.AddNamedSystem(f"{side}.drake_diff_ik", integrator)
+    integrator._baxter_arm_plant = arm_plant  # the integrator keeps a reference to this plant
+    builder.Connect(target.GetOutputPort("X_WE_desired"), integrator.GetInputPort("X_AE_desired"))
+    builder.Connect(integrator.GetOutputPort("joint_positions"), target.GetInputPort("q_command"))
+    use_state = builder.AddNamedSystem(f"{side}.use_robot_state", ConstantValueSource(
+        AbstractValue.Make(cfg.joint_feedback == "measured")))
+    builder.Connect(use_state.get_output_port(), integrator.GetInputPort("use_robot_state"))
+    if cfg.joint_feedback == "measured":
+        state = builder.AddNamedSystem(f"{side}.measured_state", Multiplexer([7, 7]))
+        zeros = builder.AddNamedSystem(f"{side}.zero_velocity", ConstantVectorSource(np.zeros(7)))
+        builder.Connect(zeros.get_output_port(), state.get_input_port(1))
+        builder.Connect(state.get_output_port(), integrator.GetInputPort("robot_state"))
+        target._measured_state_mux = state  # the feedback link connects here
+    return target, integrator.GetOutputPort("joint_positions")
 
 
 def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) -> TeleopDiagram:
@@ -160,9 +193,13 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
             angular_gain=omni.angular_gain, max_linear_speed=omni.max_linear_speed,
             max_angular_speed=omni.max_angular_speed, R_BD=R_BD, control_frame=omni.control_frame,
             max_force_N=collision_cfg.max_force_N))
-        planner = add("planner", ForecastWLNDiffIK(
-            side, q0, limits, rate_hz=planner_rate, settings=settings, tool=planner_cfg.tool,
-            command_timeout_s=planner_cfg.command_timeout_s))
+        if planner_cfg.method == "drake_qp":
+            planner, q_command_port = _add_drake_qp_planner(builder, side, q0, limits, planner_rate, scenario)
+        else:
+            planner = add("planner", ForecastWLNDiffIK(
+                side, q0, limits, rate_hz=planner_rate, settings=settings, tool=planner_cfg.tool,
+                command_timeout_s=planner_cfg.command_timeout_s))
+            q_command_port = planner.GetOutputPort("q_command")
         command_link = add("command_link", RateMismatchDelay(
             7, sender_rate_hz=planner_rate, receiver_rate_hz=robot.command_rate_hz,
             delay_s=scenario.command_link.delay_s, jitter_s=scenario.command_link.jitter_s,
@@ -187,7 +224,7 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
 
         builder.Connect(haptic.GetOutputPort("twist_command"), planner.GetInputPort("twist_command"))
         builder.Connect(haptic.GetOutputPort("command_stamp"), planner.GetInputPort("command_stamp"))
-        builder.Connect(planner.GetOutputPort("q_command"), command_link.GetInputPort("input"))
+        builder.Connect(q_command_port, command_link.GetInputPort("input"))
         builder.Connect(command_link.GetOutputPort("output"), safety.GetInputPort("q_command"))
         builder.Connect(command_link.GetOutputPort("age"), safety.GetInputPort("command_age"))
         builder.Connect(safety.GetOutputPort("desired_state"),
@@ -201,7 +238,10 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
         builder.Connect(collision.GetOutputPort("contact"), packet.get_input_port(3))
         builder.Connect(packet.get_output_port(), feedback_link.GetInputPort("input"))
         builder.Connect(feedback_link.GetOutputPort("output"), unpack.get_input_port())
-        builder.Connect(unpack.get_output_port(0), planner.GetInputPort("q_measured"))
+        if planner.HasInputPort("q_measured"):
+            builder.Connect(unpack.get_output_port(0), planner.GetInputPort("q_measured"))
+        elif hasattr(planner, "_measured_state_mux"):
+            builder.Connect(unpack.get_output_port(0), planner._measured_state_mux.get_input_port(0))
         builder.Connect(unpack.get_output_port(1), haptic.GetInputPort("force_W"))
 
         if log:
@@ -209,7 +249,12 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
             systems = {"haptic": haptic, "planner": planner, "safety": safety}
             sinks = {}
             for name, (owner, port_name) in LOGGED_SIGNALS.items():
-                port = systems[owner].GetOutputPort(port_name)
+                if name == "q_command":
+                    port = q_command_port
+                elif not systems[owner].HasOutputPort(port_name):
+                    continue  # e.g. Drake's planner has no thesis diagnostics
+                else:
+                    port = systems[owner].GetOutputPort(port_name)
                 sink = add(f"log.{name}", VectorLogSink(port.size(), period))
                 builder.Connect(port, sink.get_input_port())
                 sinks[name] = sink
