@@ -114,6 +114,11 @@ def build_parser() -> argparse.ArgumentParser:
     diagram.add_argument("--scenario", help="scenario YAML (default: diagrams/teleop_dual.yaml)")
     diagram.add_argument("--out", required=True, help="output path (.svg or .png with Graphviz, else .dot)")
     diagram.set_defaults(run=_diagram)
+
+    from drake_baxter import bench
+    bench_parser = commands.add_parser("bench", help="measure speed: planner step, diagram, sweep, memory")
+    bench.add_arguments(bench_parser)
+    bench_parser.set_defaults(run=bench.run)
     return parser
 
 

@@ -26,6 +26,7 @@ specification's 0.36435 m.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -44,6 +45,9 @@ _HALF_PI = np.pi / 2
 _ALPHA = np.array([0.0, -_HALF_PI, _HALF_PI, -_HALF_PI, _HALF_PI, -_HALF_PI, _HALF_PI])
 _A = np.array([0.0, spec.D1, 0.0, spec.D3, 0.0, spec.D5, 0.0])
 _D_WITHOUT_L6 = np.array([spec.L1, 0.0, spec.L2, 0.0, spec.L4, 0.0, 0.0])
+# The same, as plain floats for the scalar chain: alpha as -1, 0, +1 quarter turns.
+_ALPHA_TURN = [0, -1, 1, -1, 1, -1, 1]
+_A_LIST = _A.tolist()
 
 
 def dh_transform(a: float, alpha: float, d: float, theta: float) -> np.ndarray:
@@ -109,6 +113,7 @@ class BaxterArm:
         self.theta_offset = np.array([yaw, _HALF_PI, 0.0, 0.0, 0.0, 0.0, 0.0])
         self.d = _D_WITHOUT_L6.copy()
         self.d[6] = TOOL_L6[self.tool]
+        self._d_list = self.d.tolist()
         self.frame_name = f"{self.side}_{self.tool}"
 
     @property
@@ -125,44 +130,68 @@ class BaxterArm:
         return q
 
     def frames_in_arm0(self, q) -> np.ndarray:
-        """^0T_i for i = 1..7 (eq. 3.3's partial products), shape (7, 4, 4)."""
+        """^0T_i for i = 1..7 (eq. 3.3's partial products of eq. 3.1's link transforms), shape (7, 4, 4).
+
+        The reference implementation, in matrix form; ``fk_and_jacobian`` computes
+        the same chain faster and is tested against this.
+        """
         theta = self._checked(q) + self.theta_offset
-        ct, st = np.cos(theta), np.sin(theta)
-        ca, sa = np.cos(_ALPHA), np.sin(_ALPHA)
-        links = np.zeros((7, 4, 4))
-        links[:, 0, 0], links[:, 0, 1], links[:, 0, 3] = ct, -st, _A
-        links[:, 1, 0], links[:, 1, 1], links[:, 1, 2], links[:, 1, 3] = st * ca, ct * ca, -sa, -sa * self.d
-        links[:, 2, 0], links[:, 2, 1], links[:, 2, 2], links[:, 2, 3] = st * sa, ct * sa, ca, ca * self.d
-        links[:, 3, 3] = 1.0
         frames = np.empty((7, 4, 4))
         T = np.eye(4)
         for i in range(7):
-            T = T @ links[i]
+            T = T @ dh_transform(_A[i], _ALPHA[i], self.d[i], theta[i])
             frames[i] = T
         return frames
 
     def fk_in_arm0(self, q) -> np.ndarray:
         """^0T_7: the tool frame in the arm's DH frame {0}."""
-        return self.frames_in_arm0(q)[6]
+        return self._chain(q)[0]
 
     def fk(self, q) -> np.ndarray:
         """^{base}T_7 (eq. 3.5): the tool frame (default the hand) in the robot's base frame."""
-        X = self.fk_in_arm0(q)
+        X = self._chain(q)[0]
         X[:3, 3] += self.X_Base0[:3, 3]  # {0} is axis-aligned with base
         return X
 
     def fk_and_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
         """The tool pose in base and the 6x7 geometric Jacobian at its origin, in base, linear rows first."""
-        frames = self.frames_in_arm0(q)
-        z = frames[:, :3, 2]
-        p = frames[:, :3, 3]
-        p_tool = p[6]
+        X, z, p = self._chain(q)
         J = np.empty((6, 7))
-        J[:3] = np.cross(z, p_tool - p).T  # revolute joint i: z_i x (p_tool - p_i)
+        r = X[:3, 3] - p
+        # Revolute joint i: z_i x (p_tool - p_i), written out (np.cross costs more than the chain).
+        J[0] = z[:, 1] * r[:, 2] - z[:, 2] * r[:, 1]
+        J[1] = z[:, 2] * r[:, 0] - z[:, 0] * r[:, 2]
+        J[2] = z[:, 0] * r[:, 1] - z[:, 1] * r[:, 0]
         J[3:] = z.T
-        X = frames[6].copy()
         X[:3, 3] += self.X_Base0[:3, 3]
         return X, J
+
+    def _chain(self, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """^0T_7, and each joint's axis z_i and origin p_i in {0}, shape (7, 3).
+
+        Table 3.1 in scalar arithmetic (this runs every planner tick): with
+        alpha in {0, +-90 deg}, right-multiplying by Rx(alpha) only permutes and
+        negates columns, and Rz(theta) mixes the first two.
+        """
+        theta = (self._checked(q) + self.theta_offset).tolist()
+        xx, xy, xz, yx, yy, yz, zx, zy, zz = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+        px = py = pz = 0.0
+        axes, origins = [], []
+        for i in range(7):
+            turn = _ALPHA_TURN[i]
+            if turn < 0:  # Rx(-90): columns (x, -z, y)
+                yx, yy, yz, zx, zy, zz = -zx, -zy, -zz, yx, yy, yz
+            elif turn > 0:  # Rx(+90): columns (x, z, -y)
+                yx, yy, yz, zx, zy, zz = zx, zy, zz, -yx, -yy, -yz
+            a, d = _A_LIST[i], self._d_list[i]
+            px, py, pz = px + a * xx + d * zx, py + a * xy + d * zy, pz + a * xz + d * zz
+            c, s = math.cos(theta[i]), math.sin(theta[i])
+            xx, xy, xz, yx, yy, yz = (c * xx + s * yx, c * xy + s * yy, c * xz + s * yz,
+                                      c * yx - s * xx, c * yy - s * xy, c * yz - s * xz)
+            axes.append((zx, zy, zz))
+            origins.append((px, py, pz))
+        X = np.array([[xx, yx, zx, px], [xy, yy, zy, py], [xz, yz, zz, pz], [0.0, 0.0, 0.0, 1.0]])
+        return X, np.array(axes), np.array(origins)
 
     def jacobian(self, q) -> np.ndarray:
         """6x7 geometric Jacobian at the tool origin, expressed in base, linear rows first."""

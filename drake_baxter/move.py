@@ -235,7 +235,7 @@ def resolve_rates_resolved(J, twist, q, q_prev, dt: float, limits: ArmLimits,
     (conditions of 3.6.2.2), every joint whose step would end past a limit, or
     that sits on or past one and moves further out, gets an infinite weight
     and the weighted SR solve is repeated, until no step crosses (at most n
-    rounds): the joint stops *at* the limit and the free joints take its share.
+    rounds): the joint stops within one step of the limit and the free joints take its share.
     Eq. 3.41 becomes a uniform scaling of all rates, keeping the direction of
     the end-effector motion (the error it leaves is picked up by the next step,
     whose twist is the remaining error to the waypoint).
@@ -336,8 +336,8 @@ def solve_start_ik(arm: BaxterArm, X_target: np.ndarray, *, fixed: dict[int, flo
                    limits: ArmLimits | None = None, seeds: int = 48, seed: int = 0) -> StartIK:
     """Position IK for a pose in base [m], joints inside ``limits``, the ``fixed`` joints held.
 
-    Damped Gauss-Newton on the free joints (damping 1e-4, steps projected onto
-    the limit box), from the mid-range pose, Baxter's ready pose and ``seeds``
+    Damped Gauss-Newton on the free joints (damping 1e-4 min(1, |error|), at most 0.5 rad per
+    joint and step, steps projected onto the limit box), from the mid-range pose, Baxter's ready pose and ``seeds``
     uniform random starts (seeded: deterministic). Among the starts that
     converge (pose error <= 1e-10) it returns the one farthest from its
     limits (largest smallest margin of the free joints, relative to their
@@ -378,15 +378,19 @@ def solve_start_ik(arm: BaxterArm, X_target: np.ndarray, *, fixed: dict[int, flo
         q = np.clip(q, limits.lower, limits.upper)
         for i, value in fixed.items():
             q[i] = value
-        error = np.inf
+        stalled, best_here = 0, np.inf
         for _ in range(200):
             X, J = arm.fk_and_jacobian(q)
             e = pose_error(X, X_target)
-            previous, error = error, float(np.linalg.norm(e))
-            if error < 1e-13 or error > previous * (1 - 1e-9) and error > 1e-10:
+            error = float(np.linalg.norm(e))
+            stalled = 0 if error < best_here * (1 - 1e-6) else stalled + 1
+            best_here = min(best_here, error)
+            if error < 1e-13 or stalled >= 10:  # converged, or stuck on the limit box
                 break
             Jf = J[:, free]
-            step = Jf.T @ np.linalg.solve(Jf @ Jf.T + 1e-4 * np.eye(6), e)
+            # Levenberg-Marquardt-like: damping shrinks with the error, so the end is Gauss-Newton fast.
+            step = Jf.T @ np.linalg.solve(Jf @ Jf.T + 1e-4 * min(1.0, error) * np.eye(6), e)
+            step *= min(1.0, 0.5 / max(float(np.abs(step).max()), 1e-300))  # at most 0.5 rad per joint
             q[free] = np.clip(q[free] + step, limits.lower[free], limits.upper[free])
         error = float(np.linalg.norm(pose_error(arm.fk(q), X_target)))
         if error <= 1e-10:
@@ -671,10 +675,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arm", required=True, choices=spec.SIDES, help="which arm")
     start = parser.add_mutually_exclusive_group(required=True)
     start.add_argument("--start-q", help="start joint angles s0..w2, comma-separated [rad, deg with --deg]")
-    start.add_argument("--start-pose", help="start pose (12 numbers, top 3 rows of the 4x4); solved by IK")
+    start.add_argument("--start-pose", help="start pose (12 numbers, top 3 rows of the 4x4), solved by IK; "
+                       "'--start-pose=...' if it starts with '-'")
     parser.add_argument("--fix-joint", action="append", default=[], metavar="NAME=VALUE",
                         help="with --start-pose: hold this joint at VALUE in the IK (repeatable), e.g. w0=-175.3")
-    parser.add_argument("--goal-pose", required=True, help="goal pose (12 numbers, top 3 rows of the 4x4)")
+    parser.add_argument("--goal-pose", required=True,
+                        help="goal pose (12 numbers, top 3 rows of the 4x4); '--goal-pose=...' if it starts with '-'")
     parser.add_argument("--frame", choices=("base", "arm0"), default="base",
                         help="frame of the poses: the robot's base or the arm's DH frame {0} (default base)")
     parser.add_argument("--units", choices=("m", "cm"), default="m", help="units of the pose translations")

@@ -27,7 +27,7 @@ import numpy as np
 
 from drake_baxter.baxter_spec import ArmLimits
 from drake_baxter.kinematics import BaxterArm, orientation_error
-from drake_baxter.redundancy import RateSolution, RedundancyParams, resolve_rates
+from drake_baxter.redundancy import RateResolver, RateSolution, RedundancyParams, resolve_rates
 
 __all__ = ["PlannerSettings", "PlannerTick", "planner_tick", "pose_error", "rotation_exp", "advance_target",
            "clamp_target_lead"]
@@ -115,7 +115,7 @@ class PlannerTick:
 
 def planner_tick(arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings, *, q_command: np.ndarray,
                  q_measured: np.ndarray, q_prev_reference: np.ndarray, X_target: np.ndarray,
-                 twist: np.ndarray, dt: float) -> PlannerTick:
+                 twist: np.ndarray, dt: float, resolver: RateResolver | None = None) -> PlannerTick:
     """One tick of the planner at period ``dt`` [s], for a valid (finite, fresh) twist [m/s, rad/s].
 
     Args:
@@ -124,13 +124,19 @@ def planner_tick(arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings, *
         q_prev_reference: the reference angles of the previous tick (Alqasemi's conditions) [rad].
         X_target: the operator's target pose in base before this tick.
         twist: the commanded twist [v; w] in ``settings.control_frame``; zeros to hold.
+        resolver: a RateResolver for ``limits`` and ``settings`` (skips per-call checks),
+            or None to call resolve_rates.
     """
     q_reference = q_measured if settings.joint_feedback == "measured" else q_command
     X_ref, J = arm.fk_and_jacobian(q_reference)
     X_target = clamp_target_lead(advance_target(X_target, twist, dt, settings.control_frame), X_ref,
                                  settings.max_lead_m, settings.max_lead_rad)
-    solution = resolve_rates(J, pose_error(X_ref, X_target) / dt, q_reference, q_prev_reference, dt,
-                             limits, settings.method, settings.params)
+    twist_step = pose_error(X_ref, X_target) / dt
+    if resolver is None:
+        solution = resolve_rates(J, twist_step, q_reference, q_prev_reference, dt, limits, settings.method,
+                                 settings.params)
+    else:
+        solution = resolver(J, twist_step, q_reference, q_prev_reference, dt)
     q_next = q_command + solution.qdot * dt
     if settings.joint_feedback == "own_command" and settings.correction_rate > 0:
         bound = settings.max_correction_speed * dt

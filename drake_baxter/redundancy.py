@@ -654,6 +654,29 @@ def resolve_rates(J, twist, q, q_prev, dt: float, limits: ArmLimits, method: str
         return _resolve(J, twist, q, q_prev, dt, r, qdot_max, method, params)
 
 
+class RateResolver:
+    """``resolve_rates`` with the limits, method and parameters checked once.
+
+    The per-tick path of the planner LeafSystem, which validates its inputs
+    itself: calling it skips the per-call checks (about a fifth of the cost),
+    so J, twist, q and q_prev must be finite arrays of matching shapes.
+    """
+
+    def __init__(self, limits: ArmLimits, method: str = "forecast_new_safety",
+                 params: RedundancyParams = RedundancyParams(), n: int = 7):
+        if method not in METHODS:
+            raise ConfigurationError(f"method must be one of {METHODS}, got {method!r}")
+        self.method, self.params = method, params
+        self._range = _range(limits.lower, limits.upper, n)
+        self._qdot_max = (_speed_limits(limits.velocity, n, "limits.velocity")
+                          if method == "forecast_new_safety" else None)
+
+    def __call__(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray, q_prev: np.ndarray,
+                 dt: float) -> RateSolution:
+        with np.errstate(**_QUIET):
+            return _resolve(J, twist, q, q_prev, dt, self._range, self._qdot_max, self.method, self.params)
+
+
 def _resolve(J, twist, q, q_prev, dt, r: _Range, qdot_max, method: str,
              params: RedundancyParams) -> RateSolution:
     """resolve_rates on checked inputs, under np.errstate(**_QUIET)."""

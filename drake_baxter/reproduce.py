@@ -168,7 +168,7 @@ def reproduce_thesis_ch4(out_dir, *, quick: bool = False) -> dict:
 
     Args:
         out_dir: output folder (created).
-        quick: dt = 0.05 s instead of 0.01 s, and plots for the URDF-limit runs only.
+        quick: dt = 0.05 s instead of 0.01 s for the variants, and plots for the URDF-limit runs only.
 
     Returns:
         The results.json content.
@@ -194,7 +194,7 @@ def reproduce_thesis_ch4(out_dir, *, quick: bool = False) -> dict:
             folder = out if case_name == "urdf" else out / case_name
             write_move_plots(folder, result, limits=limits, prefix=f"{method}_",
                              title=f"{method} ({case_name} limits)")
-    study = manipulability_study(out, dt=dt)
+    study = manipulability_study(out)  # cheap at any dt: always 0.01 s
     w0_si, k0_si = RedundancyParams().w0, RedundancyParams().k0
     data = {
         "case": {"arm": "right", "tool": "hand", "start_pose_eq_4_1_cm_arm0": EQ_4_1, "goal_pose_eq_4_2_cm_arm0": EQ_4_2,

@@ -3,7 +3,10 @@
 A :class:`Stylus` is anything with ``sample(t) -> StylusSample``: the stylus tip pose
 in the device frame D and the two button states. A live device driver (a later issue)
 implements that one method; :class:`ScriptedStylus` plays back keyframes and button
-events so simulations and tests are repeatable.
+events so simulations and tests are repeatable. A stylus whose readings are known in
+advance may also offer ``sample_many(times)`` (see :meth:`ScriptedStylus.sample_many`),
+which lets :class:`~drake_baxter.systems.haptic_source.HapticSource` compute its command
+stream in blocks instead of sampling once per device tick.
 
 Device frame D (the OpenHaptics convention): origin at the centre of the Omni's
 workspace, x to the operator's right, y up, z towards the operator. The workspace is
@@ -17,7 +20,6 @@ from typing import Protocol, Sequence, runtime_checkable
 
 import numpy as np
 from pydrake.math import RollPitchYaw, RotationMatrix
-from pydrake.trajectories import PiecewiseQuaternionSlerp
 
 from drake_baxter.errors import ConfigurationError
 
@@ -140,12 +142,38 @@ def _finite_time(value, name: str) -> float:
     return t
 
 
+def _quaternion_slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Row-wise slerp of unit quaternions (n, 4) at fractions s (n,), as Eigen's slerp
+    (the arc of ``q0 . q1``'s sign, linear blend when the two nearly coincide)."""
+    d = np.sum(q0 * q1, axis=1)
+    abs_d = np.abs(d)
+    nearly_equal = abs_d >= 1.0 - np.finfo(float).eps
+    theta = np.arccos(np.minimum(abs_d, 1.0))
+    # Where nearly_equal, sin(theta) may be 0: those rows take the linear weights instead.
+    sin_theta = np.where(nearly_equal, 1.0, np.sin(theta))
+    scale0 = np.where(nearly_equal, 1.0 - s, np.sin((1.0 - s) * theta) / sin_theta)
+    scale1 = np.where(nearly_equal, s, np.sin(s * theta) / sin_theta)
+    scale1 = np.where(d < 0.0, -scale1, scale1)
+    return scale0[:, None] * q0 + scale1[:, None] * q1
+
+
+def _quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation matrices (n, 3, 3) of quaternions (n, 4) [w, x, y, z], normalised first."""
+    q = q / np.sqrt(np.sum(q * q, axis=1))[:, None]
+    w, x, y, z = q.T
+    return np.stack([
+        1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y),
+    ], axis=1).reshape(-1, 3, 3)
+
+
 class ScriptedStylus:
     """A stylus that plays back a script.
 
     Position is interpolated linearly between keyframes; orientation by slerp (the
-    shortest arc between consecutive keyframes, Drake's PiecewiseQuaternionSlerp). Both
-    are held constant before the first and after the last keyframe. A button's state at
+    shortest arc between consecutive keyframes, as Drake's PiecewiseQuaternionSlerp).
+    Both are held constant before the first and after the last keyframe. A button's state at
     ``t`` is that of its last event at or before ``t`` (released before any event). In a
     ``nan_intervals`` interval every pose entry of the sample is NaN (buttons read as
     released), to exercise the consumer's bad-input handling.
@@ -187,12 +215,17 @@ class ScriptedStylus:
             rotations.append(RotationMatrix(RollPitchYaw(rpy)))
         self._times = np.array(times)
         self._positions = np.array(positions)
-        self._rotations = rotations
-        self._slerp = (PiecewiseQuaternionSlerp(times, rotations) if len(times) >= 2 else None)
+        # Keyframe quaternions [w, x, y, z], each flipped to the hemisphere of the one
+        # before so that every segment takes the shortest arc.
+        quaternions = np.array([R.ToQuaternion().wxyz() for R in rotations])
+        for i in range(1, len(quaternions)):
+            if quaternions[i] @ quaternions[i - 1] < 0.0:
+                quaternions[i] = -quaternions[i]
+        self._quaternions = quaternions
 
         # Per button: event times and the state from each event on.
-        self._button_times = {1: [], 2: []}
-        self._button_states = {1: [], 2: []}
+        button_times = {1: [], 2: []}
+        button_states = {1: [], 2: []}
         last_t = -np.inf
         for i, event in enumerate(button_events):
             try:
@@ -212,8 +245,11 @@ class ScriptedStylus:
                 raise ConfigurationError(
                     f"button_events[{i}].pressed must be true or false, got {pressed!r}")
             last_t = t
-            self._button_times[button].append(t)
-            self._button_states[button].append(bool(pressed))
+            button_times[button].append(t)
+            button_states[button].append(bool(pressed))
+        self._button_times = {b: np.array(button_times[b], dtype=float) for b in (1, 2)}
+        # Entry 0 is the state before any event (released); entry i + 1 follows event i.
+        self._button_states = {b: np.array([False] + button_states[b]) for b in (1, 2)}
 
         self._nan_intervals = []
         for i, interval in enumerate(nan_intervals):
@@ -239,23 +275,64 @@ class ScriptedStylus:
 
     def button(self, t: float, button: int) -> bool:
         """State of ``button`` (1 or 2) at time ``t`` [s]: its last event at or before t."""
-        times = self._button_times[button]
-        # Index of the last event with time <= t; with equal times the later event wins.
-        k = int(np.searchsorted(times, t, side="right")) - 1
-        return self._button_states[button][k] if k >= 0 else False
+        return bool(self._buttons(np.array([float(t)]), button)[0])
+
+    def _buttons(self, times: np.ndarray, button: int) -> np.ndarray:
+        # Number of events with time <= t; with equal times the later event wins.
+        count = np.searchsorted(self._button_times[button], times, side="right")
+        return self._button_states[button][count]
+
+    def _poses(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        p = np.stack([np.interp(times, self._times, self._positions[:, i]) for i in range(3)],
+                     axis=1)
+        if len(self._times) == 1:
+            q = np.repeat(self._quaternions, len(times), axis=0)
+        else:
+            # Segment [t_i, t_i+1] holding each time; outside the keyframes s is clipped.
+            i = np.clip(np.searchsorted(self._times, times, side="right") - 1, 0,
+                        len(self._times) - 2)
+            t0, t1 = self._times[i], self._times[i + 1]
+            s = np.clip((times - t0) / (t1 - t0), 0.0, 1.0)
+            q = _quaternion_slerp(self._quaternions[i], self._quaternions[i + 1], s)
+        return p, _quaternion_to_matrix(q)
 
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Interpolated ``(p_DS_D [m], R_DS)`` at time ``t`` [s], without faults."""
-        p = np.array([np.interp(t, self._times, self._positions[:, i]) for i in range(3)])
-        if self._slerp is None:
-            R = self._rotations[0].matrix()
-        else:
-            R = self._slerp.orientation(t).rotation()
-        return p, R
+        p, R = self._poses(np.array([float(t)]))
+        return p[0], R[0]
+
+    def sample_many(self, times) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The scripted readings at many times at once (NaN pose inside a fault interval).
+
+        Args:
+            times: 1-D array of finite times [s], in any order.
+
+        Returns:
+            ``(p_DS_D (n, 3) [m], R_DS (n, 3, 3), button1 (n,) bool, button2 (n,) bool)``;
+            row k equals :meth:`sample` at ``times[k]``, bit for bit.
+
+        Raises:
+            ConfigurationError: ``times`` is not a 1-D array of finite numbers.
+        """
+        try:
+            times = np.asarray(times, dtype=float)
+        except (TypeError, ValueError) as e:
+            raise ConfigurationError(f"times must be a 1-D array of numbers [s]: {e}") from e
+        if times.ndim != 1 or not np.all(np.isfinite(times)):
+            raise ConfigurationError(
+                f"times must be a 1-D array of finite times [s], got shape {times.shape}")
+        p, R = self._poses(times)
+        b1, b2 = self._buttons(times, 1), self._buttons(times, 2)
+        faulty = np.zeros(len(times), dtype=bool)
+        for t0, t1 in self._nan_intervals:
+            faulty |= (t0 <= times) & (times <= t1)
+        p[faulty] = np.nan
+        R[faulty] = np.nan
+        b1 = b1 & ~faulty
+        b2 = b2 & ~faulty
+        return p, R, b1, b2
 
     def sample(self, t: float) -> StylusSample:
         """The scripted reading at time ``t`` [s] (NaN pose inside a fault interval)."""
-        if any(t0 <= t <= t1 for t0, t1 in self._nan_intervals):
-            return StylusSample(np.full(3, np.nan), np.full((3, 3), np.nan), False, False)
-        p, R = self.pose(t)
-        return StylusSample(p, R, self.button(t, 1), self.button(t, 2))
+        p, R, b1, b2 = self.sample_many(np.array([t], dtype=float))
+        return StylusSample(p[0], R[0], b1[0], b2[0])

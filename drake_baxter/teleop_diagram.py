@@ -42,7 +42,12 @@ from drake_baxter.systems.haptic_source import HapticSource
 from drake_baxter.systems.rate_mismatch_delay import RateMismatchDelay
 from drake_baxter.systems.safety_saturation import SafetySaturation
 
-__all__ = ["TeleopDiagram", "build_teleop_diagram", "LOGGED_SIGNALS", "oriented_boxes"]
+__all__ = ["TeleopDiagram", "build_teleop_diagram", "LOGGED_SIGNALS", "PLANT_CONFIG", "add_obstacles",
+           "oriented_boxes"]
+
+#: MultibodyPlant settings besides the time step: point contact (our geometry is primitives) and
+#: the "lagged" SAP approximation of friction.
+PLANT_CONFIG = {"contact_model": "point", "discrete_contact_approximation": "lagged"}
 
 #: Feedback packet layout: measured q (7), force (3), distance (1), contact (1).
 _FEEDBACK_SIZES = [7, 3, 1, 1]
@@ -108,7 +113,7 @@ class TeleopDiagram:
             self.plant.SetVelocities(plant_context, self.instances.arms[side], np.zeros(7))
 
 
-def _add_obstacles(plant: MultibodyPlant, boxes: list[OrientedBox]) -> None:
+def add_obstacles(plant: MultibodyPlant, boxes: list[OrientedBox]) -> None:
     friction = CoulombFriction(0.5, 0.5)
     for box in boxes:
         shape = BoxShape(*(2.0 * np.asarray(box.half_extents)))
@@ -151,11 +156,10 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
     validate(scenario)
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=scenario.robot.time_step_s, contact_model="point",
-                             discrete_contact_approximation="lagged"), builder)
+        MultibodyPlantConfig(time_step=scenario.robot.time_step_s, **PLANT_CONFIG), builder)
     instances = add_baxter(plant)
     boxes = oriented_boxes(scenario)
-    _add_obstacles(plant, boxes)
+    add_obstacles(plant, boxes)
     plant.Finalize()
     filter_robot_self_collisions(plant, scene_graph, instances)
 

@@ -142,3 +142,16 @@ def test_bad_inputs_raise():
         arm.fk(np.zeros(6))
     with pytest.raises(CommandError, match="finite"):
         arm.jacobian([0, 0, np.nan, 0, 0, 0, 0])
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(["right", "left"]), st.sampled_from(["hand", "gripper"]))
+def test_fast_chain_equals_matrix_chain(seed, side, tool):
+    """The scalar chain behind fk/fk_and_jacobian equals the product of eq. 3.1 matrices to 1e-14."""
+    arm = BaxterArm(side, tool=tool)
+    q = _random_q(np.random.default_rng(seed))
+    frames = arm.frames_in_arm0(q)
+    np.testing.assert_allclose(arm.fk_in_arm0(q), frames[6], atol=1e-14)
+    _, axes, origins = arm._chain(q)
+    np.testing.assert_allclose(axes, frames[:, :3, 2], atol=1e-14)
+    np.testing.assert_allclose(origins, frames[:, :3, 3], atol=1e-14)

@@ -670,3 +670,24 @@ def test_baxter_forecast_new_safety_takes_joint_back_from_past_limit():
         sol = rd.resolve_rates(J, J @ qdot_wanted, q, q, dt, LIMITS, "forecast_new_safety")
         q = q + sol.qdot * dt
     assert q[4] > LO[4]
+
+
+def test_rate_resolver_equals_resolve_rates():
+    """RateResolver (checks once) gives exactly resolve_rates' solution for every method."""
+    from drake_baxter.kinematics import BaxterArm
+    from drake_baxter.redundancy import METHODS, RateResolver, resolve_rates
+    from drake_baxter.baxter_spec import arm_limits
+    limits = arm_limits()
+    rng = np.random.default_rng(11)
+    arm = BaxterArm("right")
+    for method in METHODS:
+        resolver = RateResolver(limits, method)
+        for _ in range(20):
+            q = rng.uniform(limits.lower, limits.upper)
+            q_prev = q + rng.normal(scale=0.01, size=7)
+            J = arm.jacobian(q)
+            twist = rng.normal(size=6)
+            a = resolve_rates(J, twist, q, q_prev, 0.01, limits, method)
+            b = resolver(J, twist, q, q_prev, 0.01)
+            np.testing.assert_array_equal(a.qdot, b.qdot)
+            np.testing.assert_array_equal(a.weights, b.weights)

@@ -11,7 +11,7 @@ from drake_baxter.baxter_spec import ArmLimits
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.kinematics import BaxterArm
 from drake_baxter.planner import JOINT_FEEDBACK, PlannerSettings, planner_tick
-from drake_baxter.redundancy import METHODS
+from drake_baxter.redundancy import METHODS, RateResolver
 
 __all__ = ["ForecastWLNDiffIK", "DIAGNOSTICS_SIZE"]
 
@@ -75,6 +75,7 @@ class ForecastWLNDiffIK(LeafSystem):
         self._arm = BaxterArm(side, tool=tool)
         self._limits = limits
         self._settings = settings
+        self._resolver = RateResolver(limits, settings.method, settings.params)
         self._period = 1.0 / rate_hz
         self._timeout = command_timeout_s
 
@@ -128,7 +129,7 @@ class ForecastWLNDiffIK(LeafSystem):
         tick = planner_tick(self._arm, self._limits, self._settings, q_command=q_command,
                             q_measured=q_measured, q_prev_reference=q_prev,
                             X_target=_pose_from_vector(context.get_discrete_state(self._target).get_value()),
-                            twist=twist, dt=self._period)
+                            twist=twist, dt=self._period, resolver=self._resolver)
         discrete_state.get_mutable_vector(self._q_command).SetFromVector(tick.q_command)
         target.SetFromVector(_pose_to_vector(tick.X_target))
         weights = tick.solution.weights

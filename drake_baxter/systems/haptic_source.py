@@ -5,7 +5,7 @@ becomes the zero; while it is held, the difference between the current pose and 
 zero (position and orientation) is the end-effector velocity command; on release the
 command is zero. The second button toggles the gripper, one click per close or open.
 
-The maths (all in plain functions below, the LeafSystem only owns ports, state, rate):
+The maths (all in plain functions below, the LeafSystem only owns ports, state, rates):
 
 - Displacement from the zero pose Z to the current stylus pose S, both in the device
   frame D: ``dp_D = p_DS_D - p_DZ_D`` [m] and ``theta_D = log(R_DS R_DZ^T)`` [rad], the
@@ -23,16 +23,27 @@ The maths (all in plain functions below, the LeafSystem only owns ports, state, 
   Jacobian (thesis eq. 3.39), and R_BD is not applied.
 - Force feedback: ``F_D = R_BD^T F_B`` saturated by norm to the Omni's peak force, then a
   thermal-style continuous limit: ``m`` is an exponential moving average of ``|F_out|^2``
-  with time constant ``force_time_constant`` [s] (per tick ``m <- m + alpha (|F_out|^2 - m)``,
-  ``alpha = 1 - exp(-dt / tau)``). The output is scaled down, when needed, so that ``m``
-  never exceeds ``continuous_force_N^2``: a short push gets up to the peak, a long push
-  settles at the continuous force. A constant force ``F`` below the peak from rest is
-  rendered whole until ``t* = -tau ln(1 - F_c^2 / F^2)``, then at ``F_c``.
+  with time constant ``force_time_constant`` [s] (per device tick
+  ``m <- m + alpha (|F_out|^2 - m)``, ``alpha = 1 - exp(-dt / tau)``). The output is scaled
+  down, when needed, so that ``m`` never exceeds ``continuous_force_N^2``: a short push
+  gets up to the peak, a long push settles at the continuous force. A constant force
+  ``F`` below the peak from rest is rendered whole until ``t* = -tau ln(1 - F_c^2 / F^2)``,
+  then at ``F_c``.
+
+The command stream is a recursion over device ticks, :func:`process_samples`: vectorised
+over any number of consecutive samples, with the carried state (:class:`HapticState`:
+clutch zero, last valid buttons, gripper, stamp, rejected count) explicit. It is the one
+implementation behind both of HapticSource's paths: one sample per periodic update for a
+live stylus, or blocks of thousands of samples for a stylus whose readings are known in
+advance (``sample_many``), so that no Python runs per device tick.
 """
 
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
+from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from pydrake.math import RotationMatrix
@@ -42,10 +53,14 @@ from drake_baxter.errors import ConfigurationError
 from drake_baxter.stylus import Stylus, StylusSample
 
 __all__ = [
+    "COMMAND_COLUMNS",
     "CONTROL_FRAMES",
+    "HapticParams",
     "HapticSource",
+    "HapticState",
     "clutch_displacement",
     "displacement_to_twist",
+    "process_samples",
     "render_force",
     "rotation_vector",
     "saturate_norm",
@@ -61,37 +76,169 @@ OMNI_CONTINUOUS_FORCE_N = 0.88
 # Largest |R R^T - I| entry accepted from a device (float32 drivers round) [-].
 _ROTATION_TOLERANCE = 1e-4
 
-# Discrete state groups.
-_ZERO_POSE, _BUTTONS, _GRIPPER, _TWIST, _STAMP, _REJECTED, _FORCE, _FORCE_MEAN_SQ = range(8)
+#: Columns of the per-tick command rows of :func:`process_samples`, by output port name.
+COMMAND_COLUMNS = {
+    "twist_command": slice(0, 6),
+    "clutch": slice(6, 7),
+    "gripper": slice(7, 8),
+    "command_stamp": slice(8, 9),
+    "rejected_samples": slice(9, 10),
+}
+_NUM_COMMAND_COLUMNS = 10
+
+# A time within this many ticks below a tick time counts as that tick [-]: covers the
+# rounding of k * period and of other systems' event times (1e-10 tick at 1 kHz and 1 h).
+_TICK_TOLERANCE = 1e-6
+
+_IDENTITY = np.eye(3)
+
+
+class HapticState(NamedTuple):
+    """What :func:`process_samples` carries from one device tick to the next.
+
+    Attributes:
+        p_DZ_D: clutch zero position in D (3,) [m].
+        R_DZ: clutch zero orientation in D (3, 3).
+        button1, button2: the buttons of the last valid sample.
+        gripper: True when closed.
+        stamp: time of the last valid sample [s] (0 before the first).
+        rejected: number of rejected samples so far.
+    """
+
+    p_DZ_D: np.ndarray
+    R_DZ: np.ndarray
+    button1: bool
+    button2: bool
+    gripper: bool
+    stamp: float
+    rejected: int
+
+    @classmethod
+    def initial(cls) -> HapticState:
+        """The state before the first tick: zero at the origin, buttons released, open."""
+        return cls(np.zeros(3), np.eye(3), False, False, False, 0.0, 0)
+
+
+@dataclass(frozen=True)
+class HapticParams:
+    """Parameters of the command stream (validated by :class:`HapticSource`).
+
+    Attributes:
+        linear_gain, angular_gain: [1/s]. max_linear_speed [m/s], max_angular_speed
+        [rad/s]: norm caps. deadband_m [m], deadband_rad [rad]: radial deadbands.
+        R_out_D: rotation applied to both twist parts (R_BD for the base frame), or None
+        to keep D's components. rotation_tolerance: largest |R R^T - I| entry of a valid
+        sample's R_DS [-].
+    """
+
+    linear_gain: float = 5.0
+    angular_gain: float = 2.0
+    max_linear_speed: float = 0.25
+    max_angular_speed: float = 1.0
+    deadband_m: float = 0.0
+    deadband_rad: float = 0.0
+    R_out_D: np.ndarray | None = None
+    rotation_tolerance: float = _ROTATION_TOLERANCE
+
+
+# Row-wise helpers. Written with elementwise operations and reductions over a last axis of
+# length 3 so that every row's result is the same bits whatever the number of rows: the
+# per-tick and the precomputed paths must agree exactly.
+
+def _norms(V: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.sum(V * V, axis=-1, keepdims=True))
+
+
+def _mul_transpose(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """Row-wise ``A B^T`` of (n, 3, 3) stacks."""
+    return np.sum(A[:, :, None, :] * B[:, None, :, :], axis=-1)
+
+
+def _rotate(R: np.ndarray, V: np.ndarray) -> np.ndarray:
+    """Row-wise ``R v`` for one rotation (3, 3) and vectors (n, 3)."""
+    return np.sum(R[None, :, :] * V[:, None, :], axis=-1)
+
+
+def _is_rotation(R: np.ndarray, tolerance: float) -> np.ndarray:
+    """Which of the finite (n, 3, 3) matrices are orthonormal within tolerance with det > 0."""
+    orthonormal = np.max(np.abs(_mul_transpose(R, R) - _IDENTITY), axis=(1, 2)) <= tolerance
+    det = (R[:, 0, 0] * (R[:, 1, 1] * R[:, 2, 2] - R[:, 1, 2] * R[:, 2, 1])
+           - R[:, 0, 1] * (R[:, 1, 0] * R[:, 2, 2] - R[:, 1, 2] * R[:, 2, 0])
+           + R[:, 0, 2] * (R[:, 1, 0] * R[:, 2, 1] - R[:, 1, 1] * R[:, 2, 0]))
+    return orthonormal & (det > 0.0)
+
+
+def _rotation_vectors(R: np.ndarray) -> np.ndarray:
+    """Axis-angle vectors (n, 3) of rotations (n, 3, 3), angles in [0, pi] [rad].
+
+    Shepperd's quaternion extraction (from the largest of |w|, |x|, |y|, |z|, accurate at
+    every angle including pi), then ``angle = 2 atan2(|xyz|, w)`` with w >= 0. Both steps
+    are scale-free, so a matrix orthonormal only to the rotation tolerance needs no
+    projection.
+    """
+    r = R.reshape(-1, 9)
+    trace = r[:, 0] + r[:, 4] + r[:, 8]
+    diagonal = np.stack([trace, r[:, 0], r[:, 4], r[:, 8]], axis=1)
+    largest = np.argmax(diagonal, axis=1)
+    rows = np.arange(len(r))
+    # 4 q_c^2 = 1 + 2 d_c - trace for the largest component c, and for the others
+    # 4 q_c q_j = the off-diagonal sums and differences below.
+    four_q_sq = 1.0 + 2.0 * diagonal[rows, largest] - trace
+    skew = np.stack([r[:, 7] - r[:, 5], r[:, 2] - r[:, 6], r[:, 3] - r[:, 1]], axis=1)
+    sym = np.stack([r[:, 1] + r[:, 3], r[:, 2] + r[:, 6], r[:, 5] + r[:, 7]], axis=1)
+    products = np.stack([
+        np.stack([four_q_sq, skew[:, 0], skew[:, 1], skew[:, 2]], axis=1),
+        np.stack([skew[:, 0], four_q_sq, sym[:, 0], sym[:, 1]], axis=1),
+        np.stack([skew[:, 1], sym[:, 0], four_q_sq, sym[:, 2]], axis=1),
+        np.stack([skew[:, 2], sym[:, 1], sym[:, 2], four_q_sq], axis=1),
+    ], axis=1)[rows, largest]
+    # q up to a positive factor (2 sqrt(four_q_sq)), then the sign that makes w >= 0.
+    q = products * np.where(products[:, :1] < 0.0, -1.0, 1.0)
+    xyz_norm = _norms(q[:, 1:])
+    angle = 2.0 * np.arctan2(xyz_norm, q[:, :1])
+    nonzero = xyz_norm > 0.0
+    return q[:, 1:] * np.where(nonzero, angle / np.where(nonzero, xyz_norm, 1.0), 0.0)
+
+
+def _saturate_rows(V: np.ndarray, limit: float) -> np.ndarray:
+    # limit / max(norm, limit) is exactly 1.0 when the vector is short enough.
+    return V * (limit / np.maximum(_norms(V), limit))
+
+
+def _deadband_rows(V: np.ndarray, width: float) -> np.ndarray:
+    # Radial deadband that shrinks the vector by `width`: continuous at the edge.
+    norm = _norms(V)
+    outside = norm > width
+    return V * np.where(outside, 1.0 - width / np.where(outside, norm, 1.0), 0.0)
+
+
+def _twists(dp_D: np.ndarray, theta_D: np.ndarray, params: HapticParams) -> np.ndarray:
+    v = _saturate_rows(params.linear_gain * _deadband_rows(dp_D, params.deadband_m),
+                       params.max_linear_speed)
+    w = _saturate_rows(params.angular_gain * _deadband_rows(theta_D, params.deadband_rad),
+                       params.max_angular_speed)
+    if params.R_out_D is not None:
+        v, w = _rotate(params.R_out_D, v), _rotate(params.R_out_D, w)
+    return np.concatenate([v, w], axis=1)
 
 
 def validated_rotation(R, tolerance: float = _ROTATION_TOLERANCE) -> np.ndarray | None:
     """Returns the nearest rotation to ``R`` if R is finite, 3x3, orthonormal within
     ``tolerance`` and has det +1; else None."""
     R = np.asarray(R, dtype=float)
-    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-        return None
-    if np.max(np.abs(R @ R.T - np.eye(3))) > tolerance or np.linalg.det(R) <= 0.0:
+    if R.shape != (3, 3) or not np.all(np.isfinite(R)) or not _is_rotation(R[None], tolerance)[0]:
         return None
     return RotationMatrix.ProjectToRotationMatrix(R).matrix()
 
 
 def rotation_vector(R: np.ndarray) -> np.ndarray:
     """Axis-angle vector ``angle * axis`` of a rotation matrix, angle in [0, pi] [rad]."""
-    angle_axis = RotationMatrix(R).ToAngleAxis()
-    return angle_axis.angle() * angle_axis.axis()
+    return _rotation_vectors(np.asarray(R, dtype=float).reshape(1, 3, 3))[0]
 
 
 def saturate_norm(v: np.ndarray, limit: float) -> np.ndarray:
     """``v`` scaled down to norm ``limit`` if it is longer; direction kept."""
-    norm = float(np.linalg.norm(v))
-    return v * (limit / norm) if norm > limit else v
-
-
-def _deadband(v: np.ndarray, width: float) -> np.ndarray:
-    # Radial deadband that shrinks the vector by `width`: continuous at the edge.
-    norm = float(np.linalg.norm(v))
-    return v * (1.0 - width / norm) if norm > width else np.zeros_like(v)
+    return _saturate_rows(np.asarray(v, dtype=float), limit)
 
 
 def clutch_displacement(p_DZ_D, R_DZ, p_DS_D, R_DS) -> tuple[np.ndarray, np.ndarray]:
@@ -102,8 +249,9 @@ def clutch_displacement(p_DZ_D, R_DZ, p_DS_D, R_DS) -> tuple[np.ndarray, np.ndar
         ``R_DS R_DZ^T`` [rad], both expressed in D.
     """
     dp_D = np.asarray(p_DS_D, dtype=float) - np.asarray(p_DZ_D, dtype=float)
-    theta_D = rotation_vector(np.asarray(R_DS) @ np.asarray(R_DZ).T)
-    return dp_D, theta_D
+    R_ZS = _mul_transpose(np.asarray(R_DS, dtype=float).reshape(1, 3, 3),
+                          np.asarray(R_DZ, dtype=float).reshape(1, 3, 3))
+    return dp_D, _rotation_vectors(R_ZS)[0]
 
 
 def displacement_to_twist(dp_D, theta_D, *, linear_gain: float, angular_gain: float,
@@ -115,42 +263,143 @@ def displacement_to_twist(dp_D, theta_D, *, linear_gain: float, angular_gain: fl
     Each part gets its deadband, its gain [1/s] and its norm saturation; then both are
     re-expressed by ``R_out_D`` (e.g. R_BD for the base frame; None keeps D's components).
     """
-    v = saturate_norm(linear_gain * _deadband(np.asarray(dp_D, dtype=float), deadband_m),
-                      max_linear_speed)
-    w = saturate_norm(angular_gain * _deadband(np.asarray(theta_D, dtype=float), deadband_rad),
-                      max_angular_speed)
-    if R_out_D is not None:
-        v, w = R_out_D @ v, R_out_D @ w
-    return np.concatenate([v, w])
+    params = HapticParams(linear_gain, angular_gain, max_linear_speed, max_angular_speed,
+                          deadband_m, deadband_rad,
+                          None if R_out_D is None else np.asarray(R_out_D, dtype=float))
+    return _twists(np.asarray(dp_D, dtype=float).reshape(1, 3),
+                   np.asarray(theta_D, dtype=float).reshape(1, 3), params)[0]
+
+
+def _check_shape(name: str, value: np.ndarray, shape: tuple) -> None:
+    if value.shape != shape:
+        raise ConfigurationError(f"{name} must have shape {shape}, got {value.shape}")
+
+
+def process_samples(state0: HapticState, t, p_DS_D, R_DS, button1, button2,
+                    params: HapticParams) -> tuple[np.ndarray, HapticState]:
+    """The command stream over n consecutive device ticks.
+
+    Per tick k, in order: a sample with any non-finite entry, or whose R_DS is not a
+    rotation (``max |R R^T - I| > params.rotation_tolerance`` or det <= 0), is rejected:
+    zero twist, the rejected count grows, and the stamp, the remembered buttons, the
+    gripper and the clutch zero hold. Otherwise button edges are judged against the last
+    valid sample: a button-2 press toggles the gripper; a button-1 press makes this
+    sample the clutch zero (zero twist this tick); while button 1 is held the twist is
+    the gained, deadbanded, saturated displacement from the zero; released, zero. The
+    stamp becomes t_k.
+
+    Vectorised: the last valid sample, the last press (the clutch zero) and the gripper
+    parity are running maxima and cumulative sums over the ticks; only the ticks that
+    drive a twist compute one.
+
+    Args:
+        state0: the carried state before tick 0.
+        t: tick times (n,) [s]. p_DS_D: (n, 3) [m]. R_DS: (n, 3, 3). button1, button2: (n,).
+        params: gains, limits, deadbands, output rotation, rotation tolerance.
+
+    Returns:
+        ``(commands, state1)``: commands (n, 10), row k the outputs after tick k in the
+        columns of :data:`COMMAND_COLUMNS` (twist [m/s, rad/s], clutch, gripper, stamp
+        [s], rejected count); state1 the carried state after the last tick.
+
+    Raises:
+        ConfigurationError: an argument has the wrong shape.
+    """
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1:
+        raise ConfigurationError(f"t must be a 1-D array of tick times, got shape {t.shape}")
+    n = len(t)
+    p = np.asarray(p_DS_D, dtype=float)
+    R = np.asarray(R_DS, dtype=float)
+    b1 = np.asarray(button1, dtype=bool)
+    b2 = np.asarray(button2, dtype=bool)
+    for name, value, shape in (("p_DS_D", p, (n, 3)), ("R_DS", R, (n, 3, 3)),
+                               ("button1", b1, (n,)), ("button2", b2, (n,))):
+        _check_shape(name, value, shape)
+    if n == 0:
+        return np.zeros((0, _NUM_COMMAND_COLUMNS)), state0
+
+    # Rejection; rejected samples are replaced by a harmless pose so that no NaN is computed.
+    finite = np.isfinite(p).all(axis=1) & np.isfinite(R).all(axis=(1, 2))
+    p = np.where(finite[:, None], p, 0.0)
+    R = np.where(finite[:, None, None], R, _IDENTITY)
+    valid = finite & _is_rotation(R, params.rotation_tolerance)
+
+    ticks = np.arange(n)
+    last_valid = np.maximum.accumulate(np.where(valid, ticks, -1))
+    seen_valid = last_valid >= 0
+    last_valid = np.maximum(last_valid, 0)
+    b1_held = np.where(seen_valid, b1[last_valid], state0.button1)
+    b2_held = np.where(seen_valid, b2[last_valid], state0.button2)
+    press1 = valid & b1 & ~np.concatenate([[state0.button1], b1_held[:-1]])
+    press2 = valid & b2 & ~np.concatenate([[state0.button2], b2_held[:-1]])
+    gripper = (int(state0.gripper) + np.cumsum(press2)) % 2
+    stamp = np.where(seen_valid, t[last_valid], state0.stamp)
+    rejected = state0.rejected + np.cumsum(~valid)
+    zero_tick = np.maximum.accumulate(np.where(press1, ticks, -1))
+
+    commands = np.zeros((n, _NUM_COMMAND_COLUMNS))
+    driving = np.flatnonzero(valid & b1 & ~press1)
+    if driving.size:
+        zero = zero_tick[driving]
+        pressed_here = zero >= 0
+        zero = np.maximum(zero, 0)
+        p_DZ_D = np.where(pressed_here[:, None], p[zero], state0.p_DZ_D)
+        R_DZ = np.where(pressed_here[:, None, None], R[zero], state0.R_DZ)
+        theta_D = _rotation_vectors(_mul_transpose(R[driving], R_DZ))
+        commands[driving, COMMAND_COLUMNS["twist_command"]] = _twists(
+            p[driving] - p_DZ_D, theta_D, params)
+    commands[:, 6] = b1_held
+    commands[:, 7] = gripper
+    commands[:, 8] = stamp
+    commands[:, 9] = rejected
+
+    last_zero = zero_tick[-1]
+    state1 = HapticState(
+        p[last_zero].copy() if last_zero >= 0 else state0.p_DZ_D,
+        R[last_zero].copy() if last_zero >= 0 else state0.R_DZ,
+        bool(b1_held[-1]), bool(b2_held[-1]), bool(gripper[-1]), float(stamp[-1]),
+        int(rejected[-1]))
+    return commands, state1
 
 
 def render_force(force_B, R_BD, mean_sq: float, *, alpha: float, max_force: float,
-                 continuous_force: float) -> tuple[np.ndarray, float]:
-    """One device tick of force rendering.
+                 continuous_force: float, ticks: int = 1) -> tuple[np.ndarray, float]:
+    """Force rendering over ``ticks`` device ticks with the request held.
 
     Args:
         force_B: requested force expressed in the robot base frame B (3,) [N]; a
             non-finite request renders as zero.
         R_BD: device-to-base rotation.
-        mean_sq: moving average of the rendered |F|^2 before this tick [N^2].
-        alpha: averaging weight of this tick, ``1 - exp(-dt / tau)`` [-].
+        mean_sq: moving average of the rendered |F|^2 before the first tick [N^2].
+        alpha: averaging weight of one tick, ``1 - exp(-dt / tau)`` [-].
         max_force: peak force [N]; continuous_force: continuous limit [N].
+        ticks: number of device ticks (>= 1) over which the request is held.
 
     Returns:
-        ``(F_D, mean_sq_next)``: the force rendered on the stylus, in D [N], and the
-        updated average [N^2]. If ``mean_sq <= continuous_force^2`` then so is
-        ``mean_sq_next``.
+        ``(F_D, mean_sq_next)``: the force rendered on the stylus at the last tick, in D
+        [N], and the average after the last tick [N^2]; exactly what ``ticks`` one-tick
+        calls would give. If ``mean_sq <= continuous_force^2`` then so is ``mean_sq_next``.
     """
     force_B = np.asarray(force_B, dtype=float)
     if force_B.shape != (3,) or not np.all(np.isfinite(force_B)):
         force_D = np.zeros(3)
     else:
         force_D = saturate_norm(np.asarray(R_BD).T @ force_B, max_force)
-    # Largest |F| this tick that keeps the average at or below the continuous limit.
-    allowed_sq = mean_sq + (continuous_force**2 - mean_sq) / alpha
-    force_D = saturate_norm(force_D, math.sqrt(max(allowed_sq, 0.0)))
-    mean_sq_next = mean_sq + alpha * (float(force_D @ force_D) - mean_sq)
-    return force_D, mean_sq_next
+    request_sq = float(force_D @ force_D)
+    request = math.sqrt(request_sq)
+    continuous_sq = continuous_force**2
+    scale = 1.0
+    # Scalar recursion: the direction is fixed while the request is held.
+    for _ in range(ticks):
+        # Largest |F| this tick that keeps the average at or below the continuous limit.
+        allowed = math.sqrt(max(mean_sq + (continuous_sq - mean_sq) / alpha, 0.0))
+        if request > allowed:
+            scale, rendered_sq = allowed / request, allowed * allowed
+        else:
+            scale, rendered_sq = 1.0, request_sq
+        mean_sq = mean_sq + alpha * (rendered_sq - mean_sq)
+    return force_D * scale, mean_sq
 
 
 def _positive(value, name: str) -> float:
@@ -165,6 +414,22 @@ def _non_negative(value, name: str) -> float:
     if not (math.isfinite(value) and value >= 0.0):
         raise ConfigurationError(f"{name} must be finite and >= 0, got {value}")
     return value
+
+
+# Live path: one discrete group, the latest command row followed by what else is carried.
+_B2, _ZERO_P, _ZERO_R = (slice(10, 11), slice(11, 14), slice(14, 23))
+_LIVE_STATE_SIZE = 23
+# Force group: rendered force (3), moving average of |F|^2, index of the last device tick.
+_FORCE_SIZE = 5
+
+
+def _pack_live_state(row: np.ndarray, state: HapticState) -> np.ndarray:
+    return np.concatenate([row, [float(state.button2)], state.p_DZ_D, state.R_DZ.ravel()])
+
+
+def _unpack_live_state(x: np.ndarray) -> HapticState:
+    return HapticState(x[_ZERO_P], x[_ZERO_R].reshape(3, 3), bool(x[6] > 0.5),
+                       bool(x[10] > 0.5), bool(x[7] > 0.5), float(x[8]), int(x[9]))
 
 
 class HapticSource(LeafSystem):
@@ -189,7 +454,7 @@ class HapticSource(LeafSystem):
         when it is not connected (``HasValue`` false) no force is rendered. A non-finite
         value renders as zero.
 
-    Output ports (all from the discrete state: no direct feedthrough):
+    Output ports (no direct feedthrough):
         twist_command (6): ``[v_x, v_y, v_z, w_x, w_y, w_z]`` [m/s, rad/s], linear first,
             in the base frame (or the end-effector frame, see ``control_frame``).
         clutch (1): 1 while the clutch button is held, else 0.
@@ -198,13 +463,35 @@ class HapticSource(LeafSystem):
         rejected_samples (1): number of rejected samples so far.
         rendered_force (3): force the operator feels, in the device frame D [N].
 
-    Every ``1 / rate_hz`` seconds the stylus is sampled. A sample with any non-finite
-    entry, or whose R_DS is not a rotation, is rejected: the twist becomes zero (the arm
-    holds), ``rejected_samples`` increments, and neither ``command_stamp`` nor the
-    remembered buttons change (so downstream staleness timeouts see the command age and
-    button edges are judged against the last valid sample). The clutch zero survives a
-    rejected sample. A clutch press sets the zero to that sample, so the command at the
-    press tick is zero.
+    The stylus is sampled on the device ticks ``t_k = k / rate_hz`` (computed as
+    ``k * period``, the times at which Drake fires a periodic event). A sample with any
+    non-finite entry, or whose R_DS is not a rotation, is rejected: the twist becomes
+    zero (the arm holds), ``rejected_samples`` increments, and neither ``command_stamp``
+    nor the remembered buttons change (so downstream staleness timeouts see the command
+    age and button edges are judged against the last valid sample). The clutch zero
+    survives a rejected sample. A clutch press sets the zero to that sample, so the
+    command at the press tick is zero. See :func:`process_samples`.
+
+    Two paths give the same outputs at every tick time, bit for bit:
+
+    - Precomputed (the stylus has ``sample_many(times)``, e.g. a ScriptedStylus): the
+      first five outputs are functions of time only. The command stream is computed in
+      blocks of ``block_s`` seconds of ticks on first use (the two most recent blocks are
+      kept, and the carried state at every block start, so any block can be recomputed),
+      and the output at time t is that of tick ``floor(t rate_hz + 1e-6)``. There is no
+      per-tick event. In a diagram this means a system that samples these outputs at the
+      same instant as a device tick sees that tick (as a logger would), where the
+      per-tick path would show it the previous one.
+    - Per tick (any other stylus, e.g. a live device): a periodic discrete update at
+      rate_hz samples the stylus and runs :func:`process_samples` on that one sample.
+
+    Force rendering is a periodic discrete update at ``force_rate_hz`` (a divisor of
+    rate_hz). Each update reads force_W once and applies the per-device-tick recursion of
+    :func:`render_force` over the device ticks since the previous update, with that value
+    held: when force_W changes only on the force_rate_hz grid (a zero-order hold at that
+    rate), the thermal average and the force at each update equal those of rendering
+    at every device tick. The rendered_force output is then held at force_rate_hz: it is
+    the force of the update's own tick until the next update.
 
     Args:
         stylus: the device or script.
@@ -221,6 +508,10 @@ class HapticSource(LeafSystem):
         max_force_N: peak force of the device [N] (Omni: 3.3).
         continuous_force_N: continuous force limit [N] (Omni: 0.88).
         force_time_constant: time constant of the continuous-limit average [s].
+        force_rate_hz: rate of the force-rendering update [Hz]; rate_hz / force_rate_hz
+            must be a whole number. Default (None): rate_hz. Pass the rate at which the
+            force input changes.
+        block_s: precomputed path only: length of one block of precomputed ticks [s].
 
     Raises:
         ConfigurationError: a parameter is not finite, out of range, or of the wrong shape.
@@ -232,19 +523,15 @@ class HapticSource(LeafSystem):
                  deadband_rad: float = 0.0, R_BD=None, control_frame: str = "base",
                  max_force_N: float = OMNI_PEAK_FORCE_N,
                  continuous_force_N: float = OMNI_CONTINUOUS_FORCE_N,
-                 force_time_constant: float = 1.0):
+                 force_time_constant: float = 1.0, force_rate_hz: float | None = None,
+                 block_s: float = 10.0):
         super().__init__()
         if not isinstance(stylus, Stylus):
             raise ConfigurationError(
                 f"stylus must have a sample(t) -> StylusSample method, got {type(stylus).__name__}")
         self._stylus = stylus
-        self._period = 1.0 / _positive(rate_hz, "rate_hz")
-        self._linear_gain = _positive(linear_gain, "linear_gain")
-        self._angular_gain = _positive(angular_gain, "angular_gain")
-        self._max_linear_speed = _positive(max_linear_speed, "max_linear_speed")
-        self._max_angular_speed = _positive(max_angular_speed, "max_angular_speed")
-        self._deadband_m = _non_negative(deadband_m, "deadband_m")
-        self._deadband_rad = _non_negative(deadband_rad, "deadband_rad")
+        self._rate_hz = _positive(rate_hz, "rate_hz")
+        self._period = 1.0 / self._rate_hz
         if control_frame not in CONTROL_FRAMES:
             raise ConfigurationError(
                 f"control_frame must be one of {CONTROL_FRAMES}, got {control_frame!r}")
@@ -259,6 +546,14 @@ class HapticSource(LeafSystem):
                 "R_BD must be a finite 3x3 rotation matrix (orthonormal, det +1), "
                 f"got {np.asarray(R_BD).tolist()}")
         self._R_BD = R_BD_checked
+        self._params = HapticParams(
+            linear_gain=_positive(linear_gain, "linear_gain"),
+            angular_gain=_positive(angular_gain, "angular_gain"),
+            max_linear_speed=_positive(max_linear_speed, "max_linear_speed"),
+            max_angular_speed=_positive(max_angular_speed, "max_angular_speed"),
+            deadband_m=_non_negative(deadband_m, "deadband_m"),
+            deadband_rad=_non_negative(deadband_rad, "deadband_rad"),
+            R_out_D=self._R_BD if control_frame == "base" else None)
         self._max_force = _positive(max_force_N, "max_force_N")
         self._continuous_force = _positive(continuous_force_N, "continuous_force_N")
         if self._continuous_force > self._max_force:
@@ -267,31 +562,57 @@ class HapticSource(LeafSystem):
                 f"max_force_N = {max_force_N}")
         tau = _positive(force_time_constant, "force_time_constant")
         self._force_alpha = 1.0 - math.exp(-self._period / tau)
+        force_rate_hz = self._rate_hz if force_rate_hz is None else _positive(
+            force_rate_hz, "force_rate_hz")
+        ticks_per_force_update = round(self._rate_hz / force_rate_hz)
+        if (ticks_per_force_update < 1
+                or abs(ticks_per_force_update * force_rate_hz - self._rate_hz) > 1e-9 * self._rate_hz):
+            raise ConfigurationError(
+                f"force_rate_hz = {force_rate_hz} must divide rate_hz = {self._rate_hz} "
+                "(rate_hz / force_rate_hz a whole number >= 1)")
+        self._force_period = ticks_per_force_update * self._period
 
         self._force_port = self.DeclareVectorInputPort("force_W", 3)
-
-        zero_pose = np.concatenate([np.zeros(3), np.eye(3).ravel()])
-        initial = [zero_pose, np.zeros(2), np.zeros(1), np.zeros(6), np.zeros(1),
-                   np.zeros(1), np.zeros(3), np.zeros(1)]
-        # Declared in the order of the _ZERO_POSE.. _FORCE_MEAN_SQ group numbers.
-        self._state_indices = [self.DeclareDiscreteState(value) for value in initial]
-
+        self._force_index = self.DeclareDiscreteState(np.array([0.0, 0.0, 0.0, 0.0, -1.0]))
         self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=self._period, offset_sec=0.0, update=self._update)
+            period_sec=self._force_period, offset_sec=0.0, update=self._update_force)
 
-        def state_output(name, group, size, select=slice(None)):
-            def calc(context, output):
-                output.SetFromVector(context.get_discrete_state(group).get_value()[select])
-            return self.DeclareVectorOutputPort(
-                name, BasicVector(size), calc,
-                prerequisites_of_calc={self.discrete_state_ticket(self._state_indices[group])})
+        sample_many = getattr(stylus, "sample_many", None)
+        self._precomputed = callable(sample_many)
+        if self._precomputed:
+            self._sample_many = sample_many
+            self._block_ticks = max(1, round(_positive(block_s, "block_s") * self._rate_hz))
+            self._block_start_states = [HapticState.initial()]
+            self._blocks = OrderedDict()
+            prerequisites = {self.time_ticket()}
+        else:
+            initial = _pack_live_state(np.zeros(_NUM_COMMAND_COLUMNS), HapticState.initial())
+            self._live_index = self.DeclareDiscreteState(initial)
+            self.DeclarePeriodicDiscreteUpdateEvent(
+                period_sec=self._period, offset_sec=0.0, update=self._update_stylus)
+            prerequisites = {self.discrete_state_ticket(self._live_index)}
 
-        self._twist_port = state_output("twist_command", _TWIST, 6)
-        self._clutch_port = state_output("clutch", _BUTTONS, 1, slice(0, 1))
-        self._gripper_port = state_output("gripper", _GRIPPER, 1)
-        self._stamp_port = state_output("command_stamp", _STAMP, 1)
-        self._rejected_port = state_output("rejected_samples", _REJECTED, 1)
-        self._rendered_force_port = state_output("rendered_force", _FORCE, 3)
+        def command_output(name):
+            columns = COMMAND_COLUMNS[name]
+            size = columns.stop - columns.start
+            if self._precomputed:
+                def calc(context, output):
+                    output.SetFromVector(self._precomputed_row(context.get_time())[columns])
+            else:
+                def calc(context, output):
+                    output.SetFromVector(
+                        context.get_discrete_state(self._live_index).get_value()[columns])
+            return self.DeclareVectorOutputPort(name, BasicVector(size), calc,
+                                                prerequisites_of_calc=prerequisites)
+
+        self._twist_port = command_output("twist_command")
+        self._clutch_port = command_output("clutch")
+        self._gripper_port = command_output("gripper")
+        self._stamp_port = command_output("command_stamp")
+        self._rejected_port = command_output("rejected_samples")
+        self._rendered_force_port = self.DeclareVectorOutputPort(
+            "rendered_force", BasicVector(3), self._calc_rendered_force,
+            prerequisites_of_calc={self.discrete_state_ticket(self._force_index)})
 
     @property
     def period(self) -> float:
@@ -299,51 +620,85 @@ class HapticSource(LeafSystem):
         return self._period
 
     @property
+    def force_period(self) -> float:
+        """Period of the force-rendering update [s]."""
+        return self._force_period
+
+    @property
+    def precomputed(self) -> bool:
+        """True when the command outputs are precomputed from ``stylus.sample_many``."""
+        return self._precomputed
+
+    @property
     def R_BD(self) -> np.ndarray:
         """Device-to-base rotation (a copy)."""
         return self._R_BD.copy()
 
-    def _update(self, context, discrete_state):
-        def state(group):
-            return context.get_discrete_state(group).get_value()
+    def force_mean_square(self, context) -> float:
+        """The continuous-limit moving average of the rendered |F|^2 in ``context`` [N^2]."""
+        return float(context.get_discrete_state(self._force_index).get_value()[3])
 
-        def write(group, value):
-            discrete_state.get_mutable_vector(group).SetFromVector(np.asarray(value, float))
+    def _tick_index(self, t: float) -> int:
+        return math.floor(t * self._rate_hz + _TICK_TOLERANCE)
 
-        # Force rendering runs every tick, whatever the stylus reports.
+    def _calc_rendered_force(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._force_index).get_value()[:3])
+
+    def _update_force(self, context, discrete_state):
         force_B = (self._force_port.Eval(context) if self._force_port.HasValue(context)
                    else np.zeros(3))
+        x = context.get_discrete_state(self._force_index).get_value()
+        tick = self._tick_index(context.get_time())
         force_D, mean_sq = render_force(
-            force_B, self._R_BD, float(state(_FORCE_MEAN_SQ)[0]), alpha=self._force_alpha,
-            max_force=self._max_force, continuous_force=self._continuous_force)
-        write(_FORCE, force_D)
-        write(_FORCE_MEAN_SQ, [mean_sq])
+            force_B, self._R_BD, float(x[3]), alpha=self._force_alpha,
+            max_force=self._max_force, continuous_force=self._continuous_force,
+            ticks=max(tick - int(x[4]), 1))
+        discrete_state.get_mutable_vector(self._force_index).SetFromVector(
+            [force_D[0], force_D[1], force_D[2], mean_sq, tick])
 
-        sample = self._stylus.sample(context.get_time())
-        R_DS = validated_rotation(sample.R_DS) if isinstance(sample, StylusSample) else None
-        if R_DS is None or not np.all(np.isfinite(sample.p_DS_D)):
-            write(_TWIST, np.zeros(6))
-            write(_REJECTED, state(_REJECTED) + 1.0)
-            return
-
-        clutch_was, button2_was = state(_BUTTONS) > 0.5
-        if sample.button2 and not button2_was:
-            write(_GRIPPER, 1.0 - state(_GRIPPER))
-        if sample.button1 and not clutch_was:
-            write(_ZERO_POSE, np.concatenate([sample.p_DS_D, R_DS.ravel()]))
-            twist = np.zeros(6)
-        elif sample.button1:
-            zero = state(_ZERO_POSE)
-            dp_D, theta_D = clutch_displacement(zero[:3], zero[3:].reshape(3, 3),
-                                                sample.p_DS_D, R_DS)
-            twist = displacement_to_twist(
-                dp_D, theta_D, linear_gain=self._linear_gain, angular_gain=self._angular_gain,
-                max_linear_speed=self._max_linear_speed,
-                max_angular_speed=self._max_angular_speed, deadband_m=self._deadband_m,
-                deadband_rad=self._deadband_rad,
-                R_out_D=self._R_BD if self._control_frame == "base" else None)
+    def _update_stylus(self, context, discrete_state):
+        t = context.get_time()
+        sample = self._stylus.sample(t)
+        if isinstance(sample, StylusSample):
+            p, R, b1, b2 = sample.p_DS_D, sample.R_DS, sample.button1, sample.button2
         else:
-            twist = np.zeros(6)
-        write(_TWIST, twist)
-        write(_BUTTONS, [float(sample.button1), float(sample.button2)])
-        write(_STAMP, [context.get_time()])
+            # Not a reading at all: rejected like a NaN sample.
+            p, R, b1, b2 = np.full(3, np.nan), _IDENTITY, False, False
+        state0 = _unpack_live_state(context.get_discrete_state(self._live_index).get_value())
+        commands, state1 = process_samples(state0, [t], p[None], R[None], [b1], [b2],
+                                           self._params)
+        discrete_state.get_mutable_vector(self._live_index).SetFromVector(
+            _pack_live_state(commands[0], state1))
+
+    def _precomputed_row(self, t: float) -> np.ndarray:
+        tick = self._tick_index(t)
+        if tick < 0:
+            return np.zeros(_NUM_COMMAND_COLUMNS)
+        block, row = divmod(tick, self._block_ticks)
+        return self._block(block)[row]
+
+    def _block(self, index: int) -> np.ndarray:
+        """The command rows of block ``index``, computing the blocks before it if needed."""
+        if index in self._blocks:
+            self._blocks.move_to_end(index)
+            return self._blocks[index]
+        # Blocks are a recursion: start from the latest known start state at or before index.
+        start = min(index, len(self._block_start_states) - 1)
+        state = self._block_start_states[start]
+        for block in range(start, index + 1):
+            ticks = np.arange(block * self._block_ticks, (block + 1) * self._block_ticks,
+                              dtype=float)
+            times = ticks * self._period
+            try:
+                p, R, b1, b2 = self._sample_many(times)
+            except (TypeError, ValueError) as e:
+                raise ConfigurationError(
+                    "stylus.sample_many(times) must return (p_DS_D, R_DS, button1, button2)"
+                    f": {e}") from e
+            commands, state = process_samples(state, times, p, R, b1, b2, self._params)
+            if block + 1 == len(self._block_start_states):
+                self._block_start_states.append(state)
+        self._blocks[index] = commands
+        while len(self._blocks) > 2:
+            self._blocks.popitem(last=False)
+        return commands

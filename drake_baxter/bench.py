@@ -1,0 +1,225 @@
+"""``drake-baxter bench``: speed measured in one run on one machine, reported as ratios.
+
+1. The planner step (forecast solve, weights, weighted solve, safety) of one arm
+   at random valid states, against Drake's DoDifferentialInverseKinematics (its
+   C++ QP) called from Python on the same states.
+2. The default dual-arm diagram's real-time factor, against the bare plant at the
+   same step with its desired state held constant (nothing of ours runs), and
+   against the same diagram with Drake's DifferentialInverseKinematicsIntegrator.
+3. Sweep throughput with one worker and with all cores.
+4. Peak resident memory of a 60 s dual-arm simulation with logging.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from drake_baxter import baxter_spec as spec
+
+__all__ = ["run_bench", "format_table"]
+
+
+def _stats_us(samples_s: list[float]) -> dict:
+    us = np.asarray(samples_s) * 1e6
+    return {"median": float(np.median(us)), "p95": float(np.percentile(us, 95)), "n": int(len(us))}
+
+
+def bench_planner_step(n_states: int, seed: int = 0) -> dict:
+    """Per-call times of our planner step and of Drake's QP on the same random states."""
+    from pydrake.multibody.inverse_kinematics import (DifferentialInverseKinematicsParameters,
+                                                      DoDifferentialInverseKinematics)
+
+    from drake_baxter.kinematics import BaxterArm
+    from drake_baxter.redundancy import RateResolver
+
+    arm = BaxterArm("right", tool="gripper")
+    limits = spec.arm_limits()
+    resolve = RateResolver(limits, "forecast_new_safety")  # what the planner system calls each tick
+    rng = np.random.default_rng(seed)
+    margin = 0.05 * (limits.upper - limits.lower)
+    states = rng.uniform(limits.lower + margin, limits.upper - margin, size=(n_states, 7))
+    twists = rng.normal(scale=[0.1, 0.1, 0.1, 0.3, 0.3, 0.3], size=(n_states, 6))
+    dt = 0.01
+    drake_params = DifferentialInverseKinematicsParameters(7, 7)
+    drake_params.set_time_step(dt)
+    drake_params.set_joint_position_limits((limits.lower, limits.upper))
+    drake_params.set_joint_velocity_limits((-limits.velocity, limits.velocity))
+    ours, ours_solver, drake = [], [], []
+    zeros = np.zeros(7)
+    clock = time.perf_counter
+    for q, twist in zip(states, twists):
+        start = clock()
+        _, J = arm.fk_and_jacobian(q)
+        resolve(J, twist, q, q, dt)
+        ours.append(clock() - start)
+        start = clock()
+        resolve(J, twist, q, q, dt)
+        ours_solver.append(clock() - start)
+        # Drake orders spatial velocity [angular; linear].
+        V = np.concatenate([twist[3:], twist[:3]])
+        J_drake = np.vstack([J[3:], J[:3]])
+        start = clock()
+        DoDifferentialInverseKinematics(q, zeros, V, J_drake, drake_params)
+        drake.append(clock() - start)
+    return {"ours_with_kinematics": _stats_us(ours), "ours": _stats_us(ours_solver), "drake_qp": _stats_us(drake)}
+
+
+def _plant_only_rtf(scenario, duration: float) -> float:
+    """The bare plant of the scenario (same step, contact model, obstacles), desired states held."""
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from drake_baxter.model import READY_POSE, add_baxter, filter_robot_self_collisions
+    from drake_baxter.teleop_diagram import PLANT_CONFIG, add_obstacles, oriented_boxes
+
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=scenario.robot.time_step_s, **PLANT_CONFIG), builder)
+    instances = add_baxter(plant)
+    add_obstacles(plant, oriented_boxes(scenario))
+    plant.Finalize()
+    filter_robot_self_collisions(plant, scene_graph, instances)
+    for side in spec.SIDES:
+        hold = builder.AddSystem(ConstantVectorSource(np.concatenate([READY_POSE[side], np.zeros(7)])))
+        builder.Connect(hold.get_output_port(), plant.get_desired_state_input_port(instances.arms[side]))
+    head = builder.AddSystem(ConstantVectorSource(np.zeros(2)))
+    builder.Connect(head.get_output_port(), plant.get_desired_state_input_port(instances.torso))
+    simulator = Simulator(builder.Build())
+    context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    for side in spec.SIDES:
+        plant.SetPositions(context, instances.arms[side], READY_POSE[side])
+    simulator.Initialize()
+    start = time.perf_counter()
+    simulator.AdvanceTo(duration)
+    return duration / (time.perf_counter() - start)
+
+
+def bench_diagram(duration: float) -> dict:
+    """Real-time factors of ours, the bare plant and the Drake-QP variant on the default scenario."""
+    from drake_baxter.scenario import load_scenario, with_overrides
+    from drake_baxter.simulate import run_scenario
+
+    scenario = with_overrides(load_scenario(), duration_s=duration)
+    drake_qp = with_overrides(scenario, planner=dataclasses.replace(scenario.planner, method="drake_qp"))
+    result = {"scenario": scenario.name, "duration_s": duration, "plant_time_step_s": scenario.robot.time_step_s}
+    result["plant_only"] = _plant_only_rtf(scenario, duration)
+    _, wall = run_scenario(scenario, progress=False)
+    result["ours"] = duration / wall
+    _, wall = run_scenario(drake_qp, progress=False)
+    result["drake_qp"] = duration / wall
+    return result
+
+
+def bench_sweep(runs: int, duration: float) -> dict:
+    """Runs per minute of a small sweep with one worker and with every core, and the scaling."""
+    from drake_baxter.scenario import load_scenario
+    from drake_baxter.sweep import run_sweep
+
+    cores = os.cpu_count() or 1
+    base = load_scenario(Path(__file__).resolve().parents[1] / "diagrams" / "rate_mismatch.yaml")
+    haptic = [100.0 * (i + 1) for i in range(runs)]
+    result = {"runs": runs, "duration_s": duration, "cores": cores}
+    for label, workers in (("1", 1), ("all", cores)):
+        with tempfile.TemporaryDirectory() as tmp:
+            start = time.perf_counter()
+            run_sweep(base, haptic_hz=haptic, robot_hz=[100.0], delay_ms=[0.0], fixes=["own_command"],
+                      duration=duration, workers=workers, scheduler=None, out_dir=Path(tmp), progress=False,
+                      plots=False)
+            result[f"runs_per_min_{label}"] = runs / (time.perf_counter() - start) * 60.0
+    result["scaling"] = result["runs_per_min_all"] / result["runs_per_min_1"]
+    return result
+
+
+def bench_memory(duration: float) -> dict:
+    """Peak RSS [MB] of a separate process that runs the dual-arm simulation with logging and writes it."""
+    code = (
+        "import resource, sys, tempfile, pathlib\n"
+        "from drake_baxter.scenario import load_scenario, with_overrides\n"
+        "from drake_baxter.simulate import simulate_to_directory\n"
+        f"s = with_overrides(load_scenario(), duration_s={duration!r})\n"
+        "with tempfile.TemporaryDirectory() as d:\n"
+        "    simulate_to_directory(s, pathlib.Path(d), plots=False, progress=False)\n"
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
+    output = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    return {"duration_s": duration, "peak_rss_mb": int(output.strip().splitlines()[-1]) / 1024.0}
+
+
+def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
+    """All four measurements; ``quick`` shrinks each (for the test and a first look)."""
+    steps = [
+        ("planner step", lambda: bench_planner_step(300 if quick else 3000)),
+        ("diagram", lambda: bench_diagram(1.0 if quick else 14.0)),
+        ("sweep", lambda: bench_sweep(2 if quick else 4, 0.5 if quick else 3.0)),
+        ("memory", lambda: bench_memory(2.0 if quick else 60.0)),
+    ]
+    results = {}
+    for name, step in steps:
+        if progress:
+            print(f"bench: {name} ...", file=sys.stderr, flush=True)
+        results[name] = step()
+    planner, diagram, sweep = results["planner step"], results["diagram"], results["sweep"]
+    return {
+        "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
+                    "processor": platform.processor() or platform.machine()},
+        "quick": quick,
+        "planner_step_us": planner["ours"],
+        "planner_step_with_kinematics_us": planner["ours_with_kinematics"],
+        "drake_qp_step_us": planner["drake_qp"],
+        "diagram_rtf": {k: diagram[k] for k in ("ours", "plant_only", "drake_qp")},
+        "diagram": diagram,
+        "sweep": sweep,
+        "peak_rss_mb": results["memory"]["peak_rss_mb"],
+        "memory": results["memory"],
+    }
+
+
+def format_table(result: dict) -> str:
+    """The Markdown table the command prints and BENCHMARKS.md keeps."""
+    p, k, d = result["planner_step_us"], result["planner_step_with_kinematics_us"], result["drake_qp_step_us"]
+    rtf, sweep = result["diagram_rtf"], result["sweep"]
+    rows = [
+        ("planner step, ours (forecast_new_safety)", f"{p['median']:.1f} us median, {p['p95']:.1f} us p95",
+         f"{d['median'] / p['median']:.2f}x faster than Drake's QP"),
+        ("planner step, ours incl. FK + Jacobian", f"{k['median']:.1f} us median, {k['p95']:.1f} us p95",
+         f"{d['median'] / k['median']:.2f}x Drake's QP"),
+        ("Drake DoDifferentialInverseKinematics", f"{d['median']:.1f} us median, {d['p95']:.1f} us p95", "1.00x"),
+        ("diagram RTF, ours (default dual arm)", f"{rtf['ours']:.2f}x real time",
+         f"{rtf['ours'] / rtf['plant_only']:.2f} of the bare plant"),
+        ("diagram RTF, bare plant", f"{rtf['plant_only']:.2f}x real time", "1.00"),
+        ("diagram RTF, Drake's DiffIK integrator", f"{rtf['drake_qp']:.2f}x real time",
+         f"ours / drake_qp = {rtf['ours'] / rtf['drake_qp']:.2f}"),
+        ("sweep, 1 worker", f"{sweep['runs_per_min_1']:.1f} runs/min", ""),
+        (f"sweep, {sweep['cores']} workers", f"{sweep['runs_per_min_all']:.1f} runs/min",
+         f"scaling {sweep['scaling']:.2f}"),
+        (f"peak RSS, {result['memory']['duration_s']:.0f} s dual arm with logs", f"{result['peak_rss_mb']:.0f} MB", ""),
+    ]
+    lines = ["| measurement | value | ratio |", "| --- | --- | --- |"]
+    lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    return "\n".join(lines)
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("--quick", action="store_true", help="small versions of every measurement (< 20 s)")
+    parser.add_argument("--json", help="also write the results as JSON here")
+
+
+def run(args) -> int:
+    result = run_bench(quick=args.quick)
+    print(format_table(result))
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(result, indent=2) + "\n")
+        print(f"wrote {args.json}")
+    return 0
