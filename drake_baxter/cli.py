@@ -115,6 +115,17 @@ def build_parser() -> argparse.ArgumentParser:
     diagram.add_argument("--out", required=True, help="output path (.svg or .png with Graphviz, else .dot)")
     diagram.set_defaults(run=_diagram)
 
+    from drake_baxter import move
+    move_parser = commands.add_parser("move", help="one arm from a start to a goal (the thesis's section 4.2 loop)")
+    move.add_arguments(move_parser)
+    move_parser.set_defaults(run=move.run)
+
+    from drake_baxter import reproduce
+    reproduce_parser = commands.add_parser("reproduce", help="reproduce a thesis result: thesis-ch4")
+    reproduce_parser.add_argument("case", choices=["thesis-ch4"], help="which result")
+    reproduce.add_arguments(reproduce_parser)
+    reproduce_parser.set_defaults(run=reproduce.run)
+
     from drake_baxter import bench
     bench_parser = commands.add_parser("bench", help="measure speed: planner step, diagram, sweep, memory")
     bench.add_arguments(bench_parser)
