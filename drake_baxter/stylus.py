@@ -142,30 +142,30 @@ def _finite_time(value, name: str) -> float:
     return t
 
 
-def _quaternion_slerp(q0: np.ndarray, q1: np.ndarray, s: np.ndarray) -> np.ndarray:
-    """Row-wise slerp of unit quaternions (n, 4) at fractions s (n,), as Eigen's slerp
-    (the arc of ``q0 . q1``'s sign, linear blend when the two nearly coincide)."""
-    d = np.sum(q0 * q1, axis=1)
-    abs_d = np.abs(d)
-    nearly_equal = abs_d >= 1.0 - np.finfo(float).eps
-    theta = np.arccos(np.minimum(abs_d, 1.0))
-    # Where nearly_equal, sin(theta) may be 0: those rows take the linear weights instead.
-    sin_theta = np.where(nearly_equal, 1.0, np.sin(theta))
-    scale0 = np.where(nearly_equal, 1.0 - s, np.sin((1.0 - s) * theta) / sin_theta)
-    scale1 = np.where(nearly_equal, s, np.sin(s * theta) / sin_theta)
-    scale1 = np.where(d < 0.0, -scale1, scale1)
-    return scale0[:, None] * q0 + scale1[:, None] * q1
+def _quaternion_to_matrix_map() -> np.ndarray:
+    """(16, 9): the entries of ``q q^T`` (q = [w, x, y, z]) to ``|q|^2 R(q)`` row-major."""
+    w, x, y, z = range(4)
+    M = np.zeros((4, 4, 9))
+    for entry, terms in enumerate([
+            [(w, w, 1), (x, x, 1), (y, y, -1), (z, z, -1)], [(x, y, 2), (w, z, -2)],
+            [(x, z, 2), (w, y, 2)], [(x, y, 2), (w, z, 2)],
+            [(w, w, 1), (x, x, -1), (y, y, 1), (z, z, -1)], [(y, z, 2), (w, x, -2)],
+            [(x, z, 2), (w, y, -2)], [(y, z, 2), (w, x, 2)],
+            [(w, w, 1), (x, x, -1), (y, y, -1), (z, z, 1)]]):
+        for a, b, weight in terms:
+            M[a, b, entry] = weight
+    return M.reshape(16, 9)
+
+
+_QUATERNION_TO_MATRIX = _quaternion_to_matrix_map()
 
 
 def _quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    """Rotation matrices (n, 3, 3) of quaternions (n, 4) [w, x, y, z], normalised first."""
-    q = q / np.sqrt(np.sum(q * q, axis=1))[:, None]
-    w, x, y, z = q.T
-    return np.stack([
-        1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
-        2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
-        2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y),
-    ], axis=1).reshape(-1, 3, 3)
+    """Rotation matrices (n, 3, 3) of non-zero quaternions (n, 4) [w, x, y, z]."""
+    outer = (q[:, :, None] * q[:, None, :]).reshape(-1, 1, 16)
+    # One BLAS call per row, so a row's bits do not depend on how many rows there are.
+    scaled = (outer @ _QUATERNION_TO_MATRIX).reshape(-1, 3, 3)
+    return scaled / np.add.reduce(q * q, axis=1)[:, None, None]
 
 
 class ScriptedStylus:
@@ -222,6 +222,14 @@ class ScriptedStylus:
             if quaternions[i] @ quaternions[i - 1] < 0.0:
                 quaternions[i] = -quaternions[i]
         self._quaternions = quaternions
+        # Per segment: duration, position step, and the slerp arc (as Eigen's slerp: a
+        # linear blend where the two ends nearly coincide).
+        self._durations = np.diff(self._times)
+        self._position_steps = np.diff(self._positions, axis=0)
+        dots = np.minimum(np.sum(quaternions[:-1] * quaternions[1:], axis=1), 1.0)
+        self._linear_segments = dots >= 1.0 - np.finfo(float).eps
+        self._arcs = np.arccos(dots)
+        self._arc_sines = np.where(self._linear_segments, 1.0, np.sin(self._arcs))
 
         # Per button: event times and the state from each event on.
         button_times = {1: [], 2: []}
@@ -283,17 +291,19 @@ class ScriptedStylus:
         return self._button_states[button][count]
 
     def _poses(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        p = np.stack([np.interp(times, self._times, self._positions[:, i]) for i in range(3)],
-                     axis=1)
         if len(self._times) == 1:
-            q = np.repeat(self._quaternions, len(times), axis=0)
-        else:
-            # Segment [t_i, t_i+1] holding each time; outside the keyframes s is clipped.
-            i = np.clip(np.searchsorted(self._times, times, side="right") - 1, 0,
-                        len(self._times) - 2)
-            t0, t1 = self._times[i], self._times[i + 1]
-            s = np.clip((times - t0) / (t1 - t0), 0.0, 1.0)
-            q = _quaternion_slerp(self._quaternions[i], self._quaternions[i + 1], s)
+            return (np.repeat(self._positions, len(times), axis=0),
+                    _quaternion_to_matrix(np.repeat(self._quaternions, len(times), axis=0)))
+        # Segment [t_i, t_i+1] holding each time; outside the keyframes s is clipped.
+        i = np.searchsorted(self._times, times, side="right") - 1
+        i = np.minimum(np.maximum(i, 0), len(self._times) - 2)
+        s = np.minimum(np.maximum((times - self._times[i]) / self._durations[i], 0.0), 1.0)
+        p = self._positions[i] + s[:, None] * self._position_steps[i]
+        arc, sine = self._arcs[i], self._arc_sines[i]
+        linear = self._linear_segments[i]
+        weight0 = np.where(linear, 1.0 - s, np.sin((1.0 - s) * arc) / sine)
+        weight1 = np.where(linear, s, np.sin(s * arc) / sine)
+        q = weight0[:, None] * self._quaternions[i] + weight1[:, None] * self._quaternions[i + 1]
         return p, _quaternion_to_matrix(q)
 
     def pose(self, t: float) -> tuple[np.ndarray, np.ndarray]:
@@ -323,13 +333,14 @@ class ScriptedStylus:
                 f"times must be a 1-D array of finite times [s], got shape {times.shape}")
         p, R = self._poses(times)
         b1, b2 = self._buttons(times, 1), self._buttons(times, 2)
-        faulty = np.zeros(len(times), dtype=bool)
-        for t0, t1 in self._nan_intervals:
-            faulty |= (t0 <= times) & (times <= t1)
-        p[faulty] = np.nan
-        R[faulty] = np.nan
-        b1 = b1 & ~faulty
-        b2 = b2 & ~faulty
+        if self._nan_intervals:
+            faulty = np.zeros(len(times), dtype=bool)
+            for t0, t1 in self._nan_intervals:
+                faulty |= (t0 <= times) & (times <= t1)
+            p[faulty] = np.nan
+            R[faulty] = np.nan
+            b1 = b1 & ~faulty
+            b2 = b2 & ~faulty
         return p, R, b1, b2
 
     def sample(self, t: float) -> StylusSample:

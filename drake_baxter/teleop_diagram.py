@@ -196,7 +196,8 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
             ScriptedStylus.from_config(arm.stylus), rate_hz=omni.rate_hz, linear_gain=omni.linear_gain,
             angular_gain=omni.angular_gain, max_linear_speed=omni.max_linear_speed,
             max_angular_speed=omni.max_angular_speed, R_BD=R_BD, control_frame=omni.control_frame,
-            max_force_N=collision_cfg.max_force_N))
+            max_force_N=collision_cfg.max_force_N,
+            force_rate_hz=planner_rate))  # the force input only changes on the feedback link's receiver ticks
         if planner_cfg.method == "drake_qp":
             planner, q_command_port = _add_drake_qp_planner(builder, side, q0, limits, planner_rate, scenario)
         else:

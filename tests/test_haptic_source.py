@@ -9,14 +9,18 @@ from hypothesis import strategies as st
 from pydrake.math import RollPitchYaw, RotationMatrix
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource
+from pydrake.systems.primitives import ConstantVectorSource, Sine, VectorLogSink, ZeroOrderHold
 
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.stylus import ScriptedStylus, StylusSample
 from drake_baxter.systems.haptic_source import (
+    COMMAND_COLUMNS,
+    HapticParams,
     HapticSource,
+    HapticState,
     clutch_displacement,
     displacement_to_twist,
+    process_samples,
     render_force,
     rotation_vector,
     saturate_norm,
@@ -394,3 +398,384 @@ def test_simulates_with_force_input_unconnected():
     context = haptic.GetMyContextFromRoot(simulator.get_context())
     np.testing.assert_array_equal(haptic.GetOutputPort("rendered_force").Eval(context),
                                   np.zeros(3))
+
+
+# --- The shared recursion, the precomputed path and the batched force rendering. ---
+
+COMMAND_PORTS = list(COMMAND_COLUMNS)
+
+
+class FaultyScript:
+    """A ScriptedStylus whose R_DS is corrupted in time windows: scaled by 1.1, reflected,
+    or perturbed within the rotation tolerance; offers sample and sample_many."""
+
+    def __init__(self, stylus, scaled=(), reflected=(), perturbed=()):
+        self.stylus = stylus
+        self.windows = [(w, np.diag([1.1, 1.1, 1.1])) for w in scaled]
+        self.windows += [(w, np.diag([1.0, 1.0, -1.0])) for w in reflected]
+        self.windows += [(w, np.eye(3) + 5e-5 * np.array([[0, 1, 0], [1, 0, 0], [0, 0, 1]]))
+                         for w in perturbed]
+
+    def sample_many(self, times):
+        times = np.asarray(times, float)
+        p, R, b1, b2 = self.stylus.sample_many(times)
+        for (t0, t1), M in self.windows:
+            inside = (t0 <= times) & (times <= t1)
+            R[inside] = R[inside] @ M
+        return p, R, b1, b2
+
+    def sample(self, t):
+        p, R, b1, b2 = self.sample_many([t])
+        return StylusSample(p[0], R[0], b1[0], b2[0])
+
+
+class LiveOnly:
+    """The same readings through sample(t) only, as a live device."""
+
+    def __init__(self, stylus):
+        self.stylus = stylus
+
+    def sample(self, t):
+        return self.stylus.sample(t)
+
+
+def hard_script():
+    """NaN intervals, non-rotations, button chatter, re-clutching (also during a fault)."""
+    keyframes = [(0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+                 (0.3, [0.03, -0.02, 0.01], [0.4, -0.3, 1.2]),
+                 (0.6, [-0.05, 0.04, -0.02], [-0.5, 1.0, -2.9]),
+                 (0.9, [0.07, 0.05, 0.03], [2.0, 0.1, 3.0])]
+    buttons = [(0.010, 1, True), (0.120, 1, False), (0.1205, 1, True)]
+    # Chatter on both buttons, one change per tick and faster than the ticks.
+    buttons += [(0.200 + 0.001 * i, 1 + i % 2, bool(i // 2 % 2)) for i in range(12)]
+    buttons += [(0.2505, 2, True), (0.2507, 2, False), (0.305, 1, True), (0.4505, 1, False),
+                (0.452, 1, True), (0.700, 2, True), (0.7005, 2, False), (0.701, 2, True)]
+    buttons.sort(key=lambda e: e[0])
+    stylus = ScriptedStylus(keyframes, buttons,
+                            nan_intervals=[(0.05, 0.0525), (0.4495, 0.4525), (0.8, 0.8)])
+    return FaultyScript(stylus, scaled=[(0.33, 0.335)], reflected=[(0.5, 0.502)],
+                        perturbed=[(0.6, 0.65)])
+
+
+def per_tick_outputs(system, ticks):
+    """Steps a per-tick HapticSource tick by tick; rows of the five command outputs."""
+    context = system.CreateDefaultContext()
+    rows = []
+    for k in range(ticks):
+        context.SetTime(k * system.period)
+        context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
+        rows.append(np.concatenate([system.GetOutputPort(n).Eval(context) for n in COMMAND_PORTS]))
+    return np.array(rows)
+
+
+def precomputed_outputs(system, times):
+    context = system.CreateDefaultContext()
+    rows = []
+    for t in times:
+        context.SetTime(t)
+        rows.append(np.concatenate([system.GetOutputPort(n).Eval(context) for n in COMMAND_PORTS]))
+    return np.array(rows)
+
+
+@pytest.mark.parametrize("control_frame", ["base", "end_effector"])
+def test_precomputed_path_equals_per_tick_path_bit_for_bit(control_frame):
+    """At every tick time the precomputed outputs equal the per-tick ones exactly."""
+    kwargs = dict(rate_hz=1000.0, R_BD=R_BD, control_frame=control_frame, deadband_m=0.001,
+                  deadband_rad=0.01, max_angular_speed=0.5)
+    script = hard_script()
+    live = HapticSource(LiveOnly(script), **kwargs)
+    fast = HapticSource(script, block_s=0.137, **kwargs)
+    assert fast.precomputed and not live.precomputed
+    ticks = 1000
+    expected = per_tick_outputs(live, ticks)
+    # Tick k is shown from just after t_k up to and including t_k+1.
+    after = (np.arange(ticks) + 1e-6) * live.period
+    np.testing.assert_array_equal(precomputed_outputs(fast, after), expected)
+    np.testing.assert_array_equal(precomputed_outputs(fast, after + 0.5 * live.period), expected)
+    np.testing.assert_array_equal(
+        precomputed_outputs(fast, (np.arange(ticks) + 1) * live.period), expected)
+    # Going back in time recomputes evicted blocks from their stored start states.
+    np.testing.assert_array_equal(precomputed_outputs(fast, after[::-7]), expected[::-7])
+    # The script exercises what it should: rejections, re-clutches, toggles, motion.
+    columns = {name: expected[:, COMMAND_COLUMNS[name]] for name in COMMAND_PORTS}
+    # NaN: ticks 50-52, 450-452, 800; scaled: 330-335; reflected: 500-502.
+    assert columns["rejected_samples"][-1, 0] == 3 + 3 + 1 + 6 + 3
+    assert np.count_nonzero(np.diff(columns["clutch"][:, 0]) > 0) >= 4
+    assert np.count_nonzero(np.diff(columns["gripper"][:, 0]) != 0) >= 4
+    assert np.count_nonzero(np.any(columns["twist_command"] != 0, axis=1)) > 500
+
+
+def test_precomputed_output_at_a_tick_time_is_the_previous_tick():
+    """At t_k the output is still tick k-1's (initial values at t = 0); just after, tick k's."""
+    fast = HapticSource(hard_script(), rate_hz=1000.0)
+    ticks = np.arange(1, 400)
+    at_ticks = precomputed_outputs(fast, ticks * fast.period)
+    np.testing.assert_array_equal(precomputed_outputs(fast, (ticks - 0.5) * fast.period), at_ticks)
+    np.testing.assert_array_equal(precomputed_outputs(fast, [0.0]), np.zeros((1, 10)))
+    assert precomputed_outputs(fast, [1e-9])[0, 6] == 0.0  # tick 0: clutch not yet pressed
+
+
+def test_precomputed_path_in_a_simulator_matches_per_tick_logs():
+    """Logged at the device rate in one Simulator, both paths log identical samples."""
+    script = hard_script()
+    builder = DiagramBuilder()
+    logs = {}
+    for name, stylus in (("live", LiveOnly(script)), ("fast", script)):
+        haptic = builder.AddNamedSystem(name, HapticSource(stylus, rate_hz=500.0, block_s=0.25))
+        for port in COMMAND_PORTS:
+            sink = builder.AddSystem(VectorLogSink(haptic.GetOutputPort(port).size(), 1 / 500.0))
+            builder.Connect(haptic.GetOutputPort(port), sink.get_input_port())
+            logs[name, port] = sink
+    simulator = Simulator(builder.Build())
+    simulator.AdvanceTo(0.95)
+    context = simulator.get_context()
+    for port in COMMAND_PORTS:
+        live = logs["live", port].FindLog(context)
+        fast = logs["fast", port].FindLog(context)
+        np.testing.assert_array_equal(fast.sample_times(), live.sample_times())
+        np.testing.assert_array_equal(fast.data(), live.data())
+
+
+def test_precomputed_path_declares_only_the_force_event_and_no_feedthrough():
+    """Precomputed: one periodic event, at the force rate; outputs depend on time only."""
+    fast = HapticSource(hard_script(), rate_hz=1000.0, force_rate_hz=100.0)
+    attribute = fast.GetUniquePeriodicDiscreteUpdateAttribute()
+    assert attribute.period_sec() == pytest.approx(0.01) and attribute.offset_sec() == 0.0
+    assert fast.force_period == pytest.approx(0.01)
+    assert not fast.HasAnyDirectFeedthrough()
+    context = fast.CreateDefaultContext()
+    # The command outputs depend on time only: no state is needed to evaluate them.
+    assert context.num_discrete_state_groups() == 1
+
+
+def test_live_path_with_slower_force_rate_updates_force_every_fourth_tick():
+    """Per tick with force_rate_hz = rate_hz / 4: the stamp moves every tick, the force every 4."""
+    builder = DiagramBuilder()
+    live = builder.AddSystem(HapticSource(ManualStylus(), rate_hz=1000.0, force_rate_hz=250.0))
+    assert live.GetUniquePeriodicDiscreteUpdateAttribute() is None  # two timings
+    sine = builder.AddSystem(Sine(np.full(3, 0.5), np.full(3, 20.0), np.zeros(3)))
+    builder.Connect(sine.get_output_port(0), live.GetInputPort("force_W"))
+    logs = {}
+    for port in ("command_stamp", "rendered_force"):
+        logs[port] = builder.AddSystem(VectorLogSink(live.GetOutputPort(port).size(), 0.0005))
+        builder.Connect(live.GetOutputPort(port), logs[port].get_input_port())
+    simulator = Simulator(builder.Build())
+    simulator.AdvanceTo(0.05)
+    changes = {port: np.flatnonzero(np.any(np.diff(log.FindLog(simulator.get_context()).data(),
+                                                   axis=1) != 0, axis=0))
+               for port, log in logs.items()}
+    # Log samples are half a tick apart; a change after sample i shows the update at i / 2 ms.
+    np.testing.assert_array_equal(np.unique(np.diff(changes["command_stamp"])), [2])
+    np.testing.assert_array_equal(np.unique(np.diff(changes["rendered_force"])), [8])
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    ({"force_rate_hz": 300.0}, "force_rate_hz"), ({"force_rate_hz": 2000.0}, "force_rate_hz"),
+    ({"force_rate_hz": 0.0}, "force_rate_hz"), ({"force_rate_hz": math.nan}, "force_rate_hz"),
+    ({"block_s": 0.0}, "block_s"), ({"block_s": math.inf}, "block_s"),
+])
+def test_bad_force_rate_and_block_raise(kwargs, match):
+    """force_rate_hz must divide rate_hz; block_s must be finite and positive."""
+    with pytest.raises(ConfigurationError, match=match):
+        HapticSource(ManualStylus(), rate_hz=1000.0, **kwargs)
+
+
+class BadShapes:
+    """A stylus whose sample_many returns positions of the wrong shape."""
+
+    def sample(self, t):
+        return StylusSample(np.zeros(3), np.eye(3))
+
+    def sample_many(self, times):
+        n = len(times)
+        return np.zeros((n, 2)), np.tile(np.eye(3), (n, 1, 1)), np.zeros(n, bool), np.zeros(n, bool)
+
+
+class NotATuple(BadShapes):
+    """A stylus whose sample_many returns a list of samples."""
+
+    def sample_many(self, times):
+        return [self.sample(t) for t in times]
+
+
+@pytest.mark.parametrize("stylus, match", [(BadShapes(), "p_DS_D"), (NotATuple(), "sample_many")])
+def test_bad_sample_many_result_raises(stylus, match):
+    """A malformed sample_many result raises ConfigurationError naming the problem."""
+    system = HapticSource(stylus)
+    context = system.CreateDefaultContext()
+    context.SetTime(0.5)
+    with pytest.raises(ConfigurationError, match=match):
+        system.GetOutputPort("twist_command").Eval(context)
+
+
+def random_samples(rng, n):
+    """Random valid and invalid samples with chattering buttons."""
+    p = rng.uniform(-0.05, 0.05, (n, 3))
+    R = np.array([axis_angle_matrix(rng.normal(size=3), rng.uniform(0, np.pi)) for _ in range(n)])
+    kind = rng.integers(0, 10, n)
+    p[kind == 0, rng.integers(0, 3)] = np.nan
+    R[kind == 1] *= 1.01
+    R[kind == 2] = R[kind == 2] @ np.diag([1.0, -1.0, 1.0])
+    R[kind == 3, 1, 1] = np.inf
+    b1 = rng.random(n) < 0.7
+    b2 = rng.random(n) < 0.5
+    return np.arange(n) * 0.001, p, R, b1, b2
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1), n=st.integers(1, 60), split=st.integers(0, 60))
+def test_process_samples_batches_agree_with_one_at_a_time(seed, n, split):
+    """Any split of a sample sequence into batches, carrying state, gives the same bits."""
+    rng = np.random.default_rng(seed)
+    t, p, R, b1, b2 = random_samples(rng, n)
+    params = HapticParams(R_out_D=R_BD, deadband_m=0.002)
+    whole, end = process_samples(HapticState.initial(), t, p, R, b1, b2, params)
+    split = min(split, n)
+    first, mid = process_samples(HapticState.initial(), t[:split], p[:split], R[:split],
+                                 b1[:split], b2[:split], params)
+    second, end2 = process_samples(mid, t[split:], p[split:], R[split:], b1[split:], b2[split:],
+                                   params)
+    np.testing.assert_array_equal(np.concatenate([first, second]), whole)
+    state = HapticState.initial()
+    for k in range(n):
+        row, state = process_samples(state, t[k:k + 1], p[k:k + 1], R[k:k + 1], b1[k:k + 1],
+                                     b2[k:k + 1], params)
+        np.testing.assert_array_equal(row[0], whole[k])
+    for a, b in zip(end, end2):
+        np.testing.assert_array_equal(a, b)
+
+
+def reference_stream(t, p, R, b1, b2, gain=5.0, angular_gain=2.0, v_max=0.25, w_max=1.0):
+    """A plain per-tick loop written from the documented rules, with Drake's log map."""
+    zero_p, zero_R, held1, held2, gripper, stamp, rejected = np.zeros(3), np.eye(3), 0, 0, 0, 0.0, 0
+    rows = []
+    for k in range(len(t)):
+        ok = (np.all(np.isfinite(p[k])) and np.all(np.isfinite(R[k]))
+              and np.max(np.abs(R[k] @ R[k].T - np.eye(3))) <= 1e-4 and np.linalg.det(R[k]) > 0)
+        twist = np.zeros(6)
+        if not ok:
+            rejected += 1
+        else:
+            if b2[k] and not held2:
+                gripper = 1 - gripper
+            if b1[k] and not held1:
+                zero_p, zero_R = p[k], R[k]
+            elif b1[k]:
+                aa = RotationMatrix.ProjectToRotationMatrix(R[k] @ zero_R.T).ToAngleAxis()
+                v = gain * (p[k] - zero_p)
+                w = angular_gain * aa.angle() * aa.axis()
+                twist = np.concatenate([v * min(1, v_max / max(np.linalg.norm(v), 1e-300)),
+                                        w * min(1, w_max / max(np.linalg.norm(w), 1e-300))])
+            held1, held2, stamp = b1[k], b2[k], t[k]
+        rows.append(np.concatenate([twist, [held1, gripper, stamp, rejected]]))
+    return np.array(rows)
+
+
+@settings(max_examples=20, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_process_samples_matches_a_plain_per_tick_reference(seed):
+    """The vectorised recursion equals a straightforward loop over ticks (to rounding)."""
+    rng = np.random.default_rng(seed)
+    t, p, R, b1, b2 = random_samples(rng, 80)
+    commands, _ = process_samples(HapticState.initial(), t, p, R, b1, b2, HapticParams())
+    np.testing.assert_allclose(commands, reference_stream(t, p, R, b1, b2), atol=1e-9)
+
+
+def test_rotation_tolerance_is_the_documented_one():
+    """An R_DS off by 5e-5 in R R^T is accepted, one off by 2e-4 is rejected."""
+    params = HapticParams()
+    for epsilon, rejected in ((2.5e-5, 0), (1e-4, 1)):
+        R = np.eye(3) + epsilon * np.diag([1.0, 0.0, 0.0])
+        commands, _ = process_samples(HapticState.initial(), [0.0], np.zeros((1, 3)), R[None],
+                                      [True], [False], params)
+        assert commands[0, 9] == rejected
+
+
+def test_process_samples_rejects_bad_shapes():
+    """Wrongly shaped samples raise ConfigurationError naming the argument."""
+    with pytest.raises(ConfigurationError, match="R_DS"):
+        process_samples(HapticState.initial(), [0.0, 1.0], np.zeros((2, 3)), np.eye(3)[None],
+                        [False, False], [False, False], HapticParams())
+
+
+@settings(max_examples=40, deadline=None)
+@given(magnitude=st.floats(0.0, 10.0), mean_sq=st.floats(0.0, 0.88**2),
+       ticks=st.integers(1, 40), alpha=st.floats(1e-3, 0.5))
+def test_render_force_over_ticks_equals_repeated_single_ticks(magnitude, mean_sq, ticks, alpha):
+    """render_force(ticks=n) is exactly n one-tick calls with the request held."""
+    force_B = magnitude * np.array([0.6, -0.8, 0.0])
+    limits = dict(alpha=alpha, max_force=3.3, continuous_force=0.88)
+    expected_mean_sq = mean_sq
+    for _ in range(ticks):
+        expected_force, expected_mean_sq = render_force(force_B, R_BD, expected_mean_sq, **limits)
+    force, new_mean_sq = render_force(force_B, R_BD, mean_sq, ticks=ticks, **limits)
+    assert new_mean_sq == expected_mean_sq
+    np.testing.assert_array_equal(force, expected_force)
+
+
+def test_render_force_rejects_zero_ticks():
+    """ticks < 1 raises ConfigurationError."""
+    with pytest.raises(ConfigurationError, match="ticks"):
+        render_force(np.zeros(3), np.eye(3), 0.0, alpha=0.1, max_force=3.3,
+                     continuous_force=0.88, ticks=0)
+
+
+def test_force_rate_updates_reproduce_the_per_device_tick_recursion():
+    """With a request piecewise constant at the force rate, the thermal average after N
+    updates at 100 Hz equals the per-device-tick (1 kHz) recursion exactly."""
+    rate_hz, force_rate_hz, tau = 1000.0, 100.0, 0.2
+    # A precomputed stylus, so that the force update is the only periodic event.
+    system = HapticSource(hard_script(), rate_hz=rate_hz, force_rate_hz=force_rate_hz,
+                          force_time_constant=tau, R_BD=R_BD)
+    context = system.CreateDefaultContext()
+    alpha = 1.0 - math.exp(-1.0 / (rate_hz * tau))
+    rng = np.random.default_rng(3)
+    reference_mean_sq, tick = 0.0, -1
+    for update in range(60):
+        t = update / force_rate_hz
+        request = rng.uniform(-3.0, 3.0, 3)
+        system.GetInputPort("force_W").FixValue(context, request)
+        context.SetTime(t)
+        # The update's own tick and those since the previous update saw this request.
+        for _ in range(round(t * rate_hz) - tick):
+            force, reference_mean_sq = render_force(request, system.R_BD, reference_mean_sq,
+                                                    alpha=alpha, max_force=3.3,
+                                                    continuous_force=0.88)
+        tick = round(t * rate_hz)
+        context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
+        assert system.force_mean_square(context) == reference_mean_sq
+        np.testing.assert_array_equal(system.GetOutputPort("rendered_force").Eval(context), force)
+    assert reference_mean_sq == pytest.approx(0.88**2, rel=1e-3)  # the limit was engaged
+
+
+def test_force_rate_in_a_simulator_matches_rendering_every_tick():
+    """Fed by a 100 Hz zero-order hold, 100 Hz force updates hold the 1 kHz rendering: the
+    thermal averages agree after each update, and the held force is the update tick's."""
+    builder = DiagramBuilder()
+    sine = builder.AddSystem(Sine(np.array([2.5, 1.0, 0.5]), np.array([3.0, 5.0, 7.0]),
+                                  np.array([0.0, 1.0, 2.0])))
+    hold = builder.AddSystem(ZeroOrderHold(0.01, 3))
+    builder.Connect(sine.get_output_port(0), hold.get_input_port())
+    systems, logs = {}, {}
+    for force_rate_hz in (100.0, 1000.0):
+        haptic = builder.AddSystem(HapticSource(hard_script(), rate_hz=1000.0, R_BD=R_BD,
+                                                force_rate_hz=force_rate_hz,
+                                                force_time_constant=0.1))
+        builder.Connect(hold.get_output_port(), haptic.GetInputPort("force_W"))
+        log = builder.AddSystem(VectorLogSink(3, 1.0 / force_rate_hz))
+        builder.Connect(haptic.GetOutputPort("rendered_force"), log.get_input_port())
+        systems[force_rate_hz], logs[force_rate_hz] = haptic, log
+    simulator = Simulator(builder.Build())
+    root = simulator.get_context()
+    for update in range(1, 40):
+        # Just after the update at update / 100 s.
+        simulator.AdvanceTo(update / 100.0 + 1e-4)
+        slow, fast = (systems[rate].force_mean_square(systems[rate].GetMyContextFromRoot(root))
+                      for rate in (100.0, 1000.0))
+        assert slow == fast
+    assert slow > 0.5 * 0.88**2
+    slow_log, fast_log = (logs[rate].FindLog(root).data() for rate in (100.0, 1000.0))
+    # At 10 j ms the 100 Hz output shows tick 10 (j - 1), which the 1 kHz one shows at
+    # 10 (j - 1) + 1 ms.
+    np.testing.assert_array_equal(slow_log[:, 1:40], fast_log[:, 1:391:10])
+    np.testing.assert_array_equal(slow_log[:, 0], np.zeros(3))

@@ -199,3 +199,68 @@ def test_bad_nan_intervals_raise(intervals, match):
     """Bad fault intervals raise ConfigurationError naming the interval."""
     with pytest.raises(ConfigurationError, match=match):
         ScriptedStylus([GOOD], nan_intervals=intervals)
+
+
+def varied_stylus(faults=True):
+    """Several keyframes (one segment of zero rotation, one past a half turn), chattering
+    buttons and (optionally) two fault intervals."""
+    keyframes = [(0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+                 (0.5, [0.02, -0.01, 0.03], [0.0, 0.0, 0.0]),
+                 (1.0, [-0.04, 0.05, -0.02], [1.0, -0.5, 2.5]),
+                 (2.0, [0.07, -0.05, 0.01], [-2.0, 1.0, -2.8])]
+    buttons = [(0.1, 1, True), (0.1, 1, False), (0.1, 1, True), (0.7, 2, True), (0.9, 2, False),
+               (1.5, 1, False)]
+    return ScriptedStylus(keyframes, buttons,
+                          nan_intervals=[(0.3, 0.4), (1.2, 1.2)] if faults else [])
+
+
+@settings(max_examples=30, deadline=None)
+@given(times=st.lists(st.floats(-1.0, 3.0), min_size=1, max_size=40))
+def test_sample_many_rows_equal_sample_bit_for_bit(times):
+    """Row k of sample_many(times) is sample(times[k]) exactly, for any times in any order."""
+    stylus = varied_stylus()
+    p, R, b1, b2 = stylus.sample_many(times)
+    assert p.shape == (len(times), 3) and R.shape == (len(times), 3, 3)
+    assert b1.dtype == bool and b2.dtype == bool
+    for k, t in enumerate(times):
+        sample = stylus.sample(t)
+        np.testing.assert_array_equal(p[k], sample.p_DS_D)
+        np.testing.assert_array_equal(R[k], sample.R_DS)
+        assert (b1[k], b2[k]) == (sample.button1, sample.button2)
+
+
+def test_sample_many_matches_drake_slerp_and_numpy_interp():
+    """Poses equal np.interp positions and Drake's PiecewiseQuaternionSlerp orientations."""
+    from pydrake.trajectories import PiecewiseQuaternionSlerp
+    stylus = varied_stylus(faults=False)
+    key_times = [0.0, 0.5, 1.0, 2.0]
+    key_p = np.array([[0.0, 0.0, 0.0], [0.02, -0.01, 0.03], [-0.04, 0.05, -0.02],
+                      [0.07, -0.05, 0.01]])
+    key_R = [RotationMatrix(RollPitchYaw(rpy)) for rpy in
+             ([0, 0, 0], [0, 0, 0], [1.0, -0.5, 2.5], [-2.0, 1.0, -2.8])]
+    slerp = PiecewiseQuaternionSlerp(key_times, key_R)
+    times = np.linspace(-0.5, 2.5, 301)
+    p, R, _, _ = stylus.sample_many(times)
+    for k, t in enumerate(times):
+        np.testing.assert_allclose(p[k], [np.interp(t, key_times, key_p[:, i]) for i in range(3)],
+                                   atol=1e-15)
+        expected = slerp.orientation(np.clip(t, 0.0, 2.0)).rotation()
+        np.testing.assert_allclose(R[k], expected, atol=1e-13)
+
+
+def test_sample_many_faults_and_buttons():
+    """Fault intervals give NaN poses and released buttons; buttons follow their events."""
+    stylus = varied_stylus()
+    p, R, b1, b2 = stylus.sample_many([0.05, 0.1, 0.35, 0.8, 1.2, 1.6])
+    faulty = np.array([False, False, True, False, True, False])
+    assert np.all(np.isnan(p[faulty])) and np.all(np.isnan(R[faulty]))
+    assert np.all(np.isfinite(p[~faulty])) and np.all(np.isfinite(R[~faulty]))
+    np.testing.assert_array_equal(b1, [False, True, False, True, False, False])
+    np.testing.assert_array_equal(b2, [False, False, False, True, False, False])
+
+
+@pytest.mark.parametrize("times", [[[0.0, 1.0]], [np.nan], [0.0, np.inf], ["a"]])
+def test_sample_many_rejects_bad_times(times):
+    """Times that are not a 1-D array of finite numbers raise ConfigurationError."""
+    with pytest.raises(ConfigurationError, match="times"):
+        varied_stylus().sample_many(times)

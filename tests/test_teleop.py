@@ -128,3 +128,18 @@ def test_bad_scenario_fails_before_simulating(tmp_path, capsys):
     assert main(["simulate", "--scenario", str(bad), "--out", str(tmp_path / "x")]) == 2
     assert "robot.command_rate_hz" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_drake_qp_planner_in_the_diagram():
+    """With planner.method drake_qp, Drake's DiffIK integrator drives the arm and tracks the command."""
+    import dataclasses
+    scenario = load_scenario(data=_PUSH.format(duration=2.0, nan="[]").replace(
+        "p_DS_D: [0.0, -0.05, -0.03]", "p_DS_D: [0.0, -0.01, -0.005]"))  # a gentle push
+    scenario = with_overrides(scenario, planner=dataclasses.replace(scenario.planner, method="drake_qp"))
+    handles = build_teleop_diagram(scenario)
+    assert handles.diagram.HasSubsystemNamed("right.drake_diff_ik")
+    logs, wall = run_scenario(scenario, progress=False)
+    arm = summarize(scenario, logs, wall)["arms"]["right"]
+    assert arm["limit_violations"] == 0
+    assert arm["max_tracking_error_m"] < 0.01
+    assert np.ptp(logs["right"].p_ee, axis=0).max() > 0.05  # it moved

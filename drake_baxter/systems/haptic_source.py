@@ -86,11 +86,9 @@ COMMAND_COLUMNS = {
 }
 _NUM_COMMAND_COLUMNS = 10
 
-# A time within this many ticks below a tick time counts as that tick [-]: covers the
-# rounding of k * period and of other systems' event times (1e-10 tick at 1 kHz and 1 h).
-_TICK_TOLERANCE = 1e-6
-
 _IDENTITY = np.eye(3)
+# Stands in for a rejected sample in the arithmetic: [p_DS_D, R_DS row-major].
+_HARMLESS_SAMPLE = np.concatenate([np.zeros(3), _IDENTITY.ravel()])
 
 
 class HapticState(NamedTuple):
@@ -140,86 +138,98 @@ class HapticParams:
     R_out_D: np.ndarray | None = None
     rotation_tolerance: float = _ROTATION_TOLERANCE
 
+    def __post_init__(self):
+        # Per-part columns [linear, angular] for the row-wise twist maths (not fields).
+        object.__setattr__(self, "_gains", np.array([[self.linear_gain], [self.angular_gain]]))
+        object.__setattr__(self, "_limits",
+                           np.array([[self.max_linear_speed], [self.max_angular_speed]]))
+        object.__setattr__(self, "_deadbands", np.array([[self.deadband_m], [self.deadband_rad]]))
 
-# Row-wise helpers. Written with elementwise operations and reductions over a last axis of
-# length 3 so that every row's result is the same bits whatever the number of rows: the
-# per-tick and the precomputed paths must agree exactly.
+
+# Row-wise helpers. Every row's result must be the same bits whatever the number of rows
+# (the per-tick and the precomputed paths agree exactly), so they use elementwise
+# operations, reductions over a last axis of length 3, and batched matmuls whose every
+# row is one BLAS call of the same shape.
+
+_TINY = 1e-300
+
 
 def _norms(V: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.sum(V * V, axis=-1, keepdims=True))
+    return np.sqrt(np.add.reduce(V * V, axis=-1, keepdims=True))
 
 
 def _mul_transpose(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     """Row-wise ``A B^T`` of (n, 3, 3) stacks."""
-    return np.sum(A[:, :, None, :] * B[:, None, :, :], axis=-1)
-
-
-def _rotate(R: np.ndarray, V: np.ndarray) -> np.ndarray:
-    """Row-wise ``R v`` for one rotation (3, 3) and vectors (n, 3)."""
-    return np.sum(R[None, :, :] * V[:, None, :], axis=-1)
+    return A @ B.transpose(0, 2, 1)
 
 
 def _is_rotation(R: np.ndarray, tolerance: float) -> np.ndarray:
     """Which of the finite (n, 3, 3) matrices are orthonormal within tolerance with det > 0."""
-    orthonormal = np.max(np.abs(_mul_transpose(R, R) - _IDENTITY), axis=(1, 2)) <= tolerance
-    det = (R[:, 0, 0] * (R[:, 1, 1] * R[:, 2, 2] - R[:, 1, 2] * R[:, 2, 1])
-           - R[:, 0, 1] * (R[:, 1, 0] * R[:, 2, 2] - R[:, 1, 2] * R[:, 2, 0])
-           + R[:, 0, 2] * (R[:, 1, 0] * R[:, 2, 1] - R[:, 1, 1] * R[:, 2, 0]))
-    return orthonormal & (det > 0.0)
+    error = np.maximum.reduce(np.abs(_mul_transpose(R, R) - _IDENTITY).reshape(len(R), 9), axis=1)
+    return (error <= tolerance) & (np.linalg.det(R) > 0.0)
+
+
+def _shepperd_map() -> np.ndarray:
+    """(10, 16): ``[1, R (row-major)]`` to ``4 q q^T`` (q = [w, x, y, z]) of a rotation R."""
+    M = np.zeros((10, 4, 4))
+
+    def entry(i, j):
+        return 1 + 3 * i + j
+
+    diagonal_signs = [(1, 1, 1), (1, -1, -1), (-1, 1, -1), (-1, -1, 1)]
+    for c, signs in enumerate(diagonal_signs):
+        M[0, c, c] = 1.0
+        for i, sign in enumerate(signs):
+            M[entry(i, i), c, c] = sign
+    # 4 w x = R21 - R12, 4 w y = R02 - R20, 4 w z = R10 - R01.
+    for c, (plus, minus) in enumerate([((2, 1), (1, 2)), ((0, 2), (2, 0)), ((1, 0), (0, 1))], 1):
+        for a, b in ((0, c), (c, 0)):
+            M[entry(*plus), a, b], M[entry(*minus), a, b] = 1.0, -1.0
+    # 4 x y = R01 + R10, 4 x z = R02 + R20, 4 y z = R12 + R21.
+    for (a, b), (i, j) in [((1, 2), (0, 1)), ((1, 3), (0, 2)), ((2, 3), (1, 2))]:
+        for u, v in ((a, b), (b, a)):
+            M[entry(i, j), u, v] = M[entry(j, i), u, v] = 1.0
+    return M.reshape(10, 16)
+
+
+_SHEPPERD = _shepperd_map()
 
 
 def _rotation_vectors(R: np.ndarray) -> np.ndarray:
     """Axis-angle vectors (n, 3) of rotations (n, 3, 3), angles in [0, pi] [rad].
 
-    Shepperd's quaternion extraction (from the largest of |w|, |x|, |y|, |z|, accurate at
-    every angle including pi), then ``angle = 2 atan2(|xyz|, w)`` with w >= 0. Both steps
-    are scale-free, so a matrix orthonormal only to the rotation tolerance needs no
-    projection.
+    Shepperd's quaternion extraction (the row of ``4 q q^T`` of the largest of |w|, |x|,
+    |y|, |z|: accurate at every angle including pi), then ``angle = 2 atan2(|xyz|, w)``
+    with w >= 0. Both steps are scale-free, so a matrix orthonormal only to the rotation
+    tolerance needs no projection.
     """
-    r = R.reshape(-1, 9)
-    trace = r[:, 0] + r[:, 4] + r[:, 8]
-    diagonal = np.stack([trace, r[:, 0], r[:, 4], r[:, 8]], axis=1)
-    largest = np.argmax(diagonal, axis=1)
-    rows = np.arange(len(r))
-    # 4 q_c^2 = 1 + 2 d_c - trace for the largest component c, and for the others
-    # 4 q_c q_j = the off-diagonal sums and differences below.
-    four_q_sq = 1.0 + 2.0 * diagonal[rows, largest] - trace
-    skew = np.stack([r[:, 7] - r[:, 5], r[:, 2] - r[:, 6], r[:, 3] - r[:, 1]], axis=1)
-    sym = np.stack([r[:, 1] + r[:, 3], r[:, 2] + r[:, 6], r[:, 5] + r[:, 7]], axis=1)
-    products = np.stack([
-        np.stack([four_q_sq, skew[:, 0], skew[:, 1], skew[:, 2]], axis=1),
-        np.stack([skew[:, 0], four_q_sq, sym[:, 0], sym[:, 1]], axis=1),
-        np.stack([skew[:, 1], sym[:, 0], four_q_sq, sym[:, 2]], axis=1),
-        np.stack([skew[:, 2], sym[:, 1], sym[:, 2], four_q_sq], axis=1),
-    ], axis=1)[rows, largest]
-    # q up to a positive factor (2 sqrt(four_q_sq)), then the sign that makes w >= 0.
-    q = products * np.where(products[:, :1] < 0.0, -1.0, 1.0)
-    xyz_norm = _norms(q[:, 1:])
-    angle = 2.0 * np.arctan2(xyz_norm, q[:, :1])
-    nonzero = xyz_norm > 0.0
-    return q[:, 1:] * np.where(nonzero, angle / np.where(nonzero, xyz_norm, 1.0), 0.0)
-
-
-def _saturate_rows(V: np.ndarray, limit: float) -> np.ndarray:
-    # limit / max(norm, limit) is exactly 1.0 when the vector is short enough.
-    return V * (limit / np.maximum(_norms(V), limit))
-
-
-def _deadband_rows(V: np.ndarray, width: float) -> np.ndarray:
-    # Radial deadband that shrinks the vector by `width`: continuous at the edge.
-    norm = _norms(V)
-    outside = norm > width
-    return V * np.where(outside, 1.0 - width / np.where(outside, norm, 1.0), 0.0)
+    n = len(R)
+    augmented = np.ones((n, 1, 10))
+    augmented[:, 0, 1:] = R.reshape(n, 9)
+    products = (augmented @ _SHEPPERD).reshape(n, 4, 4)
+    largest = np.argmax(products.reshape(n, 16)[:, ::5], axis=1)
+    q = products[np.arange(n), largest]
+    q = q * np.copysign(1.0, q[:, :1])
+    xyz = q[:, 1:]
+    xyz_norm = _norms(xyz)
+    # At xyz = 0 the angle is 0 and so is the vector.
+    return xyz * (2.0 * np.arctan2(xyz_norm, q[:, :1]) / np.maximum(xyz_norm, _TINY))
 
 
 def _twists(dp_D: np.ndarray, theta_D: np.ndarray, params: HapticParams) -> np.ndarray:
-    v = _saturate_rows(params.linear_gain * _deadband_rows(dp_D, params.deadband_m),
-                       params.max_linear_speed)
-    w = _saturate_rows(params.angular_gain * _deadband_rows(theta_D, params.deadband_rad),
-                       params.max_angular_speed)
+    # Rows [linear; angular] (n, 2, 3): deadband, gain, norm cap per part, then R_out_D.
+    V = np.concatenate([dp_D, theta_D], axis=1).reshape(-1, 2, 3)
+    if params.deadband_m > 0.0 or params.deadband_rad > 0.0:
+        # Radial deadband that shrinks each part by its width: continuous at the edge.
+        norm = _norms(V)
+        outside = norm > params._deadbands
+        V = V * np.where(outside, 1.0 - params._deadbands / np.where(outside, norm, 1.0), 0.0)
+    V = V * params._gains
+    # limit / max(norm, limit) is exactly 1.0 when a part is short enough.
+    V = V * (params._limits / np.maximum(_norms(V), params._limits))
     if params.R_out_D is not None:
-        v, w = _rotate(params.R_out_D, v), _rotate(params.R_out_D, w)
-    return np.concatenate([v, w], axis=1)
+        V = V @ params.R_out_D.T
+    return V.reshape(-1, 6)
 
 
 def validated_rotation(R, tolerance: float = _ROTATION_TOLERANCE) -> np.ndarray | None:
@@ -238,7 +248,8 @@ def rotation_vector(R: np.ndarray) -> np.ndarray:
 
 def saturate_norm(v: np.ndarray, limit: float) -> np.ndarray:
     """``v`` scaled down to norm ``limit`` if it is longer; direction kept."""
-    return _saturate_rows(np.asarray(v, dtype=float), limit)
+    v = np.asarray(v, dtype=float)
+    return v * (limit / np.maximum(_norms(v), limit))
 
 
 def clutch_displacement(p_DZ_D, R_DZ, p_DS_D, R_DS) -> tuple[np.ndarray, np.ndarray]:
@@ -268,11 +279,6 @@ def displacement_to_twist(dp_D, theta_D, *, linear_gain: float, angular_gain: fl
                           None if R_out_D is None else np.asarray(R_out_D, dtype=float))
     return _twists(np.asarray(dp_D, dtype=float).reshape(1, 3),
                    np.asarray(theta_D, dtype=float).reshape(1, 3), params)[0]
-
-
-def _check_shape(name: str, value: np.ndarray, shape: tuple) -> None:
-    if value.shape != shape:
-        raise ConfigurationError(f"{name} must have shape {shape}, got {value.shape}")
 
 
 def process_samples(state0: HapticState, t, p_DS_D, R_DS, button1, button2,
@@ -313,53 +319,56 @@ def process_samples(state0: HapticState, t, p_DS_D, R_DS, button1, button2,
     R = np.asarray(R_DS, dtype=float)
     b1 = np.asarray(button1, dtype=bool)
     b2 = np.asarray(button2, dtype=bool)
-    for name, value, shape in (("p_DS_D", p, (n, 3)), ("R_DS", R, (n, 3, 3)),
-                               ("button1", b1, (n,)), ("button2", b2, (n,))):
-        _check_shape(name, value, shape)
+    if p.shape != (n, 3) or R.shape != (n, 3, 3) or b1.shape != (n,) or b2.shape != (n,):
+        for name, value, shape in (("p_DS_D", p, (n, 3)), ("R_DS", R, (n, 3, 3)),
+                                   ("button1", b1, (n,)), ("button2", b2, (n,))):
+            if value.shape != shape:
+                raise ConfigurationError(f"{name} must have shape {shape}, got {value.shape}")
     if n == 0:
         return np.zeros((0, _NUM_COMMAND_COLUMNS)), state0
 
-    # Rejection; rejected samples are replaced by a harmless pose so that no NaN is computed.
-    finite = np.isfinite(p).all(axis=1) & np.isfinite(R).all(axis=(1, 2))
-    p = np.where(finite[:, None], p, 0.0)
-    R = np.where(finite[:, None, None], R, _IDENTITY)
-    valid = finite & _is_rotation(R, params.rotation_tolerance)
+    # One table of rows [p (3), R (9), button1, button2, t]: row 0 is what state0 holds
+    # (the clutch zero, the last valid buttons and stamp), row k + 1 is sample k. Every
+    # "last such tick" below is then a running maximum of row numbers, 0 for "none yet".
+    table = np.empty((n + 1, 15))
+    table[0, :3], table[0, 3:12] = state0.p_DZ_D, np.ravel(state0.R_DZ)
+    table[0, 12:] = state0.button1, state0.button2, state0.stamp
+    table[1:, :3], table[1:, 3:12] = p, R.reshape(n, 9)
+    table[1:, 12], table[1:, 13], table[1:, 14] = b1, b2, t
+    samples = table[1:]
 
-    ticks = np.arange(n)
-    last_valid = np.maximum.accumulate(np.where(valid, ticks, -1))
-    seen_valid = last_valid >= 0
-    last_valid = np.maximum(last_valid, 0)
-    b1_held = np.where(seen_valid, b1[last_valid], state0.button1)
-    b2_held = np.where(seen_valid, b2[last_valid], state0.button2)
-    press1 = valid & b1 & ~np.concatenate([[state0.button1], b1_held[:-1]])
-    press2 = valid & b2 & ~np.concatenate([[state0.button2], b2_held[:-1]])
-    gripper = (int(state0.gripper) + np.cumsum(press2)) % 2
-    stamp = np.where(seen_valid, t[last_valid], state0.stamp)
-    rejected = state0.rejected + np.cumsum(~valid)
-    zero_tick = np.maximum.accumulate(np.where(press1, ticks, -1))
+    # Rejection; rejected poses are replaced by a harmless one so that no NaN is computed.
+    finite = np.logical_and.reduce(np.isfinite(samples[:, :12]), axis=1)
+    if not finite.all():
+        samples[~finite, :12] = _HARMLESS_SAMPLE
+    valid = finite & _is_rotation(samples[:, 3:12].reshape(n, 3, 3), params.rotation_tolerance)
+
+    rows = np.arange(1, n + 1)
+    last_valid = np.maximum.accumulate(np.where(valid, rows, 0))
+    held = table[last_valid, 12:]
+    held_before = np.concatenate([table[:1, 12:14], held[:-1, :2]])
+    press = (samples[:, 12:14] > held_before) & valid[:, None]
+    gripper = (int(state0.gripper) + np.add.accumulate(press[:, 1], dtype=int)) & 1
+    rejected = state0.rejected + np.add.accumulate(~valid, dtype=int)
+    zero_row = np.maximum.accumulate(np.where(press[:, 0], rows, 0))
 
     commands = np.zeros((n, _NUM_COMMAND_COLUMNS))
-    driving = np.flatnonzero(valid & b1 & ~press1)
+    # A twist only while the clutch stays held from one valid sample to the next.
+    driving = np.flatnonzero(valid & (samples[:, 12] > 0.5) & (held_before[:, 0] > 0.5))
     if driving.size:
-        zero = zero_tick[driving]
-        pressed_here = zero >= 0
-        zero = np.maximum(zero, 0)
-        p_DZ_D = np.where(pressed_here[:, None], p[zero], state0.p_DZ_D)
-        R_DZ = np.where(pressed_here[:, None, None], R[zero], state0.R_DZ)
-        theta_D = _rotation_vectors(_mul_transpose(R[driving], R_DZ))
-        commands[driving, COMMAND_COLUMNS["twist_command"]] = _twists(
-            p[driving] - p_DZ_D, theta_D, params)
-    commands[:, 6] = b1_held
+        S, Z = samples[driving], table[zero_row[driving]]
+        R_DS_DZ = _mul_transpose(S[:, 3:12].reshape(-1, 3, 3), Z[:, 3:12].reshape(-1, 3, 3))
+        commands[driving, :6] = _twists(S[:, :3] - Z[:, :3], _rotation_vectors(R_DS_DZ), params)
+    commands[:, 6] = held[:, 0]
     commands[:, 7] = gripper
-    commands[:, 8] = stamp
+    commands[:, 8] = held[:, 2]
     commands[:, 9] = rejected
 
-    last_zero = zero_tick[-1]
-    state1 = HapticState(
-        p[last_zero].copy() if last_zero >= 0 else state0.p_DZ_D,
-        R[last_zero].copy() if last_zero >= 0 else state0.R_DZ,
-        bool(b1_held[-1]), bool(b2_held[-1]), bool(gripper[-1]), float(stamp[-1]),
-        int(rejected[-1]))
+    # Copies: a view would keep the whole table alive in the stored block start states.
+    zero = table[zero_row[-1]].copy()
+    state1 = HapticState(zero[:3], zero[3:12].reshape(3, 3), bool(held[-1, 0]),
+                         bool(held[-1, 1]), bool(gripper[-1]), float(held[-1, 2]),
+                         int(rejected[-1]))
     return commands, state1
 
 
@@ -380,14 +389,22 @@ def render_force(force_B, R_BD, mean_sq: float, *, alpha: float, max_force: floa
         ``(F_D, mean_sq_next)``: the force rendered on the stylus at the last tick, in D
         [N], and the average after the last tick [N^2]; exactly what ``ticks`` one-tick
         calls would give. If ``mean_sq <= continuous_force^2`` then so is ``mean_sq_next``.
+
+    Raises:
+        ConfigurationError: ticks < 1.
     """
+    if ticks < 1:
+        raise ConfigurationError(f"ticks must be >= 1, got {ticks}")
     force_B = np.asarray(force_B, dtype=float)
-    if force_B.shape != (3,) or not np.all(np.isfinite(force_B)):
-        force_D = np.zeros(3)
+    if force_B.shape != (3,) or not np.isfinite(force_B).all():
+        force_D, request = np.zeros(3), 0.0
     else:
-        force_D = saturate_norm(np.asarray(R_BD).T @ force_B, max_force)
-    request_sq = float(force_D @ force_D)
-    request = math.sqrt(request_sq)
+        # A C-ordered R_BD whatever the caller's, so that the rounding never depends on layout.
+        force_D = np.ascontiguousarray(R_BD, dtype=float).T @ force_B
+        request = math.sqrt(float(force_D @ force_D))
+        if request > max_force:
+            force_D, request = force_D * (max_force / request), max_force
+    request_sq = request * request
     continuous_sq = continuous_force**2
     scale = 1.0
     # Scalar recursion: the direction is fixed while the request is held.
@@ -416,11 +433,11 @@ def _non_negative(value, name: str) -> float:
     return value
 
 
-# Live path: one discrete group, the latest command row followed by what else is carried.
-_B2, _ZERO_P, _ZERO_R = (slice(10, 11), slice(11, 14), slice(14, 23))
-_LIVE_STATE_SIZE = 23
+# Live path: one discrete group, the latest command row (10) then the rest of the carried
+# state: button 2 (index 10), the clutch zero position (11:14) and orientation (14:23).
+_ZERO_P, _ZERO_R = slice(11, 14), slice(14, 23)
 # Force group: rendered force (3), moving average of |F|^2, index of the last device tick.
-_FORCE_SIZE = 5
+_FORCE_INITIAL = np.array([0.0, 0.0, 0.0, 0.0, -1.0])
 
 
 def _pack_live_state(row: np.ndarray, state: HapticState) -> np.ndarray:
@@ -475,13 +492,14 @@ class HapticSource(LeafSystem):
     Two paths give the same outputs at every tick time, bit for bit:
 
     - Precomputed (the stylus has ``sample_many(times)``, e.g. a ScriptedStylus): the
-      first five outputs are functions of time only. The command stream is computed in
-      blocks of ``block_s`` seconds of ticks on first use (the two most recent blocks are
-      kept, and the carried state at every block start, so any block can be recomputed),
-      and the output at time t is that of tick ``floor(t rate_hz + 1e-6)``. There is no
-      per-tick event. In a diagram this means a system that samples these outputs at the
-      same instant as a device tick sees that tick (as a logger would), where the
-      per-tick path would show it the previous one.
+      first five outputs are functions of time only, with no per-tick event. The command
+      stream is computed in blocks of ``block_s`` seconds of ticks on first use (the two
+      most recent blocks are kept, and the carried state at every block start, so any
+      block can be recomputed). The output at time t is that of the last tick strictly
+      before t. That is what the rest of a Simulator sees of the per-tick path: the
+      publishes and the simultaneous discrete updates at ``t_k`` read the state from
+      before the tick's own update. (Only a by-hand ``EvalUniquePeriodicDiscreteUpdate``
+      at ``t_k`` followed by an evaluation at ``t_k`` shows tick k early.)
     - Per tick (any other stylus, e.g. a live device): a periodic discrete update at
       rate_hz samples the stylus and runs :func:`process_samples` on that one sample.
 
@@ -545,7 +563,7 @@ class HapticSource(LeafSystem):
             raise ConfigurationError(
                 "R_BD must be a finite 3x3 rotation matrix (orthonormal, det +1), "
                 f"got {np.asarray(R_BD).tolist()}")
-        self._R_BD = R_BD_checked
+        self._R_BD = np.ascontiguousarray(R_BD_checked)
         self._params = HapticParams(
             linear_gain=_positive(linear_gain, "linear_gain"),
             angular_gain=_positive(angular_gain, "angular_gain"),
@@ -565,15 +583,16 @@ class HapticSource(LeafSystem):
         force_rate_hz = self._rate_hz if force_rate_hz is None else _positive(
             force_rate_hz, "force_rate_hz")
         ticks_per_force_update = round(self._rate_hz / force_rate_hz)
-        if (ticks_per_force_update < 1
-                or abs(ticks_per_force_update * force_rate_hz - self._rate_hz) > 1e-9 * self._rate_hz):
+        mismatch = abs(ticks_per_force_update * force_rate_hz - self._rate_hz)
+        if ticks_per_force_update < 1 or mismatch > 1e-9 * self._rate_hz:
             raise ConfigurationError(
                 f"force_rate_hz = {force_rate_hz} must divide rate_hz = {self._rate_hz} "
                 "(rate_hz / force_rate_hz a whole number >= 1)")
         self._force_period = ticks_per_force_update * self._period
+        block_ticks = max(1, round(_positive(block_s, "block_s") * self._rate_hz))
 
         self._force_port = self.DeclareVectorInputPort("force_W", 3)
-        self._force_index = self.DeclareDiscreteState(np.array([0.0, 0.0, 0.0, 0.0, -1.0]))
+        self._force_index = self.DeclareDiscreteState(_FORCE_INITIAL)
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=self._force_period, offset_sec=0.0, update=self._update_force)
 
@@ -581,7 +600,7 @@ class HapticSource(LeafSystem):
         self._precomputed = callable(sample_many)
         if self._precomputed:
             self._sample_many = sample_many
-            self._block_ticks = max(1, round(_positive(block_s, "block_s") * self._rate_hz))
+            self._block_ticks = block_ticks
             self._block_start_states = [HapticState.initial()]
             self._blocks = OrderedDict()
             prerequisites = {self.time_ticket()}
@@ -638,8 +657,16 @@ class HapticSource(LeafSystem):
         """The continuous-limit moving average of the rendered |F|^2 in ``context`` [N^2]."""
         return float(context.get_discrete_state(self._force_index).get_value()[3])
 
-    def _tick_index(self, t: float) -> int:
-        return math.floor(t * self._rate_hz + _TICK_TOLERANCE)
+    def _last_tick_before(self, t: float) -> int:
+        """Index of the last device tick strictly before ``t`` (-1 if none)."""
+        tick = math.ceil(t * self._rate_hz) - 1
+        # Settle the estimate's rounding against the tick times k * period themselves,
+        # the very products at which Drake fires the per-tick path's event.
+        while (tick + 1) * self._period < t:
+            tick += 1
+        while tick >= 0 and tick * self._period >= t:
+            tick -= 1
+        return tick
 
     def _calc_rendered_force(self, context, output):
         output.SetFromVector(context.get_discrete_state(self._force_index).get_value()[:3])
@@ -648,7 +675,7 @@ class HapticSource(LeafSystem):
         force_B = (self._force_port.Eval(context) if self._force_port.HasValue(context)
                    else np.zeros(3))
         x = context.get_discrete_state(self._force_index).get_value()
-        tick = self._tick_index(context.get_time())
+        tick = round(context.get_time() * self._rate_hz)
         force_D, mean_sq = render_force(
             force_B, self._R_BD, float(x[3]), alpha=self._force_alpha,
             max_force=self._max_force, continuous_force=self._continuous_force,
@@ -671,7 +698,7 @@ class HapticSource(LeafSystem):
             _pack_live_state(commands[0], state1))
 
     def _precomputed_row(self, t: float) -> np.ndarray:
-        tick = self._tick_index(t)
+        tick = self._last_tick_before(t)
         if tick < 0:
             return np.zeros(_NUM_COMMAND_COLUMNS)
         block, row = divmod(tick, self._block_ticks)
@@ -689,13 +716,12 @@ class HapticSource(LeafSystem):
             ticks = np.arange(block * self._block_ticks, (block + 1) * self._block_ticks,
                               dtype=float)
             times = ticks * self._period
-            try:
-                p, R, b1, b2 = self._sample_many(times)
-            except (TypeError, ValueError) as e:
+            readings = self._sample_many(times)
+            if not (isinstance(readings, tuple) and len(readings) == 4):
                 raise ConfigurationError(
-                    "stylus.sample_many(times) must return (p_DS_D, R_DS, button1, button2)"
-                    f": {e}") from e
-            commands, state = process_samples(state, times, p, R, b1, b2, self._params)
+                    "stylus.sample_many(times) must return a tuple (p_DS_D, R_DS, button1, "
+                    f"button2), got {type(readings).__name__}")
+            commands, state = process_samples(state, times, *readings, self._params)
             if block + 1 == len(self._block_start_states):
                 self._block_start_states.append(state)
         self._blocks[index] = commands
