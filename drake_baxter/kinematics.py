@@ -68,8 +68,52 @@ def orientation_error(R: np.ndarray, R_desired: np.ndarray) -> np.ndarray:
     same frame; the result is expressed in that frame too. For small errors it
     is the rotation vector that takes R to R_desired.
     """
-    return 0.5 * (np.cross(R[:, 0], R_desired[:, 0]) + np.cross(R[:, 1], R_desired[:, 1])
-                  + np.cross(R[:, 2], R_desired[:, 2]))
+    # sum_i a_i x b_i = vee(B A^T - A B^T) for the columns a_i of A and b_i of B.
+    M = R_desired @ R.T
+    return 0.5 * np.array([M[2, 1] - M[1, 2], M[0, 2] - M[2, 0], M[1, 0] - M[0, 1]])
+
+
+def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion [w, x, y, z] (w >= 0) of a rotation matrix (Shepperd's method)."""
+    m00, m01, m02, m10, m11, m12, m20, m21, m22 = R.ravel().tolist()
+    trace = m00 + m11 + m22
+    if trace > 0.0:
+        s = 2.0 * math.sqrt(1.0 + trace)
+        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
+    q = np.array(q)
+    return -q if q[0] < 0.0 else q
+
+
+def rotation_from_quaternion(q: np.ndarray) -> np.ndarray:
+    """The rotation matrix of a quaternion [w, x, y, z] (normalised first)."""
+    w, x, y, z = (np.asarray(q, dtype=float) / np.linalg.norm(q)).tolist()
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def pose_to_vector(X: np.ndarray) -> np.ndarray:
+    """[p; quaternion wxyz] (7) of a 4x4 pose: the layout of our pose ports and logs."""
+    return np.concatenate([X[:3, 3], quaternion_from_rotation(X[:3, :3])])
+
+
+def pose_from_vector(v: np.ndarray) -> np.ndarray:
+    """The 4x4 pose of a [p; quaternion wxyz] vector."""
+    X = np.eye(4)
+    X[:3, :3] = rotation_from_quaternion(v[3:])
+    X[:3, 3] = v[:3]
+    return X
 
 
 def jacobian_in_end_effector_frame(J_base: np.ndarray, R_base_ee: np.ndarray) -> np.ndarray:

@@ -21,6 +21,7 @@ Which angles are the reference is the wiring (``joint_feedback``):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -37,12 +38,16 @@ JOINT_FEEDBACK = ("measured", "own_command")
 
 def rotation_exp(omega_dt: np.ndarray) -> np.ndarray:
     """Rodrigues: the rotation by the rotation vector ``omega_dt`` [rad]."""
-    angle = float(np.linalg.norm(omega_dt))
+    x, y, z = float(omega_dt[0]), float(omega_dt[1]), float(omega_dt[2])
+    angle = math.sqrt(x * x + y * y + z * z)
     if angle < 1e-12:
         return np.eye(3)
-    k = omega_dt / angle
-    K = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
-    return np.eye(3) + np.sin(angle) * K + (1.0 - np.cos(angle)) * (K @ K)
+    x, y, z = x / angle, y / angle, z / angle
+    s, c = math.sin(angle), math.cos(angle)
+    v = 1.0 - c
+    return np.array([[c + x * x * v, x * y * v - z * s, x * z * v + y * s],
+                     [x * y * v + z * s, c + y * y * v, y * z * v - x * s],
+                     [x * z * v - y * s, y * z * v + x * s, c + z * z * v]])
 
 
 def pose_error(X: np.ndarray, X_target: np.ndarray) -> np.ndarray:

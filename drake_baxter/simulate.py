@@ -17,7 +17,7 @@ from pydrake.systems.analysis import Simulator
 
 from drake_baxter import baxter_spec as spec
 from drake_baxter.collision import feedback_force
-from drake_baxter.kinematics import BaxterArm
+from drake_baxter.kinematics import BaxterArm, pose_to_vector, rotation_from_quaternion
 from drake_baxter.redundancy import manipulability
 from drake_baxter.scenario import Scenario
 from drake_baxter.teleop_diagram import TeleopDiagram, build_teleop_diagram, oriented_boxes
@@ -92,16 +92,13 @@ def run_scenario(scenario: Scenario, *, meshcat=None, progress: bool | None = No
 
 def _robot_side_signals(side: str, q: np.ndarray, scenario: Scenario, boxes) -> dict[str, np.ndarray]:
     """The tool pose and the collision feedback at each logged joint state, as the diagram computes them."""
-    from pydrake.math import RotationMatrix
-
     arm = BaxterArm(side, tool=scenario.planner.tool)
     cfg = scenario.collision
     pose = np.empty((len(q), 7))
     force, distance, contact = np.empty((len(q), 3)), np.empty((len(q), 1)), np.empty((len(q), 1))
     for i, qi in enumerate(q):
         X = arm.fk(qi)
-        pose[i, :3] = X[:3, 3]
-        pose[i, 3:] = RotationMatrix(X[:3, :3]).ToQuaternion().wxyz()
+        pose[i] = pose_to_vector(X)
         feedback = feedback_force(X[:3, 3], cfg.radius_m, boxes, model=cfg.force_model,
                                   constant_force_N=cfg.constant_force_N, stiffness_N_per_m=cfg.stiffness_N_per_m,
                                   max_force_N=cfg.max_force_N)
@@ -119,10 +116,8 @@ def commanded_path(log: ArmLog, control_frame: str) -> np.ndarray:
     t = log.t
     v = log.signals["twist_command"][:, :3].copy()
     if control_frame == "end_effector":
-        from pydrake.common.eigen_geometry import Quaternion
-        from pydrake.math import RotationMatrix
         for i, pose in enumerate(log.signals["ee_pose"]):
-            v[i] = RotationMatrix(Quaternion(pose[3:] / np.linalg.norm(pose[3:]))).matrix() @ v[i]
+            v[i] = rotation_from_quaternion(pose[3:]) @ v[i]
     dt = np.diff(t, prepend=t[0])
     return log.p_ee[0] + np.cumsum(v * dt[:, None], axis=0)
 

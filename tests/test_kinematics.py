@@ -155,3 +155,17 @@ def test_fast_chain_equals_matrix_chain(seed, side, tool):
     _, axes, origins = arm._chain(q)
     np.testing.assert_allclose(axes, frames[:, :3, 2], atol=1e-14)
     np.testing.assert_allclose(origins, frames[:, :3, 3], atol=1e-14)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_quaternion_round_trip_matches_drake(seed):
+    """Our quaternion conversions agree with Drake's RotationMatrix (up to sign) and round-trip."""
+    from pydrake.math import RotationMatrix
+
+    from drake_baxter.kinematics import pose_from_vector, pose_to_vector, quaternion_from_rotation
+    X = BaxterArm("right").fk(_random_q(np.random.default_rng(seed)))
+    q = quaternion_from_rotation(X[:3, :3])
+    drake = RotationMatrix(X[:3, :3]).ToQuaternion().wxyz()
+    np.testing.assert_allclose(q, drake if np.dot(q, drake) > 0 else -drake, atol=1e-12)
+    np.testing.assert_allclose(pose_from_vector(pose_to_vector(X)), X, atol=1e-12)

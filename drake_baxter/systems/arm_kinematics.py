@@ -4,10 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.math import RotationMatrix
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
-from drake_baxter.kinematics import BaxterArm
+from drake_baxter.kinematics import BaxterArm, pose_to_vector
 
 __all__ = ["ArmForwardKinematics"]
 
@@ -47,7 +46,7 @@ class ArmForwardKinematics(LeafSystem):
 
     def _calc_X(self, context, output: BasicVector):
         X = self._pose_cache.Eval(context)
-        output.SetFromVector(np.concatenate([X[:3, 3], RotationMatrix(X[:3, :3]).ToQuaternion().wxyz()]))
+        output.SetFromVector(pose_to_vector(X))
 
     def _calc_p(self, context, output: BasicVector):
         output.SetFromVector(self._pose_cache.Eval(context)[:3, 3])

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.math import RigidTransform
 from pydrake.multibody.inverse_kinematics import (DifferentialInverseKinematicsIntegrator,
                                                   DifferentialInverseKinematicsParameters)
 from pydrake.multibody.parsing import Parser
@@ -19,15 +19,11 @@ from pydrake.systems.framework import LeafSystem
 
 from drake_baxter.baxter_spec import ArmLimits
 from drake_baxter.errors import ConfigurationError
-from drake_baxter.kinematics import BaxterArm
+from drake_baxter.kinematics import BaxterArm, pose_from_vector, pose_to_vector
 from drake_baxter.model import X_BaseMount, models_dir
 from drake_baxter.planner import advance_target, clamp_target_lead
 
 __all__ = ["TwistTarget", "arm_plant", "make_drake_diff_ik"]
-
-
-def _pose_vector(X: np.ndarray) -> np.ndarray:
-    return np.concatenate([X[:3, 3], RotationMatrix(X[:3, :3]).ToQuaternion().wxyz()])
 
 
 class TwistTarget(LeafSystem):
@@ -63,7 +59,7 @@ class TwistTarget(LeafSystem):
         self._twist_port = self.DeclareVectorInputPort("twist_command", 6)
         self._stamp_port = self.DeclareVectorInputPort("command_stamp", 1)
         self._q_port = self.DeclareVectorInputPort("q_command", 7)
-        self._target = self.DeclareDiscreteState(_pose_vector(self._arm.fk(np.asarray(q0, dtype=float))))
+        self._target = self.DeclareDiscreteState(pose_to_vector(self._arm.fk(np.asarray(q0, dtype=float))))
         self._rejected = self.DeclareDiscreteState(1)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         self.DeclareStateOutputPort("target_pose", self._target)
@@ -82,20 +78,13 @@ class TwistTarget(LeafSystem):
         if not (context.get_time() - self._stamp_port.Eval(context)[0] <= self._timeout):
             X_target = X_command  # stale: stop where the command is
         else:
-            v = context.get_discrete_state(self._target).get_value()
-            X_previous = RigidTransform(RotationMatrix(_quaternion(v[3:])), v[:3]).GetAsMatrix4()
+            X_previous = pose_from_vector(context.get_discrete_state(self._target).get_value())
             X_target = clamp_target_lead(advance_target(X_previous, twist, self._period, self._frame),
                                          X_command, *self._lead)
-        discrete_state.get_mutable_vector(self._target).SetFromVector(_pose_vector(X_target))
+        discrete_state.get_mutable_vector(self._target).SetFromVector(pose_to_vector(X_target))
 
     def _calc_pose(self, context, value: AbstractValue):
-        v = context.get_discrete_state(self._target).get_value()
-        value.set_value(RigidTransform(RotationMatrix(_quaternion(v[3:])), v[:3]))
-
-
-def _quaternion(wxyz):
-    from pydrake.common.eigen_geometry import Quaternion
-    return Quaternion(wxyz / np.linalg.norm(wxyz))
+        value.set_value(RigidTransform(pose_from_vector(context.get_discrete_state(self._target).get_value())))
 
 
 def arm_plant(side: str) -> MultibodyPlant:

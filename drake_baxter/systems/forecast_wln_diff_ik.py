@@ -3,13 +3,11 @@
 from __future__ import annotations
 
 import numpy as np
-from pydrake.common.eigen_geometry import Quaternion
-from pydrake.math import RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
 from drake_baxter.baxter_spec import ArmLimits
 from drake_baxter.errors import ConfigurationError
-from drake_baxter.kinematics import BaxterArm
+from drake_baxter.kinematics import BaxterArm, pose_from_vector, pose_to_vector
 from drake_baxter.planner import JOINT_FEEDBACK, PlannerSettings, planner_tick
 from drake_baxter.redundancy import METHODS, RateResolver
 
@@ -18,17 +16,6 @@ __all__ = ["ForecastWLNDiffIK", "DIAGNOSTICS_SIZE"]
 #: Diagnostics output: [w, k, W^-1 diagonal (7, 0 = frozen joint), condition codes (7)].
 DIAGNOSTICS_SIZE = 16
 
-
-
-def _pose_from_vector(target: np.ndarray) -> np.ndarray:
-    X = np.eye(4)
-    X[:3, 3] = target[:3]
-    X[:3, :3] = RotationMatrix(Quaternion(target[3:] / np.linalg.norm(target[3:]))).matrix()
-    return X
-
-
-def _pose_to_vector(X: np.ndarray) -> np.ndarray:
-    return np.concatenate([X[:3, 3], RotationMatrix(X[:3, :3]).ToQuaternion().wxyz()])
 
 
 class ForecastWLNDiffIK(LeafSystem):
@@ -88,7 +75,7 @@ class ForecastWLNDiffIK(LeafSystem):
         diagnostics0[2:9] = 1.0
         self._q_command = self.DeclareDiscreteState(q0)
         self._q_prev = self.DeclareDiscreteState(q0)
-        self._target = self.DeclareDiscreteState(_pose_to_vector(self._arm.fk(q0)))
+        self._target = self.DeclareDiscreteState(pose_to_vector(self._arm.fk(q0)))
         self._diagnostics = self.DeclareDiscreteState(diagnostics0)
         self._rejected = self.DeclareDiscreteState(1)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
@@ -124,14 +111,14 @@ class ForecastWLNDiffIK(LeafSystem):
         if not (context.get_time() - self._stamp_port.Eval(context)[0] <= self._timeout):
             # Stale command: hold the command and re-anchor the target where we are,
             # so nothing is made up when commands resume.
-            target.SetFromVector(_pose_to_vector(self._arm.fk(reference)))
+            target.SetFromVector(pose_to_vector(self._arm.fk(reference)))
             return
         tick = planner_tick(self._arm, self._limits, self._settings, q_command=q_command,
                             q_measured=q_measured, q_prev_reference=q_prev,
-                            X_target=_pose_from_vector(context.get_discrete_state(self._target).get_value()),
+                            X_target=pose_from_vector(context.get_discrete_state(self._target).get_value()),
                             twist=twist, dt=self._period, resolver=self._resolver)
         discrete_state.get_mutable_vector(self._q_command).SetFromVector(tick.q_command)
-        target.SetFromVector(_pose_to_vector(tick.X_target))
+        target.SetFromVector(pose_to_vector(tick.X_target))
         weights = tick.solution.weights
         discrete_state.get_mutable_vector(self._diagnostics).SetFromVector(np.concatenate([
             [tick.solution.w, tick.solution.k], np.where(np.isinf(weights), 0.0, 1.0 / weights),
