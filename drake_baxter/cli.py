@@ -126,6 +126,11 @@ def build_parser() -> argparse.ArgumentParser:
     reproduce.add_arguments(reproduce_parser)
     reproduce_parser.set_defaults(run=reproduce.run)
 
+    from drake_baxter import sweep
+    sweep_parser = commands.add_parser("sweep", help="map vibration over haptic rate x robot rate x delay x fix")
+    sweep.add_arguments(sweep_parser)
+    sweep_parser.set_defaults(run=sweep.run)
+
     from drake_baxter import bench
     bench_parser = commands.add_parser("bench", help="measure speed: planner step, diagram, sweep, memory")
     bench.add_arguments(bench_parser)

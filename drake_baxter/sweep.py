@@ -9,6 +9,8 @@ Each run is one teleoperation scenario derived from a base scenario (default
 - ``robot.time_step_s``: the base's step if the robot period is a whole number of them,
   else 1 ms if it is, else the base's step (and the run fails validation, recorded with
   its error);
+- ``robot.command_timeout_s``: the base's plus the delay (every command arrives at least
+  ``delay_s`` old, so Baxter's 0.2 s timeout alone would freeze the arm at 200 ms);
 - the fix, a named wiring (:data:`FIXES`):
 
   * ``none``: the thesis: planner at the haptic rate, each step from the measured angles;
@@ -53,11 +55,12 @@ from pathlib import Path
 import numpy as np
 
 from drake_baxter.errors import ConfigurationError
-from drake_baxter.scenario import SCENARIO_DIR, Scenario, load_scenario
+from drake_baxter.scenario import SCENARIO_DIR, Scenario, load_scenario, validate
 
-__all__ = ["FIXES", "ROW_FIELDS", "DEFAULT_SWEEP_SCENARIO", "sweep_scenario", "run_one", "map_jobs",
-           "run_sweep", "recommend_fix", "identify_servo_lag", "analytic_loop_delay_s",
-           "analytic_stable", "plot_heatmaps", "add_arguments", "run"]
+__all__ = ["FIXES", "ROW_FIELDS", "DEFAULT_SWEEP_SCENARIO", "SERVO_BANDWIDTH_RAD_S", "sweep_scenario",
+           "identify_servo_lag", "analytic_loop_delay_s", "analytic_stable", "second_order_gain_margin",
+           "second_order_boundary_hz", "servo2_stable", "run_one", "map_jobs", "run_sweep", "recommend_fix",
+           "plot_heatmaps", "add_arguments", "run"]
 
 #: The wirings a sweep can compare; "none" is the thesis's.
 FIXES = ("none", "rate_match", "own_command", "own_command_robot_rate")
@@ -66,11 +69,13 @@ DEFAULT_SWEEP_SCENARIO = SCENARIO_DIR / "rate_mismatch.yaml"
 #: Columns of sweep.csv (the first eleven are the issue's; the rest are diagnostics).
 ROW_FIELDS = ("haptic_hz", "robot_hz", "delay_ms", "fix", "oscillation_index", "vibrating", "diverged",
               "rms_tracking_error_m", "lag_s", "wall_s", "error", "planner_hz", "max_tracking_error_m",
-              "sign_reversals_per_s", "max_joint_speed_ratio", "analytic_stable")
+              "sign_reversals_per_s", "max_joint_speed_ratio", "analytic_stable", "servo2_stable")
 #: An end effector this far from the operator's commanded path [m] has lost the loop.
 DIVERGED_TRACKING_ERROR_M = 0.1
 #: Joint-position step of the servo identification [rad].
 _IDENTIFICATION_STEP_RAD = 0.02
+#: Bandwidth of every arm joint's critically damped PD servo [rad/s] (tools/make_baxter_models.py).
+SERVO_BANDWIDTH_RAD_S = 25.0
 #: The diagram's links never deliver at the sending tick: a tiny extra delay models that [s].
 _SAME_TICK_LATENCY_S = 1e-6
 
@@ -85,30 +90,12 @@ def _decimated_rate(haptic_hz: float, robot_hz: float) -> float:
 
 
 def _plant_step(robot_hz: float, preferred_s: float) -> float:
+    """The plant step [s]: the preferred one, else 1 ms, whichever divides the robot period."""
     for step in (preferred_s, 0.001):
         ratio = 1.0 / (robot_hz * step)
         if abs(ratio - round(ratio)) < 1e-6 * max(1.0, ratio) and round(ratio) >= 1:
             return step
     return preferred_s  # validate() names the mismatch
-
-
-def _hold_missing_arms(scenario: Scenario) -> Scenario:
-    """Adds an idle arm (stylus always invalid, so its planner holds q0 cheaply) for each missing side.
-
-    Drake 1.51's SAP solver aborts when an arm's PD desired-state port is left
-    unconnected, which build_teleop_diagram does for a one-arm scenario. The idle
-    arm does not touch the swept arm's loop (same metrics either way).
-    """
-    from drake_baxter import baxter_spec as spec
-    from drake_baxter.model import READY_POSE
-    from drake_baxter.scenario import ArmConfig
-    from drake_baxter.stylus import StylusScriptConfig
-
-    present = {arm.side for arm in scenario.arms}
-    idle = [ArmConfig(side=side, q0=READY_POSE[side].tolist(),
-                      stylus=StylusScriptConfig(nan_intervals=[[0.0, 1e9]]))
-            for side in spec.SIDES if side not in present]
-    return dataclasses.replace(scenario, arms=list(scenario.arms) + idle) if idle else scenario
 
 
 def sweep_scenario(base: Scenario, haptic_hz: float, robot_hz: float, delay_ms: float, fix: str,
@@ -121,8 +108,6 @@ def sweep_scenario(base: Scenario, haptic_hz: float, robot_hz: float, delay_ms: 
     Raises:
         ConfigurationError: an unknown fix, or a combination the diagram cannot run.
     """
-    from drake_baxter.scenario import validate
-
     if fix not in FIXES:
         raise ConfigurationError(f"fix must be one of {list(FIXES)}, got {fix!r}")
     for name, value in (("haptic_hz", haptic_hz), ("robot_hz", robot_hz)):
@@ -140,7 +125,8 @@ def sweep_scenario(base: Scenario, haptic_hz: float, robot_hz: float, delay_ms: 
         duration_s=base.duration_s if duration_s is None else float(duration_s),
         omni=dataclasses.replace(base.omni, rate_hz=haptic_hz), planner=planner,
         robot=dataclasses.replace(base.robot, command_rate_hz=robot_hz, state_rate_hz=robot_hz,
-                                  time_step_s=_plant_step(robot_hz, base.robot.time_step_s)),
+                                  time_step_s=_plant_step(robot_hz, base.robot.time_step_s),
+                                  command_timeout_s=base.robot.command_timeout_s + delay_s),
         command_link=dataclasses.replace(base.command_link, delay_s=delay_s),
         feedback_link=dataclasses.replace(base.feedback_link, delay_s=delay_s))
     return validate(scenario)
@@ -213,19 +199,72 @@ def _boundary_hz(robot_hz: float, loop_delay_s: float, tau: float) -> float:
     return float(stability_boundary([robot_hz], loop_delay_s, tau, 1.0, "none", model="averaged")[0])
 
 
-def analytic_stable(scenario: Scenario, tau: float) -> bool:
-    """The one-joint analysis' verdict (unit gain) on a sweep scenario's wiring.
+def second_order_gain_margin(delay_s: float, omega: float = SERVO_BANDWIDTH_RAD_S) -> float:
+    """Largest integrator gain K [1/s] that keeps ``K/s * exp(-s T) * omega^2/(s + omega)^2`` stable.
 
-    Measured feedback: stable iff the planner rate is below the averaged boundary
-    (:func:`drake_baxter.rate_loop_analysis.stability_boundary`) at the scenario's robot
-    rate and :func:`analytic_loop_delay_s`. Own command: the small-gain certificate.
+    The continuous-time view of the measured wiring with the plant's actual servo (critically
+    damped, bandwidth ``omega`` [rad/s]) instead of a first-order lag: the planner is an
+    integrator of gain ``g f_p``, ``delay_s`` [s] the total dead time. With no delay the phase
+    reaches -180 degrees at ``w = omega``, so ``K_max = 2 omega`` (Routh gives the same).
     """
-    from drake_baxter.rate_loop_analysis import own_command_small_gain
+    if not (math.isfinite(delay_s) and delay_s >= 0 and math.isfinite(omega) and omega > 0):
+        raise ConfigurationError(f"delay_s must be >= 0 and omega > 0, got {delay_s!r}, {omega!r}")
 
+    def excess_phase(w):  # phase of the loop + pi: positive below the crossover
+        return math.pi / 2 - 2.0 * math.atan(w / omega) - w * delay_s
+
+    lo, hi = 0.0, omega
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if excess_phase(mid) > 0 else (lo, mid)
+    w = 0.5 * (lo + hi)
+    return w * (1.0 + (w / omega) ** 2)
+
+
+def second_order_boundary_hz(robot_hz: float, loop_delay_s: float, omega: float = SERVO_BANDWIDTH_RAD_S,
+                             gain: float = 1.0) -> float:
+    """The planner rate f_p [Hz] below which the measured wiring is stable, second-order servo model.
+
+    Dead time ``loop_delay_s + T_r / 2 + T_p / 2`` (the two zero-order holds count half a
+    period each), integrator gain ``gain * f_p``; solved for the f_p at which the gain
+    equals :func:`second_order_gain_margin` (bisection: the margin falls as f_p grows).
+    """
+    def surplus(f_p):
+        return second_order_gain_margin(loop_delay_s + 0.5 / robot_hz + 0.5 / f_p, omega) - gain * f_p
+
+    lo, hi = 1e-6, 4.0 * omega / gain
+    for _ in range(100):
+        mid = math.sqrt(lo * hi)
+        lo, hi = (mid, hi) if surplus(mid) > 0 else (lo, mid)
+    return math.sqrt(lo * hi)
+
+
+def analytic_stable(scenario: Scenario, tau: float) -> bool:
+    """The one-joint analysis' verdict (unit gain, exact lifted model) on a sweep scenario's wiring.
+
+    The spectral radius of :func:`drake_baxter.rate_loop_analysis.lifted_monodromy` at the
+    scenario's planner rate, robot rate and :func:`analytic_loop_delay_s`, with the servo
+    lag ``tau`` [s]; own-command wirings use the planner's correction rate as the pull.
+    Stable iff the radius is below 1 (marginal counts as unstable).
+    """
+    from drake_baxter.rate_loop_analysis import spectral_radius
+
+    own = scenario.planner.joint_feedback == "own_command"
+    radius = spectral_radius(scenario.planner_rate_hz, scenario.robot.command_rate_hz,
+                             analytic_loop_delay_s(scenario), tau, 1.0, "own_command" if own else "none",
+                             model="exact", alpha=scenario.planner.correction_rate)
+    return radius < 1.0 - 1e-9
+
+
+def servo2_stable(scenario: Scenario) -> bool:
+    """The second-order-servo verdict: measured wiring stable iff its planner rate is below
+    :func:`second_order_boundary_hz`; own command always (the peak-norm small-gain argument
+    needs only a servo that does not overshoot, which a critically damped one does not).
+    """
     if scenario.planner.joint_feedback == "own_command":
-        return own_command_small_gain(scenario.planner_rate_hz, 1.0, scenario.planner.correction_rate) < 1.0
-    return scenario.planner_rate_hz < _boundary_hz(scenario.robot.command_rate_hz,
-                                                   analytic_loop_delay_s(scenario), tau)
+        return True
+    return scenario.planner_rate_hz < second_order_boundary_hz(scenario.robot.command_rate_hz,
+                                                                analytic_loop_delay_s(scenario))
 
 
 # ---------------------------------------------------------------------------
@@ -236,7 +275,7 @@ def _nan_row(job: dict, error: str) -> dict:
     row = {key: float("nan") for key in ROW_FIELDS}
     row.update(haptic_hz=float(job["haptic_hz"]), robot_hz=float(job["robot_hz"]),
                delay_ms=float(job["delay_ms"]), fix=job["fix"], vibrating=False, diverged=False,
-               error=error, analytic_stable=None, wall_s=0.0)
+               error=error, analytic_stable=None, servo2_stable=None, wall_s=0.0)
     return row
 
 
@@ -258,7 +297,7 @@ def run_one(job: dict) -> dict:
         scenario = sweep_scenario(job["base"], job["haptic_hz"], job["robot_hz"], job["delay_ms"], job["fix"],
                                   job.get("duration_s"))
         side = scenario.arms[0].side
-        logs, wall = run_scenario(_hold_missing_arms(scenario), progress=False)
+        logs, wall = run_scenario(scenario, progress=False)
         log = logs[side]
         summary = summarize_arm(side, log, scenario)
         diverged = bool(oscillation_metrics(log.t, log.qdot, speed_limit=spec.arm_limits().velocity)["diverged"]
@@ -271,7 +310,8 @@ def run_one(job: dict) -> dict:
                    max_tracking_error_m=summary["max_tracking_error_m"],
                    sign_reversals_per_s=summary["sign_reversals_per_s"],
                    max_joint_speed_ratio=summary["max_joint_speed_ratio"],
-                   analytic_stable=analytic_stable(scenario, job["tau"]))
+                   analytic_stable=analytic_stable(scenario, job["tau"]),
+                   servo2_stable=servo2_stable(scenario))
         if job.get("trace"):
             row.update(t=log.t, qdot=log.qdot)
         return row
@@ -467,8 +507,10 @@ def plot_heatmaps(rows: list[dict], base_scenario: Scenario, tau: float, out_dir
 
     Cells: colour = oscillation index (0 to 1); text V = vibrating, D = diverged,
     E = failed run; a cyan circle = the analysis predicts instability for that cell.
-    Measured-feedback panels carry the averaged boundary line in planner-rate terms
-    (stable to its left); own-command panels are analytically stable everywhere.
+    Measured-feedback panels carry two boundaries in planner-rate terms (stable to their
+    left): the one-joint model's averaged boundary with the identified first-order lag,
+    and :func:`second_order_boundary_hz` with the plant's 25 rad/s servo; own-command
+    panels are analytically stable everywhere.
     """
     import matplotlib
     matplotlib.use("Agg")
@@ -481,7 +523,7 @@ def plot_heatmaps(rows: list[dict], base_scenario: Scenario, tau: float, out_dir
         hs = np.array(sorted({r["haptic_hz"] for r in cells}))
         rs = np.array(sorted({r["robot_hz"] for r in cells}))
         grid = np.full((rs.size, hs.size), np.nan)
-        fig, ax = plt.subplots(figsize=(6.4, 4.8))
+        fig, ax = plt.subplots(figsize=(6.4, 5.4))
         for r in cells:
             i, j = int(np.searchsorted(rs, r["robot_hz"])), int(np.searchsorted(hs, r["haptic_hz"]))
             grid[i, j] = r["oscillation_index"]
@@ -501,17 +543,22 @@ def plot_heatmaps(rows: list[dict], base_scenario: Scenario, tau: float, out_dir
                                                                          delay_s=delay / 1000.0),
                                         feedback_link=dataclasses.replace(base_scenario.feedback_link,
                                                                           delay_s=delay / 1000.0))
-            boundary = []
+            boundary, boundary2 = [], []
             for rate in f_r:
                 probe = dataclasses.replace(probe, robot=dataclasses.replace(probe.robot, command_rate_hz=rate))
                 boundary.append(_boundary_hz(rate, analytic_loop_delay_s(probe), tau))
-            ax.plot(boundary, f_r, "c--", lw=2, label="analytic boundary (planner rate)")
-            ax.legend(loc="lower right", fontsize=8)
+                boundary2.append(second_order_boundary_hz(rate, analytic_loop_delay_s(probe)))
+            ax.plot(boundary, f_r, "c--", lw=2, label="one-joint model, first-order lag (planner rate)")
+            ax.plot(boundary2, f_r, "g:", lw=2, label="second-order servo, continuous approx.")
+            ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.16), fontsize=8, ncol=1)
+            x_lo = min(_edges(hs)[0], 0.8 * min(boundary + boundary2))
         ax.set_xscale("log")
         ax.set_yscale("log")
-        ax.set_xlim(_edges(hs)[0], _edges(hs)[-1])
+        ax.set_xlim(x_lo if fix in ("none", "rate_match") else _edges(hs)[0], _edges(hs)[-1])
         ax.set_ylim(_edges(rs)[0], _edges(rs)[-1])
-        ax.set_xticks(hs, [f"{h:g}" for h in hs])
+        left = ax.get_xlim()[0]
+        ticks = [t for t in (1.0, 2.0, 5.0, 10.0, 20.0) if left < t < _edges(hs)[0]] + list(hs)
+        ax.set_xticks(ticks, [f"{t:g}" for t in ticks])
         ax.set_yticks(rs, [f"{r:g}" for r in rs])
         ax.minorticks_off()
         ax.set_xlabel("haptic rate [Hz]")
