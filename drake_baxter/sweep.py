@@ -9,8 +9,6 @@ Each run is one teleoperation scenario derived from a base scenario (default
 - ``robot.time_step_s``: the base's step if the robot period is a whole number of them,
   else 1 ms if it is, else the base's step (and the run fails validation, recorded with
   its error);
-- ``robot.command_timeout_s``: the base's plus the delay (every command arrives at least
-  ``delay_s`` old, so Baxter's 0.2 s timeout alone would freeze the arm at 200 ms);
 - the fix, a named wiring (:data:`FIXES`):
 
   * ``none``: the thesis: planner at the haptic rate, each step from the measured angles;
@@ -125,8 +123,7 @@ def sweep_scenario(base: Scenario, haptic_hz: float, robot_hz: float, delay_ms: 
         duration_s=base.duration_s if duration_s is None else float(duration_s),
         omni=dataclasses.replace(base.omni, rate_hz=haptic_hz), planner=planner,
         robot=dataclasses.replace(base.robot, command_rate_hz=robot_hz, state_rate_hz=robot_hz,
-                                  time_step_s=_plant_step(robot_hz, base.robot.time_step_s),
-                                  command_timeout_s=base.robot.command_timeout_s + delay_s),
+                                  time_step_s=_plant_step(robot_hz, base.robot.time_step_s)),
         command_link=dataclasses.replace(base.command_link, delay_s=delay_s),
         feedback_link=dataclasses.replace(base.feedback_link, delay_s=delay_s))
     return validate(scenario)
@@ -185,12 +182,14 @@ def identify_servo_lag(time_step_s: float = 0.002) -> float:
 def analytic_loop_delay_s(scenario: Scenario) -> float:
     """The return delay T_d [s] of the one-joint model that matches the diagram's loop.
 
-    Both links' delays, plus one robot period (SafetySaturation latches the link's output
-    one robot tick after the link delivers it), plus an infinitesimal latency (the links
-    never deliver at the sending tick).
+    Both links' delays, plus the guard's latency (SafetySaturation takes the link's output
+    one plant step after the link delivers it, :func:`teleop_diagram.safety_latency_s`),
+    plus an infinitesimal latency (the links never deliver at the sending tick).
     """
+    from drake_baxter.teleop_diagram import safety_latency_s
+
     return (scenario.command_link.delay_s + scenario.feedback_link.delay_s
-            + 1.0 / scenario.robot.command_rate_hz + _SAME_TICK_LATENCY_S)
+            + safety_latency_s(scenario.robot) + _SAME_TICK_LATENCY_S)
 
 
 def _boundary_hz(robot_hz: float, loop_delay_s: float, tau: float) -> float:

@@ -72,6 +72,16 @@ LOGGED_SIGNALS = {
 }
 
 
+def safety_latency_s(robot) -> float:
+    """How long after the command link delivers the SafetySaturation guard takes the command [s].
+
+    The guard ticks one plant step after the link's receiver (no sooner can the plant act on
+    it); when the plant step is the whole command period, that is the next receiver tick.
+    """
+    period = 1.0 / robot.command_rate_hz
+    return robot.time_step_s if robot.time_step_s < period - 1e-12 else period
+
+
 def oriented_boxes(scenario: Scenario) -> list[OrientedBox]:
     """The scenario's obstacles as collision-feedback boxes."""
     return [OrientedBox.from_xyz_rpy(box.name, box.p_WBo_W, box.rpy_WB, box.half_extents)
@@ -210,8 +220,14 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
             delay_s=scenario.command_link.delay_s, jitter_s=scenario.command_link.jitter_s,
             loss_probability=scenario.command_link.loss_probability,
             seed=_link_seed(scenario.random_seed, side, "command"), initial_value=q0))
-        safety = add("safety", SafetySaturation(q0, limits, rate_hz=robot.command_rate_hz,
-                                                command_timeout_s=robot.command_timeout_s))
+        # Baxter times out when no command has *arrived* for command_timeout_s; the link's age
+        # counts from sending, so the nominal transport delay is added. The guard ticks one
+        # plant step after the link delivers (when a plant step is shorter than its period).
+        safety = add("safety", SafetySaturation(
+            q0, limits, rate_hz=robot.command_rate_hz, sender_rate_hz=planner_rate,
+            offset_s=safety_latency_s(robot) % (1.0 / robot.command_rate_hz),
+            command_timeout_s=robot.command_timeout_s + scenario.command_link.delay_s
+            + scenario.command_link.jitter_s))
         measured_q = add("measured_q", MatrixGain(np.hstack([np.eye(7), np.zeros((7, 7))])))
         fk = add("fk", ArmForwardKinematics(side, tool=planner_cfg.tool))
         collision = add("collision", CollisionFeedbackEstimator(

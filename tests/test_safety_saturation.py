@@ -122,3 +122,22 @@ def test_in_diagram_with_constant_request():
     simulator.AdvanceTo(0.5)
     q = system.GetOutputPort("q_safe").Eval(system.GetMyContextFromRoot(simulator.get_context()))
     np.testing.assert_allclose(q, Q0 + 0.2)
+
+
+def test_slow_sender_is_followed_smoothly():
+    """With commands at a tenth of the robot rate, each tick moves a tenth of the remaining way."""
+    system = SafetySaturation(Q0, LIMITS, rate_hz=100.0, sender_rate_hz=10.0)
+    stepper = _Stepper(system)
+    request = Q0 + 0.001
+    q = stepper.step(request)
+    np.testing.assert_allclose(q - Q0, 0.1 * 0.001)
+    q = stepper.step(request)
+    np.testing.assert_allclose(q - Q0, 0.19 * 0.001)
+
+
+def test_offset_and_sender_rate_validation():
+    """The phase must lie inside one period and the sender rate must be positive."""
+    with pytest.raises(ConfigurationError, match="offset_s"):
+        SafetySaturation(Q0, LIMITS, rate_hz=100.0, offset_s=0.01)
+    with pytest.raises(ConfigurationError, match="sender_rate_hz"):
+        SafetySaturation(Q0, LIMITS, rate_hz=100.0, sender_rate_hz=0.0)

@@ -96,18 +96,17 @@ def test_servo_lag_matches_the_pd_bandwidth():
     assert identify_servo_lag(0.002) == pytest.approx(2.146 / 25.0, rel=0.15)
 
 
-def test_loop_delay_adds_both_links_and_one_robot_period(base):
-    """The model's return delay is command + feedback delay + one robot period (the safety latch) + a tick's epsilon."""
+def test_loop_delay_adds_both_links_and_the_guard_latency(base):
+    """The model's return delay is command + feedback delay + the guard's one plant step + a tick's epsilon."""
     s = sweep_scenario(base, 1000.0, 50.0, 30.0, "none")
-    assert analytic_loop_delay_s(s) == pytest.approx(0.03 + 0.03 + 0.02, abs=1e-5)
-    assert s.robot.command_timeout_s == pytest.approx(base.robot.command_timeout_s + 0.03)
+    assert analytic_loop_delay_s(s) == pytest.approx(0.03 + 0.03 + s.robot.time_step_s, abs=1e-5)
 
 
 def test_analysis_verdicts_on_the_base_scenario(base):
-    """Exact analysis at 100 Hz, 10 ms each way: the thesis's wiring is stable to 19 Hz only; own_command always."""
+    """Exact analysis at 100 Hz, 10 ms each way: the thesis's wiring is stable to about 20 Hz only; own_command always."""
     tau = identify_servo_lag(base.robot.time_step_s)
     assert not analytic_stable(sweep_scenario(base, 1000.0, 100.0, 10.0, "none"), tau)
-    assert not analytic_stable(sweep_scenario(base, 20.0, 100.0, 10.0, "none"), tau)
+    assert not analytic_stable(sweep_scenario(base, 25.0, 100.0, 10.0, "none"), tau)
     assert analytic_stable(sweep_scenario(base, 10.0, 100.0, 10.0, "none"), tau)
     assert analytic_stable(sweep_scenario(base, 1000.0, 100.0, 200.0, "own_command"), tau)
 

@@ -52,23 +52,39 @@ class SafetySaturation(LeafSystem):
     counts non-finite commands (each one holds the arm); ``timed_out`` is 1 while
     the command is older than ``command_timeout_s`` (the arm holds).
 
+    When the commands arrive slower than the robot ticks (``sender_rate_hz``
+    below ``rate_hz``), each tick moves the fraction sender_rate / rate of the
+    way to the delivered command (a first-order interpolation over about one
+    sender period), so a staircase of commands does not become a train of
+    velocity spikes; a faster sender is followed tick by tick.
+
     Args:
         q0: initial (and held) command [rad], 7 angles.
         limits: the arm's position and velocity limits.
         rate_hz: the robot's command rate [Hz].
         command_timeout_s: hold when the delivered command is older than this [s].
+        sender_rate_hz: the rate new commands are produced at [Hz] (None: at least ``rate_hz``).
+        offset_s: phase of the ticks [s], in [0, 1/rate_hz): the diagram ticks one plant step
+            after the link delivers, so a command reaches the servo without waiting a whole period.
     """
 
-    def __init__(self, q0, limits: ArmLimits, *, rate_hz: float, command_timeout_s: float = 0.2):
+    def __init__(self, q0, limits: ArmLimits, *, rate_hz: float, command_timeout_s: float = 0.2,
+                 sender_rate_hz: float | None = None, offset_s: float = 0.0):
         super().__init__()
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigurationError(f"SafetySaturation rate_hz must be finite and > 0, got {rate_hz!r}")
         if not (np.isfinite(command_timeout_s) and command_timeout_s > 0):
             raise ConfigurationError(
                 f"SafetySaturation command_timeout_s must be finite and > 0, got {command_timeout_s!r}")
+        if sender_rate_hz is not None and not (np.isfinite(sender_rate_hz) and sender_rate_hz > 0):
+            raise ConfigurationError(
+                f"SafetySaturation sender_rate_hz must be finite and > 0, got {sender_rate_hz!r}")
+        if not (np.isfinite(offset_s) and 0.0 <= offset_s < 1.0 / rate_hz):
+            raise ConfigurationError(f"SafetySaturation offset_s must be in [0, 1/rate_hz), got {offset_s!r}")
         q0 = np.asarray(q0, dtype=float)
         limits.check_within(q0, what="SafetySaturation q0")
         self._period = 1.0 / rate_hz
+        self._follow = 1.0 if sender_rate_hz is None else min(1.0, sender_rate_hz / rate_hz)
         self._lower, self._upper = limits.lower.copy(), limits.upper.copy()
         self._max_step = limits.velocity * self._period
         self._timeout = command_timeout_s
@@ -78,7 +94,7 @@ class SafetySaturation(LeafSystem):
         self._desired = self.DeclareDiscreteState(np.concatenate([q0, np.zeros(7)]))
         self._rejected = self.DeclareDiscreteState(1)
         self._timed_out = self.DeclareDiscreteState(1)
-        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period, offset_s, self._update)
         self.DeclareStateOutputPort("desired_state", self._desired)
         self.DeclareVectorOutputPort("q_safe", 7, self._calc_q_safe,
                                      prerequisites_of_calc={self.discrete_state_ticket(self._desired)})
@@ -102,7 +118,8 @@ class SafetySaturation(LeafSystem):
         elif timed_out:
             q_next = q_safe
         else:
-            q_next = saturate_command(q_request, q_safe, self._lower, self._upper, self._max_step)
+            q_next = saturate_command(q_safe + self._follow * (q_request - q_safe), q_safe, self._lower,
+                                      self._upper, self._max_step)
         discrete_state.get_mutable_vector(self._desired).SetFromVector(
             np.concatenate([q_next, (q_next - q_safe) / self._period]))
         discrete_state.get_mutable_vector(self._timed_out).SetAtIndex(0, float(timed_out))
