@@ -32,6 +32,7 @@ import numpy as np
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from drake_baxter.errors import CommandError, ConfigurationError
+from drake_baxter.validation import finite_vector, positive_finite
 
 __all__ = [
     "FORCE_MODELS",
@@ -69,28 +70,6 @@ def _all_region_names() -> tuple[str, ...]:
 REGIONS = _all_region_names()
 
 
-def _finite_vector3(value, field_name: str, error: type[Exception]) -> np.ndarray:
-    try:
-        array = np.array(value, dtype=float)  # a copy: callers keep their own arrays writable
-    except (TypeError, ValueError) as exc:
-        raise error(f"{field_name} must be a 3-vector of floats, got {value!r}") from exc
-    if array.shape != (3,):
-        raise error(f"{field_name} must have shape (3,), got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise error(f"{field_name} must be finite, got {array}")
-    return array
-
-
-def _positive_finite(value, field_name: str) -> float:
-    try:
-        number = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ConfigurationError(f"{field_name} must be a number, got {value!r}") from exc
-    if not (np.isfinite(number) and number > 0.0):
-        raise ConfigurationError(f"{field_name} must be finite and > 0, got {value!r}")
-    return number
-
-
 @dataclass(frozen=True, eq=False)
 class OrientedBox:
     """A box obstacle: frame B at the box centre, axes along its edges.
@@ -119,8 +98,8 @@ class OrientedBox:
                 f"{type(self.X_WB).__name__} (use OrientedBox.from_xyz_rpy for position + rpy)")
         if not np.all(np.isfinite(self.X_WB.GetAsMatrix4())):
             raise ConfigurationError(f"OrientedBox {self.name!r}: X_WB must be finite")
-        half_extents = _finite_vector3(
-            self.half_extents, f"OrientedBox {self.name!r}: half_extents", ConfigurationError)
+        half_extents = finite_vector(
+            self.half_extents, f"OrientedBox {self.name!r}: half_extents", error=ConfigurationError)
         if np.any(half_extents <= 0.0):
             raise ConfigurationError(
                 f"OrientedBox {self.name!r}: half_extents must all be > 0, got {half_extents}")
@@ -138,8 +117,8 @@ class OrientedBox:
     @classmethod
     def from_xyz_rpy(cls, name: str, p_WBo_W, rpy_WB, half_extents) -> "OrientedBox":
         """A box from its centre ``p_WBo_W`` [m], roll-pitch-yaw ``rpy_WB`` [rad], half extents [m]."""
-        p = _finite_vector3(p_WBo_W, f"OrientedBox {name!r}: p_WBo_W", ConfigurationError)
-        rpy = _finite_vector3(rpy_WB, f"OrientedBox {name!r}: rpy_WB", ConfigurationError)
+        p = finite_vector(p_WBo_W, f"OrientedBox {name!r}: p_WBo_W", error=ConfigurationError)
+        rpy = finite_vector(rpy_WB, f"OrientedBox {name!r}: rpy_WB", error=ConfigurationError)
         return cls(name=name, X_WB=RigidTransform(RollPitchYaw(rpy), p), half_extents=half_extents)
 
 
@@ -175,7 +154,7 @@ class SphereBoxResult:
 
 
 def _validate_radius(radius) -> float:
-    return _positive_finite(radius, "radius")
+    return positive_finite(radius, "radius")
 
 
 def _contact_in_box_frame(p_BE: np.ndarray, half_extents: np.ndarray):
@@ -220,7 +199,7 @@ def sphere_box_contact(p_WEo_W, radius: float, box: OrientedBox) -> SphereBoxRes
     Returns:
         The region, signed distance [m], outward normal and closest surface point in W.
     """
-    p_WE = _finite_vector3(p_WEo_W, "p_WEo_W", CommandError)
+    p_WE = finite_vector(p_WEo_W, "p_WEo_W", error=CommandError)
     r = _validate_radius(radius)
     if not isinstance(box, OrientedBox):
         raise ConfigurationError(f"box must be an OrientedBox, got {type(box).__name__}")
@@ -272,10 +251,10 @@ def validate_feedback_parameters(
     _validate_radius(radius)
     if model not in FORCE_MODELS:
         raise ConfigurationError(f"model must be one of {FORCE_MODELS}, got {model!r}")
-    _positive_finite(constant_force_N, "constant_force_N")
-    _positive_finite(stiffness_N_per_m, "stiffness_N_per_m")
-    _positive_finite(max_force_N, "max_force_N")
-    _positive_finite(no_obstacle_distance, "no_obstacle_distance")
+    positive_finite(constant_force_N, "constant_force_N")
+    positive_finite(stiffness_N_per_m, "stiffness_N_per_m")
+    positive_finite(max_force_N, "max_force_N")
+    positive_finite(no_obstacle_distance, "no_obstacle_distance")
     try:
         boxes = tuple(boxes)
     except TypeError as exc:
@@ -325,7 +304,7 @@ def feedback_force(
     """
     boxes = validate_feedback_parameters(
         radius, boxes, model, constant_force_N, stiffness_N_per_m, max_force_N, no_obstacle_distance)
-    p_WE = _finite_vector3(p_WEo_W, "p_WEo_W", CommandError)
+    p_WE = finite_vector(p_WEo_W, "p_WEo_W", error=CommandError)
     force_W = np.zeros(3)
     min_signed_distance = float(no_obstacle_distance)
     nearest_box_name = None

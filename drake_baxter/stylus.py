@@ -22,6 +22,7 @@ import numpy as np
 from pydrake.math import RollPitchYaw, RotationMatrix
 
 from drake_baxter.errors import ConfigurationError
+from drake_baxter.validation import finite_vector
 
 __all__ = [
     "OMNI_WORKSPACE_HALF_EXTENTS_M",
@@ -120,18 +121,6 @@ class StylusScriptConfig:
     nan_intervals: list[list[float]] = field(default_factory=list)
 
 
-def _finite_vector(value, name: str) -> np.ndarray:
-    try:
-        v = np.array(value, dtype=float)
-    except (TypeError, ValueError) as e:
-        raise ConfigurationError(f"{name} must be 3 numbers, got {value!r}") from e
-    if v.shape != (3,):
-        raise ConfigurationError(f"{name} must have 3 entries, got shape {v.shape}")
-    if not np.all(np.isfinite(v)):
-        raise ConfigurationError(f"{name} must be finite, got {v.tolist()}")
-    return v
-
-
 def _finite_time(value, name: str) -> float:
     try:
         t = float(value)
@@ -204,12 +193,12 @@ class ScriptedStylus:
                 raise ConfigurationError(
                     f"keyframes[{i}].t = {t} must be greater than keyframes[{i - 1}].t = "
                     f"{times[-1]} (strictly increasing)")
-            p = _finite_vector(p, f"keyframes[{i}].p_DS_D")
+            p = finite_vector(p, f"keyframes[{i}].p_DS_D")
             if np.any(np.abs(p) > OMNI_WORKSPACE_HALF_EXTENTS_M):
                 raise ConfigurationError(
                     f"keyframes[{i}].p_DS_D = {p.tolist()} [m] is outside the Omni workspace "
                     f"+-{OMNI_WORKSPACE_HALF_EXTENTS_M.tolist()} m (positions are in metres)")
-            rpy = _finite_vector(rpy, f"keyframes[{i}].rpy_DS")
+            rpy = finite_vector(rpy, f"keyframes[{i}].rpy_DS")
             times.append(t)
             positions.append(p)
             rotations.append(RotationMatrix(RollPitchYaw(rpy)))
