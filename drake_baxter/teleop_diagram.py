@@ -144,21 +144,21 @@ def _add_drake_qp_planner(builder, side, q0, limits, planner_rate, scenario):
         side, q0, rate_hz=planner_rate, tool=cfg.tool, control_frame=scenario.omni.control_frame,
         command_timeout_s=cfg.command_timeout_s, max_lead_m=cfg.max_target_lead_m,
         max_lead_rad=cfg.max_target_lead_rad))
-    integrator, arm_plant = make_drake_diff_ik(side, q0, limits, rate_hz=planner_rate, tool=cfg.tool)
-    integrator = builder.AddNamedSystem(f"{side}.drake_diff_ik", integrator)
-    integrator._baxter_arm_plant = arm_plant  # the integrator keeps a reference to this plant
+    integrator = builder.AddNamedSystem(f"{side}.drake_diff_ik", make_drake_diff_ik(
+        side, q0, limits, rate_hz=planner_rate, tool=cfg.tool))
     builder.Connect(target.GetOutputPort("X_WE_desired"), integrator.GetInputPort("X_AE_desired"))
     builder.Connect(integrator.GetOutputPort("joint_positions"), target.GetInputPort("q_command"))
     use_state = builder.AddNamedSystem(f"{side}.use_robot_state", ConstantValueSource(
         AbstractValue.Make(cfg.joint_feedback == "measured")))
     builder.Connect(use_state.get_output_port(), integrator.GetInputPort("use_robot_state"))
+    q_measured_port = None
     if cfg.joint_feedback == "measured":
         state = builder.AddNamedSystem(f"{side}.measured_state", Multiplexer([7, 7]))
         zeros = builder.AddNamedSystem(f"{side}.zero_velocity", ConstantVectorSource(np.zeros(7)))
         builder.Connect(zeros.get_output_port(), state.get_input_port(1))
         builder.Connect(state.get_output_port(), integrator.GetInputPort("robot_state"))
-        target._measured_state_mux = state  # the feedback link connects here
-    return target, integrator.GetOutputPort("joint_positions")
+        q_measured_port = state.get_input_port(0)
+    return target, integrator.GetOutputPort("joint_positions"), q_measured_port
 
 
 def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) -> TeleopDiagram:
@@ -209,12 +209,14 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
             max_force_N=collision_cfg.max_force_N,
             force_rate_hz=planner_rate))  # the force input only changes on the feedback link's receiver ticks
         if planner_cfg.method == "drake_qp":
-            planner, q_command_port = _add_drake_qp_planner(builder, side, q0, limits, planner_rate, scenario)
+            planner, q_command_port, q_measured_port = _add_drake_qp_planner(
+                builder, side, q0, limits, planner_rate, scenario)
         else:
             planner = add("planner", ForecastWLNDiffIK(
                 side, q0, limits, rate_hz=planner_rate, settings=settings, tool=planner_cfg.tool,
                 command_timeout_s=planner_cfg.command_timeout_s))
             q_command_port = planner.GetOutputPort("q_command")
+            q_measured_port = planner.GetInputPort("q_measured")
         command_link = add("command_link", RateMismatchDelay(
             7, sender_rate_hz=planner_rate, receiver_rate_hz=robot.command_rate_hz,
             delay_s=scenario.command_link.delay_s, jitter_s=scenario.command_link.jitter_s,
@@ -259,10 +261,8 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
         builder.Connect(collision.GetOutputPort("contact"), packet.get_input_port(3))
         builder.Connect(packet.get_output_port(), feedback_link.GetInputPort("input"))
         builder.Connect(feedback_link.GetOutputPort("output"), unpack.get_input_port())
-        if planner.HasInputPort("q_measured"):
-            builder.Connect(unpack.get_output_port(0), planner.GetInputPort("q_measured"))
-        elif hasattr(planner, "_measured_state_mux"):
-            builder.Connect(unpack.get_output_port(0), planner._measured_state_mux.get_input_port(0))
+        if q_measured_port is not None:
+            builder.Connect(unpack.get_output_port(0), q_measured_port)
         builder.Connect(unpack.get_output_port(1), haptic.GetInputPort("force_W"))
 
         if log:

@@ -97,8 +97,11 @@ def arm_plant(side: str) -> MultibodyPlant:
 
 
 def make_drake_diff_ik(side: str, q0, limits: ArmLimits, *, rate_hz: float, tool: str
-                       ) -> tuple[DifferentialInverseKinematicsIntegrator, MultibodyPlant]:
-    """Drake's integrator for one arm with Baxter's position and velocity limits, centred on q0."""
+                       ) -> DifferentialInverseKinematicsIntegrator:
+    """Drake's integrator for one arm with Baxter's position and velocity limits, centred on q0.
+
+    (The binding keeps the arm plant alive as long as the integrator.)
+    """
     plant = arm_plant(side)
     parameters = DifferentialInverseKinematicsParameters(7, 7)
     parameters.set_joint_position_limits((limits.lower, limits.upper))
@@ -109,4 +112,4 @@ def make_drake_diff_ik(side: str, q0, limits: ArmLimits, *, rate_hz: float, tool
     integrator = DifferentialInverseKinematicsIntegrator(
         plant, plant.GetFrameByName(f"{side}_{tool}"), 1.0 / rate_hz, parameters, robot_context,
         log_only_when_result_state_changes=True)
-    return integrator, plant
+    return integrator

@@ -1,0 +1,22 @@
+"""`drake-baxter bench --quick`: exit code and JSON shape only (timing belongs in the benchmark itself)."""
+
+import json
+
+import pytest
+
+from drake_baxter.cli import main
+
+
+@pytest.mark.slow
+def test_bench_quick_json_shape(tmp_path, capsys):
+    """The quick benchmark runs and writes every documented field."""
+    out = tmp_path / "bench.json"
+    assert main(["bench", "--quick", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    for key in ("planner_step_us", "drake_qp_step_us"):
+        assert {"median", "p95"} <= result[key].keys()
+        assert result[key]["median"] > 0
+    assert {"ours", "plant_only", "drake_qp"} <= result["diagram_rtf"].keys()
+    assert {"runs_per_min_1", "runs_per_min_all", "scaling"} <= result["sweep"].keys()
+    assert result["peak_rss_mb"] > 0
+    assert "| planner step" in capsys.readouterr().out
