@@ -6,8 +6,8 @@ omni:
   rate_hz: 1000.0
 planner:
   method: forecast_new_safety
-  rate_hz: 100.0
-  joint_feedback: own_command
+  rate_hz: null                # at the haptic rate: the recommended fix of docs/rate_mismatch.md
+  joint_feedback: own_command  # integrate from the planner's own command, slow bounded pull to the measurement
 robot:
   command_rate_hz: 100.0
   state_rate_hz: 100.0
