@@ -30,8 +30,8 @@ from drake_baxter.baxter_spec import ArmLimits
 from drake_baxter.kinematics import BaxterArm, orientation_error
 from drake_baxter.redundancy import RateResolver, RateSolution, RedundancyParams, resolve_rates
 
-__all__ = ["PlannerSettings", "PlannerTick", "planner_tick", "pose_error", "rotation_exp", "advance_target",
-           "clamp_target_lead"]
+__all__ = ["PlannerSettings", "PlannerTick", "planner_tick", "ik_step", "follow_operator", "reference_angles",
+           "pose_error", "rotation_exp", "advance_target", "clamp_target_lead"]
 
 JOINT_FEEDBACK = ("measured", "own_command")
 
@@ -121,7 +121,8 @@ class PlannerTick:
 def planner_tick(arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings, *, q_command: np.ndarray,
                  q_measured: np.ndarray, q_prev_reference: np.ndarray, X_target: np.ndarray,
                  twist: np.ndarray, dt: float, resolver: RateResolver | None = None) -> PlannerTick:
-    """One tick of the planner at period ``dt`` [s], for a valid (finite, fresh) twist [m/s, rad/s].
+    """One tick of the planner at period ``dt`` [s], for a valid (finite, fresh) twist [m/s, rad/s]:
+    the target follows the operator (:func:`follow_operator`), then one IK step towards it.
 
     Args:
         q_command: the previous joint command [rad].
@@ -132,10 +133,34 @@ def planner_tick(arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings, *
         resolver: a RateResolver for ``limits`` and ``settings`` (skips per-call checks),
             or None to call resolve_rates.
     """
-    q_reference = q_measured if settings.joint_feedback == "measured" else q_command
-    X_ref, J = arm.fk_and_jacobian(q_reference)
-    X_target = clamp_target_lead(advance_target(X_target, twist, dt, settings.control_frame), X_ref,
-                                 settings.max_lead_m, settings.max_lead_rad)
+    X_ref, J = arm.fk_and_jacobian(reference_angles(settings, q_command, q_measured))
+    X_target = follow_operator(X_target, twist, dt, X_ref, settings)
+    return _ik_step(X_ref, J, limits, settings, q_command, q_measured, q_prev_reference, X_target, dt, resolver)
+
+
+def reference_angles(settings: PlannerSettings, q_command: np.ndarray, q_measured: np.ndarray) -> np.ndarray:
+    """The angles a step starts from: the measured ones or the planner's own command (the wiring)."""
+    return q_measured if settings.joint_feedback == "measured" else q_command
+
+
+def follow_operator(X_target: np.ndarray, twist: np.ndarray, dt: float, X_ref: np.ndarray,
+                    settings: PlannerSettings) -> np.ndarray:
+    """The target after ``dt`` at ``twist``, kept within the anti-windup lead of the reference pose."""
+    return clamp_target_lead(advance_target(X_target, twist, dt, settings.control_frame), X_ref,
+                             settings.max_lead_m, settings.max_lead_rad)
+
+
+def ik_step(arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings, *, q_command: np.ndarray,
+            q_measured: np.ndarray, q_prev_reference: np.ndarray, X_target: np.ndarray, dt: float,
+            resolver: RateResolver | None = None) -> PlannerTick:
+    """One IK step of period ``dt`` [s] towards a given target (the target is not advanced)."""
+    X_ref, J = arm.fk_and_jacobian(reference_angles(settings, q_command, q_measured))
+    return _ik_step(X_ref, J, limits, settings, q_command, q_measured, q_prev_reference, X_target, dt, resolver)
+
+
+def _ik_step(X_ref, J, limits, settings, q_command, q_measured, q_prev_reference, X_target, dt,
+             resolver) -> PlannerTick:
+    q_reference = reference_angles(settings, q_command, q_measured)
     twist_step = pose_error(X_ref, X_target) / dt
     if resolver is None:
         solution = resolve_rates(J, twist_step, q_reference, q_prev_reference, dt, limits, settings.method,

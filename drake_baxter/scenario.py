@@ -67,6 +67,12 @@ class PlannerConfig:
     # Which joint angles each step starts from: "measured" (the angles that came back
     # over the link, the thesis's wiring) or "own_command" (the planner's own last command).
     joint_feedback: str = "own_command"
+    # true: when the planner is faster than the robot, the target follows the twist at the
+    # planner rate but the IK step runs at the robot's command rate, phased to end just
+    # before each command is sent (the robot gets commands as fresh, for a tenth of the
+    # work at 1 kHz against 100 Hz); the planner rate must then be a whole multiple of
+    # robot.command_rate_hz. A planner no faster than the robot steps every tick anyway.
+    solve_at_robot_rate: bool = False
     # own_command only: rate [1/s] of the correction of the command towards the
     # measured angles, and its speed bound [rad/s]; 0 disables the correction.
     correction_rate: float = 0.5
@@ -239,6 +245,10 @@ def validate(scenario: Scenario) -> Scenario:
     if not _is_integer_ratio(omni.rate_hz, scenario.planner_rate_hz):
         _fail("planner.rate_hz", f"the haptic rate {omni.rate_hz} Hz must be an integer multiple of the "
                                  f"planner rate {scenario.planner_rate_hz} Hz")
+    if (planner.solve_at_robot_rate and scenario.planner_rate_hz > robot.command_rate_hz
+            and not _is_integer_ratio(scenario.planner_rate_hz, robot.command_rate_hz)):
+        _fail("planner.solve_at_robot_rate", f"the planner rate {scenario.planner_rate_hz} Hz must be a whole "
+                                             f"multiple of robot.command_rate_hz = {robot.command_rate_hz} Hz")
     for name in ("command_rate_hz", "state_rate_hz"):
         rate = getattr(robot, name)
         if not _is_integer_ratio(1.0 / robot.time_step_s, rate):

@@ -18,7 +18,10 @@ Each run is one teleoperation scenario derived from a base scenario (default
     (Drake's DifferentialInverseKinematicsIntegrator default) with the base planner's
     bounded, slow correction towards the measured angles;
   * ``own_command_robot_rate``: both: own-command integration, decimated like
-    ``rate_match`` (no planner tick the robot cannot use, so 1/N of the IK solves).
+    ``rate_match`` (no planner tick the robot cannot use, so 1/N of the IK solves);
+  * ``own_command_phased``: ``own_command``, with the IK step at the robot's command rate,
+    phased to end just before each send (``planner.solve_at_robot_rate``): the target still
+    follows the twist at the haptic rate.
 
 Runs go to a local process pool (spawn context: pydrake objects are not picklable, so
 a worker gets the base ``Scenario`` dataclass and builds its own diagram) or, with
@@ -61,7 +64,7 @@ __all__ = ["FIXES", "ROW_FIELDS", "DEFAULT_SWEEP_SCENARIO", "SERVO_BANDWIDTH_RAD
            "plot_heatmaps", "add_arguments", "run"]
 
 #: The wirings a sweep can compare; "none" is the thesis's.
-FIXES = ("none", "rate_match", "own_command", "own_command_robot_rate")
+FIXES = ("none", "rate_match", "own_command", "own_command_robot_rate", "own_command_phased")
 #: The base scenario of ``drake-baxter sweep``.
 DEFAULT_SWEEP_SCENARIO = SCENARIO_DIR / "rate_mismatch.yaml"
 #: Columns of sweep.csv (the first eleven are the issue's; the rest are diagnostics).
@@ -117,7 +120,8 @@ def sweep_scenario(base: Scenario, haptic_hz: float, robot_hz: float, delay_ms: 
     decimated = fix in ("rate_match", "own_command_robot_rate")
     planner = dataclasses.replace(
         base.planner, rate_hz=_decimated_rate(haptic_hz, robot_hz) if decimated else None,
-        joint_feedback="own_command" if fix.startswith("own_command") else "measured")
+        joint_feedback="own_command" if fix.startswith("own_command") else "measured",
+        solve_at_robot_rate=fix == "own_command_phased")
     scenario = dataclasses.replace(
         base, name=f"{base.name}_h{haptic_hz:g}_r{robot_hz:g}_d{delay_ms:g}_{fix}",
         duration_s=base.duration_s if duration_s is None else float(duration_s),

@@ -17,13 +17,14 @@ so tests and tools find them with ``GetSubsystemByName``.
 
 from __future__ import annotations
 
+import math
 import zlib
 from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.geometry import Box as BoxShape
 from pydrake.geometry import SceneGraph
-from pydrake.math import RigidTransform, RollPitchYaw
+from pydrake.math import RollPitchYaw
 from pydrake.multibody.plant import AddMultibodyPlant, CoulombFriction, MultibodyPlant, MultibodyPlantConfig
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer, MatrixGain, Multiplexer, VectorLogSink
@@ -80,6 +81,26 @@ def safety_latency_s(robot) -> float:
     """
     period = 1.0 / robot.command_rate_hz
     return robot.time_step_s if robot.time_step_s < period - 1e-12 else period
+
+
+def solve_phase_s(scenario: Scenario) -> float:
+    """Phase of a robot-rate IK step that ends one planner tick before the command link sends
+    the packet the robot's next tick delivers (the newest sent ``delay`` or more, and strictly,
+    before it; see RateMismatchDelay)."""
+    T_r, T_p = 1.0 / scenario.robot.command_rate_hz, 1.0 / scenario.planner_rate_hz
+    lag = T_p * max(1, math.ceil((scenario.command_link.delay_s - 1e-9) / T_p))
+    return (-lag - T_p) % T_r
+
+
+def _force_rate_hz(scenario: Scenario) -> float:
+    """The rate to render the feedback force at: new force arrives at the robot's state rate.
+
+    The Omni's thermal model still steps at the device rate inside each update; the rendered
+    force is held between updates (it lags 1 kHz rendering by up to one such period).
+    """
+    rate = min(scenario.planner_rate_hz, scenario.robot.state_rate_hz)
+    ratio = scenario.omni.rate_hz / rate
+    return rate if abs(ratio - round(ratio)) < 1e-9 * ratio else scenario.planner_rate_hz
 
 
 def oriented_boxes(scenario: Scenario) -> list[OrientedBox]:
@@ -207,14 +228,17 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
             angular_gain=omni.angular_gain, max_linear_speed=omni.max_linear_speed,
             max_angular_speed=omni.max_angular_speed, R_BD=R_BD, control_frame=omni.control_frame,
             max_force_N=collision_cfg.max_force_N,
-            force_rate_hz=planner_rate))  # the force input only changes on the feedback link's receiver ticks
+            force_rate_hz=_force_rate_hz(scenario)))
         if planner_cfg.method == "drake_qp":
             planner, q_command_port, q_measured_port = _add_drake_qp_planner(
                 builder, side, q0, limits, planner_rate, scenario)
         else:
+            solve = {}
+            if planner_cfg.solve_at_robot_rate and planner_rate > robot.command_rate_hz:
+                solve = {"solve_rate_hz": robot.command_rate_hz, "solve_offset_s": solve_phase_s(scenario)}
             planner = add("planner", ForecastWLNDiffIK(
                 side, q0, limits, rate_hz=planner_rate, settings=settings, tool=planner_cfg.tool,
-                command_timeout_s=planner_cfg.command_timeout_s))
+                command_timeout_s=planner_cfg.command_timeout_s, **solve))
             q_command_port = planner.GetOutputPort("q_command")
             q_measured_port = planner.GetInputPort("q_measured")
         command_link = add("command_link", RateMismatchDelay(

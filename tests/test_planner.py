@@ -159,3 +159,38 @@ def test_forward_kinematics_system_matches_arm():
                                BaxterArm("left", tool="hand").fk(q)[:3, 3])
     system.GetInputPort("q").FixValue(context, np.full(7, np.nan))
     assert np.all(np.isfinite(system.GetOutputPort("X_WTool").Eval(context)))
+
+
+def test_phased_solve_follows_at_full_rate_and_steps_at_solve_rate():
+    """Split mode: the target advances every tick, the command changes only at the phased solve ticks."""
+    system = _planner(rate_hz=1000.0, settings={"correction_rate": 0.0}, solve_rate_hz=100.0,
+                      solve_offset_s=0.009)
+    twist = np.array([0.0, 0.0, 0.05, 0, 0, 0])
+    context = _run(system, twist, stamp=1e9, until=0.0085)  # ticks 0..8 ms: no solve yet
+    np.testing.assert_array_equal(system.GetOutputPort("q_command").Eval(context), Q0)
+    target = system.GetOutputPort("target_pose").Eval(context)
+    assert target[2] - system.arm.fk(Q0)[2, 3] == pytest.approx(0.05 * 0.009, rel=1e-9)
+    context = _run(system, twist, stamp=1e9, until=0.0095)  # the 9 ms solve reaches the 8 ms target
+    q = system.GetOutputPort("q_command").Eval(context)
+    assert system.arm.fk(q)[2, 3] - system.arm.fk(Q0)[2, 3] == pytest.approx(0.05 * 0.009, rel=0.02)
+
+
+def test_phased_solve_matches_every_tick_at_send_instants():
+    """Sampled just after each solve, the split mode's commands track the every-tick planner's within 0.1 mm."""
+    every = _planner(rate_hz=1000.0, settings={"correction_rate": 0.0})
+    split = _planner(rate_hz=1000.0, settings={"correction_rate": 0.0}, solve_rate_hz=100.0, solve_offset_s=0.009)
+    twist = np.array([0.03, -0.02, 0.05, 0.1, 0.0, -0.2])
+    for k in range(1, 6):
+        t = 0.0095 + 0.01 * (k - 1)
+        q_every = every.GetOutputPort("q_command").Eval(_run(every, twist, 1e9, t))
+        q_split = split.GetOutputPort("q_command").Eval(_run(split, twist, 1e9, t))
+        arm = every.arm
+        assert np.linalg.norm(arm.fk(q_every)[:3, 3] - arm.fk(q_split)[:3, 3]) < 1e-4
+
+
+def test_phased_solve_validation():
+    """A solve rate that does not divide the planner rate, or a phase outside its period, is refused."""
+    with pytest.raises(ConfigurationError, match="solve_rate_hz"):
+        _planner(rate_hz=1000.0, solve_rate_hz=300.0)
+    with pytest.raises(ConfigurationError, match="solve_offset_s"):
+        _planner(rate_hz=1000.0, solve_rate_hz=100.0, solve_offset_s=0.01)

@@ -441,3 +441,35 @@ def test_initial_value_is_the_output_before_first_delivery():
     np.testing.assert_array_equal(samples["output"], [[0.3, -0.7], [0.3, -0.7]])
     np.testing.assert_allclose(samples["age"][:, 0], [0.05, 0.25])
     np.testing.assert_array_equal(samples["delivered_count"][:, 0], [0, 0])
+
+
+@pytest.mark.parametrize("sender_hz, receiver_hz, delay_s, loss", [
+    (1000.0, 100.0, 0.0, 0.0),
+    (1000.0, 100.0, 0.0033, 0.0),
+    (1000.0, 100.0, 0.01, 0.0),
+    (100.0, 1000.0, 0.0, 0.0),
+    (100.0, 1000.0, 0.0102, 0.0),
+    (100.0, 1000.0, 0.01, 0.3),
+    (1000.0, 100.0, 0.01, 0.3),  # loss: every tick stays scheduled
+])
+def test_skipped_ticks_change_nothing(sender_hz, receiver_hz, delay_s, loss):
+    """Scheduling only the ticks that can change the output gives the same output, age and counts."""
+    traces = []
+    for every_tick in (True, False):
+        builder = DiagramBuilder()
+        source = builder.AddSystem(RampSource(2))
+        link = builder.AddSystem(RateMismatchDelay(2, sender_rate_hz=sender_hz, receiver_rate_hz=receiver_hz,
+                                                   delay_s=delay_s, loss_probability=loss, seed=3,
+                                                   every_tick=every_tick))
+        builder.Connect(source.get_output_port(0), link.get_input_port())
+        simulator = Simulator(builder.Build())
+        context = link.GetMyContextFromRoot(simulator.get_context())
+        trace = []
+        for k in range(1, 400):
+            simulator.AdvanceTo(k * 0.00125 + 0.0003)  # off every tick grid
+            trace.append(np.concatenate([link.GetOutputPort("output").Eval(context),
+                                         link.GetOutputPort("age").Eval(context),
+                                         link.GetOutputPort("delivered_count").Eval(context)]))
+        traces.append(np.array(trace))
+    # Send times differ by rounding only (offset + k T against k' T in floating point).
+    np.testing.assert_allclose(traces[0], traces[1], rtol=0, atol=1e-12)

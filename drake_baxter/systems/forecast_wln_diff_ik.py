@@ -8,7 +8,8 @@ from pydrake.systems.framework import LeafSystem
 from drake_baxter.baxter_spec import ArmLimits
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.kinematics import BaxterArm, pose_from_vector, pose_to_vector
-from drake_baxter.planner import JOINT_FEEDBACK, PlannerSettings, planner_tick
+from drake_baxter.planner import (JOINT_FEEDBACK, PlannerSettings, follow_operator, ik_step, planner_tick,
+                                  reference_angles)
 from drake_baxter.redundancy import METHODS, RateResolver
 
 __all__ = ["ForecastWLNDiffIK", "DIAGNOSTICS_SIZE"]
@@ -42,10 +43,17 @@ class ForecastWLNDiffIK(LeafSystem):
     rejected (counted in ``rejected_commands``) and the arm holds. Outputs:
     ``q_command`` (7) [rad]; ``target_pose`` (7) [p; quaternion wxyz] of the
     tool in base; ``diagnostics`` (16) = [w, k, W^-1 diagonal, condition codes].
+
+    By default every tick advances the target and takes one IK step. With
+    ``solve_rate_hz`` the target still follows the twist at ``rate_hz``, but the
+    IK step (the costly part) runs at ``solve_rate_hz`` with phase
+    ``solve_offset_s``: the diagram phases it to finish just before the command
+    link sends, so the robot gets a command as fresh as with a step every tick.
     """
 
     def __init__(self, side: str, q0, limits: ArmLimits, *, rate_hz: float, settings: PlannerSettings,
-                 tool: str = "gripper", command_timeout_s: float = 0.2):
+                 tool: str = "gripper", command_timeout_s: float = 0.2, solve_rate_hz: float | None = None,
+                 solve_offset_s: float = 0.0):
         super().__init__()
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigurationError(f"ForecastWLNDiffIK rate_hz must be finite and > 0, got {rate_hz!r}")
@@ -65,6 +73,15 @@ class ForecastWLNDiffIK(LeafSystem):
         self._resolver = RateResolver(limits, settings.method, settings.params)
         self._period = 1.0 / rate_hz
         self._timeout = command_timeout_s
+        if solve_rate_hz is not None:
+            ratio = rate_hz / solve_rate_hz if solve_rate_hz > 0 else 0.0
+            if not (np.isfinite(ratio) and ratio >= 1 and abs(ratio - round(ratio)) < 1e-9 * ratio):
+                raise ConfigurationError(f"ForecastWLNDiffIK solve_rate_hz must divide rate_hz = {rate_hz}, "
+                                         f"got {solve_rate_hz!r}")
+            if not (np.isfinite(solve_offset_s) and 0.0 <= solve_offset_s < 1.0 / solve_rate_hz):
+                raise ConfigurationError(
+                    f"ForecastWLNDiffIK solve_offset_s must be in [0, 1/solve_rate_hz), got {solve_offset_s!r}")
+        self._solve_period = None if solve_rate_hz is None else 1.0 / solve_rate_hz
 
         self._twist_port = self.DeclareVectorInputPort("twist_command", 6)
         self._stamp_port = self.DeclareVectorInputPort("command_stamp", 1)
@@ -78,7 +95,11 @@ class ForecastWLNDiffIK(LeafSystem):
         self._target = self.DeclareDiscreteState(pose_to_vector(self._arm.fk(q0)))
         self._diagnostics = self.DeclareDiscreteState(diagnostics0)
         self._rejected = self.DeclareDiscreteState(1)
-        self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
+        if self._solve_period is None:
+            self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
+        else:
+            self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._follow)
+            self.DeclarePeriodicDiscreteUpdateEvent(self._solve_period, solve_offset_s, self._solve)
         self.DeclareStateOutputPort("q_command", self._q_command)
         self.DeclareStateOutputPort("target_pose", self._target)
         self.DeclareStateOutputPort("diagnostics", self._diagnostics)
@@ -94,31 +115,68 @@ class ForecastWLNDiffIK(LeafSystem):
         """The arm kinematics (and tool frame) the planner controls."""
         return self._arm
 
-    def _update(self, context, discrete_state):
+    def _inputs(self, context, discrete_state):
+        """(twist, q_measured, q_command, reference, fresh), or None for a rejected (NaN) twist."""
         twist = self._twist_port.Eval(context)
-        q_measured = self._q_measured_port.Eval(context)
         q_command = context.get_discrete_state(self._q_command).get_value()
         if not np.all(np.isfinite(twist)):
             rejected = discrete_state.get_mutable_vector(self._rejected)
             rejected.SetAtIndex(0, rejected.GetAtIndex(0) + 1.0)
-            return  # hold: the command and target stay as they were
+            return None  # hold: the command and target stay as they were
+        q_measured = self._q_measured_port.Eval(context)
         if not np.all(np.isfinite(q_measured)):
             q_measured = q_command  # never let a broken measurement into the solve
-        reference = q_measured if self._settings.joint_feedback == "measured" else q_command
+        fresh = context.get_time() - self._stamp_port.Eval(context)[0] <= self._timeout
+        return twist, q_measured, q_command, reference_angles(self._settings, q_command, q_measured), fresh
+
+    def _update(self, context, discrete_state):
+        """Every tick: the target follows the twist and one IK step is taken."""
+        inputs = self._inputs(context, discrete_state)
+        if inputs is None:
+            return
+        twist, q_measured, q_command, reference, fresh = inputs
         q_prev = context.get_discrete_state(self._q_prev).get_value().copy()
         discrete_state.get_mutable_vector(self._q_prev).SetFromVector(reference)
-        target = discrete_state.get_mutable_vector(self._target)
-        if not (context.get_time() - self._stamp_port.Eval(context)[0] <= self._timeout):
+        if not fresh:
             # Stale command: hold the command and re-anchor the target where we are,
             # so nothing is made up when commands resume.
-            target.SetFromVector(pose_to_vector(self._arm.fk(reference)))
+            discrete_state.get_mutable_vector(self._target).SetFromVector(pose_to_vector(self._arm.fk(reference)))
             return
         tick = planner_tick(self._arm, self._limits, self._settings, q_command=q_command,
                             q_measured=q_measured, q_prev_reference=q_prev,
                             X_target=pose_from_vector(context.get_discrete_state(self._target).get_value()),
                             twist=twist, dt=self._period, resolver=self._resolver)
+        self._write_step(discrete_state, tick)
+
+    def _follow(self, context, discrete_state):
+        """Split mode, every tick: the target follows the twist (or re-anchors when stale)."""
+        inputs = self._inputs(context, discrete_state)
+        if inputs is None:
+            return
+        twist, _, _, reference, fresh = inputs
+        X_ref = self._arm.fk(reference)
+        X_target = pose_from_vector(context.get_discrete_state(self._target).get_value())
+        X_next = follow_operator(X_target, twist, self._period, X_ref, self._settings) if fresh else X_ref
+        discrete_state.get_mutable_vector(self._target).SetFromVector(pose_to_vector(X_next))
+
+    def _solve(self, context, discrete_state):
+        """Split mode, at the solve rate: one IK step towards the current target."""
+        inputs = self._inputs(context, discrete_state)
+        if inputs is None or not inputs[4]:
+            return
+        _, q_measured, q_command, reference, _ = inputs
+        q_prev = context.get_discrete_state(self._q_prev).get_value().copy()
+        discrete_state.get_mutable_vector(self._q_prev).SetFromVector(reference)
+        tick = ik_step(self._arm, self._limits, self._settings, q_command=q_command, q_measured=q_measured,
+                       q_prev_reference=q_prev,
+                       X_target=pose_from_vector(context.get_discrete_state(self._target).get_value()),
+                       dt=self._solve_period, resolver=self._resolver)
+        self._write_step(discrete_state, tick, write_target=False)
+
+    def _write_step(self, discrete_state, tick, write_target: bool = True):
         discrete_state.get_mutable_vector(self._q_command).SetFromVector(tick.q_command)
-        target.SetFromVector(pose_to_vector(tick.X_target))
+        if write_target:
+            discrete_state.get_mutable_vector(self._target).SetFromVector(pose_to_vector(tick.X_target))
         weights = tick.solution.weights
         discrete_state.get_mutable_vector(self._diagnostics).SetFromVector(np.concatenate([
             [tick.solution.w, tick.solution.k], np.where(np.isinf(weights), 0.0, 1.0 / weights),

@@ -198,7 +198,7 @@ class RateMismatchDelay(LeafSystem):
     def __init__(self, size: int, *, sender_rate_hz: float, receiver_rate_hz: float,
                  delay_s: float = 0.0, jitter_s: float = 0.0,
                  loss_probability: float = 0.0, seed: int = 0,
-                 initial_value=None, offset_s: float = 0.0):
+                 initial_value=None, offset_s: float = 0.0, every_tick: bool = False):
         """
         Args:
             size: length of the transported vector [-], >= 1.
@@ -213,6 +213,8 @@ class RateMismatchDelay(LeafSystem):
             offset_s: phase of the receiver clock [s], >= 0: the receiver ticks at
                 ``offset_s + m / receiver_rate_hz``, the sender at
                 ``n / sender_rate_hz``.
+            every_tick: schedule every sender and receiver tick, even those that cannot
+                change the output (see ``_event_schedule``); for checks and debugging.
         """
         super().__init__()
         size = _nonnegative_int("size", size, minimum=1)
@@ -227,6 +229,7 @@ class RateMismatchDelay(LeafSystem):
         self._loss_probability = loss
         self._seed = _nonnegative_int("seed", seed, minimum=0)
         self._offset_s = _nonnegative_finite("offset_s", offset_s)
+        self._every_tick = bool(every_tick)
         if initial_value is None:
             initial = np.zeros(size)
         else:
@@ -279,9 +282,43 @@ class RateMismatchDelay(LeafSystem):
             self.DeclarePeriodicDiscreteUpdateEvent(
                 self._sender_period_s, 0.0, self._receive_and_send)
         else:
-            self.DeclarePeriodicDiscreteUpdateEvent(self._sender_period_s, 0.0, self._send)
-            self.DeclarePeriodicDiscreteUpdateEvent(
-                self._receiver_period_s, self._offset_s, self._receive)
+            (send_period, send_offset), (receive_period, receive_offset) = self._event_schedule()
+            self.DeclarePeriodicDiscreteUpdateEvent(send_period, send_offset, self._send)
+            self.DeclarePeriodicDiscreteUpdateEvent(receive_period, receive_offset, self._receive)
+
+    def _event_schedule(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """(period, offset) of the sender and receiver events.
+
+        Without jitter the ticks that cannot change the output are not scheduled (each
+        Python event costs tens of microseconds, and links run at up to 2 kHz):
+
+        - a receiver faster than the sender by a whole factor only ticks where a packet
+          can first be delivered (a packet arrives exactly ``delay_s`` after its send tick);
+        - a sender faster than the receiver by a whole factor, with no loss, only sends the
+          packets a receiver tick will deliver (the newest sent ``delay_s`` or more, and
+          strictly, before that tick); the others would be overtaken. A non-finite sample
+          at a sent tick is then followed by the previous *sent* sample, not the previous
+          sender tick.
+
+        The delivered values, send times and ages are the same as with every tick.
+        """
+        T_s, T_r, offset = self._sender_period_s, self._receiver_period_s, self._offset_s
+        sender, receiver = (T_s, 0.0), (T_r, offset)
+        if self._jitter_s > 0.0 or self._every_tick:
+            return sender, receiver
+        tol = TIME_TOLERANCE_S
+        ratio = T_r / T_s
+        if ratio > 1.5 and abs(ratio - round(ratio)) < 1e-9 * ratio and self._loss_probability == 0.0 \
+                and abs(offset / T_s - round(offset / T_s)) < 1e-9:
+            lag = T_s * max(1, math.ceil((self._delay_s - tol) / T_s))
+            return (T_r, (offset - lag) % T_r), receiver
+        ratio = T_s / T_r
+        if ratio > 1.5 and abs(ratio - round(ratio)) < 1e-9 * ratio:
+            first = offset + T_r * max(0, math.ceil((max(self._delay_s, tol) - tol - offset) / T_r))
+            if first <= tol:  # never in the tick the packet was sent
+                first += T_r
+            return sender, (T_s, first)
+        return sender, receiver
 
     @property
     def sender_period_s(self) -> float:
