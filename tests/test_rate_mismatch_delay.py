@@ -281,7 +281,9 @@ def test_fast_sender_is_decimated_to_the_newest(delay, lag):
     ticks = times - 0.005
     samples = _run(link, times)
     expected = np.where(ticks - lag >= -1e-12, ticks - lag, INITIAL)
-    np.testing.assert_allclose(samples["output"][:, 0], expected, atol=1e-12)
+    # Only the delivered sender ticks are scheduled, 1 us early (exact for the piecewise-constant
+    # inputs of a diagram; this continuous ramp is read 1 us early).
+    np.testing.assert_allclose(samples["output"][:, 0], expected, atol=1.01e-6)
 
 
 def test_slow_sender_is_held_between_packets():
@@ -395,7 +397,8 @@ def test_matches_brute_force_reference(sender_rate, receiver_rate, delay, jitter
     times = _midpoints(receiver_rate, min(30, int(0.1 * receiver_rate)), params["offset_s"])
     samples = _run(_link(**params), times)
     expected = _expected_output(_reference_send_times(times=times, **params))
-    np.testing.assert_allclose(samples["output"][:, 0], expected, atol=1e-12)
+    # A thinned sender (no jitter or loss, whole rate ratio) reads this continuous ramp 1 us early.
+    np.testing.assert_allclose(samples["output"][:, 0], expected, atol=1.01e-6)
     assert np.all(np.diff(samples["delivered_count"][:, 0]) >= 0)
 
 
@@ -471,5 +474,5 @@ def test_skipped_ticks_change_nothing(sender_hz, receiver_hz, delay_s, loss):
                                          link.GetOutputPort("age").Eval(context),
                                          link.GetOutputPort("delivered_count").Eval(context)]))
         traces.append(np.array(trace))
-    # Send times differ by rounding only (offset + k T against k' T in floating point).
-    np.testing.assert_allclose(traces[0], traces[1], rtol=0, atol=1e-12)
+    # Thinned senders read this continuous ramp 1 us early (slope <= 2): values differ by 2e-6 at most.
+    np.testing.assert_allclose(traces[0], traces[1], rtol=0, atol=2.01e-6)

@@ -76,6 +76,9 @@ __all__ = [
 
 #: Two event times closer than this are the same instant [s] (far below a 2 kHz period).
 TIME_TOLERANCE_S = 1e-9
+# How far a thinned schedule ticks from its nominal times [s]: far above float rounding,
+# far below any period.
+_THINNED_SHIFT_S = 1e-6
 
 _MASK64 = (1 << 64) - 1
 _TWO_POW_MINUS_53 = 2.0**-53
@@ -278,11 +281,24 @@ class RateMismatchDelay(LeafSystem):
             "rejected_count", 1, self._calc_rejected_count,
             prerequisites_of_calc={sender_ticket})
 
+        # Thinned schedules tick on grids that other systems' equal-time ticks may miss by
+        # a few ulps; they are shifted by _THINNED_SHIFT_S so that, like every-tick
+        # schedules, they see the state before, and are seen after, any tick at the
+        # nominal time (the handlers use the nominal time).
+        self._send_shift = self._receive_shift = 0.0
         if self._offset_s == 0.0 and self._sender_period_s == self._receiver_period_s:
             self.DeclarePeriodicDiscreteUpdateEvent(
                 self._sender_period_s, 0.0, self._receive_and_send)
         else:
             (send_period, send_offset), (receive_period, receive_offset) = self._event_schedule()
+            if send_period != self._sender_period_s:
+                self._send_shift = -_THINNED_SHIFT_S
+                if send_offset < TIME_TOLERANCE_S:  # the nominal t = 0 send cannot run early
+                    self.DeclareInitializationDiscreteUpdateEvent(self._send_at_start)
+                send_offset = (send_offset + self._send_shift) % send_period
+            if receive_period != self._receiver_period_s:
+                self._receive_shift = _THINNED_SHIFT_S
+                receive_offset += self._receive_shift
             self.DeclarePeriodicDiscreteUpdateEvent(send_period, send_offset, self._send)
             self.DeclarePeriodicDiscreteUpdateEvent(receive_period, receive_offset, self._receive)
 
@@ -300,7 +316,9 @@ class RateMismatchDelay(LeafSystem):
           at a sent tick is then followed by the previous *sent* sample, not the previous
           sender tick.
 
-        The delivered values, send times and ages are the same as with every tick.
+        The delivered values, send times and ages are the same as with every tick, for the
+        piecewise-constant inputs of a diagram (thinned ticks run ``_THINNED_SHIFT_S`` off
+        their nominal times, so a continuous-time input is read 1 us early).
         """
         T_s, T_r, offset = self._sender_period_s, self._receiver_period_s, self._offset_s
         sender, receiver = (T_s, 0.0), (T_r, offset)
@@ -339,6 +357,13 @@ class RateMismatchDelay(LeafSystem):
         return sender_state[_SENDER_HEADER:].reshape(self._capacity, self._row_width)
 
     def _send(self, context, discrete_state):
+        self._send_at(context, discrete_state, context.get_time() - self._send_shift)
+
+    def _send_at_start(self, context, discrete_state):
+        self._send_at(context, discrete_state, context.get_time())  # t = 0 exactly
+
+    def _send_at(self, context, discrete_state, now: float):
+        """Sends the input sampled now as the packet of the nominal sender tick ``now`` [s]."""
         sender = discrete_state.get_mutable_value(self._sender_group)
         packet_index = int(sender[_TICKS])
         sender[_TICKS] += 1.0
@@ -353,7 +378,6 @@ class RateMismatchDelay(LeafSystem):
                 sender[_LOST] += 1.0
                 return
             transport_delay += self._jitter_s * jitter_draw
-        now = context.get_time()
         row = self._ring(sender)[int(sender[_STORED]) % self._capacity]
         sender[_STORED] += 1.0
         row[_SEND] = now
@@ -366,7 +390,7 @@ class RateMismatchDelay(LeafSystem):
         ring = self._ring(context.get_discrete_state(self._sender_group).get_value())
         receiver = discrete_state.get_mutable_value(self._receiver_group)
         index = select_delivery(ring[:, _SEND], ring[:, _ARRIVAL],
-                                receiver[self._delivered_send_time], context.get_time())
+                                receiver[self._delivered_send_time], context.get_time() - self._receive_shift)
         if index < 0:
             return
         receiver[:self._size] = ring[index, _ROW_HEADER:]
