@@ -113,12 +113,15 @@ def bench_diagram(duration: float) -> dict:
 
     scenario = with_overrides(load_scenario(), duration_s=duration)
     drake_qp = with_overrides(scenario, planner=dataclasses.replace(scenario.planner, method="drake_qp"))
+    phased = with_overrides(scenario, planner=dataclasses.replace(scenario.planner, solve_at_robot_rate=True))
     result = {"scenario": scenario.name, "duration_s": duration, "plant_time_step_s": scenario.robot.time_step_s}
     result["plant_only"] = _plant_only_rtf(scenario, duration)
     _, wall = run_scenario(scenario, progress=False)
     result["ours"] = duration / wall
     _, wall = run_scenario(drake_qp, progress=False)
     result["drake_qp"] = duration / wall
+    _, wall = run_scenario(phased, progress=False)
+    result["ours_phased_ik"] = duration / wall  # planner.solve_at_robot_rate: the IK step at 100 Hz
     return result
 
 
@@ -161,7 +164,7 @@ def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
     steps = [
         ("planner step", lambda: bench_planner_step(300 if quick else 3000)),
         ("diagram", lambda: bench_diagram(1.0 if quick else 14.0)),
-        ("sweep", lambda: bench_sweep(2 if quick else 4, 0.5 if quick else 3.0)),
+        ("sweep", lambda: bench_sweep(2 if quick else 8, 0.5 if quick else 3.0)),
         ("memory", lambda: bench_memory(2.0 if quick else 60.0)),
     ]
     results = {}
@@ -197,6 +200,9 @@ def format_table(result: dict) -> str:
         ("Drake DoDifferentialInverseKinematics", f"{d['median']:.1f} us median, {d['p95']:.1f} us p95", "1.00x"),
         ("diagram RTF, ours (default dual arm)", f"{rtf['ours']:.2f}x real time",
          f"{rtf['ours'] / rtf['plant_only']:.2f} of the bare plant"),
+        ("diagram RTF, ours with the IK step at the robot rate (solve_at_robot_rate)",
+         f"{result['diagram']['ours_phased_ik']:.2f}x real time",
+         f"{result['diagram']['ours_phased_ik'] / rtf['plant_only']:.2f} of the bare plant"),
         ("diagram RTF, bare plant", f"{rtf['plant_only']:.2f}x real time", "1.00"),
         ("diagram RTF, Drake's DiffIK integrator", f"{rtf['drake_qp']:.2f}x real time",
          f"ours / drake_qp = {rtf['ours'] / rtf['drake_qp']:.2f}"),
