@@ -3,7 +3,6 @@
 import json
 
 import numpy as np
-import pytest
 
 from drake_baxter import baxter_spec as spec
 from drake_baxter.cli import main
