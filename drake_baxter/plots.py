@@ -17,6 +17,13 @@ __all__ = ["plot_joint_series", "plot_teleop_run"]
 _JOINT_LABELS = [f"{i + 1} ({name})" for i, name in enumerate(spec.ARM_JOINT_SUFFIXES)]
 
 
+def _save(fig, path: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
 def plot_joint_series(path: Path, t: np.ndarray, values: np.ndarray, *, title: str, ylabel: str,
                       limits: tuple[np.ndarray, np.ndarray] | None = None, command: np.ndarray | None = None
                       ) -> Path:
@@ -36,10 +43,7 @@ def plot_joint_series(path: Path, t: np.ndarray, values: np.ndarray, *, title: s
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=7, ncol=2, loc="best")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _plot_path(path: Path, side: str, t, p_ee, p_cmd, clutch) -> Path:
@@ -59,10 +63,7 @@ def _plot_path(path: Path, side: str, t, p_ee, p_cmd, clutch) -> Path:
     axes[3].set_xlabel("time [s]")
     axes[3].legend(fontsize=8)
     axes[3].grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def _plot_force(path: Path, side: str, t, force, rendered, distance, contact) -> Path:
@@ -82,10 +83,7 @@ def _plot_force(path: Path, side: str, t, force, rendered, distance, contact) ->
     axes[1].set_xlabel("time [s]")
     axes[1].legend(fontsize=8)
     axes[1].grid(True, alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_teleop_run(out_dir: Path, scenario, logs) -> list[Path]:
