@@ -703,6 +703,7 @@ def run(args: argparse.Namespace) -> int:
         if args.fix_joint:
             raise ConfigurationError("--fix-joint applies to the IK of --start-pose, not to --start-q")
         q_start = parse_joint_values(args.start_q, deg=args.deg)
+        arm.limits.check_within(q_start, tolerance=1e-9, what="--start-q")  # a real arm cannot start there
     else:
         X_start = parse_pose(args.start_pose, arm=arm, frame=args.frame, units=args.units, what="--start-pose")
         ik = solve_start_ik(arm, X_start, fixed=parse_fixed_joints(args.fix_joint, deg=args.deg))

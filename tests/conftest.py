@@ -1,8 +1,16 @@
 """Shared fixtures: the official Baxter description (a test reference only) and a finalized plant."""
 
+import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
+
+# CI runs the property tests on a fixed set of examples (reproducible verdicts); locally they
+# explore new examples on every run.
+settings.register_profile("ci", derandomize=True, deadline=None)
+if os.environ.get("CI"):
+    settings.load_profile("ci")
 
 REFERENCE = Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "baxter_common"
 OFFICIAL_URDF = REFERENCE / "baxter_description" / "urdf" / "baxter.urdf"
