@@ -142,3 +142,41 @@ def test_drake_qp_planner_in_the_diagram():
     assert arm["limit_violations"] == 0
     assert arm["max_tracking_error_m"] < 0.01
     assert np.ptp(logs["right"].p_ee, axis=0).max() > 0.05  # it moved
+
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1),
+       method=st.sampled_from(["pinv", "wln", "forecast_new", "forecast_new_safety", "drake_qp"]),
+       feedback=st.sampled_from(["measured", "own_command"]),
+       delay_ms=st.sampled_from([0.0, 20.0]), loss=st.sampled_from([0.0, 0.2]))
+def test_random_operator_never_drives_the_plant_past_a_limit(seed, method, feedback, delay_ms, loss):
+    """Random stylus scripts with NaN bursts, any method and wiring, lossy links: the plant's command
+    stays finite, inside the position limits and within the speed limits."""
+    import dataclasses
+
+    from drake_baxter.stylus import ButtonEvent, StylusKeyframe, StylusScriptConfig
+    rng = np.random.default_rng(seed)
+    half = np.array([0.07, 0.05, 0.03])
+    keyframes = [StylusKeyframe(t=0.25 * i, p_DS_D=(rng.uniform(-1, 1, 3) * half).tolist(),
+                                rpy_DS=rng.uniform(-0.5, 0.5, 3).tolist()) for i in range(7)]
+    buttons = [ButtonEvent(t=0.05, button=1, pressed=True), ButtonEvent(t=0.9, button=1, pressed=False),
+               ButtonEvent(t=1.0, button=1, pressed=True)]
+    nan_start = float(rng.uniform(0.2, 1.2))
+    stylus = StylusScriptConfig(keyframes=keyframes, buttons=buttons, nan_intervals=[[nan_start, nan_start + 0.1]])
+    scenario = load_scenario(data=_PUSH.format(duration=1.5, nan="[]"))
+    arm = dataclasses.replace(scenario.arms[0], stylus=stylus)
+    link = dataclasses.replace(scenario.command_link, delay_s=delay_ms / 1000, loss_probability=loss)
+    scenario = with_overrides(
+        scenario, arms=[arm], command_link=link, feedback_link=link,
+        omni=dataclasses.replace(scenario.omni, max_linear_speed=0.5, max_angular_speed=2.0),
+        planner=dataclasses.replace(scenario.planner, method=method, joint_feedback=feedback))
+    logs, _ = run_scenario(scenario, progress=False)
+    limits = spec.arm_limits()
+    desired = logs["right"].signals["desired_state"]
+    assert np.all(np.isfinite(desired))
+    assert np.all(desired[:, :7] >= limits.lower) and np.all(desired[:, :7] <= limits.upper)
+    assert np.all(np.abs(desired[:, 7:]) <= limits.velocity * (1 + 1e-12))
