@@ -67,7 +67,7 @@ def _simulate(args: argparse.Namespace) -> int:
               f"limit violations {arm['limit_violations']}, max speed/limit {arm['max_joint_speed_ratio']:.2f}, "
               f"contacts {arm['contacts']}, rejected {arm['rejected_commands']}")
     print(f"wrote {out}/summary.json, {out}/log.npz and the plots")
-    if args.meshcat and not args.no_wait:
+    if args.meshcat and not args.no_wait and sys.stdin.isatty():
         input("Simulation done; press Enter to close Meshcat. ")
     return 0
 
