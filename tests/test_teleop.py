@@ -180,3 +180,24 @@ def test_random_operator_never_drives_the_plant_past_a_limit(seed, method, feedb
     assert np.all(np.isfinite(desired))
     assert np.all(desired[:, :7] >= limits.lower) and np.all(desired[:, :7] <= limits.upper)
     assert np.all(np.abs(desired[:, 7:]) <= limits.velocity * (1 + 1e-12))
+
+
+def test_end_effector_control_frame_moves_along_the_tool_axes():
+    """With omni.control_frame end_effector (eq. 3.39), pushing the stylus along D's z moves the tool
+    along its own z axis."""
+    import dataclasses
+
+    from drake_baxter.kinematics import rotation_from_quaternion
+    from drake_baxter.stylus import ButtonEvent, StylusKeyframe, StylusScriptConfig
+    stylus = StylusScriptConfig(
+        keyframes=[StylusKeyframe(t=0.0, p_DS_D=[0.0, 0.0, 0.0]), StylusKeyframe(t=0.2, p_DS_D=[0.0, 0.0, 0.01])],
+        buttons=[ButtonEvent(t=0.05, button=1, pressed=True)])
+    scenario = load_scenario(data=_PUSH.format(duration=1.0, nan="[]"))
+    scenario = with_overrides(scenario, arms=[dataclasses.replace(scenario.arms[0], stylus=stylus)],
+                              omni=dataclasses.replace(scenario.omni, control_frame="end_effector"))
+    logs, _ = run_scenario(scenario, progress=False)
+    pose = logs["right"].signals["ee_pose"]
+    motion = pose[-1, :3] - pose[0, :3]
+    z_tool = rotation_from_quaternion(pose[0, 3:])[:, 2]
+    assert np.linalg.norm(motion) > 0.02
+    assert np.dot(motion, z_tool) / np.linalg.norm(motion) > 0.99
