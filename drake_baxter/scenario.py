@@ -20,6 +20,7 @@ from drake_baxter import baxter_spec as spec
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.model import READY_POSE
 from drake_baxter.stylus import ScriptedStylus, StylusScriptConfig
+from drake_baxter.validation import is_whole_multiple
 
 #: Where the shipped scenario files live.
 SCENARIO_DIR = Path(__file__).resolve().parents[1] / "diagrams"
@@ -209,11 +210,6 @@ def _vector(value, n: int, field_name: str) -> np.ndarray:
     return array
 
 
-def _is_integer_ratio(numerator: float, denominator: float) -> bool:
-    ratio = numerator / denominator
-    return abs(ratio - round(ratio)) < 1e-6 * max(1.0, ratio) and round(ratio) >= 1
-
-
 def validate(scenario: Scenario) -> Scenario:
     """Checks every field; raises ConfigurationError naming the first bad one. Returns ``scenario``."""
     _positive(scenario.duration_s, "duration_s")
@@ -242,16 +238,16 @@ def validate(scenario: Scenario) -> Scenario:
             _fail(f"{link_name}.loss_probability", f"must be in [0, 1), got {link.loss_probability!r}")
     # Rates the wiring needs to divide evenly: the planner decimates the haptic
     # stream, and the robot side runs on the plant's clock.
-    if not _is_integer_ratio(omni.rate_hz, scenario.planner_rate_hz):
+    if not is_whole_multiple(omni.rate_hz, scenario.planner_rate_hz):
         _fail("planner.rate_hz", f"the haptic rate {omni.rate_hz} Hz must be an integer multiple of the "
                                  f"planner rate {scenario.planner_rate_hz} Hz")
     if (planner.solve_at_robot_rate and scenario.planner_rate_hz > robot.command_rate_hz
-            and not _is_integer_ratio(scenario.planner_rate_hz, robot.command_rate_hz)):
+            and not is_whole_multiple(scenario.planner_rate_hz, robot.command_rate_hz)):
         _fail("planner.solve_at_robot_rate", f"the planner rate {scenario.planner_rate_hz} Hz must be a whole "
                                              f"multiple of robot.command_rate_hz = {robot.command_rate_hz} Hz")
     for name in ("command_rate_hz", "state_rate_hz"):
         rate = getattr(robot, name)
-        if not _is_integer_ratio(1.0 / robot.time_step_s, rate):
+        if not is_whole_multiple(1.0 / robot.time_step_s, rate):
             _fail(f"robot.{name}", f"its period 1/{rate} s must be an integer multiple of the plant "
                                    f"step robot.time_step_s = {robot.time_step_s} s")
     if not scenario.arms:

@@ -57,6 +57,7 @@ import numpy as np
 
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.scenario import SCENARIO_DIR, Scenario, load_scenario, validate
+from drake_baxter.validation import is_whole_multiple
 
 __all__ = ["FIXES", "ROW_FIELDS", "DEFAULT_SWEEP_SCENARIO", "SERVO_BANDWIDTH_RAD_S", "sweep_scenario",
            "identify_servo_lag", "analytic_loop_delay_s", "analytic_stable", "second_order_gain_margin",
@@ -93,8 +94,7 @@ def _decimated_rate(haptic_hz: float, robot_hz: float) -> float:
 def _plant_step(robot_hz: float, preferred_s: float) -> float:
     """The plant step [s]: the preferred one, else 1 ms, whichever divides the robot period."""
     for step in (preferred_s, 0.001):
-        ratio = 1.0 / (robot_hz * step)
-        if abs(ratio - round(ratio)) < 1e-6 * max(1.0, ratio) and round(ratio) >= 1:
+        if is_whole_multiple(1.0 / robot_hz, step):
             return step
     return preferred_s  # validate() names the mismatch
 

@@ -42,6 +42,7 @@ from drake_baxter.systems.forecast_wln_diff_ik import ForecastWLNDiffIK
 from drake_baxter.systems.haptic_source import HapticSource
 from drake_baxter.systems.rate_mismatch_delay import RateMismatchDelay
 from drake_baxter.systems.safety_saturation import SafetySaturation
+from drake_baxter.validation import is_whole_multiple
 
 __all__ = ["TeleopDiagram", "build_teleop_diagram", "LOGGED_SIGNALS", "PLANT_CONFIG", "add_obstacles",
            "oriented_boxes"]
@@ -99,8 +100,7 @@ def _force_rate_hz(scenario: Scenario) -> float:
     force is held between updates (it lags 1 kHz rendering by up to one such period).
     """
     rate = min(scenario.planner_rate_hz, scenario.robot.state_rate_hz)
-    ratio = scenario.omni.rate_hz / rate
-    return rate if abs(ratio - round(ratio)) < 1e-9 * ratio else scenario.planner_rate_hz
+    return rate if is_whole_multiple(scenario.omni.rate_hz, rate) else scenario.planner_rate_hz
 
 
 def oriented_boxes(scenario: Scenario) -> list[OrientedBox]:

@@ -6,7 +6,7 @@ import numpy as np
 
 from drake_baxter.errors import ConfigurationError
 
-__all__ = ["finite_vector", "positive_finite"]
+__all__ = ["finite_vector", "is_whole_multiple", "positive_finite"]
 
 
 def finite_vector(value, name: str, size: int = 3, error: type[Exception] = ConfigurationError) -> np.ndarray:
@@ -20,6 +20,13 @@ def finite_vector(value, name: str, size: int = 3, error: type[Exception] = Conf
     if not np.all(np.isfinite(array)):
         raise error(f"{name} must be finite, got {array.tolist()}")
     return array
+
+
+def is_whole_multiple(numerator: float, denominator: float) -> bool:
+    """Whether numerator / denominator is a whole number >= 1 (to 1e-6 relative): rates and periods
+    that must divide one another."""
+    ratio = numerator / denominator
+    return bool(np.isfinite(ratio)) and abs(ratio - round(ratio)) < 1e-6 * max(1.0, ratio) and round(ratio) >= 1
 
 
 def positive_finite(value, name: str) -> float:

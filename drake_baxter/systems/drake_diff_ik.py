@@ -21,7 +21,7 @@ from drake_baxter.baxter_spec import ArmLimits
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.kinematics import BaxterArm, pose_from_vector, pose_to_vector
 from drake_baxter.model import X_BaseMount, models_dir
-from drake_baxter.planner import advance_target, clamp_target_lead
+from drake_baxter.planner import PlannerSettings, follow_operator
 
 __all__ = ["TwistTarget", "arm_plant", "make_drake_diff_ik"]
 
@@ -53,9 +53,10 @@ class TwistTarget(LeafSystem):
             raise ConfigurationError(f"TwistTarget rate_hz must be finite and > 0, got {rate_hz!r}")
         self._arm = BaxterArm(side, tool=tool)
         self._period = 1.0 / rate_hz
-        self._frame = control_frame
+        # The same target rule as ForecastWLNDiffIK (twist integration, anti-windup lead).
+        self._follow = PlannerSettings(control_frame=control_frame, max_lead_m=max_lead_m,
+                                       max_lead_rad=max_lead_rad)
         self._timeout = command_timeout_s
-        self._lead = (max_lead_m, max_lead_rad)
         self._twist_port = self.DeclareVectorInputPort("twist_command", 6)
         self._stamp_port = self.DeclareVectorInputPort("command_stamp", 1)
         self._q_port = self.DeclareVectorInputPort("q_command", 7)
@@ -79,8 +80,7 @@ class TwistTarget(LeafSystem):
             X_target = X_command  # stale: stop where the command is
         else:
             X_previous = pose_from_vector(context.get_discrete_state(self._target).get_value())
-            X_target = clamp_target_lead(advance_target(X_previous, twist, self._period, self._frame),
-                                         X_command, *self._lead)
+            X_target = follow_operator(X_previous, twist, self._period, X_command, self._follow)
         discrete_state.get_mutable_vector(self._target).SetFromVector(pose_to_vector(X_target))
 
     def _calc_pose(self, context, value: AbstractValue):

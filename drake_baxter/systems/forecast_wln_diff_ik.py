@@ -11,6 +11,7 @@ from drake_baxter.kinematics import BaxterArm, pose_from_vector, pose_to_vector
 from drake_baxter.planner import (JOINT_FEEDBACK, PlannerSettings, follow_operator, ik_step, planner_tick,
                                   reference_angles)
 from drake_baxter.redundancy import METHODS, RateResolver
+from drake_baxter.validation import is_whole_multiple
 
 __all__ = ["ForecastWLNDiffIK", "DIAGNOSTICS_SIZE"]
 
@@ -74,8 +75,7 @@ class ForecastWLNDiffIK(LeafSystem):
         self._period = 1.0 / rate_hz
         self._timeout = command_timeout_s
         if solve_rate_hz is not None:
-            ratio = rate_hz / solve_rate_hz if solve_rate_hz > 0 else 0.0
-            if not (np.isfinite(ratio) and ratio >= 1 and abs(ratio - round(ratio)) < 1e-9 * ratio):
+            if not (np.isfinite(solve_rate_hz) and solve_rate_hz > 0 and is_whole_multiple(rate_hz, solve_rate_hz)):
                 raise ConfigurationError(f"ForecastWLNDiffIK solve_rate_hz must divide rate_hz = {rate_hz}, "
                                          f"got {solve_rate_hz!r}")
             if not (np.isfinite(solve_offset_s) and 0.0 <= solve_offset_s < 1.0 / solve_rate_hz):
