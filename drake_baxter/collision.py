@@ -25,10 +25,12 @@ face. It is continuous everywhere and contact means ``signed_distance <= 0``.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Iterable, NamedTuple
 
 import numpy as np
+from numba import njit
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from drake_baxter.errors import CommandError, ConfigurationError
@@ -38,6 +40,7 @@ __all__ = [
     "FORCE_MODELS",
     "REGIONS",
     "CollisionFeedback",
+    "CompiledFeedback",
     "OrientedBox",
     "SphereBoxResult",
     "feedback_force",
@@ -322,3 +325,88 @@ def feedback_force(
     if norm > max_force_N:
         force_W *= max_force_N / norm
     return CollisionFeedback(force_W, min_signed_distance, in_contact, nearest_box_name)
+
+
+@njit(cache=True)
+def _feedback_kernel(p_WE, R_WB, p_WBo_W, half_extents, radius, spring, constant_force_N, stiffness_N_per_m,
+                     max_force_N, no_obstacle_distance, force_W):
+    """feedback_force for boxes stacked in arrays; returns (min signed distance, in contact, nearest
+    box index or -1, ok). ``ok`` is False when a distance or normal is not finite (overflow)."""
+    force_W[:] = 0.0
+    min_distance, nearest, in_contact = no_obstacle_distance, -1, False
+    p_BE, normal_B = np.empty(3), np.empty(3)
+    for b in range(half_extents.shape[0]):
+        h = half_extents[b]
+        for i in range(3):  # p_BE = R_WB^T (p_WE - p_WBo_W)
+            p_BE[i] = (R_WB[b, 0, i] * (p_WE[0] - p_WBo_W[b, 0]) + R_WB[b, 1, i] * (p_WE[1] - p_WBo_W[b, 1])
+                       + R_WB[b, 2, i] * (p_WE[2] - p_WBo_W[b, 2]))
+        n_beyond, axis = 0, -1
+        for i in range(3):
+            if abs(p_BE[i]) > h[i]:
+                n_beyond += 1
+                axis = i
+        normal_B[:] = 0.0
+        if n_beyond == 0:  # inside: out through the nearest face (lowest axis on ties)
+            axis = 0
+            for i in range(1, 3):
+                if h[i] - abs(p_BE[i]) < h[axis] - abs(p_BE[axis]):
+                    axis = i
+            distance = -(h[axis] - abs(p_BE[axis]))
+            normal_B[axis] = 1.0 if p_BE[axis] >= 0.0 else -1.0
+        elif n_beyond == 1:  # over a face (eq. 5.4)
+            distance = abs(p_BE[axis]) - h[axis]
+            normal_B[axis] = 1.0 if p_BE[axis] >= 0.0 else -1.0
+        else:  # beside an edge or a corner (eqs. 5.6, 5.7)
+            for i in range(3):
+                normal_B[i] = p_BE[i] - min(max(p_BE[i], -h[i]), h[i])
+            distance = math.sqrt(normal_B[0] ** 2 + normal_B[1] ** 2 + normal_B[2] ** 2)
+            for i in range(3):
+                normal_B[i] /= distance
+        if not (math.isfinite(distance) and np.all(np.isfinite(normal_B))):
+            return 0.0, False, -1, False
+        signed = distance - radius
+        if nearest < 0 or signed < min_distance:
+            min_distance, nearest = signed, b
+        if signed <= 0.0:
+            in_contact = True
+            magnitude = stiffness_N_per_m * max(0.0, -signed) if spring else constant_force_N
+            for i in range(3):
+                force_W[i] += magnitude * (R_WB[b, i, 0] * normal_B[0] + R_WB[b, i, 1] * normal_B[1]
+                                           + R_WB[b, i, 2] * normal_B[2])
+    norm = math.sqrt(force_W[0] ** 2 + force_W[1] ** 2 + force_W[2] ** 2)
+    if norm > max_force_N:
+        for i in range(3):
+            force_W[i] *= max_force_N / norm
+    return min_distance, in_contact, nearest, True
+
+
+class CompiledFeedback:
+    """:func:`feedback_force` for fixed boxes and parameters, compiled: no Python per box.
+
+    Agrees with feedback_force to rounding (the tests compare them); a position that is not
+    finite or overflows raises CommandError, as there.
+    """
+
+    def __init__(self, radius: float, boxes: Iterable[OrientedBox], *, model: str, constant_force_N: float = 0.88,
+                 stiffness_N_per_m: float = 200.0, max_force_N: float = 3.3, no_obstacle_distance: float = 10.0):
+        self._boxes = validate_feedback_parameters(
+            radius, boxes, model, constant_force_N, stiffness_N_per_m, max_force_N, no_obstacle_distance)
+        n = len(self._boxes)
+        self._R_WB = np.array([box._R_WB for box in self._boxes]).reshape(n, 3, 3)
+        self._p_WBo_W = np.array([box._p_WBo_W for box in self._boxes]).reshape(n, 3)
+        self._half_extents = np.array([box.half_extents for box in self._boxes]).reshape(n, 3)
+        self._parameters = (float(radius), model == "spring", float(constant_force_N), float(stiffness_N_per_m),
+                            float(max_force_N), float(no_obstacle_distance))
+
+    @property
+    def boxes(self) -> tuple[OrientedBox, ...]:
+        return self._boxes
+
+    def __call__(self, p_WEo_W) -> CollisionFeedback:
+        p_WE = finite_vector(p_WEo_W, "p_WEo_W", error=CommandError)
+        force_W = np.empty(3)
+        distance, contact, nearest, ok = _feedback_kernel(p_WE, self._R_WB, self._p_WBo_W, self._half_extents,
+                                                          *self._parameters, force_W)
+        if not ok:
+            raise CommandError(f"p_WEo_W = {p_WE} is too far from the boxes to measure (floating-point overflow)")
+        return CollisionFeedback(force_W, distance, contact, self._boxes[nearest].name if nearest >= 0 else None)

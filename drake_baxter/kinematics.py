@@ -30,6 +30,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from drake_baxter import baxter_spec as spec
 from drake_baxter.errors import CommandError, ConfigurationError
@@ -46,8 +47,7 @@ _ALPHA = np.array([0.0, -_HALF_PI, _HALF_PI, -_HALF_PI, _HALF_PI, -_HALF_PI, _HA
 _A = np.array([0.0, spec.D1, 0.0, spec.D3, 0.0, spec.D5, 0.0])
 _D_WITHOUT_L6 = np.array([spec.L1, 0.0, spec.L2, 0.0, spec.L4, 0.0, 0.0])
 # The same, as plain floats for the scalar chain: alpha as -1, 0, +1 quarter turns.
-_ALPHA_TURN = [0, -1, 1, -1, 1, -1, 1]
-_A_LIST = _A.tolist()
+_TURNS = np.array([0.0, -1.0, 1.0, -1.0, 1.0, -1.0, 1.0])  # alpha_i / 90 deg
 
 
 def dh_transform(a: float, alpha: float, d: float, theta: float) -> np.ndarray:
@@ -124,6 +124,42 @@ def jacobian_in_end_effector_frame(J_base: np.ndarray, R_base_ee: np.ndarray) ->
     return J
 
 
+@njit(cache=True)
+def dh_chain(q, theta_offset, a, d, turns, p_base, X, J, axes, origins):
+    """Table 3.1's chain (eqs. 3.1 to 3.5) compiled: the tool pose in base into X (4x4), the
+    geometric Jacobian at the tool origin in base, linear rows first, into J (6x7), and each
+    joint's axis z_i and origin p_i in {0} into axes, origins (7x3).
+
+    In scalars (this runs every planner tick): with alpha in {0, +-90 deg} (``turns`` -1, 0, +1),
+    right-multiplying by Rx(alpha) only permutes and negates columns, and Rz(theta) mixes the
+    first two. {0} is axis-aligned with base, at ``p_base``. ``frames_in_arm0`` is the
+    matrix-form reference the tests compare this with.
+    """
+    xx, xy, xz, yx, yy, yz, zx, zy, zz = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+    px = py = pz = 0.0
+    for i in range(7):
+        if turns[i] < 0.0:  # Rx(-90): columns (x, -z, y)
+            yx, yy, yz, zx, zy, zz = -zx, -zy, -zz, yx, yy, yz
+        elif turns[i] > 0.0:  # Rx(+90): columns (x, z, -y)
+            yx, yy, yz, zx, zy, zz = zx, zy, zz, -yx, -yy, -yz
+        px, py, pz = px + a[i] * xx + d[i] * zx, py + a[i] * xy + d[i] * zy, pz + a[i] * xz + d[i] * zz
+        theta = q[i] + theta_offset[i]
+        c, s = math.cos(theta), math.sin(theta)
+        xx, xy, xz, yx, yy, yz = (c * xx + s * yx, c * xy + s * yy, c * xz + s * yz,
+                                  c * yx - s * xx, c * yy - s * xy, c * yz - s * xz)
+        axes[i, 0], axes[i, 1], axes[i, 2] = zx, zy, zz
+        origins[i, 0], origins[i, 1], origins[i, 2] = px, py, pz
+    for i in range(7):  # revolute joint i: z_i x (p_tool - p_i)
+        rx, ry, rz = px - origins[i, 0], py - origins[i, 1], pz - origins[i, 2]
+        ax, ay, az = axes[i, 0], axes[i, 1], axes[i, 2]
+        J[0, i], J[1, i], J[2, i] = ay * rz - az * ry, az * rx - ax * rz, ax * ry - ay * rx
+        J[3, i], J[4, i], J[5, i] = ax, ay, az
+    X[0, 0], X[0, 1], X[0, 2], X[0, 3] = xx, yx, zx, px + p_base[0]
+    X[1, 0], X[1, 1], X[1, 2], X[1, 3] = xy, yy, zy, py + p_base[1]
+    X[2, 0], X[2, 1], X[2, 2], X[2, 3] = xz, yz, zz, pz + p_base[2]
+    X[3, 0], X[3, 1], X[3, 2], X[3, 3] = 0.0, 0.0, 0.0, 1.0
+
+
 @dataclass
 class BaxterArm:
     """One arm's DH kinematics, from joint angles q = (s0, s1, e0, e1, w0, w1, w2) [rad].
@@ -157,7 +193,6 @@ class BaxterArm:
         self.theta_offset = np.array([yaw, _HALF_PI, 0.0, 0.0, 0.0, 0.0, 0.0])
         self.d = _D_WITHOUT_L6.copy()
         self.d[6] = TOOL_L6[self.tool]
-        self._d_list = self.d.tolist()
         self.frame_name = f"{self.side}_{self.tool}"
 
     @property
@@ -189,53 +224,24 @@ class BaxterArm:
 
     def fk_in_arm0(self, q) -> np.ndarray:
         """^0T_7: the tool frame in the arm's DH frame {0}."""
-        return self._chain(q)[0]
+        X = self._chain(q)[0]
+        X[:3, 3] -= self.X_Base0[:3, 3]
+        return X
 
     def fk(self, q) -> np.ndarray:
         """^{base}T_7 (eq. 3.5): the tool frame (default the hand) in the robot's base frame."""
-        X = self._chain(q)[0]
-        X[:3, 3] += self.X_Base0[:3, 3]  # {0} is axis-aligned with base
-        return X
+        return self._chain(q)[0]
 
     def fk_and_jacobian(self, q) -> tuple[np.ndarray, np.ndarray]:
         """The tool pose in base and the 6x7 geometric Jacobian at its origin, in base, linear rows first."""
-        X, z, p = self._chain(q)
-        J = np.empty((6, 7))
-        r = X[:3, 3] - p
-        # Revolute joint i: z_i x (p_tool - p_i), written out (np.cross costs more than the chain).
-        J[0] = z[:, 1] * r[:, 2] - z[:, 2] * r[:, 1]
-        J[1] = z[:, 2] * r[:, 0] - z[:, 0] * r[:, 2]
-        J[2] = z[:, 0] * r[:, 1] - z[:, 1] * r[:, 0]
-        J[3:] = z.T
-        X[:3, 3] += self.X_Base0[:3, 3]
+        X, J, _, _ = self._chain(q)
         return X, J
 
-    def _chain(self, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """^0T_7, and each joint's axis z_i and origin p_i in {0}, shape (7, 3).
-
-        Table 3.1 in scalar arithmetic (this runs every planner tick): with
-        alpha in {0, +-90 deg}, right-multiplying by Rx(alpha) only permutes and
-        negates columns, and Rz(theta) mixes the first two.
-        """
-        theta = (self._checked(q) + self.theta_offset).tolist()
-        xx, xy, xz, yx, yy, yz, zx, zy, zz = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
-        px = py = pz = 0.0
-        axes, origins = [], []
-        for i in range(7):
-            turn = _ALPHA_TURN[i]
-            if turn < 0:  # Rx(-90): columns (x, -z, y)
-                yx, yy, yz, zx, zy, zz = -zx, -zy, -zz, yx, yy, yz
-            elif turn > 0:  # Rx(+90): columns (x, z, -y)
-                yx, yy, yz, zx, zy, zz = zx, zy, zz, -yx, -yy, -yz
-            a, d = _A_LIST[i], self._d_list[i]
-            px, py, pz = px + a * xx + d * zx, py + a * xy + d * zy, pz + a * xz + d * zz
-            c, s = math.cos(theta[i]), math.sin(theta[i])
-            xx, xy, xz, yx, yy, yz = (c * xx + s * yx, c * xy + s * yy, c * xz + s * yz,
-                                      c * yx - s * xx, c * yy - s * xy, c * yz - s * xz)
-            axes.append((zx, zy, zz))
-            origins.append((px, py, pz))
-        X = np.array([[xx, yx, zx, px], [xy, yy, zy, py], [xz, yz, zz, pz], [0.0, 0.0, 0.0, 1.0]])
-        return X, np.array(axes), np.array(origins)
+    def _chain(self, q) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(tool pose in base, Jacobian, each joint's axis z_i and origin p_i in {0} (7, 3)), by dh_chain."""
+        X, J, axes, origins = np.empty((4, 4)), np.empty((6, 7)), np.empty((7, 3)), np.empty((7, 3))
+        dh_chain(self._checked(q), self.theta_offset, _A, self.d, _TURNS, self.X_Base0[:3, 3], X, J, axes, origins)
+        return X, J, axes, origins
 
     def jacobian(self, q) -> np.ndarray:
         """6x7 geometric Jacobian at the tool origin, expressed in base, linear rows first."""

@@ -27,10 +27,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from drake_baxter.baxter_spec import ArmLimits
-from drake_baxter.kinematics import BaxterArm, orientation_error
+from drake_baxter.kinematics import BaxterArm, orientation_error, pose_from_vector, pose_to_vector
 from drake_baxter.redundancy import RateResolver, RateSolution, RedundancyParams, resolve_rates
 
-__all__ = ["PlannerSettings", "PlannerTick", "planner_tick", "ik_step", "follow_operator", "reference_angles",
+__all__ = ["PlannerSettings", "PlannerTick", "PlannerState", "planner_tick", "planner_update", "ik_step", "follow_operator", "reference_angles",
            "pose_error", "rotation_exp", "advance_target", "clamp_target_lead"]
 
 JOINT_FEEDBACK = ("measured", "own_command")
@@ -136,6 +136,68 @@ def planner_tick(arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings, *
     X_ref, J = arm.fk_and_jacobian(reference_angles(settings, q_command, q_measured))
     X_target = follow_operator(X_target, twist, dt, X_ref, settings)
     return _ik_step(X_ref, J, limits, settings, q_command, q_measured, q_prev_reference, X_target, dt, resolver)
+
+
+@dataclass
+class PlannerState:
+    """What a planner carries from tick to tick (the planner system's discrete state), as arrays
+    that :func:`planner_update` updates in place.
+
+    Attributes:
+        q_command: the last joint command (7) [rad].
+        q_prev: the reference angles of the previous tick (7) [rad].
+        target: the operator's target pose in base, [p; quaternion wxyz] (7).
+        diagnostics: [w, k, W^-1 diagonal (0 = frozen), condition codes] (16) of the last IK step.
+        rejected: non-finite twists rejected so far (1).
+    """
+
+    q_command: np.ndarray
+    q_prev: np.ndarray
+    target: np.ndarray
+    diagnostics: np.ndarray
+    rejected: np.ndarray
+
+    @classmethod
+    def initial(cls, arm: BaxterArm, q0: np.ndarray) -> PlannerState:
+        """At rest at q0, the target on q0's tool pose."""
+        diagnostics = np.zeros(16)
+        diagnostics[2:9] = 1.0
+        q0 = np.array(q0, dtype=float)
+        return cls(q0.copy(), q0.copy(), pose_to_vector(arm.fk(q0)), diagnostics, np.zeros(1))
+
+
+def planner_update(arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings, state: PlannerState, *,
+                   twist: np.ndarray, stamp: float, q_measured: np.ndarray, t: float, dt: float,
+                   timeout: float, resolver: RateResolver | None = None) -> None:
+    """The planner system's tick at time ``t`` [s], on ``state`` in place.
+
+    A non-finite twist is rejected (counted; the arm holds). A non-finite measurement is
+    replaced by the last command. A twist sampled (``stamp``) more than ``timeout`` [s]
+    before ``t`` is stale: the command holds and the target is re-anchored on the
+    reference pose, so nothing is made up when commands resume. Otherwise one
+    :func:`planner_tick`.
+    """
+    if not np.all(np.isfinite(twist)):
+        state.rejected[0] += 1.0
+        return
+    if not np.all(np.isfinite(q_measured)):
+        q_measured = state.q_command  # never let a broken measurement into the solve
+    q_command = state.q_command.copy()
+    reference = reference_angles(settings, q_command, q_measured).copy()
+    q_prev = state.q_prev.copy()
+    state.q_prev[:] = reference
+    if not t - stamp <= timeout:
+        state.target[:] = pose_to_vector(arm.fk(reference))
+        return
+    tick = planner_tick(arm, limits, settings, q_command=q_command, q_measured=np.array(q_measured, dtype=float),
+                        q_prev_reference=q_prev, X_target=pose_from_vector(state.target), twist=twist, dt=dt,
+                        resolver=resolver)
+    state.q_command[:] = tick.q_command
+    state.target[:] = pose_to_vector(tick.X_target)
+    weights = tick.solution.weights
+    state.diagnostics[:] = np.concatenate([[tick.solution.w, tick.solution.k],
+                                           np.where(np.isinf(weights), 0.0, 1.0 / weights),
+                                           tick.solution.conditions])
 
 
 def reference_angles(settings: PlannerSettings, q_command: np.ndarray, q_measured: np.ndarray) -> np.ndarray:

@@ -16,7 +16,7 @@ import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from drake_baxter import baxter_spec as spec
-from drake_baxter.collision import feedback_force
+from drake_baxter.collision import CompiledFeedback
 from drake_baxter.kinematics import BaxterArm, pose_to_vector, rotation_from_quaternion
 from drake_baxter.redundancy import manipulability
 from drake_baxter.scenario import Scenario
@@ -78,13 +78,8 @@ def run_scenario(scenario: Scenario, *, meshcat=None, progress: bool | None = No
     wall = time.perf_counter() - start
     boxes = oriented_boxes(scenario)
     logs = {}
-    for side, sinks in handles.loggers.items():
-        signals = {}
-        t = None
-        for name, sink in sinks.items():
-            log = sink.FindLog(context)
-            t = log.sample_times().copy()
-            signals[name] = log.data().T.copy()
+    for side, logger in handles.loggers.items():
+        t, signals = logger.signals(context)
         signals.update(_robot_side_signals(side, signals["state"][:, :7], scenario, boxes))
         logs[side] = ArmLog(t=t, signals=signals)
     return logs, wall
@@ -96,12 +91,12 @@ def _robot_side_signals(side: str, q: np.ndarray, scenario: Scenario, boxes) -> 
     cfg = scenario.collision
     pose = np.empty((len(q), 7))
     force, distance, contact = np.empty((len(q), 3)), np.empty((len(q), 1)), np.empty((len(q), 1))
+    feedback_of = CompiledFeedback(cfg.radius_m, boxes, model=cfg.force_model, constant_force_N=cfg.constant_force_N,
+                                   stiffness_N_per_m=cfg.stiffness_N_per_m, max_force_N=cfg.max_force_N)
     for i, qi in enumerate(q):
         X = arm.fk(qi)
         pose[i] = pose_to_vector(X)
-        feedback = feedback_force(X[:3, 3], cfg.radius_m, boxes, model=cfg.force_model,
-                                  constant_force_N=cfg.constant_force_N, stiffness_N_per_m=cfg.stiffness_N_per_m,
-                                  max_force_N=cfg.max_force_N)
+        feedback = feedback_of(X[:3, 3])
         force[i], distance[i, 0], contact[i, 0] = feedback.force_W, feedback.min_signed_distance, feedback.in_contact
     return {"ee_pose": pose, "force_W": force, "distance": distance, "contact": contact}
 

@@ -39,12 +39,12 @@ from drake_baxter.stylus import ScriptedStylus
 from drake_baxter.systems.arm_kinematics import ArmForwardKinematics
 from drake_baxter.systems.collision_feedback import CollisionFeedbackEstimator
 from drake_baxter.systems.forecast_wln_diff_ik import ForecastWLNDiffIK
-from drake_baxter.systems.haptic_source import HapticSource
+from drake_baxter.systems.haptic_source import COMMAND_COLUMNS, HapticSource
 from drake_baxter.systems.rate_mismatch_delay import RateMismatchDelay
 from drake_baxter.systems.safety_saturation import SafetySaturation
 from drake_baxter.validation import is_whole_multiple
 
-__all__ = ["TeleopDiagram", "build_teleop_diagram", "LOGGED_SIGNALS", "PLANT_CONFIG", "add_obstacles",
+__all__ = ["ArmLogger", "TeleopDiagram", "build_teleop_diagram", "LOGGED_SIGNALS", "PLANT_CONFIG", "add_obstacles",
            "oriented_boxes"]
 
 #: MultibodyPlant settings besides the time step: point contact (our geometry is primitives) and
@@ -56,7 +56,8 @@ _FEEDBACK_SIZES = [7, 3, 1, 1]
 
 #: What the loggers record per arm: name -> (subsystem suffix, output port). The tool pose,
 #: force, distance and contact are pure functions of the logged joint angles; simulate.py
-#: recomputes them at the log times, so logging costs no extra Python evaluations.
+#: recomputes them at the log times, so logging costs no extra Python evaluations (nor do
+#: the command signals of a scripted stylus, see ArmLogger).
 LOGGED_SIGNALS = {
     "twist_command": ("haptic", "twist_command"),
     "clutch": ("haptic", "clutch"),
@@ -103,6 +104,42 @@ def _force_rate_hz(scenario: Scenario) -> float:
     return rate if is_whole_multiple(scenario.omni.rate_hz, rate) else scenario.planner_rate_hz
 
 
+def planner_catch_up(planner_period: float, schedules_read: list[tuple[float, float]],
+                     schedules_changed: list[tuple[float, float]], max_ticks: int = 10_000):
+    """When a catching-up planner must update: (period, offsets) [s], or None to tick every period.
+
+    ``schedules_read`` are the (period, offset) of the ticks that read the planner's output
+    (before their own time, so the planner must have taken the tick before);
+    ``schedules_changed`` those at which one of its inputs changes (so it must take the
+    ticks up to then with the old value). All on the planner's tick grid, else None.
+    """
+    def ticks(x):
+        n = round(x / planner_period)
+        return n if abs(x / planner_period - n) < 1e-6 else None
+
+    grids = [(ticks(p), ticks(o % p), -1) for p, o in schedules_read]
+    grids += [(ticks(p), ticks(o % p), 0) for p, o in schedules_changed]
+    if any(p is None or o is None or p < 1 for p, o, _ in grids):
+        return None
+    common = math.lcm(*(p for p, _, _ in grids))
+    if common > max_ticks:
+        return None
+    offsets = sorted({(o + shift + n * p) % common for p, o, shift in grids for n in range(common // p)})
+    if len(offsets) == common:
+        return None
+    return common * planner_period, tuple(k * planner_period for k in offsets)
+
+
+def frame_ticks(catch_up: tuple[float, tuple[float, ...]], planner_period: float, device_ticks_per_tick: int) -> int:
+    """Device ticks of command a catching-up planner may need at once: the longest gap between
+    two of its updates, plus one (an update's time may be a few ulps past its nominal tick,
+    so the frame may already hold that tick's own device sample)."""
+    period, offsets = catch_up
+    times = list(offsets) + [offsets[0] + period]
+    gap = max(b - a for a, b in zip(times, times[1:]))
+    return round(gap / planner_period) * device_ticks_per_tick + 1
+
+
 def oriented_boxes(scenario: Scenario) -> list[OrientedBox]:
     """The scenario's obstacles as collision-feedback boxes."""
     return [OrientedBox.from_xyz_rpy(box.name, box.p_WBo_W, box.rpy_WB, box.half_extents)
@@ -115,6 +152,53 @@ def _link_seed(seed: int, side: str, direction: str) -> int:
 
 
 @dataclass
+class ArmLogger:
+    """One arm's logged signals: one VectorLogSink of the signals stacked (``layout``: name ->
+    slice of its rows). The HapticSource's command signals of a scripted stylus are functions
+    of time alone; they are not logged but computed at the log times (``haptic``)."""
+
+    sink: VectorLogSink
+    layout: dict[str, slice]
+    haptic: HapticSource | None = None
+
+    def signals(self, root_context) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """(sample times (n,), name -> samples (n, size)) of the run in ``root_context``."""
+        log = self.sink.FindLog(root_context)
+        t, data = log.sample_times().copy(), log.data()
+        signals = {name: data[rows].T.copy() for name, rows in self.layout.items()}
+        if self.haptic is not None:
+            rows = self.haptic.command_rows(t)
+            for name, (_, port_name) in LOGGED_SIGNALS.items():
+                if port_name in COMMAND_COLUMNS:
+                    signals[name] = rows[:, COMMAND_COLUMNS[port_name]].copy()
+        return t, signals
+
+
+def _add_arm_logger(builder, name: str, rate_hz: float, systems: dict, q_command_port, state_port) -> ArmLogger:
+    """Logs LOGGED_SIGNALS of ``systems`` and the plant state through one Multiplexer and one sink."""
+    haptic = systems["haptic"]
+    ports = {}
+    for signal, (owner, port_name) in LOGGED_SIGNALS.items():
+        if signal == "q_command":
+            ports[signal] = q_command_port
+        elif owner == "haptic" and haptic.precomputed and port_name in COMMAND_COLUMNS:
+            continue  # computed at the log times instead
+        elif systems[owner].HasOutputPort(port_name):  # Drake's planner has no thesis diagnostics
+            ports[signal] = systems[owner].GetOutputPort(port_name)
+    ports["state"] = state_port
+    sizes = [port.size() for port in ports.values()]
+    stack = builder.AddNamedSystem(f"{name}.stack", Multiplexer(sizes))
+    sink = builder.AddNamedSystem(name, VectorLogSink(sum(sizes), 1.0 / rate_hz))
+    builder.Connect(stack.get_output_port(), sink.get_input_port())
+    layout, row = {}, 0
+    for i, (signal, port) in enumerate(ports.items()):
+        builder.Connect(port, stack.get_input_port(i))
+        layout[signal] = slice(row, row + port.size())
+        row += port.size()
+    return ArmLogger(sink, layout, haptic if haptic.precomputed else None)
+
+
+@dataclass
 class TeleopDiagram:
     """The built diagram and handles into it."""
 
@@ -123,8 +207,8 @@ class TeleopDiagram:
     scene_graph: SceneGraph
     instances: BaxterInstances
     scenario: Scenario
-    #: Per side: signal name -> VectorLogSink (see LOGGED_SIGNALS, plus "state": plant q and v).
-    loggers: dict[str, dict[str, VectorLogSink]] = field(default_factory=dict)
+    #: Per side: the logged signals (LOGGED_SIGNALS, plus "state": plant q and v).
+    loggers: dict[str, ArmLogger] = field(default_factory=dict)
 
     def subsystem(self, side: str, name: str):
         """A named subsystem of one arm's chain, e.g. ``subsystem("right", "planner")``."""
@@ -182,8 +266,13 @@ def _add_drake_qp_planner(builder, side, q0, limits, planner_rate, scenario):
     return target, integrator.GetOutputPort("joint_positions"), q_measured_port
 
 
-def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) -> TeleopDiagram:
-    """Builds the teleoperation diagram of ``scenario`` (validated first; not mutated)."""
+def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None,
+                         planner_batches: bool = True) -> TeleopDiagram:
+    """Builds the teleoperation diagram of ``scenario`` (validated first; not mutated).
+
+    ``planner_batches=False`` makes the planner update at every tick even where it could
+    catch up in batches with the same results (ForecastWLNDiffIK), e.g. to check that it does.
+    """
     validate(scenario)
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(
@@ -217,35 +306,56 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
         max_lead_m=planner_cfg.max_target_lead_m, max_lead_rad=planner_cfg.max_target_lead_rad)
     R_BD = RollPitchYaw(omni.rpy_BD).ToRotationMatrix().matrix()
     collision_cfg = scenario.collision
+    solve = {}
+    if planner_cfg.solve_at_robot_rate and planner_rate > robot.command_rate_hz:
+        solve = {"solve_rate_hz": robot.command_rate_hz, "solve_offset_s": solve_phase_s(scenario)}
     for arm in scenario.arms:
         side, q0 = arm.side, np.asarray(arm.q0, dtype=float)
 
         def add(name, system):
             return builder.AddNamedSystem(f"{side}.{name}", system)
 
+        command_link = RateMismatchDelay(
+            7, sender_rate_hz=planner_rate, receiver_rate_hz=robot.command_rate_hz,
+            delay_s=scenario.command_link.delay_s, jitter_s=scenario.command_link.jitter_s,
+            loss_probability=scenario.command_link.loss_probability,
+            seed=_link_seed(scenario.random_seed, side, "command"), initial_value=q0)
+        feedback_link = RateMismatchDelay(
+            sum(_FEEDBACK_SIZES), sender_rate_hz=robot.state_rate_hz, receiver_rate_hz=planner_rate,
+            delay_s=scenario.feedback_link.delay_s, jitter_s=scenario.feedback_link.jitter_s,
+            loss_probability=scenario.feedback_link.loss_probability,
+            seed=_link_seed(scenario.random_seed, side, "feedback"), initial_value=np.concatenate(
+                [q0, np.zeros(3), [0.0, 0.0]]))
+        stylus = ScriptedStylus.from_config(arm.stylus)
+        # The planner takes its ticks in compiled batches where nothing in between can tell
+        # (not with Meshcat drawing its target, nor with the split IK or Drake's planner).
+        catch_up = None
+        if (planner_batches and planner_cfg.method != "drake_qp" and not solve and meshcat is None
+                and callable(getattr(stylus, "sample_many", None))):
+            reads = [command_link.event_schedule()[0]] + ([(1.0 / scenario.log_rate_hz, 0.0)] if log else [])
+            catch_up = planner_catch_up(1.0 / planner_rate, reads, [feedback_link.event_schedule()[1]])
+        device_ticks_per_tick = round(omni.rate_hz / planner_rate)
+        frame = frame_ticks(catch_up, 1.0 / planner_rate, device_ticks_per_tick) if catch_up else 0
+
         haptic = add("haptic", HapticSource(
-            ScriptedStylus.from_config(arm.stylus), rate_hz=omni.rate_hz, linear_gain=omni.linear_gain,
+            stylus, rate_hz=omni.rate_hz, linear_gain=omni.linear_gain,
             angular_gain=omni.angular_gain, max_linear_speed=omni.max_linear_speed,
             max_angular_speed=omni.max_angular_speed, R_BD=R_BD, control_frame=omni.control_frame,
             max_force_N=collision_cfg.max_force_N,
-            force_rate_hz=_force_rate_hz(scenario)))
+            force_rate_hz=_force_rate_hz(scenario), frame_ticks=frame))
         if planner_cfg.method == "drake_qp":
             planner, q_command_port, q_measured_port = _add_drake_qp_planner(
                 builder, side, q0, limits, planner_rate, scenario)
         else:
-            solve = {}
-            if planner_cfg.solve_at_robot_rate and planner_rate > robot.command_rate_hz:
-                solve = {"solve_rate_hz": robot.command_rate_hz, "solve_offset_s": solve_phase_s(scenario)}
             planner = add("planner", ForecastWLNDiffIK(
                 side, q0, limits, rate_hz=planner_rate, settings=settings, tool=planner_cfg.tool,
-                command_timeout_s=planner_cfg.command_timeout_s, **solve))
+                command_timeout_s=planner_cfg.command_timeout_s, catch_up=catch_up,
+                haptic_rate_hz=omni.rate_hz, frame_ticks=frame, **solve))
             q_command_port = planner.GetOutputPort("q_command")
             q_measured_port = planner.GetInputPort("q_measured")
-        command_link = add("command_link", RateMismatchDelay(
-            7, sender_rate_hz=planner_rate, receiver_rate_hz=robot.command_rate_hz,
-            delay_s=scenario.command_link.delay_s, jitter_s=scenario.command_link.jitter_s,
-            loss_probability=scenario.command_link.loss_probability,
-            seed=_link_seed(scenario.random_seed, side, "command"), initial_value=q0))
+            if catch_up:
+                builder.Connect(haptic.GetOutputPort("command_frame"), planner.GetInputPort("command_frame"))
+        command_link = add("command_link", command_link)
         # Baxter times out when no command has *arrived* for command_timeout_s; the link's age
         # counts from sending, so the nominal transport delay is added. The guard ticks one
         # plant step after the link delivers (when a plant step is shorter than its period).
@@ -261,12 +371,7 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
             constant_force_N=collision_cfg.constant_force_N,
             stiffness_N_per_m=collision_cfg.stiffness_N_per_m, max_force_N=collision_cfg.max_force_N))
         packet = add("feedback_packet", Multiplexer(_FEEDBACK_SIZES))
-        initial_packet = np.concatenate([q0, np.zeros(3), [0.0, 0.0]])
-        feedback_link = add("feedback_link", RateMismatchDelay(
-            sum(_FEEDBACK_SIZES), sender_rate_hz=robot.state_rate_hz, receiver_rate_hz=planner_rate,
-            delay_s=scenario.feedback_link.delay_s, jitter_s=scenario.feedback_link.jitter_s,
-            loss_probability=scenario.feedback_link.loss_probability,
-            seed=_link_seed(scenario.random_seed, side, "feedback"), initial_value=initial_packet))
+        feedback_link = add("feedback_link", feedback_link)
         unpack = add("feedback_unpack", Demultiplexer(_FEEDBACK_SIZES))
 
         builder.Connect(haptic.GetOutputPort("twist_command"), planner.GetInputPort("twist_command"))
@@ -290,23 +395,9 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None) 
         builder.Connect(unpack.get_output_port(1), haptic.GetInputPort("force_W"))
 
         if log:
-            period = 1.0 / scenario.log_rate_hz
-            systems = {"haptic": haptic, "planner": planner, "safety": safety}
-            sinks = {}
-            for name, (owner, port_name) in LOGGED_SIGNALS.items():
-                if name == "q_command":
-                    port = q_command_port
-                elif not systems[owner].HasOutputPort(port_name):
-                    continue  # e.g. Drake's planner has no thesis diagnostics
-                else:
-                    port = systems[owner].GetOutputPort(port_name)
-                sink = add(f"log.{name}", VectorLogSink(port.size(), period))
-                builder.Connect(port, sink.get_input_port())
-                sinks[name] = sink
-            state_port = plant.get_state_output_port(instances.arms[side])
-            sinks["state"] = add("log.state", VectorLogSink(state_port.size(), period))
-            builder.Connect(state_port, sinks["state"].get_input_port())
-            handles.loggers[side] = sinks
+            handles.loggers[side] = _add_arm_logger(builder, f"{side}.log", scenario.log_rate_hz, {
+                "haptic": haptic, "planner": planner, "safety": safety}, q_command_port,
+                plant.get_state_output_port(instances.arms[side]))
 
     if meshcat is not None:
         from drake_baxter.visualization import add_meshcat_visualization

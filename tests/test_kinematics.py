@@ -152,7 +152,7 @@ def test_fast_chain_equals_matrix_chain(seed, side, tool):
     q = _random_q(np.random.default_rng(seed))
     frames = arm.frames_in_arm0(q)
     np.testing.assert_allclose(arm.fk_in_arm0(q), frames[6], atol=1e-14)
-    _, axes, origins = arm._chain(q)
+    _, _, axes, origins = arm._chain(q)
     np.testing.assert_allclose(axes, frames[:, :3, 2], atol=1e-14)
     np.testing.assert_allclose(origins, frames[:, :3, 3], atol=1e-14)
 

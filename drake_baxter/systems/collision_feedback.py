@@ -8,12 +8,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, Context, LeafSystem, ValueProducer
 
-from drake_baxter.collision import (
-    CollisionFeedback,
-    OrientedBox,
-    feedback_force,
-    validate_feedback_parameters,
-)
+from drake_baxter.collision import CollisionFeedback, CompiledFeedback, OrientedBox
 from drake_baxter.errors import CommandError
 
 __all__ = ["CollisionFeedbackEstimator"]
@@ -23,7 +18,7 @@ class CollisionFeedbackEstimator(LeafSystem):
     """Force feedback for one end-effector sphere against a fixed set of box obstacles.
 
     Stateless and direct-feedthrough: every output is a function of the current input only, through
-    :func:`drake_baxter.collision.feedback_force`. That result is computed once per input value in a
+    :func:`drake_baxter.collision.feedback_force` (compiled: CompiledFeedback). That result is computed once per input value in a
     single cache entry that depends only on the input port; the three outputs read it, so evaluating
     all of them costs one box loop, not three.
 
@@ -72,13 +67,10 @@ class CollisionFeedbackEstimator(LeafSystem):
             no_obstacle_distance: distance reported when there is no box [m].
         """
         super().__init__()
-        self._boxes = validate_feedback_parameters(
-            radius, boxes, model, constant_force_N, stiffness_N_per_m, max_force_N,
-            no_obstacle_distance)
-        self._parameters = dict(
-            radius=float(radius), model=model, constant_force_N=float(constant_force_N),
-            stiffness_N_per_m=float(stiffness_N_per_m), max_force_N=float(max_force_N),
-            no_obstacle_distance=float(no_obstacle_distance))
+        self._feedback_of = CompiledFeedback(
+            radius, boxes, model=model, constant_force_N=constant_force_N, stiffness_N_per_m=stiffness_N_per_m,
+            max_force_N=max_force_N, no_obstacle_distance=no_obstacle_distance)
+        self._boxes = self._feedback_of.boxes
 
         self._position_port = self.DeclareVectorInputPort("p_WEo_W", 3)
         self._feedback_cache = self.DeclareCacheEntry(
@@ -123,7 +115,7 @@ class CollisionFeedbackEstimator(LeafSystem):
     def _calc_feedback(self, context: Context, value: AbstractValue) -> None:
         p_WEo_W = self._position_port.Eval(context)
         try:
-            feedback = feedback_force(p_WEo_W, boxes=self._boxes, **self._parameters)
+            feedback = self._feedback_of(p_WEo_W)
         except CommandError:
             # Non-finite or overflowing position: the parameters were checked at construction, so
             # only the input can be at fault; fall back to the documented safe outputs.

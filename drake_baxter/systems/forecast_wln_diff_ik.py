@@ -8,15 +8,21 @@ from pydrake.systems.framework import LeafSystem
 from drake_baxter.baxter_spec import ArmLimits
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.kinematics import BaxterArm, pose_from_vector, pose_to_vector
-from drake_baxter.planner import (JOINT_FEEDBACK, PlannerSettings, follow_operator, ik_step, planner_tick,
-                                  reference_angles)
+from drake_baxter.planner import JOINT_FEEDBACK, PlannerSettings, PlannerState, follow_operator, ik_step, reference_angles
+from drake_baxter.planner_kernel import CompiledPlanner
 from drake_baxter.redundancy import METHODS, RateResolver
 from drake_baxter.validation import is_whole_multiple
 
-__all__ = ["ForecastWLNDiffIK", "DIAGNOSTICS_SIZE"]
+__all__ = ["ForecastWLNDiffIK", "CATCH_UP_SHIFT_S", "DIAGNOSTICS_SIZE"]
 
 #: Diagnostics output: [w, k, W^-1 diagonal (7, 0 = frozen joint), condition codes (7)].
 DIAGNOSTICS_SIZE = 16
+
+#: Catch-up updates fire this long after their nominal tick [s]: Drake computes each periodic
+#: time as offset + k period, and a tick of another schedule at the same nominal time but a
+#: few ulps earlier would make it skip ours. Half the links' 1 us shift, so a thinned link
+#: reception (1 us late) still comes after the update of its tick.
+CATCH_UP_SHIFT_S = 0.5e-6
 
 
 
@@ -50,11 +56,23 @@ class ForecastWLNDiffIK(LeafSystem):
     IK step (the costly part) runs at ``solve_rate_hz`` with phase
     ``solve_offset_s``: the diagram phases it to finish just before the command
     link sends, so the robot gets a command as fresh as with a step every tick.
+
+    Catching up (``catch_up=(period, offsets)``, from a HapticSource with a
+    ``command_frame`` output at ``haptic_rate_hz``): the ticks are the same, but
+    they run in batches, compiled, with no Python per tick. Updates fire only at the
+    planner-tick times ``offsets + n period`` (CATCH_UP_SHIFT_S late), each taking every
+    tick since the last one (up to and including its own) from the twists and stamps of
+    the frame. The
+    diagram puts an update wherever the result is read or an input other than the
+    frame changes (before each command-link send and log sample, at each feedback
+    delivery), so the outputs there, and the arm's motion, equal those of a tick
+    every period; in between, the outputs hold the last batch's result.
     """
 
     def __init__(self, side: str, q0, limits: ArmLimits, *, rate_hz: float, settings: PlannerSettings,
                  tool: str = "gripper", command_timeout_s: float = 0.2, solve_rate_hz: float | None = None,
-                 solve_offset_s: float = 0.0):
+                 solve_offset_s: float = 0.0, catch_up: tuple[float, tuple[float, ...]] | None = None,
+                 haptic_rate_hz: float | None = None, frame_ticks: int = 0):
         super().__init__()
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigurationError(f"ForecastWLNDiffIK rate_hz must be finite and > 0, got {rate_hz!r}")
@@ -82,10 +100,26 @@ class ForecastWLNDiffIK(LeafSystem):
                 raise ConfigurationError(
                     f"ForecastWLNDiffIK solve_offset_s must be in [0, 1/solve_rate_hz), got {solve_offset_s!r}")
         self._solve_period = None if solve_rate_hz is None else 1.0 / solve_rate_hz
+        self._compiled = CompiledPlanner(self._arm, limits, settings, dt=self._period,
+                                         command_timeout_s=command_timeout_s)
+        if catch_up is not None:
+            if solve_rate_hz is not None:
+                raise ConfigurationError("ForecastWLNDiffIK: catch_up and solve_rate_hz exclude each other")
+            catch_up_period, catch_up_offsets = self._checked_catch_up(catch_up)
+            if not (haptic_rate_hz is not None and np.isfinite(haptic_rate_hz)
+                    and is_whole_multiple(haptic_rate_hz, rate_hz)):
+                raise ConfigurationError(f"ForecastWLNDiffIK catch_up needs haptic_rate_hz, a whole multiple of "
+                                         f"rate_hz = {rate_hz}, got {haptic_rate_hz!r}")
+            if not (isinstance(frame_ticks, int) and frame_ticks >= 1):
+                raise ConfigurationError(f"ForecastWLNDiffIK catch_up needs frame_ticks >= 1, got {frame_ticks!r}")
+            self._device_ticks_per_tick = round(haptic_rate_hz / rate_hz)
+            self._frame_ticks = frame_ticks
 
         self._twist_port = self.DeclareVectorInputPort("twist_command", 6)
         self._stamp_port = self.DeclareVectorInputPort("command_stamp", 1)
         self._q_measured_port = self.DeclareVectorInputPort("q_measured", 7)
+        if catch_up is not None:
+            self._frame_port = self.DeclareVectorInputPort("command_frame", 1 + 7 * frame_ticks)
 
         # One discrete state group per output, so that outputs (and logging them) cost no Python.
         diagnostics0 = np.zeros(DIAGNOSTICS_SIZE)
@@ -95,7 +129,11 @@ class ForecastWLNDiffIK(LeafSystem):
         self._target = self.DeclareDiscreteState(pose_to_vector(self._arm.fk(q0)))
         self._diagnostics = self.DeclareDiscreteState(diagnostics0)
         self._rejected = self.DeclareDiscreteState(1)
-        if self._solve_period is None:
+        if catch_up is not None:
+            self._last_tick = self.DeclareDiscreteState([-1.0])  # index of the last tick taken
+            for offset in catch_up_offsets:
+                self.DeclarePeriodicDiscreteUpdateEvent(catch_up_period, offset + CATCH_UP_SHIFT_S, self._catch_up)
+        elif self._solve_period is None:
             self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         else:
             self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._follow)
@@ -129,24 +167,50 @@ class ForecastWLNDiffIK(LeafSystem):
         fresh = context.get_time() - self._stamp_port.Eval(context)[0] <= self._timeout
         return twist, q_measured, q_command, reference_angles(self._settings, q_command, q_measured), fresh
 
+    def _checked_catch_up(self, catch_up) -> tuple[float, tuple[float, ...]]:
+        try:
+            period, offsets = float(catch_up[0]), tuple(float(x) for x in catch_up[1])
+        except (TypeError, ValueError, IndexError):
+            raise ConfigurationError(f"ForecastWLNDiffIK catch_up must be (period, offsets), got {catch_up!r}") from None
+        def on_a_tick(x):
+            return x == 0.0 or is_whole_multiple(x, self._period)
+
+        if not (np.isfinite(period) and period > 0 and is_whole_multiple(period, self._period) and offsets
+                and all(0.0 <= x < period and on_a_tick(x) for x in offsets)):
+            raise ConfigurationError(
+                f"ForecastWLNDiffIK catch_up: the period must be a whole number of ticks ({self._period} s) and "
+                f"the offsets tick times in [0, period), got {catch_up!r}")
+        return period, tuple(sorted(set(offsets)))
+
+    def _state(self, discrete_state) -> PlannerState:
+        """The planner state as views into ``discrete_state`` (written in place)."""
+        return PlannerState(*(discrete_state.get_mutable_value(index) for index in (
+            self._q_command, self._q_prev, self._target, self._diagnostics, self._rejected)))
+
     def _update(self, context, discrete_state):
-        """Every tick: the target follows the twist and one IK step is taken."""
-        inputs = self._inputs(context, discrete_state)
-        if inputs is None:
+        """Every tick: the target follows the twist and one IK step is taken (planner_update)."""
+        command = np.empty((1, 7))
+        command[0, :6] = self._twist_port.Eval(context)
+        command[0, 6] = self._stamp_port.Eval(context)[0]
+        self._compiled.run(self._state(discrete_state), command, 0, 1, 1, round(context.get_time() / self._period),
+                           self._q_measured_port.Eval(context))
+
+    def _catch_up(self, context, discrete_state):
+        """Every tick since the last update, up to and including this one, from the command frame."""
+        last_tick = discrete_state.get_mutable_value(self._last_tick)
+        last, now = int(last_tick[0]), round(context.get_time() / self._period)
+        if now <= last:
             return
-        twist, q_measured, q_command, reference, fresh = inputs
-        q_prev = context.get_discrete_state(self._q_prev).get_value().copy()
-        discrete_state.get_mutable_vector(self._q_prev).SetFromVector(reference)
-        if not fresh:
-            # Stale command: hold the command and re-anchor the target where we are,
-            # so nothing is made up when commands resume.
-            discrete_state.get_mutable_vector(self._target).SetFromVector(pose_to_vector(self._arm.fk(reference)))
-            return
-        tick = planner_tick(self._arm, self._limits, self._settings, q_command=q_command,
-                            q_measured=q_measured, q_prev_reference=q_prev,
-                            X_target=pose_from_vector(context.get_discrete_state(self._target).get_value()),
-                            twist=twist, dt=self._period, resolver=self._resolver)
-        self._write_step(discrete_state, tick)
+        frame = self._frame_port.Eval(context)
+        # Tick j reads the command of the last device tick strictly before it, as in _update.
+        step = self._device_ticks_per_tick
+        row0 = (last + 1) * step - 1 - (int(frame[0]) - self._frame_ticks + 1)
+        if row0 < 0:
+            raise RuntimeError(f"{self.get_name()}: {now - last} ticks to catch up at t = {context.get_time()} s "
+                               f"exceed the command frame of {self._frame_ticks} device ticks")
+        self._compiled.run(self._state(discrete_state), frame[1:].reshape(self._frame_ticks, 7), row0, step,
+                           now - last, last + 1, self._q_measured_port.Eval(context))
+        last_tick[0] = now
 
     def _follow(self, context, discrete_state):
         """Split mode, every tick: the target follows the twist (or re-anchors when stale)."""

@@ -530,6 +530,11 @@ class HapticSource(LeafSystem):
             must be a whole number. Default (None): rate_hz. Pass the rate at which the
             force input changes.
         block_s: precomputed path only: length of one block of precomputed ticks [s].
+        frame_ticks: precomputed path only: with n > 0, an extra output ``command_frame``
+            (1 + 7 n) = [index of the last device tick strictly before t; then for each
+            of the n ticks up to it, oldest first, twist (6) and stamp (1)] (rows of ticks
+            before 0 are zeros). A consumer that runs in frames (the planner catching up
+            on several ticks in one update) reads the command of every tick it missed.
 
     Raises:
         ConfigurationError: a parameter is not finite, out of range, or of the wrong shape.
@@ -542,7 +547,7 @@ class HapticSource(LeafSystem):
                  max_force_N: float = OMNI_PEAK_FORCE_N,
                  continuous_force_N: float = OMNI_CONTINUOUS_FORCE_N,
                  force_time_constant: float = 1.0, force_rate_hz: float | None = None,
-                 block_s: float = 10.0):
+                 block_s: float = 10.0, frame_ticks: int = 0):
         super().__init__()
         if not isinstance(stylus, Stylus):
             raise ConfigurationError(
@@ -632,6 +637,15 @@ class HapticSource(LeafSystem):
         self._rendered_force_port = self.DeclareVectorOutputPort(
             "rendered_force", BasicVector(3), self._calc_rendered_force,
             prerequisites_of_calc={self.discrete_state_ticket(self._force_index)})
+        if not (isinstance(frame_ticks, int) and frame_ticks >= 0):
+            raise ConfigurationError(f"frame_ticks must be a whole number >= 0, got {frame_ticks!r}")
+        if frame_ticks and not self._precomputed:
+            raise ConfigurationError("frame_ticks needs a stylus known in advance (with sample_many): "
+                                     "a live device's ticks are sampled one at a time")
+        self._frame_ticks = frame_ticks
+        if frame_ticks:
+            self.DeclareVectorOutputPort("command_frame", BasicVector(1 + 7 * frame_ticks),
+                                         self._calc_command_frame, prerequisites_of_calc={self.time_ticket()})
 
     @property
     def period(self) -> float:
@@ -696,6 +710,30 @@ class HapticSource(LeafSystem):
                                            self._params)
         discrete_state.get_mutable_vector(self._live_index).SetFromVector(
             _pack_live_state(commands[0], state1))
+
+    def command_rows(self, times) -> np.ndarray:
+        """Precomputed path: the command outputs at each of ``times`` [s], as rows of
+        COMMAND_COLUMNS (n, 10): what a logger sampling the ports at those times records."""
+        if not self._precomputed:
+            raise ConfigurationError("command_rows needs a stylus known in advance (with sample_many)")
+        return np.array([self._precomputed_row(float(t)) for t in np.asarray(times, dtype=float)]).reshape(
+            -1, _NUM_COMMAND_COLUMNS)
+
+    def _calc_command_frame(self, context, output):
+        newest = self._last_tick_before(context.get_time())
+        frame = np.zeros((self._frame_ticks, 7))
+        first = newest - self._frame_ticks + 1
+        tick = max(first, 0)
+        while tick <= newest:  # rarely more than one block
+            block, row = divmod(tick, self._block_ticks)
+            count = min(newest + 1 - tick, self._block_ticks - row)
+            rows = self._block(block)[row:row + count]
+            frame[tick - first:tick - first + count, :6] = rows[:, COMMAND_COLUMNS["twist_command"]]
+            frame[tick - first:tick - first + count, 6] = rows[:, COMMAND_COLUMNS["command_stamp"].start]
+            tick += count
+        values = output.get_mutable_value()
+        values[0] = newest
+        values[1:] = frame.reshape(-1)
 
     def _precomputed_row(self, t: float) -> np.ndarray:
         tick = self._last_tick_before(t)

@@ -217,7 +217,7 @@ class RateMismatchDelay(LeafSystem):
                 ``offset_s + m / receiver_rate_hz``, the sender at
                 ``n / sender_rate_hz``.
             every_tick: schedule every sender and receiver tick, even those that cannot
-                change the output (see ``_event_schedule``); for checks and debugging.
+                change the output (see ``event_schedule``); for checks and debugging.
         """
         super().__init__()
         size = _nonnegative_int("size", size, minimum=1)
@@ -290,7 +290,7 @@ class RateMismatchDelay(LeafSystem):
             self.DeclarePeriodicDiscreteUpdateEvent(
                 self._sender_period_s, 0.0, self._receive_and_send)
         else:
-            (send_period, send_offset), (receive_period, receive_offset) = self._event_schedule()
+            (send_period, send_offset), (receive_period, receive_offset) = self.event_schedule()
             if send_period != self._sender_period_s:
                 self._send_shift = -_THINNED_SHIFT_S
                 if send_offset < TIME_TOLERANCE_S:  # the nominal t = 0 send cannot run early
@@ -302,8 +302,9 @@ class RateMismatchDelay(LeafSystem):
             self.DeclarePeriodicDiscreteUpdateEvent(send_period, send_offset, self._send)
             self.DeclarePeriodicDiscreteUpdateEvent(receive_period, receive_offset, self._receive)
 
-    def _event_schedule(self) -> tuple[tuple[float, float], tuple[float, float]]:
-        """(period, offset) of the sender and receiver events.
+    def event_schedule(self) -> tuple[tuple[float, float], tuple[float, float]]:
+        """(period, offset) of the sender and receiver events, at their nominal times (a thinned
+        schedule fires ``_THINNED_SHIFT_S`` early for sending, late for receiving).
 
         Without jitter the ticks that cannot change the output are not scheduled (each
         Python event costs tens of microseconds, and links run at up to 2 kHz):
