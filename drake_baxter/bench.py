@@ -20,6 +20,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from importlib.metadata import version
 from pathlib import Path
 
 import numpy as np
@@ -35,16 +36,30 @@ def _stats_us(samples_s: list[float]) -> dict:
 
 
 def bench_planner_step(n_states: int, seed: int = 0) -> dict:
-    """Per-call times of our planner step and of Drake's QP on the same random states."""
+    """Per-call times of our planner step and of Drake's QP on the same random states.
+
+    Ours is timed three ways: the compiled step the planner system runs (forecast solve,
+    weights, weighted solve, safety: planner_kernel._resolve), the whole compiled tick
+    (kinematics, target, step: CompiledPlanner.run on one tick, Python call included), and
+    the NumPy reference (redundancy.RateResolver), each called from Python.
+    """
     from pydrake.multibody.inverse_kinematics import (DifferentialInverseKinematicsParameters,
                                                       DoDifferentialInverseKinematics)
 
     from drake_baxter.kinematics import BaxterArm
-    from drake_baxter.redundancy import RateResolver
+    from drake_baxter.planner import PlannerSettings, PlannerState
+    from drake_baxter.planner_kernel import CompiledPlanner, _resolve
+    from drake_baxter.redundancy import METHODS, RateResolver, RedundancyParams
 
     arm = BaxterArm("right", tool="gripper")
     limits = spec.arm_limits()
-    resolve = RateResolver(limits, "forecast_new_safety")  # what the planner system calls each tick
+    method = "forecast_new_safety"
+    resolve = RateResolver(limits, method)
+    params = RedundancyParams()
+    lo, hi = limits.lower, limits.upper
+    quarter_span_sq = 0.25 * (hi - lo) ** 2
+    out = [np.empty(7), np.empty(7), np.empty(7, dtype=np.int64), np.empty(7)]
+    planner = CompiledPlanner(arm, limits, PlannerSettings(method=method), dt=0.001, command_timeout_s=0.2)
     rng = np.random.default_rng(seed)
     margin = 0.05 * (limits.upper - limits.lower)
     states = rng.uniform(limits.lower + margin, limits.upper - margin, size=(n_states, 7))
@@ -54,24 +69,35 @@ def bench_planner_step(n_states: int, seed: int = 0) -> dict:
     drake_params.set_time_step(dt)
     drake_params.set_joint_position_limits((limits.lower, limits.upper))
     drake_params.set_joint_velocity_limits((-limits.velocity, limits.velocity))
-    ours, ours_solver, drake = [], [], []
+    compiled, tick, reference, drake = [], [], [], []
     zeros = np.zeros(7)
     clock = time.perf_counter
-    for q, twist in zip(states, twists):
-        start = clock()
+    index = METHODS.index(method)
+    for i, (q, twist) in enumerate(zip(states, twists)):
         _, J = arm.fk_and_jacobian(q)
-        resolve(J, twist, q, q, dt)
-        ours.append(clock() - start)
+        args = (J, twist, q, q, dt, index, lo, hi, quarter_span_sq, limits.velocity, params.w0, params.k0,
+                params.band, params.equal_eps, params.safety_allow_return, *out)
+        if i == 0:
+            _resolve(*args)  # load the compiled code before timing
+        start = clock()
+        _resolve(*args)
+        compiled.append(clock() - start)
+        state = PlannerState.initial(arm, q)
+        command = np.concatenate([twist * 0.01, [0.0]])[None, :]
+        start = clock()
+        planner.run(state, command, 0, 1, 1, 0, q)
+        tick.append(clock() - start)
         start = clock()
         resolve(J, twist, q, q, dt)
-        ours_solver.append(clock() - start)
+        reference.append(clock() - start)
         # Drake orders spatial velocity [angular; linear].
         V = np.concatenate([twist[3:], twist[:3]])
         J_drake = np.vstack([J[3:], J[:3]])
         start = clock()
         DoDifferentialInverseKinematics(q, zeros, V, J_drake, drake_params)
         drake.append(clock() - start)
-    return {"ours_with_kinematics": _stats_us(ours), "ours": _stats_us(ours_solver), "drake_qp": _stats_us(drake)}
+    return {"ours": _stats_us(compiled), "ours_tick": _stats_us(tick), "ours_numpy": _stats_us(reference),
+            "drake_qp": _stats_us(drake)}
 
 
 def _plant_only_rtf(scenario, duration: float) -> float:
@@ -106,22 +132,81 @@ def _plant_only_rtf(scenario, duration: float) -> float:
     return duration / (time.perf_counter() - start)
 
 
+def _plant_replay_rtf(scenario, duration: float) -> tuple[float, float]:
+    """The bare plant replaying the desired states one run of ours sent it: the plant's own cost
+    for the same motion and contacts. Returns (RTF, max |q_replay - q_ours| at the end [rad]).
+
+    The recording run logs at the plant step (a logger sees the plant's input as the plant
+    does at its update), so the replay is the same physics and the same trajectory.
+    """
+    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from drake_baxter.model import READY_POSE, add_baxter, filter_robot_self_collisions
+    from drake_baxter.scenario import with_overrides
+    from drake_baxter.simulate import run_scenario
+    from drake_baxter.teleop_diagram import PLANT_CONFIG, add_obstacles, oriented_boxes
+
+    logs, _ = run_scenario(with_overrides(scenario, log_rate_hz=1.0 / scenario.robot.time_step_s), progress=False)
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=scenario.robot.time_step_s, **PLANT_CONFIG), builder)
+    instances = add_baxter(plant)
+    add_obstacles(plant, oriented_boxes(scenario))
+    plant.Finalize()
+    filter_robot_self_collisions(plant, scene_graph, instances)
+    q0 = {side: READY_POSE[side] for side in spec.SIDES}
+    for side in spec.SIDES:
+        if side in logs:
+            log = logs[side]
+            source = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
+                log.t, log.signals["desired_state"].T)))
+            q0[side] = log.q[0]
+        else:
+            source = builder.AddSystem(ConstantVectorSource(np.concatenate([READY_POSE[side], np.zeros(7)])))
+        builder.Connect(source.get_output_port(), plant.get_desired_state_input_port(instances.arms[side]))
+    head = builder.AddSystem(ConstantVectorSource(np.zeros(2)))
+    builder.Connect(head.get_output_port(), plant.get_desired_state_input_port(instances.torso))
+    simulator = Simulator(builder.Build())
+    context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    for side, q in q0.items():
+        plant.SetPositions(context, instances.arms[side], q)
+    simulator.Initialize()
+    start = time.perf_counter()
+    simulator.AdvanceTo(duration)
+    rtf = duration / (time.perf_counter() - start)
+    deviation = max(float(np.max(np.abs(plant.GetPositions(context, instances.arms[side]) - log.q[-1])))
+                    for side, log in logs.items())
+    return rtf, deviation
+
+
 def bench_diagram(duration: float) -> dict:
-    """Real-time factors of ours, the bare plant and the Drake-QP variant on the default scenario."""
+    """Real-time factors of ours, the bare plant (held, and replaying our commands) and the
+    Drake-QP variant on the default scenario. Each variant is run once briefly first, so that
+    one-time loading (compiled code, the stylus script) is not counted."""
     from drake_baxter.scenario import load_scenario, with_overrides
     from drake_baxter.simulate import run_scenario
 
     scenario = with_overrides(load_scenario(), duration_s=duration)
-    drake_qp = with_overrides(scenario, planner=dataclasses.replace(scenario.planner, method="drake_qp"))
-    phased = with_overrides(scenario, planner=dataclasses.replace(scenario.planner, solve_at_robot_rate=True))
+    variants = {
+        "ours": (scenario, True),
+        "ours_every_tick": (scenario, False),  # the planner updates at each of its ticks (no batches)
+        "drake_qp": (with_overrides(scenario, planner=dataclasses.replace(scenario.planner, method="drake_qp")),
+                     True),
+        # planner.solve_at_robot_rate: the IK step at 100 Hz, the target following at 1 kHz
+        "ours_phased_ik": (with_overrides(scenario, planner=dataclasses.replace(
+            scenario.planner, solve_at_robot_rate=True)), True),
+    }
     result = {"scenario": scenario.name, "duration_s": duration, "plant_time_step_s": scenario.robot.time_step_s}
     result["plant_only"] = _plant_only_rtf(scenario, duration)
-    _, wall = run_scenario(scenario, progress=False)
-    result["ours"] = duration / wall
-    _, wall = run_scenario(drake_qp, progress=False)
-    result["drake_qp"] = duration / wall
-    _, wall = run_scenario(phased, progress=False)
-    result["ours_phased_ik"] = duration / wall  # planner.solve_at_robot_rate: the IK step at 100 Hz
+    result["plant_replay"], result["plant_replay_deviation_rad"] = _plant_replay_rtf(scenario, duration)
+    for name, (variant, batches) in variants.items():
+        run_scenario(with_overrides(variant, duration_s=0.05), progress=False, planner_batches=batches)
+        _, wall = run_scenario(variant, progress=False, planner_batches=batches)
+        result[name] = duration / wall
     return result
 
 
@@ -177,10 +262,12 @@ def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
         "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
                     "processor": platform.processor() or platform.machine()},
         "quick": quick,
+        "drake": version("drake"),
         "planner_step_us": planner["ours"],
-        "planner_step_with_kinematics_us": planner["ours_with_kinematics"],
+        "planner_tick_us": planner["ours_tick"],
+        "planner_step_numpy_us": planner["ours_numpy"],
         "drake_qp_step_us": planner["drake_qp"],
-        "diagram_rtf": {k: diagram[k] for k in ("ours", "plant_only", "drake_qp")},
+        "diagram_rtf": {k: diagram[k] for k in ("ours", "plant_only", "plant_replay", "drake_qp")},
         "diagram": diagram,
         "sweep": sweep,
         "peak_rss_mb": results["memory"]["peak_rss_mb"],
@@ -190,22 +277,31 @@ def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
 
 def format_table(result: dict) -> str:
     """The Markdown table the command prints and BENCHMARKS.md keeps."""
-    p, k, d = result["planner_step_us"], result["planner_step_with_kinematics_us"], result["drake_qp_step_us"]
-    rtf, sweep = result["diagram_rtf"], result["sweep"]
+    p, tick, numpy_step = result["planner_step_us"], result["planner_tick_us"], result["planner_step_numpy_us"]
+    d, rtf, diagram, sweep = result["drake_qp_step_us"], result["diagram_rtf"], result["diagram"], result["sweep"]
+
+    def us(x):
+        return f"{x['median']:.1f} us median, {x['p95']:.1f} us p95"
+
+    def rtf_row(label, value):
+        return (label, f"{value:.2f}x real time",
+                f"{value / rtf['plant_only']:.2f} of the held plant, {value / rtf['plant_replay']:.2f} of the replay")
+
     rows = [
-        ("planner step, ours (forecast_new_safety)", f"{p['median']:.1f} us median, {p['p95']:.1f} us p95",
-         f"{d['median'] / p['median']:.2f}x faster than Drake's QP"),
-        ("planner step, ours incl. FK + Jacobian", f"{k['median']:.1f} us median, {k['p95']:.1f} us p95",
-         f"{d['median'] / k['median']:.2f}x Drake's QP"),
-        ("Drake DoDifferentialInverseKinematics", f"{d['median']:.1f} us median, {d['p95']:.1f} us p95", "1.00x"),
-        ("diagram RTF, ours (default dual arm)", f"{rtf['ours']:.2f}x real time",
-         f"{rtf['ours'] / rtf['plant_only']:.2f} of the bare plant"),
-        ("diagram RTF, ours with the IK step at the robot rate (solve_at_robot_rate)",
-         f"{result['diagram']['ours_phased_ik']:.2f}x real time",
-         f"{result['diagram']['ours_phased_ik'] / rtf['plant_only']:.2f} of the bare plant"),
-        ("diagram RTF, bare plant", f"{rtf['plant_only']:.2f}x real time", "1.00"),
-        ("diagram RTF, Drake's DiffIK integrator", f"{rtf['drake_qp']:.2f}x real time",
-         f"ours / drake_qp = {rtf['ours'] / rtf['drake_qp']:.2f}"),
+        ("planner step, ours compiled (forecast_new_safety)", us(p),
+         f"{d['median'] / p['median']:.1f}x faster than Drake's QP"),
+        ("planner tick, ours compiled (FK, Jacobian, target, step)", us(tick),
+         f"{d['median'] / tick['median']:.1f}x faster than Drake's QP"),
+        ("planner step, NumPy reference", us(numpy_step), f"{d['median'] / numpy_step['median']:.2f}x Drake's QP"),
+        ("Drake DoDifferentialInverseKinematics", us(d), "1.00x"),
+        rtf_row("diagram RTF, ours (default dual arm)", rtf["ours"]),
+        rtf_row("diagram RTF, ours, planner updating every tick", diagram["ours_every_tick"]),
+        rtf_row("diagram RTF, ours with the IK step at the robot rate", diagram["ours_phased_ik"]),
+        rtf_row("diagram RTF, Drake's DiffIK integrator", rtf["drake_qp"]),
+        ("diagram RTF, bare plant, desired state held", f"{rtf['plant_only']:.2f}x real time", "1.00"),
+        ("diagram RTF, bare plant replaying our commands", f"{rtf['plant_replay']:.2f}x real time",
+         f"{rtf['plant_replay'] / rtf['plant_only']:.2f} of the held plant"),
+        ("ours / Drake-QP variant", f"{rtf['ours'] / rtf['drake_qp']:.2f}", ""),
         ("sweep, 1 worker", f"{sweep['runs_per_min_1']:.1f} runs/min", ""),
         (f"sweep, {sweep['cores']} workers", f"{sweep['runs_per_min_all']:.1f} runs/min",
          f"scaling {sweep['scaling']:.2f}"),

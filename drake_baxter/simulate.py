@@ -53,9 +53,11 @@ class ArmLog:
 
 
 def run_scenario(scenario: Scenario, *, meshcat=None, progress: bool | None = None,
-                 realtime_rate: float = 0.0) -> tuple[dict[str, ArmLog], float]:
-    """Builds and simulates ``scenario``; returns the per-arm logs and the wall time [s]."""
-    handles: TeleopDiagram = build_teleop_diagram(scenario, meshcat=meshcat)
+                 realtime_rate: float = 0.0, planner_batches: bool = True) -> tuple[dict[str, ArmLog], float]:
+    """Builds and simulates ``scenario``; returns the per-arm logs and the wall time [s] (from
+    Initialize to the end; building the diagram is not counted). ``planner_batches``: see
+    build_teleop_diagram."""
+    handles: TeleopDiagram = build_teleop_diagram(scenario, meshcat=meshcat, planner_batches=planner_batches)
     simulator = Simulator(handles.diagram)
     simulator.set_target_realtime_rate(realtime_rate)
     context = simulator.get_mutable_context()

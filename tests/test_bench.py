@@ -13,10 +13,11 @@ def test_bench_quick_json_shape(tmp_path, capsys):
     out = tmp_path / "bench.json"
     assert main(["bench", "--quick", "--json", str(out)]) == 0
     result = json.loads(out.read_text())
-    for key in ("planner_step_us", "drake_qp_step_us"):
+    for key in ("planner_step_us", "planner_tick_us", "planner_step_numpy_us", "drake_qp_step_us"):
         assert {"median", "p95"} <= result[key].keys()
         assert result[key]["median"] > 0
-    assert {"ours", "plant_only", "drake_qp"} <= result["diagram_rtf"].keys()
+    assert {"ours", "plant_only", "plant_replay", "drake_qp"} <= result["diagram_rtf"].keys()
+    assert result["diagram"]["plant_replay_deviation_rad"] < 1e-9  # the replay is the same physics
     assert {"runs_per_min_1", "runs_per_min_all", "scaling"} <= result["sweep"].keys()
     assert result["peak_rss_mb"] > 0
     assert "| planner step" in capsys.readouterr().out

@@ -4,12 +4,13 @@ import itertools
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from pydrake.math import RigidTransform, RotationMatrix
 
 from drake_baxter.collision import (
     FORCE_MODELS,
+    CompiledFeedback,
     REGIONS,
     OrientedBox,
     feedback_force,
@@ -420,3 +421,41 @@ def test_signed_distance_matches_brute_force(box_point, radius):
     assert result.signed_distance == pytest.approx(ref_signed, abs=1e-12)
     if result.region != "inside":
         np.testing.assert_allclose(result.closest_point_W, ref_closest, atol=1e-12)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(boxes, max_size=4).map(box_many), st.data(), radii, models,
+       st.floats(0.1, 5.0), st.floats(10.0, 5000.0), st.floats(0.1, 5.0))
+def test_compiled_feedback_equals_feedback_force(many, data, radius, model, f_const, k, f_max):
+    """CompiledFeedback (what the estimator system runs) agrees with feedback_force: force and distance to
+    1e-12, the same contact flag and nearest box, near and inside the boxes as well as far away."""
+    if many and data.draw(st.booleans()):
+        box = many[data.draw(st.integers(0, len(many) - 1))]
+        u = np.array(data.draw(st.tuples(*[st.floats(-1.3, 1.3)] * 3)))
+        p = box.X_WB.multiply(u * box.half_extents)
+    else:
+        p = data.draw(points)
+    # Away from where the region or normal is decided by rounding (a symmetry plane, a face's
+    # plane, equal depths): there either implementation's answer is as right as the other's.
+    for box in many:
+        p_B = np.abs(box.X_WB.inverse().multiply(p))
+        depth = np.sort(box.half_extents - p_B)
+        assume(np.all(p_B > 1e-9) and np.all(np.abs(p_B - box.half_extents) > 1e-9) and depth[1] - depth[0] > 1e-9)
+    parameters = dict(model=model, constant_force_N=f_const, stiffness_N_per_m=k, max_force_N=f_max)
+    ours = CompiledFeedback(radius, many, **parameters)(p)
+    reference = feedback_force(p, radius, many, **parameters)
+    np.testing.assert_allclose(ours.force_W, reference.force_W, atol=1e-12, rtol=0)
+    assert ours.min_signed_distance == pytest.approx(reference.min_signed_distance, abs=1e-12)
+    assert (ours.in_contact, ours.nearest_box_name) == (reference.in_contact, reference.nearest_box_name)
+
+
+def test_compiled_feedback_rejects_what_feedback_force_rejects():
+    """Bad parameters fail at construction; a NaN or overflowing position raises CommandError."""
+    with pytest.raises(ConfigurationError, match="model"):
+        CompiledFeedback(0.05, [AXIS_BOX], model="magnet")
+    compiled = CompiledFeedback(0.05, [AXIS_BOX], model="constant")
+    with pytest.raises(CommandError):
+        compiled([np.nan, 0.0, 0.0])
+    with pytest.raises(CommandError, match="overflow"):
+        compiled([1e308, -1e308, 1e308])
+    assert CompiledFeedback(0.05, [], model="spring")([0.0, 0.0, 0.0]).min_signed_distance == 10.0

@@ -779,3 +779,39 @@ def test_force_rate_in_a_simulator_matches_rendering_every_tick():
     # 10 (j - 1) + 1 ms.
     np.testing.assert_array_equal(slow_log[:, 1:40], fast_log[:, 1:391:10])
     np.testing.assert_array_equal(slow_log[:, 0], np.zeros(3))
+
+
+def test_command_frame_holds_the_last_ticks_commands():
+    """command_frame at t: the index of the last tick strictly before t, then twist and stamp of the
+    n ticks up to it (oldest first; zeros before tick 0), across block boundaries."""
+    n = 7
+    fast = HapticSource(hard_script(), rate_hz=1000.0, block_s=0.137, frame_ticks=n)
+    context = fast.CreateDefaultContext()
+    for t in (0.0, 0.0025, 0.1365, 0.137, 0.1375, 0.9004):
+        context.SetTime(t)
+        frame = fast.GetOutputPort("command_frame").Eval(context)
+        newest = int(frame[0])
+        assert newest == math.ceil(t * 1000.0) - 1
+        rows = frame[1:].reshape(n, 7)
+        for i, tick in enumerate(range(newest - n + 1, newest + 1)):
+            expected = np.zeros(7) if tick < 0 else precomputed_outputs(fast, [(tick + 0.5) * fast.period])[0][
+                np.r_[COMMAND_COLUMNS["twist_command"], COMMAND_COLUMNS["command_stamp"]]]
+            np.testing.assert_array_equal(rows[i], expected)
+
+
+def test_command_rows_are_what_the_ports_show():
+    """command_rows(times) equals the five command outputs evaluated at those times."""
+    fast = HapticSource(hard_script(), rate_hz=1000.0, block_s=0.137)
+    times = np.linspace(0.0, 0.95, 191)
+    np.testing.assert_array_equal(fast.command_rows(times), precomputed_outputs(fast, times))
+
+
+def test_command_frame_needs_a_script():
+    """A live device has no frame of ticks known ahead; a frame size must be a whole number."""
+    with pytest.raises(ConfigurationError, match="sample_many"):
+        HapticSource(LiveOnly(hard_script()), frame_ticks=3)
+    with pytest.raises(ConfigurationError, match="frame_ticks"):
+        HapticSource(hard_script(), frame_ticks=2.5)
+    with pytest.raises(ConfigurationError, match="sample_many"):
+        HapticSource(LiveOnly(hard_script())).command_rows([0.0])
+    assert not HapticSource(hard_script()).HasOutputPort("command_frame")

@@ -1,0 +1,156 @@
+"""The compiled planner (planner_kernel) against the NumPy reference (planner.planner_update)."""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from drake_baxter import baxter_spec as spec
+from drake_baxter import planner_kernel
+from drake_baxter.kinematics import BaxterArm, quaternion_from_rotation
+from drake_baxter.model import READY_POSE
+from drake_baxter.planner import PlannerSettings, PlannerState, planner_update
+from drake_baxter.planner_kernel import CompiledPlanner, _resolve
+from drake_baxter.redundancy import METHODS, RateResolver, RedundancyParams
+
+LIMITS = spec.arm_limits()
+ARM = BaxterArm("right", tool="gripper")
+DT = 1e-3
+TIMEOUT = 0.2
+
+
+def _random_state(rng, near_limits: bool) -> PlannerState:
+    span = LIMITS.upper - LIMITS.lower
+    if near_limits:  # some joints within the 0.01 rad band of a limit, or just past one
+        q = np.where(rng.random(7) < 0.5, LIMITS.lower, LIMITS.upper) + rng.uniform(-0.012, 0.012, 7) * \
+            np.where(rng.random(7) < 0.5, 1.0, -1.0)
+        q = np.where(rng.random(7) < 0.5, q, rng.uniform(LIMITS.lower + 0.1 * span, LIMITS.upper - 0.1 * span))
+    else:
+        q = rng.uniform(LIMITS.lower + 0.05 * span, LIMITS.upper - 0.05 * span)
+    state = PlannerState.initial(ARM, q)
+    state.q_prev[:] = q + rng.normal(scale=0.01, size=7)
+    X = ARM.fk(q + rng.normal(scale=0.02, size=7))  # a target a little off the command
+    state.target[:3] = X[:3, 3]
+    state.target[3:] = quaternion_from_rotation(X[:3, :3])
+    return state
+
+
+def _copy(state: PlannerState) -> PlannerState:
+    return PlannerState(*(np.array(a, dtype=float) for a in (state.q_command, state.q_prev, state.target,
+                                                             state.diagnostics, state.rejected)))
+
+
+def _assert_same(a: PlannerState, b: PlannerState, atol: float):
+    for name in ("q_command", "q_prev", "target", "diagnostics", "rejected"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), atol=atol, rtol=0, err_msg=name)
+
+
+def _reference_run(settings_, state, commands, first_tick, q_measured):
+    resolver = RateResolver(LIMITS, settings_.method, settings_.params)
+    for i, row in enumerate(commands):
+        planner_update(ARM, LIMITS, settings_, state, twist=row[:6], stamp=float(row[6]), q_measured=q_measured,
+                       t=(first_tick + i) * DT, dt=DT, timeout=TIMEOUT, resolver=resolver)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(0, 2**32 - 1), st.sampled_from(METHODS), st.sampled_from(["measured", "own_command"]),
+       st.sampled_from(["base", "end_effector"]), st.booleans())
+def test_one_tick_equals_reference(seed, method, feedback, frame, near_limits):
+    """One tick from a random state (also near and past limits) equals planner_update to 1e-10."""
+    rng = np.random.default_rng(seed)
+    s = PlannerSettings(method=method, joint_feedback=feedback, control_frame=frame)
+    state = _random_state(rng, near_limits)
+    q_measured = state.q_command + rng.normal(scale=0.005, size=7)
+    command = np.concatenate([rng.normal(scale=[0.1, 0.1, 0.1, 0.5, 0.5, 0.5]), [0.0]])[None, :]
+    ours, reference = _copy(state), _copy(state)
+    CompiledPlanner(ARM, LIMITS, s, dt=DT, command_timeout_s=TIMEOUT).run(ours, command, 0, 1, 1, 3, q_measured)
+    _reference_run(s, reference, command, 3, q_measured)
+    _assert_same(ours, reference, 1e-10)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("feedback", ["measured", "own_command"])
+def test_two_thousand_ticks_equal_reference(method, feedback):
+    """A 2 s run of smooth commands, a stale stretch and a NaN twist: the same to 1e-9 at the end."""
+    n = 2000
+    commands = np.zeros((n, 7))
+    t = np.arange(n) * DT
+    commands[:, :6] = 0.05 * np.sin(t[:, None] * np.arange(1, 7))
+    commands[:, 6] = t
+    commands[500:800, 6] = commands[499, 6]  # stamps stop: stale from tick 700 on
+    commands[1000, 0] = np.nan  # rejected and counted
+    s = PlannerSettings(method=method, joint_feedback=feedback)
+    q0 = READY_POSE["right"]
+    ours, reference = PlannerState.initial(ARM, q0), PlannerState.initial(ARM, q0)
+    q_measured = q0 + 0.01
+    CompiledPlanner(ARM, LIMITS, s, dt=DT, command_timeout_s=TIMEOUT).run(ours, commands, 0, 1, n, 0, q_measured)
+    _reference_run(s, reference, commands, 0, q_measured)
+    _assert_same(ours, reference, 1e-9)
+    assert ours.rejected[0] == 1.0
+
+
+def test_strided_rows_and_first_tick():
+    """Tick i reads row row0 + i row_step and runs at t = (first_tick + i) dt (so stamps age by it)."""
+    s = PlannerSettings()
+    q0 = READY_POSE["right"]
+    commands = np.zeros((30, 7))
+    commands[:, 0] = np.arange(30) * 0.001  # a distinct twist per row
+    commands[:, 6] = 1.0  # sampled at 1 s: fresh until 1.2 s
+    picked = commands[4:30:3][:8]
+    for first_tick in (1000, 1195):  # 1.195 s: the last three ticks are stale
+        ours, reference = PlannerState.initial(ARM, q0), PlannerState.initial(ARM, q0)
+        CompiledPlanner(ARM, LIMITS, s, dt=DT, command_timeout_s=TIMEOUT).run(ours, commands, 4, 3, 8, first_tick,
+                                                                            q0)
+        _reference_run(s, reference, picked, first_tick, q0)
+        _assert_same(ours, reference, 1e-12)
+
+
+def test_ill_conditioned_solves_are_left_to_the_reference():
+    """A rank-deficient Jacobian: the compiled step declines (the reference's SVD path takes it)."""
+    params = RedundancyParams()
+    lo, hi = LIMITS.lower, LIMITS.upper
+    J = ARM.jacobian(READY_POSE["right"])
+    J[:, 1] = J[:, 0]  # two equal columns and ...
+    J[:, 2:] = 0.0     # ... nothing else: rank 1
+    out = [np.empty(7), np.empty(7), np.empty(7, dtype=np.int64), np.empty(7)]
+    ok, _, _ = _resolve(J, np.ones(6), READY_POSE["right"], READY_POSE["right"], DT, METHODS.index("pinv"), lo, hi,
+                        0.25 * (hi - lo) ** 2, LIMITS.velocity, params.w0, params.k0, params.band, params.equal_eps,
+                        True, *out)
+    assert not ok
+
+
+def test_a_declined_tick_is_taken_by_the_reference(monkeypatch):
+    """CompiledPlanner.run: when the kernel stops at a tick, the reference takes it and the kernel resumes."""
+    real = planner_kernel._run_ticks
+    calls = []
+
+    def declining(*args):
+        start = args[8]
+        calls.append(start)
+        if start <= 5:  # decline tick 5 the first time round, as for an ill-conditioned solve
+            return real(*args[:9], min(args[9], 5), *args[10:])
+        return real(*args)
+
+    monkeypatch.setattr(planner_kernel, "_run_ticks", declining)
+    n, q0, s = 12, READY_POSE["right"], PlannerSettings()
+    commands = np.zeros((n, 7))
+    commands[:, 2] = 0.05
+    ours, reference = PlannerState.initial(ARM, q0), PlannerState.initial(ARM, q0)
+    CompiledPlanner(ARM, LIMITS, s, dt=DT, command_timeout_s=TIMEOUT).run(ours, commands, 0, 1, n, 0, q0)
+    _reference_run(s, reference, commands, 0, q0)
+    assert calls == [0, 6]  # ticks 0-4 compiled, 5 by the reference, 6-11 compiled
+    _assert_same(ours, reference, 1e-12)
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_compiled_safety_step_stays_finite_and_within_speed_limits(seed):
+    """forecast_new_safety, compiled, from random states and large twists: finite, |step| <= limit x dt."""
+    rng = np.random.default_rng(seed)
+    s = PlannerSettings(method="forecast_new_safety", correction_rate=0.0)
+    state = _random_state(rng, near_limits=bool(rng.random() < 0.5))
+    before = state.q_command.copy()
+    command = np.concatenate([rng.normal(scale=[1, 1, 1, 3, 3, 3]), [0.0]])[None, :]
+    CompiledPlanner(ARM, LIMITS, s, dt=DT, command_timeout_s=TIMEOUT).run(state, command, 0, 1, 1, 0, before)
+    assert np.all(np.isfinite(state.q_command)) and np.all(np.isfinite(state.diagnostics))
+    assert np.all(np.abs(state.q_command - before) <= LIMITS.velocity * DT * (1 + 1e-12))
