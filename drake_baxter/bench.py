@@ -183,6 +183,43 @@ def _plant_replay_rtf(scenario, duration: float) -> tuple[float, float]:
     return rtf, deviation
 
 
+#: The event handlers of our LeafSystems, by class: the skeleton measurement makes them no-ops.
+_HANDLERS = {
+    "drake_baxter.systems.forecast_wln_diff_ik.ForecastWLNDiffIK": ("_catch_up", "_update", "_follow", "_solve"),
+    "drake_baxter.systems.rate_mismatch_delay.RateMismatchDelay": ("_send", "_receive", "_send_at_start",
+                                                                  "_receive_and_send"),
+    "drake_baxter.systems.safety_saturation.SafetySaturation": ("_update",),
+    "drake_baxter.systems.haptic_source.HapticSource": ("_update_force", "_update_stylus"),
+}
+
+
+def _skeleton_rtf(duration: float) -> float:
+    """The default diagram with every event handler of ours doing nothing (in a separate process):
+    the same systems, ports and event times, so what is left is Drake's and pybind11's cost of
+    dispatching our events, and the plant (held: no command changes)."""
+    code = (
+        "import importlib, sys, time\n"
+        f"handlers = {_HANDLERS!r}\n"
+        "for path, names in handlers.items():\n"
+        "    module, name = path.rsplit('.', 1)\n"
+        "    cls = getattr(importlib.import_module(module), name)\n"
+        "    for handler in names:\n"
+        "        assert hasattr(cls, handler), f'{path}.{handler} is gone: update bench._HANDLERS'\n"
+        "        setattr(cls, handler, lambda self, context, state: None)\n"
+        "from pydrake.systems.analysis import Simulator\n"
+        "from drake_baxter.scenario import load_scenario, with_overrides\n"
+        "from drake_baxter.teleop_diagram import build_teleop_diagram\n"
+        f"handles = build_teleop_diagram(with_overrides(load_scenario(), duration_s={duration!r}))\n"
+        "simulator = Simulator(handles.diagram)\n"
+        "handles.set_initial_state(simulator.get_mutable_context())\n"
+        "simulator.Initialize()\n"
+        "start = time.perf_counter()\n"
+        f"simulator.AdvanceTo({duration!r})\n"
+        f"print({duration!r} / (time.perf_counter() - start))\n")
+    output = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
+    return float(output.strip().splitlines()[-1])
+
+
 def bench_diagram(duration: float) -> dict:
     """Real-time factors of ours, the bare plant (held, and replaying our commands) and the
     Drake-QP variant on the default scenario. Each variant is run once briefly first, so that
@@ -203,6 +240,7 @@ def bench_diagram(duration: float) -> dict:
     result = {"scenario": scenario.name, "duration_s": duration, "plant_time_step_s": scenario.robot.time_step_s}
     result["plant_only"] = _plant_only_rtf(scenario, duration)
     result["plant_replay"], result["plant_replay_deviation_rad"] = _plant_replay_rtf(scenario, duration)
+    result["skeleton"] = _skeleton_rtf(duration)
     for name, (variant, batches) in variants.items():
         run_scenario(with_overrides(variant, duration_s=0.05), progress=False, planner_batches=batches)
         _, wall = run_scenario(variant, progress=False, planner_batches=batches)
@@ -301,6 +339,8 @@ def format_table(result: dict) -> str:
         ("diagram RTF, bare plant, desired state held", f"{rtf['plant_only']:.2f}x real time", "1.00"),
         ("diagram RTF, bare plant replaying our commands", f"{rtf['plant_replay']:.2f}x real time",
          f"{rtf['plant_replay'] / rtf['plant_only']:.2f} of the held plant"),
+        ("diagram RTF, our diagram with every event handler a no-op", f"{diagram['skeleton']:.2f}x real time",
+         f"{diagram['skeleton'] / rtf['plant_only']:.2f} of the held plant"),
         ("ours / Drake-QP variant", f"{rtf['ours'] / rtf['drake_qp']:.2f}", ""),
         ("sweep, 1 worker", f"{sweep['runs_per_min_1']:.1f} runs/min", ""),
         (f"sweep, {sweep['cores']} workers", f"{sweep['runs_per_min_all']:.1f} runs/min",

@@ -13,6 +13,12 @@ Per arm, operator side to robot side and back::
 Subsystems are named ``{side}.haptic``, ``{side}.planner``, ``{side}.command_link``,
 ``{side}.safety``, ``{side}.fk``, ``{side}.collision``, ``{side}.feedback_link``,
 so tests and tools find them with ``GetSubsystemByName``.
+
+With a scripted stylus the planner runs in batches (ForecastWLNDiffIK's catch-up, fed by
+HapticSource's ``command_frame``): it updates only where its output is read (before each
+command-link send and each log sample), which :func:`planner_catch_up` works out from the
+links' schedules, and applies the feedback link's deliveries from the tick after each; the run
+is the same as with an update every tick.
 """
 
 from __future__ import annotations
@@ -329,11 +335,18 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None,
         stylus = ScriptedStylus.from_config(arm.stylus)
         # The planner takes its ticks in compiled batches where nothing in between can tell
         # (not with Meshcat drawing its target, nor with the split IK or Drake's planner).
-        catch_up = None
+        catch_up = measurement_updates = None
         if (planner_batches and planner_cfg.method != "drake_qp" and not solve and meshcat is None
                 and callable(getattr(stylus, "sample_many", None))):
             reads = [command_link.event_schedule()[0]] + ([(1.0 / scenario.log_rate_hz, 0.0)] if log else [])
-            catch_up = planner_catch_up(1.0 / planner_rate, reads, [feedback_link.event_schedule()[1]])
+            deliveries = feedback_link.event_schedule()[1]
+            catch_up = planner_catch_up(1.0 / planner_rate, reads, [])
+            # The planner applies a delivery inside a batch itself if at most one can fall there;
+            # otherwise it also updates at each delivery.
+            if catch_up and frame_ticks(catch_up, 1.0 / planner_rate, 1) - 1 <= round(deliveries[0] * planner_rate):
+                measurement_updates = deliveries
+            else:
+                catch_up = planner_catch_up(1.0 / planner_rate, reads, [deliveries])
         device_ticks_per_tick = round(omni.rate_hz / planner_rate)
         frame = frame_ticks(catch_up, 1.0 / planner_rate, device_ticks_per_tick) if catch_up else 0
 
@@ -350,7 +363,7 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None,
             planner = add("planner", ForecastWLNDiffIK(
                 side, q0, limits, rate_hz=planner_rate, settings=settings, tool=planner_cfg.tool,
                 command_timeout_s=planner_cfg.command_timeout_s, catch_up=catch_up,
-                haptic_rate_hz=omni.rate_hz, frame_ticks=frame, **solve))
+                haptic_rate_hz=omni.rate_hz, frame_ticks=frame, measurement_updates=measurement_updates, **solve))
             q_command_port = planner.GetOutputPort("q_command")
             q_measured_port = planner.GetInputPort("q_measured")
             if catch_up:

@@ -18,6 +18,7 @@ def test_bench_quick_json_shape(tmp_path, capsys):
         assert result[key]["median"] > 0
     assert {"ours", "plant_only", "plant_replay", "drake_qp"} <= result["diagram_rtf"].keys()
     assert result["diagram"]["plant_replay_deviation_rad"] < 1e-9  # the replay is the same physics
+    assert result["diagram"]["skeleton"] > 0
     assert {"runs_per_min_1", "runs_per_min_all", "scaling"} <= result["sweep"].keys()
     assert result["peak_rss_mb"] > 0
     assert "| planner step" in capsys.readouterr().out

@@ -48,7 +48,12 @@ def test_catch_up_arguments_are_checked():
         planner(catch_up=(0.01, (0.0,)), haptic_rate_hz=1000.0)
     with pytest.raises(ConfigurationError, match="exclude"):
         planner(catch_up=(0.01, (0.0,)), haptic_rate_hz=1000.0, frame_ticks=11, solve_rate_hz=100.0)
-    assert planner(catch_up=(0.01, (0.0, 0.004)), haptic_rate_hz=1000.0, frame_ticks=7).HasInputPort("command_frame")
+    with pytest.raises(ConfigurationError, match="needs catch_up"):
+        planner(measurement_updates=(0.01, 0.0))
+    with pytest.raises(ConfigurationError, match="longest batch"):  # two deliveries could fall in one batch
+        planner(catch_up=(0.01, (0.0,)), haptic_rate_hz=1000.0, frame_ticks=11, measurement_updates=(0.005, 0.0))
+    assert planner(catch_up=(0.01, (0.0, 0.004)), haptic_rate_hz=1000.0, frame_ticks=7,
+                   measurement_updates=(0.01, 0.001)).HasInputPort("command_frame")
 
 
 def _variants():
@@ -81,6 +86,14 @@ def test_batched_planner_runs_exactly_as_every_tick(name):
         np.testing.assert_array_equal(batched[side].t, every_tick[side].t)
         for signal, values in every_tick[side].signals.items():
             np.testing.assert_array_equal(batched[side].signals[signal], values, err_msg=f"{side} {signal}")
+
+
+def test_default_diagram_updates_only_where_read():
+    """Default scenario: planner updates at 4 and 9 ms of each 10 ms (before the log samples and the
+    command-link send); the 100 Hz feedback deliveries are applied inside the batches."""
+    planner = build_teleop_diagram(load_scenario()).subsystem("right", "planner")
+    assert planner._updates == (10, 0)
+    assert planner._frame_ticks == 6  # the longest batch, 5 ticks, plus one
 
 
 def test_batches_only_where_nothing_can_tell():

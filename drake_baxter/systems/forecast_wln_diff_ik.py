@@ -62,17 +62,22 @@ class ForecastWLNDiffIK(LeafSystem):
     they run in batches, compiled, with no Python per tick. Updates fire only at the
     planner-tick times ``offsets + n period`` (CATCH_UP_SHIFT_S late), each taking every
     tick since the last one (up to and including its own) from the twists and stamps of
-    the frame. The
-    diagram puts an update wherever the result is read or an input other than the
-    frame changes (before each command-link send and log sample, at each feedback
-    delivery), so the outputs there, and the arm's motion, equal those of a tick
-    every period; in between, the outputs hold the last batch's result.
+    the frame. The diagram puts an update wherever the result is read (before each
+    command-link send and log sample), so the outputs there, and the arm's motion,
+    equal those of a tick every period; in between, the outputs hold the last batch's
+    result. ``q_measured`` may change between updates only at the nominal tick times
+    ``measurement_updates = (period, offset)`` (the feedback link's deliveries, each
+    taking effect after its tick) and at most once per batch: the ticks up to such a
+    change use the measurement read at the previous update (q0 before the first), the
+    later ones the new one. Without ``measurement_updates`` the input must not change
+    between updates at all (the diagram then also updates at each delivery).
     """
 
     def __init__(self, side: str, q0, limits: ArmLimits, *, rate_hz: float, settings: PlannerSettings,
                  tool: str = "gripper", command_timeout_s: float = 0.2, solve_rate_hz: float | None = None,
                  solve_offset_s: float = 0.0, catch_up: tuple[float, tuple[float, ...]] | None = None,
-                 haptic_rate_hz: float | None = None, frame_ticks: int = 0):
+                 haptic_rate_hz: float | None = None, frame_ticks: int = 0,
+                 measurement_updates: tuple[float, float] | None = None):
         super().__init__()
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigurationError(f"ForecastWLNDiffIK rate_hz must be finite and > 0, got {rate_hz!r}")
@@ -114,6 +119,10 @@ class ForecastWLNDiffIK(LeafSystem):
                 raise ConfigurationError(f"ForecastWLNDiffIK catch_up needs frame_ticks >= 1, got {frame_ticks!r}")
             self._device_ticks_per_tick = round(haptic_rate_hz / rate_hz)
             self._frame_ticks = frame_ticks
+            self._updates = None if measurement_updates is None else self._checked_updates(
+                measurement_updates, catch_up_period, catch_up_offsets)
+        elif measurement_updates is not None:
+            raise ConfigurationError("ForecastWLNDiffIK measurement_updates needs catch_up")
 
         self._twist_port = self.DeclareVectorInputPort("twist_command", 6)
         self._stamp_port = self.DeclareVectorInputPort("command_stamp", 1)
@@ -130,7 +139,8 @@ class ForecastWLNDiffIK(LeafSystem):
         self._diagnostics = self.DeclareDiscreteState(diagnostics0)
         self._rejected = self.DeclareDiscreteState(1)
         if catch_up is not None:
-            self._last_tick = self.DeclareDiscreteState([-1.0])  # index of the last tick taken
+            # [index of the last tick taken, the measurement read then]
+            self._catch_up_state = self.DeclareDiscreteState(np.concatenate([[-1.0], q0]))
             for offset in catch_up_offsets:
                 self.DeclarePeriodicDiscreteUpdateEvent(catch_up_period, offset + CATCH_UP_SHIFT_S, self._catch_up)
         elif self._solve_period is None:
@@ -195,10 +205,28 @@ class ForecastWLNDiffIK(LeafSystem):
         self._compiled.run(self._state(discrete_state), command, 0, 1, 1, round(context.get_time() / self._period),
                            self._q_measured_port.Eval(context))
 
+    def _checked_updates(self, updates, period: float, offsets) -> tuple[int, int]:
+        """measurement_updates as (period, offset) in ticks; at most one may fall inside a batch."""
+        try:
+            update_period, update_offset = float(updates[0]), float(updates[1])
+        except (TypeError, ValueError, IndexError):
+            raise ConfigurationError(
+                f"ForecastWLNDiffIK measurement_updates must be (period, offset), got {updates!r}") from None
+        ticks = round(update_period / self._period)
+        times = list(offsets) + [offsets[0] + period]
+        longest_batch = round(max(b - a for a, b in zip(times, times[1:])) / self._period)
+        if not (is_whole_multiple(update_period, self._period) and 0.0 <= update_offset
+                and (update_offset == 0.0 or is_whole_multiple(update_offset, self._period))
+                and longest_batch <= ticks):
+            raise ConfigurationError(
+                f"ForecastWLNDiffIK measurement_updates {updates!r} must be on the tick grid ({self._period} s) "
+                f"and no closer together than the longest batch ({longest_batch} ticks)")
+        return ticks, round(update_offset / self._period) % ticks
+
     def _catch_up(self, context, discrete_state):
         """Every tick since the last update, up to and including this one, from the command frame."""
-        last_tick = discrete_state.get_mutable_value(self._last_tick)
-        last, now = int(last_tick[0]), round(context.get_time() / self._period)
+        catch_up_state = discrete_state.get_mutable_value(self._catch_up_state)
+        last, now = int(catch_up_state[0]), round(context.get_time() / self._period)
         if now <= last:
             return
         frame = self._frame_port.Eval(context)
@@ -208,9 +236,19 @@ class ForecastWLNDiffIK(LeafSystem):
         if row0 < 0:
             raise RuntimeError(f"{self.get_name()}: {now - last} ticks to catch up at t = {context.get_time()} s "
                                f"exceed the command frame of {self._frame_ticks} device ticks")
-        self._compiled.run(self._state(discrete_state), frame[1:].reshape(self._frame_ticks, 7), row0, step,
-                           now - last, last + 1, self._q_measured_port.Eval(context))
-        last_tick[0] = now
+        rows = frame[1:].reshape(self._frame_ticks, 7)
+        q_measured = self._q_measured_port.Eval(context)
+        state = self._state(discrete_state)
+        change = last  # the ticks after it see q_measured, those up to it the held measurement
+        if self._updates is not None:
+            period, offset = self._updates
+            if now - 1 >= offset:  # the latest delivery before this tick's own
+                change = max(last, offset + period * ((now - 1 - offset) // period))
+        if change > last:
+            self._compiled.run(state, rows, row0, step, change - last, last + 1, catch_up_state[1:].copy())
+        self._compiled.run(state, rows, row0 + (change - last) * step, step, now - change, change + 1, q_measured)
+        catch_up_state[0] = now
+        catch_up_state[1:] = q_measured
 
     def _follow(self, context, discrete_state):
         """Split mode, every tick: the target follows the twist (or re-anchors when stale)."""
