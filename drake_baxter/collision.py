@@ -397,6 +397,7 @@ class CompiledFeedback:
         self._half_extents = np.array([box.half_extents for box in self._boxes]).reshape(n, 3)
         self._parameters = (float(radius), model == "spring", float(constant_force_N), float(stiffness_N_per_m),
                             float(max_force_N), float(no_obstacle_distance))
+        self(np.zeros(3))  # compile or load the kernel now, not inside the first simulated step
 
     @property
     def boxes(self) -> tuple[OrientedBox, ...]:

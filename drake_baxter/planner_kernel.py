@@ -428,6 +428,10 @@ class CompiledPlanner:
         p_base[:3] = arm.X_Base0[:3, 3]
         self._tables = np.array([lo, hi, 0.25 * (hi - lo) ** 2, limits.velocity, arm.theta_offset, _A, arm.d,
                                  _TURNS, p_base], dtype=float)
+        # Compile (the first time on a machine, some seconds; cached after) or load the kernel
+        # now, when the diagram is built, rather than inside the first simulated tick.
+        q_mid = 0.5 * (lo + hi)
+        self.run(PlannerState.initial(arm, q_mid), np.zeros((1, 7)), 0, 1, 1, 0, q_mid)
 
     def run(self, state: PlannerState, commands: np.ndarray, row0: int, row_step: int, count: int, first_tick: int,
             q_measured: np.ndarray) -> None:
