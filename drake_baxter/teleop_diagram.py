@@ -44,7 +44,7 @@ from drake_baxter.scenario import Scenario, validate
 from drake_baxter.stylus import ScriptedStylus
 from drake_baxter.systems.arm_kinematics import ArmForwardKinematics
 from drake_baxter.systems.collision_feedback import CollisionFeedbackEstimator
-from drake_baxter.systems.forecast_wln_diff_ik import ForecastWLNDiffIK
+from drake_baxter.systems.forecast_wln_diff_ik import ForecastWLNDiffIK, longest_batch_s
 from drake_baxter.systems.haptic_source import COMMAND_COLUMNS, HapticSource
 from drake_baxter.systems.rate_mismatch_delay import RateMismatchDelay
 from drake_baxter.systems.safety_saturation import SafetySaturation
@@ -140,10 +140,7 @@ def frame_ticks(catch_up: tuple[float, tuple[float, ...]], planner_period: float
     """Device ticks of command a catching-up planner may need at once: the longest gap between
     two of its updates, plus one (an update's time may be a few ulps past its nominal tick,
     so the frame may already hold that tick's own device sample)."""
-    period, offsets = catch_up
-    times = list(offsets) + [offsets[0] + period]
-    gap = max(b - a for a, b in zip(times, times[1:]))
-    return round(gap / planner_period) * device_ticks_per_tick + 1
+    return round(longest_batch_s(catch_up) / planner_period) * device_ticks_per_tick + 1
 
 
 def oriented_boxes(scenario: Scenario) -> list[OrientedBox]:
@@ -343,7 +340,7 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None,
             catch_up = planner_catch_up(1.0 / planner_rate, reads, [])
             # The planner applies a delivery inside a batch itself if at most one can fall there;
             # otherwise it also updates at each delivery.
-            if catch_up and frame_ticks(catch_up, 1.0 / planner_rate, 1) - 1 <= round(deliveries[0] * planner_rate):
+            if catch_up and longest_batch_s(catch_up) <= deliveries[0] + 1e-9:
                 measurement_updates = deliveries
             else:
                 catch_up = planner_catch_up(1.0 / planner_rate, reads, [deliveries])

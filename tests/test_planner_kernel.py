@@ -121,6 +121,8 @@ def test_ill_conditioned_solves_are_left_to_the_reference():
 
 def test_a_declined_tick_is_taken_by_the_reference(monkeypatch):
     """CompiledPlanner.run: when the kernel stops at a tick, the reference takes it and the kernel resumes."""
+    n, q0, s = 12, READY_POSE["right"], PlannerSettings()
+    planner = CompiledPlanner(ARM, LIMITS, s, dt=DT, command_timeout_s=TIMEOUT)  # before patching: it warms up
     real = planner_kernel._run_ticks
     calls = []
 
@@ -132,11 +134,10 @@ def test_a_declined_tick_is_taken_by_the_reference(monkeypatch):
         return real(*args)
 
     monkeypatch.setattr(planner_kernel, "_run_ticks", declining)
-    n, q0, s = 12, READY_POSE["right"], PlannerSettings()
     commands = np.zeros((n, 7))
     commands[:, 2] = 0.05
     ours, reference = PlannerState.initial(ARM, q0), PlannerState.initial(ARM, q0)
-    CompiledPlanner(ARM, LIMITS, s, dt=DT, command_timeout_s=TIMEOUT).run(ours, commands, 0, 1, n, 0, q0)
+    planner.run(ours, commands, 0, 1, n, 0, q0)
     _reference_run(s, reference, commands, 0, q0)
     assert calls == [0, 6]  # ticks 0-4 compiled, 5 by the reference, 6-11 compiled
     _assert_same(ours, reference, 1e-12)

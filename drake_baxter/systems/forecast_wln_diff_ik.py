@@ -13,7 +13,7 @@ from drake_baxter.planner_kernel import CompiledPlanner
 from drake_baxter.redundancy import METHODS, RateResolver
 from drake_baxter.validation import is_whole_multiple
 
-__all__ = ["ForecastWLNDiffIK", "CATCH_UP_SHIFT_S", "DIAGNOSTICS_SIZE"]
+__all__ = ["ForecastWLNDiffIK", "CATCH_UP_SHIFT_S", "DIAGNOSTICS_SIZE", "longest_batch_s"]
 
 #: Diagnostics output: [w, k, W^-1 diagonal (7, 0 = frozen joint), condition codes (7)].
 DIAGNOSTICS_SIZE = 16
@@ -23,6 +23,13 @@ DIAGNOSTICS_SIZE = 16
 #: few ulps earlier would make it skip ours. Half the links' 1 us shift, so a thinned link
 #: reception (1 us late) still comes after the update of its tick.
 CATCH_UP_SHIFT_S = 0.5e-6
+
+
+def longest_batch_s(catch_up: tuple[float, tuple[float, ...]]) -> float:
+    """The longest time between two catch-up updates of ``catch_up = (period, offsets)`` [s]."""
+    period, offsets = catch_up
+    times = sorted(offsets) + [min(offsets) + period]
+    return max(b - a for a, b in zip(times, times[1:]))
 
 
 
@@ -36,6 +43,7 @@ class ForecastWLNDiffIK(LeafSystem):
         - twist_command
         - command_stamp
         - q_measured
+        - command_frame (catching up only)
         output_ports:
         - q_command
         - target_pose
@@ -182,6 +190,7 @@ class ForecastWLNDiffIK(LeafSystem):
             period, offsets = float(catch_up[0]), tuple(float(x) for x in catch_up[1])
         except (TypeError, ValueError, IndexError):
             raise ConfigurationError(f"ForecastWLNDiffIK catch_up must be (period, offsets), got {catch_up!r}") from None
+
         def on_a_tick(x):
             return x == 0.0 or is_whole_multiple(x, self._period)
 
@@ -213,8 +222,7 @@ class ForecastWLNDiffIK(LeafSystem):
             raise ConfigurationError(
                 f"ForecastWLNDiffIK measurement_updates must be (period, offset), got {updates!r}") from None
         ticks = round(update_period / self._period)
-        times = list(offsets) + [offsets[0] + period]
-        longest_batch = round(max(b - a for a, b in zip(times, times[1:])) / self._period)
+        longest_batch = round(longest_batch_s((period, offsets)) / self._period)
         if not (is_whole_multiple(update_period, self._period) and 0.0 <= update_offset
                 and (update_offset == 0.0 or is_whole_multiple(update_offset, self._period))
                 and longest_batch <= ticks):

@@ -465,6 +465,7 @@ class HapticSource(LeafSystem):
         - command_stamp
         - rejected_samples
         - rendered_force
+        - command_frame (with frame_ticks > 0)
 
     Input port:
         force_W (3): force to render, expressed in the robot base frame [N]. Optional:
