@@ -100,14 +100,16 @@ def bench_planner_step(n_states: int, seed: int = 0) -> dict:
             "drake_qp": _stats_us(drake)}
 
 
-def _plant_only_rtf(scenario, duration: float) -> float:
-    """The bare plant of the scenario (same step, contact model, obstacles), desired states held."""
+def _bare_plant(scenario, sources: dict, q0: dict):
+    """The scenario's plant alone (same step, contact model, obstacles) driven by ``sources``
+    (side -> a system with the arm's desired state as its output), the arms at ``q0``.
+    Returns (initialized simulator, plant, plant context, model instances)."""
     from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource
 
-    from drake_baxter.model import READY_POSE, add_baxter, filter_robot_self_collisions
+    from drake_baxter.model import add_baxter, filter_robot_self_collisions
     from drake_baxter.teleop_diagram import PLANT_CONFIG, add_obstacles, oriented_boxes
 
     builder = DiagramBuilder()
@@ -117,19 +119,34 @@ def _plant_only_rtf(scenario, duration: float) -> float:
     add_obstacles(plant, oriented_boxes(scenario))
     plant.Finalize()
     filter_robot_self_collisions(plant, scene_graph, instances)
-    for side in spec.SIDES:
-        hold = builder.AddSystem(ConstantVectorSource(np.concatenate([READY_POSE[side], np.zeros(7)])))
-        builder.Connect(hold.get_output_port(), plant.get_desired_state_input_port(instances.arms[side]))
+    for side, source in sources.items():
+        builder.Connect(builder.AddSystem(source).get_output_port(),
+                        plant.get_desired_state_input_port(instances.arms[side]))
     head = builder.AddSystem(ConstantVectorSource(np.zeros(2)))
     builder.Connect(head.get_output_port(), plant.get_desired_state_input_port(instances.torso))
     simulator = Simulator(builder.Build())
     context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-    for side in spec.SIDES:
-        plant.SetPositions(context, instances.arms[side], READY_POSE[side])
+    for side, q in q0.items():
+        plant.SetPositions(context, instances.arms[side], q)
     simulator.Initialize()
+    return simulator, plant, context, instances
+
+
+def _timed_rtf(simulator, duration: float) -> float:
     start = time.perf_counter()
     simulator.AdvanceTo(duration)
     return duration / (time.perf_counter() - start)
+
+
+def _plant_only_rtf(scenario, duration: float) -> float:
+    """The bare plant of the scenario with its desired states held at the ready pose."""
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from drake_baxter.model import READY_POSE
+
+    sources = {side: ConstantVectorSource(np.concatenate([READY_POSE[side], np.zeros(7)])) for side in spec.SIDES}
+    simulator, _, _, _ = _bare_plant(scenario, sources, READY_POSE)
+    return _timed_rtf(simulator, duration)
 
 
 def _plant_replay_rtf(scenario, duration: float) -> tuple[float, float]:
@@ -139,45 +156,24 @@ def _plant_replay_rtf(scenario, duration: float) -> tuple[float, float]:
     The recording run logs at the plant step (a logger sees the plant's input as the plant
     does at its update), so the replay is the same physics and the same trajectory.
     """
-    from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
-    from pydrake.systems.analysis import Simulator
-    from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
     from pydrake.trajectories import PiecewisePolynomial
 
-    from drake_baxter.model import READY_POSE, add_baxter, filter_robot_self_collisions
+    from drake_baxter.model import READY_POSE
     from drake_baxter.scenario import with_overrides
     from drake_baxter.simulate import run_scenario
-    from drake_baxter.teleop_diagram import PLANT_CONFIG, add_obstacles, oriented_boxes
 
     logs, _ = run_scenario(with_overrides(scenario, log_rate_hz=1.0 / scenario.robot.time_step_s), progress=False)
-    builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(
-        MultibodyPlantConfig(time_step=scenario.robot.time_step_s, **PLANT_CONFIG), builder)
-    instances = add_baxter(plant)
-    add_obstacles(plant, oriented_boxes(scenario))
-    plant.Finalize()
-    filter_robot_self_collisions(plant, scene_graph, instances)
-    q0 = {side: READY_POSE[side] for side in spec.SIDES}
+    sources, q0 = {}, dict(READY_POSE)
     for side in spec.SIDES:
         if side in logs:
             log = logs[side]
-            source = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
-                log.t, log.signals["desired_state"].T)))
+            sources[side] = TrajectorySource(PiecewisePolynomial.ZeroOrderHold(log.t, log.signals["desired_state"].T))
             q0[side] = log.q[0]
         else:
-            source = builder.AddSystem(ConstantVectorSource(np.concatenate([READY_POSE[side], np.zeros(7)])))
-        builder.Connect(source.get_output_port(), plant.get_desired_state_input_port(instances.arms[side]))
-    head = builder.AddSystem(ConstantVectorSource(np.zeros(2)))
-    builder.Connect(head.get_output_port(), plant.get_desired_state_input_port(instances.torso))
-    simulator = Simulator(builder.Build())
-    context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-    for side, q in q0.items():
-        plant.SetPositions(context, instances.arms[side], q)
-    simulator.Initialize()
-    start = time.perf_counter()
-    simulator.AdvanceTo(duration)
-    rtf = duration / (time.perf_counter() - start)
+            sources[side] = ConstantVectorSource(np.concatenate([READY_POSE[side], np.zeros(7)]))
+    simulator, plant, context, instances = _bare_plant(scenario, sources, q0)
+    rtf = _timed_rtf(simulator, duration)
     deviation = max(float(np.max(np.abs(plant.GetPositions(context, instances.arms[side]) - log.q[-1])))
                     for side, log in logs.items())
     return rtf, deviation
