@@ -198,28 +198,30 @@ def _cholesky(A, L):
 
 
 @njit(cache=True)
-def _sr_apply(J, k, x, out):
-    """``J^T (J J^T + k I)^-1 x`` into out (n) where redundancy._sr_apply solves directly.
+def _sr_factor(J, k, L):
+    """Cholesky factor of ``J J^T + k I`` into L where redundancy._sr_apply solves directly.
 
-    Returns (ok, det(J J^T + k I)); ok is False where the reference would take the SVD.
+    Returns (ok, det(J J^T + k I)); ok is False where the reference would take the SVD:
+    its redundancy._well_conditioned test, cond <= trace / k or cond <= trace^m / det.
     """
     m = J.shape[0]
     A = _gram(J)
-    for i in range(m):
-        A[i, i] += k
     trace = 0.0
     for i in range(m):
+        A[i, i] += k
         trace += A[i, i]
     if not (_MIN_SOLVE_TRACE < trace < np.inf):
         return False, 0.0
-    L = np.empty((m, m))
     det = _cholesky(A, L)
     if det <= 0.0:
         return False, det
-    # redundancy._well_conditioned: cond <= trace / k, or cond <= trace^m / det.
-    if not (k * _MAX_NORMAL_COND > trace
-            or det ** (1.0 / m) * _MAX_NORMAL_COND ** (1.0 / m) > trace):
-        return False, det
+    return (k * _MAX_NORMAL_COND > trace or det ** (1.0 / m) * _MAX_NORMAL_COND ** (1.0 / m) > trace), det
+
+
+@njit(cache=True)
+def _sr_solve(J, L, x, out):
+    """``J^T (J J^T + k I)^-1 x`` into out (n), from the factor L of _sr_factor."""
+    m = J.shape[0]
     y = np.empty(m)
     for i in range(m):  # L y = x
         s = x[i]
@@ -232,7 +234,6 @@ def _sr_apply(J, k, x, out):
             s -= L[p, i] * y[p]
         y[i] = s / L[i, i]
     out[:] = _matvec(J.T.copy(), y)
-    return True, det
 
 
 @njit(cache=True)
@@ -288,18 +289,20 @@ def _forecast_conditions(q, q_fore, lo, hi, quarter_span_sq, band, equal_eps, we
 def _resolve(J, twist, q, q_prev, dt, method, lo, hi, quarter_span_sq, qdot_max, w0, k0, band, equal_eps,
              allow_return, qdot, weights, codes, q_fore):
     """redundancy._resolve into the out arrays; returns (ok, w, k). Nothing is meaningful if not ok."""
-    n = q.size
-    gram = _gram(J)
-    L = np.empty((gram.shape[0], gram.shape[0]))
-    gram_det = _cholesky(gram, L)
+    n, m = q.size, J.shape[0]
+    # One factorisation of J J^T gives w, and, when there is no damping, the first solve too.
+    L = np.empty((m, m))
+    conditioned, gram_det = _sr_factor(J, 0.0, L)
     if gram_det <= 0.0:
         return False, 0.0, 0.0
     w = math.sqrt(gram_det)
     k = k0 * (1.0 - w / w0) ** 2 if w < w0 else 0.0
-    plain = np.empty(n)
-    ok, _ = _sr_apply(J, k, twist, plain)
-    if not ok:
+    if k > 0.0:
+        conditioned, _ = _sr_factor(J, k, L)
+    if not conditioned:
         return False, w, k
+    plain = np.empty(n)
+    _sr_solve(J, L, twist, plain)
     for i in range(n):
         q_fore[i] = q[i] + plain[i] * dt
         codes[i] = 0
@@ -321,9 +324,10 @@ def _resolve(J, twist, q, q_prev, dt, method, lo, hi, quarter_span_sq, qdot_max,
         # redundancy._wln_apply: J W^-1/2, its SR solve, then W^-1/2 (an infinite weight drops a column).
         root_inverse = 1.0 / np.sqrt(weights)
         J_W = J * root_inverse
-        ok, _ = _sr_apply(J_W, k, twist, qdot)
-        if not ok:
+        conditioned, _ = _sr_factor(J_W, k, L)
+        if not conditioned:
             return False, w, k
+        _sr_solve(J_W, L, twist, qdot)
         for i in range(n):
             qdot[i] *= root_inverse[i]
     if method == _SAFETY:

@@ -158,34 +158,34 @@ def _link_seed(seed: int, side: str, direction: str) -> int:
 class ArmLogger:
     """One arm's logged signals: one VectorLogSink of the signals stacked (``layout``: name ->
     slice of its rows). The HapticSource's command signals of a scripted stylus are functions
-    of time alone; they are not logged but computed at the log times (``haptic``)."""
+    of time alone; they are not logged but computed at the log times (``computed``: name ->
+    columns of ``haptic.command_rows``)."""
 
     sink: VectorLogSink
     layout: dict[str, slice]
     haptic: HapticSource | None = None
+    computed: dict[str, slice] = field(default_factory=dict)
 
     def signals(self, root_context) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """(sample times (n,), name -> samples (n, size)) of the run in ``root_context``."""
         log = self.sink.FindLog(root_context)
         t, data = log.sample_times().copy(), log.data()
         signals = {name: data[rows].T.copy() for name, rows in self.layout.items()}
-        if self.haptic is not None:
+        if self.computed:
             rows = self.haptic.command_rows(t)
-            for name, (_, port_name) in LOGGED_SIGNALS.items():
-                if port_name in COMMAND_COLUMNS:
-                    signals[name] = rows[:, COMMAND_COLUMNS[port_name]].copy()
+            signals.update({name: rows[:, columns].copy() for name, columns in self.computed.items()})
         return t, signals
 
 
 def _add_arm_logger(builder, name: str, rate_hz: float, systems: dict, q_command_port, state_port) -> ArmLogger:
     """Logs LOGGED_SIGNALS of ``systems`` and the plant state through one Multiplexer and one sink."""
     haptic = systems["haptic"]
-    ports = {}
+    ports, computed = {}, {}
     for signal, (owner, port_name) in LOGGED_SIGNALS.items():
         if signal == "q_command":
             ports[signal] = q_command_port
         elif owner == "haptic" and haptic.precomputed and port_name in COMMAND_COLUMNS:
-            continue  # computed at the log times instead
+            computed[signal] = COMMAND_COLUMNS[port_name]  # computed at the log times instead
         elif systems[owner].HasOutputPort(port_name):  # Drake's planner has no thesis diagnostics
             ports[signal] = systems[owner].GetOutputPort(port_name)
     ports["state"] = state_port
@@ -198,7 +198,7 @@ def _add_arm_logger(builder, name: str, rate_hz: float, systems: dict, q_command
         builder.Connect(port, stack.get_input_port(i))
         layout[signal] = slice(row, row + port.size())
         row += port.size()
-    return ArmLogger(sink, layout, haptic if haptic.precomputed else None)
+    return ArmLogger(sink, layout, haptic, computed)
 
 
 @dataclass

@@ -185,17 +185,17 @@ class ForecastWLNDiffIK(LeafSystem):
         fresh = context.get_time() - self._stamp_port.Eval(context)[0] <= self._timeout
         return twist, q_measured, q_command, reference_angles(self._settings, q_command, q_measured), fresh
 
+    def _on_tick_grid(self, t: float) -> bool:
+        """Whether ``t`` [s] is 0 or a whole number of ticks."""
+        return t == 0.0 or (t > 0.0 and is_whole_multiple(t, self._period))
+
     def _checked_catch_up(self, catch_up) -> tuple[float, tuple[float, ...]]:
         try:
             period, offsets = float(catch_up[0]), tuple(float(x) for x in catch_up[1])
         except (TypeError, ValueError, IndexError):
             raise ConfigurationError(f"ForecastWLNDiffIK catch_up must be (period, offsets), got {catch_up!r}") from None
-
-        def on_a_tick(x):
-            return x == 0.0 or is_whole_multiple(x, self._period)
-
         if not (np.isfinite(period) and period > 0 and is_whole_multiple(period, self._period) and offsets
-                and all(0.0 <= x < period and on_a_tick(x) for x in offsets)):
+                and all(x < period and self._on_tick_grid(x) for x in offsets)):
             raise ConfigurationError(
                 f"ForecastWLNDiffIK catch_up: the period must be a whole number of ticks ({self._period} s) and "
                 f"the offsets tick times in [0, period), got {catch_up!r}")
@@ -223,8 +223,7 @@ class ForecastWLNDiffIK(LeafSystem):
                 f"ForecastWLNDiffIK measurement_updates must be (period, offset), got {updates!r}") from None
         ticks = round(update_period / self._period)
         longest_batch = round(longest_batch_s((period, offsets)) / self._period)
-        if not (is_whole_multiple(update_period, self._period) and 0.0 <= update_offset
-                and (update_offset == 0.0 or is_whole_multiple(update_offset, self._period))
+        if not (is_whole_multiple(update_period, self._period) and self._on_tick_grid(update_offset)
                 and longest_batch <= ticks):
             raise ConfigurationError(
                 f"ForecastWLNDiffIK measurement_updates {updates!r} must be on the tick grid ({self._period} s) "
