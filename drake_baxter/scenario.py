@@ -49,6 +49,8 @@ DISCRETE_CONTACT_APPROXIMATIONS = ("", "tamsi", "sap", "similar", "lagged")
 CONTACT_SURFACE_REPRESENTATIONS = ("triangle", "polygon")
 #: Collision-feedback estimators (CollisionConfig.estimator).
 COLLISION_ESTIMATORS = ("sphere_box", "scene_graph")
+#: Where the force the Omni renders is computed (CollisionConfig.render_at).
+FORCE_RENDER_SIDES = ("operator", "robot")
 #: Integration schemes SimulatorConfig accepts (Drake's list).
 INTEGRATION_SCHEMES = tuple(GetIntegrationSchemes())
 
@@ -229,6 +231,20 @@ class CollisionConfig:
     # or "scene_graph" (the sphere against every non-robot geometry, scene and boxes, by SceneGraph's
     # signed distance; the scene's target objects excepted); same force models either way.
     estimator: str = "sphere_box"
+    # Where the force the Omni renders is computed, one of FORCE_RENDER_SIDES. "operator" (the local
+    # wall): at the Omni's rate on the operator side, the sphere at the planner's commanded tool
+    # position against the scenario's boxes (the boxes are static and known to both sides: they are
+    # the "last received geometry"); sphere_box only. "robot": the robot side's force from the measured
+    # joints, back over the feedback link. Either way the robot side computes and sends its force and
+    # distance (the range display, the logs). Empty (default): "operator" for sphere_box, "robot" for
+    # scene_graph. Why: docs/force_feedback_stability.md, "In the teleoperation diagram: rate control".
+    render_at: str = ""
+
+    def force_side(self) -> str:
+        """Where the rendered force is computed, the default resolved: "operator" or "robot"."""
+        if self.render_at:
+            return self.render_at
+        return "operator" if self.estimator == "sphere_box" else "robot"
 
 
 @dataclass
@@ -528,6 +544,11 @@ def validate(scenario: Scenario) -> Scenario:
     _within(positive_finite, collision.stiffness_N_per_m, "collision.stiffness_N_per_m",
             maximum=MAX_RENDERED_STIFFNESS_N_PER_M)
     _within(choice, collision.estimator, "collision.estimator", choices=COLLISION_ESTIMATORS)
+    if collision.render_at != "":
+        _within(choice, collision.render_at, "collision.render_at", choices=FORCE_RENDER_SIDES)
+    if collision.render_at == "operator" and collision.estimator != "sphere_box":
+        _fail("collision.render_at", f"operator needs collision.estimator: sphere_box (the local wall knows only "
+                                     f"the scenario's boxes), got {collision.estimator!r}")
     _overlap_at_start(scenario)
     _validate_scene(scenario)
     return scenario

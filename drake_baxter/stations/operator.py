@@ -15,7 +15,15 @@ Ports, per driven arm (``{side}`` is "right" or "left"):
   four outputs stacked, ForecastWLNDiffIK.SIGNALS_LAYOUT, not for drake_qp), and the Omni's
   ``{side}.twist_command`` (6), ``{side}.clutch``, ``{side}.gripper``,
   ``{side}.command_stamp``, ``{side}.haptic_rejected`` (1 each) and
-  ``{side}.rendered_force`` (3, in the device frame).
+  ``{side}.rendered_force`` (3, in the device frame); with the local wall
+  (``collision.render_at: operator``) also ``{side}.received_force_W`` (3): the robot side's force as
+  it came back, kept for display and logs while the Omni renders the local one.
+
+The force the Omni renders (``collision.force_side()``): "robot", the ``{side}.force_W`` input; or
+"operator", the local wall ``{side}.local_wall`` (a CollisionFeedbackEstimator on the planner's target
+position against the scenario's boxes). The local wall is read at every device tick when the planner
+updates every tick (``omni.device_model``: the force moves the stylus); a batching planner (a scripted
+stylus, which no force moves) is read only at its commits, so that it keeps its batches.
 
 Every output is right whenever it is read: a batching planner takes its pending ticks
 when evaluated (ForecastWLNDiffIK).
@@ -27,7 +35,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RollPitchYaw
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource, Multiplexer
+from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource, Demultiplexer, Multiplexer, PassThrough
 
 from drake_baxter.devices.recording import RecordedStylus
 from drake_baxter.devices.stylus import ScriptedStylus, Stylus
@@ -35,13 +43,17 @@ from drake_baxter.numerics.planner import PlannerSettings
 from drake_baxter.numerics.redundancy import RedundancyParams
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.scenario import ArmConfig, Scenario
+from drake_baxter.stations.robot import oriented_boxes
 from drake_baxter.stations.timing import TimingPlan
 from drake_baxter.errors import ConfigurationError
+from drake_baxter.validation import is_whole_multiple
+from drake_baxter.systems.collision_feedback import CollisionFeedbackEstimator
 from drake_baxter.systems.coupled_twist import CoupledTwist
 from drake_baxter.systems.drake_diff_ik import TwistTarget, make_drake_diff_ik
 from drake_baxter.systems.forecast_wln_diff_ik import ForecastWLNDiffIK
 from drake_baxter.systems.haptic_source import HapticSource
 from drake_baxter.systems.omni_device import HandSetpoint, OmniDeviceSource
+from drake_baxter.systems.stylus_port import PortStylus, PortStylusSource
 
 __all__ = ["make_operator_station", "planner_settings", "styluses_of"]
 
@@ -68,13 +80,39 @@ def styluses_of(scenario: Scenario) -> dict[str, Stylus]:
 def _haptic_source(scenario: Scenario, timing: TimingPlan, stylus: Stylus) -> HapticSource:
     omni = scenario.omni
     if omni.device_model and not isinstance(stylus, HandSetpoint):
-        raise ConfigurationError("omni.device_model moves the scenario's own styluses; a live input cannot be moved")
-    return (OmniDeviceSource if omni.device_model else HapticSource)(
+        raise ConfigurationError("omni.device_model moves the scenario's own styluses; a live or simulated operator's cannot be moved")
+    source = PortStylusSource if isinstance(stylus, PortStylus) else OmniDeviceSource if omni.device_model else HapticSource
+    return source(
         stylus, rate_hz=omni.rate_hz, linear_gain=omni.linear_gain, angular_gain=omni.angular_gain,
         max_linear_speed=omni.max_linear_speed, max_angular_speed=omni.max_angular_speed,
         R_BD=RollPitchYaw(omni.rpy_BD).ToRotationMatrix().matrix(), control_frame=omni.control_frame,
-        max_force_N=scenario.collision.max_force_N, force_rate_hz=timing.force_rate_hz,
+        max_force_N=scenario.collision.max_force_N, force_rate_hz=_force_rate_hz(scenario, timing),
         frame_ticks=timing.command_frame_ticks)
+
+
+def _force_rate_hz(scenario: Scenario, timing: TimingPlan) -> float:
+    """The Omni's force-update rate: the robot's state rate for the robot path; for the local wall the
+    device rate, or a batching planner's commit rate (reading its target between commits would take
+    its batches apart, and with a scripted stylus the force moves nothing)."""
+    if scenario.collision.force_side() == "robot":
+        return timing.force_rate_hz
+    if timing.planner_commits is not None:
+        period, offset, _ = timing.planner_commits
+        if offset == 0.0 and is_whole_multiple(period * scenario.omni.rate_hz, 1.0):
+            return 1.0 / period
+    return scenario.omni.rate_hz
+
+
+def _add_local_wall(builder, side: str, scenario: Scenario, target_pose, haptic) -> None:
+    """The local wall: the collision force of the planner's target position, into the Omni's force input."""
+    cfg = scenario.collision
+    position = builder.AddNamedSystem(f"{side}.target_position", Demultiplexer([3, 4]))
+    wall = builder.AddNamedSystem(f"{side}.local_wall", CollisionFeedbackEstimator(
+        oriented_boxes(scenario), cfg.radius_m, cfg.force_model, constant_force_N=cfg.constant_force_N,
+        stiffness_N_per_m=cfg.stiffness_N_per_m, max_force_N=cfg.max_force_N))
+    builder.Connect(target_pose, position.get_input_port())
+    builder.Connect(position.get_output_port(0), wall.get_position_input_port())
+    builder.Connect(wall.get_force_output_port(), haptic.GetInputPort("force_W"))
 
 
 def _add_drake_qp_planner(builder, arm: ArmConfig, scenario: Scenario, timing: TimingPlan):
@@ -149,7 +187,15 @@ def make_operator_station(scenario: Scenario, timing: TimingPlan,
         driven[side] = (haptic, planner)
         builder.Connect(haptic.GetOutputPort("command_stamp"), planner.GetInputPort("command_stamp"))
         builder.ExportInput(q_measured, f"{side}.q_measured")
-        builder.ExportInput(haptic.GetInputPort("force_W"), f"{side}.force_W")
+        if scenario.collision.force_side() == "operator":
+            _add_local_wall(builder, side, scenario, planner.GetOutputPort("target_pose"), haptic)
+            received = builder.AddNamedSystem(f"{side}.received_force", PassThrough(3))
+            builder.ExportInput(received.get_input_port(), f"{side}.force_W")
+            builder.ExportOutput(received.get_output_port(), f"{side}.received_force_W")
+        else:
+            builder.ExportInput(haptic.GetInputPort("force_W"), f"{side}.force_W")
+        if isinstance(styluses[side], PortStylus):
+            builder.ExportInput(haptic.GetInputPort("stylus"), f"{side}.stylus")
         builder.ExportOutput(q_command, f"{side}.q_command")
         builder.ExportOutput(planner.GetOutputPort("target_pose"), f"{side}.target_pose")
         builder.ExportOutput(planner.GetOutputPort("rejected_commands"), f"{side}.planner_rejected")
