@@ -1,6 +1,6 @@
 # Thesis 6.1, "grip-a-bottle": grasp the white bottle on the table with the right arm, pass it to the
 # left arm, and place it in the blue target circle (table.sdf's frame target_circle, at (0.65, 0.35,
-# -0.10) m here). The scene only: both styluses rest (the operator comes with issue 13 part 4).
+# -0.10) m here). Both styluses rest: `drake-baxter task` hands them to the simulated operator.
 # Sizes are assumptions (the thesis gives none): see models/scenes/*.sdf. SI units.
 name: task_grip_bottle
 duration_s: 5.0
@@ -8,6 +8,8 @@ plant:
   time_step: 0.002
   contact_model: hydroelastic_with_fallback   # the gripper holds a bottle only with hydroelastic tips
   discrete_contact_approximation: lagged
+command_link: {delay_s: 0.01}    # the default scenario's network, each way
+feedback_link: {delay_s: 0.01}
 collision:
   estimator: scene_graph   # force feedback from the scene's real geometry, the bottle to grasp excepted
 arms:

@@ -1,13 +1,16 @@
 # Thesis 6.1, "open-a-cabinet": open the cabinet's hinged door by its handle (the thesis hooked it with
 # the right gripper), then grasp the bottle inside and place it on the higher shelf (cabinet.sdf's frame
-# shelf_target, at (0.8, -0.3, -0.01) m here). The scene only: both styluses rest. Sizes are
-# assumptions (the thesis gives none): see models/scenes/cabinet.sdf. SI units.
+# shelf_target, at (0.8, -0.3, -0.01) m here).
+# Both styluses rest: `drake-baxter task` hands them to the simulated operator (when the task
+# has a plan). Sizes are assumptions (the thesis gives none): see models/scenes/cabinet.sdf. SI units.
 name: task_open_cabinet
 duration_s: 5.0
 plant:
   time_step: 0.002
   contact_model: hydroelastic_with_fallback
   discrete_contact_approximation: lagged
+command_link: {delay_s: 0.01}    # the default scenario's network, each way
+feedback_link: {delay_s: 0.01}
 collision:
   estimator: scene_graph
 arms:

@@ -174,15 +174,24 @@ def build_parser() -> argparse.ArgumentParser:
     teleop.add_arguments(teleop_parser)
     teleop_parser.set_defaults(run=teleop.run)
 
+    from drake_baxter.jobs import task
+    task_parser = commands.add_parser("task", help="a chapter 6 task done by the simulated operator: task.json, task.png")
+    _add_scenario_arguments(task_parser)
+    task.add_arguments(task_parser)
+    task_parser.set_defaults(run=task.run)
+
     from drake_baxter.jobs import move
     move_parser = commands.add_parser("move", help="one arm from a start to a goal (the thesis's section 4.2 loop)")
     move.add_arguments(move_parser)
     move_parser.set_defaults(run=move.run)
 
     from drake_baxter.jobs import reproduce
-    reproduce_parser = commands.add_parser("reproduce", help="reproduce a thesis result: thesis-ch4")
-    reproduce_parser.add_argument("case", choices=["thesis-ch4"], help="which result")
+    from drake_baxter.jobs import reproduce_ch6
+    reproduce_parser = commands.add_parser("reproduce", help="reproduce a thesis result: thesis-ch4 (the "
+                                           "simulation), thesis-ch6 (the tasks, by the simulated operator)")
+    reproduce_parser.add_argument("case", choices=["thesis-ch4", "thesis-ch6"], help="which result")
     reproduce.add_arguments(reproduce_parser)
+    reproduce_ch6.add_arguments(reproduce_parser)
     reproduce_parser.set_defaults(run=reproduce.run)
 
     from drake_baxter.jobs import sweep

@@ -34,7 +34,7 @@ def test_keys_in_a_real_browser_drive_the_arm_and_the_recording_replays(tmp_path
     stdout, stderr = tmp_path / "teleop.out", tmp_path / "teleop.err"
     with open(stdout, "w") as so, open(stderr, "w") as se:
         teleop = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "teleop", "--input", "keyboard",
-                                   "--arms", "right", "--duration", "40", "--port", str(port), "--out", str(out),
+                                   "--arms", "right", "--duration", "120", "--port", str(port), "--out", str(out),
                                    "--record", str(record)], stdout=so, stderr=se, start_new_session=True)
     try:
         assert wait_for_line(stdout, "Meshcat is serving the scene", teleop, 60), stderr.read_text()
@@ -69,8 +69,8 @@ def test_keys_in_a_real_browser_drive_the_arm_and_the_recording_replays(tmp_path
     assert moved[1] > 0.02, moved  # 20 mm of tip at 5 /s for ~1.5 s, capped at 0.25 m/s: tens of cm
     assert abs(moved[1]) > 3 * max(abs(moved[0]), abs(moved[2])), moved
     summary = json.loads((out / "summary.json").read_text())
+    # Escape ended it (not --duration; how soon depends on how fast the page loads on a busy machine).
     assert summary["live"]["stopped_by"] == "Stop" and summary["live"]["input"] == "keyboard"
-    assert summary["duration_s"] < 30  # Escape ended it long before --duration
 
     replay = subprocess.run([sys.executable, "-m", "drake_baxter.cli", "simulate", "--scenario",
                              str(out / "replay.yaml"), "--out", str(tmp_path / "replay")],

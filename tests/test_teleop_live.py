@@ -216,3 +216,19 @@ def test_a_coupled_session_recorded_from_the_command_line_replays_bit_for_bit(tm
     for side in ("right", "left"):
         for name in ("state", "q_command", "target_pose"):
             np.testing.assert_array_equal(again[f"{side}/{name}"], live[f"{side}/{name}"], err_msg=f"{side} {name}")
+
+
+def test_a_live_task_session_is_judged_by_the_tasks_detector(tmp_path):
+    """``--task grip-a-bottle`` loads the task's scene and its detector: the arms only rest here, so the
+    summary says not done (the bottle still stands where it started); an unknown task is one line."""
+    import json
+
+    out = tmp_path / "task"
+    result = _teleop("--input", "script", "--task", "grip-a-bottle", "--duration", "1.5", "--port", "0",
+                     "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["task"] == {"task": "grip-a-bottle", "success": False, "completion_time_s": None, "collisions": 0}
+    assert summary["scenario"] == "task_grip_bottle" and "grip-a-bottle: not done" in result.stdout
+    bad = _teleop("--input", "script", "--task", "fly", "--duration", "1", "--port", "0", "--out", str(tmp_path / "b"))
+    assert bad.returncode == 2 and "unknown task 'fly'" in bad.stderr and "Traceback" not in bad.stderr

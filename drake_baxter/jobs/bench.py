@@ -389,13 +389,28 @@ def format_memory_table(result: dict) -> str:
     return "\n".join(["| measurement | value |", "| --- | --- |"] + [f"| {a} | {b} |" for a, b in rows])
 
 
+def bench_tasks(duration: float) -> dict:
+    """Each chapter 6 task with a simulated operator's plan, its first ``duration`` simulated seconds
+    (contact, the operator, both arms, no logs written): the real-time factor."""
+    from drake_baxter.jobs.task import run_task, task_scenario
+    from drake_baxter.tasks.catalog import TASKS
+
+    rates = {}
+    for name, spec_ in TASKS.items():
+        if spec_.plan is not None:
+            result = run_task(name, task_scenario(name, timeout_s=duration), progress=False)
+            rates[name] = result["end_t"] / result["wall_s"]
+    return {"duration_s": duration, "rtf": rates}
+
+
 def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
-    """All four measurements; ``quick`` shrinks each (for the test and a first look)."""
+    """All five measurements; ``quick`` shrinks each (for the test and a first look)."""
     steps = [
         ("planner step", lambda: bench_planner_step(300 if quick else 3000)),
         ("diagram", lambda: bench_diagram(1.0 if quick else 14.0)),
         ("sweep", lambda: bench_sweep(2 if quick else 8, 0.5 if quick else 3.0)),
         ("memory", lambda: bench_memory(2.0 if quick else 60.0)),
+        ("tasks", lambda: bench_tasks(1.0 if quick else 20.0)),
     ]
     results = {}
     for name, step in steps:
@@ -418,6 +433,7 @@ def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
         "sweep": sweep,
         "peak_rss_mb": results["memory"]["peak_rss_mb"],
         "memory": results["memory"],
+        "tasks": results["tasks"],
     }
 
 
@@ -457,7 +473,9 @@ def format_table(result: dict) -> str:
         (f"sweep, {sweep['cores']} workers", f"{sweep['runs_per_min_all']:.1f} runs/min",
          f"scaling {sweep['scaling']:.2f}"),
         (f"peak RSS, {result['memory']['duration_s']:.0f} s dual arm with logs", f"{result['peak_rss_mb']:.0f} MB", ""),
-    ]
+    ] + [(f"task {name}, first {result['tasks']['duration_s']:.0f} s (contact, simulated operator)",
+          f"{rate:.2f}x real time", f"{rate / rtf['ours']:.2f} of the default diagram")
+         for name, rate in result["tasks"]["rtf"].items()]
     lines = ["| measurement | value | ratio |", "| --- | --- | --- |"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
     return "\n".join(lines)

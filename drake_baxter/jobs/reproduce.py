@@ -30,6 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drake_baxter.errors import ConfigurationError
 from drake_baxter.jobs.outputs import RunFolder, atomic_path, write_text
 from drake_baxter.numerics.kinematics import BaxterArm
 from drake_baxter.jobs.move import (MOVE_METHODS, RECOMMENDED_METHOD, move_to_json, parse_pose, plan_linear_move,
@@ -272,14 +273,25 @@ def _markdown(data: dict) -> str:
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``drake-baxter reproduce thesis-ch4``."""
-    parser.add_argument("--out", default="out/thesis_ch4",
-                        help="output folder (default out/thesis_ch4): new or empty, or see --force")
-    parser.add_argument("--quick", action="store_true", help="dt = 0.05 s and fewer plots")
+    parser.add_argument("--out", help="output folder (default out/thesis_ch4 or out/thesis_ch6): new or empty, "
+                        "or see --force")
+    parser.add_argument("--quick", action="store_true", help="thesis-ch4: dt = 0.05 s and fewer plots; thesis-ch6: "
+                        "one seed, one condition")
     parser.add_argument("--force", action="store_true", help="replace the run the output folder holds")
 
 
 def run(args: argparse.Namespace) -> int:
-    """``drake-baxter reproduce thesis-ch4``: writes the folder and prints the summary table."""
+    """``drake-baxter reproduce CASE``: writes the folder and prints the summary table."""
+    chapter_6_only = [flag for flag in ("seeds", "tasks", "configs", "timeout", "workers", "scheduler")
+                      if getattr(args, flag, None) is not None]
+    if getattr(args, "case", "thesis-ch4") == "thesis-ch6":
+        from drake_baxter.jobs import reproduce_ch6
+
+        args.out = args.out or "out/thesis_ch6"
+        return reproduce_ch6.run(args)
+    if chapter_6_only:
+        raise ConfigurationError(f"--{chapter_6_only[0]} is a flag of reproduce thesis-ch6")
+    args.out = args.out or "out/thesis_ch4"
     data = reproduce_thesis_ch4(args.out, quick=args.quick, force=getattr(args, "force", False))
     for name, run_data in data["variants"].items():
         print(f"{name:28s} {run_data['status']:13s} {run_data['position_error_m']:.2e} m "

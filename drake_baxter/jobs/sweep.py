@@ -291,8 +291,8 @@ def run_one(job: dict) -> dict:
 # Backends
 # ---------------------------------------------------------------------------
 
-def _progress_bar(total: int, enabled: bool):
-    return tqdm(total=total, unit="run", desc="sweep", disable=not enabled)
+def _progress_bar(total: int, enabled: bool, desc: str = "sweep"):
+    return tqdm(total=total, unit="run", desc=desc, disable=not enabled)
 
 
 def _ignore_sigint() -> None:
@@ -314,7 +314,7 @@ def _end_pool(pool: ProcessPoolExecutor) -> None:
             process.join(timeout=1.0)
 
 
-def _map_local(jobs: list[dict], workers: int, bar, on_row) -> list[dict]:
+def _map_local(jobs: list[dict], function, failed_row, workers: int, bar, on_row) -> list[dict]:
     """Process pool; a pool broken by a dying worker is rebuilt, and suspects re-run alone."""
     results: dict[int, dict] = {}
     pending = list(range(len(jobs)))
@@ -326,7 +326,7 @@ def _map_local(jobs: list[dict], workers: int, bar, on_row) -> list[dict]:
         pool = ProcessPoolExecutor(max_workers=1 if alone else max(1, min(workers, len(batch))),
                                    mp_context=context, initializer=_ignore_sigint)
         try:
-            futures = {pool.submit(run_one, jobs[i]): i for i in batch}
+            futures = {pool.submit(function, jobs[i]): i for i in batch}
             for future in as_completed(futures):
                 i = futures[future]
                 try:
@@ -334,7 +334,7 @@ def _map_local(jobs: list[dict], workers: int, bar, on_row) -> list[dict]:
                 except BrokenProcessPool:
                     breaks[i] += 1
                     if alone:
-                        results[i] = _nan_row(jobs[i], "worker process died (e.g. a C++ abort)")
+                        results[i] = failed_row(jobs[i], "worker process died (e.g. a C++ abort)")
                     else:
                         continue
                 on_row(i, results[i])
@@ -389,13 +389,13 @@ def _dask_client(scheduler: str):
                                  f"{_DASK_CONNECT_TIMEOUT_S:g} s: {error}") from None
 
 
-def _map_dask(jobs: list[dict], scheduler: str, bar, on_row) -> list[dict]:
+def _map_dask(jobs: list[dict], function, failed_row, scheduler: str, bar, on_row) -> list[dict]:
     from distributed import as_completed as dask_as_completed
 
     client = _dask_client(scheduler)
     futures = []
     try:
-        futures = client.map(run_one, jobs, pure=False)
+        futures = client.map(function, jobs, pure=False)
         index = {future.key: i for i, future in enumerate(futures)}
         results: dict[int, dict] = {}
         for future in dask_as_completed(futures):
@@ -403,7 +403,7 @@ def _map_dask(jobs: list[dict], scheduler: str, bar, on_row) -> list[dict]:
             try:
                 results[i] = future.result()
             except Exception as error:  # noqa: BLE001 (a lost worker fails only its runs)
-                results[i] = _nan_row(jobs[i], f"{type(error).__name__}: {error}")
+                results[i] = failed_row(jobs[i], f"{type(error).__name__}: {error}")
             on_row(i, results[i])
             bar.update(1)
     except BaseException:  # a signal: the cluster stops working for us
@@ -415,18 +415,21 @@ def _map_dask(jobs: list[dict], scheduler: str, bar, on_row) -> list[dict]:
 
 
 def map_jobs(jobs: list[dict], *, workers: int | None = None, scheduler: str | None = None,
-             progress: bool = True, on_row=None) -> list[dict]:
-    """Runs :func:`run_one` on every job, locally (``workers`` processes) or on a Dask cluster.
+             progress: bool = True, on_row=None, function=None, failed_row=None, desc: str = "sweep") -> list[dict]:
+    """Runs ``function`` (default :func:`run_one`; a module-level function that never raises, returning
+    a row) on every job, locally (``workers`` processes) or on a Dask cluster; ``failed_row(job, error)``
+    (default the sweep's) is the row of a job whose worker died; ``desc`` names the progress bar.
 
     ``on_row(index, row)`` is called in the main process as each row arrives (the sweep journals
     it). Returns the rows in the order of ``jobs``, whichever backend ran them. A signal ends the
     local workers (or cancels the cluster's tasks) before it propagates.
     """
     on_row = on_row or (lambda index, row: None)
-    with _progress_bar(len(jobs), progress) as bar:
+    function, failed_row = function or run_one, failed_row or _nan_row
+    with _progress_bar(len(jobs), progress, desc) as bar:
         if scheduler is not None:
-            return _map_dask(jobs, scheduler, bar, on_row)
-        return _map_local(jobs, workers or os.cpu_count() or 1, bar, on_row)
+            return _map_dask(jobs, function, failed_row, scheduler, bar, on_row)
+        return _map_local(jobs, function, failed_row, workers or os.cpu_count() or 1, bar, on_row)
 
 
 # ---------------------------------------------------------------------------

@@ -46,6 +46,8 @@ MESHCAT_PERIOD_S = 1.0 / 30.0
 #: A run this far behind the wall clock [s] does not keep up: the operator sees the arm answer that late
 #: (a second slower than real time that is made up in the next is not reported).
 BEHIND_LIMIT_S = 0.1
+#: How often a ``--task`` session checks the task's success detector [simulated s].
+TASK_CHECK_S = 0.1
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -58,6 +60,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--port", type=int, default=DEFAULT_MESHCAT_PORT, help="Meshcat's port (default 7000; 0: any free one)")
     parser.add_argument("--out", help="output folder (default: out/<scenario name>_teleop)")
     parser.add_argument("--force", action="store_true", help="replace the run the output folder (and --record) holds")
+    parser.add_argument("--task", help="a chapter 6 task (its scene, unless --scenario; its success detector ends the "
+                        "session and goes in summary.json): grip-a-bottle, ...")
 
 
 def live_scenario(scenario: Scenario, sides, mode: str, duration_s: float | None) -> Scenario:
@@ -154,7 +158,14 @@ def run(args: argparse.Namespace) -> int:
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigurationError(f"--duration {args.duration!r}: must be a positive number of seconds")
-    base = load_scenario(args.scenario, overlay=args.scenario_text)
+    task = getattr(args, "task", None)
+    if task is not None:
+        from drake_baxter.scenario import SCENARIO_DIR
+        from drake_baxter.tasks.catalog import task_named
+
+        base = load_scenario(args.scenario or str(SCENARIO_DIR / task_named(task).scenario), overlay=args.scenario_text)
+    else:
+        base = load_scenario(args.scenario, overlay=args.scenario_text)
     scenario = live_scenario(base, ARM_CHOICES[args.arms], args.mode, args.duration)
     out = Path(args.out) if args.out else contained_path("out", f"{scenario.name}_teleop", "scenario field name")
     record = None
@@ -171,7 +182,8 @@ def run(args: argparse.Namespace) -> int:
             styluses = {side: StylusRecorder(stylus, side, writer) for side, stylus in styluses.items()}
         session = None
         try:
-            session = LiveSession(scenario, styluses, meshcat, devices=devices, input_name=args.input, mode=args.mode)
+            session = LiveSession(scenario, styluses, meshcat, devices=devices, input_name=args.input, mode=args.mode,
+                                  task=task)
             print(f"drake-baxter {COMMAND}: Meshcat is serving the scene at {meshcat.web_url()}", flush=True)
             if args.input == "keyboard":
                 from drake_baxter.devices.meshcat_input import key_map_text
@@ -201,6 +213,10 @@ def _print_summary(summary: dict, out: Path, record) -> None:
     for side, arm in summary["arms"].items():
         print(f"  {side}: tracking error max {1000 * arm['max_tracking_error_m']:.1f} mm, contacts {arm['contacts']}, "
               f"limit violations {arm['limit_violations']}")
+    if "task" in summary:
+        task = summary["task"]
+        print(f"  {task['task']}: " + (f"done at {task['completion_time_s']:.1f} s" if task["success"] else "not done")
+              + f", collisions {task['collisions']}")
     print(f"wrote {out}/summary.json, {out}/log.npz and the plots"
           + (f"; recording {record}, replay with: drake-baxter simulate --scenario {out}/replay.yaml" if record else ""))
 
@@ -208,7 +224,8 @@ def _print_summary(summary: dict, out: Path, record) -> None:
 class LiveSession:
     """One live run: the diagram with its pacing monitor, the Meshcat page's stop button and status."""
 
-    def __init__(self, scenario: Scenario, styluses: dict, meshcat, *, devices=(), input_name: str, mode: str):
+    def __init__(self, scenario: Scenario, styluses: dict, meshcat, *, devices=(), input_name: str, mode: str,
+                 task: str | None = None):
         from drake_baxter.devices.meshcat_input import STOP_BUTTON
         from drake_baxter.jobs.link_common import PacingMonitor
         from drake_baxter.stations.live_display import LiveDisplay
@@ -223,6 +240,14 @@ class LiveSession:
 
         self.handles = build_teleop_diagram(scenario, meshcat=meshcat, styluses=styluses, extras=extras,
                                             meshcat_period_s=MESHCAT_PERIOD_S)
+        self.judge = None
+        if task is not None:  # the simulated operator's detector, on the person's run
+            from drake_baxter.tasks.catalog import scene_facts
+            from drake_baxter.tasks.judge import TaskJudge
+
+            plant = self.handles.plant
+            facts = scene_facts(plant, self.handles.scene_graph, plant.CreateDefaultContext(), scenario)
+            self.judge = TaskJudge(task, scenario, plant, facts)
         meshcat.AddButton(STOP_BUTTON[0], STOP_BUTTON[1])
         self._stop_name = STOP_BUTTON[0]
         self.display = LiveDisplay(meshcat, self.handles, self.devices)
@@ -248,7 +273,7 @@ class LiveSession:
         # The epoch time of simulated t = 0: another process (a benchmark's browser) times its key presses so.
         self.epoch0 = time.time() - (time.monotonic() - paced.wall_start)
         context = paced.simulator.get_context()
-        end, next_drain = self.scenario.duration_s, LOG_CHUNK_S
+        end, next_drain, next_check = self.scenario.duration_s, LOG_CHUNK_S, 0.0
         second_wall, second_sim = paced.wall_s, paced.time
         try:
             while paced.time < end - 1e-9:
@@ -259,6 +284,13 @@ class LiveSession:
                 if self.meshcat.GetButtonClicks(self._stop_name) > 0:
                     self.stopped_by = "Stop"
                     return
+                if self.judge is not None and paced.time >= next_check - 1e-9:
+                    self.judge.check(context)
+                    next_check = paced.time + TASK_CHECK_S
+                    if self.judge.done:
+                        self.stopped_by = "task done"
+                        paced.say(f"{self.judge.spec.name}: done at {self.judge.success_t:.1f} s")
+                        return
                 behind_s = paced.wall_s - paced.time
                 self.max_behind_s = max(self.max_behind_s, behind_s)
                 self.display.update(context, self.rates[-1] if self.rates else 1.0, behind_s > BEHIND_LIMIT_S)
@@ -307,6 +339,11 @@ class LiveSession:
             "seconds": [list(entry) for entry in self.seconds],  # [simulated, wall since start, behind] [s]
             "recording": str(record) if record else None,
         }
+        if self.judge is not None:
+            collisions = summary.get("collisions") or {}
+            summary["task"] = {"task": self.judge.spec.name, "success": self.judge.done,
+                               "completion_time_s": self.judge.success_t if self.judge.done else None,
+                               "collisions": collisions.get("collision_episodes", 0)}
         write_outputs(out_dir, ran, logs, summary, plots=plots, run_log=self.run_log)
         del logs  # memory-mapped from the parts folder removed next
         self.run_log.remove()

@@ -22,7 +22,8 @@ Ports, per driven arm (``{side}`` is "right" or "left"):
   the plant is sent), ``{side}.safety_rejected`` and ``{side}.timed_out`` (1 each),
   ``{side}.gripper_state`` (4: the fingers' [q_l, q_r, v_l, v_r], m and m/s) and
   ``{side}.gripper_desired_state`` (4, what the fingers' PD is sent);
-- output ``query_object`` (SceneGraph's, for visualizers).
+- outputs ``query_object`` (SceneGraph's, for visualizers) and ``body_poses`` (the plant's, for a simulated
+  operator).
 
 Built alone from its part of the scenario (the robot, plant, scene, collision and arms),
 it can be driven by anything at these ports: the NetworkLink, a test, a bridge.
@@ -182,6 +183,7 @@ def make_robot_station(scenario: Scenario, timing: TimingPlan) -> tuple[Diagram,
             plant, body_roles(plant, instances.all(), scene.objects, scene.targets), scenario.log_rate_hz))
         builder.Connect(plant.get_contact_results_output_port(), recorder.GetInputPort("contact_results"))
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+    builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")  # what a simulated operator sees
     station = builder.Build()
     station.set_name("robot")
     return station, plant, instances

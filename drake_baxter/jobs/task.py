@@ -1,0 +1,285 @@
+"""``drake-baxter task NAME``: a chapter 6 task done by the simulated operator, judged by its detector.
+
+The task's scenario (diagrams/task_*.yaml, or ``--scenario``) runs with every driven stylus handed to
+a SimulatedOperator (systems/simulated_operator.py) doing the task's plan (tasks/plans.py) through
+the Omnis only. The run ends when the success detector (tasks/success.py) has held without a break for
+``SUCCESS_HOLD_S`` (tasks/judge.py), when the operator has given up (plus ``GIVE_UP_GRACE_S``), or at the timeout.
+It writes what ``simulate`` writes (log.npz, summary.json, the plots) and ``task.json``: success,
+completion_time_s (the time the detector started holding for good), the collisions counted from the
+plant's contacts, the failures (as the thesis counted them: each start-over after a drop or a reach that
+got stuck, and giving up), drops and retries,
+each step's start and duration, and the tracking metrics of the summary; and ``task.png``, the steps
+over time with the task object's distance to its goal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import time
+from pathlib import Path
+
+import numpy as np
+
+from drake_baxter.errors import ConfigurationError
+
+__all__ = ["COMMAND", "GIVE_UP_GRACE_S", "TIMEOUT_S", "add_arguments", "run", "run_task", "task_report",
+           "task_scenario"]
+
+COMMAND = "task"
+#: After giving up, the run goes on this long (a last chance for the detector) [s].
+GIVE_UP_GRACE_S = 2.0
+#: The default time limit of a task [s] (the thesis's people took 331 to 503 s on average).
+TIMEOUT_S = 240.0
+#: How often the run checks the detector and records the object [s].
+CHECK_S = 0.1
+#: The wiring the task runs with by default: the recommended one (docs/rate_mismatch.md).
+DEFAULT_FIX = "own_command"
+
+
+def task_scenario(name: str, scenario_path: str | None = None, overlay: str | None = None, *, seed: int = 0,
+                  method: str | None = None, fix: str = DEFAULT_FIX, haptic_hz: float | None = None,
+                  robot_hz: float | None = None, delay_ms: float | None = None, timeout_s: float = TIMEOUT_S):
+    """The validated scenario of task ``name`` with the command line's choices applied (the sweep's
+    wiring, sweep_scenario, for ``fix``, the rates and the delay)."""
+    import dataclasses
+
+    from drake_baxter.jobs.sweep import sweep_scenario
+    from drake_baxter.scenario import SCENARIO_DIR, load_scenario
+    from drake_baxter.tasks.catalog import task_named
+
+    spec_ = task_named(name)
+    base = load_scenario(scenario_path or str(SCENARIO_DIR / spec_.scenario), overlay=overlay)
+    if not isinstance(seed, int) or seed < 0:
+        raise ConfigurationError(f"--seed {seed!r}: must be a whole number >= 0")
+    if not (isinstance(timeout_s, (int, float)) and 0 < timeout_s <= 3600):
+        raise ConfigurationError(f"--timeout {timeout_s!r}: must be in (0, 3600] s")
+    if method is not None:
+        base = dataclasses.replace(base, planner=dataclasses.replace(base.planner, method=method))
+    scenario = sweep_scenario(base, haptic_hz or base.omni.rate_hz, robot_hz or base.robot.command_rate_hz,
+                              base.command_link.delay_s * 1e3 if delay_ms is None else delay_ms, fix,
+                              duration_s=float(timeout_s))
+    return dataclasses.replace(scenario, name=f"{base.name}_seed{seed}", random_seed=seed)
+
+
+def _plant_parts(handles):
+    robot = handles.stations["robot"]
+    return handles.plant, robot.GetSubsystemByName("scene_graph") if robot.HasSubsystemNamed("scene_graph") else None
+
+
+def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, progress: bool = True,
+             log_dir: Path | None = None) -> dict:
+    """Runs task ``name`` on ``scenario`` (task_scenario's) with the operator seeded by ``seed``, its log
+    streamed into ``log_dir`` (None: no log); returns {"handles", "mind", "run_log", "wall_s", "judge",
+    "success_t", "end_t"}."""
+    from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
+    from pydrake.math import RollPitchYaw
+    from tqdm import tqdm
+
+    from drake_baxter.devices.operator_mind import OperatorMind
+    from drake_baxter.jobs.run_log import ChunkedRunLog, LOG_CHUNK_S
+    from drake_baxter.numerics.operator_model import OperatorParams
+    from drake_baxter.robot.scene import scene_object_bodies
+    from drake_baxter.stations.arm_log import robot_side_signals
+    from drake_baxter.stations.robot import oriented_boxes
+    from drake_baxter.stations.teleop import build_teleop_diagram
+    from drake_baxter.systems.simulated_operator import SimulatedOperator
+    from drake_baxter.systems.stylus_port import PortStylus
+    from drake_baxter.tasks.catalog import scene_facts, task_named
+    from drake_baxter.tasks.judge import TaskJudge
+
+    spec_ = task_named(name)
+    if spec_.plan is None:
+        raise ConfigurationError(f"task {name}: the simulated operator has no plan for it yet (its success "
+                                 "detector exists: tasks/success.py); drive it yourself with drake-baxter teleop")
+    sides = [arm.side for arm in scenario.arms]
+    if sorted(sides) != ["left", "right"]:
+        raise ConfigurationError(f"task {name} needs both arms; the scenario drives {sides}")
+    operator_box = {}
+
+    def extras(builder, stations):
+        plant = stations["robot"].GetSubsystemByName("plant")
+        scene_graph = stations["robot"].GetSubsystemByName("scene_graph")
+        facts = scene_facts(plant, scene_graph, plant.CreateDefaultContext(), scenario)
+        omni = scenario.omni
+        mind = OperatorMind(spec_.plan(facts), sides, RollPitchYaw(omni.rpy_BD).ToRotationMatrix().matrix(),
+                            omni.linear_gain, omni.angular_gain, params or OperatorParams(),
+                            np.random.default_rng(seed))
+        bodies = {k: body.index() for k, body in scene_object_bodies(plant, scenario.scene).items()}
+        operator = builder.AddNamedSystem("simulated_operator", SimulatedOperator(mind, bodies))
+        robot, station = stations["robot"], stations["operator"]
+        builder.Connect(robot.GetOutputPort("body_poses"), operator.GetInputPort("body_poses"))
+        for side in sides:
+            builder.Connect(robot.GetOutputPort(f"{side}.X_WTool"), operator.GetInputPort(f"{side}.X_WTool"))
+            builder.Connect(robot.GetOutputPort(f"{side}.gripper_state"), operator.GetInputPort(f"{side}.gripper_state"))
+            builder.Connect(operator.GetOutputPort(f"{side}.stylus"), station.GetInputPort(f"{side}.stylus"))
+        operator_box.update(operator=operator, judge=TaskJudge(name, scenario, plant, facts))
+
+    handles = build_teleop_diagram(scenario, meshcat=meshcat, styluses={side: PortStylus() for side in sides},
+                                   extras=extras, log=log_dir is not None)
+    operator, judge = operator_box["operator"], operator_box["judge"]
+    simulator = Simulator(handles.diagram)
+    ApplySimulatorConfig(scenario.simulator, simulator)
+    if meshcat is not None:
+        simulator.set_target_realtime_rate(1.0)
+    context = simulator.get_mutable_context()
+    handles.set_initial_state(context)
+    operator_context = operator.GetMyContextFromRoot(context)
+    boxes = oriented_boxes(scenario)
+    run_log = None
+    if log_dir is not None:
+        run_log = ChunkedRunLog(log_dir, handles.loggers, lambda side, signals: robot_side_signals(
+            side, signals["state"][:, :7], scenario, boxes))
+    given_up_t = None
+    start = time.perf_counter()
+    end, next_drain, step, shown = scenario.duration_s, LOG_CHUNK_S, 0, None
+    bar = tqdm(total=end, unit="sim s", desc=name, disable=not progress,
+               bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}] {postfix}")
+    try:
+        simulator.Initialize()
+        while context.get_time() < end - 1e-9:
+            step += 1
+            simulator.AdvanceTo(min(end, step * CHECK_S))
+            t = context.get_time()
+            judge.check(context)
+            mind = operator.mind(operator_context)
+            if mind.gave_up and given_up_t is None:
+                given_up_t = t
+            if run_log is not None and t >= next_drain - 1e-9:
+                run_log.drain(context)
+                next_drain += LOG_CHUNK_S
+            doing = mind.step.name if mind.step else ("gave up" if mind.gave_up else "done")
+            if doing != shown:
+                bar.set_postfix_str(doing, refresh=False)
+                shown = doing
+            if step % 10 == 0:
+                bar.update(t - bar.n)
+            if judge.done:
+                break
+            if given_up_t is not None and t - given_up_t >= GIVE_UP_GRACE_S - 1e-9:
+                break
+    finally:
+        bar.close()
+        if run_log is not None:
+            run_log.drain(context)
+    return {"handles": handles, "mind": operator.mind(operator_context), "run_log": run_log,
+            "wall_s": time.perf_counter() - start, "judge": judge, "success_t": judge.success_t,
+            "end_t": context.get_time()}
+
+
+def step_times(mind, end_t: float) -> list[dict]:
+    """Each step the operator started: its name, start and duration [s] (to the next start or the end)."""
+    starts = [(t, what[len("start "):]) for t, what in mind.events if what.startswith("start ")]
+    return [{"step": name, "start_s": t, "duration_s": (starts[i + 1][0] if i + 1 < len(starts) else end_t) - t}
+            for i, (t, name) in enumerate(starts)]
+
+
+def task_report(name: str, scenario, seed: int, result: dict, summary: dict) -> dict:
+    """task.json's content."""
+    mind, success_t = result["mind"], result["success_t"]
+    return {
+        "task": name, "scenario": scenario.name, "seed": seed,
+        "method": scenario.planner.method, "joint_feedback": scenario.planner.joint_feedback,
+        "haptic_hz": scenario.omni.rate_hz, "robot_hz": scenario.robot.command_rate_hz,
+        "delay_ms": 1e3 * scenario.command_link.delay_s,
+        "success": success_t is not None, "completion_time_s": success_t,
+        "simulated_s": result["end_t"], "wall_s": result["wall_s"],
+        "realtime_rate": result["end_t"] / result["wall_s"] if result["wall_s"] > 0 else 0.0,
+        "collisions": (summary.get("collisions") or {}).get("collision_episodes", 0),
+        "collision_detail": summary.get("collisions"),
+        # As the thesis counted them: each time the task had to be started over (a retry), or was abandoned.
+        "failures": mind.retries + (1 if mind.gave_up else 0), "stuck_reaches": mind.stuck, "gave_up": mind.gave_up,
+        "drops": mind.drops, "retries": mind.retries,
+        "steps": step_times(mind, result["end_t"]),
+        "events": [{"t": t, "what": what} for t, what in mind.events],
+        "tracking": {side: {"max_error_mm": 1e3 * arm["max_tracking_error_m"],
+                            "rms_error_mm": 1e3 * arm["rms_tracking_error_m"], "lag_ms": 1e3 * arm["lag_s"],
+                            "vibrating": arm["vibrating"], "limit_violations": arm["limit_violations"]}
+                     for side, arm in summary.get("arms", {}).items()},
+    }
+
+
+def plot_task(out: Path, report: dict, trace: list, bottle: str = "white_bottle") -> Path:
+    """task.png: the steps on a time line (one row per arm) over the object's height; ``trace`` is a
+    TaskJudge's."""
+    from drake_baxter.jobs.plots import plt  # pyplot on the Agg backend
+    fig, (steps_ax, obj_ax) = plt.subplots(2, 1, figsize=(10, 5), sharex=True, height_ratios=[1, 2])
+    for i, entry in enumerate(report["steps"]):
+        row = 1 if entry["step"].startswith("right") else 0
+        steps_ax.barh(row, entry["duration_s"], left=entry["start_s"], color=f"C{i % 10}", edgecolor="k")
+    steps_ax.set_yticks([0, 1], ["left", "right"])
+    steps_ax.set_title(f"{report['task']} (seed {report['seed']}): "
+                       + (f"done at {report['completion_time_s']:.1f} s" if report["success"] else "not done"))
+    t = np.array([entry[0] for entry in trace])
+    if len(t) and bottle in trace[0][2]:
+        z = np.array([entry[2][bottle][2] for entry in trace])
+        obj_ax.plot(t, 100 * z, label=f"{bottle} height [cm]")
+        ok = np.array([entry[1] for entry in trace], dtype=float)
+        obj_ax.fill_between(t, obj_ax.get_ylim()[0], obj_ax.get_ylim()[1], where=ok > 0, color="g", alpha=0.2,
+                            label="detector holds")
+        obj_ax.legend(loc="upper left")
+    obj_ax.set_xlabel("t [s]")
+    path = out / "task.png"
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+    return path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from drake_baxter.tasks.catalog import TASKS
+
+    parser.add_argument("name", choices=list(TASKS), help="the task, by the thesis's name")
+    parser.add_argument("--seed", type=int, default=0, help="seeds the operator (tremor) and the links")
+    parser.add_argument("--method", help="planner.method (default: the scenario's)")
+    parser.add_argument("--fix", default=DEFAULT_FIX, help=f"the wiring, as sweep --fix (default {DEFAULT_FIX}; "
+                        "none: the thesis's)")
+    parser.add_argument("--haptic-hz", type=float, help="the Omni's rate [Hz]")
+    parser.add_argument("--robot-hz", type=float, help="the robot's command and state rate [Hz]")
+    parser.add_argument("--delay-ms", type=float, help="each link's one-way delay [ms]")
+    parser.add_argument("--timeout", type=float, default=TIMEOUT_S, help=f"simulated time limit [s] (default {TIMEOUT_S:g})")
+    parser.add_argument("--meshcat", action="store_true", help="serve the scene in Meshcat, in real time")
+    parser.add_argument("--out", help="output folder (default: out/task_<name>_seed<N>)")
+    parser.add_argument("--force", action="store_true", help="replace the run the output folder holds")
+
+
+def run(args: argparse.Namespace) -> int:
+    from drake_baxter.analysis.run_metrics import summarize
+    from drake_baxter.errors import DrakeBaxterError, Interrupted
+    from drake_baxter.jobs.outputs import RunFolder, contained_path, write_json
+    from drake_baxter.jobs.run_log import PARTS_NAME
+    from drake_baxter.jobs.simulate import scene_collisions, write_outputs
+
+    scenario = task_scenario(args.name, args.scenario, args.scenario_text, seed=args.seed, method=args.method,
+                             fix=args.fix, haptic_hz=args.haptic_hz, robot_hz=args.robot_hz, delay_ms=args.delay_ms,
+                             timeout_s=args.timeout)
+    out = Path(args.out) if args.out else contained_path("out", f"task_{args.name}_seed{args.seed}", "task name")
+    meshcat = None
+    if args.meshcat:
+        from pydrake.geometry import StartMeshcat
+
+        meshcat = StartMeshcat()
+        print(f"drake-baxter task: Meshcat is serving the scene at {meshcat.web_url()}", flush=True)
+    with RunFolder(out, COMMAND, force=args.force, meta={"task": args.name, "seed": args.seed}) as folder:
+        try:
+            result = run_task(args.name, scenario, seed=args.seed, meshcat=meshcat, log_dir=folder.path / PARTS_NAME)
+        except KeyboardInterrupt as stop:
+            raise Interrupted(getattr(stop, "signal_name", "SIGINT"), "the task's run was not finished") from None
+        ran = copy.deepcopy(scenario)
+        ran.duration_s = result["end_t"]
+        logs = result["run_log"].finish()
+        try:
+            summary = summarize(ran, logs, result["wall_s"], collisions=scene_collisions(result["handles"]))
+        except DrakeBaxterError:
+            summary = {"scenario": ran.name, "duration_s": ran.duration_s, "arms": {}}
+        write_outputs(folder.path, ran, logs, summary, run_log=result["run_log"])
+        del logs
+        result["run_log"].remove()
+        report = task_report(args.name, ran, args.seed, result, summary)
+        write_json(folder.path / "task.json", report)
+        plot_task(folder.path, report, result["judge"].trace)
+    verdict = (f"done in {report['completion_time_s']:.1f} s" if report["success"] else "NOT done")
+    print(f"{args.name} (seed {args.seed}): {verdict}; collisions {report['collisions']}, failures {report['failures']}, "
+          f"drops {report['drops']}, retries {report['retries']}; {report['simulated_s']:.1f} s simulated at "
+          f"{report['realtime_rate']:.2f}x real time; wrote {out}/task.json, task.png and the run's log and plots")
+    return 0

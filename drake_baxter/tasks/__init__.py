@@ -1,0 +1,1 @@
+"""The chapter 6 tasks: plans for the simulated operator, success detectors, the catalogue."""

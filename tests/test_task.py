@@ -1,0 +1,105 @@
+"""``drake-baxter task``: the simulated operator does grip-a-bottle through the Omnis only; the stylus
+port it drives; bad input as one-line errors."""
+
+import json
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
+
+from drake_baxter.cli import main
+from drake_baxter.numerics.haptics import HapticParams, HapticState, process_sample
+from drake_baxter.numerics.planner import rotation_exp
+from drake_baxter.systems.stylus_port import PortStylus, PortStylusSource, stylus_vector
+from drake_baxter.tasks.catalog import task_named
+
+
+def _port_source(value):
+    builder = DiagramBuilder()
+    source = builder.AddSystem(PortStylusSource(PortStylus(), rate_hz=1000.0))
+    reading = None
+    if value is not None:
+        reading = builder.AddSystem(ConstantVectorSource(value))
+        builder.Connect(reading.get_output_port(), source.GetInputPort("stylus"))
+    return Simulator(builder.Build()), source, reading
+
+
+def test_the_port_stylus_source_is_the_omni_on_what_the_port_holds():
+    """The clutch pressed on a centred stylus, then the stylus moved: the twist is the Omni's own command
+    (process_sample) for that displacement; NaN readings and an unconnected port are rejected, the arm holds."""
+    p, R = np.array([0.01, -0.02, 0.005]), rotation_exp(np.array([0.0, 0.1, 0.0]))
+    simulator, source, reading = _port_source(stylus_vector(np.zeros(3), np.eye(3), True, False))
+    simulator.AdvanceTo(0.0055)
+    reading.get_mutable_source_value(reading.GetMyMutableContextFromRoot(simulator.get_mutable_context())).set_value(
+        stylus_vector(p, R, True, False))
+    simulator.AdvanceTo(0.0105)
+    context = source.GetMyContextFromRoot(simulator.get_context())
+    params = HapticParams()
+    _, pressed = process_sample(HapticState.initial(), 0.0, np.zeros(3), np.eye(3), True, False, params)
+    expected, _ = process_sample(pressed, 0.01, p, R, True, False, params)
+    assert np.allclose(source.GetOutputPort("twist_command").Eval(context), expected[:6], atol=1e-15)
+    assert np.linalg.norm(expected[:3]) > 0.05 and source.GetOutputPort("clutch").Eval(context)[0] == 1.0
+    for value in (np.full(14, np.nan), None):
+        simulator, source, _ = _port_source(value)
+        simulator.AdvanceTo(0.0105)
+        context = source.GetMyContextFromRoot(simulator.get_context())
+        assert source.GetOutputPort("rejected_samples").Eval(context)[0] == 11
+        assert np.all(source.GetOutputPort("twist_command").Eval(context) == 0.0)
+
+
+@pytest.mark.slow
+def test_the_simulated_operator_grips_passes_and_places_the_bottle(tmp_path, capsys):
+    """The whole of grip-a-bottle, seed 0, the recommended wiring: the bottle ends upright in the target
+    circle, let go, with no collision, drop or retry; task.json says so and its steps are in order."""
+    out = tmp_path / "grip"
+    assert main(["task", "grip-a-bottle", "--seed", "0", "--timeout", "120", "--out", str(out)]) == 0
+    report = json.loads((out / "task.json").read_text())
+    assert report["success"] and 20.0 < report["completion_time_s"] < 120.0
+    assert report["collisions"] == 0 and report["drops"] == 0 and report["failures"] == 0
+    steps = [entry["step"] for entry in report["steps"]]
+    assert steps[0] == "right: above the bottle" and steps[-1] == "left: away"
+    assert steps.index("right: close") < steps.index("left: close") < steps.index("right: open")
+    for side in ("right", "left"):
+        assert report["tracking"][side]["limit_violations"] == 0
+    assert (out / "task.png").stat().st_size > 0 and (out / "summary.json").exists()
+    # The detector's verdict, re-derived from the logged end: both grippers open at the end.
+    log = np.load(out / "log.npz")
+    assert log["right/gripper"][-1] == 0.0 and log["left/gripper"][-1] == 0.0
+    assert "done in" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["task", "open-the-fridge"], "invalid choice: 'open-the-fridge'"),
+    (["task", "open-a-cabinet"], "has no plan for it yet"),
+    (["task", "grip-a-bottle", "--seed", "-1"], "--seed -1"),
+    (["task", "grip-a-bottle", "--timeout", "0"], "--timeout 0"),
+    (["task", "grip-a-bottle", "--fix", "magic"], "fix must be one of"),
+    (["task", "grip-a-bottle", "--haptic-hz", "-5"], "haptic_hz"),
+    (["task", "grip-a-bottle", "--scenario-text", "{arms: [{side: right}]}"], "needs both arms"),
+    (["task", "grip-a-bottle", "--scenario-text",
+      "{scene: {models: [{file: table.sdf, name: table, X_WM: {xyz: [0.8, 0.0, -0.93]}}], objects: "
+      "[{file: bottle_white.sdf, name: white_bottle, X_WO: {xyz: [0.65, -0.35, -0.05]}}]}}"], "overlaps table"),
+    (["task", "grip-a-bottle", "--scenario-text",
+      "{scene: {objects: [{file: bottle_white.sdf, name: white_bottle, X_WO: {xyz: [3.0, 0.0, 0.0]}}]}}"],
+     "reach"),
+])
+def test_bad_task_input_is_a_one_line_error(argv, message, tmp_path, capsys):
+    if "invalid choice" in message:  # argparse's own: its usage, then the error
+        with pytest.raises(SystemExit):
+            main([*argv, "--out", str(tmp_path / "x")])
+    else:
+        assert main([*argv, "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    if "invalid choice" not in message:
+        assert len(err.strip().splitlines()) == 1
+
+
+def test_a_task_without_its_scene_frame_is_refused_by_its_plan():
+    from drake_baxter.errors import ConfigurationError
+    from drake_baxter.tasks.plans import SceneFacts
+
+    with pytest.raises(ConfigurationError, match="target_circle"):
+        task_named("grip-a-bottle").plan(SceneFacts({}, {}, {"white_bottle": 0.1}))
