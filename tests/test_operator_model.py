@@ -12,7 +12,8 @@ from drake_baxter.devices.operator_mind import (DROP_DISTANCE_M, MAX_RETRIES, Ob
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.numerics.haptics import HapticParams, HapticState, process_sample
 from drake_baxter.numerics.operator_model import (OMNI_WORKSPACE_HALF_M, OperatorParams, Tremor, interpolate_pose,
-                                                   minimum_jerk, reach_duration, stylus_for_twist, turn)
+                                                   minimum_jerk, reach_duration, segment_clearance, stylus_for_twist,
+                                                   turn)
 from drake_baxter.numerics.planner import rotation_exp
 
 R_WD = RollPitchYaw([0.3, -0.2, 1.1]).ToRotationMatrix().matrix()
@@ -47,6 +48,22 @@ def test_interpolated_pose_turns_about_one_axis(rpy0, rpy1, fraction):
         assert np.allclose(X[:3, :3], expected, atol=1e-9)
         assert np.allclose(interpolate_pose(X0, X1, 1.0)[:3, :3], X1[:3, :3], atol=1e-9)
         assert np.allclose(turn(X0[:3, :3], X1[:3, :3]), aa.angle() * aa.axis(), atol=1e-9)
+
+
+def test_a_reach_near_an_obstacle_is_slower_by_its_clearance():
+    """The segment's distance to a point (closed form: the perpendicular inside, the ends outside); the
+    reach takes up to twice as long at no clearance, unchanged beyond caution_m."""
+    assert segment_clearance([0, 0, 0], [1, 0, 0], [[0.5, 0.3, 0.0]]) == pytest.approx(0.3)
+    assert segment_clearance([0, 0, 0], [1, 0, 0], [[2.0, 0.0, 0.0], [-0.5, 0.0, 0.0]]) == pytest.approx(0.5)
+    assert segment_clearance([0, 0, 0], [0, 0, 0], [[0.0, 0.4, 0.0]]) == pytest.approx(0.4)
+    assert segment_clearance([0, 0, 0], [1, 0, 0], []) == math.inf
+    params = OperatorParams()
+    X0, X1 = np.eye(4), np.eye(4)
+    X1[:3, 3] = [0.3, 0.0, 0.0]
+    free = reach_duration(X0, X1, params)
+    assert reach_duration(X0, X1, params, params.caution_m) == free
+    assert reach_duration(X0, X1, params, 0.0) == pytest.approx(2 * free)
+    assert reach_duration(X0, X1, params, params.caution_m / 2) == pytest.approx(1.5 * free)
 
 
 def test_reach_duration_is_the_slower_of_distance_and_turn():

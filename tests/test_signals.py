@@ -117,3 +117,16 @@ def test_ctrl_c_stops_simulate_with_one_line_and_keeps_what_was_simulated(tmp_pa
         assert log["t"][-1] <= summary["interrupted_at_s"] + 1e-9 and len(log["t"]) > 1
     assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
     assert not list(out.glob("*.png"))
+
+def test_ctrl_c_stops_a_task_and_keeps_the_run_so_far(tmp_path):
+    """A task stopped mid-run writes task.json (interrupted, not a success), the log, the summary and the
+    plots of what it simulated, and says so in one line."""
+    out = tmp_path / "task"
+    process = _start(["task", "grip-a-bottle", "--out", out])
+    _wait_for(lambda: (out / "log.parts").exists() and any((out / "log.parts").iterdir()), process)
+    took, err = _stop(process, signal.SIGINT, group=True)
+    assert process.returncode == 130, err
+    assert "stopped by SIGINT; kept the" in err and "Traceback" not in err
+    report = json.loads((out / "task.json").read_text())
+    assert report["interrupted"] == "SIGINT" and report["success"] is False and report["simulated_s"] > 0
+    assert (out / "log.npz").exists() and (out / "task.png").exists()

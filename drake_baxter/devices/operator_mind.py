@@ -31,7 +31,7 @@ import numpy as np
 
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.numerics.operator_model import (OperatorParams, Tremor, interpolate_pose, minimum_jerk,
-                                                   reach_duration, stylus_for_twist, turn)
+                                                   reach_duration, segment_clearance, stylus_for_twist, turn)
 from drake_baxter.numerics.planner import rotation_exp
 
 __all__ = ["DROP_DISTANCE_M", "MAX_RETRIES", "Observation", "OperatorMind", "PlanView", "STUCK_AFTER_S", "Step", "StylusHand"]
@@ -124,10 +124,11 @@ class _Reach:
 
 class OperatorMind:
     """Runs a plan on the styluses of ``sides`` (see the module docstring). ``update(t, seen)`` at each
-    operator tick with what the operator sees *now*; the reaction delay is applied here."""
+    operator tick with what the operator sees *now*; the reaction delay is applied here. ``obstacles``:
+    the objects it is careful near (reach_duration's caution)."""
 
     def __init__(self, plan: list[Step], sides, R_WD: np.ndarray, linear_gain: float, angular_gain: float,
-                 params: OperatorParams, rng: np.random.Generator):
+                 params: OperatorParams, rng: np.random.Generator, obstacles=()):
         names = [step.name for step in plan]
         if len(set(names)) != len(names):
             raise ConfigurationError("a task plan's step names must be distinct")
@@ -136,7 +137,7 @@ class OperatorMind:
                 raise ConfigurationError(f"step {step.name!r} drives the {step.arm} arm, which is not driven")
             if step.retry_from is not None and step.retry_from not in names:
                 raise ConfigurationError(f"step {step.name!r} retries from an unknown step {step.retry_from!r}")
-        self.plan, self.params = list(plan), params
+        self.plan, self.params, self._obstacles = list(plan), params, tuple(obstacles)
         self._R_WD, self._gains = np.asarray(R_WD, dtype=float), (float(linear_gain), float(angular_gain))
         self.hands = {side: StylusHand() for side in sides}
         self._tremor = {side: Tremor(rng, params) for side in sides}
@@ -205,7 +206,9 @@ class OperatorMind:
             X_start = obs.tools[step.arm]
             pace = self._paces[self._reaches % PACES]
             self._reaches += 1
-            self._reach = _Reach(t, X_start, pace * reach_duration(X_start, self._goal(step, obs), self.params))
+            goal = self._goal(step, obs)
+            clearance = segment_clearance(X_start[:3, 3], goal[:3, 3], [obs.objects[name][:3, 3] for name in self._obstacles])
+            self._reach = _Reach(t, X_start, pace * reach_duration(X_start, goal, self.params, clearance))
             return
         reach, delay = self._reach, self.params.reaction_delay_s
         goal = self._goal(step, obs)

@@ -199,6 +199,9 @@ def plot_results(out: Path, summary: dict) -> list[Path]:
             errors = [rows[t][error] if (error and t in rows) else math.nan for t in tasks] if error else None
             ax.bar(x, np.nan_to_num(heights), width, yerr=None if errors is None else np.nan_to_num(errors),
                    label=f"simulated, {config}", capsize=3)
+            for xi, height in zip(x, heights):
+                if not np.isfinite(height):  # no successful run: say so rather than draw nothing
+                    ax.text(xi, 0.0, "none\ndone", ha="center", va="bottom", fontsize=7)
         if people:
             ax.bar(np.arange(len(tasks)) + len(configs) * width, [people[t] for t in tasks], width, hatch="//",
                    color="white", edgecolor="k", label="people (thesis, fig. 6.10)")

@@ -71,7 +71,7 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
              log_dir: Path | None = None) -> dict:
     """Runs task ``name`` on ``scenario`` (task_scenario's) with the operator seeded by ``seed``, its log
     streamed into ``log_dir`` (None: no log); returns {"handles", "mind", "run_log", "wall_s", "judge",
-    "success_t", "end_t"}."""
+    "success_t", "end_t", "interrupted"} (the signal's name if one stopped the run, else None)."""
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
     from pydrake.math import RollPitchYaw
     from tqdm import tqdm
@@ -104,7 +104,8 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
         omni = scenario.omni
         mind = OperatorMind(spec_.plan(facts), sides, RollPitchYaw(omni.rpy_BD).ToRotationMatrix().matrix(),
                             omni.linear_gain, omni.angular_gain, params or OperatorParams(),
-                            np.random.default_rng(seed))
+                            np.random.default_rng(seed),
+                            obstacles=[entry.name for entry in scenario.scene.objects if not entry.target])
         bodies = {k: body.index() for k, body in scene_object_bodies(plant, scenario.scene).items()}
         operator = builder.AddNamedSystem("simulated_operator", SimulatedOperator(mind, bodies))
         robot, station = stations["robot"], stations["operator"]
@@ -130,7 +131,7 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     if log_dir is not None:
         run_log = ChunkedRunLog(log_dir, handles.loggers, lambda side, signals: robot_side_signals(
             side, signals["state"][:, :7], scenario, boxes))
-    given_up_t = None
+    given_up_t, interrupted = None, None
     start = time.perf_counter()
     end, next_drain, step, shown = scenario.duration_s, LOG_CHUNK_S, 0, None
     bar = tqdm(total=end, unit="sim s", desc=name, disable=not progress,
@@ -158,13 +159,15 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
                 break
             if given_up_t is not None and t - given_up_t >= GIVE_UP_GRACE_S - 1e-9:
                 break
+    except KeyboardInterrupt as stop:  # the run so far is a result too: the caller writes it
+        interrupted = getattr(stop, "signal_name", "SIGINT")
     finally:
         bar.close()
         if run_log is not None:
             run_log.drain(context)
     return {"handles": handles, "mind": operator.mind(operator_context), "run_log": run_log,
             "wall_s": time.perf_counter() - start, "judge": judge, "success_t": judge.success_t,
-            "end_t": context.get_time()}
+            "end_t": context.get_time(), "interrupted": interrupted}
 
 
 def step_times(mind, end_t: float) -> list[dict]:
@@ -182,7 +185,8 @@ def task_report(name: str, scenario, seed: int, result: dict, summary: dict) -> 
         "method": scenario.planner.method, "joint_feedback": scenario.planner.joint_feedback,
         "haptic_hz": scenario.omni.rate_hz, "robot_hz": scenario.robot.command_rate_hz,
         "delay_ms": 1e3 * scenario.command_link.delay_s,
-        "success": success_t is not None, "completion_time_s": success_t,
+        "success": bool(result["judge"].done), "completion_time_s": success_t if result["judge"].done else None,
+        "interrupted": result.get("interrupted"),
         "simulated_s": result["end_t"], "wall_s": result["wall_s"],
         "realtime_rate": result["end_t"] / result["wall_s"] if result["wall_s"] > 0 else 0.0,
         "collisions": (summary.get("collisions") or {}).get("collision_episodes", 0),
@@ -261,10 +265,7 @@ def run(args: argparse.Namespace) -> int:
         meshcat = StartMeshcat()
         print(f"drake-baxter task: Meshcat is serving the scene at {meshcat.web_url()}", flush=True)
     with RunFolder(out, COMMAND, force=args.force, meta={"task": args.name, "seed": args.seed}) as folder:
-        try:
-            result = run_task(args.name, scenario, seed=args.seed, meshcat=meshcat, log_dir=folder.path / PARTS_NAME)
-        except KeyboardInterrupt as stop:
-            raise Interrupted(getattr(stop, "signal_name", "SIGINT"), "the task's run was not finished") from None
+        result = run_task(args.name, scenario, seed=args.seed, meshcat=meshcat, log_dir=folder.path / PARTS_NAME)
         ran = copy.deepcopy(scenario)
         ran.duration_s = result["end_t"]
         logs = result["run_log"].finish()
@@ -278,6 +279,8 @@ def run(args: argparse.Namespace) -> int:
         report = task_report(args.name, ran, args.seed, result, summary)
         write_json(folder.path / "task.json", report)
         plot_task(folder.path, report, result["judge"].trace)
+        if result["interrupted"]:
+            raise Interrupted(result["interrupted"], f"kept the {result['end_t']:.1f} s run so far in {out}")
     verdict = (f"done in {report['completion_time_s']:.1f} s" if report["success"] else "NOT done")
     print(f"{args.name} (seed {args.seed}): {verdict}; collisions {report['collisions']}, failures {report['failures']}, "
           f"drops {report['drops']}, retries {report['retries']}; {report['simulated_s']:.1f} s simulated at "

@@ -24,7 +24,7 @@ from drake_baxter.numerics.planner import rotation_exp
 from drake_baxter.validation import nonnegative_finite, positive_finite
 
 __all__ = ["OMNI_WORKSPACE_HALF_M", "OperatorParams", "Tremor", "interpolate_pose", "minimum_jerk",
-           "reach_duration", "stylus_for_twist", "turn"]
+           "reach_duration", "segment_clearance", "stylus_for_twist", "turn"]
 
 #: Half the Omni's usable workspace (160 x 120 x 70 mm, SensAble) along the device axes x, y, z [m].
 OMNI_WORKSPACE_HALF_M = np.array([0.080, 0.060, 0.035])
@@ -42,6 +42,8 @@ class OperatorParams:
         min_reach_s: the shortest reach [s].
         pace_spread: each reach's duration is the planned one times exp(N(0, pace_spread^2)), seeded: a
             person is not equally quick every time (0.2: about 20 % from reach to reach).
+        caution_m: a reach that passes closer than this to an obstacle (the tool's straight path to an
+            object the task does not grasp) slows down, linearly to half speed at no clearance [m].
         correction_gain: the correction of the seen error [1/s]; with the delay d the loop keeps a
             phase margin of (pi/2 - gain d) rad, 1.1 rad at 2 /s and 0.2 s.
         tremor_m, tremor_rad: amplitude of the hand's physiological tremor at the stylus (8 to 12 Hz)
@@ -55,6 +57,7 @@ class OperatorParams:
     mean_rate_rad_s: float = 0.35
     min_reach_s: float = 1.0
     pace_spread: float = 0.2
+    caution_m: float = 0.25
     correction_gain: float = 2.0
     tremor_m: float = 2e-4
     tremor_rad: float = 2e-3
@@ -64,7 +67,8 @@ class OperatorParams:
     def __post_init__(self):
         for name in ("reaction_delay_s", "tremor_m", "tremor_rad", "workspace_margin_m", "pace_spread"):
             nonnegative_finite(getattr(self, name), name)
-        for name in ("mean_speed_m_s", "mean_rate_rad_s", "min_reach_s", "correction_gain", "stylus_limit_rad"):
+        for name in ("mean_speed_m_s", "mean_rate_rad_s", "min_reach_s", "correction_gain", "stylus_limit_rad",
+                     "caution_m"):
             positive_finite(getattr(self, name), name)
         if self.workspace_margin_m >= float(OMNI_WORKSPACE_HALF_M.min()):
             raise ConfigurationError(f"workspace_margin_m = {self.workspace_margin_m} leaves no workspace")
@@ -82,12 +86,24 @@ def turn(R_start: np.ndarray, R_goal: np.ndarray) -> np.ndarray:
     return rotation_vector(R_goal @ R_start.T)
 
 
-def reach_duration(X_start: np.ndarray, X_goal: np.ndarray, params: OperatorParams) -> float:
+def segment_clearance(p_start, p_goal, points) -> float:
+    """The smallest distance from the segment p_start-p_goal to any of ``points`` [m] (inf for none)."""
+    a, b = np.asarray(p_start, dtype=float), np.asarray(p_goal, dtype=float)
+    ab, best = b - a, math.inf
+    for p in points:
+        s = 0.0 if not ab.any() else float(np.clip(np.dot(np.asarray(p) - a, ab) / np.dot(ab, ab), 0.0, 1.0))
+        best = min(best, float(np.linalg.norm(a + s * ab - np.asarray(p))))
+    return best
+
+
+def reach_duration(X_start: np.ndarray, X_goal: np.ndarray, params: OperatorParams, clearance_m: float = math.inf) -> float:
     """How long the person takes for a reach [s]: its distance at the mean speed or its turn at the
-    mean rate, whichever is longer, and at least ``min_reach_s``."""
+    mean rate, whichever is longer, at least ``min_reach_s``; and slower near obstacles: with the reach
+    passing ``clearance_m`` from one, closer than ``caution_m``, up to twice as long at no clearance."""
     distance = float(np.linalg.norm(X_goal[:3, 3] - X_start[:3, 3]))
     angle = float(np.linalg.norm(turn(X_start[:3, :3], X_goal[:3, :3])))
-    return max(params.min_reach_s, distance / params.mean_speed_m_s, angle / params.mean_rate_rad_s)
+    caution = 1.0 + max(0.0, 1.0 - clearance_m / params.caution_m)
+    return caution * max(params.min_reach_s, distance / params.mean_speed_m_s, angle / params.mean_rate_rad_s)
 
 
 def interpolate_pose(X_start: np.ndarray, X_goal: np.ndarray, fraction: float) -> np.ndarray:
