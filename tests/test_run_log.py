@@ -117,6 +117,32 @@ def test_an_interrupt_between_writing_a_part_and_emptying_the_sinks_loses_and_re
     assert not (out / PARTS_NAME).exists() and not list(out.glob("*.png"))
 
 
+def test_an_interrupt_while_a_part_is_written_loses_and_repeats_nothing(tmp_path, monkeypatch):
+    """A signal inside the second part's write (no part-000001 on disk yet): the interrupted run's drain
+    writes that part whole, and log.npz holds exactly the samples to 1 s, each once (CI once saw a log
+    whose header counted a part that was never written)."""
+    import drake_baxter.jobs.run_log as run_log_module
+
+    scenario = with_overrides(load_scenario(), duration_s=3.0)
+    expected = _logged_whole(scenario, 1.0)
+    save, calls = np.savez_compressed, []
+
+    def signal_in_the_second_write(path, **arrays):
+        calls.append(1)
+        if len(calls) == 2:
+            raise Interrupted("SIGINT")
+        save(path, **arrays)
+
+    monkeypatch.setattr(run_log_module.np, "savez_compressed", signal_in_the_second_write)
+    out = tmp_path / "run"
+    with pytest.raises(Interrupted) as stop:
+        simulate_to_directory(scenario, out, plots=False, progress=False, chunk_s=0.5)
+    assert "kept the 1.00 s simulated" in stop.value.kept
+    with np.load(out / "log.npz") as log:
+        arrays = {key: log[key] for key in log.files if not key.endswith("commanded_path")}
+    _assert_bitwise_equal(arrays, expected)
+
+
 def test_a_killed_run_leaves_its_flushed_parts_readable(tmp_path):
     """SIGKILL to a process streaming a 600 s run: the parts on disk read back as the first samples of
     the run, bit for bit (a part being written when the kill came is not one of them)."""
@@ -343,3 +369,29 @@ def test_a_background_writer_gives_the_same_parts(tmp_path):
         np.testing.assert_array_equal(logs[True][side].t, log.t)
         for name, data in log.signals.items():
             np.testing.assert_array_equal(logs[True][side].signals[name], data, err_msg=name)
+
+
+class _FakeLogger:
+    """An ArmLogger's two methods over fixed samples: times t, one signal equal to t."""
+
+    def __init__(self, t):
+        self.t = np.asarray(t, dtype=float)
+
+    def signals(self, root_context, after=-np.inf):
+        t = self.t[self.t > after]
+        return t, {"q": t[:, None].copy()}
+
+    def clear(self, root_context):
+        self.t = self.t[:0]
+
+
+def test_a_step_cut_short_by_a_signal_keeps_the_samples_every_arm_has(tmp_path):
+    """One arm's sink a sample ahead (a signal between two loggers' publishes of one step): the part is the
+    samples both arms have; two samples apart is no such cut and is refused."""
+    run_log = ChunkedRunLog(tmp_path / "parts", {"right": _FakeLogger([0.0, 0.1, 0.2]), "left": _FakeLogger([0.0, 0.1])})
+    assert run_log.drain(None) == 2
+    logs = read_parts(tmp_path / "parts")
+    assert np.array_equal(logs["right"].t, [0.0, 0.1]) and np.array_equal(logs["left"].signals["q"][:, 0], [0.0, 0.1])
+    apart = ChunkedRunLog(tmp_path / "apart", {"right": _FakeLogger([0.0, 0.1, 0.2]), "left": _FakeLogger([0.0])})
+    with pytest.raises(RunLogError, match="other sample times"):
+        apart.drain(None)

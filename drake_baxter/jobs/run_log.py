@@ -180,20 +180,27 @@ class ChunkedRunLog:
         if self._arrays is not None:
             raise RunLogError(f"log {self.folder} is finished; it takes no more samples")
         self._raise_failed()
+        read = {side: logger.signals(root_context, after=self._t_end) for side, logger in self.loggers.items()}
+        # A signal inside a simulation step can leave one arm's sink a sample ahead of another's (its
+        # publish ran, the other's did not): the log is the samples every arm has; that step's rest goes.
+        common = min((len(t_side) for t_side, _ in read.values()), default=0)
         t, taken = None, {}
-        for side, logger in self.loggers.items():
-            t_side, signals = logger.signals(root_context, after=self._t_end)
-            if t is None:
-                t = t_side
-            elif not np.array_equal(t, t_side):
+        for side, (t_side, signals) in read.items():
+            if len(t_side) > common + 1:
                 raise RunLogError(f"the {side} arm's log has other sample times than the first arm's")
-            taken[side] = signals
+            if t is None:
+                t = t_side[:common]
+            elif not np.array_equal(t, t_side[:common]):
+                raise RunLogError(f"the {side} arm's log has other sample times than the first arm's")
+            taken[side] = {name: data[:common] for name, data in signals.items()}
         if t is not None and len(t):
-            part, self.parts, self.samples, self._t_end = self.parts, self.parts + 1, self.samples + len(t), float(t[-1])
+            # Counted once written: a signal inside the write (it leaves no part) leaves the sinks and the
+            # count as they were, and the next drain writes that part whole.
             if self._writer is None:
-                self._write_part(part, t, taken)
+                self._write_part(self.parts, t, taken)
             else:
-                self._pending.append(self._writer.submit(self._write_part, part, t, taken))
+                self._pending.append(self._writer.submit(self._write_part, self.parts, t, taken))
+            self.parts, self.samples, self._t_end = self.parts + 1, self.samples + len(t), float(t[-1])
         for logger in self.loggers.values():
             logger.clear(root_context)
         return 0 if t is None else len(t)
