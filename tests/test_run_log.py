@@ -107,14 +107,19 @@ def test_an_interrupt_between_writing_a_part_and_emptying_the_sinks_loses_and_re
         clear(self, root_context)
 
     monkeypatch.setattr(ArmLogger, "clear", clear_then_signal)
-    out = tmp_path / "run"
+    out = _interrupted_run_keeps_exactly(scenario, tmp_path / "run", expected)
+    assert not (out / PARTS_NAME).exists() and not list(out.glob("*.png"))
+
+
+def _interrupted_run_keeps_exactly(scenario, out, expected):
+    """Runs ``scenario`` into ``out`` (a signal is due in it): it stops kept at 1 s, its log.npz ``expected``."""
     with pytest.raises(Interrupted) as stop:
         simulate_to_directory(scenario, out, plots=False, progress=False, chunk_s=0.5)
     assert "kept the 1.00 s simulated" in stop.value.kept
     with np.load(out / "log.npz") as log:
         arrays = {key: log[key] for key in log.files if not key.endswith("commanded_path")}
     _assert_bitwise_equal(arrays, expected)
-    assert not (out / PARTS_NAME).exists() and not list(out.glob("*.png"))
+    return out
 
 
 def test_an_interrupt_while_a_part_is_written_loses_and_repeats_nothing(tmp_path, monkeypatch):
@@ -134,13 +139,7 @@ def test_an_interrupt_while_a_part_is_written_loses_and_repeats_nothing(tmp_path
         save(path, **arrays)
 
     monkeypatch.setattr(run_log_module.np, "savez_compressed", signal_in_the_second_write)
-    out = tmp_path / "run"
-    with pytest.raises(Interrupted) as stop:
-        simulate_to_directory(scenario, out, plots=False, progress=False, chunk_s=0.5)
-    assert "kept the 1.00 s simulated" in stop.value.kept
-    with np.load(out / "log.npz") as log:
-        arrays = {key: log[key] for key in log.files if not key.endswith("commanded_path")}
-    _assert_bitwise_equal(arrays, expected)
+    _interrupted_run_keeps_exactly(scenario, tmp_path / "run", expected)
 
 
 def test_a_killed_run_leaves_its_flushed_parts_readable(tmp_path):
