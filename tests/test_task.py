@@ -70,6 +70,18 @@ def test_the_simulated_operator_grips_passes_and_places_the_bottle(tmp_path, cap
     assert "done in" in capsys.readouterr().out
 
 
+@pytest.mark.slow
+def test_the_simulated_operator_passes_the_bottle_between_the_red_ones(tmp_path):
+    """grip-a-bottle-obstacles, seed 2: done, with at most the one brush of the held bottle against a red
+    bottle that the plan's lift makes (docs/tasks.md), and no drop or retry."""
+    out = tmp_path / "obstacles"
+    assert main(["task", "grip-a-bottle-obstacles", "--seed", "2", "--timeout", "120", "--out", str(out)]) == 0
+    report = json.loads((out / "task.json").read_text())
+    assert report["success"] and report["drops"] == 0 and report["retries"] == 0
+    assert report["collisions"] <= 1
+    assert set(report["collision_detail"]["colliding_pairs"]) <= {"white_bottle / red_bottle_1"}
+
+
 @pytest.mark.parametrize("argv, message", [
     (["task", "open-the-fridge"], "invalid choice: 'open-the-fridge'"),
     (["task", "open-a-cabinet"], "has no plan for it yet"),
