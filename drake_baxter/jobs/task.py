@@ -31,8 +31,6 @@ COMMAND = "task"
 GIVE_UP_GRACE_S = 2.0
 #: The default time limit of a task [s] (the thesis's people took 331 to 503 s on average).
 TIMEOUT_S = 240.0
-#: How often the run checks the detector and records the object [s].
-CHECK_S = 0.1
 #: The wiring the task runs with by default: the recommended one (docs/rate_mismatch.md).
 DEFAULT_FIX = "own_command"
 
@@ -45,11 +43,11 @@ def task_scenario(name: str, scenario_path: str | None = None, overlay: str | No
     import dataclasses
 
     from drake_baxter.jobs.sweep import sweep_scenario
-    from drake_baxter.scenario import SCENARIO_DIR, load_scenario
+    from drake_baxter.scenario import load_scenario
     from drake_baxter.tasks.catalog import task_named
 
     spec_ = task_named(name)
-    base = load_scenario(scenario_path or str(SCENARIO_DIR / spec_.scenario), overlay=overlay)
+    base = load_scenario(scenario_path or spec_.scenario_path, overlay=overlay)
     if not isinstance(seed, int) or seed < 0:
         raise ConfigurationError(f"--seed {seed!r}: must be a whole number >= 0")
     if not (isinstance(timeout_s, (int, float)) and 0 < timeout_s <= 3600):
@@ -71,7 +69,7 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
              log_dir: Path | None = None) -> dict:
     """Runs task ``name`` on ``scenario`` (task_scenario's) with the operator seeded by ``seed``, its log
     streamed into ``log_dir`` (None: no log); returns {"handles", "mind", "run_log", "wall_s", "judge",
-    "success_t", "end_t", "interrupted"} (the signal's name if one stopped the run, else None)."""
+    "end_t", "interrupted"} (the signal's name if one stopped the run, else None)."""
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
     from pydrake.math import RollPitchYaw
     from tqdm import tqdm
@@ -79,14 +77,13 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     from drake_baxter.devices.operator_mind import OperatorMind
     from drake_baxter.jobs.run_log import ChunkedRunLog, LOG_CHUNK_S
     from drake_baxter.numerics.operator_model import OperatorParams
-    from drake_baxter.robot.scene import scene_object_bodies
     from drake_baxter.stations.arm_log import robot_side_signals
     from drake_baxter.stations.robot import oriented_boxes
     from drake_baxter.stations.teleop import build_teleop_diagram
     from drake_baxter.systems.simulated_operator import SimulatedOperator
     from drake_baxter.systems.stylus_port import PortStylus
-    from drake_baxter.tasks.catalog import scene_facts, task_named
-    from drake_baxter.tasks.judge import TaskJudge
+    from drake_baxter.tasks.catalog import task_named
+    from drake_baxter.tasks.judge import CHECK_S, TaskJudge
 
     spec_ = task_named(name)
     if spec_.plan is None:
@@ -99,14 +96,13 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
 
     def extras(builder, stations):
         plant = stations["robot"].GetSubsystemByName("plant")
-        scene_graph = stations["robot"].GetSubsystemByName("scene_graph")
-        facts = scene_facts(plant, scene_graph, plant.CreateDefaultContext(), scenario)
+        judge = TaskJudge(name, scenario, plant, stations["robot"].GetSubsystemByName("scene_graph"))
         omni = scenario.omni
-        mind = OperatorMind(spec_.plan(facts), sides, RollPitchYaw(omni.rpy_BD).ToRotationMatrix().matrix(),
+        mind = OperatorMind(spec_.plan(judge.facts), sides, RollPitchYaw(omni.rpy_BD).ToRotationMatrix().matrix(),
                             omni.linear_gain, omni.angular_gain, params or OperatorParams(),
                             np.random.default_rng(seed),
                             obstacles=[entry.name for entry in scenario.scene.objects if not entry.target])
-        bodies = {k: body.index() for k, body in scene_object_bodies(plant, scenario.scene).items()}
+        bodies = {k: body.index() for k, body in judge.bodies.items()}
         operator = builder.AddNamedSystem("simulated_operator", SimulatedOperator(mind, bodies))
         robot, station = stations["robot"], stations["operator"]
         builder.Connect(robot.GetOutputPort("body_poses"), operator.GetInputPort("body_poses"))
@@ -114,7 +110,7 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
             builder.Connect(robot.GetOutputPort(f"{side}.X_WTool"), operator.GetInputPort(f"{side}.X_WTool"))
             builder.Connect(robot.GetOutputPort(f"{side}.gripper_state"), operator.GetInputPort(f"{side}.gripper_state"))
             builder.Connect(operator.GetOutputPort(f"{side}.stylus"), station.GetInputPort(f"{side}.stylus"))
-        operator_box.update(operator=operator, judge=TaskJudge(name, scenario, plant, facts))
+        operator_box.update(operator=operator, judge=judge)
 
     handles = build_teleop_diagram(scenario, meshcat=meshcat, styluses={side: PortStylus() for side in sides},
                                    extras=extras, log=log_dir is not None)
@@ -166,8 +162,8 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
         if run_log is not None:
             run_log.drain(context)
     return {"handles": handles, "mind": operator.mind(operator_context), "run_log": run_log,
-            "wall_s": time.perf_counter() - start, "judge": judge, "success_t": judge.success_t,
-            "end_t": context.get_time(), "interrupted": interrupted}
+            "wall_s": time.perf_counter() - start, "judge": judge, "end_t": context.get_time(),
+            "interrupted": interrupted}
 
 
 def step_times(mind, end_t: float) -> list[dict]:
@@ -179,13 +175,13 @@ def step_times(mind, end_t: float) -> list[dict]:
 
 def task_report(name: str, scenario, seed: int, result: dict, summary: dict) -> dict:
     """task.json's content."""
-    mind, success_t = result["mind"], result["success_t"]
+    mind, judge = result["mind"], result["judge"]
     return {
         "task": name, "scenario": scenario.name, "seed": seed,
         "method": scenario.planner.method, "joint_feedback": scenario.planner.joint_feedback,
         "haptic_hz": scenario.omni.rate_hz, "robot_hz": scenario.robot.command_rate_hz,
         "delay_ms": 1e3 * scenario.command_link.delay_s,
-        "success": bool(result["judge"].done), "completion_time_s": success_t if result["judge"].done else None,
+        "success": judge.done, "completion_time_s": judge.success_t if judge.done else None,
         "interrupted": result.get("interrupted"),
         "simulated_s": result["end_t"], "wall_s": result["wall_s"],
         "realtime_rate": result["end_t"] / result["wall_s"] if result["wall_s"] > 0 else 0.0,

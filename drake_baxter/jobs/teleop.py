@@ -46,8 +46,6 @@ MESHCAT_PERIOD_S = 1.0 / 30.0
 #: A run this far behind the wall clock [s] does not keep up: the operator sees the arm answer that late
 #: (a second slower than real time that is made up in the next is not reported).
 BEHIND_LIMIT_S = 0.1
-#: How often a ``--task`` session checks the task's success detector [simulated s].
-TASK_CHECK_S = 0.1
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -160,10 +158,9 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigurationError(f"--duration {args.duration!r}: must be a positive number of seconds")
     task = getattr(args, "task", None)
     if task is not None:
-        from drake_baxter.scenario import SCENARIO_DIR
         from drake_baxter.tasks.catalog import task_named
 
-        base = load_scenario(args.scenario or str(SCENARIO_DIR / task_named(task).scenario), overlay=args.scenario_text)
+        base = load_scenario(args.scenario or task_named(task).scenario_path, overlay=args.scenario_text)
     else:
         base = load_scenario(args.scenario, overlay=args.scenario_text)
     scenario = live_scenario(base, ARM_CHOICES[args.arms], args.mode, args.duration)
@@ -242,12 +239,9 @@ class LiveSession:
                                             meshcat_period_s=MESHCAT_PERIOD_S)
         self.judge = None
         if task is not None:  # the simulated operator's detector, on the person's run
-            from drake_baxter.tasks.catalog import scene_facts
             from drake_baxter.tasks.judge import TaskJudge
 
-            plant = self.handles.plant
-            facts = scene_facts(plant, self.handles.scene_graph, plant.CreateDefaultContext(), scenario)
-            self.judge = TaskJudge(task, scenario, plant, facts)
+            self.judge = TaskJudge(task, scenario, self.handles.plant, self.handles.scene_graph)
         meshcat.AddButton(STOP_BUTTON[0], STOP_BUTTON[1])
         self._stop_name = STOP_BUTTON[0]
         self.display = LiveDisplay(meshcat, self.handles, self.devices)
@@ -263,6 +257,7 @@ class LiveSession:
         from drake_baxter.jobs.run_log import LOG_CHUNK_S, ChunkedRunLog
         from drake_baxter.stations.arm_log import robot_side_signals
         from drake_baxter.stations.robot import oriented_boxes
+        from drake_baxter.tasks.judge import CHECK_S
 
         boxes = oriented_boxes(self.scenario)
         self.run_log = ChunkedRunLog(log_dir, self.handles.loggers, lambda side, signals: robot_side_signals(
@@ -286,7 +281,7 @@ class LiveSession:
                     return
                 if self.judge is not None and paced.time >= next_check - 1e-9:
                     self.judge.check(context)
-                    next_check = paced.time + TASK_CHECK_S
+                    next_check = paced.time + CHECK_S
                     if self.judge.done:
                         self.stopped_by = "task done"
                         paced.say(f"{self.judge.spec.name}: done at {self.judge.success_t:.1f} s")

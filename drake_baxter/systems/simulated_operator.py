@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import copy
 
+import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
 from pydrake.systems.framework import BasicVector, LeafSystem
@@ -70,7 +71,7 @@ class SimulatedOperator(LeafSystem):
             t=context.get_time(),
             tools={side: pose_from_vector(port.Eval(context)) for side, port in self._tools.items()},
             objects={name: poses[int(index)].GetAsMatrix4() for name, index in self._objects.items()},
-            openings={side: float(port.Eval(context)[0] - port.Eval(context)[1]) for side, port in self._fingers.items()})
+            openings={side: float(-np.diff(port.Eval(context)[:2])[0]) for side, port in self._fingers.items()})
 
     def _look_and_act(self, context, state):
         mind = copy.deepcopy(self.mind(context))

@@ -13,6 +13,7 @@ from pydrake.multibody.tree import ModelInstanceIndex
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.scene import scene_object_bodies
+from drake_baxter.scenario import SCENARIO_DIR
 from drake_baxter.tasks.plans import SceneFacts, grip_a_bottle_plan
 from drake_baxter.tasks.success import TaskState, basket_on_bookshelf, bottle_in_circle, bottle_on_shelf
 
@@ -31,6 +32,11 @@ class TaskSpec:
     scenario: str
     plan: Callable | None
     success: Callable
+
+    @property
+    def scenario_path(self) -> str:
+        """Its scenario file, in diagrams/."""
+        return str(SCENARIO_DIR / self.scenario)
 
 
 TASKS = {spec_.name: spec_ for spec_ in (
@@ -72,9 +78,8 @@ def scene_facts(plant, scene_graph, context, scenario) -> SceneFacts:
     return SceneFacts(X_ToolTip=X_ToolTip, frames=frames, half_lengths=half_lengths)
 
 
-def task_state(plant, context, scenario, facts: SceneFacts) -> TaskState:
-    """The detectors' view of the plant in ``context``."""
-    bodies = scene_object_bodies(plant, scenario.scene)
+def task_state(plant, context, bodies: dict, facts: SceneFacts) -> TaskState:
+    """The detectors' view of the plant in ``context``; ``bodies``: scene_object_bodies'."""
     objects = {name: plant.EvalBodyPoseInWorld(context, body).GetAsMatrix4() for name, body in bodies.items()}
     speeds = {name: float(np.linalg.norm(plant.EvalBodySpatialVelocityInWorld(context, body).translational()))
               for name, body in bodies.items()}
