@@ -155,7 +155,9 @@ def results_markdown(summary: dict, meta: dict) -> str:
              "person and never hesitates, so its times are a lower bound of what the system allows, not a prediction",
              "of a person's.", "",
              f"Runs: {meta['runs']} ({meta['seeds']} seed(s) x configuration x condition {meta['conditions']} "
-             "(Omni Hz, robot Hz, one-way delay ms)); command: `" + meta["command"] + "`.", "",
+             "(Omni Hz, robot Hz, one-way delay ms)); command: `" + meta["command"] + "`."
+             + (f" **Stopped by {meta['interrupted']}** after {meta['runs']} of {meta['planned_runs']} runs."
+                if meta.get("interrupted") else ""), "",
              "| task | configuration | runs | success | completion [s] (mean +- SE) | people [s] | collisions per run | failures per run |",
              "|---|---|---|---|---|---|---|---|"]
     for row in summary["table"]:
@@ -237,6 +239,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from drake_baxter.errors import Interrupted
     from drake_baxter.jobs.outputs import RunFolder, write_json, write_text
     from drake_baxter.jobs.sweep import check_scheduler, map_jobs
     from drake_baxter.jobs.task import TIMEOUT_S
@@ -261,10 +264,16 @@ def run(args: argparse.Namespace) -> int:
     jobs = ch6_jobs(tasks, seeds, conditions, configs, timeout)
     out = Path(args.out)
     with RunFolder(out, "reproduce thesis-ch6", force=args.force, meta={"runs": len(jobs)}) as folder:
-        rows = map_jobs(jobs, workers=args.workers, scheduler=args.scheduler, function=run_ch6_job,
-                        failed_row=_failed_row, desc="thesis-ch6")
+        finished: dict[int, dict] = {}
+        stopped = None
+        try:
+            rows = map_jobs(jobs, workers=args.workers, scheduler=args.scheduler, function=run_ch6_job,
+                            failed_row=_failed_row, desc="thesis-ch6", on_row=finished.__setitem__)
+        except KeyboardInterrupt as stop:  # the finished runs are results: written below, then the signal
+            stopped, rows = getattr(stop, "signal_name", "SIGINT"), [finished[i] for i in sorted(finished)]
         summary = summarize_rows(rows)
-        meta = {"runs": len(jobs), "seeds": seeds, "conditions": [list(c) for c in conditions],
+        meta = {"runs": len(rows), "planned_runs": len(jobs), "interrupted": stopped, "seeds": seeds,
+                "conditions": [list(c) for c in conditions],
                 "reaction_delay_s": OperatorParams().reaction_delay_s,
                 "command": " ".join(["drake-baxter reproduce thesis-ch6"] + (["--quick"] if args.quick else []) + [
                     f"--{flag} {getattr(args, flag)}" for flag in ("seeds", "tasks", "configs", "timeout")
@@ -273,6 +282,8 @@ def run(args: argparse.Namespace) -> int:
         write_json(folder.path / "results.json", {"meta": meta, "rows": rows, **summary})
         write_text(folder.path / "results.md", results_markdown(summary, meta))
         plot_results(folder.path, summary)
+        if stopped:
+            raise Interrupted(stopped, f"kept the {len(rows)} finished of {len(jobs)} runs in {out}")
     for row in summary["table"]:
         time = "-" if not np.isfinite(row["time_mean_s"]) else f"{row['time_mean_s']:.1f} s"
         print(f"{row['task']:28s} {row['config']:14s} {row['successes']}/{row['runs']} done, mean {time}, "
