@@ -124,7 +124,8 @@ def test_on_a_bottle_the_distance_is_the_cylinders_and_drakes_sphere_distance(bo
     force, distance, contact = _feedback(context, estimator, p_WP)
     expected = _cylinder_signed_distance(p_BP) - RADIUS
     assert distance == pytest.approx(expected, abs=1e-9)
-    assert contact == float(expected <= 0)
+    if abs(expected) > 1e-12:  # exactly touching, the two roundings may fall either side (hypothesis found rho = 0.06)
+        assert contact == float(expected <= 0)
     if expected <= 0:
         assert np.linalg.norm(force) == pytest.approx(min(-100.0 * expected, 3.3), abs=1e-9)
     else:
