@@ -114,6 +114,7 @@ def _cylinder_signed_distance(p_BP):
 
 @settings(max_examples=150)
 @given(rho=st.floats(0.0, 0.12), angle=st.floats(-math.pi, math.pi), z=st.floats(-0.2, 0.2))
+@example(rho=0.06, angle=0.0, z=0.0)  # exactly touching
 def test_on_a_bottle_the_distance_is_the_cylinders_and_drakes_sphere_distance(bottle_scene, rho, angle, z):
     """Around the bottle (a non-box geometry): distance = the closed-form point-cylinder distance minus
     r, and outside the bottle equal to Drake's own signed distance between a sphere of radius r there
