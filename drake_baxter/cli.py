@@ -13,7 +13,7 @@ import os
 import signal
 import sys
 
-from drake_baxter.errors import DrakeBaxterError, Interrupted, interruption
+from drake_baxter.errors import DrakeBaxterError, Interrupted, forget_signals, interruption, note_signal
 
 
 def _info(args: argparse.Namespace) -> int:
@@ -234,12 +234,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _stop(signum, frame):
-    raise Interrupted(signal.Signals(signum).name)
+    name = signal.Signals(signum).name
+    note_signal(name)
+    raise Interrupted(name)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Runs one command; returns its exit code (see the module docstring)."""
     handlers = {}
+    forget_signals()
     for number in (signal.SIGINT, signal.SIGTERM):
         # A background job started with Ctrl-C ignored keeps ignoring it.
         if signal.getsignal(number) is not signal.SIG_IGN:
@@ -249,30 +252,35 @@ def main(argv: list[str] | None = None) -> int:
         args = build_parser().parse_args(argv)
         command = args.command
         return args.run(args)
-    except (KeyboardInterrupt, SystemError) as error:
-        stop = interruption(error)  # a signal inside a compiled (numba) call arrives wrapped
+    except BaseException as error:
+        stop = interruption(error)  # a signal inside compiled code may arrive wrapped or as another error
         if stop is None:
-            raise
+            return _failed(command, error)
         name = getattr(stop, "signal_name", "SIGINT")
         kept = getattr(stop, "kept", "")
         print(f"drake-baxter {command}: stopped by {name}" + (f"; {kept}" if kept else ""), file=sys.stderr)
         return 128 + int(getattr(signal, name))
-    except DrakeBaxterError as error:
-        print(f"drake-baxter {command}: error: {error}", file=sys.stderr)
-        return 2
-    except BrokenPipeError:  # `drake-baxter info | head`: the reader left; Python's docs' recipe
-        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
-        return 128 + signal.SIGPIPE
-    except OSError as error:  # what no check can foresee: a disk that fills up, a file removed meanwhile
-        where = f": {error.filename}" if error.filename else ""
-        print(f"drake-baxter {command}: error: {error.strerror or error}{where}", file=sys.stderr)
-        return 1
-    except MemoryError:
-        print(f"drake-baxter {command}: error: out of memory", file=sys.stderr)
-        return 1
     finally:
         for number, handler in handlers.items():
             signal.signal(number, handler)
+
+
+def _failed(command: str, error: BaseException) -> int:
+    """The exit code for ``error`` after its one line; re-raises what is a bug, not a user's mistake."""
+    if isinstance(error, DrakeBaxterError):
+        print(f"drake-baxter {command}: error: {error}", file=sys.stderr)
+        return 2
+    if isinstance(error, BrokenPipeError):  # `drake-baxter info | head`: the reader left; Python's docs' recipe
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
+    if isinstance(error, OSError):  # what no check can foresee: a disk that fills up, a file removed meanwhile
+        where = f": {error.filename}" if error.filename else ""
+        print(f"drake-baxter {command}: error: {error.strerror or error}{where}", file=sys.stderr)
+        return 1
+    if isinstance(error, MemoryError):
+        print(f"drake-baxter {command}: error: out of memory", file=sys.stderr)
+        return 1
+    raise error
 
 
 if __name__ == "__main__":

@@ -36,11 +36,31 @@ class Interrupted(KeyboardInterrupt):
         self.kept = kept
 
 
+_received: list[str] = []  # the signals the command line's handler has raised since it started
+
+
+def note_signal(name: str) -> None:
+    """Records that the signal ``name`` arrived (the handler calls it before it raises Interrupted)."""
+    _received.append(name)
+
+
+def forget_signals() -> None:
+    """Starts a new command with no signal on record."""
+    _received.clear()
+
+
 def interruption(error: BaseException | None) -> KeyboardInterrupt | None:
-    """The signal behind ``error``: itself if it is one, or the KeyboardInterrupt a chain of
-    SystemErrors carries (a signal raised inside a compiled numba call comes out wrapped so)."""
+    """The signal behind ``error``: itself if it is one, the KeyboardInterrupt a chain of
+    SystemErrors carries (a signal raised inside a compiled numba call comes out wrapped so), or,
+    once a signal has arrived, any other exception: pybind11 drops a KeyboardInterrupt raised while
+    it converts an argument and reports the failed conversion as a TypeError instead."""
+    first = error
     while error is not None and not isinstance(error, KeyboardInterrupt):
         if not isinstance(error, SystemError):
-            return None
+            break
         error = error.__cause__ or error.__context__
-    return error
+    if isinstance(error, KeyboardInterrupt):
+        return error
+    if isinstance(first, Exception) and _received:
+        return Interrupted(_received[0])
+    return None

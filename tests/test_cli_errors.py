@@ -193,3 +193,35 @@ def test_a_signal_wrapped_by_a_compiled_call_is_still_a_signal():
         assert interruption(wrapped) is stop
     assert interruption(SystemError("unrelated")) is None
     assert interruption(ValueError("no")) is None and interruption(None) is None
+
+
+def test_a_signal_that_lands_inside_a_pybind_conversion_is_still_a_signal(monkeypatch, tmp_path, capsys):
+    """SIGTERM arriving while pybind11 converts an argument: pybind drops the handler's KeyboardInterrupt and
+    reports a TypeError (seen in CI, in HapticSource's SetFromVector). The command still stops as signalled
+    and keeps the run so far."""
+    import os
+    import signal
+
+    from drake_baxter.systems import haptic_source
+
+    real = haptic_source.render_force
+    calls = [0]
+
+    class SignalledFloat:
+        def __init__(self, value):
+            self.value = value
+
+        def __float__(self):  # numpy calls this inside the caster: the signal's handler runs here
+            os.kill(os.getpid(), signal.SIGTERM)
+            return self.value
+
+    def render_force(*args, **kwargs):
+        force_D, mean_sq = real(*args, **kwargs)
+        calls[0] += 1
+        return force_D, (SignalledFloat(mean_sq) if calls[0] == 20 else mean_sq)
+
+    monkeypatch.setattr(haptic_source, "render_force", render_force)
+    code, err = _cli(["simulate", "--duration", "1", "--out", tmp_path / "run"], capsys)
+    assert code == 128 + signal.SIGTERM, err
+    assert "Traceback" not in err and "stopped by SIGTERM; kept" in err, err
+    assert '"status": "interrupted"' in (tmp_path / "run" / "run.json").read_text()

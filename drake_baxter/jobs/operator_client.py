@@ -36,7 +36,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_baxter.analysis.run_metrics import commanded_path, tracking_lag
-from drake_baxter.errors import ConfigurationError, DrakeBaxterError, Interrupted
+from drake_baxter.errors import ConfigurationError, DrakeBaxterError, Interrupted, interruption
 from drake_baxter.jobs.link_common import (DEFAULT_PORT, UDP_SILENCE_S, LinkFailure, PacedRun, PacingMonitor,
                                            add_transport_argument, missed_ticks, parse_address, peer_gone, warn)
 from drake_baxter.stations.arm_log import add_port_logger
@@ -367,7 +367,10 @@ def _operate(args: argparse.Namespace) -> int:
                         break
                     if paced.line_due():
                         paced.say(_status(paced, end, context, sides))
-            except KeyboardInterrupt as stop:
+            except BaseException as error:
+                stop = interruption(error)
+                if stop is None:
+                    raise
                 client.close()  # the robot sees the operator go at once
                 summary = _finish(folder.path, scenario, loggers, context, paced, client, address, lost_at,
                                   clock_offset, args.transport, complete=False)

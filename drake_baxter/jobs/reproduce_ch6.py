@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_baxter.errors import ConfigurationError
+from drake_baxter.errors import ConfigurationError, interruption
 
 __all__ = ["CONFIGS", "CONDITIONS", "QUICK_CONDITIONS", "THESIS_HUMAN_TIME_S", "add_arguments", "ch6_jobs",
            "run", "run_ch6_job", "summarize_rows"]
@@ -269,7 +269,10 @@ def run(args: argparse.Namespace) -> int:
         try:
             rows = map_jobs(jobs, workers=args.workers, scheduler=args.scheduler, function=run_ch6_job,
                             failed_row=_failed_row, desc="thesis-ch6", on_row=finished.__setitem__)
-        except KeyboardInterrupt as stop:  # the finished runs are results: written below, then the signal
+        except BaseException as error:  # the finished runs are results: written below, then the signal
+            stop = interruption(error)
+            if stop is None:
+                raise
             stopped, rows = getattr(stop, "signal_name", "SIGINT"), [finished[i] for i in sorted(finished)]
         summary = summarize_rows(rows)
         meta = {"runs": len(rows), "planned_runs": len(jobs), "interrupted": stopped, "seeds": seeds,

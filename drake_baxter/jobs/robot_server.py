@@ -43,7 +43,7 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_baxter.analysis.vibration import oscillation_metrics
-from drake_baxter.errors import ConfigurationError, DrakeBaxterError, Interrupted
+from drake_baxter.errors import ConfigurationError, DrakeBaxterError, Interrupted, interruption
 from drake_baxter.jobs.link_common import (DEFAULT_PORT, UDP_SILENCE_S, LinkFailure, PacedRun, PacingMonitor,
                                            add_transport_argument, missed_ticks, parse_address, peer_gone)
 from drake_baxter.stations.arm_log import add_port_logger
@@ -346,7 +346,10 @@ def _serve(args: argparse.Namespace) -> int:
                             until = min(until, left_at + scenario.robot.command_timeout_s + HOLD_LOG_S)
                     if paced.line_due():
                         paced.say(_status(paced, robot, end, context, sides))
-            except KeyboardInterrupt as stop:
+            except BaseException as error:
+                stop = interruption(error)
+                if stop is None:
+                    raise
                 endpoint.close()
                 summary = _finish(folder.path, scenario, loggers, context, paced, operator, left_at, endpoint,
                                   args, complete=False, joint_filter=joint_filter)

@@ -22,7 +22,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from tqdm import tqdm
 
 from drake_baxter.analysis.run_metrics import collision_metrics, commanded_path, summarize
-from drake_baxter.errors import DrakeBaxterError, Interrupted
+from drake_baxter.errors import DrakeBaxterError, Interrupted, interruption
 from drake_baxter.jobs.plots import plot_teleop_run
 from drake_baxter.jobs.outputs import RunFolder, atomic_path, write_json
 from drake_baxter.jobs.run_log import LOG_CHUNK_S, PARTS_NAME, ChunkedRunLog, read_parts
@@ -97,14 +97,15 @@ def run_streaming(scenario: Scenario, log_dir: Path, *, meshcat=None, progress: 
                          lambda now: bar.update(now - bar.n))
         else:
             _advance(simulator, run_log, duration, chunk_s, chunk_s, lambda now: None)
-    except KeyboardInterrupt as stop:
+    except BaseException as error:
+        stop = interruption(error)
+        if stop is None:
+            if run_log.parts == 0:  # a run that failed before logging leaves no empty folder behind
+                run_log.remove()
+            raise
         # The sinks hold every sample since the last part up to the step the signal interrupted.
         run_log.drain(context)
         raise InterruptedRun(stop, run_log, time.perf_counter() - start, context.get_time()) from None
-    except Exception:
-        if run_log.parts == 0:  # a run that failed before logging leaves no empty folder behind
-            run_log.remove()
-        raise
     return run_log, time.perf_counter() - start, scene_collisions(handles)
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_baxter.errors import ConfigurationError
+from drake_baxter.errors import ConfigurationError, interruption
 
 __all__ = ["COMMAND", "GIVE_UP_GRACE_S", "TIMEOUT_S", "add_arguments", "run", "run_task", "task_report",
            "task_scenario"]
@@ -155,7 +155,10 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
                 break
             if given_up_t is not None and t - given_up_t >= GIVE_UP_GRACE_S - 1e-9:
                 break
-    except KeyboardInterrupt as stop:  # the run so far is a result too: the caller writes it
+    except BaseException as error:  # the run so far is a result too: the caller writes it
+        stop = interruption(error)
+        if stop is None:
+            raise
         interrupted = getattr(stop, "signal_name", "SIGINT")
     finally:
         bar.close()

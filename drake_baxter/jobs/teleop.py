@@ -30,7 +30,7 @@ from pydrake.common.yaml import yaml_dump_typed
 from drake_baxter.devices import arm_modes
 from drake_baxter.devices.live_input import LiveStylus
 from drake_baxter.devices.recording import RecordingWriter, StylusRecorder
-from drake_baxter.errors import ConfigurationError, Interrupted
+from drake_baxter.errors import ConfigurationError, Interrupted, interruption
 from drake_baxter.scenario import MAX_DURATION_S, MAX_LOG_SAMPLES, ArmConfig, Scenario, validate
 from drake_baxter.validation import positive_finite
 
@@ -190,7 +190,10 @@ def run(args: argparse.Namespace) -> int:
                       flush=True)
             try:
                 session.run(folder.path / "log.parts")
-            except KeyboardInterrupt as stop:  # the session ends here; its outputs are still written
+            except BaseException as error:  # the session ends here; its outputs are still written
+                stop = interruption(error)
+                if stop is None:
+                    raise
                 session.stopped_by = getattr(stop, "signal_name", "SIGINT")
         finally:
             if writer is not None:  # the recording closes at the session's last tick, whatever ended it
