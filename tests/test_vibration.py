@@ -90,3 +90,12 @@ def test_divergence_flags():
 def test_constant_velocity_has_zero_index():
     """A constant velocity has no power after the mean is removed: index 0."""
     assert oscillation_metrics(T, np.full(T.size, 0.2))["oscillation_index"] == 0.0
+
+
+def test_an_arm_held_still_is_not_vibrating_whatever_its_noise_looks_like():
+    """Numerical noise (1e-6 rad/s at 20 Hz, all of its power above the bandwidth) is no vibration; the
+    same shape above the noise floor is."""
+    shake = np.sin(2 * np.pi * 20.0 * T)
+    quiet, loud = oscillation_metrics(T, 1e-6 * shake), oscillation_metrics(T, 0.05 * shake)
+    assert quiet["oscillation_index"] > 0.99 and not quiet["vibrating"]
+    assert loud["oscillation_index"] > 0.99 and loud["vibrating"]

@@ -15,7 +15,10 @@ operator's command bandwidth:
 - ``vibrating``: ``oscillation_index > vibrating_threshold``, default 0.2: the
   high-frequency part then has at least half the RMS velocity of the commanded part
   (power ratio 0.2/0.8 = 1/4, amplitude ratio 1/2), a shaking anyone watching the arm
-  would see; servo transients of a calm loop stay far below it.
+  would see; servo transients of a calm loop stay far below it. And that part's RMS
+  velocity (``sqrt(index x the summed variance of the joints' velocities)``) must be above
+  ``noise_floor``: an arm held still has only numerical noise, whose share above the
+  bandwidth can be anything.
 - ``sign_reversals_per_s``: per joint, how often the velocity changes sign, counted
   with hysteresis: a reversal is a swing from above ``+noise_floor`` to below
   ``-noise_floor`` or back [rad/s], so numerical noise below the floor counts 0. A
@@ -180,9 +183,10 @@ def oscillation_metrics(t, qdot, *, command_bandwidth_hz: float = 2.0,
                     diverged=True, saturated_fraction=saturated,
                     max_tracking_error=max_tracking_error)
     ratio = power_above(qdot, dt, command_bandwidth_hz)
+    high_rms = float(np.sqrt(ratio * np.sum(np.var(qdot, axis=0))))
     diverged = bool(max_tracking_error > tracking_error_bound
                     or saturated > saturation_fraction)
     return dict(hf_power_ratio=ratio, oscillation_index=ratio,
                 sign_reversals_per_s=sign_reversals(qdot, noise_floor) / duration,
-                vibrating=bool(ratio > vibrating_threshold), diverged=diverged,
+                vibrating=bool(ratio > vibrating_threshold and high_rms > noise_floor), diverged=diverged,
                 saturated_fraction=saturated, max_tracking_error=max_tracking_error)
