@@ -1,8 +1,9 @@
 # Thesis 6.1, "open-a-cabinet": open the cabinet's hinged door by its handle (the thesis hooked it with
-# the right gripper), then grasp the bottle inside and place it on the higher shelf (cabinet.sdf's frame
-# shelf_target, at (0.8, -0.3, -0.01) m here).
-# Both styluses rest: `drake-baxter task` hands them to the simulated operator (when the task
-# has a plan). Sizes are assumptions (the thesis gives none): see models/scenes/cabinet.sdf. SI units.
+# the right gripper; here the right gripper's fingers close on the round handle bar), then grasp the
+# bottle inside and place it on the higher shelf's marked square (cabinet.sdf's frame shelf_target,
+# at (0.74, -0.35, 0.04) m here).
+# Both styluses rest: `drake-baxter task` hands them to the simulated operator. Sizes are
+# assumptions (the thesis gives none): see models/scenes/cabinet.sdf. SI units.
 name: task_open_cabinet
 duration_s: 5.0
 plant:
@@ -18,7 +19,8 @@ arms:
   - side: left
 scene:
   models:
-    # front face at x = 0.6 m, in front of the right arm; lower compartment floor at z = -0.33 m
-    - {file: cabinet.sdf, name: cabinet, X_WM: {xyz: [0.6, -0.3, -0.93]}}
+    # front face at x = 0.62 m in front of the right arm, the door's hinge at (0.60, -0.18) m;
+    # lower compartment floor at z = -0.28 m. The door is touched on purpose: no collision.
+    - {file: cabinet.sdf, name: cabinet, X_WM: {xyz: [0.62, -0.35, -0.93]}, targets: [door]}
   objects:
-    - {file: bottle_white.sdf, name: white_bottle, X_WO: {xyz: [0.8, -0.3, -0.23]}, target: true}
+    - {file: bottle_white.sdf, name: white_bottle, X_WO: {xyz: [0.74, -0.35, -0.18]}, target: true}

@@ -265,6 +265,9 @@ class SceneModelConfig:
     name: str = ""
     # The model frame's pose in the world; the model must not overlap the robot at the start.
     X_WM: PoseConfig = field(default_factory=PoseConfig)
+    # Bodies of this model the task means to touch (a door it opens, by body name): as for a target
+    # object, touching them is no collision, they give no force feedback, and an operator watches them.
+    targets: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -579,6 +582,13 @@ def _validate_scene(scenario: Scenario) -> None:
     names = [entry.name for _, entry, _, _ in entries]
     if len(set(names)) != len(names):
         _fail("scene", f"model and object names must be distinct, got {names}")
+    parts = [part for entry in scene.models for part in entry.targets]
+    for i, entry in enumerate(scene.models):
+        for part in entry.targets:
+            if not isinstance(part, str) or not part:
+                _fail(f"scene.models[{i}].targets", f"must be body names, got {part!r}")
+    if len(set(parts)) != len(parts) or set(parts) & set(names):
+        _fail("scene", f"target bodies must be distinct from each other and from the entry names, got {parts}")
     try:
         check_scene_at_start(scenario)
     except ConfigurationError as error:

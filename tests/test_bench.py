@@ -21,6 +21,6 @@ def test_bench_quick_json_shape(tmp_path, capsys):
     assert result["diagram"]["skeleton"] > 0
     assert {"runs_per_min_1", "runs_per_min_all", "scaling"} <= result["sweep"].keys()
     assert result["peak_rss_mb"] > 0
-    assert set(result["tasks"]["rtf"]) == {"grip-a-bottle", "grip-a-bottle-obstacles"}
+    assert set(result["tasks"]["rtf"]) == set(TASKS)
     assert all(rate > 0 for rate in result["tasks"]["rtf"].values())
     assert "| planner step" in capsys.readouterr().out

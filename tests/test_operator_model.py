@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings, strategies as st
 from pydrake.math import RollPitchYaw, RotationMatrix
 
-from drake_baxter.devices.operator_mind import (DROP_DISTANCE_M, MAX_RETRIES, Observation, OperatorMind, PRESS_S,
-                                                Step)
+from drake_baxter.devices.operator_mind import (BOTH, DROP_DISTANCE_M, MAX_RETRIES, Observation, OperatorMind,
+                                                PRESS_S, Step)
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.numerics.haptics import HapticParams, HapticState, process_sample
 from drake_baxter.numerics.operator_model import (OMNI_WORKSPACE_HALF_M, OperatorParams, Tremor, interpolate_pose,
@@ -251,3 +251,141 @@ def test_bad_plans_are_refused():
     world = _World(_mind([Step("carry", "right", "move", _goal([0.6, -0.1, 0.2]), holding="thing")]))
     with pytest.raises(ConfigurationError, match="no earlier step grasped"):
         world.step()
+
+
+# -- both arms at once ---------------------------------------------------------------------------------------
+
+
+class _TwoArmWorld:
+    """Both arms, each tool integrating what its Omni commands; grippers close/open at 0.04 /s; the object
+    rides on the right tool once both grippers are closed on it (a rigid object held by both hands)."""
+
+    def __init__(self, mind, dt=0.01):
+        self.mind, self.dt, self.t = mind, dt, 0.0
+        self.X = {side: np.eye(4) for side in ("right", "left")}
+        self.X["right"][:3, 3], self.X["left"][:3, 3] = [0.6, -0.15, 0.2], [0.6, 0.15, 0.2]
+        self.X["left"][:3, :3] = rotation_exp(np.array([0.0, 0.0, 0.5]))
+        self.haptic = HapticParams(R_out_D=R_WD)
+        self.state = {side: HapticState.initial() for side in self.X}
+        self.opening = {side: 0.04 for side in self.X}
+        self.X_obj = np.eye(4)
+        self.X_obj[:3, 3] = [0.6, 0.0, 0.15]
+        self.attached, self.presses = None, []
+
+    def step(self):
+        tools = {side: X.copy() for side, X in self.X.items()}
+        self.mind.update(self.t, Observation(self.t, tools, {"thing": self.X_obj.copy()}, dict(self.opening)))
+        for side in self.X:
+            p, R, b1, b2 = self.mind.stylus(side, self.t)
+            was = self.state[side].gripper
+            command, self.state[side] = process_sample(self.state[side], self.t, p, R, b1, b2, self.haptic)
+            if self.state[side].gripper != was:
+                self.presses.append((self.t, side))
+            self.X[side][:3, 3] += command[:3] * self.dt
+            self.X[side][:3, :3] = rotation_exp(command[3:6] * self.dt) @ self.X[side][:3, :3]
+            target = 0.0 if self.state[side].gripper else 0.04
+            self.opening[side] += float(np.clip(target - self.opening[side], -0.04 * self.dt, 0.04 * self.dt))
+        closed = all(self.state[side].gripper and self.opening[side] < 0.001 for side in self.X)
+        if closed and self.attached is None:
+            self.attached = np.linalg.inv(self.X["right"]) @ self.X_obj
+        if self.attached is not None:
+            self.X_obj = self.X["right"] @ self.attached
+        self.t += self.dt
+
+
+def _two_arm_mind(plan, params=None):
+    return OperatorMind(plan, ["right", "left"], R_WD, 5.0, 2.0, params or OperatorParams(), np.random.default_rng(0))
+
+
+def test_a_move_of_both_arms_is_one_reach_at_the_slower_arms_pace():
+    """Goals 0.30 m and 0.06 m away: both clutches engage and release on the same ticks, the reach lasts the
+    longer one's 0.30 m at the mean speed (pace 1: no spread), and at every tick both hands have covered the
+    same fraction of their own way (one minimum-jerk timing), ending within tolerance."""
+    params = OperatorParams(pace_spread=0.0)
+    start = {"right": np.array([0.6, -0.15, 0.2]), "left": np.array([0.6, 0.15, 0.2])}
+    way = {"right": np.array([0.0, -0.18, 0.24]), "left": np.array([0.06, 0.0, 0.0])}
+    R_left = rotation_exp(np.array([0.0, 0.0, 0.5]))
+    goals = {"right": _goal(start["right"] + way["right"])(None),
+             "left": _goal(start["left"] + way["left"], R_left)(None)}
+    world = _TwoArmWorld(_two_arm_mind([Step("both go", BOTH, "move", lambda view: goals)], params))
+    clutch, fractions = [], []
+    while not world.mind.done and world.t < 20.0:
+        world.step()
+        clutch.append((world.t, world.mind.hands["right"].clutch, world.mind.hands["left"].clutch))
+        fractions.append([np.dot(world.X[side][:3, 3] - start[side], way[side]) / np.dot(way[side], way[side])
+                          for side in ("right", "left")])
+    assert world.mind.done and not world.mind.gave_up
+    assert all(right == left for _, right, left in clutch)
+    engaged = [t for t, right, _ in clutch if right]
+    duration = 0.30 / params.mean_speed_m_s
+    held = engaged[-1] - engaged[0] + world.dt  # released on the tick after the last engaged one
+    assert duration + params.reaction_delay_s - 1e-9 <= held < duration + params.reaction_delay_s + 1.0
+    fractions = np.array(fractions)
+    assert fractions[:, 0].max() > 0.99 and np.abs(fractions[:, 0] - fractions[:, 1]).max() < 0.03
+    for side in ("right", "left"):
+        assert np.linalg.norm(world.X[side][:3, 3] - goals[side][:3, 3]) <= 0.01
+
+
+def test_both_hands_close_carry_one_object_together_and_a_slip_of_one_hand_is_a_drop():
+    """A close of both arms presses both buttons on one tick, once each; carrying the object to one goal
+    through each hand's grasp (carried_to) keeps the hands' relative pose within 2 mm over a 0.33 m carry,
+    and the carry ends without a drop. Then, the left hand alone displaced from the object by 5 cm, the
+    step's check of every holding arm sees the drop and goes back to the named step."""
+    def carried(view):
+        X_goal = view.start.objects["thing"].copy()
+        X_goal[:3, 3] += [0.1, 0.2, 0.25]
+        return {arm: view.carried_to(arm, "thing", X_goal) for arm in ("right", "left")}
+
+    def back(view):
+        return {arm: view.carried_to(arm, "thing", view.start.objects["thing"]) for arm in ("right", "left")}
+
+    plan = [Step("both close", BOTH, "close"), Step("both carry", BOTH, "move", carried, holding="thing"),
+            Step("both back", BOTH, "move", back, holding="thing", retry_from="both carry")]
+    world = _TwoArmWorld(_two_arm_mind(plan))
+    X_RL = np.linalg.inv(world.X["right"]) @ world.X["left"]
+    while world.mind.step.name != "both back":
+        world.step()
+        assert np.linalg.norm((np.linalg.inv(world.X["right"]) @ world.X["left"] - X_RL)[:3, 3]) < 0.002
+        assert world.t < 30.0
+    assert [side for _, side in world.presses] == ["right", "left"] and world.presses[0][0] == world.presses[1][0]
+    assert world.mind.drops == 0 and np.linalg.norm(world.X_obj[:3, 3] - [0.7, 0.2, 0.4]) < 0.01
+    for _ in range(50):
+        world.step()
+    world.X["left"][:3, 3] += [0.0, 0.05, 0.0]  # the left hand slides off
+    while world.mind.drops == 0:
+        world.step()
+        assert world.t < 40.0
+    assert world.mind.retries == 1 and "drop in both back" in [what for _, what in world.mind.events]
+    upcoming = [step.name for step in world.mind.plan[world.mind.index:]]
+    assert sorted(upcoming[:2]) == ["both back: release left (1)", "both back: release right (1)"]
+    assert upcoming[2] == "both carry"
+
+
+def test_bad_plans_of_both_arms_are_refused():
+    with pytest.raises(ConfigurationError, match="not driven"):
+        _mind([Step("a", BOTH, "close")])
+    world = _TwoArmWorld(_two_arm_mind([Step("a", BOTH, "move", _goal([0.6, 0.0, 0.3]))]))
+    with pytest.raises(ConfigurationError, match="a goal for each"):
+        for _ in range(30):
+            world.step()
+
+
+def test_a_turning_grip_is_judged_by_its_own_lost_check_not_the_rigid_one():
+    """A carry whose object turns in the hand (a door's handle): with ``lost`` given, the object's frame
+    wandering 0.25 m in the tool is no drop while ``lost`` says the grip holds, and a drop once it says not."""
+    holding = {"lost": False}
+    plan = [Step("above", "right", "move", _goal([0.6, -0.3, 0.0])),
+            Step("close", "right", "close"),
+            Step("carry", "right", "move", _goal([0.6, -0.1, 0.2]), holding="thing", retry_from="above",
+                 lost=lambda view: holding["lost"])]
+    world = _World(_mind(plan))
+    while world.mind.step is None or world.mind.step.name != "carry":
+        world.step()
+        assert world.t < 60
+    world.attached = world.attached @ np.array([[1.0, 0, 0, 0.25], [0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1]])
+    for _ in range(50):
+        world.step()
+    assert world.mind.drops == 0 and world.mind.step.name == "carry"
+    holding["lost"] = True
+    world.step()
+    assert world.mind.drops == 1 and world.mind.retries == 1

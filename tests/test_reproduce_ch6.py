@@ -68,7 +68,6 @@ def test_one_run_of_the_reproduction_is_a_row_not_an_exception():
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["reproduce", "thesis-ch6", "--tasks", "open-a-cabinet"], "has no simulated operator's plan yet"),
     (["reproduce", "thesis-ch6", "--tasks", "fly"], "unknown task 'fly'"),
     (["reproduce", "thesis-ch6", "--seeds", "0"], "--seeds 0"),
     (["reproduce", "thesis-ch6", "--timeout", "-1"], "--timeout -1"),

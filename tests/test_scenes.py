@@ -19,9 +19,9 @@ from drake_baxter.stations.teleop import build_teleop_diagram
 
 TASKS = sorted(SCENARIO_DIR.glob("task_*.yaml"))
 
-# The door of models/scenes/cabinet.sdf: 1.0 kg, 0.6 m wide, 0.02 m thick, hinge on its outer
+# The door of models/scenes/cabinet.sdf: 1.0 kg, 0.34 m wide, 0.02 m thick, hinge on its outer
 # edge, damping 0.5 N m s / rad (the handle's mass is counted in the door's).
-DOOR_MASS, DOOR_WIDTH, DOOR_THICKNESS, DOOR_DAMPING = 1.0, 0.6, 0.02, 0.5
+DOOR_MASS, DOOR_WIDTH, DOOR_THICKNESS, DOOR_DAMPING = 1.0, 0.34, 0.02, 0.5
 # About the hinge axis: the panel's own (m (w^2 + t^2) / 12) plus m |centre - axis|^2 (parallel axes).
 DOOR_INERTIA = DOOR_MASS * (DOOR_WIDTH**2 + DOOR_THICKNESS**2) / 12 + DOOR_MASS * (
     (DOOR_WIDTH / 2) ** 2 + (DOOR_THICKNESS / 2) ** 2)
@@ -58,9 +58,9 @@ def test_each_scene_loads_and_its_objects_rest_still_for_a_second(path):
 
 
 def _cabinet_alone(torque: float):
-    """The cabinet welded at the origin in a 1 ms plant, a constant torque on the door's hinge."""
+    """The cabinet welded at the origin in a 0.5 ms plant, a constant torque on the door's hinge."""
     builder = DiagramBuilder()
-    plant = builder.AddSystem(MultibodyPlant(0.001))
+    plant = builder.AddSystem(MultibodyPlant(0.0005))
     (cabinet,) = Parser(plant).AddModels(str(scene_dir() / "cabinet.sdf"))
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("__model__", cabinet))
     plant.Finalize()
@@ -79,7 +79,7 @@ def test_the_door_is_the_damped_hinge_its_file_describes():
 def test_the_door_turns_under_a_push_as_a_damped_hinge():
     """A constant 0.5 N m on the hinge (I theta'' = tau - b theta', from rest):
     theta'(t) = tau / b (1 - exp(-t / T)), theta(t) = tau / b (t - T (1 - exp(-t / T))), T = I / b;
-    within 1 % over 0.6 s (the discrete step's error is about dt / T = 0.4 %)."""
+    within 1 % over 0.6 s (the discrete step's error is about dt / (2 T) = 0.3 % at 0.5 ms)."""
     torque = 0.5
     simulator, plant, hinge = _cabinet_alone(torque)
     tau_s = DOOR_INERTIA / DOOR_DAMPING
@@ -93,14 +93,15 @@ def test_the_door_turns_under_a_push_as_a_damped_hinge():
 
 
 def test_the_doors_damping_slows_it_exponentially():
-    """Swung open at 1 rad/s and let go: theta'(t) = exp(-t / T), and it stops after turning T rad."""
+    """Swung open at 1 rad/s and let go: theta'(t) = exp(-t / T), and it stops after turning T rad
+    (checked at t = T, where the discrete step's error is about t dt / (2 T^2) = 0.3 %)."""
     simulator, plant, hinge = _cabinet_alone(0.0)
     context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
     hinge.set_angular_rate(context, 1.0)
     tau_s = DOOR_INERTIA / DOOR_DAMPING
-    simulator.AdvanceTo(0.5)
+    simulator.AdvanceTo(tau_s)
     context = plant.GetMyContextFromRoot(simulator.get_context())
-    assert hinge.get_angular_rate(context) == pytest.approx(math.exp(-0.5 / tau_s), rel=0.01)
+    assert hinge.get_angular_rate(context) == pytest.approx(math.exp(-1.0), rel=0.01)
     simulator.AdvanceTo(3.0)
     context = plant.GetMyContextFromRoot(simulator.get_context())
     assert hinge.get_angle(context) == pytest.approx(tau_s * (1 - math.exp(-3.0 / tau_s)), rel=0.01)
@@ -180,3 +181,64 @@ def test_a_scene_file_that_does_not_parse_is_a_clear_error(tmp_path, monkeypatch
     with pytest.raises(ConfigurationError, match=r"scene\.objects\[0\]\.file: broken\.sdf does not load: ") as error:
         load_scenario(data=_SCENE % "{file: broken.sdf, name: b}")
     assert "\n" not in str(error.value)
+
+
+def test_the_door_opens_towards_the_robot_and_its_angle_is_read_back_from_its_pose():
+    """The hinge's angle against door_angle() of the door's pose (the plan's reading); opening swings the
+    handle towards the robot (-x) round the hinge at the handle's own radius; the plan reads the handle
+    bar's centre from the scene."""
+    from drake_baxter.tasks.catalog import scene_facts
+    from drake_baxter.tasks.plans import door_angle
+
+    scenario = load_scenario(SCENARIO_DIR / "task_open_cabinet.yaml")
+    builder = DiagramBuilder()
+    plant, scene_graph = add_robot_plant(builder, scenario)[:2]
+    diagram = builder.Build()
+    context = plant.GetMyMutableContextFromRoot(diagram.CreateDefaultContext())
+    facts = scene_facts(plant, scene_graph, context, scenario)
+    door, closed = plant.GetBodyByName("door"), facts.frames["door_closed"]
+    assert np.allclose(facts.handles["door"], [-0.0475, -0.30, 0.15])
+    p_hinge = closed[:3, 3]
+    handles = []
+    for angle in (0.0, 0.4, 1.0, 1.4):
+        plant.GetJointByName("door_hinge").set_angle(context, angle)
+        X_WDoor = plant.EvalBodyPoseInWorld(context, door).GetAsMatrix4()
+        assert door_angle(closed, X_WDoor) == pytest.approx(angle, abs=1e-12)
+        handles.append((X_WDoor @ np.append(facts.handles["door"], 1.0))[:3])
+    radius = np.hypot(0.0475, 0.30)
+    assert all(np.hypot(*(p - p_hinge)[:2]) == pytest.approx(radius) for p in handles)
+    assert np.all(np.diff([p[0] for p in handles]) < 0)  # towards the robot
+
+
+def test_a_models_target_body_is_no_collision_and_gives_no_force(tmp_path):
+    """The cabinet's door as the task's target (targets: [door]): its contacts with the robot are no
+    collision and the scene_graph estimator ignores its geometries; the cabinet's body stays an obstacle."""
+    from drake_baxter.robot.scene import add_scene
+    from drake_baxter.stations.robot import _ignored_by_scene_feedback
+    from drake_baxter.systems.scene_feedback import body_roles
+
+    scenario = load_scenario(SCENARIO_DIR / "task_open_cabinet.yaml")
+    plant, scene_graph = AddMultibodyPlant(scenario.plant, DiagramBuilder())
+    from drake_baxter.robot.model import add_baxter
+
+    robot = add_baxter(plant, grippers=True)
+    scene = add_scene(plant, scenario.scene)
+    plant.Finalize()
+    roles = body_roles(plant, robot.all(), scene.objects, scene.targets, scene.target_parts)
+    door, body = plant.GetBodyByName("door"), plant.GetBodyByName("body", scene.models["cabinet"])
+    assert roles[door.index()] == ("target", "door") and roles[body.index()] == ("static", "cabinet::cabinet")
+    ignored = set(_ignored_by_scene_feedback(plant, robot, scene))
+    assert set(plant.GetCollisionGeometriesForBody(door)) <= ignored
+    assert not set(plant.GetCollisionGeometriesForBody(body)) & ignored
+
+
+@pytest.mark.parametrize("targets, match", [
+    ("[hinge]", r"scene\.models\[0\]\.targets: cabinet\.sdf has no body 'hinge'; its bodies are body, door"),
+    ("[door, door]", r"target bodies must be distinct"),
+    ("['']", r"scene\.models\[0\]\.targets: must be body names"),
+])
+def test_a_bad_model_target_is_a_clear_error(targets, match):
+    text = ("{scene: {models: [{file: cabinet.sdf, name: cabinet, X_WM: {xyz: [0.62, -0.35, -0.93]}, targets: %s}]}}"
+            % targets)
+    with pytest.raises(ConfigurationError, match=match):
+        load_scenario(data=text)

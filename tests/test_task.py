@@ -1,7 +1,10 @@
-"""``drake-baxter task``: the simulated operator does grip-a-bottle through the Omnis only; the stylus
-port it drives; bad input as one-line errors."""
+"""``drake-baxter task``: the simulated operator does each of the four chapter 6 tasks through the Omnis
+only; the stylus port it drives; bad input as one-line errors."""
 
 import json
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 import pytest
@@ -49,42 +52,89 @@ def test_the_port_stylus_source_is_the_omni_on_what_the_port_holds():
         assert np.all(source.GetOutputPort("twist_command").Eval(context) == 0.0)
 
 
-@pytest.mark.slow
-def test_the_simulated_operator_grips_passes_and_places_the_bottle(tmp_path, capsys):
-    """The whole of grip-a-bottle, seed 0, the recommended wiring: the bottle ends upright in the target
-    circle, let go, with no collision, drop or retry; task.json says so and its steps are in order."""
-    out = tmp_path / "grip"
-    assert main(["task", "grip-a-bottle", "--seed", "0", "--timeout", "120", "--out", str(out)]) == 0
+# The four tasks end to end, one seed each, the recommended wiring. Each is a `drake-baxter task` process
+# of its own, two at a time (the suite otherwise uses one of the machine's two cores): the longest
+# first, so that the pairs are about even.
+END_TO_END = {"open-a-cabinet": 0, "grip-a-bottle": 0, "grip-a-bottle-obstacles": 2, "place-a-basket-on-bookshelf": 0}
+
+
+@pytest.fixture(scope="module")
+def task_runs(tmp_path_factory):
+    """Task name -> (exit code, stdout, stderr, its output folder), the four runs done."""
+    root = tmp_path_factory.mktemp("tasks")
+
+    def run(name):
+        out = root / name
+        done = subprocess.run([sys.executable, "-m", "drake_baxter.cli", "task", name, "--seed",
+                               str(END_TO_END[name]), "--timeout", "150", "--out", str(out)],
+                              capture_output=True, text=True, timeout=900)
+        return name, (done.returncode, done.stdout, done.stderr, out)
+
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        return dict(pool.map(run, END_TO_END))
+
+
+def _report(task_runs, name):
+    code, stdout, stderr, out = task_runs[name]
+    assert code == 0, stderr[-3000:]
     report = json.loads((out / "task.json").read_text())
-    assert report["success"] and 20.0 < report["completion_time_s"] < 120.0
-    assert report["collisions"] == 0 and report["drops"] == 0 and report["failures"] == 0
-    steps = [entry["step"] for entry in report["steps"]]
-    assert steps[0] == "right: above the bottle" and steps[-1] == "left: away"
-    assert steps.index("right: close") < steps.index("left: close") < steps.index("right: open")
+    assert report["success"] and not report["gave_up"] and f"{name} (seed {END_TO_END[name]}): done in" in stdout
     for side in ("right", "left"):
         assert report["tracking"][side]["limit_violations"] == 0
-    assert (out / "task.png").stat().st_size > 0 and (out / "summary.json").exists()
     # The detector's verdict, re-derived from the logged end: both grippers open at the end.
     log = np.load(out / "log.npz")
     assert log["right/gripper"][-1] == 0.0 and log["left/gripper"][-1] == 0.0
-    assert "done in" in capsys.readouterr().out
+    return report, [entry["step"] for entry in report["steps"]], out
 
 
 @pytest.mark.slow
-def test_the_simulated_operator_passes_the_bottle_between_the_red_ones(tmp_path):
+def test_the_simulated_operator_grips_passes_and_places_the_bottle(task_runs):
+    """grip-a-bottle: the bottle ends upright in the target circle, let go, with no collision, drop or
+    retry; task.json says so and its steps are in order."""
+    report, steps, out = _report(task_runs, "grip-a-bottle")
+    assert 20.0 < report["completion_time_s"] < 120.0
+    assert report["collisions"] == 0 and report["drops"] == 0 and report["failures"] == 0
+    assert steps[0] == "right: above the bottle" and steps[-1] == "left: away"
+    assert steps.index("right: close") < steps.index("left: close") < steps.index("right: open")
+    assert (out / "task.png").stat().st_size > 0 and (out / "summary.json").exists()
+
+
+@pytest.mark.slow
+def test_the_simulated_operator_passes_the_bottle_between_the_red_ones(task_runs):
     """grip-a-bottle-obstacles, seed 2: done, with at most the one brush of the held bottle against a red
     bottle that the plan's lift makes (docs/tasks.md), and no drop or retry."""
-    out = tmp_path / "obstacles"
-    assert main(["task", "grip-a-bottle-obstacles", "--seed", "2", "--timeout", "120", "--out", str(out)]) == 0
-    report = json.loads((out / "task.json").read_text())
-    assert report["success"] and report["drops"] == 0 and report["retries"] == 0
+    report, _, _ = _report(task_runs, "grip-a-bottle-obstacles")
+    assert report["drops"] == 0 and report["retries"] == 0
     assert report["collisions"] <= 1
     assert set(report["collision_detail"]["colliding_pairs"]) <= {"white_bottle / red_bottle_1"}
 
 
+@pytest.mark.slow
+def test_the_simulated_operator_opens_the_cabinet_and_shelves_the_bottle(task_runs):
+    """open-a-cabinet: the door pulled open by its handle to at least the detector's 60 degrees, the bottle
+    taken from inside to the marked square on the higher shelf; no collision (the door is the target),
+    drop or retry; the pulls come before the bottle's steps."""
+    report, steps, _ = _report(task_runs, "open-a-cabinet")
+    assert 30.0 < report["completion_time_s"] < 150.0
+    assert report["collisions"] == 0 and report["drops"] == 0 and report["failures"] == 0
+    pulls = [i for i, step in enumerate(steps) if step.startswith("right: pull the door")]
+    assert len(pulls) == 9 and steps[pulls[-1] + 1] == "right: let go of the handle"
+    assert steps.index("right: close on the handle") < pulls[0] < steps.index("right: close on the bottle")
+
+
+@pytest.mark.slow
+def test_the_simulated_operator_puts_the_bottle_in_the_basket_and_lifts_it_onto_the_shelf_with_both_arms(task_runs):
+    """place-a-basket-on-bookshelf: the right arm puts the bottle into the basket, both arms lift the basket
+    by its handles onto the bookshelf's top in shared moves and let go; no drop, retry or collision."""
+    report, steps, _ = _report(task_runs, "place-a-basket-on-bookshelf")
+    assert 30.0 < report["completion_time_s"] < 120.0
+    assert report["collisions"] == 0 and report["drops"] == 0 and report["failures"] == 0
+    assert steps.index("right: open") < steps.index("both: close") < steps.index("both: lift the basket") < steps.index(
+        "both: open")
+
+
 @pytest.mark.parametrize("argv, message", [
     (["task", "open-the-fridge"], "invalid choice: 'open-the-fridge'"),
-    (["task", "open-a-cabinet"], "has no plan for it yet"),
     (["task", "grip-a-bottle", "--seed", "-1"], "--seed -1"),
     (["task", "grip-a-bottle", "--timeout", "0"], "--timeout 0"),
     (["task", "grip-a-bottle", "--fix", "magic"], "fix must be one of"),
@@ -115,3 +165,20 @@ def test_a_task_without_its_scene_frame_is_refused_by_its_plan():
 
     with pytest.raises(ConfigurationError, match="target_circle"):
         task_named("grip-a-bottle").plan(SceneFacts({}, {}, {"white_bottle": 0.1}))
+
+
+def test_the_cabinet_and_basket_plans_refuse_scenes_without_what_they_read():
+    from drake_baxter.errors import ConfigurationError
+    from drake_baxter.tasks.plans import SceneFacts
+
+    frames = {"door_closed": np.eye(4), "shelf_target": np.eye(4)}
+    with pytest.raises(ConfigurationError, match="shelf_target"):
+        task_named("open-a-cabinet").plan(SceneFacts({}, {"door_closed": np.eye(4)}, {"white_bottle": 0.1}))
+    with pytest.raises(ConfigurationError, match=r"door as a scene target with a handle bar"):
+        task_named("open-a-cabinet").plan(SceneFacts({}, frames, {"white_bottle": 0.1}))
+    with pytest.raises(ConfigurationError, match="'white_bottle'"):
+        task_named("open-a-cabinet").plan(SceneFacts({}, frames, {}, {"door": np.zeros(3)}))
+    with pytest.raises(ConfigurationError, match="frame named top"):
+        task_named("place-a-basket-on-bookshelf").plan(SceneFacts({}, {}, {"white_bottle": 0.1, "basket": 0.0}))
+    with pytest.raises(ConfigurationError, match="'basket'"):
+        task_named("place-a-basket-on-bookshelf").plan(SceneFacts({}, {"top": np.eye(4)}, {"white_bottle": 0.1}))

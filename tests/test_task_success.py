@@ -7,7 +7,7 @@ import pytest
 
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.tasks.catalog import TASKS, task_named
-from drake_baxter.tasks.success import (BASKET_HEIGHT_M, CIRCLE_RADIUS_M, DOOR_OPEN_RAD, RELEASED_M, STILL_M_S,
+from drake_baxter.tasks.success import (BASKET_HANDLES_B, BASKET_HEIGHT_M, CIRCLE_RADIUS_M, DOOR_OPEN_RAD, RELEASED_M, STILL_M_S,
                                         TaskState, UPRIGHT_DEG, basket_on_bookshelf, bottle_in_circle,
                                         bottle_on_shelf)
 
@@ -63,13 +63,14 @@ def test_the_cabinet_is_done_with_the_door_open_and_the_bottle_on_the_higher_she
     assert not bottle_on_shelf(_shelf_state(DOOR_OPEN_RAD - 0.1, on_shelf))  # door left shut
     assert not bottle_on_shelf(_shelf_state(1.5, [0.8, -0.3, -0.23]))  # still in the lower compartment
     assert not bottle_on_shelf(_shelf_state(1.5, [0.8, 0.1, -0.01 + HALF]))  # beside the shelf
+    assert not bottle_on_shelf(_shelf_state(1.5, [0.8 + 0.1, -0.3, -0.01 + HALF]))  # on it, off the marked square
     with pytest.raises(ConfigurationError, match="door"):
         bottle_on_shelf(_shelf_state(None, on_shelf))
 
 
-def _basket_state(p_basket, p_bottle, basket_speed=0.0):
+def _basket_state(p_basket, p_bottle, basket_speed=0.0, tips=FAR_TIPS):
     return TaskState(objects={"white_bottle": _pose(p_bottle), "basket": _pose(p_basket)},
-                     speeds={"white_bottle": 0.0, "basket": basket_speed}, tips=FAR_TIPS,
+                     speeds={"white_bottle": 0.0, "basket": basket_speed}, tips=tips,
                      frames={"top": _pose([1.05, 0.0, 0.12])}, half_lengths={"white_bottle": HALF, "basket": 0.0})
 
 
@@ -81,6 +82,9 @@ def test_the_basket_task_is_done_with_the_bottle_in_the_basket_on_the_top_shelf(
     assert not basket_on_bookshelf(_basket_state(basket, basket + [0.0, 0.0, BASKET_HEIGHT_M + 0.1]))  # above it
     assert not basket_on_bookshelf(_basket_state(basket - [0, 0, 0.2], inside - [0, 0, 0.2]))  # below the shelf
     assert not basket_on_bookshelf(_basket_state(basket, inside, basket_speed=0.1))  # still moving
+    # Still held: fingertips on the handles are 0.26 m from the basket's origin, but at its handles.
+    on_handles = {side: basket + handle for side, handle in zip(("right", "left"), BASKET_HANDLES_B)}
+    assert not basket_on_bookshelf(_basket_state(basket, inside, tips=on_handles))
 
 
 def test_the_catalogue_names_the_thesiss_tasks_and_refuses_others():

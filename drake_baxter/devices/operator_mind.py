@@ -2,22 +2,27 @@
 
 A task plan (drake_baxter/tasks/plans.py) is a list of :class:`Step`: move one arm's tool to a pose
 computed from what the operator sees (the objects' poses), close or open a gripper. The operator
-does them in order, with one arm at a time, only through the Omni (thesis 5.4):
+does them in order, with one arm at a time or with both at once (``arm=BOTH``: a hand on each Omni),
+only through the Omni (thesis 5.4):
 
 - **move**: the stylus in the centre, the clutch pressed (that pose is the zero), then the stylus held
   off centre by the twist that drives the tool along a minimum-jerk reach to the goal
   (numerics/operator_model.py), the goal re-read from the seen objects at every tick, the error seen
   (with the reaction delay) corrected. Done when the reach is over and the seen error is within the
-  step's tolerance; then the clutch is released and the stylus re-centred.
+  step's tolerance; then the clutch is released and the stylus re-centred. A move of both arms (an
+  object carried by both grippers) gives each arm its goal and both one shared reach: one duration
+  (the slower arm's), one minimum-jerk timing, done when both are within tolerance, so that two
+  goals computed from one goal of the object keep the hands together all the way.
 - **close** / **open**: button 2 pressed for a tenth of a second if the gripper is not already so
-  (the operator counts its own presses), then a wait until the fingers are seen to stop.
+  (the operator counts its own presses), then a wait until the fingers are seen to stop; with both
+  arms, both buttons at once and a wait for both.
 
-A step that holds an object checks the grasp: the object seen more than ``DROP_DISTANCE_M`` from
-where it sat in the gripper is a drop. The operator then opens the gripper and goes back to the
-step the plan names (``retry_from``), with the goals re-read from where the object now is. A move
-that does not converge within ``STUCK_AFTER_S`` of its planned time is a failure, retried the same
-way. After ``MAX_RETRIES`` the operator gives up. Everything random (tremor, each reach's pace) is
-drawn from the seeded generator at construction.
+A step that holds an object checks the grasp of every arm it drives: the object seen more than
+``DROP_DISTANCE_M`` from where it sat in a gripper is a drop. The operator then opens the gripper and
+goes back to the step the plan names (``retry_from``), with the goals re-read from where the object
+now is. A move that does not converge within ``STUCK_AFTER_S`` of its planned time is a failure,
+retried the same way. After ``MAX_RETRIES`` the operator gives up. Everything random (tremor, each
+reach's pace) is drawn from the seeded generator at construction.
 """
 
 from __future__ import annotations
@@ -34,7 +39,8 @@ from drake_baxter.numerics.operator_model import (OperatorParams, Tremor, interp
                                                    reach_duration, segment_clearance, stylus_for_twist, turn)
 from drake_baxter.numerics.planner import rotation_exp
 
-__all__ = ["DROP_DISTANCE_M", "MAX_RETRIES", "Observation", "OperatorMind", "PlanView", "STUCK_AFTER_S", "Step", "StylusHand"]
+__all__ = ["BOTH", "DROP_DISTANCE_M", "MAX_RETRIES", "Observation", "OperatorMind", "PlanView", "STUCK_AFTER_S", "Step",
+           "StylusHand"]
 
 #: An object this far from where it sat in the gripper has been dropped [m].
 DROP_DISTANCE_M = 0.03
@@ -50,6 +56,8 @@ FINGER_STILL_M, FINGER_STILL_S = 1e-4, 0.2
 PACES = 256
 #: The longest wait for the fingers after a press [s] (a full stroke is 1 s).
 GRIPPER_WAIT_S = 2.0
+#: A step's ``arm`` for both arms at once (its move's goal is then a dict side -> X_WTool).
+BOTH = "both"
 
 
 @dataclass(frozen=True)
@@ -85,8 +93,11 @@ class PlanView:
 class Step:
     """One step of a task plan.
 
-    ``goal(view) -> X_WTool`` (4x4) for a move, from a :class:`PlanView`; ``holding``: the object this arm holds during
-    the step (checked for a drop); ``retry_from``: the step name to go back to after a failure."""
+    ``arm``: a side, or BOTH. ``goal(view) -> X_WTool`` (4x4) for a move, from a :class:`PlanView`; for both
+    arms ``-> {side: X_WTool}``. ``holding``: the object the step's arms hold during it (checked for a drop);
+    ``retry_from``: the step name to go back to after a failure. ``lost(view) -> bool``: for a grip that
+    turns on the object (fingers round a door's handle bar), how a lost grip is seen, in place of the
+    rigid grasp's drop check."""
 
     name: str
     arm: str
@@ -96,12 +107,18 @@ class Step:
     retry_from: str | None = None
     tolerance_m: float = 0.01
     tolerance_rad: float = 0.08
+    lost: Callable | None = None
 
     def __post_init__(self):
         if self.action not in ("move", "close", "open"):
             raise ConfigurationError(f"step {self.name!r}: action must be move, close or open, got {self.action!r}")
         if (self.action == "move") != (self.goal is not None):
             raise ConfigurationError(f"step {self.name!r}: a move needs a goal, and only a move has one")
+
+    @property
+    def arms(self) -> tuple[str, ...]:
+        """The sides this step drives."""
+        return ("right", "left") if self.arm == BOTH else (self.arm,)
 
 
 @dataclass
@@ -118,7 +135,7 @@ class StylusHand:
 @dataclass
 class _Reach:
     start_t: float
-    X_start: np.ndarray
+    X_start: dict  # side -> X_WTool when the reach began
     duration: float
 
 
@@ -133,8 +150,9 @@ class OperatorMind:
         if len(set(names)) != len(names):
             raise ConfigurationError("a task plan's step names must be distinct")
         for step in plan:
-            if step.arm not in sides:
-                raise ConfigurationError(f"step {step.name!r} drives the {step.arm} arm, which is not driven")
+            for arm in step.arms:
+                if arm not in sides:
+                    raise ConfigurationError(f"step {step.name!r} drives the {arm} arm, which is not driven")
             if step.retry_from is not None and step.retry_from not in names:
                 raise ConfigurationError(f"step {step.name!r} retries from an unknown step {step.retry_from!r}")
         self.plan, self.params, self._obstacles = list(plan), params, tuple(obstacles)
@@ -147,7 +165,7 @@ class OperatorMind:
         self.index, self._step_t, self._reach, self._start = 0, None, None, None
         self.updated_t = 0.0  # the time of the last update [s]
         self._grasps: dict = {}  # (arm, object) -> the object's pose in the tool when grasped
-        self._press_t = None
+        self._press_t, self._pressed = None, ()  # when the step pressed button 2, on which sides
         self.retries, self.drops, self.stuck, self.gave_up = 0, 0, 0, False
         self.events: list[tuple[float, str]] = []  # (time, what): step starts, drops, retries
 
@@ -197,38 +215,48 @@ class OperatorMind:
     # -- the actions --------------------------------------------------------------------------------
 
     def _move(self, t: float, step: Step, obs: Observation) -> None:
-        hand = self.hands[step.arm]
         if self._reach is None:
-            self._rest(hand)
+            for arm in step.arms:
+                self._rest(self.hands[arm])
             if t - self._step_t < CLUTCH_PAUSE_S:
                 return
-            hand.clutch = True
-            X_start = obs.tools[step.arm]
+            for arm in step.arms:
+                self.hands[arm].clutch = True
             pace = self._paces[self._reaches % PACES]
             self._reaches += 1
-            goal = self._goal(step, obs)
-            clearance = segment_clearance(X_start[:3, 3], goal[:3, 3], [obs.objects[name][:3, 3] for name in self._obstacles])
-            self._reach = _Reach(t, X_start, pace * reach_duration(X_start, goal, self.params, clearance))
+            goals = self._goals(step, obs)
+            obstacles = [obs.objects[name][:3, 3] for name in self._obstacles]
+            duration = max(reach_duration(obs.tools[arm], goals[arm], self.params,
+                                          segment_clearance(obs.tools[arm][:3, 3], goals[arm][:3, 3], obstacles))
+                           for arm in step.arms)  # the slower hand sets the shared pace
+            self._reach = _Reach(t, {arm: obs.tools[arm] for arm in step.arms}, pace * duration)
             return
         reach, delay = self._reach, self.params.reaction_delay_s
-        goal = self._goal(step, obs)
+        goals = self._goals(step, obs)
         tau = t - reach.start_t
         rate = minimum_jerk(tau / reach.duration)[1]
-        X_then = interpolate_pose(reach.X_start, goal, minimum_jerk((tau - delay) / reach.duration)[0])
-        v_ff = rate / reach.duration * (goal[:3, 3] - reach.X_start[:3, 3])
-        w_ff = rate / reach.duration * turn(reach.X_start[:3, :3], goal[:3, :3])
-        X_seen = obs.tools[step.arm]
+        then = minimum_jerk((tau - delay) / reach.duration)[0]
         k = self.params.correction_gain
-        v = v_ff + k * (X_then[:3, 3] - X_seen[:3, 3])
-        w = w_ff + k * turn(X_seen[:3, :3], X_then[:3, :3])
-        hand.p, hand.theta = stylus_for_twist(v, w, self._R_WD, *self._gains, self.params)
-        error_m = float(np.linalg.norm(goal[:3, 3] - X_seen[:3, 3]))
-        error_rad = float(np.linalg.norm(turn(X_seen[:3, :3], goal[:3, :3])))
-        if tau >= reach.duration + delay and error_m <= step.tolerance_m and error_rad <= step.tolerance_rad:
+        errors = {}
+        for arm in step.arms:
+            X_start, goal, X_seen = reach.X_start[arm], goals[arm], obs.tools[arm]
+            X_then = interpolate_pose(X_start, goal, then)
+            v_ff = rate / reach.duration * (goal[:3, 3] - X_start[:3, 3])
+            w_ff = rate / reach.duration * turn(X_start[:3, :3], goal[:3, :3])
+            v = v_ff + k * (X_then[:3, 3] - X_seen[:3, 3])
+            w = w_ff + k * turn(X_seen[:3, :3], X_then[:3, :3])
+            hand = self.hands[arm]
+            hand.p, hand.theta = stylus_for_twist(v, w, self._R_WD, *self._gains, self.params)
+            errors[arm] = (float(np.linalg.norm(goal[:3, 3] - X_seen[:3, 3])),
+                           float(np.linalg.norm(turn(X_seen[:3, :3], goal[:3, :3]))))
+        if tau >= reach.duration + delay and all(m <= step.tolerance_m and r <= step.tolerance_rad
+                                                 for m, r in errors.values()):
             self._next(t)
         elif tau > reach.duration + delay + STUCK_AFTER_S:
             self.stuck += 1
-            self._fail(t, f"stuck in {step.name} ({1e3 * error_m:.0f} mm, {np.degrees(error_rad):.0f} deg off)")
+            off = ", ".join((f"{arm}: " if len(errors) > 1 else "") + f"{1e3 * m:.0f} mm, {np.degrees(r):.0f} deg off"
+                            for arm, (m, r) in errors.items())
+            self._fail(t, f"stuck in {step.name} ({off})")
 
     def _close(self, t: float, step: Step, obs: Observation) -> None:
         self._toggle_to(t, step, obs, closed=True)
@@ -237,28 +265,41 @@ class OperatorMind:
         self._toggle_to(t, step, obs, closed=False)
 
     def _toggle_to(self, t: float, step: Step, obs: Observation, closed: bool) -> None:
-        hand = self.hands[step.arm]
-        self._rest(hand)
-        if hand.closed != closed and self._press_t is None:
-            self._press_t, hand.closed = t, closed
-        hand.button2 = self._press_t is not None and t - self._press_t < PRESS_S
+        for arm in step.arms:
+            self._rest(self.hands[arm])
+        if self._press_t is None:
+            self._pressed = tuple(arm for arm in step.arms if self.hands[arm].closed != closed)
+            if self._pressed:
+                self._press_t = t
+                for arm in self._pressed:
+                    self.hands[arm].closed = closed
+        for arm in self._pressed:
+            self.hands[arm].button2 = t - self._press_t < PRESS_S
         waited = t - (self._press_t if self._press_t is not None else self._step_t)
         if waited >= GRIPPER_WAIT_S or (waited >= PRESS_S + FINGER_STILL_S + self.params.reaction_delay_s
-                                        and self._fingers_still(step.arm, obs.t)):
-            if closed:  # remember where every object within reach sits in this gripper
-                X_tool_inv = np.linalg.inv(obs.tools[step.arm])
-                for name, X_WO in obs.objects.items():
-                    self._grasps[(step.arm, name)] = X_tool_inv @ X_WO
-            else:
-                for key in [key for key in self._grasps if key[0] == step.arm]:
-                    del self._grasps[key]
+                                        and all(self._fingers_still(arm, obs.t) for arm in step.arms)):
+            for arm in step.arms:
+                if closed:  # remember where every object within reach sits in this gripper
+                    X_tool_inv = np.linalg.inv(obs.tools[arm])
+                    for name, X_WO in obs.objects.items():
+                        self._grasps[(arm, name)] = X_tool_inv @ X_WO
+                else:
+                    for key in [key for key in self._grasps if key[0] == arm]:
+                        del self._grasps[key]
             self._next(t)
 
-    def _goal(self, step: Step, obs: Observation) -> np.ndarray:
-        goal = np.asarray(step.goal(PlanView(obs, self._start, self._grasps)), dtype=float)
-        if goal.shape != (4, 4) or not np.all(np.isfinite(goal)):
+    def _goals(self, step: Step, obs: Observation) -> dict:
+        """The step's goal of each arm it drives (side -> X_WTool)."""
+        goal = step.goal(PlanView(obs, self._start, self._grasps))
+        if step.arm != BOTH:
+            goal = {step.arm: goal}
+        elif not isinstance(goal, dict) or set(goal) != set(step.arms):
+            raise ConfigurationError(f"step {step.name!r}: a move of both arms needs a goal for each, "
+                                     "a dict right/left -> pose")
+        goals = {arm: np.asarray(X, dtype=float) for arm, X in goal.items()}
+        if any(X.shape != (4, 4) or not np.all(np.isfinite(X)) for X in goals.values()):
             raise ConfigurationError(f"step {step.name!r}: its goal is not a finite 4x4 pose")
-        return goal
+        return goals
 
     # -- bookkeeping --------------------------------------------------------------------------------
 
@@ -269,21 +310,27 @@ class OperatorMind:
     def _dropped(self, step: Step, obs: Observation) -> bool:
         if step.holding is None:
             return False
-        held = self._grasps.get((step.arm, step.holding))
-        if held is None:  # it was never closed on: a plan error, not a drop
-            raise ConfigurationError(f"step {step.name!r} holds {step.holding!r}, which no earlier step grasped")
-        X_TO = np.linalg.inv(obs.tools[step.arm]) @ obs.objects[step.holding]
-        return float(np.linalg.norm(X_TO[:3, 3] - held[:3, 3])) > DROP_DISTANCE_M
+        if step.lost is not None:
+            return bool(step.lost(PlanView(obs, self._start, self._grasps)))
+        dropped = False
+        for arm in step.arms:
+            held = self._grasps.get((arm, step.holding))
+            if held is None:  # it was never closed on: a plan error, not a drop
+                raise ConfigurationError(f"step {step.name!r} holds {step.holding!r}, which no earlier step grasped"
+                                         + (f" with the {arm} gripper" if step.arm == BOTH else ""))
+            X_TO = np.linalg.inv(obs.tools[arm]) @ obs.objects[step.holding]
+            dropped |= float(np.linalg.norm(X_TO[:3, 3] - held[:3, 3])) > DROP_DISTANCE_M
+        return dropped
 
     def _next(self, t: float) -> None:
         self._rest_all()
-        self.index, self._step_t, self._reach, self._press_t = self.index + 1, None, None, None
+        self.index, self._step_t, self._reach, self._press_t, self._pressed = self.index + 1, None, None, None, ()
 
     def _fail(self, t: float, what: str) -> None:
         step = self.plan[self.index]
         self.events.append((t, what))
         self._rest_all()
-        self._reach, self._press_t, self._step_t = None, None, None
+        self._reach, self._press_t, self._pressed, self._step_t = None, None, (), None
         if step.retry_from is None or self.retries >= MAX_RETRIES:
             self.gave_up = True
             self.events.append((t, "gave up"))

@@ -396,10 +396,9 @@ def bench_tasks(duration: float) -> dict:
     from drake_baxter.tasks.catalog import TASKS
 
     rates = {}
-    for name, spec_ in TASKS.items():
-        if spec_.plan is not None:
-            result = run_task(name, task_scenario(name, timeout_s=duration), progress=False)
-            rates[name] = result["end_t"] / result["wall_s"]
+    for name in TASKS:
+        result = run_task(name, task_scenario(name, timeout_s=duration), progress=False)
+        rates[name] = result["end_t"] / result["wall_s"]
     return {"duration_s": duration, "rtf": rates}
 
 

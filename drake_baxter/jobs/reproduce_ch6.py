@@ -230,8 +230,7 @@ def _write_rows(path: Path, rows: list[dict]) -> None:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``reproduce thesis-ch6`` (thesis-ch4 refuses them)."""
     parser.add_argument("--seeds", type=int, help="thesis-ch6: seeds per cell (default 3; --quick 1)")
-    parser.add_argument("--tasks", help="thesis-ch6: comma-separated task names (default: every task with a "
-                        "simulated operator's plan)")
+    parser.add_argument("--tasks", help="thesis-ch6: comma-separated task names (default: all four)")
     parser.add_argument("--configs", help=f"thesis-ch6: comma-separated configurations (default {','.join(CONFIGS)})")
     parser.add_argument("--timeout", type=float, help="thesis-ch6: each run's simulated time limit [s]")
     parser.add_argument("--workers", type=int, help="thesis-ch6: local processes (default: every core)")
@@ -246,11 +245,7 @@ def run(args: argparse.Namespace) -> int:
     from drake_baxter.numerics.operator_model import OperatorParams
     from drake_baxter.tasks.catalog import TASKS, task_named
 
-    tasks = ([task_named(name.strip()).name for name in args.tasks.split(",")] if args.tasks
-             else [name for name, spec_ in TASKS.items() if spec_.plan is not None])
-    without = [name for name in tasks if TASKS[name].plan is None]
-    if without:
-        raise ConfigurationError(f"--tasks: {without[0]} has no simulated operator's plan yet")
+    tasks = [task_named(name.strip()).name for name in args.tasks.split(",")] if args.tasks else list(TASKS)
     configs = [name.strip() for name in args.configs.split(",")] if args.configs else list(CONFIGS)
     seeds = args.seeds if args.seeds is not None else (1 if args.quick else 3)
     timeout = TIMEOUT_S if args.timeout is None else args.timeout

@@ -86,9 +86,6 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     from drake_baxter.tasks.judge import CHECK_S, TaskJudge
 
     spec_ = task_named(name)
-    if spec_.plan is None:
-        raise ConfigurationError(f"task {name}: the simulated operator has no plan for it yet (its success "
-                                 "detector exists: tasks/success.py); drive it yourself with drake-baxter teleop")
     sides = [arm.side for arm in scenario.arms]
     if sorted(sides) != ["left", "right"]:
         raise ConfigurationError(f"task {name} needs both arms; the scenario drives {sides}")
@@ -202,25 +199,30 @@ def task_report(name: str, scenario, seed: int, result: dict, summary: dict) -> 
     }
 
 
-def plot_task(out: Path, report: dict, trace: list, bottle: str = "white_bottle") -> Path:
-    """task.png: the steps on a time line (one row per arm) over the object's height; ``trace`` is a
-    TaskJudge's."""
+def plot_task(out: Path, report: dict, trace: list, objects=("white_bottle",)) -> Path:
+    """task.png: the steps on a time line (one row per arm; a step of both arms in both) over the
+    ``objects``' heights (and the door's angle when there is a door); ``trace`` is a TaskJudge's."""
     from drake_baxter.jobs.plots import plt  # pyplot on the Agg backend
     fig, (steps_ax, obj_ax) = plt.subplots(2, 1, figsize=(10, 5), sharex=True, height_ratios=[1, 2])
     for i, entry in enumerate(report["steps"]):
-        row = 1 if entry["step"].startswith("right") else 0
-        steps_ax.barh(row, entry["duration_s"], left=entry["start_s"], color=f"C{i % 10}", edgecolor="k")
+        rows = {"right": [1], "left": [0]}.get(entry["step"].split(":")[0], [0, 1])
+        for row in rows:
+            steps_ax.barh(row, entry["duration_s"], left=entry["start_s"], color=f"C{i % 10}", edgecolor="k")
     steps_ax.set_yticks([0, 1], ["left", "right"])
     steps_ax.set_title(f"{report['task']} (seed {report['seed']}): "
                        + (f"done at {report['completion_time_s']:.1f} s" if report["success"] else "not done"))
     t = np.array([entry[0] for entry in trace])
-    if len(t) and bottle in trace[0][2]:
-        z = np.array([entry[2][bottle][2] for entry in trace])
-        obj_ax.plot(t, 100 * z, label=f"{bottle} height [cm]")
+    if len(t):
+        for name in objects:
+            obj_ax.plot(t, 100 * np.array([entry[2][name][2] for entry in trace]), label=f"{name} height [cm]")
         ok = np.array([entry[1] for entry in trace], dtype=float)
         obj_ax.fill_between(t, obj_ax.get_ylim()[0], obj_ax.get_ylim()[1], where=ok > 0, color="g", alpha=0.2,
                             label="detector holds")
         obj_ax.legend(loc="upper left")
+        if trace[0][3] is not None:  # the cabinet's door
+            door_ax = obj_ax.twinx()
+            door_ax.plot(t, np.degrees([entry[3] for entry in trace]), "k--", label="door angle [deg]")
+            door_ax.legend(loc="upper right")
     obj_ax.set_xlabel("t [s]")
     path = out / "task.png"
     fig.tight_layout()
@@ -277,7 +279,7 @@ def run(args: argparse.Namespace) -> int:
         result["run_log"].remove()
         report = task_report(args.name, ran, args.seed, result, summary)
         write_json(folder.path / "task.json", report)
-        plot_task(folder.path, report, result["judge"].trace)
+        plot_task(folder.path, report, result["judge"].trace, [entry.name for entry in scenario.scene.objects])
         if result["interrupted"]:
             raise Interrupted(result["interrupted"], f"kept the {result['end_t']:.1f} s run so far in {out}")
     verdict = (f"done in {report['completion_time_s']:.1f} s" if report["success"] else "NOT done")

@@ -27,7 +27,7 @@ from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.model import models_dir
 
 __all__ = ["SCENE_SUFFIXES", "START_PENETRATION_TOLERANCE_M", "SceneInstances", "add_scene", "arm_reach_m",
-           "check_scene_at_start", "scene_file", "scene_files", "scene_object_bodies"]
+           "check_scene_at_start", "scene_file", "scene_files", "scene_object_bodies", "watched_bodies"]
 
 #: Model files a scene may load (SDFormat: each model has its model frame ``__model__``).
 SCENE_SUFFIXES = (".sdf",)
@@ -68,6 +68,8 @@ class SceneInstances:
     object_bodies: dict[str, RigidBody]
     #: Names of the objects the task grasps (``target: true``): not obstacles, not collisions.
     targets: frozenset[str]
+    #: The static models' bodies the task touches (``targets`` of a model entry), by body name.
+    target_parts: dict[str, RigidBody]
 
 
 def _parse(plant: MultibodyPlant, entry, where: str) -> ModelInstanceIndex:
@@ -84,11 +86,17 @@ def _parse(plant: MultibodyPlant, entry, where: str) -> ModelInstanceIndex:
 def add_scene(plant: MultibodyPlant, scene) -> SceneInstances:
     """Adds ``scene`` (a SceneConfig) to ``plant`` (not finalized): each model welded at X_WM by its
     model frame, each object free with its default pose X_WO. An empty scene adds nothing."""
-    models, objects, bodies = {}, {}, {}
+    models, objects, bodies, parts = {}, {}, {}, {}
     for i, entry in enumerate(scene.models):
         instance = _parse(plant, entry, f"scene.models[{i}]")
         plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("__model__", instance), X_from_pose(entry.X_WM))
         models[entry.name] = instance
+        for name in entry.targets:
+            if not plant.HasBodyNamed(name, instance):
+                have = sorted(plant.get_body(index).name() for index in plant.GetBodyIndices(instance))
+                raise ConfigurationError(f"scene.models[{i}].targets: {entry.file} has no body {name!r}; "
+                                         f"its bodies are {', '.join(have)}")
+            parts[name] = plant.GetBodyByName(name, instance)
     for i, entry in enumerate(scene.objects):
         instance = _parse(plant, entry, f"scene.objects[{i}]")
         body_indices = plant.GetBodyIndices(instance)
@@ -99,7 +107,21 @@ def add_scene(plant: MultibodyPlant, scene) -> SceneInstances:
         plant.SetDefaultFloatingBaseBodyPose(body, X_from_pose(entry.X_WO))
         objects[entry.name], bodies[entry.name] = instance, body
     targets = frozenset(entry.name for entry in scene.objects if entry.target)
-    return SceneInstances(models=models, objects=objects, object_bodies=bodies, targets=targets)
+    return SceneInstances(models=models, objects=objects, object_bodies=bodies, targets=targets, target_parts=parts)
+
+
+def watched_bodies(plant: MultibodyPlant, scene) -> dict[str, RigidBody]:
+    """What a task's operator and detector watch: each free object (by entry name) and each static
+    model's target body (by body name)."""
+    parts = {}
+    for entry in scene.models:
+        prefix = f"{entry.name}::"
+        for name in entry.targets:
+            (instance,) = [ModelInstanceIndex(i) for i in range(plant.num_model_instances())
+                           if plant.GetModelInstanceName(ModelInstanceIndex(i)).startswith(prefix)
+                           and plant.HasBodyNamed(name, ModelInstanceIndex(i))]
+            parts[name] = plant.GetBodyByName(name, instance)
+    return {**scene_object_bodies(plant, scene), **parts}
 
 
 def scene_object_bodies(plant: MultibodyPlant, scene) -> dict[str, RigidBody]:

@@ -102,8 +102,9 @@ def add_robot_plant(builder: DiagramBuilder, scenario: Scenario):
 def _ignored_by_scene_feedback(plant: MultibodyPlant, instances: BaxterInstances, scene: SceneInstances) -> list:
     """The geometries that are no obstacle to the scene_graph estimator: the robot's and the targets'."""
     owners = [*instances.all(), *(scene.objects[name] for name in scene.targets)]
-    return [geometry for instance in owners for index in plant.GetBodyIndices(instance)
-            for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(index))]
+    bodies = [plant.get_body(index) for instance in owners for index in plant.GetBodyIndices(instance)]
+    return [geometry for body in [*bodies, *scene.target_parts.values()]
+            for geometry in plant.GetCollisionGeometriesForBody(body)]
 
 
 def _filter_gripper_obstacle_contact(plant: MultibodyPlant, scene_graph, instances: BaxterInstances) -> None:
@@ -180,7 +181,7 @@ def make_robot_station(scenario: Scenario, timing: TimingPlan) -> tuple[Diagram,
             builder.ExportOutput(port, f"{side}.{name}")
     if scenario.scene.models or scenario.scene.objects:  # the collision count of a task (contact_episodes)
         recorder = builder.AddNamedSystem("contact_recorder", ContactRecorder(
-            plant, body_roles(plant, instances.all(), scene.objects, scene.targets), scenario.log_rate_hz))
+            plant, body_roles(plant, instances.all(), scene.objects, scene.targets, scene.target_parts), scenario.log_rate_hz))
         builder.Connect(plant.get_contact_results_output_port(), recorder.GetInputPort("contact_results"))
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")  # what a simulated operator sees

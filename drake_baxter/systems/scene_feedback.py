@@ -128,17 +128,22 @@ class SceneGraphFeedbackEstimator(LeafSystem):
         output.SetFromVector(np.concatenate([feedback.force_W, [feedback.min_signed_distance, float(feedback.in_contact)]]))
 
 
-def body_roles(plant: MultibodyPlant, robot_instances: Iterable, objects: dict, targets: Iterable[str]) -> dict:
+def body_roles(plant: MultibodyPlant, robot_instances: Iterable, objects: dict, targets: Iterable[str],
+               target_parts: dict | None = None) -> dict:
     """Body index -> (role, name) for the contact counter (numerics/contact_episodes.py's roles): the
-    robot's bodies by instance name, objects by entry name (``target`` for the targets), everything
-    else ``static`` (the world, obstacle boxes, welded scene models) by instance name."""
+    robot's bodies by instance name, objects by entry name (``target`` for the targets), the static
+    models' ``target_parts`` (name -> body: a door to open) ``target`` by name, everything else
+    ``static`` (the world, obstacle boxes, welded scene models) by instance name."""
     robot, targets = set(robot_instances), set(targets)
     instance_of_object = {instance: name for name, instance in objects.items()}
+    part_of_body = {body.index(): name for name, body in (target_parts or {}).items()}
     roles = {}
     for index in range(plant.num_bodies()):
         body = plant.get_body(BodyIndex(index))
         instance = body.model_instance()
-        if instance in robot:
+        if body.index() in part_of_body:
+            roles[body.index()] = ("target", part_of_body[body.index()])
+        elif instance in robot:
             roles[body.index()] = ("robot", plant.GetModelInstanceName(instance))
         elif instance in instance_of_object:
             name = instance_of_object[instance]

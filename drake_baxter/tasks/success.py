@@ -2,15 +2,15 @@
 
 A detector reads a :class:`TaskState`: the free objects' poses and speeds, the fingertips'
 positions, the scene's named frames and the door's angle. Every task ends with its objects let go
-and still, so each detector also asks that no fingertip centre is within ``RELEASED_M`` of the
-placed object and that it moves slower than ``STILL_M_S``. Thresholds are stated assumptions (the
+and still, so each detector also asks that no fingertip centre is within ``RELEASED_M`` of where the
+placed object is held (its centre; the basket's handles) and that it moves slower than ``STILL_M_S``. Thresholds are stated assumptions (the
 thesis's observers judged by eye):
 
 - grip-a-bottle (both versions): the bottle stands (its axis within ``UPRIGHT_DEG`` of vertical) with
   its bottom centre inside the target circle (``models/scenes/table.sdf``: radius 0.08 m) and on the
   table (within ``RESTING_M``).
 - open-a-cabinet: the door is open at least ``DOOR_OPEN_RAD`` and the bottle stands on the higher
-  shelf (its bottom centre within the shelf's half-extents around the frame ``shelf_target``).
+  shelf's marked square (its bottom centre within ``SHELF_HALF_M`` of the frame ``shelf_target``).
 - place-a-basket-on-bookshelf: the bottle is inside the basket (its centre within the basket's inner
   half-extents, above its floor) and the basket's floor rests on the top shelf (``top``).
 """
@@ -34,12 +34,15 @@ STILL_M_S = 0.02
 DOOR_OPEN_RAD = math.radians(60.0)
 #: The target circle's radius (table.sdf's visual) [m].
 CIRCLE_RADIUS_M = 0.08
-#: The higher shelf's half-extents around shelf_target, x and y (cabinet.sdf: 0.4 x 0.6 m inside) [m].
-SHELF_HALF_M = np.array([0.18, 0.28])
+#: The half-extents of the higher shelf's marked target square around shelf_target, x and y (cabinet.sdf) [m].
+SHELF_HALF_M = np.array([0.08, 0.08])
 #: The bookshelf's top surface half-extents around ``top`` (bookshelf.sdf: 0.3 x 0.9 m) [m].
 TOP_HALF_M = np.array([0.15, 0.45])
 #: The basket's inner half-extents, x and y, and its wall height (basket.sdf) [m].
 BASKET_INNER_HALF_M, BASKET_HEIGHT_M = np.array([0.12, 0.17]), 0.15
+#: Its handle bars' centres in its frame (basket.sdf), right then left [m]: where it is held, so where
+#: "released" is measured.
+BASKET_HANDLES_B = np.array([[0.0, -0.145, 0.216], [0.0, 0.145, 0.216]])
 
 
 @dataclass(frozen=True)
@@ -75,11 +78,13 @@ def _bottom(state: TaskState, name: str) -> np.ndarray:
     return X[:3, 3] - state.half_lengths[name] * X[:3, 2]
 
 
-def released_and_still(state: TaskState, name: str) -> bool:
-    """No fingertip within RELEASED_M of the object's centre, and it moves slower than STILL_M_S."""
-    p = state.object(name)[:3, 3]
+def released_and_still(state: TaskState, name: str, held_at_O=None) -> bool:
+    """No fingertip within RELEASED_M of where the object is held (``held_at_O``: points in its frame;
+    default its origin), and it moves slower than STILL_M_S."""
+    X = state.object(name)
+    points = [X[:3, 3]] if held_at_O is None else [X[:3, :3] @ p + X[:3, 3] for p in np.asarray(held_at_O)]
     return (state.speeds[name] < STILL_M_S
-            and all(np.linalg.norm(np.asarray(tip) - p) > RELEASED_M for tip in state.tips.values()))
+            and all(np.linalg.norm(np.asarray(tip) - p) > RELEASED_M for tip in state.tips.values() for p in points))
 
 
 def bottle_in_circle(state: TaskState, bottle: str = "white_bottle") -> bool:
@@ -110,4 +115,4 @@ def basket_on_bookshelf(state: TaskState, bottle: str = "white_bottle", basket: 
     on_top = top[:3, :3].T @ (X_WB[:3, 3] - top[:3, 3])
     return (bool(np.all(np.abs(inside[:2]) <= BASKET_INNER_HALF_M)) and 0.0 <= inside[2] <= BASKET_HEIGHT_M
             and _upright(X_WB) and bool(np.all(np.abs(on_top[:2]) <= TOP_HALF_M)) and abs(on_top[2]) <= RESTING_M
-            and released_and_still(state, basket) and state.speeds[bottle] < STILL_M_S)
+            and released_and_still(state, basket, BASKET_HANDLES_B) and state.speeds[bottle] < STILL_M_S)
