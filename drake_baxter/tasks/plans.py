@@ -184,8 +184,8 @@ HANDLE_APPROACH_M = 0.25
 #: The hand backs off the handle this far before going round the door's free edge [m].
 BACK_OFF_M = 0.10
 #: The bottle is drawn out until its centre is this far in front of the hinge line [m]: clear of the
-#: cabinet by 3 cm, and as far from the body as that allows (raising it 5 cm nearer, the arm reached
-#: the limits of s0 and e1).
+#: cabinet by 3 cm, and as far from the body as that allows (drawn out 5 cm further, nearer the body,
+#: the raise took the arm to the limits of s0 and e1).
 OUT_M = 0.05
 #: How high the bottle is lifted off the compartment's floor [m] (0.1 m below the shelf above it), and
 #: how far its bottom clears the shelf on the way in [m].
