@@ -5,6 +5,7 @@ import json
 import pytest
 
 from drake_baxter.cli import main
+from drake_baxter.tasks.catalog import TASKS
 
 
 @pytest.mark.slow
