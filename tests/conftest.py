@@ -1,5 +1,4 @@
-"""Shared fixtures: the official Baxter description (a test reference only) and a finalized plant; and
-which tests run alone (``serial``)."""
+"""Shared fixtures: the official Baxter description (a test reference only) and a finalized plant."""
 
 import os
 from pathlib import Path
@@ -12,20 +11,6 @@ from hypothesis import settings
 settings.register_profile("ci", derandomize=True, deadline=None)
 if os.environ.get("CI"):
     settings.load_profile("ci")
-
-# Tests that keep wall-clock time (processes paced in real time, a browser, a roscore, Ctrl-C timing,
-# benchmarks): `bash tools/run test` runs them after the others, one at a time, with nothing beside
-# them; the others share the machine's cores (pytest-xdist).
-SERIAL_MODULES = {"test_bench", "test_live_input", "test_ros_bridge", "test_ros_end_to_end", "test_roscore",
-                  "test_signals", "test_socket_ends", "test_socket_link", "test_teleop_browser", "test_teleop_live",
-                  "test_transport", "test_two_processes"}
-
-
-def pytest_collection_modifyitems(config, items):
-    for item in items:
-        if item.module.__name__.rsplit(".", 1)[-1] in SERIAL_MODULES:
-            item.add_marker(pytest.mark.serial)
-
 
 REFERENCE = Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "baxter_common"
 OFFICIAL_URDF = REFERENCE / "baxter_description" / "urdf" / "baxter.urdf"
