@@ -113,14 +113,8 @@ def add_scene(plant: MultibodyPlant, scene) -> SceneInstances:
 def watched_bodies(plant: MultibodyPlant, scene) -> dict[str, RigidBody]:
     """What a task's operator and detector watch: each free object (by entry name) and each static
     model's target body (by body name)."""
-    parts = {}
-    for entry in scene.models:
-        prefix = f"{entry.name}::"
-        for name in entry.targets:
-            (instance,) = [ModelInstanceIndex(i) for i in range(plant.num_model_instances())
-                           if plant.GetModelInstanceName(ModelInstanceIndex(i)).startswith(prefix)
-                           and plant.HasBodyNamed(name, ModelInstanceIndex(i))]
-            parts[name] = plant.GetBodyByName(name, instance)
+    parts = {name: plant.GetBodyByName(name, _entry_instance(plant, entry))
+             for entry in scene.models for name in entry.targets}
     return {**scene_object_bodies(plant, scene), **parts}
 
 
@@ -128,12 +122,17 @@ def scene_object_bodies(plant: MultibodyPlant, scene) -> dict[str, RigidBody]:
     """Each free object's body in a plant built with ``scene`` (by its entry name)."""
     bodies = {}
     for entry in scene.objects:
-        prefix = f"{entry.name}::"
-        (instance,) = [ModelInstanceIndex(i) for i in range(plant.num_model_instances())
-                       if plant.GetModelInstanceName(ModelInstanceIndex(i)).startswith(prefix)]
-        (index,) = plant.GetBodyIndices(instance)
+        (index,) = plant.GetBodyIndices(_entry_instance(plant, entry))
         bodies[entry.name] = plant.get_body(index)
     return bodies
+
+
+def _entry_instance(plant: MultibodyPlant, entry) -> ModelInstanceIndex:
+    """The model instance a scene entry added (scoped by the entry's name: ``name::model``)."""
+    prefix = f"{entry.name}::"
+    (instance,) = [ModelInstanceIndex(i) for i in range(plant.num_model_instances())
+                   if plant.GetModelInstanceName(ModelInstanceIndex(i)).startswith(prefix)]
+    return instance
 
 
 def arm_reach_m(plant: MultibodyPlant, context, side: str) -> tuple[np.ndarray, float]:

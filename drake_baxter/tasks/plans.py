@@ -62,6 +62,11 @@ def _pose(R: np.ndarray, p) -> np.ndarray:
     return X
 
 
+def _rotation_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return _pose(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.zeros(3))
+
+
 def _heading_frame(R: np.ndarray, z) -> np.ndarray:
     """A frame with its z along ``z`` (vertical) and its x as near R's x heading as can be."""
     x = R[:, 0].copy()
@@ -91,8 +96,7 @@ def _tip_at(facts: SceneFacts, arm: str, R_WTool: np.ndarray, p_WTip) -> np.ndar
 
 def _upright_at(X_WO: np.ndarray, p, turn_rad: float = 0.0) -> np.ndarray:
     """The object standing upright at p (its z along z_W), its heading turned by ``turn_rad`` about z_W."""
-    c, s = np.cos(turn_rad), np.sin(turn_rad)
-    return _pose(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ _heading_frame(X_WO[:3, :3], [0.0, 0.0, 1.0]), p)
+    return _pose(_rotation_z(turn_rad)[:3, :3] @ _heading_frame(X_WO[:3, :3], [0.0, 0.0, 1.0]), p)
 
 
 def grip_a_bottle_plan(facts: SceneFacts, bottle: str = "white_bottle") -> list[Step]:
@@ -192,11 +196,6 @@ OUT_M = 0.05
 LIFT_IN_CABINET_M, SHELF_CLEARANCE_M = 0.02, 0.03
 #: The right gripper pointing into the cabinet (+x_W), fingers closing horizontally (along y_W).
 _R_FORWARD = np.array([[0.0, 0.0, 1.0], [0.0, -1.0, 0.0], [1.0, 0.0, 0.0]])
-
-
-def _rotation_z(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return _pose(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.zeros(3))
 
 
 def door_angle(X_WClosed: np.ndarray, X_WDoor: np.ndarray) -> float:
