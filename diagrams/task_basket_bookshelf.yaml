@@ -8,7 +8,7 @@
 name: task_basket_bookshelf
 duration_s: 5.0
 plant:
-  time_step: 0.002
+  time_step: 0.002   # not 5 ms: the bottle in the basket does not come to rest there (docs/tasks.md, Speed)
   contact_model: hydroelastic_with_fallback
   discrete_contact_approximation: lagged
 command_link: {delay_s: 0.01}    # the default scenario's network, each way

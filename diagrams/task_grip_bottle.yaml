@@ -5,7 +5,7 @@
 name: task_grip_bottle
 duration_s: 5.0
 plant:
-  time_step: 0.002
+  time_step: 0.005   # the grasps hold as at 2 ms (docs/tasks.md, Speed), at 1.6x the speed
   contact_model: hydroelastic_with_fallback   # the gripper holds a bottle only with hydroelastic tips
   discrete_contact_approximation: lagged
 command_link: {delay_s: 0.01}    # the default scenario's network, each way

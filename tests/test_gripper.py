@@ -109,12 +109,12 @@ def test_servo_step_invariants(closure, command, max_step, measured):
     assert 0.0 <= q_l <= spec.FINGER_STROKE and -spec.FINGER_STROKE <= q_r <= 0.0
 
 
-def _bottle_scene(contact_model: str):
+def _bottle_scene(contact_model: str, time_step: float = 0.002):
     """Baxter with grippers, both arms held at the ready pose, and a free bottle; the right gripper's
     servo takes a constant command source. Returns (simulator, plant, instances, bottle, command)."""
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(
-        time_step=0.002, contact_model=contact_model, discrete_contact_approximation="lagged"), builder)
+        time_step=time_step, contact_model=contact_model, discrete_contact_approximation="lagged"), builder)
     instances = add_baxter(plant, grippers=True)
     bottle = plant.AddRigidBody("bottle", plant.AddModelInstance("bottle"), SpatialInertia.SolidCylinderWithMass(
         BOTTLE_MASS, BOTTLE_RADIUS, BOTTLE_LENGTH, [0, 0, 1]))
@@ -152,10 +152,11 @@ def _bottle_in_gripper(simulator, plant, bottle):
     return (X_WBase.inverse() @ plant.EvalBodyPoseInWorld(context, bottle)).translation()
 
 
-def test_closed_gripper_holds_a_bottle_and_drops_it_when_opened():
+@pytest.mark.parametrize("time_step", [0.002, 0.005])  # the task scenarios' plant steps
+def test_closed_gripper_holds_a_bottle_and_drops_it_when_opened(time_step):
     """Hydroelastic fingertips: after closing (0.5 s), the bottle moves < 0.2 mm in the gripper over 2 s
     against gravity, squeezed at the force limit; opened, it falls away (> 0.1 m in 0.6 s)."""
-    simulator, plant, instances, bottle, command = _bottle_scene("hydroelastic_with_fallback")
+    simulator, plant, instances, bottle, command = _bottle_scene("hydroelastic_with_fallback", time_step)
     simulator.AdvanceTo(0.5)
     held = _bottle_in_gripper(simulator, plant, bottle)
     assert abs(held[2] - 0.11) < 0.01  # it slid a little while the fingers closed, no more

@@ -34,7 +34,9 @@ from drake_baxter.ros.roscore import free_port, start_roscore, stop_roscore
 from test_roscore import require_roscore
 from test_two_processes import gripper_scenario
 
-pytestmark = pytest.mark.slow
+# A real-time test that found the machine too busy (a process fell behind real time) runs again, at
+# most twice; any other failure, or a third busy run, fails.
+pytestmark = [pytest.mark.slow, pytest.mark.flaky(reruns=2, only_rerun=["machine is too busy"])]
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ["--scenario", str(ROOT / "diagrams" / "teleop_right.yaml"), "--scenario-text", "{duration_s: 3}"]
@@ -197,6 +199,14 @@ def summary(path: Path) -> dict:
     return json.loads((path / "summary.json").read_text())
 
 
+def assert_kept_real_time(processes, tmp_path):
+    """First of a run's timing checks: every process kept real time (else the machine is too busy)."""
+    for name in ("robot", "operator"):
+        behind = summary(tmp_path / name)["max_behind_real_time_s"]
+        assert behind < 0.1, f"the {name} fell {behind:.2f} s behind real time: the machine is too busy"
+    assert "behind real time" not in processes.output("fake"), "fake-baxter fell behind: the machine is too busy"
+
+
 def test_operator_drives_the_fake_baxter_through_the_ros_robot_server_despite_garbage(ros, tmp_path):
     processes, _, _ = ros
     garbage = ("garbage", [sys.executable, "-c", GARBAGE, "60"])
@@ -205,8 +215,8 @@ def test_operator_drives_the_fake_baxter_through_the_ros_robot_server_despite_ga
     codes = run_session(processes, tmp_path, scenario, extra_nodes=[garbage])
     assert codes == (0, 0), processes.output("operator")[-2000:] + processes.output("server")[-2000:]
     robot, operator = summary(tmp_path / "robot"), summary(tmp_path / "operator")
-    assert robot["backend"] == "ros" and robot["max_behind_real_time_s"] < 0.1, "the machine is too busy"
-    assert "behind real time" not in processes.output("fake"), "the machine is too busy"
+    assert_kept_real_time(processes, tmp_path)
+    assert robot["backend"] == "ros"
     arm = robot["arms"]["right"]
     # Garbage on /robot/joint_states refused and counted by reason, never forwarded.
     assert {"non_finite", "bad_names", "wrong_count", "stale"} <= set(robot["joint_states_rejected"])
@@ -246,6 +256,7 @@ def test_omni_driver_topics_drive_an_arm(ros, tmp_path):
     omni = ("omni", [sys.executable, "-c", OMNI_NODE, "60"])
     codes = run_session(processes, tmp_path, OMNI_SCENARIO, ["--input", "omni-ros"], extra_nodes=[omni])
     assert codes == (0, 0), processes.output("operator")[-2000:]
+    assert_kept_real_time(processes, tmp_path)
     operator = summary(tmp_path / "operator")
     assert operator["omni_ros"]["right"]["rejects"].get("non_finite", 0) >= 1  # the NaN burst, refused
     log = np.load(tmp_path / "operator" / "log.npz")

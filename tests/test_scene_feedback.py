@@ -75,6 +75,24 @@ def test_on_boxes_the_scene_graph_estimator_is_the_sphere_box_one(box_scene, p, 
     assert np.allclose(force, reference.force_W, atol=1e-7)
 
 
+_POINT = st.tuples(st.floats(-1.0, 2.0), st.floats(-1.5, 1.5), st.floats(-0.2, 3.0))
+
+
+@settings(max_examples=60)
+@given(points=st.lists(_POINT, min_size=2, max_size=12))
+def test_the_distance_is_the_nearest_obstacles_whatever_came_before(box_scene, points):
+    """The estimator's first, narrower query is sized from the last evaluation (a cost only): along any
+    sequence of points, near the boxes and up to 3 m from them, the same distance, contact and force as
+    the sphere-box estimator's."""
+    boxes, diagrams = box_scene
+    context, estimator, _, _ = diagrams["spring"]
+    for p in points:
+        reference = feedback_force(p, RADIUS, boxes, model="spring", **FORCES)
+        force, distance, contact = _feedback(context, estimator, p)
+        assert distance == pytest.approx(reference.min_signed_distance, abs=1e-9)
+        assert contact == float(reference.in_contact) and np.allclose(force, reference.force_W, atol=1e-7)
+
+
 def test_on_the_table_box_the_distance_is_the_closed_form(box_scene):
     """Above the table's top (axis-aligned, top at z = -0.05 m): z + 0.05 - r; beyond its front edge
     (x = 0.55 m), the distance to the edge line; the spring pushes up with k x penetration."""
@@ -129,8 +147,8 @@ def test_on_a_bottle_the_distance_is_the_cylinders_and_drakes_sphere_distance(bo
         assert contact == float(expected <= 0)
     if expected <= 0:
         assert np.linalg.norm(force) == pytest.approx(min(-100.0 * expected, 3.3), abs=1e-9)
-    else:
-        assert np.all(force == 0)
+    else:  # (exactly touching, a rounding below zero gives k x 1e-17)
+        assert np.all(force == 0) if expected > 1e-12 else np.linalg.norm(force) <= 1e-12
     if _cylinder_signed_distance(p_BP) > 1e-3:  # Drake's sphere-cylinder distance, the probe placed at p
         plant_context = plant.GetMyMutableContextFromRoot(context)
         plant.SetFreeBodyPose(plant_context, probe, RigidTransform(p_WP))

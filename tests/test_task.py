@@ -9,10 +9,11 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource
 
 from drake_baxter.cli import main
+from drake_baxter.errors import ConfigurationError
 from drake_baxter.numerics.haptics import HapticParams, HapticState, process_sample
 from drake_baxter.numerics.planner import rotation_exp
 from drake_baxter.systems.stylus_port import PortStylus, PortStylusSource, stylus_vector
@@ -50,6 +51,67 @@ def test_the_port_stylus_source_is_the_omni_on_what_the_port_holds():
         context = source.GetMyContextFromRoot(simulator.get_context())
         assert source.GetOutputPort("rejected_samples").Eval(context)[0] == 11
         assert np.all(source.GetOutputPort("twist_command").Eval(context) == 0.0)
+
+
+class _Hand(LeafSystem):
+    """A hand that changes the stylus every ``period`` (an unrestricted update, as SimulatedOperator's):
+    the next of ``readings`` each time."""
+
+    def __init__(self, readings, period):
+        super().__init__()
+        self._readings = readings
+        self.DeclareDiscreteState(1)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._next)
+        self.DeclareVectorOutputPort("stylus", 14, lambda c, out: out.SetFromVector(
+            readings[int(c.get_discrete_state(0).get_value()[0]) % len(readings)]),
+                                     prerequisites_of_calc={self.all_state_ticket()})
+
+    def _next(self, context, state):
+        count = state.get_mutable_discrete_state(0)
+        count.SetAtIndex(0, count.GetAtIndex(0) + 1)
+
+
+def test_a_port_held_between_the_operators_looks_samples_in_blocks_as_the_omni_does_at_every_tick():
+    """A reading held for 10 ms (a simulated operator's): the block source's outputs equal the per-tick
+    source's at every time (bit for bit, through clutch presses, button-2 toggles and rejected NaN
+    readings), and its command frame holds the per-tick rows of the last 11 ticks."""
+    rng = np.random.default_rng(3)
+    readings = []
+    for i in range(40):
+        p = np.full(3, np.nan) if i % 13 == 7 else rng.normal(0.0, 0.01, 3)
+        readings.append(stylus_vector(p, rotation_exp(rng.normal(0.0, 0.2, 3)), i % 9 != 4, i % 6 == 0))
+
+    def hand_and(source):  # a diagram of its own: no other system's events between the block's
+        builder = DiagramBuilder()
+        hand, source = builder.AddSystem(_Hand(readings, 0.01)), builder.AddSystem(source)
+        builder.Connect(hand.get_output_port(), source.GetInputPort("stylus"))
+        return Simulator(builder.Build()), source
+
+    # The force at the robot's 100 Hz, as in a task: no update of the block source's state between its blocks.
+    (simulator_a, per_tick), (simulator_b, blocks) = (
+        hand_and(PortStylusSource(PortStylus(), rate_hz=1000.0, force_rate_hz=100.0)),
+        hand_and(PortStylusSource(PortStylus(held_period_s=0.01), rate_hz=1000.0, force_rate_hz=100.0, frame_ticks=11)))
+    names = ("twist_command", "clutch", "gripper", "command_stamp", "rejected_samples")
+    rows, compared = {}, 0
+    for k in range(1, 800):
+        for simulator in (simulator_a, simulator_b):
+            simulator.AdvanceTo(k * 0.0005)  # at each tick and half way between
+        a, b = per_tick.GetMyContextFromRoot(simulator_a.get_context()), blocks.GetMyContextFromRoot(simulator_b.get_context())
+        row = np.concatenate([per_tick.GetOutputPort(name).Eval(a) for name in names])
+        assert np.array_equal(row, np.concatenate([blocks.GetOutputPort(name).Eval(b) for name in names])), k
+        if k % 2:  # half way after tick (k - 1) / 2: its row
+            rows[(k - 1) // 2] = row
+            frame = blocks.GetOutputPort("command_frame").Eval(b)
+            newest = int(frame[0])
+            assert newest == (k - 1) // 2
+            for i, entry in enumerate(frame[1:].reshape(11, 7)):
+                tick = newest - 10 + i
+                expected = np.concatenate([rows[tick][:6], rows[tick][8:9]]) if tick >= 0 else np.zeros(7)
+                assert np.array_equal(entry, expected), (k, tick)
+                compared += 1
+    assert compared > 4000 and rows[399][9] > 0 and len({tuple(r[:6]) for r in rows.values()}) > 20
+    with pytest.raises(ConfigurationError, match="whole number of device ticks"):
+        PortStylusSource(PortStylus(held_period_s=0.0105), rate_hz=1000.0)
 
 
 # The four tasks end to end, one seed each, the recommended wiring. Each is a `drake-baxter task` process

@@ -58,7 +58,8 @@ from drake_baxter.scenario import DEFAULT_SCENARIO, load_scenario, with_override
 from drake_baxter.stations.network import link_seed
 from drake_baxter.systems.rate_mismatch_delay import packet_uniforms
 
-pytestmark = pytest.mark.slow
+# A run that found the machine too busy to keep real time runs again, at most twice (tests/test_ros_end_to_end.py).
+pytestmark = [pytest.mark.slow, pytest.mark.flaky(reruns=2, only_rerun=["machine is too busy"])]
 
 SCENARIO = "{duration_s: 3}"
 #: The planner at 200 Hz: a lossy link sends at every planner tick, and SocketLink's send path costs

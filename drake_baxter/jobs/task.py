@@ -80,7 +80,7 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     from drake_baxter.stations.arm_log import robot_side_signals
     from drake_baxter.stations.robot import oriented_boxes
     from drake_baxter.stations.teleop import build_teleop_diagram
-    from drake_baxter.systems.simulated_operator import SimulatedOperator
+    from drake_baxter.systems.simulated_operator import OPERATOR_RATE_HZ, SimulatedOperator
     from drake_baxter.systems.stylus_port import PortStylus
     from drake_baxter.tasks.catalog import task_named
     from drake_baxter.tasks.judge import CHECK_S, TaskJudge
@@ -109,7 +109,7 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
             builder.Connect(operator.GetOutputPort(f"{side}.stylus"), station.GetInputPort(f"{side}.stylus"))
         operator_box.update(operator=operator, judge=judge)
 
-    handles = build_teleop_diagram(scenario, meshcat=meshcat, styluses={side: PortStylus() for side in sides},
+    handles = build_teleop_diagram(scenario, meshcat=meshcat, styluses={side: PortStylus(1.0 / OPERATOR_RATE_HZ) for side in sides},
                                    extras=extras, log=log_dir is not None)
     operator, judge = operator_box["operator"], operator_box["judge"]
     simulator = Simulator(handles.diagram)

@@ -129,8 +129,11 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None, 
     """
     validate(scenario)
     styluses = styluses_of(scenario) if styluses is None else styluses
-    precomputed = all(callable(getattr(stylus, "sample_many", None)) for stylus in styluses.values())
-    timing = plan_timing(scenario, batches=planner_batches, precomputed_stylus=precomputed)
+    # A planner may batch where each tick's command is known by the time it is read: a stylus known in
+    # advance, one sampled in batches (live), or a port that changes only on a grid (held_period_s).
+    in_batches = all(callable(getattr(stylus, "sample_many", None)) or getattr(stylus, "held_period_s", None)
+                     for stylus in styluses.values())
+    timing = plan_timing(scenario, batches=planner_batches, precomputed_stylus=in_batches)
     builder = DiagramBuilder()
     stations, plant, instances = add_stations(builder, scenario, timing, styluses)
     sides = [arm.side for arm in scenario.arms]

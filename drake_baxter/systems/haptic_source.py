@@ -134,7 +134,8 @@ class HapticSource(LeafSystem):
             must be a whole number. Default (None): rate_hz. Pass the rate at which the
             force input changes.
         block_s: precomputed path only: length of one block of precomputed ticks [s].
-        frame_ticks: precomputed path only: with n > 0, an extra output ``command_frame``
+        frame_ticks: precomputed path (or a subclass sampling in blocks, systems/stylus_port.py)
+            only: with n > 0, an extra output ``command_frame``
             (1 + 7 n) = [index of the last device tick strictly before t; then for each
             of the n ticks up to it, oldest first, twist (6) and stamp (1)] (rows of ticks
             before 0 are zeros). A consumer that runs in frames (the planner catching up
@@ -199,6 +200,9 @@ class HapticSource(LeafSystem):
                 "(rate_hz / force_rate_hz a whole number >= 1)")
         self._force_period = ticks_per_force_update * self._period
         block_ticks = max(1, round(positive_finite(block_s, "block_s") * self._rate_hz))
+        if not (isinstance(frame_ticks, int) and frame_ticks >= 0):
+            raise ConfigurationError(f"frame_ticks must be a whole number >= 0, got {frame_ticks!r}")
+        self._frame_ticks_wanted = frame_ticks
 
         self._force_port = self.DeclareVectorInputPort("force_W", 3)
         self._force_index = self.DeclareDiscreteState(_FORCE_INITIAL[3:])  # [mean |F|^2, last device tick]
@@ -219,24 +223,16 @@ class HapticSource(LeafSystem):
             self._history = np.zeros((LIVE_HISTORY_TICKS, _NUM_COMMAND_COLUMNS))
             self._computed, self._carried = -1, HapticState.initial()
             prerequisites = {self.time_ticket()}
+            row_at = self._precomputed_row_at
         else:
-            initial = _pack_live_state(np.zeros(_NUM_COMMAND_COLUMNS), HapticState.initial())
-            self._live_index = self.DeclareDiscreteState(initial)
-            self.DeclarePeriodicDiscreteUpdateEvent(
-                period_sec=self._period, offset_sec=0.0, update=self._update_stylus)
-            prerequisites = {self.discrete_state_ticket(self._live_index)}
+            row_at, prerequisites = self._declare_sampling()
 
         def command_output(name):
             columns = COMMAND_COLUMNS[name]
-            size = columns.stop - columns.start
-            if self._precomputed:
-                def calc(context, output):
-                    output.SetFromVector(self._precomputed_row(context.get_time())[columns])
-            else:
-                def calc(context, output):
-                    output.SetFromVector(
-                        context.get_discrete_state(self._live_index).get_value()[columns])
-            return self.DeclareVectorOutputPort(name, BasicVector(size), calc,
+
+            def calc(context, output):
+                output.SetFromVector(row_at(context)[columns])
+            return self.DeclareVectorOutputPort(name, BasicVector(columns.stop - columns.start), calc,
                                                 prerequisites_of_calc=prerequisites)
 
         self._twist_port = command_output("twist_command")
@@ -245,15 +241,29 @@ class HapticSource(LeafSystem):
         self._stamp_port = command_output("command_stamp")
         self._rejected_port = command_output("rejected_samples")
         self._rendered_force_port = self.DeclareStateOutputPort("rendered_force", self._rendered)
-        if not (isinstance(frame_ticks, int) and frame_ticks >= 0):
-            raise ConfigurationError(f"frame_ticks must be a whole number >= 0, got {frame_ticks!r}")
-        if frame_ticks and not self._precomputed:
+        if frame_ticks and not (self._precomputed or self._frames_from_state):
             raise ConfigurationError("frame_ticks needs a stylus known in advance (with sample_many): "
                                      "a live device's ticks are sampled one at a time")
         self._frame_ticks = frame_ticks
         if frame_ticks:
             self.DeclareVectorOutputPort("command_frame", BasicVector(1 + 7 * frame_ticks),
-                                         self._calc_command_frame, prerequisites_of_calc={self.time_ticket()})
+                                         self._calc_command_frame, prerequisites_of_calc=prerequisites)
+
+    #: Whether the per-tick rows of a stylus with no sample_many are in the state (a subclass that
+    #: samples in blocks, systems/stylus_port.py): then a command frame can be read from it.
+    _frames_from_state = False
+
+    def _declare_sampling(self):
+        """The per-tick path: its state and event; returns (row of the last tick before the context's
+        time, the prerequisites of reading it). A subclass may sample otherwise."""
+        initial = _pack_live_state(np.zeros(_NUM_COMMAND_COLUMNS), HapticState.initial())
+        self._live_index = self.DeclareDiscreteState(initial)
+        self.DeclarePeriodicDiscreteUpdateEvent(period_sec=self._period, offset_sec=0.0, update=self._update_stylus)
+        return (lambda context: context.get_discrete_state(self._live_index).get_value()[:_NUM_COMMAND_COLUMNS],
+                {self.discrete_state_ticket(self._live_index)})
+
+    def _precomputed_row_at(self, context) -> np.ndarray:
+        return self._precomputed_row(context.get_time())
 
     @property
     def period(self) -> float:
@@ -328,12 +338,16 @@ class HapticSource(LeafSystem):
         frame = np.zeros((self._frame_ticks, 7))
         first = newest - self._frame_ticks + 1
         if newest >= 0:
-            rows = self._rows(max(first, 0), newest)
+            rows = self._frame_rows(context, max(first, 0), newest)
             frame[len(frame) - len(rows):, :6] = rows[:, COMMAND_COLUMNS["twist_command"]]
             frame[len(frame) - len(rows):, 6] = rows[:, COMMAND_COLUMNS["command_stamp"].start]
         values = output.get_mutable_value()
         values[0] = newest
         values[1:] = frame.reshape(-1)
+
+    def _frame_rows(self, context, first: int, last: int) -> np.ndarray:
+        """The command rows of ticks ``first`` to ``last`` (0 <= first <= last) for a command frame."""
+        return self._rows(first, last)
 
     def _precomputed_row(self, t: float) -> np.ndarray:
         tick = self._last_tick_before(t)

@@ -33,6 +33,9 @@ from drake_baxter.validation import finite_vector, positive_finite
 
 __all__ = ["ContactRecorder", "SceneGraphFeedbackEstimator", "body_roles", "feedback_from_point_distances"]
 
+#: The estimator first asks for the geometries within this beyond the last nearest obstacle [m].
+NEAR_FIRST_M = 0.05
+
 
 def feedback_from_point_distances(distances: Iterable[tuple[float, np.ndarray, str]], radius: float, *, model: str,
                                   constant_force_N: float, stiffness_N_per_m: float, max_force_N: float,
@@ -83,6 +86,7 @@ class SceneGraphFeedbackEstimator(LeafSystem):
         validate_feedback_parameters(radius, (), model, constant_force_N, stiffness_N_per_m, max_force_N,
                                      no_obstacle_distance)
         self._ignored = frozenset(ignored_geometries)
+        self._guess_m = 0.0  # the last nearest obstacle's signed distance [m] (_calc)
         self._parameters = dict(radius=float(radius), model=model, constant_force_N=constant_force_N,
                                 stiffness_N_per_m=stiffness_N_per_m, max_force_N=max_force_N,
                                 no_obstacle_distance=no_obstacle_distance)
@@ -116,12 +120,24 @@ class SceneGraphFeedbackEstimator(LeafSystem):
             value.set_value(self._unknown())
             return
         query = self._query_port.Eval(context)
+        # First only the geometries within a little more than the last nearest obstacle's distance: when
+        # one is there, it is the nearest, and only those can touch the sphere, so the result is the one
+        # asking for all would give (most geometries are the robot's). Else all. The guess is a cost
+        # only, never a result: any context gives the same outputs.
+        radius, far = self._parameters["radius"], self._parameters["no_obstacle_distance"]
+        distances = self._obstacle_distances(query, p_WE, min(far, radius + self._guess_m + NEAR_FIRST_M))
+        if not distances:
+            distances = self._obstacle_distances(query, p_WE, far)
+        feedback = feedback_from_point_distances(distances, **self._parameters)
+        self._guess_m = max(feedback.min_signed_distance, 0.0)
+        value.set_value(feedback)
+
+    def _obstacle_distances(self, query, p_WE: np.ndarray, threshold: float) -> list:
         inspector = query.inspector()
         # A gradient Drake cannot define (a point on a medial axis of some shapes) pushes nowhere.
-        distances = [(d.distance, d.grad_W if np.all(np.isfinite(d.grad_W)) else np.zeros(3), inspector.GetName(d.id_G))
-                     for d in query.ComputeSignedDistanceToPoint(p_WE, self._parameters["no_obstacle_distance"])
-                     if d.id_G not in self._ignored and math.isfinite(d.distance)]
-        value.set_value(feedback_from_point_distances(distances, **self._parameters))
+        return [(d.distance, d.grad_W if np.all(np.isfinite(d.grad_W)) else np.zeros(3), inspector.GetName(d.id_G))
+                for d in query.ComputeSignedDistanceToPoint(p_WE, threshold)
+                if d.id_G not in self._ignored and math.isfinite(d.distance)]
 
     def _calc_stacked(self, context: Context, output: BasicVector) -> None:
         feedback = self._cache.Eval(context)
