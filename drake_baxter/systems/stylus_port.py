@@ -4,8 +4,9 @@
 decides the stylus from what it sees of the simulation, so it must be a system of the diagram and
 hand its stylus over a port. :class:`PortStylusSource` reads that port at each device tick, on the
 per-tick path (a reading equal to the last accepted one only renews the command's stamp: the same
-outputs as processing it, for a person whose hand changes at their own rate), and is otherwise the HapticSource: the same guard (a non-finite or non-rotation
-reading is rejected and counted, the arm holds), the same clutch, gripper and force rendering.
+outputs as processing it), and is otherwise the HapticSource: the same guard (a non-finite or
+non-rotation reading is rejected and counted, the arm holds), the same clutch, gripper and force
+rendering.
 
 A person's hand changes at their own rate. When the port is known to change only at
 ``t = k held_period_s`` (a :class:`~drake_baxter.systems.simulated_operator.SimulatedOperator`, whose
@@ -56,6 +57,7 @@ class PortStylus:
         return self.reading
 
 
+_STAMP, _REJECTED = COMMAND_COLUMNS["command_stamp"].start, COMMAND_COLUMNS["rejected_samples"].start
 # The carried HapticState in a block source's state: p_DZ_D (3), R_DZ (9), button1, button2, gripper,
 # stamp, rejected.
 _CARRIED_SIZE = 17
@@ -82,10 +84,8 @@ class PortStylusSource(HapticSource):
             raise ConfigurationError(f"PortStylusSource needs a PortStylus, got {type(stylus).__name__}")
         self._port_stylus = stylus
         self._frames_from_state = stylus.held_period_s is not None
-        self._stylus_port = None
         super().__init__(stylus, **kwargs)
-        if self._stylus_port is None:
-            self._stylus_port = self.DeclareVectorInputPort("stylus", STYLUS_PORT_SIZE)
+        self._stylus_port = self.DeclareVectorInputPort("stylus", STYLUS_PORT_SIZE)
         if stylus.held_period_s is None:
             # The last reading and 1 if it was accepted: a reading equal to an accepted last one gives the
             # same command with a new stamp (process_sample has no other effect then), without the arithmetic.
@@ -98,7 +98,6 @@ class PortStylusSource(HapticSource):
         if not is_whole_multiple(held, self._period):
             raise ConfigurationError(f"PortStylus held_period_s = {held} s must be a whole number of device "
                                      f"ticks ({self._period} s)")
-        self._stylus_port = self.DeclareVectorInputPort("stylus", STYLUS_PORT_SIZE)
         self._block_ticks = round(held / self._period)
         # Blocks kept: the newest and enough older ones for a command frame reaching back from its last tick.
         self._kept_blocks = 1 + math.ceil(max(self._frame_ticks_wanted - 1, 0) / self._block_ticks)
@@ -126,11 +125,11 @@ class PortStylusSource(HapticSource):
         rows[0], carried = process_sample(_unpack_carried(x[-_CARRIED_SIZE:]), times[0], p, R, b1, b2, self._params)
         if n > 1:
             rows[1:], carried = process_sample(carried, times[1], p, R, b1, b2, self._params)
-            if carried.rejected > rows[0, 9]:
-                rows[1:, 9] = rows[0, 9] + np.arange(1, n)
-                carried = carried._replace(rejected=int(rows[-1, 9]))
+            if carried.rejected > rows[0, _REJECTED]:
+                rows[1:, _REJECTED] = rows[0, _REJECTED] + np.arange(1, n)
+                carried = carried._replace(rejected=int(rows[-1, _REJECTED]))
             else:
-                rows[1:, 8] = times[1:]
+                rows[1:, _STAMP] = times[1:]
                 carried = carried._replace(stamp=float(times[-1]))
         y = discrete_state.get_mutable_value(self._blocks_index)
         kept = self._block_rows(x)
