@@ -53,7 +53,7 @@ from drake_baxter.stations.network import FEEDBACK_FIELDS
 from drake_baxter.stations.operator import make_operator_station, styluses_of
 from drake_baxter.stations.socket_ends import (OPERATOR_END_COUNTERS, connect_operator_link_end,
                                                make_operator_link_end, operator_clock_phase)
-from drake_baxter.stations.timing import plan_timing
+from drake_baxter.stations.timing import plan_timing, styluses_in_batches
 from drake_baxter.validation import positive_finite
 
 __all__ = ["Q0_MISMATCH_RAD", "add_arguments", "operator_summary", "run"]
@@ -100,8 +100,7 @@ def _operator_station(scenario: Scenario, styluses=None):
     """(the OperatorStation, its timing plan), built before any socket exists; ``styluses`` (side ->
     Stylus) replaces the scenario's scripted ones."""
     styluses = styluses_of(scenario) if styluses is None else styluses
-    timing = plan_timing(scenario, precomputed_stylus=all(
-        callable(getattr(stylus, "sample_many", None)) for stylus in styluses.values()))
+    timing = plan_timing(scenario, precomputed_stylus=styluses_in_batches(styluses))
     return make_operator_station(scenario, timing, styluses), timing
 
 

@@ -100,7 +100,7 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
                             np.random.default_rng(seed),
                             obstacles=[entry.name for entry in scenario.scene.objects if not entry.target])
         bodies = {k: body.index() for k, body in judge.bodies.items()}
-        operator = builder.AddNamedSystem("simulated_operator", SimulatedOperator(mind, bodies))
+        operator = builder.AddNamedSystem("simulated_operator", SimulatedOperator(mind, bodies, OPERATOR_RATE_HZ))
         robot, station = stations["robot"], stations["operator"]
         builder.Connect(robot.GetOutputPort("body_poses"), operator.GetInputPort("body_poses"))
         for side in sides:

@@ -32,7 +32,7 @@ from drake_baxter.stations.arm_log import ArmLogger, add_arm_logger
 from drake_baxter.stations.network import make_network_link
 from drake_baxter.stations.operator import make_operator_station, styluses_of
 from drake_baxter.stations.robot import make_robot_station
-from drake_baxter.stations.timing import TimingPlan, plan_timing
+from drake_baxter.stations.timing import TimingPlan, plan_timing, styluses_in_batches
 
 __all__ = ["STATIONS", "TeleopDiagram", "add_stations", "build_teleop_diagram", "connect_stations", "set_initial_state"]
 
@@ -129,11 +129,7 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None, 
     """
     validate(scenario)
     styluses = styluses_of(scenario) if styluses is None else styluses
-    # A planner may batch where each tick's command is known by the time it is read: a stylus known in
-    # advance, one sampled in batches (live), or a port that changes only on a grid (held_period_s).
-    in_batches = all(callable(getattr(stylus, "sample_many", None)) or getattr(stylus, "held_period_s", None)
-                     for stylus in styluses.values())
-    timing = plan_timing(scenario, batches=planner_batches, precomputed_stylus=in_batches)
+    timing = plan_timing(scenario, batches=planner_batches, precomputed_stylus=styluses_in_batches(styluses))
     builder = DiagramBuilder()
     stations, plant, instances = add_stations(builder, scenario, timing, styluses)
     sides = [arm.side for arm in scenario.arms]

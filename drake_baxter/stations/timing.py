@@ -18,7 +18,7 @@ from drake_baxter.systems.rate_mismatch_delay import link_event_schedule
 from drake_baxter.systems.tick_order import COMMIT_SHIFT_S, LINK_SHIFT_S
 from drake_baxter.validation import is_whole_multiple
 
-__all__ = ["LinkTiming", "TimingPlan", "plan_timing", "safety_latency_s", "solve_phase_s"]
+__all__ = ["LinkTiming", "TimingPlan", "plan_timing", "safety_latency_s", "solve_phase_s", "styluses_in_batches"]
 
 #: The longest batch a planner takes at once [planner ticks] (its command frame grows with it).
 MAX_BATCH_TICKS = 10_000
@@ -135,6 +135,14 @@ def _commit_schedule(planner_period: float, sends: tuple[float, float], deliveri
     # each delivery (or, when it comes before the tick, just before it).
     period, offset = deliveries
     return (period, offset % period, -LINK_SHIFT_S - COMMIT_SHIFT_S if same_tick else COMMIT_SHIFT_S), None
+
+
+def styluses_in_batches(styluses) -> bool:
+    """Whether each tick's command of every stylus is known by the time it is read, so that a planner may
+    batch (plan_timing's ``precomputed_stylus``): a stylus known in advance or sampled in batches (with
+    ``sample_many``), or a port that changes only on a grid (``held_period_s``, systems/stylus_port.py)."""
+    return all(callable(getattr(stylus, "sample_many", None)) or getattr(stylus, "held_period_s", None)
+               for stylus in styluses.values())
 
 
 def plan_timing(scenario: Scenario, *, batches: bool = True, precomputed_stylus: bool = True) -> TimingPlan:

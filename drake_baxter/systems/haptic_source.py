@@ -202,7 +202,7 @@ class HapticSource(LeafSystem):
         block_ticks = max(1, round(positive_finite(block_s, "block_s") * self._rate_hz))
         if not (isinstance(frame_ticks, int) and frame_ticks >= 0):
             raise ConfigurationError(f"frame_ticks must be a whole number >= 0, got {frame_ticks!r}")
-        self._frame_ticks_wanted = frame_ticks
+        self._frame_ticks = frame_ticks
 
         self._force_port = self.DeclareVectorInputPort("force_W", 3)
         self._force_index = self.DeclareDiscreteState(_FORCE_INITIAL[3:])  # [mean |F|^2, last device tick]
@@ -244,7 +244,6 @@ class HapticSource(LeafSystem):
         if frame_ticks and not (self._precomputed or self._frames_from_state):
             raise ConfigurationError("frame_ticks needs a stylus known in advance (with sample_many): "
                                      "a live device's ticks are sampled one at a time")
-        self._frame_ticks = frame_ticks
         if frame_ticks:
             self.DeclareVectorOutputPort("command_frame", BasicVector(1 + 7 * frame_ticks),
                                          self._calc_command_frame, prerequisites_of_calc=prerequisites)

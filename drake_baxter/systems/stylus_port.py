@@ -100,7 +100,7 @@ class PortStylusSource(HapticSource):
                                      f"ticks ({self._period} s)")
         self._block_ticks = round(held / self._period)
         # Blocks kept: the newest and enough older ones for a command frame reaching back from its last tick.
-        self._kept_blocks = 1 + math.ceil(max(self._frame_ticks_wanted - 1, 0) / self._block_ticks)
+        self._kept_blocks = 1 + math.ceil(max(self._frame_ticks - 1, 0) / self._block_ticks)
         rows = self._kept_blocks * self._block_ticks * _NUM_COMMAND_COLUMNS
         # [first tick of the newest block, the kept blocks' rows (oldest first), the carried state after them].
         state0 = np.concatenate([[-self._block_ticks], np.zeros(rows), _pack_carried(HapticState.initial())])
