@@ -198,6 +198,8 @@ def test_the_simulated_operator_puts_the_bottle_in_the_basket_and_lifts_it_onto_
 @pytest.mark.parametrize("argv, message", [
     (["task", "open-the-fridge"], "invalid choice: 'open-the-fridge'"),
     (["task", "grip-a-bottle", "--seed", "-1"], "--seed -1"),
+    (["task", "grip-a-bottle", "--haptic-hz", "0"], "haptic_hz must be a finite number > 0, got 0.0"),
+    (["task", "grip-a-bottle", "--robot-hz", "0"], "robot_hz must be a finite number > 0, got 0.0"),
     (["task", "grip-a-bottle", "--timeout", "0"], "--timeout 0"),
     (["task", "grip-a-bottle", "--fix", "magic"], "fix must be one of"),
     (["task", "grip-a-bottle", "--haptic-hz", "-5"], "haptic_hz"),

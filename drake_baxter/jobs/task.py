@@ -54,7 +54,9 @@ def task_scenario(name: str, scenario_path: str | None = None, overlay: str | No
         raise ConfigurationError(f"--timeout {timeout_s!r}: must be in (0, 3600] s")
     if method is not None:
         base = dataclasses.replace(base, planner=dataclasses.replace(base.planner, method=method))
-    scenario = sweep_scenario(base, haptic_hz or base.omni.rate_hz, robot_hz or base.robot.command_rate_hz,
+    # `is None`, not `or`: --haptic-hz 0 is a bad rate to refuse, not the default.
+    scenario = sweep_scenario(base, base.omni.rate_hz if haptic_hz is None else haptic_hz,
+                              base.robot.command_rate_hz if robot_hz is None else robot_hz,
                               base.command_link.delay_s * 1e3 if delay_ms is None else delay_ms, fix,
                               duration_s=float(timeout_s))
     return dataclasses.replace(scenario, name=f"{base.name}_seed{seed}", random_seed=seed)
