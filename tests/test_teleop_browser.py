@@ -43,7 +43,8 @@ def test_keys_in_a_real_browser_drive_the_arm_and_the_recording_replays(tmp_path
             try:
                 page = browser.new_page(viewport={"width": 1280, "height": 800})
                 page.goto(f"http://localhost:{port}")
-                page.get_by_text("WASD clutch F").wait_for(timeout=30_000)  # the key map is in the panel
+                # The key map is in the panel once the page has the whole scene: 31 s on a busy day here.
+                page.get_by_text("WASD clutch F").wait_for(timeout=90_000)
                 page.mouse.click(640, 500)  # focus the scene, not a control
                 time.sleep(0.5)
                 page.keyboard.press("KeyF")  # clutch on
