@@ -8,7 +8,7 @@
 name: task_basket_bookshelf
 duration_s: 5.0
 plant:
-  time_step: 0.002   # not 5 ms: the bottle in the basket does not come to rest there (docs/tasks.md, Speed)
+  time_step: 0.005   # as the other tasks (docs/tasks.md, Speed)
   contact_model: hydroelastic_with_fallback
   discrete_contact_approximation: lagged
 command_link: {delay_s: 0.01}    # the default scenario's network, each way
@@ -20,6 +20,7 @@ arms:
   - side: left
 scene:
   models:
+    - {file: floor.sdf, name: floor, X_WM: {xyz: [0.0, 0.0, -0.93]}}   # under everything: what falls off lands
     - {file: table.sdf, name: table, X_WM: {xyz: [0.55, 0.0, -0.93]}}          # top at z = -0.10 m, x 0.25 to 0.85 m
     - {file: bookshelf.sdf, name: bookshelf, X_WM: {xyz: [0.55, 0.0, -0.10]}}   # on the table's back, top at 0.10 m
   objects:

@@ -18,6 +18,7 @@ arms:
   - side: left
 scene:
   models:
+    - {file: floor.sdf, name: floor, X_WM: {xyz: [0.0, 0.0, -0.93]}}   # under everything: what falls off lands
     - {file: table.sdf, name: table, X_WM: {xyz: [0.8, 0.0, -0.93]}}   # top at z = -0.10 m (floor at -0.93)
   objects:
     - {file: bottle_white.sdf, name: white_bottle, X_WO: {xyz: [0.65, -0.35, 0.0]}, target: true}

@@ -19,6 +19,7 @@ arms:
   - side: left
 scene:
   models:
+    - {file: floor.sdf, name: floor, X_WM: {xyz: [0.0, 0.0, -0.93]}}   # under everything: what falls off lands
     # front face at x = 0.62 m in front of the right arm, the door's hinge at (0.60, -0.18) m;
     # lower compartment floor at z = -0.28 m. The door is touched on purpose: no collision.
     - {file: cabinet.sdf, name: cabinet, X_WM: {xyz: [0.62, -0.35, -0.93]}, targets: [door]}

@@ -23,6 +23,11 @@ class OutputError(DrakeBaxterError):
     """An output path cannot be written, would leave its folder, or would replace a run without --force."""
 
 
+class SimulationDiverged(DrakeBaxterError):
+    """The physics went non-finite (Drake refused a NaN pose): no input's fault, but no result either;
+    the command keeps the run so far and says where it went wrong."""
+
+
 class Interrupted(KeyboardInterrupt):
     """SIGINT (Ctrl-C) or SIGTERM arrived: the command stops, keeps what it finished, and exits.
 

@@ -57,6 +57,34 @@ def test_each_scene_loads_and_its_objects_rest_still_for_a_second(path):
     assert len(t) == int(round(1.0 * scenario.log_rate_hz)) + 1 and not any(pairs)  # nothing collides at rest
 
 
+FLOOR_Z = -0.93  # every task scenario welds floor.sdf here, under its furniture
+
+
+@pytest.mark.parametrize("path", TASKS, ids=lambda path: path.stem)
+def test_what_falls_off_the_furniture_lands_on_the_floor(path):
+    """The first object, let go upright 0.4 m above the floor beside the furniture (a bottle knocked off
+    grip-a-bottle-obstacles' table once fell for 13 s, 830 m, until its spin overflowed to NaN): 2 s later
+    it stands on the floor, its bottom within 3 mm of the surface (a bottle still rocks on its base then,
+    by a few degrees at up to 10 cm/s, and is still after about 4 s)."""
+    from pydrake.math import RigidTransform
+
+    scenario = load_scenario(path)
+    handles = build_teleop_diagram(scenario, log=False)
+    simulator = Simulator(handles.diagram)
+    handles.set_initial_state(simulator.get_mutable_context())
+    plant = handles.plant
+    entry = scenario.scene.objects[0]
+    body = scene_object_bodies(plant, scenario.scene)[entry.name]
+    context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
+    bottom = 0.1 if "bottle" in entry.file else 0.0  # the bottles' origin is their centre, the basket's its bottom
+    plant.SetFreeBodyPose(context, body, RigidTransform([1.6, 0.0, FLOOR_Z + 0.4 + bottom]))
+    simulator.AdvanceTo(2.0)
+    context = plant.GetMyContextFromRoot(simulator.get_context())
+    z = plant.EvalBodyPoseInWorld(context, body).translation()[2] - bottom
+    speed = np.linalg.norm(plant.EvalBodySpatialVelocityInWorld(context, body).translational())
+    assert abs(z - FLOOR_Z) < 0.003 and speed < 0.15, (entry.name, z, speed)
+
+
 def _cabinet_alone(torque: float):
     """The cabinet welded at the origin in a 0.5 ms plant, a constant torque on the door's hinge."""
     builder = DiagramBuilder()

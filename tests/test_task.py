@@ -163,12 +163,12 @@ def test_the_simulated_operator_grips_passes_and_places_the_bottle(task_runs):
 
 @pytest.mark.slow
 def test_the_simulated_operator_passes_the_bottle_between_the_red_ones(task_runs):
-    """grip-a-bottle-obstacles, seed 2: done, with at most the one brush of the held bottle against a red
-    bottle that the plan's lift makes (docs/tasks.md), and no drop or retry."""
+    """grip-a-bottle-obstacles, seed 2: done with no collision, drop or retry, and the red bottles stand
+    where they stood (the lift takes the white one over them: it used to knock red bottle 1 over)."""
     report, _, _ = _report(task_runs, "grip-a-bottle-obstacles")
-    assert report["drops"] == 0 and report["retries"] == 0
-    assert report["collisions"] <= 1
-    assert set(report["collision_detail"]["colliding_pairs"]) <= {"white_bottle / red_bottle_1"}
+    assert report["drops"] == 0 and report["retries"] == 0 and report["collisions"] == 0
+    assert sorted(report["obstacles_moved_m"]) == ["red_bottle_1", "red_bottle_2"]
+    assert max(report["obstacles_moved_m"].values()) < 0.005
 
 
 @pytest.mark.slow
@@ -193,6 +193,44 @@ def test_the_simulated_operator_puts_the_bottle_in_the_basket_and_lifts_it_onto_
     assert report["collisions"] == 0 and report["drops"] == 0 and report["failures"] == 0
     assert steps.index("right: open") < steps.index("both: close") < steps.index("both: lift the basket") < steps.index(
         "both: open")
+
+
+def test_the_basket_plans_first_reach_passes_over_the_bottle_not_through_its_cap():
+    """The right hand's first reach (a straight line from its start, interpolate_pose) to above the
+    bottle on the bookshelf: wherever the open fingers are within reach of the bottle (their tip centre
+    within the bottle's radius + 5 cm of its axis), the pads' lower end (3.5 mm below the tip centre) is
+    over the bottle's top by at least 1 cm. It was not (the goal held the tips at the top, the reach rose
+    from below it): at a 5 ms plant step seed 2 knocked the bottle and the grasp stuck on it."""
+    from drake_baxter.devices.operator_mind import Observation, PlanView
+    from drake_baxter.numerics.kinematics import pose_from_vector
+    from drake_baxter.numerics.operator_model import interpolate_pose
+    from drake_baxter.robot.scene import scene_object_bodies
+    from drake_baxter.scenario import SCENARIO_DIR, load_scenario
+    from drake_baxter.stations.teleop import build_teleop_diagram
+    from drake_baxter.tasks.catalog import scene_facts
+
+    scenario = load_scenario(SCENARIO_DIR / "task_basket_bookshelf.yaml")
+    handles = build_teleop_diagram(scenario, log=False)
+    context = handles.diagram.CreateDefaultContext()
+    handles.set_initial_state(context)
+    plant, robot = handles.plant, handles.stations["robot"]
+    plant_context = plant.GetMyContextFromRoot(context)
+    facts = scene_facts(plant, robot.GetSubsystemByName("scene_graph"), plant_context, scenario)
+    tools = {side: pose_from_vector(robot.GetOutputPort(f"{side}.X_WTool").Eval(robot.GetMyContextFromRoot(context)))
+             for side in ("right", "left")}
+    objects = {name: plant.EvalBodyPoseInWorld(plant_context, body).GetAsMatrix4()
+               for name, body in scene_object_bodies(plant, scenario.scene).items()}
+    seen = Observation(0.0, tools, objects, {"right": 0.04, "left": 0.04})
+    X_goal = task_named("place-a-basket-on-bookshelf").plan(facts)[0].goal(PlanView(seen, seen, {}))["right"]
+    p_bottle, radius = objects["white_bottle"][:3, 3], 0.02
+    top = p_bottle[2] + facts.half_lengths["white_bottle"]
+    near = 0
+    for fraction in np.linspace(0.0, 1.0, 401):
+        p_tip = (interpolate_pose(tools["right"], X_goal, fraction) @ facts.X_ToolTip["right"])[:3, 3]
+        if np.hypot(*(p_tip[:2] - p_bottle[:2])) < radius + 0.05:
+            near += 1
+            assert p_tip[2] - 0.0035 >= top + 0.01, (fraction, p_tip, top)
+    assert near > 0  # the check looked where the fingers come close
 
 
 @pytest.mark.parametrize("argv, message", [
@@ -246,3 +284,43 @@ def test_the_cabinet_and_basket_plans_refuse_scenes_without_what_they_read():
         task_named("place-a-basket-on-bookshelf").plan(SceneFacts({}, {}, {"white_bottle": 0.1, "basket": 0.0}))
     with pytest.raises(ConfigurationError, match="'basket'"):
         task_named("place-a-basket-on-bookshelf").plan(SceneFacts({}, {"top": np.eye(4)}, {"white_bottle": 0.1}))
+
+
+def test_a_task_whose_physics_diverges_is_a_one_line_error_and_keeps_its_run(tmp_path, monkeypatch, capsys):
+    """A body gone non-finite (here the bottle set moving at an infinite speed at the start; in the wild a
+    bottle that fell off the world spun up until its pose overflowed): Drake refuses the pose, and `task`
+    says so in one line with the time, exits 2 and keeps task.json (not a success, `diverged` saying what
+    happened) and the log of the run so far."""
+    from pydrake.multibody.math import SpatialVelocity
+
+    from drake_baxter.robot.scene import scene_object_bodies
+    from drake_baxter.stations import teleop
+
+    real = teleop.set_initial_state
+
+    def exploding(stations, plant, instances, scenario, root_context):
+        real(stations, plant, instances, scenario, root_context)
+        bottle = scene_object_bodies(plant, scenario.scene)["white_bottle"]
+        plant.SetFreeBodySpatialVelocity(plant.GetMyMutableContextFromRoot(root_context), bottle,
+                                         SpatialVelocity(np.zeros(3), np.array([0.0, 0.0, np.inf])))
+
+    monkeypatch.setattr(teleop, "set_initial_state", exploding)
+    out = tmp_path / "run"
+    assert main(["task", "grip-a-bottle", "--timeout", "1", "--out", str(out)]) == 2
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert error.startswith("drake-baxter task: error: the simulation diverged at t = 0.0") and "kept the run so far" in error
+    report = json.loads((out / "task.json").read_text())
+    assert not report["success"] and report["diverged"].startswith("the simulation diverged at t = ")
+    assert (out / "log.npz").exists()
+
+
+def test_the_divergence_message_names_what_had_gone_far_or_non_finite():
+    from drake_baxter.tasks.judge import diverged_message
+
+    start = {"white_bottle": np.zeros(3), "red_bottle_1": np.array([0.65, -0.23, 0.0]), "red_bottle_2": np.ones(3)}
+    last = {"white_bottle": np.array([0.1, 0.0, 0.0]), "red_bottle_1": np.array([-2.4, -0.19, -845.0]),
+            "red_bottle_2": np.array([np.nan, 0.0, 0.0])}
+    message = diverged_message(44.835, [(0.0, False, start, None), (44.8, False, last, None)])
+    assert message == ("the simulation diverged at t = 44.835 s: a body's pose became non-finite (at t = 44.8 s: "
+                       "red_bottle_1 845 m from its start, red_bottle_2 not finite)")
+    assert diverged_message(0.005, []).endswith("a body's pose became non-finite")

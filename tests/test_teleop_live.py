@@ -224,11 +224,43 @@ def test_a_live_task_session_is_judged_by_the_tasks_detector(tmp_path):
     import json
 
     out = tmp_path / "task"
-    result = _teleop("--input", "script", "--task", "grip-a-bottle", "--duration", "1.5", "--port", "0",
+    result = _teleop("--input", "script", "--task", "grip-a-bottle-obstacles", "--duration", "1.5", "--port", "0",
                      "--out", str(out))
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["task"] == {"task": "grip-a-bottle", "success": False, "completion_time_s": None, "collisions": 0}
-    assert summary["scenario"] == "task_grip_bottle" and "grip-a-bottle: not done" in result.stdout
+    moved = summary["task"].pop("obstacles_moved_m")
+    assert summary["task"] == {"task": "grip-a-bottle-obstacles", "success": False, "completion_time_s": None,
+                               "collisions": 0}
+    assert sorted(moved) == ["red_bottle_1", "red_bottle_2"] and max(moved.values()) < 1e-4  # untouched
+    assert summary["scenario"] == "task_grip_bottle_obstacles" and "grip-a-bottle-obstacles: not done" in result.stdout
     bad = _teleop("--input", "script", "--task", "fly", "--duration", "1", "--port", "0", "--out", str(tmp_path / "b"))
     assert bad.returncode == 2 and "unknown task 'fly'" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_a_live_session_whose_physics_diverges_is_one_line_and_keeps_its_outputs(tmp_path, monkeypatch, capsys):
+    """As for `task` (tests/test_task.py): the bottle set moving at an infinite speed at the start; the
+    session ends with one line naming the time, exit 2, and its summary and log written."""
+    import json
+
+    from pydrake.multibody.math import SpatialVelocity
+
+    from drake_baxter.cli import main
+    from drake_baxter.robot.scene import scene_object_bodies
+    from drake_baxter.stations import teleop
+
+    real = teleop.set_initial_state
+
+    def exploding(stations, plant, instances, scenario, root_context):
+        real(stations, plant, instances, scenario, root_context)
+        bottle = scene_object_bodies(plant, scenario.scene)["white_bottle"]
+        plant.SetFreeBodySpatialVelocity(plant.GetMyMutableContextFromRoot(root_context), bottle,
+                                         SpatialVelocity(np.zeros(3), np.array([0.0, 0.0, np.inf])))
+
+    monkeypatch.setattr(teleop, "set_initial_state", exploding)
+    out = tmp_path / "live"
+    code = main(["teleop", "--input", "script", "--task", "grip-a-bottle", "--duration", "1", "--port", "0",
+                 "--out", str(out)])
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert code == 2 and error.startswith("drake-baxter teleop: error: the simulation diverged at t = 0.0"), error
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["live"]["stopped_by"].startswith("the simulation diverged") and (out / "log.npz").exists()

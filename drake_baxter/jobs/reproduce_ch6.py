@@ -83,7 +83,7 @@ def run_ch6_job(job: dict) -> dict:
                              {"collisions": scene_collisions(result["handles"])})
     except Exception as error:  # noqa: BLE001 (a failed run is a row, the rest go on)
         return _failed_row(job, f"{type(error).__name__}: {error}")
-    row = _failed_row(job, "")
+    row = _failed_row(job, report["diverged"] or "")
     row.update({k: report[k] for k in ("success", "collisions", "failures", "drops", "retries", "simulated_s",
                                        "wall_s", "realtime_rate")})
     row["completion_time_s"] = report["completion_time_s"] if report["success"] else math.nan

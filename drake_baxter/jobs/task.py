@@ -71,7 +71,8 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
              log_dir: Path | None = None) -> dict:
     """Runs task ``name`` on ``scenario`` (task_scenario's) with the operator seeded by ``seed``, its log
     streamed into ``log_dir`` (None: no log); returns {"handles", "mind", "run_log", "wall_s", "judge",
-    "end_t", "interrupted"} (the signal's name if one stopped the run, else None)."""
+    "end_t", "interrupted", "diverged"}: the signal's name if one stopped the run, and what went
+    non-finite if the physics did (diverged_message), else None."""
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
     from pydrake.math import RollPitchYaw
     from tqdm import tqdm
@@ -85,7 +86,7 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     from drake_baxter.systems.simulated_operator import OPERATOR_RATE_HZ, SimulatedOperator
     from drake_baxter.systems.stylus_port import PortStylus
     from drake_baxter.tasks.catalog import task_named
-    from drake_baxter.tasks.judge import CHECK_S, TaskJudge
+    from drake_baxter.tasks.judge import CHECK_S, TaskJudge, diverged, diverged_message
 
     spec_ = task_named(name)
     sides = [arm.side for arm in scenario.arms]
@@ -126,7 +127,7 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     if log_dir is not None:
         run_log = ChunkedRunLog(log_dir, handles.loggers, lambda side, signals: robot_side_signals(
             side, signals["state"][:, :7], scenario, boxes))
-    given_up_t, interrupted = None, None
+    given_up_t, interrupted, went = None, None, None
     start = time.perf_counter()
     end, next_drain, step, shown = scenario.duration_s, LOG_CHUNK_S, 0, None
     bar = tqdm(total=end, unit="sim s", desc=name, disable=not progress,
@@ -156,16 +157,19 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
                 break
     except BaseException as error:  # the run so far is a result too: the caller writes it
         stop = interruption(error)
-        if stop is None:
+        if stop is not None:
+            interrupted = getattr(stop, "signal_name", "SIGINT")
+        elif diverged(error):
+            went = diverged_message(context.get_time(), judge.trace)
+        else:
             raise
-        interrupted = getattr(stop, "signal_name", "SIGINT")
     finally:
         bar.close()
         if run_log is not None:
             run_log.drain(context)
     return {"handles": handles, "mind": operator.mind(operator_context), "run_log": run_log,
             "wall_s": time.perf_counter() - start, "judge": judge, "end_t": context.get_time(),
-            "interrupted": interrupted}
+            "interrupted": interrupted, "diverged": went}
 
 
 def step_times(mind, end_t: float) -> list[dict]:
@@ -184,7 +188,7 @@ def task_report(name: str, scenario, seed: int, result: dict, summary: dict) -> 
         "haptic_hz": scenario.omni.rate_hz, "robot_hz": scenario.robot.command_rate_hz,
         "delay_ms": 1e3 * scenario.command_link.delay_s,
         "success": judge.done, "completion_time_s": judge.success_t if judge.done else None,
-        "interrupted": result.get("interrupted"),
+        "interrupted": result.get("interrupted"), "diverged": result.get("diverged"),
         "simulated_s": result["end_t"], "wall_s": result["wall_s"],
         "realtime_rate": result["end_t"] / result["wall_s"] if result["wall_s"] > 0 else 0.0,
         "collisions": (summary.get("collisions") or {}).get("collision_episodes", 0),
@@ -194,6 +198,7 @@ def task_report(name: str, scenario, seed: int, result: dict, summary: dict) -> 
         "drops": mind.drops, "retries": mind.retries,
         "steps": step_times(mind, result["end_t"]),
         "events": [{"t": t, "what": what} for t, what in mind.events],
+        "obstacles_moved_m": judge.obstacles_moved(scenario),
         "tracking": {side: {"max_error_mm": 1e3 * arm["max_tracking_error_m"],
                             "rms_error_mm": 1e3 * arm["rms_tracking_error_m"], "lag_ms": 1e3 * arm["lag_s"],
                             "vibrating": arm["vibrating"], "limit_violations": arm["limit_violations"]}
@@ -252,7 +257,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from drake_baxter.analysis.run_metrics import summarize
-    from drake_baxter.errors import DrakeBaxterError, Interrupted
+    from drake_baxter.errors import DrakeBaxterError, Interrupted, SimulationDiverged
     from drake_baxter.jobs.outputs import RunFolder, contained_path, write_json
     from drake_baxter.jobs.run_log import PARTS_NAME
     from drake_baxter.jobs.simulate import scene_collisions, write_outputs
@@ -284,6 +289,8 @@ def run(args: argparse.Namespace) -> int:
         plot_task(folder.path, report, result["judge"].trace, [entry.name for entry in scenario.scene.objects])
         if result["interrupted"]:
             raise Interrupted(result["interrupted"], f"kept the {result['end_t']:.1f} s run so far in {out}")
+        if result["diverged"]:
+            raise SimulationDiverged(f"{result['diverged']}; kept the run so far in {out}")
     verdict = (f"done in {report['completion_time_s']:.1f} s" if report["success"] else "NOT done")
     print(f"{args.name} (seed {args.seed}): {verdict}; collisions {report['collisions']}, failures {report['failures']}, "
           f"drops {report['drops']}, retries {report['retries']}; {report['simulated_s']:.1f} s simulated at "

@@ -30,7 +30,7 @@ from pydrake.common.yaml import yaml_dump_typed
 from drake_baxter.devices import arm_modes
 from drake_baxter.devices.live_input import LiveStylus
 from drake_baxter.devices.recording import RecordingWriter, StylusRecorder
-from drake_baxter.errors import ConfigurationError, Interrupted, interruption
+from drake_baxter.errors import ConfigurationError, Interrupted, SimulationDiverged, interruption
 from drake_baxter.scenario import MAX_DURATION_S, MAX_LOG_SAMPLES, ArmConfig, Scenario, validate
 from drake_baxter.validation import positive_finite
 
@@ -153,6 +153,7 @@ def _styluses(args, scenario: Scenario, meshcat):
 def run(args: argparse.Namespace) -> int:
     from drake_baxter.jobs.outputs import RunFolder, check_output_file, contained_path
     from drake_baxter.scenario import load_scenario
+    from drake_baxter.tasks.judge import diverged, diverged_message
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigurationError(f"--duration {args.duration!r}: must be a positive number of seconds")
@@ -192,9 +193,13 @@ def run(args: argparse.Namespace) -> int:
                 session.run(folder.path / "log.parts")
             except BaseException as error:  # the session ends here; its outputs are still written
                 stop = interruption(error)
-                if stop is None:
+                if stop is not None:
+                    session.stopped_by = getattr(stop, "signal_name", "SIGINT")
+                elif diverged(error):
+                    t = session.paced.time if session.paced else 0.0
+                    session.stopped_by = diverged_message(t, session.judge.trace if session.judge else [])
+                else:
                     raise
-                session.stopped_by = getattr(stop, "signal_name", "SIGINT")
         finally:
             if writer is not None:  # the recording closes at the session's last tick, whatever ended it
                 writer.close(session.paced.time if session is not None and session.paced else None)
@@ -202,6 +207,8 @@ def run(args: argparse.Namespace) -> int:
     _print_summary(summary, out, record)
     if session.stopped_by in ("SIGINT", "SIGTERM"):
         raise Interrupted(session.stopped_by, f"kept the {summary['duration_s']:.2f} s session in {out}")
+    if (session.stopped_by or "").startswith("the simulation diverged"):
+        raise SimulationDiverged(f"{session.stopped_by}; kept the session so far in {out}")
     return 0
 
 
@@ -341,7 +348,8 @@ class LiveSession:
             collisions = summary.get("collisions") or {}
             summary["task"] = {"task": self.judge.spec.name, "success": self.judge.done,
                                "completion_time_s": self.judge.success_t if self.judge.done else None,
-                               "collisions": collisions.get("collision_episodes", 0)}
+                               "collisions": collisions.get("collision_episodes", 0),
+                               "obstacles_moved_m": self.judge.obstacles_moved(self.scenario)}
         write_outputs(out_dir, ran, logs, summary, plots=plots, run_log=self.run_log)
         del logs  # memory-mapped from the parts folder removed next
         self.run_log.remove()

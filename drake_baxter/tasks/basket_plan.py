@@ -1,7 +1,8 @@
 """The simulated operator's plan for place-a-basket-on-bookshelf (thesis 6.1), in the style of plans.py.
 
 Assumed choreography (the thesis gives the task, not the moves): while the right gripper, pointing
-down, goes above the bottle standing on the bookshelf's top, the left one goes above the basket's
+down, goes above the bottle standing on the bookshelf's top (its open fingers CLEARANCE_M over the
+bottle's top: the hand starts lower and rises there), the left one goes above the basket's
 left handle and waits there. The right takes the bottle from above by its upper half, lifts it clear
 of the shelf top and the basket's rim, lowers it upright onto the basket's floor, lets go and rises
 out of the basket to above the right handle. Then both hands move at once (one shared minimum-jerk
@@ -32,10 +33,10 @@ import numpy as np
 
 from drake_baxter.devices.operator_mind import BOTH, PlanView, Step
 from drake_baxter.errors import ConfigurationError
-from drake_baxter.tasks.plans import APPROACH_M, RELEASE_HEIGHT_M, SceneFacts, _down, _tip_at, _upright_at
+from drake_baxter.tasks.plans import APPROACH_M, CLEARANCE_M, RELEASE_HEIGHT_M, SceneFacts, _down, _tip_at, _upright_at
 from drake_baxter.tasks.success import BASKET_HANDLES_B, BASKET_HEIGHT_M
 
-__all__ = ["BASKET_FLOOR_M", "CLEARANCE_M", "HANDLE_GRASP_DEPTH_M", "HANDLE_HEIGHT_M", "HANDLE_Y_M",
+__all__ = ["BASKET_FLOOR_M", "HANDLE_GRASP_DEPTH_M", "HANDLE_HEIGHT_M", "HANDLE_Y_M",
            "place_a_basket_plan"]
 
 #: basket.sdf: the handle bars' centres at y = -/+ HANDLE_Y_M (right, left) and HANDLE_HEIGHT_M above the
@@ -44,8 +45,6 @@ HANDLE_Y_M, HANDLE_HEIGHT_M, BASKET_FLOOR_M = BASKET_HANDLES_B[1, 1], BASKET_HAN
 #: The tip frame this far below a bar's centre: the 12 mm bar in the middle of the fingertip pads
 #: (37 mm long, centred 15 mm above the tip frame: models/baxter_*_gripper.urdf) [m].
 HANDLE_GRASP_DEPTH_M = 0.015
-#: How far what is carried clears what it passes over (the shelf top, the basket's rim) [m].
-CLEARANCE_M = 0.05
 _Z = np.array([0.0, 0.0, 1.0])
 _SIGN = {"right": -1.0, "left": 1.0}
 
@@ -79,8 +78,9 @@ def place_a_basket_plan(facts: SceneFacts, bottle: str = "white_bottle", basket:
         rim = seen(view, basket)[2, 3] + BASKET_HEIGHT_M
         return max(top[2], rim) + CLEARANCE_M + half
 
-    def above_bottle_and_handle(view):
-        return {"right": _tip_at(facts, "right", right_down(view), seen(view, bottle)[:3, 3] + APPROACH_M * _Z),
+    def above_bottle_and_handle(view):  # the fingertips CLEARANCE_M over the bottle's top: the reach there rises
+        above = seen(view, bottle)[:3, 3] + (half + CLEARANCE_M) * _Z  # from below it, and would sweep its cap
+        return {"right": _tip_at(facts, "right", right_down(view), above),
                 "left": _handle_tool(facts, "left", seen(view, basket), APPROACH_M)}
 
     def around_bottle(view):

@@ -23,7 +23,7 @@ import numpy as np
 from drake_baxter.devices.operator_mind import DROP_DISTANCE_M, PlanView, Step
 from drake_baxter.errors import ConfigurationError
 
-__all__ = ["DOOR_GOAL_RAD", "HANDOVER_P_W", "SceneFacts", "grip_a_bottle_plan", "open_a_cabinet_plan"]
+__all__ = ["CLEARANCE_M", "DOOR_GOAL_RAD", "HANDOVER_P_W", "SceneFacts", "grip_a_bottle_plan", "open_a_cabinet_plan"]
 
 #: Where the bottle's centre is handed over [m]: in front of the robot between the arms, high enough
 #: that the bottle's bottom clears every bottle standing on the table.
@@ -39,8 +39,10 @@ SIDE_GRASP_BELOW_M = 0.06
 #: (gripper pointing along -y_W) then points along +x_W, a forward reach; pointing sideways at the circle,
 #: on the robot's left, the wrist (w1) reaches its limit.
 CARRY_TURN_RAD = np.pi / 2
-#: How high the lift takes a bottle's bottom above the table [m].
+#: How high the lift takes a bottle's bottom above the table at least [m].
 LIFT_CLEARANCE_M = 0.13
+#: How far what is carried clears the top of what it passes over [m] (the red bottles, a shelf top, a rim).
+CLEARANCE_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -123,10 +125,11 @@ def grip_a_bottle_plan(facts: SceneFacts, bottle: str = "white_bottle") -> list[
     def around_bottle(view):
         return _tip_at(facts, "right", right_down(view), seen(view)[:3, 3])
 
-    def lift(view):
-        X_WO = view.start.objects[bottle]
+    def lift(view):  # the bottom over the table and CLEARANCE_M over every other object's top (seen upright):
+        X_WO = view.start.objects[bottle]  # the way to the hand-over passes over the red bottles
         p = X_WO[:3, 3].copy()
-        p[2] = circle[2] + half + LIFT_CLEARANCE_M
+        tops = [X[2, 3] + facts.half_lengths.get(name, 0.0) for name, X in view.start.objects.items() if name != bottle]
+        p[2] = max([circle[2] + LIFT_CLEARANCE_M] + [top + CLEARANCE_M for top in tops]) + half
         return view.carried_to("right", bottle, _upright_at(X_WO, p))
 
     def to_handover(view):
