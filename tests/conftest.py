@@ -40,3 +40,25 @@ def baxter_plant():
     instances = add_baxter(plant)
     plant.Finalize()
     return plant, instances, plant.CreateDefaultContext()
+
+
+@pytest.fixture
+def diverging_bottle(monkeypatch):
+    """Every teleoperation diagram built while it is active starts its white bottle moving at an infinite
+    speed: the physics goes non-finite at the first step (a bottle that fell off a table once did, slowly)."""
+    import numpy as np
+    from pydrake.multibody.math import SpatialVelocity
+
+    from drake_baxter.robot.scene import scene_object_bodies
+    from drake_baxter.stations import teleop
+
+    real = teleop.set_initial_state
+
+    def exploding(stations, plant, instances, scenario, root_context):
+        real(stations, plant, instances, scenario, root_context)
+        bottle = scene_object_bodies(plant, scenario.scene)["white_bottle"]
+        plant.SetFreeBodySpatialVelocity(plant.GetMyMutableContextFromRoot(root_context), bottle,
+                                         SpatialVelocity(np.zeros(3), np.array([0.0, 0.0, np.inf])))
+
+    monkeypatch.setattr(teleop, "set_initial_state", exploding)
+

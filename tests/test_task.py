@@ -286,29 +286,16 @@ def test_the_cabinet_and_basket_plans_refuse_scenes_without_what_they_read():
         task_named("place-a-basket-on-bookshelf").plan(SceneFacts({}, {"top": np.eye(4)}, {"white_bottle": 0.1}))
 
 
-def test_a_task_whose_physics_diverges_is_a_one_line_error_and_keeps_its_run(tmp_path, monkeypatch, capsys):
+def test_a_task_whose_physics_diverges_is_one_line_and_keeps_its_run(tmp_path, diverging_bottle, capsys):
     """A body gone non-finite (here the bottle set moving at an infinite speed at the start; in the wild a
     bottle that fell off the world spun up until its pose overflowed): Drake refuses the pose, and `task`
     says so in one line with the time, exits 2 and keeps task.json (not a success, `diverged` saying what
     happened) and the log of the run so far."""
-    from pydrake.multibody.math import SpatialVelocity
-
-    from drake_baxter.robot.scene import scene_object_bodies
-    from drake_baxter.stations import teleop
-
-    real = teleop.set_initial_state
-
-    def exploding(stations, plant, instances, scenario, root_context):
-        real(stations, plant, instances, scenario, root_context)
-        bottle = scene_object_bodies(plant, scenario.scene)["white_bottle"]
-        plant.SetFreeBodySpatialVelocity(plant.GetMyMutableContextFromRoot(root_context), bottle,
-                                         SpatialVelocity(np.zeros(3), np.array([0.0, 0.0, np.inf])))
-
-    monkeypatch.setattr(teleop, "set_initial_state", exploding)
     out = tmp_path / "run"
     assert main(["task", "grip-a-bottle", "--timeout", "1", "--out", str(out)]) == 2
     error = capsys.readouterr().err.strip().splitlines()[-1]
-    assert error.startswith("drake-baxter task: error: the simulation diverged at t = 0.0") and "kept the run so far" in error
+    assert error.startswith("drake-baxter task: error: the simulation diverged at t = 0.0"), error
+    assert "kept the run so far" in error
     report = json.loads((out / "task.json").read_text())
     assert not report["success"] and report["diverged"].startswith("the simulation diverged at t = ")
     assert (out / "log.npz").exists()

@@ -237,26 +237,14 @@ def test_a_live_task_session_is_judged_by_the_tasks_detector(tmp_path):
     assert bad.returncode == 2 and "unknown task 'fly'" in bad.stderr and "Traceback" not in bad.stderr
 
 
-def test_a_live_session_whose_physics_diverges_is_one_line_and_keeps_its_outputs(tmp_path, monkeypatch, capsys):
+def test_a_live_session_whose_physics_diverges_is_one_line_and_keeps_its_outputs(tmp_path, diverging_bottle,
+                                                                                 capsys):
     """As for `task` (tests/test_task.py): the bottle set moving at an infinite speed at the start; the
     session ends with one line naming the time, exit 2, and its summary and log written."""
     import json
 
-    from pydrake.multibody.math import SpatialVelocity
-
     from drake_baxter.cli import main
-    from drake_baxter.robot.scene import scene_object_bodies
-    from drake_baxter.stations import teleop
 
-    real = teleop.set_initial_state
-
-    def exploding(stations, plant, instances, scenario, root_context):
-        real(stations, plant, instances, scenario, root_context)
-        bottle = scene_object_bodies(plant, scenario.scene)["white_bottle"]
-        plant.SetFreeBodySpatialVelocity(plant.GetMyMutableContextFromRoot(root_context), bottle,
-                                         SpatialVelocity(np.zeros(3), np.array([0.0, 0.0, np.inf])))
-
-    monkeypatch.setattr(teleop, "set_initial_state", exploding)
     out = tmp_path / "live"
     code = main(["teleop", "--input", "script", "--task", "grip-a-bottle", "--duration", "1", "--port", "0",
                  "--out", str(out)])
