@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -13,7 +14,7 @@ from drake_baxter.errors import Interrupted, OutputError
 from drake_baxter.jobs.outputs import (LOCK_NAME, MANIFEST_NAME, RunFolder, atomic_path, check_output_file,
                                        contained_path, write_text)
 
-ROOT = os.geteuid() == 0  # root writes into read-only folders: that case is skipped
+ROOT = os.geteuid() == 0  # root writes into read-only folders, not into sysfs
 
 
 # --------------------------------------------------------------------------- output files
@@ -33,18 +34,21 @@ def test_bad_output_files_are_refused_before_work(tmp_path, make, name, match):
         check_output_file(str(tmp_path / name) if name else "", "--json")
 
 
-@pytest.mark.skipif(ROOT, reason="root may write into a read-only folder")
 def test_read_only_location_is_refused(tmp_path):
-    locked = tmp_path / "ro"
-    locked.mkdir()
-    locked.chmod(0o500)
+    """A folder this user cannot write in: a read-only one, or for root (who writes in those) sysfs, where
+    nobody creates files."""
+    locked = Path("/sys") if ROOT else tmp_path / "ro"
+    if not ROOT:
+        locked.mkdir()
+        locked.chmod(0o500)
     try:
         with pytest.raises(OutputError, match="cannot write"):
             check_output_file(locked / "out.json", "--json")
         with pytest.raises(OutputError, match="cannot write"):
             RunFolder(locked / "run", "simulate").__enter__()
     finally:
-        locked.chmod(0o700)
+        if not ROOT:
+            locked.chmod(0o700)
 
 
 def test_output_file_checks_create_nothing_and_accept_force_and_devices(tmp_path):
