@@ -64,7 +64,7 @@ def test_one_run_of_the_reproduction_is_a_row_not_an_exception():
     assert row["error"] == "" and row["success"] is False and row["simulated_s"] == pytest.approx(3.0)
     bad = run_ch6_job({"task": "grip-a-bottle", "config": "recommended", "haptic_hz": -1.0, "robot_hz": 100.0,
                        "delay_ms": 10.0, "seed": 0, "timeout_s": 3.0})
-    assert "haptic_hz" in bad["error"] and bad["success"] is False
+    assert "--haptic-hz must be" in bad["error"] and bad["success"] is False
 
 
 @pytest.mark.parametrize("argv, message", [

@@ -236,11 +236,13 @@ def test_the_basket_plans_first_reach_passes_over_the_bottle_not_through_its_cap
 @pytest.mark.parametrize("argv, message", [
     (["task", "open-the-fridge"], "invalid choice: 'open-the-fridge'"),
     (["task", "grip-a-bottle", "--seed", "-1"], "--seed -1"),
-    (["task", "grip-a-bottle", "--haptic-hz", "0"], "haptic_hz must be a finite number > 0, got 0.0"),
-    (["task", "grip-a-bottle", "--robot-hz", "0"], "robot_hz must be a finite number > 0, got 0.0"),
+    (["task", "grip-a-bottle", "--haptic-hz", "0"], "--haptic-hz must be a finite number > 0, got 0.0"),
+    (["task", "grip-a-bottle", "--robot-hz", "0"], "--robot-hz must be a finite number > 0, got 0.0"),
+    (["task", "grip-a-bottle", "--delay-ms", "-3"], "--delay-ms must be a finite number >= 0, got -3.0"),
+    (["task", "grip-a-bottle", "--delay-ms", "nan"], "--delay-ms must be finite, got nan"),
     (["task", "grip-a-bottle", "--timeout", "0"], "--timeout 0"),
     (["task", "grip-a-bottle", "--fix", "magic"], "fix must be one of"),
-    (["task", "grip-a-bottle", "--haptic-hz", "-5"], "haptic_hz"),
+    (["task", "grip-a-bottle", "--haptic-hz", "-5"], "--haptic-hz must be"),
     (["task", "grip-a-bottle", "--scenario-text", "{arms: [{side: right}]}"], "needs both arms"),
     (["task", "grip-a-bottle", "--scenario-text",
       "{scene: {models: [{file: table.sdf, name: table, X_WM: {xyz: [0.8, 0.0, -0.93]}}], objects: "

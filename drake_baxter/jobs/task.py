@@ -45,6 +45,7 @@ def task_scenario(name: str, scenario_path: str | None = None, overlay: str | No
     from drake_baxter.jobs.sweep import sweep_scenario
     from drake_baxter.scenario import load_scenario
     from drake_baxter.tasks.catalog import task_named
+    from drake_baxter.validation import nonnegative_finite, positive_finite
 
     spec_ = task_named(name)
     base = load_scenario(scenario_path or spec_.scenario_path, overlay=overlay)
@@ -52,6 +53,11 @@ def task_scenario(name: str, scenario_path: str | None = None, overlay: str | No
         raise ConfigurationError(f"--seed {seed!r}: must be a whole number >= 0")
     if not (isinstance(timeout_s, (int, float)) and 0 < timeout_s <= 3600):
         raise ConfigurationError(f"--timeout {timeout_s!r}: must be in (0, 3600] s")
+    # Checked here under the flags' names (the sweep's checks would name its own fields).
+    for value, flag, check in ((haptic_hz, "--haptic-hz", positive_finite), (robot_hz, "--robot-hz", positive_finite),
+                               (delay_ms, "--delay-ms", nonnegative_finite)):
+        if value is not None:
+            check(value, flag)
     if method is not None:
         base = dataclasses.replace(base, planner=dataclasses.replace(base.planner, method=method))
     # `is None`, not `or`: --haptic-hz 0 is a bad rate to refuse, not the default.
