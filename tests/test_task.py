@@ -313,3 +313,15 @@ def test_the_divergence_message_names_what_had_gone_far_or_non_finite():
     assert message == ("the simulation diverged at t = 44.835 s: a body's pose became non-finite (at t = 44.8 s: "
                        "red_bottle_1 845 m from its start, red_bottle_2 not finite)")
     assert diverged_message(0.005, []).endswith("a body's pose became non-finite")
+
+
+def test_a_simulate_run_whose_physics_diverges_is_one_line(tmp_path, diverging_bottle, capsys):
+    """`simulate` on a task's scene (no simulated operator), the same diverging bottle: one line, exit 2."""
+    from drake_baxter.scenario import SCENARIO_DIR
+
+    code = main(["simulate", "--scenario", str(SCENARIO_DIR / "task_grip_bottle.yaml"), "--duration", "0.5",
+                 "--out", str(tmp_path / "run")])
+    error = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(error) == 1, error
+    assert error[0].startswith("drake-baxter simulate: error: the simulation diverged at t = 0.0")
+
