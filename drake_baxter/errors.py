@@ -28,6 +28,19 @@ class SimulationDiverged(DrakeBaxterError):
     the command keeps the run so far and says where it went wrong."""
 
 
+#: What Drake's refusals of a non-finite state say (SceneGraph on a pose, the contact solver on its cost).
+_DIVERGED_WORDS = ("non-finite", "NaN")
+
+
+def divergence(error: BaseException, t: float, detail: str = "") -> str | None:
+    """What to say if ``error`` is Drake refusing a non-finite state at simulated time ``t`` (the physics
+    diverged; ``detail``: what was seen of it), else None."""
+    if not (isinstance(error, RuntimeError) and any(word in str(error) for word in _DIVERGED_WORDS)):
+        return None
+    seen = f" ({detail})" if detail else ""
+    return f"the simulation diverged at t = {t:.3f} s: a body's pose became non-finite{seen}"
+
+
 class Interrupted(KeyboardInterrupt):
     """SIGINT (Ctrl-C) or SIGTERM arrived: the command stops, keeps what it finished, and exits.
 

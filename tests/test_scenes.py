@@ -68,6 +68,8 @@ def test_what_falls_off_the_furniture_lands_on_the_floor(path):
     by a few degrees at up to 10 cm/s, and is still after about 4 s)."""
     from pydrake.math import RigidTransform
 
+    from drake_baxter.tasks.catalog import scene_facts
+
     scenario = load_scenario(path)
     handles = build_teleop_diagram(scenario, log=False)
     simulator = Simulator(handles.diagram)
@@ -76,7 +78,9 @@ def test_what_falls_off_the_furniture_lands_on_the_floor(path):
     entry = scenario.scene.objects[0]
     body = scene_object_bodies(plant, scenario.scene)[entry.name]
     context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
-    bottom = 0.1 if "bottle" in entry.file else 0.0  # the bottles' origin is their centre, the basket's its bottom
+    # A bottle's origin is its centre (half its length up), the basket's its bottom (no cylinder: 0).
+    bottom = scene_facts(plant, handles.stations["robot"].GetSubsystemByName("scene_graph"),
+                         plant.CreateDefaultContext(), scenario).half_lengths[entry.name]
     plant.SetFreeBodyPose(context, body, RigidTransform([1.6, 0.0, FLOOR_Z + 0.4 + bottom]))
     simulator.AdvanceTo(2.0)
     context = plant.GetMyContextFromRoot(simulator.get_context())

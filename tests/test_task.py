@@ -304,15 +304,20 @@ def test_a_task_whose_physics_diverges_is_one_line_and_keeps_its_run(tmp_path, d
 
 
 def test_the_divergence_message_names_what_had_gone_far_or_non_finite():
-    from drake_baxter.tasks.judge import diverged_message
+    from drake_baxter.errors import divergence
+    from drake_baxter.tasks.judge import TaskJudge
 
     start = {"white_bottle": np.zeros(3), "red_bottle_1": np.array([0.65, -0.23, 0.0]), "red_bottle_2": np.ones(3)}
     last = {"white_bottle": np.array([0.1, 0.0, 0.0]), "red_bottle_1": np.array([-2.4, -0.19, -845.0]),
             "red_bottle_2": np.array([np.nan, 0.0, 0.0])}
-    message = diverged_message(44.835, [(0.0, False, start, None), (44.8, False, last, None)])
+    judge = TaskJudge.__new__(TaskJudge)  # only its trace: what the checks saw
+    judge.trace = [(0.0, False, start, None), (44.8, False, last, None)]
+    refusal = RuntimeError("SceneGraph encountered a non-finite value (e.g., NaN or infinity) on a pose input port")
+    message = divergence(refusal, 44.835, judge.far_objects())
     assert message == ("the simulation diverged at t = 44.835 s: a body's pose became non-finite (at t = 44.8 s: "
                        "red_bottle_1 845 m from its start, red_bottle_2 not finite)")
-    assert diverged_message(0.005, []).endswith("a body's pose became non-finite")
+    assert divergence(RuntimeError("The Hessian ... is NaN"), 0.005).endswith("a body's pose became non-finite")
+    assert divergence(RuntimeError("something else"), 0.005) is None and divergence(ValueError("NaN"), 0.0) is None
 
 
 def test_a_simulate_run_whose_physics_diverges_is_one_line(tmp_path, diverging_bottle, capsys):

@@ -22,7 +22,7 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from tqdm import tqdm
 
 from drake_baxter.analysis.run_metrics import collision_metrics, commanded_path, summarize
-from drake_baxter.errors import DrakeBaxterError, Interrupted, SimulationDiverged, interruption
+from drake_baxter.errors import DrakeBaxterError, Interrupted, SimulationDiverged, divergence, interruption
 from drake_baxter.jobs.plots import plot_teleop_run
 from drake_baxter.jobs.outputs import RunFolder, atomic_path, write_json
 from drake_baxter.jobs.run_log import LOG_CHUNK_S, PARTS_NAME, ChunkedRunLog, read_parts
@@ -102,10 +102,9 @@ def run_streaming(scenario: Scenario, log_dir: Path, *, meshcat=None, progress: 
         if stop is None:
             if run_log.parts == 0:  # a run that failed before logging leaves no empty folder behind
                 run_log.remove()
-            from drake_baxter.tasks.judge import diverged, diverged_message
-
-            if diverged(error):
-                raise SimulationDiverged(diverged_message(context.get_time(), [])) from None
+            went = divergence(error, context.get_time())
+            if went:
+                raise SimulationDiverged(went) from None
             raise
         # The sinks hold every sample since the last part up to the step the signal interrupted.
         run_log.drain(context)

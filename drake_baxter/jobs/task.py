@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_baxter.errors import ConfigurationError, interruption
+from drake_baxter.errors import ConfigurationError, divergence, interruption
 
 __all__ = ["COMMAND", "GIVE_UP_GRACE_S", "TIMEOUT_S", "add_arguments", "run", "run_task", "task_report",
            "task_scenario"]
@@ -78,7 +78,7 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     """Runs task ``name`` on ``scenario`` (task_scenario's) with the operator seeded by ``seed``, its log
     streamed into ``log_dir`` (None: no log); returns {"handles", "mind", "run_log", "wall_s", "judge",
     "end_t", "interrupted", "diverged"}: the signal's name if one stopped the run, and what went
-    non-finite if the physics did (diverged_message), else None."""
+    non-finite if the physics did (errors.divergence's message), else None."""
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
     from pydrake.math import RollPitchYaw
     from tqdm import tqdm
@@ -92,7 +92,7 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     from drake_baxter.systems.simulated_operator import OPERATOR_RATE_HZ, SimulatedOperator
     from drake_baxter.systems.stylus_port import PortStylus
     from drake_baxter.tasks.catalog import task_named
-    from drake_baxter.tasks.judge import CHECK_S, TaskJudge, diverged, diverged_message
+    from drake_baxter.tasks.judge import CHECK_S, TaskJudge
 
     spec_ = task_named(name)
     sides = [arm.side for arm in scenario.arms]
@@ -163,11 +163,10 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
                 break
     except BaseException as error:  # the run so far is a result too: the caller writes it
         stop = interruption(error)
+        went = divergence(error, context.get_time(), judge.far_objects())
         if stop is not None:
             interrupted = getattr(stop, "signal_name", "SIGINT")
-        elif diverged(error):
-            went = diverged_message(context.get_time(), judge.trace)
-        else:
+        elif went is None:
             raise
     finally:
         bar.close()

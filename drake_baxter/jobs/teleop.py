@@ -30,7 +30,7 @@ from pydrake.common.yaml import yaml_dump_typed
 from drake_baxter.devices import arm_modes
 from drake_baxter.devices.live_input import LiveStylus
 from drake_baxter.devices.recording import RecordingWriter, StylusRecorder
-from drake_baxter.errors import ConfigurationError, Interrupted, SimulationDiverged, interruption
+from drake_baxter.errors import ConfigurationError, Interrupted, SimulationDiverged, divergence, interruption
 from drake_baxter.scenario import MAX_DURATION_S, MAX_LOG_SAMPLES, ArmConfig, Scenario, validate
 from drake_baxter.validation import positive_finite
 
@@ -153,7 +153,6 @@ def _styluses(args, scenario: Scenario, meshcat):
 def run(args: argparse.Namespace) -> int:
     from drake_baxter.jobs.outputs import RunFolder, check_output_file, contained_path
     from drake_baxter.scenario import load_scenario
-    from drake_baxter.tasks.judge import diverged, diverged_message
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigurationError(f"--duration {args.duration!r}: must be a positive number of seconds")
@@ -178,7 +177,7 @@ def run(args: argparse.Namespace) -> int:
             writer = RecordingWriter(record, rate_hz=scenario.omni.rate_hz, sides=list(styluses),
                                      backend=args.input, mode=args.mode, scenario=scenario.name)
             styluses = {side: StylusRecorder(stylus, side, writer) for side, stylus in styluses.items()}
-        session = None
+        session, went = None, None
         try:
             session = LiveSession(scenario, styluses, meshcat, devices=devices, input_name=args.input, mode=args.mode,
                                   task=task)
@@ -193,11 +192,12 @@ def run(args: argparse.Namespace) -> int:
                 session.run(folder.path / "log.parts")
             except BaseException as error:  # the session ends here; its outputs are still written
                 stop = interruption(error)
+                went = divergence(error, session.paced.time if session.paced else 0.0,
+                                  session.judge.far_objects() if session.judge else "")
                 if stop is not None:
                     session.stopped_by = getattr(stop, "signal_name", "SIGINT")
-                elif diverged(error):
-                    t = session.paced.time if session.paced else 0.0
-                    session.stopped_by = diverged_message(t, session.judge.trace if session.judge else [])
+                elif went is not None:
+                    session.stopped_by = went
                 else:
                     raise
         finally:
@@ -207,8 +207,8 @@ def run(args: argparse.Namespace) -> int:
     _print_summary(summary, out, record)
     if session.stopped_by in ("SIGINT", "SIGTERM"):
         raise Interrupted(session.stopped_by, f"kept the {summary['duration_s']:.2f} s session in {out}")
-    if (session.stopped_by or "").startswith("the simulation diverged"):
-        raise SimulationDiverged(f"{session.stopped_by}; kept the session so far in {out}")
+    if went is not None:
+        raise SimulationDiverged(f"{went}; kept the session so far in {out}")
     return 0
 
 

@@ -8,14 +8,12 @@ import numpy as np
 from drake_baxter.robot.scene import watched_bodies
 from drake_baxter.tasks.catalog import scene_facts, task_named, task_state
 
-__all__ = ["CHECK_S", "SUCCESS_HOLD_S", "TaskJudge", "diverged", "diverged_message"]
+__all__ = ["CHECK_S", "SUCCESS_HOLD_S", "TaskJudge"]
 
 #: The detector must hold this long without a break for a success [s] (the object stays put).
 SUCCESS_HOLD_S = 1.0
 #: How often a run checks the detector [simulated s].
 CHECK_S = 0.1
-#: What Drake's refusals of a non-finite state say (SceneGraph on a pose, the contact solver on its cost).
-DIVERGED_WORDS = ("non-finite", "NaN")
 #: An object this far from its start when the physics diverges is named in the message (beyond any scene) [m].
 FAR_M = 5.0
 
@@ -45,32 +43,23 @@ class TaskJudge:
     def done(self) -> bool:
         return self.success_t is not None and self.last_t - self.success_t >= SUCCESS_HOLD_S - 1e-9
 
-    def obstacles_moved(self, scenario) -> dict:
-        """How far each free object the task does not grasp (``target: false``) is from where it stood, at
-        the last check [m]: what a collision knocked over or pushed."""
+    def moved_m(self) -> dict:
+        """How far each watched object is from where it stood, at the last check [m] (inf if not finite)."""
         if not self.trace:
             return {}
         first, last = self.trace[0][2], self.trace[-1][2]
-        return {entry.name: float(np.linalg.norm(last[entry.name] - first[entry.name]))
-                for entry in scenario.scene.objects if not entry.target and entry.name in last}
+        return {name: float(np.nan_to_num(np.linalg.norm(p - first[name]), nan=np.inf)) for name, p in last.items()}
 
+    def obstacles_moved(self, scenario) -> dict:
+        """moved_m of each free object the task does not grasp (``target: false``): what a collision
+        knocked over or pushed."""
+        moved = self.moved_m()
+        return {entry.name: moved[entry.name] for entry in scenario.scene.objects
+                if not entry.target and entry.name in moved}
 
-def diverged(error: BaseException) -> bool:
-    """Whether ``error`` is Drake refusing a non-finite state: the physics diverged (no input's fault)."""
-    return isinstance(error, RuntimeError) and any(word in str(error) for word in DIVERGED_WORDS)
-
-
-def diverged_message(t: float, trace: list) -> str:
-    """What to say when the physics went non-finite at ``t``: which objects were, at the detector's last
-    look (``trace``: a TaskJudge's, or none), far from where they started or already not finite."""
-    far = []
-    if trace:
-        first, last = trace[0][2], trace[-1][2]
-        for name, p in last.items():
-            moved = float(np.linalg.norm(p - first[name]))
-            if not np.isfinite(moved):
-                far.append(f"{name} not finite")
-            elif moved > FAR_M:
-                far.append(f"{name} {moved:.0f} m from its start")
-    seen = f" (at t = {trace[-1][0]:.1f} s: {', '.join(far)})" if far else ""
-    return f"the simulation diverged at t = {t:.3f} s: a body's pose became non-finite{seen}"
+    def far_objects(self) -> str:
+        """The objects farther than FAR_M from their start, or not finite, at the last check (what a
+        divergence message names), or ""."""
+        far = [f"{name} not finite" if not np.isfinite(m) else f"{name} {m:.0f} m from its start"
+               for name, m in self.moved_m().items() if m > FAR_M]
+        return f"at t = {self.trace[-1][0]:.1f} s: {', '.join(far)}" if far else ""
