@@ -17,6 +17,7 @@ from drake_baxter.errors import (
     ConfigurationError,
     DrakeBaxterError,
     Interrupted,
+    PlantCheckError,
     defer_signal,
     forget_signals,
     interruption,
@@ -272,7 +273,7 @@ def main(argv: list[str] | None = None) -> int:
     except BaseException as error:
         stop = interruption(error)  # a signal inside compiled code may arrive wrapped or as another error
         if stop is None:
-            return _failed(command, error)
+            return _failed(command, _with_scenario_source(error, args if command != "?" else None))
         name = getattr(stop, "signal_name", "SIGINT")
         kept = getattr(stop, "kept", "")
         print(f"drake-baxter {command}: stopped by {name}" + (f"; {kept}" if kept else ""), file=sys.stderr)
@@ -280,6 +281,19 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         for number, handler in handlers.items():
             signal.signal(number, handler)
+
+
+def _with_scenario_source(error: BaseException, args) -> BaseException:
+    """``error`` with the scenario's file in front, as load_scenario names it, if the plant refused a
+    scenario value (PlantCheckError: the station knows the value, not the file)."""
+    if not isinstance(error, PlantCheckError) or args is None:
+        return error
+    source = getattr(args, "scenario", None)
+    text = getattr(args, "scenario_text", None)
+    if source is None and text is None:
+        return error
+    where = " with ".join(part for part in (source, "--scenario-text" if text is not None else None) if part)
+    return PlantCheckError(f"invalid scenario {where}: {error}")
 
 
 def _failed(command: str, error: BaseException) -> int:

@@ -15,6 +15,12 @@ class ConfigurationError(DrakeBaxterError, ValueError):
     """A parameter, rate, frame, joint or scenario field is invalid."""
 
 
+class PlantCheckError(ConfigurationError):
+    """A scenario value the run's plant refuses (a scene object or obstacle box overlapping something at
+    the start, out of reach): checked once, when the robot station builds the plant, where the scenario's
+    file name is not known; the command line puts it in front."""
+
+
 class CommandError(DrakeBaxterError, ValueError):
     """A command (twist, pose, joint vector) is not finite or not well formed."""
 

@@ -99,6 +99,10 @@ CASES = [
     (["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--out", "{p}/a_file"], "is a file, not a folder"),
     (["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--out", "{p}/old_run", "--resume"],
      "--resume continues only a sweep run"),
+    (["simulate", "--scenario-text", "{plant: {contact_model: hydroelastic_with_fallback}, arms: [{side: right}], "
+      "scene: {models: [{file: table.sdf, name: table, X_WM: {xyz: [0.8, 0.0, -0.93]}}], "
+      "objects: [{file: bottle_white.sdf, name: b, X_WO: {xyz: [0.65, -0.35, -0.05]}}]}}", "--out", "{p}/s"],
+     "invalid scenario --scenario-text: scenario field scene: 'b' overlaps "),
     (["bench", "--json", "{p}/a_dir"], "is a folder"),
     (["bench", "--json", ""], "has an empty value"),
     (["bench", "--quick", "--quick"], "given twice"),

@@ -11,10 +11,10 @@ from pydrake.systems.primitives import VectorLogSink
 
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.jobs.fixes import sweep_scenario
-from drake_baxter.jobs.simulate import run_scenario
 from drake_baxter.numerics.planner import PlannerSettings
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.model import READY_POSE
+from drake_baxter.runs.scenario_run import run_scenario
 from drake_baxter.scenario import load_scenario, with_overrides
 from drake_baxter.stations.teleop import add_stations, build_teleop_diagram, set_initial_state
 from drake_baxter.stations.timing import plan_timing

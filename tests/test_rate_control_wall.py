@@ -22,10 +22,10 @@ from drake_baxter.analysis.rate_control_wall import (
 )
 from drake_baxter.analysis.run_metrics import tracking_lag
 from drake_baxter.errors import ConfigurationError
-from drake_baxter.jobs.simulate import run_scenario
 from drake_baxter.numerics.collision import OrientedBox
 from drake_baxter.numerics.haptic_device import held_stylus
 from drake_baxter.numerics.passivity import local_wall_force
+from drake_baxter.runs.scenario_run import run_scenario
 from drake_baxter.scenario import load_scenario
 from drake_baxter.stations.teleop import build_teleop_diagram
 from drake_baxter.systems.collision_feedback import CollisionFeedbackEstimator

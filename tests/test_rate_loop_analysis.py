@@ -359,8 +359,8 @@ def test_diagram_model_bad_parameters_raise():
 def low_rate_runs():
     """The thesis's wiring (diagrams/rate_mismatch.yaml) at a 10 and a 20 Hz Omni, 25 rad/s servo."""
     from drake_baxter.jobs.fixes import sweep_scenario
-    from drake_baxter.jobs.simulate import run_scenario
     from drake_baxter.jobs.sweep_grid import DEFAULT_SWEEP_SCENARIO
+    from drake_baxter.runs.scenario_run import run_scenario
     from drake_baxter.scenario import load_scenario
 
     base = load_scenario(DEFAULT_SWEEP_SCENARIO)

@@ -9,9 +9,9 @@ import pytest
 from drake_baxter.analysis.rate_loop_analysis import diagram_loop_arguments, diagram_spectral_radius, diagram_stable
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.jobs.fixes import DEFAULT_FIXES, sweep_scenario
-from drake_baxter.jobs.simulate import run_scenario
 from drake_baxter.jobs.sweep import add_arguments
 from drake_baxter.jobs.sweep_grid import DEFAULT_SWEEP_SCENARIO, DIVERGED_TRACKING_ERROR_M, run_one
+from drake_baxter.runs.scenario_run import run_scenario
 from drake_baxter.scenario import load_scenario
 from drake_baxter.stations.timing import plan_timing
 from drake_baxter.systems.tick_order import LINK_SHIFT_S

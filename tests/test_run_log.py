@@ -1,4 +1,4 @@
-"""The streamed log (jobs.run_log): the same samples, bit for bit, as a run logged whole in memory;
+"""The streamed log (runs.log): the same samples, bit for bit, as a run logged whole in memory;
 the sinks never hold more than one chunk; a killed or interrupted run leaves a readable log; a
 damaged part is refused by name, never read as a wrong log; a long log plots as its envelope."""
 
@@ -19,8 +19,8 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from drake_baxter.analysis.run_metrics import commanded_path
 from drake_baxter.errors import Interrupted
 from drake_baxter.jobs.plots import envelope, mask_envelope
-from drake_baxter.jobs.run_log import PARTS_NAME, ChunkedRunLog, RunLogError, read_parts
 from drake_baxter.jobs.simulate import simulate_to_directory
+from drake_baxter.runs.log import PARTS_NAME, ChunkedRunLog, RunLogError, read_parts
 from drake_baxter.scenario import load_scenario, oriented_boxes, with_overrides
 from drake_baxter.stations.arm_log import ArmLog, ArmLogger, robot_side_signals
 from drake_baxter.stations.teleop import build_teleop_diagram
@@ -125,7 +125,7 @@ def test_an_interrupt_while_a_part_is_written_loses_and_repeats_nothing(tmp_path
     """A signal inside the second part's write (no part-000001 on disk yet): the interrupted run's drain
     writes that part whole, and log.npz holds exactly the samples to 1 s, each once (CI once saw a log
     whose header counted a part that was never written)."""
-    import drake_baxter.jobs.run_log as run_log_module
+    import drake_baxter.runs.log as run_log_module
 
     scenario = with_overrides(load_scenario(), duration_s=3.0)
     expected = _logged_whole(scenario, 1.0)
@@ -146,7 +146,7 @@ def test_a_killed_run_leaves_its_flushed_parts_readable(tmp_path):
     the run, bit for bit (a part being written when the kill came is not one of them)."""
     folder = tmp_path / "parts"
     code = ("from pathlib import Path\n"
-            "from drake_baxter.jobs.simulate import run_streaming\n"
+            "from drake_baxter.runs.scenario_run import run_streaming\n"
             "from drake_baxter.scenario import load_scenario, with_overrides\n"
             f"run_streaming(with_overrides(load_scenario(), duration_s=600.0), Path({str(folder)!r}), progress=False,"
             " chunk_s=0.5)\n")
@@ -343,7 +343,7 @@ def test_a_background_writer_gives_the_same_parts(tmp_path):
     """A live run's log (parts derived and written by a worker thread) equals the in-line one."""
     from pydrake.systems.analysis import Simulator
 
-    from drake_baxter.jobs.run_log import ChunkedRunLog
+    from drake_baxter.runs.log import ChunkedRunLog
     from drake_baxter.scenario import load_scenario, with_overrides
     from drake_baxter.stations.arm_log import robot_side_signals
     from drake_baxter.stations.teleop import build_teleop_diagram

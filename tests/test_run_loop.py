@@ -1,4 +1,4 @@
-"""The one logged advance of simulate, task and teleop (jobs/run_loop.py): drains, ends, signals, divergence."""
+"""The one logged advance of simulate, task and teleop (runs/loop.py): drains, ends, signals, divergence."""
 
 import numpy as np
 import pytest
@@ -6,7 +6,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.primitives import ConstantVectorSource
 
 from drake_baxter.errors import Interrupted
-from drake_baxter.jobs.run_loop import fixed_steps, run_logged
+from drake_baxter.runs.loop import fixed_steps, run_logged
 
 
 class Clock:

@@ -15,10 +15,9 @@ from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from drake_baxter.analysis.run_metrics import collision_metrics
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.numerics.collision import feedback_force
-from drake_baxter.numerics.contact_episodes import colliding_pairs, episode_onsets, episode_summary
+from drake_baxter.numerics.contact_episodes import colliding_pairs, collision_metrics, episode_onsets, episode_summary
 from drake_baxter.robot.plant import add_obstacles
 from drake_baxter.robot.scene import add_scene, scene_object_bodies
 from drake_baxter.scenario import SCENARIO_DIR, load_scenario, oriented_boxes

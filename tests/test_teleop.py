@@ -4,9 +4,10 @@ import json
 
 import numpy as np
 
+from drake_baxter.analysis.run_metrics import summarize
 from drake_baxter.cli import main
-from drake_baxter.jobs.simulate import run_scenario, summarize
 from drake_baxter.robot import baxter_spec as spec
+from drake_baxter.runs.scenario_run import run_scenario
 from drake_baxter.scenario import load_scenario, with_overrides
 from drake_baxter.stations.teleop import build_teleop_diagram
 

@@ -14,9 +14,9 @@ from drake_baxter.devices import arm_modes
 from drake_baxter.devices.live_input import DeviceReading, LiveStylus
 from drake_baxter.devices.recording import RecordingWriter, StylusRecorder
 from drake_baxter.devices.stylus import ScriptedStylus
-from drake_baxter.jobs.simulate import run_scenario
 from drake_baxter.jobs.teleop import live_scenario, replay_scenario_text
 from drake_baxter.numerics.kinematics import BaxterArm, pose_from_vector
+from drake_baxter.runs.scenario_run import run_scenario
 from drake_baxter.scenario import load_scenario
 from drake_baxter.stations.teleop import build_teleop_diagram
 

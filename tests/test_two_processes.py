@@ -54,10 +54,10 @@ import yaml
 
 from drake_baxter.analysis.run_metrics import summarize, tracking_lag
 from drake_baxter.jobs.link_common import BEHIND_WARNING_S
-from drake_baxter.jobs.run_log import PARTS_NAME, read_parts
-from drake_baxter.jobs.simulate import run_scenario
 from drake_baxter.outputs import read_run_status
 from drake_baxter.robot import baxter_spec as spec
+from drake_baxter.runs.log import PARTS_NAME, read_parts
+from drake_baxter.runs.scenario_run import run_scenario
 from drake_baxter.scenario import DEFAULT_SCENARIO, load_scenario, with_overrides
 from drake_baxter.stations.network import link_seed
 from drake_baxter.systems.rate_mismatch_delay import packet_uniforms
@@ -319,7 +319,7 @@ def test_killing_the_operator_mid_run_the_robot_holds_within_its_timeout(tmp_pat
 
 
 def test_sigkill_of_either_program_keeps_its_log_parts_and_run_json_reads_killed(tmp_path):
-    """Both programs stream their log (jobs.run_log): SIGKILLed after 2 s, each leaves whole parts
+    """Both programs stream their log (runs.log): SIGKILLed after 2 s, each leaves whole parts
     holding its first second or more, and its run.json's 'running' reads 'killed'."""
     with Session(tmp_path, "{duration_s: 4}") as session:
         for name in ("robot", "operator"):

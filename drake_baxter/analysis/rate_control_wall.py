@@ -63,11 +63,11 @@ import numpy as np
 from drake_baxter.analysis.force_feedback_stability import BUZZ_SPEED_M_S, write_csv
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.figures import save_figure
-from drake_baxter.jobs.simulate import run_scenario
 from drake_baxter.numerics.haptic_device import DEVICE_RATE_HZ, DeviceParams, discrete_device, expm, held_stylus
 from drake_baxter.numerics.kinematics import BaxterArm
 from drake_baxter.outputs import RunFolder, write_json
 from drake_baxter.robot.model import READY_POSE
+from drake_baxter.runs.scenario_run import run_scenario
 from drake_baxter.scenario import CollisionConfig, OmniConfig, PlannerConfig, default_plant_config, load_scenario
 from drake_baxter.validation import choice, nonnegative_finite, positive_finite
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from drake_baxter.numerics.contact_episodes import EPISODE_GAP_S, episode_summary
 from drake_baxter.numerics.kinematics import BaxterArm, rotation_from_quaternion
 from drake_baxter.numerics.redundancy import manipulability
 from drake_baxter.numerics.vibration import oscillation_metrics
@@ -18,7 +17,7 @@ from drake_baxter.scenario import Scenario
 from drake_baxter.stations.arm_log import ArmLog
 from drake_baxter.systems.self_collision_avoidance import NOT_MEASURED_M
 
-__all__ = ["collision_metrics", "commanded_path", "summarize", "summarize_arm", "tracking_lag"]
+__all__ = ["commanded_path", "summarize", "summarize_arm", "tracking_lag"]
 
 
 def commanded_path(log: ArmLog, control_frame: str) -> np.ndarray:
@@ -108,19 +107,9 @@ def safety_metrics(log: ArmLog, scenario: Scenario) -> dict:
     return metrics
 
 
-def collision_metrics(t, pairs, min_gap_s: float = EPISODE_GAP_S) -> dict:
-    """The ``collisions`` section of a task scene's summary, from the robot station's ContactRecorder
-    (``samples()``: times and colliding pairs per sample): episodes as numerics/contact_episodes.py
-    counts them, their onsets, the time in collision and which pairs collided."""
-    metrics = episode_summary(t, [bool(sample) for sample in pairs], min_gap_s)
-    metrics["episode_gap_s"] = float(min_gap_s)
-    metrics["colliding_pairs"] = sorted({f"{a} / {b}" for sample in pairs for a, b in sample})
-    return metrics
-
-
 def summarize(scenario: Scenario, logs: dict[str, ArmLog], wall_s: float, collisions: dict | None = None) -> dict:
     """``summary.json``: the run's identity, its speed, and the per-arm metrics; with a scene, its
-    ``collisions`` (:func:`collision_metrics`)."""
+    ``collisions`` (numerics.contact_episodes.collision_metrics)."""
     summary = {
         "scenario": scenario.name,
         "duration_s": scenario.duration_s,

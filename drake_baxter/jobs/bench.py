@@ -52,8 +52,6 @@ from drake_baxter.analysis.dispatch_count import count_dispatches
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.figures import save_figure
 from drake_baxter.jobs.live_bench import bench_live, format_live_table, plot_live
-from drake_baxter.jobs.run_log import LOG_CHUNK_S
-from drake_baxter.jobs.simulate import run_scenario
 from drake_baxter.jobs.sweep import run_sweep
 from drake_baxter.jobs.task import run_task, task_scenario
 from drake_baxter.network.protocol import ArmCommand, CommandMessage, decode, encode
@@ -67,6 +65,8 @@ from drake_baxter.outputs import check_output_file, write_json
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.model import READY_POSE
 from drake_baxter.ros.round_trip import bench_ros_round_trip, format_ros_table, plot_ros_round_trip
+from drake_baxter.runs.log import LOG_CHUNK_S
+from drake_baxter.runs.scenario_run import run_scenario
 from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, PlannerConfig, load_scenario, with_overrides
 from drake_baxter.stations.robot import add_robot_plant, make_robot_station
 from drake_baxter.stations.teleop import build_teleop_diagram

@@ -33,7 +33,7 @@ DEFAULT_PORT = 7600
 #: Longer than the robot's 0.2 s command timeout plus the hold logged after it, so a killed operator's
 #: hold is in the log; far longer than any gap of a live peer (its frames come every 10 ms) [s].
 UDP_SILENCE_S = 0.5
-#: Simulated seconds between two drains of the log to disk (jobs.run_log): what a SIGKILL can lose [s].
+#: Simulated seconds between two drains of the log to disk (runs.log): what a SIGKILL can lose [s].
 LINK_LOG_CHUNK_S = 1.0
 #: Simulated seconds per slice of AdvanceTo: how soon a lost peer or a full run is noticed [s].
 SLICE_S = 0.05

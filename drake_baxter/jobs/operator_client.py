@@ -51,12 +51,12 @@ from drake_baxter.jobs.link_common import (
     peer_gone,
     warn,
 )
-from drake_baxter.jobs.run_log import PARTS_NAME, ChunkedRunLog, RunLogError
 from drake_baxter.network.transport import Endpoint, TcpClient, TransportError, UdpEndpoint, is_loopback
 from drake_baxter.numerics.kinematics import BaxterArm, pose_to_vector
 from drake_baxter.outputs import RunFolder, contained_path, write_json
 from drake_baxter.ros.node import MasterWatch, RosMasterError, master_uri, shutdown, start_node
 from drake_baxter.ros.omni import OmniRosConfig, connect_omni_ros, parse_prefixes
+from drake_baxter.runs.log import PARTS_NAME, ChunkedRunLog, RunLogError
 from drake_baxter.scenario import Scenario, as_flag_error, load_scenario, with_overrides
 from drake_baxter.stations.arm_log import ArmLog, add_arm_logger, add_port_logger
 from drake_baxter.stations.network import FEEDBACK_FIELDS
@@ -225,7 +225,7 @@ def start_time(robot_origin: float, timing, not_before: float) -> float:
 
 class _ArmAndLinkLogger:
     """One arm's two loggers (the arm's signals, the link end's) read as one, at one log rate, for
-    :class:`~drake_baxter.jobs.run_log.ChunkedRunLog`."""
+    :class:`~drake_baxter.runs.log.ChunkedRunLog`."""
 
     def __init__(self, arm_logger, link_logger):
         self._arm, self._link = arm_logger, link_logger
@@ -245,7 +245,7 @@ class _ArmAndLinkLogger:
 
 def _stream_log(folder: Path, loggers) -> ChunkedRunLog:
     """The run's log, streamed into ``folder/log.parts`` while it runs (a SIGKILL keeps every whole
-    part, jobs.run_log.read_parts reads them). The parts hold what was logged; the signals computed
+    part, runs.log.read_parts reads them). The parts hold what was logged; the signals computed
     from it (``ee_pose``, ``commanded_path``) are computed once at the end (during the run, at the
     log rate, they would cost the real-time loop)."""
     merged = {side: _ArmAndLinkLogger(*pair) for side, pair in loggers.items()}

@@ -30,11 +30,11 @@ import numpy as np
 from drake_baxter.analysis.statistics import one_way_anova, welch_t_test
 from drake_baxter.errors import ConfigurationError, Interrupted, interruption
 from drake_baxter.figures import plt
-from drake_baxter.jobs.simulate import scene_collisions
 from drake_baxter.jobs.sweep_executor import check_scheduler, map_jobs
 from drake_baxter.jobs.task import TIMEOUT_S, run_task, task_report, task_scenario
 from drake_baxter.numerics.operator_model import OperatorParams
 from drake_baxter.outputs import RunFolder, atomic_path, write_json, write_text
+from drake_baxter.runs.scenario_run import scene_collisions
 from drake_baxter.tasks.catalog import TASKS, task_named
 from drake_baxter.validation import parse_list
 

@@ -57,13 +57,13 @@ from drake_baxter.jobs.link_common import (
     parse_address,
     peer_gone,
 )
-from drake_baxter.jobs.run_log import PARTS_NAME, ChunkedRunLog, RunLogError
 from drake_baxter.network.transport import Endpoint, TcpServer, UdpEndpoint, check_exposure
 from drake_baxter.numerics.vibration import oscillation_metrics
 from drake_baxter.outputs import RunFolder, contained_path, write_json
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.ros.baxter_bridge import BridgeFailure, make_ros_robot_station, wait_for_robot
 from drake_baxter.ros.node import MasterWatch, RosMasterError, master_uri, shutdown, start_node
+from drake_baxter.runs.log import PARTS_NAME, ChunkedRunLog, RunLogError
 from drake_baxter.scenario import Scenario, as_flag_error, load_scenario, oriented_boxes, with_overrides
 from drake_baxter.stations.arm_log import LOGGED_SIGNALS, ArmLog, add_port_logger, robot_side_signals
 from drake_baxter.stations.robot import make_robot_station
@@ -195,7 +195,7 @@ def _wait_for_operator(endpoint: Endpoint, wait_s: float, transport: str) -> Non
 
 def _stream_log(folder: Path, loggers) -> ChunkedRunLog:
     """The run's log, streamed into ``folder/log.parts`` while it runs (a SIGKILL keeps every whole
-    part: jobs.run_log.read_parts reads them). The parts hold what was logged; the robot-side
+    part: runs.log.read_parts reads them). The parts hold what was logged; the robot-side
     signals recomputed from it (tool pose, collision feedback: ~1 ms a sample) are computed once at
     the end, where they cannot cost the real-time loop."""
     return ChunkedRunLog(folder / PARTS_NAME, loggers, background=True)

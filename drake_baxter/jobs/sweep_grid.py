@@ -18,10 +18,10 @@ from drake_baxter.analysis.rate_loop_analysis import analytic_stable, diagram_st
 from drake_baxter.analysis.run_metrics import summarize_arm
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.jobs.fixes import sweep_scenario, with_time_step
-from drake_baxter.jobs.simulate import run_scenario
 from drake_baxter.numerics.vibration import oscillation_metrics
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.model import READY_POSE, add_baxter, filter_robot_self_collisions, set_servo_bandwidth
+from drake_baxter.runs.scenario_run import run_scenario
 from drake_baxter.scenario import SCENARIO_DIR, SERVO_BANDWIDTH_RANGE_RAD_S, default_plant_config
 
 __all__ = ["DEFAULT_GRID", "DEFAULT_SWEEP_SCENARIO", "DIVERGED_TRACKING_ERROR_M", "MAX_SWEEP_CELLS", "ROW_FIELDS",

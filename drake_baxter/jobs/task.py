@@ -91,9 +91,9 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     from tqdm import tqdm
 
     from drake_baxter.devices.operator_mind import OperatorMind
-    from drake_baxter.jobs.run_log import ChunkedRunLog
-    from drake_baxter.jobs.run_loop import fixed_steps, run_logged
     from drake_baxter.numerics.operator_model import OperatorParams
+    from drake_baxter.runs.log import ChunkedRunLog
+    from drake_baxter.runs.loop import fixed_steps, run_logged
     from drake_baxter.scenario import oriented_boxes
     from drake_baxter.stations.arm_log import robot_side_signals
     from drake_baxter.stations.teleop import build_teleop_diagram
@@ -272,9 +272,10 @@ def run_to_folder(name: str, scenario, seed: int, out: Path, *, force: bool = Fa
     the run so far is written."""
     from drake_baxter.analysis.run_metrics import summarize
     from drake_baxter.errors import DrakeBaxterError, Interrupted, SimulationDiverged
-    from drake_baxter.jobs.run_log import PARTS_NAME
-    from drake_baxter.jobs.simulate import scene_collisions, write_outputs
+    from drake_baxter.jobs.simulate import write_outputs
     from drake_baxter.outputs import RunFolder, write_json
+    from drake_baxter.runs.log import PARTS_NAME
+    from drake_baxter.runs.scenario_run import scene_collisions
 
     with RunFolder(out, COMMAND, force=force, meta={"task": name, "seed": seed}) as folder:
         result = run_task(name, scenario, seed=seed, meshcat=meshcat, progress=progress,

@@ -302,8 +302,8 @@ class LiveSession:
         """Runs paced until the Stop button, the duration or a signal, streaming the log into ``log_dir``;
         sets ``stopped_by`` and returns what went non-finite if the physics diverged (one line), else None."""
         from drake_baxter.jobs.link_common import PacedRun
-        from drake_baxter.jobs.run_log import ChunkedRunLog
-        from drake_baxter.jobs.run_loop import run_logged
+        from drake_baxter.runs.log import ChunkedRunLog
+        from drake_baxter.runs.loop import run_logged
         from drake_baxter.stations.arm_log import robot_side_signals
 
         boxes = oriented_boxes(self.scenario)
@@ -362,8 +362,9 @@ class LiveSession:
         """Writes log.npz, summary.json (with its ``live`` section), the plots and replay.yaml."""
         from drake_baxter.analysis.run_metrics import summarize
         from drake_baxter.errors import DrakeBaxterError
-        from drake_baxter.jobs.simulate import scene_collisions, write_outputs
+        from drake_baxter.jobs.simulate import write_outputs
         from drake_baxter.outputs import write_text
+        from drake_baxter.runs.scenario_run import scene_collisions
 
         paced = self.paced
         ran = copy.deepcopy(self.scenario)

@@ -24,7 +24,7 @@ import numpy as np
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.validation import positive_finite
 
-__all__ = ["EPISODE_GAP_S", "ROLES", "colliding_pairs", "episode_onsets", "episode_summary"]
+__all__ = ["EPISODE_GAP_S", "ROLES", "colliding_pairs", "collision_metrics", "episode_onsets", "episode_summary"]
 
 ROLES = ("robot", "static", "object", "target")
 #: Contact-free time that separates two collision episodes [s].
@@ -80,3 +80,13 @@ def episode_summary(t, colliding, min_gap_s: float = EPISODE_GAP_S) -> dict:
     step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
     return {"collision_episodes": int(onsets.size), "collision_onsets_s": [float(x) for x in onsets],
             "collision_time_s": float(np.count_nonzero(colliding) * step)}
+
+
+def collision_metrics(t, pairs, min_gap_s: float = EPISODE_GAP_S) -> dict:
+    """The ``collisions`` section of a task scene's summary, from the robot station's ContactRecorder
+    (``samples()``: times and colliding pairs per sample): episodes as :func:`episode_summary`
+    counts them, their onsets, the time in collision and which pairs collided."""
+    metrics = episode_summary(t, [bool(sample) for sample in pairs], min_gap_s)
+    metrics["episode_gap_s"] = float(min_gap_s)
+    metrics["colliding_pairs"] = sorted({f"{a} / {b}" for sample in pairs for a, b in sample})
+    return metrics

@@ -23,7 +23,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import ModelInstanceIndex, RigidBody
 
-from drake_baxter.errors import ConfigurationError
+from drake_baxter.errors import ConfigurationError, PlantCheckError
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.model import READY_POSE, models_dir
 
@@ -144,7 +144,7 @@ def check_obstacles_at_start(diagram, plant: MultibodyPlant, scene_graph, arms, 
         for k in (0, 1):
             if names[k] in boxes and owners[1 - k].startswith("baxter") and pair.depth > START_PENETRATION_TOLERANCE_M:
                 i = boxes[names[k]]
-                raise ConfigurationError(
+                raise PlantCheckError(
                     f"{where}[{i}]: box {obstacles[i].name!r} overlaps {owners[1 - k]} by "
                     f"{pair.depth * 1000:.1f} mm at the start (arms at their q0); move the box or the arm's q0 so "
                     "they start apart")
@@ -200,7 +200,7 @@ def check_scene_at_start(diagram, plant: MultibodyPlant, scene_graph, scene, add
         p_WO = np.asarray(entry.X_WO.xyz, dtype=float)
         gaps = {side: float(np.linalg.norm(p_WO - p)) - reach for side, (p, reach) in shoulders.items()}
         if min(gaps.values()) > 0.0:
-            raise ConfigurationError(
+            raise PlantCheckError(
                 f"{where}.objects[{i}]: {entry.name!r} at {p_WO.tolist()} is out of both arms' reach "
                 f"({gaps['right'] * 1000:.0f} mm beyond the right arm's, {gaps['left'] * 1000:.0f} mm beyond the left's, "
                 f"{shoulders['right'][1]:.3f} m from the s1 joint to the gripper tip)")
@@ -215,6 +215,6 @@ def check_scene_at_start(diagram, plant: MultibodyPlant, scene_graph, scene, add
         entries = [name.split("::")[0] for name in names]
         if pair.depth > START_PENETRATION_TOLERANCE_M and scene_names & set(entries):
             mine = 0 if entries[0] in added.objects or entries[1] not in scene_names else 1  # an object first
-            raise ConfigurationError(
+            raise PlantCheckError(
                 f"{where}: {entries[mine]!r} overlaps {names[1 - mine]} by {pair.depth * 1000:.1f} mm at the start "
                 "(arms at their q0); move it so they start apart or resting on each other")

@@ -2,7 +2,7 @@
 
 Each arm's signals are stacked by one Multiplexer into one VectorLogSink (one Python-free
 sink per arm). Some signals are not logged but recomputed from logged ones (for each part of
-a streamed log, jobs.run_log, or after the run), by the same functions the diagram's systems
+a streamed log, runs.log, or after the run), by the same functions the diagram's systems
 wrap, so logging them costs nothing:
 
 - a scripted stylus's command signals (``twist_command``, ``clutch``, ``gripper``,
@@ -70,7 +70,7 @@ RECOMPUTED_SIGNALS = ("ee_pose", "force_W", "distance", "contact")
 @dataclass
 class ArmLog:
     """One arm's logged signals, sampled at the scenario's log rate (arrays are (n_samples, size); in
-    memory, or read-only memory-mapped from a streamed log's files, jobs.run_log)."""
+    memory, or read-only memory-mapped from a streamed log's files, runs.log)."""
 
     t: np.ndarray
     signals: dict[str, np.ndarray]
@@ -144,7 +144,7 @@ class ArmLogger:
         return self.sink.FindLog(root_context).num_samples()
 
     def clear(self, root_context) -> None:
-        """Empties the sink (after its samples went to disk: jobs.run_log.ChunkedRunLog)."""
+        """Empties the sink (after its samples went to disk: runs.log.ChunkedRunLog)."""
         self.sink.FindMutableLog(root_context).Clear()
 
 

@@ -16,7 +16,7 @@ and drains the sinks after each; the sinks then never hold more than one chunk.
 - after :meth:`ChunkedRunLog.finish`, ``arrays/t.npy`` and ``arrays/{side}/{signal}.npy``: the
   whole run per signal, written part by part, read back memory-mapped.
 
-**API** (``simulate``, ``task`` and ``teleop`` use it through jobs.run_loop.run_logged, which
+**API** (``simulate``, ``task`` and ``teleop`` use it through runs.loop.run_logged, which
 advances and drains so; a live command can use it alone)::
 
     run_log = ChunkedRunLog(folder, loggers, derive)  # loggers: side -> stations.arm_log.ArmLogger

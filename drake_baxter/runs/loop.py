@@ -7,7 +7,7 @@ slice), what runs after each step (a progress bar, the task's judge, the live pa
 and status), and what a divergence message names. The loop:
 
 - advances until the simulated time reaches ``end_s`` or ``after_step`` names a reason to stop;
-- drains the streamed log (jobs.run_log.ChunkedRunLog) each time ``chunk_s`` more simulated seconds
+- drains the streamed log (runs.log.ChunkedRunLog) each time ``chunk_s`` more simulated seconds
   have passed, and once more however the loop ends (the sinks then hold at most one chunk);
 - turns a signal (SIGINT, SIGTERM: errors.interruption) and a non-finite physics state
   (errors.divergence, one line) into a :class:`RunEnd` the job writes out; any other error is raised.
@@ -20,7 +20,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from drake_baxter.errors import divergence, interruption
-from drake_baxter.jobs.run_log import LOG_CHUNK_S, ChunkedRunLog
+from drake_baxter.runs.log import LOG_CHUNK_S, ChunkedRunLog
 
 __all__ = ["RunEnd", "TIME_TOLERANCE_S", "fixed_steps", "run_logged"]
 
