@@ -352,8 +352,8 @@ def test_study_run_simulated_then_report_end_to_end(tmp_path, capsys):
     """`study run --simulated` fills a simulated participant's record and run folder; `study report` tabulates it."""
     (tmp_path / "short.yaml").write_text(SHORT)
     folder = tmp_path / "study"
-    assert main(["study", "run", "--study", str(folder), "--participant", "P01"]) == 2
-    assert "the live study runs in the console, which is not available yet" in capsys.readouterr().err
+    assert main(["study", "run", "--study", str(folder), "--participant", "P01", "--experience", "experienced"]) == 2
+    assert "a live participant gives it in the page's form" in capsys.readouterr().err
     assert not folder.exists()  # refused before anything was made
     assert main(["study", "run", "--study", str(folder), "--participant", "S01", "--simulated", "--seed", "4",
                  "--experience", "experienced", "--protocol", str(tmp_path / "short.yaml")]) == 0

@@ -20,7 +20,8 @@ __all__ = ["LiveConsole"]
 class LiveConsole:
     """The console for ``halves`` (keyboard halves in device order) over ``cameras`` (CameraConfigs)."""
 
-    def __init__(self, cameras, sides, halves, *, meshcat_url: str, host: str = "127.0.0.1", port: int = 0):
+    def __init__(self, cameras, sides, halves, *, meshcat_url: str, host: str = "127.0.0.1", port: int = 0,
+                 mounts=()):
         self.cameras, self.sides, self.halves = list(cameras), list(sides), list(halves)
         self.keys = ConsoleKeys(self.halves)
         self.head = HeadPan()
@@ -31,7 +32,7 @@ class LiveConsole:
                  "key_codes": sorted(known_codes()),
                  "key_map": {half: KEY_MAPS[half] for half in self.halves},
                  "head_keys": list(HEAD_KEYS), "stop_key": STOP_BUTTON[1], "switch_key": SWITCH_BUTTON[1]}
-        self.server = ConsoleServer(self.keys, hello, host=host, port=port)
+        self.server = ConsoleServer(self.keys, hello, host=host, port=port, mounts=mounts)
         self.keys.on_ack = self.server.ack
         self._commanded = None
 

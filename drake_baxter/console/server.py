@@ -50,7 +50,7 @@ def _static(name: str) -> bytes:
 class ConsoleServer:
     """Serves the console for ``keys`` (a ConsoleKeys); ``hello`` is the dict sent to each new page."""
 
-    def __init__(self, keys, hello: dict, *, host: str = "127.0.0.1", port: int = 0):
+    def __init__(self, keys, hello: dict, *, host: str = "127.0.0.1", port: int = 0, mounts=()):
         if not 0 <= port <= 65535:
             raise ConfigurationError(f"--console-port {port}: must be in [0, 65535] (0: any free port)")
         self._keys, self._hello, self._host, self._port = keys, hello, host, port
@@ -67,6 +67,12 @@ class ConsoleServer:
         self._token = secrets.token_urlsafe(18)
         self.url = ""
         self.ws_url = ""
+        self._mounts = list(mounts)  # mount(app, server): adds a page's routes (the study's, console/study_pages.py)
+
+    @property
+    def token(self) -> str:
+        """The session's token (a mounted page's websocket admits it only)."""
+        return self._token
 
     # --- from the simulation's thread ---------------------------------------------------------------
     def offer(self, sim_t: float, epoch_ms: float, frames, arms) -> None:
@@ -121,6 +127,8 @@ class ConsoleServer:
         app.router.add_get("/", self._page("index.html", "text/html"))
         app.router.add_get("/console.js", self._page("console.js", "application/javascript"))
         app.router.add_get("/ws", self._websocket)
+        for mount in self._mounts:
+            mount(app, self)
         runner = web.AppRunner(app, access_log=None)
         await runner.setup()
         site = web.TCPSite(runner, self._host, self._port)

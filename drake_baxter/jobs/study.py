@@ -6,8 +6,8 @@ thesis's tables and figures (6.10 to 6.15, table 6.1) from the records.
 (or resumes an unfinished one) and has the simulated operator (jobs/task.py's run, the chapter 6 task
 runner) do each task of the participant's plan, in its counterbalanced order and condition; the record
 (jobs/study_records.py) is rewritten as each task starts and ends. Its survey stays empty and the
-record says it is simulated. Without ``--simulated`` it says, in one line, that the live study needs
-the console, which does not exist yet.
+record says it is simulated. Without ``--simulated`` a person is the participant, in the console's
+study page (jobs/study_live.py).
 """
 
 from __future__ import annotations
@@ -17,11 +17,7 @@ from pathlib import Path
 
 from drake_baxter.errors import ConfigurationError, Interrupted
 
-__all__ = ["LIVE_NOT_AVAILABLE", "add_arguments", "run", "run_participant", "simulated_task"]
-
-#: What ``study run`` without --simulated says (the console of issue 22 will run the live study).
-LIVE_NOT_AVAILABLE = ("the live study runs in the console, which is not available yet; "
-                      "--simulated runs the simulated operator as the participant")
+__all__ = ["add_arguments", "run", "run_participant", "simulated_task"]
 
 
 def simulated_task(study, upcoming: dict, seed: int, *, progress: bool = False) -> dict:
@@ -79,7 +75,9 @@ def _run(args: argparse.Namespace) -> int:
     from drake_baxter.jobs.study_records import Study
 
     if not args.simulated:
-        raise ConfigurationError(LIVE_NOT_AVAILABLE)
+        from drake_baxter.jobs.study_live import run_live
+
+        return run_live(args)
     if args.experience is None and not (Path(args.study) / "participants" / f"{args.participant}.json").exists():
         raise ConfigurationError("--experience is needed for a new participant (experienced or inexperienced)")
     study = Study.make(args.study, args.protocol)
@@ -125,11 +123,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run_parser.add_argument("--participant", required=True, help="a pseudonymous id (no names): e.g. P01")
     run_parser.add_argument("--protocol", help="a new study's protocol (default: the thesis's, "
                             "diagrams/studies/thesis.yaml); a study keeps the one it began with")
-    run_parser.add_argument("--experience", choices=EXPERIENCE, help="a new participant's experience")
+    run_parser.add_argument("--experience", choices=EXPERIENCE, help="a new simulated participant's experience "
+                            "(a person gives it in the page's form)")
     run_parser.add_argument("--hours", type=float, help="a new participant's hours with the system")
     run_parser.add_argument("--simulated", action="store_true", help="the simulated operator is the participant")
     run_parser.add_argument("--seed", type=int, help="the simulated operator's seed (default: the participant's number)")
     run_parser.add_argument("--progress", action="store_true", help="show each task's progress bar")
+    run_parser.add_argument("--port", type=int, default=0, help="a live participant's Meshcat port (default 0: any "
+                            "free one; 127.0.0.1 only)")
+    run_parser.add_argument("--console-port", type=int, default=0, help="a live participant's console port, which "
+                            "serves the study's page (default 0: any free one; 127.0.0.1 only)")
     run_parser.set_defaults(run=_run)
     report_parser = jobs.add_parser("report", help="table 6.1 and figures 6.10 to 6.15 from the study's records")
     report_parser.add_argument("--study", required=True, help="the study folder")

@@ -1,0 +1,299 @@
+"""The live participant of a study (docs/study.md): the study page's message checks, its websocket's
+admission, the fallen-object failure, and a person's whole protocol in a real headless browser, killed
+mid-task and resumed."""
+
+import asyncio
+import json
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import aiohttp
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from drake_baxter.console.keyboard import ConsoleKeys
+from drake_baxter.console.server import ConsoleServer
+from drake_baxter.console.study_pages import (
+    MAX_STRING_CHARS,
+    MAX_STUDY_MESSAGE_BYTES,
+    StudyChannel,
+    StudyInputError,
+    parse_study_message,
+)
+from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, wait_for_line
+from drake_baxter.jobs.study_protocol import EXPERIENCE, load_protocol
+from drake_baxter.jobs.study_records import check_record
+from drake_baxter.tasks.failure import FALLEN_DROP_M, fallen_objects
+from drake_baxter.tasks.success import RELEASED_M, TaskState
+
+#: A short protocol: one task in two conditions (within: participant 0 does "placed" first). In "placed"
+#: the bottle already stands in the target circle (its detector holds from the start: the task ends by
+#: the detector); in "usual" it stands where the thesis's does (the test gives up). One small camera.
+CAMERA = "cameras: [{name: head_camera, width: 64, height: 40, rate_hz: 5}]"
+LIVE_PROTOCOL = f"""
+name: live_test
+tasks: [grip-a-bottle]
+conditions:
+  - {{name: placed, configuration: recommended, scenario_text: "{{{CAMERA}, scene: {{objects: [{{file: bottle_white.sdf,
+      name: white_bottle, X_WO: {{xyz: [0.65, 0.35, 0.0]}}, target: true}}]}}}}"}}
+  - {{name: usual, configuration: recommended, scenario_text: "{{{CAMERA}}}"}}
+design: within
+training: {{experienced_above_hours: 4.0, inexperienced_minutes: 0.05}}
+difficulty: {{name: difficulty, text: "How difficult was this test?", low: 1, high: 10}}
+survey:
+  - {{name: ease_of_use, text: "Is the system easy to use?", low: 1, high: 10}}
+  - {{name: frustration, text: "How much frustration did you feel?", low: 1, high: 10}}
+"""
+PROTOCOL = load_protocol(data=LIVE_PROTOCOL)
+
+
+def _parse(message) -> dict:
+    return parse_study_message(message if isinstance(message, str) else json.dumps(message), PROTOCOL, EXPERIENCE)
+
+
+@pytest.mark.parametrize("message, reason", [
+    ({"type": "form", "experience": "experienced", "hours": 5, "name": "Alice"}, "unknown field 'name' .no names"),
+    ({"type": "form", "experience": "x" * (MAX_STRING_CHARS + 1), "hours": None}, "a string of 65 characters"),
+    ({"type": "form", "experience": "expert", "hours": None}, "form experience 'expert'"),
+    ({"type": "form", "experience": "experienced", "hours": -1}, "form hours -1"),
+    ({"type": "form", "experience": "experienced", "hours": True}, "form hours True"),
+    ({"type": "score", "index": 0, "value": 11}, "difficulty score '11': must be a whole number from 1 to 10"),
+    ({"type": "score", "index": 0, "value": 0}, "difficulty score '0'"),
+    ({"type": "score", "index": 0, "value": 5.5}, "difficulty score '5.5'"),
+    ({"type": "score", "index": 0, "value": "7"}, "difficulty score '7'"),
+    ({"type": "score", "value": 7}, "score index 'None'"),
+    ({"type": "survey", "answers": {"ease_of_use": 5}}, "frustration not answered"),
+    ({"type": "survey", "answers": {"ease_of_use": 5, "frustration": 5, "mood": 3}}, "unknown question 'mood'"),
+    ({"type": "survey", "answers": {"ease_of_use": 5, "frustration": 12}}, "survey answer frustration '12'"),
+    ({"type": "survey", "answers": {"ease_of_use": 5, "y" * 70: 1}}, "a string of 70 characters"),
+    ({"type": "start", "when": "now"}, "start: unknown field 'when'"),
+    ({"type": "launch"}, "message type 'launch'"),
+    ("{oops", "not JSON"), ("[1]", "message type 'None'"),
+    ("x" * (MAX_STUDY_MESSAGE_BYTES + 1), "at most 4096"),
+])
+def test_bad_study_messages_are_refused_by_name(message, reason):
+    """Unknown fields (a name above all), over-long strings, off-scale scores, unknown or missing answers: one line each."""
+    with pytest.raises(StudyInputError, match=reason) as error:
+        _parse(message)
+    assert "\n" not in str(error.value)
+
+
+@given(st.integers(-1000, 1000))
+def test_a_difficulty_score_passes_exactly_on_the_protocols_scale(value):
+    """A whole-number score is taken if and only if it is within the protocol's 1 to 10."""
+    message = {"type": "score", "index": 0, "value": value}
+    if 1 <= value <= 10:
+        assert _parse(message)["value"] == value
+    else:
+        with pytest.raises(StudyInputError):
+            _parse(message)
+
+
+def test_good_study_messages_parse():
+    """The form (hours optional), start, give_up, a score and a whole survey come through as sent."""
+    for message in ({"type": "form", "experience": "inexperienced", "hours": None}, {"type": "start"},
+                    {"type": "give_up"}, {"type": "score", "index": 3, "value": 10},
+                    {"type": "survey", "answers": {"ease_of_use": 1, "frustration": 10}}):
+        assert _parse(message) == message
+
+
+def test_the_study_socket_admits_its_token_only_and_refuses_what_is_not_asked():
+    """/study/ws refuses a missing or wrong token and a foreign origin; a page gets the screen, a bad score is
+    refused by name, and a message of another kind than the one awaited is refused and counted."""
+    channel = StudyChannel(PROTOCOL, EXPERIENCE)
+    server = ConsoleServer(ConsoleKeys(["WASD"]), {"key_codes": []}, mounts=[channel.mount])
+    server.start()
+    try:
+        ws_url = channel.url.replace("/study?t=", "/study/ws?t=")
+
+        async def strangers():
+            async with aiohttp.ClientSession() as http:
+                async with http.get(channel.url) as page:
+                    assert page.status == 200 and "study.js" in await page.text()
+                for url, headers in ((ws_url.split("?")[0], {}), (ws_url[:-1] + "x", {}),
+                                     (ws_url, {"Origin": "http://evil.example"})):
+                    with pytest.raises(aiohttp.WSServerHandshakeError):
+                        async with http.ws_connect(url, headers=headers):
+                            pass
+        asyncio.run(strangers())
+        assert channel.rejected == 3
+
+        async def page():
+            async with aiohttp.ClientSession() as http, http.ws_connect(ws_url) as ws:
+                assert json.loads((await ws.receive()).data)["screen"] == "wait"
+                await ws.send_str(json.dumps({"type": "score", "index": 0, "value": 42}))
+                refused = json.loads((await ws.receive()).data)
+                await ws.send_str(json.dumps({"type": "start"}))
+                await ws.send_str(json.dumps({"type": "form", "experience": "experienced", "hours": None}))
+                answers = [json.loads((await ws.receive()).data) for _ in range(2)]
+                return refused, answers
+        channel_result = {}
+
+        def runner():
+            channel_result["form"] = channel.wait("form")
+        import threading
+        thread = threading.Thread(target=runner)
+        thread.start()
+        refused, answers = asyncio.run(page())
+        thread.join(10)
+        assert refused["type"] == "refused" and "difficulty score '42'" in refused["reason"]
+        assert channel_result["form"]["experience"] == "experienced"
+        assert any(a["type"] == "refused" and "start: not asked now" in a["reason"] for a in answers)
+        assert channel.rejected == 5
+    finally:
+        server.stop()
+
+
+def _state(X_WO, tip=(1.0, 1.0, 1.0), speed=0.0):
+    return TaskState(objects={"bottle": X_WO}, speeds={"bottle": speed}, tips={"right": np.asarray(tip)},
+                     frames={}, half_lengths={"bottle": 0.1})
+
+
+def _pose(tilt_rad=0.0, z=0.0):
+    X = np.eye(4)
+    X[:3, :3] = [[1, 0, 0], [0, np.cos(tilt_rad), -np.sin(tilt_rad)], [0, np.sin(tilt_rad), np.cos(tilt_rad)]]
+    X[2, 3] = z
+    return X
+
+
+@given(st.floats(0.0, np.pi), st.floats(-1.0, 1.0), st.booleans(), st.floats(0.0, 0.1))
+def test_an_object_has_fallen_exactly_when_tipped_or_dropped_let_go_and_still(tilt, dz, held, speed):
+    """fallen_objects: tipped past 60 degrees or more than 0.15 m lower, and neither held nor moving."""
+    start = _state(_pose())
+    tip = (0.0, 0.0, dz) if held else (1.0, 1.0, 1.0)
+    fallen = fallen_objects(_state(_pose(tilt, dz), tip=tip, speed=speed), start, ["bottle"]) == ["bottle"]
+    lying = tilt > np.radians(60.0) or -dz > FALLEN_DROP_M
+    assert fallen == (lying and not held and speed < 0.02)
+    assert RELEASED_M < 1.0  # the far tip is far
+
+
+def require_chromium():
+    if not Path(CHROMIUM).exists():
+        message = "chromium not found: `bash tools/run test` installs it as root (apt-get install chromium)"
+        if os.environ.get("CI"):
+            pytest.fail(message)
+        pytest.skip(message)
+
+
+def _start(folder, protocol, log):
+    out, err = open(log.with_suffix(".out"), "w"), open(log.with_suffix(".err"), "w")
+    with out, err:
+        process = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "study", "run", "--study", str(folder),
+                                    "--participant", "L01", "--protocol", str(protocol)],
+                                   stdout=out, stderr=err, start_new_session=True)
+    assert wait_for_line(log.with_suffix(".out"), "the participant's page is at", process, 180), \
+        log.with_suffix(".err").read_text()
+    url = re.search(r"page is at (\S+)", log.with_suffix(".out").read_text()).group(1)
+    return process, url
+
+
+def _record(folder):
+    return check_record(json.loads((folder / "participants" / "L01.json").read_text()))
+
+
+@pytest.mark.slow
+def test_a_person_does_the_whole_protocol_in_a_real_browser_and_a_killed_run_resumes(tmp_path):
+    """Playwright fills the form, trains, starts each task with Enter, lets the detector end one, is killed
+    mid-task, resumes at that task, gives up with Escape, scores each task and answers the survey; bad
+    input through the page's socket is refused by name; the record holds it all."""
+    require_chromium()
+    from playwright.sync_api import sync_playwright
+
+    protocol, folder = tmp_path / "live.yaml", tmp_path / "study"
+    protocol.write_text(LIVE_PROTOCOL)
+    process, url = _start(folder, protocol, tmp_path / "first")
+    timeout = 300_000  # ms: a busy machine builds and runs each task's diagram at a fraction of real time
+    try:
+        with sync_playwright() as playwright:
+            browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            try:
+                page = browser.new_page(viewport={"width": 1280, "height": 900})
+                page.goto(url)
+                page.get_by_text("Before we start").wait_for(timeout=timeout)
+                # Past the page's own checks, straight into its socket: the server refuses each by name.
+                page.evaluate("""() => {
+                  const send = (m) => window.studySocket.send(JSON.stringify(m));
+                  send({type: "form", experience: "inexperienced", hours: 1, name: "Alice"});
+                  send({type: "form", experience: "i".repeat(100), hours: 1});
+                  send({type: "form", experience: "inexperienced", hours: 9});
+                  send({type: "score", index: 0, value: 11});
+                }""")
+                page.wait_for_function("window.studyStats.refused >= 4", timeout=timeout)
+                reasons = page.evaluate("window.studyStats.reasons")
+                assert "unknown field 'name' (no names are stored)" in reasons[0]
+                assert "a string of 100 characters" in reasons[1]
+                assert "more than 4 h as experienced" in " ".join(reasons)  # hours that contradict the form
+                assert "difficulty score '11'" in " ".join(reasons)
+                page.check("input[value=inexperienced]")
+                page.fill("#hours", "1")
+                page.click("#submit")
+                page.get_by_text("Training: 0.05 minutes").wait_for(timeout=timeout)
+                page.keyboard.press("Enter")
+                page.get_by_text("time left").wait_for(timeout=timeout)
+                page.get_by_text("Task 1 of 2").wait_for(timeout=timeout)  # the countdown ran out
+                page.keyboard.press("Enter")
+                page.get_by_text("grip-a-bottle: done").wait_for(timeout=timeout)  # the detector ended it
+                page.fill("#value", "11")
+                page.click("#submit")  # the page's own check: nothing sent
+                assert page.text_content("#notice") == "a whole number from 1 to 10"
+                page.fill("#value", "3")
+                page.click("#submit")
+                page.get_by_text("Task 2 of 2").wait_for(timeout=timeout)
+                page.keyboard.press("Enter")
+                page.get_by_text("attempt 1").wait_for(timeout=timeout)
+                assert _record(folder)["current"] == {"index": 1, "started": _record(folder)["current"]["started"]}
+            finally:
+                browser.close()
+        os.killpg(process.pid, signal.SIGKILL)  # mid-task: nothing more is written
+        process.wait(30)
+        record = _record(folder)
+        assert len(record["tasks"]) == 1 and record["tasks"][0]["difficulty"] == 3 and not record["complete"]
+
+        process, url = _start(folder, protocol, tmp_path / "second")
+        with sync_playwright() as playwright:
+            browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            try:
+                page = browser.new_page(viewport={"width": 1280, "height": 900})
+                page.goto(url)
+                page.get_by_text("Task 2 of 2").wait_for(timeout=timeout)  # no form, no training again
+                page.frame_locator("#console").locator("#keymap").get_by_text("WASD").wait_for(timeout=timeout)
+                page.keyboard.press("Enter")
+                page.get_by_text("attempt 1").wait_for(timeout=timeout)
+                time.sleep(1.0)  # the person looks at it
+                page.keyboard.press("Escape")  # in the console's frame: its Stop key, the study's give-up
+                page.get_by_text("grip-a-bottle: not done").wait_for(timeout=timeout)
+                page.fill("#value", "8")
+                page.click("#submit")
+                page.get_by_text("the survey").wait_for(timeout=timeout)
+                page.fill("input[data-name=ease_of_use]", "6")
+                page.fill("input[data-name=frustration]", "4")
+                page.click("#submit")
+                page.get_by_text("Thank you").wait_for(timeout=timeout)
+            finally:
+                browser.close()
+        assert process.wait(60) == 0, (tmp_path / "second.err").read_text()
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+    record = _record(folder)
+    assert record["complete"] and not record["simulated"] and record["experience"] == "inexperienced"
+    assert record["hours"] == 1 and 0.05 <= record["training"]["done_min"] < 0.2
+    assert "Alice" not in (folder / "participants" / "L01.json").read_text()  # the refused form left nothing
+    first, second = record["tasks"]
+    assert (first["condition"], first["success"], first["difficulty"], first["failures"]) == ("placed", True, 3, 0)
+    assert 0.0 <= first["completion_time_s"] < 0.5  # the detector held from its first checks
+    assert (second["condition"], second["success"], second["gave_up"], second["failures"], second["difficulty"]) == (
+        "usual", False, True, 1, 8)
+    assert record["survey"] == {"ease_of_use": 6, "frustration": 4}
+    attempt = folder / second["run"] / "attempt_1"
+    summary = json.loads((attempt / "summary.json").read_text())
+    assert summary["task"]["task"] == "grip-a-bottle" and summary["live"]["stopped_by"] == "gave up"
+    assert (attempt / "stylus.rec").is_file() and (attempt / "replay.yaml").is_file()
