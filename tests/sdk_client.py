@@ -4,8 +4,11 @@ The SDK's ``baxter_interface/__init__.py`` imports every module, and ``robot_ena
 compile under Python 3 (line 141, ``except OSError, e:``). :func:`sdk_python_path` writes a stand-in
 package ``baxter_interface`` whose ``__path__`` is the SDK's own folder (so ``limb``, ``gripper``,
 ``head``, ``settings`` load from the SDK's files, unchanged) and whose ``__init__`` exports what the
-SDK's examples use: Limb, Gripper, Head, CHECK_VERSION, and RobotEnable compiled from the SDK's
-robot_enable.py with that one clause rewritten as ``except OSError as e:`` (the only change).
+SDK's examples use: Limb, Gripper, Head, Navigator, DigitalIO, CHECK_VERSION, and RobotEnable compiled
+from the SDK's robot_enable.py with that one clause rewritten as ``except OSError as e:`` (the only
+change). It also gives Python 3's ``operator`` module the Python 2 name ``div`` (``truediv``, what
+Python 2's ``div`` did on floats), which joint_trajectory_file_playback.py calls (line 228,
+``max(map(operator.div, diffs, dflt_vel))``): the example's file stays unchanged.
 Nothing of the SDK is copied into the project.
 """
 
@@ -27,6 +30,11 @@ from baxter_interface.settings import (JOINT_ANGLE_TOLERANCE, HEAD_PAN_ANGLE_TOL
 from baxter_interface.limb import Limb
 from baxter_interface.gripper import Gripper
 from baxter_interface.head import Head
+from baxter_interface.digital_io import DigitalIO
+from baxter_interface.navigator import Navigator
+import operator as _operator
+if not hasattr(_operator, "div"):  # Python 2's name, used by joint_trajectory_file_playback.py
+    _operator.div = _operator.truediv
 _path = __path__[0] + "/robot_enable.py"
 robot_enable = _types.ModuleType("baxter_interface.robot_enable")
 robot_enable.__file__ = _path

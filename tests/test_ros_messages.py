@@ -26,7 +26,22 @@ KNOWN_MD5 = {"std_msgs/Header": "2176decaecbce78abc3b96ef049fabed",
              "geometry_msgs/PoseStamped": "d3812c3cbc69362b77dc0b19b345f8f5",
              "geometry_msgs/Twist": "9f195f881246fdfa2798d1d3eebca84a",
              "geometry_msgs/Wrench": "4f539cf138b23283b520fd271b567936",
-             "sensor_msgs/JointState": "3066dcd76a6cfaef579bd0f34173e9fd"}
+             "sensor_msgs/JointState": "3066dcd76a6cfaef579bd0f34173e9fd",
+             # actionlib's, the trajectory's and control_msgs' (the release the Baxter SDK uses), as
+             # published in ROS 1's generated code (e.g. rosserial's control_msgs headers)
+             "actionlib_msgs/GoalID": "302881f31927c1df708a2dbab0e80ee8",
+             "actionlib_msgs/GoalStatus": "d388f9b87b3c471f784434d671988d4a",
+             "actionlib_msgs/GoalStatusArray": "8b2b82f13216d0a8ea88bd3af735e619",
+             "trajectory_msgs/JointTrajectory": "65b4f94a94d1ed67169da35a02f33d3f",
+             "trajectory_msgs/JointTrajectoryPoint": "f3cd1e1c4d320c79d6985c904ae5dcd3",
+             "control_msgs/JointTolerance": "f544fe9c16cf04547e135dd6063ff5be",
+             "control_msgs/FollowJointTrajectoryAction": "bc4f9b743838566551c0390c65f1a248",
+             "control_msgs/FollowJointTrajectoryActionGoal": "cff5c1d533bf2f82dd0138d57f4304bb",
+             "control_msgs/FollowJointTrajectoryActionResult": "c4fb3b000dc9da4fd99699380efcc5d9",
+             "control_msgs/FollowJointTrajectoryActionFeedback": "d8920dc4eae9fc107e00999cce4be641",
+             "control_msgs/FollowJointTrajectoryGoal": "69636787b6ecbde4d61d711979bc7ecb",
+             "control_msgs/FollowJointTrajectoryResult": "493383b18409bfb604b4e26c676401d2",
+             "control_msgs/FollowJointTrajectoryFeedback": "10817c60c2486ef6b33e97dcd87f4474"}
 REFERENCE_SRV = REFERENCE / "baxter_common" / "baxter_core_msgs" / "srv"
 
 
@@ -86,8 +101,28 @@ def test_every_reference_message_we_copy_has_the_same_fields_and_constants(refer
 
 
 def test_standard_types_hash_as_published():
+    """Our std, geometry, sensor, actionlib, trajectory and control_msgs definitions hash as ROS 1 publishes them."""
     for msg_type, md5 in KNOWN_MD5.items():
         assert messages.md5sum(msg_type) == md5, msg_type
+
+
+def test_an_action_expands_into_its_seven_messages_and_a_malformed_one_is_refused():
+    """FollowJointTrajectory.action gives genaction's seven messages; an action without three parts is refused."""
+    assert set(messages.message_types(packages=("control_msgs",))) == {
+        "control_msgs/JointTolerance", *(f"control_msgs/FollowJointTrajectory{part}" for part in (
+            "Action", "ActionGoal", "ActionResult", "ActionFeedback", "Goal", "Result", "Feedback"))}
+    assert messages.action_types() == ["control_msgs/FollowJointTrajectory"]
+    with pytest.raises(messages.RosMessageError, match="bad_definition: action Broken has 2 parts"):
+        messages.expand_action("Broken", "int32 a\n---\nint32 b\n")
+
+
+def test_installed_ros_classes_hash_like_our_definitions(classes):
+    """Where Debian installs a package we define (actionlib_msgs, trajectory_msgs, std_msgs...), its classes carry our md5."""
+    installed = [t for t in classes if "/usr/lib/python3" in sys.modules[classes[t].__module__].__file__]
+    assert any(t.startswith("trajectory_msgs/") for t in installed) or not Path("/usr/lib/python3/dist-packages/"
+                                                                                 "trajectory_msgs").is_dir()
+    for msg_type in installed:
+        assert classes[msg_type]._md5sum == messages.md5sum(msg_type), msg_type
 
 
 def test_a_changed_definition_changes_the_md5(tmp_path):

@@ -54,14 +54,18 @@ EPILOGUE = "\nrospy.signal_shutdown('done')\nos._exit(0)\n"
 
 
 @contextlib.contextmanager
-def running_fake(home: Path, scenario: Path):
+def running_fake(home: Path, scenario: Path, sim_time: bool = False):
     """(client environment, fake-baxter's log path, master URI) of a fake-baxter running ``scenario``
-    on its own roscore, stopped (by id) at the end."""
+    on its own roscore, stopped (by id) at the end; with ``sim_time``, /use_sim_time is set first, so
+    the fake publishes /clock and every client runs on the simulation's time."""
     require_roscore()
     if not sdk_client.available():
         pytest.skip(f"the Baxter SDK's client library is not at {sdk_client.SDK_SRC.resolve()}")
     core, uri, env = start_roscore(home)
     env = dict(env, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
+    if sim_time:
+        subprocess.run(["rosparam", "set", "/use_sim_time", "true"], env=env, check=True, timeout=30,
+                       capture_output=True)
     log = home / "fake.log"
     with open(log, "w") as out:
         process = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "fake-baxter", "--scenario", str(scenario),

@@ -22,12 +22,13 @@ hold (:class:`~drake_baxter.ros.gripper_bridge.GripperCommandPublisher`).
 :func:`make_fake_baxter` is the RobotStation (our plant) serving the Baxter SDK's topics: joint
 commands in through :class:`~drake_baxter.ros.limb_bridge.LimbCommandReceiver` (the SDK's modes,
 timeout and speed ratio; its hold comes with the SDK's timeout, 0.2 s by default), joint states
-(with the fingers, the head and the efforts) and each arm's endpoint state out at the robot's state
+(with the fingers, the head and the efforts of :class:`~drake_baxter.systems.joint_torque.MeasuredJointTorque`) and each arm's endpoint state out at the robot's state
 rate; the gripper commands in through :class:`~drake_baxter.ros.gripper_bridge.GripperCommandReceiver`
 (a "stop" keeps the fingers where they are, through the same GripperHold as the robot-server's),
 each gripper's EndEffectorState and (latched) EndEffectorProperties out; the robot's state and
 switches (:mod:`~drake_baxter.ros.robot_state`), the head (:mod:`~drake_baxter.ros.head_bridge`) and
-the IK service (:mod:`~drake_baxter.ros.ik_service`).
+the IK service (:mod:`~drake_baxter.ros.ik_service`), each arm's joint trajectory action
+(:mod:`~drake_baxter.ros.trajectory_action`) and the navigators (:mod:`~drake_baxter.ros.navigator`).
 """
 
 from __future__ import annotations
@@ -69,13 +70,17 @@ from drake_baxter.ros.joint_bridge import (
     max_difference,
 )
 from drake_baxter.ros.limb_bridge import EndpointStatePublisher, LimbCommandReceiver, LimbInbox, limb_topic
+from drake_baxter.ros.navigator import add_navigators
 from drake_baxter.ros.robot_state import STATE_TOPIC, RobotStatePublisher, RobotSwitches
+from drake_baxter.ros.sim_clock import add_sim_clock
+from drake_baxter.ros.trajectory_action import start_trajectory_servers
 from drake_baxter.scenario import Scenario, oriented_boxes
 from drake_baxter.stations.robot import make_robot_station
 from drake_baxter.stations.socket_ends import add_gripper_hold, socket_robot_scenario
 from drake_baxter.stations.timing import TimingPlan
 from drake_baxter.systems.arm_kinematics import ArmForwardKinematics
 from drake_baxter.systems.collision_feedback import CollisionFeedbackEstimator
+from drake_baxter.systems.joint_torque import MeasuredJointTorque
 from drake_baxter.systems.safety_saturation import SafetySaturation
 from drake_baxter.systems.tick_order import LINK_SHIFT_S
 
@@ -261,12 +266,14 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
     state_publisher = rospy.Publisher(JOINT_STATES_TOPIC, JointState, queue_size=_QUEUE, tcp_nodelay=True)
     stamp = rospy.Time.from_sec
     latest_q = {side: q0[side].copy() for side in sides}  # for the IK service's SEED_CURRENT
+    latest_v = {side: np.zeros(7) for side in sides}  # and the trajectory servers' stopped velocity
 
     def make_state(names, position, velocity, effort, now):
         message = JointState(name=names, position=position, velocity=velocity, effort=effort)
         message.header.stamp = stamp(now)
         for side in sides:
             latest_q[side] = np.array([position[names.index(name)] for name in spec.arm_joint_names(side)])
+            latest_v[side] = np.array([velocity[names.index(name)] for name in spec.arm_joint_names(side)])
         return message
 
     def make_endpoint(pose, twist, wrench, now):
@@ -286,6 +293,7 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
     for side, service in ik_services.items():
         service.warm_up(q0[side])  # the kinematics' and the solver's compiled kernels, before real time starts
         rospy.Service(ik_service_name(side), SolvePositionIK, service)
+    start_trajectory_servers(builder, rospy, inboxes, lambda side: (latest_q[side], latest_v[side]), switches.enabled)
 
     period, offset = timing.command_link.receive
     command_offset = (offset + LINK_SHIFT_S) % period
@@ -297,15 +305,19 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
     head = builder.AddNamedSystem("head_commands", HeadCommandReceiver(head_inbox, rate_hz=1.0 / period,
                                                                        offset_s=command_offset))
     states = builder.AddNamedSystem("joint_states", JointStatePublisher(
-        sides, state_publisher.publish, make_state, rate_hz=state_rate))
+        sides, state_publisher.publish, make_state, rate_hz=state_rate, clock=rospy.get_time))
     endpoints = builder.AddNamedSystem("endpoint_states", EndpointStatePublisher(
-        sides, lambda side, message: endpoint_states[side].publish(message), make_endpoint, rate_hz=state_rate))
+        sides, lambda side, message: endpoint_states[side].publish(message), make_endpoint, rate_hz=state_rate,
+        clock=rospy.get_time))
     gripper_state = builder.AddNamedSystem("gripper_states", GripperStatePublisher(
         gripper_inboxes, lambda side, message: gripper_states[side].publish(message), rate_hz=state_rate))
     head_states = builder.AddNamedSystem("head_states", HeadStatePublisher(head_inbox, head_state.publish,
                                                                            rate_hz=state_rate))
     builder.AddNamedSystem("robot_state", RobotStatePublisher(switches, robot_state.publish,
                                                               rate_hz=ROBOT_STATE_RATE_HZ))
+    add_navigators(builder, rospy)
+    add_sim_clock(builder, rospy)  # /clock, when the master's /use_sim_time is true
+    torques = builder.AddNamedSystem("joint_torques", MeasuredJointTorque(sides))  # the efforts: PD + weight
     builder.Connect(head.GetOutputPort("head.pan_command"), robot.GetInputPort("head.pan_command"))
     for system in (states, head_states):
         builder.Connect(robot.GetOutputPort("head.pan_state"), system.GetInputPort("head.pan_state"))
@@ -313,9 +325,12 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
         for name in ("q_command", "command_age"):
             builder.Connect(commands.GetOutputPort(f"{side}.{name}"), robot.GetInputPort(f"{side}.{name}"))
         builder.Connect(robot.GetOutputPort(f"{side}.q_measured"), commands.GetInputPort(f"{side}.q_measured"))
-        for system, names in ((states, ("state", "effort")), (endpoints, ("state", "contact_torque"))):
+        for system, names in ((states, ("state",)), (endpoints, ("state", "contact_torque"))):
             for name in names:
                 builder.Connect(robot.GetOutputPort(f"{side}.{name}"), system.GetInputPort(f"{side}.{name}"))
+        for name, port in (("state", "state"), ("gripper_state", "gripper_state"), ("actuation", "effort")):
+            builder.Connect(robot.GetOutputPort(f"{side}.{port}"), torques.GetInputPort(f"{side}.{name}"))
+        builder.Connect(torques.GetOutputPort(f"{side}.effort"), states.GetInputPort(f"{side}.effort"))
         for system in (states, gripper_state):
             builder.Connect(robot.GetOutputPort(f"{side}.gripper_state"), system.GetInputPort(f"{side}.gripper_state"))
         builder.Connect(grippers.GetOutputPort(f"{side}.gripper"), gripper_state.GetInputPort(f"{side}.gripper_command"))

@@ -5,7 +5,10 @@ ROS 1 refuses a connection whose message md5 differs from the peer's, so our ``.
 std_msgs and geometry_msgs types they use) must hash exactly like the originals. The hash is
 genmsg's (:func:`md5sum`); the Python classes come from genpy (:func:`generate_python`), written at
 run time into a cache folder (``build/ros_msgs/`` of a source checkout, else
-``~/.cache/drake_baxter/ros_msgs``; ``DRAKE_BAXTER_ROS_CACHE`` overrides), never committed.
+``~/.cache/drake_baxter/ros_msgs``; ``DRAKE_BAXTER_ROS_CACHE`` overrides), never committed. An
+action (``.action``: goal, result, feedback) becomes the seven messages catkin's genaction makes of it
+(:func:`expand_action`), written into the same cache (:func:`action_folder`) and hashed and
+generated like the others.
 
 genmsg, genpy and rospy are Debian packages (python3-genmsg, python3-genpy, python3-rospy), installed
 for the system python3 in ``/usr/lib/python3/dist-packages``; they are pure Python, so
@@ -43,7 +46,10 @@ __all__ = [
     "RosInputGuard",
     "RosMessageError",
     "RosUnavailableError",
+    "action_folder",
+    "action_types",
     "cache_dir",
+    "expand_action",
     "ensure_ros_python",
     "full_text",
     "generate_python",
@@ -63,7 +69,8 @@ __all__ = [
 
 MSG_ROOT = Path(__file__).resolve().parent / "msg"
 #: Our message packages, dependencies first.
-PACKAGES = ("std_msgs", "geometry_msgs", "sensor_msgs", "baxter_core_msgs", "omni_msgs")
+PACKAGES = ("std_msgs", "geometry_msgs", "sensor_msgs", "actionlib_msgs", "trajectory_msgs", "baxter_core_msgs",
+            "omni_msgs", "control_msgs")
 DEBIAN_DIST_PACKAGES = Path("/usr/lib/python3/dist-packages")
 _INSTALL_HINT = ("install Debian's ROS Python packages: apt-get install python3-genmsg python3-genpy "
                  "python3-rospy python3-std-msgs python3-geometry-msgs python3-sensor-msgs")
@@ -96,12 +103,74 @@ def ensure_ros_python(modules=("genmsg", "genpy")) -> None:
 
 
 def message_types(root: Path = MSG_ROOT, packages=PACKAGES) -> list[str]:
-    """Every "package/Type" defined under ``root`` for ``packages``, sorted."""
+    """Every "package/Type" defined under ``root`` for ``packages`` (an action's seven included), sorted
+    by package, then name."""
     types = []
     for package in packages:
         folder = Path(root) / package
-        types.extend(f"{package}/{path.stem}" for path in sorted(folder.glob("*.msg")))
+        names = {path.stem for path in folder.glob("*.msg")}
+        for action in sorted(folder.glob("*.action")):
+            names.update(expand_action(action.stem, action.read_text()))
+        types.extend(f"{package}/{name}" for name in sorted(names))
     return types
+
+
+def action_types(root: Path = MSG_ROOT, packages=PACKAGES) -> list[str]:
+    """Every "package/Action" (a ``.action`` file) under ``root``, sorted."""
+    return [f"{package}/{path.stem}" for package in packages for path in sorted((Path(root) / package).glob("*.action"))]
+
+
+def expand_action(name: str, text: str) -> dict[str, str]:
+    """The seven message definitions of the action ``name`` (its ``.action`` text: goal, result and
+    feedback parted by ``---`` lines), as catkin's genaction writes them: {name}Goal, {name}Result,
+    {name}Feedback, {name}ActionGoal (header, goal_id, goal), {name}ActionResult and
+    {name}ActionFeedback (header, status, result or feedback) and {name}Action (the three)."""
+    parts, current = [], []
+    for line in text.splitlines():
+        if line.strip() == "---":
+            parts.append(current)
+            current = []
+        else:
+            current.append(line)
+    parts.append(current)
+    if len(parts) != 3:
+        raise RosMessageError("bad_definition", f"action {name} has {len(parts)} parts, expected goal, result, feedback")
+    goal, result, feedback = ("\n".join(part) + "\n" for part in parts)
+    return {f"{name}Goal": goal, f"{name}Result": result, f"{name}Feedback": feedback,
+            f"{name}ActionGoal": f"Header header\nactionlib_msgs/GoalID goal_id\n{name}Goal goal\n",
+            f"{name}ActionResult": f"Header header\nactionlib_msgs/GoalStatus status\n{name}Result result\n",
+            f"{name}ActionFeedback": f"Header header\nactionlib_msgs/GoalStatus status\n{name}Feedback feedback\n",
+            f"{name}Action": (f"{name}ActionGoal action_goal\n{name}ActionResult action_result\n"
+                              f"{name}ActionFeedback action_feedback\n")}
+
+
+def action_folder(root: Path = MSG_ROOT) -> Path | None:
+    """A folder holding, per package, the ``.msg`` files of the actions under ``root`` (written once
+    per content into the cache), or None when there is no action."""
+    actions = sorted(Path(root).glob("*/*.action"))
+    if not actions:
+        return None
+    digest = hashlib.sha256(b"".join(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes()
+                                     for path in actions)).hexdigest()[:16]
+    target = cache_dir() / "actions" / digest
+    if (target / ".complete").is_file():
+        return target
+    (target.parent).mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=".expanding-", dir=target.parent))
+    try:
+        for path in actions:
+            (staging / path.parent.name).mkdir(exist_ok=True)
+            for msg_name, msg_text in expand_action(path.stem, path.read_text()).items():
+                (staging / path.parent.name / f"{msg_name}.msg").write_text(msg_text)
+        (staging / ".complete").write_text(f"expanded from the actions under {root}\n")
+        try:
+            os.rename(staging, target)
+        except OSError:
+            if not (target / ".complete").is_file():
+                raise
+    finally:
+        shutil.rmtree(staging, ignore_errors=True)
+    return target
 
 
 def service_types(root: Path = MSG_ROOT, packages=PACKAGES) -> list[str]:
@@ -113,6 +182,10 @@ def search_path(root: Path = MSG_ROOT, overrides: dict | None = None) -> dict[st
     """genmsg's search path: package -> folders of .msg files; ``overrides`` replaces packages
     (e.g. the reference's baxter_core_msgs with ours for the dependencies)."""
     path = {package: [str(Path(root) / package)] for package in PACKAGES if (Path(root) / package).is_dir()}
+    actions = action_folder(root)
+    for folder in sorted(actions.iterdir()) if actions is not None else ():
+        if folder.is_dir() and folder.name in path:
+            path[folder.name].append(str(folder))
     for package, folders in (overrides or {}).items():
         path[package] = [str(folder) for folder in folders]
     return path
@@ -187,10 +260,12 @@ def _digest(root: Path) -> str:
     import genpy
 
     digest = hashlib.sha256(getattr(genpy, "__version__", "genpy").encode())
-    for kind, types in (("msg", message_types(root)), ("srv", service_types(root))):
+    for kind, types in (("msg", message_types(root)), ("srv", service_types(root)), ("action", action_types(root))):
         for msg_type in types:
             package, name = msg_type.split("/")
-            digest.update(msg_type.encode() + b"\0" + (Path(root) / package / f"{name}.{kind}").read_bytes())
+            source = Path(root) / package / f"{name}.{kind}"
+            if source.is_file():  # an action's seven messages are hashed through the action
+                digest.update(msg_type.encode() + b"\0" + source.read_bytes())
     return digest.hexdigest()[:16]
 
 
@@ -212,7 +287,7 @@ def generate_python(out_dir: Path | None = None, root: Path = MSG_ROOT) -> Path:
     try:
         path = search_path(root)
         for package in PACKAGES:
-            files = sorted(str(p) for p in (Path(root) / package).glob("*.msg"))
+            files = sorted(str(p) for folder in path.get(package, []) for p in Path(folder).glob("*.msg"))
             if not files:
                 continue
             msg_dir = staging / package / "msg"
