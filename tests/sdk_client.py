@@ -8,7 +8,11 @@ SDK's examples use: Limb, Gripper, Head, Navigator, DigitalIO, CHECK_VERSION, an
 from the SDK's robot_enable.py with that one clause rewritten as ``except OSError as e:`` (the only
 change). It also gives Python 3's ``operator`` module the Python 2 name ``div`` (``truediv``, what
 Python 2's ``div`` did on floats), which joint_trajectory_file_playback.py calls (line 228,
-``max(map(operator.div, diffs, dflt_vel))``): the example's file stays unchanged.
+``max(map(operator.div, diffs, dflt_vel))``): the example's file stays unchanged. And on simulated
+time (``/use_sim_time``, fake-baxter's /clock) it makes ``rospy.init_node`` return once the first
+/clock message has come (roscpp's ``ros::Time::waitForValid``; rospy has none): rospy reads time 0
+until then, so the SDK's first ``wait_for`` (its deadline computed at time 0) would expire at the
+first clock message (the simulation's time, long past 1 s) before the data it waits for arrives.
 Nothing of the SDK is copied into the project.
 """
 
@@ -44,6 +48,16 @@ with open(_path) as _file:
     exec(compile(_file.read().replace("except OSError, e:", "except OSError as e:"), _path, "exec"),
          robot_enable.__dict__)
 RobotEnable = robot_enable.RobotEnable
+import rospy as _rospy
+import time as _time
+_init_node = _rospy.init_node
+def _init_node_on_valid_time(*args, **kwargs):
+    _init_node(*args, **kwargs)
+    if _rospy.get_param("/use_sim_time", False):  # wait for the first /clock (ros::Time::waitForValid)
+        end = _time.monotonic() + 30.0
+        while _rospy.get_rostime().is_zero() and _time.monotonic() < end:
+            _time.sleep(0.01)
+_rospy.init_node = _init_node_on_valid_time
 '''
 
 

@@ -264,9 +264,11 @@ def test_joint_states_efforts_are_drakes_inverse_dynamics_at_rest(fake):
         plant.set_gravity_enabled(instance, True)
     plant.Finalize()
     context = plant.CreateDefaultContext()
+    positions = plant.GetPositions(context)
     for name, q in zip(seen["names"], seen["q"]):
-        if plant.HasJointNamed(name):
-            plant.GetJointByName(name).set_position(context, q)
+        if plant.HasJointNamed(name) and plant.GetJointByName(name).num_positions() == 1:
+            positions[plant.GetJointByName(name).position_start()] = q
+    plant.SetPositions(context, positions)
     forces = MultibodyForces(plant)
     plant.CalcForceElementsContribution(context, forces)  # gravity (Drake's inverse dynamics takes it as a force)
     tau = plant.CalcInverseDynamics(context, np.zeros(plant.num_velocities()), forces)
