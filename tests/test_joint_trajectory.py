@@ -68,14 +68,21 @@ def test_a_subset_of_joints_in_any_order_is_taken_by_name():
     (["right_s0"], [([math.nan], [], 1.0)], -1, "not finite"),
     (["right_s0"], [([0.0], [], math.inf)], -1, "not finite"),
     (["right_s0"], [([2.0], [], 1.0)], -1, "right_s0 = 2.0000 rad is past the joint limits"),
-    (["right_s0"], [([0.0], [], 1.0), ([0.1], [], 1.0)], -1, "increase strictly"),
-    (["right_s0"], [([0.0], [], -1.0)], -1, "increase strictly"),
+    (["right_s0"], [([0.0], [], 1.0), ([0.1], [], 0.5)], -1, "must not decrease"),
+    (["right_s0"], [([0.0], [], -1.0)], -1, "must not decrease"),
 ])
 def test_bad_goals_are_refused_with_the_sdks_error_code(names, points, code, words):
     """Unknown, repeated or missing joints are INVALID_JOINTS; empty, ragged, non-finite, out-of-limit or unordered points INVALID_GOAL."""
     with pytest.raises(TrajectoryGoalError, match=words) as error:
         goal(points, names=names)
     assert error.value.code == code
+
+
+def test_a_point_at_the_time_of_the_one_before_replaces_it():
+    """Two points at one time (file playback's start when the arm is already there): the later stands."""
+    plan = goal([([0.0], [], 0.0), ([0.1], [], 0.0), ([0.3], [], 1.0)], names=["right_s0"])
+    np.testing.assert_allclose(plan.times, [0.0, 1.0])
+    np.testing.assert_allclose(plan.sample(0.0)[0], [0.1])
 
 
 def test_tolerances_take_the_goals_values_and_the_sdks_defaults_for_the_rest():

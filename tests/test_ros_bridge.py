@@ -22,7 +22,7 @@ from pydrake.systems.analysis import Simulator
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.ros import gripper_bridge, messages
-from drake_baxter.ros.joint_bridge import JointCommandInbox, JointStateFilter, robot_joint_names
+from drake_baxter.ros.joint_bridge import JointStateFilter, robot_joint_names
 from drake_baxter.ros.node import RosMasterError, check_master, master_uri
 from drake_baxter.ros.omni import (
     MAX_REACH_M,
@@ -108,16 +108,6 @@ def test_velocity_falls_back_to_the_difference_of_stamped_positions():
     joint_filter(joint_state(names, q + step, stamp=clock.now))
     # ROS stamps have 1 ns resolution: over 20 ms, a relative error up to 1e-7.
     np.testing.assert_allclose(joint_filter.latest.take()[1]["left"][1], np.full(7, 0.5), rtol=1e-7)
-
-
-def test_fake_baxter_takes_position_commands_for_its_arm_only():
-    inbox = JointCommandInbox("left")
-    inbox(messages.joint_command("left", np.arange(7) * 0.1))
-    inbox(messages.joint_command("right", np.zeros(7)))                     # another arm's names
-    inbox(messages.joint_command("left", np.zeros(7), messages.VELOCITY_MODE))
-    assert inbox.latest.take()[0] == 1
-    np.testing.assert_array_equal(inbox.latest.take()[1], np.arange(7) * 0.1)
-    assert inbox.rejected == 2
 
 
 def pose(p, wxyz=(1.0, 0.0, 0.0, 0.0)):

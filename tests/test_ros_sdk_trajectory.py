@@ -171,7 +171,7 @@ def test_the_trajectory_server_refuses_aborts_preempts_and_reports(fake):
     cases = {entry.pop("case"): entry for entry in seen}
     ABORTED, SUCCEEDED, PREEMPTED = 4, 3, 2
     assert cases["right_names"]["state"] == ABORTED and cases["right_names"]["code"] == -2, cases
-    assert cases["backwards"]["code"] == -1 and "increase strictly" in cases["backwards"]["text"], cases
+    assert cases["backwards"]["code"] == -1 and "must not decrease" in cases["backwards"]["text"], cases
     assert cases["past_limit"]["code"] == -1 and "left_e1" in cases["past_limit"]["text"], cases
     assert cases["path"]["state"] == ABORTED and cases["path"]["code"] == -4, cases
     assert "left_s0" in cases["path"]["text"], cases

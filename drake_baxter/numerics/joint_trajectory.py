@@ -5,8 +5,10 @@ are those of RethinkRobotics/baxter_interface's ``joint_trajectory_action.py`` (
 its dynamic-reconfigure defaults (``cfg/PositionJointTrajectoryActionServer.cfg``), where noted ours:
 
 - the goal names a subset of one arm's joints, each once; every point gives a finite position per
-  named joint (and, if any, a velocity per joint), at times that increase strictly (ours: the SDK
-  divides by the gap); positions inside the joint limits (ours: Baxter clips them);
+  named joint (and, if any, a velocity per joint), at times that never decrease; a point at the
+  same time as the one before replaces it (the SDK's spline never samples a zero-length segment:
+  it jumps there; joint_trajectory_file_playback.py sends such a pair when the arm is already at the
+  recording's start); positions inside the joint limits (ours: Baxter clips them);
 - a trajectory whose first point is later than 0 (a single point, always) starts from the arm's
   current angles at t = 0 (the SDK does so for a single point);
 - tolerances per joint: on the way, ``PATH_TOLERANCE_RAD`` unless the goal's ``path_tolerance``
@@ -104,8 +106,11 @@ def check_goal(names, points, arm_names, lower, upper, current) -> JointTrajecto
         rows.append(list(positions))
         rates.append(list(velocities) if with_velocities else [])
         times.append(float(time_s))
-    if times[0] < 0.0 or any(b <= a for a, b in zip(times, times[1:])):
-        raise TrajectoryGoalError(INVALID_GOAL, f"time_from_start must increase strictly from 0, got {times}")
+    if times[0] < 0.0 or any(b < a for a, b in zip(times, times[1:])):
+        raise TrajectoryGoalError(INVALID_GOAL, f"time_from_start must not decrease, from 0, got {times}")
+    for number in range(len(times) - 1, 0, -1):  # the later of two points at one time stands
+        if times[number] == times[number - 1]:
+            del rows[number - 1], rates[number - 1], times[number - 1]
     if times[0] > 0.0:  # start from where the arm is
         rows.insert(0, [float(current[index]) for index in indices])
         rates.insert(0, list(rates[0]) if with_velocities else [])

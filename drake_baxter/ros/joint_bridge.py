@@ -23,8 +23,6 @@ Systems (``sides``: the arms driven; every port name is ``{side}.{signal}``):
 - :class:`JointCommandPublisher`: ``desired_state`` (14), ``timed_out`` (1), ``command_delivered``
   (1), ``state_age`` (1) -> a JointCommand per tick while the command and the robot's state are
   fresh; ``commands_published`` (1);
-- :class:`JointCommandReceiver`: each arm's joint_command topic -> ``q_command`` (7), ``command_age``
-  [s], ``command_delivered``, ``command_rejected`` (1 each);
 - :class:`JointStatePublisher`: ``state`` (14), ``gripper_state`` (4), ``effort`` (7) and
   ``head.pan_state`` -> one JointState of the whole robot (positions, velocities, efforts) per tick.
 """
@@ -43,14 +41,13 @@ from drake_baxter.robot.model import READY_POSE
 from drake_baxter.ros.messages import (
     POSITION_MODE,
     RejectCounter,
-    RosInputGuard,
     RosMessageError,
     joint_command,
     pick_joints,
 )
 from drake_baxter.validation import positive_finite
 
-__all__ = ["JOINT_STATES_TOPIC", "JointCommandInbox", "JointCommandPublisher", "JointCommandReceiver",
+__all__ = ["JOINT_STATES_TOPIC", "JointCommandPublisher",
            "JointStateFilter", "JointStatePublisher", "JointStateReceiver", "Latest", "command_topic",
            "max_difference", "robot_joint_names"]
 
@@ -165,26 +162,6 @@ class JointStateFilter(RejectCounter):
         return value
 
 
-class JointCommandInbox:
-    """One arm's joint_command callback (a fake Baxter's): position-mode commands for exactly this
-    arm's seven joints (RosInputGuard's checks), the newest kept in ``latest``."""
-
-    def __init__(self, side: str):
-        self.guard = RosInputGuard(side)
-        self.latest = Latest()
-        self._lock = threading.Lock()
-
-    @property
-    def rejected(self) -> int:
-        return self.guard.rejected
-
-    def __call__(self, message) -> None:
-        with self._lock:
-            q = self.guard.joint_command(message)
-            if q is not None:
-                self.latest.put(q)
-
-
 def _shared_group_outputs(system: LeafSystem, sides, group, names: dict[str, int]) -> None:
     """Per side, one 1-wide output per entry of a shared discrete group (same value for each arm)."""
     for side in sides:
@@ -271,40 +248,6 @@ class JointCommandPublisher(LeafSystem):
             self._publish(side, joint_command(side, q, POSITION_MODE))
             count = discrete_state.get_mutable_vector(self._published[side])
             count.SetAtIndex(0, count.GetAtIndex(0) + 1.0)
-
-
-class JointCommandReceiver(LeafSystem):
-    """A fake Baxter's command input: takes each arm's newest accepted JointCommand at ``rate_hz``
-    (phase ``offset_s``); ``command_age`` counts from the tick that took it (arrival, as Baxter's
-    timeout does), and from t = 0 before the first; ``q_command`` is ``q0`` until then."""
-
-    def __init__(self, inboxes: dict, q0: dict, *, rate_hz: float, offset_s: float = 0.0):
-        super().__init__()
-        self._inboxes = inboxes
-        # per arm: q (7), then taken count, time taken, delivered, rejected
-        self._groups = {side: self.DeclareDiscreteState(np.concatenate([np.asarray(q0[side], float), np.zeros(4)]))
-                        for side in inboxes}
-        self.DeclarePeriodicDiscreteUpdateEvent(1.0 / positive_finite(rate_hz, "rate_hz"), offset_s, self._take)
-        for side, group in self._groups.items():
-            ticket = {self.discrete_state_ticket(group)}
-            self.DeclareVectorOutputPort(f"{side}.q_command", 7, lambda context, output, g=group: output.SetFromVector(
-                context.get_discrete_state(g).get_value()[:7]), prerequisites_of_calc=ticket)
-            self.DeclareVectorOutputPort(f"{side}.command_age", 1, lambda context, output, g=group: output.SetAtIndex(
-                0, context.get_time() - context.get_discrete_state(g).GetAtIndex(8)),
-                prerequisites_of_calc=ticket | {self.time_ticket()})
-            for name, index in (("command_delivered", 9), ("command_rejected", 10)):
-                self.DeclareVectorOutputPort(f"{side}.{name}", 1, lambda context, output, g=group, i=index:
-                                             output.SetAtIndex(0, context.get_discrete_state(g).GetAtIndex(i)),
-                                             prerequisites_of_calc=ticket)
-
-    def _take(self, context, discrete_state):
-        for side, inbox in self._inboxes.items():
-            x = context.get_discrete_state(self._groups[side]).get_value().copy()
-            count, q = inbox.latest.take()
-            if count != x[7] and q is not None:
-                x[:7], x[7], x[8], x[9] = q, count, context.get_time(), x[9] + 1
-            x[10] = inbox.rejected
-            discrete_state.get_mutable_vector(self._groups[side]).SetFromVector(x)
 
 
 class JointStatePublisher(LeafSystem):

@@ -73,7 +73,8 @@ PACKAGES = ("std_msgs", "geometry_msgs", "sensor_msgs", "actionlib_msgs", "traje
             "omni_msgs", "control_msgs")
 DEBIAN_DIST_PACKAGES = Path("/usr/lib/python3/dist-packages")
 _INSTALL_HINT = ("install Debian's ROS Python packages: apt-get install python3-genmsg python3-genpy "
-                 "python3-rospy python3-std-msgs python3-geometry-msgs python3-sensor-msgs")
+                 "python3-rospy python3-std-msgs python3-geometry-msgs python3-sensor-msgs python3-actionlib "
+                 "python3-actionlib-msgs python3-trajectory-msgs")
 #: baxter_core_msgs/JointCommand modes.
 POSITION_MODE, VELOCITY_MODE, TORQUE_MODE, RAW_POSITION_MODE = 1, 2, 3, 4
 
