@@ -7,8 +7,9 @@ collision feedback, head-pan servo) of ``--scenario``, paced at real time, serve
 ``/robot/joint_states`` (positions, velocities, efforts), ``/robot/state`` and its switches, each
 arm's ``joint_command`` (position, raw position, velocity; torque refused), ``joint_command_timeout``,
 ``set_speed_ratio`` and ``endpoint_state``, each gripper's ``command``, ``state`` and ``properties``,
-the head's pan, nod and state, and ``ExternalTools/{side}/PositionKinematicsNode/IKService``
-(docs/ros.md has the table). Malformed input is refused and counted. The arm holds once the
+the head's pan, nod and state, ``ExternalTools/{side}/PositionKinematicsNode/IKService``, each
+arm's ``follow_joint_trajectory`` action, the navigators (buttons from ``/fake_baxter/navigators/...``)
+and, when the master's ``/use_sim_time`` is true, ``/clock`` (docs/ros.md has the table). Malformed input is refused and counted. The arm holds once the
 newest command is ``joint_command_timeout`` (0.2 s) old.
 
 A second robot on the master (a node already publishing ``/robot/state``) is refused by name, exit 1.
