@@ -63,7 +63,8 @@ def test_a_subset_of_joints_in_any_order_is_taken_by_name():
     (["left_s0"], [([0.0], [], 1.0)], -2, "distinct joints"),
     (["right_s0", "right_s0"], [([0.0, 0.0], [], 1.0)], -2, "distinct joints"),
     ([], [], -2, "distinct joints"),
-    (["right_s0"], [], -1, "no points"),
+    (["right_s0"], [], -1, "1 to 400000 points, got 0"),
+    (["right_s0"], [([0.0], [], 0.0), ([0.1], [], 3601.0)], -1, "more than 3600 s"),
     (["right_s0"], [([0.0, 0.1], [], 1.0)], -1, "2 positions"),
     (["right_s0"], [([math.nan], [], 1.0)], -1, "not finite"),
     (["right_s0"], [([0.0], [], math.inf)], -1, "not finite"),
@@ -94,6 +95,6 @@ def test_tolerances_take_the_goals_values_and_the_sdks_defaults_for_the_rest():
     with pytest.raises(TrajectoryGoalError, match="'right_w2', not a joint of the goal") as error:
         tolerances(["right_s0"], [("right_w2", 0.1)], [], 0.0)
     assert error.value.code == -2
-    for bad in (math.nan, -1.0):
+    for bad in (math.nan, -1.0, 121.0):
         with pytest.raises(TrajectoryGoalError, match="goal_time_tolerance"):
             tolerances(["right_s0"], [], [], bad)

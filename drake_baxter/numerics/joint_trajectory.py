@@ -8,7 +8,8 @@ its dynamic-reconfigure defaults (``cfg/PositionJointTrajectoryActionServer.cfg`
   named joint (and, if any, a velocity per joint), at times that never decrease; a point at the
   same time as the one before replaces it (the SDK's spline never samples a zero-length segment:
   it jumps there; joint_trajectory_file_playback.py sends such a pair when the arm is already at the
-  recording's start); positions inside the joint limits (ours: Baxter clips them);
+  recording's start); positions inside the joint limits (ours: Baxter clips them); at most
+  MAX_POINTS points over at most MAX_DURATION_S (ours);
 - a trajectory whose first point is later than 0 (a single point, always) starts from the arm's
   current angles at t = 0 (the SDK does so for a single point);
 - tolerances per joint: on the way, ``PATH_TOLERANCE_RAD`` unless the goal's ``path_tolerance``
@@ -38,6 +39,9 @@ __all__ = ["GOAL_TIME_S", "GOAL_TOLERANCE_RAD", "PATH_TOLERANCE_RAD", "STOPPED_V
 #: [rad], at the end [rad] (-1: unchecked), the time allowed past the end [s], the fastest joint at the
 #: end [rad/s].
 PATH_TOLERANCE_RAD, GOAL_TOLERANCE_RAD, GOAL_TIME_S, STOPPED_VELOCITY = 0.2, -1.0, 0.1, 0.25
+#: The longest goal_time_tolerance taken (the SDK's dynamic-reconfigure range for goal_time) [s]; the most
+#: points and the longest trajectory taken (ours: an hour's recording at 100 Hz is 360000 points) [-, s].
+MAX_GOAL_TIME_S, MAX_POINTS, MAX_DURATION_S = 120.0, 400_000, 3600.0
 #: FollowJointTrajectoryResult's error codes.
 INVALID_GOAL, INVALID_JOINTS = -1, -2
 
@@ -87,8 +91,8 @@ def check_goal(names, points, arm_names, lower, upper, current) -> JointTrajecto
     names, arm_names = list(names), list(arm_names)
     if not names or len(set(names)) != len(names) or any(name not in arm_names for name in names):
         raise TrajectoryGoalError(INVALID_JOINTS, f"joint_names must be distinct joints of {arm_names}, got {names}")
-    if not points:
-        raise TrajectoryGoalError(INVALID_GOAL, "the trajectory has no points")
+    if not points or len(points) > MAX_POINTS:
+        raise TrajectoryGoalError(INVALID_GOAL, f"the trajectory must have 1 to {MAX_POINTS} points, got {len(points)}")
     indices = tuple(arm_names.index(name) for name in names)
     with_velocities = all(len(velocities) for _, velocities, _ in points)
     rows, rates, times = [], [], []
@@ -108,6 +112,8 @@ def check_goal(names, points, arm_names, lower, upper, current) -> JointTrajecto
         times.append(float(time_s))
     if times[0] < 0.0 or any(b < a for a, b in zip(times, times[1:])):
         raise TrajectoryGoalError(INVALID_GOAL, f"time_from_start must not decrease, from 0, got {times}")
+    if times[-1] > MAX_DURATION_S:
+        raise TrajectoryGoalError(INVALID_GOAL, f"the trajectory lasts {times[-1]:g} s, more than {MAX_DURATION_S:g} s")
     for number in range(len(times) - 1, 0, -1):  # the later of two points at one time stands
         if times[number] == times[number - 1]:
             del rows[number - 1], rates[number - 1], times[number - 1]
@@ -150,8 +156,9 @@ def tolerances(names, path_tolerance, goal_tolerance, goal_time_s: float) -> Tol
                 values[names.index(name)] = position
         return values
 
-    if not math.isfinite(goal_time_s) or goal_time_s < 0.0:
-        raise TrajectoryGoalError(INVALID_GOAL, f"goal_time_tolerance must be finite and >= 0, got {goal_time_s!r}")
+    if not 0.0 <= goal_time_s <= MAX_GOAL_TIME_S:  # NaN fails too
+        raise TrajectoryGoalError(INVALID_GOAL, f"goal_time_tolerance must be in [0, {MAX_GOAL_TIME_S:g}] s, "
+                                  f"got {goal_time_s!r}")
     return Tolerances(path=per_joint(path_tolerance, PATH_TOLERANCE_RAD, "path_tolerance"),
                       goal=per_joint(goal_tolerance, GOAL_TOLERANCE_RAD, "goal_tolerance"),
                       goal_time_s=goal_time_s if goal_time_s > 0.0 else GOAL_TIME_S)
