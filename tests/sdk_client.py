@@ -4,8 +4,15 @@ The SDK's ``baxter_interface/__init__.py`` imports every module, and ``robot_ena
 compile under Python 3 (line 141, ``except OSError, e:``). :func:`sdk_python_path` writes a stand-in
 package ``baxter_interface`` whose ``__path__`` is the SDK's own folder (so ``limb``, ``gripper``,
 ``head``, ``settings`` load from the SDK's files, unchanged) and whose ``__init__`` exports what the
-SDK's examples use: Limb, Gripper, Head, CHECK_VERSION, and RobotEnable compiled from the SDK's
-robot_enable.py with that one clause rewritten as ``except OSError as e:`` (the only change).
+SDK's examples use: Limb, Gripper, Head, Navigator, DigitalIO, CHECK_VERSION, and RobotEnable compiled
+from the SDK's robot_enable.py with that one clause rewritten as ``except OSError as e:`` (the only
+change). It also gives Python 3's ``operator`` module the Python 2 name ``div`` (``truediv``, what
+Python 2's ``div`` did on floats), which joint_trajectory_file_playback.py calls (line 228,
+``max(map(operator.div, diffs, dflt_vel))``): the example's file stays unchanged. And on simulated
+time (``/use_sim_time``, fake-baxter's /clock) it makes ``rospy.init_node`` return once the first
+/clock message has come (roscpp's ``ros::Time::waitForValid``; rospy has none): rospy reads time 0
+until then, so the SDK's first ``wait_for`` (its deadline computed at time 0) would expire at the
+first clock message (the simulation's time, long past 1 s) before the data it waits for arrives.
 Nothing of the SDK is copied into the project.
 """
 
@@ -27,6 +34,11 @@ from baxter_interface.settings import (JOINT_ANGLE_TOLERANCE, HEAD_PAN_ANGLE_TOL
 from baxter_interface.limb import Limb
 from baxter_interface.gripper import Gripper
 from baxter_interface.head import Head
+from baxter_interface.digital_io import DigitalIO
+from baxter_interface.navigator import Navigator
+import operator as _operator
+if not hasattr(_operator, "div"):  # Python 2's name, used by joint_trajectory_file_playback.py
+    _operator.div = _operator.truediv
 _path = __path__[0] + "/robot_enable.py"
 robot_enable = _types.ModuleType("baxter_interface.robot_enable")
 robot_enable.__file__ = _path
@@ -36,6 +48,16 @@ with open(_path) as _file:
     exec(compile(_file.read().replace("except OSError, e:", "except OSError as e:"), _path, "exec"),
          robot_enable.__dict__)
 RobotEnable = robot_enable.RobotEnable
+import rospy as _rospy
+import time as _time
+_init_node = _rospy.init_node
+def _init_node_on_valid_time(*args, **kwargs):
+    _init_node(*args, **kwargs)
+    if _rospy.get_param("/use_sim_time", False):  # wait for the first /clock (ros::Time::waitForValid)
+        end = _time.monotonic() + 30.0
+        while _rospy.get_rostime().is_zero() and _time.monotonic() < end:
+            _time.sleep(0.01)
+_rospy.init_node = _init_node_on_valid_time
 '''
 
 
