@@ -52,6 +52,7 @@ LOGGED_SIGNALS = {
     "gripper_state": ("robot", "gripper_state"),  # the two fingers' positions then velocities
     "gripper_desired_state": ("robot", "gripper_desired_state"),  # what the fingers' PD is sent
     "avoidance_state": ("robot", "avoidance_state"),  # self-collision avoidance: AVOIDANCE_STATE_FIELDS
+    "ir_range": ("robot", "ir_range"),  # the wrist IR range sensor's ray [m], +inf: no return (WristRangeSensor)
 }
 #: The operator's signals a scripted stylus's HapticSource computes at any time: signal ->
 #: its HapticSource output port (a column group of COMMAND_COLUMNS).

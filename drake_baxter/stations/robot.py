@@ -17,7 +17,8 @@ Ports, per driven arm (``{side}`` is "right" or "left"):
   the gripper holds, open from the start);
 - outputs ``{side}.q_measured`` (7) [rad], ``{side}.state`` (14, q and v),
   ``{side}.X_WTool`` (7, [p; quaternion wxyz] of the tool), ``{side}.force_W`` (3) [N],
-  ``{side}.distance`` (1) [m], ``{side}.contact`` (1), ``{side}.collision_feedback`` (5: the
+  ``{side}.distance`` (1) [m], ``{side}.ir_range`` (1) [m], the wrist IR range sensor's reading
+  (WristRangeSensor: a ray, +inf with no return), ``{side}.contact`` (1), ``{side}.collision_feedback`` (5: the
   three stacked, as the feedback packet carries them), ``{side}.desired_state`` (14, what
   the plant is sent), ``{side}.safety_rejected`` and ``{side}.timed_out`` (1 each),
   ``{side}.gripper_state`` (4: the fingers' [q_l, q_r, v_l, v_r], m and m/s) and
@@ -55,6 +56,7 @@ from drake_baxter.systems.arm_kinematics import ArmForwardKinematics
 from drake_baxter.systems.collision_feedback import CollisionFeedbackEstimator
 from drake_baxter.systems.gripper_servo import GripperServo, finger_desired_state
 from drake_baxter.systems.head_pan import HeadPanServo
+from drake_baxter.systems.ir_range_sensor import WristRangeSensor, ray_shapes
 from drake_baxter.systems.safety_saturation import SafetySaturation
 from drake_baxter.systems.scene_feedback import ContactRecorder, SceneGraphFeedbackEstimator, body_roles
 
@@ -120,6 +122,9 @@ def make_robot_station(scenario: Scenario, timing: TimingPlan) -> tuple[Diagram,
     boxes = oriented_boxes(scenario)
     kinect = add_kinect(builder, plant, scene_graph, instances, scenario) if scenario.kinect.enabled else None
     desired = {}  # each arm's command-rate desired state, for the safety systems
+    robot_geometries = [geometry for instance in instances.all() for index in plant.GetBodyIndices(instance)
+                        for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(index))]
+    range_shapes = ray_shapes(scene_graph.model_inspector(), robot_geometries)  # what the wrist IR sees
     for arm in scenario.arms:
         side = arm.side
 
@@ -152,6 +157,9 @@ def make_robot_station(scenario: Scenario, timing: TimingPlan) -> tuple[Diagram,
         builder.Connect(state, measured_q.get_input_port())
         builder.Connect(measured_q.get_output_port(), fk.GetInputPort("q"))
         builder.Connect(fk.GetOutputPort("p_WToolo_W"), collision.GetInputPort("p_WEo_W"))
+        hand = plant.GetBodyByName(f"{side}_hand", instances.arms[side])
+        ir_range = add("ir_range", WristRangeSensor(plant.GetBodyFrameIdOrThrow(hand.index()), range_shapes))
+        builder.Connect(scene_graph.get_query_output_port(), ir_range.GetInputPort("query_object"))
         # The gripper's servo ticks with the guard; it reads the fingers for its anti-windup.
         gripper = add("gripper_servo", GripperServo(rate_hz=robot.command_rate_hz, offset_s=timing.safety_offset_s))
         gripper_state = plant.get_state_output_port(instances.grippers[side])
@@ -164,6 +172,7 @@ def make_robot_station(scenario: Scenario, timing: TimingPlan) -> tuple[Diagram,
         for name, port in (("q_measured", measured_q.get_output_port()), ("state", state),
                            ("X_WTool", fk.GetOutputPort("X_WTool")), ("force_W", collision.GetOutputPort("force_W")),
                            ("distance", collision.GetOutputPort("distance")),
+                           ("ir_range", ir_range.GetOutputPort("range")),
                            ("contact", collision.GetOutputPort("contact")),
                            ("collision_feedback", collision.GetOutputPort("feedback")),
                            ("desired_state", safety.GetOutputPort("desired_state")),

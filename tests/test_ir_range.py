@@ -1,0 +1,106 @@
+"""The wrist IR range sensor: its frame against the official description, its reading convention, and the
+RobotStation's ray against a box placed in front of and beside the gripper (closed forms)."""
+
+import math
+import xml.etree.ElementTree as ET
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
+
+from drake_baxter.numerics.ir_range import (
+    IR_MAX_RANGE_M,
+    IR_MIN_RANGE_M,
+    IR_RATE_HZ,
+    X_HAND_RANGE,
+    first_hit,
+    range_reading,
+    ray_in_world,
+)
+from drake_baxter.numerics.kinematics import BaxterArm
+from drake_baxter.scenario import BoxConfig, load_scenario
+from drake_baxter.stations.robot import held_robot_station
+
+URDF = Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "baxter_common" / "baxter_description" / "urdf" / "baxter.urdf"
+
+
+@pytest.fixture(scope="module")
+def urdf():
+    if not URDF.is_file():
+        pytest.skip(f"official Baxter description not found at {URDF.resolve()} (only the project's machines have it)")
+    return ET.parse(URDF).getroot()
+
+
+@pytest.mark.parametrize("side", ["right", "left"])
+def test_sensor_frame_is_the_descriptions_hand_range_frame(urdf, side):
+    """X_HS equals the official {side}_hand_range joint origin (Drake's RollPitchYaw of its rpy), parent {side}_hand."""
+    joint = urdf.find(f"joint[@name='{side}_hand_range']")
+    assert joint.find("parent").get("link") == f"{side}_hand"
+    origin = joint.find("origin")
+    rpy = [float(v) for v in origin.get("rpy").split()]
+    xyz = [float(v) for v in origin.get("xyz").split()]
+    expected = RigidTransform(RollPitchYaw(rpy), xyz).GetAsMatrix4()
+    np.testing.assert_allclose(X_HAND_RANGE, expected, atol=1e-12)
+
+
+def test_sensor_range_and_rate_are_the_descriptions_gazebo_sensor(urdf):
+    """Min, max range and rate are those of the description's ray sensor on right_hand_range."""
+    sensor = urdf.find("gazebo[@reference='right_hand_range']/sensor")
+    assert float(sensor.find("ray/range/min").text) == IR_MIN_RANGE_M
+    assert float(sensor.find("ray/range/max").text) == IR_MAX_RANGE_M
+    assert float(sensor.find("update_rate").text) == IR_RATE_HZ
+
+
+def test_the_ray_runs_along_the_gripper_approach_axis():
+    """The sensor's x-axis is the hand's z-axis (the approach axis), for any hand pose."""
+    X_WH = RigidTransform(RollPitchYaw(0.3, -1.1, 2.0), [0.5, -0.2, 0.1]).GetAsMatrix4()
+    p, u = ray_in_world(X_WH)
+    np.testing.assert_allclose(u, X_WH[:3, 2], atol=1e-11)
+    np.testing.assert_allclose(p, X_WH[:3, :3] @ [0.032, -0.020245, 0.0288] + X_WH[:3, 3], atol=1e-12)
+
+
+def test_reading_convention_rep_117():
+    """In range: the distance; beyond max_range: +inf; nearer than min_range or unknown: -inf."""
+    assert range_reading(0.25) == 0.25
+    assert range_reading(IR_MAX_RANGE_M) == IR_MAX_RANGE_M
+    assert range_reading(IR_MAX_RANGE_M + 1e-9) == math.inf
+    assert range_reading(math.inf) == math.inf
+    assert range_reading(IR_MIN_RANGE_M / 2) == -math.inf
+    assert range_reading(float("nan")) == -math.inf
+
+
+def test_first_hit_takes_the_nearest_shape():
+    """Of two boxes on the ray the nearer one's face is the hit; one beside the ray does not count."""
+    shapes = [("box", (0.05, 0.05, 0.05), RigidTransform([0.0, 0.0, 0.5]).GetAsMatrix4()),
+              ("box", (0.05, 0.05, 0.05), RigidTransform([0.0, 0.0, 0.3]).GetAsMatrix4()),
+              ("box", (0.05, 0.05, 0.05), RigidTransform([0.0, 0.2, 0.1]).GetAsMatrix4())]
+    assert first_hit([0, 0, 0], [0, 0, 1], shapes) == pytest.approx(0.25)
+
+
+def _station_with_box(offset_m: float, lateral_m: float, half: float = 0.05):
+    """The default scenario's first arm holding q0, with one box whose near face is ``offset_m`` along the
+    ray from the sensor, moved ``lateral_m`` off the ray; returns (ir_range, distance) of that arm."""
+    scenario = load_scenario()
+    scenario.arms = [scenario.arms[0]]
+    side = scenario.arms[0].side
+    X_WH = BaxterArm(side, tool="hand").fk(np.asarray(scenario.arms[0].q0))  # DH = plant (test_kinematics)
+    X_WS = X_WH @ X_HAND_RANGE
+    p, u = ray_in_world(X_WH)
+    centre = p + (offset_m + half) * u + lateral_m * X_WS[:3, 1]
+    scenario.obstacles = [BoxConfig(name="probe", p_WBo_W=centre.tolist(),
+                                    rpy_WB=RollPitchYaw(X_WS[:3, :3]).vector().tolist(), half_extents=[half] * 3)]
+    _, station, context = held_robot_station(scenario)
+    sub = station.GetMyContextFromRoot(context)
+    return (station.GetOutputPort(f"{side}.ir_range").Eval(sub)[0],
+            station.GetOutputPort(f"{side}.distance").Eval(sub)[0])
+
+
+def test_station_ray_reads_the_box_in_front_and_not_the_one_beside():
+    """A box face 0.2 m down the ray reads 0.2 m; moved 0.12 m sideways, the ray misses (+inf) while the
+    collision feedback's nearest distance still sees it within the sensor's range."""
+    ahead, _ = _station_with_box(0.2, 0.0)
+    assert ahead == pytest.approx(0.2, abs=1e-9)
+    beside, distance = _station_with_box(0.2, 0.12)
+    assert beside == math.inf
+    assert 0.0 < distance < IR_MAX_RANGE_M
