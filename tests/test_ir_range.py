@@ -104,3 +104,13 @@ def test_station_ray_reads_the_box_in_front_and_not_the_one_beside():
     beside, distance = _station_with_box(0.2, 0.12)
     assert beside == math.inf
     assert 0.0 < distance < IR_MAX_RANGE_M
+
+
+def test_range_bar_reads_the_sensor_convention():
+    """The bar is full nearer than the minimum (-inf), empty with no return (+inf) or NaN, linear in between."""
+    from drake_baxter.stations.live_display import ir_bar_fraction, ir_text
+    assert ir_bar_fraction(-math.inf) == 1.0
+    assert ir_bar_fraction(math.inf) == 0.0
+    assert ir_bar_fraction(float("nan")) == 0.0
+    assert ir_bar_fraction(0.1) == pytest.approx(1.0 - 0.1 / IR_MAX_RANGE_M)
+    assert (ir_text(-math.inf), ir_text(math.inf), ir_text(0.123)) == ("too close", "none", "12 cm")

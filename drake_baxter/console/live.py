@@ -50,7 +50,7 @@ class LiveConsole:
         for c in self.cameras:
             builder.Connect(robot.GetOutputPort(f"camera.{c.name}.rgb"), tap.GetInputPort(f"camera.{c.name}.rgb"))
         for side in self.sides:
-            for name, station in (("distance", robot), ("force_W", robot), ("clutch", operator), ("gripper", operator)):
+            for name, station in (("ir_range", robot), ("force_W", robot), ("clutch", operator), ("gripper", operator)):
                 builder.Connect(station.GetOutputPort(f"{side}.{name}"), tap.GetInputPort(f"{side}.{name}"))
 
     def update(self, handles, context, rate: float, behind: bool) -> None:

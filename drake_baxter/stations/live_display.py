@@ -3,8 +3,10 @@
 - Each live device's virtual stylus: the Omni's 160 x 120 x 70 mm workspace box and the tip, drawn
   behind the robot in the device frame's orientation (``omni.rpy_BD``); the tip is green while the
   clutch is engaged, grey while it is released.
-- Each arm's distance to the nearest obstacle as the thesis's IR range bar (5.4: "as the obstacles
-  get closer to the end-effector, the bar raises"), over Baxter's wrist IR range of 0.4 m.
+- Each arm's wrist IR range sensor reading (``{side}.ir_range``: a ray along the gripper's approach
+  axis, numerics/ir_range.py) as the thesis's IR range bar (5.4: "as the obstacles get closer to the
+  end-effector, the bar raises"), over the sensor's range of 0.4 m. A station without the sensor
+  shows the collision feedback's nearest distance instead.
 - A status line per arm (clutch, gripper, distance) and one for the run (the achieved real-time
   rate, and a warning when it does not keep up) as labels in the control panel. Meshcat's own
   real-time-rate plot shows the rate too.
@@ -22,11 +24,12 @@ from pydrake.geometry import Box, Cylinder, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 
 from drake_baxter.devices.stylus import OMNI_WORKSPACE_HALF_EXTENTS_M
+from drake_baxter.numerics.ir_range import IR_MAX_RANGE_M
 
-__all__ = ["IR_RANGE_M", "LiveDisplay", "ir_bar_fraction"]
+__all__ = ["IR_RANGE_M", "LiveDisplay", "ir_bar_fraction", "ir_text"]
 
-#: Baxter's wrist IR range sensor reads up to about 0.4 m (Rethink's hardware specification).
-IR_RANGE_M = 0.4
+#: Baxter's wrist IR range sensor reads up to 0.4 m (numerics/ir_range.py says where from).
+IR_RANGE_M = IR_MAX_RANGE_M
 _BAR_HEIGHT_M = 0.3
 #: Where the devices are drawn: behind the robot, one per operator hand [m, base frame].
 _DEVICE_ORIGINS = {1: [np.array([-0.55, 0.0, 0.3])], 2: [np.array([-0.55, 0.22, 0.3]), np.array([-0.55, -0.22, 0.3])]}
@@ -35,10 +38,20 @@ _STATUS_PERIOD_S = 0.5
 
 
 def ir_bar_fraction(distance_m: float) -> float:
-    """Height of the IR bar as a fraction of full: 1 at contact, 0 at or beyond the sensor's range."""
+    """Height of the IR bar as a fraction of full: 1 at contact or nearer than the sensor's minimum
+    (-inf), 0 at or beyond its range (+inf: no return) or for NaN."""
+    if distance_m == -np.inf:
+        return 1.0
     if not np.isfinite(distance_m):
         return 0.0
     return float(np.clip(1.0 - distance_m / IR_RANGE_M, 0.0, 1.0))
+
+
+def ir_text(distance_m: float) -> str:
+    """The IR reading as the status line shows it: centimetres, "none" (no return) or "too close"."""
+    if distance_m == -np.inf:
+        return "too close"
+    return f"{100 * distance_m:.0f} cm" if np.isfinite(distance_m) else "none"
 
 
 class LiveDisplay:
@@ -73,7 +86,8 @@ class LiveDisplay:
     def _arm_state(self, context, side: str) -> tuple[float, bool, bool]:
         operator, robot = self._handles.stations["operator"], self._handles.stations["robot"]
         operator_context, robot_context = operator.GetMyContextFromRoot(context), robot.GetMyContextFromRoot(context)
-        distance = float(robot.GetOutputPort(f"{side}.distance").Eval(robot_context)[0])
+        signal = "ir_range" if robot.HasOutputPort(f"{side}.ir_range") else "distance"
+        distance = float(robot.GetOutputPort(f"{side}.{signal}").Eval(robot_context)[0])
         clutch = operator.GetOutputPort(f"{side}.clutch").Eval(operator_context)[0] > 0.5
         gripper = operator.GetOutputPort(f"{side}.gripper").Eval(operator_context)[0] > 0.5
         return distance, clutch, gripper
@@ -97,7 +111,7 @@ class LiveDisplay:
             self._meshcat.SetProperty(f"/operator/ir/{side}/bar/<object>", "scale", [1.0, 1.0, height])
             self._meshcat.SetProperty(f"/operator/ir/{side}/bar/<object>", "color", [fraction, 1.0 - fraction, 0.1, 0.9])
             lines[side] = (f"{side}: clutch {'ON' if clutch else 'off'}, gripper {'shut' if gripper else 'open'}, "
-                           f"IR {100 * distance:.0f} cm")
+                           f"IR {ir_text(distance)}")
         lines["rate"] = f"real-time rate {realtime_rate:.2f}" + (" - NOT KEEPING UP" if behind else "")
         self._last_lines = lines
         now = time.monotonic()

@@ -84,7 +84,8 @@ function onStatus(s) {
     bar.style.background = `rgb(${Math.round(255 * fraction)}, ${Math.round(255 * (1 - fraction))}, 30)`;
     drawForce(box.querySelector("canvas"), arm.force_W);
     const norm = arm.force_W ? Math.hypot(...arm.force_W) : 0;
-    const distance = arm.distance_m === null ? "none" : `${(100 * arm.distance_m).toFixed(0)} cm`;
+    // The wrist IR sensor's reading; null: no return (bar empty) or nearer than its minimum (bar full).
+    const distance = arm.distance_m !== null ? `${(100 * arm.distance_m).toFixed(0)} cm` : fraction >= 1 ? "too close" : "none";
     box.querySelector(".text").innerHTML = `clutch <span class="${arm.clutch ? "on" : "off"}">${arm.clutch ? "ON" : "off"}</span><br>` +
       `gripper ${arm.gripper ? "shut" : "open"}<br>IR ${distance}<br>force ${norm.toFixed(2)} N`;
   }
