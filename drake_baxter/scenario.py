@@ -39,6 +39,7 @@ from drake_baxter.numerics.collision import (
     sphere_box_contact,
 )
 from drake_baxter.numerics.haptics import CONTROL_FRAMES, OMNI_PEAK_FORCE_N
+from drake_baxter.numerics.joint_sensing import JOINT_SENSING_MODELS
 from drake_baxter.numerics.kinematics import TOOL_L6, BaxterArm
 from drake_baxter.numerics.methods import TELEOP_METHODS
 from drake_baxter.numerics.planner import JOINT_FEEDBACK
@@ -232,6 +233,11 @@ class RobotConfig:
     # Bandwidth of each arm joint's critically damped PD position servo [rad/s], in
     # SERVO_BANDWIDTH_RANGE_RAD_S = [5, 100] (the model's gains are made for 25; others are rescaled).
     servo_bandwidth_rad_s: float = 25.0
+    # How the measured joint angles ({side}.q_measured, what the operator and the robot side's FK get)
+    # are sensed, one of JOINT_SENSING_MODELS: "exact" (default: the plant's angles; every existing log
+    # unchanged) or "rethink_spec" (an error uniform within +-0.10 deg, +-0.25 deg near a limit, per
+    # joint and state sample, seeded by random_seed: thesis 5.2.3, numerics/joint_sensing.py).
+    joint_sensing: str = "exact"
 
 
 @dataclass
@@ -593,6 +599,7 @@ def _check_rates(scenario: Scenario) -> None:
     for name in ("command_rate_hz", "state_rate_hz"):
         _within(positive_finite, getattr(robot, name), f"robot.{name}", maximum=plant_rate,
                 why=f"the robot side runs on the plant's clock, 1 / plant.time_step = {plant_rate:g} Hz")
+    _within(choice, robot.joint_sensing, "robot.joint_sensing", choices=tuple(JOINT_SENSING_MODELS))
     low, high = SERVO_BANDWIDTH_RANGE_RAD_S
     if not low <= _within(positive_finite, robot.servo_bandwidth_rad_s, "robot.servo_bandwidth_rad_s", maximum=high):
         _fail("robot.servo_bandwidth_rad_s", f"must be in [{low:g}, {high:g}] rad/s, got {robot.servo_bandwidth_rad_s!r}")

@@ -114,3 +114,32 @@ def test_range_bar_reads_the_sensor_convention():
     assert ir_bar_fraction(float("nan")) == 0.0
     assert ir_bar_fraction(0.1) == pytest.approx(1.0 - 0.1 / IR_MAX_RANGE_M)
     assert (ir_text(-math.inf), ir_text(math.inf), ir_text(0.123)) == ("too close", "none", "12 cm")
+
+
+def test_range_publisher_sends_each_reading_at_the_sensors_rate():
+    """RangePublisher's messages: one per side per 10 ms of simulated time, the input's reading, REP 117 inf kept."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    from drake_baxter.ros.messages import RosUnavailableError
+    try:
+        from drake_baxter.ros.range_bridge import RangePublisher, range_topic
+        sent = []
+        publisher = RangePublisher(["right", "left"], lambda side, message: sent.append((side, message)),
+                                   clock=lambda: 12.25)
+    except RosUnavailableError as error:
+        pytest.skip(f"ROS's Python packages are not here: {error}")
+    builder = DiagramBuilder()
+    builder.AddSystem(publisher)
+    for side, value in (("right", 0.2), ("left", math.inf)):
+        source = builder.AddSystem(ConstantVectorSource([value]))
+        builder.Connect(source.get_output_port(), publisher.GetInputPort(f"{side}.ir_range"))
+    simulator = Simulator(builder.Build())
+    simulator.AdvanceTo(0.1 + 1e-9)
+    assert len(sent) == 2 * round(0.1 * IR_RATE_HZ + 1)  # t = 0, 0.01, ..., 0.1
+    readings = {side: {message.range for s, message in sent if s == side} for side in ("right", "left")}
+    assert readings["right"] == {0.2}
+    assert readings["left"] == {math.inf}
+    assert sent[0][1].header.stamp.secs == 12 and sent[0][1].header.stamp.nsecs == 250_000_000
+    assert range_topic("left") == "/robot/range/left_hand_range/state"

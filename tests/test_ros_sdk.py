@@ -367,3 +367,29 @@ def test_the_sdks_gripper_closes_on_a_bottle_and_holds_it_up(tmp_path):
     # The bottle (4 cm across) keeps the fingers (4.17 cm apart open) near 80 % open: not 0, not 100.
     assert 50.0 < grasp["position"] < 95.0 and abs(lifted["lifted"] - grasp["position"]) < 5.0, seen
     assert opened["opened"] and opened["position"] > 95.0, seen
+
+
+def test_the_wrist_range_sensors_publish_as_baxters_do(fake):
+    """/robot/range/{side}_hand_range/state arrives as ROS's own sensor_msgs/Range (so its md5 is the standard's),
+    infrared, in the hand_range frame, with the sensor's limits and the held arm's ray reading."""
+    from drake_baxter.scenario import load_scenario
+    from drake_baxter.stations.robot import held_robot_station
+
+    seen = client(fake, """
+        from sensor_msgs.msg import Range
+        for side in ("left", "right"):
+            m = rospy.wait_for_message(f"/robot/range/{side}_hand_range/state", Range, timeout=30)
+            report(side=side, frame=m.header.frame_id, kind=m.radiation_type, low=m.min_range, high=m.max_range,
+                   reading=repr(m.range), stamp=m.header.stamp.to_sec())
+    """)
+    scenario = load_scenario(SCENARIO)
+    _, station, context = held_robot_station(scenario)
+    expected = {arm.side: station.GetOutputPort(f"{arm.side}.ir_range").Eval(station.GetMyContextFromRoot(context))[0]
+                for arm in scenario.arms}
+    assert {message["side"] for message in seen} == {"left", "right"}
+    for message in seen:
+        assert message["frame"] == f"{message['side']}_hand_range" and message["kind"] == 1  # Range.INFRARED
+        assert (message["low"], message["high"]) == (pytest.approx(0.004), pytest.approx(0.4))
+        reading = float(message["reading"])
+        assert reading == pytest.approx(expected[message["side"]], abs=1e-4) or reading == expected[message["side"]]
+        assert message["stamp"] > 0.0

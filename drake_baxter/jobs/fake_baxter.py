@@ -7,7 +7,8 @@ collision feedback, head-pan servo) of ``--scenario``, paced at real time, serve
 ``/robot/joint_states`` (positions, velocities, efforts), ``/robot/state`` and its switches, each
 arm's ``joint_command`` (position, raw position, velocity; torque refused), ``joint_command_timeout``,
 ``set_speed_ratio`` and ``endpoint_state``, each gripper's ``command``, ``state`` and ``properties``,
-the head's pan, nod and state, and ``ExternalTools/{side}/PositionKinematicsNode/IKService``
+the head's pan, nod and state, each wrist IR range sensor's ``/robot/range/{side}_hand_range/state``,
+and ``ExternalTools/{side}/PositionKinematicsNode/IKService``
 (docs/ros.md has the table). Malformed input is refused and counted. The arm holds once the
 newest command is ``joint_command_timeout`` (0.2 s) old.
 

@@ -26,8 +26,8 @@ timeout and speed ratio; its hold comes with the SDK's timeout, 0.2 s by default
 rate; the gripper commands in through :class:`~drake_baxter.ros.gripper_bridge.GripperCommandReceiver`
 (a "stop" keeps the fingers where they are, through the same GripperHold as the robot-server's),
 each gripper's EndEffectorState and (latched) EndEffectorProperties out; the robot's state and
-switches (:mod:`~drake_baxter.ros.robot_state`), the head (:mod:`~drake_baxter.ros.head_bridge`) and
-the IK service (:mod:`~drake_baxter.ros.ik_service`).
+switches (:mod:`~drake_baxter.ros.robot_state`), the head (:mod:`~drake_baxter.ros.head_bridge`), the
+wrist IR range sensors (:mod:`~drake_baxter.ros.range_bridge`) and the IK service (:mod:`~drake_baxter.ros.ik_service`).
 """
 
 from __future__ import annotations
@@ -69,6 +69,7 @@ from drake_baxter.ros.joint_bridge import (
     max_difference,
 )
 from drake_baxter.ros.limb_bridge import EndpointStatePublisher, LimbCommandReceiver, LimbInbox, limb_topic
+from drake_baxter.ros.range_bridge import add_range_publishers
 from drake_baxter.ros.robot_state import STATE_TOPIC, RobotStatePublisher, RobotSwitches
 from drake_baxter.scenario import Scenario, oriented_boxes
 from drake_baxter.stations.robot import make_robot_station
@@ -307,6 +308,7 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
     builder.AddNamedSystem("robot_state", RobotStatePublisher(switches, robot_state.publish,
                                                               rate_hz=ROBOT_STATE_RATE_HZ))
     builder.Connect(head.GetOutputPort("head.pan_command"), robot.GetInputPort("head.pan_command"))
+    add_range_publishers(builder, robot, sides, rospy, queue_size=_QUEUE)  # /robot/range/{side}_hand_range/state
     for system in (states, head_states):
         builder.Connect(robot.GetOutputPort("head.pan_state"), system.GetInputPort("head.pan_state"))
     for side in sides:

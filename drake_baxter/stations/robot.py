@@ -15,7 +15,8 @@ Ports, per driven arm (``{side}`` is "right" or "left"):
   ``{side}.command_age`` (1) [s], how old it is (the guard holds past the timeout), and
   ``{side}.gripper`` (1), the gripper command as it arrives, 0 open .. 1 closed (unconnected:
   the gripper holds, open from the start);
-- outputs ``{side}.q_measured`` (7) [rad], ``{side}.state`` (14, q and v),
+- outputs ``{side}.q_measured`` (7) [rad] (the plant's, or with ``robot.joint_sensing`` through the
+  JointAngleSensor), ``{side}.state`` (14, q and v: the plant's own),
   ``{side}.X_WTool`` (7, [p; quaternion wxyz] of the tool), ``{side}.force_W`` (3) [N],
   ``{side}.distance`` (1) [m], ``{side}.ir_range`` (1) [m], the wrist IR range sensor's reading
   (WristRangeSensor: a ray, +inf with no return), ``{side}.contact`` (1), ``{side}.collision_feedback`` (5: the
@@ -57,6 +58,7 @@ from drake_baxter.systems.collision_feedback import CollisionFeedbackEstimator
 from drake_baxter.systems.gripper_servo import GripperServo, finger_desired_state
 from drake_baxter.systems.head_pan import HeadPanServo
 from drake_baxter.systems.ir_range_sensor import WristRangeSensor, ray_shapes
+from drake_baxter.systems.joint_angle_sensor import JointAngleSensor
 from drake_baxter.systems.safety_saturation import SafetySaturation
 from drake_baxter.systems.scene_feedback import ContactRecorder, SceneGraphFeedbackEstimator, body_roles
 
@@ -155,7 +157,14 @@ def make_robot_station(scenario: Scenario, timing: TimingPlan) -> tuple[Diagram,
         state = plant.get_state_output_port(instances.arms[side])
         desired[side] = safety.GetOutputPort("desired_state")
         builder.Connect(state, measured_q.get_input_port())
-        builder.Connect(measured_q.get_output_port(), fk.GetInputPort("q"))
+        q_measured = measured_q.get_output_port()
+        if robot.joint_sensing != "exact":  # the specification's accuracy (numerics/joint_sensing.py)
+            sensor = add("joint_sensor", JointAngleSensor(
+                limits.lower, limits.upper, seed=scenario.random_seed, stream=spec.SIDES.index(side),
+                rate_hz=robot.state_rate_hz))
+            builder.Connect(q_measured, sensor.GetInputPort("q"))
+            q_measured = sensor.GetOutputPort("q_measured")
+        builder.Connect(q_measured, fk.GetInputPort("q"))
         builder.Connect(fk.GetOutputPort("p_WToolo_W"), collision.GetInputPort("p_WEo_W"))
         hand = plant.GetBodyByName(f"{side}_hand", instances.arms[side])
         ir_range = add("ir_range", WristRangeSensor(plant.GetBodyFrameIdOrThrow(hand.index()), range_shapes))
@@ -169,7 +178,7 @@ def make_robot_station(scenario: Scenario, timing: TimingPlan) -> tuple[Diagram,
 
         builder.ExportInput(safety.GetInputPort("q_command"), f"{side}.q_command")
         builder.ExportInput(safety.GetInputPort("command_age"), f"{side}.command_age")
-        for name, port in (("q_measured", measured_q.get_output_port()), ("state", state),
+        for name, port in (("q_measured", q_measured), ("state", state),
                            ("X_WTool", fk.GetOutputPort("X_WTool")), ("force_W", collision.GetOutputPort("force_W")),
                            ("distance", collision.GetOutputPort("distance")),
                            ("ir_range", ir_range.GetOutputPort("range")),
