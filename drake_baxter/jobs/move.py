@@ -688,6 +688,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "(new or empty, or see --force)")
     parser.add_argument("--force", action="store_true",
                         help="replace the --json file and the --plots run if they exist")
+    parser.add_argument("--on-robot", action="store_true",
+                        help="also play the commanded angles on the simulated Baxter (RobotStation, one command per "
+                             "dt) and report commanded against measured angles: the platform test of thesis 5.3 "
+                             "(jobs/move_on_robot.py)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -740,6 +744,15 @@ def _run(args: argparse.Namespace, json_path, plots) -> int:
           f"{result.orientation_error_rad:.2e} rad; past limits {result.limit_violation_s:.2f} s "
           f"(max {math.degrees(result.max_limit_excursion_rad):.3f} deg); locked {result.locked_joint_s:.2f} s; "
           f"max speed/limit {result.max_joint_speed_ratio:.2f}", file=out)
+    playback = None
+    if getattr(args, "on_robot", False):
+        from drake_baxter.jobs.move_on_robot import play_on_robot, playback_to_json  # builds a plant: only when asked
+
+        playback = play_on_robot(args.arm, result.q, result.dt)
+        data["on_robot"] = playback_to_json(playback)
+        print(f"on the simulated robot: max |commanded - measured| per joint [deg] "
+              f"{np.array2string(playback.max_difference_deg(), precision=3)}; settled "
+              f"{np.linalg.norm(arm.fk(playback.final_q)[:3, 3] - X_goal[:3, 3]):.2e} m from the goal", file=out)
     if json_path is not None:
         text = json.dumps(data, indent=1)
         if json_path == "-":
@@ -747,6 +760,11 @@ def _run(args: argparse.Namespace, json_path, plots) -> int:
         else:
             write_text(json_path, text)
     if plots is not None:
-        for path in write_move_plots(plots.path, result):
+        paths = write_move_plots(plots.path, result)
+        if playback is not None:
+            from drake_baxter.jobs.move_on_robot import write_playback_plots
+
+            paths += write_playback_plots(plots.path, playback)
+        for path in paths:
             print(f"wrote {path}", file=out)
     return 0 if result.status == "reached" else 1
