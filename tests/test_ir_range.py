@@ -143,3 +143,36 @@ def test_range_publisher_sends_each_reading_at_the_sensors_rate():
     assert readings["left"] == {math.inf}
     assert sent[0][1].header.stamp.secs == 12 and sent[0][1].header.stamp.nsecs == 250_000_000
     assert range_topic("left") == "/robot/range/left_hand_range/state"
+
+
+def test_range_inbox_refuses_garbage_and_the_receiver_holds_the_newest():
+    """NaN, a wrong frame or a reading past max_range is refused and counted; the receiver offers the
+    newest accepted reading, +inf before any."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from drake_baxter.ros.messages import RosUnavailableError
+    try:
+        from drake_baxter.ros.range_bridge import RangeInbox, RangePublisher, RangeReceiver
+        publisher = RangePublisher(["right"], lambda side, message: None)
+    except RosUnavailableError as error:
+        pytest.skip(f"ROS's Python packages are not here: {error}")
+    inbox = RangeInbox("right")
+    receiver = RangeReceiver({"right": inbox})
+    builder = DiagramBuilder()
+    builder.AddSystem(receiver)
+    diagram = builder.Build()
+    from pydrake.systems.analysis import Simulator
+    simulator = Simulator(diagram)
+    port = receiver.GetOutputPort("right.ir_range")
+    simulator.AdvanceTo(0.015)
+    assert port.Eval(receiver.GetMyContextFromRoot(simulator.get_context()))[0] == math.inf
+    inbox(publisher.message("right", 0.25, 1.0))
+    for bad in (publisher.message("right", float("nan"), 1.0), publisher.message("right", 0.7, 1.0),
+                publisher.message("left", 0.1, 1.0)):
+        inbox(bad)
+    assert dict(inbox.rejects) == {"non_finite": 1, "out_of_range": 1, "bad_value": 1} and inbox.accepted == 1
+    simulator.AdvanceTo(0.025)
+    assert port.Eval(receiver.GetMyContextFromRoot(simulator.get_context()))[0] == 0.25
+    inbox(publisher.message("right", -math.inf, 1.0))
+    simulator.AdvanceTo(0.035)
+    assert port.Eval(receiver.GetMyContextFromRoot(simulator.get_context()))[0] == -math.inf

@@ -249,6 +249,11 @@ def test_operator_drives_the_fake_baxter_through_the_ros_robot_server_despite_ga
     positions = sum((json.loads(line.split("positions", 1)[1]) for line in processes.output("garbage").splitlines()
                      if line.startswith("gripper state positions")), [])
     assert positions[0] == 100 and positions[-1] == 0 and positions == sorted(positions, reverse=True), positions
+    # The wrist IR range sensor as the robot reports it on /robot/range/right_hand_range/state: float32
+    # readings (the message's type, so they came over the topic), in the sensor's range or REP 117's +inf.
+    ir = log_robot["right/ir_range"][t > 0.1, 0]
+    assert len(ir) and np.all(ir.astype(np.float32) == ir)
+    assert np.all((ir == np.inf) | ((ir >= 0.004 - 1e-7) & (ir <= 0.4 + 1e-7))), ir[::20]
 
 
 def test_omni_driver_topics_drive_an_arm(ros, tmp_path):

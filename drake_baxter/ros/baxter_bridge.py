@@ -3,7 +3,8 @@
 :func:`make_ros_robot_station` is what ``robot-server --backend ros`` puts where the sim backend puts
 the RobotStation: the same ports towards the link end (``{side}.q_command``, ``{side}.command_age``
 in; ``{side}.q_measured``, ``{side}.collision_feedback`` out, plus the logged ``state``,
-``desired_state``, ``safety_rejected``, ``timed_out``, ``force_W``, ``distance``, ``contact``), and
+``desired_state``, ``safety_rejected``, ``timed_out``, ``force_W``, ``distance``, ``contact``, and
+``ir_range``: the newest reading of the robot's ``/robot/range/{side}_hand_range/state``), and
 two more inputs, ``{side}.command_delivered`` (the link end's count: nothing is published before the
 operator's first command) and ``{side}.gripper`` (the operator's gripper command, 0 open .. 1
 closed), and the gripper's outputs ``{side}.gripper_state`` (the fingers as /robot/joint_states
@@ -69,7 +70,7 @@ from drake_baxter.ros.joint_bridge import (
     max_difference,
 )
 from drake_baxter.ros.limb_bridge import EndpointStatePublisher, LimbCommandReceiver, LimbInbox, limb_topic
-from drake_baxter.ros.range_bridge import add_range_publishers
+from drake_baxter.ros.range_bridge import RangeInbox, RangeReceiver, add_range_publishers, range_topic
 from drake_baxter.ros.robot_state import STATE_TOPIC, RobotStatePublisher, RobotSwitches
 from drake_baxter.scenario import Scenario, oriented_boxes
 from drake_baxter.stations.robot import make_robot_station
@@ -124,6 +125,9 @@ def make_ros_robot_station(scenario: Scenario, timing: TimingPlan, rospy) -> tup
     gripper_publishers = {side: rospy.Publisher(gripper_command_topic(side), EndEffectorCommand, queue_size=_QUEUE,
                                                 tcp_nodelay=True) for side in sides}
     rospy.Subscriber(JOINT_STATES_TOPIC, _joint_state_class(), joint_filter, queue_size=_QUEUE, tcp_nodelay=True)
+    range_inboxes = {side: RangeInbox(side) for side in sides}  # the wrist IR sensors, as the robot reports them
+    for side, inbox in range_inboxes.items():
+        rospy.Subscriber(range_topic(side), messages.message_class("sensor_msgs/Range"), inbox, queue_size=_QUEUE)
     # Our guard already keeps each step within the joint speed limits: position mode at the full
     # speed (Baxter's default ratio, 0.3, would lag the operator). Latched, as the SDK sets it.
     from std_msgs.msg import Float64
@@ -146,6 +150,8 @@ def make_ros_robot_station(scenario: Scenario, timing: TimingPlan, rospy) -> tup
         sides, lambda side, message: gripper_publishers[side].publish(message), rate_hz=robot.command_rate_hz,
         offset_s=(timing.safety_offset_s + LINK_SHIFT_S) % period))
     limits, collision_cfg, boxes = spec.arm_limits(), scenario.collision, oriented_boxes(scenario)
+    ranges = builder.AddNamedSystem("range_states", RangeReceiver(range_inboxes, rate_hz=robot.state_rate_hz,
+                                                                  offset_s=state_offset))
     for side in sides:
         safety = builder.AddNamedSystem(f"{side}.safety", SafetySaturation(
             q0[side], limits, rate_hz=robot.command_rate_hz, sender_rate_hz=timing.planner_rate_hz,
@@ -173,6 +179,7 @@ def make_ros_robot_station(scenario: Scenario, timing: TimingPlan, rospy) -> tup
         for name, port in (("force_W", "force_W"), ("distance", "distance"), ("contact", "contact"),
                            ("collision_feedback", "feedback")):
             builder.ExportOutput(collision.GetOutputPort(port), f"{side}.{name}")
+        builder.ExportOutput(ranges.GetOutputPort(f"{side}.ir_range"), f"{side}.ir_range")
         for name, port in (("desired_state", "desired_state"), ("safety_rejected", "rejected_commands"),
                            ("timed_out", "timed_out")):
             builder.ExportOutput(safety.GetOutputPort(port), f"{side}.{name}")
