@@ -99,3 +99,9 @@ def test_an_unknown_sensing_model_is_a_clear_error():
     scenario.robot.joint_sensing = "perfect"
     with pytest.raises(ConfigurationError, match="robot.joint_sensing: must be one of"):
         validate(scenario)
+
+
+def test_the_switch_is_one_yaml_field_off_by_default():
+    """robot.joint_sensing defaults to exact and turns on from YAML (what a preset sets)."""
+    assert load_scenario().robot.joint_sensing == "exact"
+    assert load_scenario(overlay="robot: {joint_sensing: rethink_spec}").robot.joint_sensing == "rethink_spec"
