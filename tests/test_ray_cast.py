@@ -106,3 +106,17 @@ def test_a_ray_at_the_centre_from_outside_always_hits(origin, extents, scale):
     t = ray_box(p, u, extents)
     assert 0.0 < t <= np.linalg.norm(p) + 1e-12
     assert ray_box(scale * p, u, scale * np.asarray(extents)) == pytest.approx(scale * t, rel=1e-9)
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.tuples(st.tuples(finite, finite, finite), st.tuples(finite, finite, finite), st.tuples(size, size, size)),
+                min_size=1, max_size=6))
+def test_the_vectorized_box_cast_equals_the_scalar_one(rays):
+    """ray_boxes gives ray_box's distance for each row, axis-parallel directions included."""
+    from drake_baxter.numerics.ray_cast import ray_boxes
+    p = np.array([r[0] for r in rays])
+    u = np.array([r[1] for r in rays])
+    u[:, 0] = np.where(np.abs(u[:, 0]) < 0.5, 0.0, u[:, 0])  # some exactly parallel to a slab
+    h = np.array([r[2] for r in rays])
+    expected = [ray_box(p[i], u[i], h[i]) for i in range(len(rays))]
+    np.testing.assert_array_equal(ray_boxes(p, u, h), expected)

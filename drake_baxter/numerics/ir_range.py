@@ -24,7 +24,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from drake_baxter.numerics.ray_cast import ray_hit
+from drake_baxter.numerics.ray_cast import ray_boxes, ray_hit
 
 __all__ = ["IR_MAX_RANGE_M", "IR_MIN_RANGE_M", "IR_RATE_HZ", "X_HAND_RANGE", "first_hit", "range_reading",
            "ray_in_world"]
@@ -58,12 +58,22 @@ def ray_in_world(X_WH: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def first_hit(p_WSo_W, u_W, shapes: Iterable[tuple[str, tuple, np.ndarray]]) -> float:
-    """Distance [m] along the ray to the nearest of ``shapes`` [(kind, parameters, X_WG 4x4)], or inf."""
+    """Distance [m] along the ray to the nearest of ``shapes`` [(kind, parameters, X_WG 4x4)], or inf
+    (the boxes in one vectorized slab test, the other shapes one by one)."""
     p, u = np.asarray(p_WSo_W, dtype=float), np.asarray(u_W, dtype=float)
-    nearest = math.inf
+    nearest, boxes = math.inf, []
     for kind, parameters, X_WG in shapes:
+        if kind == "box":
+            boxes.append((X_WG, parameters))
+            continue
         R_WG, p_WG = X_WG[:3, :3], X_WG[:3, 3]
         nearest = min(nearest, ray_hit(kind, parameters, R_WG.T @ (p - p_WG), R_WG.T @ u))
+    if boxes:
+        X = np.array([X_WG for X_WG, _ in boxes])
+        R_GW = X[:, :3, :3].transpose(0, 2, 1)
+        p_G = np.einsum("nij,nj->ni", R_GW, p - X[:, :3, 3])
+        u_G = np.einsum("nij,j->ni", R_GW, u)
+        nearest = min(nearest, float(ray_boxes(p_G, u_G, np.array([h for _, h in boxes])).min()))
     return nearest
 
 

@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-__all__ = ["SHAPE_KINDS", "ray_box", "ray_cylinder", "ray_hit", "ray_sphere"]
+__all__ = ["SHAPE_KINDS", "ray_box", "ray_boxes", "ray_cylinder", "ray_hit", "ray_sphere"]
 
 #: The shapes a ray can be cast against, by kind: the parameters ray_hit passes on.
 SHAPE_KINDS = ("box", "sphere", "cylinder")
@@ -40,6 +40,20 @@ def ray_box(p_GoSo_G, u_G, half_extents) -> float:
         if enter > leave:
             return math.inf
     return enter
+
+
+def ray_boxes(p_GoSo_G: np.ndarray, u_G: np.ndarray, half_extents: np.ndarray) -> np.ndarray:
+    """:func:`ray_box` of n rays and boxes at once, each row in its own box's frame ((n, 3) arrays): (n,)."""
+    p, u, h = (np.asarray(a, dtype=float).reshape(-1, 3) for a in (p_GoSo_G, u_G, half_extents))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        a, b = (-h - p) / u, (h - p) / u
+    parallel = u == 0.0  # inside the slab: no bound; outside: never
+    inside = np.abs(p) <= h
+    low = np.where(parallel, np.where(inside, -np.inf, np.inf), np.minimum(a, b))
+    high = np.where(parallel, np.where(inside, np.inf, -np.inf), np.maximum(a, b))
+    enter = np.maximum(low.max(axis=1), 0.0)
+    leave = high.min(axis=1)
+    return np.where(enter <= leave, enter, np.inf)
 
 
 def _quadratic_entry(a: float, b: float, c: float) -> tuple[float, float]:
