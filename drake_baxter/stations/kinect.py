@@ -2,7 +2,7 @@
 
 An RgbdSensor (640 x 480, square pixels of the Kinect's 57 degree horizontal field, its own
 RenderEngineVtk named "kinect") at the scenario's ``kinect.X_WK``; KinectDepth turns its ideal depth into
-the Kinect's; Drake's DepthImageToPointCloud makes the world-frame cloud; the ObjectPoseEstimator reads it
+the Kinect's (rendering only the frames the estimator reads, when its rate divides the Kinect's 30 Hz); Drake's DepthImageToPointCloud makes the world-frame cloud; the ObjectPoseEstimator reads it
 with both arms' measured joint angles and offers ``kinect.boxes``.
 """
 
@@ -28,6 +28,7 @@ from pydrake.systems.primitives import ConstantValueSource, MatrixGain
 from pydrake.systems.sensors import CameraInfo, PixelType, RgbdSensor
 
 from drake_baxter.perception.kinect_model import (
+    KINECT_FRAME_RATE_HZ,
     KINECT_HEIGHT,
     KINECT_WIDTH,
     KinectModel,
@@ -38,7 +39,7 @@ from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.systems.kinect_depth import KinectDepth
 from drake_baxter.systems.object_pose_estimator import ObjectPoseEstimator
 
-__all__ = ["KINECT_RENDERER", "KinectParts", "add_kinect", "kinect_camera_info", "kinect_model"]
+__all__ = ["KINECT_RENDERER", "KinectParts", "add_kinect", "frames_per_estimate", "kinect_camera_info", "kinect_model"]
 
 #: The Kinect's renderer's name in SceneGraph (its own, beside any other camera's).
 KINECT_RENDERER = "kinect"
@@ -73,6 +74,13 @@ def kinect_model(config) -> KinectModel:
                        dark_luminance=config.dark_luminance)
 
 
+def frames_per_estimate(estimator_rate_hz: float) -> int:
+    """How many Kinect frame periods lie between two estimator frames, when whole (3 at 10 Hz): the Kinect
+    then renders only the frames the estimator reads (KinectDepth's ``read_every``); 1 otherwise."""
+    ratio = KINECT_FRAME_RATE_HZ / estimator_rate_hz
+    return int(round(ratio)) if abs(ratio - round(ratio)) < 1e-9 else 1
+
+
 def add_kinect(builder: DiagramBuilder, plant, scene_graph, instances, scenario) -> KinectParts:
     """Adds the Kinect chain (see the module docstring) for ``scenario.kinect`` to ``builder``, whose
     ``plant`` (finalized) and ``scene_graph`` hold the robot (``instances``) and the scene."""
@@ -84,7 +92,8 @@ def add_kinect(builder: DiagramBuilder, plant, scene_graph, instances, scenario)
         scene_graph.world_frame_id(), X_WK, ColorRenderCamera(core, False), DepthRenderCamera(core, DepthRange(*_CLIPPING_M))))
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
     depth = builder.AddNamedSystem("kinect.depth", KinectDepth(
-        KINECT_WIDTH, KINECT_HEIGHT, kinect_model(config), seed=scenario.random_seed, latency_frames=config.latency_frames))
+        KINECT_WIDTH, KINECT_HEIGHT, kinect_model(config), seed=scenario.random_seed, latency_frames=config.latency_frames,
+        read_every=frames_per_estimate(config.estimator_rate_hz)))
     builder.Connect(sensor.depth_image_32F_output_port(), depth.GetInputPort("depth_image_ideal"))
     if config.dark_luminance > 0:  # the colour image only for the dark surfaces: it is a second render
         builder.Connect(sensor.color_image_output_port(), depth.GetInputPort("color_image"))

@@ -4,6 +4,13 @@ A thin wrapper of :func:`drake_baxter.perception.kinect_model.kinect_depth`: at 
 samples the ideal depth (and the colour image, for the dark surfaces), applies the error model with a
 random draw seeded by (seed, frame number), and puts the frame at the back of a queue; the output is the
 frame ``latency_frames`` older than the newest (all zero, "no measurement", before the first).
+
+With ``read_every`` = s > 1 (a reader that samples the output every s frame periods, at times that are
+whole multiples of s periods: the object pose estimator at 10 Hz reads every third 30 Hz frame), only
+the frames such a reader sees are taken (rendered): frame numbers n = s - 1 - latency_frames (mod s). The
+reader gets the very frame, with the very noise draw, that it would get with s = 1 (the noise is seeded
+by the frame number, not by how many frames were taken); rendering, the Kinect's main cost, falls s
+times.
 """
 
 from __future__ import annotations
@@ -47,10 +54,12 @@ class KinectDepth(LeafSystem):
         seed: the random draws' seed (the scenario's random_seed).
         rate_hz: frames per second, in (0, 1000] (the Kinect: 30).
         latency_frames: how many frame periods late a frame comes out, in [0, 30].
+        read_every: take only the frames a reader sampling every ``read_every`` periods sees, in [1, 30]
+            (see the module docstring; 1: every frame).
     """
 
     def __init__(self, width: int, height: int, model: KinectModel, *, seed: int = 0,
-                 rate_hz: float = KINECT_FRAME_RATE_HZ, latency_frames: int = 1):
+                 rate_hz: float = KINECT_FRAME_RATE_HZ, latency_frames: int = 1, read_every: int = 1):
         super().__init__()
         whole_number(width, "KinectDepth width", minimum=1, maximum=8192)
         whole_number(height, "KinectDepth height", minimum=1, maximum=8192)
@@ -59,13 +68,17 @@ class KinectDepth(LeafSystem):
         self._seed = whole_number(seed, "KinectDepth seed", minimum=0, maximum=2**63 - 1)
         positive_finite(rate_hz, "KinectDepth rate_hz", maximum=1000.0)
         whole_number(latency_frames, "KinectDepth latency_frames", minimum=0, maximum=30)
+        whole_number(read_every, "KinectDepth read_every", minimum=1, maximum=30)
+        # The first frame taken and the step between frames taken; the queue holds what the reader needs.
+        self._first, self._stride = (read_every - 1 - latency_frames) % read_every, read_every
         self._model, self._shape = model, (height, width)
         self._depth_in = self.DeclareAbstractInputPort("depth_image_ideal", AbstractValue.Make(ImageDepth32F(width, height)))
         self._color_in = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(width, height)))
         blank = np.zeros(self._shape, dtype=np.float32)
-        # The queue (oldest first, latency_frames + 1 frames) and the number of frames taken so far.
-        self._queue = self.DeclareAbstractState(AbstractValue.Make((tuple([blank] * (latency_frames + 1)), 0)))
-        self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._take_frame)
+        # The queue (oldest first, latency_frames // read_every + 1 frames) and the number of frames taken.
+        self._queue = self.DeclareAbstractState(AbstractValue.Make(
+            (tuple([blank] * (latency_frames // read_every + 1)), 0)))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(read_every / rate_hz, self._first / rate_hz, self._take_frame)
         self._depth_out = self.DeclareAbstractOutputPort(
             "depth_image", lambda: AbstractValue.Make(ImageDepth32F(width, height)), self._calc_depth,
             prerequisites_of_calc={self.abstract_state_ticket(self._queue)})
@@ -77,7 +90,7 @@ class KinectDepth(LeafSystem):
             raise ConfigurationError(f"KinectDepth: depth_image_ideal is {ideal.shape[1]} x {ideal.shape[0]}, "
                                      f"expected {self._shape[1]} x {self._shape[0]}")
         rgba = np.asarray(self._color_in.Eval(context).data) if self._color_in.HasValue(context) else None
-        rng = np.random.default_rng([self._seed, count])
+        rng = np.random.default_rng([self._seed, self._first + self._stride * count])  # by frame number
         frame = kinect_depth(ideal, self._model, rng, rgba)
         state.get_mutable_abstract_state(self._queue).set_value((frames[1:] + (frame,), count + 1))
 
