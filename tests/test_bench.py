@@ -30,6 +30,7 @@ def test_bench_quick_json_shape(tmp_path, capsys):
     assert cameras["diagram_rtf"] > 0 and cameras["diagram_rtf_without"] > 0
     assert {"render", "depth_model", "point_cloud", "estimator"} <= result["kinect"]["ms"].keys()
     assert result["kinect"]["boxes_found"] == 2 and result["kinect"]["estimator_rate_hz"] > 0
+    assert result["kinect"]["held_rtf_with"] > 0 and result["kinect"]["held_rtf_without"] > 0
     out = capsys.readouterr().out
     assert "| planner step" in out and "| object pose estimator" in out
 

@@ -142,6 +142,38 @@ def test_kinect_depth_refuses_bad_images():
         kinect_depth(np.ones((4, 4)), KinectModel(), np.random.default_rng(0), np.zeros((3, 3, 4), np.uint8))
 
 
+def _depth_diagram_every(image, latency_frames, read_every):
+    builder = DiagramBuilder()
+    source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(image)))
+    kinect = builder.AddNamedSystem("kinect", KinectDepth(image.width(), image.height(), KinectModel(edge_width_px=0),
+                                                          latency_frames=latency_frames, read_every=read_every))
+    builder.Connect(source.get_output_port(), kinect.GetInputPort("depth_image_ideal"))
+    builder.ExportOutput(kinect.GetOutputPort("depth_image"), "depth")
+    return builder.Build()
+
+
+@pytest.mark.parametrize("latency_frames", [0, 1, 2, 4])
+def test_reading_every_third_frame_gives_the_very_frames_a_reader_at_10_hz_sees(latency_frames):
+    """With read_every = 3, a reader sampling at whole multiples of 3 frame periods gets the frame (its
+    noise draw: the frame number's) it gets when every frame is taken, while a third of the frames are taken."""
+    image = ImageDepth32F(8, 6)
+    image.mutable_data[:] = 1.5
+    seen, taken = {}, {}
+    for every in (1, 3):
+        diagram = _depth_diagram_every(image, latency_frames, every)
+        simulator = Simulator(diagram)
+        context = simulator.get_mutable_context()
+        seen[every] = []
+        for k in range(1, 6):  # just before the reader's k-th event at 3k frame periods
+            simulator.AdvanceTo(3 * k / 30.0 - 1e-4)
+            seen[every].append(np.array(diagram.GetOutputPort("depth").Eval(context).data[:, :, 0]))
+        kinect = diagram.GetSubsystemByName("kinect")
+        taken[every] = kinect.GetMyContextFromRoot(context).get_abstract_state(0).get_value()[1]
+    assert all(np.array_equal(a, b) for a, b in zip(seen[1], seen[3]))
+    assert any(np.any(frame != 0) for frame in seen[3]) and not np.array_equal(seen[3][-1], seen[3][-2])
+    assert (taken[1], taken[3]) == (15, 5)
+
+
 def _depth_diagram(depth: np.ndarray, latency_frames: int, seed: int = 0):
     h, w = depth.shape
     builder = DiagramBuilder()

@@ -511,11 +511,27 @@ def bench_cameras(frames: int, duration: float) -> dict:
             "depth": _camera_render_ms(CAMERA_BENCH_SIZES[0], frames, depth=True),
             "rate_hz": CameraConfig().rate_hz, "duration_s": duration,
             "diagram_rtf": rates["with"], "diagram_rtf_without": rates["without"]}
-def bench_kinect(frames: int) -> dict:
+def _held_rtf(scenario, duration: float) -> float:
+    """The real-time factor of the held robot station of ``scenario`` over ``duration`` [s] (after 0.05 s)."""
+    from pydrake.systems.analysis import Simulator
+
+    from drake_baxter.stations.robot import held_robot_station
+
+    diagram, _, context = held_robot_station(scenario)
+    simulator = Simulator(diagram, context)
+    simulator.AdvanceTo(0.05)
+    start = time.perf_counter()
+    simulator.AdvanceTo(0.05 + duration)
+    return duration / (time.perf_counter() - start)
+
+
+def bench_kinect(frames: int, duration: float = 2.0) -> dict:
     """The Kinect chain on the default scene with the Kinect on (the robot, both hands, the table and its
     two boxes in view), per 640 x 480 frame: rendering the colour and depth images (the arms moved a
     little each frame, so the renderer cannot reuse its image), the depth model, the point cloud and the
-    object pose estimator (robot removal at the measured angles, plane, clusters, boxes). Times [ms]."""
+    object pose estimator (robot removal at the measured angles, plane, clusters, boxes). Times [ms].
+    Then the held robot station's real-time factor over ``duration`` [s] with the Kinect on and off
+    (the estimator at 10 Hz, the Kinect rendering the frames it reads)."""
     from drake_baxter.perception.kinect_model import kinect_depth
     from drake_baxter.perception.object_pose import EstimatorSettings, estimate_boxes
     from drake_baxter.stations.kinect import kinect_model
@@ -559,7 +575,8 @@ def bench_kinect(frames: int) -> dict:
     chain = ms["render"]["median"] + ms["depth_model"]["median"] + ms["point_cloud"]["median"]
     return {"frames": frames, "ms": ms, "boxes_found": len(boxes),
             "estimator_rate_hz": 1e3 / ms["estimator"]["median"],
-            "kinect_rate_hz": 1e3 / chain}
+            "kinect_rate_hz": 1e3 / chain, "held_duration_s": duration,
+            "held_rtf_with": _held_rtf(scenario, duration), "held_rtf_without": _held_rtf(load_scenario(), duration)}
 
 
 def bench_safety(duration: float, ticks: int = 300) -> dict:
@@ -630,7 +647,7 @@ def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
         ("memory", lambda: bench_memory(2.0 if quick else 60.0)),
         ("tasks", lambda: bench_tasks(1.0 if quick else 20.0)),
         ("cameras", lambda: bench_cameras(5 if quick else 100, 0.5 if quick else 10.0)),
-        ("kinect", lambda: bench_kinect(3 if quick else 30)),
+        ("kinect", lambda: bench_kinect(3 if quick else 30, 0.3 if quick else 2.0)),
         ("link seal", lambda: bench_link_seal(2000 if quick else 50_000)),
         ("safety", lambda: bench_safety(1.0 if quick else 14.0, ticks=20 if quick else 300)),
     ]
@@ -712,6 +729,12 @@ def format_table(result: dict) -> str:
                   f"{k['estimator']['p95']:.1f} ms p95", f"sustains {result['kinect']['estimator_rate_hz']:.1f} Hz "
                   "(aim: 10)"),
                  ("object pose estimator, CPU time per frame", f"{k['estimator_cpu']['median']:.1f} ms median", "")]
+        if "held_rtf_with" in result["kinect"]:  # (added with the estimator's speed-up)
+            kinect = result["kinect"]
+            rows.append((f"held robot station, {kinect['held_duration_s']:.0f} s, Kinect on (estimator at 10 Hz)",
+                         f"{kinect['held_rtf_with']:.2f}x real time",
+                         f"{kinect['held_rtf_with'] / kinect['held_rtf_without']:.2f} of the Kinect off "
+                         f"({kinect['held_rtf_without']:.2f}x)"))
     seal = result.get("link_seal")
     if seal is not None:
         rows.append(("link seal per dual-arm command frame (HMAC-SHA256 tag, counter, replay window)",

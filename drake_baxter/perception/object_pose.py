@@ -187,17 +187,22 @@ def check_points(points, what: str = "points") -> np.ndarray:
         array = array.T
     if array.shape[0] > MAX_POINTS:
         raise ConfigurationError(f"{what}: {array.shape[0]} points is more than {MAX_POINTS}")
-    return np.asarray(array, dtype=float)
+    return array
 
 
 def crop(points: np.ndarray, settings: EstimatorSettings) -> np.ndarray:
-    """The finite points inside the workspace box (a NaN coordinate compares false: dropped)."""
-    keep = np.ones(len(points), dtype=bool)
+    """The finite points inside the workspace box (a NaN coordinate compares false: dropped), as float64.
+
+    Compared in the given layout and precision (a 3 x N float32 cloud, Drake's, is read column by column
+    without a copy; float32 against float64 bounds compares exactly as the float64 value would), and only
+    the kept points converted: a third of the time of converting the frame first."""
+    keep = None
     with np.errstate(invalid="ignore"):
         for axis in range(3):
             column = points[:, axis]
-            keep &= (column >= settings.roi_min_W[axis]) & (column <= settings.roi_max_W[axis])
-    return points[keep]
+            inside = (column >= np.float64(settings.roi_min_W[axis])) & (column <= np.float64(settings.roi_max_W[axis]))
+            keep = inside if keep is None else keep & inside
+    return np.asarray(points[keep], dtype=float)
 
 
 def downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
@@ -230,29 +235,39 @@ def signed_distance(points: np.ndarray, primitive: Primitive) -> np.ndarray:
     return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
 
 
-def _bounding_radius(primitive: Primitive) -> float:
+def _half_span_W(primitive: Primitive) -> np.ndarray:
+    """Half the sides of the primitive's axis-aligned bounding box in W [m] (3)."""
+    R = np.abs(np.asarray(primitive.X_WG, dtype=float)[:3, :3])
     size = np.asarray(primitive.size, dtype=float)
     if primitive.kind == "box":
-        return float(np.linalg.norm(size))
-    if primitive.kind == "cylinder":
-        return float(np.hypot(*size))
-    return float(size[0])
+        return R @ size
+    if primitive.kind == "cylinder":  # the disc's extent across the axis, plus the axis's half length
+        radius, half_length = size
+        return radius * np.sqrt(np.maximum(1.0 - R[:, 2] ** 2, 0.0)) + half_length * R[:, 2]
+    return np.full(3, size[0])
 
 
 def remove_robot(points: np.ndarray, robot: list[Primitive], margin_m: float) -> np.ndarray:
-    """The points farther than ``margin_m`` from every robot primitive (each checked only against the points
-    inside its bounding sphere grown by the margin)."""
+    """The points farther than ``margin_m`` from every robot primitive.
+
+    Each primitive's signed distance is computed only for the points inside its bounding box in W grown by
+    the margin (which holds every point nearer than the margin: the result is that of checking all): the
+    points sorted once along x, each box's x slab found by binary search, then y and z tested there."""
     if len(points) == 0 or not robot:
         return points
+    order = np.argsort(points[:, 0], kind="stable")
+    x_sorted = points[order, 0]
     keep = np.ones(len(points), dtype=bool)
-    tree = cKDTree(points)
-    balls = tree.query_ball_point([np.asarray(p.X_WG)[:3, 3] for p in robot],
-                                  [_bounding_radius(p) + margin_m for p in robot])
-    for primitive, ball in zip(robot, balls):
-        candidates = np.asarray(ball, dtype=np.intp)
-        candidates = candidates[keep[candidates]]
-        if len(candidates):
-            keep[candidates[signed_distance(points[candidates], primitive) < margin_m]] = False
+    for primitive in robot:
+        centre = np.asarray(primitive.X_WG, dtype=float)[:3, 3]
+        half = _half_span_W(primitive) + margin_m
+        first = np.searchsorted(x_sorted, centre[0] - half[0], side="left")
+        last = np.searchsorted(x_sorted, centre[0] + half[0], side="right")
+        slab = order[first:last]
+        near = slab[(np.abs(points[slab, 1] - centre[1]) <= half[1]) & (np.abs(points[slab, 2] - centre[2]) <= half[2])]
+        near = near[keep[near]]
+        if len(near):
+            keep[near[signed_distance(points[near], primitive) < margin_m]] = False
     return points[keep]
 
 
@@ -291,7 +306,10 @@ def fit_plane(points: np.ndarray, settings: EstimatorSettings, rng: np.random.Ge
     for _ in range(3):  # least squares over the inliers, and again over the new inliers
         inliers = points[np.abs(points @ normal - offset) < settings.plane_tolerance_m]
         centroid = inliers.mean(axis=0)
-        normal = np.linalg.svd(inliers - centroid, full_matrices=False)[2][2]
+        centred = inliers - centroid
+        # The scatter matrix's eigenvector of the smallest eigenvalue: the SVD's last right singular
+        # vector, without the SVD's N x 3 left factor (to 1e-12 of it; a fifth of the time).
+        normal = np.linalg.eigh(centred.T @ centred)[1][:, 0]
         normal = normal if normal[2] >= 0 else -normal
         offset = float(normal @ centroid)
     inliers = points[np.abs(points @ normal - offset) < settings.plane_tolerance_m]
@@ -299,10 +317,10 @@ def fit_plane(points: np.ndarray, settings: EstimatorSettings, rng: np.random.Ge
     in_plane = inliers @ plane.R_WP()[:, :2]
     in_plane = in_plane[_largest_patch(in_plane, 2.0 * settings.voxel_m)]
     try:
-        hull = ConvexHull(in_plane).equations
+        hull = ConvexHull(in_plane)
     except (QhullError, ValueError):  # collinear or too few inliers: no area to stand on
         return plane
-    return replace(plane, hull_P=hull, footprint=_min_area_rectangle(in_plane))
+    return replace(plane, hull_P=hull.equations, footprint=_min_area_rectangle(in_plane, hull.vertices))
 
 
 def _largest_patch(xy: np.ndarray, cell_m: float) -> np.ndarray:
@@ -345,24 +363,29 @@ def cluster(points: np.ndarray, radius_m: float, min_points: int) -> list[np.nda
     return sorted(groups, key=lambda group: (-len(group), group[0]))
 
 
-def _min_area_rectangle(xy: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
+def _min_area_rectangle(xy: np.ndarray, vertices: np.ndarray | None = None) -> tuple[np.ndarray, float, np.ndarray]:
     """(centre (2), angle of its x side [rad], half sizes (2)) of the smallest rectangle around ``xy``
-    (k x 2): one of its sides lies on an edge of the convex hull (Freeman and Shapira 1975)."""
+    (k x 2): one of its sides lies on an edge of the convex hull (Freeman and Shapira 1975), whose
+    ``vertices`` (indices into xy) may be given. All the edges' rectangles at once; the first in
+    ascending angle that no later one beats by 1e-12 m^2."""
     try:
-        hull = xy[ConvexHull(xy).vertices]
+        hull = xy[ConvexHull(xy).vertices if vertices is None else vertices]
     except (QhullError, ValueError):  # collinear points: any hull edge is the line itself
         hull = xy
     edges = np.roll(hull, -1, axis=0) - hull
-    angles = np.unique(np.mod(np.arctan2(edges[:, 1], edges[:, 0]), math.pi / 2)) if len(hull) > 1 else [0.0]
-    best = None
-    for angle in angles:
-        c, s = math.cos(angle), math.sin(angle)
-        local = hull @ np.array([[c, -s], [s, c]])  # coordinates along (c, s) and (-s, c)
-        low, high = local.min(axis=0), local.max(axis=0)
-        area = float(np.prod(high - low))
-        if best is None or area < best[0] - 1e-12:
-            best = (area, angle, low, high)
-    _, angle, low, high = best
+    angles = np.unique(np.mod(np.arctan2(edges[:, 1], edges[:, 0]), math.pi / 2)) if len(hull) > 1 \
+        else np.zeros(1)
+    c, s = np.cos(angles), np.sin(angles)
+    along = hull[:, :1] * c + hull[:, 1:] * s  # coordinates along (c, s) and (-s, c): hull points x angles
+    across = hull[:, 1:] * c - hull[:, :1] * s
+    low = np.stack([along.min(axis=0), across.min(axis=0)], axis=1)
+    high = np.stack([along.max(axis=0), across.max(axis=0)], axis=1)
+    areas = np.prod(high - low, axis=1)
+    best = 0
+    for index in range(1, len(angles)):
+        if areas[index] < areas[best] - 1e-12:
+            best = index
+    angle, low, high = float(angles[best]), low[best], high[best]
     c, s = math.cos(angle), math.sin(angle)
     centre_local = (low + high) / 2.0
     centre = np.array([c * centre_local[0] - s * centre_local[1], s * centre_local[0] + c * centre_local[1]])
@@ -417,7 +440,7 @@ def estimate_boxes(points, settings: EstimatorSettings, rng: np.random.Generator
                    robot: list[Primitive] = ()) -> tuple[Plane | None, list[EstimatedBox]]:
     """One frame: (the supporting plane or None, the boxes on it, largest cluster first) of ``points``
     (N x 3 or 3 x N in W [m]; NaN rows are no return), the robot's ``robot`` primitives removed."""
-    cloud = crop(check_points(points), settings)
+    cloud = crop(check_points(points), settings)  # float64 from here
     cloud = downsample(cloud, settings.voxel_m)
     if robot:  # before the plane: a torso or an arm's flat side is no table
         cloud = remove_robot(cloud, list(robot), settings.robot_margin_m)
