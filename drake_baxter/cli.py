@@ -236,6 +236,13 @@ def build_parser() -> argparse.ArgumentParser:
     fake_baxter.add_arguments(fake_parser)
     fake_parser.set_defaults(run=fake_baxter.run)
 
+    from drake_baxter.jobs import fake_kinect
+    kinect_parser = commands.add_parser("fake-kinect", help="the simulated Kinect publishing its point cloud on "
+                                        "/camera/depth_registered/points as the ROS drivers do")
+    _add_scenario_arguments(kinect_parser)
+    fake_kinect.add_arguments(kinect_parser)
+    kinect_parser.set_defaults(run=fake_kinect.run)
+
     from drake_baxter.jobs import operator_client
     operator_parser = commands.add_parser("operator", help="the operator's side (Omni and planner) of the thesis's "
                                           "two programs: connect to a robot-server over TCP or UDP, in real time")

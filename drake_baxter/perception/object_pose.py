@@ -20,7 +20,7 @@ The steps, each a plain function of arrays (world frame W, metres):
    Hungarian assignment (``scipy.optimize.linear_sum_assignment``) on centre distance within a gate;
    an unmatched detection starts a new identity, a track unseen for ``track_max_missed`` frames ends.
 
-:func:`estimate_boxes` runs steps 1 to 5 on one frame.
+:func:`estimate_boxes` runs steps 1 to 5 on one frame; :func:`estimate_frame` adds the plane's box and step 6.
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ from drake_baxter.validation import finite_vector, positive_finite, whole_number
 
 __all__ = ["MAX_POINTS", "PRIMITIVE_KINDS", "EstimatedBox", "EstimatorSettings", "Plane", "Primitive", "Track",
            "TrackerState", "box_on_plane", "check_points", "cluster", "crop", "downsample", "estimate_boxes",
+           "estimate_frame",
            "fit_plane", "objects_on_plane", "plane_box", "remove_robot", "signed_distance", "update_tracks"]
 
 #: A cloud larger than this is refused (a 640 x 480 frame is 307 200 points).
@@ -450,6 +451,19 @@ def estimate_boxes(points, settings: EstimatorSettings, rng: np.random.Generator
     objects = objects_on_plane(cloud, plane, settings)
     groups = cluster(objects, settings.cluster_radius_m, settings.min_cluster_points)
     return plane, [box_on_plane(objects[group], plane, settings) for group in groups]
+
+
+def estimate_frame(state: tuple, points, settings: EstimatorSettings, seed: int,
+                   robot: list[Primitive] = ()) -> tuple[tuple, Plane | None, list[EstimatedBox]]:
+    """One estimator frame: (the new state, this frame's plane, this frame's boxes) after the cloud ``points``
+    (W [m]), with ``state`` = (TrackerState, frames taken, the last plane's EstimatedBox or None; initially
+    ``(TrackerState(), 0, None)``) and RANSAC's draws seeded by (``seed``, frames taken). The one step of
+    both execution paths: the ObjectPoseEstimator system and the ROS topic's estimator."""
+    tracker, count, last_plane = state
+    plane, boxes = estimate_boxes(points, settings, np.random.default_rng([seed, count]), robot)
+    seen = plane is not None and len(plane.hull_P) >= 3  # a plane with an area to stand on
+    plane_estimate = plane_box(plane, settings.plane_box_depth_m) if seen else last_plane
+    return (update_tracks(tracker, boxes, settings), count + 1, plane_estimate), plane, boxes
 
 
 def update_tracks(state: TrackerState, boxes: list[EstimatedBox], settings: EstimatorSettings) -> TrackerState:

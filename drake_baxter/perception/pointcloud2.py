@@ -1,5 +1,7 @@
 """``sensor_msgs/PointCloud2`` to and from an N x 3 array, with garbage refused (issue 23, item 4, its
-decoding part; the ROS node that subscribes to ``/camera/depth_registered/points`` is not written yet).
+decoding part; the ROS node that subscribes to ``/camera/depth_registered/points`` is
+:mod:`drake_baxter.ros.kinect`). Each refusal is a :class:`CloudRefused` whose ``reason`` names the
+check, so that a subscriber can count them.
 
 Plain functions on the message's fields (``height``, ``width``, ``fields`` of PointField-like objects with
 ``name``, ``offset``, ``datatype``, ``count``, ``is_bigendian``, ``point_step``, ``row_step``, ``data``),
@@ -16,10 +18,21 @@ import numpy as np
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.perception.object_pose import MAX_POINTS
 
-__all__ = ["FLOAT32", "cloud_from_pointcloud2", "pointcloud2_fields"]
+__all__ = ["FLOAT32", "REFUSAL_REASONS", "CloudRefused", "cloud_from_pointcloud2", "pointcloud2_fields"]
 
 #: sensor_msgs/PointField's datatype of a 32-bit float.
 FLOAT32 = 7
+#: Why a cloud is refused (CloudRefused.reason).
+REFUSAL_REASONS = ("not_a_cloud", "absurd_size", "missing_field", "bad_field", "overlapping_fields", "truncated",
+                   "non_finite")
+
+
+class CloudRefused(ConfigurationError):
+    """A PointCloud2 that is refused; ``reason`` is one of REFUSAL_REASONS."""
+
+    def __init__(self, reason: str, message: str):
+        super().__init__(message)
+        self.reason = reason
 
 
 def pointcloud2_fields(points: np.ndarray, frame_id: str = "kinect") -> SimpleNamespace:
@@ -45,25 +58,25 @@ def cloud_from_pointcloud2(message, what: str = "PointCloud2") -> np.ndarray:
         fields = {field.name: field for field in message.fields}
         bigendian = bool(message.is_bigendian)
     except (AttributeError, TypeError, ValueError) as error:
-        raise ConfigurationError(f"{what}: not a PointCloud2 ({error})") from None
+        raise CloudRefused("not_a_cloud", f"{what}: not a PointCloud2 ({error})") from None
     if height < 0 or width < 0 or height * width > MAX_POINTS:
-        raise ConfigurationError(f"{what}: {height} x {width} points is not in [0, {MAX_POINTS}]")
+        raise CloudRefused("absurd_size", f"{what}: {height} x {width} points is not in [0, {MAX_POINTS}]")
     missing = [name for name in "xyz" if name not in fields]
     if missing:
-        raise ConfigurationError(f"{what}: no field {', '.join(missing)} (fields: {sorted(fields)})")
+        raise CloudRefused("missing_field", f"{what}: no field {', '.join(missing)} (fields: {sorted(fields)})")
     for name in "xyz":
         field = fields[name]
         if int(field.datatype) != FLOAT32 or int(field.count) != 1:
-            raise ConfigurationError(f"{what}: field {name} must be one FLOAT32 ({FLOAT32}), got datatype "
+            raise CloudRefused("bad_field", f"{what}: field {name} must be one FLOAT32 ({FLOAT32}), got datatype "
                                      f"{field.datatype} count {field.count}")
         if not 0 <= int(field.offset) <= point_step - 4:
-            raise ConfigurationError(f"{what}: field {name} at offset {field.offset} does not fit a "
+            raise CloudRefused("bad_field", f"{what}: field {name} at offset {field.offset} does not fit a "
                                      f"{point_step}-byte point")
     offsets = sorted(int(fields[name].offset) for name in "xyz")
     if offsets[1] - offsets[0] < 4 or offsets[2] - offsets[1] < 4:
-        raise ConfigurationError(f"{what}: fields x, y, z overlap (offsets {offsets})")
+        raise CloudRefused("overlapping_fields", f"{what}: fields x, y, z overlap (offsets {offsets})")
     if row_step < point_step * width or len(data) != row_step * height:
-        raise ConfigurationError(f"{what}: {len(data)} bytes of data do not make {height} rows of {row_step} bytes "
+        raise CloudRefused("truncated", f"{what}: {len(data)} bytes of data do not make {height} rows of {row_step} bytes "
                                  f"({width} points of {point_step})")
     if height * width == 0:
         return np.zeros((0, 3))
@@ -73,5 +86,5 @@ def cloud_from_pointcloud2(message, what: str = "PointCloud2") -> np.ndarray:
     xyz = np.column_stack([points[:, int(fields[n].offset):int(fields[n].offset) + 4].copy().view(dtype)[:, 0]
                            for n in "xyz"]).astype(float)
     if np.any(np.isinf(xyz)):
-        raise ConfigurationError(f"{what}: {int(np.isinf(xyz).any(axis=1).sum())} points have infinite coordinates")
+        raise CloudRefused("non_finite", f"{what}: {int(np.isinf(xyz).any(axis=1).sum())} points have infinite coordinates")
     return xyz

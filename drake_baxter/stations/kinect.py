@@ -39,7 +39,8 @@ from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.systems.kinect_depth import KinectDepth
 from drake_baxter.systems.object_pose_estimator import ObjectPoseEstimator
 
-__all__ = ["KINECT_RENDERER", "KinectParts", "add_kinect", "frames_per_estimate", "kinect_camera_info", "kinect_model"]
+__all__ = ["KINECT_RENDERER", "KinectParts", "add_kinect", "frames_per_estimate", "kinect_camera_info", "kinect_model",
+           "kinect_pose"]
 
 #: The Kinect's renderer's name in SceneGraph (its own, beside any other camera's).
 KINECT_RENDERER = "kinect"
@@ -74,6 +75,11 @@ def kinect_model(config) -> KinectModel:
                        dark_luminance=config.dark_luminance)
 
 
+def kinect_pose(config) -> RigidTransform:
+    """X_WK of a scenario's KinectConfig."""
+    return RigidTransform(RollPitchYaw(np.asarray(config.X_WK.rpy, dtype=float)), np.asarray(config.X_WK.xyz, dtype=float))
+
+
 def frames_per_estimate(estimator_rate_hz: float) -> int:
     """How many Kinect frame periods lie between two estimator frames, when whole (3 at 10 Hz): the Kinect
     then renders only the frames the estimator reads (KinectDepth's ``read_every``); 1 otherwise."""
@@ -86,7 +92,7 @@ def add_kinect(builder: DiagramBuilder, plant, scene_graph, instances, scenario)
     ``plant`` (finalized) and ``scene_graph`` hold the robot (``instances``) and the scene."""
     config = scenario.kinect
     scene_graph.AddRenderer(KINECT_RENDERER, MakeRenderEngineVtk(RenderEngineVtkParams()))
-    X_WK = RigidTransform(RollPitchYaw(np.asarray(config.X_WK.rpy, dtype=float)), np.asarray(config.X_WK.xyz, dtype=float))
+    X_WK = kinect_pose(config)
     core = RenderCameraCore(KINECT_RENDERER, kinect_camera_info(), ClippingRange(*_CLIPPING_M), RigidTransform())
     sensor = builder.AddNamedSystem("kinect.sensor", RgbdSensor(
         scene_graph.world_frame_id(), X_WK, ColorRenderCamera(core, False), DepthRenderCamera(core, DepthRange(*_CLIPPING_M))))

@@ -9,7 +9,6 @@ measured joint angles (a private copy of the robot model: :class:`RobotShapes`),
 
 from __future__ import annotations
 
-import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import Box, Cylinder, SceneGraph, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
@@ -25,9 +24,7 @@ from drake_baxter.perception.object_pose import (
     EstimatorSettings,
     Primitive,
     TrackerState,
-    estimate_boxes,
-    plane_box,
-    update_tracks,
+    estimate_frame,
 )
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.model import READY_POSE, add_baxter
@@ -136,17 +133,13 @@ class ObjectPoseEstimator(LeafSystem):
         return context.get_abstract_state(self._tracker).get_value()[0]
 
     def _take_frame(self, context, state) -> None:
-        tracker, count, last_plane = context.get_abstract_state(self._tracker).get_value()
         robot = []
         if self._robot is not None:
             self._robot.set_arms({side: port.Eval(context) for side, port in self._arms.items() if port.HasValue(context)})
             robot = self._robot.primitives()
         cloud = self._cloud.Eval(context)
-        plane, boxes = estimate_boxes(cloud.xyzs(), self._settings, np.random.default_rng([self._seed, count]), robot)
-        seen = plane is not None and len(plane.hull_P) >= 3  # a plane with an area to stand on
-        plane = plane_box(plane, self._settings.plane_box_depth_m) if seen else last_plane
-        state.get_mutable_abstract_state(self._tracker).set_value((update_tracks(tracker, boxes, self._settings),
-                                                                   count + 1, plane))
+        state.get_mutable_abstract_state(self._tracker).set_value(estimate_frame(
+            context.get_abstract_state(self._tracker).get_value(), cloud.xyzs(), self._settings, self._seed, robot)[0])
 
     def _calc_boxes(self, context, output) -> None:
         _, _, plane = context.get_abstract_state(self._tracker).get_value()

@@ -1,0 +1,174 @@
+"""The Kinect over ROS 1 (issue 23, item 4): its cloud as the drivers publish it, and the estimator on it.
+
+The ROS Kinect drivers (openni_launch, freenect_launch) publish ``/camera/depth_registered/points``: a
+``sensor_msgs/PointCloud2`` organised as the 640 x 480 image, in the camera's optical frame
+(``camera_rgb_optical_frame``: z along the optical axis, x to the right, y down: our K), with fields x,
+y, z and rgb (FLOAT32 at offsets 0, 4, 8 and 16 of a 32-byte point, PCL's PointXYZRGB), ``is_dense``
+false and NaN in x, y, z where a pixel has no depth.
+
+- :func:`pointcloud2_message` makes that message from a Kinect depth image (and its colour image): what
+  ``drake-baxter fake-kinect`` publishes.
+- :class:`KinectTopicEstimator` subscribes to it, refuses and counts garbage (by
+  :class:`~drake_baxter.perception.pointcloud2.CloudRefused`'s reason, plus ``wrong_frame`` and
+  ``no_points``), takes the cloud to the world frame with the mount X_WK (the drivers' frame is the
+  camera's; a real mount's X_WK comes from calibration) and runs the very estimator step of the
+  in-process ObjectPoseEstimator (:func:`~drake_baxter.perception.object_pose.estimate_frame`), with the
+  robot's own points removed at the angles of ``/robot/joint_states`` (the arms' q0 until it speaks).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+
+from drake_baxter.perception.object_pose import EstimatorSettings, TrackerState, estimate_frame
+from drake_baxter.perception.pointcloud2 import FLOAT32, CloudRefused, cloud_from_pointcloud2
+from drake_baxter.robot import baxter_spec as spec
+from drake_baxter.ros.messages import RejectCounter, RosInputGuard, RosMessageError, ensure_ros_python
+from drake_baxter.systems.object_pose_estimator import RobotShapes, tracked_boxes
+
+__all__ = ["CAMERA_FRAME", "POINT_STEP", "TOPIC", "KinectTopicEstimator", "cloud_in_world", "organized_points_K",
+           "pointcloud2_message"]
+
+#: The drivers' topic and frame.
+TOPIC = "/camera/depth_registered/points"
+CAMERA_FRAME = "camera_rgb_optical_frame"
+#: PCL's PointXYZRGB: x, y, z, a pad, rgb, 12 bytes of pad.
+POINT_STEP = 32
+
+
+def organized_points_K(depth_m: np.ndarray, f_px: float, cx: float, cy: float) -> np.ndarray:
+    """The H x W x 3 float32 points in the camera frame K of a depth image [m] (H x W, 0: no depth, NaN
+    there), by the pinhole model with focal length ``f_px`` and principal point (cx, cy) [px], as
+    DepthImageToPointCloud computes them."""
+    depth = np.asarray(depth_m, dtype=np.float32)
+    if depth.ndim == 3:
+        depth = depth[:, :, 0]
+    height, width = depth.shape
+    u = np.arange(width, dtype=np.float32)[None, :]
+    v = np.arange(height, dtype=np.float32)[:, None]
+    z = np.where(depth > 0, depth, np.float32(np.nan))
+    return np.stack([(u - np.float32(cx)) * z / np.float32(f_px), (v - np.float32(cy)) * z / np.float32(f_px), z],
+                    axis=2).astype(np.float32)
+
+
+def pointcloud2_message(depth_m: np.ndarray, f_px: float, cx: float, cy: float, *, rgba: np.ndarray | None = None,
+                        stamp_s: float = 0.0, seq: int = 0, frame_id: str = CAMERA_FRAME):
+    """A sensor_msgs/PointCloud2 of the Kinect frame ``depth_m`` [m] (H x W) in the drivers' layout (see the
+    module docstring), the colour of ``rgba`` (H x W x 4 uint8; grey without) packed into rgb."""
+    ensure_ros_python(("genpy", "sensor_msgs", "std_msgs"))
+    import genpy
+    from sensor_msgs.msg import PointCloud2, PointField
+    from std_msgs.msg import Header
+
+    points = organized_points_K(depth_m, f_px, cx, cy)
+    height, width = points.shape[:2]
+    packed = np.zeros((height, width, POINT_STEP // 4), dtype="<f4")
+    packed[:, :, :3] = points
+    if rgba is None:
+        colour = np.full((height, width), 0x808080, dtype=np.uint32)
+    else:
+        rgb = np.asarray(rgba)[:, :, :3].astype(np.uint32)
+        colour = (rgb[:, :, 0] << 16) | (rgb[:, :, 1] << 8) | rgb[:, :, 2]
+    packed[:, :, 4] = colour.view("<f4")
+    fields = [PointField(name=name, offset=offset, datatype=FLOAT32, count=1)
+              for name, offset in (("x", 0), ("y", 4), ("z", 8), ("rgb", 16))]
+    header = Header(seq=seq, stamp=genpy.Time.from_sec(stamp_s), frame_id=frame_id)
+    return PointCloud2(header=header, height=height, width=width, fields=fields, is_bigendian=False,
+                       point_step=POINT_STEP, row_step=POINT_STEP * width, data=packed.tobytes(), is_dense=False)
+
+
+def cloud_in_world(points_K: np.ndarray, X_WK: np.ndarray) -> np.ndarray:
+    """The N x 3 points of K (NaN rows kept) in W, by the 4 x 4 pose X_WK."""
+    X = np.asarray(X_WK, dtype=float)
+    return np.asarray(points_K, dtype=float) @ X[:3, :3].T + X[:3, 3]
+
+
+class KinectTopicEstimator:
+    """The object pose estimator on ``/camera/depth_registered/points`` (see the module docstring).
+
+    Each accepted cloud is one estimator frame, taken in rospy's callback thread; while one is being
+    estimated, newer clouds wait in a queue of one (older ones are dropped, as a live sensor's should be).
+
+    Args:
+        rospy: the started rospy module (:func:`drake_baxter.ros.node.start_node`).
+        X_WK: the camera's pose in the world (4 x 4).
+        q0: side -> the arms' 7 angles [rad] to remove the robot at until /robot/joint_states speaks.
+        settings, seed: the estimator's (the scenario's random_seed, as in-process).
+        robot: False: no robot removal.
+        expected_frame: clouds in another frame are refused (``wrong_frame``).
+    """
+
+    def __init__(self, rospy, X_WK: np.ndarray, q0: dict, *, settings: EstimatorSettings | None = None, seed: int = 0,
+                 robot: bool = True, expected_frame: str = CAMERA_FRAME, topic: str = TOPIC):
+        ensure_ros_python(("sensor_msgs",))
+        from sensor_msgs.msg import JointState, PointCloud2
+
+        self._X_WK = np.asarray(X_WK, dtype=float)
+        self._settings = EstimatorSettings() if settings is None else settings
+        self._seed, self._frame = seed, expected_frame
+        self._robot = RobotShapes() if robot else None
+        self._q = {side: np.asarray(q, dtype=float) for side, q in q0.items()}
+        self._joint_guards = {side: RosInputGuard(side) for side in spec.SIDES}
+        self.counter = RejectCounter()  #: clouds taken and refused (by reason)
+        self._lock = threading.Lock()
+        self._state = (TrackerState(), 0, None)
+        self.last = None  #: (stamp [s], frame number, plane, EstimatedBoxes) of the last frame estimated
+        self.frame_seconds: list[float] = []  #: CPU time of each frame's estimate [s]
+        self._subscribers = [rospy.Subscriber(topic, PointCloud2, self._on_cloud, queue_size=1, buff_size=2**24),
+                             rospy.Subscriber("/robot/joint_states", JointState, self._on_joints, queue_size=1)]
+
+    def check(self, message) -> np.ndarray:
+        """The message's points in W (N x 3, NaN rows kept); CloudRefused naming the reason."""
+        cloud = cloud_from_pointcloud2(message, TOPIC)
+        frame = getattr(getattr(message, "header", None), "frame_id", None)
+        if frame != self._frame:
+            raise CloudRefused("wrong_frame", f"{TOPIC}: frame {frame!r}, expected {self._frame!r}")
+        if not np.isfinite(cloud).all(axis=1).any():
+            raise CloudRefused("no_points", f"{TOPIC}: no point has a depth ({len(cloud)} NaN points)")
+        return cloud_in_world(cloud, self._X_WK)
+
+    def _on_joints(self, message) -> None:
+        for side, guard in self._joint_guards.items():
+            if side in self._q:
+                q = guard.joint_state(message)
+                if q is not None:
+                    self._q[side] = q
+
+    def _on_cloud(self, message) -> None:
+        try:
+            cloud = self.check(message)
+        except CloudRefused as error:
+            self.counter.rejects[error.reason] += 1
+            return
+        except RosMessageError as error:
+            self.counter.rejects[error.reason] += 1
+            return
+        self.counter.accepted += 1
+        self.estimate(cloud, message.header.stamp.to_sec())
+
+    def estimate(self, cloud_W: np.ndarray, stamp_s: float) -> None:
+        """One estimator frame on a checked cloud in W (what the callback does with an accepted message)."""
+        with self._lock:
+            start = time.process_time()
+            robot = []
+            if self._robot is not None:
+                self._robot.set_arms(self._q)
+                robot = self._robot.primitives()
+            count = self._state[1]
+            self._state, plane, boxes = estimate_frame(self._state, cloud_W, self._settings, self._seed, robot)
+            self.last = (stamp_s, count, plane, boxes)
+            self.frame_seconds.append(time.process_time() - start)
+
+    def boxes(self) -> tuple:
+        """The tracked boxes (OrientedBox: ``kinect_plane`` and ``kinect_<identity>``), as the in-process
+        estimator's ``boxes`` port offers them."""
+        with self._lock:
+            tracker, _, plane = self._state
+            return tracked_boxes(tracker, plane)
+
+    def close(self) -> None:
+        for subscriber in self._subscribers:
+            subscriber.unregister()

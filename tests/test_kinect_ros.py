@@ -1,0 +1,184 @@
+"""The Kinect over ROS (ros/kinect.py, jobs/fake_kinect.py): the drivers' PointCloud2 layout, and on a private
+roscore the estimate from /camera/depth_registered/points equal to the in-process one, garbage refused and
+counted by reason."""
+
+import json
+import signal
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+from pydrake.math import RigidTransform
+from pydrake.perception import BaseField, DepthImageToPointCloud
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.sensors import ImageDepth32F, PixelType
+from test_roscore import require_roscore
+
+from drake_baxter.perception.object_pose import EstimatorSettings, estimate_boxes
+from drake_baxter.perception.pointcloud2 import cloud_from_pointcloud2
+from drake_baxter.ros.messages import RosUnavailableError, ensure_ros_python
+from drake_baxter.ros.roscore import start_roscore, stop_roscore
+from drake_baxter.scenario import load_scenario
+from drake_baxter.stations.kinect import kinect_camera_info
+from drake_baxter.stations.robot import held_robot_station
+from drake_baxter.systems.object_pose_estimator import RobotShapes
+
+ROOT = Path(__file__).resolve().parents[1]
+#: The client compares the first frame the fake publishes at or after this simulated time [s].
+FRAME_AT_S = 0.3
+
+
+def _ros():
+    try:
+        ensure_ros_python(("genpy", "sensor_msgs", "std_msgs"))
+    except RosUnavailableError as error:
+        pytest.skip(str(error))
+    from drake_baxter.ros import kinect
+
+    return kinect
+
+
+def _depth_image(seed=0):
+    rng = np.random.default_rng(seed)
+    depth = rng.uniform(0.8, 3.0, (480, 640)).astype(np.float32)
+    depth[rng.random((480, 640)) < 0.2] = 0.0  # no depth
+    return depth
+
+
+def test_message_has_the_drivers_layout_and_round_trips():
+    """The message is 640 x 480, fields x y z rgb FLOAT32 at 0, 4, 8, 16 of 32 bytes, not dense, NaN where
+    there is no depth; decoded, its z is the depth image to float32."""
+    kinect = _ros()
+    depth = _depth_image()
+    message = kinect.pointcloud2_message(depth, 589.4, 319.5, 239.5, stamp_s=1.5, seq=3)
+    assert (message.height, message.width, message.point_step, message.row_step) == (480, 640, 32, 32 * 640)
+    assert [(f.name, f.offset, f.datatype, f.count) for f in message.fields] == \
+        [("x", 0, 7, 1), ("y", 4, 7, 1), ("z", 8, 7, 1), ("rgb", 16, 7, 1)]
+    assert not message.is_dense and message.header.frame_id == "camera_rgb_optical_frame"
+    assert message.header.stamp.to_sec() == 1.5
+    points = cloud_from_pointcloud2(message)
+    assert np.array_equal(np.isnan(points[:, 2]), depth.reshape(-1) == 0)
+    assert np.array_equal(points[depth.reshape(-1) > 0, 2], depth[depth > 0].astype(float))
+
+
+def test_points_in_the_camera_frame_match_drakes_depth_image_to_point_cloud():
+    """organized_points_K gives Drake's DepthImageToPointCloud's points (camera pose identity) to 1e-6 m, and
+    NaN (the drivers' "no depth") where Drake gives inf."""
+    kinect = _ros()
+    depth = _depth_image(1)
+    info = kinect_camera_info()
+    image = ImageDepth32F(640, 480)
+    image.mutable_data[:, :, 0] = depth
+    converter = DepthImageToPointCloud(info, PixelType.kDepth32F, 1.0, BaseField.kXYZs)
+    context = converter.CreateDefaultContext()
+    converter.depth_image_input_port().FixValue(context, image)
+    converter.camera_pose_input_port().FixValue(context, RigidTransform())
+    drake = converter.point_cloud_output_port().Eval(context).xyzs().T
+    ours = kinect.organized_points_K(depth, info.focal_x(), info.center_x(), info.center_y()).reshape(-1, 3)
+    assert np.array_equal(~np.isfinite(drake), np.isnan(ours))
+    finite = np.isfinite(drake)
+    assert np.max(np.abs(drake[finite] - ours[finite])) < 1e-6
+
+
+CLIENT = textwrap.dedent("""
+    import json, os, sys, time
+    import numpy as np
+    from types import SimpleNamespace
+    from drake_baxter.ros.node import start_node
+    from drake_baxter.ros.kinect import KinectTopicEstimator, TOPIC, pointcloud2_message
+    from drake_baxter.scenario import load_scenario
+    from drake_baxter.stations.kinect import kinect_pose
+    rospy = start_node("kinect_test_client", os.environ["ROS_MASTER_URI"])
+    from sensor_msgs.msg import PointCloud2, PointField
+    scenario = load_scenario(None, overlay="{kinect: {enabled: true}}")
+    estimator = KinectTopicEstimator(rospy, kinect_pose(scenario.kinect).GetAsMatrix4(),
+                                     {arm.side: arm.q0 for arm in scenario.arms}, seed=scenario.random_seed)
+    deadline = time.monotonic() + 240
+    while (estimator.last is None or estimator.last[0] < %(last)r - 1e-6) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    stamp, count, plane, boxes = estimator.last
+    good = estimator.counter.accepted
+    # Garbage on the same topic, from a second publisher.
+    garbage = rospy.Publisher(TOPIC, PointCloud2, queue_size=10)
+    while garbage.get_num_connections() == 0 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    base = pointcloud2_message(np.full((4, 5), 1.5, np.float32), 5.0, 2.0, 1.5)
+    def variant(**change):
+        message = pointcloud2_message(np.full((4, 5), 1.5, np.float32), 5.0, 2.0, 1.5)
+        for key, value in change.items():
+            setattr(message, key, value)
+        return message
+    bad = [variant(fields=[f for f in base.fields if f.name != "z"]),                        # missing_field
+           variant(fields=[PointField(name=f.name, offset=f.offset, datatype=8, count=1) for f in base.fields]),  # bad_field
+           pointcloud2_message(np.zeros((4, 5), np.float32), 5.0, 2.0, 1.5),                    # no_points (NaN only)
+           variant(height=100000, width=100000, row_step=32 * 100000),                          # absurd_size
+           variant(data=base.data[:-7]),                                                        # truncated
+           variant(header=type(base.header)(frame_id="base"))]                                  # wrong_frame
+    for message in bad:
+        garbage.publish(message)
+        time.sleep(0.3)
+    while estimator.counter.rejected < len(bad) + 1 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(0.5)
+    print(json.dumps({"stamp": stamp, "count": count, "accepted_before_garbage": good,
+                      "plane": [plane.normal.tolist(), plane.offset],
+                      "boxes": [[b.p_WBo_W.tolist(), b.half_extents.tolist(), b.yaw] for b in boxes],
+                      "rejects": dict(estimator.counter.rejects), "accepted": estimator.counter.accepted,
+                      "tracked": [b.name for b in estimator.boxes()]}), flush=True)
+    rospy.signal_shutdown("done")
+    os._exit(0)
+""")
+
+
+@pytest.mark.slow
+def test_estimate_from_the_topic_equals_the_in_process_one_and_garbage_is_counted(tmp_path):
+    """On a private roscore, fake-kinect's cloud of the default scene gives the estimate the in-process
+    Kinect chain gives on the same frame (same box count, centres, sizes and plane to 1 mm, yaw to 0.02
+    rad: the float32 camera-frame points against Drake's float32 world-frame ones); six malformed clouds
+    are refused, each counted under its reason."""
+    _ros()
+    require_roscore()
+    core, uri, env = start_roscore(tmp_path)
+    env = dict(env, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
+    fake = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "fake-kinect", "--duration", "600"],
+                            env=env, cwd=ROOT, stdout=open(tmp_path / "fake.log", "w"), stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL, start_new_session=True)
+    try:
+        client = subprocess.run([sys.executable, "-c", CLIENT % {"last": FRAME_AT_S}], env=env, cwd=ROOT,
+                                capture_output=True, text=True, timeout=400)
+        assert client.returncode == 0, client.stderr[-3000:] + (tmp_path / "fake.log").read_text()[-2000:]
+        report = json.loads(client.stdout.strip().splitlines()[-1])
+    finally:
+        if fake.poll() is None:
+            fake.send_signal(signal.SIGINT)
+            try:
+                fake.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                fake.kill()
+        stop_roscore(core)
+    assert report["rejects"] == {"no_points": report["rejects"]["no_points"], "missing_field": 1, "bad_field": 1,
+                                 "absurd_size": 1, "truncated": 1, "wrong_frame": 1}
+    assert report["rejects"]["no_points"] in (1, 2)  # the NaN-only garbage, and the blank frame at t = 0 if seen
+    assert report["accepted"] >= report["accepted_before_garbage"] >= 1
+    assert report["tracked"][0] == "kinect_plane" and len(report["tracked"]) == 1 + len(report["boxes"])
+
+    # The in-process chain on the same frame: the robot station's cloud at the message's stamp.
+    scenario = load_scenario(None, overlay="{kinect: {enabled: true}}")
+    diagram, station, context = held_robot_station(scenario)
+    Simulator(diagram, context).AdvanceTo(report["stamp"])
+    cloud = station.GetOutputPort("kinect.point_cloud").Eval(station.GetMyContextFromRoot(context)).xyzs()
+    shapes = RobotShapes()
+    shapes.set_arms({arm.side: arm.q0 for arm in scenario.arms})
+    plane, boxes = estimate_boxes(cloud, EstimatorSettings(), np.random.default_rng([scenario.random_seed,
+                                                                                     report["count"]]),
+                                  shapes.primitives())
+    assert len(boxes) == len(report["boxes"]) == 2
+    normal, offset = report["plane"]
+    assert abs(offset - plane.offset) < 1e-3 and np.max(np.abs(np.array(normal) - plane.normal)) < 1e-3
+    for ours, (centre, half, yaw) in zip(boxes, report["boxes"]):
+        assert np.max(np.abs(ours.p_WBo_W - centre)) < 1e-3
+        assert np.max(np.abs(ours.half_extents - half)) < 1e-3
+        assert abs(ours.yaw - yaw) < 0.02
