@@ -325,3 +325,20 @@ def test_rendered_default_scene_gives_its_two_boxes_and_no_robot():
         assert abs((turn + math.pi / 4) % (math.pi / 2) - math.pi / 4) < YAW_RAD  # a square's sides are alike
         extents = sorted(2 * np.asarray(estimate.half_extents[:2]))
         assert np.all(np.abs(np.array(extents) - sorted(2 * np.asarray(true.half_extents[:2]))) < EXTENT_M)
+
+
+def test_an_open_containers_walls_make_one_box_and_nearby_bottles_stay_apart():
+    """Three walls of a 0.25 x 0.35 basket whose corners are not seen (5 cm gaps) give one box spanning
+    them; two 4 cm bottles 8 cm apart (grip-a-bottle-obstacles' spacing) stay two boxes."""
+    rng = np.random.default_rng(3)
+    walls = [_box_points(rng, (0.70, 0.0), 0.0, (0.005, 0.25, 0.145)),          # front, corners cut 5 cm
+             _box_points(rng, (0.80, -0.1725), 0.0, (0.14, 0.005, 0.145)),    # sides, starting 5 cm behind it
+             _box_points(rng, (0.80, 0.1725), 0.0, (0.14, 0.005, 0.145))]
+    plane, boxes = estimate_boxes(np.vstack([_table(rng), *walls]), SETTINGS, np.random.default_rng(0))
+    assert len(boxes) == 1
+    low = boxes[0].p_WBo_W[:2] - np.abs(boxes[0].R_WB[:2, :2]) @ boxes[0].half_extents[:2]
+    assert np.allclose(low, [0.70, -0.175], atol=0.015)
+    unmerged = EstimatorSettings(merge_gap_m=0.0)
+    assert len(estimate_boxes(np.vstack([_table(rng), *walls]), unmerged, np.random.default_rng(0))[1]) == 3
+    bottles = [_box_points(rng, (0.8, y), 0.0, (0.04, 0.04, 0.2)) for y in (-0.06, 0.06)]
+    assert len(estimate_boxes(np.vstack([_table(rng), *bottles]), SETTINGS, np.random.default_rng(0))[1]) == 2

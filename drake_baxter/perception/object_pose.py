@@ -11,8 +11,9 @@ The steps, each a plain function of arrays (world frame W, metres):
 3. :func:`fit_plane` finds the supporting plane by RANSAC (the normal within a tilt of W's +z), refined
    by least squares over its inliers.
 4. :func:`objects_on_plane` keeps the points above the plane and over it (inside the convex hull of
-   the largest connected patch of its inliers), and :func:`cluster` groups them by Euclidean distance
-   (connected components of a SciPy cKDTree radius graph).
+   the largest connected patch of its inliers), :func:`cluster` groups them by Euclidean distance
+   (connected components of a SciPy cKDTree radius graph), and :func:`merge_clusters` joins the clusters
+   whose footprints nearly touch (one open container's walls).
 5. :func:`box_on_plane` fits each cluster's box: the minimum-area rectangle of its projection onto the
    plane (rotating calipers over the SciPy ConvexHull), from the plane to its top: centre, yaw,
    extents, height.
@@ -41,7 +42,7 @@ from drake_baxter.validation import finite_vector, positive_finite, whole_number
 __all__ = ["MAX_POINTS", "PRIMITIVE_KINDS", "EstimatedBox", "EstimatorSettings", "Plane", "Primitive", "Track",
            "TrackerState", "box_on_plane", "check_points", "cluster", "crop", "downsample", "estimate_boxes",
            "estimate_frame",
-           "fit_plane", "objects_on_plane", "plane_box", "remove_robot", "signed_distance", "update_tracks"]
+           "fit_plane", "merge_clusters", "objects_on_plane", "plane_box", "remove_robot", "signed_distance", "update_tracks"]
 
 #: A cloud larger than this is refused (a 640 x 480 frame is 307 200 points).
 MAX_POINTS = 2_000_000
@@ -67,6 +68,10 @@ class EstimatorSettings:
         max_height_m: and no higher than this [m], in (min_height_m, 3].
         cluster_radius_m: points nearer than this are one object [m], in (0, 0.2].
         min_cluster_points: smaller clusters are noise, in [1, 100000].
+        merge_gap_m: clusters whose footprints (convex hulls on the plane) come nearer than this are one
+            object [m], in [0, 0.5] (0: no merging): an open container's walls, whose corners and floor the
+            view misses. 6 cm (ours): the visible walls of the basket of place-a-basket-on-bookshelf are 5.6
+            cm apart at its hidden corners, the bottles of grip-a-bottle-obstacles 8 cm.
         min_half_extent_m: a box is at least this thick [m], in (0, 0.1].
         track_gate_m: a detection farther than this from a track is another object [m], in (0, 1].
         track_max_missed: a track unseen for more frames ends, in [0, 1000].
@@ -84,6 +89,7 @@ class EstimatorSettings:
     max_height_m: float = 0.6
     cluster_radius_m: float = 0.025
     min_cluster_points: int = 15
+    merge_gap_m: float = 0.06
     min_half_extent_m: float = 0.005
     track_gate_m: float = 0.1
     track_max_missed: int = 5
@@ -101,6 +107,8 @@ class EstimatorSettings:
             positive_finite(getattr(self, name), f"EstimatorSettings.{name}", maximum=maximum)
         if self.max_height_m <= self.min_height_m:
             raise ConfigurationError("EstimatorSettings.max_height_m must exceed min_height_m")
+        if not (isinstance(self.merge_gap_m, (int, float)) and 0.0 <= self.merge_gap_m <= 0.5):
+            raise ConfigurationError(f"EstimatorSettings.merge_gap_m must be in [0, 0.5], got {self.merge_gap_m!r}")
         if not 0.0 <= self.robot_margin_m <= 0.2:
             raise ConfigurationError(f"EstimatorSettings.robot_margin_m must be in [0, 0.2], got {self.robot_margin_m!r}")
         whole_number(self.plane_iterations, "EstimatorSettings.plane_iterations", minimum=1, maximum=10_000)
@@ -364,6 +372,62 @@ def cluster(points: np.ndarray, radius_m: float, min_points: int) -> list[np.nda
     return sorted(groups, key=lambda group: (-len(group), group[0]))
 
 
+def _segment_distances(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Distance of each point (k x 2) to the nearest edge of the closed ``polygon`` (m x 2)."""
+    a, b = polygon, np.roll(polygon, -1, axis=0)
+    edge = b - a
+    length2 = np.maximum(np.einsum("ij,ij->i", edge, edge), 1e-18)
+    t = np.clip(np.einsum("kij,ij->ki", points[:, None, :] - a[None], edge) / length2, 0.0, 1.0)
+    nearest = a[None] + t[:, :, None] * edge[None]
+    return np.linalg.norm(points[:, None, :] - nearest, axis=2).min(axis=1)
+
+
+def _inside(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Whether each point (k x 2) is inside the convex counter-clockwise ``polygon`` (m x 2)."""
+    edge = np.roll(polygon, -1, axis=0) - polygon
+    rel = points[:, None, :] - polygon[None]
+    return np.all(edge[None, :, 0] * rel[:, :, 1] - edge[None, :, 1] * rel[:, :, 0] >= 0, axis=1)
+
+
+def _footprint_hull(xy: np.ndarray) -> np.ndarray:
+    try:
+        return xy[ConvexHull(xy).vertices]  # counter-clockwise
+    except (QhullError, ValueError):  # a cluster on a line: its points stand for the hull
+        return xy
+
+
+def merge_clusters(points: np.ndarray, groups: list[np.ndarray], plane: Plane, gap_m: float) -> list[np.ndarray]:
+    """The clusters ``groups`` (index arrays into ``points``) with those whose footprints (convex hulls of
+    their points projected onto the plane) overlap or come nearer than ``gap_m`` joined (transitively),
+    largest first (ties by lowest index)."""
+    if gap_m <= 0 or len(groups) < 2:
+        return groups
+    R_WP = plane.R_WP()
+    hulls = [_footprint_hull(points[group] @ R_WP[:, :2]) for group in groups]
+    parent = list(range(len(groups)))
+
+    def root(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for i in range(len(groups)):
+        for j in range(i + 1, len(groups)):
+            a, b = hulls[i], hulls[j]
+            if (np.linalg.norm(a.mean(axis=0) - b.mean(axis=0)) > gap_m + np.ptp(a, axis=0).max() + np.ptp(b, axis=0).max()):
+                continue  # too far apart to touch: skip the exact test
+            near = (len(a) >= 3 and np.any(_inside(b, a))) or (len(b) >= 3 and np.any(_inside(a, b))) or \
+                min(_segment_distances(a, b).min() if len(b) >= 2 else np.inf,
+                    _segment_distances(b, a).min() if len(a) >= 2 else np.inf) < gap_m
+            if near:
+                parent[root(j)] = root(i)
+    merged: dict[int, list[np.ndarray]] = {}
+    for i, group in enumerate(groups):
+        merged.setdefault(root(i), []).append(group)
+    joined = [np.sort(np.concatenate(parts)) for parts in merged.values()]
+    return sorted(joined, key=lambda group: (-len(group), group[0]))
+
+
 def _min_area_rectangle(xy: np.ndarray, vertices: np.ndarray | None = None) -> tuple[np.ndarray, float, np.ndarray]:
     """(centre (2), angle of its x side [rad], half sizes (2)) of the smallest rectangle around ``xy``
     (k x 2): one of its sides lies on an edge of the convex hull (Freeman and Shapira 1975), whose
@@ -450,6 +514,7 @@ def estimate_boxes(points, settings: EstimatorSettings, rng: np.random.Generator
         return None, []
     objects = objects_on_plane(cloud, plane, settings)
     groups = cluster(objects, settings.cluster_radius_m, settings.min_cluster_points)
+    groups = merge_clusters(objects, groups, plane, settings.merge_gap_m)
     return plane, [box_on_plane(objects[group], plane, settings) for group in groups]
 
 
