@@ -1,7 +1,7 @@
 """Estimated against true boxes on a scene through the rendered Kinect (docs/kinect.md, "The error study").
 
     PYTHONPATH=$PWD python tools/kinect_errors.py [--seeds 3] [--scenario diagrams/task_grip_bottle_obstacles.yaml]
-        [--sigma 0.565] [--mount-distance 1.6] [--open-door] [--json out.json]
+        [--sigma 0.565] [--mount-distance 1.6] [--mount X Y Z --look-at X Y Z] [--open-door] [--json out.json]
 
 Holds the arms at their q0, lets the estimator take three frames (0.25 s) and matches each true object to
 the nearest estimated box whose centre is within 10 cm (greedy, nearest first). The true objects: the
@@ -88,8 +88,11 @@ def upright_iou(centre_a, yaw_a, size_a, centre_b, yaw_b, size_b) -> float:
     return intersection / union if union > 0 else 0.0
 
 
-def _overlay(seed, sigma, mount_distance):
+def _overlay(seed, sigma, mount_distance, mount=None, look_at=None):
     parts = ["enabled: true"]
+    if mount is not None:
+        from drake_baxter.perception.kinect_model import look_at_rpy
+        parts.append(f"X_WK: {{xyz: {list(mount)}, rpy: {list(look_at_rpy(list(mount), list(look_at)))}}}")
     if sigma is not None:
         parts.append(f"sigma_disparity: {sigma}")
     if mount_distance is not None:
@@ -120,8 +123,9 @@ def _truth(scenario, plant, plant_context):
     return truth
 
 
-def measure(scenario_path, seed: int, sigma=None, mount_distance=None, open_door=False) -> dict:
-    scenario = load_scenario(scenario_path, overlay=_overlay(seed, sigma, mount_distance))
+def measure(scenario_path, seed: int, sigma=None, mount_distance=None, open_door=False, mount=None,
+            look_at=None) -> dict:
+    scenario = load_scenario(scenario_path, overlay=_overlay(seed, sigma, mount_distance, mount, look_at))
     diagram, station, context = held_robot_station(scenario)
     plant = station.GetSubsystemByName("plant")
     plant_context = plant.GetMyMutableContextFromRoot(context)
@@ -176,10 +180,13 @@ def main() -> None:
     parser.add_argument("--sigma", type=float, default=None, help="kinect.sigma_disparity [raw units]")
     parser.add_argument("--mount-distance", type=float, default=None,
                         help="the Kinect this far [m] from the point it looks at, on the default line of sight")
+    parser.add_argument("--mount", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
+                        help="the Kinect at this point [m] (with --look-at)")
+    parser.add_argument("--look-at", type=float, nargs=3, default=list(KINECT_TARGET_W), metavar=("X", "Y", "Z"))
     parser.add_argument("--open-door", action="store_true", help="the cabinet's door open (90 degrees)")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = parser.parse_args()
-    results = [measure(args.scenario, seed, args.sigma, args.mount_distance, args.open_door)
+    results = [measure(args.scenario, seed, args.sigma, args.mount_distance, args.open_door, args.mount, args.look_at)
                for seed in range(args.seeds)]
     print("| seed | object | distance [m] | found | centre [mm] | footprint [mm] | height [mm] | yaw [deg] | IoU |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
