@@ -64,6 +64,9 @@ class EstimatorSettings:
         plane_iterations: RANSAC hypotheses, in [1, 10000].
         plane_tolerance_m: inlier distance to the plane [m], in (0, 0.1].
         plane_max_tilt_rad: the plane's normal is within this of W's +z [rad], in (0, pi/2].
+        plane_support_ratio: among the hypotheses with at least this share of the best one's inliers, the
+            lowest is the supporting plane, in (0, 1] (1: the best). 0.7 (ours): the bookshelf's top shows
+            about as many points as the table around it, from our mount.
         min_height_m: object points are higher than this above the plane [m] (above its noise), in (0, 0.2].
         max_height_m: and no higher than this [m], in (min_height_m, 3].
         cluster_radius_m: points nearer than this are one object [m], in (0, 0.2].
@@ -85,6 +88,7 @@ class EstimatorSettings:
     plane_iterations: int = 200
     plane_tolerance_m: float = 0.012
     plane_max_tilt_rad: float = 0.35
+    plane_support_ratio: float = 0.7
     min_height_m: float = 0.02
     max_height_m: float = 0.6
     cluster_radius_m: float = 0.025
@@ -102,6 +106,7 @@ class EstimatorSettings:
             raise ConfigurationError(f"EstimatorSettings.roi_max_W {high.tolist()} must exceed roi_min_W "
                                      f"{low.tolist()} on every axis")
         for name, maximum in (("voxel_m", 0.1), ("plane_tolerance_m", 0.1), ("plane_max_tilt_rad", math.pi / 2),
+                              ("plane_support_ratio", 1.0),
                               ("min_height_m", 0.2), ("max_height_m", 3.0), ("cluster_radius_m", 0.2),
                               ("min_half_extent_m", 0.1), ("track_gate_m", 1.0), ("plane_box_depth_m", 1.0)):
             positive_finite(getattr(self, name), f"EstimatorSettings.{name}", maximum=maximum)
@@ -310,7 +315,10 @@ def fit_plane(points: np.ndarray, settings: EstimatorSettings, rng: np.random.Ge
     normals, anchors = normals[ok], samples[ok, 0]
     offsets = np.einsum("ij,ij->i", normals, anchors)
     counts = (np.abs(scored @ normals.T - offsets) < settings.plane_tolerance_m).sum(axis=0)
-    best = int(np.argmax(counts))
+    # The supporting plane is the lowest of the nearly best supported ones: a table holds a shelf whose top
+    # may show as many points (place-a-basket-on-bookshelf), and the objects stand on the table.
+    near_best = np.flatnonzero(counts >= settings.plane_support_ratio * counts.max())
+    best = int(near_best[np.argmin(offsets[near_best] / normals[near_best, 2])])
     normal, offset = normals[best], offsets[best]
     for _ in range(3):  # least squares over the inliers, and again over the new inliers
         inliers = points[np.abs(points @ normal - offset) < settings.plane_tolerance_m]
