@@ -1,10 +1,11 @@
 """A picture of the Kinect's estimated boxes in Meshcat beside the bottles (docs/kinect.md).
 
-    PYTHONPATH=$PWD python tools/kinect_meshcat_screenshot.py [--out docs/figures/kinect/meshcat_boxes.png] [--at 2.0]
+    PYTHONPATH=$PWD python tools/kinect_meshcat_screenshot.py [--out PNG] [--at 2.0] [--wait 25]
 
 Runs grip-a-bottle-obstacles (seed 0) with the Kinect's boxes feeding the feedback (the overlay of
-docs/kinect.md) in Meshcat up to ``--at`` simulated seconds, checks that the estimated boxes are drawn under
-/kinect/boxes, and saves a PNG of the page (Debian's chromium, headless, through Playwright).
+docs/kinect.md) in Meshcat up to ``--at`` simulated seconds, prints which estimated boxes are drawn under
+/kinect/boxes, and saves a PNG of the page (Debian's chromium, headless, through Playwright) after
+``--wait`` seconds (on a loaded machine the software-rendered page may not have loaded every mesh by then).
 """
 
 import argparse
@@ -23,7 +24,8 @@ KINECT_BOXES = "{kinect: {enabled: true}, collision: {estimator: sphere_box, obs
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--out", default="docs/figures/kinect/meshcat_boxes.png")
+    parser.add_argument("--out", default="out/kinect_meshcat_boxes.png")
+    parser.add_argument("--wait", type=float, default=25.0, help="seconds for the page to load [s]")
     parser.add_argument("--at", type=float, default=2.0, help="simulated time of the picture [s]")
     args = parser.parse_args()
     meshcat = StartMeshcat()
@@ -37,7 +39,7 @@ def main() -> int:
         browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         page = browser.new_page(viewport={"width": 1100, "height": 800})
         page.goto(meshcat.web_url())
-        time.sleep(25.0)  # the meshes load slowly in a software-rendered page
+        time.sleep(args.wait)  # the meshes load slowly in a software-rendered page
         page.screenshot(path=args.out)
         browser.close()
     print(f"wrote {args.out}")
