@@ -8,6 +8,8 @@ import pytest
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.perception.pointcloud2 import (
     FLOAT32,
+    REFUSAL_REASONS,
+    CloudRefused,
     cloud_from_pointcloud2,
     pointcloud2_fields,
 )
@@ -51,21 +53,24 @@ def _broken(change):
     return message
 
 
-@pytest.mark.parametrize("change, words", [
-    (lambda m: setattr(m, "fields", m.fields[:2]), "no field z"),
-    (lambda m: setattr(m.fields[0], "datatype", 8), "field x must be one FLOAT32"),
-    (lambda m: setattr(m.fields[1], "offset", 2), "overlap"),
-    (lambda m: setattr(m.fields[2], "offset", 14), "does not fit"),
-    (lambda m: setattr(m, "data", m.data[:-1]), "bytes of data"),
-    (lambda m: setattr(m, "width", 10**9), "points is not in"),
-    (lambda m: setattr(m, "row_step", 3), "bytes of data"),
-    (lambda m: delattr(m, "point_step"), "not a PointCloud2"),
-    (lambda m: setattr(m, "data", np.array([np.inf, 0, 0, 0] * 50, "<f4").tobytes()), "infinite"),
+@pytest.mark.parametrize("change, words, reason", [
+    (lambda m: setattr(m, "fields", m.fields[:2]), "no field z", "missing_field"),
+    (lambda m: setattr(m.fields[0], "datatype", 8), "field x must be one FLOAT32", "bad_field"),
+    (lambda m: setattr(m.fields[1], "offset", 2), "overlap", "overlapping_fields"),
+    (lambda m: setattr(m.fields[2], "offset", 14), "does not fit", "bad_field"),
+    (lambda m: setattr(m, "data", m.data[:-1]), "bytes of data", "truncated"),
+    (lambda m: setattr(m, "width", 10**9), "points is not in", "absurd_size"),
+    (lambda m: setattr(m, "row_step", 3), "bytes of data", "truncated"),
+    (lambda m: delattr(m, "point_step"), "not a PointCloud2", "not_a_cloud"),
+    (lambda m: setattr(m, "data", np.array([np.inf, 0, 0, 0] * 50, "<f4").tobytes()), "infinite", "non_finite"),
 ])
-def test_garbage_is_refused_by_name(change, words):
-    """Wrong fields, types, offsets, sizes, missing attributes and infinite coordinates: one error each."""
-    with pytest.raises(ConfigurationError, match=words):
+def test_garbage_is_refused_by_name(change, words, reason):
+    """Wrong fields, types, offsets, sizes, missing attributes and infinite coordinates: one error each, with
+    the reason a subscriber counts it under."""
+    with pytest.raises(ConfigurationError, match=words) as refused:
         cloud_from_pointcloud2(_broken(change), what="/camera/depth_registered/points")
+    assert isinstance(refused.value, CloudRefused) and refused.value.reason == reason
+    assert reason in REFUSAL_REASONS
 
 
 def test_a_real_sensor_msgs_message_decodes():
