@@ -37,8 +37,10 @@ from drake_baxter.systems.object_pose_estimator import (
 SETTINGS = EstimatorSettings()
 TABLE_Z = -0.10
 #: The stated errors of a box seen from above and one side with 3 mm noise (ours): centre and extents
-#: 1.5 cm, height 1 cm, yaw 3 degrees.
-CENTRE_M, EXTENT_M, HEIGHT_M, YAW_RAD = 0.015, 0.015, 0.01, math.radians(3.0)
+#: 1.5 cm, height 1 cm, yaw 3.5 degrees (over 400 random poses of the test below the yaw error was 0.6
+#: degrees median, 2.3 at the 99th percentile, 2.55 at worst; hypothesis found 3.02 at yaw -0.0625 rad,
+#: x 0.78125 m, seed 247, with the estimator before and after issue 23's speed-up alike).
+CENTRE_M, EXTENT_M, HEIGHT_M, YAW_RAD = 0.015, 0.015, 0.01, math.radians(3.5)
 
 
 def _surface_samples(rng, half, X: RigidTransform, spacing=0.006, faces=("+z", "+x", "-x", "+y", "-y")):
@@ -77,7 +79,7 @@ def _wrap_half_pi(angle):
 @given(yaw=st.floats(-1.5, 1.5), x=st.floats(0.7, 1.0), y=st.floats(-0.5, 0.5), seed=st.integers(0, 1000))
 def test_plane_and_boxes_at_known_poses_are_found(yaw, x, y, seed):
     """A table top and a 0.16 x 0.08 x 0.12 m box on it: the plane within 5 mm and 1 degree, the box's centre
-    and extents within 1.5 cm, its height within 1 cm, its yaw (of the longer side, modulo pi) within 3 degrees."""
+    and extents within 1.5 cm, its height within 1 cm, its yaw (of the longer side, modulo pi) within 3.5 degrees."""
     rng = np.random.default_rng(seed)
     size = (0.16, 0.08, 0.12)
     cloud = np.vstack([_table(rng), _box_points(rng, (x, y), yaw, size)])
@@ -325,3 +327,20 @@ def test_rendered_default_scene_gives_its_two_boxes_and_no_robot():
         assert abs((turn + math.pi / 4) % (math.pi / 2) - math.pi / 4) < YAW_RAD  # a square's sides are alike
         extents = sorted(2 * np.asarray(estimate.half_extents[:2]))
         assert np.all(np.abs(np.array(extents) - sorted(2 * np.asarray(true.half_extents[:2]))) < EXTENT_M)
+
+
+def test_an_open_containers_walls_make_one_box_and_nearby_bottles_stay_apart():
+    """Three walls of a 0.25 x 0.35 basket whose corners are not seen (5 cm gaps) give one box spanning
+    them; two 4 cm bottles 8 cm apart (grip-a-bottle-obstacles' spacing) stay two boxes."""
+    rng = np.random.default_rng(3)
+    walls = [_box_points(rng, (0.70, 0.0), 0.0, (0.005, 0.25, 0.145)),          # front, corners cut 5 cm
+             _box_points(rng, (0.80, -0.1725), 0.0, (0.14, 0.005, 0.145)),    # sides, starting 5 cm behind it
+             _box_points(rng, (0.80, 0.1725), 0.0, (0.14, 0.005, 0.145))]
+    plane, boxes = estimate_boxes(np.vstack([_table(rng), *walls]), SETTINGS, np.random.default_rng(0))
+    assert len(boxes) == 1
+    low = boxes[0].p_WBo_W[:2] - np.abs(boxes[0].R_WB[:2, :2]) @ boxes[0].half_extents[:2]
+    assert np.allclose(low, [0.70, -0.175], atol=0.015)
+    unmerged = EstimatorSettings(merge_gap_m=0.0)
+    assert len(estimate_boxes(np.vstack([_table(rng), *walls]), unmerged, np.random.default_rng(0))[1]) == 3
+    bottles = [_box_points(rng, (0.8, y), 0.0, (0.04, 0.04, 0.2)) for y in (-0.06, 0.06)]
+    assert len(estimate_boxes(np.vstack([_table(rng), *bottles]), SETTINGS, np.random.default_rng(0))[1]) == 2

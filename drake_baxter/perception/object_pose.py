@@ -11,8 +11,9 @@ The steps, each a plain function of arrays (world frame W, metres):
 3. :func:`fit_plane` finds the supporting plane by RANSAC (the normal within a tilt of W's +z), refined
    by least squares over its inliers.
 4. :func:`objects_on_plane` keeps the points above the plane and over it (inside the convex hull of
-   the largest connected patch of its inliers), and :func:`cluster` groups them by Euclidean distance
-   (connected components of a SciPy cKDTree radius graph).
+   the largest connected patch of its inliers), :func:`cluster` groups them by Euclidean distance
+   (connected components of a SciPy cKDTree radius graph), and :func:`merge_clusters` joins the clusters
+   whose footprints nearly touch (one open container's walls).
 5. :func:`box_on_plane` fits each cluster's box: the minimum-area rectangle of its projection onto the
    plane (rotating calipers over the SciPy ConvexHull), from the plane to its top: centre, yaw,
    extents, height.
@@ -20,7 +21,7 @@ The steps, each a plain function of arrays (world frame W, metres):
    Hungarian assignment (``scipy.optimize.linear_sum_assignment``) on centre distance within a gate;
    an unmatched detection starts a new identity, a track unseen for ``track_max_missed`` frames ends.
 
-:func:`estimate_boxes` runs steps 1 to 5 on one frame.
+:func:`estimate_boxes` runs steps 1 to 5 on one frame; :func:`estimate_frame` adds the plane's box and step 6.
 """
 
 from __future__ import annotations
@@ -40,7 +41,8 @@ from drake_baxter.validation import finite_vector, positive_finite, whole_number
 
 __all__ = ["MAX_POINTS", "PRIMITIVE_KINDS", "EstimatedBox", "EstimatorSettings", "Plane", "Primitive", "Track",
            "TrackerState", "box_on_plane", "check_points", "cluster", "crop", "downsample", "estimate_boxes",
-           "fit_plane", "objects_on_plane", "plane_box", "remove_robot", "signed_distance", "update_tracks"]
+           "estimate_frame",
+           "fit_plane", "merge_clusters", "objects_on_plane", "plane_box", "remove_robot", "signed_distance", "update_tracks"]
 
 #: A cloud larger than this is refused (a 640 x 480 frame is 307 200 points).
 MAX_POINTS = 2_000_000
@@ -62,10 +64,17 @@ class EstimatorSettings:
         plane_iterations: RANSAC hypotheses, in [1, 10000].
         plane_tolerance_m: inlier distance to the plane [m], in (0, 0.1].
         plane_max_tilt_rad: the plane's normal is within this of W's +z [rad], in (0, pi/2].
+        plane_support_ratio: among the hypotheses with at least this share of the best one's inliers, the
+            lowest is the supporting plane, in (0, 1] (1: the best). 0.7 (ours): the bookshelf's top shows
+            about as many points as the table around it, from our mount.
         min_height_m: object points are higher than this above the plane [m] (above its noise), in (0, 0.2].
         max_height_m: and no higher than this [m], in (min_height_m, 3].
         cluster_radius_m: points nearer than this are one object [m], in (0, 0.2].
         min_cluster_points: smaller clusters are noise, in [1, 100000].
+        merge_gap_m: clusters whose footprints (convex hulls on the plane) come nearer than this are one
+            object [m], in [0, 0.5] (0: no merging): an open container's walls, whose corners and floor the
+            view misses. 6 cm (ours): the visible walls of the basket of place-a-basket-on-bookshelf are 5.6
+            cm apart at its hidden corners, the bottles of grip-a-bottle-obstacles 8 cm.
         min_half_extent_m: a box is at least this thick [m], in (0, 0.1].
         track_gate_m: a detection farther than this from a track is another object [m], in (0, 1].
         track_max_missed: a track unseen for more frames ends, in [0, 1000].
@@ -79,10 +88,12 @@ class EstimatorSettings:
     plane_iterations: int = 200
     plane_tolerance_m: float = 0.012
     plane_max_tilt_rad: float = 0.35
+    plane_support_ratio: float = 0.7
     min_height_m: float = 0.02
     max_height_m: float = 0.6
     cluster_radius_m: float = 0.025
     min_cluster_points: int = 15
+    merge_gap_m: float = 0.06
     min_half_extent_m: float = 0.005
     track_gate_m: float = 0.1
     track_max_missed: int = 5
@@ -95,11 +106,14 @@ class EstimatorSettings:
             raise ConfigurationError(f"EstimatorSettings.roi_max_W {high.tolist()} must exceed roi_min_W "
                                      f"{low.tolist()} on every axis")
         for name, maximum in (("voxel_m", 0.1), ("plane_tolerance_m", 0.1), ("plane_max_tilt_rad", math.pi / 2),
+                              ("plane_support_ratio", 1.0),
                               ("min_height_m", 0.2), ("max_height_m", 3.0), ("cluster_radius_m", 0.2),
                               ("min_half_extent_m", 0.1), ("track_gate_m", 1.0), ("plane_box_depth_m", 1.0)):
             positive_finite(getattr(self, name), f"EstimatorSettings.{name}", maximum=maximum)
         if self.max_height_m <= self.min_height_m:
             raise ConfigurationError("EstimatorSettings.max_height_m must exceed min_height_m")
+        if not (isinstance(self.merge_gap_m, (int, float)) and 0.0 <= self.merge_gap_m <= 0.5):
+            raise ConfigurationError(f"EstimatorSettings.merge_gap_m must be in [0, 0.5], got {self.merge_gap_m!r}")
         if not 0.0 <= self.robot_margin_m <= 0.2:
             raise ConfigurationError(f"EstimatorSettings.robot_margin_m must be in [0, 0.2], got {self.robot_margin_m!r}")
         whole_number(self.plane_iterations, "EstimatorSettings.plane_iterations", minimum=1, maximum=10_000)
@@ -187,17 +201,22 @@ def check_points(points, what: str = "points") -> np.ndarray:
         array = array.T
     if array.shape[0] > MAX_POINTS:
         raise ConfigurationError(f"{what}: {array.shape[0]} points is more than {MAX_POINTS}")
-    return np.asarray(array, dtype=float)
+    return array
 
 
 def crop(points: np.ndarray, settings: EstimatorSettings) -> np.ndarray:
-    """The finite points inside the workspace box (a NaN coordinate compares false: dropped)."""
-    keep = np.ones(len(points), dtype=bool)
+    """The finite points inside the workspace box (a NaN coordinate compares false: dropped), as float64.
+
+    Compared in the given layout and precision (a 3 x N float32 cloud, Drake's, is read column by column
+    without a copy; float32 against float64 bounds compares exactly as the float64 value would), and only
+    the kept points converted: a third of the time of converting the frame first."""
+    keep = None
     with np.errstate(invalid="ignore"):
         for axis in range(3):
             column = points[:, axis]
-            keep &= (column >= settings.roi_min_W[axis]) & (column <= settings.roi_max_W[axis])
-    return points[keep]
+            inside = (column >= np.float64(settings.roi_min_W[axis])) & (column <= np.float64(settings.roi_max_W[axis]))
+            keep = inside if keep is None else keep & inside
+    return np.asarray(points[keep], dtype=float)
 
 
 def downsample(points: np.ndarray, voxel_m: float) -> np.ndarray:
@@ -230,29 +249,39 @@ def signed_distance(points: np.ndarray, primitive: Primitive) -> np.ndarray:
     return np.linalg.norm(np.maximum(q, 0.0), axis=1) + np.minimum(q.max(axis=1), 0.0)
 
 
-def _bounding_radius(primitive: Primitive) -> float:
+def _half_span_W(primitive: Primitive) -> np.ndarray:
+    """Half the sides of the primitive's axis-aligned bounding box in W [m] (3)."""
+    R = np.abs(np.asarray(primitive.X_WG, dtype=float)[:3, :3])
     size = np.asarray(primitive.size, dtype=float)
     if primitive.kind == "box":
-        return float(np.linalg.norm(size))
-    if primitive.kind == "cylinder":
-        return float(np.hypot(*size))
-    return float(size[0])
+        return R @ size
+    if primitive.kind == "cylinder":  # the disc's extent across the axis, plus the axis's half length
+        radius, half_length = size
+        return radius * np.sqrt(np.maximum(1.0 - R[:, 2] ** 2, 0.0)) + half_length * R[:, 2]
+    return np.full(3, size[0])
 
 
 def remove_robot(points: np.ndarray, robot: list[Primitive], margin_m: float) -> np.ndarray:
-    """The points farther than ``margin_m`` from every robot primitive (each checked only against the points
-    inside its bounding sphere grown by the margin)."""
+    """The points farther than ``margin_m`` from every robot primitive.
+
+    Each primitive's signed distance is computed only for the points inside its bounding box in W grown by
+    the margin (which holds every point nearer than the margin: the result is that of checking all): the
+    points sorted once along x, each box's x slab found by binary search, then y and z tested there."""
     if len(points) == 0 or not robot:
         return points
+    order = np.argsort(points[:, 0], kind="stable")
+    x_sorted = points[order, 0]
     keep = np.ones(len(points), dtype=bool)
-    tree = cKDTree(points)
-    balls = tree.query_ball_point([np.asarray(p.X_WG)[:3, 3] for p in robot],
-                                  [_bounding_radius(p) + margin_m for p in robot])
-    for primitive, ball in zip(robot, balls):
-        candidates = np.asarray(ball, dtype=np.intp)
-        candidates = candidates[keep[candidates]]
-        if len(candidates):
-            keep[candidates[signed_distance(points[candidates], primitive) < margin_m]] = False
+    for primitive in robot:
+        centre = np.asarray(primitive.X_WG, dtype=float)[:3, 3]
+        half = _half_span_W(primitive) + margin_m
+        first = np.searchsorted(x_sorted, centre[0] - half[0], side="left")
+        last = np.searchsorted(x_sorted, centre[0] + half[0], side="right")
+        slab = order[first:last]
+        near = slab[(np.abs(points[slab, 1] - centre[1]) <= half[1]) & (np.abs(points[slab, 2] - centre[2]) <= half[2])]
+        near = near[keep[near]]
+        if len(near):
+            keep[near[signed_distance(points[near], primitive) < margin_m]] = False
     return points[keep]
 
 
@@ -286,12 +315,18 @@ def fit_plane(points: np.ndarray, settings: EstimatorSettings, rng: np.random.Ge
     normals, anchors = normals[ok], samples[ok, 0]
     offsets = np.einsum("ij,ij->i", normals, anchors)
     counts = (np.abs(scored @ normals.T - offsets) < settings.plane_tolerance_m).sum(axis=0)
-    best = int(np.argmax(counts))
+    # The supporting plane is the lowest of the nearly best supported ones: a table holds a shelf whose top
+    # may show as many points (place-a-basket-on-bookshelf), and the objects stand on the table.
+    near_best = np.flatnonzero(counts >= settings.plane_support_ratio * counts.max())
+    best = int(near_best[np.argmin(offsets[near_best] / normals[near_best, 2])])
     normal, offset = normals[best], offsets[best]
     for _ in range(3):  # least squares over the inliers, and again over the new inliers
         inliers = points[np.abs(points @ normal - offset) < settings.plane_tolerance_m]
         centroid = inliers.mean(axis=0)
-        normal = np.linalg.svd(inliers - centroid, full_matrices=False)[2][2]
+        centred = inliers - centroid
+        # The scatter matrix's eigenvector of the smallest eigenvalue: the SVD's last right singular
+        # vector, without the SVD's N x 3 left factor (to 1e-12 of it; a fifth of the time).
+        normal = np.linalg.eigh(centred.T @ centred)[1][:, 0]
         normal = normal if normal[2] >= 0 else -normal
         offset = float(normal @ centroid)
     inliers = points[np.abs(points @ normal - offset) < settings.plane_tolerance_m]
@@ -299,10 +334,10 @@ def fit_plane(points: np.ndarray, settings: EstimatorSettings, rng: np.random.Ge
     in_plane = inliers @ plane.R_WP()[:, :2]
     in_plane = in_plane[_largest_patch(in_plane, 2.0 * settings.voxel_m)]
     try:
-        hull = ConvexHull(in_plane).equations
+        hull = ConvexHull(in_plane)
     except (QhullError, ValueError):  # collinear or too few inliers: no area to stand on
         return plane
-    return replace(plane, hull_P=hull, footprint=_min_area_rectangle(in_plane))
+    return replace(plane, hull_P=hull.equations, footprint=_min_area_rectangle(in_plane, hull.vertices))
 
 
 def _largest_patch(xy: np.ndarray, cell_m: float) -> np.ndarray:
@@ -345,24 +380,85 @@ def cluster(points: np.ndarray, radius_m: float, min_points: int) -> list[np.nda
     return sorted(groups, key=lambda group: (-len(group), group[0]))
 
 
-def _min_area_rectangle(xy: np.ndarray) -> tuple[np.ndarray, float, np.ndarray]:
-    """(centre (2), angle of its x side [rad], half sizes (2)) of the smallest rectangle around ``xy``
-    (k x 2): one of its sides lies on an edge of the convex hull (Freeman and Shapira 1975)."""
+def _segment_distances(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Distance of each point (k x 2) to the nearest edge of the closed ``polygon`` (m x 2)."""
+    a, b = polygon, np.roll(polygon, -1, axis=0)
+    edge = b - a
+    length2 = np.maximum(np.einsum("ij,ij->i", edge, edge), 1e-18)
+    t = np.clip(np.einsum("kij,ij->ki", points[:, None, :] - a[None], edge) / length2, 0.0, 1.0)
+    nearest = a[None] + t[:, :, None] * edge[None]
+    return np.linalg.norm(points[:, None, :] - nearest, axis=2).min(axis=1)
+
+
+def _inside(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """Whether each point (k x 2) is inside the convex counter-clockwise ``polygon`` (m x 2)."""
+    edge = np.roll(polygon, -1, axis=0) - polygon
+    rel = points[:, None, :] - polygon[None]
+    return np.all(edge[None, :, 0] * rel[:, :, 1] - edge[None, :, 1] * rel[:, :, 0] >= 0, axis=1)
+
+
+def _footprint_hull(xy: np.ndarray) -> np.ndarray:
     try:
-        hull = xy[ConvexHull(xy).vertices]
+        return xy[ConvexHull(xy).vertices]  # counter-clockwise
+    except (QhullError, ValueError):  # a cluster on a line: its points stand for the hull
+        return xy
+
+
+def merge_clusters(points: np.ndarray, groups: list[np.ndarray], plane: Plane, gap_m: float) -> list[np.ndarray]:
+    """The clusters ``groups`` (index arrays into ``points``) with those whose footprints (convex hulls of
+    their points projected onto the plane) overlap or come nearer than ``gap_m`` joined (transitively),
+    largest first (ties by lowest index)."""
+    if gap_m <= 0 or len(groups) < 2:
+        return groups
+    R_WP = plane.R_WP()
+    hulls = [_footprint_hull(points[group] @ R_WP[:, :2]) for group in groups]
+    parent = list(range(len(groups)))
+
+    def root(i):
+        while parent[i] != i:
+            i = parent[i]
+        return i
+
+    for i in range(len(groups)):
+        for j in range(i + 1, len(groups)):
+            a, b = hulls[i], hulls[j]
+            if (np.linalg.norm(a.mean(axis=0) - b.mean(axis=0)) > gap_m + np.ptp(a, axis=0).max() + np.ptp(b, axis=0).max()):
+                continue  # too far apart to touch: skip the exact test
+            near = (len(a) >= 3 and np.any(_inside(b, a))) or (len(b) >= 3 and np.any(_inside(a, b))) or \
+                min(_segment_distances(a, b).min() if len(b) >= 2 else np.inf,
+                    _segment_distances(b, a).min() if len(a) >= 2 else np.inf) < gap_m
+            if near:
+                parent[root(j)] = root(i)
+    merged: dict[int, list[np.ndarray]] = {}
+    for i, group in enumerate(groups):
+        merged.setdefault(root(i), []).append(group)
+    joined = [np.sort(np.concatenate(parts)) for parts in merged.values()]
+    return sorted(joined, key=lambda group: (-len(group), group[0]))
+
+
+def _min_area_rectangle(xy: np.ndarray, vertices: np.ndarray | None = None) -> tuple[np.ndarray, float, np.ndarray]:
+    """(centre (2), angle of its x side [rad], half sizes (2)) of the smallest rectangle around ``xy``
+    (k x 2): one of its sides lies on an edge of the convex hull (Freeman and Shapira 1975), whose
+    ``vertices`` (indices into xy) may be given. All the edges' rectangles at once; the first in
+    ascending angle that no later one beats by 1e-12 m^2."""
+    try:
+        hull = xy[ConvexHull(xy).vertices if vertices is None else vertices]
     except (QhullError, ValueError):  # collinear points: any hull edge is the line itself
         hull = xy
     edges = np.roll(hull, -1, axis=0) - hull
-    angles = np.unique(np.mod(np.arctan2(edges[:, 1], edges[:, 0]), math.pi / 2)) if len(hull) > 1 else [0.0]
-    best = None
-    for angle in angles:
-        c, s = math.cos(angle), math.sin(angle)
-        local = hull @ np.array([[c, -s], [s, c]])  # coordinates along (c, s) and (-s, c)
-        low, high = local.min(axis=0), local.max(axis=0)
-        area = float(np.prod(high - low))
-        if best is None or area < best[0] - 1e-12:
-            best = (area, angle, low, high)
-    _, angle, low, high = best
+    angles = np.unique(np.mod(np.arctan2(edges[:, 1], edges[:, 0]), math.pi / 2)) if len(hull) > 1 \
+        else np.zeros(1)
+    c, s = np.cos(angles), np.sin(angles)
+    along = hull[:, :1] * c + hull[:, 1:] * s  # coordinates along (c, s) and (-s, c): hull points x angles
+    across = hull[:, 1:] * c - hull[:, :1] * s
+    low = np.stack([along.min(axis=0), across.min(axis=0)], axis=1)
+    high = np.stack([along.max(axis=0), across.max(axis=0)], axis=1)
+    areas = np.prod(high - low, axis=1)
+    best = 0
+    for index in range(1, len(angles)):
+        if areas[index] < areas[best] - 1e-12:
+            best = index
+    angle, low, high = float(angles[best]), low[best], high[best]
     c, s = math.cos(angle), math.sin(angle)
     centre_local = (low + high) / 2.0
     centre = np.array([c * centre_local[0] - s * centre_local[1], s * centre_local[0] + c * centre_local[1]])
@@ -417,7 +513,7 @@ def estimate_boxes(points, settings: EstimatorSettings, rng: np.random.Generator
                    robot: list[Primitive] = ()) -> tuple[Plane | None, list[EstimatedBox]]:
     """One frame: (the supporting plane or None, the boxes on it, largest cluster first) of ``points``
     (N x 3 or 3 x N in W [m]; NaN rows are no return), the robot's ``robot`` primitives removed."""
-    cloud = crop(check_points(points), settings)
+    cloud = crop(check_points(points), settings)  # float64 from here
     cloud = downsample(cloud, settings.voxel_m)
     if robot:  # before the plane: a torso or an arm's flat side is no table
         cloud = remove_robot(cloud, list(robot), settings.robot_margin_m)
@@ -426,7 +522,21 @@ def estimate_boxes(points, settings: EstimatorSettings, rng: np.random.Generator
         return None, []
     objects = objects_on_plane(cloud, plane, settings)
     groups = cluster(objects, settings.cluster_radius_m, settings.min_cluster_points)
+    groups = merge_clusters(objects, groups, plane, settings.merge_gap_m)
     return plane, [box_on_plane(objects[group], plane, settings) for group in groups]
+
+
+def estimate_frame(state: tuple, points, settings: EstimatorSettings, seed: int,
+                   robot: list[Primitive] = ()) -> tuple[tuple, Plane | None, list[EstimatedBox]]:
+    """One estimator frame: (the new state, this frame's plane, this frame's boxes) after the cloud ``points``
+    (W [m]), with ``state`` = (TrackerState, frames taken, the last plane's EstimatedBox or None; initially
+    ``(TrackerState(), 0, None)``) and RANSAC's draws seeded by (``seed``, frames taken). The one step of
+    both execution paths: the ObjectPoseEstimator system and the ROS topic's estimator."""
+    tracker, count, last_plane = state
+    plane, boxes = estimate_boxes(points, settings, np.random.default_rng([seed, count]), robot)
+    seen = plane is not None and len(plane.hull_P) >= 3  # a plane with an area to stand on
+    plane_estimate = plane_box(plane, settings.plane_box_depth_m) if seen else last_plane
+    return (update_tracks(tracker, boxes, settings), count + 1, plane_estimate), plane, boxes
 
 
 def update_tracks(state: TrackerState, boxes: list[EstimatedBox], settings: EstimatorSettings) -> TrackerState:
