@@ -7,7 +7,7 @@ collision feedback, head-pan servo) of ``--scenario``, paced at real time, serve
 ``/robot/joint_states`` (positions, velocities, efforts), ``/robot/state`` and its switches, each
 arm's ``joint_command`` (position, raw position, velocity; torque refused), ``joint_command_timeout``,
 ``set_speed_ratio`` and ``endpoint_state``, each gripper's ``command``, ``state`` and ``properties``,
-the head's pan, nod and state, and ``ExternalTools/{side}/PositionKinematicsNode/IKService``
+the head's pan, nod and state, the cameras' images (``--no-cameras``: none), and ``ExternalTools/{side}/PositionKinematicsNode/IKService``
 (docs/ros.md has the table). Malformed input is refused and counted. The arm holds once the
 newest command is ``joint_command_timeout`` (0.2 s) old.
 
@@ -26,6 +26,7 @@ import sys
 
 from drake_baxter.jobs.link_common import PacedRun
 from drake_baxter.ros.baxter_bridge import ROBOT_TOPICS, make_fake_baxter
+from drake_baxter.ros.camera_bridge import with_baxter_cameras
 from drake_baxter.ros.node import MasterWatch, RosMasterError, master_uri, publishers_of, shutdown, start_node
 from drake_baxter.scenario import load_scenario
 from drake_baxter.stations.teleop import set_initial_state
@@ -43,6 +44,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "http://localhost:11311)")
     parser.add_argument("--duration", type=float, default=None,
                         help="robot seconds to run (default: until Ctrl-C or SIGTERM)")
+    parser.add_argument("--no-cameras", action="store_true", help="render and publish no camera (default: the "
+                        "scenario's, or Baxter's three at their defaults, on /cameras/{name}/image)")
 
 
 def _status(robot, commands, grippers, context, sides) -> str:
@@ -94,7 +97,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _serve(args: argparse.Namespace) -> int:
     duration = math.inf if args.duration is None else positive_finite(args.duration, "--duration")
-    scenario = load_scenario(args.scenario, overlay=args.scenario_text)
+    scenario = with_baxter_cameras(load_scenario(args.scenario, overlay=args.scenario_text), not args.no_cameras)
     uri = master_uri(args.ros_master)
     sides = [arm.side for arm in scenario.arms]
     timing = plan_timing(scenario)

@@ -26,8 +26,8 @@ timeout and speed ratio; its hold comes with the SDK's timeout, 0.2 s by default
 rate; the gripper commands in through :class:`~drake_baxter.ros.gripper_bridge.GripperCommandReceiver`
 (a "stop" keeps the fingers where they are, through the same GripperHold as the robot-server's),
 each gripper's EndEffectorState and (latched) EndEffectorProperties out; the robot's state and
-switches (:mod:`~drake_baxter.ros.robot_state`), the head (:mod:`~drake_baxter.ros.head_bridge`) and
-the IK service (:mod:`~drake_baxter.ros.ik_service`).
+switches (:mod:`~drake_baxter.ros.robot_state`), the head (:mod:`~drake_baxter.ros.head_bridge`), the
+scenario's cameras (:mod:`~drake_baxter.ros.camera_bridge`) and the IK service (:mod:`~drake_baxter.ros.ik_service`).
 """
 
 from __future__ import annotations
@@ -40,6 +40,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from drake_baxter.errors import DrakeBaxterError
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.ros import messages
+from drake_baxter.ros.camera_bridge import add_camera_publisher
 from drake_baxter.ros.gripper_bridge import (
     EndEffectorInbox,
     GripperCommandPublisher,
@@ -307,6 +308,7 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
     builder.AddNamedSystem("robot_state", RobotStatePublisher(switches, robot_state.publish,
                                                               rate_hz=ROBOT_STATE_RATE_HZ))
     builder.Connect(head.GetOutputPort("head.pan_command"), robot.GetInputPort("head.pan_command"))
+    add_camera_publisher(builder, robot, scenario.cameras, rospy)
     for system in (states, head_states):
         builder.Connect(robot.GetOutputPort("head.pan_state"), system.GetInputPort("head.pan_state"))
     for side in sides:
