@@ -247,20 +247,45 @@ def _client(env, names, out: Path) -> dict:
     return dict(np.load(out))
 
 
+@pytest.fixture(scope="module")
+def fake(tmp_path_factory):
+    """One fake-baxter of diagrams/teleop_dual.yaml with its three cameras, on a private roscore."""
+    with _fake_baxter(tmp_path_factory.mktemp("ros_cameras")) as running:
+        yield running
+
+
+def _expected_renders(scenario) -> dict:
+    """Each camera rendered by a second, held-still station at q0 (its sensor's own port: the held
+    frame at t = 0 is blank)."""
+    from drake_baxter.stations.robot import held_robot_station
+
+    diagram, station, context = held_robot_station(scenario)
+    renders = {}
+    for config in scenario.cameras:
+        sensor = station.GetSubsystemByName(f"camera.{config.name}")
+        renders[config.name] = sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(context)).data[:, :, :3]
+    return renders
+
+
+def _assert_same_render(rgb, expected, name):
+    differ = np.any(rgb != expected, axis=2)
+    # The arms settle under their PD from q0 (micrometres): an edge pixel may turn.
+    assert differ.mean() < 0.002, (name, int(differ.sum()))
+    assert rgb.std() > 5, name  # not a blank frame
+
+
 @pytest.mark.slow
-def test_fake_baxter_publishes_the_rendered_cameras(tmp_path):
+def test_fake_baxter_publishes_the_rendered_cameras(fake, tmp_path):
     """Each /cameras/{name}/image is a bgra8 sensor_msgs/Image of the camera's size (ROS's md5sums) whose
     pixels equal the same camera rendered by a held-still station at q0; camera_info is its pinhole."""
     import json
 
     from drake_baxter.ros.camera_bridge import camera_info_topic, camera_topic
     from drake_baxter.stations.cameras import camera_info
-    from drake_baxter.stations.robot import held_robot_station
 
     scenario = with_baxter_cameras(load_scenario(SCENARIO))
-    diagram, station, context = held_robot_station(scenario)
-    with _fake_baxter(tmp_path) as (uri, env):
-        got = _client(env, [c.name for c in scenario.cameras], tmp_path / "images.npz")
+    expected = _expected_renders(scenario)
+    got = _client(fake[1], [c.name for c in scenario.cameras], tmp_path / "images.npz")
     types = json.loads(str(got["types"]))
     for config in scenario.cameras:
         name = config.name
@@ -274,13 +299,7 @@ def test_fake_baxter_publishes_the_rendered_cameras(tmp_path):
         assert data.size == meta["step"] * meta["height"]
         rgb = rgb_from_image(SimpleNamespace(data=data.tobytes(), **{k: meta[k] for k in (
             "encoding", "width", "height", "step", "is_bigendian")}), size=(config.width, config.height))
-        # The same camera rendered by a second station at q0 (its sensor's own port: the held frame at t = 0 is blank).
-        sensor = station.GetSubsystemByName(f"camera.{name}")
-        expected = sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(context)).data[:, :, :3]
-        differ = np.any(rgb != expected, axis=2)
-        # The arms settle under their PD from q0 (micrometres): an edge pixel may turn.
-        assert differ.mean() < 0.002, (name, int(differ.sum()))
-        assert rgb.std() > 5  # not a blank frame
+        _assert_same_render(rgb, expected[name], name)
         assert meta["info_size"] == [config.width, config.height]
         np.testing.assert_allclose(np.reshape(meta["K"], (3, 3)), camera_info(config).intrinsic_matrix(), atol=1e-9)
 
@@ -294,3 +313,84 @@ def test_fake_baxter_without_cameras_publishes_none(tmp_path):
         got = _client(env, [], tmp_path / "none.npz")
     topics = json.loads(str(got["types"]))
     assert "/robot/joint_states" in topics and not [t for t in topics if t.startswith("/cameras/")]
+
+
+#: A client process: the ROS robot station's camera ports, and a receiver fed a real Baxter's topics
+#: plus garbage this client publishes on the head camera's topic; its images and counts into an npz.
+STATION_CLIENT = """
+import json, sys, time
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from drake_baxter.ros import messages
+from drake_baxter.ros.baxter_bridge import make_ros_robot_station
+from drake_baxter.ros.camera_bridge import add_camera_receiver, camera_topic, with_baxter_cameras
+from drake_baxter.ros.node import start_node
+from drake_baxter.scenario import load_scenario
+from drake_baxter.stations.timing import plan_timing
+rospy = start_node("camera_station_client")
+scenario = with_baxter_cameras(load_scenario(sys.argv[1]))
+station, _ = make_ros_robot_station(scenario, plan_timing(scenario), rospy)
+out = {"station_ports": np.array(json.dumps([station.get_output_port(i).get_name()
+                                             for i in range(station.num_output_ports())]))}
+builder = DiagramBuilder()
+inboxes = add_camera_receiver(builder, scenario.cameras, rospy)
+diagram = builder.Build()
+simulator = Simulator(diagram)
+simulator.set_target_realtime_rate(1.0)
+Image = messages.message_class("sensor_msgs/Image")
+garbage = rospy.Publisher(camera_topic("head_camera"), Image, queue_size=10)
+deadline = time.monotonic() + 30
+while garbage.get_num_connections() < 1 and time.monotonic() < deadline:
+    time.sleep(0.05)
+simulator.AdvanceTo(1.0)
+bad = [Image(height=200, width=320, encoding="yuv422", step=640, data=bytes(640 * 200)),
+       Image(height=200, width=320, encoding="bgra8", step=1280, data=bytes(1000)),
+       Image(height=0, width=0, encoding="bgra8", step=0, data=b""),
+       Image(height=100, width=160, encoding="bgra8", step=640, data=bytes(640 * 100)),
+       Image(height=200, width=320, encoding="bgra8", step=4, data=bytes(800))]
+for message in bad:
+    garbage.publish(message)
+    simulator.AdvanceTo(simulator.get_context().get_time() + 0.3)
+simulator.AdvanceTo(simulator.get_context().get_time() + 0.5)
+context = simulator.get_context()
+for config in scenario.cameras:
+    name = config.name
+    out[name + ".rgb"] = diagram.GetOutputPort(f"camera.{name}.rgb").Eval(context).data.copy()
+    out[name + ".counts"] = np.array([diagram.GetOutputPort(f"camera.{name}.frames").Eval(context)[0],
+                                      diagram.GetOutputPort(f"camera.{name}.rejected").Eval(context)[0]])
+    out[name + ".rejects"] = np.array(json.dumps(dict(inboxes[name].rejects)))
+np.savez(sys.argv[2], **out)
+rospy.signal_shutdown("done")
+"""
+
+
+@pytest.mark.slow
+def test_a_ros_robot_station_shows_the_robots_cameras_and_counts_garbage(fake, tmp_path):
+    """The ROS robot station exports camera.{name}.rgb; fed by a Baxter's topics they hold its rendered
+    images; garbage on a topic (a wrong encoding, a short data, a zero size, another size, a short step)
+    is refused and counted by reason, the last good image kept."""
+    import json
+
+    scenario = with_baxter_cameras(load_scenario(SCENARIO))
+    result = subprocess.run([sys.executable, "-c", STATION_CLIENT, str(SCENARIO), str(tmp_path / "station.npz")],
+                            env=fake[1], cwd=ROOT, capture_output=True, text=True, timeout=240, check=False)
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
+    got = dict(np.load(tmp_path / "station.npz"))
+    ports = json.loads(str(got["station_ports"]))
+    for config in scenario.cameras:
+        assert {f"camera.{config.name}.{kind}" for kind in ("rgb", "frames", "rejected")} <= set(ports)
+    expected = _expected_renders(scenario)
+    for config in scenario.cameras:
+        name = config.name
+        rgba = got[f"{name}.rgb"]
+        assert rgba.shape == (config.height, config.width, 4) and (rgba[:, :, 3] == 255).all()
+        _assert_same_render(rgba[:, :, :3], expected[name], name)
+        frames, rejected = got[f"{name}.counts"]
+        assert frames >= 1, name  # how many is the machine's speed, not checked
+        rejects = json.loads(str(got[f"{name}.rejects"]))
+        if name == "head_camera":
+            assert rejects == {"wrong_encoding": 1, "bad_length": 1, "bad_size": 1, "wrong_size": 1, "bad_step": 1}
+            assert rejected == 5
+        else:
+            assert rejects == {} and rejected == 0

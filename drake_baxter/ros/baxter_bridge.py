@@ -8,7 +8,9 @@ two more inputs, ``{side}.command_delivered`` (the link end's count: nothing is 
 operator's first command) and ``{side}.gripper`` (the operator's gripper command, 0 open .. 1
 closed), and the gripper's outputs ``{side}.gripper_state`` (the fingers as /robot/joint_states
 lists them), ``{side}.gripper_desired_state`` (of the last position sent) and
-``{side}.gripper_commands_published``. Inside, per arm: SafetySaturation (the same guard as the simulated
+``{side}.gripper_commands_published``; with the scenario's cameras, each one's ``camera.{name}.rgb``
+from the robot's ``/cameras/{name}/image`` (:func:`~drake_baxter.ros.camera_bridge.add_camera_receiver`:
+the simulated station's camera ports, refusals counted on ``camera.{name}.rejected``). Inside, per arm: SafetySaturation (the same guard as the simulated
 robot's: no NaN, no step past a limit or faster than the joint's speed limit, a hold once the
 operator's newest command is ``robot.command_timeout_s`` old, counted from arrival), the
 :class:`~drake_baxter.ros.joint_bridge.JointCommandPublisher` (publishing stops with the hold, so
@@ -40,7 +42,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from drake_baxter.errors import DrakeBaxterError
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.ros import messages
-from drake_baxter.ros.camera_bridge import add_camera_publisher
+from drake_baxter.ros.camera_bridge import add_camera_publisher, add_camera_receiver
 from drake_baxter.ros.gripper_bridge import (
     EndEffectorInbox,
     GripperCommandPublisher,
@@ -176,6 +178,7 @@ def make_ros_robot_station(scenario: Scenario, timing: TimingPlan, rospy) -> tup
         for name, port in (("desired_state", "desired_state"), ("safety_rejected", "rejected_commands"),
                            ("timed_out", "timed_out")):
             builder.ExportOutput(safety.GetOutputPort(port), f"{side}.{name}")
+    add_camera_receiver(builder, scenario.cameras, rospy)
     station = builder.Build()
     station.set_name("robot")
     return station, joint_filter

@@ -34,7 +34,7 @@ from drake_baxter.ros.joint_bridge import Latest
 from drake_baxter.ros.messages import RejectCounter, RosMessageError
 from drake_baxter.validation import positive_finite
 
-__all__ = ["CameraImageInbox", "CameraImagePublisher", "CameraImageReceiver", "add_camera_publisher", "camera_info_fields",
+__all__ = ["CameraImageInbox", "CameraImagePublisher", "CameraImageReceiver", "add_camera_publisher", "add_camera_receiver", "camera_info_fields",
            "camera_info_topic", "camera_topic", "with_baxter_cameras"]
 
 
@@ -183,3 +183,25 @@ def with_baxter_cameras(scenario, on: bool = True):
 
     cameras = (list(scenario.cameras) or [CameraConfig(name=name) for name in CAMERA_NAMES]) if on else []
     return validate(dataclasses.replace(scenario, cameras=cameras))
+
+
+def add_camera_receiver(builder, cameras, rospy, queue_size: int = 1) -> dict:
+    """A ROS robot's cameras in a station being built: a subscription to each of ``cameras``'
+    (CameraConfigs) image topic, a CameraImageReceiver (named ``camera_images``) and its ports exported
+    as ``camera.{name}.rgb``, ``.frames`` and ``.rejected`` (the simulated station's camera port, and the
+    counts). Returns {name: CameraImageInbox}; nothing is added without cameras."""
+    if not cameras:
+        return {}
+    from drake_baxter.ros.messages import message_class
+
+    Image = message_class("sensor_msgs/Image")
+    inboxes = {c.name: CameraImageInbox(c.name, c.width, c.height) for c in cameras}
+    for name, inbox in inboxes.items():
+        # queue 1: only the newest image matters; a large buffer keeps one whole frame in flight.
+        rospy.Subscriber(camera_topic(name), Image, inbox, queue_size=queue_size, buff_size=2**24)
+    receiver = builder.AddNamedSystem("camera_images", CameraImageReceiver(
+        {c.name: (inboxes[c.name], c.rate_hz) for c in cameras}))
+    for c in cameras:
+        for port in ("rgb", "frames", "rejected"):
+            builder.ExportOutput(receiver.GetOutputPort(f"camera.{c.name}.{port}"), f"camera.{c.name}.{port}")
+    return inboxes
