@@ -1,6 +1,7 @@
 """LiveConsole: the console of one live session, tying the page's keys, the tap and the server.
 
-``teleop --console`` builds one: ``devices()`` are the keyboard halves for the arms, ``add_to(builder,
+``teleop --console`` builds one: ``devices()`` are the keyboard halves for the arms, ``frame_wanted`` the
+robot station's camera gate (frames are rendered only when a page will show them), ``add_to(builder,
 stations)`` wires the tap to the stations' ports, ``update(context, rate, behind)`` is called by the
 live loop between slices (head pan, stop and switch keys, the run's status). The head pan is commanded
 at the robot station's ``head.pan_command`` input (its HeadPanServo), fixed in the context between
@@ -20,8 +21,11 @@ __all__ = ["LiveConsole"]
 class LiveConsole:
     """The console for ``halves`` (keyboard halves in device order) over ``cameras`` (CameraConfigs)."""
 
-    def __init__(self, cameras, sides, halves, *, meshcat_url: str, host: str = "127.0.0.1", port: int = 0):
+    def __init__(self, cameras, sides, halves, *, meshcat_url: str, host: str = "127.0.0.1", port: int = 0,
+                 every_frame: bool = False):
         self.cameras, self.sides, self.halves = list(cameras), list(sides), list(halves)
+        #: Render every camera frame (``teleop --console-every-frame``), not only those a page will see.
+        self.every_frame = bool(every_frame)
         self.keys = ConsoleKeys(self.halves)
         self.head = HeadPan()
         self.stop_requested = False
@@ -37,6 +41,12 @@ class LiveConsole:
 
     def start(self) -> str:
         return self.server.start()
+
+    @property
+    def frame_wanted(self):
+        """The robot station's camera gate (stations/cameras.py FrameOnDemand): None (render every frame)
+        with ``every_frame``, else the server's ``wants_frames`` (a page is open and ready for one)."""
+        return None if self.every_frame else self.server.wants_frames
 
     def devices(self) -> list[ConsoleKeyboard]:
         return [ConsoleKeyboard(self.keys, half, lambda: self.switch_presses) for half in self.halves]

@@ -2,7 +2,9 @@
 
 ``GET /`` is the page (static/index.html, console.js from the package); ``/ws`` sends ``hello``, then
 ``status`` JSON and binary camera frames as the tap offers them (latest wins: a frame offered while
-the last is still being encoded or sent replaces the one waiting), and an ``ack`` for each key press
+the last is still being encoded or sent replaces the one waiting; a camera's frame equal to the one
+last sent is not encoded again), ``wants_frames()`` tells the cameras whether a frame rendered now
+would be sent (a page is open and the sender is not still busy with the last), and an ``ack`` for each key press
 the diagram has read; it receives the page's key messages (docs/console.md). Bad messages are
 refused, answered with ``refused`` and counted (``rejected``), never a traceback.
 
@@ -22,6 +24,7 @@ import secrets
 import threading
 from importlib import resources
 
+import numpy as np
 from aiohttp import WSMsgType, web
 
 from drake_baxter.console.messages import ConsoleInputError, pack_frame, parse_page_message, status_message
@@ -60,6 +63,8 @@ class ConsoleServer:
         self.rejected = 0
         self.refusals: dict[str, int] = {}
         self.frames_sent = 0
+        self._sending = False  # the sender is encoding or sending a tap's offer
+        self._last_sent: dict[int, object] = {}  # camera index -> the last frame sent
         self._clients: set[web.WebSocketResponse] = set()
         self._loop: asyncio.AbstractEventLoop | None = None
         self._ready = threading.Event()
@@ -74,6 +79,11 @@ class ConsoleServer:
         with self._lock:
             self._latest = (sim_t, epoch_ms, frames, arms)
         self._call(self._wake.set)
+
+    def wants_frames(self) -> bool:
+        """Whether a camera frame rendered now would reach a page: one is connected and the sender is
+        not still encoding or sending the last offer (it would be replaced unseen)."""
+        return bool(self._clients) and not self._sending
 
     def set_run_status(self, rate: float, behind: bool, head_pan_rad: float) -> None:
         with self._lock:
@@ -162,6 +172,7 @@ class ConsoleServer:
         await ws.prepare(request)
         await ws.send_str(json.dumps({"type": "hello", **self._hello}))
         self._clients.add(ws)
+        self._last_sent.clear()  # the new page has none of the frames yet
         self._keys.connected = len(self._clients)
         known = self._hello["key_codes"]
         try:
@@ -199,14 +210,22 @@ class ConsoleServer:
             if latest is None or not self._clients:
                 continue
             sim_t, epoch_ms, frames, arms = latest
-            await self._send_text(status_message(sim_t, run["rate"], run["behind"], arms, run["head_pan_rad"],
-                                                 self.rejected))
-            for index, rgb in frames:
-                jpeg = await asyncio.to_thread(encode_jpeg, rgb)
-                message = pack_frame(index, rgb.shape[1], rgb.shape[0], sim_t, epoch_ms, jpeg)
-                for ws in list(self._clients):
-                    try:
-                        await ws.send_bytes(message)
-                    except (ConnectionError, RuntimeError):
-                        self._clients.discard(ws)
-                self.frames_sent += 1
+            self._sending = True
+            try:
+                await self._send_text(status_message(sim_t, run["rate"], run["behind"], arms, run["head_pan_rad"],
+                                                     self.rejected))
+                for index, rgb in frames:
+                    last = self._last_sent.get(index)
+                    if last is not None and last.shape == rgb.shape and np.array_equal(last, rgb):
+                        continue  # a held frame the page already shows
+                    jpeg = await asyncio.to_thread(encode_jpeg, rgb)
+                    message = pack_frame(index, rgb.shape[1], rgb.shape[0], sim_t, epoch_ms, jpeg)
+                    for ws in list(self._clients):
+                        try:
+                            await ws.send_bytes(message)
+                        except (ConnectionError, RuntimeError):
+                            self._clients.discard(ws)
+                    self._last_sent[index] = rgb
+                    self.frames_sent += 1
+            finally:
+                self._sending = False

@@ -67,6 +67,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "session and goes in summary.json): grip-a-bottle, ...")
     parser.add_argument("--console", action="store_true", help="serve the operator's console (cameras, IR bars, forces, "
                         "keys; docs/console.md): the scenario's cameras, or the three at their defaults")
+    parser.add_argument("--console-every-frame", action="store_true", help="with --console: render every camera "
+                        "frame (default: only the frames an open page will be sent)")
     parser.add_argument("--console-port", type=int, default=0, help="the console's port (default 0: any free one; "
                         "it listens on 127.0.0.1 only)")
 
@@ -160,7 +162,8 @@ def _console(args, scenario: Scenario, meshcat):
     sides = [arm.side for arm in scenario.arms]
     count = arm_modes.device_count(args.mode, sides)
     halves = ["WASD"] if count == 1 else ["IJKL" if side == "right" else "WASD" for side in sides]
-    console = LiveConsole(scenario.cameras, sides, halves, meshcat_url=meshcat.web_url(), port=args.console_port)
+    console = LiveConsole(scenario.cameras, sides, halves, meshcat_url=meshcat.web_url(), port=args.console_port,
+                          every_frame=getattr(args, "console_every_frame", False))
     console.start()
     return scenario, console
 
@@ -281,7 +284,8 @@ class LiveSession:
                 console.add_to(builder, stations)
 
         self.handles = build_teleop_diagram(scenario, meshcat=meshcat, styluses=styluses, extras=extras,
-                                            meshcat_period_s=MESHCAT_PERIOD_S)
+                                            meshcat_period_s=MESHCAT_PERIOD_S,
+                                            frame_wanted=None if console is None else console.frame_wanted)
         self.judge = None
         if task is not None:  # the simulated operator's detector, on the person's run
             from drake_baxter.tasks.judge import TaskJudge

@@ -11,7 +11,10 @@ whoever reads the image. Exported ports, per camera:
 - ``camera.{name}.depth``: ImageDepth32F [m] along the view axis, the last frame (only with
   ``depth: true``: it is a second render per frame).
 
-Before the first frame (t = 0) the held images are blank. Without cameras nothing is added: no
+With ``frame_wanted`` (a live console's: a callable), the colour image is held by a
+:class:`FrameOnDemand` instead, which renders at a frame time only when ``frame_wanted()`` is true
+(someone will see the frame) and otherwise keeps the last one: the same frames where they are shown,
+none rendered for nobody. Before the first frame (t = 0) the held images are blank. Without cameras nothing is added: no
 renderer, no sensor, the station as before. Docs: docs/cameras.md.
 """
 
@@ -35,14 +38,14 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U, RgbdSensor
 
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.scenario import CameraConfig
 
-__all__ = ["RENDERER_NAME", "X_FC", "add_cameras", "camera_info", "fov_y_rad", "renderer_params"]
+__all__ = ["RENDERER_NAME", "X_FC", "FrameOnDemand", "add_cameras", "camera_info", "fov_y_rad", "renderer_params"]
 
 #: The SceneGraph renderer the cameras share.
 RENDERER_NAME = "baxter_vtk"
@@ -91,10 +94,35 @@ def _sensor(plant: MultibodyPlant, config: CameraConfig) -> RgbdSensor:
                       DepthRenderCamera(core, DepthRange(config.near_m, config.far_m)))
 
 
+class FrameOnDemand(LeafSystem):
+    """A ZeroOrderHold of an image that samples (renders) its input only when ``wanted()`` is true at
+    the frame time (every ``period_s`` from t = 0); otherwise it keeps the frame it holds. Input
+    ``image``, output ``image`` (the held frame, ``blank`` before the first); ``frames`` counts the
+    frames sampled."""
+
+    def __init__(self, period_s: float, blank: AbstractValue, wanted):
+        super().__init__()
+        self._wanted = wanted
+        self._input = self.DeclareAbstractInputPort("image", blank)
+        self._frame = self.DeclareAbstractState(blank)
+        self._count = self.DeclareDiscreteState(1)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(period_s, 0.0, self._sample)
+        self.DeclareStateOutputPort("image", self._frame)
+        self.DeclareStateOutputPort("frames", self._count)
+
+    def _sample(self, context, state):
+        if self._wanted():
+            state.get_mutable_abstract_state(self._frame).SetFrom(self._input.EvalAbstract(context))
+            count = state.get_mutable_discrete_state(self._count)
+            count.SetAtIndex(0, count.GetAtIndex(0) + 1.0)
+
+
 def add_cameras(builder: DiagramBuilder, plant: MultibodyPlant, scene_graph: SceneGraph,
-                cameras: list[CameraConfig]) -> dict[str, RgbdSensor]:
+                cameras: list[CameraConfig], *, frame_wanted=None) -> dict[str, RgbdSensor]:
     """Adds the renderer (once), and per camera its sensor ``camera.{name}`` and frame holds, and exports
-    ``camera.{name}.rgb`` (and ``.depth``); returns the sensors by name. No cameras: adds nothing."""
+    ``camera.{name}.rgb`` (and ``.depth``); returns the sensors by name. No cameras: adds nothing.
+    ``frame_wanted``: the colour frames are held by a FrameOnDemand asking it (the depth, a user's
+    request, is rendered every frame)."""
     sensors = {}
     if cameras and not scene_graph.HasRenderer(RENDERER_NAME):
         scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(renderer_params()))
@@ -107,9 +135,10 @@ def add_cameras(builder: DiagramBuilder, plant: MultibodyPlant, scene_graph: Sce
         if config.depth:
             images.append(("depth", sensor.depth_image_32F_output_port(), ImageDepth32F(config.width, config.height)))
         for kind, port, blank in images:
-            hold = builder.AddNamedSystem(f"camera.{name}.{kind}_frame",
-                                          ZeroOrderHold(period, AbstractValue.Make(blank)))
-            builder.Connect(port, hold.get_input_port())
-            builder.ExportOutput(hold.get_output_port(), f"camera.{name}.{kind}")
+            hold = builder.AddNamedSystem(f"camera.{name}.{kind}_frame", ZeroOrderHold(
+                period, AbstractValue.Make(blank)) if frame_wanted is None or kind != "rgb" else FrameOnDemand(
+                period, AbstractValue.Make(blank), frame_wanted))
+            builder.Connect(port, hold.get_input_port(0))
+            builder.ExportOutput(hold.get_output_port(0), f"camera.{name}.{kind}")
         sensors[name] = sensor
     return sensors

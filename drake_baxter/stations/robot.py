@@ -109,9 +109,10 @@ def add_head_pan(builder: DiagramBuilder, plant: MultibodyPlant, instances: Baxt
     return head
 
 
-def make_robot_station(scenario: Scenario, timing: TimingPlan) -> tuple[Diagram, MultibodyPlant, BaxterInstances]:
+def make_robot_station(scenario: Scenario, timing: TimingPlan, *,
+                       frame_wanted=None) -> tuple[Diagram, MultibodyPlant, BaxterInstances]:
     """The RobotStation of ``scenario`` (validated), named "robot"; returns it, its plant and the
-    plant's model instances."""
+    plant's model instances. ``frame_wanted``: a live console's gate on the colour frames (add_cameras)."""
     builder = DiagramBuilder()
     plant, scene_graph, instances, scene = add_robot_plant(builder, scenario, hold_head=False)
     limits = spec.arm_limits()
@@ -178,7 +179,8 @@ def make_robot_station(scenario: Scenario, timing: TimingPlan) -> tuple[Diagram,
         recorder = builder.AddNamedSystem("contact_recorder", ContactRecorder(
             plant, body_roles(plant, instances.all(), scene.objects, scene.targets, scene.target_parts), scenario.log_rate_hz))
         builder.Connect(plant.get_contact_results_output_port(), recorder.GetInputPort("contact_results"))
-    add_cameras(builder, plant, scene_graph, scenario.cameras)  # camera.{name}.rgb/.depth; none: no renderer
+    add_cameras(builder, plant, scene_graph, scenario.cameras,  # camera.{name}.rgb/.depth; none: no renderer
+                frame_wanted=frame_wanted)
     if kinect is not None:  # the Kinect's image, cloud and boxes
         builder.ExportOutput(kinect.depth.GetOutputPort("depth_image"), "kinect.depth_image")
         builder.ExportOutput(kinect.cloud.point_cloud_output_port(), "kinect.point_cloud")

@@ -88,10 +88,11 @@ def set_initial_state(stations: dict, plant: MultibodyPlant, instances: BaxterIn
 
 
 def add_stations(builder: DiagramBuilder, scenario: Scenario, timing: TimingPlan,
-                 styluses: dict[str, Stylus] | None = None) -> tuple[dict[str, Diagram], MultibodyPlant, BaxterInstances]:
+                 styluses: dict[str, Stylus] | None = None, *,
+                 frame_wanted=None) -> tuple[dict[str, Diagram], MultibodyPlant, BaxterInstances]:
     """Adds the three stations of ``scenario`` to ``builder`` and wires them; returns (name -> station,
-    the plant, its model instances)."""
-    robot, plant, instances = make_robot_station(scenario, timing)
+    the plant, its model instances). ``frame_wanted``: the robot station's camera gate (add_cameras)."""
+    robot, plant, instances = make_robot_station(scenario, timing, frame_wanted=frame_wanted)
     stations = {"operator": make_operator_station(scenario, timing, styluses),
                 "network": make_network_link(scenario, timing), "robot": robot}
     for name in STATIONS:
@@ -116,20 +117,21 @@ def connect_stations(builder: DiagramBuilder, operator, network, robot, sides) -
 
 def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None, planner_batches: bool = True,
                          styluses: dict[str, Stylus] | None = None, extras=None,
-                         meshcat_period_s: float | None = None) -> TeleopDiagram:
+                         meshcat_period_s: float | None = None, frame_wanted=None) -> TeleopDiagram:
     """Builds the teleoperation diagram of ``scenario`` (validated first; not mutated).
 
     ``planner_batches=False`` makes the planner update at every tick even where it could
     batch with the same results (ForecastWLNDiffIK), e.g. to check that it does.
     ``styluses`` (side -> stylus) replaces the scenario's scripted ones. ``extras(builder, stations)``,
     if given, adds the caller's own systems (a live run's pacing monitor) before the diagram is built.
-    ``meshcat_period_s``: Meshcat's publish period (default Drake's 1/64 s).
+    ``meshcat_period_s``: Meshcat's publish period (default Drake's 1/64 s). ``frame_wanted``: a live
+    console's gate on the camera frames (stations/cameras.py: rendered only when someone will see them).
     """
     validate(scenario)
     styluses = styluses_of(scenario) if styluses is None else styluses
     timing = plan_timing(scenario, batches=planner_batches, precomputed_stylus=styluses_in_batches(styluses))
     builder = DiagramBuilder()
-    stations, plant, instances = add_stations(builder, scenario, timing, styluses)
+    stations, plant, instances = add_stations(builder, scenario, timing, styluses, frame_wanted=frame_wanted)
     sides = [arm.side for arm in scenario.arms]
     handles = TeleopDiagram(diagram=None, stations=stations, plant=plant, instances=instances,
                             scenario=scenario, timing=timing)
