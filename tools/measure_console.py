@@ -39,6 +39,8 @@ def main() -> int:
     parser.add_argument("--screenshot", help="write the console's screenshot here (PNG)")
     parser.add_argument("--screenshot-at", type=float, default=90.0,
                         help="wall seconds after the tiles show (the Meshcat view loads slowly in software)")
+    parser.add_argument("--every-frame", action="store_true",
+                        help="teleop --console-every-frame: render every camera frame (the gate off)")
     args = parser.parse_args()
     from playwright.sync_api import sync_playwright
 
@@ -47,7 +49,8 @@ def main() -> int:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     with open(stdout, "w") as so, open(stderr, "w") as se:
         teleop = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "teleop", "--console", "--arms", "both",
-                                   "--duration", str(args.duration), "--port", "0", "--out", str(work / "live")],
+                                   "--duration", str(args.duration), "--port", "0", "--out", str(work / "live")]
+                                  + (["--console-every-frame"] if args.every_frame else []),
                                   stdout=so, stderr=se, start_new_session=True, env=env)
     loads = []
     try:

@@ -51,7 +51,7 @@ from pydrake.trajectories import PiecewisePolynomial
 from drake_baxter.analysis.dispatch_count import count_dispatches
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.figures import save_figure
-from drake_baxter.jobs.live_bench import bench_live, format_live_table, plot_live
+from drake_baxter.jobs.live_bench import bench_console_gate, bench_live, format_live_table, plot_live
 from drake_baxter.jobs.run_log import LOG_CHUNK_S
 from drake_baxter.jobs.simulate import run_scenario
 from drake_baxter.jobs.sweep import run_sweep
@@ -496,10 +496,11 @@ def _camera_render_ms(size: tuple[int, int], frames: int, depth: bool) -> dict:
             "cpu_median": float(np.median(cpu) * 1e3), "n": int(ms.size), "load_average": os.getloadavg()[0]}
 
 
-def bench_cameras(frames: int, duration: float) -> dict:
+def bench_cameras(frames: int, duration: float, console_s: float | None = None) -> dict:
     """Render cost per camera per frame (colour at each of CAMERA_BENCH_SIZES, depth at the default),
     and the default diagram's real-time factor with the three cameras at their default size and rate
-    (against the same diagram without, run here too)."""
+    (against the same diagram without, run here too); with ``console_s``, also a live console session
+    of that long with no page, every frame rendered against gated (live_bench.bench_console_gate)."""
     scenario = with_overrides(load_scenario(), duration_s=duration)
     with_cameras = with_overrides(scenario, cameras=[CameraConfig(name=name) for name in CAMERA_NAMES])
     rates = {}
@@ -510,7 +511,8 @@ def bench_cameras(frames: int, duration: float) -> dict:
     return {"rgb": [_camera_render_ms(size, frames, depth=False) for size in CAMERA_BENCH_SIZES],
             "depth": _camera_render_ms(CAMERA_BENCH_SIZES[0], frames, depth=True),
             "rate_hz": CameraConfig().rate_hz, "duration_s": duration,
-            "diagram_rtf": rates["with"], "diagram_rtf_without": rates["without"]}
+            "diagram_rtf": rates["with"], "diagram_rtf_without": rates["without"],
+            "console": None if console_s is None else bench_console_gate(console_s)}
 def bench_kinect(frames: int) -> dict:
     """The Kinect chain on the default scene with the Kinect on (the robot, both hands, the table and its
     two boxes in view), per 640 x 480 frame: rendering the colour and depth images (the arms moved a
@@ -629,7 +631,7 @@ def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
         ("sweep", lambda: bench_sweep(2 if quick else 8, 0.5 if quick else 3.0)),
         ("memory", lambda: bench_memory(2.0 if quick else 60.0)),
         ("tasks", lambda: bench_tasks(1.0 if quick else 20.0)),
-        ("cameras", lambda: bench_cameras(5 if quick else 100, 0.5 if quick else 10.0)),
+        ("cameras", lambda: bench_cameras(5 if quick else 100, 0.5 if quick else 10.0, None if quick else 10.0)),
         ("kinect", lambda: bench_kinect(3 if quick else 30)),
         ("link seal", lambda: bench_link_seal(2000 if quick else 50_000)),
         ("safety", lambda: bench_safety(1.0 if quick else 14.0, ticks=20 if quick else 300)),
@@ -744,7 +746,18 @@ def _camera_rows(cameras: dict) -> list[tuple[str, str, str]]:
     return [row("colour", x) for x in cameras["rgb"]] + [row("depth", cameras["depth"])] + [
         (f"diagram RTF, default dual arm with the three cameras ({cameras['rgb'][0]['width']} x "
          f"{cameras['rgb'][0]['height']} at {rate:g} Hz)", f"{cameras['diagram_rtf']:.2f}x real time",
-         f"{cameras['diagram_rtf'] / cameras['diagram_rtf_without']:.2f} of the same run without")]
+         f"{cameras['diagram_rtf'] / cameras['diagram_rtf_without']:.2f} of the same run without")] + _console_rows(
+        cameras.get("console"))
+
+
+def _console_rows(console: dict | None) -> list[tuple[str, str, str]]:
+    """The live console's row (bench_console_gate), when it was measured."""
+    if console is None:
+        return []
+    low, high = console["load_average"]
+    return [(f"live console, dual arm, three cameras, no page ({console['seconds']:g} s): frames gated / every "
+             "frame rendered", f"{console['gated_rate']:.2f} / {console['every_frame_rate']:.2f} of real time",
+             f"{console['ratio']:.2f}x (load {low:.1f} to {high:.1f})")]
 
 
 def format_camera_table(cameras: dict) -> str:
@@ -766,7 +779,8 @@ def add_arguments(parser) -> None:
                              "PNG of the latencies beside it")
     parser.add_argument("--cameras", action="store_true",
                         help="measure only the camera rows: render cost per camera per frame (320 x 200 and "
-                             "640 x 480) and the default diagram with its three cameras (a few minutes)")
+                             "640 x 480), the default diagram with its three cameras and a live console session "
+                             "with its frames gated and not (a few minutes)")
     parser.add_argument("--live", type=float, metavar="S",
                         help="measure only a live dual-arm keyboard session of S seconds in a real browser "
                              "(Debian's chromium): real-time rate, late ticks, key-to-motion latency; with --json "
@@ -789,7 +803,7 @@ def run(args) -> int:
     if specials:
         # One measurement on its own, with its plot beside --json (checked before it runs).
         if cameras:
-            measure, table, plot, what = (lambda: bench_cameras(100, 10.0)), format_camera_table, None, "cameras"
+            measure, table, plot, what = (lambda: bench_cameras(100, 10.0, 10.0)), format_camera_table, None, "cameras"
         elif live_s is not None:
             positive_finite(live_s, "--live", maximum=3600.0)
             measure, table, plot, what = (lambda: bench_live(live_s)), format_live_table, plot_live, "latency"

@@ -18,6 +18,7 @@ engages both clutches and then, every 1.5 s, nudges one arm's tip by one key pre
 from __future__ import annotations
 
 import json
+import os
 import socket
 import subprocess
 import sys
@@ -30,7 +31,7 @@ import numpy as np
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.figures import save_figure
 
-__all__ = ["CHROMIUM", "CHROMIUM_ARGS", "bench_live", "format_live_table", "free_port", "plot_live", "wait_for_line"]
+__all__ = ["CHROMIUM", "CHROMIUM_ARGS", "bench_console_gate", "bench_live", "format_live_table", "free_port", "plot_live", "wait_for_line"]
 
 #: Debian's chromium, driven by Playwright through its path (no browser download), and its flags for
 #: a root, offline, headless run (no sandbox: CI runs as root; no calls home).
@@ -163,6 +164,35 @@ def bench_live(seconds: float = 60.0, settle_s: float = 20.0) -> dict:
             "device_ticks": live["device_ticks"], "kept_up": bool(window[:, 2].max() <= 0.1), "nudges": len(presses),
             "latency_ms": {"median": float(1e3 * np.median(values)), "max": float(1e3 * np.max(values)),
                            "samples": (1e3 * values).tolist()}}
+
+
+def _console_session_rate(seconds: float, every_frame: bool) -> float:
+    """The real-time rate (summary.json) of a ``teleop --console --arms both`` session of ``seconds``
+    with no page open, its camera frames gated (the default) or all rendered (``every_frame``)."""
+    with tempfile.TemporaryDirectory(prefix="drake-baxter-console-bench.") as folder:
+        out = Path(folder) / "session"
+        result = subprocess.run([sys.executable, "-m", "drake_baxter.cli", "teleop", "--console", "--arms", "both",
+                                 "--duration", str(seconds), "--port", "0", "--out", str(out)]
+                                + (["--console-every-frame"] if every_frame else []),
+                                capture_output=True, text=True, timeout=60 * seconds + 600, check=False)
+        if result.returncode != 0:
+            raise ConfigurationError(f"bench: the console session failed: {result.stderr[-2000:]}")
+        return float(json.loads((out / "summary.json").read_text())["live"]["realtime_rate"])
+
+
+def bench_console_gate(seconds: float = 10.0, rounds: int = 1) -> dict:
+    """A live dual-arm console session with the three cameras at their defaults and no page open, its
+    real-time rate with every camera frame rendered and with the frames gated (none rendered for
+    nobody), alternated ``rounds`` times in one run (the ratio is what a loaded machine keeps)."""
+    rates = {"every_frame": [], "gated": []}
+    loads = [os.getloadavg()[0]]
+    for _ in range(rounds):
+        for name in ("every_frame", "gated"):
+            rates[name].append(_console_session_rate(seconds, name == "every_frame"))
+            loads.append(os.getloadavg()[0])
+    every, gated = float(np.mean(rates["every_frame"])), float(np.mean(rates["gated"]))
+    return {"seconds": seconds, "rounds": rounds, "every_frame_rate": every, "gated_rate": gated,
+            "ratio": gated / every, "load_average": [min(loads), max(loads)], "rates": rates}
 
 
 def format_live_table(result: dict) -> str:
