@@ -181,7 +181,8 @@ def ros(tmp_path):
 def run_session(processes, tmp_path, scenario, operator_args=(), extra_nodes=()):
     """fake-baxter, robot-server --backend ros and an operator; returns (operator rc, robot rc)."""
     port = free_port()
-    fake = processes.start("fake", command("fake-baxter", *scenario, "--duration", "120"))
+    # --no-cameras: the bounds here are the arms' (tests/test_ros_cameras.py has the cameras).
+    fake = processes.start("fake", command("fake-baxter", *scenario, "--duration", "120", "--no-cameras"))
     server = processes.start("server", command("robot-server", "--backend", "ros", *scenario, "--listen",
                                                f"127.0.0.1:{port}", "--wait", "90", "--out", str(tmp_path / "robot")))
     for name, argv in extra_nodes:
@@ -281,7 +282,7 @@ def test_a_killed_roscore_stops_every_process_with_a_clear_error(ros, tmp_path):
     processes, _, core = ros
     port = free_port()
     long = ["--scenario", str(ROOT / "diagrams" / "teleop_right.yaml"), "--scenario-text", "{duration_s: 20}"]
-    fake = processes.start("fake", command("fake-baxter", *long))
+    fake = processes.start("fake", command("fake-baxter", *long, "--no-cameras"))
     server = processes.start("server", command("robot-server", "--backend", "ros", *long, "--listen",
                                                f"127.0.0.1:{port}", "--wait", "90", "--out", str(tmp_path / "robot")))
     operator = processes.start("operator", command("operator", *long, "--connect", f"127.0.0.1:{port}", "--wait",
@@ -304,7 +305,7 @@ def test_a_killed_roscore_stops_every_process_with_a_clear_error(ros, tmp_path):
 def test_a_robot_that_stops_answering_is_not_driven_blind(ros, tmp_path):
     processes, _, _ = ros
     port = free_port()
-    fake = processes.start("fake", command("fake-baxter", *SCENARIO, "--duration", "120"))
+    fake = processes.start("fake", command("fake-baxter", *SCENARIO, "--duration", "120", "--no-cameras"))
     server = processes.start("server", command("robot-server", "--backend", "ros", *SCENARIO, "--listen",
                                                f"127.0.0.1:{port}", "--wait", "90", "--out", str(tmp_path / "robot")))
     operator = processes.start("operator", command("operator", *SCENARIO, "--connect", f"127.0.0.1:{port}",

@@ -64,8 +64,10 @@ def running_fake(home: Path, scenario: Path):
     env = dict(env, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
     log = home / "fake.log"
     with open(log, "w") as out:
+        # --no-cameras: these tests time the SDK's motions, and the cameras' renders (tests/test_ros_cameras.py)
+        # would take half a core of this machine from the fake's real-time pacing.
         process = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "fake-baxter", "--scenario", str(scenario),
-                                    "--duration", "600"], env=env, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
+                                    "--duration", "600", "--no-cameras"], env=env, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
                                    stdin=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.monotonic() + 120

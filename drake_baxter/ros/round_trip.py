@@ -51,8 +51,9 @@ def bench_ros_round_trip(steps: int, progress: bool = True) -> dict:
     w2 = spec.arm_joint_names("right").index("right_w2")
     with tempfile.TemporaryDirectory(prefix="drake_baxter_ros_bench_") as home:
         core, uri, env = start_roscore(Path(home))
+        # --no-cameras: the latency of the joints, without our renderer's CPU (a real Baxter's cameras cost ours none).
         fake = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "fake-baxter", "--scenario", str(_SCENARIO),
-                                 "--ros-master", uri], env=env, stdout=subprocess.DEVNULL,
+                                 "--ros-master", uri, "--no-cameras"], env=env, stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, start_new_session=True)
         try:
             return _measure(start_node("drake_baxter_bench", uri), q0, w2, steps, progress)
