@@ -7,10 +7,11 @@ collision feedback, head-pan servo) of ``--scenario``, paced at real time, serve
 ``/robot/joint_states`` (positions, velocities, efforts), ``/robot/state`` and its switches, each
 arm's ``joint_command`` (position, raw position, velocity; torque refused), ``joint_command_timeout``,
 ``set_speed_ratio`` and ``endpoint_state``, each gripper's ``command``, ``state`` and ``properties``,
-the head's pan, nod and state, each wrist IR range sensor's ``/robot/range/{side}_hand_range/state``,
-``ExternalTools/{side}/PositionKinematicsNode/IKService``, each arm's ``follow_joint_trajectory`` action,
-the navigators (buttons from ``/fake_baxter/navigators/...``) and, when the master's ``/use_sim_time``
-is true, ``/clock`` (docs/ros.md has the table). Malformed input is refused and counted. The arm holds once the
+the head's pan, nod and state, the cameras' images (``--no-cameras``: none), each wrist IR range
+sensor's ``/robot/range/{side}_hand_range/state``, ``ExternalTools/{side}/PositionKinematicsNode/IKService``,
+each arm's ``follow_joint_trajectory`` action, the navigators (buttons from ``/fake_baxter/navigators/...``)
+and, when the master's ``/use_sim_time`` is true, ``/clock`` (docs/ros.md has the table). Malformed input
+is refused and counted. The arm holds once the
 newest command is ``joint_command_timeout`` (0.2 s) old.
 
 A second robot on the master (a node already publishing ``/robot/state``) is refused by name, exit 1.
@@ -28,6 +29,7 @@ import sys
 
 from drake_baxter.jobs.link_common import PacedRun
 from drake_baxter.ros.baxter_bridge import ROBOT_TOPICS, make_fake_baxter
+from drake_baxter.ros.camera_bridge import with_baxter_cameras
 from drake_baxter.ros.node import MasterWatch, RosMasterError, master_uri, publishers_of, shutdown, start_node
 from drake_baxter.scenario import load_scenario
 from drake_baxter.stations.teleop import set_initial_state
@@ -45,6 +47,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         "http://localhost:11311)")
     parser.add_argument("--duration", type=float, default=None,
                         help="robot seconds to run (default: until Ctrl-C or SIGTERM)")
+    parser.add_argument("--no-cameras", action="store_true", help="render and publish no camera (default: the "
+                        "scenario's, or Baxter's three at their defaults, on /cameras/{name}/image)")
 
 
 def _status(robot, commands, grippers, context, sides) -> str:
@@ -96,7 +100,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _serve(args: argparse.Namespace) -> int:
     duration = math.inf if args.duration is None else positive_finite(args.duration, "--duration")
-    scenario = load_scenario(args.scenario, overlay=args.scenario_text)
+    scenario = with_baxter_cameras(load_scenario(args.scenario, overlay=args.scenario_text), not args.no_cameras)
     uri = master_uri(args.ros_master)
     sides = [arm.side for arm in scenario.arms]
     timing = plan_timing(scenario)

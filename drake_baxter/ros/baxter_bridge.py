@@ -9,7 +9,9 @@ two more inputs, ``{side}.command_delivered`` (the link end's count: nothing is 
 operator's first command) and ``{side}.gripper`` (the operator's gripper command, 0 open .. 1
 closed), and the gripper's outputs ``{side}.gripper_state`` (the fingers as /robot/joint_states
 lists them), ``{side}.gripper_desired_state`` (of the last position sent) and
-``{side}.gripper_commands_published``. Inside, per arm: SafetySaturation (the same guard as the simulated
+``{side}.gripper_commands_published``; with the scenario's cameras, each one's ``camera.{name}.rgb``
+from the robot's ``/cameras/{name}/image`` (:func:`~drake_baxter.ros.camera_bridge.add_camera_receiver`:
+the simulated station's camera ports, refusals counted on ``camera.{name}.rejected``). Inside, per arm: SafetySaturation (the same guard as the simulated
 robot's: no NaN, no step past a limit or faster than the joint's speed limit, a hold once the
 operator's newest command is ``robot.command_timeout_s`` old, counted from arrival), the
 :class:`~drake_baxter.ros.joint_bridge.JointCommandPublisher` (publishing stops with the hold, so
@@ -28,9 +30,10 @@ rate; the gripper commands in through :class:`~drake_baxter.ros.gripper_bridge.G
 (a "stop" keeps the fingers where they are, through the same GripperHold as the robot-server's),
 each gripper's EndEffectorState and (latched) EndEffectorProperties out; the robot's state and
 switches (:mod:`~drake_baxter.ros.robot_state`), the head (:mod:`~drake_baxter.ros.head_bridge`), the
-wrist IR range sensors (:mod:`~drake_baxter.ros.range_bridge`), the IK service
-(:mod:`~drake_baxter.ros.ik_service`), each arm's joint trajectory action
-(:mod:`~drake_baxter.ros.trajectory_action`) and the navigators (:mod:`~drake_baxter.ros.navigator`).
+wrist IR range sensors (:mod:`~drake_baxter.ros.range_bridge`), the scenario's cameras
+(:mod:`~drake_baxter.ros.camera_bridge`), the IK service (:mod:`~drake_baxter.ros.ik_service`), each
+arm's joint trajectory action (:mod:`~drake_baxter.ros.trajectory_action`) and the navigators
+(:mod:`~drake_baxter.ros.navigator`).
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from drake_baxter.errors import DrakeBaxterError
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.ros import messages
+from drake_baxter.ros.camera_bridge import add_camera_publisher, add_camera_receiver
 from drake_baxter.ros.gripper_bridge import (
     EndEffectorInbox,
     GripperCommandPublisher,
@@ -189,6 +193,7 @@ def make_ros_robot_station(scenario: Scenario, timing: TimingPlan, rospy) -> tup
         for name, port in (("desired_state", "desired_state"), ("safety_rejected", "rejected_commands"),
                            ("timed_out", "timed_out")):
             builder.ExportOutput(safety.GetOutputPort(port), f"{side}.{name}")
+    add_camera_receiver(builder, scenario.cameras, rospy)
     station = builder.Build()
     station.set_name("robot")
     return station, joint_filter
@@ -329,6 +334,7 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
     torques = builder.AddNamedSystem("joint_torques", MeasuredJointTorque(sides))  # the efforts: PD + weight
     builder.Connect(head.GetOutputPort("head.pan_command"), robot.GetInputPort("head.pan_command"))
     add_range_publishers(builder, robot, sides, rospy, queue_size=_QUEUE)  # /robot/range/{side}_hand_range/state
+    add_camera_publisher(builder, robot, scenario.cameras, rospy)
     for system in (states, head_states):
         builder.Connect(robot.GetOutputPort("head.pan_state"), system.GetInputPort("head.pan_state"))
     for side in sides:
