@@ -478,6 +478,10 @@ class Scenario:
     # Cameras on the robot (CameraConfig, at most one per name); empty (default): nothing is rendered
     # and no renderer is built.
     cameras: list[CameraConfig] = field(default_factory=list)
+    # The head pan's commands, each [t_s, target_rad, speed_ratio] (times increasing from 0, target
+    # within head_pan's limits +-pi/2, ratio in [0, 1]); empty (default): the head holds at 0. A
+    # console session's --record writes them into replay.yaml, so a replay turns the head as the keys did.
+    head_pan_commands: list[list[float]] = field(default_factory=list)
     # Drake's Simulator settings: integration_scheme, target_realtime_rate in [0, 1000] (0: as
     # fast as possible; simulate --meshcat runs at 1), publish_every_time_step; start_time 0.
     simulator: SimulatorConfig = field(default_factory=SimulatorConfig)
@@ -559,6 +563,7 @@ def validate(scenario: Scenario) -> Scenario:
     _overlap_at_start(scenario)
     _validate_scene(scenario)
     _validate_cameras(scenario)
+    _validate_head_pan_commands(scenario)
     _validate_kinect(scenario)
     return scenario
 
@@ -784,6 +789,28 @@ def _validate_cameras(scenario: Scenario) -> None:
             _fail(f"{path}.depth", f"must be true or false, got {camera.depth!r}")
     if len(set(names)) != len(names):
         _fail("cameras", f"each camera may appear once, got {names}")
+
+
+def _validate_head_pan_commands(scenario: Scenario) -> None:
+    """Each head-pan command's time (increasing, within the duration's range), target (the joint's
+    limits) and speed ratio ([0, 1])."""
+    commands = scenario.head_pan_commands
+    if not isinstance(commands, list):
+        _fail("head_pan_commands", f"must be a list of [t_s, target_rad, speed_ratio], got {commands!r}")
+    previous = -math.inf
+    lower, upper = spec.HEAD_PAN_LIMITS
+    for i, row in enumerate(commands):
+        path = f"head_pan_commands[{i}]"
+        if not isinstance(row, list) or len(row) != 3:
+            _fail(path, f"must be [t_s, target_rad, speed_ratio], got {row!r}")
+        t, target, ratio = (_within(finite_real, value, path) for value in row)
+        if not (0.0 <= t <= MAX_DURATION_S) or t <= previous:
+            _fail(path, f"time {t!r} s must be in [0, {MAX_DURATION_S:g}] and after the previous command's")
+        if not lower - 1e-9 <= target <= upper + 1e-9:
+            _fail(path, f"target {target!r} rad is past head_pan's limits [{lower:g}, {upper:g}]")
+        if not 0.0 <= ratio <= 1.0:
+            _fail(path, f"speed ratio {ratio!r} must be in [0, 1]")
+        previous = t
 
 
 def _validate_kinect(scenario: Scenario) -> None:

@@ -34,6 +34,8 @@ class LiveConsole:
         self.server = ConsoleServer(self.keys, hello, host=host, port=port)
         self.keys.on_ack = self.server.ack
         self._commanded = None
+        #: [t_s, target_rad, speed_ratio] each time the head's command changed (a replay's head_pan_commands).
+        self.head_commands: list[list[float]] = []
 
     def start(self) -> str:
         return self.server.start()
@@ -69,6 +71,7 @@ class LiveConsole:
         if self._commanded is None or not (command == self._commanded).all():  # a new value only when it changes
             robot.GetInputPort("head.pan_command").FixValue(robot_context, command)
             self._commanded = command
+            self.head_commands.append([float(context.get_time()), *map(float, command)])
         angle = float(robot.GetOutputPort("head.pan_state").Eval(robot_context)[0])
         self.server.set_run_status(rate, behind, angle)
 

@@ -54,7 +54,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arms", choices=list(ARM_CHOICES), default="both", help="the arms to drive")
     parser.add_argument("--mode", choices=arm_modes.MODES, default="independent",
                         help="how devices map to arms (mirror, coupled and switch need --arms both)")
-    parser.add_argument("--record", metavar="FILE", help="write the stylus recording here (see replay.yaml)")
+    parser.add_argument("--record", metavar="FILE", help="write the stylus recording here (see replay.yaml); with "
+                        "cameras (--console) also each camera's video beside it, FILE's stem.CAMERA.mp4")
     parser.add_argument("--duration", type=float, help="stop after this much time [s] (default: until Escape)")
     parser.add_argument("--port", type=int, default=DEFAULT_MESHCAT_PORT, help="Meshcat's port (default 7000; 0: any free one)")
     parser.add_argument("--meshcat-host", default="127.0.0.1", metavar="HOST",
@@ -153,6 +154,9 @@ def _console(args, scenario: Scenario, meshcat):
     from drake_baxter.console.live import LiveConsole
     from drake_baxter.scenario import CAMERA_NAMES, CameraConfig
 
+    if scenario.head_pan_commands:
+        raise ConfigurationError("--console pans the head from its keys: the scenario's head_pan_commands "
+                                 "(a replay's) cannot be used with it")
     if not scenario.cameras:
         scenario = copy.deepcopy(scenario)
         scenario.cameras = [CameraConfig(name=name) for name in CAMERA_NAMES]
@@ -209,6 +213,7 @@ def run(args: argparse.Namespace) -> int:
     if getattr(args, "console", False):
         scenario, console = _console(args, scenario, meshcat)
     styluses, devices = _styluses(args, scenario, meshcat, console)
+    videos = _video_paths(record, scenario, args.force)
     with RunFolder(out, COMMAND, force=args.force, meta={"scenario": scenario.name, "input": args.input,
                                                          "mode": args.mode}) as folder:
         writer = None
@@ -216,10 +221,14 @@ def run(args: argparse.Namespace) -> int:
             writer = RecordingWriter(record, rate_hz=scenario.omni.rate_hz, sides=list(styluses),
                                      backend=args.input, mode=args.mode, scenario=scenario.name)
             styluses = {side: StylusRecorder(stylus, side, writer) for side, stylus in styluses.items()}
-        session, went = None, None
+        session, went, recorder = None, None, None
         try:
+            if videos:
+                from drake_baxter.systems.camera_video import CameraVideoRecorder
+
+                recorder = CameraVideoRecorder(scenario.cameras, videos)
             session = LiveSession(scenario, styluses, meshcat, devices=devices, input_name=args.input, mode=args.mode,
-                                  task=task, console=console)
+                                  task=task, console=console, videos=recorder)
             print(f"drake-baxter {COMMAND}: Meshcat is serving the scene at {meshcat.web_url()}", flush=True)
             if console is not None:
                 print(f"drake-baxter {COMMAND}: the operator's console is at {console.server.url}", flush=True)
@@ -235,13 +244,33 @@ def run(args: argparse.Namespace) -> int:
                 console.stop()
             if writer is not None:  # the recording closes at the session's last tick, whatever ended it
                 writer.close(session.paced.time if session is not None and session.paced else None)
+            if recorder is not None:
+                recorder.close()
         summary = session.finish(folder.path, record)
     _print_summary(summary, out, record)
+    if recorder is not None:
+        print("camera videos: " + ", ".join(str(videos[name]) for name in videos if name not in recorder.errors))
+        if recorder.errors:
+            raise ConfigurationError("; ".join(recorder.errors.values()) + f" (the session's outputs are in {out})")
     if session.stopped_by in ("SIGINT", "SIGTERM"):
         raise Interrupted(session.stopped_by, f"kept the {summary['duration_s']:.2f} s session in {out}")
     if went is not None:
         raise SimulationDiverged(f"{went}; kept the session so far in {out}")
     return 0
+
+
+def _video_paths(record, scenario: Scenario, force: bool) -> dict:
+    """Each camera's video beside the recording (systems/camera_video.video_path), checked; none without
+    --record or cameras."""
+    from drake_baxter.outputs import check_output_file
+    from drake_baxter.systems.camera_video import video_path
+
+    if record is None or not scenario.cameras or (record.exists() and not record.is_file()):
+        return {}  # no recording, no cameras, or a recording to a device (/dev/null): no videos
+    paths = {c.name: video_path(record, c.name) for c in scenario.cameras}
+    for path in paths.values():
+        check_output_file(path, "--record's camera video", force=force)
+    return paths
 
 
 def _print_summary(summary: dict, out: Path, record) -> None:
@@ -264,7 +293,7 @@ class LiveSession:
     """One live run: the diagram with its pacing monitor, the Meshcat page's stop button and status."""
 
     def __init__(self, scenario: Scenario, styluses: dict, meshcat, *, devices=(), input_name: str, mode: str,
-                 task: str | None = None, console=None):
+                 task: str | None = None, console=None, videos=None):
         from drake_baxter.devices.meshcat_input import STOP_BUTTON
         from drake_baxter.jobs.link_common import PacingMonitor
         from drake_baxter.stations.live_display import LiveDisplay
@@ -279,6 +308,11 @@ class LiveSession:
             builder.AddNamedSystem("pacing_monitor", self.monitor)
             if console is not None:
                 console.add_to(builder, stations)
+            if videos is not None:  # --record's camera videos (systems/camera_video.py)
+                builder.AddNamedSystem("camera_videos", videos)
+                for c in scenario.cameras:
+                    builder.Connect(stations["robot"].GetOutputPort(f"camera.{c.name}.rgb"),
+                                    videos.GetInputPort(f"camera.{c.name}.rgb"))
 
         self.handles = build_teleop_diagram(scenario, meshcat=meshcat, styluses=styluses, extras=extras,
                                             meshcat_period_s=MESHCAT_PERIOD_S)
@@ -368,6 +402,8 @@ class LiveSession:
         paced = self.paced
         ran = copy.deepcopy(self.scenario)
         ran.duration_s = paced.time
+        if self.console is not None:  # the head as the keys turned it, for the replay
+            ran.head_pan_commands = [list(row) for row in self.console.head_commands]
         wall = paced.wall_s
         logs = self.run_log.finish()
         try:

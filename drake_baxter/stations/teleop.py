@@ -141,6 +141,11 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None, 
                                                                  or scenario.collision.obstacles_from == "kinect"))
     if meshcat is not None:
         add_meshcat_visualization(builder, meshcat, stations, sides, publish_period_s=meshcat_period_s)
+    if scenario.head_pan_commands:  # a replay's head pan (docs/cameras.md, "Recording the cameras")
+        from drake_baxter.systems.head_pan import HeadPanScript
+
+        script = builder.AddNamedSystem("head.pan_script", HeadPanScript(scenario.head_pan_commands))
+        builder.Connect(script.get_output_port(), stations["robot"].GetInputPort("head.pan_command"))
     if extras is not None:
         extras(builder, stations)
     handles.diagram = builder.Build()

@@ -18,7 +18,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.validation import positive_finite
 
-__all__ = ["TURNING_SPEED_RAD_S", "HeadPanServo", "step_pan"]
+__all__ = ["TURNING_SPEED_RAD_S", "HeadPanScript", "HeadPanServo", "scripted_pan_command", "step_pan"]
 
 #: The head counts as turning while it moves faster than this [rad/s] (our threshold).
 TURNING_SPEED_RAD_S = 0.01
@@ -95,3 +95,25 @@ class HeadPanServo(LeafSystem):
         turning = (abs(rate) > TURNING_SPEED_RAD_S or abs(set_point - target) > TURNING_ERROR_RAD
                    or abs(pan - set_point) > TURNING_ERROR_RAD)
         output.SetFromVector([pan, 1.0 if turning else 0.0])
+
+
+def scripted_pan_command(commands, t: float) -> np.ndarray:
+    """The HeadPanCommand [target rad, speed ratio] of ``commands`` ([t_s, target, ratio] rows, times
+    increasing) at time ``t``: the last row at or before ``t``; before the first, [0, 0] (the head
+    holds at its start, 0 rad, as with no command)."""
+    times = [row[0] for row in commands]
+    i = int(np.searchsorted(times, t, side="right")) - 1
+    return np.array([0.0, 0.0]) if i < 0 else np.array(commands[i][1:3], dtype=float)
+
+
+class HeadPanScript(LeafSystem):
+    """Output ``pan_command`` (2): ``scripted_pan_command(commands, t)``, a replay's head pan (the
+    scenario's ``head_pan_commands``, which ``teleop --console --record`` writes into replay.yaml)."""
+
+    def __init__(self, commands):
+        super().__init__()
+        self._commands = [list(map(float, row)) for row in commands]
+        self.DeclareVectorOutputPort("pan_command", 2, self._calc, prerequisites_of_calc={self.time_ticket()})
+
+    def _calc(self, context, output: BasicVector):
+        output.SetFromVector(scripted_pan_command(self._commands, context.get_time()))
