@@ -300,3 +300,56 @@ def test_bad_console_arguments_are_one_line_errors(argv, message, tmp_path):
                              "--duration", "1", "--out", str(tmp_path / "out"), *argv], capture_output=True,
                             text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
     assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
+
+
+def test_task_console_in_a_real_browser_shows_the_simulated_operator_at_work_and_pans_the_head(tmp_path):
+    """task grip-a-bottle --console in headless chromium: three tiles show frames, the right hand's changes
+    as the simulated operator reaches, the arrow keys pan the head (its tile changes, the status reads the
+    angle), arm keys are not this console's (the operator drives), Escape ends the run with task.json written."""
+    from test_teleop_browser import require_chromium
+
+    require_chromium()
+    from playwright.sync_api import sync_playwright
+
+    from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, wait_for_line
+
+    stdout, stderr = tmp_path / "task.out", tmp_path / "task.err"
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
+    with open(stdout, "w") as so, open(stderr, "w") as se:
+        task = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "task", "grip-a-bottle", "--console",
+                                 "--timeout", "300", "--out", str(tmp_path / "task")],
+                                stdout=so, stderr=se, start_new_session=True, env=env)
+    try:
+        assert wait_for_line(stdout, "the operator's console is at", task, 180), stderr.read_text()[-2000:]
+        url = next(line.split(" at ")[-1].strip() for line in stdout.read_text().splitlines() if "console is at" in line)
+        with sync_playwright() as playwright:
+            browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            try:
+                page = browser.new_page(viewport={"width": 1280, "height": 800})
+                page.goto(url)
+                assert _wait(page, "document.querySelectorAll('#cameras canvas').length === 3", 30)
+                assert _wait(page, "consoleStats.frames.every((n) => n >= 2)", 240), "no frames on some tile"
+                first = [_tile_pixels(page, i) for i in range(3)]
+                assert all(tile.std() > 5.0 for tile in first), "a tile is blank"
+                page.mouse.click(1100, 700)  # the panel, not the 3D view
+                page.keyboard.press("KeyW")  # an arm key: not this console's (the page does not send it)
+                for _ in range(6):
+                    page.keyboard.press("ArrowLeft")  # head target +0.087 rad a press
+                assert _wait(page, "consoleStats.keyLatencies.length >= 6", 120), "head keys not acknowledged"
+                assert page.evaluate("hello.key_codes").count("KeyW") == 0
+                assert _wait(page, "consoleStats.lastStatus && consoleStats.lastStatus.head_pan_rad > 0.4", 240), \
+                    "the head did not pan"
+                time.sleep(4.0)
+                moved = [np.abs(_tile_pixels(page, i) - first[i]).mean() for i in range(3)]
+                assert moved[0] > 3.0, f"the right hand's tile did not change as the operator reached ({moved})"
+                assert moved[2] > 3.0, f"the head's tile did not change ({moved})"
+                page.keyboard.press("Escape")
+            finally:
+                browser.close()
+        task.wait(180)
+        assert task.returncode == 0, stderr.read_text()[-2000:]
+        report = json.loads((tmp_path / "task" / "task.json").read_text())
+        assert report["simulated_s"] < 300 and not report["success"]
+    finally:
+        if task.poll() is None:
+            task.kill()

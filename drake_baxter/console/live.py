@@ -14,7 +14,20 @@ from drake_baxter.console.server import ConsoleServer
 from drake_baxter.console.tap import ConsoleTap
 from drake_baxter.devices.meshcat_input import KEY_MAPS, STOP_BUTTON, SWITCH_BUTTON
 
-__all__ = ["LiveConsole"]
+__all__ = ["LiveConsole", "scenario_with_cameras"]
+
+
+def scenario_with_cameras(scenario):
+    """``scenario`` with its cameras, or with the three at their defaults if it lists none (validated)."""
+    import copy
+
+    from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, validate
+
+    if scenario.cameras:
+        return scenario
+    scenario = copy.deepcopy(scenario)
+    scenario.cameras = [CameraConfig(name=name) for name in CAMERA_NAMES]
+    return validate(scenario)
 
 
 class LiveConsole:
@@ -28,7 +41,8 @@ class LiveConsole:
         self.switch_presses = 0
         hello = {"cameras": [{"name": c.name, "width": c.width, "height": c.height} for c in self.cameras],
                  "sides": self.sides, "halves": self.halves, "meshcat_url": meshcat_url,
-                 "key_codes": sorted(known_codes()),
+                 # No halves (task --console: the simulated operator drives): only the head and stop keys act.
+                 "key_codes": sorted(known_codes() if self.halves else {*HEAD_KEYS, STOP_BUTTON[1]}),
                  "key_map": {half: KEY_MAPS[half] for half in self.halves},
                  "head_keys": list(HEAD_KEYS), "stop_key": STOP_BUTTON[1], "switch_key": SWITCH_BUTTON[1]}
         self.server = ConsoleServer(self.keys, hello, host=host, port=port)
@@ -36,6 +50,7 @@ class LiveConsole:
         self._commanded = None
         #: [t_s, target_rad, speed_ratio] each time the head's command changed (a replay's head_pan_commands).
         self.head_commands: list[list[float]] = []
+        self._second, self._rate = (0.0, 0.0), 1.0  # watch's last whole second (wall, simulated) [s] and its rate
 
     def start(self) -> str:
         return self.server.start()
@@ -74,6 +89,17 @@ class LiveConsole:
             self.head_commands.append([float(context.get_time()), *map(float, command)])
         angle = float(robot.GetOutputPort("head.pan_state").Eval(robot_context)[0])
         self.server.set_run_status(rate, behind, angle)
+
+    def watch(self, handles, context, wall_s: float) -> str | None:
+        """For a run paced by Drake's Simulator (``task --console``): after a step at ``wall_s`` [s since
+        the run's start], ``update`` with the last whole second's real-time rate and whether the run is
+        more than 0.1 s behind the wall clock; "Stop" when the page's Escape asked for it."""
+        t = context.get_time()
+        second_wall, second_t = self._second
+        if wall_s - second_wall >= 1.0:
+            self._rate, self._second = (t - second_t) / (wall_s - second_wall), (wall_s, t)
+        self.update(handles, context, self._rate, wall_s - t > 0.1)
+        return "Stop" if self.stop_requested else None
 
     def stop(self) -> None:
         self.server.stop()

@@ -82,11 +82,12 @@ def _plant_parts(handles):
 
 
 def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, progress: bool = True,
-             log_dir: Path | None = None) -> dict:
+             log_dir: Path | None = None, console=None) -> dict:
     """Runs task ``name`` on ``scenario`` (task_scenario's) with the operator seeded by ``seed``, its log
     streamed into ``log_dir`` (None: no log); returns {"handles", "mind", "run_log", "wall_s", "judge",
     "end_t", "interrupted", "diverged"}: the signal's name if one stopped the run, and what went
-    non-finite if the physics did (errors.divergence's message), else None."""
+    non-finite if the physics did (errors.divergence's message), else None. ``console`` (a LiveConsole,
+    ``--console``): the operator's console watches the run (cameras, bars, head keys, Escape stops)."""
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
     from tqdm import tqdm
 
@@ -125,6 +126,8 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
             builder.Connect(robot.GetOutputPort(f"{side}.gripper_state"), operator.GetInputPort(f"{side}.gripper_state"))
             builder.Connect(operator.GetOutputPort(f"{side}.stylus"), station.GetInputPort(f"{side}.stylus"))
         operator_box.update(operator=operator, judge=judge)
+        if console is not None:
+            console.add_to(builder, stations)
 
     handles = build_teleop_diagram(scenario, meshcat=meshcat, styluses={side: PortStylus(1.0 / OPERATOR_RATE_HZ) for side in sides},
                                    extras=extras, log=log_dir is not None)
@@ -145,8 +148,16 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
         total=scenario.duration_s, unit="sim s", desc=name, disable=not progress,
         bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}] {postfix}"))
     try:
+        after_step = watch
+        if console is not None:  # the console's head keys, Escape and status between steps
+            import time
+
+            started = time.monotonic()
+
+            def after_step(t):
+                return watch(t) or console.watch(handles, context, time.monotonic() - started)
         end = run_logged(context, fixed_steps(simulator, scenario.duration_s, CHECK_S), scenario.duration_s, run_log,
-                         start=simulator.Initialize, after_step=watch, detail=judge.far_objects)
+                         start=simulator.Initialize, after_step=after_step, detail=judge.far_objects)
     finally:
         watch.bar.close()
     return {"handles": handles, "mind": operator.mind(operator_context), "run_log": run_log,
@@ -261,12 +272,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--delay-ms", type=float, help="each link's one-way delay [ms]")
     parser.add_argument("--timeout", type=float, default=TIMEOUT_S, help=f"simulated time limit [s] (default {TIMEOUT_S:g})")
     parser.add_argument("--meshcat", action="store_true", help="serve the scene in Meshcat, in real time")
+    parser.add_argument("--console", action="store_true", help="also serve the operator's console (implies --meshcat; "
+                        "the scenario's cameras, or the three at their defaults; docs/console.md)")
+    parser.add_argument("--console-port", type=int, default=0, help="the console's port (default 0: any free one; "
+                        "it listens on 127.0.0.1 only)")
     parser.add_argument("--out", help="output folder (default: out/task_<name>_seed<N>)")
     parser.add_argument("--force", action="store_true", help="replace the run the output folder holds")
 
 
 def run_to_folder(name: str, scenario, seed: int, out: Path, *, force: bool = False, meshcat=None,
-                  progress: bool = True) -> dict:
+                  progress: bool = True, console=None) -> dict:
     """Runs task ``name`` (run_task) into the run folder ``out`` (RunFolder: log, summary, plots,
     task.json, task.png); returns task.json's content. An interruption or a divergence raises after
     the run so far is written."""
@@ -278,7 +293,7 @@ def run_to_folder(name: str, scenario, seed: int, out: Path, *, force: bool = Fa
 
     with RunFolder(out, COMMAND, force=force, meta={"task": name, "seed": seed}) as folder:
         result = run_task(name, scenario, seed=seed, meshcat=meshcat, progress=progress,
-                          log_dir=folder.path / PARTS_NAME)
+                          log_dir=folder.path / PARTS_NAME, console=console)
         with signals_deferred():  # a second Ctrl-C must not cut the results short
             ran = copy.deepcopy(scenario)
             ran.duration_s = result["end_t"]
@@ -307,13 +322,27 @@ def run(args: argparse.Namespace) -> int:
                              fix=args.fix, haptic_hz=args.haptic_hz, robot_hz=args.robot_hz, delay_ms=args.delay_ms,
                              timeout_s=args.timeout)
     out = Path(args.out) if args.out else contained_path("out", f"task_{args.name}_seed{args.seed}", "task name")
-    meshcat = None
-    if args.meshcat:
+    meshcat = console = None
+    if getattr(args, "console", False) and not 0 <= args.console_port <= 65535:  # before Meshcat starts
+        raise ConfigurationError(f"--console-port {args.console_port}: must be in [0, 65535] (0: any free port)")
+    if args.meshcat or getattr(args, "console", False):
         from pydrake.geometry import StartMeshcat
 
         meshcat = StartMeshcat()
         print(f"drake-baxter task: Meshcat is serving the scene at {meshcat.web_url()}", flush=True)
-    report = run_to_folder(args.name, scenario, args.seed, out, force=args.force, meshcat=meshcat)
+    if getattr(args, "console", False):  # the simulated operator drives the arms: the page's keys pan the head
+        from drake_baxter.console.live import LiveConsole, scenario_with_cameras
+
+        scenario = scenario_with_cameras(scenario)
+        console = LiveConsole(scenario.cameras, [arm.side for arm in scenario.arms], [], meshcat_url=meshcat.web_url(),
+                              port=args.console_port)
+        console.start()
+        print(f"drake-baxter task: the operator's console is at {console.server.url}", flush=True)
+    try:
+        report = run_to_folder(args.name, scenario, args.seed, out, force=args.force, meshcat=meshcat, console=console)
+    finally:
+        if console is not None:
+            console.stop()
     verdict = (f"done in {report['completion_time_s']:.1f} s" if report["success"] else "NOT done")
     print(f"{args.name} (seed {args.seed}): {verdict}; collisions {report['collisions']}, failures {report['failures']}, "
           f"drops {report['drops']}, retries {report['retries']}; {report['simulated_s']:.1f} s simulated at "
