@@ -38,3 +38,11 @@ def test_bench_cameras_is_one_measurement_alone(capsys):
     """--cameras with another single measurement is one named error (exit 2) before anything runs."""
     assert main(["bench", "--cameras", "--memory-minutes", "1"]) == 2
     assert "--memory-minutes and --cameras: give one measurement at a time" in capsys.readouterr().err
+
+
+def test_bench_console_refuses_a_short_run_and_a_second_measurement(capsys):
+    """--console under 10 s, or with --live, is one named error (exit 2) before any session starts."""
+    assert main(["bench", "--console", "5"]) == 2
+    assert "bench --console 5: give at least 10 seconds" in capsys.readouterr().err
+    assert main(["bench", "--console", "30", "--live", "30"]) == 2
+    assert "--live and --console: give one measurement at a time" in capsys.readouterr().err

@@ -771,6 +771,10 @@ def add_arguments(parser) -> None:
                         help="measure only a live dual-arm keyboard session of S seconds in a real browser "
                              "(Debian's chromium): real-time rate, late ticks, key-to-motion latency; with --json "
                              "also a PNG of the latencies beside it")
+    parser.add_argument("--console", type=float, metavar="S",
+                        help="measure only the operator's console: a dual-arm teleop --console session of S simulated "
+                             "seconds with the page in a real browser (Debian's chromium): key press to command "
+                             "from the page's clock, frame age in the page, real-time rate (docs/console.md)")
 
 
 def run(args) -> int:
@@ -782,7 +786,8 @@ def run(args) -> int:
     png_path = None
     live_s = getattr(args, "live", None)
     cameras = True if getattr(args, "cameras", False) else None
-    specials = [name for name, value in (("--live", live_s), ("--ros-round-trip", ros_steps),
+    console_s = getattr(args, "console", None)
+    specials = [name for name, value in (("--live", live_s), ("--console", console_s), ("--ros-round-trip", ros_steps),
                                          ("--memory-minutes", minutes), ("--cameras", cameras)) if value is not None]
     if len(specials) > 1:
         raise ConfigurationError(f"{' and '.join(specials)}: give one measurement at a time")
@@ -790,6 +795,11 @@ def run(args) -> int:
         # One measurement on its own, with its plot beside --json (checked before it runs).
         if cameras:
             measure, table, plot, what = (lambda: bench_cameras(100, 10.0)), format_camera_table, None, "cameras"
+        elif console_s is not None:
+            from drake_baxter.jobs.console_bench import bench_console, format_console_table
+
+            positive_finite(console_s, "--console", maximum=3600.0)
+            measure, table, plot, what = (lambda: bench_console(console_s)), format_console_table, None, "console"
         elif live_s is not None:
             positive_finite(live_s, "--live", maximum=3600.0)
             measure, table, plot, what = (lambda: bench_live(live_s)), format_live_table, plot_live, "latency"

@@ -1,0 +1,125 @@
+"""``drake-baxter bench --console S``: the operator's console in a real browser, measured (docs/console.md).
+
+Runs ``drake-baxter teleop --console --arms both`` (three cameras at their defaults) for ``S``
+simulated seconds in its own process, opens the console in Debian's headless chromium (software
+rendering, no GPU, Playwright) on the same machine, waits for the three camera tiles, then presses a
+key every ``key_period_s`` wall seconds (the left arm's clutch, then the arm's moves and the head's
+arrows in turn) until the session ends. Reported:
+
+- key press to command, from the page's own clock: ``performance.now()`` at the keydown to the
+  page's receipt of the ``ack`` the server sends when the diagram's device has read the press (so
+  it includes the way back: an upper bound), median and p90, arm keys and head keys apart;
+- the frame age shown in the page: the page's ``Date.now()`` when a frame is drawn on its canvas
+  minus the wall time the tap took it (same machine, same clock), median and p99;
+- frames drawn per tile, the session's real-time rate and its slowest second (summary.json), and the
+  1-minute load averages during the run (the machine may be shared).
+
+``tools/measure_console.py`` runs the same measurement and can also take the page's screenshot.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from drake_baxter.errors import ConfigurationError
+
+__all__ = ["KEYS", "bench_console", "format_console_table"]
+
+#: The keys pressed in turn after the left arm's clutch (KeyF): its moves and pitch, the head's arrows.
+KEYS = ["KeyS", "KeyW", "ArrowLeft", "KeyD", "KeyA", "ArrowRight", "Digit4", "Digit3"]
+
+
+def bench_console(seconds: float = 60.0, key_period_s: float = 0.25, screenshot=None,
+                  screenshot_at_s: float = 90.0) -> dict:
+    """Runs and measures one console session of ``seconds`` simulated seconds (at least 10); with
+    ``screenshot`` (a PNG path) the page's screenshot ``screenshot_at_s`` wall seconds after the tiles show."""
+    from playwright.sync_api import sync_playwright
+
+    from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, wait_for_line
+
+    if not seconds >= 10.0:
+        raise ConfigurationError(f"bench --console {seconds:g}: give at least 10 seconds")
+    with tempfile.TemporaryDirectory(prefix="drake-baxter-console-bench.") as folder:
+        work = Path(folder)
+        stdout, stderr = work / "teleop.out", work / "teleop.err"
+        with open(stdout, "w") as so, open(stderr, "w") as se:
+            teleop = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "teleop", "--console", "--arms",
+                                       "both", "--duration", str(seconds), "--port", "0", "--out", str(work / "live")],
+                                      stdout=so, stderr=se, start_new_session=True)
+        loads, presses = [], 0
+        try:
+            if not wait_for_line(stdout, "the operator's console is at", teleop, 300):
+                raise ConfigurationError(f"bench --console: the session did not start: {stderr.read_text()[-2000:]}")
+            url = next(line.split(" at ")[-1].strip() for line in stdout.read_text().splitlines()
+                       if "console is at" in line)
+            with sync_playwright() as playwright:
+                browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+                page = browser.new_page(viewport={"width": 1280, "height": 800})
+                page.goto(url)
+                page.wait_for_function("consoleStats.frames.length === 3 && consoleStats.frames.every((n) => n >= 1)",
+                                       timeout=300_000)
+                page.mouse.click(1100, 700)  # the panel, not the 3D view: the page takes the keys
+                page.keyboard.press("KeyF")
+                opened, shot = time.monotonic(), False
+                while teleop.poll() is None:
+                    page.keyboard.press(KEYS[presses % len(KEYS)])
+                    presses += 1
+                    if presses % 20 == 0:
+                        loads.append(os.getloadavg()[0])
+                    if screenshot and not shot and time.monotonic() - opened > screenshot_at_s:
+                        shot = True
+                        try:  # a busy page's compositor may not settle: the numbers matter more
+                            page.screenshot(path=str(screenshot), timeout=120_000)
+                        except Exception as error:  # noqa: BLE001 - Playwright's TimeoutError
+                            print(f"no screenshot: {str(error).splitlines()[0]}", file=sys.stderr)
+                    time.sleep(key_period_s)
+                stats = page.evaluate("consoleStats")
+                browser.close()
+        finally:
+            if teleop.poll() is None:
+                teleop.kill()
+                teleop.wait()
+        if teleop.returncode != 0:
+            raise ConfigurationError(f"bench --console: teleop failed: {stderr.read_text()[-2000:]}")
+        live = json.loads((work / "live" / "summary.json").read_text())["live"]
+    keys, ages = np.array(stats["keyLatencies"], dtype=float), np.array(stats["frameAges"], dtype=float)
+    if len(keys) == 0 or len(ages) == 0:
+        raise ConfigurationError("bench --console: no key was acknowledged or no frame drawn")
+    head = np.array([code.startswith("Arrow") for code in stats["keyCodes"]])
+
+    def median(values):
+        return float(np.median(values)) if len(values) else float("nan")
+
+    return {"seconds": seconds, "key_period_s": key_period_s, "presses": presses + 1, "acked": len(keys),
+            "key_ms_median": median(keys), "key_ms_p90": float(np.percentile(keys, 90)),
+            "arm_key_ms_median": median(keys[~head]), "head_key_ms_median": median(keys[head]),
+            "frames_drawn": stats["frames"], "frames_expected": int(round(20.0 * seconds)),
+            "frame_age_ms_median": median(ages), "frame_age_ms_p99": float(np.percentile(ages, 99)),
+            "realtime_rate": live["realtime_rate"], "slowest_second_rate": live["slowest_second_rate"],
+            "kept_up": live["kept_up"], "wall_s": live["wall_s"], "load_average_1min": loads,
+            "refused": stats["refused"]}
+
+
+def format_console_table(result: dict) -> str:
+    loads = result["load_average_1min"]
+    load = f"{min(loads):.1f} to {max(loads):.1f}" if loads else "not sampled"
+    return "\n".join([
+        "| operator's console, dual-arm teleop, three cameras (real browser) | result |", "| --- | --- |",
+        f"| key press to command (page clock, to the ack) | median {result['key_ms_median']:.1f} ms, p90 "
+        f"{result['key_ms_p90']:.1f} ms ({result['acked']} of {result['presses']} presses acked) |",
+        f"| arm keys / head keys, median | {result['arm_key_ms_median']:.1f} / {result['head_key_ms_median']:.1f} ms |",
+        f"| frame age in the page (render to drawn) | median {result['frame_age_ms_median']:.1f} ms, p99 "
+        f"{result['frame_age_ms_p99']:.1f} ms |",
+        f"| frames drawn per tile | {min(result['frames_drawn'])} to {max(result['frames_drawn'])} of "
+        f"{result['frames_expected']} |",
+        f"| session real-time rate (slowest second) | {result['realtime_rate']:.3f} "
+        f"({result['slowest_second_rate']:.3f}), {'kept up' if result['kept_up'] else 'did NOT keep up'} |",
+        f"| 1-minute load average during the run | {load} |"])
