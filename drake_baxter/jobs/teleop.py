@@ -208,12 +208,12 @@ def run(args: argparse.Namespace) -> int:
         check_outside_folder(record, "--record", out)
     if getattr(args, "console", False) and args.input != "keyboard":  # refused before Meshcat starts
         raise ConfigurationError("--console reads the keyboard: use --input keyboard (the default)")
+    videos = _video_paths(record, scenario, args.force, getattr(args, "console", False))  # checked before Meshcat starts
     meshcat = _start_meshcat(args.port, args.meshcat_host)
     console = None
     if getattr(args, "console", False):
         scenario, console = _console(args, scenario, meshcat)
     styluses, devices = _styluses(args, scenario, meshcat, console)
-    videos = _video_paths(record, scenario, args.force)
     with RunFolder(out, COMMAND, force=args.force, meta={"scenario": scenario.name, "input": args.input,
                                                          "mode": args.mode}) as folder:
         writer = None
@@ -259,12 +259,16 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _video_paths(record, scenario: Scenario, force: bool) -> dict:
+def _video_paths(record, scenario: Scenario, force: bool, console: bool) -> dict:
     """Each camera's video beside the recording (systems/camera_video.video_path), checked; none without
-    --record or cameras."""
+    --record or cameras (``console``: the console's cameras)."""
     from drake_baxter.outputs import check_output_file
     from drake_baxter.systems.camera_video import video_path
 
+    if console and record is not None:
+        from drake_baxter.console.live import scenario_with_cameras
+
+        scenario = scenario_with_cameras(scenario)
     if record is None or not scenario.cameras or (record.exists() and not record.is_file()):
         return {}  # no recording, no cameras, or a recording to a device (/dev/null): no videos
     paths = {c.name: video_path(record, c.name) for c in scenario.cameras}
