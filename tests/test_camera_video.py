@@ -203,4 +203,5 @@ def test_teleop_record_keeps_one_video_per_camera_and_a_replay_renders_its_frame
             worst[name] = max(worst.get(name, 0.0), _mad(frames[k], render[:, :, :3]))
             if name == "head_camera" and k in (4, 18):  # the frame is this instant's, not its neighbour's
                 assert _mad(frames[k + 4], render[:, :, :3]) > _mad(frames[k], render[:, :, :3])
+    print("largest mean absolute difference, video against the replay renders:", worst)
     assert max(worst.values()) <= VIDEO_MAD_BOUND, worst
