@@ -353,3 +353,16 @@ def test_task_console_in_a_real_browser_shows_the_simulated_operator_at_work_and
     finally:
         if task.poll() is None:
             task.kill()
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--console-port", "70000"], "--console-port 70000: must be in [0, 65535] (0: any free port)"),
+    (["--scenario-text", "head_pan_commands: [[0, 0.2, 1]]"], "--console pans the head from its keys"),
+])
+def test_bad_task_console_arguments_are_one_line_errors(argv, message, tmp_path):
+    """task --console with a port out of range or a scripted head pan: a one-line error before Meshcat starts."""
+    result = subprocess.run([sys.executable, "-m", "drake_baxter.cli", "task", "grip-a-bottle", "--console",
+                             "--out", str(tmp_path / "out"), *argv], capture_output=True, text=True, timeout=120,
+                            env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
+    assert "Meshcat" not in result.stdout

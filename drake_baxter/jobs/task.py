@@ -325,6 +325,9 @@ def run(args: argparse.Namespace) -> int:
     meshcat = console = None
     if getattr(args, "console", False) and not 0 <= args.console_port <= 65535:  # before Meshcat starts
         raise ConfigurationError(f"--console-port {args.console_port}: must be in [0, 65535] (0: any free port)")
+    if getattr(args, "console", False) and scenario.head_pan_commands:
+        raise ConfigurationError("--console pans the head from its keys: the scenario's head_pan_commands "
+                                 "cannot be used with it")
     if args.meshcat or getattr(args, "console", False):
         from pydrake.geometry import StartMeshcat
 
