@@ -321,9 +321,10 @@ class LiveSession:
                     builder.Connect(stations["robot"].GetOutputPort(f"camera.{c.name}.rgb"),
                                     videos.GetInputPort(f"camera.{c.name}.rgb"))
 
+        # The console's gate renders only frames a page will see; the videos keep every frame, so with them it is off.
+        gate = None if console is None or videos is not None else console.frame_wanted
         self.handles = build_teleop_diagram(scenario, meshcat=meshcat, styluses=styluses, extras=extras,
-                                            meshcat_period_s=MESHCAT_PERIOD_S,
-                                            frame_wanted=None if console is None else console.frame_wanted)
+                                            meshcat_period_s=MESHCAT_PERIOD_S, frame_wanted=gate)
         self.judge = None
         if task is not None:  # the simulated operator's detector, on the person's run
             from drake_baxter.tasks.judge import TaskJudge
