@@ -263,6 +263,23 @@ class SafetyConfig:
     # Off by default until the published runs are remade with it (ours: it changes every log; the
     # default run's tracking goes from 2.2 to 3.0 mm max, its lag from 20 to 30 ms: docs/safety.md).
     speed_governor: bool = False
+    # true: an impact on an arm (a joint's external torque, estimated by a momentum observer on the
+    # measured joint state, above impact_threshold_Nm) stops it for impact_hold_s (Baxter's contact
+    # safety, systems/contact_safety.py). Off by default; every live teleop session turns it on.
+    contact_safety: bool = False
+    # Suppress one arm's contact safety, as the SDK's suppress_contact_safety topic does.
+    suppress_contact_right: bool = False
+    suppress_contact_left: bool = False
+    # The trip level of each joint's estimated external torque, s0 .. w2 [N m], each in (0, 100]
+    # (ours: a fifth of each joint's effort limit, 50 50 50 50 15 15 15 N m; docs/safety.md has the
+    # chapter 6 tasks' peaks against it).
+    impact_threshold_Nm: list[float] = field(default_factory=lambda: [10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0])
+    # How long a trip holds the arm [s], in [0, 10] (the SDK wiki: it "comes to a stop for 2 seconds
+    # before attempting to move again").
+    impact_hold_s: float = 2.0
+    # The momentum observer's gain K [1/s] (its residual is the external torque low-passed with time
+    # constant 1 / K), in (0, 1 / plant.time_step] (ours: 100, one command period).
+    observer_gain_per_s: float = 100.0
 
 
 #: Range of SafetyConfig.margin_m [m].
@@ -720,6 +737,9 @@ def _check_arms(scenario: Scenario) -> None:
     if len(set(sides)) != len(sides):
         _fail("arms", f"each side may appear once, got {sides}")
     _validate_safety(scenario.safety)
+    if scenario.safety.observer_gain_per_s * scenario.plant.time_step > 1.0:
+        _fail("safety.observer_gain_per_s", f"must be at most 1 / plant.time_step = {1.0 / scenario.plant.time_step:g} "
+                                            f"1/s (the observer samples every plant step), got {scenario.safety.observer_gain_per_s!r}")
     if not isinstance(scenario.coupled_arms, bool):
         _fail("coupled_arms", f"must be true or false, got {scenario.coupled_arms!r}")
     if scenario.coupled_arms and (len(sides) != 2 or omni.control_frame != "base"):
@@ -816,7 +836,8 @@ def _validate_kinect(scenario: Scenario) -> None:
 
 
 def _validate_safety(safety: SafetyConfig) -> None:
-    for name in ("collision_avoidance", "check_body", "suppress_right", "suppress_left", "speed_governor"):
+    for name in ("collision_avoidance", "check_body", "suppress_right", "suppress_left", "speed_governor",
+                 "contact_safety", "suppress_contact_right", "suppress_contact_left"):
         if not isinstance(getattr(safety, name), bool):
             _fail(f"safety.{name}", f"must be true or false, got {getattr(safety, name)!r}")
     _within(nonnegative_finite, safety.margin_m, "safety.margin_m", maximum=SAFETY_MARGIN_RANGE_M[1],
@@ -825,6 +846,11 @@ def _validate_safety(safety: SafetyConfig) -> None:
     for name in safety.exclude_links:
         if name not in FITTED_CAPSULES:
             _fail("safety.exclude_links", f"unknown robot link {name!r}; choose from {', '.join(FITTED_CAPSULES)}")
+    threshold = _within(finite_vector, safety.impact_threshold_Nm, "safety.impact_threshold_Nm", size=7)
+    if not all(0.0 < value <= 100.0 for value in threshold):
+        _fail("safety.impact_threshold_Nm", f"each joint's level must be in (0, 100] N m, got {list(threshold)!r}")
+    _within(nonnegative_finite, safety.impact_hold_s, "safety.impact_hold_s", maximum=10.0)
+    _within(positive_finite, safety.observer_gain_per_s, "safety.observer_gain_per_s", maximum=1e4)
 
 
 def _named_pose(path: str, name, names_what: str, xyz, xyz_field: str, rpy, rpy_field: str) -> None:

@@ -91,8 +91,10 @@ def summarize_arm(side: str, log: ArmLog, scenario: Scenario) -> dict:
 
 def safety_metrics(log: ArmLog, scenario: Scenario) -> dict:
     """Baxter's own safety in ``summary.json``: the samples whose measured speed is past a joint's
-    limit, and the self-collision avoidance's holds, closest approach and contacts (a checked robot
-    pair at negative distance: only a suppressed arm gets there)."""
+    limit, the self-collision avoidance's holds, closest approach and contacts (a checked robot
+    pair at negative distance: only a suppressed arm gets there), and contact safety's impacts, time
+    held by them, the peak of max_i |r_i| / threshold_i and each joint's largest estimated external
+    torque."""
     limits = spec.arm_limits()
     over = np.abs(log.qdot) > limits.velocity
     metrics = {"speed_limit_excess_samples": int(over.any(axis=1).sum()),
@@ -105,6 +107,13 @@ def safety_metrics(log: ArmLog, scenario: Scenario) -> dict:
                         "self_collision_held_s": float(held.sum() / scenario.log_rate_hz),
                         "self_collision_min_distance_m": float(finite.min()) if finite.size else None,
                         "self_contacts": int(state[-1, 4])})
+    detection, torque = log.signals.get("collision_detection_state"), log.signals.get("external_torque")
+    if detection is not None and len(detection):  # contact safety (zeros when it is off)
+        metrics.update({"impacts": int(detection[-1, 1]),
+                        "impact_held_s": float((detection[:, 0] > 0.5).sum() / scenario.log_rate_hz),
+                        "peak_impact_ratio": float(detection[:, 3].max())})
+    if torque is not None and len(torque):
+        metrics["max_external_torque_Nm"] = np.abs(torque).max(axis=0).tolist()
     return metrics
 
 

@@ -189,6 +189,11 @@ def step_times(mind, end_t: float) -> list[dict]:
             for i, (t, name) in enumerate(starts)]
 
 
+#: summary.json's per-arm safety counters that task.json repeats.
+_SAFETY_KEYS = ("self_collision_holds", "self_collision_held_s", "self_contacts", "impacts", "impact_held_s",
+                "peak_impact_ratio", "speed_limit_excess_samples")
+
+
 def task_report(name: str, scenario, seed: int, result: dict, summary: dict) -> dict:
     """task.json's content."""
     mind, judge = result["mind"], result["judge"]
@@ -213,6 +218,9 @@ def task_report(name: str, scenario, seed: int, result: dict, summary: dict) -> 
                             "rms_error_mm": 1e3 * arm["rms_tracking_error_m"], "lag_ms": 1e3 * arm["lag_s"],
                             "vibrating": arm["vibrating"], "limit_violations": arm["limit_violations"]}
                      for side, arm in summary.get("arms", {}).items()},
+        # Baxter's own safety (docs/safety.md): self-collision holds and impacts, per arm.
+        "safety": {side: {key: arm[key] for key in _SAFETY_KEYS if key in arm}
+                   for side, arm in summary.get("arms", {}).items()},
     }
 
 

@@ -87,8 +87,8 @@ def live_scenario(scenario: Scenario, sides, mode: str, duration_s: float | None
                   f"{first.side} arm's q0 {np.round(first.q0, 3).tolist()}", flush=True)
             second.q0 = mirrored
     scenario.coupled_arms = mode == "coupled"
-    # A person at the keys: Baxter's own avoidance and its speed-limited joint controller (docs/safety.md).
-    scenario.safety.collision_avoidance = scenario.safety.speed_governor = True
+    # A person at the keys: Baxter's own avoidance, contact safety and speed-limited joint controller (docs/safety.md).
+    scenario.safety.collision_avoidance = scenario.safety.speed_governor = scenario.safety.contact_safety = True
     longest = min(MAX_DURATION_S, MAX_LOG_SAMPLES / scenario.log_rate_hz)
     if duration_s is None:
         scenario.duration_s = longest

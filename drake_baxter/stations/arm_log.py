@@ -52,6 +52,8 @@ LOGGED_SIGNALS = {
     "gripper_state": ("robot", "gripper_state"),  # the two fingers' positions then velocities
     "gripper_desired_state": ("robot", "gripper_desired_state"),  # what the fingers' PD is sent
     "avoidance_state": ("robot", "avoidance_state"),  # self-collision avoidance: AVOIDANCE_STATE_FIELDS
+    "collision_detection_state": ("robot", "collision_detection_state"),  # contact safety: DETECTION_STATE_FIELDS
+    "external_torque": ("robot", "external_torque"),  # the momentum observer's estimate [N m]
 }
 #: The operator's signals a scripted stylus's HapticSource computes at any time: signal ->
 #: its HapticSource output port (a column group of COMMAND_COLUMNS).

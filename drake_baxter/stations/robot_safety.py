@@ -1,12 +1,15 @@
-"""Baxter's own safety in the robot station: self-collision avoidance and the joint-speed governor.
+"""Baxter's own safety in the robot station: self-collision avoidance, contact safety, the speed governor.
 
 Wired between each arm's SafetySaturation and the plant's desired-state input:
 SafetySaturation -> SelfCollisionAvoidance (one for both arms, ``safety.collision_avoidance``) ->
+ContactSafety (per arm, ``safety.contact_safety``) ->
 JointSpeedGovernor (per arm, ``safety.speed_governor``) -> the plant's PD. Exports, per driven arm,
 ``{side}.suppress_collision_avoidance`` (input, 1; above 0.5 suppresses, unconnected: the
 scenario's setting), ``{side}.avoidance_state`` (output, AVOIDANCE_STATE_FIELDS),
 ``{side}.collision_objects`` (output, tuple of body names) and ``{side}.servo_reference`` (output, 14:
-what the PD is sent).
+what the PD is sent), ``{side}.suppress_contact_safety`` (input, 1, as the avoidance's),
+``{side}.collision_detection_state`` (output, DETECTION_STATE_FIELDS) and ``{side}.external_torque``
+(output, 7: the momentum observer's estimate [N m]; zeros with contact safety off).
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.collision_geometry import self_collision_pairs
 from drake_baxter.scenario import Scenario
+from drake_baxter.systems.contact_safety import DETECTION_STATE_FIELDS, ContactSafety
 from drake_baxter.systems.joint_speed_governor import (
     JointSpeedBarrier,
     JointSpeedGovernor,
@@ -60,6 +64,24 @@ def _joint_inertia(plant, side: str, q0) -> np.ndarray:
     return np.diag(plant.CalcMassMatrix(context))[v_index]
 
 
+def _add_contact_safety(builder: DiagramBuilder, scenario: Scenario, plant, instances, side: str, q0,
+                        desired_port):
+    """One arm's ContactSafety after ``desired_port``; exports its state, residual and suppress input.
+    Returns its desired-state output."""
+    safety = scenario.safety
+    contact = builder.AddNamedSystem(f"{side}.contact_safety", ContactSafety(
+        plant, instances, side, q0, spec.arm_limits(), time_step=plant.time_step(), gain=safety.observer_gain_per_s,
+        threshold=safety.impact_threshold_Nm, hold_s=safety.impact_hold_s,
+        suppressed=getattr(safety, f"suppress_contact_{side}")))
+    builder.Connect(desired_port, contact.GetInputPort("desired_state_in"))
+    builder.Connect(plant.get_state_output_port(), contact.GetInputPort("plant_state"))
+    builder.Connect(plant.get_net_actuation_output_port(instances.arms[side]), contact.GetInputPort("actuation"))
+    builder.ExportInput(contact.GetInputPort("suppress_contact_safety"), f"{side}.suppress_contact_safety")
+    builder.ExportOutput(contact.GetOutputPort("collision_detection_state"), f"{side}.collision_detection_state")
+    builder.ExportOutput(contact.GetOutputPort("external_torque"), f"{side}.external_torque")
+    return contact.GetOutputPort("desired_state")
+
+
 def add_robot_safety(builder: DiagramBuilder, scenario: Scenario, plant, scene_graph, instances,
                      desired: dict, timing) -> None:
     """Connects each driven arm's command-rate desired state (``desired[side]``, an output port)
@@ -91,6 +113,13 @@ def add_robot_safety(builder: DiagramBuilder, scenario: Scenario, plant, scene_g
             assert off.get_output_port().size() == len(AVOIDANCE_STATE_FIELDS)
             builder.ExportOutput(off.get_output_port(), f"{side}.avoidance_state")
     for side, q0_side in q0.items():
+        if safety.contact_safety:
+            ports[side] = _add_contact_safety(builder, scenario, plant, instances, side, q0_side, ports[side])
+        else:  # the same ports, reporting nothing
+            builder.ExportOutput(builder.AddNamedSystem(f"{side}.contact_safety_off", ConstantVectorSource(
+                np.zeros(len(DETECTION_STATE_FIELDS)))).get_output_port(), f"{side}.collision_detection_state")
+            builder.ExportOutput(builder.AddNamedSystem(f"{side}.external_torque_off", ConstantVectorSource(
+                np.zeros(7))).get_output_port(), f"{side}.external_torque")
         if safety.speed_governor:
             governor = builder.AddNamedSystem(f"{side}.speed_governor", JointSpeedGovernor(
                 q0_side, limits, time_step=plant.time_step(), acceleration=GOVERNOR_ACCELERATION_RAD_S2,
