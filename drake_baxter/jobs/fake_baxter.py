@@ -7,7 +7,9 @@ collision feedback, head-pan servo) of ``--scenario``, paced at real time, serve
 ``/robot/joint_states`` (positions, velocities, efforts), ``/robot/state`` and its switches, each
 arm's ``joint_command`` (position, raw position, velocity; torque refused), ``joint_command_timeout``,
 ``set_speed_ratio`` and ``endpoint_state``, each gripper's ``command``, ``state`` and ``properties``,
-the head's pan, nod and state, and ``ExternalTools/{side}/PositionKinematicsNode/IKService``
+the head's pan, nod and state, each arm's ``collision_avoidance_state`` and ``collision_detection_state``
+and its two suppress topics (ros/safety_bridge.py, docs/safety.md), and
+``ExternalTools/{side}/PositionKinematicsNode/IKService``
 (docs/ros.md has the table). Malformed input is refused and counted. The arm holds once the
 newest command is ``joint_command_timeout`` (0.2 s) old.
 

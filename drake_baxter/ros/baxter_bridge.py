@@ -70,6 +70,7 @@ from drake_baxter.ros.joint_bridge import (
 )
 from drake_baxter.ros.limb_bridge import EndpointStatePublisher, LimbCommandReceiver, LimbInbox, limb_topic
 from drake_baxter.ros.robot_state import STATE_TOPIC, RobotStatePublisher, RobotSwitches
+from drake_baxter.ros.safety_bridge import add_safety_topics
 from drake_baxter.scenario import Scenario, oriented_boxes
 from drake_baxter.stations.robot import make_robot_station
 from drake_baxter.stations.socket_ends import add_gripper_hold, socket_robot_scenario
@@ -323,6 +324,8 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
                         gripper_state.GetInputPort(f"{side}.gripper_desired_state"))
         add_gripper_hold(builder, side, robot, grippers.GetOutputPort(f"{side}.gripper"),
                          grippers.GetOutputPort(f"{side}.gripper_hold"))
+    add_safety_topics(builder, robot, sides, rospy, rate_hz=state_rate, command_rate_hz=1.0 / period,
+                      command_offset_s=command_offset, queue_size=_QUEUE)  # docs/safety.md
     diagram = builder.Build()
     diagram.set_name(f"fake_baxter[{scenario.name}]")
     return diagram, robot, commands, grippers, plant, instances
