@@ -621,6 +621,31 @@ def bench_safety(duration: float, ticks: int = 300) -> dict:
             "rtf_on": float(np.median(rtf["on"])), "rtf_off": float(np.median(rtf["off"])), "duration_s": duration}
 
 
+def bench_contact_safety(ticks: int = 1000) -> dict:
+    """Contact safety: the cost of one arm's momentum-observer sample (ContactSafety.residual_step: the
+    mass matrix, its rate along the motion, the bias and gravity terms, the update), at the ready pose
+    of the default scenario's plant with the arm moving (0.5 rad/s on every joint). It runs at every
+    plant step (500 Hz), per arm."""
+    from drake_baxter.stations.robot import add_robot_plant
+    from drake_baxter.systems.contact_safety import ContactSafety
+
+    scenario = load_scenario()
+    builder = DiagramBuilder()
+    plant, _, instances, _ = add_robot_plant(builder, scenario)
+    contact = ContactSafety(plant, instances, "right", READY_POSE["right"], spec.arm_limits(), time_step=plant.time_step(),
+                            gain=100.0, threshold=10.0, hold_s=2.0)
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, instances.arms["right"], READY_POSE["right"])
+    plant.SetVelocities(context, instances.arms["right"], np.full(7, 0.5))
+    state, observer, actuation = plant.GetPositionsAndVelocities(context), np.zeros(22), np.zeros(7)
+    samples = []
+    for _ in range(ticks):
+        start = time.perf_counter()
+        observer = contact.residual_step(observer, state, actuation)
+        samples.append(time.perf_counter() - start)
+    return {"sample_us": _stats_us(samples), "rate_hz": 1.0 / plant.time_step()}
+
+
 def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
     """All six measurements; ``quick`` shrinks each (for the test and a first look)."""
     steps = [
@@ -633,6 +658,7 @@ def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
         ("kinect", lambda: bench_kinect(3 if quick else 30)),
         ("link seal", lambda: bench_link_seal(2000 if quick else 50_000)),
         ("safety", lambda: bench_safety(1.0 if quick else 14.0, ticks=20 if quick else 300)),
+        ("contact safety", lambda: bench_contact_safety(50 if quick else 1000)),
     ]
     results = {}
     for name, step in steps:
@@ -660,6 +686,7 @@ def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
         "kinect": results["kinect"],
         "link_seal": results["link seal"],
         "safety": results["safety"],
+        "contact_safety": results["contact safety"],
     }
 
 
@@ -726,6 +753,11 @@ def format_table(result: dict) -> str:
                  ("diagram RTF, avoidance on / off (alternated, one run)",
                   f"{safety['rtf_on']:.2f}x / {safety['rtf_off']:.2f}x real time",
                   f"{safety['rtf_on'] / safety['rtf_off']:.2f}")]
+    if "contact_safety" in result:  # the momentum observer (docs/safety.md)
+        contact = result["contact_safety"]
+        rows.append(("contact safety: one arm's momentum-observer sample", us(contact["sample_us"]),
+                     f"{contact['sample_us']['median'] * contact['rate_hz'] / 1e4:.1f}% of one core per arm "
+                     f"at {contact['rate_hz']:.0f} Hz"))
     lines = ["| measurement | value | ratio |", "| --- | --- | --- |"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
     return "\n".join(lines)

@@ -6,7 +6,8 @@ ContactSafety (per arm, ``safety.contact_safety``) ->
 JointSpeedGovernor (per arm, ``safety.speed_governor``) -> the plant's PD. Exports, per driven arm,
 ``{side}.suppress_collision_avoidance`` (input, 1; above 0.5 suppresses, unconnected: the
 scenario's setting), ``{side}.avoidance_state`` (output, AVOIDANCE_STATE_FIELDS),
-``{side}.collision_objects`` (output, tuple of body names) and ``{side}.servo_reference`` (output, 14:
+``{side}.collision_objects`` (output, tuple of body names), ``self_collision.closest_pair`` (output,
+CLOSEST_PAIR_FIELDS, with the avoidance on) and ``{side}.servo_reference`` (output, 14:
 what the PD is sent), ``{side}.suppress_contact_safety`` (input, 1, as the avoidance's),
 ``{side}.collision_detection_state`` (output, DETECTION_STATE_FIELDS) and ``{side}.external_torque``
 (output, 7: the momentum observer's estimate [N m]; zeros with contact safety off).
@@ -99,6 +100,7 @@ def add_robot_safety(builder: DiagramBuilder, scenario: Scenario, plant, scene_g
             approach_time_s=APPROACH_SERVO_TIME_CONSTANTS / scenario.robot.servo_bandwidth_rad_s, suppressed=suppressed))
         builder.Connect(scene_graph.get_query_output_port(), avoidance.GetInputPort("query_object"))
         builder.Connect(plant.get_state_output_port(), avoidance.GetInputPort("plant_state"))
+        builder.ExportOutput(avoidance.GetOutputPort("closest_pair"), "self_collision.closest_pair")
         for side in q0:
             builder.Connect(desired[side], avoidance.GetInputPort(f"{side}.desired_state_in"))
             builder.ExportInput(avoidance.GetInputPort(f"{side}.suppress_collision_avoidance"),

@@ -140,7 +140,9 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None, 
                                                    log_feedback=(scenario.collision.estimator == "scene_graph"
                                                                  or scenario.collision.obstacles_from == "kinect"))
     if meshcat is not None:
-        add_meshcat_visualization(builder, meshcat, stations, sides, publish_period_s=meshcat_period_s)
+        shown = scenario.safety.collision_avoidance or scenario.safety.contact_safety  # Baxter's own safety drawn
+        add_meshcat_visualization(builder, meshcat, stations, sides, publish_period_s=meshcat_period_s,
+                                  safety=scenario.safety if shown else None)
     if extras is not None:
         extras(builder, stations)
     handles.diagram = builder.Build()

@@ -1,4 +1,5 @@
-"""Meshcat view of a teleoperation run: the robot and obstacles, each arm's target pose and force arrow."""
+"""Meshcat view of a teleoperation run: the robot and obstacles, each arm's target pose and force arrow,
+and Baxter's own safety (the closest self-collision pair, the held arms)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pydrake.geometry import Box, Cylinder, Meshcat, MeshcatVisualizer, MeshcatV
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem
 
-__all__ = ["KinectBoxesOverlay", "TeleopOverlay", "add_meshcat_visualization"]
+__all__ = ["KinectBoxesOverlay", "SafetyOverlay", "TeleopOverlay", "add_meshcat_visualization", "add_safety_overlay"]
 
 #: Length of the drawn force arrow per newton [m/N].
 _ARROW_M_PER_N = 0.05
@@ -91,11 +92,71 @@ class KinectBoxesOverlay(LeafSystem):
             self._meshcat.SetTransform(path, box.X_WB)
 
 
+class SafetyOverlay(LeafSystem):
+    """Baxter's own safety in Meshcat, at 30 Hz: when two checked robot links come within
+    ``show_within_m``, the segment between their closest points (``/safety/closest``, red inside
+    ``margin_m``, orange outside); each arm held by the self-collision avoidance gets a translucent
+    red ball at its tool (``/safety/{side}/held``), an arm stopped by contact safety a magenta one
+    (``/safety/{side}/impact``). Hidden otherwise.
+
+    .. pydrake_system::
+
+        name: SafetyOverlay
+        input_ports:
+        - closest_pair
+        - {side}.X_WTool
+        - {side}.avoidance_state
+        - {side}.collision_detection_state
+    """
+
+    def __init__(self, meshcat: Meshcat, sides, *, margin_m: float, show_within_m: float,
+                 publish_period: float = 1.0 / 30.0):
+        super().__init__()
+        self._meshcat, self._margin, self._show_within = meshcat, float(margin_m), float(show_within_m)
+        self._closest = self.DeclareVectorInputPort("closest_pair", 7)
+        self._ports = {side: (self.DeclareVectorInputPort(f"{side}.X_WTool", 7),
+                              self.DeclareVectorInputPort(f"{side}.avoidance_state", 5),
+                              self.DeclareVectorInputPort(f"{side}.collision_detection_state", 4)) for side in sides}
+        for side in sides:
+            meshcat.SetObject(f"/safety/{side}/held", Sphere(0.1), Rgba(1.0, 0.1, 0.1, 0.35))
+            meshcat.SetObject(f"/safety/{side}/impact", Sphere(0.12), Rgba(1.0, 0.0, 1.0, 0.35))
+        self.DeclarePeriodicPublishEvent(publish_period, 0.0, self._draw)
+        self.DeclareForcedPublishEvent(self._draw)
+
+    def _draw(self, context):
+        meshcat = self._meshcat
+        if self._closest.HasValue(context):
+            closest = self._closest.Eval(context)
+            near = closest[0] < self._show_within
+            if near:
+                color = Rgba(1.0, 0.0, 0.0, 1.0) if closest[0] < self._margin else Rgba(1.0, 0.6, 0.0, 1.0)
+                meshcat.SetLine("/safety/closest", np.column_stack([closest[1:4], closest[4:7]]), 8.0, color)
+            meshcat.SetProperty("/safety/closest", "visible", bool(near))
+        for side, (tool, avoidance, detection) in self._ports.items():
+            X_WT = _pose(tool.Eval(context))
+            for name, on in (("held", avoidance.Eval(context)[0] > 0.5), ("impact", detection.Eval(context)[0] > 0.5)):
+                meshcat.SetTransform(f"/safety/{side}/{name}", X_WT)
+                meshcat.SetProperty(f"/safety/{side}/{name}", "visible", bool(on))
+
+
+def add_safety_overlay(builder, meshcat: Meshcat, robot, sides, safety) -> SafetyOverlay:
+    """The SafetyOverlay on the RobotStation ``robot``'s ports (``safety``: the scenario's SafetyConfig)."""
+    overlay = builder.AddNamedSystem("meshcat_safety", SafetyOverlay(
+        meshcat, sides, margin_m=safety.margin_m, show_within_m=safety.margin_m + safety.influence_m))
+    if robot.HasOutputPort("self_collision.closest_pair"):
+        builder.Connect(robot.GetOutputPort("self_collision.closest_pair"), overlay.GetInputPort("closest_pair"))
+    for side in sides:
+        for name in ("X_WTool", "avoidance_state", "collision_detection_state"):
+            builder.Connect(robot.GetOutputPort(f"{side}.{name}"), overlay.GetInputPort(f"{side}.{name}"))
+    return overlay
+
+
 def add_meshcat_visualization(builder, meshcat: Meshcat, stations: dict, sides, *,
-                              publish_period_s: float | None = None) -> None:
+                              publish_period_s: float | None = None, safety=None) -> None:
     """Adds the illustration and proximity views of the robot station's scene and the
     teleoperation overlay (operator's target, robot's tool pose and force). ``publish_period_s``:
-    the illustration's (default Drake's 1/64 s); the hidden proximity view goes at a third of its rate."""
+    the illustration's (default Drake's 1/64 s); the hidden proximity view goes at a third of its rate.
+    ``safety``: the scenario's SafetyConfig, for the SafetyOverlay (None: no overlay)."""
     query = stations["robot"].GetOutputPort("query_object")
     illustration = MeshcatVisualizerParams(role=Role.kIllustration, prefix="visual")
     proximity = MeshcatVisualizerParams(role=Role.kProximity, prefix="collision", visible_by_default=False)
@@ -109,6 +170,8 @@ def add_meshcat_visualization(builder, meshcat: Meshcat, stations: dict, sides, 
                         overlay.GetInputPort(f"{side}.target_pose"))
         builder.Connect(stations["robot"].GetOutputPort(f"{side}.X_WTool"), overlay.GetInputPort(f"{side}.ee_pose"))
         builder.Connect(stations["robot"].GetOutputPort(f"{side}.force_W"), overlay.GetInputPort(f"{side}.force_W"))
+    if safety is not None and sides and stations["robot"].HasOutputPort(f"{sides[0]}.collision_detection_state"):
+        add_safety_overlay(builder, meshcat, stations["robot"], sides, safety)
     if stations["robot"].HasOutputPort("kinect.boxes"):  # the Kinect's estimate beside the real objects
         kinect = builder.AddNamedSystem("meshcat_kinect_boxes", KinectBoxesOverlay(meshcat))
         builder.Connect(stations["robot"].GetOutputPort("kinect.boxes"), kinect.GetInputPort("boxes"))

@@ -35,7 +35,7 @@ from drake_baxter.robot.baxter_spec import ArmLimits
 from drake_baxter.robot.capsule_fit import segment_pair_distances
 from drake_baxter.robot.collision_geometry import SelfCollisionPair
 
-__all__ = ["AVOIDANCE_STATE_FIELDS", "NOT_MEASURED_M", "AvoidanceTick", "SelfCollisionAvoidance"]
+__all__ = ["AVOIDANCE_STATE_FIELDS", "CLOSEST_PAIR_FIELDS", "NOT_MEASURED_M", "AvoidanceTick", "SelfCollisionAvoidance"]
 
 #: Pairs the broad phase puts this much past the watched band still get SceneGraph's query [m]
 #: (the two computations agree to rounding; this keeps a pair at the edge from flickering).
@@ -44,6 +44,9 @@ _BROAD_PHASE_SLACK_M = 1e-3
 #: The min_distance_m reported before the first tick or with nothing checked [m] (finite, for the
 #: logs; farther than two of Baxter's links can be).
 NOT_MEASURED_M = 1000.0
+
+#: The entries of the ``closest_pair`` output: the signed distance [m] and the two witness points in W [m].
+CLOSEST_PAIR_FIELDS = ("distance_m", "p_WCa_x", "p_WCa_y", "p_WCa_z", "p_WCb_x", "p_WCb_y", "p_WCb_z")
 
 #: The entries of ``{side}.avoidance_state``.
 AVOIDANCE_STATE_FIELDS = ("held", "other_arm", "min_distance_m", "held_ticks", "contacts")
@@ -76,12 +79,14 @@ class SelfCollisionAvoidance(LeafSystem):
         - <side>.desired_state
         - <side>.avoidance_state
         - <side>.collision_objects
+        - closest_pair
 
     ``{side}.desired_state_in`` (14) is the SafetySaturation's [q; v]; ``plant_state`` the plant's
     full state (for the Jacobians); ``{side}.suppress_collision_avoidance`` (1, unconnected: the
     scenario's setting) suppresses the side above 0.5. ``{side}.desired_state`` (14) is [q; v] for
     the servo, ``{side}.avoidance_state`` the AVOIDANCE_STATE_FIELDS, ``{side}.collision_objects``
-    (abstract, tuple of str) the other bodies holding the arm this tick.
+    (abstract, tuple of str) the other bodies holding the arm this tick; ``closest_pair`` the
+    CLOSEST_PAIR_FIELDS of the closest checked pair at the query's poses (for a display).
 
     Args:
         plant: the finalized plant (its own context is made here for the Jacobians).
@@ -151,6 +156,9 @@ class SelfCollisionAvoidance(LeafSystem):
                                        self.discrete_state_ticket(self._mode[side])})
             self.DeclareStateOutputPort(f"{side}.avoidance_state", self._report[side])
             self.DeclareStateOutputPort(f"{side}.collision_objects", self._objects[side])
+        # For a display: the closest checked pair now (computed only when read; no state).
+        self.DeclareVectorOutputPort("closest_pair", len(CLOSEST_PAIR_FIELDS), self._calc_closest,
+                                     prerequisites_of_calc={self._query_port.ticket()})
         # One plant step after the guard ticks, so it reads the guard's fresh command: while nothing is
         # near, the guard's desired state passes unchanged (no extra tick of delay).
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, (offset_s + time_step) % self._period, self._update)
@@ -242,6 +250,20 @@ class SelfCollisionAvoidance(LeafSystem):
             ticks[side] = AvoidanceTick(current[side] + own, bool(np.array_equal(own, request[7 * k:7 * k + 7])),
                                         held_by, min_distance)
         return ticks
+
+    def _calc_closest(self, context, output):
+        output.SetFromVector(self.closest_pair(self._query_port.Eval(context)))
+
+    def closest_pair(self, query) -> np.ndarray:
+        """CLOSEST_PAIR_FIELDS of the checked pair closest in ``query`` (distance NOT_MEASURED_M and the
+        points at the origin when nothing is checked)."""
+        if not self._pairs:
+            return np.array([NOT_MEASURED_M, 0, 0, 0, 0, 0, 0], dtype=float)
+        _, a, b = self._pairs[int(np.argmin(self._broad_phase(query)))]
+        result = query.ComputeSignedDistancePairClosestPoints(a, b)
+        p_WCa = query.GetPoseInWorld(result.id_A).multiply(result.p_ACa)
+        p_WCb = query.GetPoseInWorld(result.id_B).multiply(result.p_BCb)
+        return np.concatenate([[result.distance], p_WCa, p_WCb])
 
     def _broad_phase(self, query) -> np.ndarray:
         """Every pair's capsule distance from the capsules' poses (exact for capsules; SceneGraph's
