@@ -183,3 +183,11 @@ def test_bad_contact_safety_settings_are_refused_by_name(overlay, field):
     """A negative, missing or non-finite threshold, a negative hold, a gain past 1 / plant step, a non-bool switch."""
     with pytest.raises(ConfigurationError, match=field.replace(".", r"\.")):
         load_scenario(overlay=overlay)
+
+
+def test_bench_row_times_one_observer_sample():
+    """bench_contact_safety gives a positive median and p95 per sample, at the plant's rate (no timing asserted)."""
+    from drake_baxter.jobs.bench import bench_contact_safety
+
+    result = bench_contact_safety(5)
+    assert result["sample_us"]["median"] > 0 and result["sample_us"]["n"] == 5 and result["rate_hz"] == 500.0

@@ -9,6 +9,7 @@ import pytest
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.model import READY_POSE
 from drake_baxter.systems.joint_speed_governor import (
+    coupled_barrier_torque,
     govern_reference,
     speed_barrier_torque,
 )
@@ -53,6 +54,21 @@ def test_speed_barrier_brakes_only_past_its_onset():
     np.testing.assert_allclose(torque, [0, 0, 0, -0.3, 0.3, -2.1, 2.1])
 
 
+def test_coupled_barrier_removes_its_fraction_of_the_excess_in_one_step_whatever_the_mass_matrix():
+    """For random SPD mass matrices (condition up to 1e4), one explicit step v + h M^-1 tau of the coupled
+    brake leaves (1 - fraction) of each joint's excess, and a joint under its onset keeps its speed."""
+    rng = np.random.default_rng(3)
+    v_max, h, fraction, onset = LIMITS.velocity, 0.002, 0.5, 0.9
+    for _ in range(200):
+        A = rng.normal(size=(7, 7))
+        U, _ = np.linalg.qr(A)
+        M = U @ np.diag(10 ** rng.uniform(-3, 1, 7)) @ U.T
+        v = rng.uniform(-1.5, 1.5, 7) * v_max
+        excess = v - np.clip(v, -onset * v_max, onset * v_max)
+        v_next = v + h * np.linalg.solve(M, coupled_barrier_torque(v, v_max, onset, M, fraction, h))
+        np.testing.assert_allclose(v_next - (v - fraction * excess), 0.0, atol=1e-9)
+
+
 @pytest.mark.parametrize("joint", range(7))
 def test_a_step_command_keeps_the_measured_speed_within_the_limit(joint):
     """A step command of one joint (up to 2 rad, inside its range) moves every joint no faster than its
@@ -70,8 +86,6 @@ def test_a_step_command_keeps_the_measured_speed_within_the_limit(joint):
     assert abs(logs["right.state"][1][joint, -1] - q1[joint]) < 0.01  # it got there
 
 
-@pytest.mark.xfail(strict=True, reason="dynamic coupling: random full-range targets of all joints at once drive "
-                                       "s0 and e0 past their limits (measured up to 2.05x); not solved")
 def test_random_command_sequences_keep_the_measured_speed_within_every_limit():
     """Random full-range joint targets of both arms (a new one at random times) never move a joint past its limit."""
     T = 6.0

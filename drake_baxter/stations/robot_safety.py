@@ -45,24 +45,12 @@ GOVERNOR_ACCELERATION_RAD_S2 = spec.arm_limits().velocity * spec.SERVO_BANDWIDTH
 APPROACH_SERVO_TIME_CONSTANTS = 4.0
 
 
-#: The speed barrier brakes a joint above this fraction of its limit, with this fraction of the
-#: explicit damper's stability bound I / h; the governor's reference runs at most at that fraction,
+#: The speed barrier brakes a joint above this fraction of its limit, removing this fraction of the
+#: excess per plant step (through the arm's mass matrix); the governor's reference runs at most at that fraction,
 #: leaving the servo's tracking overshoot the rest (ours: onset in {0.9, 0.95} and gain in
 #: {0.25, 0.3, 0.5, 1, 1.5} tried on a step command of four joints, this pair overshot least).
 BARRIER_ONSET = 0.9
 BARRIER_GAIN_FRACTION = 0.5
-
-
-def _joint_inertia(plant, side: str, q0) -> np.ndarray:
-    """Each arm joint's own inertia [kg m^2]: the mass matrix's diagonal at ``q0`` (the others at default)."""
-    from drake_baxter.robot.model import arm_position_indices
-
-    context = plant.CreateDefaultContext()
-    q = plant.GetPositions(context)
-    q[arm_position_indices(plant, side)] = q0
-    plant.SetPositions(context, q)
-    v_index = [plant.GetJointByName(name).velocity_start() for name in spec.arm_joint_names(side)]
-    return np.diag(plant.CalcMassMatrix(context))[v_index]
 
 
 def _add_contact_safety(builder: DiagramBuilder, scenario: Scenario, plant, instances, side: str, q0,
@@ -130,7 +118,7 @@ def add_robot_safety(builder: DiagramBuilder, scenario: Scenario, plant, scene_g
             ports[side] = governor.GetOutputPort("desired_state")
         if safety.speed_governor:
             barrier = builder.AddNamedSystem(f"{side}.speed_barrier", JointSpeedBarrier(
-                limits, joint_inertia=_joint_inertia(plant, side, q0_side), time_step=plant.time_step(),
+                limits, plant=plant, side=side, time_step=plant.time_step(),
                 onset=BARRIER_ONSET, gain_fraction=BARRIER_GAIN_FRACTION))
             builder.Connect(plant.get_state_output_port(instances.arms[side]), barrier.GetInputPort("state"))
             builder.Connect(barrier.GetOutputPort("actuation"), plant.get_actuation_input_port(instances.arms[side]))

@@ -19,9 +19,9 @@ import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from drake_baxter.errors import ConfigurationError
-from drake_baxter.robot.baxter_spec import ArmLimits
+from drake_baxter.robot.baxter_spec import ArmLimits, arm_joint_names
 
-__all__ = ["JointSpeedGovernor", "govern_reference"]
+__all__ = ["JointSpeedBarrier", "JointSpeedGovernor", "coupled_barrier_torque", "govern_reference", "speed_barrier_torque"]
 
 
 def govern_reference(r: np.ndarray, r_dot: np.ndarray, q_target: np.ndarray, v_max: np.ndarray,
@@ -87,9 +87,20 @@ def speed_barrier_torque(v: np.ndarray, v_max: np.ndarray, onset: float, gain: n
     return -gain * (v - np.clip(v, -onset * v_max, onset * v_max))
 
 
+def coupled_barrier_torque(v: np.ndarray, v_max: np.ndarray, onset: float, M: np.ndarray, fraction: float,
+                           h: float) -> np.ndarray:
+    """The braking torque that removes ``fraction`` of every joint's excess over ``onset`` x its limit in one
+    step ``h`` of the arm's mass matrix ``M`` [N m]: fraction / h x M (clip(v) - v). An explicit brake
+    sized by each joint's own inertia (M_ii) is unstable where the chain couples the joints (the inertia
+    a joint's torque meets is 1 / (M^-1)_ii, up to 25 times smaller in the random-command test); through
+    M the brake's step is the same contraction of the excess, (1 - fraction), at every configuration."""
+    return (fraction / h) * (M @ speed_barrier_torque(v, v_max, onset, np.ones_like(v)))
+
+
 class JointSpeedBarrier(LeafSystem):
-    """Baxter's joint speed limit in the actuators: a joint moving faster than ``onset`` x its limit
-    (pushed by the others, or catching up with its reference) is braked in proportion to the excess.
+    """Baxter's joint speed limit in the actuators: joints moving faster than ``onset`` x their limit
+    (pushed by the others, or catching up with the reference) are braked in proportion to the excess,
+    through the arm's mass matrix at the measured configuration (:func:`coupled_barrier_torque`).
 
     .. pydrake_system::
 
@@ -100,19 +111,33 @@ class JointSpeedBarrier(LeafSystem):
         - actuation
 
     ``state`` (14) the arm's measured [q; v]; ``actuation`` (7) [N m] the feedforward torque added to
-    the PD's (the plant's actuation input). The gain is ``gain_fraction`` x I / h per joint (I the
-    joint's inertia, h the plant step): an explicit damper is stable below 2 I / h.
+    the PD's (the plant's actuation input). Each step removes ``gain_fraction`` of the excess (an
+    explicit brake: stable below 2). The mass matrix is the arm's block with the rest of the plant at
+    its default positions (the fingers' 2 cm of travel are left out).
     """
 
-    def __init__(self, limits: ArmLimits, *, joint_inertia, time_step: float, onset: float, gain_fraction: float):
+    def __init__(self, limits: ArmLimits, *, plant, side: str, time_step: float, onset: float, gain_fraction: float):
         super().__init__()
         if not (0.0 < onset <= 1.0 and 0.0 < gain_fraction < 2.0):
             raise ConfigurationError(f"JointSpeedBarrier onset must be in (0, 1] and gain_fraction in (0, 2), got "
                                      f"{onset!r}, {gain_fraction!r}")
         self._v_max, self._onset = limits.velocity.copy(), float(onset)
-        self._gain = gain_fraction * np.asarray(joint_inertia, dtype=float) / float(time_step)
+        self._fraction, self._h = float(gain_fraction), float(time_step)
+        self._plant, self._plant_context = plant, plant.CreateDefaultContext()
+        joints = [plant.GetJointByName(name) for name in arm_joint_names(side)]
+        self._q_index = np.array([joint.position_start() for joint in joints])
+        self._v_index = np.array([joint.velocity_start() for joint in joints])
         self._state = self.DeclareVectorInputPort("state", 14)
         self.DeclareVectorOutputPort("actuation", 7, self._calc)
 
     def _calc(self, context, output):
-        output.SetFromVector(speed_barrier_torque(self._state.Eval(context)[7:], self._v_max, self._onset, self._gain))
+        x = self._state.Eval(context)
+        v = x[7:]
+        if np.all(np.abs(v) <= self._onset * self._v_max):
+            output.SetFromVector(np.zeros(7))
+            return
+        q = self._plant.GetPositions(self._plant_context)
+        q[self._q_index] = x[:7]
+        self._plant.SetPositions(self._plant_context, q)
+        M = self._plant.CalcMassMatrix(self._plant_context)[np.ix_(self._v_index, self._v_index)]
+        output.SetFromVector(coupled_barrier_torque(v, self._v_max, self._onset, M, self._fraction, self._h))
