@@ -57,7 +57,7 @@ def test_residual_matches_an_applied_generalized_force_on_a_moving_arm():
     builder.Connect(sine.get_output_port(0), desired.get_input_port(0))
     builder.Connect(offset.get_output_port(), desired.get_input_port(1))
     observer = builder.AddSystem(ContactSafety(plant, instances, "right", q0, spec.arm_limits(), time_step=plant.time_step(),
-                                               gain=GAIN, threshold=1e3, hold_s=2.0))
+                                               gain=GAIN, threshold=1e3, hold_s=2.0, return_acceleration=10.0))
     builder.Connect(desired.get_output_port(), observer.GetInputPort("desired_state_in"))
     builder.Connect(observer.GetOutputPort("desired_state"), plant.get_desired_state_input_port(instances.arms["right"]))
     builder.Connect(plant.get_state_output_port(), observer.GetInputPort("plant_state"))
@@ -138,7 +138,7 @@ def test_residual_is_drakes_contact_torque_low_passed(pressed):
 
 def test_a_scripted_impact_trips_and_holds_the_arm_then_it_moves_again(tripped):
     """Swinging into the post trips at the first contact, holds s0 where it was for the 2 s hold, and
-    then the arm moves towards the command again (and trips again on the post)."""
+    then the arm moves back towards the command within its speed limits (and trips again on the post)."""
     t, logs = tripped
     detection, contact, q = logs["collision_detection_state"], logs["contact_torque"], logs["state"][:7]
     first_contact = np.argmax(np.abs(contact).max(axis=0) > 1e-6)
@@ -148,6 +148,9 @@ def test_a_scripted_impact_trips_and_holds_the_arm_then_it_moves_again(tripped):
     assert np.all(detection[0, held] == 1.0)
     assert np.abs(q[:, held] - q[:, [trip]]).max() < 0.01
     assert detection[1, -1] == 2  # the return met the post again
+    second = np.flatnonzero(np.diff(detection[1]) > 0)[1] + 1
+    back = (t > t[trip] + 2.0) & (t < t[second])  # the return, within the speed limits
+    assert back.any() and np.all(np.abs(logs["state"][7:, back]) <= spec.arm_limits().velocity[:, None])
     assert 1.0 < detection[3, -1] == detection[2].max()
 
 

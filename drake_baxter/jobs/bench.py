@@ -633,7 +633,7 @@ def bench_contact_safety(ticks: int = 1000) -> dict:
     builder = DiagramBuilder()
     plant, _, instances, _ = add_robot_plant(builder, scenario)
     contact = ContactSafety(plant, instances, "right", READY_POSE["right"], spec.arm_limits(), time_step=plant.time_step(),
-                            gain=100.0, threshold=10.0, hold_s=2.0)
+                            gain=100.0, threshold=10.0, hold_s=2.0, return_acceleration=10.0)
     context = plant.CreateDefaultContext()
     plant.SetPositions(context, instances.arms["right"], READY_POSE["right"])
     plant.SetVelocities(context, instances.arms["right"], np.full(7, 0.5))

@@ -61,6 +61,7 @@ def _add_contact_safety(builder: DiagramBuilder, scenario: Scenario, plant, inst
     contact = builder.AddNamedSystem(f"{side}.contact_safety", ContactSafety(
         plant, instances, side, q0, spec.arm_limits(), time_step=plant.time_step(), gain=safety.observer_gain_per_s,
         threshold=safety.impact_threshold_Nm, hold_s=safety.impact_hold_s,
+        return_acceleration=GOVERNOR_ACCELERATION_RAD_S2,
         suppressed=getattr(safety, f"suppress_contact_{side}")))
     builder.Connect(desired_port, contact.GetInputPort("desired_state_in"))
     builder.Connect(plant.get_state_output_port(), contact.GetInputPort("plant_state"))

@@ -14,8 +14,8 @@ applied generalized force).
 Between the arm's self-collision avoidance and its speed governor, at every plant step (Baxter's
 motor loop rather than its 100 Hz command rate: an impact stops the arm within one step). On a
 trip (any joint's residual |r_i| above its threshold) the arm's servo reference is held at the
-measured position for ``hold_s``; it then moves back to the command at the joint speed limits and
-passes it on once there. Suppressed (scenario ``safety.suppress_contact_{side}`` or the input
+measured position for ``hold_s``; it then moves back to the command within the joint speed limits and
+an acceleration bound (the speed governor's time-optimal profile) and passes it on once there. Suppressed (scenario ``safety.suppress_contact_{side}`` or the input
 ``suppress_contact_safety`` above 0.5, as the SDK's ``suppress_contact_safety`` topic), the
 observer runs and nothing trips.
 """
@@ -29,6 +29,7 @@ from drake_baxter.errors import ConfigurationError
 from drake_baxter.numerics.momentum_observer import impact_ratio, observer_step
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.baxter_spec import ArmLimits
+from drake_baxter.systems.joint_speed_governor import govern_reference
 
 __all__ = ["DETECTION_STATE_FIELDS", "ContactSafety", "arm_momentum_terms"]
 
@@ -40,6 +41,9 @@ DETECTION_STATE_FIELDS = ("collision_state", "impacts", "ratio", "peak_ratio")
 #: The central difference's step along the motion for M_dot v [s] (its error is about (step x speed)^2
 #: relative: below 1e-8 at Baxter's speeds).
 _MDOT_STEP_S = 1e-5
+
+#: The return after a hold hands over to the command once this close on every joint [rad].
+_CAUGHT_UP_RAD = 1e-6
 
 # Modes of the servo reference.
 _PASS, _HOLD, _RETURN = 0.0, 1.0, 2.0
@@ -100,11 +104,13 @@ class ContactSafety(LeafSystem):
         gain: the observer's K [1/s], in (0, 2 / time_step).
         threshold: the trip level per joint (7, or one for all) [N m].
         hold_s: how long a trip holds the arm [s].
+        return_acceleration: the bound on the reference's acceleration on its way back to the command
+            [rad/s^2] (7, or one for all; the speed governor's).
         suppressed: the scenario's suppression of this arm.
     """
 
     def __init__(self, plant, instances, side: str, q0, limits: ArmLimits, *, time_step: float, gain: float, threshold,
-                 hold_s: float, suppressed: bool = False):
+                 hold_s: float, return_acceleration, suppressed: bool = False):
         super().__init__()
         if side not in spec.SIDES:
             raise ConfigurationError(f"ContactSafety side must be one of {', '.join(spec.SIDES)}, got {side!r}")
@@ -120,7 +126,10 @@ class ContactSafety(LeafSystem):
             raise ConfigurationError(f"ContactSafety hold_s must be finite and >= 0, got {hold_s!r}")
         self._plant, self._plant_context = plant, plant.CreateDefaultContext()
         self._h, self._gain, self._hold_s, self._suppressed = float(time_step), float(gain), float(hold_s), suppressed
-        self._max_step = limits.velocity * self._h
+        self._v_max = limits.velocity.copy()
+        self._a_max = np.broadcast_to(np.asarray(return_acceleration, dtype=float), (7,)).copy()
+        if not np.all(np.isfinite(self._a_max) & (self._a_max > 0.0)):
+            raise ConfigurationError(f"ContactSafety return_acceleration must be finite and > 0, got {return_acceleration!r}")
         joints = [plant.GetJointByName(name) for name in spec.arm_joint_names(side)]
         self._v_index = np.array([joint.velocity_start() for joint in joints])
         self._damping = np.array([joint.default_damping_vector()[0] for joint in joints])
@@ -193,10 +202,10 @@ class ContactSafety(LeafSystem):
             report[1] += 1.0
         elif mode == _HOLD and t >= hold_end:
             mode = _RETURN
-        if mode == _RETURN:  # back to the command at the speed limits, then pass it on
-            step = np.clip(q_in[:7] - reference[:7], -self._max_step, self._max_step)
-            reference = np.concatenate([reference[:7] + step, step / self._h])
-            if np.array_equal(reference[:7], q_in[:7]):
+        if mode == _RETURN:  # back to the command within the speed and acceleration limits, then pass it on
+            r, r_dot = govern_reference(reference[:7], reference[7:], q_in[:7], self._v_max, self._a_max, self._h)
+            reference = np.concatenate([r, r_dot])
+            if np.max(np.abs(r - q_in[:7])) <= _CAUGHT_UP_RAD:
                 mode = _PASS
         elif mode == _PASS:
             reference = q_in.copy()
