@@ -70,7 +70,7 @@ from drake_baxter.ros.joint_bridge import (
 )
 from drake_baxter.ros.limb_bridge import EndpointStatePublisher, LimbCommandReceiver, LimbInbox, limb_topic
 from drake_baxter.ros.robot_state import STATE_TOPIC, RobotStatePublisher, RobotSwitches
-from drake_baxter.ros.safety_bridge import add_safety_topics
+from drake_baxter.ros.safety_bridge import SAFETY_STATE_RATE_HZ, add_safety_topics
 from drake_baxter.scenario import Scenario, oriented_boxes
 from drake_baxter.stations.robot import make_robot_station
 from drake_baxter.stations.socket_ends import add_gripper_hold, socket_robot_scenario
@@ -324,7 +324,7 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
                         gripper_state.GetInputPort(f"{side}.gripper_desired_state"))
         add_gripper_hold(builder, side, robot, grippers.GetOutputPort(f"{side}.gripper"),
                          grippers.GetOutputPort(f"{side}.gripper_hold"))
-    add_safety_topics(builder, robot, sides, rospy, rate_hz=state_rate, command_rate_hz=1.0 / period,
+    add_safety_topics(builder, robot, sides, rospy, rate_hz=SAFETY_STATE_RATE_HZ, command_rate_hz=1.0 / period,
                       command_offset_s=command_offset, queue_size=_QUEUE)  # docs/safety.md
     diagram = builder.Build()
     diagram.set_name(f"fake_baxter[{scenario.name}]")

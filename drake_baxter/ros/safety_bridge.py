@@ -4,7 +4,7 @@ Per arm:
 
 - ``/robot/limb/{side}/collision_avoidance_state`` (baxter_core_msgs/CollisionAvoidanceState:
   ``other_arm``, ``collision_object[]``): the self-collision avoidance's state (the RobotStation's
-  ``{side}.avoidance_state`` and ``{side}.collision_objects``), at the robot's state rate;
+  ``{side}.avoidance_state`` and ``{side}.collision_objects``), at SAFETY_STATE_RATE_HZ;
 - ``/robot/limb/{side}/collision_detection_state`` (baxter_core_msgs/CollisionDetectionState:
   ``collision_state``): true while contact safety holds the arm after an impact
   (``{side}.collision_detection_state``);
@@ -32,11 +32,14 @@ from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.ros.messages import message_class
 from drake_baxter.validation import positive_finite
 
-__all__ = ["SUPPRESS_KINDS", "SUPPRESS_LAPSE_S", "SafetyStatePublisher", "SuppressInbox", "SuppressReceiver",
+__all__ = ["SAFETY_STATE_RATE_HZ", "SUPPRESS_KINDS", "SUPPRESS_LAPSE_S", "SafetyStatePublisher", "SuppressInbox", "SuppressReceiver",
            "add_safety_topics", "safety_topic"]
 
 #: The suppress topics; each drives the station input of its name.
 SUPPRESS_KINDS = ("suppress_collision_avoidance", "suppress_contact_safety")
+#: The rate of the two state topics on fake-baxter [Hz] (ours: as its /robot/state; four messages per
+#: tick in the real-time loop).
+SAFETY_STATE_RATE_HZ = 20.0
 #: A suppression lasts this long after its last message [s]: the SDK asks for more than 5 Hz.
 SUPPRESS_LAPSE_S = 0.2
 
