@@ -99,7 +99,7 @@ class ContactSafety(LeafSystem):
         instances: the plant's BaxterInstances (the arm's and its gripper's joints).
         side: "right" or "left".
         q0: the arm's initial command [rad].
-        limits: the arm's limits (the speed of the return after a hold).
+        limits: the arm's limits (the held position's range, the speed of the return after a hold).
         time_step: the plant step [s] (the observer's sample).
         gain: the observer's K [1/s], in (0, 2 / time_step).
         threshold: the trip level per joint (7, or one for all) [N m].
@@ -126,7 +126,7 @@ class ContactSafety(LeafSystem):
             raise ConfigurationError(f"ContactSafety hold_s must be finite and >= 0, got {hold_s!r}")
         self._plant, self._plant_context = plant, plant.CreateDefaultContext()
         self._h, self._gain, self._hold_s, self._suppressed = float(time_step), float(gain), float(hold_s), suppressed
-        self._v_max = limits.velocity.copy()
+        self._v_max, self._lower, self._upper = limits.velocity.copy(), limits.lower.copy(), limits.upper.copy()
         self._a_max = np.broadcast_to(np.asarray(return_acceleration, dtype=float), (7,)).copy()
         if not np.all(np.isfinite(self._a_max) & (self._a_max > 0.0)):
             raise ConfigurationError(f"ContactSafety return_acceleration must be finite and > 0, got {return_acceleration!r}")
@@ -198,7 +198,8 @@ class ContactSafety(LeafSystem):
         t, q_in = context.get_time(), self._in.Eval(context)
         if mode != _HOLD and ratio > 1.0 and not self.suppressed(context):  # a trip: hold where the arm is
             mode, hold_end = _HOLD, t + self._hold_s
-            reference = np.concatenate([plant_state[self._q_index], np.zeros(7)])
+            # (within the joint limits: a measured angle may stand a hair past one)
+            reference = np.concatenate([np.clip(plant_state[self._q_index], self._lower, self._upper), np.zeros(7)])
             report[1] += 1.0
         elif mode == _HOLD and t >= hold_end:
             mode = _RETURN
