@@ -79,6 +79,7 @@ from drake_baxter.ros.limb_bridge import EndpointStatePublisher, LimbCommandRece
 from drake_baxter.ros.navigator import add_navigators
 from drake_baxter.ros.range_bridge import RangeInbox, RangeReceiver, add_range_publishers, range_topic
 from drake_baxter.ros.robot_state import STATE_TOPIC, RobotStatePublisher, RobotSwitches
+from drake_baxter.ros.safety_bridge import SAFETY_STATE_RATE_HZ, add_safety_topics
 from drake_baxter.ros.sim_clock import add_sim_clock
 from drake_baxter.ros.trajectory_action import start_trajectory_servers
 from drake_baxter.scenario import Scenario, oriented_boxes
@@ -354,6 +355,8 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
                         gripper_state.GetInputPort(f"{side}.gripper_desired_state"))
         add_gripper_hold(builder, side, robot, grippers.GetOutputPort(f"{side}.gripper"),
                          grippers.GetOutputPort(f"{side}.gripper_hold"))
+    add_safety_topics(builder, robot, sides, rospy, rate_hz=SAFETY_STATE_RATE_HZ, command_rate_hz=1.0 / period,
+                      command_offset_s=command_offset, queue_size=_QUEUE)  # docs/safety.md
     diagram = builder.Build()
     diagram.set_name(f"fake_baxter[{scenario.name}]")
     return diagram, robot, commands, grippers, plant, instances
