@@ -26,6 +26,10 @@
   * ``read_compute_send`` (not in the default ``--fix`` list): ``none`` with the planner's link
     ends in its tick (``planner.link_phase: same_tick``): the thesis's loop, in which lowering
     the Omni rate is the remedy (docs/rate_mismatch.md §10).
+  * ``measured_step`` (not in the default ``--fix`` list): the literal reading of thesis 4.2 and
+    5.2.5: planner at the haptic rate, command = measured angles + step
+    (``planner.joint_feedback: measured_step``), which does not integrate
+    (docs/rate_mismatch.md §1).
 """
 
 from __future__ import annotations
@@ -41,7 +45,8 @@ from drake_baxter.validation import is_whole_multiple
 __all__ = ["DEFAULT_FIXES", "FIXES", "decimated_rate", "sweep_scenario", "with_time_step"]
 
 #: The wirings a sweep can compare; "none" is the thesis's.
-FIXES = ("none", "rate_match", "own_command", "own_command_robot_rate", "own_command_phased", "read_compute_send")
+FIXES = ("none", "rate_match", "own_command", "own_command_robot_rate", "own_command_phased", "read_compute_send",
+         "measured_step")
 #: The wirings of a sweep without ``--fix``.
 DEFAULT_FIXES = FIXES[:5]
 
@@ -88,7 +93,8 @@ def sweep_scenario(base: Scenario, haptic_hz: float, robot_hz: float, delay_ms: 
     decimated = fix in ("rate_match", "own_command_robot_rate")
     planner = dataclasses.replace(
         base.planner, rate_hz=decimated_rate(haptic_hz, robot_hz) if decimated else None,
-        joint_feedback="own_command" if fix.startswith("own_command") else "measured",
+        joint_feedback=("own_command" if fix.startswith("own_command")
+                        else "measured_step" if fix == "measured_step" else "measured"),
         solve_at_robot_rate=fix == "own_command_phased",
         link_phase="same_tick" if fix == "read_compute_send" else base.planner.link_phase)
     servo = "" if servo_rad_s is None else f"_w{servo_rad_s:g}"

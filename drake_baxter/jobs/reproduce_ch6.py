@@ -9,7 +9,14 @@ pool or a Dask cluster (jobs/sweep_executor.map_jobs). The configurations:
 - ``thesis_wiring``: the thesis's wiring (the planner starts from the measured joints) with its best
   planner, forecast_new_safety: the vibration of 5.5;
 - ``pinv``: the recommended wiring with the thesis's test-1 planner (no weights);
-- ``drake_qp``: the recommended wiring with Drake's DifferentialInverseKinematicsIntegrator.
+- ``drake_qp``: the recommended wiring with Drake's DifferentialInverseKinematicsIntegrator;
+- ``thesis_system``: the system the thesis's 22 people used, as faithfully as the text allows: the
+  measured wiring in the thesis's read-compute-send loop (``fix read_compute_send``) at a lowered
+  Omni rate (:data:`THESIS_SYSTEM_OMNI_HZ`, ours: the thesis gives none in Hz), its best planner
+  forecast_new_safety, and the thesis's constant-magnitude collision force (5.2.4) computed on the
+  robot side (``collision.force_model: constant``, ``render_at: robot``);
+- ``measured_step`` (asked for by name, not in the default list): the thesis's best planner with the
+  literal reading of its wiring, command = measured angles + step (docs/rate_mismatch.md §1).
 
 ``results.md`` sets the simulated results beside the thesis's (section 6.3: average completion
 331.33, 372.83, 460.65 and 503.17 s; 1.14 failures per user in the last test), labelled plainly as a
@@ -22,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import math
 from pathlib import Path
 
@@ -35,15 +43,31 @@ from drake_baxter.jobs.sweep_executor import check_scheduler, map_jobs
 from drake_baxter.jobs.task import TIMEOUT_S, run_task, task_report, task_scenario
 from drake_baxter.numerics.operator_model import OperatorParams
 from drake_baxter.outputs import RunFolder, atomic_path, write_json, write_text
+from drake_baxter.scenario import validate
 from drake_baxter.tasks.catalog import TASKS, task_named
 from drake_baxter.validation import parse_list
 
-__all__ = ["CONFIGS", "CONDITIONS", "QUICK_CONDITIONS", "THESIS_HUMAN_TIME_S", "add_arguments", "ch6_jobs",
+__all__ = ["CONFIGS", "CONDITIONS", "CONFIG_COLLISION", "CONFIG_OMNI_HZ", "DEFAULT_CONFIGS", "THESIS_SYSTEM_OMNI_HZ",
+           "config_scenario", "QUICK_CONDITIONS", "THESIS_HUMAN_TIME_S", "add_arguments", "ch6_jobs",
            "run", "run_ch6_job", "summarize_rows"]
 
 #: configuration -> (the task command's --fix, --method; None keeps the scenario's).
 CONFIGS = {"recommended": ("own_command", None), "thesis_wiring": ("none", "forecast_new_safety"),
-           "pinv": ("own_command", "pinv"), "drake_qp": ("own_command", "drake_qp")}
+           "pinv": ("own_command", "pinv"), "drake_qp": ("own_command", "drake_qp"),
+           "thesis_system": ("read_compute_send", "forecast_new_safety"),
+           "measured_step": ("measured_step", "forecast_new_safety")}
+#: The configurations of a run without ``--configs``.
+DEFAULT_CONFIGS = ("recommended", "thesis_wiring", "pinv", "drake_qp", "thesis_system")
+#: thesis_system's lowered Omni rate [Hz], ours: thesis 5.5 says the rate was lowered but gives no
+#: value. 10 Hz is the fastest rate of docs/rate_mismatch.md §10's grid at which read-compute-send
+#: was calm with both chapter 6 links (10 and 50 ms each way, 100 Hz robot, 25 rad/s servo): the
+#: least lowered, so the least lag.
+THESIS_SYSTEM_OMNI_HZ = 10.0
+#: configuration -> its own Omni rate [Hz] (in place of the condition's).
+CONFIG_OMNI_HZ = {"thesis_system": THESIS_SYSTEM_OMNI_HZ}
+#: configuration -> the collision feedback it sets (CollisionConfig fields): the thesis's constant
+#: force (5.2.4, F along the contact normal, collision.constant_force_N), computed on the robot side.
+CONFIG_COLLISION = {"thesis_system": {"force_model": "constant", "render_at": "robot"}}
 #: (Omni rate [Hz], robot rate [Hz], one-way delay of each link [ms]).
 CONDITIONS = ((1000.0, 100.0, 10.0), (1000.0, 100.0, 50.0))
 QUICK_CONDITIONS = CONDITIONS[:1]
@@ -66,8 +90,8 @@ def ch6_jobs(tasks, seeds: int, conditions, configs, timeout_s: float) -> list[d
     unknown = [name for name in configs if name not in CONFIGS]
     if unknown:
         raise ConfigurationError(f"unknown configuration {unknown[0]!r}; the configurations are {', '.join(CONFIGS)}")
-    return [{"task": task, "config": config, "haptic_hz": h, "robot_hz": r, "delay_ms": d, "seed": seed,
-             "timeout_s": timeout_s}
+    return [{"task": task, "config": config, "haptic_hz": CONFIG_OMNI_HZ.get(config, h), "robot_hz": r,
+             "delay_ms": d, "seed": seed, "timeout_s": timeout_s}
             for task in tasks for config in configs for (h, r, d) in conditions for seed in range(seeds)]
 
 
@@ -78,12 +102,28 @@ def _failed_row(job: dict, error: str) -> dict:
     return row
 
 
+def config_scenario(config: str, task: str, overlay: str | None = None, *, seed: int = 0,
+                    haptic_hz: float | None = None, robot_hz: float | None = None, delay_ms: float | None = None,
+                    timeout_s: float = TIMEOUT_S):
+    """The validated scenario of ``task`` in configuration ``config`` (task_scenario with its wiring and
+    planner; its own Omni rate when ``haptic_hz`` is None, and its collision feedback)."""
+    if config not in CONFIGS:
+        raise ConfigurationError(f"unknown configuration {config!r}; the configurations are {', '.join(CONFIGS)}")
+    fix, method = CONFIGS[config]
+    scenario = task_scenario(task, None, overlay, seed=seed, fix=fix, method=method,
+                             haptic_hz=CONFIG_OMNI_HZ.get(config) if haptic_hz is None else haptic_hz,
+                             robot_hz=robot_hz, delay_ms=delay_ms, timeout_s=timeout_s)
+    if config in CONFIG_COLLISION:
+        scenario = validate(dataclasses.replace(
+            scenario, collision=dataclasses.replace(scenario.collision, **CONFIG_COLLISION[config])))
+    return scenario
+
+
 def run_ch6_job(job: dict) -> dict:
     """One task run of the reproduction; never raises (a failure is the row's ``error``)."""
     try:
-        fix, method = CONFIGS[job["config"]]
-        scenario = task_scenario(job["task"], seed=job["seed"], fix=fix, method=method, haptic_hz=job["haptic_hz"],
-                                 robot_hz=job["robot_hz"], delay_ms=job["delay_ms"], timeout_s=job["timeout_s"])
+        scenario = config_scenario(job["config"], job["task"], seed=job["seed"], haptic_hz=job["haptic_hz"],
+                                   robot_hz=job["robot_hz"], delay_ms=job["delay_ms"], timeout_s=job["timeout_s"])
         result = run_task(job["task"], scenario, seed=job["seed"], progress=False)
         report = task_report(job["task"], scenario, job["seed"], result,
                              {"collisions": scene_collisions(result["handles"])})
@@ -103,22 +143,30 @@ def _mean_se(values) -> tuple[float, float, int]:
     return float(x.mean()), float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else math.nan, int(x.size)
 
 
+def _cell(members: list[dict]) -> dict:
+    """Runs, successes, completion time of the successes, collisions and failures of one group."""
+    ok = [r for r in members if r["success"] is True]
+    time_mean, time_se, _ = _mean_se(r["completion_time_s"] for r in ok)
+    collisions, collisions_se, _ = _mean_se(r["collisions"] for r in members)
+    failures, _, _ = _mean_se(r["failures"] for r in members)
+    return {"runs": len(members), "successes": len(ok), "success_rate": len(ok) / len(members),
+            "time_mean_s": time_mean, "time_se_s": time_se, "collisions_mean": collisions,
+            "collisions_se": collisions_se, "failures_per_run": failures,
+            "errors": sum(1 for r in members if r["error"])}
+
+
 def summarize_rows(rows: list[dict]) -> dict:
     """Per task x configuration (all conditions together): runs, successes, mean (and standard error)
     completion time of the successes, collisions and failures per run; and the statistics."""
     groups: dict = {}
+    by_condition: dict = {}
     for row in rows:
         groups.setdefault((row["task"], row["config"]), []).append(row)
-    table = []
-    for (task, config), members in groups.items():
-        ok = [r for r in members if r["success"] is True]
-        time_mean, time_se, _ = _mean_se(r["completion_time_s"] for r in ok)
-        collisions, collisions_se, _ = _mean_se(r["collisions"] for r in members)
-        failures, _, _ = _mean_se(r["failures"] for r in members)
-        table.append({"task": task, "config": config, "runs": len(members), "successes": len(ok),
-                      "success_rate": len(ok) / len(members), "time_mean_s": time_mean, "time_se_s": time_se,
-                      "collisions_mean": collisions, "collisions_se": collisions_se, "failures_per_run": failures,
-                      "errors": sum(1 for r in members if r["error"])})
+        by_condition.setdefault((row["delay_ms"], row["task"], row["config"]), []).append(row)
+    table = [{"task": task, "config": config, **_cell(members)} for (task, config), members in groups.items()]
+    table_by_delay = [{"delay_ms": delay, "haptic_hz": members[0]["haptic_hz"], "robot_hz": members[0]["robot_hz"],
+                       "task": task, "config": config, **_cell(members)}
+                      for (delay, task, config), members in sorted(by_condition.items(), key=lambda item: item[0][0])]
 
     def times(task, config):
         return [r["completion_time_s"] for r in groups.get((task, config), []) if r["success"] is True]
@@ -142,11 +190,19 @@ def summarize_rows(rows: list[dict]) -> dict:
     per_task = {task: {"anova_time_by_config": judged_groups(task),
                        "t_recommended_vs": {c: judged(welch_t_test, times(task, "recommended"), times(task, c))
                                             for c in configs if c != "recommended"}} for task in tasks}
-    return {"table": table, "between_tasks": between_tasks, "per_task": per_task}
+    return {"table": table, "table_by_delay": table_by_delay, "between_tasks": between_tasks, "per_task": per_task}
 
 
 def _p(test: dict) -> str:
     return "n/a" if test.get("p") is None else f"{test['p']:.4f}"
+
+
+def _table_line(row: dict, omni: bool = False) -> str:
+    time = ("-" if not np.isfinite(row["time_mean_s"]) else f"{row['time_mean_s']:.1f}"
+            + ("" if not np.isfinite(row["time_se_s"]) else f" +- {row['time_se_s']:.1f}"))
+    return (f"| {row['task']} | {row['config']} | " + (f"{row['haptic_hz']:g} | " if omni else "")
+            + f"{row['runs']} | {row['successes']}/{row['runs']} | {time} | "
+            f"{THESIS_HUMAN_TIME_S[row['task']]:.2f} | {row['collisions_mean']:.2f} | {row['failures_per_run']:.2f} |")
 
 
 def results_markdown(summary: dict, meta: dict) -> str:
@@ -162,13 +218,18 @@ def results_markdown(summary: dict, meta: dict) -> str:
              "(Omni Hz, robot Hz, one-way delay ms)); command: `" + meta["command"] + "`."
              + (f" **Stopped by {meta['interrupted']}** after {meta['runs']} of {meta['planned_runs']} runs."
                 if meta.get("interrupted") else ""), "",
+             *[line for config, rate in CONFIG_OMNI_HZ.items() if any(row["config"] == config for row in summary["table"])
+               for line in (f"`{config}` runs its own Omni rate, {rate:g} Hz (ours; the thesis gives none in Hz), in "
+                            "place of the condition's.", "")],
              "| task | configuration | runs | success | completion [s] (mean +- SE) | people [s] | collisions per run | failures per run |",
              "|---|---|---|---|---|---|---|---|"]
-    for row in summary["table"]:
-        time = ("-" if not np.isfinite(row["time_mean_s"]) else f"{row['time_mean_s']:.1f}"
-                + ("" if not np.isfinite(row["time_se_s"]) else f" +- {row['time_se_s']:.1f}"))
-        lines.append(f"| {row['task']} | {row['config']} | {row['runs']} | {row['successes']}/{row['runs']} | {time} | "
-                     f"{THESIS_HUMAN_TIME_S[row['task']]:.2f} | {row['collisions_mean']:.2f} | {row['failures_per_run']:.2f} |")
+    lines += [_table_line(row) for row in summary["table"]]
+    delays = sorted({row["delay_ms"] for row in summary.get("table_by_delay", [])})
+    for delay in delays if len(delays) > 1 else ():
+        lines += ["", f"### {delay:g} ms each way", "",
+                  "| task | configuration | Omni [Hz] | runs | success | completion [s] (mean +- SE) | people [s] | "
+                  "collisions per run | failures per run |", "|---|---|---|---|---|---|---|---|---|"]
+        lines += [_table_line(row, omni=True) for row in summary["table_by_delay"] if row["delay_ms"] == delay]
     lines += ["", f"People failed place-a-basket-on-bookshelf {THESIS_FAILURES_PER_USER} times each before succeeding "
               "(figure 6.15).", "", "## Statistics on the simulated groups", ""]
     for test in summary["between_tasks"]:
@@ -231,7 +292,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``reproduce thesis-ch6`` (thesis-ch4 refuses them)."""
     parser.add_argument("--seeds", type=int, help="thesis-ch6: seeds per cell (default 3; --quick 1)")
     parser.add_argument("--tasks", help="thesis-ch6: comma-separated task names (default: all four)")
-    parser.add_argument("--configs", help=f"thesis-ch6: comma-separated configurations (default {','.join(CONFIGS)})")
+    parser.add_argument("--configs", help=f"thesis-ch6: comma-separated configurations, of {','.join(CONFIGS)} "
+                        f"(default {','.join(DEFAULT_CONFIGS)})")
     parser.add_argument("--timeout", type=float, help="thesis-ch6: each run's simulated time limit [s]")
     parser.add_argument("--workers", type=int, help="thesis-ch6: local processes (default: every core)")
     parser.add_argument("--scheduler", help="thesis-ch6: a Dask scheduler address instead of local processes")
@@ -243,7 +305,7 @@ def run(args: argparse.Namespace) -> int:
              else list(TASKS))
     if len(set(tasks)) != len(tasks):  # two spellings of one task
         raise ConfigurationError(f"--tasks {args.tasks!r}: names one task more than once")
-    configs = parse_list(args.configs, "--configs") if args.configs is not None else list(CONFIGS)
+    configs = parse_list(args.configs, "--configs") if args.configs is not None else list(DEFAULT_CONFIGS)
     seeds = args.seeds if args.seeds is not None else (1 if args.quick else 3)
     timeout = TIMEOUT_S if args.timeout is None else args.timeout
     if not (math.isfinite(timeout) and 0 < timeout <= 3600):

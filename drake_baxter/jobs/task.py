@@ -101,6 +101,7 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     from drake_baxter.systems.stylus_port import PortStylus
     from drake_baxter.tasks.catalog import task_named
     from drake_baxter.tasks.judge import CHECK_S, TaskJudge
+    from drake_baxter.validation import is_whole_multiple
 
     spec_ = task_named(name)
     sides = [arm.side for arm in scenario.arms]
@@ -126,7 +127,11 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
             builder.Connect(operator.GetOutputPort(f"{side}.stylus"), station.GetInputPort(f"{side}.stylus"))
         operator_box.update(operator=operator, judge=judge)
 
-    handles = build_teleop_diagram(scenario, meshcat=meshcat, styluses={side: PortStylus(1.0 / OPERATOR_RATE_HZ) for side in sides},
+    # The operator's stylus changes every 1/OPERATOR_RATE_HZ: the Omni samples it in blocks when that is
+    # a whole number of its ticks, else (an Omni slower than the operator, thesis_system's) at each tick.
+    held = 1.0 / OPERATOR_RATE_HZ
+    held = held if is_whole_multiple(held, 1.0 / scenario.omni.rate_hz) else None
+    handles = build_teleop_diagram(scenario, meshcat=meshcat, styluses={side: PortStylus(held) for side in sides},
                                    extras=extras, log=log_dir is not None)
     operator, judge = operator_box["operator"], operator_box["judge"]
     simulator = Simulator(handles.diagram)

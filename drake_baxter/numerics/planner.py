@@ -17,6 +17,11 @@ Which angles are the reference is the wiring (``joint_feedback``):
   DifferentialInverseKinematicsIntegrator default), plus a slow, bounded
   correction towards the measured angles so that command and robot cannot
   drift apart for good.
+* ``"measured_step"``: the literal reading of 4.2 and 5.2.5: the step computed
+  from the measured angles is added to the *measured angles*, command =
+  measured + step. Between two measurement updates every tick sends the same
+  command (no integration); an arm that is held back does not make the
+  command drift (docs/rate_mismatch.md §1).
 """
 
 from __future__ import annotations
@@ -33,7 +38,9 @@ from drake_baxter.robot.baxter_spec import ArmLimits
 __all__ = ["PlannerSettings", "PlannerTick", "PlannerState", "planner_tick", "planner_update", "ik_step", "follow_operator", "reference_angles",
            "pose_error", "rotation_exp", "advance_target", "clamp_target_lead"]
 
-JOINT_FEEDBACK = ("measured", "own_command")
+JOINT_FEEDBACK = ("measured", "own_command", "measured_step")
+#: The wirings whose step starts from the measured angles.
+FROM_MEASURED = ("measured", "measured_step")
 
 
 def rotation_exp(omega_dt: np.ndarray) -> np.ndarray:
@@ -93,7 +100,7 @@ class PlannerSettings:
         method: redundancy-resolution method, one of the registry's compiled ones
             (:data:`drake_baxter.numerics.methods.COMPILED_METHODS`).
         params: SR damping and limit band.
-        joint_feedback: "measured" or "own_command" (module docstring).
+        joint_feedback: one of JOINT_FEEDBACK (module docstring).
         control_frame: "base" or "end_effector": the frame of the twist command.
         correction_rate: own_command: pull towards the measured angles [1/s].
         max_correction_speed: own_command: bound of that pull [rad/s].
@@ -203,7 +210,7 @@ def planner_update(arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings,
 
 def reference_angles(settings: PlannerSettings, q_command: np.ndarray, q_measured: np.ndarray) -> np.ndarray:
     """The angles a step starts from: the measured ones or the planner's own command (the wiring)."""
-    return q_measured if settings.joint_feedback == "measured" else q_command
+    return q_measured if settings.joint_feedback in FROM_MEASURED else q_command
 
 
 def follow_operator(X_target: np.ndarray, twist: np.ndarray, dt: float, X_ref: np.ndarray,
@@ -230,7 +237,8 @@ def _ik_step(X_ref, J, limits, settings, q_command, q_measured, q_prev_reference
                                  settings.params)
     else:
         solution = resolver(J, twist_step, q_reference, q_prev_reference, dt)
-    q_next = q_command + solution.qdot * dt
+    # The step is added to the previous command, or (measured_step) to the measured angles.
+    q_next = (q_measured if settings.joint_feedback == "measured_step" else q_command) + solution.qdot * dt
     if settings.joint_feedback == "own_command" and settings.correction_rate > 0:
         bound = settings.max_correction_speed * dt
         q_next = q_next + np.clip(settings.correction_rate * dt * (q_measured - q_command), -bound, bound)

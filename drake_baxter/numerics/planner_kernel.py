@@ -4,7 +4,7 @@ The same numerics as the reference implementation in plain Python/numpy
 (:func:`drake_baxter.numerics.planner.planner_update`, which calls
 :mod:`~drake_baxter.numerics.kinematics` and :mod:`~drake_baxter.numerics.redundancy`), for every
 compiled method of the registry (:mod:`~drake_baxter.numerics.methods`: the kernel branches on a
-method's weighting rule and post-filter, by their codes) and both wirings; the tests compare the
+method's weighting rule and post-filter, by their codes) and every wiring; the tests compare the
 two tick by tick. Only the linear algebra differs: the 6x6 systems ``J J^T + k I`` are solved by
 Cholesky here (LU in the reference), and their determinants come from the same factorisation, so
 results agree to rounding (about 1e-12), not bit for bit.
@@ -29,7 +29,7 @@ from numba import njit
 
 from drake_baxter.numerics.kinematics import DH_A, DH_TURNS, BaxterArm, dh_chain
 from drake_baxter.numerics.methods import POST_FILTERS, WEIGHTINGS, planner_method
-from drake_baxter.numerics.planner import PlannerSettings, PlannerState, planner_update
+from drake_baxter.numerics.planner import FROM_MEASURED, PlannerSettings, PlannerState, planner_update
 from drake_baxter.numerics.redundancy import MAX_NORMAL_COND, MIN_SOLVE_TRACE, RateResolver
 from drake_baxter.robot.baxter_spec import ArmLimits
 
@@ -400,10 +400,10 @@ def _run_ticks(q_command, q_prev, target, diagnostics, rejected, commands, row0,
     dispatch costs per argument).
     """
     (dt, timeout, measured, end_effector, correction_rate, max_correction_speed, max_lead_m, max_lead_rad,
-     weighting, post_filter, w0, k0, band, equal_eps, allow_return) = (
+     weighting, post_filter, w0, k0, band, equal_eps, allow_return, step_from_measured) = (
         settings[0], settings[1], settings[2] != 0.0, settings[3] != 0.0, settings[4], settings[5], settings[6],
         settings[7], int(settings[8]), int(settings[9]), settings[10], settings[11], settings[12], settings[13],
-        settings[14] != 0.0)
+        settings[14] != 0.0, settings[15] != 0.0)
     lo, hi, quarter_span_sq, qdot_max = tables[0], tables[1], tables[2], tables[3]
     theta_offset, a, d, turns, p_base = tables[4], tables[5], tables[6], tables[7], tables[8, :3]
     n = q_command.size
@@ -438,7 +438,7 @@ def _run_ticks(q_command, q_prev, target, diagnostics, rejected, commands, row0,
             return tick
         bound = max_correction_speed * dt
         for i in range(n):
-            q_next = q_command[i] + qdot[i] * dt
+            q_next = (q_meas[i] if step_from_measured else q_command[i]) + qdot[i] * dt
             if not measured and correction_rate > 0:
                 q_next += min(max(correction_rate * dt * (q_meas[i] - q_command[i]), -bound), bound)
             q_command[i] = q_next
@@ -470,10 +470,10 @@ class CompiledPlanner:
         params = settings.params
         # Packed for _run_ticks: the settings as numbers, and per-joint tables (rows).
         self._settings_array = np.array([
-            self._dt, self._timeout, settings.joint_feedback == "measured", settings.control_frame == "end_effector",
+            self._dt, self._timeout, settings.joint_feedback in FROM_MEASURED, settings.control_frame == "end_effector",
             settings.correction_rate, settings.max_correction_speed, settings.max_lead_m, settings.max_lead_rad,
             weighting, post_filter, params.w0, params.k0, params.band, params.equal_eps,
-            params.safety_allow_return], dtype=float)
+            params.safety_allow_return, settings.joint_feedback == "measured_step"], dtype=float)
         p_base = np.zeros(7)
         p_base[:3] = arm.X_Base0[:3, 3]
         self._tables = np.array([lo, hi, 0.25 * (hi - lo) ** 2, limits.velocity, arm.theta_offset, DH_A, arm.d,

@@ -46,7 +46,7 @@ from drake_baxter.devices.recording import RecordedStylus
 from drake_baxter.devices.stylus import ScriptedStylus, Stylus
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.numerics.methods import TELEOP_METHODS, planner_method
-from drake_baxter.numerics.planner import PlannerSettings
+from drake_baxter.numerics.planner import FROM_MEASURED, PlannerSettings
 from drake_baxter.numerics.redundancy import RedundancyParams
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.scenario import ArmConfig, Scenario, oriented_boxes
@@ -155,7 +155,7 @@ def _add_drake_qp_planner(builder, arm: ArmConfig, scenario: Scenario, timing: T
     builder.Connect(target.GetOutputPort("X_WE_desired"), integrator.GetInputPort("X_AE_desired"))
     builder.Connect(integrator.GetOutputPort("joint_positions"), target.GetInputPort("q_command"))
     use_state = builder.AddNamedSystem(f"{side}.use_robot_state", ConstantValueSource(
-        AbstractValue.Make(cfg.joint_feedback == "measured")))
+        AbstractValue.Make(cfg.joint_feedback in FROM_MEASURED)))
     builder.Connect(use_state.get_output_port(), integrator.GetInputPort("use_robot_state"))
     state = builder.AddNamedSystem(f"{side}.measured_state", Multiplexer([7, 7]))
     zeros = builder.AddNamedSystem(f"{side}.zero_velocity", ConstantVectorSource(np.zeros(7)))
