@@ -8,6 +8,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from drake_baxter.analysis.rate_loop_analysis import (
+    FEEDFORWARD_SERVO_PEAK_GAIN,
     _servo2_flow,
     characteristic_polynomial,
     diagram_boundary_hz,
@@ -402,3 +403,41 @@ def test_low_rate_drift_is_the_diagram_models_unstable_mode(low_rate_runs):
         measured_hz = freqs[1 + np.argmax(power[1:])]
         assert measured_hz == pytest.approx(predicted_hz, rel=0.15)
     assert analytic_stable(low_rate_runs[10.0][0], 0.096) and servo2_stable(low_rate_runs[10.0][0])
+
+
+# --- the diagram's servo in the peak norm, and the measured_step wiring ------------------------
+
+
+def test_feedforward_servo_overshoots_and_its_peak_gain_is_1_27():
+    """(2ws + w^2)/(s + w)^2 (the diagram's servo with velocity feed-forward), by scipy.signal at 25 rad/s:
+    the step overshoots by e^-2 = 13.5 % and the impulse response's L1 norm is 1 + 2e^-2 = 1.2707."""
+    from scipy import signal
+
+    omega = 25.0
+    servo = signal.lti([2 * omega, omega ** 2], [1.0, 2 * omega, omega ** 2])
+    t = np.linspace(0.0, 40.0 / omega, 400_001)
+    _, step = signal.step(servo, T=t)
+    _, impulse = signal.impulse(servo, T=t)
+    assert step.max() - 1.0 == pytest.approx(math.exp(-2.0), rel=1e-4)
+    assert np.sum(np.abs(impulse)) * (t[1] - t[0]) == pytest.approx(FEEDFORWARD_SERVO_PEAK_GAIN, rel=1e-4)
+    assert FEEDFORWARD_SERVO_PEAK_GAIN == pytest.approx(1.2707, abs=1e-4)
+
+
+def test_own_command_certificate_with_the_diagrams_servo():
+    """With the servo's gain 1.27 the own_command certificate at g = 1 holds iff f_h > (1 + 1.27) alpha."""
+    alpha, boundary = 0.5, (1.0 + FEEDFORWARD_SERVO_PEAK_GAIN) * 0.5
+    assert own_command_small_gain(boundary * 1.01, 1.0, alpha, FEEDFORWARD_SERVO_PEAK_GAIN) < 1.0
+    assert own_command_small_gain(boundary * 0.99, 1.0, alpha, FEEDFORWARD_SERVO_PEAK_GAIN) > 1.0
+    assert own_command_small_gain(8.0, 1.0, alpha, FEEDFORWARD_SERVO_PEAK_GAIN) < 0.1  # the grids' slowest Omni
+
+
+@pytest.mark.parametrize("link_latency", [True, False])
+@pytest.mark.parametrize("f_p", [10.0, 20.0, 100.0, 1000.0])
+def test_measured_step_is_stable_in_the_diagram_model_where_measured_is_not(f_p, link_latency):
+    """measured_step (c = (1 - g) y): stable in the diagram model at g = 1 and g = 0.5 (|1 - g| 1.27 < 1) at
+    every planner rate, with or without the link-end latency, where the measured wiring is unstable."""
+    common = (f_p, 100.0, 0.01, 0.01, 0.002, 25.0)
+    for gain in (1.0, 0.5):
+        assert diagram_spectral_radius(*common, gain, "measured_step", link_latency=link_latency) < 1.0
+    if link_latency:
+        assert diagram_spectral_radius(*common, 1.0, "measured") > 1.0

@@ -10,6 +10,9 @@ from drake_baxter.cli import main
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.jobs.reproduce_ch6 import (
     CONFIGS,
+    DEFAULT_CONFIGS,
+    THESIS_SYSTEM_OMNI_HZ,
+    config_scenario,
     THESIS_HUMAN_TIME_S,
     ch6_jobs,
     plot_results,
@@ -28,7 +31,7 @@ def _row(task, config, seed, success, time=math.nan, collisions=0):
 
 def test_the_jobs_cover_tasks_configs_conditions_and_seeds():
     jobs = ch6_jobs(["grip-a-bottle"], 2, [(1000.0, 100.0, 10.0), (1000.0, 100.0, 50.0)], list(CONFIGS), 60.0)
-    assert len(jobs) == 1 * 4 * 2 * 2 and len({tuple(sorted(j.items())) for j in jobs}) == len(jobs)
+    assert len(jobs) == 1 * len(CONFIGS) * 2 * 2 and len({tuple(sorted(j.items())) for j in jobs}) == len(jobs)
     with pytest.raises(ConfigurationError, match="--seeds 0"):
         ch6_jobs(["grip-a-bottle"], 0, [(1000.0, 100.0, 10.0)], ["recommended"], 60.0)
     with pytest.raises(ConfigurationError, match="unknown configuration 'best'"):
@@ -80,6 +83,9 @@ def test_one_run_of_the_reproduction_is_a_row_not_an_exception():
     (["reproduce", "thesis-ch6", "--timeout", "-1"], "--timeout -1"),
     (["reproduce", "thesis-ch6", "--workers", "0"], "--workers 0"),
     (["reproduce", "thesis-ch4", "--seeds", "2"], "--seeds is a flag of reproduce thesis-ch6"),
+    (["reproduce", "thesis-ch6", "--delay-ms", "20"], "20 ms is not a condition"),
+    (["reproduce", "thesis-ch6", "--delay-ms", "10,10"], "--delay-ms '10,10'"),
+    (["reproduce", "thesis-ch4", "--delay-ms", "50"], "--delay-ms is a flag of reproduce thesis-ch6"),
 ])
 def test_bad_reproduction_arguments_are_one_line_errors(argv, message, tmp_path, capsys):
     assert main([*argv, "--out", str(tmp_path / "x")]) == 2
@@ -100,6 +106,39 @@ def test_a_signal_keeps_the_finished_runs(tmp_path, monkeypatch, capsys):
     out = tmp_path / "ch6"
     assert main(["reproduce", "thesis-ch6", "--quick", "--tasks", "grip-a-bottle", "--out", str(out)]) == 130
     err = capsys.readouterr().err
-    assert "kept the 1 finished of 4 runs" in err and len(err.strip().splitlines()) == 1
+    assert "kept the 1 finished of 5 runs" in err and len(err.strip().splitlines()) == 1
     assert (out / "rows.csv").read_text().count("\n") == 2 and (out / "completion.png").exists()
-    assert "Stopped by SIGINT** after 1 of 4 runs" in (out / "results.md").read_text()
+    assert "Stopped by SIGINT** after 1 of 5 runs" in (out / "results.md").read_text()
+
+
+def test_thesis_system_is_the_thesis_loop_at_a_lowered_rate_with_the_constant_force_on_the_robot():
+    """thesis_system: read-compute-send (measured angles, same_tick link ends) at its own 10 Hz Omni,
+    forecast_new_safety, the constant collision force computed on the robot side; at every link delay."""
+    for delay in (10.0, 50.0):
+        scenario = config_scenario("thesis_system", "grip-a-bottle", robot_hz=100.0, delay_ms=delay)
+        assert scenario.omni.rate_hz == THESIS_SYSTEM_OMNI_HZ == 10.0 and scenario.planner_rate_hz == 10.0
+        assert (scenario.planner.joint_feedback, scenario.planner.link_phase) == ("measured", "same_tick")
+        assert scenario.planner.method == "forecast_new_safety"
+        assert scenario.collision.force_model == "constant" and scenario.collision.force_side() == "robot"
+        assert scenario.command_link.delay_s == scenario.feedback_link.delay_s == pytest.approx(delay / 1e3)
+    jobs = ch6_jobs(["grip-a-bottle"], 1, [(1000.0, 100.0, 10.0)], ["recommended", "thesis_system"], 60.0)
+    assert [j["haptic_hz"] for j in jobs] == [1000.0, THESIS_SYSTEM_OMNI_HZ]
+    assert "thesis_system" in DEFAULT_CONFIGS and "measured_step" not in DEFAULT_CONFIGS
+    # The configurations that existed before keep their scenario (their runs stay bit for bit).
+    recommended = config_scenario("recommended", "grip-a-bottle")
+    assert recommended.collision.force_model == "spring" and recommended.omni.rate_hz == 1000.0
+
+
+def test_results_have_a_table_per_link_delay():
+    """Rows of two link delays: results.md adds one table per delay, with the configuration's Omni rate."""
+    rows = [_row("grip-a-bottle", "recommended", i, True, 47.0 + i) for i in range(2)]
+    rows += [dict(_row("grip-a-bottle", "thesis_system", i, True, 60.0 + i), haptic_hz=10.0, delay_ms=50.0)
+             for i in range(2)]
+    summary = summarize_rows(rows)
+    assert {(r["delay_ms"], r["config"]) for r in summary["table_by_delay"]} == {(10.0, "recommended"),
+                                                                                (50.0, "thesis_system")}
+    text = results_markdown(summary, {"runs": 4, "seeds": 2, "conditions": [[1000.0, 100.0, 10.0]],
+                                      "reaction_delay_s": 0.2, "command": "c"})
+    assert "### 10 ms each way" in text and "### 50 ms each way" in text
+    assert "| grip-a-bottle | thesis_system | 10 | 2 | 2/2 | 60.5 +- 0.5 |" in text
+    assert "`thesis_system` runs its own Omni rate, 10 Hz (ours" in text

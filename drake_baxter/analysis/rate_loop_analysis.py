@@ -72,11 +72,25 @@ for any rational rates: it composes the event maps over the hyperperiod
 ``lcm(T_h, T_r)`` (both rates integer in Hz: ``1 / gcd(f_h, f_r)``).
 
 The ``own_command`` fix. Its linear part per planner tick is
-``c <- p c + g r + alpha T_h y`` with ``p = 1 - g - alpha T_h``. The map from commands to
-measurements (hold, lag, sampling, delay) never amplifies the peak value, and the
-command recursion amplifies the peak of ``y`` by ``alpha T_h / (1 - |p|)``; if that is
-below one (for ``0 < g <= 1``: ``alpha T_h < 1 - g / 2``) the loop is stable for every
-delay, servo lag and rate pair (small-gain theorem in the peak norm).
+``c <- p c + g r + alpha T_h y`` with ``p = 1 - g - alpha T_h``. The command recursion
+amplifies the peak of ``y`` by ``alpha T_h / (1 - |p|)``. The map from commands to
+measurements has a peak-norm gain ``gamma`` (the L1 norm of its impulse response): hold,
+sampling, delay and the guard's following pass values on with gain 1, and the servo sets
+``gamma``. This module's first-order lag has a positive impulse response: ``gamma = 1``.
+The diagram's servo is a critically damped PD with the guard's velocity feed-forward,
+``(2 w s + w^2) / (s + w)^2``: its impulse response ``w e^(-w t) (2 - w t)`` changes sign,
+its step response overshoots by ``e^-2`` = 13.5 %, and ``gamma = 1 + 2 e^-2 = 1.271``
+(:data:`FEEDFORWARD_SERVO_PEAK_GAIN`, every ``w``): it *does* raise the peak. By the
+small-gain theorem in the peak norm the loop is stable for every delay, servo bandwidth and
+rate pair if ``gamma alpha T_h / (1 - |p|) < 1``: at ``g = 1``, ``alpha T_h < 1 / (1 + gamma)``,
+that is ``f_h > 2.27 alpha`` (1.14 Hz at the diagram's 0.5/s; ``f_h > 2 alpha`` with
+``gamma = 1``). Its cost: the command trusts itself and closes at most ``alpha T_h`` of its gap
+to the measurement per tick, so an arm that is held back (a joint held at its limit, a contact)
+lets the command integrate away from it (docs/rate_mismatch_theory.md, "The price").
+
+The ``measured_step`` wiring (the literal reading of thesis 4.2 and 5.2.5): ``c <- y + g (r - y)``,
+command = measured + step; it does not integrate, and at ``g = 1`` the linear command is the
+target itself, so no linear loop remains (only the IK's nonlinearity feeds ``y`` back).
 
 The diagram's loop. :func:`diagram_monodromy` is the exact lift of the Drake diagram's own
 loop: the link ends at the planner (a command leaves one planner tick after it is computed, a
@@ -103,6 +117,7 @@ from drake_baxter.stations.timing import safety_latency_s
 from drake_baxter.validation import nonnegative_finite, positive_finite
 
 __all__ = [
+    "FEEDFORWARD_SERVO_PEAK_GAIN",
     "FIXES",
     "characteristic_polynomial",
     "diagram_boundary_hz",
@@ -122,6 +137,9 @@ __all__ = [
 
 #: The plant's joint servo bandwidth [rad/s] (the model's PD gains are set for it).
 SERVO_BANDWIDTH_RAD_S = spec.SERVO_BANDWIDTH_RAD_S
+#: Peak-norm gain (impulse response's L1 norm) of the diagram's servo with velocity feed-forward,
+#: ``(2 w s + w^2) / (s + w)^2``, for every bandwidth w: ``1 + 2 e^-2`` (module docstring).
+FEEDFORWARD_SERVO_PEAK_GAIN = 1.0 + 2.0 * math.exp(-2.0)
 #: The wirings this module models.
 FIXES = ("none", "rate_match", "own_command")
 
@@ -522,15 +540,18 @@ def spectral_radius(f_h: float, f_r: float, delay_s: float, tau: float = 0.05,
     raise ConfigurationError(f"model must be 'exact' or 'polynomial', got {model!r}")
 
 
-def own_command_small_gain(f_h: float, gain: float = 1.0, alpha: float = 1.0) -> float:
-    """Peak-norm loop gain ``alpha T_h / (1 - |1 - g - alpha T_h|)`` of own_command.
+def own_command_small_gain(f_h: float, gain: float = 1.0, alpha: float = 1.0, servo_gain: float = 1.0) -> float:
+    """Peak-norm loop gain ``servo_gain alpha T_h / (1 - |1 - g - alpha T_h|)`` of own_command.
 
-    Below 1 the own_command loop is stable for every robot rate, delay and servo lag.
+    ``servo_gain``: the peak-norm gain of the path from commands to measurements, 1 for the
+    first-order lag, :data:`FEEDFORWARD_SERVO_PEAK_GAIN` for the diagram's servo. Below 1 the
+    own_command loop is stable for every robot rate and delay.
     """
     gain = _check_gain(gain)
     pull = nonnegative_finite(alpha, "alpha") / positive_finite(f_h, "f_h")
+    servo_gain = positive_finite(servo_gain, "servo_gain")
     denominator = 1.0 - abs(1.0 - gain - pull)
-    return math.inf if denominator <= 0 else pull / denominator
+    return math.inf if denominator <= 0 else servo_gain * pull / denominator
 
 
 def _naive_gain_margin(f_r: float, delay_s: float, tau: float, gain: float) -> float:
@@ -656,7 +677,8 @@ def diagram_monodromy(f_p: float, f_r: float, command_delay_s: float, feedback_d
     - the servo itself: critically damped, second order, ``q'' = omega^2 (s - q) + 2 omega (v_ff - v)``.
 
     The planner ticks at ``f_p`` [Hz]: "measured" ``c <- c - g y``, "own_command"
-    ``c <- (1 - g - alpha/f_p) c + (alpha/f_p) y``; the robot ticks at ``f_r`` (commands and
+    ``c <- (1 - g - alpha/f_p) c + (alpha/f_p) y``, "measured_step" ``c <- (1 - g) y`` (the
+    literal reading: measured angles + step; at ``g = 1`` the command is the target, no loop); the robot ticks at ``f_r`` (commands and
     measurements); each link delays by its delay [s] (a zero delay still never delivers in the
     tick it sent). The state is ``q, v, s, v_ff, c``, the link ends' held values and the packets
     in flight at the start of the hyperperiod ``P = lcm(1/f_p, 1/f_r)``.
@@ -668,8 +690,9 @@ def diagram_monodromy(f_p: float, f_r: float, command_delay_s: float, feedback_d
     """
     gain = _check_gain(gain)
     omega = positive_finite(omega, "omega")
-    if joint_feedback not in ("measured", "own_command"):
-        raise ConfigurationError(f"joint_feedback must be 'measured' or 'own_command', got {joint_feedback!r}")
+    if joint_feedback not in ("measured", "own_command", "measured_step"):
+        raise ConfigurationError("joint_feedback must be 'measured', 'own_command' or 'measured_step', "
+                                 f"got {joint_feedback!r}")
     nonnegative_finite(alpha, "alpha")
     T_p = 1 / Fraction(positive_finite(f_p, "f_p")).limit_denominator(_RATE_DENOMINATOR)
     T_r = 1 / Fraction(positive_finite(f_r, "f_r")).limit_denominator(_RATE_DENOMINATOR)
@@ -725,6 +748,8 @@ def diagram_monodromy(f_p: float, f_r: float, command_delay_s: float, feedback_d
                 x[name] = x["c"]  # the link sends what the planner held before this tick
             if joint_feedback == "measured":
                 x["c"] = x["c"] - gain * y
+            elif joint_feedback == "measured_step":
+                x["c"] = (1.0 - gain) * y
             else:
                 x["c"] = (1.0 - gain - pull) * x["c"] + pull * y
             if not link_latency:
@@ -778,12 +803,11 @@ def diagram_loop_arguments(scenario: Scenario) -> dict:
     """The :func:`diagram_monodromy` arguments of a scenario's first arm loop (its rates, link delays,
     guard latency and servo bandwidth; own-command wirings with their correction rate; the link ends'
     latency off for ``planner.link_phase: same_tick``, read-compute-send)."""
-    own = scenario.planner.joint_feedback == "own_command"
     return dict(f_p=scenario.planner_rate_hz, f_r=scenario.robot.command_rate_hz,
                 command_delay_s=scenario.command_link.delay_s, feedback_delay_s=scenario.feedback_link.delay_s,
                 guard_latency_s=safety_latency_s(scenario.robot, scenario.plant.time_step),
                 omega=scenario.robot.servo_bandwidth_rad_s, gain=1.0,
-                joint_feedback="own_command" if own else "measured", alpha=scenario.planner.correction_rate,
+                joint_feedback=scenario.planner.joint_feedback, alpha=scenario.planner.correction_rate,
                 link_latency=scenario.planner.link_phase == "tick")
 
 
@@ -862,8 +886,11 @@ def analytic_stable(scenario: Scenario, tau: float) -> bool:
     The spectral radius of :func:`drake_baxter.analysis.rate_loop_analysis.lifted_monodromy` at the
     scenario's planner rate, robot rate and :func:`analytic_loop_delay_s`, with the servo
     lag ``tau`` [s]; own-command wirings use the planner's correction rate as the pull.
-    Stable iff the radius is below 1 (marginal counts as unstable).
+    Stable iff the radius is below 1 (marginal counts as unstable). measured_step: stable (at unit
+    gain its linear command is the target itself, ``c = (1 - g) y + g r = r``: no loop to lose).
     """
+    if scenario.planner.joint_feedback == "measured_step":
+        return True
     own = scenario.planner.joint_feedback == "own_command"
     radius = spectral_radius(scenario.planner_rate_hz, scenario.robot.command_rate_hz,
                              analytic_loop_delay_s(scenario), tau, 1.0, "own_command" if own else "none",
@@ -874,10 +901,12 @@ def analytic_stable(scenario: Scenario, tau: float) -> bool:
 def servo2_stable(scenario: Scenario) -> bool:
     """The second-order-servo verdict: measured wiring stable iff its planner rate is below
     :func:`second_order_boundary_hz` at the scenario's servo bandwidth; own command always (the
-    peak-norm small-gain argument needs only a servo that does not overshoot, which a critically
-    damped one does not).
+    peak-norm small-gain certificate with the diagram's servo, :func:`own_command_small_gain` with
+    ``servo_gain=FEEDFORWARD_SERVO_PEAK_GAIN``, holds for every Omni rate above 1.14 Hz at the
+    diagram's alpha = 0.5/s, whatever the delay); measured_step always (its linear command is the
+    target at unit gain).
     """
-    if scenario.planner.joint_feedback == "own_command":
+    if scenario.planner.joint_feedback in ("own_command", "measured_step"):
         return True
     return scenario.planner_rate_hz < second_order_boundary_hz(scenario.robot.command_rate_hz,
                                                                 analytic_loop_delay_s(scenario),

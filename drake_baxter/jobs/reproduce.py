@@ -283,13 +283,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """``drake-baxter reproduce CASE``: writes the folder and prints the summary table."""
-    chapter_6_only = [flag for flag in ("seeds", "tasks", "configs", "timeout", "workers", "scheduler")
+    chapter_6_only = [flag for flag in ("seeds", "tasks", "configs", "delay_ms", "timeout", "workers", "scheduler")
                       if getattr(args, flag, None) is not None]
     if getattr(args, "case", "thesis-ch4") == "thesis-ch6":
         args.out = args.out or "out/thesis_ch6"
         return reproduce_ch6.run(args)
     if chapter_6_only:
-        raise ConfigurationError(f"--{chapter_6_only[0]} is a flag of reproduce thesis-ch6")
+        raise ConfigurationError(f"--{chapter_6_only[0].replace('_', '-')} is a flag of reproduce thesis-ch6")
     args.out = args.out or "out/thesis_ch4"
     data = reproduce_thesis_ch4(args.out, quick=args.quick, force=getattr(args, "force", False))
     for name, run_data in data["variants"].items():

@@ -294,6 +294,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--tasks", help="thesis-ch6: comma-separated task names (default: all four)")
     parser.add_argument("--configs", help=f"thesis-ch6: comma-separated configurations, of {','.join(CONFIGS)} "
                         f"(default {','.join(DEFAULT_CONFIGS)})")
+    parser.add_argument("--delay-ms", help="thesis-ch6: comma-separated one-way link delays [ms] of the conditions "
+                        f"to run (default all: {','.join(f'{d:g}' for _, _, d in CONDITIONS)}; --quick "
+                        f"{QUICK_CONDITIONS[0][2]:g})")
     parser.add_argument("--timeout", type=float, help="thesis-ch6: each run's simulated time limit [s]")
     parser.add_argument("--workers", type=int, help="thesis-ch6: local processes (default: every core)")
     parser.add_argument("--scheduler", help="thesis-ch6: a Dask scheduler address instead of local processes")
@@ -315,6 +318,14 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler:
         check_scheduler(args.scheduler)
     conditions = QUICK_CONDITIONS if args.quick else CONDITIONS
+    if getattr(args, "delay_ms", None) is not None:
+        delays = parse_list(args.delay_ms, "--delay-ms", float)
+        known = {d for _, _, d in CONDITIONS}
+        unknown = [d for d in delays if d not in known]
+        if unknown:
+            raise ConfigurationError(f"--delay-ms {args.delay_ms!r}: {unknown[0]:g} ms is not a condition; the "
+                                     f"conditions' delays are {', '.join(f'{d:g}' for d in sorted(known))} ms")
+        conditions = tuple(c for c in CONDITIONS if c[2] in delays)
     jobs = ch6_jobs(tasks, seeds, conditions, configs, timeout)
     out = Path(args.out)
     with RunFolder(out, "reproduce thesis-ch6", force=args.force, meta={"runs": len(jobs)}) as folder:
@@ -333,8 +344,9 @@ def run(args: argparse.Namespace) -> int:
                 "conditions": [list(c) for c in conditions],
                 "reaction_delay_s": OperatorParams().reaction_delay_s,
                 "command": " ".join(["drake-baxter reproduce thesis-ch6"] + (["--quick"] if args.quick else []) + [
-                    f"--{flag} {getattr(args, flag)}" for flag in ("seeds", "tasks", "configs", "timeout")
-                    if getattr(args, flag) is not None])}
+                    f"--{flag.replace('_', '-')} {getattr(args, flag)}" for flag in ("seeds", "tasks", "configs",
+                                                                                    "delay_ms", "timeout")
+                    if getattr(args, flag, None) is not None])}
         _write_rows(folder.path / "rows.csv", rows)
         write_json(folder.path / "results.json", {"meta": meta, "rows": rows, **summary})
         write_text(folder.path / "results.md", results_markdown(summary, meta))

@@ -28,13 +28,12 @@ def simulated_task(study, upcoming: dict, seed: int, *, progress: bool = False) 
     """The simulated operator does ``upcoming`` (Session.next_task's) into its run folder; returns the
     task report (task.json), or a failed result naming the error when the physics diverged."""
     from drake_baxter.errors import SimulationDiverged
-    from drake_baxter.jobs.reproduce_ch6 import CONFIGS
-    from drake_baxter.jobs.task import run_to_folder, task_scenario
+    from drake_baxter.jobs.reproduce_ch6 import config_scenario
+    from drake_baxter.jobs.task import run_to_folder
 
     condition = study.protocol.condition(upcoming["condition"])
-    fix, method = CONFIGS[condition.configuration]
-    scenario = task_scenario(upcoming["task"], None, condition.scenario_text or None, seed=seed, fix=fix,
-                             method=method, timeout_s=study.protocol.timeout_s)
+    scenario = config_scenario(condition.configuration, upcoming["task"], condition.scenario_text or None, seed=seed,
+                               timeout_s=study.protocol.timeout_s)
     try:  # force: a run folder a kill left unfinished is replaced
         return run_to_folder(upcoming["task"], scenario, seed, upcoming["run"], force=True, progress=progress)
     except SimulationDiverged as error:  # a result too: the task failed, the study goes on

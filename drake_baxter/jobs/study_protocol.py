@@ -51,7 +51,8 @@ class Condition:
     # Its name (letters, digits, _ and -; at most 64): the records' and the report's label.
     name: str = "recommended"
     # A configuration of drake_baxter/jobs/reproduce_ch6.py CONFIGS (recommended, thesis_wiring, pinv,
-    # drake_qp): the wiring (--fix) and the planner (--method) each task runs with.
+    # drake_qp, thesis_system, measured_step): the wiring (--fix), the planner (--method) and, for
+    # thesis_system, its Omni rate and collision force, each task runs with.
     configuration: str = "recommended"
     # YAML layered over each task's scenario (as --scenario-text), e.g. "{omni: {rate_hz: 500}}"; empty: none.
     scenario_text: str = ""
@@ -132,13 +133,11 @@ def _question(question: Question, where: str) -> None:
 
 
 def _check_scenario_text(condition: Condition, tasks: list[str], where: str) -> None:
-    from drake_baxter.jobs.reproduce_ch6 import CONFIGS
-    from drake_baxter.jobs.task import task_scenario
+    from drake_baxter.jobs.reproduce_ch6 import config_scenario
 
-    fix, method = CONFIGS[condition.configuration]
     for task in tasks:
         try:
-            task_scenario(task, None, condition.scenario_text, fix=fix, method=method)
+            config_scenario(condition.configuration, task, condition.scenario_text)
         except ConfigurationError as error:
             raise ConfigurationError(f"{where}: {error}") from None
 
