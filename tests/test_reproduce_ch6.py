@@ -142,3 +142,11 @@ def test_results_have_a_table_per_link_delay():
     assert "### 10 ms each way" in text and "### 50 ms each way" in text
     assert "| grip-a-bottle | thesis_system | 10 | 2 | 2/2 | 60.5 +- 0.5 |" in text
     assert "`thesis_system` runs its own Omni rate, 10 Hz (ours" in text
+
+
+def test_a_thesis_system_run_with_an_omni_slower_than_the_operator_runs():
+    """thesis_system's 10 Hz Omni samples the 100 Hz simulated operator's port at each of its ticks (the
+    block sampler needs whole operator periods per tick): 2 s run, a row with no error."""
+    row = run_ch6_job({"task": "grip-a-bottle", "config": "thesis_system", "haptic_hz": THESIS_SYSTEM_OMNI_HZ,
+                       "robot_hz": 100.0, "delay_ms": 50.0, "seed": 0, "timeout_s": 2.0})
+    assert row["error"] == "" and row["simulated_s"] == pytest.approx(2.0)
