@@ -11,10 +11,10 @@ from drake_baxter.errors import ConfigurationError
 from drake_baxter.jobs.reproduce_ch6 import (
     CONFIGS,
     DEFAULT_CONFIGS,
-    THESIS_SYSTEM_OMNI_HZ,
-    config_scenario,
     THESIS_HUMAN_TIME_S,
+    THESIS_SYSTEM_OMNI_HZ,
     ch6_jobs,
+    config_scenario,
     plot_results,
     results_markdown,
     run_ch6_job,
