@@ -154,7 +154,7 @@ from hypothesis import strategies as st  # noqa: E402
 @settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**31 - 1),
        method=st.sampled_from(["pinv", "wln", "forecast_new", "forecast_new_safety", "drake_qp"]),
-       feedback=st.sampled_from(["measured", "own_command"]),
+       feedback=st.sampled_from(["measured", "own_command", "measured_step"]),
        delay_ms=st.sampled_from([0.0, 20.0]), loss=st.sampled_from([0.0, 0.2]))
 def test_random_operator_never_drives_the_plant_past_a_limit(seed, method, feedback, delay_ms, loss):
     """Random stylus scripts with NaN bursts, any method and wiring, lossy links: the plant's command
