@@ -339,8 +339,13 @@ def test_task_console_in_a_real_browser_shows_the_simulated_operator_at_work_and
                 assert page.evaluate("hello.key_codes").count("KeyW") == 0
                 assert _wait(page, "consoleStats.lastStatus && consoleStats.lastStatus.head_pan_rad > 0.4", 240), \
                     "the head did not pan"
-                time.sleep(4.0)
-                moved = [np.abs(_tile_pixels(page, i) - first[i]).mean() for i in range(3)]
+                # The right hand's view changes as the operator reaches, lifts and hands over; while the bottle
+                # fills it (held in the gripper) it barely does, so the tile is sampled until it has changed.
+                moved = [0.0, 0.0, 0.0]
+                deadline = time.monotonic() + 120.0
+                while time.monotonic() < deadline and not (moved[0] > 3.0 and moved[2] > 3.0):
+                    time.sleep(1.0)
+                    moved = [max(m, np.abs(_tile_pixels(page, i) - first[i]).mean()) for i, m in enumerate(moved)]
                 assert moved[0] > 3.0, f"the right hand's tile did not change as the operator reached ({moved})"
                 assert moved[2] > 3.0, f"the head's tile did not change ({moved})"
                 page.keyboard.press("Escape")
