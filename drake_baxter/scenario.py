@@ -277,9 +277,9 @@ class SafetyConfig:
     suppress_contact_right: bool = False
     suppress_contact_left: bool = False
     # The trip level of each joint's estimated external torque, s0 .. w2 [N m], each in (0, 100]
-    # (ours: a fifth of each joint's effort limit, 50 50 50 50 15 15 15 N m; docs/safety.md has the
-    # chapter 6 tasks' peaks against it).
-    impact_threshold_Nm: list[float] = field(default_factory=lambda: [10.0, 10.0, 10.0, 10.0, 3.0, 3.0, 3.0])
+    # (ours: half of each joint's effort limit, 50 50 50 50 15 15 15 N m; a fifth tripped on the chapter 6
+    # bottle grasps: docs/safety.md has the tasks' peaks against both).
+    impact_threshold_Nm: list[float] = field(default_factory=lambda: [25.0, 25.0, 25.0, 25.0, 7.5, 7.5, 7.5])
     # How long a trip holds the arm [s], in [0, 10] (the SDK wiki: it "comes to a stop for 2 seconds
     # before attempting to move again").
     impact_hold_s: float = 2.0
