@@ -14,6 +14,7 @@ from drake_baxter.console.keyboard import HEAD_KEYS, ConsoleKeyboard, ConsoleKey
 from drake_baxter.console.server import ConsoleServer
 from drake_baxter.console.tap import ConsoleTap
 from drake_baxter.devices.meshcat_input import KEY_MAPS, STOP_BUTTON, SWITCH_BUTTON
+from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, validate
 
 __all__ = ["LiveConsole", "scenario_with_cameras"]
 
@@ -22,7 +23,6 @@ def scenario_with_cameras(scenario):
     """``scenario`` with its cameras, or with the three at their defaults if it lists none (validated)."""
     import copy
 
-    from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, validate
 
     if scenario.cameras:
         return scenario

@@ -51,6 +51,7 @@ from pydrake.trajectories import PiecewisePolynomial
 from drake_baxter.analysis.dispatch_count import count_dispatches
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.figures import save_figure
+from drake_baxter.jobs.console_bench import bench_console, format_console_table
 from drake_baxter.jobs.live_bench import bench_console_gate, bench_live, format_live_table, plot_live
 from drake_baxter.jobs.sweep import run_sweep
 from drake_baxter.jobs.task import run_task, task_scenario
@@ -62,15 +63,26 @@ from drake_baxter.numerics.planner import PlannerSettings, PlannerState
 from drake_baxter.numerics.planner_kernel import CompiledPlanner, resolve_compiled
 from drake_baxter.numerics.redundancy import RateResolver, RedundancyParams
 from drake_baxter.outputs import check_output_file, write_json
+from drake_baxter.perception.kinect_model import kinect_depth
+from drake_baxter.perception.object_pose import EstimatorSettings, estimate_boxes
 from drake_baxter.robot import baxter_spec as spec
-from drake_baxter.robot.model import READY_POSE
+from drake_baxter.robot.collision_geometry import (
+    filter_self_collision_capsules,
+    register_self_collision_capsules,
+    self_collision_pairs,
+)
+from drake_baxter.robot.model import READY_POSE, add_baxter, arm_position_indices
 from drake_baxter.ros.round_trip import bench_ros_round_trip, format_ros_table, plot_ros_round_trip
 from drake_baxter.runs.log import LOG_CHUNK_S
 from drake_baxter.runs.scenario_run import run_scenario
-from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, PlannerConfig, load_scenario, with_overrides
-from drake_baxter.stations.robot import add_robot_plant, make_robot_station
+from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, PlannerConfig, SafetyConfig, load_scenario, with_overrides
+from drake_baxter.stations.kinect import kinect_model
+from drake_baxter.stations.robot import add_robot_plant, held_robot_station, make_robot_station
 from drake_baxter.stations.teleop import build_teleop_diagram
 from drake_baxter.stations.timing import plan_timing
+from drake_baxter.systems.contact_safety import ContactSafety
+from drake_baxter.systems.object_pose_estimator import RobotShapes
+from drake_baxter.systems.self_collision_avoidance import SelfCollisionAvoidance
 from drake_baxter.tasks.catalog import TASKS
 from drake_baxter.validation import positive_finite
 
@@ -184,7 +196,6 @@ def _plant_replay_rtf(scenario, duration: float) -> tuple[float, float]:
     """
 
     # The speed governor off: the logged desired_state is then what the plant's PD is sent.
-    from drake_baxter.scenario import SafetyConfig
 
     recorded = with_overrides(scenario, log_rate_hz=1.0 / scenario.plant.time_step,
                               safety=SafetyConfig(speed_governor=False))
@@ -519,7 +530,6 @@ def _held_rtf(scenario, duration: float) -> float:
     """The real-time factor of the held robot station of ``scenario`` over ``duration`` [s] (after 0.05 s)."""
     from pydrake.systems.analysis import Simulator
 
-    from drake_baxter.stations.robot import held_robot_station
 
     diagram, _, context = held_robot_station(scenario)
     simulator = Simulator(diagram, context)
@@ -536,12 +546,6 @@ def bench_kinect(frames: int, duration: float = 2.0) -> dict:
     object pose estimator (robot removal at the measured angles, plane, clusters, boxes). Times [ms].
     Then the held robot station's real-time factor over ``duration`` [s] with the Kinect on and off
     (the estimator at 10 Hz, the Kinect rendering the frames it reads)."""
-    from drake_baxter.perception.kinect_model import kinect_depth
-    from drake_baxter.perception.object_pose import EstimatorSettings, estimate_boxes
-    from drake_baxter.stations.kinect import kinect_model
-    from drake_baxter.stations.robot import make_robot_station
-    from drake_baxter.stations.timing import plan_timing
-    from drake_baxter.systems.object_pose_estimator import RobotShapes
 
     scenario = load_scenario(overlay="kinect: {enabled: true}")
     station, plant, instances = make_robot_station(scenario, plan_timing(scenario))
@@ -590,14 +594,6 @@ def bench_safety(duration: float, ticks: int = 300) -> dict:
     default diagram's real-time factor with the avoidance on and off, alternated in one run."""
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 
-    from drake_baxter.robot.collision_geometry import (
-        filter_self_collision_capsules,
-        register_self_collision_capsules,
-        self_collision_pairs,
-    )
-    from drake_baxter.robot.model import add_baxter, arm_position_indices
-    from drake_baxter.scenario import SafetyConfig
-    from drake_baxter.systems.self_collision_avoidance import SelfCollisionAvoidance
 
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
@@ -647,8 +643,6 @@ def bench_contact_safety(ticks: int = 1000) -> dict:
     mass matrix, its rate along the motion, the bias and gravity terms, the update), at the ready pose
     of the default scenario's plant with the arm moving (0.5 rad/s on every joint). It runs at every
     plant step (500 Hz), per arm."""
-    from drake_baxter.stations.robot import add_robot_plant
-    from drake_baxter.systems.contact_safety import ContactSafety
 
     scenario = load_scenario()
     builder = DiagramBuilder()
@@ -867,8 +861,6 @@ def run(args) -> int:
         if cameras:
             measure, table, plot, what = (lambda: bench_cameras(100, 10.0, 10.0)), format_camera_table, None, "cameras"
         elif console_s is not None:
-            from drake_baxter.jobs.console_bench import bench_console, format_console_table
-
             positive_finite(console_s, "--console", maximum=3600.0)
             measure, table, plot, what = (lambda: bench_console(console_s)), format_console_table, None, "console"
         elif live_s is not None:

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_baxter.errors import ConfigurationError
+from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, wait_for_line
 
 __all__ = ["KEYS", "bench_console", "format_console_table"]
 
@@ -44,7 +45,6 @@ def bench_console(seconds: float = 60.0, key_period_s: float = 0.25, screenshot=
     ``every_frame``: ``teleop --console-every-frame`` (every camera frame rendered, the gate off)."""
     from playwright.sync_api import sync_playwright
 
-    from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, wait_for_line
 
     if not seconds >= 10.0:
         raise ConfigurationError(f"bench --console {seconds:g}: give at least 10 seconds")

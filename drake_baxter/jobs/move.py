@@ -52,6 +52,7 @@ from pydrake.multibody.inverse_kinematics import (
 from pydrake.multibody.plant import MultibodyPlant
 
 from drake_baxter.errors import CommandError, ConfigurationError
+from drake_baxter.jobs.move_on_robot import play_on_robot, playback_to_json, write_playback_plots
 from drake_baxter.jobs.plots import plot_joint_series
 from drake_baxter.numerics.kinematics import BaxterArm
 from drake_baxter.numerics.methods import MOVE_METHODS, RECOMMENDED_MOVE_METHOD, describe, planner_method
@@ -746,7 +747,6 @@ def _run(args: argparse.Namespace, json_path, plots) -> int:
           f"max speed/limit {result.max_joint_speed_ratio:.2f}", file=out)
     playback = None
     if getattr(args, "on_robot", False):
-        from drake_baxter.jobs.move_on_robot import play_on_robot, playback_to_json  # builds a plant: only when asked
 
         playback = play_on_robot(args.arm, result.q, result.dt)
         data["on_robot"] = playback_to_json(playback)
@@ -762,7 +762,6 @@ def _run(args: argparse.Namespace, json_path, plots) -> int:
     if plots is not None:
         paths = write_move_plots(plots.path, result)
         if playback is not None:
-            from drake_baxter.jobs.move_on_robot import write_playback_plots
 
             paths += write_playback_plots(plots.path, playback)
         for path in paths:

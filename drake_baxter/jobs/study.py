@@ -15,7 +15,14 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from drake_baxter.errors import ConfigurationError, Interrupted
+from drake_baxter.errors import ConfigurationError, Interrupted, SimulationDiverged
+from drake_baxter.jobs.reproduce_ch6 import config_scenario
+from drake_baxter.jobs.study_live import run_live
+from drake_baxter.jobs.study_protocol import EXPERIENCE
+from drake_baxter.jobs.study_records import Study
+from drake_baxter.jobs.study_report import study_summary, write_report
+from drake_baxter.jobs.task import run_to_folder
+from drake_baxter.outputs import RunFolder
 
 __all__ = ["add_arguments", "run", "run_participant", "simulated_task"]
 
@@ -23,9 +30,6 @@ __all__ = ["add_arguments", "run", "run_participant", "simulated_task"]
 def simulated_task(study, upcoming: dict, seed: int, *, progress: bool = False) -> dict:
     """The simulated operator does ``upcoming`` (Session.next_task's) into its run folder; returns the
     task report (task.json), or a failed result naming the error when the physics diverged."""
-    from drake_baxter.errors import SimulationDiverged
-    from drake_baxter.jobs.reproduce_ch6 import config_scenario
-    from drake_baxter.jobs.task import run_to_folder
 
     condition = study.protocol.condition(upcoming["condition"])
     scenario = config_scenario(condition.configuration, upcoming["task"], condition.scenario_text or None, seed=seed,
@@ -71,10 +75,8 @@ def _open_session(study, args):
 
 
 def _run(args: argparse.Namespace) -> int:
-    from drake_baxter.jobs.study_records import Study
 
     if not args.simulated:
-        from drake_baxter.jobs.study_live import run_live
 
         return run_live(args)
     if args.experience is None and not (Path(args.study) / "participants" / f"{args.participant}.json").exists():
@@ -99,9 +101,6 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from drake_baxter.jobs.study_records import Study
-    from drake_baxter.jobs.study_report import study_summary, write_report
-    from drake_baxter.outputs import RunFolder
 
     study = Study(args.study)
     out = Path(args.out) if args.out else study.path / "report"
@@ -114,7 +113,6 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from drake_baxter.jobs.study_protocol import EXPERIENCE
 
     jobs = parser.add_subparsers(dest="study_command", required=True)
     run_parser = jobs.add_parser("run", help="one participant through the study's protocol")

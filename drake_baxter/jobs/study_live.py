@@ -32,8 +32,22 @@ from __future__ import annotations
 import copy
 import shutil
 
+from drake_baxter.console.live import LiveConsole
+from drake_baxter.console.study_pages import StudyChannel
+from drake_baxter.devices import arm_modes
+from drake_baxter.devices.live_input import LiveStylus
+from drake_baxter.devices.recording import RecordingWriter, StylusRecorder
 from drake_baxter.errors import ConfigurationError, Interrupted, SimulationDiverged
+from drake_baxter.jobs.reproduce_ch6 import CONFIGS
+from drake_baxter.jobs.study_protocol import EXPERIENCE
+from drake_baxter.jobs.study_records import Study
+from drake_baxter.jobs.task import task_scenario
 from drake_baxter.jobs.teleop import LiveSession, live_scenario
+from drake_baxter.outputs import RunFolder
+from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, validate
+from drake_baxter.tasks.catalog import task_state
+from drake_baxter.tasks.failure import fallen_objects
+from drake_baxter.tasks.judge import CHECK_S
 
 __all__ = ["COMMAND", "LiveParticipant", "StudyAttempt", "run_live"]
 
@@ -62,9 +76,6 @@ class StudyAttempt(LiveSession):
         return super().run(log_dir)
 
     def _after_step(self, t: float) -> str | None:
-        from drake_baxter.tasks.catalog import task_state
-        from drake_baxter.tasks.failure import fallen_objects
-        from drake_baxter.tasks.judge import CHECK_S
 
         reason = super()._after_step(t)
         if reason == "Stop":  # the console's Escape
@@ -91,7 +102,6 @@ class StudyAttempt(LiveSession):
 
 def _with_cameras(scenario, cameras):
     """``scenario`` with ``cameras`` (the console's) if it has none; its own must be the console's."""
-    from drake_baxter.scenario import validate
 
     if not scenario.cameras:
         scenario = copy.deepcopy(scenario)
@@ -112,8 +122,6 @@ class LiveParticipant:
 
     # --- scenarios and attempts -------------------------------------------------------------------
     def scenario(self, task: str, condition_name: str):
-        from drake_baxter.jobs.reproduce_ch6 import CONFIGS
-        from drake_baxter.jobs.task import task_scenario
 
         condition = self.study.protocol.condition(condition_name)
         fix, method = CONFIGS[condition.configuration]
@@ -122,10 +130,6 @@ class LiveParticipant:
 
     def attempt(self, scenario, folder, task: str | None, screen: tuple[str, dict], wall_limit_s: float | None = None):
         """One live session in run folder ``folder``: (its StudyAttempt, its summary, what diverged or None)."""
-        from drake_baxter.devices import arm_modes
-        from drake_baxter.devices.live_input import LiveStylus
-        from drake_baxter.devices.recording import RecordingWriter, StylusRecorder
-        from drake_baxter.outputs import RunFolder
 
         devices = [LiveStylus(device, timeout_s=scenario.planner.command_timeout_s) for device in self.console.devices()]
         styluses = arm_modes.styluses_for_mode("independent", SIDES, devices, scenario.omni.R_BD())
@@ -260,12 +264,6 @@ def run_live(args) -> int:
     """``study run`` without --simulated (see the module docstring)."""
     from pydrake.geometry import Meshcat, MeshcatParams
 
-    from drake_baxter.console.live import LiveConsole
-    from drake_baxter.console.study_pages import StudyChannel
-    from drake_baxter.jobs.study_protocol import EXPERIENCE
-    from drake_baxter.jobs.study_records import Study
-    from drake_baxter.jobs.task import task_scenario
-    from drake_baxter.scenario import CAMERA_NAMES, CameraConfig
 
     if args.seed is not None:
         raise ConfigurationError("--seed is the simulated operator's: a live participant has none")

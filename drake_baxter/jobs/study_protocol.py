@@ -23,7 +23,9 @@ from dataclasses import dataclass, field
 from pydrake.common.yaml import yaml_load_typed
 
 from drake_baxter.errors import ConfigurationError
+from drake_baxter.jobs.reproduce_ch6 import CONFIGS, config_scenario
 from drake_baxter.scenario import SCENARIO_DIR
+from drake_baxter.tasks.catalog import TASKS
 from drake_baxter.yaml_loading import load_yaml_text, read_yaml_file
 
 __all__ = ["DEFAULT_PROTOCOL", "DESIGNS", "EXPERIENCE", "PROTOCOL_NAME", "Condition", "Protocol", "Question",
@@ -133,7 +135,6 @@ def _question(question: Question, where: str) -> None:
 
 
 def _check_scenario_text(condition: Condition, tasks: list[str], where: str) -> None:
-    from drake_baxter.jobs.reproduce_ch6 import config_scenario
 
     for task in tasks:
         try:
@@ -144,8 +145,6 @@ def _check_scenario_text(condition: Condition, tasks: list[str], where: str) -> 
 
 def validate_protocol(protocol: Protocol) -> Protocol:
     """Checks every field (the comments' ranges); returns the protocol, or raises naming the bad field."""
-    from drake_baxter.jobs.reproduce_ch6 import CONFIGS
-    from drake_baxter.tasks.catalog import TASKS
 
     _plain_name(protocol.name, "name")
     if not protocol.tasks:

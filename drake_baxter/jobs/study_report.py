@@ -14,7 +14,9 @@ from pathlib import Path
 
 from drake_baxter.analysis.statistics import mean_and_standard_error, one_way_anova, student_t_test, welch_t_test
 from drake_baxter.errors import ConfigurationError
+from drake_baxter.jobs.plots import plt
 from drake_baxter.jobs.study_protocol import EXPERIENCE
+from drake_baxter.outputs import write_json, write_text
 
 __all__ = ["THESIS", "rows_of", "study_summary", "write_report"]
 
@@ -214,7 +216,6 @@ def results_markdown(protocol, summary: dict) -> str:
 def _bars(path: Path, title: str, ylabel: str, tasks: list[str], series: dict, thesis: dict | None) -> Path:
     """Grouped bars: one group per task, one bar per series {label: {task: {"mean", "se"}}}; the thesis's
     means (``thesis``: {task: value}) as black marks."""
-    from drake_baxter.jobs.plots import plt  # pyplot on the Agg backend
 
     fig, ax = plt.subplots(figsize=(9, 4))
     width = 0.8 / max(1, len(series))
@@ -263,7 +264,6 @@ def plot_report(out: Path, protocol, summary: dict) -> list[Path]:
 
 def write_report(out: Path, protocol, summary: dict) -> list[Path]:
     """results.md, results.json and the figures into ``out``; returns their paths."""
-    from drake_baxter.outputs import write_json, write_text
 
     paths = [write_text(out / "results.md", results_markdown(protocol, summary)),
              write_json(out / "results.json", summary)]

@@ -20,7 +20,26 @@ from pathlib import Path
 
 import numpy as np
 
-from drake_baxter.errors import ConfigurationError, signals_deferred
+from drake_baxter.analysis.run_metrics import summarize
+from drake_baxter.console.live import LiveConsole, scenario_with_cameras
+from drake_baxter.devices.operator_mind import OperatorMind
+from drake_baxter.errors import ConfigurationError, DrakeBaxterError, Interrupted, SimulationDiverged, signals_deferred
+from drake_baxter.figures import plt
+from drake_baxter.jobs.fixes import sweep_scenario
+from drake_baxter.jobs.simulate import write_outputs
+from drake_baxter.numerics.operator_model import OperatorParams
+from drake_baxter.outputs import RunFolder, contained_path, write_json
+from drake_baxter.runs.log import PARTS_NAME, ChunkedRunLog
+from drake_baxter.runs.loop import fixed_steps, run_logged
+from drake_baxter.runs.scenario_run import scene_collisions
+from drake_baxter.scenario import MAX_LINK_DELAY_S, as_flag_error, load_scenario, oriented_boxes
+from drake_baxter.stations.arm_log import robot_side_signals
+from drake_baxter.stations.teleop import build_teleop_diagram
+from drake_baxter.systems.simulated_operator import OPERATOR_RATE_HZ, SimulatedOperator
+from drake_baxter.systems.stylus_port import PortStylus
+from drake_baxter.tasks.catalog import TASKS, task_named
+from drake_baxter.tasks.judge import CHECK_S, TaskJudge
+from drake_baxter.validation import is_whole_multiple, nonnegative_finite, positive_finite
 
 __all__ = ["COMMAND", "GIVE_UP_GRACE_S", "TIMEOUT_S", "add_arguments", "run", "run_task", "run_to_folder",
            "task_report", "task_scenario"]
@@ -41,10 +60,6 @@ def task_scenario(name: str, scenario_path: str | None = None, overlay: str | No
     wiring, sweep_scenario, for ``fix``, the rates and the delay)."""
     import dataclasses
 
-    from drake_baxter.jobs.fixes import sweep_scenario
-    from drake_baxter.scenario import MAX_LINK_DELAY_S, as_flag_error, load_scenario
-    from drake_baxter.tasks.catalog import task_named
-    from drake_baxter.validation import nonnegative_finite, positive_finite
 
     spec_ = task_named(name)
     base = load_scenario(scenario_path or spec_.scenario_path, overlay=overlay)
@@ -91,18 +106,6 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
     from tqdm import tqdm
 
-    from drake_baxter.devices.operator_mind import OperatorMind
-    from drake_baxter.numerics.operator_model import OperatorParams
-    from drake_baxter.runs.log import ChunkedRunLog
-    from drake_baxter.runs.loop import fixed_steps, run_logged
-    from drake_baxter.scenario import oriented_boxes
-    from drake_baxter.stations.arm_log import robot_side_signals
-    from drake_baxter.stations.teleop import build_teleop_diagram
-    from drake_baxter.systems.simulated_operator import OPERATOR_RATE_HZ, SimulatedOperator
-    from drake_baxter.systems.stylus_port import PortStylus
-    from drake_baxter.tasks.catalog import task_named
-    from drake_baxter.tasks.judge import CHECK_S, TaskJudge
-    from drake_baxter.validation import is_whole_multiple
 
     spec_ = task_named(name)
     sides = [arm.side for arm in scenario.arms]
@@ -243,7 +246,6 @@ def task_report(name: str, scenario, seed: int, result: dict, summary: dict) -> 
 def plot_task(out: Path, report: dict, trace: list, objects=("white_bottle",)) -> Path:
     """task.png: the steps on a time line (one row per arm; a step of both arms in both) over the
     ``objects``' heights (and the door's angle when there is a door); ``trace`` is a TaskJudge's."""
-    from drake_baxter.figures import plt  # pyplot on the Agg backend
     fig, (steps_ax, obj_ax) = plt.subplots(2, 1, figsize=(10, 5), sharex=True, height_ratios=[1, 2])
     for i, entry in enumerate(report["steps"]):
         rows = {"right": [1], "left": [0]}.get(entry["step"].split(":")[0], [0, 1])
@@ -273,7 +275,6 @@ def plot_task(out: Path, report: dict, trace: list, objects=("white_bottle",)) -
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from drake_baxter.tasks.catalog import TASKS
 
     parser.add_argument("name", choices=list(TASKS), help="the task, by the thesis's name")
     parser.add_argument("--seed", type=int, default=0, help="seeds the operator (tremor) and the links")
@@ -298,12 +299,6 @@ def run_to_folder(name: str, scenario, seed: int, out: Path, *, force: bool = Fa
     """Runs task ``name`` (run_task) into the run folder ``out`` (RunFolder: log, summary, plots,
     task.json, task.png); returns task.json's content. An interruption or a divergence raises after
     the run so far is written."""
-    from drake_baxter.analysis.run_metrics import summarize
-    from drake_baxter.errors import DrakeBaxterError, Interrupted, SimulationDiverged
-    from drake_baxter.jobs.simulate import write_outputs
-    from drake_baxter.outputs import RunFolder, write_json
-    from drake_baxter.runs.log import PARTS_NAME
-    from drake_baxter.runs.scenario_run import scene_collisions
 
     with RunFolder(out, COMMAND, force=force, meta={"task": name, "seed": seed}) as folder:
         result = run_task(name, scenario, seed=seed, meshcat=meshcat, progress=progress,
@@ -330,7 +325,6 @@ def run_to_folder(name: str, scenario, seed: int, out: Path, *, force: bool = Fa
 
 
 def run(args: argparse.Namespace) -> int:
-    from drake_baxter.outputs import contained_path
 
     scenario = task_scenario(args.name, args.scenario, args.scenario_text, seed=args.seed, method=args.method,
                              fix=args.fix, haptic_hz=args.haptic_hz, robot_hz=args.robot_hz, delay_ms=args.delay_ms,
@@ -348,7 +342,6 @@ def run(args: argparse.Namespace) -> int:
         meshcat = StartMeshcat()
         print(f"drake-baxter task: Meshcat is serving the scene at {meshcat.web_url()}", flush=True)
     if getattr(args, "console", False):  # the simulated operator drives the arms: the page's keys pan the head
-        from drake_baxter.console.live import LiveConsole, scenario_with_cameras
 
         scenario = scenario_with_cameras(scenario)
         console = LiveConsole(scenario.cameras, [arm.side for arm in scenario.arms], [], meshcat_url=meshcat.web_url(),

@@ -28,11 +28,46 @@ from pathlib import Path
 import numpy as np
 from pydrake.common.yaml import yaml_dump_typed
 
+from drake_baxter.analysis.run_metrics import summarize
+from drake_baxter.console.live import LiveConsole, scenario_with_cameras
 from drake_baxter.devices import arm_modes
 from drake_baxter.devices.live_input import LiveStylus
+from drake_baxter.devices.meshcat_input import (
+    STOP_BUTTON,
+    SWITCH_BUTTON,
+    Clicks,
+    GamepadDevice,
+    KeyboardDevice,
+    key_map_text,
+)
 from drake_baxter.devices.recording import RecordingWriter, StylusRecorder
-from drake_baxter.errors import ConfigurationError, Interrupted, SimulationDiverged
-from drake_baxter.scenario import MAX_DURATION_S, MAX_LOG_SAMPLES, ArmConfig, Scenario, oriented_boxes, validate
+from drake_baxter.devices.spacemouse import SpaceMouseDevice, open_spacemouse
+from drake_baxter.errors import ConfigurationError, DrakeBaxterError, Interrupted, SimulationDiverged
+from drake_baxter.jobs.link_common import PacedRun, PacingMonitor
+from drake_baxter.jobs.simulate import write_outputs
+from drake_baxter.outputs import RunFolder, check_output_file, check_outside_folder, contained_path, write_text
+from drake_baxter.robot.model import READY_POSE
+from drake_baxter.runs.log import ChunkedRunLog
+from drake_baxter.runs.loop import run_logged
+from drake_baxter.runs.scenario_run import scene_collisions
+from drake_baxter.scenario import (
+    CAMERA_NAMES,
+    MAX_DURATION_S,
+    MAX_LOG_SAMPLES,
+    ArmConfig,
+    CameraConfig,
+    Scenario,
+    load_scenario,
+    oriented_boxes,
+    validate,
+)
+from drake_baxter.stations.arm_log import robot_side_signals
+from drake_baxter.stations.live_display import LiveDisplay
+from drake_baxter.stations.operator import styluses_of
+from drake_baxter.stations.teleop import build_teleop_diagram
+from drake_baxter.systems.camera_video import CameraVideoRecorder, video_path
+from drake_baxter.tasks.catalog import task_named
+from drake_baxter.tasks.judge import CHECK_S, TaskJudge
 from drake_baxter.validation import positive_finite
 
 __all__ = ["ARM_CHOICES", "INPUTS", "add_arguments", "live_scenario", "run"]
@@ -107,7 +142,6 @@ def live_scenario(scenario: Scenario, sides, mode: str, duration_s: float | None
 
 
 def _ready(side: str) -> list[float]:
-    from drake_baxter.robot.model import READY_POSE
 
     return READY_POSE[side].tolist()
 
@@ -130,7 +164,6 @@ def _start_meshcat(port: int, host: str = "127.0.0.1"):
 
 def _devices(input_name: str, mode: str, sides, meshcat, timeout_s: float):
     """The guarded live devices of ``input_name`` for ``mode`` (independent: in the order of ``sides``)."""
-    from drake_baxter.devices.meshcat_input import SWITCH_BUTTON, Clicks, GamepadDevice, KeyboardDevice
 
     count = arm_modes.device_count(mode, sides)
     if input_name == "keyboard":
@@ -142,8 +175,6 @@ def _devices(input_name: str, mode: str, sides, meshcat, timeout_s: float):
         roles = ["single"] if count == 1 else list(sides)
         devices = [GamepadDevice(meshcat, role) for role in roles]
     else:  # spacemouse
-        from drake_baxter.devices.spacemouse import SpaceMouseDevice, open_spacemouse
-
         if count != 1:
             raise ConfigurationError("--input spacemouse is one device: use --arms right or left, or "
                                      "--mode mirror, coupled or switch")
@@ -153,8 +184,6 @@ def _devices(input_name: str, mode: str, sides, meshcat, timeout_s: float):
 
 def _console(args, scenario: Scenario, meshcat):
     """The scenario with cameras (the three at their defaults if it has none) and its LiveConsole, serving."""
-    from drake_baxter.console.live import LiveConsole
-    from drake_baxter.scenario import CAMERA_NAMES, CameraConfig
 
     if scenario.head_pan_commands:
         raise ConfigurationError("--console pans the head from its keys: the scenario's head_pan_commands "
@@ -173,7 +202,6 @@ def _console(args, scenario: Scenario, meshcat):
 
 
 def _styluses(args, scenario: Scenario, meshcat, console=None):
-    from drake_baxter.stations.operator import styluses_of
 
     sides = [arm.side for arm in scenario.arms]
     R_BD = scenario.omni.R_BD()
@@ -191,14 +219,11 @@ def _styluses(args, scenario: Scenario, meshcat, console=None):
 
 
 def run(args: argparse.Namespace) -> int:
-    from drake_baxter.outputs import RunFolder, check_output_file, check_outside_folder, contained_path
-    from drake_baxter.scenario import load_scenario
 
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigurationError(f"--duration {args.duration!r}: must be a positive number of seconds")
     task = getattr(args, "task", None)
     if task is not None:
-        from drake_baxter.tasks.catalog import task_named
 
         base = load_scenario(args.scenario or task_named(task).scenario_path, overlay=args.scenario_text)
     else:
@@ -227,7 +252,6 @@ def run(args: argparse.Namespace) -> int:
         session, went, recorder = None, None, None
         try:
             if videos:
-                from drake_baxter.systems.camera_video import CameraVideoRecorder
 
                 recorder = CameraVideoRecorder(scenario.cameras, videos)
             session = LiveSession(scenario, styluses, meshcat, devices=devices, input_name=args.input, mode=args.mode,
@@ -236,7 +260,6 @@ def run(args: argparse.Namespace) -> int:
             if console is not None:
                 print(f"drake-baxter {COMMAND}: the operator's console is at {console.server.url}", flush=True)
             if args.input == "keyboard":
-                from drake_baxter.devices.meshcat_input import key_map_text
 
                 halves = sorted({device.device.half for device in devices})
                 print("keys (click the page first; the control panel lists them too):\n" + key_map_text(halves),
@@ -265,11 +288,8 @@ def run(args: argparse.Namespace) -> int:
 def _video_paths(record, scenario: Scenario, force: bool, console: bool) -> dict:
     """Each camera's video beside the recording (systems/camera_video.video_path), checked; none without
     --record or cameras (``console``: the console's cameras)."""
-    from drake_baxter.outputs import check_output_file
-    from drake_baxter.systems.camera_video import video_path
 
     if console and record is not None:
-        from drake_baxter.console.live import scenario_with_cameras
 
         scenario = scenario_with_cameras(scenario)
     if record is None or not scenario.cameras or (record.exists() and not record.is_file()):
@@ -301,10 +321,6 @@ class LiveSession:
 
     def __init__(self, scenario: Scenario, styluses: dict, meshcat, *, devices=(), input_name: str, mode: str,
                  task: str | None = None, console=None, videos=None):
-        from drake_baxter.devices.meshcat_input import STOP_BUTTON
-        from drake_baxter.jobs.link_common import PacingMonitor
-        from drake_baxter.stations.live_display import LiveDisplay
-        from drake_baxter.stations.teleop import build_teleop_diagram
 
         self.scenario, self.meshcat, self.devices = scenario, meshcat, list(devices)
         self.console = console
@@ -327,7 +343,6 @@ class LiveSession:
                                             meshcat_period_s=MESHCAT_PERIOD_S, frame_wanted=gate)
         self.judge = None
         if task is not None:  # the simulated operator's detector, on the person's run
-            from drake_baxter.tasks.judge import TaskJudge
 
             self.judge = TaskJudge(task, scenario, self.handles.plant, self.handles.scene_graph)
         meshcat.AddButton(STOP_BUTTON[0], STOP_BUTTON[1])
@@ -344,10 +359,6 @@ class LiveSession:
     def run(self, log_dir: Path) -> str | None:
         """Runs paced until the Stop button, the duration or a signal, streaming the log into ``log_dir``;
         sets ``stopped_by`` and returns what went non-finite if the physics diverged (one line), else None."""
-        from drake_baxter.jobs.link_common import PacedRun
-        from drake_baxter.runs.log import ChunkedRunLog
-        from drake_baxter.runs.loop import run_logged
-        from drake_baxter.stations.arm_log import robot_side_signals
 
         boxes = oriented_boxes(self.scenario)
         self.run_log = ChunkedRunLog(log_dir, self.handles.loggers, lambda side, signals: robot_side_signals(
@@ -371,7 +382,6 @@ class LiveSession:
 
     def _after_step(self, t: float) -> str | None:
         """After each paced slice: the Stop button, the task's detector, the page's display, the status line."""
-        from drake_baxter.tasks.judge import CHECK_S
 
         paced, context = self.paced, self.paced.simulator.get_context()
         if self.meshcat.GetButtonClicks(self._stop_name) > 0:
@@ -403,11 +413,6 @@ class LiveSession:
 
     def finish(self, out_dir: Path, record) -> dict:
         """Writes log.npz, summary.json (with its ``live`` section), the plots and replay.yaml."""
-        from drake_baxter.analysis.run_metrics import summarize
-        from drake_baxter.errors import DrakeBaxterError
-        from drake_baxter.jobs.simulate import write_outputs
-        from drake_baxter.outputs import write_text
-        from drake_baxter.runs.scenario_run import scene_collisions
 
         paced = self.paced
         ran = copy.deepcopy(self.scenario)

@@ -31,7 +31,9 @@ from pydrake.systems.sensors import CameraInfo, ImageRgba8U
 
 from drake_baxter.perception.ros_image import BAXTER_ENCODING, ImageMessageError, image_fields, rgb_from_image
 from drake_baxter.ros.joint_bridge import Latest
-from drake_baxter.ros.messages import RejectCounter, RosMessageError
+from drake_baxter.ros.messages import RejectCounter, RosMessageError, message_class
+from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, validate
+from drake_baxter.stations.cameras import camera_info
 from drake_baxter.validation import positive_finite
 
 __all__ = ["CameraImageInbox", "CameraImagePublisher", "CameraImageReceiver", "add_camera_publisher", "add_camera_receiver", "camera_info_fields",
@@ -144,9 +146,6 @@ def add_camera_publisher(builder, robot, cameras, rospy, queue_size: int = 1):
     station's ``camera.{name}.rgb`` for each of ``cameras`` (CameraConfigs); None without cameras."""
     if not cameras:
         return None
-    from drake_baxter.ros.messages import message_class
-    from drake_baxter.stations.cameras import camera_info
-
     Image, Info = message_class("sensor_msgs/Image"), message_class("sensor_msgs/CameraInfo")
     images = {c.name: rospy.Publisher(camera_topic(c.name), Image, queue_size=queue_size) for c in cameras}
     infos = {c.name: rospy.Publisher(camera_info_topic(c.name), Info, queue_size=queue_size) for c in cameras}
@@ -179,8 +178,6 @@ def with_baxter_cameras(scenario, on: bool = True):
     defaults when it names none; with ``on`` false, none (``fake-baxter --no-cameras``)."""
     import dataclasses
 
-    from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, validate
-
     cameras = (list(scenario.cameras) or [CameraConfig(name=name) for name in CAMERA_NAMES]) if on else []
     return validate(dataclasses.replace(scenario, cameras=cameras))
 
@@ -192,7 +189,6 @@ def add_camera_receiver(builder, cameras, rospy, queue_size: int = 1) -> dict:
     counts). Returns {name: CameraImageInbox}; nothing is added without cameras."""
     if not cameras:
         return {}
-    from drake_baxter.ros.messages import message_class
 
     Image = message_class("sensor_msgs/Image")
     inboxes = {c.name: CameraImageInbox(c.name, c.width, c.height) for c in cameras}

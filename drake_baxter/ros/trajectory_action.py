@@ -37,7 +37,7 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_baxter.numerics.joint_trajectory import TrajectoryGoalError, check_goal, tolerances
 from drake_baxter.robot import baxter_spec as spec
-from drake_baxter.ros.messages import RAW_POSITION_MODE, RejectCounter, message_class
+from drake_baxter.ros.messages import RAW_POSITION_MODE, RejectCounter, ensure_ros_python, message_class
 
 __all__ = ["RATE_HZ", "JointTrajectoryServer", "SimulationClock", "start_trajectory_servers", "trajectory_action_name"]
 
@@ -177,8 +177,6 @@ def start_trajectory_servers(builder, rospy, inboxes: dict, current, enabled) ->
     """{side: its started JointTrajectoryServer} for each arm's LimbInbox in ``inboxes``, on the clock
     of a SimulationClock added to ``builder`` (named ``trajectory_clock``); ``current(side)`` gives that
     arm's (q, v) now. Needs Debian's python3-actionlib."""
-    from drake_baxter.ros.messages import ensure_ros_python
-
     ensure_ros_python(("actionlib",))
     import actionlib
 

@@ -33,6 +33,7 @@ from drake_baxter.stations.operator import make_operator_station, styluses_of
 from drake_baxter.stations.robot import make_robot_station
 from drake_baxter.stations.timing import TimingPlan, plan_timing, styluses_in_batches
 from drake_baxter.stations.visualization import add_meshcat_visualization
+from drake_baxter.systems.head_pan import HeadPanScript
 
 __all__ = ["STATIONS", "TeleopDiagram", "add_stations", "build_teleop_diagram", "connect_stations", "set_initial_state"]
 
@@ -146,7 +147,6 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None, 
         add_meshcat_visualization(builder, meshcat, stations, sides, publish_period_s=meshcat_period_s,
                                   safety=scenario.safety if shown else None)
     if scenario.head_pan_commands:  # a replay's head pan (docs/cameras.md, "Recording the cameras")
-        from drake_baxter.systems.head_pan import HeadPanScript
 
         script = builder.AddNamedSystem("head.pan_script", HeadPanScript(scenario.head_pan_commands))
         builder.Connect(script.get_output_port(), stations["robot"].GetInputPort("head.pan_command"))
