@@ -33,8 +33,18 @@ from pathlib import Path
 
 from drake_baxter.errors import Interrupted, OutputError, interruption
 
-__all__ = ["LOCK_NAME", "MANIFEST_NAME", "RunFolder", "atomic_path", "check_output_file", "check_outside_folder",
-           "contained_path", "read_run_status", "write_json", "write_text"]
+__all__ = [
+    "LOCK_NAME",
+    "MANIFEST_NAME",
+    "RunFolder",
+    "atomic_path",
+    "check_output_file",
+    "check_outside_folder",
+    "contained_path",
+    "read_run_status",
+    "write_json",
+    "write_text",
+]
 
 MANIFEST_NAME = "run.json"
 LOCK_NAME = ".drake-baxter.lock"
@@ -132,8 +142,10 @@ def check_outside_folder(path, what: str, folder, folder_what: str = "--out") ->
         return
     target, root = Path(path).resolve(), Path(folder).resolve()
     if target == root or root in target.parents:
-        raise OutputError(f"{what} {path} is inside the output folder {folder} ({folder_what}), whose files the run "
-                          f"writes and --force replaces: put it elsewhere (e.g. {Path(folder).parent / target.name})")
+        raise OutputError(
+            f"{what} {path} is inside the output folder {folder} ({folder_what}), whose files the run "
+            f"writes and --force replaces: put it elsewhere (e.g. {Path(folder).parent / target.name})"
+        )
 
 
 # --------------------------------------------------------------------------- atomic files
@@ -254,8 +266,17 @@ class RunFolder:
             changed; it raises to refuse the folder (e.g. a sweep of another scenario).
     """
 
-    def __init__(self, path, command: str, *, force: bool = False, resume: bool = False, what: str = "--out",
-                 meta: dict | None = None, check_previous=None):
+    def __init__(
+        self,
+        path,
+        command: str,
+        *,
+        force: bool = False,
+        resume: bool = False,
+        what: str = "--out",
+        meta: dict | None = None,
+        check_previous=None,
+    ):
         self.path = Path(path) if str(path).strip() else None
         self.command, self.force, self.resume, self.what = command, force, resume, what
         self.check_previous = check_previous
@@ -290,8 +311,10 @@ class RunFolder:
             os.close(self._lock_fd)
             self._lock_fd = None
             holder = (self._read_manifest() or {}).get("pid", "?")
-            raise OutputError(f"{what} {path}: another drake-baxter run (pid {holder}) is writing there now; "
-                              "wait for it to end or choose another folder") from None
+            raise OutputError(
+                f"{what} {path}: another drake-baxter run (pid {holder}) is writing there now; "
+                "wait for it to end or choose another folder"
+            ) from None
         try:
             self._claim()
             self._started = _now()
@@ -323,14 +346,18 @@ class RunFolder:
                 present = sorted(entry.name for entry in entries if entry.name not in _OURS)
             if present:
                 shown = ", ".join(present[:5]) + (", ..." if len(present) > 5 else "")
-                raise OutputError(f"{what} {path} is not empty and holds no drake-baxter run ({shown}); "
-                                  "choose a new or empty folder")
+                raise OutputError(
+                    f"{what} {path} is not empty and holds no drake-baxter run ({shown}); choose a new or empty folder"
+                )
             return
         present = _listing(path)
         # We hold the lock: a run that still says "running" died without finishing.
         status = "killed" if previous.get("status") == "running" else previous.get("status")
-        described = (f"a drake-baxter {previous.get('command')} run ({status}"
-                     + (f", started {previous['started']}" if previous.get("started") else "") + ")")
+        described = (
+            f"a drake-baxter {previous.get('command')} run ({status}"
+            + (f", started {previous['started']}" if previous.get("started") else "")
+            + ")"
+        )
         if self.resume:
             if previous.get("command") != self.command:
                 raise OutputError(f"{what} {path} holds {described}; --resume continues only a {self.command} run")
@@ -341,8 +368,9 @@ class RunFolder:
         if not self.force:
             resumable = self.command == "sweep" and previous.get("command") == "sweep"
             hint = " or --resume to continue it" if resumable else ""
-            raise OutputError(f"{what} {path} already holds {described}; pass --force to replace it{hint}, "
-                              "or choose another folder")
+            raise OutputError(
+                f"{what} {path} already holds {described}; pass --force to replace it{hint}, or choose another folder"
+            )
         listed = previous.get("files")
         # A run that died without recording its files (status "running": killed) wrote into a folder
         # that was empty when it began, so everything there is its own.
@@ -350,8 +378,10 @@ class RunFolder:
             unknown = sorted(set(present) - set(listed or []))
             if listed is None or unknown:
                 shown = ", ".join(unknown[:5]) if unknown else "its manifest lists no files"
-                raise OutputError(f"{what} {path} holds {described} and files it did not write ({shown}); "
-                                  "move them away, --force replaces only a run's own files")
+                raise OutputError(
+                    f"{what} {path} holds {described} and files it did not write ({shown}); "
+                    "move them away, --force replaces only a run's own files"
+                )
         for relative in present:
             (path / relative).unlink(missing_ok=True)
         for root, dirs, _ in os.walk(path, topdown=False):
@@ -367,8 +397,15 @@ class RunFolder:
         return contained_path(self.path, name, "output name")
 
     def _write_manifest(self, status: str, files: list[str]) -> None:
-        data = {"command": self.command, "status": status, "pid": os.getpid(), "started": self._started,
-                "argv": list(sys.argv), "files": files, **self.meta}
+        data = {
+            "command": self.command,
+            "status": status,
+            "pid": os.getpid(),
+            "started": self._started,
+            "argv": list(sys.argv),
+            "files": files,
+            **self.meta,
+        }
         if status != "running":
             data["finished"] = _now()
         write_json(self.path / MANIFEST_NAME, data)
@@ -396,8 +433,11 @@ class RunFolder:
                 (self.path / LOCK_NAME).unlink(missing_ok=True)
                 self._undo_create()
         if isinstance(stop, Interrupted) and not stop.kept:
-            stop.kept = (f"kept {len(files)} files in {self.path} (run.json says interrupted)" if files
-                        else "nothing was written (the run had not finished)")
+            stop.kept = (
+                f"kept {len(files)} files in {self.path} (run.json says interrupted)"
+                if files
+                else "nothing was written (the run had not finished)"
+            )
         return False
 
     def _release(self) -> None:

@@ -368,8 +368,9 @@ class KinectConfig:
     # true: the Kinect, its depth model (systems/kinect_depth.py) and the estimator run (off: today's speed).
     enabled: bool = False
     # The camera frame K in the world: z along the optical axis, x to the image's right, y down.
-    X_WK: PoseConfig = field(default_factory=lambda: PoseConfig(
-        xyz=list(KINECT_P_WK), rpy=look_at_rpy(KINECT_P_WK, KINECT_TARGET_W)))
+    X_WK: PoseConfig = field(
+        default_factory=lambda: PoseConfig(xyz=list(KINECT_P_WK), rpy=look_at_rpy(KINECT_P_WK, KINECT_TARGET_W))
+    )
     # Disparity noise sigma_d [1/8 px raw units], in [0, 10] (0.565: 4 cm at 5 m, Khoshelham and Oude
     # Elberink 2012); the usable range [m], 0 < min_depth_m < max_depth_m <= 10.
     sigma_disparity: float = 0.565
@@ -532,7 +533,7 @@ def as_flag_error(error: ConfigurationError, flags: dict[str, str]) -> Configura
     for path, flag in flags.items():
         prefix = f"scenario field {path}: "
         if text.startswith(prefix):
-            return ConfigurationError(f"{flag}: {text[len(prefix):]}")
+            return ConfigurationError(f"{flag}: {text[len(prefix) :]}")
     return error
 
 
@@ -556,16 +557,18 @@ def _overlap_at_start(scenario: Scenario) -> None:
         for j, box in enumerate(boxes):
             contact = sphere_box_contact(p, scenario.collision.radius_m, box)
             if contact.signed_distance < 0.0:
-                _fail(f"obstacles[{j}]", f"box {box.name!r} {'encloses' if contact.region == 'inside' else 'overlaps'} "
-                      f"the {arm.side} end-effector sphere (arms[{i}].q0, collision.radius_m = "
-                      f"{scenario.collision.radius_m} m) by {-contact.signed_distance * 1000:.1f} mm at the start; "
-                      "move the box or the arm's q0 so they start apart")
+                _fail(
+                    f"obstacles[{j}]",
+                    f"box {box.name!r} {'encloses' if contact.region == 'inside' else 'overlaps'} "
+                    f"the {arm.side} end-effector sphere (arms[{i}].q0, collision.radius_m = "
+                    f"{scenario.collision.radius_m} m) by {-contact.signed_distance * 1000:.1f} mm at the start; "
+                    "move the box or the arm's q0 so they start apart",
+                )
 
 
 def oriented_boxes(scenario: Scenario) -> list[OrientedBox]:
     """The scenario's obstacles as collision-feedback boxes."""
-    return [OrientedBox.from_xyz_rpy(box.name, box.p_WBo_W, box.rpy_WB, box.half_extents)
-            for box in scenario.obstacles]
+    return [OrientedBox.from_xyz_rpy(box.name, box.p_WBo_W, box.rpy_WB, box.half_extents) for box in scenario.obstacles]
 
 
 def validate(scenario: Scenario) -> Scenario:
@@ -594,46 +597,89 @@ def validate(scenario: Scenario) -> Scenario:
 def _check_rates(scenario: Scenario) -> None:
     """The name and seed, then the rates and steps (the other ranges are stated in terms of them)."""
     if not isinstance(scenario.name, str) or not SCENARIO_NAME_PATTERN.fullmatch(scenario.name):
-        _fail("name", f"must be 1 to 128 letters, digits, '_', '-', '.' or '+', starting with a letter or digit "
-                      f"(it names the output folder), got {scenario.name!r}")
+        _fail(
+            "name",
+            f"must be 1 to 128 letters, digits, '_', '-', '.' or '+', starting with a letter or digit "
+            f"(it names the output folder), got {scenario.name!r}",
+        )
     omni, planner, robot, plant = scenario.omni, scenario.planner, scenario.robot, scenario.plant
     _within(whole_number, scenario.random_seed, "random_seed", minimum=0, maximum=2**63 - 1)
     # Rates and steps first: the other ranges are stated in terms of them.
-    _within(positive_finite, omni.rate_hz, "omni.rate_hz", maximum=OMNI_MAX_RATE_HZ,
-            why="no haptic device samples faster than a few kHz; the Omni's servo loop runs at 1 kHz")
+    _within(
+        positive_finite,
+        omni.rate_hz,
+        "omni.rate_hz",
+        maximum=OMNI_MAX_RATE_HZ,
+        why="no haptic device samples faster than a few kHz; the Omni's servo loop runs at 1 kHz",
+    )
     _within(positive_finite, plant.time_step, "plant.time_step", maximum=PLANT_STEP_RANGE_S[1])
     if plant.time_step < PLANT_STEP_RANGE_S[0]:
-        _fail("plant.time_step", f"must be at least {PLANT_STEP_RANGE_S[0]:g} s, got {plant.time_step!r} (a shorter "
-                                 "step only multiplies the work: the servo and every sampled system are slower)")
+        _fail(
+            "plant.time_step",
+            f"must be at least {PLANT_STEP_RANGE_S[0]:g} s, got {plant.time_step!r} (a shorter "
+            "step only multiplies the work: the servo and every sampled system are slower)",
+        )
     plant_rate = 1.0 / plant.time_step
-    _within(positive_finite, scenario.log_rate_hz, "log_rate_hz", maximum=plant_rate,
-            why=f"a log faster than the plant step ({plant_rate:g} Hz) records the same state twice")
-    _within(positive_finite, scenario.duration_s, "duration_s", maximum=MAX_DURATION_S,
-            why="longer runs belong in several scenarios")
+    _within(
+        positive_finite,
+        scenario.log_rate_hz,
+        "log_rate_hz",
+        maximum=plant_rate,
+        why=f"a log faster than the plant step ({plant_rate:g} Hz) records the same state twice",
+    )
+    _within(
+        positive_finite,
+        scenario.duration_s,
+        "duration_s",
+        maximum=MAX_DURATION_S,
+        why="longer runs belong in several scenarios",
+    )
     samples = scenario.duration_s * scenario.log_rate_hz
     if samples < MIN_LOG_SAMPLES:
-        _fail("duration_s", f"{scenario.duration_s!r} s at log_rate_hz = {scenario.log_rate_hz:g} Hz gives "
-                            f"{int(samples) + 1} log samples; the summary needs at least {MIN_LOG_SAMPLES} "
-                            f"(duration_s >= {MIN_LOG_SAMPLES / scenario.log_rate_hz:g} s)")
+        _fail(
+            "duration_s",
+            f"{scenario.duration_s!r} s at log_rate_hz = {scenario.log_rate_hz:g} Hz gives "
+            f"{int(samples) + 1} log samples; the summary needs at least {MIN_LOG_SAMPLES} "
+            f"(duration_s >= {MIN_LOG_SAMPLES / scenario.log_rate_hz:g} s)",
+        )
     if samples > MAX_LOG_SAMPLES:
-        _fail("duration_s", f"duration_s x log_rate_hz = {samples:.3g} log samples per arm is more than "
-                            f"{MAX_LOG_SAMPLES} (about 0.5 GB of logs per arm); shorten the run or lower log_rate_hz")
+        _fail(
+            "duration_s",
+            f"duration_s x log_rate_hz = {samples:.3g} log samples per arm is more than "
+            f"{MAX_LOG_SAMPLES} (about 0.5 GB of logs per arm); shorten the run or lower log_rate_hz",
+        )
     for name in ("command_rate_hz", "state_rate_hz"):
-        _within(positive_finite, getattr(robot, name), f"robot.{name}", maximum=plant_rate,
-                why=f"the robot side runs on the plant's clock, 1 / plant.time_step = {plant_rate:g} Hz")
+        _within(
+            positive_finite,
+            getattr(robot, name),
+            f"robot.{name}",
+            maximum=plant_rate,
+            why=f"the robot side runs on the plant's clock, 1 / plant.time_step = {plant_rate:g} Hz",
+        )
     _within(choice, robot.joint_sensing, "robot.joint_sensing", choices=tuple(JOINT_SENSING_MODELS))
     low, high = SERVO_BANDWIDTH_RANGE_RAD_S
     if not low <= _within(positive_finite, robot.servo_bandwidth_rad_s, "robot.servo_bandwidth_rad_s", maximum=high):
-        _fail("robot.servo_bandwidth_rad_s", f"must be in [{low:g}, {high:g}] rad/s, got {robot.servo_bandwidth_rad_s!r}")
+        _fail(
+            "robot.servo_bandwidth_rad_s", f"must be in [{low:g}, {high:g}] rad/s, got {robot.servo_bandwidth_rad_s!r}"
+        )
     if planner.rate_hz is not None:
-        _within(positive_finite, planner.rate_hz, "planner.rate_hz", maximum=omni.rate_hz,
-                why="the planner decimates the haptic stream")
+        _within(
+            positive_finite,
+            planner.rate_hz,
+            "planner.rate_hz",
+            maximum=omni.rate_hz,
+            why="the planner decimates the haptic stream",
+        )
 
 
 def _check_omni(omni: OmniConfig) -> None:
     """The Omni's gains, speed limits, control frame, device frame and device model."""
-    for name, maximum in (("linear_gain", MAX_GAIN_PER_S), ("angular_gain", MAX_GAIN_PER_S),
-                          ("max_linear_speed", MAX_LINEAR_SPEED_M_S), ("max_angular_speed", MAX_ANGULAR_SPEED_RAD_S)):
+    for name, maximum in (
+        ("linear_gain", MAX_GAIN_PER_S),
+        ("angular_gain", MAX_GAIN_PER_S),
+        ("max_linear_speed", MAX_LINEAR_SPEED_M_S),
+        ("max_angular_speed", MAX_ANGULAR_SPEED_RAD_S),
+    ):
         _within(positive_finite, getattr(omni, name), f"omni.{name}", maximum=maximum)
     _within(choice, omni.control_frame, "omni.control_frame", choices=CONTROL_FRAMES)
     _within(finite_vector, omni.rpy_BD, "omni.rpy_BD", size=3)
@@ -653,34 +699,58 @@ def _check_planner(scenario: Scenario) -> None:
     _within(positive_finite, planner.w0, "planner.w0", maximum=1.0, why="Baxter's manipulability is below 0.1 m^3")
     _within(nonnegative_finite, planner.k0, "planner.k0", maximum=1.0)
     _within(nonnegative_finite, planner.band_rad, "planner.band_rad", maximum=0.5)
-    _within(nonnegative_finite, planner.correction_rate, "planner.correction_rate", maximum=scenario.planner_rate_hz,
-            why="a pull faster than the planner rate overshoots in one tick")
-    _within(nonnegative_finite, planner.max_correction_speed, "planner.max_correction_speed",
-            maximum=float(np.max(spec.arm_limits().velocity)), why="Baxter's fastest joint speed limit")
+    _within(
+        nonnegative_finite,
+        planner.correction_rate,
+        "planner.correction_rate",
+        maximum=scenario.planner_rate_hz,
+        why="a pull faster than the planner rate overshoots in one tick",
+    )
+    _within(
+        nonnegative_finite,
+        planner.max_correction_speed,
+        "planner.max_correction_speed",
+        maximum=float(np.max(spec.arm_limits().velocity)),
+        why="Baxter's fastest joint speed limit",
+    )
     _within(positive_finite, planner.max_target_lead_m, "planner.max_target_lead_m", maximum=1.0)
     _within(positive_finite, planner.max_target_lead_rad, "planner.max_target_lead_rad", maximum=math.pi)
     # A timeout no longer than the gap between two fresh commands stops the arm on every tick.
     haptic_period = 1.0 / omni.rate_hz
     _within(positive_finite, planner.command_timeout_s, "planner.command_timeout_s", maximum=MAX_DURATION_S)
     if planner.command_timeout_s <= haptic_period:
-        _fail("planner.command_timeout_s", f"{planner.command_timeout_s!r} s is not longer than the haptic period "
-                                           f"1/omni.rate_hz = {haptic_period:g} s: every twist would be stale")
+        _fail(
+            "planner.command_timeout_s",
+            f"{planner.command_timeout_s!r} s is not longer than the haptic period "
+            f"1/omni.rate_hz = {haptic_period:g} s: every twist would be stale",
+        )
     command_gap = max(1.0 / scenario.planner_rate_hz, 1.0 / robot.command_rate_hz)
     _within(positive_finite, robot.command_timeout_s, "robot.command_timeout_s", maximum=MAX_DURATION_S)
     if robot.command_timeout_s <= command_gap:
-        _fail("robot.command_timeout_s", f"{robot.command_timeout_s!r} s is not longer than the gap between two "
-                                         f"commands, max(1/planner rate, 1/robot.command_rate_hz) = {command_gap:g} s: "
-                                         "the robot would hold position between every two commands")
+        _fail(
+            "robot.command_timeout_s",
+            f"{robot.command_timeout_s!r} s is not longer than the gap between two "
+            f"commands, max(1/planner rate, 1/robot.command_rate_hz) = {command_gap:g} s: "
+            "the robot would hold position between every two commands",
+        )
 
 
 def _check_plant_and_simulator(scenario: Scenario) -> None:
     """Drake's plant and simulator settings."""
     plant = scenario.plant
     _within(choice, plant.contact_model, "plant.contact_model", choices=CONTACT_MODELS)
-    _within(choice, plant.discrete_contact_approximation, "plant.discrete_contact_approximation",
-            choices=DISCRETE_CONTACT_APPROXIMATIONS)
-    _within(choice, plant.contact_surface_representation, "plant.contact_surface_representation",
-            choices=CONTACT_SURFACE_REPRESENTATIONS)
+    _within(
+        choice,
+        plant.discrete_contact_approximation,
+        "plant.discrete_contact_approximation",
+        choices=DISCRETE_CONTACT_APPROXIMATIONS,
+    )
+    _within(
+        choice,
+        plant.contact_surface_representation,
+        "plant.contact_surface_representation",
+        choices=CONTACT_SURFACE_REPRESENTATIONS,
+    )
     _within(positive_finite, plant.penetration_allowance, "plant.penetration_allowance", maximum=1.0)
     _within(positive_finite, plant.stiction_tolerance, "plant.stiction_tolerance", maximum=1.0)
     _within(nonnegative_finite, plant.sap_near_rigid_threshold, "plant.sap_near_rigid_threshold", maximum=10.0)
@@ -689,8 +759,10 @@ def _check_plant_and_simulator(scenario: Scenario) -> None:
     _within(positive_finite, simulator.max_step_size, "simulator.max_step_size", maximum=1.0)
     _within(positive_finite, simulator.accuracy, "simulator.accuracy", maximum=1.0)
     if simulator.start_time != 0.0:
-        _fail("simulator.start_time", f"must be 0 (the stylus script, the links and the logs are timed from "
-                                      f"t = 0), got {simulator.start_time!r}")
+        _fail(
+            "simulator.start_time",
+            f"must be 0 (the stylus script, the links and the logs are timed from t = 0), got {simulator.start_time!r}",
+        )
     _within(nonnegative_finite, simulator.target_realtime_rate, "simulator.target_realtime_rate", maximum=1000.0)
 
 
@@ -702,26 +774,45 @@ def _check_links_and_divisors(scenario: Scenario) -> None:
         link = getattr(scenario, link_name)
         longest = min(MAX_LINK_DELAY_S, scenario.duration_s)
         for name in ("delay_s", "jitter_s"):
-            _within(nonnegative_finite, getattr(link, name), f"{link_name}.{name}", maximum=longest,
-                    why=f"a link delay is not longer than the run (duration_s) nor than {MAX_LINK_DELAY_S:g} s")
+            _within(
+                nonnegative_finite,
+                getattr(link, name),
+                f"{link_name}.{name}",
+                maximum=longest,
+                why=f"a link delay is not longer than the run (duration_s) nor than {MAX_LINK_DELAY_S:g} s",
+            )
         _within(nonnegative_finite, link.loss_probability, f"{link_name}.loss_probability", maximum=1.0)
         if link.loss_probability >= 1.0:
-            _fail(f"{link_name}.loss_probability", f"must be in [0, 1), got {link.loss_probability!r} "
-                                                   "(a link that loses every packet delivers nothing)")
+            _fail(
+                f"{link_name}.loss_probability",
+                f"must be in [0, 1), got {link.loss_probability!r} (a link that loses every packet delivers nothing)",
+            )
     # Rates the wiring needs to divide evenly: the planner decimates the haptic
     # stream, and the robot side runs on the plant's clock.
     if not is_whole_multiple(omni.rate_hz, scenario.planner_rate_hz):
-        _fail("planner.rate_hz", f"the haptic rate {omni.rate_hz} Hz must be an integer multiple of the "
-                                 f"planner rate {scenario.planner_rate_hz} Hz")
-    if (planner.solve_at_robot_rate and scenario.planner_rate_hz > robot.command_rate_hz
-            and not is_whole_multiple(scenario.planner_rate_hz, robot.command_rate_hz)):
-        _fail("planner.solve_at_robot_rate", f"the planner rate {scenario.planner_rate_hz} Hz must be a whole "
-                                             f"multiple of robot.command_rate_hz = {robot.command_rate_hz} Hz")
+        _fail(
+            "planner.rate_hz",
+            f"the haptic rate {omni.rate_hz} Hz must be an integer multiple of the "
+            f"planner rate {scenario.planner_rate_hz} Hz",
+        )
+    if (
+        planner.solve_at_robot_rate
+        and scenario.planner_rate_hz > robot.command_rate_hz
+        and not is_whole_multiple(scenario.planner_rate_hz, robot.command_rate_hz)
+    ):
+        _fail(
+            "planner.solve_at_robot_rate",
+            f"the planner rate {scenario.planner_rate_hz} Hz must be a whole "
+            f"multiple of robot.command_rate_hz = {robot.command_rate_hz} Hz",
+        )
     for name in ("command_rate_hz", "state_rate_hz"):
         rate = getattr(robot, name)
         if not is_whole_multiple(plant_rate, rate):
-            _fail(f"robot.{name}", f"its period 1/{rate} s must be an integer multiple of the plant "
-                                   f"step plant.time_step = {plant.time_step} s")
+            _fail(
+                f"robot.{name}",
+                f"its period 1/{rate} s must be an integer multiple of the plant "
+                f"step plant.time_step = {plant.time_step} s",
+            )
 
 
 def _check_arms(scenario: Scenario) -> None:
@@ -741,8 +832,9 @@ def _check_arms(scenario: Scenario) -> None:
             ScriptedStylus.from_config(arm.stylus)
             if arm.stylus.recording:
                 if arm.stylus.keyframes != [StylusKeyframe()] or arm.stylus.buttons or arm.stylus.nan_intervals:
-                    raise ConfigurationError("a recording replaces the keyframes, buttons and nan_intervals: "
-                                             "give one or the other")
+                    raise ConfigurationError(
+                        "a recording replaces the keyframes, buttons and nan_intervals: give one or the other"
+                    )
                 RecordedStylus(arm.stylus.recording, arm.side, rate_hz=omni.rate_hz)
         except ConfigurationError as error:
             _fail(f"arms[{i}].stylus", str(error))
@@ -750,8 +842,11 @@ def _check_arms(scenario: Scenario) -> None:
         _fail("arms", f"each side may appear once, got {sides}")
     _validate_safety(scenario.safety)
     if scenario.safety.observer_gain_per_s * scenario.plant.time_step > 1.0:
-        _fail("safety.observer_gain_per_s", f"must be at most 1 / plant.time_step = {1.0 / scenario.plant.time_step:g} "
-                                            f"1/s (the observer samples every plant step), got {scenario.safety.observer_gain_per_s!r}")
+        _fail(
+            "safety.observer_gain_per_s",
+            f"must be at most 1 / plant.time_step = {1.0 / scenario.plant.time_step:g} "
+            f"1/s (the observer samples every plant step), got {scenario.safety.observer_gain_per_s!r}",
+        )
     if not isinstance(scenario.coupled_arms, bool):
         _fail("coupled_arms", f"must be true or false, got {scenario.coupled_arms!r}")
     if scenario.coupled_arms and (len(sides) != 2 or omni.control_frame != "base"):
@@ -765,8 +860,10 @@ def _check_obstacles(scenario: Scenario) -> None:
         _named_pose(f"obstacles[{i}]", box.name, "box in Meshcat", box.p_WBo_W, "p_WBo_W", box.rpy_WB, "rpy_WB")
         half = _within(finite_vector, box.half_extents, f"obstacles[{i}].half_extents", size=3)
         if np.any(half <= 0) or np.any(half > MAX_OBSTACLE_DISTANCE_M):
-            _fail(f"obstacles[{i}].half_extents", f"must each be > 0 and <= {MAX_OBSTACLE_DISTANCE_M:g} m, "
-                                                  f"got {box.half_extents!r}")
+            _fail(
+                f"obstacles[{i}].half_extents",
+                f"must each be > 0 and <= {MAX_OBSTACLE_DISTANCE_M:g} m, got {box.half_extents!r}",
+            )
     if len(set(names)) != len(names):
         _fail("obstacles", f"box names must be distinct, got {names}")
 
@@ -775,18 +872,35 @@ def _check_collision(collision: CollisionConfig) -> None:
     """The collision feedback's model, ranges, estimator and where the force is rendered."""
     _within(choice, collision.force_model, "collision.force_model", choices=FORCE_MODELS)
     _within(positive_finite, collision.radius_m, "collision.radius_m", maximum=0.5)
-    _within(positive_finite, collision.max_force_N, "collision.max_force_N", maximum=OMNI_PEAK_FORCE_N,
-            why="the Omni's peak force")
-    _within(positive_finite, collision.constant_force_N, "collision.constant_force_N", maximum=OMNI_PEAK_FORCE_N,
-            why="the Omni's peak force")
-    _within(positive_finite, collision.stiffness_N_per_m, "collision.stiffness_N_per_m",
-            maximum=MAX_RENDERED_STIFFNESS_N_PER_M)
+    _within(
+        positive_finite,
+        collision.max_force_N,
+        "collision.max_force_N",
+        maximum=OMNI_PEAK_FORCE_N,
+        why="the Omni's peak force",
+    )
+    _within(
+        positive_finite,
+        collision.constant_force_N,
+        "collision.constant_force_N",
+        maximum=OMNI_PEAK_FORCE_N,
+        why="the Omni's peak force",
+    )
+    _within(
+        positive_finite,
+        collision.stiffness_N_per_m,
+        "collision.stiffness_N_per_m",
+        maximum=MAX_RENDERED_STIFFNESS_N_PER_M,
+    )
     _within(choice, collision.estimator, "collision.estimator", choices=COLLISION_ESTIMATORS)
     if collision.render_at != "":
         _within(choice, collision.render_at, "collision.render_at", choices=FORCE_RENDER_SIDES)
     if collision.render_at == "operator" and collision.estimator != "sphere_box":
-        _fail("collision.render_at", f"operator needs collision.estimator: sphere_box (the local wall knows only "
-                                     f"the scenario's boxes), got {collision.estimator!r}")
+        _fail(
+            "collision.render_at",
+            f"operator needs collision.estimator: sphere_box (the local wall knows only "
+            f"the scenario's boxes), got {collision.estimator!r}",
+        )
 
 
 def _validate_cameras(scenario: Scenario) -> None:
@@ -802,8 +916,13 @@ def _validate_cameras(scenario: Scenario) -> None:
         low, high = CAMERA_FOV_RANGE_RAD
         if _within(positive_finite, camera.fov_x_rad, f"{path}.fov_x_rad", maximum=high) < low:
             _fail(f"{path}.fov_x_rad", f"must be in [{low:g}, {high:g}] rad, got {camera.fov_x_rad!r}")
-        _within(positive_finite, camera.rate_hz, f"{path}.rate_hz", maximum=MAX_CAMERA_RATE_HZ,
-                why="frames per second, at most 60: no webcam of the thesis's time nor Baxter's streams faster")
+        _within(
+            positive_finite,
+            camera.rate_hz,
+            f"{path}.rate_hz",
+            maximum=MAX_CAMERA_RATE_HZ,
+            why="frames per second, at most 60: no webcam of the thesis's time nor Baxter's streams faster",
+        )
         if camera.tilt_rad is not None:
             if abs(_within(finite_real, camera.tilt_rad, f"{path}.tilt_rad")) > math.pi / 2:
                 _fail(f"{path}.tilt_rad", f"must be in [-pi/2, pi/2] rad, got {camera.tilt_rad!r}")
@@ -849,33 +968,61 @@ def _validate_kinect(scenario: Scenario) -> None:
     _named_pose("kinect", "kinect", "camera", kinect.X_WK.xyz, "X_WK.xyz", kinect.X_WK.rpy, "X_WK.rpy")
     _within(nonnegative_finite, kinect.sigma_disparity, "kinect.sigma_disparity", maximum=10.0)
     _within(positive_finite, kinect.max_depth_m, "kinect.max_depth_m", maximum=10.0)
-    _within(positive_finite, kinect.min_depth_m, "kinect.min_depth_m", maximum=kinect.max_depth_m,
-            why="below kinect.max_depth_m")
+    _within(
+        positive_finite,
+        kinect.min_depth_m,
+        "kinect.min_depth_m",
+        maximum=kinect.max_depth_m,
+        why="below kinect.max_depth_m",
+    )
     if kinect.min_depth_m >= kinect.max_depth_m:
         _fail("kinect.min_depth_m", f"must be below kinect.max_depth_m = {kinect.max_depth_m}")
     _within(whole_number, kinect.edge_width_px, "kinect.edge_width_px", minimum=0, maximum=20)
     _within(nonnegative_finite, kinect.dark_luminance, "kinect.dark_luminance", maximum=1.0)
     _within(whole_number, kinect.latency_frames, "kinect.latency_frames", minimum=0, maximum=30)
-    _within(positive_finite, kinect.estimator_rate_hz, "kinect.estimator_rate_hz", maximum=30.0,
-            why="the Kinect gives 30 frames per second")
+    _within(
+        positive_finite,
+        kinect.estimator_rate_hz,
+        "kinect.estimator_rate_hz",
+        maximum=30.0,
+        why="the Kinect gives 30 frames per second",
+    )
     if collision.obstacles_from == "kinect":
         if not kinect.enabled:
             _fail("collision.obstacles_from", "kinect needs kinect.enabled: true")
         if collision.estimator != "sphere_box":
-            _fail("collision.obstacles_from", f"kinect needs collision.estimator: sphere_box (the estimate is boxes), "
-                                              f"got {collision.estimator!r}")
+            _fail(
+                "collision.obstacles_from",
+                f"kinect needs collision.estimator: sphere_box (the estimate is boxes), got {collision.estimator!r}",
+            )
         if collision.render_at == "operator":
-            _fail("collision.render_at", "operator cannot use obstacles_from: kinect (the estimate is on the robot "
-                                         "side); leave it empty or say robot")
+            _fail(
+                "collision.render_at",
+                "operator cannot use obstacles_from: kinect (the estimate is on the robot "
+                "side); leave it empty or say robot",
+            )
 
 
 def _validate_safety(safety: SafetyConfig) -> None:
-    for name in ("collision_avoidance", "check_body", "suppress_right", "suppress_left", "speed_governor",
-                 "contact_safety", "suppress_contact_right", "suppress_contact_left"):
+    for name in (
+        "collision_avoidance",
+        "check_body",
+        "suppress_right",
+        "suppress_left",
+        "speed_governor",
+        "contact_safety",
+        "suppress_contact_right",
+        "suppress_contact_left",
+    ):
         if not isinstance(getattr(safety, name), bool):
             _fail(f"safety.{name}", f"must be true or false, got {getattr(safety, name)!r}")
-    _within(nonnegative_finite, safety.margin_m, "safety.margin_m", maximum=SAFETY_MARGIN_RANGE_M[1],
-            why="a margin is a distance between two links: at least 0, and 0.2 m keeps the arms apart at the midline")
+    _within(
+        nonnegative_finite,
+        safety.margin_m,
+        "safety.margin_m",
+        maximum=SAFETY_MARGIN_RANGE_M[1],
+        why="a margin is a distance between two links: at least 0, and 0.2 m keeps the arms apart at the midline",
+    )
     _within(positive_finite, safety.influence_m, "safety.influence_m", maximum=0.5)
     for name in safety.exclude_links:
         if name not in FITTED_CAPSULES:
@@ -890,12 +1037,16 @@ def _validate_safety(safety: SafetyConfig) -> None:
 def _named_pose(path: str, name, names_what: str, xyz, xyz_field: str, rpy, rpy_field: str) -> None:
     """An obstacle's or scene entry's name (it names a ``names_what``) and its pose within reach's range."""
     if not isinstance(name, str) or not SCENARIO_NAME_PATTERN.fullmatch(name):
-        _fail(f"{path}.name", f"must be 1 to 128 letters, digits, '_', '-', '.' or '+' (it names the {names_what}), "
-                              f"got {name!r}")
+        _fail(
+            f"{path}.name",
+            f"must be 1 to 128 letters, digits, '_', '-', '.' or '+' (it names the {names_what}), got {name!r}",
+        )
     p = _within(finite_vector, xyz, f"{path}.{xyz_field}", size=3)
     if np.linalg.norm(p) > MAX_OBSTACLE_DISTANCE_M:
-        _fail(f"{path}.{xyz_field}", f"{p.tolist()} is more than {MAX_OBSTACLE_DISTANCE_M:g} m from the robot's base, "
-                                     "far beyond its reach")
+        _fail(
+            f"{path}.{xyz_field}",
+            f"{p.tolist()} is more than {MAX_OBSTACLE_DISTANCE_M:g} m from the robot's base, far beyond its reach",
+        )
     _within(finite_vector, rpy, f"{path}.{rpy_field}", size=3)
 
 
@@ -940,8 +1091,7 @@ def _check_types(value, schema, path: str) -> None:
             _fail(where, f"must be a mapping of {schema.__name__} fields, got {value!r}")
         for key, item in value.items():
             if key not in hints:
-                _fail(f"{path}.{key}" if path else str(key),
-                      f"unknown field; {schema.__name__} has {sorted(hints)}")
+                _fail(f"{path}.{key}" if path else str(key), f"unknown field; {schema.__name__} has {sorted(hints)}")
             _check_types(item, hints[key], f"{path}.{key}" if path else key)
         return
     origin = get_origin(schema)
@@ -1026,8 +1176,13 @@ def _typed(text: str, source: str, defaults: Scenario | None) -> Scenario:
         raise ConfigurationError(f"malformed scenario {source}: {error}") from None
 
 
-def load_scenario(filename: Path | None = None, *, data: str | None = None,
-                  overlay: str | None = None, overlay_source: str = "--scenario-text") -> Scenario:
+def load_scenario(
+    filename: Path | None = None,
+    *,
+    data: str | None = None,
+    overlay: str | None = None,
+    overlay_source: str = "--scenario-text",
+) -> Scenario:
     """Loads and validates a scenario: a YAML file or string (default: the dual-arm scenario), then
     optionally ``overlay``, YAML text layered over it as Drake's hardware_sim LoadScenario does
     (``yaml_load_typed(data=overlay, defaults=scenario)``: mappings merge field by field, lists

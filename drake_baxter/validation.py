@@ -13,8 +13,16 @@ import numpy as np
 
 from drake_baxter.errors import ConfigurationError
 
-__all__ = ["choice", "finite_real", "finite_vector", "is_whole_multiple", "nonnegative_finite", "parse_list",
-           "positive_finite", "whole_number"]
+__all__ = [
+    "choice",
+    "finite_real",
+    "finite_vector",
+    "is_whole_multiple",
+    "nonnegative_finite",
+    "parse_list",
+    "positive_finite",
+    "whole_number",
+]
 
 
 def finite_real(value, name: str, error: type[Exception] = ConfigurationError) -> float:
@@ -40,20 +48,23 @@ def _bounded(number: float, name: str, value, low: float, strict: bool, maximum:
     return number
 
 
-def positive_finite(value, name: str, maximum: float | None = None,
-                    error: type[Exception] = ConfigurationError) -> float:
+def positive_finite(
+    value, name: str, maximum: float | None = None, error: type[Exception] = ConfigurationError
+) -> float:
     """``value`` as a float that is finite, > 0 and at most ``maximum`` (if given)."""
     return _bounded(finite_real(value, name, error), name, value, 0.0, True, maximum, error)
 
 
-def nonnegative_finite(value, name: str, maximum: float | None = None,
-                       error: type[Exception] = ConfigurationError) -> float:
+def nonnegative_finite(
+    value, name: str, maximum: float | None = None, error: type[Exception] = ConfigurationError
+) -> float:
     """``value`` as a float that is finite, >= 0 and at most ``maximum`` (if given)."""
     return _bounded(finite_real(value, name, error), name, value, 0.0, False, maximum, error)
 
 
-def whole_number(value, name: str, minimum: int = 0, maximum: int | None = None,
-                 error: type[Exception] = ConfigurationError) -> int:
+def whole_number(
+    value, name: str, minimum: int = 0, maximum: int | None = None, error: type[Exception] = ConfigurationError
+) -> int:
     """``value`` as an int in [minimum, maximum] (a bool or a float is refused)."""
     if isinstance(value, bool) or not isinstance(value, (numbers.Integral, np.integer)):
         raise error(f"{name} must be an integer, got {value!r}")

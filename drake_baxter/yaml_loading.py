@@ -25,8 +25,14 @@ import yaml
 
 from drake_baxter.errors import ConfigurationError
 
-__all__ = ["MAX_YAML_BYTES", "MAX_YAML_DEPTH", "MAX_YAML_NODES", "format_yaml_error", "load_yaml_text",
-           "read_yaml_file"]
+__all__ = [
+    "MAX_YAML_BYTES",
+    "MAX_YAML_DEPTH",
+    "MAX_YAML_NODES",
+    "format_yaml_error",
+    "load_yaml_text",
+    "read_yaml_file",
+]
 
 #: Largest YAML text accepted [bytes]. A scenario is a few KiB; 256 KiB holds a stylus script of
 #: some 6000 keyframes and still loads in a few seconds (pydrake's loader is pure Python).
@@ -88,7 +94,8 @@ def _check_graph(root, source: str) -> None:
                     if first is not key_node:
                         raise ConfigurationError(
                             f"{_where(source, key_node)}: key {key_node.value!r} is given twice in one mapping "
-                            f"(first at line {first.start_mark.line + 1}); give each key once")
+                            f"(first at line {first.start_mark.line + 1}); give each key once"
+                        )
             children = [child for pair in node.value for child in pair]
         else:
             children = node.value if isinstance(node, yaml.SequenceNode) else ()
@@ -96,8 +103,10 @@ def _check_graph(root, source: str) -> None:
         for child in children:
             total += size(child, depth + 1)
             if total > MAX_YAML_NODES:
-                raise ConfigurationError(f"{_where(source, root)}: the document expands to more than "
-                                         f"{MAX_YAML_NODES} nodes (aliases counted each time they are used)")
+                raise ConfigurationError(
+                    f"{_where(source, root)}: the document expands to more than "
+                    f"{MAX_YAML_NODES} nodes (aliases counted each time they are used)"
+                )
         on_path.discard(key)
         sizes[key] = total
         return total
@@ -119,8 +128,9 @@ def load_yaml_text(text: str, source: str = "<string>"):
         raise ConfigurationError(f"{source}: YAML text must be a str, got {type(text).__name__}")
     size = len(text.encode("utf-8", errors="replace"))
     if size > MAX_YAML_BYTES:
-        raise ConfigurationError(f"{source}: {size} bytes is larger than the {MAX_YAML_BYTES} bytes a YAML "
-                                 "file may have")
+        raise ConfigurationError(
+            f"{source}: {size} bytes is larger than the {MAX_YAML_BYTES} bytes a YAML file may have"
+        )
     loader = _Loader(text)
     try:
         node = loader.get_single_node()  # refuses a second document
@@ -145,12 +155,14 @@ def read_yaml_file(filename, what: str = "YAML file") -> str:
     path = Path(filename)
     try:
         if not path.is_file():
-            raise ConfigurationError(f"{what} not found: {filename}" if not path.exists()
-                                     else f"{what} {filename} is not a regular file")
+            raise ConfigurationError(
+                f"{what} not found: {filename}" if not path.exists() else f"{what} {filename} is not a regular file"
+            )
         size = path.stat().st_size
         if size > MAX_YAML_BYTES:
-            raise ConfigurationError(f"{what} {filename}: {size} bytes is larger than the {MAX_YAML_BYTES} bytes "
-                                     "a YAML file may have")
+            raise ConfigurationError(
+                f"{what} {filename}: {size} bytes is larger than the {MAX_YAML_BYTES} bytes a YAML file may have"
+            )
         return path.read_text(encoding="utf-8")
     except UnicodeDecodeError as error:
         raise ConfigurationError(f"{what} {filename}: byte {error.start} is not UTF-8 text") from None

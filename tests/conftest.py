@@ -20,9 +20,12 @@ OFFICIAL_URDF = REFERENCE / "baxter_description" / "urdf" / "baxter.urdf"
 def official_urdf_text():
     """The official URDF with visuals, collisions and transmissions removed (Drake cannot parse its meshes)."""
     if not OFFICIAL_URDF.is_file():
-        pytest.skip(f"official Baxter description not found at {OFFICIAL_URDF.resolve()} "
-                    "(only the project's CI machines have it)")
+        pytest.skip(
+            f"official Baxter description not found at {OFFICIAL_URDF.resolve()} "
+            "(only the project's CI machines have it)"
+        )
     import re
+
     text = OFFICIAL_URDF.read_text()
     for tag in ("visual", "collision", "transmission"):
         text = re.sub(rf"<{tag}\b.*?</{tag}>", "", text, flags=re.S)
@@ -57,8 +60,10 @@ def diverging_bottle(monkeypatch):
     def exploding(stations, plant, instances, scenario, root_context):
         real(stations, plant, instances, scenario, root_context)
         bottle = scene_object_bodies(plant, scenario.scene)["white_bottle"]
-        plant.SetFreeBodySpatialVelocity(plant.GetMyMutableContextFromRoot(root_context), bottle,
-                                         SpatialVelocity(np.zeros(3), np.array([0.0, 0.0, np.inf])))
+        plant.SetFreeBodySpatialVelocity(
+            plant.GetMyMutableContextFromRoot(root_context),
+            bottle,
+            SpatialVelocity(np.zeros(3), np.array([0.0, 0.0, np.inf])),
+        )
 
     monkeypatch.setattr(teleop, "set_initial_state", exploding)
-

@@ -22,9 +22,15 @@ from drake_baxter.stations.timing import plan_timing
 
 
 def station_scenario(duration_s: float, **safety) -> Scenario:
-    """Both arms at the ready pose, no scene, the avoidance and the speed governor on; ``safety`` overrides SafetyConfig fields."""
-    scenario = Scenario(duration_s=duration_s, arms=[ArmConfig(side="right", q0=READY_POSE["right"].tolist()),
-                                                      ArmConfig(side="left", q0=READY_POSE["left"].tolist())])
+    """Both arms at the ready pose, no scene, the avoidance and the speed governor on; ``safety`` overrides
+    SafetyConfig fields."""
+    scenario = Scenario(
+        duration_s=duration_s,
+        arms=[
+            ArmConfig(side="right", q0=READY_POSE["right"].tolist()),
+            ArmConfig(side="left", q0=READY_POSE["left"].tolist()),
+        ],
+    )
     scenario.safety = SafetyConfig(**{"collision_avoidance": True, "speed_governor": True, **safety})
     return validate(scenario)
 
@@ -84,8 +90,12 @@ class DistanceMeter:
         self.context = self.diagram.CreateDefaultContext()
         self.plant_context = self.plant.GetMyContextFromRoot(self.context)
         self.sg_context = self.scene_graph.GetMyContextFromRoot(self.context)
-        self.pairs = [(p, a, b) for p in self_collision_pairs(self.plant, self.scene_graph.model_inspector())
-                      for a in p.geometries_a for b in p.geometries_b]
+        self.pairs = [
+            (p, a, b)
+            for p in self_collision_pairs(self.plant, self.scene_graph.model_inspector())
+            for a in p.geometries_a
+            for b in p.geometries_b
+        ]
         self.index = {side: arm_position_indices(self.plant, side) for side in ("right", "left")}
 
     def min_distance(self, q_by_side: dict) -> tuple[float, str]:

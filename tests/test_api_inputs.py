@@ -20,8 +20,21 @@ STYLUS = ScriptedStylus([(0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0])])
 
 #: Inputs of the wrong kind: text, None, complex (once silently truncated to its real part), NaN,
 #: empty, misshapen, a bool, a dict.
-BAD = ["abc", None, 1j, [1j] * 7, np.array([1 + 1e-3j] * 7), math.nan, [], np.zeros(0), [[1.0, 2.0], [3.0, 4.0]],
-       np.full(7, np.nan), np.zeros(6), True, {"q": 1}]
+BAD = [
+    "abc",
+    None,
+    1j,
+    [1j] * 7,
+    np.array([1 + 1e-3j] * 7),
+    math.nan,
+    [],
+    np.zeros(0),
+    [[1.0, 2.0], [3.0, 4.0]],
+    np.full(7, np.nan),
+    np.zeros(6),
+    True,
+    {"q": 1},
+]
 
 #: Public functions, each with the one argument under test and the name its message must carry.
 FUNCTIONS = {
@@ -43,8 +56,10 @@ FUNCTIONS = {
     "sphere_box_contact(radius)": (lambda x: collision.sphere_box_contact([0.0] * 3, x, BOX), "radius"),
     "feedback_force(model)": (lambda x: collision.feedback_force([0.0] * 3, 0.05, [BOX], model=x), "model"),
     "CompiledFeedback": (lambda x: collision.CompiledFeedback(0.05, [BOX], model="spring")(x), "p_WEo_W"),
-    "OrientedBox(half_extents)": (lambda x: collision.OrientedBox.from_xyz_rpy("b", [0] * 3, [0] * 3, x),
-                                  "half_extents"),
+    "OrientedBox(half_extents)": (
+        lambda x: collision.OrientedBox.from_xyz_rpy("b", [0] * 3, [0] * 3, x),
+        "half_extents",
+    ),
     "StylusSample": (lambda x: StylusSample(x, np.eye(3)), "p_DS_D"),
     "ScriptedStylus.sample": (lambda x: STYLUS.sample(x), "t"),
     "ScriptedStylus.pose": (lambda x: STYLUS.pose(x), "t"),
@@ -80,10 +95,12 @@ def test_a_move_is_sized_before_anything_is_allocated():
     near[0, 3] += 0.5
     tracemalloc.start()
     try:
-        for goal, kwargs, match in [(far, dict(speed=0.05, dt=0.01), "at most 3 m"),
-                                    (near, dict(speed=1e-4, dt=1e-4), f"more than {MAX_MOVE_STEPS}"),
-                                    (near, dict(speed=0.05, dt=1e-9), "dt must be at least"),
-                                    (near, dict(speed=1e-12, dt=0.01), "speed must be at least")]:
+        for goal, kwargs, match in [
+            (far, dict(speed=0.05, dt=0.01), "at most 3 m"),
+            (near, dict(speed=1e-4, dt=1e-4), f"more than {MAX_MOVE_STEPS}"),
+            (near, dict(speed=0.05, dt=1e-9), "dt must be at least"),
+            (near, dict(speed=1e-12, dt=0.01), "speed must be at least"),
+        ]:
             with pytest.raises(DrakeBaxterError, match=match):
                 linear_waypoints(X0, goal, **kwargs)
         assert tracemalloc.get_traced_memory()[1] < 10 * 2**20  # peak: nowhere near the 100s of GiB
@@ -93,21 +110,34 @@ def test_a_move_is_sized_before_anything_is_allocated():
         plan_linear_move(ARM, READY_POSE["right"], near, dt=1e-4, settle_s=50.0)
 
 
-@pytest.mark.parametrize("items, side, match", [
-    (["left_w0=0"], "right", "left arm"), (["right_s1=0.2"], "left", "right arm"),
-    (["w0=0", "right_w0=1"], "right", "fixed twice"), (["middle_w0=0"], "right", "NAME=VALUE"),
-])
+@pytest.mark.parametrize(
+    "items, side, match",
+    [
+        (["left_w0=0"], "right", "left arm"),
+        (["right_s1=0.2"], "left", "right arm"),
+        (["w0=0", "right_w0=1"], "right", "fixed twice"),
+        (["middle_w0=0"], "right", "NAME=VALUE"),
+    ],
+)
 def test_fixed_joints_belong_to_the_moving_arm_and_appear_once(items, side, match):
     with pytest.raises(DrakeBaxterError, match=match):
         parse_fixed_joints(items, side=side)
     assert parse_fixed_joints([f"{side}_w0=0.5"], side=side) == {4: 0.5}
 
 
-@pytest.mark.parametrize("field_name, value, path", [
-    ("omni", 5, "omni"), ("planner", "x", "planner"), ("robot", None, "robot"), ("arms", 3, "arms"),
-    ("arms", [1], r"arms\[0\]"), ("command_link", {}, "command_link"), ("obstacles", [3], r"obstacles\[0\]"),
-    ("simulator", 3, "simulator"),
-])
+@pytest.mark.parametrize(
+    "field_name, value, path",
+    [
+        ("omni", 5, "omni"),
+        ("planner", "x", "planner"),
+        ("robot", None, "robot"),
+        ("arms", 3, "arms"),
+        ("arms", [1], r"arms\[0\]"),
+        ("command_link", {}, "command_link"),
+        ("obstacles", [3], r"obstacles\[0\]"),
+        ("simulator", 3, "simulator"),
+    ],
+)
 def test_a_wrong_typed_section_is_named_not_an_attribute_error(field_name, value, path):
     """validate() names a section of the wrong type by its path (issue 25), as every other bad field."""
     import dataclasses

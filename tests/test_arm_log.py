@@ -11,10 +11,17 @@ from drake_baxter.stations.teleop import add_stations, set_initial_state
 from drake_baxter.stations.timing import plan_timing
 
 #: Recomputed signal -> (station, port) that computes it in the diagram.
-_PORTS = {"ee_pose": ("robot", "X_WTool"), "force_W": ("robot", "force_W"), "distance": ("robot", "distance"),
-          "contact": ("robot", "contact"), "twist_command": ("operator", "twist_command"),
-          "clutch": ("operator", "clutch"), "gripper": ("operator", "gripper"),
-          "command_stamp": ("operator", "command_stamp"), "haptic_rejected": ("operator", "haptic_rejected")}
+_PORTS = {
+    "ee_pose": ("robot", "X_WTool"),
+    "force_W": ("robot", "force_W"),
+    "distance": ("robot", "distance"),
+    "contact": ("robot", "contact"),
+    "twist_command": ("operator", "twist_command"),
+    "clutch": ("operator", "clutch"),
+    "gripper": ("operator", "gripper"),
+    "command_stamp": ("operator", "command_stamp"),
+    "haptic_rejected": ("operator", "haptic_rejected"),
+}
 
 
 def test_recomputed_signals_equal_the_diagram_ports():

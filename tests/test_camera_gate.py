@@ -22,8 +22,12 @@ class TimeImage(LeafSystem):
     def __init__(self):
         super().__init__()
         self.calcs = 0
-        self.DeclareAbstractOutputPort("image", lambda: AbstractValue.Make(ImageRgba8U(8, 4)), self._calc,
-                                       prerequisites_of_calc={self.time_ticket()})
+        self.DeclareAbstractOutputPort(
+            "image",
+            lambda: AbstractValue.Make(ImageRgba8U(8, 4)),
+            self._calc,
+            prerequisites_of_calc={self.time_ticket()},
+        )
 
     def _calc(self, context, output):
         self.calcs += 1
@@ -115,6 +119,7 @@ def test_the_bench_row_reports_both_rates_and_their_ratio():
     from drake_baxter.jobs.bench import _console_rows
 
     assert _console_rows(None) == []
-    (label, value, ratio), = _console_rows({"seconds": 10.0, "gated_rate": 0.52, "every_frame_rate": 0.26,
-                                            "ratio": 2.0, "load_average": [16.4, 18.6]})
+    ((label, value, ratio),) = _console_rows(
+        {"seconds": 10.0, "gated_rate": 0.52, "every_frame_rate": 0.26, "ratio": 2.0, "load_average": [16.4, 18.6]}
+    )
     assert "no page (10 s)" in label and value == "0.52 / 0.26 of real time" and ratio == "2.00x (load 16.4 to 18.6)"

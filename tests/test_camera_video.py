@@ -47,8 +47,9 @@ def renders():
     images = []
     for name in ("right_hand_camera", "head_camera"):
         sensor = station.GetSubsystemByName(f"camera.{name}")
-        images.append(np.array(sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(context)).data)[
-            :, :, :3])
+        images.append(
+            np.array(sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(context)).data)[:, :, :3]
+        )
     return images
 
 
@@ -162,9 +163,13 @@ def test_console_head_commands_replay_the_same_head_motion():
 
 def test_bad_head_pan_commands_are_named_errors():
     """Past the limit, a speed ratio over 1, times going back, a malformed row: ConfigurationError."""
-    for rows, what in (("[[0, 2.0, 0.5]]", "past head_pan's limits"), ("[[0, 0.1, 1.5]]", "speed ratio"),
-                       ("[[0.5, 0.1, 0.5], [0.2, 0, 0.5]]", "after the previous"), ("[[0, 0.1]]", "must be"),
-                       ("[[0, .nan, 0.5]]", "head_pan_commands")):
+    for rows, what in (
+        ("[[0, 2.0, 0.5]]", "past head_pan's limits"),
+        ("[[0, 0.1, 1.5]]", "speed ratio"),
+        ("[[0.5, 0.1, 0.5], [0.2, 0, 0.5]]", "after the previous"),
+        ("[[0, 0.1]]", "must be"),
+        ("[[0, .nan, 0.5]]", "head_pan_commands"),
+    ):
         with pytest.raises(ConfigurationError, match=what):
             load_scenario(None, overlay=f"head_pan_commands: {rows}")
 
@@ -175,11 +180,32 @@ def test_teleop_record_keeps_one_video_per_camera_and_a_replay_renders_its_frame
     duration x rate frames at the sample times; replay.yaml's run renders each frame within the bound."""
     duration, rate = 1.5, 20.0
     record = tmp_path / "session.rec"
-    overlay = (f"{{cameras: {CAMERAS}, head_pan_commands: [[0.2, 0.6, 1.0], [0.9, -0.3, 1.0]]}}")
-    done = subprocess.run([sys.executable, "-m", "drake_baxter.cli", "teleop", "--input", "script", "--arms", "both",
-                           "--duration", str(duration), "--port", "0", "--record", str(record),
-                           "--out", str(tmp_path / "out"), "--scenario-text", overlay],
-                          capture_output=True, text=True, timeout=600)
+    overlay = f"{{cameras: {CAMERAS}, head_pan_commands: [[0.2, 0.6, 1.0], [0.9, -0.3, 1.0]]}}"
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "drake_baxter.cli",
+            "teleop",
+            "--input",
+            "script",
+            "--arms",
+            "both",
+            "--duration",
+            str(duration),
+            "--port",
+            "0",
+            "--record",
+            str(record),
+            "--out",
+            str(tmp_path / "out"),
+            "--scenario-text",
+            overlay,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
     assert done.returncode == 0, done.stderr
     videos = {name: read_video(video_path(record, name)) for name in ("right_hand_camera", "head_camera")}
     for frames, times, video_rate in videos.values():

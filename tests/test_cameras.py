@@ -51,8 +51,11 @@ def _station(overlay: str, scenario_file=None):
 def _render(station, context, name: str, port: str = "color"):
     """The image the sensor ``camera.{name}`` renders now (its unsampled output), as an array copy."""
     sensor = station.GetSubsystemByName(f"camera.{name}")
-    output = {"color": sensor.color_image_output_port(), "depth": sensor.depth_image_32F_output_port(),
-              "label": sensor.label_image_output_port()}[port]
+    output = {
+        "color": sensor.color_image_output_port(),
+        "depth": sensor.depth_image_32F_output_port(),
+        "label": sensor.label_image_output_port(),
+    }[port]
     return np.array(output.Eval(sensor.GetMyContextFromRoot(context)).data)
 
 
@@ -119,8 +122,7 @@ def _box_overlay(X_WC: RigidTransform, p_CBo, half) -> str:
     """An obstacle box with its axes along the camera's, centred at p_CBo (camera frame)."""
     p = X_WC @ np.asarray(p_CBo, dtype=float)
     rpy = RollPitchYaw(X_WC.rotation()).vector()
-    return (f"obstacles: [{{name: target, p_WBo_W: {p.tolist()}, rpy_WB: {rpy.tolist()}, "
-            f"half_extents: {list(half)}}}]")
+    return f"obstacles: [{{name: target, p_WBo_W: {p.tolist()}, rpy_WB: {rpy.tolist()}, half_extents: {list(half)}}}]"
 
 
 @pytest.mark.parametrize("name, width, height", [("head_camera", 320, 200), ("right_hand_camera", 640, 480)])
@@ -155,15 +157,18 @@ def test_turning_head_pan_turns_the_head_view(official):
     config = CameraConfig(name="head_camera", depth=True)
     pan, d = 0.6, 0.8
     X_WC = _official_X_WC(official, config, head_pan=pan)
-    overlay = "cameras: [{name: head_camera, depth: true}]\n" + _box_overlay(X_WC, (0.0, 0.0, d + 0.05),
-                                                                            (0.06, 0.06, 0.05))
+    overlay = "cameras: [{name: head_camera, depth: true}]\n" + _box_overlay(
+        X_WC, (0.0, 0.0, d + 0.05), (0.06, 0.06, 0.05)
+    )
     _, station, plant, context = _station(overlay)
     centre = (config.height // 2, config.width // 2)
     images = {}
     for angle in (0.0, pan):
         _set_head_pan(station, plant, context, angle)
-        images[angle] = (_render(station, context, "head_camera", "depth")[..., 0],
-                         _render(station, context, "head_camera", "label")[..., 0])
+        images[angle] = (
+            _render(station, context, "head_camera", "depth")[..., 0],
+            _render(station, context, "head_camera", "label")[..., 0],
+        )
     depth, label = images[pan]
     assert abs(depth[centre] - d) < 1e-3
     box_columns = np.nonzero(images[0.0][1] == 0)[1]  # the world body's label: the obstacle box
@@ -178,13 +183,16 @@ def test_renders_are_deterministic():
     scenario, station, plant, context = _station(overlay, TASK_SCENARIOS[0])
     _set_head_pan(station, plant, context, -0.3)
     first = [_render(station, context, c.name) for c in scenario.cameras] + [
-        _render(station, context, "right_hand_camera", "depth")]
+        _render(station, context, "right_hand_camera", "depth")
+    ]
     again = [_render(station, context, c.name) for c in scenario.cameras] + [
-        _render(station, context, "right_hand_camera", "depth")]
+        _render(station, context, "right_hand_camera", "depth")
+    ]
     _, other, other_plant, other_context = _station(overlay, TASK_SCENARIOS[0])
     _set_head_pan(other, other_plant, other_context, -0.3)
     elsewhere = [_render(other, other_context, c.name) for c in scenario.cameras] + [
-        _render(other, other_context, "right_hand_camera", "depth")]
+        _render(other, other_context, "right_hand_camera", "depth")
+    ]
     for a, b, c in zip(first, again, elsewhere):
         assert a.tobytes() == b.tobytes() == c.tobytes()
     # The station's own port holds the frame sampled at t = 0: the render of the state before the step.
@@ -212,8 +220,9 @@ def test_robot_and_scenes_render(scenario_file):
     the head camera both shoulders, the obstacle box or the scene, and a task's models beyond the floor."""
     scenario, station, plant, context = _station(ALL_CAMERAS, scenario_file)
     bodies = [plant.get_body(BodyIndex(i)) for i in range(1, plant.num_bodies())]  # all but the world
-    scene_bodies = {body.name() for body in bodies
-                    if not plant.GetModelInstanceName(body.model_instance()).startswith("baxter_")}
+    scene_bodies = {
+        body.name() for body in bodies if not plant.GetModelInstanceName(body.model_instance()).startswith("baxter_")
+    }
     below = scene_bodies or {"world"}  # the default's obstacle box is the world's
     for config in scenario.cameras:
         color = _render(station, context, config.name)
@@ -235,42 +244,47 @@ def test_no_cameras_no_renderer():
     station, _, _ = make_robot_station(scenario, plan_timing(scenario))
     scene_graph = station.GetSubsystemByName("scene_graph")
     assert scene_graph.RendererCount() == 0 and not scene_graph.HasRenderer(RENDERER_NAME)
-    assert not any(station.get_output_port(i).get_name().startswith("camera.")
-                   for i in range(station.num_output_ports()))
+    assert not any(
+        station.get_output_port(i).get_name().startswith("camera.") for i in range(station.num_output_ports())
+    )
 
 
 def test_camera_ports_are_named():
     """Each camera exports camera.{name}.rgb, and camera.{name}.depth only with depth: true."""
-    _, station, _, context = _station("cameras: [{name: left_hand_camera, width: 64, height: 48, depth: true}, "
-                                      "{name: head_camera}]")
+    _, station, _, context = _station(
+        "cameras: [{name: left_hand_camera, width: 64, height: 48, depth: true}, {name: head_camera}]"
+    )
     names = {station.get_output_port(i).get_name() for i in range(station.num_output_ports())}
     assert {"camera.left_hand_camera.rgb", "camera.left_hand_camera.depth", "camera.head_camera.rgb"} <= names
     assert "camera.head_camera.depth" not in names
     assert station.GetOutputPort("camera.left_hand_camera.depth").Eval(context).data.shape == (48, 64, 1)
 
 
-@pytest.mark.parametrize("overlay, field", [
-    ("cameras: [{name: nose_camera}]", "cameras[0].name"),
-    ("cameras: [{name: head_camera}, {name: head_camera}]", "cameras:"),
-    ("cameras: [{width: 0}]", "cameras[0].width"),
-    ("cameras: [{height: 0}]", "cameras[0].height"),
-    ("cameras: [{width: 100000}]", "cameras[0].width"),
-    ("cameras: [{height: -200}]", "cameras[0].height"),
-    ("cameras: [{fov_x_rad: 0}]", "cameras[0].fov_x_rad"),
-    ("cameras: [{fov_x_rad: 3.2}]", "cameras[0].fov_x_rad"),
-    ("cameras: [{fov_x_rad: .nan}]", "cameras[0].fov_x_rad"),
-    ("cameras: [{rate_hz: 0}]", "cameras[0].rate_hz"),
-    ("cameras: [{rate_hz: 1000}]", "cameras[0].rate_hz"),
-    ("cameras: [{rate_hz: .inf}]", "cameras[0].rate_hz"),
-    ("cameras: [{tilt_rad: .nan}]", "cameras[0].tilt_rad"),
-    ("cameras: [{tilt_rad: 2.0}]", "cameras[0].tilt_rad"),
-    ("cameras: [{near_m: 0}]", "cameras[0].near_m"),
-    ("cameras: [{near_m: .nan}]", "cameras[0].near_m"),
-    ("cameras: [{far_m: 0.01}]", "cameras[0].far_m"),
-    ("cameras: [{far_m: 1e9}]", "cameras[0].far_m"),
-    ("cameras: [{name: head_camera, colour: true}]", "cameras[0].colour"),
-    ("cameras: {name: head_camera}", "cameras"),
-])
+@pytest.mark.parametrize(
+    "overlay, field",
+    [
+        ("cameras: [{name: nose_camera}]", "cameras[0].name"),
+        ("cameras: [{name: head_camera}, {name: head_camera}]", "cameras:"),
+        ("cameras: [{width: 0}]", "cameras[0].width"),
+        ("cameras: [{height: 0}]", "cameras[0].height"),
+        ("cameras: [{width: 100000}]", "cameras[0].width"),
+        ("cameras: [{height: -200}]", "cameras[0].height"),
+        ("cameras: [{fov_x_rad: 0}]", "cameras[0].fov_x_rad"),
+        ("cameras: [{fov_x_rad: 3.2}]", "cameras[0].fov_x_rad"),
+        ("cameras: [{fov_x_rad: .nan}]", "cameras[0].fov_x_rad"),
+        ("cameras: [{rate_hz: 0}]", "cameras[0].rate_hz"),
+        ("cameras: [{rate_hz: 1000}]", "cameras[0].rate_hz"),
+        ("cameras: [{rate_hz: .inf}]", "cameras[0].rate_hz"),
+        ("cameras: [{tilt_rad: .nan}]", "cameras[0].tilt_rad"),
+        ("cameras: [{tilt_rad: 2.0}]", "cameras[0].tilt_rad"),
+        ("cameras: [{near_m: 0}]", "cameras[0].near_m"),
+        ("cameras: [{near_m: .nan}]", "cameras[0].near_m"),
+        ("cameras: [{far_m: 0.01}]", "cameras[0].far_m"),
+        ("cameras: [{far_m: 1e9}]", "cameras[0].far_m"),
+        ("cameras: [{name: head_camera, colour: true}]", "cameras[0].colour"),
+        ("cameras: {name: head_camera}", "cameras"),
+    ],
+)
 def test_bad_camera_input_is_a_named_error(overlay, field):
     """A bad camera entry is one ConfigurationError naming its field."""
     with pytest.raises(ConfigurationError, match=f"scenario field {field}".replace("[", r"\[").replace("]", r"\]")):

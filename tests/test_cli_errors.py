@@ -56,8 +56,14 @@ CASES = [
     (["simulate", "--scenario-text", "plant: {time_step: 1e-9}"], "plant.time_step: must be at least"),
     (["simulate", "--scenario-text", "{omni: {rate_hz: 100}, omni: {rate_hz: 200}}"], "given twice"),
     (["simulate", "--scenario-text", "robot: {command_timeout_s: 0.001}"], "robot.command_timeout_s"),
-    (["simulate", "--scenario-text",
-      "obstacles: [{name: t, p_WBo_W: [0.6, -0.8, 0.3], half_extents: [0.5, 0.5, 0.5]}]"], "encloses"),
+    (
+        [
+            "simulate",
+            "--scenario-text",
+            "obstacles: [{name: t, p_WBo_W: [0.6, -0.8, 0.3], half_extents: [0.5, 0.5, 0.5]}]",
+        ],
+        "encloses",
+    ),
     (["diagram"], "the following arguments are required: --out"),
     (["diagram", "--out", "{p}/a_dir"], "is a folder"),
     (["diagram", "--out", "{p}/a_file"], "exists; pass --force"),
@@ -71,38 +77,87 @@ CASES = [
     (MOVE + [f"--goal-pose={GOAL}", "--json", "{p}/a_dir"], "is a folder"),
     (MOVE + [f"--goal-pose={GOAL}", "--plots", "{p}/a_file"], "is a file, not a folder"),
     (MOVE + ["--goal-pose=a,b"], "expected 12 comma-separated numbers"),
-    (["move", "--arm", "right", f"--start-pose={GOAL}", "--fix-joint", "left_w0=0", f"--goal-pose={GOAL}"],
-     "names a joint of the left arm"),
-    (["move", "--arm", "right", f"--start-pose={GOAL}", "--fix-joint", "w0=0", "--fix-joint", "w0=1",
-      f"--goal-pose={GOAL}"], "fixed twice"),
+    (
+        ["move", "--arm", "right", f"--start-pose={GOAL}", "--fix-joint", "left_w0=0", f"--goal-pose={GOAL}"],
+        "names a joint of the left arm",
+    ),
+    (
+        [
+            "move",
+            "--arm",
+            "right",
+            f"--start-pose={GOAL}",
+            "--fix-joint",
+            "w0=0",
+            "--fix-joint",
+            "w0=1",
+            f"--goal-pose={GOAL}",
+        ],
+        "fixed twice",
+    ),
     (["reproduce"], "required"),
     (["reproduce", "thesis-ch5"], "invalid choice"),
     (["reproduce", "thesis-ch4", "--out", "{p}/a_file"], "is a file, not a folder"),
     (["sweep"], "required"),
-    (["sweep", "--haptic-hz", "a", "--robot-hz", "100", "--out", "{p}/s"], "comma-separated numbers 'a': 'a' is not valid"),
+    (
+        ["sweep", "--haptic-hz", "a", "--robot-hz", "100", "--out", "{p}/s"],
+        "comma-separated numbers 'a': 'a' is not valid",
+    ),
     (["sweep", "--haptic-hz", "1e7", "--robot-hz", "100", "--out", "{p}/s"], "haptic_hz must be finite numbers"),
     (["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--delay-ms", "-5", "--out", "{p}/s"], "delay_ms"),
-    (["sweep", "--haptic-hz", ",".join(str(h) for h in range(1, 201)), "--robot-hz",
-      ",".join(str(r) for r in range(1, 101)), "--out", "{p}/s"], "split it into several sweeps"),
-    (["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--scheduler", "", "--out", "{p}/s"],
-     "argument --scheduler: has an empty value"),
-    (["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--scheduler", "nonsense", "--out", "{p}/s"],
-     "is not an address"),
+    (
+        [
+            "sweep",
+            "--haptic-hz",
+            ",".join(str(h) for h in range(1, 201)),
+            "--robot-hz",
+            ",".join(str(r) for r in range(1, 101)),
+            "--out",
+            "{p}/s",
+        ],
+        "split it into several sweeps",
+    ),
+    (
+        ["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--scheduler", "", "--out", "{p}/s"],
+        "argument --scheduler: has an empty value",
+    ),
+    (
+        ["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--scheduler", "nonsense", "--out", "{p}/s"],
+        "is not an address",
+    ),
     (["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--workers", "0", "--out", "{p}/s"], "workers"),
     (["sweep", "--remedy", "local_wall", "--out", "{p}/s"], "--remedy: only with --stiffness"),
-    (["sweep", "--haptic-hz", "100,100", "--out", "{p}/s"], "argument --haptic-hz: comma-separated numbers '100,100': 100.0 given more than once"),
+    (
+        ["sweep", "--haptic-hz", "100,100", "--out", "{p}/s"],
+        "argument --haptic-hz: comma-separated numbers '100,100': 100.0 given more than once",
+    ),
     (["sweep", "--robot-hz", ",", "--out", "{p}/s"], "argument --robot-hz: comma-separated numbers ',': an empty list"),
-    (["sweep", "--fix", "none,,own_command", "--out", "{p}/s"], "argument --fix: comma-separated fix names 'none,,own_command': an empty item between commas"),
+    (
+        ["sweep", "--fix", "none,,own_command", "--out", "{p}/s"],
+        "argument --fix: comma-separated fix names 'none,,own_command': an empty item between commas",
+    ),
     (["sweep", "--jitter-ms", "1e6", "--out", "{p}/s"], "--jitter-ms: only with --stiffness"),
-    (["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--force", "--resume", "--out", "{p}/s"],
-     "not allowed with argument"),
+    (
+        ["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--force", "--resume", "--out", "{p}/s"],
+        "not allowed with argument",
+    ),
     (["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--out", "{p}/a_file"], "is a file, not a folder"),
-    (["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--out", "{p}/old_run", "--resume"],
-     "--resume continues only a sweep run"),
-    (["simulate", "--scenario-text", "{plant: {contact_model: hydroelastic_with_fallback}, arms: [{side: right}], "
-      "scene: {models: [{file: table.sdf, name: table, X_WM: {xyz: [0.8, 0.0, -0.93]}}], "
-      "objects: [{file: bottle_white.sdf, name: b, X_WO: {xyz: [0.65, -0.35, -0.05]}}]}}", "--out", "{p}/s"],
-     "invalid scenario --scenario-text: scenario field scene: 'b' overlaps "),
+    (
+        ["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--out", "{p}/old_run", "--resume"],
+        "--resume continues only a sweep run",
+    ),
+    (
+        [
+            "simulate",
+            "--scenario-text",
+            "{plant: {contact_model: hydroelastic_with_fallback}, arms: [{side: right}], "
+            "scene: {models: [{file: table.sdf, name: table, X_WM: {xyz: [0.8, 0.0, -0.93]}}], "
+            "objects: [{file: bottle_white.sdf, name: b, X_WO: {xyz: [0.65, -0.35, -0.05]}}]}}",
+            "--out",
+            "{p}/s",
+        ],
+        "invalid scenario --scenario-text: scenario field scene: 'b' overlaps ",
+    ),
     (["bench", "--json", "{p}/a_dir"], "is a folder"),
     (["bench", "--json", ""], "has an empty value"),
     (["bench", "--quick", "--quick"], "given twice"),
@@ -126,14 +181,26 @@ def test_real_processes_print_no_traceback(tmp_path):
     """The entry point as a user runs it: bad YAML, a million-metre move, a closed Dask port (fast)."""
     bad = tmp_path / "bad.yaml"
     bad.write_text("duration_s: 1\n---\nduration_s: 2\n")
-    runs = [["simulate", "--scenario", bad, "--out", tmp_path / "out"],
-            MOVE + ["--goal-pose=1,0,0,1e6,0,1,0,0,0,0,1,0"],
-            ["sweep", "--haptic-hz", "100", "--robot-hz", "100", "--scheduler", "tcp://127.0.0.1:1",
-             "--out", tmp_path / "sweep"]]
+    runs = [
+        ["simulate", "--scenario", bad, "--out", tmp_path / "out"],
+        MOVE + ["--goal-pose=1,0,0,1e6,0,1,0,0,0,0,1,0"],
+        [
+            "sweep",
+            "--haptic-hz",
+            "100",
+            "--robot-hz",
+            "100",
+            "--scheduler",
+            "tcp://127.0.0.1:1",
+            "--out",
+            tmp_path / "sweep",
+        ],
+    ]
     for argv in runs:
         start = time.perf_counter()
-        done = subprocess.run([sys.executable, "-m", "drake_baxter.cli", *map(str, argv)], capture_output=True,
-                              text=True, timeout=120)
+        done = subprocess.run(
+            [sys.executable, "-m", "drake_baxter.cli", *map(str, argv)], capture_output=True, text=True, timeout=120
+        )
         assert done.returncode == 2 and "Traceback" not in done.stderr, done.stderr
         assert len(done.stderr.strip().splitlines()) == 1 and done.stderr.startswith("drake-baxter")
         assert time.perf_counter() - start < 30.0  # the closed scheduler port: not a 30 s client timeout
@@ -154,11 +221,21 @@ def test_meshcat_prompt_takes_ctrl_d_and_ctrl_c(monkeypatch, capsys, answer):
         def web_url(self):
             return "http://localhost:7000"
 
-    arm = dict(max_tracking_error_m=0.0, rms_tracking_error_m=0.0, lag_s=0.0, limit_violations=0,
-               max_joint_speed_ratio=0.0, contacts=0, rejected_commands=0)
+    arm = dict(
+        max_tracking_error_m=0.0,
+        rms_tracking_error_m=0.0,
+        lag_s=0.0,
+        limit_violations=0,
+        max_joint_speed_ratio=0.0,
+        contacts=0,
+        rejected_commands=0,
+    )
     monkeypatch.setattr(pydrake.geometry, "StartMeshcat", FakeMeshcat)
-    monkeypatch.setattr(simulate, "simulate_to_directory", lambda *a, **k: dict(
-        duration_s=1.0, wall_s=1.0, realtime_factor=1.0, arms={"right": arm}))
+    monkeypatch.setattr(
+        simulate,
+        "simulate_to_directory",
+        lambda *a, **k: dict(duration_s=1.0, wall_s=1.0, realtime_factor=1.0, arms={"right": arm}),
+    )
     monkeypatch.setattr(sys.stdin, "isatty", lambda: True, raising=False)
 
     def prompt(text):

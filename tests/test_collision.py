@@ -143,8 +143,7 @@ def test_thesis_eq_5_4_over_the_top():
     assert result.region == "face+z"
     assert result.signed_distance + r == pytest.approx(D)
     F = 0.88
-    force, distance, contact, name = feedback_force(
-        p_arm, r, [AXIS_BOX], model="constant", constant_force_N=F)
+    force, distance, contact, name = feedback_force(p_arm, r, [AXIS_BOX], model="constant", constant_force_N=F)
     assert contact and name == "table_object"
     assert distance == pytest.approx(D - r)
     np.testing.assert_allclose(force, [0.0, 0.0, F], atol=1e-15)
@@ -176,15 +175,17 @@ def test_spring_model_magnitude():
     r, k = 0.05, 200.0
     penetration = r - (p_arm[2] - (P[2] + SIZE[2]))
     force, distance, contact, _ = feedback_force(
-        p_arm, r, [AXIS_BOX], model="spring", stiffness_N_per_m=k, max_force_N=100.0)
+        p_arm, r, [AXIS_BOX], model="spring", stiffness_N_per_m=k, max_force_N=100.0
+    )
     assert contact and distance == pytest.approx(-penetration)
     np.testing.assert_allclose(force, [0, 0, k * penetration])
 
 
 def test_spring_force_saturates():
     """A deep spring penetration gives a force of norm exactly max_force_N along the normal."""
-    force, *_ = feedback_force([0.5, -0.2, 0.16], 0.05, [AXIS_BOX], model="spring",
-                               stiffness_N_per_m=1e4, max_force_N=3.3)
+    force, *_ = feedback_force(
+        [0.5, -0.2, 0.16], 0.05, [AXIS_BOX], model="spring", stiffness_N_per_m=1e4, max_force_N=3.3
+    )
     np.testing.assert_allclose(force, [0, 0, 3.3])
 
 
@@ -193,8 +194,7 @@ def test_two_boxes_in_contact_sum():
     floor = OrientedBox.from_xyz_rpy("floor", [0, 0, -0.5], [0, 0, 0], [1, 1, 0.5])
     wall = OrientedBox.from_xyz_rpy("wall", [-0.5, 0, 0.5], [0, 0, 0], [0.5, 1, 0.5])
     p = [0.02, 0.0, 0.03]
-    force, distance, contact, name = feedback_force(p, 0.05, [floor, wall], model="constant",
-                                                    constant_force_N=0.88)
+    force, distance, contact, name = feedback_force(p, 0.05, [floor, wall], model="constant", constant_force_N=0.88)
     assert contact and name == "wall"
     assert distance == pytest.approx(-0.03)
     np.testing.assert_allclose(force, [0.88, 0.0, 0.88])
@@ -213,13 +213,13 @@ def test_no_boxes_reports_finite_no_obstacle_distance():
     force, distance, contact, name = feedback_force([0, 0, 0], 0.05, [], model="constant")
     assert distance == 10.0 and not contact and name is None
     np.testing.assert_array_equal(force, np.zeros(3))
-    assert feedback_force([0, 0, 0], 0.05, (), model="constant",
-                          no_obstacle_distance=2.5).min_signed_distance == 2.5
+    assert feedback_force([0, 0, 0], 0.05, (), model="constant", no_obstacle_distance=2.5).min_signed_distance == 2.5
 
 
 def test_from_xyz_rpy_matches_rigid_transform():
     """from_xyz_rpy builds the same box as an explicit RigidTransform."""
     from pydrake.math import RollPitchYaw
+
     rpy = [0.1, -0.4, 1.2]
     a = OrientedBox.from_xyz_rpy("a", [1, 2, 3], rpy, [0.1, 0.2, 0.3])
     b = OrientedBox("b", RigidTransform(RollPitchYaw(rpy), [1, 2, 3]), [0.1, 0.2, 0.3])
@@ -239,8 +239,9 @@ def test_box_copies_its_inputs():
     np.testing.assert_array_equal(box.X_WB.translation(), [1.0, 0.0, 0.0])
 
 
-@pytest.mark.parametrize("half", [[0.1, 0.0, 0.1], [0.1, -0.2, 0.1], [0.1, np.nan, 0.1],
-                                  [0.1, np.inf, 0.1], [0.1, 0.1]])
+@pytest.mark.parametrize(
+    "half", [[0.1, 0.0, 0.1], [0.1, -0.2, 0.1], [0.1, np.nan, 0.1], [0.1, np.inf, 0.1], [0.1, 0.1]]
+)
 def test_bad_half_extents_raise(half):
     """Half extents that are not three finite positive numbers raise ConfigurationError naming the field."""
     with pytest.raises(ConfigurationError, match="half_extents"):
@@ -289,8 +290,7 @@ def test_bad_model_lists_choices():
         feedback_force([0, 0, 0], 0.05, [AXIS_BOX], model="magnetic")
 
 
-@pytest.mark.parametrize("field", ["constant_force_N", "stiffness_N_per_m", "max_force_N",
-                                   "no_obstacle_distance"])
+@pytest.mark.parametrize("field", ["constant_force_N", "stiffness_N_per_m", "max_force_N", "no_obstacle_distance"])
 @pytest.mark.parametrize("value", [0.0, -1.0, np.nan, np.inf])
 def test_bad_force_parameters_raise(field, value):
     """Force parameters that are not finite and > 0 raise ConfigurationError naming the field."""
@@ -337,12 +337,20 @@ def box_many(draw_boxes):
 
 
 @settings(max_examples=150, deadline=None)
-@given(st.lists(boxes, max_size=4).map(box_many), points, radii, models,
-       st.floats(0.1, 5.0), st.floats(10.0, 5000.0), st.floats(0.1, 5.0))
+@given(
+    st.lists(boxes, max_size=4).map(box_many),
+    points,
+    radii,
+    models,
+    st.floats(0.1, 5.0),
+    st.floats(10.0, 5000.0),
+    st.floats(0.1, 5.0),
+)
 def test_force_norm_never_exceeds_max(many, p, radius, model, f_const, k, f_max):
     """For any boxes and model the force norm is at most max_force_N and everything is finite."""
-    force, distance, _, _ = feedback_force(p, radius, many, model=model, constant_force_N=f_const,
-                                           stiffness_N_per_m=k, max_force_N=f_max)
+    force, distance, _, _ = feedback_force(
+        p, radius, many, model=model, constant_force_N=f_const, stiffness_N_per_m=k, max_force_N=f_max
+    )
     assert np.all(np.isfinite(force)) and np.isfinite(distance)
     assert np.linalg.norm(force) <= f_max * (1 + 1e-12)
 
@@ -398,9 +406,13 @@ def snapped_points(box_draw, fractions, snaps, signs):
 
 
 @settings(max_examples=200, deadline=None)
-@given(boxes, st.tuples(*[st.floats(-1.0, 1.0)] * 3), st.tuples(*[st.booleans()] * 3),
-       st.tuples(*[st.sampled_from([-1.0, 1.0])] * 3),
-       st.tuples(*[st.floats(-1e-4, 1e-4)] * 3))
+@given(
+    boxes,
+    st.tuples(*[st.floats(-1.0, 1.0)] * 3),
+    st.tuples(*[st.booleans()] * 3),
+    st.tuples(*[st.sampled_from([-1.0, 1.0])] * 3),
+    st.tuples(*[st.floats(-1e-4, 1e-4)] * 3),
+)
 def test_signed_distance_continuous_across_region_boundaries(box, fractions, snaps, signs, delta):
     """Near region boundaries the signed distance is 1-Lipschitz: |sd(p) - sd(q)| <= |p - q|."""
     p = snapped_points(box, fractions, snaps, signs)
@@ -424,8 +436,15 @@ def test_signed_distance_matches_brute_force(box_point, radius):
 
 
 @settings(max_examples=300, deadline=None)
-@given(st.lists(boxes, max_size=4).map(box_many), st.data(), radii, models,
-       st.floats(0.1, 5.0), st.floats(10.0, 5000.0), st.floats(0.1, 5.0))
+@given(
+    st.lists(boxes, max_size=4).map(box_many),
+    st.data(),
+    radii,
+    models,
+    st.floats(0.1, 5.0),
+    st.floats(10.0, 5000.0),
+    st.floats(0.1, 5.0),
+)
 def test_compiled_feedback_equals_feedback_force(many, data, radius, model, f_const, k, f_max):
     """CompiledFeedback (what the estimator system runs) agrees with feedback_force: force and distance to
     1e-12, the same contact flag and nearest box, near and inside the boxes as well as far away."""

@@ -20,9 +20,11 @@ def evaluate(system, p):
     """(force, distance, contact) for a fixed input."""
     context = system.CreateDefaultContext()
     system.get_position_input_port().FixValue(context, p)
-    return (system.get_force_output_port().Eval(context),
-            system.get_distance_output_port().Eval(context)[0],
-            system.get_contact_output_port().Eval(context)[0])
+    return (
+        system.get_force_output_port().Eval(context),
+        system.get_distance_output_port().Eval(context)[0],
+        system.get_contact_output_port().Eval(context)[0],
+    )
 
 
 def test_ports_names_and_sizes():
@@ -34,7 +36,11 @@ def test_ports_names_and_sizes():
     assert system.get_input_port(0).size() == 3
     assert system.get_boxes_input_port() is system.GetInputPort("boxes")
     assert [(system.get_output_port(i).get_name(), system.get_output_port(i).size()) for i in range(4)] == [
-        ("force_W", 3), ("distance", 1), ("contact", 1), ("feedback", 5)]
+        ("force_W", 3),
+        ("distance", 1),
+        ("contact", 1),
+        ("feedback", 5),
+    ]
     assert system.get_position_input_port() is system.GetInputPort("p_WEo_W")
     assert system.get_force_output_port() is system.GetOutputPort("force_W")
     assert system.get_distance_output_port() is system.GetOutputPort("distance")
@@ -47,8 +53,9 @@ def test_stacked_feedback_equals_the_three_outputs():
     context = system.CreateDefaultContext()
     for p in ([0.0, 0.0, 0.0], [0.0, 0.0, 5.0], BLOCK.X_WB.translation() + [0.0, 0.0, 0.0]):
         system.get_input_port(0).FixValue(context, np.asarray(p, dtype=float))
-        expected = np.concatenate([system.GetOutputPort(name).Eval(context) for name in ("force_W", "distance",
-                                                                                           "contact")])
+        expected = np.concatenate(
+            [system.GetOutputPort(name).Eval(context) for name in ("force_W", "distance", "contact")]
+        )
         np.testing.assert_array_equal(system.GetOutputPort("feedback").Eval(context), expected)
 
 
@@ -147,17 +154,20 @@ def test_boxes_are_copied():
     assert system.boxes == (BLOCK,)
 
 
-@pytest.mark.parametrize("kwargs,field", [
-    (dict(radius=0.0), "radius"),
-    (dict(radius=np.nan), "radius"),
-    (dict(model="magnetic"), "model"),
-    (dict(constant_force_N=-1.0), "constant_force_N"),
-    (dict(stiffness_N_per_m=0.0), "stiffness_N_per_m"),
-    (dict(max_force_N=np.inf), "max_force_N"),
-    (dict(no_obstacle_distance=0.0), "no_obstacle_distance"),
-    (dict(boxes=[BLOCK, BLOCK]), "distinct names"),
-    (dict(boxes=["block"]), "OrientedBox"),
-])
+@pytest.mark.parametrize(
+    "kwargs,field",
+    [
+        (dict(radius=0.0), "radius"),
+        (dict(radius=np.nan), "radius"),
+        (dict(model="magnetic"), "model"),
+        (dict(constant_force_N=-1.0), "constant_force_N"),
+        (dict(stiffness_N_per_m=0.0), "stiffness_N_per_m"),
+        (dict(max_force_N=np.inf), "max_force_N"),
+        (dict(no_obstacle_distance=0.0), "no_obstacle_distance"),
+        (dict(boxes=[BLOCK, BLOCK]), "distinct names"),
+        (dict(boxes=["block"]), "OrientedBox"),
+    ],
+)
 def test_bad_parameters_raise(kwargs, field):
     """Bad construction parameters raise ConfigurationError naming the field."""
     arguments = dict(boxes=[BLOCK], radius=RADIUS, model="constant") | kwargs

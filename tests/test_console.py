@@ -49,15 +49,27 @@ def test_status_message_has_the_documented_fields_and_no_nan():
     assert "Infinity" not in text and "NaN" not in text
 
 
-@given(st.integers(0, 255), st.integers(1, 65535), st.integers(1, 65535), st.floats(0, 1e6), st.floats(0, 1e15),
-       st.binary(max_size=200))
+@given(
+    st.integers(0, 255),
+    st.integers(1, 65535),
+    st.integers(1, 65535),
+    st.floats(0, 1e6),
+    st.floats(0, 1e15),
+    st.binary(max_size=200),
+)
 def test_frame_header_round_trips(index, width, height, sim_t, epoch_ms, jpeg):
     """A packed frame's header reads back to what was packed, with the JPEG's length."""
     message = pack_frame(index, width, height, sim_t, epoch_ms, jpeg)
     header = unpack_frame_header(message)
-    assert header == {"camera": index, "width": width, "height": height, "sim_t": sim_t,
-                      "render_epoch_ms": epoch_ms, "jpeg_bytes": len(jpeg)}
-    assert message[FRAME_HEADER.size:] == jpeg
+    assert header == {
+        "camera": index,
+        "width": width,
+        "height": height,
+        "sim_t": sim_t,
+        "render_epoch_ms": epoch_ms,
+        "jpeg_bytes": len(jpeg),
+    }
+    assert message[FRAME_HEADER.size :] == jpeg
 
 
 def test_frame_header_refuses_truncated_and_foreign_messages():
@@ -81,15 +93,21 @@ def test_jpeg_of_a_frame_decodes_to_the_same_picture():
     assert np.abs(decoded.astype(int) - rgb).mean() < 3.0
 
 
-@pytest.mark.parametrize("text, reason", [
-    ("{not json", "not JSON"), ("[1, 2]", "not a key message"), ('{"type": "mouse"}', "not a key message"),
-    ('{"type": "key", "code": "KeyZ", "t": 1}', "unknown key code"),
-    ('{"type": "key", "code": 7, "t": 1}', "unknown key code"),
-    ('{"type": "key", "code": "KeyA", "t": "soon"}', "key time"),
-    ('{"type": "key", "code": "KeyA", "t": NaN}', "key time"),
-    ('{"type": "key", "code": "KeyA", "t": true}', "key time"),
-    ("x" * (MAX_PAGE_MESSAGE_BYTES + 1), "at most"), (b"\x00\x01", "binary"),
-])
+@pytest.mark.parametrize(
+    "text, reason",
+    [
+        ("{not json", "not JSON"),
+        ("[1, 2]", "not a key message"),
+        ('{"type": "mouse"}', "not a key message"),
+        ('{"type": "key", "code": "KeyZ", "t": 1}', "unknown key code"),
+        ('{"type": "key", "code": 7, "t": 1}', "unknown key code"),
+        ('{"type": "key", "code": "KeyA", "t": "soon"}', "key time"),
+        ('{"type": "key", "code": "KeyA", "t": NaN}', "key time"),
+        ('{"type": "key", "code": "KeyA", "t": true}', "key time"),
+        ("x" * (MAX_PAGE_MESSAGE_BYTES + 1), "at most"),
+        (b"\x00\x01", "binary"),
+    ],
+)
 def test_page_messages_that_are_not_key_presses_are_refused(text, reason):
     """Garbage, unknown codes, bad times, binary and oversized messages are each a one-line refusal."""
     with pytest.raises(ConsoleInputError, match=reason) as error:
@@ -160,6 +178,7 @@ def test_server_refuses_bad_messages_and_counts_them_and_takes_good_keys():
                 assert page.status == 200 and "console.js" in await page.text()
             async with http.ws_connect(server.ws_url, headers={"Origin": "http://evil.example"}) as _:
                 pass
+
     with pytest.raises(aiohttp.WSServerHandshakeError):
         asyncio.run(session())
 
@@ -183,6 +202,7 @@ def test_server_refuses_bad_messages_and_counts_them_and_takes_good_keys():
                 await ws.receive_json()
                 await ws.send_str("z" * 200_000)
                 await ws.receive(timeout=5)
+
     try:
         asyncio.run(talk())
         time.sleep(0.2)
@@ -192,6 +212,7 @@ def test_server_refuses_bad_messages_and_counts_them_and_takes_good_keys():
         async def stranger(ws_url):
             async with aiohttp.ClientSession() as http, http.ws_connect(ws_url) as _:
                 pass
+
         for ws_url in (server.ws_url.split("?")[0], server.ws_url[:-1] + "x"):  # no token, a wrong one
             with pytest.raises(aiohttp.WSServerHandshakeError):
                 asyncio.run(stranger(ws_url))
@@ -200,6 +221,7 @@ def test_server_refuses_bad_messages_and_counts_them_and_takes_good_keys():
         async def page_again():  # the page's own socket is still served
             async with aiohttp.ClientSession() as http, http.ws_connect(server.ws_url) as ws:
                 return (await ws.receive_json(timeout=5))["type"]
+
         assert asyncio.run(page_again()) == "hello"
     finally:
         server.stop()
@@ -208,10 +230,13 @@ def test_server_refuses_bad_messages_and_counts_them_and_takes_good_keys():
 def _tile_pixels(page, index):
     """The camera tile's canvas as an (h, w, 3) array, read from the canvas itself (getImageData): the
     pixels the page drew, with no screenshot (which waits for a layout a busy page may not settle)."""
-    width, height, data = page.evaluate("""(i) => {
+    width, height, data = page.evaluate(
+        """(i) => {
         const c = document.querySelectorAll('#cameras canvas')[i];
         return [c.width, c.height, Array.from(c.getContext('2d').getImageData(0, 0, c.width, c.height).data)];
-    }""", index)
+    }""",
+        index,
+    )
     return np.asarray(data, dtype=int).reshape(height, width, 4)[:, :, :3]
 
 
@@ -238,25 +263,47 @@ def test_console_in_a_real_browser_shows_three_live_cameras_and_its_keys_move_th
     stdout, stderr = tmp_path / "teleop.out", tmp_path / "teleop.err"
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     with open(stdout, "w") as so, open(stderr, "w") as se:
-        teleop = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "teleop", "--console", "--arms", "both",
-                                   "--duration", "300", "--port", "0", "--out", str(tmp_path / "live")],
-                                  stdout=so, stderr=se, start_new_session=True, env=env)
+        teleop = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "drake_baxter.cli",
+                "teleop",
+                "--console",
+                "--arms",
+                "both",
+                "--duration",
+                "300",
+                "--port",
+                "0",
+                "--out",
+                str(tmp_path / "live"),
+            ],
+            stdout=so,
+            stderr=se,
+            start_new_session=True,
+            env=env,
+        )
     try:
         assert wait_for_line(stdout, "the operator's console is at", teleop, 180), stderr.read_text()[-2000:]
-        url = next(line.split(" at ")[-1].strip() for line in stdout.read_text().splitlines() if "console is at" in line)
+        url = next(
+            line.split(" at ")[-1].strip() for line in stdout.read_text().splitlines() if "console is at" in line
+        )
         with sync_playwright() as playwright:
             browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             try:
                 page = browser.new_page(viewport={"width": 1280, "height": 800})
                 page.goto(url)
                 assert page.locator("#cameras canvas").count() == 3 or _wait(
-                    page, "document.querySelectorAll('#cameras canvas').length === 3", 30)
+                    page, "document.querySelectorAll('#cameras canvas').length === 3", 30
+                )
                 assert _wait(page, "consoleStats.frames.every((n) => n >= 2)", 240), "no frames on some tile"
                 time.sleep(2.0)
                 still = [_tile_pixels(page, i) for i in range(3)]
                 time.sleep(1.5)
-                assert all(np.abs(_tile_pixels(page, i) - still[i]).mean() < 1.0 for i in range(3)), \
+                assert all(np.abs(_tile_pixels(page, i) - still[i]).mean() < 1.0 for i in range(3)), (
                     "a still robot's tiles changed"
+                )
                 assert all(tile.std() > 5.0 for tile in still), "a tile is blank"
                 page.mouse.click(1100, 700)  # the panel, not the 3D view: the page takes the keys
                 page.keyboard.press("KeyF")  # WASD's clutch: the left arm
@@ -266,20 +313,27 @@ def test_console_in_a_real_browser_shows_three_live_cameras_and_its_keys_move_th
                 for _ in range(6):
                     page.keyboard.press("ArrowLeft")  # head target +0.087 rad a press
                 assert _wait(page, "consoleStats.keyLatencies.length >= 27", 120), "key presses not acknowledged"
-                assert _wait(page, "consoleStats.lastStatus && consoleStats.lastStatus.head_pan_rad > 0.5", 240), \
+                assert _wait(page, "consoleStats.lastStatus && consoleStats.lastStatus.head_pan_rad > 0.5", 240), (
                     "the head did not pan"
+                )
                 assert _wait(page, "consoleStats.lastStatus.arms.left.clutch", 60)
                 time.sleep(8.0)  # the arm and the head move in simulated time, slower on a busy machine
                 moved = [np.abs(_tile_pixels(page, i) - still[i]).mean() for i in range(3)]
                 assert moved[1] > 3.0, f"the left hand's tile did not change ({moved})"
                 assert moved[2] > 3.0, f"the head's tile did not change ({moved})"
                 page.screenshot(path=str(tmp_path / "console.png"))
-                page.evaluate("consoleSocket.send('{garbage'); consoleSocket.send(JSON.stringify("
-                              "{type: 'key', code: 'F13', t: 1}))")
+                page.evaluate(
+                    "consoleSocket.send('{garbage'); consoleSocket.send(JSON.stringify("
+                    "{type: 'key', code: 'F13', t: 1}))"
+                )
                 assert _wait(page, "consoleStats.refused >= 2", 120)  # behind the frames on a busy page
                 stats = page.evaluate("consoleStats")
-                print("key latencies [ms]", sorted(stats["keyLatencies"]), "frame ages median [ms]",
-                      sorted(stats["frameAges"])[len(stats["frameAges"]) // 2])
+                print(
+                    "key latencies [ms]",
+                    sorted(stats["keyLatencies"]),
+                    "frame ages median [ms]",
+                    sorted(stats["frameAges"])[len(stats["frameAges"]) // 2],
+                )
                 page.keyboard.press("Escape")
             finally:
                 browser.close()
@@ -290,15 +344,35 @@ def test_console_in_a_real_browser_shows_three_live_cameras_and_its_keys_move_th
             teleop.kill()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--console-port", "99999"], "--console-port 99999: must be in [0, 65535] (0: any free port)"),
-    (["--input", "gamepad"], "--console reads the keyboard: use --input keyboard (the default)"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--console-port", "99999"], "--console-port 99999: must be in [0, 65535] (0: any free port)"),
+        (["--input", "gamepad"], "--console reads the keyboard: use --input keyboard (the default)"),
+    ],
+)
 def test_bad_console_arguments_are_one_line_errors(argv, message, tmp_path):
     """A console port out of range or a non-keyboard input is a one-line error, no traceback."""
-    result = subprocess.run([sys.executable, "-m", "drake_baxter.cli", "teleop", "--console", "--port", "0",
-                             "--duration", "1", "--out", str(tmp_path / "out"), *argv], capture_output=True,
-                            text=True, timeout=120, env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "drake_baxter.cli",
+            "teleop",
+            "--console",
+            "--port",
+            "0",
+            "--duration",
+            "1",
+            "--out",
+            str(tmp_path / "out"),
+            *argv,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])},
+    )
     assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
 
 
@@ -316,12 +390,29 @@ def test_task_console_in_a_real_browser_shows_the_simulated_operator_at_work_and
     stdout, stderr = tmp_path / "task.out", tmp_path / "task.err"
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     with open(stdout, "w") as so, open(stderr, "w") as se:
-        task = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "task", "grip-a-bottle", "--console",
-                                 "--timeout", "300", "--out", str(tmp_path / "task")],
-                                stdout=so, stderr=se, start_new_session=True, env=env)
+        task = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "drake_baxter.cli",
+                "task",
+                "grip-a-bottle",
+                "--console",
+                "--timeout",
+                "300",
+                "--out",
+                str(tmp_path / "task"),
+            ],
+            stdout=so,
+            stderr=se,
+            start_new_session=True,
+            env=env,
+        )
     try:
         assert wait_for_line(stdout, "the operator's console is at", task, 180), stderr.read_text()[-2000:]
-        url = next(line.split(" at ")[-1].strip() for line in stdout.read_text().splitlines() if "console is at" in line)
+        url = next(
+            line.split(" at ")[-1].strip() for line in stdout.read_text().splitlines() if "console is at" in line
+        )
         with sync_playwright() as playwright:
             browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             try:
@@ -337,8 +428,9 @@ def test_task_console_in_a_real_browser_shows_the_simulated_operator_at_work_and
                     page.keyboard.press("ArrowLeft")  # head target +0.087 rad a press
                 assert _wait(page, "consoleStats.keyLatencies.length >= 6", 120), "head keys not acknowledged"
                 assert page.evaluate("hello.key_codes").count("KeyW") == 0
-                assert _wait(page, "consoleStats.lastStatus && consoleStats.lastStatus.head_pan_rad > 0.4", 240), \
+                assert _wait(page, "consoleStats.lastStatus && consoleStats.lastStatus.head_pan_rad > 0.4", 240), (
                     "the head did not pan"
+                )
                 # The right hand's view changes as the operator reaches, lifts and hands over; while the bottle
                 # fills it (held in the gripper) it barely does, so the tile is sampled until it has changed.
                 moved = [0.0, 0.0, 0.0]
@@ -360,14 +452,31 @@ def test_task_console_in_a_real_browser_shows_the_simulated_operator_at_work_and
             task.kill()
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--console-port", "70000"], "--console-port 70000: must be in [0, 65535] (0: any free port)"),
-    (["--scenario-text", "head_pan_commands: [[0, 0.2, 1]]"], "--console pans the head from its keys"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--console-port", "70000"], "--console-port 70000: must be in [0, 65535] (0: any free port)"),
+        (["--scenario-text", "head_pan_commands: [[0, 0.2, 1]]"], "--console pans the head from its keys"),
+    ],
+)
 def test_bad_task_console_arguments_are_one_line_errors(argv, message, tmp_path):
     """task --console with a port out of range or a scripted head pan: a one-line error before Meshcat starts."""
-    result = subprocess.run([sys.executable, "-m", "drake_baxter.cli", "task", "grip-a-bottle", "--console",
-                             "--out", str(tmp_path / "out"), *argv], capture_output=True, text=True, timeout=120,
-                            env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])})
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "drake_baxter.cli",
+            "task",
+            "grip-a-bottle",
+            "--console",
+            "--out",
+            str(tmp_path / "out"),
+            *argv,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])},
+    )
     assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
     assert "Meshcat" not in result.stdout

@@ -50,16 +50,35 @@ def test_residual_matches_an_applied_generalized_force_on_a_moving_arm():
     builder = DiagramBuilder()
     plant, _, instances, _ = add_robot_plant(builder, scenario)
     q0 = np.asarray(scenario.arms[0].q0)
-    sine = builder.AddSystem(Sine(np.concatenate([np.full(7, 0.3), np.full(7, 0.6)]), np.full(14, 2.0),
-                                  np.concatenate([np.zeros(7), np.full(7, np.pi / 2)])))
+    sine = builder.AddSystem(
+        Sine(
+            np.concatenate([np.full(7, 0.3), np.full(7, 0.6)]),
+            np.full(14, 2.0),
+            np.concatenate([np.zeros(7), np.full(7, np.pi / 2)]),
+        )
+    )
     offset = builder.AddSystem(ConstantVectorSource(np.concatenate([q0, np.zeros(7)])))
     desired = builder.AddSystem(Adder(2, 14))
     builder.Connect(sine.get_output_port(0), desired.get_input_port(0))
     builder.Connect(offset.get_output_port(), desired.get_input_port(1))
-    observer = builder.AddSystem(ContactSafety(plant, instances, "right", q0, spec.arm_limits(), time_step=plant.time_step(),
-                                               gain=GAIN, threshold=1e3, hold_s=2.0, return_acceleration=10.0))
+    observer = builder.AddSystem(
+        ContactSafety(
+            plant,
+            instances,
+            "right",
+            q0,
+            spec.arm_limits(),
+            time_step=plant.time_step(),
+            gain=GAIN,
+            threshold=1e3,
+            hold_s=2.0,
+            return_acceleration=10.0,
+        )
+    )
     builder.Connect(desired.get_output_port(), observer.GetInputPort("desired_state_in"))
-    builder.Connect(observer.GetOutputPort("desired_state"), plant.get_desired_state_input_port(instances.arms["right"]))
+    builder.Connect(
+        observer.GetOutputPort("desired_state"), plant.get_desired_state_input_port(instances.arms["right"])
+    )
     builder.Connect(plant.get_state_output_port(), observer.GetInputPort("plant_state"))
     builder.Connect(plant.get_net_actuation_output_port(instances.arms["right"]), observer.GetInputPort("actuation"))
     fingers = builder.AddSystem(ConstantVectorSource(finger_desired_state(0.0, 0.0)))
@@ -81,8 +100,9 @@ def test_residual_matches_an_applied_generalized_force_on_a_moving_arm():
 
 def _run_post(duration_s: float, *, suppress=None, **safety):
     """The right arm's s0 ramps +0.6 rad in 1 s from the ready pose into POST; logs every plant step."""
-    scenario = Scenario(duration_s=duration_s, arms=[ArmConfig(side="right", q0=READY_POSE["right"].tolist())],
-                        obstacles=[POST])
+    scenario = Scenario(
+        duration_s=duration_s, arms=[ArmConfig(side="right", q0=READY_POSE["right"].tolist())], obstacles=[POST]
+    )
     scenario.safety = SafetyConfig(contact_safety=True, **safety)
     scenario = validate(scenario)
     builder = DiagramBuilder()
@@ -91,7 +111,9 @@ def _run_post(duration_s: float, *, suppress=None, **safety):
     q0 = READY_POSE["right"]
     q1 = q0.copy()
     q1[0] += 0.6
-    source = builder.AddSystem(TrajectorySource(PiecewisePolynomial.FirstOrderHold([0.0, 0.1, 1.1], np.stack([q0, q0, q1], 1))))
+    source = builder.AddSystem(
+        TrajectorySource(PiecewisePolynomial.FirstOrderHold([0.0, 0.1, 1.1], np.stack([q0, q0, q1], 1)))
+    )
     builder.Connect(source.get_output_port(), station.GetInputPort("right.q_command"))
     age = builder.AddSystem(ConstantVectorSource([0.0]))
     builder.Connect(age.get_output_port(), station.GetInputPort("right.command_age"))
@@ -173,15 +195,18 @@ def test_contact_safety_is_off_by_default_and_on_in_live_teleop():
     assert live_scenario(scenario, ["right"], "independent", 1.0).safety.contact_safety
 
 
-@pytest.mark.parametrize("overlay, field", [
-    ("{safety: {impact_threshold_Nm: [10, 10, 10, 10, 3, 3, -3]}}", "safety.impact_threshold_Nm"),
-    ("{safety: {impact_threshold_Nm: [10, 10, 10]}}", "safety.impact_threshold_Nm"),
-    ("{safety: {impact_threshold_Nm: [10, 10, 10, 10, 3, 3, .nan]}}", "safety.impact_threshold_Nm"),
-    ("{safety: {impact_hold_s: -1}}", "safety.impact_hold_s"),
-    ("{safety: {observer_gain_per_s: 0}}", "safety.observer_gain_per_s"),
-    ("{safety: {observer_gain_per_s: 900}}", "safety.observer_gain_per_s"),
-    ("{safety: {contact_safety: 1}}", "contact_safety"),
-])
+@pytest.mark.parametrize(
+    "overlay, field",
+    [
+        ("{safety: {impact_threshold_Nm: [10, 10, 10, 10, 3, 3, -3]}}", "safety.impact_threshold_Nm"),
+        ("{safety: {impact_threshold_Nm: [10, 10, 10]}}", "safety.impact_threshold_Nm"),
+        ("{safety: {impact_threshold_Nm: [10, 10, 10, 10, 3, 3, .nan]}}", "safety.impact_threshold_Nm"),
+        ("{safety: {impact_hold_s: -1}}", "safety.impact_hold_s"),
+        ("{safety: {observer_gain_per_s: 0}}", "safety.observer_gain_per_s"),
+        ("{safety: {observer_gain_per_s: 900}}", "safety.observer_gain_per_s"),
+        ("{safety: {contact_safety: 1}}", "contact_safety"),
+    ],
+)
 def test_bad_contact_safety_settings_are_refused_by_name(overlay, field):
     """A negative, missing or non-finite threshold, a negative hold, a gain past 1 / plant step, a non-bool switch."""
     with pytest.raises(ConfigurationError, match=field.replace(".", r"\.")):

@@ -11,7 +11,7 @@ from drake_baxter.stations.teleop import STATIONS, build_teleop_diagram
 
 
 def _ports(dot: str, node: str) -> set[str]:
-    block = re.search(rf'^{node} \[shape=none, border=0, label=<\n(.*?)\n>\];$', dot, re.M | re.S).group(1)
+    block = re.search(rf"^{node} \[shape=none, border=0, label=<\n(.*?)\n>\];$", dot, re.M | re.S).group(1)
     return set(re.findall(r'PORT="([uy]\d+)"', block))
 
 
@@ -20,9 +20,9 @@ def test_only_connected_ports_stay():
     still has both of its ends."""
     robot = build_teleop_diagram(load_scenario(), log=False).stations["robot"]
     dot = robot.GetGraphvizString(max_depth=1)
-    plant = re.findall(r'^(s\d+) \[shape=none', dot[:dot.index("<B>MultibodyPlant</B>")], re.M)[-1]
+    plant = re.findall(r"^(s\d+) \[shape=none", dot[: dot.index("<B>MultibodyPlant</B>")], re.M)[-1]
     edges = [line for line in dot.splitlines() if "->" in line]
-    used = {port for node, port in re.findall(r'(s\d+):([uy]\d+)', "\n".join(edges)) if node == plant}
+    used = {port for node, port in re.findall(r"(s\d+):([uy]\d+)", "\n".join(edges)) if node == plant}
     # the arms (their state, efforts, contact torques), the grippers, the head, the query and the state
     assert len(_ports(dot, plant)) > 40 and len(used) < 22
     hidden = hide_unconnected_ports(dot)

@@ -14,8 +14,16 @@ Q0 = READY_POSE["right"]
 
 
 def _target(**kwargs):
-    return TwistTarget("right", Q0, rate_hz=kwargs.pop("rate_hz", 100.0), tool="gripper", control_frame="base",
-                       command_timeout_s=0.2, max_lead_m=0.05, max_lead_rad=0.25)
+    return TwistTarget(
+        "right",
+        Q0,
+        rate_hz=kwargs.pop("rate_hz", 100.0),
+        tool="gripper",
+        control_frame="base",
+        command_timeout_s=0.2,
+        max_lead_m=0.05,
+        max_lead_rad=0.25,
+    )
 
 
 def _run(system, twist, stamp, until):
@@ -48,8 +56,7 @@ def test_target_advances_within_the_lead_and_stops_when_stale():
     assert p[2] - X0[2, 3] == pytest.approx(0.05, abs=1e-9)
     stale_system = _target()
     stale = _run(stale_system, twist, stamp=-1.0, until=0.5)
-    np.testing.assert_allclose(pose_from_vector(stale_system.GetOutputPort("target_pose").Eval(stale)), X0,
-                               atol=1e-12)
+    np.testing.assert_allclose(pose_from_vector(stale_system.GetOutputPort("target_pose").Eval(stale)), X0, atol=1e-12)
 
 
 def test_nan_twist_rejected():
@@ -67,6 +74,7 @@ def test_integrator_respects_limits_and_reaches_target():
     assert plant.num_positions() == 7
     from pydrake.common.value import AbstractValue
     from pydrake.math import RigidTransform
+
     context = integrator.CreateDefaultContext()
     integrator.SetPositions(context, Q0)
     X = BaxterArm("right", tool="gripper").fk(Q0)

@@ -12,8 +12,18 @@ from drake_baxter.cli import main
 def test_force_study_subcommand_writes_the_study_and_keeps_the_folder_rule(tmp_path, capsys):
     """force-study runs the study (one cell, no plots) into a run folder; a second run needs --force."""
     out = tmp_path / "study"
-    argv = ["force-study", "--out", str(out), "--force-hz", "1000", "--delay-ms", "10", "--jitter-ms", "1",
-            "--no-plots"]
+    argv = [
+        "force-study",
+        "--out",
+        str(out),
+        "--force-hz",
+        "1000",
+        "--delay-ms",
+        "10",
+        "--jitter-ms",
+        "1",
+        "--no-plots",
+    ]
     assert main(argv) == 0
     summary = json.loads((out / "force_feedback_stability.json").read_text())
     assert summary["recommended_remedy"] == "local_wall"
@@ -26,14 +36,38 @@ def test_sweep_stiffness_maps_the_remedies(tmp_path):
     """sweep --stiffness: stiffness x force rate x delay x remedy rows, the study's own numbers; the plain
     wall is active above its boundary (about 170 N/m at 100 Hz, 10 ms), the local wall calm."""
     out = tmp_path / "map"
-    assert main(["sweep", "--stiffness", "100,400", "--remedy", "none,local_wall", "--robot-hz", "100",
-                 "--delay-ms", "10", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "sweep",
+                "--stiffness",
+                "100,400",
+                "--remedy",
+                "none,local_wall",
+                "--robot-hz",
+                "100",
+                "--delay-ms",
+                "10",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     rows = list(csv.DictReader((out / "remedy_map.csv").open()))
     assert [(r["remedy"], float(r["stiffness_N_per_m"])) for r in rows] == [
-        ("none", 100.0), ("none", 400.0), ("local_wall", 100.0), ("local_wall", 400.0)]
+        ("none", 100.0),
+        ("none", 400.0),
+        ("local_wall", 100.0),
+        ("local_wall", 400.0),
+    ]
     verdict = {(r["remedy"], float(r["stiffness_N_per_m"])): r["active"] == "True" for r in rows}
-    assert verdict == {("none", 100.0): False, ("none", 400.0): True, ("local_wall", 100.0): False,
-                       ("local_wall", 400.0): False}
+    assert verdict == {
+        ("none", 100.0): False,
+        ("none", 400.0): True,
+        ("local_wall", 100.0): False,
+        ("local_wall", 400.0): False,
+    }
     study = remedy_table([100.0], [0.01], 0.002, (100.0, 400.0), remedies=("none", "local_wall"))
     assert [float(r["measured_boundary_N_per_m"]) for r in rows] == [r["measured_boundary_N_per_m"] for r in study]
     assert json.loads((out / "remedy_map.json").read_text())["recommended_remedy"] == "local_wall"

@@ -40,6 +40,7 @@ T_DEV = 1e-3
 
 # --- closed forms ------------------------------------------------------------------
 
+
 def test_colgate_and_delayed_bounds():
     """K_max = 2 (b - |B|) / T; with delay (b - |B|) / (T / 2 + t_d); no margin left gives 0."""
     assert colgate_max_stiffness(4.0, 0.001) == pytest.approx(8000.0)
@@ -62,8 +63,9 @@ def test_zoh_exact_bound_tends_to_colgate(delta):
     assert ratio - 1.0 == pytest.approx(delta / 6.0, abs=delta**2)
 
 
-@pytest.mark.parametrize("mass,damping,period", [(0.045, 0.02, 1e-3), (0.045, 0.02, 2e-2), (0.3, 4.0, 1e-3),
-                                                 (0.1, 20.0, 5e-3)])
+@pytest.mark.parametrize(
+    "mass,damping,period", [(0.045, 0.02, 1e-3), (0.045, 0.02, 2e-2), (0.3, 4.0, 1e-3), (0.1, 20.0, 5e-3)]
+)
 def test_lift_reproduces_the_zoh_closed_form(mass, damping, period):
     """The exact lift of a local wall (lag 0) on a mass-damper equals the closed form, for small and large
     delta = b T / m (up to 1.0)."""
@@ -104,6 +106,7 @@ def test_delay_equation(delay):
 
 # --- the schedule ---------------------------------------------------------------------
 
+
 @pytest.mark.parametrize("rate", [50.0, 100.0, 200.0, 500.0, 1000.0])
 @pytest.mark.parametrize("delay", [0.0, 0.0005, 0.001, 0.01, 0.0137, 0.05])
 def test_effective_delay_closed_form(rate, delay):
@@ -131,6 +134,7 @@ def test_packet_uniforms_match_the_link():
 
 # --- the simulator ---------------------------------------------------------------------
 
+
 def test_simulated_sample_age_is_the_schedule():
     """The loop's recorded sample ages equal the schedule's effective delay (jitter-free)."""
     for rate, delay in ((100.0, 0.0), (200.0, 0.01), (50.0, 0.05), (300.0, 0.0), (300.0, 0.0137)):
@@ -149,8 +153,9 @@ def test_stable_and_active_contacts():
     assert active["active"] and active["buzzing"] and active["min_display_energy_J"] < 0.0
 
 
-@pytest.mark.parametrize("name,rate,delay", [("held", 100.0, 0.0), ("held", 1000.0, 0.01),
-                                             ("force_source", 200.0, 0.01)])
+@pytest.mark.parametrize(
+    "name,rate,delay", [("held", 100.0, 0.0), ("held", 1000.0, 0.01), ("force_source", 200.0, 0.01)]
+)
 def test_measured_boundary_matches_the_lift(name, rate, delay):
     """Bisection on the simulated contact lands on the exact lift's boundary (the simulator and the
     analysis agree on the same loop); the boundary's tolerance is 0.5 %."""
@@ -205,8 +210,16 @@ def test_passivity_controller_keeps_observed_energy_nonnegative(stiffness, rate,
     the energy into the rendered environment is non-negative up to that tick's own prediction error
     |F| |dx - v dt|: each deficit is dissipated at once, however active the wall behind the link. Only
     the Omni's force limit can stop it (the ticks left out)."""
-    cfg = LoopConfig(stiffness_N_per_m=stiffness, force_rate_hz=rate, delay_s=delay, jitter_s=jitter,
-                     loss_probability=loss, seed=seed, remedy="passivity", duration_s=1.5)
+    cfg = LoopConfig(
+        stiffness_N_per_m=stiffness,
+        force_rate_hz=rate,
+        delay_s=delay,
+        jitter_s=jitter,
+        loss_probability=loss,
+        seed=seed,
+        remedy="passivity",
+        duration_s=1.5,
+    )
     r = simulate_loop(cfg)
     dx = np.diff(r.x)
     v_hat = np.concatenate([[0.0], dx[:-1] / T_DEV])
@@ -224,9 +237,17 @@ def test_passivity_controller_keeps_observed_energy_nonnegative(stiffness, rate,
 def test_wave_channel_never_makes_energy(stiffness, impedance, rate, delay, jitter, loss, seed):
     """Wave variables with energy-limited holds: the energy stored in the two links never goes negative,
     whatever the delay, jitter, loss, rate change, stiffness or impedance."""
-    cfg = LoopConfig(stiffness_N_per_m=stiffness, force_rate_hz=rate, delay_s=delay, jitter_s=jitter,
-                     loss_probability=loss, seed=seed, remedy="wave", wave_impedance_Ns_per_m=impedance,
-                     duration_s=1.5)
+    cfg = LoopConfig(
+        stiffness_N_per_m=stiffness,
+        force_rate_hz=rate,
+        delay_s=delay,
+        jitter_s=jitter,
+        loss_probability=loss,
+        seed=seed,
+        remedy="wave",
+        wave_impedance_Ns_per_m=impedance,
+        duration_s=1.5,
+    )
     r = simulate_loop(cfg)
     assert r.channel_energy.min() >= -1e-12 * max(1e-9, r.channel_energy.max())
 
@@ -239,8 +260,17 @@ def test_local_wall_display_is_passive_under_colgate(fraction, held, hand, rate,
     geometry)."""
     dev = DeviceParams(0.045, 0.02, 0.2 if held else 0.0, hand if held else 0.0, 200.0 if held else 0.0)
     bound = colgate_max_stiffness(dev.device_damping_Ns_per_m, T_DEV)
-    cfg = LoopConfig(device=dev, stiffness_N_per_m=fraction * bound, force_rate_hz=rate, delay_s=delay,
-                     jitter_s=jitter, loss_probability=loss, seed=seed, remedy="local_wall", duration_s=2.0)
+    cfg = LoopConfig(
+        device=dev,
+        stiffness_N_per_m=fraction * bound,
+        force_rate_hz=rate,
+        delay_s=delay,
+        jitter_s=jitter,
+        loss_probability=loss,
+        seed=seed,
+        remedy="local_wall",
+        duration_s=2.0,
+    )
     r = simulate_loop(cfg)
     assert r.display_energy.min() >= -1e-12 * max(1e-12, np.abs(r.hand_work).max())
     if not held:  # the bound is tight: half as much again and the contact itself grows
@@ -257,13 +287,21 @@ def test_rate_limit_does_not_restore_passivity():
 
 # --- recommendation, config, CLI ----------------------------------------------------------
 
+
 def test_recommend_remedy_rule():
     """Calm everywhere first, then the smaller force error, then the smaller penetration."""
+
     def row(remedy, calm, err, pen):
         return {"remedy": remedy, "calm": calm, "force_rms_error_N": err, "max_penetration_m": pen}
 
-    rows = [row("a", True, 0.5, 0.01), row("a", True, 0.5, 0.01), row("b", True, 0.1, 0.01),
-            row("b", False, 0.1, 0.01), row("c", True, 0.5, 0.005), row("c", True, 0.5, 0.005)]
+    rows = [
+        row("a", True, 0.5, 0.01),
+        row("a", True, 0.5, 0.01),
+        row("b", True, 0.1, 0.01),
+        row("b", False, 0.1, 0.01),
+        row("c", True, 0.5, 0.005),
+        row("c", True, 0.5, 0.005),
+    ]
     assert recommend_remedy(rows) == "c"
     assert recommend_remedy(rows[:4]) == "a"
     assert recommend_remedy([]) is None
@@ -291,6 +329,14 @@ def test_cli_tiny_grid(tmp_path):
     assert run(args) == 0
     summary = json.loads((tmp_path / "force_feedback_stability.json").read_text())
     assert summary["recommended_remedy"] in ("none", "passivity", "wave", "local_wall", "rate_limit")
-    for name in ("boundaries.csv", "colgate.csv", "remedies.csv", "stiffness_map.csv", "boundaries.png",
-                 "stiffness_map.png", "remedies.png", "contact_examples.png"):
+    for name in (
+        "boundaries.csv",
+        "colgate.csv",
+        "remedies.csv",
+        "stiffness_map.csv",
+        "boundaries.png",
+        "stiffness_map.png",
+        "remedies.png",
+        "contact_examples.png",
+    ):
         assert (tmp_path / name).stat().st_size > 0

@@ -22,8 +22,16 @@ from drake_baxter.scenario import load_scenario
 from drake_baxter.stations.teleop import build_teleop_diagram
 from drake_baxter.systems.gripper_servo import WINDUP_CLOSURE, GripperServo, finger_desired_state, step_closure
 
-XACRO = (Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "baxter_common"
-         / "rethink_ee_description" / "urdf" / "electric_gripper")
+XACRO = (
+    Path(__file__).resolve().parents[1]
+    / ".."
+    / "shared"
+    / "reference"
+    / "baxter_common"
+    / "rethink_ee_description"
+    / "urdf"
+    / "electric_gripper"
+)
 
 # The test bottle: a 0.25 kg cylinder, 40 mm across and 100 mm tall, friction 0.5 (a plastic bottle).
 BOTTLE_RADIUS, BOTTLE_LENGTH, BOTTLE_MASS, BOTTLE_FRICTION = 0.02, 0.10, 0.25, 0.5
@@ -36,8 +44,9 @@ def xacro_text():
     """The official electric gripper and extended_narrow finger xacros (a test reference only)."""
     gripper, finger = XACRO / "rethink_electric_gripper.xacro", XACRO / "fingers" / "extended_narrow.xacro"
     if not gripper.is_file():
-        pytest.skip(f"official gripper description not found at {gripper.resolve()} "
-                    "(only the project's CI machines have it)")
+        pytest.skip(
+            f"official gripper description not found at {gripper.resolve()} (only the project's CI machines have it)"
+        )
     return gripper.read_text(), finger.read_text()
 
 
@@ -54,8 +63,11 @@ def test_fingers_match_the_published_gripper(xacro_text, gripper_plant):
     gripper, finger = xacro_text
     plant, instances, context = gripper_plant
     limits = re.findall(r'<limit effort="([\d.]+)" lower="([-\d.]+)" upper="([-\d.]+)" velocity="([\d.]+)"/>', gripper)
-    base_z = float(re.search(r'name="\$\{side\}_gripper_base" type="fixed">\s*<origin rpy="0 0 0" xyz="0 0 ([\d.]+)"',
-                             gripper).group(1))
+    base_z = float(
+        re.search(
+            r'name="\$\{side\}_gripper_base" type="fixed">\s*<origin rpy="0 0 0" xyz="0 0 ([\d.]+)"', gripper
+        ).group(1)
+    )
     finger_length = float(re.search(r'name="finger_length" value="([\d.]+)"', finger).group(1))
     base_mass = float(re.search(r'<mass value="([\d.]+)"/>', gripper).group(1))
     finger_mass = float(re.search(r'<mass value="([\d.]+)"/>', finger).group(1))
@@ -93,8 +105,12 @@ def test_gripper_instances_ports_and_defaults(gripper_plant):
         assert np.array_equal(plant.GetPositions(context, gripper), [spec.FINGER_STROKE, -spec.FINGER_STROKE])
 
 
-@given(closure=st.floats(0.0, 1.0), command=st.one_of(st.floats(-2.0, 3.0), st.just(float("nan"))),
-       max_step=st.floats(1e-4, 1.0), measured=st.floats(-0.5, 1.5))
+@given(
+    closure=st.floats(0.0, 1.0),
+    command=st.one_of(st.floats(-2.0, 3.0), st.just(float("nan"))),
+    max_step=st.floats(1e-4, 1.0),
+    measured=st.floats(-0.5, 1.5),
+)
 def test_servo_step_invariants(closure, command, max_step, measured):
     """The closure stays in [0, 1], moves at most max_step, never closes further than the windup band past
     the fingers, holds on NaN; the desired fingers stay within their joint ranges."""
@@ -112,11 +128,16 @@ def _bottle_scene(contact_model: str, time_step: float = 0.002):
     """Baxter with grippers, both arms held at the ready pose, and a free bottle; the right gripper's
     servo takes a constant command source. Returns (simulator, plant, instances, bottle, command)."""
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(MultibodyPlantConfig(
-        time_step=time_step, contact_model=contact_model, discrete_contact_approximation="lagged"), builder)
+    plant, scene_graph = AddMultibodyPlant(
+        MultibodyPlantConfig(time_step=time_step, contact_model=contact_model, discrete_contact_approximation="lagged"),
+        builder,
+    )
     instances = add_baxter(plant, grippers=True)
-    bottle = plant.AddRigidBody("bottle", plant.AddModelInstance("bottle"), SpatialInertia.SolidCylinderWithMass(
-        BOTTLE_MASS, BOTTLE_RADIUS, BOTTLE_LENGTH, [0, 0, 1]))
+    bottle = plant.AddRigidBody(
+        "bottle",
+        plant.AddModelInstance("bottle"),
+        SpatialInertia.SolidCylinderWithMass(BOTTLE_MASS, BOTTLE_RADIUS, BOTTLE_LENGTH, [0, 0, 1]),
+    )
     props = ProximityProperties()
     AddContactMaterial(friction=CoulombFriction(BOTTLE_FRICTION, BOTTLE_FRICTION), properties=props)
     AddRigidHydroelasticProperties(0.003, props)
@@ -126,14 +147,18 @@ def _bottle_scene(contact_model: str, time_step: float = 0.002):
     holds = {instances.torso: np.zeros(2), instances.grippers["left"]: finger_desired_state(0.0, 0.0)}
     holds.update({instances.arms[side]: np.concatenate([READY_POSE[side], np.zeros(7)]) for side in spec.SIDES})
     for instance, value in holds.items():
-        builder.Connect(builder.AddSystem(ConstantVectorSource(value)).get_output_port(),
-                        plant.get_desired_state_input_port(instance))
+        builder.Connect(
+            builder.AddSystem(ConstantVectorSource(value)).get_output_port(),
+            plant.get_desired_state_input_port(instance),
+        )
     touching = BOTTLE_RADIUS - TIP_INNER_Y  # each finger's position when its tip touches the bottle
     servo = builder.AddSystem(GripperServo(rate_hz=100.0, initial_closure=1.0 - touching / spec.FINGER_STROKE))
     command = builder.AddSystem(ConstantVectorSource([1.0]))
     builder.Connect(command.get_output_port(), servo.GetInputPort("gripper"))
     builder.Connect(plant.get_state_output_port(instances.grippers["right"]), servo.GetInputPort("finger_state"))
-    builder.Connect(servo.GetOutputPort("desired_state"), plant.get_desired_state_input_port(instances.grippers["right"]))
+    builder.Connect(
+        servo.GetOutputPort("desired_state"), plant.get_desired_state_input_port(instances.grippers["right"])
+    )
     simulator = Simulator(builder.Build())
     plant_context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
     for side in spec.SIDES:
@@ -164,7 +189,9 @@ def test_closed_gripper_holds_a_bottle_and_drops_it_when_opened(time_step):
     context = plant.GetMyContextFromRoot(simulator.get_context())
     assert np.allclose(actuation.Eval(context), [-spec.FINGER_FORCE_LIMIT, spec.FINGER_FORCE_LIMIT])
     assert np.linalg.norm(_bottle_in_gripper(simulator, plant, bottle) - held) < 2e-4
-    command.get_mutable_source_value(command.GetMyMutableContextFromRoot(simulator.get_mutable_context())).set_value([0.0])
+    command.get_mutable_source_value(command.GetMyMutableContextFromRoot(simulator.get_mutable_context())).set_value(
+        [0.0]
+    )
     simulator.AdvanceTo(3.1)
     assert np.linalg.norm(_bottle_in_gripper(simulator, plant, bottle) - held) > 0.1
 
@@ -209,8 +236,10 @@ def test_button_2_closes_the_gripper_through_the_network():
         simulator.AdvanceTo(t)
         for name in ("operator", "network"):
             station = handles.stations[name]
-            if name not in first and station.GetOutputPort("right.gripper").Eval(
-                    station.GetMyContextFromRoot(root))[0] == 1.0:
+            if (
+                name not in first
+                and station.GetOutputPort("right.gripper").Eval(station.GetMyContextFromRoot(root))[0] == 1.0
+            ):
                 first[name] = t
     delay, period = scenario.command_link.delay_s, 1.0 / scenario.robot.command_rate_hz
     assert first["operator"] == pytest.approx(0.2, abs=1.5e-3)

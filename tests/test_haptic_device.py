@@ -50,12 +50,12 @@ def _msd_free(m, b, k, x0, v0, t):
 
 # --- the matrix exponential -------------------------------------------------------
 
+
 def test_expm_closed_forms():
     """Rotation generator, diagonal, nilpotent and a large-norm matrix against their exponentials."""
     w, t = 3.0, 1.7
     R = expm(np.array([[0.0, w], [-w, 0.0]]) * t)
-    np.testing.assert_allclose(R, [[math.cos(w * t), math.sin(w * t)], [-math.sin(w * t), math.cos(w * t)]],
-                               atol=1e-14)
+    np.testing.assert_allclose(R, [[math.cos(w * t), math.sin(w * t)], [-math.sin(w * t), math.cos(w * t)]], atol=1e-14)
     np.testing.assert_allclose(expm(np.diag([-2.0, 0.5, 30.0])), np.diag(np.exp([-2.0, 0.5, 30.0])), rtol=1e-13)
     np.testing.assert_allclose(expm(np.array([[0.0, 4.0], [0.0, 0.0]])), [[1.0, 4.0], [0.0, 1.0]], atol=1e-15)
     np.testing.assert_allclose(expm(np.zeros((0, 0))), np.zeros((0, 0)))
@@ -82,6 +82,7 @@ def test_expm_rejects_bad_input():
 
 # --- the model ---------------------------------------------------------------------
 
+
 def test_parameter_values_and_operators():
     """Stated values (45 g tip mass), totals, and the force-source operator's bare device."""
     held = held_stylus()
@@ -93,19 +94,21 @@ def test_parameter_values_and_operators():
     assert bare.mass_kg == 0.045 and bare.damping_Ns_per_m == 0.02
 
 
-@pytest.mark.parametrize("params", [
-    held_stylus(),                                                # underdamped (zeta 0.29)
-    DeviceParams(0.045, 0.02, 0.2, 40.0, 200.0),                  # overdamped
-    DeviceParams(0.05, 0.0, 0.15, 2.0 * math.sqrt(200.0 * 0.2), 200.0),  # critically damped
-    force_source_operator(),                                      # mass-damper
-    DeviceParams(0.045, 0.0, 0.0, 0.0, 0.0),                      # free mass
-])
+@pytest.mark.parametrize(
+    "params",
+    [
+        held_stylus(),  # underdamped (zeta 0.29)
+        DeviceParams(0.045, 0.02, 0.2, 40.0, 200.0),  # overdamped
+        DeviceParams(0.05, 0.0, 0.15, 2.0 * math.sqrt(200.0 * 0.2), 200.0),  # critically damped
+        force_source_operator(),  # mass-damper
+        DeviceParams(0.045, 0.0, 0.0, 0.0, 0.0),  # free mass
+    ],
+)
 def test_free_response_matches_closed_form(params):
     """The matrix-exponential free response equals the mass-spring-damper's closed form."""
     t = np.linspace(0.0, 2.0, 41)
     x, v = free_response(params, t, x0=0.003, v0=-0.02, hand_setpoint_m=0.0)
-    x_ref, v_ref = _msd_free(params.mass_kg, params.damping_Ns_per_m, params.hand_stiffness_N_per_m,
-                             0.003, -0.02, t)
+    x_ref, v_ref = _msd_free(params.mass_kg, params.damping_Ns_per_m, params.hand_stiffness_N_per_m, 0.003, -0.02, t)
     np.testing.assert_allclose(x, x_ref, atol=1e-12)
     np.testing.assert_allclose(v, v_ref, atol=1e-11)
 
@@ -114,8 +117,9 @@ def test_free_response_about_the_hand_setpoint():
     """With the set-point at x_h the stylus oscillates about x_h, and settles there."""
     params = held_stylus()
     x, _ = free_response(params, [0.0, 0.5, 20.0], x0=0.0, v0=0.0, hand_setpoint_m=0.004)
-    x_ref, _ = _msd_free(params.mass_kg, params.damping_Ns_per_m, params.hand_stiffness_N_per_m,
-                         -0.004, 0.0, np.array([0.0, 0.5, 20.0]))
+    x_ref, _ = _msd_free(
+        params.mass_kg, params.damping_Ns_per_m, params.hand_stiffness_N_per_m, -0.004, 0.0, np.array([0.0, 0.5, 20.0])
+    )
     np.testing.assert_allclose(x, x_ref + 0.004, atol=1e-12)
     assert x[-1] == pytest.approx(0.004, abs=1e-12)
 
@@ -128,15 +132,23 @@ def test_discrete_step_is_the_held_input_response():
     np.testing.assert_allclose(dd.Ad, expm(A * 0.001), atol=1e-15)
     F = 0.7
     z, _ = simulate_held_inputs(dd, [0.0, 0.0, 0.0], np.tile([F, 0.0, 0.0], (500, 1)))
-    x_ref, _ = _msd_free(params.mass_kg, params.damping_Ns_per_m, params.hand_stiffness_N_per_m,
-                         -F / params.hand_stiffness_N_per_m, 0.0, np.arange(501) * 0.001)
+    x_ref, _ = _msd_free(
+        params.mass_kg,
+        params.damping_Ns_per_m,
+        params.hand_stiffness_N_per_m,
+        -F / params.hand_stiffness_N_per_m,
+        0.0,
+        np.arange(501) * 0.001,
+    )
     np.testing.assert_allclose(z[:, 0], x_ref + F / params.hand_stiffness_N_per_m, atol=1e-13)
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.lists(st.tuples(st.floats(-3.3, 3.3), st.floats(-0.1, 0.1), st.floats(-1.0, 1.0)),
-                min_size=1, max_size=40),
-       st.floats(0.0, 0.05), st.floats(1e-4, 0.02))
+@given(
+    st.lists(st.tuples(st.floats(-3.3, 3.3), st.floats(-0.1, 0.1), st.floats(-1.0, 1.0)), min_size=1, max_size=40),
+    st.floats(0.0, 0.05),
+    st.floats(1e-4, 0.02),
+)
 def test_energy_balance_is_exact(inputs, hand_damping, dt):
     """Kinetic energy change = wall work + hand work - device damping loss, to rounding, for any held inputs."""
     params = DeviceParams(0.045, 0.02, 0.2, hand_damping * 100.0, 200.0)

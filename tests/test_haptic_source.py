@@ -72,15 +72,27 @@ def axis_angle_matrix(axis, angle):
     return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * K @ K
 
 
-@pytest.mark.parametrize("make", [lambda: HapticSource(ManualStylus()), lambda: BatchedHapticSource(hard_script()),
-                                  lambda: LiveBatchHapticSource(LiveBatch(hard_script()))])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: HapticSource(ManualStylus()),
+        lambda: BatchedHapticSource(hard_script()),
+        lambda: LiveBatchHapticSource(LiveBatch(hard_script())),
+    ],
+)
 def test_ports_names_and_sizes(make):
     """Each source has one 3-vector input and the six named outputs with their sizes."""
     system = make()
     assert system.num_input_ports() == 1
     assert system.GetInputPort("force_W").size() == 3
-    sizes = {"twist_command": 6, "clutch": 1, "gripper": 1, "command_stamp": 1,
-             "rejected_samples": 1, "rendered_force": 3}
+    sizes = {
+        "twist_command": 6,
+        "clutch": 1,
+        "gripper": 1,
+        "command_stamp": 1,
+        "rejected_samples": 1,
+        "rendered_force": 3,
+    }
     assert system.num_output_ports() == len(sizes)
     for name, size in sizes.items():
         assert system.GetOutputPort(name).size() == size
@@ -101,20 +113,29 @@ def test_declared_period_is_inverse_rate(rate_hz):
     assert system.period == pytest.approx(1.0 / rate_hz)
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"rate_hz": 0.0}, "rate_hz"), ({"rate_hz": -5.0}, "rate_hz"),
-    ({"rate_hz": math.nan}, "rate_hz"), ({"rate_hz": math.inf}, "rate_hz"),
-    ({"linear_gain": 0.0}, "linear_gain"), ({"angular_gain": math.nan}, "angular_gain"),
-    ({"max_linear_speed": -1.0}, "max_linear_speed"),
-    ({"max_angular_speed": math.inf}, "max_angular_speed"),
-    ({"deadband_m": -0.001}, "deadband_m"), ({"deadband_rad": math.nan}, "deadband_rad"),
-    ({"control_frame": "world"}, "control_frame.*base.*end_effector"),
-    ({"R_BD": 2 * np.eye(3)}, "R_BD"), ({"R_BD": np.diag([1.0, 1.0, -1.0])}, "R_BD"),
-    ({"R_BD": np.eye(2)}, "R_BD"), ({"R_BD": np.full((3, 3), np.nan)}, "R_BD"),
-    ({"max_force_N": 0.0}, "max_force_N"),
-    ({"continuous_force_N": 4.0}, "continuous_force_N"),
-    ({"force_time_constant": 0.0}, "force_time_constant"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"rate_hz": 0.0}, "rate_hz"),
+        ({"rate_hz": -5.0}, "rate_hz"),
+        ({"rate_hz": math.nan}, "rate_hz"),
+        ({"rate_hz": math.inf}, "rate_hz"),
+        ({"linear_gain": 0.0}, "linear_gain"),
+        ({"angular_gain": math.nan}, "angular_gain"),
+        ({"max_linear_speed": -1.0}, "max_linear_speed"),
+        ({"max_angular_speed": math.inf}, "max_angular_speed"),
+        ({"deadband_m": -0.001}, "deadband_m"),
+        ({"deadband_rad": math.nan}, "deadband_rad"),
+        ({"control_frame": "world"}, "control_frame.*base.*end_effector"),
+        ({"R_BD": 2 * np.eye(3)}, "R_BD"),
+        ({"R_BD": np.diag([1.0, 1.0, -1.0])}, "R_BD"),
+        ({"R_BD": np.eye(2)}, "R_BD"),
+        ({"R_BD": np.full((3, 3), np.nan)}, "R_BD"),
+        ({"max_force_N": 0.0}, "max_force_N"),
+        ({"continuous_force_N": 4.0}, "continuous_force_N"),
+        ({"force_time_constant": 0.0}, "force_time_constant"),
+    ],
+)
 def test_bad_parameters_raise(kwargs, match):
     """Invalid parameters raise ConfigurationError naming the parameter."""
     with pytest.raises(ConfigurationError, match=match):
@@ -141,8 +162,7 @@ def test_clutch_press_sets_zero_and_held_displacement_gives_gain_times_displacem
     axis, angle = np.array([1.0, -2.0, 0.5]), 0.2
     rig.step(p0 + dp, axis_angle_matrix(axis, angle) @ R0, b1=True)
     expected_w = 3.0 * angle * axis / np.linalg.norm(axis)
-    np.testing.assert_allclose(rig.out("twist_command"), np.concatenate([4.0 * dp, expected_w]),
-                               atol=1e-12)
+    np.testing.assert_allclose(rig.out("twist_command"), np.concatenate([4.0 * dp, expected_w]), atol=1e-12)
 
 
 def test_release_gives_zero_and_repress_sets_new_zero():
@@ -174,13 +194,16 @@ def test_saturation_by_norm_keeps_direction():
 
 
 @settings(max_examples=40, deadline=None)
-@given(dp=st.lists(st.floats(-0.08, 0.08), min_size=3, max_size=3),
-       rv=st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3))
+@given(
+    dp=st.lists(st.floats(-0.08, 0.08), min_size=3, max_size=3),
+    rv=st.lists(st.floats(-3.0, 3.0), min_size=3, max_size=3),
+)
 def test_twist_norms_bounded_and_parallel_to_displacement(dp, rv):
     """For any displacement the twist parts stay within their caps and parallel to it."""
     dp, rv = np.array(dp), np.array(rv)
-    twist = displacement_to_twist(dp, rv, linear_gain=5.0, angular_gain=2.0,
-                                  max_linear_speed=0.25, max_angular_speed=1.0)
+    twist = displacement_to_twist(
+        dp, rv, linear_gain=5.0, angular_gain=2.0, max_linear_speed=0.25, max_angular_speed=1.0
+    )
     assert np.linalg.norm(twist[:3]) <= 0.25 + 1e-12
     assert np.linalg.norm(twist[3:]) <= 1.0 + 1e-12
     np.testing.assert_allclose(np.cross(twist[:3], dp), 0.0, atol=1e-12)
@@ -189,42 +212,62 @@ def test_twist_norms_bounded_and_parallel_to_displacement(dp, rv):
 
 
 @settings(max_examples=40, deadline=None)
-@given(axis=st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(
-           lambda a: np.linalg.norm(a) > 0.1),
-       angle=st.floats(0.0, 3.0), rpy=st.lists(st.floats(-3, 3), min_size=3, max_size=3))
+@given(
+    axis=st.lists(st.floats(-1, 1), min_size=3, max_size=3).filter(lambda a: np.linalg.norm(a) > 0.1),
+    angle=st.floats(0.0, 3.0),
+    rpy=st.lists(st.floats(-3, 3), min_size=3, max_size=3),
+)
 def test_clutch_displacement_rotation_is_expressed_in_device_frame(axis, angle, rpy):
     """If R_DS = R(axis_D, angle) R_DZ the angular displacement is angle * axis_D."""
     R_DZ = RotationMatrix(RollPitchYaw(rpy)).matrix()
-    _, theta_D = clutch_displacement(np.zeros(3), R_DZ, np.zeros(3),
-                                     axis_angle_matrix(axis, angle) @ R_DZ)
+    _, theta_D = clutch_displacement(np.zeros(3), R_DZ, np.zeros(3), axis_angle_matrix(axis, angle) @ R_DZ)
     k = np.array(axis) / np.linalg.norm(axis)
     np.testing.assert_allclose(theta_D, angle * k, atol=1e-9)
 
 
 def test_deadband_shrinks_displacement():
     """Displacements within the deadband give zero; beyond it the excess drives the twist."""
-    twist = displacement_to_twist([0.001, 0, 0], [0, 0.01, 0], linear_gain=5.0,
-                                  angular_gain=2.0, max_linear_speed=1.0, max_angular_speed=1.0,
-                                  deadband_m=0.002, deadband_rad=0.02)
+    twist = displacement_to_twist(
+        [0.001, 0, 0],
+        [0, 0.01, 0],
+        linear_gain=5.0,
+        angular_gain=2.0,
+        max_linear_speed=1.0,
+        max_angular_speed=1.0,
+        deadband_m=0.002,
+        deadband_rad=0.02,
+    )
     np.testing.assert_array_equal(twist, np.zeros(6))
-    twist = displacement_to_twist([0.005, 0, 0], [0, 0.05, 0], linear_gain=5.0,
-                                  angular_gain=2.0, max_linear_speed=1.0, max_angular_speed=1.0,
-                                  deadband_m=0.002, deadband_rad=0.02)
+    twist = displacement_to_twist(
+        [0.005, 0, 0],
+        [0, 0.05, 0],
+        linear_gain=5.0,
+        angular_gain=2.0,
+        max_linear_speed=1.0,
+        max_angular_speed=1.0,
+        deadband_m=0.002,
+        deadband_rad=0.02,
+    )
     np.testing.assert_allclose(twist, [0.015, 0, 0, 0, 0.06, 0], atol=1e-15)
 
 
 @pytest.mark.parametrize("control_frame", ["base", "end_effector"])
 def test_control_frames_with_rotated_device(control_frame):
     """Base frame: [R_BD v_D, R_BD w_D]; end-effector frame: the D components as-is."""
-    rig = Rig(R_BD=R_BD, control_frame=control_frame, linear_gain=5.0, angular_gain=2.0,
-              max_linear_speed=10.0, max_angular_speed=10.0)
+    rig = Rig(
+        R_BD=R_BD,
+        control_frame=control_frame,
+        linear_gain=5.0,
+        angular_gain=2.0,
+        max_linear_speed=10.0,
+        max_angular_speed=10.0,
+    )
     rig.step(b1=True)
     dp, axis, angle = np.array([0.01, 0.02, -0.01]), np.array([0.0, 0.0, 1.0]), 0.3
     rig.step(dp, axis_angle_matrix(axis, angle), b1=True)
     v_D, w_D = 5.0 * dp, 2.0 * angle * axis
     R = R_BD if control_frame == "base" else np.eye(3)
-    np.testing.assert_allclose(rig.out("twist_command"), np.concatenate([R @ v_D, R @ w_D]),
-                               atol=1e-12)
+    np.testing.assert_allclose(rig.out("twist_command"), np.concatenate([R @ v_D, R @ w_D]), atol=1e-12)
 
 
 def test_gripper_toggles_on_press_edges_only():
@@ -247,14 +290,18 @@ def with_entry(matrix, index, value):
 P_OK = np.array([0.01, 0.0, 0.0])
 
 
-@pytest.mark.parametrize("p, R", [
-    (with_entry(P_OK, 1, np.nan), np.eye(3)),
-    (with_entry(P_OK, 2, -np.inf), np.eye(3)),
-    (P_OK, with_entry(np.eye(3), (0, 1), np.nan)),
-    (P_OK, with_entry(np.eye(3), (2, 2), np.inf)),
-    (P_OK, 1.1 * np.eye(3)),
-    (P_OK, np.diag([1.0, 1.0, -1.0])),
-], ids=["p_nan", "p_inf", "R_nan", "R_inf", "R_not_rotation", "R_reflection"])
+@pytest.mark.parametrize(
+    "p, R",
+    [
+        (with_entry(P_OK, 1, np.nan), np.eye(3)),
+        (with_entry(P_OK, 2, -np.inf), np.eye(3)),
+        (P_OK, with_entry(np.eye(3), (0, 1), np.nan)),
+        (P_OK, with_entry(np.eye(3), (2, 2), np.inf)),
+        (P_OK, 1.1 * np.eye(3)),
+        (P_OK, np.diag([1.0, 1.0, -1.0])),
+    ],
+    ids=["p_nan", "p_inf", "R_nan", "R_inf", "R_not_rotation", "R_reflection"],
+)
 def test_bad_samples_rejected_counted_and_stamp_held(p, R):
     """A bad sample zeroes the twist, counts, leaves the stamp, and puts no NaN on any output."""
     rig = Rig(max_linear_speed=10.0)
@@ -332,14 +379,14 @@ def test_continuous_limit_on_long_constant_force():
 
 
 @settings(max_examples=40, deadline=None)
-@given(forces=st.lists(st.floats(0.0, 10.0), min_size=1, max_size=60),
-       alpha=st.floats(1e-3, 0.5))
+@given(forces=st.lists(st.floats(0.0, 10.0), min_size=1, max_size=60), alpha=st.floats(1e-3, 0.5))
 def test_force_average_never_exceeds_continuous_limit(forces, alpha):
     """For any force history the moving average of |F|^2 stays at or below Fc^2, |F| <= peak."""
     mean_sq = 0.0
     for magnitude in forces:
-        force_D, mean_sq = render_force([magnitude, 0.0, 0.0], np.eye(3), mean_sq, alpha=alpha,
-                                        max_force=3.3, continuous_force=0.88)
+        force_D, mean_sq = render_force(
+            [magnitude, 0.0, 0.0], np.eye(3), mean_sq, alpha=alpha, max_force=3.3, continuous_force=0.88
+        )
         assert np.linalg.norm(force_D) <= 3.3 + 1e-12
         assert mean_sq <= 0.88**2 * (1 + 1e-12)
 
@@ -347,22 +394,18 @@ def test_force_average_never_exceeds_continuous_limit(forces, alpha):
 def test_force_recovers_after_rest():
     """After the limit engages, rest lets the average decay so the peak is available again."""
     mean_sq = 0.88**2
-    force_D, _ = render_force([3.3, 0, 0], np.eye(3), mean_sq, alpha=0.01, max_force=3.3,
-                              continuous_force=0.88)
+    force_D, _ = render_force([3.3, 0, 0], np.eye(3), mean_sq, alpha=0.01, max_force=3.3, continuous_force=0.88)
     assert np.linalg.norm(force_D) == pytest.approx(0.88)
     for _ in range(2000):
-        _, mean_sq = render_force([0, 0, 0], np.eye(3), mean_sq, alpha=0.01, max_force=3.3,
-                                  continuous_force=0.88)
-    force_D, _ = render_force([3.3, 0, 0], np.eye(3), mean_sq, alpha=0.01, max_force=3.3,
-                              continuous_force=0.88)
+        _, mean_sq = render_force([0, 0, 0], np.eye(3), mean_sq, alpha=0.01, max_force=3.3, continuous_force=0.88)
+    force_D, _ = render_force([3.3, 0, 0], np.eye(3), mean_sq, alpha=0.01, max_force=3.3, continuous_force=0.88)
     assert np.linalg.norm(force_D) == pytest.approx(3.3)
 
 
 def test_rotation_vector_and_saturate_norm_closed_forms():
     """rotation_vector inverts Rodrigues' formula; saturate_norm only shortens long vectors."""
     axis = np.array([2.0, -1.0, 2.0]) / 3.0
-    np.testing.assert_allclose(rotation_vector(axis_angle_matrix(axis, 2.5)), 2.5 * axis,
-                               atol=1e-12)
+    np.testing.assert_allclose(rotation_vector(axis_angle_matrix(axis, 2.5)), 2.5 * axis, atol=1e-12)
     np.testing.assert_allclose(saturate_norm(np.array([3.0, 4.0]), 1.0), [0.6, 0.8])
     np.testing.assert_array_equal(saturate_norm(np.array([0.3, 0.4]), 1.0), [0.3, 0.4])
 
@@ -371,7 +414,9 @@ def test_simulated_with_scripted_stylus_in_a_diagram():
     """In a Simulator, a scripted press-and-move gives the closed-form twist and force."""
     stylus = ScriptedStylus(
         [(0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]), (1.0, [0.02, 0.0, 0.0], [0.0, 0.0, 0.5])],
-        [(0.099, 1, True), (0.199, 2, True), (0.249, 2, False)], nan_intervals=[(0.279, 0.281)])
+        [(0.099, 1, True), (0.199, 2, True), (0.249, 2, False)],
+        nan_intervals=[(0.279, 0.281)],
+    )
     builder = DiagramBuilder()
     haptic = builder.AddNamedSystem("haptic", HapticSource(stylus, rate_hz=500.0))
     force = builder.AddSystem(ConstantVectorSource([0.0, 0.0, 0.5]))
@@ -382,13 +427,13 @@ def test_simulated_with_scripted_stylus_in_a_diagram():
     simulator.AdvanceTo(0.301)
     context = haptic.GetMyContextFromRoot(simulator.get_context())
     # Press registered at the 0.1 s tick: zero at x = 0.002, yaw 0.05; now 0.006, 0.15.
-    np.testing.assert_allclose(haptic.GetOutputPort("twist_command").Eval(context),
-                               [5.0 * 0.004, 0, 0, 0, 0, 2.0 * 0.1], atol=1e-12)
+    np.testing.assert_allclose(
+        haptic.GetOutputPort("twist_command").Eval(context), [5.0 * 0.004, 0, 0, 0, 0, 2.0 * 0.1], atol=1e-12
+    )
     assert haptic.GetOutputPort("gripper").Eval(context)[0] == 1.0
     assert haptic.GetOutputPort("rejected_samples").Eval(context)[0] == 1.0
     assert haptic.GetOutputPort("command_stamp").Eval(context)[0] == pytest.approx(0.3)
-    np.testing.assert_allclose(haptic.GetOutputPort("rendered_force").Eval(context),
-                               [0, 0, 0.5])
+    np.testing.assert_allclose(haptic.GetOutputPort("rendered_force").Eval(context), [0, 0, 0.5])
 
 
 def test_simulates_with_force_input_unconnected():
@@ -398,8 +443,7 @@ def test_simulates_with_force_input_unconnected():
     simulator = Simulator(builder.Build())
     simulator.AdvanceTo(0.05)
     context = haptic.GetMyContextFromRoot(simulator.get_context())
-    np.testing.assert_array_equal(haptic.GetOutputPort("rendered_force").Eval(context),
-                                  np.zeros(3))
+    np.testing.assert_array_equal(haptic.GetOutputPort("rendered_force").Eval(context), np.zeros(3))
 
 
 # --- The shared recursion, the precomputed path and the batched force rendering. ---
@@ -415,8 +459,7 @@ class FaultyScript:
         self.stylus = stylus
         self.windows = [(w, np.diag([1.1, 1.1, 1.1])) for w in scaled]
         self.windows += [(w, np.diag([1.0, 1.0, -1.0])) for w in reflected]
-        self.windows += [(w, np.eye(3) + 5e-5 * np.array([[0, 1, 0], [1, 0, 0], [0, 0, 1]]))
-                         for w in perturbed]
+        self.windows += [(w, np.eye(3) + 5e-5 * np.array([[0, 1, 0], [1, 0, 0], [0, 0, 1]])) for w in perturbed]
 
     def sample_many(self, times):
         times = np.asarray(times, float)
@@ -452,20 +495,28 @@ class LiveBatch(LiveOnly):
 
 def hard_script():
     """NaN intervals, non-rotations, button chatter, re-clutching (also during a fault)."""
-    keyframes = [(0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
-                 (0.3, [0.03, -0.02, 0.01], [0.4, -0.3, 1.2]),
-                 (0.6, [-0.05, 0.04, -0.02], [-0.5, 1.0, -2.9]),
-                 (0.9, [0.07, 0.05, 0.03], [2.0, 0.1, 3.0])]
+    keyframes = [
+        (0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+        (0.3, [0.03, -0.02, 0.01], [0.4, -0.3, 1.2]),
+        (0.6, [-0.05, 0.04, -0.02], [-0.5, 1.0, -2.9]),
+        (0.9, [0.07, 0.05, 0.03], [2.0, 0.1, 3.0]),
+    ]
     buttons = [(0.010, 1, True), (0.120, 1, False), (0.1205, 1, True)]
     # Chatter on both buttons, one change per tick and faster than the ticks.
     buttons += [(0.200 + 0.001 * i, 1 + i % 2, bool(i // 2 % 2)) for i in range(12)]
-    buttons += [(0.2505, 2, True), (0.2507, 2, False), (0.305, 1, True), (0.4505, 1, False),
-                (0.452, 1, True), (0.700, 2, True), (0.7005, 2, False), (0.701, 2, True)]
+    buttons += [
+        (0.2505, 2, True),
+        (0.2507, 2, False),
+        (0.305, 1, True),
+        (0.4505, 1, False),
+        (0.452, 1, True),
+        (0.700, 2, True),
+        (0.7005, 2, False),
+        (0.701, 2, True),
+    ]
     buttons.sort(key=lambda e: e[0])
-    stylus = ScriptedStylus(keyframes, buttons,
-                            nan_intervals=[(0.05, 0.0525), (0.4495, 0.4525), (0.8, 0.8)])
-    return FaultyScript(stylus, scaled=[(0.33, 0.335)], reflected=[(0.5, 0.502)],
-                        perturbed=[(0.6, 0.65)])
+    stylus = ScriptedStylus(keyframes, buttons, nan_intervals=[(0.05, 0.0525), (0.4495, 0.4525), (0.8, 0.8)])
+    return FaultyScript(stylus, scaled=[(0.33, 0.335)], reflected=[(0.5, 0.502)], perturbed=[(0.6, 0.65)])
 
 
 def per_tick_outputs(system, ticks):
@@ -491,8 +542,14 @@ def precomputed_outputs(system, times):
 @pytest.mark.parametrize("control_frame", ["base", "end_effector"])
 def test_precomputed_path_equals_per_tick_path_bit_for_bit(control_frame):
     """At every tick time the precomputed outputs equal the per-tick ones exactly."""
-    kwargs = dict(rate_hz=1000.0, R_BD=R_BD, control_frame=control_frame, deadband_m=0.001,
-                  deadband_rad=0.01, max_angular_speed=0.5)
+    kwargs = dict(
+        rate_hz=1000.0,
+        R_BD=R_BD,
+        control_frame=control_frame,
+        deadband_m=0.001,
+        deadband_rad=0.01,
+        max_angular_speed=0.5,
+    )
     script = hard_script()
     live = HapticSource(LiveOnly(script), **kwargs)
     fast = BatchedHapticSource(script, block_s=0.137, **kwargs)
@@ -503,8 +560,7 @@ def test_precomputed_path_equals_per_tick_path_bit_for_bit(control_frame):
     after = (np.arange(ticks) + 1e-6) * live.period
     np.testing.assert_array_equal(precomputed_outputs(fast, after), expected)
     np.testing.assert_array_equal(precomputed_outputs(fast, after + 0.5 * live.period), expected)
-    np.testing.assert_array_equal(
-        precomputed_outputs(fast, (np.arange(ticks) + 1) * live.period), expected)
+    np.testing.assert_array_equal(precomputed_outputs(fast, (np.arange(ticks) + 1) * live.period), expected)
     # Going back in time recomputes evicted blocks from their stored start states.
     np.testing.assert_array_equal(precomputed_outputs(fast, after[::-7]), expected[::-7])
     # The script exercises what it should: rejections, re-clutches, toggles, motion.
@@ -531,8 +587,10 @@ def test_precomputed_path_in_a_simulator_matches_per_tick_logs():
     script = hard_script()
     builder = DiagramBuilder()
     logs = {}
-    for name, haptic in (("live", HapticSource(LiveOnly(script), rate_hz=500.0)),
-                         ("fast", BatchedHapticSource(script, rate_hz=500.0, block_s=0.25))):
+    for name, haptic in (
+        ("live", HapticSource(LiveOnly(script), rate_hz=500.0)),
+        ("fast", BatchedHapticSource(script, rate_hz=500.0, block_s=0.25)),
+    ):
         haptic = builder.AddNamedSystem(name, haptic)
         for port in COMMAND_PORTS:
             sink = builder.AddSystem(VectorLogSink(haptic.GetOutputPort(port).size(), 1 / 500.0))
@@ -573,19 +631,26 @@ def test_live_path_with_slower_force_rate_updates_force_every_fourth_tick():
         builder.Connect(live.GetOutputPort(port), logs[port].get_input_port())
     simulator = Simulator(builder.Build())
     simulator.AdvanceTo(0.05)
-    changes = {port: np.flatnonzero(np.any(np.diff(log.FindLog(simulator.get_context()).data(),
-                                                   axis=1) != 0, axis=0))
-               for port, log in logs.items()}
+    changes = {
+        port: np.flatnonzero(np.any(np.diff(log.FindLog(simulator.get_context()).data(), axis=1) != 0, axis=0))
+        for port, log in logs.items()
+    }
     # Log samples are half a tick apart; a change after sample i shows the update at i / 2 ms.
     np.testing.assert_array_equal(np.unique(np.diff(changes["command_stamp"])), [2])
     np.testing.assert_array_equal(np.unique(np.diff(changes["rendered_force"])), [8])
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"force_rate_hz": 300.0}, "force_rate_hz"), ({"force_rate_hz": 2000.0}, "force_rate_hz"),
-    ({"force_rate_hz": 0.0}, "force_rate_hz"), ({"force_rate_hz": math.nan}, "force_rate_hz"),
-    ({"block_s": 0.0}, "block_s"), ({"block_s": math.inf}, "block_s"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"force_rate_hz": 300.0}, "force_rate_hz"),
+        ({"force_rate_hz": 2000.0}, "force_rate_hz"),
+        ({"force_rate_hz": 0.0}, "force_rate_hz"),
+        ({"force_rate_hz": math.nan}, "force_rate_hz"),
+        ({"block_s": 0.0}, "block_s"),
+        ({"block_s": math.inf}, "block_s"),
+    ],
+)
 def test_bad_force_rate_and_block_raise(kwargs, match):
     """force_rate_hz must divide rate_hz; block_s must be finite and positive."""
     with pytest.raises(ConfigurationError, match=match):
@@ -646,15 +711,14 @@ def test_process_samples_batches_agree_with_one_at_a_time(seed, n, split):
     params = HapticParams(R_out_D=R_BD, deadband_m=0.002)
     whole, end = process_samples(HapticState.initial(), t, p, R, b1, b2, params)
     split = min(split, n)
-    first, mid = process_samples(HapticState.initial(), t[:split], p[:split], R[:split],
-                                 b1[:split], b2[:split], params)
-    second, end2 = process_samples(mid, t[split:], p[split:], R[split:], b1[split:], b2[split:],
-                                   params)
+    first, mid = process_samples(HapticState.initial(), t[:split], p[:split], R[:split], b1[:split], b2[:split], params)
+    second, end2 = process_samples(mid, t[split:], p[split:], R[split:], b1[split:], b2[split:], params)
     np.testing.assert_array_equal(np.concatenate([first, second]), whole)
     state = HapticState.initial()
     for k in range(n):
-        row, state = process_samples(state, t[k:k + 1], p[k:k + 1], R[k:k + 1], b1[k:k + 1],
-                                     b2[k:k + 1], params)
+        row, state = process_samples(
+            state, t[k : k + 1], p[k : k + 1], R[k : k + 1], b1[k : k + 1], b2[k : k + 1], params
+        )
         np.testing.assert_array_equal(row[0], whole[k])
     for a, b in zip(end, end2):
         np.testing.assert_array_equal(a, b)
@@ -665,8 +729,12 @@ def reference_stream(t, p, R, b1, b2, gain=5.0, angular_gain=2.0, v_max=0.25, w_
     zero_p, zero_R, held1, held2, gripper, stamp, rejected = np.zeros(3), np.eye(3), 0, 0, 0, 0.0, 0
     rows = []
     for k in range(len(t)):
-        ok = (np.all(np.isfinite(p[k])) and np.all(np.isfinite(R[k]))
-              and np.max(np.abs(R[k] @ R[k].T - np.eye(3))) <= 1e-4 and np.linalg.det(R[k]) > 0)
+        ok = (
+            np.all(np.isfinite(p[k]))
+            and np.all(np.isfinite(R[k]))
+            and np.max(np.abs(R[k] @ R[k].T - np.eye(3))) <= 1e-4
+            and np.linalg.det(R[k]) > 0
+        )
         twist = np.zeros(6)
         if not ok:
             rejected += 1
@@ -679,8 +747,12 @@ def reference_stream(t, p, R, b1, b2, gain=5.0, angular_gain=2.0, v_max=0.25, w_
                 aa = RotationMatrix.ProjectToRotationMatrix(R[k] @ zero_R.T).ToAngleAxis()
                 v = gain * (p[k] - zero_p)
                 w = angular_gain * aa.angle() * aa.axis()
-                twist = np.concatenate([v * min(1, v_max / max(np.linalg.norm(v), 1e-300)),
-                                        w * min(1, w_max / max(np.linalg.norm(w), 1e-300))])
+                twist = np.concatenate(
+                    [
+                        v * min(1, v_max / max(np.linalg.norm(v), 1e-300)),
+                        w * min(1, w_max / max(np.linalg.norm(w), 1e-300)),
+                    ]
+                )
             held1, held2, stamp = b1[k], b2[k], t[k]
         rows.append(np.concatenate([twist, [held1, gripper, stamp, rejected]]))
     return np.array(rows)
@@ -701,21 +773,31 @@ def test_rotation_tolerance_is_the_documented_one():
     params = HapticParams()
     for epsilon, rejected in ((2.5e-5, 0), (1e-4, 1)):
         R = np.eye(3) + epsilon * np.diag([1.0, 0.0, 0.0])
-        commands, _ = process_samples(HapticState.initial(), [0.0], np.zeros((1, 3)), R[None],
-                                      [True], [False], params)
+        commands, _ = process_samples(HapticState.initial(), [0.0], np.zeros((1, 3)), R[None], [True], [False], params)
         assert commands[0, 9] == rejected
 
 
 def test_process_samples_rejects_bad_shapes():
     """Wrongly shaped samples raise ConfigurationError naming the argument."""
     with pytest.raises(ConfigurationError, match="R_DS"):
-        process_samples(HapticState.initial(), [0.0, 1.0], np.zeros((2, 3)), np.eye(3)[None],
-                        [False, False], [False, False], HapticParams())
+        process_samples(
+            HapticState.initial(),
+            [0.0, 1.0],
+            np.zeros((2, 3)),
+            np.eye(3)[None],
+            [False, False],
+            [False, False],
+            HapticParams(),
+        )
 
 
 @settings(max_examples=40, deadline=None)
-@given(magnitude=st.floats(0.0, 10.0), mean_sq=st.floats(0.0, 0.88**2),
-       ticks=st.integers(1, 40), alpha=st.floats(1e-3, 0.5))
+@given(
+    magnitude=st.floats(0.0, 10.0),
+    mean_sq=st.floats(0.0, 0.88**2),
+    ticks=st.integers(1, 40),
+    alpha=st.floats(1e-3, 0.5),
+)
 def test_render_force_over_ticks_equals_repeated_single_ticks(magnitude, mean_sq, ticks, alpha):
     """render_force(ticks=n) is exactly n one-tick calls with the request held."""
     force_B = magnitude * np.array([0.6, -0.8, 0.0])
@@ -731,8 +813,7 @@ def test_render_force_over_ticks_equals_repeated_single_ticks(magnitude, mean_sq
 def test_render_force_rejects_zero_ticks():
     """ticks < 1 raises ConfigurationError."""
     with pytest.raises(ConfigurationError, match="ticks"):
-        render_force(np.zeros(3), np.eye(3), 0.0, alpha=0.1, max_force=3.3,
-                     continuous_force=0.88, ticks=0)
+        render_force(np.zeros(3), np.eye(3), 0.0, alpha=0.1, max_force=3.3, continuous_force=0.88, ticks=0)
 
 
 def test_force_rate_updates_reproduce_the_per_device_tick_recursion():
@@ -740,8 +821,9 @@ def test_force_rate_updates_reproduce_the_per_device_tick_recursion():
     updates at 100 Hz equals the per-device-tick (1 kHz) recursion exactly."""
     rate_hz, force_rate_hz, tau = 1000.0, 100.0, 0.2
     # A precomputed stylus, so that the force update is the only periodic event.
-    system = BatchedHapticSource(hard_script(), rate_hz=rate_hz, force_rate_hz=force_rate_hz,
-                          force_time_constant=tau, R_BD=R_BD)
+    system = BatchedHapticSource(
+        hard_script(), rate_hz=rate_hz, force_rate_hz=force_rate_hz, force_time_constant=tau, R_BD=R_BD
+    )
     context = system.CreateDefaultContext()
     alpha = 1.0 - math.exp(-1.0 / (rate_hz * tau))
     rng = np.random.default_rng(3)
@@ -753,9 +835,9 @@ def test_force_rate_updates_reproduce_the_per_device_tick_recursion():
         context.SetTime(t)
         # The update's own tick and those since the previous update saw this request.
         for _ in range(round(t * rate_hz) - tick):
-            force, reference_mean_sq = render_force(request, system.R_BD, reference_mean_sq,
-                                                    alpha=alpha, max_force=3.3,
-                                                    continuous_force=0.88)
+            force, reference_mean_sq = render_force(
+                request, system.R_BD, reference_mean_sq, alpha=alpha, max_force=3.3, continuous_force=0.88
+            )
         tick = round(t * rate_hz)
         context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
         assert system.force_mean_square(context) == reference_mean_sq
@@ -767,15 +849,16 @@ def test_force_rate_in_a_simulator_matches_rendering_every_tick():
     """Fed by a 100 Hz zero-order hold, 100 Hz force updates hold the 1 kHz rendering: the
     thermal averages agree after each update, and the held force is the update tick's."""
     builder = DiagramBuilder()
-    sine = builder.AddSystem(Sine(np.array([2.5, 1.0, 0.5]), np.array([3.0, 5.0, 7.0]),
-                                  np.array([0.0, 1.0, 2.0])))
+    sine = builder.AddSystem(Sine(np.array([2.5, 1.0, 0.5]), np.array([3.0, 5.0, 7.0]), np.array([0.0, 1.0, 2.0])))
     hold = builder.AddSystem(ZeroOrderHold(0.01, 3))
     builder.Connect(sine.get_output_port(0), hold.get_input_port())
     systems, logs = {}, {}
     for force_rate_hz in (100.0, 1000.0):
-        haptic = builder.AddSystem(BatchedHapticSource(hard_script(), rate_hz=1000.0, R_BD=R_BD,
-                                                       force_rate_hz=force_rate_hz,
-                                                       force_time_constant=0.1))
+        haptic = builder.AddSystem(
+            BatchedHapticSource(
+                hard_script(), rate_hz=1000.0, R_BD=R_BD, force_rate_hz=force_rate_hz, force_time_constant=0.1
+            )
+        )
         builder.Connect(hold.get_output_port(), haptic.GetInputPort("force_W"))
         log = builder.AddSystem(VectorLogSink(3, 1.0 / force_rate_hz))
         builder.Connect(haptic.GetOutputPort("rendered_force"), log.get_input_port())
@@ -785,8 +868,9 @@ def test_force_rate_in_a_simulator_matches_rendering_every_tick():
     for update in range(1, 40):
         # Just after the update at update / 100 s.
         simulator.AdvanceTo(update / 100.0 + 1e-4)
-        slow, fast = (systems[rate].force_mean_square(systems[rate].GetMyContextFromRoot(root))
-                      for rate in (100.0, 1000.0))
+        slow, fast = (
+            systems[rate].force_mean_square(systems[rate].GetMyContextFromRoot(root)) for rate in (100.0, 1000.0)
+        )
         assert slow == fast
     assert slow > 0.5 * 0.88**2
     slow_log, fast_log = (logs[rate].FindLog(root).data() for rate in (100.0, 1000.0))
@@ -809,8 +893,13 @@ def test_command_frame_holds_the_last_ticks_commands():
         assert newest == math.ceil(t * 1000.0) - 1
         rows = frame[1:].reshape(n, 7)
         for i, tick in enumerate(range(newest - n + 1, newest + 1)):
-            expected = np.zeros(7) if tick < 0 else precomputed_outputs(fast, [(tick + 0.5) * fast.period])[0][
-                np.r_[COMMAND_COLUMNS["twist_command"], COMMAND_COLUMNS["command_stamp"]]]
+            expected = (
+                np.zeros(7)
+                if tick < 0
+                else precomputed_outputs(fast, [(tick + 0.5) * fast.period])[0][
+                    np.r_[COMMAND_COLUMNS["twist_command"], COMMAND_COLUMNS["command_stamp"]]
+                ]
+            )
             np.testing.assert_array_equal(rows[i], expected)
 
 

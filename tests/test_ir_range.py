@@ -22,7 +22,16 @@ from drake_baxter.numerics.kinematics import BaxterArm
 from drake_baxter.scenario import BoxConfig, load_scenario
 from drake_baxter.stations.robot import held_robot_station
 
-URDF = Path(__file__).resolve().parents[1] / ".." / "shared" / "reference" / "baxter_common" / "baxter_description" / "urdf" / "baxter.urdf"
+URDF = (
+    Path(__file__).resolve().parents[1]
+    / ".."
+    / "shared"
+    / "reference"
+    / "baxter_common"
+    / "baxter_description"
+    / "urdf"
+    / "baxter.urdf"
+)
 
 
 @pytest.fixture(scope="module")
@@ -72,9 +81,11 @@ def test_reading_convention_rep_117():
 
 def test_first_hit_takes_the_nearest_shape():
     """Of two boxes on the ray the nearer one's face is the hit; one beside the ray does not count."""
-    shapes = [("box", (0.05, 0.05, 0.05), RigidTransform([0.0, 0.0, 0.5]).GetAsMatrix4()),
-              ("box", (0.05, 0.05, 0.05), RigidTransform([0.0, 0.0, 0.3]).GetAsMatrix4()),
-              ("box", (0.05, 0.05, 0.05), RigidTransform([0.0, 0.2, 0.1]).GetAsMatrix4())]
+    shapes = [
+        ("box", (0.05, 0.05, 0.05), RigidTransform([0.0, 0.0, 0.5]).GetAsMatrix4()),
+        ("box", (0.05, 0.05, 0.05), RigidTransform([0.0, 0.0, 0.3]).GetAsMatrix4()),
+        ("box", (0.05, 0.05, 0.05), RigidTransform([0.0, 0.2, 0.1]).GetAsMatrix4()),
+    ]
     assert first_hit([0, 0, 0], [0, 0, 1], shapes) == pytest.approx(0.25)
 
 
@@ -88,12 +99,20 @@ def _station_with_box(offset_m: float, lateral_m: float, half: float = 0.05):
     X_WS = X_WH @ X_HAND_RANGE
     p, u = ray_in_world(X_WH)
     centre = p + (offset_m + half) * u + lateral_m * X_WS[:3, 1]
-    scenario.obstacles = [BoxConfig(name="probe", p_WBo_W=centre.tolist(),
-                                    rpy_WB=RollPitchYaw(X_WS[:3, :3]).vector().tolist(), half_extents=[half] * 3)]
+    scenario.obstacles = [
+        BoxConfig(
+            name="probe",
+            p_WBo_W=centre.tolist(),
+            rpy_WB=RollPitchYaw(X_WS[:3, :3]).vector().tolist(),
+            half_extents=[half] * 3,
+        )
+    ]
     _, station, context = held_robot_station(scenario)
     sub = station.GetMyContextFromRoot(context)
-    return (station.GetOutputPort(f"{side}.ir_range").Eval(sub)[0],
-            station.GetOutputPort(f"{side}.distance").Eval(sub)[0])
+    return (
+        station.GetOutputPort(f"{side}.ir_range").Eval(sub)[0],
+        station.GetOutputPort(f"{side}.distance").Eval(sub)[0],
+    )
 
 
 def test_station_ray_reads_the_box_in_front_and_not_the_one_beside():
@@ -109,6 +128,7 @@ def test_station_ray_reads_the_box_in_front_and_not_the_one_beside():
 def test_range_bar_reads_the_sensor_convention():
     """The bar is full nearer than the minimum (-inf), empty with no return (+inf) or NaN, linear in between."""
     from drake_baxter.stations.live_display import ir_bar_fraction, ir_text
+
     assert ir_bar_fraction(-math.inf) == 1.0
     assert ir_bar_fraction(math.inf) == 0.0
     assert ir_bar_fraction(float("nan")) == 0.0
@@ -123,11 +143,14 @@ def test_range_publisher_sends_each_reading_at_the_sensors_rate():
     from pydrake.systems.primitives import ConstantVectorSource
 
     from drake_baxter.ros.messages import RosUnavailableError
+
     try:
         from drake_baxter.ros.range_bridge import RangePublisher, range_topic
+
         sent = []
-        publisher = RangePublisher(["right", "left"], lambda side, message: sent.append((side, message)),
-                                   clock=lambda: 12.25)
+        publisher = RangePublisher(
+            ["right", "left"], lambda side, message: sent.append((side, message)), clock=lambda: 12.25
+        )
     except RosUnavailableError as error:
         pytest.skip(f"ROS's Python packages are not here: {error}")
     builder = DiagramBuilder()
@@ -151,8 +174,10 @@ def test_range_inbox_refuses_garbage_and_the_receiver_holds_the_newest():
     from pydrake.systems.framework import DiagramBuilder
 
     from drake_baxter.ros.messages import RosUnavailableError
+
     try:
         from drake_baxter.ros.range_bridge import RangeInbox, RangePublisher, RangeReceiver
+
         publisher = RangePublisher(["right"], lambda side, message: None)
     except RosUnavailableError as error:
         pytest.skip(f"ROS's Python packages are not here: {error}")
@@ -162,13 +187,17 @@ def test_range_inbox_refuses_garbage_and_the_receiver_holds_the_newest():
     builder.AddSystem(receiver)
     diagram = builder.Build()
     from pydrake.systems.analysis import Simulator
+
     simulator = Simulator(diagram)
     port = receiver.GetOutputPort("right.ir_range")
     simulator.AdvanceTo(0.015)
     assert port.Eval(receiver.GetMyContextFromRoot(simulator.get_context()))[0] == math.inf
     inbox(publisher.message("right", 0.25, 1.0))
-    for bad in (publisher.message("right", float("nan"), 1.0), publisher.message("right", 0.7, 1.0),
-                publisher.message("left", 0.1, 1.0)):
+    for bad in (
+        publisher.message("right", float("nan"), 1.0),
+        publisher.message("right", 0.7, 1.0),
+        publisher.message("left", 0.1, 1.0),
+    ):
         inbox(bad)
     assert dict(inbox.rejects) == {"non_finite": 1, "out_of_range": 1, "bad_value": 1} and inbox.accepted == 1
     simulator.AdvanceTo(0.025)

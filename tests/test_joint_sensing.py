@@ -79,12 +79,16 @@ def _run_station(joint_sensing: str, seconds: float = 0.1):
     simulator.AdvanceTo(seconds)
     sub = station.GetMyContextFromRoot(simulator.get_context())
     side = scenario.arms[0].side
-    return (station.GetOutputPort(f"{side}.q_measured").Eval(sub),
-            station.GetOutputPort(f"{side}.state").Eval(sub)[:7], station)
+    return (
+        station.GetOutputPort(f"{side}.q_measured").Eval(sub),
+        station.GetOutputPort(f"{side}.state").Eval(sub)[:7],
+        station,
+    )
 
 
 def test_station_measures_within_the_specification_and_exactly_by_default():
-    """With rethink_spec q_measured differs from the plant's q by at most 0.25 deg (and not by 0); by default not at all."""
+    """With rethink_spec q_measured differs from the plant's q by at most 0.25 deg (and not by 0); by default not at
+    all."""
     measured, true, station = _run_station("rethink_spec")
     error = np.abs(measured - true)
     assert 0.0 < error.max() <= math.radians(0.25) + 1e-15

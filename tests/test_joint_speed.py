@@ -79,8 +79,10 @@ def test_a_step_command_keeps_the_measured_speed_within_the_limit(joint):
     q1[joint] = np.clip(q0[joint] + 2.0, LIMITS.lower[joint], LIMITS.upper[joint] - 0.05)
     if q1[joint] - q0[joint] < 0.5:
         q1[joint] = np.clip(q0[joint] - 2.0, LIMITS.lower[joint] + 0.05, LIMITS.upper[joint])
-    commands = {"right": (np.array([0.0, 0.5, T]), np.stack([q0, q1, q1], axis=1), "zero"),
-                "left": (np.array([0.0, T]), np.stack([READY_POSE["left"]] * 2, axis=1))}
+    commands = {
+        "right": (np.array([0.0, 0.5, T]), np.stack([q0, q1, q1], axis=1), "zero"),
+        "left": (np.array([0.0, T]), np.stack([READY_POSE["left"]] * 2, axis=1)),
+    }
     _, _, logs = run_station(station_scenario(T, collision_avoidance=False), commands)
     assert np.all(_max_ratio(logs) <= 1.0 + TOLERANCE), _max_ratio(logs)
     assert abs(logs["right.state"][1][joint, -1] - q1[joint]) < 0.01  # it got there

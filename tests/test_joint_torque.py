@@ -10,7 +10,8 @@ from drake_baxter.systems.joint_torque import MeasuredJointTorque
 
 
 def test_an_arm_at_rest_reports_the_torques_that_hold_it_against_gravity():
-    """At random poses, effort = actuation + CalcInverseDynamics(q, v = 0, vdot = 0) of a plant with gravity (1e-9 N m)."""
+    """At random poses, effort = actuation + CalcInverseDynamics(q, v = 0, vdot = 0) of a plant with gravity (1e-9 N
+    m)."""
     plant = MultibodyPlant(0.0)
     for instance in add_baxter(plant, grippers=True).all():
         plant.set_gravity_enabled(instance, True)

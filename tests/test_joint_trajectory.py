@@ -26,10 +26,14 @@ def goal(points, names=NAMES, current=Q0):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.lists(st.tuples(st.floats(0.05, 2.0), st.lists(st.floats(-0.5, 0.5), min_size=7, max_size=7)),
-                min_size=1, max_size=6))
+@given(
+    st.lists(
+        st.tuples(st.floats(0.05, 2.0), st.lists(st.floats(-0.5, 0.5), min_size=7, max_size=7)), min_size=1, max_size=6
+    )
+)
 def test_the_spline_passes_through_every_point_at_its_time(steps):
-    """Positions sampled at each point's time_from_start are that point's; the arm's angles at t = 0 when the first is later."""
+    """Positions sampled at each point's time_from_start are that point's; the arm's angles at t = 0 when the first
+    is later."""
     times = np.cumsum([dt for dt, _ in steps])
     points = [(list(Q0 + np.array(dq)), [], t) for (_, dq), t in zip(steps, times)]
     plan = goal(points)
@@ -59,21 +63,25 @@ def test_a_subset_of_joints_in_any_order_is_taken_by_name():
     np.testing.assert_allclose(plan.sample(0.0)[0], [Q0[4], Q0[0]])
 
 
-@pytest.mark.parametrize("names, points, code, words", [
-    (["left_s0"], [([0.0], [], 1.0)], -2, "distinct joints"),
-    (["right_s0", "right_s0"], [([0.0, 0.0], [], 1.0)], -2, "distinct joints"),
-    ([], [], -2, "distinct joints"),
-    (["right_s0"], [], -1, "1 to 400000 points, got 0"),
-    (["right_s0"], [([0.0], [], 0.0), ([0.1], [], 3601.0)], -1, "more than 3600 s"),
-    (["right_s0"], [([0.0, 0.1], [], 1.0)], -1, "2 positions"),
-    (["right_s0"], [([math.nan], [], 1.0)], -1, "not finite"),
-    (["right_s0"], [([0.0], [], math.inf)], -1, "not finite"),
-    (["right_s0"], [([2.0], [], 1.0)], -1, "right_s0 = 2.0000 rad is past the joint limits"),
-    (["right_s0"], [([0.0], [], 1.0), ([0.1], [], 0.5)], -1, "must not decrease"),
-    (["right_s0"], [([0.0], [], -1.0)], -1, "must not decrease"),
-])
+@pytest.mark.parametrize(
+    "names, points, code, words",
+    [
+        (["left_s0"], [([0.0], [], 1.0)], -2, "distinct joints"),
+        (["right_s0", "right_s0"], [([0.0, 0.0], [], 1.0)], -2, "distinct joints"),
+        ([], [], -2, "distinct joints"),
+        (["right_s0"], [], -1, "1 to 400000 points, got 0"),
+        (["right_s0"], [([0.0], [], 0.0), ([0.1], [], 3601.0)], -1, "more than 3600 s"),
+        (["right_s0"], [([0.0, 0.1], [], 1.0)], -1, "2 positions"),
+        (["right_s0"], [([math.nan], [], 1.0)], -1, "not finite"),
+        (["right_s0"], [([0.0], [], math.inf)], -1, "not finite"),
+        (["right_s0"], [([2.0], [], 1.0)], -1, "right_s0 = 2.0000 rad is past the joint limits"),
+        (["right_s0"], [([0.0], [], 1.0), ([0.1], [], 0.5)], -1, "must not decrease"),
+        (["right_s0"], [([0.0], [], -1.0)], -1, "must not decrease"),
+    ],
+)
 def test_bad_goals_are_refused_with_the_sdks_error_code(names, points, code, words):
-    """Unknown, repeated or missing joints are INVALID_JOINTS; empty, ragged, non-finite, out-of-limit or unordered points INVALID_GOAL."""
+    """Unknown, repeated or missing joints are INVALID_JOINTS; empty, ragged, non-finite, out-of-limit or unordered
+    points INVALID_GOAL."""
     with pytest.raises(TrajectoryGoalError, match=words) as error:
         goal(points, names=names)
     assert error.value.code == code

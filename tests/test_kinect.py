@@ -62,7 +62,7 @@ def test_noise_std_grows_with_the_square_of_the_distance(z):
     sigma = z * z * model.sigma_disparity / (model.focal_px * model.baseline_m)
     assert depth_sigma_m(z, model) == pytest.approx(sigma)
     assert np.std(depth) == pytest.approx(sigma, rel=0.03)
-    assert abs(np.mean(depth) - z) < 4 * sigma / math.sqrt(N) + 2 * sigma ** 2 / z  # + the 1/d curvature bias
+    assert abs(np.mean(depth) - z) < 4 * sigma / math.sqrt(N) + 2 * sigma**2 / z  # + the 1/d curvature bias
 
 
 @pytest.mark.parametrize("z", DEPTHS_M)
@@ -84,7 +84,7 @@ def test_quantised_noise_std_follows_sheppards_correction(z):
     Sheppard's correction), within 3 %."""
     model = _no_invalidation()
     depth = kinect_depth(_flat(z), model, np.random.default_rng(2)).astype(float)
-    expected = model.unit_per_fb * z * z * math.sqrt(model.sigma_disparity ** 2 + 1.0 / 12.0)
+    expected = model.unit_per_fb * z * z * math.sqrt(model.sigma_disparity**2 + 1.0 / 12.0)
     assert np.std(depth) == pytest.approx(expected, rel=0.03)
 
 
@@ -93,12 +93,12 @@ def test_out_of_range_edges_and_dark_surfaces_are_invalid():
     a colour darker than dark_luminance; elsewhere a depth near the ideal one."""
     model = KinectModel(edge_width_px=2)
     depth = np.full((40, 40), 2.0, dtype=np.float32)
-    depth[:, 20:] = 1.0               # a step between columns 19 and 20
-    depth[0:3, 0:3] = 0.5             # too near
-    depth[37:, 37:] = 5.0             # too far
-    depth[37:, 0:3] = np.inf          # nothing seen
+    depth[:, 20:] = 1.0  # a step between columns 19 and 20
+    depth[0:3, 0:3] = 0.5  # too near
+    depth[37:, 37:] = 5.0  # too far
+    depth[37:, 0:3] = np.inf  # nothing seen
     rgba = np.full((40, 40, 4), 200, dtype=np.uint8)
-    rgba[10:14, 5:9, :3] = 5          # a black patch
+    rgba[10:14, 5:9, :3] = 5  # a black patch
     out = kinect_depth(depth, model, np.random.default_rng(0), rgba)
     assert np.all(out[0:3, 0:3] == 0) and np.all(out[37:, 37:] == 0) and np.all(out[37:, 0:3] == 0)
     assert np.all(out[:, 18:22] == 0)  # two pixels either side of the step
@@ -125,9 +125,18 @@ def test_look_at_points_the_optical_axis():
     assert R[2, 0] == pytest.approx(0.0, abs=1e-12) and R[2, 1] < 0
 
 
-@pytest.mark.parametrize("field, value", [
-    ("focal_px", 0.0), ("baseline_m", float("nan")), ("sigma_disparity", -1.0), ("disparity_unit_px", 2.0),
-    ("max_depth_m", 0.5), ("edge_width_px", 1.5), ("dark_luminance", 2.0)])
+@pytest.mark.parametrize(
+    "field, value",
+    [
+        ("focal_px", 0.0),
+        ("baseline_m", float("nan")),
+        ("sigma_disparity", -1.0),
+        ("disparity_unit_px", 2.0),
+        ("max_depth_m", 0.5),
+        ("edge_width_px", 1.5),
+        ("dark_luminance", 2.0),
+    ],
+)
 def test_model_refuses_bad_parameters_by_name(field, value):
     """A bad parameter is a ConfigurationError naming it."""
     with pytest.raises(ConfigurationError, match=field):
@@ -145,8 +154,16 @@ def test_kinect_depth_refuses_bad_images():
 def _depth_diagram_every(image, latency_frames, read_every):
     builder = DiagramBuilder()
     source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(image)))
-    kinect = builder.AddNamedSystem("kinect", KinectDepth(image.width(), image.height(), KinectModel(edge_width_px=0),
-                                                          latency_frames=latency_frames, read_every=read_every))
+    kinect = builder.AddNamedSystem(
+        "kinect",
+        KinectDepth(
+            image.width(),
+            image.height(),
+            KinectModel(edge_width_px=0),
+            latency_frames=latency_frames,
+            read_every=read_every,
+        ),
+    )
     builder.Connect(source.get_output_port(), kinect.GetInputPort("depth_image_ideal"))
     builder.ExportOutput(kinect.GetOutputPort("depth_image"), "depth")
     return builder.Build()
@@ -180,7 +197,9 @@ def _depth_diagram(depth: np.ndarray, latency_frames: int, seed: int = 0):
     image = ImageDepth32F(w, h)
     image.mutable_data[:, :, 0] = depth
     source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(image)))
-    kinect = builder.AddSystem(KinectDepth(w, h, KinectModel(edge_width_px=0), seed=seed, latency_frames=latency_frames))
+    kinect = builder.AddSystem(
+        KinectDepth(w, h, KinectModel(edge_width_px=0), seed=seed, latency_frames=latency_frames)
+    )
     builder.Connect(source.get_output_port(), kinect.GetInputPort("depth_image_ideal"))
     builder.ExportOutput(kinect.GetOutputPort("depth_image"), "depth")
     return builder.Build()
@@ -190,6 +209,7 @@ def _depth_diagram(depth: np.ndarray, latency_frames: int, seed: int = 0):
 def test_system_latency_and_reproducibility(latency_frames):
     """The first frame (taken at t = 0) comes out latency_frames periods later (before: all zero); two runs
     with one seed give the same frames, another seed others."""
+
     def frames(seed):
         diagram = _depth_diagram(np.full((6, 8), 1.5, np.float32), latency_frames, seed)
         simulator = Simulator(diagram)
@@ -224,20 +244,25 @@ def test_system_refuses_bad_arguments_and_images():
         Simulator(kinect, context).AdvanceTo(0.01)
 
 
-@pytest.mark.parametrize("overlay, field", [
-    ("kinect: {enabled: 1}", "'enabled'"),   # the schema's type check names the key
-    ("kinect: {sigma_disparity: -0.1}", "kinect.sigma_disparity"),
-    ("kinect: {min_depth_m: 5.0}", "kinect.min_depth_m"),
-    ("kinect: {max_depth_m: 50}", "kinect.max_depth_m"),
-    ("kinect: {latency_frames: 31}", "kinect.latency_frames"),
-    ("kinect: {estimator_rate_hz: 100}", "kinect.estimator_rate_hz"),
-    ("kinect: {X_WK: {xyz: [.nan, 0, 0]}}", "kinect.X_WK.xyz"),
-    ("collision: {obstacles_from: eyes}", "collision.obstacles_from"),
-    ("collision: {obstacles_from: kinect}", "collision.obstacles_from"),
-    ("{kinect: {enabled: true}, collision: {obstacles_from: kinect, estimator: scene_graph}}",
-     "collision.obstacles_from"),
-    ("{kinect: {enabled: true}, collision: {obstacles_from: kinect, render_at: operator}}", "collision.render_at"),
-])
+@pytest.mark.parametrize(
+    "overlay, field",
+    [
+        ("kinect: {enabled: 1}", "'enabled'"),  # the schema's type check names the key
+        ("kinect: {sigma_disparity: -0.1}", "kinect.sigma_disparity"),
+        ("kinect: {min_depth_m: 5.0}", "kinect.min_depth_m"),
+        ("kinect: {max_depth_m: 50}", "kinect.max_depth_m"),
+        ("kinect: {latency_frames: 31}", "kinect.latency_frames"),
+        ("kinect: {estimator_rate_hz: 100}", "kinect.estimator_rate_hz"),
+        ("kinect: {X_WK: {xyz: [.nan, 0, 0]}}", "kinect.X_WK.xyz"),
+        ("collision: {obstacles_from: eyes}", "collision.obstacles_from"),
+        ("collision: {obstacles_from: kinect}", "collision.obstacles_from"),
+        (
+            "{kinect: {enabled: true}, collision: {obstacles_from: kinect, estimator: scene_graph}}",
+            "collision.obstacles_from",
+        ),
+        ("{kinect: {enabled: true}, collision: {obstacles_from: kinect, render_at: operator}}", "collision.render_at"),
+    ],
+)
 def test_scenario_refuses_bad_kinect_fields_by_name(overlay, field):
     """Each bad kinect field, and obstacles_from: kinect without what it needs, is one error naming the field."""
     with pytest.raises(ConfigurationError, match=field if field.startswith("'") else f"scenario field {field}:"):

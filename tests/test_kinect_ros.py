@@ -55,8 +55,12 @@ def test_message_has_the_drivers_layout_and_round_trips():
     depth = _depth_image()
     message = kinect.pointcloud2_message(depth, 589.4, 319.5, 239.5, stamp_s=1.5, seq=3)
     assert (message.height, message.width, message.point_step, message.row_step) == (480, 640, 32, 32 * 640)
-    assert [(f.name, f.offset, f.datatype, f.count) for f in message.fields] == \
-        [("x", 0, 7, 1), ("y", 4, 7, 1), ("z", 8, 7, 1), ("rgb", 16, 7, 1)]
+    assert [(f.name, f.offset, f.datatype, f.count) for f in message.fields] == [
+        ("x", 0, 7, 1),
+        ("y", 4, 7, 1),
+        ("z", 8, 7, 1),
+        ("rgb", 16, 7, 1),
+    ]
     assert not message.is_dense and message.header.frame_id == "camera_rgb_optical_frame"
     assert message.header.stamp.to_sec() == 1.5
     points = cloud_from_pointcloud2(message)
@@ -112,7 +116,8 @@ CLIENT = textwrap.dedent("""
             setattr(message, key, value)
         return message
     bad = [variant(fields=[f for f in base.fields if f.name != "z"]),                        # missing_field
-           variant(fields=[PointField(name=f.name, offset=f.offset, datatype=8, count=1) for f in base.fields]),  # bad_field
+           variant(fields=[PointField(name=f.name, offset=f.offset, datatype=8, count=1) for f in base.fields]),  #
+           bad_field
            pointcloud2_message(np.zeros((4, 5), np.float32), 5.0, 2.0, 1.5),                    # no_points (NaN only)
            variant(height=100000, width=100000, row_step=32 * 100000),                          # absurd_size
            variant(data=base.data[:-7]),                                                        # truncated
@@ -143,12 +148,24 @@ def test_estimate_from_the_topic_equals_the_in_process_one_and_garbage_is_counte
     require_roscore()
     core, uri, env = start_roscore(tmp_path)
     env = dict(env, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
-    fake = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "fake-kinect", "--duration", "600"],
-                            env=env, cwd=ROOT, stdout=open(tmp_path / "fake.log", "w"), stderr=subprocess.STDOUT,
-                            stdin=subprocess.DEVNULL, start_new_session=True)
+    fake = subprocess.Popen(
+        [sys.executable, "-m", "drake_baxter.cli", "fake-kinect", "--duration", "600"],
+        env=env,
+        cwd=ROOT,
+        stdout=open(tmp_path / "fake.log", "w"),
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        start_new_session=True,
+    )
     try:
-        client = subprocess.run([sys.executable, "-c", CLIENT % {"last": FRAME_AT_S}], env=env, cwd=ROOT,
-                                capture_output=True, text=True, timeout=400)
+        client = subprocess.run(
+            [sys.executable, "-c", CLIENT % {"last": FRAME_AT_S}],
+            env=env,
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=400,
+        )
         assert client.returncode == 0, client.stderr[-3000:] + (tmp_path / "fake.log").read_text()[-2000:]
         report = json.loads(client.stdout.strip().splitlines()[-1])
     finally:
@@ -159,8 +176,14 @@ def test_estimate_from_the_topic_equals_the_in_process_one_and_garbage_is_counte
             except subprocess.TimeoutExpired:
                 fake.kill()
         stop_roscore(core)
-    assert report["rejects"] == {"no_points": report["rejects"]["no_points"], "missing_field": 1, "bad_field": 1,
-                                 "absurd_size": 1, "truncated": 1, "wrong_frame": 1}
+    assert report["rejects"] == {
+        "no_points": report["rejects"]["no_points"],
+        "missing_field": 1,
+        "bad_field": 1,
+        "absurd_size": 1,
+        "truncated": 1,
+        "wrong_frame": 1,
+    }
     assert report["rejects"]["no_points"] in (1, 2)  # the NaN-only garbage, and the blank frame at t = 0 if seen
     assert report["accepted"] >= report["accepted_before_garbage"] >= 1
     assert report["tracked"][0] == "kinect_plane" and len(report["tracked"]) == 1 + len(report["boxes"])
@@ -172,9 +195,9 @@ def test_estimate_from_the_topic_equals_the_in_process_one_and_garbage_is_counte
     cloud = station.GetOutputPort("kinect.point_cloud").Eval(station.GetMyContextFromRoot(context)).xyzs()
     shapes = RobotShapes()
     shapes.set_arms({arm.side: arm.q0 for arm in scenario.arms})
-    plane, boxes = estimate_boxes(cloud, EstimatorSettings(), np.random.default_rng([scenario.random_seed,
-                                                                                     report["count"]]),
-                                  shapes.primitives())
+    plane, boxes = estimate_boxes(
+        cloud, EstimatorSettings(), np.random.default_rng([scenario.random_seed, report["count"]]), shapes.primitives()
+    )
     assert len(boxes) == len(report["boxes"]) == 2
     normal, offset = report["plane"]
     assert abs(offset - plane.offset) < 1e-3 and np.max(np.abs(np.array(normal) - plane.normal)) < 1e-3

@@ -18,8 +18,9 @@ def test_iou_of_shifted_and_turned_boxes_matches_the_closed_form():
     octagon's area (2 (sqrt 2 - 1)) over the union; boxes apart: 0."""
     assert upright_iou([0, 0, 0], 0, [1, 1, 1], [0.5, 0, 0], 0, [1, 1, 1]) == pytest.approx(1 / 3)
     octagon = 2 * (math.sqrt(2) - 1)
-    assert upright_iou([0, 0, 0], 0, [1, 1, 1], [0, 0, 0], math.pi / 4, [1, 1, 1]) == \
-        pytest.approx(octagon / (2 - octagon))
+    assert upright_iou([0, 0, 0], 0, [1, 1, 1], [0, 0, 0], math.pi / 4, [1, 1, 1]) == pytest.approx(
+        octagon / (2 - octagon)
+    )
     assert upright_iou([0, 0, 0], 0, [1, 1, 1], [3, 0, 0], 0.3, [1, 1, 1]) == 0.0
     assert upright_iou([0, 0, 0], 0, [1, 1, 1], [0, 0, 0.5], 0, [1, 1, 1]) == pytest.approx(1 / 3)
 

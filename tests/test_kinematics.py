@@ -61,8 +61,13 @@ def test_jacobian_equals_drake(side, baxter_plant):
         q = _random_q(rng)
         _plant_pose(plant, context, side, q, f"{side}_hand")
         J_drake = plant.CalcJacobianSpatialVelocity(
-            context, JacobianWrtVariable.kQDot, plant.GetFrameByName(f"{side}_hand"), np.zeros(3),
-            plant.GetFrameByName("base"), plant.GetFrameByName("base"))[:, idx]
+            context,
+            JacobianWrtVariable.kQDot,
+            plant.GetFrameByName(f"{side}_hand"),
+            np.zeros(3),
+            plant.GetFrameByName("base"),
+            plant.GetFrameByName("base"),
+        )[:, idx]
         J = arm.jacobian(q)
         # Drake orders spatial velocity [angular; linear], the thesis [linear; angular].
         np.testing.assert_allclose(J[:3], J_drake[3:], atol=1e-10)
@@ -97,8 +102,14 @@ def test_dh_transform_matches_eq_3_2():
     """dh_transform reproduces the printed ^1T_2 of eq. 3.2 (alpha = -90 deg, a = d1)."""
     theta = 0.3
     T = dh_transform(spec.D1, -np.pi / 2, 0.0, theta)
-    expected = np.array([[np.cos(theta), -np.sin(theta), 0, spec.D1], [0, 0, 1, 0],
-                         [-np.sin(theta), -np.cos(theta), 0, 0], [0, 0, 0, 1]])
+    expected = np.array(
+        [
+            [np.cos(theta), -np.sin(theta), 0, spec.D1],
+            [0, 0, 1, 0],
+            [-np.sin(theta), -np.cos(theta), 0, 0],
+            [0, 0, 0, 1],
+        ]
+    )
     np.testing.assert_allclose(T, expected, atol=1e-15)
 
 
@@ -125,8 +136,10 @@ def test_end_effector_frame_jacobian():
     q = _random_q(np.random.default_rng(5))
     X, J = arm.fk_and_jacobian(q)
     qdot = np.random.default_rng(6).normal(size=7)
-    np.testing.assert_allclose(arm.jacobian_in_tool_frame(q) @ qdot,
-                               np.concatenate([X[:3, :3].T @ (J[:3] @ qdot), X[:3, :3].T @ (J[3:] @ qdot)]))
+    np.testing.assert_allclose(
+        arm.jacobian_in_tool_frame(q) @ qdot,
+        np.concatenate([X[:3, :3].T @ (J[:3] @ qdot), X[:3, :3].T @ (J[3:] @ qdot)]),
+    )
     np.testing.assert_allclose(jacobian_in_end_effector_frame(J, np.eye(3)), J)
 
 
@@ -163,6 +176,7 @@ def test_quaternion_round_trip_matches_drake(seed):
     from pydrake.math import RotationMatrix
 
     from drake_baxter.numerics.kinematics import pose_from_vector, pose_to_vector, quaternion_from_rotation
+
     X = BaxterArm("right").fk(_random_q(np.random.default_rng(seed)))
     q = quaternion_from_rotation(X[:3, :3])
     drake = RotationMatrix(X[:3, :3]).ToQuaternion().wxyz()

@@ -35,13 +35,20 @@ TIMEOUT_S = 0.3  # the servers' handshake timeout here (a silent client is refus
 
 
 def command(sequence, q=0.1):
-    return encode(CommandMessage(sequence=sequence, stamp=sequence * 1e-3, session=1,
-                                 arms={"right": ArmCommand(np.full(7, q))}))
+    return encode(
+        CommandMessage(sequence=sequence, stamp=sequence * 1e-3, session=1, arms={"right": ArmCommand(np.full(7, q))})
+    )
 
 
 def feedback(sequence):
-    return encode(FeedbackMessage(sequence=sequence, stamp=sequence * 1e-3, session=2,
-                                  arms={"right": ArmFeedback(np.zeros(7), np.zeros(3), 0.1, False)}))
+    return encode(
+        FeedbackMessage(
+            sequence=sequence,
+            stamp=sequence * 1e-3,
+            session=2,
+            arms={"right": ArmFeedback(np.zeros(7), np.zeros(3), 0.1, False)},
+        )
+    )
 
 
 def pump(*endpoints, until, timeout_s=5.0):
@@ -100,8 +107,11 @@ def test_scan_silence_garbage_http_and_keyless_frames_are_refused_then_the_opera
         scan.close()  # connect, close: a port scan
         silent = socket.create_connection(server.address)  # connects and says nothing
         strangers.append(silent)
-        for payload in (b"\x00\xffgarbage" * 8, b"GET / HTTP/1.1\r\nHost: robot\r\n\r\n",
-                        command(1) + command(2)):  # valid frames, but no handshake (and no key)
+        for payload in (
+            b"\x00\xffgarbage" * 8,
+            b"GET / HTTP/1.1\r\nHost: robot\r\n\r\n",
+            command(1) + command(2),
+        ):  # valid frames, but no handshake (and no key)
             sock = socket.create_connection(server.address)
             sock.sendall(payload)
             strangers.append(sock)
@@ -143,8 +153,10 @@ def test_the_first_valid_handshake_wins_and_later_connections_are_refused_as_bus
 
 def test_a_wrong_key_and_another_scenario_are_refused_by_name_on_both_sides(server):
     """The operator hears why; the robot counts it and still serves the right operator."""
-    for security, reason, text in ((SessionConfig(b"w" * 40, FINGERPRINT, "default"), "bad_key", "key"),
-                                   (SessionConfig(KEY, bytes(32), "cabinet"), "wrong_scenario", "'cabinet'")):
+    for security, reason, text in (
+        (SessionConfig(b"w" * 40, FINGERPRINT, "default"), "bad_key", "key"),
+        (SessionConfig(KEY, bytes(32), "cabinet"), "wrong_scenario", "'cabinet'"),
+    ):
         intruder = TcpClient(*server.address, security=security)
         try:
             assert pump(server, intruder, until=lambda peer=intruder: peer.refused is not None)
@@ -187,13 +199,15 @@ def test_a_replay_of_a_captured_session_is_refused(server):
                 if record:
                     captured.extend(data)
             return server.connected and operator.connected
+
         assert pump(server, operator, until=forward)
         while sent < 5:
             operator.send(command(sent))
             sent += 1
         got = []
-        assert pump(server, operator, until=lambda: forward() and (got.extend(server.poll(kind="command")) or
-                                                                    len(got) == 5))
+        assert pump(
+            server, operator, until=lambda: forward() and (got.extend(server.poll(kind="command")) or len(got) == 5)
+        )
     finally:
         operator.close()
         for sock in (inside, outside, relay):
@@ -243,8 +257,12 @@ def test_over_udp_a_spoofed_peer_replays_and_strangers_are_refused_and_the_opera
         robot.send(feedback(1))
         stranger.sendto(feedback(50), operator.address)
         fb = []
-        assert pump(operator, until=lambda: fb.extend(operator.poll(kind="feedback")) or
-                    (fb and operator.stats.refusals["stranger"] == 1))
+        assert pump(
+            operator,
+            until=lambda: (
+                fb.extend(operator.poll(kind="feedback")) or (fb and operator.stats.refusals["stranger"] == 1)
+            ),
+        )
         assert [m.sequence for m in fb] == [1]
     finally:
         for closeable in (spoof, stranger, operator, robot):
@@ -289,15 +307,24 @@ def test_a_udp_replay_of_sealed_datagrams_is_refused():
 
 def test_listening_beyond_loopback_without_a_key_refuses_to_start():
     """0.0.0.0 without a key is refused by name, over TCP and UDP; with a key it listens."""
-    for make in (lambda security: TcpServer("0.0.0.0", 0, security=security),
-                 lambda security: UdpEndpoint("0.0.0.0", 0, security=security)):
+    for make in (
+        lambda security: TcpServer("0.0.0.0", 0, security=security),
+        lambda security: UdpEndpoint("0.0.0.0", 0, security=security),
+    ):
         with pytest.raises(TransportError, match="without a key.*--key-file"):
             make(None)
         make(ROBOT).close()
 
 
-@pytest.mark.parametrize("host, match", [("::1", "IPv6"), ("[::1]", "IPv6"), ("300.1.2.3", "not an IPv4 address"),
-                                         ("no-such-host.invalid", "no IPv4 address")])
+@pytest.mark.parametrize(
+    "host, match",
+    [
+        ("::1", "IPv6"),
+        ("[::1]", "IPv6"),
+        ("300.1.2.3", "not an IPv4 address"),
+        ("no-such-host.invalid", "no IPv4 address"),
+    ],
+)
 def test_bad_hosts_are_named(host, match):
     """IPv6, out-of-range and unknown hosts: one clear error each (not 'Unknown error -2')."""
     with pytest.raises(TransportError, match=match):

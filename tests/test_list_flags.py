@@ -12,10 +12,20 @@ from drake_baxter.ros.omni import parse_prefixes
 from drake_baxter.validation import parse_list
 
 
-@pytest.mark.parametrize("text, match", [("", "empty list"), (",", "empty list"), (" , ", "empty list"),
-                                         ("1,,2", "empty item"), ("1,", "empty item"), ("1,x", "'x' is not valid"),
-                                         ("1,nan", "not finite"), ("100,100", "100.0 given more than once"),
-                                         ("1,2,1.0", "1.0 given more than once")])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("", "empty list"),
+        (",", "empty list"),
+        (" , ", "empty list"),
+        ("1,,2", "empty item"),
+        ("1,", "empty item"),
+        ("1,x", "'x' is not valid"),
+        ("1,nan", "not finite"),
+        ("100,100", "100.0 given more than once"),
+        ("1,2,1.0", "1.0 given more than once"),
+    ],
+)
 def test_bad_lists_are_refused_by_name(text, match):
     """Every malformed list names the option and what is wrong."""
     with pytest.raises(ConfigurationError, match=rf"--force-hz .*{match}"):
@@ -35,25 +45,33 @@ def test_omni_topics_refuses_an_arm_twice_and_keeps_defaults_for_empty():
     assert parse_prefixes("", ["right"]) == parse_prefixes("right=/right_device/phantom", ["right"])
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["force-study", "--force-hz", "100,100"], "--force-hz '100,100': 100.0 given more than once"),
-    (["force-study", "--force-hz", ","], "--force-hz ',': an empty list"),
-    (["force-study", "--force-hz", "1e9"], "--force-hz 1e9: 1e+09 is outside (0, 10000]"),
-    (["force-study", "--jitter-ms", "1e6"], "--jitter-ms 1000000.0: 1e+06 is outside [0, 1000]"),
-    (["force-study", "--delay-ms", "0,-5"], "is outside [0, 1000]"),
-    (["reproduce", "thesis-ch6", "--tasks", "grip-a-bottle,grip-a-bottle"], "grip-a-bottle given more than once"),
-    (["reproduce", "thesis-ch6", "--configs", ","], "--configs ',': an empty list"),
-    # Flags named as given, not as the internal field they set; addresses refused by name.
-    (["operator", "--duration", "-1"], "error: --duration -1.0: must be a finite number > 0"),
-    (["task", "grip-a-bottle", "--haptic-hz", "1e9"], "error: --haptic-hz 1e+09: must be at most 5000"),
-    (["robot-server", "--listen", "300.1.1.1:7600"], "--listen host 300.1.1.1: not an IPv4 address"),
-    (["robot-server", "--listen", "[::1]:7600"], "IPv6 is not supported"),
-    (["operator", "--connect", "localhost:99999"], "the port must be in [1, 65535]"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["force-study", "--force-hz", "100,100"], "--force-hz '100,100': 100.0 given more than once"),
+        (["force-study", "--force-hz", ","], "--force-hz ',': an empty list"),
+        (["force-study", "--force-hz", "1e9"], "--force-hz 1e9: 1e+09 is outside (0, 10000]"),
+        (["force-study", "--jitter-ms", "1e6"], "--jitter-ms 1000000.0: 1e+06 is outside [0, 1000]"),
+        (["force-study", "--delay-ms", "0,-5"], "is outside [0, 1000]"),
+        (["reproduce", "thesis-ch6", "--tasks", "grip-a-bottle,grip-a-bottle"], "grip-a-bottle given more than once"),
+        (["reproduce", "thesis-ch6", "--configs", ","], "--configs ',': an empty list"),
+        # Flags named as given, not as the internal field they set; addresses refused by name.
+        (["operator", "--duration", "-1"], "error: --duration -1.0: must be a finite number > 0"),
+        (["task", "grip-a-bottle", "--haptic-hz", "1e9"], "error: --haptic-hz 1e+09: must be at most 5000"),
+        (["robot-server", "--listen", "300.1.1.1:7600"], "--listen host 300.1.1.1: not an IPv4 address"),
+        (["robot-server", "--listen", "[::1]:7600"], "IPv6 is not supported"),
+        (["operator", "--connect", "localhost:99999"], "the port must be in [1, 65535]"),
+    ],
+)
 def test_list_and_range_errors_are_one_line_and_exit_2(tmp_path, argv, message):
     """The command line refuses them before any work, in one line, exit 2."""
-    result = subprocess.run([sys.executable, "-m", "drake_baxter.cli", *argv, "--out", str(tmp_path / "out")],
-                            capture_output=True, text=True, timeout=120, check=False)
+    result = subprocess.run(
+        [sys.executable, "-m", "drake_baxter.cli", *argv, "--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert result.returncode == 2, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and message in result.stderr, result.stderr
     assert not (tmp_path / "out").exists()

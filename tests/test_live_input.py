@@ -57,8 +57,11 @@ def test_keyboard_sliders_move_the_tip_in_metres_and_radians(meshcat):
 def test_keyboard_clutch_toggles_gripper_pulses_and_recentre_waits_for_a_released_clutch(meshcat):
     keyboard = KeyboardDevice(meshcat, "IJKL", connected=lambda: True)
     keys = KEY_MAPS["IJKL"]
-    clutch, gripper, recentre = (f"IJKL clutch {keys['clutch']}", f"IJKL gripper {keys['gripper'].removeprefix('Key')}",
-                                 f"IJKL re-centre {keys['recentre'].removeprefix('Key')}")
+    clutch, gripper, recentre = (
+        f"IJKL clutch {keys['clutch']}",
+        f"IJKL gripper {keys['gripper'].removeprefix('Key')}",
+        f"IJKL re-centre {keys['recentre'].removeprefix('Key')}",
+    )
     assert not keyboard.read(0.0).clutch
     _press(meshcat, clutch)
     assert keyboard.read(0.001).clutch and keyboard.read(0.002).clutch  # held until pressed again
@@ -174,14 +177,25 @@ def test_guard_holds_the_last_pose_then_releases_after_the_timeout():
 
 
 @settings(max_examples=200)
-@given(st.lists(st.one_of(st.none(), st.tuples(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64),
-                                                       min_size=3, max_size=3),
-                                              st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=9,
-                                                       max_size=9),
-                                              st.booleans(), st.booleans())), min_size=1, max_size=40))
+@given(
+    st.lists(
+        st.one_of(
+            st.none(),
+            st.tuples(
+                st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64), min_size=3, max_size=3),
+                st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=9, max_size=9),
+                st.booleans(),
+                st.booleans(),
+            ),
+        ),
+        min_size=1,
+        max_size=40,
+    )
+)
 def test_guard_never_passes_anything_non_finite_or_outside_the_workspace(raw):
-    readings = [None if r is None else DeviceReading(np.array(r[0]), np.array(r[1]).reshape(3, 3), r[2], r[3])
-                for r in raw]
+    readings = [
+        None if r is None else DeviceReading(np.array(r[0]), np.array(r[1]).reshape(3, 3), r[2], r[3]) for r in raw
+    ]
     stylus = LiveStylus(_Script(readings), timeout_s=0.005)
     for k in range(len(readings)):
         sample = stylus.sample(k / 1000)
@@ -191,9 +205,19 @@ def test_guard_never_passes_anything_non_finite_or_outside_the_workspace(raw):
 
 
 @settings(max_examples=100)
-@given(st.lists(st.tuples(st.lists(st.floats(-0.05, 0.05), min_size=3, max_size=3),
-                          st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
-                          st.booleans(), st.booleans(), st.booleans()), min_size=1, max_size=30))
+@given(
+    st.lists(
+        st.tuples(
+            st.lists(st.floats(-0.05, 0.05), min_size=3, max_size=3),
+            st.lists(st.floats(-1.0, 1.0), min_size=3, max_size=3),
+            st.booleans(),
+            st.booleans(),
+            st.booleans(),
+        ),
+        min_size=1,
+        max_size=30,
+    )
+)
 def test_single_sample_path_equals_the_vectorised_one_bit_for_bit(ticks):
     params = HapticParams(5.0, 2.0, 0.25, 1.0, R_out_D=RollPitchYaw([1.57, 0, -1.57]).ToRotationMatrix().matrix())
     p = np.array([tick[0] for tick in ticks])
@@ -211,11 +235,13 @@ def test_single_sample_path_equals_the_vectorised_one_bit_for_bit(ticks):
 
 
 def _record(path, samples, rate_hz=1000.0, end_s=None, sides=("right",)):
-    writer = RecordingWriter(path, rate_hz=rate_hz, sides=list(sides), backend="test", mode="independent",
-                             scenario="unit")
+    writer = RecordingWriter(
+        path, rate_hz=rate_hz, sides=list(sides), backend="test", mode="independent", scenario="unit"
+    )
     for side in sides:
-        recorder = StylusRecorder(types.SimpleNamespace(sample=lambda t: samples[int(round(t * rate_hz))]),
-                                  side, writer)
+        recorder = StylusRecorder(
+            types.SimpleNamespace(sample=lambda t: samples[int(round(t * rate_hz))]), side, writer
+        )
         for k in range(len(samples)):
             recorder.sample(k / rate_hz)
     writer.close(end_s)
@@ -241,12 +267,15 @@ def test_recording_round_trip_is_exact_and_holds_released_after_its_end(tmp_path
     assert path.stat().st_size < 2000
 
 
-@pytest.mark.parametrize("damage, message", [
-    (lambda data: data[:-1], "truncated: 127 bytes after the last"),
-    (lambda data: data[:-128], "no closing record"),
-    (lambda data: b"hello" + data, "not a drake-baxter stylus recording"),
-    (lambda data: data.replace(b'"rate_hz": 1000.0', b'"rate_hz": "fast"'), "malformed header"),
-])
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (lambda data: data[:-1], "truncated: 127 bytes after the last"),
+        (lambda data: data[:-128], "no closing record"),
+        (lambda data: b"hello" + data, "not a drake-baxter stylus recording"),
+        (lambda data: data.replace(b'"rate_hz": 1000.0', b'"rate_hz": "fast"'), "malformed header"),
+    ],
+)
 def test_damaged_recordings_are_refused_by_name(tmp_path, damage, message):
     path = _record(tmp_path / "r.rec", _samples())
     path.write_bytes(damage(path.read_bytes()))
@@ -286,11 +315,17 @@ def _closing(data: bytes, tick: float | None = None, field: int | None = None) -
     return data[:-128] + closing.tobytes()
 
 
-@pytest.mark.parametrize("damage", [
-    lambda data: _closing(data, tick=np.nan), lambda data: _closing(data, tick=np.inf),
-    lambda data: _closing(data, tick=-1.0), lambda data: _closing(data, tick=12.5),
-    lambda data: _closing(data, tick=1e300), lambda data: _closing(data, field=5),
-])
+@pytest.mark.parametrize(
+    "damage",
+    [
+        lambda data: _closing(data, tick=np.nan),
+        lambda data: _closing(data, tick=np.inf),
+        lambda data: _closing(data, tick=-1.0),
+        lambda data: _closing(data, tick=12.5),
+        lambda data: _closing(data, tick=1e300),
+        lambda data: _closing(data, field=5),
+    ],
+)
 def test_a_malformed_closing_record_is_refused_by_name(tmp_path, damage):
     """A closing record with a NaN, infinite, negative, fractional or huge tick, or non-zero fields, is refused."""
     path = _record(tmp_path / "r.rec", _samples())

@@ -49,8 +49,9 @@ def test_command_is_measured_plus_the_hand_computed_step_every_tick():
         if k > 0:  # a lagging arm: it covers a third of the way to the last command each tick
             q_measured = q_measured + (state.q_command - q_measured) / 3.0
         X_target_before = state.target.copy()
-        planner_update(ARM, LIMITS, settings, state, twist=twist, stamp=k * DT, q_measured=q_measured, t=k * DT,
-                       dt=DT, timeout=0.2)
+        planner_update(
+            ARM, LIMITS, settings, state, twist=twist, stamp=k * DT, q_measured=q_measured, t=k * DT, dt=DT, timeout=0.2
+        )
         assert not np.array_equal(state.target, X_target_before)  # the target moved this tick
         error = pose_error(ARM.fk(q_measured), pose_from_vector(state.target))
         J, damping = _jacobian_by_differences(q_measured), state.diagnostics[1]

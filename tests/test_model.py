@@ -88,8 +88,7 @@ def test_hand_pose_equals_official(side, frame, baxter_plant, official_plant):
         ours.SetPositions(ours_context, x_ours)
         official.SetPositions(official_context, x_official)
         X_a = ours.GetFrameByName(f"{side}_{frame}").CalcPose(ours_context, ours.GetFrameByName("base"))
-        X_b = official.GetFrameByName(f"{side}_{frame}").CalcPose(
-            official_context, official.GetFrameByName("base"))
+        X_b = official.GetFrameByName(f"{side}_{frame}").CalcPose(official_context, official.GetFrameByName("base"))
         assert np.abs(X_a.translation() - X_b.translation()).max() < 1e-9
         assert (X_a.rotation().inverse() @ X_b.rotation()).ToAngleAxis().angle() < 1e-9
 
@@ -99,11 +98,20 @@ def test_link_masses_equal_official(side, baxter_plant, official_plant):
     """Each moving arm link carries the official mass."""
     ours, _, _ = baxter_plant
     official, _ = official_plant
-    for link in ("upper_shoulder", "lower_shoulder", "upper_elbow", "lower_elbow",
-                 "upper_forearm", "lower_forearm", "wrist", "hand"):
+    for link in (
+        "upper_shoulder",
+        "lower_shoulder",
+        "upper_elbow",
+        "lower_elbow",
+        "upper_forearm",
+        "lower_forearm",
+        "wrist",
+        "hand",
+    ):
         name = f"{side}_{link}"
         assert ours.GetBodyByName(name).default_mass() == pytest.approx(
-            official.GetBodyByName(name).default_mass(), rel=1e-12)
+            official.GetBodyByName(name).default_mass(), rel=1e-12
+        )
 
 
 def test_ready_pose_within_limits():
@@ -137,13 +145,16 @@ def test_visual_meshes_sit_at_the_official_visual_origins(official_urdf_text):
     text = (REFERENCE / "baxter_description" / "urdf" / "baxter.urdf").read_text()
     for link, body in re.findall(r'<link name="([^"]+)">(.*?)</link>', text, flags=re.S):
         for visual in re.findall(r"<visual>(.*?)</visual>", body, flags=re.S):
-            mesh = re.search(r'meshes/[\w/]*?(\w+)\.DAE', visual)
+            mesh = re.search(r"meshes/[\w/]*?(\w+)\.DAE", visual)
             if mesh:
                 origin = re.search(r'<origin rpy="([^"]+)" xyz="([^"]+)"/>', visual)
-                X = RigidTransform(RollPitchYaw([float(v) for v in origin.group(1).split()]),
-                                   [float(v) for v in origin.group(2).split()])
-                expected.setdefault(mesh.group(1), []).append(official.GetFrameByName(link).CalcPose(
-                    official_context, official.GetFrameByName("base")) @ X)
+                X = RigidTransform(
+                    RollPitchYaw([float(v) for v in origin.group(1).split()]),
+                    [float(v) for v in origin.group(2).split()],
+                )
+                expected.setdefault(mesh.group(1), []).append(
+                    official.GetFrameByName(link).CalcPose(official_context, official.GetFrameByName("base")) @ X
+                )
     inspector = scene_graph.model_inspector()
     seen = set()
     for geometry in inspector.GetAllGeometryIds(Role.kIllustration):
@@ -153,9 +164,15 @@ def test_visual_meshes_sit_at_the_official_visual_origins(official_urdf_text):
             continue
         body = plant.GetBodyFromFrameId(inspector.GetFrameId(geometry))
         X_BaseG = body.body_frame().CalcPose(ours_context, plant.GetFrameByName("base")) @ inspector.GetPoseInFrame(
-            geometry)
-        match = min(max(np.abs(X_BaseG.translation() - X.translation()).max(),
-                        (X_BaseG.rotation().inverse() @ X.rotation()).ToAngleAxis().angle()) for X in expected[stem])
+            geometry
+        )
+        match = min(
+            max(
+                np.abs(X_BaseG.translation() - X.translation()).max(),
+                (X_BaseG.rotation().inverse() @ X.rotation()).ToAngleAxis().angle(),
+            )
+            for X in expected[stem]
+        )
         assert match < 1e-9, stem
         seen.add(stem)
     assert seen == set(expected)  # every official arm, torso, pedestal and head mesh is shown
@@ -164,8 +181,14 @@ def test_visual_meshes_sit_at_the_official_visual_origins(official_urdf_text):
     convert.loader.exec_module(module)
     for name, (relative, cell) in module.MESHES.items():
         stl = module.read_stl(REFERENCE / relative).reshape(-1, 3)
-        obj = np.array([line.split()[1:] for line in (models_dir() / "meshes" / f"{name}.obj").read_text().splitlines()
-                        if line.startswith("v ")], dtype=float)
+        obj = np.array(
+            [
+                line.split()[1:]
+                for line in (models_dir() / "meshes" / f"{name}.obj").read_text().splitlines()
+                if line.startswith("v ")
+            ],
+            dtype=float,
+        )
         assert np.abs(obj.min(0) - stl.min(0)).max() <= cell and np.abs(obj.max(0) - stl.max(0)).max() <= cell, name
     # 7 MB: the face normals RenderEngineVtk needs (issue 22) more than doubled the 2.8 MB of OBJ text.
     assert sum(path.stat().st_size for path in (models_dir() / "meshes").iterdir()) < 7e6

@@ -46,12 +46,23 @@ def _short_goal(q=READY_POSE["right"]):
 @pytest.mark.parametrize("method", MOVE_METHODS)
 def test_every_method_short_path(method):
     """Each method runs a short path to completion with finite output, a status and every metric."""
-    result = plan_linear_move(ARM, READY_POSE["right"], _short_goal(), method=method, speed=0.1, dt=0.02,
-                              settle_s=0.2)
+    result = plan_linear_move(ARM, READY_POSE["right"], _short_goal(), method=method, speed=0.1, dt=0.02, settle_s=0.2)
     data = move_to_json(result, arm=ARM)
-    for key in ("start_q", "final_q", "final_pose", "position_error_m", "orientation_error_rad",
-                "limit_violation_s", "max_limit_excursion_rad", "max_joint_speed_ratio", "locked_joint_s",
-                "steps", "wall_s", "status", "series"):
+    for key in (
+        "start_q",
+        "final_q",
+        "final_pose",
+        "position_error_m",
+        "orientation_error_rad",
+        "limit_violation_s",
+        "max_limit_excursion_rad",
+        "max_joint_speed_ratio",
+        "locked_joint_s",
+        "steps",
+        "wall_s",
+        "status",
+        "series",
+    ):
         assert key in data
     assert data["status"] in STATUSES
     assert np.all(np.isfinite(result.q)) and np.all(np.isfinite(result.qdot))
@@ -96,12 +107,15 @@ def test_eq_5_8_determinant_rejected():
     parse_pose(EQ_5_8_PRINTED.replace("1,0,0,60", "-1,0,0,60", 1), arm=ARM, frame="arm0", units="cm")
 
 
-@pytest.mark.parametrize("text, match", [
-    ("1,0,0,0,0,1,0,0,0,0,1", "12 comma-separated"),
-    ("1,0,0,0,0,1,0,0,0,0,1,x", "12 comma-separated"),
-    ("1,0,0,0,0,1,0,0,0,0,1,nan", "finite"),
-    ("1.01,0,0,0,0,1,0,0,0,0,1,0", "not orthonormal"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("1,0,0,0,0,1,0,0,0,0,1", "12 comma-separated"),
+        ("1,0,0,0,0,1,0,0,0,0,1,x", "12 comma-separated"),
+        ("1,0,0,0,0,1,0,0,0,0,1,nan", "finite"),
+        ("1.01,0,0,0,0,1,0,0,0,0,1,0", "not orthonormal"),
+    ],
+)
 def test_bad_poses_rejected(text, match):
     """Malformed or non-orthonormal poses raise CommandError with a clear message."""
     with pytest.raises(CommandError, match=match):
@@ -199,8 +213,9 @@ def test_recommended_beats_targets_when_reachable(case):
     lower = ARM.limits.lower.copy()
     lower[5] = -math.pi
     limits = dataclasses.replace(ARM.limits, lower=lower)
-    r = plan_linear_move(ARM, case.q_start, case.X_goal, method=RECOMMENDED_MOVE_METHOD, speed=case.speed, dt=0.01,
-                         limits=limits)
+    r = plan_linear_move(
+        ARM, case.q_start, case.X_goal, method=RECOMMENDED_MOVE_METHOD, speed=case.speed, dt=0.01, limits=limits
+    )
     assert r.position_error_m <= 1e-6 and r.orientation_error_rad <= 1e-5
     assert r.limit_violation_s == 0.0 and r.locked_joint_s == 0.0 and r.max_joint_speed_ratio <= 1.0
     wln = plan_linear_move(ARM, case.q_start, case.X_goal, method="wln", speed=case.speed, dt=0.01, limits=limits)
@@ -216,9 +231,27 @@ def test_cli_move(tmp_path, capsys):
     goal = ARM.X_arm0_from_base(_short_goal())
     goal_text = ",".join(f"{v:.6f}" for v in goal[:3, :].ravel() * np.tile([1, 1, 1, 100], 3))
     out = tmp_path / "move.json"
-    args = parser.parse_args(["--arm", "right", f"--start-pose={start}", "--fix-joint", "w0=0", "--deg",
-                              f"--goal-pose={goal_text}", "--frame", "arm0", "--units", "cm", "--speed", "0.1",
-                              "--dt", "0.02", "--json", str(out)])
+    args = parser.parse_args(
+        [
+            "--arm",
+            "right",
+            f"--start-pose={start}",
+            "--fix-joint",
+            "w0=0",
+            "--deg",
+            f"--goal-pose={goal_text}",
+            "--frame",
+            "arm0",
+            "--units",
+            "cm",
+            "--speed",
+            "0.1",
+            "--dt",
+            "0.02",
+            "--json",
+            str(out),
+        ]
+    )
     assert run(args) == 0
     data = json.loads(out.read_text())
     assert data["status"] == "reached" and data["start_ik"]["q"][4] == 0.0
@@ -237,7 +270,9 @@ def test_cli_help_lists_the_registry():
 def test_cli_refuses_a_start_outside_the_joint_limits(capsys):
     """`move --start-q` with a joint past its limit fails with a message naming the joint."""
     from drake_baxter.cli import main
-    code = main(["move", "--arm", "right", "--start-q", "0,0,0,3.0,0,0,0",
-                 "--goal-pose=1,0,0,0.6,0,1,0,-0.8,0,0,1,0.2"])
+
+    code = main(
+        ["move", "--arm", "right", "--start-q", "0,0,0,3.0,0,0,0", "--goal-pose=1,0,0,0.6,0,1,0,-0.8,0,0,1,0.2"]
+    )
     assert code == 2
     assert "e1" in capsys.readouterr().err

@@ -49,7 +49,7 @@ def _surface_samples(rng, half, X: RigidTransform, spacing=0.006, faces=("+z", "
     for face in faces:
         axis, sign = "xyz".index(face[1]), 1.0 if face[0] == "+" else -1.0
         others = [i for i in range(3) if i != axis]
-        n = max(2, int(4 * half[others[0]] * half[others[1]] / spacing ** 2))
+        n = max(2, int(4 * half[others[0]] * half[others[1]] / spacing**2))
         p = np.zeros((n, 3))
         p[:, axis] = sign * half[axis]
         for i in others:
@@ -110,7 +110,11 @@ def test_the_plane_as_a_box():
 def test_several_boxes_largest_first():
     """Three separated boxes give three boxes, largest cluster first, each near its own."""
     rng = np.random.default_rng(3)
-    truth = [((0.8, -0.4), 0.0, (0.2, 0.12, 0.1)), ((0.9, 0.0), 0.5, (0.1, 0.06, 0.2)), ((0.75, 0.4), -0.3, (0.06, 0.05, 0.08))]
+    truth = [
+        ((0.8, -0.4), 0.0, (0.2, 0.12, 0.1)),
+        ((0.9, 0.0), 0.5, (0.1, 0.06, 0.2)),
+        ((0.75, 0.4), -0.3, (0.06, 0.05, 0.08)),
+    ]
     cloud = np.vstack([_table(rng)] + [_box_points(rng, c, yaw, s) for c, yaw, s in truth])
     _, boxes = estimate_boxes(cloud, SETTINGS, rng)
     assert len(boxes) == 3
@@ -130,7 +134,7 @@ def _robot_points(rng, shapes: RobotShapes, spacing=0.01):
             points.append(_surface_samples(rng, primitive.size, X, spacing, ("+x", "-x", "+y", "-y", "+z", "-z")))
         elif primitive.kind == "cylinder":
             radius, half_length = primitive.size
-            n = max(4, int(2 * math.pi * radius * 2 * half_length / spacing ** 2))
+            n = max(4, int(2 * math.pi * radius * 2 * half_length / spacing**2))
             angle, z = rng.uniform(0, 2 * math.pi, n), rng.uniform(-half_length, half_length, n)
             local = np.column_stack([radius * np.cos(angle), radius * np.sin(angle), z])
             points.append(local @ X.rotation().matrix().T + X.translation())
@@ -162,13 +166,16 @@ def test_signed_distance_against_closed_forms():
     points = np.array([[1.5, 0.0, 0.0], [1.3, 0.2, 0.0], [1.0, 0.0, 0.0]])
     assert signed_distance(points, box) == pytest.approx([0.3, math.hypot(0.1, 0.1), -0.1])
     cylinder = Primitive("cylinder", np.eye(4), (0.1, 0.5))
-    assert signed_distance(np.array([[0.3, 0, 0], [0.0, 0, 0.7], [0.05, 0, 0]]), cylinder) == pytest.approx([0.2, 0.2, -0.05])
+    assert signed_distance(np.array([[0.3, 0, 0], [0.0, 0, 0.7], [0.05, 0, 0]]), cylinder) == pytest.approx(
+        [0.2, 0.2, -0.05]
+    )
     assert signed_distance(np.array([[0.0, 0.3, 0.4]]), Primitive("sphere", np.eye(4), (0.1,))) == pytest.approx([0.4])
 
 
 def _box_at(x, y):
-    return EstimatedBox(p_WBo_W=np.array([x, y, 0.0]), yaw=0.0, half_extents=np.array([0.03, 0.03, 0.1]), height=0.2,
-                        R_WB=np.eye(3))
+    return EstimatedBox(
+        p_WBo_W=np.array([x, y, 0.0]), yaw=0.0, half_extents=np.array([0.03, 0.03, 0.1]), height=0.2, R_WB=np.eye(3)
+    )
 
 
 def test_identities_stay_while_an_object_is_carried():
@@ -176,7 +183,9 @@ def test_identities_stay_while_an_object_is_carried():
     for more than track_max_missed frames ends and a new object gets a new identity."""
     state, identities = TrackerState(), set()
     for k in range(30):  # the detections come in either order
-        state = update_tracks(state, [_box_at(0.8, -0.3 + 0.02 * k), _box_at(0.9, 0.3)][:: 1 if k % 2 else -1], SETTINGS)
+        state = update_tracks(
+            state, [_box_at(0.8, -0.3 + 0.02 * k), _box_at(0.9, 0.3)][:: 1 if k % 2 else -1], SETTINGS
+        )
         assert [t.identity for t in state.tracks] == [0, 1]
         (moving,) = [t.identity for t in state.tracks if abs(t.box.p_WBo_W[0] - 0.8) < 1e-9]
         identities.add(moving)
@@ -278,8 +287,13 @@ def test_feedback_from_the_boxes_port_equals_the_fixed_list():
 
 def test_tracked_boxes_are_oriented_boxes():
     """The tracks become OrientedBoxes named kinect_<identity> at the tracked centre, yaw and extents."""
-    box = EstimatedBox(p_WBo_W=np.array([0.8, 0.1, -0.05]), yaw=0.4, half_extents=np.array([0.05, 0.03, 0.05]),
-                       height=0.1, R_WB=RollPitchYaw(0, 0, 0.4).ToRotationMatrix().matrix())
+    box = EstimatedBox(
+        p_WBo_W=np.array([0.8, 0.1, -0.05]),
+        yaw=0.4,
+        half_extents=np.array([0.05, 0.03, 0.05]),
+        height=0.1,
+        R_WB=RollPitchYaw(0, 0, 0.4).ToRotationMatrix().matrix(),
+    )
     state = update_tracks(TrackerState(), [box], SETTINGS)
     (oriented,) = tracked_boxes(state)
     assert oriented.name == "kinect_0"
@@ -321,7 +335,9 @@ def test_rendered_default_scene_gives_its_two_boxes_and_no_robot():
     boxes = boxes[1:]
     assert len(boxes) == len(truth) == 2
     for true in truth:
-        (estimate,) = [b for b in boxes if np.linalg.norm(b.X_WB.translation()[:2] - true.X_WB.translation()[:2]) < 0.05]
+        (estimate,) = [
+            b for b in boxes if np.linalg.norm(b.X_WB.translation()[:2] - true.X_WB.translation()[:2]) < 0.05
+        ]
         assert np.linalg.norm(estimate.X_WB.translation() - true.X_WB.translation()) < CENTRE_M
         turn = RollPitchYaw(estimate.X_WB.rotation().inverse() @ true.X_WB.rotation()).yaw_angle()
         assert abs((turn + math.pi / 4) % (math.pi / 2) - math.pi / 4) < YAW_RAD  # a square's sides are alike
@@ -333,9 +349,11 @@ def test_an_open_containers_walls_make_one_box_and_nearby_bottles_stay_apart():
     """Three walls of a 0.25 x 0.35 basket whose corners are not seen (5 cm gaps) give one box spanning
     them; two 4 cm bottles 8 cm apart (grip-a-bottle-obstacles' spacing) stay two boxes."""
     rng = np.random.default_rng(3)
-    walls = [_box_points(rng, (0.70, 0.0), 0.0, (0.005, 0.25, 0.145)),          # front, corners cut 5 cm
-             _box_points(rng, (0.80, -0.1725), 0.0, (0.14, 0.005, 0.145)),    # sides, starting 5 cm behind it
-             _box_points(rng, (0.80, 0.1725), 0.0, (0.14, 0.005, 0.145))]
+    walls = [
+        _box_points(rng, (0.70, 0.0), 0.0, (0.005, 0.25, 0.145)),  # front, corners cut 5 cm
+        _box_points(rng, (0.80, -0.1725), 0.0, (0.14, 0.005, 0.145)),  # sides, starting 5 cm behind it
+        _box_points(rng, (0.80, 0.1725), 0.0, (0.14, 0.005, 0.145)),
+    ]
     plane, boxes = estimate_boxes(np.vstack([_table(rng), *walls]), SETTINGS, np.random.default_rng(0))
     assert len(boxes) == 1
     low = boxes[0].p_WBo_W[:2] - np.abs(boxes[0].R_WB[:2, :2]) @ boxes[0].half_extents[:2]

@@ -46,13 +46,36 @@ def _contact(stiffness: float, force_rate_hz: float, delay_s: float):
     keyframes = ((0.0, x0), (config.start_time_s, x0), (config.motion_end_s, x1), (DURATION_S + 1.0, x1))
     script = ScriptedStylus([(t, [x, 0.0, 0.0], [0.0, 0.0, 0.0]) for t, x in keyframes])  # the hand's set-point
     builder, device_hz = DiagramBuilder(), config.device_rate_hz
-    omni = builder.AddSystem(OmniDeviceSource(HandSetpoint(script), rate_hz=device_hz, R_BD=np.eye(3),
-                                              max_force_N=config.max_force_N, force_rate_hz=device_hz))
-    forward = builder.AddSystem(RateMismatchDelay(3, sender_rate_hz=device_hz, receiver_rate_hz=force_rate_hz,
-                                                  delay_s=delay_s, initial_value=[x0, 0.0, 0.0], deliver_before_tick=True))
+    omni = builder.AddSystem(
+        OmniDeviceSource(
+            HandSetpoint(script),
+            rate_hz=device_hz,
+            R_BD=np.eye(3),
+            max_force_N=config.max_force_N,
+            force_rate_hz=device_hz,
+        )
+    )
+    forward = builder.AddSystem(
+        RateMismatchDelay(
+            3,
+            sender_rate_hz=device_hz,
+            receiver_rate_hz=force_rate_hz,
+            delay_s=delay_s,
+            initial_value=[x0, 0.0, 0.0],
+            deliver_before_tick=True,
+        )
+    )
     wall = builder.AddSystem(_Wall(stiffness, config.max_force_N))
-    back = builder.AddSystem(RateMismatchDelay(3, sender_rate_hz=force_rate_hz, receiver_rate_hz=device_hz,
-                                               delay_s=delay_s, send_after_tick=True, deliver_before_tick=True))
+    back = builder.AddSystem(
+        RateMismatchDelay(
+            3,
+            sender_rate_hz=force_rate_hz,
+            receiver_rate_hz=device_hz,
+            delay_s=delay_s,
+            send_after_tick=True,
+            deliver_before_tick=True,
+        )
+    )
     builder.Connect(omni.GetOutputPort("p_DS_D"), forward.GetInputPort("input"))
     builder.Connect(forward.GetOutputPort("output"), wall.get_input_port())
     builder.Connect(wall.get_output_port(), back.GetInputPort("input"))

@@ -44,7 +44,9 @@ def test_minimum_jerk_is_the_quintic_of_flash_and_hogan():
     assert minimum_jerk(-1.0) == (0.0, 0.0) and minimum_jerk(2.0) == (1.0, 0.0)
     for s in np.linspace(0.05, 0.95, 19):
         h = 1e-6
-        assert minimum_jerk(s)[1] == pytest.approx((minimum_jerk(s + h)[0] - minimum_jerk(s - h)[0]) / (2 * h), rel=1e-6)
+        assert minimum_jerk(s)[1] == pytest.approx(
+            (minimum_jerk(s + h)[0] - minimum_jerk(s - h)[0]) / (2 * h), rel=1e-6
+        )
         assert minimum_jerk(s)[0] + minimum_jerk(1 - s)[0] == pytest.approx(1.0)  # symmetric
 
 
@@ -128,8 +130,10 @@ def test_tremor_is_seeded_in_band_and_of_the_stated_size():
     assert 8.0 <= peak_hz <= 12.0
 
 
-@pytest.mark.parametrize("field, value", [("reaction_delay_s", -0.1), ("mean_speed_m_s", 0.0),
-                                          ("correction_gain", math.nan), ("workspace_margin_m", 0.05)])
+@pytest.mark.parametrize(
+    "field, value",
+    [("reaction_delay_s", -0.1), ("mean_speed_m_s", 0.0), ("correction_gain", math.nan), ("workspace_margin_m", 0.05)],
+)
 def test_bad_operator_params_are_refused(field, value):
     with pytest.raises(ConfigurationError):
         OperatorParams(**{field: value})
@@ -186,6 +190,7 @@ def _goal(p, R=None):
 
     def goal(view):
         return X
+
     return goal
 
 
@@ -204,12 +209,15 @@ def test_a_reach_ends_within_its_tolerance_with_the_clutch_released():
 
 def test_the_operator_reacts_only_to_what_it_saw_a_reaction_delay_ago():
     """Two worlds identical until the object jumps at t = 1 s: the styluses stay equal for the reaction delay."""
+
     def plan():
         def follow(view):
             X = view.now.objects["thing"].copy()
             X[2, 3] += 0.2
             return X
+
         return [Step("follow", "right", "move", follow, tolerance_m=1e-4)]
+
     a, b = _World(_mind(plan())), _World(_mind(plan()))
     delay = OperatorParams().reaction_delay_s
     while a.t < 1.0 + delay + 0.05:
@@ -226,9 +234,11 @@ def test_the_operator_reacts_only_to_what_it_saw_a_reaction_delay_ago():
 def test_a_grasp_carry_and_a_drop_is_retried_then_given_up():
     """close (one press of button 2, held PRESS_S), carry (checked), a drop -> open, retry from the named
     step; after MAX_RETRIES drops the operator gives up."""
-    plan = [Step("above", "right", "move", _goal([0.6, -0.3, 0.0])),
-            Step("close", "right", "close"),
-            Step("carry", "right", "move", _goal([0.6, -0.1, 0.2]), holding="thing", retry_from="above")]
+    plan = [
+        Step("above", "right", "move", _goal([0.6, -0.3, 0.0])),
+        Step("close", "right", "close"),
+        Step("carry", "right", "move", _goal([0.6, -0.1, 0.2]), holding="thing", retry_from="above"),
+    ]
     world = _World(_mind(plan))
 
     def run_until(condition):
@@ -321,15 +331,21 @@ def test_a_move_of_both_arms_is_one_reach_at_the_slower_arms_pace():
     start = {"right": np.array([0.6, -0.15, 0.2]), "left": np.array([0.6, 0.15, 0.2])}
     way = {"right": np.array([0.0, -0.18, 0.24]), "left": np.array([0.06, 0.0, 0.0])}
     R_left = rotation_exp(np.array([0.0, 0.0, 0.5]))
-    goals = {"right": _goal(start["right"] + way["right"])(None),
-             "left": _goal(start["left"] + way["left"], R_left)(None)}
+    goals = {
+        "right": _goal(start["right"] + way["right"])(None),
+        "left": _goal(start["left"] + way["left"], R_left)(None),
+    }
     world = _TwoArmWorld(_two_arm_mind([Step("both go", BOTH, "move", lambda view: goals)], params))
     clutch, fractions = [], []
     while not world.mind.done and world.t < 20.0:
         world.step()
         clutch.append((world.t, world.mind.hands["right"].clutch, world.mind.hands["left"].clutch))
-        fractions.append([np.dot(world.X[side][:3, 3] - start[side], way[side]) / np.dot(way[side], way[side])
-                          for side in ("right", "left")])
+        fractions.append(
+            [
+                np.dot(world.X[side][:3, 3] - start[side], way[side]) / np.dot(way[side], way[side])
+                for side in ("right", "left")
+            ]
+        )
     assert world.mind.done and not world.mind.gave_up
     assert all(right == left for _, right, left in clutch)
     engaged = [t for t, right, _ in clutch if right]
@@ -347,6 +363,7 @@ def test_both_hands_close_carry_one_object_together_and_a_slip_of_one_hand_is_a_
     through each hand's grasp (carried_to) keeps the hands' relative pose within 2 mm over a 0.33 m carry,
     and the carry ends without a drop. Then, the left hand alone displaced from the object by 5 cm, the
     step's check of every holding arm sees the drop and goes back to the named step."""
+
     def carried(view):
         X_goal = view.start.objects["thing"].copy()
         X_goal[:3, 3] += [0.1, 0.2, 0.25]
@@ -355,8 +372,11 @@ def test_both_hands_close_carry_one_object_together_and_a_slip_of_one_hand_is_a_
     def back(view):
         return {arm: view.carried_to(arm, "thing", view.start.objects["thing"]) for arm in ("right", "left")}
 
-    plan = [Step("both close", BOTH, "close"), Step("both carry", BOTH, "move", carried, holding="thing"),
-            Step("both back", BOTH, "move", back, holding="thing", retry_from="both carry")]
+    plan = [
+        Step("both close", BOTH, "close"),
+        Step("both carry", BOTH, "move", carried, holding="thing"),
+        Step("both back", BOTH, "move", back, holding="thing", retry_from="both carry"),
+    ]
     world = _TwoArmWorld(_two_arm_mind(plan))
     X_RL = np.linalg.inv(world.X["right"]) @ world.X["left"]
     while world.mind.step.name != "both back":
@@ -372,7 +392,7 @@ def test_both_hands_close_carry_one_object_together_and_a_slip_of_one_hand_is_a_
         world.step()
         assert world.t < 40.0
     assert world.mind.retries == 1 and "drop in both back" in [what for _, what in world.mind.events]
-    upcoming = [step.name for step in world.mind.plan[world.mind.index:]]
+    upcoming = [step.name for step in world.mind.plan[world.mind.index :]]
     assert sorted(upcoming[:2]) == ["both back: release left (1)", "both back: release right (1)"]
     assert upcoming[2] == "both carry"
 
@@ -390,10 +410,19 @@ def test_a_turning_grip_is_judged_by_its_own_lost_check_not_the_rigid_one():
     """A carry whose object turns in the hand (a door's handle): with ``lost`` given, the object's frame
     wandering 0.25 m in the tool is no drop while ``lost`` says the grip holds, and a drop once it says not."""
     holding = {"lost": False}
-    plan = [Step("above", "right", "move", _goal([0.6, -0.3, 0.0])),
-            Step("close", "right", "close"),
-            Step("carry", "right", "move", _goal([0.6, -0.1, 0.2]), holding="thing", retry_from="above",
-                 lost=lambda view: holding["lost"])]
+    plan = [
+        Step("above", "right", "move", _goal([0.6, -0.3, 0.0])),
+        Step("close", "right", "close"),
+        Step(
+            "carry",
+            "right",
+            "move",
+            _goal([0.6, -0.1, 0.2]),
+            holding="thing",
+            retry_from="above",
+            lost=lambda view: holding["lost"],
+        ),
+    ]
     world = _World(_mind(plan))
     while world.mind.step is None or world.mind.step.name != "carry":
         world.step()

@@ -29,13 +29,16 @@ ROOT = os.geteuid() == 0  # root writes into read-only folders, not into sysfs
 # --------------------------------------------------------------------------- output files
 
 
-@pytest.mark.parametrize("make, name, match", [
-    (lambda tmp: None, "", "is empty"),
-    (lambda tmp: (tmp / "d").mkdir(), "d", "is a folder"),
-    (lambda tmp: (tmp / "f").write_text("old"), "f", "exists; pass --force"),
-    (lambda tmp: (tmp / "f").write_text("x"), "f/out.json", "is a file, not a folder"),
-    (lambda tmp: (tmp / "f").write_text("x"), "f/deeper/out.json", "is a file, not a folder"),
-])
+@pytest.mark.parametrize(
+    "make, name, match",
+    [
+        (lambda tmp: None, "", "is empty"),
+        (lambda tmp: (tmp / "d").mkdir(), "d", "is a folder"),
+        (lambda tmp: (tmp / "f").write_text("old"), "f", "exists; pass --force"),
+        (lambda tmp: (tmp / "f").write_text("x"), "f/out.json", "is a file, not a folder"),
+        (lambda tmp: (tmp / "f").write_text("x"), "f/deeper/out.json", "is a file, not a folder"),
+    ],
+)
 def test_bad_output_files_are_refused_before_work(tmp_path, make, name, match):
     """An empty name, a folder, an existing file (without --force) or a path through a file: one OutputError."""
     make(tmp_path)
@@ -91,11 +94,13 @@ def test_atomic_write_leaves_the_old_file_whole_on_a_full_disk(tmp_path):
 def test_a_killed_writer_never_leaves_a_truncated_file(tmp_path):
     """SIGKILL in the middle of writing: the target is either absent or whole, never partial."""
     target = tmp_path / "sweep.json"
-    code = ("import os, signal, sys\n"
-            "from drake_baxter.outputs import atomic_path\n"
-            f"with atomic_path({str(target)!r}) as t:\n"
-            "    t.write_text('{\"runs\": [')\n"
-            "    os.kill(os.getpid(), signal.SIGKILL)\n")
+    code = (
+        "import os, signal, sys\n"
+        "from drake_baxter.outputs import atomic_path\n"
+        f"with atomic_path({str(target)!r}) as t:\n"
+        "    t.write_text('{\"runs\": [')\n"
+        "    os.kill(os.getpid(), signal.SIGKILL)\n"
+    )
     subprocess.run([sys.executable, "-c", code], check=False)
     assert not target.exists()
 
@@ -150,10 +155,12 @@ def test_two_runs_into_one_folder_at_once(tmp_path):
     """While one run holds the folder, a second is refused at once (not both "writing" it)."""
     out = tmp_path / "run"
     with RunFolder(out, "sweep"):
-        code = ("import sys\nfrom drake_baxter.outputs import RunFolder\n"
-                "from drake_baxter.errors import OutputError\n"
-                f"try:\n    RunFolder({str(out)!r}, 'sweep').__enter__()\nexcept OutputError as e:\n"
-                "    print(e); sys.exit(3)\n")
+        code = (
+            "import sys\nfrom drake_baxter.outputs import RunFolder\n"
+            "from drake_baxter.errors import OutputError\n"
+            f"try:\n    RunFolder({str(out)!r}, 'sweep').__enter__()\nexcept OutputError as e:\n"
+            "    print(e); sys.exit(3)\n"
+        )
         other = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
         assert other.returncode == 3 and "another drake-baxter run" in other.stdout
         with pytest.raises(OutputError, match="another drake-baxter run"):
@@ -185,9 +192,11 @@ def test_failed_or_interrupted_runs(tmp_path):
 def test_a_killed_run_can_be_replaced(tmp_path):
     """A run killed with SIGKILL leaves status "running" and a free lock: --force clears all its files."""
     out = tmp_path / "run"
-    code = ("import os, signal\nfrom drake_baxter.outputs import RunFolder, write_text\n"
-            f"folder = RunFolder({str(out)!r}, 'simulate').__enter__()\n"
-            "write_text(folder.file('log.npz'), 'x')\nos.kill(os.getpid(), signal.SIGKILL)\n")
+    code = (
+        "import os, signal\nfrom drake_baxter.outputs import RunFolder, write_text\n"
+        f"folder = RunFolder({str(out)!r}, 'simulate').__enter__()\n"
+        "write_text(folder.file('log.npz'), 'x')\nos.kill(os.getpid(), signal.SIGKILL)\n"
+    )
     subprocess.run([sys.executable, "-c", code], check=False)
     assert json.loads((out / MANIFEST_NAME).read_text())["status"] == "running"
     # A reader sees a dead lock holder's "running" as "killed".

@@ -27,7 +27,7 @@ from drake_baxter.numerics.passivity import (
 )
 
 DT = 1e-3
-A, W = 0.002, 2 * math.pi * 3.0        # stylus swing: 2 mm at 3 Hz
+A, W = 0.002, 2 * math.pi * 3.0  # stylus swing: 2 mm at 3 Hz
 K = 500.0
 
 
@@ -37,6 +37,7 @@ def _swing(duration=2.0, delay=0.0):
 
 
 # --- the observer on constructed signals -------------------------------------------
+
 
 def test_observer_passive_wall():
     """A spring-damper wall on a sampled swing: the observed energy never goes below zero and ends at the
@@ -192,6 +193,7 @@ def test_implicit_wall_is_passive(waves, impedance, stiffness):
 
 
 # --- rate limit and walls ---------------------------------------------------------------
+
 
 @settings(max_examples=200, deadline=None)
 @given(st.floats(-5, 5), st.floats(-5, 5), st.floats(0.0, 100.0))

@@ -29,8 +29,9 @@ Q0 = READY_POSE["right"]
 def test_rotation_exp_closed_form():
     """Rodrigues' formula gives the rotation about z by the vector's norm."""
     R = rotation_exp(np.array([0.0, 0.0, 0.7]))
-    np.testing.assert_allclose(R, [[np.cos(0.7), -np.sin(0.7), 0], [np.sin(0.7), np.cos(0.7), 0], [0, 0, 1]],
-                               atol=1e-15)
+    np.testing.assert_allclose(
+        R, [[np.cos(0.7), -np.sin(0.7), 0], [np.sin(0.7), np.cos(0.7), 0], [0, 0, 1]], atol=1e-15
+    )
     np.testing.assert_array_equal(rotation_exp(np.zeros(3)), np.eye(3))
 
 
@@ -63,9 +64,12 @@ def test_tick_moves_along_commanded_twist(feedback):
     settings = PlannerSettings(joint_feedback=feedback, correction_rate=0.0)
     twist = np.array([0.05, -0.02, 0.03, 0.0, 0.1, 0.0])
     X0 = arm.fk(Q0)
-    tick = planner_tick(arm, LIMITS, settings, q_command=Q0, q_measured=Q0, q_prev_reference=Q0,
-                        X_target=X0, twist=twist, dt=0.01)
-    np.testing.assert_allclose(pose_error(X0, arm.fk(tick.q_command)), twist * 0.01, atol=1e-5)  # second-order terms ~ |step|^2
+    tick = planner_tick(
+        arm, LIMITS, settings, q_command=Q0, q_measured=Q0, q_prev_reference=Q0, X_target=X0, twist=twist, dt=0.01
+    )
+    np.testing.assert_allclose(
+        pose_error(X0, arm.fk(tick.q_command)), twist * 0.01, atol=1e-5
+    )  # second-order terms ~ |step|^2
 
 
 def test_measured_feedback_adds_step_to_previous_command():
@@ -76,8 +80,17 @@ def test_measured_feedback_adds_step_to_previous_command():
     X_target[2, 3] += 0.01
     q_cmd = Q0
     for _ in range(3):  # the measurement stays at Q0 (the robot has not moved yet)
-        q_cmd = planner_tick(arm, LIMITS, settings, q_command=q_cmd, q_measured=Q0, q_prev_reference=Q0,
-                             X_target=X_target, twist=np.zeros(6), dt=0.001).q_command
+        q_cmd = planner_tick(
+            arm,
+            LIMITS,
+            settings,
+            q_command=q_cmd,
+            q_measured=Q0,
+            q_prev_reference=Q0,
+            X_target=X_target,
+            twist=np.zeros(6),
+            dt=0.001,
+        ).q_command
     # Three ticks added the 1 cm correction three times: the command now overshoots to about 3 cm.
     assert arm.fk(q_cmd)[2, 3] - arm.fk(Q0)[2, 3] == pytest.approx(0.03, rel=0.05)
 
@@ -91,8 +104,17 @@ def test_tick_is_finite_everywhere(seed):
     q = rng.uniform(LIMITS.lower, LIMITS.upper)
     twist = rng.normal(scale=[0.2, 0.2, 0.2, 1, 1, 1])
     for method in COMPILED_METHODS:
-        tick = planner_tick(arm, LIMITS, PlannerSettings(method=method), q_command=q, q_measured=q,
-                            q_prev_reference=q, X_target=arm.fk(q), twist=twist, dt=0.01)
+        tick = planner_tick(
+            arm,
+            LIMITS,
+            PlannerSettings(method=method),
+            q_command=q,
+            q_measured=q,
+            q_prev_reference=q,
+            X_target=arm.fk(q),
+            twist=twist,
+            dt=0.01,
+        )
         assert np.all(np.isfinite(tick.q_command))
 
 
@@ -116,8 +138,7 @@ def _run(system, twist, stamp, until, q_measured=Q0):
 def test_system_ports_and_rate():
     """Named ports with the documented sizes, periodic at its rate, no direct feedthrough."""
     system = _planner(rate_hz=250.0)
-    assert [system.get_input_port(i).get_name() for i in range(3)] == ["twist_command", "command_stamp",
-                                                                       "q_measured"]
+    assert [system.get_input_port(i).get_name() for i in range(3)] == ["twist_command", "command_stamp", "q_measured"]
     assert system.GetOutputPort("diagnostics").size() == 16
     assert system.GetUniquePeriodicDiscreteUpdateAttribute().period_sec() == pytest.approx(0.004)
     assert not system.HasAnyDirectFeedthrough()
@@ -163,16 +184,16 @@ def test_forward_kinematics_system_matches_arm():
     context = system.CreateDefaultContext()
     q = READY_POSE["left"] + 0.1
     system.GetInputPort("q").FixValue(context, q)
-    np.testing.assert_allclose(system.GetOutputPort("p_WToolo_W").Eval(context),
-                               BaxterArm("left", tool="hand").fk(q)[:3, 3])
+    np.testing.assert_allclose(
+        system.GetOutputPort("p_WToolo_W").Eval(context), BaxterArm("left", tool="hand").fk(q)[:3, 3]
+    )
     system.GetInputPort("q").FixValue(context, np.full(7, np.nan))
     assert np.all(np.isfinite(system.GetOutputPort("X_WTool").Eval(context)))
 
 
 def test_phased_solve_follows_at_full_rate_and_steps_at_solve_rate():
     """Split mode: the target advances every tick, the command changes only at the phased solve ticks."""
-    system = _planner(rate_hz=1000.0, settings={"correction_rate": 0.0}, solve_rate_hz=100.0,
-                      solve_offset_s=0.009)
+    system = _planner(rate_hz=1000.0, settings={"correction_rate": 0.0}, solve_rate_hz=100.0, solve_offset_s=0.009)
     twist = np.array([0.0, 0.0, 0.05, 0, 0, 0])
     context = _run(system, twist, stamp=1e9, until=0.0085)  # ticks 0..8 ms: no solve yet
     np.testing.assert_array_equal(system.GetOutputPort("q_command").Eval(context), Q0)

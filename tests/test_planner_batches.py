@@ -31,9 +31,11 @@ DIAGRAMS = Path(__file__).resolve().parents[1] / "diagrams"
 def test_commit_arguments_are_checked():
     """The commit period a whole number of ticks, the offset a tick inside it, the haptic rate a
     whole multiple, a frame long enough for the longest batch."""
+
     def planner(**kwargs):
-        return BatchedForecastWLNDiffIK("right", READY_POSE["right"], spec.arm_limits(), rate_hz=1000.0,
-                                        settings=PlannerSettings(), **kwargs)
+        return BatchedForecastWLNDiffIK(
+            "right", READY_POSE["right"], spec.arm_limits(), rate_hz=1000.0, settings=PlannerSettings(), **kwargs
+        )
 
     with pytest.raises(ConfigurationError, match="tick time"):
         planner(commits=(0.01, 0.0105), haptic_rate_hz=1000.0, frame_ticks=11)
@@ -61,16 +63,23 @@ def _variants():
         "own_command, 50 ms each way": sweep_scenario(rate_mismatch, 1000.0, 100.0, 50.0, "own_command"),
         "Omni at 2 kHz": sweep_scenario(rate_mismatch, 2000.0, 100.0, 0.0, "own_command"),
         "planner at half the Omni rate": with_overrides(
-            default, duration_s=1.5, omni=dataclasses.replace(default.omni, rate_hz=2000.0),
-            planner=dataclasses.replace(default.planner, rate_hz=1000.0)),
-        "end-effector frame": with_overrides(default, duration_s=1.5, omni=dataclasses.replace(
-            default.omni, control_frame="end_effector")),
+            default,
+            duration_s=1.5,
+            omni=dataclasses.replace(default.omni, rate_hz=2000.0),
+            planner=dataclasses.replace(default.planner, rate_hz=1000.0),
+        ),
+        "end-effector frame": with_overrides(
+            default, duration_s=1.5, omni=dataclasses.replace(default.omni, control_frame="end_effector")
+        ),
         # Read-compute-send: commits after the sends, each delivery used by its own tick ...
         "read-compute-send": sweep_scenario(rate_mismatch, 1000.0, 100.0, 10.0, "read_compute_send"),
         # ... and, with a lossy command link (a send every tick), commits just before each delivery.
         "read-compute-send, lossy command link": with_overrides(
-            default, duration_s=1.5, planner=dataclasses.replace(default.planner, link_phase="same_tick"),
-            command_link=dataclasses.replace(default.command_link, loss_probability=0.2)),
+            default,
+            duration_s=1.5,
+            planner=dataclasses.replace(default.planner, link_phase="same_tick"),
+            command_link=dataclasses.replace(default.command_link, loss_probability=0.2),
+        ),
     }
 
 
@@ -140,8 +149,9 @@ def test_a_lossy_command_link_commits_after_each_delivery():
     """Loss on the command link: it sends every planner tick, so the planner commits just after each
     feedback delivery instead (offset folded into the period), and runs as the every-tick planner."""
     default = load_scenario()
-    lossy = with_overrides(default, duration_s=1.0, command_link=dataclasses.replace(
-        default.command_link, loss_probability=0.2))
+    lossy = with_overrides(
+        default, duration_s=1.0, command_link=dataclasses.replace(default.command_link, loss_probability=0.2)
+    )
     from drake_baxter.systems.tick_order import COMMIT_SHIFT_S
 
     timing = plan_timing(lossy)

@@ -48,8 +48,12 @@ def _random_state(rng, where: str) -> PlannerState:
 
 
 def _copy(state: PlannerState) -> PlannerState:
-    return PlannerState(*(np.array(a, dtype=float) for a in (state.q_command, state.q_prev, state.target,
-                                                             state.diagnostics, state.rejected)))
+    return PlannerState(
+        *(
+            np.array(a, dtype=float)
+            for a in (state.q_command, state.q_prev, state.target, state.diagnostics, state.rejected)
+        )
+    )
 
 
 def _assert_same(a: PlannerState, b: PlannerState, atol: float):
@@ -60,8 +64,19 @@ def _assert_same(a: PlannerState, b: PlannerState, atol: float):
 def _reference_run(settings_, state, commands, first_tick, q_measured):
     resolver = RateResolver(LIMITS, settings_.method, settings_.params)
     for i, row in enumerate(commands):
-        planner_update(ARM, LIMITS, settings_, state, twist=row[:6], stamp=float(row[6]), q_measured=q_measured,
-                       t=(first_tick + i) * DT, dt=DT, timeout=TIMEOUT, resolver=resolver)
+        planner_update(
+            ARM,
+            LIMITS,
+            settings_,
+            state,
+            twist=row[:6],
+            stamp=float(row[6]),
+            q_measured=q_measured,
+            t=(first_tick + i) * DT,
+            dt=DT,
+            timeout=TIMEOUT,
+            resolver=resolver,
+        )
 
 
 @pytest.mark.parametrize("frame", CONTROL_FRAMES)
@@ -73,8 +88,12 @@ def test_every_compiled_method_equals_reference(method, feedback, frame, seed, w
     """Every compiled method of the registry x both wirings x both control frames: one tick from a random
     state (inside, near or past the limits) equals planner_update to 1e-10."""
     rng = np.random.default_rng(seed)
-    s = PlannerSettings(method=method, joint_feedback=feedback, control_frame=frame,
-                        params=RedundancyParams(safety_allow_return=allow_return))
+    s = PlannerSettings(
+        method=method,
+        joint_feedback=feedback,
+        control_frame=frame,
+        params=RedundancyParams(safety_allow_return=allow_return),
+    )
     state = _random_state(rng, where)
     q_measured = state.q_command + rng.normal(scale=0.005, size=7)
     command = np.concatenate([rng.normal(scale=[0.1, 0.1, 0.1, 0.5, 0.5, 0.5]), [0.0]])[None, :]
@@ -96,9 +115,27 @@ def test_the_kernel_re_solves_itself():
         q = _random_angles(rng, "near")
         J, twist = ARM.jacobian(q), rng.normal(scale=[0.2, 0.2, 0.2, 1.0, 1.0, 1.0])
         qdot, weights, codes, q_fore = np.empty(7), np.empty(7), np.empty(7, dtype=np.int64), np.empty(7)
-        ok, _, _ = resolve_compiled(J, twist, q, q, dt, *method.kernel_codes, lo, hi, 0.25 * (hi - lo) ** 2,
-                            LIMITS.velocity, params.w0, params.k0, params.band, params.equal_eps, True, qdot,
-                            weights, codes, q_fore)
+        ok, _, _ = resolve_compiled(
+            J,
+            twist,
+            q,
+            q,
+            dt,
+            *method.kernel_codes,
+            lo,
+            hi,
+            0.25 * (hi - lo) ** 2,
+            LIMITS.velocity,
+            params.w0,
+            params.k0,
+            params.band,
+            params.equal_eps,
+            True,
+            qdot,
+            weights,
+            codes,
+            q_fore,
+        )
         if not ok:  # an ill-conditioned solve: the reference's
             continue
         reference = resolver(J, twist, q, q, dt)
@@ -140,8 +177,7 @@ def test_strided_rows_and_first_tick():
     picked = commands[4:30:3][:8]
     for first_tick in (1000, 1195):  # 1.195 s: the last three ticks are stale
         ours, reference = PlannerState.initial(ARM, q0), PlannerState.initial(ARM, q0)
-        CompiledPlanner(ARM, LIMITS, s, dt=DT, command_timeout_s=TIMEOUT).run(ours, commands, 4, 3, 8, first_tick,
-                                                                            q0)
+        CompiledPlanner(ARM, LIMITS, s, dt=DT, command_timeout_s=TIMEOUT).run(ours, commands, 4, 3, 8, first_tick, q0)
         _reference_run(s, reference, picked, first_tick, q0)
         _assert_same(ours, reference, 1e-12)
 
@@ -152,11 +188,26 @@ def test_ill_conditioned_solves_are_left_to_the_reference():
     lo, hi = LIMITS.lower, LIMITS.upper
     J = ARM.jacobian(READY_POSE["right"])
     J[:, 1] = J[:, 0]  # two equal columns and ...
-    J[:, 2:] = 0.0     # ... nothing else: rank 1
+    J[:, 2:] = 0.0  # ... nothing else: rank 1
     out = [np.empty(7), np.empty(7), np.empty(7, dtype=np.int64), np.empty(7)]
-    ok, _, _ = resolve_compiled(J, np.ones(6), READY_POSE["right"], READY_POSE["right"], DT,
-                        *planner_method("pinv").kernel_codes, lo, hi, 0.25 * (hi - lo) ** 2, LIMITS.velocity,
-                        params.w0, params.k0, params.band, params.equal_eps, True, *out)
+    ok, _, _ = resolve_compiled(
+        J,
+        np.ones(6),
+        READY_POSE["right"],
+        READY_POSE["right"],
+        DT,
+        *planner_method("pinv").kernel_codes,
+        lo,
+        hi,
+        0.25 * (hi - lo) ** 2,
+        LIMITS.velocity,
+        params.w0,
+        params.k0,
+        params.band,
+        params.equal_eps,
+        True,
+        *out,
+    )
     assert not ok
 
 

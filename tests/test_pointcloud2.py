@@ -35,8 +35,11 @@ def test_big_endian_and_padded_rows_and_reordered_fields():
     points = _cloud()[:12]
     message = pointcloud2_fields(points)
     packed = np.zeros((3, 4, 6), dtype=">f4")  # 3 rows of 4 points, 24-byte points, z y x order
-    packed[:, :, 0], packed[:, :, 2], packed[:, :, 4] = (points[:, 2].reshape(3, 4), points[:, 1].reshape(3, 4),
-                                                         points[:, 0].reshape(3, 4))
+    packed[:, :, 0], packed[:, :, 2], packed[:, :, 4] = (
+        points[:, 2].reshape(3, 4),
+        points[:, 1].reshape(3, 4),
+        points[:, 0].reshape(3, 4),
+    )
     rows = np.zeros((3, 4 * 24 + 8), dtype=np.uint8)
     rows[:, :96] = np.frombuffer(packed.tobytes(), dtype=np.uint8).reshape(3, 96)
     message.height, message.width, message.point_step, message.row_step = 3, 4, 24, 104
@@ -53,17 +56,20 @@ def _broken(change):
     return message
 
 
-@pytest.mark.parametrize("change, words, reason", [
-    (lambda m: setattr(m, "fields", m.fields[:2]), "no field z", "missing_field"),
-    (lambda m: setattr(m.fields[0], "datatype", 8), "field x must be one FLOAT32", "bad_field"),
-    (lambda m: setattr(m.fields[1], "offset", 2), "overlap", "overlapping_fields"),
-    (lambda m: setattr(m.fields[2], "offset", 14), "does not fit", "bad_field"),
-    (lambda m: setattr(m, "data", m.data[:-1]), "bytes of data", "truncated"),
-    (lambda m: setattr(m, "width", 10**9), "points is not in", "absurd_size"),
-    (lambda m: setattr(m, "row_step", 3), "bytes of data", "truncated"),
-    (lambda m: delattr(m, "point_step"), "not a PointCloud2", "not_a_cloud"),
-    (lambda m: setattr(m, "data", np.array([np.inf, 0, 0, 0] * 50, "<f4").tobytes()), "infinite", "non_finite"),
-])
+@pytest.mark.parametrize(
+    "change, words, reason",
+    [
+        (lambda m: setattr(m, "fields", m.fields[:2]), "no field z", "missing_field"),
+        (lambda m: setattr(m.fields[0], "datatype", 8), "field x must be one FLOAT32", "bad_field"),
+        (lambda m: setattr(m.fields[1], "offset", 2), "overlap", "overlapping_fields"),
+        (lambda m: setattr(m.fields[2], "offset", 14), "does not fit", "bad_field"),
+        (lambda m: setattr(m, "data", m.data[:-1]), "bytes of data", "truncated"),
+        (lambda m: setattr(m, "width", 10**9), "points is not in", "absurd_size"),
+        (lambda m: setattr(m, "row_step", 3), "bytes of data", "truncated"),
+        (lambda m: delattr(m, "point_step"), "not a PointCloud2", "not_a_cloud"),
+        (lambda m: setattr(m, "data", np.array([np.inf, 0, 0, 0] * 50, "<f4").tobytes()), "infinite", "non_finite"),
+    ],
+)
 def test_garbage_is_refused_by_name(change, words, reason):
     """Wrong fields, types, offsets, sizes, missing attributes and infinite coordinates: one error each, with
     the reason a subscriber counts it under."""
@@ -82,9 +88,16 @@ def test_a_real_sensor_msgs_message_decodes():
     except RosUnavailableError as error:
         pytest.skip(str(error))
     from sensor_msgs import msg
+
     fields = pointcloud2_fields(_cloud())
-    message = msg.PointCloud2(height=fields.height, width=fields.width, is_bigendian=False, point_step=16,
-                              row_step=fields.row_step, data=fields.data, is_dense=False,
-                              fields=[msg.PointField(name=f.name, offset=f.offset, datatype=FLOAT32, count=1)
-                                      for f in fields.fields])
+    message = msg.PointCloud2(
+        height=fields.height,
+        width=fields.width,
+        is_bigendian=False,
+        point_step=16,
+        row_step=fields.row_step,
+        data=fields.data,
+        is_dense=False,
+        fields=[msg.PointField(name=f.name, offset=f.offset, datatype=FLOAT32, count=1) for f in fields.fields],
+    )
     assert cloud_from_pointcloud2(copy.deepcopy(message)).shape == (50, 3)

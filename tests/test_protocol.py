@@ -37,24 +37,44 @@ Q = np.array([0.1, -0.2, 0.3, 1.2, -0.5, 0.6, -3.0])
 
 
 def command(sequence=1, stamp=0.01, session=7, sides=("right",), gripper=None):
-    return CommandMessage(sequence=sequence, stamp=stamp, session=session,
-                          arms={side: ArmCommand(Q + i, gripper) for i, side in enumerate(sides)})
+    return CommandMessage(
+        sequence=sequence,
+        stamp=stamp,
+        session=session,
+        arms={side: ArmCommand(Q + i, gripper) for i, side in enumerate(sides)},
+    )
 
 
 def feedback(sequence=1, stamp=0.01, session=7, sides=("right",)):
-    return FeedbackMessage(sequence=sequence, stamp=stamp, session=session, arms={
-        side: ArmFeedback(Q - i, [0.5, -1.5, 2.0], -0.004 + i, i == 0) for i, side in enumerate(sides)})
+    return FeedbackMessage(
+        sequence=sequence,
+        stamp=stamp,
+        session=session,
+        arms={side: ArmFeedback(Q - i, [0.5, -1.5, 2.0], -0.004 + i, i == 0) for i, side in enumerate(sides)},
+    )
 
 
-def raw_frame(kind=COMMAND, flags=0x1, values=None, *, sequence=1, stamp=0.0, session=0, version=VERSION,
-              magic=MAGIC, length=None, crc=None):
+def raw_frame(
+    kind=COMMAND,
+    flags=0x1,
+    values=None,
+    *,
+    sequence=1,
+    stamp=0.0,
+    session=0,
+    version=VERSION,
+    magic=MAGIC,
+    length=None,
+    crc=None,
+):
     """A frame built field by field, with a correct CRC unless one is given: lets a test break one
     field at a time."""
     if values is None:
         values = [0.0] * (8 if kind == COMMAND else 12)
     payload = struct.pack(f"<{len(values)}d", *values)
-    header = HEADER.pack(magic, version, kind, flags, len(payload) if length is None else length, session,
-                         sequence, stamp)
+    header = HEADER.pack(
+        magic, version, kind, flags, len(payload) if length is None else length, session, sequence, stamp
+    )
     body = header + payload
     return body + struct.pack("<I", zlib.crc32(body) if crc is None else crc)
 
@@ -70,14 +90,22 @@ def reason_of(frame):
 # -- round trips ---------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("message", [
-    command(), command(sides=("left",), gripper=1.0), command(sides=("right", "left"), gripper=0.25),
-    feedback(), feedback(sides=("left",)), feedback(sides=("right", "left")),
-    command(sequence=2**64 - 1, stamp=1e9, session=2**32 - 1),
-], ids=lambda m: f"{type(m).__name__}-{'-'.join(m.arms)}")
+@pytest.mark.parametrize(
+    "message",
+    [
+        command(),
+        command(sides=("left",), gripper=1.0),
+        command(sides=("right", "left"), gripper=0.25),
+        feedback(),
+        feedback(sides=("left",)),
+        feedback(sides=("right", "left")),
+        command(sequence=2**64 - 1, stamp=1e9, session=2**32 - 1),
+    ],
+    ids=lambda m: f"{type(m).__name__}-{'-'.join(m.arms)}",
+)
 def test_round_trip_is_exact(message):
     frame = encode(message)
-    assert len(frame) == frame_length(frame[:HEADER.size]) <= MAX_V1_FRAME_BYTES
+    assert len(frame) == frame_length(frame[: HEADER.size]) <= MAX_V1_FRAME_BYTES
     back = decode(frame)
     assert back == message
     assert type(back) is type(message)
@@ -120,25 +148,28 @@ def test_contact_and_feedback_fields():
 # -- encode refuses what the wire cannot carry -----------------------------------------------
 
 
-@pytest.mark.parametrize("make, reason", [
-    (lambda: ArmCommand(Q.tolist()[:6]), "wrong_length"),
-    (lambda: ArmCommand(np.r_[Q[:6], np.nan]), "non_finite"),
-    (lambda: ArmCommand(np.r_[Q[:6], np.inf]), "non_finite"),
-    (lambda: ArmCommand(np.r_[Q[:6], 7.0]), "out_of_range"),
-    (lambda: ArmCommand(Q, 1.5), "out_of_range"),
-    (lambda: ArmCommand(Q, math.nan), "non_finite"),
-    (lambda: ArmFeedback(Q, [0, 0, np.nan], 0.1, 0), "non_finite"),
-    (lambda: ArmFeedback(Q, [0, 0, 0], math.inf, 0), "non_finite"),
-    (lambda: ArmFeedback(Q, [0, 0, 0], 0.1, 0.5), "out_of_range"),
-    (lambda: CommandMessage(sequence=-1, stamp=0.0, arms={"right": ArmCommand(Q)}), "out_of_range"),
-    (lambda: CommandMessage(sequence=2**64, stamp=0.0, arms={"right": ArmCommand(Q)}), "out_of_range"),
-    (lambda: CommandMessage(sequence=1, stamp=-1.0, arms={"right": ArmCommand(Q)}), "out_of_range"),
-    (lambda: CommandMessage(sequence=1, stamp=math.nan, arms={"right": ArmCommand(Q)}), "non_finite"),
-    (lambda: CommandMessage(sequence=1, stamp=0.0, arms={}), "bad_flags"),
-    (lambda: CommandMessage(sequence=1, stamp=0.0, arms={"middle": ArmCommand(Q)}), "bad_flags"),
-    (lambda: CommandMessage(sequence=1, stamp=0.0, arms={"right": ArmFeedback(Q, [0, 0, 0], 0, 0)}), "bad_type"),
-    (lambda: encode("not a message"), "bad_type"),
-])
+@pytest.mark.parametrize(
+    "make, reason",
+    [
+        (lambda: ArmCommand(Q.tolist()[:6]), "wrong_length"),
+        (lambda: ArmCommand(np.r_[Q[:6], np.nan]), "non_finite"),
+        (lambda: ArmCommand(np.r_[Q[:6], np.inf]), "non_finite"),
+        (lambda: ArmCommand(np.r_[Q[:6], 7.0]), "out_of_range"),
+        (lambda: ArmCommand(Q, 1.5), "out_of_range"),
+        (lambda: ArmCommand(Q, math.nan), "non_finite"),
+        (lambda: ArmFeedback(Q, [0, 0, np.nan], 0.1, 0), "non_finite"),
+        (lambda: ArmFeedback(Q, [0, 0, 0], math.inf, 0), "non_finite"),
+        (lambda: ArmFeedback(Q, [0, 0, 0], 0.1, 0.5), "out_of_range"),
+        (lambda: CommandMessage(sequence=-1, stamp=0.0, arms={"right": ArmCommand(Q)}), "out_of_range"),
+        (lambda: CommandMessage(sequence=2**64, stamp=0.0, arms={"right": ArmCommand(Q)}), "out_of_range"),
+        (lambda: CommandMessage(sequence=1, stamp=-1.0, arms={"right": ArmCommand(Q)}), "out_of_range"),
+        (lambda: CommandMessage(sequence=1, stamp=math.nan, arms={"right": ArmCommand(Q)}), "non_finite"),
+        (lambda: CommandMessage(sequence=1, stamp=0.0, arms={}), "bad_flags"),
+        (lambda: CommandMessage(sequence=1, stamp=0.0, arms={"middle": ArmCommand(Q)}), "bad_flags"),
+        (lambda: CommandMessage(sequence=1, stamp=0.0, arms={"right": ArmFeedback(Q, [0, 0, 0], 0, 0)}), "bad_type"),
+        (lambda: encode("not a message"), "bad_type"),
+    ],
+)
 def test_invalid_messages_are_refused_with_a_reason(make, reason):
     with pytest.raises(ProtocolError) as info:
         make()
@@ -176,10 +207,10 @@ def test_wrong_version_magic_type_flags():
     assert reason_of(raw_frame(magic=b"DBXU")) == "bad_magic"
     assert reason_of(raw_frame(kind=0)) == "bad_type"
     assert reason_of(raw_frame(kind=3)) == "bad_type"
-    assert reason_of(raw_frame(flags=0x0, values=[])) == "bad_flags"           # no arm
-    assert reason_of(raw_frame(flags=0x11)) == "bad_flags"                     # unknown bit
-    assert reason_of(raw_frame(flags=0x9)) == "bad_flags"                      # left gripper, right arm
-    assert reason_of(raw_frame(FEEDBACK, flags=0x5)) == "bad_flags"            # gripper on feedback
+    assert reason_of(raw_frame(flags=0x0, values=[])) == "bad_flags"  # no arm
+    assert reason_of(raw_frame(flags=0x11)) == "bad_flags"  # unknown bit
+    assert reason_of(raw_frame(flags=0x9)) == "bad_flags"  # left gripper, right arm
+    assert reason_of(raw_frame(FEEDBACK, flags=0x5)) == "bad_flags"  # gripper on feedback
 
 
 def test_crc_mismatch_on_any_flipped_bit():
@@ -210,10 +241,10 @@ def test_non_finite_values_with_a_valid_crc(index, bad):
 
 
 def test_out_of_range_values_with_a_valid_crc():
-    assert reason_of(raw_frame(values=[7.0] + [0.0] * 7)) == "out_of_range"           # joint past a turn
+    assert reason_of(raw_frame(values=[7.0] + [0.0] * 7)) == "out_of_range"  # joint past a turn
     assert reason_of(raw_frame(flags=0x5, values=[0.0] * 7 + [1.01])) == "out_of_range"  # gripper
-    assert reason_of(raw_frame(flags=0x1, values=[0.0] * 7 + [1.0])) == "out_of_range"   # gripper w/o flag
-    assert reason_of(raw_frame(FEEDBACK, values=[0.0] * 11 + [0.5])) == "out_of_range"   # contact
+    assert reason_of(raw_frame(flags=0x1, values=[0.0] * 7 + [1.0])) == "out_of_range"  # gripper w/o flag
+    assert reason_of(raw_frame(FEEDBACK, values=[0.0] * 11 + [0.5])) == "out_of_range"  # contact
     assert reason_of(raw_frame(stamp=-0.001)) == "out_of_range"
 
 
@@ -238,7 +269,7 @@ def test_newest_wins_and_duplicates_and_older_frames_are_counted():
 def test_a_new_session_restarts_the_count_and_the_old_one_is_stale():
     seq = SequenceFilter()
     assert seq.check(command(sequence=100, session=1)) is None
-    assert seq.check(command(sequence=0, session=2)) is None       # the sender restarted
+    assert seq.check(command(sequence=0, session=2)) is None  # the sender restarted
     assert seq.check(command(sequence=101, session=1)) == "stale_session"
     assert seq.check(command(sequence=1, session=2)) is None
     assert seq.rejects == {"stale_session": 1}
@@ -261,9 +292,21 @@ def test_reader_reassembles_byte_by_byte():
 def test_reader_resynchronises_after_garbage_and_counts_by_reason():
     good = [command(sequence=n) for n in range(4)]
     nan_frame = raw_frame(values=[math.nan] + [0.0] * 7)
-    stream = (b"\xff" * 10 + encode(good[0]) + b"DBXT" + b"\0" * 40 + encode(good[1])
-              + raw_frame(version=9) + encode(good[2]) + raw_frame(length=2**31) + nan_frame
-              + encode(good[3])[:-1] + b"x" + encode(good[3]) + b"DB")
+    stream = (
+        b"\xff" * 10
+        + encode(good[0])
+        + b"DBXT"
+        + b"\0" * 40
+        + encode(good[1])
+        + raw_frame(version=9)
+        + encode(good[2])
+        + raw_frame(length=2**31)
+        + nan_frame
+        + encode(good[3])[:-1]
+        + b"x"
+        + encode(good[3])
+        + b"DB"
+    )
     reader = FrameReader()
     assert reader.feed(stream) == good
     assert reader.rejects["bad_magic"] >= 1
@@ -288,9 +331,11 @@ def test_a_plausible_fake_header_cannot_hold_a_real_frame_back():
 
 # -- fuzzing -------------------------------------------------------------------------------
 
+
 def fuzz(examples):
-    return settings(max_examples=examples, deadline=None,
-                    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+    return settings(
+        max_examples=examples, deadline=None, suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large]
+    )
 
 
 # 700 + 5300 + 3000 + 1500 = 10500 examples in all.
@@ -302,14 +347,24 @@ sides = st.sampled_from([("right",), ("left",), ("right", "left")])
 @st.composite
 def messages(draw):
     chosen = draw(sides)
-    header = dict(sequence=draw(st.integers(0, 2**64 - 1)), stamp=draw(st.floats(0, 1e12)),
-                  session=draw(st.integers(0, 2**32 - 1)))
+    header = dict(
+        sequence=draw(st.integers(0, 2**64 - 1)),
+        stamp=draw(st.floats(0, 1e12)),
+        session=draw(st.integers(0, 2**32 - 1)),
+    )
     if draw(st.booleans()):
-        return CommandMessage(**header, arms={
-            side: ArmCommand(draw(angles), draw(st.none() | st.floats(0, 1))) for side in chosen})
-    return FeedbackMessage(**header, arms={
-        side: ArmFeedback(draw(angles), draw(st.lists(finite, min_size=3, max_size=3)), draw(finite),
-                          draw(st.booleans())) for side in chosen})
+        return CommandMessage(
+            **header, arms={side: ArmCommand(draw(angles), draw(st.none() | st.floats(0, 1))) for side in chosen}
+        )
+    return FeedbackMessage(
+        **header,
+        arms={
+            side: ArmFeedback(
+                draw(angles), draw(st.lists(finite, min_size=3, max_size=3)), draw(finite), draw(st.booleans())
+            )
+            for side in chosen
+        },
+    )
 
 
 def seeded_message(seed):
@@ -323,11 +378,16 @@ def seeded_message(seed):
         return [rng.uniform(-3, 3) for _ in range(7)]
 
     if seed & 4:
-        return CommandMessage(**header, arms={side: ArmCommand(q(), rng.random() if seed & 8 else None)
-                                              for side in chosen})
-    return FeedbackMessage(**header, arms={side: ArmFeedback(q(), [rng.gauss(0, 1) for _ in range(3)],
-                                                             rng.gauss(0, 1), bool(seed & 8))
-                                           for side in chosen})
+        return CommandMessage(
+            **header, arms={side: ArmCommand(q(), rng.random() if seed & 8 else None) for side in chosen}
+        )
+    return FeedbackMessage(
+        **header,
+        arms={
+            side: ArmFeedback(q(), [rng.gauss(0, 1) for _ in range(3)], rng.gauss(0, 1), bool(seed & 8))
+            for side in chosen
+        },
+    )
 
 
 cheap_messages = st.builds(seeded_message, st.integers(0, 2**32 - 1))
@@ -376,8 +436,13 @@ def test_fuzz_decode_mutated_frames(seed, edits):
 # headers (command, right arm, 64-byte payload; feedback, both arms) that make the reader wait for a
 # frame that is not there.
 _FAKE_FEEDBACK = HEADER.pack(MAGIC, 1, FEEDBACK, 3, 192, 0, 0, 0.0)
-FAKE_STARTS = [MAGIC, MAGIC + b"\x01", HEADER.pack(MAGIC, 1, COMMAND, 1, 64, 0, 0, 0.0), _FAKE_FEEDBACK[:20],
-               _FAKE_FEEDBACK]
+FAKE_STARTS = [
+    MAGIC,
+    MAGIC + b"\x01",
+    HEADER.pack(MAGIC, 1, COMMAND, 1, 64, 0, 0, 0.0),
+    _FAKE_FEEDBACK[:20],
+    _FAKE_FEEDBACK,
+]
 garbage_bytes = st.lists(st.binary(max_size=24) | st.sampled_from(FAKE_STARTS), max_size=8).map(b"".join)
 
 
@@ -388,7 +453,7 @@ def test_fuzz_reader_recovers_every_frame_from_garbage_in_any_chunking(seeds, ga
     # after valid frames, the stream read in chunks of sizes taken from ``layout``: the reader must
     # return exactly the valid frames, in order.
     expected = [seeded_message(seed) for seed in seeds]
-    cuts = sorted(min(b, len(garbage)) for b in (list(layout) + [0] * len(expected))[:len(expected)])
+    cuts = sorted(min(b, len(garbage)) for b in (list(layout) + [0] * len(expected))[: len(expected)])
     cuts.append(len(garbage))
     gaps = [garbage[a:b] for a, b in zip([0] + cuts[:-1], cuts)]
     stream = b"".join(gap + encode(message) for gap, message in zip(gaps, expected)) + gaps[len(expected)]
@@ -396,7 +461,7 @@ def test_fuzz_reader_recovers_every_frame_from_garbage_in_any_chunking(seeds, ga
     reader, out, offset, turn = FrameReader(), [], 0, 0
     while offset < len(stream):
         size = chunk_sizes[turn % len(chunk_sizes)]
-        out.extend(reader.feed(stream[offset:offset + size]))
+        out.extend(reader.feed(stream[offset : offset + size]))
         offset, turn = offset + size, turn + 1
         assert reader.buffered <= MAX_V1_FRAME_BYTES
     # A valid frame hidden in the garbage would rightly come out too; random bytes cannot forge

@@ -35,6 +35,7 @@ DEVICE = held_stylus()
 
 def _continuous_max_stiffness(polynomial) -> float:
     """The smallest K at which ``polynomial(K)`` (coefficients, highest first) has a root with Re >= 0."""
+
     def stable(K):
         return np.max(np.roots(polynomial(K)).real) < 0.0
 
@@ -69,8 +70,15 @@ def test_robot_path_lift_tends_to_the_continuous_loop(feedforward):
     plant = np.polymul(np.polymul([m, b, k_h], [1.0, 0.0]), [1.0, 2.0 * w, w * w])
     servo = [2.0 * w, w * w] if feedforward else [w * w]
     continuous = _continuous_max_stiffness(lambda K: np.polyadd(plant, K * G * np.asarray(servo)))
-    lift = rate_control_max_stiffness(DEVICE, "robot", device_rate_hz=20000.0, robot_rate_hz=20000.0,
-                                      guard_latency_s=0.0, servo_bandwidth_rad_s=w, feedforward=feedforward)
+    lift = rate_control_max_stiffness(
+        DEVICE,
+        "robot",
+        device_rate_hz=20000.0,
+        robot_rate_hz=20000.0,
+        guard_latency_s=0.0,
+        servo_bandwidth_rad_s=w,
+        feedforward=feedforward,
+    )
     assert lift == pytest.approx(continuous, rel=0.02)
 
 
@@ -131,8 +139,9 @@ def test_local_force_is_the_estimators_on_the_target_position():
     box = scenario.obstacles[0]
     cfg = scenario.collision
     boxes = [OrientedBox.from_xyz_rpy(box.name, box.p_WBo_W, box.rpy_WB, box.half_extents)]
-    reference = CollisionFeedbackEstimator(boxes, cfg.radius_m, cfg.force_model,
-                                           stiffness_N_per_m=cfg.stiffness_N_per_m, max_force_N=cfg.max_force_N)
+    reference = CollisionFeedbackEstimator(
+        boxes, cfg.radius_m, cfg.force_model, stiffness_N_per_m=cfg.stiffness_N_per_m, max_force_N=cfg.max_force_N
+    )
     context = reference.CreateDefaultContext()
     reference.get_position_input_port().FixValue(context, p)
     np.testing.assert_allclose(given, reference.get_force_output_port().Eval(context), atol=1e-12)
@@ -147,8 +156,10 @@ def _scripted_press(render_at: str):
     """The press with a scripted stylus (no device model; the planner batches): down at 12.5 mm/s for 1 s
     into the box, then held."""
     text = press_scenario_text(render_at, 100.0, duration_s=2.5).replace("omni: {device_model: true}", "")
-    text = text.replace("- {t: 3.5, p_DS_D: [0.0, -0.0025, 0.0]}",
-                        "- {t: 1.2, p_DS_D: [0.0, -0.0025, 0.0]}\n        - {t: 1.4, p_DS_D: [0.0, 0.0, 0.0]}")
+    text = text.replace(
+        "- {t: 3.5, p_DS_D: [0.0, -0.0025, 0.0]}",
+        "- {t: 1.2, p_DS_D: [0.0, -0.0025, 0.0]}\n        - {t: 1.4, p_DS_D: [0.0, 0.0, 0.0]}",
+    )
     scenario = load_scenario(data=text)
     logs, _ = run_scenario(scenario, progress=False)
     return scenario, logs["right"]
@@ -188,13 +199,22 @@ def test_device_model_press_below_and_above_the_local_walls_boundary():
 
 
 @settings(max_examples=15, deadline=None)
-@given(mass=st.floats(0.05, 1.0), damping=st.floats(0.5, 20.0), hand_stiffness=st.floats(20.0, 500.0),
-       gain=st.floats(1.0, 20.0))
+@given(
+    mass=st.floats(0.05, 1.0),
+    damping=st.floats(0.5, 20.0),
+    hand_stiffness=st.floats(20.0, 500.0),
+    gain=st.floats(1.0, 20.0),
+)
 def test_fast_sampled_local_wall_meets_routh_for_any_hand(mass, damping, hand_stiffness, gain):
     """For any held stylus and gain, the lift sampled fast against the loop's own time scales (100 kHz)
     gives the continuous Routh bound, to the sampling's first-order correction."""
-    device = held_stylus(device_mass_kg=0.5 * mass, hand_mass_kg=0.5 * mass, device_damping_Ns_per_m=0.0,
-                         hand_damping_Ns_per_m=damping, hand_stiffness_N_per_m=hand_stiffness)
+    device = held_stylus(
+        device_mass_kg=0.5 * mass,
+        hand_mass_kg=0.5 * mass,
+        device_damping_Ns_per_m=0.0,
+        hand_damping_Ns_per_m=damping,
+        hand_stiffness_N_per_m=hand_stiffness,
+    )
     routh = routh_max_stiffness(device, gain)
     lift = rate_control_max_stiffness(device, "operator", gain_per_s=gain, device_rate_hz=1e5, rel_tol=1e-5)
     assert lift == pytest.approx(routh, rel=0.015)

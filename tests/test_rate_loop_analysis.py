@@ -27,9 +27,9 @@ from drake_baxter.analysis.rate_loop_analysis import (
 from drake_baxter.errors import ConfigurationError
 
 TAU = 0.05  # Baxter-like servo lag [s]
-GRID_HAPTIC = (50, 100, 250, 500, 1000, 2000)   # [Hz]
-GRID_ROBOT = (10, 30, 100, 300, 1000)            # [Hz]
-GRID_DELAY = (0.0, 0.01, 0.05, 0.2)              # [s]
+GRID_HAPTIC = (50, 100, 250, 500, 1000, 2000)  # [Hz]
+GRID_ROBOT = (10, 30, 100, 300, 1000)  # [Hz]
+GRID_DELAY = (0.0, 0.01, 0.05, 0.2)  # [s]
 
 
 def _d1_closed_form(a):
@@ -38,6 +38,7 @@ def _d1_closed_form(a):
 
 
 # --- Jury's test -------------------------------------------------------------------
+
 
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.floats(-2.0, 2.0), min_size=2, max_size=10))
@@ -52,11 +53,11 @@ def test_jury_matches_numpy_roots(coeffs):
 def test_jury_known_cases():
     """Jury on hand-made polynomials: inside, on and outside the circle, constants, scaling."""
     assert is_stable_jury(np.poly([0.5, -0.5, 0.9j, -0.9j]).real)
-    assert not is_stable_jury([1.0, -1.0])             # root at 1: marginal
+    assert not is_stable_jury([1.0, -1.0])  # root at 1: marginal
     assert not is_stable_jury(np.poly([0.2, 1.1]))
     assert is_stable_jury([3.0])
-    assert is_stable_jury([0.0, 0.0, -2.0, 1.0])      # leading zeros dropped, root 0.5
-    assert is_stable_jury([1.0, 0.0, 0.0, 0.0])       # triple root at 0
+    assert is_stable_jury([0.0, 0.0, -2.0, 1.0])  # leading zeros dropped, root 0.5
+    assert is_stable_jury([1.0, 0.0, 0.0, 0.0])  # triple root at 0
 
 
 def test_jury_rejects_bad_coefficients():
@@ -67,6 +68,7 @@ def test_jury_rejects_bad_coefficients():
 
 
 # --- closed forms ------------------------------------------------------------------
+
 
 @pytest.mark.parametrize("tau", [0.005, 0.05, 0.5])
 @pytest.mark.parametrize("gain", [0.3, 1.0])
@@ -101,16 +103,16 @@ def test_marginal_mode_frequency_at_unit_gain():
     roots = np.roots(characteristic_polynomial(100, 100, 0.0, TAU))
     roots = roots[np.abs(roots) > 1e-9]
     np.testing.assert_allclose(np.abs(roots), 1.0, atol=1e-12)
-    np.testing.assert_allclose(np.sort(np.abs(np.angle(roots))), [math.acos((1 + a) / 2)] * 2,
-                               atol=1e-12)
+    np.testing.assert_allclose(np.sort(np.abs(np.angle(roots))), [math.acos((1 + a) / 2)] * 2, atol=1e-12)
 
 
 # --- polynomial vs exact lift ------------------------------------------------------
 
+
 @pytest.mark.parametrize("fix", ["none", "own_command"])
-@pytest.mark.parametrize("f_h, f_r, delay", [(100, 100, 0.0), (1000, 100, 0.0),
-                                             (1000, 100, 0.013), (300, 100, 0.05),
-                                             (400, 200, 0.0125)])
+@pytest.mark.parametrize(
+    "f_h, f_r, delay", [(100, 100, 0.0), (1000, 100, 0.0), (1000, 100, 0.013), (300, 100, 0.05), (400, 200, 0.0125)]
+)
 def test_polynomial_roots_are_monodromy_eigenvalues(fix, f_h, f_r, delay):
     """For integer f_h/f_r the robot-period polynomial has the exact lift's nonzero poles."""
     phi, _, n_robot = lifted_monodromy(f_h, f_r, delay, TAU, 1.0, fix)
@@ -130,6 +132,7 @@ def test_own_command_polynomial_needs_integer_ratio():
 
 # --- the three wirings -------------------------------------------------------------
 
+
 def test_naive_marginal_at_equal_rates_and_unstable_at_ten_times():
     """Naive wiring, tau 50 ms: marginal at f_h = f_r (g = 1), stable if g < 1, unstable at 10x."""
     assert spectral_radius(100, 100, 0.0, TAU) == pytest.approx(1.0, abs=1e-9)
@@ -142,8 +145,7 @@ def test_rate_match_is_stable_without_delay_and_ignores_haptic_rate():
     """rate_match: strictly stable on the grid for g < 1 at zero delay, marginal at g = 1."""
     for f_r in GRID_ROBOT:
         for gain in (0.5, 0.9):
-            radii = {round(spectral_radius(f_h, f_r, 0.0, TAU, gain, "rate_match"), 12)
-                     for f_h in GRID_HAPTIC}
+            radii = {round(spectral_radius(f_h, f_r, 0.0, TAU, gain, "rate_match"), 12) for f_h in GRID_HAPTIC}
             assert len(radii) == 1 and radii.pop() < 1.0
         marginal = spectral_radius(500, f_r, 0.0, TAU, 1.0, "rate_match")
         assert marginal == pytest.approx(1.0, abs=1e-9)
@@ -166,8 +168,7 @@ def test_clock_offset_limits_agree():
         t_h = 1.0 / f_h
         reference = spectral_radius(f_h, 100, 0.0, TAU)
         for offset in (1e-7, t_h - 1e-7):
-            assert spectral_radius(f_h, 100, 0.0, TAU, planner_offset_s=offset) == pytest.approx(
-                reference, rel=1e-9)
+            assert spectral_radius(f_h, 100, 0.0, TAU, planner_offset_s=offset) == pytest.approx(reference, rel=1e-9)
 
 
 def test_exact_boundary_at_100_hz():
@@ -178,6 +179,7 @@ def test_exact_boundary_at_100_hz():
 
 
 # --- simulator ---------------------------------------------------------------------
+
 
 def test_servo_flow_matches_fine_integration():
     """The exact servo solution agrees with a fine explicit integration of the clipped ODE."""
@@ -194,16 +196,27 @@ def test_servo_flow_matches_fine_integration():
     assert servo_flow(0.0, 1.0, 0.1, TAU, 1.5) == pytest.approx(0.15)  # still saturated
 
 
-@pytest.mark.parametrize("f_h, f_r, delay, fix", [(1000, 100, 0.0, "none"), (87, 100, 0.0, "none"),
-                                                  (50, 100, 0.01, "none"),
-                                                  (300, 200, 0.05, "own_command")])
+@pytest.mark.parametrize(
+    "f_h, f_r, delay, fix",
+    [(1000, 100, 0.0, "none"), (87, 100, 0.0, "none"), (50, 100, 0.01, "none"), (300, 200, 0.05, "own_command")],
+)
 def test_linear_simulation_equals_monodromy_powers(f_h, f_r, delay, fix):
     """Without speed limit or target, the simulator at hyperperiod ends equals Phi^k x0."""
     phi, period, _ = lifted_monodromy(f_h, f_r, delay, TAU, 1.0, fix)
     periods = 6
-    out = simulate_one_joint(f_h, f_r, delay, fix, tau=TAU, speed_limit=np.inf,
-                             target=lambda t: 0.0, q0=1e-3, duration=periods * period,
-                             log_rate_hz=1.0 / period, max_correction_rate=np.inf)
+    out = simulate_one_joint(
+        f_h,
+        f_r,
+        delay,
+        fix,
+        tau=TAU,
+        speed_limit=np.inf,
+        target=lambda t: 0.0,
+        q0=1e-3,
+        duration=periods * period,
+        log_rate_hz=1.0 / period,
+        max_correction_rate=np.inf,
+    )
     x = np.full(phi.shape[0], 1e-3)  # at rest at q0: every state component equals q0
     expected = [x[0]]
     for _ in range(periods):
@@ -212,16 +225,19 @@ def test_linear_simulation_equals_monodromy_powers(f_h, f_r, delay, fix):
     np.testing.assert_allclose(out["q"], expected, rtol=1e-9, atol=1e-15)
 
 
-@pytest.mark.parametrize("f_h, f_r, delay", [(1000, 100, 0.0), (87, 100, 0.0), (86, 100, 0.0),
-                                             (50, 100, 0.0), (60, 100, 0.01), (20, 100, 0.1)])
+@pytest.mark.parametrize(
+    "f_h, f_r, delay",
+    [(1000, 100, 0.0), (87, 100, 0.0), (86, 100, 0.0), (50, 100, 0.0), (60, 100, 0.01), (20, 100, 0.1)],
+)
 def test_simulation_growth_follows_spectral_radius(f_h, f_r, delay):
     """With no speed limit, the envelope grows or decays at the rate rho predicts."""
     rho = spectral_radius(f_h, f_r, delay, TAU)
     n = int(min(2000, max(200, 14 / abs(math.log(rho)))))  # robot periods, ~1e6 change
-    out = simulate_one_joint(f_h, f_r, delay, tau=TAU, speed_limit=np.inf, target=lambda t: 0.0,
-                             q0=1e-4, duration=n / f_r, log_rate_hz=f_r)
+    out = simulate_one_joint(
+        f_h, f_r, delay, tau=TAU, speed_limit=np.inf, target=lambda t: 0.0, q0=1e-4, duration=n / f_r, log_rate_hz=f_r
+    )
     q, w = np.abs(out["q"]), n // 5
-    measured = (q[-w:].max() / q[w:2 * w].max()) ** (1.0 / (n + 1 - 2 * w))  # per robot period
+    measured = (q[-w:].max() / q[w : 2 * w].max()) ** (1.0 / (n + 1 - 2 * w))  # per robot period
     assert (measured > 1.0) == (rho > 1.0)
     assert measured == pytest.approx(rho, rel=1e-2)
 
@@ -244,12 +260,21 @@ def test_simulation_outputs_and_sampling():
     np.testing.assert_allclose(np.diff(rm["planner_t"]), 0.01, atol=1e-12)
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    (dict(f_h=0.0), "f_h"), (dict(f_r=-1.0), "f_r"), (dict(f_h=np.nan), "f_h"),
-    (dict(delay_s=-0.1), "delay_s"), (dict(fix="fast"), "fix"), (dict(gain=1.5), "gain"),
-    (dict(tau=0.0), "tau"), (dict(planner_offset_s=0.5), "planner_offset_s"),
-    (dict(speed_limit=0.0), "speed_limit"), (dict(target=3.0), "target"),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(f_h=0.0), "f_h"),
+        (dict(f_r=-1.0), "f_r"),
+        (dict(f_h=np.nan), "f_h"),
+        (dict(delay_s=-0.1), "delay_s"),
+        (dict(fix="fast"), "fix"),
+        (dict(gain=1.5), "gain"),
+        (dict(tau=0.0), "tau"),
+        (dict(planner_offset_s=0.5), "planner_offset_s"),
+        (dict(speed_limit=0.0), "speed_limit"),
+        (dict(target=3.0), "target"),
+    ],
+)
 def test_bad_parameters_raise(kwargs, field):
     """Invalid parameters raise ConfigurationError naming the field."""
     args = dict(f_h=100.0, f_r=100.0, delay_s=0.0, fix="none")
@@ -271,6 +296,7 @@ def test_analysis_bad_parameters_raise():
 
 
 # --- the diagram's loop: link ends at the planner, the guard's following, a second-order servo -----
+
 
 def test_second_order_servo_flow_matches_fine_integration():
     """The closed-form critically damped flow with velocity feed-forward agrees with RK4 on the ODE."""
@@ -294,8 +320,9 @@ def test_slow_planner_limit_is_the_closed_form(gain, link_latency):
     """A 1 Hz planner against a 100 Hz robot, a near-instant servo, no following, short delays: the
     lift's poles over one planner period are the roots of z^3 - z^2 + g (the diagram's link ends)
     or z - (1 - g) (read-compute-send)."""
-    phi, period, _ = diagram_monodromy(1.0, 100.0, 0.0025, 0.0025, 0.005, 5000.0, gain, follow=False,
-                                       link_latency=link_latency)
+    phi, period, _ = diagram_monodromy(
+        1.0, 100.0, 0.0025, 0.0025, 0.005, 5000.0, gain, follow=False, link_latency=link_latency
+    )
     assert period == 1.0
     eig = np.linalg.eigvals(phi)
     eig = np.sort_complex(eig[np.abs(eig) > 1e-3])
@@ -309,8 +336,16 @@ def test_slow_planner_gain_bound_is_the_golden_ratio():
     bound = (math.sqrt(5.0) - 1.0) / 2.0
     assert is_stable_jury(slow_planner_polynomial(0.99 * bound))
     assert not is_stable_jury(slow_planner_polynomial(1.01 * bound))
-    radius = lambda g: diagram_spectral_radius(1.0, 100.0, 0.0025, 0.0025, 0.005, 5000.0, g,  # noqa: E731
-                                               follow=False)
+    radius = lambda g: diagram_spectral_radius(
+        1.0,
+        100.0,
+        0.0025,
+        0.0025,
+        0.005,
+        5000.0,
+        g,  # noqa: E731
+        follow=False,
+    )
     assert radius(0.97 * bound) < 1.0 < radius(1.03 * bound)
     np.testing.assert_allclose(np.abs(np.roots(slow_planner_polynomial(1.0))).max(), 1.1510, atol=1e-4)
 
@@ -329,8 +364,10 @@ def test_read_compute_send_boundary_moves_with_the_servo():
     """Read-compute-send boundary (100 Hz robot, 10 ms each way, smooth following): 10 Hz at 10 rad/s,
     20 Hz at 25 rad/s, 25 Hz at 50 rad/s on the rates 1, 2, 4, 5, 10, 20, 25, 50 Hz."""
     rates = [1, 2, 4, 5, 10, 20, 25, 50]
-    bounds = [diagram_boundary_hz(100.0, 0.01, 0.01, 0.002, w, f_p_values=rates, link_latency=False)
-              for w in (10.0, 25.0, 50.0)]
+    bounds = [
+        diagram_boundary_hz(100.0, 0.01, 0.01, 0.002, w, f_p_values=rates, link_latency=False)
+        for w in (10.0, 25.0, 50.0)
+    ]
     assert bounds == [10.0, 20.0, 25.0]
 
 
@@ -338,16 +375,22 @@ def test_following_matters_only_for_a_slower_sender():
     """At f_p >= f_r the guard follows tick by tick, so switching the following off changes nothing."""
     for f_p in (100.0, 1000.0):
         assert diagram_spectral_radius(f_p, 100.0, 0.01, 0.01, 0.002, 25.0) == pytest.approx(
-            diagram_spectral_radius(f_p, 100.0, 0.01, 0.01, 0.002, 25.0, follow=False), rel=1e-12)
-    assert diagram_spectral_radius(20.0, 100.0, 0.01, 0.01, 0.002, 25.0, link_latency=False) > \
-        diagram_spectral_radius(20.0, 100.0, 0.01, 0.01, 0.002, 25.0, link_latency=False, follow=False)
+            diagram_spectral_radius(f_p, 100.0, 0.01, 0.01, 0.002, 25.0, follow=False), rel=1e-12
+        )
+    assert diagram_spectral_radius(20.0, 100.0, 0.01, 0.01, 0.002, 25.0, link_latency=False) > diagram_spectral_radius(
+        20.0, 100.0, 0.01, 0.01, 0.002, 25.0, link_latency=False, follow=False
+    )
 
 
 def test_diagram_model_bad_parameters_raise():
     """The diagram model names its bad inputs."""
-    for kwargs, field in ((dict(f_p=0.0), "f_p"), (dict(omega=-1.0), "omega"), (dict(guard_latency_s=0.5), "guard"),
-                          (dict(command_delay_s=np.nan), "command_delay_s"),
-                          (dict(joint_feedback="x"), "joint_feedback")):
+    for kwargs, field in (
+        (dict(f_p=0.0), "f_p"),
+        (dict(omega=-1.0), "omega"),
+        (dict(guard_latency_s=0.5), "guard"),
+        (dict(command_delay_s=np.nan), "command_delay_s"),
+        (dict(joint_feedback="x"), "joint_feedback"),
+    ):
         args = dict(f_p=10.0, f_r=100.0, command_delay_s=0.01, feedback_delay_s=0.01, guard_latency_s=0.002)
         args.update(kwargs)
         with pytest.raises(ConfigurationError, match=field):
@@ -355,6 +398,7 @@ def test_diagram_model_bad_parameters_raise():
 
 
 # --- the Drake diagram against the diagram model -----------------------------------
+
 
 @pytest.fixture(scope="module")
 def low_rate_runs():
@@ -414,7 +458,7 @@ def test_feedforward_servo_overshoots_and_its_peak_gain_is_1_27():
     from scipy import signal
 
     omega = 25.0
-    servo = signal.lti([2 * omega, omega ** 2], [1.0, 2 * omega, omega ** 2])
+    servo = signal.lti([2 * omega, omega**2], [1.0, 2 * omega, omega**2])
     t = np.linspace(0.0, 40.0 / omega, 400_001)
     _, step = signal.step(servo, T=t)
     _, impulse = signal.impulse(servo, T=t)

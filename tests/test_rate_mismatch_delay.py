@@ -37,8 +37,7 @@ class RampSource(LeafSystem):
         super().__init__()
         self._scale = np.arange(1.0, size + 1.0)
         self._nan_windows = tuple(nan_windows)
-        self.DeclareVectorOutputPort("ramp", BasicVector(size), self._calc,
-                                     prerequisites_of_calc={self.time_ticket()})
+        self.DeclareVectorOutputPort("ramp", BasicVector(size), self._calc, prerequisites_of_calc={self.time_ticket()})
 
     def _calc(self, context, output):
         t = context.get_time()
@@ -71,9 +70,18 @@ def _midpoints(rate_hz: float, count: int, offset_s: float = 0.0) -> np.ndarray:
     return offset_s + (np.arange(count) + 0.5) / rate_hz
 
 
-def _reference_send_times(*, sender_rate_hz, receiver_rate_hz, delay_s=0.0, jitter_s=0.0,
-                          loss_probability=0.0, seed=0, offset_s=0.0, times,
-                          nan_windows=()):
+def _reference_send_times(
+    *,
+    sender_rate_hz,
+    receiver_rate_hz,
+    delay_s=0.0,
+    jitter_s=0.0,
+    loss_probability=0.0,
+    seed=0,
+    offset_s=0.0,
+    times,
+    nan_windows=(),
+):
     """Brute force: send time of the packet on the output at each time (NaN: none yet).
 
     Keeps every packet in a list (no ring buffer) and replays the receiver ticks.
@@ -88,14 +96,15 @@ def _reference_send_times(*, sender_rate_hz, receiver_rate_hz, delay_s=0.0, jitt
         if loss_draw < loss_probability:
             continue
         packets.append((send, send + delay_s + jitter_s * jitter_draw))
-    ticks = [offset_s + m / receiver_rate_hz
-             for m in range(int((t_end - offset_s) * receiver_rate_hz) + 2)]
+    ticks = [offset_s + m / receiver_rate_hz for m in range(int((t_end - offset_s) * receiver_rate_hz) + 2)]
     delivered_after_tick = []
     last = -math.inf
     for tick in ticks:
-        arrived = [send for send, arrival in packets
-                   if arrival <= tick + TIME_TOLERANCE_S and send < tick - TIME_TOLERANCE_S
-                   and send > last]
+        arrived = [
+            send
+            for send, arrival in packets
+            if arrival <= tick + TIME_TOLERANCE_S and send < tick - TIME_TOLERANCE_S and send > last
+        ]
         if arrived:
             last = max(arrived)
         delivered_after_tick.append(last)
@@ -142,8 +151,7 @@ def test_packet_uniforms_pure_bounded_and_uniform():
     assert abs(np.mean(draws[:, 0] < 0.3) - 0.3) < 0.01
 
 
-@given(delay=st.floats(0, 0.05), jitter=st.floats(0, 0.05),
-       rate=st.sampled_from([50.0, 100.0, 333.0, 1000.0, 2000.0]))
+@given(delay=st.floats(0, 0.05), jitter=st.floats(0, 0.05), rate=st.sampled_from([50.0, 100.0, 333.0, 1000.0, 2000.0]))
 def test_ring_capacity_covers_packets_in_flight(delay, jitter, rate):
     """The ring holds every sender tick within delay + jitter of a receiver tick, plus one."""
     capacity = ring_capacity(delay, jitter, rate)
@@ -156,8 +164,8 @@ def test_select_delivery_rules():
     """select_delivery takes the newest arrived, strictly earlier, not-yet-delivered packet."""
     send = np.array([0.0, 0.1, 0.2, 0.3, -np.inf])
     arrival = np.array([0.05, 0.35, 0.25, 0.3, np.inf])
-    assert select_delivery(send, arrival, -np.inf, 0.3) == 2     # 0.1 not arrived, 0.3 same tick
-    assert select_delivery(send, arrival, 0.2, 0.3) == -1         # nothing newer than 0.2
+    assert select_delivery(send, arrival, -np.inf, 0.3) == 2  # 0.1 not arrived, 0.3 same tick
+    assert select_delivery(send, arrival, 0.2, 0.3) == -1  # nothing newer than 0.2
     assert select_delivery(send, arrival, 0.2, 0.36) == 3
     assert select_delivery(send, arrival, -np.inf, 0.04) == -1
     assert select_delivery(send, arrival, -np.inf, 0.05 - TIME_TOLERANCE_S / 2) == 0
@@ -171,8 +179,7 @@ def test_ports_names_and_sizes():
     link = _link(3, sender_rate_hz=100.0, receiver_rate_hz=50.0)
     assert link.num_input_ports() == 1
     assert link.GetInputPort("input").size() == 3
-    sizes = {"output": 3, "age": 1, "delivered_count": 1, "lost_count": 1,
-             "rejected_count": 1}
+    sizes = {"output": 3, "age": 1, "delivered_count": 1, "lost_count": 1, "rejected_count": 1}
     assert link.num_output_ports() == len(sizes)
     for name, size in sizes.items():
         assert link.GetOutputPort(name).size() == size
@@ -232,10 +239,8 @@ def test_equal_rates_pure_delay_rounds_up_to_receiver_grid(delay_periods):
     expected = np.where(tick_index >= lag, (tick_index - lag) * period, INITIAL)
     np.testing.assert_allclose(samples["output"][:, 0], expected, atol=READ_EARLY)
     delivered = tick_index >= lag
-    np.testing.assert_allclose(samples["age"][delivered, 0], (lag + 0.5) * period,
-                               atol=1e-12)
-    np.testing.assert_array_equal(samples["delivered_count"][:, 0],
-                                  np.maximum(tick_index - lag + 1, 0))
+    np.testing.assert_allclose(samples["age"][delivered, 0], (lag + 0.5) * period, atol=1e-12)
+    np.testing.assert_array_equal(samples["delivered_count"][:, 0], np.maximum(tick_index - lag + 1, 0))
 
 
 @pytest.mark.parametrize("lag", [1, 2, 4])
@@ -246,12 +251,10 @@ def test_equal_rates_match_drake_discrete_time_delay(lag):
     period = 1.0 / rate
     for delay in (lag * period, (lag - 0.5) * period):
         builder = DiagramBuilder()
-        wave = builder.AddSystem(Sine(amplitudes=[1.0, 0.3], frequencies=[3.0, 7.0],
-                                      phases=[0.2, 1.0]))
+        wave = builder.AddSystem(Sine(amplitudes=[1.0, 0.3], frequencies=[3.0, 7.0], phases=[0.2, 1.0]))
         sine = builder.AddSystem(ZeroOrderHold(period / 4, 2))
         builder.Connect(wave.get_output_port(0), sine.get_input_port())
-        link = builder.AddSystem(RateMismatchDelay(
-            2, sender_rate_hz=rate, receiver_rate_hz=rate, delay_s=delay))
+        link = builder.AddSystem(RateMismatchDelay(2, sender_rate_hz=rate, receiver_rate_hz=rate, delay_s=delay))
         reference = builder.AddSystem(DiscreteTimeDelay(period, lag, 2))
         builder.Connect(sine.get_output_port(0), link.get_input_port())
         builder.Connect(sine.get_output_port(0), reference.get_input_port())
@@ -261,9 +264,11 @@ def test_equal_rates_match_drake_discrete_time_delay(lag):
         reference_context = reference.GetMyContextFromRoot(root)
         for t in _midpoints(rate, count):
             simulator.AdvanceTo(t)
-            np.testing.assert_allclose(link.get_output_port(0).Eval(link_context),
-                                       reference.get_output_port().Eval(reference_context),
-                                       atol=1e-12)
+            np.testing.assert_allclose(
+                link.get_output_port(0).Eval(link_context),
+                reference.get_output_port().Eval(reference_context),
+                atol=1e-12,
+            )
 
 
 def test_trajectory_source_input_zero_delay_is_hold_plus_one_sample():
@@ -316,8 +321,7 @@ def test_receiver_offset_shifts_the_receiver_grid():
 def test_jitter_keeps_age_within_bounds():
     """Jitter: age in [delay, delay + jitter + T_s] at delivery, + T_r more while held."""
     sender_rate, receiver_rate, delay, jitter = 1000.0, 250.0, 0.005, 0.004
-    link = _link(sender_rate_hz=sender_rate, receiver_rate_hz=receiver_rate,
-                 delay_s=delay, jitter_s=jitter, seed=3)
+    link = _link(sender_rate_hz=sender_rate, receiver_rate_hz=receiver_rate, delay_s=delay, jitter_s=jitter, seed=3)
     ticks = np.arange(5, 75) / receiver_rate
     just_after = ticks + 2 * LINK_SHIFT_S  # deliveries happen LINK_SHIFT_S after the tick
     just_before_next = ticks + 1 / receiver_rate - 1e-6
@@ -337,8 +341,7 @@ def test_jitter_keeps_age_within_bounds():
 
 def test_jitter_matches_brute_force_reference():
     """Jitter and reordering: the output matches an unbuffered brute-force replay."""
-    params = dict(sender_rate_hz=2000.0, receiver_rate_hz=300.0, delay_s=0.002,
-                  jitter_s=0.006, seed=11)
+    params = dict(sender_rate_hz=2000.0, receiver_rate_hz=300.0, delay_s=0.002, jitter_s=0.006, seed=11)
     times = _midpoints(300.0, 40)
     samples = _run(_link(**params), times)
     expected = _expected_output(_reference_send_times(times=times, **params))
@@ -377,28 +380,38 @@ def test_nan_samples_are_never_sent():
     samples = _run(link, times, source=RampSource(2, windows))
     assert np.all(np.isfinite(samples["output"]))
     assert np.all(np.isfinite(samples["age"]))
-    assert samples["rejected_count"][-1, 0] == 3   # sender ticks 0.02, 0.03, 0.04
-    expected = _expected_output(_reference_send_times(
-        sender_rate_hz=100.0, receiver_rate_hz=100.0, times=times, nan_windows=windows))
+    assert samples["rejected_count"][-1, 0] == 3  # sender ticks 0.02, 0.03, 0.04
+    expected = _expected_output(
+        _reference_send_times(sender_rate_hz=100.0, receiver_rate_hz=100.0, times=times, nan_windows=windows)
+    )
     np.testing.assert_allclose(samples["output"][:, 0], expected, atol=READ_EARLY)
-    np.testing.assert_allclose(samples["output"][3:6, 0], 0.01, atol=READ_EARLY)   # held
-    np.testing.assert_allclose(samples["output"][:, 1],
-                               np.where(expected == INITIAL, INITIAL, 2 * expected),
-                               atol=2 * READ_EARLY)
+    np.testing.assert_allclose(samples["output"][3:6, 0], 0.01, atol=READ_EARLY)  # held
+    np.testing.assert_allclose(
+        samples["output"][:, 1], np.where(expected == INITIAL, INITIAL, 2 * expected), atol=2 * READ_EARLY
+    )
 
 
 @settings(max_examples=20, deadline=None)
-@given(sender_rate=st.sampled_from([50.0, 100.0, 250.0, 1000.0]),
-       receiver_rate=st.sampled_from([40.0, 100.0, 300.0, 1000.0]),
-       delay=st.floats(0.0, 0.03), jitter=st.floats(0.0, 0.03),
-       loss=st.sampled_from([0.0, 0.2, 0.6]), seed=st.integers(0, 2**32),
-       offset_fraction=st.floats(0.0, 0.99))
-def test_matches_brute_force_reference(sender_rate, receiver_rate, delay, jitter, loss,
-                                       seed, offset_fraction):
+@given(
+    sender_rate=st.sampled_from([50.0, 100.0, 250.0, 1000.0]),
+    receiver_rate=st.sampled_from([40.0, 100.0, 300.0, 1000.0]),
+    delay=st.floats(0.0, 0.03),
+    jitter=st.floats(0.0, 0.03),
+    loss=st.sampled_from([0.0, 0.2, 0.6]),
+    seed=st.integers(0, 2**32),
+    offset_fraction=st.floats(0.0, 0.99),
+)
+def test_matches_brute_force_reference(sender_rate, receiver_rate, delay, jitter, loss, seed, offset_fraction):
     """Any rates, delay, jitter, loss, seed and offset: output equals the brute-force replay."""
-    params = dict(sender_rate_hz=sender_rate, receiver_rate_hz=receiver_rate, delay_s=delay,
-                  jitter_s=jitter, loss_probability=loss, seed=seed,
-                  offset_s=offset_fraction / receiver_rate)
+    params = dict(
+        sender_rate_hz=sender_rate,
+        receiver_rate_hz=receiver_rate,
+        delay_s=delay,
+        jitter_s=jitter,
+        loss_probability=loss,
+        seed=seed,
+        offset_s=offset_fraction / receiver_rate,
+    )
     times = _midpoints(receiver_rate, min(30, int(0.1 * receiver_rate)), params["offset_s"])
     samples = _run(_link(**params), times)
     expected = _expected_output(_reference_send_times(times=times, **params))
@@ -413,28 +426,31 @@ def test_matches_brute_force_reference(sender_rate, receiver_rate, delay, jitter
 _GOOD = dict(sender_rate_hz=100.0, receiver_rate_hz=100.0)
 
 
-@pytest.mark.parametrize("size, overrides, field", [
-    (0, {}, "size"),
-    (2.0, {}, "size"),
-    (True, {}, "size"),
-    (1, {"sender_rate_hz": 0.0}, "sender_rate_hz"),
-    (1, {"sender_rate_hz": math.inf}, "sender_rate_hz"),
-    (1, {"sender_rate_hz": math.nan}, "sender_rate_hz"),
-    (1, {"receiver_rate_hz": -5.0}, "receiver_rate_hz"),
-    (1, {"receiver_rate_hz": "100"}, "receiver_rate_hz"),
-    (1, {"delay_s": -1e-3}, "delay_s"),
-    (1, {"delay_s": math.nan}, "delay_s"),
-    (1, {"jitter_s": -1e-3}, "jitter_s"),
-    (1, {"jitter_s": math.inf}, "jitter_s"),
-    (1, {"loss_probability": 1.0}, "loss_probability"),
-    (1, {"loss_probability": -0.1}, "loss_probability"),
-    (1, {"seed": -1}, "seed"),
-    (1, {"seed": 1.5}, "seed"),
-    (1, {"offset_s": -0.001}, "offset_s"),
-    (2, {"initial_value": [1.0]}, "initial_value"),
-    (2, {"initial_value": [1.0, math.nan]}, "initial_value"),
-    (2, {"initial_value": ["a", "b"]}, "initial_value"),
-])
+@pytest.mark.parametrize(
+    "size, overrides, field",
+    [
+        (0, {}, "size"),
+        (2.0, {}, "size"),
+        (True, {}, "size"),
+        (1, {"sender_rate_hz": 0.0}, "sender_rate_hz"),
+        (1, {"sender_rate_hz": math.inf}, "sender_rate_hz"),
+        (1, {"sender_rate_hz": math.nan}, "sender_rate_hz"),
+        (1, {"receiver_rate_hz": -5.0}, "receiver_rate_hz"),
+        (1, {"receiver_rate_hz": "100"}, "receiver_rate_hz"),
+        (1, {"delay_s": -1e-3}, "delay_s"),
+        (1, {"delay_s": math.nan}, "delay_s"),
+        (1, {"jitter_s": -1e-3}, "jitter_s"),
+        (1, {"jitter_s": math.inf}, "jitter_s"),
+        (1, {"loss_probability": 1.0}, "loss_probability"),
+        (1, {"loss_probability": -0.1}, "loss_probability"),
+        (1, {"seed": -1}, "seed"),
+        (1, {"seed": 1.5}, "seed"),
+        (1, {"offset_s": -0.001}, "offset_s"),
+        (2, {"initial_value": [1.0]}, "initial_value"),
+        (2, {"initial_value": [1.0, math.nan]}, "initial_value"),
+        (2, {"initial_value": ["a", "b"]}, "initial_value"),
+    ],
+)
 def test_bad_parameters_raise_configuration_error(size, overrides, field):
     """Each invalid parameter raises ConfigurationError naming that field."""
     with pytest.raises(ConfigurationError, match=field):
@@ -443,41 +459,57 @@ def test_bad_parameters_raise_configuration_error(size, overrides, field):
 
 def test_initial_value_is_the_output_before_first_delivery():
     """Before any delivery the output is initial_value and the age is the time since 0."""
-    link = RateMismatchDelay(2, sender_rate_hz=10.0, receiver_rate_hz=10.0, delay_s=0.5,
-                             initial_value=(0.3, -0.7))
+    link = RateMismatchDelay(2, sender_rate_hz=10.0, receiver_rate_hz=10.0, delay_s=0.5, initial_value=(0.3, -0.7))
     samples = _run(link, [0.05, 0.25])
     np.testing.assert_array_equal(samples["output"], [[0.3, -0.7], [0.3, -0.7]])
     np.testing.assert_allclose(samples["age"][:, 0], [0.05, 0.25])
     np.testing.assert_array_equal(samples["delivered_count"][:, 0], [0, 0])
 
 
-@pytest.mark.parametrize("sender_hz, receiver_hz, delay_s, loss", [
-    (1000.0, 100.0, 0.0, 0.0),
-    (1000.0, 100.0, 0.0033, 0.0),
-    (1000.0, 100.0, 0.01, 0.0),
-    (100.0, 1000.0, 0.0, 0.0),
-    (100.0, 1000.0, 0.0102, 0.0),
-    (100.0, 1000.0, 0.01, 0.3),
-    (1000.0, 100.0, 0.01, 0.3),  # loss: every tick stays scheduled
-])
+@pytest.mark.parametrize(
+    "sender_hz, receiver_hz, delay_s, loss",
+    [
+        (1000.0, 100.0, 0.0, 0.0),
+        (1000.0, 100.0, 0.0033, 0.0),
+        (1000.0, 100.0, 0.01, 0.0),
+        (100.0, 1000.0, 0.0, 0.0),
+        (100.0, 1000.0, 0.0102, 0.0),
+        (100.0, 1000.0, 0.01, 0.3),
+        (1000.0, 100.0, 0.01, 0.3),  # loss: every tick stays scheduled
+    ],
+)
 def test_skipped_ticks_change_nothing(sender_hz, receiver_hz, delay_s, loss):
     """Scheduling only the ticks that can change the output gives the same output, age and counts."""
     traces = []
     for every_tick in (True, False):
         builder = DiagramBuilder()
         source = builder.AddSystem(RampSource(2))
-        link = builder.AddSystem(RateMismatchDelay(2, sender_rate_hz=sender_hz, receiver_rate_hz=receiver_hz,
-                                                   delay_s=delay_s, loss_probability=loss, seed=3,
-                                                   every_tick=every_tick))
+        link = builder.AddSystem(
+            RateMismatchDelay(
+                2,
+                sender_rate_hz=sender_hz,
+                receiver_rate_hz=receiver_hz,
+                delay_s=delay_s,
+                loss_probability=loss,
+                seed=3,
+                every_tick=every_tick,
+            )
+        )
         builder.Connect(source.get_output_port(0), link.get_input_port())
         simulator = Simulator(builder.Build())
         context = link.GetMyContextFromRoot(simulator.get_context())
         trace = []
         for k in range(1, 400):
             simulator.AdvanceTo(k * 0.00125 + 0.0003)  # off every tick grid
-            trace.append(np.concatenate([link.GetOutputPort("output").Eval(context),
-                                         link.GetOutputPort("age").Eval(context),
-                                         link.GetOutputPort("delivered_count").Eval(context)]))
+            trace.append(
+                np.concatenate(
+                    [
+                        link.GetOutputPort("output").Eval(context),
+                        link.GetOutputPort("age").Eval(context),
+                        link.GetOutputPort("delivered_count").Eval(context),
+                    ]
+                )
+            )
         traces.append(np.array(trace))
     # Thinned senders read this continuous ramp 1 us early (slope <= 2): values differ by 2e-6 at most.
     np.testing.assert_allclose(traces[0], traces[1], rtol=0, atol=2.01e-6)

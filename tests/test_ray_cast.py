@@ -1,4 +1,5 @@
-"""The closed-form ray casts (numerics/ray_cast.py) against hand-derived hits, Drake's signed distance and invariants."""
+"""The closed-form ray casts (numerics/ray_cast.py) against hand-derived hits, Drake's signed distance and
+invariants."""
 
 import math
 
@@ -24,7 +25,8 @@ def test_box_face_hit_is_the_gap_over_the_cosine():
     """A ray at angle a to a face's normal, from h in front of it, meets it after h / cos(a)."""
     a = math.radians(30.0)
     assert ray_box([0.0, 0.0, 1.0], [math.sin(a), 0.0, -math.cos(a)], [0.5, 0.5, 0.2]) == pytest.approx(
-        0.8 / math.cos(a), rel=1e-12)
+        0.8 / math.cos(a), rel=1e-12
+    )
 
 
 def test_box_missed_pointing_away_or_beside():
@@ -72,8 +74,12 @@ def _scene_graph_distance(shape, point):
 
 
 @settings(max_examples=40, deadline=None)
-@given(st.tuples(finite, finite, finite), st.tuples(finite, finite, finite), st.tuples(size, size, size),
-       st.sampled_from(["box", "sphere", "cylinder"]))
+@given(
+    st.tuples(finite, finite, finite),
+    st.tuples(finite, finite, finite),
+    st.tuples(size, size, size),
+    st.sampled_from(["box", "sphere", "cylinder"]),
+)
 def test_a_hit_lies_on_the_surface_and_no_nearer_point_is_inside(origin, direction, extents, kind):
     """Where the ray hits, Drake's signed distance is 0; at the origin it is no more than the hit distance."""
     u = np.asarray(direction)
@@ -81,9 +87,11 @@ def test_a_hit_lies_on_the_surface_and_no_nearer_point_is_inside(origin, directi
         return
     u = unit(u)
     p = np.asarray(origin)
-    shape, parameters = {"box": (Box(*(2 * np.asarray(extents))), extents),
-                         "sphere": (Sphere(extents[0]), extents[:1]),
-                         "cylinder": (Cylinder(extents[0], extents[1]), extents[:2])}[kind]
+    shape, parameters = {
+        "box": (Box(*(2 * np.asarray(extents))), extents),
+        "sphere": (Sphere(extents[0]), extents[:1]),
+        "cylinder": (Cylinder(extents[0], extents[1]), extents[:2]),
+    }[kind]
     t = ray_hit(kind, parameters, p, u)
     phi_origin = _scene_graph_distance(shape, p)
     if t == math.inf:
@@ -98,7 +106,8 @@ def test_a_hit_lies_on_the_surface_and_no_nearer_point_is_inside(origin, directi
 @settings(max_examples=60, deadline=None)
 @given(st.tuples(finite, finite, finite), st.tuples(size, size, size), st.floats(0.1, 3.0))
 def test_a_ray_at_the_centre_from_outside_always_hits(origin, extents, scale):
-    """A ray aimed at the centre of a box from outside it hits, no farther than the centre; scaling the scene scales t."""
+    """A ray aimed at the centre of a box from outside it hits, no farther than the centre; scaling the scene scales
+    t."""
     p = np.asarray(origin)
     if np.all(np.abs(p) <= extents):
         return
@@ -109,11 +118,17 @@ def test_a_ray_at_the_centre_from_outside_always_hits(origin, extents, scale):
 
 
 @settings(max_examples=50, deadline=None)
-@given(st.lists(st.tuples(st.tuples(finite, finite, finite), st.tuples(finite, finite, finite), st.tuples(size, size, size)),
-                min_size=1, max_size=6))
+@given(
+    st.lists(
+        st.tuples(st.tuples(finite, finite, finite), st.tuples(finite, finite, finite), st.tuples(size, size, size)),
+        min_size=1,
+        max_size=6,
+    )
+)
 def test_the_vectorized_box_cast_equals_the_scalar_one(rays):
     """ray_boxes gives ray_box's distance for each row, axis-parallel directions included."""
     from drake_baxter.numerics.ray_cast import ray_boxes
+
     p = np.array([r[0] for r in rays])
     u = np.array([r[1] for r in rays])
     u[:, 0] = np.where(np.abs(u[:, 0]) < 0.5, 0.0, u[:, 0])  # some exactly parallel to a slab

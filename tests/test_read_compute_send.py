@@ -64,15 +64,25 @@ def test_the_thesiss_remedy_works_where_the_diagram_model_says(base, haptic_hz, 
     radius = diagram_spectral_radius(**diagram_loop_arguments(scenario))
     assert (radius < 0.97) if stable else (radius > 1.03)  # clear of the margin, where the plant decides
     assert diagram_stable(scenario) is stable
-    row = run_one(dict(base=base, haptic_hz=haptic_hz, robot_hz=100.0, delay_ms=10.0, fix="read_compute_send",
-                       duration_s=4.0, tau=0.1))
+    row = run_one(
+        dict(
+            base=base,
+            haptic_hz=haptic_hz,
+            robot_hz=100.0,
+            delay_ms=10.0,
+            fix="read_compute_send",
+            duration_s=4.0,
+            tau=0.1,
+        )
+    )
     assert row["error"] == ""
     lost = row["diverged"] or row["vibrating"]
     assert lost is not stable
     if stable:
         assert row["max_tracking_error_m"] < 0.1 * DIVERGED_TRACKING_ERROR_M
-        as_built = run_one(dict(base=base, haptic_hz=haptic_hz, robot_hz=100.0, delay_ms=10.0, fix="none",
-                                duration_s=4.0, tau=0.1))
+        as_built = run_one(
+            dict(base=base, haptic_hz=haptic_hz, robot_hz=100.0, delay_ms=10.0, fix="none", duration_s=4.0, tau=0.1)
+        )
         assert as_built["diverged"] and as_built["diagram_stable"] is False
 
 

@@ -22,9 +22,11 @@ finite = st.one_of(st.just(0.0), st.floats(1e-6, 10.0), st.floats(-10.0, -1e-6))
 def jacobians(m=6, n=7):
     """Random m x n matrices, including rank-deficient ones (a product through a thin middle)."""
     full = arrays(float, (m, n), elements=finite)
-    thin = st.integers(0, m - 1).flatmap(
-        lambda r: st.tuples(arrays(float, (m, r), elements=finite), arrays(float, (r, n), elements=finite))
-    ).map(lambda ab: ab[0] @ ab[1])
+    thin = (
+        st.integers(0, m - 1)
+        .flatmap(lambda r: st.tuples(arrays(float, (m, r), elements=finite), arrays(float, (r, n), elements=finite)))
+        .map(lambda ab: ab[0] @ ab[1])
+    )
     return st.one_of(full, thin)
 
 
@@ -127,8 +129,9 @@ def test_sr_damping_values_and_continuity_at_threshold():
     assert 0.0 < below < 1e-18
 
 
-@pytest.mark.parametrize("w, w0, k0", [(0.1, 0.0, 1.0), (0.1, -1.0, 1.0), (0.1, 1.0, -1.0),
-                                       (0.1, np.nan, 1.0), (0.1, 1.0, np.inf)])
+@pytest.mark.parametrize(
+    "w, w0, k0", [(0.1, 0.0, 1.0), (0.1, -1.0, 1.0), (0.1, 1.0, -1.0), (0.1, np.nan, 1.0), (0.1, 1.0, np.inf)]
+)
 def test_sr_damping_rejects_bad_parameters(w, w0, k0):
     """w0 <= 0, k0 < 0 or non-finite parameters raise ConfigurationError."""
     with pytest.raises(ConfigurationError):
@@ -160,8 +163,11 @@ def test_redundancy_params_validation():
 @given(arrays(float, (6, 7), elements=finite))
 def test_sr_inverse_at_zero_damping_is_pseudoinverse(J):
     """k = 0 gives np.linalg.pinv(J, rcond=PINV_RCOND), for full-rank and singular J alike."""
-    np.testing.assert_allclose(rd.sr_inverse(J, 0.0), np.linalg.pinv(J, rcond=rd.PINV_RCOND),
-                               atol=1e-8 * max(1.0, np.abs(np.linalg.pinv(J, rcond=rd.PINV_RCOND)).max()))
+    np.testing.assert_allclose(
+        rd.sr_inverse(J, 0.0),
+        np.linalg.pinv(J, rcond=rd.PINV_RCOND),
+        atol=1e-8 * max(1.0, np.abs(np.linalg.pinv(J, rcond=rd.PINV_RCOND)).max()),
+    )
 
 
 def test_sr_inverse_of_singular_matrix_is_finite_pseudoinverse():
@@ -241,9 +247,13 @@ def test_wln_with_unit_weights_equals_unweighted(J, k):
 
 
 @FAST
-@given(arrays(float, (6, 7), elements=st.floats(-1.0, 1.0)).filter(
-    lambda J: np.linalg.svd(J, compute_uv=False)[-1] > 0.05),
-       arrays(float, 7, elements=st.floats(1.0, 1e3)), arrays(float, 6, elements=finite))
+@given(
+    arrays(float, (6, 7), elements=st.floats(-1.0, 1.0)).filter(
+        lambda J: np.linalg.svd(J, compute_uv=False)[-1] > 0.05
+    ),
+    arrays(float, 7, elements=st.floats(1.0, 1e3)),
+    arrays(float, 6, elements=finite),
+)
 def test_wln_matches_closed_form_and_tracks_twist(J, weights, x):
     """With finite weights and k = 0 the result is W^-1 J^T (J W^-1 J^T)^-1 x (3.27) and J qdot = x."""
     Winv = np.diag(1.0 / weights)
@@ -254,8 +264,7 @@ def test_wln_matches_closed_form_and_tracks_twist(J, weights, x):
 
 
 @FAST
-@given(jacobians(), st.sets(st.integers(0, 6), max_size=7), st.floats(0.0, 1.0),
-       arrays(float, 6, elements=finite))
+@given(jacobians(), st.sets(st.integers(0, 6), max_size=7), st.floats(0.0, 1.0), arrays(float, 6, elements=finite))
 def test_wln_frozen_joints_have_exactly_zero_rate(J, frozen, k, x):
     """An infinite weight gives its joint exactly zero rate; with all frozen the inverse is zero (7x6)."""
     weights = np.ones(7)
@@ -369,18 +378,21 @@ def test_gradient_rejects_bad_limits():
 ONE_LO, ONE_HI = np.array([-1.0]), np.array([1.0])
 
 
-@pytest.mark.parametrize("q, q_prev, code, weight", [
-    (0.8, 0.7, 1, "criterion"),   # inside, towards the upper limit
-    (-0.8, -0.7, 1, "criterion"),  # inside, towards the lower limit
-    (0.7, 0.8, 2, 1.0),           # inside, away from the limit
-    (-0.2, 0.3, 2, 1.0),          # crossed mid-range, now nearer the middle
-    (1.2, 1.1, 3, np.inf),        # outside, further out
-    (1.0, 0.9, 3, np.inf),        # on the limit counts as outside
-    (1.1, 1.2, 4, 1.0),           # outside, coming back
-    (-1.1, -1.2, 4, 1.0),
-    (0.5, 0.5, 1, "criterion"),   # no motion: penalised (Chan and Dubey's >=)
-    (1.0, 1.0, 3, np.inf),        # resting on the limit: frozen (the thesis's test-3 lock)
-])
+@pytest.mark.parametrize(
+    "q, q_prev, code, weight",
+    [
+        (0.8, 0.7, 1, "criterion"),  # inside, towards the upper limit
+        (-0.8, -0.7, 1, "criterion"),  # inside, towards the lower limit
+        (0.7, 0.8, 2, 1.0),  # inside, away from the limit
+        (-0.2, 0.3, 2, 1.0),  # crossed mid-range, now nearer the middle
+        (1.2, 1.1, 3, np.inf),  # outside, further out
+        (1.0, 0.9, 3, np.inf),  # on the limit counts as outside
+        (1.1, 1.2, 4, 1.0),  # outside, coming back
+        (-1.1, -1.2, 4, 1.0),
+        (0.5, 0.5, 1, "criterion"),  # no motion: penalised (Chan and Dubey's >=)
+        (1.0, 1.0, 3, np.inf),  # resting on the limit: frozen (the thesis's test-3 lock)
+    ],
+)
 def test_original_conditions_hand_built(q, q_prev, code, weight):
     """Alqasemi's four conditions give the expected code and weight on hand-built cases."""
     weights, codes = rd.original_condition_weights([q], [q_prev], ONE_LO, ONE_HI)
@@ -392,22 +404,25 @@ def test_original_conditions_hand_built(q, q_prev, code, weight):
 # --------------------------------------------------------------------------- new conditions (3.6.2.2)
 
 
-@pytest.mark.parametrize("q, q_fore, code, weight", [
-    (0.5, 0.6, 1, "criterion"),     # both inside, forecast nearer the upper limit
-    (-0.5, -0.6, 1, "criterion"),
-    (0.6, 0.5, 2, 1.0),             # forecast nearer mid-range
-    (1.0, 0.99, 2, 1.0),            # leaving the limit inwards
-    (1.3, 1.2, 2, 1.0),             # past the limit, coming back: 2 wins over 3
-    (0.99, 1.0, 3, np.inf),         # forecast on the limit
-    (0.99, 1.2, 3, np.inf),         # forecast past the limit
-    (1.2, 1.3, 3, np.inf),          # past and going further
-    (0.5, 0.5, 4, "criterion"),     # no motion, far from the limit
-    (0.98, 0.98, 4, "criterion"),   # no motion, just outside the 0.01 band
-    (0.995, 0.995, 5, np.inf),      # no motion inside the band
-    (-0.995, -0.995, 5, np.inf),
-    (1.0, 1.0, 3, np.inf),          # no motion on the limit: forecast on the limit
-    (-0.2, 0.2, 0, "criterion"),    # mirrored about mid-range: no condition applies
-])
+@pytest.mark.parametrize(
+    "q, q_fore, code, weight",
+    [
+        (0.5, 0.6, 1, "criterion"),  # both inside, forecast nearer the upper limit
+        (-0.5, -0.6, 1, "criterion"),
+        (0.6, 0.5, 2, 1.0),  # forecast nearer mid-range
+        (1.0, 0.99, 2, 1.0),  # leaving the limit inwards
+        (1.3, 1.2, 2, 1.0),  # past the limit, coming back: 2 wins over 3
+        (0.99, 1.0, 3, np.inf),  # forecast on the limit
+        (0.99, 1.2, 3, np.inf),  # forecast past the limit
+        (1.2, 1.3, 3, np.inf),  # past and going further
+        (0.5, 0.5, 4, "criterion"),  # no motion, far from the limit
+        (0.98, 0.98, 4, "criterion"),  # no motion, just outside the 0.01 band
+        (0.995, 0.995, 5, np.inf),  # no motion inside the band
+        (-0.995, -0.995, 5, np.inf),
+        (1.0, 1.0, 3, np.inf),  # no motion on the limit: forecast on the limit
+        (-0.2, 0.2, 0, "criterion"),  # mirrored about mid-range: no condition applies
+    ],
+)
 def test_forecast_conditions_hand_built(q, q_fore, code, weight):
     """The five new conditions give the expected code and weight (criterion at q_fore) on hand-built cases."""
     weights, codes = rd.forecast_condition_weights([q], [q_fore], ONE_LO, ONE_HI, band=0.01, equal_eps=1e-9)
@@ -419,8 +434,9 @@ def test_forecast_conditions_hand_built(q, q_fore, code, weight):
 
 def test_forecast_conditions_equal_tolerance():
     """A forecast within equal_eps of q counts as no motion (4/5); just beyond it, as motion."""
-    _, codes = rd.forecast_condition_weights([0.995, 0.995], [0.995 + 5e-10, 0.995 - 2e-9],
-                                             [-1.0, -1.0], [1.0, 1.0], band=0.01, equal_eps=1e-9)
+    _, codes = rd.forecast_condition_weights(
+        [0.995, 0.995], [0.995 + 5e-10, 0.995 - 2e-9], [-1.0, -1.0], [1.0, 1.0], band=0.01, equal_eps=1e-9
+    )
     np.testing.assert_array_equal(codes, [5, 2])
 
 
@@ -446,8 +462,9 @@ def test_forecast_step_is_unweighted_sr_step():
     """q_fore = q + J^*(q) twist dt with the unweighted SR inverse."""
     rng = np.random.default_rng(8)
     J, twist, q = rng.normal(size=(6, 7)), rng.normal(size=6), rng.normal(size=7)
-    np.testing.assert_allclose(rd.forecast_step(J, twist, q, 0.01, 0.05),
-                               q + damped_least_squares(J, 0.05, twist) * 0.01, rtol=1e-10)
+    np.testing.assert_allclose(
+        rd.forecast_step(J, twist, q, 0.01, 0.05), q + damped_least_squares(J, 0.05, twist) * 0.01, rtol=1e-10
+    )
     with pytest.raises(ConfigurationError, match="dt"):
         rd.forecast_step(J, twist, q, 0.0, 0.05)
     with pytest.raises(CommandError, match="twist"):
@@ -473,8 +490,7 @@ def test_safety_clamps_to_signed_velocity_limit():
 
 
 @FAST
-@given(arrays(float, 7, elements=st.floats(-5.0, 5.0)), arrays(float, 7, elements=st.floats(-1e6, 1e6)),
-       st.booleans())
+@given(arrays(float, 7, elements=st.floats(-5.0, 5.0)), arrays(float, 7, elements=st.floats(-1e6, 1e6)), st.booleans())
 def test_safety_output_within_velocity_limits(q, qdot, allow_return):
     """Safety-clamped rates are within the velocity limits, and zero where moving further past a limit."""
     out = rd.apply_safety(q, qdot, LO, HI, LIMITS.velocity, allow_return)
@@ -490,8 +506,12 @@ def test_safety_rejects_bad_speed_limits():
 
 # --------------------------------------------------------------------------- resolve_rates
 
-TWO_LINK_LIMITS = ArmLimits(lower=np.radians([-170.0, -170.0]), upper=np.radians([170.0, 170.0]),
-                            velocity=np.array([10.0, 10.0]), effort=np.array([1.0, 1.0]))
+TWO_LINK_LIMITS = ArmLimits(
+    lower=np.radians([-170.0, -170.0]),
+    upper=np.radians([170.0, 170.0]),
+    velocity=np.array([10.0, 10.0]),
+    effort=np.array([1.0, 1.0]),
+)
 
 
 def test_resolve_rates_two_link_pinv():
@@ -519,8 +539,7 @@ def test_resolve_rates_weighted_methods_with_unit_weights_equal_pinv():
     """With limits centred on q every Chan-Dubey weight is exactly 1, and "wln" equals "pinv"."""
     rng = np.random.default_rng(10)
     J, twist = rng.normal(size=(6, 7)), rng.normal(size=6)
-    limits = ArmLimits(lower=np.full(7, -2.0), upper=np.full(7, 2.0), velocity=LIMITS.velocity,
-                       effort=LIMITS.effort)
+    limits = ArmLimits(lower=np.full(7, -2.0), upper=np.full(7, 2.0), velocity=LIMITS.velocity, effort=LIMITS.effort)
     mid = np.zeros(7)
     a = rd.resolve_rates(J, twist, mid, mid, 0.01, limits, "wln")
     np.testing.assert_array_equal(a.weights, 1.0)
@@ -581,8 +600,12 @@ def test_registry_methods_and_their_rules():
 
 
 @FAST
-@given(st.lists(st.floats(0.0, 1.0), min_size=7, max_size=7), st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6),
-       st.floats(0.1, 20.0), st.booleans())
+@given(
+    st.lists(st.floats(0.0, 1.0), min_size=7, max_size=7),
+    st.lists(st.floats(-1.0, 1.0), min_size=6, max_size=6),
+    st.floats(0.1, 20.0),
+    st.booleans(),
+)
 def test_safety_resolve_never_crosses(fractions, twist_dir, gain, allow_return):
     """From inside the limits a forecast_new_safety_resolve step never ends past a limit or over a speed limit."""
     kinematics = pytest.importorskip("drake_baxter.numerics.kinematics")
@@ -616,8 +639,12 @@ def test_resolve_rates_rejects_bad_input():
 
 
 @FAST
-@given(jacobians(), arrays(float, 6, elements=finite), st.sampled_from(COMPILED_METHODS),
-       arrays(float, 7, elements=st.floats(-4.0, 4.0)))
+@given(
+    jacobians(),
+    arrays(float, 6, elements=finite),
+    st.sampled_from(COMPILED_METHODS),
+    arrays(float, 7, elements=st.floats(-4.0, 4.0)),
+)
 def test_every_method_finite_on_random_jacobians(J, twist, method, q):
     """Every method gives finite rates, weights >= 1 or inf, and zero rate for frozen joints, any finite J."""
     sol = rd.resolve_rates(J, twist, q, q, 0.005, LIMITS, method)
@@ -726,6 +753,7 @@ def test_rate_resolver_equals_resolve_rates():
     from drake_baxter.numerics.kinematics import BaxterArm
     from drake_baxter.numerics.redundancy import RateResolver, resolve_rates
     from drake_baxter.robot.baxter_spec import arm_limits
+
     limits = arm_limits()
     rng = np.random.default_rng(11)
     arm = BaxterArm("right")

@@ -75,20 +75,20 @@ def test_malformed_stale_and_reordered_joint_states_are_refused_and_counted():
     joint_filter(joint_state(names, good, stamp=clock.now))
     count, first = joint_filter.latest.take()
     assert count == 1
-    bad = [joint_state(names, good[:-1], stamp=clock.now + 0.01),                                # count
-           joint_state(names, good, good[:3], stamp=clock.now + 0.01),                           # velocities
-           joint_state([n for n in names if n != "right_w1"] + ["x"], good, stamp=clock.now + 0.01),  # names
-           joint_state(names[:-1] + ["right_s0"], good, stamp=clock.now + 0.01),                  # repeated
-           joint_state(names, [math.nan if n == "right_e1" else g for n, g in zip(names, good)],
-                       stamp=clock.now + 0.01),
-           joint_state(names, good, stamp=clock.now - 0.5),                                      # stale
-           joint_state(names, good, stamp=clock.now + 0.5),                                      # from the future
-           joint_state(names, good, stamp=clock.now)]                                            # not newer
+    bad = [
+        joint_state(names, good[:-1], stamp=clock.now + 0.01),  # count
+        joint_state(names, good, good[:3], stamp=clock.now + 0.01),  # velocities
+        joint_state([n for n in names if n != "right_w1"] + ["x"], good, stamp=clock.now + 0.01),  # names
+        joint_state(names[:-1] + ["right_s0"], good, stamp=clock.now + 0.01),  # repeated
+        joint_state(names, [math.nan if n == "right_e1" else g for n, g in zip(names, good)], stamp=clock.now + 0.01),
+        joint_state(names, good, stamp=clock.now - 0.5),  # stale
+        joint_state(names, good, stamp=clock.now + 0.5),  # from the future
+        joint_state(names, good, stamp=clock.now),
+    ]  # not newer
     for message in bad:
         joint_filter(message)
     assert joint_filter.latest.take() == (1, first)  # nothing forwarded
-    assert joint_filter.rejects == {"wrong_count": 2, "bad_names": 2, "non_finite": 1, "stale": 2,
-                                    "out_of_order": 1}
+    assert joint_filter.rejects == {"wrong_count": 2, "bad_names": 2, "non_finite": 1, "stale": 2, "out_of_order": 1}
     # A NaN in a joint of an arm not driven is not ours to refuse.
     left_nan = [math.nan if n == "left_e1" else g for n, g in zip(names, good)]
     clock.now += 0.01
@@ -113,8 +113,9 @@ def test_velocity_falls_back_to_the_difference_of_stamped_positions():
 def pose(p, wxyz=(1.0, 0.0, 0.0, 0.0)):
     message = PoseStamped()
     message.pose.position.x, message.pose.position.y, message.pose.position.z = p
-    (message.pose.orientation.w, message.pose.orientation.x, message.pose.orientation.y,
-     message.pose.orientation.z) = wxyz
+    (message.pose.orientation.w, message.pose.orientation.x, message.pose.orientation.y, message.pose.orientation.z) = (
+        wxyz
+    )
     return message
 
 
@@ -135,8 +136,11 @@ def test_driver_pose_maps_back_to_the_device_frame_as_the_driver_wrote_it(p_D, r
 
 def test_units_and_garbage_poses_are_refused():
     config = OmniRosConfig()
-    for message, reason in ((pose((0.0, math.nan, 0.0)), "non_finite"), (pose((0.0, 0.0, 0.0), (1, 1, 0, 0)), "bad_value"),
-                            (pose((45.0, 0.0, 0.0)), "out_of_reach")):  # 45 mm published as if metres
+    for message, reason in (
+        (pose((0.0, math.nan, 0.0)), "non_finite"),
+        (pose((0.0, 0.0, 0.0), (1, 1, 0, 0)), "bad_value"),
+        (pose((45.0, 0.0, 0.0)), "out_of_reach"),
+    ):  # 45 mm published as if metres
         with pytest.raises(messages.RosMessageError, match=reason):
             pose_in_device_frame(message, config)
     scaled = pose_in_device_frame(pose((45.0, 0.0, 0.0)), OmniRosConfig(position_scale=1e-3))[0]
@@ -145,8 +149,10 @@ def test_units_and_garbage_poses_are_refused():
 
 
 @settings(max_examples=30)
-@given(st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-0.05, 0.05)),
-                min_size=7, max_size=7), st.booleans())
+@given(
+    st.lists(st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.floats(-0.05, 0.05)), min_size=7, max_size=7),
+    st.booleans(),
+)
 def test_nothing_non_finite_reaches_the_haptic_source(values, grey):
     clock = Clock()
     stylus = OmniRosStylus("right", OmniRosConfig(), stale_s=0.2, clock=clock)
@@ -186,8 +192,10 @@ def test_a_stale_pose_releases_the_clutch_until_poses_flow_again(capsys):
 
 def test_topic_prefixes():
     assert parse_prefixes("", ["right"]) == {"right": "/right_device/phantom"}
-    assert parse_prefixes("left=/l/phantom", ["right", "left"]) == {"right": "/right_device/phantom",
-                                                                    "left": "/l/phantom"}
+    assert parse_prefixes("left=/l/phantom", ["right", "left"]) == {
+        "right": "/right_device/phantom",
+        "left": "/l/phantom",
+    }
     for bad in ("right", "middle=/x", "right=x/phantom", "right=/x/"):
         with pytest.raises(ConfigurationError, match="--omni-topics"):
             parse_prefixes(bad, ["right"])
@@ -216,14 +224,16 @@ def test_gripper_commands_follow_the_sdks_conventions_and_malformed_ones_are_ref
     inbox = gripper_bridge.EndEffectorInbox("right")
     inbox(sent)
     assert inbox.latest.take() == (1, ("go", 75.0))
-    for message in (end_effector_command("go", "{position: 20"),                 # not JSON
-                    end_effector_command("go", '{"position": NaN}'),              # Python's json reads NaN
-                    end_effector_command("go", '{"position": Infinity}'),
-                    end_effector_command("go", '{"position": 120.0}'),
-                    end_effector_command("go", '{"position": "50"}'),
-                    end_effector_command("go", "[50]"),
-                    end_effector_command("go"),
-                    end_effector_command("squeeze", '{"position": 0.0}')):
+    for message in (
+        end_effector_command("go", "{position: 20"),  # not JSON
+        end_effector_command("go", '{"position": NaN}'),  # Python's json reads NaN
+        end_effector_command("go", '{"position": Infinity}'),
+        end_effector_command("go", '{"position": 120.0}'),
+        end_effector_command("go", '{"position": "50"}'),
+        end_effector_command("go", "[50]"),
+        end_effector_command("go"),
+        end_effector_command("squeeze", '{"position": 0.0}'),
+    ):
         inbox(message)
     inbox(end_effector_command("configure", '{"velocity": 50.0}'))  # an SDK client's set-up: taken, ignored
     assert inbox.latest.take() == (1, ("go", 75.0))  # nothing refused or ignored forwarded
@@ -236,8 +246,12 @@ def test_the_fingers_are_picked_from_the_joint_states_by_their_official_names():
     clock = Clock()
     joint_filter = JointStateFilter(["right", "left"], max_age_s=0.2, clock=clock)
     names = robot_joint_names()
-    assert {"r_gripper_l_finger_joint", "r_gripper_r_finger_joint", "l_gripper_l_finger_joint",
-            "l_gripper_r_finger_joint"} <= set(names)
+    assert {
+        "r_gripper_l_finger_joint",
+        "r_gripper_r_finger_joint",
+        "l_gripper_l_finger_joint",
+        "l_gripper_r_finger_joint",
+    } <= set(names)
     values = list(np.linspace(-0.02, 0.02, len(names)))
     joint_filter(joint_state(names, values, stamp=clock.now))
     fingers = joint_filter.latest_fingers.take()[1]
@@ -253,8 +267,9 @@ def test_the_fingers_are_picked_from_the_joint_states_by_their_official_names():
 
 def test_the_gripper_publisher_sends_a_go_on_each_change_and_a_stop_on_the_hold():
     sent = []
-    publisher = gripper_bridge.GripperCommandPublisher(["right"], lambda side, message: sent.append(message),
-                                                       rate_hz=100.0)
+    publisher = gripper_bridge.GripperCommandPublisher(
+        ["right"], lambda side, message: sent.append(message), rate_hz=100.0
+    )
     context = publisher.CreateDefaultContext()
     ports = {name: publisher.GetInputPort(f"right.{name}") for name in ("gripper", "timed_out", "command_delivered")}
     simulator = Simulator(publisher, context)
@@ -270,8 +285,12 @@ def test_the_gripper_publisher_sends_a_go_on_each_change_and_a_stop_on_the_hold(
     run(0.20, 1.0, 0.0)
     run(0.30, 1.0, 1.0)  # the guard holds: one stop
     run(0.40, 1.0, 0.0)  # commands again: the position again
-    assert [(m.command, m.args) for m in sent] == [("go", '{"position": 100.0}'), ("go", '{"position": 0.0}'),
-                                                   ("stop", ""), ("go", '{"position": 0.0}')]
+    assert [(m.command, m.args) for m in sent] == [
+        ("go", '{"position": 100.0}'),
+        ("go", '{"position": 0.0}'),
+        ("stop", ""),
+        ("go", '{"position": 0.0}'),
+    ]
     assert [m.sequence for m in sent] == [0, 1, 2, 3]
     assert publisher.GetOutputPort("right.gripper_commands_published").Eval(context)[0] == 4
     np.testing.assert_allclose(publisher.GetOutputPort("right.gripper_desired_state").Eval(context), 0.0, atol=1e-15)

@@ -40,9 +40,11 @@ from drake_baxter.scenario import CAMERA_NAMES, load_scenario
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / "diagrams" / "teleop_dual.yaml"
 #: Published md5sums (ROS 1, every distribution since Groovy).
-KNOWN_MD5 = {"sensor_msgs/Image": "060021388200f6f0f447d0fcd9c64743",
-             "sensor_msgs/CameraInfo": "c9a58c1b0b154e0e6da7578cb991d214",
-             "sensor_msgs/RegionOfInterest": "bdb633039d588fcccb441a4d43ccfe09"}
+KNOWN_MD5 = {
+    "sensor_msgs/Image": "060021388200f6f0f447d0fcd9c64743",
+    "sensor_msgs/CameraInfo": "c9a58c1b0b154e0e6da7578cb991d214",
+    "sensor_msgs/RegionOfInterest": "bdb633039d588fcccb441a4d43ccfe09",
+}
 
 
 def _rgba(height, width, seed=0):
@@ -81,25 +83,28 @@ def _good(**changes):
     return SimpleNamespace(**fields)
 
 
-@pytest.mark.parametrize(("changes", "reason"), [
-    ({"encoding": "yuv422"}, "wrong_encoding"),
-    ({"encoding": "32FC1"}, "wrong_encoding"),
-    ({"encoding": ""}, "wrong_encoding"),
-    ({"width": 0, "step": 0, "data": b""}, "bad_size"),
-    ({"height": 0, "data": b""}, "bad_size"),
-    ({"width": MAX_IMAGE_WIDTH + 1}, "bad_size"),
-    ({"height": MAX_IMAGE_HEIGHT + 1}, "bad_size"),
-    ({"width": 2**31, "height": 2**31}, "bad_size"),
-    ({"step": 23}, "bad_step"),
-    ({"step": 24 + 65}, "bad_step"),
-    ({"data": bytes(95)}, "bad_length"),
-    ({"data": bytes(97)}, "bad_length"),
-    ({"data": b""}, "bad_length"),
-    ({"is_bigendian": 2}, "bad_value"),
-    ({"height": "four"}, "bad_value"),
-    ({"data": [1000] * 96}, "bad_value"),
-    ({"data": None}, "bad_value"),
-])
+@pytest.mark.parametrize(
+    ("changes", "reason"),
+    [
+        ({"encoding": "yuv422"}, "wrong_encoding"),
+        ({"encoding": "32FC1"}, "wrong_encoding"),
+        ({"encoding": ""}, "wrong_encoding"),
+        ({"width": 0, "step": 0, "data": b""}, "bad_size"),
+        ({"height": 0, "data": b""}, "bad_size"),
+        ({"width": MAX_IMAGE_WIDTH + 1}, "bad_size"),
+        ({"height": MAX_IMAGE_HEIGHT + 1}, "bad_size"),
+        ({"width": 2**31, "height": 2**31}, "bad_size"),
+        ({"step": 23}, "bad_step"),
+        ({"step": 24 + 65}, "bad_step"),
+        ({"data": bytes(95)}, "bad_length"),
+        ({"data": bytes(97)}, "bad_length"),
+        ({"data": b""}, "bad_length"),
+        ({"is_bigendian": 2}, "bad_value"),
+        ({"height": "four"}, "bad_value"),
+        ({"data": [1000] * 96}, "bad_value"),
+        ({"data": None}, "bad_value"),
+    ],
+)
 def test_malformed_images_are_refused_by_reason(changes, reason):
     """Wrong encodings, absurd or zero sizes, a step or data length that do not fit: each a named error."""
     with pytest.raises(ImageMessageError, match=reason):
@@ -196,9 +201,25 @@ def _fake_baxter(home: Path, *extra):
     env = dict(env, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
     log = home / "fake.log"
     with open(log, "w") as out:
-        process = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "fake-baxter", "--scenario", str(SCENARIO),
-                                    "--duration", "300", *extra], env=env, cwd=ROOT, stdout=out,
-                                   stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+        process = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "drake_baxter.cli",
+                "fake-baxter",
+                "--scenario",
+                str(SCENARIO),
+                "--duration",
+                "300",
+                *extra,
+            ],
+            env=env,
+            cwd=ROOT,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
     try:
         deadline = time.monotonic() + 120
         while "t =   1.0 s" not in log.read_text():
@@ -241,8 +262,15 @@ rospy.signal_shutdown("done")
 
 def _client(env, names, out: Path) -> dict:
     """Runs CLIENT for ``names``; its npz."""
-    result = subprocess.run([sys.executable, "-c", CLIENT, ",".join(names), str(out)], env=env, cwd=ROOT,
-                            capture_output=True, text=True, timeout=180, check=False)
+    result = subprocess.run(
+        [sys.executable, "-c", CLIENT, ",".join(names), str(out)],
+        env=env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=180,
+        check=False,
+    )
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
     return dict(np.load(out))
 
@@ -263,7 +291,9 @@ def _expected_renders(scenario) -> dict:
     renders = {}
     for config in scenario.cameras:
         sensor = station.GetSubsystemByName(f"camera.{config.name}")
-        renders[config.name] = sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(context)).data[:, :, :3]
+        renders[config.name] = (
+            sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(context)).data[:, :, :3]
+        )
     return renders
 
 
@@ -294,11 +324,20 @@ def test_fake_baxter_publishes_the_rendered_cameras(fake, tmp_path):
         meta = json.loads(str(got[f"{name}.meta"]))
         assert meta["md5"] == KNOWN_MD5["sensor_msgs/Image"] and meta["info_md5"] == KNOWN_MD5["sensor_msgs/CameraInfo"]
         assert (meta["encoding"], meta["width"], meta["height"], meta["step"], meta["frame_id"]) == (
-            "bgra8", config.width, config.height, 4 * config.width, name)
+            "bgra8",
+            config.width,
+            config.height,
+            4 * config.width,
+            name,
+        )
         data = got[f"{name}.data"]
         assert data.size == meta["step"] * meta["height"]
-        rgb = rgb_from_image(SimpleNamespace(data=data.tobytes(), **{k: meta[k] for k in (
-            "encoding", "width", "height", "step", "is_bigendian")}), size=(config.width, config.height))
+        rgb = rgb_from_image(
+            SimpleNamespace(
+                data=data.tobytes(), **{k: meta[k] for k in ("encoding", "width", "height", "step", "is_bigendian")}
+            ),
+            size=(config.width, config.height),
+        )
         _assert_same_render(rgb, expected[name], name)
         assert meta["info_size"] == [config.width, config.height]
         np.testing.assert_allclose(np.reshape(meta["K"], (3, 3)), camera_info(config).intrinsic_matrix(), atol=1e-9)
@@ -373,8 +412,15 @@ def test_a_ros_robot_station_shows_the_robots_cameras_and_counts_garbage(fake, t
     import json
 
     scenario = with_baxter_cameras(load_scenario(SCENARIO))
-    result = subprocess.run([sys.executable, "-c", STATION_CLIENT, str(SCENARIO), str(tmp_path / "station.npz")],
-                            env=fake[1], cwd=ROOT, capture_output=True, text=True, timeout=240, check=False)
+    result = subprocess.run(
+        [sys.executable, "-c", STATION_CLIENT, str(SCENARIO), str(tmp_path / "station.npz")],
+        env=fake[1],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=240,
+        check=False,
+    )
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
     got = dict(np.load(tmp_path / "station.npz"))
     ports = json.loads(str(got["station_ports"]))

@@ -41,8 +41,12 @@ pytestmark = [pytest.mark.slow, pytest.mark.flaky(reruns=2, only_rerun=["machine
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = ["--scenario", str(ROOT / "diagrams" / "teleop_right.yaml"), "--scenario-text", "{duration_s: 3}"]
 #: The live Omni runs the planner every device tick (no batches): 200 Hz keeps it in real time here.
-OMNI_SCENARIO = ["--scenario", str(ROOT / "diagrams" / "teleop_right.yaml"),
-                 "--scenario-text", "{duration_s: 4, omni: {rate_hz: 200.0}}"]
+OMNI_SCENARIO = [
+    "--scenario",
+    str(ROOT / "diagrams" / "teleop_right.yaml"),
+    "--scenario-text",
+    "{duration_s: 4, omni: {rate_hz: 200.0}}",
+]
 LAG_BOUND_S = 0.025 + 3 * 0.010 + 0.005 + 0.020
 
 GARBAGE = textwrap.dedent("""
@@ -53,7 +57,8 @@ GARBAGE = textwrap.dedent("""
     from sensor_msgs.msg import JointState
     rospy.init_node("garbage", anonymous=True, disable_signals=True)
     states = rospy.Publisher("/robot/joint_states", JointState, queue_size=10)
-    commands = rospy.Publisher("/robot/limb/right/joint_command", messages.message_class("baxter_core_msgs/JointCommand"),
+    commands = rospy.Publisher("/robot/limb/right/joint_command",
+    messages.message_class("baxter_core_msgs/JointCommand"),
                                queue_size=10)
     Gripper = messages.message_class("baxter_core_msgs/EndEffectorCommand")
     gripper = rospy.Publisher("/robot/end_effector/right_gripper/command", Gripper, queue_size=10)
@@ -137,8 +142,15 @@ class Processes:
 
     def start(self, name, argv):
         out = open(self.home / f"{name}.log", "w")
-        process = subprocess.Popen(argv, env=self.env, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
-                                   stdin=subprocess.DEVNULL, start_new_session=True)
+        process = subprocess.Popen(
+            argv,
+            env=self.env,
+            cwd=ROOT,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
         process.name = name
         self.children.append(process)
         return process
@@ -183,13 +195,37 @@ def run_session(processes, tmp_path, scenario, operator_args=(), extra_nodes=())
     port = free_port()
     # --no-cameras: the bounds here are the arms' (tests/test_ros_cameras.py has the cameras).
     fake = processes.start("fake", command("fake-baxter", *scenario, "--duration", "120", "--no-cameras"))
-    server = processes.start("server", command("robot-server", "--backend", "ros", *scenario, "--listen",
-                                               f"127.0.0.1:{port}", "--wait", "90", "--out", str(tmp_path / "robot")))
+    server = processes.start(
+        "server",
+        command(
+            "robot-server",
+            "--backend",
+            "ros",
+            *scenario,
+            "--listen",
+            f"127.0.0.1:{port}",
+            "--wait",
+            "90",
+            "--out",
+            str(tmp_path / "robot"),
+        ),
+    )
     for name, argv in extra_nodes:
         processes.start(name, argv)
-    operator = processes.start("operator", command("operator", *scenario, *operator_args, "--connect",
-                                                   f"127.0.0.1:{port}", "--wait", "90", "--out",
-                                                   str(tmp_path / "operator")))
+    operator = processes.start(
+        "operator",
+        command(
+            "operator",
+            *scenario,
+            *operator_args,
+            "--connect",
+            f"127.0.0.1:{port}",
+            "--wait",
+            "90",
+            "--out",
+            str(tmp_path / "operator"),
+        ),
+    )
     codes = processes.wait(operator, 150), processes.wait(server, 30)
     fake.send_signal(signal.SIGINT)
     assert processes.wait(fake, 20) == 130, processes.output("fake")[-2000:]
@@ -247,8 +283,14 @@ def test_operator_drives_the_fake_baxter_through_the_ros_robot_server_despite_ga
     # The malformed gripper commands (bad JSON, NaN position, unknown command) refused and counted ...
     assert max(int(n) for n in re.findall(r"\((\d+) gripper commands refused\)", processes.output("fake"))) >= 3
     # ... and the gripper's EndEffectorState went from open (100 %) to closed (0 %).
-    positions = sum((json.loads(line.split("positions", 1)[1]) for line in processes.output("garbage").splitlines()
-                     if line.startswith("gripper state positions")), [])
+    positions = sum(
+        (
+            json.loads(line.split("positions", 1)[1])
+            for line in processes.output("garbage").splitlines()
+            if line.startswith("gripper state positions")
+        ),
+        [],
+    )
     assert positions[0] == 100 and positions[-1] == 0 and positions == sorted(positions, reverse=True), positions
     # The wrist IR range sensor as the robot reports it on /robot/range/right_hand_range/state: float32
     # readings (the message's type, so they came over the topic), in the sensor's range or REP 117's +inf.
@@ -288,10 +330,27 @@ def test_a_killed_roscore_stops_every_process_with_a_clear_error(ros, tmp_path):
     port = free_port()
     long = ["--scenario", str(ROOT / "diagrams" / "teleop_right.yaml"), "--scenario-text", "{duration_s: 20}"]
     fake = processes.start("fake", command("fake-baxter", *long, "--no-cameras"))
-    server = processes.start("server", command("robot-server", "--backend", "ros", *long, "--listen",
-                                               f"127.0.0.1:{port}", "--wait", "90", "--out", str(tmp_path / "robot")))
-    operator = processes.start("operator", command("operator", *long, "--connect", f"127.0.0.1:{port}", "--wait",
-                                                   "90", "--out", str(tmp_path / "operator")))
+    server = processes.start(
+        "server",
+        command(
+            "robot-server",
+            "--backend",
+            "ros",
+            *long,
+            "--listen",
+            f"127.0.0.1:{port}",
+            "--wait",
+            "90",
+            "--out",
+            str(tmp_path / "robot"),
+        ),
+    )
+    operator = processes.start(
+        "operator",
+        command(
+            "operator", *long, "--connect", f"127.0.0.1:{port}", "--wait", "90", "--out", str(tmp_path / "operator")
+        ),
+    )
     deadline = time.monotonic() + 120
     while "robot t =   1.0 s" not in processes.output("server"):
         assert time.monotonic() < deadline and server.poll() is None, processes.output("server")[-2000:]
@@ -311,10 +370,27 @@ def test_a_robot_that_stops_answering_is_not_driven_blind(ros, tmp_path):
     processes, _, _ = ros
     port = free_port()
     fake = processes.start("fake", command("fake-baxter", *SCENARIO, "--duration", "120", "--no-cameras"))
-    server = processes.start("server", command("robot-server", "--backend", "ros", *SCENARIO, "--listen",
-                                               f"127.0.0.1:{port}", "--wait", "90", "--out", str(tmp_path / "robot")))
-    operator = processes.start("operator", command("operator", *SCENARIO, "--connect", f"127.0.0.1:{port}",
-                                                   "--wait", "90", "--out", str(tmp_path / "operator")))
+    server = processes.start(
+        "server",
+        command(
+            "robot-server",
+            "--backend",
+            "ros",
+            *SCENARIO,
+            "--listen",
+            f"127.0.0.1:{port}",
+            "--wait",
+            "90",
+            "--out",
+            str(tmp_path / "robot"),
+        ),
+    )
+    operator = processes.start(
+        "operator",
+        command(
+            "operator", *SCENARIO, "--connect", f"127.0.0.1:{port}", "--wait", "90", "--out", str(tmp_path / "operator")
+        ),
+    )
     deadline = time.monotonic() + 120
     while "robot t =   1.0 s" not in processes.output("server"):
         assert time.monotonic() < deadline and server.poll() is None, processes.output("server")[-2000:]
@@ -336,15 +412,30 @@ def test_no_roscore_is_a_clear_error_and_no_hang(tmp_path):
     port = free_port()  # nothing listens there
     uri = f"http://127.0.0.1:{port}"
     env = dict(os.environ, ROS_MASTER_URI=uri, ROS_HOME=str(tmp_path), ROS_IP="127.0.0.1")
-    for argv in (["fake-baxter", *SCENARIO],
-                 ["robot-server", "--backend", "ros", *SCENARIO, "--listen", f"127.0.0.1:{free_port()}", "--out",
-                  str(tmp_path / "robot")],
-                 ["operator", *SCENARIO, "--input", "omni-ros", "--out", str(tmp_path / "operator")]):
+    for argv in (
+        ["fake-baxter", *SCENARIO],
+        [
+            "robot-server",
+            "--backend",
+            "ros",
+            *SCENARIO,
+            "--listen",
+            f"127.0.0.1:{free_port()}",
+            "--out",
+            str(tmp_path / "robot"),
+        ],
+        ["operator", *SCENARIO, "--input", "omni-ros", "--out", str(tmp_path / "operator")],
+    ):
         result = subprocess.run(command(*argv), env=env, cwd=ROOT, capture_output=True, text=True, timeout=60)
         assert result.returncode == 1, result.stderr
-        assert result.stderr.strip().splitlines()[-1].endswith(
-            f"no ROS master answers at {uri} ([Errno 111] Connection refused); start one with `roscore` or give "
-            "its address with --ros-master / ROS_MASTER_URI"), result.stderr
+        assert (
+            result.stderr.strip()
+            .splitlines()[-1]
+            .endswith(
+                f"no ROS master answers at {uri} ([Errno 111] Connection refused); start one with `roscore` or give "
+                "its address with --ros-master / ROS_MASTER_URI"
+            )
+        ), result.stderr
         assert "Traceback" not in result.stderr
     assert not (tmp_path / "robot").exists() and not (tmp_path / "operator").exists()  # refused before writing
 
@@ -352,8 +443,13 @@ def test_no_roscore_is_a_clear_error_and_no_hang(tmp_path):
 def test_bench_round_trip_measures_every_step(tmp_path):
     require_roscore()
     out = tmp_path / "ros.json"
-    run = subprocess.run(command("bench", "--ros-round-trip", "4", "--json", str(out)), cwd=ROOT, capture_output=True,
-                         text=True, timeout=120)
+    run = subprocess.run(
+        command("bench", "--ros-round-trip", "4", "--json", str(out)),
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert run.returncode == 0, run.stderr[-2000:]
     result = json.loads(out.read_text())
     assert out.with_suffix(".png").stat().st_size > 0 and "| command -> fake-baxter" in run.stdout

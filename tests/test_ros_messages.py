@@ -15,41 +15,47 @@ import pytest
 from drake_baxter.ros import messages
 
 REFERENCE = Path(__file__).resolve().parents[1] / ".." / "shared" / "reference"
-REFERENCE_MSG = {"baxter_core_msgs": REFERENCE / "baxter_common" / "baxter_core_msgs" / "msg",
-                 "omni_msgs": REFERENCE / "omni_msgs" / "msg"}
+REFERENCE_MSG = {
+    "baxter_core_msgs": REFERENCE / "baxter_common" / "baxter_core_msgs" / "msg",
+    "omni_msgs": REFERENCE / "omni_msgs" / "msg",
+}
 # Published md5sums of the standard types (the same in every ROS 1 distribution since Groovy).
-KNOWN_MD5 = {"std_msgs/Header": "2176decaecbce78abc3b96ef049fabed",
-             "geometry_msgs/Vector3": "4a842b65f413084dc2b10fb484ea7f17",
-             "geometry_msgs/Point": "4a842b65f413084dc2b10fb484ea7f17",
-             "geometry_msgs/Quaternion": "a779879fadf0160734f906b8c19c7004",
-             "geometry_msgs/Pose": "e45d45a5a1ce597b249e23fb30fc871f",
-             "geometry_msgs/PoseStamped": "d3812c3cbc69362b77dc0b19b345f8f5",
-             "geometry_msgs/Twist": "9f195f881246fdfa2798d1d3eebca84a",
-             "geometry_msgs/Wrench": "4f539cf138b23283b520fd271b567936",
-             "sensor_msgs/JointState": "3066dcd76a6cfaef579bd0f34173e9fd",
-             # actionlib's, the trajectory's and control_msgs' (the release the Baxter SDK uses), as
-             # published in ROS 1's generated code (e.g. rosserial's control_msgs headers)
-             "actionlib_msgs/GoalID": "302881f31927c1df708a2dbab0e80ee8",
-             "actionlib_msgs/GoalStatus": "d388f9b87b3c471f784434d671988d4a",
-             "actionlib_msgs/GoalStatusArray": "8b2b82f13216d0a8ea88bd3af735e619",
-             "trajectory_msgs/JointTrajectory": "65b4f94a94d1ed67169da35a02f33d3f",
-             "trajectory_msgs/JointTrajectoryPoint": "f3cd1e1c4d320c79d6985c904ae5dcd3",
-             "control_msgs/JointTolerance": "f544fe9c16cf04547e135dd6063ff5be",
-             "control_msgs/FollowJointTrajectoryAction": "bc4f9b743838566551c0390c65f1a248",
-             "control_msgs/FollowJointTrajectoryActionGoal": "cff5c1d533bf2f82dd0138d57f4304bb",
-             "control_msgs/FollowJointTrajectoryActionResult": "c4fb3b000dc9da4fd99699380efcc5d9",
-             "control_msgs/FollowJointTrajectoryActionFeedback": "d8920dc4eae9fc107e00999cce4be641",
-             "control_msgs/FollowJointTrajectoryGoal": "69636787b6ecbde4d61d711979bc7ecb",
-             "control_msgs/FollowJointTrajectoryResult": "493383b18409bfb604b4e26c676401d2",
-             "control_msgs/FollowJointTrajectoryFeedback": "10817c60c2486ef6b33e97dcd87f4474"}
+KNOWN_MD5 = {
+    "std_msgs/Header": "2176decaecbce78abc3b96ef049fabed",
+    "geometry_msgs/Vector3": "4a842b65f413084dc2b10fb484ea7f17",
+    "geometry_msgs/Point": "4a842b65f413084dc2b10fb484ea7f17",
+    "geometry_msgs/Quaternion": "a779879fadf0160734f906b8c19c7004",
+    "geometry_msgs/Pose": "e45d45a5a1ce597b249e23fb30fc871f",
+    "geometry_msgs/PoseStamped": "d3812c3cbc69362b77dc0b19b345f8f5",
+    "geometry_msgs/Twist": "9f195f881246fdfa2798d1d3eebca84a",
+    "geometry_msgs/Wrench": "4f539cf138b23283b520fd271b567936",
+    "sensor_msgs/JointState": "3066dcd76a6cfaef579bd0f34173e9fd",
+    # actionlib's, the trajectory's and control_msgs' (the release the Baxter SDK uses), as
+    # published in ROS 1's generated code (e.g. rosserial's control_msgs headers)
+    "actionlib_msgs/GoalID": "302881f31927c1df708a2dbab0e80ee8",
+    "actionlib_msgs/GoalStatus": "d388f9b87b3c471f784434d671988d4a",
+    "actionlib_msgs/GoalStatusArray": "8b2b82f13216d0a8ea88bd3af735e619",
+    "trajectory_msgs/JointTrajectory": "65b4f94a94d1ed67169da35a02f33d3f",
+    "trajectory_msgs/JointTrajectoryPoint": "f3cd1e1c4d320c79d6985c904ae5dcd3",
+    "control_msgs/JointTolerance": "f544fe9c16cf04547e135dd6063ff5be",
+    "control_msgs/FollowJointTrajectoryAction": "bc4f9b743838566551c0390c65f1a248",
+    "control_msgs/FollowJointTrajectoryActionGoal": "cff5c1d533bf2f82dd0138d57f4304bb",
+    "control_msgs/FollowJointTrajectoryActionResult": "c4fb3b000dc9da4fd99699380efcc5d9",
+    "control_msgs/FollowJointTrajectoryActionFeedback": "d8920dc4eae9fc107e00999cce4be641",
+    "control_msgs/FollowJointTrajectoryGoal": "69636787b6ecbde4d61d711979bc7ecb",
+    "control_msgs/FollowJointTrajectoryResult": "493383b18409bfb604b4e26c676401d2",
+    "control_msgs/FollowJointTrajectoryFeedback": "10817c60c2486ef6b33e97dcd87f4474",
+}
 REFERENCE_SRV = REFERENCE / "baxter_common" / "baxter_core_msgs" / "srv"
 
 
 @pytest.fixture(scope="module")
 def reference_path():
     if not all(folder.is_dir() for folder in REFERENCE_MSG.values()):
-        pytest.skip(f"reference message definitions not found under {REFERENCE.resolve()} "
-                    "(only the project's CI machines have them)")
+        pytest.skip(
+            f"reference message definitions not found under {REFERENCE.resolve()} "
+            "(only the project's CI machines have them)"
+        )
     # The reference's packages, with our std_msgs and geometry_msgs for the types they use.
     return messages.search_path(overrides={package: [folder] for package, folder in REFERENCE_MSG.items()})
 
@@ -61,15 +67,23 @@ def classes(tmp_path_factory):
 
 def test_we_define_the_messages_the_link_needs():
     assert set(messages.message_types(packages=("baxter_core_msgs", "omni_msgs"))) >= {
-        "baxter_core_msgs/JointCommand", "baxter_core_msgs/EndEffectorCommand", "omni_msgs/OmniButtonEvent",
-        "omni_msgs/OmniFeedback"}
+        "baxter_core_msgs/JointCommand",
+        "baxter_core_msgs/EndEffectorCommand",
+        "omni_msgs/OmniButtonEvent",
+        "omni_msgs/OmniFeedback",
+    }
 
 
 def test_we_define_what_the_sdk_client_library_needs():
     """Every baxter_core_msgs type the SDK's Limb, Gripper, Head, RobotEnable and IK example use is ours."""
     assert set(messages.message_types(packages=("baxter_core_msgs",))) >= {
-        "baxter_core_msgs/EndpointState", "baxter_core_msgs/AssemblyState", "baxter_core_msgs/EndEffectorProperties",
-        "baxter_core_msgs/EndEffectorState", "baxter_core_msgs/HeadPanCommand", "baxter_core_msgs/HeadState"}
+        "baxter_core_msgs/EndpointState",
+        "baxter_core_msgs/AssemblyState",
+        "baxter_core_msgs/EndEffectorProperties",
+        "baxter_core_msgs/EndEffectorState",
+        "baxter_core_msgs/HeadPanCommand",
+        "baxter_core_msgs/HeadState",
+    }
     assert messages.service_types() == ["baxter_core_msgs/SolvePositionIK"]
 
 
@@ -96,8 +110,9 @@ def test_every_reference_message_we_copy_has_the_same_fields_and_constants(refer
         theirs = load_msg_by_type(MsgContext.create_default(), msg_type, reference_path)
         ours = load_msg_by_type(MsgContext.create_default(), msg_type, messages.search_path())
         assert list(zip(ours.types, ours.names)) == list(zip(theirs.types, theirs.names)), msg_type
-        assert [(c.type, c.name, c.val_text) for c in ours.constants] == \
-            [(c.type, c.name, c.val_text) for c in theirs.constants], msg_type
+        assert [(c.type, c.name, c.val_text) for c in ours.constants] == [
+            (c.type, c.name, c.val_text) for c in theirs.constants
+        ], msg_type
 
 
 def test_standard_types_hash_as_published():
@@ -109,18 +124,25 @@ def test_standard_types_hash_as_published():
 def test_an_action_expands_into_its_seven_messages_and_a_malformed_one_is_refused():
     """FollowJointTrajectory.action gives genaction's seven messages; an action without three parts is refused."""
     assert set(messages.message_types(packages=("control_msgs",))) == {
-        "control_msgs/JointTolerance", *(f"control_msgs/FollowJointTrajectory{part}" for part in (
-            "Action", "ActionGoal", "ActionResult", "ActionFeedback", "Goal", "Result", "Feedback"))}
+        "control_msgs/JointTolerance",
+        *(
+            f"control_msgs/FollowJointTrajectory{part}"
+            for part in ("Action", "ActionGoal", "ActionResult", "ActionFeedback", "Goal", "Result", "Feedback")
+        ),
+    }
     assert messages.action_types() == ["control_msgs/FollowJointTrajectory"]
     with pytest.raises(messages.RosMessageError, match="bad_definition: action Broken has 2 parts"):
         messages.expand_action("Broken", "int32 a\n---\nint32 b\n")
 
 
 def test_installed_ros_classes_hash_like_our_definitions(classes):
-    """Where Debian installs a package we define (actionlib_msgs, trajectory_msgs, std_msgs...), its classes carry our md5."""
+    """Where Debian installs a package we define (actionlib_msgs, trajectory_msgs, std_msgs...), its classes carry
+    our md5."""
     installed = [t for t in classes if "/usr/lib/python3" in sys.modules[classes[t].__module__].__file__]
-    assert any(t.startswith("trajectory_msgs/") for t in installed) or not Path("/usr/lib/python3/dist-packages/"
-                                                                                 "trajectory_msgs").is_dir()
+    assert (
+        any(t.startswith("trajectory_msgs/") for t in installed)
+        or not Path("/usr/lib/python3/dist-packages/trajectory_msgs").is_dir()
+    )
     for msg_type in installed:
         assert classes[msg_type]._md5sum == messages.md5sum(msg_type), msg_type
 
@@ -134,8 +156,11 @@ def test_a_changed_definition_changes_the_md5(tmp_path):
     original = messages.md5sum("baxter_core_msgs/JointCommand", messages.search_path(tmp_path))
     target = tmp_path / "baxter_core_msgs" / "JointCommand.msg"
     text = target.read_text()
-    for edit in (text.replace("names", "name"), text.replace("TORQUE_MODE=3", "TORQUE_MODE=5"),
-                 text.replace("int32 mode", "uint32 mode")):
+    for edit in (
+        text.replace("names", "name"),
+        text.replace("TORQUE_MODE=3", "TORQUE_MODE=5"),
+        text.replace("int32 mode", "uint32 mode"),
+    ):
         target.write_text(edit)
         assert messages.md5sum("baxter_core_msgs/JointCommand", messages.search_path(tmp_path)) != original
     target.write_text(text + "\nstring extra\n")
@@ -184,8 +209,11 @@ def roundtrip(message):
 def test_generated_classes_round_trip(classes):
     rng = random.Random(5)
     JointCommand = classes["baxter_core_msgs/JointCommand"]
-    command = JointCommand(mode=JointCommand.POSITION_MODE, command=[rng.uniform(-3, 3) for _ in range(7)],
-                           names=[f"right_{j}" for j in ("s0", "s1", "e0", "e1", "w0", "w1", "w2")])
+    command = JointCommand(
+        mode=JointCommand.POSITION_MODE,
+        command=[rng.uniform(-3, 3) for _ in range(7)],
+        names=[f"right_{j}" for j in ("s0", "s1", "e0", "e1", "w0", "w1", "w2")],
+    )
     back, size = roundtrip(command)
     assert back == command and list(back.command) == command.command
     # The wire layout: int32 mode, uint32 count + 7 float64, uint32 count + 7 length-prefixed strings.
@@ -199,8 +227,9 @@ def test_generated_classes_round_trip(classes):
     state = classes["omni_msgs/OmniState"](locked=True, close_gripper=False)
     state.header.frame_id, state.pose.orientation.w, state.velocity.x = "omni", 1.0, 0.25
     assert roundtrip(state)[0] == state
-    gripper = classes["baxter_core_msgs/EndEffectorCommand"](id=65538, command="go", args='{"position": 100.0}',
-                                                             sender="drake_baxter", sequence=3)
+    gripper = classes["baxter_core_msgs/EndEffectorCommand"](
+        id=65538, command="go", args='{"position": 100.0}', sender="drake_baxter", sequence=3
+    )
     assert roundtrip(gripper)[0] == gripper
     end_effector = classes["baxter_core_msgs/EndEffectorState"](id=65538, position=42.5, force=10.0, ready=1)
     assert roundtrip(end_effector)[0] == end_effector
@@ -222,12 +251,14 @@ def test_malformed_ros_input_is_refused_and_counted(classes):
     guard = messages.RosInputGuard("right")
     ok = guard.joint_command(JointCommand(mode=1, command=list(range(7)), names=names[::-1]))
     np.testing.assert_array_equal(ok, np.arange(7)[::-1])  # picked by name, not by position
-    bad = [JointCommand(mode=1, command=[0.0] * 6, names=names[:6]),                       # 6 joints
-           JointCommand(mode=1, command=[0.0] * 7, names=[n.replace("right", "left") for n in names]),
-           JointCommand(mode=1, command=[0.0] * 7, names=names[:6] + ["right_s0"]),        # repeated
-           JointCommand(mode=1, command=[0.0] * 6 + [math.nan], names=names),
-           JointCommand(mode=1, command=[0.0] * 8, names=names),                           # count mismatch
-           JointCommand(mode=2, command=[0.0] * 7, names=names)]                           # velocity mode
+    bad = [
+        JointCommand(mode=1, command=[0.0] * 6, names=names[:6]),  # 6 joints
+        JointCommand(mode=1, command=[0.0] * 7, names=[n.replace("right", "left") for n in names]),
+        JointCommand(mode=1, command=[0.0] * 7, names=names[:6] + ["right_s0"]),  # repeated
+        JointCommand(mode=1, command=[0.0] * 6 + [math.nan], names=names),
+        JointCommand(mode=1, command=[0.0] * 8, names=names),  # count mismatch
+        JointCommand(mode=2, command=[0.0] * 7, names=names),
+    ]  # velocity mode
     assert all(guard.joint_command(message) is None for message in bad)
     assert guard.rejects == {"wrong_count": 2, "bad_names": 2, "non_finite": 1, "bad_mode": 1}
     assert guard.accepted == 1

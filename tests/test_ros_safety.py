@@ -137,8 +137,14 @@ def test_states_are_published_and_suppression_is_honoured_then_lapses(tmp_path):
     require_roscore()
     core, _, env = start_roscore(tmp_path)
     try:
-        result = subprocess.run([sys.executable, "-c", NODE], env=dict(env, PYTHONPATH=str(ROOT)), cwd=ROOT,
-                                capture_output=True, text=True, timeout=240)
+        result = subprocess.run(
+            [sys.executable, "-c", NODE],
+            env=dict(env, PYTHONPATH=str(ROOT)),
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=240,
+        )
     finally:
         stop_roscore(core)
     assert result.returncode == 0, result.stderr[-3000:]

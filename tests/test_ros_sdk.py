@@ -64,15 +64,32 @@ def running_fake(home: Path, scenario: Path, sim_time: bool = False):
     core, uri, env = start_roscore(home)
     env = dict(env, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
     if sim_time:
-        subprocess.run(["rosparam", "set", "/use_sim_time", "true"], env=env, check=True, timeout=30,
-                       capture_output=True)
+        subprocess.run(
+            ["rosparam", "set", "/use_sim_time", "true"], env=env, check=True, timeout=30, capture_output=True
+        )
     log = home / "fake.log"
     with open(log, "w") as out:
         # --no-cameras: these tests time the SDK's motions, and the cameras' renders (tests/test_ros_cameras.py)
         # would take half a core of this machine from the fake's real-time pacing.
-        process = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "fake-baxter", "--scenario", str(scenario),
-                                    "--duration", "600", "--no-cameras"], env=env, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
-                                   stdin=subprocess.DEVNULL, start_new_session=True)
+        process = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "drake_baxter.cli",
+                "fake-baxter",
+                "--scenario",
+                str(scenario),
+                "--duration",
+                "600",
+                "--no-cameras",
+            ],
+            env=env,
+            cwd=ROOT,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
     try:
         deadline = time.monotonic() + 120
         while "t =   1.0 s" not in log.read_text():
@@ -101,8 +118,15 @@ def fake(tmp_path_factory):
 def client(fake, code: str, timeout: float = 120.0) -> list[dict]:
     """Runs ``code`` after PRELUDE in a client process; the JSON lines it reported."""
     env, log, _ = fake
-    result = subprocess.run([sys.executable, "-c", PRELUDE + textwrap.dedent(code) + EPILOGUE], env=env, cwd=ROOT,
-                            capture_output=True, text=True, timeout=timeout, check=False)
+    result = subprocess.run(
+        [sys.executable, "-c", PRELUDE + textwrap.dedent(code) + EPILOGUE],
+        env=env,
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:] + log.read_text()[-1500:]
     return [json.loads(line) for line in result.stdout.splitlines() if line.startswith("{")]
 
@@ -111,8 +135,15 @@ def example(fake, name: str, *args, run_s: float | None = None, timeout: float =
     """Runs the SDK's example program ``name`` as it is; with ``run_s``, Ctrl-C after that long (the
     examples that run until Ctrl-C). (return code, output)."""
     env, _, _ = fake
-    process = subprocess.Popen([sys.executable, str(sdk_client.EXAMPLES / name), *args], env=env, cwd=ROOT,
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    process = subprocess.Popen(
+        [sys.executable, str(sdk_client.EXAMPLES / name), *args],
+        env=env,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        start_new_session=True,
+    )
     try:
         if run_s is not None:
             try:
@@ -148,13 +179,16 @@ def fake_status(fake) -> str:
 
 def test_the_sdks_limb_reads_the_joints_efforts_and_endpoint(fake):
     """Limb("right") starts, reads 7 angles near q0 with efforts, and an endpoint pose equal to Drake's FK of them."""
-    [seen] = client(fake, """
+    [seen] = client(
+        fake,
+        """
         limb = baxter_interface.Limb("right")
         time.sleep(0.5)
         pose = limb.endpoint_pose()
         report(angles=limb.joint_angles(), efforts=limb.joint_efforts(), velocities=limb.joint_velocities(),
                p=list(pose["position"]), q_xyzw=list(pose["orientation"]), wrench=limb.endpoint_effort()["force"])
-    """)
+    """,
+    )
     assert sorted(seen["angles"]) == sorted(seen["efforts"]) == sorted(spec.arm_joint_names("right"))
     assert all(np.isfinite(list(seen["efforts"].values())))
     X = plant_pose("right", seen["angles"])
@@ -167,7 +201,9 @@ def test_the_sdks_limb_reads_the_joints_efforts_and_endpoint(fake):
 
 def test_move_to_joint_positions_and_set_joint_velocities_move_the_arm(fake):
     """The SDK's move_to_joint_positions reaches its 0.5 degree threshold; set_joint_velocities moves w0 at the rate."""
-    [moved, spun] = client(fake, """
+    [moved, spun] = client(
+        fake,
+        """
         limb = baxter_interface.Limb("right")
         start = limb.joint_angles()
         goal = dict(start, right_s0=start["right_s0"] + 0.3, right_e1=start["right_e1"] - 0.2)
@@ -189,7 +225,8 @@ def test_move_to_joint_positions_and_set_joint_velocities_move_the_arm(fake):
         time.sleep(1.0)
         report(moved=after - before, total=stopped - before, drift=limb.joint_angle("right_w0") - stopped)
         limb.exit_control_mode()
-    """)
+    """,
+    )
     assert moved["error"] < 0.008726646 and moved["took_s"] < 20.0
     assert moved["effort"] > 0.1  # the joints' torques [N m] while they accelerate the arm (gravity is compensated)
     # 0.4 rad/s for 1 s of commands: the arm turns that way, then holds. The last command holds its rate
@@ -201,7 +238,9 @@ def test_move_to_joint_positions_and_set_joint_velocities_move_the_arm(fake):
 
 def test_the_sdks_gripper_calibrates_closes_and_opens(fake):
     """Gripper("right", versioned) is electric, passes the version check, calibrates, closes and opens (blocking)."""
-    [seen] = client(fake, """
+    [seen] = client(
+        fake,
+        """
         gripper = baxter_interface.Gripper("right", True)
         calibrated = gripper.calibrate()
         closed = gripper.close(block=True)
@@ -211,7 +250,8 @@ def test_the_sdks_gripper_calibrates_closes_and_opens(fake):
         time.sleep(1.0)  # the SDK returns within its dead zone; the fingers then stop at the end of the stroke
         report(type=gripper.type(), calibrated=calibrated, closed=closed, at_close=at_close, opened=opened,
                at_open=at_open, settled=gripper.position(), ready=gripper.ready(), missed=gripper.missed())
-    """)
+    """,
+    )
     assert seen["type"] == "electric" and seen["calibrated"] and seen["closed"] and seen["opened"]
     assert seen["at_close"] < 5.0 and seen["at_open"] > 95.0  # within the SDK's dead zone, 5 %
     assert seen["settled"] > 99.0 and seen["ready"] and not seen["missed"]  # open: no grasp to miss
@@ -219,7 +259,9 @@ def test_the_sdks_gripper_calibrates_closes_and_opens(fake):
 
 def test_the_sdks_head_pans_and_nods(fake):
     """Head().set_pan reaches the SDK's tolerance, and the state settles at the target; a nod shows and ends."""
-    [seen] = client(fake, """
+    [seen] = client(
+        fake,
+        """
         head = baxter_interface.Head()
         head.set_pan(0.5, speed=1.0, timeout=10.0)
         reached = head.pan()
@@ -228,14 +270,17 @@ def test_the_sdks_head_pans_and_nods(fake):
         head.command_nod()
         head.set_pan(0.0, speed=0.5, timeout=10.0)
         report(reached=reached, settled=settled, panning=head.panning(), back=head.pan())
-    """)
+    """,
+    )
     assert abs(seen["reached"] - 0.5) <= 0.1396263401  # settings.HEAD_PAN_ANGLE_TOLERANCE
     assert abs(seen["settled"] - 0.5) < 0.01 and abs(seen["back"]) <= 0.1396263401
 
 
 def test_robot_enable_disables_stops_resets_and_enables(fake):
     """RobotEnable: a disabled robot refuses joint commands and holds; stop needs reset; enable drives again."""
-    [seen] = client(fake, """
+    [seen] = client(
+        fake,
+        """
         robot = baxter_interface.RobotEnable(True)
         limb = baxter_interface.Limb("left")
         robot.disable()
@@ -252,7 +297,8 @@ def test_robot_enable_disables_stops_resets_and_enables(fake):
         limb.move_to_joint_positions(goal, timeout=20.0)
         report(disabled_moved=disabled_moved, stopped=stopped, enabled=enabled,
                error=abs(limb.joint_angle("left_s0") - goal["left_s0"]))
-    """)
+    """,
+    )
     assert abs(seen["disabled_moved"]) < 1e-3 and seen["stopped"] and seen["enabled"]
     assert seen["error"] < 0.008726646
     refused = [int(n) for n in re.findall(r"left: +\d+ commands \((\d+) refused\)", fake_status(fake))]
@@ -260,8 +306,11 @@ def test_robot_enable_disables_stops_resets_and_enables(fake):
 
 
 def test_the_ik_service_answers_the_sdk_examples_poses(fake):
-    """The IK service answers ik_service_client.py's poses with angles whose Drake FK meets them; bad frames are invalid."""
-    answers = client(fake, """
+    """The IK service answers ik_service_client.py's poses with angles whose Drake FK meets them; bad frames are
+    invalid."""
+    answers = client(
+        fake,
+        """
         import struct
         from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
         from std_msgs.msg import Header
@@ -283,7 +332,8 @@ def test_the_ik_service_answers_the_sdk_examples_poses(fake):
             seeds = struct.unpack("<%dB" % len(response.result_type), response.result_type)
             report(side=side, valid=list(response.isValid), seeds=list(seeds), p=p, xyzw=o,
                    joints=dict(zip(response.joints[0].name, response.joints[0].position)))
-    """)
+    """,
+    )
     for answer in answers:
         assert answer["valid"] == [True, False] and answer["seeds"][0] in (1, 2, 3) and answer["seeds"][1] == 0
         X = plant_pose(answer["side"], answer["joints"])
@@ -299,12 +349,19 @@ def test_the_ik_service_answers_the_sdk_examples_poses(fake):
 def test_a_second_fake_baxter_on_the_master_is_refused_by_name(fake):
     """Another fake-baxter on the same master refuses to start, naming the robot already there (exit 1)."""
     env, _, uri = fake
-    result = subprocess.run([sys.executable, "-m", "drake_baxter.cli", "fake-baxter", "--scenario", str(SCENARIO),
-                             "--duration", "1"], env=dict(env, PYTHONPATH=str(ROOT)), cwd=ROOT, capture_output=True,
-                            text=True, timeout=120, check=False)
+    result = subprocess.run(
+        [sys.executable, "-m", "drake_baxter.cli", "fake-baxter", "--scenario", str(SCENARIO), "--duration", "1"],
+        env=dict(env, PYTHONPATH=str(ROOT)),
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert result.returncode == 1, result.stdout + result.stderr
-    assert re.search(r"error: /drake_baxter_fake_baxter_\S+ already publishes /robot/state on " + re.escape(uri),
-                     result.stderr), result.stderr
+    assert re.search(
+        r"error: /drake_baxter_fake_baxter_\S+ already publishes /robot/state on " + re.escape(uri), result.stderr
+    ), result.stderr
 
 
 def test_head_wobbler_runs_unchanged(fake):
@@ -314,10 +371,10 @@ def test_head_wobbler_runs_unchanged(fake):
 
 
 def test_joint_velocity_wobbler_runs_unchanged(fake):
-    """The SDK's joint_velocity_wobbler.py runs as it is (velocity mode on both arms) until Ctrl-C, then ends cleanly."""
+    """The SDK's joint_velocity_wobbler.py runs as it is (velocity mode on both arms) until Ctrl-C, then ends
+    cleanly."""
     code, output = example(fake, "joint_velocity_wobbler.py", run_s=12.0, timeout=60)
     assert code == 0 and "Wobbling" in output and "Exiting example" in output, output[-2000:]
-
 
 
 def test_joint_position_file_playback_runs_unchanged(fake, tmp_path):
@@ -334,11 +391,14 @@ def test_joint_position_file_playback_runs_unchanged(fake, tmp_path):
     recording.write_text("\n".join([",".join(names)] + [",".join(f"{v:.6f}" for v in row) for row in rows]) + "\n")
     code, output = example(fake, "joint_position_file_playback.py", "-f", str(recording), timeout=120)
     assert code == 0 and "Record 41 of 41" in output and "Exiting example" in output, output[-2000:]
-    [seen] = client(fake, """
+    [seen] = client(
+        fake,
+        """
         limb, gripper = baxter_interface.Limb("right"), baxter_interface.Gripper("right")
         time.sleep(1.0)
         report(s0=limb.joint_angle("right_s0"), gripper=gripper.position())
-    """)
+    """,
+    )
     assert abs(seen["s0"] - (q0["right"][0] + 0.15)) < 0.02 and seen["gripper"] < 10.0, seen
 
 
@@ -346,7 +406,9 @@ def test_the_sdks_gripper_closes_on_a_bottle_and_holds_it_up(tmp_path):
     """In task_grip_bottle, the SDK's Limb (through the IK service) straddles the bottle, its Gripper closes on it
     (blocking, "gripping"), the fingers stay apart by the bottle through a lift, and open again."""
     with running_fake(tmp_path, ROOT / "diagrams" / "task_grip_bottle.yaml") as bottle_fake:
-        seen = client(bottle_fake, """
+        seen = client(
+            bottle_fake,
+            """
             from geometry_msgs.msg import Point, Pose, PoseStamped, Quaternion
             from std_msgs.msg import Header
             from baxter_core_msgs.srv import SolvePositionIK, SolvePositionIKRequest
@@ -367,7 +429,9 @@ def test_the_sdks_gripper_closes_on_a_bottle_and_holds_it_up(tmp_path):
             time.sleep(0.5)
             report(lifted=gripper.position())
             report(opened=gripper.open(block=True), position=gripper.position())
-        """, timeout=240)
+        """,
+            timeout=240,
+        )
     grasp, lifted, opened = seen
     assert grasp["valid"] == [True, True] and grasp["closed"] and grasp["gripping"], seen
     # The bottle (4 cm across) keeps the fingers (4.17 cm apart open) near 80 % open: not 0, not 100.
@@ -381,17 +445,22 @@ def test_the_wrist_range_sensors_publish_as_baxters_do(fake):
     from drake_baxter.scenario import load_scenario
     from drake_baxter.stations.robot import held_robot_station
 
-    seen = client(fake, """
+    seen = client(
+        fake,
+        """
         from sensor_msgs.msg import Range
         for side in ("left", "right"):
             m = rospy.wait_for_message(f"/robot/range/{side}_hand_range/state", Range, timeout=30)
             report(side=side, frame=m.header.frame_id, kind=m.radiation_type, low=m.min_range, high=m.max_range,
                    reading=repr(m.range), stamp=m.header.stamp.to_sec())
-    """)
+    """,
+    )
     scenario = load_scenario(SCENARIO)
     _, station, context = held_robot_station(scenario)
-    expected = {arm.side: station.GetOutputPort(f"{arm.side}.ir_range").Eval(station.GetMyContextFromRoot(context))[0]
-                for arm in scenario.arms}
+    expected = {
+        arm.side: station.GetOutputPort(f"{arm.side}.ir_range").Eval(station.GetMyContextFromRoot(context))[0]
+        for arm in scenario.arms
+    }
     assert {message["side"] for message in seen} == {"left", "right"}
     for message in seen:
         assert message["frame"] == f"{message['side']}_hand_range" and message["kind"] == 1  # Range.INFRARED

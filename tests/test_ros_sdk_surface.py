@@ -41,7 +41,7 @@ def test_the_limb_takes_position_raw_and_velocity_modes_and_refuses_the_rest_by_
     enabled = [True]
     inbox = LimbInbox("right", lambda: enabled[0])
     inbox.command(command(messages.POSITION_MODE, np.arange(7) * 0.1))
-    inbox.command(command(messages.VELOCITY_MODE, [0.5], ["right_w0"]))   # one joint, as joint_position_keyboard does
+    inbox.command(command(messages.VELOCITY_MODE, [0.5], ["right_w0"]))  # one joint, as joint_position_keyboard does
     inbox.command(command(messages.RAW_POSITION_MODE, [0.2, 0.1], ["right_e1", "right_s0"]))
     assert inbox.accepted == 3 and inbox.latest.take()[1] == (4, {3: 0.2, 0: 0.1})
     inbox.command(command(messages.TORQUE_MODE, np.zeros(7)))
@@ -52,8 +52,14 @@ def test_the_limb_takes_position_raw_and_velocity_modes_and_refuses_the_rest_by_
     inbox.command(command(1, [0.0, 1.0], ["right_s0"]))
     enabled[0] = False
     inbox.command(command(1, np.zeros(7)))
-    assert inbox.rejects == {"torque_mode": 1, "bad_mode": 1, "bad_names": 2, "non_finite": 1, "wrong_count": 1,
-                             "disabled": 1}
+    assert inbox.rejects == {
+        "torque_mode": 1,
+        "bad_mode": 1,
+        "bad_names": 2,
+        "non_finite": 1,
+        "wrong_count": 1,
+        "disabled": 1,
+    }
     assert inbox.latest.count == 3
 
 
@@ -71,8 +77,12 @@ def test_timeout_and_speed_ratio_settings_are_checked():
 
 
 @settings(max_examples=100, deadline=None)
-@given(st.lists(st.floats(-4, 4), min_size=7, max_size=7), st.lists(st.floats(-10, 10), min_size=7, max_size=7),
-       st.sampled_from([1, 2, 4]), st.floats(0, 1))
+@given(
+    st.lists(st.floats(-4, 4), min_size=7, max_size=7),
+    st.lists(st.floats(-10, 10), min_size=7, max_size=7),
+    st.sampled_from([1, 2, 4]),
+    st.floats(0, 1),
+)
 def test_a_set_point_step_stays_in_the_limits_and_at_the_modes_speed(q, target, mode, ratio):
     """Every mode's step ends inside the joint limits; position mode moves at most ratio x the speed limit."""
     q = np.clip(q, LIMITS.lower, LIMITS.upper)
@@ -94,14 +104,21 @@ def test_the_switches_follow_the_sdks_enable_reset_and_stop():
     assert state.stopped and not state.enabled and state.estop_source != 0 and switches.rejects == {"stopped": 1}
     switches.reset(None)
     state = switches.message()
-    assert (state.enabled, state.stopped, state.error, state.estop_button, state.estop_source) == (False, False, False, 0, 0)
+    assert (state.enabled, state.stopped, state.error, state.estop_button, state.estop_source) == (
+        False,
+        False,
+        False,
+        0,
+        0,
+    )
     switches.set_enable(Data(True))
     assert switches.enabled() and switches.message().ready
 
 
 def gripper_command(command, args="", sequence=1):
-    return messages.message_class("baxter_core_msgs/EndEffectorCommand")(id=65538, command=command, args=args,
-                                                                          sender="test", sequence=sequence)
+    return messages.message_class("baxter_core_msgs/EndEffectorCommand")(
+        id=65538, command=command, args=args, sender="test", sequence=sequence
+    )
 
 
 def test_the_gripper_calibrates_configures_and_refuses_bad_parameters():
@@ -113,8 +130,11 @@ def test_the_gripper_calibrates_configures_and_refuses_bad_parameters():
     inbox(gripper_command("calibrate", sequence=3))
     inbox(gripper_command("go", '{"position": 0.0}', sequence=4))
     assert inbox.report() == (True, 5.0, 0.0, ("test", 4))  # the newest accepted command is acknowledged
-    inbox(gripper_command("configure", '{"velocity": 50.0, "moving_force": 40.0, "holding_force": 30.0, '
-                                       '"dead_zone": 2.0}', sequence=5))
+    inbox(
+        gripper_command(
+            "configure", '{"velocity": 50.0, "moving_force": 40.0, "holding_force": 30.0, "dead_zone": 2.0}', sequence=5
+        )
+    )
     assert inbox.parameters["dead_zone"] == 2.0
     for args in ('{"dead_zone": 101}', '{"squeeze": 1}', '{"velocity": NaN}', "[1]", "{"):
         inbox(gripper_command("configure", args))
@@ -123,8 +143,9 @@ def test_the_gripper_calibrates_configures_and_refuses_bad_parameters():
 
 
 def head_command(target, ratio=1.0, request=1):
-    return messages.message_class("baxter_core_msgs/HeadPanCommand")(target=target, speed_ratio=ratio,
-                                                                     enable_pan_request=request)
+    return messages.message_class("baxter_core_msgs/HeadPanCommand")(
+        target=target, speed_ratio=ratio, enable_pan_request=request
+    )
 
 
 def test_the_head_refuses_targets_past_its_limits_and_nods_for_a_moment():
@@ -134,8 +155,11 @@ def test_the_head_refuses_targets_past_its_limits_and_nods_for_a_moment():
     inbox.pan(head_command(0.5))
     for message in (head_command(1.6), head_command(0.1, 1.5), head_command(math.nan), head_command(0.1, 0.5, 3)):
         inbox.pan(message)
-    assert inbox.latest.take()[1] == (0.5, 1.0) and inbox.rejects == {"out_of_range": 2, "non_finite": 1,
-                                                                        "bad_value": 1}
+    assert inbox.latest.take()[1] == (0.5, 1.0) and inbox.rejects == {
+        "out_of_range": 2,
+        "non_finite": 1,
+        "bad_value": 1,
+    }
     inbox.pan(head_command(0.2, 1.0, 0))  # disables pan: not followed
     assert inbox.latest.count == 1 and not inbox.pan_enabled
     inbox.nod(Data(True))
@@ -155,12 +179,16 @@ def test_the_head_set_point_stays_in_its_limits_at_its_speed(pan, target, ratio)
 @settings(max_examples=25, deadline=None)
 @given(st.sampled_from(spec.SIDES), st.integers(0, 2**31))
 def test_ik_meets_reachable_poses_inside_the_limits(side, seed):
-    """For the pose of a random configuration, the solver from the neutral pose is valid and meets it inside the limits."""
+    """For the pose of a random configuration, the solver from the neutral pose is valid and meets it inside the
+    limits."""
     rng = np.random.default_rng(seed)
     arm = BaxterArm(side, tool="gripper")
     # Targets within 0.3 rad of the neutral pose, away from the limits: reachable from that seed.
-    q_true = np.clip(np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0]) + rng.uniform(-0.3, 0.3, 7),
-                     LIMITS.lower + 0.05, LIMITS.upper - 0.05)
+    q_true = np.clip(
+        np.array([0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0]) + rng.uniform(-0.3, 0.3, 7),
+        LIMITS.lower + 0.05,
+        LIMITS.upper - 0.05,
+    )
     X = arm.fk(q_true)
     result = solve_position_ik(arm, X, [0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0])
     error, _ = pose_error(arm, result.q, X)
@@ -176,9 +204,14 @@ def test_ik_of_an_unreachable_pose_is_invalid():
     assert not solve_position_ik(arm, X, np.zeros(7)).valid
 
 
-@pytest.mark.parametrize("frame, values, reason", [("world", (0.5, 0, 0, 1, 0, 0, 0), "bad_frame"),
-                                                    ("base", (math.nan, 0, 0, 1, 0, 0, 0), "non_finite"),
-                                                    ("base", (0.5, 0, 0, 0, 0, 0, 0), "bad_value")])
+@pytest.mark.parametrize(
+    "frame, values, reason",
+    [
+        ("world", (0.5, 0, 0, 1, 0, 0, 0), "bad_frame"),
+        ("base", (math.nan, 0, 0, 1, 0, 0, 0), "non_finite"),
+        ("base", (0.5, 0, 0, 0, 0, 0, 0), "bad_value"),
+    ],
+)
 def test_ik_service_answers_bad_poses_invalid_and_counts_them(frame, values, reason):
     """A pose in another frame, non-finite or with a zero quaternion: invalid (RESULT_INVALID) and counted."""
     from drake_baxter.ros.ik_service import IkService
@@ -188,13 +221,24 @@ def test_ik_service_answers_bad_poses_invalid_and_counts_them(frame, values, rea
     from sensor_msgs.msg import JointState
 
     SolvePositionIK = messages.service_class("baxter_core_msgs/SolvePositionIK")
-    service = IkService("right", lambda: np.zeros(7), SolvePositionIK._response_class,
-                        lambda names, position: JointState(name=names, position=position))
+    service = IkService(
+        "right",
+        lambda: np.zeros(7),
+        SolvePositionIK._response_class,
+        lambda names, position: JointState(name=names, position=position),
+    )
     request = SolvePositionIK._request_class()
     pose = PoseStamped()
     pose.header.frame_id = frame
-    (pose.pose.position.x, pose.pose.position.y, pose.pose.position.z, pose.pose.orientation.w,
-     pose.pose.orientation.x, pose.pose.orientation.y, pose.pose.orientation.z) = values
+    (
+        pose.pose.position.x,
+        pose.pose.position.y,
+        pose.pose.position.z,
+        pose.pose.orientation.w,
+        pose.pose.orientation.x,
+        pose.pose.orientation.y,
+        pose.pose.orientation.z,
+    ) = values
     request.pose_stamp.append(pose)
     response = service(request)
     assert response.isValid == [False] and list(response.result_type) == [0] and service.rejects == {reason: 1}

@@ -39,8 +39,14 @@ def fake(tmp_path_factory):
 def background(fake, code: str) -> subprocess.Popen:
     """A client process running ``code`` after PRELUDE, its JSON lines to read when it ends."""
     env, _, _ = fake
-    return subprocess.Popen([sys.executable, "-c", PRELUDE + textwrap.dedent(code) + EPILOGUE], env=env, cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return subprocess.Popen(
+        [sys.executable, "-c", PRELUDE + textwrap.dedent(code) + EPILOGUE],
+        env=env,
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
 
 
 def reports(process: subprocess.Popen, timeout: float = 120.0) -> list[dict]:
@@ -55,7 +61,8 @@ RESULT_LISTENER = """
     for side in {sides!r}:
         rospy.Subscriber("/robot/limb/" + side + "/follow_joint_trajectory/result", FollowJointTrajectoryActionResult,
                          lambda m, side=side: results.append(dict(side=side, status=m.status.status,
-                                                                   code=m.result.error_code, text=m.result.error_string)))
+                                                                   code=m.result.error_code,
+                                                                   text=m.result.error_string)))
     report(listening=True)
     end = time.monotonic() + 240
     while len(results) < {count} and time.monotonic() < end:
@@ -79,10 +86,13 @@ def test_joint_trajectory_client_runs_unchanged(fake):
     assert code == 0 and "Exiting - Joint Trajectory Action Test Complete" in output, output[-2000:]
     [result] = reports(listener)
     assert result["status"] == 3 and result["code"] == 0, result  # SUCCEEDED, SUCCESSFUL
-    [seen] = client(fake, """
+    [seen] = client(
+        fake,
+        """
         limb = baxter_interface.Limb("right")
         report(q=[limb.joint_angle(name) for name in limb.joint_names()])
-    """)
+    """,
+    )
     np.testing.assert_allclose(seen["q"], 1.25 * CLIENT_P1_RIGHT, atol=0.01)
 
 
@@ -105,12 +115,15 @@ def test_joint_trajectory_file_playback_runs_unchanged(fake, tmp_path):
     assert code == 0 and "Playback loop 1 of 1" in output and "File Playback Complete" in output, output[-2000:]
     assert "Trajectory action failed" not in output, output[-2000:]
     assert sorted((r["side"], r["status"], r["code"]) for r in reports(listener)) == [("left", 3, 0), ("right", 3, 0)]
-    [seen] = client(fake, """
+    [seen] = client(
+        fake,
+        """
         left, right = baxter_interface.Limb("left"), baxter_interface.Limb("right")
         gripper = baxter_interface.Gripper("right")
         time.sleep(0.5)
         report(left=left.joint_angle("left_s0"), right=right.joint_angle("right_s0"), gripper=gripper.position())
-    """)
+    """,
+    )
     assert abs(seen["left"] - (q0["left"][0] - 0.2)) < 0.01 and abs(seen["right"] - (q0["right"][0] + 0.2)) < 0.01
     assert seen["gripper"] < 10.0, seen
 
@@ -118,7 +131,9 @@ def test_joint_trajectory_file_playback_runs_unchanged(fake, tmp_path):
 def test_the_trajectory_server_refuses_aborts_preempts_and_reports(fake):
     """The server's result codes as the SDK's: INVALID_JOINTS, INVALID_GOAL, PATH_ and GOAL_TOLERANCE_VIOLATED, a
     preemption that stops the arm, and feedback whose error is desired minus actual."""
-    seen = client(fake, """
+    seen = client(
+        fake,
+        """
         import actionlib
         from control_msgs.msg import FollowJointTrajectoryAction, FollowJointTrajectoryGoal, JointTolerance
         from trajectory_msgs.msg import JointTrajectoryPoint
@@ -167,7 +182,9 @@ def test_the_trajectory_server_refuses_aborts_preempts_and_reports(fake):
         q = [limb.joint_angle(n) for n in names]
         mid = list(q); mid[0] = (q[0] + moved[0]) / 2.0
         report(case="ok", **run(goal([(q, 0.0), (mid, 1.5), (moved, 3.0)], end=[("left_s0", 0.05)])))
-    """, timeout=240)
+    """,
+        timeout=240,
+    )
     cases = {entry.pop("case"): entry for entry in seen}
     ABORTED, SUCCEEDED, PREEMPTED = 4, 3, 2
     assert cases["right_names"]["state"] == ABORTED and cases["right_names"]["code"] == -2, cases
@@ -185,7 +202,9 @@ def test_the_trajectory_server_refuses_aborts_preempts_and_reports(fake):
 
 def press(fake, navigator: str, *buttons_held) -> None:
     """Publishes on fake-baxter's navigator input what a finger does: each button pattern held 1 s."""
-    client(fake, f"""
+    client(
+        fake,
+        f"""
         from baxter_core_msgs.msg import NavigatorState
         pub = rospy.Publisher("/fake_baxter/navigators/{navigator}_navigator/buttons", NavigatorState, queue_size=10)
         rospy.sleep(1.0)
@@ -194,7 +213,8 @@ def press(fake, navigator: str, *buttons_held) -> None:
             while time.monotonic() < end:
                 pub.publish(NavigatorState(buttons=buttons, wheel=0))
                 time.sleep(0.05)
-    """)
+    """,
+    )
 
 
 def test_joint_position_waypoints_runs_unchanged(fake, tmp_path):
@@ -203,9 +223,15 @@ def test_joint_position_waypoints_runs_unchanged(fake, tmp_path):
     env, _, _ = fake
     log = tmp_path / "waypoints.log"
     with open(log, "w") as out:
-        program = subprocess.Popen([sys.executable, str(sdk_client.EXAMPLES / "joint_position_waypoints.py"), "-l",
-                                    "right", "-s", "1.0"], env=env, cwd=ROOT, stdout=out, stderr=subprocess.STDOUT,
-                                   text=True, start_new_session=True)
+        program = subprocess.Popen(
+            [sys.executable, str(sdk_client.EXAMPLES / "joint_position_waypoints.py"), "-l", "right", "-s", "1.0"],
+            env=env,
+            cwd=ROOT,
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
     try:
         deadline = time.monotonic() + 120
         while "Press Navigator 'Rethink' button" not in log.read_text():
@@ -213,23 +239,29 @@ def test_joint_position_waypoints_runs_unchanged(fake, tmp_path):
             time.sleep(0.2)
         waypoints = []
         for offset in (0.25, -0.25):  # move the arm (as a person would by hand), then press OK
-            [seen] = client(fake, f"""
+            [seen] = client(
+                fake,
+                f"""
                 limb = baxter_interface.Limb("right")
                 goal = dict(limb.joint_angles())
                 goal["right_s0"] += {offset}
                 limb.move_to_joint_positions(goal, timeout=20.0)
                 report(q=limb.joint_angles())
-            """)
+            """,
+            )
             waypoints.append(seen["q"])
             press(fake, "right", [True, False, False])
-        watcher = background(fake, """
+        watcher = background(
+            fake,
+            """
             limb = baxter_interface.Limb("right")
             samples, end = [], rospy.get_time() + 10.0  # simulated seconds
             while rospy.get_time() < end:
                 samples.append(limb.joint_angle("right_s0"))
                 rospy.sleep(0.02)
             report(s0=samples)
-        """)
+        """,
+        )
         press(fake, "right", [False, False, True])  # Rethink: recording ends, playback loops
         [watched] = reports(watcher, timeout=120)
         program.send_signal(signal.SIGINT)
@@ -253,11 +285,14 @@ def test_joint_states_efforts_are_drakes_inverse_dynamics_at_rest(fake):
 
     from drake_baxter.robot.model import add_baxter
 
-    [seen] = client(fake, """
+    [seen] = client(
+        fake,
+        """
         rospy.sleep(3.0)  # the other tests' motions have settled
         m = rospy.wait_for_message("/robot/joint_states", JointState, timeout=10)
         report(names=list(m.name), q=list(m.position), v=list(m.velocity), effort=list(m.effort))
-    """)
+    """,
+    )
     plant = MultibodyPlant(0.0)
     instances = add_baxter(plant, grippers=True)
     for instance in instances.all():

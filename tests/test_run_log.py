@@ -145,11 +145,13 @@ def test_a_killed_run_leaves_its_flushed_parts_readable(tmp_path):
     """SIGKILL to a process streaming a 600 s run: the parts on disk read back as the first samples of
     the run, bit for bit (a part being written when the kill came is not one of them)."""
     folder = tmp_path / "parts"
-    code = ("from pathlib import Path\n"
-            "from drake_baxter.runs.scenario_run import run_streaming\n"
-            "from drake_baxter.scenario import load_scenario, with_overrides\n"
-            f"run_streaming(with_overrides(load_scenario(), duration_s=600.0), Path({str(folder)!r}), progress=False,"
-            " chunk_s=0.5)\n")
+    code = (
+        "from pathlib import Path\n"
+        "from drake_baxter.runs.scenario_run import run_streaming\n"
+        "from drake_baxter.scenario import load_scenario, with_overrides\n"
+        f"run_streaming(with_overrides(load_scenario(), duration_s=600.0), Path({str(folder)!r}), progress=False,"
+        " chunk_s=0.5)\n"
+    )
     process = subprocess.Popen([sys.executable, "-c", code], stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120.0
@@ -262,13 +264,16 @@ def _damage_time_going_back(path: Path):
     np.savez_compressed(path, **arrays)
 
 
-@pytest.mark.parametrize("damage, message", [
-    (_damage_truncate, "part-000001.npz is truncated or corrupted"),
-    (_damage_flip, "part-000001.npz is truncated or corrupted"),
-    (_damage_delete, "is missing part-000001.npz"),
-    (_damage_other_signals, "part-000001.npz has other signals or sizes"),
-    (_damage_time_going_back, "part-000001.npz: sample times do not increase"),
-])
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (_damage_truncate, "part-000001.npz is truncated or corrupted"),
+        (_damage_flip, "part-000001.npz is truncated or corrupted"),
+        (_damage_delete, "is missing part-000001.npz"),
+        (_damage_other_signals, "part-000001.npz has other signals or sizes"),
+        (_damage_time_going_back, "part-000001.npz: sample times do not increase"),
+    ],
+)
 def test_a_damaged_part_is_refused_by_name(tmp_path, damage, message):
     run_log, _ = _stream(tmp_path / "parts", 30, [10, 20])
     damage(run_log.folder / "part-000001.npz")
@@ -355,8 +360,12 @@ def test_a_background_writer_gives_the_same_parts(tmp_path):
         handles = build_teleop_diagram(scenario)
         simulator = Simulator(handles.diagram)
         handles.set_initial_state(simulator.get_mutable_context())
-        run_log = ChunkedRunLog(tmp_path / str(background), handles.loggers, lambda side, signals: robot_side_signals(
-            side, signals["state"][:, :7], scenario, boxes), background=background)
+        run_log = ChunkedRunLog(
+            tmp_path / str(background),
+            handles.loggers,
+            lambda side, signals: robot_side_signals(side, signals["state"][:, :7], scenario, boxes),
+            background=background,
+        )
         for t in (0.5, 1.0, 1.5):
             simulator.AdvanceTo(t)
             run_log.drain(simulator.get_context())
@@ -385,7 +394,9 @@ class _FakeLogger:
 def test_a_step_cut_short_by_a_signal_keeps_the_samples_every_arm_has(tmp_path):
     """One arm's sink a sample ahead (a signal between two loggers' publishes of one step): the part is the
     samples both arms have; two samples apart is no such cut and is refused."""
-    run_log = ChunkedRunLog(tmp_path / "parts", {"right": _FakeLogger([0.0, 0.1, 0.2]), "left": _FakeLogger([0.0, 0.1])})
+    run_log = ChunkedRunLog(
+        tmp_path / "parts", {"right": _FakeLogger([0.0, 0.1, 0.2]), "left": _FakeLogger([0.0, 0.1])}
+    )
     assert run_log.drain(None) == 2
     logs = read_parts(tmp_path / "parts")
     assert np.array_equal(logs["right"].t, [0.0, 0.1]) and np.array_equal(logs["left"].signals["q"][:, 0], [0.0, 0.1])

@@ -35,6 +35,7 @@ def stepper(clock, step_s, fail_at=None, error=None):
         if fail_at is not None and clock.t >= fail_at:
             raise error
         return clock.t
+
     return advance
 
 
@@ -52,8 +53,9 @@ def test_after_step_stops_the_run_with_its_reason():
     """A reason returned after a step ends the loop there, and the log is still drained."""
     clock = Clock()
     log = Drains(clock)
-    end = run_logged(clock, stepper(clock, 0.5), 10.0, log, chunk_s=2.0,
-                     after_step=lambda t: "task done" if t >= 3.0 else None)
+    end = run_logged(
+        clock, stepper(clock, 0.5), 10.0, log, chunk_s=2.0, after_step=lambda t: "task done" if t >= 3.0 else None
+    )
     assert end.stopped_by == "task done" and end.t == 3.0 and log.times == [2.0, 3.0]
 
 
@@ -70,8 +72,13 @@ def test_a_divergence_is_one_line_naming_the_detail():
     """Drake refusing a non-finite state is returned as errors.divergence's one line with the detail."""
     clock = Clock()
     error = RuntimeError("MultibodyPlant's discrete update: the state is not finite (NaN)")
-    end = run_logged(clock, stepper(clock, 0.25, fail_at=0.75, error=error), 5.0, Drains(clock),
-                     detail=lambda: "the bottle is 40 m away")
+    end = run_logged(
+        clock,
+        stepper(clock, 0.25, fail_at=0.75, error=error),
+        5.0,
+        Drains(clock),
+        detail=lambda: "the bottle is 40 m away",
+    )
     from drake_baxter.errors import divergence
 
     assert end.diverged == divergence(error, 0.75, "the bottle is 40 m away")

@@ -1,4 +1,5 @@
-"""Baxter's own safety in Meshcat: the closest self-collision pair's segment and the held arms, read back from Meshcat."""
+"""Baxter's own safety in Meshcat: the closest self-collision pair's segment and the held arms, read back from
+Meshcat."""
 
 import sys
 from pathlib import Path

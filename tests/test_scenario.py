@@ -21,23 +21,26 @@ def test_default_is_dual_arm():
     assert sorted(arm.side for arm in scenario.arms) == ["left", "right"]
 
 
-@pytest.mark.parametrize("text, field", [
-    ("{bogus: 1}", "bogus"),
-    ("{omni: {rate_hz: fast}}", "omni.rate_hz"),
-    ("{omni: {rate_hz: 0}}", "omni.rate_hz"),
-    ("{robot: {command_rate_hz: -100}}", "robot.command_rate_hz"),
-    ("{robot: {command_rate_hz: 300}}", "robot.command_rate_hz"),
-    ("{planner: {rate_hz: 300}}", "planner.rate_hz"),
-    ("{planner: {method: magic}}", "planner.method"),
-    ("{command_link: {loss_probability: 1.5}}", "command_link.loss_probability"),
-    ("{arms: [{side: middle}]}", "arms[0].side"),
-    ("{arms: [{side: right, q0: [0, 0, 0, 3.0, 0, 0, 0]}]}", "arms[0].q0"),
-    ("{arms: [{side: right}, {side: right}]}", "arms"),
-    ("{arms: [{stylus: {keyframes: [{t: 0, p_DS_D: [0.5, 0, 0]}]}}]}", "arms[0].stylus"),
-    ("{obstacles: [{half_extents: [0.1, -0.1, 0.1]}]}", "obstacles[0].half_extents"),
-    ("{duration_s: .nan}", "duration_s"),
-    ("[1, 2]", "<root>"),
-])
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ("{bogus: 1}", "bogus"),
+        ("{omni: {rate_hz: fast}}", "omni.rate_hz"),
+        ("{omni: {rate_hz: 0}}", "omni.rate_hz"),
+        ("{robot: {command_rate_hz: -100}}", "robot.command_rate_hz"),
+        ("{robot: {command_rate_hz: 300}}", "robot.command_rate_hz"),
+        ("{planner: {rate_hz: 300}}", "planner.rate_hz"),
+        ("{planner: {method: magic}}", "planner.method"),
+        ("{command_link: {loss_probability: 1.5}}", "command_link.loss_probability"),
+        ("{arms: [{side: middle}]}", "arms[0].side"),
+        ("{arms: [{side: right, q0: [0, 0, 0, 3.0, 0, 0, 0]}]}", "arms[0].q0"),
+        ("{arms: [{side: right}, {side: right}]}", "arms"),
+        ("{arms: [{stylus: {keyframes: [{t: 0, p_DS_D: [0.5, 0, 0]}]}}]}", "arms[0].stylus"),
+        ("{obstacles: [{half_extents: [0.1, -0.1, 0.1]}]}", "obstacles[0].half_extents"),
+        ("{duration_s: .nan}", "duration_s"),
+        ("[1, 2]", "<root>"),
+    ],
+)
 def test_malformed_scenarios_name_the_field(text, field):
     """A malformed or invalid scenario raises ConfigurationError that names the offending field."""
     with pytest.raises(ConfigurationError, match=field.replace("[", r"\[").replace("]", r"\]")):
@@ -62,43 +65,52 @@ def test_with_overrides_does_not_mutate():
 # --- Issue 15 family 6 (physical ranges), 7 (configurations that can never work), 9 (nonsense accepted),
 # and issue 10 item 5 (the --scenario-text overlay).
 
-@pytest.mark.parametrize("overlay, field", [
-    ("omni: {rate_hz: 1.0e7}", "omni.rate_hz"),                   # 10 MHz haptics
-    ("omni: {rate_hz: 1e7}", "omni.rate_hz"),                     # YAML 1.1 reads 1e7 as text: still a number
-    ("command_link: {delay_s: 1.0e4}", "command_link.delay_s"),   # a link delay of 10^4 s
-    ("{duration_s: 2.0, feedback_link: {jitter_s: 3.0}}", "feedback_link.jitter_s"),  # longer than the run
-    ("log_rate_hz: 1.0e6", "log_rate_hz"),                        # 1 MHz logs
-    ("duration_s: 1.0e9", "duration_s"),
-    ("{duration_s: 3000.0, log_rate_hz: 500.0}", "duration_s"),   # 1.5 million log samples
-    ("plant: {time_step: 1.0e-9}", "plant.time_step"),
-    ("omni: {linear_gain: 1.0e300}", "omni.linear_gain"),
-    ("collision: {stiffness_N_per_m: 1.0e300}", "collision.stiffness_N_per_m"),
-    ("collision: {max_force_N: 100.0}", "collision.max_force_N"),
-    ("obstacles: [{p_WBo_W: [1.0e6, 0, 0]}]", "obstacles[0].p_WBo_W"),
-    ("random_seed: -1", "random_seed"),
-    ("simulator: {integration_scheme: magic}", "simulator.integration_scheme"),
-    ("simulator: {start_time: 5.0}", "simulator.start_time"),
-    ("plant: {contact_surface_representation: lumps}", "plant.contact_surface_representation"),
-    ("plant: {bogus: 1}", "plant.bogus"),
-    ("plant: {time_step: fast}", "plant.time_step"),
-    ("duration_s: 1" + "0" * 400, "duration_s"),                  # an integer no float can hold
-])
+
+@pytest.mark.parametrize(
+    "overlay, field",
+    [
+        ("omni: {rate_hz: 1.0e7}", "omni.rate_hz"),  # 10 MHz haptics
+        ("omni: {rate_hz: 1e7}", "omni.rate_hz"),  # YAML 1.1 reads 1e7 as text: still a number
+        ("command_link: {delay_s: 1.0e4}", "command_link.delay_s"),  # a link delay of 10^4 s
+        ("{duration_s: 2.0, feedback_link: {jitter_s: 3.0}}", "feedback_link.jitter_s"),  # longer than the run
+        ("log_rate_hz: 1.0e6", "log_rate_hz"),  # 1 MHz logs
+        ("duration_s: 1.0e9", "duration_s"),
+        ("{duration_s: 3000.0, log_rate_hz: 500.0}", "duration_s"),  # 1.5 million log samples
+        ("plant: {time_step: 1.0e-9}", "plant.time_step"),
+        ("omni: {linear_gain: 1.0e300}", "omni.linear_gain"),
+        ("collision: {stiffness_N_per_m: 1.0e300}", "collision.stiffness_N_per_m"),
+        ("collision: {max_force_N: 100.0}", "collision.max_force_N"),
+        ("obstacles: [{p_WBo_W: [1.0e6, 0, 0]}]", "obstacles[0].p_WBo_W"),
+        ("random_seed: -1", "random_seed"),
+        ("simulator: {integration_scheme: magic}", "simulator.integration_scheme"),
+        ("simulator: {start_time: 5.0}", "simulator.start_time"),
+        ("plant: {contact_surface_representation: lumps}", "plant.contact_surface_representation"),
+        ("plant: {bogus: 1}", "plant.bogus"),
+        ("plant: {time_step: fast}", "plant.time_step"),
+        ("duration_s: 1" + "0" * 400, "duration_s"),  # an integer no float can hold
+    ],
+)
 def test_values_outside_their_physical_range_are_refused(overlay, field):
     """Values that pass a type check but would exhaust memory or run for days fail, naming the field."""
     with pytest.raises(ConfigurationError, match=f"scenario field {re.escape(field)}"):
         load_scenario(overlay=overlay)
 
 
-@pytest.mark.parametrize("overlay, match", [
-    ("planner: {command_timeout_s: 0.0005}", "planner.command_timeout_s: 0.0005 s is not longer than the haptic"),
-    ("robot: {command_timeout_s: 0.005}", "robot.command_timeout_s: 0.005 s is not longer than the gap"),
-    ("duration_s: 0.02", "duration_s: .* the summary needs at least 8"),
-    ("name: ../../outside", "scenario field name"),
-    ("name: /tmp/abs", "scenario field name"),
-    ("obstacles: [{name: b, p_WBo_W: [0.6, -0.8, 0.3], half_extents: [0.5, 0.5, 0.5]}]",
-     r"obstacles\[0\]: box 'b' encloses the right end-effector"),
-    ("obstacles: [{name: 'a/b'}]", r"obstacles\[0\].name"),
-])
+@pytest.mark.parametrize(
+    "overlay, match",
+    [
+        ("planner: {command_timeout_s: 0.0005}", "planner.command_timeout_s: 0.0005 s is not longer than the haptic"),
+        ("robot: {command_timeout_s: 0.005}", "robot.command_timeout_s: 0.005 s is not longer than the gap"),
+        ("duration_s: 0.02", "duration_s: .* the summary needs at least 8"),
+        ("name: ../../outside", "scenario field name"),
+        ("name: /tmp/abs", "scenario field name"),
+        (
+            "obstacles: [{name: b, p_WBo_W: [0.6, -0.8, 0.3], half_extents: [0.5, 0.5, 0.5]}]",
+            r"obstacles\[0\]: box 'b' encloses the right end-effector",
+        ),
+        ("obstacles: [{name: 'a/b'}]", r"obstacles\[0\].name"),
+    ],
+)
 def test_configurations_that_can_never_work_are_refused_up_front(overlay, match):
     """A timeout shorter than a tick, a run too short to summarise, a name that would leave out/, a box
     around the starting end effector: refused before anything is built."""
@@ -110,9 +122,11 @@ def test_scenario_text_overlays_the_file_like_drakes_load_scenario():
     """Mappings merge field by field (the file's other values stay), lists are replaced whole, Drake's
     own config structs merge too; the result is validated as a whole."""
     base = load_scenario(SCENARIO_DIR / "teleop_dual.yaml")
-    over = load_scenario(SCENARIO_DIR / "teleop_dual.yaml",
-                         overlay="{duration_s: 2.0, omni: {rate_hz: 500.0}, plant: {time_step: 0.001},"
-                                 " obstacles: [], simulator: {target_realtime_rate: 1.0}}")
+    over = load_scenario(
+        SCENARIO_DIR / "teleop_dual.yaml",
+        overlay="{duration_s: 2.0, omni: {rate_hz: 500.0}, plant: {time_step: 0.001},"
+        " obstacles: [], simulator: {target_realtime_rate: 1.0}}",
+    )
     assert over.duration_s == 2.0 and over.omni.rate_hz == 500.0
     assert over.omni.linear_gain == base.omni.linear_gain and over.arms == base.arms
     assert over.plant.time_step == 0.001 and over.plant.contact_model == base.plant.contact_model
@@ -130,6 +144,7 @@ def test_shipped_scenarios_pass_the_ranges_they_document():
 
 
 # --- Issue 14 part 2: the servo bandwidth as a scenario field.
+
 
 @pytest.mark.parametrize("value", ["4.9", "100.5", ".nan", ".inf", "-25.0", "fast"])
 def test_servo_bandwidth_outside_its_range_is_refused(value):

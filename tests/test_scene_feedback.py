@@ -46,8 +46,9 @@ def _estimator_diagram(add_geometry, model="spring", ignored=lambda plant: []):
 def _feedback(context, estimator, p_WE):
     own = estimator.GetMyMutableContextFromRoot(context)
     estimator.GetInputPort("p_WEo_W").FixValue(own, np.asarray(p_WE, dtype=float))
-    force, distance, contact, stacked = (estimator.GetOutputPort(name).Eval(own)
-                                         for name in ("force_W", "distance", "contact", "feedback"))
+    force, distance, contact, stacked = (
+        estimator.GetOutputPort(name).Eval(own) for name in ("force_W", "distance", "contact", "feedback")
+    )
     assert np.array_equal(stacked, np.concatenate([force, distance, contact]))
     return force, distance[0], contact[0]
 
@@ -56,13 +57,16 @@ def _feedback(context, estimator, p_WE):
 def box_scene():
     """The default scenario's three obstacle boxes (one turned 0.3 rad), for both force models."""
     boxes = oriented_boxes(load_scenario())
-    return boxes, {model: _estimator_diagram(lambda plant: add_obstacles(plant, boxes), model)
-                   for model in ("spring", "constant")}
+    return boxes, {
+        model: _estimator_diagram(lambda plant: add_obstacles(plant, boxes), model) for model in ("spring", "constant")
+    }
 
 
 @settings(max_examples=300)
-@given(p=st.tuples(st.floats(0.4, 1.2), st.floats(-0.8, 0.8), st.floats(-0.2, 0.15)),
-       model=st.sampled_from(["spring", "constant"]))
+@given(
+    p=st.tuples(st.floats(0.4, 1.2), st.floats(-0.8, 0.8), st.floats(-0.2, 0.15)),
+    model=st.sampled_from(["spring", "constant"]),
+)
 def test_on_boxes_the_scene_graph_estimator_is_the_sphere_box_one(box_scene, p, model):
     """Same distance, contact and force as the thesis's estimator (faces, edges, corners, inside)."""
     boxes, diagrams = box_scene
@@ -97,7 +101,9 @@ def test_on_the_table_box_the_distance_is_the_closed_form(box_scene):
     (x = 0.55 m), the distance to the edge line; the spring pushes up with k x penetration."""
     context, estimator, _, _ = box_scene[1]["spring"]
     assert _feedback(context, estimator, [0.85, 0.2, 0.1])[1] == pytest.approx(0.15 - RADIUS, abs=1e-12)
-    assert _feedback(context, estimator, [0.45, 0.2, 0.05])[1] == pytest.approx(math.hypot(0.1, 0.1) - RADIUS, abs=1e-12)
+    assert _feedback(context, estimator, [0.45, 0.2, 0.05])[1] == pytest.approx(
+        math.hypot(0.1, 0.1) - RADIUS, abs=1e-12
+    )
     force, distance, contact = _feedback(context, estimator, [0.85, 0.2, -0.03])
     assert (distance, contact) == (pytest.approx(0.02 - RADIUS, abs=1e-12), 1.0)
     assert np.allclose(force, [0, 0, 100.0 * 0.02], atol=1e-9)
@@ -108,17 +114,24 @@ def _add_bottle(plant):
     sphere of RADIUS for Drake's own sphere-cylinder distance."""
     from drake_baxter.scenario import PoseConfig, SceneConfig, SceneObjectConfig
 
-    scene = add_scene(plant, SceneConfig(objects=[SceneObjectConfig(
-        file="bottle_white.sdf", name="bottle", X_WO=PoseConfig(xyz=[0.7, -0.3, 0.1]))]))
-    probe = plant.AddRigidBody("probe", plant.AddModelInstance("probe"), SpatialInertia.SolidSphereWithMass(0.1, RADIUS))
+    scene = add_scene(
+        plant,
+        SceneConfig(
+            objects=[SceneObjectConfig(file="bottle_white.sdf", name="bottle", X_WO=PoseConfig(xyz=[0.7, -0.3, 0.1]))]
+        ),
+    )
+    probe = plant.AddRigidBody(
+        "probe", plant.AddModelInstance("probe"), SpatialInertia.SolidSphereWithMass(0.1, RADIUS)
+    )
     probe_id = plant.RegisterCollisionGeometry(probe, RigidTransform(), Sphere(RADIUS), "probe", ProximityProperties())
     return scene.object_bodies["bottle"], probe, probe_id
 
 
 @pytest.fixture(scope="module")
 def bottle_scene():
-    return _estimator_diagram(_add_bottle, ignored=lambda plant: plant.GetCollisionGeometriesForBody(
-        plant.GetBodyByName("probe")))
+    return _estimator_diagram(
+        _add_bottle, ignored=lambda plant: plant.GetCollisionGeometriesForBody(plant.GetBodyByName("probe"))
+    )
 
 
 def _cylinder_signed_distance(p_BP):
@@ -153,8 +166,9 @@ def test_on_a_bottle_the_distance_is_the_cylinders_and_drakes_sphere_distance(bo
         plant.SetFreeBodyPose(plant_context, probe, RigidTransform(p_WP))
         query = estimator.GetInputPort("query_object").Eval(estimator.GetMyContextFromRoot(context))
         (bottle_id,) = plant.GetCollisionGeometriesForBody(bottle)
-        assert distance == pytest.approx(query.ComputeSignedDistancePairClosestPoints(probe_id, bottle_id).distance,
-                                         abs=1e-6)
+        assert distance == pytest.approx(
+            query.ComputeSignedDistancePairClosestPoints(probe_id, bottle_id).distance, abs=1e-6
+        )
 
 
 def test_ignored_geometries_and_bad_positions(bottle_scene):
@@ -201,7 +215,8 @@ def test_in_a_task_station_the_robot_and_target_are_no_obstacles():
     low, high = np.array([0.5, -0.8, -0.14]), np.array([1.1, 0.8, -0.10])  # table.sdf's top at X_WM
     expected = np.linalg.norm(p - np.clip(p, low, high)) - scenario.collision.radius_m
     assert robot.GetOutputPort("right.distance").Eval(robot.GetMyContextFromRoot(context))[0] == pytest.approx(
-        expected, abs=1e-9)
+        expected, abs=1e-9
+    )
 
 
 # -- collision episodes ---------------------------------------------------------------------------
@@ -209,18 +224,21 @@ def test_in_a_task_station_the_robot_and_target_are_no_obstacles():
 R, S, O, T = (("robot", "baxter_right_gripper"), ("static", "table::table"), ("object", "red"), ("target", "white"))
 
 
-@pytest.mark.parametrize("pairs, expected", [
-    ([(R, S)], [("baxter_right_gripper", "table::table")]),       # the gripper hits the table
-    ([(S, R)], [("baxter_right_gripper", "table::table")]),       # either order
-    ([(R, O)], [("baxter_right_gripper", "red")]),                # ... or knocks a red bottle
-    ([(R, T)], []),                                              # the grasp
-    ([(T, S)], []),                                              # the target resting on the table
-    ([(T, O)], []),                                              # a red bottle leaning on the unheld target
-    ([(R, T), (T, O)], [("white", "red")]),                      # the held target knocks a red bottle
-    ([(R, T), (T, S)], []),                                      # ... set down on the table
-    ([(O, S), (O, O)], []),                                      # the scene touching itself
-    ([(R, T), (T, ("target", "basket"))], []),                   # the held bottle into the basket
-])
+@pytest.mark.parametrize(
+    "pairs, expected",
+    [
+        ([(R, S)], [("baxter_right_gripper", "table::table")]),  # the gripper hits the table
+        ([(S, R)], [("baxter_right_gripper", "table::table")]),  # either order
+        ([(R, O)], [("baxter_right_gripper", "red")]),  # ... or knocks a red bottle
+        ([(R, T)], []),  # the grasp
+        ([(T, S)], []),  # the target resting on the table
+        ([(T, O)], []),  # a red bottle leaning on the unheld target
+        ([(R, T), (T, O)], [("white", "red")]),  # the held target knocks a red bottle
+        ([(R, T), (T, S)], []),  # ... set down on the table
+        ([(O, S), (O, O)], []),  # the scene touching itself
+        ([(R, T), (T, ("target", "basket"))], []),  # the held bottle into the basket
+    ],
+)
 def test_which_contacts_are_collisions(pairs, expected):
     assert colliding_pairs(pairs) == expected
 
@@ -238,7 +256,7 @@ def test_collisions_do_not_depend_on_pair_order_and_never_include_the_grasp(pair
     if not any("robot" in (a[0], b[0]) for a, b in pairs):
         assert found == []
     for first, second in found:
-        assert ((first, second) in {(a[1], b[1]) for a, b in pairs} | {(b[1], a[1]) for a, b in pairs})
+        assert (first, second) in {(a[1], b[1]) for a, b in pairs} | {(b[1], a[1]) for a, b in pairs}
 
 
 def test_unknown_roles_are_refused():
@@ -250,11 +268,11 @@ def test_episodes_on_constructed_sequences():
     """At 100 Hz: a flicker within 0.3 s is one episode; a gap of 0.3 s or more starts a new one."""
     t = np.arange(0, 3.0, 0.01)
     colliding = np.zeros(t.size, dtype=bool)
-    colliding[10:20] = True        # 0.10 .. 0.19 s
-    colliding[25:27] = True        # 0.25 s: 0.06 s after, the same episode
-    colliding[56:60] = True        # 0.56 s: 0.30 s after the last colliding sample at 0.26 s: a new one
-    colliding[85] = True           # 0.85 s: 0.26 s after 0.59 s: the same
-    colliding[200:] = True         # 2.00 s until the end: a third
+    colliding[10:20] = True  # 0.10 .. 0.19 s
+    colliding[25:27] = True  # 0.25 s: 0.06 s after, the same episode
+    colliding[56:60] = True  # 0.56 s: 0.30 s after the last colliding sample at 0.26 s: a new one
+    colliding[85] = True  # 0.85 s: 0.26 s after 0.59 s: the same
+    colliding[200:] = True  # 2.00 s until the end: a third
     assert np.allclose(episode_onsets(t, colliding), [0.10, 0.56, 2.00])
     summary = episode_summary(t, colliding)
     assert summary["collision_episodes"] == 3
@@ -277,10 +295,14 @@ def test_episodes_are_at_most_the_rising_edges_and_at_least_one(flags, gap):
     assert episode_onsets(t, colliding, 0.005).size == rising.size
 
 
-@pytest.mark.parametrize("t, colliding, match", [
-    ([0.0, 0.0], [True, False], "strictly increasing"), ([0.0, math.nan], [True, True], "finite"),
-    ([0.0, 1.0], [True], "one length"),
-])
+@pytest.mark.parametrize(
+    "t, colliding, match",
+    [
+        ([0.0, 0.0], [True, False], "strictly increasing"),
+        ([0.0, math.nan], [True, True], "finite"),
+        ([0.0, 1.0], [True], "one length"),
+    ],
+)
 def test_bad_episode_input_is_refused(t, colliding, match):
     with pytest.raises(ConfigurationError, match=match):
         episode_onsets(t, colliding)

@@ -24,12 +24,17 @@ TASKS = sorted(SCENARIO_DIR.glob("task_*.yaml"))
 DOOR_MASS, DOOR_WIDTH, DOOR_THICKNESS, DOOR_DAMPING = 1.0, 0.34, 0.02, 0.5
 # About the hinge axis: the panel's own (m (w^2 + t^2) / 12) plus m |centre - axis|^2 (parallel axes).
 DOOR_INERTIA = DOOR_MASS * (DOOR_WIDTH**2 + DOOR_THICKNESS**2) / 12 + DOOR_MASS * (
-    (DOOR_WIDTH / 2) ** 2 + (DOOR_THICKNESS / 2) ** 2)
+    (DOOR_WIDTH / 2) ** 2 + (DOOR_THICKNESS / 2) ** 2
+)
 
 
 def test_the_four_tasks_of_chapter_6_are_shipped():
-    assert [path.stem for path in TASKS] == ["task_basket_bookshelf", "task_grip_bottle",
-                                             "task_grip_bottle_obstacles", "task_open_cabinet"]
+    assert [path.stem for path in TASKS] == [
+        "task_basket_bookshelf",
+        "task_grip_bottle",
+        "task_grip_bottle_obstacles",
+        "task_open_cabinet",
+    ]
 
 
 @pytest.mark.parametrize("path", TASKS, ids=lambda path: path.stem)
@@ -79,8 +84,9 @@ def test_what_falls_off_the_furniture_lands_on_the_floor(path):
     body = scene_object_bodies(plant, scenario.scene)[entry.name]
     context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
     # A bottle's origin is its centre (half its length up), the basket's its bottom (no cylinder: 0).
-    bottom = scene_facts(plant, handles.stations["robot"].GetSubsystemByName("scene_graph"),
-                         plant.CreateDefaultContext(), scenario).half_lengths[entry.name]
+    bottom = scene_facts(
+        plant, handles.stations["robot"].GetSubsystemByName("scene_graph"), plant.CreateDefaultContext(), scenario
+    ).half_lengths[entry.name]
     plant.SetFreeBodyPose(context, body, RigidTransform([1.6, 0.0, FLOOR_Z + 0.4 + bottom]))
     simulator.AdvanceTo(2.0)
     context = plant.GetMyContextFromRoot(simulator.get_context())
@@ -157,24 +163,37 @@ def _station_of(text: str):
     return make_robot_station(scenario, plan_timing(scenario))
 
 
-@pytest.mark.parametrize("objects, match", [
-    ("{file: bottle_white.sdf, name: b, X_WO: {xyz: [0.65, -0.35, -0.05]}}",
-     r"scene: 'b' overlaps table::table by 50\.0 mm at the start"),
-    ("{file: bottle_white.sdf, name: b, X_WO: {xyz: [0.65, -0.35, 0.0]}}, "
-     "{file: bottle_red.sdf, name: c, X_WO: {xyz: [0.65, -0.33, 0.0]}}", r"scene: '[bc]' overlaps [bc]::bottle_"),
-    ("{file: bottle_white.sdf, name: b, X_WO: {xyz: [0.636, -0.831, 0.06]}}", r"'b' overlaps baxter_right_"),
-    ("{file: bottle_white.sdf, name: b, X_WO: {xyz: [2.0, 0.0, 0.0]}}",
-     r"scene\.objects\[0\]: 'b' at \[2\.0, 0\.0, 0\.0\] is out of both arms' reach"),
-    ("{file: bottle.sdf, name: b}", r"scene\.objects\[0\]\.file: unknown scene model file 'bottle\.sdf'; "
-                                    r"models/scenes/ has \['basket\.sdf'"),
-    ("{file: ../baxter_torso.urdf, name: b}", r"unknown scene model file '\.\./baxter_torso\.urdf'"),
-    ("{file: cabinet.sdf, name: b}", r"scene\.objects\[0\]\.file: cabinet\.sdf has 2 bodies; a free object is one"),
-    ("{file: bottle_white.sdf, name: table}", r"scene: model and object names must be distinct"),
-    ("{file: bottle_white.sdf, name: 'a b'}", r"scene\.objects\[0\]\.name: must be 1 to 128"),
-    ("{file: bottle_white.sdf, name: b, X_WO: {xyz: [.nan, 0, 0]}}", r"scene\.objects\[0\]\.X_WO\.xyz"),
-    ("{file: bottle_white.sdf, name: b, X_WO: {rpy: [0, 0]}}", r"scene\.objects\[0\]\.X_WO\.rpy"),
-    ("{file: bottle_white.sdf, name: b, target: maybe}", r"scene\.objects\[0\]\.target: must be of type bool"),
-])
+@pytest.mark.parametrize(
+    "objects, match",
+    [
+        (
+            "{file: bottle_white.sdf, name: b, X_WO: {xyz: [0.65, -0.35, -0.05]}}",
+            r"scene: 'b' overlaps table::table by 50\.0 mm at the start",
+        ),
+        (
+            "{file: bottle_white.sdf, name: b, X_WO: {xyz: [0.65, -0.35, 0.0]}}, "
+            "{file: bottle_red.sdf, name: c, X_WO: {xyz: [0.65, -0.33, 0.0]}}",
+            r"scene: '[bc]' overlaps [bc]::bottle_",
+        ),
+        ("{file: bottle_white.sdf, name: b, X_WO: {xyz: [0.636, -0.831, 0.06]}}", r"'b' overlaps baxter_right_"),
+        (
+            "{file: bottle_white.sdf, name: b, X_WO: {xyz: [2.0, 0.0, 0.0]}}",
+            r"scene\.objects\[0\]: 'b' at \[2\.0, 0\.0, 0\.0\] is out of both arms' reach",
+        ),
+        (
+            "{file: bottle.sdf, name: b}",
+            r"scene\.objects\[0\]\.file: unknown scene model file 'bottle\.sdf'; "
+            r"models/scenes/ has \['basket\.sdf'",
+        ),
+        ("{file: ../baxter_torso.urdf, name: b}", r"unknown scene model file '\.\./baxter_torso\.urdf'"),
+        ("{file: cabinet.sdf, name: b}", r"scene\.objects\[0\]\.file: cabinet\.sdf has 2 bodies; a free object is one"),
+        ("{file: bottle_white.sdf, name: table}", r"scene: model and object names must be distinct"),
+        ("{file: bottle_white.sdf, name: 'a b'}", r"scene\.objects\[0\]\.name: must be 1 to 128"),
+        ("{file: bottle_white.sdf, name: b, X_WO: {xyz: [.nan, 0, 0]}}", r"scene\.objects\[0\]\.X_WO\.xyz"),
+        ("{file: bottle_white.sdf, name: b, X_WO: {rpy: [0, 0]}}", r"scene\.objects\[0\]\.X_WO\.rpy"),
+        ("{file: bottle_white.sdf, name: b, target: maybe}", r"scene\.objects\[0\]\.target: must be of type bool"),
+    ],
+)
 def test_bad_scenes_are_clear_one_line_errors(objects, match):
     """Each bad scene is one line naming its field, from validate() or from the station's plant."""
     with pytest.raises(ConfigurationError, match=match) as error:
@@ -204,12 +223,14 @@ def test_no_scene_adds_nothing_to_the_plant_or_the_station():
     add_obstacles(bare, oriented_boxes(scenario))
     bare.Finalize()
     assert (plant.num_bodies(), plant.num_positions(), plant.num_model_instances()) == (
-        bare.num_bodies(), bare.num_positions(), bare.num_model_instances())
+        bare.num_bodies(),
+        bare.num_positions(),
+        bare.num_model_instances(),
+    )
     assert len(plant.GetCollisionGeometriesForBody(plant.world_body())) == len(scenario.obstacles)
     station = make_robot_station(scenario, plan_timing(scenario))[0]
     assert not station.HasSubsystemNamed("contact_recorder")
     assert type(station.GetSubsystemByName("right.collision")).__name__ == "CollisionFeedbackEstimator"
-
 
 
 def test_a_scene_file_that_does_not_parse_is_a_clear_error(tmp_path, monkeypatch):
@@ -223,7 +244,9 @@ def test_a_scene_file_that_does_not_parse_is_a_clear_error(tmp_path, monkeypatch
     (tmp_path / "scenes" / "table.sdf").symlink_to(scene_dir() / "table.sdf")
     (tmp_path / "scenes" / "broken.sdf").write_text("<sdf version='1.9'><model name='m'><link name='a'>")
     monkeypatch.setenv("DRAKE_BAXTER_MODELS", str(tmp_path))
-    with pytest.raises(ConfigurationError, match=r"scenario field scene\.objects\[0\]\.file: broken\.sdf does not load: ") as error:
+    with pytest.raises(
+        ConfigurationError, match=r"scenario field scene\.objects\[0\]\.file: broken\.sdf does not load: "
+    ) as error:
         _station_of(_SCENE % "{file: broken.sdf, name: b}")
     assert "\n" not in str(error.value)
 
@@ -277,21 +300,28 @@ def test_a_models_target_body_is_no_collision_and_gives_no_force(tmp_path):
     assert not set(plant.GetCollisionGeometriesForBody(body)) & ignored
 
 
-@pytest.mark.parametrize("targets, match", [
-    ("[hinge]", r"scene\.models\[0\]\.targets: cabinet\.sdf has no body 'hinge'; its bodies are body, door"),
-    ("[door, door]", r"target bodies must be distinct"),
-    ("['']", r"scene\.models\[0\]\.targets: must be body names"),
-])
+@pytest.mark.parametrize(
+    "targets, match",
+    [
+        ("[hinge]", r"scene\.models\[0\]\.targets: cabinet\.sdf has no body 'hinge'; its bodies are body, door"),
+        ("[door, door]", r"target bodies must be distinct"),
+        ("['']", r"scene\.models\[0\]\.targets: must be body names"),
+    ],
+)
 def test_a_bad_model_target_is_a_clear_error(targets, match):
     """A target body the model lacks, twice named or empty is named as its field."""
-    text = ("{scene: {models: [{file: cabinet.sdf, name: cabinet, X_WM: {xyz: [0.62, -0.35, -0.93]}, targets: "
-            + targets + "}]}}")
+    text = (
+        "{scene: {models: [{file: cabinet.sdf, name: cabinet, X_WM: {xyz: [0.62, -0.35, -0.93]}, targets: "
+        + targets
+        + "}]}}"
+    )
     with pytest.raises(ConfigurationError, match=match):
         _station_of(text)
 
 
 def test_an_obstacle_box_around_an_arm_at_the_start_is_refused_by_name():
-    """A box enclosing the right elbow at q0 (not the end effector) is refused, naming the box and the arm (issue 25)."""
+    """A box enclosing the right elbow at q0 (not the end effector) is refused, naming the box and the arm (issue
+    25)."""
     import dataclasses
 
     from drake_baxter.scenario import BoxConfig, load_scenario, validate
@@ -300,7 +330,9 @@ def test_an_obstacle_box_around_an_arm_at_the_start_is_refused_by_name():
 
     base = load_scenario(None)
     cage = BoxConfig(name="cage", p_WBo_W=[0.358, -0.553, 0.532], rpy_WB=[0.0, 0.0, 0.0], half_extents=[0.1, 0.1, 0.1])
-    with pytest.raises(ConfigurationError, match=r"scenario field obstacles\[0\]: box 'cage' overlaps baxter_right_arm"):
+    with pytest.raises(
+        ConfigurationError, match=r"scenario field obstacles\[0\]: box 'cage' overlaps baxter_right_arm"
+    ):
         caged = validate(dataclasses.replace(base, obstacles=[cage]))  # the fields are fine: the plant refuses
         make_robot_station(caged, plan_timing(caged))
     far = dataclasses.replace(cage, p_WBo_W=[0.358, -0.553, -0.6])  # the same box well below the arm

@@ -36,7 +36,9 @@ TOLERANCE = 0.002
 
 
 def _tool():
-    module_spec = importlib.util.spec_from_file_location("fit_capsules", ROOT / "tools" / "fit_self_collision_capsules.py")
+    module_spec = importlib.util.spec_from_file_location(
+        "fit_capsules", ROOT / "tools" / "fit_self_collision_capsules.py"
+    )
     module = importlib.util.module_from_spec(module_spec)
     module_spec.loader.exec_module(module)
     return module
@@ -135,9 +137,15 @@ def test_capsules_add_no_contact():
 
 def test_without_check_body_only_the_two_arms_are_paired():
     """check_body false (the default): every checked pair joins a body of one arm with one of the other."""
+
     def side(body):
-        return "right" if body.startswith(("right_", "r_gripper")) else "left" if body.startswith(
-            ("left_", "l_gripper")) else None
+        return (
+            "right"
+            if body.startswith(("right_", "r_gripper"))
+            else "left"
+            if body.startswith(("left_", "l_gripper"))
+            else None
+        )
 
     meter = DistanceMeter()
     pairs = self_collision_pairs(meter.plant, meter.scene_graph.model_inspector(), body=False)
@@ -149,11 +157,17 @@ def test_adjacent_links_are_not_paired():
     """No pair joins links one to three joints apart on one arm, or a finger with its own gripper."""
     meter = DistanceMeter()
     names = {(p.body_a, p.body_b) for p, _, _ in meter.pairs}
-    for a, b in (("right_upper_elbow", "right_lower_elbow"), ("right_upper_forearm", "right_wrist"),
-                 ("right_gripper_base", "r_gripper_l_finger"), ("base", "right_upper_shoulder")):
+    for a, b in (
+        ("right_upper_elbow", "right_lower_elbow"),
+        ("right_upper_forearm", "right_wrist"),
+        ("right_gripper_base", "r_gripper_l_finger"),
+        ("base", "right_upper_shoulder"),
+    ):
         assert (a, b) not in names and (b, a) not in names
     assert ("left_wrist", "right_wrist") in names
-    assert ("right_lower_forearm", "right_upper_shoulder") in names or ("right_lower_forearm", "right_upper_shoulder")[::-1] in names
+    assert ("right_lower_forearm", "right_upper_shoulder") in names or ("right_lower_forearm", "right_upper_shoulder")[
+        ::-1
+    ] in names
 
 
 def _sweep(T, side_targets: dict):
@@ -168,7 +182,9 @@ def _sweep(T, side_targets: dict):
 def _min_measured(logs, meter, every=5):
     times, x_right = logs["right.state"]
     _, x_left = logs["left.state"]
-    return min(meter.min_distance({"right": x_right[:7, k], "left": x_left[:7, k]})[0] for k in range(0, len(times), every))
+    return min(
+        meter.min_distance({"right": x_right[:7, k], "left": x_left[:7, k]})[0] for k in range(0, len(times), every)
+    )
 
 
 def _mirror_targets():
@@ -194,8 +210,9 @@ def _coupled_targets():
     return {"right": right, "left": left}
 
 
-@pytest.mark.parametrize("mode, targets", [("mirror", _mirror_targets), ("switch", _switch_targets),
-                                           ("coupled", _coupled_targets)])
+@pytest.mark.parametrize(
+    "mode, targets", [("mirror", _mirror_targets), ("switch", _switch_targets), ("coupled", _coupled_targets)]
+)
 def test_modes_stop_at_the_margin(mode, targets):  # with the body checked too (check_body)
     """Driving the grippers into each other or the body (mirror, switch, coupled) never brings a checked
     pair below margin - TOLERANCE, and without the avoidance the same commands do."""
@@ -233,10 +250,19 @@ def test_random_dual_arm_commands_never_penetrate_nor_pass_a_limit():
     meter = DistanceMeter()
     limits = spec.arm_limits()
     q0 = {side: READY_POSE[side].copy() for side in spec.SIDES}
-    avoidance = SelfCollisionAvoidance(meter.plant, meter.scene_graph.model_inspector(),
-                                       self_collision_pairs(meter.plant, meter.scene_graph.model_inspector()), q0,
-                                       limits, rate_hz=100.0, offset_s=0.0, time_step=0.002, margin_m=MARGIN,
-                                       influence_m=0.1, approach_time_s=0.16)
+    avoidance = SelfCollisionAvoidance(
+        meter.plant,
+        meter.scene_graph.model_inspector(),
+        self_collision_pairs(meter.plant, meter.scene_graph.model_inspector()),
+        q0,
+        limits,
+        rate_hz=100.0,
+        offset_s=0.0,
+        time_step=0.002,
+        margin_m=MARGIN,
+        influence_m=0.1,
+        approach_time_s=0.16,
+    )
     rng = np.random.default_rng(0)
     current = {side: q.copy() for side, q in q0.items()}
     goal = {side: q.copy() for side, q in q0.items()}
@@ -252,7 +278,9 @@ def test_random_dual_arm_commands_never_penetrate_nor_pass_a_limit():
         meter.plant.SetPositions(meter.plant_context, q)
         query = meter.scene_graph.get_query_output_port().Eval(meter.sg_context)
         state = meter.plant.GetPositionsAndVelocities(meter.plant_context)
-        requests = {side: current[side] + np.clip(goal[side] - current[side], -max_step, max_step) for side in spec.SIDES}
+        requests = {
+            side: current[side] + np.clip(goal[side] - current[side], -max_step, max_step) for side in spec.SIDES
+        }
         ticks = avoidance.step(query, state, requests, current, list(spec.SIDES))
         for side, outcome in ticks.items():
             worst = min(worst, outcome.min_distance)
@@ -264,11 +292,13 @@ def test_random_dual_arm_commands_never_penetrate_nor_pass_a_limit():
 
 def test_bad_safety_settings_are_refused_by_name():
     """A negative margin, an unknown link to exclude or a non-boolean flag is a named scenario error."""
-    for safety, field in ((SafetyConfig(margin_m=-0.01), "safety.margin_m"),
-                          (SafetyConfig(margin_m=float("nan")), "safety.margin_m"),
-                          (SafetyConfig(influence_m=0.0), "safety.influence_m"),
-                          (SafetyConfig(exclude_links=["left_elbow"]), "safety.exclude_links"),
-                          (SafetyConfig(suppress_left="yes"), "safety.suppress_left")):
+    for safety, field in (
+        (SafetyConfig(margin_m=-0.01), "safety.margin_m"),
+        (SafetyConfig(margin_m=float("nan")), "safety.margin_m"),
+        (SafetyConfig(influence_m=0.0), "safety.influence_m"),
+        (SafetyConfig(exclude_links=["left_elbow"]), "safety.exclude_links"),
+        (SafetyConfig(suppress_left="yes"), "safety.suppress_left"),
+    ):
         with pytest.raises(ConfigurationError, match=field.replace(".", r"\.")):
             validate(with_overrides(Scenario(), safety=safety))
     with pytest.raises(ConfigurationError, match="unknown robot link 'right_elbow'"):

@@ -41,8 +41,9 @@ KEY = b"k" * 40
 
 
 def command(sequence, q=0.1):
-    return CommandMessage(sequence=sequence, stamp=sequence * 1e-3, session=1,
-                          arms={"right": ArmCommand(np.full(7, q))})
+    return CommandMessage(
+        sequence=sequence, stamp=sequence * 1e-3, session=1, arms={"right": ArmCommand(np.full(7, q))}
+    )
 
 
 def shake(client_config, server_config):
@@ -82,10 +83,19 @@ def test_a_wrong_key_fails_the_robots_proof_at_the_operator_and_the_operators_at
         client.receive(server.receive(client.hello))
     assert info.value.reply.startswith(b"DBXH")  # the REFUSE the operator sends back
     # An operator that skips the check and sends a proof of its own key is refused by the robot.
-    liar, server = ClientHandshake(SessionConfig(b"a" * 32, FINGERPRINT)), ServerHandshake(SessionConfig(b"b" * 32, FINGERPRINT))
+    liar, server = (
+        ClientHandshake(SessionConfig(b"a" * 32, FINGERPRINT)),
+        ServerHandshake(SessionConfig(b"b" * 32, FINGERPRINT)),
+    )
     challenge = server.receive(liar.hello)
-    forged = record(3, hmac.new(b"a" * 32, b"operator" + liar.hello[8 + 32:8 + 48] + challenge[8 + 32:8 + 48]
-                                + FINGERPRINT, hashlib.sha256).digest())
+    forged = record(
+        3,
+        hmac.new(
+            b"a" * 32,
+            b"operator" + liar.hello[8 + 32 : 8 + 48] + challenge[8 + 32 : 8 + 48] + FINGERPRINT,
+            hashlib.sha256,
+        ).digest(),
+    )
     with pytest.raises(HandshakeError, match="bad_key"):
         server.receive(forged)
 
@@ -124,7 +134,7 @@ def test_records_of_another_version_or_kind_are_refused():
 #: Sealers hold the 32-byte direction keys a handshake derives (HMAC pads shorter keys with zeros,
 #: so b"" and b"\0" would be one key; the pre-shared key is text, never padded so).
 keys = st.binary(min_size=32, max_size=32)
-sequences = st.integers(0, 2 ** 64 - 1)
+sequences = st.integers(0, 2**64 - 1)
 angles = st.lists(st.floats(-6.28, 6.28, allow_nan=False), min_size=7, max_size=7)
 
 
@@ -238,7 +248,11 @@ def test_a_fifo_a_folder_and_a_missing_file_are_refused_without_hanging(tmp_path
     """Only a regular file is a key file; a FIFO is refused at once, not read."""
     fifo = tmp_path / "fifo"
     os.mkfifo(fifo, 0o600)
-    for path, match in ((fifo, "not a regular file"), (tmp_path, "not a regular file"), (tmp_path / "no", "no such file")):
+    for path, match in (
+        (fifo, "not a regular file"),
+        (tmp_path, "not a regular file"),
+        (tmp_path / "no", "no such file"),
+    ):
         with pytest.raises(ConfigurationError, match=match):
             load_key(path)
     assert stat.S_ISFIFO(os.stat(fifo).st_mode)

@@ -13,14 +13,32 @@ import pytest
 pytestmark = pytest.mark.slow
 
 #: Five 0.5 s cells on one worker: the first finishes while the others are still to run.
-SWEEP = ["sweep", "--haptic-hz", "100,200,250,500,1000", "--robot-hz", "100", "--delay-ms", "0", "--fix", "own_command",
-         "--duration", "0.5", "--workers", "1"]
+SWEEP = [
+    "sweep",
+    "--haptic-hz",
+    "100,200,250,500,1000",
+    "--robot-hz",
+    "100",
+    "--delay-ms",
+    "0",
+    "--fix",
+    "own_command",
+    "--duration",
+    "0.5",
+    "--workers",
+    "1",
+]
 
 
 def _start(argv):
     # A session of its own, so that a signal to its process group is what Ctrl-C in a terminal sends.
-    return subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", *map(str, argv)], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, start_new_session=True)
+    return subprocess.Popen(
+        [sys.executable, "-m", "drake_baxter.cli", *map(str, argv)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
 
 
 def _lines(path):
@@ -74,12 +92,16 @@ def test_sigterm_stops_a_sweep_keeps_its_runs_ends_its_workers_and_resume_finish
     assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
     assert not (out / "sweep.json").exists()  # no summary that looks complete
 
-    resumed = subprocess.run([sys.executable, "-m", "drake_baxter.cli", *map(str, SWEEP + ["--out", out, "--resume"])],
-                             capture_output=True, text=True, timeout=300)
+    resumed = subprocess.run(
+        [sys.executable, "-m", "drake_baxter.cli", *map(str, SWEEP + ["--out", out, "--resume"])],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert resumed.returncode == 0, resumed.stderr
     assert f"{len(kept)} kept from before" in resumed.stdout
     rows = [json.loads(line) for line in journal.read_text().splitlines()]
-    assert len(rows) == 5 and rows[:len(kept)] == kept  # the finished cells were not run again
+    assert len(rows) == 5 and rows[: len(kept)] == kept  # the finished cells were not run again
     result = json.loads((out / "sweep.json").read_text())
     assert len(result["runs"]) == 5 and result["resumed_runs"] == len(kept)
     assert json.loads((out / "run.json").read_text())["status"] == "complete"
@@ -117,6 +139,7 @@ def test_ctrl_c_stops_simulate_with_one_line_and_keeps_what_was_simulated(tmp_pa
         assert log["t"][-1] <= summary["interrupted_at_s"] + 1e-9 and len(log["t"]) > 1
     assert json.loads((out / "run.json").read_text())["status"] == "interrupted"
     assert not list(out.glob("*.png"))
+
 
 def test_ctrl_c_stops_a_task_and_keeps_the_run_so_far(tmp_path):
     """A task stopped mid-run writes task.json (interrupted, not a success), the log, the summary and the

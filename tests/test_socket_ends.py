@@ -50,26 +50,28 @@ def test_each_end_has_the_network_links_ports_of_its_side():
             assert _ports(operator_end, "output")[f"{side}.{name}"] == outputs[f"{side}.{name}"]
         for name in ("q_command", "gripper", "command_age"):
             assert _ports(robot_end, "output")[f"{side}.{name}"] == outputs[f"{side}.{name}"]
-    assert set(_ports(operator_end, "input")) == {f"{side}.{name}" for side in ("right", "left")
-                                                 for name in ("q_command", "gripper")}
-    assert set(_ports(robot_end, "input")) == {f"{side}.{name}" for side in ("right", "left")
-                                              for name in ("q_measured", "collision_feedback")}
+    assert set(_ports(operator_end, "input")) == {
+        f"{side}.{name}" for side in ("right", "left") for name in ("q_command", "gripper")
+    }
+    assert set(_ports(robot_end, "input")) == {
+        f"{side}.{name}" for side in ("right", "left") for name in ("q_measured", "collision_feedback")
+    }
 
 
 def test_schedules_follow_the_timing_plan():
     timing = plan_timing(SCENARIO)
     assert command_send_rate_hz(timing) == SCENARIO.robot.command_rate_hz  # thinned as the simulated link
     assert operator_clock_phase(timing) == (0.005, 0.01)  # half a robot command period
-    lossy = plan_timing(load_scenario(overlay="{command_link: {loss_probability: 0.1}, feedback_link: "
-                                      "{delay_s: 0.005}}"))
+    lossy = plan_timing(
+        load_scenario(overlay="{command_link: {loss_probability: 0.1}, feedback_link: {delay_s: 0.005}}")
+    )
     assert command_send_rate_hz(lossy) == SCENARIO.planner_rate_hz  # every tick, the simulated link's draws
     # The guard's timeout is Baxter's own, from arrival: the modelled delay is not added to it.
     assert socket_robot_scenario(SCENARIO).command_link.delay_s == 0.0 and SCENARIO.command_link.delay_s == 0.01
 
 
 @given(delivered=st.floats(0.0, 1.0) | st.just(float("nan")), hold=st.booleans(), closure=st.floats(0.0, 1.0))
-def test_the_gripper_follows_the_delivered_command_and_a_hold_keeps_the_servos_own_closure(delivered, hold,
-                                                                                           closure):
+def test_the_gripper_follows_the_delivered_command_and_a_hold_keeps_the_servos_own_closure(delivered, hold, closure):
     target = finger_desired_state(closure, 0.3)
     command = held_gripper_command(delivered, hold, target)
     expected = closure if hold or not np.isfinite(delivered) else delivered

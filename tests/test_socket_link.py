@@ -68,10 +68,20 @@ def test_ports_are_those_of_rate_mismatch_delay():
 
 def test_one_diagram_the_real_link_stands_in_for_the_simulated_one(tcp):
     server, client = tcp
-    links = {"simulated": RateMismatchDelay(7, sender_rate_hz=200, receiver_rate_hz=100, delay_s=0.005,
-                                            initial_value=np.zeros(7)),
-             "real": SocketLink("command", "right", sender=client, receiver=server, sender_rate_hz=200,
-                                receiver_rate_hz=100, initial_value=np.zeros(7))}
+    links = {
+        "simulated": RateMismatchDelay(
+            7, sender_rate_hz=200, receiver_rate_hz=100, delay_s=0.005, initial_value=np.zeros(7)
+        ),
+        "real": SocketLink(
+            "command",
+            "right",
+            sender=client,
+            receiver=server,
+            sender_rate_hz=200,
+            receiver_rate_hz=100,
+            initial_value=np.zeros(7),
+        ),
+    }
     for name, link in links.items():
         simulator = diagram_with(link, Q)  # the same wiring for both
         simulator.set_target_realtime_rate(1.0)  # the socket runs in wall time
@@ -100,8 +110,9 @@ def test_two_diagrams_feedback_over_udp_then_the_sender_stops_and_age_grows():
     try:
         wait_for_sessions(operator_end, robot_end)
         sending = SocketLink("feedback", "left", sender=robot_end, sender_rate_hz=100)
-        receiving = SocketLink("feedback", "left", receiver=operator_end, receiver_rate_hz=100,
-                               initial_value=np.zeros(12))
+        receiving = SocketLink(
+            "feedback", "left", receiver=operator_end, receiver_rate_hz=100, initial_value=np.zeros(12)
+        )
         robot, operator = diagram_with(sending, FEEDBACK), diagram_with(receiving)
         # The two simulators share one clock by being advanced in lockstep, 10 ms at a time.
         for k in range(1, 21):
@@ -156,22 +167,30 @@ def test_garbage_and_bad_values_are_refused_and_counted_and_never_reach_the_outp
         simulator = diagram_with(link)
         good = CommandMessage(sequence=3, stamp=0.03, session=5, arms={"right": ArmCommand(Q)})
         forged = bytearray(sealer.seal(encode(good)))
-        forged[40] ^= 1                                               # altered after sealing
-        raw.sendall(sealer.seal(encode(good))
-                    + sealer.seal(crafted_command(4, [math.nan] + [0.0] * 7))  # NaN, valid CRC
-                    + sealer.seal(crafted_command(5, [100.0] + [0.0] * 7))     # past a full turn
-                    + sealer.seal(crafted_command(2, list(-Q) + [0.0]))        # older than the one accepted
-                    + sealer.seal(encode(good))                                # duplicate
-                    + sealer.seal(encode(good)[:-1] + b"\0")                   # bad CRC
-                    + bytes(forged))
+        forged[40] ^= 1  # altered after sealing
+        raw.sendall(
+            sealer.seal(encode(good))
+            + sealer.seal(crafted_command(4, [math.nan] + [0.0] * 7))  # NaN, valid CRC
+            + sealer.seal(crafted_command(5, [100.0] + [0.0] * 7))  # past a full turn
+            + sealer.seal(crafted_command(2, list(-Q) + [0.0]))  # older than the one accepted
+            + sealer.seal(encode(good))  # duplicate
+            + sealer.seal(encode(good)[:-1] + b"\0")  # bad CRC
+            + bytes(forged)
+        )
         time.sleep(0.05)
         simulator.AdvanceTo(0.02)
         context = simulator.get_context()
         np.testing.assert_array_equal(read(link, context, "output"), Q)
         assert read(link, context, "delivered_count")[0] == 1
         assert read(link, context, "rejected_count")[0] == 6  # NaN, range, order, dup, CRC, MAC
-        assert server.stats.rejects == {"bad_mac": 1, "non_finite": 1, "out_of_range": 1, "out_of_order": 1,
-                                        "duplicate": 1, "bad_crc": 1}
+        assert server.stats.rejects == {
+            "bad_mac": 1,
+            "non_finite": 1,
+            "out_of_range": 1,
+            "out_of_order": 1,
+            "duplicate": 1,
+            "bad_crc": 1,
+        }
     finally:
         raw.close()
         server.close()
@@ -196,8 +215,9 @@ def test_injected_loss_is_the_seeded_draw_and_reproducible():
         sender = UdpEndpoint("127.0.0.1", 0, remote=receiver.address)
         try:
             wait_for_sessions(receiver, sender)
-            link = SocketLink("command", "right", sender=sender, sender_rate_hz=100, loss_probability=probability,
-                              seed=seed)
+            link = SocketLink(
+                "command", "right", sender=sender, sender_rate_hz=100, loss_probability=probability, seed=seed
+            )
             simulator = diagram_with(link, Q)
             simulator.AdvanceTo((ticks - 0.5) * 0.01)  # ticks 0 .. ticks - 1
             assert read(link, simulator.get_context(), "lost_count")[0] == expected_lost

@@ -32,8 +32,16 @@ from drake_baxter.tasks.catalog import TASKS
 
 ROOT = str(Path(__file__).resolve().parents[1])
 #: The record fields the report does not read, for records built by hand.
-_RECORD_REST = {"study": "thesis_ch6", "hours": None, "seed": None, "created": "t", "updated": "t",
-                "training": {"planned_min": 40.0, "done_min": 40.0}, "plan": [], "current": None}
+_RECORD_REST = {
+    "study": "thesis_ch6",
+    "hours": None,
+    "seed": None,
+    "created": "t",
+    "updated": "t",
+    "training": {"planned_min": 40.0, "done_min": 40.0},
+    "plan": [],
+    "current": None,
+}
 
 SMALL = """
 name: small
@@ -53,25 +61,40 @@ def test_the_default_protocol_is_the_thesis_s():
     protocol = load_protocol(DEFAULT_PROTOCOL)
     assert protocol.tasks == list(TASKS)  # the catalog lists them in the thesis's order
     assert protocol.training.inexperienced_minutes == 40.0 and protocol.training.experienced_above_hours == 4.0
-    assert [q.name for q in protocol.survey] == ["ease_of_use", "ease_of_learning", "interface", "frustration",
-                                                  "force_feedback", "ir_sensor", "arm_cameras", "head_camera"]
+    assert [q.name for q in protocol.survey] == [
+        "ease_of_use",
+        "ease_of_learning",
+        "interface",
+        "frustration",
+        "force_feedback",
+        "ir_sensor",
+        "arm_cameras",
+        "head_camera",
+    ]
     assert all((q.low, q.high) == (1, 10) for q in [*protocol.survey, protocol.difficulty])
     assert [c.name for c in protocol.conditions] == ["recommended"] and protocol.design == "within"
 
 
-@pytest.mark.parametrize("text, named", [
-    ("tasks: [grip-a-bottle, fly-to-the-moon]", "tasks[1]: unknown task 'fly-to-the-moon'"),
-    ("tasks: [grip-a-bottle]\nconditions: [{name: a, configuration: warp}]",
-     "conditions[0].configuration: unknown configuration 'warp'"),
-    ("tasks: [grip-a-bottle]\nconditions: [{name: a}, {name: a}]", "two conditions are named alike"),
-    ("tasks: [grip-a-bottle]\ndesign: sideways", "design 'sideways'"),
-    ("tasks: [grip-a-bottle]\nsurvey: [{name: x, low: 5, high: 5}]", "survey[0]: the scale 5 to 5"),
-    ("tasks: [grip-a-bottle]\ncolour: red", "unknown field 'colour'"),
-    ("tasks: [grip-a-bottle\n", "malformed protocol <string>:2:1"),
-    ("tasks: [grip-a-bottle]\nconditions: [{name: a, scenario_text: '{omni: {rate_hz: -1}}'}]",
-     "conditions[0].scenario_text: invalid scenario"),
-    ("tasks: []", "at least one task"),
-])
+@pytest.mark.parametrize(
+    "text, named",
+    [
+        ("tasks: [grip-a-bottle, fly-to-the-moon]", "tasks[1]: unknown task 'fly-to-the-moon'"),
+        (
+            "tasks: [grip-a-bottle]\nconditions: [{name: a, configuration: warp}]",
+            "conditions[0].configuration: unknown configuration 'warp'",
+        ),
+        ("tasks: [grip-a-bottle]\nconditions: [{name: a}, {name: a}]", "two conditions are named alike"),
+        ("tasks: [grip-a-bottle]\ndesign: sideways", "design 'sideways'"),
+        ("tasks: [grip-a-bottle]\nsurvey: [{name: x, low: 5, high: 5}]", "survey[0]: the scale 5 to 5"),
+        ("tasks: [grip-a-bottle]\ncolour: red", "unknown field 'colour'"),
+        ("tasks: [grip-a-bottle\n", "malformed protocol <string>:2:1"),
+        (
+            "tasks: [grip-a-bottle]\nconditions: [{name: a, scenario_text: '{omni: {rate_hz: -1}}'}]",
+            "conditions[0].scenario_text: invalid scenario",
+        ),
+        ("tasks: []", "at least one task"),
+    ],
+)
 def test_bad_protocols_are_refused_by_name(text, named):
     """A protocol naming an unknown task, configuration or field, or malformed, is one error naming it."""
     with pytest.raises(ConfigurationError, match="protocol") as caught:
@@ -100,8 +123,10 @@ def test_orders_are_assigned_from_the_participant_s_number():
     protocol = load_protocol(data=SMALL)
     assert condition_order(protocol, 0) == ["a", "b"] and condition_order(protocol, 1) == ["b", "a"]
     assert condition_order(protocol, 2) == ["a", "b"]
-    assert participant_plan(protocol, 1) == [{"condition": "b", "task": "grip-a-bottle"},
-                                             {"condition": "a", "task": "grip-a-bottle"}]
+    assert participant_plan(protocol, 1) == [
+        {"condition": "b", "task": "grip-a-bottle"},
+        {"condition": "a", "task": "grip-a-bottle"},
+    ]
     between = load_protocol(data=SMALL.replace("design: within", "design: between"))
     assert [condition_order(between, n) for n in range(3)] == [["a"], ["b"], ["a"]]
 
@@ -117,14 +142,21 @@ def _study(tmp_path, text=SMALL):
 
 def _fake_task(calls, fail_at=None):
     """A stand-in for the simulated operator: writes a task.json into the run folder, records the call."""
+
     def do_task(upcoming):
         calls.append(upcoming["index"])
         if upcoming["index"] == fail_at:
             raise RuntimeError("the operator's machine went down")
         upcoming["run"].mkdir(parents=True, exist_ok=True)
         (upcoming["run"] / "task.json").write_text(json.dumps({"task": upcoming["task"]}))
-        return {"success": True, "completion_time_s": 40.0 + upcoming["index"], "collisions": 1, "failures": 0,
-                "gave_up": False}
+        return {
+            "success": True,
+            "completion_time_s": 40.0 + upcoming["index"],
+            "collisions": 1,
+            "failures": 0,
+            "gave_up": False,
+        }
+
     return do_task
 
 
@@ -207,8 +239,13 @@ with Study(sys.argv[1]).enrol("P07", "inexperienced", simulated=True, seed=3) as
 def test_a_participant_killed_by_sigkill_keeps_the_finished_tasks_and_resumes(tmp_path):
     """SIGKILL during task 2: the record on disk holds task 1 whole and task 2 as started; resuming does task 2."""
     study = _study(tmp_path)
-    done = subprocess.run([sys.executable, "-c", _KILLED, str(study.path)], env={**os.environ, "PYTHONPATH": ROOT},
-                          capture_output=True, text=True, timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-c", _KILLED, str(study.path)],
+        env={**os.environ, "PYTHONPATH": ROOT},
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == -signal.SIGKILL, done.stderr
     record = check_record(json.loads(study.record_path("P07").read_text()))
     assert len(record["tasks"]) == 1 and record["tasks"][0]["collisions"] == 2 and record["current"]["index"] == 1
@@ -244,17 +281,39 @@ def test_the_statistics_equal_scipy_s(a, b, c):
 
 def _record(participant, number, experience, tasks, survey=None, condition="recommended"):
     """A participant record with ``tasks``: [(task, success, time, collisions, failures, difficulty)]."""
-    entries = [{"index": i, "condition": condition, "task": task, "started": "t", "ended": "t", "success": ok,
-                "completion_time_s": time if ok else None, "collisions": coll, "failures": fail, "gave_up": False,
-                "difficulty": difficulty, "run": None, "error": None}
-               for i, (task, ok, time, coll, fail, difficulty) in enumerate(tasks)]
-    return {"schema": "drake-baxter/study-participant/1", "participant": participant, "number": number,
-            "experience": experience, "simulated": False, "tasks": entries, "survey": survey or {},
-            "complete": True}
+    entries = [
+        {
+            "index": i,
+            "condition": condition,
+            "task": task,
+            "started": "t",
+            "ended": "t",
+            "success": ok,
+            "completion_time_s": time if ok else None,
+            "collisions": coll,
+            "failures": fail,
+            "gave_up": False,
+            "difficulty": difficulty,
+            "run": None,
+            "error": None,
+        }
+        for i, (task, ok, time, coll, fail, difficulty) in enumerate(tasks)
+    ]
+    return {
+        "schema": "drake-baxter/study-participant/1",
+        "participant": participant,
+        "number": number,
+        "experience": experience,
+        "simulated": False,
+        "tasks": entries,
+        "survey": survey or {},
+        "complete": True,
+    }
 
 
 def test_the_report_s_statistics_equal_scipy_s_on_the_records(tmp_path):
-    """Means, standard errors, the t-tests between tests and the ANOVA by experience equal SciPy's on the records' numbers."""
+    """Means, standard errors, the t-tests between tests and the ANOVA by experience equal SciPy's on the records'
+    numbers."""
     protocol = load_protocol(DEFAULT_PROTOCOL)
     rng = np.random.default_rng(27)
     records, values = [], {}
@@ -262,8 +321,14 @@ def test_the_report_s_statistics_equal_scipy_s_on_the_records(tmp_path):
         experience = "experienced" if n < 5 else "inexperienced"
         tasks = []
         for task in protocol.tasks:
-            row = (task, bool(rng.random() > 0.15), float(rng.normal(400, 80)), int(rng.integers(0, 5)),
-                   int(rng.integers(0, 3)), int(rng.integers(1, 11)))
+            row = (
+                task,
+                bool(rng.random() > 0.15),
+                float(rng.normal(400, 80)),
+                int(rng.integers(0, 5)),
+                int(rng.integers(0, 3)),
+                int(rng.integers(1, 11)),
+            )
             tasks.append(row)
             values.setdefault(task, []).append((experience, *row[1:]))
         survey = {q.name: int(rng.integers(1, 11)) for q in protocol.survey}
@@ -317,8 +382,17 @@ def test_the_thesis_s_p_values_come_back_from_data_with_its_means(tmp_path):
     assert round(failures.mean(), 2) == thesis["failures"]["all"]  # 25 / 22 = 1.136: the text agrees with itself
     records = []
     for n in range(22):
-        rows = [(task, True, columns[task]["time"][n], 0, failures[n] if task == tasks[-1] else 0,
-                 columns[task]["difficulty"][n]) for task in tasks]
+        rows = [
+            (
+                task,
+                True,
+                columns[task]["time"][n],
+                0,
+                failures[n] if task == tasks[-1] else 0,
+                columns[task]["difficulty"][n],
+            )
+            for task in tasks
+        ]
         records.append(_record(f"P{n}", n, "experienced" if n < 8 else "inexperienced", rows))
     summary = study_summary(load_protocol(DEFAULT_PROTOCOL), records)
     condition = summary["conditions"]["recommended"]
@@ -355,10 +429,30 @@ def test_study_run_simulated_then_report_end_to_end(tmp_path, capsys):
     assert main(["study", "run", "--study", str(folder), "--participant", "P01", "--experience", "experienced"]) == 2
     assert "a live participant gives it in the page's form" in capsys.readouterr().err
     assert not folder.exists()  # refused before anything was made
-    assert main(["study", "run", "--study", str(folder), "--participant", "S01", "--simulated", "--seed", "4",
-                 "--experience", "experienced", "--protocol", str(tmp_path / "short.yaml")]) == 0
+    assert (
+        main(
+            [
+                "study",
+                "run",
+                "--study",
+                str(folder),
+                "--participant",
+                "S01",
+                "--simulated",
+                "--seed",
+                "4",
+                "--experience",
+                "experienced",
+                "--protocol",
+                str(tmp_path / "short.yaml"),
+            ]
+        )
+        == 0
+    )
     record = check_record(json.loads((folder / "participants" / "S01.json").read_text()))
-    assert record["simulated"] and record["seed"] == 4 and record["complete"] and record["survey"] == {"ease_of_use": None}
+    assert (
+        record["simulated"] and record["seed"] == 4 and record["complete"] and record["survey"] == {"ease_of_use": None}
+    )
     task = record["tasks"][0]
     report = json.loads((folder / task["run"] / "task.json").read_text())  # the run, kept to replay and re-score
     assert (folder / task["run"] / "log.npz").is_file() and report["seed"] == 4
@@ -368,17 +462,33 @@ def test_study_run_simulated_then_report_end_to_end(tmp_path, capsys):
     assert main(["study", "report", "--study", str(folder)]) == 0
     results = (folder / "report" / "results.md").read_text()
     assert "| grip-a-bottle | 1 |" in results and "simulated operator, not people" in results
-    assert all((folder / "report" / f"fig6_{k}.png").stat().st_size > 1000 for k in
-               ("10_time", "11_difficulty", "12_time_by_experience", "13_collisions", "14_collisions_by_experience",
-                "15_failures"))
+    assert all(
+        (folder / "report" / f"fig6_{k}.png").stat().st_size > 1000
+        for k in (
+            "10_time",
+            "11_difficulty",
+            "12_time_by_experience",
+            "13_collisions",
+            "14_collisions_by_experience",
+            "15_failures",
+        )
+    )
 
 
 def test_the_report_compares_conditions_when_the_protocol_has_several():
     """With two conditions the report has each condition's tables and an ANOVA and Welch test of time between them."""
     protocol = load_protocol(data=SMALL)
-    records = [_record(f"P{n}", n, "experienced" if n % 2 else "inexperienced",
-                       [("grip-a-bottle", True, 40.0 + n + 10 * (c == "b"), 0, 0, None)], condition=c)
-               for n in range(6) for c in ("a", "b")]
+    records = [
+        _record(
+            f"P{n}",
+            n,
+            "experienced" if n % 2 else "inexperienced",
+            [("grip-a-bottle", True, 40.0 + n + 10 * (c == "b"), 0, 0, None)],
+            condition=c,
+        )
+        for n in range(6)
+        for c in ("a", "b")
+    ]
     summary = study_summary(protocol, records)
     assert set(summary["conditions"]) == {"a", "b"}
     times = {c: [40.0 + n + 10 * (c == "b") for n in range(6)] for c in ("a", "b")}
@@ -401,4 +511,3 @@ def test_a_study_keeps_its_protocol_and_a_non_study_folder_is_refused(tmp_path, 
         Study.make(tmp_path / "busy")
     assert main(["study", "report", "--study", str(tmp_path / "busy")]) == 2
     assert "not a study folder (no protocol.yaml)" in capsys.readouterr().err
-

@@ -59,28 +59,33 @@ def _parse(message) -> dict:
     return parse_study_message(message if isinstance(message, str) else json.dumps(message), PROTOCOL, EXPERIENCE)
 
 
-@pytest.mark.parametrize("message, reason", [
-    ({"type": "form", "experience": "experienced", "hours": 5, "name": "Alice"}, "unknown field 'name' .no names"),
-    ({"type": "form", "experience": "x" * (MAX_STRING_CHARS + 1), "hours": None}, "a string of 65 characters"),
-    ({"type": "form", "experience": "expert", "hours": None}, "form experience 'expert'"),
-    ({"type": "form", "experience": "experienced", "hours": -1}, "form hours -1"),
-    ({"type": "form", "experience": "experienced", "hours": True}, "form hours True"),
-    ({"type": "score", "index": 0, "value": 11}, "difficulty score '11': must be a whole number from 1 to 10"),
-    ({"type": "score", "index": 0, "value": 0}, "difficulty score '0'"),
-    ({"type": "score", "index": 0, "value": 5.5}, "difficulty score '5.5'"),
-    ({"type": "score", "index": 0, "value": "7"}, "difficulty score '7'"),
-    ({"type": "score", "value": 7}, "score index 'None'"),
-    ({"type": "survey", "answers": {"ease_of_use": 5}}, "frustration not answered"),
-    ({"type": "survey", "answers": {"ease_of_use": 5, "frustration": 5, "mood": 3}}, "unknown question 'mood'"),
-    ({"type": "survey", "answers": {"ease_of_use": 5, "frustration": 12}}, "survey answer frustration '12'"),
-    ({"type": "survey", "answers": {"ease_of_use": 5, "y" * 70: 1}}, "a string of 70 characters"),
-    ({"type": "start", "when": "now"}, "start: unknown field 'when'"),
-    ({"type": "launch"}, "message type 'launch'"),
-    ("{oops", "not JSON"), ("[1]", "message type 'None'"),
-    ("x" * (MAX_STUDY_MESSAGE_BYTES + 1), "at most 4096"),
-])
+@pytest.mark.parametrize(
+    "message, reason",
+    [
+        ({"type": "form", "experience": "experienced", "hours": 5, "name": "Alice"}, "unknown field 'name' .no names"),
+        ({"type": "form", "experience": "x" * (MAX_STRING_CHARS + 1), "hours": None}, "a string of 65 characters"),
+        ({"type": "form", "experience": "expert", "hours": None}, "form experience 'expert'"),
+        ({"type": "form", "experience": "experienced", "hours": -1}, "form hours -1"),
+        ({"type": "form", "experience": "experienced", "hours": True}, "form hours True"),
+        ({"type": "score", "index": 0, "value": 11}, "difficulty score '11': must be a whole number from 1 to 10"),
+        ({"type": "score", "index": 0, "value": 0}, "difficulty score '0'"),
+        ({"type": "score", "index": 0, "value": 5.5}, "difficulty score '5.5'"),
+        ({"type": "score", "index": 0, "value": "7"}, "difficulty score '7'"),
+        ({"type": "score", "value": 7}, "score index 'None'"),
+        ({"type": "survey", "answers": {"ease_of_use": 5}}, "frustration not answered"),
+        ({"type": "survey", "answers": {"ease_of_use": 5, "frustration": 5, "mood": 3}}, "unknown question 'mood'"),
+        ({"type": "survey", "answers": {"ease_of_use": 5, "frustration": 12}}, "survey answer frustration '12'"),
+        ({"type": "survey", "answers": {"ease_of_use": 5, "y" * 70: 1}}, "a string of 70 characters"),
+        ({"type": "start", "when": "now"}, "start: unknown field 'when'"),
+        ({"type": "launch"}, "message type 'launch'"),
+        ("{oops", "not JSON"),
+        ("[1]", "message type 'None'"),
+        ("x" * (MAX_STUDY_MESSAGE_BYTES + 1), "at most 4096"),
+    ],
+)
 def test_bad_study_messages_are_refused_by_name(message, reason):
-    """Unknown fields (a name above all), over-long strings, off-scale scores, unknown or missing answers: one line each."""
+    """Unknown fields (a name above all), over-long strings, off-scale scores, unknown or missing answers: one line
+    each."""
     with pytest.raises(StudyInputError, match=reason) as error:
         _parse(message)
     assert "\n" not in str(error.value)
@@ -99,9 +104,13 @@ def test_a_difficulty_score_passes_exactly_on_the_protocols_scale(value):
 
 def test_good_study_messages_parse():
     """The form (hours optional), start, give_up, a score and a whole survey come through as sent."""
-    for message in ({"type": "form", "experience": "inexperienced", "hours": None}, {"type": "start"},
-                    {"type": "give_up"}, {"type": "score", "index": 3, "value": 10},
-                    {"type": "survey", "answers": {"ease_of_use": 1, "frustration": 10}}):
+    for message in (
+        {"type": "form", "experience": "inexperienced", "hours": None},
+        {"type": "start"},
+        {"type": "give_up"},
+        {"type": "score", "index": 3, "value": 10},
+        {"type": "survey", "answers": {"ease_of_use": 1, "frustration": 10}},
+    ):
         assert _parse(message) == message
 
 
@@ -118,11 +127,15 @@ def test_the_study_socket_admits_its_token_only_and_refuses_what_is_not_asked():
             async with aiohttp.ClientSession() as http:
                 async with http.get(channel.url) as page:
                     assert page.status == 200 and "study.js" in await page.text()
-                for url, headers in ((ws_url.split("?")[0], {}), (ws_url[:-1] + "x", {}),
-                                     (ws_url, {"Origin": "http://evil.example"})):
+                for url, headers in (
+                    (ws_url.split("?")[0], {}),
+                    (ws_url[:-1] + "x", {}),
+                    (ws_url, {"Origin": "http://evil.example"}),
+                ):
                     with pytest.raises(aiohttp.WSServerHandshakeError):
                         async with http.ws_connect(url, headers=headers):
                             pass
+
         asyncio.run(strangers())
         assert channel.rejected == 3
 
@@ -135,10 +148,12 @@ def test_the_study_socket_admits_its_token_only_and_refuses_what_is_not_asked():
                 await ws.send_str(json.dumps({"type": "form", "experience": "experienced", "hours": None}))
                 answer = json.loads((await asyncio.wait_for(ws.receive(), 30)).data)
                 return refused, answer
+
         channel_result = {}
 
         def runner():
             channel_result["form"] = channel.wait("form")
+
         thread = threading.Thread(target=runner, daemon=True)
         thread.start()
         refused, answer = asyncio.run(page())
@@ -152,8 +167,13 @@ def test_the_study_socket_admits_its_token_only_and_refuses_what_is_not_asked():
 
 
 def _state(X_WO, tip=(1.0, 1.0, 1.0), speed=0.0):
-    return TaskState(objects={"bottle": X_WO}, speeds={"bottle": speed}, tips={"right": np.asarray(tip)},
-                     frames={}, half_lengths={"bottle": 0.1})
+    return TaskState(
+        objects={"bottle": X_WO},
+        speeds={"bottle": speed},
+        tips={"right": np.asarray(tip)},
+        frames={},
+        half_lengths={"bottle": 0.1},
+    )
 
 
 def _pose(tilt_rad=0.0, z=0.0):
@@ -185,11 +205,27 @@ def require_chromium():
 def _start(folder, protocol, log):
     out, err = open(log.with_suffix(".out"), "w"), open(log.with_suffix(".err"), "w")
     with out, err:
-        process = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "study", "run", "--study", str(folder),
-                                    "--participant", "L01", "--protocol", str(protocol)],
-                                   stdout=out, stderr=err, start_new_session=True)
-    assert wait_for_line(log.with_suffix(".out"), "the participant's page is at", process, 180), \
-        log.with_suffix(".err").read_text()
+        process = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "drake_baxter.cli",
+                "study",
+                "run",
+                "--study",
+                str(folder),
+                "--participant",
+                "L01",
+                "--protocol",
+                str(protocol),
+            ],
+            stdout=out,
+            stderr=err,
+            start_new_session=True,
+        )
+    assert wait_for_line(log.with_suffix(".out"), "the participant's page is at", process, 180), log.with_suffix(
+        ".err"
+    ).read_text()
     url = re.search(r"page is at (\S+)", log.with_suffix(".out").read_text()).group(1)
     return process, url
 
@@ -291,7 +327,12 @@ def test_a_person_does_the_whole_protocol_in_a_real_browser_and_a_killed_run_res
     assert (first["condition"], first["success"], first["difficulty"], first["failures"]) == ("placed", True, 3, 0)
     assert 0.0 <= first["completion_time_s"] < 0.5  # the detector held from its first checks
     assert (second["condition"], second["success"], second["gave_up"], second["failures"], second["difficulty"]) == (
-        "usual", False, True, 1, 8)
+        "usual",
+        False,
+        True,
+        1,
+        8,
+    )
     assert record["survey"] == {"ease_of_use": 6, "frustration": 4}
     attempt = folder / second["run"] / "attempt_1"
     summary = json.loads((attempt / "summary.json").read_text())

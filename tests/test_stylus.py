@@ -32,8 +32,7 @@ def rpy_of(R):
 
 def two_keyframe_stylus(axis=(1.0, 2.0, -0.5), a0=0.3, a1=1.9):
     p0, p1 = [0.01, -0.02, 0.005], [-0.05, 0.04, 0.03]
-    keyframes = [(1.0, p0, rpy_of(axis_angle_matrix(axis, a0))),
-                 (3.0, p1, rpy_of(axis_angle_matrix(axis, a1)))]
+    keyframes = [(1.0, p0, rpy_of(axis_angle_matrix(axis, a0))), (3.0, p1, rpy_of(axis_angle_matrix(axis, a1)))]
     return ScriptedStylus(keyframes), np.array(p0), np.array(p1)
 
 
@@ -96,17 +95,24 @@ def test_single_keyframe_is_constant():
     for t in (0.0, 2.0, 7.5):
         sample = stylus.sample(t)
         np.testing.assert_allclose(sample.p_DS_D, [0.01, 0.0, -0.01])
-        np.testing.assert_allclose(sample.R_DS, RotationMatrix(RollPitchYaw(rpy)).matrix(),
-                                   atol=1e-12)
+        np.testing.assert_allclose(sample.R_DS, RotationMatrix(RollPitchYaw(rpy)).matrix(), atol=1e-12)
 
 
 def test_button_state_is_last_event_at_or_before_t():
     """A button's state is its last event at or before t; released before any event."""
     stylus = ScriptedStylus(
         [(0.0, [0, 0, 0], [0, 0, 0])],
-        [(1.0, 1, True), (1.5, 2, True), (2.0, 1, False), (2.0, 1, True), (3.0, 2, False)])
-    expected = {0.5: (False, False), 1.0: (True, False), 1.49: (True, False),
-                1.5: (True, True), 2.0: (True, True), 2.9: (True, True), 3.0: (True, False)}
+        [(1.0, 1, True), (1.5, 2, True), (2.0, 1, False), (2.0, 1, True), (3.0, 2, False)],
+    )
+    expected = {
+        0.5: (False, False),
+        1.0: (True, False),
+        1.49: (True, False),
+        1.5: (True, True),
+        2.0: (True, True),
+        2.9: (True, True),
+        3.0: (True, False),
+    }
     for t, (b1, b2) in expected.items():
         sample = stylus.sample(t)
         assert (sample.button1, sample.button2) == (b1, b2), t
@@ -137,8 +143,7 @@ nan_intervals: [[1.0, 1.1]]
     stylus = ScriptedStylus.from_config(cfg)
     sample = stylus.sample(0.5)
     np.testing.assert_allclose(sample.p_DS_D, [0.01, 0, 0])
-    np.testing.assert_allclose(sample.R_DS, RotationMatrix.MakeZRotation(0.25).matrix(),
-                               atol=1e-12)
+    np.testing.assert_allclose(sample.R_DS, RotationMatrix.MakeZRotation(0.25).matrix(), atol=1e-12)
     assert sample.button1 and not sample.button2
     assert np.isnan(stylus.sample(1.05).p_DS_D[0])
 
@@ -157,44 +162,53 @@ def test_workspace_extents():
 GOOD = (0.0, [0, 0, 0], [0, 0, 0])
 
 
-@pytest.mark.parametrize("keyframes, match", [
-    ([], "at least one"),
-    ([GOOD, (0.0, [0, 0, 0], [0, 0, 0])], r"keyframes\[1\]\.t"),
-    ([GOOD, (1.0, [0, 0, 0], [0, 0, 0]), (0.5, [0, 0, 0], [0, 0, 0])], r"keyframes\[2\]\.t"),
-    ([(np.nan, [0, 0, 0], [0, 0, 0])], r"keyframes\[0\]\.t"),
-    ([(np.inf, [0, 0, 0], [0, 0, 0])], r"keyframes\[0\]\.t"),
-    ([GOOD, (1.0, [0, np.nan, 0], [0, 0, 0])], r"keyframes\[1\]\.p_DS_D"),
-    ([GOOD, (1.0, [0, 0], [0, 0, 0])], r"keyframes\[1\]\.p_DS_D"),
-    ([GOOD, (1.0, [50.0, 0, 0], [0, 0, 0])], r"keyframes\[1\]\.p_DS_D.*workspace"),
-    ([GOOD, (1.0, [0, 0, 0.04], [0, 0, 0])], r"keyframes\[1\]\.p_DS_D.*workspace"),
-    ([GOOD, (1.0, [0, 0, 0], [0, np.inf, 0])], r"keyframes\[1\]\.rpy_DS"),
-    ([GOOD, (1.0, [0, 0, 0])], r"keyframes\[1\]"),
-])
+@pytest.mark.parametrize(
+    "keyframes, match",
+    [
+        ([], "at least one"),
+        ([GOOD, (0.0, [0, 0, 0], [0, 0, 0])], r"keyframes\[1\]\.t"),
+        ([GOOD, (1.0, [0, 0, 0], [0, 0, 0]), (0.5, [0, 0, 0], [0, 0, 0])], r"keyframes\[2\]\.t"),
+        ([(np.nan, [0, 0, 0], [0, 0, 0])], r"keyframes\[0\]\.t"),
+        ([(np.inf, [0, 0, 0], [0, 0, 0])], r"keyframes\[0\]\.t"),
+        ([GOOD, (1.0, [0, np.nan, 0], [0, 0, 0])], r"keyframes\[1\]\.p_DS_D"),
+        ([GOOD, (1.0, [0, 0], [0, 0, 0])], r"keyframes\[1\]\.p_DS_D"),
+        ([GOOD, (1.0, [50.0, 0, 0], [0, 0, 0])], r"keyframes\[1\]\.p_DS_D.*workspace"),
+        ([GOOD, (1.0, [0, 0, 0.04], [0, 0, 0])], r"keyframes\[1\]\.p_DS_D.*workspace"),
+        ([GOOD, (1.0, [0, 0, 0], [0, np.inf, 0])], r"keyframes\[1\]\.rpy_DS"),
+        ([GOOD, (1.0, [0, 0, 0])], r"keyframes\[1\]"),
+    ],
+)
 def test_bad_keyframes_raise(keyframes, match):
     """Bad keyframes raise ConfigurationError naming the keyframe index and field."""
     with pytest.raises(ConfigurationError, match=match):
         ScriptedStylus(keyframes)
 
 
-@pytest.mark.parametrize("events, match", [
-    ([(1.0, 1, True), (0.5, 2, True)], r"button_events\[1\]\.t"),
-    ([(np.nan, 1, True)], r"button_events\[0\]\.t"),
-    ([(1.0, 3, True)], r"button_events\[0\]\.button"),
-    ([(1.0, True, True)], r"button_events\[0\]\.button"),
-    ([(1.0, 1, "yes")], r"button_events\[0\]\.pressed"),
-    ([(1.0, 1)], r"button_events\[0\]"),
-])
+@pytest.mark.parametrize(
+    "events, match",
+    [
+        ([(1.0, 1, True), (0.5, 2, True)], r"button_events\[1\]\.t"),
+        ([(np.nan, 1, True)], r"button_events\[0\]\.t"),
+        ([(1.0, 3, True)], r"button_events\[0\]\.button"),
+        ([(1.0, True, True)], r"button_events\[0\]\.button"),
+        ([(1.0, 1, "yes")], r"button_events\[0\]\.pressed"),
+        ([(1.0, 1)], r"button_events\[0\]"),
+    ],
+)
 def test_bad_button_events_raise(events, match):
     """Bad button events raise ConfigurationError naming the event index and field."""
     with pytest.raises(ConfigurationError, match=match):
         ScriptedStylus([GOOD], events)
 
 
-@pytest.mark.parametrize("intervals, match", [
-    ([(2.0, 1.0)], r"nan_intervals\[0\]"),
-    ([(0.0, 1.0), (np.nan, 3.0)], r"nan_intervals\[1\]\[0\]"),
-    ([(0.0,)], r"nan_intervals\[0\]"),
-])
+@pytest.mark.parametrize(
+    "intervals, match",
+    [
+        ([(2.0, 1.0)], r"nan_intervals\[0\]"),
+        ([(0.0, 1.0), (np.nan, 3.0)], r"nan_intervals\[1\]\[0\]"),
+        ([(0.0,)], r"nan_intervals\[0\]"),
+    ],
+)
 def test_bad_nan_intervals_raise(intervals, match):
     """Bad fault intervals raise ConfigurationError naming the interval."""
     with pytest.raises(ConfigurationError, match=match):
@@ -204,14 +218,14 @@ def test_bad_nan_intervals_raise(intervals, match):
 def varied_stylus(faults=True):
     """Several keyframes (one segment of zero rotation, one past a half turn), chattering
     buttons and (optionally) two fault intervals."""
-    keyframes = [(0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
-                 (0.5, [0.02, -0.01, 0.03], [0.0, 0.0, 0.0]),
-                 (1.0, [-0.04, 0.05, -0.02], [1.0, -0.5, 2.5]),
-                 (2.0, [0.07, -0.05, 0.01], [-2.0, 1.0, -2.8])]
-    buttons = [(0.1, 1, True), (0.1, 1, False), (0.1, 1, True), (0.7, 2, True), (0.9, 2, False),
-               (1.5, 1, False)]
-    return ScriptedStylus(keyframes, buttons,
-                          nan_intervals=[(0.3, 0.4), (1.2, 1.2)] if faults else [])
+    keyframes = [
+        (0.0, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
+        (0.5, [0.02, -0.01, 0.03], [0.0, 0.0, 0.0]),
+        (1.0, [-0.04, 0.05, -0.02], [1.0, -0.5, 2.5]),
+        (2.0, [0.07, -0.05, 0.01], [-2.0, 1.0, -2.8]),
+    ]
+    buttons = [(0.1, 1, True), (0.1, 1, False), (0.1, 1, True), (0.7, 2, True), (0.9, 2, False), (1.5, 1, False)]
+    return ScriptedStylus(keyframes, buttons, nan_intervals=[(0.3, 0.4), (1.2, 1.2)] if faults else [])
 
 
 @settings(max_examples=30, deadline=None)
@@ -232,18 +246,16 @@ def test_sample_many_rows_equal_sample_bit_for_bit(times):
 def test_sample_many_matches_drake_slerp_and_numpy_interp():
     """Poses equal np.interp positions and Drake's PiecewiseQuaternionSlerp orientations."""
     from pydrake.trajectories import PiecewiseQuaternionSlerp
+
     stylus = varied_stylus(faults=False)
     key_times = [0.0, 0.5, 1.0, 2.0]
-    key_p = np.array([[0.0, 0.0, 0.0], [0.02, -0.01, 0.03], [-0.04, 0.05, -0.02],
-                      [0.07, -0.05, 0.01]])
-    key_R = [RotationMatrix(RollPitchYaw(rpy)) for rpy in
-             ([0, 0, 0], [0, 0, 0], [1.0, -0.5, 2.5], [-2.0, 1.0, -2.8])]
+    key_p = np.array([[0.0, 0.0, 0.0], [0.02, -0.01, 0.03], [-0.04, 0.05, -0.02], [0.07, -0.05, 0.01]])
+    key_R = [RotationMatrix(RollPitchYaw(rpy)) for rpy in ([0, 0, 0], [0, 0, 0], [1.0, -0.5, 2.5], [-2.0, 1.0, -2.8])]
     slerp = PiecewiseQuaternionSlerp(key_times, key_R)
     times = np.linspace(-0.5, 2.5, 301)
     p, R, _, _ = stylus.sample_many(times)
     for k, t in enumerate(times):
-        np.testing.assert_allclose(p[k], [np.interp(t, key_times, key_p[:, i]) for i in range(3)],
-                                   atol=1e-15)
+        np.testing.assert_allclose(p[k], [np.interp(t, key_times, key_p[:, i]) for i in range(3)], atol=1e-15)
         expected = slerp.orientation(np.clip(t, 0.0, 2.0)).rotation()
         np.testing.assert_allclose(R[k], expected, atol=1e-13)
 

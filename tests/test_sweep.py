@@ -22,10 +22,32 @@ from drake_baxter.jobs.sweep_grid import DEFAULT_SWEEP_SCENARIO, ROW_FIELDS, ide
 from drake_baxter.scenario import load_scenario
 
 #: The issue's row fields.
-ISSUE_FIELDS = ("haptic_hz", "robot_hz", "delay_ms", "fix", "oscillation_index", "vibrating", "diverged",
-                "rms_tracking_error_m", "lag_s", "wall_s", "error")
-METRICS = ("oscillation_index", "vibrating", "diverged", "rms_tracking_error_m", "lag_s", "planner_hz",
-           "max_tracking_error_m", "sign_reversals_per_s", "max_joint_speed_ratio", "analytic_stable", "error")
+ISSUE_FIELDS = (
+    "haptic_hz",
+    "robot_hz",
+    "delay_ms",
+    "fix",
+    "oscillation_index",
+    "vibrating",
+    "diverged",
+    "rms_tracking_error_m",
+    "lag_s",
+    "wall_s",
+    "error",
+)
+METRICS = (
+    "oscillation_index",
+    "vibrating",
+    "diverged",
+    "rms_tracking_error_m",
+    "lag_s",
+    "planner_hz",
+    "max_tracking_error_m",
+    "sign_reversals_per_s",
+    "max_joint_speed_ratio",
+    "analytic_stable",
+    "error",
+)
 
 
 @pytest.fixture(scope="module")
@@ -41,9 +63,15 @@ def test_base_scenario_is_the_thesis_wiring(base):
     assert base.robot.command_rate_hz == 100.0 and base.feedback_link.delay_s > 0
 
 
-@pytest.mark.parametrize("fix, planner_hz, feedback", [
-    ("none", 1000.0, "measured"), ("rate_match", 100.0, "measured"),
-    ("own_command", 1000.0, "own_command"), ("own_command_robot_rate", 100.0, "own_command")])
+@pytest.mark.parametrize(
+    "fix, planner_hz, feedback",
+    [
+        ("none", 1000.0, "measured"),
+        ("rate_match", 100.0, "measured"),
+        ("own_command", 1000.0, "own_command"),
+        ("own_command_robot_rate", 100.0, "own_command"),
+    ],
+)
 def test_fixes_map_to_planner_settings(base, fix, planner_hz, feedback):
     """Each fix sets the planner rate and joint feedback it names; rates, delays and duration are applied."""
     s = sweep_scenario(base, 1000.0, 100.0, 25.0, fix, duration_s=1.5)
@@ -71,10 +99,18 @@ def test_decimated_rate_is_the_fastest_admissible_divisor(haptic, robot):
     assert rate <= robot + 1e-9 and (haptic / rate) == pytest.approx(round(haptic / rate))
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(haptic_hz=[]), "haptic_hz"), (dict(robot_hz=[-10.0]), "robot_hz"),
-    (dict(delay_ms=[float("nan")]), "delay_ms"), (dict(haptic_hz=[50.0, 50.0]), "duplicates"),
-    (dict(fixes=["magic"]), "fixes"), (dict(duration=0.0), "duration"), (dict(workers=0), "workers")])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(haptic_hz=[]), "haptic_hz"),
+        (dict(robot_hz=[-10.0]), "robot_hz"),
+        (dict(delay_ms=[float("nan")]), "delay_ms"),
+        (dict(haptic_hz=[50.0, 50.0]), "duplicates"),
+        (dict(fixes=["magic"]), "fixes"),
+        (dict(duration=0.0), "duration"),
+        (dict(workers=0), "workers"),
+    ],
+)
 def test_bad_grids_fail_before_running(base, tmp_path, kwargs, match):
     """Empty, non-finite, negative or duplicate grid values and unknown fixes raise ConfigurationError naming them."""
     args = dict(haptic_hz=[50.0], robot_hz=[100.0], delay_ms=[0.0], fixes=["none"], duration=1.0)
@@ -90,8 +126,14 @@ def _row(fix, calm=True, lag=0.01, rms=0.001, error=""):
 
 def test_recommend_fix_prefers_calm_everywhere_then_lag():
     """The rule: calm on every grid point first, then the smallest mean lag; failed runs are not calm."""
-    rows = [_row("none", lag=0.0), _row("none", calm=False), _row("slow"), _row("slow", lag=0.03),
-            _row("fast", lag=0.005), _row("fast", lag=0.005, error="boom")]
+    rows = [
+        _row("none", lag=0.0),
+        _row("none", calm=False),
+        _row("slow"),
+        _row("slow", lag=0.03),
+        _row("fast", lag=0.005),
+        _row("fast", lag=0.005, error="boom"),
+    ]
     assert recommend_fix(rows) == "slow"
     assert recommend_fix([_row("a", lag=0.02), _row("b", lag=0.01)]) == "b"
     assert recommend_fix([]) is None
@@ -112,7 +154,8 @@ def test_loop_delay_adds_both_links_and_the_guard_latency(base):
 
 
 def test_analysis_verdicts_on_the_base_scenario(base):
-    """Exact analysis at 100 Hz, 10 ms each way: the thesis's wiring is stable to about 20 Hz only; own_command always."""
+    """Exact analysis at 100 Hz, 10 ms each way: the thesis's wiring is stable to about 20 Hz only; own_command
+    always."""
     tau = identify_servo_lag(base.plant.time_step)
     assert not analytic_stable(sweep_scenario(base, 1000.0, 100.0, 10.0, "none"), tau)
     assert not analytic_stable(sweep_scenario(base, 25.0, 100.0, 10.0, "none"), tau)
@@ -125,12 +168,19 @@ def local_and_dask(base, tmp_path_factory):
     """The same tiny grid (robot 300 Hz is invalid: its runs must fail alone) on both backends."""
     from distributed import LocalCluster
 
-    grid = dict(haptic_hz=[50.0, 1000.0], robot_hz=[100.0, 300.0], delay_ms=[0.0],
-                fixes=["none", "own_command"], duration=1.0, progress=False)
+    grid = dict(
+        haptic_hz=[50.0, 1000.0],
+        robot_hz=[100.0, 300.0],
+        delay_ms=[0.0],
+        fixes=["none", "own_command"],
+        duration=1.0,
+        progress=False,
+    )
     local_dir, dask_dir = tmp_path_factory.mktemp("local"), tmp_path_factory.mktemp("dask")
     local = run_sweep(base, workers=2, out_dir=local_dir, **grid)
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                      dashboard_address=None) as cluster:
+    with LocalCluster(
+        n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster:
         dask = run_sweep(base, scheduler=cluster.scheduler_address, out_dir=dask_dir, **grid)
     return local, dask, local_dir, dask_dir
 
@@ -141,8 +191,9 @@ def test_backends_give_identical_metrics(local_and_dask):
     local, dask, _, _ = local_and_dask
     assert len(local["runs"]) == len(dask["runs"]) == 8
     for a, b in zip(local["runs"], dask["runs"]):
-        assert [a[k] for k in ("haptic_hz", "robot_hz", "delay_ms", "fix")] == \
-               [b[k] for k in ("haptic_hz", "robot_hz", "delay_ms", "fix")]
+        assert [a[k] for k in ("haptic_hz", "robot_hz", "delay_ms", "fix")] == [
+            b[k] for k in ("haptic_hz", "robot_hz", "delay_ms", "fix")
+        ]
         assert {k: a[k] for k in METRICS} == {k: b[k] for k in METRICS}
     assert local["recommended_fix"] == dask["recommended_fix"]
 
@@ -170,8 +221,11 @@ def test_output_files_have_the_documented_shape(local_and_dask):
     data = json.loads((out / "sweep.json").read_text())
     assert data["recommended_fix"] in FIXES and len(data["runs"]) == 8
     assert all(set(ISSUE_FIELDS) <= set(run) for run in data["runs"])
-    assert sorted(p.name for p in out.glob("*.png")) == ["diagram_model.png", "heatmap_none_delay0ms.png",
-                                                         "heatmap_own_command_delay0ms.png"]
+    assert sorted(p.name for p in out.glob("*.png")) == [
+        "diagram_model.png",
+        "heatmap_none_delay0ms.png",
+        "heatmap_own_command_delay0ms.png",
+    ]
 
 
 @pytest.mark.slow
@@ -211,6 +265,7 @@ class _KillsWorker:
 
     def __reduce__(self):
         import os
+
         return (os._exit, (3,))
 
 
@@ -219,8 +274,9 @@ def test_dying_worker_fails_only_its_own_run():
     from drake_baxter.jobs.sweep_executor import map_jobs
 
     ok = dict(base=None, haptic_hz=100.0, robot_hz=100.0, delay_ms=0.0, fix="magic", duration_s=1.0, tau=0.1)
-    rows = map_jobs([ok, dict(ok, base=_KillsWorker(), fix="none"), dict(ok, haptic_hz=200.0)], workers=2,
-                    progress=False)
+    rows = map_jobs(
+        [ok, dict(ok, base=_KillsWorker(), fix="none"), dict(ok, haptic_hz=200.0)], workers=2, progress=False
+    )
     assert [row["haptic_hz"] for row in rows] == [100.0, 100.0, 200.0]
     assert "worker process died" in rows[1]["error"]
     assert all("fix must be one of" in rows[i]["error"] for i in (0, 2))
@@ -228,12 +284,15 @@ def test_dying_worker_fails_only_its_own_run():
 
 # --- Issue 15: results that lie (family 8), the journal and resume (family 5), the scheduler (family 10).
 
+
 def test_no_recommendation_without_a_calm_run():
     """Every run failed, vibrated or diverged: no fix is recommended (it used to name the diverging one)."""
     assert recommend_fix([_row("none", error="boom"), _row("own_command", error="boom")]) is None
     assert recommend_fix([_row("none", calm=False), dict(_row("own_command"), diverged=True)]) is None
-    assert recommend_fix([_row("none", calm=False), _row("own_command", error="boom"), _row("own_command")]) \
+    assert (
+        recommend_fix([_row("none", calm=False), _row("own_command", error="boom"), _row("own_command")])
         == "own_command"
+    )
 
 
 @pytest.mark.slow
@@ -242,8 +301,23 @@ def test_a_sweep_whose_runs_all_fail_recommends_none_and_exits_non_zero(tmp_path
     from drake_baxter.cli import main
 
     out = tmp_path / "sweep"
-    code = main(["sweep", "--haptic-hz", "1000", "--robot-hz", "300", "--fix", "none,own_command",
-                 "--duration", "0.2", "--workers", "1", "--out", str(out)])
+    code = main(
+        [
+            "sweep",
+            "--haptic-hz",
+            "1000",
+            "--robot-hz",
+            "300",
+            "--fix",
+            "none,own_command",
+            "--duration",
+            "0.2",
+            "--workers",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
     assert code == 1
     assert "recommended fix: none" in capsys.readouterr().out
     data = json.loads((out / "sweep.json").read_text())
@@ -257,8 +331,16 @@ def test_journal_keeps_finished_rows_and_skips_a_line_cut_by_a_kill(tmp_path):
 
     journal = tmp_path / "runs.jsonl"
     job = dict(haptic_hz=100.0, robot_hz=100.0, delay_ms=0.0, fix="none", servo_rad_s=25.0)
-    measured = dict(oscillation_index=0.01, lag_s=0.02, rms_tracking_error_m=0.001, max_tracking_error_m=0.002,
-                    wall_s=1.5, sign_reversals_per_s=0.0, max_joint_speed_ratio=0.2, planner_hz=100.0)
+    measured = dict(
+        oscillation_index=0.01,
+        lag_s=0.02,
+        rms_tracking_error_m=0.001,
+        max_tracking_error_m=0.002,
+        wall_s=1.5,
+        sign_reversals_per_s=0.0,
+        max_joint_speed_ratio=0.2,
+        planner_hz=100.0,
+    )
     journal_append(journal, dict(nan_row(job, ""), **measured))
     journal_append(journal, nan_row(dict(job, fix="own_command"), "ConfigurationError: boom"))
     with journal.open("a") as stream:
@@ -270,10 +352,16 @@ def test_journal_keeps_finished_rows_and_skips_a_line_cut_by_a_kill(tmp_path):
     assert math.isnan(rows[(100.0, 100.0, 0.0, 25.0, "own_command")]["rms_tracking_error_m"])
 
 
-@pytest.mark.parametrize("address, match", [
-    ("", "must be an address"), ("nonsense", "is not an address"), ("tcp://127.0.0.1:0", "port 0"),
-    ("tcp://127.0.0.1:1", "nothing answers at 127.0.0.1:1"), ("127.0.0.1:1", "nothing answers"),
-])
+@pytest.mark.parametrize(
+    "address, match",
+    [
+        ("", "must be an address"),
+        ("nonsense", "is not an address"),
+        ("tcp://127.0.0.1:0", "port 0"),
+        ("tcp://127.0.0.1:1", "nothing answers at 127.0.0.1:1"),
+        ("127.0.0.1:1", "nothing answers"),
+    ],
+)
 def test_bad_or_closed_scheduler_addresses_fail_fast(address, match):
     """A closed or malformed Dask address is one ConfigurationError within seconds, not a 30 s traceback."""
     import time
@@ -287,6 +375,7 @@ def test_bad_or_closed_scheduler_addresses_fail_fast(address, match):
 
 
 # --- Issue 14: the low-rate end and the servo axis.
+
 
 def test_default_grid_reaches_down_to_the_thesis_remedy(base):
     """The default grid (the CLI's defaults) has the 10 and 20 Hz Omni, and every cell of it validates."""
@@ -322,9 +411,17 @@ def test_servo_axis_sets_the_scenario_field(base):
     assert sweep_scenario(base, 20.0, 100.0, 10.0, "none").robot.servo_bandwidth_rad_s == 25.0
 
 
-@pytest.mark.parametrize("servo, match", [
-    ([4.0], r"\[5, 100\]"), ([101.0], "servo_rad_s"), ([float("nan")], "servo_rad_s"), ([25.0, 25.0], "duplicates"),
-    ([], "servo_rad_s"), (["fast"], "servo_rad_s")])
+@pytest.mark.parametrize(
+    "servo, match",
+    [
+        ([4.0], r"\[5, 100\]"),
+        ([101.0], "servo_rad_s"),
+        ([float("nan")], "servo_rad_s"),
+        ([25.0, 25.0], "duplicates"),
+        ([], "servo_rad_s"),
+        (["fast"], "servo_rad_s"),
+    ],
+)
 def test_bad_servo_axis_fails_before_running(base, tmp_path, servo, match):
     """A bandwidth outside [5, 100] rad/s, non-finite, duplicated or not a number fails before any run."""
     with pytest.raises(ConfigurationError, match=match):
@@ -345,8 +442,18 @@ def test_cli_rejects_a_malformed_servo_list(capsys):
 def test_servo_axis_sweep_writes_a_map_per_servo(base, tmp_path):
     """A 2-servo x 2-fix grid at the thesis's 20 Hz remedy: the measured wiring is lost at both servos (the
     diagram model predicts it), own_command is calm at both; one heatmap per servo, a recommendation per servo."""
-    result = run_sweep(base, [20.0], [100.0], [10.0], ["none", "own_command"], 3.0, workers=2, out_dir=tmp_path,
-                       progress=False, servo_rad_s=[10.0, 50.0])
+    result = run_sweep(
+        base,
+        [20.0],
+        [100.0],
+        [10.0],
+        ["none", "own_command"],
+        3.0,
+        workers=2,
+        out_dir=tmp_path,
+        progress=False,
+        servo_rad_s=[10.0, 50.0],
+    )
     runs = {(r["servo_rad_s"], r["fix"]): r for r in result["runs"]}
     for w in (10.0, 50.0):
         assert not runs[(w, "none")]["error"] and not runs[(w, "own_command")]["error"], runs
@@ -356,5 +463,6 @@ def test_servo_axis_sweep_writes_a_map_per_servo(base, tmp_path):
     assert result["recommended_fix_by_servo"] == {"10": "own_command", "50": "own_command"}
     assert set(result["servo_lag_s_by_servo"]) == {"10", "50"}
     assert sorted(p.name for p in tmp_path.glob("heatmap_*.png")) == [
-        f"heatmap_{fix}_delay10ms_servo{w}.png" for fix in ("none", "own_command") for w in (10, 50)]
+        f"heatmap_{fix}_delay10ms_servo{w}.png" for fix in ("none", "own_command") for w in (10, 50)
+    ]
     assert (tmp_path / "diagram_model.png").stat().st_size > 0

@@ -37,7 +37,8 @@ def test_the_port_stylus_source_is_the_omni_on_what_the_port_holds():
     simulator, source, reading = _port_source(stylus_vector(np.zeros(3), np.eye(3), True, False))
     simulator.AdvanceTo(0.0055)
     reading.get_mutable_source_value(reading.GetMyMutableContextFromRoot(simulator.get_mutable_context())).set_value(
-        stylus_vector(p, R, True, False))
+        stylus_vector(p, R, True, False)
+    )
     simulator.AdvanceTo(0.0105)
     context = source.GetMyContextFromRoot(simulator.get_context())
     params = HapticParams()
@@ -62,9 +63,12 @@ class _Hand(LeafSystem):
         self._readings = readings
         self.DeclareDiscreteState(1)
         self.DeclarePeriodicUnrestrictedUpdateEvent(period, 0.0, self._next)
-        self.DeclareVectorOutputPort("stylus", 14, lambda c, out: out.SetFromVector(
-            readings[int(c.get_discrete_state(0).get_value()[0]) % len(readings)]),
-                                     prerequisites_of_calc={self.all_state_ticket()})
+        self.DeclareVectorOutputPort(
+            "stylus",
+            14,
+            lambda c, out: out.SetFromVector(readings[int(c.get_discrete_state(0).get_value()[0]) % len(readings)]),
+            prerequisites_of_calc={self.all_state_ticket()},
+        )
 
     def _next(self, context, state):
         count = state.get_mutable_discrete_state(0)
@@ -90,13 +94,19 @@ def test_a_port_held_between_the_operators_looks_samples_in_blocks_as_the_omni_d
     # The force at the robot's 100 Hz, as in a task: no update of the block source's state between its blocks.
     (simulator_a, per_tick), (simulator_b, blocks) = (
         hand_and(PortStylusSource(PortStylus(), rate_hz=1000.0, force_rate_hz=100.0)),
-        hand_and(HeldPortStylusSource(PortStylus(held_period_s=0.01), rate_hz=1000.0, force_rate_hz=100.0, frame_ticks=11)))
+        hand_and(
+            HeldPortStylusSource(PortStylus(held_period_s=0.01), rate_hz=1000.0, force_rate_hz=100.0, frame_ticks=11)
+        ),
+    )
     names = ("twist_command", "clutch", "gripper", "command_stamp", "rejected_samples")
     rows, compared = {}, 0
     for k in range(1, 800):
         for simulator in (simulator_a, simulator_b):
             simulator.AdvanceTo(k * 0.0005)  # at each tick and half way between
-        a, b = per_tick.GetMyContextFromRoot(simulator_a.get_context()), blocks.GetMyContextFromRoot(simulator_b.get_context())
+        a, b = (
+            per_tick.GetMyContextFromRoot(simulator_a.get_context()),
+            blocks.GetMyContextFromRoot(simulator_b.get_context()),
+        )
         row = np.concatenate([per_tick.GetOutputPort(name).Eval(a) for name in names])
         assert np.array_equal(row, np.concatenate([blocks.GetOutputPort(name).Eval(b) for name in names])), k
         if k % 2:  # half way after tick (k - 1) / 2: its row
@@ -127,9 +137,24 @@ def task_runs(tmp_path_factory):
 
     def run(name):
         out = root / name
-        done = subprocess.run([sys.executable, "-m", "drake_baxter.cli", "task", name, "--seed",
-                               str(END_TO_END[name]), "--timeout", "150", "--out", str(out)],
-                              capture_output=True, text=True, timeout=900)
+        done = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "drake_baxter.cli",
+                "task",
+                name,
+                "--seed",
+                str(END_TO_END[name]),
+                "--timeout",
+                "150",
+                "--out",
+                str(out),
+            ],
+            capture_output=True,
+            text=True,
+            timeout=900,
+        )
         return name, (done.returncode, done.stdout, done.stderr, out)
 
     with ThreadPoolExecutor(max_workers=2) as pool:
@@ -191,8 +216,12 @@ def test_the_simulated_operator_puts_the_bottle_in_the_basket_and_lifts_it_onto_
     report, steps, _ = _report(task_runs, "place-a-basket-on-bookshelf")
     assert 30.0 < report["completion_time_s"] < 120.0
     assert report["collisions"] == 0 and report["drops"] == 0 and report["failures"] == 0
-    assert steps.index("right: open") < steps.index("both: close") < steps.index("both: lift the basket") < steps.index(
-        "both: open")
+    assert (
+        steps.index("right: open")
+        < steps.index("both: close")
+        < steps.index("both: lift the basket")
+        < steps.index("both: open")
+    )
 
 
 def test_the_basket_plans_first_reach_passes_over_the_bottle_not_through_its_cap():
@@ -216,10 +245,14 @@ def test_the_basket_plans_first_reach_passes_over_the_bottle_not_through_its_cap
     plant, robot = handles.plant, handles.stations["robot"]
     plant_context = plant.GetMyContextFromRoot(context)
     facts = scene_facts(plant, robot.GetSubsystemByName("scene_graph"), plant_context, scenario)
-    tools = {side: pose_from_vector(robot.GetOutputPort(f"{side}.X_WTool").Eval(robot.GetMyContextFromRoot(context)))
-             for side in ("right", "left")}
-    objects = {name: plant.EvalBodyPoseInWorld(plant_context, body).GetAsMatrix4()
-               for name, body in scene_object_bodies(plant, scenario.scene).items()}
+    tools = {
+        side: pose_from_vector(robot.GetOutputPort(f"{side}.X_WTool").Eval(robot.GetMyContextFromRoot(context)))
+        for side in ("right", "left")
+    }
+    objects = {
+        name: plant.EvalBodyPoseInWorld(plant_context, body).GetAsMatrix4()
+        for name, body in scene_object_bodies(plant, scenario.scene).items()
+    }
     seen = Observation(0.0, tools, objects, {"right": 0.04, "left": 0.04})
     X_goal = task_named("place-a-basket-on-bookshelf").plan(facts)[0].goal(PlanView(seen, seen, {}))["right"]
     p_bottle, radius = objects["white_bottle"][:3, 3], 0.02
@@ -233,25 +266,44 @@ def test_the_basket_plans_first_reach_passes_over_the_bottle_not_through_its_cap
     assert near > 0  # the check looked where the fingers come close
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["task", "open-the-fridge"], "invalid choice: 'open-the-fridge'"),
-    (["task", "grip-a-bottle", "--seed", "-1"], "--seed -1"),
-    (["task", "grip-a-bottle", "--haptic-hz", "0"], "--haptic-hz must be a finite number > 0, got 0.0"),
-    (["task", "grip-a-bottle", "--robot-hz", "0"], "--robot-hz must be a finite number > 0, got 0.0"),
-    (["task", "grip-a-bottle", "--delay-ms", "-3"], "--delay-ms must be a finite number >= 0 and <= 10000, got -3.0"),
-    (["task", "grip-a-bottle", "--delay-ms", "nan"], "--delay-ms must be finite, got nan"),
-    (["task", "grip-a-bottle", "--delay-ms", "1e9"], "--delay-ms must be at most 10000, got 1000000000.0"),
-    (["task", "grip-a-bottle", "--timeout", "0"], "--timeout 0"),
-    (["task", "grip-a-bottle", "--fix", "magic"], "fix must be one of"),
-    (["task", "grip-a-bottle", "--haptic-hz", "-5"], "--haptic-hz must be"),
-    (["task", "grip-a-bottle", "--scenario-text", "{arms: [{side: right}]}"], "needs both arms"),
-    (["task", "grip-a-bottle", "--scenario-text",
-      "{scene: {models: [{file: table.sdf, name: table, X_WM: {xyz: [0.8, 0.0, -0.93]}}], objects: "
-      "[{file: bottle_white.sdf, name: white_bottle, X_WO: {xyz: [0.65, -0.35, -0.05]}}]}}"], "overlaps table"),
-    (["task", "grip-a-bottle", "--scenario-text",
-      "{scene: {objects: [{file: bottle_white.sdf, name: white_bottle, X_WO: {xyz: [3.0, 0.0, 0.0]}}]}}"],
-     "reach"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["task", "open-the-fridge"], "invalid choice: 'open-the-fridge'"),
+        (["task", "grip-a-bottle", "--seed", "-1"], "--seed -1"),
+        (["task", "grip-a-bottle", "--haptic-hz", "0"], "--haptic-hz must be a finite number > 0, got 0.0"),
+        (["task", "grip-a-bottle", "--robot-hz", "0"], "--robot-hz must be a finite number > 0, got 0.0"),
+        (
+            ["task", "grip-a-bottle", "--delay-ms", "-3"],
+            "--delay-ms must be a finite number >= 0 and <= 10000, got -3.0",
+        ),
+        (["task", "grip-a-bottle", "--delay-ms", "nan"], "--delay-ms must be finite, got nan"),
+        (["task", "grip-a-bottle", "--delay-ms", "1e9"], "--delay-ms must be at most 10000, got 1000000000.0"),
+        (["task", "grip-a-bottle", "--timeout", "0"], "--timeout 0"),
+        (["task", "grip-a-bottle", "--fix", "magic"], "fix must be one of"),
+        (["task", "grip-a-bottle", "--haptic-hz", "-5"], "--haptic-hz must be"),
+        (["task", "grip-a-bottle", "--scenario-text", "{arms: [{side: right}]}"], "needs both arms"),
+        (
+            [
+                "task",
+                "grip-a-bottle",
+                "--scenario-text",
+                "{scene: {models: [{file: table.sdf, name: table, X_WM: {xyz: [0.8, 0.0, -0.93]}}], objects: "
+                "[{file: bottle_white.sdf, name: white_bottle, X_WO: {xyz: [0.65, -0.35, -0.05]}}]}}",
+            ],
+            "overlaps table",
+        ),
+        (
+            [
+                "task",
+                "grip-a-bottle",
+                "--scenario-text",
+                "{scene: {objects: [{file: bottle_white.sdf, name: white_bottle, X_WO: {xyz: [3.0, 0.0, 0.0]}}]}}",
+            ],
+            "reach",
+        ),
+    ],
+)
 def test_bad_task_input_is_a_one_line_error(argv, message, tmp_path, capsys):
     if "invalid choice" in message:  # argparse's own: its usage, then the error
         with pytest.raises(SystemExit):
@@ -309,14 +361,19 @@ def test_the_divergence_message_names_what_had_gone_far_or_non_finite():
     from drake_baxter.tasks.judge import TaskJudge
 
     start = {"white_bottle": np.zeros(3), "red_bottle_1": np.array([0.65, -0.23, 0.0]), "red_bottle_2": np.ones(3)}
-    last = {"white_bottle": np.array([0.1, 0.0, 0.0]), "red_bottle_1": np.array([-2.4, -0.19, -845.0]),
-            "red_bottle_2": np.array([np.nan, 0.0, 0.0])}
+    last = {
+        "white_bottle": np.array([0.1, 0.0, 0.0]),
+        "red_bottle_1": np.array([-2.4, -0.19, -845.0]),
+        "red_bottle_2": np.array([np.nan, 0.0, 0.0]),
+    }
     judge = TaskJudge.__new__(TaskJudge)  # only its trace: what the checks saw
     judge.trace = [(0.0, False, start, None), (44.8, False, last, None)]
     refusal = RuntimeError("SceneGraph encountered a non-finite value (e.g., NaN or infinity) on a pose input port")
     message = divergence(refusal, 44.835, judge.far_objects())
-    assert message == ("the simulation diverged at t = 44.835 s: a body's pose became non-finite (at t = 44.8 s: "
-                       "red_bottle_1 845 m from its start, red_bottle_2 not finite)")
+    assert message == (
+        "the simulation diverged at t = 44.835 s: a body's pose became non-finite (at t = 44.8 s: "
+        "red_bottle_1 845 m from its start, red_bottle_2 not finite)"
+    )
     assert divergence(RuntimeError("The Hessian ... is NaN"), 0.005).endswith("a body's pose became non-finite")
     assert divergence(RuntimeError("something else"), 0.005) is None and divergence(ValueError("NaN"), 0.0) is None
 
@@ -325,12 +382,20 @@ def test_a_simulate_run_whose_physics_diverges_is_one_line(tmp_path, diverging_b
     """`simulate` on a task's scene (no simulated operator), the same diverging bottle: one line, exit 2."""
     from drake_baxter.scenario import SCENARIO_DIR
 
-    code = main(["simulate", "--scenario", str(SCENARIO_DIR / "task_grip_bottle.yaml"), "--duration", "0.5",
-                 "--out", str(tmp_path / "run")])
+    code = main(
+        [
+            "simulate",
+            "--scenario",
+            str(SCENARIO_DIR / "task_grip_bottle.yaml"),
+            "--duration",
+            "0.5",
+            "--out",
+            str(tmp_path / "run"),
+        ]
+    )
     error = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(error) == 1, error
     assert error[0].startswith("drake-baxter simulate: error: the simulation diverged at t = 0.0")
-
 
 
 def test_a_task_run_builds_its_plant_once(tmp_path, monkeypatch):

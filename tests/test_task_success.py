@@ -37,9 +37,13 @@ FAR_TIPS = {"right": np.array([0.6, -0.8, 0.3]), "left": np.array([0.6, 0.8, 0.3
 
 
 def _circle_state(p_bottle, tilt=0.0, speed=0.0, tips=None):
-    return TaskState(objects={"white_bottle": _pose(p_bottle, tilt)}, speeds={"white_bottle": speed},
-                     tips=FAR_TIPS if tips is None else tips, frames={"target_circle": CIRCLE},
-                     half_lengths={"white_bottle": HALF})
+    return TaskState(
+        objects={"white_bottle": _pose(p_bottle, tilt)},
+        speeds={"white_bottle": speed},
+        tips=FAR_TIPS if tips is None else tips,
+        frames={"target_circle": CIRCLE},
+        half_lengths={"white_bottle": HALF},
+    )
 
 
 def test_a_bottle_standing_in_the_circle_is_done_and_each_condition_matters():
@@ -63,8 +67,14 @@ def test_a_fallen_bottle_whose_centre_is_over_the_circle_is_not_done():
 
 def _shelf_state(door, p_bottle):
     shelf = _pose([0.8, -0.3, -0.01])
-    return TaskState(objects={"white_bottle": _pose(p_bottle)}, speeds={"white_bottle": 0.0}, tips=FAR_TIPS,
-                     frames={"shelf_target": shelf}, half_lengths={"white_bottle": HALF}, door_angle=door)
+    return TaskState(
+        objects={"white_bottle": _pose(p_bottle)},
+        speeds={"white_bottle": 0.0},
+        tips=FAR_TIPS,
+        frames={"shelf_target": shelf},
+        half_lengths={"white_bottle": HALF},
+        door_angle=door,
+    )
 
 
 def test_the_cabinet_is_done_with_the_door_open_and_the_bottle_on_the_higher_shelf():
@@ -79,9 +89,13 @@ def test_the_cabinet_is_done_with_the_door_open_and_the_bottle_on_the_higher_she
 
 
 def _basket_state(p_basket, p_bottle, basket_speed=0.0, tips=FAR_TIPS):
-    return TaskState(objects={"white_bottle": _pose(p_bottle), "basket": _pose(p_basket)},
-                     speeds={"white_bottle": 0.0, "basket": basket_speed}, tips=tips,
-                     frames={"top": _pose([1.05, 0.0, 0.12])}, half_lengths={"white_bottle": HALF, "basket": 0.0})
+    return TaskState(
+        objects={"white_bottle": _pose(p_bottle), "basket": _pose(p_basket)},
+        speeds={"white_bottle": 0.0, "basket": basket_speed},
+        tips=tips,
+        frames={"top": _pose([1.05, 0.0, 0.12])},
+        half_lengths={"white_bottle": HALF, "basket": 0.0},
+    )
 
 
 def test_the_basket_task_is_done_with_the_bottle_in_the_basket_on_the_top_shelf():
@@ -104,5 +118,8 @@ def test_the_catalogue_names_the_thesiss_tasks_and_refuses_others():
     with pytest.raises(ConfigurationError, match="no object named"):
         bottle_in_circle(TaskState({}, {}, FAR_TIPS, {"target_circle": CIRCLE}, {}))
     with pytest.raises(ConfigurationError, match="no frame named"):
-        bottle_in_circle(_circle_state([0, 0, 0]).__class__({"white_bottle": np.eye(4)}, {"white_bottle": 0.0},
-                                                            FAR_TIPS, {}, {"white_bottle": HALF}))
+        bottle_in_circle(
+            _circle_state([0, 0, 0]).__class__(
+                {"white_bottle": np.eye(4)}, {"white_bottle": 0.0}, FAR_TIPS, {}, {"white_bottle": HALF}
+            )
+        )

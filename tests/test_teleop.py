@@ -34,6 +34,7 @@ def _push(duration=3.0, nan="[]", **planner):
     scenario = load_scenario(data=_PUSH.format(duration=duration, nan=nan))
     if planner:
         import dataclasses
+
         scenario = with_overrides(scenario, planner=dataclasses.replace(scenario.planner, **planner))
     return scenario
 
@@ -57,8 +58,15 @@ def test_default_scenario_short_run_summary():
     assert {"scenario", "duration_s", "wall_s", "realtime_factor", "arms"} <= summary.keys()
     for side in spec.SIDES:
         arm = summary["arms"][side]
-        for key in ("max_tracking_error_m", "rms_tracking_error_m", "limit_violations", "max_joint_speed_ratio",
-                    "min_manipulability", "contacts", "rejected_commands"):
+        for key in (
+            "max_tracking_error_m",
+            "rms_tracking_error_m",
+            "limit_violations",
+            "max_joint_speed_ratio",
+            "min_manipulability",
+            "contacts",
+            "rejected_commands",
+        ):
             assert key in arm
         assert arm["limit_violations"] == 0
         assert arm["max_tracking_error_m"] < 0.01
@@ -97,6 +105,7 @@ def test_nan_stylus_samples_are_rejected_and_stop_the_arm():
 def test_lossy_jittery_link_stays_safe():
     """With jitter and 30 % packet loss both ways, the run stays finite and inside the limits."""
     import dataclasses
+
     scenario = _push(duration=2.0)
     lossy = dataclasses.replace(scenario.command_link, delay_s=0.02, jitter_s=0.01, loss_probability=0.3)
     scenario = with_overrides(scenario, command_link=lossy, feedback_link=lossy)
@@ -136,8 +145,10 @@ def test_bad_scenario_fails_before_simulating(tmp_path, capsys):
 def test_drake_qp_planner_in_the_diagram():
     """With planner.method drake_qp, Drake's DiffIK integrator drives the arm and tracks the command."""
     import dataclasses
-    scenario = load_scenario(data=_PUSH.format(duration=2.0, nan="[]").replace(
-        "p_DS_D: [0.0, -0.05, -0.03]", "p_DS_D: [0.0, -0.01, -0.005]"))  # a gentle push
+
+    scenario = load_scenario(
+        data=_PUSH.format(duration=2.0, nan="[]").replace("p_DS_D: [0.0, -0.05, -0.03]", "p_DS_D: [0.0, -0.01, -0.005]")
+    )  # a gentle push
     scenario = with_overrides(scenario, planner=dataclasses.replace(scenario.planner, method="drake_qp"))
     handles = build_teleop_diagram(scenario)
     assert handles.subsystem("right", "drake_diff_ik").get_name() == "right.drake_diff_ik"
@@ -153,31 +164,46 @@ from hypothesis import strategies as st  # noqa: E402
 
 
 @settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(seed=st.integers(0, 2**31 - 1),
-       method=st.sampled_from(["pinv", "wln", "forecast_new", "forecast_new_safety", "drake_qp"]),
-       feedback=st.sampled_from(["measured", "own_command", "measured_step"]),
-       delay_ms=st.sampled_from([0.0, 20.0]), loss=st.sampled_from([0.0, 0.2]))
+@given(
+    seed=st.integers(0, 2**31 - 1),
+    method=st.sampled_from(["pinv", "wln", "forecast_new", "forecast_new_safety", "drake_qp"]),
+    feedback=st.sampled_from(["measured", "own_command", "measured_step"]),
+    delay_ms=st.sampled_from([0.0, 20.0]),
+    loss=st.sampled_from([0.0, 0.2]),
+)
 def test_random_operator_never_drives_the_plant_past_a_limit(seed, method, feedback, delay_ms, loss):
     """Random stylus scripts with NaN bursts, any method and wiring, lossy links: the plant's command
     stays finite, inside the position limits and within the speed limits."""
     import dataclasses
 
     from drake_baxter.devices.stylus import ButtonEvent, StylusKeyframe, StylusScriptConfig
+
     rng = np.random.default_rng(seed)
     half = np.array([0.07, 0.05, 0.03])
-    keyframes = [StylusKeyframe(t=0.25 * i, p_DS_D=(rng.uniform(-1, 1, 3) * half).tolist(),
-                                rpy_DS=rng.uniform(-0.5, 0.5, 3).tolist()) for i in range(7)]
-    buttons = [ButtonEvent(t=0.05, button=1, pressed=True), ButtonEvent(t=0.9, button=1, pressed=False),
-               ButtonEvent(t=1.0, button=1, pressed=True)]
+    keyframes = [
+        StylusKeyframe(
+            t=0.25 * i, p_DS_D=(rng.uniform(-1, 1, 3) * half).tolist(), rpy_DS=rng.uniform(-0.5, 0.5, 3).tolist()
+        )
+        for i in range(7)
+    ]
+    buttons = [
+        ButtonEvent(t=0.05, button=1, pressed=True),
+        ButtonEvent(t=0.9, button=1, pressed=False),
+        ButtonEvent(t=1.0, button=1, pressed=True),
+    ]
     nan_start = float(rng.uniform(0.2, 1.2))
     stylus = StylusScriptConfig(keyframes=keyframes, buttons=buttons, nan_intervals=[[nan_start, nan_start + 0.1]])
     scenario = load_scenario(data=_PUSH.format(duration=1.5, nan="[]"))
     arm = dataclasses.replace(scenario.arms[0], stylus=stylus)
     link = dataclasses.replace(scenario.command_link, delay_s=delay_ms / 1000, loss_probability=loss)
     scenario = with_overrides(
-        scenario, arms=[arm], command_link=link, feedback_link=link,
+        scenario,
+        arms=[arm],
+        command_link=link,
+        feedback_link=link,
         omni=dataclasses.replace(scenario.omni, max_linear_speed=0.5, max_angular_speed=2.0),
-        planner=dataclasses.replace(scenario.planner, method=method, joint_feedback=feedback))
+        planner=dataclasses.replace(scenario.planner, method=method, joint_feedback=feedback),
+    )
     logs, _ = run_scenario(scenario, progress=False)
     limits = spec.arm_limits()
     desired = logs["right"].signals["desired_state"]
@@ -193,12 +219,17 @@ def test_end_effector_control_frame_moves_along_the_tool_axes():
 
     from drake_baxter.devices.stylus import ButtonEvent, StylusKeyframe, StylusScriptConfig
     from drake_baxter.numerics.kinematics import rotation_from_quaternion
+
     stylus = StylusScriptConfig(
         keyframes=[StylusKeyframe(t=0.0, p_DS_D=[0.0, 0.0, 0.0]), StylusKeyframe(t=0.2, p_DS_D=[0.0, 0.0, 0.01])],
-        buttons=[ButtonEvent(t=0.05, button=1, pressed=True)])
+        buttons=[ButtonEvent(t=0.05, button=1, pressed=True)],
+    )
     scenario = load_scenario(data=_PUSH.format(duration=1.0, nan="[]"))
-    scenario = with_overrides(scenario, arms=[dataclasses.replace(scenario.arms[0], stylus=stylus)],
-                              omni=dataclasses.replace(scenario.omni, control_frame="end_effector"))
+    scenario = with_overrides(
+        scenario,
+        arms=[dataclasses.replace(scenario.arms[0], stylus=stylus)],
+        omni=dataclasses.replace(scenario.omni, control_frame="end_effector"),
+    )
     logs, _ = run_scenario(scenario, progress=False)
     pose = logs["right"].signals["ee_pose"]
     motion = pose[-1, :3] - pose[0, :3]

@@ -33,9 +33,29 @@ def test_keys_in_a_real_browser_drive_the_arm_and_the_recording_replays(tmp_path
     port, out, record = free_port(), tmp_path / "live", tmp_path / "session.rec"
     stdout, stderr = tmp_path / "teleop.out", tmp_path / "teleop.err"
     with open(stdout, "w") as so, open(stderr, "w") as se:
-        teleop = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "teleop", "--input", "keyboard",
-                                   "--arms", "right", "--duration", "120", "--port", str(port), "--out", str(out),
-                                   "--record", str(record)], stdout=so, stderr=se, start_new_session=True)
+        teleop = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "drake_baxter.cli",
+                "teleop",
+                "--input",
+                "keyboard",
+                "--arms",
+                "right",
+                "--duration",
+                "120",
+                "--port",
+                str(port),
+                "--out",
+                str(out),
+                "--record",
+                str(record),
+            ],
+            stdout=so,
+            stderr=se,
+            start_new_session=True,
+        )
     try:
         assert wait_for_line(stdout, "Meshcat is serving the scene", teleop, 60), stderr.read_text()
         with sync_playwright() as playwright:
@@ -73,9 +93,21 @@ def test_keys_in_a_real_browser_drive_the_arm_and_the_recording_replays(tmp_path
     # Escape ended it (not --duration; how soon depends on how fast the page loads on a busy machine).
     assert summary["live"]["stopped_by"] == "Stop" and summary["live"]["input"] == "keyboard"
 
-    replay = subprocess.run([sys.executable, "-m", "drake_baxter.cli", "simulate", "--scenario",
-                             str(out / "replay.yaml"), "--out", str(tmp_path / "replay")],
-                            capture_output=True, text=True, timeout=300)
+    replay = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "drake_baxter.cli",
+            "simulate",
+            "--scenario",
+            str(out / "replay.yaml"),
+            "--out",
+            str(tmp_path / "replay"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert replay.returncode == 0, replay.stderr
     replayed = np.load(tmp_path / "replay" / "log.npz")
     np.testing.assert_array_equal(replayed["t"], log["t"])

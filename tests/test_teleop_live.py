@@ -22,10 +22,15 @@ from drake_baxter.stations.teleop import build_teleop_diagram
 
 DURATION_S = 2.5
 #: Right-arm stylus: clutch at 0.1 s, then a move with a turn about all three axes.
-SCRIPT = ScriptedStylus(keyframes=[(0.0, [0, 0, 0], [0, 0, 0]), (0.2, [0, 0, 0], [0, 0, 0]),
-                                   (1.2, [0.01, -0.01, -0.008], [0.1, 0.15, -0.1]),
-                                   (2.5, [-0.005, 0.01, 0.004], [-0.1, 0.05, 0.2])],
-                        button_events=[(0.1, 1, True)])
+SCRIPT = ScriptedStylus(
+    keyframes=[
+        (0.0, [0, 0, 0], [0, 0, 0]),
+        (0.2, [0, 0, 0], [0, 0, 0]),
+        (1.2, [0.01, -0.01, -0.008], [0.1, 0.15, -0.1]),
+        (2.5, [-0.005, 0.01, 0.004], [-0.1, 0.05, 0.2]),
+    ],
+    button_events=[(0.1, 1, True)],
+)
 
 
 def _scenario(mode):
@@ -83,10 +88,15 @@ def test_mirrored_joint_angles_mirror_the_tool_pose():
 #: A gentler script for two hands on one object 1.7 m wide (the arms' ready poses, near full
 #: stretch): lowered and turned a little. Pushed outwards, one arm reaches its singular stretch,
 #: falls behind by the planner's anti-windup lead (5 cm) and the coupling is cut (the docs say so).
-CARRY = ScriptedStylus(keyframes=[(0.0, [0, 0, 0], [0, 0, 0]), (0.2, [0, 0, 0], [0, 0, 0]),
-                                  (1.2, [0.0, -0.01, 0.004], [0.02, 0.03, -0.02]),
-                                  (2.5, [0.0, -0.006, 0.006], [-0.02, -0.02, 0.02])],
-                       button_events=[(0.1, 1, True)])
+CARRY = ScriptedStylus(
+    keyframes=[
+        (0.0, [0, 0, 0], [0, 0, 0]),
+        (0.2, [0, 0, 0], [0, 0, 0]),
+        (1.2, [0.0, -0.01, 0.004], [0.02, 0.03, -0.02]),
+        (2.5, [0.0, -0.006, 0.006], [-0.02, -0.02, 0.02]),
+    ],
+    button_events=[(0.1, 1, True)],
+)
 
 
 def test_coupled_keeps_the_relative_pose():
@@ -133,8 +143,14 @@ def test_switch_holds_the_idle_arm_and_nothing_jumps():
 def test_a_live_stylus_replays_through_simulate_bit_for_bit(tmp_path):
     scenario = _scenario("independent")
     scripted = {arm.side: ScriptedStylus.from_config(arm.stylus) for arm in scenario.arms}
-    writer = RecordingWriter(tmp_path / "session.rec", rate_hz=scenario.omni.rate_hz, sides=["right", "left"],
-                             backend="test", mode="independent", scenario=scenario.name)
+    writer = RecordingWriter(
+        tmp_path / "session.rec",
+        rate_hz=scenario.omni.rate_hz,
+        sides=["right", "left"],
+        backend="test",
+        mode="independent",
+        scenario=scenario.name,
+    )
     live = {side: StylusRecorder(_Plain(stylus), side, writer) for side, stylus in scripted.items()}
     logs = _run(scenario, live)
     writer.close(scenario.duration_s)
@@ -150,19 +166,26 @@ def test_a_live_stylus_replays_through_simulate_bit_for_bit(tmp_path):
 
 
 def _teleop(*argv, timeout=60):
-    return subprocess.run([sys.executable, "-m", "drake_baxter.cli", "teleop", *argv], capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "drake_baxter.cli", "teleop", *argv], capture_output=True, text=True, timeout=timeout
+    )
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--input", "joystick"], "invalid choice: 'joystick' (choose from 'keyboard', 'gamepad', 'spacemouse', 'script')"),
-    (["--mode", "twin"], "invalid choice: 'twin' (choose from 'independent', 'mirror', 'coupled', 'switch')"),
-    (["--arms", "three"], "invalid choice: 'three' (choose from 'right', 'left', 'both')"),
-    (["--mode", "mirror", "--arms", "right"], "--mode mirror drives both arms: use --arms both"),
-    (["--input", "script", "--mode", "switch"], "--mode switch needs a live --input"),
-    (["--duration", "nan"], "--duration nan: must be a positive number of seconds"),
-    (["--port", "70000"], "--port 70000: must be in [0, 65535] (0: any free port)"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (
+            ["--input", "joystick"],
+            "invalid choice: 'joystick' (choose from 'keyboard', 'gamepad', 'spacemouse', 'script')",
+        ),
+        (["--mode", "twin"], "invalid choice: 'twin' (choose from 'independent', 'mirror', 'coupled', 'switch')"),
+        (["--arms", "three"], "invalid choice: 'three' (choose from 'right', 'left', 'both')"),
+        (["--mode", "mirror", "--arms", "right"], "--mode mirror drives both arms: use --arms both"),
+        (["--input", "script", "--mode", "switch"], "--mode switch needs a live --input"),
+        (["--duration", "nan"], "--duration nan: must be a positive number of seconds"),
+        (["--port", "70000"], "--port 70000: must be in [0, 65535] (0: any free port)"),
+    ],
+)
 def test_bad_teleop_arguments_are_one_line_errors(argv, message, tmp_path):
     result = _teleop(*argv, "--out", str(tmp_path / "out"))
     assert result.returncode == 2
@@ -181,8 +204,9 @@ def test_a_meshcat_port_in_use_is_a_clear_error(tmp_path):
 
 
 def test_spacemouse_without_pyspacemouse_says_how_to_install(tmp_path):
-    result = _teleop("--input", "spacemouse", "--arms", "right", "--duration", "1", "--port", "0",
-                     "--out", str(tmp_path / "o"))
+    result = _teleop(
+        "--input", "spacemouse", "--arms", "right", "--duration", "1", "--port", "0", "--out", str(tmp_path / "o")
+    )
     assert result.returncode == 2 and "Traceback" not in result.stderr
     assert "pyspacemouse" in result.stderr or "no SpaceMouse found" in result.stderr
 
@@ -205,12 +229,37 @@ def test_a_coupled_session_recorded_from_the_command_line_replays_bit_for_bit(tm
     """teleop --mode coupled --record, then simulate with its replay.yaml: the coupling travels in the
     scenario (coupled_arms), the styluses in the recording."""
     out, record = tmp_path / "live", tmp_path / "coupled.rec"
-    result = _teleop("--input", "script", "--mode", "coupled", "--duration", "2", "--port", "0", "--out", str(out),
-                     "--record", str(record))
+    result = _teleop(
+        "--input",
+        "script",
+        "--mode",
+        "coupled",
+        "--duration",
+        "2",
+        "--port",
+        "0",
+        "--out",
+        str(out),
+        "--record",
+        str(record),
+    )
     assert result.returncode == 0, result.stderr
     assert "coupled_arms: true" in (out / "replay.yaml").read_text()
-    replay = subprocess.run([sys.executable, "-m", "drake_baxter.cli", "simulate", "--scenario", str(out / "replay.yaml"),
-                             "--out", str(tmp_path / "replay")], capture_output=True, text=True, timeout=300)
+    replay = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "drake_baxter.cli",
+            "simulate",
+            "--scenario",
+            str(out / "replay.yaml"),
+            "--out",
+            str(tmp_path / "replay"),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
     assert replay.returncode == 0, replay.stderr
     live, again = np.load(out / "log.npz"), np.load(tmp_path / "replay" / "log.npz")
     for side in ("right", "left"):
@@ -224,21 +273,25 @@ def test_a_live_task_session_is_judged_by_the_tasks_detector(tmp_path):
     import json
 
     out = tmp_path / "task"
-    result = _teleop("--input", "script", "--task", "grip-a-bottle-obstacles", "--duration", "1.5", "--port", "0",
-                     "--out", str(out))
+    result = _teleop(
+        "--input", "script", "--task", "grip-a-bottle-obstacles", "--duration", "1.5", "--port", "0", "--out", str(out)
+    )
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
     moved = summary["task"].pop("obstacles_moved_m")
-    assert summary["task"] == {"task": "grip-a-bottle-obstacles", "success": False, "completion_time_s": None,
-                               "collisions": 0}
+    assert summary["task"] == {
+        "task": "grip-a-bottle-obstacles",
+        "success": False,
+        "completion_time_s": None,
+        "collisions": 0,
+    }
     assert sorted(moved) == ["red_bottle_1", "red_bottle_2"] and max(moved.values()) < 1e-4  # untouched
     assert summary["scenario"] == "task_grip_bottle_obstacles" and "grip-a-bottle-obstacles: not done" in result.stdout
     bad = _teleop("--input", "script", "--task", "fly", "--duration", "1", "--port", "0", "--out", str(tmp_path / "b"))
     assert bad.returncode == 2 and "unknown task 'fly'" in bad.stderr and "Traceback" not in bad.stderr
 
 
-def test_a_live_session_whose_physics_diverges_is_one_line_and_keeps_its_outputs(tmp_path, diverging_bottle,
-                                                                                 capsys):
+def test_a_live_session_whose_physics_diverges_is_one_line_and_keeps_its_outputs(tmp_path, diverging_bottle, capsys):
     """As for `task` (tests/test_task.py): the bottle set moving at an infinite speed at the start; the
     session ends with one line naming the time, exit 2, and its summary and log written."""
     import json
@@ -246,8 +299,9 @@ def test_a_live_session_whose_physics_diverges_is_one_line_and_keeps_its_outputs
     from drake_baxter.cli import main
 
     out = tmp_path / "live"
-    code = main(["teleop", "--input", "script", "--task", "grip-a-bottle", "--duration", "1", "--port", "0",
-                 "--out", str(out)])
+    code = main(
+        ["teleop", "--input", "script", "--task", "grip-a-bottle", "--duration", "1", "--port", "0", "--out", str(out)]
+    )
     error = capsys.readouterr().err.strip().splitlines()[-1]
     assert code == 2 and error.startswith("drake-baxter teleop: error: the simulation diverged at t = 0.0"), error
     summary = json.loads((out / "summary.json").read_text())

@@ -28,13 +28,21 @@ HOST = "127.0.0.1"
 
 
 def command(sequence, side="right", session=1):
-    return CommandMessage(sequence=sequence, stamp=sequence * 1e-3, session=session,
-                          arms={side: ArmCommand(np.full(7, 0.01 * (sequence % 100)))})
+    return CommandMessage(
+        sequence=sequence,
+        stamp=sequence * 1e-3,
+        session=session,
+        arms={side: ArmCommand(np.full(7, 0.01 * (sequence % 100)))},
+    )
 
 
 def feedback(sequence, side="right"):
-    return FeedbackMessage(sequence=sequence, stamp=sequence * 1e-2, session=3,
-                           arms={side: ArmFeedback(np.zeros(7), [0.0, 0.0, 1.0], 0.05, False)})
+    return FeedbackMessage(
+        sequence=sequence,
+        stamp=sequence * 1e-2,
+        session=3,
+        arms={side: ArmFeedback(np.zeros(7), [0.0, 0.0, 1.0], 0.05, False)},
+    )
 
 
 def poll_until(endpoint, count, timeout_s=5.0, **filters):
@@ -359,8 +367,12 @@ def test_udp_newest_wins_late_datagrams_dropped_and_only_the_session_peer_heard(
 def test_latency_tool_measures_both_directions(tmp_path):
     tool = Path(__file__).resolve().parents[1] / "tools" / "measure_link_latency.py"
     out = tmp_path / "latency.json"
-    result = subprocess.run([sys.executable, str(tool), "--transport", "udp", "--duration", "0.6",
-                             "--json", str(out)], capture_output=True, text=True, timeout=60)
+    result = subprocess.run(
+        [sys.executable, str(tool), "--transport", "udp", "--duration", "0.6", "--json", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert result.returncode == 0, result.stderr[-2000:]
     assert "round trip" in result.stdout
     (report,) = json.loads(out.read_text())

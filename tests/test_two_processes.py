@@ -70,8 +70,10 @@ SCENARIO = "{duration_s: 3}"
 #: about 0.3 ms a frame, too much for two arms at 1 kHz in real time on two shared cores. The feedback
 #: delay of 5 ms: with a lossy command link and a 10 ms feedback delay the planner's timing plan is
 #: refused in process too (its commit offset comes out equal to its period).
-FAULTS = ("{duration_s: 3, planner: {rate_hz: 200}, command_link: {loss_probability: 0.2, jitter_s: 0.02}, "
-          "feedback_link: {delay_s: 0.005, loss_probability: 0.1}}")
+FAULTS = (
+    "{duration_s: 3, planner: {rate_hz: 200}, command_link: {loss_probability: 0.2, jitter_s: 0.02}, "
+    "feedback_link: {delay_s: 0.005, loss_probability: 0.1}}"
+)
 SIDES = ("right", "left")
 #: Bound on every wait for a process [s].
 DEADLINE_S = 90.0
@@ -95,9 +97,13 @@ def _cli(argv, out: Path, name: str, env: dict | None = None):
     # A session of its own: a signal the test sends reaches only that process. The child keeps its
     # own copies of the files.
     with open(out / f"{name}.out", "w") as stdout, open(out / f"{name}.err", "w") as stderr:
-        return subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", *map(str, argv)], stdout=stdout,
-                                stderr=stderr, start_new_session=True,
-                                env=None if env is None else {**os.environ, **env})
+        return subprocess.Popen(
+            [sys.executable, "-m", "drake_baxter.cli", *map(str, argv)],
+            stdout=stdout,
+            stderr=stderr,
+            start_new_session=True,
+            env=None if env is None else {**os.environ, **env},
+        )
 
 
 class Session:
@@ -124,13 +130,38 @@ class Session:
 
     def __enter__(self):
         deadline = time.monotonic() + DEADLINE_S
-        self.processes["robot"] = _cli(["robot-server", "--listen", "127.0.0.1:0", "--transport", self.transport,
-                                        *self.scenario, "--wait", 60, "--out", self.dir / "robot"], self.dir, "robot")
+        self.processes["robot"] = _cli(
+            [
+                "robot-server",
+                "--listen",
+                "127.0.0.1:0",
+                "--transport",
+                self.transport,
+                *self.scenario,
+                "--wait",
+                60,
+                "--out",
+                self.dir / "robot",
+            ],
+            self.dir,
+            "robot",
+        )
         line = self._wait_for("robot", "listening on 127.0.0.1:", deadline)
         self.port = int(line.split("listening on 127.0.0.1:")[1].split()[0])
-        self.processes["operator"] = _cli(["operator", "--connect", f"127.0.0.1:{self.port}", "--transport",
-                                           self.transport, *self.scenario, "--out", self.dir / "operator"], self.dir,
-                                          "operator")
+        self.processes["operator"] = _cli(
+            [
+                "operator",
+                "--connect",
+                f"127.0.0.1:{self.port}",
+                "--transport",
+                self.transport,
+                *self.scenario,
+                "--out",
+                self.dir / "operator",
+            ],
+            self.dir,
+            "operator",
+        )
         return self
 
     def wait_for_line(self, name: str, text: str) -> None:
@@ -168,23 +199,27 @@ def _robot_tracking(session: Session, side: str) -> tuple[float, float, float]:
     p_robot = robot[f"{side}/ee_pose"][:, :3]
     p = np.stack([np.interp(t + offset, robot["t"], p_robot[:, i]) for i in range(3)], axis=1)
     error = np.linalg.norm(p - p_cmd, axis=1)[clutch]
-    return float(error.max()), float(np.sqrt(np.mean(error ** 2))), tracking_lag(t, p_cmd, p)
+    return float(error.max()), float(np.sqrt(np.mean(error**2))), tracking_lag(t, p_cmd, p)
 
 
 def _fastest_command(session: Session) -> float:
     """The fastest commanded end-effector speed of the run [m/s]."""
     operator = session.log("operator")
     t = operator["t"]
-    return max(float(np.max(np.linalg.norm(np.diff(operator[f"{side}/commanded_path"], axis=0), axis=1)
-                            / np.diff(t))) for side in SIDES)
+    return max(
+        float(np.max(np.linalg.norm(np.diff(operator[f"{side}/commanded_path"], axis=0), axis=1) / np.diff(t)))
+        for side in SIDES
+    )
 
 
 def _reference(text: str, scenario_file: str | None = None, **delays) -> dict:
     """The in-process run's summary of the scenario ``text`` (over ``scenario_file``), with the named
     links' delays replaced."""
     scenario = load_scenario(scenario_file, overlay=text)
-    scenario = with_overrides(scenario, **{name: dataclasses.replace(getattr(scenario, name), delay_s=delay)
-                                           for name, delay in delays.items()})
+    scenario = with_overrides(
+        scenario,
+        **{name: dataclasses.replace(getattr(scenario, name), delay_s=delay) for name, delay in delays.items()},
+    )
     logs, wall = run_scenario(scenario)
     return summarize(scenario, logs, wall)
 
@@ -194,8 +229,10 @@ def _assert_kept_real_time(session: Session) -> float:
     late = 0.0
     for name in ("operator", "robot"):
         behind = session.summary(name)["max_behind_real_time_s"]
-        assert behind < BEHIND_WARNING_S, (f"the {name} fell {behind:.2f} s behind real time: this machine is too "
-                                           "busy to run the two processes in real time, which the test needs")
+        assert behind < BEHIND_WARNING_S, (
+            f"the {name} fell {behind:.2f} s behind real time: this machine is too "
+            "busy to run the two processes in real time, which the test needs"
+        )
         late = max(late, behind)
     return late
 
@@ -210,8 +247,11 @@ def _assert_tracks_like_in_process_and_button_2_closes_the_fingers(tmp_path: Pat
     the module docstring, and the robot-server's fingers closed by the operator's toggle."""
     scenario_file = gripper_scenario(tmp_path, DEFAULT_SCENARIO, 3.0)
     scenario = load_scenario(scenario_file, overlay=SCENARIO)
-    T_r, T_s, T_log = (1.0 / scenario.robot.command_rate_hz, 1.0 / scenario.robot.state_rate_hz,
-                       1.0 / scenario.log_rate_hz)
+    T_r, T_s, T_log = (
+        1.0 / scenario.robot.command_rate_hz,
+        1.0 / scenario.robot.state_rate_hz,
+        1.0 / scenario.log_rate_hz,
+    )
     # The references first, so that they do not take CPU from the real-time processes.
     same = _reference(SCENARIO, scenario_file)
     equivalent = _reference(SCENARIO, scenario_file, command_link=T_r / 2, feedback_link=T_r / 2)
@@ -231,18 +271,27 @@ def _assert_tracks_like_in_process_and_button_2_closes_the_fingers(tmp_path: Pat
             own = _robot_tracking(session, side)
             reference = _arm(equivalent, side)
             slack = T_r + late
-            assert abs(own[0] - reference[0]) <= v * slack and abs(own[1] - reference[1]) <= v * slack, \
-                (own, reference, late)
+            assert abs(own[0] - reference[0]) <= v * slack and abs(own[1] - reference[1]) <= v * slack, (
+                own,
+                reference,
+                late,
+            )
             # Identical schedules give the same lag, give or take one log period and the lateness.
             assert abs(own[2] - reference[2]) <= T_log + late + 1e-9, (own, reference, late)
 
             seen = _arm(operator, side)
             reference = _arm(same, side)
             view = 0.025 + late
-            assert abs(seen[0] - reference[0]) <= v * view and abs(seen[1] - reference[1]) <= v * view, \
-                (seen, reference, late)
-            assert -0.005 - T_log - late - 1e-9 <= seen[2] - reference[2] <= view + T_log + 1e-9, \
-                (seen, reference, late)
+            assert abs(seen[0] - reference[0]) <= v * view and abs(seen[1] - reference[1]) <= v * view, (
+                seen,
+                reference,
+                late,
+            )
+            assert -0.005 - T_log - late - 1e-9 <= seen[2] - reference[2] <= view + T_log + 1e-9, (
+                seen,
+                reference,
+                late,
+            )
 
             arm = robot["arms"][side]
             assert arm["limit_violations"] == 0 and arm["commands_rejected"] == 0 and arm["safety_rejected"] == 0
@@ -278,8 +327,11 @@ def test_over_udp_the_two_processes_track_as_over_tcp_and_the_gripper_follows(tm
 
 def _assert_the_robot_held_after_the_operator_went(session: Session, scenario) -> None:
     """The operator went mid-run: the robot says so, exits 1, and each arm held within its timeout."""
-    T_r, T_log, timeout = 1.0 / scenario.robot.command_rate_hz, 1.0 / scenario.log_rate_hz, \
-        scenario.robot.command_timeout_s
+    T_r, T_log, timeout = (
+        1.0 / scenario.robot.command_rate_hz,
+        1.0 / scenario.log_rate_hz,
+        scenario.robot.command_timeout_s,
+    )
     codes = session.finish()
     assert codes["robot"] == 1, session.read("robot.err")  # the operator left early: not a success
     _assert_clean(session, "robot")
@@ -343,15 +395,15 @@ def _assert_losses_are_the_simulated_links_draws(session: Session, scenario, ope
     left_at = session.summary("robot")["operator_left_at_s"]
     for side in SIDES:
         for log, direction, name, rate, until in (
-                (operator, "command", "command_lost", scenario.planner_rate_hz, operator_until),
-                (robot, "feedback", "feedback_lost", scenario.robot.state_rate_hz, left_at - 0.05)):
+            (operator, "command", "command_lost", scenario.planner_rate_hz, operator_until),
+            (robot, "feedback", "feedback_lost", scenario.robot.state_rate_hz, left_at - 0.05),
+        ):
             config = getattr(scenario, f"{direction}_link")
             seed = link_seed(scenario.random_seed, side, direction)
             t, lost = log["t"], log[f"{side}/{name}"][:, 0]
             keep = t < until
             ticks = np.floor(t[keep] * rate + 1e-9).astype(int)  # ticks at or before each sample
-            draws = np.array([packet_uniforms(seed, n)[0] < config.loss_probability
-                              for n in range(ticks.max() + 1)])
+            draws = np.array([packet_uniforms(seed, n)[0] < config.loss_probability for n in range(ticks.max() + 1)])
             lost_by = np.cumsum(draws)
             low = np.where(ticks > 0, lost_by[np.maximum(ticks - 1, 0)], 0)
             assert np.all((lost[keep] >= low) & (lost[keep] <= lost_by[ticks])), (side, direction)
@@ -410,8 +462,22 @@ def test_with_a_key_strangers_and_a_wrong_key_are_refused_and_the_operator_is_th
     other.write_text("a0" * 32 + "\n")
     os.chmod(other, 0o600)
     scenario = ["--scenario-text", "{duration_s: 1.5}"]
-    robot = _cli(["robot-server", "--listen", "127.0.0.1:0", "--key-file", key, *scenario, "--wait", 60, "--out",
-                  tmp_path / "robot"], tmp_path, "robot")
+    robot = _cli(
+        [
+            "robot-server",
+            "--listen",
+            "127.0.0.1:0",
+            "--key-file",
+            key,
+            *scenario,
+            "--wait",
+            60,
+            "--out",
+            tmp_path / "robot",
+        ],
+        tmp_path,
+        "robot",
+    )
     strangers, processes = [], {"robot": robot}
     try:
         deadline = time.monotonic() + DEADLINE_S
@@ -425,14 +491,31 @@ def test_with_a_key_strangers_and_a_wrong_key_are_refused_and_the_operator_is_th
         http = socket.create_connection(("127.0.0.1", port))
         http.sendall(b"GET / HTTP/1.1\r\nHost: robot\r\n\r\n")
         strangers.append(http)
-        wrong = _cli(["operator", "--connect", f"127.0.0.1:{port}", "--key-file", other, *scenario, "--wait", 10,
-                      "--out", tmp_path / "wrong"], tmp_path, "wrong")
+        wrong = _cli(
+            [
+                "operator",
+                "--connect",
+                f"127.0.0.1:{port}",
+                "--key-file",
+                other,
+                *scenario,
+                "--wait",
+                10,
+                "--out",
+                tmp_path / "wrong",
+            ],
+            tmp_path,
+            "wrong",
+        )
         processes["wrong"] = wrong
         assert wrong.wait(timeout=DEADLINE_S) == 1
         assert "proof does not match this operator's key" in (tmp_path / "wrong.err").read_text()
-        processes["operator"] = _cli(["operator", "--connect", f"127.0.0.1:{port}", *scenario, "--out",
-                                      tmp_path / "operator"], tmp_path, "operator",
-                                     env={"DRAKE_BAXTER_KEY_FILE": str(key)})
+        processes["operator"] = _cli(
+            ["operator", "--connect", f"127.0.0.1:{port}", *scenario, "--out", tmp_path / "operator"],
+            tmp_path,
+            "operator",
+            env={"DRAKE_BAXTER_KEY_FILE": str(key)},
+        )
         codes = {name: processes[name].wait(timeout=DEADLINE_S) for name in ("operator", "robot")}
         assert codes == {"operator": 0, "robot": 0}, (tmp_path / "robot.err").read_text()
         summary = json.loads((tmp_path / "robot" / "summary.json").read_text())
@@ -465,31 +548,77 @@ def test_port_in_use_no_robot_and_no_ros_master_are_one_line_errors_over_tcp_and
         udp_port = udp_holder.getsockname()[1]
         nobody = _free_port()
         open_key = write_key(tmp_path / "open.key", mode=0o644)
-        runs = {"in_use": (["robot-server", "--listen", f"127.0.0.1:{port}", "--out", tmp_path / "in_use"], 2,
-                           f"drake-baxter robot-server: error: cannot listen on 127.0.0.1:{port}: address already "
-                           "in use"),
-                "refused": (["operator", "--connect", f"127.0.0.1:{nobody}", "--wait", 0.5, "--out",
-                             tmp_path / "refused"], 1,
-                            f"drake-baxter operator: error: cannot reach the robot: connection to 127.0.0.1:{nobody} "
-                            "refused (nothing listening?)"),
-                "udp_in_use": (["robot-server", "--transport", "udp", "--listen", f"127.0.0.1:{udp_port}", "--out",
-                                tmp_path / "udp_in_use"], 2,
-                               f"drake-baxter robot-server: error: cannot bind UDP 127.0.0.1:{udp_port}: address "
-                               "already in use"),
-                "udp_nobody": (["operator", "--transport", "udp", "--connect", f"127.0.0.1:{nobody}", "--wait", 0.5,
-                                "--out", tmp_path / "udp_nobody"], 1,
-                               f"drake-baxter operator: error: cannot reach the robot: no answer from a robot at "
-                               f"127.0.0.1:{nobody} over UDP within 0.5 s"),
-                # Beyond loopback without a key; a key file others may read; IPv6 (issue 25).
-                "exposed": (["robot-server", "--listen", "0.0.0.0:0", "--out", tmp_path / "exposed"], 2,
-                            "drake-baxter robot-server: error: refusing to listen on 0.0.0.0:0 without a key"),
-                "open_key": (["operator", "--key-file", open_key, "--out", tmp_path / "open_key"], 2,
-                             f"drake-baxter operator: error: --key-file {open_key}: permissions 0644 are too open"),
-                "ipv6": (["operator", "--connect", "[::1]:7600", "--out", tmp_path / "ipv6"], 2,
-                         "drake-baxter operator: error: --connect '[::1]:7600': IPv6 is not supported"),
-                "ros": (["robot-server", "--backend", "ros", "--ros-master", f"http://127.0.0.1:{nobody}", "--out",
-                         tmp_path / "ros"], 1,
-                        f"drake-baxter robot-server: error: no ROS master answers at http://127.0.0.1:{nobody}")}
+        runs = {
+            "in_use": (
+                ["robot-server", "--listen", f"127.0.0.1:{port}", "--out", tmp_path / "in_use"],
+                2,
+                f"drake-baxter robot-server: error: cannot listen on 127.0.0.1:{port}: address already in use",
+            ),
+            "refused": (
+                ["operator", "--connect", f"127.0.0.1:{nobody}", "--wait", 0.5, "--out", tmp_path / "refused"],
+                1,
+                f"drake-baxter operator: error: cannot reach the robot: connection to 127.0.0.1:{nobody} "
+                "refused (nothing listening?)",
+            ),
+            "udp_in_use": (
+                [
+                    "robot-server",
+                    "--transport",
+                    "udp",
+                    "--listen",
+                    f"127.0.0.1:{udp_port}",
+                    "--out",
+                    tmp_path / "udp_in_use",
+                ],
+                2,
+                f"drake-baxter robot-server: error: cannot bind UDP 127.0.0.1:{udp_port}: address already in use",
+            ),
+            "udp_nobody": (
+                [
+                    "operator",
+                    "--transport",
+                    "udp",
+                    "--connect",
+                    f"127.0.0.1:{nobody}",
+                    "--wait",
+                    0.5,
+                    "--out",
+                    tmp_path / "udp_nobody",
+                ],
+                1,
+                f"drake-baxter operator: error: cannot reach the robot: no answer from a robot at "
+                f"127.0.0.1:{nobody} over UDP within 0.5 s",
+            ),
+            # Beyond loopback without a key; a key file others may read; IPv6 (issue 25).
+            "exposed": (
+                ["robot-server", "--listen", "0.0.0.0:0", "--out", tmp_path / "exposed"],
+                2,
+                "drake-baxter robot-server: error: refusing to listen on 0.0.0.0:0 without a key",
+            ),
+            "open_key": (
+                ["operator", "--key-file", open_key, "--out", tmp_path / "open_key"],
+                2,
+                f"drake-baxter operator: error: --key-file {open_key}: permissions 0644 are too open",
+            ),
+            "ipv6": (
+                ["operator", "--connect", "[::1]:7600", "--out", tmp_path / "ipv6"],
+                2,
+                "drake-baxter operator: error: --connect '[::1]:7600': IPv6 is not supported",
+            ),
+            "ros": (
+                [
+                    "robot-server",
+                    "--backend",
+                    "ros",
+                    "--ros-master",
+                    f"http://127.0.0.1:{nobody}",
+                    "--out",
+                    tmp_path / "ros",
+                ],
+                1,
+                f"drake-baxter robot-server: error: no ROS master answers at http://127.0.0.1:{nobody}",
+            ),
+        }
         processes = {name: _cli(argv, tmp_path, name) for name, (argv, _, _) in runs.items()}
         try:
             for name, (_, code, start) in runs.items():

@@ -8,8 +8,8 @@ from hypothesis import strategies as st
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.numerics.vibration import oscillation_metrics
 
-RATE = 1000.0          # log rate [Hz]
-T = np.arange(0, 10.0 + 0.5 / RATE, 1 / RATE)   # 10 s, both ends included
+RATE = 1000.0  # log rate [Hz]
+T = np.arange(0, 10.0 + 0.5 / RATE, 1 / RATE)  # 10 s, both ends included
 
 
 def test_low_frequency_sinusoid_is_calm():

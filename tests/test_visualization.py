@@ -32,8 +32,9 @@ def test_kinect_overlay_draws_the_estimated_boxes_and_deletes_old_ones():
     meshcat = Meshcat()
     overlay = KinectBoxesOverlay(meshcat)
     context = overlay.CreateDefaultContext()
-    boxes = tuple(OrientedBox.from_xyz_rpy(f"kinect_{i}", [0.8, 0.1 * i, 0.0], [0, 0, 0.2], [0.05, 0.05, 0.1])
-                  for i in range(2))
+    boxes = tuple(
+        OrientedBox.from_xyz_rpy(f"kinect_{i}", [0.8, 0.1 * i, 0.0], [0, 0, 0.2], [0.05, 0.05, 0.1]) for i in range(2)
+    )
     overlay.GetInputPort("boxes").FixValue(context, AbstractValue.Make(boxes))
     overlay.ForcedPublish(context)
     assert meshcat.HasPath("/kinect/boxes/kinect_0") and meshcat.HasPath("/kinect/boxes/kinect_1")

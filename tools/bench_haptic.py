@@ -61,12 +61,22 @@ class LiveStylus:
 def bench_stylus(duration_s: float) -> ScriptedStylus:
     """A script that keeps the clutch held (the costly case), with a re-clutch each second."""
     times = np.arange(0.0, duration_s + 0.5, 0.25)
-    keyframes = [(t, [0.03 * np.sin(t), 0.02 * np.cos(1.3 * t), 0.01 * np.sin(0.7 * t)],
-                  [0.2 * np.sin(t), 0.1 * np.cos(t), 0.3 * np.sin(0.5 * t)]) for t in times]
+    keyframes = [
+        (
+            t,
+            [0.03 * np.sin(t), 0.02 * np.cos(1.3 * t), 0.01 * np.sin(0.7 * t)],
+            [0.2 * np.sin(t), 0.1 * np.cos(t), 0.3 * np.sin(0.5 * t)],
+        )
+        for t in times
+    ]
     buttons = []
     for second in range(int(duration_s) + 1):
-        buttons += [(second + 0.01, 1, True), (second + 0.9, 1, False), (second + 0.5, 2, True),
-                    (second + 0.6, 2, False)]
+        buttons += [
+            (second + 0.01, 1, True),
+            (second + 0.9, 1, False),
+            (second + 0.5, 2, True),
+            (second + 0.6, 2, False),
+        ]
     buttons.sort(key=lambda event: event[0])
     return ScriptedStylus(keyframes, buttons)
 
@@ -112,8 +122,9 @@ def main(argv=None) -> int:
     cases = {
         "per_tick": lambda: HapticSource(LiveStylus(stylus, args.duration), rate_hz=RATE_HZ),
         "precomputed": lambda: BatchedHapticSource(stylus, rate_hz=RATE_HZ),
-        "precomputed_force_100hz": lambda: BatchedHapticSource(stylus, rate_hz=RATE_HZ,
-                                                               force_rate_hz=1.0 / CONSUMER_PERIOD_S),
+        "precomputed_force_100hz": lambda: BatchedHapticSource(
+            stylus, rate_hz=RATE_HZ, force_rate_hz=1.0 / CONSUMER_PERIOD_S
+        ),
     }
     print(f"HapticSource at {RATE_HZ:g} Hz, {args.duration:g} s simulated, best of {args.repeats}")
     print(f"{'case':<26} {'ms wall / simulated s':>22}")

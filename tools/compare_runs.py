@@ -20,8 +20,16 @@ from pathlib import Path
 import numpy as np
 
 #: Wall-clock fields: they differ from run to run of the same code.
-WALL_CLOCK_KEYS = {"wall_time_s", "real_time_factor", "started", "finished", "elapsed_s", "wall_s", "realtime_factor",
-                   "realtime_rate"}
+WALL_CLOCK_KEYS = {
+    "wall_time_s",
+    "real_time_factor",
+    "started",
+    "finished",
+    "elapsed_s",
+    "wall_s",
+    "realtime_factor",
+    "realtime_rate",
+}
 
 
 def json_differences(a, b, path: str = "") -> list[str]:

@@ -91,8 +91,10 @@ def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray, source: str) 
     text = np.where(text == "-0.000", "0.000", text)  # one spelling of zero, so equal normals merge
     normals, normal_of = np.unique(text, axis=0, return_inverse=True)
     normal_of = normal_of.reshape(-1)
-    lines = [f"# {path.name}: decimated from baxter_common {source} by tools/convert_baxter_meshes.py\n",
-             "# Copyright (c) 2013-2015, Rethink Robotics. BSD 3-clause licence: see LICENSE in this folder.\n"]
+    lines = [
+        f"# {path.name}: decimated from baxter_common {source} by tools/convert_baxter_meshes.py\n",
+        "# Copyright (c) 2013-2015, Rethink Robotics. BSD 3-clause licence: see LICENSE in this folder.\n",
+    ]
     lines += [f"v {x:.5f} {y:.5f} {z:.5f}\n" for x, y, z in vertices]
     lines += [f"vn {x} {y} {z}\n" for x, y, z in normals]
     lines += [f"f {a + 1}//{n + 1} {b + 1}//{n + 1} {c + 1}//{n + 1}\n" for (a, b, c), n in zip(faces, normal_of)]
@@ -101,8 +103,12 @@ def write_obj(path: Path, vertices: np.ndarray, faces: np.ndarray, source: str) 
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--reference", type=Path, default=ROOT / ".." / "shared" / "reference" / "baxter_common",
-                        help="the baxter_common folder holding the official STL meshes")
+    parser.add_argument(
+        "--reference",
+        type=Path,
+        default=ROOT / ".." / "shared" / "reference" / "baxter_common",
+        help="the baxter_common folder holding the official STL meshes",
+    )
     args = parser.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     total = 0

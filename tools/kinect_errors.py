@@ -32,11 +32,16 @@ from drake_baxter.stations.robot import held_robot_station
 
 #: The free objects' bounding boxes [m] in their frames: (centre, size) (models/scenes/*.sdf: the bottles are
 #: 0.02 m radius, 0.2 m long, centred; the basket 0.25 x 0.35, its handles up to 0.222 m above its floor).
-OBJECT_BOXES = {"bottle_white.sdf": ((0, 0, 0), (0.04, 0.04, 0.2)), "bottle_red.sdf": ((0, 0, 0), (0.04, 0.04, 0.2)),
-                "basket.sdf": ((0, 0, 0.111), (0.25, 0.35, 0.222))}
+OBJECT_BOXES = {
+    "bottle_white.sdf": ((0, 0, 0), (0.04, 0.04, 0.2)),
+    "bottle_red.sdf": ((0, 0, 0), (0.04, 0.04, 0.2)),
+    "basket.sdf": ((0, 0, 0.111), (0.25, 0.35, 0.222)),
+}
 #: The static models' bounding boxes in their model frames (bookshelf.sdf, cabinet.sdf with its door shut).
-MODEL_BOXES = {"bookshelf.sdf": ((0.15, 0.0, 0.10), (0.30, 0.90, 0.20)),
-               "cabinet.sdf": ((0.19, 0.0, 0.635), (0.42, 0.34, 1.27))}
+MODEL_BOXES = {
+    "bookshelf.sdf": ((0.15, 0.0, 0.10), (0.30, 0.90, 0.20)),
+    "cabinet.sdf": ((0.19, 0.0, 0.635), (0.42, 0.34, 1.27)),
+}
 
 
 def _polygon(centre, yaw, size):
@@ -92,12 +97,14 @@ def _overlay(seed, sigma, mount_distance, mount=None, look_at=None):
     parts = ["enabled: true"]
     if mount is not None:
         from drake_baxter.perception.kinect_model import look_at_rpy
+
         parts.append(f"X_WK: {{xyz: {list(mount)}, rpy: {list(look_at_rpy(list(mount), list(look_at)))}}}")
     if sigma is not None:
         parts.append(f"sigma_disparity: {sigma}")
     if mount_distance is not None:
         from drake_baxter.perception.kinect_model import look_at_rpy
         from drake_baxter.scenario import KINECT_P_WK
+
         target, mount = np.asarray(KINECT_TARGET_W), np.asarray(KINECT_P_WK)
         p = target + (mount - target) / np.linalg.norm(mount - target) * mount_distance
         parts.append(f"X_WK: {{xyz: {p.round(4).tolist()}, rpy: {list(look_at_rpy(p.tolist(), list(target)))}}}")
@@ -105,26 +112,42 @@ def _overlay(seed, sigma, mount_distance, mount=None, look_at=None):
 
 
 def _truth(scenario, plant, plant_context):
-    truth = [(b.name, b.X_WB.translation(), RollPitchYaw(b.X_WB.rotation()).yaw_angle(), 2 * b.half_extents)
-             for b in oriented_boxes(scenario) if b.name != "table"]
+    truth = [
+        (b.name, b.X_WB.translation(), RollPitchYaw(b.X_WB.rotation()).yaw_angle(), 2 * b.half_extents)
+        for b in oriented_boxes(scenario)
+        if b.name != "table"
+    ]
     bodies = scene_object_bodies(plant, scenario.scene)
     for entry in scenario.scene.objects:
         X = plant.EvalBodyPoseInWorld(plant_context, bodies[entry.name])
         centre, size = OBJECT_BOXES[entry.file]
         round_ = entry.file.startswith("bottle")
-        truth.append((entry.name, X @ np.asarray(centre, dtype=float), None if round_ else
-                      RollPitchYaw(X.rotation()).yaw_angle(), np.asarray(size)))
+        truth.append(
+            (
+                entry.name,
+                X @ np.asarray(centre, dtype=float),
+                None if round_ else RollPitchYaw(X.rotation()).yaw_angle(),
+                np.asarray(size),
+            )
+        )
     for entry in scenario.scene.models:
         if entry.file in MODEL_BOXES:
             centre, size = MODEL_BOXES[entry.file]
             X = RigidTransform(RollPitchYaw(entry.X_WM.rpy), entry.X_WM.xyz)
-            truth.append((entry.name, X @ np.asarray(centre, dtype=float), RollPitchYaw(X.rotation()).yaw_angle(),
-                          np.asarray(size)))
+            truth.append(
+                (
+                    entry.name,
+                    X @ np.asarray(centre, dtype=float),
+                    RollPitchYaw(X.rotation()).yaw_angle(),
+                    np.asarray(size),
+                )
+            )
     return truth
 
 
-def measure(scenario_path, seed: int, sigma=None, mount_distance=None, open_door=False, mount=None,
-            look_at=None) -> dict:
+def measure(
+    scenario_path, seed: int, sigma=None, mount_distance=None, open_door=False, mount=None, look_at=None
+) -> dict:
     scenario = load_scenario(scenario_path, overlay=_overlay(seed, sigma, mount_distance, mount, look_at))
     diagram, station, context = held_robot_station(scenario)
     plant = station.GetSubsystemByName("plant")
@@ -137,8 +160,14 @@ def measure(scenario_path, seed: int, sigma=None, mount_distance=None, open_door
     p_WK = np.asarray(scenario.kinect.X_WK.xyz, dtype=float)
     rows, used = [], set()
     truth = _truth(scenario, plant, plant_context)
-    pairs = sorted(((np.linalg.norm(b.X_WB.translation() - p), i, b.name) for i, (_, p, _, _) in enumerate(truth)
-                    for b in estimates), key=lambda x: x[0])
+    pairs = sorted(
+        (
+            (np.linalg.norm(b.X_WB.translation() - p), i, b.name)
+            for i, (_, p, _, _) in enumerate(truth)
+            for b in estimates
+        ),
+        key=lambda x: x[0],
+    )
     match = {}
     for distance, i, name in pairs:
         if distance < 0.1 and i not in match and name not in used:
@@ -154,23 +183,37 @@ def measure(scenario_path, seed: int, sigma=None, mount_distance=None, open_door
             yaw_error = None
             if yaw is not None:  # the estimate's x is along its longer side
                 turn = yaw_estimate - yaw - (math.pi / 2 if size[1] > size[0] else 0.0)
-                yaw_error = abs((turn + math.pi / 4) % (math.pi / 2) - math.pi / 4) if abs(size[0] - size[1]) < 1e-9 \
+                yaw_error = (
+                    abs((turn + math.pi / 4) % (math.pi / 2) - math.pi / 4)
+                    if abs(size[0] - size[1]) < 1e-9
                     else abs((turn + math.pi / 2) % math.pi - math.pi / 2)
-            row.update({"centre_mm": 1e3 * float(np.linalg.norm(box.X_WB.translation() - p)),
-                        "footprint_mm": 1e3 * float(np.max(np.abs(np.sort(size_estimate[:2]) - np.sort(size[:2])))),
-                        "height_mm": 1e3 * float(size_estimate[2] - size[2]),
-                        "yaw_deg": None if yaw_error is None else math.degrees(yaw_error),
-                        "iou": upright_iou(box.X_WB.translation(), yaw_estimate, size_estimate, p,
-                                           0.0 if yaw is None else yaw, size)})
+                )
+            row.update(
+                {
+                    "centre_mm": 1e3 * float(np.linalg.norm(box.X_WB.translation() - p)),
+                    "footprint_mm": 1e3 * float(np.max(np.abs(np.sort(size_estimate[:2]) - np.sort(size[:2])))),
+                    "height_mm": 1e3 * float(size_estimate[2] - size[2]),
+                    "yaw_deg": None if yaw_error is None else math.degrees(yaw_error),
+                    "iou": upright_iou(
+                        box.X_WB.translation(), yaw_estimate, size_estimate, p, 0.0 if yaw is None else yaw, size
+                    ),
+                }
+            )
         rows.append(row)
     plane = [b for b in boxes if b.name == "kinect_plane"]
     invented = [b for b in estimates if b.name not in used]
-    return {"scenario": scenario.name, "seed": seed, "sigma": scenario.kinect.sigma_disparity,
-            "mount_distance_m": float(np.linalg.norm(p_WK - np.asarray(KINECT_TARGET_W))), "objects": rows,
-            "invented": len(invented),
-            "invented_at": [(np.round(b.X_WB.translation(), 3).tolist(), np.round(2 * b.half_extents, 3).tolist())
-                            for b in invented],
-            "plane_top_m": float(plane[0].X_WB.translation()[2] + plane[0].half_extents[2]) if plane else None}
+    return {
+        "scenario": scenario.name,
+        "seed": seed,
+        "sigma": scenario.kinect.sigma_disparity,
+        "mount_distance_m": float(np.linalg.norm(p_WK - np.asarray(KINECT_TARGET_W))),
+        "objects": rows,
+        "invented": len(invented),
+        "invented_at": [
+            (np.round(b.X_WB.translation(), 3).tolist(), np.round(2 * b.half_extents, 3).tolist()) for b in invented
+        ],
+        "plane_top_m": float(plane[0].X_WB.translation()[2] + plane[0].half_extents[2]) if plane else None,
+    }
 
 
 def main() -> None:
@@ -178,29 +221,45 @@ def main() -> None:
     parser.add_argument("--scenario", type=Path, default=None)
     parser.add_argument("--seeds", type=int, default=3)
     parser.add_argument("--sigma", type=float, default=None, help="kinect.sigma_disparity [raw units]")
-    parser.add_argument("--mount-distance", type=float, default=None,
-                        help="the Kinect this far [m] from the point it looks at, on the default line of sight")
-    parser.add_argument("--mount", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
-                        help="the Kinect at this point [m] (with --look-at)")
+    parser.add_argument(
+        "--mount-distance",
+        type=float,
+        default=None,
+        help="the Kinect this far [m] from the point it looks at, on the default line of sight",
+    )
+    parser.add_argument(
+        "--mount",
+        type=float,
+        nargs=3,
+        default=None,
+        metavar=("X", "Y", "Z"),
+        help="the Kinect at this point [m] (with --look-at)",
+    )
     parser.add_argument("--look-at", type=float, nargs=3, default=list(KINECT_TARGET_W), metavar=("X", "Y", "Z"))
     parser.add_argument("--open-door", action="store_true", help="the cabinet's door open (90 degrees)")
     parser.add_argument("--json", type=Path, default=None, help="also write the results here")
     args = parser.parse_args()
-    results = [measure(args.scenario, seed, args.sigma, args.mount_distance, args.open_door, args.mount, args.look_at)
-               for seed in range(args.seeds)]
+    results = [
+        measure(args.scenario, seed, args.sigma, args.mount_distance, args.open_door, args.mount, args.look_at)
+        for seed in range(args.seeds)
+    ]
     print("| seed | object | distance [m] | found | centre [mm] | footprint [mm] | height [mm] | yaw [deg] | IoU |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for result in results:
         for row in result["objects"]:
             if row["found"]:
                 yaw = "-" if row["yaw_deg"] is None else f"{row['yaw_deg']:.1f}"
-                print(f"| {result['seed']} | {row['name']} | {row['distance_m']:.2f} | yes | {row['centre_mm']:.1f} | "
-                      f"{row['footprint_mm']:.1f} | {row['height_mm']:+.1f} | {yaw} | {row['iou']:.2f} |")
+                print(
+                    f"| {result['seed']} | {row['name']} | {row['distance_m']:.2f} | yes | {row['centre_mm']:.1f} | "
+                    f"{row['footprint_mm']:.1f} | {row['height_mm']:+.1f} | {yaw} | {row['iou']:.2f} |"
+                )
             else:
                 print(f"| {result['seed']} | {row['name']} | {row['distance_m']:.2f} | no | | | | | |")
         plane = "none" if result["plane_top_m"] is None else f"z = {result['plane_top_m']:.4f} m"
-        print(f"| {result['seed']} | (invented: {result['invented']} {result['invented_at']}; plane top {plane}) "
-              "| | | | | | | |")
+        print(
+            f"| {result['seed']} | (invented: {result['invented']} {result['invented_at']}; plane top {plane}) "
+            "| | | | | | | |"
+        )
     if args.json is not None:
         args.json.write_text(json.dumps(results, indent=1))
 

@@ -25,11 +25,13 @@ def compare(true_run: Path, kinect_run: Path) -> list[str]:
     for side in ("right", "left"):
         if f"{side}/state" not in a.files:
             continue
-        same_motion = a[f"{side}/state"].shape == b[f"{side}/state"].shape and \
-            np.array_equal(a[f"{side}/state"], b[f"{side}/state"])
+        same_motion = a[f"{side}/state"].shape == b[f"{side}/state"].shape and np.array_equal(
+            a[f"{side}/state"], b[f"{side}/state"]
+        )
         if not same_motion:
-            rows.append(f"| {task['task']} | {task['seed']} | {side} | (the joint trajectories differ: not compared) "
-                        "| | | | |")
+            rows.append(
+                f"| {task['task']} | {task['seed']} | {side} | (the joint trajectories differ: not compared) | | | | |"
+            )
             continue
         contact_a, contact_b = a[f"{side}/contact"][:, 0] > 0.5, b[f"{side}/contact"][:, 0] > 0.5
         either = contact_a | contact_b
@@ -39,16 +41,20 @@ def compare(true_run: Path, kinect_run: Path) -> list[str]:
         distance_error = np.abs(da - db)[near] * 1e3
         force = f"{force_error.mean():.3f} / {force_error.max():.3f}" if either.any() else "-"
         distance = f"{np.median(distance_error):.1f} / {distance_error.max():.1f}" if near.any() else "-"
-        rows.append(f"| {task['task']} | {task['seed']} | {side} | {int(contact_a.sum())} / {int(contact_b.sum())} | "
-                    f"{int((contact_b & ~contact_a).sum())} | {int((contact_a & ~contact_b).sum())} | {force} | "
-                    f"{distance} |")
+        rows.append(
+            f"| {task['task']} | {task['seed']} | {side} | {int(contact_a.sum())} / {int(contact_b.sum())} | "
+            f"{int((contact_b & ~contact_a).sum())} | {int((contact_a & ~contact_b).sum())} | {force} | "
+            f"{distance} |"
+        )
     return rows
 
 
 def main() -> int:
     runs = [Path(arg) for arg in sys.argv[1:]]
-    print("| task | seed | arm | samples in contact, true / Kinect | false | missed | force error [N], mean / max "
-          "| distance error [mm], median / max |")
+    print(
+        "| task | seed | arm | samples in contact, true / Kinect | false | missed | force error [N], mean / max "
+        "| distance error [mm], median / max |"
+    )
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for true_run, kinect_run in zip(runs[::2], runs[1::2]):
         for row in compare(true_run, kinect_run):

@@ -44,10 +44,14 @@ def main() -> None:
     builder = DiagramBuilder()
     builder.AddSystem(station)
     for arm in scenario.arms:
-        builder.Connect(builder.AddSystem(ConstantVectorSource(np.asarray(arm.q0, float))).get_output_port(),
-                        station.GetInputPort(f"{arm.side}.q_command"))
-        builder.Connect(builder.AddSystem(ConstantVectorSource(np.zeros(1))).get_output_port(),
-                        station.GetInputPort(f"{arm.side}.command_age"))
+        builder.Connect(
+            builder.AddSystem(ConstantVectorSource(np.asarray(arm.q0, float))).get_output_port(),
+            station.GetInputPort(f"{arm.side}.q_command"),
+        )
+        builder.Connect(
+            builder.AddSystem(ConstantVectorSource(np.zeros(1))).get_output_port(),
+            station.GetInputPort(f"{arm.side}.command_age"),
+        )
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     plant_context = plant.GetMyMutableContextFromRoot(context)
@@ -56,7 +60,9 @@ def main() -> None:
     Simulator(diagram, context).AdvanceTo(0.25)
     station_context = station.GetMyContextFromRoot(context)
     sensor = station.GetSubsystemByName("kinect.sensor")
-    colour = np.asarray(sensor.color_image_output_port().Eval(station.GetSubsystemContext(sensor, station_context)).data)
+    colour = np.asarray(
+        sensor.color_image_output_port().Eval(station.GetSubsystemContext(sensor, station_context)).data
+    )
     depth = np.asarray(station.GetOutputPort("kinect.depth_image").Eval(station_context).data)[:, :, 0]
     xyz = station.GetOutputPort("kinect.point_cloud").Eval(station_context).xyzs().T
     boxes = station.GetOutputPort("kinect.boxes").Eval(station_context)
@@ -85,14 +91,17 @@ def main() -> None:
         c = _corners(box.X_WB, box.half_extents)
         ax.plot(c[:, 1], c[:, 0], "-", color="tab:green", lw=1.2)
         if box.name != "kinect_plane":
-            ax.annotate(box.name, (box.X_WB.translation()[1], box.X_WB.translation()[0] + 0.03), fontsize=7,
-                        color="tab:green")
+            ax.annotate(
+                box.name, (box.X_WB.translation()[1], box.X_WB.translation()[0] + 0.03), fontsize=7, color="tab:green"
+            )
     ax.set_xlabel("y [m]")
     ax.set_ylabel("x [m]")
     ax.invert_xaxis()
     ax.set_aspect("equal")
     ax.set_title("from above: truth (black), estimate (green)")
-    fig.suptitle(f"{scenario.name}: the Kinect at {scenario.kinect.X_WK.xyz} m, arms at q0, seed {scenario.random_seed}")
+    fig.suptitle(
+        f"{scenario.name}: the Kinect at {scenario.kinect.X_WK.xyz} m, arms at q0, seed {scenario.random_seed}"
+    )
     fig.tight_layout()
     args.out.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(args.out, dpi=90)

@@ -29,10 +29,16 @@ def main() -> int:
     parser.add_argument("--at", type=float, default=2.0, help="simulated time of the picture [s]")
     args = parser.parse_args()
     meshcat = StartMeshcat()
-    run_task("grip-a-bottle-obstacles", task_scenario("grip-a-bottle-obstacles", overlay=KINECT_BOXES,
-                                                      timeout_s=args.at), meshcat=meshcat)
-    drawn = [name for name in ("kinect_plane", "kinect_0", "kinect_1", "kinect_2", "kinect_3")
-             if meshcat.HasPath(f"/kinect/boxes/{name}")]
+    run_task(
+        "grip-a-bottle-obstacles",
+        task_scenario("grip-a-bottle-obstacles", overlay=KINECT_BOXES, timeout_s=args.at),
+        meshcat=meshcat,
+    )
+    drawn = [
+        name
+        for name in ("kinect_plane", "kinect_0", "kinect_1", "kinect_2", "kinect_3")
+        if meshcat.HasPath(f"/kinect/boxes/{name}")
+    ]
     print("drawn under /kinect/boxes:", drawn)
     meshcat.SetCameraPose(np.array([1.6, -1.1, 0.6]), np.array([0.7, -0.3, -0.1]))
     with sync_playwright() as playwright:

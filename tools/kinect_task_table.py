@@ -16,8 +16,10 @@ from pathlib import Path
 
 def main() -> int:
     runs = Path(sys.argv[1])
-    print("| task | seed | feedback from | success | completion [s] | collisions | failures | drops | "
-          "obstacles moved [mm] | CPU (user) [s] |")
+    print(
+        "| task | seed | feedback from | success | completion [s] | collisions | failures | drops | "
+        "obstacles moved [mm] | CPU (user) [s] |"
+    )
     print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     names = sorted({re.sub(r"^(true|kinect)_", "", p.name) for p in runs.glob("*_s[0-9]*") if p.is_dir()})
     for name in names:
@@ -28,12 +30,18 @@ def main() -> int:
                 continue
             result = json.loads((run / "task.json").read_text())
             log = runs / f"{kind}_{name}.log"
-            cpu = re.findall(r"User time \(seconds\): ([0-9.]+)", log.read_text(errors="replace")) if log.is_file() else []
+            cpu = (
+                re.findall(r"User time \(seconds\): ([0-9.]+)", log.read_text(errors="replace"))
+                if log.is_file()
+                else []
+            )
             moved = 1e3 * max(result.get("obstacles_moved_m", {}).values(), default=0.0)
             done = "-" if result["completion_time_s"] is None else f"{result['completion_time_s']:.1f}"
-            print(f"| {task} | {seed} | {label} | {'yes' if result['success'] else 'no'} | {done} | "
-                  f"{result['collisions']} | {result['failures']} | {result['drops']} | {moved:.1g} | "
-                  f"{cpu[0] if cpu else '-'} |")
+            print(
+                f"| {task} | {seed} | {label} | {'yes' if result['success'] else 'no'} | {done} | "
+                f"{result['collisions']} | {result['failures']} | {result['drops']} | {moved:.1g} | "
+                f"{cpu[0] if cpu else '-'} |"
+            )
     return 0
 
 

@@ -44,8 +44,12 @@ def main() -> int:
         rospy = start_node("kinect_rate", uri)
         from sensor_msgs.msg import PointCloud2
 
-        estimator = KinectTopicEstimator(rospy, kinect_pose(scenario.kinect).GetAsMatrix4(),
-                                         {arm.side: arm.q0 for arm in scenario.arms}, seed=scenario.random_seed)
+        estimator = KinectTopicEstimator(
+            rospy,
+            kinect_pose(scenario.kinect).GetAsMatrix4(),
+            {arm.side: arm.q0 for arm in scenario.arms},
+            seed=scenario.random_seed,
+        )
         publisher = rospy.Publisher(TOPIC, PointCloud2, queue_size=1)
         while publisher.get_num_connections() == 0:
             time.sleep(0.05)
@@ -54,8 +58,16 @@ def main() -> int:
         def publish():
             start = time.monotonic()
             while not stop.is_set():
-                publisher.publish(pointcloud2_message(depth, info.focal_x(), info.center_x(), info.center_y(),
-                                                      stamp_s=published[0] / args.hz, seq=published[0]))
+                publisher.publish(
+                    pointcloud2_message(
+                        depth,
+                        info.focal_x(),
+                        info.center_x(),
+                        info.center_y(),
+                        stamp_s=published[0] / args.hz,
+                        seq=published[0],
+                    )
+                )
                 published[0] += 1
                 time.sleep(max(0.0, start + published[0] / args.hz - time.monotonic()))
 
@@ -67,10 +79,13 @@ def main() -> int:
         stop.set()
         done = estimator.counter.accepted - first
         cpu = np.asarray(estimator.frame_seconds[1:]) * 1e3
-        print(f"published {published[0]} clouds at {args.hz:.0f} Hz for {args.seconds:.0f} s; estimated {done} "
-              f"({done / (time.monotonic() - begin):.1f} per wall second); estimator CPU per frame "
-              f"{np.median(cpu):.1f} ms median, {np.percentile(cpu, 95):.1f} ms p95; refused {dict(estimator.counter.rejects)}; "
-              f"boxes {[box.name for box in estimator.boxes()]}; load average {os.getloadavg()[0]:.1f}")
+        print(
+            f"published {published[0]} clouds at {args.hz:.0f} Hz for {args.seconds:.0f} s; estimated {done} "
+            f"({done / (time.monotonic() - begin):.1f} per wall second); estimator CPU per frame "
+            f"{np.median(cpu):.1f} ms median, {np.percentile(cpu, 95):.1f} ms p95; "
+            f"refused {dict(estimator.counter.rejects)}; "
+            f"boxes {[box.name for box in estimator.boxes()]}; load average {os.getloadavg()[0]:.1f}"
+        )
         rospy.signal_shutdown("done")
     finally:
         stop_roscore(core)

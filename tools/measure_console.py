@@ -23,13 +23,21 @@ def main() -> int:
     parser.add_argument("--duration", type=float, default=60.0, help="simulated seconds of the session")
     parser.add_argument("--key-period", type=float, default=0.25, help="wall seconds between key presses")
     parser.add_argument("--screenshot", help="write the console's screenshot here (PNG)")
-    parser.add_argument("--screenshot-at", type=float, default=90.0,
-                        help="wall seconds after the tiles show (the Meshcat view loads slowly in software)")
-    parser.add_argument("--every-frame", action="store_true",
-                        help="teleop --console-every-frame: render every camera frame (the gate off)")
+    parser.add_argument(
+        "--screenshot-at",
+        type=float,
+        default=90.0,
+        help="wall seconds after the tiles show (the Meshcat view loads slowly in software)",
+    )
+    parser.add_argument(
+        "--every-frame",
+        action="store_true",
+        help="teleop --console-every-frame: render every camera frame (the gate off)",
+    )
     args = parser.parse_args()
-    result = bench_console(args.duration, args.key_period, args.screenshot, args.screenshot_at,
-                           every_frame=args.every_frame)
+    result = bench_console(
+        args.duration, args.key_period, args.screenshot, args.screenshot_at, every_frame=args.every_frame
+    )
     print(json.dumps(result, indent=1))
     return 0
 

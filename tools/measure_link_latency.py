@@ -68,8 +68,15 @@ def run_robot(transport: str, port: int, rate_hz: float, deadline_s: float) -> N
         tick += 1
         if newest is not None:
             arm = newest.arms["right"]
-            endpoint.send(encode(FeedbackMessage(sequence=tick, stamp=time.monotonic(), arms={
-                "right": ArmFeedback(arm.q, [0.0, 0.0, 0.0], 0.1, False)})))
+            endpoint.send(
+                encode(
+                    FeedbackMessage(
+                        sequence=tick,
+                        stamp=time.monotonic(),
+                        arms={"right": ArmFeedback(arm.q, [0.0, 0.0, 0.0], 0.1, False)},
+                    )
+                )
+            )
         if last_arrival is not None and time.monotonic() - last_arrival > 0.5:
             break  # the operator has finished
     endpoint.close()
@@ -81,13 +88,22 @@ def summary_ms(samples) -> dict:
     if values.size == 0:
         return {"n": 0}
     p50, p99 = np.percentile(values, [50, 99])
-    return {"n": int(values.size), "p50": float(p50), "p99": float(p99), "max": float(values.max()),
-            "std": float(values.std()), "p99_minus_p50": float(p99 - p50)}
+    return {
+        "n": int(values.size),
+        "p50": float(p50),
+        "p99": float(p99),
+        "max": float(values.max()),
+        "std": float(values.std()),
+        "p99_minus_p50": float(p99 - p50),
+    }
 
 
 def measure(transport: str, operator_hz: float, robot_hz: float, duration_s: float) -> dict:
-    robot = subprocess.Popen([sys.executable, __file__, "--serve", transport, "--robot-hz", str(robot_hz),
-                              "--duration", str(duration_s)], stdout=subprocess.PIPE, text=True)
+    robot = subprocess.Popen(
+        [sys.executable, __file__, "--serve", transport, "--robot-hz", str(robot_hz), "--duration", str(duration_s)],
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         word, port = robot.stdout.readline().split()
         assert word == "ready"
@@ -141,14 +157,19 @@ def measure(transport: str, operator_hz: float, robot_hz: float, duration_s: flo
     first = np.searchsorted(echoed, np.arange(warm, len(send_times)), side="left")
     answered = first < len(echoed)
     to_echo = arrivals[first[answered]] - np.asarray(send_times)[warm:][answered]
-    return {"transport": transport, "operator_hz": operator_hz, "robot_hz": robot_hz, "duration_s": duration_s,
-            "commands_sent": tick,
-            "command_one_way_ms": summary_ms(robot_report["one_way_s"][warm:]),
-            "feedback_one_way_ms": summary_ms(one_way),
-            "round_trip_ms": summary_ms(round_trip),
-            "command_to_echo_ms": summary_ms(to_echo),
-            "operator_tick_lateness_ms": summary_ms(send_error[warm:]),
-            "rejected_frames": robot_report["rejected"] + endpoint.stats.rejected}
+    return {
+        "transport": transport,
+        "operator_hz": operator_hz,
+        "robot_hz": robot_hz,
+        "duration_s": duration_s,
+        "commands_sent": tick,
+        "command_one_way_ms": summary_ms(robot_report["one_way_s"][warm:]),
+        "feedback_one_way_ms": summary_ms(one_way),
+        "round_trip_ms": summary_ms(round_trip),
+        "command_to_echo_ms": summary_ms(to_echo),
+        "operator_tick_lateness_ms": summary_ms(send_error[warm:]),
+        "rejected_frames": robot_report["rejected"] + endpoint.stats.rejected,
+    }
 
 
 def main(argv=None) -> int:
@@ -163,20 +184,28 @@ def main(argv=None) -> int:
     if args.serve:
         run_robot(args.serve, 0, args.robot_hz, args.duration + 5.0)
         return 0
-    results = [measure(t, args.operator_hz, args.robot_hz, args.duration)
-               for t in (["tcp", "udp"] if args.transport == "both" else [args.transport])]
+    results = [
+        measure(t, args.operator_hz, args.robot_hz, args.duration)
+        for t in (["tcp", "udp"] if args.transport == "both" else [args.transport])
+    ]
     for result in results:
-        print(f"{result['transport'].upper()} on {HOST}, operator {result['operator_hz']:g} Hz, robot "
-              f"{result['robot_hz']:g} Hz, {result['duration_s']:g} s, {result['commands_sent']} commands, "
-              f"{result['rejected_frames']} rejected")
-        for key, label in (("command_one_way_ms", "one way, operator -> robot"),
-                           ("feedback_one_way_ms", "one way, robot -> operator"),
-                           ("round_trip_ms", "round trip, newest command"),
-                           ("command_to_echo_ms", "any command -> its echo"),
-                           ("operator_tick_lateness_ms", "operator tick lateness")):
+        print(
+            f"{result['transport'].upper()} on {HOST}, operator {result['operator_hz']:g} Hz, robot "
+            f"{result['robot_hz']:g} Hz, {result['duration_s']:g} s, {result['commands_sent']} commands, "
+            f"{result['rejected_frames']} rejected"
+        )
+        for key, label in (
+            ("command_one_way_ms", "one way, operator -> robot"),
+            ("feedback_one_way_ms", "one way, robot -> operator"),
+            ("round_trip_ms", "round trip, newest command"),
+            ("command_to_echo_ms", "any command -> its echo"),
+            ("operator_tick_lateness_ms", "operator tick lateness"),
+        ):
             s = result[key]
-            print(f"  {label:30s} p50 {s['p50']:7.3f}  p99 {s['p99']:7.3f}  max {s['max']:7.3f}  "
-                  f"std {s['std']:6.3f} ms  (n = {s['n']})")
+            print(
+                f"  {label:30s} p50 {s['p50']:7.3f}  p99 {s['p99']:7.3f}  max {s['max']:7.3f}  "
+                f"std {s['std']:6.3f} ms  (n = {s['n']})"
+            )
     if args.json:
         with open(args.json, "w") as handle:
             json.dump(results, handle, indent=2)

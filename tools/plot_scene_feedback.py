@@ -61,8 +61,11 @@ def estimated_boxes(plant, query, ignored) -> list[OrientedBox]:
         shape = inspector.GetShape(geometry)
         if geometry in ignored or not isinstance(shape, (Box, Cylinder)):
             continue
-        half = (np.array([shape.width(), shape.depth(), shape.height()]) / 2 if isinstance(shape, Box)
-                else np.array([shape.radius(), shape.radius(), shape.length() / 2]))
+        half = (
+            np.array([shape.width(), shape.depth(), shape.height()]) / 2
+            if isinstance(shape, Box)
+            else np.array([shape.radius(), shape.radius(), shape.length() / 2])
+        )
         X_WG = query.GetPoseInWorld(geometry)
         boxes.append(OrientedBox(f"{inspector.GetName(geometry)}#{geometry.get_value()}", X_WG, half))
     return boxes
@@ -83,18 +86,39 @@ def main() -> None:
         simulator.AdvanceTo(t)
         own = robot.GetMyContextFromRoot(simulator.get_context())
         p = robot.GetOutputPort("right.X_WTool").Eval(own)[:3]
-        box = feedback_force(p, collision.radius_m, boxes, model=collision.force_model,
-                             constant_force_N=collision.constant_force_N,
-                             stiffness_N_per_m=collision.stiffness_N_per_m, max_force_N=collision.max_force_N)
-        rows.append([t, *p, robot.GetOutputPort("right.distance").Eval(own)[0],
-                     np.linalg.norm(robot.GetOutputPort("right.force_W").Eval(own)), box.min_signed_distance,
-                     np.linalg.norm(box.force_W)])
+        box = feedback_force(
+            p,
+            collision.radius_m,
+            boxes,
+            model=collision.force_model,
+            constant_force_N=collision.constant_force_N,
+            stiffness_N_per_m=collision.stiffness_N_per_m,
+            max_force_N=collision.max_force_N,
+        )
+        rows.append(
+            [
+                t,
+                *p,
+                robot.GetOutputPort("right.distance").Eval(own)[0],
+                np.linalg.norm(robot.GetOutputPort("right.force_W").Eval(own)),
+                box.min_signed_distance,
+                np.linalg.norm(box.force_W),
+            ]
+        )
         if round(t * 100) % 50 == 0:
             print(f"\r{t:4.1f} / {scenario.duration_s:g} s", end="", flush=True)
     print()
     data = np.array(rows)
-    header = ["t_s", "x_m", "y_m", "z_m", "scene_graph_distance_m", "scene_graph_force_N",
-              "sphere_box_distance_m", "sphere_box_force_N"]
+    header = [
+        "t_s",
+        "x_m",
+        "y_m",
+        "z_m",
+        "scene_graph_distance_m",
+        "scene_graph_force_N",
+        "sphere_box_distance_m",
+        "sphere_box_force_N",
+    ]
     with open(OUT.with_suffix(".csv"), "w", newline="") as stream:
         writer = csv.writer(stream)
         writer.writerow(header)
@@ -111,8 +135,11 @@ def main() -> None:
     bottom.plot(data[:, 0], data[:, 5], "--", label="scene_graph")
     bottom.set_ylabel("|force| [N]")
     bottom.set_xlabel("t [s]")
-    top.set_title(f"right arm over the bottles: collision episodes {collisions['collision_episodes']} "
-                  f"({', '.join(collisions['colliding_pairs']) or 'none'})", fontsize=9)
+    top.set_title(
+        f"right arm over the bottles: collision episodes {collisions['collision_episodes']} "
+        f"({', '.join(collisions['colliding_pairs']) or 'none'})",
+        fontsize=9,
+    )
     save_figure(fig, OUT.with_suffix(".png"))
     print(OUT.with_suffix(".png"), collisions)
 

@@ -29,9 +29,25 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as folder:
         lines = Path(folder) / "teleop.out"
         with open(lines, "w") as stdout:
-            teleop = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "teleop", "--input", "keyboard",
-                                       "--arms", "both", "--duration", "600", "--port", str(port),
-                                       "--out", str(Path(folder) / "session")], stdout=stdout)
+            teleop = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "drake_baxter.cli",
+                    "teleop",
+                    "--input",
+                    "keyboard",
+                    "--arms",
+                    "both",
+                    "--duration",
+                    "600",
+                    "--port",
+                    str(port),
+                    "--out",
+                    str(Path(folder) / "session"),
+                ],
+                stdout=stdout,
+            )
         try:
             wait_for_line(lines, "Meshcat is serving", teleop, 60)
             with sync_playwright() as playwright:

@@ -45,5 +45,7 @@ def count_dispatches(simulator: Simulator, duration_s: float) -> dict:
         simulator.AdvanceTo(end)
     finally:
         sys.setprofile(None)
-    return {"per_sim_s": sum(counts.values()) / duration_s,
-            "by_function": {name: n / duration_s for name, n in counts.most_common()}}
+    return {
+        "per_sim_s": sum(counts.values()) / duration_s,
+        "by_function": {name: n / duration_s for name, n in counts.most_common()},
+    }

@@ -164,6 +164,7 @@ _NS = 10**9
 # Closed-form bounds
 # ---------------------------------------------------------------------------
 
+
 def colgate_max_stiffness(damping: float, period: float, virtual_damping: float = 0.0) -> float:
     """Colgate and Schenkel: ``K_max = 2 (b - |B|) / T`` [N/m] (0 if ``|B| >= b``).
 
@@ -198,8 +199,9 @@ def zoh_wall_max_stiffness(mass: float, damping: float, period: float) -> float:
     return (b / T) * delta * one_minus_p / (one_minus_p - delta * math.exp(-delta))
 
 
-def delay_equation_max_stiffness(mass: float, damping: float, hand_stiffness: float, delay: float,
-                                 branches: int = 4) -> float:
+def delay_equation_max_stiffness(
+    mass: float, damping: float, hand_stiffness: float, delay: float, branches: int = 4
+) -> float:
     """The smallest ``K`` at which ``m s^2 + b s + k_h + K exp(-s tau)`` has a root on the imaginary axis.
 
     At ``s = j w``: ``b w = K sin(w tau)`` and ``k_h - m w^2 + K cos(w tau) = 0``, so ``w`` is a root of
@@ -237,6 +239,7 @@ def delay_equation_max_stiffness(mass: float, damping: float, hand_stiffness: fl
 # ---------------------------------------------------------------------------
 # The schedule: which stylus sample is behind the force applied at each device tick
 # ---------------------------------------------------------------------------
+
 
 def _exact(seconds: float) -> Fraction:
     """A time or period as an exact rational, to the nanosecond (rates like 300 Hz have no whole ns period)."""
@@ -286,7 +289,10 @@ def effective_delay_s(device_rate_hz: float, force_rate_hz: float, delay_s: floa
 # Exact lift of the linear loop
 # ---------------------------------------------------------------------------
 
-def lifted_spectral_radius(device: DeviceParams, stiffness: float, lags, device_rate_hz: float = DEVICE_RATE_HZ) -> float:
+
+def lifted_spectral_radius(
+    device: DeviceParams, stiffness: float, lags, device_rate_hz: float = DEVICE_RATE_HZ
+) -> float:
     """Spectral radius of the in-contact linear loop over one hyperperiod.
 
     State ``[x_n, v_n, x_{n-1}, ..., x_{n-L}]`` (deviations from the rest point); device tick ``n`` applies
@@ -314,15 +320,23 @@ def lifted_spectral_radius(device: DeviceParams, stiffness: float, lags, device_
     return float(np.max(np.abs(np.linalg.eigvals(monodromy))))
 
 
-def lifted_max_stiffness(device: DeviceParams, lags, device_rate_hz: float = DEVICE_RATE_HZ,
-                         guess: float | None = None, rel_tol: float = 1e-6) -> float:
+def lifted_max_stiffness(
+    device: DeviceParams,
+    lags,
+    device_rate_hz: float = DEVICE_RATE_HZ,
+    guess: float | None = None,
+    rel_tol: float = 1e-6,
+) -> float:
     """The smallest stiffness at which :func:`lifted_spectral_radius` reaches 1 [N/m].
 
     Scans up from ``guess / 256`` by doublings to the first unstable stiffness, then bisects (geometric).
     """
     if guess is None:
-        guess = delayed_max_stiffness(device.damping_Ns_per_m, 1.0 / device_rate_hz,
-                                      (float(np.mean(lags)) + 0.5) / device_rate_hz - 0.5 / device_rate_hz)
+        guess = delayed_max_stiffness(
+            device.damping_Ns_per_m,
+            1.0 / device_rate_hz,
+            (float(np.mean(lags)) + 0.5) / device_rate_hz - 0.5 / device_rate_hz,
+        )
     lo = guess / 256.0
     if lifted_spectral_radius(device, lo, lags, device_rate_hz) >= 1.0:
         raise ConfigurationError(f"the loop is unstable already at {lo:g} N/m")
@@ -380,6 +394,7 @@ def _arrivals(send_times: np.ndarray, delay_s: float, jitter_s: float, loss: flo
 # ---------------------------------------------------------------------------
 # The loop
 # ---------------------------------------------------------------------------
+
 
 @dataclass(frozen=True)
 class LoopConfig:
@@ -585,8 +600,28 @@ def _quadratic(Q, w):
 
 
 @njit(cache=True)
-def _loop_kernel(mode, Ad, Bd, Q_hand, Q_loss, dt, n_ticks, z0, setpoint_speed, push, robot_times,
-                 fwd_arrival, bwd_arrival, K, x_wall, f_max, impedance, wave_filter, max_rate, min_speed):
+def _loop_kernel(
+    mode,
+    Ad,
+    Bd,
+    Q_hand,
+    Q_loss,
+    dt,
+    n_ticks,
+    z0,
+    setpoint_speed,
+    push,
+    robot_times,
+    fwd_arrival,
+    bwd_arrival,
+    K,
+    x_wall,
+    f_max,
+    impedance,
+    wave_filter,
+    max_rate,
+    min_speed,
+):
     tol = 1e-9
     n_robot = robot_times.shape[0]
     T_f = robot_times[1] - robot_times[0] if n_robot > 1 else dt
@@ -704,7 +739,7 @@ def simulate_loop(config: LoopConfig) -> LoopRun:
         distance = config.setpoint_target_m - x0
         step = config.approach_speed_m_s * dt
         full = int(distance // step)
-        setpoint_speed[start:start + full] = config.approach_speed_m_s
+        setpoint_speed[start : start + full] = config.approach_speed_m_s
         if start + full < n_ticks:
             setpoint_speed[start + full] = (distance - full * step) / dt
     else:
@@ -713,16 +748,33 @@ def simulate_loop(config: LoopConfig) -> LoopRun:
     T_f = 1.0 / config.force_rate_hz
     robot_times = config.force_offset_s % T_f + T_f * np.arange(int(math.ceil(config.duration / T_f)) + 1)
     robot_times = robot_times[robot_times < config.duration]
-    fwd_arrival = _arrivals(np.arange(n_ticks) * dt, config.delay_s, config.jitter_s,
-                            config.loss_probability, config.seed)
-    bwd_arrival = _arrivals(robot_times, config.delay_s, config.jitter_s, config.loss_probability,
-                            config.seed + 1)
+    fwd_arrival = _arrivals(
+        np.arange(n_ticks) * dt, config.delay_s, config.jitter_s, config.loss_probability, config.seed
+    )
+    bwd_arrival = _arrivals(robot_times, config.delay_s, config.jitter_s, config.loss_probability, config.seed + 1)
     K = config.stiffness_N_per_m
-    out = _loop_kernel(_MODES[config.remedy], dd.Ad, dd.Bd, dd.hand_work, dd.device_loss, dt, n_ticks, z0,
-                       setpoint_speed, push, robot_times, fwd_arrival, bwd_arrival, K, 0.0,
-                       config.max_force_N, config.wave_impedance, config.wave_filter_coefficient,
-                       K * config.rate_limit_speed_m_s,
-                       MIN_CONTROL_SPEED_M_S)
+    out = _loop_kernel(
+        _MODES[config.remedy],
+        dd.Ad,
+        dd.Bd,
+        dd.hand_work,
+        dd.device_loss,
+        dt,
+        n_ticks,
+        z0,
+        setpoint_speed,
+        push,
+        robot_times,
+        fwd_arrival,
+        bwd_arrival,
+        K,
+        0.0,
+        config.max_force_N,
+        config.wave_impedance,
+        config.wave_filter_coefficient,
+        K * config.rate_limit_speed_m_s,
+        MIN_CONTROL_SPEED_M_S,
+    )
     x, v, force, ideal, env, hand, loss, channel, sample_time = out
     return LoopRun(config, np.arange(n_ticks + 1) * dt, x, v, force, ideal, env, hand, loss, channel, sample_time)
 
@@ -752,19 +804,31 @@ def contact_metrics(run: LoopRun) -> dict:
     in_contact = np.flatnonzero(x[:n] > 0.0)
     metrics = {"contact": bool(in_contact.size), "ideal_penetration_m": c.rest_position_m}
     if not in_contact.size:
-        metrics.update(contact_time_s=math.nan, growth_rate_per_s=math.nan, lost_contact_late=False,
-                       saturated_late=False, active=False, late_rms_velocity_m_s=math.nan, buzzing=False,
-                       calm=False, wall_generated_J=0.0, device_dissipated_J=float(run.device_loss[-1]),
-                       min_observed_energy_J=float(run.observed_energy.min()),
-                       min_display_energy_J=float(run.display_energy.min()), force_rms_error_N=math.nan,
-                       max_penetration_m=0.0, final_penetration_m=0.0, mean_sample_age_s=math.nan)
+        metrics.update(
+            contact_time_s=math.nan,
+            growth_rate_per_s=math.nan,
+            lost_contact_late=False,
+            saturated_late=False,
+            active=False,
+            late_rms_velocity_m_s=math.nan,
+            buzzing=False,
+            calm=False,
+            wall_generated_J=0.0,
+            device_dissipated_J=float(run.device_loss[-1]),
+            min_observed_energy_J=float(run.observed_energy.min()),
+            min_display_energy_J=float(run.display_energy.min()),
+            force_rms_error_N=math.nan,
+            max_penetration_m=0.0,
+            final_penetration_m=0.0,
+            mean_sample_age_s=math.nan,
+        )
         return metrics
     first = int(in_contact[0])
     t_c = t[first]
     period = 2.0 * math.pi / c.contact_frequency_rad_s
     settled = max(t_c, c.motion_end_s)
     fit_from = min(settled + max(1.0, 3.0 * period), 0.5 * (settled + t[-1]))
-    fit = (t[:n] >= fit_from)
+    fit = t[:n] >= fit_from
     late = t[:n] >= t[-1] - max(0.5, 2.0 * period)
     last_third = t[:n] >= t[-1] - (t[-1] - fit_from) / 3.0
     rest = float(np.mean(x[:n][late]))
@@ -796,8 +860,13 @@ def contact_metrics(run: LoopRun) -> dict:
     error = run.force[window] - run.ideal_force[window]
     ages = t[:n][fit] - run.sample_time[fit]
     metrics.update(
-        contact_time_s=float(t_c), growth_rate_per_s=growth, lost_contact_late=lost, saturated_late=saturated,
-        active=bool(active), late_rms_velocity_m_s=late_rms, buzzing=bool(buzzing),
+        contact_time_s=float(t_c),
+        growth_rate_per_s=growth,
+        lost_contact_late=lost,
+        saturated_late=saturated,
+        active=bool(active),
+        late_rms_velocity_m_s=late_rms,
+        buzzing=bool(buzzing),
         calm=bool(not active and not buzzing),
         wall_generated_J=float(stored - run.observed_energy[-1]),
         device_dissipated_J=float(run.device_loss[-1]),
@@ -816,8 +885,9 @@ def is_active(config: LoopConfig) -> bool:
     return contact_metrics(simulate_loop(config))["active"]
 
 
-def measured_max_stiffness(config: LoopConfig, guess: float, rel_tol: float = 0.005,
-                           k_min: float = 1e-3, k_max: float = 1e6) -> float:
+def measured_max_stiffness(
+    config: LoopConfig, guess: float, rel_tol: float = 0.005, k_min: float = 1e-3, k_max: float = 1e6
+) -> float:
     """The stiffness boundary of ``config``'s loop in simulation, by bracketing and geometric bisection [N/m].
 
     Starts at ``guess``, halves until a stable contact and doubles until an active one (inf if still
@@ -854,6 +924,7 @@ def measured_max_stiffness(config: LoopConfig, guess: float, rel_tol: float = 0.
 # The study
 # ---------------------------------------------------------------------------
 
+
 def _analytic_row(dev: DeviceParams, force_rate: float, delay: float, device_rate: float) -> dict:
     lags, _ = remote_wall_lags(device_rate, force_rate, delay)
     tau = effective_delay_s(device_rate, force_rate, delay)
@@ -870,8 +941,9 @@ def _analytic_row(dev: DeviceParams, force_rate: float, delay: float, device_rat
     }
 
 
-def boundary_table(force_rates, delays, jitter_s: float, device_rate: float = DEVICE_RATE_HZ,
-                   rel_tol: float = 0.005, progress=None) -> list[dict]:
+def boundary_table(
+    force_rates, delays, jitter_s: float, device_rate: float = DEVICE_RATE_HZ, rel_tol: float = 0.005, progress=None
+) -> list[dict]:
     """Analytic and measured boundaries per operator, force rate and delay (no remedy).
 
     Measured twice: on the jitter-free link (the schedule the analysis assumes) and with ``jitter_s``
@@ -893,11 +965,17 @@ def boundary_table(force_rates, delays, jitter_s: float, device_rate: float = DE
                     jittered = replace(base, jitter_s=jitter_s, seed=7)
                     k_j = measured_max_stiffness(jittered, row["measured_N_per_m"], rel_tol)
                     age = contact_metrics(simulate_loop(replace(jittered, stiffness_N_per_m=0.5 * k_j)))[
-                        "mean_sample_age_s"]
-                    row.update(jitter_ms=1e3 * jitter_s, jitter_seed=jittered.seed, jittered_measured_N_per_m=k_j,
-                               jittered_mean_age_s=age,
-                               jittered_closed_form_N_per_m=delayed_max_stiffness(
-                                   dev.damping_Ns_per_m, 1.0 / rate, age - 0.5 / rate))
+                        "mean_sample_age_s"
+                    ]
+                    row.update(
+                        jitter_ms=1e3 * jitter_s,
+                        jitter_seed=jittered.seed,
+                        jittered_measured_N_per_m=k_j,
+                        jittered_mean_age_s=age,
+                        jittered_closed_form_N_per_m=delayed_max_stiffness(
+                            dev.damping_Ns_per_m, 1.0 / rate, age - 0.5 / rate
+                        ),
+                    )
                 rows.append(row)
                 if progress is not None:
                     progress.update(1)
@@ -919,10 +997,17 @@ def colgate_table(device_rate: float = DEVICE_RATE_HZ, rel_tol: float = 0.002) -
         lifted = lifted_max_stiffness(dev, [0], device_rate, guess=colgate_max_stiffness(b, T))
         base = LoopConfig(device=dev, force_rate_hz=device_rate, device_rate_hz=device_rate, remedy="local_wall")
         measured = measured_max_stiffness(base, lifted, rel_tol)
-        rows.append({"operator": name, "device_rate_hz": device_rate, "colgate_N_per_m": colgate_max_stiffness(b, T),
-                     "zoh_exact_N_per_m": zoh_wall_max_stiffness(dev.mass_kg, b, T), "lifted_N_per_m": lifted,
-                     "measured_N_per_m": measured,
-                     "colgate_error": measured / colgate_max_stiffness(b, T) - 1.0})
+        rows.append(
+            {
+                "operator": name,
+                "device_rate_hz": device_rate,
+                "colgate_N_per_m": colgate_max_stiffness(b, T),
+                "zoh_exact_N_per_m": zoh_wall_max_stiffness(dev.mass_kg, b, T),
+                "lifted_N_per_m": lifted,
+                "measured_N_per_m": measured,
+                "colgate_error": measured / colgate_max_stiffness(b, T) - 1.0,
+            }
+        )
     return rows
 
 
@@ -934,23 +1019,49 @@ def stiffness_map(force_rates, delays, stiffnesses, device_rate: float = DEVICE_
             for k in stiffnesses:
                 cfg = LoopConfig(stiffness_N_per_m=k, force_rate_hz=rate, device_rate_hz=device_rate, delay_s=delay)
                 m = contact_metrics(simulate_loop(cfg))
-                rows.append({"force_rate_hz": rate, "delay_ms": 1e3 * delay, "stiffness_N_per_m": k,
-                             "growth_rate_per_s": m["growth_rate_per_s"], "active": m["active"],
-                             "buzzing": m["buzzing"], "wall_generated_J": m["wall_generated_J"],
-                             "late_rms_velocity_m_s": m["late_rms_velocity_m_s"]})
+                rows.append(
+                    {
+                        "force_rate_hz": rate,
+                        "delay_ms": 1e3 * delay,
+                        "stiffness_N_per_m": k,
+                        "growth_rate_per_s": m["growth_rate_per_s"],
+                        "active": m["active"],
+                        "buzzing": m["buzzing"],
+                        "wall_generated_J": m["wall_generated_J"],
+                        "late_rms_velocity_m_s": m["late_rms_velocity_m_s"],
+                    }
+                )
                 if progress is not None:
                     progress.update(1)
     return rows
 
 
-_REMEDY_METRICS = ("active", "buzzing", "calm", "growth_rate_per_s", "force_rms_error_N", "max_penetration_m",
-                   "final_penetration_m", "ideal_penetration_m", "wall_generated_J", "min_observed_energy_J",
-                   "min_display_energy_J", "late_rms_velocity_m_s")
+_REMEDY_METRICS = (
+    "active",
+    "buzzing",
+    "calm",
+    "growth_rate_per_s",
+    "force_rms_error_N",
+    "max_penetration_m",
+    "final_penetration_m",
+    "ideal_penetration_m",
+    "wall_generated_J",
+    "min_observed_energy_J",
+    "min_display_energy_J",
+    "late_rms_velocity_m_s",
+)
 
 
-def remedy_table(force_rates, delays, jitter_s: float, stiffnesses=JUDGED_STIFFNESSES,
-                 device_rate: float = DEVICE_RATE_HZ, rel_tol: float = 0.01, progress=None,
-                 remedies=REMEDIES) -> list[dict]:
+def remedy_table(
+    force_rates,
+    delays,
+    jitter_s: float,
+    stiffnesses=JUDGED_STIFFNESSES,
+    device_rate: float = DEVICE_RATE_HZ,
+    rel_tol: float = 0.01,
+    progress=None,
+    remedies=REMEDIES,
+) -> list[dict]:
     """Each of ``remedies`` on the held stylus over force rate x delay, on a jittered link: its measured
     stiffness boundary, and stability and transparency at each of ``stiffnesses`` (the study's
     stiffness x force rate x delay x remedy map)."""
@@ -959,15 +1070,29 @@ def remedy_table(force_rates, delays, jitter_s: float, stiffnesses=JUDGED_STIFFN
         choice(remedy, REMEDIES, "remedy")
         for delay in delays:
             for rate in force_rates:
-                base = LoopConfig(force_rate_hz=rate, device_rate_hz=device_rate, delay_s=delay, jitter_s=jitter_s,
-                                  seed=11, remedy=remedy)
-                guess = delayed_max_stiffness(base.device.damping_Ns_per_m, 1.0 / rate,
-                                              effective_delay_s(device_rate, rate, delay) - 0.5 / rate)
+                base = LoopConfig(
+                    force_rate_hz=rate,
+                    device_rate_hz=device_rate,
+                    delay_s=delay,
+                    jitter_s=jitter_s,
+                    seed=11,
+                    remedy=remedy,
+                )
+                guess = delayed_max_stiffness(
+                    base.device.damping_Ns_per_m, 1.0 / rate, effective_delay_s(device_rate, rate, delay) - 0.5 / rate
+                )
                 boundary = measured_max_stiffness(base, guess, rel_tol, k_max=1e5)
                 for k in stiffnesses:
                     m = contact_metrics(simulate_loop(replace(base, stiffness_N_per_m=k)))
-                    row = {"remedy": remedy, "force_rate_hz": rate, "delay_ms": 1e3 * delay, "jitter_ms": 1e3 * jitter_s,
-                           "seed": base.seed, "stiffness_N_per_m": k, "measured_boundary_N_per_m": boundary}
+                    row = {
+                        "remedy": remedy,
+                        "force_rate_hz": rate,
+                        "delay_ms": 1e3 * delay,
+                        "jitter_ms": 1e3 * jitter_s,
+                        "seed": base.seed,
+                        "stiffness_N_per_m": k,
+                        "measured_boundary_N_per_m": boundary,
+                    }
                     row.update({key: m[key] for key in _REMEDY_METRICS})
                     rows.append(row)
                 if progress is not None:
@@ -997,10 +1122,13 @@ def recommend_remedy(rows: list[dict]) -> str | None:
 # Plots
 # ---------------------------------------------------------------------------
 
+
 def _plt():
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+
     return plt
 
 
@@ -1020,12 +1148,22 @@ def plot_boundaries(rows: list[dict], out: Path) -> Path:
             ax.plot(f, [r["lifted_N_per_m"] for r in g], "--", color=c, lw=0.8, label=f"{delay:g} ms: exact lift")
             ax.plot(f, [r["measured_N_per_m"] for r in g], "o", color=c, label=f"{delay:g} ms: measured")
             if "jittered_measured_N_per_m" in g[0]:
-                ax.plot(f, [r["jittered_measured_N_per_m"] for r in g], "x", color=c, ms=8,
-                        label=f"{delay:g} ms: measured, {g[0]['jitter_ms']:g} ms jitter")
+                ax.plot(
+                    f,
+                    [r["jittered_measured_N_per_m"] for r in g],
+                    "x",
+                    color=c,
+                    ms=8,
+                    label=f"{delay:g} ms: measured, {g[0]['jitter_ms']:g} ms jitter",
+                )
         if name == "held":
             dev = operator(name)
-            ax.axhline(colgate_max_stiffness(dev.damping_Ns_per_m, 1.0 / DEVICE_RATE_HZ), color="grey", lw=0.8,
-                       label="local wall at 1 kHz: Colgate 2 b / T_dev")
+            ax.axhline(
+                colgate_max_stiffness(dev.damping_Ns_per_m, 1.0 / DEVICE_RATE_HZ),
+                color="grey",
+                lw=0.8,
+                label="local wall at 1 kHz: Colgate 2 b / T_dev",
+            )
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("force rate [Hz]")
@@ -1048,13 +1186,21 @@ def plot_stiffness_map(rows: list[dict], boundaries: list[dict], out: Path) -> P
         im = ax.pcolormesh(_edges(np.array(rates)), _edges(np.array(ks)), grid, cmap="magma", vmin=-6, vmax=-0.5)
         for r in g:
             if r["active"]:
-                ax.text(r["force_rate_hz"], r["stiffness_N_per_m"], "A", ha="center", va="center", fontsize=7,
-                        color="cyan")
-        b = sorted((r for r in boundaries if r["operator"] == "held" and r["delay_ms"] == delay),
-                   key=lambda r: r["force_rate_hz"])
+                ax.text(
+                    r["force_rate_hz"], r["stiffness_N_per_m"], "A", ha="center", va="center", fontsize=7, color="cyan"
+                )
+        b = sorted(
+            (r for r in boundaries if r["operator"] == "held" and r["delay_ms"] == delay),
+            key=lambda r: r["force_rate_hz"],
+        )
         ax.plot([r["force_rate_hz"] for r in b], [r["closed_form_N_per_m"] for r in b], "c-", label="b / (T/2 + t_d)")
-        ax.plot([r["force_rate_hz"] for r in b], [r["measured_N_per_m"] for r in b], "wo", mfc="none",
-                label="measured boundary")
+        ax.plot(
+            [r["force_rate_hz"] for r in b],
+            [r["measured_N_per_m"] for r in b],
+            "wo",
+            mfc="none",
+            label="measured boundary",
+        )
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("force rate [Hz]")
@@ -1071,19 +1217,27 @@ def plot_remedy_map(rows: list[dict], out: Path) -> Path:
     plt = _plt()
     remedies = [name for name in REMEDIES if any(r["remedy"] == name for r in rows)]
     delays = sorted({r["delay_ms"] for r in rows})
-    fig, axes = plt.subplots(len(remedies), len(delays), figsize=(4.6 * len(delays), 3.4 * len(remedies)),
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        len(remedies), len(delays), figsize=(4.6 * len(delays), 3.4 * len(remedies)), squeeze=False
+    )
     for (i, remedy), (j, delay) in ((a, b) for a in enumerate(remedies) for b in enumerate(delays)):
         ax, g = axes[i, j], [r for r in rows if r["remedy"] == remedy and r["delay_ms"] == delay]
         rates, ks, grid = _log_velocity_grid(g)
         for r in g:
             label = "A" if r["active"] else ("B" if r["buzzing"] else "")
-            ax.text(r["force_rate_hz"], r["stiffness_N_per_m"], label, ha="center", va="center", fontsize=8,
-                    color="cyan")
+            ax.text(
+                r["force_rate_hz"], r["stiffness_N_per_m"], label, ha="center", va="center", fontsize=8, color="cyan"
+            )
         im = ax.pcolormesh(_edges(np.array(rates)), _edges(np.array(ks)), grid, cmap="magma", vmin=-6, vmax=-0.5)
         boundary = sorted({(r["force_rate_hz"], r["measured_boundary_N_per_m"]) for r in g})
-        ax.plot([f for f, _ in boundary], [min(k, 1e5) for _, k in boundary], "wo--", mfc="none", lw=1,
-                label="measured boundary")
+        ax.plot(
+            [f for f, _ in boundary],
+            [min(k, 1e5) for _, k in boundary],
+            "wo--",
+            mfc="none",
+            lw=1,
+            label="measured boundary",
+        )
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_ylim(_edges(np.array(ks))[[0, -1]])
@@ -1103,7 +1257,8 @@ def _log_velocity_grid(rows: list[dict]) -> tuple[list, list, np.ndarray]:
     grid = np.full((len(ks), len(rates)), np.nan)
     for r in rows:
         grid[ks.index(r["stiffness_N_per_m"]), rates.index(r["force_rate_hz"])] = np.log10(
-            max(r["late_rms_velocity_m_s"], 1e-6))
+            max(r["late_rms_velocity_m_s"], 1e-6)
+        )
     return rates, ks, grid
 
 
@@ -1123,8 +1278,13 @@ def plot_remedies(rows: list[dict], out: Path) -> Path:
     fig, axes = plt.subplots(2, max(len(delays), len(ks) * 2), figsize=(16, 8.5), squeeze=False)
     for ax, delay in zip(axes[0], delays):
         for remedy in REMEDIES:
-            g = sorted({(r["force_rate_hz"], r["measured_boundary_N_per_m"]) for r in rows
-                        if r["remedy"] == remedy and r["delay_ms"] == delay})
+            g = sorted(
+                {
+                    (r["force_rate_hz"], r["measured_boundary_N_per_m"])
+                    for r in rows
+                    if r["remedy"] == remedy and r["delay_ms"] == delay
+                }
+            )
             ax.plot([a for a, _ in g], [min(b, 1e5) for _, b in g], "o-", label=remedy)
         for k in ks:
             ax.axhline(k, color="grey", lw=0.6, ls=":")
@@ -1135,11 +1295,13 @@ def plot_remedies(rows: list[dict], out: Path) -> Path:
         ax.set_title(f"{delay:g} ms each way, jittered (1e5: none found below)", fontsize=9)
         ax.grid(True, which="both", alpha=0.3)
     axes[0][0].legend(fontsize=7)
-    for ax in axes[0][len(delays):]:
+    for ax in axes[0][len(delays) :]:
         ax.axis("off")
     for j, k in enumerate(ks):
-        for ax, key, label in ((axes[1][2 * j], "force_rms_error_N", "force RMS error, first 1 s [N]"),
-                               (axes[1][2 * j + 1], "max_penetration_m", "max penetration [mm]")):
+        for ax, key, label in (
+            (axes[1][2 * j], "force_rms_error_N", "force RMS error, first 1 s [N]"),
+            (axes[1][2 * j + 1], "max_penetration_m", "max penetration [mm]"),
+        ):
             for i, remedy in enumerate(REMEDIES):
                 g = [r for r in rows if r["remedy"] == remedy and r["stiffness_N_per_m"] == k]
                 values = np.array([r[key] for r in g]) * (1e3 if key == "max_penetration_m" else 1.0)
@@ -1155,7 +1317,7 @@ def plot_remedies(rows: list[dict], out: Path) -> Path:
             else:
                 ax.set_yscale("log")
             ax.set_title(f"K = {k:g} N/m: {label} (x: not calm)", fontsize=9)
-    for ax in axes[1][2 * len(ks):]:
+    for ax in axes[1][2 * len(ks) :]:
         ax.axis("off")
     return save_figure(fig, out / "remedies.png", dpi=120)
 
@@ -1165,12 +1327,19 @@ def plot_contact_examples(out: Path, force_rate: float, delay: float, stiffness:
     plt = _plt()
     fig, axes = plt.subplots(2, 1, figsize=(10, 6.5), sharex=True)
     for remedy in REMEDIES:
-        cfg = LoopConfig(stiffness_N_per_m=stiffness, force_rate_hz=force_rate, delay_s=delay, jitter_s=jitter_s,
-                         seed=11, remedy=remedy, duration_s=2.3)
+        cfg = LoopConfig(
+            stiffness_N_per_m=stiffness,
+            force_rate_hz=force_rate,
+            delay_s=delay,
+            jitter_s=jitter_s,
+            seed=11,
+            remedy=remedy,
+            duration_s=2.3,
+        )
         r = simulate_loop(cfg)
         # The passivity controller chatters at the force limit: drawn thin and behind.
         style = dict(lw=0.5, alpha=0.5, zorder=1) if remedy == "passivity" else dict(lw=1.0, zorder=2)
-        line, = axes[0].plot(r.t, 1e3 * r.x, label=remedy, **style)
+        (line,) = axes[0].plot(r.t, 1e3 * r.x, label=remedy, **style)
         axes[1].plot(r.t[:-1], -r.force, color=line.get_color(), **style)
     cfg = LoopConfig(stiffness_N_per_m=stiffness)
     axes[0].axhline(1e3 * cfg.rest_position_m, color="grey", lw=0.6, ls=":")
@@ -1178,8 +1347,10 @@ def plot_contact_examples(out: Path, force_rate: float, delay: float, stiffness:
     axes[0].set_ylabel("stylus position [mm] (wall at 0)")
     axes[1].set_ylabel("force pushing the stylus out [N]")
     axes[1].set_xlabel("time [s]")
-    axes[0].set_title(f"one contact, K = {stiffness:g} N/m, force at {force_rate:g} Hz, "
-                      f"{1e3 * delay:g} ms + {1e3 * jitter_s:g} ms jitter each way")
+    axes[0].set_title(
+        f"one contact, K = {stiffness:g} N/m, force at {force_rate:g} Hz, "
+        f"{1e3 * delay:g} ms + {1e3 * jitter_s:g} ms jitter each way"
+    )
     axes[0].legend(fontsize=8)
     axes[0].set_ylim(-3, max(15.0, 3e3 * cfg.rest_position_m))
     axes[1].set_ylim(-1.0, OMNI_PEAK_FORCE_N * 1.05)
@@ -1189,6 +1360,7 @@ def plot_contact_examples(out: Path, force_rate: float, delay: float, stiffness:
 # ---------------------------------------------------------------------------
 # Outputs and CLI
 # ---------------------------------------------------------------------------
+
 
 def _json_value(value):
     if isinstance(value, (np.floating, np.integer, np.bool_)):
@@ -1207,8 +1379,15 @@ def write_csv(path: Path, rows: list[dict]) -> None:
             writer.writerow({k: _json_value(v) for k, v in row.items()})
 
 
-def run_study(out_dir, force_rates=FORCE_RATES_HZ, delays=DELAYS_S, stiffnesses=None, jitter_s: float = 0.002,
-              plots: bool = True, progress: bool = True) -> dict:
+def run_study(
+    out_dir,
+    force_rates=FORCE_RATES_HZ,
+    delays=DELAYS_S,
+    stiffnesses=None,
+    jitter_s: float = 0.002,
+    plots: bool = True,
+    progress: bool = True,
+) -> dict:
     """The whole study: boundaries, stiffness map, remedies, recommendation; writes CSV, JSON and PNGs.
 
     Returns the summary written to ``force_feedback_stability.json``.
@@ -1244,7 +1423,9 @@ def run_study(out_dir, force_rates=FORCE_RATES_HZ, delays=DELAYS_S, stiffnesses=
     summary = {
         "device": asdict(dev),
         "force_source_device": asdict(force_source_operator()),
-        "force_rates_hz": force_rates, "delays_ms": [1e3 * d for d in delays], "jitter_ms": 1e3 * jitter_s,
+        "force_rates_hz": force_rates,
+        "delays_ms": [1e3 * d for d in delays],
+        "jitter_ms": 1e3 * jitter_s,
         "judged_stiffnesses_N_per_m": list(JUDGED_STIFFNESSES),
         "recommended_remedy": recommended,
         "wall_s": wall_s,
@@ -1257,13 +1438,26 @@ def run_study(out_dir, force_rates=FORCE_RATES_HZ, delays=DELAYS_S, stiffnesses=
         plot_boundaries(boundaries, out)
         plot_stiffness_map(grid, boundaries, out)
         plot_remedies(remedies, out)
-        plot_contact_examples(out, 100.0 if 100.0 in force_rates else force_rates[0],
-                              0.01 if 0.01 in delays else delays[-1], 1000.0, jitter_s)
+        plot_contact_examples(
+            out,
+            100.0 if 100.0 in force_rates else force_rates[0],
+            0.01 if 0.01 in delays else delays[-1],
+            1000.0,
+            jitter_s,
+        )
     return summary
 
 
-def run_remedy_map(out_dir, stiffnesses, remedies=REMEDIES, force_rates=FORCE_RATES_HZ, delays=DELAYS_S,
-                   jitter_s: float = 0.002, plots: bool = True, progress: bool = True) -> dict:
+def run_remedy_map(
+    out_dir,
+    stiffnesses,
+    remedies=REMEDIES,
+    force_rates=FORCE_RATES_HZ,
+    delays=DELAYS_S,
+    jitter_s: float = 0.002,
+    plots: bool = True,
+    progress: bool = True,
+) -> dict:
     """The stiffness x force rate x delay x remedy map alone (:func:`remedy_table`): writes
     ``remedy_map.csv``, ``remedy_map.json`` (with the recommended remedy) and ``remedy_map.png``."""
     from tqdm import tqdm
@@ -1276,13 +1470,18 @@ def run_remedy_map(out_dir, stiffnesses, remedies=REMEDIES, force_rates=FORCE_RA
     if not (stiffnesses and force_rates and delays and remedies):
         raise ConfigurationError("the remedy map needs at least one stiffness, force rate, delay and remedy")
     start = time.perf_counter()
-    with tqdm(total=len(remedies) * len(delays) * len(force_rates), unit="cell", desc="remedy map",
-              disable=not progress) as bar:
-        rows = remedy_table(force_rates, delays, nonnegative_finite(jitter_s, "jitter_s"), stiffnesses,
-                            progress=bar, remedies=remedies)
-    summary = {"device": asdict(held_stylus()), "recommended_remedy": recommend_remedy(rows),
-               "wall_s": time.perf_counter() - start,
-               "rows": [{k: _json_value(v) for k, v in r.items()} for r in rows]}
+    with tqdm(
+        total=len(remedies) * len(delays) * len(force_rates), unit="cell", desc="remedy map", disable=not progress
+    ) as bar:
+        rows = remedy_table(
+            force_rates, delays, nonnegative_finite(jitter_s, "jitter_s"), stiffnesses, progress=bar, remedies=remedies
+        )
+    summary = {
+        "device": asdict(held_stylus()),
+        "recommended_remedy": recommend_remedy(rows),
+        "wall_s": time.perf_counter() - start,
+        "rows": [{k: _json_value(v) for k, v in r.items()} for r in rows],
+    }
     write_csv(out / "remedy_map.csv", rows)
     write_json(out / "remedy_map.json", summary)
     if plots:
@@ -1293,16 +1492,28 @@ def run_remedy_map(out_dir, stiffnesses, remedies=REMEDIES, force_rates=FORCE_RA
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Adds the study's options to ``parser``."""
     parser.add_argument("--out", type=Path, required=True, help="output directory")
-    parser.add_argument("--quick", action="store_true",
-                        help="a small grid (100 and 1000 Hz, 0 and 10 ms, 7 stiffnesses) for a fast look")
-    parser.add_argument("--force-hz", default=None,
-                        help=f"force rates [Hz], comma-separated, each in (0, {MAX_FORCE_RATE_HZ:g}] (default "
-                        "50,100,200,500,1000)")
-    parser.add_argument("--delay-ms", default=None,
-                        help=f"one-way delays, each direction [ms], comma-separated, each in [0, "
-                        f"{1e3 * MAX_STUDY_DELAY_S:g}] (default 0,10,50)")
-    parser.add_argument("--jitter-ms", type=float, default=2.0,
-                        help="link jitter width for the jittered boundary and the remedies [ms] (default 2)")
+    parser.add_argument(
+        "--quick",
+        action="store_true",
+        help="a small grid (100 and 1000 Hz, 0 and 10 ms, 7 stiffnesses) for a fast look",
+    )
+    parser.add_argument(
+        "--force-hz",
+        default=None,
+        help=f"force rates [Hz], comma-separated, each in (0, {MAX_FORCE_RATE_HZ:g}] (default 50,100,200,500,1000)",
+    )
+    parser.add_argument(
+        "--delay-ms",
+        default=None,
+        help=f"one-way delays, each direction [ms], comma-separated, each in [0, "
+        f"{1e3 * MAX_STUDY_DELAY_S:g}] (default 0,10,50)",
+    )
+    parser.add_argument(
+        "--jitter-ms",
+        type=float,
+        default=2.0,
+        help="link jitter width for the jittered boundary and the remedies [ms] (default 2)",
+    )
     parser.add_argument("--no-plots", action="store_true", help="write only CSV and JSON")
     parser.add_argument("--force", action="store_true", help="replace the study the output folder holds")
 
@@ -1320,30 +1531,43 @@ def _flag_values(text, flag: str, scale: float, maximum: float, positive: bool =
 
 def run(args: argparse.Namespace) -> int:
     """Runs the study the parsed ``args`` describe and prints the headline. Returns the exit code."""
-    rates = (_flag_values(args.force_hz, "--force-hz", 1.0, MAX_FORCE_RATE_HZ, positive=True) if args.force_hz is not None
-             else ([100.0, 1000.0] if args.quick else list(FORCE_RATES_HZ)))
-    delays = ([1e-3 * d for d in _flag_values(args.delay_ms, "--delay-ms", 1e-3, MAX_STUDY_DELAY_S)]
-              if args.delay_ms is not None else ([0.0, 0.01] if args.quick else list(DELAYS_S)))
+    rates = (
+        _flag_values(args.force_hz, "--force-hz", 1.0, MAX_FORCE_RATE_HZ, positive=True)
+        if args.force_hz is not None
+        else ([100.0, 1000.0] if args.quick else list(FORCE_RATES_HZ))
+    )
+    delays = (
+        [1e-3 * d for d in _flag_values(args.delay_ms, "--delay-ms", 1e-3, MAX_STUDY_DELAY_S)]
+        if args.delay_ms is not None
+        else ([0.0, 0.01] if args.quick else list(DELAYS_S))
+    )
     jitter = _flag_values(str(args.jitter_ms), "--jitter-ms", 1e-3, MAX_STUDY_DELAY_S)[0]
     stiffnesses = np.geomspace(10.0, 10000.0, 7) if args.quick else None
     with RunFolder(args.out, "force-study", force=getattr(args, "force", False)) as folder:
         summary = run_study(folder.path, rates, delays, stiffnesses, 1e-3 * jitter, plots=not args.no_plots)
-    print(f"force-feedback study -> {args.out} in {summary['wall_s']:.1f} s; "
-          f"recommended remedy: {summary['recommended_remedy']}")
+    print(
+        f"force-feedback study -> {args.out} in {summary['wall_s']:.1f} s; "
+        f"recommended remedy: {summary['recommended_remedy']}"
+    )
     for r in summary["colgate"]:
-        print(f"  {r['operator']:12s} local wall at {r['device_rate_hz']:.0f} Hz: Colgate {r['colgate_N_per_m']:9.2f}  "
-              f"lift {r['lifted_N_per_m']:9.2f}  measured {r['measured_N_per_m']:9.2f} N/m "
-              f"({100 * r['colgate_error']:+.1f} %)")
+        print(
+            f"  {r['operator']:12s} local wall at {r['device_rate_hz']:.0f} Hz: Colgate {r['colgate_N_per_m']:9.2f}  "
+            f"lift {r['lifted_N_per_m']:9.2f}  measured {r['measured_N_per_m']:9.2f} N/m "
+            f"({100 * r['colgate_error']:+.1f} %)"
+        )
     for r in summary["boundaries"]:
-        print(f"  {r['operator']:12s} {r['force_rate_hz']:6.0f} Hz {r['delay_ms']:4.0f} ms: "
-              f"closed form {r['closed_form_N_per_m']:9.2f}  lift {r['lifted_N_per_m']:9.2f}  "
-              f"measured {r['measured_N_per_m']:9.2f} N/m ({100 * r['closed_form_error']:+.1f} %)")
+        print(
+            f"  {r['operator']:12s} {r['force_rate_hz']:6.0f} Hz {r['delay_ms']:4.0f} ms: "
+            f"closed form {r['closed_form_N_per_m']:9.2f}  lift {r['lifted_N_per_m']:9.2f}  "
+            f"measured {r['measured_N_per_m']:9.2f} N/m ({100 * r['closed_form_error']:+.1f} %)"
+        )
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m drake_baxter.analysis.force_feedback_stability",
-                                     description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m drake_baxter.analysis.force_feedback_stability", description=__doc__.splitlines()[0]
+    )
     add_arguments(parser)
     return run(parser.parse_args(argv))
 

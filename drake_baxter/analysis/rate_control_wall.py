@@ -129,8 +129,9 @@ def _rational_period(rate_hz: float, name: str) -> Fraction:
     return 1 / Fraction(positive_finite(rate_hz, name)).limit_denominator(10**6)
 
 
-def robot_path_ages(device_rate_hz: float, robot_rate_hz: float, delay_s: float,
-                    guard_latency_s: float = GUARD_LATENCY_S) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def robot_path_ages(
+    device_rate_hz: float, robot_rate_hz: float, delay_s: float, guard_latency_s: float = GUARD_LATENCY_S
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per device tick ``n`` of one hyperperiod (steady state): ``(command_age, previous_age, force_age)`` in
     device ticks.
 
@@ -176,11 +177,19 @@ def _monodromy_radius(steps: list[np.ndarray]) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(M))))
 
 
-def rate_control_spectral_radius(device: DeviceParams, stiffness: float, path: str, *,
-                                 gain_per_s: float = DEFAULT_GAIN_PER_S, robot_rate_hz: float = 100.0,
-                                 delay_s: float = 0.0, servo_bandwidth_rad_s: float = 25.0,
-                                 device_rate_hz: float = DEVICE_RATE_HZ,
-                                 guard_latency_s: float = GUARD_LATENCY_S, feedforward: bool = True) -> float:
+def rate_control_spectral_radius(
+    device: DeviceParams,
+    stiffness: float,
+    path: str,
+    *,
+    gain_per_s: float = DEFAULT_GAIN_PER_S,
+    robot_rate_hz: float = 100.0,
+    delay_s: float = 0.0,
+    servo_bandwidth_rad_s: float = 25.0,
+    device_rate_hz: float = DEVICE_RATE_HZ,
+    guard_latency_s: float = GUARD_LATENCY_S,
+    feedforward: bool = True,
+) -> float:
     """Spectral radius of the in-contact rate-control loop over one hyperperiod (< 1: stable).
 
     ``path``: "operator" (the local wall: only the device's sampling) or "robot" (the command link, the
@@ -213,14 +222,14 @@ def rate_control_spectral_radius(device: DeviceParams, stiffness: float, path: s
     for a, a_prev, b in zip(command_age, previous_age, force_age):
         step = np.zeros((dim, dim))
         step[:2, :2] = Ad
-        step[:2, Y + b - 1] += -K * Bd           # F = -K y_{n-b}, b >= 1
+        step[:2, Y + b - 1] += -K * Bd  # F = -K y_{n-b}, b >= 1
         step[2:4, 2:4] = As
-        step[2:4, P + a] += Bs[:, 0] + gain_ff    # u = p_{n-a}, and v's share
+        step[2:4, P + a] += Bs[:, 0] + gain_ff  # u = p_{n-a}, and v's share
         step[2:4, P + a_prev] -= gain_ff
-        step[P, P], step[P, 0] = 1.0, T * G       # p_{n+1} = p_n + T G x_n
+        step[P, P], step[P, 0] = 1.0, T * G  # p_{n+1} = p_n + T G x_n
         for i in range(1, Lp + 1):
             step[P + i, P + i - 1] = 1.0
-        step[Y, 2] = 1.0                          # y_n moves into the history
+        step[Y, 2] = 1.0  # y_n moves into the history
         for i in range(1, Ly):
             step[Y + i, Y + i - 1] = 1.0
         steps.append(step)
@@ -234,6 +243,7 @@ def rate_control_max_stiffness(device: DeviceParams, path: str, rel_tol: float =
     Scans up by doublings from 1/64 of the continuous local wall's bound (:func:`routh_max_stiffness`, the
     loop's own scale), then bisects geometrically to ``rel_tol``.
     """
+
     def stable(K):
         return rate_control_spectral_radius(device, K, path, **loop) < 1.0
 
@@ -252,9 +262,13 @@ def rate_control_max_stiffness(device: DeviceParams, path: str, rel_tol: float =
     return math.sqrt(lo * hi)
 
 
-def rate_control_table(force_rates=(50.0, 100.0, 200.0, 500.0, 1000.0), delays=(0.0, 0.01, 0.05),
-                       bandwidths=SERVO_BANDWIDTHS_RAD_S, device: DeviceParams | None = None,
-                       gain_per_s: float = DEFAULT_GAIN_PER_S) -> list[dict]:
+def rate_control_table(
+    force_rates=(50.0, 100.0, 200.0, 500.0, 1000.0),
+    delays=(0.0, 0.01, 0.05),
+    bandwidths=SERVO_BANDWIDTHS_RAD_S,
+    device: DeviceParams | None = None,
+    gain_per_s: float = DEFAULT_GAIN_PER_S,
+) -> list[dict]:
     """One row per (path, force rate, one-way delay, servo bandwidth): the lift's K_max [N/m].
 
     The local wall's rows repeat its one bound in every cell (nothing of the grid is in its loop).
@@ -266,12 +280,21 @@ def rate_control_table(force_rates=(50.0, 100.0, 200.0, 500.0, 1000.0), delays=(
     for f in force_rates:
         for d in delays:
             for w in bandwidths:
-                robot = rate_control_max_stiffness(device, "robot", gain_per_s=gain_per_s, robot_rate_hz=f,
-                                                   delay_s=d, servo_bandwidth_rad_s=w)
+                robot = rate_control_max_stiffness(
+                    device, "robot", gain_per_s=gain_per_s, robot_rate_hz=f, delay_s=d, servo_bandwidth_rad_s=w
+                )
                 for path, k_max in (("operator", local), ("robot", robot)):
-                    rows.append({"path": path, "force_rate_hz": f, "delay_ms": 1e3 * d, "servo_rad_s": w,
-                                 "max_stiffness_N_per_m": k_max, "routh_N_per_m": routh,
-                                 "stable_at_project_stiffness": k_max > PROJECT_STIFFNESS_N_PER_M})
+                    rows.append(
+                        {
+                            "path": path,
+                            "force_rate_hz": f,
+                            "delay_ms": 1e3 * d,
+                            "servo_rad_s": w,
+                            "max_stiffness_N_per_m": k_max,
+                            "routh_N_per_m": routh,
+                            "stable_at_project_stiffness": k_max > PROJECT_STIFFNESS_N_PER_M,
+                        }
+                    )
     return rows
 
 
@@ -282,8 +305,15 @@ def choose_render_at(rows: list[dict], stiffness: float = PROJECT_STIFFNESS_N_PE
     return "operator" if local and all(r["max_stiffness_N_per_m"] > stiffness for r in local) else "robot"
 
 
-def press_scenario_text(render_at: str, stiffness: float, *, robot_rate_hz: float = 100.0, delay_s: float = 0.01,
-                        servo_bandwidth_rad_s: float = 25.0, duration_s: float = 4.0) -> str:
+def press_scenario_text(
+    render_at: str,
+    stiffness: float,
+    *,
+    robot_rate_hz: float = 100.0,
+    delay_s: float = 0.01,
+    servo_bandwidth_rad_s: float = 25.0,
+    duration_s: float = 4.0,
+) -> str:
     """A small scenario (YAML): the right arm's held stylus (``omni.device_model``) presses its tool down onto
     a box 3 mm below the collision sphere, the hand pushing with 0.5 N (2.5 mm on its 200 N/m spring).
 
@@ -330,8 +360,13 @@ def press_verdict(t: np.ndarray, stylus_m: np.ndarray, force_N: np.ndarray, sett
     growth = float(np.polyfit(t_fit[peak], np.log(speed[peak]), 1)[0]) if peak.size >= 3 else -math.inf
     late_rms = float(np.sqrt(np.mean(v[tv >= tv[-1] - 0.5] ** 2)))
     lost = bool(np.any(force_N[t >= t[-1] - (t[-1] - settled_s) / 3.0] <= 0.0))
-    return {"growth_rate_per_s": growth, "lost_contact_late": lost, "late_rms_velocity_m_s": late_rms,
-            "active": growth > 0.0 or lost, "buzzing": late_rms > BUZZ_SPEED_M_S}
+    return {
+        "growth_rate_per_s": growth,
+        "lost_contact_late": lost,
+        "late_rms_velocity_m_s": late_rms,
+        "active": growth > 0.0 or lost,
+        "buzzing": late_rms > BUZZ_SPEED_M_S,
+    }
 
 
 def run_press(render_at: str, stiffness: float, **cell) -> dict:
@@ -349,6 +384,7 @@ def plot_table(rows: list[dict], out: Path) -> Path:
     """K_max against force rate, one panel per delay: the robot path per servo bandwidth, the local wall,
     the continuous Routh bound and the project's stiffness."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -357,8 +393,11 @@ def plot_table(rows: list[dict], out: Path) -> Path:
     for ax, delay in zip(axes[0], delays):
         cell = [r for r in rows if r["delay_ms"] == delay]
         for w in sorted({r["servo_rad_s"] for r in cell}):
-            g = sorted((r["force_rate_hz"], r["max_stiffness_N_per_m"]) for r in cell
-                       if r["path"] == "robot" and r["servo_rad_s"] == w)
+            g = sorted(
+                (r["force_rate_hz"], r["max_stiffness_N_per_m"])
+                for r in cell
+                if r["path"] == "robot" and r["servo_rad_s"] == w
+            )
             ax.plot([f for f, _ in g], [k for _, k in g], "o-", label=f"robot path, servo {w:g} rad/s")
         local = sorted({(r["force_rate_hz"], r["max_stiffness_N_per_m"]) for r in cell if r["path"] == "operator"})
         ax.plot([f for f, _ in local], [k for _, k in local], "k^-", label="local wall (lift, 1 kHz)")
@@ -386,8 +425,10 @@ def diagram_check(duration_s: float = 5.0, progress: bool = True) -> tuple[list[
     from tqdm import tqdm
 
     device = held_stylus()
-    boundary = {path: rate_control_max_stiffness(device, path, **({} if path == "operator" else _DEFAULT_CELL))
-                for path in PATHS}
+    boundary = {
+        path: rate_control_max_stiffness(device, path, **({} if path == "operator" else _DEFAULT_CELL))
+        for path in PATHS
+    }
     rows, traces = [], {}
     for path, fraction in tqdm(DIAGRAM_CHECK, desc="diagram check", unit="run", disable=not progress):
         K = fraction * boundary[path]
@@ -395,16 +436,33 @@ def diagram_check(duration_s: float = 5.0, progress: bool = True) -> tuple[list[
         result = run_press(path, K, duration_s=duration_s, **cell)
         log = result.pop("log")
         predicted = math.log(rate_control_spectral_radius(device, K, path, **cell)) / (
-            1.0 / DEVICE_RATE_HZ if path == "operator" else 1.0 / _DEFAULT_CELL["robot_rate_hz"])
-        rows.append({"path": path, "fraction_of_lift_boundary": fraction, "stiffness_N_per_m": K,
-                     "lift_boundary_N_per_m": boundary[path], "lift_growth_rate_per_s": predicted, **result})
-        traces[f"{path}, {fraction:g} x {boundary[path]:.0f} N/m"] = (log.t, np.linalg.norm(
-            log.signals["rendered_force"], axis=1))
+            1.0 / DEVICE_RATE_HZ if path == "operator" else 1.0 / _DEFAULT_CELL["robot_rate_hz"]
+        )
+        rows.append(
+            {
+                "path": path,
+                "fraction_of_lift_boundary": fraction,
+                "stiffness_N_per_m": K,
+                "lift_boundary_N_per_m": boundary[path],
+                "lift_growth_rate_per_s": predicted,
+                **result,
+            }
+        )
+        traces[f"{path}, {fraction:g} x {boundary[path]:.0f} N/m"] = (
+            log.t,
+            np.linalg.norm(log.signals["rendered_force"], axis=1),
+        )
     return rows, traces
 
 
-def servo_follow(t: np.ndarray, target: np.ndarray, robot_rate_hz: float = 100.0, delay_s: float = 0.01,
-                 servo_bandwidth_rad_s: float = 25.0, device_rate_hz: float = DEVICE_RATE_HZ) -> np.ndarray:
+def servo_follow(
+    t: np.ndarray,
+    target: np.ndarray,
+    robot_rate_hz: float = 100.0,
+    delay_s: float = 0.01,
+    servo_bandwidth_rad_s: float = 25.0,
+    device_rate_hz: float = DEVICE_RATE_HZ,
+) -> np.ndarray:
     """The lift's robot path in open loop: where its servo puts the tool for the planner's ``target``
     (sampled at times ``t``, interpolated to device ticks), with the command path's ages and the feed-forward."""
     T = 1.0 / device_rate_hz
@@ -429,7 +487,8 @@ def arm_response(frequency_rad_s: float = 15.0, amplitude_m: float = 0.002, dura
     times = np.arange(0.0, duration_s + 0.01, 0.005)
     heights = np.where(times >= 0.5, amplitude_m * np.sin(w * (times - 0.5)), 0.0)
     keys = "\n".join(f"        - {{t: {t:.3f}, p_DS_D: [0.0, {h:.7f}, 0.0]}}" for t, h in zip(times, heights))
-    scenario = load_scenario(data=f"""
+    scenario = load_scenario(
+        data=f"""
 name: arm_response
 duration_s: {duration_s}
 planner: {{rate_hz: null}}
@@ -442,7 +501,8 @@ arms:
 {keys}
       buttons:
         - {{t: 0.1, button: 1, pressed: true}}
-""")
+"""
+    )
     logs, _ = run_scenario(scenario, progress=False)
     log = logs["right"]
     t, target, tool = log.t, log.signals["target_pose"][:, 2], log.p_ee[:, 2]
@@ -453,14 +513,19 @@ arms:
 
     diagram = phasor(tool) / phasor(target)
     model = phasor(servo_follow(t, target)) / phasor(target)
-    return {"frequency_rad_s": w, "diagram_gain": float(abs(diagram)),
-            "diagram_phase_deg": math.degrees(float(np.angle(diagram))), "model_gain": float(abs(model)),
-            "model_phase_deg": math.degrees(float(np.angle(model)))}
+    return {
+        "frequency_rad_s": w,
+        "diagram_gain": float(abs(diagram)),
+        "diagram_phase_deg": math.degrees(float(np.angle(diagram))),
+        "model_gain": float(abs(model)),
+        "model_phase_deg": math.degrees(float(np.angle(model))),
+    }
 
 
 def plot_diagram_check(traces: dict, out: Path) -> Path:
     """The rendered force of each diagram-check run against time."""
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -471,28 +536,33 @@ def plot_diagram_check(traces: dict, out: Path) -> Path:
         ax.set_title(label, fontsize=9)
         ax.grid(True, alpha=0.3)
     axes[-1, 0].set_xlabel("time [s]")
-    fig.suptitle("held stylus pressing a box in the teleoperation diagram (omni.device_model): rendered force",
-                 fontsize=10)
+    fig.suptitle(
+        "held stylus pressing a box in the teleoperation diagram (omni.device_model): rendered force", fontsize=10
+    )
     return save_figure(fig, Path(out) / "diagram_check.png", dpi=110)
 
 
 def main(argv: list[str] | None = None) -> int:
     """Writes the grid's table (CSV, JSON) and its figure to ``--out``, and with ``--diagram-check`` the
     teleoperation diagram's press at the boundary; prints the choice."""
-    parser = argparse.ArgumentParser(prog="python -m drake_baxter.analysis.rate_control_wall",
-                                     description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m drake_baxter.analysis.rate_control_wall", description=__doc__.splitlines()[0]
+    )
     parser.add_argument("--out", type=Path, required=True, help="output directory")
     parser.add_argument("--force", action="store_true", help="replace what the output folder holds")
-    parser.add_argument("--diagram-check", action="store_true",
-                        help="also run the diagram at the boundary (5 runs of 5 s, about 30 s)")
+    parser.add_argument(
+        "--diagram-check", action="store_true", help="also run the diagram at the boundary (5 runs of 5 s, about 30 s)"
+    )
     args = parser.parse_args(argv)
     start = time.perf_counter()
     with RunFolder(args.out, "rate-control-wall", force=args.force) as folder:
         rows = rate_control_table()
         choice_ = choose_render_at(rows)
         write_csv(folder.path / "rate_control_wall.csv", rows)
-        write_json(folder.path / "rate_control_wall.json",
-                   {"render_at": choice_, "wall_s": time.perf_counter() - start, "rows": rows})
+        write_json(
+            folder.path / "rate_control_wall.json",
+            {"render_at": choice_, "wall_s": time.perf_counter() - start, "rows": rows},
+        )
         plot_table(rows, folder.path)
         if args.diagram_check:
             checks, traces = diagram_check()
@@ -500,18 +570,25 @@ def main(argv: list[str] | None = None) -> int:
             plot_diagram_check(traces, folder.path)
             response = arm_response()
             write_json(folder.path / "arm_response.json", response)
-            print(f"  the arm at {response['frequency_rad_s']:g} rad/s: diagram gain {response['diagram_gain']:.2f}, "
-                  f"phase {response['diagram_phase_deg']:.0f} deg; servo model {response['model_gain']:.2f}, "
-                  f"{response['model_phase_deg']:.0f} deg")
+            print(
+                f"  the arm at {response['frequency_rad_s']:g} rad/s: diagram gain {response['diagram_gain']:.2f}, "
+                f"phase {response['diagram_phase_deg']:.0f} deg; servo model {response['model_gain']:.2f}, "
+                f"{response['model_phase_deg']:.0f} deg"
+            )
             for r in checks:
-                print(f"  diagram, {r['path']:8s} at {r['stiffness_N_per_m']:6.1f} N/m "
-                      f"({r['fraction_of_lift_boundary']:g} x lift): growth {r['growth_rate_per_s']:+.3f} /s (lift {r['lift_growth_rate_per_s']:+.3f}), "
-                      f"late {1e3 * r['late_rms_velocity_m_s']:.2f} mm/s, {'active' if r['active'] else 'not active'}")
+                print(
+                    f"  diagram, {r['path']:8s} at {r['stiffness_N_per_m']:6.1f} N/m "
+                    f"({r['fraction_of_lift_boundary']:g} x lift): growth {r['growth_rate_per_s']:+.3f} /s "
+                    f"(lift {r['lift_growth_rate_per_s']:+.3f}), "
+                    f"late {1e3 * r['late_rms_velocity_m_s']:.2f} mm/s, {'active' if r['active'] else 'not active'}"
+                )
     local = next(r for r in rows if r["path"] == "operator")
     robot = [r for r in rows if r["path"] == "robot"]
-    print(f"rate-control wall -> {args.out}: local wall {local['max_stiffness_N_per_m']:.1f} N/m "
-          f"(Routh {local['routh_N_per_m']:.1f}); robot path {min(r['max_stiffness_N_per_m'] for r in robot):.1f}"
-          f"-{max(r['max_stiffness_N_per_m'] for r in robot):.1f} N/m; render_at: {choice_}")
+    print(
+        f"rate-control wall -> {args.out}: local wall {local['max_stiffness_N_per_m']:.1f} N/m "
+        f"(Routh {local['routh_N_per_m']:.1f}); robot path {min(r['max_stiffness_N_per_m'] for r in robot):.1f}"
+        f"-{max(r['max_stiffness_N_per_m'] for r in robot):.1f} N/m; render_at: {choice_}"
+    )
     return 0
 
 

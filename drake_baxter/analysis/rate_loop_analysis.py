@@ -155,6 +155,7 @@ _TIME_DENOMINATOR = 10**9
 # Validation and exact time base
 # ---------------------------------------------------------------------------
 
+
 def _check_fix(fix: str) -> str:
     if fix not in FIXES:
         raise ConfigurationError(f"fix must be one of {FIXES}, got {fix!r}")
@@ -188,8 +189,8 @@ class _Clocks:
         self.offset = Fraction(planner_offset_s).limit_denominator(_TIME_DENOMINATOR)
         if self.offset >= self.T_p:
             raise ConfigurationError(
-                f"planner_offset_s must be below the planner period {float(self.T_p)!r} s, "
-                f"got {planner_offset_s!r}")
+                f"planner_offset_s must be below the planner period {float(self.T_p)!r} s, got {planner_offset_s!r}"
+            )
         # Measurements still in flight at a robot-tick instant (published, not arrived).
         self.in_flight = math.floor(self.T_d / self.T_r)
 
@@ -211,10 +212,8 @@ class _Clocks:
         tr, tp = int(self.T_r * unit), int(self.T_p * unit)
         td, off = int(self.T_d * unit), int(self.offset * unit)
         events = [(m * tr, _ROBOT, m) for m in range(0, end // tr + 1) if within(m * tr)]
-        events += [(m * tr + td, _ARRIVAL, m)
-                   for m in range(-self.in_flight, end // tr + 1) if within(m * tr + td)]
-        events += [(off + k * tp, _PLANNER, k) for k in range(0, end // tp + 1)
-                   if within(off + k * tp)]
+        events += [(m * tr + td, _ARRIVAL, m) for m in range(-self.in_flight, end // tr + 1) if within(m * tr + td)]
+        events += [(off + k * tp, _PLANNER, k) for k in range(0, end // tp + 1) if within(off + k * tp)]
         if log_period is not None:
             tl = int(log_period * unit)
             events += [(j * tl, _LOG, j) for j in range(0, end // tl + 1) if within(j * tl)]
@@ -225,6 +224,7 @@ class _Clocks:
 # ---------------------------------------------------------------------------
 # Servo
 # ---------------------------------------------------------------------------
+
 
 def servo_flow(q: float, u: float, dt: float, tau: float, speed_limit: float) -> float:
     """Exact solution of dq/dt = clip((u - q)/tau, +-speed_limit) after ``dt`` [s].
@@ -257,14 +257,27 @@ def _servo_velocity(q: float, u: float, tau: float, speed_limit: float) -> float
 # Time-domain simulator
 # ---------------------------------------------------------------------------
 
-def simulate_one_joint(f_h: float, f_r: float, delay_s: float, fix: str = "none", *,
-                       tau: float = 0.05, speed_limit: float = 1.5,
-                       target: Callable[[float], float] | None = None,
-                       amplitude: float = 0.1, frequency_hz: float = 0.25, offset: float = 0.0,
-                       duration: float = 5.0, gain: float = 1.0,
-                       alpha: float = 1.0, max_correction_rate: float = 0.2,
-                       planner_offset_s: float = 0.0, log_rate_hz: float = 1000.0,
-                       q0: float | None = None) -> dict[str, np.ndarray]:
+
+def simulate_one_joint(
+    f_h: float,
+    f_r: float,
+    delay_s: float,
+    fix: str = "none",
+    *,
+    tau: float = 0.05,
+    speed_limit: float = 1.5,
+    target: Callable[[float], float] | None = None,
+    amplitude: float = 0.1,
+    frequency_hz: float = 0.25,
+    offset: float = 0.0,
+    duration: float = 5.0,
+    gain: float = 1.0,
+    alpha: float = 1.0,
+    max_correction_rate: float = 0.2,
+    planner_offset_s: float = 0.0,
+    log_rate_hz: float = 1000.0,
+    q0: float | None = None,
+) -> dict[str, np.ndarray]:
     """Simulates the one-joint loop exactly at its event times (see the module docstring).
 
     Args:
@@ -297,12 +310,10 @@ def simulate_one_joint(f_h: float, f_r: float, delay_s: float, fix: str = "none"
     log_rate_hz = positive_finite(log_rate_hz, "log_rate_hz")
     nonnegative_finite(alpha, "alpha")
     if not float(max_correction_rate) >= 0.0:
-        raise ConfigurationError(
-            f"max_correction_rate must be >= 0 (inf allowed), got {max_correction_rate!r}")
+        raise ConfigurationError(f"max_correction_rate must be >= 0 (inf allowed), got {max_correction_rate!r}")
     clocks = _Clocks(f_h, f_r, delay_s, fix, planner_offset_s)
     if target is None:
-        for name, value in (("amplitude", amplitude), ("frequency_hz", frequency_hz),
-                            ("offset", offset)):
+        for name, value in (("amplitude", amplitude), ("frequency_hz", frequency_hz), ("offset", offset)):
             if not math.isfinite(float(value)):
                 raise ConfigurationError(f"{name} must be finite, got {value!r}")
 
@@ -321,8 +332,9 @@ def simulate_one_joint(f_h: float, f_r: float, delay_s: float, fix: str = "none"
     published = {m: q for m in range(-clocks.in_flight, 0)}  # at rest before t = 0
 
     log_period = 1 / Fraction(log_rate_hz).limit_denominator(_RATE_DENOMINATOR)
-    events, unit = clocks.schedule(Fraction(duration).limit_denominator(_TIME_DENOMINATOR),
-                                   inclusive=True, log_period=log_period)
+    events, unit = clocks.schedule(
+        Fraction(duration).limit_denominator(_TIME_DENOMINATOR), inclusive=True, log_period=log_period
+    )
     log = {key: [] for key in ("t", "q", "qdot", "u", "c", "target")}
     planner_t, planner_c, robot_t, robot_q = [], [], [], []
     now = 0
@@ -349,12 +361,15 @@ def simulate_one_joint(f_h: float, f_r: float, delay_s: float, fix: str = "none"
             planner_c.append(c)
         else:
             qdot = _servo_velocity(q, u, tau, speed_limit)
-            for key, value in (("t", t), ("q", q), ("qdot", qdot), ("u", u), ("c", c),
-                               ("target", float(target(t)))):
+            for key, value in (("t", t), ("q", q), ("qdot", qdot), ("u", u), ("c", c), ("target", float(target(t)))):
                 log[key].append(value)
     out = {key: np.asarray(value) for key, value in log.items()}
-    out.update(planner_t=np.asarray(planner_t), planner_c=np.asarray(planner_c),
-               robot_t=np.asarray(robot_t), robot_q=np.asarray(robot_q))
+    out.update(
+        planner_t=np.asarray(planner_t),
+        planner_c=np.asarray(planner_c),
+        robot_t=np.asarray(robot_t),
+        robot_q=np.asarray(robot_q),
+    )
     return out
 
 
@@ -362,9 +377,19 @@ def simulate_one_joint(f_h: float, f_r: float, delay_s: float, fix: str = "none"
 # Exact linear lift over the hyperperiod
 # ---------------------------------------------------------------------------
 
-def lifted_monodromy(f_h: float, f_r: float, delay_s: float, tau: float = 0.05,
-                     gain: float = 1.0, fix: str = "none", *, alpha: float = 1.0,
-                     planner_offset_s: float = 0.0, max_events: int = 200_000):
+
+def lifted_monodromy(
+    f_h: float,
+    f_r: float,
+    delay_s: float,
+    tau: float = 0.05,
+    gain: float = 1.0,
+    fix: str = "none",
+    *,
+    alpha: float = 1.0,
+    planner_offset_s: float = 0.0,
+    max_events: int = 200_000,
+):
     """The exact linear one-period map of the loop (target 0, no speed limit, no clip).
 
     State ``x = [q, u, c, y_visible, y_{-L}, ..., y_{-1}]`` at the start of a hyperperiod
@@ -389,7 +414,8 @@ def lifted_monodromy(f_h: float, f_r: float, delay_s: float, tau: float = 0.05,
     if n_events > max_events:
         raise ConfigurationError(
             f"the hyperperiod {float(period)!r} s holds {n_events} events (> max_events="
-            f"{max_events}); use rates with a larger common divisor or characteristic_polynomial")
+            f"{max_events}); use rates with a larger common divisor or characteristic_polynomial"
+        )
     events, unit = clocks.schedule(period, inclusive=False)
     n_flight = clocks.in_flight
     n_base = 4 + n_flight
@@ -427,6 +453,7 @@ def lifted_monodromy(f_h: float, f_r: float, delay_s: float, tau: float = 0.05,
 # Robot-period characteristic polynomial and Jury's test
 # ---------------------------------------------------------------------------
 
+
 def _tick_split(clocks: _Clocks, ticks_per_robot_period: float):
     """(D0, n_new, n_old): measurement age and how many planner ticks see each age."""
     s = (clocks.T_d - clocks.offset) / clocks.T_r
@@ -440,9 +467,17 @@ def _tick_split(clocks: _Clocks, ticks_per_robot_period: float):
     return d0, (1.0 - phi) * n, phi * n
 
 
-def characteristic_polynomial(f_h: float, f_r: float, delay_s: float, tau: float = 0.05,
-                              gain: float = 1.0, fix: str = "none", *, alpha: float = 1.0,
-                              planner_offset_s: float = 0.0) -> np.ndarray:
+def characteristic_polynomial(
+    f_h: float,
+    f_r: float,
+    delay_s: float,
+    tau: float = 0.05,
+    gain: float = 1.0,
+    fix: str = "none",
+    *,
+    alpha: float = 1.0,
+    planner_offset_s: float = 0.0,
+) -> np.ndarray:
     """Characteristic polynomial of the loop lifted to the robot period ``T_r``.
 
     The variable ``z`` shifts by one robot period. Coefficients highest power first
@@ -472,14 +507,13 @@ def characteristic_polynomial(f_h: float, f_r: float, delay_s: float, tau: float
         loop = np.polymul(shift, np.polymul([1.0, -1.0], lag))
         return np.polyadd(loop, gain * (1.0 - a) * np.array([n_new, n_old]))
     if abs(n - round(n)) > 1e-9 or round(n) < 1:
-        raise ConfigurationError(
-            f"own_command needs an integer f_h/f_r >= 1 here, got {n!r}; use lifted_monodromy")
+        raise ConfigurationError(f"own_command needs an integer f_h/f_r >= 1 here, got {n!r}; use lifted_monodromy")
     n_int, n_old_i = round(n), round(n_old)
     pull = alpha * float(clocks.T_p)
     p = 1.0 - gain - pull
     powers = p ** np.arange(n_int - 1, -1, -1)  # weight of tick j: p^(N-1-j)
     w_old, w_new = pull * powers[:n_old_i].sum(), pull * powers[n_old_i:].sum()
-    loop = np.polymul(shift, np.polymul(lag, [1.0, -p**n_int]))
+    loop = np.polymul(shift, np.polymul(lag, [1.0, -(p**n_int)]))
     return np.polysub(loop, (1.0 - a) * np.array([w_new, w_old]))
 
 
@@ -518,9 +552,18 @@ def is_stable_jury(coeffs) -> bool:
     return True
 
 
-def spectral_radius(f_h: float, f_r: float, delay_s: float, tau: float = 0.05,
-                    gain: float = 1.0, fix: str = "none", *, model: str = "exact",
-                    alpha: float = 1.0, planner_offset_s: float = 0.0) -> float:
+def spectral_radius(
+    f_h: float,
+    f_r: float,
+    delay_s: float,
+    tau: float = 0.05,
+    gain: float = 1.0,
+    fix: str = "none",
+    *,
+    model: str = "exact",
+    alpha: float = 1.0,
+    planner_offset_s: float = 0.0,
+) -> float:
     """Largest pole modulus per robot period (< 1: stable, > 1: growing oscillation).
 
     Args:
@@ -529,12 +572,14 @@ def spectral_radius(f_h: float, f_r: float, delay_s: float, tau: float = 0.05,
             :func:`characteristic_polynomial`).
     """
     if model == "exact":
-        phi, _, n_robot = lifted_monodromy(f_h, f_r, delay_s, tau, gain, fix, alpha=alpha,
-                                           planner_offset_s=planner_offset_s)
+        phi, _, n_robot = lifted_monodromy(
+            f_h, f_r, delay_s, tau, gain, fix, alpha=alpha, planner_offset_s=planner_offset_s
+        )
         return float(np.max(np.abs(np.linalg.eigvals(phi)))) ** (1.0 / n_robot)
     if model == "polynomial":
-        coeffs = characteristic_polynomial(f_h, f_r, delay_s, tau, gain, fix, alpha=alpha,
-                                           planner_offset_s=planner_offset_s)
+        coeffs = characteristic_polynomial(
+            f_h, f_r, delay_s, tau, gain, fix, alpha=alpha, planner_offset_s=planner_offset_s
+        )
         roots = np.roots(coeffs)
         return float(np.max(np.abs(roots))) if roots.size else 0.0
     raise ConfigurationError(f"model must be 'exact' or 'polynomial', got {model!r}")
@@ -595,9 +640,17 @@ def _first_unstable_scan(f_r, delay_s, tau, gain, f_h_step, f_h_max):
     return math.inf
 
 
-def stability_boundary(f_r_values, delay_s: float, tau: float = 0.05, gain: float = 1.0,
-                       fix: str = "none", *, model: str = "averaged", f_h_step: float = 1.0,
-                       f_h_max: float | None = None) -> np.ndarray:
+def stability_boundary(
+    f_r_values,
+    delay_s: float,
+    tau: float = 0.05,
+    gain: float = 1.0,
+    fix: str = "none",
+    *,
+    model: str = "averaged",
+    f_h_step: float = 1.0,
+    f_h_max: float | None = None,
+) -> np.ndarray:
     """Largest haptic rate f_h [Hz] for which the loop is stable, for each robot rate.
 
     - "none", ``model="averaged"``: ``K_max f_r / g``, with ``K_max`` the gain margin of
@@ -657,10 +710,22 @@ def _servo2_flow(x: dict, dt: float, omega: float) -> None:
     x["v"] = e * (-omega * omega * dt * dq + (1.0 - omega * dt) * v)
 
 
-def diagram_monodromy(f_p: float, f_r: float, command_delay_s: float, feedback_delay_s: float,
-                      guard_latency_s: float, omega: float = SERVO_BANDWIDTH_RAD_S, gain: float = 1.0,
-                      joint_feedback: str = "measured", *, alpha: float = 0.5, follow: bool = True,
-                      feedforward: bool = True, link_latency: bool = True, max_events: int = 200_000):
+def diagram_monodromy(
+    f_p: float,
+    f_r: float,
+    command_delay_s: float,
+    feedback_delay_s: float,
+    guard_latency_s: float,
+    omega: float = SERVO_BANDWIDTH_RAD_S,
+    gain: float = 1.0,
+    joint_feedback: str = "measured",
+    *,
+    alpha: float = 0.5,
+    follow: bool = True,
+    feedforward: bool = True,
+    link_latency: bool = True,
+    max_events: int = 200_000,
+):
     """The exact linear one-period map of one joint of the *diagram's* loop (target 0, no clamps).
 
     What :func:`lifted_monodromy` leaves out, each of which can be switched off to see its share:
@@ -678,7 +743,8 @@ def diagram_monodromy(f_p: float, f_r: float, command_delay_s: float, feedback_d
 
     The planner ticks at ``f_p`` [Hz]: "measured" ``c <- c - g y``, "own_command"
     ``c <- (1 - g - alpha/f_p) c + (alpha/f_p) y``, "measured_step" ``c <- (1 - g) y`` (the
-    literal reading: measured angles + step; at ``g = 1`` the command is the target, no loop); the robot ticks at ``f_r`` (commands and
+    literal reading: measured angles + step; at ``g = 1`` the command is the target, no loop); the robot ticks at
+    ``f_r`` (commands and
     measurements); each link delays by its delay [s] (a zero delay still never delivers in the
     tick it sent). The state is ``q, v, s, v_ff, c``, the link ends' held values and the packets
     in flight at the start of the hyperperiod ``P = lcm(1/f_p, 1/f_r)``.
@@ -691,22 +757,27 @@ def diagram_monodromy(f_p: float, f_r: float, command_delay_s: float, feedback_d
     gain = _check_gain(gain)
     omega = positive_finite(omega, "omega")
     if joint_feedback not in ("measured", "own_command", "measured_step"):
-        raise ConfigurationError("joint_feedback must be 'measured', 'own_command' or 'measured_step', "
-                                 f"got {joint_feedback!r}")
+        raise ConfigurationError(
+            f"joint_feedback must be 'measured', 'own_command' or 'measured_step', got {joint_feedback!r}"
+        )
     nonnegative_finite(alpha, "alpha")
     T_p = 1 / Fraction(positive_finite(f_p, "f_p")).limit_denominator(_RATE_DENOMINATOR)
     T_r = 1 / Fraction(positive_finite(f_r, "f_r")).limit_denominator(_RATE_DENOMINATOR)
     if not 0.0 <= nonnegative_finite(guard_latency_s, "guard_latency_s") <= float(T_r) + 1e-12:
         raise ConfigurationError(f"guard_latency_s must be in [0, 1/f_r], got {guard_latency_s!r}")
     # A zero delay still delivers one tick later: an infinitesimal transport time.
-    d_c, d_f = (Fraction(nonnegative_finite(d, name)).limit_denominator(_TIME_DENOMINATOR) or Fraction(1, 10**6)
-                for d, name in ((command_delay_s, "command_delay_s"), (feedback_delay_s, "feedback_delay_s")))
+    d_c, d_f = (
+        Fraction(nonnegative_finite(d, name)).limit_denominator(_TIME_DENOMINATOR) or Fraction(1, 10**6)
+        for d, name in ((command_delay_s, "command_delay_s"), (feedback_delay_s, "feedback_delay_s"))
+    )
     guard = Fraction(guard_latency_s).limit_denominator(_TIME_DENOMINATOR) % T_r
     period = _common_period(T_p, T_r)
     n_robot, n_plan = int(period / T_r), int(period / T_p)
     if n_plan + 4 * n_robot > max_events:
-        raise ConfigurationError(f"the hyperperiod {float(period)!r} s holds more than max_events={max_events} "
-                                 "events; use rates with a larger common divisor")
+        raise ConfigurationError(
+            f"the hyperperiod {float(period)!r} s holds more than max_events={max_events} "
+            "events; use rates with a larger common divisor"
+        )
     # Sends (kind, index, time) whose packets arrive in [0, P); the ones sent before 0 are state.
     sends = [("c", k, k * T_p) for k in range(-math.ceil(d_c / T_p) - 1, n_plan)]
     sends += [("y", m, m * T_r) for m in range(-math.ceil(d_f / T_r) - 1, n_robot)]
@@ -768,9 +839,17 @@ def diagram_spectral_radius(*args, **kwargs) -> float:
     return float(np.max(np.abs(np.linalg.eigvals(phi)))) ** (1.0 / n_robot)
 
 
-def diagram_boundary_hz(f_r: float, command_delay_s: float, feedback_delay_s: float, guard_latency_s: float,
-                        omega: float = SERVO_BANDWIDTH_RAD_S, gain: float = 1.0, *, f_p_values=None,
-                        **switches) -> float:
+def diagram_boundary_hz(
+    f_r: float,
+    command_delay_s: float,
+    feedback_delay_s: float,
+    guard_latency_s: float,
+    omega: float = SERVO_BANDWIDTH_RAD_S,
+    gain: float = 1.0,
+    *,
+    f_p_values=None,
+    **switches,
+) -> float:
     """The largest planner rate [Hz] of ``f_p_values`` (default 1, 2, ..., 2 f_r) below which every
     one is stable in :func:`diagram_monodromy` (measured wiring; marginal counts as unstable);
     0 if the slowest is not, ``inf`` if none fails. ``switches``: its ``follow``,
@@ -778,8 +857,12 @@ def diagram_boundary_hz(f_r: float, command_delay_s: float, feedback_delay_s: fl
     values = np.arange(1.0, 2.0 * f_r + 1.0) if f_p_values is None else np.sort(np.asarray(f_p_values, float))
     last = 0.0
     for f_p in values:
-        if diagram_spectral_radius(f_p, f_r, command_delay_s, feedback_delay_s, guard_latency_s, omega, gain,
-                                   **switches) >= 1.0 - 1e-9:
+        if (
+            diagram_spectral_radius(
+                f_p, f_r, command_delay_s, feedback_delay_s, guard_latency_s, omega, gain, **switches
+            )
+            >= 1.0 - 1e-9
+        ):
             return last
         last = float(f_p)
     return math.inf
@@ -803,12 +886,18 @@ def diagram_loop_arguments(scenario: Scenario) -> dict:
     """The :func:`diagram_monodromy` arguments of a scenario's first arm loop (its rates, link delays,
     guard latency and servo bandwidth; own-command wirings with their correction rate; the link ends'
     latency off for ``planner.link_phase: same_tick``, read-compute-send)."""
-    return dict(f_p=scenario.planner_rate_hz, f_r=scenario.robot.command_rate_hz,
-                command_delay_s=scenario.command_link.delay_s, feedback_delay_s=scenario.feedback_link.delay_s,
-                guard_latency_s=safety_latency_s(scenario.robot, scenario.plant.time_step),
-                omega=scenario.robot.servo_bandwidth_rad_s, gain=1.0,
-                joint_feedback=scenario.planner.joint_feedback, alpha=scenario.planner.correction_rate,
-                link_latency=scenario.planner.link_phase == "tick")
+    return dict(
+        f_p=scenario.planner_rate_hz,
+        f_r=scenario.robot.command_rate_hz,
+        command_delay_s=scenario.command_link.delay_s,
+        feedback_delay_s=scenario.feedback_link.delay_s,
+        guard_latency_s=safety_latency_s(scenario.robot, scenario.plant.time_step),
+        omega=scenario.robot.servo_bandwidth_rad_s,
+        gain=1.0,
+        joint_feedback=scenario.planner.joint_feedback,
+        alpha=scenario.planner.correction_rate,
+        link_latency=scenario.planner.link_phase == "tick",
+    )
 
 
 def diagram_stable(scenario: Scenario) -> bool:
@@ -832,8 +921,12 @@ def analytic_loop_delay_s(scenario: Scenario) -> float:
     one plant step after the link delivers it, :func:`drake_baxter.stations.timing.safety_latency_s`),
     plus an infinitesimal latency (the links never deliver at the sending tick).
     """
-    return (scenario.command_link.delay_s + scenario.feedback_link.delay_s
-            + safety_latency_s(scenario.robot, scenario.plant.time_step) + _SAME_TICK_LATENCY_S)
+    return (
+        scenario.command_link.delay_s
+        + scenario.feedback_link.delay_s
+        + safety_latency_s(scenario.robot, scenario.plant.time_step)
+        + _SAME_TICK_LATENCY_S
+    )
 
 
 def first_order_boundary_hz(robot_hz: float, loop_delay_s: float, tau: float) -> float:
@@ -862,14 +955,16 @@ def second_order_gain_margin(delay_s: float, omega: float = SERVO_BANDWIDTH_RAD_
     return w * (1.0 + (w / omega) ** 2)
 
 
-def second_order_boundary_hz(robot_hz: float, loop_delay_s: float, omega: float = SERVO_BANDWIDTH_RAD_S,
-                             gain: float = 1.0) -> float:
+def second_order_boundary_hz(
+    robot_hz: float, loop_delay_s: float, omega: float = SERVO_BANDWIDTH_RAD_S, gain: float = 1.0
+) -> float:
     """The planner rate f_p [Hz] below which the measured wiring is stable, second-order servo model.
 
     Dead time ``loop_delay_s + T_r / 2 + T_p / 2`` (the two zero-order holds count half a
     period each), integrator gain ``gain * f_p``; solved for the f_p at which the gain
     equals :func:`second_order_gain_margin` (bisection: the margin falls as f_p grows).
     """
+
     def surplus(f_p):
         return second_order_gain_margin(loop_delay_s + 0.5 / robot_hz + 0.5 / f_p, omega) - gain * f_p
 
@@ -892,9 +987,16 @@ def analytic_stable(scenario: Scenario, tau: float) -> bool:
     if scenario.planner.joint_feedback == "measured_step":
         return True
     own = scenario.planner.joint_feedback == "own_command"
-    radius = spectral_radius(scenario.planner_rate_hz, scenario.robot.command_rate_hz,
-                             analytic_loop_delay_s(scenario), tau, 1.0, "own_command" if own else "none",
-                             model="exact", alpha=scenario.planner.correction_rate)
+    radius = spectral_radius(
+        scenario.planner_rate_hz,
+        scenario.robot.command_rate_hz,
+        analytic_loop_delay_s(scenario),
+        tau,
+        1.0,
+        "own_command" if own else "none",
+        model="exact",
+        alpha=scenario.planner.correction_rate,
+    )
     return radius < 1.0 - 1e-9
 
 
@@ -908,6 +1010,6 @@ def servo2_stable(scenario: Scenario) -> bool:
     """
     if scenario.planner.joint_feedback in ("own_command", "measured_step"):
         return True
-    return scenario.planner_rate_hz < second_order_boundary_hz(scenario.robot.command_rate_hz,
-                                                                analytic_loop_delay_s(scenario),
-                                                                scenario.robot.servo_bandwidth_rad_s)
+    return scenario.planner_rate_hz < second_order_boundary_hz(
+        scenario.robot.command_rate_hz, analytic_loop_delay_s(scenario), scenario.robot.servo_bandwidth_rad_s
+    )

@@ -36,15 +36,14 @@ def commanded_path(log: ArmLog, control_frame: str) -> np.ndarray:
     return log.p_ee[0] + np.cumsum(v * dt[:, None], axis=0)
 
 
-def tracking_lag(t: np.ndarray, p_commanded: np.ndarray, p_measured: np.ndarray,
-                 max_lag_s: float = 1.0) -> float:
+def tracking_lag(t: np.ndarray, p_commanded: np.ndarray, p_measured: np.ndarray, max_lag_s: float = 1.0) -> float:
     """The time shift [s] that best aligns the measured path with the commanded one (least squares)."""
     dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.0
     if dt <= 0 or np.ptp(p_commanded, axis=0).max() < 1e-6:
         return 0.0
     best, best_cost = 0, np.inf
     for shift in range(0, min(int(max_lag_s / dt), len(t) - 2) + 1):
-        cost = np.mean(np.sum((p_measured[shift:] - p_commanded[:len(t) - shift]) ** 2, axis=1))
+        cost = np.mean(np.sum((p_measured[shift:] - p_commanded[: len(t) - shift]) ** 2, axis=1))
         if cost < best_cost:
             best, best_cost = shift, cost
     return best * dt
@@ -62,13 +61,16 @@ def summarize_arm(side: str, log: ArmLog, scenario: Scenario) -> dict:
     past = (q < limits.lower) | (q > limits.upper)
     contact = log.signals["contact"][:, 0] > 0.5
     w = np.array([manipulability(arm.jacobian(qi)) for qi in q[:: max(1, len(q) // 400)]])
-    rejected = (log.signals["haptic_rejected"][-1, 0] + log.signals["planner_rejected"][-1, 0]
-                + log.signals["safety_rejected"][-1, 0])
+    rejected = (
+        log.signals["haptic_rejected"][-1, 0]
+        + log.signals["planner_rejected"][-1, 0]
+        + log.signals["safety_rejected"][-1, 0]
+    )
     oscillation = oscillation_metrics(log.t, qdot)
     command = log.signals["desired_state"][:, :7]
     return {
         "max_tracking_error_m": float(held.max()),
-        "rms_tracking_error_m": float(np.sqrt(np.mean(held ** 2))),
+        "rms_tracking_error_m": float(np.sqrt(np.mean(held**2))),
         "final_position_error_m": float(error[-1]),
         "lag_s": tracking_lag(log.t, p_cmd, log.p_ee),
         "limit_violations": int(past.any(axis=1).sum()),
@@ -96,21 +98,31 @@ def safety_metrics(log: ArmLog, scenario: Scenario) -> dict:
     torque."""
     limits = spec.arm_limits()
     over = np.abs(log.qdot) > limits.velocity
-    metrics = {"speed_limit_excess_samples": int(over.any(axis=1).sum()),
-               "max_speed_excess_ratio": float(max(0.0, np.max(np.abs(log.qdot) / limits.velocity) - 1.0))}
+    metrics = {
+        "speed_limit_excess_samples": int(over.any(axis=1).sum()),
+        "max_speed_excess_ratio": float(max(0.0, np.max(np.abs(log.qdot) / limits.velocity) - 1.0)),
+    }
     state = log.signals.get("avoidance_state")
     if state is not None and len(state):
         held = state[:, 0] > 0.5
         finite = state[state[:, 2] < NOT_MEASURED_M, 2]
-        metrics.update({"self_collision_holds": int(np.count_nonzero(held[1:] & ~held[:-1]) + int(held[0])),
-                        "self_collision_held_s": float(held.sum() / scenario.log_rate_hz),
-                        "self_collision_min_distance_m": float(finite.min()) if finite.size else None,
-                        "self_contacts": int(state[-1, 4])})
+        metrics.update(
+            {
+                "self_collision_holds": int(np.count_nonzero(held[1:] & ~held[:-1]) + int(held[0])),
+                "self_collision_held_s": float(held.sum() / scenario.log_rate_hz),
+                "self_collision_min_distance_m": float(finite.min()) if finite.size else None,
+                "self_contacts": int(state[-1, 4]),
+            }
+        )
     detection, torque = log.signals.get("collision_detection_state"), log.signals.get("external_torque")
     if detection is not None and len(detection):  # contact safety (zeros when it is off)
-        metrics.update({"impacts": int(detection[-1, 1]),
-                        "impact_held_s": float((detection[:, 0] > 0.5).sum() / scenario.log_rate_hz),
-                        "peak_impact_ratio": float(detection[:, 3].max())})
+        metrics.update(
+            {
+                "impacts": int(detection[-1, 1]),
+                "impact_held_s": float((detection[:, 0] > 0.5).sum() / scenario.log_rate_hz),
+                "peak_impact_ratio": float(detection[:, 3].max()),
+            }
+        )
     if torque is not None and len(torque):
         metrics["max_external_torque_Nm"] = np.abs(torque).max(axis=0).tolist()
     return metrics

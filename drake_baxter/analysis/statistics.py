@@ -14,8 +14,15 @@ import numpy as np
 
 from drake_baxter.errors import ConfigurationError
 
-__all__ = ["f_sf", "mean_and_standard_error", "one_way_anova", "regularized_beta", "student_t_sf", "student_t_test",
-           "welch_t_test"]
+__all__ = [
+    "f_sf",
+    "mean_and_standard_error",
+    "one_way_anova",
+    "regularized_beta",
+    "student_t_sf",
+    "student_t_test",
+    "welch_t_test",
+]
 
 _EPS, _TINY, _MAX_TERMS = 1e-15, 1e-300, 500
 
@@ -26,8 +33,10 @@ def _beta_fraction(x: float, a: float, b: float) -> float:
     d = 1.0 / (d if abs(d) > _TINY else _TINY)
     h = d
     for m in range(1, _MAX_TERMS):
-        for numerator in (m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
-                          -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1))):
+        for numerator in (
+            m * (b - m) * x / ((a + 2 * m - 1) * (a + 2 * m)),
+            -(a + m) * (a + b + m) * x / ((a + 2 * m) * (a + 2 * m + 1)),
+        ):
             d = 1.0 + numerator * d
             d = 1.0 / (d if abs(d) > _TINY else _TINY)
             c = 1.0 + numerator / c
@@ -77,8 +86,11 @@ def welch_t_test(a, b) -> dict:
     va, vb = a.var(ddof=1) / a.size, b.var(ddof=1) / b.size
     diff = float(a.mean() - b.mean())
     if va + vb == 0.0:
-        return {"t": math.copysign(math.inf, diff) if diff else 0.0, "df": float(a.size + b.size - 2),
-                "p": 1.0 if diff == 0 else 0.0}
+        return {
+            "t": math.copysign(math.inf, diff) if diff else 0.0,
+            "df": float(a.size + b.size - 2),
+            "p": 1.0 if diff == 0 else 0.0,
+        }
     t = diff / math.sqrt(va + vb)
     df = (va + vb) ** 2 / (va**2 / (a.size - 1) + vb**2 / (b.size - 1))
     return {"t": t, "df": df, "p": min(1.0, 2.0 * student_t_sf(abs(t), df))}
@@ -116,5 +128,8 @@ def mean_and_standard_error(values) -> dict:
     """{"mean", "se", "n"} of the finite values: the standard error of the mean is s / sqrt(n) with the
     sample standard deviation s (ddof 1), as the thesis's error bars (6.3); None where n is too small."""
     x = np.asarray([v for v in values if v is not None and math.isfinite(v)], dtype=float)
-    return {"mean": float(x.mean()) if x.size else None,
-            "se": float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else None, "n": int(x.size)}
+    return {
+        "mean": float(x.mean()) if x.size else None,
+        "se": float(x.std(ddof=1) / math.sqrt(x.size)) if x.size > 1 else None,
+        "n": int(x.size),
+    }

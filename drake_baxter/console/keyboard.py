@@ -26,8 +26,7 @@ from drake_baxter.devices.meshcat_input import KEY_MAPS, STOP_BUTTON, SWITCH_BUT
 from drake_baxter.devices.stylus import OMNI_WORKSPACE_HALF_EXTENTS_M
 from drake_baxter.robot.baxter_spec import HEAD_PAN_LIMITS
 
-__all__ = ["HEAD_KEYS", "HEAD_PAN_STEP_RAD", "ConsoleKeyboard", "ConsoleKeys", "HeadPan",
-           "known_codes"]
+__all__ = ["HEAD_KEYS", "HEAD_PAN_STEP_RAD", "ConsoleKeyboard", "ConsoleKeys", "HeadPan", "known_codes"]
 
 #: Head pan keys: (left, right). The head turns left (+pan) on ArrowLeft.
 HEAD_KEYS = ("ArrowLeft", "ArrowRight")

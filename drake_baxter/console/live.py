@@ -23,7 +23,6 @@ def scenario_with_cameras(scenario):
     """``scenario`` with its cameras, or with the three at their defaults if it lists none (validated)."""
     import copy
 
-
     if scenario.cameras:
         return scenario
     scenario = copy.deepcopy(scenario)
@@ -34,8 +33,18 @@ def scenario_with_cameras(scenario):
 class LiveConsole:
     """The console for ``halves`` (keyboard halves in device order) over ``cameras`` (CameraConfigs)."""
 
-    def __init__(self, cameras, sides, halves, *, meshcat_url: str, host: str = "127.0.0.1", port: int = 0,
-                 mounts=(), every_frame: bool = False):
+    def __init__(
+        self,
+        cameras,
+        sides,
+        halves,
+        *,
+        meshcat_url: str,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        mounts=(),
+        every_frame: bool = False,
+    ):
         self.cameras, self.sides, self.halves = list(cameras), list(sides), list(halves)
         #: Render every camera frame (``teleop --console-every-frame``), not only those a page will see.
         self.every_frame = bool(every_frame)
@@ -43,12 +52,18 @@ class LiveConsole:
         self.head = HeadPan()
         self.stop_requested = False
         self.switch_presses = 0
-        hello = {"cameras": [{"name": c.name, "width": c.width, "height": c.height} for c in self.cameras],
-                 "sides": self.sides, "halves": self.halves, "meshcat_url": meshcat_url,
-                 # No halves (task --console: the simulated operator drives): only the head and stop keys act.
-                 "key_codes": sorted(known_codes() if self.halves else {*HEAD_KEYS, STOP_BUTTON[1]}),
-                 "key_map": {half: KEY_MAPS[half] for half in self.halves},
-                 "head_keys": list(HEAD_KEYS), "stop_key": STOP_BUTTON[1], "switch_key": SWITCH_BUTTON[1]}
+        hello = {
+            "cameras": [{"name": c.name, "width": c.width, "height": c.height} for c in self.cameras],
+            "sides": self.sides,
+            "halves": self.halves,
+            "meshcat_url": meshcat_url,
+            # No halves (task --console: the simulated operator drives): only the head and stop keys act.
+            "key_codes": sorted(known_codes() if self.halves else {*HEAD_KEYS, STOP_BUTTON[1]}),
+            "key_map": {half: KEY_MAPS[half] for half in self.halves},
+            "head_keys": list(HEAD_KEYS),
+            "stop_key": STOP_BUTTON[1],
+            "switch_key": SWITCH_BUTTON[1],
+        }
         self.server = ConsoleServer(self.keys, hello, host=host, port=port, mounts=mounts)
         self.keys.on_ack = self.server.ack
         self._commanded = None
@@ -71,8 +86,10 @@ class LiveConsole:
     def add_to(self, builder, stations) -> None:
         """The tap, at the fastest camera's rate, reading the robot's and the operator's ports."""
         rate = max(c.rate_hz for c in self.cameras)
-        tap = builder.AddNamedSystem("console_tap", ConsoleTap(
-            {c.name: (c.width, c.height) for c in self.cameras}, self.sides, rate, self.server.offer))
+        tap = builder.AddNamedSystem(
+            "console_tap",
+            ConsoleTap({c.name: (c.width, c.height) for c in self.cameras}, self.sides, rate, self.server.offer),
+        )
         robot, operator = stations["robot"], stations["operator"]
         for c in self.cameras:
             builder.Connect(robot.GetOutputPort(f"camera.{c.name}.rgb"), tap.GetInputPort(f"camera.{c.name}.rgb"))

@@ -14,8 +14,17 @@ import struct
 
 from drake_baxter.errors import DrakeBaxterError
 
-__all__ = ["FRAME_HEADER", "FRAME_MAGIC", "MAX_PAGE_MESSAGE_BYTES", "ConsoleInputError", "KeyEvent",
-           "pack_frame", "parse_page_message", "status_message", "unpack_frame_header"]
+__all__ = [
+    "FRAME_HEADER",
+    "FRAME_MAGIC",
+    "MAX_PAGE_MESSAGE_BYTES",
+    "ConsoleInputError",
+    "KeyEvent",
+    "pack_frame",
+    "parse_page_message",
+    "status_message",
+    "unpack_frame_header",
+]
 
 #: Binary frame: magic b"BXF1", camera index (u8), 3 pad bytes, width, height (u16), simulated time of
 #: the render [s] (f64), wall time of the render [epoch ms] (f64), JPEG length (u32); little-endian.
@@ -52,10 +61,18 @@ def unpack_frame_header(message: bytes) -> dict:
         raise ConsoleInputError(f"frame of {len(message)} bytes: shorter than its {FRAME_HEADER.size}-byte header")
     magic, index, width, height, sim_t, epoch_ms, length = FRAME_HEADER.unpack_from(message)
     if magic != FRAME_MAGIC or length != len(message) - FRAME_HEADER.size:
-        raise ConsoleInputError(f"frame header {magic!r} with length {length}: not a console frame of "
-                                f"{len(message) - FRAME_HEADER.size} JPEG bytes")
-    return {"camera": index, "width": width, "height": height, "sim_t": sim_t, "render_epoch_ms": epoch_ms,
-            "jpeg_bytes": length}
+        raise ConsoleInputError(
+            f"frame header {magic!r} with length {length}: not a console frame of "
+            f"{len(message) - FRAME_HEADER.size} JPEG bytes"
+        )
+    return {
+        "camera": index,
+        "width": width,
+        "height": height,
+        "sim_t": sim_t,
+        "render_epoch_ms": epoch_ms,
+        "jpeg_bytes": length,
+    }
 
 
 def parse_page_message(text, known_codes) -> KeyEvent:
@@ -70,7 +87,7 @@ def parse_page_message(text, known_codes) -> KeyEvent:
     except ValueError as error:
         raise ConsoleInputError(f"not JSON ({error.msg} at character {error.pos})") from None
     if not isinstance(message, dict) or message.get("type") != "key":
-        raise ConsoleInputError("not a key message: expected {\"type\": \"key\", \"code\": ..., \"t\": ...}")
+        raise ConsoleInputError('not a key message: expected {"type": "key", "code": ..., "t": ...}')
     code, page_ms = message.get("code"), message.get("t")
     if not isinstance(code, str) or code not in known_codes:
         raise ConsoleInputError(f"unknown key code {str(code)[:40]!r}")
@@ -87,10 +104,24 @@ def _finite(x: float) -> float | None:
 
 def status_message(sim_t: float, rate: float, behind: bool, arms: dict, head_pan_rad: float, rejected: int) -> str:
     """The ``status`` JSON: ``arms`` is side -> dict(distance_m, ir_fraction, force_W (3,), clutch, gripper)."""
-    return json.dumps({
-        "type": "status", "sim_t": _finite(sim_t), "realtime_rate": _finite(rate), "behind": bool(behind),
-        "head_pan_rad": _finite(head_pan_rad), "rejected": int(rejected),
-        "arms": {side: {"distance_m": _finite(arm["distance_m"]), "ir_fraction": _finite(arm["ir_fraction"]),
-                        "force_W": [_finite(f) for f in arm["force_W"]], "clutch": bool(arm["clutch"]),
-                        "gripper": bool(arm["gripper"])} for side, arm in arms.items()},
-    }, allow_nan=False)
+    return json.dumps(
+        {
+            "type": "status",
+            "sim_t": _finite(sim_t),
+            "realtime_rate": _finite(rate),
+            "behind": bool(behind),
+            "head_pan_rad": _finite(head_pan_rad),
+            "rejected": int(rejected),
+            "arms": {
+                side: {
+                    "distance_m": _finite(arm["distance_m"]),
+                    "ir_fraction": _finite(arm["ir_fraction"]),
+                    "force_W": [_finite(f) for f in arm["force_W"]],
+                    "clutch": bool(arm["clutch"]),
+                    "gripper": bool(arm["gripper"]),
+                }
+                for side, arm in arms.items()
+            },
+        },
+        allow_nan=False,
+    )

@@ -97,8 +97,9 @@ class ConsoleServer:
 
     def ack(self, page_ms: float, code: str) -> None:
         """A key press the diagram has read: echoed to the pages at once (not behind the frames)."""
-        self._call(lambda: self._loop.create_task(self._send_text(json.dumps(
-            {"type": "ack", "code": code, "t": page_ms}))))
+        self._call(
+            lambda: self._loop.create_task(self._send_text(json.dumps({"type": "ack", "code": code, "t": page_ms})))
+        )
 
     def _call(self, function) -> None:
         if self._loop is not None and not self._loop.is_closed():
@@ -113,8 +114,9 @@ class ConsoleServer:
         threading.Thread(target=self._serve, name="console-server", daemon=True).start()
         self._ready.wait(30.0)
         if self._error is not None:
-            raise ConfigurationError(f"the console cannot listen on {self._host}:{self._port} ({self._error}); "
-                                     "pick another --console-port") from None
+            raise ConfigurationError(
+                f"the console cannot listen on {self._host}:{self._port} ({self._error}); pick another --console-port"
+            ) from None
         return self.url
 
     def stop(self) -> None:
@@ -159,6 +161,7 @@ class ConsoleServer:
 
         async def handler(request):
             return web.Response(body=body, content_type=content_type, headers={"Cache-Control": "no-store"})
+
         return handler
 
     # --- the websocket ------------------------------------------------------------------------------
@@ -220,8 +223,9 @@ class ConsoleServer:
             sim_t, epoch_ms, frames, arms = latest
             self._sending = True
             try:
-                await self._send_text(status_message(sim_t, run["rate"], run["behind"], arms, run["head_pan_rad"],
-                                                     self.rejected))
+                await self._send_text(
+                    status_message(sim_t, run["rate"], run["behind"], arms, run["head_pan_rad"], self.rejected)
+                )
                 for index, rgb in frames:
                     last = self._last_sent.get(index)
                     if last is not None and last.shape == rgb.shape and np.array_equal(last, rgb):

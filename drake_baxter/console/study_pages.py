@@ -33,8 +33,15 @@ from aiohttp import WSMsgType, web
 
 from drake_baxter.console.messages import ConsoleInputError
 
-__all__ = ["MAX_STRING_CHARS", "MAX_STUDY_MESSAGE_BYTES", "START_KEY", "STUDY_FIELDS", "StudyChannel",
-           "StudyInputError", "parse_study_message"]
+__all__ = [
+    "MAX_STRING_CHARS",
+    "MAX_STUDY_MESSAGE_BYTES",
+    "START_KEY",
+    "STUDY_FIELDS",
+    "StudyChannel",
+    "StudyInputError",
+    "parse_study_message",
+]
 
 #: A survey of a few dozen questions fits; anything longer is refused unread [characters].
 MAX_STUDY_MESSAGE_BYTES = 4096
@@ -44,8 +51,13 @@ MAX_STRING_CHARS = 64
 #: console's Stop key (Escape) or the page's button.
 START_KEY = "Enter"
 #: Each message type's fields besides "type".
-STUDY_FIELDS = {"form": ("experience", "hours"), "start": (), "give_up": (), "score": ("index", "value"),
-                "survey": ("answers",)}
+STUDY_FIELDS = {
+    "form": ("experience", "hours"),
+    "start": (),
+    "give_up": (),
+    "score": ("index", "value"),
+    "survey": ("answers",),
+}
 #: The most hours a form may claim (a working life at the system) [h].
 MAX_HOURS = 1e5
 
@@ -83,22 +95,26 @@ def parse_study_message(text, protocol, experience_choices) -> dict:
         raise StudyInputError(f"not JSON ({error.msg} at character {error.pos})") from None
     if not isinstance(message, dict) or message.get("type") not in STUDY_FIELDS:
         kind = message.get("type") if isinstance(message, dict) else None
-        raise StudyInputError(f"message type {str(kind)[:MAX_STRING_CHARS]!r}: must be one of "
-                              f"{', '.join(STUDY_FIELDS)}")
+        raise StudyInputError(
+            f"message type {str(kind)[:MAX_STRING_CHARS]!r}: must be one of {', '.join(STUDY_FIELDS)}"
+        )
     kind = message["type"]
     _short_strings(message, kind)
     fields = STUDY_FIELDS[kind]
     for key in message:
         if key != "type" and key not in fields:
             extra = " (no names are stored)" if "name" in key.lower() else ""
-            raise StudyInputError(f"{kind}: unknown field {key!r}{extra}; its fields are "
-                                  f"{', '.join(fields) or 'none'}")
+            raise StudyInputError(f"{kind}: unknown field {key!r}{extra}; its fields are {', '.join(fields) or 'none'}")
     if kind == "form":
         experience, hours = message.get("experience"), message.get("hours")
         if experience not in experience_choices:
             raise StudyInputError(f"form experience {experience!r}: must be one of {', '.join(experience_choices)}")
-        if hours is not None and (isinstance(hours, bool) or not isinstance(hours, (int, float))
-                                  or not math.isfinite(hours) or not 0 <= hours <= MAX_HOURS):
+        if hours is not None and (
+            isinstance(hours, bool)
+            or not isinstance(hours, (int, float))
+            or not math.isfinite(hours)
+            or not 0 <= hours <= MAX_HOURS
+        ):
             raise StudyInputError(f"form hours {hours!r}: must be a number of hours from 0 to {MAX_HOURS:g}, or empty")
     elif kind == "score":
         _whole(message.get("index"), 0, 10_000, "score index")
@@ -154,6 +170,7 @@ class StudyChannel:
 
         async def get_script(request):
             return web.Response(body=script, content_type="application/javascript", headers=headers)
+
         app.router.add_get("/study", get_page)
         app.router.add_get("/study.js", get_script)
         app.router.add_get("/study/ws", self._websocket)

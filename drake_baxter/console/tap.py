@@ -3,7 +3,8 @@
 A periodic publish at ``rate_hz`` (the cameras' frame rate) reads each camera's last frame
 (``camera.{name}.rgb`` inputs, ImageRgba8U) and per arm the wrist IR range sensor's reading [m]
 (``{side}.ir_range``: +inf no return, -inf too close), the force [N, world], the clutch and the
-gripper, and hands them to ``sink(sim_t, epoch_ms, frames, arms)``: a copy of each frame (RGB, height x width x 3 uint8) and the arms' readings. The sink must not
+gripper, and hands them to ``sink(sim_t, epoch_ms, frames, arms)``: a copy of each frame (RGB, height x width x 3
+uint8) and the arms' readings. The sink must not
 block (the console's server keeps the latest and drops the older: latest wins); JPEG encoding
 happens on the server's thread, not in the simulation.
 """
@@ -30,11 +31,17 @@ class ConsoleTap(LeafSystem):
     def __init__(self, cameras: dict[str, tuple[int, int]], sides, rate_hz: float, sink):
         super().__init__()
         self._sink, self._sides = sink, list(sides)
-        self._cameras = [(name, self.DeclareAbstractInputPort(f"camera.{name}.rgb", AbstractValue.Make(
-            ImageRgba8U(width, height)))) for name, (width, height) in cameras.items()]
-        self._arms = {side: {name: self.DeclareVectorInputPort(f"{side}.{name}", size)
-                             for name, size in (("ir_range", 1), ("force_W", 3), ("clutch", 1), ("gripper", 1))}
-                      for side in self._sides}
+        self._cameras = [
+            (name, self.DeclareAbstractInputPort(f"camera.{name}.rgb", AbstractValue.Make(ImageRgba8U(width, height))))
+            for name, (width, height) in cameras.items()
+        ]
+        self._arms = {
+            side: {
+                name: self.DeclareVectorInputPort(f"{side}.{name}", size)
+                for name, size in (("ir_range", 1), ("force_W", 3), ("clutch", 1), ("gripper", 1))
+            }
+            for side in self._sides
+        }
         period = 1.0 / positive_finite(rate_hz, "console rate_hz")
         self.DeclarePeriodicPublishEvent(period, 0.0, self._publish)
 
@@ -43,8 +50,11 @@ class ConsoleTap(LeafSystem):
         arms = {}
         for side, ports in self._arms.items():
             distance = float(ports["ir_range"].Eval(context)[0])  # the status's distance_m: null unless finite
-            arms[side] = {"distance_m": distance, "ir_fraction": ir_bar_fraction(distance),
-                          "force_W": np.asarray(ports["force_W"].Eval(context), dtype=float).tolist(),
-                          "clutch": bool(ports["clutch"].Eval(context)[0] > 0.5),
-                          "gripper": bool(ports["gripper"].Eval(context)[0] > 0.5)}
+            arms[side] = {
+                "distance_m": distance,
+                "ir_fraction": ir_bar_fraction(distance),
+                "force_W": np.asarray(ports["force_W"].Eval(context), dtype=float).tolist(),
+                "clutch": bool(ports["clutch"].Eval(context)[0] > 0.5),
+                "gripper": bool(ports["gripper"].Eval(context)[0] > 0.5),
+            }
         self._sink(context.get_time(), 1e3 * time.time(), frames, arms)

@@ -24,8 +24,15 @@ from drake_baxter.devices.live_input import stack_samples
 from drake_baxter.devices.stylus import StylusSample
 from drake_baxter.errors import ConfigurationError
 
-__all__ = ["MODES", "ArmSwitch", "MirroredStylus", "device_count", "mirror_in_device_frame", "mirrored_joint_angles",
-           "styluses_for_mode"]
+__all__ = [
+    "MODES",
+    "ArmSwitch",
+    "MirroredStylus",
+    "device_count",
+    "mirror_in_device_frame",
+    "mirrored_joint_angles",
+    "styluses_for_mode",
+]
 
 MODES = ("independent", "mirror", "coupled", "switch")
 #: The reflection about Baxter's sagittal plane, in the base frame.

@@ -53,8 +53,12 @@ class DeviceReading:
 
 def stack_samples(samples) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Stylus samples as ``sample_many`` returns them: ``(p (n, 3), R (n, 3, 3), button1 (n,), button2 (n,))``."""
-    return (np.array([s.p_DS_D for s in samples]).reshape(-1, 3), np.array([s.R_DS for s in samples]).reshape(-1, 3, 3),
-            np.array([s.button1 for s in samples], dtype=bool), np.array([s.button2 for s in samples], dtype=bool))
+    return (
+        np.array([s.p_DS_D for s in samples]).reshape(-1, 3),
+        np.array([s.R_DS for s in samples]).reshape(-1, 3, 3),
+        np.array([s.button1 for s in samples], dtype=bool),
+        np.array([s.button2 for s in samples], dtype=bool),
+    )
 
 
 def apply_deadzone(value: float, deadzone: float) -> float:
@@ -85,8 +89,11 @@ class VelocityTip:
         ``angular`` (roll, pitch, yaw rates, in [-1, 1]); returns ``(p_DS_D, R_DS)``."""
         dt = 0.0 if self._t is None else max(0.0, t - self._t)
         self._t = t
-        self.p = np.clip(self.p + self.max_speed * dt * np.clip(linear, -1, 1),
-                         -OMNI_WORKSPACE_HALF_EXTENTS_M, OMNI_WORKSPACE_HALF_EXTENTS_M)
+        self.p = np.clip(
+            self.p + self.max_speed * dt * np.clip(linear, -1, 1),
+            -OMNI_WORKSPACE_HALF_EXTENTS_M,
+            OMNI_WORKSPACE_HALF_EXTENTS_M,
+        )
         self.rpy = np.clip(self.rpy + self.max_rate * dt * np.clip(angular, -1, 1), -self.max_angle, self.max_angle)
         return self.p.copy(), RollPitchYaw(self.rpy).ToRotationMatrix().matrix()
 
@@ -179,8 +186,12 @@ class LiveStylus:
             self.switch_presses = reading.switch_presses
             if self._stale:
                 self._stale = False
-                print(f"drake-baxter: {getattr(self.device, 'name', 'input')} reads again at t = {t:.2f} s; "
-                      "press the clutch to move", file=sys.stderr, flush=True)
+                print(
+                    f"drake-baxter: {getattr(self.device, 'name', 'input')} reads again at t = {t:.2f} s; "
+                    "press the clutch to move",
+                    file=sys.stderr,
+                    flush=True,
+                )
             if self._last_sample is None or self._last_sample[0] is not reading:
                 self._last_sample = (reading, StylusSample(pose[0], pose[1], reading.clutch, reading.button2))
             return self._last_sample[1]
@@ -194,6 +205,10 @@ class LiveStylus:
             release = getattr(self.device, "release", None)
             if callable(release):
                 release()
-            print(f"drake-baxter: {getattr(self.device, 'name', 'input')} gave no reading for {since:.2f} s "
-                  f"(t = {t:.2f} s): clutch released, the arm holds", file=sys.stderr, flush=True)
+            print(
+                f"drake-baxter: {getattr(self.device, 'name', 'input')} gave no reading for {since:.2f} s "
+                f"(t = {t:.2f} s): clutch released, the arm holds",
+                file=sys.stderr,
+                flush=True,
+            )
         return StylusSample(self._pose[0], self._pose[1], False, False)

@@ -27,18 +27,41 @@ from pydrake.math import RollPitchYaw
 from drake_baxter.devices.live_input import DeviceReading, VelocityTip, apply_deadzone
 from drake_baxter.devices.stylus import OMNI_WORKSPACE_HALF_EXTENTS_M
 
-__all__ = ["GAMEPAD_MAPS", "KEY_MAPS", "STOP_BUTTON", "SWITCH_BUTTON", "GamepadDevice", "KeyboardDevice",
-           "key_map_text"]
+__all__ = [
+    "GAMEPAD_MAPS",
+    "KEY_MAPS",
+    "STOP_BUTTON",
+    "SWITCH_BUTTON",
+    "GamepadDevice",
+    "KeyboardDevice",
+    "key_map_text",
+]
 
 #: Per keyboard half: (decrement key, increment key) of x (right), y (up), z (towards the operator)
 #: in the device frame, and of roll, pitch, yaw; then the clutch, gripper and re-centre keys.
 KEY_MAPS = {
-    "WASD": {"x": ("KeyA", "KeyD"), "y": ("KeyQ", "KeyE"), "z": ("KeyW", "KeyS"),
-             "roll": ("Digit1", "Digit2"), "pitch": ("Digit3", "Digit4"), "yaw": ("Digit5", "Digit6"),
-             "clutch": "KeyF", "gripper": "KeyG", "recentre": "KeyR"},
-    "IJKL": {"x": ("KeyJ", "KeyL"), "y": ("KeyU", "KeyO"), "z": ("KeyI", "KeyK"),
-             "roll": ("Digit7", "Digit8"), "pitch": ("Digit9", "Digit0"), "yaw": ("Minus", "Equal"),
-             "clutch": "Semicolon", "gripper": "KeyH", "recentre": "KeyP"},
+    "WASD": {
+        "x": ("KeyA", "KeyD"),
+        "y": ("KeyQ", "KeyE"),
+        "z": ("KeyW", "KeyS"),
+        "roll": ("Digit1", "Digit2"),
+        "pitch": ("Digit3", "Digit4"),
+        "yaw": ("Digit5", "Digit6"),
+        "clutch": "KeyF",
+        "gripper": "KeyG",
+        "recentre": "KeyR",
+    },
+    "IJKL": {
+        "x": ("KeyJ", "KeyL"),
+        "y": ("KeyU", "KeyO"),
+        "z": ("KeyI", "KeyK"),
+        "roll": ("Digit7", "Digit8"),
+        "pitch": ("Digit9", "Digit0"),
+        "yaw": ("Minus", "Equal"),
+        "clutch": "Semicolon",
+        "gripper": "KeyH",
+        "recentre": "KeyP",
+    },
 }
 STOP_BUTTON = ("Stop", "Escape")
 SWITCH_BUTTON = ("Switch arm", "KeyT")
@@ -64,8 +87,10 @@ def key_map_text(halves) -> str:
     for half in halves:
         keys = KEY_MAPS[half]
         moves = ", ".join(f"{axis} {_key(keys[axis][0])}/{_key(keys[axis][1])}" for axis in _AXES)
-        lines.append(f"  {half}: {moves}; clutch {_key(keys['clutch'])}, gripper {_key(keys['gripper'])}, "
-                     f"re-centre {_key(keys['recentre'])}")
+        lines.append(
+            f"  {half}: {moves}; clutch {_key(keys['clutch'])}, gripper {_key(keys['gripper'])}, "
+            f"re-centre {_key(keys['recentre'])}"
+        )
     return "\n".join(lines + [f"  {SWITCH_BUTTON[0].lower()} {_key(SWITCH_BUTTON[1])}, stop Esc"])
 
 
@@ -97,8 +122,15 @@ class KeyboardDevice:
         limits_mm = 1000.0 * OMNI_WORKSPACE_HALF_EXTENTS_M
         for i, axis in enumerate(_AXES):
             limit, step = (limits_mm[i], _STEP_MM) if i < 3 else (_MAX_DEG, _STEP_DEG)
-            meshcat.AddSlider(_slider_name(half, axis), -limit, limit, step, 0.0,
-                              decrement_keycode=keys[axis][0], increment_keycode=keys[axis][1])
+            meshcat.AddSlider(
+                _slider_name(half, axis),
+                -limit,
+                limit,
+                step,
+                0.0,
+                decrement_keycode=keys[axis][0],
+                increment_keycode=keys[axis][1],
+            )
         self._clutch_clicks = Clicks(meshcat, f"{half} clutch {_key(keys['clutch'])}", keys["clutch"])
         self._gripper_clicks = Clicks(meshcat, f"{half} gripper {_key(keys['gripper'])}", keys["gripper"])
         self._recentre_clicks = Clicks(meshcat, f"{half} re-centre {_key(keys['recentre'])}", keys["recentre"])
@@ -143,12 +175,39 @@ class KeyboardDevice:
 #: axes 0/1 left stick x/y (down +), 2/3 right stick; buttons 0 A, 1 B, 2 X, 3 Y, 4 LB, 5 RB,
 #: 6 LT, 7 RT, 12-15 d-pad up, down, left, right.
 GAMEPAD_MAPS = {
-    "single": {"x": (0, 1.0), "y": (3, -1.0), "z": (1, 1.0), "roll": ("button", 14, 15),
-               "pitch": ("button", 13, 12), "yaw": (2, -1.0), "clutch": 7, "gripper": 0, "switch": 3},
-    "left": {"x": (0, 1.0), "y": ("button", 13, 12), "z": (1, 1.0), "roll": None, "pitch": None, "yaw": None,
-             "clutch": 6, "gripper": 2, "switch": None},
-    "right": {"x": (2, 1.0), "y": ("button", 0, 3), "z": (3, 1.0), "roll": None, "pitch": None, "yaw": None,
-              "clutch": 7, "gripper": 1, "switch": None},
+    "single": {
+        "x": (0, 1.0),
+        "y": (3, -1.0),
+        "z": (1, 1.0),
+        "roll": ("button", 14, 15),
+        "pitch": ("button", 13, 12),
+        "yaw": (2, -1.0),
+        "clutch": 7,
+        "gripper": 0,
+        "switch": 3,
+    },
+    "left": {
+        "x": (0, 1.0),
+        "y": ("button", 13, 12),
+        "z": (1, 1.0),
+        "roll": None,
+        "pitch": None,
+        "yaw": None,
+        "clutch": 6,
+        "gripper": 2,
+        "switch": None,
+    },
+    "right": {
+        "x": (2, 1.0),
+        "y": ("button", 0, 3),
+        "z": (3, 1.0),
+        "roll": None,
+        "pitch": None,
+        "yaw": None,
+        "clutch": 7,
+        "gripper": 1,
+        "switch": None,
+    },
 }
 #: A trigger or button counts as held above this value.
 _PRESSED = 0.5
@@ -169,7 +228,9 @@ class GamepadDevice:
         self.clutch_engaged = False
 
     def _button(self, buttons, index) -> bool:
-        return index is not None and index < len(buttons) and math.isfinite(buttons[index]) and buttons[index] > _PRESSED
+        return (
+            index is not None and index < len(buttons) and math.isfinite(buttons[index]) and buttons[index] > _PRESSED
+        )
 
     def _pressed(self, buttons, index) -> bool:
         """True on the tick the button goes down."""

@@ -47,8 +47,17 @@ from drake_baxter.numerics.operator_model import (
 )
 from drake_baxter.numerics.planner import rotation_exp
 
-__all__ = ["BOTH", "DROP_DISTANCE_M", "MAX_RETRIES", "Observation", "OperatorMind", "PlanView", "STUCK_AFTER_S", "Step",
-           "StylusHand"]
+__all__ = [
+    "BOTH",
+    "DROP_DISTANCE_M",
+    "MAX_RETRIES",
+    "Observation",
+    "OperatorMind",
+    "PlanView",
+    "STUCK_AFTER_S",
+    "Step",
+    "StylusHand",
+]
 
 #: An object this far from where it sat in the gripper has been dropped [m].
 DROP_DISTANCE_M = 0.03
@@ -152,8 +161,17 @@ class OperatorMind:
     operator tick with what the operator sees *now*; the reaction delay is applied here. ``obstacles``:
     the objects it is careful near (reach_duration's caution)."""
 
-    def __init__(self, plan: list[Step], sides, R_WD: np.ndarray, linear_gain: float, angular_gain: float,
-                 params: OperatorParams, rng: np.random.Generator, obstacles=()):
+    def __init__(
+        self,
+        plan: list[Step],
+        sides,
+        R_WD: np.ndarray,
+        linear_gain: float,
+        angular_gain: float,
+        params: OperatorParams,
+        rng: np.random.Generator,
+        obstacles=(),
+    ):
         names = [step.name for step in plan]
         if len(set(names)) != len(names):
             raise ConfigurationError("a task plan's step names must be distinct")
@@ -234,9 +252,15 @@ class OperatorMind:
             self._reaches += 1
             goals = self._goals(step, obs)
             obstacles = [obs.objects[name][:3, 3] for name in self._obstacles]
-            duration = max(reach_duration(obs.tools[arm], goals[arm], self.params,
-                                          segment_clearance(obs.tools[arm][:3, 3], goals[arm][:3, 3], obstacles))
-                           for arm in step.arms)  # the slower hand sets the shared pace
+            duration = max(
+                reach_duration(
+                    obs.tools[arm],
+                    goals[arm],
+                    self.params,
+                    segment_clearance(obs.tools[arm][:3, 3], goals[arm][:3, 3], obstacles),
+                )
+                for arm in step.arms
+            )  # the slower hand sets the shared pace
             self._reach = _Reach(t, {arm: obs.tools[arm] for arm in step.arms}, pace * duration)
             return
         reach, delay = self._reach, self.params.reaction_delay_s
@@ -255,15 +279,20 @@ class OperatorMind:
             w = w_ff + k * turn(X_seen[:3, :3], X_then[:3, :3])
             hand = self.hands[arm]
             hand.p, hand.theta = stylus_for_twist(v, w, self._R_WD, *self._gains, self.params)
-            errors[arm] = (float(np.linalg.norm(goal[:3, 3] - X_seen[:3, 3])),
-                           float(np.linalg.norm(turn(X_seen[:3, :3], goal[:3, :3]))))
-        if tau >= reach.duration + delay and all(m <= step.tolerance_m and r <= step.tolerance_rad
-                                                 for m, r in errors.values()):
+            errors[arm] = (
+                float(np.linalg.norm(goal[:3, 3] - X_seen[:3, 3])),
+                float(np.linalg.norm(turn(X_seen[:3, :3], goal[:3, :3]))),
+            )
+        if tau >= reach.duration + delay and all(
+            m <= step.tolerance_m and r <= step.tolerance_rad for m, r in errors.values()
+        ):
             self._next(t)
         elif tau > reach.duration + delay + STUCK_AFTER_S:
             self.stuck += 1
-            off = ", ".join((f"{arm}: " if len(errors) > 1 else "") + f"{1e3 * m:.0f} mm, {np.degrees(r):.0f} deg off"
-                            for arm, (m, r) in errors.items())
+            off = ", ".join(
+                (f"{arm}: " if len(errors) > 1 else "") + f"{1e3 * m:.0f} mm, {np.degrees(r):.0f} deg off"
+                for arm, (m, r) in errors.items()
+            )
             self._fail(t, f"stuck in {step.name} ({off})")
 
     def _close(self, t: float, step: Step, obs: Observation) -> None:
@@ -284,8 +313,10 @@ class OperatorMind:
         for arm in self._pressed:
             self.hands[arm].button2 = t - self._press_t < PRESS_S
         waited = t - (self._press_t if self._press_t is not None else self._step_t)
-        if waited >= GRIPPER_WAIT_S or (waited >= PRESS_S + FINGER_STILL_S + self.params.reaction_delay_s
-                                        and all(self._fingers_still(arm, obs.t) for arm in step.arms)):
+        if waited >= GRIPPER_WAIT_S or (
+            waited >= PRESS_S + FINGER_STILL_S + self.params.reaction_delay_s
+            and all(self._fingers_still(arm, obs.t) for arm in step.arms)
+        ):
             for arm in step.arms:
                 if closed:  # remember where every object within reach sits in this gripper
                     X_tool_inv = np.linalg.inv(obs.tools[arm])
@@ -302,8 +333,9 @@ class OperatorMind:
         if step.arm != BOTH:
             goal = {step.arm: goal}
         elif not isinstance(goal, dict) or set(goal) != set(step.arms):
-            raise ConfigurationError(f"step {step.name!r}: a move of both arms needs a goal for each, "
-                                     "a dict right/left -> pose")
+            raise ConfigurationError(
+                f"step {step.name!r}: a move of both arms needs a goal for each, a dict right/left -> pose"
+            )
         goals = {arm: np.asarray(X, dtype=float) for arm, X in goal.items()}
         if any(X.shape != (4, 4) or not np.all(np.isfinite(X)) for X in goals.values()):
             raise ConfigurationError(f"step {step.name!r}: its goal is not a finite 4x4 pose")
@@ -324,8 +356,10 @@ class OperatorMind:
         for arm in step.arms:
             held = self._grasps.get((arm, step.holding))
             if held is None:  # it was never closed on: a plan error, not a drop
-                raise ConfigurationError(f"step {step.name!r} holds {step.holding!r}, which no earlier step grasped"
-                                         + (f" with the {arm} gripper" if step.arm == BOTH else ""))
+                raise ConfigurationError(
+                    f"step {step.name!r} holds {step.holding!r}, which no earlier step grasped"
+                    + (f" with the {arm} gripper" if step.arm == BOTH else "")
+                )
             X_TO = np.linalg.inv(obs.tools[arm]) @ obs.objects[step.holding]
             dropped |= float(np.linalg.norm(X_TO[:3, 3] - held[:3, 3])) > DROP_DISTANCE_M
         return dropped

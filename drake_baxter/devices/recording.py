@@ -42,8 +42,15 @@ import numpy as np
 from drake_baxter.devices.stylus import OMNI_WORKSPACE_HALF_EXTENTS_M, Stylus, StylusSample
 from drake_baxter.errors import ConfigurationError
 
-__all__ = ["FLUSH_TICKS", "MAGIC", "MAX_RECORDING_BYTES", "RecordedStylus", "RecordingError", "RecordingWriter",
-           "StylusRecorder"]
+__all__ = [
+    "FLUSH_TICKS",
+    "MAGIC",
+    "MAX_RECORDING_BYTES",
+    "RecordedStylus",
+    "RecordingError",
+    "RecordingWriter",
+    "StylusRecorder",
+]
 
 MAGIC = b"drake-baxter stylus recording v1\n"
 #: float64 fields per record.
@@ -54,7 +61,7 @@ FLUSH_TICKS = 500
 #: Largest recording read [bytes]: 1 GiB is over an hour of both arms changing at every 1 kHz tick.
 MAX_RECORDING_BYTES = 1 << 30
 #: Largest closing tick: float64 holds every whole number up to it exactly.
-_MAX_TICK = 2.0 ** 53
+_MAX_TICK = 2.0**53
 #: Longest header line [bytes].
 _MAX_HEADER_BYTES = 64 * 1024
 #: Largest |R R^T - I| entry of a recorded orientation (the guard let only rotations through).
@@ -68,8 +75,9 @@ class RecordingError(ConfigurationError):
 
 
 def _record(tick: int, arm: int, sample: StylusSample) -> np.ndarray:
-    return np.concatenate([[tick, arm], sample.p_DS_D, sample.R_DS.ravel(),
-                           [float(sample.button1), float(sample.button2)]])
+    return np.concatenate(
+        [[tick, arm], sample.p_DS_D, sample.R_DS.ravel(), [float(sample.button1), float(sample.button2)]]
+    )
 
 
 class RecordingWriter:
@@ -79,8 +87,14 @@ class RecordingWriter:
         self.path = Path(path)
         self.sides = list(sides)
         self.rate_hz = float(rate_hz)
-        header = {"rate_hz": self.rate_hz, "sides": self.sides, "backend": backend, "mode": mode,
-                  "scenario": scenario, "started": datetime.datetime.now().astimezone().isoformat(timespec="seconds")}
+        header = {
+            "rate_hz": self.rate_hz,
+            "sides": self.sides,
+            "backend": backend,
+            "mode": mode,
+            "scenario": scenario,
+            "started": datetime.datetime.now().astimezone().isoformat(timespec="seconds"),
+        }
         try:
             self._file = open(self.path, "wb")
             self._file.write(MAGIC + json.dumps(header).encode() + b"\n")
@@ -160,8 +174,10 @@ def _read_bytes(path: Path) -> bytes:
         if not stat.S_ISREG(info.st_mode):
             raise RecordingError(f"recording {path}: not a regular file (a device, FIFO or folder is no recording)")
         if info.st_size > MAX_RECORDING_BYTES:
-            raise RecordingError(f"recording {path}: {info.st_size} bytes is larger than the {MAX_RECORDING_BYTES} "
-                                 "bytes a recording may have")
+            raise RecordingError(
+                f"recording {path}: {info.st_size} bytes is larger than the {MAX_RECORDING_BYTES} "
+                "bytes a recording may have"
+            )
         with os.fdopen(fd, "rb", closefd=False) as file:
             data = file.read(MAX_RECORDING_BYTES + 1)
     except OSError as error:
@@ -176,37 +192,46 @@ def _read_bytes(path: Path) -> bytes:
 def _read(path: Path) -> tuple[dict, np.ndarray]:
     data = _read_bytes(path)
     if not data.startswith(MAGIC):
-        raise RecordingError(f"recording {path}: not a drake-baxter stylus recording (no '{MAGIC.decode().strip()}' line)")
+        raise RecordingError(
+            f"recording {path}: not a drake-baxter stylus recording (no '{MAGIC.decode().strip()}' line)"
+        )
     end = data.find(b"\n", len(MAGIC), len(MAGIC) + _MAX_HEADER_BYTES)
     if end < 0:
         raise RecordingError(f"recording {path}: the header line is missing or longer than {_MAX_HEADER_BYTES} bytes")
     try:
-        header = json.loads(data[len(MAGIC):end])
+        header = json.loads(data[len(MAGIC) : end])
         rate_hz, sides = float(header["rate_hz"]), [str(side) for side in header["sides"]]
     except (ValueError, KeyError, TypeError) as error:
         raise RecordingError(f"recording {path}: malformed header: {error}") from None
     if not (np.isfinite(rate_hz) and rate_hz > 0) or not sides or len(set(sides)) != len(sides):
         raise RecordingError(f"recording {path}: header has a bad rate_hz {rate_hz} or sides {sides}")
     header.update(rate_hz=rate_hz, sides=sides)
-    body = data[end + 1:]
+    body = data[end + 1 :]
     whole = len(body) // _RECORD_BYTES
     if len(body) % _RECORD_BYTES:
-        raise RecordingError(f"recording {path}: truncated: {len(body) % _RECORD_BYTES} bytes after the last of "
-                             f"{whole} whole records")
+        raise RecordingError(
+            f"recording {path}: truncated: {len(body) % _RECORD_BYTES} bytes after the last of {whole} whole records"
+        )
     records = np.frombuffer(body, dtype="<f8").reshape(whole, RECORD_FIELDS)
     if whole == 0 or records[-1, 1] != -1.0:
-        raise RecordingError(f"recording {path}: truncated: no closing record after {whole} whole records "
-                             "(the session did not end cleanly)")
+        raise RecordingError(
+            f"recording {path}: truncated: no closing record after {whole} whole records "
+            "(the session did not end cleanly)"
+        )
     closing = records[-1]
     end = closing[0]
     if not (np.isfinite(end) and end == np.round(end) and 0.0 <= end <= _MAX_TICK) or np.any(closing[2:] != 0.0):
-        raise RecordingError(f"recording {path}: the closing record is malformed (tick {end!r}: a whole number in "
-                             f"[0, 2^53] is expected, the other fields zero)")
+        raise RecordingError(
+            f"recording {path}: the closing record is malformed (tick {end!r}: a whole number in "
+            f"[0, 2^53] is expected, the other fields zero)"
+        )
     arms = records[:-1, 1]
     if not np.all(np.isin(arms, np.arange(len(sides)))):
         bad = int(np.flatnonzero(~np.isin(arms, np.arange(len(sides))))[0])
-        raise RecordingError(f"recording {path}: record {bad} has arm index {arms[bad]!r}, not one of the header's "
-                             f"{len(sides)} sides (or a second closing record)")
+        raise RecordingError(
+            f"recording {path}: record {bad} has arm index {arms[bad]!r}, not one of the header's "
+            f"{len(sides)} sides (or a second closing record)"
+        )
     return header, records
 
 
@@ -223,8 +248,10 @@ class RecordedStylus:
         if side not in header["sides"]:
             raise RecordingError(f"recording {path}: holds no arm {side!r} (it has {', '.join(header['sides'])})")
         if rate_hz is not None and abs(header["rate_hz"] - rate_hz) > 1e-9 * rate_hz:
-            raise RecordingError(f"recording {path}: recorded at {header['rate_hz']} Hz, but the scenario's Omni "
-                                 f"runs at {rate_hz} Hz (omni.rate_hz must match)")
+            raise RecordingError(
+                f"recording {path}: recorded at {header['rate_hz']} Hz, but the scenario's Omni "
+                f"runs at {rate_hz} Hz (omni.rate_hz must match)"
+            )
         self.header, self.rate_hz = header, header["rate_hz"]
         self.end_tick = int(records[-1, 0])
         body = records[:-1]
@@ -240,8 +267,10 @@ class RecordedStylus:
         outside = np.any(np.abs(mine[:, 2:5]) > OMNI_WORKSPACE_HALF_EXTENTS_M + _WORKSPACE_SLACK_M, axis=1)
         if np.any(outside):
             row = int(np.flatnonzero(outside)[0])
-            raise RecordingError(f"recording {path}: arm {side!r} at tick {int(ticks[row])} is outside the Omni "
-                                 f"workspace (p_DS_D = {mine[row, 2:5].tolist()} m)")
+            raise RecordingError(
+                f"recording {path}: arm {side!r} at tick {int(ticks[row])} is outside the Omni "
+                f"workspace (p_DS_D = {mine[row, 2:5].tolist()} m)"
+            )
         R = mine[:, 5:14].reshape(-1, 3, 3)
         error = np.abs(R @ R.transpose(0, 2, 1) - np.eye(3)).max(axis=(1, 2))
         not_rotation = (error > _ROTATION_TOLERANCE) | (np.linalg.det(R) <= 0.0)

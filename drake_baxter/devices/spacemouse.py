@@ -23,15 +23,19 @@ def open_spacemouse(module=None):
         try:
             import pyspacemouse as module
         except ImportError:
-            raise ConfigurationError("--input spacemouse needs pyspacemouse: pip install 'drake-baxter[spacemouse]' "
-                                     "(and the hidapi library, e.g. apt-get install libhidapi-hidraw0)") from None
+            raise ConfigurationError(
+                "--input spacemouse needs pyspacemouse: pip install 'drake-baxter[spacemouse]' "
+                "(and the hidapi library, e.g. apt-get install libhidapi-hidraw0)"
+            ) from None
     try:
         device = module.open()
     except Exception as error:  # pyspacemouse raises whatever its HID layer raises
         raise ConfigurationError(f"--input spacemouse: cannot open a SpaceMouse: {error}") from None
     if not device:
-        raise ConfigurationError("--input spacemouse: no SpaceMouse found (is one plugged in, and may this user "
-                                 "read its /dev/hidraw device?)")
+        raise ConfigurationError(
+            "--input spacemouse: no SpaceMouse found (is one plugged in, and may this user "
+            "read its /dev/hidraw device?)"
+        )
     return module
 
 

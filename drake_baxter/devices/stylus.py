@@ -90,6 +90,7 @@ class Stylus(Protocol):
 # --- YAML schema. yaml_load_typed needs a default on every field and real (not string)
 # annotations, which is why this module does not use `from __future__ import annotations`.
 
+
 @dataclass
 class StylusKeyframe:
     """One pose of the scripted stylus."""
@@ -149,12 +150,19 @@ def _quaternion_to_matrix_map() -> np.ndarray:
     """(16, 9): the entries of ``q q^T`` (q = [w, x, y, z]) to ``|q|^2 R(q)`` row-major."""
     w, x, y, z = range(4)
     M = np.zeros((4, 4, 9))
-    for entry, terms in enumerate([
-            [(w, w, 1), (x, x, 1), (y, y, -1), (z, z, -1)], [(x, y, 2), (w, z, -2)],
-            [(x, z, 2), (w, y, 2)], [(x, y, 2), (w, z, 2)],
-            [(w, w, 1), (x, x, -1), (y, y, 1), (z, z, -1)], [(y, z, 2), (w, x, -2)],
-            [(x, z, 2), (w, y, -2)], [(y, z, 2), (w, x, 2)],
-            [(w, w, 1), (x, x, -1), (y, y, -1), (z, z, 1)]]):
+    for entry, terms in enumerate(
+        [
+            [(w, w, 1), (x, x, 1), (y, y, -1), (z, z, -1)],
+            [(x, y, 2), (w, z, -2)],
+            [(x, z, 2), (w, y, 2)],
+            [(x, y, 2), (w, z, 2)],
+            [(w, w, 1), (x, x, -1), (y, y, 1), (z, z, -1)],
+            [(y, z, 2), (w, x, -2)],
+            [(x, z, 2), (w, y, -2)],
+            [(y, z, 2), (w, x, 2)],
+            [(w, w, 1), (x, x, -1), (y, y, -1), (z, z, 1)],
+        ]
+    ):
         for a, b, weight in terms:
             M[a, b, entry] = weight
     return M.reshape(16, 9)
@@ -191,10 +199,12 @@ class ScriptedStylus:
         ConfigurationError: naming the bad entry (e.g. ``keyframes[2].t``).
     """
 
-    def __init__(self, keyframes: Sequence, button_events: Sequence = (),
-                 nan_intervals: Sequence = ()):
-        for name, value in (("keyframes", keyframes), ("button_events", button_events),
-                            ("nan_intervals", nan_intervals)):
+    def __init__(self, keyframes: Sequence, button_events: Sequence = (), nan_intervals: Sequence = ()):
+        for name, value in (
+            ("keyframes", keyframes),
+            ("button_events", button_events),
+            ("nan_intervals", nan_intervals),
+        ):
             if isinstance(value, (str, bytes)) or not isinstance(value, Sequence) and not isinstance(value, np.ndarray):
                 raise ConfigurationError(f"{name} must be a sequence, got {type(value).__name__}")
         if len(keyframes) == 0:
@@ -204,18 +214,19 @@ class ScriptedStylus:
             try:
                 t, p, rpy = keyframe
             except (TypeError, ValueError) as e:
-                raise ConfigurationError(
-                    f"keyframes[{i}] must be (t, p_DS_D, rpy_DS), got {keyframe!r}") from e
+                raise ConfigurationError(f"keyframes[{i}] must be (t, p_DS_D, rpy_DS), got {keyframe!r}") from e
             t = _finite_time(t, f"keyframes[{i}].t")
             if times and t <= times[-1]:
                 raise ConfigurationError(
                     f"keyframes[{i}].t = {t} must be greater than keyframes[{i - 1}].t = "
-                    f"{times[-1]} (strictly increasing)")
+                    f"{times[-1]} (strictly increasing)"
+                )
             p = finite_vector(p, f"keyframes[{i}].p_DS_D")
             if np.any(np.abs(p) > OMNI_WORKSPACE_HALF_EXTENTS_M):
                 raise ConfigurationError(
                     f"keyframes[{i}].p_DS_D = {p.tolist()} [m] is outside the Omni workspace "
-                    f"+-{OMNI_WORKSPACE_HALF_EXTENTS_M.tolist()} m (positions are in metres)")
+                    f"+-{OMNI_WORKSPACE_HALF_EXTENTS_M.tolist()} m (positions are in metres)"
+                )
             rpy = finite_vector(rpy, f"keyframes[{i}].rpy_DS")
             times.append(t)
             positions.append(p)
@@ -246,19 +257,17 @@ class ScriptedStylus:
             try:
                 t, button, pressed = event
             except (TypeError, ValueError) as e:
-                raise ConfigurationError(
-                    f"button_events[{i}] must be (t, button, pressed), got {event!r}") from e
+                raise ConfigurationError(f"button_events[{i}] must be (t, button, pressed), got {event!r}") from e
             t = _finite_time(t, f"button_events[{i}].t")
             if t < last_t:
                 raise ConfigurationError(
                     f"button_events[{i}].t = {t} is before button_events[{i - 1}].t = {last_t} "
-                    "(times must be non-decreasing)")
+                    "(times must be non-decreasing)"
+                )
             if not isinstance(button, (int, np.integer)) or isinstance(button, bool) or button not in (1, 2):
-                raise ConfigurationError(
-                    f"button_events[{i}].button must be 1 or 2, got {button!r}")
+                raise ConfigurationError(f"button_events[{i}].button must be 1 or 2, got {button!r}")
             if not isinstance(pressed, (bool, np.bool_)):
-                raise ConfigurationError(
-                    f"button_events[{i}].pressed must be true or false, got {pressed!r}")
+                raise ConfigurationError(f"button_events[{i}].pressed must be true or false, got {pressed!r}")
             last_t = t
             button_times[button].append(t)
             button_states[button].append(bool(pressed))
@@ -271,8 +280,7 @@ class ScriptedStylus:
             try:
                 t0, t1 = interval
             except (TypeError, ValueError) as e:
-                raise ConfigurationError(
-                    f"nan_intervals[{i}] must be [t0, t1], got {interval!r}") from e
+                raise ConfigurationError(f"nan_intervals[{i}] must be [t0, t1], got {interval!r}") from e
             t0 = _finite_time(t0, f"nan_intervals[{i}][0]")
             t1 = _finite_time(t1, f"nan_intervals[{i}][1]")
             if t1 < t0:
@@ -303,8 +311,10 @@ class ScriptedStylus:
 
     def _poses(self, times: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         if len(self._times) == 1:
-            return (np.repeat(self._positions, len(times), axis=0),
-                    _quaternion_to_matrix(np.repeat(self._quaternions, len(times), axis=0)))
+            return (
+                np.repeat(self._positions, len(times), axis=0),
+                _quaternion_to_matrix(np.repeat(self._quaternions, len(times), axis=0)),
+            )
         # Segment [t_i, t_i+1] holding each time; outside the keyframes s is clipped.
         i = np.searchsorted(self._times, times, side="right") - 1
         i = np.minimum(np.maximum(i, 0), len(self._times) - 2)
@@ -342,8 +352,7 @@ class ScriptedStylus:
         except (TypeError, ValueError) as e:
             raise ConfigurationError(f"times must be a 1-D array of numbers [s]: {e}") from e
         if times.ndim != 1 or not np.all(np.isfinite(times)):
-            raise ConfigurationError(
-                f"times must be a 1-D array of finite times [s], got shape {times.shape}")
+            raise ConfigurationError(f"times must be a 1-D array of finite times [s], got shape {times.shape}")
         p, R = self._poses(times)
         b1, b2 = self._buttons(times, 1), self._buttons(times, 2)
         if self._nan_intervals:

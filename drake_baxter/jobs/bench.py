@@ -127,8 +127,25 @@ def bench_planner_step(n_states: int, seed: int = 0) -> dict:
     weighting, post_filter = planner_method(method).kernel_codes
     for i, (q, twist) in enumerate(zip(states, twists)):
         _, J = arm.fk_and_jacobian(q)
-        args = (J, twist, q, q, dt, weighting, post_filter, lo, hi, quarter_span_sq, limits.velocity, params.w0,
-                params.k0, params.band, params.equal_eps, params.safety_allow_return, *out)
+        args = (
+            J,
+            twist,
+            q,
+            q,
+            dt,
+            weighting,
+            post_filter,
+            lo,
+            hi,
+            quarter_span_sq,
+            limits.velocity,
+            params.w0,
+            params.k0,
+            params.band,
+            params.equal_eps,
+            params.safety_allow_return,
+            *out,
+        )
         if i == 0:
             resolve_compiled(*args)  # load the compiled code before timing
         start = clock()
@@ -148,8 +165,13 @@ def bench_planner_step(n_states: int, seed: int = 0) -> dict:
         start = clock()
         DoDifferentialInverseKinematics(q, zeros, V, J_drake, drake_params)
         drake.append(clock() - start)
-    return {"method": method, "ours": _stats_us(compiled), "ours_tick": _stats_us(tick), "ours_numpy": _stats_us(reference),
-            "drake_qp": _stats_us(drake)}
+    return {
+        "method": method,
+        "ours": _stats_us(compiled),
+        "ours_tick": _stats_us(tick),
+        "ours_numpy": _stats_us(reference),
+        "drake_qp": _stats_us(drake),
+    }
 
 
 def _bare_plant(scenario, sources: dict, q0: dict):
@@ -162,10 +184,13 @@ def _bare_plant(scenario, sources: dict, q0: dict):
     held = dataclasses.replace(scenario, arms=[arm for arm in scenario.arms if arm.side in sources])
     plant, _, instances, _ = add_robot_plant(builder, held)
     for side, (arm_source, gripper_source) in sources.items():
-        builder.Connect(builder.AddSystem(arm_source).get_output_port(),
-                        plant.get_desired_state_input_port(instances.arms[side]))
-        builder.Connect(builder.AddSystem(gripper_source).get_output_port(),
-                        plant.get_desired_state_input_port(instances.grippers[side]))
+        builder.Connect(
+            builder.AddSystem(arm_source).get_output_port(), plant.get_desired_state_input_port(instances.arms[side])
+        )
+        builder.Connect(
+            builder.AddSystem(gripper_source).get_output_port(),
+            plant.get_desired_state_input_port(instances.grippers[side]),
+        )
     simulator = Simulator(builder.Build())
     context = plant.GetMyMutableContextFromRoot(simulator.get_mutable_context())
     for side, q in q0.items():
@@ -197,18 +222,23 @@ def _plant_replay_rtf(scenario, duration: float) -> tuple[float, float]:
 
     # The speed governor off: the logged desired_state is then what the plant's PD is sent.
 
-    recorded = with_overrides(scenario, log_rate_hz=1.0 / scenario.plant.time_step,
-                              safety=SafetyConfig(speed_governor=False))
+    recorded = with_overrides(
+        scenario, log_rate_hz=1.0 / scenario.plant.time_step, safety=SafetyConfig(speed_governor=False)
+    )
     logs, _ = run_scenario(recorded, progress=False)
     sources, q0 = {}, dict(READY_POSE)
     for side, log in logs.items():
-        sources[side] = tuple(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(log.t, log.signals[name].T))
-                              for name in ("desired_state", "gripper_desired_state"))
+        sources[side] = tuple(
+            TrajectorySource(PiecewisePolynomial.ZeroOrderHold(log.t, log.signals[name].T))
+            for name in ("desired_state", "gripper_desired_state")
+        )
         q0[side] = log.q[0]
     simulator, plant, context, instances = _bare_plant(scenario, sources, q0)
     rtf = _timed_rtf(simulator, duration)
-    deviation = max(float(np.max(np.abs(plant.GetPositions(context, instances.arms[side]) - log.q[-1])))
-                    for side, log in logs.items())
+    deviation = max(
+        float(np.max(np.abs(plant.GetPositions(context, instances.arms[side]) - log.q[-1])))
+        for side, log in logs.items()
+    )
     return rtf, deviation
 
 
@@ -248,7 +278,8 @@ def _skeleton_rtf(duration: float) -> float:
         "simulator.Initialize()\n"
         "start = time.perf_counter()\n"
         f"simulator.AdvanceTo({duration!r})\n"
-        f"print({duration!r} / (time.perf_counter() - start))\n")
+        f"print({duration!r} / (time.perf_counter() - start))\n"
+    )
     output = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
     return float(output.strip().splitlines()[-1])
 
@@ -280,10 +311,18 @@ def bench_link_seal(frames: int) -> dict:
         return hmac.compare_digest(tag, item[-16:])
 
     verify_us, _ = per_frame(lambda: verify, sealed)
-    return {"frames": frames, "frame_bytes": len(frame_list[0]), "sealed_bytes": len(sealed[0]),
-            "encode_us": encode_us, "decode_us": decode_us, "seal_us": seal_us, "verify_us": verify_us,
-            "open_us": open_us, "mac_us": seal_us + verify_us,
-            "mac_share": (seal_us + verify_us) / (encode_us + decode_us + seal_us + verify_us)}
+    return {
+        "frames": frames,
+        "frame_bytes": len(frame_list[0]),
+        "sealed_bytes": len(sealed[0]),
+        "encode_us": encode_us,
+        "decode_us": decode_us,
+        "seal_us": seal_us,
+        "verify_us": verify_us,
+        "open_us": open_us,
+        "mac_us": seal_us + verify_us,
+        "mac_share": (seal_us + verify_us) / (encode_us + decode_us + seal_us + verify_us),
+    }
 
 
 def bench_diagram(duration: float) -> dict:
@@ -294,11 +333,12 @@ def bench_diagram(duration: float) -> dict:
     variants = {
         "ours": (scenario, True),
         "ours_every_tick": (scenario, False),  # the planner updates at each of its ticks (no batches)
-        "drake_qp": (with_overrides(scenario, planner=dataclasses.replace(scenario.planner, method="drake_qp")),
-                     True),
+        "drake_qp": (with_overrides(scenario, planner=dataclasses.replace(scenario.planner, method="drake_qp")), True),
         # planner.solve_at_robot_rate: the IK step at 100 Hz, the target following at 1 kHz
-        "ours_phased_ik": (with_overrides(scenario, planner=dataclasses.replace(
-            scenario.planner, solve_at_robot_rate=True)), True),
+        "ours_phased_ik": (
+            with_overrides(scenario, planner=dataclasses.replace(scenario.planner, solve_at_robot_rate=True)),
+            True,
+        ),
     }
     result = {"scenario": scenario.name, "duration_s": duration, "plant_time_step_s": scenario.plant.time_step}
     result["plant_only"] = _plant_only_rtf(scenario, duration)
@@ -332,9 +372,19 @@ def bench_sweep(runs: int, duration: float) -> dict:
     for label, workers in (("1", 1), ("all", cores)):
         with tempfile.TemporaryDirectory() as tmp:
             start = time.perf_counter()
-            run_sweep(base, haptic_hz=haptic, robot_hz=[100.0], delay_ms=[0.0], fixes=["own_command"],
-                      duration=duration, workers=workers, scheduler=None, out_dir=Path(tmp), progress=False,
-                      plots=False)
+            run_sweep(
+                base,
+                haptic_hz=haptic,
+                robot_hz=[100.0],
+                delay_ms=[0.0],
+                fixes=["own_command"],
+                duration=duration,
+                workers=workers,
+                scheduler=None,
+                out_dir=Path(tmp),
+                progress=False,
+                plots=False,
+            )
             result[f"runs_per_min_{label}"] = runs / (time.perf_counter() - start) * 60.0
     result["scaling"] = result["runs_per_min_all"] / result["runs_per_min_1"]
     return result
@@ -349,7 +399,8 @@ def bench_memory(duration: float) -> dict:
         f"s = with_overrides(load_scenario(), duration_s={duration!r})\n"
         "with tempfile.TemporaryDirectory() as d:\n"
         "    simulate_to_directory(s, pathlib.Path(d), plots=False, progress=False)\n"
-        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n")
+        "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)\n"
+    )
     output = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
     return {"duration_s": duration, "peak_rss_mb": int(output.strip().splitlines()[-1]) / 1024.0}
 
@@ -409,8 +460,9 @@ def bench_memory_minutes(minutes: float) -> dict:
     those two moments), ``end_step_peak_mb`` (the peak while finishing, above the end of the run), and
     ``trace`` ([simulated s, MB] after each drain)."""
     duration = 60.0 * minutes
-    output = subprocess.run([sys.executable, "-c", _LONG_RUN_CODE, repr(duration)], check=True,
-                            capture_output=True, text=True).stdout
+    output = subprocess.run(
+        [sys.executable, "-c", _LONG_RUN_CODE, repr(duration)], check=True, capture_output=True, text=True
+    ).stdout
     measured = json.loads(output.strip().splitlines()[-1])
     first, end, after = (measured["marks"][key] for key in ("first", "end_of_run", "after_end_step"))
     return {
@@ -440,8 +492,10 @@ def plot_memory(path: Path, result: dict) -> Path:
     ax.axhline(result["rss_first_chunk_mb"] + 50.0, color="tab:red", linestyle=":", label="first chunk + 50 MB")
     ax.set_xlabel("simulated time [min]")
     ax.set_ylabel("VmRSS [MB]")
-    ax.set_title(f"{result['duration_s'] / 60:.0f} min streamed dual-arm run: growth {result['run_growth_mb']:.1f} MB "
-                 f"(end step +{result['end_step_peak_mb']:.0f} MB)")
+    ax.set_title(
+        f"{result['duration_s'] / 60:.0f} min streamed dual-arm run: growth {result['run_growth_mb']:.1f} MB "
+        f"(end step +{result['end_step_peak_mb']:.0f} MB)"
+    )
     ax.set_ylim(bottom=0)
     ax.grid(True, alpha=0.3)
     ax.legend(fontsize=8)
@@ -488,8 +542,10 @@ def _camera_render_ms(size: tuple[int, int], frames: int, depth: bool) -> dict:
     context = station.CreateDefaultContext()
     plant_context = plant.GetMyMutableContextFromRoot(context)
     sensors = [station.GetSubsystemByName(f"camera.{name}") for name in CAMERA_NAMES]
-    ports = [(s.depth_image_32F_output_port() if depth else s.color_image_output_port(),
-              s.GetMyContextFromRoot(context)) for s in sensors]
+    ports = [
+        (s.depth_image_32F_output_port() if depth else s.color_image_output_port(), s.GetMyContextFromRoot(context))
+        for s in sensors
+    ]
     head_pan = plant.GetJointByName("head_pan")
     samples, cpu = [], []
     for k in range(frames + 1):  # frame 0 warms the renderer up (its first draw loads the meshes)
@@ -503,8 +559,15 @@ def _camera_render_ms(size: tuple[int, int], frames: int, depth: bool) -> dict:
                 samples.append(time.perf_counter() - start)
                 cpu.append(time.process_time() - start_cpu)
     ms = np.asarray(samples) * 1e3
-    return {"width": width, "height": height, "median": float(np.median(ms)), "p95": float(np.percentile(ms, 95)),
-            "cpu_median": float(np.median(cpu) * 1e3), "n": int(ms.size), "load_average": os.getloadavg()[0]}
+    return {
+        "width": width,
+        "height": height,
+        "median": float(np.median(ms)),
+        "p95": float(np.percentile(ms, 95)),
+        "cpu_median": float(np.median(cpu) * 1e3),
+        "n": int(ms.size),
+        "load_average": os.getloadavg()[0],
+    }
 
 
 def bench_cameras(frames: int, duration: float, console_s: float | None = None) -> dict:
@@ -519,17 +582,20 @@ def bench_cameras(frames: int, duration: float, console_s: float | None = None) 
         run_scenario(with_overrides(variant, duration_s=0.05), progress=False)
         _, wall = run_scenario(variant, progress=False)
         rates[name] = duration / wall
-    return {"rgb": [_camera_render_ms(size, frames, depth=False) for size in CAMERA_BENCH_SIZES],
-            "depth": _camera_render_ms(CAMERA_BENCH_SIZES[0], frames, depth=True),
-            "rate_hz": CameraConfig().rate_hz, "duration_s": duration,
-            "diagram_rtf": rates["with"], "diagram_rtf_without": rates["without"],
-            "console": None if console_s is None else bench_console_gate(console_s)}
+    return {
+        "rgb": [_camera_render_ms(size, frames, depth=False) for size in CAMERA_BENCH_SIZES],
+        "depth": _camera_render_ms(CAMERA_BENCH_SIZES[0], frames, depth=True),
+        "rate_hz": CameraConfig().rate_hz,
+        "duration_s": duration,
+        "diagram_rtf": rates["with"],
+        "diagram_rtf_without": rates["without"],
+        "console": None if console_s is None else bench_console_gate(console_s),
+    }
 
 
 def _held_rtf(scenario, duration: float) -> float:
     """The real-time factor of the held robot station of ``scenario`` over ``duration`` [s] (after 0.05 s)."""
     from pydrake.systems.analysis import Simulator
-
 
     diagram, _, context = held_robot_station(scenario)
     simulator = Simulator(diagram, context)
@@ -575,16 +641,28 @@ def bench_kinect(frames: int, duration: float = 2.0) -> dict:
         estimated = time.perf_counter()
         if k > 0:
             times["estimator_cpu"].append(time.process_time() - cpu)
-            for name, (a, b) in (("render", (start, rendered)), ("depth_model", (rendered, modelled)),
-                                 ("point_cloud", (modelled, clouded)), ("estimator", (clouded, estimated))):
+            for name, (a, b) in (
+                ("render", (start, rendered)),
+                ("depth_model", (rendered, modelled)),
+                ("point_cloud", (modelled, clouded)),
+                ("estimator", (clouded, estimated)),
+            ):
                 times[name].append(b - a)
-    ms = {name: {"median": float(np.median(v)) * 1e3, "p95": float(np.percentile(v, 95)) * 1e3}
-          for name, v in times.items()}
+    ms = {
+        name: {"median": float(np.median(v)) * 1e3, "p95": float(np.percentile(v, 95)) * 1e3}
+        for name, v in times.items()
+    }
     chain = ms["render"]["median"] + ms["depth_model"]["median"] + ms["point_cloud"]["median"]
-    return {"frames": frames, "ms": ms, "boxes_found": len(boxes),
-            "estimator_rate_hz": 1e3 / ms["estimator"]["median"],
-            "kinect_rate_hz": 1e3 / chain, "held_duration_s": duration,
-            "held_rtf_with": _held_rtf(scenario, duration), "held_rtf_without": _held_rtf(load_scenario(), duration)}
+    return {
+        "frames": frames,
+        "ms": ms,
+        "boxes_found": len(boxes),
+        "estimator_rate_hz": 1e3 / ms["estimator"]["median"],
+        "kinect_rate_hz": 1e3 / chain,
+        "held_duration_s": duration,
+        "held_rtf_with": _held_rtf(scenario, duration),
+        "held_rtf_without": _held_rtf(load_scenario(), duration),
+    }
 
 
 def bench_safety(duration: float, ticks: int = 300) -> dict:
@@ -593,7 +671,6 @@ def bench_safety(duration: float, ticks: int = 300) -> dict:
     apart, where the near pairs get SceneGraph's query, gradients and the projection), and the
     default diagram's real-time factor with the avoidance on and off, alternated in one run."""
     from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
-
 
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 0.0)
@@ -606,9 +683,19 @@ def bench_safety(duration: float, ticks: int = 300) -> dict:
     plant_context, sg_context = plant.GetMyContextFromRoot(context), scene_graph.GetMyContextFromRoot(context)
     inspector = scene_graph.model_inspector()
     q0 = {side: READY_POSE[side].copy() for side in spec.SIDES}
-    avoidance = SelfCollisionAvoidance(plant, inspector, self_collision_pairs(plant, inspector), q0, spec.arm_limits(),
-                                       rate_hz=100.0, offset_s=0.0, time_step=0.002, margin_m=0.02, influence_m=0.1,
-                                       approach_time_s=0.16)
+    avoidance = SelfCollisionAvoidance(
+        plant,
+        inspector,
+        self_collision_pairs(plant, inspector),
+        q0,
+        spec.arm_limits(),
+        rate_hz=100.0,
+        offset_s=0.0,
+        time_step=0.002,
+        margin_m=0.02,
+        influence_m=0.1,
+        approach_time_s=0.16,
+    )
     near = {side: q.copy() for side, q in q0.items()}
     near["right"][0], near["left"][0] = 0.93, -0.93  # the forearms about 5 cm apart
     costs = {}
@@ -621,21 +708,33 @@ def bench_safety(duration: float, ticks: int = 300) -> dict:
         for _ in range(ticks):
             start = time.perf_counter()
             query = scene_graph.get_query_output_port().Eval(sg_context)
-            avoidance.step(query, plant.GetPositionsAndVelocities(plant_context),
-                           {side: pose[side] + 0.01 for side in spec.SIDES}, pose, list(spec.SIDES))
+            avoidance.step(
+                query,
+                plant.GetPositionsAndVelocities(plant_context),
+                {side: pose[side] + 0.01 for side in spec.SIDES},
+                pose,
+                list(spec.SIDES),
+            )
             samples.append(time.perf_counter() - start)
             plant.SetPositions(plant_context, q)  # a new context value: SceneGraph recomputes its poses
         costs[label] = _stats_us(samples)
     rtf = {"on": [], "off": []}
     for _ in range(2):
         for label, enabled in (("on", True), ("off", False)):
-            scenario = with_overrides(load_scenario(), duration_s=duration,
-                                      safety=SafetyConfig(collision_avoidance=enabled))
+            scenario = with_overrides(
+                load_scenario(), duration_s=duration, safety=SafetyConfig(collision_avoidance=enabled)
+            )
             start = time.perf_counter()
             run_scenario(scenario, progress=False)
             rtf[label].append(duration / (time.perf_counter() - start))
-    return {"pairs": avoidance.pair_count, "tick_far_us": costs["far"], "tick_near_us": costs["near"],
-            "rtf_on": float(np.median(rtf["on"])), "rtf_off": float(np.median(rtf["off"])), "duration_s": duration}
+    return {
+        "pairs": avoidance.pair_count,
+        "tick_far_us": costs["far"],
+        "tick_near_us": costs["near"],
+        "rtf_on": float(np.median(rtf["on"])),
+        "rtf_off": float(np.median(rtf["off"])),
+        "duration_s": duration,
+    }
 
 
 def bench_contact_safety(ticks: int = 1000) -> dict:
@@ -647,8 +746,18 @@ def bench_contact_safety(ticks: int = 1000) -> dict:
     scenario = load_scenario()
     builder = DiagramBuilder()
     plant, _, instances, _ = add_robot_plant(builder, scenario)
-    contact = ContactSafety(plant, instances, "right", READY_POSE["right"], spec.arm_limits(), time_step=plant.time_step(),
-                            gain=100.0, threshold=10.0, hold_s=2.0, return_acceleration=10.0)
+    contact = ContactSafety(
+        plant,
+        instances,
+        "right",
+        READY_POSE["right"],
+        spec.arm_limits(),
+        time_step=plant.time_step(),
+        gain=100.0,
+        threshold=10.0,
+        hold_s=2.0,
+        return_acceleration=10.0,
+    )
     context = plant.CreateDefaultContext()
     plant.SetPositions(context, instances.arms["right"], READY_POSE["right"])
     plant.SetVelocities(context, instances.arms["right"], np.full(7, 0.5))
@@ -682,8 +791,12 @@ def run_bench(*, quick: bool = False, progress: bool = True) -> dict:
         results[name] = step()
     planner, diagram, sweep = results["planner step"], results["diagram"], results["sweep"]
     return {
-        "machine": {"cpus": os.cpu_count(), "platform": platform.platform(), "python": platform.python_version(),
-                    "processor": platform.processor() or platform.machine()},
+        "machine": {
+            "cpus": os.cpu_count(),
+            "platform": platform.platform(),
+            "python": platform.python_version(),
+            "processor": platform.processor() or platform.machine(),
+        },
         "quick": quick,
         "drake": version("drake"),
         "planner_method": planner["method"],
@@ -714,71 +827,135 @@ def format_table(result: dict) -> str:
         return f"{x['median']:.1f} us median, {x['p95']:.1f} us p95"
 
     def rtf_row(label, value):
-        return (label, f"{value:.2f}x real time",
-                f"{value / rtf['plant_only']:.2f} of the held plant, {value / rtf['plant_replay']:.2f} of the replay")
+        return (
+            label,
+            f"{value:.2f}x real time",
+            f"{value / rtf['plant_only']:.2f} of the held plant, {value / rtf['plant_replay']:.2f} of the replay",
+        )
 
-    rows = [
-        (f"planner step, ours compiled ({result['planner_method']})", us(p),
-         f"{d['median'] / p['median']:.1f}x faster than Drake's QP"),
-        ("planner tick, ours compiled (FK, Jacobian, target, step)", us(tick),
-         f"{d['median'] / tick['median']:.1f}x faster than Drake's QP"),
-        ("planner step, NumPy reference", us(numpy_step), f"{d['median'] / numpy_step['median']:.2f}x Drake's QP"),
-        ("Drake DoDifferentialInverseKinematics", us(d), "1.00x"),
-        rtf_row("diagram RTF, ours (default dual arm)", rtf["ours"]),
-        rtf_row("diagram RTF, ours, planner updating every tick", diagram["ours_every_tick"]),
-        rtf_row("diagram RTF, ours with the IK step at the robot rate", diagram["ours_phased_ik"]),
-        rtf_row("diagram RTF, Drake's DiffIK integrator", rtf["drake_qp"]),
-        ("diagram RTF, bare plant, desired state held", f"{rtf['plant_only']:.2f}x real time", "1.00"),
-        ("diagram RTF, bare plant replaying our commands", f"{rtf['plant_replay']:.2f}x real time",
-         f"{rtf['plant_replay'] / rtf['plant_only']:.2f} of the held plant"),
-        ("diagram RTF, our diagram with every event handler a no-op", f"{diagram['skeleton']:.2f}x real time",
-         f"{diagram['skeleton'] / rtf['plant_only']:.2f} of the held plant"),
-        ("ours / Drake-QP variant", f"{rtf['ours'] / rtf['drake_qp']:.2f}", ""),
-        ("Python dispatches per simulated second, default diagram", f"{diagram['dispatches']['per_sim_s']:.0f}",
-         ", ".join(f"{name.split('.')[0]}.{name.split('.')[1].split('<')[0]} {n:.0f}"
-                   for name, n in list(diagram["dispatches"]["by_function"].items())[:4]) + ", ..."),
-        ("sweep, 1 worker", f"{sweep['runs_per_min_1']:.1f} runs/min", ""),
-        (f"sweep, {sweep['cores']} workers", f"{sweep['runs_per_min_all']:.1f} runs/min",
-         f"scaling {sweep['scaling']:.2f}"),
-        (f"peak RSS, {result['memory']['duration_s']:.0f} s dual arm with logs", f"{result['peak_rss_mb']:.0f} MB", ""),
-    ] + [(f"task {name}, first {result['tasks']['duration_s']:.0f} s (contact, simulated operator)",
-          f"{rate:.2f}x real time", f"{rate / rtf['ours']:.2f} of the default diagram")
-         for name, rate in result["tasks"]["rtf"].items()] + _camera_rows(result["cameras"])
+    rows = (
+        [
+            (
+                f"planner step, ours compiled ({result['planner_method']})",
+                us(p),
+                f"{d['median'] / p['median']:.1f}x faster than Drake's QP",
+            ),
+            (
+                "planner tick, ours compiled (FK, Jacobian, target, step)",
+                us(tick),
+                f"{d['median'] / tick['median']:.1f}x faster than Drake's QP",
+            ),
+            ("planner step, NumPy reference", us(numpy_step), f"{d['median'] / numpy_step['median']:.2f}x Drake's QP"),
+            ("Drake DoDifferentialInverseKinematics", us(d), "1.00x"),
+            rtf_row("diagram RTF, ours (default dual arm)", rtf["ours"]),
+            rtf_row("diagram RTF, ours, planner updating every tick", diagram["ours_every_tick"]),
+            rtf_row("diagram RTF, ours with the IK step at the robot rate", diagram["ours_phased_ik"]),
+            rtf_row("diagram RTF, Drake's DiffIK integrator", rtf["drake_qp"]),
+            ("diagram RTF, bare plant, desired state held", f"{rtf['plant_only']:.2f}x real time", "1.00"),
+            (
+                "diagram RTF, bare plant replaying our commands",
+                f"{rtf['plant_replay']:.2f}x real time",
+                f"{rtf['plant_replay'] / rtf['plant_only']:.2f} of the held plant",
+            ),
+            (
+                "diagram RTF, our diagram with every event handler a no-op",
+                f"{diagram['skeleton']:.2f}x real time",
+                f"{diagram['skeleton'] / rtf['plant_only']:.2f} of the held plant",
+            ),
+            ("ours / Drake-QP variant", f"{rtf['ours'] / rtf['drake_qp']:.2f}", ""),
+            (
+                "Python dispatches per simulated second, default diagram",
+                f"{diagram['dispatches']['per_sim_s']:.0f}",
+                ", ".join(
+                    f"{name.split('.')[0]}.{name.split('.')[1].split('<')[0]} {n:.0f}"
+                    for name, n in list(diagram["dispatches"]["by_function"].items())[:4]
+                )
+                + ", ...",
+            ),
+            ("sweep, 1 worker", f"{sweep['runs_per_min_1']:.1f} runs/min", ""),
+            (
+                f"sweep, {sweep['cores']} workers",
+                f"{sweep['runs_per_min_all']:.1f} runs/min",
+                f"scaling {sweep['scaling']:.2f}",
+            ),
+            (
+                f"peak RSS, {result['memory']['duration_s']:.0f} s dual arm with logs",
+                f"{result['peak_rss_mb']:.0f} MB",
+                "",
+            ),
+        ]
+        + [
+            (
+                f"task {name}, first {result['tasks']['duration_s']:.0f} s (contact, simulated operator)",
+                f"{rate:.2f}x real time",
+                f"{rate / rtf['ours']:.2f} of the default diagram",
+            )
+            for name, rate in result["tasks"]["rtf"].items()
+        ]
+        + _camera_rows(result["cameras"])
+    )
     if "kinect" in result:  # (older result files have no Kinect rows)
         k = result["kinect"]["ms"]
-        rows += [("Kinect 640 x 480 frame: render colour + depth", f"{k['render']['median']:.1f} ms median, "
-                  f"{k['render']['p95']:.1f} ms p95", ""),
-                 ("Kinect frame: depth model + point cloud", f"{k['depth_model']['median'] + k['point_cloud']['median']:.1f} "
-                  "ms median", f"the chain sustains {result['kinect']['kinect_rate_hz']:.1f} Hz (Kinect: 30)"),
-                 ("object pose estimator, one frame (default scene)", f"{k['estimator']['median']:.1f} ms median, "
-                  f"{k['estimator']['p95']:.1f} ms p95", f"sustains {result['kinect']['estimator_rate_hz']:.1f} Hz "
-                  "(aim: 10)"),
-                 ("object pose estimator, CPU time per frame", f"{k['estimator_cpu']['median']:.1f} ms median", "")]
+        rows += [
+            (
+                "Kinect 640 x 480 frame: render colour + depth",
+                f"{k['render']['median']:.1f} ms median, {k['render']['p95']:.1f} ms p95",
+                "",
+            ),
+            (
+                "Kinect frame: depth model + point cloud",
+                f"{k['depth_model']['median'] + k['point_cloud']['median']:.1f} ms median",
+                f"the chain sustains {result['kinect']['kinect_rate_hz']:.1f} Hz (Kinect: 30)",
+            ),
+            (
+                "object pose estimator, one frame (default scene)",
+                f"{k['estimator']['median']:.1f} ms median, {k['estimator']['p95']:.1f} ms p95",
+                f"sustains {result['kinect']['estimator_rate_hz']:.1f} Hz (aim: 10)",
+            ),
+            ("object pose estimator, CPU time per frame", f"{k['estimator_cpu']['median']:.1f} ms median", ""),
+        ]
         if "held_rtf_with" in result["kinect"]:  # (added with the estimator's speed-up)
             kinect = result["kinect"]
-            rows.append((f"held robot station, {kinect['held_duration_s']:.0f} s, Kinect on (estimator at 10 Hz)",
-                         f"{kinect['held_rtf_with']:.2f}x real time",
-                         f"{kinect['held_rtf_with'] / kinect['held_rtf_without']:.2f} of the Kinect off "
-                         f"({kinect['held_rtf_without']:.2f}x)"))
+            rows.append(
+                (
+                    f"held robot station, {kinect['held_duration_s']:.0f} s, Kinect on (estimator at 10 Hz)",
+                    f"{kinect['held_rtf_with']:.2f}x real time",
+                    f"{kinect['held_rtf_with'] / kinect['held_rtf_without']:.2f} of the Kinect off "
+                    f"({kinect['held_rtf_without']:.2f}x)",
+                )
+            )
     seal = result.get("link_seal")
     if seal is not None:
-        rows.append(("link seal per dual-arm command frame (HMAC-SHA256 tag, counter, replay window)",
-                     f"{seal['mac_us']:.1f} us (seal {seal['seal_us']:.1f}, tag check {seal['verify_us']:.1f}); "
-                     f"{seal['frame_bytes']} -> {seal['sealed_bytes']} bytes",
-                     f"{100 * seal['mac_share']:.0f}% of encode + decode + seal + check "
-                     f"(encode {seal['encode_us']:.1f}, decode {seal['decode_us']:.1f} us)"))
+        rows.append(
+            (
+                "link seal per dual-arm command frame (HMAC-SHA256 tag, counter, replay window)",
+                f"{seal['mac_us']:.1f} us (seal {seal['seal_us']:.1f}, tag check {seal['verify_us']:.1f}); "
+                f"{seal['frame_bytes']} -> {seal['sealed_bytes']} bytes",
+                f"{100 * seal['mac_share']:.0f}% of encode + decode + seal + check "
+                f"(encode {seal['encode_us']:.1f}, decode {seal['decode_us']:.1f} us)",
+            )
+        )
     if "safety" in result:  # self-collision avoidance (docs/safety.md)
         safety = result["safety"]
-        rows += [(f"self-collision tick, nothing near ({safety['pairs']} capsule pairs)", us(safety["tick_far_us"]), ""),
-                 ("self-collision tick, forearms 5 cm apart", us(safety["tick_near_us"]), ""),
-                 ("diagram RTF, avoidance on / off (alternated, one run)",
-                  f"{safety['rtf_on']:.2f}x / {safety['rtf_off']:.2f}x real time",
-                  f"{safety['rtf_on'] / safety['rtf_off']:.2f}")]
+        rows += [
+            (f"self-collision tick, nothing near ({safety['pairs']} capsule pairs)", us(safety["tick_far_us"]), ""),
+            ("self-collision tick, forearms 5 cm apart", us(safety["tick_near_us"]), ""),
+            (
+                "diagram RTF, avoidance on / off (alternated, one run)",
+                f"{safety['rtf_on']:.2f}x / {safety['rtf_off']:.2f}x real time",
+                f"{safety['rtf_on'] / safety['rtf_off']:.2f}",
+            ),
+        ]
     if "contact_safety" in result:  # the momentum observer (docs/safety.md)
         contact = result["contact_safety"]
-        rows.append(("contact safety: one arm's momentum-observer sample", us(contact["sample_us"]),
-                     f"{contact['sample_us']['median'] * contact['rate_hz'] / 1e4:.1f}% of one core per arm "
-                     f"at {contact['rate_hz']:.0f} Hz"))
+        rows.append(
+            (
+                "contact safety: one arm's momentum-observer sample",
+                us(contact["sample_us"]),
+                f"{contact['sample_us']['median'] * contact['rate_hz'] / 1e4:.1f}% of one core per arm "
+                f"at {contact['rate_hz']:.0f} Hz",
+            )
+        )
     lines = ["| measurement | value | ratio |", "| --- | --- | --- |"]
     lines += [f"| {a} | {b} | {c} |" for a, b, c in rows]
     return "\n".join(lines)
@@ -789,16 +966,25 @@ def _camera_rows(cameras: dict) -> list[tuple[str, str, str]]:
     rate = cameras["rate_hz"]
 
     def row(label, x):
-        return (f"camera render, {label}, {x['width']} x {x['height']}, per camera per frame",
-                f"{x['median']:.1f} ms median, {x['p95']:.1f} ms p95 ({x['cpu_median']:.1f} ms CPU)",
-                f"three at {rate:g} Hz: {3 * rate * x['cpu_median'] / 10:.0f} % of a core "
-                f"(load {x['load_average']:.1f})")
+        return (
+            f"camera render, {label}, {x['width']} x {x['height']}, per camera per frame",
+            f"{x['median']:.1f} ms median, {x['p95']:.1f} ms p95 ({x['cpu_median']:.1f} ms CPU)",
+            f"three at {rate:g} Hz: {3 * rate * x['cpu_median'] / 10:.0f} % of a core (load {x['load_average']:.1f})",
+        )
 
-    return [row("colour", x) for x in cameras["rgb"]] + [row("depth", cameras["depth"])] + [
-        (f"diagram RTF, default dual arm with the three cameras ({cameras['rgb'][0]['width']} x "
-         f"{cameras['rgb'][0]['height']} at {rate:g} Hz)", f"{cameras['diagram_rtf']:.2f}x real time",
-         f"{cameras['diagram_rtf'] / cameras['diagram_rtf_without']:.2f} of the same run without")] + _console_rows(
-        cameras.get("console"))
+    return (
+        [row("colour", x) for x in cameras["rgb"]]
+        + [row("depth", cameras["depth"])]
+        + [
+            (
+                f"diagram RTF, default dual arm with the three cameras ({cameras['rgb'][0]['width']} x "
+                f"{cameras['rgb'][0]['height']} at {rate:g} Hz)",
+                f"{cameras['diagram_rtf']:.2f}x real time",
+                f"{cameras['diagram_rtf'] / cameras['diagram_rtf_without']:.2f} of the same run without",
+            )
+        ]
+        + _console_rows(cameras.get("console"))
+    )
 
 
 def _console_rows(console: dict | None) -> list[tuple[str, str, str]]:
@@ -806,54 +992,90 @@ def _console_rows(console: dict | None) -> list[tuple[str, str, str]]:
     if console is None:
         return []
     low, high = console["load_average"]
-    return [(f"live console, dual arm, three cameras, no page ({console['seconds']:g} s): frames gated / every "
-             "frame rendered", f"{console['gated_rate']:.2f} / {console['every_frame_rate']:.2f} of real time",
-             f"{console['ratio']:.2f}x (load {low:.1f} to {high:.1f})")]
+    return [
+        (
+            f"live console, dual arm, three cameras, no page ({console['seconds']:g} s): frames gated / every "
+            "frame rendered",
+            f"{console['gated_rate']:.2f} / {console['every_frame_rate']:.2f} of real time",
+            f"{console['ratio']:.2f}x (load {low:.1f} to {high:.1f})",
+        )
+    ]
 
 
 def format_camera_table(cameras: dict) -> str:
     """The Markdown rows of ``bench --cameras``."""
-    return "\n".join(["| measurement | value | ratio |", "| --- | --- | --- |"]
-                     + [f"| {a} | {b} | {c} |" for a, b, c in _camera_rows(cameras)])
+    return "\n".join(
+        ["| measurement | value | ratio |", "| --- | --- | --- |"]
+        + [f"| {a} | {b} | {c} |" for a, b, c in _camera_rows(cameras)]
+    )
 
 
 def add_arguments(parser) -> None:
     parser.add_argument("--quick", action="store_true", help="small versions of every measurement (< 20 s)")
     parser.add_argument("--json", help="also write the results as JSON here (checked before the benchmark runs)")
     parser.add_argument("--force", action="store_true", help="replace the --json file if it exists")
-    parser.add_argument("--memory-minutes", type=float, metavar="N",
-                        help="measure only the memory of an N-minute streamed run (simulated minutes; "
-                             "10 takes a few minutes); with --json also a PNG of the memory beside it")
-    parser.add_argument("--ros-round-trip", type=int, metavar="N",
-                        help="measure only the latency of N set-point steps through a private roscore, command "
-                             "-> fake-baxter -> joint states (0.3 s each; needs ros-core); with --json also a "
-                             "PNG of the latencies beside it")
-    parser.add_argument("--cameras", action="store_true",
-                        help="measure only the camera rows: render cost per camera per frame (320 x 200 and "
-                             "640 x 480), the default diagram with its three cameras and a live console session "
-                             "with its frames gated and not (a few minutes)")
-    parser.add_argument("--live", type=float, metavar="S",
-                        help="measure only a live dual-arm keyboard session of S seconds in a real browser "
-                             "(Debian's chromium): real-time rate, late ticks, key-to-motion latency; with --json "
-                             "also a PNG of the latencies beside it")
-    parser.add_argument("--console", type=float, metavar="S",
-                        help="measure only the operator's console: a dual-arm teleop --console session of S simulated "
-                             "seconds with the page in a real browser (Debian's chromium): key press to command "
-                             "from the page's clock, frame age in the page, real-time rate (docs/console.md)")
+    parser.add_argument(
+        "--memory-minutes",
+        type=float,
+        metavar="N",
+        help="measure only the memory of an N-minute streamed run (simulated minutes; "
+        "10 takes a few minutes); with --json also a PNG of the memory beside it",
+    )
+    parser.add_argument(
+        "--ros-round-trip",
+        type=int,
+        metavar="N",
+        help="measure only the latency of N set-point steps through a private roscore, command "
+        "-> fake-baxter -> joint states (0.3 s each; needs ros-core); with --json also a "
+        "PNG of the latencies beside it",
+    )
+    parser.add_argument(
+        "--cameras",
+        action="store_true",
+        help="measure only the camera rows: render cost per camera per frame (320 x 200 and "
+        "640 x 480), the default diagram with its three cameras and a live console session "
+        "with its frames gated and not (a few minutes)",
+    )
+    parser.add_argument(
+        "--live",
+        type=float,
+        metavar="S",
+        help="measure only a live dual-arm keyboard session of S seconds in a real browser "
+        "(Debian's chromium): real-time rate, late ticks, key-to-motion latency; with --json "
+        "also a PNG of the latencies beside it",
+    )
+    parser.add_argument(
+        "--console",
+        type=float,
+        metavar="S",
+        help="measure only the operator's console: a dual-arm teleop --console session of S simulated "
+        "seconds with the page in a real browser (Debian's chromium): key press to command "
+        "from the page's clock, frame age in the page, real-time rate (docs/console.md)",
+    )
 
 
 def run(args) -> int:
     # Checked first: a path that cannot be written must not cost the whole benchmark.
-    json_path = (check_output_file(args.json, "--json", force=getattr(args, "force", False))
-                 if args.json is not None else None)
+    json_path = (
+        check_output_file(args.json, "--json", force=getattr(args, "force", False)) if args.json is not None else None
+    )
     minutes = getattr(args, "memory_minutes", None)
     ros_steps = getattr(args, "ros_round_trip", None)
     png_path = None
     live_s = getattr(args, "live", None)
     cameras = True if getattr(args, "cameras", False) else None
     console_s = getattr(args, "console", None)
-    specials = [name for name, value in (("--live", live_s), ("--console", console_s), ("--ros-round-trip", ros_steps),
-                                         ("--memory-minutes", minutes), ("--cameras", cameras)) if value is not None]
+    specials = [
+        name
+        for name, value in (
+            ("--live", live_s),
+            ("--console", console_s),
+            ("--ros-round-trip", ros_steps),
+            ("--memory-minutes", minutes),
+            ("--cameras", cameras),
+        )
+        if value is not None
+    ]
     if len(specials) > 1:
         raise ConfigurationError(f"{' and '.join(specials)}: give one measurement at a time")
     if specials:
@@ -869,15 +1091,24 @@ def run(args) -> int:
         elif ros_steps is not None:
             if not 2 <= ros_steps <= 10_000:
                 raise ConfigurationError(f"--ros-round-trip {ros_steps}: give 2 to 10000 steps")
-            measure, table, plot, what = (lambda: bench_ros_round_trip(ros_steps)), format_ros_table, \
-                plot_ros_round_trip, "latency"
+            measure, table, plot, what = (
+                (lambda: bench_ros_round_trip(ros_steps)),
+                format_ros_table,
+                plot_ros_round_trip,
+                "latency",
+            )
         else:
             positive_finite(minutes, "--memory-minutes", maximum=24 * 60.0)
-            measure, table, plot, what = (lambda: bench_memory_minutes(minutes)), format_memory_table, plot_memory, \
-                "memory"
+            measure, table, plot, what = (
+                (lambda: bench_memory_minutes(minutes)),
+                format_memory_table,
+                plot_memory,
+                "memory",
+            )
         if plot is not None and json_path is not None and (json_path.is_file() or not json_path.exists()):  # a file
-            png_path = check_output_file(json_path.with_suffix(".png"), f"--json's {what} plot",
-                                         force=getattr(args, "force", False))
+            png_path = check_output_file(
+                json_path.with_suffix(".png"), f"--json's {what} plot", force=getattr(args, "force", False)
+            )
         result = measure()
         print(table(result))
     else:

@@ -38,13 +38,18 @@ __all__ = ["KEYS", "bench_console", "format_console_table"]
 KEYS = ["KeyS", "KeyW", "ArrowLeft", "KeyD", "KeyA", "ArrowRight", "Digit4", "Digit3"]
 
 
-def bench_console(seconds: float = 60.0, key_period_s: float = 0.25, screenshot=None,
-                  screenshot_at_s: float = 90.0, *, every_frame: bool = False) -> dict:
+def bench_console(
+    seconds: float = 60.0,
+    key_period_s: float = 0.25,
+    screenshot=None,
+    screenshot_at_s: float = 90.0,
+    *,
+    every_frame: bool = False,
+) -> dict:
     """Runs and measures one console session of ``seconds`` simulated seconds (at least 10); with
     ``screenshot`` (a PNG path) the page's screenshot ``screenshot_at_s`` wall seconds after the tiles show;
     ``every_frame``: ``teleop --console-every-frame`` (every camera frame rendered, the gate off)."""
     from playwright.sync_api import sync_playwright
-
 
     if not seconds >= 10.0:
         raise ConfigurationError(f"bench --console {seconds:g}: give at least 10 seconds")
@@ -52,22 +57,41 @@ def bench_console(seconds: float = 60.0, key_period_s: float = 0.25, screenshot=
         work = Path(folder)
         stdout, stderr = work / "teleop.out", work / "teleop.err"
         with open(stdout, "w") as so, open(stderr, "w") as se:
-            teleop = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "teleop", "--console", "--arms",
-                                       "both", "--duration", str(seconds), "--port", "0", "--out", str(work / "live")]
-                                      + (["--console-every-frame"] if every_frame else []),
-                                      stdout=so, stderr=se, start_new_session=True)
+            teleop = subprocess.Popen(
+                [
+                    sys.executable,
+                    "-m",
+                    "drake_baxter.cli",
+                    "teleop",
+                    "--console",
+                    "--arms",
+                    "both",
+                    "--duration",
+                    str(seconds),
+                    "--port",
+                    "0",
+                    "--out",
+                    str(work / "live"),
+                ]
+                + (["--console-every-frame"] if every_frame else []),
+                stdout=so,
+                stderr=se,
+                start_new_session=True,
+            )
         loads, presses = [], 0
         try:
             if not wait_for_line(stdout, "the operator's console is at", teleop, 300):
                 raise ConfigurationError(f"bench --console: the session did not start: {stderr.read_text()[-2000:]}")
-            url = next(line.split(" at ")[-1].strip() for line in stdout.read_text().splitlines()
-                       if "console is at" in line)
+            url = next(
+                line.split(" at ")[-1].strip() for line in stdout.read_text().splitlines() if "console is at" in line
+            )
             with sync_playwright() as playwright:
                 browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
                 page = browser.new_page(viewport={"width": 1280, "height": 800})
                 page.goto(url)
-                page.wait_for_function("consoleStats.frames.length === 3 && consoleStats.frames.every((n) => n >= 1)",
-                                       timeout=300_000)
+                page.wait_for_function(
+                    "consoleStats.frames.length === 3 && consoleStats.frames.every((n) => n >= 1)", timeout=300_000
+                )
                 page.mouse.click(1100, 700)  # the panel, not the 3D view: the page takes the keys
                 page.keyboard.press("KeyF")
                 opened, shot = time.monotonic(), False
@@ -100,28 +124,45 @@ def bench_console(seconds: float = 60.0, key_period_s: float = 0.25, screenshot=
     def median(values):
         return float(np.median(values)) if len(values) else float("nan")
 
-    return {"seconds": seconds, "key_period_s": key_period_s, "presses": presses + 1, "acked": len(keys),
-            "key_ms_median": median(keys), "key_ms_p90": float(np.percentile(keys, 90)),
-            "arm_key_ms_median": median(keys[~head]), "head_key_ms_median": median(keys[head]),
-            "frames_drawn": stats["frames"], "frames_expected": int(round(20.0 * seconds)),
-            "frame_age_ms_median": median(ages), "frame_age_ms_p99": float(np.percentile(ages, 99)),
-            "realtime_rate": live["realtime_rate"], "slowest_second_rate": live["slowest_second_rate"],
-            "kept_up": live["kept_up"], "wall_s": live["wall_s"], "load_average_1min": loads,
-            "refused": stats["refused"]}
+    return {
+        "seconds": seconds,
+        "key_period_s": key_period_s,
+        "presses": presses + 1,
+        "acked": len(keys),
+        "key_ms_median": median(keys),
+        "key_ms_p90": float(np.percentile(keys, 90)),
+        "arm_key_ms_median": median(keys[~head]),
+        "head_key_ms_median": median(keys[head]),
+        "frames_drawn": stats["frames"],
+        "frames_expected": int(round(20.0 * seconds)),
+        "frame_age_ms_median": median(ages),
+        "frame_age_ms_p99": float(np.percentile(ages, 99)),
+        "realtime_rate": live["realtime_rate"],
+        "slowest_second_rate": live["slowest_second_rate"],
+        "kept_up": live["kept_up"],
+        "wall_s": live["wall_s"],
+        "load_average_1min": loads,
+        "refused": stats["refused"],
+    }
 
 
 def format_console_table(result: dict) -> str:
     loads = result["load_average_1min"]
     load = f"{min(loads):.1f} to {max(loads):.1f}" if loads else "not sampled"
-    return "\n".join([
-        "| operator's console, dual-arm teleop, three cameras (real browser) | result |", "| --- | --- |",
-        f"| key press to command (page clock, to the ack) | median {result['key_ms_median']:.1f} ms, p90 "
-        f"{result['key_ms_p90']:.1f} ms ({result['acked']} of {result['presses']} presses acked) |",
-        f"| arm keys / head keys, median | {result['arm_key_ms_median']:.1f} / {result['head_key_ms_median']:.1f} ms |",
-        f"| frame age in the page (render to drawn) | median {result['frame_age_ms_median']:.1f} ms, p99 "
-        f"{result['frame_age_ms_p99']:.1f} ms |",
-        f"| frames drawn per tile | {min(result['frames_drawn'])} to {max(result['frames_drawn'])} of "
-        f"{result['frames_expected']} |",
-        f"| session real-time rate (slowest second) | {result['realtime_rate']:.3f} "
-        f"({result['slowest_second_rate']:.3f}), {'kept up' if result['kept_up'] else 'did NOT keep up'} |",
-        f"| 1-minute load average during the run | {load} |"])
+    return "\n".join(
+        [
+            "| operator's console, dual-arm teleop, three cameras (real browser) | result |",
+            "| --- | --- |",
+            f"| key press to command (page clock, to the ack) | median {result['key_ms_median']:.1f} ms, p90 "
+            f"{result['key_ms_p90']:.1f} ms ({result['acked']} of {result['presses']} presses acked) |",
+            f"| arm keys / head keys, median | {result['arm_key_ms_median']:.1f} / "
+            f"{result['head_key_ms_median']:.1f} ms |",
+            f"| frame age in the page (render to drawn) | median {result['frame_age_ms_median']:.1f} ms, p99 "
+            f"{result['frame_age_ms_p99']:.1f} ms |",
+            f"| frames drawn per tile | {min(result['frames_drawn'])} to {max(result['frames_drawn'])} of "
+            f"{result['frames_expected']} |",
+            f"| session real-time rate (slowest second) | {result['realtime_rate']:.3f} "
+            f"({result['slowest_second_rate']:.3f}), {'kept up' if result['kept_up'] else 'did NOT keep up'} |",
+            f"| 1-minute load average during the run | {load} |",
+        ]
+    )

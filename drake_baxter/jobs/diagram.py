@@ -24,9 +24,9 @@ from drake_baxter.stations.teleop import STATIONS, build_teleop_diagram
 __all__ = ["hide_unconnected_ports", "station_figure_path", "write_diagrams"]
 
 # A leaf system's node in Drake's DOT: "sN [shape=none, border=0, label=< <TABLE> ... </TABLE> >];"
-_NODE = re.compile(r'^(s\d+) \[shape=none, border=0, label=<\n(.*?)\n>\];$', re.M | re.S)
+_NODE = re.compile(r"^(s\d+) \[shape=none, border=0, label=<\n(.*?)\n>\];$", re.M | re.S)
 _CELL = re.compile(r'<TD PORT="([uy])(\d+)"[^>]*>.*?</TD>', re.S)
-_EDGE_END = re.compile(r'(s\d+):([uy]\d+)')
+_EDGE_END = re.compile(r"(s\d+):([uy]\d+)")
 
 
 def hide_unconnected_ports(dot: str) -> str:
@@ -35,7 +35,7 @@ def hide_unconnected_ports(dot: str) -> str:
 
     def node(match: re.Match) -> str:
         name, table = match.group(1), match.group(2)
-        header = table[:table.index("</TR>") + len("</TR>")]  # the class and name row
+        header = table[: table.index("</TR>") + len("</TR>")]  # the class and name row
         cells = {"u": [], "y": []}
         for cell in _CELL.finditer(table):
             if (name, cell.group(1) + cell.group(2)) in connected:

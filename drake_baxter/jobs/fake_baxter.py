@@ -44,12 +44,18 @@ COMMAND = "fake-baxter"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Adds the ``drake-baxter fake-baxter`` options (after the scenario arguments) to ``parser``."""
-    parser.add_argument("--ros-master", metavar="URI", help="the ROS master (default: $ROS_MASTER_URI, else "
-                        "http://localhost:11311)")
-    parser.add_argument("--duration", type=float, default=None,
-                        help="robot seconds to run (default: until Ctrl-C or SIGTERM)")
-    parser.add_argument("--no-cameras", action="store_true", help="render and publish no camera (default: the "
-                        "scenario's, or Baxter's three at their defaults, on /cameras/{name}/image)")
+    parser.add_argument(
+        "--ros-master", metavar="URI", help="the ROS master (default: $ROS_MASTER_URI, else http://localhost:11311)"
+    )
+    parser.add_argument(
+        "--duration", type=float, default=None, help="robot seconds to run (default: until Ctrl-C or SIGTERM)"
+    )
+    parser.add_argument(
+        "--no-cameras",
+        action="store_true",
+        help="render and publish no camera (default: the "
+        "scenario's, or Baxter's three at their defaults, on /cameras/{name}/image)",
+    )
 
 
 def _status(robot, commands, grippers, context, sides) -> str:
@@ -62,9 +68,11 @@ def _status(robot, commands, grippers, context, sides) -> str:
         holding = ", holding" if robot.GetOutputPort(f"{side}.timed_out").Eval(robot_sub)[0] > 0.5 else ""
         fingers = robot.GetOutputPort(f"{side}.gripper_state").Eval(robot_sub)
         gripper_refused = grippers.GetOutputPort(f"{side}.gripper_rejected").Eval(gripper_sub)[0]
-        parts.append(f"{side}: {delivered:6.0f} commands ({rejected:.0f} refused){holding}, fingers "
-                     f"{1e3 * (fingers[0] - fingers[1]):4.1f} mm apart "
-                     f"({gripper_refused:.0f} gripper commands refused)")
+        parts.append(
+            f"{side}: {delivered:6.0f} commands ({rejected:.0f} refused){holding}, fingers "
+            f"{1e3 * (fingers[0] - fingers[1]):4.1f} mm apart "
+            f"({gripper_refused:.0f} gripper commands refused)"
+        )
     return "  ".join(parts)
 
 
@@ -82,8 +90,10 @@ def refuse_a_second_robot(uri: str, own_name: str) -> None:
     (a second fake-baxter, or a real Baxter, would alternate with us in /robot/joint_states)."""
     other = _other_robots(uri, own_name)
     if other:
-        raise RosMasterError(f"{other[0]} already publishes {other[1]} on {uri}: one robot per master "
-                             "(stop it, or give this fake-baxter its own master with --ros-master)")
+        raise RosMasterError(
+            f"{other[0]} already publishes {other[1]} on {uri}: one robot per master "
+            "(stop it, or give this fake-baxter its own master with --ros-master)"
+        )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -110,11 +120,19 @@ def _serve(args: argparse.Namespace) -> int:
     watch = MasterWatch(uri)
     try:
         diagram, robot, commands, grippers, plant, instances = make_fake_baxter(scenario, timing, rospy)
-        print(f"{COMMAND}: serving the Baxter SDK's topics (/robot/joint_states, /robot/state, "
-              f"/robot/limb/{{{','.join(sides)}}}/..., /robot/end_effector/{{{','.join(sides)}}}_gripper/..., "
-              f"/robot/head/...) and IK service on {uri} (scenario {scenario.name}); Ctrl-C stops", flush=True)
-        paced = PacedRun.start(diagram, scenario.simulator, "fake-baxter", COMMAND,
-                               lambda context: set_initial_state({}, plant, instances, scenario, context))
+        print(
+            f"{COMMAND}: serving the Baxter SDK's topics (/robot/joint_states, /robot/state, "
+            f"/robot/limb/{{{','.join(sides)}}}/..., /robot/end_effector/{{{','.join(sides)}}}_gripper/..., "
+            f"/robot/head/...) and IK service on {uri} (scenario {scenario.name}); Ctrl-C stops",
+            flush=True,
+        )
+        paced = PacedRun.start(
+            diagram,
+            scenario.simulator,
+            "fake-baxter",
+            COMMAND,
+            lambda context: set_initial_state({}, plant, instances, scenario, context),
+        )
         context = paced.simulator.get_context()
         warned = False
         while paced.time < duration - 1e-9:
@@ -125,9 +143,12 @@ def _serve(args: argparse.Namespace) -> int:
                 others = [] if warned else _other_robots(uri, rospy.get_name())
                 if others:
                     warned = True
-                    print(f"drake-baxter {COMMAND}: warning: {others[0]} now publishes {others[1]} too: two robots "
-                          "on one master alternate in it", file=sys.stderr, flush=True)
+                    print(
+                        f"drake-baxter {COMMAND}: warning: {others[0]} now publishes {others[1]} too: two robots "
+                        "on one master alternate in it",
+                        file=sys.stderr,
+                        flush=True,
+                    )
     finally:
         watch.close()
     return 0
-

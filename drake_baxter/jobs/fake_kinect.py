@@ -34,12 +34,17 @@ COMMAND = "fake-kinect"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Adds the ``drake-baxter fake-kinect`` options (after the scenario arguments) to ``parser``."""
-    parser.add_argument("--ros-master", metavar="URI", help="the ROS master (default: $ROS_MASTER_URI, else "
-                        "http://localhost:11311)")
-    parser.add_argument("--duration", type=float, default=None,
-                        help="simulated seconds to publish (default: until Ctrl-C or SIGTERM)")
-    parser.add_argument("--colour", action="store_true",
-                        help="fill the rgb field from the colour image (a second render per frame; default grey)")
+    parser.add_argument(
+        "--ros-master", metavar="URI", help="the ROS master (default: $ROS_MASTER_URI, else http://localhost:11311)"
+    )
+    parser.add_argument(
+        "--duration", type=float, default=None, help="simulated seconds to publish (default: until Ctrl-C or SIGTERM)"
+    )
+    parser.add_argument(
+        "--colour",
+        action="store_true",
+        help="fill the rgb field from the colour image (a second render per frame; default grey)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -69,8 +74,11 @@ def _publish(args: argparse.Namespace) -> int:
     sensor = station.GetSubsystemByName("kinect.sensor")
     info = kinect_camera_info()
     period = 1.0 / scenario.kinect.estimator_rate_hz
-    print(f"{COMMAND}: publishing {TOPIC} (640 x 480, x y z rgb) every {period:.3f} s of simulated time on {uri} "
-          f"(scenario {scenario.name}); Ctrl-C stops", flush=True)
+    print(
+        f"{COMMAND}: publishing {TOPIC} (640 x 480, x y z rgb) every {period:.3f} s of simulated time on {uri} "
+        f"(scenario {scenario.name}); Ctrl-C stops",
+        flush=True,
+    )
     start, frame, said = time.monotonic(), 0, 0.0
     try:
         while frame * period <= duration + 1e-9:
@@ -78,18 +86,27 @@ def _publish(args: argparse.Namespace) -> int:
             t = frame * period
             simulator.AdvanceTo(t)
             depth = np.asarray(station.GetOutputPort("kinect.depth_image").Eval(station_context).data)
-            rgba = (np.asarray(sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(context)).data)
-                    if args.colour else None)
-            publisher.publish(pointcloud2_message(depth, info.focal_x(), info.center_x(), info.center_y(), rgba=rgba,
-                                                  stamp_s=t, seq=frame))
+            rgba = (
+                np.asarray(sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(context)).data)
+                if args.colour
+                else None
+            )
+            publisher.publish(
+                pointcloud2_message(
+                    depth, info.focal_x(), info.center_x(), info.center_y(), rgba=rgba, stamp_s=t, seq=frame
+                )
+            )
             frame += 1
             ahead = start + frame * period - time.monotonic()
             if ahead > 0:
                 time.sleep(ahead)
             if time.monotonic() - said >= 1.0:
                 said = time.monotonic()
-                print(f"{COMMAND}: t = {t:6.1f} s, {frame} clouds published, "
-                      f"{frame / max(said - start, 1e-9):.1f} per wall second", flush=True)
+                print(
+                    f"{COMMAND}: t = {t:6.1f} s, {frame} clouds published, "
+                    f"{frame / max(said - start, 1e-9):.1f} per wall second",
+                    flush=True,
+                )
     except KeyboardInterrupt:
         pass
     finally:

@@ -45,8 +45,15 @@ from drake_baxter.validation import is_whole_multiple
 __all__ = ["DEFAULT_FIXES", "FIXES", "decimated_rate", "sweep_scenario", "with_time_step"]
 
 #: The wirings a sweep can compare; "none" is the thesis's.
-FIXES = ("none", "rate_match", "own_command", "own_command_robot_rate", "own_command_phased", "read_compute_send",
-         "measured_step")
+FIXES = (
+    "none",
+    "rate_match",
+    "own_command",
+    "own_command_robot_rate",
+    "own_command_phased",
+    "read_compute_send",
+    "measured_step",
+)
 #: The wirings of a sweep without ``--fix``.
 DEFAULT_FIXES = FIXES[:5]
 
@@ -71,8 +78,15 @@ def with_time_step(plant_config, time_step: float):
     return config
 
 
-def sweep_scenario(base: Scenario, haptic_hz: float, robot_hz: float, delay_ms: float, fix: str,
-                   duration_s: float | None = None, servo_rad_s: float | None = None) -> Scenario:
+def sweep_scenario(
+    base: Scenario,
+    haptic_hz: float,
+    robot_hz: float,
+    delay_ms: float,
+    fix: str,
+    duration_s: float | None = None,
+    servo_rad_s: float | None = None,
+) -> Scenario:
     """The validated scenario of one run of ``fix`` (see the module docstring).
 
     Args:
@@ -92,20 +106,33 @@ def sweep_scenario(base: Scenario, haptic_hz: float, robot_hz: float, delay_ms: 
     haptic_hz, robot_hz, delay_s = float(haptic_hz), float(robot_hz), float(delay_ms) / 1000.0
     decimated = fix in ("rate_match", "own_command_robot_rate")
     planner = dataclasses.replace(
-        base.planner, rate_hz=decimated_rate(haptic_hz, robot_hz) if decimated else None,
-        joint_feedback=("own_command" if fix.startswith("own_command")
-                        else "measured_step" if fix == "measured_step" else "measured"),
+        base.planner,
+        rate_hz=decimated_rate(haptic_hz, robot_hz) if decimated else None,
+        joint_feedback=(
+            "own_command"
+            if fix.startswith("own_command")
+            else "measured_step"
+            if fix == "measured_step"
+            else "measured"
+        ),
         solve_at_robot_rate=fix == "own_command_phased",
-        link_phase="same_tick" if fix == "read_compute_send" else base.planner.link_phase)
+        link_phase="same_tick" if fix == "read_compute_send" else base.planner.link_phase,
+    )
     servo = "" if servo_rad_s is None else f"_w{servo_rad_s:g}"
     scenario = dataclasses.replace(
-        base, name=f"{base.name}_h{haptic_hz:g}_r{robot_hz:g}_d{delay_ms:g}{servo}_{fix}",
+        base,
+        name=f"{base.name}_h{haptic_hz:g}_r{robot_hz:g}_d{delay_ms:g}{servo}_{fix}",
         duration_s=base.duration_s if duration_s is None else float(duration_s),
-        omni=dataclasses.replace(base.omni, rate_hz=haptic_hz), planner=planner,
-        robot=dataclasses.replace(base.robot, command_rate_hz=robot_hz, state_rate_hz=robot_hz,
-                                  servo_bandwidth_rad_s=base.robot.servo_bandwidth_rad_s if servo_rad_s is None
-                                  else servo_rad_s),
+        omni=dataclasses.replace(base.omni, rate_hz=haptic_hz),
+        planner=planner,
+        robot=dataclasses.replace(
+            base.robot,
+            command_rate_hz=robot_hz,
+            state_rate_hz=robot_hz,
+            servo_bandwidth_rad_s=base.robot.servo_bandwidth_rad_s if servo_rad_s is None else servo_rad_s,
+        ),
         plant=with_time_step(base.plant, _plant_step(robot_hz, base.plant.time_step)),
         command_link=dataclasses.replace(base.command_link, delay_s=delay_s),
-        feedback_link=dataclasses.replace(base.feedback_link, delay_s=delay_s))
+        feedback_link=dataclasses.replace(base.feedback_link, delay_s=delay_s),
+    )
     return validate(scenario)

@@ -27,8 +27,15 @@ _GRID_POSITIVE = ("haptic_hz", "robot_hz")
 _GRID_NONNEGATIVE = ("delay_ms", "servo_rad_s")
 _BOOLEANS = ("vibrating", "diverged")
 #: Measured values of a successful run that are never negative.
-_NONNEGATIVE = ("oscillation_index", "rms_tracking_error_m", "max_tracking_error_m", "wall_s", "sign_reversals_per_s",
-                "max_joint_speed_ratio", "planner_hz")
+_NONNEGATIVE = (
+    "oscillation_index",
+    "rms_tracking_error_m",
+    "max_tracking_error_m",
+    "wall_s",
+    "sign_reversals_per_s",
+    "max_joint_speed_ratio",
+    "planner_hz",
+)
 _FINITE = ("lag_s",)
 
 
@@ -75,8 +82,12 @@ def checked_journal_rows(path, row_fields, non_numeric, cell, command: str = "sw
         return rows
     dropped: collections.Counter = collections.Counter()
     if path.stat().st_size > MAX_JOURNAL_BYTES:
-        print(f"drake-baxter {command}: --resume: {path} is larger than {MAX_JOURNAL_BYTES} bytes, not a journal; "
-              "every cell runs again", file=sys.stderr, flush=True)
+        print(
+            f"drake-baxter {command}: --resume: {path} is larger than {MAX_JOURNAL_BYTES} bytes, not a journal; "
+            "every cell runs again",
+            file=sys.stderr,
+            flush=True,
+        )
         return rows
     lines = path.read_bytes().split(b"\n")
     if lines and lines[-1] == b"":
@@ -103,6 +114,10 @@ def checked_journal_rows(path, row_fields, non_numeric, cell, command: str = "sw
         rows[cell(row)] = row
     if dropped:
         reasons = ", ".join(f"{n} {reason}" for reason, n in dropped.most_common())
-        print(f"drake-baxter {command}: --resume: dropped {sum(dropped.values())} of {len(lines)} lines of {path} "
-              f"({reasons}); their cells run again", file=sys.stderr, flush=True)
+        print(
+            f"drake-baxter {command}: --resume: dropped {sum(dropped.values())} of {len(lines)} lines of {path} "
+            f"({reasons}); their cells run again",
+            file=sys.stderr,
+            flush=True,
+        )
     return rows

@@ -23,9 +23,23 @@ from drake_baxter.network.keys import KEY_FILE_ENV, key_from_arguments
 from drake_baxter.network.session import SessionConfig
 from drake_baxter.network.transport import TransportError, UdpEndpoint, resolve_ipv4
 
-__all__ = ["DEFAULT_PORT", "LINK_LOG_CHUNK_S", "UDP_SILENCE_S", "LinkFailure", "PacedRun", "PacingMonitor", "add_key_argument",
-           "add_transport_argument", "link_security", "missed_ticks", "parse_address", "peer_gone",
-           "scenario_fingerprint", "sleep_until", "warn"]
+__all__ = [
+    "DEFAULT_PORT",
+    "LINK_LOG_CHUNK_S",
+    "UDP_SILENCE_S",
+    "LinkFailure",
+    "PacedRun",
+    "PacingMonitor",
+    "add_key_argument",
+    "add_transport_argument",
+    "link_security",
+    "missed_ticks",
+    "parse_address",
+    "peer_gone",
+    "scenario_fingerprint",
+    "sleep_until",
+    "warn",
+]
 
 #: The robot-server's default port (TCP or UDP).
 DEFAULT_PORT = 7600
@@ -73,10 +87,13 @@ def parse_address(text: str, what: str, *, allow_any_port: bool = False) -> tupl
 
 def add_key_argument(parser) -> None:
     """The ``--key-file PATH`` option robot-server and operator share."""
-    parser.add_argument("--key-file", metavar="PATH",
-                        help=f"the link's pre-shared key, a file only you may read (default: the file "
-                        f"${KEY_FILE_ENV} names; none: loopback only). Both sides need the same one; "
-                        "docs/protocol.md says how to make one and what it protects")
+    parser.add_argument(
+        "--key-file",
+        metavar="PATH",
+        help=f"the link's pre-shared key, a file only you may read (default: the file "
+        f"${KEY_FILE_ENV} names; none: loopback only). Both sides need the same one; "
+        "docs/protocol.md says how to make one and what it protects",
+    )
 
 
 def scenario_fingerprint(scenario) -> bytes:
@@ -89,15 +106,22 @@ def scenario_fingerprint(scenario) -> bytes:
 def link_security(args, scenario) -> SessionConfig:
     """The SessionConfig of a robot-server or operator: the key of ``--key-file`` (or
     $DRAKE_BAXTER_KEY_FILE), the scenario's fingerprint and name."""
-    return SessionConfig(key=key_from_arguments(getattr(args, "key_file", None)),
-                         fingerprint=scenario_fingerprint(scenario), name=scenario.name)
+    return SessionConfig(
+        key=key_from_arguments(getattr(args, "key_file", None)),
+        fingerprint=scenario_fingerprint(scenario),
+        name=scenario.name,
+    )
 
 
 def add_transport_argument(parser) -> None:
     """The ``--transport tcp|udp`` option robot-server and operator share."""
-    parser.add_argument("--transport", choices=["tcp", "udp"], default="tcp",
-                        help="tcp (default; the thesis's choice) or udp (newest wins, nothing resent; "
-                        "docs/protocol.md); both sides must use the same")
+    parser.add_argument(
+        "--transport",
+        choices=["tcp", "udp"],
+        default="tcp",
+        help="tcp (default; the thesis's choice) or udp (newest wins, nothing resent; "
+        "docs/protocol.md); both sides must use the same",
+    )
 
 
 def peer_gone(endpoint) -> bool:
@@ -146,7 +170,13 @@ class PacingMonitor(LeafSystem):
             return {"p50_s": 0.0, "p99_s": 0.0, "max_s": 0.0, "ticks": 0, "late_ticks": 0}
         cumulative = np.cumsum(self.histogram)
         p50, p99 = (float(np.searchsorted(cumulative, q * self.ticks) * self.BIN_S) for q in (0.5, 0.99))
-        return {"p50_s": p50, "p99_s": p99, "max_s": float(self.max_s), "ticks": self.ticks, "late_ticks": int(self.late)}
+        return {
+            "p50_s": p50,
+            "p99_s": p99,
+            "max_s": float(self.max_s),
+            "ticks": self.ticks,
+            "late_ticks": int(self.late),
+        }
 
 
 @dataclass
@@ -165,8 +195,16 @@ class PacedRun:
     monitor: PacingMonitor | None = None
 
     @classmethod
-    def start(cls, diagram, config, name: str, command: str, set_state=None, at: float | None = None,
-              monitor: PacingMonitor | None = None) -> PacedRun:
+    def start(
+        cls,
+        diagram,
+        config,
+        name: str,
+        command: str,
+        set_state=None,
+        at: float | None = None,
+        monitor: PacingMonitor | None = None,
+    ) -> PacedRun:
         """Builds the simulator and starts its clock (Drake's real-time origin is Initialize) now, or
         at the monotonic wall time ``at`` [s]; ``monitor``, the diagram's PacingMonitor, gets that origin."""
         simulator = Simulator(diagram)
@@ -198,9 +236,13 @@ class PacedRun:
         self.max_behind_s = max(self.max_behind_s, behind)
         if behind > BEHIND_WARNING_S and not self.warned:
             self.warned = True
-            print(f"drake-baxter {self.command}: warning: {behind:.2f} s behind real time at t = {self.time:.2f} s "
-                  "(the machine is too busy): the link's timing is no longer that of a real-time "
-                  f"{self.name}", file=sys.stderr, flush=True)
+            print(
+                f"drake-baxter {self.command}: warning: {behind:.2f} s behind real time at t = {self.time:.2f} s "
+                "(the machine is too busy): the link's timing is no longer that of a real-time "
+                f"{self.name}",
+                file=sys.stderr,
+                flush=True,
+            )
 
     def line_due(self) -> bool:
         """True once per simulated second (then the caller prints its line)."""

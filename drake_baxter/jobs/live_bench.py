@@ -31,13 +31,29 @@ import numpy as np
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.figures import save_figure
 
-__all__ = ["CHROMIUM", "CHROMIUM_ARGS", "bench_console_gate", "bench_live", "format_live_table", "free_port", "plot_live", "wait_for_line"]
+__all__ = [
+    "CHROMIUM",
+    "CHROMIUM_ARGS",
+    "bench_console_gate",
+    "bench_live",
+    "format_live_table",
+    "free_port",
+    "plot_live",
+    "wait_for_line",
+]
 
 #: Debian's chromium, driven by Playwright through its path (no browser download), and its flags for
 #: a root, offline, headless run (no sandbox: CI runs as root; no calls home).
 CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 #: A joint command change larger than this marks the motion's start [rad]: the own-command
 #: correction alone moves it by about 1e-7 rad per sample.
 _MOTION_RAD = 1e-6
@@ -119,13 +135,33 @@ def bench_live(seconds: float = 60.0, settle_s: float = 20.0) -> dict:
         port, out, stdout = free_port(), folder / "session", folder / "teleop.out"
         with open(stdout, "w") as so, open(folder / "teleop.err", "w") as se:
             teleop = subprocess.Popen(
-                [sys.executable, "-m", "drake_baxter.cli", "teleop", "--input", "keyboard", "--arms", "both",
-                 "--duration", str(seconds + settle_s + 60.0), "--port", str(port), "--out", str(out),
-                 "--scenario-text", "{log_rate_hz: 500}"], stdout=so, stderr=se, start_new_session=True)
+                [
+                    sys.executable,
+                    "-m",
+                    "drake_baxter.cli",
+                    "teleop",
+                    "--input",
+                    "keyboard",
+                    "--arms",
+                    "both",
+                    "--duration",
+                    str(seconds + settle_s + 60.0),
+                    "--port",
+                    str(port),
+                    "--out",
+                    str(out),
+                    "--scenario-text",
+                    "{log_rate_hz: 500}",
+                ],
+                stdout=so,
+                stderr=se,
+                start_new_session=True,
+            )
         try:
             if not wait_for_line(stdout, "Meshcat is serving the scene", teleop, 120):
-                raise ConfigurationError(f"bench --live: the teleop session did not start: "
-                                         f"{(folder / 'teleop.err').read_text()[-2000:]}")
+                raise ConfigurationError(
+                    f"bench --live: the teleop session did not start: {(folder / 'teleop.err').read_text()[-2000:]}"
+                )
             presses, begun = _drive(port, seconds, settle_s)
             teleop.wait(timeout=300)
         finally:
@@ -151,19 +187,33 @@ def bench_live(seconds: float = 60.0, settle_s: float = 20.0) -> dict:
     values = np.array(latencies) if latencies else np.full(1, np.nan)
     # The measured window: the simulated seconds whose wall time falls in the nudging.
     start_wall = begun - epoch0
-    window = np.array([entry for entry in live["seconds"] if entry[1] >= start_wall]) if live["seconds"] else np.zeros((0, 3))
+    window = (
+        np.array([entry for entry in live["seconds"] if entry[1] >= start_wall])
+        if live["seconds"]
+        else np.zeros((0, 3))
+    )
     if len(window) < 2:
         raise ConfigurationError("bench --live: the session logged too few seconds to measure")
     rates = np.diff(window[:, 0]) / np.diff(window[:, 1])
     settling = [entry[2] for entry in live["seconds"] if entry[1] < start_wall]
-    return {"seconds": float(window[-1, 0] - window[0, 0]), "settle_s": settle_s,
-            "realtime_rate": float((window[-1, 0] - window[0, 0]) / (window[-1, 1] - window[0, 1])),
-            "slowest_second_rate": float(rates.min()), "max_behind_s": float(window[:, 2].max()),
-            "settling_max_behind_s": float(max(settling, default=0.0)),
-            "session_realtime_rate": live["realtime_rate"], "late_ticks": live["late_ticks"],
-            "device_ticks": live["device_ticks"], "kept_up": bool(window[:, 2].max() <= 0.1), "nudges": len(presses),
-            "latency_ms": {"median": float(1e3 * np.median(values)), "max": float(1e3 * np.max(values)),
-                           "samples": (1e3 * values).tolist()}}
+    return {
+        "seconds": float(window[-1, 0] - window[0, 0]),
+        "settle_s": settle_s,
+        "realtime_rate": float((window[-1, 0] - window[0, 0]) / (window[-1, 1] - window[0, 1])),
+        "slowest_second_rate": float(rates.min()),
+        "max_behind_s": float(window[:, 2].max()),
+        "settling_max_behind_s": float(max(settling, default=0.0)),
+        "session_realtime_rate": live["realtime_rate"],
+        "late_ticks": live["late_ticks"],
+        "device_ticks": live["device_ticks"],
+        "kept_up": bool(window[:, 2].max() <= 0.1),
+        "nudges": len(presses),
+        "latency_ms": {
+            "median": float(1e3 * np.median(values)),
+            "max": float(1e3 * np.max(values)),
+            "samples": (1e3 * values).tolist(),
+        },
+    }
 
 
 def _console_session_rate(seconds: float, every_frame: bool) -> float:
@@ -171,10 +221,28 @@ def _console_session_rate(seconds: float, every_frame: bool) -> float:
     with no page open, its camera frames gated (the default) or all rendered (``every_frame``)."""
     with tempfile.TemporaryDirectory(prefix="drake-baxter-console-bench.") as folder:
         out = Path(folder) / "session"
-        result = subprocess.run([sys.executable, "-m", "drake_baxter.cli", "teleop", "--console", "--arms", "both",
-                                 "--duration", str(seconds), "--port", "0", "--out", str(out)]
-                                + (["--console-every-frame"] if every_frame else []),
-                                capture_output=True, text=True, timeout=60 * seconds + 600, check=False)
+        result = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "drake_baxter.cli",
+                "teleop",
+                "--console",
+                "--arms",
+                "both",
+                "--duration",
+                str(seconds),
+                "--port",
+                "0",
+                "--out",
+                str(out),
+            ]
+            + (["--console-every-frame"] if every_frame else []),
+            capture_output=True,
+            text=True,
+            timeout=60 * seconds + 600,
+            check=False,
+        )
         if result.returncode != 0:
             raise ConfigurationError(f"bench: the console session failed: {result.stderr[-2000:]}")
         return float(json.loads((out / "summary.json").read_text())["live"]["realtime_rate"])
@@ -191,22 +259,34 @@ def bench_console_gate(seconds: float = 10.0, rounds: int = 1) -> dict:
             rates[name].append(_console_session_rate(seconds, name == "every_frame"))
             loads.append(os.getloadavg()[0])
     every, gated = float(np.mean(rates["every_frame"])), float(np.mean(rates["gated"]))
-    return {"seconds": seconds, "rounds": rounds, "every_frame_rate": every, "gated_rate": gated,
-            "ratio": gated / every, "load_average": [min(loads), max(loads)], "rates": rates}
+    return {
+        "seconds": seconds,
+        "rounds": rounds,
+        "every_frame_rate": every,
+        "gated_rate": gated,
+        "ratio": gated / every,
+        "load_average": [min(loads), max(loads)],
+        "rates": rates,
+    }
 
 
 def format_live_table(result: dict) -> str:
     latency = result["latency_ms"]
-    return "\n".join([
-        "| live dual-arm keyboard session (real browser) | result |", "| --- | --- |",
-        f"| measured window, after {result['settle_s']:.0f} s with the page open | {result['seconds']:.0f} s simulated, "
-        f"real-time rate {result['realtime_rate']:.3f} |",
-        f"| while the page loaded | up to {1e3 * result['settling_max_behind_s']:.0f} ms behind the wall clock |",
-        f"| slowest second, most behind the wall clock | {result['slowest_second_rate']:.3f}, "
-        f"{1e3 * result['max_behind_s']:.0f} ms ({'kept up' if result['kept_up'] else 'did NOT keep up'}) |",
-        f"| device ticks late (> 1 ms), whole session | {result['late_ticks']} of {result['device_ticks']} |",
-        f"| key press to commanded motion | median {latency['median']:.1f} ms, worst {latency['max']:.1f} ms "
-        f"({len(latency['samples'])} nudges) |"])
+    return "\n".join(
+        [
+            "| live dual-arm keyboard session (real browser) | result |",
+            "| --- | --- |",
+            f"| measured window, after {result['settle_s']:.0f} s with the page open | "
+            f"{result['seconds']:.0f} s simulated, "
+            f"real-time rate {result['realtime_rate']:.3f} |",
+            f"| while the page loaded | up to {1e3 * result['settling_max_behind_s']:.0f} ms behind the wall clock |",
+            f"| slowest second, most behind the wall clock | {result['slowest_second_rate']:.3f}, "
+            f"{1e3 * result['max_behind_s']:.0f} ms ({'kept up' if result['kept_up'] else 'did NOT keep up'}) |",
+            f"| device ticks late (> 1 ms), whole session | {result['late_ticks']} of {result['device_ticks']} |",
+            f"| key press to commanded motion | median {latency['median']:.1f} ms, worst {latency['max']:.1f} ms "
+            f"({len(latency['samples'])} nudges) |",
+        ]
+    )
 
 
 def plot_live(path: Path, result: dict) -> Path:

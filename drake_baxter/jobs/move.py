@@ -65,17 +65,32 @@ from drake_baxter.robot.model import READY_POSE, add_baxter, arm_position_indice
 from drake_baxter.validation import nonnegative_finite, positive_finite, whole_number
 
 __all__ = [
-    "DEFAULT_SPEED", "DEFAULT_ANGULAR_SPEED", "DEFAULT_DT",
-    "ROTATION_TOLERANCE", "LIMIT_TOLERANCE", "LOCK_RATE_EPS", "LOCK_HEAVY_WEIGHT", "MoveResult", "StartIK",
-    "parse_pose", "format_pose", "parse_joint_values", "parse_fixed_joints", "linear_waypoints",
-    "solve_start_ik", "plan_linear_move", "move_to_json", "write_move_plots",
-    "add_arguments", "run",
+    "DEFAULT_SPEED",
+    "DEFAULT_ANGULAR_SPEED",
+    "DEFAULT_DT",
+    "ROTATION_TOLERANCE",
+    "LIMIT_TOLERANCE",
+    "LOCK_RATE_EPS",
+    "LOCK_HEAVY_WEIGHT",
+    "MoveResult",
+    "StartIK",
+    "parse_pose",
+    "format_pose",
+    "parse_joint_values",
+    "parse_fixed_joints",
+    "linear_waypoints",
+    "solve_start_ik",
+    "plan_linear_move",
+    "move_to_json",
+    "write_move_plots",
+    "add_arguments",
+    "run",
 ]
 
-DEFAULT_SPEED = 0.05         # [m/s] a slow, teleoperation-like end-effector speed
+DEFAULT_SPEED = 0.05  # [m/s] a slow, teleoperation-like end-effector speed
 DEFAULT_ANGULAR_SPEED = 0.5  # [rad/s] only binds for mostly-rotational moves
-DEFAULT_DT = 0.01            # [s] Baxter's usual 100 Hz joint command rate
-DEFAULT_SETTLE_S = 1.0       # [s] bound of the final convergence phase
+DEFAULT_DT = 0.01  # [s] Baxter's usual 100 Hz joint command rate
+DEFAULT_SETTLE_S = 1.0  # [s] bound of the final convergence phase
 
 #: Accepted |R^T R - I| (max entry) of a pose read from text. A rotation printed
 #: to 4 decimals is off by at most 5e-5 per entry, so R^T R by at most about
@@ -111,9 +126,9 @@ MAX_MOVE_STEPS = 200_000
 #: Longest settle phase [s].
 MAX_SETTLE_S = 60.0
 
-_REACH_TOL_M = 1e-6      # "reached": the issue's targets
+_REACH_TOL_M = 1e-6  # "reached": the issue's targets
 _REACH_TOL_RAD = 1e-5
-_SETTLE_FLOOR = 1e-12    # pose error at the rounding floor [m, rad]: the settle phase stops
+_SETTLE_FLOOR = 1e-12  # pose error at the rounding floor [m, rad]: the settle phase stops
 
 
 # --------------------------------------------------------------------------- parsing and formatting
@@ -126,17 +141,18 @@ def _rotation_checked(R: np.ndarray, what: str) -> np.ndarray:
     if det < 0.0:
         raise CommandError(
             f"{what}: the rotation part has determinant {det:.4f}, a reflection, not a rotation; a row or "
-            "column has the wrong sign (the thesis's eq. 5.8 prints the row (1, 0, 0) for (-1, 0, 0))")
+            "column has the wrong sign (the thesis's eq. 5.8 prints the row (1, 0, 0) for (-1, 0, 0))"
+        )
     if orthonormality > ROTATION_TOLERANCE:
         raise CommandError(
             f"{what}: the rotation part is not orthonormal: max |R^T R - I| = {orthonormality:.2e} "
-            f"> {ROTATION_TOLERANCE:g} (more than 4-digit rounding explains)")
+            f"> {ROTATION_TOLERANCE:g} (more than 4-digit rounding explains)"
+        )
     U, _, Vt = np.linalg.svd(R)
     return U @ Vt
 
 
-def parse_pose(text: str, *, arm: BaxterArm, frame: str = "base", units: str = "m",
-               what: str = "pose") -> np.ndarray:
+def parse_pose(text: str, *, arm: BaxterArm, frame: str = "base", units: str = "m", what: str = "pose") -> np.ndarray:
     """A 4x4 pose in base [m] from 12 comma-separated numbers (top 3 rows of the 4x4, row-major).
 
     Args:
@@ -202,11 +218,15 @@ def parse_fixed_joints(items, *, deg: bool = False, side: str | None = None) -> 
         text, sep, value = str(item).partition("=")
         prefix, _, name = text.strip().rpartition("_")
         if not sep or name not in spec.ARM_JOINT_SUFFIXES or prefix not in ("", *spec.SIDES):
-            raise CommandError(f"--fix-joint: expected NAME=VALUE with NAME in {spec.ARM_JOINT_SUFFIXES} (or prefixed "
-                               f"right_/left_), got {item!r}")
+            raise CommandError(
+                f"--fix-joint: expected NAME=VALUE with NAME in {spec.ARM_JOINT_SUFFIXES} (or prefixed "
+                f"right_/left_), got {item!r}"
+            )
         if side is not None and prefix and prefix != side:
-            raise CommandError(f"--fix-joint {item!r} names a joint of the {prefix} arm, but the move is of the "
-                               f"{side} arm (--arm {side})")
+            raise CommandError(
+                f"--fix-joint {item!r} names a joint of the {prefix} arm, but the move is of the "
+                f"{side} arm (--arm {side})"
+            )
         if spec.ARM_JOINT_SUFFIXES.index(name) in fixed:
             raise CommandError(f"--fix-joint {item!r}: joint {name} is fixed twice; fix it once")
         try:
@@ -228,28 +248,36 @@ def _rotation_log(R: np.ndarray) -> np.ndarray:
     return angle_axis.angle() * np.asarray(angle_axis.axis())
 
 
-def linear_waypoints(X_start: np.ndarray, X_goal: np.ndarray, *, speed: float, dt: float,
-                     angular_speed: float = DEFAULT_ANGULAR_SPEED) -> tuple[np.ndarray, float]:
+def linear_waypoints(
+    X_start: np.ndarray, X_goal: np.ndarray, *, speed: float, dt: float, angular_speed: float = DEFAULT_ANGULAR_SPEED
+) -> tuple[np.ndarray, float]:
     """The waypoints of section 4.2, shape (N, 4, 4), the last one the goal, and the duration [s].
 
     Duration ``T = max(distance / speed, angle / angular_speed)``; ``N = ceil(T / dt)``
     (at least 1); waypoint i (1..N) is at path parameter i / N.
     """
-    for name, value, (low, high) in (("speed", speed, SPEED_RANGE), ("dt", dt, DT_RANGE),
-                                     ("angular_speed", angular_speed, ANGULAR_SPEED_RANGE)):
+    for name, value, (low, high) in (
+        ("speed", speed, SPEED_RANGE),
+        ("dt", dt, DT_RANGE),
+        ("angular_speed", angular_speed, ANGULAR_SPEED_RANGE),
+    ):
         if positive_finite(value, name, maximum=high) < low:
             raise ConfigurationError(f"{name} must be at least {low:g}, got {value!r}")
     dp = X_goal[:3, 3] - X_start[:3, 3]
     distance = float(np.linalg.norm(dp))
     if not distance <= MAX_PATH_M:
-        raise CommandError(f"the goal is {distance:.4g} m from the start; a move is at most {MAX_PATH_M:g} m (Baxter "
-                           "reaches about 1.2 m): check the goal's units (--units) and frame (--frame)")
+        raise CommandError(
+            f"the goal is {distance:.4g} m from the start; a move is at most {MAX_PATH_M:g} m (Baxter "
+            "reaches about 1.2 m): check the goal's units (--units) and frame (--frame)"
+        )
     rotation_vector = _rotation_log(X_start[:3, :3].T @ X_goal[:3, :3])
     duration = max(distance / speed, float(np.linalg.norm(rotation_vector)) / angular_speed)
     steps = duration / dt
     if steps > MAX_MOVE_STEPS:  # checked before the (steps, 4, 4) waypoints are allocated
-        raise ConfigurationError(f"the move takes {duration:.4g} s, {steps:.3g} steps of dt = {dt:g} s, more than "
-                                 f"{MAX_MOVE_STEPS}: raise the speed or dt")
+        raise ConfigurationError(
+            f"the move takes {duration:.4g} s, {steps:.3g} steps of dt = {dt:g} s, more than "
+            f"{MAX_MOVE_STEPS}: raise the speed or dt"
+        )
     n = max(1, math.ceil(steps - 1e-9))
     waypoints = np.tile(np.eye(4), (n, 1, 1))
     for i in range(1, n + 1):
@@ -291,8 +319,9 @@ class _DrakeQP:
         upper[self.index] = np.maximum(self.limits.upper, q)
         self.parameters.set_joint_position_limits((lower, upper))
         self.plant.SetPositions(self.context, self.q_full)
-        result = DoDifferentialInverseKinematics(self.plant, self.context, RigidTransform(X_target), self.frame,
-                                                 self.parameters)
+        result = DoDifferentialInverseKinematics(
+            self.plant, self.context, RigidTransform(X_target), self.frame, self.parameters
+        )
         if result.joint_velocities is None:  # kNoSolutionFound
             return np.zeros(7), "no_solution"
         # kStuck (the direction-preserving scale alpha is tiny) still carries the QP's velocities.
@@ -323,8 +352,15 @@ class StartIK:
 _FIX_SNAP_RAD = math.radians(0.05)
 
 
-def solve_start_ik(arm: BaxterArm, X_target: np.ndarray, *, fixed: dict[int, float] | None = None,
-                   limits: ArmLimits | None = None, seeds: int = 96, seed: int = 0) -> StartIK:
+def solve_start_ik(
+    arm: BaxterArm,
+    X_target: np.ndarray,
+    *,
+    fixed: dict[int, float] | None = None,
+    limits: ArmLimits | None = None,
+    seeds: int = 96,
+    seed: int = 0,
+) -> StartIK:
     """Position IK for a pose in base [m], joints inside ``limits``, the ``fixed`` joints held.
 
     Damped Gauss-Newton on the free joints (damping 1e-4 min(1, |error|), at most 0.5 rad per
@@ -351,10 +387,13 @@ def solve_start_ik(arm: BaxterArm, X_target: np.ndarray, *, fixed: dict[int, flo
         if abs(value - bound) > _FIX_SNAP_RAD:
             raise CommandError(
                 f"--fix-joint {name}={value:.6f} rad ({math.degrees(value):.3f} deg) is outside its limits "
-                f"[{lo:.6f}, {hi:.6f}] rad")
+                f"[{lo:.6f}, {hi:.6f}] rad"
+            )
         fixed[i] = float(bound)
-        notes.append(f"fixed {name} = {math.degrees(value):.3f} deg is {math.degrees(abs(value - bound)):.3f} deg "
-                     f"past its limit; set on the limit {math.degrees(bound):.3f} deg")
+        notes.append(
+            f"fixed {name} = {math.degrees(value):.3f} deg is {math.degrees(abs(value - bound)):.3f} deg "
+            f"past its limit; set on the limit {math.degrees(bound):.3f} deg"
+        )
     free = np.array([i for i in range(7) if i not in fixed])
     if free.size == 0:
         raise CommandError("--fix-joint fixes all seven joints: nothing left for the IK")
@@ -390,8 +429,12 @@ def solve_start_ik(arm: BaxterArm, X_target: np.ndarray, *, fixed: dict[int, flo
             best_any, best_error = q.copy(), error
     q = best_converged if best_converged is not None else best_any
     e = pose_error(arm.fk(q), X_target)
-    return StartIK(q=q, position_residual_m=float(np.linalg.norm(e[:3])),
-                   orientation_residual_rad=float(np.linalg.norm(e[3:])), notes=tuple(notes))
+    return StartIK(
+        q=q,
+        position_residual_m=float(np.linalg.norm(e[:3])),
+        orientation_residual_rad=float(np.linalg.norm(e[3:])),
+        notes=tuple(notes),
+    )
 
 
 # --------------------------------------------------------------------------- the move
@@ -460,11 +503,20 @@ class MoveResult:
     notes: list = field(default_factory=list)
 
 
-def plan_linear_move(arm: BaxterArm, q_start, X_goal: np.ndarray, *, method: str = RECOMMENDED_MOVE_METHOD,
-                     speed: float = DEFAULT_SPEED, dt: float = DEFAULT_DT,
-                     params: RedundancyParams = RedundancyParams(), fixed_joints=(),
-                     angular_speed: float = DEFAULT_ANGULAR_SPEED, settle_s: float = DEFAULT_SETTLE_S,
-                     limits: ArmLimits | None = None) -> MoveResult:
+def plan_linear_move(
+    arm: BaxterArm,
+    q_start,
+    X_goal: np.ndarray,
+    *,
+    method: str = RECOMMENDED_MOVE_METHOD,
+    speed: float = DEFAULT_SPEED,
+    dt: float = DEFAULT_DT,
+    params: RedundancyParams = RedundancyParams(),
+    fixed_joints=(),
+    angular_speed: float = DEFAULT_ANGULAR_SPEED,
+    settle_s: float = DEFAULT_SETTLE_S,
+    limits: ArmLimits | None = None,
+) -> MoveResult:
     """Runs the section 4.2 loop from ``q_start`` [rad] to the goal pose ``X_goal`` (4x4, base, m).
 
     Args:
@@ -505,8 +557,10 @@ def plan_linear_move(arm: BaxterArm, q_start, X_goal: np.ndarray, *, method: str
     waypoints, duration = linear_waypoints(arm.fk(q), X_goal, speed=speed, dt=dt, angular_speed=angular_speed)
     n_path, n_settle = len(waypoints), int(round(settle_s / dt))
     if n_path + n_settle > MAX_MOVE_STEPS:  # the settle phase's steps count too
-        raise ConfigurationError(f"the move takes {n_path} path and {n_settle} settle steps, more than "
-                                 f"{MAX_MOVE_STEPS}: raise dt or lower settle_s")
+        raise ConfigurationError(
+            f"the move takes {n_path} path and {n_settle} settle steps, more than "
+            f"{MAX_MOVE_STEPS}: raise dt or lower settle_s"
+        )
     qp = None if rule.compiled else _DrakeQP(arm, limits, dt, fixed)
     mid = (limits.lower + limits.upper) / 2
 
@@ -577,17 +631,36 @@ def plan_linear_move(arm: BaxterArm, q_start, X_goal: np.ndarray, *, method: str
     if qp_failed and status == "reached":
         notes.append("the QP found no solution at some steps (zero rates commanded there)")
     return MoveResult(
-        method=method, status=status, start_q=q_series[0], final_q=q, X_final=X_final, X_goal=X_goal,
-        position_error_m=position_error, orientation_error_rad=orientation_error,
-        limit_violation_s=float(past.any(axis=1).sum() * dt), limit_violation_s_per_joint=past.sum(axis=0) * dt,
+        method=method,
+        status=status,
+        start_q=q_series[0],
+        final_q=q,
+        X_final=X_final,
+        X_goal=X_goal,
+        position_error_m=position_error,
+        orientation_error_rad=orientation_error,
+        limit_violation_s=float(past.any(axis=1).sum() * dt),
+        limit_violation_s_per_joint=past.sum(axis=0) * dt,
         max_limit_excursion_rad=float(max(0.0, excursion.max())),
         max_joint_speed_ratio=float(np.max(np.abs(qdot_series) / limits.velocity)),
-        locked_joint_s=float(locked[1:].any(axis=1).sum() * dt), locked_joint_s_per_joint=locked[1:].sum(axis=0) * dt,
-        steps=steps, settle_steps=settle_steps, duration_s=float(duration), dt=float(dt), speed=float(speed),
-        wall_s=time.perf_counter() - started, t=np.arange(steps + 1) * dt, q=q_series, qdot=qdot_series,
-        w=np.asarray(w_series, dtype=float), weights=weights_series, locked=locked,
-        position_error=_with_first_row(pos_err, 1)[:, 0], orientation_error=_with_first_row(ori_err, 1)[:, 0],
-        notes=notes)
+        locked_joint_s=float(locked[1:].any(axis=1).sum() * dt),
+        locked_joint_s_per_joint=locked[1:].sum(axis=0) * dt,
+        steps=steps,
+        settle_steps=settle_steps,
+        duration_s=float(duration),
+        dt=float(dt),
+        speed=float(speed),
+        wall_s=time.perf_counter() - started,
+        t=np.arange(steps + 1) * dt,
+        q=q_series,
+        qdot=qdot_series,
+        w=np.asarray(w_series, dtype=float),
+        weights=weights_series,
+        locked=locked,
+        position_error=_with_first_row(pos_err, 1)[:, 0],
+        orientation_error=_with_first_row(ori_err, 1)[:, 0],
+        notes=notes,
+    )
 
 
 def _with_first_row(rows: list, width: int) -> np.ndarray:
@@ -617,46 +690,74 @@ def _clean(x):
     return x
 
 
-def move_to_json(result: MoveResult, *, arm: BaxterArm, frame: str = "base", units: str = "m",
-                 series: bool = True) -> dict:
+def move_to_json(
+    result: MoveResult, *, arm: BaxterArm, frame: str = "base", units: str = "m", series: bool = True
+) -> dict:
     """The metrics of a move as a JSON-ready dict (final_pose in ``frame`` and ``units``)."""
     data = {
-        "method": result.method, "status": result.status,
-        "start_q": result.start_q, "final_q": result.final_q,
+        "method": result.method,
+        "status": result.status,
+        "start_q": result.start_q,
+        "final_q": result.final_q,
         "final_pose": format_pose(result.X_final, arm=arm, frame=frame, units=units),
         "goal_pose": format_pose(result.X_goal, arm=arm, frame=frame, units=units),
-        "pose_frame": frame, "pose_units": units,
-        "position_error_m": result.position_error_m, "orientation_error_rad": result.orientation_error_rad,
+        "pose_frame": frame,
+        "pose_units": units,
+        "position_error_m": result.position_error_m,
+        "orientation_error_rad": result.orientation_error_rad,
         "limit_violation_s": result.limit_violation_s,
         "limit_violation_s_per_joint": result.limit_violation_s_per_joint,
         "max_limit_excursion_rad": result.max_limit_excursion_rad,
         "max_joint_speed_ratio": result.max_joint_speed_ratio,
-        "locked_joint_s": result.locked_joint_s, "locked_joint_s_per_joint": result.locked_joint_s_per_joint,
-        "steps": result.steps, "settle_steps": result.settle_steps, "duration_s": result.duration_s,
-        "dt": result.dt, "speed_m_per_s": result.speed, "wall_s": result.wall_s,
-        "joint_names": list(spec.ARM_JOINT_SUFFIXES), "notes": result.notes,
+        "locked_joint_s": result.locked_joint_s,
+        "locked_joint_s_per_joint": result.locked_joint_s_per_joint,
+        "steps": result.steps,
+        "settle_steps": result.settle_steps,
+        "duration_s": result.duration_s,
+        "dt": result.dt,
+        "speed_m_per_s": result.speed,
+        "wall_s": result.wall_s,
+        "joint_names": list(spec.ARM_JOINT_SUFFIXES),
+        "notes": result.notes,
     }
     if series:
-        data["series"] = {"t": result.t, "q": result.q, "qdot": result.qdot, "w": result.w,
-                          "weights": result.weights, "locked": result.locked,
-                          "position_error_m": result.position_error,
-                          "orientation_error_rad": result.orientation_error}
+        data["series"] = {
+            "t": result.t,
+            "q": result.q,
+            "qdot": result.qdot,
+            "w": result.w,
+            "weights": result.weights,
+            "locked": result.locked,
+            "position_error_m": result.position_error,
+            "orientation_error_rad": result.orientation_error,
+        }
     return _clean(data)
 
 
-def write_move_plots(out_dir: Path, result: MoveResult, *, limits: ArmLimits | None = None,
-                     prefix: str = "", title: str | None = None) -> list[Path]:
+def write_move_plots(
+    out_dir: Path, result: MoveResult, *, limits: ArmLimits | None = None, prefix: str = "", title: str | None = None
+) -> list[Path]:
     """Joint angles and joint velocities against time [deg, deg/s], like the thesis's figures 4.5 to 4.20."""
     limits = limits or spec.arm_limits()
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     title = title or result.method
     return [
-        plot_joint_series(out_dir / f"{prefix}joint_angles.png", result.t, np.degrees(result.q),
-                          title=f"{title}: joint angles (dotted: limits)", ylabel="angle [deg]",
-                          limits=(np.degrees(limits.lower), np.degrees(limits.upper))),
-        plot_joint_series(out_dir / f"{prefix}joint_velocities.png", result.t, np.degrees(result.qdot),
-                          title=f"{title}: joint velocities", ylabel="velocity [deg/s]"),
+        plot_joint_series(
+            out_dir / f"{prefix}joint_angles.png",
+            result.t,
+            np.degrees(result.q),
+            title=f"{title}: joint angles (dotted: limits)",
+            ylabel="angle [deg]",
+            limits=(np.degrees(limits.lower), np.degrees(limits.upper)),
+        ),
+        plot_joint_series(
+            out_dir / f"{prefix}joint_velocities.png",
+            result.t,
+            np.degrees(result.qdot),
+            title=f"{title}: joint velocities",
+            ylabel="velocity [deg/s]",
+        ),
     ]
 
 
@@ -668,31 +769,60 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--arm", required=True, choices=spec.SIDES, help="which arm")
     start = parser.add_mutually_exclusive_group(required=True)
     start.add_argument("--start-q", help="start joint angles s0..w2, comma-separated [rad, deg with --deg]")
-    start.add_argument("--start-pose", help="start pose (12 numbers, top 3 rows of the 4x4), solved by IK; "
-                       "'--start-pose=...' if it starts with '-'")
-    parser.add_argument("--fix-joint", action="append", default=[], metavar="NAME=VALUE",
-                        help="with --start-pose: hold this joint at VALUE in the IK (repeatable), e.g. w0=-175.3")
-    parser.add_argument("--goal-pose", required=True,
-                        help="goal pose (12 numbers, top 3 rows of the 4x4); '--goal-pose=...' if it starts with '-'")
-    parser.add_argument("--frame", choices=("base", "arm0"), default="base",
-                        help="frame of the poses: the robot's base or the arm's DH frame {0} (default base)")
+    start.add_argument(
+        "--start-pose",
+        help="start pose (12 numbers, top 3 rows of the 4x4), solved by IK; '--start-pose=...' if it starts with '-'",
+    )
+    parser.add_argument(
+        "--fix-joint",
+        action="append",
+        default=[],
+        metavar="NAME=VALUE",
+        help="with --start-pose: hold this joint at VALUE in the IK (repeatable), e.g. w0=-175.3",
+    )
+    parser.add_argument(
+        "--goal-pose",
+        required=True,
+        help="goal pose (12 numbers, top 3 rows of the 4x4); '--goal-pose=...' if it starts with '-'",
+    )
+    parser.add_argument(
+        "--frame",
+        choices=("base", "arm0"),
+        default="base",
+        help="frame of the poses: the robot's base or the arm's DH frame {0} (default base)",
+    )
     parser.add_argument("--units", choices=("m", "cm"), default="m", help="units of the pose translations")
     parser.add_argument("--deg", action="store_true", help="angles of --start-q and --fix-joint are in degrees")
-    parser.add_argument("--method", choices=MOVE_METHODS, default=RECOMMENDED_MOVE_METHOD, metavar="METHOD",
-                        help=f"redundancy resolution (default {RECOMMENDED_MOVE_METHOD}): "
-                             f"{describe(MOVE_METHODS, sep='; ')}")
-    parser.add_argument("--speed", type=float, default=DEFAULT_SPEED,
-                        help=f"end-effector speed along the path [m/s] (default {DEFAULT_SPEED})")
+    parser.add_argument(
+        "--method",
+        choices=MOVE_METHODS,
+        default=RECOMMENDED_MOVE_METHOD,
+        metavar="METHOD",
+        help=f"redundancy resolution (default {RECOMMENDED_MOVE_METHOD}): {describe(MOVE_METHODS, sep='; ')}",
+    )
+    parser.add_argument(
+        "--speed",
+        type=float,
+        default=DEFAULT_SPEED,
+        help=f"end-effector speed along the path [m/s] (default {DEFAULT_SPEED})",
+    )
     parser.add_argument("--dt", type=float, default=DEFAULT_DT, help=f"time increment [s] (default {DEFAULT_DT})")
     parser.add_argument("--json", metavar="PATH|-", help="write the metrics and time series as JSON ('-': stdout)")
-    parser.add_argument("--plots", metavar="DIR", help="write joint angle and velocity plots (PNG) into this folder "
-                        "(new or empty, or see --force)")
-    parser.add_argument("--force", action="store_true",
-                        help="replace the --json file and the --plots run if they exist")
-    parser.add_argument("--on-robot", action="store_true",
-                        help="also play the commanded angles on the simulated Baxter (RobotStation, one command per "
-                             "dt) and report commanded against measured angles: the platform test of thesis 5.3 "
-                             "(jobs/move_on_robot.py)")
+    parser.add_argument(
+        "--plots",
+        metavar="DIR",
+        help="write joint angle and velocity plots (PNG) into this folder (new or empty, or see --force)",
+    )
+    parser.add_argument(
+        "--force", action="store_true", help="replace the --json file and the --plots run if they exist"
+    )
+    parser.add_argument(
+        "--on-robot",
+        action="store_true",
+        help="also play the commanded angles on the simulated Baxter (RobotStation, one command per "
+        "dt) and report commanded against measured angles: the platform test of thesis 5.3 "
+        "(jobs/move_on_robot.py)",
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -702,8 +832,9 @@ def run(args: argparse.Namespace) -> int:
     atomically (the output rule of drake_baxter.outputs).
     """
     force = getattr(args, "force", False)
-    json_path = (check_output_file(args.json, "--json", force=force, allow_stdout=True)
-                 if args.json is not None else None)
+    json_path = (
+        check_output_file(args.json, "--json", force=force, allow_stdout=True) if args.json is not None else None
+    )
     if json_path is not None and args.plots is not None:
         check_outside_folder(json_path, "--json", args.plots, "--plots")
     plots = RunFolder(args.plots, "move", force=force, what="--plots") if args.plots is not None else None
@@ -726,33 +857,46 @@ def _run(args: argparse.Namespace, json_path, plots) -> int:
         if ik.position_residual_m > _REACH_TOL_M or ik.orientation_residual_rad > _REACH_TOL_RAD:
             raise CommandError(
                 f"--start-pose is not reachable inside the joint limits with the fixed joints: best IK residual "
-                f"{ik.position_residual_m:.3e} m, {ik.orientation_residual_rad:.3e} rad")
+                f"{ik.position_residual_m:.3e} m, {ik.orientation_residual_rad:.3e} rad"
+            )
         q_start = ik.q
     result = plan_linear_move(arm, q_start, X_goal, method=args.method, speed=args.speed, dt=args.dt)
     data = move_to_json(result, arm=arm, frame=args.frame, units=args.units)
     if ik is not None:
-        data["start_ik"] = {"q": ik.q.tolist(), "q_deg": np.degrees(ik.q).tolist(),
-                            "position_residual_m": ik.position_residual_m,
-                            "orientation_residual_rad": ik.orientation_residual_rad, "notes": list(ik.notes)}
+        data["start_ik"] = {
+            "q": ik.q.tolist(),
+            "q_deg": np.degrees(ik.q).tolist(),
+            "position_residual_m": ik.position_residual_m,
+            "orientation_residual_rad": ik.orientation_residual_rad,
+            "notes": list(ik.notes),
+        }
     out = sys.stderr if json_path == "-" else sys.stdout
     if ik is not None:
-        print(f"start angles from IK [deg]: {np.array2string(np.degrees(ik.q), precision=3)} "
-              f"(residual {ik.position_residual_m:.1e} m, {ik.orientation_residual_rad:.1e} rad)", file=out)
+        print(
+            f"start angles from IK [deg]: {np.array2string(np.degrees(ik.q), precision=3)} "
+            f"(residual {ik.position_residual_m:.1e} m, {ik.orientation_residual_rad:.1e} rad)",
+            file=out,
+        )
         for note in ik.notes:
             print(f"  note: {note}", file=out)
-    print(f"{result.method}: {result.status} after {result.steps} steps ({result.duration_s:.2f} s path, "
-          f"{result.settle_steps} settle steps); error {result.position_error_m:.2e} m, "
-          f"{result.orientation_error_rad:.2e} rad; past limits {result.limit_violation_s:.2f} s "
-          f"(max {math.degrees(result.max_limit_excursion_rad):.3f} deg); locked {result.locked_joint_s:.2f} s; "
-          f"max speed/limit {result.max_joint_speed_ratio:.2f}", file=out)
+    print(
+        f"{result.method}: {result.status} after {result.steps} steps ({result.duration_s:.2f} s path, "
+        f"{result.settle_steps} settle steps); error {result.position_error_m:.2e} m, "
+        f"{result.orientation_error_rad:.2e} rad; past limits {result.limit_violation_s:.2f} s "
+        f"(max {math.degrees(result.max_limit_excursion_rad):.3f} deg); locked {result.locked_joint_s:.2f} s; "
+        f"max speed/limit {result.max_joint_speed_ratio:.2f}",
+        file=out,
+    )
     playback = None
     if getattr(args, "on_robot", False):
-
         playback = play_on_robot(args.arm, result.q, result.dt)
         data["on_robot"] = playback_to_json(playback)
-        print(f"on the simulated robot: max |commanded - measured| per joint [deg] "
-              f"{np.array2string(playback.max_difference_deg(), precision=3)}; settled "
-              f"{np.linalg.norm(arm.fk(playback.final_q)[:3, 3] - X_goal[:3, 3]):.2e} m from the goal", file=out)
+        print(
+            f"on the simulated robot: max |commanded - measured| per joint [deg] "
+            f"{np.array2string(playback.max_difference_deg(), precision=3)}; settled "
+            f"{np.linalg.norm(arm.fk(playback.final_q)[:3, 3] - X_goal[:3, 3]):.2e} m from the goal",
+            file=out,
+        )
     if json_path is not None:
         text = json.dumps(data, indent=1)
         if json_path == "-":
@@ -762,7 +906,6 @@ def _run(args: argparse.Namespace, json_path, plots) -> int:
     if plots is not None:
         paths = write_move_plots(plots.path, result)
         if playback is not None:
-
             paths += write_playback_plots(plots.path, playback)
         for path in paths:
             print(f"wrote {path}", file=out)

@@ -64,8 +64,14 @@ def _playback_scenario(side: str, q_start: np.ndarray, base: Scenario | None) ->
     return validate(scenario)
 
 
-def play_on_robot(side: str, q_commands: np.ndarray, dt: float, *, settle_s: float = DEFAULT_SETTLE_S,
-                  scenario: Scenario | None = None) -> RobotPlayback:
+def play_on_robot(
+    side: str,
+    q_commands: np.ndarray,
+    dt: float,
+    *,
+    settle_s: float = DEFAULT_SETTLE_S,
+    scenario: Scenario | None = None,
+) -> RobotPlayback:
     """Plays ``q_commands`` (n, 7) [rad], row k commanded from t = k dt, on the RobotStation of
     ``scenario`` (default: the default scenario's robot, plant and servo) with the arm starting at
     row 0; returns the commanded and measured angles at each t = k dt and the settled angles."""
@@ -78,8 +84,13 @@ def play_on_robot(side: str, q_commands: np.ndarray, dt: float, *, settle_s: flo
     builder = DiagramBuilder()
     builder.AddSystem(station)
     t = np.arange(len(q_commands)) * dt
-    command = builder.AddSystem(TrajectorySource(PiecewisePolynomial.ZeroOrderHold(
-        np.append(t, t[-1] + dt + settle_s), np.vstack([q_commands, q_commands[-1:]]).T)))
+    command = builder.AddSystem(
+        TrajectorySource(
+            PiecewisePolynomial.ZeroOrderHold(
+                np.append(t, t[-1] + dt + settle_s), np.vstack([q_commands, q_commands[-1:]]).T
+            )
+        )
+    )
     builder.Connect(command.get_output_port(), station.GetInputPort(f"{side}.q_command"))
     age = builder.AddSystem(ConstantVectorSource(np.zeros(1)))
     builder.Connect(age.get_output_port(), station.GetInputPort(f"{side}.command_age"))
@@ -106,19 +117,33 @@ def write_playback_plots(out_dir: Path, playback: RobotPlayback, *, prefix: str 
     out_dir.mkdir(parents=True, exist_ok=True)
     worst = float(playback.max_difference_deg().max())
     return [
-        plot_joint_series(out_dir / f"{prefix}joint_angles.png", playback.t, np.degrees(playback.measured),
-                          title="on the simulated robot: measured (solid) and commanded (dashed) joint angles",
-                          ylabel="angle [deg]", command=np.degrees(playback.commanded)),
-        plot_joint_series(out_dir / f"{prefix}angle_difference.png", playback.t, np.degrees(playback.difference),
-                          title=f"commanded minus measured joint angles (max |.| {worst:.3f} deg; thesis: within 0.6)",
-                          ylabel="difference [deg]"),
+        plot_joint_series(
+            out_dir / f"{prefix}joint_angles.png",
+            playback.t,
+            np.degrees(playback.measured),
+            title="on the simulated robot: measured (solid) and commanded (dashed) joint angles",
+            ylabel="angle [deg]",
+            command=np.degrees(playback.commanded),
+        ),
+        plot_joint_series(
+            out_dir / f"{prefix}angle_difference.png",
+            playback.t,
+            np.degrees(playback.difference),
+            title=f"commanded minus measured joint angles (max |.| {worst:.3f} deg; thesis: within 0.6)",
+            ylabel="difference [deg]",
+        ),
     ]
 
 
 def playback_to_json(playback: RobotPlayback) -> dict:
     """The playback's metrics (and series) as a JSON-ready dict."""
-    return {"max_difference_deg": playback.max_difference_deg().tolist(),
-            "max_difference_deg_all": float(playback.max_difference_deg().max()),
-            "final_q": playback.final_q.tolist(),
-            "series": {"t": playback.t.tolist(), "commanded": playback.commanded.tolist(),
-                       "measured": playback.measured.tolist()}}
+    return {
+        "max_difference_deg": playback.max_difference_deg().tolist(),
+        "max_difference_deg_all": float(playback.max_difference_deg().max()),
+        "final_q": playback.final_q.tolist(),
+        "series": {
+            "t": playback.t.tolist(),
+            "commanded": playback.commanded.tolist(),
+            "measured": playback.measured.tolist(),
+        },
+    }

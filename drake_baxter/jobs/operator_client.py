@@ -86,26 +86,51 @@ Q0_MISMATCH_RAD = 1e-3
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Adds the ``drake-baxter operator`` options (after the scenario arguments) to ``parser``."""
-    parser.add_argument("--connect", default=f"127.0.0.1:{DEFAULT_PORT}", metavar="HOST:PORT",
-                        help=f"the robot-server's address (default 127.0.0.1:{DEFAULT_PORT})")
+    parser.add_argument(
+        "--connect",
+        default=f"127.0.0.1:{DEFAULT_PORT}",
+        metavar="HOST:PORT",
+        help=f"the robot-server's address (default 127.0.0.1:{DEFAULT_PORT})",
+    )
     add_transport_argument(parser)
     add_key_argument(parser)
     parser.add_argument("--duration", type=float, help="override the scenario's duration [s]")
-    parser.add_argument("--wait", type=float, default=_DEFAULT_WAIT_S,
-                        help=f"seconds to keep trying to reach the robot-server (default {_DEFAULT_WAIT_S:g})")
-    parser.add_argument("--input", choices=["script", "omni-ros"], default="script",
-                        help="script: the scenario's scripted stylus (default); omni-ros: the Phantom Omni ROS "
-                        "driver's topics (see docs/ros.md), force feedback published back")
-    parser.add_argument("--ros-master", metavar="URI", help="with --input omni-ros: the ROS master (default: "
-                        "$ROS_MASTER_URI, else http://localhost:11311)")
-    parser.add_argument("--omni-topics", metavar="SIDE=PREFIX,...", default="",
-                        help="with --input omni-ros: each arm's device topic prefix (default "
-                        "right=/right_device/phantom,left=/left_device/phantom, the driver's dual launch)")
-    parser.add_argument("--omni-position-scale", type=float, default=1.0, metavar="M_PER_UNIT",
-                        help="with --input omni-ros: metres per unit of the published pose position (default 1: "
-                        "the driver's default ~units mm, which it publishes in metres)")
-    parser.add_argument("--out", help="output folder (default: out/<scenario name>_operator); new or empty, or "
-                        "see --force")
+    parser.add_argument(
+        "--wait",
+        type=float,
+        default=_DEFAULT_WAIT_S,
+        help=f"seconds to keep trying to reach the robot-server (default {_DEFAULT_WAIT_S:g})",
+    )
+    parser.add_argument(
+        "--input",
+        choices=["script", "omni-ros"],
+        default="script",
+        help="script: the scenario's scripted stylus (default); omni-ros: the Phantom Omni ROS "
+        "driver's topics (see docs/ros.md), force feedback published back",
+    )
+    parser.add_argument(
+        "--ros-master",
+        metavar="URI",
+        help="with --input omni-ros: the ROS master (default: $ROS_MASTER_URI, else http://localhost:11311)",
+    )
+    parser.add_argument(
+        "--omni-topics",
+        metavar="SIDE=PREFIX,...",
+        default="",
+        help="with --input omni-ros: each arm's device topic prefix (default "
+        "right=/right_device/phantom,left=/left_device/phantom, the driver's dual launch)",
+    )
+    parser.add_argument(
+        "--omni-position-scale",
+        type=float,
+        default=1.0,
+        metavar="M_PER_UNIT",
+        help="with --input omni-ros: metres per unit of the published pose position (default 1: "
+        "the driver's default ~units mm, which it publishes in metres)",
+    )
+    parser.add_argument(
+        "--out", help="output folder (default: out/<scenario name>_operator); new or empty, or see --force"
+    )
     parser.add_argument("--force", action="store_true", help="replace the run the output folder holds")
 
 
@@ -128,14 +153,20 @@ def _operator_diagram(scenario: Scenario, operator, timing, endpoint, omni_feedb
     if omni_feedback is not None:
         builder.AddNamedSystem("omni_feedback", omni_feedback)
         for side in sides:
-            builder.Connect(operator.GetOutputPort(f"{side}.rendered_force"),
-                            omni_feedback.GetInputPort(f"{side}.rendered_force"))
+            builder.Connect(
+                operator.GetOutputPort(f"{side}.rendered_force"), omni_feedback.GetInputPort(f"{side}.rendered_force")
+            )
     loggers = {}
     for side in sides:
         # The link end stands where the robot was: the robot's own signals (state, desired state)
         # are not on it, and add_arm_logger logs only the ports a station has.
-        arm_logger = add_arm_logger(builder, side, scenario.log_rate_hz, {"operator": operator, "robot": end},
-                                    operator.GetSubsystemByName(f"{side}.haptic"))
+        arm_logger = add_arm_logger(
+            builder,
+            side,
+            scenario.log_rate_hz,
+            {"operator": operator, "robot": end},
+            operator.GetSubsystemByName(f"{side}.haptic"),
+        )
         ports = {name: end.GetOutputPort(f"{side}.{name}") for name in (*FEEDBACK_FIELDS, *OPERATOR_END_COUNTERS)}
         loggers[side] = (arm_logger, add_port_logger(builder, f"{side}.link_log", ports, scenario.log_rate_hz))
     monitor = builder.AddNamedSystem("pacing", PacingMonitor(scenario.robot.command_rate_hz))
@@ -162,6 +193,7 @@ def _initial_state(scenario: Scenario, operator):
             if operator.HasSubsystemNamed(f"{arm.side}.drake_diff_ik"):  # Drake's planner keeps its own q
                 integrator = operator.GetSubsystemByName(f"{arm.side}.drake_diff_ik")
                 integrator.SetPositions(integrator.GetMyMutableContextFromRoot(root_context), np.asarray(arm.q0))
+
     return set_state
 
 
@@ -182,8 +214,9 @@ def _reach_robot(client: Endpoint, host: str, port: int, scenario: Scenario, wai
             raise LinkFailure(client.refused) from None
         cause = str(error).split("; retrying")[0]
         flags = "--transport udp " if udp else ""
-        raise LinkFailure(f"cannot reach the robot: {cause} (is `drake-baxter robot-server {flags}--listen {address}` "
-                          "running?)") from None
+        raise LinkFailure(
+            f"cannot reach the robot: {cause} (is `drake-baxter robot-server {flags}--listen {address}` running?)"
+        ) from None
     sides = [arm.side for arm in scenario.arms]
     first: dict[str, np.ndarray] = {}
     first_at, origin = None, np.inf
@@ -198,20 +231,28 @@ def _reach_robot(client: Endpoint, host: str, port: int, scenario: Scenario, wai
         if first and first_at is None:
             first_at = now
         if client.stats.disconnections:
-            raise LinkFailure(f"the robot at {address} closed the connection before sending feedback (it serves "
-                              "one operator at a time: is another one connected?)")
+            raise LinkFailure(
+                f"the robot at {address} closed the connection before sending feedback (it serves "
+                "one operator at a time: is another one connected?)"
+            )
         if first_at is None and now - started > wait_s:
-            raise LinkFailure(f"the robot at {address} accepted the session but sent no feedback within "
-                              f"--wait {wait_s:g} s")
+            raise LinkFailure(
+                f"the robot at {address} accepted the session but sent no feedback within --wait {wait_s:g} s"
+            )
     missing = sorted(set(sides) - set(first))
     if missing:
-        raise LinkFailure(f"the robot at {address} sends no feedback for the {', '.join(missing)} arm: give "
-                          f"both sides the same scenario (the robot drives {', '.join(sorted(first))})")
+        raise LinkFailure(
+            f"the robot at {address} sends no feedback for the {', '.join(missing)} arm: give "
+            f"both sides the same scenario (the robot drives {', '.join(sorted(first))})"
+        )
     for arm in scenario.arms:
         difference = float(np.max(np.abs(first[arm.side] - np.asarray(arm.q0))))
         if difference > Q0_MISMATCH_RAD:
-            warn(COMMAND, f"the robot's {arm.side} arm started {difference:.3f} rad from this scenario's q0: do both "
-                 "sides run the same scenario?")
+            warn(
+                COMMAND,
+                f"the robot's {arm.side} arm started {difference:.3f} rad from this scenario's q0: do both "
+                "sides run the same scenario?",
+            )
     return origin
 
 
@@ -287,7 +328,7 @@ def operator_summary(scenario: Scenario, logs: dict[str, ArmLog]) -> dict:
         delivered = s["feedback_delivered"][:, 0] > 0
         arms[side] = {
             "max_tracking_error_m": float(held.max()),
-            "rms_tracking_error_m": float(np.sqrt(np.mean(held ** 2))),
+            "rms_tracking_error_m": float(np.sqrt(np.mean(held**2))),
             "final_position_error_m": float(error[-1]),
             "lag_s": tracking_lag(log.t, p_cmd, log.p_ee),
             "max_force_N": float(np.linalg.norm(s["rendered_force"], axis=1).max()),
@@ -332,13 +373,18 @@ def _omni_ros_input(args, scenario: Scenario):
             raise ConfigurationError("--ros-master, --omni-topics and --omni-position-scale need --input omni-ros")
         return None, None, None
     sides = [arm.side for arm in scenario.arms]
-    config = OmniRosConfig(prefixes=parse_prefixes(args.omni_topics, sides),
-                           position_scale=positive_finite(args.omni_position_scale, "--omni-position-scale"))
+    config = OmniRosConfig(
+        prefixes=parse_prefixes(args.omni_topics, sides),
+        position_scale=positive_finite(args.omni_position_scale, "--omni-position-scale"),
+    )
     uri = master_uri(args.ros_master)
     rospy = start_node("drake_baxter_operator", uri)
     styluses, make_feedback = connect_omni_ros(config, sides, rospy, stale_s=scenario.planner.command_timeout_s)
-    print(f"{COMMAND}: reading the Omni driver on {uri}: "
-          + ", ".join(f"{side} {config.prefixes[side]}/pose" for side in sides), flush=True)
+    print(
+        f"{COMMAND}: reading the Omni driver on {uri}: "
+        + ", ".join(f"{side} {config.prefixes[side]}/pose" for side in sides),
+        flush=True,
+    )
     return styluses, make_feedback, MasterWatch(uri)
 
 
@@ -351,8 +397,11 @@ def _operate(args: argparse.Namespace) -> int:
             scenario = with_overrides(scenario, duration_s=args.duration)
         except ConfigurationError as error:
             raise as_flag_error(error, {"duration_s": f"--duration {args.duration!r}"}) from None
-    out = Path(args.out) if args.out is not None else contained_path("out", f"{scenario.name}_operator",
-                                                                      "scenario field name")
+    out = (
+        Path(args.out)
+        if args.out is not None
+        else contained_path("out", f"{scenario.name}_operator", "scenario field name")
+    )
     sides = [arm.side for arm in scenario.arms]
     address = f"{host}:{port}"
     security = link_security(args, scenario)  # a bad key file is refused before anything is written
@@ -366,20 +415,31 @@ def _operate(args: argparse.Namespace) -> int:
         print(f"{COMMAND}: connecting to {address} ({args.transport}, arms {', '.join(sides)})", flush=True)
         # Over UDP: any local address and port, so a robot on another machine can answer (on loopback,
         # loopback only); either way only the session's robot is heard.
-        client = (TcpClient(host, port, security=security) if args.transport == "tcp" else
-                  UdpEndpoint("127.0.0.1" if is_loopback(host) else "0.0.0.0", 0, remote=(host, port),
-                              security=security))
+        client = (
+            TcpClient(host, port, security=security)
+            if args.transport == "tcp"
+            else UdpEndpoint("127.0.0.1" if is_loopback(host) else "0.0.0.0", 0, remote=(host, port), security=security)
+        )
         client.on_notice = lambda notice: print(f"{COMMAND}: {notice}", flush=True)
         lost_at, cause, ros_lost = None, "", None
         try:
             diagram, end, loggers, monitor = _operator_diagram(scenario, operator, timing, client, omni_feedback)
             robot_origin = _reach_robot(client, host, port, scenario, wait_s)
             start = start_time(robot_origin, timing, time.monotonic() + _START_MARGIN_S)
-            print(f"{COMMAND}: connected to the robot at {address}; running {scenario.duration_s:g} s in real time",
-                  flush=True)
+            print(
+                f"{COMMAND}: connected to the robot at {address}; running {scenario.duration_s:g} s in real time",
+                flush=True,
+            )
             run_log = _stream_log(folder.path, loggers)  # once connected: a refused run leaves no folder
-            paced = PacedRun.start(diagram, scenario.simulator, "operator", COMMAND,
-                                   _initial_state(scenario, operator), at=start, monitor=monitor)
+            paced = PacedRun.start(
+                diagram,
+                scenario.simulator,
+                "operator",
+                COMMAND,
+                _initial_state(scenario, operator),
+                at=start,
+                monitor=monitor,
+            )
             clock_offset = start - robot_origin
             context = paced.simulator.get_context()
             next_drain = LINK_LOG_CHUNK_S
@@ -393,10 +453,14 @@ def _operate(args: argparse.Namespace) -> int:
                     if peer_gone(client) and paced.time < scenario.duration_s - 1e-9:
                         lost_at = paced.time
                         # last_error may already name the first attempt to reconnect, not the loss itself.
-                        cause = (f"no feedback for {UDP_SILENCE_S:g} s" if args.transport == "udp"
-                                 else (client.last_error or "closed").split("; retrying")[0])
-                        print(f"{COMMAND}: lost the connection to the robot by t = {lost_at:.2f} s; stopping",
-                              flush=True)
+                        cause = (
+                            f"no feedback for {UDP_SILENCE_S:g} s"
+                            if args.transport == "udp"
+                            else (client.last_error or "closed").split("; retrying")[0]
+                        )
+                        print(
+                            f"{COMMAND}: lost the connection to the robot by t = {lost_at:.2f} s; stopping", flush=True
+                        )
                         break
                     if watch is not None and watch.lost:
                         ros_lost = f"{watch.error} at t = {paced.time:.2f} s"
@@ -408,39 +472,80 @@ def _operate(args: argparse.Namespace) -> int:
                 if stop is None:
                     raise
                 client.close()  # the robot sees the operator go at once
-                summary = _finish(folder.path, scenario, run_log, context, paced, client, address, lost_at,
-                                  clock_offset, args.transport, complete=False)
-                raise Interrupted(getattr(stop, "signal_name", "SIGINT"),
-                                  f"kept the {summary['duration_s']:.2f} s run in {folder.path} "
-                                  "(log.npz, summary.json)") from None
+                summary = _finish(
+                    folder.path,
+                    scenario,
+                    run_log,
+                    context,
+                    paced,
+                    client,
+                    address,
+                    lost_at,
+                    clock_offset,
+                    args.transport,
+                    complete=False,
+                )
+                raise Interrupted(
+                    getattr(stop, "signal_name", "SIGINT"),
+                    f"kept the {summary['duration_s']:.2f} s run in {folder.path} (log.npz, summary.json)",
+                ) from None
         finally:
             client.close()  # before writing: the robot need not wait for our files
             if omni_feedback is not None:
                 omni_feedback.release()  # the driver keeps rendering the last force it got
                 watch.close()
-        summary = _finish(folder.path, scenario, run_log, context, paced, client, address, lost_at,
-                          clock_offset, args.transport, complete=lost_at is None and ros_lost is None)
+        summary = _finish(
+            folder.path,
+            scenario,
+            run_log,
+            context,
+            paced,
+            client,
+            address,
+            lost_at,
+            clock_offset,
+            args.transport,
+            complete=lost_at is None and ros_lost is None,
+        )
         if styluses is not None:
-            summary["omni_ros"] = {side: {"rejects": stylus.rejects, "stale_episodes": stylus.stale_episodes}
-                                   for side, stylus in styluses.items()}
+            summary["omni_ros"] = {
+                side: {"rejects": stylus.rejects, "stale_episodes": stylus.stale_episodes}
+                for side, stylus in styluses.items()
+            }
             write_json(folder.path / "summary.json", summary)
         for side, arm in summary["arms"].items():
-            print(f"  {side}: tracking error (from the feedback) max {1e3 * arm['max_tracking_error_m']:.2f} mm, "
-                  f"rms {1e3 * arm['rms_tracking_error_m']:.2f} mm, lag {1e3 * arm['lag_s']:.0f} ms; "
-                  f"{arm['feedback_delivered']} feedback, {arm['commands_lost']} commands lost, "
-                  f"{arm['commands_rejected'] + arm['feedback_rejected']} rejected")
+            print(
+                f"  {side}: tracking error (from the feedback) max {1e3 * arm['max_tracking_error_m']:.2f} mm, "
+                f"rms {1e3 * arm['rms_tracking_error_m']:.2f} mm, lag {1e3 * arm['lag_s']:.0f} ms; "
+                f"{arm['feedback_delivered']} feedback, {arm['commands_lost']} commands lost, "
+                f"{arm['commands_rejected'] + arm['feedback_rejected']} rejected"
+            )
         print(f"wrote {folder.path}/summary.json and {folder.path}/log.npz")
         if ros_lost is not None:
             raise RosMasterError(f"{ros_lost}; stopped (the robot holds on its own command timeout)")
         if lost_at is not None:
             # Inside the folder's block: its run.json then says the session failed.
-            raise LinkFailure(f"lost the connection to the robot at {address} by t = {lost_at:.2f} s ({cause}); "
-                              "stopped, the robot holds on its own command timeout")
+            raise LinkFailure(
+                f"lost the connection to the robot at {address} by t = {lost_at:.2f} s ({cause}); "
+                "stopped, the robot holds on its own command timeout"
+            )
     return 0
 
 
-def _finish(out_dir: Path, scenario: Scenario, run_log: ChunkedRunLog, context, paced: PacedRun, client: Endpoint,
-            address: str, lost_at, clock_offset: float, transport: str, *, complete: bool) -> dict:
+def _finish(
+    out_dir: Path,
+    scenario: Scenario,
+    run_log: ChunkedRunLog,
+    context,
+    paced: PacedRun,
+    client: Endpoint,
+    address: str,
+    lost_at,
+    clock_offset: float,
+    transport: str,
+    *,
+    complete: bool,
+) -> dict:
     # A second Ctrl-C waits for the files (raised after them when the run was otherwise complete).
     with signals_deferred(raise_after=complete):
         try:

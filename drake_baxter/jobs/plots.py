@@ -42,8 +42,7 @@ def envelope(t: np.ndarray, y: np.ndarray, max_points: int = MAX_PLOT_POINTS) ->
     return t[index], y[index]
 
 
-def mask_envelope(t: np.ndarray, mask: np.ndarray, max_points: int = MAX_PLOT_POINTS
-                  ) -> tuple[np.ndarray, np.ndarray]:
+def mask_envelope(t: np.ndarray, mask: np.ndarray, max_points: int = MAX_PLOT_POINTS) -> tuple[np.ndarray, np.ndarray]:
     """A boolean series (a shaded ``where``), or for more than ``max_points`` samples: true over a
     bucket's span if any of its samples is."""
     n = len(t)
@@ -55,9 +54,16 @@ def mask_envelope(t: np.ndarray, mask: np.ndarray, max_points: int = MAX_PLOT_PO
     return np.stack([t[first], t[last]], axis=1).reshape(-1), np.repeat(padded, 2)
 
 
-def plot_joint_series(path: Path, t: np.ndarray, values: np.ndarray, *, title: str, ylabel: str,
-                      limits: tuple[np.ndarray, np.ndarray] | None = None, command: np.ndarray | None = None
-                      ) -> Path:
+def plot_joint_series(
+    path: Path,
+    t: np.ndarray,
+    values: np.ndarray,
+    *,
+    title: str,
+    ylabel: str,
+    limits: tuple[np.ndarray, np.ndarray] | None = None,
+    command: np.ndarray | None = None,
+) -> Path:
     """Seven joint curves against time [s], optional dashed command curves and dotted limits."""
     fig, ax = plt.subplots(figsize=(9, 4.8))
     colors = plt.cm.tab10(np.arange(7))
@@ -89,8 +95,15 @@ def _plot_path(path: Path, side: str, t, p_ee, p_cmd, clutch) -> Path:
     error_mm = 1000 * np.linalg.norm(p_ee - p_cmd, axis=1)
     axes[3].plot(*envelope(t, error_mm), color="tab:purple", label="|error|")
     t_clutch, clutch = mask_envelope(t, clutch)
-    axes[3].fill_between(t_clutch, 0, error_mm.max() if error_mm.size else 1, where=clutch, color="tab:green",
-                         alpha=0.12, label="clutch held")
+    axes[3].fill_between(
+        t_clutch,
+        0,
+        error_mm.max() if error_mm.size else 1,
+        where=clutch,
+        color="tab:green",
+        alpha=0.12,
+        label="clutch held",
+    )
     axes[3].set_ylabel("error [mm]")
     axes[3].set_xlabel("time [s]")
     axes[3].legend(fontsize=8)
@@ -109,8 +122,15 @@ def _plot_force(path: Path, side: str, t, force, rendered, distance, contact) ->
     axes[0].set_title(f"{side} arm: collision force feedback and distance to the nearest obstacle")
     axes[1].plot(*envelope(t, 1000 * distance), color="tab:blue", label="sphere-to-box distance (IR range bar)")
     t_contact, contact = mask_envelope(t, contact)
-    axes[1].fill_between(t_contact, min(0.0, 1000 * distance.min()), 1000 * distance.max(), where=contact,
-                         color="tab:red", alpha=0.15, label="contact")
+    axes[1].fill_between(
+        t_contact,
+        min(0.0, 1000 * distance.min()),
+        1000 * distance.max(),
+        where=contact,
+        color="tab:red",
+        alpha=0.15,
+        label="contact",
+    )
     axes[1].axhline(0.0, color="k", linewidth=0.6)
     axes[1].set_ylabel("distance [mm]")
     axes[1].set_xlabel("time [s]")
@@ -127,18 +147,46 @@ def plot_teleop_run(out_dir: Path, scenario, logs) -> list[Path]:
     for side, log in logs.items():
         t = log.t
         command = log.signals["desired_state"][:, :7]
-        paths.append(plot_joint_series(
-            out_dir / f"{side}_joint_angles.png", t, np.degrees(log.q), command=np.degrees(command),
-            limits=(np.degrees(limits.lower), np.degrees(limits.upper)),
-            title=f"{side} arm: joint angles (solid measured, dashed commanded, dotted limits)",
-            ylabel="angle [deg]"))
-        paths.append(plot_joint_series(
-            out_dir / f"{side}_joint_velocities.png", t, np.degrees(log.qdot),
-            title=f"{side} arm: joint velocities (measured)", ylabel="velocity [deg/s]"))
+        paths.append(
+            plot_joint_series(
+                out_dir / f"{side}_joint_angles.png",
+                t,
+                np.degrees(log.q),
+                command=np.degrees(command),
+                limits=(np.degrees(limits.lower), np.degrees(limits.upper)),
+                title=f"{side} arm: joint angles (solid measured, dashed commanded, dotted limits)",
+                ylabel="angle [deg]",
+            )
+        )
+        paths.append(
+            plot_joint_series(
+                out_dir / f"{side}_joint_velocities.png",
+                t,
+                np.degrees(log.qdot),
+                title=f"{side} arm: joint velocities (measured)",
+                ylabel="velocity [deg/s]",
+            )
+        )
         clutch = log.signals["clutch"][:, 0] > 0.5
-        paths.append(_plot_path(out_dir / f"{side}_ee_path.png", side, t, log.p_ee,
-                                commanded_path(log, scenario.omni.control_frame), clutch))
-        paths.append(_plot_force(out_dir / f"{side}_force_distance.png", side, t, log.signals["force_W"],
-                                 log.signals["rendered_force"], log.signals["distance"][:, 0],
-                                 log.signals["contact"][:, 0] > 0.5))
+        paths.append(
+            _plot_path(
+                out_dir / f"{side}_ee_path.png",
+                side,
+                t,
+                log.p_ee,
+                commanded_path(log, scenario.omni.control_frame),
+                clutch,
+            )
+        )
+        paths.append(
+            _plot_force(
+                out_dir / f"{side}_force_distance.png",
+                side,
+                t,
+                log.signals["force_W"],
+                log.signals["rendered_force"],
+                log.signals["distance"][:, 0],
+                log.signals["contact"][:, 0] > 0.5,
+            )
+        )
     return paths

@@ -47,15 +47,32 @@ from drake_baxter.scenario import validate
 from drake_baxter.tasks.catalog import TASKS, task_named
 from drake_baxter.validation import parse_list
 
-__all__ = ["CONFIGS", "CONDITIONS", "CONFIG_COLLISION", "CONFIG_OMNI_HZ", "DEFAULT_CONFIGS", "THESIS_SYSTEM_OMNI_HZ",
-           "config_scenario", "QUICK_CONDITIONS", "THESIS_HUMAN_TIME_S", "add_arguments", "ch6_jobs",
-           "run", "run_ch6_job", "summarize_rows"]
+__all__ = [
+    "CONFIGS",
+    "CONDITIONS",
+    "CONFIG_COLLISION",
+    "CONFIG_OMNI_HZ",
+    "DEFAULT_CONFIGS",
+    "THESIS_SYSTEM_OMNI_HZ",
+    "config_scenario",
+    "QUICK_CONDITIONS",
+    "THESIS_HUMAN_TIME_S",
+    "add_arguments",
+    "ch6_jobs",
+    "run",
+    "run_ch6_job",
+    "summarize_rows",
+]
 
 #: configuration -> (the task command's --fix, --method; None keeps the scenario's).
-CONFIGS = {"recommended": ("own_command", None), "thesis_wiring": ("none", "forecast_new_safety"),
-           "pinv": ("own_command", "pinv"), "drake_qp": ("own_command", "drake_qp"),
-           "thesis_system": ("read_compute_send", "forecast_new_safety"),
-           "measured_step": ("measured_step", "forecast_new_safety")}
+CONFIGS = {
+    "recommended": ("own_command", None),
+    "thesis_wiring": ("none", "forecast_new_safety"),
+    "pinv": ("own_command", "pinv"),
+    "drake_qp": ("own_command", "drake_qp"),
+    "thesis_system": ("read_compute_send", "forecast_new_safety"),
+    "measured_step": ("measured_step", "forecast_new_safety"),
+}
 #: The configurations of a run without ``--configs``.
 DEFAULT_CONFIGS = ("recommended", "thesis_wiring", "pinv", "drake_qp", "thesis_system")
 #: thesis_system's lowered Omni rate [Hz], ours: thesis 5.5 says the rate was lowered but gives no
@@ -72,15 +89,37 @@ CONFIG_COLLISION = {"thesis_system": {"force_model": "constant", "render_at": "r
 CONDITIONS = ((1000.0, 100.0, 10.0), (1000.0, 100.0, 50.0))
 QUICK_CONDITIONS = CONDITIONS[:1]
 #: Thesis section 6.3, figure 6.10: the people's average completion times [s].
-THESIS_HUMAN_TIME_S = {"grip-a-bottle": 331.33, "grip-a-bottle-obstacles": 372.83, "open-a-cabinet": 460.65,
-                       "place-a-basket-on-bookshelf": 503.17}
+THESIS_HUMAN_TIME_S = {
+    "grip-a-bottle": 331.33,
+    "grip-a-bottle-obstacles": 372.83,
+    "open-a-cabinet": 460.65,
+    "place-a-basket-on-bookshelf": 503.17,
+}
 #: Failures per user before succeeding at place-a-basket-on-bookshelf (figure 6.15).
 THESIS_FAILURES_PER_USER = 1.14
 #: The thesis's t-test p-values between tasks: completion time and collisions (section 6.3).
-THESIS_T_TESTS = {("grip-a-bottle", "grip-a-bottle-obstacles"): (0.2925, 0.3574),
-                  ("open-a-cabinet", "place-a-basket-on-bookshelf"): (0.2521, 0.6048)}
-ROW_FIELDS = ("task", "config", "haptic_hz", "robot_hz", "delay_ms", "seed", "success", "completion_time_s",
-              "collisions", "failures", "drops", "retries", "simulated_s", "wall_s", "realtime_rate", "error")
+THESIS_T_TESTS = {
+    ("grip-a-bottle", "grip-a-bottle-obstacles"): (0.2925, 0.3574),
+    ("open-a-cabinet", "place-a-basket-on-bookshelf"): (0.2521, 0.6048),
+}
+ROW_FIELDS = (
+    "task",
+    "config",
+    "haptic_hz",
+    "robot_hz",
+    "delay_ms",
+    "seed",
+    "success",
+    "completion_time_s",
+    "collisions",
+    "failures",
+    "drops",
+    "retries",
+    "simulated_s",
+    "wall_s",
+    "realtime_rate",
+    "error",
+)
 
 
 def ch6_jobs(tasks, seeds: int, conditions, configs, timeout_s: float) -> list[dict]:
@@ -90,9 +129,21 @@ def ch6_jobs(tasks, seeds: int, conditions, configs, timeout_s: float) -> list[d
     unknown = [name for name in configs if name not in CONFIGS]
     if unknown:
         raise ConfigurationError(f"unknown configuration {unknown[0]!r}; the configurations are {', '.join(CONFIGS)}")
-    return [{"task": task, "config": config, "haptic_hz": CONFIG_OMNI_HZ.get(config, h), "robot_hz": r,
-             "delay_ms": d, "seed": seed, "timeout_s": timeout_s}
-            for task in tasks for config in configs for (h, r, d) in conditions for seed in range(seeds)]
+    return [
+        {
+            "task": task,
+            "config": config,
+            "haptic_hz": CONFIG_OMNI_HZ.get(config, h),
+            "robot_hz": r,
+            "delay_ms": d,
+            "seed": seed,
+            "timeout_s": timeout_s,
+        }
+        for task in tasks
+        for config in configs
+        for (h, r, d) in conditions
+        for seed in range(seeds)
+    ]
 
 
 def _failed_row(job: dict, error: str) -> dict:
@@ -102,36 +153,66 @@ def _failed_row(job: dict, error: str) -> dict:
     return row
 
 
-def config_scenario(config: str, task: str, overlay: str | None = None, *, seed: int = 0,
-                    haptic_hz: float | None = None, robot_hz: float | None = None, delay_ms: float | None = None,
-                    timeout_s: float = TIMEOUT_S):
+def config_scenario(
+    config: str,
+    task: str,
+    overlay: str | None = None,
+    *,
+    seed: int = 0,
+    haptic_hz: float | None = None,
+    robot_hz: float | None = None,
+    delay_ms: float | None = None,
+    timeout_s: float = TIMEOUT_S,
+):
     """The validated scenario of ``task`` in configuration ``config`` (task_scenario with its wiring and
     planner; its own Omni rate when ``haptic_hz`` is None, and its collision feedback)."""
     if config not in CONFIGS:
         raise ConfigurationError(f"unknown configuration {config!r}; the configurations are {', '.join(CONFIGS)}")
     fix, method = CONFIGS[config]
-    scenario = task_scenario(task, None, overlay, seed=seed, fix=fix, method=method,
-                             haptic_hz=CONFIG_OMNI_HZ.get(config) if haptic_hz is None else haptic_hz,
-                             robot_hz=robot_hz, delay_ms=delay_ms, timeout_s=timeout_s)
+    scenario = task_scenario(
+        task,
+        None,
+        overlay,
+        seed=seed,
+        fix=fix,
+        method=method,
+        haptic_hz=CONFIG_OMNI_HZ.get(config) if haptic_hz is None else haptic_hz,
+        robot_hz=robot_hz,
+        delay_ms=delay_ms,
+        timeout_s=timeout_s,
+    )
     if config in CONFIG_COLLISION:
-        scenario = validate(dataclasses.replace(
-            scenario, collision=dataclasses.replace(scenario.collision, **CONFIG_COLLISION[config])))
+        scenario = validate(
+            dataclasses.replace(scenario, collision=dataclasses.replace(scenario.collision, **CONFIG_COLLISION[config]))
+        )
     return scenario
 
 
 def run_ch6_job(job: dict) -> dict:
     """One task run of the reproduction; never raises (a failure is the row's ``error``)."""
     try:
-        scenario = config_scenario(job["config"], job["task"], seed=job["seed"], haptic_hz=job["haptic_hz"],
-                                   robot_hz=job["robot_hz"], delay_ms=job["delay_ms"], timeout_s=job["timeout_s"])
+        scenario = config_scenario(
+            job["config"],
+            job["task"],
+            seed=job["seed"],
+            haptic_hz=job["haptic_hz"],
+            robot_hz=job["robot_hz"],
+            delay_ms=job["delay_ms"],
+            timeout_s=job["timeout_s"],
+        )
         result = run_task(job["task"], scenario, seed=job["seed"], progress=False)
-        report = task_report(job["task"], scenario, job["seed"], result,
-                             {"collisions": scene_collisions(result["handles"])})
+        report = task_report(
+            job["task"], scenario, job["seed"], result, {"collisions": scene_collisions(result["handles"])}
+        )
     except Exception as error:  # noqa: BLE001 (a failed run is a row, the rest go on)
         return _failed_row(job, f"{type(error).__name__}: {error}")
     row = _failed_row(job, report["diverged"] or "")
-    row.update({k: report[k] for k in ("success", "collisions", "failures", "drops", "retries", "simulated_s",
-                                       "wall_s", "realtime_rate")})
+    row.update(
+        {
+            k: report[k]
+            for k in ("success", "collisions", "failures", "drops", "retries", "simulated_s", "wall_s", "realtime_rate")
+        }
+    )
     row["completion_time_s"] = report["completion_time_s"] if report["success"] else math.nan
     return row
 
@@ -149,10 +230,17 @@ def _cell(members: list[dict]) -> dict:
     time_mean, time_se, _ = _mean_se(r["completion_time_s"] for r in ok)
     collisions, collisions_se, _ = _mean_se(r["collisions"] for r in members)
     failures, _, _ = _mean_se(r["failures"] for r in members)
-    return {"runs": len(members), "successes": len(ok), "success_rate": len(ok) / len(members),
-            "time_mean_s": time_mean, "time_se_s": time_se, "collisions_mean": collisions,
-            "collisions_se": collisions_se, "failures_per_run": failures,
-            "errors": sum(1 for r in members if r["error"])}
+    return {
+        "runs": len(members),
+        "successes": len(ok),
+        "success_rate": len(ok) / len(members),
+        "time_mean_s": time_mean,
+        "time_se_s": time_se,
+        "collisions_mean": collisions,
+        "collisions_se": collisions_se,
+        "failures_per_run": failures,
+        "errors": sum(1 for r in members if r["error"]),
+    }
 
 
 def summarize_rows(rows: list[dict]) -> dict:
@@ -164,9 +252,17 @@ def summarize_rows(rows: list[dict]) -> dict:
         groups.setdefault((row["task"], row["config"]), []).append(row)
         by_condition.setdefault((row["delay_ms"], row["task"], row["config"]), []).append(row)
     table = [{"task": task, "config": config, **_cell(members)} for (task, config), members in groups.items()]
-    table_by_delay = [{"delay_ms": delay, "haptic_hz": members[0]["haptic_hz"], "robot_hz": members[0]["robot_hz"],
-                       "task": task, "config": config, **_cell(members)}
-                      for (delay, task, config), members in sorted(by_condition.items(), key=lambda item: item[0][0])]
+    table_by_delay = [
+        {
+            "delay_ms": delay,
+            "haptic_hz": members[0]["haptic_hz"],
+            "robot_hz": members[0]["robot_hz"],
+            "task": task,
+            "config": config,
+            **_cell(members),
+        }
+        for (delay, task, config), members in sorted(by_condition.items(), key=lambda item: item[0][0])
+    ]
 
     def times(task, config):
         return [r["completion_time_s"] for r in groups.get((task, config), []) if r["success"] is True]
@@ -179,17 +275,36 @@ def summarize_rows(rows: list[dict]) -> dict:
 
     tasks = sorted({task for task, _ in groups}, key=list(THESIS_HUMAN_TIME_S).index)
     configs = [c for c in CONFIGS if any(config == c for _, config in groups)]
-    between_tasks = [{"tasks": list(pair), "thesis_p_time": p_time, "thesis_p_collisions": p_collisions,
-                      "time": judged(welch_t_test, times(pair[0], "recommended"), times(pair[1], "recommended"))}
-                     for pair, (p_time, p_collisions) in THESIS_T_TESTS.items() if set(pair) <= set(tasks)]
+    between_tasks = [
+        {
+            "tasks": list(pair),
+            "thesis_p_time": p_time,
+            "thesis_p_collisions": p_collisions,
+            "time": judged(welch_t_test, times(pair[0], "recommended"), times(pair[1], "recommended")),
+        }
+        for pair, (p_time, p_collisions) in THESIS_T_TESTS.items()
+        if set(pair) <= set(tasks)
+    ]
+
     def judged_groups(task):  # the configurations with at least two successes; fewer than two such: n/a
         samples = [times(task, c) for c in configs if len(times(task, c)) >= 2]
-        return judged(one_way_anova, *samples) if len(samples) >= 2 else {
-            "p": None, "why": "fewer than two configurations with two successful runs"}
+        return (
+            judged(one_way_anova, *samples)
+            if len(samples) >= 2
+            else {"p": None, "why": "fewer than two configurations with two successful runs"}
+        )
 
-    per_task = {task: {"anova_time_by_config": judged_groups(task),
-                       "t_recommended_vs": {c: judged(welch_t_test, times(task, "recommended"), times(task, c))
-                                            for c in configs if c != "recommended"}} for task in tasks}
+    per_task = {
+        task: {
+            "anova_time_by_config": judged_groups(task),
+            "t_recommended_vs": {
+                c: judged(welch_t_test, times(task, "recommended"), times(task, c))
+                for c in configs
+                if c != "recommended"
+            },
+        }
+        for task in tasks
+    }
     return {"table": table, "table_by_delay": table_by_delay, "between_tasks": between_tasks, "per_task": per_task}
 
 
@@ -198,50 +313,95 @@ def _p(test: dict) -> str:
 
 
 def _table_line(row: dict, omni: bool = False) -> str:
-    time = ("-" if not np.isfinite(row["time_mean_s"]) else f"{row['time_mean_s']:.1f}"
-            + ("" if not np.isfinite(row["time_se_s"]) else f" +- {row['time_se_s']:.1f}"))
-    return (f"| {row['task']} | {row['config']} | " + (f"{row['haptic_hz']:g} | " if omni else "")
-            + f"{row['runs']} | {row['successes']}/{row['runs']} | {time} | "
-            f"{THESIS_HUMAN_TIME_S[row['task']]:.2f} | {row['collisions_mean']:.2f} | {row['failures_per_run']:.2f} |")
+    time = (
+        "-"
+        if not np.isfinite(row["time_mean_s"])
+        else f"{row['time_mean_s']:.1f}" + ("" if not np.isfinite(row["time_se_s"]) else f" +- {row['time_se_s']:.1f}")
+    )
+    return (
+        f"| {row['task']} | {row['config']} | "
+        + (f"{row['haptic_hz']:g} | " if omni else "")
+        + f"{row['runs']} | {row['successes']}/{row['runs']} | {time} | "
+        f"{THESIS_HUMAN_TIME_S[row['task']]:.2f} | {row['collisions_mean']:.2f} | {row['failures_per_run']:.2f} |"
+    )
 
 
 def results_markdown(summary: dict, meta: dict) -> str:
     """results.md."""
-    lines = ["# Chapter 6 reproduction: a simulated operator against the thesis's people", "",
-             "**These are not people.** The thesis's numbers (section 6.3) are 22 people's; ours are the simulated",
-             "operator of `drake_baxter/devices/operator_mind.py` (minimum-jerk reaches, a "
-             f"{meta['reaction_delay_s']:.2f} s reaction delay, tremor,",
-             "corrections, retries), seeded, doing each task through the Omnis only. It moves more steadily than a",
-             "person and never hesitates, so its times are a lower bound of what the system allows, not a prediction",
-             "of a person's.", "",
-             f"Runs: {meta['runs']} ({meta['seeds']} seed(s) x configuration x condition {meta['conditions']} "
-             "(Omni Hz, robot Hz, one-way delay ms)); command: `" + meta["command"] + "`."
-             + (f" **Stopped by {meta['interrupted']}** after {meta['runs']} of {meta['planned_runs']} runs."
-                if meta.get("interrupted") else ""), "",
-             *[line for config, rate in CONFIG_OMNI_HZ.items() if any(row["config"] == config for row in summary["table"])
-               for line in (f"`{config}` runs its own Omni rate, {rate:g} Hz (ours; the thesis gives none in Hz), in "
-                            "place of the condition's.", "")],
-             "| task | configuration | runs | success | completion [s] (mean +- SE) | people [s] | collisions per run | failures per run |",
-             "|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "# Chapter 6 reproduction: a simulated operator against the thesis's people",
+        "",
+        "**These are not people.** The thesis's numbers (section 6.3) are 22 people's; ours are the simulated",
+        "operator of `drake_baxter/devices/operator_mind.py` (minimum-jerk reaches, a "
+        f"{meta['reaction_delay_s']:.2f} s reaction delay, tremor,",
+        "corrections, retries), seeded, doing each task through the Omnis only. It moves more steadily than a",
+        "person and never hesitates, so its times are a lower bound of what the system allows, not a prediction",
+        "of a person's.",
+        "",
+        f"Runs: {meta['runs']} ({meta['seeds']} seed(s) x configuration x condition {meta['conditions']} "
+        "(Omni Hz, robot Hz, one-way delay ms)); command: `"
+        + meta["command"]
+        + "`."
+        + (
+            f" **Stopped by {meta['interrupted']}** after {meta['runs']} of {meta['planned_runs']} runs."
+            if meta.get("interrupted")
+            else ""
+        ),
+        "",
+        *[
+            line
+            for config, rate in CONFIG_OMNI_HZ.items()
+            if any(row["config"] == config for row in summary["table"])
+            for line in (
+                f"`{config}` runs its own Omni rate, {rate:g} Hz (ours; the thesis gives none in Hz), in "
+                "place of the condition's.",
+                "",
+            )
+        ],
+        "| task | configuration | runs | success | completion [s] (mean +- SE) | people [s] | collisions per run "
+        "| failures per run |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     lines += [_table_line(row) for row in summary["table"]]
     delays = sorted({row["delay_ms"] for row in summary.get("table_by_delay", [])})
     for delay in delays if len(delays) > 1 else ():
-        lines += ["", f"### {delay:g} ms each way", "",
-                  "| task | configuration | Omni [Hz] | runs | success | completion [s] (mean +- SE) | people [s] | "
-                  "collisions per run | failures per run |", "|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            f"### {delay:g} ms each way",
+            "",
+            "| task | configuration | Omni [Hz] | runs | success | completion [s] (mean +- SE) | people [s] | "
+            "collisions per run | failures per run |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
         lines += [_table_line(row, omni=True) for row in summary["table_by_delay"] if row["delay_ms"] == delay]
-    lines += ["", f"People failed place-a-basket-on-bookshelf {THESIS_FAILURES_PER_USER} times each before succeeding "
-              "(figure 6.15).", "", "## Statistics on the simulated groups", ""]
+    lines += [
+        "",
+        f"People failed place-a-basket-on-bookshelf {THESIS_FAILURES_PER_USER} times each before succeeding "
+        "(figure 6.15).",
+        "",
+        "## Statistics on the simulated groups",
+        "",
+    ]
     for test in summary["between_tasks"]:
-        lines.append(f"* Completion time, {test['tasks'][0]} against {test['tasks'][1]} (recommended, Welch t-test): "
-                     f"p = {_p(test['time'])}; the people's: p = {test['thesis_p_time']}.")
+        lines.append(
+            f"* Completion time, {test['tasks'][0]} against {test['tasks'][1]} (recommended, Welch t-test): "
+            f"p = {_p(test['time'])}; the people's: p = {test['thesis_p_time']}."
+        )
     for task, tests in summary["per_task"].items():
-        lines.append(f"* {task}: ANOVA of completion time across the configurations with two or more successes "
-                     f"p = {_p(tests['anova_time_by_config'])}; "
-                     + ", ".join(f"recommended vs {c} p = {_p(t)}" for c, t in tests["t_recommended_vs"].items()) + ".")
-    lines += ["", "A p-value is n/a where a group has fewer than two successful runs (the test needs two; more "
-              "`--seeds` give it).", "", "Figures: `completion.png` (after figure 6.10), `collisions.png` (6.13), "
-              "`success.png` (6.15).", ""]
+        lines.append(
+            f"* {task}: ANOVA of completion time across the configurations with two or more successes "
+            f"p = {_p(tests['anova_time_by_config'])}; "
+            + ", ".join(f"recommended vs {c} p = {_p(t)}" for c, t in tests["t_recommended_vs"].items())
+            + "."
+        )
+    lines += [
+        "",
+        "A p-value is n/a where a group has fewer than two successful runs (the test needs two; more "
+        "`--seeds` give it).",
+        "",
+        "Figures: `completion.png` (after figure 6.10), `collisions.png` (6.13), `success.png` (6.15).",
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -252,9 +412,10 @@ def plot_results(out: Path, summary: dict) -> list[Path]:
     configs = [c for c in CONFIGS if any(r["config"] == c for r in table)]
     paths = []
     for name, value, error, ylabel, people in (
-            ("completion", "time_mean_s", "time_se_s", "completion time [s]", THESIS_HUMAN_TIME_S),
-            ("collisions", "collisions_mean", "collisions_se", "collisions per run", None),
-            ("success", "success_rate", None, "successful runs [-]", None)):
+        ("completion", "time_mean_s", "time_se_s", "completion time [s]", THESIS_HUMAN_TIME_S),
+        ("collisions", "collisions_mean", "collisions_se", "collisions per run", None),
+        ("success", "success_rate", None, "successful runs [-]", None),
+    ):
         fig, ax = plt.subplots(figsize=(9, 4))
         width = 0.8 / (len(configs) + (1 if people else 0))
         for j, config in enumerate(configs):
@@ -262,14 +423,27 @@ def plot_results(out: Path, summary: dict) -> list[Path]:
             x = np.arange(len(tasks)) + j * width
             heights = [rows[t][value] if t in rows else math.nan for t in tasks]
             errors = [rows[t][error] if (error and t in rows) else math.nan for t in tasks] if error else None
-            ax.bar(x, np.nan_to_num(heights), width, yerr=None if errors is None else np.nan_to_num(errors),
-                   label=f"simulated, {config}", capsize=3)
+            ax.bar(
+                x,
+                np.nan_to_num(heights),
+                width,
+                yerr=None if errors is None else np.nan_to_num(errors),
+                label=f"simulated, {config}",
+                capsize=3,
+            )
             for xi, height in zip(x, heights):
                 if not np.isfinite(height):  # no successful run: say so rather than draw nothing
                     ax.text(xi, 0.0, "none\ndone", ha="center", va="bottom", fontsize=7)
         if people:
-            ax.bar(np.arange(len(tasks)) + len(configs) * width, [people[t] for t in tasks], width, hatch="//",
-                   color="white", edgecolor="k", label="people (thesis, fig. 6.10)")
+            ax.bar(
+                np.arange(len(tasks)) + len(configs) * width,
+                [people[t] for t in tasks],
+                width,
+                hatch="//",
+                color="white",
+                edgecolor="k",
+                label="people (thesis, fig. 6.10)",
+            )
         ax.set_xticks(np.arange(len(tasks)) + 0.4 - width / 2, tasks)
         ax.set_ylabel(ylabel)
         ax.legend(fontsize=8)
@@ -292,11 +466,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """The flags of ``reproduce thesis-ch6`` (thesis-ch4 refuses them)."""
     parser.add_argument("--seeds", type=int, help="thesis-ch6: seeds per cell (default 3; --quick 1)")
     parser.add_argument("--tasks", help="thesis-ch6: comma-separated task names (default: all four)")
-    parser.add_argument("--configs", help=f"thesis-ch6: comma-separated configurations, of {','.join(CONFIGS)} "
-                        f"(default {','.join(DEFAULT_CONFIGS)})")
-    parser.add_argument("--delay-ms", help="thesis-ch6: comma-separated one-way link delays [ms] of the conditions "
-                        f"to run (default all: {','.join(f'{d:g}' for _, _, d in CONDITIONS)}; --quick "
-                        f"{QUICK_CONDITIONS[0][2]:g})")
+    parser.add_argument(
+        "--configs",
+        help=f"thesis-ch6: comma-separated configurations, of {','.join(CONFIGS)} "
+        f"(default {','.join(DEFAULT_CONFIGS)})",
+    )
+    parser.add_argument(
+        "--delay-ms",
+        help="thesis-ch6: comma-separated one-way link delays [ms] of the conditions "
+        f"to run (default all: {','.join(f'{d:g}' for _, _, d in CONDITIONS)}; --quick "
+        f"{QUICK_CONDITIONS[0][2]:g})",
+    )
     parser.add_argument("--timeout", type=float, help="thesis-ch6: each run's simulated time limit [s]")
     parser.add_argument("--workers", type=int, help="thesis-ch6: local processes (default: every core)")
     parser.add_argument("--scheduler", help="thesis-ch6: a Dask scheduler address instead of local processes")
@@ -304,8 +484,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # One parser for every list option: empty lists, empty items and duplicates refused by name.
-    tasks = ([task_named(name).name for name in parse_list(args.tasks, "--tasks")] if args.tasks is not None
-             else list(TASKS))
+    tasks = (
+        [task_named(name).name for name in parse_list(args.tasks, "--tasks")] if args.tasks is not None else list(TASKS)
+    )
     if len(set(tasks)) != len(tasks):  # two spellings of one task
         raise ConfigurationError(f"--tasks {args.tasks!r}: names one task more than once")
     configs = parse_list(args.configs, "--configs") if args.configs is not None else list(DEFAULT_CONFIGS)
@@ -323,8 +504,10 @@ def run(args: argparse.Namespace) -> int:
         known = {d for _, _, d in CONDITIONS}
         unknown = [d for d in delays if d not in known]
         if unknown:
-            raise ConfigurationError(f"--delay-ms {args.delay_ms!r}: {unknown[0]:g} ms is not a condition; the "
-                                     f"conditions' delays are {', '.join(f'{d:g}' for d in sorted(known))} ms")
+            raise ConfigurationError(
+                f"--delay-ms {args.delay_ms!r}: {unknown[0]:g} ms is not a condition; the "
+                f"conditions' delays are {', '.join(f'{d:g}' for d in sorted(known))} ms"
+            )
         conditions = tuple(c for c in CONDITIONS if c[2] in delays)
     jobs = ch6_jobs(tasks, seeds, conditions, configs, timeout)
     out = Path(args.out)
@@ -332,21 +515,38 @@ def run(args: argparse.Namespace) -> int:
         finished: dict[int, dict] = {}
         stopped = None
         try:
-            rows = map_jobs(jobs, workers=args.workers, scheduler=args.scheduler, function=run_ch6_job,
-                            failed_row=_failed_row, desc="thesis-ch6", on_row=finished.__setitem__)
+            rows = map_jobs(
+                jobs,
+                workers=args.workers,
+                scheduler=args.scheduler,
+                function=run_ch6_job,
+                failed_row=_failed_row,
+                desc="thesis-ch6",
+                on_row=finished.__setitem__,
+            )
         except BaseException as error:  # the finished runs are results: written below, then the signal
             stop = interruption(error)
             if stop is None:
                 raise
             stopped, rows = getattr(stop, "signal_name", "SIGINT"), [finished[i] for i in sorted(finished)]
         summary = summarize_rows(rows)
-        meta = {"runs": len(rows), "planned_runs": len(jobs), "interrupted": stopped, "seeds": seeds,
-                "conditions": [list(c) for c in conditions],
-                "reaction_delay_s": OperatorParams().reaction_delay_s,
-                "command": " ".join(["drake-baxter reproduce thesis-ch6"] + (["--quick"] if args.quick else []) + [
-                    f"--{flag.replace('_', '-')} {getattr(args, flag)}" for flag in ("seeds", "tasks", "configs",
-                                                                                    "delay_ms", "timeout")
-                    if getattr(args, flag, None) is not None])}
+        meta = {
+            "runs": len(rows),
+            "planned_runs": len(jobs),
+            "interrupted": stopped,
+            "seeds": seeds,
+            "conditions": [list(c) for c in conditions],
+            "reaction_delay_s": OperatorParams().reaction_delay_s,
+            "command": " ".join(
+                ["drake-baxter reproduce thesis-ch6"]
+                + (["--quick"] if args.quick else [])
+                + [
+                    f"--{flag.replace('_', '-')} {getattr(args, flag)}"
+                    for flag in ("seeds", "tasks", "configs", "delay_ms", "timeout")
+                    if getattr(args, flag, None) is not None
+                ]
+            ),
+        }
         _write_rows(folder.path / "rows.csv", rows)
         write_json(folder.path / "results.json", {"meta": meta, "rows": rows, **summary})
         write_text(folder.path / "results.md", results_markdown(summary, meta))
@@ -355,7 +555,9 @@ def run(args: argparse.Namespace) -> int:
             raise Interrupted(stopped, f"kept the {len(rows)} finished of {len(jobs)} runs in {out}")
     for row in summary["table"]:
         time = "-" if not np.isfinite(row["time_mean_s"]) else f"{row['time_mean_s']:.1f} s"
-        print(f"{row['task']:28s} {row['config']:14s} {row['successes']}/{row['runs']} done, mean {time}, "
-              f"collisions {row['collisions_mean']:.2f}, failures {row['failures_per_run']:.2f}")
+        print(
+            f"{row['task']:28s} {row['config']:14s} {row['successes']}/{row['runs']} done, mean {time}, "
+            f"collisions {row['collisions_mean']:.2f}, failures {row['failures_per_run']:.2f}"
+        )
     print(f"wrote {out}/results.md, results.json, rows.csv and the charts")
     return 0

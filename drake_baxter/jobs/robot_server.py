@@ -96,24 +96,44 @@ _ROS_SIGNALS = ("state_delivered", "state_rejected", "state_age", "commands_publ
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Adds the ``drake-baxter robot-server`` options (after the scenario arguments) to ``parser``."""
-    parser.add_argument("--listen", default=f"127.0.0.1:{DEFAULT_PORT}", metavar="HOST:PORT",
-                        help=f"address to listen on (default 127.0.0.1:{DEFAULT_PORT}; 0.0.0.0:PORT for other "
-                        "machines, which needs --key-file; port 0: any free port, printed)")
+    parser.add_argument(
+        "--listen",
+        default=f"127.0.0.1:{DEFAULT_PORT}",
+        metavar="HOST:PORT",
+        help=f"address to listen on (default 127.0.0.1:{DEFAULT_PORT}; 0.0.0.0:PORT for other "
+        "machines, which needs --key-file; port 0: any free port, printed)",
+    )
     add_transport_argument(parser)
     add_key_argument(parser)
-    parser.add_argument("--backend", choices=["sim", "ros"], default="sim",
-                        help="sim: our RobotStation paced at real time (default); ros: a Baxter over ROS 1 "
-                        "(or drake-baxter fake-baxter) on --ros-master")
-    parser.add_argument("--ros-master", metavar="URI", help="with --backend ros: the ROS master (default: "
-                        "$ROS_MASTER_URI, else http://localhost:11311)")
-    parser.add_argument("--duration", type=float, default=None,
-                        help="robot seconds to run (default: until the operator leaves or a signal, at most "
-                        "the scenario's duration plus 1 s)")
-    parser.add_argument("--wait", type=float, default=_DEFAULT_WAIT_S,
-                        help=f"seconds to wait for the operator to connect, and (ros) for the robot's first "
-                        f"joint states (default {_DEFAULT_WAIT_S:g})")
-    parser.add_argument("--out", help="output folder (default: out/<scenario name>_robot); new or empty, or see "
-                        "--force")
+    parser.add_argument(
+        "--backend",
+        choices=["sim", "ros"],
+        default="sim",
+        help="sim: our RobotStation paced at real time (default); ros: a Baxter over ROS 1 "
+        "(or drake-baxter fake-baxter) on --ros-master",
+    )
+    parser.add_argument(
+        "--ros-master",
+        metavar="URI",
+        help="with --backend ros: the ROS master (default: $ROS_MASTER_URI, else http://localhost:11311)",
+    )
+    parser.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="robot seconds to run (default: until the operator leaves or a signal, at most "
+        "the scenario's duration plus 1 s)",
+    )
+    parser.add_argument(
+        "--wait",
+        type=float,
+        default=_DEFAULT_WAIT_S,
+        help=f"seconds to wait for the operator to connect, and (ros) for the robot's first "
+        f"joint states (default {_DEFAULT_WAIT_S:g})",
+    )
+    parser.add_argument(
+        "--out", help="output folder (default: out/<scenario name>_robot); new or empty, or see --force"
+    )
     parser.add_argument("--force", action="store_true", help="replace the run the output folder holds")
 
 
@@ -140,16 +160,20 @@ def _robot_diagram(scenario: Scenario, endpoint, rospy=None):
     loggers = {}
     for side in sides:
         # The ROS station has no avoidance_state: a real Baxter's own avoidance reports on its topics.
-        ports = {name: robot.GetOutputPort(f"{side}.{port}") for name, port in _ROBOT_SIGNALS.items()
-                 if robot.HasOutputPort(f"{side}.{port}")}
+        ports = {
+            name: robot.GetOutputPort(f"{side}.{port}")
+            for name, port in _ROBOT_SIGNALS.items()
+            if robot.HasOutputPort(f"{side}.{port}")
+        }
         ports["q_command"] = end.GetOutputPort(f"{side}.q_command")
         ports["command_age"] = end.GetOutputPort(f"{side}.command_age")
         ports.update({name: end.GetOutputPort(f"{side}.{name}") for name in ROBOT_END_COUNTERS})
         if scenario.collision.obstacles_from == "kinect":  # the feedback from the estimate: not a function of q
             ports.update({name: robot.GetOutputPort(f"{side}.{name}") for name in ("force_W", "distance", "contact")})
         if rospy is not None:
-            builder.Connect(end.GetOutputPort(f"{side}.command_delivered"),
-                            robot.GetInputPort(f"{side}.command_delivered"))
+            builder.Connect(
+                end.GetOutputPort(f"{side}.command_delivered"), robot.GetInputPort(f"{side}.command_delivered")
+            )
             ports.update({name: robot.GetOutputPort(f"{side}.{name}") for name in _ROS_SIGNALS})
         loggers[side] = add_port_logger(builder, f"{side}.log", ports, scenario.log_rate_hz)
     monitor = builder.AddNamedSystem("pacing", PacingMonitor(scenario.robot.command_rate_hz))
@@ -161,8 +185,9 @@ def _robot_diagram(scenario: Scenario, endpoint, rospy=None):
 def _robot_silent(robot, context, sides, scenario: Scenario) -> bool:
     """(ros) True while some arm's newest joint state is older than the command timeout."""
     sub = robot.GetMyContextFromRoot(context)
-    return any(robot.GetOutputPort(f"{side}.state_age").Eval(sub)[0] > scenario.robot.command_timeout_s
-               for side in sides)
+    return any(
+        robot.GetOutputPort(f"{side}.state_age").Eval(sub)[0] > scenario.robot.command_timeout_s for side in sides
+    )
 
 
 def _has_operator(endpoint: Endpoint) -> bool:
@@ -185,11 +210,19 @@ def _wait_for_operator(endpoint: Endpoint, wait_s: float, transport: str) -> Non
         if time.monotonic() > deadline:
             host, port = endpoint.address
             refused = endpoint.stats.refusals
-            tried = (f"; refused {sum(refused.values())} peer(s): " + ", ".join(f"{n} {reason}" for reason, n in
-                                                                            sorted(refused.items()))) if refused else ""
-            raise LinkFailure(f"no operator connected to {host}:{port} ({transport}) within --wait {wait_s:g} s{tried} "
-                              f"(start one with: drake-baxter operator --transport {transport} --connect "
-                              f"{host}:{port})")
+            tried = (
+                (
+                    f"; refused {sum(refused.values())} peer(s): "
+                    + ", ".join(f"{n} {reason}" for reason, n in sorted(refused.items()))
+                )
+                if refused
+                else ""
+            )
+            raise LinkFailure(
+                f"no operator connected to {host}:{port} ({transport}) within --wait {wait_s:g} s{tried} "
+                f"(start one with: drake-baxter operator --transport {transport} --connect "
+                f"{host}:{port})"
+            )
         time.sleep(0.005)
 
 
@@ -322,8 +355,11 @@ def _serve(args: argparse.Namespace) -> int:
             scenario = with_overrides(scenario, duration_s=args.duration)
         except ConfigurationError as error:
             raise as_flag_error(error, {"duration_s": f"--duration {args.duration!r}"}) from None
-    out = Path(args.out) if args.out is not None else contained_path("out", f"{scenario.name}_robot",
-                                                                      "scenario field name")
+    out = (
+        Path(args.out)
+        if args.out is not None
+        else contained_path("out", f"{scenario.name}_robot", "scenario field name")
+    )
     duration = scenario.duration_s
     sides = [arm.side for arm in scenario.arms]
     meta = {"scenario": scenario.name, "listen": args.listen, "transport": args.transport, "backend": args.backend}
@@ -334,8 +370,11 @@ def _serve(args: argparse.Namespace) -> int:
     watch = MasterWatch(uri) if ros else None
     with RunFolder(out, COMMAND, force=args.force, meta=meta) as folder:
         # A port in use is a TransportError: one line, exit 2.
-        endpoint = (TcpServer(host, port, security=security) if args.transport == "tcp"
-                    else UdpEndpoint(host, port, security=security))
+        endpoint = (
+            TcpServer(host, port, security=security)
+            if args.transport == "tcp"
+            else UdpEndpoint(host, port, security=security)
+        )
         endpoint.on_notice = lambda notice: print(f"{COMMAND}: {notice}", flush=True)
         try:
             diagram, robot, end, loggers, monitor, set_state, joint_filter = _robot_diagram(scenario, endpoint, rospy)
@@ -344,8 +383,11 @@ def _serve(args: argparse.Namespace) -> int:
                 wait_for_robot(joint_filter, scenario, wait_s)
             bound_host, bound_port = endpoint.address
             keyed = "key from the key file" if security.keyed else "no key: loopback only"
-            print(f"{COMMAND}: listening on {bound_host}:{bound_port} ({args.transport}, backend {args.backend}, "
-                  f"arms {', '.join(sides)}, {keyed}); waiting up to {wait_s:g} s for the operator", flush=True)
+            print(
+                f"{COMMAND}: listening on {bound_host}:{bound_port} ({args.transport}, backend {args.backend}, "
+                f"arms {', '.join(sides)}, {keyed}); waiting up to {wait_s:g} s for the operator",
+                flush=True,
+            )
             _wait_for_operator(endpoint, wait_s, args.transport)
             operator = _operator_name(endpoint)
             print(f"{COMMAND}: operator {operator} connected; running in real time", flush=True)
@@ -363,24 +405,46 @@ def _serve(args: argparse.Namespace) -> int:
                         next_drain += LINK_LOG_CHUNK_S
                     if ros and _robot_silent(robot, context, sides, scenario) != silent:
                         silent = not silent
-                        print(f"{COMMAND}: " + (f"no joint states for over {scenario.robot.command_timeout_s:g} s "
-                                                f"at t = {paced.time:.2f} s: commands withheld, the robot holds"
-                                                if silent else f"joint states flow again at t = {paced.time:.2f} s"),
-                              flush=True)
+                        print(
+                            f"{COMMAND}: "
+                            + (
+                                f"no joint states for over {scenario.robot.command_timeout_s:g} s "
+                                f"at t = {paced.time:.2f} s: commands withheld, the robot holds"
+                                if silent
+                                else f"joint states flow again at t = {paced.time:.2f} s"
+                            ),
+                            flush=True,
+                        )
                     if watch is not None and watch.lost:
                         endpoint.close()
-                        summary = _finish(folder.path, scenario, run_log, context, paced, operator, left_at, endpoint,
-                                          args, complete=False, joint_filter=joint_filter)
-                        raise RosMasterError(f"{watch.error} at t = {paced.time:.2f} s; stopped publishing commands "
-                                             f"(Baxter holds on its own 0.2 s timeout); kept the "
-                                             f"{summary['duration_s']:.2f} s run in {folder.path}")
+                        summary = _finish(
+                            folder.path,
+                            scenario,
+                            run_log,
+                            context,
+                            paced,
+                            operator,
+                            left_at,
+                            endpoint,
+                            args,
+                            complete=False,
+                            joint_filter=joint_filter,
+                        )
+                        raise RosMasterError(
+                            f"{watch.error} at t = {paced.time:.2f} s; stopped publishing commands "
+                            f"(Baxter holds on its own 0.2 s timeout); kept the "
+                            f"{summary['duration_s']:.2f} s run in {folder.path}"
+                        )
                     if left_at is None and peer_gone(endpoint):
                         # Over UDP it went with its last frame, UDP_SILENCE_S ago or more.
                         left_at = paced.time - (time.monotonic() - endpoint.last_received_at if udp else 0.0)
                         cause = f"no frame for {UDP_SILENCE_S:g} s" if udp else endpoint.last_error
-                        print(f"{COMMAND}: the operator went away at t = {left_at:.2f} s "
-                              f"({cause}); the arm holds its last safe command once the newest "
-                              f"command is {scenario.robot.command_timeout_s:g} s old", flush=True)
+                        print(
+                            f"{COMMAND}: the operator went away at t = {left_at:.2f} s "
+                            f"({cause}); the arm holds its last safe command once the newest "
+                            f"command is {scenario.robot.command_timeout_s:g} s old",
+                            flush=True,
+                        )
                         if not explicit:
                             until = min(until, left_at + scenario.robot.command_timeout_s + HOLD_LOG_S)
                     if paced.line_due():
@@ -390,29 +454,60 @@ def _serve(args: argparse.Namespace) -> int:
                 if stop is None:
                     raise
                 endpoint.close()
-                summary = _finish(folder.path, scenario, run_log, context, paced, operator, left_at, endpoint,
-                                  args, complete=False, joint_filter=joint_filter)
-                raise Interrupted(getattr(stop, "signal_name", "SIGINT"),
-                                  f"kept the {summary['duration_s']:.2f} s the robot ran in {folder.path} "
-                                  "(log.npz, summary.json)") from None
+                summary = _finish(
+                    folder.path,
+                    scenario,
+                    run_log,
+                    context,
+                    paced,
+                    operator,
+                    left_at,
+                    endpoint,
+                    args,
+                    complete=False,
+                    joint_filter=joint_filter,
+                )
+                raise Interrupted(
+                    getattr(stop, "signal_name", "SIGINT"),
+                    f"kept the {summary['duration_s']:.2f} s the robot ran in {folder.path} (log.npz, summary.json)",
+                ) from None
         finally:
             endpoint.close()
             if watch is not None:
                 watch.close()
-        summary = _finish(folder.path, scenario, run_log, context, paced, operator, left_at, endpoint, args,
-                          complete=True, joint_filter=joint_filter)
+        summary = _finish(
+            folder.path,
+            scenario,
+            run_log,
+            context,
+            paced,
+            operator,
+            left_at,
+            endpoint,
+            args,
+            complete=True,
+            joint_filter=joint_filter,
+        )
         for side, arm in summary["arms"].items():
-            held = ("held from t = {:.2f} s ({:.0f} ms after the last command)".format(
-                arm["held_from_s"], 1e3 * arm["hold_after_last_command_s"])
-                if arm["hold_after_last_command_s"] is not None else "no hold")
-            print(f"  {side}: {arm['commands_delivered']} commands, last at t = {arm['last_command_s'] or 0.0:.2f} "
-                  f"s, {held}, limit violations {arm['limit_violations']}, max speed/limit "
-                  f"{arm['max_joint_speed_ratio']:.2f}")
+            held = (
+                "held from t = {:.2f} s ({:.0f} ms after the last command)".format(
+                    arm["held_from_s"], 1e3 * arm["hold_after_last_command_s"]
+                )
+                if arm["hold_after_last_command_s"] is not None
+                else "no hold"
+            )
+            print(
+                f"  {side}: {arm['commands_delivered']} commands, last at t = {arm['last_command_s'] or 0.0:.2f} "
+                f"s, {held}, limit violations {arm['limit_violations']}, max speed/limit "
+                f"{arm['max_joint_speed_ratio']:.2f}"
+            )
         print(f"wrote {folder.path}/summary.json and {folder.path}/log.npz")
         if left_at is not None and left_at < duration - _EARLY_MARGIN_S:
             # Inside the folder's block: its run.json then says the session failed.
-            raise LinkFailure(f"the operator left at t = {left_at:.2f} s, before the run's end at {duration:g} s; "
-                              "the arm held (give both sides the same scenario and --duration)")
+            raise LinkFailure(
+                f"the operator left at t = {left_at:.2f} s, before the run's end at {duration:g} s; "
+                "the arm held (give both sides the same scenario and --duration)"
+            )
     return 0
 
 
@@ -421,15 +516,32 @@ def _ros_summary(logs: dict[str, ArmLog], joint_filter) -> dict:
     ``gripper_commands_published``, ``states_delivered``, ``max_state_age_s`` (the longest the newest
     joint state had been waited on), and the refused joint states by reason (over the whole message,
     both arms)."""
-    arms = {side: {"commands_published": int(log.signals["commands_published"][-1, 0]),
-                   "gripper_commands_published": int(log.signals["gripper_commands_published"][-1, 0]),
-                   "states_delivered": int(log.signals["state_delivered"][-1, 0]),
-                   "max_state_age_s": float(log.signals["state_age"][:, 0].max())} for side, log in logs.items()}
+    arms = {
+        side: {
+            "commands_published": int(log.signals["commands_published"][-1, 0]),
+            "gripper_commands_published": int(log.signals["gripper_commands_published"][-1, 0]),
+            "states_delivered": int(log.signals["state_delivered"][-1, 0]),
+            "max_state_age_s": float(log.signals["state_age"][:, 0].max()),
+        }
+        for side, log in logs.items()
+    }
     return {"arms": arms, "joint_states_rejected": dict(joint_filter.rejects)}
 
 
-def _finish(out_dir: Path, scenario: Scenario, run_log: ChunkedRunLog, context, run: PacedRun, operator: str, left_at,
-            endpoint: Endpoint, args, *, complete: bool, joint_filter=None) -> dict:
+def _finish(
+    out_dir: Path,
+    scenario: Scenario,
+    run_log: ChunkedRunLog,
+    context,
+    run: PacedRun,
+    operator: str,
+    left_at,
+    endpoint: Endpoint,
+    args,
+    *,
+    complete: bool,
+    joint_filter=None,
+) -> dict:
     # A second Ctrl-C waits for the files (raised after them when the run was otherwise complete).
     with signals_deferred(raise_after=complete):
         try:

@@ -40,8 +40,15 @@ def write_log(path: Path, logs: dict[str, ArmLog], extra: dict[str, np.ndarray] 
     return Path(path)
 
 
-def write_outputs(out_dir: Path, scenario: Scenario, logs: dict[str, ArmLog], summary: dict,
-                  *, plots: bool = True, run_log: ChunkedRunLog | None = None) -> list[Path]:
+def write_outputs(
+    out_dir: Path,
+    scenario: Scenario,
+    logs: dict[str, ArmLog],
+    summary: dict,
+    *,
+    plots: bool = True,
+    run_log: ChunkedRunLog | None = None,
+) -> list[Path]:
     """Writes ``log.npz``, ``summary.json`` and (optionally) the PNG plots, each atomically (a file is
     either whole or absent, never truncated); returns the paths. With ``run_log`` (finished; ``logs``
     are its logs) log.npz is streamed from its array files instead of written from memory."""
@@ -59,9 +66,17 @@ def write_outputs(out_dir: Path, scenario: Scenario, logs: dict[str, ArmLog], su
     return paths
 
 
-def simulate_to_directory(scenario: Scenario, out_dir: Path, *, meshcat=None, plots: bool = True,
-                          progress: bool | None = None, realtime_rate: float = 0.0, force: bool = False,
-                          chunk_s: float = LOG_CHUNK_S) -> dict:
+def simulate_to_directory(
+    scenario: Scenario,
+    out_dir: Path,
+    *,
+    meshcat=None,
+    plots: bool = True,
+    progress: bool | None = None,
+    realtime_rate: float = 0.0,
+    force: bool = False,
+    chunk_s: float = LOG_CHUNK_S,
+) -> dict:
     """Runs ``scenario`` and writes everything into ``out_dir``; returns the summary. The log streams
     through ``out_dir/log.parts/`` in parts of ``chunk_s`` simulated seconds (removed at the end; a
     killed run leaves its whole parts there, runs.log.read_parts reads them).
@@ -71,9 +86,14 @@ def simulate_to_directory(scenario: Scenario, out_dir: Path, *, meshcat=None, pl
     """
     with RunFolder(out_dir, "simulate", force=force, meta={"scenario": scenario.name}) as folder:
         try:
-            run_log, wall, collisions = run_streaming(scenario, folder.path / PARTS_NAME, meshcat=meshcat,
-                                                      progress=progress,
-                                          realtime_rate=realtime_rate, chunk_s=chunk_s)
+            run_log, wall, collisions = run_streaming(
+                scenario,
+                folder.path / PARTS_NAME,
+                meshcat=meshcat,
+                progress=progress,
+                realtime_rate=realtime_rate,
+                chunk_s=chunk_s,
+            )
         except InterruptedRun as stop:
             _keep_partial(folder.path, scenario, stop)
             raise

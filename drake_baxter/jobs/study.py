@@ -32,13 +32,24 @@ def simulated_task(study, upcoming: dict, seed: int, *, progress: bool = False) 
     task report (task.json), or a failed result naming the error when the physics diverged."""
 
     condition = study.protocol.condition(upcoming["condition"])
-    scenario = config_scenario(condition.configuration, upcoming["task"], condition.scenario_text or None, seed=seed,
-                               timeout_s=study.protocol.timeout_s)
+    scenario = config_scenario(
+        condition.configuration,
+        upcoming["task"],
+        condition.scenario_text or None,
+        seed=seed,
+        timeout_s=study.protocol.timeout_s,
+    )
     try:  # force: a run folder a kill left unfinished is replaced
         return run_to_folder(upcoming["task"], scenario, seed, upcoming["run"], force=True, progress=progress)
     except SimulationDiverged as error:  # a result too: the task failed, the study goes on
-        return {"success": False, "completion_time_s": None, "collisions": 0, "failures": 0, "gave_up": False,
-                "error": str(error)}
+        return {
+            "success": False,
+            "completion_time_s": None,
+            "collisions": 0,
+            "failures": 0,
+            "gave_up": False,
+            "error": str(error),
+        }
 
 
 def run_participant(session, do_task, say=print) -> int:
@@ -51,8 +62,10 @@ def run_participant(session, do_task, say=print) -> int:
         entry = session.end_task(result)
         done += 1
         verdict = f"done in {entry['completion_time_s']:.1f} s" if entry["success"] else "NOT done"
-        say(f"  task {entry['index'] + 1}/{len(session.record['plan'])} {entry['task']} ({entry['condition']}): "
-            f"{verdict}; collisions {entry['collisions']}, failures {entry['failures']}")
+        say(
+            f"  task {entry['index'] + 1}/{len(session.record['plan'])} {entry['task']} ({entry['condition']}): "
+            f"{verdict}; collisions {entry['collisions']}, failures {entry['failures']}"
+        )
     return done
 
 
@@ -60,16 +73,22 @@ def _open_session(study, args):
     if study.record_path(args.participant).exists():
         session = study.resume(args.participant)
         record = session.record
-        for flag, given, kept in (("--experience", args.experience, record["experience"]),
-                                  ("--seed", args.seed, record["seed"])):
+        for flag, given, kept in (
+            ("--experience", args.experience, record["experience"]),
+            ("--seed", args.seed, record["seed"]),
+        ):
             if given is not None and given != kept:
                 session.close()
-                raise ConfigurationError(f"{flag} {given!r}: participant {args.participant!r} was enrolled with "
-                                         f"{kept!r}; resume without it or with the same value")
+                raise ConfigurationError(
+                    f"{flag} {given!r}: participant {args.participant!r} was enrolled with "
+                    f"{kept!r}; resume without it or with the same value"
+                )
         if not record["simulated"]:
             session.close()
-            raise ConfigurationError(f"participant {args.participant!r} is a live participant; "
-                                     "--simulated cannot continue a person's session")
+            raise ConfigurationError(
+                f"participant {args.participant!r} is a live participant; "
+                "--simulated cannot continue a person's session"
+            )
         return session, f"resuming at task {len(record['tasks']) + 1} of {len(record['plan'])}"
     return study.enrol(args.participant, args.experience, hours=args.hours, simulated=True, seed=args.seed), "enrolled"
 
@@ -77,7 +96,6 @@ def _open_session(study, args):
 def _run(args: argparse.Namespace) -> int:
 
     if not args.simulated:
-
         return run_live(args)
     if args.experience is None and not (Path(args.study) / "participants" / f"{args.participant}.json").exists():
         raise ConfigurationError("--experience is needed for a new participant (experienced or inexperienced)")
@@ -85,18 +103,26 @@ def _run(args: argparse.Namespace) -> int:
     session, how = _open_session(study, args)
     with session:
         record = session.record
-        print(f"study {study.protocol.name}: participant {args.participant} (number {record['number']}, "
-              f"{record['experience']}, simulated, seed {record['seed']}) {how}; order "
-              f"{' -> '.join(dict.fromkeys(entry['condition'] for entry in record['plan']))}", flush=True)
+        print(
+            f"study {study.protocol.name}: participant {args.participant} (number {record['number']}, "
+            f"{record['experience']}, simulated, seed {record['seed']}) {how}; order "
+            f"{' -> '.join(dict.fromkeys(entry['condition'] for entry in record['plan']))}",
+            flush=True,
+        )
         try:
-            run_participant(session, lambda upcoming: simulated_task(study, upcoming, record["seed"],
-                                                                     progress=args.progress))
+            run_participant(
+                session, lambda upcoming: simulated_task(study, upcoming, record["seed"], progress=args.progress)
+            )
         except Interrupted as stop:
-            stop.kept = (f"{len(record['tasks'])} finished tasks kept in {study.record_path(args.participant)}; "
-                         f"the same command resumes at task {len(record['tasks']) + 1}")
+            stop.kept = (
+                f"{len(record['tasks'])} finished tasks kept in {study.record_path(args.participant)}; "
+                f"the same command resumes at task {len(record['tasks']) + 1}"
+            )
             raise
-    print(f"wrote {study.record_path(args.participant)} ({len(record['tasks'])} tasks, complete: "
-          f"{record['complete']}); `drake-baxter study report --study {study.path}` tabulates the study")
+    print(
+        f"wrote {study.record_path(args.participant)} ({len(record['tasks'])} tasks, complete: "
+        f"{record['complete']}); `drake-baxter study report --study {study.path}` tabulates the study"
+    )
     return 0
 
 
@@ -107,8 +133,10 @@ def _report(args: argparse.Namespace) -> int:
     summary = study_summary(study.protocol, study.records())
     with RunFolder(out, "study-report", force=True) as folder:
         paths = write_report(folder.path, study.protocol, summary)
-    print(f"study {study.protocol.name}: {summary['participants']} participants "
-          f"({summary['simulated']} simulated); wrote " + ", ".join(str(p) for p in paths))
+    print(
+        f"study {study.protocol.name}: {summary['participants']} participants "
+        f"({summary['simulated']} simulated); wrote " + ", ".join(str(p) for p in paths)
+    )
     return 0
 
 
@@ -118,18 +146,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     run_parser = jobs.add_parser("run", help="one participant through the study's protocol")
     run_parser.add_argument("--study", required=True, help="the study folder (made if new)")
     run_parser.add_argument("--participant", required=True, help="a pseudonymous id (no names): e.g. P01")
-    run_parser.add_argument("--protocol", help="a new study's protocol (default: the thesis's, "
-                            "diagrams/studies/thesis.yaml); a study keeps the one it began with")
-    run_parser.add_argument("--experience", choices=EXPERIENCE, help="a new simulated participant's experience "
-                            "(a person gives it in the page's form)")
+    run_parser.add_argument(
+        "--protocol",
+        help="a new study's protocol (default: the thesis's, "
+        "diagrams/studies/thesis.yaml); a study keeps the one it began with",
+    )
+    run_parser.add_argument(
+        "--experience",
+        choices=EXPERIENCE,
+        help="a new simulated participant's experience (a person gives it in the page's form)",
+    )
     run_parser.add_argument("--hours", type=float, help="a new participant's hours with the system")
     run_parser.add_argument("--simulated", action="store_true", help="the simulated operator is the participant")
-    run_parser.add_argument("--seed", type=int, help="the simulated operator's seed (default: the participant's number)")
+    run_parser.add_argument(
+        "--seed", type=int, help="the simulated operator's seed (default: the participant's number)"
+    )
     run_parser.add_argument("--progress", action="store_true", help="show each task's progress bar")
-    run_parser.add_argument("--port", type=int, default=0, help="a live participant's Meshcat port (default 0: any "
-                            "free one; 127.0.0.1 only)")
-    run_parser.add_argument("--console-port", type=int, default=0, help="a live participant's console port, which "
-                            "serves the study's page (default 0: any free one; 127.0.0.1 only)")
+    run_parser.add_argument(
+        "--port",
+        type=int,
+        default=0,
+        help="a live participant's Meshcat port (default 0: any free one; 127.0.0.1 only)",
+    )
+    run_parser.add_argument(
+        "--console-port",
+        type=int,
+        default=0,
+        help="a live participant's console port, which "
+        "serves the study's page (default 0: any free one; 127.0.0.1 only)",
+    )
     run_parser.set_defaults(run=_run)
     report_parser = jobs.add_parser("report", help="table 6.1 and figures 6.10 to 6.15 from the study's records")
     report_parser.add_argument("--study", required=True, help="the study folder")

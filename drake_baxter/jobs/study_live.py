@@ -62,8 +62,9 @@ class StudyAttempt(LiveSession):
     (``"fallen: NAME"``), or ``wall_limit_s`` of wall time has passed (``"time up"``: the training's
     countdown is the person's clock, whether or not the simulation keeps up with it)."""
 
-    def __init__(self, *args, channel, screen: tuple[str, dict] | None = None, wall_limit_s: float | None = None,
-                 **kwargs):
+    def __init__(
+        self, *args, channel, screen: tuple[str, dict] | None = None, wall_limit_s: float | None = None, **kwargs
+    ):
         super().__init__(*args, **kwargs)
         self.channel, self._screen, self.wall_limit_s = channel, screen, wall_limit_s
         self._start_state, self._next_fall_check = None, 0.0
@@ -90,8 +91,12 @@ class StudyAttempt(LiveSession):
             self.channel.refuse(f"{message['type']}: not asked now (a task is running)")
         if self.judge is not None and self._targets and t >= self._next_fall_check - 1e-9:
             plant = self.handles.plant
-            state = task_state(plant, plant.GetMyContextFromRoot(self.paced.simulator.get_context()),
-                               self.judge.bodies, self.judge.facts)
+            state = task_state(
+                plant,
+                plant.GetMyContextFromRoot(self.paced.simulator.get_context()),
+                self.judge.bodies,
+                self.judge.facts,
+            )
             self._start_state = self._start_state or state
             self._next_fall_check = t + CHECK_S
             fallen = fallen_objects(state, self._start_state, self._targets)
@@ -108,8 +113,10 @@ def _with_cameras(scenario, cameras):
         scenario.cameras = copy.deepcopy(cameras)
         return validate(scenario)
     if [c.name for c in scenario.cameras] != [c.name for c in cameras]:
-        raise ConfigurationError(f"scenario {scenario.name}: its cameras {[c.name for c in scenario.cameras]} differ "
-                                 f"from the study's console's {[c.name for c in cameras]}; give every condition the same")
+        raise ConfigurationError(
+            f"scenario {scenario.name}: its cameras {[c.name for c in scenario.cameras]} differ "
+            f"from the study's console's {[c.name for c in cameras]}; give every condition the same"
+        )
     return scenario
 
 
@@ -131,19 +138,37 @@ class LiveParticipant:
     def attempt(self, scenario, folder, task: str | None, screen: tuple[str, dict], wall_limit_s: float | None = None):
         """One live session in run folder ``folder``: (its StudyAttempt, its summary, what diverged or None)."""
 
-        devices = [LiveStylus(device, timeout_s=scenario.planner.command_timeout_s) for device in self.console.devices()]
+        devices = [
+            LiveStylus(device, timeout_s=scenario.planner.command_timeout_s) for device in self.console.devices()
+        ]
         styluses = arm_modes.styluses_for_mode("independent", SIDES, devices, scenario.omni.R_BD())
         self.console.stop_requested = False
         with RunFolder(folder, COMMAND, force=True, meta={"scenario": scenario.name, "task": task}) as run:
             record = run.path / "stylus.rec"
-            writer = RecordingWriter(record, rate_hz=scenario.omni.rate_hz, sides=list(styluses), backend="keyboard",
-                                     mode="independent", scenario=scenario.name)
+            writer = RecordingWriter(
+                record,
+                rate_hz=scenario.omni.rate_hz,
+                sides=list(styluses),
+                backend="keyboard",
+                mode="independent",
+                scenario=scenario.name,
+            )
             styluses = {side: StylusRecorder(stylus, side, writer) for side, stylus in styluses.items()}
             session = None
             try:
-                session = StudyAttempt(scenario, styluses, self.meshcat, devices=devices, input_name="keyboard",
-                                       mode="independent", task=task, console=self.console, channel=self.channel,
-                                       screen=screen, wall_limit_s=wall_limit_s)
+                session = StudyAttempt(
+                    scenario,
+                    styluses,
+                    self.meshcat,
+                    devices=devices,
+                    input_name="keyboard",
+                    mode="independent",
+                    task=task,
+                    console=self.console,
+                    channel=self.channel,
+                    screen=screen,
+                    wall_limit_s=wall_limit_s,
+                )
                 went = session.run(run.path / "log.parts")
             finally:
                 writer.close(session.paced.time if session is not None and session.paced else None)
@@ -167,11 +192,14 @@ class LiveParticipant:
         self.channel.show("wait", text=f"loading the training scene ({first['task']})...")
         scenario = self.scenario(first["task"], first["condition"])
         folder = self.study.path / "runs" / self.session.participant / "training"
-        session, _, went = self.attempt(scenario, folder, None, ("training_run", {"seconds": 60.0 * minutes}),
-                                        wall_limit_s=60.0 * minutes)
+        session, _, went = self.attempt(
+            scenario, folder, None, ("training_run", {"seconds": 60.0 * minutes}), wall_limit_s=60.0 * minutes
+        )
         self.session.train(min(session.paced.wall_s / 60.0, 600.0))
-        self.say(f"  training: {session.paced.wall_s / 60:.2f} min ({session.paced.time:.1f} s simulated)"
-                 + (f" (ended early: {went})" if went else ""))
+        self.say(
+            f"  training: {session.paced.wall_s / 60:.2f} min ({session.paced.time:.1f} s simulated)"
+            + (f" (ended early: {went})" if went else "")
+        )
 
     def do_task(self, upcoming: dict) -> dict:
         """The live attempts at ``upcoming`` (Session.next_task's) until done, given up or out of time."""
@@ -179,7 +207,12 @@ class LiveParticipant:
         if run.exists():  # a kill left it unfinished: the task starts over
             shutil.rmtree(run)
         count = len(self.session.record["plan"])
-        base = {"index": upcoming["index"], "count": count, "task": upcoming["task"], "condition": upcoming["condition"]}
+        base = {
+            "index": upcoming["index"],
+            "count": count,
+            "task": upcoming["task"],
+            "condition": upcoming["condition"],
+        }
         elapsed, collisions, failures, why = 0.0, 0, 0, ""
         for attempt in range(1, 1000):
             self.channel.show("wait", text=f"loading {upcoming['task']}" + (" again" if attempt > 1 else "") + "...")
@@ -188,17 +221,32 @@ class LiveParticipant:
             session, summary, went = self.attempt(scenario, run / f"attempt_{attempt}", upcoming["task"], screen)
             collisions += summary["task"]["collisions"]
             if went is not None:
-                return {"success": False, "collisions": collisions, "failures": failures, "gave_up": False,
-                        "error": str(SimulationDiverged(went))}
+                return {
+                    "success": False,
+                    "collisions": collisions,
+                    "failures": failures,
+                    "gave_up": False,
+                    "error": str(SimulationDiverged(went)),
+                }
             if session.judge.done:
-                return {"success": True, "completion_time_s": elapsed + session.judge.success_t,
-                        "collisions": collisions, "failures": failures, "gave_up": False}
+                return {
+                    "success": True,
+                    "completion_time_s": elapsed + session.judge.success_t,
+                    "collisions": collisions,
+                    "failures": failures,
+                    "gave_up": False,
+                }
             elapsed += session.paced.time
             if session.stopped_by == "gave up":
                 return {"success": False, "collisions": collisions, "failures": failures + 1, "gave_up": True}
             if not session.stopped_by.startswith("fallen"):  # the log's longest duration ran out
-                return {"success": False, "collisions": collisions, "failures": failures, "gave_up": False,
-                        "error": f"ended by {session.stopped_by} after {elapsed:.0f} s"}
+                return {
+                    "success": False,
+                    "collisions": collisions,
+                    "failures": failures,
+                    "gave_up": False,
+                    "error": f"ended by {session.stopped_by} after {elapsed:.0f} s",
+                }
             failures, why = failures + 1, session.stopped_by
             self.say(f"    {upcoming['task']}: {why} at {session.paced.time:.1f} s; the scene restarts")
         raise ConfigurationError("a thousand attempts at one task")  # not reached by a person
@@ -206,8 +254,15 @@ class LiveParticipant:
     def ask_score(self, index: int) -> None:
         entry = self.session.record["tasks"][index]
         question = self.study.protocol.difficulty
-        self.channel.show("score", index=index, task=entry["task"], success=entry["success"], text=question.text,
-                          low=question.low, high=question.high)
+        self.channel.show(
+            "score",
+            index=index,
+            task=entry["task"],
+            success=entry["success"],
+            text=question.text,
+            low=question.low,
+            high=question.high,
+        )
         while True:
             message = self.channel.wait("score")
             if message["index"] == index:
@@ -223,31 +278,46 @@ class LiveParticipant:
             if entry["difficulty"] is None:
                 self.ask_score(index)
         while (upcoming := self.session.next_task()) is not None:
-            self.channel.show("ready", index=upcoming["index"], count=len(record["plan"]), task=upcoming["task"],
-                              condition=upcoming["condition"])
+            self.channel.show(
+                "ready",
+                index=upcoming["index"],
+                count=len(record["plan"]),
+                task=upcoming["task"],
+                condition=upcoming["condition"],
+            )
             self.channel.wait("start")
             self.session.start_task()
             result = self.do_task(upcoming)
             entry = self.session.end_task(result)
             verdict = f"done in {entry['completion_time_s']:.1f} s" if entry["success"] else "NOT done"
-            self.say(f"  task {entry['index'] + 1}/{len(record['plan'])} {entry['task']} ({entry['condition']}): "
-                     f"{verdict}; collisions {entry['collisions']}, failures {entry['failures']}")
+            self.say(
+                f"  task {entry['index'] + 1}/{len(record['plan'])} {entry['task']} ({entry['condition']}): "
+                f"{verdict}; collisions {entry['collisions']}, failures {entry['failures']}"
+            )
             self.ask_score(entry["index"])
         if any(value is None for value in record["survey"].values()):
             protocol = self.study.protocol
-            self.channel.show("survey", questions=[{"name": q.name, "text": q.text, "low": q.low, "high": q.high}
-                                                   for q in protocol.survey])
+            self.channel.show(
+                "survey",
+                questions=[{"name": q.name, "text": q.text, "low": q.low, "high": q.high} for q in protocol.survey],
+            )
             message = self.channel.wait("survey")
             self.session.answer_survey(message["answers"])
             self.channel.accept("survey")
-        self.channel.show("done", text=f"participant {self.session.participant}: every task and the survey are recorded")
+        self.channel.show(
+            "done", text=f"participant {self.session.participant}: every task and the survey are recorded"
+        )
 
 
 def _enrol(study, participant: str, channel, hours_flag):
     """The form until the study accepts it; returns the new participant's Session."""
     protocol = study.protocol
-    channel.show("form", participant=participant, above_hours=protocol.training.experienced_above_hours,
-                 training_minutes=protocol.training.inexperienced_minutes)
+    channel.show(
+        "form",
+        participant=participant,
+        above_hours=protocol.training.experienced_above_hours,
+        training_minutes=protocol.training.inexperienced_minutes,
+    )
     while True:
         form = channel.wait("form")
         hours = form["hours"] if form["hours"] is not None else hours_flag
@@ -264,7 +334,6 @@ def run_live(args) -> int:
     """``study run`` without --simulated (see the module docstring)."""
     from pydrake.geometry import Meshcat, MeshcatParams
 
-
     if args.seed is not None:
         raise ConfigurationError("--seed is the simulated operator's: a live participant has none")
     if args.experience is not None:
@@ -275,8 +344,9 @@ def run_live(args) -> int:
         session = study.resume(args.participant)
         if session.record["simulated"]:
             session.close()
-            raise ConfigurationError(f"participant {args.participant!r} is a simulated participant; "
-                                     "continue it with --simulated")
+            raise ConfigurationError(
+                f"participant {args.participant!r} is a simulated participant; continue it with --simulated"
+            )
     try:
         if not 0 <= args.port <= 65535:
             raise ConfigurationError(f"--port {args.port}: must be in [0, 65535] (0: any free port)")
@@ -287,35 +357,55 @@ def run_live(args) -> int:
         channel = StudyChannel(study.protocol, EXPERIENCE)
         # The console's cameras: the first task's scenario's (a resumed participant's first planned task),
         # or Baxter's three at their defaults.
-        first = session.record["plan"][0] if session is not None else {
-            "task": study.protocol.tasks[0], "condition": study.protocol.conditions[0].name}
+        first = (
+            session.record["plan"][0]
+            if session is not None
+            else {"task": study.protocol.tasks[0], "condition": study.protocol.conditions[0].name}
+        )
         condition = study.protocol.condition(first["condition"])
         cameras = task_scenario(first["task"], None, condition.scenario_text or None).cameras or [
-            CameraConfig(name=name) for name in CAMERA_NAMES]
-        console = LiveConsole(cameras, list(SIDES), list(HALVES), meshcat_url=meshcat.web_url(),
-                              port=args.console_port, mounts=[channel.mount])
+            CameraConfig(name=name) for name in CAMERA_NAMES
+        ]
+        console = LiveConsole(
+            cameras,
+            list(SIDES),
+            list(HALVES),
+            meshcat_url=meshcat.web_url(),
+            port=args.console_port,
+            mounts=[channel.mount],
+        )
         console.start()
         try:
             how = "resuming" if session is not None else "new"
-            print(f"drake-baxter {COMMAND}: participant {args.participant} ({how}): the participant's page is at "
-                  f"{channel.url}", flush=True)
+            print(
+                f"drake-baxter {COMMAND}: participant {args.participant} ({how}): the participant's page is at "
+                f"{channel.url}",
+                flush=True,
+            )
             if session is None:
                 session = _enrol(study, args.participant, channel, args.hours)
             record = session.record
-            print(f"study {study.protocol.name}: participant {args.participant} (number {record['number']}, "
-                  f"{record['experience']}, live); {len(record['tasks'])} of {len(record['plan'])} tasks done", flush=True)
+            print(
+                f"study {study.protocol.name}: participant {args.participant} (number {record['number']}, "
+                f"{record['experience']}, live); {len(record['tasks'])} of {len(record['plan'])} tasks done",
+                flush=True,
+            )
             try:
                 LiveParticipant(study, session, channel, console, meshcat).run()
             except Interrupted as stop:
-                stop.kept = (f"{len(record['tasks'])} finished tasks kept in {study.record_path(args.participant)}; "
-                             f"the same command resumes at task {len(record['tasks']) + 1}")
+                stop.kept = (
+                    f"{len(record['tasks'])} finished tasks kept in {study.record_path(args.participant)}; "
+                    f"the same command resumes at task {len(record['tasks']) + 1}"
+                )
                 raise
         finally:
             console.stop()
     finally:
         if session is not None:
             session.close()
-    print(f"wrote {study.record_path(args.participant)} ({len(record['tasks'])} tasks, complete: "
-          f"{record['complete']}); {channel.rejected} page messages refused; "
-          f"`drake-baxter study report --study {study.path}` tabulates the study")
+    print(
+        f"wrote {study.record_path(args.participant)} ({len(record['tasks'])} tasks, complete: "
+        f"{record['complete']}); {channel.rejected} page messages refused; "
+        f"`drake-baxter study report --study {study.path}` tabulates the study"
+    )
     return 0

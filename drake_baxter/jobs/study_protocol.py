@@ -28,8 +28,21 @@ from drake_baxter.scenario import SCENARIO_DIR
 from drake_baxter.tasks.catalog import TASKS
 from drake_baxter.yaml_loading import load_yaml_text, read_yaml_file
 
-__all__ = ["DEFAULT_PROTOCOL", "DESIGNS", "EXPERIENCE", "PROTOCOL_NAME", "Condition", "Protocol", "Question",
-           "Training", "condition_order", "latin_square", "load_protocol", "participant_plan", "validate_protocol"]
+__all__ = [
+    "DEFAULT_PROTOCOL",
+    "DESIGNS",
+    "EXPERIENCE",
+    "PROTOCOL_NAME",
+    "Condition",
+    "Protocol",
+    "Question",
+    "Training",
+    "condition_order",
+    "latin_square",
+    "load_protocol",
+    "participant_plan",
+    "validate_protocol",
+]
 
 #: The thesis's protocol (6.2, 6.3, table 6.1).
 DEFAULT_PROTOCOL = SCENARIO_DIR / "studies" / "thesis.yaml"
@@ -108,16 +121,18 @@ class Protocol:
         for entry in self.conditions:
             if entry.name == name:
                 return entry
-        raise ConfigurationError(f"unknown condition {name!r}; the protocol's are "
-                                 f"{', '.join(c.name for c in self.conditions)}")
+        raise ConfigurationError(
+            f"unknown condition {name!r}; the protocol's are {', '.join(c.name for c in self.conditions)}"
+        )
 
     def question(self, name: str) -> Question:
         """The survey question named ``name``."""
         for entry in self.survey:
             if entry.name == name:
                 return entry
-        raise ConfigurationError(f"unknown survey question {name!r}; the protocol's are "
-                                 f"{', '.join(q.name for q in self.survey)}")
+        raise ConfigurationError(
+            f"unknown survey question {name!r}; the protocol's are {', '.join(q.name for q in self.survey)}"
+        )
 
 
 def _plain_name(value, where: str) -> str:
@@ -130,8 +145,10 @@ def _question(question: Question, where: str) -> None:
     _plain_name(question.name, f"{where}.name")
     low, high = question.low, question.high
     if not (SCALE_RANGE[0] <= low < high <= SCALE_RANGE[1]):
-        raise ConfigurationError(f"{where}: the scale {low} to {high} must have whole-number ends in "
-                                 f"[{SCALE_RANGE[0]}, {SCALE_RANGE[1]}], low < high")
+        raise ConfigurationError(
+            f"{where}: the scale {low} to {high} must have whole-number ends in "
+            f"[{SCALE_RANGE[0]}, {SCALE_RANGE[1]}], low < high"
+        )
 
 
 def _check_scenario_text(condition: Condition, tasks: list[str], where: str) -> None:
@@ -159,8 +176,10 @@ def validate_protocol(protocol: Protocol) -> Protocol:
     for i, condition in enumerate(protocol.conditions):
         _plain_name(condition.name, f"conditions[{i}].name")
         if condition.configuration not in CONFIGS:
-            raise ConfigurationError(f"conditions[{i}].configuration: unknown configuration "
-                                     f"{condition.configuration!r}; the configurations are {', '.join(CONFIGS)}")
+            raise ConfigurationError(
+                f"conditions[{i}].configuration: unknown configuration "
+                f"{condition.configuration!r}; the configurations are {', '.join(CONFIGS)}"
+            )
         if condition.scenario_text:  # refused now, not at the participant's third task
             _check_scenario_text(condition, protocol.tasks, f"conditions[{i}].scenario_text")
     names = [c.name for c in protocol.conditions]
@@ -204,8 +223,9 @@ def load_protocol(filename=None, *, data: str | None = None) -> Protocol:
     known = {f.name for f in dataclasses.fields(Protocol)}
     unknown = sorted(str(key) for key in plain if key not in known)
     if unknown:
-        raise ConfigurationError(f"malformed protocol {source}: unknown field {unknown[0]!r}; Protocol has "
-                                 f"{', '.join(sorted(known))}")
+        raise ConfigurationError(
+            f"malformed protocol {source}: unknown field {unknown[0]!r}; Protocol has {', '.join(sorted(known))}"
+        )
     try:
         protocol = yaml_load_typed(schema=Protocol, data=text)
     except (RuntimeError, TypeError, ValueError, KeyError, AssertionError, OverflowError) as error:
@@ -250,6 +270,8 @@ def condition_order(protocol: Protocol, number: int) -> list[str]:
 def participant_plan(protocol: Protocol, number: int) -> list[dict]:
     """Every task participant ``number`` does, in order: [{"condition", "task"}], each condition's block
     running the protocol's tasks in their order."""
-    return [{"condition": condition, "task": task}
-            for condition in condition_order(protocol, number) for task in protocol.tasks]
-
+    return [
+        {"condition": condition, "task": task}
+        for condition in condition_order(protocol, number)
+        for task in protocol.tasks
+    ]

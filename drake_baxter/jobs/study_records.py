@@ -52,10 +52,27 @@ _SECONDS = {"type": ["number", "null"], "minimum": 0}
 _TIME = {"type": "string", "description": "ISO 8601 local time with its offset"}
 #: The participant record, as a JSON Schema (draft 2020-12); check_record enforces it.
 RECORD_SCHEMA = {
-    "$schema": "https://json-schema.org/draft/2020-12/schema", "$id": SCHEMA_ID,
-    "title": "drake-baxter study participant record", "type": "object",
-    "required": ["schema", "study", "participant", "number", "experience", "simulated", "seed", "created",
-                 "updated", "training", "plan", "tasks", "current", "survey", "complete"],
+    "$schema": "https://json-schema.org/draft/2020-12/schema",
+    "$id": SCHEMA_ID,
+    "title": "drake-baxter study participant record",
+    "type": "object",
+    "required": [
+        "schema",
+        "study",
+        "participant",
+        "number",
+        "experience",
+        "simulated",
+        "seed",
+        "created",
+        "updated",
+        "training",
+        "plan",
+        "tasks",
+        "current",
+        "survey",
+        "complete",
+    ],
     "properties": {
         "schema": {"const": SCHEMA_ID},
         "study": {"type": "string", "description": "the protocol's name"},
@@ -65,29 +82,72 @@ RECORD_SCHEMA = {
         "hours": {"type": ["number", "null"], "minimum": 0, "description": "hours with the system before"},
         "simulated": {"type": "boolean", "description": "true: the simulated operator did the tasks"},
         "seed": {"type": ["integer", "null"], "minimum": 0, "description": "the simulated operator's seed"},
-        "created": _TIME, "updated": _TIME,
-        "training": {"type": "object", "required": ["planned_min", "done_min"], "properties": {
-            "planned_min": {"type": "number", "minimum": 0}, "done_min": {"type": ["number", "null"], "minimum": 0}}},
-        "plan": {"type": "array", "description": "every task in order", "items": {
-            "type": "object", "required": ["condition", "task"],
-            "properties": {"condition": {"type": "string"}, "task": {"type": "string"}}}},
-        "tasks": {"type": "array", "description": "the finished tasks, plan[i] for tasks[i]", "items": {
+        "created": _TIME,
+        "updated": _TIME,
+        "training": {
             "type": "object",
-            "required": ["index", "condition", "task", "started", "ended", "success", "completion_time_s",
-                         "collisions", "failures", "gave_up", "difficulty", "run"],
+            "required": ["planned_min", "done_min"],
             "properties": {
-                "index": _COUNT, "condition": {"type": "string"}, "task": {"type": "string"},
-                "started": _TIME, "ended": _TIME, "success": {"type": "boolean"},
-                "completion_time_s": _SECONDS, "collisions": _COUNT,
-                "failures": {**_COUNT, "description": "start-overs after a drop or a stuck reach, and giving up"},
-                "gave_up": {"type": "boolean"},
-                "difficulty": {"type": ["integer", "null"], "description": "the protocol's difficulty scale"},
-                "run": {"type": ["string", "null"], "description": "the run folder, relative to the study"},
-                "error": {"type": ["string", "null"]}}}},
-        "current": {"type": ["object", "null"], "description": "the task started and not ended",
-                    "required": ["index", "started"], "properties": {"index": _COUNT, "started": _TIME}},
-        "survey": {"type": "object", "description": "question name -> answer (null: not answered)",
-                   "additionalProperties": {"type": ["integer", "null"]}},
+                "planned_min": {"type": "number", "minimum": 0},
+                "done_min": {"type": ["number", "null"], "minimum": 0},
+            },
+        },
+        "plan": {
+            "type": "array",
+            "description": "every task in order",
+            "items": {
+                "type": "object",
+                "required": ["condition", "task"],
+                "properties": {"condition": {"type": "string"}, "task": {"type": "string"}},
+            },
+        },
+        "tasks": {
+            "type": "array",
+            "description": "the finished tasks, plan[i] for tasks[i]",
+            "items": {
+                "type": "object",
+                "required": [
+                    "index",
+                    "condition",
+                    "task",
+                    "started",
+                    "ended",
+                    "success",
+                    "completion_time_s",
+                    "collisions",
+                    "failures",
+                    "gave_up",
+                    "difficulty",
+                    "run",
+                ],
+                "properties": {
+                    "index": _COUNT,
+                    "condition": {"type": "string"},
+                    "task": {"type": "string"},
+                    "started": _TIME,
+                    "ended": _TIME,
+                    "success": {"type": "boolean"},
+                    "completion_time_s": _SECONDS,
+                    "collisions": _COUNT,
+                    "failures": {**_COUNT, "description": "start-overs after a drop or a stuck reach, and giving up"},
+                    "gave_up": {"type": "boolean"},
+                    "difficulty": {"type": ["integer", "null"], "description": "the protocol's difficulty scale"},
+                    "run": {"type": ["string", "null"], "description": "the run folder, relative to the study"},
+                    "error": {"type": ["string", "null"]},
+                },
+            },
+        },
+        "current": {
+            "type": ["object", "null"],
+            "description": "the task started and not ended",
+            "required": ["index", "started"],
+            "properties": {"index": _COUNT, "started": _TIME},
+        },
+        "survey": {
+            "type": "object",
+            "description": "question name -> answer (null: not answered)",
+            "additionalProperties": {"type": ["integer", "null"]},
+        },
         "complete": {"type": "boolean"},
     },
 }
@@ -144,8 +204,10 @@ def _now() -> str:
 
 def _participant_id(participant) -> str:
     if not isinstance(participant, str) or not _ID.match(participant):
-        raise ConfigurationError(f"participant id {participant!r}: must be a pseudonymous code (letters, digits, "
-                                 "_ and -, at most 32), never a name")
+        raise ConfigurationError(
+            f"participant id {participant!r}: must be a pseudonymous code (letters, digits, "
+            "_ and -, at most 32), never a name"
+        )
     return participant
 
 
@@ -186,14 +248,17 @@ class Study:
         if (path / PROTOCOL_NAME).is_file():
             study = cls(path)
             if protocol_file is not None and Path(protocol_file).read_bytes() != (path / PROTOCOL_NAME).read_bytes():
-                raise ConfigurationError(f"--protocol {protocol_file}: the study {path} has another protocol "
-                                         f"({path / PROTOCOL_NAME}); a study keeps the protocol it began with")
+                raise ConfigurationError(
+                    f"--protocol {protocol_file}: the study {path} has another protocol "
+                    f"({path / PROTOCOL_NAME}); a study keeps the protocol it began with"
+                )
             return study
         source = Path(protocol_file) if protocol_file is not None else DEFAULT_PROTOCOL
         load_protocol(source)  # refused before anything is made
         if path.exists() and (not path.is_dir() or any(path.iterdir())):
-            raise OutputError(f"--study {path}: exists and is not a study folder (no {PROTOCOL_NAME}); "
-                              "choose a new or empty folder")
+            raise OutputError(
+                f"--study {path}: exists and is not a study folder (no {PROTOCOL_NAME}); choose a new or empty folder"
+            )
         path.mkdir(parents=True, exist_ok=True)
         write_json(path / _SCHEMA_NAME, RECORD_SCHEMA)
         shutil.copyfile(source, path / f".{PROTOCOL_NAME}.tmp")
@@ -224,8 +289,15 @@ class Study:
 
     # -- sessions
 
-    def enrol(self, participant: str, experience: str, *, hours: float | None = None, simulated: bool = False,
-              seed: int | None = None) -> Session:
+    def enrol(
+        self,
+        participant: str,
+        experience: str,
+        *,
+        hours: float | None = None,
+        simulated: bool = False,
+        seed: int | None = None,
+    ) -> Session:
         """A new participant's session (its record written at once); a used id is refused."""
         _participant_id(participant)
         if experience not in EXPERIENCE:
@@ -234,28 +306,46 @@ class Study:
             raise ConfigurationError(f"hours {hours!r}: must be a number of hours >= 0")
         above = self.protocol.training.experienced_above_hours
         if hours is not None and (hours > above) != (experience == "experienced"):
-            raise ConfigurationError(f"experience {experience!r} with {hours:g} h: the protocol counts more than "
-                                     f"{above:g} h as experienced")
+            raise ConfigurationError(
+                f"experience {experience!r} with {hours:g} h: the protocol counts more than {above:g} h as experienced"
+            )
         if seed is not None and not (isinstance(seed, int) and not isinstance(seed, bool) and seed >= 0):
             raise ConfigurationError(f"--seed {seed!r}: must be a whole number >= 0")
         (self.path / _PARTICIPANTS).mkdir(parents=True, exist_ok=True)
-        with _flock(self.path / _PARTICIPANTS / ".enrol.lock", f"--study {self.path}: another enrolment is under way; "
-                    "try again"):
+        with _flock(
+            self.path / _PARTICIPANTS / ".enrol.lock", f"--study {self.path}: another enrolment is under way; try again"
+        ):
             if self.record_path(participant).exists():
-                raise ConfigurationError(f"participant id {participant!r} is already used in {self.path}; "
-                                         "choose another id (or resume that participant's unfinished session)")
+                raise ConfigurationError(
+                    f"participant id {participant!r} is already used in {self.path}; "
+                    "choose another id (or resume that participant's unfinished session)"
+                )
             protocol = self.protocol
             number = len(list((self.path / _PARTICIPANTS).glob("*.json")))
             if simulated and seed is None:  # distinct simulated participants by default
                 seed = number
             now = _now()
-            record = {"schema": SCHEMA_ID, "study": protocol.name, "participant": participant, "number": number,
-                      "experience": experience, "hours": hours, "simulated": simulated, "seed": seed,
-                      "created": now, "updated": now,
-                      "training": {"planned_min": protocol.training.inexperienced_minutes
-                                   if experience == "inexperienced" else 0.0, "done_min": None},
-                      "plan": participant_plan(protocol, number), "tasks": [], "current": None,
-                      "survey": {q.name: None for q in protocol.survey}, "complete": False}
+            record = {
+                "schema": SCHEMA_ID,
+                "study": protocol.name,
+                "participant": participant,
+                "number": number,
+                "experience": experience,
+                "hours": hours,
+                "simulated": simulated,
+                "seed": seed,
+                "created": now,
+                "updated": now,
+                "training": {
+                    "planned_min": protocol.training.inexperienced_minutes if experience == "inexperienced" else 0.0,
+                    "done_min": None,
+                },
+                "plan": participant_plan(protocol, number),
+                "tasks": [],
+                "current": None,
+                "survey": {q.name: None for q in protocol.survey},
+                "complete": False,
+            }
             check_record(record)
             write_json(self.record_path(participant), record)
         return Session(self, participant)
@@ -268,8 +358,10 @@ class Study:
         session = Session(self, participant)
         if session.record["complete"]:
             session.close()
-            raise ConfigurationError(f"participant id {participant!r} is already used in {self.path} (its record is "
-                                     "complete); choose another id")
+            raise ConfigurationError(
+                f"participant id {participant!r} is already used in {self.path} (its record is "
+                "complete); choose another id"
+            )
         return session
 
 
@@ -278,8 +370,10 @@ class Session:
 
     def __init__(self, study: Study, participant: str):
         self.study, self.participant = study, participant
-        self._lock = _flock(study.path / _PARTICIPANTS / f"{participant}.lock",
-                            f"participant {participant!r}: another session of this participant is open now")
+        self._lock = _flock(
+            study.path / _PARTICIPANTS / f"{participant}.lock",
+            f"participant {participant!r}: another session of this participant is open now",
+        )
         self._lock.__enter__()
         try:
             self.record = study._read(study.record_path(participant))
@@ -339,13 +433,20 @@ class Session:
         index = current["index"]
         entry = self.record["plan"][index]
         run = self.study.run_path(self.participant, index, entry)
-        done = {"index": index, **entry, "started": current["started"], "ended": _now(),
-                "success": bool(result.get("success")),
-                "completion_time_s": result.get("completion_time_s") if result.get("success") else None,
-                "collisions": result.get("collisions", 0), "failures": result.get("failures", 0),
-                "gave_up": bool(result.get("gave_up", False)), "difficulty": None,
-                "run": run.relative_to(self.study.path).as_posix() if run.exists() else None,
-                "error": result.get("error")}
+        done = {
+            "index": index,
+            **entry,
+            "started": current["started"],
+            "ended": _now(),
+            "success": bool(result.get("success")),
+            "completion_time_s": result.get("completion_time_s") if result.get("success") else None,
+            "collisions": result.get("collisions", 0),
+            "failures": result.get("failures", 0),
+            "gave_up": bool(result.get("gave_up", False)),
+            "difficulty": None,
+            "run": run.relative_to(self.study.path).as_posix() if run.exists() else None,
+            "error": result.get("error"),
+        }
         check_record({**self.record, "tasks": [done]}, "end_task result")
         self.record["tasks"].append(done)
         self.record["current"] = None

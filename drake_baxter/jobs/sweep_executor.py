@@ -58,8 +58,9 @@ def _map_local(jobs: list[dict], function, failed_row, workers: int, bar, on_row
     while pending:
         alone = [i for i in pending if breaks[i] >= 1]
         batch = alone[:1] if alone else pending
-        pool = ProcessPoolExecutor(max_workers=1 if alone else max(1, min(workers, len(batch))),
-                                   mp_context=context, initializer=_ignore_sigint)
+        pool = ProcessPoolExecutor(
+            max_workers=1 if alone else max(1, min(workers, len(batch))), mp_context=context, initializer=_ignore_sigint
+        )
         try:
             futures = {pool.submit(function, jobs[i]): i for i in batch}
             for future in as_completed(futures):
@@ -106,8 +107,10 @@ def check_scheduler(address) -> str:
             pass
     except OSError as error:
         reason = error.strerror or type(error).__name__
-        raise ConfigurationError(f"sweep scheduler {address!r}: nothing answers at {host}:{port} ({reason}); start "
-                                 "the scheduler (`dask scheduler`) or fix the address") from None
+        raise ConfigurationError(
+            f"sweep scheduler {address!r}: nothing answers at {host}:{port} ({reason}); start "
+            "the scheduler (`dask scheduler`) or fix the address"
+        ) from None
     return address
 
 
@@ -120,8 +123,9 @@ def _dask_client(scheduler: str):
     try:
         return Client(scheduler, timeout=_DASK_CONNECT_TIMEOUT_S)
     except (OSError, TimeoutError, ValueError) as error:
-        raise ConfigurationError(f"sweep scheduler {scheduler!r}: cannot connect within "
-                                 f"{_DASK_CONNECT_TIMEOUT_S:g} s: {error}") from None
+        raise ConfigurationError(
+            f"sweep scheduler {scheduler!r}: cannot connect within {_DASK_CONNECT_TIMEOUT_S:g} s: {error}"
+        ) from None
 
 
 def _map_dask(jobs: list[dict], function, failed_row, scheduler: str, bar, on_row) -> list[dict]:
@@ -149,8 +153,17 @@ def _map_dask(jobs: list[dict], function, failed_row, scheduler: str, bar, on_ro
     return [results[i] for i in range(len(jobs))]
 
 
-def map_jobs(jobs: list[dict], *, workers: int | None = None, scheduler: str | None = None,
-             progress: bool = True, on_row=None, function=None, failed_row=None, desc: str = "sweep") -> list[dict]:
+def map_jobs(
+    jobs: list[dict],
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: bool = True,
+    on_row=None,
+    function=None,
+    failed_row=None,
+    desc: str = "sweep",
+) -> list[dict]:
     """Runs ``function`` (default :func:`run_one`; a module-level function that never raises, returning
     a row) on every job, locally (``workers`` processes) or on a Dask cluster; ``failed_row(job, error)``
     (default the sweep's) is the row of a job whose worker died; ``desc`` names the progress bar.

@@ -24,20 +24,51 @@ from drake_baxter.robot.model import READY_POSE, add_baxter, filter_robot_self_c
 from drake_baxter.runs.scenario_run import run_scenario
 from drake_baxter.scenario import SCENARIO_DIR, SERVO_BANDWIDTH_RANGE_RAD_S, default_plant_config
 
-__all__ = ["DEFAULT_GRID", "DEFAULT_SWEEP_SCENARIO", "DIVERGED_TRACKING_ERROR_M", "MAX_SWEEP_CELLS", "ROW_FIELDS",
-           "check_list", "check_servo_list", "identify_servo_lag", "nan_row", "recommend_fix", "run_one"]
+__all__ = [
+    "DEFAULT_GRID",
+    "DEFAULT_SWEEP_SCENARIO",
+    "DIVERGED_TRACKING_ERROR_M",
+    "MAX_SWEEP_CELLS",
+    "ROW_FIELDS",
+    "check_list",
+    "check_servo_list",
+    "identify_servo_lag",
+    "nan_row",
+    "recommend_fix",
+    "run_one",
+]
 
 #: The base scenario of ``drake-baxter sweep``.
 DEFAULT_SWEEP_SCENARIO = SCENARIO_DIR / "rate_mismatch.yaml"
 #: Columns of sweep.csv (the first eleven are the issue's; the rest are diagnostics and the servo axis).
-ROW_FIELDS = ("haptic_hz", "robot_hz", "delay_ms", "fix", "oscillation_index", "vibrating", "diverged",
-              "rms_tracking_error_m", "lag_s", "wall_s", "error", "planner_hz", "max_tracking_error_m",
-              "sign_reversals_per_s", "max_joint_speed_ratio", "analytic_stable", "servo2_stable", "diagram_stable",
-              "servo_rad_s")
+ROW_FIELDS = (
+    "haptic_hz",
+    "robot_hz",
+    "delay_ms",
+    "fix",
+    "oscillation_index",
+    "vibrating",
+    "diverged",
+    "rms_tracking_error_m",
+    "lag_s",
+    "wall_s",
+    "error",
+    "planner_hz",
+    "max_tracking_error_m",
+    "sign_reversals_per_s",
+    "max_joint_speed_ratio",
+    "analytic_stable",
+    "servo2_stable",
+    "diagram_stable",
+    "servo_rad_s",
+)
 #: The default grid of ``drake-baxter sweep`` (haptic [Hz], robot [Hz], one-way delay [ms]): the
 #: thesis's 1 kHz against Baxter's 100 Hz, and down to the 10 and 20 Hz Omni of its remedy.
-DEFAULT_GRID = {"haptic_hz": (10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0),
-                "robot_hz": (10.0, 50.0, 100.0, 250.0, 1000.0), "delay_ms": (0.0, 50.0, 200.0)}
+DEFAULT_GRID = {
+    "haptic_hz": (10.0, 20.0, 50.0, 100.0, 200.0, 500.0, 1000.0, 2000.0),
+    "robot_hz": (10.0, 50.0, 100.0, 250.0, 1000.0),
+    "delay_ms": (0.0, 50.0, 200.0),
+}
 #: Most cells a sweep may have (at about 2 runs a second on 2 cores, 10 000 take 1.5 h).
 MAX_SWEEP_CELLS = 10_000
 #: An end effector this far from the operator's commanded path [m] has lost the loop.
@@ -57,8 +88,7 @@ def identify_servo_lag(time_step_s: float = 0.002, bandwidth_rad_s: float = spec
     """
 
     builder = DiagramBuilder()
-    plant, scene_graph = AddMultibodyPlant(
-        with_time_step(default_plant_config(), time_step_s), builder)
+    plant, scene_graph = AddMultibodyPlant(with_time_step(default_plant_config(), time_step_s), builder)
     instances = add_baxter(plant)
     set_servo_bandwidth(plant, instances, bandwidth_rad_s)
     plant.Finalize()
@@ -88,10 +118,20 @@ def identify_servo_lag(time_step_s: float = 0.002, bandwidth_rad_s: float = spec
 def nan_row(job: dict, error: str) -> dict:
     """The row of ``job`` with no result: NaN metrics, ``error`` saying why."""
     row = {key: float("nan") for key in ROW_FIELDS}
-    row.update(haptic_hz=float(job["haptic_hz"]), robot_hz=float(job["robot_hz"]),
-               delay_ms=float(job["delay_ms"]), fix=job["fix"], vibrating=False, diverged=False,
-               error=error, analytic_stable=None, servo2_stable=None, diagram_stable=None, wall_s=0.0,
-               servo_rad_s=float("nan") if job.get("servo_rad_s") is None else float(job["servo_rad_s"]))
+    row.update(
+        haptic_hz=float(job["haptic_hz"]),
+        robot_hz=float(job["robot_hz"]),
+        delay_ms=float(job["delay_ms"]),
+        fix=job["fix"],
+        vibrating=False,
+        diverged=False,
+        error=error,
+        analytic_stable=None,
+        servo2_stable=None,
+        diagram_stable=None,
+        wall_s=0.0,
+        servo_rad_s=float("nan") if job.get("servo_rad_s") is None else float(job["servo_rad_s"]),
+    )
     return row
 
 
@@ -107,25 +147,41 @@ def run_one(job: dict) -> dict:
         A row with the :data:`ROW_FIELDS` (``error`` is "" on success).
     """
     try:
-        scenario = sweep_scenario(job["base"], job["haptic_hz"], job["robot_hz"], job["delay_ms"], job["fix"],
-                                  job.get("duration_s"), job.get("servo_rad_s"))
+        scenario = sweep_scenario(
+            job["base"],
+            job["haptic_hz"],
+            job["robot_hz"],
+            job["delay_ms"],
+            job["fix"],
+            job.get("duration_s"),
+            job.get("servo_rad_s"),
+        )
         side = scenario.arms[0].side
         logs, wall = run_scenario(scenario, progress=False)
         log = logs[side]
         summary = summarize_arm(side, log, scenario)
-        diverged = bool(oscillation_metrics(log.t, log.qdot, speed_limit=spec.arm_limits().velocity)["diverged"]
-                        or not np.all(np.isfinite(log.signals["state"]))
-                        or summary["max_tracking_error_m"] > DIVERGED_TRACKING_ERROR_M)
+        diverged = bool(
+            oscillation_metrics(log.t, log.qdot, speed_limit=spec.arm_limits().velocity)["diverged"]
+            or not np.all(np.isfinite(log.signals["state"]))
+            or summary["max_tracking_error_m"] > DIVERGED_TRACKING_ERROR_M
+        )
         row = nan_row(job, "")
-        row.update(oscillation_index=summary["oscillation_index"], vibrating=summary["vibrating"],
-                   diverged=diverged, rms_tracking_error_m=summary["rms_tracking_error_m"],
-                   lag_s=summary["lag_s"], wall_s=float(wall), planner_hz=scenario.planner_rate_hz,
-                   max_tracking_error_m=summary["max_tracking_error_m"],
-                   sign_reversals_per_s=summary["sign_reversals_per_s"],
-                   max_joint_speed_ratio=summary["max_joint_speed_ratio"],
-                   analytic_stable=analytic_stable(scenario, job["tau"]),
-                   servo2_stable=servo2_stable(scenario), diagram_stable=diagram_stable(scenario),
-                   servo_rad_s=scenario.robot.servo_bandwidth_rad_s)
+        row.update(
+            oscillation_index=summary["oscillation_index"],
+            vibrating=summary["vibrating"],
+            diverged=diverged,
+            rms_tracking_error_m=summary["rms_tracking_error_m"],
+            lag_s=summary["lag_s"],
+            wall_s=float(wall),
+            planner_hz=scenario.planner_rate_hz,
+            max_tracking_error_m=summary["max_tracking_error_m"],
+            sign_reversals_per_s=summary["sign_reversals_per_s"],
+            max_joint_speed_ratio=summary["max_joint_speed_ratio"],
+            analytic_stable=analytic_stable(scenario, job["tau"]),
+            servo2_stable=servo2_stable(scenario),
+            diagram_stable=diagram_stable(scenario),
+            servo_rad_s=scenario.robot.servo_bandwidth_rad_s,
+        )
         if job.get("trace"):
             row.update(t=log.t, qdot=log.qdot)
         return row
@@ -166,8 +222,10 @@ def check_servo_list(values) -> list[float]:
     low, high = SERVO_BANDWIDTH_RANGE_RAD_S
     values = check_list("servo_rad_s", values, True, high, "robot.servo_bandwidth_rad_s's range")
     if any(v < low for v in values):
-        raise ConfigurationError(f"sweep servo_rad_s must be in [{low:g}, {high:g}] rad/s "
-                                 f"(robot.servo_bandwidth_rad_s's range), got {[v for v in values if v < low]}")
+        raise ConfigurationError(
+            f"sweep servo_rad_s must be in [{low:g}, {high:g}] rad/s "
+            f"(robot.servo_bandwidth_rad_s's range), got {[v for v in values if v < low]}"
+        )
     return values
 
 

@@ -15,7 +15,15 @@ from drake_baxter.jobs.journal_checks import checked_journal_rows
 from drake_baxter.jobs.sweep_grid import ROW_FIELDS
 from drake_baxter.scenario import Scenario
 
-__all__ = ["JOURNAL_NAME", "NON_NUMERIC_FIELDS", "cell_key", "journal_append", "journal_rows", "json_value", "sweep_fingerprint"]
+__all__ = [
+    "JOURNAL_NAME",
+    "NON_NUMERIC_FIELDS",
+    "cell_key",
+    "journal_append",
+    "journal_rows",
+    "json_value",
+    "sweep_fingerprint",
+]
 
 #: The journal of finished rows, one JSON object a line, appended as each run completes.
 JOURNAL_NAME = "runs.jsonl"
@@ -36,8 +44,13 @@ NON_NUMERIC_FIELDS = ("fix", "error", "vibrating", "diverged", "analytic_stable"
 
 def cell_key(row: dict) -> tuple:
     """The grid cell of a row or job: (haptic, robot, delay, servo, fix)."""
-    return (float(row["haptic_hz"]), float(row["robot_hz"]), float(row["delay_ms"]), float(row["servo_rad_s"]),
-            row["fix"])
+    return (
+        float(row["haptic_hz"]),
+        float(row["robot_hz"]),
+        float(row["delay_ms"]),
+        float(row["servo_rad_s"]),
+        row["fix"],
+    )
 
 
 def journal_append(path: Path, row: dict) -> None:

@@ -58,12 +58,15 @@ def plot_heatmaps(rows: list[dict], base_scenario: Scenario, taus: dict, out_dir
     several servo bandwidths.
     """
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     paths = []
-    combos = sorted({(row["fix"], row["delay_ms"], row["servo_rad_s"]) for row in rows},
-                    key=lambda c: (FIXES.index(c[0]), c[1], c[2]))
+    combos = sorted(
+        {(row["fix"], row["delay_ms"], row["servo_rad_s"]) for row in rows},
+        key=lambda c: (FIXES.index(c[0]), c[1], c[2]),
+    )
     several_servos = len({c[2] for c in combos}) > 1
     for fix, delay, servo in combos:
         tau = taus[servo]
@@ -75,24 +78,32 @@ def plot_heatmaps(rows: list[dict], base_scenario: Scenario, taus: dict, out_dir
         for r in cells:
             i, j = int(np.searchsorted(rs, r["robot_hz"])), int(np.searchsorted(hs, r["haptic_hz"]))
             grid[i, j] = r["oscillation_index"]
-        mesh = ax.pcolormesh(_edges(hs), _edges(rs), np.ma.masked_invalid(grid), cmap="magma_r",
-                             vmin=0.0, vmax=1.0, shading="flat")
+        mesh = ax.pcolormesh(
+            _edges(hs), _edges(rs), np.ma.masked_invalid(grid), cmap="magma_r", vmin=0.0, vmax=1.0, shading="flat"
+        )
         for r in cells:
             label = "E" if r["error"] else ("D" if r["diverged"] else ("V" if r["vibrating"] else ""))
             if label:
-                ax.text(r["haptic_hz"], r["robot_hz"], label, ha="center", va="center", fontsize=10,
-                        color="tab:blue" if label == "E" else "white" if r["oscillation_index"] > 0.5 else "black")
+                ax.text(
+                    r["haptic_hz"],
+                    r["robot_hz"],
+                    label,
+                    ha="center",
+                    va="center",
+                    fontsize=10,
+                    color="tab:blue" if label == "E" else "white" if r["oscillation_index"] > 0.5 else "black",
+                )
             if r["analytic_stable"] is False:
                 ax.plot(r["haptic_hz"], r["robot_hz"], "o", ms=16, mfc="none", mec="tab:cyan", mew=1.5)
             if r["diagram_stable"] is False:
                 ax.plot(r["haptic_hz"], r["robot_hz"], "s", ms=24, mfc="none", mec="tab:pink", mew=1.5)
         if fix in ("none", "rate_match"):
             f_r = np.geomspace(_edges(rs)[0], _edges(rs)[-1], 60)
-            probe = dataclasses.replace(base_scenario,
-                                        command_link=dataclasses.replace(base_scenario.command_link,
-                                                                         delay_s=delay / 1000.0),
-                                        feedback_link=dataclasses.replace(base_scenario.feedback_link,
-                                                                          delay_s=delay / 1000.0))
+            probe = dataclasses.replace(
+                base_scenario,
+                command_link=dataclasses.replace(base_scenario.command_link, delay_s=delay / 1000.0),
+                feedback_link=dataclasses.replace(base_scenario.feedback_link, delay_s=delay / 1000.0),
+            )
             boundary, boundary2 = [], []
             for rate in f_r:
                 probe = dataclasses.replace(probe, robot=dataclasses.replace(probe.robot, command_rate_hz=rate))
@@ -113,13 +124,16 @@ def plot_heatmaps(rows: list[dict], base_scenario: Scenario, taus: dict, out_dir
         ax.minorticks_off()
         ax.set_xlabel("haptic rate [Hz]")
         ax.set_ylabel("robot command rate [Hz]")
-        ax.set_title(f"fix={fix}, one-way delay {delay:g} ms, servo {servo:g} rad/s (tau={tau * 1000:.0f} ms)\n"
-                     "V vibrating, D diverged, E failed; predicted unstable: circle one-joint, square diagram model",
-                     fontsize=8)
+        ax.set_title(
+            f"fix={fix}, one-way delay {delay:g} ms, servo {servo:g} rad/s (tau={tau * 1000:.0f} ms)\n"
+            "V vibrating, D diverged, E failed; predicted unstable: circle one-joint, square diagram model",
+            fontsize=8,
+        )
         fig.colorbar(mesh, ax=ax, label="oscillation index")
         fig.tight_layout()
-        path = Path(out_dir) / (f"heatmap_{fix}_delay{delay:g}ms" + (f"_servo{servo:g}" if several_servos else "")
-                                + ".png")
+        path = Path(out_dir) / (
+            f"heatmap_{fix}_delay{delay:g}ms" + (f"_servo{servo:g}" if several_servos else "") + ".png"
+        )
         try:
             with atomic_path(path) as temporary:
                 fig.savefig(temporary, dpi=90)
@@ -155,6 +169,7 @@ def plot_diagram_model(rows: list[dict], base_scenario: Scenario, out_dir: Path)
     when the sweep has no measured-feedback run.
     """
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -164,8 +179,14 @@ def plot_diagram_model(rows: list[dict], base_scenario: Scenario, out_dir: Path)
     robot_rates = sorted({r["robot_hz"] for r in measured})
     delays = sorted({r["delay_ms"] for r in measured})
     servos = sorted({r["servo_rad_s"] for r in measured})
-    fig, axes = plt.subplots(len(robot_rates), len(delays), squeeze=False, sharex=True, sharey=True,
-                             figsize=(max(6.4, 4.0 * len(delays)), max(4.8, 3.0 * len(robot_rates))))
+    fig, axes = plt.subplots(
+        len(robot_rates),
+        len(delays),
+        squeeze=False,
+        sharex=True,
+        sharey=True,
+        figsize=(max(6.4, 4.0 * len(delays)), max(4.8, 3.0 * len(robot_rates))),
+    )
     for (i, robot_hz), (j, delay) in ((a, b) for a in enumerate(robot_rates) for b in enumerate(delays)):
         ax = axes[i, j]
         if not any(r["robot_hz"] == robot_hz and r["delay_ms"] == delay for r in measured):
@@ -173,22 +194,43 @@ def plot_diagram_model(rows: list[dict], base_scenario: Scenario, out_dir: Path)
             continue
         for k, servo in enumerate(servos):
             # The loop's arguments at this cell; only the planner rate changes along a curve.
-            arguments = diagram_loop_arguments(sweep_scenario(base_scenario, robot_hz, robot_hz, delay, "none",
-                                                              servo_rad_s=servo))
+            arguments = diagram_loop_arguments(
+                sweep_scenario(base_scenario, robot_hz, robot_hz, delay, "none", servo_rad_s=servo)
+            )
             for switches, style in (({}, "-"), ({"link_latency": False}, "--")):
-                sigma = [math.log(diagram_spectral_radius(**dict(arguments, f_p=float(f), **switches))) * robot_hz
-                         for f in _MODEL_CURVE_HZ]
-                ax.plot(_MODEL_CURVE_HZ, sigma, style, color=f"C{k}", lw=1.5,
-                        label=f"{servo:g} rad/s" + (", read-compute-send" if switches else ", as built"))
-            for r in (r for r in measured if r["robot_hz"] == robot_hz and r["delay_ms"] == delay
-                      and r["servo_rad_s"] == servo):
-                scenario = sweep_scenario(base_scenario, r["haptic_hz"], robot_hz, delay, r["fix"],
-                                          servo_rad_s=servo)
+                sigma = [
+                    math.log(diagram_spectral_radius(**dict(arguments, f_p=float(f), **switches))) * robot_hz
+                    for f in _MODEL_CURVE_HZ
+                ]
+                ax.plot(
+                    _MODEL_CURVE_HZ,
+                    sigma,
+                    style,
+                    color=f"C{k}",
+                    lw=1.5,
+                    label=f"{servo:g} rad/s" + (", read-compute-send" if switches else ", as built"),
+                )
+            for r in (
+                r
+                for r in measured
+                if r["robot_hz"] == robot_hz and r["delay_ms"] == delay and r["servo_rad_s"] == servo
+            ):
+                scenario = sweep_scenario(base_scenario, r["haptic_hz"], robot_hz, delay, r["fix"], servo_rad_s=servo)
                 lost = r["diverged"] or r["vibrating"]
-                marker = ("^" if r["fix"] == "read_compute_send" else "x") if lost else \
-                    ("s" if r["fix"] == "read_compute_send" else "o")
-                ax.plot(r["planner_hz"], _growth_per_s(scenario), marker, ms=9, mew=2,
-                        color="tab:red" if lost else "tab:green", mfc="none")
+                marker = (
+                    ("^" if r["fix"] == "read_compute_send" else "x")
+                    if lost
+                    else ("s" if r["fix"] == "read_compute_send" else "o")
+                )
+                ax.plot(
+                    r["planner_hz"],
+                    _growth_per_s(scenario),
+                    marker,
+                    ms=9,
+                    mew=2,
+                    color="tab:red" if lost else "tab:green",
+                    mfc="none",
+                )
         ax.axhline(0.0, color="k", lw=0.8)
         ax.set_xscale("log")
         ax.set_yscale("symlog", linthresh=1.0)
@@ -199,8 +241,10 @@ def plot_diagram_model(rows: list[dict], base_scenario: Scenario, out_dir: Path)
     for ax in axes[:, 0]:
         ax.set_ylabel("growth rate [1/s] (> 0: unstable)", fontsize=8)
     axes[0, 0].legend(fontsize=7, loc="lower right")
-    fig.suptitle("Measured wiring, diagram model (lines) vs simulation (x lost, o calm; read-compute-send: "
-                 "^ lost, square calm)", fontsize=10)
+    fig.suptitle(
+        "Measured wiring, diagram model (lines) vs simulation (x lost, o calm; read-compute-send: ^ lost, square calm)",
+        fontsize=10,
+    )
     fig.tight_layout()
     path = Path(out_dir) / "diagram_model.png"
     try:

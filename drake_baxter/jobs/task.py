@@ -41,8 +41,17 @@ from drake_baxter.tasks.catalog import TASKS, task_named
 from drake_baxter.tasks.judge import CHECK_S, TaskJudge
 from drake_baxter.validation import is_whole_multiple, nonnegative_finite, positive_finite
 
-__all__ = ["COMMAND", "GIVE_UP_GRACE_S", "TIMEOUT_S", "add_arguments", "run", "run_task", "run_to_folder",
-           "task_report", "task_scenario"]
+__all__ = [
+    "COMMAND",
+    "GIVE_UP_GRACE_S",
+    "TIMEOUT_S",
+    "add_arguments",
+    "run",
+    "run_task",
+    "run_to_folder",
+    "task_report",
+    "task_scenario",
+]
 
 COMMAND = "task"
 #: After giving up, the run goes on this long (a last chance for the detector) [s].
@@ -53,13 +62,22 @@ TIMEOUT_S = 240.0
 DEFAULT_FIX = "own_command"
 
 
-def task_scenario(name: str, scenario_path: str | None = None, overlay: str | None = None, *, seed: int = 0,
-                  method: str | None = None, fix: str = DEFAULT_FIX, haptic_hz: float | None = None,
-                  robot_hz: float | None = None, delay_ms: float | None = None, timeout_s: float = TIMEOUT_S):
+def task_scenario(
+    name: str,
+    scenario_path: str | None = None,
+    overlay: str | None = None,
+    *,
+    seed: int = 0,
+    method: str | None = None,
+    fix: str = DEFAULT_FIX,
+    haptic_hz: float | None = None,
+    robot_hz: float | None = None,
+    delay_ms: float | None = None,
+    timeout_s: float = TIMEOUT_S,
+):
     """The validated scenario of task ``name`` with the command line's choices applied (the sweep's
     wiring, sweep_scenario, for ``fix``, the rates and the delay)."""
     import dataclasses
-
 
     spec_ = task_named(name)
     base = load_scenario(scenario_path or spec_.scenario_path, overlay=overlay)
@@ -77,16 +95,22 @@ def task_scenario(name: str, scenario_path: str | None = None, overlay: str | No
         base = dataclasses.replace(base, planner=dataclasses.replace(base.planner, method=method))
     # `is None`, not `or`: --haptic-hz 0 is a bad rate to refuse, not the default.
     try:
-        scenario = sweep_scenario(base, base.omni.rate_hz if haptic_hz is None else haptic_hz,
-                                  base.robot.command_rate_hz if robot_hz is None else robot_hz,
-                                  base.command_link.delay_s * 1e3 if delay_ms is None else delay_ms, fix,
-                                  duration_s=float(timeout_s))
+        scenario = sweep_scenario(
+            base,
+            base.omni.rate_hz if haptic_hz is None else haptic_hz,
+            base.robot.command_rate_hz if robot_hz is None else robot_hz,
+            base.command_link.delay_s * 1e3 if delay_ms is None else delay_ms,
+            fix,
+            duration_s=float(timeout_s),
+        )
     except ConfigurationError as error:  # named by the flag that set the field (issue 25)
-        flags = {"omni.rate_hz": f"--haptic-hz {haptic_hz:g}" if haptic_hz is not None else None,
-                 "robot.command_rate_hz": f"--robot-hz {robot_hz:g}" if robot_hz is not None else None,
-                 "robot.state_rate_hz": f"--robot-hz {robot_hz:g}" if robot_hz is not None else None,
-                 "command_link.delay_s": f"--delay-ms {delay_ms:g}" if delay_ms is not None else None,
-                 "feedback_link.delay_s": f"--delay-ms {delay_ms:g}" if delay_ms is not None else None}
+        flags = {
+            "omni.rate_hz": f"--haptic-hz {haptic_hz:g}" if haptic_hz is not None else None,
+            "robot.command_rate_hz": f"--robot-hz {robot_hz:g}" if robot_hz is not None else None,
+            "robot.state_rate_hz": f"--robot-hz {robot_hz:g}" if robot_hz is not None else None,
+            "command_link.delay_s": f"--delay-ms {delay_ms:g}" if delay_ms is not None else None,
+            "feedback_link.delay_s": f"--delay-ms {delay_ms:g}" if delay_ms is not None else None,
+        }
         raise as_flag_error(error, {path: flag for path, flag in flags.items() if flag}) from None
     return dataclasses.replace(scenario, name=f"{base.name}_seed{seed}", random_seed=seed)
 
@@ -96,8 +120,17 @@ def _plant_parts(handles):
     return handles.plant, robot.GetSubsystemByName("scene_graph") if robot.HasSubsystemNamed("scene_graph") else None
 
 
-def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, progress: bool = True,
-             log_dir: Path | None = None, console=None) -> dict:
+def run_task(
+    name: str,
+    scenario,
+    *,
+    seed: int = 0,
+    params=None,
+    meshcat=None,
+    progress: bool = True,
+    log_dir: Path | None = None,
+    console=None,
+) -> dict:
     """Runs task ``name`` on ``scenario`` (task_scenario's) with the operator seeded by ``seed``, its log
     streamed into ``log_dir`` (None: no log); returns {"handles", "mind", "run_log", "wall_s", "judge",
     "end_t", "interrupted", "diverged"}: the signal's name if one stopped the run, and what went
@@ -105,7 +138,6 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     ``--console``): the operator's console watches the run (cameras, bars, head keys, Escape stops)."""
     from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
     from tqdm import tqdm
-
 
     spec_ = task_named(name)
     sides = [arm.side for arm in scenario.arms]
@@ -117,17 +149,25 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
         plant = stations["robot"].GetSubsystemByName("plant")
         judge = TaskJudge(name, scenario, plant, stations["robot"].GetSubsystemByName("scene_graph"))
         omni = scenario.omni
-        mind = OperatorMind(spec_.plan(judge.facts), sides, omni.R_BD(),
-                            omni.linear_gain, omni.angular_gain, params or OperatorParams(),
-                            np.random.default_rng(seed),
-                            obstacles=[entry.name for entry in scenario.scene.objects if not entry.target])
+        mind = OperatorMind(
+            spec_.plan(judge.facts),
+            sides,
+            omni.R_BD(),
+            omni.linear_gain,
+            omni.angular_gain,
+            params or OperatorParams(),
+            np.random.default_rng(seed),
+            obstacles=[entry.name for entry in scenario.scene.objects if not entry.target],
+        )
         bodies = {k: body.index() for k, body in judge.bodies.items()}
         operator = builder.AddNamedSystem("simulated_operator", SimulatedOperator(mind, bodies, OPERATOR_RATE_HZ))
         robot, station = stations["robot"], stations["operator"]
         builder.Connect(robot.GetOutputPort("body_poses"), operator.GetInputPort("body_poses"))
         for side in sides:
             builder.Connect(robot.GetOutputPort(f"{side}.X_WTool"), operator.GetInputPort(f"{side}.X_WTool"))
-            builder.Connect(robot.GetOutputPort(f"{side}.gripper_state"), operator.GetInputPort(f"{side}.gripper_state"))
+            builder.Connect(
+                robot.GetOutputPort(f"{side}.gripper_state"), operator.GetInputPort(f"{side}.gripper_state")
+            )
             builder.Connect(operator.GetOutputPort(f"{side}.stylus"), station.GetInputPort(f"{side}.stylus"))
         operator_box.update(operator=operator, judge=judge)
         if console is not None:
@@ -137,8 +177,13 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     # a whole number of its ticks, else (an Omni slower than the operator, thesis_system's) at each tick.
     held = 1.0 / OPERATOR_RATE_HZ
     held = held if is_whole_multiple(held, 1.0 / scenario.omni.rate_hz) else None
-    handles = build_teleop_diagram(scenario, meshcat=meshcat, styluses={side: PortStylus(held) for side in sides},
-                                   extras=extras, log=log_dir is not None)
+    handles = build_teleop_diagram(
+        scenario,
+        meshcat=meshcat,
+        styluses={side: PortStylus(held) for side in sides},
+        extras=extras,
+        log=log_dir is not None,
+    )
     operator, judge = operator_box["operator"], operator_box["judge"]
     simulator = Simulator(handles.diagram)
     ApplySimulatorConfig(scenario.simulator, simulator)
@@ -150,11 +195,23 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
     boxes = oriented_boxes(scenario)
     run_log = None
     if log_dir is not None:
-        run_log = ChunkedRunLog(log_dir, handles.loggers, lambda side, signals: robot_side_signals(
-            side, signals["state"][:, :7], scenario, boxes))
-    watch = _TaskWatch(judge, operator, context, tqdm(
-        total=scenario.duration_s, unit="sim s", desc=name, disable=not progress,
-        bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}] {postfix}"))
+        run_log = ChunkedRunLog(
+            log_dir,
+            handles.loggers,
+            lambda side, signals: robot_side_signals(side, signals["state"][:, :7], scenario, boxes),
+        )
+    watch = _TaskWatch(
+        judge,
+        operator,
+        context,
+        tqdm(
+            total=scenario.duration_s,
+            unit="sim s",
+            desc=name,
+            disable=not progress,
+            bar_format="{l_bar}{bar}| {n:.1f}/{total:.0f} sim s [{elapsed}] {postfix}",
+        ),
+    )
     try:
         after_step = watch
         if console is not None:  # the console's head keys, Escape and status between steps
@@ -164,13 +221,28 @@ def run_task(name: str, scenario, *, seed: int = 0, params=None, meshcat=None, p
 
             def after_step(t):
                 return watch(t) or console.watch(handles, context, time.monotonic() - started)
-        end = run_logged(context, fixed_steps(simulator, scenario.duration_s, CHECK_S), scenario.duration_s, run_log,
-                         start=simulator.Initialize, after_step=after_step, detail=judge.far_objects)
+
+        end = run_logged(
+            context,
+            fixed_steps(simulator, scenario.duration_s, CHECK_S),
+            scenario.duration_s,
+            run_log,
+            start=simulator.Initialize,
+            after_step=after_step,
+            detail=judge.far_objects,
+        )
     finally:
         watch.bar.close()
-    return {"handles": handles, "mind": operator.mind(operator_context), "run_log": run_log,
-            "wall_s": end.wall_s, "judge": judge, "end_t": end.t, "interrupted": end.interrupted,
-            "diverged": end.diverged}
+    return {
+        "handles": handles,
+        "mind": operator.mind(operator_context),
+        "run_log": run_log,
+        "wall_s": end.wall_s,
+        "judge": judge,
+        "end_t": end.t,
+        "interrupted": end.interrupted,
+        "diverged": end.diverged,
+    }
 
 
 class _TaskWatch:
@@ -203,43 +275,69 @@ class _TaskWatch:
 
 def step_times(mind, end_t: float) -> list[dict]:
     """Each step the operator started: its name, start and duration [s] (to the next start or the end)."""
-    starts = [(t, what[len("start "):]) for t, what in mind.events if what.startswith("start ")]
-    return [{"step": name, "start_s": t, "duration_s": (starts[i + 1][0] if i + 1 < len(starts) else end_t) - t}
-            for i, (t, name) in enumerate(starts)]
+    starts = [(t, what[len("start ") :]) for t, what in mind.events if what.startswith("start ")]
+    return [
+        {"step": name, "start_s": t, "duration_s": (starts[i + 1][0] if i + 1 < len(starts) else end_t) - t}
+        for i, (t, name) in enumerate(starts)
+    ]
 
 
 #: summary.json's per-arm safety counters that task.json repeats.
-_SAFETY_KEYS = ("self_collision_holds", "self_collision_held_s", "self_contacts", "impacts", "impact_held_s",
-                "peak_impact_ratio", "speed_limit_excess_samples")
+_SAFETY_KEYS = (
+    "self_collision_holds",
+    "self_collision_held_s",
+    "self_contacts",
+    "impacts",
+    "impact_held_s",
+    "peak_impact_ratio",
+    "speed_limit_excess_samples",
+)
 
 
 def task_report(name: str, scenario, seed: int, result: dict, summary: dict) -> dict:
     """task.json's content."""
     mind, judge = result["mind"], result["judge"]
     return {
-        "task": name, "scenario": scenario.name, "seed": seed,
-        "method": scenario.planner.method, "joint_feedback": scenario.planner.joint_feedback,
-        "haptic_hz": scenario.omni.rate_hz, "robot_hz": scenario.robot.command_rate_hz,
+        "task": name,
+        "scenario": scenario.name,
+        "seed": seed,
+        "method": scenario.planner.method,
+        "joint_feedback": scenario.planner.joint_feedback,
+        "haptic_hz": scenario.omni.rate_hz,
+        "robot_hz": scenario.robot.command_rate_hz,
         "delay_ms": 1e3 * scenario.command_link.delay_s,
-        "success": judge.done, "completion_time_s": judge.success_t if judge.done else None,
-        "interrupted": result.get("interrupted"), "diverged": result.get("diverged"),
-        "simulated_s": result["end_t"], "wall_s": result["wall_s"],
+        "success": judge.done,
+        "completion_time_s": judge.success_t if judge.done else None,
+        "interrupted": result.get("interrupted"),
+        "diverged": result.get("diverged"),
+        "simulated_s": result["end_t"],
+        "wall_s": result["wall_s"],
         "realtime_rate": result["end_t"] / result["wall_s"] if result["wall_s"] > 0 else 0.0,
         "collisions": (summary.get("collisions") or {}).get("collision_episodes", 0),
         "collision_detail": summary.get("collisions"),
         # As the thesis counted them: each time the task had to be started over (a retry), or was abandoned.
-        "failures": mind.retries + (1 if mind.gave_up else 0), "stuck_reaches": mind.stuck, "gave_up": mind.gave_up,
-        "drops": mind.drops, "retries": mind.retries,
+        "failures": mind.retries + (1 if mind.gave_up else 0),
+        "stuck_reaches": mind.stuck,
+        "gave_up": mind.gave_up,
+        "drops": mind.drops,
+        "retries": mind.retries,
         "steps": step_times(mind, result["end_t"]),
         "events": [{"t": t, "what": what} for t, what in mind.events],
         "obstacles_moved_m": judge.obstacles_moved(scenario),
-        "tracking": {side: {"max_error_mm": 1e3 * arm["max_tracking_error_m"],
-                            "rms_error_mm": 1e3 * arm["rms_tracking_error_m"], "lag_ms": 1e3 * arm["lag_s"],
-                            "vibrating": arm["vibrating"], "limit_violations": arm["limit_violations"]}
-                     for side, arm in summary.get("arms", {}).items()},
+        "tracking": {
+            side: {
+                "max_error_mm": 1e3 * arm["max_tracking_error_m"],
+                "rms_error_mm": 1e3 * arm["rms_tracking_error_m"],
+                "lag_ms": 1e3 * arm["lag_s"],
+                "vibrating": arm["vibrating"],
+                "limit_violations": arm["limit_violations"],
+            }
+            for side, arm in summary.get("arms", {}).items()
+        },
         # Baxter's own safety (docs/safety.md): self-collision holds and impacts, per arm.
-        "safety": {side: {key: arm[key] for key in _SAFETY_KEYS if key in arm}
-                   for side, arm in summary.get("arms", {}).items()},
+        "safety": {
+            side: {key: arm[key] for key in _SAFETY_KEYS if key in arm} for side, arm in summary.get("arms", {}).items()
+        },
     }
 
 
@@ -252,15 +350,18 @@ def plot_task(out: Path, report: dict, trace: list, objects=("white_bottle",)) -
         for row in rows:
             steps_ax.barh(row, entry["duration_s"], left=entry["start_s"], color=f"C{i % 10}", edgecolor="k")
     steps_ax.set_yticks([0, 1], ["left", "right"])
-    steps_ax.set_title(f"{report['task']} (seed {report['seed']}): "
-                       + (f"done at {report['completion_time_s']:.1f} s" if report["success"] else "not done"))
+    steps_ax.set_title(
+        f"{report['task']} (seed {report['seed']}): "
+        + (f"done at {report['completion_time_s']:.1f} s" if report["success"] else "not done")
+    )
     t = np.array([entry[0] for entry in trace])
     if len(t):
         for name in objects:
             obj_ax.plot(t, 100 * np.array([entry[2][name][2] for entry in trace]), label=f"{name} height [cm]")
         ok = np.array([entry[1] for entry in trace], dtype=float)
-        obj_ax.fill_between(t, obj_ax.get_ylim()[0], obj_ax.get_ylim()[1], where=ok > 0, color="g", alpha=0.2,
-                            label="detector holds")
+        obj_ax.fill_between(
+            t, obj_ax.get_ylim()[0], obj_ax.get_ylim()[1], where=ok > 0, color="g", alpha=0.2, label="detector holds"
+        )
         obj_ax.legend(loc="upper left")
         if trace[0][3] is not None:  # the cabinet's door
             door_ax = obj_ax.twinx()
@@ -279,30 +380,49 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("name", choices=list(TASKS), help="the task, by the thesis's name")
     parser.add_argument("--seed", type=int, default=0, help="seeds the operator (tremor) and the links")
     parser.add_argument("--method", help="planner.method (default: the scenario's)")
-    parser.add_argument("--fix", default=DEFAULT_FIX, help=f"the wiring, as sweep --fix (default {DEFAULT_FIX}; "
-                        "none: the thesis's)")
+    parser.add_argument(
+        "--fix", default=DEFAULT_FIX, help=f"the wiring, as sweep --fix (default {DEFAULT_FIX}; none: the thesis's)"
+    )
     parser.add_argument("--haptic-hz", type=float, help="the Omni's rate [Hz]")
     parser.add_argument("--robot-hz", type=float, help="the robot's command and state rate [Hz]")
     parser.add_argument("--delay-ms", type=float, help="each link's one-way delay [ms]")
-    parser.add_argument("--timeout", type=float, default=TIMEOUT_S, help=f"simulated time limit [s] (default {TIMEOUT_S:g})")
+    parser.add_argument(
+        "--timeout", type=float, default=TIMEOUT_S, help=f"simulated time limit [s] (default {TIMEOUT_S:g})"
+    )
     parser.add_argument("--meshcat", action="store_true", help="serve the scene in Meshcat, in real time")
-    parser.add_argument("--console", action="store_true", help="also serve the operator's console (implies --meshcat; "
-                        "the scenario's cameras, or the three at their defaults; docs/console.md)")
-    parser.add_argument("--console-port", type=int, default=0, help="the console's port (default 0: any free one; "
-                        "it listens on 127.0.0.1 only)")
+    parser.add_argument(
+        "--console",
+        action="store_true",
+        help="also serve the operator's console (implies --meshcat; "
+        "the scenario's cameras, or the three at their defaults; docs/console.md)",
+    )
+    parser.add_argument(
+        "--console-port",
+        type=int,
+        default=0,
+        help="the console's port (default 0: any free one; it listens on 127.0.0.1 only)",
+    )
     parser.add_argument("--out", help="output folder (default: out/task_<name>_seed<N>)")
     parser.add_argument("--force", action="store_true", help="replace the run the output folder holds")
 
 
-def run_to_folder(name: str, scenario, seed: int, out: Path, *, force: bool = False, meshcat=None,
-                  progress: bool = True, console=None) -> dict:
+def run_to_folder(
+    name: str, scenario, seed: int, out: Path, *, force: bool = False, meshcat=None, progress: bool = True, console=None
+) -> dict:
     """Runs task ``name`` (run_task) into the run folder ``out`` (RunFolder: log, summary, plots,
     task.json, task.png); returns task.json's content. An interruption or a divergence raises after
     the run so far is written."""
 
     with RunFolder(out, COMMAND, force=force, meta={"task": name, "seed": seed}) as folder:
-        result = run_task(name, scenario, seed=seed, meshcat=meshcat, progress=progress,
-                          log_dir=folder.path / PARTS_NAME, console=console)
+        result = run_task(
+            name,
+            scenario,
+            seed=seed,
+            meshcat=meshcat,
+            progress=progress,
+            log_dir=folder.path / PARTS_NAME,
+            console=console,
+        )
         with signals_deferred():  # a second Ctrl-C must not cut the results short
             ran = copy.deepcopy(scenario)
             ran.duration_s = result["end_t"]
@@ -326,26 +446,40 @@ def run_to_folder(name: str, scenario, seed: int, out: Path, *, force: bool = Fa
 
 def run(args: argparse.Namespace) -> int:
 
-    scenario = task_scenario(args.name, args.scenario, args.scenario_text, seed=args.seed, method=args.method,
-                             fix=args.fix, haptic_hz=args.haptic_hz, robot_hz=args.robot_hz, delay_ms=args.delay_ms,
-                             timeout_s=args.timeout)
+    scenario = task_scenario(
+        args.name,
+        args.scenario,
+        args.scenario_text,
+        seed=args.seed,
+        method=args.method,
+        fix=args.fix,
+        haptic_hz=args.haptic_hz,
+        robot_hz=args.robot_hz,
+        delay_ms=args.delay_ms,
+        timeout_s=args.timeout,
+    )
     out = Path(args.out) if args.out else contained_path("out", f"task_{args.name}_seed{args.seed}", "task name")
     meshcat = console = None
     if getattr(args, "console", False) and not 0 <= args.console_port <= 65535:  # before Meshcat starts
         raise ConfigurationError(f"--console-port {args.console_port}: must be in [0, 65535] (0: any free port)")
     if getattr(args, "console", False) and scenario.head_pan_commands:
-        raise ConfigurationError("--console pans the head from its keys: the scenario's head_pan_commands "
-                                 "cannot be used with it")
+        raise ConfigurationError(
+            "--console pans the head from its keys: the scenario's head_pan_commands cannot be used with it"
+        )
     if args.meshcat or getattr(args, "console", False):
         from pydrake.geometry import StartMeshcat
 
         meshcat = StartMeshcat()
         print(f"drake-baxter task: Meshcat is serving the scene at {meshcat.web_url()}", flush=True)
     if getattr(args, "console", False):  # the simulated operator drives the arms: the page's keys pan the head
-
         scenario = scenario_with_cameras(scenario)
-        console = LiveConsole(scenario.cameras, [arm.side for arm in scenario.arms], [], meshcat_url=meshcat.web_url(),
-                              port=args.console_port)
+        console = LiveConsole(
+            scenario.cameras,
+            [arm.side for arm in scenario.arms],
+            [],
+            meshcat_url=meshcat.web_url(),
+            port=args.console_port,
+        )
         console.start()
         print(f"drake-baxter task: the operator's console is at {console.server.url}", flush=True)
     try:
@@ -353,8 +487,10 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if console is not None:
             console.stop()
-    verdict = (f"done in {report['completion_time_s']:.1f} s" if report["success"] else "NOT done")
-    print(f"{args.name} (seed {args.seed}): {verdict}; collisions {report['collisions']}, failures {report['failures']}, "
-          f"drops {report['drops']}, retries {report['retries']}; {report['simulated_s']:.1f} s simulated at "
-          f"{report['realtime_rate']:.2f}x real time; wrote {out}/task.json, task.png and the run's log and plots")
+    verdict = f"done in {report['completion_time_s']:.1f} s" if report["success"] else "NOT done"
+    print(
+        f"{args.name} (seed {args.seed}): {verdict}; collisions {report['collisions']}, failures {report['failures']}, "
+        f"drops {report['drops']}, retries {report['retries']}; {report['simulated_s']:.1f} s simulated at "
+        f"{report['realtime_rate']:.2f}x real time; wrote {out}/task.json, task.png and the run's log and plots"
+    )
     return 0

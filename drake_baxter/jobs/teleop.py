@@ -10,7 +10,8 @@ Every second it prints the achieved real-time rate (simulated over wall time of 
 far the simulation is behind the wall clock, and the device ticks that ran late (reached more than
 one device period after their wall time, from a PacingMonitor at the Omni's rate); more than
 BEHIND_LIMIT_S (0.1 s) behind is "not keeping up", said on the terminal and on the page (the status
-line in the control panel), never silently, and in the summary (``live.kept_up``, ``max_behind_s``). At the end it writes what ``simulate``
+line in the control panel), never silently, and in the summary (``live.kept_up``, ``max_behind_s``). At the end it
+writes what ``simulate``
 writes (log.npz, summary.json with a ``live`` section, plots) into ``--out``, and with ``--record
 FILE`` the stylus recording (:mod:`drake_baxter.devices.recording`) and, beside the outputs,
 ``replay.yaml``: the scenario that plays the recording back through ``drake-baxter simulate``.
@@ -87,26 +88,54 @@ BEHIND_LIMIT_S = 0.1
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--input", choices=INPUTS, default="keyboard", help="what drives the styluses")
     parser.add_argument("--arms", choices=list(ARM_CHOICES), default="both", help="the arms to drive")
-    parser.add_argument("--mode", choices=arm_modes.MODES, default="independent",
-                        help="how devices map to arms (mirror, coupled and switch need --arms both)")
-    parser.add_argument("--record", metavar="FILE", help="write the stylus recording here (see replay.yaml); with "
-                        "cameras (--console) also each camera's video beside it, FILE's stem.CAMERA.mp4")
+    parser.add_argument(
+        "--mode",
+        choices=arm_modes.MODES,
+        default="independent",
+        help="how devices map to arms (mirror, coupled and switch need --arms both)",
+    )
+    parser.add_argument(
+        "--record",
+        metavar="FILE",
+        help="write the stylus recording here (see replay.yaml); with "
+        "cameras (--console) also each camera's video beside it, FILE's stem.CAMERA.mp4",
+    )
     parser.add_argument("--duration", type=float, help="stop after this much time [s] (default: until Escape)")
-    parser.add_argument("--port", type=int, default=DEFAULT_MESHCAT_PORT, help="Meshcat's port (default 7000; 0: any free one)")
-    parser.add_argument("--meshcat-host", default="127.0.0.1", metavar="HOST",
-                        help="the address Meshcat listens on (default 127.0.0.1: this machine only; Meshcat has no "
-                        "password and its page's keyboard drives the arms, so '*' or 0.0.0.0 lets anyone on the "
-                        "network drive them)")
+    parser.add_argument(
+        "--port", type=int, default=DEFAULT_MESHCAT_PORT, help="Meshcat's port (default 7000; 0: any free one)"
+    )
+    parser.add_argument(
+        "--meshcat-host",
+        default="127.0.0.1",
+        metavar="HOST",
+        help="the address Meshcat listens on (default 127.0.0.1: this machine only; Meshcat has no "
+        "password and its page's keyboard drives the arms, so '*' or 0.0.0.0 lets anyone on the "
+        "network drive them)",
+    )
     parser.add_argument("--out", help="output folder (default: out/<scenario name>_teleop)")
     parser.add_argument("--force", action="store_true", help="replace the run the output folder (and --record) holds")
-    parser.add_argument("--task", help="a chapter 6 task (its scene, unless --scenario; its success detector ends the "
-                        "session and goes in summary.json): grip-a-bottle, ...")
-    parser.add_argument("--console", action="store_true", help="serve the operator's console (cameras, IR bars, forces, "
-                        "keys; docs/console.md): the scenario's cameras, or the three at their defaults")
-    parser.add_argument("--console-every-frame", action="store_true", help="with --console: render every camera "
-                        "frame (default: only the frames an open page will be sent)")
-    parser.add_argument("--console-port", type=int, default=0, help="the console's port (default 0: any free one; "
-                        "it listens on 127.0.0.1 only)")
+    parser.add_argument(
+        "--task",
+        help="a chapter 6 task (its scene, unless --scenario; its success detector ends the "
+        "session and goes in summary.json): grip-a-bottle, ...",
+    )
+    parser.add_argument(
+        "--console",
+        action="store_true",
+        help="serve the operator's console (cameras, IR bars, forces, "
+        "keys; docs/console.md): the scenario's cameras, or the three at their defaults",
+    )
+    parser.add_argument(
+        "--console-every-frame",
+        action="store_true",
+        help="with --console: render every camera frame (default: only the frames an open page will be sent)",
+    )
+    parser.add_argument(
+        "--console-port",
+        type=int,
+        default=0,
+        help="the console's port (default 0: any free one; it listens on 127.0.0.1 only)",
+    )
 
 
 def live_scenario(scenario: Scenario, sides, mode: str, duration_s: float | None) -> Scenario:
@@ -121,8 +150,11 @@ def live_scenario(scenario: Scenario, sides, mode: str, duration_s: float | None
         first, second = scenario.arms
         mirrored = arm_modes.mirrored_joint_angles(first.q0).tolist()
         if not np.allclose(mirrored, second.q0, atol=1e-12):
-            print(f"drake-baxter {COMMAND}: mirror: the {second.side} arm starts at the mirror image of the "
-                  f"{first.side} arm's q0 {np.round(first.q0, 3).tolist()}", flush=True)
+            print(
+                f"drake-baxter {COMMAND}: mirror: the {second.side} arm starts at the mirror image of the "
+                f"{first.side} arm's q0 {np.round(first.q0, 3).tolist()}",
+                flush=True,
+            )
             second.q0 = mirrored
     scenario.coupled_arms = mode == "coupled"
     # A person at the keys: Baxter's own avoidance, contact safety and speed-limited joint controller (docs/safety.md).
@@ -133,8 +165,9 @@ def live_scenario(scenario: Scenario, sides, mode: str, duration_s: float | None
     else:
         scenario.duration_s = positive_finite(duration_s, "--duration")
         if scenario.duration_s > longest:
-            raise ConfigurationError(f"--duration {duration_s:g}: at most {longest:g} s at log_rate_hz = "
-                                     f"{scenario.log_rate_hz:g} Hz")
+            raise ConfigurationError(
+                f"--duration {duration_s:g}: at most {longest:g} s at log_rate_hz = {scenario.log_rate_hz:g} Hz"
+            )
     try:
         return validate(scenario)
     except ConfigurationError as error:
@@ -152,14 +185,19 @@ def _start_meshcat(port: int, host: str = "127.0.0.1"):
     if not 0 <= port <= 65535:
         raise ConfigurationError(f"--port {port}: must be in [0, 65535] (0: any free port)")
     if host not in ("127.0.0.1", "localhost", "::1"):
-        print(f"drake-baxter {COMMAND}: warning: --meshcat-host {host}: Meshcat has no password and its page's "
-              "keyboard drives the arms; anyone who can reach this address can drive them", file=sys.stderr,
-              flush=True)
+        print(
+            f"drake-baxter {COMMAND}: warning: --meshcat-host {host}: Meshcat has no password and its page's "
+            "keyboard drives the arms; anyone who can reach this address can drive them",
+            file=sys.stderr,
+            flush=True,
+        )
     try:
         return Meshcat(MeshcatParams(host=host, port=port))
     except RuntimeError as error:
-        raise ConfigurationError(f"--port {port}: Meshcat cannot listen there ({error}); is another Meshcat "
-                                 "or program using it? Pick another --port") from None
+        raise ConfigurationError(
+            f"--port {port}: Meshcat cannot listen there ({error}); is another Meshcat "
+            "or program using it? Pick another --port"
+        ) from None
 
 
 def _devices(input_name: str, mode: str, sides, meshcat, timeout_s: float):
@@ -176,8 +214,9 @@ def _devices(input_name: str, mode: str, sides, meshcat, timeout_s: float):
         devices = [GamepadDevice(meshcat, role) for role in roles]
     else:  # spacemouse
         if count != 1:
-            raise ConfigurationError("--input spacemouse is one device: use --arms right or left, or "
-                                     "--mode mirror, coupled or switch")
+            raise ConfigurationError(
+                "--input spacemouse is one device: use --arms right or left, or --mode mirror, coupled or switch"
+            )
         devices = [SpaceMouseDevice(open_spacemouse())]
     return [LiveStylus(device, timeout_s=timeout_s) for device in devices]
 
@@ -186,8 +225,10 @@ def _console(args, scenario: Scenario, meshcat):
     """The scenario with cameras (the three at their defaults if it has none) and its LiveConsole, serving."""
 
     if scenario.head_pan_commands:
-        raise ConfigurationError("--console pans the head from its keys: the scenario's head_pan_commands "
-                                 "(a replay's) cannot be used with it")
+        raise ConfigurationError(
+            "--console pans the head from its keys: the scenario's head_pan_commands "
+            "(a replay's) cannot be used with it"
+        )
     if not scenario.cameras:
         scenario = copy.deepcopy(scenario)
         scenario.cameras = [CameraConfig(name=name) for name in CAMERA_NAMES]
@@ -195,8 +236,14 @@ def _console(args, scenario: Scenario, meshcat):
     sides = [arm.side for arm in scenario.arms]
     count = arm_modes.device_count(args.mode, sides)
     halves = ["WASD"] if count == 1 else ["IJKL" if side == "right" else "WASD" for side in sides]
-    console = LiveConsole(scenario.cameras, sides, halves, meshcat_url=meshcat.web_url(), port=args.console_port,
-                          every_frame=getattr(args, "console_every_frame", False))
+    console = LiveConsole(
+        scenario.cameras,
+        sides,
+        halves,
+        meshcat_url=meshcat.web_url(),
+        port=args.console_port,
+        every_frame=getattr(args, "console_every_frame", False),
+    )
     console.start()
     return scenario, console
 
@@ -209,7 +256,7 @@ def _styluses(args, scenario: Scenario, meshcat, console=None):
         if args.mode == "switch":
             raise ConfigurationError("--mode switch needs a live --input (a script has no switch key)")
         scripted = styluses_of(scenario)
-        devices = [scripted[side] for side in sides][:arm_modes.device_count(args.mode, sides)]
+        devices = [scripted[side] for side in sides][: arm_modes.device_count(args.mode, sides)]
         return arm_modes.styluses_for_mode(args.mode, sides, devices, R_BD), []
     if console is not None:
         devices = [LiveStylus(device, timeout_s=scenario.planner.command_timeout_s) for device in console.devices()]
@@ -224,7 +271,6 @@ def run(args: argparse.Namespace) -> int:
         raise ConfigurationError(f"--duration {args.duration!r}: must be a positive number of seconds")
     task = getattr(args, "task", None)
     if task is not None:
-
         base = load_scenario(args.scenario or task_named(task).scenario_path, overlay=args.scenario_text)
     else:
         base = load_scenario(args.scenario, overlay=args.scenario_text)
@@ -236,34 +282,52 @@ def run(args: argparse.Namespace) -> int:
         check_outside_folder(record, "--record", out)
     if getattr(args, "console", False) and args.input != "keyboard":  # refused before Meshcat starts
         raise ConfigurationError("--console reads the keyboard: use --input keyboard (the default)")
-    videos = _video_paths(record, scenario, args.force, getattr(args, "console", False))  # checked before Meshcat starts
+    videos = _video_paths(
+        record, scenario, args.force, getattr(args, "console", False)
+    )  # checked before Meshcat starts
     meshcat = _start_meshcat(args.port, args.meshcat_host)
     console = None
     if getattr(args, "console", False):
         scenario, console = _console(args, scenario, meshcat)
     styluses, devices = _styluses(args, scenario, meshcat, console)
-    with RunFolder(out, COMMAND, force=args.force, meta={"scenario": scenario.name, "input": args.input,
-                                                         "mode": args.mode}) as folder:
+    with RunFolder(
+        out, COMMAND, force=args.force, meta={"scenario": scenario.name, "input": args.input, "mode": args.mode}
+    ) as folder:
         writer = None
         if record is not None:
-            writer = RecordingWriter(record, rate_hz=scenario.omni.rate_hz, sides=list(styluses),
-                                     backend=args.input, mode=args.mode, scenario=scenario.name)
+            writer = RecordingWriter(
+                record,
+                rate_hz=scenario.omni.rate_hz,
+                sides=list(styluses),
+                backend=args.input,
+                mode=args.mode,
+                scenario=scenario.name,
+            )
             styluses = {side: StylusRecorder(stylus, side, writer) for side, stylus in styluses.items()}
         session, went, recorder = None, None, None
         try:
             if videos:
-
                 recorder = CameraVideoRecorder(scenario.cameras, videos)
-            session = LiveSession(scenario, styluses, meshcat, devices=devices, input_name=args.input, mode=args.mode,
-                                  task=task, console=console, videos=recorder)
+            session = LiveSession(
+                scenario,
+                styluses,
+                meshcat,
+                devices=devices,
+                input_name=args.input,
+                mode=args.mode,
+                task=task,
+                console=console,
+                videos=recorder,
+            )
             print(f"drake-baxter {COMMAND}: Meshcat is serving the scene at {meshcat.web_url()}", flush=True)
             if console is not None:
                 print(f"drake-baxter {COMMAND}: the operator's console is at {console.server.url}", flush=True)
             if args.input == "keyboard":
-
                 halves = sorted({device.device.half for device in devices})
-                print("keys (click the page first; the control panel lists them too):\n" + key_map_text(halves),
-                      flush=True)
+                print(
+                    "keys (click the page first; the control panel lists them too):\n" + key_map_text(halves),
+                    flush=True,
+                )
             went = session.run(folder.path / "log.parts")  # a signal or a divergence ends it; outputs are written
         finally:
             if console is not None:
@@ -290,7 +354,6 @@ def _video_paths(record, scenario: Scenario, force: bool, console: bool) -> dict
     --record or cameras (``console``: the console's cameras)."""
 
     if console and record is not None:
-
         scenario = scenario_with_cameras(scenario)
     if record is None or not scenario.cameras or (record.exists() and not record.is_file()):
         return {}  # no recording, no cameras, or a recording to a device (/dev/null): no videos
@@ -302,25 +365,45 @@ def _video_paths(record, scenario: Scenario, force: bool, console: bool) -> dict
 
 def _print_summary(summary: dict, out: Path, record) -> None:
     live = summary["live"]
-    print(f"{COMMAND}: {summary['duration_s']:.1f} s in {live['wall_s']:.1f} s, real-time rate "
-          f"{live['realtime_rate']:.3f}, {live['late_ticks']} of {live['device_ticks']} device ticks late"
-          + ("" if live["kept_up"] else f" (did NOT keep up: up to {1e3 * live['max_behind_s']:.0f} ms behind)"))
+    print(
+        f"{COMMAND}: {summary['duration_s']:.1f} s in {live['wall_s']:.1f} s, real-time rate "
+        f"{live['realtime_rate']:.3f}, {live['late_ticks']} of {live['device_ticks']} device ticks late"
+        + ("" if live["kept_up"] else f" (did NOT keep up: up to {1e3 * live['max_behind_s']:.0f} ms behind)")
+    )
     for side, arm in summary["arms"].items():
-        print(f"  {side}: tracking error max {1000 * arm['max_tracking_error_m']:.1f} mm, contacts {arm['contacts']}, "
-              f"limit violations {arm['limit_violations']}")
+        print(
+            f"  {side}: tracking error max {1000 * arm['max_tracking_error_m']:.1f} mm, contacts {arm['contacts']}, "
+            f"limit violations {arm['limit_violations']}"
+        )
     if "task" in summary:
         task = summary["task"]
-        print(f"  {task['task']}: " + (f"done at {task['completion_time_s']:.1f} s" if task["success"] else "not done")
-              + f", collisions {task['collisions']}")
-    print(f"wrote {out}/summary.json, {out}/log.npz and the plots"
-          + (f"; recording {record}, replay with: drake-baxter simulate --scenario {out}/replay.yaml" if record else ""))
+        print(
+            f"  {task['task']}: "
+            + (f"done at {task['completion_time_s']:.1f} s" if task["success"] else "not done")
+            + f", collisions {task['collisions']}"
+        )
+    print(
+        f"wrote {out}/summary.json, {out}/log.npz and the plots"
+        + (f"; recording {record}, replay with: drake-baxter simulate --scenario {out}/replay.yaml" if record else "")
+    )
 
 
 class LiveSession:
     """One live run: the diagram with its pacing monitor, the Meshcat page's stop button and status."""
 
-    def __init__(self, scenario: Scenario, styluses: dict, meshcat, *, devices=(), input_name: str, mode: str,
-                 task: str | None = None, console=None, videos=None):
+    def __init__(
+        self,
+        scenario: Scenario,
+        styluses: dict,
+        meshcat,
+        *,
+        devices=(),
+        input_name: str,
+        mode: str,
+        task: str | None = None,
+        console=None,
+        videos=None,
+    ):
 
         self.scenario, self.meshcat, self.devices = scenario, meshcat, list(devices)
         self.console = console
@@ -334,16 +417,23 @@ class LiveSession:
             if videos is not None:  # --record's camera videos (systems/camera_video.py)
                 builder.AddNamedSystem("camera_videos", videos)
                 for c in scenario.cameras:
-                    builder.Connect(stations["robot"].GetOutputPort(f"camera.{c.name}.rgb"),
-                                    videos.GetInputPort(f"camera.{c.name}.rgb"))
+                    builder.Connect(
+                        stations["robot"].GetOutputPort(f"camera.{c.name}.rgb"),
+                        videos.GetInputPort(f"camera.{c.name}.rgb"),
+                    )
 
         # The console's gate renders only frames a page will see; the videos keep every frame, so with them it is off.
         gate = None if console is None or videos is not None else console.frame_wanted
-        self.handles = build_teleop_diagram(scenario, meshcat=meshcat, styluses=styluses, extras=extras,
-                                            meshcat_period_s=MESHCAT_PERIOD_S, frame_wanted=gate)
+        self.handles = build_teleop_diagram(
+            scenario,
+            meshcat=meshcat,
+            styluses=styluses,
+            extras=extras,
+            meshcat_period_s=MESHCAT_PERIOD_S,
+            frame_wanted=gate,
+        )
         self.judge = None
         if task is not None:  # the simulated operator's detector, on the person's run
-
             self.judge = TaskJudge(task, scenario, self.handles.plant, self.handles.scene_graph)
         meshcat.AddButton(STOP_BUTTON[0], STOP_BUTTON[1])
         self._stop_name = STOP_BUTTON[0]
@@ -361,10 +451,20 @@ class LiveSession:
         sets ``stopped_by`` and returns what went non-finite if the physics diverged (one line), else None."""
 
         boxes = oriented_boxes(self.scenario)
-        self.run_log = ChunkedRunLog(log_dir, self.handles.loggers, lambda side, signals: robot_side_signals(
-            side, signals["state"][:, :7], self.scenario, boxes), background=True)
-        paced = PacedRun.start(self.handles.diagram, self.scenario.simulator, COMMAND, COMMAND,
-                               self.handles.set_initial_state, monitor=self.monitor)
+        self.run_log = ChunkedRunLog(
+            log_dir,
+            self.handles.loggers,
+            lambda side, signals: robot_side_signals(side, signals["state"][:, :7], self.scenario, boxes),
+            background=True,
+        )
+        paced = PacedRun.start(
+            self.handles.diagram,
+            self.scenario.simulator,
+            COMMAND,
+            COMMAND,
+            self.handles.set_initial_state,
+            monitor=self.monitor,
+        )
         self.paced = paced
         # The epoch time of simulated t = 0: another process (a benchmark's browser) times its key presses so.
         self.epoch0 = time.time() - (time.monotonic() - paced.wall_start)
@@ -375,8 +475,14 @@ class LiveSession:
             paced.advance(end)
             return paced.time
 
-        ended = run_logged(paced.simulator.get_context(), advance, end, self.run_log, after_step=self._after_step,
-                           detail=lambda: self.judge.far_objects() if self.judge else "")
+        ended = run_logged(
+            paced.simulator.get_context(),
+            advance,
+            end,
+            self.run_log,
+            after_step=self._after_step,
+            detail=lambda: self.judge.far_objects() if self.judge else "",
+        )
         self.stopped_by = ended.interrupted or ended.diverged or ended.stopped_by or "duration"
         return ended.diverged
 
@@ -406,9 +512,10 @@ class LiveSession:
             self.rates.append(rate)
             self.seconds.append((t, wall, max(behind_s, 0.0)))
             late = behind_s > BEHIND_LIMIT_S
-            paced.say(f"real-time rate {rate:.3f}, {1e3 * max(behind_s, 0.0):.0f} ms behind, late device ticks "
-                      f"{self.monitor.late}{self.display.status_text()}"
-                      + ("  NOT KEEPING UP with real time" if late else ""))
+            paced.say(
+                f"real-time rate {rate:.3f}, {1e3 * max(behind_s, 0.0):.0f} ms behind, late device ticks "
+                f"{self.monitor.late}{self.display.status_text()}" + ("  NOT KEEPING UP with real time" if late else "")
+            )
         return None
 
     def finish(self, out_dir: Path, record) -> dict:
@@ -430,10 +537,17 @@ class LiveSession:
         realtime = ran.duration_s / wall if wall > 0 else 0.0
         slowest = min(self.rates) if self.rates else realtime
         summary["live"] = {
-            "input": self.input_name, "mode": self.mode, "stopped_by": self.stopped_by, "wall_s": wall,
-            "realtime_rate": realtime, "slowest_second_rate": slowest, "max_behind_s": self.max_behind_s,
+            "input": self.input_name,
+            "mode": self.mode,
+            "stopped_by": self.stopped_by,
+            "wall_s": wall,
+            "realtime_rate": realtime,
+            "slowest_second_rate": slowest,
+            "max_behind_s": self.max_behind_s,
             "kept_up": bool(self.max_behind_s <= BEHIND_LIMIT_S),
-            "device_ticks": lateness["ticks"], "late_ticks": lateness["late_ticks"], "lateness_s": lateness,
+            "device_ticks": lateness["ticks"],
+            "late_ticks": lateness["late_ticks"],
+            "lateness_s": lateness,
             "input_rejected": sum(device.rejected for device in self.devices),
             "input_lost": sum(device.stale_episodes for device in self.devices),
             "started_epoch_s": self.epoch0,
@@ -442,10 +556,13 @@ class LiveSession:
         }
         if self.judge is not None:
             collisions = summary.get("collisions") or {}
-            summary["task"] = {"task": self.judge.spec.name, "success": self.judge.done,
-                               "completion_time_s": self.judge.success_t if self.judge.done else None,
-                               "collisions": collisions.get("collision_episodes", 0),
-                               "obstacles_moved_m": self.judge.obstacles_moved(self.scenario)}
+            summary["task"] = {
+                "task": self.judge.spec.name,
+                "success": self.judge.done,
+                "completion_time_s": self.judge.success_t if self.judge.done else None,
+                "collisions": collisions.get("collision_episodes", 0),
+                "obstacles_moved_m": self.judge.obstacles_moved(self.scenario),
+            }
         write_outputs(out_dir, ran, logs, summary, plots=plots, run_log=self.run_log)
         del logs  # memory-mapped from the parts folder removed next
         self.run_log.remove()
@@ -464,6 +581,8 @@ def replay_scenario_text(scenario: Scenario, record: Path, folder: Path) -> str:
     for arm in replay.arms:
         arm.stylus = type(arm.stylus)(recording=relative)
     replay.name = f"{scenario.name}_replay"
-    header = (f"# Replays the stylus recording {record} of a drake-baxter teleop session:\n"
-              f"#   drake-baxter simulate --scenario {folder / 'replay.yaml'}\n")
+    header = (
+        f"# Replays the stylus recording {record} of a drake-baxter teleop session:\n"
+        f"#   drake-baxter simulate --scenario {folder / 'replay.yaml'}\n"
+    )
     return header + yaml_dump_typed(replay)

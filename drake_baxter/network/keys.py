@@ -47,10 +47,12 @@ def load_key(path, what: str = "--key-file") -> bytes:
         if info.st_mode & 0o077:
             raise ConfigurationError(
                 f"{what} {path}: permissions {stat.S_IMODE(info.st_mode):04o} are too open (group or others may "
-                f"read it; anyone who reads the key can drive the robot): run chmod 600 {path}")
+                f"read it; anyone who reads the key can drive the robot): run chmod 600 {path}"
+            )
         if info.st_size > MAX_KEY_FILE_BYTES:
-            raise ConfigurationError(f"{what} {path}: {info.st_size} bytes is not a key file "
-                                     f"(at most {MAX_KEY_FILE_BYTES})")
+            raise ConfigurationError(
+                f"{what} {path}: {info.st_size} bytes is not a key file (at most {MAX_KEY_FILE_BYTES})"
+            )
         data = os.read(fd, MAX_KEY_FILE_BYTES + 1)
     finally:
         os.close(fd)
@@ -61,8 +63,10 @@ def load_key(path, what: str = "--key-file") -> bytes:
     if "\n" in text or not text.isprintable():
         raise ConfigurationError(f"{what} {path}: a key file holds one line of printable text")
     if len(text) < MIN_KEY_CHARS:
-        raise ConfigurationError(f"{what} {path}: the key has {len(text)} characters, at least {MIN_KEY_CHARS} are "
-                                 "needed (e.g. python3 -c \"import secrets; print(secrets.token_hex(32))\")")
+        raise ConfigurationError(
+            f"{what} {path}: the key has {len(text)} characters, at least {MIN_KEY_CHARS} are "
+            'needed (e.g. python3 -c "import secrets; print(secrets.token_hex(32))")'
+        )
     return text.encode("ascii")
 
 

@@ -88,21 +88,21 @@ _UINT32, _UINT64 = (1 << 32) - 1, (1 << 64) - 1
 
 #: Why a frame was refused (the keys of every reject counter).
 REASONS = (
-    "truncated",       # shorter than its header or its declared length
-    "bad_magic",       # no magic where a frame must start (counted once per run of garbage)
-    "bad_version",     # a version this build does not speak
-    "bad_type",        # not a command or feedback frame
-    "bad_flags",       # unknown bits, no arm, or a gripper bit without its arm / on feedback
-    "absurd_length",   # payload length above MAX_PAYLOAD_BYTES
-    "wrong_length",    # payload length not what type and flags imply, or bytes past the CRC
-    "bad_crc",         # checksum mismatch
-    "non_finite",      # NaN or infinity in a value or the stamp
-    "out_of_range",    # a finite value outside its domain (joint angle, gripper, contact, stamp)
-    "duplicate",       # a sequence number already accepted on this stream
-    "out_of_order",    # older than the newest accepted on this stream
-    "stale_session",   # from a session that a newer one replaced
-    "bad_mac",         # a sealed frame whose tag fails: spoofed, altered, or of another session (session.py)
-    "replayed",        # a sealed frame whose counter was seen before or is too old (session.py)
+    "truncated",  # shorter than its header or its declared length
+    "bad_magic",  # no magic where a frame must start (counted once per run of garbage)
+    "bad_version",  # a version this build does not speak
+    "bad_type",  # not a command or feedback frame
+    "bad_flags",  # unknown bits, no arm, or a gripper bit without its arm / on feedback
+    "absurd_length",  # payload length above MAX_PAYLOAD_BYTES
+    "wrong_length",  # payload length not what type and flags imply, or bytes past the CRC
+    "bad_crc",  # checksum mismatch
+    "non_finite",  # NaN or infinity in a value or the stamp
+    "out_of_range",  # a finite value outside its domain (joint angle, gripper, contact, stamp)
+    "duplicate",  # a sequence number already accepted on this stream
+    "out_of_order",  # older than the newest accepted on this stream
+    "stale_session",  # from a session that a newer one replaced
+    "bad_mac",  # a sealed frame whose tag fails: spoofed, altered, or of another session (session.py)
+    "replayed",  # a sealed frame whose counter was seen before or is too old (session.py)
 )
 
 
@@ -130,8 +130,7 @@ class ArmCommand:
             object.__setattr__(self, "gripper", gripper)
 
     def __eq__(self, other):
-        return (isinstance(other, ArmCommand) and np.array_equal(self.q, other.q)
-                and self.gripper == other.gripper)
+        return isinstance(other, ArmCommand) and np.array_equal(self.q, other.q) and self.gripper == other.gripper
 
 
 @dataclass(frozen=True)
@@ -157,9 +156,13 @@ class ArmFeedback:
         object.__setattr__(self, "contact", contact)
 
     def __eq__(self, other):
-        return (isinstance(other, ArmFeedback) and np.array_equal(self.q, other.q)
-                and np.array_equal(self.force_W, other.force_W) and self.distance == other.distance
-                and self.contact == other.contact)
+        return (
+            isinstance(other, ArmFeedback)
+            and np.array_equal(self.q, other.q)
+            and np.array_equal(self.force_W, other.force_W)
+            and self.distance == other.distance
+            and self.contact == other.contact
+        )
 
 
 @dataclass(frozen=True)
@@ -177,8 +180,7 @@ class _Message:
             raise ProtocolError("out_of_range", f"stamp must be >= 0 s, got {stamp!r}")
         object.__setattr__(self, "stamp", stamp)
         if not isinstance(self.arms, dict) or not self.arms or not set(self.arms) <= set(SIDES):
-            raise ProtocolError("bad_flags", f"arms must map one or both of {SIDES} to entries, "
-                                f"got {self.arms!r}")
+            raise ProtocolError("bad_flags", f"arms must map one or both of {SIDES} to entries, got {self.arms!r}")
         entry = ArmCommand if isinstance(self, CommandMessage) else ArmFeedback
         for side, value in self.arms.items():
             if not isinstance(value, entry):
@@ -239,8 +241,9 @@ def _vector(value, name: str, size: int) -> np.ndarray:
 def _joint_vector(value, name: str) -> np.ndarray:
     array = _vector(value, name, 7)
     if np.any(np.abs(array) > MAX_JOINT_ANGLE_RAD):
-        raise ProtocolError("out_of_range", f"{name} must be within +-{MAX_JOINT_ANGLE_RAD:.4f} rad, "
-                            f"got {array.tolist()}")
+        raise ProtocolError(
+            "out_of_range", f"{name} must be within +-{MAX_JOINT_ANGLE_RAD:.4f} rad, got {array.tolist()}"
+        )
     return array
 
 
@@ -277,8 +280,7 @@ def encode(message: CommandMessage | FeedbackMessage) -> bytes:
             values.extend(arm.force_W)
             values.extend((arm.distance, 1.0 if arm.contact else 0.0))
     payload = np.asarray(values, dtype="<f8").tobytes()
-    header = HEADER.pack(MAGIC, VERSION, kind, flags, len(payload), message.session, message.sequence,
-                         message.stamp)
+    header = HEADER.pack(MAGIC, VERSION, kind, flags, len(payload), message.session, message.sequence, message.stamp)
     body = header + payload
     return body + _CRC.pack(zlib.crc32(body))
 
@@ -293,17 +295,14 @@ def _check_header(header: bytes) -> tuple[int, int, int]:
     if length > MAX_PAYLOAD_BYTES:
         raise ProtocolError("absurd_length", f"payload length {length} exceeds {MAX_PAYLOAD_BYTES} bytes")
     if kind not in _TYPES:
-        raise ProtocolError("bad_type", f"frame type must be {COMMAND} (command) or {FEEDBACK} (feedback), "
-                            f"got {kind}")
+        raise ProtocolError("bad_type", f"frame type must be {COMMAND} (command) or {FEEDBACK} (feedback), got {kind}")
     arms = flags & 0x3
     grippers = (flags >> 2) & 0x3
     if flags & ~_KNOWN_FLAGS[kind] or not arms or grippers & ~arms:
-        raise ProtocolError("bad_flags", f"flags 0x{flags:04x} are not valid for a "
-                            f"{_TYPES[kind].__name__}")
+        raise ProtocolError("bad_flags", f"flags 0x{flags:04x} are not valid for a {_TYPES[kind].__name__}")
     expected = _payload_length(kind, flags)
     if length != expected:
-        raise ProtocolError("wrong_length", f"payload length {length} bytes, flags 0x{flags:04x} "
-                            f"imply {expected}")
+        raise ProtocolError("wrong_length", f"payload length {length} bytes, flags 0x{flags:04x} imply {expected}")
     return kind, flags, length
 
 
@@ -317,16 +316,16 @@ def decode(frame: bytes) -> CommandMessage | FeedbackMessage:
     frame = bytes(frame)
     if len(frame) < HEADER.size:
         raise ProtocolError("truncated", f"{len(frame)} bytes is shorter than the {HEADER.size}-byte header")
-    kind, flags, length = _check_header(frame[:HEADER.size])
+    kind, flags, length = _check_header(frame[: HEADER.size])
     total = HEADER.size + length + _CRC.size
     if len(frame) < total:
         raise ProtocolError("truncated", f"{len(frame)} bytes, the header declares a {total}-byte frame")
     if len(frame) > total:
         raise ProtocolError("wrong_length", f"{len(frame) - total} bytes past the end of a {total}-byte frame")
     (crc,) = _CRC.unpack_from(frame, total - _CRC.size)
-    if crc != zlib.crc32(frame[:total - _CRC.size]):
+    if crc != zlib.crc32(frame[: total - _CRC.size]):
         raise ProtocolError("bad_crc", "checksum does not match header and payload")
-    return _parse(kind, flags, frame[:total - _CRC.size])
+    return _parse(kind, flags, frame[: total - _CRC.size])
 
 
 def _trusted(cls, **fields):
@@ -358,8 +357,7 @@ def _parse(kind: int, flags: int, body: bytes):
                 if not 0.0 <= gripper <= 1.0:
                     raise ProtocolError("out_of_range", f"{side} gripper must be in [0, 1], got {gripper!r}")
             elif gripper != 0.0:
-                raise ProtocolError("out_of_range", f"{side} gripper must be 0 when its flag is clear, "
-                                    f"got {gripper!r}")
+                raise ProtocolError("out_of_range", f"{side} gripper must be 0 when its flag is clear, got {gripper!r}")
             else:
                 gripper = None
             arms[side] = _trusted(ArmCommand, q=entry[:7], gripper=gripper)
@@ -367,8 +365,9 @@ def _parse(kind: int, flags: int, body: bytes):
             contact = float(entry[11])
             if contact not in (0.0, 1.0):
                 raise ProtocolError("out_of_range", f"{side} contact must be 0 or 1, got {contact!r}")
-            arms[side] = _trusted(ArmFeedback, q=entry[:7], force_W=entry[7:10], distance=float(entry[10]),
-                                  contact=contact == 1.0)
+            arms[side] = _trusted(
+                ArmFeedback, q=entry[:7], force_W=entry[7:10], distance=float(entry[10]), contact=contact == 1.0
+            )
     return _trusted(_TYPES[kind], sequence=sequence, stamp=stamp, arms=arms, session=session)
 
 
@@ -428,7 +427,7 @@ class FrameReader:
             if len(buffer) < HEADER.size:
                 return messages
             try:
-                kind, flags, length = _check_header(bytes(buffer[:HEADER.size]))
+                kind, flags, length = _check_header(bytes(buffer[: HEADER.size]))
             except ProtocolError as error:
                 self.rejects[error.reason] += 1
                 self._in_garbage = False
@@ -446,7 +445,7 @@ class FrameReader:
                 del buffer[:later]
                 self.garbage_bytes += later
                 continue
-            body = bytes(buffer[:total - _CRC.size])
+            body = bytes(buffer[: total - _CRC.size])
             (crc,) = _CRC.unpack_from(buffer, total - _CRC.size)
             if crc != zlib.crc32(body):
                 self.rejects["bad_crc"] += 1
@@ -468,13 +467,14 @@ class FrameReader:
         while start >= 0:
             if len(buffer) - start >= HEADER.size:
                 try:
-                    _, _, length = _check_header(bytes(buffer[start:start + HEADER.size]))
+                    _, _, length = _check_header(bytes(buffer[start : start + HEADER.size]))
                 except ProtocolError:
                     pass
                 else:
                     end = start + HEADER.size + length
-                    if len(buffer) >= end + _CRC.size and \
-                            _CRC.unpack_from(buffer, end)[0] == zlib.crc32(buffer[start:end]):
+                    if len(buffer) >= end + _CRC.size and _CRC.unpack_from(buffer, end)[0] == zlib.crc32(
+                        buffer[start:end]
+                    ):
                         return start
             start = buffer.find(MAGIC, start + 1, claimed)
         return -1

@@ -65,8 +65,13 @@ HELLO, CHALLENGE, PROOF, ACCEPT, REFUSE = 1, 2, 3, 4, 5
 _KIND_NAMES = {HELLO: "HELLO", CHALLENGE: "CHALLENGE", PROOF: "PROOF", ACCEPT: "ACCEPT", REFUSE: "REFUSE"}
 _HEAD = struct.Struct("<4sBBH")  # magic, version, kind, reserved (0)
 _NONCE, _DIGEST, _NAME, _TEXT = 16, 32, 64, 256
-_BODY = {HELLO: _DIGEST + _NONCE + _NAME, CHALLENGE: _DIGEST + _NONCE + _DIGEST + _NAME, PROOF: _DIGEST,
-         ACCEPT: _DIGEST, REFUSE: _TEXT}
+_BODY = {
+    HELLO: _DIGEST + _NONCE + _NAME,
+    CHALLENGE: _DIGEST + _NONCE + _DIGEST + _NAME,
+    PROOF: _DIGEST,
+    ACCEPT: _DIGEST,
+    REFUSE: _TEXT,
+}
 _COUNTER = struct.Struct("<Q")
 _TAG = 16
 #: Bytes a seal adds to each frame: the counter and the tag.
@@ -123,9 +128,10 @@ def parse_record(data: bytes, expected: int) -> bytes:
     if version != LINK_VERSION:
         raise HandshakeError("bad_version", f"the peer speaks link version {version}, this build {LINK_VERSION}")
     if kind not in (expected, REFUSE) or reserved != 0 or len(data) != handshake_size(kind):
-        raise HandshakeError("garbage", f"expected a {_KIND_NAMES[expected]} record, got kind {kind}, "
-                             f"{len(data)} bytes")
-    body = bytes(data[_HEAD.size:])
+        raise HandshakeError(
+            "garbage", f"expected a {_KIND_NAMES[expected]} record, got kind {kind}, {len(data)} bytes"
+        )
+    body = bytes(data[_HEAD.size :])
     if kind == REFUSE:
         raise HandshakeError("refused", body.rstrip(b"\0").decode("utf-8", "replace"))
     return body
@@ -159,8 +165,10 @@ def _direction_keys(key: bytes, transcript: bytes) -> tuple[bytes, bytes, bytes]
 
 
 def _scenario_mismatch(mine: SessionConfig, their_fingerprint: bytes, their_name: str, me: str, them: str) -> str:
-    return (f"the {them} runs scenario {their_name!r} (fingerprint {their_fingerprint.hex()[:12]}), the {me} "
-            f"{mine.name!r} ({mine.fingerprint.hex()[:12]}): give both sides the same scenario")
+    return (
+        f"the {them} runs scenario {their_name!r} (fingerprint {their_fingerprint.hex()[:12]}), the {me} "
+        f"{mine.name!r} ({mine.fingerprint.hex()[:12]}): give both sides the same scenario"
+    )
 
 
 class _Handshake:
@@ -199,10 +207,11 @@ class ServerHandshake(_Handshake):
         config = self._config
         if self._transcript is None:
             body = parse_record(data, HELLO)
-            fingerprint, nonce_o, name = body[:_DIGEST], body[_DIGEST:_DIGEST + _NONCE], _name_of(body[-_NAME:])
+            fingerprint, nonce_o, name = body[:_DIGEST], body[_DIGEST : _DIGEST + _NONCE], _name_of(body[-_NAME:])
             if fingerprint != config.fingerprint:
-                raise HandshakeError("wrong_scenario", _scenario_mismatch(config, fingerprint, name, "robot",
-                                                                          "operator"))
+                raise HandshakeError(
+                    "wrong_scenario", _scenario_mismatch(config, fingerprint, name, "robot", "operator")
+                )
             nonce_r = os.urandom(_NONCE)
             self._transcript = _transcript(nonce_o, nonce_r, fingerprint)
             proof = _mac(config.key, b"robot", self._transcript)
@@ -213,11 +222,13 @@ class ServerHandshake(_Handshake):
             if error.reason != "refused":
                 raise
             # Version and scenario passed our own checks: an operator refuses a CHALLENGE only for its proof.
-            raise HandshakeError("bad_key", f"the operator refused this robot's proof of the key "
-                                 f"({str(error).split(': ', 1)[-1]})") from None
+            raise HandshakeError(
+                "bad_key", f"the operator refused this robot's proof of the key ({str(error).split(': ', 1)[-1]})"
+            ) from None
         if not hmac.compare_digest(body, _mac(config.key, b"operator", self._transcript)):
-            raise HandshakeError("bad_key", "the operator's proof does not match this robot's key (both sides "
-                                 "need the same --key-file)")
+            raise HandshakeError(
+                "bad_key", "the operator's proof does not match this robot's key (both sides need the same --key-file)"
+            )
         session, outgoing, incoming = _direction_keys(config.key, self._transcript)
         self.sealer, self.opener, self.done = Sealer(incoming), Opener(outgoing), True
         return record(ACCEPT, _mac(session, b"accept"))
@@ -242,15 +253,18 @@ class ClientHandshake(_Handshake):
         config = self._config
         if self._transcript is None:
             body = parse_record(data, CHALLENGE)
-            fingerprint, nonce_r = body[:_DIGEST], body[_DIGEST:_DIGEST + _NONCE]
-            proof, name = body[_DIGEST + _NONCE:2 * _DIGEST + _NONCE], _name_of(body[-_NAME:])
+            fingerprint, nonce_r = body[:_DIGEST], body[_DIGEST : _DIGEST + _NONCE]
+            proof, name = body[_DIGEST + _NONCE : 2 * _DIGEST + _NONCE], _name_of(body[-_NAME:])
             if fingerprint != config.fingerprint:
-                raise HandshakeError("wrong_scenario", _scenario_mismatch(config, fingerprint, name, "operator",
-                                                                          "robot"))
+                raise HandshakeError(
+                    "wrong_scenario", _scenario_mismatch(config, fingerprint, name, "operator", "robot")
+                )
             transcript = _transcript(self._nonce, nonce_r, fingerprint)
             if not hmac.compare_digest(proof, _mac(config.key, b"robot", transcript)):
-                raise HandshakeError("bad_key", "the robot's proof does not match this operator's key (both sides "
-                                     "need the same --key-file)")
+                raise HandshakeError(
+                    "bad_key",
+                    "the robot's proof does not match this operator's key (both sides need the same --key-file)",
+                )
             self._transcript = transcript
             self.proof = record(PROOF, _mac(config.key, b"operator", transcript))
             return self.proof
@@ -345,7 +359,7 @@ class SealedReader:
         messages = []
         while len(buffer) >= HEADER.size:
             try:
-                total = frame_length(bytes(buffer[:HEADER.size])) + SEAL_BYTES
+                total = frame_length(bytes(buffer[: HEADER.size])) + SEAL_BYTES
             except ProtocolError as error:
                 self.rejects[error.reason] += 1
                 self.broken = f"{error.reason} in the session's byte stream ({error})"

@@ -68,8 +68,21 @@ from drake_baxter.network.session import (
 )
 from drake_baxter.validation import choice, positive_finite, whole_number
 
-__all__ = ["HANDSHAKE_TIMEOUT_S", "REFUSALS", "Endpoint", "LinkStats", "TcpClient", "TcpServer", "TransportError",
-           "UdpEndpoint", "check_exposure", "is_loopback", "open_endpoint", "resolve_ipv4", "wait_for_sessions"]
+__all__ = [
+    "HANDSHAKE_TIMEOUT_S",
+    "REFUSALS",
+    "Endpoint",
+    "LinkStats",
+    "TcpClient",
+    "TcpServer",
+    "TransportError",
+    "UdpEndpoint",
+    "check_exposure",
+    "is_loopback",
+    "open_endpoint",
+    "resolve_ipv4",
+    "wait_for_sessions",
+]
 
 # One poll reads at most this much, so a flooding peer cannot hold an event handler [bytes].
 _MAX_READ_PER_POLL = 1 << 20
@@ -84,23 +97,25 @@ _MAX_CANDIDATES = 8
 # Over UDP, the operator repeats its last handshake record this often until answered [s].
 _UDP_RETRY_S = 0.02
 _HTTP_STARTS = (b"GET ", b"POST", b"HEAD", b"PUT ", b"DELE", b"OPTI", b"PATC", b"CONN", b"TRAC", b"PRI ", b"HTTP")
-_HTTP_ANSWER = (b"HTTP/1.0 400 Bad Request\r\nContent-Type: text/plain\r\nConnection: close\r\n\r\n"
-                b"This port is a drake-baxter robot link (docs/protocol.md), not a web server.\r\n")
+_HTTP_ANSWER = (
+    b"HTTP/1.0 400 Bad Request\r\nContent-Type: text/plain\r\nConnection: close\r\n\r\n"
+    b"This port is a drake-baxter robot link (docs/protocol.md), not a web server.\r\n"
+)
 
 #: Why a peer was refused before or instead of a session (the keys of ``stats.refusals``).
 REFUSALS = (
-    "scan",            # connected and closed without a byte (a port scan)
-    "closed",          # closed in the middle of its handshake
-    "silent",          # sent nothing, or not a whole handshake, within handshake_timeout_s
-    "http",            # an HTTP request
-    "no_handshake",    # protocol frames without a handshake first (an old or a foreign client)
-    "garbage",         # bytes that are no handshake record
-    "bad_version",     # another link version
+    "scan",  # connected and closed without a byte (a port scan)
+    "closed",  # closed in the middle of its handshake
+    "silent",  # sent nothing, or not a whole handshake, within handshake_timeout_s
+    "http",  # an HTTP request
+    "no_handshake",  # protocol frames without a handshake first (an old or a foreign client)
+    "garbage",  # bytes that are no handshake record
+    "bad_version",  # another link version
     "wrong_scenario",  # another scenario (fingerprint)
-    "bad_key",         # a proof that does not match the key
-    "refused",         # the peer refused us (its reason in ``refused``)
-    "busy",            # a session already holds the endpoint, or too many handshakes at once
-    "stranger",        # (UDP) a datagram from someone who is not this session's peer
+    "bad_key",  # a proof that does not match the key
+    "refused",  # the peer refused us (its reason in ``refused``)
+    "busy",  # a session already holds the endpoint, or too many handshakes at once
+    "stranger",  # (UDP) a datagram from someone who is not this session's peer
 )
 
 
@@ -172,7 +187,8 @@ def check_exposure(host: str, port: int, security: SessionConfig, what: str = "l
     if not security.keyed and not is_loopback(host):
         raise TransportError(
             f"refusing to {what} {host}:{port} without a key: anyone who can reach that address could drive "
-            "the robot; give both programs --key-file PATH (or $DRAKE_BAXTER_KEY_FILE), see docs/protocol.md")
+            "the robot; give both programs --key-file PATH (or $DRAKE_BAXTER_KEY_FILE), see docs/protocol.md"
+        )
 
 
 def _describe(error: OSError) -> str:
@@ -186,7 +202,7 @@ def _peer_text(peer) -> str:
 def _first_bytes_reason(data: bytes) -> str | None:
     """The refusal reason the first bytes of a candidate already show, or None if they may be a HELLO."""
     head = bytes(data[:4])
-    if any(start[:len(head)] == head for start in (HANDSHAKE_MAGIC,)):
+    if any(start[: len(head)] == head for start in (HANDSHAKE_MAGIC,)):
         return None
     if len(head) < 4 and any(start.startswith(head) for start in (*_HTTP_STARTS, MAGIC)):
         return None  # too short to tell yet
@@ -247,8 +263,10 @@ class Endpoint(abc.ABC):
         self.stats.refusals[reason] += 1
         self.stats.refused_peers += 1
         if first:
-            notice = (f"refused {_peer_text(peer) if peer else 'a peer'} ({reason}): {detail} "
-                      f"(further '{reason}' refusals are counted, not printed)")
+            notice = (
+                f"refused {_peer_text(peer) if peer else 'a peer'} ({reason}): {detail} "
+                f"(further '{reason}' refusals are counted, not printed)"
+            )
             self.notices.append(notice)
             if self.on_notice is not None:
                 self.on_notice(notice)
@@ -307,8 +325,14 @@ def _send_record(sock: socket.socket, data: bytes) -> None:
 class _TcpStream:
     """One authenticated TCP socket: sealed frames in (a SealedReader), a queue of sealed frames out."""
 
-    def __init__(self, sock: socket.socket, handshake, max_backlog_bytes: int, send_buffer_bytes: int | None,
-                 leftover: bytes = b""):
+    def __init__(
+        self,
+        sock: socket.socket,
+        handshake,
+        max_backlog_bytes: int,
+        send_buffer_bytes: int | None,
+        leftover: bytes = b"",
+    ):
         sock.setblocking(False)
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)  # 100-byte frames at 1 kHz: no Nagle
         if send_buffer_bytes is not None:
@@ -342,7 +366,7 @@ class _TcpStream:
         while self._out:
             head = self._out[0]
             try:
-                sent = self.sock.send(memoryview(head)[self._head_sent:])
+                sent = self.sock.send(memoryview(head)[self._head_sent :])
             except (BlockingIOError, InterruptedError):
                 return
             self._head_sent += sent
@@ -380,10 +404,14 @@ class _TcpStream:
 class _TcpEndpoint(Endpoint):
     def __init__(self, max_backlog_bytes: int, send_buffer_bytes: int | None, security, handshake_timeout_s):
         super().__init__(security, handshake_timeout_s)
-        self._max_backlog = whole_number(max_backlog_bytes, "max_backlog_bytes",
-                                         minimum=MAX_FRAME_BYTES + SEAL_BYTES, error=TransportError)
-        self._send_buffer = None if send_buffer_bytes is None else whole_number(
-            send_buffer_bytes, "send_buffer_bytes", minimum=1, error=TransportError)
+        self._max_backlog = whole_number(
+            max_backlog_bytes, "max_backlog_bytes", minimum=MAX_FRAME_BYTES + SEAL_BYTES, error=TransportError
+        )
+        self._send_buffer = (
+            None
+            if send_buffer_bytes is None
+            else whole_number(send_buffer_bytes, "send_buffer_bytes", minimum=1, error=TransportError)
+        )
         self._stream: _TcpStream | None = None
 
     @property
@@ -463,9 +491,16 @@ class TcpServer(_TcpEndpoint):
     """Listens on host:port (port 0: any free port, see ``address``) and serves one authenticated
     peer at a time; ``security`` (a SessionConfig) holds the key and the scenario fingerprint."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0, *, security: SessionConfig | None = None,
-                 handshake_timeout_s: float = HANDSHAKE_TIMEOUT_S, max_backlog_bytes: int = 65536,
-                 send_buffer_bytes: int | None = None):
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        *,
+        security: SessionConfig | None = None,
+        handshake_timeout_s: float = HANDSHAKE_TIMEOUT_S,
+        max_backlog_bytes: int = 65536,
+        send_buffer_bytes: int | None = None,
+    ):
         super().__init__(max_backlog_bytes, send_buffer_bytes, security, handshake_timeout_s)
         host, port = _address(host, port, "listen")
         check_exposure(host, port, self.security, "listen on")
@@ -478,8 +513,10 @@ class TcpServer(_TcpEndpoint):
         except OSError as error:
             listener.close()
             if error.errno == errno.EADDRINUSE:
-                raise TransportError(f"cannot listen on {host}:{port}: address already in use "
-                                     "(another program, or another link, holds that port)") from None
+                raise TransportError(
+                    f"cannot listen on {host}:{port}: address already in use "
+                    "(another program, or another link, holds that port)"
+                ) from None
             raise TransportError(f"cannot listen on {host}:{port}: {_describe(error)}") from None
         listener.setblocking(False)
         self._listener = listener
@@ -511,11 +548,20 @@ class TcpServer(_TcpEndpoint):
                 break
             if self._stream is not None or len(self._candidates) >= _MAX_CANDIDATES:
                 # One operator per robot: another is turned away, with the reason.
-                _send_record(sock, refusal("this robot is serving another operator" if self._stream is not None
-                                           else "too many connections in their handshake"))
+                _send_record(
+                    sock,
+                    refusal(
+                        "this robot is serving another operator"
+                        if self._stream is not None
+                        else "too many connections in their handshake"
+                    ),
+                )
                 sock.close()
-                self._refuse(peer, "busy", "a session already holds this robot" if self._stream is not None
-                             else "too many handshakes at once")
+                self._refuse(
+                    peer,
+                    "busy",
+                    "a session already holds this robot" if self._stream is not None else "too many handshakes at once",
+                )
                 continue
             self._candidates.append(_Candidate(sock, peer, self.security, time.monotonic() + self._handshake_timeout))
         for candidate in list(self._candidates):
@@ -557,8 +603,12 @@ class TcpServer(_TcpEndpoint):
                 self._drop(candidate, "http", "an HTTP request (this port is a robot link)", _HTTP_ANSWER)
                 return
             if reason == "no_handshake":
-                self._drop(candidate, "no_handshake", "protocol frames without a handshake (an older operator, "
-                           "or a foreign client)", refusal("handshake first: this robot speaks link version 2"))
+                self._drop(
+                    candidate,
+                    "no_handshake",
+                    "protocol frames without a handshake (an older operator, or a foreign client)",
+                    refusal("handshake first: this robot speaks link version 2"),
+                )
                 return
             if reason == "garbage":
                 self._drop(candidate, "garbage", f"sent {bytes(candidate.buffer[:8])!r}..., not a handshake")
@@ -586,18 +636,27 @@ class TcpServer(_TcpEndpoint):
             else:
                 self._drop(candidate, "scan", "connected and closed without a word (a port scan?)")
         elif time.monotonic() > candidate.deadline:
-            self._drop(candidate, "silent", f"no handshake within {self._handshake_timeout:g} s "
-                       f"({candidate.received} bytes)", refusal("handshake timed out"))
+            self._drop(
+                candidate,
+                "silent",
+                f"no handshake within {self._handshake_timeout:g} s ({candidate.received} bytes)",
+                refusal("handshake timed out"),
+            )
 
     def _establish(self, candidate: _Candidate) -> None:
         self._candidates.remove(candidate)
-        self._stream = _TcpStream(candidate.sock, candidate.handshake, self._max_backlog, self._send_buffer,
-                                  bytes(candidate.buffer))
+        self._stream = _TcpStream(
+            candidate.sock, candidate.handshake, self._max_backlog, self._send_buffer, bytes(candidate.buffer)
+        )
         self._peer = candidate.peer
         self.stats.connections += 1
         for other in list(self._candidates):
-            self._drop(other, "busy", "another operator completed its handshake first",
-                       refusal("this robot is serving another operator"))
+            self._drop(
+                other,
+                "busy",
+                "another operator completed its handshake first",
+                refusal("this robot is serving another operator"),
+            )
 
     def close(self) -> None:
         for candidate in self._candidates:
@@ -615,9 +674,17 @@ class TcpClient(_TcpEndpoint):
     """Connects to host:port without blocking, does the handshake, and reconnects after a lost
     connection; a refusal by the robot (``refused``) ends its attempts."""
 
-    def __init__(self, host: str, port: int, *, security: SessionConfig | None = None,
-                 handshake_timeout_s: float = HANDSHAKE_TIMEOUT_S, reconnect_interval_s: float = 0.2,
-                 max_backlog_bytes: int = 65536, send_buffer_bytes: int | None = None):
+    def __init__(
+        self,
+        host: str,
+        port: int,
+        *,
+        security: SessionConfig | None = None,
+        handshake_timeout_s: float = HANDSHAKE_TIMEOUT_S,
+        reconnect_interval_s: float = 0.2,
+        max_backlog_bytes: int = 65536,
+        send_buffer_bytes: int | None = None,
+    ):
         super().__init__(max_backlog_bytes, send_buffer_bytes, security, handshake_timeout_s)
         self._host, self._port = _address(host, port, "connect")
         if self._port == 0:
@@ -652,8 +719,7 @@ class TcpClient(_TcpEndpoint):
 
     def _refused(self, code: int) -> None:
         cause = "refused (nothing listening?)" if code == errno.ECONNREFUSED else os.strerror(code)
-        self.last_error = (f"connection to {self._host}:{self._port} {cause}; "
-                           f"retrying every {self._interval:g} s")
+        self.last_error = f"connection to {self._host}:{self._port} {cause}; retrying every {self._interval:g} s"
         self._next_attempt = time.monotonic() + self._interval
 
     def _finish_connect(self) -> None:
@@ -703,9 +769,11 @@ class TcpClient(_TcpEndpoint):
                 sock.close()
                 self._shaking = None
                 text = str(error).split(": ", 1)[-1]
-                self.refused = (f"the robot at {self.peer_description} refused this operator: {text}"
-                                if error.reason == "refused" else f"refused the robot at {self.peer_description}: "
-                                f"{text}")
+                self.refused = (
+                    f"the robot at {self.peer_description} refused this operator: {text}"
+                    if error.reason == "refused"
+                    else f"refused the robot at {self.peer_description}: {text}"
+                )
                 self.last_error = self.refused
                 self._next_attempt = float("inf")
                 return
@@ -719,9 +787,11 @@ class TcpClient(_TcpEndpoint):
         elif closed or time.monotonic() > deadline:
             sock.close()
             self._shaking = None
-            self.last_error = (f"{self.peer_description} closed the connection in the handshake" if closed else
-                               f"{self.peer_description} did not answer the handshake within "
-                               f"{self._handshake_timeout:g} s")
+            self.last_error = (
+                f"{self.peer_description} closed the connection in the handshake"
+                if closed
+                else f"{self.peer_description} did not answer the handshake within {self._handshake_timeout:g} s"
+            )
             self._next_attempt = time.monotonic() + self._interval
 
     def _pump(self) -> None:
@@ -754,8 +824,9 @@ class TcpClient(_TcpEndpoint):
                 raise TransportError(self.refused)
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
-                raise TransportError(self.last_error or f"no connection to {self._host}:{self._port} "
-                                     f"within {timeout_s:g} s")
+                raise TransportError(
+                    self.last_error or f"no connection to {self._host}:{self._port} within {timeout_s:g} s"
+                )
             time.sleep(min(0.005, remaining))
 
     def close(self) -> None:
@@ -779,8 +850,15 @@ class UdpEndpoint(Endpoint):
     ``remote`` only. With ``remote=None`` it is the robot's: the first sender to complete a handshake
     is its peer for good; every other sender is refused (``stranger``, ``busy``)."""
 
-    def __init__(self, host: str = "127.0.0.1", port: int = 0, *, remote: tuple[str, int] | None = None,
-                 security: SessionConfig | None = None, handshake_timeout_s: float = HANDSHAKE_TIMEOUT_S):
+    def __init__(
+        self,
+        host: str = "127.0.0.1",
+        port: int = 0,
+        *,
+        remote: tuple[str, int] | None = None,
+        security: SessionConfig | None = None,
+        handshake_timeout_s: float = HANDSHAKE_TIMEOUT_S,
+    ):
         super().__init__(security, handshake_timeout_s)
         host, port = _address(host, port, "bind")
         if remote is not None and (not isinstance(remote, (tuple, list)) or len(remote) != 2):
@@ -938,8 +1016,9 @@ class UdpEndpoint(Endpoint):
 
     def _client_datagram(self, datagram: bytes, sender) -> None:
         if sender != self._remote:
-            self._refuse(sender, "stranger", f"a datagram from an address that is not the robot at "
-                         f"{_peer_text(self._remote)}")
+            self._refuse(
+                sender, "stranger", f"a datagram from an address that is not the robot at {_peer_text(self._remote)}"
+            )
             return
         if not datagram.startswith(HANDSHAKE_MAGIC) or self._peer is not None or self.refused is not None:
             return  # a frame before our session (a robot of an earlier run), or a repeated ACCEPT
@@ -951,9 +1030,11 @@ class UdpEndpoint(Endpoint):
             if getattr(error, "reply", None):
                 self._sendto(error.reply, sender)
             text = str(error).split(": ", 1)[-1]
-            self.refused = (f"the robot at {_peer_text(self._remote)} refused this operator: {text}"
-                            if error.reason == "refused" else f"refused the robot at {_peer_text(self._remote)}: "
-                            f"{text}")
+            self.refused = (
+                f"the robot at {_peer_text(self._remote)} refused this operator: {text}"
+                if error.reason == "refused"
+                else f"refused the robot at {_peer_text(self._remote)}: {text}"
+            )
             self.last_error = self.refused
             return
         if self._client.done:
@@ -976,8 +1057,9 @@ class UdpEndpoint(Endpoint):
             remaining = deadline - time.monotonic()
             if remaining <= 0.0:
                 cause = f": {self.last_error}" if self.last_error else ""
-                raise TransportError(f"no answer from a robot at {_peer_text(self._remote)} over UDP within "
-                                     f"{timeout_s:g} s{cause}")
+                raise TransportError(
+                    f"no answer from a robot at {_peer_text(self._remote)} over UDP within {timeout_s:g} s{cause}"
+                )
             time.sleep(min(0.002, remaining))
 
     def close(self) -> None:
@@ -997,8 +1079,11 @@ def wait_for_sessions(*endpoints: Endpoint, timeout_s: float = 5.0) -> None:
             if endpoint.refused is not None:
                 raise TransportError(endpoint.refused)
         if time.monotonic() > deadline:
-            raise TransportError("no session within {:g} s: {}".format(
-                timeout_s, "; ".join(str(endpoint.last_error) for endpoint in endpoints)))
+            raise TransportError(
+                "no session within {:g} s: {}".format(
+                    timeout_s, "; ".join(str(endpoint.last_error) for endpoint in endpoints)
+                )
+            )
         time.sleep(0.001)
 
 
@@ -1011,5 +1096,6 @@ def open_endpoint(transport: str, role: str, host: str, port: int, **options) ->
         return TcpServer(host, port, **options) if role == "server" else TcpClient(host, port, **options)
     if role == "server":
         return UdpEndpoint(host, port, **options)
-    return UdpEndpoint(options.pop("bind_host", "127.0.0.1"), options.pop("bind_port", 0),
-                       remote=(host, port), **options)
+    return UdpEndpoint(
+        options.pop("bind_host", "127.0.0.1"), options.pop("bind_port", 0), remote=(host, port), **options
+    )

@@ -112,18 +112,21 @@ class OrientedBox:
         if not isinstance(self.X_WB, RigidTransform):
             raise ConfigurationError(
                 f"OrientedBox {self.name!r}: X_WB must be a pydrake RigidTransform, got "
-                f"{type(self.X_WB).__name__} (use OrientedBox.from_xyz_rpy for position + rpy)")
+                f"{type(self.X_WB).__name__} (use OrientedBox.from_xyz_rpy for position + rpy)"
+            )
         if not np.all(np.isfinite(self.X_WB.GetAsMatrix4())):
             raise ConfigurationError(f"OrientedBox {self.name!r}: X_WB must be finite")
         if np.linalg.norm(self.X_WB.translation()) > MAX_EXTENT_M:
             raise ConfigurationError(
-                f"OrientedBox {self.name!r}: X_WB's origin must be within {MAX_EXTENT_M:g} m of W's")
+                f"OrientedBox {self.name!r}: X_WB's origin must be within {MAX_EXTENT_M:g} m of W's"
+            )
         half_extents = finite_vector(
-            self.half_extents, f"OrientedBox {self.name!r}: half_extents", error=ConfigurationError)
+            self.half_extents, f"OrientedBox {self.name!r}: half_extents", error=ConfigurationError
+        )
         if np.any(half_extents <= 0.0) or np.any(half_extents > MAX_EXTENT_M):
             raise ConfigurationError(
-                f"OrientedBox {self.name!r}: half_extents must all be > 0 and <= {MAX_EXTENT_M:g} m, "
-                f"got {half_extents}")
+                f"OrientedBox {self.name!r}: half_extents must all be > 0 and <= {MAX_EXTENT_M:g} m, got {half_extents}"
+            )
         half_extents.setflags(write=False)
         # Frozen dataclass: object.__setattr__ stores private copies and the cached rotation/translation.
         object.__setattr__(self, "X_WB", RigidTransform(self.X_WB))
@@ -233,8 +236,7 @@ def _sphere_box_contact(p_WE: np.ndarray, radius: float, box: OrientedBox) -> Sp
         p_BE = box._R_WB.T @ (p_WE - box._p_WBo_W)
         region, surface_distance, normal_B, closest_B = _contact_in_box_frame(p_BE, box.half_extents)
     if not (np.isfinite(surface_distance) and np.all(np.isfinite(normal_B))):
-        raise CommandError(
-            f"p_WEo_W = {p_WE} is too far from box {box.name!r} to measure (floating-point overflow)")
+        raise CommandError(f"p_WEo_W = {p_WE} is too far from box {box.name!r} to measure (floating-point overflow)")
     return SphereBoxResult(
         box_name=box.name,
         region=region,
@@ -262,7 +264,13 @@ class CollisionFeedback(NamedTuple):
 
 
 def validate_feedback_parameters(
-    radius, boxes, model, constant_force_N, stiffness_N_per_m, max_force_N, no_obstacle_distance,
+    radius,
+    boxes,
+    model,
+    constant_force_N,
+    stiffness_N_per_m,
+    max_force_N,
+    no_obstacle_distance,
 ) -> tuple[OrientedBox, ...]:
     """Checks the parameters of :func:`feedback_force` and returns the boxes as a tuple.
 
@@ -325,7 +333,8 @@ def feedback_force(
         CollisionFeedback(force_W [N], min_signed_distance [m], in_contact, nearest_box_name).
     """
     boxes = validate_feedback_parameters(
-        radius, boxes, model, constant_force_N, stiffness_N_per_m, max_force_N, no_obstacle_distance)
+        radius, boxes, model, constant_force_N, stiffness_N_per_m, max_force_N, no_obstacle_distance
+    )
     p_WE = finite_vector(p_WEo_W, "p_WEo_W", error=CommandError)
     force_W = np.zeros(3)
     min_signed_distance = float(no_obstacle_distance)
@@ -349,8 +358,19 @@ def feedback_force(
 
 
 @njit(cache=True)
-def _feedback_kernel(p_WE, R_WB, p_WBo_W, half_extents, radius, spring, constant_force_N, stiffness_N_per_m,
-                     max_force_N, no_obstacle_distance, force_W):
+def _feedback_kernel(
+    p_WE,
+    R_WB,
+    p_WBo_W,
+    half_extents,
+    radius,
+    spring,
+    constant_force_N,
+    stiffness_N_per_m,
+    max_force_N,
+    no_obstacle_distance,
+    force_W,
+):
     """feedback_force for boxes stacked in arrays; returns (min signed distance, in contact, nearest
     box index or -1, ok). ``ok`` is False when a distance or normal is not finite (overflow)."""
     force_W[:] = 0.0
@@ -359,8 +379,11 @@ def _feedback_kernel(p_WE, R_WB, p_WBo_W, half_extents, radius, spring, constant
     for b in range(half_extents.shape[0]):
         h = half_extents[b]
         for i in range(3):  # p_BE = R_WB^T (p_WE - p_WBo_W)
-            p_BE[i] = (R_WB[b, 0, i] * (p_WE[0] - p_WBo_W[b, 0]) + R_WB[b, 1, i] * (p_WE[1] - p_WBo_W[b, 1])
-                       + R_WB[b, 2, i] * (p_WE[2] - p_WBo_W[b, 2]))
+            p_BE[i] = (
+                R_WB[b, 0, i] * (p_WE[0] - p_WBo_W[b, 0])
+                + R_WB[b, 1, i] * (p_WE[1] - p_WBo_W[b, 1])
+                + R_WB[b, 2, i] * (p_WE[2] - p_WBo_W[b, 2])
+            )
         n_beyond, axis = 0, -1
         for i in range(3):
             if abs(p_BE[i]) > h[i]:
@@ -392,8 +415,9 @@ def _feedback_kernel(p_WE, R_WB, p_WBo_W, half_extents, radius, spring, constant
             in_contact = True
             magnitude = stiffness_N_per_m * max(0.0, -signed) if spring else constant_force_N
             for i in range(3):
-                force_W[i] += magnitude * (R_WB[b, i, 0] * normal_B[0] + R_WB[b, i, 1] * normal_B[1]
-                                           + R_WB[b, i, 2] * normal_B[2])
+                force_W[i] += magnitude * (
+                    R_WB[b, i, 0] * normal_B[0] + R_WB[b, i, 1] * normal_B[1] + R_WB[b, i, 2] * normal_B[2]
+                )
     norm = math.sqrt(force_W[0] ** 2 + force_W[1] ** 2 + force_W[2] ** 2)
     if not math.isfinite(norm):  # unreachable within the parameter ranges; never a silent zero force
         return 0.0, False, -1, False
@@ -410,16 +434,32 @@ class CompiledFeedback:
     finite or overflows raises CommandError, as there.
     """
 
-    def __init__(self, radius: float, boxes: Iterable[OrientedBox], *, model: str, constant_force_N: float = 0.88,
-                 stiffness_N_per_m: float = 200.0, max_force_N: float = 3.3, no_obstacle_distance: float = 10.0):
+    def __init__(
+        self,
+        radius: float,
+        boxes: Iterable[OrientedBox],
+        *,
+        model: str,
+        constant_force_N: float = 0.88,
+        stiffness_N_per_m: float = 200.0,
+        max_force_N: float = 3.3,
+        no_obstacle_distance: float = 10.0,
+    ):
         self._boxes = validate_feedback_parameters(
-            radius, boxes, model, constant_force_N, stiffness_N_per_m, max_force_N, no_obstacle_distance)
+            radius, boxes, model, constant_force_N, stiffness_N_per_m, max_force_N, no_obstacle_distance
+        )
         n = len(self._boxes)
         self._R_WB = np.array([box._R_WB for box in self._boxes]).reshape(n, 3, 3)
         self._p_WBo_W = np.array([box._p_WBo_W for box in self._boxes]).reshape(n, 3)
         self._half_extents = np.array([box.half_extents for box in self._boxes]).reshape(n, 3)
-        self._parameters = (float(radius), model == "spring", float(constant_force_N), float(stiffness_N_per_m),
-                            float(max_force_N), float(no_obstacle_distance))
+        self._parameters = (
+            float(radius),
+            model == "spring",
+            float(constant_force_N),
+            float(stiffness_N_per_m),
+            float(max_force_N),
+            float(no_obstacle_distance),
+        )
         self(np.zeros(3))  # compile or load the kernel now, not inside the first simulated step
 
     @property
@@ -429,8 +469,9 @@ class CompiledFeedback:
     def __call__(self, p_WEo_W) -> CollisionFeedback:
         p_WE = finite_vector(p_WEo_W, "p_WEo_W", error=CommandError)
         force_W = np.empty(3)
-        distance, contact, nearest, ok = _feedback_kernel(p_WE, self._R_WB, self._p_WBo_W, self._half_extents,
-                                                          *self._parameters, force_W)
+        distance, contact, nearest, ok = _feedback_kernel(
+            p_WE, self._R_WB, self._p_WBo_W, self._half_extents, *self._parameters, force_W
+        )
         if not ok:
             raise CommandError(f"p_WEo_W = {p_WE} is too far from the boxes to measure (floating-point overflow)")
         return CollisionFeedback(force_W, distance, contact, self._boxes[nearest].name if nearest >= 0 else None)

@@ -41,8 +41,9 @@ def colliding_pairs(pairs: Iterable[tuple[Party, Party]]) -> list[tuple[str, str
         for role, _ in pair:
             if role not in ROLES:
                 raise ConfigurationError(f"contact role must be one of {ROLES}, got {role!r}")
-    held = {name for a, b in pairs for (role, name), (other, _) in ((a, b), (b, a))
-            if role == "target" and other == "robot"}
+    held = {
+        name for a, b in pairs for (role, name), (other, _) in ((a, b), (b, a)) if role == "target" and other == "robot"
+    }
     found = set()
     for a, b in pairs:
         for (role, name), (other_role, other) in ((a, b), (b, a)):
@@ -61,7 +62,9 @@ def episode_onsets(t, colliding, min_gap_s: float = EPISODE_GAP_S) -> np.ndarray
     colliding = np.asarray(colliding, dtype=bool)
     positive_finite(min_gap_s, "min_gap_s")
     if t.ndim != 1 or colliding.shape != t.shape:
-        raise ConfigurationError(f"t and colliding must be 1-D of one length, got shapes {t.shape} and {colliding.shape}")
+        raise ConfigurationError(
+            f"t and colliding must be 1-D of one length, got shapes {t.shape} and {colliding.shape}"
+        )
     if not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
         raise ConfigurationError("t must be finite and strictly increasing")
     previous = np.concatenate([[False], colliding[:-1]])
@@ -72,14 +75,18 @@ def episode_onsets(t, colliding, min_gap_s: float = EPISODE_GAP_S) -> np.ndarray
     gaps = t[rising[1:]] - t[last_before[np.searchsorted(last_before, rising[1:]) - 1]]
     return t[rising[np.concatenate([[True], gaps >= min_gap_s])]]
 
+
 def episode_summary(t, colliding, min_gap_s: float = EPISODE_GAP_S) -> dict:
     """Run-metrics fields: ``collision_episodes`` (count), ``collision_onsets_s`` (their times) and
     ``collision_time_s`` (sampled time in collision: colliding samples x the median sample step)."""
     onsets = episode_onsets(t, colliding, min_gap_s)
     t = np.asarray(t, dtype=float)
     step = float(np.median(np.diff(t))) if t.size > 1 else 0.0
-    return {"collision_episodes": int(onsets.size), "collision_onsets_s": [float(x) for x in onsets],
-            "collision_time_s": float(np.count_nonzero(colliding) * step)}
+    return {
+        "collision_episodes": int(onsets.size),
+        "collision_onsets_s": [float(x) for x in onsets],
+        "collision_time_s": float(np.count_nonzero(colliding) * step),
+    }
 
 
 def collision_metrics(t, pairs, min_gap_s: float = EPISODE_GAP_S) -> dict:

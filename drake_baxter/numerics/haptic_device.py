@@ -108,8 +108,7 @@ class DeviceParams:
     def __post_init__(self):
         # Frozen: store the validated floats (a numpy scalar or an int becomes a float).
         object.__setattr__(self, "device_mass_kg", positive_finite(self.device_mass_kg, "device_mass_kg"))
-        for name in ("device_damping_Ns_per_m", "hand_mass_kg", "hand_damping_Ns_per_m",
-                     "hand_stiffness_N_per_m"):
+        for name in ("device_damping_Ns_per_m", "hand_mass_kg", "hand_damping_Ns_per_m", "hand_stiffness_N_per_m"):
             object.__setattr__(self, name, nonnegative_finite(getattr(self, name), name))
 
     @property
@@ -128,8 +127,9 @@ def held_stylus(**overrides) -> DeviceParams:
     return DeviceParams(**overrides)
 
 
-def force_source_operator(device_mass_kg: float = OMNI_TIP_MASS_KG,
-                          device_damping_Ns_per_m: float = OMNI_DAMPING_NS_PER_M) -> DeviceParams:
+def force_source_operator(
+    device_mass_kg: float = OMNI_TIP_MASS_KG, device_damping_Ns_per_m: float = OMNI_DAMPING_NS_PER_M
+) -> DeviceParams:
     """The bare Omni pushed by a pure force (no hand mass, damping or stiffness): Colgate's worst case."""
     return DeviceParams(device_mass_kg, device_damping_Ns_per_m, 0.0, 0.0, 0.0)
 
@@ -171,12 +171,8 @@ def continuous_model(params: DeviceParams) -> tuple[np.ndarray, np.ndarray]:
     """``(A, B)`` of ``z' = A z + B u``, ``z = [x, x', x_h]`` [m, m/s, m], ``u = [F, x_h', f_push]`` [N, m/s, N]."""
     m = params.mass_kg
     k_h, b_h, b_d = params.hand_stiffness_N_per_m, params.hand_damping_Ns_per_m, params.device_damping_Ns_per_m
-    A = np.array([[0.0, 1.0, 0.0],
-                  [-k_h / m, -(b_h + b_d) / m, k_h / m],
-                  [0.0, 0.0, 0.0]])
-    B = np.array([[0.0, 0.0, 0.0],
-                  [1.0 / m, b_h / m, 1.0 / m],
-                  [0.0, 1.0, 0.0]])
+    A = np.array([[0.0, 1.0, 0.0], [-k_h / m, -(b_h + b_d) / m, k_h / m], [0.0, 0.0, 0.0]])
+    B = np.array([[0.0, 0.0, 0.0], [1.0 / m, b_h / m, 1.0 / m], [0.0, 1.0, 0.0]])
     return A, B
 
 
@@ -216,8 +212,13 @@ def discrete_device(params: DeviceParams, dt: float = 1.0 / DEVICE_RATE_HZ) -> D
     e_v[_V] = 1.0
     Q_hand = 0.5 * (np.outer(h, e_v) + np.outer(e_v, h))
     Q_loss = params.device_damping_Ns_per_m * np.outer(e_v, e_v)
-    return DiscreteDevice(Phi[:3, :3].copy(), Phi[:3, 3:].copy(), _integral_of_quadratic(M, Q_hand, dt),
-                          _integral_of_quadratic(M, Q_loss, dt), dt)
+    return DiscreteDevice(
+        Phi[:3, :3].copy(),
+        Phi[:3, 3:].copy(),
+        _integral_of_quadratic(M, Q_hand, dt),
+        _integral_of_quadratic(M, Q_loss, dt),
+        dt,
+    )
 
 
 def _integral_of_quadratic(M: np.ndarray, Q: np.ndarray, dt: float) -> np.ndarray:

@@ -38,7 +38,6 @@ update for a live stylus, or blocks of thousands of samples for a stylus whose r
 in advance (``sample_many``), so that no Python runs per device tick.
 """
 
-
 from __future__ import annotations
 
 import math
@@ -153,12 +152,12 @@ class HapticParams:
         if self.R_out_D is not None:
             R = np.asarray(self.R_out_D)
             if R.shape != (3, 3) or np.iscomplexobj(R) or not np.all(np.isfinite(R)):
-                raise ConfigurationError(f"HapticParams.R_out_D must be a finite real 3x3 rotation or None, "
-                                         f"got shape {R.shape}")
+                raise ConfigurationError(
+                    f"HapticParams.R_out_D must be a finite real 3x3 rotation or None, got shape {R.shape}"
+                )
         # Per-part columns [linear, angular] for the row-wise twist maths (not fields).
         object.__setattr__(self, "_gains", np.array([[self.linear_gain], [self.angular_gain]]))
-        object.__setattr__(self, "_limits",
-                           np.array([[self.max_linear_speed], [self.max_angular_speed]]))
+        object.__setattr__(self, "_limits", np.array([[self.max_linear_speed], [self.max_angular_speed]]))
         object.__setattr__(self, "_deadbands", np.array([[self.deadband_m], [self.deadband_rad]]))
 
 
@@ -295,29 +294,46 @@ def clutch_displacement(p_DZ_D, R_DZ, p_DS_D, R_DS) -> tuple[np.ndarray, np.ndar
         ``R_DS R_DZ^T`` [rad], both expressed in D.
     """
     dp_D = np.asarray(p_DS_D, dtype=float) - np.asarray(p_DZ_D, dtype=float)
-    R_ZS = _mul_transpose(np.asarray(R_DS, dtype=float).reshape(1, 3, 3),
-                          np.asarray(R_DZ, dtype=float).reshape(1, 3, 3))
+    R_ZS = _mul_transpose(
+        np.asarray(R_DS, dtype=float).reshape(1, 3, 3), np.asarray(R_DZ, dtype=float).reshape(1, 3, 3)
+    )
     return dp_D, _rotation_vectors(R_ZS)[0]
 
 
-def displacement_to_twist(dp_D, theta_D, *, linear_gain: float, angular_gain: float,
-                          max_linear_speed: float, max_angular_speed: float,
-                          deadband_m: float = 0.0, deadband_rad: float = 0.0,
-                          R_out_D=None) -> np.ndarray:
+def displacement_to_twist(
+    dp_D,
+    theta_D,
+    *,
+    linear_gain: float,
+    angular_gain: float,
+    max_linear_speed: float,
+    max_angular_speed: float,
+    deadband_m: float = 0.0,
+    deadband_rad: float = 0.0,
+    R_out_D=None,
+) -> np.ndarray:
     """Velocity command ``[v, w]`` (6,) [m/s, rad/s] from a stylus displacement.
 
     Each part gets its deadband, its gain [1/s] and its norm saturation; then both are
     re-expressed by ``R_out_D`` (e.g. R_BD for the base frame; None keeps D's components).
     """
-    params = HapticParams(linear_gain, angular_gain, max_linear_speed, max_angular_speed,
-                          deadband_m, deadband_rad,
-                          None if R_out_D is None else np.asarray(R_out_D, dtype=float))
-    return _twists(np.asarray(dp_D, dtype=float).reshape(1, 3),
-                   np.asarray(theta_D, dtype=float).reshape(1, 3), params)[0]
+    params = HapticParams(
+        linear_gain,
+        angular_gain,
+        max_linear_speed,
+        max_angular_speed,
+        deadband_m,
+        deadband_rad,
+        None if R_out_D is None else np.asarray(R_out_D, dtype=float),
+    )
+    return _twists(np.asarray(dp_D, dtype=float).reshape(1, 3), np.asarray(theta_D, dtype=float).reshape(1, 3), params)[
+        0
+    ]
 
 
-def process_samples(state0: HapticState, t, p_DS_D, R_DS, button1, button2,
-                    params: HapticParams) -> tuple[np.ndarray, HapticState]:
+def process_samples(
+    state0: HapticState, t, p_DS_D, R_DS, button1, button2, params: HapticParams
+) -> tuple[np.ndarray, HapticState]:
     """The command stream over n consecutive device ticks.
 
     Per tick k, in order: a sample with any non-finite entry, or whose R_DS is not a
@@ -355,8 +371,12 @@ def process_samples(state0: HapticState, t, p_DS_D, R_DS, button1, button2,
     b1 = np.asarray(button1, dtype=bool)
     b2 = np.asarray(button2, dtype=bool)
     if p.shape != (n, 3) or R.shape != (n, 3, 3) or b1.shape != (n,) or b2.shape != (n,):
-        for name, value, shape in (("p_DS_D", p, (n, 3)), ("R_DS", R, (n, 3, 3)),
-                                   ("button1", b1, (n,)), ("button2", b2, (n,))):
+        for name, value, shape in (
+            ("p_DS_D", p, (n, 3)),
+            ("R_DS", R, (n, 3, 3)),
+            ("button1", b1, (n,)),
+            ("button2", b2, (n,)),
+        ):
             if value.shape != shape:
                 raise ConfigurationError(f"{name} must have shape {shape}, got {value.shape}")
     if n == 0:
@@ -405,20 +425,36 @@ def process_samples(state0: HapticState, t, p_DS_D, R_DS, button1, button2,
 
     # Copies: a view would keep the whole table alive in the stored block start states.
     zero = table[zero_row[-1]].copy()
-    state1 = HapticState(zero[:3], zero[3:12].reshape(3, 3), bool(held[-1, 0]),
-                         bool(held[-1, 1]), bool(gripper[-1]), float(held[-1, 2]),
-                         int(rejected[-1]))
+    state1 = HapticState(
+        zero[:3],
+        zero[3:12].reshape(3, 3),
+        bool(held[-1, 0]),
+        bool(held[-1, 1]),
+        bool(gripper[-1]),
+        float(held[-1, 2]),
+        int(rejected[-1]),
+    )
     return commands, state1
 
 
-def process_sample(state0: HapticState, t: float, p_DS_D: np.ndarray, R_DS: np.ndarray, button1: bool,
-                   button2: bool, params: HapticParams) -> tuple[np.ndarray, HapticState]:
+def process_sample(
+    state0: HapticState,
+    t: float,
+    p_DS_D: np.ndarray,
+    R_DS: np.ndarray,
+    button1: bool,
+    button2: bool,
+    params: HapticParams,
+) -> tuple[np.ndarray, HapticState]:
     """:func:`process_samples` for one tick, bit for bit, at a fraction of its cost (a live device's
     per-tick path): the bookkeeping in scalars, the twist through the same row-wise helpers."""
     p = np.asarray(p_DS_D, dtype=float).reshape(3)
     R = np.asarray(R_DS, dtype=float).reshape(3, 3)
-    valid = (bool(np.isfinite(p).all() and np.isfinite(R).all()) and float(np.abs(p).max()) <= MAX_STYLUS_READING_M
-             and bool(_is_rotation(R[None], params.rotation_tolerance)[0]))
+    valid = (
+        bool(np.isfinite(p).all() and np.isfinite(R).all())
+        and float(np.abs(p).max()) <= MAX_STYLUS_READING_M
+        and bool(_is_rotation(R[None], params.rotation_tolerance)[0])
+    )
     command = np.zeros(NUM_COMMAND_COLUMNS)
     if not valid:
         command[6:10] = state0.button1, state0.gripper, state0.stamp, state0.rejected + 1
@@ -436,8 +472,9 @@ def process_sample(state0: HapticState, t: float, p_DS_D: np.ndarray, R_DS: np.n
     return command, HapticState(p_DZ, R_DZ, button1, button2, bool(gripper), float(t), state0.rejected)
 
 
-def render_force(force_B, R_BD, mean_sq: float, *, alpha: float, max_force: float,
-                 continuous_force: float, ticks: int = 1) -> tuple[np.ndarray, float]:
+def render_force(
+    force_B, R_BD, mean_sq: float, *, alpha: float, max_force: float, continuous_force: float, ticks: int = 1
+) -> tuple[np.ndarray, float]:
     """Force rendering over ``ticks`` device ticks with the request held.
 
     Args:

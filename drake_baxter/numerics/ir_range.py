@@ -26,8 +26,15 @@ import numpy as np
 
 from drake_baxter.numerics.ray_cast import ray_boxes, ray_hit
 
-__all__ = ["IR_MAX_RANGE_M", "IR_MIN_RANGE_M", "IR_RATE_HZ", "X_HAND_RANGE", "first_hit", "range_reading",
-           "ray_in_world"]
+__all__ = [
+    "IR_MAX_RANGE_M",
+    "IR_MIN_RANGE_M",
+    "IR_RATE_HZ",
+    "X_HAND_RANGE",
+    "first_hit",
+    "range_reading",
+    "ray_in_world",
+]
 
 #: The description's Gazebo ray sensor on {side}_hand_range: min, max [m] and rate [Hz].
 IR_MIN_RANGE_M = 0.004
@@ -37,11 +44,21 @@ IR_RATE_HZ = 100.0
 
 def _rpy_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
     """URDF's fixed-axis roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    cr, sr, cp, sp, cy, sy = (math.cos(roll), math.sin(roll), math.cos(pitch), math.sin(pitch),
-                              math.cos(yaw), math.sin(yaw))
-    return np.array([[cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-                     [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-                     [-sp, cp * sr, cp * cr]])
+    cr, sr, cp, sp, cy, sy = (
+        math.cos(roll),
+        math.sin(roll),
+        math.cos(pitch),
+        math.sin(pitch),
+        math.cos(yaw),
+        math.sin(yaw),
+    )
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
 
 
 #: X_HS: the range frame in the hand frame (4x4), from the official description's joint origin.

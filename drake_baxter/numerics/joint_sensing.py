@@ -18,8 +18,14 @@ import math
 
 import numpy as np
 
-__all__ = ["JOINT_SENSING_MODELS", "NEAR_LIMIT_BAND_RAD", "SPEC_ACCURACY_RAD", "SPEC_NEAR_LIMIT_ACCURACY_RAD",
-           "accuracy_bounds", "measurement_errors"]
+__all__ = [
+    "JOINT_SENSING_MODELS",
+    "NEAR_LIMIT_BAND_RAD",
+    "SPEC_ACCURACY_RAD",
+    "SPEC_NEAR_LIMIT_ACCURACY_RAD",
+    "accuracy_bounds",
+    "measurement_errors",
+]
 
 #: Thesis 5.2.3: typical and near-limit joint accuracy [rad].
 SPEC_ACCURACY_RAD = math.radians(0.10)
@@ -31,7 +37,7 @@ NEAR_LIMIT_BAND_RAD = 0.1
 JOINT_SENSING_MODELS = {
     "exact": "the plant's joint angles as they are (default: every existing log unchanged)",
     "rethink_spec": "plus a uniform error within +-0.10 deg, +-0.25 deg near a limit (thesis 5.2.3; the "
-                    "distribution and the band ours)",
+    "distribution and the band ours)",
 }
 
 

@@ -32,8 +32,17 @@ from scipy.interpolate import CubicHermiteSpline, CubicSpline
 
 from drake_baxter.errors import DrakeBaxterError
 
-__all__ = ["GOAL_TIME_S", "GOAL_TOLERANCE_RAD", "PATH_TOLERANCE_RAD", "STOPPED_VELOCITY", "JointTrajectoryGoal",
-           "TrajectoryGoalError", "Tolerances", "check_goal", "tolerances"]
+__all__ = [
+    "GOAL_TIME_S",
+    "GOAL_TOLERANCE_RAD",
+    "PATH_TOLERANCE_RAD",
+    "STOPPED_VELOCITY",
+    "JointTrajectoryGoal",
+    "TrajectoryGoalError",
+    "Tolerances",
+    "check_goal",
+    "tolerances",
+]
 
 #: The SDK server's defaults (cfg/PositionJointTrajectoryActionServer.cfg): the largest error on the way
 #: [rad], at the end [rad] (-1: unchecked), the time allowed past the end [s], the fastest joint at the
@@ -98,15 +107,21 @@ def check_goal(names, points, arm_names, lower, upper, current) -> JointTrajecto
     rows, rates, times = [], [], []
     for number, (positions, velocities, time_s) in enumerate(points):
         if len(positions) != len(names) or (with_velocities and len(velocities) != len(names)):
-            raise TrajectoryGoalError(INVALID_GOAL, f"point {number} has {len(positions)} positions and "
-                                      f"{len(velocities)} velocities for {len(names)} joints")
+            raise TrajectoryGoalError(
+                INVALID_GOAL,
+                f"point {number} has {len(positions)} positions and "
+                f"{len(velocities)} velocities for {len(names)} joints",
+            )
         values = [*positions, *(velocities if with_velocities else ()), time_s]
         if not all(math.isfinite(value) for value in values):
             raise TrajectoryGoalError(INVALID_GOAL, f"point {number} is not finite: {values}")
         for name, index, value in zip(names, indices, positions):
             if not lower[index] <= value <= upper[index]:
-                raise TrajectoryGoalError(INVALID_GOAL, f"point {number}: {name} = {value:.4f} rad is past the "
-                                          f"joint limits [{lower[index]:.4f}, {upper[index]:.4f}]")
+                raise TrajectoryGoalError(
+                    INVALID_GOAL,
+                    f"point {number}: {name} = {value:.4f} rad is past the "
+                    f"joint limits [{lower[index]:.4f}, {upper[index]:.4f}]",
+                )
         rows.append(list(positions))
         rates.append(list(velocities) if with_velocities else [])
         times.append(float(time_s))
@@ -157,8 +172,11 @@ def tolerances(names, path_tolerance, goal_tolerance, goal_time_s: float) -> Tol
         return values
 
     if not 0.0 <= goal_time_s <= MAX_GOAL_TIME_S:  # NaN fails too
-        raise TrajectoryGoalError(INVALID_GOAL, f"goal_time_tolerance must be in [0, {MAX_GOAL_TIME_S:g}] s, "
-                                  f"got {goal_time_s!r}")
-    return Tolerances(path=per_joint(path_tolerance, PATH_TOLERANCE_RAD, "path_tolerance"),
-                      goal=per_joint(goal_tolerance, GOAL_TOLERANCE_RAD, "goal_tolerance"),
-                      goal_time_s=goal_time_s if goal_time_s > 0.0 else GOAL_TIME_S)
+        raise TrajectoryGoalError(
+            INVALID_GOAL, f"goal_time_tolerance must be in [0, {MAX_GOAL_TIME_S:g}] s, got {goal_time_s!r}"
+        )
+    return Tolerances(
+        path=per_joint(path_tolerance, PATH_TOLERANCE_RAD, "path_tolerance"),
+        goal=per_joint(goal_tolerance, GOAL_TOLERANCE_RAD, "goal_tolerance"),
+        goal_time_s=goal_time_s if goal_time_s > 0.0 else GOAL_TIME_S,
+    )

@@ -65,8 +65,9 @@ def _real_array(value, name: str, shape: tuple, copy: bool = True) -> np.ndarray
             array = np.array(value, dtype=float)
         except (TypeError, ValueError):
             raise CommandError(f"{name} must be an array of numbers of shape {shape}, got {value!r}") from None
-    if array.shape != shape and (array.ndim != len(shape) or array.size == 0
-                                 or any(n is not None and n != m for n, m in zip(shape, array.shape))):
+    if array.shape != shape and (
+        array.ndim != len(shape) or array.size == 0 or any(n is not None and n != m for n, m in zip(shape, array.shape))
+    ):
         raise CommandError(f"{name} must have shape {shape}, got shape {array.shape}")
     if not np.isfinite(array).all():
         raise CommandError(f"{name} must be finite, got {array.tolist()}")
@@ -83,15 +84,19 @@ def _unit_quaternion(q, name: str) -> np.ndarray:
 
 def dh_transform(a: float, alpha: float, d: float, theta: float) -> np.ndarray:
     """Craig's link transform ^{i-1}T_i (eq. 3.1) from a_{i-1}, alpha_{i-1}, d_i, theta_i."""
-    a, alpha, d, theta = (finite_real(value, name, CommandError)
-                          for value, name in ((a, "a"), (alpha, "alpha"), (d, "d"), (theta, "theta")))
+    a, alpha, d, theta = (
+        finite_real(value, name, CommandError)
+        for value, name in ((a, "a"), (alpha, "alpha"), (d, "d"), (theta, "theta"))
+    )
     ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
-    return np.array([
-        [ct, -st, 0.0, a],
-        [st * ca, ct * ca, -sa, -sa * d],
-        [st * sa, ct * sa, ca, ca * d],
-        [0.0, 0.0, 0.0, 1.0],
-    ])
+    return np.array(
+        [
+            [ct, -st, 0.0, a],
+            [st * ca, ct * ca, -sa, -sa * d],
+            [st * sa, ct * sa, ca, ca * d],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
 
 
 def orientation_error(R: np.ndarray, R_desired: np.ndarray) -> np.ndarray:
@@ -130,11 +135,13 @@ def quaternion_from_rotation(R: np.ndarray) -> np.ndarray:
 def rotation_from_quaternion(q: np.ndarray) -> np.ndarray:
     """The rotation matrix of a quaternion [w, x, y, z] (normalised first; zero is refused)."""
     w, x, y, z = _unit_quaternion(q, "q").tolist()
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
 def pose_to_vector(X: np.ndarray) -> np.ndarray:
@@ -183,8 +190,14 @@ def dh_chain(q, theta_offset, a, d, turns, p_base, X, J, axes, origins):
         px, py, pz = px + a[i] * xx + d[i] * zx, py + a[i] * xy + d[i] * zy, pz + a[i] * xz + d[i] * zz
         theta = q[i] + theta_offset[i]
         c, s = math.cos(theta), math.sin(theta)
-        xx, xy, xz, yx, yy, yz = (c * xx + s * yx, c * xy + s * yy, c * xz + s * yz,
-                                  c * yx - s * xx, c * yy - s * xy, c * yz - s * xz)
+        xx, xy, xz, yx, yy, yz = (
+            c * xx + s * yx,
+            c * xy + s * yy,
+            c * xz + s * yz,
+            c * yx - s * xx,
+            c * yy - s * xy,
+            c * yz - s * xz,
+        )
         axes[i, 0], axes[i, 1], axes[i, 2] = zx, zy, zz
         origins[i, 0], origins[i, 1], origins[i, 2] = px, py, pz
     for i in range(7):  # revolute joint i: z_i x (p_tool - p_i)
@@ -227,9 +240,11 @@ class BaxterArm:
         yaw = spec.MOUNT_YAW[self.side]
         sign = -1.0 if self.side == "right" else 1.0
         self.X_Base0 = np.eye(4)
-        self.X_Base0[:3, 3] = [x + spec.S0_IN_MOUNT[0] * np.cos(yaw),
-                               sign * y + spec.S0_IN_MOUNT[0] * np.sin(yaw),
-                               z + spec.S0_IN_MOUNT[2]]
+        self.X_Base0[:3, 3] = [
+            x + spec.S0_IN_MOUNT[0] * np.cos(yaw),
+            sign * y + spec.S0_IN_MOUNT[0] * np.sin(yaw),
+            z + spec.S0_IN_MOUNT[2],
+        ]
         self.theta_offset = np.array([yaw, _HALF_PI, 0.0, 0.0, 0.0, 0.0, 0.0])
         self.d = _D_WITHOUT_L6.copy()
         self.d[6] = TOOL_L6[self.tool]

@@ -21,8 +21,19 @@ from dataclasses import dataclass
 
 from drake_baxter.errors import ConfigurationError
 
-__all__ = ["WEIGHTINGS", "POST_FILTERS", "PlannerMethod", "REGISTRY", "THESIS_METHODS", "COMPILED_METHODS",
-           "TELEOP_METHODS", "MOVE_METHODS", "RECOMMENDED_MOVE_METHOD", "planner_method", "describe"]
+__all__ = [
+    "WEIGHTINGS",
+    "POST_FILTERS",
+    "PlannerMethod",
+    "REGISTRY",
+    "THESIS_METHODS",
+    "COMPILED_METHODS",
+    "TELEOP_METHODS",
+    "MOVE_METHODS",
+    "RECOMMENDED_MOVE_METHOD",
+    "planner_method",
+    "describe",
+]
 
 #: Weighting rules, in the order of their kernel codes (0, 1, ...).
 WEIGHTINGS = {
@@ -38,9 +49,9 @@ WEIGHTINGS = {
 POST_FILTERS = {
     "none": "none",
     "safety_clamp": "safety conditions on the rates: a joint past a limit stops (3.40), each rate is clamped "
-                    "to its speed limit (3.41)",
+    "to its speed limit (3.41)",
     "safety_resolve": "safety conditions by re-solving: all rates scaled alike to the speed limits, and a joint "
-                      "whose step would then end past a limit frozen and the weighted solve repeated",
+    "whose step would then end past a limit frozen and the weighted solve repeated",
 }
 
 
@@ -74,9 +85,11 @@ class PlannerMethod:
         if (self.weighting is None) != (self.post_filter is None):
             raise ConfigurationError(f"method {self.name}: weighting and post_filter are both set or both None")
         if self.weighting is not None and (self.weighting not in WEIGHTINGS or self.post_filter not in POST_FILTERS):
-            raise ConfigurationError(f"method {self.name}: weighting must be one of {tuple(WEIGHTINGS)} and "
-                                     f"post_filter one of {tuple(POST_FILTERS)}, got {self.weighting!r}, "
-                                     f"{self.post_filter!r}")
+            raise ConfigurationError(
+                f"method {self.name}: weighting must be one of {tuple(WEIGHTINGS)} and "
+                f"post_filter one of {tuple(POST_FILTERS)}, got {self.weighting!r}, "
+                f"{self.post_filter!r}"
+            )
         if not (self.teleop or self.move):
             raise ConfigurationError(f"method {self.name}: must be a teleop method, a move method or both")
 
@@ -107,31 +120,107 @@ class PlannerMethod:
 
 #: Every method, in the order of the thesis's tests (4.4.1, 4.4.2), then ours, then Drake's.
 REGISTRY = (
-    PlannerMethod("pinv", "thesis", "4.4.1 test 1", "SR inverse without weights (the damping stays on)",
-                  "none", "none", teleop=True, move=True),
-    PlannerMethod("wln", "thesis", "4.4.1 test 2", "weighted least norm, Chan-Dubey weights at q",
-                  "chan_dubey", "none", teleop=True, move=True),
-    PlannerMethod("wln_original", "thesis", "4.4.1 test 3", "weighted least norm with Alqasemi's four conditions",
-                  "original", "none", teleop=True, move=True),
-    PlannerMethod("forecast", "thesis", "4.4.1 test 4",
-                  "forecast, then the unweighted SR inverse (identical to pinv, as the thesis observes)",
-                  "none", "none", teleop=True, move=True),
-    PlannerMethod("forecast_wln", "thesis", "4.4.1 test 5", "Chan-Dubey weights at the forecast",
-                  "chan_dubey_forecast", "none", teleop=True, move=True),
-    PlannerMethod("forecast_original", "thesis", "4.4.2, eq. 4.8", "the four original conditions on the forecast",
-                  "original_forecast", "none", teleop=True, move=True),
-    PlannerMethod("forecast_new", "thesis", "4.4.2, eq. 4.9", "the five new conditions on the forecast",
-                  "new", "none", teleop=True, move=True),
-    PlannerMethod("forecast_new_safety", "thesis", "4.4.2, eq. 4.10",
-                  "the new conditions, then the safety conditions 3.40, 3.41 (the thesis's best)",
-                  "new", "safety_clamp", teleop=True, move=True),
-    PlannerMethod("forecast_new_safety_resolve", "ours", "docs/thesis_ch4.md, finding 4",
-                  "the new conditions, then the safety conditions applied by re-solving with the offending "
-                  "joint frozen: no step leaves the limits",
-                  "new", "safety_resolve", teleop=True, move=True),
-    PlannerMethod("drake_qp", "drake", "DoDifferentialInverseKinematics",
-                  "Drake's differential-IK QP with the position and speed limits (no compiled form)",
-                  None, None, teleop=True, move=True),
+    PlannerMethod(
+        "pinv",
+        "thesis",
+        "4.4.1 test 1",
+        "SR inverse without weights (the damping stays on)",
+        "none",
+        "none",
+        teleop=True,
+        move=True,
+    ),
+    PlannerMethod(
+        "wln",
+        "thesis",
+        "4.4.1 test 2",
+        "weighted least norm, Chan-Dubey weights at q",
+        "chan_dubey",
+        "none",
+        teleop=True,
+        move=True,
+    ),
+    PlannerMethod(
+        "wln_original",
+        "thesis",
+        "4.4.1 test 3",
+        "weighted least norm with Alqasemi's four conditions",
+        "original",
+        "none",
+        teleop=True,
+        move=True,
+    ),
+    PlannerMethod(
+        "forecast",
+        "thesis",
+        "4.4.1 test 4",
+        "forecast, then the unweighted SR inverse (identical to pinv, as the thesis observes)",
+        "none",
+        "none",
+        teleop=True,
+        move=True,
+    ),
+    PlannerMethod(
+        "forecast_wln",
+        "thesis",
+        "4.4.1 test 5",
+        "Chan-Dubey weights at the forecast",
+        "chan_dubey_forecast",
+        "none",
+        teleop=True,
+        move=True,
+    ),
+    PlannerMethod(
+        "forecast_original",
+        "thesis",
+        "4.4.2, eq. 4.8",
+        "the four original conditions on the forecast",
+        "original_forecast",
+        "none",
+        teleop=True,
+        move=True,
+    ),
+    PlannerMethod(
+        "forecast_new",
+        "thesis",
+        "4.4.2, eq. 4.9",
+        "the five new conditions on the forecast",
+        "new",
+        "none",
+        teleop=True,
+        move=True,
+    ),
+    PlannerMethod(
+        "forecast_new_safety",
+        "thesis",
+        "4.4.2, eq. 4.10",
+        "the new conditions, then the safety conditions 3.40, 3.41 (the thesis's best)",
+        "new",
+        "safety_clamp",
+        teleop=True,
+        move=True,
+    ),
+    PlannerMethod(
+        "forecast_new_safety_resolve",
+        "ours",
+        "docs/thesis_ch4.md, finding 4",
+        "the new conditions, then the safety conditions applied by re-solving with the offending "
+        "joint frozen: no step leaves the limits",
+        "new",
+        "safety_resolve",
+        teleop=True,
+        move=True,
+    ),
+    PlannerMethod(
+        "drake_qp",
+        "drake",
+        "DoDifferentialInverseKinematics",
+        "Drake's differential-IK QP with the position and speed limits (no compiled form)",
+        None,
+        None,
+        teleop=True,
+        move=True,
+    ),
 )
 
 _BY_NAME = {method.name: method for method in REGISTRY}

@@ -22,8 +22,16 @@ import numpy as np
 __all__ = ["impact_ratio", "observer_step"]
 
 
-def observer_step(p_hat: np.ndarray, r: np.ndarray, beta_prev: np.ndarray, p: np.ndarray, tau: np.ndarray,
-                  beta: np.ndarray, gain: float, h: float) -> tuple[np.ndarray, np.ndarray]:
+def observer_step(
+    p_hat: np.ndarray,
+    r: np.ndarray,
+    beta_prev: np.ndarray,
+    p: np.ndarray,
+    tau: np.ndarray,
+    beta: np.ndarray,
+    gain: float,
+    h: float,
+) -> tuple[np.ndarray, np.ndarray]:
     """One sample of the observer: returns (p_hat, r) after it.
 
     Args:

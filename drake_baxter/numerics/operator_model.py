@@ -23,8 +23,17 @@ from drake_baxter.numerics.haptics import rotation_vector
 from drake_baxter.numerics.planner import rotation_exp
 from drake_baxter.validation import nonnegative_finite, positive_finite
 
-__all__ = ["OMNI_WORKSPACE_HALF_M", "OperatorParams", "Tremor", "interpolate_pose", "minimum_jerk",
-           "reach_duration", "segment_clearance", "stylus_for_twist", "turn"]
+__all__ = [
+    "OMNI_WORKSPACE_HALF_M",
+    "OperatorParams",
+    "Tremor",
+    "interpolate_pose",
+    "minimum_jerk",
+    "reach_duration",
+    "segment_clearance",
+    "stylus_for_twist",
+    "turn",
+]
 
 #: Half the Omni's usable workspace (160 x 120 x 70 mm, SensAble) along the device axes x, y, z [m].
 OMNI_WORKSPACE_HALF_M = np.array([0.080, 0.060, 0.035])
@@ -67,8 +76,14 @@ class OperatorParams:
     def __post_init__(self):
         for name in ("reaction_delay_s", "tremor_m", "tremor_rad", "workspace_margin_m", "pace_spread"):
             nonnegative_finite(getattr(self, name), name)
-        for name in ("mean_speed_m_s", "mean_rate_rad_s", "min_reach_s", "correction_gain", "stylus_limit_rad",
-                     "caution_m"):
+        for name in (
+            "mean_speed_m_s",
+            "mean_rate_rad_s",
+            "min_reach_s",
+            "correction_gain",
+            "stylus_limit_rad",
+            "caution_m",
+        ):
             positive_finite(getattr(self, name), name)
         if self.workspace_margin_m >= float(OMNI_WORKSPACE_HALF_M.min()):
             raise ConfigurationError(f"workspace_margin_m = {self.workspace_margin_m} leaves no workspace")
@@ -96,7 +111,9 @@ def segment_clearance(p_start, p_goal, points) -> float:
     return best
 
 
-def reach_duration(X_start: np.ndarray, X_goal: np.ndarray, params: OperatorParams, clearance_m: float = math.inf) -> float:
+def reach_duration(
+    X_start: np.ndarray, X_goal: np.ndarray, params: OperatorParams, clearance_m: float = math.inf
+) -> float:
     """How long the person takes for a reach [s]: its distance at the mean speed or its turn at the
     mean rate, whichever is longer, at least ``min_reach_s``; and slower near obstacles: with the reach
     passing ``clearance_m`` from one, closer than ``caution_m``, up to twice as long at no clearance."""
@@ -114,8 +131,9 @@ def interpolate_pose(X_start: np.ndarray, X_goal: np.ndarray, fraction: float) -
     return X
 
 
-def stylus_for_twist(v_W, w_W, R_WD: np.ndarray, linear_gain: float, angular_gain: float,
-                     params: OperatorParams) -> tuple[np.ndarray, np.ndarray]:
+def stylus_for_twist(
+    v_W, w_W, R_WD: np.ndarray, linear_gain: float, angular_gain: float, params: OperatorParams
+) -> tuple[np.ndarray, np.ndarray]:
     """The stylus displacement (p_DS_D [m], rotation vector theta_D [rad], both from the clutch
     zero) that commands the twist (v_W, w_W) through the Omni's gains, each clipped to what the hand
     can do: the position inside the workspace less the margin (each axis), the rotation to

@@ -85,6 +85,7 @@ MIN_CONTROL_SPEED_M_S = 5.5e-5
 # The wall
 # ---------------------------------------------------------------------------
 
+
 @njit(cache=True)
 def wall_force(x, wall_position, stiffness, max_force):
     """Force on the stylus [N] from a spring wall at ``wall_position`` [m] (free side ``x < wall_position``).
@@ -109,6 +110,7 @@ def local_wall_force(x, received_wall_position, stiffness, max_force):
 # ---------------------------------------------------------------------------
 # Passivity observer and controller (Hannaford and Ryu 2002)
 # ---------------------------------------------------------------------------
+
 
 @njit(cache=True)
 def passivity_control(energy, force, velocity, dt, min_speed):
@@ -169,6 +171,7 @@ def _paired(force, velocity) -> tuple[np.ndarray, np.ndarray]:
 # ---------------------------------------------------------------------------
 # Wave variables (Niemeyer and Slotine)
 # ---------------------------------------------------------------------------
+
 
 @njit(cache=True)
 def wave_encode(velocity, force, impedance):
@@ -270,6 +273,7 @@ def implicit_wall_step(x_prev, u_in, impedance, dt, wall_position, stiffness, ma
 # ---------------------------------------------------------------------------
 # Force-rate limiting
 # ---------------------------------------------------------------------------
+
 
 @njit(cache=True)
 def rate_limit(previous, target, max_rate, dt):

@@ -35,8 +35,20 @@ from drake_baxter.numerics.kinematics import BaxterArm, orientation_error, pose_
 from drake_baxter.numerics.redundancy import RateResolver, RateSolution, RedundancyParams, resolve_rates
 from drake_baxter.robot.baxter_spec import ArmLimits
 
-__all__ = ["PlannerSettings", "PlannerTick", "PlannerState", "planner_tick", "planner_update", "ik_step", "follow_operator", "reference_angles",
-           "pose_error", "rotation_exp", "advance_target", "clamp_target_lead"]
+__all__ = [
+    "PlannerSettings",
+    "PlannerTick",
+    "PlannerState",
+    "planner_tick",
+    "planner_update",
+    "ik_step",
+    "follow_operator",
+    "reference_angles",
+    "pose_error",
+    "rotation_exp",
+    "advance_target",
+    "clamp_target_lead",
+]
 
 JOINT_FEEDBACK = ("measured", "own_command", "measured_step")
 #: The wirings whose step starts from the measured angles.
@@ -52,9 +64,13 @@ def rotation_exp(omega_dt: np.ndarray) -> np.ndarray:
     x, y, z = x / angle, y / angle, z / angle
     s, c = math.sin(angle), math.cos(angle)
     v = 1.0 - c
-    return np.array([[c + x * x * v, x * y * v - z * s, x * z * v + y * s],
-                     [x * y * v + z * s, c + y * y * v, y * z * v - x * s],
-                     [x * z * v - y * s, y * z * v + x * s, c + z * z * v]])
+    return np.array(
+        [
+            [c + x * x * v, x * y * v - z * s, x * z * v + y * s],
+            [x * y * v + z * s, c + y * y * v, y * z * v - x * s],
+            [x * z * v - y * s, y * z * v + x * s, c + z * z * v],
+        ]
+    )
 
 
 def pose_error(X: np.ndarray, X_target: np.ndarray) -> np.ndarray:
@@ -74,8 +90,7 @@ def advance_target(X_target: np.ndarray, twist: np.ndarray, dt: float, control_f
     return X
 
 
-def clamp_target_lead(X_target: np.ndarray, X_ref: np.ndarray, max_lead_m: float,
-                      max_lead_rad: float) -> np.ndarray:
+def clamp_target_lead(X_target: np.ndarray, X_ref: np.ndarray, max_lead_m: float, max_lead_rad: float) -> np.ndarray:
     """Anti-windup: pulls the target back to within ``max_lead`` of the reference pose."""
     X = X_target.copy()
     dp = X[:3, 3] - X_ref[:3, 3]
@@ -126,9 +141,19 @@ class PlannerTick:
     solution: RateSolution
 
 
-def planner_tick(arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings, *, q_command: np.ndarray,
-                 q_measured: np.ndarray, q_prev_reference: np.ndarray, X_target: np.ndarray,
-                 twist: np.ndarray, dt: float, resolver: RateResolver | None = None) -> PlannerTick:
+def planner_tick(
+    arm: BaxterArm,
+    limits: ArmLimits,
+    settings: PlannerSettings,
+    *,
+    q_command: np.ndarray,
+    q_measured: np.ndarray,
+    q_prev_reference: np.ndarray,
+    X_target: np.ndarray,
+    twist: np.ndarray,
+    dt: float,
+    resolver: RateResolver | None = None,
+) -> PlannerTick:
     """One tick of the planner at period ``dt`` [s], for a valid (finite, fresh) twist [m/s, rad/s]:
     the target follows the operator (:func:`follow_operator`), then one IK step towards it.
 
@@ -174,9 +199,20 @@ class PlannerState:
         return cls(q0.copy(), q0.copy(), pose_to_vector(arm.fk(q0)), diagnostics, np.zeros(1))
 
 
-def planner_update(arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings, state: PlannerState, *,
-                   twist: np.ndarray, stamp: float, q_measured: np.ndarray, t: float, dt: float,
-                   timeout: float, resolver: RateResolver | None = None) -> None:
+def planner_update(
+    arm: BaxterArm,
+    limits: ArmLimits,
+    settings: PlannerSettings,
+    state: PlannerState,
+    *,
+    twist: np.ndarray,
+    stamp: float,
+    q_measured: np.ndarray,
+    t: float,
+    dt: float,
+    timeout: float,
+    resolver: RateResolver | None = None,
+) -> None:
     """The planner system's tick at time ``t`` [s], on ``state`` in place.
 
     A non-finite twist is rejected (counted; the arm holds). A non-finite measurement is
@@ -197,15 +233,24 @@ def planner_update(arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings,
     if not t - stamp <= timeout:
         state.target[:] = pose_to_vector(arm.fk(reference))
         return
-    tick = planner_tick(arm, limits, settings, q_command=q_command, q_measured=np.array(q_measured, dtype=float),
-                        q_prev_reference=q_prev, X_target=pose_from_vector(state.target), twist=twist, dt=dt,
-                        resolver=resolver)
+    tick = planner_tick(
+        arm,
+        limits,
+        settings,
+        q_command=q_command,
+        q_measured=np.array(q_measured, dtype=float),
+        q_prev_reference=q_prev,
+        X_target=pose_from_vector(state.target),
+        twist=twist,
+        dt=dt,
+        resolver=resolver,
+    )
     state.q_command[:] = tick.q_command
     state.target[:] = pose_to_vector(tick.X_target)
     weights = tick.solution.weights
-    state.diagnostics[:] = np.concatenate([[tick.solution.w, tick.solution.k],
-                                           np.where(np.isinf(weights), 0.0, 1.0 / weights),
-                                           tick.solution.conditions])
+    state.diagnostics[:] = np.concatenate(
+        [[tick.solution.w, tick.solution.k], np.where(np.isinf(weights), 0.0, 1.0 / weights), tick.solution.conditions]
+    )
 
 
 def reference_angles(settings: PlannerSettings, q_command: np.ndarray, q_measured: np.ndarray) -> np.ndarray:
@@ -213,28 +258,41 @@ def reference_angles(settings: PlannerSettings, q_command: np.ndarray, q_measure
     return q_measured if settings.joint_feedback in FROM_MEASURED else q_command
 
 
-def follow_operator(X_target: np.ndarray, twist: np.ndarray, dt: float, X_ref: np.ndarray,
-                    settings: PlannerSettings) -> np.ndarray:
+def follow_operator(
+    X_target: np.ndarray, twist: np.ndarray, dt: float, X_ref: np.ndarray, settings: PlannerSettings
+) -> np.ndarray:
     """The target after ``dt`` at ``twist``, kept within the anti-windup lead of the reference pose."""
-    return clamp_target_lead(advance_target(X_target, twist, dt, settings.control_frame), X_ref,
-                             settings.max_lead_m, settings.max_lead_rad)
+    return clamp_target_lead(
+        advance_target(X_target, twist, dt, settings.control_frame), X_ref, settings.max_lead_m, settings.max_lead_rad
+    )
 
 
-def ik_step(arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings, *, q_command: np.ndarray,
-            q_measured: np.ndarray, q_prev_reference: np.ndarray, X_target: np.ndarray, dt: float,
-            resolver: RateResolver | None = None) -> PlannerTick:
+def ik_step(
+    arm: BaxterArm,
+    limits: ArmLimits,
+    settings: PlannerSettings,
+    *,
+    q_command: np.ndarray,
+    q_measured: np.ndarray,
+    q_prev_reference: np.ndarray,
+    X_target: np.ndarray,
+    dt: float,
+    resolver: RateResolver | None = None,
+) -> PlannerTick:
     """One IK step of period ``dt`` [s] towards a given target (the target is not advanced)."""
     X_ref, J = arm.fk_and_jacobian(reference_angles(settings, q_command, q_measured))
     return _ik_step(X_ref, J, limits, settings, q_command, q_measured, q_prev_reference, X_target, dt, resolver)
 
 
-def _ik_step(X_ref, J, limits, settings, q_command, q_measured, q_prev_reference, X_target, dt,
-             resolver) -> PlannerTick:
+def _ik_step(
+    X_ref, J, limits, settings, q_command, q_measured, q_prev_reference, X_target, dt, resolver
+) -> PlannerTick:
     q_reference = reference_angles(settings, q_command, q_measured)
     twist_step = pose_error(X_ref, X_target) / dt
     if resolver is None:
-        solution = resolve_rates(J, twist_step, q_reference, q_prev_reference, dt, limits, settings.method,
-                                 settings.params)
+        solution = resolve_rates(
+            J, twist_step, q_reference, q_prev_reference, dt, limits, settings.method, settings.params
+        )
     else:
         solution = resolver(J, twist_step, q_reference, q_prev_reference, dt)
     # The step is added to the previous command, or (measured_step) to the measured angles.

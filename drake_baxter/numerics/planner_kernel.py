@@ -316,8 +316,28 @@ def _speed_ratio(qdot, qdot_max):
 
 
 @njit(cache=True)
-def resolve_compiled(J, twist, q, q_prev, dt, weighting, post_filter, lo, hi, quarter_span_sq, qdot_max, w0, k0, band,
-             equal_eps, allow_return, qdot, weights, codes, q_fore):
+def resolve_compiled(
+    J,
+    twist,
+    q,
+    q_prev,
+    dt,
+    weighting,
+    post_filter,
+    lo,
+    hi,
+    quarter_span_sq,
+    qdot_max,
+    w0,
+    k0,
+    band,
+    equal_eps,
+    allow_return,
+    qdot,
+    weights,
+    codes,
+    q_fore,
+):
     """redundancy._resolve into the out arrays, by the method's weighting and post-filter codes;
     returns (ok, w, k). Nothing is meaningful if not ok."""
     n, m = q.size, J.shape[0]
@@ -389,8 +409,22 @@ def resolve_compiled(J, twist, q, q_prev, dt, weighting, post_filter, lo, hi, qu
 
 
 @njit(cache=True)
-def _run_ticks(q_command, q_prev, target, diagnostics, rejected, commands, row0, row_step, start, count,
-               first_tick, q_measured, settings, tables):
+def _run_ticks(
+    q_command,
+    q_prev,
+    target,
+    diagnostics,
+    rejected,
+    commands,
+    row0,
+    row_step,
+    start,
+    count,
+    first_tick,
+    q_measured,
+    settings,
+    tables,
+):
     """planner.planner_update for ticks ``first_tick + start`` to ``first_tick + count - 1``, at
     t = tick dt; tick ``first_tick + i`` reads the row ``row0 + i row_step`` of ``commands``
     ([twist (6), stamp (1)] rows). Returns the index i of the first tick not taken (count when
@@ -399,11 +433,41 @@ def _run_ticks(q_command, q_prev, target, diagnostics, rejected, commands, row0,
     ``settings`` and ``tables`` are CompiledPlanner's packed constants (few arguments: numba's
     dispatch costs per argument).
     """
-    (dt, timeout, measured, end_effector, correction_rate, max_correction_speed, max_lead_m, max_lead_rad,
-     weighting, post_filter, w0, k0, band, equal_eps, allow_return, step_from_measured) = (
-        settings[0], settings[1], settings[2] != 0.0, settings[3] != 0.0, settings[4], settings[5], settings[6],
-        settings[7], int(settings[8]), int(settings[9]), settings[10], settings[11], settings[12], settings[13],
-        settings[14] != 0.0, settings[15] != 0.0)
+    (
+        dt,
+        timeout,
+        measured,
+        end_effector,
+        correction_rate,
+        max_correction_speed,
+        max_lead_m,
+        max_lead_rad,
+        weighting,
+        post_filter,
+        w0,
+        k0,
+        band,
+        equal_eps,
+        allow_return,
+        step_from_measured,
+    ) = (
+        settings[0],
+        settings[1],
+        settings[2] != 0.0,
+        settings[3] != 0.0,
+        settings[4],
+        settings[5],
+        settings[6],
+        settings[7],
+        int(settings[8]),
+        int(settings[9]),
+        settings[10],
+        settings[11],
+        settings[12],
+        settings[13],
+        settings[14] != 0.0,
+        settings[15] != 0.0,
+    )
     lo, hi, quarter_span_sq, qdot_max = tables[0], tables[1], tables[2], tables[3]
     theta_offset, a, d, turns, p_base = tables[4], tables[5], tables[6], tables[7], tables[8, :3]
     n = q_command.size
@@ -432,8 +496,28 @@ def _run_ticks(q_command, q_prev, target, diagnostics, rejected, commands, row0,
         _pose_error(X_ref, X_target, error)
         for r in range(6):
             error[r] /= dt
-        ok, w, k = resolve_compiled(J, error, reference, q_prev, dt, weighting, post_filter, lo, hi, quarter_span_sq,
-                            qdot_max, w0, k0, band, equal_eps, allow_return, qdot, weights, codes, q_fore)
+        ok, w, k = resolve_compiled(
+            J,
+            error,
+            reference,
+            q_prev,
+            dt,
+            weighting,
+            post_filter,
+            lo,
+            hi,
+            quarter_span_sq,
+            qdot_max,
+            w0,
+            k0,
+            band,
+            equal_eps,
+            allow_return,
+            qdot,
+            weights,
+            codes,
+            q_fore,
+        )
         if not ok:
             return tick
         bound = max_correction_speed * dt
@@ -460,8 +544,9 @@ class CompiledPlanner:
         command_timeout_s: a twist older than this is stale [s].
     """
 
-    def __init__(self, arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings, *, dt: float,
-                 command_timeout_s: float):
+    def __init__(
+        self, arm: BaxterArm, limits: ArmLimits, settings: PlannerSettings, *, dt: float, command_timeout_s: float
+    ):
         self._arm, self._limits, self._settings = arm, limits, settings
         self._resolver = RateResolver(limits, settings.method, settings.params)
         weighting, post_filter = planner_method(settings.method).kernel_codes
@@ -469,33 +554,82 @@ class CompiledPlanner:
         lo, hi = np.asarray(limits.lower, dtype=float), np.asarray(limits.upper, dtype=float)
         params = settings.params
         # Packed for _run_ticks: the settings as numbers, and per-joint tables (rows).
-        self._settings_array = np.array([
-            self._dt, self._timeout, settings.joint_feedback in FROM_MEASURED, settings.control_frame == "end_effector",
-            settings.correction_rate, settings.max_correction_speed, settings.max_lead_m, settings.max_lead_rad,
-            weighting, post_filter, params.w0, params.k0, params.band, params.equal_eps,
-            params.safety_allow_return, settings.joint_feedback == "measured_step"], dtype=float)
+        self._settings_array = np.array(
+            [
+                self._dt,
+                self._timeout,
+                settings.joint_feedback in FROM_MEASURED,
+                settings.control_frame == "end_effector",
+                settings.correction_rate,
+                settings.max_correction_speed,
+                settings.max_lead_m,
+                settings.max_lead_rad,
+                weighting,
+                post_filter,
+                params.w0,
+                params.k0,
+                params.band,
+                params.equal_eps,
+                params.safety_allow_return,
+                settings.joint_feedback == "measured_step",
+            ],
+            dtype=float,
+        )
         p_base = np.zeros(7)
         p_base[:3] = arm.X_Base0[:3, 3]
-        self._tables = np.array([lo, hi, 0.25 * (hi - lo) ** 2, limits.velocity, arm.theta_offset, DH_A, arm.d,
-                                 DH_TURNS, p_base], dtype=float)
+        self._tables = np.array(
+            [lo, hi, 0.25 * (hi - lo) ** 2, limits.velocity, arm.theta_offset, DH_A, arm.d, DH_TURNS, p_base],
+            dtype=float,
+        )
         # Compile (the first time on a machine, some seconds; cached after) or load the kernel
         # now, when the diagram is built, rather than inside the first simulated tick.
         q_mid = 0.5 * (lo + hi)
         self.run(PlannerState.initial(arm, q_mid), np.zeros((1, 7)), 0, 1, 1, 0, q_mid)
 
-    def run(self, state: PlannerState, commands: np.ndarray, row0: int, row_step: int, count: int, first_tick: int,
-            q_measured: np.ndarray) -> None:
+    def run(
+        self,
+        state: PlannerState,
+        commands: np.ndarray,
+        row0: int,
+        row_step: int,
+        count: int,
+        first_tick: int,
+        q_measured: np.ndarray,
+    ) -> None:
         """Takes ``count`` ticks from tick index ``first_tick`` (at t = index dt), tick i reading the
         twist and stamp in row ``row0 + i row_step`` of ``commands`` (rows [twist (6), stamp (1)]),
         with the measured angles held; updates ``state``'s arrays in place."""
         start = 0
         while start < count:
-            start = _run_ticks(state.q_command, state.q_prev, state.target, state.diagnostics, state.rejected,
-                               commands, row0, row_step, start, count, first_tick, q_measured, self._settings_array,
-                               self._tables)
+            start = _run_ticks(
+                state.q_command,
+                state.q_prev,
+                state.target,
+                state.diagnostics,
+                state.rejected,
+                commands,
+                row0,
+                row_step,
+                start,
+                count,
+                first_tick,
+                q_measured,
+                self._settings_array,
+                self._tables,
+            )
             if start < count:  # an ill-conditioned solve: the reference takes this tick
                 row = commands[row0 + start * row_step]
-                planner_update(self._arm, self._limits, self._settings, state, twist=row[:6], stamp=float(row[6]),
-                               q_measured=q_measured, t=(first_tick + start) * self._dt, dt=self._dt,
-                               timeout=self._timeout, resolver=self._resolver)
+                planner_update(
+                    self._arm,
+                    self._limits,
+                    self._settings,
+                    state,
+                    twist=row[:6],
+                    stamp=float(row[6]),
+                    q_measured=q_measured,
+                    t=(first_tick + start) * self._dt,
+                    dt=self._dt,
+                    timeout=self._timeout,
+                    resolver=self._resolver,
+                )
                 start += 1

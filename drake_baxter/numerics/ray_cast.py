@@ -85,7 +85,7 @@ def ray_cylinder(p_GoSo_G, u_G, radius: float, length: float) -> float:
     intersection of the infinite round cylinder's interval with the slab |z| <= length / 2."""
     p, u = np.asarray(p_GoSo_G, dtype=float), np.asarray(u_G, dtype=float)
     enter, leave = _slab(float(p[2]), float(u[2]), -length / 2, length / 2)
-    a, b, c = float(u[0] ** 2 + u[1] ** 2), float(p[0] * u[0] + p[1] * u[1]), float(p[0] ** 2 + p[1] ** 2) - radius ** 2
+    a, b, c = float(u[0] ** 2 + u[1] ** 2), float(p[0] * u[0] + p[1] * u[1]), float(p[0] ** 2 + p[1] ** 2) - radius**2
     if a == 0.0:  # parallel to the axis: inside the round part or never
         round_in, round_out = (-math.inf, math.inf) if c <= 0.0 else (math.inf, -math.inf)
     else:

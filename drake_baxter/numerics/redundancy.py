@@ -43,12 +43,25 @@ from drake_baxter.robot.baxter_spec import ArmLimits
 from drake_baxter.validation import nonnegative_finite
 
 __all__ = [
-    "THESIS_W0_CM", "THESIS_K0_CM", "PINV_RCOND",
-    "ORIGINAL_CONDITIONS", "FORECAST_CONDITIONS",
-    "damping_cm_to_si", "RedundancyParams", "RateSolution",
-    "manipulability", "sr_damping", "sr_inverse", "wln_sr_inverse",
-    "joint_limit_gradient", "chan_dubey_weights", "original_condition_weights",
-    "forecast_condition_weights", "forecast_step", "apply_safety", "resolve_rates",
+    "THESIS_W0_CM",
+    "THESIS_K0_CM",
+    "PINV_RCOND",
+    "ORIGINAL_CONDITIONS",
+    "FORECAST_CONDITIONS",
+    "damping_cm_to_si",
+    "RedundancyParams",
+    "RateSolution",
+    "manipulability",
+    "sr_damping",
+    "sr_inverse",
+    "wln_sr_inverse",
+    "joint_limit_gradient",
+    "chan_dubey_weights",
+    "original_condition_weights",
+    "forecast_condition_weights",
+    "forecast_step",
+    "apply_safety",
+    "resolve_rates",
 ]
 
 #: The thesis's manipulability threshold w0 (section 4.3), in its cm-based units.
@@ -75,7 +88,7 @@ MIN_SOLVE_TRACE = 1e-150
 # At k = 0, singular values below this also count as zero: their inverse could overflow.
 _MIN_SINGULAR_VALUE = 1e-150
 
-_DEFAULT_BAND = 0.01       # [rad], see RedundancyParams.band
+_DEFAULT_BAND = 0.01  # [rad], see RedundancyParams.band
 _DEFAULT_EQUAL_EPS = 1e-9  # [rad], see RedundancyParams.equal_eps
 
 #: Codes returned by :func:`original_condition_weights` (section 3.6.2, Alqasemi).
@@ -155,7 +168,8 @@ class RedundancyParams:
                 raise ConfigurationError(f"RedundancyParams.{name} must be finite and {bound}, got {value!r}")
         if not isinstance(self.safety_allow_return, bool):
             raise ConfigurationError(
-                f"RedundancyParams.safety_allow_return must be a bool, got {self.safety_allow_return!r}")
+                f"RedundancyParams.safety_allow_return must be a bool, got {self.safety_allow_return!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -216,7 +230,7 @@ class _Range(NamedTuple):
 
     lo: np.ndarray
     hi: np.ndarray
-    center: np.ndarray          # hi + lo: twice the mid-range angle
+    center: np.ndarray  # hi + lo: twice the mid-range angle
     quarter_span_sq: np.ndarray  # (hi - lo)^2 / 4
 
 
@@ -224,15 +238,15 @@ def _range(q_min, q_max, n: int) -> _Range:
     lo = np.asarray(q_min, dtype=float)
     hi = np.asarray(q_max, dtype=float)
     if lo.shape != (n,) or hi.shape != (n,):
-        raise ConfigurationError(
-            f"joint limits q_min, q_max must have shape ({n},), got {lo.shape} and {hi.shape}")
+        raise ConfigurationError(f"joint limits q_min, q_max must have shape ({n},), got {lo.shape} and {hi.shape}")
     span = hi - lo
     # The bounds keep every kernel free of 0/0 and inf/inf (any real joint is far inside
     # them); the comparisons also reject NaN and infinite limits.
     if not ((span > _MIN_SPAN) & (span < _MAX_SPAN)).all():
         raise ConfigurationError(
             f"joint limits must be finite with {_MIN_SPAN:g} < q_max - q_min < {_MAX_SPAN:g} [rad], "
-            f"got q_min={lo}, q_max={hi}")
+            f"got q_min={lo}, q_max={hi}"
+        )
     return _Range(lo, hi, hi + lo, 0.25 * span * span)
 
 
@@ -279,7 +293,7 @@ def _sr_apply(J: np.ndarray, k: float, x: np.ndarray, gram_det: float | None = N
     m = J.shape[0]
     A = J @ J.T
     if k > 0.0:
-        A.flat[::m + 1] += k
+        A.flat[:: m + 1] += k
     if _well_conditioned(A, k, gram_det if k == 0.0 else None):
         return J.T @ np.linalg.solve(A, x)
     # Ill-conditioned: J^* = V diag(s / (s^2 + k)) U^T from the SVD of J itself,
@@ -400,8 +414,7 @@ def _safety_resolve(J, twist, q, qdot, weights, k: float, dt: float, r: _Range, 
     for _ in range(q.size):
         step = _speed_scaled(qdot, qdot_max) * dt
         q_next = q + step
-        offending = (((q_next < r.lo) & (step < 0.0)) | ((q_next > r.hi) & (step > 0.0)) | past) \
-            & np.isfinite(weights)
+        offending = (((q_next < r.lo) & (step < 0.0)) | ((q_next > r.hi) & (step > 0.0)) | past) & np.isfinite(weights)
         if not offending.any():
             break
         weights[offending] = np.inf
@@ -546,8 +559,9 @@ def original_condition_weights(q, q_prev, q_min, q_max) -> tuple[np.ndarray, np.
         return _original_conditions(q, q_prev, r)
 
 
-def forecast_condition_weights(q, q_fore, q_min, q_max, band: float = _DEFAULT_BAND,
-                               equal_eps: float = _DEFAULT_EQUAL_EPS) -> tuple[np.ndarray, np.ndarray]:
+def forecast_condition_weights(
+    q, q_fore, q_min, q_max, band: float = _DEFAULT_BAND, equal_eps: float = _DEFAULT_EQUAL_EPS
+) -> tuple[np.ndarray, np.ndarray]:
     """The thesis's five new joint-limit conditions (3.6.2.2): weights and condition codes.
 
     From the current angle q and the forecast q_fore [rad] (:func:`forecast_step`), per joint:
@@ -632,8 +646,16 @@ def apply_safety(q, qdot, q_min, q_max, qdot_max, allow_return: bool = True) -> 
     return _safety(q, qdot, r, _speed_limits(qdot_max, q.size), bool(allow_return))
 
 
-def resolve_rates(J, twist, q, q_prev, dt: float, limits: ArmLimits, method: str = "forecast_new_safety",
-                  params: RedundancyParams = RedundancyParams()) -> RateSolution:
+def resolve_rates(
+    J,
+    twist,
+    q,
+    q_prev,
+    dt: float,
+    limits: ArmLimits,
+    method: str = "forecast_new_safety",
+    params: RedundancyParams = RedundancyParams(),
+) -> RateSolution:
     """One planner tick: joint rates for an end-effector twist by one of the registry's compiled methods.
 
     The flow of section 4.2: manipulability and damping of J (3.15, 3.19);
@@ -696,22 +718,28 @@ class RateResolver:
     so J, twist, q and q_prev must be finite arrays of matching shapes.
     """
 
-    def __init__(self, limits: ArmLimits, method: str = "forecast_new_safety",
-                 params: RedundancyParams = RedundancyParams(), n: int = 7):
+    def __init__(
+        self,
+        limits: ArmLimits,
+        method: str = "forecast_new_safety",
+        params: RedundancyParams = RedundancyParams(),
+        n: int = 7,
+    ):
         self._rule = planner_method(method, COMPILED_METHODS)
         self.method, self.params = method, params
         self._range = _range(limits.lower, limits.upper, n)
-        self._qdot_max = (_speed_limits(limits.velocity, n, "limits.velocity")
-                          if self._rule.post_filter != "none" else None)
+        self._qdot_max = (
+            _speed_limits(limits.velocity, n, "limits.velocity") if self._rule.post_filter != "none" else None
+        )
 
-    def __call__(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray, q_prev: np.ndarray,
-                 dt: float) -> RateSolution:
+    def __call__(self, J: np.ndarray, twist: np.ndarray, q: np.ndarray, q_prev: np.ndarray, dt: float) -> RateSolution:
         with np.errstate(**_QUIET):
             return _resolve(J, twist, q, q_prev, dt, self._range, self._qdot_max, self._rule, self.params)
 
 
-def _resolve(J, twist, q, q_prev, dt, r: _Range, qdot_max, rule: PlannerMethod,
-             params: RedundancyParams) -> RateSolution:
+def _resolve(
+    J, twist, q, q_prev, dt, r: _Range, qdot_max, rule: PlannerMethod, params: RedundancyParams
+) -> RateSolution:
     """resolve_rates on checked inputs, under np.errstate(**_QUIET), by the rule's weighting and post-filter."""
     n = q.size
     gram_det = float(np.linalg.det(J @ J.T))

@@ -9,7 +9,8 @@ points' Jacobians). A step delta keeps a pair at least ``margin`` apart to first
 that is g_i . delta >= -max(0, d_i - margin): a step may always move a pair apart or keep it, never
 bring it closer than the margin, and never needs to push it away (so delta = 0, holding, is always
 allowed). With a ``fraction`` below 1 a step may close only that fraction of the remaining gap
-(a velocity damper: the approach decays geometrically onto the margin). The joint and speed limits are the box lower <= delta <= upper (containing 0).
+(a velocity damper: the approach decays geometrically onto the margin). The joint and speed limits are the box lower
+<= delta <= upper (containing 0).
 :func:`limit_step` projects the request onto the intersection (Dykstra's alternating projections),
 then scales the result down to the largest fraction that satisfies every constraint exactly, so the
 step it returns is feasible whatever the number of iterations.
@@ -33,8 +34,15 @@ def distance_constraint_bounds(distances: np.ndarray, margin: float, fraction: f
     return -fraction * np.maximum(0.0, np.asarray(distances, dtype=float) - margin)
 
 
-def limit_step(request: np.ndarray, gradients: np.ndarray, bounds: np.ndarray, lower: np.ndarray,
-               upper: np.ndarray, *, iterations: int = 60) -> tuple[np.ndarray, np.ndarray]:
+def limit_step(
+    request: np.ndarray,
+    gradients: np.ndarray,
+    bounds: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    *,
+    iterations: int = 60,
+) -> tuple[np.ndarray, np.ndarray]:
     """The step nearest ``request`` (n) with ``gradients @ step >= bounds`` (m, n; m) and
     ``lower <= step <= upper`` (lower <= 0 <= upper), and which constraints the request broke.
 

@@ -52,8 +52,8 @@ def _as_log(name: str, values, n_samples: int) -> np.ndarray:
         values = values[:, None]
     if values.ndim != 2 or values.shape[0] != n_samples:
         raise ConfigurationError(
-            f"{name} must have shape (n_samples={n_samples},) or (n_samples, n_joints), "
-            f"got {values.shape}")
+            f"{name} must have shape (n_samples={n_samples},) or (n_samples, n_joints), got {values.shape}"
+        )
     return values
 
 
@@ -71,8 +71,8 @@ def _sample_period(t) -> float:
     dt = float(np.mean(steps))
     if not dt > 0 or np.max(np.abs(steps - dt)) > UNIFORM_SAMPLING_TOLERANCE * dt:
         raise ConfigurationError(
-            f"t must be uniformly sampled and increasing (spacing from {steps.min()!r} "
-            f"to {steps.max()!r} s)")
+            f"t must be uniformly sampled and increasing (spacing from {steps.min()!r} to {steps.max()!r} s)"
+        )
     return dt
 
 
@@ -113,10 +113,19 @@ def sign_reversals(qdot, noise_floor: float) -> np.ndarray:
     return counts
 
 
-def oscillation_metrics(t, qdot, *, command_bandwidth_hz: float = 2.0,
-                        noise_floor: float = 0.01, vibrating_threshold: float = 0.2,
-                        q=None, q_target=None, tracking_error_bound: float = 0.5,
-                        speed_limit=None, saturation_fraction: float = 0.2) -> dict:
+def oscillation_metrics(
+    t,
+    qdot,
+    *,
+    command_bandwidth_hz: float = 2.0,
+    noise_floor: float = 0.01,
+    vibrating_threshold: float = 0.2,
+    q=None,
+    q_target=None,
+    tracking_error_bound: float = 0.5,
+    speed_limit=None,
+    saturation_fraction: float = 0.2,
+) -> dict:
     """Vibration metrics of a joint-velocity log (definitions in the module docstring).
 
     Args:
@@ -140,20 +149,19 @@ def oscillation_metrics(t, qdot, *, command_bandwidth_hz: float = 2.0,
     dt = _sample_period(t)
     duration = float(t[-1] - t[0])
     qdot = _as_log("qdot", qdot, len(t))
-    for name, value in (("command_bandwidth_hz", command_bandwidth_hz),
-                        ("tracking_error_bound", tracking_error_bound)):
+    for name, value in (("command_bandwidth_hz", command_bandwidth_hz), ("tracking_error_bound", tracking_error_bound)):
         if not np.isfinite(value) or value <= 0:
             raise ConfigurationError(f"{name} must be finite and > 0, got {value!r}")
     if not np.isfinite(noise_floor) or noise_floor < 0:
         raise ConfigurationError(f"noise_floor must be finite and >= 0, got {noise_floor!r}")
-    for name, value in (("vibrating_threshold", vibrating_threshold),
-                        ("saturation_fraction", saturation_fraction)):
+    for name, value in (("vibrating_threshold", vibrating_threshold), ("saturation_fraction", saturation_fraction)):
         if not 0.0 <= value <= 1.0:
             raise ConfigurationError(f"{name} must be in [0, 1], got {value!r}")
     if command_bandwidth_hz >= 0.5 / dt:
         raise ConfigurationError(
             f"command_bandwidth_hz={command_bandwidth_hz!r} must be below the Nyquist "
-            f"frequency {0.5 / dt!r} Hz of the log")
+            f"frequency {0.5 / dt!r} Hz of the log"
+        )
 
     finite = bool(np.all(np.isfinite(qdot)))
     max_tracking_error = float("nan")
@@ -163,8 +171,7 @@ def oscillation_metrics(t, qdot, *, command_bandwidth_hz: float = 2.0,
         q = _as_log("q", q, len(t))
         q_target = _as_log("q_target", q_target, len(t))
         if q.shape != qdot.shape or q_target.shape != qdot.shape:
-            raise ConfigurationError(
-                f"q {q.shape} and q_target {q_target.shape} must match qdot {qdot.shape}")
+            raise ConfigurationError(f"q {q.shape} and q_target {q_target.shape} must match qdot {qdot.shape}")
         finite = finite and bool(np.all(np.isfinite(q)))
         if finite:
             max_tracking_error = float(np.max(np.abs(q - q_target)))
@@ -178,15 +185,24 @@ def oscillation_metrics(t, qdot, *, command_bandwidth_hz: float = 2.0,
 
     if not finite:
         nan = float("nan")
-        return dict(hf_power_ratio=nan, oscillation_index=nan,
-                    sign_reversals_per_s=np.full(qdot.shape[1], nan), vibrating=False,
-                    diverged=True, saturated_fraction=saturated,
-                    max_tracking_error=max_tracking_error)
+        return dict(
+            hf_power_ratio=nan,
+            oscillation_index=nan,
+            sign_reversals_per_s=np.full(qdot.shape[1], nan),
+            vibrating=False,
+            diverged=True,
+            saturated_fraction=saturated,
+            max_tracking_error=max_tracking_error,
+        )
     ratio = power_above(qdot, dt, command_bandwidth_hz)
     high_rms = float(np.sqrt(ratio * np.sum(np.var(qdot, axis=0))))
-    diverged = bool(max_tracking_error > tracking_error_bound
-                    or saturated > saturation_fraction)
-    return dict(hf_power_ratio=ratio, oscillation_index=ratio,
-                sign_reversals_per_s=sign_reversals(qdot, noise_floor) / duration,
-                vibrating=bool(ratio > vibrating_threshold and high_rms > noise_floor), diverged=diverged,
-                saturated_fraction=saturated, max_tracking_error=max_tracking_error)
+    diverged = bool(max_tracking_error > tracking_error_bound or saturated > saturation_fraction)
+    return dict(
+        hf_power_ratio=ratio,
+        oscillation_index=ratio,
+        sign_reversals_per_s=sign_reversals(qdot, noise_floor) / duration,
+        vibrating=bool(ratio > vibrating_threshold and high_rms > noise_floor),
+        diverged=diverged,
+        saturated_fraction=saturated,
+        max_tracking_error=max_tracking_error,
+    )

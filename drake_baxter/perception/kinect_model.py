@@ -32,9 +32,21 @@ import numpy as np
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.validation import nonnegative_finite, positive_finite, whole_number
 
-__all__ = ["KINECT_BASELINE_M", "KINECT_FOV_X_RAD", "KINECT_FRAME_RATE_HZ", "KINECT_HEIGHT", "KINECT_WIDTH",
-           "KinectModel", "depth_sigma_m", "edge_mask", "focal_length_px", "kinect_depth", "look_at_rpy", "luminance",
-           "quantisation_step_m"]
+__all__ = [
+    "KINECT_BASELINE_M",
+    "KINECT_FOV_X_RAD",
+    "KINECT_FRAME_RATE_HZ",
+    "KINECT_HEIGHT",
+    "KINECT_WIDTH",
+    "KinectModel",
+    "depth_sigma_m",
+    "edge_mask",
+    "focal_length_px",
+    "kinect_depth",
+    "look_at_rpy",
+    "luminance",
+    "quantisation_step_m",
+]
 
 #: The Kinect v1's depth and colour images [px] and rate [Hz].
 KINECT_WIDTH, KINECT_HEIGHT = 640, 480
@@ -88,8 +100,9 @@ class KinectModel:
         positive_finite(self.min_depth_m, "KinectModel.min_depth_m", maximum=100.0)
         positive_finite(self.max_depth_m, "KinectModel.max_depth_m", maximum=100.0)
         if self.max_depth_m <= self.min_depth_m:
-            raise ConfigurationError(f"KinectModel.max_depth_m ({self.max_depth_m}) must exceed min_depth_m "
-                                     f"({self.min_depth_m})")
+            raise ConfigurationError(
+                f"KinectModel.max_depth_m ({self.max_depth_m}) must exceed min_depth_m ({self.min_depth_m})"
+            )
         positive_finite(self.edge_jump_m, "KinectModel.edge_jump_m", maximum=10.0)
         whole_number(self.edge_width_px, "KinectModel.edge_width_px", minimum=0, maximum=20)
         nonnegative_finite(self.dark_luminance, "KinectModel.dark_luminance", maximum=1.0)
@@ -145,8 +158,9 @@ def edge_mask(depth_m: np.ndarray, jump_m: float, width_px: int) -> np.ndarray:
     return edge
 
 
-def kinect_depth(depth_m: np.ndarray, model: KinectModel, rng: np.random.Generator,
-                 rgba: np.ndarray | None = None) -> np.ndarray:
+def kinect_depth(
+    depth_m: np.ndarray, model: KinectModel, rng: np.random.Generator, rgba: np.ndarray | None = None
+) -> np.ndarray:
     """The depth image [m] (float32) a Kinect reports for the ideal depth ``depth_m`` [m] (H x W; 0, inf or
     NaN where nothing is seen): disparity noise and quantisation, then 0 out of range, at edges and where
     ``rgba`` (H x W x 4 uint8, the colour image, optional) is darker than ``model.dark_luminance``.
@@ -173,8 +187,9 @@ def kinect_depth(depth_m: np.ndarray, model: KinectModel, rng: np.random.Generat
     if rgba is not None and model.dark_luminance > 0:
         colour = np.asarray(rgba)
         if colour.shape[:2] != depth.shape or colour.ndim != 3 or colour.shape[2] not in (3, 4):
-            raise ConfigurationError(f"kinect_depth: rgba must be {depth.shape[0]} x {depth.shape[1]} x 4, "
-                                     f"got shape {colour.shape}")
+            raise ConfigurationError(
+                f"kinect_depth: rgba must be {depth.shape[0]} x {depth.shape[1]} x 4, got shape {colour.shape}"
+            )
         valid &= luminance(colour) >= model.dark_luminance
     return np.where(valid, measured, 0.0).astype(np.float32)
 

@@ -39,10 +39,30 @@ from scipy.spatial import ConvexHull, QhullError, cKDTree
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.validation import finite_vector, positive_finite, whole_number
 
-__all__ = ["MAX_POINTS", "PRIMITIVE_KINDS", "EstimatedBox", "EstimatorSettings", "Plane", "Primitive", "Track",
-           "TrackerState", "box_on_plane", "check_points", "cluster", "crop", "downsample", "estimate_boxes",
-           "estimate_frame",
-           "fit_plane", "merge_clusters", "objects_on_plane", "plane_box", "remove_robot", "signed_distance", "update_tracks"]
+__all__ = [
+    "MAX_POINTS",
+    "PRIMITIVE_KINDS",
+    "EstimatedBox",
+    "EstimatorSettings",
+    "Plane",
+    "Primitive",
+    "Track",
+    "TrackerState",
+    "box_on_plane",
+    "check_points",
+    "cluster",
+    "crop",
+    "downsample",
+    "estimate_boxes",
+    "estimate_frame",
+    "fit_plane",
+    "merge_clusters",
+    "objects_on_plane",
+    "plane_box",
+    "remove_robot",
+    "signed_distance",
+    "update_tracks",
+]
 
 #: A cloud larger than this is refused (a 640 x 480 frame is 307 200 points).
 MAX_POINTS = 2_000_000
@@ -103,19 +123,30 @@ class EstimatorSettings:
         low = finite_vector(self.roi_min_W, "EstimatorSettings.roi_min_W")
         high = finite_vector(self.roi_max_W, "EstimatorSettings.roi_max_W")
         if np.any(high <= low):
-            raise ConfigurationError(f"EstimatorSettings.roi_max_W {high.tolist()} must exceed roi_min_W "
-                                     f"{low.tolist()} on every axis")
-        for name, maximum in (("voxel_m", 0.1), ("plane_tolerance_m", 0.1), ("plane_max_tilt_rad", math.pi / 2),
-                              ("plane_support_ratio", 1.0),
-                              ("min_height_m", 0.2), ("max_height_m", 3.0), ("cluster_radius_m", 0.2),
-                              ("min_half_extent_m", 0.1), ("track_gate_m", 1.0), ("plane_box_depth_m", 1.0)):
+            raise ConfigurationError(
+                f"EstimatorSettings.roi_max_W {high.tolist()} must exceed roi_min_W {low.tolist()} on every axis"
+            )
+        for name, maximum in (
+            ("voxel_m", 0.1),
+            ("plane_tolerance_m", 0.1),
+            ("plane_max_tilt_rad", math.pi / 2),
+            ("plane_support_ratio", 1.0),
+            ("min_height_m", 0.2),
+            ("max_height_m", 3.0),
+            ("cluster_radius_m", 0.2),
+            ("min_half_extent_m", 0.1),
+            ("track_gate_m", 1.0),
+            ("plane_box_depth_m", 1.0),
+        ):
             positive_finite(getattr(self, name), f"EstimatorSettings.{name}", maximum=maximum)
         if self.max_height_m <= self.min_height_m:
             raise ConfigurationError("EstimatorSettings.max_height_m must exceed min_height_m")
         if not (isinstance(self.merge_gap_m, (int, float)) and 0.0 <= self.merge_gap_m <= 0.5):
             raise ConfigurationError(f"EstimatorSettings.merge_gap_m must be in [0, 0.5], got {self.merge_gap_m!r}")
         if not 0.0 <= self.robot_margin_m <= 0.2:
-            raise ConfigurationError(f"EstimatorSettings.robot_margin_m must be in [0, 0.2], got {self.robot_margin_m!r}")
+            raise ConfigurationError(
+                f"EstimatorSettings.robot_margin_m must be in [0, 0.2], got {self.robot_margin_m!r}"
+            )
         whole_number(self.plane_iterations, "EstimatorSettings.plane_iterations", minimum=1, maximum=10_000)
         whole_number(self.min_cluster_points, "EstimatorSettings.min_cluster_points", minimum=1, maximum=100_000)
         whole_number(self.track_max_missed, "EstimatorSettings.track_max_missed", minimum=0, maximum=1000)
@@ -195,8 +226,10 @@ def check_points(points, what: str = "points") -> np.ndarray:
     more than MAX_POINTS points."""
     array = np.asarray(points)
     if array.dtype.kind not in "fiu" or array.ndim != 2 or 3 not in array.shape:
-        raise ConfigurationError(f"{what} must be an N x 3 (or 3 x N) array of numbers, got shape "
-                                 f"{getattr(array, 'shape', None)} of {array.dtype}")
+        raise ConfigurationError(
+            f"{what} must be an N x 3 (or 3 x N) array of numbers, got shape "
+            f"{getattr(array, 'shape', None)} of {array.dtype}"
+        )
     if array.shape[1] != 3:
         array = array.T
     if array.shape[0] > MAX_POINTS:
@@ -301,8 +334,11 @@ def fit_plane(points: np.ndarray, settings: EstimatorSettings, rng: np.random.Ge
     k = min(30, len(scored))
     _, neighbours = cKDTree(scored).query(scored[seeds], k=k)
     neighbours = neighbours.reshape(len(seeds), k)
-    picks = neighbours[np.arange(len(seeds))[:, None], rng.integers(1, k, size=(len(seeds), 2))] if k > 1 else \
-        np.zeros((len(seeds), 2), dtype=int)
+    picks = (
+        neighbours[np.arange(len(seeds))[:, None], rng.integers(1, k, size=(len(seeds), 2))]
+        if k > 1
+        else np.zeros((len(seeds), 2), dtype=int)
+    )
     samples = scored[np.column_stack([seeds, picks])]
     normals = np.cross(samples[:, 1] - samples[:, 0], samples[:, 2] - samples[:, 0])
     norms = np.linalg.norm(normals, axis=1)
@@ -422,11 +458,20 @@ def merge_clusters(points: np.ndarray, groups: list[np.ndarray], plane: Plane, g
     for i in range(len(groups)):
         for j in range(i + 1, len(groups)):
             a, b = hulls[i], hulls[j]
-            if (np.linalg.norm(a.mean(axis=0) - b.mean(axis=0)) > gap_m + np.ptp(a, axis=0).max() + np.ptp(b, axis=0).max()):
+            if (
+                np.linalg.norm(a.mean(axis=0) - b.mean(axis=0))
+                > gap_m + np.ptp(a, axis=0).max() + np.ptp(b, axis=0).max()
+            ):
                 continue  # too far apart to touch: skip the exact test
-            near = (len(a) >= 3 and np.any(_inside(b, a))) or (len(b) >= 3 and np.any(_inside(a, b))) or \
-                min(_segment_distances(a, b).min() if len(b) >= 2 else np.inf,
-                    _segment_distances(b, a).min() if len(a) >= 2 else np.inf) < gap_m
+            near = (
+                (len(a) >= 3 and np.any(_inside(b, a)))
+                or (len(b) >= 3 and np.any(_inside(a, b)))
+                or min(
+                    _segment_distances(a, b).min() if len(b) >= 2 else np.inf,
+                    _segment_distances(b, a).min() if len(a) >= 2 else np.inf,
+                )
+                < gap_m
+            )
             if near:
                 parent[root(j)] = root(i)
     merged: dict[int, list[np.ndarray]] = {}
@@ -446,8 +491,7 @@ def _min_area_rectangle(xy: np.ndarray, vertices: np.ndarray | None = None) -> t
     except (QhullError, ValueError):  # collinear points: any hull edge is the line itself
         hull = xy
     edges = np.roll(hull, -1, axis=0) - hull
-    angles = np.unique(np.mod(np.arctan2(edges[:, 1], edges[:, 0]), math.pi / 2)) if len(hull) > 1 \
-        else np.zeros(1)
+    angles = np.unique(np.mod(np.arctan2(edges[:, 1], edges[:, 0]), math.pi / 2)) if len(hull) > 1 else np.zeros(1)
     c, s = np.cos(angles), np.sin(angles)
     along = hull[:, :1] * c + hull[:, 1:] * s  # coordinates along (c, s) and (-s, c): hull points x angles
     across = hull[:, 1:] * c - hull[:, :1] * s
@@ -487,13 +531,15 @@ def box_on_plane(points: np.ndarray, plane: Plane, settings: EstimatorSettings) 
     elif yaw > math.pi / 2:
         yaw -= math.pi
     height = max(float(np.percentile(plane.heights(points), 98)), 2 * settings.min_half_extent_m)
-    half_extents = np.array([max(half[0], settings.min_half_extent_m), max(half[1], settings.min_half_extent_m),
-                             height / 2.0])
+    half_extents = np.array(
+        [max(half[0], settings.min_half_extent_m), max(half[1], settings.min_half_extent_m), height / 2.0]
+    )
     c, s = math.cos(yaw), math.sin(yaw)
     R_PB = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     p_W = R_WP @ np.array([centre[0], centre[1], 0.0]) + plane.normal * (plane.offset + height / 2.0)
-    return EstimatedBox(p_WBo_W=p_W, yaw=yaw, half_extents=half_extents, height=height, R_WB=R_WP @ R_PB,
-                        points=len(points))
+    return EstimatedBox(
+        p_WBo_W=p_W, yaw=yaw, half_extents=half_extents, height=height, R_WB=R_WP @ R_PB, points=len(points)
+    )
 
 
 def plane_box(plane: Plane, depth_m: float) -> EstimatedBox:
@@ -505,12 +551,19 @@ def plane_box(plane: Plane, depth_m: float) -> EstimatedBox:
     c, s = math.cos(angle), math.sin(angle)
     R_PB = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     p_W = R_WP @ np.array([centre[0], centre[1], 0.0]) + plane.normal * (plane.offset - depth_m / 2.0)
-    return EstimatedBox(p_WBo_W=p_W, yaw=angle, half_extents=np.array([half[0], half[1], depth_m / 2.0]),
-                        height=depth_m, R_WB=R_WP @ R_PB, points=plane.inliers)
+    return EstimatedBox(
+        p_WBo_W=p_W,
+        yaw=angle,
+        half_extents=np.array([half[0], half[1], depth_m / 2.0]),
+        height=depth_m,
+        R_WB=R_WP @ R_PB,
+        points=plane.inliers,
+    )
 
 
-def estimate_boxes(points, settings: EstimatorSettings, rng: np.random.Generator,
-                   robot: list[Primitive] = ()) -> tuple[Plane | None, list[EstimatedBox]]:
+def estimate_boxes(
+    points, settings: EstimatorSettings, rng: np.random.Generator, robot: list[Primitive] = ()
+) -> tuple[Plane | None, list[EstimatedBox]]:
     """One frame: (the supporting plane or None, the boxes on it, largest cluster first) of ``points``
     (N x 3 or 3 x N in W [m]; NaN rows are no return), the robot's ``robot`` primitives removed."""
     cloud = crop(check_points(points), settings)  # float64 from here
@@ -526,8 +579,9 @@ def estimate_boxes(points, settings: EstimatorSettings, rng: np.random.Generator
     return plane, [box_on_plane(objects[group], plane, settings) for group in groups]
 
 
-def estimate_frame(state: tuple, points, settings: EstimatorSettings, seed: int,
-                   robot: list[Primitive] = ()) -> tuple[tuple, Plane | None, list[EstimatedBox]]:
+def estimate_frame(
+    state: tuple, points, settings: EstimatorSettings, seed: int, robot: list[Primitive] = ()
+) -> tuple[tuple, Plane | None, list[EstimatedBox]]:
     """One estimator frame: (the new state, this frame's plane, this frame's boxes) after the cloud ``points``
     (W [m]), with ``state`` = (TrackerState, frames taken, the last plane's EstimatedBox or None; initially
     ``(TrackerState(), 0, None)``) and RANSAC's draws seeded by (``seed``, frames taken). The one step of
@@ -547,8 +601,10 @@ def update_tracks(state: TrackerState, boxes: list[EstimatedBox], settings: Esti
     tracks = list(state.tracks)
     matched: dict[int, int] = {}
     if tracks and boxes:
-        cost = np.linalg.norm(np.array([t.box.p_WBo_W for t in tracks])[:, None, :]
-                              - np.array([b.p_WBo_W for b in boxes])[None, :, :], axis=2)
+        cost = np.linalg.norm(
+            np.array([t.box.p_WBo_W for t in tracks])[:, None, :] - np.array([b.p_WBo_W for b in boxes])[None, :, :],
+            axis=2,
+        )
         for row, col in zip(*linear_sum_assignment(cost)):
             if cost[row, col] <= settings.track_gate_m:
                 matched[col] = row

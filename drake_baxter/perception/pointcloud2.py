@@ -23,8 +23,15 @@ __all__ = ["FLOAT32", "REFUSAL_REASONS", "CloudRefused", "cloud_from_pointcloud2
 #: sensor_msgs/PointField's datatype of a 32-bit float.
 FLOAT32 = 7
 #: Why a cloud is refused (CloudRefused.reason).
-REFUSAL_REASONS = ("not_a_cloud", "absurd_size", "missing_field", "bad_field", "overlapping_fields", "truncated",
-                   "non_finite")
+REFUSAL_REASONS = (
+    "not_a_cloud",
+    "absurd_size",
+    "missing_field",
+    "bad_field",
+    "overlapping_fields",
+    "truncated",
+    "non_finite",
+)
 
 
 class CloudRefused(ConfigurationError):
@@ -42,9 +49,17 @@ def pointcloud2_fields(points: np.ndarray, frame_id: str = "kinect") -> SimpleNa
     packed = np.zeros((len(xyz), 4), dtype="<f4")
     packed[:, :3] = xyz
     fields = [SimpleNamespace(name=name, offset=4 * i, datatype=FLOAT32, count=1) for i, name in enumerate("xyz")]
-    return SimpleNamespace(header=SimpleNamespace(frame_id=frame_id), height=1, width=len(xyz), fields=fields,
-                           is_bigendian=False, point_step=16, row_step=16 * len(xyz), data=packed.tobytes(),
-                           is_dense=False)
+    return SimpleNamespace(
+        header=SimpleNamespace(frame_id=frame_id),
+        height=1,
+        width=len(xyz),
+        fields=fields,
+        is_bigendian=False,
+        point_step=16,
+        row_step=16 * len(xyz),
+        data=packed.tobytes(),
+        is_dense=False,
+    )
 
 
 def cloud_from_pointcloud2(message, what: str = "PointCloud2") -> np.ndarray:
@@ -67,24 +82,34 @@ def cloud_from_pointcloud2(message, what: str = "PointCloud2") -> np.ndarray:
     for name in "xyz":
         field = fields[name]
         if int(field.datatype) != FLOAT32 or int(field.count) != 1:
-            raise CloudRefused("bad_field", f"{what}: field {name} must be one FLOAT32 ({FLOAT32}), got datatype "
-                                     f"{field.datatype} count {field.count}")
+            raise CloudRefused(
+                "bad_field",
+                f"{what}: field {name} must be one FLOAT32 ({FLOAT32}), got datatype "
+                f"{field.datatype} count {field.count}",
+            )
         if not 0 <= int(field.offset) <= point_step - 4:
-            raise CloudRefused("bad_field", f"{what}: field {name} at offset {field.offset} does not fit a "
-                                     f"{point_step}-byte point")
+            raise CloudRefused(
+                "bad_field", f"{what}: field {name} at offset {field.offset} does not fit a {point_step}-byte point"
+            )
     offsets = sorted(int(fields[name].offset) for name in "xyz")
     if offsets[1] - offsets[0] < 4 or offsets[2] - offsets[1] < 4:
         raise CloudRefused("overlapping_fields", f"{what}: fields x, y, z overlap (offsets {offsets})")
     if row_step < point_step * width or len(data) != row_step * height:
-        raise CloudRefused("truncated", f"{what}: {len(data)} bytes of data do not make {height} rows of {row_step} bytes "
-                                 f"({width} points of {point_step})")
+        raise CloudRefused(
+            "truncated",
+            f"{what}: {len(data)} bytes of data do not make {height} rows of {row_step} bytes "
+            f"({width} points of {point_step})",
+        )
     if height * width == 0:
         return np.zeros((0, 3))
-    rows = np.frombuffer(data, dtype=np.uint8).reshape(height, row_step)[:, :point_step * width]
+    rows = np.frombuffer(data, dtype=np.uint8).reshape(height, row_step)[:, : point_step * width]
     points = rows.reshape(height * width, point_step)
     dtype = np.dtype(">f4" if bigendian else "<f4")
-    xyz = np.column_stack([points[:, int(fields[n].offset):int(fields[n].offset) + 4].copy().view(dtype)[:, 0]
-                           for n in "xyz"]).astype(float)
+    xyz = np.column_stack(
+        [points[:, int(fields[n].offset) : int(fields[n].offset) + 4].copy().view(dtype)[:, 0] for n in "xyz"]
+    ).astype(float)
     if np.any(np.isinf(xyz)):
-        raise CloudRefused("non_finite", f"{what}: {int(np.isinf(xyz).any(axis=1).sum())} points have infinite coordinates")
+        raise CloudRefused(
+            "non_finite", f"{what}: {int(np.isinf(xyz).any(axis=1).sum())} points have infinite coordinates"
+        )
     return xyz

@@ -16,15 +16,27 @@ import numpy as np
 
 from drake_baxter.errors import DrakeBaxterError
 
-__all__ = ["ENCODINGS", "MAX_IMAGE_HEIGHT", "MAX_IMAGE_WIDTH", "BAXTER_ENCODING", "ImageMessageError",
-           "image_fields", "rgb_from_image"]
+__all__ = [
+    "ENCODINGS",
+    "MAX_IMAGE_HEIGHT",
+    "MAX_IMAGE_WIDTH",
+    "BAXTER_ENCODING",
+    "ImageMessageError",
+    "image_fields",
+    "rgb_from_image",
+]
 
 #: The encoding a fake Baxter publishes.
 BAXTER_ENCODING = "bgra8"
 #: encoding -> (bytes per pixel, the channels that are R, G, B). Every one is 8 bits per channel, so
 #: ``is_bigendian`` does not change the bytes (it must still be 0 or 1).
-ENCODINGS = {"bgra8": (4, (2, 1, 0)), "bgr8": (3, (2, 1, 0)), "rgba8": (4, (0, 1, 2)), "rgb8": (3, (0, 1, 2)),
-             "mono8": (1, (0, 0, 0))}
+ENCODINGS = {
+    "bgra8": (4, (2, 1, 0)),
+    "bgr8": (3, (2, 1, 0)),
+    "rgba8": (4, (0, 1, 2)),
+    "rgb8": (3, (0, 1, 2)),
+    "mono8": (1, (0, 0, 0)),
+}
 #: The largest image taken [pixels]: the scenario's camera range (a 1920 x 1080 webcam; Baxter's own
 #: cameras go up to 1280 x 800). Larger, or a step past four bytes a pixel plus 64 bytes of padding, is
 #: refused before the data is read.
@@ -54,8 +66,15 @@ def image_fields(rgba: np.ndarray, encoding: str = BAXTER_ENCODING, frame_id: st
     pixels[:, :, list(rgb)] = rgba[:, :, :3]
     if channels == 4:
         pixels[:, :, 3] = 255
-    return SimpleNamespace(header=SimpleNamespace(frame_id=frame_id), height=height, width=width, encoding=encoding,
-                           is_bigendian=0, step=width * channels, data=pixels.tobytes())
+    return SimpleNamespace(
+        header=SimpleNamespace(frame_id=frame_id),
+        height=height,
+        width=width,
+        encoding=encoding,
+        is_bigendian=0,
+        step=width * channels,
+        data=pixels.tobytes(),
+    )
 
 
 def rgb_from_image(message, what: str = "Image", size: tuple[int, int] | None = None) -> np.ndarray:
@@ -72,25 +91,36 @@ def rgb_from_image(message, what: str = "Image", size: tuple[int, int] | None = 
     except (AttributeError, TypeError, ValueError) as error:
         raise ImageMessageError("bad_value", f"{what}: not an Image ({error})") from None
     if encoding not in ENCODINGS:
-        raise ImageMessageError("wrong_encoding", f"{what}: encoding {encoding[:40]!r} is not one of {sorted(ENCODINGS)}")
+        raise ImageMessageError(
+            "wrong_encoding", f"{what}: encoding {encoding[:40]!r} is not one of {sorted(ENCODINGS)}"
+        )
     if not (1 <= width <= MAX_IMAGE_WIDTH and 1 <= height <= MAX_IMAGE_HEIGHT):
-        raise ImageMessageError("bad_size", f"{what}: {width} x {height} pixels is not within 1 x 1 to "
-                                f"{MAX_IMAGE_WIDTH} x {MAX_IMAGE_HEIGHT}")
+        raise ImageMessageError(
+            "bad_size",
+            f"{what}: {width} x {height} pixels is not within 1 x 1 to {MAX_IMAGE_WIDTH} x {MAX_IMAGE_HEIGHT}",
+        )
     if size is not None and (width, height) != tuple(size):
-        raise ImageMessageError("wrong_size", f"{what}: {width} x {height} pixels, the camera is set to "
-                                f"{size[0]} x {size[1]} (set the scenario's camera width and height to the robot's)")
+        raise ImageMessageError(
+            "wrong_size",
+            f"{what}: {width} x {height} pixels, the camera is set to "
+            f"{size[0]} x {size[1]} (set the scenario's camera width and height to the robot's)",
+        )
     if bigendian not in (0, 1):
         raise ImageMessageError("bad_value", f"{what}: is_bigendian must be 0 or 1, got {bigendian}")
     channels, rgb = ENCODINGS[encoding]
     if not width * channels <= step <= width * channels + _MAX_ROW_PADDING:
-        raise ImageMessageError("bad_step", f"{what}: step {step} bytes for {width} pixels of {channels} bytes "
-                                f"(at least {width * channels}, at most {_MAX_ROW_PADDING} more)")
+        raise ImageMessageError(
+            "bad_step",
+            f"{what}: step {step} bytes for {width} pixels of {channels} bytes "
+            f"(at least {width * channels}, at most {_MAX_ROW_PADDING} more)",
+        )
     if length != step * height:
-        raise ImageMessageError("bad_length", f"{what}: {length} bytes of data, {step} x {height} = {step * height} "
-                                "expected")
+        raise ImageMessageError(
+            "bad_length", f"{what}: {length} bytes of data, {step} x {height} = {step * height} expected"
+        )
     try:
         buffer = np.frombuffer(data if isinstance(data, (bytes, bytearray)) else bytes(data), dtype=np.uint8)
     except (TypeError, ValueError) as error:
         raise ImageMessageError("bad_value", f"{what}: data is not bytes ({error})") from None
-    rows = buffer.reshape(height, step)[:, :width * channels].reshape(height, width, channels)
+    rows = buffer.reshape(height, step)[:, : width * channels].reshape(height, width, channels)
     return np.ascontiguousarray(rows[:, :, list(rgb)])

@@ -21,15 +21,17 @@ SIDES = ("right", "left")
 ARM_JOINT_SUFFIXES = ("s0", "s1", "e0", "e1", "w0", "w1", "w2")
 
 # Position limits [rad] (lower, upper), velocity limits [rad/s], effort [N m].
-_POSITION_LIMITS = np.array([
-    [-1.70167993878, 1.70167993878],
-    [-2.147, 1.047],
-    [-3.05417993878, 3.05417993878],
-    [-0.05, 2.618],
-    [-3.059, 3.059],
-    [-1.57079632679, 2.094],
-    [-3.059, 3.059],
-])
+_POSITION_LIMITS = np.array(
+    [
+        [-1.70167993878, 1.70167993878],
+        [-2.147, 1.047],
+        [-3.05417993878, 3.05417993878],
+        [-0.05, 2.618],
+        [-3.059, 3.059],
+        [-1.57079632679, 2.094],
+        [-3.059, 3.059],
+    ]
+)
 _VELOCITY_LIMITS = np.array([1.5, 1.5, 1.5, 1.5, 4.0, 4.0, 4.0])
 _EFFORT_LIMITS = np.array([50.0, 100.0, 50.0, 50.0, 15.0, 15.0, 15.0])
 
@@ -43,16 +45,16 @@ MOUNT_YAW = {"right": -0.7854, "left": 0.7854}
 #: Head pan joint in the torso frame [m].
 HEAD_PAN_IN_TORSO = (0.06, 0.0, 0.686)
 HEAD_PAN_LIMITS = (-1.57079632679, 1.57079632679)
-L1 = 0.27035            # s0 -> s1 along the s0 axis
-D1 = 0.069              # s1 offset from the s0 axis
-L2_E0 = 0.102           # s1 -> e0 along the upper arm
-L2_E1 = 0.26242         # e0 -> e1 along the upper arm
-D3 = 0.069              # e1 offset from the upper-arm axis
-L4_W0 = 0.10359         # e1 -> w0
-L4_W1 = 0.2707          # w0 -> w1
-D5 = 0.010              # w1 offset from the forearm axis
-W1_TO_W2 = 0.115975     # w1 -> w2 along the wrist axis
-W2_TO_HAND = 0.11355    # w2 -> hand frame along the wrist axis
+L1 = 0.27035  # s0 -> s1 along the s0 axis
+D1 = 0.069  # s1 offset from the s0 axis
+L2_E0 = 0.102  # s1 -> e0 along the upper arm
+L2_E1 = 0.26242  # e0 -> e1 along the upper arm
+D3 = 0.069  # e1 offset from the upper-arm axis
+L4_W0 = 0.10359  # e1 -> w0
+L4_W1 = 0.2707  # w0 -> w1
+D5 = 0.010  # w1 offset from the forearm axis
+W1_TO_W2 = 0.115975  # w1 -> w2 along the wrist axis
+W2_TO_HAND = 0.11355  # w2 -> hand frame along the wrist axis
 #: Bandwidth of each arm joint's PD position servo in our model [rad/s] (the thesis gives none;
 #: tools/make_baxter_models.py sets the gains from it, critically damped).
 SERVO_BANDWIDTH_RAD_S = 25.0
@@ -99,8 +101,8 @@ FINGER_MASS = 0.02
 FINGERTIP_MASS = 0.01
 
 #: Craig DH lengths of Table 3.1, derived from the chain above [m].
-L2 = L2_E0 + L2_E1      # 0.36442; the specification quotes 0.36435
-L4 = L4_W0 + L4_W1      # 0.37429, as the specification
+L2 = L2_E0 + L2_E1  # 0.36442; the specification quotes 0.36435
+L4 = L4_W0 + L4_W1  # 0.37429, as the specification
 L6_HAND = W1_TO_W2 + W2_TO_HAND  # 0.229525: thesis frame {7} at the hand frame
 
 
@@ -127,15 +129,19 @@ class ArmLimits:
         bad = np.flatnonzero((q < self.lower - tolerance) | (q > self.upper + tolerance))
         if bad.size:
             details = ", ".join(
-                f"{ARM_JOINT_SUFFIXES[i]}={q[i]:.6f} not in [{self.lower[i]:.6f}, {self.upper[i]:.6f}]"
-                for i in bad)
+                f"{ARM_JOINT_SUFFIXES[i]}={q[i]:.6f} not in [{self.lower[i]:.6f}, {self.upper[i]:.6f}]" for i in bad
+            )
             raise ConfigurationError(f"{what} outside the joint limits: {details}")
 
 
 def arm_limits() -> ArmLimits:
     """The limits of one arm (both arms have the same), as fresh arrays."""
-    return ArmLimits(lower=_POSITION_LIMITS[:, 0].copy(), upper=_POSITION_LIMITS[:, 1].copy(),
-                     velocity=_VELOCITY_LIMITS.copy(), effort=_EFFORT_LIMITS.copy())
+    return ArmLimits(
+        lower=_POSITION_LIMITS[:, 0].copy(),
+        upper=_POSITION_LIMITS[:, 1].copy(),
+        velocity=_VELOCITY_LIMITS.copy(),
+        effort=_EFFORT_LIMITS.copy(),
+    )
 
 
 def check_side(side: str) -> str:

@@ -102,18 +102,24 @@ def _sample_triangles(vertices: np.ndarray, triangles: np.ndarray, count: int, r
     return c[:, 0] + u[:, None] * (c[:, 1] - c[:, 0]) + v[:, None] * (c[:, 2] - c[:, 0])
 
 
-def standoff(capsule: Capsule, vertices: np.ndarray, triangles: np.ndarray, *, samples: int = 20000,
-             seed: int = 0) -> dict[str, float]:
+def standoff(
+    capsule: Capsule, vertices: np.ndarray, triangles: np.ndarray, *, samples: int = 20000, seed: int = 0
+) -> dict[str, float]:
     """How well ``capsule`` fits a mesh [m]: ``vertex_outside_max``/``_mean``, how far mesh vertices lie
     outside it (0 when it encloses them), and ``surface_gap_max``/``_mean``, the distance from points
     spread over the capsule's surface to the nearest point of the mesh's surface (``samples`` of each)."""
     rng = np.random.default_rng(seed)
-    outside = np.maximum(segment_distances(vertices, np.asarray(capsule.p_start), np.asarray(capsule.p_end))
-                         - capsule.radius, 0.0)
+    outside = np.maximum(
+        segment_distances(vertices, np.asarray(capsule.p_start), np.asarray(capsule.p_end)) - capsule.radius, 0.0
+    )
     mesh_points = np.vstack([vertices, _sample_triangles(vertices, triangles, samples, rng)])
     gaps, _ = cKDTree(mesh_points).query(_sample_capsule_surface(capsule, samples, rng))
-    return {"vertex_outside_max": float(outside.max()), "vertex_outside_mean": float(outside.mean()),
-            "surface_gap_max": float(gaps.max()), "surface_gap_mean": float(gaps.mean())}
+    return {
+        "vertex_outside_max": float(outside.max()),
+        "vertex_outside_mean": float(outside.mean()),
+        "surface_gap_max": float(gaps.max()),
+        "surface_gap_mean": float(gaps.mean()),
+    }
 
 
 def segment_pair_distances(p1: np.ndarray, q1: np.ndarray, p2: np.ndarray, q2: np.ndarray) -> np.ndarray:

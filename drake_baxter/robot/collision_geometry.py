@@ -52,11 +52,18 @@ PREFIX = "self_collision"
 MIN_LENGTH_M = 1e-6
 
 #: The chain of one arm, shoulder to gripper, body names with ``{side}`` (``{s}``: r or l).
-ARM_CHAIN = ("{side}_upper_shoulder", "{side}_lower_shoulder", "{side}_upper_elbow", "{side}_lower_elbow",
-             "{side}_upper_forearm", "{side}_lower_forearm", "{side}_wrist", "{side}_gripper_base")
+ARM_CHAIN = (
+    "{side}_upper_shoulder",
+    "{side}_lower_shoulder",
+    "{side}_upper_elbow",
+    "{side}_lower_elbow",
+    "{side}_upper_forearm",
+    "{side}_lower_forearm",
+    "{side}_wrist",
+    "{side}_gripper_base",
+)
 #: Bodies welded onto the gripper base (they move with it or its fingers: one group for pairing).
-GRIPPER_PARTS = ("{s}_gripper_l_finger", "{s}_gripper_l_finger_tip", "{s}_gripper_r_finger",
-                 "{s}_gripper_r_finger_tip")
+GRIPPER_PARTS = ("{s}_gripper_l_finger", "{s}_gripper_l_finger_tip", "{s}_gripper_r_finger", "{s}_gripper_r_finger_tip")
 #: Links of one arm that are never checked against the body: they sit on it (the shoulder) or
 #: always overlap its capsules near the mount.
 NEAR_BODY = ("{side}_upper_shoulder", "{side}_lower_shoulder")
@@ -84,8 +91,9 @@ def register_self_collision_capsules(plant: MultibodyPlant, instances) -> None:
             body = plant.get_body(body_index)
             for i, capsule in enumerate(FITTED_CAPSULES.get(body.name(), ())):
                 X_BG, radius, length = capsule_pose(capsule)
-                plant.RegisterCollisionGeometry(body, X_BG, CapsuleShape(radius, length),
-                                                f"{PREFIX}::{body.name()}::{i}", properties)
+                plant.RegisterCollisionGeometry(
+                    body, X_BG, CapsuleShape(radius, length), f"{PREFIX}::{body.name()}::{i}", properties
+                )
 
 
 def self_collision_geometries(plant: MultibodyPlant, inspector) -> dict[str, list[GeometryId]]:
@@ -138,7 +146,7 @@ def self_collision_pairs(plant: MultibodyPlant, inspector, exclude=(), *, body: 
     names = sorted(geometries)
     pairs = []
     for i, a in enumerate(names):
-        for b in names[i + 1:]:
+        for b in names[i + 1 :]:
             if _checked(a, b) and (body or _side_of(a) not in (None, _side_of(b)) and _side_of(b) is not None):
                 pairs.append(SelfCollisionPair(a, b, tuple(geometries[a]), tuple(geometries[b])))
     return pairs
@@ -163,4 +171,6 @@ def check_body_names(names) -> None:
     known = set(FITTED_CAPSULES)
     for name in names:
         if name not in known:
-            raise ConfigurationError(f"unknown robot link {name!r} for self-collision; known: {', '.join(sorted(known))}")
+            raise ConfigurationError(
+                f"unknown robot link {name!r} for self-collision; known: {', '.join(sorted(known))}"
+            )

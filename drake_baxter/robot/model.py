@@ -61,7 +61,8 @@ def models_dir() -> Path:
     if not (directory / "baxter_torso.urdf").is_file():
         raise ConfigurationError(
             f"Baxter model files not found in {directory}; install the project from its "
-            "repository (pip install -e .) or set DRAKE_BAXTER_MODELS")
+            "repository (pip install -e .) or set DRAKE_BAXTER_MODELS"
+        )
     return directory
 
 
@@ -86,8 +87,9 @@ class BaxterInstances:
         return (self.torso, *self.arms.values(), *self.grippers.values())
 
 
-def add_baxter(plant: MultibodyPlant, *, X_WBase: RigidTransform | None = None,
-               grippers: bool = False) -> BaxterInstances:
+def add_baxter(
+    plant: MultibodyPlant, *, X_WBase: RigidTransform | None = None, grippers: bool = False
+) -> BaxterInstances:
     """Adds Baxter to ``plant`` (not yet finalized), with its base at ``X_WBase`` (default identity)
     and, with ``grippers``, the electric gripper on each arm (fingers open by default).
 
@@ -111,18 +113,20 @@ def add_baxter(plant: MultibodyPlant, *, X_WBase: RigidTransform | None = None,
     return instances
 
 
-def _add_gripper(parser: Parser, plant: MultibodyPlant, directory: Path, side: str,
-                 arm: ModelInstanceIndex) -> ModelInstanceIndex:
+def _add_gripper(
+    parser: Parser, plant: MultibodyPlant, directory: Path, side: str, arm: ModelInstanceIndex
+) -> ModelInstanceIndex:
     """One arm's gripper, its base welded onto the arm's ``{side}_gripper`` frame, the fingers open."""
     (gripper,) = parser.AddModels(str(directory / f"baxter_{side}_gripper.urdf"))
-    plant.WeldFrames(plant.GetFrameByName(f"{side}_gripper", arm), plant.GetFrameByName(f"{side}_gripper_base", gripper))
+    plant.WeldFrames(
+        plant.GetFrameByName(f"{side}_gripper", arm), plant.GetFrameByName(f"{side}_gripper_base", gripper)
+    )
     for name, sign in zip(spec.finger_joint_names(side), (1.0, -1.0)):
         plant.GetJointByName(name, gripper).set_default_translation(sign * spec.FINGER_STROKE)
     return gripper
 
 
-def filter_robot_self_collisions(plant: MultibodyPlant, scene_graph: SceneGraph,
-                                 instances: BaxterInstances) -> None:
+def filter_robot_self_collisions(plant: MultibodyPlant, scene_graph: SceneGraph, instances: BaxterInstances) -> None:
     """Robot links do not collide with each other (our primitives overlap at the joints)."""
     geometries = GeometrySet()
     for instance in instances.all():
@@ -158,5 +162,6 @@ def set_servo_bandwidth(plant: MultibodyPlant, instances: BaxterInstances, bandw
             damping = plant.GetJointByName(name, instance).default_damping()
             actuator = plant.GetJointActuatorByName(f"{name}_motor", instance)
             inertia = (actuator.get_controller_gains().p - damping * w0) / w0**2
-            actuator.set_controller_gains(PdControllerGains(p=inertia * w * w + damping * w,
-                                                            d=max(2.0 * inertia * w - damping, 0.0)))
+            actuator.set_controller_gains(
+                PdControllerGains(p=inertia * w * w + damping * w, d=max(2.0 * inertia * w - damping, 0.0))
+            )

@@ -29,13 +29,15 @@ def add_obstacles(plant: MultibodyPlant, boxes) -> None:
     friction = CoulombFriction(*_OBSTACLE_FRICTION)
     for box in boxes:
         shape = BoxShape(*(2.0 * np.asarray(box.half_extents)))
-        plant.RegisterVisualGeometry(plant.world_body(), box.X_WB, shape, f"obstacle_{box.name}",
-                                     np.array([0.55, 0.45, 0.3, 1.0]))
+        plant.RegisterVisualGeometry(
+            plant.world_body(), box.X_WB, shape, f"obstacle_{box.name}", np.array([0.55, 0.45, 0.3, 1.0])
+        )
         plant.RegisterCollisionGeometry(plant.world_body(), box.X_WB, shape, f"obstacle_{box.name}", friction)
 
 
-def build_robot_plant(builder: DiagramBuilder, plant_config, *, servo_bandwidth_rad_s: float, boxes, scene,
-                      scene_where: str = "scene"):
+def build_robot_plant(
+    builder: DiagramBuilder, plant_config, *, servo_bandwidth_rad_s: float, boxes, scene, scene_where: str = "scene"
+):
     """The finalized plant (``plant_config``: a MultibodyPlantConfig) in ``builder`` with Baxter, its
     grippers, the obstacle ``boxes`` (add_obstacles') and ``scene`` (a SceneConfig; its errors named
     from ``scene_where``, see add_scene). Returns (plant,

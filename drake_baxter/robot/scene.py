@@ -27,8 +27,19 @@ from drake_baxter.errors import ConfigurationError, PlantCheckError
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.model import READY_POSE, models_dir
 
-__all__ = ["SCENE_SUFFIXES", "START_PENETRATION_TOLERANCE_M", "SceneInstances", "add_scene", "arm_reach_m",
-           "check_obstacles_at_start", "check_scene_at_start", "scene_file", "scene_files", "scene_object_bodies", "watched_bodies"]
+__all__ = [
+    "SCENE_SUFFIXES",
+    "START_PENETRATION_TOLERANCE_M",
+    "SceneInstances",
+    "add_scene",
+    "arm_reach_m",
+    "check_obstacles_at_start",
+    "check_scene_at_start",
+    "scene_file",
+    "scene_files",
+    "scene_object_bodies",
+    "watched_bodies",
+]
 
 #: Model files a scene may load (SDFormat: each model has its model frame ``__model__``).
 SCENE_SUFFIXES = (".sdf",)
@@ -96,15 +107,18 @@ def add_scene(plant: MultibodyPlant, scene, where: str = "scene") -> SceneInstan
         for name in entry.targets:
             if not plant.HasBodyNamed(name, instance):
                 have = sorted(plant.get_body(index).name() for index in plant.GetBodyIndices(instance))
-                raise ConfigurationError(f"{where}.models[{i}].targets: {entry.file} has no body {name!r}; "
-                                         f"its bodies are {', '.join(have)}")
+                raise ConfigurationError(
+                    f"{where}.models[{i}].targets: {entry.file} has no body {name!r}; its bodies are {', '.join(have)}"
+                )
             parts[name] = plant.GetBodyByName(name, instance)
     for i, entry in enumerate(scene.objects):
         instance = _parse(plant, entry, f"{where}.objects[{i}]")
         body_indices = plant.GetBodyIndices(instance)
         if len(body_indices) != 1:
-            raise ConfigurationError(f"{where}.objects[{i}].file: {entry.file} has {len(body_indices)} bodies; "
-                                     "a free object is one rigid body")
+            raise ConfigurationError(
+                f"{where}.objects[{i}].file: {entry.file} has {len(body_indices)} bodies; "
+                "a free object is one rigid body"
+            )
         body = plant.get_body(body_indices[0])
         plant.SetDefaultFloatingBaseBodyPose(body, X_from_pose(entry.X_WO))
         objects[entry.name], bodies[entry.name] = instance, body
@@ -115,13 +129,23 @@ def add_scene(plant: MultibodyPlant, scene, where: str = "scene") -> SceneInstan
 def watched_bodies(plant: MultibodyPlant, scene) -> dict[str, RigidBody]:
     """What a task's operator and detector watch: each free object (by entry name) and each static
     model's target body (by body name)."""
-    parts = {name: plant.GetBodyByName(name, _entry_instance(plant, entry))
-             for entry in scene.models for name in entry.targets}
+    parts = {
+        name: plant.GetBodyByName(name, _entry_instance(plant, entry))
+        for entry in scene.models
+        for name in entry.targets
+    }
     return {**scene_object_bodies(plant, scene), **parts}
 
 
-def check_obstacles_at_start(diagram, plant: MultibodyPlant, scene_graph, arms, q0: dict[str, np.ndarray],
-                             obstacles, where: str = "scenario field obstacles") -> None:
+def check_obstacles_at_start(
+    diagram,
+    plant: MultibodyPlant,
+    scene_graph,
+    arms,
+    q0: dict[str, np.ndarray],
+    obstacles,
+    where: str = "scenario field obstacles",
+) -> None:
     """Refuses, as ConfigurationError (its message starting with ``where``), an obstacle box (of
     ``obstacles``, the scenario's) overlapping the robot (any of Baxter's collision geometry the box is
     not filtered against) deeper than START_PENETRATION_TOLERANCE_M with the arms at ``q0`` (side -> q
@@ -147,7 +171,8 @@ def check_obstacles_at_start(diagram, plant: MultibodyPlant, scene_graph, arms, 
                 raise PlantCheckError(
                     f"{where}[{i}]: box {obstacles[i].name!r} overlaps {owners[1 - k]} by "
                     f"{pair.depth * 1000:.1f} mm at the start (arms at their q0); move the box or the arm's q0 so "
-                    "they start apart")
+                    "they start apart"
+                )
 
 
 def scene_object_bodies(plant: MultibodyPlant, scene) -> dict[str, RigidBody]:
@@ -162,8 +187,11 @@ def scene_object_bodies(plant: MultibodyPlant, scene) -> dict[str, RigidBody]:
 def _entry_instance(plant: MultibodyPlant, entry) -> ModelInstanceIndex:
     """The model instance a scene entry added (scoped by the entry's name: ``name::model``)."""
     prefix = f"{entry.name}::"
-    (instance,) = [ModelInstanceIndex(i) for i in range(plant.num_model_instances())
-                   if plant.GetModelInstanceName(ModelInstanceIndex(i)).startswith(prefix)]
+    (instance,) = [
+        ModelInstanceIndex(i)
+        for i in range(plant.num_model_instances())
+        if plant.GetModelInstanceName(ModelInstanceIndex(i)).startswith(prefix)
+    ]
     return instance
 
 
@@ -182,8 +210,16 @@ def _owner_names(plant: MultibodyPlant, inspector, geometry_id) -> str:
     return instance if body.index() != plant.world_body().index() else "an obstacle box"
 
 
-def check_scene_at_start(diagram, plant: MultibodyPlant, scene_graph, scene, added: SceneInstances, arms,
-                         q0: dict[str, np.ndarray], where: str = "scene") -> None:
+def check_scene_at_start(
+    diagram,
+    plant: MultibodyPlant,
+    scene_graph,
+    scene,
+    added: SceneInstances,
+    arms,
+    q0: dict[str, np.ndarray],
+    where: str = "scene",
+) -> None:
     """Refuses, as ConfigurationError (its message starting with ``where``): a free object of ``scene``
     farther from both arms' s1 joint than the arm reaches, and a scene model or object overlapping
     anything it can touch (deeper than START_PENETRATION_TOLERANCE_M) with the arms at ``q0`` (side ->
@@ -202,8 +238,10 @@ def check_scene_at_start(diagram, plant: MultibodyPlant, scene_graph, scene, add
         if min(gaps.values()) > 0.0:
             raise PlantCheckError(
                 f"{where}.objects[{i}]: {entry.name!r} at {p_WO.tolist()} is out of both arms' reach "
-                f"({gaps['right'] * 1000:.0f} mm beyond the right arm's, {gaps['left'] * 1000:.0f} mm beyond the left's, "
-                f"{shoulders['right'][1]:.3f} m from the s1 joint to the gripper tip)")
+                f"({gaps['right'] * 1000:.0f} mm beyond the right arm's, "
+                f"{gaps['left'] * 1000:.0f} mm beyond the left's, "
+                f"{shoulders['right'][1]:.3f} m from the s1 joint to the gripper tip)"
+            )
 
     for side, q in q0.items():
         plant.SetPositions(plant_context, arms[side], q)
@@ -217,4 +255,5 @@ def check_scene_at_start(diagram, plant: MultibodyPlant, scene_graph, scene, add
             mine = 0 if entries[0] in added.objects or entries[1] not in scene_names else 1  # an object first
             raise PlantCheckError(
                 f"{where}: {entries[mine]!r} overlaps {names[1 - mine]} by {pair.depth * 1000:.1f} mm at the start "
-                "(arms at their q0); move it so they start apart or resting on each other")
+                "(arms at their q0); move it so they start apart or resting on each other"
+            )

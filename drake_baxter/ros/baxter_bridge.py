@@ -11,7 +11,8 @@ closed), and the gripper's outputs ``{side}.gripper_state`` (the fingers as /rob
 lists them), ``{side}.gripper_desired_state`` (of the last position sent) and
 ``{side}.gripper_commands_published``; with the scenario's cameras, each one's ``camera.{name}.rgb``
 from the robot's ``/cameras/{name}/image`` (:func:`~drake_baxter.ros.camera_bridge.add_camera_receiver`:
-the simulated station's camera ports, refusals counted on ``camera.{name}.rejected``). Inside, per arm: SafetySaturation (the same guard as the simulated
+the simulated station's camera ports, refusals counted on ``camera.{name}.rejected``). Inside, per arm:
+SafetySaturation (the same guard as the simulated
 robot's: no NaN, no step past a limit or faster than the joint's speed limit, a hold once the
 operator's newest command is ``robot.command_timeout_s`` old, counted from arrival), the
 :class:`~drake_baxter.ros.joint_bridge.JointCommandPublisher` (publishing stops with the hold, so
@@ -25,7 +26,8 @@ hold (:class:`~drake_baxter.ros.gripper_bridge.GripperCommandPublisher`).
 :func:`make_fake_baxter` is the RobotStation (our plant) serving the Baxter SDK's topics: joint
 commands in through :class:`~drake_baxter.ros.limb_bridge.LimbCommandReceiver` (the SDK's modes,
 timeout and speed ratio; its hold comes with the SDK's timeout, 0.2 s by default), joint states
-(with the fingers, the head and the efforts of :class:`~drake_baxter.systems.joint_torque.MeasuredJointTorque`) and each arm's endpoint state out at the robot's state
+(with the fingers, the head and the efforts of :class:`~drake_baxter.systems.joint_torque.MeasuredJointTorque`) and
+each arm's endpoint state out at the robot's state
 rate; the gripper commands in through :class:`~drake_baxter.ros.gripper_bridge.GripperCommandReceiver`
 (a "stop" keeps the fingers where they are, through the same GripperHold as the robot-server's),
 each gripper's EndEffectorState and (latched) EndEffectorProperties out; the robot's state and
@@ -130,11 +132,14 @@ def make_ros_robot_station(scenario: Scenario, timing: TimingPlan, rospy) -> tup
     q0 = {arm.side: np.asarray(arm.q0, dtype=float) for arm in scenario.arms}
     joint_filter = JointStateFilter(sides, max_age_s=robot.command_timeout_s)
     JointCommand = messages.message_class("baxter_core_msgs/JointCommand")
-    publishers = {side: rospy.Publisher(command_topic(side), JointCommand, queue_size=_QUEUE, tcp_nodelay=True)
-                  for side in sides}
+    publishers = {
+        side: rospy.Publisher(command_topic(side), JointCommand, queue_size=_QUEUE, tcp_nodelay=True) for side in sides
+    }
     EndEffectorCommand = messages.message_class("baxter_core_msgs/EndEffectorCommand")
-    gripper_publishers = {side: rospy.Publisher(gripper_command_topic(side), EndEffectorCommand, queue_size=_QUEUE,
-                                                tcp_nodelay=True) for side in sides}
+    gripper_publishers = {
+        side: rospy.Publisher(gripper_command_topic(side), EndEffectorCommand, queue_size=_QUEUE, tcp_nodelay=True)
+        for side in sides
+    }
     rospy.Subscriber(JOINT_STATES_TOPIC, _joint_state_class(), joint_filter, queue_size=_QUEUE, tcp_nodelay=True)
     range_inboxes = {side: RangeInbox(side) for side in sides}  # the wrist IR sensors, as the robot reports them
     for side, inbox in range_inboxes.items():
@@ -143,8 +148,9 @@ def make_ros_robot_station(scenario: Scenario, timing: TimingPlan, rospy) -> tup
     # speed (Baxter's default ratio, 0.3, would lag the operator). Latched, as the SDK sets it.
     from std_msgs.msg import Float64
 
-    speed_ratios = [rospy.Publisher(limb_topic(side, "set_speed_ratio"), Float64, queue_size=1, latch=True)
-                    for side in sides]
+    speed_ratios = [
+        rospy.Publisher(limb_topic(side, "set_speed_ratio"), Float64, queue_size=1, latch=True) for side in sides
+    ]
     for publisher in speed_ratios:
         publisher.publish(Float64(1.0))
 
@@ -152,25 +158,56 @@ def make_ros_robot_station(scenario: Scenario, timing: TimingPlan, rospy) -> tup
     period = 1.0 / robot.command_rate_hz
     # Taken just before each tick of the state rate, where the link end sends the feedback.
     state_offset = (-LINK_SHIFT_S) % (1.0 / robot.state_rate_hz)
-    receiver = builder.AddNamedSystem("joint_states", JointStateReceiver(
-        joint_filter, q0, rate_hz=robot.state_rate_hz, offset_s=state_offset))
-    publisher = builder.AddNamedSystem("joint_commands", JointCommandPublisher(
-        sides, lambda side, message: publishers[side].publish(message), rate_hz=robot.command_rate_hz,
-        max_state_age_s=robot.command_timeout_s, offset_s=(timing.safety_offset_s + LINK_SHIFT_S) % period))
-    grippers = builder.AddNamedSystem("gripper_commands", GripperCommandPublisher(
-        sides, lambda side, message: gripper_publishers[side].publish(message), rate_hz=robot.command_rate_hz,
-        offset_s=(timing.safety_offset_s + LINK_SHIFT_S) % period))
+    receiver = builder.AddNamedSystem(
+        "joint_states", JointStateReceiver(joint_filter, q0, rate_hz=robot.state_rate_hz, offset_s=state_offset)
+    )
+    publisher = builder.AddNamedSystem(
+        "joint_commands",
+        JointCommandPublisher(
+            sides,
+            lambda side, message: publishers[side].publish(message),
+            rate_hz=robot.command_rate_hz,
+            max_state_age_s=robot.command_timeout_s,
+            offset_s=(timing.safety_offset_s + LINK_SHIFT_S) % period,
+        ),
+    )
+    grippers = builder.AddNamedSystem(
+        "gripper_commands",
+        GripperCommandPublisher(
+            sides,
+            lambda side, message: gripper_publishers[side].publish(message),
+            rate_hz=robot.command_rate_hz,
+            offset_s=(timing.safety_offset_s + LINK_SHIFT_S) % period,
+        ),
+    )
     limits, collision_cfg, boxes = spec.arm_limits(), scenario.collision, oriented_boxes(scenario)
-    ranges = builder.AddNamedSystem("range_states", RangeReceiver(range_inboxes, rate_hz=robot.state_rate_hz,
-                                                                  offset_s=state_offset))
+    ranges = builder.AddNamedSystem(
+        "range_states", RangeReceiver(range_inboxes, rate_hz=robot.state_rate_hz, offset_s=state_offset)
+    )
     for side in sides:
-        safety = builder.AddNamedSystem(f"{side}.safety", SafetySaturation(
-            q0[side], limits, rate_hz=robot.command_rate_hz, sender_rate_hz=timing.planner_rate_hz,
-            offset_s=timing.safety_offset_s, command_timeout_s=robot.command_timeout_s))
+        safety = builder.AddNamedSystem(
+            f"{side}.safety",
+            SafetySaturation(
+                q0[side],
+                limits,
+                rate_hz=robot.command_rate_hz,
+                sender_rate_hz=timing.planner_rate_hz,
+                offset_s=timing.safety_offset_s,
+                command_timeout_s=robot.command_timeout_s,
+            ),
+        )
         fk = builder.AddNamedSystem(f"{side}.fk", ArmForwardKinematics(side, tool=scenario.planner.tool))
-        collision = builder.AddNamedSystem(f"{side}.collision", CollisionFeedbackEstimator(
-            boxes, collision_cfg.radius_m, collision_cfg.force_model, constant_force_N=collision_cfg.constant_force_N,
-            stiffness_N_per_m=collision_cfg.stiffness_N_per_m, max_force_N=collision_cfg.max_force_N))
+        collision = builder.AddNamedSystem(
+            f"{side}.collision",
+            CollisionFeedbackEstimator(
+                boxes,
+                collision_cfg.radius_m,
+                collision_cfg.force_model,
+                constant_force_N=collision_cfg.constant_force_N,
+                stiffness_N_per_m=collision_cfg.stiffness_N_per_m,
+                max_force_N=collision_cfg.max_force_N,
+            ),
+        )
         builder.Connect(receiver.GetOutputPort(f"{side}.q_measured"), fk.GetInputPort("q"))
         builder.Connect(receiver.GetOutputPort(f"{side}.state_age"), publisher.GetInputPort(f"{side}.state_age"))
         builder.Connect(fk.GetOutputPort("p_WToolo_W"), collision.GetInputPort("p_WEo_W"))
@@ -182,17 +219,32 @@ def make_ros_robot_station(scenario: Scenario, timing: TimingPlan, rospy) -> tup
         builder.ExportInput(publisher.GetInputPort(f"{side}.command_delivered"), f"{side}.command_delivered")
         builder.ConnectInput(f"{side}.command_delivered", grippers.GetInputPort(f"{side}.command_delivered"))
         builder.ExportInput(grippers.GetInputPort(f"{side}.gripper"), f"{side}.gripper")
-        outputs = {"q_measured": receiver, "state": receiver, "state_age": receiver, "state_delivered": receiver,
-                   "state_rejected": receiver, "gripper_state": receiver, "commands_published": publisher,
-                   "gripper_desired_state": grippers, "gripper_commands_published": grippers}
+        outputs = {
+            "q_measured": receiver,
+            "state": receiver,
+            "state_age": receiver,
+            "state_delivered": receiver,
+            "state_rejected": receiver,
+            "gripper_state": receiver,
+            "commands_published": publisher,
+            "gripper_desired_state": grippers,
+            "gripper_commands_published": grippers,
+        }
         for name, system in outputs.items():
             builder.ExportOutput(system.GetOutputPort(f"{side}.{name}"), f"{side}.{name}")
-        for name, port in (("force_W", "force_W"), ("distance", "distance"), ("contact", "contact"),
-                           ("collision_feedback", "feedback")):
+        for name, port in (
+            ("force_W", "force_W"),
+            ("distance", "distance"),
+            ("contact", "contact"),
+            ("collision_feedback", "feedback"),
+        ):
             builder.ExportOutput(collision.GetOutputPort(port), f"{side}.{name}")
         builder.ExportOutput(ranges.GetOutputPort(f"{side}.ir_range"), f"{side}.ir_range")
-        for name, port in (("desired_state", "desired_state"), ("safety_rejected", "rejected_commands"),
-                           ("timed_out", "timed_out")):
+        for name, port in (
+            ("desired_state", "desired_state"),
+            ("safety_rejected", "rejected_commands"),
+            ("timed_out", "timed_out"),
+        ):
             builder.ExportOutput(safety.GetOutputPort(port), f"{side}.{name}")
     add_camera_receiver(builder, scenario.cameras, rospy)
     station = builder.Build()
@@ -210,9 +262,14 @@ def wait_for_robot(joint_filter: JointStateFilter, scenario: Scenario, wait_s: f
             break
         if time.monotonic() > deadline:
             refused = dict(joint_filter.rejects)
-            raise BridgeFailure(f"no usable {JOINT_STATES_TOPIC} within --wait {wait_s:g} s"
-                                + (f" (refused: {refused})" if refused else " (is the robot, or `drake-baxter "
-                                   "fake-baxter`, running on this master?)"))
+            raise BridgeFailure(
+                f"no usable {JOINT_STATES_TOPIC} within --wait {wait_s:g} s"
+                + (
+                    f" (refused: {refused})"
+                    if refused
+                    else " (is the robot, or `drake-baxter fake-baxter`, running on this master?)"
+                )
+            )
         time.sleep(0.01)
     measured = {side: q for side, (q, _) in value.items()}
     for arm in scenario.arms:
@@ -220,7 +277,8 @@ def wait_for_robot(joint_filter: JointStateFilter, scenario: Scenario, wait_s: f
         if difference > START_TOLERANCE_RAD:
             raise BridgeFailure(
                 f"the robot's {arm.side} arm is {difference:.3f} rad from the scenario's q0 (tolerance "
-                f"{START_TOLERANCE_RAD} rad): move it to q0 = {np.round(arm.q0, 4).tolist()} rad first")
+                f"{START_TOLERANCE_RAD} rad): move it to q0 = {np.round(arm.q0, 4).tolist()} rad first"
+            )
     return measured
 
 
@@ -249,26 +307,44 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
     rospy.Subscriber("/robot/set_super_enable", Bool, switches.set_enable, queue_size=_QUEUE)
     rospy.Subscriber("/robot/set_super_reset", Empty, switches.reset, queue_size=_QUEUE)
     rospy.Subscriber("/robot/set_super_stop", Empty, switches.stop, queue_size=_QUEUE)
-    robot_state = rospy.Publisher(STATE_TOPIC, Message("baxter_core_msgs/AssemblyState"), queue_size=_QUEUE,
-                                  latch=True)
+    robot_state = rospy.Publisher(STATE_TOPIC, Message("baxter_core_msgs/AssemblyState"), queue_size=_QUEUE, latch=True)
 
     inboxes = {side: LimbInbox(side, switches.enabled) for side in sides}
     gripper_inboxes = {side: EndEffectorInbox(side) for side in sides}
     JointCommand = Message("baxter_core_msgs/JointCommand")
     EndEffectorCommand = Message("baxter_core_msgs/EndEffectorCommand")
-    gripper_states = {side: rospy.Publisher(gripper_state_topic(side), Message("baxter_core_msgs/EndEffectorState"),
-                                            queue_size=_QUEUE) for side in sides}
-    endpoint_states = {side: rospy.Publisher(limb_topic(side, "endpoint_state"), Message("baxter_core_msgs/EndpointState"),
-                                             queue_size=_QUEUE, tcp_nodelay=True) for side in sides}
-    properties = {side: rospy.Publisher(gripper_properties_topic(side), Message("baxter_core_msgs/EndEffectorProperties"),
-                                        queue_size=_QUEUE, latch=True) for side in sides}
+    gripper_states = {
+        side: rospy.Publisher(
+            gripper_state_topic(side), Message("baxter_core_msgs/EndEffectorState"), queue_size=_QUEUE
+        )
+        for side in sides
+    }
+    endpoint_states = {
+        side: rospy.Publisher(
+            limb_topic(side, "endpoint_state"),
+            Message("baxter_core_msgs/EndpointState"),
+            queue_size=_QUEUE,
+            tcp_nodelay=True,
+        )
+        for side in sides
+    }
+    properties = {
+        side: rospy.Publisher(
+            gripper_properties_topic(side),
+            Message("baxter_core_msgs/EndEffectorProperties"),
+            queue_size=_QUEUE,
+            latch=True,
+        )
+        for side in sides
+    }
     for side in sides:
         inbox = inboxes[side]
         rospy.Subscriber(command_topic(side), JointCommand, inbox.command, queue_size=_QUEUE, tcp_nodelay=True)
         rospy.Subscriber(limb_topic(side, "joint_command_timeout"), Float64, inbox.set_timeout, queue_size=_QUEUE)
         rospy.Subscriber(limb_topic(side, "set_speed_ratio"), Float64, inbox.set_speed_ratio, queue_size=_QUEUE)
-        rospy.Subscriber(gripper_command_topic(side), EndEffectorCommand, gripper_inboxes[side], queue_size=_QUEUE,
-                         tcp_nodelay=True)
+        rospy.Subscriber(
+            gripper_command_topic(side), EndEffectorCommand, gripper_inboxes[side], queue_size=_QUEUE, tcp_nodelay=True
+        )
         properties[side].publish(gripper_properties())
 
     head_joint = plant.GetJointByName("head_pan", instances.torso)
@@ -294,17 +370,34 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
     def make_endpoint(pose, twist, wrench, now):
         message = Message("baxter_core_msgs/EndpointState")()
         message.header.stamp, message.header.frame_id = stamp(now), "base"
-        (message.pose.position.x, message.pose.position.y, message.pose.position.z, message.pose.orientation.x,
-         message.pose.orientation.y, message.pose.orientation.z, message.pose.orientation.w) = pose.tolist()
-        for vector, values in ((message.twist.linear, twist[:3]), (message.twist.angular, twist[3:]),
-                               (message.wrench.force, wrench[:3]), (message.wrench.torque, wrench[3:])):
+        (
+            message.pose.position.x,
+            message.pose.position.y,
+            message.pose.position.z,
+            message.pose.orientation.x,
+            message.pose.orientation.y,
+            message.pose.orientation.z,
+            message.pose.orientation.w,
+        ) = pose.tolist()
+        for vector, values in (
+            (message.twist.linear, twist[:3]),
+            (message.twist.angular, twist[3:]),
+            (message.wrench.force, wrench[:3]),
+            (message.wrench.torque, wrench[3:]),
+        ):
             vector.x, vector.y, vector.z = (float(value) for value in values)
         return message
 
     SolvePositionIK = messages.service_class("baxter_core_msgs/SolvePositionIK")
-    ik_services = {side: IkService(side, lambda side=side: latest_q[side], SolvePositionIK._response_class,
-                                   lambda names, position: JointState(name=names, position=position))
-                   for side in sides}
+    ik_services = {
+        side: IkService(
+            side,
+            lambda side=side: latest_q[side],
+            SolvePositionIK._response_class,
+            lambda names, position: JointState(name=names, position=position),
+        )
+        for side in sides
+    }
     for side, service in ik_services.items():
         service.warm_up(q0[side])  # the kinematics' and the solver's compiled kernels, before real time starts
         rospy.Service(ik_service_name(side), SolvePositionIK, service)
@@ -312,24 +405,49 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
 
     period, offset = timing.command_link.receive
     command_offset = (offset + LINK_SHIFT_S) % period
-    commands = builder.AddNamedSystem("joint_commands", LimbCommandReceiver(
-        inboxes, q0, rate_hz=1.0 / period, offset_s=command_offset, guard_timeout_s=_guard_timeout_s(scenario),
-        enabled=switches.enabled))
-    grippers = builder.AddNamedSystem("gripper_commands", GripperCommandReceiver(
-        gripper_inboxes, rate_hz=1.0 / period, offset_s=command_offset))
-    head = builder.AddNamedSystem("head_commands", HeadCommandReceiver(head_inbox, rate_hz=1.0 / period,
-                                                                       offset_s=command_offset))
-    states = builder.AddNamedSystem("joint_states", JointStatePublisher(
-        sides, state_publisher.publish, make_state, rate_hz=state_rate, clock=rospy.get_time))
-    endpoints = builder.AddNamedSystem("endpoint_states", EndpointStatePublisher(
-        sides, lambda side, message: endpoint_states[side].publish(message), make_endpoint, rate_hz=state_rate,
-        clock=rospy.get_time))
-    gripper_state = builder.AddNamedSystem("gripper_states", GripperStatePublisher(
-        gripper_inboxes, lambda side, message: gripper_states[side].publish(message), rate_hz=state_rate))
-    head_states = builder.AddNamedSystem("head_states", HeadStatePublisher(head_inbox, head_state.publish,
-                                                                           rate_hz=state_rate))
-    builder.AddNamedSystem("robot_state", RobotStatePublisher(switches, robot_state.publish,
-                                                              rate_hz=ROBOT_STATE_RATE_HZ))
+    commands = builder.AddNamedSystem(
+        "joint_commands",
+        LimbCommandReceiver(
+            inboxes,
+            q0,
+            rate_hz=1.0 / period,
+            offset_s=command_offset,
+            guard_timeout_s=_guard_timeout_s(scenario),
+            enabled=switches.enabled,
+        ),
+    )
+    grippers = builder.AddNamedSystem(
+        "gripper_commands", GripperCommandReceiver(gripper_inboxes, rate_hz=1.0 / period, offset_s=command_offset)
+    )
+    head = builder.AddNamedSystem(
+        "head_commands", HeadCommandReceiver(head_inbox, rate_hz=1.0 / period, offset_s=command_offset)
+    )
+    states = builder.AddNamedSystem(
+        "joint_states",
+        JointStatePublisher(sides, state_publisher.publish, make_state, rate_hz=state_rate, clock=rospy.get_time),
+    )
+    endpoints = builder.AddNamedSystem(
+        "endpoint_states",
+        EndpointStatePublisher(
+            sides,
+            lambda side, message: endpoint_states[side].publish(message),
+            make_endpoint,
+            rate_hz=state_rate,
+            clock=rospy.get_time,
+        ),
+    )
+    gripper_state = builder.AddNamedSystem(
+        "gripper_states",
+        GripperStatePublisher(
+            gripper_inboxes, lambda side, message: gripper_states[side].publish(message), rate_hz=state_rate
+        ),
+    )
+    head_states = builder.AddNamedSystem(
+        "head_states", HeadStatePublisher(head_inbox, head_state.publish, rate_hz=state_rate)
+    )
+    builder.AddNamedSystem(
+        "robot_state", RobotStatePublisher(switches, robot_state.publish, rate_hz=ROBOT_STATE_RATE_HZ)
+    )
     add_navigators(builder, rospy)
     add_sim_clock(builder, rospy)  # /clock, when the master's /use_sim_time is true
     torques = builder.AddNamedSystem("joint_torques", MeasuredJointTorque(sides))  # the efforts: PD + weight
@@ -350,13 +468,30 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
         builder.Connect(torques.GetOutputPort(f"{side}.effort"), states.GetInputPort(f"{side}.effort"))
         for system in (states, gripper_state):
             builder.Connect(robot.GetOutputPort(f"{side}.gripper_state"), system.GetInputPort(f"{side}.gripper_state"))
-        builder.Connect(grippers.GetOutputPort(f"{side}.gripper"), gripper_state.GetInputPort(f"{side}.gripper_command"))
-        builder.Connect(robot.GetOutputPort(f"{side}.gripper_desired_state"),
-                        gripper_state.GetInputPort(f"{side}.gripper_desired_state"))
-        add_gripper_hold(builder, side, robot, grippers.GetOutputPort(f"{side}.gripper"),
-                         grippers.GetOutputPort(f"{side}.gripper_hold"))
-    add_safety_topics(builder, robot, sides, rospy, rate_hz=SAFETY_STATE_RATE_HZ, command_rate_hz=1.0 / period,
-                      command_offset_s=command_offset, queue_size=_QUEUE)  # docs/safety.md
+        builder.Connect(
+            grippers.GetOutputPort(f"{side}.gripper"), gripper_state.GetInputPort(f"{side}.gripper_command")
+        )
+        builder.Connect(
+            robot.GetOutputPort(f"{side}.gripper_desired_state"),
+            gripper_state.GetInputPort(f"{side}.gripper_desired_state"),
+        )
+        add_gripper_hold(
+            builder,
+            side,
+            robot,
+            grippers.GetOutputPort(f"{side}.gripper"),
+            grippers.GetOutputPort(f"{side}.gripper_hold"),
+        )
+    add_safety_topics(
+        builder,
+        robot,
+        sides,
+        rospy,
+        rate_hz=SAFETY_STATE_RATE_HZ,
+        command_rate_hz=1.0 / period,
+        command_offset_s=command_offset,
+        queue_size=_QUEUE,
+    )  # docs/safety.md
     diagram = builder.Build()
     diagram.set_name(f"fake_baxter[{scenario.name}]")
     return diagram, robot, commands, grippers, plant, instances

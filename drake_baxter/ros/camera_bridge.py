@@ -36,8 +36,17 @@ from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, validate
 from drake_baxter.stations.cameras import camera_info
 from drake_baxter.validation import positive_finite
 
-__all__ = ["CameraImageInbox", "CameraImagePublisher", "CameraImageReceiver", "add_camera_publisher", "add_camera_receiver", "camera_info_fields",
-           "camera_info_topic", "camera_topic", "with_baxter_cameras"]
+__all__ = [
+    "CameraImageInbox",
+    "CameraImagePublisher",
+    "CameraImageReceiver",
+    "add_camera_publisher",
+    "add_camera_receiver",
+    "camera_info_fields",
+    "camera_info_topic",
+    "camera_topic",
+    "with_baxter_cameras",
+]
 
 
 def camera_topic(name: str) -> str:
@@ -52,9 +61,15 @@ def camera_info_fields(info: CameraInfo) -> dict:
     """The CameraInfo message's fields of Drake's pinhole ``info``: no distortion (plumb_bob, D zero),
     K and P from its focal lengths and principal point, R the identity."""
     fx, fy, cx, cy = info.focal_x(), info.focal_y(), info.center_x(), info.center_y()
-    return {"height": info.height(), "width": info.width(), "distortion_model": "plumb_bob", "D": [0.0] * 5,
-            "K": [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0], "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
-            "P": [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0]}
+    return {
+        "height": info.height(),
+        "width": info.width(),
+        "distortion_model": "plumb_bob",
+        "D": [0.0] * 5,
+        "K": [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+        "R": [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        "P": [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+    }
 
 
 class CameraImagePublisher(LeafSystem):
@@ -62,18 +77,23 @@ class CameraImagePublisher(LeafSystem):
     frame period, ``publish(name, image, info)`` with ``make_image(name, fields, stamp)`` and
     ``make_info(name, fields, stamp)`` building the messages (rospy classes in the fake Baxter)."""
 
-    def __init__(self, cameras: dict, publish, make_image, make_info, *, has_subscribers=lambda name: True,
-                 clock=time.time):
+    def __init__(
+        self, cameras: dict, publish, make_image, make_info, *, has_subscribers=lambda name: True, clock=time.time
+    ):
         super().__init__()
         self._publish, self._make_image, self._make_info = publish, make_image, make_info
         self._has_subscribers, self._clock = has_subscribers, clock
         self._ports, self._info = {}, {}
         for name, (info, rate_hz) in cameras.items():
             self._ports[name] = self.DeclareAbstractInputPort(
-                f"camera.{name}.rgb", AbstractValue.Make(ImageRgba8U(info.width(), info.height())))
+                f"camera.{name}.rgb", AbstractValue.Make(ImageRgba8U(info.width(), info.height()))
+            )
             self._info[name] = camera_info_fields(info)
-            self.DeclarePeriodicPublishEvent(1.0 / positive_finite(rate_hz, f"{name} rate_hz"), 0.0,
-                                             lambda context, name=name: self._send(context, name))
+            self.DeclarePeriodicPublishEvent(
+                1.0 / positive_finite(rate_hz, f"{name} rate_hz"),
+                0.0,
+                lambda context, name=name: self._send(context, name),
+            )
 
     def _send(self, context, name: str):
         if self._has_subscribers(name):
@@ -120,13 +140,21 @@ class CameraImageReceiver(LeafSystem):
             image = self.DeclareAbstractState(AbstractValue.Make(ImageRgba8U(width, height)))
             counts = self.DeclareDiscreteState(np.zeros(3))  # taken count, frames, rejected
             self._inboxes[name] = (inbox, image, counts)
-            self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / positive_finite(rate_hz, f"{name} rate_hz"), 0.0,
-                                                        lambda context, state, name=name: self._take(context, state, name))
+            self.DeclarePeriodicUnrestrictedUpdateEvent(
+                1.0 / positive_finite(rate_hz, f"{name} rate_hz"),
+                0.0,
+                lambda context, state, name=name: self._take(context, state, name),
+            )
             self.DeclareStateOutputPort(f"camera.{name}.rgb", image)
             for port, index in (("frames", 1), ("rejected", 2)):
-                self.DeclareVectorOutputPort(f"camera.{name}.{port}", 1, lambda context, output, g=counts, i=index:
-                                             output.SetAtIndex(0, context.get_discrete_state(g).GetAtIndex(i)),
-                                             prerequisites_of_calc={self.discrete_state_ticket(counts)})
+                self.DeclareVectorOutputPort(
+                    f"camera.{name}.{port}",
+                    1,
+                    lambda context, output, g=counts, i=index: output.SetAtIndex(
+                        0, context.get_discrete_state(g).GetAtIndex(i)
+                    ),
+                    prerequisites_of_calc={self.discrete_state_ticket(counts)},
+                )
 
     def _take(self, context, state, name: str):
         inbox, image, counts = self._inboxes[name]
@@ -151,8 +179,14 @@ def add_camera_publisher(builder, robot, cameras, rospy, queue_size: int = 1):
     infos = {c.name: rospy.Publisher(camera_info_topic(c.name), Info, queue_size=queue_size) for c in cameras}
 
     def make_image(name, fields, stamp):
-        message = Image(height=fields.height, width=fields.width, encoding=fields.encoding,
-                        is_bigendian=fields.is_bigendian, step=fields.step, data=fields.data)
+        message = Image(
+            height=fields.height,
+            width=fields.width,
+            encoding=fields.encoding,
+            is_bigendian=fields.is_bigendian,
+            step=fields.step,
+            data=fields.data,
+        )
         message.header.stamp, message.header.frame_id = rospy.Time.from_sec(stamp), fields.header.frame_id
         return message
 
@@ -165,9 +199,16 @@ def add_camera_publisher(builder, robot, cameras, rospy, queue_size: int = 1):
         images[name].publish(image)
         infos[name].publish(info)
 
-    publisher = builder.AddNamedSystem("camera_images", CameraImagePublisher(
-        {c.name: (camera_info(c), c.rate_hz) for c in cameras}, publish, make_image, make_info,
-        has_subscribers=lambda name: images[name].get_num_connections() + infos[name].get_num_connections() > 0))
+    publisher = builder.AddNamedSystem(
+        "camera_images",
+        CameraImagePublisher(
+            {c.name: (camera_info(c), c.rate_hz) for c in cameras},
+            publish,
+            make_image,
+            make_info,
+            has_subscribers=lambda name: images[name].get_num_connections() + infos[name].get_num_connections() > 0,
+        ),
+    )
     for c in cameras:
         builder.Connect(robot.GetOutputPort(f"camera.{c.name}.rgb"), publisher.GetInputPort(f"camera.{c.name}.rgb"))
     return publisher
@@ -195,8 +236,9 @@ def add_camera_receiver(builder, cameras, rospy, queue_size: int = 1) -> dict:
     for name, inbox in inboxes.items():
         # queue 1: only the newest image matters; a large buffer keeps one whole frame in flight.
         rospy.Subscriber(camera_topic(name), Image, inbox, queue_size=queue_size, buff_size=2**24)
-    receiver = builder.AddNamedSystem("camera_images", CameraImageReceiver(
-        {c.name: (inboxes[c.name], c.rate_hz) for c in cameras}))
+    receiver = builder.AddNamedSystem(
+        "camera_images", CameraImageReceiver({c.name: (inboxes[c.name], c.rate_hz) for c in cameras})
+    )
     for c in cameras:
         for port in ("rgb", "frames", "rejected"):
             builder.ExportOutput(receiver.GetOutputPort(f"camera.{c.name}.{port}"), f"camera.{c.name}.{port}")

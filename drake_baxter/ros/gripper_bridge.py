@@ -47,10 +47,23 @@ from drake_baxter.ros.messages import RejectCounter, RosMessageError
 from drake_baxter.systems.gripper_servo import finger_desired_state
 from drake_baxter.validation import positive_finite
 
-__all__ = ["GRIPPER_ID", "GRIPPER_PARAMETERS", "GRIPPER_PROPERTIES", "EndEffectorInbox", "GripperCommandPublisher",
-           "GripperCommandReceiver", "GripperStatePublisher", "check_parameters", "closure_of_position",
-           "end_effector_command", "gripper_command_topic", "gripper_properties", "gripper_properties_topic",
-           "gripper_state_topic", "position_percent"]
+__all__ = [
+    "GRIPPER_ID",
+    "GRIPPER_PARAMETERS",
+    "GRIPPER_PROPERTIES",
+    "EndEffectorInbox",
+    "GripperCommandPublisher",
+    "GripperCommandReceiver",
+    "GripperStatePublisher",
+    "check_parameters",
+    "closure_of_position",
+    "end_effector_command",
+    "gripper_command_topic",
+    "gripper_properties",
+    "gripper_properties_topic",
+    "gripper_state_topic",
+    "position_percent",
+]
 
 #: The hardware id our fake gripper reports and our commands carry (the SDK copies the state's id
 #: into its commands; a fake Baxter does not check it).
@@ -67,11 +80,24 @@ _IGNORED = ("no_op", "set", "reboot", "reset", "prepare_to_grip", "grip", "relea
 GRIPPER_PARAMETERS = {"velocity": 50.0, "moving_force": 40.0, "holding_force": 30.0, "dead_zone": 5.0}
 #: What our fake electric gripper says it is (EndEffectorProperties). The firmware date is ours,
 #: later than the SDK's 'warn' date (settings.VERSIONS_SDK2GRIPPER), so its version check passes.
-GRIPPER_PROPERTIES = dict(ui_type=2, manufacturer="drake_baxter", product="fake electric gripper",
-                          serial_number="", hardware_rev="", firmware_rev="1.2.0", firmware_date="2014/12/01 00:00:00",
-                          has_calibration=True, controls_grip=True, senses_grip=True, reverses_grip=False,
-                          controls_force=True, senses_force=False, controls_position=True, senses_position=True,
-                          properties="")
+GRIPPER_PROPERTIES = dict(
+    ui_type=2,
+    manufacturer="drake_baxter",
+    product="fake electric gripper",
+    serial_number="",
+    hardware_rev="",
+    firmware_rev="1.2.0",
+    firmware_date="2014/12/01 00:00:00",
+    has_calibration=True,
+    controls_grip=True,
+    senses_grip=True,
+    reverses_grip=False,
+    controls_force=True,
+    senses_force=False,
+    controls_position=True,
+    senses_position=True,
+    properties="",
+)
 #: A finger moving faster than this is "moving" in the state [m/s].
 _MOVING_SPEED = 1e-3
 
@@ -99,7 +125,8 @@ def end_effector_command(command: str, sequence: int, position: float | None = N
     "stop" (no args)."""
     args = "" if position is None else json.dumps({"position": float(position)})
     return messages.message_class("baxter_core_msgs/EndEffectorCommand")(
-        id=GRIPPER_ID, command=command, args=args, sender=_SENDER, sequence=int(sequence) & 0xFFFFFFFF)
+        id=GRIPPER_ID, command=command, args=args, sender=_SENDER, sequence=int(sequence) & 0xFFFFFFFF
+    )
 
 
 def check_parameters(text: str) -> dict:
@@ -169,7 +196,7 @@ class EndEffectorInbox(RejectCounter):
     def _check(self, message):
         command, value = check_end_effector_command(message)
         if command == "go" and not self.calibrated:
-            raise RosMessageError("uncalibrated", "the gripper must be calibrated before a \"go\"")
+            raise RosMessageError("uncalibrated", 'the gripper must be calibrated before a "go"')
         return command, value
 
     def __call__(self, message) -> None:
@@ -204,20 +231,28 @@ class GripperCommandPublisher(LeafSystem):
     def __init__(self, sides, publish, *, rate_hz: float, offset_s: float = 0.0):
         super().__init__()
         self._publish = publish
-        self._inputs = {spec.check_side(side): (self.DeclareVectorInputPort(f"{side}.gripper", 1),
-                                                self.DeclareVectorInputPort(f"{side}.timed_out", 1),
-                                                self.DeclareVectorInputPort(f"{side}.command_delivered", 1))
-                        for side in sides}
+        self._inputs = {
+            spec.check_side(side): (
+                self.DeclareVectorInputPort(f"{side}.gripper", 1),
+                self.DeclareVectorInputPort(f"{side}.timed_out", 1),
+                self.DeclareVectorInputPort(f"{side}.command_delivered", 1),
+            )
+            for side in sides
+        }
         # per arm: the last "go" position [%] (-1: none yet), stopped, published count
         self._groups = {side: self.DeclareDiscreteState(np.array([-1.0, 0.0, 0.0])) for side in self._inputs}
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / positive_finite(rate_hz, "rate_hz"), offset_s, self._send)
         for side, group in self._groups.items():
             ticket = {self.discrete_state_ticket(group)}
-            self.DeclareVectorOutputPort(f"{side}.gripper_commands_published", 1, lambda context, output, g=group:
-                                         output.SetAtIndex(0, context.get_discrete_state(g).GetAtIndex(2)),
-                                         prerequisites_of_calc=ticket)
-            self.DeclareVectorOutputPort(f"{side}.gripper_desired_state", 4, self._desired(group),
-                                         prerequisites_of_calc=ticket)
+            self.DeclareVectorOutputPort(
+                f"{side}.gripper_commands_published",
+                1,
+                lambda context, output, g=group: output.SetAtIndex(0, context.get_discrete_state(g).GetAtIndex(2)),
+                prerequisites_of_calc=ticket,
+            )
+            self.DeclareVectorOutputPort(
+                f"{side}.gripper_desired_state", 4, self._desired(group), prerequisites_of_calc=ticket
+            )
 
     @staticmethod
     def _desired(group):
@@ -225,6 +260,7 @@ class GripperCommandPublisher(LeafSystem):
             position = context.get_discrete_state(group).GetAtIndex(0)
             closure = 0.0 if position < 0.0 else closure_of_position(position)
             output.SetFromVector(finger_desired_state(closure, 0.0))
+
         return calc
 
     def _send(self, context, discrete_state):
@@ -258,11 +294,15 @@ class GripperCommandReceiver(LeafSystem):
         self._groups = {side: self.DeclareDiscreteState(np.zeros(5)) for side in inboxes}
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / positive_finite(rate_hz, "rate_hz"), offset_s, self._take)
         for side, group in self._groups.items():
-            for name, index in (("gripper", 0), ("gripper_hold", 1), ("gripper_delivered", 3),
-                                ("gripper_rejected", 4)):
-                self.DeclareVectorOutputPort(f"{side}.{name}", 1, lambda context, output, g=group, i=index:
-                                             output.SetAtIndex(0, context.get_discrete_state(g).GetAtIndex(i)),
-                                             prerequisites_of_calc={self.discrete_state_ticket(group)})
+            for name, index in (("gripper", 0), ("gripper_hold", 1), ("gripper_delivered", 3), ("gripper_rejected", 4)):
+                self.DeclareVectorOutputPort(
+                    f"{side}.{name}",
+                    1,
+                    lambda context, output, g=group, i=index: output.SetAtIndex(
+                        0, context.get_discrete_state(g).GetAtIndex(i)
+                    ),
+                    prerequisites_of_calc={self.discrete_state_ticket(group)},
+                )
 
     def _take(self, context, discrete_state):
         for side, inbox in self._inboxes.items():
@@ -284,7 +324,8 @@ class GripperStatePublisher(LeafSystem):
     inbox's calibration, ``ready`` when calibrated and not moving, ``moving`` while a finger moves,
     ``position`` [%] of the fingers' opening; once the newest "go" is taken (``gripper_command``, the
     receiver's closure, equals it), the servo's set point has stopped (``gripper_desired_state``'s
-    rates under the moving speed: blocked by an object, its anti-windup creeps) and the fingers have too: ``gripping`` when they stopped farther than dead_zone
+    rates under the moving speed: blocked by an object, its anti-windup creeps) and the fingers have too:
+    ``gripping`` when they stopped farther than dead_zone
     short of a closing target (an object between them), ``missed`` when they reached it; until then
     the gripper counts as moving. The newest command's sender and sequence, as the SDK waits for.
     ``force`` is 0 (not modelled). ``publish(side, message)`` sends."""
@@ -292,10 +333,14 @@ class GripperStatePublisher(LeafSystem):
     def __init__(self, inboxes: dict, publish, *, rate_hz: float, clock=time.time):
         super().__init__()
         self._inboxes, self._publish, self._clock = inboxes, publish, clock
-        self._inputs = {spec.check_side(side): (self.DeclareVectorInputPort(f"{side}.gripper_state", 4),
-                                                self.DeclareVectorInputPort(f"{side}.gripper_command", 1),
-                                                self.DeclareVectorInputPort(f"{side}.gripper_desired_state", 4))
-                        for side in inboxes}
+        self._inputs = {
+            spec.check_side(side): (
+                self.DeclareVectorInputPort(f"{side}.gripper_state", 4),
+                self.DeclareVectorInputPort(f"{side}.gripper_command", 1),
+                self.DeclareVectorInputPort(f"{side}.gripper_desired_state", 4),
+            )
+            for side in inboxes
+        }
         self.DeclarePeriodicPublishEvent(1.0 / positive_finite(rate_hz, "rate_hz"), 0.0, self._send)
 
     def _send(self, context):
@@ -309,17 +354,35 @@ class GripperStatePublisher(LeafSystem):
             opening = float(np.clip(0.5 * (q_l - q_r) / spec.FINGER_STROKE, 0.0, 1.0))
             calibrated, dead_zone, target, (sender, sequence) = self._inboxes[side].report()
             taken = target is None or abs(position_percent(command.Eval(context)[0]) - target) < 1e-9
-            moving = (max(abs(v_l), abs(v_r)) > _MOVING_SPEED or not taken
-                      or np.abs(desired.Eval(context)[2:]).max() > _MOVING_SPEED)
+            moving = (
+                max(abs(v_l), abs(v_r)) > _MOVING_SPEED
+                or not taken
+                or np.abs(desired.Eval(context)[2:]).max() > _MOVING_SPEED
+            )
             position = 100.0 * opening
             settled = target is not None and not moving
             short = settled and position - target > dead_zone
-            self._publish(side, State(
-                timestamp=stamp, id=GRIPPER_ID, enabled=State.STATE_TRUE, calibrated=flag[calibrated],
-                ready=flag[calibrated and not moving], moving=flag[moving], gripping=flag[bool(short and target < 100.0)],
-                missed=flag[bool(settled and not short and target < 100.0)], error=State.STATE_FALSE,
-                reverse=State.STATE_FALSE, position=position, force=0.0, state="", command="",
-                command_sender=sender, command_sequence=sequence))
+            self._publish(
+                side,
+                State(
+                    timestamp=stamp,
+                    id=GRIPPER_ID,
+                    enabled=State.STATE_TRUE,
+                    calibrated=flag[calibrated],
+                    ready=flag[calibrated and not moving],
+                    moving=flag[moving],
+                    gripping=flag[bool(short and target < 100.0)],
+                    missed=flag[bool(settled and not short and target < 100.0)],
+                    error=State.STATE_FALSE,
+                    reverse=State.STATE_FALSE,
+                    position=position,
+                    force=0.0,
+                    state="",
+                    command="",
+                    command_sender=sender,
+                    command_sequence=sequence,
+                ),
+            )
         return EventStatus.Succeeded()
 
 

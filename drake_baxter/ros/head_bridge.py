@@ -24,8 +24,15 @@ from drake_baxter.ros.joint_bridge import Latest
 from drake_baxter.ros.messages import RejectCounter, RosMessageError, message_class
 from drake_baxter.validation import positive_finite
 
-__all__ = ["HEAD_NOD_TOPIC", "HEAD_PAN_TOPIC", "HEAD_STATE_TOPIC", "NOD_DURATION_S", "HeadCommandReceiver",
-           "HeadInbox", "HeadStatePublisher"]
+__all__ = [
+    "HEAD_NOD_TOPIC",
+    "HEAD_PAN_TOPIC",
+    "HEAD_STATE_TOPIC",
+    "NOD_DURATION_S",
+    "HeadCommandReceiver",
+    "HeadInbox",
+    "HeadStatePublisher",
+]
 
 HEAD_PAN_TOPIC = "/robot/head/command_head_pan"
 HEAD_NOD_TOPIC = "/robot/head/command_head_nod"
@@ -51,8 +58,10 @@ class HeadInbox(RejectCounter):
         if not (math.isfinite(target) and math.isfinite(ratio)):
             raise RosMessageError("non_finite", f"head pan target and speed must be finite, got {target!r}, {ratio!r}")
         if not self._lower <= target <= self._upper:
-            raise RosMessageError("out_of_range", f"head pan target {target:.4f} rad is past the joint limits "
-                                  f"[{self._lower:.4f}, {self._upper:.4f}]")
+            raise RosMessageError(
+                "out_of_range",
+                f"head pan target {target:.4f} rad is past the joint limits [{self._lower:.4f}, {self._upper:.4f}]",
+            )
         if not 0.0 <= ratio <= 1.0:
             raise RosMessageError("out_of_range", f"speed_ratio must be in [0, 1], got {ratio!r}")
         if request not in (0, 1, 2):
@@ -91,10 +100,18 @@ class HeadCommandReceiver(LeafSystem):
         self._state = self.DeclareDiscreteState(np.array([pan0, 0.0, 0.0, 0.0]))
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / positive_finite(rate_hz, "rate_hz"), offset_s, self._take)
         ticket = {self.discrete_state_ticket(self._state)}
-        self.DeclareVectorOutputPort("head.pan_command", 2, lambda context, output: output.SetFromVector(
-            context.get_discrete_state(self._state).get_value()[:2]), prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("head.pan_delivered", 1, lambda context, output: output.SetAtIndex(
-            0, context.get_discrete_state(self._state).GetAtIndex(3)), prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort(
+            "head.pan_command",
+            2,
+            lambda context, output: output.SetFromVector(context.get_discrete_state(self._state).get_value()[:2]),
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareVectorOutputPort(
+            "head.pan_delivered",
+            1,
+            lambda context, output: output.SetAtIndex(0, context.get_discrete_state(self._state).GetAtIndex(3)),
+            prerequisites_of_calc=ticket,
+        )
 
     def _take(self, context, discrete_state):
         x = context.get_discrete_state(self._state).get_value().copy()
@@ -116,7 +133,12 @@ class HeadStatePublisher(LeafSystem):
 
     def _send(self, context):
         pan, turning = self._pan_state.Eval(context)
-        self._publish(message_class("baxter_core_msgs/HeadState")(
-            pan=float(pan), isTurning=bool(turning > 0.5), isNodding=self._inbox.nodding(),
-            isPanEnabled=self._inbox.pan_enabled))
+        self._publish(
+            message_class("baxter_core_msgs/HeadState")(
+                pan=float(pan),
+                isTurning=bool(turning > 0.5),
+                isNodding=self._inbox.nodding(),
+                isPanEnabled=self._inbox.pan_enabled,
+            )
+        )
         return EventStatus.Succeeded()

@@ -1,4 +1,5 @@
-"""Baxter's IK service, ``ExternalTools/{side}/PositionKinematicsNode/IKService`` (baxter_core_msgs/SolvePositionIK), answered by our solver.
+"""Baxter's IK service, ``ExternalTools/{side}/PositionKinematicsNode/IKService`` (baxter_core_msgs/SolvePositionIK),
+answered by our solver.
 
 For each ``pose_stamp[i]`` (frame ``base``, or empty, meaning base; the ``{side}_gripper`` frame's
 pose, as the SDK's ik_service_client.py asks) the answer's ``joints[i]`` holds the arm's seven
@@ -24,8 +25,16 @@ from drake_baxter.numerics.position_ik import solve_position_ik
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.ros.messages import RejectCounter, RosMessageError, pick_joints
 
-__all__ = ["NEUTRAL_POSE", "SEED_AUTO", "SEED_CURRENT", "SEED_NS_MAP", "SEED_USER", "IkService", "ik_service_name",
-           "target_pose"]
+__all__ = [
+    "NEUTRAL_POSE",
+    "SEED_AUTO",
+    "SEED_CURRENT",
+    "SEED_NS_MAP",
+    "SEED_USER",
+    "IkService",
+    "ik_service_name",
+    "target_pose",
+]
 
 SEED_AUTO, SEED_USER, SEED_CURRENT, SEED_NS_MAP = 0, 1, 2, 3
 RESULT_INVALID = 0

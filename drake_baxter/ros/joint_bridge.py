@@ -47,9 +47,17 @@ from drake_baxter.ros.messages import (
 )
 from drake_baxter.validation import positive_finite
 
-__all__ = ["JOINT_STATES_TOPIC", "JointCommandPublisher",
-           "JointStateFilter", "JointStatePublisher", "JointStateReceiver", "Latest", "command_topic",
-           "max_difference", "robot_joint_names"]
+__all__ = [
+    "JOINT_STATES_TOPIC",
+    "JointCommandPublisher",
+    "JointStateFilter",
+    "JointStatePublisher",
+    "JointStateReceiver",
+    "Latest",
+    "command_topic",
+    "max_difference",
+    "robot_joint_names",
+]
 
 JOINT_STATES_TOPIC = "/robot/joint_states"
 #: Joints a Baxter lists beyond the arms (gripper fingers are absent without grippers).
@@ -66,8 +74,13 @@ def robot_joint_names() -> list[str]:
     """What a fake Baxter lists in its joint states: the head, each arm's joints sorted by name
     (Baxter's own order is by name too; a subscriber must match names, never positions), then the
     fingers of the left and the right gripper."""
-    return [*_HEAD_JOINTS, *sorted(spec.arm_joint_names("left")), *sorted(spec.arm_joint_names("right")),
-            *spec.finger_joint_names("left"), *spec.finger_joint_names("right")]
+    return [
+        *_HEAD_JOINTS,
+        *sorted(spec.arm_joint_names("left")),
+        *sorted(spec.arm_joint_names("right")),
+        *spec.finger_joint_names("left"),
+        *spec.finger_joint_names("right"),
+    ]
 
 
 def _pick_fingers(names: list, position: list, velocity: list, side: str) -> np.ndarray | None:
@@ -166,10 +179,13 @@ def _shared_group_outputs(system: LeafSystem, sides, group, names: dict[str, int
     """Per side, one 1-wide output per entry of a shared discrete group (same value for each arm)."""
     for side in sides:
         for name, index in names.items():
+
             def calc(context, output, index=index):
                 output.SetAtIndex(0, context.get_discrete_state(group).GetAtIndex(index))
-            system.DeclareVectorOutputPort(f"{side}.{name}", 1, calc,
-                                           prerequisites_of_calc={system.discrete_state_ticket(group)})
+
+            system.DeclareVectorOutputPort(
+                f"{side}.{name}", 1, calc, prerequisites_of_calc={system.discrete_state_ticket(group)}
+            )
 
 
 class JointStateReceiver(LeafSystem):
@@ -181,8 +197,10 @@ class JointStateReceiver(LeafSystem):
         super().__init__()
         self._filter = joint_filter
         self._sides = list(joint_filter.sides)
-        self._states = {side: self.DeclareDiscreteState(np.concatenate([np.asarray(q0[side], float), np.zeros(7)]))
-                        for side in self._sides}
+        self._states = {
+            side: self.DeclareDiscreteState(np.concatenate([np.asarray(q0[side], float), np.zeros(7)]))
+            for side in self._sides
+        }
         self._fingers = {side: self.DeclareDiscreteState(_OPEN_FINGERS) for side in self._sides}
         # taken count, time taken, delivered, rejected
         self._counts = self.DeclareDiscreteState(np.array([0.0, 0.0, 0.0, 0.0]))
@@ -191,13 +209,18 @@ class JointStateReceiver(LeafSystem):
             group = self._states[side]
             self.DeclareStateOutputPort(f"{side}.state", group)
             self.DeclareStateOutputPort(f"{side}.gripper_state", self._fingers[side])
-            self.DeclareVectorOutputPort(f"{side}.q_measured", 7,
-                                         lambda context, output, g=group: output.SetFromVector(
-                                             context.get_discrete_state(g).get_value()[:7]),
-                                         prerequisites_of_calc={self.discrete_state_ticket(group)})
-            self.DeclareVectorOutputPort(f"{side}.state_age", 1, self._calc_age,
-                                         prerequisites_of_calc={self.time_ticket(),
-                                                                self.discrete_state_ticket(self._counts)})
+            self.DeclareVectorOutputPort(
+                f"{side}.q_measured",
+                7,
+                lambda context, output, g=group: output.SetFromVector(context.get_discrete_state(g).get_value()[:7]),
+                prerequisites_of_calc={self.discrete_state_ticket(group)},
+            )
+            self.DeclareVectorOutputPort(
+                f"{side}.state_age",
+                1,
+                self._calc_age,
+                prerequisites_of_calc={self.time_ticket(), self.discrete_state_ticket(self._counts)},
+            )
         _shared_group_outputs(self, self._sides, self._counts, {"state_delivered": 2, "state_rejected": 3})
 
     def _take(self, context, discrete_state):
@@ -230,10 +253,15 @@ class JointCommandPublisher(LeafSystem):
         self._sides = [spec.check_side(side) for side in sides]
         self._publish = publish
         self._max_state_age = positive_finite(max_state_age_s, "max_state_age_s")
-        self._inputs = {side: (self.DeclareVectorInputPort(f"{side}.desired_state", 14),
-                               self.DeclareVectorInputPort(f"{side}.timed_out", 1),
-                               self.DeclareVectorInputPort(f"{side}.command_delivered", 1),
-                               self.DeclareVectorInputPort(f"{side}.state_age", 1)) for side in self._sides}
+        self._inputs = {
+            side: (
+                self.DeclareVectorInputPort(f"{side}.desired_state", 14),
+                self.DeclareVectorInputPort(f"{side}.timed_out", 1),
+                self.DeclareVectorInputPort(f"{side}.command_delivered", 1),
+                self.DeclareVectorInputPort(f"{side}.state_age", 1),
+            )
+            for side in self._sides
+        }
         self._published = {side: self.DeclareDiscreteState(1) for side in self._sides}
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / positive_finite(rate_hz, "rate_hz"), offset_s, self._send)
         for side in self._sides:
@@ -242,8 +270,12 @@ class JointCommandPublisher(LeafSystem):
     def _send(self, context, discrete_state):
         for side, (desired, timed_out, delivered, state_age) in self._inputs.items():
             q = desired.Eval(context)[:7]
-            if (delivered.Eval(context)[0] < 1 or timed_out.Eval(context)[0] > 0.5 or not np.all(np.isfinite(q))
-                    or not state_age.Eval(context)[0] <= self._max_state_age):
+            if (
+                delivered.Eval(context)[0] < 1
+                or timed_out.Eval(context)[0] > 0.5
+                or not np.all(np.isfinite(q))
+                or not state_age.Eval(context)[0] <= self._max_state_age
+            ):
                 continue
             self._publish(side, joint_command(side, q, POSITION_MODE))
             count = discrete_state.get_mutable_vector(self._published[side])
@@ -262,14 +294,23 @@ class JointStatePublisher(LeafSystem):
         super().__init__()
         self._publish, self._make, self._clock = publish, make_message, clock
         self._names = robot_joint_names()
-        self._inputs = {spec.check_side(side): (self.DeclareVectorInputPort(f"{side}.state", 14),
-                                                self.DeclareVectorInputPort(f"{side}.gripper_state", 4),
-                                                self.DeclareVectorInputPort(f"{side}.effort", 7))
-                        for side in sides}
+        self._inputs = {
+            spec.check_side(side): (
+                self.DeclareVectorInputPort(f"{side}.state", 14),
+                self.DeclareVectorInputPort(f"{side}.gripper_state", 4),
+                self.DeclareVectorInputPort(f"{side}.effort", 7),
+            )
+            for side in sides
+        }
         self._head = self.DeclareVectorInputPort("head.pan_state", 2)
         # An arm not driven holds its ready pose and its gripper open (the RobotStation's).
-        self._held = {side: {**dict(zip(spec.arm_joint_names(side), READY_POSE[side])),
-                             **dict(zip(spec.finger_joint_names(side), _OPEN_FINGERS[:2]))} for side in spec.SIDES}
+        self._held = {
+            side: {
+                **dict(zip(spec.arm_joint_names(side), READY_POSE[side])),
+                **dict(zip(spec.finger_joint_names(side), _OPEN_FINGERS[:2])),
+            }
+            for side in spec.SIDES
+        }
         self.DeclarePeriodicPublishEvent(1.0 / positive_finite(rate_hz, "rate_hz"), 0.0, self._send)
 
     def _send(self, context):
@@ -288,8 +329,15 @@ class JointStatePublisher(LeafSystem):
             effort.update(zip(names, torque.Eval(context)))
             q.update(zip(finger_names, f[:2]))
             v.update(zip(finger_names, f[2:]))
-        self._publish(self._make(self._names, [float(q[n]) for n in self._names], [float(v[n]) for n in self._names],
-                                 [float(effort[n]) for n in self._names], self._clock()))
+        self._publish(
+            self._make(
+                self._names,
+                [float(q[n]) for n in self._names],
+                [float(v[n]) for n in self._names],
+                [float(effort[n]) for n in self._names],
+                self._clock(),
+            )
+        )
         return EventStatus.Succeeded()
 
 

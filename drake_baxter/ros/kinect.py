@@ -29,8 +29,15 @@ from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.ros.messages import RejectCounter, RosInputGuard, RosMessageError, ensure_ros_python
 from drake_baxter.systems.object_pose_estimator import RobotShapes, tracked_boxes
 
-__all__ = ["CAMERA_FRAME", "POINT_STEP", "TOPIC", "KinectTopicEstimator", "cloud_in_world", "organized_points_K",
-           "pointcloud2_message"]
+__all__ = [
+    "CAMERA_FRAME",
+    "POINT_STEP",
+    "TOPIC",
+    "KinectTopicEstimator",
+    "cloud_in_world",
+    "organized_points_K",
+    "pointcloud2_message",
+]
 
 #: The drivers' topic and frame.
 TOPIC = "/camera/depth_registered/points"
@@ -50,12 +57,22 @@ def organized_points_K(depth_m: np.ndarray, f_px: float, cx: float, cy: float) -
     u = np.arange(width, dtype=np.float32)[None, :]
     v = np.arange(height, dtype=np.float32)[:, None]
     z = np.where(depth > 0, depth, np.float32(np.nan))
-    return np.stack([(u - np.float32(cx)) * z / np.float32(f_px), (v - np.float32(cy)) * z / np.float32(f_px), z],
-                    axis=2).astype(np.float32)
+    return np.stack(
+        [(u - np.float32(cx)) * z / np.float32(f_px), (v - np.float32(cy)) * z / np.float32(f_px), z], axis=2
+    ).astype(np.float32)
 
 
-def pointcloud2_message(depth_m: np.ndarray, f_px: float, cx: float, cy: float, *, rgba: np.ndarray | None = None,
-                        stamp_s: float = 0.0, seq: int = 0, frame_id: str = CAMERA_FRAME):
+def pointcloud2_message(
+    depth_m: np.ndarray,
+    f_px: float,
+    cx: float,
+    cy: float,
+    *,
+    rgba: np.ndarray | None = None,
+    stamp_s: float = 0.0,
+    seq: int = 0,
+    frame_id: str = CAMERA_FRAME,
+):
     """A sensor_msgs/PointCloud2 of the Kinect frame ``depth_m`` [m] (H x W) in the drivers' layout (see the
     module docstring), the colour of ``rgba`` (H x W x 4 uint8; grey without) packed into rgb."""
     ensure_ros_python(("genpy", "sensor_msgs", "std_msgs"))
@@ -73,11 +90,22 @@ def pointcloud2_message(depth_m: np.ndarray, f_px: float, cx: float, cy: float, 
         rgb = np.asarray(rgba)[:, :, :3].astype(np.uint32)
         colour = (rgb[:, :, 0] << 16) | (rgb[:, :, 1] << 8) | rgb[:, :, 2]
     packed[:, :, 4] = colour.view("<f4")
-    fields = [PointField(name=name, offset=offset, datatype=FLOAT32, count=1)
-              for name, offset in (("x", 0), ("y", 4), ("z", 8), ("rgb", 16))]
+    fields = [
+        PointField(name=name, offset=offset, datatype=FLOAT32, count=1)
+        for name, offset in (("x", 0), ("y", 4), ("z", 8), ("rgb", 16))
+    ]
     header = Header(seq=seq, stamp=genpy.Time.from_sec(stamp_s), frame_id=frame_id)
-    return PointCloud2(header=header, height=height, width=width, fields=fields, is_bigendian=False,
-                       point_step=POINT_STEP, row_step=POINT_STEP * width, data=packed.tobytes(), is_dense=False)
+    return PointCloud2(
+        header=header,
+        height=height,
+        width=width,
+        fields=fields,
+        is_bigendian=False,
+        point_step=POINT_STEP,
+        row_step=POINT_STEP * width,
+        data=packed.tobytes(),
+        is_dense=False,
+    )
 
 
 def cloud_in_world(points_K: np.ndarray, X_WK: np.ndarray) -> np.ndarray:
@@ -101,8 +129,18 @@ class KinectTopicEstimator:
         expected_frame: clouds in another frame are refused (``wrong_frame``).
     """
 
-    def __init__(self, rospy, X_WK: np.ndarray, q0: dict, *, settings: EstimatorSettings | None = None, seed: int = 0,
-                 robot: bool = True, expected_frame: str = CAMERA_FRAME, topic: str = TOPIC):
+    def __init__(
+        self,
+        rospy,
+        X_WK: np.ndarray,
+        q0: dict,
+        *,
+        settings: EstimatorSettings | None = None,
+        seed: int = 0,
+        robot: bool = True,
+        expected_frame: str = CAMERA_FRAME,
+        topic: str = TOPIC,
+    ):
         ensure_ros_python(("sensor_msgs",))
         from sensor_msgs.msg import JointState, PointCloud2
 
@@ -117,8 +155,10 @@ class KinectTopicEstimator:
         self._state = (TrackerState(), 0, None)
         self.last = None  #: (stamp [s], frame number, plane, EstimatedBoxes) of the last frame estimated
         self.frame_seconds: list[float] = []  #: CPU time of each frame's estimate [s]
-        self._subscribers = [rospy.Subscriber(topic, PointCloud2, self._on_cloud, queue_size=1, buff_size=2**24),
-                             rospy.Subscriber("/robot/joint_states", JointState, self._on_joints, queue_size=1)]
+        self._subscribers = [
+            rospy.Subscriber(topic, PointCloud2, self._on_cloud, queue_size=1, buff_size=2**24),
+            rospy.Subscriber("/robot/joint_states", JointState, self._on_joints, queue_size=1),
+        ]
 
     def check(self, message) -> np.ndarray:
         """The message's points in W (N x 3, NaN rows kept); CloudRefused naming the reason."""

@@ -47,8 +47,15 @@ from drake_baxter.ros.messages import (
 )
 from drake_baxter.validation import positive_finite
 
-__all__ = ["DEFAULT_SPEED_RATIO", "DEFAULT_TIMEOUT_S", "EndpointStatePublisher", "LimbCommandReceiver", "LimbInbox",
-           "endpoint_state", "limb_topic"]
+__all__ = [
+    "DEFAULT_SPEED_RATIO",
+    "DEFAULT_TIMEOUT_S",
+    "EndpointStatePublisher",
+    "LimbCommandReceiver",
+    "LimbInbox",
+    "endpoint_state",
+    "limb_topic",
+]
 
 #: The SDK's default position-mode speed ratio (limb.py, set_joint_position_speed) [-].
 DEFAULT_SPEED_RATIO = 0.3
@@ -122,8 +129,9 @@ class LimbInbox(RejectCounter):
                 self.speed_ratio = value
 
 
-def step_set_point(set_point, target, velocity, mode: int, speed_ratio: float, dt: float,
-                   limits: spec.ArmLimits) -> np.ndarray:
+def step_set_point(
+    set_point, target, velocity, mode: int, speed_ratio: float, dt: float, limits: spec.ArmLimits
+) -> np.ndarray:
     """The next joint set point [rad] of a mode: towards ``target`` at ``speed_ratio`` x the speed
     limits (position), at ``target`` (raw), or ``velocity`` (clipped to the speed limits) integrated
     over ``dt`` (velocity); always inside the position limits."""
@@ -145,8 +153,16 @@ class LimbCommandReceiver(LeafSystem):
     (``guard_timeout_s``) holds two ticks later, what this receiver held: the age times
     guard_timeout_s / (joint_command_timeout + 2 periods)."""
 
-    def __init__(self, inboxes: dict, q0: dict, *, rate_hz: float, guard_timeout_s: float, offset_s: float = 0.0,
-                 enabled=lambda: True):
+    def __init__(
+        self,
+        inboxes: dict,
+        q0: dict,
+        *,
+        rate_hz: float,
+        guard_timeout_s: float,
+        offset_s: float = 0.0,
+        enabled=lambda: True,
+    ):
         super().__init__()
         self._inboxes, self._enabled = inboxes, enabled
         self._limits = spec.arm_limits()
@@ -155,21 +171,45 @@ class LimbCommandReceiver(LeafSystem):
         # per arm: set point (7), target (7), velocity (7), then mode, taken count, time taken, delivered,
         # rejected, age scale
         self._measured = {side: self.DeclareVectorInputPort(f"{side}.q_measured", 7) for side in inboxes}
-        self._groups = {side: self.DeclareDiscreteState(np.concatenate([
-            np.asarray(q0[side], float), np.asarray(q0[side], float), np.zeros(7),
-            [POSITION_MODE, 0.0, 0.0, 0.0, 0.0, 1.0]])) for side in inboxes}
+        self._groups = {
+            side: self.DeclareDiscreteState(
+                np.concatenate(
+                    [
+                        np.asarray(q0[side], float),
+                        np.asarray(q0[side], float),
+                        np.zeros(7),
+                        [POSITION_MODE, 0.0, 0.0, 0.0, 0.0, 1.0],
+                    ]
+                )
+            )
+            for side in inboxes
+        }
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, offset_s, self._take)
         for side, group in self._groups.items():
             ticket = {self.discrete_state_ticket(group)}
-            self.DeclareVectorOutputPort(f"{side}.q_command", 7, lambda context, output, g=group: output.SetFromVector(
-                context.get_discrete_state(g).get_value()[:7]), prerequisites_of_calc=ticket)
-            self.DeclareVectorOutputPort(f"{side}.command_age", 1, lambda context, output, g=group: output.SetAtIndex(
-                0, self._age(context, g) * context.get_discrete_state(g).GetAtIndex(26)),
-                prerequisites_of_calc=ticket | {self.time_ticket()})
+            self.DeclareVectorOutputPort(
+                f"{side}.q_command",
+                7,
+                lambda context, output, g=group: output.SetFromVector(context.get_discrete_state(g).get_value()[:7]),
+                prerequisites_of_calc=ticket,
+            )
+            self.DeclareVectorOutputPort(
+                f"{side}.command_age",
+                1,
+                lambda context, output, g=group: output.SetAtIndex(
+                    0, self._age(context, g) * context.get_discrete_state(g).GetAtIndex(26)
+                ),
+                prerequisites_of_calc=ticket | {self.time_ticket()},
+            )
             for name, index in (("command_delivered", 24), ("command_rejected", 25)):
-                self.DeclareVectorOutputPort(f"{side}.{name}", 1, lambda context, output, g=group, i=index:
-                                             output.SetAtIndex(0, context.get_discrete_state(g).GetAtIndex(i)),
-                                             prerequisites_of_calc=ticket)
+                self.DeclareVectorOutputPort(
+                    f"{side}.{name}",
+                    1,
+                    lambda context, output, g=group, i=index: output.SetAtIndex(
+                        0, context.get_discrete_state(g).GetAtIndex(i)
+                    ),
+                    prerequisites_of_calc=ticket,
+                )
 
     @staticmethod
     def _age(context, group) -> float:
@@ -188,16 +228,18 @@ class LimbCommandReceiver(LeafSystem):
                 else:
                     if x[21] == VELOCITY_MODE:  # leaving velocity mode: unnamed joints stay where they are
                         target[:] = set_point
-                    target[list(values)] = np.clip(list(values.values()), self._limits.lower[list(values)],
-                                                   self._limits.upper[list(values)])
+                    target[list(values)] = np.clip(
+                        list(values.values()), self._limits.lower[list(values)], self._limits.upper[list(values)]
+                    )
                 x[21], x[22], x[23], x[24] = mode, count, context.get_time(), x[24] + 1
             timed_out = context.get_time() - x[23] > inbox.timeout_s
             if timed_out or not self._enabled():  # hold where it is, in position mode
                 if x[21] == VELOCITY_MODE:  # where the arm is, not where the integrated rates were heading
                     set_point[:] = np.clip(self._measured[side].Eval(context), self._limits.lower, self._limits.upper)
                 target[:], velocity[:], x[21] = set_point, 0.0, POSITION_MODE
-            x[:7] = step_set_point(set_point, target, velocity, int(x[21]), inbox.speed_ratio, self._period,
-                                   self._limits)
+            x[:7] = step_set_point(
+                set_point, target, velocity, int(x[21]), inbox.speed_ratio, self._period, self._limits
+            )
             # The guard holds two ticks after this receiver did, so that it holds what this receiver held.
             x[25], x[26] = inbox.rejected, self._guard_timeout / (inbox.timeout_s + 2.0 * self._period)
             discrete_state.get_mutable_vector(self._groups[side]).SetFromVector(x)
@@ -226,8 +268,13 @@ class EndpointStatePublisher(LeafSystem):
         super().__init__()
         self._publish, self._make, self._clock = publish, make_message, clock
         self._arms = {side: BaxterArm(side, tool="gripper") for side in sides}
-        self._inputs = {side: (self.DeclareVectorInputPort(f"{side}.state", 14),
-                               self.DeclareVectorInputPort(f"{side}.contact_torque", 7)) for side in self._arms}
+        self._inputs = {
+            side: (
+                self.DeclareVectorInputPort(f"{side}.state", 14),
+                self.DeclareVectorInputPort(f"{side}.contact_torque", 7),
+            )
+            for side in self._arms
+        }
         self.DeclarePeriodicPublishEvent(1.0 / positive_finite(rate_hz, "rate_hz"), 0.0, self._send)
 
     def _send(self, context):

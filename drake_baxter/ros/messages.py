@@ -69,12 +69,22 @@ __all__ = [
 
 MSG_ROOT = Path(__file__).resolve().parent / "msg"
 #: Our message packages, dependencies first.
-PACKAGES = ("std_msgs", "geometry_msgs", "sensor_msgs", "actionlib_msgs", "trajectory_msgs", "baxter_core_msgs",
-            "omni_msgs", "control_msgs")
+PACKAGES = (
+    "std_msgs",
+    "geometry_msgs",
+    "sensor_msgs",
+    "actionlib_msgs",
+    "trajectory_msgs",
+    "baxter_core_msgs",
+    "omni_msgs",
+    "control_msgs",
+)
 DEBIAN_DIST_PACKAGES = Path("/usr/lib/python3/dist-packages")
-_INSTALL_HINT = ("install Debian's ROS Python packages: apt-get install python3-genmsg python3-genpy "
-                 "python3-rospy python3-std-msgs python3-geometry-msgs python3-sensor-msgs python3-actionlib "
-                 "python3-actionlib-msgs python3-trajectory-msgs")
+_INSTALL_HINT = (
+    "install Debian's ROS Python packages: apt-get install python3-genmsg python3-genpy "
+    "python3-rospy python3-std-msgs python3-geometry-msgs python3-sensor-msgs python3-actionlib "
+    "python3-actionlib-msgs python3-trajectory-msgs"
+)
 #: baxter_core_msgs/JointCommand modes.
 POSITION_MODE, VELOCITY_MODE, TORQUE_MODE, RAW_POSITION_MODE = 1, 2, 3, 4
 
@@ -118,7 +128,9 @@ def message_types(root: Path = MSG_ROOT, packages=PACKAGES) -> list[str]:
 
 def action_types(root: Path = MSG_ROOT, packages=PACKAGES) -> list[str]:
     """Every "package/Action" (a ``.action`` file) under ``root``, sorted."""
-    return [f"{package}/{path.stem}" for package in packages for path in sorted((Path(root) / package).glob("*.action"))]
+    return [
+        f"{package}/{path.stem}" for package in packages for path in sorted((Path(root) / package).glob("*.action"))
+    ]
 
 
 def expand_action(name: str, text: str) -> dict[str, str]:
@@ -135,14 +147,21 @@ def expand_action(name: str, text: str) -> dict[str, str]:
             current.append(line)
     parts.append(current)
     if len(parts) != 3:
-        raise RosMessageError("bad_definition", f"action {name} has {len(parts)} parts, expected goal, result, feedback")
+        raise RosMessageError(
+            "bad_definition", f"action {name} has {len(parts)} parts, expected goal, result, feedback"
+        )
     goal, result, feedback = ("\n".join(part) + "\n" for part in parts)
-    return {f"{name}Goal": goal, f"{name}Result": result, f"{name}Feedback": feedback,
-            f"{name}ActionGoal": f"Header header\nactionlib_msgs/GoalID goal_id\n{name}Goal goal\n",
-            f"{name}ActionResult": f"Header header\nactionlib_msgs/GoalStatus status\n{name}Result result\n",
-            f"{name}ActionFeedback": f"Header header\nactionlib_msgs/GoalStatus status\n{name}Feedback feedback\n",
-            f"{name}Action": (f"{name}ActionGoal action_goal\n{name}ActionResult action_result\n"
-                              f"{name}ActionFeedback action_feedback\n")}
+    return {
+        f"{name}Goal": goal,
+        f"{name}Result": result,
+        f"{name}Feedback": feedback,
+        f"{name}ActionGoal": f"Header header\nactionlib_msgs/GoalID goal_id\n{name}Goal goal\n",
+        f"{name}ActionResult": f"Header header\nactionlib_msgs/GoalStatus status\n{name}Result result\n",
+        f"{name}ActionFeedback": f"Header header\nactionlib_msgs/GoalStatus status\n{name}Feedback feedback\n",
+        f"{name}Action": (
+            f"{name}ActionGoal action_goal\n{name}ActionResult action_result\n{name}ActionFeedback action_feedback\n"
+        ),
+    }
 
 
 def action_folder(root: Path = MSG_ROOT) -> Path | None:
@@ -151,8 +170,9 @@ def action_folder(root: Path = MSG_ROOT) -> Path | None:
     actions = sorted(Path(root).glob("*/*.action"))
     if not actions:
         return None
-    digest = hashlib.sha256(b"".join(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes()
-                                     for path in actions)).hexdigest()[:16]
+    digest = hashlib.sha256(
+        b"".join(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes() for path in actions)
+    ).hexdigest()[:16]
     target = cache_dir() / "actions" / digest
     if (target / ".complete").is_file():
         return target
@@ -329,8 +349,10 @@ def load_message_classes(out_dir: Path | None = None) -> dict[str, type]:
         package, name = msg_type.split("/")
         cls = getattr(importlib.import_module(f"{package}.msg"), name)
         if cls._md5sum != md5:
-            raise RosMessageError("md5_mismatch", f"{msg_type} imported from {sys.modules[cls.__module__].__file__} "
-                                  f"has md5 {cls._md5sum}, ours is {md5}")
+            raise RosMessageError(
+                "md5_mismatch",
+                f"{msg_type} imported from {sys.modules[cls.__module__].__file__} has md5 {cls._md5sum}, ours is {md5}",
+            )
         classes[msg_type] = cls
     return classes
 
@@ -347,8 +369,11 @@ def service_class(srv_type: str) -> type:
     package, name = srv_type.split("/")
     cls = getattr(importlib.import_module(f"{package}.srv"), name)
     if cls._md5sum != service_md5sum(srv_type):
-        raise RosMessageError("md5_mismatch", f"{srv_type} imported from {sys.modules[cls.__module__].__file__} "
-                              f"has md5 {cls._md5sum}, ours is {service_md5sum(srv_type)}")
+        raise RosMessageError(
+            "md5_mismatch",
+            f"{srv_type} imported from {sys.modules[cls.__module__].__file__} "
+            f"has md5 {cls._md5sum}, ours is {service_md5sum(srv_type)}",
+        )
     return cls
 
 
@@ -444,12 +469,14 @@ class RosInputGuard(RejectCounter):
 
     def joint_command(self, message) -> np.ndarray | None:
         """q [rad] of a position-mode baxter_core_msgs/JointCommand for exactly this arm's 7 joints."""
+
         def check(msg):
             if msg.mode not in (POSITION_MODE, RAW_POSITION_MODE):
                 raise RosMessageError("bad_mode", f"only position modes are taken, got mode {msg.mode}")
             if len(msg.names) != 7:
                 raise RosMessageError("wrong_count", f"a joint command needs 7 joints, got {len(msg.names)}")
             return pick_joints(msg.names, list(msg.command), self.side, "joint command")
+
         return self._guard(check, message)
 
     def joint_state(self, message) -> np.ndarray | None:
@@ -459,18 +486,22 @@ class RosInputGuard(RejectCounter):
 
     def buttons(self, message) -> tuple[bool, bool] | None:
         """(grey, white) pressed from an omni_msgs/OmniButtonEvent (each 0 or 1)."""
+
         def check(msg):
             values = (msg.grey_button, msg.white_button)
             if any(value not in (0, 1) for value in values):
                 raise RosMessageError("bad_value", f"buttons must be 0 or 1, got {values}")
             return bool(values[0]), bool(values[1])
+
         return self._guard(check, message)
 
     def feedback_force(self, message) -> np.ndarray | None:
         """The force [N] of an omni_msgs/OmniFeedback, finite."""
+
         def check(msg):
             force = (msg.force.x, msg.force.y, msg.force.z)
             if not all(math.isfinite(value) for value in force):
                 raise RosMessageError("non_finite", f"force must be finite, got {force}")
             return np.array(force)
+
         return self._guard(check, message)

@@ -27,9 +27,20 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from drake_baxter.ros.messages import RejectCounter, RosMessageError, message_class
 from drake_baxter.validation import positive_finite
 
-__all__ = ["BUTTON_NAMES", "DIGITAL_OUTPUT_TOPIC", "LIGHT_NAMES", "NAVIGATORS", "NAVIGATOR_RATE_HZ", "NavigatorBoard",
-           "NavigatorStatePublisher", "add_navigators", "light_name", "light_state_topic", "navigator_input_topic",
-           "navigator_state_topic"]
+__all__ = [
+    "BUTTON_NAMES",
+    "DIGITAL_OUTPUT_TOPIC",
+    "LIGHT_NAMES",
+    "NAVIGATORS",
+    "NAVIGATOR_RATE_HZ",
+    "NavigatorBoard",
+    "NavigatorStatePublisher",
+    "add_navigators",
+    "light_name",
+    "light_state_topic",
+    "navigator_input_topic",
+    "navigator_state_topic",
+]
 
 NAVIGATORS = ("left", "right", "torso_left", "torso_right")
 BUTTON_NAMES = ("ok", "back", "show")
@@ -78,11 +89,13 @@ class NavigatorBoard(RejectCounter):
 
     def press(self, navigator: str, message) -> None:
         """A NavigatorState on ``navigator``'s input topic: its buttons (3) and wheel become the state."""
+
         def check(msg):
             buttons = tuple(bool(value) for value in msg.buttons)
             if len(buttons) != len(BUTTON_NAMES):
                 raise RosMessageError("wrong_count", f"a navigator has {len(BUTTON_NAMES)} buttons, got {len(buttons)}")
             return buttons, int(msg.wheel) % 256
+
         with self._lock:
             checked = self._guard(check, message)
             if checked is not None:
@@ -90,11 +103,14 @@ class NavigatorBoard(RejectCounter):
 
     def command_light(self, message) -> None:
         """A DigitalOutputCommand: sets one of the navigators' lights."""
+
         def check(msg):
             if msg.name not in self._lights:
-                raise RosMessageError("unknown_output", f"no digital output {msg.name!r} (ours: the navigators' "
-                                      "lights only)")
+                raise RosMessageError(
+                    "unknown_output", f"no digital output {msg.name!r} (ours: the navigators' lights only)"
+                )
             return msg.name, bool(msg.value)
+
         with self._lock:
             checked = self._guard(check, message)
             if checked is not None:
@@ -103,8 +119,11 @@ class NavigatorBoard(RejectCounter):
     def state(self, navigator: str) -> tuple[tuple[bool, ...], int, tuple[bool, ...]]:
         """(buttons, wheel, lights (inner, outer)) of one navigator now."""
         with self._lock:
-            return (self._buttons[navigator], self._wheel[navigator],
-                    tuple(self._lights[light_name(navigator, light)] for light in LIGHT_NAMES))
+            return (
+                self._buttons[navigator],
+                self._wheel[navigator],
+                tuple(self._lights[light_name(navigator, light)] for light in LIGHT_NAMES),
+            )
 
 
 class NavigatorStatePublisher(LeafSystem):
@@ -121,12 +140,21 @@ class NavigatorStatePublisher(LeafSystem):
         DigitalIOState = message_class("baxter_core_msgs/DigitalIOState")
         for navigator in NAVIGATORS:
             buttons, wheel, lights = self._board.state(navigator)
-            self._publish(navigator_state_topic(navigator), NavigatorState(
-                button_names=list(BUTTON_NAMES), buttons=list(buttons), wheel=wheel, light_names=list(LIGHT_NAMES),
-                lights=list(lights)))
+            self._publish(
+                navigator_state_topic(navigator),
+                NavigatorState(
+                    button_names=list(BUTTON_NAMES),
+                    buttons=list(buttons),
+                    wheel=wheel,
+                    light_names=list(LIGHT_NAMES),
+                    lights=list(lights),
+                ),
+            )
             for light, on in zip(LIGHT_NAMES, lights):
-                self._publish(light_state_topic(navigator, light), DigitalIOState(
-                    state=DigitalIOState.ON if on else DigitalIOState.OFF, isInputOnly=False))
+                self._publish(
+                    light_state_topic(navigator, light),
+                    DigitalIOState(state=DigitalIOState.ON if on else DigitalIOState.OFF, isInputOnly=False),
+                )
         return EventStatus.Succeeded()
 
 
@@ -137,15 +165,33 @@ def add_navigators(builder, rospy, *, rate_hz: float = NAVIGATOR_RATE_HZ, queue_
     NavigatorState = message_class("baxter_core_msgs/NavigatorState")
     DigitalIOState = message_class("baxter_core_msgs/DigitalIOState")
     for navigator in NAVIGATORS:
-        rospy.Subscriber(navigator_input_topic(navigator), NavigatorState,
-                         lambda message, n=navigator: board.press(n, message), queue_size=queue_size)
-    rospy.Subscriber(DIGITAL_OUTPUT_TOPIC, message_class("baxter_core_msgs/DigitalOutputCommand"), board.command_light,
-                     queue_size=queue_size)
-    publishers = {navigator_state_topic(n): rospy.Publisher(navigator_state_topic(n), NavigatorState,
-                                                             queue_size=queue_size) for n in NAVIGATORS}
-    publishers.update({light_state_topic(n, light): rospy.Publisher(light_state_topic(n, light), DigitalIOState,
-                                                                     queue_size=queue_size)
-                       for n in NAVIGATORS for light in LIGHT_NAMES})
-    builder.AddNamedSystem("navigator_states", NavigatorStatePublisher(
-        board, lambda topic, message: publishers[topic].publish(message), rate_hz=rate_hz))
+        rospy.Subscriber(
+            navigator_input_topic(navigator),
+            NavigatorState,
+            lambda message, n=navigator: board.press(n, message),
+            queue_size=queue_size,
+        )
+    rospy.Subscriber(
+        DIGITAL_OUTPUT_TOPIC,
+        message_class("baxter_core_msgs/DigitalOutputCommand"),
+        board.command_light,
+        queue_size=queue_size,
+    )
+    publishers = {
+        navigator_state_topic(n): rospy.Publisher(navigator_state_topic(n), NavigatorState, queue_size=queue_size)
+        for n in NAVIGATORS
+    }
+    publishers.update(
+        {
+            light_state_topic(n, light): rospy.Publisher(
+                light_state_topic(n, light), DigitalIOState, queue_size=queue_size
+            )
+            for n in NAVIGATORS
+            for light in LIGHT_NAMES
+        }
+    )
+    builder.AddNamedSystem(
+        "navigator_states",
+        NavigatorStatePublisher(board, lambda topic, message: publishers[topic].publish(message), rate_hz=rate_hz),
+    )
     return board

@@ -19,8 +19,16 @@ import xmlrpc.client
 from drake_baxter.errors import DrakeBaxterError
 from drake_baxter.ros.messages import ensure_ros_python
 
-__all__ = ["MASTER_TIMEOUT_S", "MasterWatch", "RosMasterError", "check_master", "master_uri", "publishers_of", "shutdown",
-           "start_node"]
+__all__ = [
+    "MASTER_TIMEOUT_S",
+    "MasterWatch",
+    "RosMasterError",
+    "check_master",
+    "master_uri",
+    "publishers_of",
+    "shutdown",
+    "start_node",
+]
 
 #: How long one question to the master may take before it counts as unreachable [s].
 MASTER_TIMEOUT_S = 2.0
@@ -57,8 +65,10 @@ def check_master(uri: str, timeout_s: float = MASTER_TIMEOUT_S) -> int:
     try:
         code, message, pid = proxy.getPid("/drake_baxter")
     except (OSError, http.client.HTTPException, xmlrpc.client.Error) as error:
-        raise RosMasterError(f"no ROS master answers at {uri} ({error}); start one with `roscore` "
-                             "or give its address with --ros-master / ROS_MASTER_URI") from None
+        raise RosMasterError(
+            f"no ROS master answers at {uri} ({error}); start one with `roscore` "
+            "or give its address with --ros-master / ROS_MASTER_URI"
+        ) from None
     if code != 1:
         raise RosMasterError(f"the ROS master at {uri} refused getPid: {message}")
     return int(pid)
@@ -93,8 +103,9 @@ def start_node(name: str, uri: str | None = None):
             # disable_signals: our CLI handles SIGINT/SIGTERM; rosout logs stay out of the terminal.
             rospy.init_node(name, anonymous=True, disable_signals=True)
         elif os.environ.get("ROS_MASTER_URI") != uri:
-            raise RosMasterError(f"this process's ROS node already runs on {os.environ.get('ROS_MASTER_URI')}, "
-                                 f"not {uri}")
+            raise RosMasterError(
+                f"this process's ROS node already runs on {os.environ.get('ROS_MASTER_URI')}, not {uri}"
+            )
     return rospy
 
 
@@ -119,8 +130,10 @@ class MasterWatch:
                 self._error = f"the ROS master went away during the run: {error}"
                 return
             if pid != self._pid:
-                self._error = (f"the ROS master at {self.uri} was restarted during the run (pid {self._pid} -> {pid}); "
-                               "its topics are gone")
+                self._error = (
+                    f"the ROS master at {self.uri} was restarted during the run (pid {self._pid} -> {pid}); "
+                    "its topics are gone"
+                )
                 return
 
     @property

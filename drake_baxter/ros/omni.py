@@ -46,8 +46,17 @@ from drake_baxter.ros import messages
 from drake_baxter.ros.messages import RosInputGuard, RosMessageError
 from drake_baxter.validation import parse_list, positive_finite
 
-__all__ = ["DEFAULT_PREFIXES", "MAX_REACH_M", "R_DP_DRIVER", "OmniFeedbackPublisher", "OmniRosConfig",
-           "OmniRosStylus", "connect_omni_ros", "parse_prefixes", "pose_in_device_frame"]
+__all__ = [
+    "DEFAULT_PREFIXES",
+    "MAX_REACH_M",
+    "R_DP_DRIVER",
+    "OmniFeedbackPublisher",
+    "OmniRosConfig",
+    "OmniRosStylus",
+    "connect_omni_ros",
+    "parse_prefixes",
+    "pose_in_device_frame",
+]
 
 #: Where the driver's dual launch puts the two devices.
 DEFAULT_PREFIXES = {"right": "/right_device/phantom", "left": "/left_device/phantom"}
@@ -83,8 +92,10 @@ def parse_prefixes(text: str, sides) -> dict[str, str]:
     for item in items:
         side, sep, prefix = item.partition("=")
         if not sep or side not in spec.SIDES or not prefix.startswith("/") or prefix.endswith("/"):
-            raise ConfigurationError(f"--omni-topics {text!r}: expected SIDE=/PREFIX pairs, e.g. "
-                                     "right=/right_device/phantom,left=/left_device/phantom")
+            raise ConfigurationError(
+                f"--omni-topics {text!r}: expected SIDE=/PREFIX pairs, e.g. "
+                "right=/right_device/phantom,left=/left_device/phantom"
+            )
         prefixes[side] = prefix
     return prefixes
 
@@ -102,8 +113,11 @@ def pose_in_device_frame(message, config: OmniRosConfig) -> tuple[np.ndarray, np
     if not abs(norm - 1.0) <= _QUATERNION_NORM_TOLERANCE:
         raise RosMessageError("bad_value", f"pose quaternion {wxyz.tolist()} is not of unit length")
     if not reach <= MAX_REACH_M:
-        raise RosMessageError("out_of_reach", f"stylus {reach:.3f} m from the workspace centre "
-                              "(is the driver's ~units mm? else set --omni-position-scale)")
+        raise RosMessageError(
+            "out_of_reach",
+            f"stylus {reach:.3f} m from the workspace centre "
+            "(is the driver's ~units mm? else set --omni-position-scale)",
+        )
     R_PS = Quaternion(wxyz / norm).rotation()
     return config.R_DP @ p_P, config.R_DP @ R_PS
 
@@ -162,22 +176,32 @@ class OmniRosStylus:
             self._first_sample = now if self._first_sample is None else self._first_sample
             if not self._told_silent and now - self._first_sample > _SILENT_WARNING_S:
                 self._told_silent = True
-                print(f"drake-baxter: no pose from the {self.side} Omni on {self.config.prefixes[self.side]}/pose "
-                      f"after {_SILENT_WARNING_S:g} s: is its driver running (rostopic list)? The arm holds",
-                      file=sys.stderr, flush=True)
+                print(
+                    f"drake-baxter: no pose from the {self.side} Omni on {self.config.prefixes[self.side]}/pose "
+                    f"after {_SILENT_WARNING_S:g} s: is its driver running (rostopic list)? The arm holds",
+                    file=sys.stderr,
+                    flush=True,
+                )
             return StylusSample(np.zeros(3), np.eye(3), False, False)
         p, R, arrival = pose
         if now - arrival > self.stale_s:
             if not self._stale:
                 self._stale = True
                 self.stale_episodes += 1
-                print(f"drake-baxter: the {self.side} Omni's pose is {now - arrival:.2f} s old (t = {t:.2f} s): "
-                      "clutch released, the arm holds", file=sys.stderr, flush=True)
+                print(
+                    f"drake-baxter: the {self.side} Omni's pose is {now - arrival:.2f} s old (t = {t:.2f} s): "
+                    "clutch released, the arm holds",
+                    file=sys.stderr,
+                    flush=True,
+                )
             return StylusSample(p, R, False, False)
         if self._stale:
             self._stale = False
-            print(f"drake-baxter: the {self.side} Omni's pose flows again at t = {t:.2f} s; press the clutch to move",
-                  file=sys.stderr, flush=True)
+            print(
+                f"drake-baxter: the {self.side} Omni's pose flows again at t = {t:.2f} s; press the clutch to move",
+                file=sys.stderr,
+                flush=True,
+            )
         return StylusSample(p, R, *buttons)
 
 
@@ -228,6 +252,6 @@ def connect_omni_ros(config: OmniRosConfig, sides, rospy, *, stale_s: float) -> 
         publishers[side] = rospy.Publisher(f"{prefix}/force_feedback", Feedback, queue_size=1, tcp_nodelay=True)
 
     def make_feedback(rate_hz: float) -> OmniFeedbackPublisher:
-        return OmniFeedbackPublisher(styluses, lambda side, message: publishers[side].publish(message),
-                                     rate_hz=rate_hz)
+        return OmniFeedbackPublisher(styluses, lambda side, message: publishers[side].publish(message), rate_hz=rate_hz)
+
     return styluses, make_feedback

@@ -57,8 +57,13 @@ class RangePublisher(LeafSystem):
 
     def message(self, side: str, reading_m: float, stamp_s: float):
         """The sensor_msgs/Range of one reading [m] at ``stamp_s`` (epoch seconds)."""
-        message = self._Range(radiation_type=self._Range.INFRARED, field_of_view=FIELD_OF_VIEW_RAD,
-                              min_range=IR_MIN_RANGE_M, max_range=IR_MAX_RANGE_M, range=float(reading_m))
+        message = self._Range(
+            radiation_type=self._Range.INFRARED,
+            field_of_view=FIELD_OF_VIEW_RAD,
+            min_range=IR_MIN_RANGE_M,
+            max_range=IR_MAX_RANGE_M,
+            range=float(reading_m),
+        )
         message.header.frame_id = range_frame(side)
         message.header.stamp.secs = int(stamp_s)
         message.header.stamp.nsecs = int(round((stamp_s - int(stamp_s)) * 1e9)) % 1_000_000_000
@@ -73,10 +78,13 @@ class RangePublisher(LeafSystem):
 
 def add_range_publishers(builder, robot, sides, rospy, *, queue_size: int = 10) -> RangePublisher:
     """The RangePublisher of the RobotStation ``robot``'s ``{side}.ir_range`` outputs, one topic per side."""
-    publishers = {side: rospy.Publisher(range_topic(side), message_class("sensor_msgs/Range"), queue_size=queue_size)
-                  for side in sides}
-    system = builder.AddNamedSystem("range_states", RangePublisher(
-        sides, lambda side, message: publishers[side].publish(message)))
+    publishers = {
+        side: rospy.Publisher(range_topic(side), message_class("sensor_msgs/Range"), queue_size=queue_size)
+        for side in sides
+    }
+    system = builder.AddNamedSystem(
+        "range_states", RangePublisher(sides, lambda side, message: publishers[side].publish(message))
+    )
     for side in sides:
         builder.Connect(robot.GetOutputPort(f"{side}.ir_range"), system.GetInputPort(f"{side}.ir_range"))
     return system
@@ -97,8 +105,9 @@ class RangeInbox(RejectCounter):
         if message.header.frame_id not in ("", self._frame):
             raise RosMessageError("bad_value", f"frame_id must be {self._frame!r}, got {message.header.frame_id!r}")
         if math.isfinite(reading) and not (0.0 <= reading <= float(message.max_range) + 1e-6):
-            raise RosMessageError("out_of_range", f"range {reading!r} m is outside [0, max_range = "
-                                  f"{message.max_range!r}] and not +-inf")
+            raise RosMessageError(
+                "out_of_range", f"range {reading!r} m is outside [0, max_range = {message.max_range!r}] and not +-inf"
+            )
         return reading
 
     def __call__(self, message) -> None:
@@ -119,8 +128,14 @@ class RangeReceiver(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / positive_finite(rate_hz, "rate_hz"), offset_s, self._take)
         ticket = {self.discrete_state_ticket(self._state)}
         for i, side in enumerate(self._sides):
-            self.DeclareVectorOutputPort(f"{side}.ir_range", 1, lambda context, output, i=i: output.SetAtIndex(
-                0, context.get_discrete_state(self._state).GetAtIndex(i)), prerequisites_of_calc=ticket)
+            self.DeclareVectorOutputPort(
+                f"{side}.ir_range",
+                1,
+                lambda context, output, i=i: output.SetAtIndex(
+                    0, context.get_discrete_state(self._state).GetAtIndex(i)
+                ),
+                prerequisites_of_calc=ticket,
+            )
 
     def _take(self, context, discrete_state):
         x = context.get_discrete_state(self._state).get_value().copy()

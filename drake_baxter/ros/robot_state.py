@@ -1,4 +1,5 @@
-"""A fake Baxter's state and its switches, as the Baxter SDK's ``RobotEnable`` (baxter_interface/robot_enable.py) uses them.
+"""A fake Baxter's state and its switches, as the Baxter SDK's ``RobotEnable`` (baxter_interface/robot_enable.py)
+uses them.
 
 - ``/robot/state`` (baxter_core_msgs/AssemblyState): ready, enabled, stopped, error, e-stop button
   and source, published by :class:`RobotStatePublisher`.
@@ -72,8 +73,13 @@ class RobotSwitches(RejectCounter):
         """The AssemblyState now."""
         enabled, stopped = self.snapshot()
         return message_class("baxter_core_msgs/AssemblyState")(
-            ready=enabled and not stopped, enabled=enabled, stopped=stopped, error=False,
-            estop_button=_ESTOP_BUTTON_UNKNOWN if stopped else 0, estop_source=_ESTOP_SOURCE_UNKNOWN if stopped else 0)
+            ready=enabled and not stopped,
+            enabled=enabled,
+            stopped=stopped,
+            error=False,
+            estop_button=_ESTOP_BUTTON_UNKNOWN if stopped else 0,
+            estop_source=_ESTOP_SOURCE_UNKNOWN if stopped else 0,
+        )
 
 
 class RobotStatePublisher(LeafSystem):

@@ -58,8 +58,14 @@ def start_roscore(home: Path):
     env = dict(os.environ, ROS_MASTER_URI=uri, ROS_IP=HOST, ROS_HOME=str(home), ROS_LOG_DIR=str(home / "log"))
     env.pop("ROS_HOSTNAME", None)
     with open(home / "roscore.out", "w") as log:
-        process = subprocess.Popen(["roscore", "-p", str(port)], env=env, stdout=log, stderr=subprocess.STDOUT,
-                                   stdin=subprocess.DEVNULL, start_new_session=True)
+        process = subprocess.Popen(
+            ["roscore", "-p", str(port)],
+            env=env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
     master = xmlrpc.client.ServerProxy(uri)
     deadline = time.monotonic() + 30.0
     while True:

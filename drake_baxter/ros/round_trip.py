@@ -52,9 +52,24 @@ def bench_ros_round_trip(steps: int, progress: bool = True) -> dict:
     with tempfile.TemporaryDirectory(prefix="drake_baxter_ros_bench_") as home:
         core, uri, env = start_roscore(Path(home))
         # --no-cameras: the latency of the joints, without our renderer's CPU (a real Baxter's cameras cost ours none).
-        fake = subprocess.Popen([sys.executable, "-m", "drake_baxter.cli", "fake-baxter", "--scenario", str(_SCENARIO),
-                                 "--ros-master", uri, "--no-cameras"], env=env, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL, start_new_session=True)
+        fake = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "drake_baxter.cli",
+                "fake-baxter",
+                "--scenario",
+                str(_SCENARIO),
+                "--ros-master",
+                uri,
+                "--no-cameras",
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            stdin=subprocess.DEVNULL,
+            start_new_session=True,
+        )
         try:
             return _measure(start_node("drake_baxter_bench", uri), q0, w2, steps, progress)
         finally:
@@ -81,8 +96,9 @@ def _measure(rospy, q0: np.ndarray, w2: int, steps: int, progress: bool) -> dict
             states.append((arrival, message.position[list(message.name).index("right_w2")]))
 
     rospy.Subscriber(JOINT_STATES_TOPIC, JointState, on_state, queue_size=10, tcp_nodelay=True)
-    publisher = rospy.Publisher(command_topic("right"), messages.message_class("baxter_core_msgs/JointCommand"),
-                                queue_size=1, tcp_nodelay=True)
+    publisher = rospy.Publisher(
+        command_topic("right"), messages.message_class("baxter_core_msgs/JointCommand"), queue_size=1, tcp_nodelay=True
+    )
     deadline = time.monotonic() + 60.0
     while not states:  # the fake Baxter builds its plant first
         if time.monotonic() > deadline:
@@ -103,24 +119,37 @@ def _measure(rospy, q0: np.ndarray, w2: int, steps: int, progress: bool) -> dict
             time.sleep(max(0.0, next_tick - time.monotonic()))
         direction = np.sign(target[w2] - before)
         with lock:
-            moved = [arrival for arrival, value in states if arrival >= sent and (value - before) * direction > _MOVED_RAD]
+            moved = [
+                arrival for arrival, value in states if arrival >= sent and (value - before) * direction > _MOVED_RAD
+            ]
         if moved:
             round_trips.append(moved[0] - sent)
         if progress and k % 10 == 9:
             print(f"bench: ros round trip {k + 1}/{steps}", file=sys.stderr, flush=True)
     if not round_trips:
         raise DrakeBaxterError("bench --ros-round-trip: the fake Baxter never followed a command")
-    return {"steps": steps, "answered": len(round_trips), "round_trip": _percentiles_ms(round_trips),
-            "joint_state_transport": _percentiles_ms(transport), "round_trips_s": round_trips}
+    return {
+        "steps": steps,
+        "answered": len(round_trips),
+        "round_trip": _percentiles_ms(round_trips),
+        "joint_state_transport": _percentiles_ms(transport),
+        "round_trips_s": round_trips,
+    }
 
 
 def format_ros_table(result: dict) -> str:
     """The Markdown rows of the ROS round trip."""
     trip, transport = result["round_trip"], result["joint_state_transport"]
-    rows = [(f"command -> fake-baxter -> /robot/joint_states, {result['answered']} of {result['steps']} steps",
-             f"p50 {trip['p50_ms']:.1f} ms, p99 {trip['p99_ms']:.1f} ms, max {trip['max_ms']:.1f} ms"),
-            (f"/robot/joint_states transport (stamp to arrival), {transport['n']} messages",
-             f"p50 {transport['p50_ms']:.2f} ms, p99 {transport['p99_ms']:.2f} ms, max {transport['max_ms']:.2f} ms")]
+    rows = [
+        (
+            f"command -> fake-baxter -> /robot/joint_states, {result['answered']} of {result['steps']} steps",
+            f"p50 {trip['p50_ms']:.1f} ms, p99 {trip['p99_ms']:.1f} ms, max {trip['max_ms']:.1f} ms",
+        ),
+        (
+            f"/robot/joint_states transport (stamp to arrival), {transport['n']} messages",
+            f"p50 {transport['p50_ms']:.2f} ms, p99 {transport['p99_ms']:.2f} ms, max {transport['max_ms']:.2f} ms",
+        ),
+    ]
     return "\n".join(["| measurement | value |", "| --- | --- |"] + [f"| {a} | {b} |" for a, b in rows])
 
 

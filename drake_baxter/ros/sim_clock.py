@@ -45,5 +45,7 @@ def add_sim_clock(builder, rospy) -> bool:
     from rosgraph_msgs.msg import Clock
 
     publisher = rospy.Publisher(CLOCK_TOPIC, Clock, queue_size=10, tcp_nodelay=True)
-    builder.AddNamedSystem("sim_clock", ClockPublisher(lambda t: publisher.publish(Clock(clock=rospy.Time.from_sec(t)))))
+    builder.AddNamedSystem(
+        "sim_clock", ClockPublisher(lambda t: publisher.publish(Clock(clock=rospy.Time.from_sec(t))))
+    )
     return True

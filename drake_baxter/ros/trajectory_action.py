@@ -1,4 +1,5 @@
-"""A fake Baxter's joint trajectory action servers, ``robot/limb/{side}/follow_joint_trajectory`` (control_msgs/FollowJointTrajectory).
+"""A fake Baxter's joint trajectory action servers, ``robot/limb/{side}/follow_joint_trajectory``
+(control_msgs/FollowJointTrajectory).
 
 On a real Baxter the SDK's ``joint_trajectory_action_server.py`` (RethinkRobotics/baxter_interface,
 ``src/joint_trajectory_action/joint_trajectory_action.py``) is a node of its own that follows a goal
@@ -83,11 +84,14 @@ class JointTrajectoryServer(RejectCounter):
         self._lower, self._upper = limits.lower, limits.upper
         self._current, self._command, self._enabled, self._clock = current, command, enabled, clock
         self._rospy, self._rate_hz = rospy, float(rate_hz)
-        self._messages = {name: message_class(f"control_msgs/FollowJointTrajectory{name}")
-                          for name in ("Action", "Result", "Feedback")}
+        self._messages = {
+            name: message_class(f"control_msgs/FollowJointTrajectory{name}")
+            for name in ("Action", "Result", "Feedback")
+        }
         self._joint_command = message_class("baxter_core_msgs/JointCommand")
-        self._server = actionlib.SimpleActionServer(trajectory_action_name(self.side), self._messages["Action"],
-                                                    execute_cb=self._execute, auto_start=False)
+        self._server = actionlib.SimpleActionServer(
+            trajectory_action_name(self.side), self._messages["Action"], execute_cb=self._execute, auto_start=False
+        )
 
     def start(self) -> None:
         self._server.start()
@@ -97,15 +101,23 @@ class JointTrajectoryServer(RejectCounter):
         (self._server.set_aborted if aborted else self._server.set_succeeded)(result, text)
 
     def _send(self, indices, q) -> None:
-        self._command(self._joint_command(mode=RAW_POSITION_MODE, names=[self._names[i] for i in indices],
-                                          command=[float(value) for value in q]))
+        self._command(
+            self._joint_command(
+                mode=RAW_POSITION_MODE, names=[self._names[i] for i in indices], command=[float(value) for value in q]
+            )
+        )
 
     def _check(self, goal):
         points = [(list(p.positions), list(p.velocities), p.time_from_start.to_sec()) for p in goal.trajectory.points]
-        plan = check_goal(goal.trajectory.joint_names, points, self._names, self._lower, self._upper,
-                          self._current()[0])
-        limits = tolerances(goal.trajectory.joint_names, [(t.name, t.position) for t in goal.path_tolerance],
-                            [(t.name, t.position) for t in goal.goal_tolerance], goal.goal_time_tolerance.to_sec())
+        plan = check_goal(
+            goal.trajectory.joint_names, points, self._names, self._lower, self._upper, self._current()[0]
+        )
+        limits = tolerances(
+            goal.trajectory.joint_names,
+            [(t.name, t.position) for t in goal.path_tolerance],
+            [(t.name, t.position) for t in goal.goal_tolerance],
+            goal.goal_time_tolerance.to_sec(),
+        )
         if not self._enabled():
             raise TrajectoryGoalError(-1, "the robot is disabled or stopped")
         return plan, limits
@@ -140,8 +152,11 @@ class JointTrajectoryServer(RejectCounter):
             if over.size:
                 self._send(indices, q)
                 j = over[0]
-                self._finish(PATH_TOLERANCE_VIOLATED, f"{self._names[indices[j]]} is {error[j]:+.4f} rad off the "
-                             f"path at {now:.2f} s (tolerance {limits.path[j]:g} rad)")
+                self._finish(
+                    PATH_TOLERANCE_VIOLATED,
+                    f"{self._names[indices[j]]} is {error[j]:+.4f} rad off the "
+                    f"path at {now:.2f} s (tolerance {limits.path[j]:g} rad)",
+                )
                 return
             self._send(indices, q_desired)
             self._feedback(indices, now, q_desired, v_desired, q, v)
@@ -153,11 +168,16 @@ class JointTrajectoryServer(RejectCounter):
         over = np.flatnonzero((limits.goal > 0.0) & (np.abs(error) > limits.goal))
         if over.size:
             j = over[0]
-            self._finish(GOAL_TOLERANCE_VIOLATED, f"{self._names[indices[j]]} ended {error[j]:+.4f} rad from the "
-                         f"goal (tolerance {limits.goal[j]:g} rad)")
+            self._finish(
+                GOAL_TOLERANCE_VIOLATED,
+                f"{self._names[indices[j]]} ended {error[j]:+.4f} rad from the goal (tolerance {limits.goal[j]:g} rad)",
+            )
         elif limits.stopped_velocity > 0.0 and np.max(np.abs(v)) > limits.stopped_velocity:
-            self._finish(GOAL_TOLERANCE_VIOLATED, f"still moving at {np.max(np.abs(v)):.3f} rad/s at the end "
-                         f"(stopped below {limits.stopped_velocity:g} rad/s)")
+            self._finish(
+                GOAL_TOLERANCE_VIOLATED,
+                f"still moving at {np.max(np.abs(v)):.3f} rad/s at the end "
+                f"(stopped below {limits.stopped_velocity:g} rad/s)",
+            )
         else:
             self._finish(SUCCESSFUL, "", aborted=False)
 
@@ -166,8 +186,11 @@ class JointTrajectoryServer(RejectCounter):
         feedback.header.stamp = self._rospy.Time.now()
         feedback.joint_names = [self._names[i] for i in indices]
         elapsed = self._rospy.Duration.from_sec(now)
-        for point, positions, velocities in ((feedback.desired, q_desired, v_desired), (feedback.actual, q, v),
-                                             (feedback.error, q_desired - q, v_desired - v)):
+        for point, positions, velocities in (
+            (feedback.desired, q_desired, v_desired),
+            (feedback.actual, q, v),
+            (feedback.error, q_desired - q, v_desired - v),
+        ):
             point.positions, point.velocities = positions.tolist(), velocities.tolist()
             point.time_from_start = elapsed
         self._server.publish_feedback(feedback)
@@ -181,8 +204,12 @@ def start_trajectory_servers(builder, rospy, inboxes: dict, current, enabled) ->
     import actionlib
 
     clock = builder.AddNamedSystem("trajectory_clock", SimulationClock())
-    servers = {side: JointTrajectoryServer(side, lambda side=side: current(side), inbox.command, enabled, clock.now,
-                                           rospy=rospy, actionlib=actionlib) for side, inbox in inboxes.items()}
+    servers = {
+        side: JointTrajectoryServer(
+            side, lambda side=side: current(side), inbox.command, enabled, clock.now, rospy=rospy, actionlib=actionlib
+        )
+        for side, inbox in inboxes.items()
+    }
     for server in servers.values():
         server.start()
     return servers

@@ -90,8 +90,9 @@ def _read_part(path: Path) -> dict[str, np.ndarray]:
         if data.dtype != np.float64:
             raise RunLogError(f"log part {path}: {key} is {data.dtype}, expected float64")
         if key != "t" and ("/" not in key or data.ndim != 2 or len(data) != len(t)):
-            raise RunLogError(f"log part {path}: {key} with shape {data.shape} is not a {{side}}/{{signal}} "
-                              f"array of {len(t)} samples")
+            raise RunLogError(
+                f"log part {path}: {key} with shape {data.shape} is not a {{side}}/{{signal}} array of {len(t)} samples"
+            )
     return arrays
 
 
@@ -99,8 +100,7 @@ def _part_paths(folder: Path) -> list[Path]:
     """The parts in order, refused unless numbered from 0 without a gap."""
     if not folder.is_dir():
         raise RunLogError(f"{folder} is not a streamed log's folder")
-    numbers = sorted(int(match.group(1)) for match in map(_PART.fullmatch, (p.name for p in folder.iterdir()))
-                     if match)
+    numbers = sorted(int(match.group(1)) for match in map(_PART.fullmatch, (p.name for p in folder.iterdir())) if match)
     if numbers != list(range(len(numbers))):
         missing = sorted(set(range(numbers[-1] + 1)) - set(numbers)) if numbers else [0]
         raise RunLogError(f"log folder {folder} is missing {_part_name(missing[0])}")
@@ -156,9 +156,14 @@ class ChunkedRunLog:
         derive: ``(side, signals) -> {name: (n, size)}``, signals recomputed from each part's samples.
     """
 
-    def __init__(self, folder, loggers: dict[str, ArmLogger],
-                 derive: Callable[[str, dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None,
-                 *, background: bool = False):
+    def __init__(
+        self,
+        folder,
+        loggers: dict[str, ArmLogger],
+        derive: Callable[[str, dict[str, np.ndarray]], dict[str, np.ndarray]] | None = None,
+        *,
+        background: bool = False,
+    ):
         self.folder = Path(folder)
         if self.folder.exists() and any(self.folder.iterdir()):
             raise RunLogError(f"log folder {self.folder} is not empty")
@@ -248,8 +253,11 @@ class ChunkedRunLog:
             for key, columns in layout.items():
                 paths[key].parent.mkdir(parents=True, exist_ok=True)
                 streams[key] = open(paths[key], "wb")
-                header = {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)), "fortran_order": False,
-                          "shape": (self.samples, *columns)}
+                header = {
+                    "descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)),
+                    "fortran_order": False,
+                    "shape": (self.samples, *columns),
+                }
                 np.lib.format.write_array_header_1_0(streams[key], header)
             for arrays in _iter_parts(self.folder):
                 for key, data in arrays.items():

@@ -54,13 +54,21 @@ def fixed_steps(simulator, end_s: float, step_s: float) -> Callable[[], float]:
         step += 1
         simulator.AdvanceTo(min(end_s, step * step_s))
         return simulator.get_context().get_time()
+
     return advance
 
 
-def run_logged(context, advance: Callable[[], float], end_s: float, run_log: ChunkedRunLog | None, *,
-               chunk_s: float = LOG_CHUNK_S, start: Callable[[], object] | None = None,
-               after_step: Callable[[float], str | None] | None = None,
-               detail: Callable[[], str] | None = None) -> RunEnd:
+def run_logged(
+    context,
+    advance: Callable[[], float],
+    end_s: float,
+    run_log: ChunkedRunLog | None,
+    *,
+    chunk_s: float = LOG_CHUNK_S,
+    start: Callable[[], object] | None = None,
+    after_step: Callable[[float], str | None] | None = None,
+    detail: Callable[[], str] | None = None,
+) -> RunEnd:
     """Advances the simulator whose root context is ``context`` to ``end_s`` [s], ``advance()`` one
     step at a time (it returns the time reached), its log streamed into ``run_log`` (None: no log).
 

@@ -40,26 +40,46 @@ class InterruptedRun(Interrupted):
         self.logs: dict[str, ArmLog] = {}
 
 
-def run_scenario(scenario: Scenario, *, meshcat=None, progress: bool | None = None, realtime_rate: float = 0.0,
-                 planner_batches: bool = True, chunk_s: float = LOG_CHUNK_S) -> tuple[dict[str, ArmLog], float]:
+def run_scenario(
+    scenario: Scenario,
+    *,
+    meshcat=None,
+    progress: bool | None = None,
+    realtime_rate: float = 0.0,
+    planner_batches: bool = True,
+    chunk_s: float = LOG_CHUNK_S,
+) -> tuple[dict[str, ArmLog], float]:
     """Builds and simulates ``scenario``; returns the per-arm logs (in memory) and the wall time [s]
     (from Initialize to the end; building the diagram is not counted). The log streams through a
     temporary folder (run_streaming). ``planner_batches``: see build_teleop_diagram. A signal
     (KeyboardInterrupt) during the run raises InterruptedRun with the logs so far."""
     with tempfile.TemporaryDirectory(prefix="drake-baxter-log.") as folder:
         try:
-            run_log, wall, _ = run_streaming(scenario, Path(folder) / PARTS_NAME, meshcat=meshcat, progress=progress,
-                                          realtime_rate=realtime_rate, planner_batches=planner_batches,
-                                          chunk_s=chunk_s)
+            run_log, wall, _ = run_streaming(
+                scenario,
+                Path(folder) / PARTS_NAME,
+                meshcat=meshcat,
+                progress=progress,
+                realtime_rate=realtime_rate,
+                planner_batches=planner_batches,
+                chunk_s=chunk_s,
+            )
         except InterruptedRun as stop:
             stop.logs = read_parts(stop.run_log.folder) if stop.run_log.parts else {}
             raise
         return read_parts(run_log.folder), wall
 
 
-def run_streaming(scenario: Scenario, log_dir: Path, *, meshcat=None, progress: bool | None = None,
-                  realtime_rate: float = 0.0, planner_batches: bool = True,
-                  chunk_s: float = LOG_CHUNK_S) -> tuple[ChunkedRunLog, float, dict | None]:
+def run_streaming(
+    scenario: Scenario,
+    log_dir: Path,
+    *,
+    meshcat=None,
+    progress: bool | None = None,
+    realtime_rate: float = 0.0,
+    planner_batches: bool = True,
+    chunk_s: float = LOG_CHUNK_S,
+) -> tuple[ChunkedRunLog, float, dict | None]:
     """Builds and simulates ``scenario``, its log streamed into ``log_dir`` (new or empty) in parts of
     ``chunk_s`` simulated seconds; returns the drained ChunkedRunLog (not finished), the wall time
     [s] as run_scenario does, and with a scene the collisions the plant's contacts counted
@@ -73,23 +93,41 @@ def run_streaming(scenario: Scenario, log_dir: Path, *, meshcat=None, progress: 
     context = simulator.get_mutable_context()
     handles.set_initial_state(context)
     boxes = oriented_boxes(scenario)
-    run_log = ChunkedRunLog(log_dir, handles.loggers,
-                            lambda side, signals: robot_side_signals(side, signals["state"][:, :7], scenario, boxes))
+    run_log = ChunkedRunLog(
+        log_dir,
+        handles.loggers,
+        lambda side, signals: robot_side_signals(side, signals["state"][:, :7], scenario, boxes),
+    )
     duration = scenario.duration_s
     if progress is None:
         progress = duration > 3.0
     advance = fixed_steps(simulator, duration, min(chunk_s, _PROGRESS_STEP_S) if progress else chunk_s)
     # No bar at all without progress: even a disabled tqdm makes a multiprocessing lock, which a sweep's
     # worker stopped by a signal would leak.
-    bar = tqdm(total=duration, unit="sim s", desc=scenario.name,
-               bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}]") if progress else None
+    bar = (
+        tqdm(
+            total=duration,
+            unit="sim s",
+            desc=scenario.name,
+            bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} sim s [{elapsed}<{remaining}]",
+        )
+        if progress
+        else None
+    )
 
     def shown(t: float) -> None:
         bar.update(t - bar.n)
 
     try:
-        end = run_logged(context, advance, duration, run_log, chunk_s=chunk_s, start=simulator.Initialize,
-                         after_step=shown if progress else None)
+        end = run_logged(
+            context,
+            advance,
+            duration,
+            run_log,
+            chunk_s=chunk_s,
+            start=simulator.Initialize,
+            after_step=shown if progress else None,
+        )
     except BaseException:
         if run_log.parts == 0:  # a run that failed before logging leaves no empty folder behind
             run_log.remove()

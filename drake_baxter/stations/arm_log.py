@@ -29,8 +29,15 @@ from drake_baxter.numerics.kinematics import BaxterArm, pose_to_vector
 from drake_baxter.scenario import Scenario
 from drake_baxter.systems.forecast_wln_diff_ik import SIGNALS_LAYOUT
 
-__all__ = ["ArmLog", "ArmLogger", "LOGGED_SIGNALS", "RECOMPUTED_SIGNALS", "add_arm_logger", "add_port_logger",
-           "robot_side_signals"]
+__all__ = [
+    "ArmLog",
+    "ArmLogger",
+    "LOGGED_SIGNALS",
+    "RECOMPUTED_SIGNALS",
+    "add_arm_logger",
+    "add_port_logger",
+    "robot_side_signals",
+]
 
 #: What the loggers record per arm: name -> the station output port ``{side}.{port}``, plus
 #: "state" (the plant's q and v).
@@ -58,12 +65,20 @@ LOGGED_SIGNALS = {
 }
 #: The operator's signals a scripted stylus's HapticSource computes at any time: signal ->
 #: its HapticSource output port (a column group of COMMAND_COLUMNS).
-_COMMAND_SIGNALS = {"twist_command": "twist_command", "clutch": "clutch", "gripper": "gripper",
-                    "command_stamp": "command_stamp", "haptic_rejected": "rejected_samples"}
+_COMMAND_SIGNALS = {
+    "twist_command": "twist_command",
+    "clutch": "clutch",
+    "gripper": "gripper",
+    "command_stamp": "command_stamp",
+    "haptic_rejected": "rejected_samples",
+}
 #: The planner's signals our planner stacks into one output (read once per sample): signal -> its rows.
-_PLANNER_SIGNALS = {"q_command": SIGNALS_LAYOUT["q_command"], "target_pose": SIGNALS_LAYOUT["target_pose"],
-                    "diagnostics": SIGNALS_LAYOUT["diagnostics"],
-                    "planner_rejected": SIGNALS_LAYOUT["rejected_commands"]}
+_PLANNER_SIGNALS = {
+    "q_command": SIGNALS_LAYOUT["q_command"],
+    "target_pose": SIGNALS_LAYOUT["target_pose"],
+    "diagnostics": SIGNALS_LAYOUT["diagnostics"],
+    "planner_rejected": SIGNALS_LAYOUT["rejected_commands"],
+}
 
 
 #: Signals recomputed after the run from the logged joint angles (robot_side_signals).
@@ -94,7 +109,6 @@ class ArmLog:
         return self.signals["ee_pose"][:, :3]
 
 
-
 def robot_side_signals(side: str, q: np.ndarray, scenario: Scenario, boxes) -> dict[str, np.ndarray]:
     """The tool pose and the collision feedback at each logged joint state, as the diagram computes them
     (with the ``scene_graph`` estimator or the Kinect's boxes only the tool pose: the feedback is logged,
@@ -105,16 +119,20 @@ def robot_side_signals(side: str, q: np.ndarray, scenario: Scenario, boxes) -> d
         return {"ee_pose": np.array([pose_to_vector(arm.fk(qi)) for qi in q]).reshape(-1, 7)}
     pose = np.empty((len(q), 7))
     force, distance, contact = np.empty((len(q), 3)), np.empty((len(q), 1)), np.empty((len(q), 1))
-    feedback_of = CompiledFeedback(cfg.radius_m, boxes, model=cfg.force_model, constant_force_N=cfg.constant_force_N,
-                                   stiffness_N_per_m=cfg.stiffness_N_per_m, max_force_N=cfg.max_force_N)
+    feedback_of = CompiledFeedback(
+        cfg.radius_m,
+        boxes,
+        model=cfg.force_model,
+        constant_force_N=cfg.constant_force_N,
+        stiffness_N_per_m=cfg.stiffness_N_per_m,
+        max_force_N=cfg.max_force_N,
+    )
     for i, qi in enumerate(q):
         X = arm.fk(qi)
         pose[i] = pose_to_vector(X)
         feedback = feedback_of(X[:3, 3])
         force[i], distance[i, 0], contact[i, 0] = feedback.force_W, feedback.min_signed_distance, feedback.in_contact
     return {"ee_pose": pose, "force_W": force, "distance": distance, "contact": contact}
-
-
 
 
 @dataclass
@@ -151,8 +169,9 @@ class ArmLogger:
         self.sink.FindMutableLog(root_context).Clear()
 
 
-def add_arm_logger(builder, side: str, rate_hz: float, stations: dict, haptic, *,
-                   log_feedback: bool = False) -> ArmLogger:
+def add_arm_logger(
+    builder, side: str, rate_hz: float, stations: dict, haptic, *, log_feedback: bool = False
+) -> ArmLogger:
     """Logs LOGGED_SIGNALS of one arm from the stations' ``{side}.{port}`` outputs (``stations``:
     "operator"/"robot" -> its Diagram) through one Multiplexer into one sink named
     ``{side}.log``; the command signals of a precomputed stylus (``haptic``) are computed at the
@@ -160,8 +179,12 @@ def add_arm_logger(builder, side: str, rate_hz: float, stations: dict, haptic, *
     ``contact`` too (an estimator on the scene's geometry, which the joint angles alone do not give)."""
     ports, computed = {}, {}
     if log_feedback:
-        ports.update({signal: stations["robot"].GetOutputPort(f"{side}.{signal}")
-                      for signal in ("force_W", "distance", "contact")})
+        ports.update(
+            {
+                signal: stations["robot"].GetOutputPort(f"{side}.{signal}")
+                for signal in ("force_W", "distance", "contact")
+            }
+        )
     stacked = stations["operator"].HasOutputPort(f"{side}.planner_signals")
     if stacked:
         ports["planner_signals"] = stations["operator"].GetOutputPort(f"{side}.planner_signals")
@@ -176,8 +199,12 @@ def add_arm_logger(builder, side: str, rate_hz: float, stations: dict, haptic, *
     layout = logger.layout
     if stacked:
         block = layout.pop("planner_signals")
-        layout.update({signal: slice(block.start + rows.start, block.start + rows.stop)
-                       for signal, rows in _PLANNER_SIGNALS.items()})
+        layout.update(
+            {
+                signal: slice(block.start + rows.start, block.start + rows.stop)
+                for signal, rows in _PLANNER_SIGNALS.items()
+            }
+        )
     return ArmLogger(logger.sink, layout, haptic, computed)
 
 

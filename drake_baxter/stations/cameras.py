@@ -54,12 +54,24 @@ RENDERER_NAME = "baxter_vtk"
 def renderer_params() -> RenderEngineVtkParams:
     """VTK's renderer with our lights (ours: a room's ceiling light straight down and a dimmer light at
     the camera, so a floor seen at a grazing angle is not black as under the camera's light alone)."""
-    return RenderEngineVtkParams(lights=[
-        LightParameter(type="directional", frame="world", direction=[0.0, 0.0, -1.0], intensity=0.8,
-                       color=Rgba(1.0, 1.0, 1.0, 1.0)),
-        LightParameter(type="directional", frame="camera", direction=[0.0, 0.0, 1.0], intensity=0.5,
-                       color=Rgba(1.0, 1.0, 1.0, 1.0)),
-    ])
+    return RenderEngineVtkParams(
+        lights=[
+            LightParameter(
+                type="directional",
+                frame="world",
+                direction=[0.0, 0.0, -1.0],
+                intensity=0.8,
+                color=Rgba(1.0, 1.0, 1.0, 1.0),
+            ),
+            LightParameter(
+                type="directional",
+                frame="camera",
+                direction=[0.0, 0.0, 1.0],
+                intensity=0.5,
+                color=Rgba(1.0, 1.0, 1.0, 1.0),
+            ),
+        ]
+    )
 
 
 def X_FC(config: CameraConfig) -> RigidTransform:
@@ -88,10 +100,15 @@ def _sensor(plant: MultibodyPlant, config: CameraConfig) -> RgbdSensor:
     """An RgbdSensor at the plant's frame named ``config.name``, turned to its optical frame (X_FC)."""
     frame = plant.GetFrameByName(config.name)
     parent = plant.GetBodyFrameIdOrThrow(frame.body().index())
-    core = RenderCameraCore(RENDERER_NAME, camera_info(config), ClippingRange(config.near_m, config.far_m),
-                            RigidTransform())
-    return RgbdSensor(parent, frame.GetFixedPoseInBodyFrame() @ X_FC(config), ColorRenderCamera(core, False),
-                      DepthRenderCamera(core, DepthRange(config.near_m, config.far_m)))
+    core = RenderCameraCore(
+        RENDERER_NAME, camera_info(config), ClippingRange(config.near_m, config.far_m), RigidTransform()
+    )
+    return RgbdSensor(
+        parent,
+        frame.GetFixedPoseInBodyFrame() @ X_FC(config),
+        ColorRenderCamera(core, False),
+        DepthRenderCamera(core, DepthRange(config.near_m, config.far_m)),
+    )
 
 
 class FrameOnDemand(LeafSystem):
@@ -117,8 +134,14 @@ class FrameOnDemand(LeafSystem):
             count.SetAtIndex(0, count.GetAtIndex(0) + 1.0)
 
 
-def add_cameras(builder: DiagramBuilder, plant: MultibodyPlant, scene_graph: SceneGraph,
-                cameras: list[CameraConfig], *, frame_wanted=None) -> dict[str, RgbdSensor]:
+def add_cameras(
+    builder: DiagramBuilder,
+    plant: MultibodyPlant,
+    scene_graph: SceneGraph,
+    cameras: list[CameraConfig],
+    *,
+    frame_wanted=None,
+) -> dict[str, RgbdSensor]:
     """Adds the renderer (once), and per camera its sensor ``camera.{name}`` and frame holds, and exports
     ``camera.{name}.rgb`` (and ``.depth``); returns the sensors by name. No cameras: adds nothing.
     ``frame_wanted``: the colour frames are held by a FrameOnDemand asking it (the depth, a user's
@@ -135,9 +158,12 @@ def add_cameras(builder: DiagramBuilder, plant: MultibodyPlant, scene_graph: Sce
         if config.depth:
             images.append(("depth", sensor.depth_image_32F_output_port(), ImageDepth32F(config.width, config.height)))
         for kind, port, blank in images:
-            hold = builder.AddNamedSystem(f"camera.{name}.{kind}_frame", ZeroOrderHold(
-                period, AbstractValue.Make(blank)) if frame_wanted is None or kind != "rgb" else FrameOnDemand(
-                period, AbstractValue.Make(blank), frame_wanted))
+            hold = builder.AddNamedSystem(
+                f"camera.{name}.{kind}_frame",
+                ZeroOrderHold(period, AbstractValue.Make(blank))
+                if frame_wanted is None or kind != "rgb"
+                else FrameOnDemand(period, AbstractValue.Make(blank), frame_wanted),
+            )
             builder.Connect(port, hold.get_input_port(0))
             builder.ExportOutput(hold.get_output_port(0), f"camera.{name}.{kind}")
         sensors[name] = sensor

@@ -2,7 +2,8 @@
 
 An RgbdSensor (640 x 480, square pixels of the Kinect's 57 degree horizontal field, its own
 RenderEngineVtk named "kinect") at the scenario's ``kinect.X_WK``; KinectDepth turns its ideal depth into
-the Kinect's (rendering only the frames the estimator reads, when its rate divides the Kinect's 30 Hz); Drake's DepthImageToPointCloud makes the world-frame cloud; the ObjectPoseEstimator reads it
+the Kinect's (rendering only the frames the estimator reads, when its rate divides the Kinect's 30 Hz); Drake's
+DepthImageToPointCloud makes the world-frame cloud; the ObjectPoseEstimator reads it
 with both arms' measured joint angles and offers ``kinect.boxes``.
 """
 
@@ -39,8 +40,15 @@ from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.systems.kinect_depth import KinectDepth
 from drake_baxter.systems.object_pose_estimator import ObjectPoseEstimator
 
-__all__ = ["KINECT_RENDERER", "KinectParts", "add_kinect", "frames_per_estimate", "kinect_camera_info", "kinect_model",
-           "kinect_pose"]
+__all__ = [
+    "KINECT_RENDERER",
+    "KinectParts",
+    "add_kinect",
+    "frames_per_estimate",
+    "kinect_camera_info",
+    "kinect_model",
+    "kinect_pose",
+]
 
 #: The Kinect's renderer's name in SceneGraph (its own, beside any other camera's).
 KINECT_RENDERER = "kinect"
@@ -70,14 +78,20 @@ def kinect_camera_info() -> CameraInfo:
 
 def kinect_model(config) -> KinectModel:
     """The error model of a scenario's KinectConfig."""
-    return KinectModel(sigma_disparity=config.sigma_disparity, min_depth_m=config.min_depth_m,
-                       max_depth_m=config.max_depth_m, edge_width_px=config.edge_width_px,
-                       dark_luminance=config.dark_luminance)
+    return KinectModel(
+        sigma_disparity=config.sigma_disparity,
+        min_depth_m=config.min_depth_m,
+        max_depth_m=config.max_depth_m,
+        edge_width_px=config.edge_width_px,
+        dark_luminance=config.dark_luminance,
+    )
 
 
 def kinect_pose(config) -> RigidTransform:
     """X_WK of a scenario's KinectConfig."""
-    return RigidTransform(RollPitchYaw(np.asarray(config.X_WK.rpy, dtype=float)), np.asarray(config.X_WK.xyz, dtype=float))
+    return RigidTransform(
+        RollPitchYaw(np.asarray(config.X_WK.rpy, dtype=float)), np.asarray(config.X_WK.xyz, dtype=float)
+    )
 
 
 def frames_per_estimate(estimator_rate_hz: float) -> int:
@@ -94,22 +108,40 @@ def add_kinect(builder: DiagramBuilder, plant, scene_graph, instances, scenario)
     scene_graph.AddRenderer(KINECT_RENDERER, MakeRenderEngineVtk(RenderEngineVtkParams()))
     X_WK = kinect_pose(config)
     core = RenderCameraCore(KINECT_RENDERER, kinect_camera_info(), ClippingRange(*_CLIPPING_M), RigidTransform())
-    sensor = builder.AddNamedSystem("kinect.sensor", RgbdSensor(
-        scene_graph.world_frame_id(), X_WK, ColorRenderCamera(core, False), DepthRenderCamera(core, DepthRange(*_CLIPPING_M))))
+    sensor = builder.AddNamedSystem(
+        "kinect.sensor",
+        RgbdSensor(
+            scene_graph.world_frame_id(),
+            X_WK,
+            ColorRenderCamera(core, False),
+            DepthRenderCamera(core, DepthRange(*_CLIPPING_M)),
+        ),
+    )
     builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
-    depth = builder.AddNamedSystem("kinect.depth", KinectDepth(
-        KINECT_WIDTH, KINECT_HEIGHT, kinect_model(config), seed=scenario.random_seed, latency_frames=config.latency_frames,
-        read_every=frames_per_estimate(config.estimator_rate_hz)))
+    depth = builder.AddNamedSystem(
+        "kinect.depth",
+        KinectDepth(
+            KINECT_WIDTH,
+            KINECT_HEIGHT,
+            kinect_model(config),
+            seed=scenario.random_seed,
+            latency_frames=config.latency_frames,
+            read_every=frames_per_estimate(config.estimator_rate_hz),
+        ),
+    )
     builder.Connect(sensor.depth_image_32F_output_port(), depth.GetInputPort("depth_image_ideal"))
     if config.dark_luminance > 0:  # the colour image only for the dark surfaces: it is a second render
         builder.Connect(sensor.color_image_output_port(), depth.GetInputPort("color_image"))
-    cloud = builder.AddNamedSystem("kinect.point_cloud", DepthImageToPointCloud(
-        kinect_camera_info(), PixelType.kDepth32F, 1.0, BaseField.kXYZs))
+    cloud = builder.AddNamedSystem(
+        "kinect.point_cloud", DepthImageToPointCloud(kinect_camera_info(), PixelType.kDepth32F, 1.0, BaseField.kXYZs)
+    )
     builder.Connect(depth.GetOutputPort("depth_image"), cloud.depth_image_input_port())
     pose = builder.AddNamedSystem("kinect.X_WK", ConstantValueSource(AbstractValue.Make(X_WK)))
     builder.Connect(pose.get_output_port(), cloud.camera_pose_input_port())
-    estimator = builder.AddNamedSystem("kinect.estimator", ObjectPoseEstimator(
-        EstimatorSettings(), rate_hz=config.estimator_rate_hz, seed=scenario.random_seed))
+    estimator = builder.AddNamedSystem(
+        "kinect.estimator",
+        ObjectPoseEstimator(EstimatorSettings(), rate_hz=config.estimator_rate_hz, seed=scenario.random_seed),
+    )
     builder.Connect(cloud.point_cloud_output_port(), estimator.GetInputPort("point_cloud"))
     for side in spec.SIDES:  # the measured joint angles: q of the arm's state
         measured = builder.AddNamedSystem(f"kinect.{side}_q", MatrixGain(np.hstack([np.eye(7), np.zeros((7, 7))])))

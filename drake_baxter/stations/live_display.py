@@ -66,8 +66,9 @@ class LiveDisplay:
         origins = _DEVICE_ORIGINS[min(len(self._devices), 2)] if self._devices else []
         self._X_BD = [RigidTransform(R_BD, origin) for origin in origins]
         for i, X_BD in enumerate(self._X_BD):
-            meshcat.SetObject(f"/operator/device{i}/workspace", Box(*(2 * OMNI_WORKSPACE_HALF_EXTENTS_M)),
-                              Rgba(0.3, 0.5, 0.9, 0.15))
+            meshcat.SetObject(
+                f"/operator/device{i}/workspace", Box(*(2 * OMNI_WORKSPACE_HALF_EXTENTS_M)), Rgba(0.3, 0.5, 0.9, 0.15)
+            )
             meshcat.SetTransform(f"/operator/device{i}", X_BD)
             meshcat.SetObject(f"/operator/device{i}/tip", Sphere(0.008), _RELEASED)
             meshcat.SetObject(f"/operator/device{i}/tip/pen", Cylinder(0.003, 0.08), _RELEASED)
@@ -93,7 +94,7 @@ class LiveDisplay:
         return distance, clutch, gripper
 
     def update(self, context, realtime_rate: float, behind: bool = False) -> None:
-        for i, device in enumerate(self._devices[:len(self._X_BD)]):
+        for i, device in enumerate(self._devices[: len(self._X_BD)]):
             p, R = device.pose
             self._meshcat.SetTransform(f"/operator/device{i}/tip", RigidTransform(RotationMatrix(R), p))
             engaged = device.clutch
@@ -109,9 +110,13 @@ class LiveDisplay:
             height = max(fraction * _BAR_HEIGHT_M, 1e-3)
             self._meshcat.SetTransform(f"/operator/ir/{side}/bar", RigidTransform([0.0, 0.0, height / 2]))
             self._meshcat.SetProperty(f"/operator/ir/{side}/bar/<object>", "scale", [1.0, 1.0, height])
-            self._meshcat.SetProperty(f"/operator/ir/{side}/bar/<object>", "color", [fraction, 1.0 - fraction, 0.1, 0.9])
-            lines[side] = (f"{side}: clutch {'ON' if clutch else 'off'}, gripper {'shut' if gripper else 'open'}, "
-                           f"IR {ir_text(distance)}")
+            self._meshcat.SetProperty(
+                f"/operator/ir/{side}/bar/<object>", "color", [fraction, 1.0 - fraction, 0.1, 0.9]
+            )
+            lines[side] = (
+                f"{side}: clutch {'ON' if clutch else 'off'}, gripper {'shut' if gripper else 'open'}, "
+                f"IR {ir_text(distance)}"
+            )
         lines["rate"] = f"real-time rate {realtime_rate:.2f}" + (" - NOT KEEPING UP" if behind else "")
         self._last_lines = lines
         now = time.monotonic()

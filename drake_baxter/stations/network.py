@@ -55,10 +55,24 @@ def make_network_link(scenario: Scenario, timing: TimingPlan) -> Diagram:
     q0 = {arm.side: np.asarray(arm.q0, dtype=float) for arm in arms}
     command_sizes = list(COMMAND_FIELDS.values())
     # The gripper starts open (0), as the Omni's toggle.
-    command = _direction(builder, scenario, "command_link", timing.command_link, sum(command_sizes), "command",
-                         {side: np.concatenate([q, [0.0]]) for side, q in q0.items()})
-    feedback = _direction(builder, scenario, "feedback_link", timing.feedback_link, sum(sizes), "feedback",
-                          {side: np.concatenate([q, np.zeros(sum(sizes) - 7)]) for side, q in q0.items()})
+    command = _direction(
+        builder,
+        scenario,
+        "command_link",
+        timing.command_link,
+        sum(command_sizes),
+        "command",
+        {side: np.concatenate([q, [0.0]]) for side, q in q0.items()},
+    )
+    feedback = _direction(
+        builder,
+        scenario,
+        "feedback_link",
+        timing.feedback_link,
+        sum(sizes),
+        "feedback",
+        {side: np.concatenate([q, np.zeros(sum(sizes) - 7)]) for side, q in q0.items()},
+    )
     for arm in arms:
         side = arm.side
         pack = builder.AddNamedSystem(f"{side}.feedback_packet", Multiplexer([7, sum(sizes) - 7]))
@@ -91,29 +105,45 @@ class _Direction:
     ages: dict
 
 
-def _direction(builder, scenario: Scenario, name: str, timing, size: int, direction: str,
-               initial: dict[str, np.ndarray]) -> _Direction:
+def _direction(
+    builder, scenario: Scenario, name: str, timing, size: int, direction: str, initial: dict[str, np.ndarray]
+) -> _Direction:
     config = getattr(scenario, name)
     sides = list(initial)
 
     def link(link_size, seed, initial_value):
-        return RateMismatchDelay(link_size, sender_rate_hz=timing.sender_rate_hz,
-                                 receiver_rate_hz=timing.receiver_rate_hz, delay_s=config.delay_s,
-                                 jitter_s=config.jitter_s, loss_probability=config.loss_probability, seed=seed,
-                                 initial_value=initial_value, send_after_tick=timing.send_after_tick,
-                                 deliver_before_tick=timing.deliver_before_tick)
+        return RateMismatchDelay(
+            link_size,
+            sender_rate_hz=timing.sender_rate_hz,
+            receiver_rate_hz=timing.receiver_rate_hz,
+            delay_s=config.delay_s,
+            jitter_s=config.jitter_s,
+            loss_probability=config.loss_probability,
+            seed=seed,
+            initial_value=initial_value,
+            send_after_tick=timing.send_after_tick,
+            deliver_before_tick=timing.deliver_before_tick,
+        )
 
     if config.jitter_s > 0.0 or config.loss_probability > 0.0:
-        links = {side: builder.AddNamedSystem(f"{side}.{name}", link(
-            size, link_seed(scenario.random_seed, side, direction), initial[side])) for side in sides}
-        return _Direction({side: links[side].GetInputPort("input") for side in sides},
-                          {side: links[side].GetOutputPort("output") for side in sides},
-                          {side: links[side].GetOutputPort("age") for side in sides})
+        links = {
+            side: builder.AddNamedSystem(
+                f"{side}.{name}", link(size, link_seed(scenario.random_seed, side, direction), initial[side])
+            )
+            for side in sides
+        }
+        return _Direction(
+            {side: links[side].GetInputPort("input") for side in sides},
+            {side: links[side].GetOutputPort("output") for side in sides},
+            {side: links[side].GetOutputPort("age") for side in sides},
+        )
     shared = builder.AddNamedSystem(name, link(size * len(sides), 0, np.concatenate([initial[s] for s in sides])))
     stack = builder.AddNamedSystem(f"{name}.stack", Multiplexer([size] * len(sides)))
     split = builder.AddNamedSystem(f"{name}.split", Demultiplexer([size] * len(sides)))
     builder.Connect(stack.get_output_port(), shared.GetInputPort("input"))
     builder.Connect(shared.GetOutputPort("output"), split.get_input_port())
-    return _Direction({side: stack.get_input_port(i) for i, side in enumerate(sides)},
-                      {side: split.get_output_port(i) for i, side in enumerate(sides)},
-                      {side: shared.GetOutputPort("age") for side in sides})
+    return _Direction(
+        {side: stack.get_input_port(i) for i, side in enumerate(sides)},
+        {side: split.get_output_port(i) for i, side in enumerate(sides)},
+        {side: shared.GetOutputPort("age") for side in sides},
+    )

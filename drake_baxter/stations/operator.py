@@ -77,18 +77,28 @@ def planner_settings(scenario: Scenario) -> PlannerSettings:
     """The planner tick's settings from the scenario's planner and Omni sections."""
     cfg = scenario.planner
     return PlannerSettings(
-        method=cfg.method, params=RedundancyParams(k0=cfg.k0, w0=cfg.w0, band=cfg.band_rad),
-        joint_feedback=cfg.joint_feedback, control_frame=scenario.omni.control_frame,
-        correction_rate=cfg.correction_rate, max_correction_speed=cfg.max_correction_speed,
-        max_lead_m=cfg.max_target_lead_m, max_lead_rad=cfg.max_target_lead_rad)
+        method=cfg.method,
+        params=RedundancyParams(k0=cfg.k0, w0=cfg.w0, band=cfg.band_rad),
+        joint_feedback=cfg.joint_feedback,
+        control_frame=scenario.omni.control_frame,
+        correction_rate=cfg.correction_rate,
+        max_correction_speed=cfg.max_correction_speed,
+        max_lead_m=cfg.max_target_lead_m,
+        max_lead_rad=cfg.max_target_lead_rad,
+    )
 
 
 def styluses_of(scenario: Scenario) -> dict[str, Stylus]:
     """Each driven arm's stylus: its script, or the recording it names (the hand's set-point with
     ``omni.device_model``)."""
-    styluses = {arm.side: (RecordedStylus(arm.stylus.recording, arm.side, rate_hz=scenario.omni.rate_hz)
-                           if arm.stylus.recording else ScriptedStylus.from_config(arm.stylus))
-                for arm in scenario.arms}
+    styluses = {
+        arm.side: (
+            RecordedStylus(arm.stylus.recording, arm.side, rate_hz=scenario.omni.rate_hz)
+            if arm.stylus.recording
+            else ScriptedStylus.from_config(arm.stylus)
+        )
+        for arm in scenario.arms
+    }
     return {side: HandSetpoint(stylus) for side, stylus in styluses.items()} if scenario.omni.device_model else styluses
 
 
@@ -108,13 +118,22 @@ def haptic_source_class(stylus: Stylus, device_model: bool = False) -> type[Hapt
 def _haptic_source(scenario: Scenario, timing: TimingPlan, stylus: Stylus) -> HapticSourceBase:
     omni = scenario.omni
     if omni.device_model and not isinstance(stylus, HandSetpoint):
-        raise ConfigurationError("omni.device_model moves the scenario's own styluses; a live or simulated operator's cannot be moved")
+        raise ConfigurationError(
+            "omni.device_model moves the scenario's own styluses; a live or simulated operator's cannot be moved"
+        )
     return haptic_source_class(stylus, omni.device_model)(
-        stylus, rate_hz=omni.rate_hz, linear_gain=omni.linear_gain, angular_gain=omni.angular_gain,
-        max_linear_speed=omni.max_linear_speed, max_angular_speed=omni.max_angular_speed,
-        R_BD=omni.R_BD(), control_frame=omni.control_frame,
-        max_force_N=scenario.collision.max_force_N, force_rate_hz=_force_rate_hz(scenario, timing),
-        frame_ticks=timing.command_frame_ticks)
+        stylus,
+        rate_hz=omni.rate_hz,
+        linear_gain=omni.linear_gain,
+        angular_gain=omni.angular_gain,
+        max_linear_speed=omni.max_linear_speed,
+        max_angular_speed=omni.max_angular_speed,
+        R_BD=omni.R_BD(),
+        control_frame=omni.control_frame,
+        max_force_N=scenario.collision.max_force_N,
+        force_rate_hz=_force_rate_hz(scenario, timing),
+        frame_ticks=timing.command_frame_ticks,
+    )
 
 
 def _force_rate_hz(scenario: Scenario, timing: TimingPlan) -> float:
@@ -134,9 +153,17 @@ def _add_local_wall(builder, side: str, scenario: Scenario, target_pose, haptic)
     """The local wall: the collision force of the planner's target position, into the Omni's force input."""
     cfg = scenario.collision
     position = builder.AddNamedSystem(f"{side}.target_position", Demultiplexer([3, 4]))
-    wall = builder.AddNamedSystem(f"{side}.local_wall", CollisionFeedbackEstimator(
-        oriented_boxes(scenario), cfg.radius_m, cfg.force_model, constant_force_N=cfg.constant_force_N,
-        stiffness_N_per_m=cfg.stiffness_N_per_m, max_force_N=cfg.max_force_N))
+    wall = builder.AddNamedSystem(
+        f"{side}.local_wall",
+        CollisionFeedbackEstimator(
+            oriented_boxes(scenario),
+            cfg.radius_m,
+            cfg.force_model,
+            constant_force_N=cfg.constant_force_N,
+            stiffness_N_per_m=cfg.stiffness_N_per_m,
+            max_force_N=cfg.max_force_N,
+        ),
+    )
     builder.Connect(target_pose, position.get_input_port())
     builder.Connect(position.get_output_port(0), wall.get_position_input_port())
     builder.Connect(wall.get_force_output_port(), haptic.GetInputPort("force_W"))
@@ -146,16 +173,28 @@ def _add_drake_qp_planner(builder, arm: ArmConfig, scenario: Scenario, timing: T
     """Drake's DifferentialInverseKinematicsIntegrator in place of ForecastWLNDiffIK (the baseline).
     Returns (the twist-following system, the q_command port, the q_measured input or None)."""
     side, cfg, q0 = arm.side, scenario.planner, np.asarray(arm.q0, dtype=float)
-    target = builder.AddNamedSystem(f"{side}.planner", TwistTarget(
-        side, q0, rate_hz=timing.planner_rate_hz, tool=cfg.tool, control_frame=scenario.omni.control_frame,
-        command_timeout_s=cfg.command_timeout_s, max_lead_m=cfg.max_target_lead_m,
-        max_lead_rad=cfg.max_target_lead_rad))
-    integrator = builder.AddNamedSystem(f"{side}.drake_diff_ik", make_drake_diff_ik(
-        side, q0, spec.arm_limits(), rate_hz=timing.planner_rate_hz, tool=cfg.tool))
+    target = builder.AddNamedSystem(
+        f"{side}.planner",
+        TwistTarget(
+            side,
+            q0,
+            rate_hz=timing.planner_rate_hz,
+            tool=cfg.tool,
+            control_frame=scenario.omni.control_frame,
+            command_timeout_s=cfg.command_timeout_s,
+            max_lead_m=cfg.max_target_lead_m,
+            max_lead_rad=cfg.max_target_lead_rad,
+        ),
+    )
+    integrator = builder.AddNamedSystem(
+        f"{side}.drake_diff_ik",
+        make_drake_diff_ik(side, q0, spec.arm_limits(), rate_hz=timing.planner_rate_hz, tool=cfg.tool),
+    )
     builder.Connect(target.GetOutputPort("X_WE_desired"), integrator.GetInputPort("X_AE_desired"))
     builder.Connect(integrator.GetOutputPort("joint_positions"), target.GetInputPort("q_command"))
-    use_state = builder.AddNamedSystem(f"{side}.use_robot_state", ConstantValueSource(
-        AbstractValue.Make(cfg.joint_feedback in FROM_MEASURED)))
+    use_state = builder.AddNamedSystem(
+        f"{side}.use_robot_state", ConstantValueSource(AbstractValue.Make(cfg.joint_feedback in FROM_MEASURED))
+    )
     builder.Connect(use_state.get_output_port(), integrator.GetInputPort("use_robot_state"))
     state = builder.AddNamedSystem(f"{side}.measured_state", Multiplexer([7, 7]))
     zeros = builder.AddNamedSystem(f"{side}.zero_velocity", ConstantVectorSource(np.zeros(7)))
@@ -167,18 +206,27 @@ def _add_drake_qp_planner(builder, arm: ArmConfig, scenario: Scenario, timing: T
 def _planner(arm: ArmConfig, settings: PlannerSettings, cfg, timing: TimingPlan) -> ForecastWLNDiffIKBase:
     """The arm's ForecastWLNDiffIK: in batches (the timing plan's commits), with the IK step at the
     robot's rate (its solve), or every tick."""
-    common = dict(rate_hz=timing.planner_rate_hz, settings=settings, tool=cfg.tool,
-                  command_timeout_s=cfg.command_timeout_s)
+    common = dict(
+        rate_hz=timing.planner_rate_hz, settings=settings, tool=cfg.tool, command_timeout_s=cfg.command_timeout_s
+    )
     q0 = np.asarray(arm.q0, dtype=float)
     if timing.planner_commits is not None:
         period, offset, shift = timing.planner_commits
-        return BatchedForecastWLNDiffIK(arm.side, q0, spec.arm_limits(), commits=(period, offset), commit_shift_s=shift,
-                                        measurement_updates=timing.measurement_updates,
-                                        haptic_rate_hz=timing.haptic_rate_hz, frame_ticks=timing.command_frame_ticks,
-                                        **common)
+        return BatchedForecastWLNDiffIK(
+            arm.side,
+            q0,
+            spec.arm_limits(),
+            commits=(period, offset),
+            commit_shift_s=shift,
+            measurement_updates=timing.measurement_updates,
+            haptic_rate_hz=timing.haptic_rate_hz,
+            frame_ticks=timing.command_frame_ticks,
+            **common,
+        )
     if timing.solve:
-        return SplitRateForecastWLNDiffIK(arm.side, q0, spec.arm_limits(), solve_rate_hz=timing.solve[0],
-                                          solve_offset_s=timing.solve[1], **common)
+        return SplitRateForecastWLNDiffIK(
+            arm.side, q0, spec.arm_limits(), solve_rate_hz=timing.solve[0], solve_offset_s=timing.solve[1], **common
+        )
     return ForecastWLNDiffIK(arm.side, q0, spec.arm_limits(), **common)
 
 
@@ -186,7 +234,9 @@ def _couple(builder, driven: dict, timing: TimingPlan) -> None:
     """Both planners follow the first arm's device as one rigid body (scenario coupled_arms)."""
     sides = list(driven)
     if timing.planner_commits is not None:
-        raise ConfigurationError("coupled_arms needs the planner to update every tick (build with planner_batches=False)")
+        raise ConfigurationError(
+            "coupled_arms needs the planner to update every tick (build with planner_batches=False)"
+        )
     coupler = builder.AddNamedSystem("coupled_twist", CoupledTwist(sides, timing.planner_rate_hz))
     builder.Connect(driven[sides[0]][0].GetOutputPort("twist_command"), coupler.GetInputPort("twist_command"))
     for side, (_, planner) in driven.items():
@@ -194,8 +244,7 @@ def _couple(builder, driven: dict, timing: TimingPlan) -> None:
         builder.Connect(coupler.GetOutputPort(f"{side}.twist_command"), planner.GetInputPort("twist_command"))
 
 
-def make_operator_station(scenario: Scenario, timing: TimingPlan,
-                          styluses: dict[str, Stylus] | None = None) -> Diagram:
+def make_operator_station(scenario: Scenario, timing: TimingPlan, styluses: dict[str, Stylus] | None = None) -> Diagram:
     """The OperatorStation of ``scenario`` (validated), named "operator". ``styluses`` (side ->
     stylus) replaces the scenario's scripted ones; ``timing`` must have been planned for them."""
     styluses = styluses_of(scenario) if styluses is None else styluses
@@ -232,9 +281,14 @@ def make_operator_station(scenario: Scenario, timing: TimingPlan,
         builder.ExportOutput(q_command, f"{side}.q_command")
         builder.ExportOutput(planner.GetOutputPort("target_pose"), f"{side}.target_pose")
         builder.ExportOutput(planner.GetOutputPort("rejected_commands"), f"{side}.planner_rejected")
-        for name, port in (("twist_command", "twist_command"), ("clutch", "clutch"), ("gripper", "gripper"),
-                           ("command_stamp", "command_stamp"), ("haptic_rejected", "rejected_samples"),
-                           ("rendered_force", "rendered_force")):
+        for name, port in (
+            ("twist_command", "twist_command"),
+            ("clutch", "clutch"),
+            ("gripper", "gripper"),
+            ("command_stamp", "command_stamp"),
+            ("haptic_rejected", "rejected_samples"),
+            ("rendered_force", "rendered_force"),
+        ):
             builder.ExportOutput(haptic.GetOutputPort(port), f"{side}.{name}")
     if scenario.coupled_arms:
         _couple(builder, driven, timing)

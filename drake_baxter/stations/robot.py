@@ -73,20 +73,29 @@ def add_robot_plant(builder: DiagramBuilder, scenario: Scenario, hold_head: bool
     desired-state input the teleoperation does not drive (the head's too, unless ``hold_head`` is False).
     Returns (plant, scene_graph, instances, scene instances)."""
     plant, scene_graph, instances, scene = build_robot_plant(
-        builder, scenario.plant, servo_bandwidth_rad_s=scenario.robot.servo_bandwidth_rad_s,
-        boxes=oriented_boxes(scenario), scene=scenario.scene, scene_where=_SCENE_FIELD)
+        builder,
+        scenario.plant,
+        servo_bandwidth_rad_s=scenario.robot.servo_bandwidth_rad_s,
+        boxes=oriented_boxes(scenario),
+        scene=scenario.scene,
+        scene_where=_SCENE_FIELD,
+    )
     if hold_head:
         head_hold = builder.AddNamedSystem("head_hold", ConstantVectorSource(np.zeros(2)))
         builder.Connect(head_hold.get_output_port(), plant.get_desired_state_input_port(instances.torso))
     driven = {arm.side for arm in scenario.arms}
     for side in spec.SIDES:
         if side not in driven:
-            hold = builder.AddNamedSystem(f"{side}.hold", ConstantVectorSource(
-                np.concatenate([READY_POSE[side], np.zeros(7)])))
+            hold = builder.AddNamedSystem(
+                f"{side}.hold", ConstantVectorSource(np.concatenate([READY_POSE[side], np.zeros(7)]))
+            )
             builder.Connect(hold.get_output_port(), plant.get_desired_state_input_port(instances.arms[side]))
-            gripper_hold = builder.AddNamedSystem(f"{side}.gripper_hold", ConstantVectorSource(
-                finger_desired_state(0.0, 0.0)))
-            builder.Connect(gripper_hold.get_output_port(), plant.get_desired_state_input_port(instances.grippers[side]))
+            gripper_hold = builder.AddNamedSystem(
+                f"{side}.gripper_hold", ConstantVectorSource(finger_desired_state(0.0, 0.0))
+            )
+            builder.Connect(
+                gripper_hold.get_output_port(), plant.get_desired_state_input_port(instances.grippers[side])
+            )
     return plant, scene_graph, instances, scene
 
 
@@ -94,18 +103,29 @@ def _ignored_by_scene_feedback(plant: MultibodyPlant, instances: BaxterInstances
     """The geometries that are no obstacle to the scene_graph estimator: the robot's and the targets'."""
     owners = [*instances.all(), *(scene.objects[name] for name in scene.targets)]
     bodies = [plant.get_body(index) for instance in owners for index in plant.GetBodyIndices(instance)]
-    return [geometry for body in [*bodies, *scene.target_parts.values()]
-            for geometry in plant.GetCollisionGeometriesForBody(body)]
+    return [
+        geometry
+        for body in [*bodies, *scene.target_parts.values()]
+        for geometry in plant.GetCollisionGeometriesForBody(body)
+    ]
 
 
-def add_head_pan(builder: DiagramBuilder, plant: MultibodyPlant, instances: BaxterInstances, rate_hz: float,
-                 offset_s: float) -> HeadPanServo:
+def add_head_pan(
+    builder: DiagramBuilder, plant: MultibodyPlant, instances: BaxterInstances, rate_hz: float, offset_s: float
+) -> HeadPanServo:
     """The head-pan servo on the plant's head_pan joint (its limits and speed limit), its command
     and state exported as ``head.pan_command`` and ``head.pan_state``."""
     joint = plant.GetJointByName("head_pan", instances.torso)
-    head = builder.AddNamedSystem("head.pan_servo", HeadPanServo(
-        joint.position_lower_limits()[0], joint.position_upper_limits()[0], joint.velocity_upper_limits()[0],
-        rate_hz=rate_hz, offset_s=offset_s))
+    head = builder.AddNamedSystem(
+        "head.pan_servo",
+        HeadPanServo(
+            joint.position_lower_limits()[0],
+            joint.position_upper_limits()[0],
+            joint.velocity_upper_limits()[0],
+            rate_hz=rate_hz,
+            offset_s=offset_s,
+        ),
+    )
     builder.Connect(plant.get_state_output_port(instances.torso), head.GetInputPort("head_state"))
     builder.Connect(head.GetOutputPort("desired_state"), plant.get_desired_state_input_port(instances.torso))
     builder.ExportInput(head.GetInputPort("pan_command"), "head.pan_command")
@@ -113,8 +133,9 @@ def add_head_pan(builder: DiagramBuilder, plant: MultibodyPlant, instances: Baxt
     return head
 
 
-def make_robot_station(scenario: Scenario, timing: TimingPlan, *,
-                       frame_wanted=None) -> tuple[Diagram, MultibodyPlant, BaxterInstances]:
+def make_robot_station(
+    scenario: Scenario, timing: TimingPlan, *, frame_wanted=None
+) -> tuple[Diagram, MultibodyPlant, BaxterInstances]:
     """The RobotStation of ``scenario`` (validated), named "robot"; returns it, its plant and the
     plant's model instances. ``frame_wanted``: a live console's gate on the colour frames (add_cameras)."""
     builder = DiagramBuilder()
@@ -125,8 +146,12 @@ def make_robot_station(scenario: Scenario, timing: TimingPlan, *,
     boxes = oriented_boxes(scenario)
     kinect = add_kinect(builder, plant, scene_graph, instances, scenario) if scenario.kinect.enabled else None
     desired = {}  # each arm's command-rate desired state, for the safety systems
-    robot_geometries = [geometry for instance in instances.all() for index in plant.GetBodyIndices(instance)
-                        for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(index))]
+    robot_geometries = [
+        geometry
+        for instance in instances.all()
+        for index in plant.GetBodyIndices(instance)
+        for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(index))
+    ]
     range_shapes = ray_shapes(scene_graph.model_inspector(), robot_geometries)  # what the wrist IR sees
     for arm in scenario.arms:
         side = arm.side
@@ -136,23 +161,42 @@ def make_robot_station(scenario: Scenario, timing: TimingPlan, *,
 
         # Baxter times out when no command has *arrived* for command_timeout_s; the link's age
         # counts from sending, so the nominal transport delay is added.
-        safety = add("safety", SafetySaturation(
-            np.asarray(arm.q0, dtype=float), limits, rate_hz=robot.command_rate_hz,
-            sender_rate_hz=timing.planner_rate_hz, offset_s=timing.safety_offset_s,
-            command_timeout_s=robot.command_timeout_s + scenario.command_link.delay_s
-            + scenario.command_link.jitter_s))
+        safety = add(
+            "safety",
+            SafetySaturation(
+                np.asarray(arm.q0, dtype=float),
+                limits,
+                rate_hz=robot.command_rate_hz,
+                sender_rate_hz=timing.planner_rate_hz,
+                offset_s=timing.safety_offset_s,
+                command_timeout_s=robot.command_timeout_s
+                + scenario.command_link.delay_s
+                + scenario.command_link.jitter_s,
+            ),
+        )
         measured_q = add("measured_q", MatrixGain(np.hstack([np.eye(7), np.zeros((7, 7))])))
         fk = add("fk", ArmForwardKinematics(side, tool=scenario.planner.tool))
-        forces = dict(constant_force_N=collision_cfg.constant_force_N,
-                      stiffness_N_per_m=collision_cfg.stiffness_N_per_m, max_force_N=collision_cfg.max_force_N)
+        forces = dict(
+            constant_force_N=collision_cfg.constant_force_N,
+            stiffness_N_per_m=collision_cfg.stiffness_N_per_m,
+            max_force_N=collision_cfg.max_force_N,
+        )
         if collision_cfg.estimator == "scene_graph":
-            collision = add("collision", SceneGraphFeedbackEstimator(
-                _ignored_by_scene_feedback(plant, instances, scene), collision_cfg.radius_m,
-                collision_cfg.force_model, **forces))
+            collision = add(
+                "collision",
+                SceneGraphFeedbackEstimator(
+                    _ignored_by_scene_feedback(plant, instances, scene),
+                    collision_cfg.radius_m,
+                    collision_cfg.force_model,
+                    **forces,
+                ),
+            )
             builder.Connect(scene_graph.get_query_output_port(), collision.GetInputPort("query_object"))
         else:
-            collision = add("collision", CollisionFeedbackEstimator(
-                boxes, collision_cfg.radius_m, collision_cfg.force_model, **forces))
+            collision = add(
+                "collision",
+                CollisionFeedbackEstimator(boxes, collision_cfg.radius_m, collision_cfg.force_model, **forces),
+            )
             if collision_cfg.obstacles_from == "kinect":
                 builder.Connect(kinect.boxes, collision.get_boxes_input_port())
         state = plant.get_state_output_port(instances.arms[side])
@@ -160,9 +204,16 @@ def make_robot_station(scenario: Scenario, timing: TimingPlan, *,
         builder.Connect(state, measured_q.get_input_port())
         q_measured = measured_q.get_output_port()
         if robot.joint_sensing != "exact":  # the specification's accuracy (numerics/joint_sensing.py)
-            sensor = add("joint_sensor", JointAngleSensor(
-                limits.lower, limits.upper, seed=scenario.random_seed, stream=spec.SIDES.index(side),
-                rate_hz=robot.state_rate_hz))
+            sensor = add(
+                "joint_sensor",
+                JointAngleSensor(
+                    limits.lower,
+                    limits.upper,
+                    seed=scenario.random_seed,
+                    stream=spec.SIDES.index(side),
+                    rate_hz=robot.state_rate_hz,
+                ),
+            )
             builder.Connect(q_measured, sensor.GetInputPort("q"))
             q_measured = sensor.GetOutputPort("q_measured")
         builder.Connect(q_measured, fk.GetInputPort("q"))
@@ -174,31 +225,49 @@ def make_robot_station(scenario: Scenario, timing: TimingPlan, *,
         gripper = add("gripper_servo", GripperServo(rate_hz=robot.command_rate_hz, offset_s=timing.safety_offset_s))
         gripper_state = plant.get_state_output_port(instances.grippers[side])
         builder.Connect(gripper_state, gripper.GetInputPort("finger_state"))
-        builder.Connect(gripper.GetOutputPort("desired_state"), plant.get_desired_state_input_port(instances.grippers[side]))
+        builder.Connect(
+            gripper.GetOutputPort("desired_state"), plant.get_desired_state_input_port(instances.grippers[side])
+        )
         builder.ExportInput(gripper.GetInputPort("gripper"), f"{side}.gripper")
 
         builder.ExportInput(safety.GetInputPort("q_command"), f"{side}.q_command")
         builder.ExportInput(safety.GetInputPort("command_age"), f"{side}.command_age")
-        for name, port in (("q_measured", q_measured), ("state", state),
-                           ("X_WTool", fk.GetOutputPort("X_WTool")), ("force_W", collision.GetOutputPort("force_W")),
-                           ("distance", collision.GetOutputPort("distance")),
-                           ("ir_range", ir_range.GetOutputPort("range")),
-                           ("contact", collision.GetOutputPort("contact")),
-                           ("collision_feedback", collision.GetOutputPort("feedback")),
-                           ("desired_state", safety.GetOutputPort("desired_state")),
-                           ("safety_rejected", safety.GetOutputPort("rejected_commands")),
-                           ("timed_out", safety.GetOutputPort("timed_out")), ("gripper_state", gripper_state),
-                           ("gripper_desired_state", gripper.GetOutputPort("desired_state")),
-                           ("effort", plant.get_net_actuation_output_port(instances.arms[side])),
-                           ("contact_torque", plant.get_generalized_contact_forces_output_port(instances.arms[side]))):
+        for name, port in (
+            ("q_measured", q_measured),
+            ("state", state),
+            ("X_WTool", fk.GetOutputPort("X_WTool")),
+            ("force_W", collision.GetOutputPort("force_W")),
+            ("distance", collision.GetOutputPort("distance")),
+            ("ir_range", ir_range.GetOutputPort("range")),
+            ("contact", collision.GetOutputPort("contact")),
+            ("collision_feedback", collision.GetOutputPort("feedback")),
+            ("desired_state", safety.GetOutputPort("desired_state")),
+            ("safety_rejected", safety.GetOutputPort("rejected_commands")),
+            ("timed_out", safety.GetOutputPort("timed_out")),
+            ("gripper_state", gripper_state),
+            ("gripper_desired_state", gripper.GetOutputPort("desired_state")),
+            ("effort", plant.get_net_actuation_output_port(instances.arms[side])),
+            ("contact_torque", plant.get_generalized_contact_forces_output_port(instances.arms[side])),
+        ):
             builder.ExportOutput(port, f"{side}.{name}")
     add_robot_safety(builder, scenario, plant, scene_graph, instances, desired, timing)
     if scenario.scene.models or scenario.scene.objects:  # the collision count of a task (contact_episodes)
-        recorder = builder.AddNamedSystem("contact_recorder", ContactRecorder(
-            plant, body_roles(plant, instances.all(), scene.objects, scene.targets, scene.target_parts), scenario.log_rate_hz))
+        recorder = builder.AddNamedSystem(
+            "contact_recorder",
+            ContactRecorder(
+                plant,
+                body_roles(plant, instances.all(), scene.objects, scene.targets, scene.target_parts),
+                scenario.log_rate_hz,
+            ),
+        )
         builder.Connect(plant.get_contact_results_output_port(), recorder.GetInputPort("contact_results"))
-    add_cameras(builder, plant, scene_graph, scenario.cameras,  # camera.{name}.rgb/.depth; none: no renderer
-                frame_wanted=frame_wanted)
+    add_cameras(
+        builder,
+        plant,
+        scene_graph,
+        scenario.cameras,  # camera.{name}.rgb/.depth; none: no renderer
+        frame_wanted=frame_wanted,
+    )
     if kinect is not None:  # the Kinect's image, cloud and boxes
         builder.ExportOutput(kinect.depth.GetOutputPort("depth_image"), "kinect.depth_image")
         builder.ExportOutput(kinect.cloud.point_cloud_output_port(), "kinect.point_cloud")
@@ -207,9 +276,19 @@ def make_robot_station(scenario: Scenario, timing: TimingPlan, *,
     builder.ExportOutput(plant.get_body_poses_output_port(), "body_poses")  # what a simulated operator sees
     station = builder.Build()
     station.set_name("robot")
-    check_scene_at_start(station, plant, scene_graph, scenario.scene, scene, instances.arms, start_poses(scenario.arms),
-                         where=_SCENE_FIELD)
-    check_obstacles_at_start(station, plant, scene_graph, instances.arms, start_poses(scenario.arms), scenario.obstacles)
+    check_scene_at_start(
+        station,
+        plant,
+        scene_graph,
+        scenario.scene,
+        scene,
+        instances.arms,
+        start_poses(scenario.arms),
+        where=_SCENE_FIELD,
+    )
+    check_obstacles_at_start(
+        station, plant, scene_graph, instances.arms, start_poses(scenario.arms), scenario.obstacles
+    )
     return station, plant, instances
 
 

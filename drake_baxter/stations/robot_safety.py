@@ -53,16 +53,26 @@ BARRIER_ONSET = 0.9
 BARRIER_GAIN_FRACTION = 0.5
 
 
-def _add_contact_safety(builder: DiagramBuilder, scenario: Scenario, plant, instances, side: str, q0,
-                        desired_port):
+def _add_contact_safety(builder: DiagramBuilder, scenario: Scenario, plant, instances, side: str, q0, desired_port):
     """One arm's ContactSafety after ``desired_port``; exports its state, residual and suppress input.
     Returns its desired-state output."""
     safety = scenario.safety
-    contact = builder.AddNamedSystem(f"{side}.contact_safety", ContactSafety(
-        plant, instances, side, q0, spec.arm_limits(), time_step=plant.time_step(), gain=safety.observer_gain_per_s,
-        threshold=safety.impact_threshold_Nm, hold_s=safety.impact_hold_s,
-        return_acceleration=GOVERNOR_ACCELERATION_RAD_S2,
-        suppressed=getattr(safety, f"suppress_contact_{side}")))
+    contact = builder.AddNamedSystem(
+        f"{side}.contact_safety",
+        ContactSafety(
+            plant,
+            instances,
+            side,
+            q0,
+            spec.arm_limits(),
+            time_step=plant.time_step(),
+            gain=safety.observer_gain_per_s,
+            threshold=safety.impact_threshold_Nm,
+            hold_s=safety.impact_hold_s,
+            return_acceleration=GOVERNOR_ACCELERATION_RAD_S2,
+            suppressed=getattr(safety, f"suppress_contact_{side}"),
+        ),
+    )
     builder.Connect(desired_port, contact.GetInputPort("desired_state_in"))
     builder.Connect(plant.get_state_output_port(), contact.GetInputPort("plant_state"))
     builder.Connect(plant.get_net_actuation_output_port(instances.arms[side]), contact.GetInputPort("actuation"))
@@ -72,8 +82,9 @@ def _add_contact_safety(builder: DiagramBuilder, scenario: Scenario, plant, inst
     return contact.GetOutputPort("desired_state")
 
 
-def add_robot_safety(builder: DiagramBuilder, scenario: Scenario, plant, scene_graph, instances,
-                     desired: dict, timing) -> None:
+def add_robot_safety(
+    builder: DiagramBuilder, scenario: Scenario, plant, scene_graph, instances, desired: dict, timing
+) -> None:
     """Connects each driven arm's command-rate desired state (``desired[side]``, an output port)
     through the safety systems to the plant, and exports their ports."""
     safety, limits = scenario.safety, spec.arm_limits()
@@ -81,46 +92,84 @@ def add_robot_safety(builder: DiagramBuilder, scenario: Scenario, plant, scene_g
     ports = dict(desired)
     if safety.collision_avoidance:
         suppressed = tuple(side for side in spec.SIDES if getattr(safety, f"suppress_{side}"))
-        avoidance = builder.AddNamedSystem("self_collision_avoidance", SelfCollisionAvoidance(
-            plant, scene_graph.model_inspector(), self_collision_pairs(plant, scene_graph.model_inspector(), safety.exclude_links,
-                                                                body=safety.check_body), q0,
-            limits, rate_hz=scenario.robot.command_rate_hz, offset_s=timing.safety_offset_s, time_step=plant.time_step(),
-            margin_m=safety.margin_m, influence_m=safety.influence_m,
-            approach_time_s=APPROACH_SERVO_TIME_CONSTANTS / scenario.robot.servo_bandwidth_rad_s, suppressed=suppressed))
+        avoidance = builder.AddNamedSystem(
+            "self_collision_avoidance",
+            SelfCollisionAvoidance(
+                plant,
+                scene_graph.model_inspector(),
+                self_collision_pairs(
+                    plant, scene_graph.model_inspector(), safety.exclude_links, body=safety.check_body
+                ),
+                q0,
+                limits,
+                rate_hz=scenario.robot.command_rate_hz,
+                offset_s=timing.safety_offset_s,
+                time_step=plant.time_step(),
+                margin_m=safety.margin_m,
+                influence_m=safety.influence_m,
+                approach_time_s=APPROACH_SERVO_TIME_CONSTANTS / scenario.robot.servo_bandwidth_rad_s,
+                suppressed=suppressed,
+            ),
+        )
         builder.Connect(scene_graph.get_query_output_port(), avoidance.GetInputPort("query_object"))
         builder.Connect(plant.get_state_output_port(), avoidance.GetInputPort("plant_state"))
         builder.ExportOutput(avoidance.GetOutputPort("closest_pair"), "self_collision.closest_pair")
         for side in q0:
             builder.Connect(desired[side], avoidance.GetInputPort(f"{side}.desired_state_in"))
-            builder.ExportInput(avoidance.GetInputPort(f"{side}.suppress_collision_avoidance"),
-                                f"{side}.suppress_collision_avoidance")
+            builder.ExportInput(
+                avoidance.GetInputPort(f"{side}.suppress_collision_avoidance"), f"{side}.suppress_collision_avoidance"
+            )
             ports[side] = avoidance.GetOutputPort(f"{side}.desired_state")
             builder.ExportOutput(avoidance.GetOutputPort(f"{side}.avoidance_state"), f"{side}.avoidance_state")
             builder.ExportOutput(avoidance.GetOutputPort(f"{side}.collision_objects"), f"{side}.collision_objects")
     else:
         for side in q0:  # the same ports, reporting nothing
-            off = builder.AddNamedSystem(f"{side}.avoidance_off", ConstantVectorSource(
-                np.array([0.0, 0.0, NOT_MEASURED_M, 0.0, 0.0])))
+            off = builder.AddNamedSystem(
+                f"{side}.avoidance_off", ConstantVectorSource(np.array([0.0, 0.0, NOT_MEASURED_M, 0.0, 0.0]))
+            )
             assert off.get_output_port().size() == len(AVOIDANCE_STATE_FIELDS)
             builder.ExportOutput(off.get_output_port(), f"{side}.avoidance_state")
     for side, q0_side in q0.items():
         if safety.contact_safety:
             ports[side] = _add_contact_safety(builder, scenario, plant, instances, side, q0_side, ports[side])
         else:  # the same ports, reporting nothing
-            builder.ExportOutput(builder.AddNamedSystem(f"{side}.contact_safety_off", ConstantVectorSource(
-                np.zeros(len(DETECTION_STATE_FIELDS)))).get_output_port(), f"{side}.collision_detection_state")
-            builder.ExportOutput(builder.AddNamedSystem(f"{side}.external_torque_off", ConstantVectorSource(
-                np.zeros(7))).get_output_port(), f"{side}.external_torque")
+            builder.ExportOutput(
+                builder.AddNamedSystem(
+                    f"{side}.contact_safety_off", ConstantVectorSource(np.zeros(len(DETECTION_STATE_FIELDS)))
+                ).get_output_port(),
+                f"{side}.collision_detection_state",
+            )
+            builder.ExportOutput(
+                builder.AddNamedSystem(
+                    f"{side}.external_torque_off", ConstantVectorSource(np.zeros(7))
+                ).get_output_port(),
+                f"{side}.external_torque",
+            )
         if safety.speed_governor:
-            governor = builder.AddNamedSystem(f"{side}.speed_governor", JointSpeedGovernor(
-                q0_side, limits, time_step=plant.time_step(), acceleration=GOVERNOR_ACCELERATION_RAD_S2,
-                speed_fraction=BARRIER_ONSET))
+            governor = builder.AddNamedSystem(
+                f"{side}.speed_governor",
+                JointSpeedGovernor(
+                    q0_side,
+                    limits,
+                    time_step=plant.time_step(),
+                    acceleration=GOVERNOR_ACCELERATION_RAD_S2,
+                    speed_fraction=BARRIER_ONSET,
+                ),
+            )
             builder.Connect(ports[side], governor.GetInputPort("desired_state_in"))
             ports[side] = governor.GetOutputPort("desired_state")
         if safety.speed_governor:
-            barrier = builder.AddNamedSystem(f"{side}.speed_barrier", JointSpeedBarrier(
-                limits, plant=plant, side=side, time_step=plant.time_step(),
-                onset=BARRIER_ONSET, gain_fraction=BARRIER_GAIN_FRACTION))
+            barrier = builder.AddNamedSystem(
+                f"{side}.speed_barrier",
+                JointSpeedBarrier(
+                    limits,
+                    plant=plant,
+                    side=side,
+                    time_step=plant.time_step(),
+                    onset=BARRIER_ONSET,
+                    gain_fraction=BARRIER_GAIN_FRACTION,
+                ),
+            )
             builder.Connect(plant.get_state_output_port(instances.arms[side]), barrier.GetInputPort("state"))
             builder.Connect(barrier.GetOutputPort("actuation"), plant.get_actuation_input_port(instances.arms[side]))
         builder.Connect(ports[side], plant.get_desired_state_input_port(instances.arms[side]))

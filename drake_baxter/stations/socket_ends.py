@@ -64,18 +64,36 @@ from drake_baxter.stations.timing import TimingPlan
 from drake_baxter.systems.socket_link import SocketLink
 from drake_baxter.systems.tick_order import LINK_SHIFT_S
 
-__all__ = ["OPERATOR_END_COUNTERS", "ROBOT_END_COUNTERS", "GripperHold", "add_gripper_hold", "command_send_rate_hz",
-           "connect_operator_link_end", "connect_robot_link_end", "held_gripper_command", "make_operator_link_end",
-           "make_robot_link_end", "operator_clock_phase", "socket_robot_scenario"]
+__all__ = [
+    "OPERATOR_END_COUNTERS",
+    "ROBOT_END_COUNTERS",
+    "GripperHold",
+    "add_gripper_hold",
+    "command_send_rate_hz",
+    "connect_operator_link_end",
+    "connect_robot_link_end",
+    "held_gripper_command",
+    "make_operator_link_end",
+    "make_robot_link_end",
+    "operator_clock_phase",
+    "socket_robot_scenario",
+]
 
 #: The operator end's extra outputs ``{side}.{name}`` -> (direction, SocketLink port).
-OPERATOR_END_COUNTERS = {"command_lost": ("command", "lost_count"), "command_rejected": ("command", "rejected_count"),
-                         "feedback_delivered": ("feedback", "delivered_count"),
-                         "feedback_rejected": ("feedback", "rejected_count"), "feedback_age": ("feedback", "age")}
+OPERATOR_END_COUNTERS = {
+    "command_lost": ("command", "lost_count"),
+    "command_rejected": ("command", "rejected_count"),
+    "feedback_delivered": ("feedback", "delivered_count"),
+    "feedback_rejected": ("feedback", "rejected_count"),
+    "feedback_age": ("feedback", "age"),
+}
 #: The robot end's extra outputs ``{side}.{name}`` -> (direction, SocketLink port).
-ROBOT_END_COUNTERS = {"command_delivered": ("command", "delivered_count"),
-                      "command_rejected": ("command", "rejected_count"),
-                      "feedback_lost": ("feedback", "lost_count"), "feedback_rejected": ("feedback", "rejected_count")}
+ROBOT_END_COUNTERS = {
+    "command_delivered": ("command", "delivered_count"),
+    "command_rejected": ("command", "rejected_count"),
+    "feedback_lost": ("feedback", "lost_count"),
+    "feedback_rejected": ("feedback", "rejected_count"),
+}
 
 _FEEDBACK_SIZE = sum(FEEDBACK_FIELDS.values())
 
@@ -102,8 +120,12 @@ class GripperHold(LeafSystem):
         self.DeclareVectorOutputPort("gripper", BasicVector(1), self._calc)
 
     def _calc(self, context, output):
-        output.SetAtIndex(0, held_gripper_command(self._delivered.Eval(context)[0], self._hold.Eval(context)[0] > 0.5,
-                                                  self._target.Eval(context)))
+        output.SetAtIndex(
+            0,
+            held_gripper_command(
+                self._delivered.Eval(context)[0], self._hold.Eval(context)[0] > 0.5, self._target.Eval(context)
+            ),
+        )
 
 
 def _phase_zero(schedule: tuple[float, float]) -> bool:
@@ -156,8 +178,11 @@ def _q0(scenario: Scenario) -> dict[str, np.ndarray]:
 
 def _faults(scenario: Scenario, name: str, side: str, direction: str) -> dict:
     config = getattr(scenario, name)
-    return {"loss_probability": config.loss_probability, "jitter_s": config.jitter_s,
-            "seed": link_seed(scenario.random_seed, side, direction)}
+    return {
+        "loss_probability": config.loss_probability,
+        "jitter_s": config.jitter_s,
+        "seed": link_seed(scenario.random_seed, side, direction),
+    }
 
 
 def _export_counters(builder, links: dict, counters: dict, side: str) -> None:
@@ -172,15 +197,31 @@ def make_operator_link_end(scenario: Scenario, timing: TimingPlan, endpoint: End
     builder = DiagramBuilder()
     feedback_period, feedback_offset = timing.feedback_link.receive
     for side, q0 in _q0(scenario).items():
-        command = builder.AddNamedSystem(f"{side}.command_link", SocketLink(
-            "command", side, sender=endpoint, sender_rate_hz=command_send_rate_hz(timing), with_gripper=True,
-            **_faults(scenario, "command_link", side, "command")))
+        command = builder.AddNamedSystem(
+            f"{side}.command_link",
+            SocketLink(
+                "command",
+                side,
+                sender=endpoint,
+                sender_rate_hz=command_send_rate_hz(timing),
+                with_gripper=True,
+                **_faults(scenario, "command_link", side, "command"),
+            ),
+        )
         pack = builder.AddNamedSystem(f"{side}.command_packet", Multiplexer([7, 1]))
         builder.Connect(pack.get_output_port(), command.GetInputPort("input"))
-        feedback = builder.AddNamedSystem(f"{side}.feedback_link", SocketLink(
-            "feedback", side, receiver=endpoint, receiver_rate_hz=1.0 / feedback_period,
-            offset_s=feedback_offset + LINK_SHIFT_S, age_reference="arrival",
-            initial_value=np.concatenate([q0, np.zeros(_FEEDBACK_SIZE - 7)])))
+        feedback = builder.AddNamedSystem(
+            f"{side}.feedback_link",
+            SocketLink(
+                "feedback",
+                side,
+                receiver=endpoint,
+                receiver_rate_hz=1.0 / feedback_period,
+                offset_s=feedback_offset + LINK_SHIFT_S,
+                age_reference="arrival",
+                initial_value=np.concatenate([q0, np.zeros(_FEEDBACK_SIZE - 7)]),
+            ),
+        )
         unpack = builder.AddNamedSystem(f"{side}.feedback_unpack", Demultiplexer(list(FEEDBACK_FIELDS.values())))
         builder.Connect(feedback.GetOutputPort("output"), unpack.get_input_port())
         builder.ExportInput(pack.get_input_port(0), f"{side}.q_command")
@@ -201,14 +242,31 @@ def make_robot_link_end(scenario: Scenario, timing: TimingPlan, endpoint: Endpoi
     command_period, command_offset = timing.command_link.receive
     for side, q0 in _q0(scenario).items():
         # The gripper starts open (0), as the Omni's toggle.
-        command = builder.AddNamedSystem(f"{side}.command_link", SocketLink(
-            "command", side, receiver=endpoint, receiver_rate_hz=1.0 / command_period, with_gripper=True,
-            offset_s=command_offset + LINK_SHIFT_S, age_reference="arrival", initial_value=np.append(q0, 0.0)))
+        command = builder.AddNamedSystem(
+            f"{side}.command_link",
+            SocketLink(
+                "command",
+                side,
+                receiver=endpoint,
+                receiver_rate_hz=1.0 / command_period,
+                with_gripper=True,
+                offset_s=command_offset + LINK_SHIFT_S,
+                age_reference="arrival",
+                initial_value=np.append(q0, 0.0),
+            ),
+        )
         unpack = builder.AddNamedSystem(f"{side}.command_unpack", Demultiplexer([7, 1]))
         builder.Connect(command.GetOutputPort("output"), unpack.get_input_port())
-        feedback = builder.AddNamedSystem(f"{side}.feedback_link", SocketLink(
-            "feedback", side, sender=endpoint, sender_rate_hz=_feedback_send_rate_hz(timing),
-            **_faults(scenario, "feedback_link", side, "feedback")))
+        feedback = builder.AddNamedSystem(
+            f"{side}.feedback_link",
+            SocketLink(
+                "feedback",
+                side,
+                sender=endpoint,
+                sender_rate_hz=_feedback_send_rate_hz(timing),
+                **_faults(scenario, "feedback_link", side, "feedback"),
+            ),
+        )
         pack = builder.AddNamedSystem(f"{side}.feedback_packet", Multiplexer([7, _FEEDBACK_SIZE - 7]))
         builder.Connect(pack.get_output_port(), feedback.GetInputPort("input"))
         builder.ExportInput(pack.get_input_port(0), f"{side}.q_measured")
@@ -249,7 +307,8 @@ def connect_robot_link_end(builder: DiagramBuilder, end, robot, sides) -> None:
     for side in sides:
         for name in ("q_command", "command_age"):
             builder.Connect(end.GetOutputPort(f"{side}.{name}"), robot.GetInputPort(f"{side}.{name}"))
-        add_gripper_hold(builder, side, robot, end.GetOutputPort(f"{side}.gripper"),
-                         robot.GetOutputPort(f"{side}.timed_out"))
+        add_gripper_hold(
+            builder, side, robot, end.GetOutputPort(f"{side}.gripper"), robot.GetOutputPort(f"{side}.timed_out")
+        )
         for name in ("q_measured", "collision_feedback"):
             builder.Connect(robot.GetOutputPort(f"{side}.{name}"), end.GetInputPort(f"{side}.{name}"))

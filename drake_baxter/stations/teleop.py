@@ -73,8 +73,9 @@ class TeleopDiagram:
         set_initial_state(self.stations, self.plant, self.instances, self.scenario, root_context)
 
 
-def set_initial_state(stations: dict, plant: MultibodyPlant, instances: BaxterInstances, scenario: Scenario,
-                      root_context) -> None:
+def set_initial_state(
+    stations: dict, plant: MultibodyPlant, instances: BaxterInstances, scenario: Scenario, root_context
+) -> None:
     """Each driven arm at its scenario q0 (plant, and Drake's DiffIK integrator where there is one),
     any other arm at its ready pose, all at rest, in ``root_context``."""
     operator = stations.get("operator")
@@ -88,14 +89,22 @@ def set_initial_state(stations: dict, plant: MultibodyPlant, instances: BaxterIn
         plant.SetVelocities(plant_context, instances.arms[side], np.zeros(7))
 
 
-def add_stations(builder: DiagramBuilder, scenario: Scenario, timing: TimingPlan,
-                 styluses: dict[str, Stylus] | None = None, *,
-                 frame_wanted=None) -> tuple[dict[str, Diagram], MultibodyPlant, BaxterInstances]:
+def add_stations(
+    builder: DiagramBuilder,
+    scenario: Scenario,
+    timing: TimingPlan,
+    styluses: dict[str, Stylus] | None = None,
+    *,
+    frame_wanted=None,
+) -> tuple[dict[str, Diagram], MultibodyPlant, BaxterInstances]:
     """Adds the three stations of ``scenario`` to ``builder`` and wires them; returns (name -> station,
     the plant, its model instances). ``frame_wanted``: the robot station's camera gate (add_cameras)."""
     robot, plant, instances = make_robot_station(scenario, timing, frame_wanted=frame_wanted)
-    stations = {"operator": make_operator_station(scenario, timing, styluses),
-                "network": make_network_link(scenario, timing), "robot": robot}
+    stations = {
+        "operator": make_operator_station(scenario, timing, styluses),
+        "network": make_network_link(scenario, timing),
+        "robot": robot,
+    }
     for name in STATIONS:
         builder.AddSystem(stations[name])
     connect_stations(builder, *(stations[name] for name in STATIONS), [arm.side for arm in scenario.arms])
@@ -116,9 +125,17 @@ def connect_stations(builder: DiagramBuilder, operator, network, robot, sides) -
             builder.Connect(network.GetOutputPort(f"{side}.{name}"), operator.GetInputPort(f"{side}.{name}"))
 
 
-def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None, planner_batches: bool = True,
-                         styluses: dict[str, Stylus] | None = None, extras=None,
-                         meshcat_period_s: float | None = None, frame_wanted=None) -> TeleopDiagram:
+def build_teleop_diagram(
+    scenario: Scenario,
+    *,
+    log: bool = True,
+    meshcat=None,
+    planner_batches: bool = True,
+    styluses: dict[str, Stylus] | None = None,
+    extras=None,
+    meshcat_period_s: float | None = None,
+    frame_wanted=None,
+) -> TeleopDiagram:
     """Builds the teleoperation diagram of ``scenario`` (validated first; not mutated).
 
     ``planner_batches=False`` makes the planner update at every tick even where it could
@@ -134,20 +151,33 @@ def build_teleop_diagram(scenario: Scenario, *, log: bool = True, meshcat=None, 
     builder = DiagramBuilder()
     stations, plant, instances = add_stations(builder, scenario, timing, styluses, frame_wanted=frame_wanted)
     sides = [arm.side for arm in scenario.arms]
-    handles = TeleopDiagram(diagram=None, stations=stations, plant=plant, instances=instances,
-                            scenario=scenario, timing=timing)
+    handles = TeleopDiagram(
+        diagram=None, stations=stations, plant=plant, instances=instances, scenario=scenario, timing=timing
+    )
     if log:
         for side in sides:
             haptic = stations["operator"].GetSubsystemByName(f"{side}.haptic")
-            handles.loggers[side] = add_arm_logger(builder, side, scenario.log_rate_hz, stations, haptic,
-                                                   log_feedback=(scenario.collision.estimator == "scene_graph"
-                                                                 or scenario.collision.obstacles_from == "kinect"))
+            handles.loggers[side] = add_arm_logger(
+                builder,
+                side,
+                scenario.log_rate_hz,
+                stations,
+                haptic,
+                log_feedback=(
+                    scenario.collision.estimator == "scene_graph" or scenario.collision.obstacles_from == "kinect"
+                ),
+            )
     if meshcat is not None:
         shown = scenario.safety.collision_avoidance or scenario.safety.contact_safety  # Baxter's own safety drawn
-        add_meshcat_visualization(builder, meshcat, stations, sides, publish_period_s=meshcat_period_s,
-                                  safety=scenario.safety if shown else None)
+        add_meshcat_visualization(
+            builder,
+            meshcat,
+            stations,
+            sides,
+            publish_period_s=meshcat_period_s,
+            safety=scenario.safety if shown else None,
+        )
     if scenario.head_pan_commands:  # a replay's head pan (docs/cameras.md, "Recording the cameras")
-
         script = builder.AddNamedSystem("head.pan_script", HeadPanScript(scenario.head_pan_commands))
         builder.Connect(script.get_output_port(), stations["robot"].GetInputPort("head.pan_command"))
     if extras is not None:

@@ -104,8 +104,9 @@ def _force_rate_hz(scenario: Scenario) -> float:
 
 def _link(scenario: Scenario, name: str, sender_rate_hz: float, receiver_rate_hz: float, **ends) -> LinkTiming:
     config = getattr(scenario, name)
-    send, receive = link_event_schedule(1.0 / sender_rate_hz, 1.0 / receiver_rate_hz, 0.0, config.delay_s,
-                                        config.jitter_s, config.loss_probability)
+    send, receive = link_event_schedule(
+        1.0 / sender_rate_hz, 1.0 / receiver_rate_hz, 0.0, config.delay_s, config.jitter_s, config.loss_probability
+    )
     return LinkTiming(sender_rate_hz, receiver_rate_hz, send, receive, **ends)
 
 
@@ -115,14 +116,18 @@ def _on_grid(schedule: tuple[float, float], planner_period: float) -> tuple[floa
     (Drake skips a periodic event a few ulps after one it stops at)."""
     period, offset = schedule
     ticks = round(period / planner_period)
-    if not (is_whole_multiple(period, planner_period)
-            and abs(offset / planner_period - round(offset / planner_period)) < 1e-6 and 1 < ticks <= MAX_BATCH_TICKS):
+    if not (
+        is_whole_multiple(period, planner_period)
+        and abs(offset / planner_period - round(offset / planner_period)) < 1e-6
+        and 1 < ticks <= MAX_BATCH_TICKS
+    ):
         return None
     return schedule
 
 
-def _commit_schedule(planner_period: float, sends: tuple[float, float], deliveries: tuple[float, float],
-                     same_tick: bool = False):
+def _commit_schedule(
+    planner_period: float, sends: tuple[float, float], deliveries: tuple[float, float], same_tick: bool = False
+):
     """(commits (period, offset, shift), measurement updates (period, offset)), or (None, None)."""
     deliveries = _on_grid(deliveries, planner_period)
     if deliveries is None:
@@ -142,8 +147,10 @@ def styluses_in_batches(styluses) -> bool:
     """Whether each tick's command of every stylus is known by the time it is read, so that a planner may
     batch (plan_timing's ``precomputed_stylus``): a stylus known in advance or sampled in batches (with
     ``sample_many``), or a port that changes only on a grid (``held_period_s``, systems/stylus_port.py)."""
-    return all(callable(getattr(stylus, "sample_many", None)) or getattr(stylus, "held_period_s", None)
-               for stylus in styluses.values())
+    return all(
+        callable(getattr(stylus, "sample_many", None)) or getattr(stylus, "held_period_s", None)
+        for stylus in styluses.values()
+    )
 
 
 def plan_timing(scenario: Scenario, *, batches: bool = True, precomputed_stylus: bool = True) -> TimingPlan:
@@ -160,15 +167,26 @@ def plan_timing(scenario: Scenario, *, batches: bool = True, precomputed_stylus:
         solve = (robot.command_rate_hz, solve_phase_s(scenario))
     commits = updates = None
     # Coupled arms read each other's targets through CoupledTwist every tick: no batches.
-    if (batches and precomputed_stylus and planner_method(planner.method, TELEOP_METHODS).batches and solve is None
-            and not scenario.coupled_arms):
+    if (
+        batches
+        and precomputed_stylus
+        and planner_method(planner.method, TELEOP_METHODS).batches
+        and solve is None
+        and not scenario.coupled_arms
+    ):
         commits, updates = _commit_schedule(1.0 / planner_rate, command_link.send, feedback_link.receive, same_tick)
     device_ticks_per_tick = round(scenario.omni.rate_hz / planner_rate)
     frame = round(commits[0] * planner_rate) * device_ticks_per_tick + 1 if commits else 0
     return TimingPlan(
-        haptic_rate_hz=scenario.omni.rate_hz, planner_rate_hz=planner_rate, command_link=command_link,
-        feedback_link=feedback_link, planner_commits=commits, measurement_updates=updates,
+        haptic_rate_hz=scenario.omni.rate_hz,
+        planner_rate_hz=planner_rate,
+        command_link=command_link,
+        feedback_link=feedback_link,
+        planner_commits=commits,
+        measurement_updates=updates,
         command_frame_ticks=frame,
         force_rate_hz=_force_rate_hz(scenario),
         safety_offset_s=safety_latency_s(robot, scenario.plant.time_step) % (1.0 / robot.command_rate_hz),
-        solve=solve, same_tick=same_tick)
+        solve=solve,
+        same_tick=same_tick,
+    )

@@ -39,9 +39,11 @@ class TeleopOverlay(LeafSystem):
         self._meshcat = meshcat
         self._ports = {}
         for side in sides:
-            self._ports[side] = (self.DeclareVectorInputPort(f"{side}.target_pose", 7),
-                                 self.DeclareVectorInputPort(f"{side}.ee_pose", 7),
-                                 self.DeclareVectorInputPort(f"{side}.force_W", 3))
+            self._ports[side] = (
+                self.DeclareVectorInputPort(f"{side}.target_pose", 7),
+                self.DeclareVectorInputPort(f"{side}.ee_pose", 7),
+                self.DeclareVectorInputPort(f"{side}.force_W", 3),
+            )
             for axis, color in enumerate((Rgba(1, 0, 0, 1), Rgba(0, 1, 0, 1), Rgba(0, 0, 1, 1))):
                 path = f"/teleop/{side}/target/axis{axis}"
                 meshcat.SetObject(path, Cylinder(0.004, _AXIS_LENGTH_M), color)
@@ -54,15 +56,15 @@ class TeleopOverlay(LeafSystem):
             X_WT = _pose(target_port.Eval(context))
             self._meshcat.SetTransform(f"/teleop/{side}/target", X_WT)
             # Cylinders run along their z axis; turn each onto its triad axis.
-            for axis, R in enumerate((RotationMatrix.MakeYRotation(np.pi / 2),
-                                      RotationMatrix.MakeXRotation(-np.pi / 2), RotationMatrix())):
+            for axis, R in enumerate(
+                (RotationMatrix.MakeYRotation(np.pi / 2), RotationMatrix.MakeXRotation(-np.pi / 2), RotationMatrix())
+            ):
                 offset = np.eye(3)[axis] * _AXIS_LENGTH_M / 2
                 self._meshcat.SetTransform(f"/teleop/{side}/target/axis{axis}", RigidTransform(R, offset))
             p_WE = ee_port.Eval(context)[:3]
             force = force_port.Eval(context)
             tip = p_WE + _ARROW_M_PER_N * force
-            self._meshcat.SetLine(f"/teleop/{side}/force", np.column_stack([p_WE, tip]), 6.0,
-                                  Rgba(1.0, 0.2, 0.8, 1.0))
+            self._meshcat.SetLine(f"/teleop/{side}/force", np.column_stack([p_WE, tip]), 6.0, Rgba(1.0, 0.2, 0.8, 1.0))
 
 
 class KinectBoxesOverlay(LeafSystem):
@@ -109,14 +111,20 @@ class SafetyOverlay(LeafSystem):
         - {side}.collision_detection_state
     """
 
-    def __init__(self, meshcat: Meshcat, sides, *, margin_m: float, show_within_m: float,
-                 publish_period: float = 1.0 / 30.0):
+    def __init__(
+        self, meshcat: Meshcat, sides, *, margin_m: float, show_within_m: float, publish_period: float = 1.0 / 30.0
+    ):
         super().__init__()
         self._meshcat, self._margin, self._show_within = meshcat, float(margin_m), float(show_within_m)
         self._closest = self.DeclareVectorInputPort("closest_pair", 7)
-        self._ports = {side: (self.DeclareVectorInputPort(f"{side}.X_WTool", 7),
-                              self.DeclareVectorInputPort(f"{side}.avoidance_state", 5),
-                              self.DeclareVectorInputPort(f"{side}.collision_detection_state", 4)) for side in sides}
+        self._ports = {
+            side: (
+                self.DeclareVectorInputPort(f"{side}.X_WTool", 7),
+                self.DeclareVectorInputPort(f"{side}.avoidance_state", 5),
+                self.DeclareVectorInputPort(f"{side}.collision_detection_state", 4),
+            )
+            for side in sides
+        }
         for side in sides:
             meshcat.SetObject(f"/safety/{side}/held", Sphere(0.1), Rgba(1.0, 0.1, 0.1, 0.35))
             meshcat.SetObject(f"/safety/{side}/impact", Sphere(0.12), Rgba(1.0, 0.0, 1.0, 0.35))
@@ -141,8 +149,10 @@ class SafetyOverlay(LeafSystem):
 
 def add_safety_overlay(builder, meshcat: Meshcat, robot, sides, safety) -> SafetyOverlay:
     """The SafetyOverlay on the RobotStation ``robot``'s ports (``safety``: the scenario's SafetyConfig)."""
-    overlay = builder.AddNamedSystem("meshcat_safety", SafetyOverlay(
-        meshcat, sides, margin_m=safety.margin_m, show_within_m=safety.margin_m + safety.influence_m))
+    overlay = builder.AddNamedSystem(
+        "meshcat_safety",
+        SafetyOverlay(meshcat, sides, margin_m=safety.margin_m, show_within_m=safety.margin_m + safety.influence_m),
+    )
     if robot.HasOutputPort("self_collision.closest_pair"):
         builder.Connect(robot.GetOutputPort("self_collision.closest_pair"), overlay.GetInputPort("closest_pair"))
     for side in sides:
@@ -151,8 +161,9 @@ def add_safety_overlay(builder, meshcat: Meshcat, robot, sides, safety) -> Safet
     return overlay
 
 
-def add_meshcat_visualization(builder, meshcat: Meshcat, stations: dict, sides, *,
-                              publish_period_s: float | None = None, safety=None) -> None:
+def add_meshcat_visualization(
+    builder, meshcat: Meshcat, stations: dict, sides, *, publish_period_s: float | None = None, safety=None
+) -> None:
     """Adds the illustration and proximity views of the robot station's scene and the
     teleoperation overlay (operator's target, robot's tool pose and force). ``publish_period_s``:
     the illustration's (default Drake's 1/64 s); the hidden proximity view goes at a third of its rate.
@@ -166,8 +177,9 @@ def add_meshcat_visualization(builder, meshcat: Meshcat, stations: dict, sides, 
     MeshcatVisualizer.AddToBuilder(builder, query, meshcat, proximity)
     overlay = builder.AddNamedSystem("meshcat_overlay", TeleopOverlay(meshcat, sides))
     for side in sides:
-        builder.Connect(stations["operator"].GetOutputPort(f"{side}.target_pose"),
-                        overlay.GetInputPort(f"{side}.target_pose"))
+        builder.Connect(
+            stations["operator"].GetOutputPort(f"{side}.target_pose"), overlay.GetInputPort(f"{side}.target_pose")
+        )
         builder.Connect(stations["robot"].GetOutputPort(f"{side}.X_WTool"), overlay.GetInputPort(f"{side}.ee_pose"))
         builder.Connect(stations["robot"].GetOutputPort(f"{side}.force_W"), overlay.GetInputPort(f"{side}.force_W"))
     if safety is not None and sides and stations["robot"].HasOutputPort(f"{sides[0]}.collision_detection_state"):

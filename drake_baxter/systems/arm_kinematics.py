@@ -34,8 +34,10 @@ class ArmForwardKinematics(LeafSystem):
         self._arm = BaxterArm(side, tool=tool)
         self._q_port = self.DeclareVectorInputPort("q", 7)
         self._pose_cache = self.DeclareCacheEntry(
-            "tool pose", ValueProducer(allocate=AbstractValue.Make(np.eye(4)).Clone, calc=self._calc_pose),
-            prerequisites_of_calc={self._q_port.ticket()})
+            "tool pose",
+            ValueProducer(allocate=AbstractValue.Make(np.eye(4)).Clone, calc=self._calc_pose),
+            prerequisites_of_calc={self._q_port.ticket()},
+        )
         pose_ticket = {self._pose_cache.ticket()}
         self.DeclareVectorOutputPort("X_WTool", 7, self._calc_X, prerequisites_of_calc=pose_ticket)
         self.DeclareVectorOutputPort("p_WToolo_W", 3, self._calc_p, prerequisites_of_calc=pose_ticket)

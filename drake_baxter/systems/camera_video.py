@@ -42,14 +42,16 @@ class CameraVideoRecorder(LeafSystem):
         self.files: dict[str, CameraVideoFile] = {}
         try:
             for config in cameras:
-                self.files[config.name] = CameraVideoFile(paths[config.name], config.width, config.height,
-                                                          config.rate_hz)
+                self.files[config.name] = CameraVideoFile(
+                    paths[config.name], config.width, config.height, config.rate_hz
+                )
         except VideoError:
             self.abandon()
             raise
         for config in cameras:
-            port = self.DeclareAbstractInputPort(f"camera.{config.name}.rgb",
-                                                 AbstractValue.Make(ImageRgba8U(config.width, config.height)))
+            port = self.DeclareAbstractInputPort(
+                f"camera.{config.name}.rgb", AbstractValue.Make(ImageRgba8U(config.width, config.height))
+            )
             period = 1.0 / config.rate_hz
             self.DeclarePeriodicPublishEvent(period, 0.0, self._publisher(config.name, port, period))
 
@@ -63,8 +65,10 @@ class CameraVideoRecorder(LeafSystem):
                 video.add(port.Eval(context).data[:, :, :3], t - period)
             except VideoError as error:
                 self.errors[name] = str(error)
-                print(f"drake-baxter: warning: {error}; the run goes on without this video", file=sys.stderr,
-                      flush=True)
+                print(
+                    f"drake-baxter: warning: {error}; the run goes on without this video", file=sys.stderr, flush=True
+                )
+
         return publish
 
     def close(self) -> list[Path]:

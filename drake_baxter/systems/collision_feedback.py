@@ -19,7 +19,8 @@ class CollisionFeedbackEstimator(LeafSystem):
     optional ``boxes`` input (the Kinect's estimate, or the true boxes: any source of OrientedBox tuples).
 
     Stateless and direct-feedthrough: every output is a function of the current input only, through
-    :func:`drake_baxter.numerics.collision.feedback_force` (compiled: CompiledFeedback). That result is computed once per input value in a
+    :func:`drake_baxter.numerics.collision.feedback_force` (compiled: CompiledFeedback). That result is computed once
+    per input value in a
     single cache entry that depends only on the input port; the three outputs read it, so evaluating
     all of them costs one box loop, not three.
 
@@ -74,32 +75,50 @@ class CollisionFeedbackEstimator(LeafSystem):
         """
         super().__init__()
         self._feedback_of = CompiledFeedback(
-            radius, boxes, model=model, constant_force_N=constant_force_N, stiffness_N_per_m=stiffness_N_per_m,
-            max_force_N=max_force_N, no_obstacle_distance=no_obstacle_distance)
+            radius,
+            boxes,
+            model=model,
+            constant_force_N=constant_force_N,
+            stiffness_N_per_m=stiffness_N_per_m,
+            max_force_N=max_force_N,
+            no_obstacle_distance=no_obstacle_distance,
+        )
         self._boxes = self._feedback_of.boxes
 
         self._position_port = self.DeclareVectorInputPort("p_WEo_W", 3)
         self._boxes_port = self.DeclareAbstractInputPort("boxes", AbstractValue.Make(()))
-        self._compile_args = (radius, dict(model=model, constant_force_N=constant_force_N,
-                                           stiffness_N_per_m=stiffness_N_per_m, max_force_N=max_force_N,
-                                           no_obstacle_distance=no_obstacle_distance))
+        self._compile_args = (
+            radius,
+            dict(
+                model=model,
+                constant_force_N=constant_force_N,
+                stiffness_N_per_m=stiffness_N_per_m,
+                max_force_N=max_force_N,
+                no_obstacle_distance=no_obstacle_distance,
+            ),
+        )
         self._compiled_cache = self.DeclareCacheEntry(
-            "compiled boxes", ValueProducer(allocate=AbstractValue.Make(self._feedback_of).Clone,
-                                            calc=self._calc_compiled),
-            prerequisites_of_calc={self._boxes_port.ticket()})
+            "compiled boxes",
+            ValueProducer(allocate=AbstractValue.Make(self._feedback_of).Clone, calc=self._calc_compiled),
+            prerequisites_of_calc={self._boxes_port.ticket()},
+        )
         self._feedback_cache = self.DeclareCacheEntry(
             "collision feedback",
-            ValueProducer(allocate=AbstractValue.Make(self._unknown_position_feedback()).Clone,
-                          calc=self._calc_feedback),
+            ValueProducer(
+                allocate=AbstractValue.Make(self._unknown_position_feedback()).Clone, calc=self._calc_feedback
+            ),
             prerequisites_of_calc={self._position_port.ticket(), self._compiled_cache.ticket()},
         )
         feedback_ticket = {self._feedback_cache.ticket()}
         self._force_port = self.DeclareVectorOutputPort(
-            "force_W", 3, self._calc_force, prerequisites_of_calc=feedback_ticket)
+            "force_W", 3, self._calc_force, prerequisites_of_calc=feedback_ticket
+        )
         self._distance_port = self.DeclareVectorOutputPort(
-            "distance", 1, self._calc_distance, prerequisites_of_calc=feedback_ticket)
+            "distance", 1, self._calc_distance, prerequisites_of_calc=feedback_ticket
+        )
         self._contact_port = self.DeclareVectorOutputPort(
-            "contact", 1, self._calc_contact, prerequisites_of_calc=feedback_ticket)
+            "contact", 1, self._calc_contact, prerequisites_of_calc=feedback_ticket
+        )
         self.DeclareVectorOutputPort("feedback", 5, self._calc_stacked, prerequisites_of_calc=feedback_ticket)
 
     @property
@@ -133,8 +152,9 @@ class CollisionFeedbackEstimator(LeafSystem):
 
     def _calc_compiled(self, context: Context, value: AbstractValue) -> None:
         # The input's boxes were validated when each OrientedBox was made; the parameters at construction.
-        value.set_value(CompiledFeedback(self._compile_args[0], self._boxes_port.Eval(context),
-                                         **self._compile_args[1]))
+        value.set_value(
+            CompiledFeedback(self._compile_args[0], self._boxes_port.Eval(context), **self._compile_args[1])
+        )
 
     def _calc_feedback(self, context: Context, value: AbstractValue) -> None:
         p_WEo_W = self._position_port.Eval(context)
@@ -161,5 +181,6 @@ class CollisionFeedbackEstimator(LeafSystem):
 
     def _calc_stacked(self, context: Context, output: BasicVector) -> None:
         feedback = self._feedback(context)
-        output.SetFromVector(np.concatenate([feedback.force_W, [feedback.min_signed_distance,
-                                                                1.0 if feedback.in_contact else 0.0]]))
+        output.SetFromVector(
+            np.concatenate([feedback.force_W, [feedback.min_signed_distance, 1.0 if feedback.in_contact else 0.0]])
+        )

@@ -15,7 +15,8 @@ Between the arm's self-collision avoidance and its speed governor, at every plan
 motor loop rather than its 100 Hz command rate: an impact stops the arm within one step). On a
 trip (any joint's residual |r_i| above its threshold) the arm's servo reference is held at the
 measured position for ``hold_s``; it then moves back to the command within the joint speed limits and
-an acceleration bound (the speed governor's time-optimal profile) and passes it on once there. Suppressed (scenario ``safety.suppress_contact_{side}`` or the input
+an acceleration bound (the speed governor's time-optimal profile) and passes it on once there. Suppressed (scenario
+``safety.suppress_contact_{side}`` or the input
 ``suppress_contact_safety`` above 0.5, as the SDK's ``suppress_contact_safety`` topic), the
 observer runs and nothing trips.
 """
@@ -49,8 +50,9 @@ _CAUGHT_UP_RAD = 1e-6
 _PASS, _HOLD, _RETURN = 0.0, 1.0, 2.0
 
 
-def arm_momentum_terms(plant, context, velocity_index: np.ndarray, moving_q: np.ndarray,
-                       moving_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def arm_momentum_terms(
+    plant, context, velocity_index: np.ndarray, moving_q: np.ndarray, moving_v: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """(p, C^T v + tau_g) of one arm's joints in the plant's ``context`` (which is left as it was).
 
     ``velocity_index`` the arm's joints' velocity indices; ``moving_q``/``moving_v`` the position and
@@ -109,16 +111,30 @@ class ContactSafety(LeafSystem):
         suppressed: the scenario's suppression of this arm.
     """
 
-    def __init__(self, plant, instances, side: str, q0, limits: ArmLimits, *, time_step: float, gain: float, threshold,
-                 hold_s: float, return_acceleration, suppressed: bool = False):
+    def __init__(
+        self,
+        plant,
+        instances,
+        side: str,
+        q0,
+        limits: ArmLimits,
+        *,
+        time_step: float,
+        gain: float,
+        threshold,
+        hold_s: float,
+        return_acceleration,
+        suppressed: bool = False,
+    ):
         super().__init__()
         if side not in spec.SIDES:
             raise ConfigurationError(f"ContactSafety side must be one of {', '.join(spec.SIDES)}, got {side!r}")
         if not (np.isfinite(time_step) and time_step > 0.0):
             raise ConfigurationError(f"ContactSafety time_step must be finite and > 0, got {time_step!r}")
         if not (np.isfinite(gain) and 0.0 < gain * time_step < 2.0):
-            raise ConfigurationError(f"ContactSafety gain must be in (0, 2 / time_step = {2.0 / time_step:g}) 1/s, "
-                                     f"got {gain!r}")
+            raise ConfigurationError(
+                f"ContactSafety gain must be in (0, 2 / time_step = {2.0 / time_step:g}) 1/s, got {gain!r}"
+            )
         self._threshold = np.broadcast_to(np.asarray(threshold, dtype=float), (7,)).copy()
         if not np.all(np.isfinite(self._threshold) & (self._threshold > 0.0)):
             raise ConfigurationError(f"ContactSafety threshold must be finite and > 0 [N m], got {threshold!r}")
@@ -129,18 +145,25 @@ class ContactSafety(LeafSystem):
         self._v_max, self._lower, self._upper = limits.velocity.copy(), limits.lower.copy(), limits.upper.copy()
         self._a_max = np.broadcast_to(np.asarray(return_acceleration, dtype=float), (7,)).copy()
         if not np.all(np.isfinite(self._a_max) & (self._a_max > 0.0)):
-            raise ConfigurationError(f"ContactSafety return_acceleration must be finite and > 0, got {return_acceleration!r}")
+            raise ConfigurationError(
+                f"ContactSafety return_acceleration must be finite and > 0, got {return_acceleration!r}"
+            )
         joints = [plant.GetJointByName(name) for name in spec.arm_joint_names(side)]
         self._v_index = np.array([joint.velocity_start() for joint in joints])
         self._damping = np.array([joint.default_damping_vector()[0] for joint in joints])
         self._q_index = np.array([joint.position_start() for joint in joints])
         # The net actuation's entries are the arm's actuators, in actuator order: which joint each drives.
-        order = [plant.get_joint_actuator(index).joint().velocity_start()
-                 for index in plant.GetJointActuatorIndices(instances.arms[side])]
+        order = [
+            plant.get_joint_actuator(index).joint().velocity_start()
+            for index in plant.GetJointActuatorIndices(instances.arms[side])
+        ]
         self._actuation_rows = np.array([order.index(v) for v in self._v_index])
         # The one-dof joints whose motion changes the arm's rows of M: the arm's and its gripper's.
-        moving = [plant.get_joint(index) for instance in (instances.arms[side], instances.grippers[side])
-                  for index in plant.GetJointIndices(instance)]
+        moving = [
+            plant.get_joint(index)
+            for instance in (instances.arms[side], instances.grippers[side])
+            for index in plant.GetJointIndices(instance)
+        ]
         moving = [joint for joint in moving if joint.num_positions() == 1 and joint.num_velocities() == 1]
         self._moving_q = np.array([joint.position_start() for joint in moving], dtype=int)
         self._moving_v = np.array([joint.velocity_start() for joint in moving], dtype=int)
@@ -155,14 +178,22 @@ class ContactSafety(LeafSystem):
         self._report = self.DeclareDiscreteState(len(DETECTION_STATE_FIELDS))
         self.DeclarePeriodicDiscreteUpdateEvent(self._h, 0.0, self._update)
         self.DeclareVectorOutputPort(
-            "desired_state", 14, self._calc_desired,
-            prerequisites_of_calc={self._in.ticket(), self.discrete_state_ticket(self._mode),
-                                   self.discrete_state_ticket(self._reference)})
+            "desired_state",
+            14,
+            self._calc_desired,
+            prerequisites_of_calc={
+                self._in.ticket(),
+                self.discrete_state_ticket(self._mode),
+                self.discrete_state_ticket(self._reference),
+            },
+        )
         self.DeclareStateOutputPort("collision_detection_state", self._report)
-        self.DeclareVectorOutputPort("external_torque", 7,
-                                     lambda context, output: output.SetFromVector(
-                                         context.get_discrete_state(self._observer).get_value()[7:14]),
-                                     prerequisites_of_calc={self.discrete_state_ticket(self._observer)})
+        self.DeclareVectorOutputPort(
+            "external_torque",
+            7,
+            lambda context, output: output.SetFromVector(context.get_discrete_state(self._observer).get_value()[7:14]),
+            prerequisites_of_calc={self.discrete_state_ticket(self._observer)},
+        )
 
     def suppressed(self, context) -> bool:
         """Whether the arm's contact safety is suppressed now."""
@@ -188,8 +219,9 @@ class ContactSafety(LeafSystem):
 
     def _update(self, context, discrete_state):
         plant_state = self._state_port.Eval(context)
-        observer = self.residual_step(context.get_discrete_state(self._observer).get_value(), plant_state,
-                                      self._actuation_port.Eval(context))
+        observer = self.residual_step(
+            context.get_discrete_state(self._observer).get_value(), plant_state, self._actuation_port.Eval(context)
+        )
         discrete_state.get_mutable_vector(self._observer).SetFromVector(observer)
         ratio = impact_ratio(observer[7:14], self._threshold)
         mode, hold_end = context.get_discrete_state(self._mode).get_value()

@@ -35,8 +35,11 @@ class CoupledTwist(LeafSystem):
         self._twist = self.DeclareVectorInputPort("twist_command", 6)
         self._targets = [self.DeclareVectorInputPort(f"{side}.target_pose", 7) for side in self._sides]
         for i, side in enumerate(self._sides):  # each output recomputes both (two 3x3 products)
-            self.DeclareVectorOutputPort(f"{side}.twist_command", BasicVector(6),
-                                         lambda context, output, i=i: output.SetFromVector(self._calc(context)[i]))
+            self.DeclareVectorOutputPort(
+                f"{side}.twist_command",
+                BasicVector(6),
+                lambda context, output, i=i: output.SetFromVector(self._calc(context)[i]),
+            )
 
     def _calc(self, context) -> np.ndarray:
         twist = self._twist.Eval(context)

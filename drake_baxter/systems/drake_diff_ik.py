@@ -48,16 +48,25 @@ class TwistTarget(LeafSystem):
     when the command is stale, re-anchored to it.
     """
 
-    def __init__(self, side: str, q0, *, rate_hz: float, tool: str, control_frame: str,
-                 command_timeout_s: float, max_lead_m: float, max_lead_rad: float):
+    def __init__(
+        self,
+        side: str,
+        q0,
+        *,
+        rate_hz: float,
+        tool: str,
+        control_frame: str,
+        command_timeout_s: float,
+        max_lead_m: float,
+        max_lead_rad: float,
+    ):
         super().__init__()
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigurationError(f"TwistTarget rate_hz must be finite and > 0, got {rate_hz!r}")
         self._arm = BaxterArm(side, tool=tool)
         self._period = 1.0 / rate_hz
         # The same target rule as ForecastWLNDiffIK (twist integration, anti-windup lead).
-        self._follow = PlannerSettings(control_frame=control_frame, max_lead_m=max_lead_m,
-                                       max_lead_rad=max_lead_rad)
+        self._follow = PlannerSettings(control_frame=control_frame, max_lead_m=max_lead_m, max_lead_rad=max_lead_rad)
         self._timeout = command_timeout_s
         self._twist_port = self.DeclareVectorInputPort("twist_command", 6)
         self._stamp_port = self.DeclareVectorInputPort("command_stamp", 1)
@@ -67,9 +76,12 @@ class TwistTarget(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, 0.0, self._update)
         self.DeclareStateOutputPort("target_pose", self._target)
         self.DeclareStateOutputPort("rejected_commands", self._rejected)
-        self.DeclareAbstractOutputPort("X_WE_desired", lambda: AbstractValue.Make(RigidTransform()),
-                                       self._calc_pose,
-                                       prerequisites_of_calc={self.discrete_state_ticket(self._target)})
+        self.DeclareAbstractOutputPort(
+            "X_WE_desired",
+            lambda: AbstractValue.Make(RigidTransform()),
+            self._calc_pose,
+            prerequisites_of_calc={self.discrete_state_ticket(self._target)},
+        )
 
     def _update(self, context, discrete_state):
         twist = self._twist_port.Eval(context)
@@ -98,8 +110,9 @@ def arm_plant(side: str) -> MultibodyPlant:
     return plant
 
 
-def make_drake_diff_ik(side: str, q0, limits: ArmLimits, *, rate_hz: float, tool: str
-                       ) -> DifferentialInverseKinematicsIntegrator:
+def make_drake_diff_ik(
+    side: str, q0, limits: ArmLimits, *, rate_hz: float, tool: str
+) -> DifferentialInverseKinematicsIntegrator:
     """Drake's integrator for one arm with Baxter's position and velocity limits, centred on q0.
 
     (The binding keeps the arm plant alive as long as the integrator.)
@@ -112,6 +125,11 @@ def make_drake_diff_ik(side: str, q0, limits: ArmLimits, *, rate_hz: float, tool
     robot_context = plant.CreateDefaultContext()
     plant.SetPositions(robot_context, np.asarray(q0, dtype=float))
     integrator = DifferentialInverseKinematicsIntegrator(
-        plant, plant.GetFrameByName(f"{side}_{tool}"), 1.0 / rate_hz, parameters, robot_context,
-        log_only_when_result_state_changes=True)
+        plant,
+        plant.GetFrameByName(f"{side}_{tool}"),
+        1.0 / rate_hz,
+        parameters,
+        robot_context,
+        log_only_when_result_state_changes=True,
+    )
     return integrator

@@ -89,4 +89,5 @@ class GripperServo(LeafSystem):
             measured = 1.0 - 0.5 * (q[0] - q[1]) / spec.FINGER_STROKE
         closure_next = step_closure(closure, command, self._max_step, measured)
         discrete_state.get_mutable_vector(self._desired).SetFromVector(
-            finger_desired_state(closure_next, (closure_next - closure) / self._period))
+            finger_desired_state(closure_next, (closure_next - closure) / self._period)
+        )

@@ -59,8 +59,15 @@ def _pack_live_state(row: np.ndarray, state: HapticState) -> np.ndarray:
 
 
 def _unpack_live_state(x: np.ndarray) -> HapticState:
-    return HapticState(x[_ZERO_P], x[_ZERO_R].reshape(3, 3), bool(x[6] > 0.5),
-                       bool(x[10] > 0.5), bool(x[7] > 0.5), float(x[8]), int(x[9]))
+    return HapticState(
+        x[_ZERO_P],
+        x[_ZERO_R].reshape(3, 3),
+        bool(x[6] > 0.5),
+        bool(x[10] > 0.5),
+        bool(x[7] > 0.5),
+        float(x[8]),
+        int(x[9]),
+    )
 
 
 #: Ticks of a live device's command rows kept for late readers (8 s at 1 kHz; a reader lags by a
@@ -76,8 +83,9 @@ def checked_R_BD(R_BD) -> np.ndarray:
         R_BD = R_BD.matrix()
     checked = validated_rotation(R_BD, tolerance=1e-6)
     if checked is None:
-        raise ConfigurationError("R_BD must be a finite 3x3 rotation matrix (orthonormal, det +1), "
-                                 f"got {np.asarray(R_BD).tolist()}")
+        raise ConfigurationError(
+            f"R_BD must be a finite 3x3 rotation matrix (orthonormal, det +1), got {np.asarray(R_BD).tolist()}"
+        )
     return np.ascontiguousarray(checked)
 
 
@@ -86,8 +94,10 @@ def force_period_s(rate_hz: float, force_rate_hz: float | None) -> float:
     force_rate_hz = rate_hz if force_rate_hz is None else positive_finite(force_rate_hz, "force_rate_hz")
     ticks = round(rate_hz / force_rate_hz)
     if ticks < 1 or abs(ticks * force_rate_hz - rate_hz) > 1e-9 * rate_hz:
-        raise ConfigurationError(f"force_rate_hz = {force_rate_hz} must divide rate_hz = {rate_hz} "
-                                 "(rate_hz / force_rate_hz a whole number >= 1)")
+        raise ConfigurationError(
+            f"force_rate_hz = {force_rate_hz} must divide rate_hz = {rate_hz} "
+            "(rate_hz / force_rate_hz a whole number >= 1)"
+        )
     return ticks * (1.0 / rate_hz)
 
 
@@ -176,17 +186,30 @@ class HapticSourceBase(LeafSystem):
         ConfigurationError: a parameter is not finite, out of range, or of the wrong shape.
     """
 
-    def __init__(self, stylus: Stylus, *, rate_hz: float = 1000.0, linear_gain: float = 5.0,
-                 angular_gain: float = 2.0, max_linear_speed: float = 0.25,
-                 max_angular_speed: float = 1.0, deadband_m: float = 0.0,
-                 deadband_rad: float = 0.0, R_BD=None, control_frame: str = "base",
-                 max_force_N: float = OMNI_PEAK_FORCE_N,
-                 continuous_force_N: float = OMNI_CONTINUOUS_FORCE_N,
-                 force_time_constant: float = 1.0, force_rate_hz: float | None = None, frame_ticks: int = 0):
+    def __init__(
+        self,
+        stylus: Stylus,
+        *,
+        rate_hz: float = 1000.0,
+        linear_gain: float = 5.0,
+        angular_gain: float = 2.0,
+        max_linear_speed: float = 0.25,
+        max_angular_speed: float = 1.0,
+        deadband_m: float = 0.0,
+        deadband_rad: float = 0.0,
+        R_BD=None,
+        control_frame: str = "base",
+        max_force_N: float = OMNI_PEAK_FORCE_N,
+        continuous_force_N: float = OMNI_CONTINUOUS_FORCE_N,
+        force_time_constant: float = 1.0,
+        force_rate_hz: float | None = None,
+        frame_ticks: int = 0,
+    ):
         super().__init__()
         if not isinstance(stylus, Stylus):
             raise ConfigurationError(
-                f"stylus must have a sample(t) -> StylusSample method, got {type(stylus).__name__}")
+                f"stylus must have a sample(t) -> StylusSample method, got {type(stylus).__name__}"
+            )
         self._stylus = stylus
         self._rate_hz = positive_finite(rate_hz, "rate_hz")
         self._period = 1.0 / self._rate_hz
@@ -201,12 +224,14 @@ class HapticSourceBase(LeafSystem):
             max_angular_speed=positive_finite(max_angular_speed, "max_angular_speed"),
             deadband_m=nonnegative_finite(deadband_m, "deadband_m"),
             deadband_rad=nonnegative_finite(deadband_rad, "deadband_rad"),
-            R_out_D=self._R_BD if control_frame == "base" else None)
+            R_out_D=self._R_BD if control_frame == "base" else None,
+        )
         self._max_force = positive_finite(max_force_N, "max_force_N")
         self._continuous_force = positive_finite(continuous_force_N, "continuous_force_N")
         if self._continuous_force > self._max_force:
             raise ConfigurationError(
-                f"continuous_force_N = {continuous_force_N} must not exceed max_force_N = {max_force_N}")
+                f"continuous_force_N = {continuous_force_N} must not exceed max_force_N = {max_force_N}"
+            )
         tau = positive_finite(force_time_constant, "force_time_constant")
         self._force_alpha = 1.0 - math.exp(-self._period / tau)
         self._force_period = force_period_s(self._rate_hz, force_rate_hz)
@@ -218,18 +243,22 @@ class HapticSourceBase(LeafSystem):
         self._force_index = self.DeclareDiscreteState(_FORCE_INITIAL[3:])  # [mean |F|^2, last device tick]
         self._rendered = self.DeclareDiscreteState(_FORCE_INITIAL[:3])  # its own group: a state output port
         self.DeclarePeriodicDiscreteUpdateEvent(
-            period_sec=self._force_period, offset_sec=0.0, update=self._update_force)
+            period_sec=self._force_period, offset_sec=0.0, update=self._update_force
+        )
 
     def _declare_command_ports(self, row_at, prerequisites: set, frames: bool) -> None:
         """The five command outputs from ``row_at(context)`` (a row of COMMAND_COLUMNS), rendered_force
         and, with ``frame_ticks`` (only where ``frames``: the subclass has _frame_rows), command_frame."""
+
         def command_output(name):
             columns = COMMAND_COLUMNS[name]
 
             def calc(context, output):
                 output.SetFromVector(row_at(context)[columns])
-            return self.DeclareVectorOutputPort(name, BasicVector(columns.stop - columns.start), calc,
-                                                prerequisites_of_calc=prerequisites)
+
+            return self.DeclareVectorOutputPort(
+                name, BasicVector(columns.stop - columns.start), calc, prerequisites_of_calc=prerequisites
+            )
 
         self._twist_port = command_output("twist_command")
         self._clutch_port = command_output("clutch")
@@ -238,11 +267,17 @@ class HapticSourceBase(LeafSystem):
         self._rejected_port = command_output("rejected_samples")
         self._rendered_force_port = self.DeclareStateOutputPort("rendered_force", self._rendered)
         if self._frame_ticks and not frames:
-            raise ConfigurationError("frame_ticks needs a stylus known in advance (with sample_many): "
-                                     "a live device's ticks are sampled one at a time")
+            raise ConfigurationError(
+                "frame_ticks needs a stylus known in advance (with sample_many): "
+                "a live device's ticks are sampled one at a time"
+            )
         if self._frame_ticks:
-            self.DeclareVectorOutputPort("command_frame", BasicVector(1 + 7 * self._frame_ticks),
-                                         self._calc_command_frame, prerequisites_of_calc=prerequisites)
+            self.DeclareVectorOutputPort(
+                "command_frame",
+                BasicVector(1 + 7 * self._frame_ticks),
+                self._calc_command_frame,
+                prerequisites_of_calc=prerequisites,
+            )
 
     @property
     def period(self) -> float:
@@ -279,14 +314,18 @@ class HapticSourceBase(LeafSystem):
         return tick
 
     def _update_force(self, context, discrete_state):
-        force_B = (self._force_port.Eval(context) if self._force_port.HasValue(context)
-                   else np.zeros(3))
+        force_B = self._force_port.Eval(context) if self._force_port.HasValue(context) else np.zeros(3)
         x = context.get_discrete_state(self._force_index).get_value()
         tick = round(context.get_time() * self._rate_hz)
         force_D, mean_sq = render_force(
-            force_B, self._R_BD, float(x[0]), alpha=self._force_alpha,
-            max_force=self._max_force, continuous_force=self._continuous_force,
-            ticks=max(tick - int(x[1]), 1))
+            force_B,
+            self._R_BD,
+            float(x[0]),
+            alpha=self._force_alpha,
+            max_force=self._max_force,
+            continuous_force=self._continuous_force,
+            ticks=max(tick - int(x[1]), 1),
+        )
         discrete_state.get_mutable_vector(self._force_index).SetFromVector([mean_sq, tick])
         discrete_state.get_mutable_vector(self._rendered).SetFromVector(force_D)
 
@@ -296,8 +335,8 @@ class HapticSourceBase(LeafSystem):
         first = newest - self._frame_ticks + 1
         if newest >= 0:
             rows = self._frame_rows(context, max(first, 0), newest)
-            frame[len(frame) - len(rows):, :6] = rows[:, COMMAND_COLUMNS["twist_command"]]
-            frame[len(frame) - len(rows):, 6] = rows[:, COMMAND_COLUMNS["command_stamp"].start]
+            frame[len(frame) - len(rows) :, :6] = rows[:, COMMAND_COLUMNS["twist_command"]]
+            frame[len(frame) - len(rows) :, 6] = rows[:, COMMAND_COLUMNS["command_stamp"].start]
         values = output.get_mutable_value()
         values[0] = newest
         values[1:] = frame.reshape(-1)
@@ -379,7 +418,8 @@ class BatchedHapticSource(HapticSourceBase):
         """The command outputs at each of ``times`` [s], as rows of COMMAND_COLUMNS (n, 10): what a
         logger sampling the ports at those times records."""
         return np.array([self._row_at_time(float(t)) for t in np.asarray(times, dtype=float)]).reshape(
-            -1, NUM_COMMAND_COLUMNS)
+            -1, NUM_COMMAND_COLUMNS
+        )
 
     def _rows(self, first: int, last: int) -> np.ndarray:
         """The command rows of ticks ``first`` to ``last`` (0 <= first <= last)."""
@@ -387,7 +427,7 @@ class BatchedHapticSource(HapticSourceBase):
         while tick <= last:  # rarely more than one block
             block, row = divmod(tick, self._block_ticks)
             count = min(last + 1 - tick, self._block_ticks - row)
-            rows.append(self._block(block)[row:row + count])
+            rows.append(self._block(block)[row : row + count])
             tick += count
         return rows[0] if len(rows) == 1 else np.concatenate(rows)
 
@@ -400,14 +440,14 @@ class BatchedHapticSource(HapticSourceBase):
         start = min(index, len(self._block_start_states) - 1)
         state = self._block_start_states[start]
         for block in range(start, index + 1):
-            ticks = np.arange(block * self._block_ticks, (block + 1) * self._block_ticks,
-                              dtype=float)
+            ticks = np.arange(block * self._block_ticks, (block + 1) * self._block_ticks, dtype=float)
             times = ticks * self._period
             readings = self._sample_many(times)
             if not (isinstance(readings, tuple) and len(readings) == 4):
                 raise ConfigurationError(
                     "stylus.sample_many(times) must return a tuple (p_DS_D, R_DS, button1, "
-                    f"button2), got {type(readings).__name__}")
+                    f"button2), got {type(readings).__name__}"
+                )
             commands, state = process_samples(state, times, *readings, self._params)
             if block + 1 == len(self._block_start_states):
                 self._block_start_states.append(state)

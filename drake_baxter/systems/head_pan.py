@@ -26,8 +26,9 @@ TURNING_SPEED_RAD_S = 0.01
 TURNING_ERROR_RAD = 0.005
 
 
-def step_pan(set_point: float, target: float, speed_ratio: float, max_speed: float, dt: float,
-             lower: float, upper: float) -> float:
+def step_pan(
+    set_point: float, target: float, speed_ratio: float, max_speed: float, dt: float, lower: float, upper: float
+) -> float:
     """The next set point [rad]: towards ``target`` clamped to [lower, upper], moving at most
     ``speed_ratio`` (clipped to [0, 1]) x ``max_speed`` x ``dt``; a non-finite target or ratio holds."""
     if not (math.isfinite(target) and math.isfinite(speed_ratio)):
@@ -56,12 +57,14 @@ class HeadPanServo(LeafSystem):
     out. The set point starts at ``pan0``.
     """
 
-    def __init__(self, lower: float, upper: float, max_speed: float, *, rate_hz: float,
-                 offset_s: float = 0.0, pan0: float = 0.0):
+    def __init__(
+        self, lower: float, upper: float, max_speed: float, *, rate_hz: float, offset_s: float = 0.0, pan0: float = 0.0
+    ):
         super().__init__()
         if not (np.isfinite(lower) and np.isfinite(upper) and lower < upper and lower <= pan0 <= upper):
-            raise ConfigurationError(f"head pan limits must be finite with lower < pan0 < upper, got "
-                                     f"{lower!r}, {pan0!r}, {upper!r}")
+            raise ConfigurationError(
+                f"head pan limits must be finite with lower < pan0 < upper, got {lower!r}, {pan0!r}, {upper!r}"
+            )
         self._lower, self._upper = float(lower), float(upper)
         self._max_speed = positive_finite(max_speed, "head max_speed")
         self._period = 1.0 / positive_finite(rate_hz, "rate_hz")
@@ -72,8 +75,9 @@ class HeadPanServo(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, offset_s, self._step)
         ticket = {self.discrete_state_ticket(self._state)}
         self.DeclareVectorOutputPort("desired_state", 2, self._calc_desired, prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("pan_state", 2, self._calc_pan_state,
-                                     prerequisites_of_calc=ticket | {self._head.ticket()})
+        self.DeclareVectorOutputPort(
+            "pan_state", 2, self._calc_pan_state, prerequisites_of_calc=ticket | {self._head.ticket()}
+        )
 
     def _step(self, context, discrete_state):
         set_point, _, target = context.get_discrete_state(self._state).get_value()
@@ -83,8 +87,9 @@ class HeadPanServo(LeafSystem):
             if np.isfinite(command_target) and np.isfinite(command_ratio):
                 target, ratio = float(np.clip(command_target, self._lower, self._upper)), command_ratio
         after = step_pan(set_point, target, ratio, self._max_speed, self._period, self._lower, self._upper)
-        discrete_state.get_mutable_vector(self._state).SetFromVector([after, (after - set_point) / self._period,
-                                                                      target])
+        discrete_state.get_mutable_vector(self._state).SetFromVector(
+            [after, (after - set_point) / self._period, target]
+        )
 
     def _calc_desired(self, context, output: BasicVector):
         output.SetFromVector(context.get_discrete_state(self._state).get_value()[:2])
@@ -92,8 +97,11 @@ class HeadPanServo(LeafSystem):
     def _calc_pan_state(self, context, output: BasicVector):
         set_point, _, target = context.get_discrete_state(self._state).get_value()
         pan, rate = self._head.Eval(context)
-        turning = (abs(rate) > TURNING_SPEED_RAD_S or abs(set_point - target) > TURNING_ERROR_RAD
-                   or abs(pan - set_point) > TURNING_ERROR_RAD)
+        turning = (
+            abs(rate) > TURNING_SPEED_RAD_S
+            or abs(set_point - target) > TURNING_ERROR_RAD
+            or abs(pan - set_point) > TURNING_ERROR_RAD
+        )
         output.SetFromVector([pan, 1.0 if turning else 0.0])
 
 

@@ -47,8 +47,10 @@ def ray_shapes(inspector: SceneGraphInspector, ignored: Iterable) -> list[tuple]
         shape = inspector.GetShape(geometry)
         parameters = _shape_parameters(shape)
         if parameters is None:
-            raise ConfigurationError(f"the wrist range sensor casts rays against {SHAPE_KINDS} only; geometry "
-                                     f"{inspector.GetName(geometry)!r} is a {type(shape).__name__}")
+            raise ConfigurationError(
+                f"the wrist range sensor casts rays against {SHAPE_KINDS} only; geometry "
+                f"{inspector.GetName(geometry)!r} is a {type(shape).__name__}"
+            )
         shapes.append((geometry, *parameters))
     return shapes
 
@@ -67,19 +69,24 @@ class WristRangeSensor(LeafSystem):
         - range
     """
 
-    def __init__(self, hand_frame_id, shapes: list[tuple], min_range_m: float = IR_MIN_RANGE_M,
-                 max_range_m: float = IR_MAX_RANGE_M):
+    def __init__(
+        self,
+        hand_frame_id,
+        shapes: list[tuple],
+        min_range_m: float = IR_MIN_RANGE_M,
+        max_range_m: float = IR_MAX_RANGE_M,
+    ):
         """``hand_frame_id``: SceneGraph's FrameId of the ``{side}_hand`` body; ``shapes``: the
         obstacles as :func:`ray_shapes` gives them."""
         super().__init__()
         if not 0.0 <= min_range_m < max_range_m:
-            raise ConfigurationError(f"range sensor: need 0 <= min_range_m < max_range_m, got {min_range_m!r}, "
-                                     f"{max_range_m!r}")
+            raise ConfigurationError(
+                f"range sensor: need 0 <= min_range_m < max_range_m, got {min_range_m!r}, {max_range_m!r}"
+            )
         self._hand, self._shapes = hand_frame_id, list(shapes)
         self._min, self._max = float(min_range_m), float(max_range_m)
         self._query_port = self.DeclareAbstractInputPort("query_object", AbstractValue.Make(QueryObject()))
-        self.DeclareVectorOutputPort("range", 1, self._calc_range, prerequisites_of_calc={
-            self._query_port.ticket()})
+        self.DeclareVectorOutputPort("range", 1, self._calc_range, prerequisites_of_calc={self._query_port.ticket()})
 
     def _calc_range(self, context: Context, output: BasicVector) -> None:
         query = self._query_port.Eval(context)
@@ -87,6 +94,12 @@ class WristRangeSensor(LeafSystem):
         if not (np.all(np.isfinite(p_WS)) and np.all(np.isfinite(u_W))):
             output.SetAtIndex(0, range_reading(float("nan"), self._min, self._max))
             return
-        distance = first_hit(p_WS, u_W, ((kind, parameters, query.GetPoseInWorld(geometry).GetAsMatrix4())
-                                         for geometry, kind, parameters in self._shapes))
+        distance = first_hit(
+            p_WS,
+            u_W,
+            (
+                (kind, parameters, query.GetPoseInWorld(geometry).GetAsMatrix4())
+                for geometry, kind, parameters in self._shapes
+            ),
+        )
         output.SetAtIndex(0, range_reading(distance, self._min, self._max))

@@ -21,11 +21,18 @@ from pydrake.systems.framework import LeafSystem
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.robot.baxter_spec import ArmLimits, arm_joint_names
 
-__all__ = ["JointSpeedBarrier", "JointSpeedGovernor", "coupled_barrier_torque", "govern_reference", "speed_barrier_torque"]
+__all__ = [
+    "JointSpeedBarrier",
+    "JointSpeedGovernor",
+    "coupled_barrier_torque",
+    "govern_reference",
+    "speed_barrier_torque",
+]
 
 
-def govern_reference(r: np.ndarray, r_dot: np.ndarray, q_target: np.ndarray, v_max: np.ndarray,
-                     a_max: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
+def govern_reference(
+    r: np.ndarray, r_dot: np.ndarray, q_target: np.ndarray, v_max: np.ndarray, a_max: np.ndarray, h: float
+) -> tuple[np.ndarray, np.ndarray]:
     """One plant step of the reference (r, r_dot) towards ``q_target`` [rad, rad/s].
 
     The rate is the one that would stop exactly on the target under the acceleration bound
@@ -87,8 +94,9 @@ def speed_barrier_torque(v: np.ndarray, v_max: np.ndarray, onset: float, gain: n
     return -gain * (v - np.clip(v, -onset * v_max, onset * v_max))
 
 
-def coupled_barrier_torque(v: np.ndarray, v_max: np.ndarray, onset: float, M: np.ndarray, fraction: float,
-                           h: float) -> np.ndarray:
+def coupled_barrier_torque(
+    v: np.ndarray, v_max: np.ndarray, onset: float, M: np.ndarray, fraction: float, h: float
+) -> np.ndarray:
     """The braking torque that removes ``fraction`` of every joint's excess over ``onset`` x its limit in one
     step ``h`` of the arm's mass matrix ``M`` [N m]: fraction / h x M (clip(v) - v). An explicit brake
     sized by each joint's own inertia (M_ii) is unstable where the chain couples the joints (the inertia
@@ -119,8 +127,10 @@ class JointSpeedBarrier(LeafSystem):
     def __init__(self, limits: ArmLimits, *, plant, side: str, time_step: float, onset: float, gain_fraction: float):
         super().__init__()
         if not (0.0 < onset <= 1.0 and 0.0 < gain_fraction < 2.0):
-            raise ConfigurationError(f"JointSpeedBarrier onset must be in (0, 1] and gain_fraction in (0, 2), got "
-                                     f"{onset!r}, {gain_fraction!r}")
+            raise ConfigurationError(
+                f"JointSpeedBarrier onset must be in (0, 1] and gain_fraction in (0, 2), got "
+                f"{onset!r}, {gain_fraction!r}"
+            )
         self._v_max, self._onset = limits.velocity.copy(), float(onset)
         self._fraction, self._h = float(gain_fraction), float(time_step)
         self._plant, self._plant_context = plant, plant.CreateDefaultContext()

@@ -58,13 +58,21 @@ class MeasuredJointTorque(LeafSystem):
         for side in (spec.check_side(side) for side in sides):
             joints = [self._plant.GetJointByName(name) for name in spec.arm_joint_names(side)]
             fingers = [self._plant.GetJointByName(name) for name in spec.finger_joint_names(side)]
-            self._indices[side] = ([j.position_start() for j in joints], [j.velocity_start() for j in joints],
-                                   [j.position_start() for j in fingers])
-            self._inputs[side] = (self.DeclareVectorInputPort(f"{side}.state", 14),
-                                  self.DeclareVectorInputPort(f"{side}.gripper_state", 4),
-                                  self.DeclareVectorInputPort(f"{side}.actuation", 7))
-            self.DeclareVectorOutputPort(f"{side}.effort", 7, lambda context, output, side=side: output.SetFromVector(
-                self._effort(context, side)))
+            self._indices[side] = (
+                [j.position_start() for j in joints],
+                [j.velocity_start() for j in joints],
+                [j.position_start() for j in fingers],
+            )
+            self._inputs[side] = (
+                self.DeclareVectorInputPort(f"{side}.state", 14),
+                self.DeclareVectorInputPort(f"{side}.gripper_state", 4),
+                self.DeclareVectorInputPort(f"{side}.actuation", 7),
+            )
+            self.DeclareVectorOutputPort(
+                f"{side}.effort",
+                7,
+                lambda context, output, side=side: output.SetFromVector(self._effort(context, side)),
+            )
 
     def _effort(self, context, side: str) -> np.ndarray:
         state, fingers, actuation = (port.Eval(context) for port in self._inputs[side])

@@ -58,8 +58,17 @@ class KinectDepth(LeafSystem):
             (see the module docstring; 1: every frame).
     """
 
-    def __init__(self, width: int, height: int, model: KinectModel, *, seed: int = 0,
-                 rate_hz: float = KINECT_FRAME_RATE_HZ, latency_frames: int = 1, read_every: int = 1):
+    def __init__(
+        self,
+        width: int,
+        height: int,
+        model: KinectModel,
+        *,
+        seed: int = 0,
+        rate_hz: float = KINECT_FRAME_RATE_HZ,
+        latency_frames: int = 1,
+        read_every: int = 1,
+    ):
         super().__init__()
         whole_number(width, "KinectDepth width", minimum=1, maximum=8192)
         whole_number(height, "KinectDepth height", minimum=1, maximum=8192)
@@ -72,23 +81,31 @@ class KinectDepth(LeafSystem):
         # The first frame taken and the step between frames taken; the queue holds what the reader needs.
         self._first, self._stride = (read_every - 1 - latency_frames) % read_every, read_every
         self._model, self._shape = model, (height, width)
-        self._depth_in = self.DeclareAbstractInputPort("depth_image_ideal", AbstractValue.Make(ImageDepth32F(width, height)))
+        self._depth_in = self.DeclareAbstractInputPort(
+            "depth_image_ideal", AbstractValue.Make(ImageDepth32F(width, height))
+        )
         self._color_in = self.DeclareAbstractInputPort("color_image", AbstractValue.Make(ImageRgba8U(width, height)))
         blank = np.zeros(self._shape, dtype=np.float32)
         # The queue (oldest first, latency_frames // read_every + 1 frames) and the number of frames taken.
-        self._queue = self.DeclareAbstractState(AbstractValue.Make(
-            (tuple([blank] * (latency_frames // read_every + 1)), 0)))
+        self._queue = self.DeclareAbstractState(
+            AbstractValue.Make((tuple([blank] * (latency_frames // read_every + 1)), 0))
+        )
         self.DeclarePeriodicUnrestrictedUpdateEvent(read_every / rate_hz, self._first / rate_hz, self._take_frame)
         self._depth_out = self.DeclareAbstractOutputPort(
-            "depth_image", lambda: AbstractValue.Make(ImageDepth32F(width, height)), self._calc_depth,
-            prerequisites_of_calc={self.abstract_state_ticket(self._queue)})
+            "depth_image",
+            lambda: AbstractValue.Make(ImageDepth32F(width, height)),
+            self._calc_depth,
+            prerequisites_of_calc={self.abstract_state_ticket(self._queue)},
+        )
 
     def _take_frame(self, context, state) -> None:
         frames, count = context.get_abstract_state(self._queue).get_value()
         ideal = np.asarray(self._depth_in.Eval(context).data)
         if ideal.shape[:2] != self._shape:
-            raise ConfigurationError(f"KinectDepth: depth_image_ideal is {ideal.shape[1]} x {ideal.shape[0]}, "
-                                     f"expected {self._shape[1]} x {self._shape[0]}")
+            raise ConfigurationError(
+                f"KinectDepth: depth_image_ideal is {ideal.shape[1]} x {ideal.shape[0]}, "
+                f"expected {self._shape[1]} x {self._shape[0]}"
+            )
         rgba = np.asarray(self._color_in.Eval(context).data) if self._color_in.HasValue(context) else None
         rng = np.random.default_rng([self._seed, self._first + self._stride * count])  # by frame number
         frame = kinect_depth(ideal, self._model, rng, rgba)

@@ -62,13 +62,18 @@ class RobotShapes:
     def set_arms(self, q: dict) -> None:
         """Poses the arms at ``q`` (side -> 7 angles [rad]); non-finite angles are refused."""
         for side, angles in q.items():
-            self._plant.SetPositions(self._context, self._instances.arms[side],
-                                     finite_vector(angles, f"RobotShapes {side} joint angles", size=7))
+            self._plant.SetPositions(
+                self._context,
+                self._instances.arms[side],
+                finite_vector(angles, f"RobotShapes {side} joint angles", size=7),
+            )
 
     def primitives(self) -> list[Primitive]:
         """The shapes posed in W at the last :meth:`set_arms`."""
-        return [Primitive(kind, (self._plant.EvalBodyPoseInWorld(self._context, body) @ X_BG).GetAsMatrix4(), size)
-                for body, X_BG, kind, size in self._shapes]
+        return [
+            Primitive(kind, (self._plant.EvalBodyPoseInWorld(self._context, body) @ X_BG).GetAsMatrix4(), size)
+            for body, X_BG, kind, size in self._shapes
+        ]
 
 
 def _oriented(name: str, box: EstimatedBox) -> OrientedBox:
@@ -108,13 +113,20 @@ class ObjectPoseEstimator(LeafSystem):
         robot: the robot's shapes (default: Baxter's model); None: no robot removal.
     """
 
-    def __init__(self, settings: EstimatorSettings | None = None, *, rate_hz: float = 10.0, seed: int = 0,
-                 robot: RobotShapes | None | str = "baxter"):
+    def __init__(
+        self,
+        settings: EstimatorSettings | None = None,
+        *,
+        rate_hz: float = 10.0,
+        seed: int = 0,
+        robot: RobotShapes | None | str = "baxter",
+    ):
         super().__init__()
         settings = EstimatorSettings() if settings is None else settings
         if not isinstance(settings, EstimatorSettings):
-            raise ConfigurationError(f"ObjectPoseEstimator settings must be EstimatorSettings, got "
-                                     f"{type(settings).__name__}")
+            raise ConfigurationError(
+                f"ObjectPoseEstimator settings must be EstimatorSettings, got {type(settings).__name__}"
+            )
         positive_finite(rate_hz, "ObjectPoseEstimator rate_hz", maximum=100.0)
         self._seed = whole_number(seed, "ObjectPoseEstimator seed", minimum=0, maximum=2**63 - 1)
         self._settings = settings
@@ -125,8 +137,11 @@ class ObjectPoseEstimator(LeafSystem):
         self._tracker = self.DeclareAbstractState(AbstractValue.Make((TrackerState(), 0, None)))
         self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._take_frame)
         self._boxes = self.DeclareAbstractOutputPort(
-            "boxes", lambda: AbstractValue.Make(()), self._calc_boxes,
-            prerequisites_of_calc={self.abstract_state_ticket(self._tracker)})
+            "boxes",
+            lambda: AbstractValue.Make(()),
+            self._calc_boxes,
+            prerequisites_of_calc={self.abstract_state_ticket(self._tracker)},
+        )
 
     def tracker(self, context) -> TrackerState:
         """The tracks in ``context``."""
@@ -135,11 +150,16 @@ class ObjectPoseEstimator(LeafSystem):
     def _take_frame(self, context, state) -> None:
         robot = []
         if self._robot is not None:
-            self._robot.set_arms({side: port.Eval(context) for side, port in self._arms.items() if port.HasValue(context)})
+            self._robot.set_arms(
+                {side: port.Eval(context) for side, port in self._arms.items() if port.HasValue(context)}
+            )
             robot = self._robot.primitives()
         cloud = self._cloud.Eval(context)
-        state.get_mutable_abstract_state(self._tracker).set_value(estimate_frame(
-            context.get_abstract_state(self._tracker).get_value(), cloud.xyzs(), self._settings, self._seed, robot)[0])
+        state.get_mutable_abstract_state(self._tracker).set_value(
+            estimate_frame(
+                context.get_abstract_state(self._tracker).get_value(), cloud.xyzs(), self._settings, self._seed, robot
+            )[0]
+        )
 
     def _calc_boxes(self, context, output) -> None:
         _, _, plane = context.get_abstract_state(self._tracker).get_value()

@@ -119,9 +119,13 @@ def ring_capacity(delay_s: float, jitter_s: float, sender_rate_hz: float) -> int
     return int(math.ceil((delay_s + jitter_s) * sender_rate_hz)) + 2
 
 
-def select_delivery(send_times: np.ndarray, arrival_times: np.ndarray,
-                    last_send_time: float, now: float,
-                    tolerance: float = TIME_TOLERANCE_S) -> int:
+def select_delivery(
+    send_times: np.ndarray,
+    arrival_times: np.ndarray,
+    last_send_time: float,
+    now: float,
+    tolerance: float = TIME_TOLERANCE_S,
+) -> int:
     """Index of the packet to deliver at receiver time ``now`` [s], or -1 for none.
 
     Eligible: arrived (``arrival <= now + tolerance``), sent strictly before this tick
@@ -129,16 +133,21 @@ def select_delivery(send_times: np.ndarray, arrival_times: np.ndarray,
     (``send > last_send_time``). Among those, the newest by send time wins. Empty slots
     carry send time -inf and arrival +inf, so they are never eligible.
     """
-    eligible = ((arrival_times <= now + tolerance) & (send_times < now - tolerance)
-                & (send_times > last_send_time))
+    eligible = (arrival_times <= now + tolerance) & (send_times < now - tolerance) & (send_times > last_send_time)
     if not eligible.any():
         return -1
     return int(np.argmax(np.where(eligible, send_times, -np.inf)))
 
 
-def link_event_schedule(T_s: float, T_r: float, offset: float, delay_s: float, jitter_s: float,
-                        loss_probability: float, every_tick: bool = False
-                        ) -> tuple[tuple[float, float], tuple[float, float]]:
+def link_event_schedule(
+    T_s: float,
+    T_r: float,
+    offset: float,
+    delay_s: float,
+    jitter_s: float,
+    loss_probability: float,
+    every_tick: bool = False,
+) -> tuple[tuple[float, float], tuple[float, float]]:
     """(period, offset) [s] of a link's send and receive events at their nominal times, for sender
     period ``T_s``, receiver period ``T_r`` and receiver phase ``offset``.
 
@@ -162,8 +171,12 @@ def link_event_schedule(T_s: float, T_r: float, offset: float, delay_s: float, j
         return sender, receiver
     tol = TIME_TOLERANCE_S
     ratio = T_r / T_s
-    if ratio > 1.5 and abs(ratio - round(ratio)) < 1e-9 * ratio and loss_probability == 0.0 \
-            and abs(offset / T_s - round(offset / T_s)) < 1e-9:
+    if (
+        ratio > 1.5
+        and abs(ratio - round(ratio)) < 1e-9 * ratio
+        and loss_probability == 0.0
+        and abs(offset / T_s - round(offset / T_s)) < 1e-9
+    ):
         lag = T_s * max(1, math.ceil((delay_s - tol) / T_s))
         return (T_r, (offset - lag) % T_r), receiver
     ratio = T_s / T_r
@@ -204,11 +217,22 @@ class RateMismatchDelay(LeafSystem):
       finite [-].
     """
 
-    def __init__(self, size: int, *, sender_rate_hz: float, receiver_rate_hz: float,
-                 delay_s: float = 0.0, jitter_s: float = 0.0,
-                 loss_probability: float = 0.0, seed: int = 0,
-                 initial_value=None, offset_s: float = 0.0, every_tick: bool = False,
-                 send_after_tick: bool = False, deliver_before_tick: bool = False):
+    def __init__(
+        self,
+        size: int,
+        *,
+        sender_rate_hz: float,
+        receiver_rate_hz: float,
+        delay_s: float = 0.0,
+        jitter_s: float = 0.0,
+        loss_probability: float = 0.0,
+        seed: int = 0,
+        initial_value=None,
+        offset_s: float = 0.0,
+        every_tick: bool = False,
+        send_after_tick: bool = False,
+        deliver_before_tick: bool = False,
+    ):
         """
         Args:
             size: length of the transported vector [-], >= 1.
@@ -252,15 +276,12 @@ class RateMismatchDelay(LeafSystem):
             try:
                 initial = np.array(initial_value, dtype=float).reshape(-1)
             except (TypeError, ValueError) as error:
-                raise ConfigurationError(
-                    f"initial_value must be {size} finite numbers: {error}") from None
+                raise ConfigurationError(f"initial_value must be {size} finite numbers: {error}") from None
             if initial.shape != (size,) or not np.all(np.isfinite(initial)):
-                raise ConfigurationError(
-                    f"initial_value must be {size} finite numbers, got {initial_value!r}")
+                raise ConfigurationError(f"initial_value must be {size} finite numbers, got {initial_value!r}")
 
         self._size = size
-        self._capacity = ring_capacity(self._delay_s, self._jitter_s,
-                                       1.0 / self._sender_period_s)
+        self._capacity = ring_capacity(self._delay_s, self._jitter_s, 1.0 / self._sender_period_s)
         self._row_width = _ROW_HEADER + size
         # Draws are skipped when they cannot change anything.
         self._random = loss > 0.0 or self._jitter_s > 0.0
@@ -281,17 +302,17 @@ class RateMismatchDelay(LeafSystem):
         sender_ticket = self.discrete_state_ticket(self._sender_group)
         self._output_port = self.DeclareStateOutputPort("output", self._value_group)
         self._age_port = self.DeclareVectorOutputPort(
-            "age", 1, self._calc_age,
-            prerequisites_of_calc={receiver_ticket, self.time_ticket()})
+            "age", 1, self._calc_age, prerequisites_of_calc={receiver_ticket, self.time_ticket()}
+        )
         self._delivered_count_port = self.DeclareVectorOutputPort(
-            "delivered_count", 1, self._calc_delivered_count,
-            prerequisites_of_calc={receiver_ticket})
+            "delivered_count", 1, self._calc_delivered_count, prerequisites_of_calc={receiver_ticket}
+        )
         self._lost_count_port = self.DeclareVectorOutputPort(
-            "lost_count", 1, self._calc_lost_count,
-            prerequisites_of_calc={sender_ticket})
+            "lost_count", 1, self._calc_lost_count, prerequisites_of_calc={sender_ticket}
+        )
         self._rejected_count_port = self.DeclareVectorOutputPort(
-            "rejected_count", 1, self._calc_rejected_count,
-            prerequisites_of_calc={sender_ticket})
+            "rejected_count", 1, self._calc_rejected_count, prerequisites_of_calc={sender_ticket}
+        )
 
         # Sends fire LINK_SHIFT_S before their nominal times and receptions LINK_SHIFT_S after
         # (by default), so that whatever ticks at a nominal time (another schedule's tick may be
@@ -300,19 +321,31 @@ class RateMismatchDelay(LeafSystem):
         (send_period, send_offset), (receive_period, receive_offset) = self.event_schedule()
         if send_offset < TIME_TOLERANCE_S and not send_after_tick:  # the nominal t = 0 send cannot run early
             self.DeclareInitializationDiscreteUpdateEvent(self._send_at_start)
-        self.DeclarePeriodicDiscreteUpdateEvent(send_period, (send_offset + self._send_shift_s) % send_period,
-                                                self._send)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            send_period, (send_offset + self._send_shift_s) % send_period, self._send
+        )
         # A delivery at nominal 0 could deliver nothing (nothing is sent before 0): the modulo drops it.
-        self.DeclarePeriodicDiscreteUpdateEvent(receive_period, (receive_offset + self._receive_shift_s)
-                                                % receive_period if deliver_before_tick
-                                                else receive_offset + self._receive_shift_s, self._receive)
+        self.DeclarePeriodicDiscreteUpdateEvent(
+            receive_period,
+            (receive_offset + self._receive_shift_s) % receive_period
+            if deliver_before_tick
+            else receive_offset + self._receive_shift_s,
+            self._receive,
+        )
 
     def event_schedule(self) -> tuple[tuple[float, float], tuple[float, float]]:
         """(period, offset) of the sender and receiver events at their nominal times
         (:func:`link_event_schedule`; sends fire ``LINK_SHIFT_S`` early, receptions late, unless
         ``send_after_tick`` / ``deliver_before_tick``)."""
-        return link_event_schedule(self._sender_period_s, self._receiver_period_s, self._offset_s,
-                                   self._delay_s, self._jitter_s, self._loss_probability, self._every_tick)
+        return link_event_schedule(
+            self._sender_period_s,
+            self._receiver_period_s,
+            self._offset_s,
+            self._delay_s,
+            self._jitter_s,
+            self._loss_probability,
+            self._every_tick,
+        )
 
     @property
     def sender_period_s(self) -> float:
@@ -365,8 +398,12 @@ class RateMismatchDelay(LeafSystem):
         # a packet sent at this same tick is not visible whatever the handler order.
         ring = self._ring(context.get_discrete_state(self._sender_group).get_value())
         receiver = discrete_state.get_mutable_value(self._receiver_group)
-        index = select_delivery(ring[:, _SEND], ring[:, _ARRIVAL],
-                                receiver[self._delivered_send_time], context.get_time() - self._receive_shift_s)
+        index = select_delivery(
+            ring[:, _SEND],
+            ring[:, _ARRIVAL],
+            receiver[self._delivered_send_time],
+            context.get_time() - self._receive_shift_s,
+        )
         if index < 0:
             return
         discrete_state.get_mutable_vector(self._value_group).SetFromVector(ring[index, _ROW_HEADER:])
@@ -374,19 +411,15 @@ class RateMismatchDelay(LeafSystem):
         receiver[self._delivered_count] += 1.0
 
     def _calc_age(self, context, output):
-        send_time = context.get_discrete_state(self._receiver_group).get_value()[
-            self._delivered_send_time]
+        send_time = context.get_discrete_state(self._receiver_group).get_value()[self._delivered_send_time]
         now = context.get_time()
         output.SetAtIndex(0, now - send_time if send_time > -np.inf else now)
 
     def _calc_delivered_count(self, context, output):
-        output.SetAtIndex(0, context.get_discrete_state(self._receiver_group).get_value()[
-            self._delivered_count])
+        output.SetAtIndex(0, context.get_discrete_state(self._receiver_group).get_value()[self._delivered_count])
 
     def _calc_lost_count(self, context, output):
-        output.SetAtIndex(
-            0, context.get_discrete_state(self._sender_group).get_value()[_LOST])
+        output.SetAtIndex(0, context.get_discrete_state(self._sender_group).get_value()[_LOST])
 
     def _calc_rejected_count(self, context, output):
-        output.SetAtIndex(
-            0, context.get_discrete_state(self._sender_group).get_value()[_REJECTED])
+        output.SetAtIndex(0, context.get_discrete_state(self._sender_group).get_value()[_REJECTED])

@@ -18,8 +18,9 @@ from drake_baxter.robot.baxter_spec import ArmLimits
 __all__ = ["SafetySaturation", "saturate_command"]
 
 
-def saturate_command(q_request: np.ndarray, q_current: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-                     max_step: np.ndarray) -> np.ndarray:
+def saturate_command(
+    q_request: np.ndarray, q_current: np.ndarray, lower: np.ndarray, upper: np.ndarray, max_step: np.ndarray
+) -> np.ndarray:
     """The next safe command from the current one towards a requested one [rad].
 
     Eq. 3.40 on the command stream: no motion further past a limit (a joint
@@ -68,17 +69,25 @@ class SafetySaturation(LeafSystem):
             after the link delivers, so a command reaches the servo without waiting a whole period.
     """
 
-    def __init__(self, q0, limits: ArmLimits, *, rate_hz: float, command_timeout_s: float = 0.2,
-                 sender_rate_hz: float | None = None, offset_s: float = 0.0):
+    def __init__(
+        self,
+        q0,
+        limits: ArmLimits,
+        *,
+        rate_hz: float,
+        command_timeout_s: float = 0.2,
+        sender_rate_hz: float | None = None,
+        offset_s: float = 0.0,
+    ):
         super().__init__()
         if not (np.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigurationError(f"SafetySaturation rate_hz must be finite and > 0, got {rate_hz!r}")
         if not (np.isfinite(command_timeout_s) and command_timeout_s > 0):
             raise ConfigurationError(
-                f"SafetySaturation command_timeout_s must be finite and > 0, got {command_timeout_s!r}")
+                f"SafetySaturation command_timeout_s must be finite and > 0, got {command_timeout_s!r}"
+            )
         if sender_rate_hz is not None and not (np.isfinite(sender_rate_hz) and sender_rate_hz > 0):
-            raise ConfigurationError(
-                f"SafetySaturation sender_rate_hz must be finite and > 0, got {sender_rate_hz!r}")
+            raise ConfigurationError(f"SafetySaturation sender_rate_hz must be finite and > 0, got {sender_rate_hz!r}")
         if not (np.isfinite(offset_s) and 0.0 <= offset_s < 1.0 / rate_hz):
             raise ConfigurationError(f"SafetySaturation offset_s must be in [0, 1/rate_hz), got {offset_s!r}")
         q0 = np.asarray(q0, dtype=float)
@@ -96,8 +105,9 @@ class SafetySaturation(LeafSystem):
         self._timed_out = self.DeclareDiscreteState(1)
         self.DeclarePeriodicDiscreteUpdateEvent(self._period, offset_s, self._update)
         self.DeclareStateOutputPort("desired_state", self._desired)
-        self.DeclareVectorOutputPort("q_safe", 7, self._calc_q_safe,
-                                     prerequisites_of_calc={self.discrete_state_ticket(self._desired)})
+        self.DeclareVectorOutputPort(
+            "q_safe", 7, self._calc_q_safe, prerequisites_of_calc={self.discrete_state_ticket(self._desired)}
+        )
         self.DeclareStateOutputPort("rejected_commands", self._rejected)
         self.DeclareStateOutputPort("timed_out", self._timed_out)
 
@@ -118,10 +128,12 @@ class SafetySaturation(LeafSystem):
         elif timed_out:
             q_next = q_safe
         else:
-            q_next = saturate_command(q_safe + self._follow * (q_request - q_safe), q_safe, self._lower,
-                                      self._upper, self._max_step)
+            q_next = saturate_command(
+                q_safe + self._follow * (q_request - q_safe), q_safe, self._lower, self._upper, self._max_step
+            )
         discrete_state.get_mutable_vector(self._desired).SetFromVector(
-            np.concatenate([q_next, (q_next - q_safe) / self._period]))
+            np.concatenate([q_next, (q_next - q_safe) / self._period])
+        )
         discrete_state.get_mutable_vector(self._timed_out).SetAtIndex(0, float(timed_out))
 
     def _calc_q_safe(self, context, output: BasicVector):

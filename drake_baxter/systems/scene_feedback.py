@@ -37,9 +37,16 @@ __all__ = ["ContactRecorder", "SceneGraphFeedbackEstimator", "body_roles", "feed
 NEAR_FIRST_M = 0.05
 
 
-def feedback_from_point_distances(distances: Iterable[tuple[float, np.ndarray, str]], radius: float, *, model: str,
-                                  constant_force_N: float, stiffness_N_per_m: float, max_force_N: float,
-                                  no_obstacle_distance: float) -> CollisionFeedback:
+def feedback_from_point_distances(
+    distances: Iterable[tuple[float, np.ndarray, str]],
+    radius: float,
+    *,
+    model: str,
+    constant_force_N: float,
+    stiffness_N_per_m: float,
+    max_force_N: float,
+    no_obstacle_distance: float,
+) -> CollisionFeedback:
     """The collision feedback of a sphere of ``radius`` whose centre has signed distance ``phi`` [m] and
     gradient ``n_W`` (unit) to each named geometry of ``distances`` [(phi, n_W, name)]: as
     :func:`drake_baxter.numerics.collision.feedback_force` does for boxes (per geometry in contact,
@@ -51,7 +58,9 @@ def feedback_from_point_distances(distances: Iterable[tuple[float, np.ndarray, s
             nearest, nearest_name = signed_distance, name
         if signed_distance <= 0.0:
             in_contact = True
-            force_W += (constant_force_N if model == "constant" else -stiffness_N_per_m * signed_distance) * np.asarray(n_W)
+            force_W += (constant_force_N if model == "constant" else -stiffness_N_per_m * signed_distance) * np.asarray(
+                n_W
+            )
     norm = float(np.linalg.norm(force_W))
     if norm > max_force_N:
         force_W *= max_force_N / norm
@@ -78,30 +87,55 @@ class SceneGraphFeedbackEstimator(LeafSystem):
         - feedback
     """
 
-    def __init__(self, ignored_geometries: Iterable, radius: float, model: str, constant_force_N: float = 0.88,
-                 stiffness_N_per_m: float = 200.0, max_force_N: float = 3.3, no_obstacle_distance: float = 10.0):
+    def __init__(
+        self,
+        ignored_geometries: Iterable,
+        radius: float,
+        model: str,
+        constant_force_N: float = 0.88,
+        stiffness_N_per_m: float = 200.0,
+        max_force_N: float = 3.3,
+        no_obstacle_distance: float = 10.0,
+    ):
         """``ignored_geometries``: GeometryIds that are no obstacle (the robot's, the targets'); the
         force parameters as CollisionFeedbackEstimator's (ConfigurationError when bad)."""
         super().__init__()
-        validate_feedback_parameters(radius, (), model, constant_force_N, stiffness_N_per_m, max_force_N,
-                                     no_obstacle_distance)
+        validate_feedback_parameters(
+            radius, (), model, constant_force_N, stiffness_N_per_m, max_force_N, no_obstacle_distance
+        )
         self._ignored = frozenset(ignored_geometries)
         self._guess_m = 0.0  # the last nearest obstacle's signed distance [m] (_calc)
-        self._parameters = dict(radius=float(radius), model=model, constant_force_N=constant_force_N,
-                                stiffness_N_per_m=stiffness_N_per_m, max_force_N=max_force_N,
-                                no_obstacle_distance=no_obstacle_distance)
+        self._parameters = dict(
+            radius=float(radius),
+            model=model,
+            constant_force_N=constant_force_N,
+            stiffness_N_per_m=stiffness_N_per_m,
+            max_force_N=max_force_N,
+            no_obstacle_distance=no_obstacle_distance,
+        )
         self._position_port = self.DeclareVectorInputPort("p_WEo_W", 3)
         self._query_port = self.DeclareAbstractInputPort("query_object", AbstractValue.Make(QueryObject()))
         self._cache = self.DeclareCacheEntry(
-            "scene feedback", ValueProducer(allocate=AbstractValue.Make(self._unknown()).Clone, calc=self._calc),
-            prerequisites_of_calc={self.all_input_ports_ticket()})
+            "scene feedback",
+            ValueProducer(allocate=AbstractValue.Make(self._unknown()).Clone, calc=self._calc),
+            prerequisites_of_calc={self.all_input_ports_ticket()},
+        )
         ticket = {self._cache.ticket()}
-        self.DeclareVectorOutputPort("force_W", 3, lambda c, out: out.SetFromVector(self._cache.Eval(c).force_W),
-                                     prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("distance", 1, lambda c, out: out.SetAtIndex(
-            0, self._cache.Eval(c).min_signed_distance), prerequisites_of_calc=ticket)
-        self.DeclareVectorOutputPort("contact", 1, lambda c, out: out.SetAtIndex(
-            0, float(self._cache.Eval(c).in_contact)), prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort(
+            "force_W", 3, lambda c, out: out.SetFromVector(self._cache.Eval(c).force_W), prerequisites_of_calc=ticket
+        )
+        self.DeclareVectorOutputPort(
+            "distance",
+            1,
+            lambda c, out: out.SetAtIndex(0, self._cache.Eval(c).min_signed_distance),
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareVectorOutputPort(
+            "contact",
+            1,
+            lambda c, out: out.SetAtIndex(0, float(self._cache.Eval(c).in_contact)),
+            prerequisites_of_calc=ticket,
+        )
         self.DeclareVectorOutputPort("feedback", 5, self._calc_stacked, prerequisites_of_calc=ticket)
 
     @property
@@ -135,17 +169,26 @@ class SceneGraphFeedbackEstimator(LeafSystem):
     def _obstacle_distances(self, query, p_WE: np.ndarray, threshold: float) -> list:
         inspector = query.inspector()
         # A gradient Drake cannot define (a point on a medial axis of some shapes) pushes nowhere.
-        return [(d.distance, d.grad_W if np.all(np.isfinite(d.grad_W)) else np.zeros(3), inspector.GetName(d.id_G))
-                for d in query.ComputeSignedDistanceToPoint(p_WE, threshold)
-                if d.id_G not in self._ignored and math.isfinite(d.distance)]
+        return [
+            (d.distance, d.grad_W if np.all(np.isfinite(d.grad_W)) else np.zeros(3), inspector.GetName(d.id_G))
+            for d in query.ComputeSignedDistanceToPoint(p_WE, threshold)
+            if d.id_G not in self._ignored and math.isfinite(d.distance)
+        ]
 
     def _calc_stacked(self, context: Context, output: BasicVector) -> None:
         feedback = self._cache.Eval(context)
-        output.SetFromVector(np.concatenate([feedback.force_W, [feedback.min_signed_distance, float(feedback.in_contact)]]))
+        output.SetFromVector(
+            np.concatenate([feedback.force_W, [feedback.min_signed_distance, float(feedback.in_contact)]])
+        )
 
 
-def body_roles(plant: MultibodyPlant, robot_instances: Iterable, objects: dict, targets: Iterable[str],
-               target_parts: dict | None = None) -> dict:
+def body_roles(
+    plant: MultibodyPlant,
+    robot_instances: Iterable,
+    objects: dict,
+    targets: Iterable[str],
+    target_parts: dict | None = None,
+) -> dict:
     """Body index -> (role, name) for the contact counter (numerics/contact_episodes.py's roles): the
     robot's bodies by instance name, objects by entry name (``target`` for the targets), the static
     models' ``target_parts`` (name -> body: a door to open) ``target`` by name, everything else
@@ -186,8 +229,11 @@ class ContactRecorder(LeafSystem):
                 raise ConfigurationError(f"role must be one of {ROLES}, got {role!r}")
         self._roles = dict(roles)
         # Hydroelastic contacts name geometries, point contacts bodies: map geometries to their bodies.
-        self._body_of_geometry = {geometry: index for index in roles
-                                  for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(index))}
+        self._body_of_geometry = {
+            geometry: index
+            for index in roles
+            for geometry in plant.GetCollisionGeometriesForBody(plant.get_body(index))
+        }
         self._port = self.DeclareAbstractInputPort("contact_results", AbstractValue.Make(ContactResults()))
         self._t: list[float] = []
         self._pairs: list[list[tuple[str, str]]] = []
@@ -195,8 +241,10 @@ class ContactRecorder(LeafSystem):
 
     def _record(self, context: Context) -> None:
         results = self._port.Eval(context)
-        bodies = [(results.point_pair_contact_info(i).bodyA_index(), results.point_pair_contact_info(i).bodyB_index())
-                  for i in range(results.num_point_pair_contacts())]
+        bodies = [
+            (results.point_pair_contact_info(i).bodyA_index(), results.point_pair_contact_info(i).bodyB_index())
+            for i in range(results.num_point_pair_contacts())
+        ]
         for i in range(results.num_hydroelastic_contacts()):
             surface = results.hydroelastic_contact_info(i).contact_surface()
             bodies.append((self._body_of_geometry[surface.id_M()], self._body_of_geometry[surface.id_N()]))

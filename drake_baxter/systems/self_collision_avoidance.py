@@ -102,9 +102,22 @@ class SelfCollisionAvoidance(LeafSystem):
         suppressed: the sides whose avoidance is suppressed by the scenario.
     """
 
-    def __init__(self, plant, inspector, pairs: list[SelfCollisionPair], q0: dict, limits: ArmLimits, *,
-                 rate_hz: float, offset_s: float, time_step: float, margin_m: float, influence_m: float,
-                 approach_time_s: float, suppressed: tuple[str, ...] = ()):
+    def __init__(
+        self,
+        plant,
+        inspector,
+        pairs: list[SelfCollisionPair],
+        q0: dict,
+        limits: ArmLimits,
+        *,
+        rate_hz: float,
+        offset_s: float,
+        time_step: float,
+        margin_m: float,
+        influence_m: float,
+        approach_time_s: float,
+        suppressed: tuple[str, ...] = (),
+    ):
         super().__init__()
         if not (np.isfinite(margin_m) and margin_m >= 0.0):
             raise ConfigurationError(f"SelfCollisionAvoidance margin_m must be finite and >= 0, got {margin_m!r}")
@@ -115,7 +128,9 @@ class SelfCollisionAvoidance(LeafSystem):
         self._suppressed = {side: side in suppressed for side in self._sides}
         self._period, self._margin, self._watch = 1.0 / rate_hz, float(margin_m), float(margin_m + influence_m)
         if not (np.isfinite(approach_time_s) and approach_time_s > 0.0):
-            raise ConfigurationError(f"SelfCollisionAvoidance approach_time_s must be finite and > 0, got {approach_time_s!r}")
+            raise ConfigurationError(
+                f"SelfCollisionAvoidance approach_time_s must be finite and > 0, got {approach_time_s!r}"
+            )
         self._fraction = min(1.0, self._period / approach_time_s)
         self._lower, self._upper = limits.lower.copy(), limits.upper.copy()
         self._max_step = limits.velocity * self._period
@@ -134,12 +149,18 @@ class SelfCollisionAvoidance(LeafSystem):
         self._radius = np.array([shape.radius() for shape in shapes])
         self._rows_a = np.array([row[a] for _, a, _ in self._pairs], dtype=int)
         self._rows_b = np.array([row[b] for _, _, b in self._pairs], dtype=int)
-        self._of_side = {side: np.array([side in (_side(pair.body_a), _side(pair.body_b)) for pair, _, _ in self._pairs],
-                                        dtype=bool) for side in spec.SIDES}
-        self._v_index = {side: np.array([plant.GetJointByName(name).velocity_start()
-                                         for name in spec.arm_joint_names(side)]) for side in spec.SIDES}
-        self._q_index = {side: np.array([plant.GetJointByName(name).position_start()
-                                         for name in spec.arm_joint_names(side)]) for side in spec.SIDES}
+        self._of_side = {
+            side: np.array([side in (_side(pair.body_a), _side(pair.body_b)) for pair, _, _ in self._pairs], dtype=bool)
+            for side in spec.SIDES
+        }
+        self._v_index = {
+            side: np.array([plant.GetJointByName(name).velocity_start() for name in spec.arm_joint_names(side)])
+            for side in spec.SIDES
+        }
+        self._q_index = {
+            side: np.array([plant.GetJointByName(name).position_start() for name in spec.arm_joint_names(side)])
+            for side in spec.SIDES
+        }
         self._query_port = self.DeclareAbstractInputPort("query_object", AbstractValue.Make(QueryObject()))
         self._state_port = self.DeclareVectorInputPort("plant_state", plant.num_multibody_states())
         self._in, self._suppress, self._latched, self._mode, self._report, self._objects = {}, {}, {}, {}, {}, {}
@@ -151,14 +172,24 @@ class SelfCollisionAvoidance(LeafSystem):
             self._report[side] = self.DeclareDiscreteState(np.array([0.0, 0.0, NOT_MEASURED_M, 0.0, 0.0]))
             self._objects[side] = self.DeclareAbstractState(AbstractValue.Make(()))
             self.DeclareVectorOutputPort(
-                f"{side}.desired_state", 14, lambda context, output, side=side: self._calc_desired(context, output, side),
-                prerequisites_of_calc={self._in[side].ticket(), self.discrete_state_ticket(self._latched[side]),
-                                       self.discrete_state_ticket(self._mode[side])})
+                f"{side}.desired_state",
+                14,
+                lambda context, output, side=side: self._calc_desired(context, output, side),
+                prerequisites_of_calc={
+                    self._in[side].ticket(),
+                    self.discrete_state_ticket(self._latched[side]),
+                    self.discrete_state_ticket(self._mode[side]),
+                },
+            )
             self.DeclareStateOutputPort(f"{side}.avoidance_state", self._report[side])
             self.DeclareStateOutputPort(f"{side}.collision_objects", self._objects[side])
         # For a display: the closest checked pair now (computed only when read; no state).
-        self.DeclareVectorOutputPort("closest_pair", len(CLOSEST_PAIR_FIELDS), self._calc_closest,
-                                     prerequisites_of_calc={self._query_port.ticket()})
+        self.DeclareVectorOutputPort(
+            "closest_pair",
+            len(CLOSEST_PAIR_FIELDS),
+            self._calc_closest,
+            prerequisites_of_calc={self._query_port.ticket()},
+        )
         # One plant step after the guard ticks, so it reads the guard's fresh command: while nothing is
         # near, the guard's desired state passes unchanged (no extra tick of delay).
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, (offset_s + time_step) % self._period, self._update)
@@ -184,8 +215,13 @@ class SelfCollisionAvoidance(LeafSystem):
         # What the servo was sent over the last tick: the latched step, or the guard's command (also latched).
         current = {side: context.get_discrete_state(self._latched[side]).get_value()[:7].copy() for side in self._sides}
         free = [side for side in self._sides if not self.suppressed(context, side)]
-        ticks = self.step(self._query_port.Eval(context), self._state_port.Eval(context),
-                          {side: inputs[side][:7] for side in self._sides}, current, free)
+        ticks = self.step(
+            self._query_port.Eval(context),
+            self._state_port.Eval(context),
+            {side: inputs[side][:7] for side in self._sides},
+            current,
+            free,
+        )
         for side, tick in ticks.items():
             latched = state.get_mutable_discrete_state(self._latched[side])
             if tick.passes:  # the guard's command goes to the servo as it is
@@ -196,9 +232,15 @@ class SelfCollisionAvoidance(LeafSystem):
             report = state.get_mutable_discrete_state(self._report[side])
             old = report.get_value().copy()
             held = bool(tick.held_by)
-            report.SetFromVector([float(held), float(any(_side(name) not in (None, side) for name in tick.held_by)),
-                                  tick.min_distance, old[3] + float(held),
-                                  old[4] + float(tick.min_distance < 0.0 and not old[2] < 0.0)])
+            report.SetFromVector(
+                [
+                    float(held),
+                    float(any(_side(name) not in (None, side) for name in tick.held_by)),
+                    tick.min_distance,
+                    old[3] + float(held),
+                    old[4] + float(tick.min_distance < 0.0 and not old[2] < 0.0),
+                ]
+            )
             state.get_mutable_abstract_state(self._objects[side]).set_value(tick.held_by)
 
     def step(self, query, plant_state, requests: dict, current: dict, free) -> dict:
@@ -229,12 +271,20 @@ class SelfCollisionAvoidance(LeafSystem):
         step, binding, request = np.zeros(0), np.zeros(0, bool), np.zeros(0)
         if free:
             request = np.concatenate([requests[side] - current[side] for side in free])
-            lower = np.concatenate([np.maximum(-self._max_step, np.minimum(self._lower - current[s], 0.0)) for s in free])
-            upper = np.concatenate([np.minimum(self._max_step, np.maximum(self._upper - current[s], 0.0)) for s in free])
+            lower = np.concatenate(
+                [np.maximum(-self._max_step, np.minimum(self._lower - current[s], 0.0)) for s in free]
+            )
+            upper = np.concatenate(
+                [np.minimum(self._max_step, np.maximum(self._upper - current[s], 0.0)) for s in free]
+            )
             if rows:
-                step, binding = limit_step(request, np.array(rows),
-                                           distance_constraint_bounds(predicted, self._margin, self._fraction),
-                                           lower, upper)
+                step, binding = limit_step(
+                    request,
+                    np.array(rows),
+                    distance_constraint_bounds(predicted, self._margin, self._fraction),
+                    lower,
+                    upper,
+                )
             else:
                 step = np.clip(request, lower, upper)
         ticks = {}
@@ -244,11 +294,19 @@ class SelfCollisionAvoidance(LeafSystem):
                 ticks[side] = AvoidanceTick(requests[side], True, (), min_distance)
                 continue
             k = free.index(side)
-            own = step[7 * k:7 * k + 7]
-            held_by = tuple(sorted({_other(pair, side) for pair, bind, row in zip(owners, binding, rows)
-                                    if bind and np.any(row[7 * k:7 * k + 7] != 0.0)}))
-            ticks[side] = AvoidanceTick(current[side] + own, bool(np.array_equal(own, request[7 * k:7 * k + 7])),
-                                        held_by, min_distance)
+            own = step[7 * k : 7 * k + 7]
+            held_by = tuple(
+                sorted(
+                    {
+                        _other(pair, side)
+                        for pair, bind, row in zip(owners, binding, rows)
+                        if bind and np.any(row[7 * k : 7 * k + 7] != 0.0)
+                    }
+                )
+            )
+            ticks[side] = AvoidanceTick(
+                current[side] + own, bool(np.array_equal(own, request[7 * k : 7 * k + 7])), held_by, min_distance
+            )
         return ticks
 
     def _calc_closest(self, context, output):
@@ -282,8 +340,9 @@ class SelfCollisionAvoidance(LeafSystem):
         gradient = np.zeros(plant.num_velocities())
         for geometry_id, p_GC, sign in ((result.id_A, result.p_ACa, 1.0), (result.id_B, result.p_BCb, -1.0)):
             body, X_BG = self._frames[geometry_id]
-            J = plant.CalcJacobianTranslationalVelocity(context, JacobianWrtVariable.kV, body.body_frame(),
-                                                        X_BG.multiply(p_GC), world, world)
+            J = plant.CalcJacobianTranslationalVelocity(
+                context, JacobianWrtVariable.kV, body.body_frame(), X_BG.multiply(p_GC), world, world
+            )
             gradient += sign * (result.nhat_BA_W @ J)
         return gradient
 

@@ -55,11 +55,15 @@ class SimulatedOperator(LeafSystem):
         self._mind = self.DeclareAbstractState(AbstractValue.Make(copy.deepcopy(mind)))
         self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._look_and_act)
         for side in self._sides:
-            self.DeclareVectorOutputPort(f"{side}.stylus", BasicVector(STYLUS_PORT_SIZE),
-                                         lambda context, output, side=side: self._calc_stylus(context, output, side),
-                                         prerequisites_of_calc={self.all_state_ticket()})
-        self.DeclareVectorOutputPort("progress", BasicVector(4), self._calc_progress,
-                                     prerequisites_of_calc={self.all_state_ticket()})
+            self.DeclareVectorOutputPort(
+                f"{side}.stylus",
+                BasicVector(STYLUS_PORT_SIZE),
+                lambda context, output, side=side: self._calc_stylus(context, output, side),
+                prerequisites_of_calc={self.all_state_ticket()},
+            )
+        self.DeclareVectorOutputPort(
+            "progress", BasicVector(4), self._calc_progress, prerequisites_of_calc={self.all_state_ticket()}
+        )
 
     def mind(self, context) -> OperatorMind:
         """The mind in ``context`` (read only: a copy is what the next update changes)."""
@@ -71,7 +75,8 @@ class SimulatedOperator(LeafSystem):
             t=context.get_time(),
             tools={side: pose_from_vector(port.Eval(context)) for side, port in self._tools.items()},
             objects={name: poses[int(index)].GetAsMatrix4() for name, index in self._objects.items()},
-            openings={side: float(-np.diff(port.Eval(context)[:2])[0]) for side, port in self._fingers.items()})
+            openings={side: float(-np.diff(port.Eval(context)[:2])[0]) for side, port in self._fingers.items()},
+        )
 
     def _look_and_act(self, context, state):
         mind = copy.deepcopy(self.mind(context))

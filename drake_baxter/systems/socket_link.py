@@ -108,11 +108,23 @@ class SocketLink(LeafSystem):
         - rejected_count
     """
 
-    def __init__(self, kind: str, side: str, *, sender: Endpoint | None = None,
-                 receiver: Endpoint | None = None, sender_rate_hz: float | None = None,
-                 receiver_rate_hz: float | None = None, with_gripper: bool = False,
-                 initial_value=None, offset_s: float = 0.0, loss_probability: float = 0.0,
-                 jitter_s: float = 0.0, seed: int = 0, age_reference: str = "stamp"):
+    def __init__(
+        self,
+        kind: str,
+        side: str,
+        *,
+        sender: Endpoint | None = None,
+        receiver: Endpoint | None = None,
+        sender_rate_hz: float | None = None,
+        receiver_rate_hz: float | None = None,
+        with_gripper: bool = False,
+        initial_value=None,
+        offset_s: float = 0.0,
+        loss_probability: float = 0.0,
+        jitter_s: float = 0.0,
+        seed: int = 0,
+        age_reference: str = "stamp",
+    ):
         """
         Args:
             kind: "command" (operator -> robot) or "feedback" (robot -> operator).
@@ -140,8 +152,7 @@ class SocketLink(LeafSystem):
             raise ConfigurationError("a SocketLink needs a sender endpoint, a receiver endpoint, or both")
         for name, endpoint in (("sender", sender), ("receiver", receiver)):
             if endpoint is not None and not isinstance(endpoint, Endpoint):
-                raise ConfigurationError(f"{name} must be a drake_baxter.network.transport Endpoint, "
-                                         f"got {endpoint!r}")
+                raise ConfigurationError(f"{name} must be a drake_baxter.network.transport Endpoint, got {endpoint!r}")
         self._sender, self._receiver = sender, receiver
         if sender is not None:
             if sender_rate_hz is None:
@@ -169,27 +180,32 @@ class SocketLink(LeafSystem):
         self._delivered_index, self._rejected_index, self._seen_index = size + 2, size + 3, size + 4
         self._receiver_group = self.DeclareDiscreteState(np.concatenate([initial, [-np.inf, -np.inf, 0, 0, 0]]))
         # Sender group: ticks, lost, rejected, then the jitter queue (due = +inf marks a free row).
-        self._capacity = (int(math.ceil(self._jitter_s / self._sender_period_s)) + 2
-                          if sender is not None and self._jitter_s > 0.0 else 0)
+        self._capacity = (
+            int(math.ceil(self._jitter_s / self._sender_period_s)) + 2
+            if sender is not None and self._jitter_s > 0.0
+            else 0
+        )
         self._row_width = _ROW_HEADER + size
         queue = np.zeros((self._capacity, self._row_width))
         queue[:, _DUE] = np.inf
-        self._sender_group = self.DeclareDiscreteState(
-            np.concatenate([np.zeros(_SENDER_HEADER), queue.reshape(-1)]))
+        self._sender_group = self.DeclareDiscreteState(np.concatenate([np.zeros(_SENDER_HEADER), queue.reshape(-1)]))
 
         self._input_port = self.DeclareVectorInputPort("input", size)
         receiver_ticket = self.discrete_state_ticket(self._receiver_group)
         sender_ticket = self.discrete_state_ticket(self._sender_group)
-        self.DeclareVectorOutputPort("output", BasicVector(size), self._calc_output,
-                                     prerequisites_of_calc={receiver_ticket})
-        self.DeclareVectorOutputPort("age", 1, self._calc_age,
-                                     prerequisites_of_calc={receiver_ticket, self.time_ticket()})
-        self.DeclareVectorOutputPort("delivered_count", 1, self._calc_delivered_count,
-                                     prerequisites_of_calc={receiver_ticket})
-        self.DeclareVectorOutputPort("lost_count", 1, self._calc_lost_count,
-                                     prerequisites_of_calc={sender_ticket})
-        self.DeclareVectorOutputPort("rejected_count", 1, self._calc_rejected_count,
-                                     prerequisites_of_calc={sender_ticket, receiver_ticket})
+        self.DeclareVectorOutputPort(
+            "output", BasicVector(size), self._calc_output, prerequisites_of_calc={receiver_ticket}
+        )
+        self.DeclareVectorOutputPort(
+            "age", 1, self._calc_age, prerequisites_of_calc={receiver_ticket, self.time_ticket()}
+        )
+        self.DeclareVectorOutputPort(
+            "delivered_count", 1, self._calc_delivered_count, prerequisites_of_calc={receiver_ticket}
+        )
+        self.DeclareVectorOutputPort("lost_count", 1, self._calc_lost_count, prerequisites_of_calc={sender_ticket})
+        self.DeclareVectorOutputPort(
+            "rejected_count", 1, self._calc_rejected_count, prerequisites_of_calc={sender_ticket, receiver_ticket}
+        )
         if sender is not None:
             self.DeclarePeriodicDiscreteUpdateEvent(self._sender_period_s, 0.0, self._send)
         if receiver is not None:
@@ -278,7 +294,7 @@ class SocketLink(LeafSystem):
                 if grippers:
                     receiver[7] = grippers[-1]
         else:
-            receiver[:self._size] = np.concatenate([arm.q, arm.force_W, [arm.distance, float(arm.contact)]])
+            receiver[: self._size] = np.concatenate([arm.q, arm.force_W, [arm.distance, float(arm.contact)]])
         receiver[self._stamp_index] = message.stamp
         receiver[self._arrival_index] = context.get_time()
         receiver[self._delivered_index] += 1.0
@@ -286,7 +302,7 @@ class SocketLink(LeafSystem):
     # -- outputs -----------------------------------------------------------------------------
 
     def _calc_output(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._receiver_group).get_value()[:self._size])
+        output.SetFromVector(context.get_discrete_state(self._receiver_group).get_value()[: self._size])
 
     def _calc_age(self, context, output):
         state = context.get_discrete_state(self._receiver_group).get_value()

@@ -40,8 +40,13 @@ STYLUS_PORT_SIZE = 14
 
 def stylus_vector(p_DS_D, R_DS, button1: bool, button2: bool) -> np.ndarray:
     """The port's value for one reading."""
-    return np.concatenate([np.asarray(p_DS_D, dtype=float).reshape(3), np.asarray(R_DS, dtype=float).reshape(9),
-                           [1.0 if button1 else 0.0, 1.0 if button2 else 0.0]])
+    return np.concatenate(
+        [
+            np.asarray(p_DS_D, dtype=float).reshape(3),
+            np.asarray(R_DS, dtype=float).reshape(9),
+            [1.0 if button1 else 0.0, 1.0 if button2 else 0.0],
+        ]
+    )
 
 
 class PortStylus:
@@ -64,13 +69,15 @@ _CARRIED_SIZE = 17
 
 
 def _pack_carried(state: HapticState) -> np.ndarray:
-    return np.concatenate([state.p_DZ_D, np.ravel(state.R_DZ), [state.button1, state.button2, state.gripper,
-                                                               state.stamp, state.rejected]])
+    return np.concatenate(
+        [state.p_DZ_D, np.ravel(state.R_DZ), [state.button1, state.button2, state.gripper, state.stamp, state.rejected]]
+    )
 
 
 def _unpack_carried(x: np.ndarray) -> HapticState:
-    return HapticState(x[:3].copy(), x[3:12].reshape(3, 3).copy(), bool(x[12]), bool(x[13]), bool(x[14]),
-                       float(x[15]), int(x[16]))
+    return HapticState(
+        x[:3].copy(), x[3:12].reshape(3, 3).copy(), bool(x[12]), bool(x[13]), bool(x[14]), float(x[15]), int(x[16])
+    )
 
 
 def _port_reading(port, context) -> np.ndarray:
@@ -101,11 +108,14 @@ class PortStylusSource(HapticSource):
             live[COMMAND_COLUMNS["command_stamp"]] = context.get_time()
             discrete_state.get_mutable_vector(self._live_index).SetFromVector(live)
             return
-        self._port_stylus.reading = StylusSample(x[:3].copy(), x[3:12].reshape(3, 3).copy(), bool(x[12] > 0.5),
-                                                 bool(x[13] > 0.5))
+        self._port_stylus.reading = StylusSample(
+            x[:3].copy(), x[3:12].reshape(3, 3).copy(), bool(x[12] > 0.5), bool(x[13] > 0.5)
+        )
         rejected = context.get_discrete_state(self._live_index).get_value()[COMMAND_COLUMNS["rejected_samples"]]
         super()._update_stylus(context, discrete_state)
-        accepted = discrete_state.get_vector(self._live_index).get_value()[COMMAND_COLUMNS["rejected_samples"]] == rejected
+        accepted = (
+            discrete_state.get_vector(self._live_index).get_value()[COMMAND_COLUMNS["rejected_samples"]] == rejected
+        )
         discrete_state.get_mutable_vector(self._last_index).SetFromVector(np.append(x, 1.0 if accepted[0] else 0.0))
 
 
@@ -120,8 +130,9 @@ class HeldPortStylusSource(HapticSourceBase):
         super().__init__(stylus, **kwargs)
         held = stylus.held_period_s
         if not is_whole_multiple(held, self._period):
-            raise ConfigurationError(f"PortStylus held_period_s = {held} s must be a whole number of device "
-                                     f"ticks ({self._period} s)")
+            raise ConfigurationError(
+                f"PortStylus held_period_s = {held} s must be a whole number of device ticks ({self._period} s)"
+            )
         self._block_ticks = round(held / self._period)
         # Blocks kept: the newest and enough older ones for a command frame reaching back from its last tick.
         self._kept_blocks = 1 + math.ceil(max(self._frame_ticks - 1, 0) / self._block_ticks)
@@ -130,8 +141,9 @@ class HeldPortStylusSource(HapticSourceBase):
         state0 = np.concatenate([[-self._block_ticks], np.zeros(rows), _pack_carried(HapticState.initial())])
         self._blocks_index = self.DeclareDiscreteState(state0)
         self.DeclarePeriodicDiscreteUpdateEvent(held, 0.0, self._sample_block)
-        self._declare_command_ports(self._block_row_at, {self.time_ticket(),
-                                                         self.discrete_state_ticket(self._blocks_index)}, frames=True)
+        self._declare_command_ports(
+            self._block_row_at, {self.time_ticket(), self.discrete_state_ticket(self._blocks_index)}, frames=True
+        )
         self._stylus_port = self.DeclareVectorInputPort("stylus", STYLUS_PORT_SIZE)
 
     def _block_rows(self, x: np.ndarray) -> np.ndarray:
@@ -167,9 +179,11 @@ class HeldPortStylusSource(HapticSourceBase):
         x = context.get_discrete_state(self._blocks_index).get_value()
         oldest = int(x[0]) - (self._kept_blocks - 1) * self._block_ticks
         if first < oldest or last >= int(x[0]) + self._block_ticks:
-            raise RuntimeError(f"{self.get_name()}: ticks {first} to {last} are outside the kept blocks "
-                               f"(from tick {oldest}, {self._kept_blocks} of {self._block_ticks})")
-        return self._block_rows(x)[first - oldest:last + 1 - oldest]
+            raise RuntimeError(
+                f"{self.get_name()}: ticks {first} to {last} are outside the kept blocks "
+                f"(from tick {oldest}, {self._kept_blocks} of {self._block_ticks})"
+            )
+        return self._block_rows(x)[first - oldest : last + 1 - oldest]
 
     def _block_row_at(self, context) -> np.ndarray:
         tick = self._last_tick_before(context.get_time())
@@ -177,4 +191,3 @@ class HeldPortStylusSource(HapticSourceBase):
 
     def _frame_rows(self, context, first: int, last: int) -> np.ndarray:
         return self._rows_in_blocks(context, first, last)
-

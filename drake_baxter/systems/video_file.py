@@ -74,15 +74,15 @@ class CameraVideoFile:
             raise VideoError(f"video {self.path}: cannot write: {error.strerror or error}") from None
         self._closed = False
         try:
-            self._container = av.open(self._file, "w", format="mp4",
-                                      options={"movflags": "frag_keyframe+empty_moov+default_base_moof"})
+            self._container = av.open(
+                self._file, "w", format="mp4", options={"movflags": "frag_keyframe+empty_moov+default_base_moof"}
+            )
             stream = self._container.add_stream("libx264", rate=self.rate)
             stream.width, stream.height, stream.pix_fmt = self.width, self.height, "yuv420p"
             stream.time_base = 1 / self.rate
             stream.codec_context.time_base = 1 / self.rate
             # A keyframe (hence a fragment) every second; no B-frames: each frame leaves the encoder at once.
-            stream.options = {"crf": str(CRF), "preset": PRESET, "g": str(max(1, round(float(self.rate)))),
-                              "bf": "0"}
+            stream.options = {"crf": str(CRF), "preset": PRESET, "g": str(max(1, round(float(self.rate)))), "bf": "0"}
             self._stream = stream
         except Exception as error:  # av's errors (and OSError from the file) at the header
             self.abandon()
@@ -92,8 +92,10 @@ class CameraVideoFile:
         reason = getattr(error, "strerror", None) or str(error)
         if getattr(error, "errno", None) == errno.ENOSPC:
             reason = "No space left on device"
-        return VideoError(f"video {self.path}: cannot write: {reason} (after {self.frames} frames; the fragments "
-                          f"written so far are in {self.partial})")
+        return VideoError(
+            f"video {self.path}: cannot write: {reason} (after {self.frames} frames; the fragments "
+            f"written so far are in {self.partial})"
+        )
 
     def add(self, rgb: np.ndarray, t_s: float) -> None:
         """Appends the frame ``rgb`` (height x width x 3 uint8) sampled at simulated time ``t_s`` [s]."""

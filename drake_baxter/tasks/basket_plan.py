@@ -44,8 +44,7 @@ from drake_baxter.tasks.plans import (
 )
 from drake_baxter.tasks.success import BASKET_HANDLES_B, BASKET_HEIGHT_M
 
-__all__ = ["BASKET_FLOOR_M", "HANDLE_GRASP_DEPTH_M", "HANDLE_HEIGHT_M", "HANDLE_Y_M",
-           "place_a_basket_plan"]
+__all__ = ["BASKET_FLOOR_M", "HANDLE_GRASP_DEPTH_M", "HANDLE_HEIGHT_M", "HANDLE_Y_M", "place_a_basket_plan"]
 
 #: basket.sdf: the handle bars' centres at y = -/+ HANDLE_Y_M (right, left) and HANDLE_HEIGHT_M above the
 #: basket's origin (its floor's underside; the detector's BASKET_HANDLES_B); the floor is BASKET_FLOOR_M thick [m].
@@ -68,8 +67,9 @@ def place_a_basket_plan(facts: SceneFacts, bottle: str = "white_bottle", basket:
     """Thesis 6.1's place-a-basket-on-bookshelf: the right arm puts ``bottle`` from the bookshelf's top into
     ``basket``; both arms lift the basket by its handles onto the top (frame ``top``; module docstring)."""
     if "top" not in facts.frames:
-        raise ConfigurationError("place-a-basket-on-bookshelf needs a scene frame named top "
-                                 "(models/scenes/bookshelf.sdf)")
+        raise ConfigurationError(
+            "place-a-basket-on-bookshelf needs a scene frame named top (models/scenes/bookshelf.sdf)"
+        )
     for name in (bottle, basket):
         if name not in facts.half_lengths:
             raise ConfigurationError(f"place-a-basket-on-bookshelf needs a free object named {name!r}")
@@ -88,8 +88,10 @@ def place_a_basket_plan(facts: SceneFacts, bottle: str = "white_bottle", basket:
 
     def above_bottle_and_handle(view):  # the fingertips CLEARANCE_M over the bottle's top: the reach there rises
         above = seen(view, bottle)[:3, 3] + (half + CLEARANCE_M) * _Z  # from below it, and would sweep its cap
-        return {"right": tip_at(facts, "right", right_down(view), above),
-                "left": _handle_tool(facts, "left", seen(view, basket), APPROACH_M)}
+        return {
+            "right": tip_at(facts, "right", right_down(view), above),
+            "left": _handle_tool(facts, "left", seen(view, basket), APPROACH_M),
+        }
 
     def around_bottle(view):
         return tip_at(facts, "right", right_down(view), seen(view, bottle)[:3, 3])
@@ -125,6 +127,7 @@ def place_a_basket_plan(facts: SceneFacts, bottle: str = "white_bottle", basket:
         def goal(view):
             X_WB = upright_at(view.start.objects[basket], p(view))
             return {arm: view.carried_to(arm, basket, X_WB) for arm in ("right", "left")}
+
         return goal
 
     def lifted(view):
@@ -147,18 +150,32 @@ def place_a_basket_plan(facts: SceneFacts, bottle: str = "white_bottle", basket:
         Step("right: close", "right", "close"),
         Step("right: lift the bottle", "right", "move", lift_bottle, holding=bottle, retry_from=retry),
         Step("right: over the basket", "right", "move", over_basket, holding=bottle, retry_from=retry),
-        Step("right: into the basket", "right", "move", into_basket, holding=bottle, retry_from=retry,
-             tolerance_m=0.005),
+        Step(
+            "right: into the basket", "right", "move", into_basket, holding=bottle, retry_from=retry, tolerance_m=0.005
+        ),
         Step("right: open", "right", "open"),
         Step("right: out of the basket", "right", "move", right_out),
         Step(retry_basket, BOTH, "move", above_handles),
         Step("both: around the handles", BOTH, "move", around_handles, retry_from=retry_basket, tolerance_m=0.005),
         Step("both: close", BOTH, "close"),
         Step("both: lift the basket", BOTH, "move", basket_at(lifted), holding=basket, retry_from=retry_basket),
-        Step("both: over the top", BOTH, "move", basket_at(lambda view: top + CLEARANCE_M * _Z), holding=basket,
-             retry_from=retry_basket),
-        Step("both: onto the top", BOTH, "move", basket_at(lambda view: top + RELEASE_HEIGHT_M * _Z), holding=basket,
-             retry_from=retry_basket, tolerance_m=0.005),
+        Step(
+            "both: over the top",
+            BOTH,
+            "move",
+            basket_at(lambda view: top + CLEARANCE_M * _Z),
+            holding=basket,
+            retry_from=retry_basket,
+        ),
+        Step(
+            "both: onto the top",
+            BOTH,
+            "move",
+            basket_at(lambda view: top + RELEASE_HEIGHT_M * _Z),
+            holding=basket,
+            retry_from=retry_basket,
+            tolerance_m=0.005,
+        ),
         Step("both: open", BOTH, "open"),
         Step("both: away", BOTH, "move", hands_away),
     ]

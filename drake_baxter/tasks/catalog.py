@@ -40,12 +40,15 @@ class TaskSpec:
         return str(SCENARIO_DIR / self.scenario)
 
 
-TASKS = {spec_.name: spec_ for spec_ in (
-    TaskSpec("grip-a-bottle", "task_grip_bottle.yaml", grip_a_bottle_plan, bottle_in_circle),
-    TaskSpec("grip-a-bottle-obstacles", "task_grip_bottle_obstacles.yaml", grip_a_bottle_plan, bottle_in_circle),
-    TaskSpec("open-a-cabinet", "task_open_cabinet.yaml", open_a_cabinet_plan, bottle_on_shelf),
-    TaskSpec("place-a-basket-on-bookshelf", "task_basket_bookshelf.yaml", place_a_basket_plan, basket_on_bookshelf),
-)}
+TASKS = {
+    spec_.name: spec_
+    for spec_ in (
+        TaskSpec("grip-a-bottle", "task_grip_bottle.yaml", grip_a_bottle_plan, bottle_in_circle),
+        TaskSpec("grip-a-bottle-obstacles", "task_grip_bottle_obstacles.yaml", grip_a_bottle_plan, bottle_in_circle),
+        TaskSpec("open-a-cabinet", "task_open_cabinet.yaml", open_a_cabinet_plan, bottle_on_shelf),
+        TaskSpec("place-a-basket-on-bookshelf", "task_basket_bookshelf.yaml", place_a_basket_plan, basket_on_bookshelf),
+    )
+}
 
 
 def task_named(name: str) -> TaskSpec:
@@ -79,8 +82,12 @@ def scene_facts(plant, scene_graph, context, scenario) -> SceneFacts:
         bars = [g for g in plant.GetCollisionGeometriesForBody(body) if inspector.GetName(g).endswith("handle_bar")]
         if len(bars) == 1:
             handles[name] = inspector.GetPoseInFrame(bars[0]).translation()
-    X_ToolTip = {side: plant.GetFrameByName(f"{side}_gripper_tip").CalcPose(
-        context, plant.GetFrameByName(f"{side}_gripper")).GetAsMatrix4() for side in spec.SIDES}
+    X_ToolTip = {
+        side: plant.GetFrameByName(f"{side}_gripper_tip")
+        .CalcPose(context, plant.GetFrameByName(f"{side}_gripper"))
+        .GetAsMatrix4()
+        for side in spec.SIDES
+    }
     frames = {name: frame.CalcPoseInWorld(context).GetAsMatrix4() for name, frame in _scene_frames(plant).items()}
     return SceneFacts(X_ToolTip=X_ToolTip, frames=frames, half_lengths=half_lengths, handles=handles)
 
@@ -88,10 +95,19 @@ def scene_facts(plant, scene_graph, context, scenario) -> SceneFacts:
 def task_state(plant, context, bodies: dict, facts: SceneFacts) -> TaskState:
     """The detectors' view of the plant in ``context``; ``bodies``: watched_bodies'."""
     objects = {name: plant.EvalBodyPoseInWorld(context, body).GetAsMatrix4() for name, body in bodies.items()}
-    speeds = {name: float(np.linalg.norm(plant.EvalBodySpatialVelocityInWorld(context, body).translational()))
-              for name, body in bodies.items()}
-    tips = {side: plant.GetFrameByName(f"{side}_gripper_tip").CalcPoseInWorld(context).translation()
-            for side in spec.SIDES}
+    speeds = {
+        name: float(np.linalg.norm(plant.EvalBodySpatialVelocityInWorld(context, body).translational()))
+        for name, body in bodies.items()
+    }
+    tips = {
+        side: plant.GetFrameByName(f"{side}_gripper_tip").CalcPoseInWorld(context).translation() for side in spec.SIDES
+    }
     door = plant.GetJointByName("door_hinge") if plant.HasJointNamed("door_hinge") else None
-    return TaskState(objects=objects, speeds=speeds, tips=tips, frames=facts.frames, half_lengths=facts.half_lengths,
-                     door_angle=None if door is None else float(door.GetOnePosition(context)))
+    return TaskState(
+        objects=objects,
+        speeds=speeds,
+        tips=tips,
+        frames=facts.frames,
+        half_lengths=facts.half_lengths,
+        door_angle=None if door is None else float(door.GetOnePosition(context)),
+    )

@@ -54,12 +54,18 @@ class TaskJudge:
         """moved_m of each free object the task does not grasp (``target: false``): what a collision
         knocked over or pushed."""
         moved = self.moved_m()
-        return {entry.name: moved[entry.name] for entry in scenario.scene.objects
-                if not entry.target and entry.name in moved}
+        return {
+            entry.name: moved[entry.name]
+            for entry in scenario.scene.objects
+            if not entry.target and entry.name in moved
+        }
 
     def far_objects(self) -> str:
         """The objects farther than FAR_M from their start, or not finite, at the last check (what a
         divergence message names), or ""."""
-        far = [f"{name} not finite" if not np.isfinite(m) else f"{name} {m:.0f} m from its start"
-               for name, m in self.moved_m().items() if m > FAR_M]
+        far = [
+            f"{name} not finite" if not np.isfinite(m) else f"{name} {m:.0f} m from its start"
+            for name, m in self.moved_m().items()
+            if m > FAR_M
+        ]
         return f"at t = {self.trace[-1][0]:.1f} s: {', '.join(far)}" if far else ""

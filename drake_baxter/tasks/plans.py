@@ -136,7 +136,9 @@ def grip_a_bottle_plan(facts: SceneFacts, bottle: str = "white_bottle") -> list[
         return view.carried_to("right", bottle, upright_at(view.start.objects[bottle], HANDOVER_P_W))
 
     def left_beside(view):
-        return tip_at(facts, "left", _R_FROM_THE_LEFT, seen(view)[:3, 3] + side_grasp + APPROACH_M * np.array([0, 1.0, 0]))
+        return tip_at(
+            facts, "left", _R_FROM_THE_LEFT, seen(view)[:3, 3] + side_grasp + APPROACH_M * np.array([0, 1.0, 0])
+        )
 
     def left_around(view):
         return tip_at(facts, "left", _R_FROM_THE_LEFT, seen(view)[:3, 3] + side_grasp)
@@ -147,11 +149,14 @@ def grip_a_bottle_plan(facts: SceneFacts, bottle: str = "white_bottle") -> list[
         return X
 
     def above_circle(view):  # turning the bottle a quarter turn: the left gripper then points forward, not sideways
-        return view.carried_to("left", bottle, upright_at(view.start.objects[bottle], circle + (half + APPROACH_M) * z,
-                                                           CARRY_TURN_RAD))
+        return view.carried_to(
+            "left", bottle, upright_at(view.start.objects[bottle], circle + (half + APPROACH_M) * z, CARRY_TURN_RAD)
+        )
 
     def into_circle(view):
-        return view.carried_to("left", bottle, upright_at(view.start.objects[bottle], circle + (half + RELEASE_HEIGHT_M) * z))
+        return view.carried_to(
+            "left", bottle, upright_at(view.start.objects[bottle], circle + (half + RELEASE_HEIGHT_M) * z)
+        )
 
     def left_away(view):
         X = view.start.tools["left"].copy()  # back along the gripper and up
@@ -171,8 +176,7 @@ def grip_a_bottle_plan(facts: SceneFacts, bottle: str = "white_bottle") -> list[
         Step("right: open", "right", "open"),
         Step("right: away", "right", "move", right_away),
         Step("left: above the circle", "left", "move", above_circle, holding=bottle, retry_from=retry),
-        Step("left: into the circle", "left", "move", into_circle, holding=bottle, retry_from=retry,
-             tolerance_m=0.005),
+        Step("left: into the circle", "left", "move", into_circle, holding=bottle, retry_from=retry, tolerance_m=0.005),
         Step("left: open", "left", "open"),
         Step("left: away", "left", "move", left_away),
     ]
@@ -222,8 +226,10 @@ def open_a_cabinet_plan(facts: SceneFacts, bottle: str = "white_bottle") -> list
         if name not in facts.frames:
             raise ConfigurationError(f"open-a-cabinet needs a scene frame named {name} (models/scenes/cabinet.sdf)")
     if "door" not in facts.handles:
-        raise ConfigurationError("open-a-cabinet needs the cabinet's door as a scene target with a handle bar "
-                                 "(models/scenes/cabinet.sdf, targets: [door])")
+        raise ConfigurationError(
+            "open-a-cabinet needs the cabinet's door as a scene target with a handle bar "
+            "(models/scenes/cabinet.sdf, targets: [door])"
+        )
     if bottle not in facts.half_lengths:
         raise ConfigurationError(f"open-a-cabinet needs a free object named {bottle!r}")
     half, closed, shelf = facts.half_lengths[bottle], facts.frames["door_closed"], facts.frames["shelf_target"]
@@ -251,6 +257,7 @@ def open_a_cabinet_plan(facts: SceneFacts, bottle: str = "white_bottle") -> list
             turn = closed @ _rotation_z(max(angle, seen) - seen) @ np.linalg.inv(closed)
             p_DoorTip = np.linalg.inv(view.grasps[("right", "door")]) @ facts.X_ToolTip["right"][:, 3]
             return tip_at(facts, "right", _R_FORWARD, (turn @ X_WDoor @ p_DoorTip)[:3])
+
         return pull
 
     def off_handle(view):
@@ -293,13 +300,24 @@ def open_a_cabinet_plan(facts: SceneFacts, bottle: str = "white_bottle") -> list
         return tip_at(facts, "right", _R_FORWARD, tip(view) - (APPROACH_M + 0.05) * x)
 
     door, take = "right: before the handle", "right: before the bottle"
+
     def handle_lost(view):  # the bar no longer between the fingertips
         p_tip = (view.now.tools["right"] @ facts.X_ToolTip["right"])[:3, 3]
         return float(np.linalg.norm(p_tip - HANDLE_DEPTH_M * _R_FORWARD[:, 2] - handle(view))) > DROP_DISTANCE_M
 
     angles = np.append(np.arange(PULL_STEP_RAD, DOOR_GOAL_RAD - 1e-9, PULL_STEP_RAD), DOOR_GOAL_RAD)
-    pulls = [Step(f"right: pull the door to {np.degrees(angle):.0f} deg", "right", "move", pull_to(angle),
-                  holding="door", retry_from=door, lost=handle_lost) for angle in angles]
+    pulls = [
+        Step(
+            f"right: pull the door to {np.degrees(angle):.0f} deg",
+            "right",
+            "move",
+            pull_to(angle),
+            holding="door",
+            retry_from=door,
+            lost=handle_lost,
+        )
+        for angle in angles
+    ]
     return [
         Step(door, "right", "move", before_handle),
         Step("right: around the handle", "right", "move", around_handle, retry_from=door, tolerance_m=0.005),
@@ -315,8 +333,9 @@ def open_a_cabinet_plan(facts: SceneFacts, bottle: str = "white_bottle") -> list
         Step("right: out of the cabinet", "right", "move", out_of_cabinet, holding=bottle, retry_from=take),
         Step("right: up to the shelf", "right", "move", up_to_shelf, holding=bottle, retry_from=take),
         Step("right: over the square", "right", "move", over_square, holding=bottle, retry_from=take),
-        Step("right: onto the square", "right", "move", onto_square, holding=bottle, retry_from=take,
-             tolerance_m=0.005),
+        Step(
+            "right: onto the square", "right", "move", onto_square, holding=bottle, retry_from=take, tolerance_m=0.005
+        ),
         Step("right: let go of the bottle", "right", "open"),
         Step("right: draw back", "right", "move", draw_back),
     ]

@@ -3,7 +3,8 @@
 A detector reads a :class:`TaskState`: the free objects' poses and speeds, the fingertips'
 positions, the scene's named frames and the door's angle. Every task ends with its objects let go
 and still, so each detector also asks that no fingertip centre is within ``RELEASED_M`` of where the
-placed object is held (its centre; the basket's handles) and that it moves slower than ``STILL_M_S``. Thresholds are stated assumptions (the
+placed object is held (its centre; the basket's handles) and that it moves slower than ``STILL_M_S``. Thresholds are
+stated assumptions (the
 thesis's observers judged by eye):
 
 - grip-a-bottle (both versions): the bottle stands (its axis within ``UPRIGHT_DEG`` of vertical) with
@@ -24,8 +25,17 @@ import numpy as np
 
 from drake_baxter.errors import ConfigurationError
 
-__all__ = ["DOOR_OPEN_RAD", "RELEASED_M", "STILL_M_S", "TaskState", "UPRIGHT_DEG", "basket_on_bookshelf",
-           "bottle_in_circle", "bottle_on_shelf", "released_and_still"]
+__all__ = [
+    "DOOR_OPEN_RAD",
+    "RELEASED_M",
+    "STILL_M_S",
+    "TaskState",
+    "UPRIGHT_DEG",
+    "basket_on_bookshelf",
+    "bottle_in_circle",
+    "bottle_on_shelf",
+    "released_and_still",
+]
 
 UPRIGHT_DEG = 20.0
 RESTING_M = 0.01
@@ -83,8 +93,9 @@ def released_and_still(state: TaskState, name: str, held_at_O=None) -> bool:
     default its origin), and it moves slower than STILL_M_S."""
     X = state.object(name)
     points = [X[:3, 3]] if held_at_O is None else [X[:3, :3] @ p + X[:3, 3] for p in np.asarray(held_at_O)]
-    return (state.speeds[name] < STILL_M_S
-            and all(np.linalg.norm(np.asarray(tip) - p) > RELEASED_M for tip in state.tips.values() for p in points))
+    return state.speeds[name] < STILL_M_S and all(
+        np.linalg.norm(np.asarray(tip) - p) > RELEASED_M for tip in state.tips.values() for p in points
+    )
 
 
 def bottle_in_circle(state: TaskState, bottle: str = "white_bottle") -> bool:
@@ -92,8 +103,12 @@ def bottle_in_circle(state: TaskState, bottle: str = "white_bottle") -> bool:
     circle = state.frame("target_circle")
     bottom = _bottom(state, bottle)
     offset = circle[:3, :3].T @ (bottom - circle[:3, 3])
-    return (_upright(state.object(bottle)) and float(np.hypot(offset[0], offset[1])) <= CIRCLE_RADIUS_M
-            and abs(offset[2]) <= RESTING_M and released_and_still(state, bottle))
+    return (
+        _upright(state.object(bottle))
+        and float(np.hypot(offset[0], offset[1])) <= CIRCLE_RADIUS_M
+        and abs(offset[2]) <= RESTING_M
+        and released_and_still(state, bottle)
+    )
 
 
 def bottle_on_shelf(state: TaskState, bottle: str = "white_bottle") -> bool:
@@ -102,9 +117,13 @@ def bottle_on_shelf(state: TaskState, bottle: str = "white_bottle") -> bool:
         raise ConfigurationError("open-a-cabinet needs the door's angle (a scene with cabinet.sdf)")
     shelf = state.frame("shelf_target")
     offset = shelf[:3, :3].T @ (_bottom(state, bottle) - shelf[:3, 3])
-    return (state.door_angle >= DOOR_OPEN_RAD and _upright(state.object(bottle))
-            and bool(np.all(np.abs(offset[:2]) <= SHELF_HALF_M)) and abs(offset[2]) <= RESTING_M
-            and released_and_still(state, bottle))
+    return (
+        state.door_angle >= DOOR_OPEN_RAD
+        and _upright(state.object(bottle))
+        and bool(np.all(np.abs(offset[:2]) <= SHELF_HALF_M))
+        and abs(offset[2]) <= RESTING_M
+        and released_and_still(state, bottle)
+    )
 
 
 def basket_on_bookshelf(state: TaskState, bottle: str = "white_bottle", basket: str = "basket") -> bool:
@@ -113,6 +132,12 @@ def basket_on_bookshelf(state: TaskState, bottle: str = "white_bottle", basket: 
     inside = X_WB[:3, :3].T @ (state.object(bottle)[:3, 3] - X_WB[:3, 3])
     top = state.frame("top")
     on_top = top[:3, :3].T @ (X_WB[:3, 3] - top[:3, 3])
-    return (bool(np.all(np.abs(inside[:2]) <= BASKET_INNER_HALF_M)) and 0.0 <= inside[2] <= BASKET_HEIGHT_M
-            and _upright(X_WB) and bool(np.all(np.abs(on_top[:2]) <= TOP_HALF_M)) and abs(on_top[2]) <= RESTING_M
-            and released_and_still(state, basket, BASKET_HANDLES_B) and state.speeds[bottle] < STILL_M_S)
+    return (
+        bool(np.all(np.abs(inside[:2]) <= BASKET_INNER_HALF_M))
+        and 0.0 <= inside[2] <= BASKET_HEIGHT_M
+        and _upright(X_WB)
+        and bool(np.all(np.abs(on_top[:2]) <= TOP_HALF_M))
+        and abs(on_top[2]) <= RESTING_M
+        and released_and_still(state, basket, BASKET_HANDLES_B)
+        and state.speeds[bottle] < STILL_M_S
+    )
