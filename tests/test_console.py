@@ -258,27 +258,13 @@ def test_console_in_a_real_browser_shows_three_live_cameras_and_its_keys_move_th
     require_chromium()
     from playwright.sync_api import sync_playwright
 
-    from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, wait_for_line
+    from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, console_session_command, wait_for_line
 
     stdout, stderr = tmp_path / "teleop.out", tmp_path / "teleop.err"
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     with open(stdout, "w") as so, open(stderr, "w") as se:
         teleop = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "drake_baxter.cli",
-                "teleop",
-                "--console",
-                "--arms",
-                "both",
-                "--duration",
-                "300",
-                "--port",
-                "0",
-                "--out",
-                str(tmp_path / "live"),
-            ],
+            console_session_command(300, tmp_path / "live"),
             stdout=so,
             stderr=se,
             start_new_session=True,

@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_baxter.errors import ConfigurationError
-from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, wait_for_line
+from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, console_session_command, wait_for_line
 
 __all__ = ["KEYS", "bench_console", "format_console_table"]
 
@@ -58,22 +58,7 @@ def bench_console(
         stdout, stderr = work / "teleop.out", work / "teleop.err"
         with open(stdout, "w") as so, open(stderr, "w") as se:
             teleop = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "drake_baxter.cli",
-                    "teleop",
-                    "--console",
-                    "--arms",
-                    "both",
-                    "--duration",
-                    str(seconds),
-                    "--port",
-                    "0",
-                    "--out",
-                    str(work / "live"),
-                ]
-                + (["--console-every-frame"] if every_frame else []),
+                console_session_command(seconds, work / "live", every_frame=every_frame),
                 stdout=so,
                 stderr=se,
                 start_new_session=True,

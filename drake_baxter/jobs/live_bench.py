@@ -35,6 +35,7 @@ __all__ = [
     "CHROMIUM",
     "CHROMIUM_ARGS",
     "bench_console_gate",
+    "console_session_command",
     "bench_live",
     "format_live_table",
     "free_port",
@@ -216,28 +217,21 @@ def bench_live(seconds: float = 60.0, settle_s: float = 20.0) -> dict:
     }
 
 
+def console_session_command(seconds: float, out, *, every_frame: bool = False) -> list[str]:
+    """The command of a dual-arm ``teleop --console`` session of ``seconds`` writing ``out`` (Meshcat on
+    any free port); ``every_frame``: ``--console-every-frame``."""
+    command = [sys.executable, "-m", "drake_baxter.cli", "teleop", "--console", "--arms", "both"]
+    command += ["--duration", str(seconds), "--port", "0", "--out", str(out)]
+    return command + (["--console-every-frame"] if every_frame else [])
+
+
 def _console_session_rate(seconds: float, every_frame: bool) -> float:
     """The real-time rate (summary.json) of a ``teleop --console --arms both`` session of ``seconds``
     with no page open, its camera frames gated (the default) or all rendered (``every_frame``)."""
     with tempfile.TemporaryDirectory(prefix="drake-baxter-console-bench.") as folder:
         out = Path(folder) / "session"
         result = subprocess.run(
-            [
-                sys.executable,
-                "-m",
-                "drake_baxter.cli",
-                "teleop",
-                "--console",
-                "--arms",
-                "both",
-                "--duration",
-                str(seconds),
-                "--port",
-                "0",
-                "--out",
-                str(out),
-            ]
-            + (["--console-every-frame"] if every_frame else []),
+            console_session_command(seconds, out, every_frame=every_frame),
             capture_output=True,
             text=True,
             timeout=60 * seconds + 600,
