@@ -116,8 +116,8 @@ CLIENT = textwrap.dedent("""
             setattr(message, key, value)
         return message
     bad = [variant(fields=[f for f in base.fields if f.name != "z"]),                        # missing_field
-           variant(fields=[PointField(name=f.name, offset=f.offset, datatype=8, count=1) for f in base.fields]),  #
-           bad_field
+           variant(fields=[PointField(name=f.name, offset=f.offset, datatype=8, count=1)  # bad_field
+                           for f in base.fields]),
            pointcloud2_message(np.zeros((4, 5), np.float32), 5.0, 2.0, 1.5),                    # no_points (NaN only)
            variant(height=100000, width=100000, row_step=32 * 100000),                          # absurd_size
            variant(data=base.data[:-7]),                                                        # truncated
@@ -205,3 +205,212 @@ def test_estimate_from_the_topic_equals_the_in_process_one_and_garbage_is_counte
         assert np.max(np.abs(ours.p_WBo_W - centre)) < 1e-3
         assert np.max(np.abs(ours.half_extents - half)) < 1e-3
         assert abs(ours.yaw - yaw) < 0.02
+
+
+#: The right arm swung out by its shoulder (s0 -0.5 rad from the ready pose): in the Kinect's view, clear of
+#: where it starts (ours, chosen by rendering it).
+SWUNG_RIGHT = [-0.5, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0]
+#: The right arm's links whose origins the clouds are counted around [m] (0.1 m balls).
+ARM_LINKS = ("right_lower_forearm", "right_wrist", "right_hand")
+
+
+def _joint_state(q_right, q_left, *, names=None, positions=None):
+    """A JointState-like message of the whole robot as Baxter lists it (head_pan first, both arms)."""
+    from types import SimpleNamespace
+
+    from drake_baxter.robot.baxter_spec import arm_joint_names
+
+    all_names = ["head_pan"] + arm_joint_names("right") + arm_joint_names("left")
+    all_positions = [0.0] + list(q_right) + list(q_left)
+    return SimpleNamespace(
+        name=all_names if names is None else names, position=all_positions if positions is None else positions
+    )
+
+
+def _garbage_joint_states(q0):
+    """Four malformed JointStates, with the reasons JointStateReader must count them under."""
+    good = _joint_state(q0, q0)
+    nan = list(good.position)
+    nan[1] = float("nan")  # right_s0
+    repeated = list(good.name)
+    repeated[-1] = repeated[1]
+    return [
+        (_joint_state(q0, q0, names=good.name[:8], positions=good.position[:8]), "bad_names"),  # no left arm
+        (_joint_state(q0, q0, positions=nan), "non_finite"),
+        (_joint_state(q0, q0, positions=good.position[:-1]), "wrong_count"),
+        (_joint_state(q0, q0, names=repeated), "bad_names"),
+    ]
+
+
+def test_joint_state_reader_takes_whole_messages_and_counts_garbage_by_reason():
+    """JointStateReader starts at q0, refuses each malformed message under its reason leaving the angles as
+    they were, and takes a good one whole (both arms, by name, in any order)."""
+    kinect = _ros()
+    q0 = [0.0, -0.55, 0.0, 0.75, 0.0, 1.26, 0.0]
+    reader = kinect.JointStateReader({"right": q0, "left": q0})
+    assert reader.latest() is None and np.array_equal(reader.angles()["right"], q0)
+    for message, _ in _garbage_joint_states(q0):
+        assert not reader.take(message)
+    assert dict(reader.rejects) == {"bad_names": 2, "non_finite": 1, "wrong_count": 1} and reader.accepted == 0
+    assert reader.latest() is None and np.array_equal(reader.angles()["left"], q0)
+    message = _joint_state(SWUNG_RIGHT, q0)
+    message.name, message.position = message.name[::-1], message.position[::-1]
+    assert reader.take(message)
+    latest = reader.latest()
+    assert np.array_equal(latest["right"], SWUNG_RIGHT) and np.array_equal(latest["left"], q0)
+
+
+def _link_origins_W(q_right):
+    """The right arm's ARM_LINKS origins in W at q_right, by Drake's forward kinematics on the station's plant."""
+    scenario = load_scenario(None, overlay="{kinect: {enabled: true}}")
+    _, station, _ = held_robot_station(scenario)
+    plant = station.GetSubsystemByName("plant")
+    context = plant.CreateDefaultContext()
+    arm = plant.GetModelInstanceByName("baxter_right_arm")
+    plant.SetPositions(context, arm, np.asarray(q_right, dtype=float))
+    return [plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(name, arm)).translation() for name in ARM_LINKS]
+
+
+def _points_near(points_W, centres, radius_m=0.1) -> int:
+    """How many finite points lie within radius_m of any of the centres."""
+    points = points_W[np.isfinite(points_W).all(axis=1)]
+    near = np.zeros(len(points), dtype=bool)
+    for centre in centres:
+        near |= np.linalg.norm(points - centre, axis=1) < radius_m
+    return int(near.sum())
+
+
+def test_follower_renders_the_arms_at_the_given_angles():
+    """fake-kinect's _ArmFollower: the frame after the right arm is given SWUNG_RIGHT has points around its
+    links' new origins (Drake's forward kinematics, a fresh plant) and none left around their q0 origins; given
+    nothing, the arm is rendered at q0."""
+    from drake_baxter.jobs.fake_kinect import _ArmFollower
+
+    kinect = _ros()
+    scenario = load_scenario(None, overlay="{kinect: {enabled: true}}")
+    diagram, station, context = held_robot_station(scenario)
+    simulator = Simulator(diagram, context)
+    follower = _ArmFollower(diagram, station, context, [arm.side for arm in scenario.arms])
+    info = kinect_camera_info()
+    from drake_baxter.stations.kinect import kinect_pose
+
+    X_WK = kinect_pose(scenario.kinect).GetAsMatrix4()
+
+    def cloud_at(t, angles):
+        follower.advance_to(simulator, t, lambda: angles)
+        depth = np.asarray(station.GetOutputPort("kinect.depth_image").Eval(station.GetMyContextFromRoot(context)).data)
+        points_K = kinect.organized_points_K(depth, info.focal_x(), info.center_x(), info.center_y())
+        return kinect.cloud_in_world(points_K.reshape(-1, 3), X_WK)
+
+    q0 = {arm.side: np.asarray(arm.q0, dtype=float) for arm in scenario.arms}
+    at_start, swung = _link_origins_W(q0["right"]), _link_origins_W(SWUNG_RIGHT)
+    before = cloud_at(0.2, None)
+    after = cloud_at(0.3, dict(q0, right=np.asarray(SWUNG_RIGHT)))
+    assert _points_near(before, at_start) > 1000 and _points_near(before, swung) == 0
+    assert _points_near(after, swung) > 1000 and _points_near(after, at_start) == 0
+
+
+FOLLOW_CLIENT = textwrap.dedent("""
+    import json, os, sys, time
+    import numpy as np
+    from drake_baxter.ros.node import start_node
+    from drake_baxter.ros.kinect import TOPIC, JOINT_STATES
+    from drake_baxter.perception.pointcloud2 import cloud_from_pointcloud2
+    from drake_baxter.robot.baxter_spec import arm_joint_names
+    rospy = start_node("kinect_follow_client", os.environ["ROS_MASTER_URI"])
+    from sensor_msgs.msg import JointState, PointCloud2
+    clouds = []
+    rospy.Subscriber(TOPIC, PointCloud2, lambda m: clouds.append(m), queue_size=5, buff_size=2**24)
+    deadline = time.monotonic() + 300
+    def wait_for(condition):
+        while not condition() and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert condition(), "timed out"
+    def save(name):
+        np.save(os.path.join(%(out)r, name), cloud_from_pointcloud2(clouds[-1]))
+    def after(count, more):
+        wait_for(lambda: len(clouds) >= count + more)
+    wait_for(lambda: clouds and clouds[-1].header.stamp.to_sec() > 0.15)
+    save("start.npy")
+    joints = rospy.Publisher(JOINT_STATES, JointState, queue_size=10)
+    wait_for(lambda: joints.get_num_connections() > 0)
+    q0, swung = %(q0)r, %(swung)r
+    names = ["head_pan"] + arm_joint_names("right") + arm_joint_names("left")
+    good = [0.0] + q0 + q0
+    nan = list(good); nan[1] = float("nan")
+    repeated = list(names); repeated[-1] = repeated[1]
+    garbage = [JointState(name=names[:8], position=good[:8]), JointState(name=names, position=nan),
+               JointState(name=names, position=good[:-1]), JointState(name=repeated, position=good)]
+    for message in garbage:
+        joints.publish(message)
+        time.sleep(0.3)
+    after(len(clouds), 3)
+    save("after_garbage.npy")
+    joints.publish(JointState(name=names, position=[0.0] + swung + q0))
+    after(len(clouds), 3)
+    save("swung.npy")
+    print(json.dumps({"clouds": len(clouds)}), flush=True)
+    rospy.signal_shutdown("done")
+    os._exit(0)
+""")
+
+
+@pytest.mark.slow
+def test_fake_kinect_follows_the_joint_states_and_counts_garbage(tmp_path):
+    """On a private roscore, fake-kinect renders the arm where /robot/joint_states puts it: after the right
+    arm is sent to SWUNG_RIGHT its cloud has points around the links' new origins (Drake's forward kinematics)
+    and none around their start ones; four malformed joint states before it move nothing and are counted by
+    reason in its summary line."""
+    _ros()
+    require_roscore()
+    core, uri, env = start_roscore(tmp_path)
+    env = dict(env, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
+    scenario = load_scenario(None, overlay="{kinect: {enabled: true}}")
+    q0 = [float(value) for value in scenario.arms[0].q0]
+    log = tmp_path / "fake.log"
+    fake = subprocess.Popen(
+        [sys.executable, "-m", "drake_baxter.cli", "fake-kinect", "--duration", "600"],
+        env=env,
+        cwd=ROOT,
+        stdout=open(log, "w"),
+        stderr=subprocess.STDOUT,
+        stdin=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        client = subprocess.run(
+            [sys.executable, "-c", FOLLOW_CLIENT % {"out": str(tmp_path), "q0": q0, "swung": SWUNG_RIGHT}],
+            env=env,
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=400,
+        )
+        assert client.returncode == 0, client.stderr[-3000:] + log.read_text()[-2000:]
+    finally:
+        if fake.poll() is None:
+            fake.send_signal(signal.SIGINT)
+            try:
+                fake.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                fake.kill()
+        stop_roscore(core)
+    summary = log.read_text().strip().splitlines()[-1]
+    assert summary.endswith("/robot/joint_states: 1 taken, 4 refused (bad_names 2, non_finite 1, wrong_count 1)"), (
+        summary
+    )
+    from drake_baxter.ros.kinect import cloud_in_world
+    from drake_baxter.stations.kinect import kinect_pose
+
+    X_WK = kinect_pose(scenario.kinect).GetAsMatrix4()
+    at_start, swung = _link_origins_W(q0), _link_origins_W(SWUNG_RIGHT)
+    for name, near_start, near_swung in (
+        ("start", True, False),
+        ("after_garbage", True, False),
+        ("swung", False, True),
+    ):
+        cloud = cloud_in_world(np.load(tmp_path / f"{name}.npy"), X_WK)
+        assert (_points_near(cloud, at_start) > 1000) == near_start, name
+        assert (_points_near(cloud, at_start) == 0) == (not near_start), name
+        assert (_points_near(cloud, swung) > 1000) == near_swung, name
+        assert (_points_near(cloud, swung) == 0) == (not near_swung), name

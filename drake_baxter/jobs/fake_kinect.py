@@ -2,8 +2,10 @@
 
 A process of its own, not a fake-baxter flag: a Kinect is another device with its own driver process
 (openni_launch beside the robot's), and rendering 640 x 480 costs a fake-baxter's real time (about
-0.2 s a frame here, docs/kinect.md). It holds the scenario's robot at its q0 in the scenario's scene
-(the robot station with the Kinect on) and, at the estimator's rate of simulated time
+0.2 s a frame here, docs/kinect.md). It renders the scenario's scene (the robot station with the Kinect
+on) with the arms at the angles of the latest ``/robot/joint_states`` message (a fake-baxter's or a real
+Baxter's; the scenario's q0 until one is taken, malformed ones refused and counted:
+:class:`~drake_baxter.ros.kinect.JointStateReader`) and, at the estimator's rate of simulated time
 (``kinect.estimator_rate_hz``), publishes the Kinect frame the in-process estimator would read then on
 ``/camera/depth_registered/points`` (:mod:`drake_baxter.ros.kinect`), paced to the wall clock (or
 slower, when rendering cannot keep up: each message's stamp is its simulated time).
@@ -20,7 +22,7 @@ import time
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
-from drake_baxter.ros.kinect import TOPIC, pointcloud2_message
+from drake_baxter.ros.kinect import JOINT_STATES, TOPIC, JointStateReader, pointcloud2_message
 from drake_baxter.ros.node import MasterWatch, RosMasterError, master_uri, shutdown, start_node
 from drake_baxter.scenario import load_scenario
 from drake_baxter.stations.kinect import kinect_camera_info
@@ -70,6 +72,9 @@ def _publish(args: argparse.Namespace) -> int:
     publisher = rospy.Publisher(TOPIC, PointCloud2, queue_size=2, latch=True)
     diagram, station, context = held_robot_station(scenario)
     simulator = Simulator(diagram, context)
+    joints = JointStateReader({arm.side: arm.q0 for arm in scenario.arms})
+    subscriber = joints.subscribe(rospy)
+    follow = _ArmFollower(diagram, station, context, [arm.side for arm in scenario.arms])
     station_context = station.GetMyContextFromRoot(context)
     sensor = station.GetSubsystemByName("kinect.sensor")
     info = kinect_camera_info()
@@ -84,7 +89,7 @@ def _publish(args: argparse.Namespace) -> int:
         while frame * period <= duration + 1e-9:
             watch.check()
             t = frame * period
-            simulator.AdvanceTo(t)
+            follow.advance_to(simulator, t, joints.latest)
             depth = np.asarray(station.GetOutputPort("kinect.depth_image").Eval(station_context).data)
             rgba = (
                 np.asarray(sensor.color_image_output_port().Eval(sensor.GetMyContextFromRoot(context)).data)
@@ -104,11 +109,62 @@ def _publish(args: argparse.Namespace) -> int:
                 said = time.monotonic()
                 print(
                     f"{COMMAND}: t = {t:6.1f} s, {frame} clouds published, "
-                    f"{frame / max(said - start, 1e-9):.1f} per wall second",
+                    f"{frame / max(said - start, 1e-9):.1f} per wall second; {_joint_summary(joints)}",
                     flush=True,
                 )
     except KeyboardInterrupt:
         pass
     finally:
+        subscriber.unregister()
         watch.close()
+        print(f"{COMMAND}: {frame} clouds published; {_joint_summary(joints)}", flush=True)
     return 0
+
+
+def _joint_summary(joints: JointStateReader) -> str:
+    refused = ", ".join(f"{reason} {count}" for reason, count in sorted(joints.rejects.items())) or "none"
+    return f"{JOINT_STATES}: {joints.accepted} taken, {joints.rejected} refused ({refused})"
+
+
+class _ArmFollower:
+    """Puts the held robot's arms at given angles just before each Kinect frame is taken.
+
+    The held station's arms are simulated (PD towards a held command through the safety layers), so a new
+    pose both becomes the held command (the arm stays near it) and is set exactly in the plant, with zero
+    velocity, immediately before each of KinectDepth's frame-taking events: the frame renders that pose.
+    """
+
+    def __init__(self, diagram, station, context, sides):
+        self._plant = station.GetSubsystemByName("plant")
+        self._plant_context = self._plant.GetMyMutableContextFromRoot(context)
+        self._arms = {side: self._plant.GetModelInstanceByName(f"baxter_{side}_arm") for side in sides}
+        self._holds = {}
+        for side in sides:
+            hold = diagram.GetSubsystemByName(f"{side}.q_hold")
+            self._holds[side] = hold.get_mutable_source_value(hold.GetMyMutableContextFromRoot(context))
+        self._period, self._offset = station.GetSubsystemByName("kinect.depth").take_schedule_s
+
+    def _next_take_after(self, now: float) -> float:
+        """The first frame-taking time strictly after ``now`` [s]."""
+        n = max(0, math.floor((now - self._offset) / self._period + 1e-9) + 1)
+        return self._offset + n * self._period
+
+    def _apply(self, angles: dict | None) -> None:
+        if angles is None:  # none taken yet: the station holds q0 itself, as before the topic spoke
+            return
+        for side, q in angles.items():
+            self._plant.SetPositions(self._plant_context, self._arms[side], q)
+            self._plant.SetVelocities(self._plant_context, self._arms[side], np.zeros(len(q)))
+            self._holds[side].set_value(q)
+
+    def advance_to(self, simulator: Simulator, t: float, angles) -> None:
+        """Advances to ``t`` [s], the arms set to ``angles()`` (None: left as they are) before each frame taken
+        on the way (an event at the context's time is still pending: the next step takes it)."""
+        while True:
+            self._apply(angles())
+            now = simulator.get_context().get_time()
+            take = self._next_take_after(now)
+            if take >= t - 1e-12:
+                simulator.AdvanceTo(t)
+                return
+            simulator.AdvanceTo(take)

@@ -14,6 +14,8 @@ false and NaN in x, y, z where a pixel has no depth.
   camera's; a real mount's X_WK comes from calibration) and runs the very estimator step of the
   in-process ObjectPoseEstimator (:func:`~drake_baxter.perception.object_pose.estimate_frame`), with the
   robot's own points removed at the angles of ``/robot/joint_states`` (the arms' q0 until it speaks).
+- :class:`JointStateReader` holds the arms' latest angles from ``/robot/joint_states`` (refusing and
+  counting malformed messages): what the estimator removes the robot at, and what ``fake-kinect`` renders.
 """
 
 from __future__ import annotations
@@ -26,13 +28,15 @@ import numpy as np
 from drake_baxter.perception.object_pose import EstimatorSettings, TrackerState, estimate_frame
 from drake_baxter.perception.pointcloud2 import FLOAT32, CloudRefused, cloud_from_pointcloud2
 from drake_baxter.robot import baxter_spec as spec
-from drake_baxter.ros.messages import RejectCounter, RosInputGuard, RosMessageError, ensure_ros_python
+from drake_baxter.ros.messages import RejectCounter, RosMessageError, ensure_ros_python, pick_joints
 from drake_baxter.systems.object_pose_estimator import RobotShapes, tracked_boxes
 
 __all__ = [
     "CAMERA_FRAME",
+    "JOINT_STATES",
     "POINT_STEP",
     "TOPIC",
+    "JointStateReader",
     "KinectTopicEstimator",
     "cloud_in_world",
     "organized_points_K",
@@ -42,6 +46,8 @@ __all__ = [
 #: The drivers' topic and frame.
 TOPIC = "/camera/depth_registered/points"
 CAMERA_FRAME = "camera_rgb_optical_frame"
+#: The robot's measured joint angles (Baxter's, and fake-baxter's).
+JOINT_STATES = "/robot/joint_states"
 #: PCL's PointXYZRGB: x, y, z, a pad, rgb, 12 bytes of pad.
 POINT_STEP = 32
 
@@ -114,6 +120,51 @@ def cloud_in_world(points_K: np.ndarray, X_WK: np.ndarray) -> np.ndarray:
     return np.asarray(points_K, dtype=float) @ X[:3, :3].T + X[:3, 3]
 
 
+class JointStateReader(RejectCounter):
+    """The arms' latest angles from sensor_msgs/JointState messages (``/robot/joint_states``).
+
+    A message is taken whole or refused whole: each arm of ``q0`` must have its seven joints, by name, with
+    finite positions (:func:`~drake_baxter.ros.messages.pick_joints`); refused ones are counted in
+    ``rejects`` by reason and leave the angles as they were.
+
+    Args:
+        q0: side -> the arm's 7 angles [rad] until a message is taken.
+    """
+
+    def __init__(self, q0: dict):
+        super().__init__()
+        self._q = {side: np.asarray(q, dtype=float).copy() for side, q in q0.items()}
+        self._lock = threading.Lock()
+
+    def take(self, message) -> bool:
+        """Takes one JointState message (a rospy callback); False (and its reason counted) if refused."""
+        angles = self._guard(
+            lambda msg: {side: pick_joints(msg.name, list(msg.position), side, "joint state") for side in self._q},
+            message,
+        )
+        if angles is None:
+            return False
+        with self._lock:
+            self._q = angles
+        return True
+
+    def angles(self) -> dict:
+        """side -> the latest taken 7 angles [rad] (q0 before any), a copy."""
+        with self._lock:
+            return {side: q.copy() for side, q in self._q.items()}
+
+    def latest(self) -> dict | None:
+        """The latest taken angles (as :meth:`angles`), None before any message is taken."""
+        return self.angles() if self.accepted else None
+
+    def subscribe(self, rospy, topic: str = JOINT_STATES):
+        """A rospy Subscriber feeding ``topic`` to :meth:`take` (the caller unregisters it)."""
+        ensure_ros_python(("sensor_msgs",))
+        from sensor_msgs.msg import JointState
+
+        return rospy.Subscriber(topic, JointState, self.take, queue_size=1)
+
+
 class KinectTopicEstimator:
     """The object pose estimator on ``/camera/depth_registered/points`` (see the module docstring).
 
@@ -142,14 +193,13 @@ class KinectTopicEstimator:
         topic: str = TOPIC,
     ):
         ensure_ros_python(("sensor_msgs",))
-        from sensor_msgs.msg import JointState, PointCloud2
+        from sensor_msgs.msg import PointCloud2
 
         self._X_WK = np.asarray(X_WK, dtype=float)
         self._settings = EstimatorSettings() if settings is None else settings
         self._seed, self._frame = seed, expected_frame
         self._robot = RobotShapes() if robot else None
-        self._q = {side: np.asarray(q, dtype=float) for side, q in q0.items()}
-        self._joint_guards = {side: RosInputGuard(side) for side in spec.SIDES}
+        self.joints = JointStateReader({side: q for side, q in q0.items() if side in spec.SIDES})
         self.counter = RejectCounter()  #: clouds taken and refused (by reason)
         self._lock = threading.Lock()
         self._state = (TrackerState(), 0, None)
@@ -157,7 +207,7 @@ class KinectTopicEstimator:
         self.frame_seconds: list[float] = []  #: CPU time of each frame's estimate [s]
         self._subscribers = [
             rospy.Subscriber(topic, PointCloud2, self._on_cloud, queue_size=1, buff_size=2**24),
-            rospy.Subscriber("/robot/joint_states", JointState, self._on_joints, queue_size=1),
+            self.joints.subscribe(rospy),
         ]
 
     def check(self, message) -> np.ndarray:
@@ -169,13 +219,6 @@ class KinectTopicEstimator:
         if not np.isfinite(cloud).all(axis=1).any():
             raise CloudRefused("no_points", f"{TOPIC}: no point has a depth ({len(cloud)} NaN points)")
         return cloud_in_world(cloud, self._X_WK)
-
-    def _on_joints(self, message) -> None:
-        for side, guard in self._joint_guards.items():
-            if side in self._q:
-                q = guard.joint_state(message)
-                if q is not None:
-                    self._q[side] = q
 
     def _on_cloud(self, message) -> None:
         try:
@@ -195,7 +238,7 @@ class KinectTopicEstimator:
             start = time.process_time()
             robot = []
             if self._robot is not None:
-                self._robot.set_arms(self._q)
+                self._robot.set_arms(self.joints.angles())
                 robot = self._robot.primitives()
             count = self._state[1]
             self._state, plane, boxes = estimate_frame(self._state, cloud_W, self._settings, self._seed, robot)

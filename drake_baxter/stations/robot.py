@@ -301,6 +301,7 @@ def held_robot_station(scenario: Scenario):
     builder.AddSystem(station)
     for arm in scenario.arms:
         hold = builder.AddSystem(ConstantVectorSource(np.asarray(arm.q0, dtype=float)))
+        hold.set_name(f"{arm.side}.q_hold")  # fake-kinect moves the held pose (jobs/fake_kinect.py)
         builder.Connect(hold.get_output_port(), station.GetInputPort(f"{arm.side}.q_command"))
         age = builder.AddSystem(ConstantVectorSource(np.zeros(1)))
         builder.Connect(age.get_output_port(), station.GetInputPort(f"{arm.side}.command_age"))

@@ -90,7 +90,10 @@ class KinectDepth(LeafSystem):
         self._queue = self.DeclareAbstractState(
             AbstractValue.Make((tuple([blank] * (latency_frames // read_every + 1)), 0))
         )
-        self.DeclarePeriodicUnrestrictedUpdateEvent(read_every / rate_hz, self._first / rate_hz, self._take_frame)
+        #: When frames are taken (rendered): (period [s], offset [s]) of the periodic event (fake-kinect sets the
+        #: arms just before each).
+        self.take_schedule_s = (read_every / rate_hz, self._first / rate_hz)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(*self.take_schedule_s, self._take_frame)
         self._depth_out = self.DeclareAbstractOutputPort(
             "depth_image",
             lambda: AbstractValue.Make(ImageDepth32F(width, height)),
