@@ -1,6 +1,6 @@
 """The live participant of a study (docs/study.md): the study page's message checks, its websocket's
-admission, the fallen-object failure, and a person's whole protocol in a real headless browser, killed
-mid-task and resumed."""
+admission, the fallen-object failure, a task's camera videos and time limit, and a person's whole protocol
+in a real headless browser, killed mid-task and resumed."""
 
 import asyncio
 import json
@@ -12,6 +12,7 @@ import sys
 import threading
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import aiohttp
 import numpy as np
@@ -20,6 +21,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from drake_baxter.console.keyboard import ConsoleKeys
+from drake_baxter.console.live import LiveConsole
 from drake_baxter.console.server import ConsoleServer
 from drake_baxter.console.study_pages import (
     MAX_STRING_CHARS,
@@ -29,8 +31,11 @@ from drake_baxter.console.study_pages import (
     parse_study_message,
 )
 from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, wait_for_line
+from drake_baxter.jobs.study_live import HALVES, SIDES, LiveParticipant
 from drake_baxter.jobs.study_protocol import EXPERIENCE, load_protocol
 from drake_baxter.jobs.study_records import check_record
+from drake_baxter.jobs.task import task_scenario
+from drake_baxter.systems.video_file import read_video
 from drake_baxter.tasks.failure import FALLEN_DROP_M, fallen_objects
 from drake_baxter.tasks.success import RELEASED_M, TaskState
 
@@ -192,6 +197,38 @@ def test_an_object_has_fallen_exactly_when_tipped_or_dropped_let_go_and_still(ti
     lying = tilt > np.radians(60.0) or -dz > FALLEN_DROP_M
     assert fallen == (lying and not held and speed < 0.02)
     assert RELEASED_M < 1.0  # the far tip is far
+
+
+def test_a_live_task_keeps_each_cameras_video_and_ends_at_the_protocols_timeout(tmp_path):
+    """A person's task that nobody drives ends at the protocol's timeout_s of simulated time as not done (no
+    failure, not given up), and its attempt folder keeps one readable MP4 per camera whose frames are the
+    attempt's duration x the camera's rate, within one frame."""
+    from pydrake.geometry import Meshcat, MeshcatParams
+
+    protocol = load_protocol(data=LIVE_PROTOCOL + "timeout_s: 1.2\n")
+    meshcat = Meshcat(MeshcatParams(host="127.0.0.1", port=0))
+    channel = StudyChannel(protocol, EXPERIENCE)
+    cameras = task_scenario("grip-a-bottle", None, protocol.conditions[1].scenario_text).cameras  # as run_live's
+    console = LiveConsole(cameras, list(SIDES), list(HALVES), meshcat_url=meshcat.web_url(), mounts=[channel.mount])
+    console.start()
+    try:
+        said = []
+        person = LiveParticipant(
+            SimpleNamespace(protocol=protocol), SimpleNamespace(record={"plan": [{}]}), channel, console, meshcat
+        )
+        person.say = said.append
+        run = tmp_path / "task_1"
+        result = person.do_task({"run": run, "index": 0, "task": "grip-a-bottle", "condition": "usual"})
+    finally:
+        console.stop()
+    assert result == {"success": False, "collisions": result["collisions"], "failures": 0, "gave_up": False}
+    summary = json.loads((run / "attempt_1" / "summary.json").read_text())
+    assert summary["live"]["stopped_by"] == "timeout" and 1.2 <= summary["duration_s"] < 1.5
+    frames, times, rate = read_video(run / "attempt_1" / "stylus.head_camera.mp4")
+    assert rate == 5 and frames[0].shape == (40, 64, 3)
+    assert abs(len(frames) - summary["duration_s"] * 5) <= 1.0
+    assert times == pytest.approx([k / 5 for k in range(len(frames))])
+    assert not said  # no video failed
 
 
 def require_chromium():

@@ -11,20 +11,22 @@ the whole session; the page at ``/study`` shows the study's screens above the co
 3. per task of the plan: "ready" until the participant presses Start (Enter); then live attempts, each a
    teleop session (:class:`StudyAttempt`) with the task's judge (tasks/judge.py), until the success
    detector has held (done), the participant gives up (the page's button, Escape: the console's Stop),
-   or the log's longest duration; a task object that fell (tasks/failure.py) ends the attempt as a
-   failure and the scene restarts (the thesis's "the task has to be restarted", 6.2) while the task's
-   clock goes on. The record is written as the task starts and ends (jobs/study_records.py); then the
-   difficulty score;
+   the protocol's ``timeout_s`` of simulated time has passed over the task's attempts (a timeout: not
+   done, as the simulated operator's), or the log's longest duration; a task object that fell
+   (tasks/failure.py) ends the attempt as a failure and the scene restarts (the thesis's "the task has
+   to be restarted", 6.2) while the task's clock goes on. The record is written as the task starts and
+   ends (jobs/study_records.py); then the difficulty score;
 4. the survey (table 6.1), then done.
 
 A closed page changes nothing (reopen the printed URL); a killed process keeps every finished task and the
 same command resumes at the next unfinished one (a new URL: the token is per process).
 
 Per task, its run folder holds one run folder per attempt (``attempt_N/``: the log, summary.json with
-its ``task`` section, the plots, and ``stylus.rec`` with ``replay.yaml``, which replays it through
-``drake-baxter simulate``). A task's result: success (the last attempt's detector), completion time
-(simulated time from the start, over all attempts, to the moment the detector began to hold), the
-collisions of all attempts, failures (restarts, plus one for giving up, as the simulated operator's).
+its ``task`` section, the plots, ``stylus.rec`` with ``replay.yaml``, which replays it through
+``drake-baxter simulate``, and each camera's video ``stylus.CAMERA.mp4``, systems/camera_video.py). A
+task's result: success (the last attempt's detector), completion time (simulated time from the start,
+over all attempts, to the moment the detector began to hold), the collisions of all attempts, failures
+(restarts, plus one for giving up, as the simulated operator's).
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ from drake_baxter.jobs.task import task_scenario
 from drake_baxter.jobs.teleop import LiveSession, live_scenario
 from drake_baxter.outputs import RunFolder
 from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, validate
+from drake_baxter.systems.camera_video import CameraVideoRecorder, video_path
 from drake_baxter.tasks.catalog import task_state
 from drake_baxter.tasks.failure import fallen_objects
 from drake_baxter.tasks.judge import CHECK_S
@@ -59,14 +62,22 @@ SIDES, HALVES = ("right", "left"), ("IJKL", "WASD")
 class StudyAttempt(LiveSession):
     """One live attempt at a task (or the training, with ``task=None``): a teleop session that also ends
     when the page gives up (``"gave up"``; the console's Stop key too), a task object fell
-    (``"fallen: NAME"``), or ``wall_limit_s`` of wall time has passed (``"time up"``: the training's
-    countdown is the person's clock, whether or not the simulation keeps up with it)."""
+    (``"fallen: NAME"``), ``wall_limit_s`` of wall time has passed (``"time up"``: the training's
+    countdown is the person's clock, whether or not the simulation keeps up with it), or ``sim_limit_s``
+    of simulated time (``"timeout"``: what is left of the protocol's ``timeout_s`` for the task)."""
 
     def __init__(
-        self, *args, channel, screen: tuple[str, dict] | None = None, wall_limit_s: float | None = None, **kwargs
+        self,
+        *args,
+        channel,
+        screen: tuple[str, dict] | None = None,
+        wall_limit_s: float | None = None,
+        sim_limit_s: float | None = None,
+        **kwargs,
     ):
         super().__init__(*args, **kwargs)
         self.channel, self._screen, self.wall_limit_s = channel, screen, wall_limit_s
+        self.sim_limit_s = sim_limit_s
         self._start_state, self._next_fall_check = None, 0.0
         self._targets = [entry.name for entry in self.scenario.scene.objects if entry.target]
 
@@ -85,6 +96,8 @@ class StudyAttempt(LiveSession):
             return reason
         if self.wall_limit_s is not None and self.paced.wall_s >= self.wall_limit_s:
             return "time up"
+        if self.sim_limit_s is not None and t >= self.sim_limit_s - 1e-9:
+            return "timeout"
         for message in self.channel.poll():
             if message["type"] == "give_up" and self.judge is not None:
                 return "gave up"
@@ -135,8 +148,17 @@ class LiveParticipant:
         base = task_scenario(task, None, condition.scenario_text or None, fix=fix, method=method)
         return _with_cameras(live_scenario(base, SIDES, "independent", None), self.console.cameras)
 
-    def attempt(self, scenario, folder, task: str | None, screen: tuple[str, dict], wall_limit_s: float | None = None):
-        """One live session in run folder ``folder``: (its StudyAttempt, its summary, what diverged or None)."""
+    def attempt(
+        self,
+        scenario,
+        folder,
+        task: str | None,
+        screen: tuple[str, dict],
+        wall_limit_s: float | None = None,
+        sim_limit_s: float | None = None,
+    ):
+        """One live session in run folder ``folder``: (its StudyAttempt, its summary, what diverged or None).
+        The folder keeps the stylus recording and each camera's video beside it (``stylus.CAMERA.mp4``)."""
 
         devices = [
             LiveStylus(device, timeout_s=scenario.planner.command_timeout_s) for device in self.console.devices()
@@ -154,8 +176,11 @@ class LiveParticipant:
                 scenario=scenario.name,
             )
             styluses = {side: StylusRecorder(stylus, side, writer) for side, stylus in styluses.items()}
-            session = None
+            session, videos = None, None
             try:
+                videos = CameraVideoRecorder(
+                    scenario.cameras, {c.name: video_path(record, c.name) for c in scenario.cameras}
+                )
                 session = StudyAttempt(
                     scenario,
                     styluses,
@@ -168,11 +193,17 @@ class LiveParticipant:
                     channel=self.channel,
                     screen=screen,
                     wall_limit_s=wall_limit_s,
+                    sim_limit_s=sim_limit_s,
+                    videos=videos,  # with videos, LiveSession renders every camera frame (the console's gate off)
                 )
                 went = session.run(run.path / "log.parts")
             finally:
                 writer.close(session.paced.time if session is not None and session.paced else None)
+                if videos is not None:
+                    videos.close()
             summary = session.finish(run.path, record)
+        for error in videos.errors.values():  # a failed video (a full disk) is reported; the study goes on
+            self.say(f"    warning: {error}")
         if session.stopped_by in ("SIGINT", "SIGTERM"):
             raise Interrupted(session.stopped_by)
         return session, summary, went
@@ -218,7 +249,10 @@ class LiveParticipant:
             self.channel.show("wait", text=f"loading {upcoming['task']}" + (" again" if attempt > 1 else "") + "...")
             scenario = self.scenario(upcoming["task"], upcoming["condition"])
             screen = ("task", {**base, "attempt": attempt, "failures": failures, "why": why, "elapsed_s": elapsed})
-            session, summary, went = self.attempt(scenario, run / f"attempt_{attempt}", upcoming["task"], screen)
+            limit_s = self.study.protocol.timeout_s - elapsed  # the protocol's time limit, over all attempts
+            session, summary, went = self.attempt(
+                scenario, run / f"attempt_{attempt}", upcoming["task"], screen, sim_limit_s=limit_s
+            )
             collisions += summary["task"]["collisions"]
             if went is not None:
                 return {
@@ -239,6 +273,8 @@ class LiveParticipant:
             elapsed += session.paced.time
             if session.stopped_by == "gave up":
                 return {"success": False, "collisions": collisions, "failures": failures + 1, "gave_up": True}
+            if session.stopped_by == "timeout":  # not done, as the simulated operator's timeout: no failure added
+                return {"success": False, "collisions": collisions, "failures": failures, "gave_up": False}
             if not session.stopped_by.startswith("fallen"):  # the log's longest duration ran out
                 return {
                     "success": False,

@@ -108,7 +108,7 @@ class Protocol:
     conditions: list[Condition] = field(default_factory=lambda: [Condition()])
     # One of DESIGNS.
     design: str = "within"
-    # The simulated operator's time limit per task [s], in (0, 3600].
+    # The time limit per task [s] of simulated time (the simulated operator's and a person's), in (0, 3600].
     timeout_s: float = 240.0
     training: Training = field(default_factory=Training)
     # The difficulty score asked after each task (its name is unused: the record keeps it per task).
