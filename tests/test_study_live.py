@@ -375,3 +375,4 @@ def test_a_person_does_the_whole_protocol_in_a_real_browser_and_a_killed_run_res
     summary = json.loads((attempt / "summary.json").read_text())
     assert summary["task"]["task"] == "grip-a-bottle" and summary["live"]["stopped_by"] == "gave up"
     assert (attempt / "stylus.rec").is_file() and (attempt / "replay.yaml").is_file()
+    assert len(read_video(attempt / "stylus.head_camera.mp4")[0]) >= 1  # the person's camera, recorded
