@@ -249,12 +249,9 @@ def _console(args, scenario: Scenario, meshcat):
 
 
 def _styluses(args, scenario: Scenario, meshcat, console=None):
-
     sides = [arm.side for arm in scenario.arms]
     R_BD = scenario.omni.R_BD()
     if args.input == "script":
-        if args.mode == "switch":
-            raise ConfigurationError("--mode switch needs a live --input (a script has no switch key)")
         scripted = styluses_of(scenario)
         devices = [scripted[side] for side in sides][: arm_modes.device_count(args.mode, sides)]
         return arm_modes.styluses_for_mode(args.mode, sides, devices, R_BD), []
@@ -266,7 +263,6 @@ def _styluses(args, scenario: Scenario, meshcat, console=None):
 
 
 def run(args: argparse.Namespace) -> int:
-
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise ConfigurationError(f"--duration {args.duration!r}: must be a positive number of seconds")
     task = getattr(args, "task", None)
@@ -282,6 +278,8 @@ def run(args: argparse.Namespace) -> int:
         check_outside_folder(record, "--record", out)
     if getattr(args, "console", False) and args.input != "keyboard":  # refused before Meshcat starts
         raise ConfigurationError("--console reads the keyboard: use --input keyboard (the default)")
+    if args.input == "script" and args.mode == "switch":  # refused before Meshcat starts
+        raise ConfigurationError("--mode switch needs a live --input (a script has no switch key)")
     videos = _video_paths(
         record, scenario, args.force, getattr(args, "console", False)
     )  # checked before Meshcat starts
