@@ -14,6 +14,7 @@ import numpy as np
 from drake_baxter.errors import ConfigurationError
 
 __all__ = [
+    "port_number",
     "choice",
     "finite_real",
     "finite_vector",
@@ -95,6 +96,13 @@ def finite_vector(value, name: str, size: int = 3, error: type[Exception] = Conf
     if not np.all(np.isfinite(array)):
         raise error(f"{name} must be finite, got {array.tolist()}")
     return array
+
+
+def port_number(value: int, flag: str) -> int:
+    """``value`` as a TCP port for ``flag``: 0 (any free one) to 65535, else a ConfigurationError."""
+    if not 0 <= value <= 65535:
+        raise ConfigurationError(f"{flag} {value}: must be in [0, 65535] (0: any free port)")
+    return value
 
 
 def is_whole_multiple(numerator: float, denominator: float) -> bool:

@@ -29,6 +29,7 @@ from aiohttp import WSMsgType, web
 
 from drake_baxter.console.messages import ConsoleInputError, pack_frame, parse_page_message, status_message
 from drake_baxter.errors import ConfigurationError
+from drake_baxter.validation import port_number
 
 __all__ = ["ConsoleServer", "encode_jpeg"]
 
@@ -54,8 +55,7 @@ class ConsoleServer:
     """Serves the console for ``keys`` (a ConsoleKeys); ``hello`` is the dict sent to each new page."""
 
     def __init__(self, keys, hello: dict, *, host: str = "127.0.0.1", port: int = 0, mounts=()):
-        if not 0 <= port <= 65535:
-            raise ConfigurationError(f"--console-port {port}: must be in [0, 65535] (0: any free port)")
+        port_number(port, "--console-port")
         self._keys, self._hello, self._host, self._port = keys, hello, host, port
         self._lock = threading.Lock()
         self._latest = None  # (sim_t, epoch_ms, frames, arms): the tap's last offer, not yet sent

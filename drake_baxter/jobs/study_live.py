@@ -51,6 +51,7 @@ from drake_baxter.systems.camera_video import CameraVideoRecorder, video_path
 from drake_baxter.tasks.catalog import task_state
 from drake_baxter.tasks.failure import fallen_objects
 from drake_baxter.tasks.judge import CHECK_S
+from drake_baxter.validation import port_number
 
 __all__ = ["COMMAND", "LiveParticipant", "StudyAttempt", "run_live"]
 
@@ -384,8 +385,7 @@ def run_live(args) -> int:
                 f"participant {args.participant!r} is a simulated participant; continue it with --simulated"
             )
     try:
-        if not 0 <= args.port <= 65535:
-            raise ConfigurationError(f"--port {args.port}: must be in [0, 65535] (0: any free port)")
+        port_number(args.port, "--port")
         try:
             meshcat = Meshcat(MeshcatParams(host="127.0.0.1", port=args.port))
         except RuntimeError as error:

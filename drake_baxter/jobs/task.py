@@ -39,7 +39,7 @@ from drake_baxter.systems.simulated_operator import OPERATOR_RATE_HZ, SimulatedO
 from drake_baxter.systems.stylus_port import PortStylus
 from drake_baxter.tasks.catalog import TASKS, task_named
 from drake_baxter.tasks.judge import CHECK_S, TaskJudge
-from drake_baxter.validation import is_whole_multiple, nonnegative_finite, positive_finite
+from drake_baxter.validation import is_whole_multiple, nonnegative_finite, port_number, positive_finite
 
 __all__ = [
     "COMMAND",
@@ -460,8 +460,8 @@ def run(args: argparse.Namespace) -> int:
     )
     out = Path(args.out) if args.out else contained_path("out", f"task_{args.name}_seed{args.seed}", "task name")
     meshcat = console = None
-    if getattr(args, "console", False) and not 0 <= args.console_port <= 65535:  # before Meshcat starts
-        raise ConfigurationError(f"--console-port {args.console_port}: must be in [0, 65535] (0: any free port)")
+    if getattr(args, "console", False):  # before Meshcat starts
+        port_number(args.console_port, "--console-port")
     if getattr(args, "console", False) and scenario.head_pan_commands:
         raise ConfigurationError(
             "--console pans the head from its keys: the scenario's head_pan_commands cannot be used with it"

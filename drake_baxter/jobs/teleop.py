@@ -69,7 +69,7 @@ from drake_baxter.stations.teleop import build_teleop_diagram
 from drake_baxter.systems.camera_video import CameraVideoRecorder, video_path
 from drake_baxter.tasks.catalog import task_named
 from drake_baxter.tasks.judge import CHECK_S, TaskJudge
-from drake_baxter.validation import positive_finite
+from drake_baxter.validation import port_number, positive_finite
 
 __all__ = ["ARM_CHOICES", "INPUTS", "add_arguments", "live_scenario", "run"]
 
@@ -182,8 +182,7 @@ def _ready(side: str) -> list[float]:
 def _start_meshcat(port: int, host: str = "127.0.0.1"):
     from pydrake.geometry import Meshcat, MeshcatParams
 
-    if not 0 <= port <= 65535:
-        raise ConfigurationError(f"--port {port}: must be in [0, 65535] (0: any free port)")
+    port_number(port, "--port")
     if host not in ("127.0.0.1", "localhost", "::1"):
         print(
             f"drake-baxter {COMMAND}: warning: --meshcat-host {host}: Meshcat has no password and its page's "
@@ -278,6 +277,8 @@ def run(args: argparse.Namespace) -> int:
         check_outside_folder(record, "--record", out)
     if getattr(args, "console", False) and args.input != "keyboard":  # refused before Meshcat starts
         raise ConfigurationError("--console reads the keyboard: use --input keyboard (the default)")
+    if getattr(args, "console", False):  # refused before Meshcat starts
+        port_number(args.console_port, "--console-port")
     if args.input == "script" and args.mode == "switch":  # refused before Meshcat starts
         raise ConfigurationError("--mode switch needs a live --input (a script has no switch key)")
     videos = _video_paths(
