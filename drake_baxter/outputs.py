@@ -3,8 +3,9 @@
 The rule, the same for every command (``simulate``, ``sweep``, ``reproduce``, ``move --plots``):
 
 - An output folder is used only if it is new or empty, or holds a previous drake-baxter run
-  and ``--force`` is given: then exactly the files that run wrote are removed first, so no old
-  plot stays beside a new summary. A folder holding anything else is refused even with
+  and ``--force`` is given: then exactly the files that run wrote are set aside first (so no old
+  plot stays beside a new summary), and deleted once the new run writes a file; a run that writes
+  nothing (refused when its plant is built) puts them back. A folder holding anything else is refused even with
   ``--force`` (nothing of the user's is ever deleted). ``sweep --resume`` continues the sweep
   a folder holds instead.
 - Each run folder has a manifest, ``run.json`` (command, status ``running``, ``complete``,
@@ -27,6 +28,7 @@ import datetime
 import fcntl
 import json
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -49,6 +51,8 @@ __all__ = [
 MANIFEST_NAME = "run.json"
 LOCK_NAME = ".drake-baxter.lock"
 _OURS = (MANIFEST_NAME, LOCK_NAME)
+#: Where --force sets the previous run aside until the new one has written something.
+_SET_ASIDE = ".replaced"
 
 # Files are created with the permissions the user's umask gives (mkstemp alone would give 0600).
 _UMASK = os.umask(0)
@@ -237,10 +241,19 @@ def read_run_status(folder) -> dict | None:
     return data
 
 
+def _remove_empty_folders(folder: Path) -> None:
+    for root, dirs, _ in os.walk(folder, topdown=False):
+        for name in dirs:
+            with contextlib.suppress(OSError):  # only empty folders go
+                (Path(root) / name).rmdir()
+
+
 def _listing(folder: Path) -> list[str]:
-    """Every file below ``folder`` (relative, POSIX), without our manifest and lock."""
+    """Every file below ``folder`` (relative, POSIX), without our manifest, lock and set-aside run."""
     files = []
-    for root, _, names in os.walk(folder):
+    for root, dirs, names in os.walk(folder):
+        if Path(root) == Path(folder) and _SET_ASIDE in dirs:
+            dirs.remove(_SET_ASIDE)
         for name in names:
             relative = (Path(root) / name).relative_to(folder).as_posix()
             if relative not in _OURS:
@@ -283,6 +296,7 @@ class RunFolder:
         self.meta = dict(meta or {})
         self.previous: dict | None = None
         self._lock_fd: int | None = None
+        self._set_aside: Path | None = None
         self._created = False
         self._started = ""
 
@@ -320,6 +334,7 @@ class RunFolder:
             self._started = _now()
             self._write_manifest("running", _listing(path))
         except BaseException:
+            self._restore_set_aside()
             self._release()
             if not lock_existed:  # refused: leave no trace in a folder we did not make
                 (path / LOCK_NAME).unlink(missing_ok=True)
@@ -382,13 +397,16 @@ class RunFolder:
                     f"{what} {path} holds {described} and files it did not write ({shown}); "
                     "move them away, --force replaces only a run's own files"
                 )
-        for relative in present:
-            (path / relative).unlink(missing_ok=True)
-        for root, dirs, _ in os.walk(path, topdown=False):
-            for name in dirs:
-                with contextlib.suppress(OSError):  # only empty folders go
-                    (Path(root) / name).rmdir()
-        (path / MANIFEST_NAME).unlink(missing_ok=True)
+        # Set aside, not deleted: a run refused before it writes anything (a bad scene found when the
+        # station is built) puts the previous one back (__exit__).
+        aside = path / _SET_ASIDE
+        shutil.rmtree(aside, ignore_errors=True)  # left by a run killed before its exit
+        for relative in [*present, MANIFEST_NAME]:
+            if (path / relative).exists():
+                (aside / relative).parent.mkdir(parents=True, exist_ok=True)
+                os.rename(path / relative, aside / relative)
+        _remove_empty_folders(path)
+        self._set_aside = aside
 
     # -- writing
 
@@ -421,15 +439,19 @@ class RunFolder:
         else:
             status = "failed"
         files: list[str] = []
+        restored = self._set_aside is not None
         try:
             files = _listing(self.path)
             if files or status == "complete" or self.previous is not None:
                 self._write_manifest(status, files)
+                self._drop_set_aside()
+                restored = False
             else:  # nothing written: leave the folder as it was
                 (self.path / MANIFEST_NAME).unlink(missing_ok=True)
+                self._restore_set_aside()
         finally:
             self._release()
-            if not files and status != "complete" and self.previous is None:
+            if not files and status != "complete" and self.previous is None and not restored:
                 (self.path / LOCK_NAME).unlink(missing_ok=True)
                 self._undo_create()
         if isinstance(stop, Interrupted) and not stop.kept:
@@ -439,6 +461,22 @@ class RunFolder:
                 else "nothing was written (the run had not finished)"
             )
         return False
+
+    def _drop_set_aside(self) -> None:
+        if self._set_aside is not None:
+            shutil.rmtree(self._set_aside, ignore_errors=True)
+            self._set_aside = None
+
+    def _restore_set_aside(self) -> None:
+        """Puts the previous run (set aside by --force) back where it was."""
+        if self._set_aside is None:
+            return
+        for relative in [*_listing(self._set_aside), MANIFEST_NAME]:
+            if (self._set_aside / relative).exists():
+                (self.path / relative).parent.mkdir(parents=True, exist_ok=True)
+                os.rename(self._set_aside / relative, self.path / relative)
+        shutil.rmtree(self._set_aside, ignore_errors=True)
+        self._set_aside = None
 
     def _release(self) -> None:
         if self._lock_fd is not None:

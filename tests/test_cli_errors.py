@@ -158,23 +158,41 @@ CASES = [
         ],
         "invalid scenario --scenario-text: scenario field scene: 'b' overlaps ",
     ),
+    (  # with --force over a previous run: refused, and the previous run is put back (test_..._one_line)
+        [
+            "simulate",
+            "--scenario-text",
+            "{plant: {contact_model: hydroelastic_with_fallback}, arms: [{side: right}], "
+            "scene: {models: [{file: table.sdf, name: table, X_WM: {xyz: [0.8, 0.0, -0.93]}}], "
+            "objects: [{file: bottle_white.sdf, name: b, X_WO: {xyz: [0.65, -0.35, -0.05]}}]}}",
+            "--force",
+            "--out",
+            "{p}/old_run",
+        ],
+        "invalid scenario --scenario-text: scenario field scene: 'b' overlaps ",
+    ),
     (["bench", "--json", "{p}/a_dir"], "is a folder"),
     (["bench", "--json", ""], "has an empty value"),
     (["bench", "--quick", "--quick"], "given twice"),
 ]
 
 
+def _tree(folder):
+    """Every file and folder below ``folder``, with each file's bytes."""
+    return {p.relative_to(folder).as_posix(): p.read_bytes() if p.is_file() else None for p in folder.rglob("*")}
+
+
 @pytest.mark.parametrize("argv, message", CASES, ids=[" ".join(c[0])[:60] for c in CASES])
 def test_every_command_refuses_mistakes_in_one_line(paths, capsys, argv, message):
-    """Non-zero exit, the expected one-line message, no traceback, and nothing written."""
-    before = sorted(p.name for p in paths.iterdir())
+    """Non-zero exit, the expected one-line message, no traceback, and nothing written or removed."""
+    before = _tree(paths)
     code, err = _cli([a.replace("{p}", str(paths)) for a in argv], capsys)
     assert code not in (0, None)
     assert "Traceback" not in err
     assert message in err, err
     last = err.strip().splitlines()[-1]
     assert last.startswith("drake-baxter"), err
-    assert sorted(p.name for p in paths.iterdir()) == before  # refused before any work
+    assert _tree(paths) == before  # refused before any work, the previous run (old_run) as it was
 
 
 def test_real_processes_print_no_traceback(tmp_path):

@@ -330,36 +330,35 @@ def test_console_in_a_real_browser_shows_three_live_cameras_and_its_keys_move_th
             teleop.kill()
 
 
+TELEOP_CONSOLE = ["teleop", "--console", "--port", "0", "--duration", "1"]
+TASK_CONSOLE = ["task", "grip-a-bottle", "--console"]
+
+
 @pytest.mark.parametrize(
-    "argv, message",
+    "job, argv, message",
     [
-        (["--console-port", "99999"], "--console-port 99999: must be in [0, 65535] (0: any free port)"),
-        (["--input", "gamepad"], "--console reads the keyboard: use --input keyboard (the default)"),
+        (TELEOP_CONSOLE, ["--console-port", "99999"], "--console-port 99999: must be in [0, 65535] (0: any free port)"),
+        (TELEOP_CONSOLE, ["--input", "gamepad"], "--console reads the keyboard: use --input keyboard (the default)"),
+        (TASK_CONSOLE, ["--console-port", "70000"], "--console-port 70000: must be in [0, 65535] (0: any free port)"),
+        (
+            TASK_CONSOLE,
+            ["--scenario-text", "head_pan_commands: [[0, 0.2, 1]]"],
+            "--console pans the head from its keys",
+        ),
     ],
 )
-def test_bad_console_arguments_are_one_line_errors(argv, message, tmp_path):
-    """A console port out of range or a non-keyboard input is a one-line error, no traceback."""
+def test_bad_console_arguments_are_one_line_errors(job, argv, message, tmp_path):
+    """teleop or task --console with a port out of range, a non-keyboard input or a scripted head pan: a
+    one-line error, no traceback, before Meshcat starts."""
     result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "drake_baxter.cli",
-            "teleop",
-            "--console",
-            "--port",
-            "0",
-            "--duration",
-            "1",
-            "--out",
-            str(tmp_path / "out"),
-            *argv,
-        ],
+        [sys.executable, "-m", "drake_baxter.cli", *job, "--out", str(tmp_path / "out"), *argv],
         capture_output=True,
         text=True,
         timeout=120,
         env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])},
     )
     assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
+    assert "Meshcat" not in result.stdout
 
 
 def test_task_console_in_a_real_browser_shows_the_simulated_operator_at_work_and_pans_the_head(tmp_path):
@@ -436,33 +435,3 @@ def test_task_console_in_a_real_browser_shows_the_simulated_operator_at_work_and
     finally:
         if task.poll() is None:
             task.kill()
-
-
-@pytest.mark.parametrize(
-    "argv, message",
-    [
-        (["--console-port", "70000"], "--console-port 70000: must be in [0, 65535] (0: any free port)"),
-        (["--scenario-text", "head_pan_commands: [[0, 0.2, 1]]"], "--console pans the head from its keys"),
-    ],
-)
-def test_bad_task_console_arguments_are_one_line_errors(argv, message, tmp_path):
-    """task --console with a port out of range or a scripted head pan: a one-line error before Meshcat starts."""
-    result = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "drake_baxter.cli",
-            "task",
-            "grip-a-bottle",
-            "--console",
-            "--out",
-            str(tmp_path / "out"),
-            *argv,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])},
-    )
-    assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
-    assert "Meshcat" not in result.stdout

@@ -227,27 +227,11 @@ def test_clutch_displacement_rotation_is_expressed_in_device_frame(axis, angle, 
 
 def test_deadband_shrinks_displacement():
     """Displacements within the deadband give zero; beyond it the excess drives the twist."""
-    twist = displacement_to_twist(
-        [0.001, 0, 0],
-        [0, 0.01, 0],
-        linear_gain=5.0,
-        angular_gain=2.0,
-        max_linear_speed=1.0,
-        max_angular_speed=1.0,
-        deadband_m=0.002,
-        deadband_rad=0.02,
-    )
+    settings = dict(linear_gain=5.0, angular_gain=2.0, max_linear_speed=1.0, max_angular_speed=1.0)
+    settings.update(deadband_m=0.002, deadband_rad=0.02)
+    twist = displacement_to_twist([0.001, 0, 0], [0, 0.01, 0], **settings)
     np.testing.assert_array_equal(twist, np.zeros(6))
-    twist = displacement_to_twist(
-        [0.005, 0, 0],
-        [0, 0.05, 0],
-        linear_gain=5.0,
-        angular_gain=2.0,
-        max_linear_speed=1.0,
-        max_angular_speed=1.0,
-        deadband_m=0.002,
-        deadband_rad=0.02,
-    )
+    twist = displacement_to_twist([0.005, 0, 0], [0, 0.05, 0], **settings)
     np.testing.assert_allclose(twist, [0.015, 0, 0, 0, 0.06, 0], atol=1e-15)
 
 

@@ -3,7 +3,6 @@ roscore the estimate from /camera/depth_registered/points equal to the in-proces
 counted by reason."""
 
 import json
-import signal
 import subprocess
 import sys
 import textwrap
@@ -15,12 +14,11 @@ from pydrake.math import RigidTransform
 from pydrake.perception import BaseField, DepthImageToPointCloud
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.sensors import ImageDepth32F, PixelType
-from test_roscore import require_roscore
+from ros_nodes import node_on_private_roscore
 
 from drake_baxter.perception.object_pose import EstimatorSettings, estimate_boxes
 from drake_baxter.perception.pointcloud2 import cloud_from_pointcloud2
 from drake_baxter.ros.messages import RosUnavailableError, ensure_ros_python
-from drake_baxter.ros.roscore import start_roscore, stop_roscore
 from drake_baxter.scenario import load_scenario
 from drake_baxter.stations.kinect import kinect_camera_info
 from drake_baxter.stations.robot import held_robot_station
@@ -139,43 +137,23 @@ CLIENT = textwrap.dedent("""
 
 
 @pytest.mark.slow
+def _run_client(script: str, env, node_log) -> str:
+    """Runs a client script beside the node; its output (the node's log tail on a failure)."""
+    client = subprocess.run(
+        [sys.executable, "-c", script], env=env, cwd=ROOT, capture_output=True, text=True, timeout=400
+    )
+    assert client.returncode == 0, client.stderr[-3000:] + node_log.read_text()[-2000:]
+    return client.stdout
+
+
 def test_estimate_from_the_topic_equals_the_in_process_one_and_garbage_is_counted(tmp_path):
     """On a private roscore, fake-kinect's cloud of the default scene gives the estimate the in-process
     Kinect chain gives on the same frame (same box count, centres, sizes and plane to 1 mm, yaw to 0.02
     rad: the float32 camera-frame points against Drake's float32 world-frame ones); six malformed clouds
     are refused, each counted under its reason."""
     _ros()
-    require_roscore()
-    core, uri, env = start_roscore(tmp_path)
-    env = dict(env, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
-    fake = subprocess.Popen(
-        [sys.executable, "-m", "drake_baxter.cli", "fake-kinect", "--duration", "600"],
-        env=env,
-        cwd=ROOT,
-        stdout=open(tmp_path / "fake.log", "w"),
-        stderr=subprocess.STDOUT,
-        stdin=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    try:
-        client = subprocess.run(
-            [sys.executable, "-c", CLIENT % {"last": FRAME_AT_S}],
-            env=env,
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=400,
-        )
-        assert client.returncode == 0, client.stderr[-3000:] + (tmp_path / "fake.log").read_text()[-2000:]
-        report = json.loads(client.stdout.strip().splitlines()[-1])
-    finally:
-        if fake.poll() is None:
-            fake.send_signal(signal.SIGINT)
-            try:
-                fake.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                fake.kill()
-        stop_roscore(core)
+    with node_on_private_roscore(tmp_path, ["fake-kinect", "--duration", "600"]) as (env, log, _):
+        report = json.loads(_run_client(CLIENT % {"last": FRAME_AT_S}, env, log).strip().splitlines()[-1])
     assert report["rejects"] == {
         "no_points": report["rejects"]["no_points"],
         "missing_field": 1,
@@ -362,39 +340,10 @@ def test_fake_kinect_follows_the_joint_states_and_counts_garbage(tmp_path):
     and none around their start ones; four malformed joint states before it move nothing and are counted by
     reason in its summary line."""
     _ros()
-    require_roscore()
-    core, uri, env = start_roscore(tmp_path)
-    env = dict(env, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
     scenario = load_scenario(None, overlay="{kinect: {enabled: true}}")
     q0 = [float(value) for value in scenario.arms[0].q0]
-    log = tmp_path / "fake.log"
-    fake = subprocess.Popen(
-        [sys.executable, "-m", "drake_baxter.cli", "fake-kinect", "--duration", "600"],
-        env=env,
-        cwd=ROOT,
-        stdout=open(log, "w"),
-        stderr=subprocess.STDOUT,
-        stdin=subprocess.DEVNULL,
-        start_new_session=True,
-    )
-    try:
-        client = subprocess.run(
-            [sys.executable, "-c", FOLLOW_CLIENT % {"out": str(tmp_path), "q0": q0, "swung": SWUNG_RIGHT}],
-            env=env,
-            cwd=ROOT,
-            capture_output=True,
-            text=True,
-            timeout=400,
-        )
-        assert client.returncode == 0, client.stderr[-3000:] + log.read_text()[-2000:]
-    finally:
-        if fake.poll() is None:
-            fake.send_signal(signal.SIGINT)
-            try:
-                fake.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                fake.kill()
-        stop_roscore(core)
+    with node_on_private_roscore(tmp_path, ["fake-kinect", "--duration", "600"]) as (env, log, _):
+        _run_client(FOLLOW_CLIENT % {"out": str(tmp_path), "q0": q0, "swung": SWUNG_RIGHT}, env, log)
     summary = log.read_text().strip().splitlines()[-1]
     assert summary.endswith("/robot/joint_states: 1 taken, 4 refused (bad_names 2, non_finite 1, wrong_count 1)"), (
         summary

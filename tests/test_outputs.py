@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from drake_baxter.errors import Interrupted, OutputError
+from drake_baxter.errors import ConfigurationError, Interrupted, OutputError
 from drake_baxter.outputs import (
     LOCK_NAME,
     MANIFEST_NAME,
@@ -256,3 +256,21 @@ def test_a_refused_resume_leaves_the_folder_as_it_was(tmp_path):
     with pytest.raises(OutputError, match="another base scenario"):
         RunFolder(out, "sweep", resume=True, check_previous=other_sweep).__enter__()
     assert (out / MANIFEST_NAME).read_text() == before
+
+
+def test_force_puts_the_previous_run_back_when_the_new_one_writes_nothing(tmp_path):
+    """--force sets the previous run aside: a run refused before it writes anything (an error raised in
+    the block, as a bad scene found when the station is built) leaves the previous run as it was, its
+    manifest too; once the new run writes a file the old files are gone."""
+    out = tmp_path / "run"
+    _run(out, files=("log.npz", "summary.json", "plots/left.png"))
+    before = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    with pytest.raises(ConfigurationError, match="bad scene"):
+        with RunFolder(out, "simulate", force=True):
+            assert not (out / "log.npz").exists()  # set aside while the new run works
+            raise ConfigurationError("bad scene")
+    after = {p.relative_to(out).as_posix(): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before
+    manifest = _run(out, files=("summary.json",), force=True)
+    assert manifest["files"] == ["summary.json"]
+    assert sorted(p.relative_to(out).as_posix() for p in out.rglob("*")) == [LOCK_NAME, MANIFEST_NAME, "summary.json"]

@@ -8,10 +8,8 @@ station of the same scenario (stations/robot.held_robot_station): a second, inde
 """
 
 import contextlib
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 from types import SimpleNamespace
 
@@ -19,7 +17,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_roscore import require_roscore
+from ros_nodes import FAKE_BAXTER_RAN, node_on_private_roscore
 
 from drake_baxter.perception.ros_image import (
     ENCODINGS,
@@ -194,47 +192,10 @@ def test_fake_baxter_cameras_are_the_three_or_none():
 
 @contextlib.contextmanager
 def _fake_baxter(home: Path, *extra):
-    from drake_baxter.ros.roscore import start_roscore, stop_roscore
-
-    require_roscore()
-    core, uri, env = start_roscore(home)
-    env = dict(env, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
-    log = home / "fake.log"
-    with open(log, "w") as out:
-        process = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "drake_baxter.cli",
-                "fake-baxter",
-                "--scenario",
-                str(SCENARIO),
-                "--duration",
-                "300",
-                *extra,
-            ],
-            env=env,
-            cwd=ROOT,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-        )
-    try:
-        deadline = time.monotonic() + 120
-        while "t =   1.0 s" not in log.read_text():
-            assert process.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
-            time.sleep(0.2)
+    """(master URI, environment) of a fake-baxter of SCENARIO on its own roscore."""
+    argv = ["fake-baxter", "--scenario", str(SCENARIO), "--duration", "300", *extra]
+    with node_on_private_roscore(home, argv, ready=FAKE_BAXTER_RAN) as (env, _, uri):
         yield uri, env
-    finally:
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-            try:
-                process.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait(timeout=10)
-        stop_roscore(core)
 
 
 #: A client process: one image and camera_info of each camera, the topics' types, into an npz.

@@ -190,11 +190,11 @@ def ros(tmp_path):
         stop_roscore(core)
 
 
-def run_session(processes, tmp_path, scenario, operator_args=(), extra_nodes=()):
-    """fake-baxter, robot-server --backend ros and an operator; returns (operator rc, robot rc)."""
+def start_session(processes, tmp_path, scenario, fake_args=("--duration", "120"), operator_args=(), extra_nodes=()):
+    """Starts fake-baxter, robot-server --backend ros and an operator; returns their processes."""
     port = free_port()
     # --no-cameras: the bounds here are the arms' (tests/test_ros_cameras.py has the cameras).
-    fake = processes.start("fake", command("fake-baxter", *scenario, "--duration", "120", "--no-cameras"))
+    fake = processes.start("fake", command("fake-baxter", *scenario, *fake_args, "--no-cameras"))
     server = processes.start(
         "server",
         command(
@@ -226,10 +226,26 @@ def run_session(processes, tmp_path, scenario, operator_args=(), extra_nodes=())
             str(tmp_path / "operator"),
         ),
     )
+    return fake, server, operator
+
+
+def run_session(processes, tmp_path, scenario, operator_args=(), extra_nodes=()):
+    """A whole session of start_session's three; returns (operator rc, robot rc)."""
+    fake, server, operator = start_session(
+        processes, tmp_path, scenario, operator_args=operator_args, extra_nodes=extra_nodes
+    )
     codes = processes.wait(operator, 150), processes.wait(server, 30)
     fake.send_signal(signal.SIGINT)
     assert processes.wait(fake, 20) == 130, processes.output("fake")[-2000:]
     return codes
+
+
+def wait_for_robot_second(processes, server, poll_s):
+    """Waits until the robot-server's log says 1 s of robot time has run."""
+    deadline = time.monotonic() + 120
+    while "robot t =   1.0 s" not in processes.output("server"):
+        assert time.monotonic() < deadline and server.poll() is None, processes.output("server")[-2000:]
+        time.sleep(poll_s)
 
 
 def summary(path: Path) -> dict:
@@ -327,34 +343,9 @@ def test_omni_driver_topics_drive_an_arm(ros, tmp_path):
 
 def test_a_killed_roscore_stops_every_process_with_a_clear_error(ros, tmp_path):
     processes, _, core = ros
-    port = free_port()
     long = ["--scenario", str(ROOT / "diagrams" / "teleop_right.yaml"), "--scenario-text", "{duration_s: 20}"]
-    fake = processes.start("fake", command("fake-baxter", *long, "--no-cameras"))
-    server = processes.start(
-        "server",
-        command(
-            "robot-server",
-            "--backend",
-            "ros",
-            *long,
-            "--listen",
-            f"127.0.0.1:{port}",
-            "--wait",
-            "90",
-            "--out",
-            str(tmp_path / "robot"),
-        ),
-    )
-    operator = processes.start(
-        "operator",
-        command(
-            "operator", *long, "--connect", f"127.0.0.1:{port}", "--wait", "90", "--out", str(tmp_path / "operator")
-        ),
-    )
-    deadline = time.monotonic() + 120
-    while "robot t =   1.0 s" not in processes.output("server"):
-        assert time.monotonic() < deadline and server.poll() is None, processes.output("server")[-2000:]
-        time.sleep(0.2)
+    fake, server, operator = start_session(processes, tmp_path, long, fake_args=())
+    wait_for_robot_second(processes, server, 0.2)
     stop_roscore(core)
     assert processes.wait(server, 30) == 1
     assert processes.wait(fake, 30) == 1
@@ -368,33 +359,8 @@ def test_a_killed_roscore_stops_every_process_with_a_clear_error(ros, tmp_path):
 
 def test_a_robot_that_stops_answering_is_not_driven_blind(ros, tmp_path):
     processes, _, _ = ros
-    port = free_port()
-    fake = processes.start("fake", command("fake-baxter", *SCENARIO, "--duration", "120", "--no-cameras"))
-    server = processes.start(
-        "server",
-        command(
-            "robot-server",
-            "--backend",
-            "ros",
-            *SCENARIO,
-            "--listen",
-            f"127.0.0.1:{port}",
-            "--wait",
-            "90",
-            "--out",
-            str(tmp_path / "robot"),
-        ),
-    )
-    operator = processes.start(
-        "operator",
-        command(
-            "operator", *SCENARIO, "--connect", f"127.0.0.1:{port}", "--wait", "90", "--out", str(tmp_path / "operator")
-        ),
-    )
-    deadline = time.monotonic() + 120
-    while "robot t =   1.0 s" not in processes.output("server"):
-        assert time.monotonic() < deadline and server.poll() is None, processes.output("server")[-2000:]
-        time.sleep(0.05)
+    fake, server, operator = start_session(processes, tmp_path, SCENARIO)
+    wait_for_robot_second(processes, server, 0.05)
     fake.kill()  # the robot dies without a word
     assert processes.wait(operator, 60) == 0 and processes.wait(server, 30) == 0, processes.output("server")[-2000:]
     assert "no joint states for over 0.2 s" in processes.output("server")

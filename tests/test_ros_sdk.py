@@ -18,7 +18,6 @@ import signal
 import subprocess
 import sys
 import textwrap
-import time
 from pathlib import Path
 
 import numpy as np
@@ -26,10 +25,9 @@ import pytest
 import sdk_client
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RigidTransform, RotationMatrix
-from test_roscore import require_roscore
+from ros_nodes import FAKE_BAXTER_RAN, node_on_private_roscore
 
 from drake_baxter.robot import baxter_spec as spec
-from drake_baxter.ros.roscore import start_roscore, stop_roscore
 
 pytestmark = [pytest.mark.slow]
 
@@ -58,54 +56,21 @@ def running_fake(home: Path, scenario: Path, sim_time: bool = False):
     """(client environment, fake-baxter's log path, master URI) of a fake-baxter running ``scenario``
     on its own roscore, stopped (by id) at the end; with ``sim_time``, /use_sim_time is set first, so
     the fake publishes /clock and every client runs on the simulation's time."""
-    require_roscore()
     if not sdk_client.available():
         pytest.skip(f"the Baxter SDK's client library is not at {sdk_client.SDK_SRC.resolve()}")
-    core, uri, env = start_roscore(home)
-    env = dict(env, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT))
-    if sim_time:
+
+    def set_sim_time(env):
         subprocess.run(
             ["rosparam", "set", "/use_sim_time", "true"], env=env, check=True, timeout=30, capture_output=True
         )
-    log = home / "fake.log"
-    with open(log, "w") as out:
-        # --no-cameras: these tests time the SDK's motions, and the cameras' renders (tests/test_ros_cameras.py)
-        # would take half a core of this machine from the fake's real-time pacing.
-        process = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "drake_baxter.cli",
-                "fake-baxter",
-                "--scenario",
-                str(scenario),
-                "--duration",
-                "600",
-                "--no-cameras",
-            ],
-            env=env,
-            cwd=ROOT,
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
-            start_new_session=True,
-        )
-    try:
-        deadline = time.monotonic() + 120
-        while "t =   1.0 s" not in log.read_text():
-            assert process.poll() is None and time.monotonic() < deadline, log.read_text()[-3000:]
-            time.sleep(0.2)
+
+    # --no-cameras: these tests time the SDK's motions, and the cameras' renders (tests/test_ros_cameras.py)
+    # would take half a core of this machine from the fake's real-time pacing.
+    argv = ["fake-baxter", "--scenario", str(scenario), "--duration", "600", "--no-cameras"]
+    before = set_sim_time if sim_time else None
+    with node_on_private_roscore(home, argv, ready=FAKE_BAXTER_RAN, before_start=before) as (env, log, uri):
         client_env = dict(env, PYTHONPATH=sdk_client.sdk_python_path(home / "sdk") + os.pathsep + str(ROOT))
         yield client_env, log, uri
-    finally:
-        if process.poll() is None:
-            process.send_signal(signal.SIGINT)
-            try:
-                process.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait(timeout=10)
-        stop_roscore(core)
 
 
 @pytest.fixture(scope="module")

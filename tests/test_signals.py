@@ -13,21 +13,8 @@ import pytest
 pytestmark = pytest.mark.slow
 
 #: Five 0.5 s cells on one worker: the first finishes while the others are still to run.
-SWEEP = [
-    "sweep",
-    "--haptic-hz",
-    "100,200,250,500,1000",
-    "--robot-hz",
-    "100",
-    "--delay-ms",
-    "0",
-    "--fix",
-    "own_command",
-    "--duration",
-    "0.5",
-    "--workers",
-    "1",
-]
+SWEEP = "sweep --haptic-hz 100,200,250,500,1000 --robot-hz 100 --delay-ms 0 --fix own_command --duration 0.5".split()
+SWEEP += ["--workers", "1"]
 
 
 def _start(argv):

@@ -11,7 +11,6 @@ import subprocess
 import sys
 import threading
 import time
-from pathlib import Path
 from types import SimpleNamespace
 
 import aiohttp
@@ -19,6 +18,7 @@ import numpy as np
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from test_teleop_browser import require_chromium
 
 from drake_baxter.console.keyboard import ConsoleKeys
 from drake_baxter.console.live import LiveConsole
@@ -229,14 +229,6 @@ def test_a_live_task_keeps_each_cameras_video_and_ends_at_the_protocols_timeout(
     assert abs(len(frames) - summary["duration_s"] * 5) <= 1.0
     assert times == pytest.approx([k / 5 for k in range(len(frames))])
     assert not said  # no video failed
-
-
-def require_chromium():
-    if not Path(CHROMIUM).exists():
-        message = "chromium not found: `bash tools/run test` installs it as root (apt-get install chromium)"
-        if os.environ.get("CI"):
-            pytest.fail(message)
-        pytest.skip(message)
 
 
 def _start(folder, protocol, log):

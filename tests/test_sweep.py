@@ -23,17 +23,8 @@ from drake_baxter.scenario import load_scenario
 
 #: The issue's row fields.
 ISSUE_FIELDS = (
-    "haptic_hz",
-    "robot_hz",
-    "delay_ms",
-    "fix",
-    "oscillation_index",
-    "vibrating",
-    "diverged",
-    "rms_tracking_error_m",
-    "lag_s",
-    "wall_s",
-    "error",
+    *"haptic_hz robot_hz delay_ms fix oscillation_index vibrating diverged".split(),
+    *"rms_tracking_error_m lag_s wall_s error".split(),
 )
 METRICS = (
     "oscillation_index",

@@ -63,26 +63,8 @@ def test_only_rows_a_run_could_have_written_are_taken_and_the_rest_counted(tmp_p
 def test_resume_on_a_journal_with_binary_content_is_no_traceback(tmp_path):
     """sweep --resume after binary garbage was appended: says what it dropped, runs the cell again."""
     out = tmp_path / "sweep"
-    argv = [
-        sys.executable,
-        "-m",
-        "drake_baxter.cli",
-        "sweep",
-        "--haptic-hz",
-        "100",
-        "--robot-hz",
-        "100",
-        "--delay-ms",
-        "0",
-        "--fix",
-        "own_command",
-        "--duration",
-        "0.5",
-        "--workers",
-        "1",
-        "--out",
-        str(out),
-    ]
+    cell = "--haptic-hz 100 --robot-hz 100 --delay-ms 0 --fix own_command --duration 0.5 --workers 1".split()
+    argv = [sys.executable, "-m", "drake_baxter.cli", "sweep", *cell, "--out", str(out)]
     first = subprocess.run(argv, capture_output=True, text=True, timeout=300, check=False)
     assert first.returncode == 0, first.stderr
     journal = out / "runs.jsonl"

@@ -8,14 +8,14 @@ its executable path (no browser download). Outside CI the test skips when chromi
 import json
 import os
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from test_teleop_live import replay_session
 
-from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, free_port, wait_for_line
+from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, free_port, keyboard_session_command, wait_for_line
 
 
 def require_chromium():
@@ -34,24 +34,7 @@ def test_keys_in_a_real_browser_drive_the_arm_and_the_recording_replays(tmp_path
     stdout, stderr = tmp_path / "teleop.out", tmp_path / "teleop.err"
     with open(stdout, "w") as so, open(stderr, "w") as se:
         teleop = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "drake_baxter.cli",
-                "teleop",
-                "--input",
-                "keyboard",
-                "--arms",
-                "right",
-                "--duration",
-                "120",
-                "--port",
-                str(port),
-                "--out",
-                str(out),
-                "--record",
-                str(record),
-            ],
+            keyboard_session_command("right", 120, port, out, "--record", str(record)),
             stdout=so,
             stderr=se,
             start_new_session=True,
@@ -93,23 +76,7 @@ def test_keys_in_a_real_browser_drive_the_arm_and_the_recording_replays(tmp_path
     # Escape ended it (not --duration; how soon depends on how fast the page loads on a busy machine).
     assert summary["live"]["stopped_by"] == "Stop" and summary["live"]["input"] == "keyboard"
 
-    replay = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "drake_baxter.cli",
-            "simulate",
-            "--scenario",
-            str(out / "replay.yaml"),
-            "--out",
-            str(tmp_path / "replay"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert replay.returncode == 0, replay.stderr
-    replayed = np.load(tmp_path / "replay" / "log.npz")
+    replayed = replay_session(out, tmp_path / "replay")
     np.testing.assert_array_equal(replayed["t"], log["t"])
     for name in ("state", "desired_state", "q_command", "target_pose", "ee_pose"):
         np.testing.assert_array_equal(replayed[f"right/{name}"], log[f"right/{name}"], err_msg=name)

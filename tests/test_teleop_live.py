@@ -165,6 +165,19 @@ def test_a_live_stylus_replays_through_simulate_bit_for_bit(tmp_path):
             np.testing.assert_array_equal(replayed[side].signals[name], signals[name], err_msg=f"{side} {name}")
 
 
+def replay_session(out, replay_out):
+    """simulate of the session's replay.yaml into replay_out; returns its log."""
+    replay = subprocess.run(
+        [sys.executable, "-m", "drake_baxter.cli", "simulate", "--scenario", str(out / "replay.yaml")]
+        + ["--out", str(replay_out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert replay.returncode == 0, replay.stderr
+    return np.load(replay_out / "log.npz")
+
+
 def _teleop(*argv, timeout=60):
     return subprocess.run(
         [sys.executable, "-m", "drake_baxter.cli", "teleop", *argv], capture_output=True, text=True, timeout=timeout
@@ -245,23 +258,7 @@ def test_a_coupled_session_recorded_from_the_command_line_replays_bit_for_bit(tm
     )
     assert result.returncode == 0, result.stderr
     assert "coupled_arms: true" in (out / "replay.yaml").read_text()
-    replay = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "drake_baxter.cli",
-            "simulate",
-            "--scenario",
-            str(out / "replay.yaml"),
-            "--out",
-            str(tmp_path / "replay"),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=300,
-    )
-    assert replay.returncode == 0, replay.stderr
-    live, again = np.load(out / "log.npz"), np.load(tmp_path / "replay" / "log.npz")
+    live, again = np.load(out / "log.npz"), replay_session(out, tmp_path / "replay")
     for side in ("right", "left"):
         for name in ("state", "q_command", "target_pose"):
             np.testing.assert_array_equal(again[f"{side}/{name}"], live[f"{side}/{name}"], err_msg=f"{side} {name}")

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from playwright.sync_api import sync_playwright
 
-from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, free_port, wait_for_line
+from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, free_port, keyboard_session_command, wait_for_line
 
 
 def main() -> int:
@@ -30,22 +30,7 @@ def main() -> int:
         lines = Path(folder) / "teleop.out"
         with open(lines, "w") as stdout:
             teleop = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "drake_baxter.cli",
-                    "teleop",
-                    "--input",
-                    "keyboard",
-                    "--arms",
-                    "both",
-                    "--duration",
-                    "600",
-                    "--port",
-                    str(port),
-                    "--out",
-                    str(Path(folder) / "session"),
-                ],
+                keyboard_session_command("both", 600, port, Path(folder) / "session"),
                 stdout=stdout,
             )
         try:

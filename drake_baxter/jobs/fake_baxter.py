@@ -24,14 +24,21 @@ another robot is on it, 2 a refused input, 128 + N on a signal.
 from __future__ import annotations
 
 import argparse
-import gc
 import math
 import sys
 
 from drake_baxter.jobs.link_common import PacedRun
 from drake_baxter.ros.baxter_bridge import ROBOT_TOPICS, make_fake_baxter
 from drake_baxter.ros.camera_bridge import with_baxter_cameras
-from drake_baxter.ros.node import MasterWatch, RosMasterError, master_uri, publishers_of, shutdown, start_node
+from drake_baxter.ros.node import (
+    MasterWatch,
+    RosMasterError,
+    add_master_argument,
+    master_uri,
+    publishers_of,
+    run_node,
+    start_node,
+)
 from drake_baxter.scenario import load_scenario
 from drake_baxter.stations.teleop import set_initial_state
 from drake_baxter.stations.timing import plan_timing
@@ -44,9 +51,7 @@ COMMAND = "fake-baxter"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Adds the ``drake-baxter fake-baxter`` options (after the scenario arguments) to ``parser``."""
-    parser.add_argument(
-        "--ros-master", metavar="URI", help="the ROS master (default: $ROS_MASTER_URI, else http://localhost:11311)"
-    )
+    add_master_argument(parser)
     parser.add_argument(
         "--duration", type=float, default=None, help="robot seconds to run (default: until Ctrl-C or SIGTERM)"
     )
@@ -97,16 +102,7 @@ def refuse_a_second_robot(uri: str, own_name: str) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        return _serve(args)
-    except RosMasterError as error:
-        print(f"drake-baxter {COMMAND}: error: {error}", file=sys.stderr, flush=True)
-        return 1
-    finally:
-        shutdown("fake-baxter done")
-        # The interpreter's exit would spend ~3 s collecting the heap (Drake, rospy, the ROS message
-        # classes): a SIGTERM must end the robot at once. Frozen objects are not collected, only freed.
-        gc.freeze()
+    return run_node(COMMAND, _serve, args)
 
 
 def _serve(args: argparse.Namespace) -> int:

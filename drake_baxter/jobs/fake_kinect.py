@@ -16,14 +16,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import sys
 import time
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
 
 from drake_baxter.ros.kinect import JOINT_STATES, TOPIC, JointStateReader, pointcloud2_message
-from drake_baxter.ros.node import MasterWatch, RosMasterError, master_uri, shutdown, start_node
+from drake_baxter.ros.node import MasterWatch, add_master_argument, master_uri, run_node, start_node
 from drake_baxter.scenario import load_scenario
 from drake_baxter.stations.kinect import kinect_camera_info
 from drake_baxter.stations.robot import held_robot_station
@@ -36,9 +35,7 @@ COMMAND = "fake-kinect"
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Adds the ``drake-baxter fake-kinect`` options (after the scenario arguments) to ``parser``."""
-    parser.add_argument(
-        "--ros-master", metavar="URI", help="the ROS master (default: $ROS_MASTER_URI, else http://localhost:11311)"
-    )
+    add_master_argument(parser)
     parser.add_argument(
         "--duration", type=float, default=None, help="simulated seconds to publish (default: until Ctrl-C or SIGTERM)"
     )
@@ -50,13 +47,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        return _publish(args)
-    except RosMasterError as error:
-        print(f"drake-baxter {COMMAND}: error: {error}", file=sys.stderr, flush=True)
-        return 1
-    finally:
-        shutdown("fake-kinect done")
+    return run_node(COMMAND, _publish, args)
 
 
 def _publish(args: argparse.Namespace) -> int:

@@ -136,24 +136,9 @@ def bench_live(seconds: float = 60.0, settle_s: float = 20.0) -> dict:
         port, out, stdout = free_port(), folder / "session", folder / "teleop.out"
         with open(stdout, "w") as so, open(folder / "teleop.err", "w") as se:
             teleop = subprocess.Popen(
-                [
-                    sys.executable,
-                    "-m",
-                    "drake_baxter.cli",
-                    "teleop",
-                    "--input",
-                    "keyboard",
-                    "--arms",
-                    "both",
-                    "--duration",
-                    str(seconds + settle_s + 60.0),
-                    "--port",
-                    str(port),
-                    "--out",
-                    str(out),
-                    "--scenario-text",
-                    "{log_rate_hz: 500}",
-                ],
+                keyboard_session_command(
+                    "both", seconds + settle_s + 60.0, port, out, "--scenario-text", "{log_rate_hz: 500}"
+                ),
                 stdout=so,
                 stderr=se,
                 start_new_session=True,
@@ -215,6 +200,13 @@ def bench_live(seconds: float = 60.0, settle_s: float = 20.0) -> dict:
             "samples": (1e3 * values).tolist(),
         },
     }
+
+
+def keyboard_session_command(arms: str, seconds: float, port: int, out, *extra: str) -> list[str]:
+    """The command of a ``teleop --input keyboard`` session of ``arms`` for ``seconds`` with Meshcat on
+    ``port``, writing ``out``, then ``extra``."""
+    command = [sys.executable, "-m", "drake_baxter.cli", "teleop", "--input", "keyboard", "--arms", arms]
+    return command + ["--duration", str(seconds), "--port", str(port), "--out", str(out), *extra]
 
 
 def console_session_command(seconds: float, out, *, every_frame: bool = False) -> list[str]:

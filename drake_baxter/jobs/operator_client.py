@@ -54,7 +54,7 @@ from drake_baxter.jobs.link_common import (
 from drake_baxter.network.transport import Endpoint, TcpClient, TransportError, UdpEndpoint, is_loopback
 from drake_baxter.numerics.kinematics import BaxterArm, pose_to_vector
 from drake_baxter.outputs import RunFolder, contained_path, write_json
-from drake_baxter.ros.node import MasterWatch, RosMasterError, master_uri, shutdown, start_node
+from drake_baxter.ros.node import MasterWatch, RosMasterError, add_master_argument, master_uri, shutdown, start_node
 from drake_baxter.ros.omni import OmniRosConfig, connect_omni_ros, parse_prefixes
 from drake_baxter.runs.log import PARTS_NAME, ChunkedRunLog, RunLogError
 from drake_baxter.scenario import Scenario, as_flag_error, load_scenario, with_overrides
@@ -108,11 +108,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="script: the scenario's scripted stylus (default); omni-ros: the Phantom Omni ROS "
         "driver's topics (see docs/ros.md), force feedback published back",
     )
-    parser.add_argument(
-        "--ros-master",
-        metavar="URI",
-        help="with --input omni-ros: the ROS master (default: $ROS_MASTER_URI, else http://localhost:11311)",
-    )
+    add_master_argument(parser, "with --input omni-ros: ")
     parser.add_argument(
         "--omni-topics",
         metavar="SIDE=PREFIX,...",
@@ -443,6 +439,23 @@ def _operate(args: argparse.Namespace) -> int:
             clock_offset = start - robot_origin
             context = paced.simulator.get_context()
             next_drain = LINK_LOG_CHUNK_S
+
+            def finish(complete):
+                """Writes the summary of what ran; incomplete after a lost link or master, or a signal."""
+                return _finish(
+                    folder.path,
+                    scenario,
+                    run_log,
+                    context,
+                    paced,
+                    client,
+                    address,
+                    lost_at,
+                    clock_offset,
+                    args.transport,
+                    complete=complete,
+                )
+
             try:
                 while paced.time < scenario.duration_s - 1e-9:
                     paced.advance(scenario.duration_s)
@@ -472,19 +485,7 @@ def _operate(args: argparse.Namespace) -> int:
                 if stop is None:
                     raise
                 client.close()  # the robot sees the operator go at once
-                summary = _finish(
-                    folder.path,
-                    scenario,
-                    run_log,
-                    context,
-                    paced,
-                    client,
-                    address,
-                    lost_at,
-                    clock_offset,
-                    args.transport,
-                    complete=False,
-                )
+                summary = finish(complete=False)
                 raise Interrupted(
                     getattr(stop, "signal_name", "SIGINT"),
                     f"kept the {summary['duration_s']:.2f} s run in {folder.path} (log.npz, summary.json)",
@@ -494,19 +495,7 @@ def _operate(args: argparse.Namespace) -> int:
             if omni_feedback is not None:
                 omni_feedback.release()  # the driver keeps rendering the last force it got
                 watch.close()
-        summary = _finish(
-            folder.path,
-            scenario,
-            run_log,
-            context,
-            paced,
-            client,
-            address,
-            lost_at,
-            clock_offset,
-            args.transport,
-            complete=lost_at is None and ros_lost is None,
-        )
+        summary = finish(complete=lost_at is None and ros_lost is None)
         if styluses is not None:
             summary["omni_ros"] = {
                 side: {"rejects": stylus.rejects, "stale_episodes": stylus.stale_episodes}

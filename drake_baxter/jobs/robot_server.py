@@ -62,7 +62,7 @@ from drake_baxter.numerics.vibration import oscillation_metrics
 from drake_baxter.outputs import RunFolder, contained_path, write_json
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.ros.baxter_bridge import BridgeFailure, make_ros_robot_station, wait_for_robot
-from drake_baxter.ros.node import MasterWatch, RosMasterError, master_uri, shutdown, start_node
+from drake_baxter.ros.node import MasterWatch, RosMasterError, add_master_argument, master_uri, shutdown, start_node
 from drake_baxter.runs.log import PARTS_NAME, ChunkedRunLog, RunLogError
 from drake_baxter.scenario import Scenario, as_flag_error, load_scenario, oriented_boxes, with_overrides
 from drake_baxter.stations.arm_log import LOGGED_SIGNALS, ArmLog, add_port_logger, robot_side_signals
@@ -112,11 +112,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="sim: our RobotStation paced at real time (default); ros: a Baxter over ROS 1 "
         "(or drake-baxter fake-baxter) on --ros-master",
     )
-    parser.add_argument(
-        "--ros-master",
-        metavar="URI",
-        help="with --backend ros: the ROS master (default: $ROS_MASTER_URI, else http://localhost:11311)",
-    )
+    add_master_argument(parser, "with --backend ros: ")
     parser.add_argument(
         "--duration",
         type=float,
@@ -397,6 +393,23 @@ def _serve(args: argparse.Namespace) -> int:
             until = duration + (0.0 if explicit else END_GRACE_S)
             left_at, silent, udp = None, False, args.transport == "udp"
             next_drain = LINK_LOG_CHUNK_S
+
+            def finish(complete):
+                """Writes the summary of what ran; incomplete after a lost master or a signal."""
+                return _finish(
+                    folder.path,
+                    scenario,
+                    run_log,
+                    context,
+                    paced,
+                    operator,
+                    left_at,
+                    endpoint,
+                    args,
+                    complete=complete,
+                    joint_filter=joint_filter,
+                )
+
             try:
                 while paced.time < until - 1e-9:
                     paced.advance(until)
@@ -417,19 +430,7 @@ def _serve(args: argparse.Namespace) -> int:
                         )
                     if watch is not None and watch.lost:
                         endpoint.close()
-                        summary = _finish(
-                            folder.path,
-                            scenario,
-                            run_log,
-                            context,
-                            paced,
-                            operator,
-                            left_at,
-                            endpoint,
-                            args,
-                            complete=False,
-                            joint_filter=joint_filter,
-                        )
+                        summary = finish(complete=False)
                         raise RosMasterError(
                             f"{watch.error} at t = {paced.time:.2f} s; stopped publishing commands "
                             f"(Baxter holds on its own 0.2 s timeout); kept the "
@@ -454,19 +455,7 @@ def _serve(args: argparse.Namespace) -> int:
                 if stop is None:
                     raise
                 endpoint.close()
-                summary = _finish(
-                    folder.path,
-                    scenario,
-                    run_log,
-                    context,
-                    paced,
-                    operator,
-                    left_at,
-                    endpoint,
-                    args,
-                    complete=False,
-                    joint_filter=joint_filter,
-                )
+                summary = finish(complete=False)
                 raise Interrupted(
                     getattr(stop, "signal_name", "SIGINT"),
                     f"kept the {summary['duration_s']:.2f} s the robot ran in {folder.path} (log.npz, summary.json)",
@@ -475,19 +464,7 @@ def _serve(args: argparse.Namespace) -> int:
             endpoint.close()
             if watch is not None:
                 watch.close()
-        summary = _finish(
-            folder.path,
-            scenario,
-            run_log,
-            context,
-            paced,
-            operator,
-            left_at,
-            endpoint,
-            args,
-            complete=True,
-            joint_filter=joint_filter,
-        )
+        summary = finish(complete=True)
         for side, arm in summary["arms"].items():
             held = (
                 "held from t = {:.2f} s ({:.0f} ms after the last command)".format(

@@ -11,8 +11,10 @@ leaving it running on connections nobody can re-establish.
 
 from __future__ import annotations
 
+import gc
 import http.client
 import os
+import sys
 import threading
 import xmlrpc.client
 
@@ -156,10 +158,31 @@ class MasterWatch:
 def shutdown(reason: str) -> None:
     """Ends this process's rospy node, if one runs, within a bounded time (with the master gone,
     unregistering fails fast)."""
-    import sys
-
     rospy = sys.modules.get("rospy")
     if rospy is not None and rospy.core.is_initialized() and not rospy.core.is_shutdown():
         done = threading.Thread(target=rospy.signal_shutdown, args=(reason,), daemon=True)
         done.start()
         done.join(timeout=3.0)
+
+
+MASTER_HELP = "the ROS master (default: $ROS_MASTER_URI, else http://localhost:11311)"
+
+
+def add_master_argument(parser, when: str = "") -> None:
+    """``--ros-master URI``; ``when`` prefixes its help (for example "with --backend ros: ")."""
+    parser.add_argument("--ros-master", metavar="URI", help=when + MASTER_HELP)
+
+
+def run_node(command: str, serve, args) -> int:
+    """``serve(args)``'s exit code, or 1 with a one-line error when the ROS master went away; the node is
+    shut down either way."""
+    try:
+        return serve(args)
+    except RosMasterError as error:
+        print(f"drake-baxter {command}: error: {error}", file=sys.stderr, flush=True)
+        return 1
+    finally:
+        shutdown(f"{command} done")
+        # The interpreter's exit would spend ~3 s collecting the heap (Drake, rospy, the ROS message
+        # classes): a SIGTERM must end the node at once. Frozen objects are not collected, only freed.
+        gc.freeze()
