@@ -140,10 +140,7 @@ def make_robot_station(
     plant's model instances. ``frame_wanted``: a live console's gate on the colour frames (add_cameras)."""
     builder = DiagramBuilder()
     plant, scene_graph, instances, scene = add_robot_plant(builder, scenario, hold_head=False)
-    limits = spec.arm_limits()
     add_head_pan(builder, plant, instances, scenario.robot.command_rate_hz, timing.safety_offset_s)
-    robot, collision_cfg = scenario.robot, scenario.collision
-    boxes = oriented_boxes(scenario)
     kinect = add_kinect(builder, plant, scene_graph, instances, scenario) if scenario.kinect.enabled else None
     desired = {}  # each arm's command-rate desired state, for the safety systems
     robot_geometries = [
@@ -154,102 +151,9 @@ def make_robot_station(
     ]
     range_shapes = ray_shapes(scene_graph.model_inspector(), robot_geometries)  # what the wrist IR sees
     for arm in scenario.arms:
-        side = arm.side
-
-        def add(name, system):
-            return builder.AddNamedSystem(f"{side}.{name}", system)
-
-        # Baxter times out when no command has *arrived* for command_timeout_s; the link's age
-        # counts from sending, so the nominal transport delay is added.
-        safety = add(
-            "safety",
-            SafetySaturation(
-                np.asarray(arm.q0, dtype=float),
-                limits,
-                rate_hz=robot.command_rate_hz,
-                sender_rate_hz=timing.planner_rate_hz,
-                offset_s=timing.safety_offset_s,
-                command_timeout_s=robot.command_timeout_s
-                + scenario.command_link.delay_s
-                + scenario.command_link.jitter_s,
-            ),
+        desired[arm.side] = _add_arm(
+            builder, scenario, timing, plant, scene_graph, instances, scene, kinect, range_shapes, arm
         )
-        measured_q = add("measured_q", MatrixGain(np.hstack([np.eye(7), np.zeros((7, 7))])))
-        fk = add("fk", ArmForwardKinematics(side, tool=scenario.planner.tool))
-        forces = dict(
-            constant_force_N=collision_cfg.constant_force_N,
-            stiffness_N_per_m=collision_cfg.stiffness_N_per_m,
-            max_force_N=collision_cfg.max_force_N,
-        )
-        if collision_cfg.estimator == "scene_graph":
-            collision = add(
-                "collision",
-                SceneGraphFeedbackEstimator(
-                    _ignored_by_scene_feedback(plant, instances, scene),
-                    collision_cfg.radius_m,
-                    collision_cfg.force_model,
-                    **forces,
-                ),
-            )
-            builder.Connect(scene_graph.get_query_output_port(), collision.GetInputPort("query_object"))
-        else:
-            collision = add(
-                "collision",
-                CollisionFeedbackEstimator(boxes, collision_cfg.radius_m, collision_cfg.force_model, **forces),
-            )
-            if collision_cfg.obstacles_from == "kinect":
-                builder.Connect(kinect.boxes, collision.get_boxes_input_port())
-        state = plant.get_state_output_port(instances.arms[side])
-        desired[side] = safety.GetOutputPort("desired_state")
-        builder.Connect(state, measured_q.get_input_port())
-        q_measured = measured_q.get_output_port()
-        if robot.joint_sensing != "exact":  # the specification's accuracy (numerics/joint_sensing.py)
-            sensor = add(
-                "joint_sensor",
-                JointAngleSensor(
-                    limits.lower,
-                    limits.upper,
-                    seed=scenario.random_seed,
-                    stream=spec.SIDES.index(side),
-                    rate_hz=robot.state_rate_hz,
-                ),
-            )
-            builder.Connect(q_measured, sensor.GetInputPort("q"))
-            q_measured = sensor.GetOutputPort("q_measured")
-        builder.Connect(q_measured, fk.GetInputPort("q"))
-        builder.Connect(fk.GetOutputPort("p_WToolo_W"), collision.GetInputPort("p_WEo_W"))
-        hand = plant.GetBodyByName(f"{side}_hand", instances.arms[side])
-        ir_range = add("ir_range", WristRangeSensor(plant.GetBodyFrameIdOrThrow(hand.index()), range_shapes))
-        builder.Connect(scene_graph.get_query_output_port(), ir_range.GetInputPort("query_object"))
-        # The gripper's servo ticks with the guard; it reads the fingers for its anti-windup.
-        gripper = add("gripper_servo", GripperServo(rate_hz=robot.command_rate_hz, offset_s=timing.safety_offset_s))
-        gripper_state = plant.get_state_output_port(instances.grippers[side])
-        builder.Connect(gripper_state, gripper.GetInputPort("finger_state"))
-        builder.Connect(
-            gripper.GetOutputPort("desired_state"), plant.get_desired_state_input_port(instances.grippers[side])
-        )
-        builder.ExportInput(gripper.GetInputPort("gripper"), f"{side}.gripper")
-
-        builder.ExportInput(safety.GetInputPort("q_command"), f"{side}.q_command")
-        builder.ExportInput(safety.GetInputPort("command_age"), f"{side}.command_age")
-        for name, port in (
-            ("q_measured", q_measured),
-            ("state", state),
-            ("X_WTool", fk.GetOutputPort("X_WTool")),
-            ("force_W", collision.GetOutputPort("force_W")),
-            ("distance", collision.GetOutputPort("distance")),
-            ("ir_range", ir_range.GetOutputPort("range")),
-            ("contact", collision.GetOutputPort("contact")),
-            ("collision_feedback", collision.GetOutputPort("feedback")),
-            ("desired_state", safety.GetOutputPort("desired_state")),
-            ("safety_rejected", safety.GetOutputPort("rejected_commands")),
-            ("timed_out", safety.GetOutputPort("timed_out")),
-            ("gripper_state", gripper_state),
-            ("gripper_desired_state", gripper.GetOutputPort("desired_state")),
-            ("effort", plant.get_net_actuation_output_port(instances.arms[side])),
-            ("contact_torque", plant.get_generalized_contact_forces_output_port(instances.arms[side])),
-        ):
-            builder.ExportOutput(port, f"{side}.{name}")
     add_robot_safety(builder, scenario, plant, scene_graph, instances, desired, timing)
     if scenario.scene.models or scenario.scene.objects:  # the collision count of a task (contact_episodes)
         recorder = builder.AddNamedSystem(
@@ -290,6 +194,106 @@ def make_robot_station(
         station, plant, scene_graph, instances.arms, start_poses(scenario.arms), scenario.obstacles
     )
     return station, plant, instances
+
+
+def _add_arm(builder, scenario, timing, plant, scene_graph, instances, scene, kinect, range_shapes, arm):
+    """One arm's systems (command guard, measured angles, forward kinematics, collision feedback, IR
+    range, gripper servo) and its exported ports; returns the guard's desired-state port."""
+    side, robot, limits = arm.side, scenario.robot, spec.arm_limits()
+
+    def add(name, system):
+        return builder.AddNamedSystem(f"{side}.{name}", system)
+
+    # Baxter times out when no command has *arrived* for command_timeout_s; the link's age
+    # counts from sending, so the nominal transport delay is added.
+    safety = add(
+        "safety",
+        SafetySaturation(
+            np.asarray(arm.q0, dtype=float),
+            limits,
+            rate_hz=robot.command_rate_hz,
+            sender_rate_hz=timing.planner_rate_hz,
+            offset_s=timing.safety_offset_s,
+            command_timeout_s=robot.command_timeout_s + scenario.command_link.delay_s + scenario.command_link.jitter_s,
+        ),
+    )
+    measured_q = add("measured_q", MatrixGain(np.hstack([np.eye(7), np.zeros((7, 7))])))
+    fk = add("fk", ArmForwardKinematics(side, tool=scenario.planner.tool))
+    collision = _add_collision_feedback(add, builder, scenario, plant, scene_graph, instances, scene, kinect)
+    state = plant.get_state_output_port(instances.arms[side])
+    builder.Connect(state, measured_q.get_input_port())
+    q_measured = measured_q.get_output_port()
+    if robot.joint_sensing != "exact":  # the specification's accuracy (numerics/joint_sensing.py)
+        sensor = add(
+            "joint_sensor",
+            JointAngleSensor(
+                limits.lower,
+                limits.upper,
+                seed=scenario.random_seed,
+                stream=spec.SIDES.index(side),
+                rate_hz=robot.state_rate_hz,
+            ),
+        )
+        builder.Connect(q_measured, sensor.GetInputPort("q"))
+        q_measured = sensor.GetOutputPort("q_measured")
+    builder.Connect(q_measured, fk.GetInputPort("q"))
+    builder.Connect(fk.GetOutputPort("p_WToolo_W"), collision.GetInputPort("p_WEo_W"))
+    hand = plant.GetBodyByName(f"{side}_hand", instances.arms[side])
+    ir_range = add("ir_range", WristRangeSensor(plant.GetBodyFrameIdOrThrow(hand.index()), range_shapes))
+    builder.Connect(scene_graph.get_query_output_port(), ir_range.GetInputPort("query_object"))
+    # The gripper's servo ticks with the guard; it reads the fingers for its anti-windup.
+    gripper = add("gripper_servo", GripperServo(rate_hz=robot.command_rate_hz, offset_s=timing.safety_offset_s))
+    gripper_state = plant.get_state_output_port(instances.grippers[side])
+    builder.Connect(gripper_state, gripper.GetInputPort("finger_state"))
+    builder.Connect(
+        gripper.GetOutputPort("desired_state"), plant.get_desired_state_input_port(instances.grippers[side])
+    )
+    builder.ExportInput(gripper.GetInputPort("gripper"), f"{side}.gripper")
+
+    builder.ExportInput(safety.GetInputPort("q_command"), f"{side}.q_command")
+    builder.ExportInput(safety.GetInputPort("command_age"), f"{side}.command_age")
+    for name, port in (
+        ("q_measured", q_measured),
+        ("state", state),
+        ("X_WTool", fk.GetOutputPort("X_WTool")),
+        ("force_W", collision.GetOutputPort("force_W")),
+        ("distance", collision.GetOutputPort("distance")),
+        ("ir_range", ir_range.GetOutputPort("range")),
+        ("contact", collision.GetOutputPort("contact")),
+        ("collision_feedback", collision.GetOutputPort("feedback")),
+        ("desired_state", safety.GetOutputPort("desired_state")),
+        ("safety_rejected", safety.GetOutputPort("rejected_commands")),
+        ("timed_out", safety.GetOutputPort("timed_out")),
+        ("gripper_state", gripper_state),
+        ("gripper_desired_state", gripper.GetOutputPort("desired_state")),
+        ("effort", plant.get_net_actuation_output_port(instances.arms[side])),
+        ("contact_torque", plant.get_generalized_contact_forces_output_port(instances.arms[side])),
+    ):
+        builder.ExportOutput(port, f"{side}.{name}")
+    return safety.GetOutputPort("desired_state")
+
+
+def _add_collision_feedback(add, builder, scenario, plant, scene_graph, instances, scene, kinect):
+    """The arm's collision-feedback estimator, of the scenario's kind: SceneGraph's distances, or the
+    sphere-box model on the scenario's boxes or, with ``obstacles_from: kinect``, on the Kinect's."""
+    config = scenario.collision
+    forces = dict(
+        constant_force_N=config.constant_force_N,
+        stiffness_N_per_m=config.stiffness_N_per_m,
+        max_force_N=config.max_force_N,
+    )
+    if config.estimator == "scene_graph":
+        ignored = _ignored_by_scene_feedback(plant, instances, scene)
+        collision = add(
+            "collision", SceneGraphFeedbackEstimator(ignored, config.radius_m, config.force_model, **forces)
+        )
+        builder.Connect(scene_graph.get_query_output_port(), collision.GetInputPort("query_object"))
+        return collision
+    boxes = oriented_boxes(scenario)
+    collision = add("collision", CollisionFeedbackEstimator(boxes, config.radius_m, config.force_model, **forces))
+    if config.obstacles_from == "kinect":
+        builder.Connect(kinect.boxes, collision.get_boxes_input_port())
+    return collision
 
 
 def held_robot_station(scenario: Scenario):
