@@ -27,7 +27,7 @@ from drake_baxter.jobs.study_protocol import (
     participant_plan,
 )
 from drake_baxter.jobs.study_records import Study, check_record
-from drake_baxter.jobs.study_report import THESIS, study_summary
+from drake_baxter.jobs.study_report import THESIS, results_markdown, study_summary
 from drake_baxter.tasks.catalog import TASKS
 
 ROOT = str(Path(__file__).resolve().parents[1])
@@ -496,6 +496,15 @@ def test_the_report_compares_conditions_when_the_protocol_has_several():
     assert tests["time_welch"]["p"] == pytest.approx(stats.ttest_ind(times["a"], times["b"], equal_var=False).pvalue)
     assert tests["time_anova"]["p"] == pytest.approx(stats.f_oneway(times["a"], times["b"]).pvalue)
     assert summary["conditions"]["b"]["tasks"]["grip-a-bottle"]["time"]["mean"] == pytest.approx(52.5)
+
+
+def test_the_report_labels_the_protocols_training_as_ours_and_the_thesiss_as_the_thesiss():
+    """A protocol training 7 min: results.md says so, beside the thesis's 14 people trained 40 min (6.3)."""
+    protocol = load_protocol(data=SMALL + "training: {experienced_above_hours: 4.0, inexperienced_minutes: 7.0}\n")
+    records = [_record("P0", 0, "inexperienced", [("grip-a-bottle", True, 40.0, 0, 0, None)], condition="a")]
+    first = results_markdown(protocol, study_summary(protocol, records)).splitlines()[2]
+    assert "this protocol trains the inexperienced 7 min" in first
+    assert "The thesis's: 22 people (8 experienced, 14 trained 40 min)" in first
 
 
 def test_a_study_keeps_its_protocol_and_a_non_study_folder_is_refused(tmp_path, capsys):

@@ -32,7 +32,7 @@ from drake_baxter.console.study_pages import (
 )
 from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, wait_for_line
 from drake_baxter.jobs.study_live import HALVES, SIDES, LiveParticipant
-from drake_baxter.jobs.study_protocol import EXPERIENCE, load_protocol
+from drake_baxter.jobs.study_protocol import DEFAULT_PROTOCOL, EXPERIENCE, load_protocol
 from drake_baxter.jobs.study_records import check_record
 from drake_baxter.jobs.task import task_scenario
 from drake_baxter.systems.video_file import read_video
@@ -113,6 +113,7 @@ def test_good_study_messages_parse():
         {"type": "form", "experience": "inexperienced", "hours": None},
         {"type": "start"},
         {"type": "give_up"},
+        {"type": "reset"},
         {"type": "score", "index": 3, "value": 10},
         {"type": "survey", "answers": {"ease_of_use": 1, "frustration": 10}},
     ):
@@ -221,7 +222,13 @@ def test_a_live_task_keeps_each_cameras_video_and_ends_at_the_protocols_timeout(
         result = person.do_task({"run": run, "index": 0, "task": "grip-a-bottle", "condition": "usual"})
     finally:
         console.stop()
-    assert result == {"success": False, "collisions": result["collisions"], "failures": 0, "gave_up": False}
+    assert result == {
+        "success": False,
+        "collisions": result["collisions"],
+        "failures": 0,
+        "gave_up": False,
+        "restarts": [],
+    }
     summary = json.loads((run / "attempt_1" / "summary.json").read_text())
     assert summary["live"]["stopped_by"] == "timeout" and 1.2 <= summary["duration_s"] < 1.5
     frames, times, rate = read_video(run / "attempt_1" / "stylus.head_camera.mp4")
@@ -376,3 +383,107 @@ def test_a_person_does_the_whole_protocol_in_a_real_browser_and_a_killed_run_res
     assert summary["task"]["task"] == "grip-a-bottle" and summary["live"]["stopped_by"] == "gave up"
     assert (attempt / "stylus.rec").is_file() and (attempt / "replay.yaml").is_file()
     assert len(read_video(attempt / "stylus.head_camera.mp4")[0]) >= 1  # the person's camera, recorded
+
+
+def _short_thesis_protocol() -> str:
+    """The thesis's protocol (diagrams/studies/thesis.yaml: its four tests in order, its difficulty question and
+    table 6.1's eight questions) with a 3 s time limit, 0.05 min of training and one small camera: short enough
+    for a test, otherwise the thesis's."""
+    text = DEFAULT_PROTOCOL.read_text()
+    for old, new in (
+        ("timeout_s: 240.0", "timeout_s: 3.0"),
+        ("inexperienced_minutes: 40.0", "inexperienced_minutes: 0.05"),
+        ("configuration: recommended}", f'configuration: recommended, scenario_text: "{{{CAMERA}}}"}}'),
+    ):
+        assert text.count(old) == 1, old  # the thesis's protocol still says this
+        text = text.replace(old, new)
+    return text
+
+
+@pytest.mark.slow
+def test_a_participant_does_the_thesis_protocol_in_a_real_browser_with_a_reset_and_the_time_left(tmp_path):
+    """Playwright is the participant through the thesis's whole protocol (four tests, its survey): it fills the
+    form, trains, starts each test with Enter, drives the left arm with keys and gives up with Escape in the
+    console (test 1), gives up with the button (test 2), asks for the reset with Backspace and then gives up
+    from the study's panel (test 3), lets test 4 run out of time while the page counts the time left down,
+    scores each test and answers the survey. The record holds each ending, the reset as a failure and a
+    restart, the scores and the answers."""
+    require_chromium()
+    from playwright.sync_api import sync_playwright
+
+    text = _short_thesis_protocol()
+    protocol, folder = tmp_path / "thesis_short.yaml", tmp_path / "study"
+    protocol.write_text(text)
+    thesis = load_protocol(data=text)
+    process, url = _start(folder, protocol, tmp_path / "run")
+    timeout = 300_000  # ms: a busy machine builds and runs each task's diagram at a fraction of real time
+    scores, answers = [4, 6, 9, 7], {q.name: 1 + i for i, q in enumerate(thesis.survey)}
+    try:
+        with sync_playwright() as playwright:
+            browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            try:
+                page = browser.new_page(viewport={"width": 1280, "height": 900})
+                console = page.frame_locator("#console")
+                page.goto(url)
+                page.get_by_text("Before we start").wait_for(timeout=timeout)
+                page.check("input[value=inexperienced]")
+                page.click("#submit")
+                page.get_by_text("Training: 0.05 minutes").wait_for(timeout=timeout)
+                page.keyboard.press("Enter")
+                for index, task in enumerate(thesis.tasks):
+                    page.get_by_text(f"Task {index + 1} of 4: {task}").wait_for(timeout=timeout)
+                    assert "Time limit 0:03 (simulated)" in page.text_content("#screen")
+                    page.keyboard.press("Enter")
+                    page.get_by_text("attempt 1").wait_for(timeout=timeout)
+                    if index == 0:  # the console's keys: the left arm forward, then Escape (its Stop key)
+                        console.locator("#keymap").get_by_text("WASD").wait_for(timeout=timeout)
+                        for _ in range(5):
+                            page.keyboard.press("KeyW")
+                        page.keyboard.press("Escape")
+                    elif index == 1:
+                        page.click("#giveup")
+                    elif index == 2:  # the reset, then giving up from the study's panel (outside the console)
+                        page.keyboard.press("Backspace")
+                        page.get_by_text("attempt 2").wait_for(timeout=timeout)
+                        assert "1 failure(s) so far (reset asked: the scene restarted)" in page.text_content("#screen")
+                        page.click("#screen h2")  # the focus leaves the console's frame
+                        page.keyboard.press("Escape")
+                    else:  # nobody drives: the page counts down the limit until the timeout ends the task
+                        page.wait_for_function(
+                            "(window.studyStats.clock || {elapsed_s: 0}).elapsed_s >= 1.0", timeout=timeout
+                        )
+                        clock = page.evaluate("window.studyStats.clock")
+                        assert clock["elapsed_s"] + clock["left_s"] == pytest.approx(3.0)
+                        left = page.text_content("#left")
+                        assert left in ("0:01", "0:02"), left
+                    page.get_by_text(f"{task}: not done").wait_for(timeout=timeout)
+                    page.fill("#value", str(scores[index]))
+                    page.click("#submit")
+                page.get_by_text("the survey").wait_for(timeout=timeout)
+                for name, value in answers.items():
+                    page.fill(f"input[data-name={name}]", str(value))
+                page.click("#submit")
+                page.get_by_text("Thank you").wait_for(timeout=timeout)
+                refused = page.evaluate("window.studyStats.reasons")
+            finally:
+                browser.close()
+        assert process.wait(60) == 0, (tmp_path / "run.err").read_text()
+    finally:
+        if process.poll() is None:
+            os.killpg(process.pid, signal.SIGKILL)
+            process.wait()
+    assert refused == []
+    record = _record(folder)
+    assert record["complete"] and record["experience"] == "inexperienced" and record["training"]["done_min"] >= 0.05
+    assert [entry["task"] for entry in record["tasks"]] == thesis.tasks
+    assert [entry["difficulty"] for entry in record["tasks"]] == scores
+    assert record["survey"] == answers
+    endings = [(e["success"], e["gave_up"], e["failures"], len(e["restarts"])) for e in record["tasks"]]
+    assert endings == [(False, True, 1, 0), (False, True, 1, 0), (False, True, 2, 1), (False, False, 0, 0)]
+    reset = record["tasks"][2]["restarts"][0]
+    assert reset["attempt"] == 1 and reset["why"] == "reset asked" and 0.0 <= reset["at_s"] < 3.0
+    run = folder / record["tasks"][2]["run"]
+    stopped = [json.loads((run / f"attempt_{k}" / "summary.json").read_text())["live"]["stopped_by"] for k in (1, 2)]
+    assert stopped == ["reset asked", "gave up"]
+    last = json.loads((folder / record["tasks"][3]["run"] / "attempt_1" / "summary.json").read_text())
+    assert last["live"]["stopped_by"] == "timeout" and 2.999 < last["duration_s"] < 3.3

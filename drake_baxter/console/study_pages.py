@@ -2,14 +2,15 @@
 websocket, mounted on the console's server (docs/study.md, "The live participant").
 
 The page shows one screen at a time, as the study's runner (jobs/study_live.py) sets it: the form,
-the training's countdown, "ready" (the participant starts the task), the task (its timer and the
-give-up button), the difficulty score, the survey, done. Below it, the console page itself (cameras,
-IR bars, forces, keys) in a frame. Messages are JSON text, both ways:
+the training's countdown, "ready" (the participant starts the task), the task (its clock, the time
+left, the reset and give-up buttons), the difficulty score, the survey, done. Below it, the console
+page itself (cameras, IR bars, forces, keys) in a frame. Messages are JSON text, both ways:
 
 - server to page: ``{"type": "screen", "screen": NAME, ...}`` (what to show), ``{"type": "accepted",
-  "what": KIND}``, ``{"type": "refused", "reason": ..., "rejected": N}``;
+  "what": KIND}``, ``{"type": "refused", "reason": ..., "rejected": N}``, and during a task ``{"type":
+  "clock", "elapsed_s": T, "left_s": L}`` (the task's simulated time and what is left of its limit);
 - page to server: ``{"type": "form", "experience": E, "hours": H or null}``, ``{"type": "start"}``,
-  ``{"type": "give_up"}``, ``{"type": "score", "index": I, "value": V}``, ``{"type": "survey",
+  ``{"type": "give_up"}``, ``{"type": "reset"}``, ``{"type": "score", "index": I, "value": V}``, ``{"type": "survey",
   "answers": {question: V}}``.
 
 The page's input is untrusted: :func:`parse_study_message` refuses, by name, a message over
@@ -36,6 +37,7 @@ from drake_baxter.console.messages import ConsoleInputError
 __all__ = [
     "MAX_STRING_CHARS",
     "MAX_STUDY_MESSAGE_BYTES",
+    "RESET_KEY",
     "START_KEY",
     "STUDY_FIELDS",
     "StudyChannel",
@@ -50,11 +52,15 @@ MAX_STRING_CHARS = 64
 #: The key that starts the training and each task (the console acts on no Enter). Giving up is the
 #: console's Stop key (Escape) or the page's button.
 START_KEY = "Enter"
+#: The key that restarts the running task's scene (the experimenter's reset after a failure, thesis 6.2's
+#: test 3; counted as a failure), as the page's Reset button does. The console acts on no Backspace.
+RESET_KEY = "Backspace"
 #: Each message type's fields besides "type".
 STUDY_FIELDS = {
     "form": ("experience", "hours"),
     "start": (),
     "give_up": (),
+    "reset": (),
     "score": ("index", "value"),
     "survey": ("answers",),
 }
@@ -254,6 +260,11 @@ class StudyChannel:
     def refuse(self, reason: str) -> None:
         """A checked message the runner cannot use now (or that the study refuses): answered and counted."""
         self._broadcast(self._count(reason))
+
+    def tell(self, kind: str, **fields) -> None:
+        """Sends a passing message (``{"type": kind, ...}``: the task's clock) to every open page, without
+        waiting; unlike :meth:`show` it is not the screen a page opened later gets."""
+        self._broadcast(json.dumps({"type": kind, **fields}, allow_nan=False))
 
     def accept(self, kind: str) -> None:
         self._broadcast(json.dumps({"type": "accepted", "what": kind}))

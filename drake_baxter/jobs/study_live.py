@@ -13,9 +13,12 @@ the whole session; the page at ``/study`` shows the study's screens above the co
    detector has held (done), the participant gives up (the page's button, Escape: the console's Stop),
    the protocol's ``timeout_s`` of simulated time has passed over the task's attempts (a timeout: not
    done, as the simulated operator's), or the log's longest duration; a task object that fell
-   (tasks/failure.py) ends the attempt as a failure and the scene restarts (the thesis's "the task has
-   to be restarted", 6.2) while the task's clock goes on. The record is written as the task starts and
-   ends (jobs/study_records.py); then the difficulty score;
+   (tasks/failure.py) or the reset (the page's button, Backspace: the experimenter's reset after a
+   failure, as the thesis's test 3) ends the attempt as a failure and the scene restarts (the thesis's
+   "the task has to be restarted", 6.2) while the task's clock goes on; each restart is in the record's
+   ``restarts``. The page's clock is the task's simulated time and what is left of ``timeout_s``, sent
+   by the runner (:data:`CLOCK_PERIOD_S`). The record is written as the task starts and ends
+   (jobs/study_records.py); then the difficulty score;
 4. the survey (table 6.1), then done.
 
 A closed page changes nothing (reopen the printed URL); a killed process keeps every finished task and the
@@ -26,7 +29,8 @@ its ``task`` section, the plots, ``stylus.rec`` with ``replay.yaml``, which repl
 ``drake-baxter simulate``, and each camera's video ``stylus.CAMERA.mp4``, systems/camera_video.py). A
 task's result: success (the last attempt's detector), completion time (simulated time from the start,
 over all attempts, to the moment the detector began to hold), the collisions of all attempts, failures
-(restarts, plus one for giving up, as the simulated operator's).
+(restarts, plus one for giving up, as the simulated operator's), and each restart (attempt, simulated
+time into the task, why).
 """
 
 from __future__ import annotations
@@ -53,19 +57,25 @@ from drake_baxter.tasks.failure import fallen_objects
 from drake_baxter.tasks.judge import CHECK_S
 from drake_baxter.validation import port_number
 
-__all__ = ["COMMAND", "LiveParticipant", "StudyAttempt", "run_live"]
+__all__ = ["CLOCK_PERIOD_S", "COMMAND", "LiveParticipant", "RESET", "StudyAttempt", "run_live"]
 
 COMMAND = "study"
 #: The arms and the keyboard halves of a live participant: both arms, WASD the left, IJKL the right.
 SIDES, HALVES = ("right", "left"), ("IJKL", "WASD")
+#: How often the page's task clock is sent [s of wall time] (ours: a clock that reads in whole seconds).
+CLOCK_PERIOD_S = 0.25
+#: A restart's reason when the page asked for it (the record's ``restarts[].why``).
+RESET = "reset asked"
 
 
 class StudyAttempt(LiveSession):
     """One live attempt at a task (or the training, with ``task=None``): a teleop session that also ends
-    when the page gives up (``"gave up"``; the console's Stop key too), a task object fell
-    (``"fallen: NAME"``), ``wall_limit_s`` of wall time has passed (``"time up"``: the training's
-    countdown is the person's clock, whether or not the simulation keeps up with it), or ``sim_limit_s``
-    of simulated time (``"timeout"``: what is left of the protocol's ``timeout_s`` for the task)."""
+    when the page gives up (``"gave up"``; the console's Stop key too), asks for a reset (:data:`RESET`), a
+    task object fell (``"fallen: NAME"``), ``wall_limit_s`` of wall time has passed (``"time up"``: the
+    training's countdown is the person's clock, whether or not the simulation keeps up with it), or
+    ``sim_limit_s`` of simulated time (``"timeout"``: what is left of the protocol's ``timeout_s`` for the
+    task). With ``sim_limit_s``, the page's clock is sent every CLOCK_PERIOD_S: the task's simulated time
+    (``clock_offset_s``, the earlier attempts', plus this one's) and what is left of the limit."""
 
     def __init__(
         self,
@@ -74,11 +84,12 @@ class StudyAttempt(LiveSession):
         screen: tuple[str, dict] | None = None,
         wall_limit_s: float | None = None,
         sim_limit_s: float | None = None,
+        clock_offset_s: float = 0.0,
         **kwargs,
     ):
         super().__init__(*args, **kwargs)
         self.channel, self._screen, self.wall_limit_s = channel, screen, wall_limit_s
-        self.sim_limit_s = sim_limit_s
+        self.sim_limit_s, self.clock_offset_s, self._next_clock = sim_limit_s, clock_offset_s, 0.0
         self._start_state, self._next_fall_check = None, 0.0
         self._targets = [entry.name for entry in self.scenario.scene.objects if entry.target]
 
@@ -99,9 +110,14 @@ class StudyAttempt(LiveSession):
             return "time up"
         if self.sim_limit_s is not None and t >= self.sim_limit_s - 1e-9:
             return "timeout"
+        if self.sim_limit_s is not None and self.paced.wall_s >= self._next_clock:
+            self._next_clock = self.paced.wall_s + CLOCK_PERIOD_S
+            self.channel.tell("clock", elapsed_s=self.clock_offset_s + t, left_s=max(self.sim_limit_s - t, 0.0))
         for message in self.channel.poll():
             if message["type"] == "give_up" and self.judge is not None:
                 return "gave up"
+            if message["type"] == "reset" and self.judge is not None:
+                return RESET
             self.channel.refuse(f"{message['type']}: not asked now (a task is running)")
         if self.judge is not None and self._targets and t >= self._next_fall_check - 1e-9:
             plant = self.handles.plant
@@ -157,6 +173,7 @@ class LiveParticipant:
         screen: tuple[str, dict],
         wall_limit_s: float | None = None,
         sim_limit_s: float | None = None,
+        clock_offset_s: float = 0.0,
     ):
         """One live session in run folder ``folder``: (its StudyAttempt, its summary, what diverged or None).
         The folder keeps the stylus recording and each camera's video beside it (``stylus.CAMERA.mp4``)."""
@@ -195,6 +212,7 @@ class LiveParticipant:
                     screen=screen,
                     wall_limit_s=wall_limit_s,
                     sim_limit_s=sim_limit_s,
+                    clock_offset_s=clock_offset_s,
                     videos=videos,  # with videos, LiveSession renders every camera frame (the console's gate off)
                 )
                 went = session.run(run.path / "log.parts")
@@ -245,47 +263,38 @@ class LiveParticipant:
             "task": upcoming["task"],
             "condition": upcoming["condition"],
         }
-        elapsed, collisions, failures, why = 0.0, 0, 0, ""
+        elapsed, collisions, restarts = 0.0, 0, []
+        limit_s = self.study.protocol.timeout_s  # the protocol's time limit, over all attempts
         for attempt in range(1, 1000):
+            failures, why = len(restarts), restarts[-1]["why"] if restarts else ""
             self.channel.show("wait", text=f"loading {upcoming['task']}" + (" again" if attempt > 1 else "") + "...")
             scenario = self.scenario(upcoming["task"], upcoming["condition"])
-            screen = ("task", {**base, "attempt": attempt, "failures": failures, "why": why, "elapsed_s": elapsed})
-            limit_s = self.study.protocol.timeout_s - elapsed  # the protocol's time limit, over all attempts
+            shown = {"attempt": attempt, "failures": failures, "why": why, "elapsed_s": elapsed, "limit_s": limit_s}
+            screen = ("task", {**base, **shown})
             session, summary, went = self.attempt(
-                scenario, run / f"attempt_{attempt}", upcoming["task"], screen, sim_limit_s=limit_s
+                scenario,
+                run / f"attempt_{attempt}",
+                upcoming["task"],
+                screen,
+                sim_limit_s=limit_s - elapsed,
+                clock_offset_s=elapsed,
             )
             collisions += summary["task"]["collisions"]
+            result = {"success": False, "collisions": collisions, "failures": failures, "gave_up": False}
+            result["restarts"] = restarts
             if went is not None:
-                return {
-                    "success": False,
-                    "collisions": collisions,
-                    "failures": failures,
-                    "gave_up": False,
-                    "error": str(SimulationDiverged(went)),
-                }
+                return {**result, "error": str(SimulationDiverged(went))}
             if session.judge.done:
-                return {
-                    "success": True,
-                    "completion_time_s": elapsed + session.judge.success_t,
-                    "collisions": collisions,
-                    "failures": failures,
-                    "gave_up": False,
-                }
+                return {**result, "success": True, "completion_time_s": elapsed + session.judge.success_t}
             elapsed += session.paced.time
             if session.stopped_by == "gave up":
-                return {"success": False, "collisions": collisions, "failures": failures + 1, "gave_up": True}
+                return {**result, "failures": failures + 1, "gave_up": True}
             if session.stopped_by == "timeout":  # not done, as the simulated operator's timeout: no failure added
-                return {"success": False, "collisions": collisions, "failures": failures, "gave_up": False}
-            if not session.stopped_by.startswith("fallen"):  # the log's longest duration ran out
-                return {
-                    "success": False,
-                    "collisions": collisions,
-                    "failures": failures,
-                    "gave_up": False,
-                    "error": f"ended by {session.stopped_by} after {elapsed:.0f} s",
-                }
-            failures, why = failures + 1, session.stopped_by
-            self.say(f"    {upcoming['task']}: {why} at {session.paced.time:.1f} s; the scene restarts")
+                return result
+            if session.stopped_by != RESET and not session.stopped_by.startswith("fallen"):  # the log's end
+                return {**result, "error": f"ended by {session.stopped_by} after {elapsed:.0f} s"}
+            restarts.append({"attempt": attempt, "at_s": elapsed, "why": session.stopped_by})
+            self.say(f"    {upcoming['task']}: {session.stopped_by} at {elapsed:.1f} s; the scene restarts")
         raise ConfigurationError("a thousand attempts at one task")  # not reached by a person
 
     def ask_score(self, index: int) -> None:
@@ -321,6 +330,7 @@ class LiveParticipant:
                 count=len(record["plan"]),
                 task=upcoming["task"],
                 condition=upcoming["condition"],
+                limit_s=self.study.protocol.timeout_s,
             )
             self.channel.wait("start")
             self.session.start_task()

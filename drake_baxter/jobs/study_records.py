@@ -134,6 +134,20 @@ RECORD_SCHEMA = {
                     "difficulty": {"type": ["integer", "null"], "description": "the protocol's difficulty scale"},
                     "run": {"type": ["string", "null"], "description": "the run folder, relative to the study"},
                     "error": {"type": ["string", "null"]},
+                    "restarts": {
+                        "type": "array",
+                        "description": "a live task's scene restarts (each also a failure): a fallen object or "
+                        "the page's reset",
+                        "items": {
+                            "type": "object",
+                            "required": ["attempt", "at_s", "why"],
+                            "properties": {
+                                "attempt": {**_COUNT, "description": "the attempt that ended (1, 2, ...)"},
+                                "at_s": {"type": "number", "minimum": 0, "description": "simulated time into the task"},
+                                "why": {"type": "string", "description": "'reset asked' or 'fallen: OBJECT'"},
+                            },
+                        },
+                    },
                 },
             },
         },
@@ -426,7 +440,8 @@ class Session:
 
     def end_task(self, result: dict) -> dict:
         """Records the started task's result (a task report's success, completion_time_s, collisions,
-        failures, gave_up; and error, if the run failed); written at once. Returns the task's entry."""
+        failures, gave_up; and error, if the run failed; a live task's restarts); written at once. Returns
+        the task's entry."""
         current = self.record["current"]
         if current is None:
             raise ConfigurationError("end_task: no task was started")
@@ -446,6 +461,7 @@ class Session:
             "difficulty": None,
             "run": run.relative_to(self.study.path).as_posix() if run.exists() else None,
             "error": result.get("error"),
+            "restarts": result.get("restarts", []),
         }
         check_record({**self.record, "tasks": [done]}, "end_task result")
         self.record["tasks"].append(done)

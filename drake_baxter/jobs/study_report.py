@@ -26,6 +26,7 @@ THESIS = {
     "participants": 22,
     "experienced": 8,
     "inexperienced": 14,
+    "training_min": 40.0,  # the inexperienced's training before the tests (6.3)
     # Figure 6.10 (text): mean completion time [s].
     "time_s": dict(zip(_TASKS, (331.33, 372.83, 460.65, 503.17))),
     # Figure 6.11 (text): mean difficulty; table 6.1's difficulty row prints 6.86 and 5.05 for the two
@@ -195,9 +196,10 @@ def results_markdown(protocol, summary: dict) -> str:
         f"# Study {summary['study']}: the thesis's chapter 6 analysis from the records",
         "",
         f"Participants: {n} ({summary['experience']['experienced']} experienced, "
-        f"{summary['experience']['inexperienced']} inexperienced; {summary['complete']} complete). "
-        f"The thesis's: {THESIS['participants']} people ({THESIS['experienced']} experienced, "
-        f"{THESIS['inexperienced']} trained {protocol.training.inexperienced_minutes:g} min).",
+        f"{summary['experience']['inexperienced']} inexperienced; {summary['complete']} complete); this "
+        f"protocol trains the inexperienced {protocol.training.inexperienced_minutes:g} min. The thesis's: "
+        f"{THESIS['participants']} people ({THESIS['experienced']} experienced, {THESIS['inexperienced']} "
+        f"trained {THESIS['training_min']:g} min).",
         "",
     ]
     if simulated:

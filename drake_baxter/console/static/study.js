@@ -8,7 +8,7 @@ window.studySocket = ws;
 const frame = document.getElementById("console");
 frame.src = `/${location.search}`;
 const box = document.getElementById("screen"), notice = document.getElementById("notice");
-const START_KEY = "Enter";
+const START_KEY = "Enter", RESET_KEY = "Backspace";
 let screen = { screen: "wait" }, clockTimer = null;
 
 const send = (message) => { if (ws.readyState === WebSocket.OPEN) ws.send(JSON.stringify(message)); };
@@ -23,16 +23,25 @@ function whole(input, low, high) {
   return value >= low && value <= high ? value : null;
 }
 
-function startClock(seconds, countDown) {
+const minutes = (shown) => `${Math.floor(shown / 60)}:${String(Math.floor(shown % 60)).padStart(2, "0")}`;
+
+// The training's countdown: the page's wall clock (the training is wall minutes).
+function startCountdown(seconds) {
   const started = performance.now();
   const tick = () => {
-    const elapsed = (performance.now() - started) / 1000;
-    const shown = countDown ? Math.max(0, seconds - elapsed) : seconds + elapsed;
+    const shown = Math.max(0, seconds - (performance.now() - started) / 1000);
     const clock = document.getElementById("clock");
-    if (clock) clock.textContent = `${Math.floor(shown / 60)}:${String(Math.floor(shown % 60)).padStart(2, "0")}`;
+    if (clock) clock.textContent = minutes(shown);
   };
   tick();
   clockTimer = setInterval(tick, 250);
+}
+
+// A task's clock: the runner's simulated time and what is left of the protocol's limit (the limit is simulated time).
+function setTaskClock(elapsed, left) {
+  const clock = document.getElementById("clock"), rest = document.getElementById("left");
+  if (clock) clock.textContent = minutes(elapsed);
+  if (rest) rest.textContent = minutes(left);
 }
 
 const focusConsole = () => { frame.focus(); if (frame.contentWindow) frame.contentWindow.focus(); };
@@ -48,10 +57,12 @@ const screens = {
     `Try the keys and the cameras (the key map is in the console's panel). <button id="start">Start training (${START_KEY})</button>`,
   training_run: (s) => `<h2>Training</h2>time left <span id="clock"></span> (nothing is recorded; it ends by itself)`,
   ready: (s) => `<h2>Task ${s.index + 1} of ${s.count}: ${escape(s.task)}</h2>${escape(s.description || "")}<br>` +
-    `When you are ready: <button id="start">Start (${START_KEY})</button>. During the task, Escape or the button gives up.`,
-  task: (s) => `<h2>Task ${s.index + 1} of ${s.count}: ${escape(s.task)}</h2>time <span id="clock"></span>, attempt ${s.attempt}` +
+    `Time limit ${minutes(s.limit_s)} (simulated). When you are ready: <button id="start">Start (${START_KEY})</button>. ` +
+    `During the task, Escape or the button gives up; ${RESET_KEY} or the button restarts the scene (a failure).`,
+  task: (s) => `<h2>Task ${s.index + 1} of ${s.count}: ${escape(s.task)}</h2>time <span id="clock"></span>, ` +
+    `time left <span id="left"></span> (simulated), attempt ${s.attempt}` +
     (s.failures ? `, ${s.failures} failure(s) so far (${escape(s.why || "")}: the scene restarted)` : "") +
-    ` <button id="giveup">Give up</button>`,
+    ` <button id="reset">Reset the scene (${RESET_KEY})</button> <button id="giveup">Give up</button>`,
   score: (s) => `<h2>${escape(s.task)}: ${s.success ? "done" : "not done"}</h2>${escape(s.text)} ` +
     `<input type="number" id="value" min="${s.low}" max="${s.high}" step="1"> (${s.low} to ${s.high}) <button id="submit">Continue</button>`,
   survey: (s) => `<h2>Last: the survey (${s.questions[0] ? `${s.questions[0].low} to ${s.questions[0].high}` : ""})</h2>` +
@@ -95,9 +106,10 @@ function show(s) {
   const on = (id, f) => { const element = document.getElementById(id); if (element) element.onclick = f; };
   on("start", () => send({ type: "start" }));
   on("giveup", () => send({ type: "give_up" }));
+  on("reset", () => send({ type: "reset" }));
   on("submit", { form: submitForm, score: submitScore, survey: submitSurvey }[s.screen]);
-  if (s.screen === "task") { startClock(s.elapsed_s || 0, false); focusConsole(); }
-  if (s.screen === "training_run") { startClock(s.seconds, true); focusConsole(); }
+  if (s.screen === "task") { setTaskClock(s.elapsed_s, s.limit_s - s.elapsed_s); focusConsole(); }
+  if (s.screen === "training_run") { startCountdown(s.seconds); focusConsole(); }
   if (s.screen === "ready" || s.screen === "training") window.focus();
 }
 
@@ -106,6 +118,8 @@ function onKey(event) {
     event.preventDefault(); send({ type: "start" });
   } else if (event.code === "Escape" && screen.screen === "task" && event.view === window) {
     send({ type: "give_up" });  // inside the console's frame, Escape is its Stop key: the study counts that too
+  } else if (event.code === RESET_KEY && screen.screen === "task") {
+    event.preventDefault(); send({ type: "reset" });
   }
 }
 document.addEventListener("keydown", onKey);
@@ -114,6 +128,7 @@ frame.addEventListener("load", () => frame.contentWindow.document.addEventListen
 ws.onmessage = (event) => {
   const message = JSON.parse(event.data);
   if (message.type === "screen") show(message);
+  else if (message.type === "clock") { stats.clock = message; if (screen.screen === "task") setTaskClock(message.elapsed_s, message.left_s); }
   else if (message.type === "accepted") stats.accepted.push(message.what);
   else if (message.type === "refused") { stats.refused += 1; stats.reasons.push(message.reason); say(`refused: ${message.reason}`); }
 };
