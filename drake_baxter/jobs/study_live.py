@@ -439,9 +439,10 @@ def run_live(args) -> int:
             try:
                 LiveParticipant(study, session, channel, console, meshcat).run()
             except Interrupted as stop:
+                done = len(record["tasks"])
                 stop.kept = (
-                    f"{len(record['tasks'])} finished tasks kept in {study.record_path(args.participant)}; "
-                    f"the same command resumes at task {len(record['tasks']) + 1}"
+                    f"{done} finished tasks kept in {study.record_path(args.participant)}; the same command "
+                    + (f"resumes at task {done + 1}" if done < len(record["plan"]) else "asks what is left unanswered")
                 )
                 raise
         finally:
