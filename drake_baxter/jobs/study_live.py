@@ -118,7 +118,8 @@ class StudyAttempt(LiveSession):
                 return "gave up"
             if message["type"] == "reset" and self.judge is not None:
                 return RESET
-            self.channel.refuse(f"{message['type']}: not asked now (a task is running)")
+            running = "a task" if self.judge is not None else "the training"
+            self.channel.refuse(f"{message['type']}: not asked now ({running} is running)")
         if self.judge is not None and self._targets and t >= self._next_fall_check - 1e-9:
             plant = self.handles.plant
             state = task_state(
@@ -280,8 +281,13 @@ class LiveParticipant:
                 clock_offset_s=elapsed,
             )
             collisions += summary["task"]["collisions"]
-            result = {"success": False, "collisions": collisions, "failures": failures, "gave_up": False}
-            result["restarts"] = restarts
+            result = {
+                "success": False,
+                "collisions": collisions,
+                "failures": failures,
+                "gave_up": False,
+                "restarts": restarts,
+            }
             if went is not None:
                 return {**result, "error": str(SimulationDiverged(went))}
             if session.judge.done:
