@@ -213,7 +213,8 @@ def test_server_refuses_bad_messages_and_counts_them_and_takes_good_keys():
             async with aiohttp.ClientSession() as http, http.ws_connect(ws_url) as _:
                 pass
 
-        for ws_url in (server.ws_url.split("?")[0], server.ws_url[:-1] + "x"):  # no token, a wrong one
+        wrong = server.ws_url[:-1] + ("y" if server.ws_url.endswith("x") else "x")  # never the right token
+        for ws_url in (server.ws_url.split("?")[0], wrong):  # no token, a wrong one
             with pytest.raises(aiohttp.WSServerHandshakeError):
                 asyncio.run(stranger(ws_url))
         assert server.rejected == 7 and server.refusals["token"] == 2

@@ -135,7 +135,7 @@ def test_the_study_socket_admits_its_token_only_and_refuses_what_is_not_asked():
                     assert page.status == 200 and "study.js" in await page.text()
                 for url, headers in (
                     (ws_url.split("?")[0], {}),
-                    (ws_url[:-1] + "x", {}),
+                    (ws_url[:-1] + ("y" if ws_url.endswith("x") else "x"), {}),  # a wrong token (never the right one)
                     (ws_url, {"Origin": "http://evil.example"}),
                 ):
                     with pytest.raises(aiohttp.WSServerHandshakeError):
