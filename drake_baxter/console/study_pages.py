@@ -52,8 +52,9 @@ MAX_STRING_CHARS = 64
 #: The key that starts the training and each task (the console acts on no Enter). Giving up is the
 #: console's Stop key (Escape) or the page's button.
 START_KEY = "Enter"
-#: The key that restarts the running task's scene (the experimenter's reset after a failure, thesis 6.2's
-#: test 3; counted as a failure), as the page's Reset button does. The console acts on no Backspace.
+#: The key that restarts the running task's scene (the experimenter's reset after a failure, as thesis 6.2
+#: restarted its last test; counted as a failure), as the page's Reset button does. The console acts on no
+#: Backspace.
 RESET_KEY = "Backspace"
 #: Each message type's fields besides "type".
 STUDY_FIELDS = {
