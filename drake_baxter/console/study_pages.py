@@ -10,8 +10,8 @@ page itself (cameras, IR bars, forces, keys) in a frame. Messages are JSON text,
   "what": KIND}``, ``{"type": "refused", "reason": ..., "rejected": N}``, and during a task ``{"type":
   "clock", "elapsed_s": T, "left_s": L}`` (the task's simulated time and what is left of its limit);
 - page to server: ``{"type": "form", "experience": E, "hours": H or null}``, ``{"type": "start"}``,
-  ``{"type": "give_up"}``, ``{"type": "reset"}``, ``{"type": "score", "index": I, "value": V}``, ``{"type": "survey",
-  "answers": {question: V}}``.
+  ``{"type": "give_up"}``, ``{"type": "reset"}``, ``{"type": "score", "index": I, "value": V}``,
+  ``{"type": "survey", "answers": {question: V}}``.
 
 The page's input is untrusted: :func:`parse_study_message` refuses, by name, a message over
 :data:`MAX_STUDY_MESSAGE_BYTES`, a field the message does not have (a name field above all: no

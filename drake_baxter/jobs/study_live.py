@@ -14,11 +14,11 @@ the whole session; the page at ``/study`` shows the study's screens above the co
    the protocol's ``timeout_s`` of simulated time has passed over the task's attempts (a timeout: not
    done, as the simulated operator's), or the log's longest duration; a task object that fell
    (tasks/failure.py) or the reset (the page's button, Backspace: the experimenter's reset after a
-   failure, as the thesis restarted its last test) ends the attempt as a failure and the scene restarts (the thesis's
-   "the task has to be restarted", 6.2) while the task's clock goes on; each restart is in the record's
-   ``restarts``. The page's clock is the task's simulated time and what is left of ``timeout_s``, sent
-   by the runner (:data:`CLOCK_PERIOD_S`). The record is written as the task starts and ends
-   (jobs/study_records.py); then the difficulty score;
+   failure, as the thesis restarted its last test) ends the attempt as a failure and the scene
+   restarts (the thesis's "the task has to be restarted", 6.2) while the task's clock goes on; each
+   restart is in the record's ``restarts``. The page's clock is the task's simulated time and what is
+   left of ``timeout_s``, sent by the runner (:data:`CLOCK_PERIOD_S`). The record is written as the
+   task starts and ends (jobs/study_records.py); then the difficulty score;
 4. the survey (table 6.1), then done.
 
 A closed page changes nothing (reopen the printed URL); a killed process keeps every finished task and the
