@@ -11,9 +11,20 @@ window.consoleSocket = ws;
 let hello = null;
 const tiles = [], decoding = [], pending = [];
 
+// The loopback names: Meshcat's page is put on the other one than this page's, so that it is another
+// site and the browser runs it (its WebGL, drawn in software without a GPU) in another renderer
+// process: on this page's main thread it held the keys' acks and the frames for seconds (docs/console.md).
+const OTHER_LOOPBACK = { "127.0.0.1": "localhost", "localhost": "127.0.0.1" };
+
+function crossSite(url) {
+  const u = new URL(url);
+  if (u.hostname === location.hostname && OTHER_LOOPBACK[u.hostname]) u.hostname = OTHER_LOOPBACK[u.hostname];
+  return u.href;
+}
+
 function setup(message) {
   hello = message;
-  document.getElementById("model").src = message.meshcat_url;
+  document.getElementById("model").src = crossSite(message.meshcat_url);
   const cameras = document.getElementById("cameras");
   message.cameras.forEach((camera, i) => {
     const tile = document.createElement("div");
