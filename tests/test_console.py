@@ -284,6 +284,11 @@ def test_console_in_a_real_browser_shows_three_live_cameras_and_its_keys_move_th
                     page, "document.querySelectorAll('#cameras canvas').length === 3", 30
                 )
                 assert _wait(page, "consoleStats.frames.every((n) => n >= 2)", 240), "no frames on some tile"
+                # Meshcat's page (software WebGL) is another site, so a renderer process of its own (a CDP
+                # iframe target): on the console's main thread it held acks and frames for seconds.
+                meshcat_src = page.evaluate("document.getElementById('model').src")
+                targets = page.context.new_cdp_session(page).send("Target.getTargets")["targetInfos"]
+                assert any(t["type"] == "iframe" and t["url"] == meshcat_src for t in targets), (meshcat_src, targets)
                 time.sleep(2.0)
                 still = [_tile_pixels(page, i) for i in range(3)]
                 time.sleep(1.5)
