@@ -241,6 +241,15 @@ def _tile_pixels(page, index):
     return np.asarray(data, dtype=int).reshape(height, width, 4)[:, :, :3]
 
 
+def _console_url(stdout, stderr, process) -> str:
+    """The console's URL, once the session has printed it (180 s at most)."""
+    from drake_baxter.jobs.live_bench import wait_for_line
+
+    assert wait_for_line(stdout, "the operator's console is at", process, 180), stderr.read_text()[-2000:]
+    lines = stdout.read_text().splitlines()
+    return next(line.split(" at ")[-1].strip() for line in lines if "console is at" in line)
+
+
 def _wait(page, script, timeout_s):
     deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
@@ -259,7 +268,7 @@ def test_console_in_a_real_browser_shows_three_live_cameras_and_its_keys_move_th
     require_chromium()
     from playwright.sync_api import sync_playwright
 
-    from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, console_session_command, wait_for_line
+    from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, console_session_command
 
     stdout, stderr = tmp_path / "teleop.out", tmp_path / "teleop.err"
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
@@ -272,10 +281,7 @@ def test_console_in_a_real_browser_shows_three_live_cameras_and_its_keys_move_th
             env=env,
         )
     try:
-        assert wait_for_line(stdout, "the operator's console is at", teleop, 180), stderr.read_text()[-2000:]
-        url = next(
-            line.split(" at ")[-1].strip() for line in stdout.read_text().splitlines() if "console is at" in line
-        )
+        url = _console_url(stdout, stderr, teleop)
         with sync_playwright() as playwright:
             browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             try:
@@ -376,34 +382,21 @@ def test_task_console_in_a_real_browser_shows_the_simulated_operator_at_work_and
     require_chromium()
     from playwright.sync_api import sync_playwright
 
-    from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, wait_for_line
+    from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS
 
     stdout, stderr = tmp_path / "task.out", tmp_path / "task.err"
     env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[1])}
     with open(stdout, "w") as so, open(stderr, "w") as se:
         task = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "drake_baxter.cli",
-                "task",
-                "grip-a-bottle",
-                "--console",
-                "--timeout",
-                "300",
-                "--out",
-                str(tmp_path / "task"),
-            ],
+            [sys.executable, "-m", "drake_baxter.cli", *TASK_CONSOLE, "--timeout", "300"]
+            + ["--out", str(tmp_path / "task")],
             stdout=so,
             stderr=se,
             start_new_session=True,
             env=env,
         )
     try:
-        assert wait_for_line(stdout, "the operator's console is at", task, 180), stderr.read_text()[-2000:]
-        url = next(
-            line.split(" at ")[-1].strip() for line in stdout.read_text().splitlines() if "console is at" in line
-        )
+        url = _console_url(stdout, stderr, task)
         with sync_playwright() as playwright:
             browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
             try:
