@@ -54,10 +54,11 @@ EPILOGUE = "\nrospy.signal_shutdown('done')\nos._exit(0)\n"
 
 
 @contextlib.contextmanager
-def running_fake(home: Path, scenario: Path, sim_time: bool = False):
+def running_fake(home: Path, scenario: Path, sim_time: bool = False, scenario_text: str | None = None):
     """(client environment, fake-baxter's log path, master URI) of a fake-baxter running ``scenario``
-    on its own roscore, stopped (by id) at the end; with ``sim_time``, /use_sim_time is set first, so
-    the fake publishes /clock and every client runs on the simulation's time."""
+    (with ``scenario_text`` layered over it) on its own roscore, stopped (by id) at the end; with
+    ``sim_time``, /use_sim_time is set first, so the fake publishes /clock and every client runs on the
+    simulation's time."""
     require_roscore()
     if not sdk_client.available():
         pytest.skip(f"the Baxter SDK's client library is not at {sdk_client.SDK_SRC.resolve()}")
@@ -82,6 +83,7 @@ def running_fake(home: Path, scenario: Path, sim_time: bool = False):
                 "--duration",
                 "600",
                 "--no-cameras",
+                *(["--scenario-text", scenario_text] if scenario_text else []),
             ],
             env=env,
             cwd=ROOT,
@@ -468,3 +470,33 @@ def test_the_wrist_range_sensors_publish_as_baxters_do(fake):
         reading = float(message["reading"])
         assert reading == pytest.approx(expected[message["side"]], abs=1e-4) or reading == expected[message["side"]]
         assert message["stamp"] > 0.0
+
+
+#: What a client reports of the held right arm: its angles in N consecutive /robot/joint_states [rad].
+HELD_ANGLES = """
+    from sensor_msgs.msg import JointState
+    names = [f"right_{joint}" for joint in ("s0", "s1", "e0", "e1", "w0", "w1", "w2")]
+    rows = []
+    while len(rows) < 60:
+        m = rospy.wait_for_message("/robot/joint_states", JointState, timeout=30)
+        rows.append([m.position[m.name.index(n)] for n in names])
+    report(rows=rows)
+"""
+
+
+def test_joint_states_publish_the_sensed_angles_with_rethink_spec(fake, tmp_path):
+    """A real Baxter publishes what its encoders measure. The held right arm of diagrams/teleop_dual.yaml,
+    in 60 consecutive /robot/joint_states: exact (the module's fake), the same angles in every message;
+    with robot.joint_sensing: rethink_spec (a second fake on its own roscore), each joint scatters about
+    the exact fake's angles as the specification's +-0.10 deg uniform error does (standard deviation
+    0.10 / sqrt 3 = 0.058 deg; no joint of the held pose is within 0.1 rad of a limit), never beyond it."""
+    [exact] = client(fake, HELD_ANGLES)
+    with running_fake(tmp_path, SCENARIO, scenario_text="{robot: {joint_sensing: rethink_spec}}") as sensed_fake:
+        [sensed] = client(sensed_fake, HELD_ANGLES)
+    exact, sensed = np.degrees(exact["rows"]), np.degrees(sensed["rows"])
+    assert np.ptp(exact, axis=0).max() < 1e-3  # the plant's angles of an arm at rest [deg]
+    errors = sensed - exact.mean(axis=0)  # against the plant's angles, from the other fake
+    assert np.abs(errors).max() <= 0.10 + 0.005, errors
+    assert np.all((0.035 < errors.std(axis=0)) & (errors.std(axis=0) < 0.08)), errors.std(axis=0)
+    assert np.abs(errors.mean(axis=0)).max() < 0.04  # 5 standard errors of the mean of 60 draws
+    assert np.all(np.any(np.diff(sensed, axis=0) != 0.0, axis=1))  # a new draw in every message

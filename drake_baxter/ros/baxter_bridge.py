@@ -460,7 +460,7 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
         for name in ("q_command", "command_age"):
             builder.Connect(commands.GetOutputPort(f"{side}.{name}"), robot.GetInputPort(f"{side}.{name}"))
         builder.Connect(robot.GetOutputPort(f"{side}.q_measured"), commands.GetInputPort(f"{side}.q_measured"))
-        for system, names in ((states, ("state",)), (endpoints, ("state", "contact_torque"))):
+        for system, names in ((states, ("q_measured", "state")), (endpoints, ("state", "contact_torque"))):
             for name in names:
                 builder.Connect(robot.GetOutputPort(f"{side}.{name}"), system.GetInputPort(f"{side}.{name}"))
         for name, port in (("state", "state"), ("gripper_state", "gripper_state"), ("actuation", "effort")):

@@ -23,8 +23,8 @@ Systems (``sides``: the arms driven; every port name is ``{side}.{signal}``):
 - :class:`JointCommandPublisher`: ``desired_state`` (14), ``timed_out`` (1), ``command_delivered``
   (1), ``state_age`` (1) -> a JointCommand per tick while the command and the robot's state are
   fresh; ``commands_published`` (1);
-- :class:`JointStatePublisher`: ``state`` (14), ``gripper_state`` (4), ``effort`` (7) and
-  ``head.pan_state`` -> one JointState of the whole robot (positions, velocities, efforts) per tick.
+- :class:`JointStatePublisher`: ``q_measured`` (7), ``state`` (14), ``gripper_state`` (4), ``effort`` (7)
+  and ``head.pan_state`` -> one JointState of the whole robot (positions, velocities, efforts) per tick.
 """
 
 from __future__ import annotations
@@ -284,9 +284,11 @@ class JointCommandPublisher(LeafSystem):
 
 class JointStatePublisher(LeafSystem):
     """A fake Baxter's /robot/joint_states: at ``rate_hz`` one JointState of every joint of
-    :func:`robot_joint_names`, stamped with this machine's clock: the driven arms from their
-    ``state`` inputs (14) with their ``effort`` (7, the plant's joint torques [N m]), the others at
-    the ready pose they are held at (effort 0), the head_pan from ``head.pan_state`` (2: pan [rad],
+    :func:`robot_joint_names`, stamped with this machine's clock: the driven arms' positions from their
+    ``q_measured`` inputs (7: what the robot's encoders measure, the RobotStation's ``{side}.q_measured``,
+    so with ``robot.joint_sensing: rethink_spec`` the sensed angles, not the plant's), their velocities
+    from ``state`` (14, the plant's) and their ``effort`` (7, the plant's joint torques [N m]), the others
+    at the ready pose they are held at (effort 0), the head_pan from ``head.pan_state`` (2: pan [rad],
     is_turning; unconnected 0), head_nod at 0. ``publish(message)`` sends; ``make_message(names,
     position, velocity, effort, stamp)`` builds a sensor_msgs/JointState."""
 
@@ -296,6 +298,7 @@ class JointStatePublisher(LeafSystem):
         self._names = robot_joint_names()
         self._inputs = {
             spec.check_side(side): (
+                self.DeclareVectorInputPort(f"{side}.q_measured", 7),
                 self.DeclareVectorInputPort(f"{side}.state", 14),
                 self.DeclareVectorInputPort(f"{side}.gripper_state", 4),
                 self.DeclareVectorInputPort(f"{side}.effort", 7),
@@ -321,10 +324,10 @@ class JointStatePublisher(LeafSystem):
         effort = dict.fromkeys(self._names, 0.0)
         for side in spec.SIDES:
             q.update(self._held[side])
-        for side, (state, fingers, torque) in self._inputs.items():
+        for side, (measured, state, fingers, torque) in self._inputs.items():
             x, f = state.Eval(context), fingers.Eval(context)
             names, finger_names = spec.arm_joint_names(side), spec.finger_joint_names(side)
-            q.update(zip(names, x[:7]))
+            q.update(zip(names, measured.Eval(context)))
             v.update(zip(names, x[7:]))
             effort.update(zip(names, torque.Eval(context)))
             q.update(zip(finger_names, f[:2]))
