@@ -284,12 +284,16 @@ def simulate_one_joint(
         f_h: haptic/planner rate [Hz]. f_r: robot command and measurement rate [Hz].
         delay_s: return (measurement) transport delay [s].
         fix: "none" (thesis wiring), "rate_match" or "own_command".
-        tau: servo time constant [s]. speed_limit: joint speed limit [rad/s] (may be inf).
+        tau: servo time constant [s] (default 0.05: the first-order lag of the worked examples of
+            docs/rate_mismatch_theory.md, ours; the diagram's servo is 0.096 s in these terms).
+            speed_limit: joint speed limit [rad/s] (may be inf).
         target: operator target r(t) [rad] as a callable of time [s]; if None, the
             sinusoid ``offset + amplitude sin(2 pi frequency_hz t)`` [rad, Hz].
         duration: simulated time [s]. gain: correction gain g in (0, 1].
-        alpha: own_command pull towards the measurement [1/s].
-        max_correction_rate: own_command bound on that pull [rad/s] (may be inf).
+        alpha: own_command pull towards the measurement [1/s] (default 1: the worked examples';
+            the diagram's ``planner.correction_rate`` is 0.5).
+        max_correction_rate: own_command bound on that pull [rad/s] (may be inf; default 0.2, the
+            diagram's ``planner.max_correction_speed`` is 0.05).
         planner_offset_s: planner clock phase [s], in [0, planner period).
         log_rate_hz: rate of the uniform log [Hz].
         q0: initial position [rad], the loop at rest there (default ``r(0)``).
@@ -665,7 +669,9 @@ def stability_boundary(
     - "rate_match": the planner runs at ``f_r`` whatever ``f_h`` is: ``inf`` if that loop
       is strictly stable, else 0 (with ``g = 1`` and no delay it is marginal: 0).
     - "own_command": ``inf``: the small-gain certificate (:func:`own_command_small_gain`)
-      holds for every ``f_h > alpha / (1 - g / 2)`` and gets better as ``f_h`` grows.
+      holds for every ``f_h > alpha / (1 - g / 2)`` with this module's first-order lag
+      (``gamma = 1``), and at ``g = 1`` for every ``f_h > (1 + gamma) alpha = 2.27 alpha`` with the
+      diagram's servo (``gamma`` = :data:`FEEDFORWARD_SERVO_PEAK_GAIN`), and gets better as ``f_h`` grows.
     Returns:
         Array of f_h [Hz], one per robot rate; ``inf`` means no upper bound.
     """
