@@ -159,21 +159,27 @@ def test_a_signal_keeps_the_finished_runs(tmp_path, monkeypatch, capsys):
 
 
 def test_thesis_system_is_the_thesis_loop_at_a_lowered_rate_with_the_constant_force_on_the_robot():
-    """thesis_system: read-compute-send (measured angles, same_tick link ends) at its own 10 Hz Omni,
-    forecast_new_safety, the constant collision force computed on the robot side; at every link delay."""
+    """thesis_system: the literal wiring (measured angles + step) read-compute-send (same_tick link ends)
+    at its own 10 Hz Omni,
+    forecast_new_safety, the constant collision force computed on the robot side, the specification's joint
+    sensing; at every link delay."""
     for delay in (10.0, 50.0):
         scenario = config_scenario("thesis_system", "grip-a-bottle", robot_hz=100.0, delay_ms=delay)
         assert scenario.omni.rate_hz == THESIS_SYSTEM_OMNI_HZ == 10.0 and scenario.planner_rate_hz == 10.0
-        assert (scenario.planner.joint_feedback, scenario.planner.link_phase) == ("measured", "same_tick")
+        assert (scenario.planner.joint_feedback, scenario.planner.link_phase) == ("measured_step", "same_tick")
         assert scenario.planner.method == "forecast_new_safety"
         assert scenario.collision.force_model == "constant" and scenario.collision.force_side() == "robot"
         assert scenario.command_link.delay_s == scenario.feedback_link.delay_s == pytest.approx(delay / 1e3)
+        assert scenario.robot.joint_sensing == "rethink_spec"
     jobs = ch6_jobs(["grip-a-bottle"], 1, [(1000.0, 100.0, 10.0)], ["recommended", "thesis_system"], 60.0)
     assert [j["haptic_hz"] for j in jobs] == [1000.0, THESIS_SYSTEM_OMNI_HZ]
     assert "thesis_system" in DEFAULT_CONFIGS and "measured_step" not in DEFAULT_CONFIGS
     # The configurations that existed before keep their scenario (their runs stay bit for bit).
     recommended = config_scenario("recommended", "grip-a-bottle")
     assert recommended.collision.force_model == "spring" and recommended.omni.rate_hz == 1000.0
+    assert recommended.robot.joint_sensing == "exact"
+    literal = config_scenario("measured_step", "grip-a-bottle")  # the literal wiring, at the condition's rate
+    assert (literal.planner.joint_feedback, literal.planner.link_phase) == ("measured_step", "tick")
 
 
 def test_results_have_a_table_per_link_delay():

@@ -11,10 +11,14 @@ pool or a Dask cluster (jobs/sweep_executor.map_jobs). The configurations:
 - ``pinv``: the recommended wiring with the thesis's test-1 planner (no weights);
 - ``drake_qp``: the recommended wiring with Drake's DifferentialInverseKinematicsIntegrator;
 - ``thesis_system``: the system the thesis's 22 people used, as faithfully as the text allows: the
-  measured wiring in the thesis's read-compute-send loop (``fix read_compute_send``) at a lowered
-  Omni rate (:data:`THESIS_SYSTEM_OMNI_HZ`, ours: the thesis gives none in Hz), its best planner
+  literal reading of its wiring, command = measured angles + step (``fix measured_step``; 5.2.1: the
+  planner computes "from the current position to the next target"), in the thesis's read-compute-send
+  loop (``planner.link_phase: same_tick``) at a lowered Omni rate (:data:`THESIS_SYSTEM_OMNI_HZ`, ours:
+  the thesis gives none in Hz), its best planner
   forecast_new_safety, and the thesis's constant-magnitude collision force (5.2.4) computed on the
-  robot side (``collision.force_model: constant``, ``render_at: robot``);
+  robot side (``collision.force_model: constant``, ``render_at: robot``), and the hardware
+  specification's joint-angle accuracy on the measured angles (5.2.3, ``robot.joint_sensing:
+  rethink_spec``, docs/sensors.md);
 - ``measured_step`` (asked for by name, not in the default list): the thesis's best planner with the
   literal reading of its wiring, command = measured angles + step (docs/rate_mismatch.md §1).
 
@@ -52,6 +56,8 @@ __all__ = [
     "CONDITIONS",
     "CONFIG_COLLISION",
     "CONFIG_OMNI_HZ",
+    "CONFIG_PLANNER",
+    "CONFIG_ROBOT",
     "DEFAULT_CONFIGS",
     "THESIS_SYSTEM_OMNI_HZ",
     "config_scenario",
@@ -70,21 +76,27 @@ CONFIGS = {
     "thesis_wiring": ("none", "forecast_new_safety"),
     "pinv": ("own_command", "pinv"),
     "drake_qp": ("own_command", "drake_qp"),
-    "thesis_system": ("read_compute_send", "forecast_new_safety"),
+    "thesis_system": ("measured_step", "forecast_new_safety"),
     "measured_step": ("measured_step", "forecast_new_safety"),
 }
 #: The configurations of a run without ``--configs``.
 DEFAULT_CONFIGS = ("recommended", "thesis_wiring", "pinv", "drake_qp", "thesis_system")
 #: thesis_system's lowered Omni rate [Hz], ours: thesis 5.5 says the rate was lowered but gives no
-#: value. 10 Hz is the fastest rate of docs/rate_mismatch.md §10's grid at which read-compute-send
-#: was calm with both chapter 6 links (10 and 50 ms each way, 100 Hz robot, 25 rad/s servo): the
-#: least lowered, so the least lag.
+#: value. At 10 Hz both readings of the wiring were calm with both chapter 6 links (10 and 50 ms each
+#: way, 100 Hz robot, 25 rad/s servo): the previous-command one in the read-compute-send loop
+#: (docs/rate_mismatch.md §10, its fastest calm rate) and the literal one (§11: index 0.129 and 0.126).
 THESIS_SYSTEM_OMNI_HZ = 10.0
 #: configuration -> its own Omni rate [Hz] (in place of the condition's).
 CONFIG_OMNI_HZ = {"thesis_system": THESIS_SYSTEM_OMNI_HZ}
 #: configuration -> the collision feedback it sets (CollisionConfig fields): the thesis's constant
 #: force (5.2.4, F along the contact normal, collision.constant_force_N), computed on the robot side.
 CONFIG_COLLISION = {"thesis_system": {"force_model": "constant", "render_at": "robot"}}
+#: configuration -> the robot fields it sets (RobotConfig fields): thesis_system measures its joints
+#: with the specification's accuracy (5.2.3, numerics/joint_sensing.py).
+CONFIG_ROBOT = {"thesis_system": {"joint_sensing": "rethink_spec"}}
+#: configuration -> the planner fields it sets (PlannerConfig fields): thesis_system reads, computes
+#: and sends in one planner tick (the planner's link ends on the other side of its tick, 5.2.5).
+CONFIG_PLANNER = {"thesis_system": {"link_phase": "same_tick"}}
 #: (Omni rate [Hz], robot rate [Hz], one-way delay of each link [ms]).
 CONDITIONS = ((1000.0, 100.0, 10.0), (1000.0, 100.0, 50.0))
 QUICK_CONDITIONS = CONDITIONS[:1]
@@ -165,7 +177,8 @@ def config_scenario(
     timeout_s: float = TIMEOUT_S,
 ):
     """The validated scenario of ``task`` in configuration ``config`` (task_scenario with its wiring and
-    planner; its own Omni rate when ``haptic_hz`` is None, and its collision feedback)."""
+    planner; its own Omni rate when ``haptic_hz`` is None, its collision feedback, joint sensing and
+    planner loop)."""
     if config not in CONFIGS:
         raise ConfigurationError(f"unknown configuration {config!r}; the configurations are {', '.join(CONFIGS)}")
     fix, method = CONFIGS[config]
@@ -181,9 +194,14 @@ def config_scenario(
         delay_ms=delay_ms,
         timeout_s=timeout_s,
     )
-    if config in CONFIG_COLLISION:
+    if any(config in fields for fields in (CONFIG_COLLISION, CONFIG_ROBOT, CONFIG_PLANNER)):
         scenario = validate(
-            dataclasses.replace(scenario, collision=dataclasses.replace(scenario.collision, **CONFIG_COLLISION[config]))
+            dataclasses.replace(
+                scenario,
+                collision=dataclasses.replace(scenario.collision, **CONFIG_COLLISION.get(config, {})),
+                robot=dataclasses.replace(scenario.robot, **CONFIG_ROBOT.get(config, {})),
+                planner=dataclasses.replace(scenario.planner, **CONFIG_PLANNER.get(config, {})),
+            )
         )
     return scenario
 

@@ -67,7 +67,7 @@ class Condition:
     name: str = "recommended"
     # A configuration of drake_baxter/jobs/reproduce_ch6.py CONFIGS (recommended, thesis_wiring, pinv,
     # drake_qp, thesis_system, measured_step): the wiring (--fix), the planner (--method) and, for
-    # thesis_system, its Omni rate and collision force, each task runs with.
+    # thesis_system, its Omni rate, collision force and joint sensing, each task runs with.
     configuration: str = "recommended"
     # YAML layered over each task's scenario (as --scenario-text), e.g. "{omni: {rate_hz: 500}}"; empty: none.
     scenario_text: str = ""
