@@ -291,124 +291,31 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
     """(diagram, the RobotStation, the LimbCommandReceiver, the GripperCommandReceiver, the plant, its
     instances) of a fake Baxter: our plant serving the Baxter SDK's topics and IK service (module
     docstring, docs/ros.md)."""
-    from std_msgs.msg import Bool, Empty, Float64
-
     scenario = socket_robot_scenario(scenario)
     builder = DiagramBuilder()
     robot, plant, instances = make_robot_station(scenario, timing)
     builder.AddSystem(robot)
     sides = [arm.side for arm in scenario.arms]
     q0 = {arm.side: np.asarray(arm.q0, dtype=float) for arm in scenario.arms}
-    state_rate = scenario.robot.state_rate_hz
-    Message = messages.message_class
     rospy.set_param(SOFTWARE_VERSION_PARAM, SOFTWARE_VERSION)
-
-    switches = RobotSwitches(enabled=True)
-    rospy.Subscriber("/robot/set_super_enable", Bool, switches.set_enable, queue_size=_QUEUE)
-    rospy.Subscriber("/robot/set_super_reset", Empty, switches.reset, queue_size=_QUEUE)
-    rospy.Subscriber("/robot/set_super_stop", Empty, switches.stop, queue_size=_QUEUE)
-    robot_state = rospy.Publisher(STATE_TOPIC, Message("baxter_core_msgs/AssemblyState"), queue_size=_QUEUE, latch=True)
-
-    inboxes = {side: LimbInbox(side, switches.enabled) for side in sides}
-    gripper_inboxes = {side: EndEffectorInbox(side) for side in sides}
-    JointCommand = Message("baxter_core_msgs/JointCommand")
-    EndEffectorCommand = Message("baxter_core_msgs/EndEffectorCommand")
-    gripper_states = {
-        side: rospy.Publisher(
-            gripper_state_topic(side), Message("baxter_core_msgs/EndEffectorState"), queue_size=_QUEUE
-        )
-        for side in sides
-    }
-    endpoint_states = {
-        side: rospy.Publisher(
-            limb_topic(side, "endpoint_state"),
-            Message("baxter_core_msgs/EndpointState"),
-            queue_size=_QUEUE,
-            tcp_nodelay=True,
-        )
-        for side in sides
-    }
-    properties = {
-        side: rospy.Publisher(
-            gripper_properties_topic(side),
-            Message("baxter_core_msgs/EndEffectorProperties"),
-            queue_size=_QUEUE,
-            latch=True,
-        )
-        for side in sides
-    }
-    for side in sides:
-        inbox = inboxes[side]
-        rospy.Subscriber(command_topic(side), JointCommand, inbox.command, queue_size=_QUEUE, tcp_nodelay=True)
-        rospy.Subscriber(limb_topic(side, "joint_command_timeout"), Float64, inbox.set_timeout, queue_size=_QUEUE)
-        rospy.Subscriber(limb_topic(side, "set_speed_ratio"), Float64, inbox.set_speed_ratio, queue_size=_QUEUE)
-        rospy.Subscriber(
-            gripper_command_topic(side), EndEffectorCommand, gripper_inboxes[side], queue_size=_QUEUE, tcp_nodelay=True
-        )
-        properties[side].publish(gripper_properties())
-
+    switches, robot_state = _robot_switches(rospy)
+    limbs = _LimbTopics(rospy, sides, switches)
     head_joint = plant.GetJointByName("head_pan", instances.torso)
     head_inbox = HeadInbox(head_joint.position_lower_limits()[0], head_joint.position_upper_limits()[0])
+    Message = messages.message_class
     rospy.Subscriber(HEAD_PAN_TOPIC, Message("baxter_core_msgs/HeadPanCommand"), head_inbox.pan, queue_size=_QUEUE)
-    rospy.Subscriber(HEAD_NOD_TOPIC, Bool, head_inbox.nod, queue_size=_QUEUE)
+    rospy.Subscriber(HEAD_NOD_TOPIC, _std_msg("Bool"), head_inbox.nod, queue_size=_QUEUE)
     head_state = rospy.Publisher(HEAD_STATE_TOPIC, Message("baxter_core_msgs/HeadState"), queue_size=_QUEUE)
-
-    JointState = _joint_state_class()
-    state_publisher = rospy.Publisher(JOINT_STATES_TOPIC, JointState, queue_size=_QUEUE, tcp_nodelay=True)
-    stamp = rospy.Time.from_sec
-    latest_q = {side: q0[side].copy() for side in sides}  # for the IK service's SEED_CURRENT
-    latest_v = {side: np.zeros(7) for side in sides}  # and the trajectory servers' stopped velocity
-
-    def make_state(names, position, velocity, effort, now):
-        message = JointState(name=names, position=position, velocity=velocity, effort=effort)
-        message.header.stamp = stamp(now)
-        for side in sides:
-            latest_q[side] = np.array([position[names.index(name)] for name in spec.arm_joint_names(side)])
-            latest_v[side] = np.array([velocity[names.index(name)] for name in spec.arm_joint_names(side)])
-        return message
-
-    def make_endpoint(pose, twist, wrench, now):
-        message = Message("baxter_core_msgs/EndpointState")()
-        message.header.stamp, message.header.frame_id = stamp(now), "base"
-        (
-            message.pose.position.x,
-            message.pose.position.y,
-            message.pose.position.z,
-            message.pose.orientation.x,
-            message.pose.orientation.y,
-            message.pose.orientation.z,
-            message.pose.orientation.w,
-        ) = pose.tolist()
-        for vector, values in (
-            (message.twist.linear, twist[:3]),
-            (message.twist.angular, twist[3:]),
-            (message.wrench.force, wrench[:3]),
-            (message.wrench.torque, wrench[3:]),
-        ):
-            vector.x, vector.y, vector.z = (float(value) for value in values)
-        return message
-
-    SolvePositionIK = messages.service_class("baxter_core_msgs/SolvePositionIK")
-    ik_services = {
-        side: IkService(
-            side,
-            lambda side=side: latest_q[side],
-            SolvePositionIK._response_class,
-            lambda names, position: JointState(name=names, position=position),
-        )
-        for side in sides
-    }
-    for side, service in ik_services.items():
-        service.warm_up(q0[side])  # the kinematics' and the solver's compiled kernels, before real time starts
-        rospy.Service(ik_service_name(side), SolvePositionIK, service)
-    start_trajectory_servers(builder, rospy, inboxes, lambda side: (latest_q[side], latest_v[side]), switches.enabled)
+    joints = _JointStateMessages(rospy, sides, q0)
+    _serve_ik(rospy, sides, q0, joints)
+    start_trajectory_servers(builder, rospy, limbs.inboxes, joints.latest, switches.enabled)
 
     period, offset = timing.command_link.receive
     command_offset = (offset + LINK_SHIFT_S) % period
     commands = builder.AddNamedSystem(
         "joint_commands",
         LimbCommandReceiver(
-            inboxes,
+            limbs.inboxes,
             q0,
             rate_hz=1.0 / period,
             offset_s=command_offset,
@@ -417,30 +324,24 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
         ),
     )
     grippers = builder.AddNamedSystem(
-        "gripper_commands", GripperCommandReceiver(gripper_inboxes, rate_hz=1.0 / period, offset_s=command_offset)
+        "gripper_commands", GripperCommandReceiver(limbs.gripper_inboxes, rate_hz=1.0 / period, offset_s=command_offset)
     )
     head = builder.AddNamedSystem(
         "head_commands", HeadCommandReceiver(head_inbox, rate_hz=1.0 / period, offset_s=command_offset)
     )
+    state_rate = scenario.robot.state_rate_hz
     states = builder.AddNamedSystem(
         "joint_states",
-        JointStatePublisher(sides, state_publisher.publish, make_state, rate_hz=state_rate, clock=rospy.get_time),
+        JointStatePublisher(sides, joints.publish, joints.make_state, rate_hz=state_rate, clock=rospy.get_time),
     )
     endpoints = builder.AddNamedSystem(
         "endpoint_states",
         EndpointStatePublisher(
-            sides,
-            lambda side, message: endpoint_states[side].publish(message),
-            make_endpoint,
-            rate_hz=state_rate,
-            clock=rospy.get_time,
+            sides, limbs.publish_endpoint, _endpoint_message(rospy), rate_hz=state_rate, clock=rospy.get_time
         ),
     )
     gripper_state = builder.AddNamedSystem(
-        "gripper_states",
-        GripperStatePublisher(
-            gripper_inboxes, lambda side, message: gripper_states[side].publish(message), rate_hz=state_rate
-        ),
+        "gripper_states", GripperStatePublisher(limbs.gripper_inboxes, limbs.publish_gripper, rate_hz=state_rate)
     )
     head_states = builder.AddNamedSystem(
         "head_states", HeadStatePublisher(head_inbox, head_state.publish, rate_hz=state_rate)
@@ -457,31 +358,7 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
     for system in (states, head_states):
         builder.Connect(robot.GetOutputPort("head.pan_state"), system.GetInputPort("head.pan_state"))
     for side in sides:
-        for name in ("q_command", "command_age"):
-            builder.Connect(commands.GetOutputPort(f"{side}.{name}"), robot.GetInputPort(f"{side}.{name}"))
-        builder.Connect(robot.GetOutputPort(f"{side}.q_measured"), commands.GetInputPort(f"{side}.q_measured"))
-        for system, names in ((states, ("q_measured", "state")), (endpoints, ("state", "contact_torque"))):
-            for name in names:
-                builder.Connect(robot.GetOutputPort(f"{side}.{name}"), system.GetInputPort(f"{side}.{name}"))
-        for name, port in (("state", "state"), ("gripper_state", "gripper_state"), ("actuation", "effort")):
-            builder.Connect(robot.GetOutputPort(f"{side}.{port}"), torques.GetInputPort(f"{side}.{name}"))
-        builder.Connect(torques.GetOutputPort(f"{side}.effort"), states.GetInputPort(f"{side}.effort"))
-        for system in (states, gripper_state):
-            builder.Connect(robot.GetOutputPort(f"{side}.gripper_state"), system.GetInputPort(f"{side}.gripper_state"))
-        builder.Connect(
-            grippers.GetOutputPort(f"{side}.gripper"), gripper_state.GetInputPort(f"{side}.gripper_command")
-        )
-        builder.Connect(
-            robot.GetOutputPort(f"{side}.gripper_desired_state"),
-            gripper_state.GetInputPort(f"{side}.gripper_desired_state"),
-        )
-        add_gripper_hold(
-            builder,
-            side,
-            robot,
-            grippers.GetOutputPort(f"{side}.gripper"),
-            grippers.GetOutputPort(f"{side}.gripper_hold"),
-        )
+        _connect_limb(builder, side, robot, commands, grippers, states, endpoints, gripper_state, torques)
     add_safety_topics(
         builder,
         robot,
@@ -495,3 +372,150 @@ def make_fake_baxter(scenario: Scenario, timing: TimingPlan, rospy):
     diagram = builder.Build()
     diagram.set_name(f"fake_baxter[{scenario.name}]")
     return diagram, robot, commands, grippers, plant, instances
+
+
+def _std_msg(name: str):
+    """std_msgs' message class ``name`` (rospy's, imported once the ROS Python is on the path)."""
+    import std_msgs.msg
+
+    return getattr(std_msgs.msg, name)
+
+
+def _robot_switches(rospy):
+    """Baxter's enable, reset and stop switches on their SDK topics, and the /robot/state publisher."""
+    switches = RobotSwitches(enabled=True)
+    rospy.Subscriber("/robot/set_super_enable", _std_msg("Bool"), switches.set_enable, queue_size=_QUEUE)
+    rospy.Subscriber("/robot/set_super_reset", _std_msg("Empty"), switches.reset, queue_size=_QUEUE)
+    rospy.Subscriber("/robot/set_super_stop", _std_msg("Empty"), switches.stop, queue_size=_QUEUE)
+    AssemblyState = messages.message_class("baxter_core_msgs/AssemblyState")
+    return switches, rospy.Publisher(STATE_TOPIC, AssemblyState, queue_size=_QUEUE, latch=True)
+
+
+class _LimbTopics:
+    """Each limb's SDK topics: its joint commands, timeout and speed ratio, its gripper's commands into
+    inboxes; its endpoint and gripper states and the gripper's (latched) properties out."""
+
+    def __init__(self, rospy, sides, switches):
+        Message = messages.message_class
+        self.inboxes = {side: LimbInbox(side, switches.enabled) for side in sides}
+        self.gripper_inboxes = {side: EndEffectorInbox(side) for side in sides}
+        self._grippers = {
+            side: rospy.Publisher(
+                gripper_state_topic(side), Message("baxter_core_msgs/EndEffectorState"), queue_size=_QUEUE
+            )
+            for side in sides
+        }
+        EndpointState = Message("baxter_core_msgs/EndpointState")
+        self._endpoints = {
+            side: rospy.Publisher(
+                limb_topic(side, "endpoint_state"), EndpointState, queue_size=_QUEUE, tcp_nodelay=True
+            )
+            for side in sides
+        }
+        Properties, Float64 = Message("baxter_core_msgs/EndEffectorProperties"), _std_msg("Float64")
+        JointCommand, EndEffectorCommand = (
+            Message("baxter_core_msgs/JointCommand"),
+            Message("baxter_core_msgs/EndEffectorCommand"),
+        )
+        for side in sides:
+            inbox = self.inboxes[side]
+            rospy.Subscriber(command_topic(side), JointCommand, inbox.command, queue_size=_QUEUE, tcp_nodelay=True)
+            rospy.Subscriber(limb_topic(side, "joint_command_timeout"), Float64, inbox.set_timeout, queue_size=_QUEUE)
+            rospy.Subscriber(limb_topic(side, "set_speed_ratio"), Float64, inbox.set_speed_ratio, queue_size=_QUEUE)
+            gripper = self.gripper_inboxes[side]
+            rospy.Subscriber(
+                gripper_command_topic(side), EndEffectorCommand, gripper, queue_size=_QUEUE, tcp_nodelay=True
+            )
+            properties = rospy.Publisher(gripper_properties_topic(side), Properties, queue_size=_QUEUE, latch=True)
+            properties.publish(gripper_properties())
+
+    def publish_endpoint(self, side, message) -> None:
+        self._endpoints[side].publish(message)
+
+    def publish_gripper(self, side, message) -> None:
+        self._grippers[side].publish(message)
+
+
+class _JointStateMessages:
+    """/robot/joint_states' messages and publisher; keeps each arm's newest published angles and speeds
+    for the IK service's SEED_CURRENT and the trajectory servers' stopped velocity."""
+
+    def __init__(self, rospy, sides, q0):
+        self.JointState = _joint_state_class()
+        self._publisher = rospy.Publisher(JOINT_STATES_TOPIC, self.JointState, queue_size=_QUEUE, tcp_nodelay=True)
+        self._stamp, self._sides = rospy.Time.from_sec, sides
+        self.q = {side: q0[side].copy() for side in sides}
+        self.v = {side: np.zeros(7) for side in sides}
+
+    def publish(self, message) -> None:
+        self._publisher.publish(message)
+
+    def latest(self, side):
+        return self.q[side], self.v[side]
+
+    def make_state(self, names, position, velocity, effort, now):
+        message = self.JointState(name=names, position=position, velocity=velocity, effort=effort)
+        message.header.stamp = self._stamp(now)
+        for side in self._sides:
+            self.q[side] = np.array([position[names.index(name)] for name in spec.arm_joint_names(side)])
+            self.v[side] = np.array([velocity[names.index(name)] for name in spec.arm_joint_names(side)])
+        return message
+
+
+def _endpoint_message(rospy):
+    """The EndpointState builder: pose [x y z qx qy qz qw], twist and wrench (each [linear, angular])."""
+    EndpointState, stamp = messages.message_class("baxter_core_msgs/EndpointState"), rospy.Time.from_sec
+
+    def make_endpoint(pose, twist, wrench, now):
+        message = EndpointState()
+        message.header.stamp, message.header.frame_id = stamp(now), "base"
+        position, orientation = message.pose.position, message.pose.orientation
+        position.x, position.y, position.z = (float(value) for value in pose[:3])
+        orientation.x, orientation.y, orientation.z, orientation.w = (float(value) for value in pose[3:])
+        for vector, values in (
+            (message.twist.linear, twist[:3]),
+            (message.twist.angular, twist[3:]),
+            (message.wrench.force, wrench[:3]),
+            (message.wrench.torque, wrench[3:]),
+        ):
+            vector.x, vector.y, vector.z = (float(value) for value in values)
+        return message
+
+    return make_endpoint
+
+
+def _serve_ik(rospy, sides, q0, joints: _JointStateMessages) -> None:
+    """Each limb's SolvePositionIK service, seeded (SEED_CURRENT) from the newest published angles."""
+    SolvePositionIK = messages.service_class("baxter_core_msgs/SolvePositionIK")
+    for side in sides:
+        service = IkService(
+            side,
+            lambda side=side: joints.q[side],
+            SolvePositionIK._response_class,
+            lambda names, position: joints.JointState(name=names, position=position),
+        )
+        service.warm_up(q0[side])  # the kinematics' and the solver's compiled kernels, before real time starts
+        rospy.Service(ik_service_name(side), SolvePositionIK, service)
+
+
+def _connect_limb(builder, side, robot, commands, grippers, states, endpoints, gripper_state, torques) -> None:
+    """One limb's wiring between the RobotStation and the fake's receivers and publishers."""
+    for name in ("q_command", "command_age"):
+        builder.Connect(commands.GetOutputPort(f"{side}.{name}"), robot.GetInputPort(f"{side}.{name}"))
+    builder.Connect(robot.GetOutputPort(f"{side}.q_measured"), commands.GetInputPort(f"{side}.q_measured"))
+    for system, names in ((states, ("q_measured", "state")), (endpoints, ("state", "contact_torque"))):
+        for name in names:
+            builder.Connect(robot.GetOutputPort(f"{side}.{name}"), system.GetInputPort(f"{side}.{name}"))
+    for name, port in (("state", "state"), ("gripper_state", "gripper_state"), ("actuation", "effort")):
+        builder.Connect(robot.GetOutputPort(f"{side}.{port}"), torques.GetInputPort(f"{side}.{name}"))
+    builder.Connect(torques.GetOutputPort(f"{side}.effort"), states.GetInputPort(f"{side}.effort"))
+    for system in (states, gripper_state):
+        builder.Connect(robot.GetOutputPort(f"{side}.gripper_state"), system.GetInputPort(f"{side}.gripper_state"))
+    builder.Connect(grippers.GetOutputPort(f"{side}.gripper"), gripper_state.GetInputPort(f"{side}.gripper_command"))
+    builder.Connect(
+        robot.GetOutputPort(f"{side}.gripper_desired_state"),
+        gripper_state.GetInputPort(f"{side}.gripper_desired_state"),
+    )
+    add_gripper_hold(
+        builder, side, robot, grippers.GetOutputPort(f"{side}.gripper"), grippers.GetOutputPort(f"{side}.gripper_hold")
+    )
