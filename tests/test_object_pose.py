@@ -21,7 +21,9 @@ from drake_baxter.perception.object_pose import (
     Primitive,
     TrackerState,
     check_points,
+    downsample,
     estimate_boxes,
+    fit_planes,
     plane_box,
     signed_distance,
     update_tracks,
@@ -362,3 +364,34 @@ def test_an_open_containers_walls_make_one_box_and_nearby_bottles_stay_apart():
     assert len(estimate_boxes(np.vstack([_table(rng), *walls]), unmerged, np.random.default_rng(0))[1]) == 3
     bottles = [_box_points(rng, (0.8, y), 0.0, (0.04, 0.04, 0.2)) for y in (-0.06, 0.06)]
     assert len(estimate_boxes(np.vstack([_table(rng), *bottles]), SETTINGS, np.random.default_rng(0))[1]) == 2
+
+
+def test_a_box_on_a_shelf_stands_on_its_own_plane():
+    """A 0.3 x 0.6 x 0.25 m shelf on the table, a box on the table and a box on the shelf's top: two planes
+    (the table and the shelf's top, each within 5 mm), and three boxes within the stated errors of the known
+    ones, each standing on its own plane (the shelf as tall as it is, not with the box on it). With one plane
+    (the thesis's estimator) the box on the shelf is no box of its own."""
+    rng = np.random.default_rng(5)
+    shelf = ((0.95, 0.35), 0.0, (0.3, 0.6, 0.25))
+    on_table = ((0.75, -0.45), 0.4, (0.16, 0.08, 0.12))
+    on_shelf = ((0.95, 0.45), -0.2, (0.08, 0.06, 0.12))
+    lifted = _box_points(rng, *on_shelf) + [0.0, 0.0, shelf[2][2]]
+    cloud = np.vstack([_table(rng), _box_points(rng, *shelf), _box_points(rng, *on_table), lifted])
+    planes = fit_planes(
+        downsample(cloud, SETTINGS.voxel_m), SETTINGS, np.random.default_rng(0)
+    )  # what estimate_boxes finds
+    assert sorted(plane.offset / plane.normal[2] for plane in planes) == pytest.approx(
+        [TABLE_Z, TABLE_Z + shelf[2][2]], abs=0.005
+    )
+    _, boxes = estimate_boxes(cloud, SETTINGS, np.random.default_rng(0))
+    assert len(boxes) == 3
+    for (centre, yaw, size), base in ((shelf, TABLE_Z), (on_table, TABLE_Z), (on_shelf, TABLE_Z + shelf[2][2])):
+        (box,) = [b for b in boxes if np.linalg.norm(b.p_WBo_W[:2] - centre) < 0.05]
+        assert np.linalg.norm(box.p_WBo_W[:2] - centre) < CENTRE_M
+        assert abs(box.p_WBo_W[2] - box.height / 2 - base) < HEIGHT_M  # on its plane
+        assert abs(box.height - size[2]) < HEIGHT_M
+        assert np.all(np.abs(2 * box.half_extents[:2] - sorted(size[:2], reverse=True)) < EXTENT_M)
+        longer_side = yaw + (math.pi / 2 if size[1] > size[0] else 0.0)
+        assert abs(_wrap_half_pi(box.yaw - longer_side)) < YAW_RAD
+    _, one_plane = estimate_boxes(cloud, EstimatorSettings(max_planes=1), np.random.default_rng(0))
+    assert not [b for b in one_plane if np.linalg.norm(b.p_WBo_W[:2] - on_shelf[0]) < CENTRE_M]

@@ -9,9 +9,10 @@ The steps, each a plain function of arrays (world frame W, metres):
    measured joint angles (as Rakprayoon et al. 2011, the thesis's [12]: an arm in view is no obstacle);
    the geometry is a list of :class:`Primitive` (boxes, cylinders, spheres) posed in W.
 3. :func:`fit_plane` finds the supporting plane by RANSAC (the normal within a tilt of W's +z), refined
-   by least squares over its inliers.
-4. :func:`objects_on_plane` keeps the points above the plane and over it (inside the convex hull of
-   the largest connected patch of its inliers), :func:`cluster` groups them by Euclidean distance
+   by least squares over its inliers; :func:`fit_planes` finds further ones (a shelf, a cabinet's floor)
+   on the points off the planes found.
+4. :func:`objects_on_planes` gives each plane the points above it and over it (inside the convex hull of
+   the largest connected patch of its inliers) up to the next plane, :func:`cluster` groups them by Euclidean distance
    (connected components of a SciPy cKDTree radius graph), and :func:`merge_clusters` joins the clusters
    whose footprints nearly touch (one open container's walls).
 5. :func:`box_on_plane` fits each cluster's box: the minimum-area rectangle of its projection onto the
@@ -56,8 +57,9 @@ __all__ = [
     "estimate_boxes",
     "estimate_frame",
     "fit_plane",
+    "fit_planes",
     "merge_clusters",
-    "objects_on_plane",
+    "objects_on_planes",
     "plane_box",
     "remove_robot",
     "signed_distance",
@@ -87,6 +89,19 @@ class EstimatorSettings:
         plane_support_ratio: among the hypotheses with at least this share of the best one's inliers, the
             lowest is the supporting plane, in (0, 1] (1: the best). 0.7 (ours): the bookshelf's top shows
             about as many points as the table around it, from our mount.
+        max_planes: supporting planes at most, in [1, 10] (1: the dominant plane only, the thesis's one
+            plane). After the dominant one, RANSAC runs again (``max_planes`` - 1 more times) on the points
+            off every plane found, with the same tilt and support ratio rules.
+        min_plane_area_m2: a further plane counts when the minimum-area rectangle of its patch covers at
+            least this [m^2], in (0, 10]. 0.04 (ours): the default scene's boxes' tops are 0.014 and 0.016
+            m^2 (kept as objects), the bookshelf's top 0.27 and the cabinet's compartment floor 0.14.
+        min_plane_fill: and when its patch's inliers cover at least this share of that rectangle (occupied
+            voxel_m cells), in (0, 1]: 0.25 (ours). A tilted plane cutting a box's vertical faces along lines
+            has a ring of inliers around it: 0.10 in the synthetic shelf of tests/test_object_pose.py. Seen
+            through the Kinect (seeds 0 and 1 of two scenes): the bookshelf's top 0.96, the cabinet's
+            compartment floor 0.90, the table around the bookshelf and the basket 0.32.
+        plane_min_gap_m: a further plane is at least this [m] above or below every plane found, in (0, 1]:
+            5 cm (ours), beyond the noise left about a plane outside its tolerance.
         min_height_m: object points are higher than this above the plane [m] (above its noise), in (0, 0.2].
         max_height_m: and no higher than this [m], in (min_height_m, 3].
         cluster_radius_m: points nearer than this are one object [m], in (0, 0.2].
@@ -109,6 +124,10 @@ class EstimatorSettings:
     plane_tolerance_m: float = 0.012
     plane_max_tilt_rad: float = 0.35
     plane_support_ratio: float = 0.7
+    max_planes: int = 3
+    min_plane_area_m2: float = 0.04
+    min_plane_fill: float = 0.25
+    plane_min_gap_m: float = 0.05
     min_height_m: float = 0.02
     max_height_m: float = 0.6
     cluster_radius_m: float = 0.025
@@ -131,6 +150,9 @@ class EstimatorSettings:
             ("plane_tolerance_m", 0.1),
             ("plane_max_tilt_rad", math.pi / 2),
             ("plane_support_ratio", 1.0),
+            ("min_plane_area_m2", 10.0),
+            ("min_plane_fill", 1.0),
+            ("plane_min_gap_m", 1.0),
             ("min_height_m", 0.2),
             ("max_height_m", 3.0),
             ("cluster_radius_m", 0.2),
@@ -147,6 +169,7 @@ class EstimatorSettings:
             raise ConfigurationError(
                 f"EstimatorSettings.robot_margin_m must be in [0, 0.2], got {self.robot_margin_m!r}"
             )
+        whole_number(self.max_planes, "EstimatorSettings.max_planes", minimum=1, maximum=10)
         whole_number(self.plane_iterations, "EstimatorSettings.plane_iterations", minimum=1, maximum=10_000)
         whole_number(self.min_cluster_points, "EstimatorSettings.min_cluster_points", minimum=1, maximum=100_000)
         whole_number(self.track_max_missed, "EstimatorSettings.track_max_missed", minimum=0, maximum=1000)
@@ -174,6 +197,8 @@ class Plane:
     #: The patch's minimum-area rectangle in the plane's frame: centre (2) [m], angle of its x side [rad],
     #: half sizes (2) [m].
     footprint: tuple = field(default=(np.zeros(2), 0.0, np.zeros(2)), repr=False)
+    #: The patch's area [m^2]: its occupied voxel_m x voxel_m cells in the plane's frame.
+    covered_m2: float = 0.0
 
     def heights(self, points: np.ndarray) -> np.ndarray:
         """Signed height of each point (N x 3) above the plane [m]."""
@@ -369,6 +394,8 @@ def fit_plane(points: np.ndarray, settings: EstimatorSettings, rng: np.random.Ge
     plane = Plane(normal=normal, offset=offset, inliers=len(inliers), hull_P=np.zeros((0, 3)))
     in_plane = inliers @ plane.R_WP()[:, :2]
     in_plane = in_plane[_largest_patch(in_plane, 2.0 * settings.voxel_m)]
+    cells = np.floor(in_plane / settings.voxel_m).astype(np.int64)
+    plane = replace(plane, covered_m2=len(np.unique(cells, axis=0)) * settings.voxel_m**2)
     try:
         hull = ConvexHull(in_plane)
     except (QhullError, ValueError):  # collinear or too few inliers: no area to stand on
@@ -391,15 +418,75 @@ def _largest_patch(xy: np.ndarray, cell_m: float) -> np.ndarray:
     return np.flatnonzero(of_point == np.argmax(np.bincount(of_point)[1:]) + 1)
 
 
-def objects_on_plane(points: np.ndarray, plane: Plane, settings: EstimatorSettings) -> np.ndarray:
-    """The points between min_height_m and max_height_m above the plane, over its inliers' hull."""
-    heights = plane.heights(points)
-    above = points[(heights > settings.min_height_m) & (heights < settings.max_height_m)]
-    if len(above) == 0 or len(plane.hull_P) < 3:
-        return above[:0]
-    xy = above @ plane.R_WP()[:, :2]
-    over = np.all(xy @ plane.hull_P[:, :2].T + plane.hull_P[:, 2] <= 1e-9, axis=1)
-    return above[over]
+def _area_m2(plane: Plane) -> float:
+    """The area of the plane patch's minimum-area rectangle [m^2] (0 for a patch without a hull)."""
+    return 0.0 if len(plane.hull_P) < 3 else 4.0 * float(np.prod(plane.footprint[2]))
+
+
+def _patch_centre_W(plane: Plane) -> np.ndarray:
+    """The centre of the plane patch's rectangle, on the plane, in W [m]."""
+    centre = plane.footprint[0]
+    return plane.R_WP() @ np.array([centre[0], centre[1], 0.0]) + plane.normal * plane.offset
+
+
+def fit_planes(points: np.ndarray, settings: EstimatorSettings, rng: np.random.Generator) -> list[Plane]:
+    """The supporting planes, the dominant one first: :func:`fit_plane` on all the points, then up to
+    ``max_planes`` - 1 more, each :func:`fit_plane` on the points off every plane tried so far (farther than
+    ``plane_tolerance_m``), kept when its refined normal is still within ``plane_max_tilt_rad`` of +z, its
+    patch's rectangle covers ``min_plane_area_m2``, its inliers fill ``min_plane_fill`` of that rectangle,
+    and it lies at least ``plane_min_gap_m`` from every kept plane at its patch's centre. Of these, the
+    lowest with at least ``plane_support_ratio`` of the most inliers is the dominant one. Empty when the
+    first :func:`fit_plane` finds none."""
+    plane = fit_plane(points, settings, rng)
+    if plane is None:
+        return []
+    planes = [plane]
+    rest = points[np.abs(plane.heights(points)) >= settings.plane_tolerance_m]
+    for _ in range(settings.max_planes - 1):
+        candidate = fit_plane(rest, settings, rng)
+        if candidate is None:
+            break
+        rest = rest[np.abs(candidate.heights(rest)) >= settings.plane_tolerance_m]
+        centre = _patch_centre_W(candidate)
+        area = _area_m2(candidate)
+        if (
+            candidate.normal[2] >= math.cos(settings.plane_max_tilt_rad)  # the refined normal too
+            and area >= settings.min_plane_area_m2
+            and candidate.covered_m2 >= settings.min_plane_fill * area
+            and all(abs(float(other.heights(centre[None])[0])) >= settings.plane_min_gap_m for other in planes)
+        ):
+            planes.append(candidate)
+    # The dominant plane is the lowest of those with nearly the most inliers after the refinement (the
+    # rule of fit_plane's hypotheses, which are scored on a subsample before it).
+    support = np.array([p.inliers for p in planes])
+    near_best = np.flatnonzero(support >= settings.plane_support_ratio * support.max())
+    dominant = int(near_best[np.argmin([planes[i].offset / planes[i].normal[2] for i in near_best])])
+    return [planes[dominant]] + planes[:dominant] + planes[dominant + 1 :]
+
+
+def objects_on_planes(points: np.ndarray, planes: list[Plane], settings: EstimatorSettings) -> list[np.ndarray]:
+    """Per plane, the points standing on it: each point goes to the nearest plane beneath it over whose
+    inliers' hull it lies, and stands on it when its height above it is between min_height_m and
+    max_height_m. Beneath: for the dominant plane (``planes[0]``), a height above it of more than
+    -``plane_tolerance_m`` (its surface is no object, as in the one-plane estimator); for a further plane,
+    more than min_height_m, so that its surface is the top of what stands below it (a shelf's top is the
+    shelf's) and what stands on it is its own."""
+    if not planes:
+        return []
+    heights = np.column_stack([plane.heights(points) for plane in planes])
+    floors = np.full(len(planes), settings.min_height_m)
+    floors[0] = -settings.plane_tolerance_m
+    eligible = heights > floors
+    for j, plane in enumerate(planes):
+        if len(plane.hull_P) < 3:
+            eligible[:, j] = False
+            continue
+        xy = points @ plane.R_WP()[:, :2]
+        eligible[:, j] &= np.all(xy @ plane.hull_P[:, :2].T + plane.hull_P[:, 2] <= 1e-9, axis=1)
+    nearest = np.argmin(np.where(eligible, heights, np.inf), axis=1)
+    height = heights[np.arange(len(points)), nearest]
+    stands = eligible.any(axis=1) & (height > settings.min_height_m) & (height < settings.max_height_m)
+    return [points[stands & (nearest == j)] for j in range(len(planes))]
 
 
 def cluster(points: np.ndarray, radius_m: float, min_points: int) -> list[np.ndarray]:
@@ -564,19 +651,23 @@ def plane_box(plane: Plane, depth_m: float) -> EstimatedBox:
 def estimate_boxes(
     points, settings: EstimatorSettings, rng: np.random.Generator, robot: list[Primitive] = ()
 ) -> tuple[Plane | None, list[EstimatedBox]]:
-    """One frame: (the supporting plane or None, the boxes on it, largest cluster first) of ``points``
-    (N x 3 or 3 x N in W [m]; NaN rows are no return), the robot's ``robot`` primitives removed."""
+    """One frame: (the dominant supporting plane or None, the boxes on every plane found, each standing on
+    its own; the dominant plane's first, then the further planes' in the order found, each plane's largest
+    cluster first) of ``points`` (N x 3 or 3 x N in W [m]; NaN rows are no return), the robot's ``robot``
+    primitives removed."""
     cloud = crop(check_points(points), settings)  # float64 from here
     cloud = downsample(cloud, settings.voxel_m)
     if robot:  # before the plane: a torso or an arm's flat side is no table
         cloud = remove_robot(cloud, list(robot), settings.robot_margin_m)
-    plane = fit_plane(cloud, settings, rng)
-    if plane is None:
+    planes = fit_planes(cloud, settings, rng)
+    if not planes:
         return None, []
-    objects = objects_on_plane(cloud, plane, settings)
-    groups = cluster(objects, settings.cluster_radius_m, settings.min_cluster_points)
-    groups = merge_clusters(objects, groups, plane, settings.merge_gap_m)
-    return plane, [box_on_plane(objects[group], plane, settings) for group in groups]
+    boxes = []
+    for plane, objects in zip(planes, objects_on_planes(cloud, planes, settings)):
+        groups = cluster(objects, settings.cluster_radius_m, settings.min_cluster_points)
+        groups = merge_clusters(objects, groups, plane, settings.merge_gap_m)
+        boxes += [box_on_plane(objects[group], plane, settings) for group in groups]
+    return planes[0], boxes
 
 
 def estimate_frame(
