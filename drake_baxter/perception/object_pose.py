@@ -394,8 +394,11 @@ def fit_plane(points: np.ndarray, settings: EstimatorSettings, rng: np.random.Ge
     plane = Plane(normal=normal, offset=offset, inliers=len(inliers), hull_P=np.zeros((0, 3)))
     in_plane = inliers @ plane.R_WP()[:, :2]
     in_plane = in_plane[_largest_patch(in_plane, 2.0 * settings.voxel_m)]
-    cells = np.floor(in_plane / settings.voxel_m).astype(np.int64)
-    plane = replace(plane, covered_m2=len(np.unique(cells, axis=0)) * settings.voxel_m**2)
+    if len(in_plane):  # the occupied cells counted by one 64-bit key each (np.unique by rows is 50 times slower)
+        cells = np.floor(in_plane / settings.voxel_m).astype(np.int64)
+        cells -= cells.min(axis=0)
+        keys = cells[:, 0] * (cells[:, 1].max() + 1) + cells[:, 1]
+        plane = replace(plane, covered_m2=len(np.unique(keys)) * settings.voxel_m**2)
     try:
         hull = ConvexHull(in_plane)
     except (QhullError, ValueError):  # collinear or too few inliers: no area to stand on
