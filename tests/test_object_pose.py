@@ -252,6 +252,9 @@ def test_bad_input_is_refused_by_name():
         EstimatorSettings(voxel_m=0.0)
     with pytest.raises(ConfigurationError, match="roi_max_W"):
         EstimatorSettings(roi_max_W=(-1.0, 0.0, 0.0))
+    for bad in ({"max_planes": 0}, {"max_planes": 2.5}, {"min_plane_area_m2": -1.0}, {"min_plane_fill": 1.5}):
+        with pytest.raises(ConfigurationError, match=next(iter(bad))):
+            EstimatorSettings(**bad)
     with pytest.raises(ConfigurationError, match="Primitive.kind"):
         signed_distance(np.zeros((1, 3)), Primitive("cone", np.eye(4), (1.0,)))
     with pytest.raises(ConfigurationError, match="rate_hz"):
