@@ -33,17 +33,43 @@ from drake_baxter.robot.baxter_spec import HEAD_PAN_LIMITS
 CODES = known_codes()
 
 
-def _arm(distance=0.2, force=(0.5, -1.0, 0.0)):
-    return {"distance_m": distance, "ir_fraction": 0.5, "force_W": list(force), "clutch": True, "gripper": False}
+def _arm(distance=0.2, force=(0.5, -1.0, 0.0), min_distance=0.15):
+    safety = {
+        "held": True,
+        "other_arm": True,
+        "collision_objects": ("left_lower_forearm",),
+        "min_distance_m": min_distance,
+        "impact": False,
+        "impacts": 0,
+    }
+    return {
+        "distance_m": distance,
+        "ir_fraction": 0.5,
+        "force_W": list(force),
+        "clutch": True,
+        "gripper": False,
+        "safety": safety,
+    }
 
 
 def test_status_message_has_the_documented_fields_and_no_nan():
     """The status JSON carries every documented field; an infinite distance is null, not Infinity."""
-    text = status_message(1.5, 0.99, False, {"right": _arm(), "left": _arm(distance=math.inf)}, 0.3, 2)
+    text = status_message(
+        1.5, 0.99, False, {"right": _arm(), "left": _arm(distance=math.inf, min_distance=None)}, 0.3, 2
+    )
     status = json.loads(text)
     assert set(status) == {"type", "sim_t", "realtime_rate", "behind", "head_pan_rad", "rejected", "arms"}
     assert status["type"] == "status" and status["rejected"] == 2 and status["head_pan_rad"] == 0.3
-    assert set(status["arms"]["right"]) == {"distance_m", "ir_fraction", "force_W", "clutch", "gripper"}
+    assert set(status["arms"]["right"]) == {"distance_m", "ir_fraction", "force_W", "clutch", "gripper", "safety"}
+    assert status["arms"]["right"]["safety"] == {
+        "held": True,
+        "other_arm": True,
+        "collision_objects": ["left_lower_forearm"],
+        "min_distance_m": 0.15,
+        "impact": False,
+        "impacts": 0,
+    }
+    assert status["arms"]["left"]["safety"]["min_distance_m"] is None
     assert status["arms"]["right"]["force_W"] == [0.5, -1.0, 0.0]
     assert status["arms"]["left"]["distance_m"] is None
     assert "Infinity" not in text and "NaN" not in text
@@ -466,3 +492,132 @@ def test_bad_task_console_arguments_are_one_line_errors(argv, message, tmp_path)
     )
     assert result.returncode == 2 and message in result.stderr and "Traceback" not in result.stderr
     assert "Meshcat" not in result.stdout
+
+
+def _mirror_sweep_statuses():
+    """The console's tap on the robot station alone while the mirror sweep (tests/test_self_collision.py's:
+    right s0 to 1.5 rad, the left arm its mirror image, 4 s) drives the forearms into each other, the
+    avoidance and contact safety on as in live teleop: each status's (sim_t, arms) as the tap hands them on."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
+    from pydrake.trajectories import PiecewisePolynomial
+
+    from drake_baxter.console.tap import ConsoleTap
+    from drake_baxter.devices.arm_modes import mirrored_joint_angles
+    from drake_baxter.robot.model import READY_POSE
+    from drake_baxter.stations.robot import make_robot_station
+    from drake_baxter.stations.teleop import set_initial_state
+    from drake_baxter.stations.timing import plan_timing
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    from safety_harness import station_scenario
+
+    T = 4.0
+    scenario = station_scenario(T, contact_safety=True)
+    builder = DiagramBuilder()
+    station, plant, instances = make_robot_station(scenario, plan_timing(scenario))
+    builder.AddSystem(station)
+    statuses = []
+    tap = builder.AddSystem(
+        ConsoleTap({}, ["right", "left"], 20.0, lambda t, ms, frames, arms: statuses.append((t, arms)))
+    )
+    right = READY_POSE["right"].copy()
+    right[0] = 1.5
+    for side, target in (("right", right), ("left", mirrored_joint_angles(right))):
+        q0 = READY_POSE[side]
+        source = builder.AddSystem(
+            TrajectorySource(PiecewisePolynomial.FirstOrderHold([0.0, 0.2, T], np.stack([q0, q0, target], axis=1)))
+        )
+        builder.Connect(source.get_output_port(), station.GetInputPort(f"{side}.q_command"))
+        for name in ("ir_range", "force_W", "avoidance_state", "collision_detection_state", "collision_objects"):
+            builder.Connect(station.GetOutputPort(f"{side}.{name}"), tap.GetInputPort(f"{side}.{name}"))
+        for name in ("clutch", "gripper"):
+            builder.Connect(
+                builder.AddSystem(ConstantVectorSource([1.0])).get_output_port(), tap.GetInputPort(f"{side}.{name}")
+            )
+    simulator = Simulator(builder.Build())
+    set_initial_state({}, plant, instances, scenario, simulator.get_mutable_context())
+    simulator.AdvanceTo(T)
+    return scenario, statuses
+
+
+@pytest.fixture(scope="module")
+def mirror_sweep():
+    return _mirror_sweep_statuses()
+
+
+def test_the_status_shows_the_arms_held_short_of_each_other_in_the_mirror_sweep(mirror_sweep):
+    """The mirror sweep through the console's tap: at the start neither arm is held and the distance is
+    not shown (beyond the watched band); once the forearms close, each arm's status says held, by the
+    other arm, naming the other arm's links, with the closest checked distance at the margin (within the
+    servo's 2 mm); no impact (nothing was struck). The statuses serialize (status_message)."""
+    scenario, statuses = mirror_sweep
+    margin = scenario.safety.margin_m
+    for t, arms in statuses:
+        json.loads(status_message(t, 1.0, False, arms, 0.0, 0))
+    first = statuses[1][1]
+    assert not first["right"]["safety"]["held"] and not first["left"]["safety"]["held"]
+    assert first["right"]["safety"]["min_distance_m"] > margin + scenario.safety.influence_m
+    held = [(t, arms) for t, arms in statuses if arms["right"]["safety"]["held"] and arms["left"]["safety"]["held"]]
+    assert held, "the status never showed both arms held"
+    for side, other in (("right", "left"), ("left", "right")):
+        safety = held[-1][1][side]["safety"]
+        assert safety["other_arm"] and safety["collision_objects"]
+        assert all(name.startswith((f"{other}_", f"{other[0]}_gripper")) for name in safety["collision_objects"])
+        assert margin - 0.002 <= safety["min_distance_m"] < margin + 0.005
+        assert not safety["impact"] and safety["impacts"] == 0
+
+
+def test_the_page_shows_the_held_state_in_a_real_browser(mirror_sweep, tmp_path):
+    """The last held status of the mirror sweep, sent by a LiveConsole's server to headless chromium: each
+    arm's box reads HELD by the other arm and its links, the closest distance in mm, contact safety ok, and
+    is outlined; a status with the right arm stopped by an impact reads IMPACT; a free one clears both."""
+    from test_teleop_browser import require_chromium
+
+    require_chromium()
+    from playwright.sync_api import sync_playwright
+
+    from drake_baxter.console.live import LiveConsole
+    from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS
+
+    scenario, statuses = mirror_sweep
+    t, held = next((t, arms) for t, arms in reversed(statuses) if arms["right"]["safety"]["held"])
+    console = LiveConsole([], ["right", "left"], ["IJKL", "WASD"], meshcat_url="about:blank", safety=scenario.safety)
+    url = console.start()
+    text = "document.querySelector('#arm-{}').innerText"
+    try:
+        with sync_playwright() as playwright:
+            browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+            try:
+                page = browser.new_page()
+                page.goto(url)
+                assert _wait(page, "document.querySelectorAll('.arm').length === 2", 60)
+
+                def shown(arms, script):
+                    deadline = time.monotonic() + 30.0
+                    while time.monotonic() < deadline:  # re-offered: the page may connect after the first
+                        console.server.offer(t, 1e3 * time.time(), [], arms)
+                        if page.evaluate(script):
+                            return True
+                        time.sleep(0.3)
+                    return False
+
+                assert shown(held, f"{text.format('right')}.includes('HELD')")
+                for side in ("right", "left"):
+                    safety, box = held[side]["safety"], page.evaluate(text.format(side))
+                    assert "HELD by the other arm" in box and all(name in box for name in safety["collision_objects"])
+                    assert f"closest {1000 * safety['min_distance_m']:.0f} mm" in box and "contact safety ok" in box
+                    assert page.evaluate(f"document.querySelector('#arm-{side}').classList.contains('held')")
+                page.screenshot(path=str(tmp_path / "held.png"))
+                impact = json.loads(json.dumps(held))
+                impact["right"]["safety"].update(impact=True, impacts=1)
+                assert shown(impact, f"{text.format('right')}.includes('IMPACT: stopped, 1 impact')")
+                free = json.loads(json.dumps(statuses[1][1]))
+                assert shown(free, f"{text.format('right')}.includes('avoidance free')")
+                assert "closest" not in page.evaluate(text.format("right"))
+                assert not page.evaluate("document.querySelector('#arm-right').classList.contains('held')")
+            finally:
+                browser.close()
+    finally:
+        console.stop()

@@ -14,6 +14,7 @@ from drake_baxter.console.keyboard import HEAD_KEYS, ConsoleKeyboard, ConsoleKey
 from drake_baxter.console.server import ConsoleServer
 from drake_baxter.console.tap import ConsoleTap
 from drake_baxter.devices.meshcat_input import KEY_MAPS, STOP_BUTTON, SWITCH_BUTTON
+from drake_baxter.robot.baxter_spec import SIDES
 from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, validate
 
 __all__ = ["LiveConsole", "scenario_with_cameras"]
@@ -30,8 +31,26 @@ def scenario_with_cameras(scenario):
     return validate(scenario)
 
 
+def _safety_hello(safety) -> dict:
+    """What the page needs to show the arms' safety state: which parts run, the margin [m], the distance
+    below which the closest pair is shown [m] (Meshcat's SafetyOverlay's), the suppressed sides.
+    ``safety``: the scenario's SafetyConfig (None: both off)."""
+    if safety is None:
+        return {"collision_avoidance": False, "contact_safety": False}
+    return {
+        "collision_avoidance": bool(safety.collision_avoidance),
+        "contact_safety": bool(safety.contact_safety),
+        "check_body": bool(safety.check_body),
+        "margin_m": float(safety.margin_m),
+        "show_within_m": float(safety.margin_m + safety.influence_m),
+        "suppressed": [side for side in SIDES if getattr(safety, f"suppress_{side}")],
+        "suppressed_contact": [side for side in SIDES if getattr(safety, f"suppress_contact_{side}")],
+    }
+
+
 class LiveConsole:
-    """The console for ``halves`` (keyboard halves in device order) over ``cameras`` (CameraConfigs)."""
+    """The console for ``halves`` (keyboard halves in device order) over ``cameras`` (CameraConfigs);
+    ``safety`` the scenario's SafetyConfig (what the page says of the arms' safety state)."""
 
     def __init__(
         self,
@@ -44,6 +63,7 @@ class LiveConsole:
         port: int = 0,
         mounts=(),
         every_frame: bool = False,
+        safety=None,
     ):
         self.cameras, self.sides, self.halves = list(cameras), list(sides), list(halves)
         #: Render every camera frame (``teleop --console-every-frame``), not only those a page will see.
@@ -63,6 +83,7 @@ class LiveConsole:
             "head_keys": list(HEAD_KEYS),
             "stop_key": STOP_BUTTON[1],
             "switch_key": SWITCH_BUTTON[1],
+            "safety": _safety_hello(safety),
         }
         self.server = ConsoleServer(self.keys, hello, host=host, port=port, mounts=mounts)
         self.keys.on_ack = self.server.ack
@@ -94,8 +115,19 @@ class LiveConsole:
         for c in self.cameras:
             builder.Connect(robot.GetOutputPort(f"camera.{c.name}.rgb"), tap.GetInputPort(f"camera.{c.name}.rgb"))
         for side in self.sides:
-            for name, station in (("ir_range", robot), ("force_W", robot), ("clutch", operator), ("gripper", operator)):
+            for name, station in (
+                ("ir_range", robot),
+                ("force_W", robot),
+                ("clutch", operator),
+                ("gripper", operator),
+                ("avoidance_state", robot),
+                ("collision_detection_state", robot),
+            ):
                 builder.Connect(station.GetOutputPort(f"{side}.{name}"), tap.GetInputPort(f"{side}.{name}"))
+            if robot.HasOutputPort(f"{side}.collision_objects"):  # the avoidance is on
+                builder.Connect(
+                    robot.GetOutputPort(f"{side}.collision_objects"), tap.GetInputPort(f"{side}.collision_objects")
+                )
 
     def update(self, handles, context, rate: float, behind: bool) -> None:
         """Between slices: applies the console's own keys, commands the head pan, posts the run status."""

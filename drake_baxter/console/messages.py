@@ -102,8 +102,23 @@ def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _safety(safety: dict) -> dict:
+    """An arm's safety state as JSON values (docs/console.md)."""
+    distance = safety["min_distance_m"]
+    return {
+        "held": bool(safety["held"]),
+        "other_arm": bool(safety["other_arm"]),
+        "collision_objects": [str(name) for name in safety["collision_objects"]],
+        "min_distance_m": None if distance is None else _finite(distance),
+        "impact": bool(safety["impact"]),
+        "impacts": int(safety["impacts"]),
+    }
+
+
 def status_message(sim_t: float, rate: float, behind: bool, arms: dict, head_pan_rad: float, rejected: int) -> str:
-    """The ``status`` JSON: ``arms`` is side -> dict(distance_m, ir_fraction, force_W (3,), clutch, gripper)."""
+    """The ``status`` JSON: ``arms`` is side -> dict(distance_m, ir_fraction, force_W (3,), clutch, gripper,
+    safety: dict(held, other_arm, collision_objects (names), min_distance_m (None: not measured), impact,
+    impacts))."""
     return json.dumps(
         {
             "type": "status",
@@ -119,6 +134,7 @@ def status_message(sim_t: float, rate: float, behind: bool, arms: dict, head_pan
                     "force_W": [_finite(f) for f in arm["force_W"]],
                     "clutch": bool(arm["clutch"]),
                     "gripper": bool(arm["gripper"]),
+                    "safety": _safety(arm["safety"]),
                 }
                 for side, arm in arms.items()
             },

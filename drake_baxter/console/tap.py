@@ -2,9 +2,10 @@
 
 A periodic publish at ``rate_hz`` (the cameras' frame rate) reads each camera's last frame
 (``camera.{name}.rgb`` inputs, ImageRgba8U) and per arm the wrist IR range sensor's reading [m]
-(``{side}.ir_range``: +inf no return, -inf too close), the force [N, world], the clutch and the
-gripper, and hands them to ``sink(sim_t, epoch_ms, frames, arms)``: a copy of each frame (RGB, height x width x 3
-uint8) and the arms' readings. The sink must not
+(``{side}.ir_range``: +inf no return, -inf too close), the force [N, world], the clutch, the
+gripper and Baxter's own safety state (``{side}.avoidance_state``, ``{side}.collision_objects``,
+``{side}.collision_detection_state``: docs/safety.md), and hands them to ``sink(sim_t, epoch_ms, frames,
+arms)``: a copy of each frame (RGB, height x width x 3 uint8) and the arms' readings. The sink must not
 block (the console's server keeps the latest and drops the older: latest wins); JPEG encoding
 happens on the server's thread, not in the simulation.
 """
@@ -19,6 +20,8 @@ from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
 from drake_baxter.stations.live_display import ir_bar_fraction
+from drake_baxter.systems.contact_safety import DETECTION_STATE_FIELDS
+from drake_baxter.systems.self_collision_avoidance import AVOIDANCE_STATE_FIELDS, NOT_MEASURED_M
 from drake_baxter.validation import positive_finite
 
 __all__ = ["ConsoleTap"]
@@ -26,7 +29,9 @@ __all__ = ["ConsoleTap"]
 
 class ConsoleTap(LeafSystem):
     """Inputs ``camera.{name}.rgb`` per camera and ``{side}.ir_range``, ``{side}.force_W``,
-    ``{side}.clutch``, ``{side}.gripper`` per arm; no outputs (a publish event feeds ``sink``)."""
+    ``{side}.clutch``, ``{side}.gripper``, ``{side}.avoidance_state``, ``{side}.collision_detection_state``
+    and ``{side}.collision_objects`` (abstract tuple of body names; unconnected with the avoidance off)
+    per arm; no outputs (a publish event feeds ``sink``)."""
 
     def __init__(self, cameras: dict[str, tuple[int, int]], sides, rate_hz: float, sink):
         super().__init__()
@@ -38,10 +43,21 @@ class ConsoleTap(LeafSystem):
         self._arms = {
             side: {
                 name: self.DeclareVectorInputPort(f"{side}.{name}", size)
-                for name, size in (("ir_range", 1), ("force_W", 3), ("clutch", 1), ("gripper", 1))
+                for name, size in (
+                    ("ir_range", 1),
+                    ("force_W", 3),
+                    ("clutch", 1),
+                    ("gripper", 1),
+                    ("avoidance_state", len(AVOIDANCE_STATE_FIELDS)),
+                    ("collision_detection_state", len(DETECTION_STATE_FIELDS)),
+                )
             }
             for side in self._sides
         }
+        for side in self._sides:
+            self._arms[side]["collision_objects"] = self.DeclareAbstractInputPort(
+                f"{side}.collision_objects", AbstractValue.Make(())
+            )
         period = 1.0 / positive_finite(rate_hz, "console rate_hz")
         self.DeclarePeriodicPublishEvent(period, 0.0, self._publish)
 
@@ -56,5 +72,24 @@ class ConsoleTap(LeafSystem):
                 "force_W": np.asarray(ports["force_W"].Eval(context), dtype=float).tolist(),
                 "clutch": bool(ports["clutch"].Eval(context)[0] > 0.5),
                 "gripper": bool(ports["gripper"].Eval(context)[0] > 0.5),
+                "safety": _safety(context, ports),
             }
         self._sink(context.get_time(), 1e3 * time.time(), frames, arms)
+
+
+def _safety(context, ports) -> dict:
+    """One arm's safety state for the status: the avoidance's (held, the other arm among the objects,
+    their names, the smallest checked distance [m], None before the first tick or with nothing checked)
+    and contact safety's (stopped by an impact, impacts so far)."""
+    avoidance = ports["avoidance_state"].Eval(context)
+    detection = ports["collision_detection_state"].Eval(context)
+    objects = ports["collision_objects"]
+    distance = float(avoidance[AVOIDANCE_STATE_FIELDS.index("min_distance_m")])
+    return {
+        "held": bool(avoidance[AVOIDANCE_STATE_FIELDS.index("held")] > 0.5),
+        "other_arm": bool(avoidance[AVOIDANCE_STATE_FIELDS.index("other_arm")] > 0.5),
+        "collision_objects": list(objects.Eval(context)) if objects.HasValue(context) else [],
+        "min_distance_m": distance if distance < NOT_MEASURED_M else None,
+        "impact": bool(detection[DETECTION_STATE_FIELDS.index("collision_state")] > 0.5),
+        "impacts": int(detection[DETECTION_STATE_FIELDS.index("impacts")]),
+    }

@@ -399,9 +399,8 @@ def run_live(args) -> int:
             else {"task": study.protocol.tasks[0], "condition": study.protocol.conditions[0].name}
         )
         condition = study.protocol.condition(first["condition"])
-        cameras = task_scenario(first["task"], None, condition.scenario_text or None).cameras or [
-            CameraConfig(name=name) for name in CAMERA_NAMES
-        ]
+        first_scenario = task_scenario(first["task"], None, condition.scenario_text or None)
+        cameras = first_scenario.cameras or [CameraConfig(name=name) for name in CAMERA_NAMES]
         console = LiveConsole(
             cameras,
             list(SIDES),
@@ -409,6 +408,7 @@ def run_live(args) -> int:
             meshcat_url=meshcat.web_url(),
             port=args.console_port,
             mounts=[channel.mount],
+            safety=live_scenario(first_scenario, SIDES, "independent", None).safety,  # the first attempt's
         )
         console.start()
         try:

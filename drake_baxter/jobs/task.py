@@ -479,6 +479,7 @@ def run(args: argparse.Namespace) -> int:
             [],
             meshcat_url=meshcat.web_url(),
             port=args.console_port,
+            safety=scenario.safety,
         )
         console.start()
         print(f"drake-baxter task: the operator's console is at {console.server.url}", flush=True)

@@ -242,6 +242,7 @@ def _console(args, scenario: Scenario, meshcat):
         meshcat_url=meshcat.web_url(),
         port=args.console_port,
         every_frame=getattr(args, "console_every_frame", False),
+        safety=scenario.safety,
     )
     console.start()
     return scenario, console

@@ -1,5 +1,6 @@
 // The operator's console page (docs/console.md): camera tiles, the Meshcat view, the arms' IR bars and
-// force arrows, the run's status and the key map; keys go to the server over the websocket at once.
+// force arrows, Baxter's own safety state (self-collision avoidance, contact safety: docs/safety.md), the
+// run's status and the key map; keys go to the server over the websocket at once.
 "use strict";
 const stats = { frameAges: [], keyLatencies: [], keyCodes: [], frames: [0, 0, 0], refused: 0, lastRefusal: "" };
 window.consoleStats = stats;
@@ -26,7 +27,7 @@ function setup(message) {
   const arms = document.getElementById("arms");
   for (const side of message.sides) {
     arms.insertAdjacentHTML("beforeend", `<div class="arm" id="arm-${side}"><div class="ir" title="IR range"><div></div></div>` +
-      `<canvas width="90" height="90" title="force (top view)"></canvas><div><b>${side}</b><div class="text"></div></div></div>`);
+      `<canvas width="90" height="90" title="force (top view)"></canvas><div><b>${side}</b><div class="text"></div><div class="safety"></div></div></div>`);
   }
   const keys = (k) => k.replace(/^Key|^Digit/, "");
   let text = "";
@@ -74,6 +75,28 @@ function drawForce(canvas, f) {
   g.fillStyle = "#f80"; g.beginPath(); g.arc(c + dx, c + dy, 3, 0, 2 * Math.PI); g.fill();
 }
 
+// One arm's safety state as the SDK's states name it: CollisionAvoidanceState (held, other_arm, the
+// objects) with the closest checked distance once within the watched band, CollisionDetectionState.
+function safetyText(side, safety) {
+  const on = hello.safety || {};
+  let text = "avoidance ";
+  if (!on.collision_avoidance) text += '<span class="off">off</span>';
+  else if ((on.suppressed || []).includes(side)) text += '<span class="off">suppressed</span>';
+  else if (safety.held) {
+    text += `<span class="warn">HELD</span> by ${safety.other_arm ? "the other arm: " : ""}${safety.collision_objects.join(", ")}`;
+  } else text += '<span class="on">free</span>';
+  const d = safety.min_distance_m;
+  if (on.collision_avoidance && d !== null && d < on.show_within_m) {
+    text += `<br>closest <span class="${d < on.margin_m ? "warn" : ""}">${(1000 * d).toFixed(0)} mm</span> (margin ${(1000 * on.margin_m).toFixed(0)})`;
+  }
+  text += "<br>contact safety ";
+  if (!on.contact_safety) text += '<span class="off">off</span>';
+  else if ((on.suppressed_contact || []).includes(side)) text += '<span class="off">suppressed</span>';
+  else text += safety.impact ? '<span class="warn">IMPACT: stopped</span>' : '<span class="on">ok</span>';
+  if (safety.impacts) text += `, ${safety.impacts} impact${safety.impacts > 1 ? "s" : ""}`;
+  return text;
+}
+
 function onStatus(s) {
   for (const [side, arm] of Object.entries(s.arms)) {
     const box = document.getElementById(`arm-${side}`);
@@ -88,6 +111,9 @@ function onStatus(s) {
     const distance = arm.distance_m !== null ? `${(100 * arm.distance_m).toFixed(0)} cm` : fraction >= 1 ? "too close" : "none";
     box.querySelector(".text").innerHTML = `clutch <span class="${arm.clutch ? "on" : "off"}">${arm.clutch ? "ON" : "off"}</span><br>` +
       `gripper ${arm.gripper ? "shut" : "open"}<br>IR ${distance}<br>force ${norm.toFixed(2)} N`;
+    box.querySelector(".safety").innerHTML = safetyText(side, arm.safety);
+    box.classList.toggle("held", arm.safety.held);
+    box.classList.toggle("impact", arm.safety.impact);
   }
   const median = (a) => { if (!a.length) return NaN; const b = [...a].sort((x, y) => x - y); return b[Math.floor(b.length / 2)]; };
   document.getElementById("run").innerHTML = `t ${s.sim_t.toFixed(1)} s, real-time rate ${s.realtime_rate.toFixed(2)}` +
