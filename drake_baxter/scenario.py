@@ -247,7 +247,7 @@ class SafetyConfig:
     # true: no commanded step brings two non-adjacent robot links' capsules closer than margin_m
     # (Baxter's collision avoidance model; false: the arms pass through each other and the body).
     # Off by default (ours: the basket task's two hands meet inside the margin); every live
-    # teleop session turns it on (jobs/teleop.py).
+    # teleop session and fake-baxter turn it on (jobs/teleop.py, jobs/fake_baxter.py).
     collision_avoidance: bool = False
     # The closest two checked robot links may come [m], in SAFETY_MARGIN_RANGE_M = [0, 0.2].
     margin_m: float = 0.02
@@ -271,7 +271,8 @@ class SafetyConfig:
     speed_governor: bool = False
     # true: an impact on an arm (a joint's external torque, estimated by a momentum observer on the
     # measured joint state, above impact_threshold_Nm) stops it for impact_hold_s (Baxter's contact
-    # safety, systems/contact_safety.py). Off by default; every live teleop session turns it on.
+    # safety, systems/contact_safety.py). Off by default; every live teleop session and fake-baxter
+    # turn it on.
     contact_safety: bool = False
     # Suppress one arm's contact safety, as the SDK's suppress_contact_safety topic does.
     suppress_contact_right: bool = False
@@ -1220,6 +1221,16 @@ def load_scenario(
         return validate(scenario)
     except ConfigurationError as error:
         raise ConfigurationError(f"invalid scenario {source}: {error}") from None
+
+
+def overlay_scenario(scenario: Scenario, overlay: str | None, overlay_source: str = "--scenario-text") -> Scenario:
+    """``scenario`` with ``overlay`` (YAML text) layered over it as :func:`load_scenario`'s overlay, validated
+    (the input is not mutated; None: a validated copy)."""
+    merged = copy.deepcopy(scenario) if overlay is None else _typed(overlay, overlay_source, scenario)
+    try:
+        return validate(merged)
+    except ConfigurationError as error:
+        raise ConfigurationError(f"invalid scenario with {overlay_source}: {error}") from None
 
 
 def with_overrides(scenario: Scenario, **changes) -> Scenario:

@@ -16,6 +16,8 @@ from pathlib import Path
 import pytest
 from test_roscore import require_roscore
 
+from drake_baxter.errors import ConfigurationError
+from drake_baxter.jobs.fake_baxter import fake_baxter_scenario
 from drake_baxter.ros.roscore import start_roscore, stop_roscore
 from drake_baxter.ros.safety_bridge import SUPPRESS_LAPSE_S, SuppressInbox, safety_topic
 
@@ -156,3 +158,70 @@ def test_states_are_published_and_suppression_is_honoured_then_lapses(tmp_path):
     assert report["avoidance"] == 0.0
     assert report["other_arm"] and not any(report["other_arm"]) and not any(report["objects"])
     assert report["collision_state"] and not any(report["collision_state"])
+
+
+def test_fake_baxter_has_avoidance_and_contact_safety_on_by_default_as_a_real_baxter():
+    """fake-baxter's scenario: both on by default (a real Baxter's are), each turned off by --scenario-text
+    alone, the rest of the scenario's safety as the file has it; a bad margin refused by name."""
+    default = fake_baxter_scenario(None, None).safety
+    assert default.collision_avoidance and default.contact_safety and not default.check_body
+    off = fake_baxter_scenario(None, "{safety: {collision_avoidance: false}}").safety
+    assert not off.collision_avoidance and off.contact_safety
+    with pytest.raises(ConfigurationError, match="margin_m"):
+        fake_baxter_scenario(None, "{safety: {margin_m: -0.01}}")
+
+
+def _topic_nodes(uri: str) -> dict:
+    """{topic: (publishers, subscribers)} as the master at ``uri`` lists them."""
+    import xmlrpc.client
+
+    _, _, (publishers, subscribers, _) = xmlrpc.client.ServerProxy(uri).getSystemState("/test")
+    topics = {name: (nodes, []) for name, nodes in publishers}
+    for name, nodes in subscribers:
+        topics.setdefault(name, ([], []))[1].extend(nodes)
+    return topics
+
+
+@pytest.mark.slow
+def test_fake_baxter_by_default_publishes_both_states_and_hears_both_suppress_topics(tmp_path):
+    """`drake-baxter fake-baxter` with its defaults on a private roscore: it publishes each arm's
+    collision_avoidance_state and collision_detection_state and subscribes to both suppress topics
+    (with a safety off there is nothing to suppress and the topic is not subscribed: ros/safety_bridge.py)."""
+    import time
+
+    require_roscore()
+    core, uri, env = start_roscore(tmp_path)
+    log = open(tmp_path / "fake.log", "w")
+    fake = subprocess.Popen(
+        [sys.executable, "-m", "drake_baxter.cli", "fake-baxter", "--no-cameras", "--duration", "600"],
+        env=dict(env, PYTHONPATH=str(ROOT)),
+        cwd=ROOT,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+    )
+    wanted = [
+        (safety_topic(side, name), kind)
+        for side in ("right", "left")
+        for name, kind in (
+            ("collision_avoidance_state", 0),
+            ("collision_detection_state", 0),
+            ("suppress_collision_avoidance", 1),
+            ("suppress_contact_safety", 1),
+        )
+    ]
+    try:
+        deadline, topics = time.monotonic() + 240, {}
+        while time.monotonic() < deadline and fake.poll() is None:
+            topics = _topic_nodes(uri)
+            if all(any("fake_baxter" in n for n in topics.get(t, ([], []))[k]) for t, k in wanted):
+                break
+            time.sleep(1.0)
+        missing = [t for t, k in wanted if not any("fake_baxter" in n for n in topics.get(t, ([], []))[k])]
+        assert not missing, (missing, (tmp_path / "fake.log").read_text()[-2000:])
+    finally:
+        if fake.poll() is None:
+            fake.terminate()
+            fake.wait(60)
+        log.close()
+        stop_roscore(core)

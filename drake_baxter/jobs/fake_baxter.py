@@ -9,7 +9,9 @@ arm's ``joint_command`` (position, raw position, velocity; torque refused), ``jo
 ``set_speed_ratio`` and ``endpoint_state``, each gripper's ``command``, ``state`` and ``properties``,
 the head's pan, nod and state, the cameras' images (``--no-cameras``: none), each wrist IR range
 sensor's ``/robot/range/{side}_hand_range/state``, each arm's ``collision_avoidance_state`` and
-``collision_detection_state`` and its two suppress topics (ros/safety_bridge.py, docs/safety.md),
+``collision_detection_state`` and its two suppress topics (ros/safety_bridge.py, docs/safety.md: as on a
+real Baxter, the self-collision avoidance and contact safety are on unless ``--scenario-text`` turns
+them off, and a program suppresses them per arm on those topics),
 ``ExternalTools/{side}/PositionKinematicsNode/IKService``, each arm's ``follow_joint_trajectory`` action,
 the navigators (buttons from ``/fake_baxter/navigators/...``) and, when the master's ``/use_sim_time``
 is true, ``/clock`` (docs/ros.md has the table). Malformed input is refused and counted. The arm holds once the
@@ -32,7 +34,7 @@ from drake_baxter.jobs.link_common import PacedRun
 from drake_baxter.ros.baxter_bridge import ROBOT_TOPICS, make_fake_baxter
 from drake_baxter.ros.camera_bridge import with_baxter_cameras
 from drake_baxter.ros.node import MasterWatch, RosMasterError, master_uri, publishers_of, shutdown, start_node
-from drake_baxter.scenario import load_scenario
+from drake_baxter.scenario import Scenario, load_scenario, overlay_scenario
 from drake_baxter.stations.teleop import set_initial_state
 from drake_baxter.stations.timing import plan_timing
 from drake_baxter.validation import positive_finite
@@ -96,6 +98,16 @@ def refuse_a_second_robot(uri: str, own_name: str) -> None:
         )
 
 
+def fake_baxter_scenario(scenario_file, scenario_text: str | None) -> Scenario:
+    """fake-baxter's scenario: ``scenario_file`` (None: the default one) with Baxter's self-collision
+    avoidance and contact safety on, as a real Baxter has them (its SDK suppresses them per arm, it
+    cannot turn them off), then ``scenario_text`` over it (``{safety: {collision_avoidance: false}}``
+    turns one off)."""
+    scenario = load_scenario(scenario_file)
+    scenario.safety.collision_avoidance = scenario.safety.contact_safety = True
+    return overlay_scenario(scenario, scenario_text)
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         return _serve(args)
@@ -111,7 +123,7 @@ def run(args: argparse.Namespace) -> int:
 
 def _serve(args: argparse.Namespace) -> int:
     duration = math.inf if args.duration is None else positive_finite(args.duration, "--duration")
-    scenario = with_baxter_cameras(load_scenario(args.scenario, overlay=args.scenario_text), not args.no_cameras)
+    scenario = with_baxter_cameras(fake_baxter_scenario(args.scenario, args.scenario_text), not args.no_cameras)
     uri = master_uri(args.ros_master)
     sides = [arm.side for arm in scenario.arms]
     timing = plan_timing(scenario)

@@ -15,8 +15,8 @@ Per arm:
   ``{side}.suppress_collision_avoidance`` / ``{side}.suppress_contact_safety`` inputs (present when the
   scenario turns that safety on; otherwise there is nothing to suppress and the topic is not heard).
 
-With the avoidance or contact safety off in the scenario (their default outside live teleop), the
-states say nothing is held.
+fake-baxter turns both on by default, as a real Baxter has them (jobs/fake_baxter.py); with one
+turned off in its scenario, that state says nothing is held.
 """
 
 from __future__ import annotations
