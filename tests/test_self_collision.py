@@ -44,14 +44,68 @@ def _tool():
     return module
 
 
-def test_fitted_capsules_are_what_the_tool_writes_and_enclose_every_vertex():
+@pytest.fixture(scope="module")
+def fitted_parts():
+    """The tool's parts (its capsule fits: about a minute), for the capsule and hull tests."""
+    return _tool()._parts()
+
+
+def test_fitted_capsules_are_what_the_tool_writes_and_enclose_every_vertex(fitted_parts):
     """drake_baxter/robot/fitted_capsules.py is the tool's output, and each capsule contains its mesh's vertices."""
     tool = _tool()
-    rows = tool.fitted()
+    rows = [row[:6] for row in fitted_parts]
     assert tool.module_text(rows) == (ROOT / "drake_baxter" / "robot" / "fitted_capsules.py").read_text()
     for body, mesh, band, capsule, vertices, _ in rows:
         outside = segment_distances(vertices, np.asarray(capsule.p_start), np.asarray(capsule.p_end)) - capsule.radius
         assert outside.max() <= 1e-9, (body, mesh, band)
+
+
+def _inside(hull, points, tolerance):
+    """Whether each of ``points`` lies inside SciPy's ConvexHull ``hull`` (within ``tolerance`` [m])."""
+    return np.all(points @ hull.equations[:, :3].T + hull.equations[:, 3] <= tolerance, axis=1)
+
+
+def test_fitted_hulls_are_what_the_tool_writes_and_contain_the_whole_body_mesh(fitted_parts):
+    """drake_baxter/robot/fitted_hulls.py is the tool's output; each hull (SciPy's ConvexHull of its stored
+    vertices) contains its part's vertices, every triangle of the torso, pedestal, head and screen meshes lies
+    inside one hull (so the hulls contain the whole surface), and each hull's broad-phase capsule contains it."""
+    from scipy.spatial import ConvexHull
+
+    from drake_baxter.robot.collision_geometry import HULL_BODIES, broad_phase_capsule
+    from drake_baxter.robot.fitted_hulls import FITTED_HULLS
+
+    tool = _tool()
+    hulls = tool.fitted_hulls(fitted_parts)
+    assert tool.hulls_module_text(hulls) == (ROOT / "drake_baxter" / "robot" / "fitted_hulls.py").read_text()
+    assert set(HULL_BODIES) == {"base", "head"}
+    tolerance = 2e-6  # the table's vertices are rounded to 1e-6 m
+    count, meshes = {}, {}
+    for row in fitted_parts:
+        body, mesh, _, _, part_vertices, _, vertices, triangles, _ = row
+        if body not in HULL_BODIES:
+            continue
+        index = count[body] = count.get(body, -1) + 1
+        hull = ConvexHull(np.asarray(FITTED_HULLS[body][index]))
+        assert np.all(_inside(hull, part_vertices, tolerance)), (body, mesh, index)
+        meshes.setdefault((body, mesh), (vertices, triangles, []))[2].append(hull)
+    assert count == {body: len(FITTED_HULLS[body]) - 1 for body in HULL_BODIES}
+    for (body, mesh), (vertices, triangles, mesh_hulls) in meshes.items():
+        within = np.array([_inside(hull, vertices, tolerance) for hull in mesh_hulls])  # (hulls, vertices)
+        assert np.all(np.any(np.all(within[:, triangles], axis=2), axis=0)), (body, mesh)
+    meter = DistanceMeter()
+    inspector = meter.scene_graph.model_inspector()
+    checked = 0
+    for geometry_id in inspector.GetAllGeometryIds():
+        name = inspector.GetName(geometry_id).split("self_collision::")[-1].split("::")
+        if len(name) != 2 or name[0] not in HULL_BODIES:
+            continue
+        X_GC, half, radius = broad_phase_capsule(inspector, geometry_id)
+        p_BV = np.asarray(FITTED_HULLS[name[0]][int(name[1])])
+        p_CV = X_GC.inverse().multiply(inspector.GetPoseInFrame(geometry_id).inverse().multiply(p_BV.T)).T
+        axis_points = np.column_stack([np.zeros((len(p_CV), 2)), np.clip(p_CV[:, 2], -half, half)])
+        assert np.linalg.norm(p_CV - axis_points, axis=1).max() <= radius + 1e-9, name
+        checked += 1
+    assert checked == sum(len(h) for h in FITTED_HULLS.values())
 
 
 def test_fit_capsule_of_a_sampled_capsule_is_that_capsule():
@@ -224,6 +278,43 @@ def test_modes_stop_at_the_margin(mode, targets):  # with the body checked too (
     assert logs["right.avoidance_state"][1][3, -1] > 0  # it held
     _, _, free = run_station(station_scenario(T, collision_avoidance=False), commands)
     assert _min_measured(free, meter) < MARGIN - TOLERANCE
+
+
+def test_an_arm_swept_into_the_torso_stops_at_the_margin_of_the_body_hulls():
+    """check_body: the right arm swung in towards the torso (s0 0.8, e1 2.5 rad from the ready pose, 4 s),
+    which without the avoidance drives its lower forearm 0.1 m into the torso's hulls, stops with no checked
+    pair below margin - TOLERANCE, held; its capsules then stand at least the margin off the torso mesh's own
+    vertices (the official mesh, not our hulls)."""
+    from drake_baxter.robot.collision_geometry import capsule_pose
+    from drake_baxter.robot.fitted_capsules import FITTED_CAPSULES
+
+    T = 4.0
+    meter = DistanceMeter()
+    target = np.array([0.8, 0.0, 0.0, 2.5, 0.0, 0.0, 0.0])
+    commands = _sweep(T, {"right": target, "left": READY_POSE["left"]})
+    _, _, free = run_station(station_scenario(T, collision_avoidance=False), commands)
+    d, pair = meter.min_distance({"right": free["right.state"][1][:7, -1], "left": free["left.state"][1][:7, -1]})
+    assert d < -0.05 and "base" in pair, (d, pair)
+    _, _, logs = run_station(station_scenario(T, margin_m=MARGIN, check_body=True), commands)
+    assert _min_measured(logs, meter) >= MARGIN - TOLERANCE
+    assert logs["right.avoidance_state"][1][3, -1] > 0  # it held
+    q = meter.plant.GetPositions(meter.plant_context)
+    q[meter.index["right"]] = logs["right.state"][1][:7, -1]
+    meter.plant.SetPositions(meter.plant_context, q)
+    torso = [(body, v) for body, mesh, v, _ in _tool().body_meshes() if mesh == "base_link.obj"]
+    X_WT = meter.plant.GetBodyByName(torso[0][0]).EvalPoseInWorld(meter.plant_context)
+    p_WV = X_WT.multiply(torso[0][1].T).T
+    gaps = []
+    for link in ("right_upper_elbow", "right_lower_elbow", "right_upper_forearm", "right_lower_forearm", "right_wrist"):
+        X_WB = meter.plant.GetBodyByName(link).EvalPoseInWorld(meter.plant_context)
+        for capsule in FITTED_CAPSULES[link]:
+            X_BG, radius, length = capsule_pose(capsule)
+            X_WG = X_WB.multiply(X_BG)
+            axis = X_WG.rotation().col(2) * 0.5 * length
+            ends = X_WG.translation() - axis, X_WG.translation() + axis
+            gaps.append(segment_distances(p_WV, *ends).min() - radius)
+    assert min(gaps) >= MARGIN - TOLERANCE, min(gaps)
+    print(f"closest arm capsule to the torso mesh's vertices at the stop: {1e3 * min(gaps):.1f} mm")
 
 
 def test_suppression_lets_the_arms_pass_and_counts_the_contact():

@@ -33,7 +33,7 @@ from drake_baxter.numerics.self_collision_step import (
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.baxter_spec import ArmLimits
 from drake_baxter.robot.capsule_fit import segment_pair_distances
-from drake_baxter.robot.collision_geometry import SelfCollisionPair
+from drake_baxter.robot.collision_geometry import SelfCollisionPair, broad_phase_capsule
 
 __all__ = ["AVOIDANCE_STATE_FIELDS", "CLOSEST_PAIR_FIELDS", "NOT_MEASURED_M", "AvoidanceTick", "SelfCollisionAvoidance"]
 
@@ -141,12 +141,14 @@ class SelfCollisionAvoidance(LeafSystem):
             for geometry_id in (a, b):
                 body = plant.GetBodyFromFrameId(inspector.GetFrameId(geometry_id))
                 self._frames[geometry_id] = (body, inspector.GetPoseInFrame(geometry_id))
-        # Broad phase: each capsule's segment (in its frame G, along z) and radius, and the pairs' rows.
+        # Broad phase: each geometry's enclosing capsule (its pose in the geometry's frame G, None for a
+        # capsule itself; its segment along that frame's z and radius), and the pairs' rows.
         self._ids = sorted({g for _, a, b in self._pairs for g in (a, b)}, key=lambda g: g.get_value())
         row = {g: i for i, g in enumerate(self._ids)}
-        shapes = [inspector.GetShape(g) for g in self._ids]
-        self._half = np.array([0.5 * shape.length() for shape in shapes])
-        self._radius = np.array([shape.radius() for shape in shapes])
+        capsules = [broad_phase_capsule(inspector, g) for g in self._ids]
+        self._X_GC = [X_GC for X_GC, _, _ in capsules]
+        self._half = np.array([half for _, half, _ in capsules])
+        self._radius = np.array([radius for _, _, radius in capsules])
         self._rows_a = np.array([row[a] for _, a, _ in self._pairs], dtype=int)
         self._rows_b = np.array([row[b] for _, _, b in self._pairs], dtype=int)
         self._of_side = {
@@ -317,16 +319,24 @@ class SelfCollisionAvoidance(LeafSystem):
         points at the origin when nothing is checked)."""
         if not self._pairs:
             return np.array([NOT_MEASURED_M, 0, 0, 0, 0, 0, 0], dtype=float)
-        _, a, b = self._pairs[int(np.argmin(self._broad_phase(query)))]
-        result = query.ComputeSignedDistancePairClosestPoints(a, b)
+        broad = self._broad_phase(query)
+        near = np.flatnonzero(broad <= self._watch + _BROAD_PHASE_SLACK_M)  # a hull's may be nearer than its bound
+        results = [query.ComputeSignedDistancePairClosestPoints(*self._pairs[k][1:]) for k in near] or [
+            query.ComputeSignedDistancePairClosestPoints(*self._pairs[int(np.argmin(broad))][1:])
+        ]
+        result = min(results, key=lambda r: r.distance)
         p_WCa = query.GetPoseInWorld(result.id_A).multiply(result.p_ACa)
         p_WCb = query.GetPoseInWorld(result.id_B).multiply(result.p_BCb)
         return np.concatenate([[result.distance], p_WCa, p_WCb])
 
     def _broad_phase(self, query) -> np.ndarray:
-        """Every pair's capsule distance from the capsules' poses (exact for capsules; SceneGraph's
-        pair query then gives the witness points of the near ones) [m]."""
-        poses = [query.GetPoseInWorld(g) for g in self._ids]
+        """Every pair's capsule distance from the capsules' poses (exact for two capsules, at most the
+        hulls' distance for a hull; SceneGraph's pair query then gives the near ones' distance and witness
+        points) [m]."""
+        poses = [
+            query.GetPoseInWorld(g) if X_GC is None else query.GetPoseInWorld(g).multiply(X_GC)
+            for g, X_GC in zip(self._ids, self._X_GC)
+        ]
         centre = np.array([X.translation() for X in poses])
         axis = np.array([X.rotation().col(2) for X in poses]) * self._half[:, None]
         start, end = centre - axis, centre + axis
