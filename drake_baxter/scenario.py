@@ -257,9 +257,10 @@ class SafetyConfig:
     # Suppress the avoidance of one arm, as the SDK's suppress_collision_avoidance topic does.
     suppress_right: bool = False
     suppress_left: bool = False
-    # true: also each arm against the torso, pedestal and head and against its own far links; false
-    # (default, ours): the two arms against each other only. The body's capsules stand 30 to 110 mm
-    # off its meshes (docs/safety.md) and held the chapter 6 tasks' reaches near the body.
+    # true: also each arm against the torso, pedestal and head (their parts' convex hulls) and against
+    # its own far links; every live teleop session turns it on (jobs/teleop.py). false (default, ours):
+    # the two arms against each other only (the body checks, then with capsules standing 30 to 110 mm
+    # off its meshes, held the chapter 6 tasks' reaches near the body: docs/safety.md).
     check_body: bool = False
     # Robot links left out of the checks (e.g. a link whose tool is known to fit), by body name:
     # {side}_upper_shoulder .. {side}_wrist, {side}_gripper_base, the fingers, base, head.

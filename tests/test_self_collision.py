@@ -317,6 +317,20 @@ def test_an_arm_swept_into_the_torso_stops_at_the_margin_of_the_body_hulls():
     print(f"closest arm capsule to the torso mesh's vertices at the stop: {1e3 * min(gaps):.1f} mm")
 
 
+def test_live_teleop_checks_the_arms_against_the_body():
+    """A live teleop scenario (a person at the keys) checks each arm against the torso, pedestal and head
+    too; the default scenario does not."""
+    from drake_baxter.jobs.teleop import live_scenario
+
+    scenario = validate(Scenario())
+    assert not scenario.safety.check_body
+    live = live_scenario(scenario, ["right", "left"], "mirror", 1.0).safety
+    assert live.collision_avoidance and live.check_body
+    meter = DistanceMeter()
+    pairs = self_collision_pairs(meter.plant, meter.scene_graph.model_inspector(), body=live.check_body)
+    assert {"base", "head"} <= {body for pair in pairs for body in (pair.body_a, pair.body_b)}
+
+
 def test_suppression_lets_the_arms_pass_and_counts_the_contact():
     """Both arms suppressed (input port): the mirror sweep drives them into each other, the contact is counted."""
     T = 4.0

@@ -157,8 +157,10 @@ def live_scenario(scenario: Scenario, sides, mode: str, duration_s: float | None
             )
             second.q0 = mirrored
     scenario.coupled_arms = mode == "coupled"
-    # A person at the keys: Baxter's own avoidance, contact safety and speed-limited joint controller (docs/safety.md).
+    # A person at the keys: Baxter's own avoidance (the arms against each other and against the torso, pedestal
+    # and head's hulls), contact safety and speed-limited joint controller (docs/safety.md).
     scenario.safety.collision_avoidance = scenario.safety.speed_governor = scenario.safety.contact_safety = True
+    scenario.safety.check_body = True
     longest = min(MAX_DURATION_S, MAX_LOG_SAMPLES / scenario.log_rate_hz)
     if duration_s is None:
         scenario.duration_s = longest
