@@ -615,7 +615,7 @@ def test_the_page_shows_the_held_state_in_a_real_browser(mirror_sweep, tmp_path)
                 assert shown(impact, f"{text.format('right')}.includes('IMPACT: stopped, 1 impact')")
                 free = json.loads(json.dumps(statuses[1][1]))
                 assert shown(free, f"{text.format('right')}.includes('avoidance free')")
-                assert "closest" not in page.evaluate(text.format("right"))
+                assert "closest over 120 mm" in page.evaluate(text.format("right"))
                 assert not page.evaluate("document.querySelector('#arm-right').classList.contains('held')")
             finally:
                 browser.close()

@@ -85,10 +85,12 @@ function safetyText(side, safety) {
   else if (safety.held) {
     text += `<span class="warn">HELD</span> by ${safety.other_arm ? "the other arm: " : ""}${safety.collision_objects.join(", ")}`;
   } else text += '<span class="on">free</span>';
+  // Always one line (the box keeps its height): the distance once within the watched band.
   const d = safety.min_distance_m;
-  if (on.collision_avoidance && d !== null && d < on.show_within_m) {
+  if (!on.collision_avoidance || d === null) text += "<br>closest -";
+  else if (d < on.show_within_m) {
     text += `<br>closest <span class="${d < on.margin_m ? "warn" : ""}">${(1000 * d).toFixed(0)} mm</span> (margin ${(1000 * on.margin_m).toFixed(0)})`;
-  }
+  } else text += `<br>closest over ${(1000 * on.show_within_m).toFixed(0)} mm`;
   text += "<br>contact safety ";
   if (!on.contact_safety) text += '<span class="off">off</span>';
   else if ((on.suppressed_contact || []).includes(side)) text += '<span class="off">suppressed</span>';
@@ -111,9 +113,12 @@ function onStatus(s) {
     const distance = arm.distance_m !== null ? `${(100 * arm.distance_m).toFixed(0)} cm` : fraction >= 1 ? "too close" : "none";
     box.querySelector(".text").innerHTML = `clutch <span class="${arm.clutch ? "on" : "off"}">${arm.clutch ? "ON" : "off"}</span><br>` +
       `gripper ${arm.gripper ? "shut" : "open"}<br>IR ${distance}<br>force ${norm.toFixed(2)} N`;
-    box.querySelector(".safety").innerHTML = safetyText(side, arm.safety);
-    box.classList.toggle("held", arm.safety.held);
-    box.classList.toggle("impact", arm.safety.impact);
+    const safety = safetyText(side, arm.safety), line = box.querySelector(".safety");
+    if (line.dataset.shown !== safety) {  // the DOM is touched only when the state shown changes
+      line.innerHTML = line.dataset.shown = safety;
+      box.classList.toggle("held", arm.safety.held);
+      box.classList.toggle("impact", arm.safety.impact);
+    }
   }
   const median = (a) => { if (!a.length) return NaN; const b = [...a].sort((x, y) => x - y); return b[Math.floor(b.length / 2)]; };
   document.getElementById("run").innerHTML = `t ${s.sim_t.toFixed(1)} s, real-time rate ${s.realtime_rate.toFixed(2)}` +
