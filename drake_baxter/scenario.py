@@ -247,7 +247,7 @@ class SafetyConfig:
     # true: no commanded step brings two non-adjacent robot links' capsules closer than margin_m
     # (Baxter's collision avoidance model; false: the arms pass through each other and the body).
     # Off by default (ours: the basket task's two hands meet inside the margin); every live
-    # teleop session turns it on (jobs/teleop.py).
+    # teleop session and fake-baxter turn it on (jobs/teleop.py, jobs/fake_baxter.py).
     collision_avoidance: bool = False
     # The closest two checked robot links may come [m], in SAFETY_MARGIN_RANGE_M = [0, 0.2].
     margin_m: float = 0.02
@@ -257,9 +257,10 @@ class SafetyConfig:
     # Suppress the avoidance of one arm, as the SDK's suppress_collision_avoidance topic does.
     suppress_right: bool = False
     suppress_left: bool = False
-    # true: also each arm against the torso, pedestal and head and against its own far links; false
-    # (default, ours): the two arms against each other only. The body's capsules stand 30 to 110 mm
-    # off its meshes (docs/safety.md) and held the chapter 6 tasks' reaches near the body.
+    # true: also each arm against the torso, pedestal and head (their parts' convex hulls) and against
+    # its own far links; every live teleop session turns it on (jobs/teleop.py). false (default, ours):
+    # the two arms against each other only (the body checks, then with capsules standing 30 to 110 mm
+    # off its meshes, held the chapter 6 tasks' reaches near the body: docs/safety.md).
     check_body: bool = False
     # Robot links left out of the checks (e.g. a link whose tool is known to fit), by body name:
     # {side}_upper_shoulder .. {side}_wrist, {side}_gripper_base, the fingers, base, head.
@@ -271,7 +272,8 @@ class SafetyConfig:
     speed_governor: bool = False
     # true: an impact on an arm (a joint's external torque, estimated by a momentum observer on the
     # measured joint state, above impact_threshold_Nm) stops it for impact_hold_s (Baxter's contact
-    # safety, systems/contact_safety.py). Off by default; every live teleop session turns it on.
+    # safety, systems/contact_safety.py). Off by default; every live teleop session and fake-baxter
+    # turn it on.
     contact_safety: bool = False
     # Suppress one arm's contact safety, as the SDK's suppress_contact_safety topic does.
     suppress_contact_right: bool = False
@@ -1220,6 +1222,16 @@ def load_scenario(
         return validate(scenario)
     except ConfigurationError as error:
         raise ConfigurationError(f"invalid scenario {source}: {error}") from None
+
+
+def overlay_scenario(scenario: Scenario, overlay: str | None, overlay_source: str = "--scenario-text") -> Scenario:
+    """``scenario`` with ``overlay`` (YAML text) layered over it as :func:`load_scenario`'s overlay, validated
+    (the input is not mutated; None: a validated copy)."""
+    merged = copy.deepcopy(scenario) if overlay is None else _typed(overlay, overlay_source, scenario)
+    try:
+        return validate(merged)
+    except ConfigurationError as error:
+        raise ConfigurationError(f"invalid scenario with {overlay_source}: {error}") from None
 
 
 def with_overrides(scenario: Scenario, **changes) -> Scenario:
