@@ -1,7 +1,6 @@
 """A drake-baxter ROS node (fake-baxter, fake-kinect) on a roscore of its own, for the end-to-end tests."""
 
 import contextlib
-import signal
 import subprocess
 import sys
 import time
@@ -9,7 +8,7 @@ from pathlib import Path
 
 from test_roscore import require_roscore
 
-from drake_baxter.ros.roscore import start_roscore, stop_roscore
+from drake_baxter.ros.roscore import interrupt, start_roscore, stop_roscore
 
 ROOT = Path(__file__).resolve().parents[1]
 #: What fake-baxter's status line says once it has run a second.
@@ -46,12 +45,6 @@ def node_on_private_roscore(home: Path, argv, ready: str | None = None, before_s
                 time.sleep(0.2)
             yield env, log, uri
         finally:
-            if process.poll() is None:
-                process.send_signal(signal.SIGINT)
-                try:
-                    process.wait(timeout=20)
-                except subprocess.TimeoutExpired:
-                    process.kill()
-                    process.wait(timeout=10)
+            interrupt(process, 20.0)
     finally:
         stop_roscore(core)

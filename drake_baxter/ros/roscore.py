@@ -19,7 +19,7 @@ from pathlib import Path
 
 from drake_baxter.errors import DrakeBaxterError
 
-__all__ = ["HOST", "RoscoreError", "alive", "children_of", "free_port", "start_roscore", "stop_roscore"]
+__all__ = ["HOST", "RoscoreError", "alive", "children_of", "free_port", "interrupt", "start_roscore", "stop_roscore"]
 
 HOST = "127.0.0.1"
 
@@ -87,17 +87,22 @@ def alive(pid):
         return False
 
 
+def interrupt(process, grace_s: float) -> None:
+    """Stops a child process with Ctrl-C (SIGINT), killing it if it has not ended after ``grace_s``."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=grace_s)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait(timeout=10)
+
+
 def stop_roscore(process) -> list[int]:
     """Stops roscore with Ctrl-C (it then stops its master and rosout), waiting up to 15 s, and kills
     by id whatever of them is left; returns the helpers' ids."""
     helpers = children_of(process.pid)
-    if process.poll() is None:
-        process.send_signal(signal.SIGINT)
-        try:
-            process.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait(timeout=10)
+    interrupt(process, 15.0)
     deadline = time.monotonic() + 10.0
     while time.monotonic() < deadline and any(alive(pid) for pid in helpers):
         time.sleep(0.05)
