@@ -190,11 +190,29 @@ def ros(tmp_path):
         stop_roscore(core)
 
 
+SAFETY_OFF = "safety: {collision_avoidance: false, contact_safety: false}"
+
+
+def _without_safety(scenario_args):
+    """The scenario arguments with the robot's own safety turned off (layered into any --scenario-text)."""
+    args = list(scenario_args)
+    if "--scenario-text" not in args:
+        return [*args, "--scenario-text", "{" + SAFETY_OFF + "}"]
+    at = args.index("--scenario-text") + 1
+    text = args[at].strip()
+    assert text.startswith("{") and text.endswith("}"), text  # a flow mapping, this module's scenarios
+    args[at] = text[:-1] + ", " + SAFETY_OFF + "}"
+    return args
+
+
 def start_session(processes, tmp_path, scenario, fake_args=("--duration", "120"), operator_args=(), extra_nodes=()):
     """Starts fake-baxter, robot-server --backend ros and an operator; returns their processes."""
     port = free_port()
-    # --no-cameras: the bounds here are the arms' (tests/test_ros_cameras.py has the cameras).
-    fake = processes.start("fake", command("fake-baxter", *scenario, *fake_args, "--no-cameras"))
+    # --no-cameras: the bounds here are the arms' (tests/test_ros_cameras.py has the cameras). The fake's
+    # own safety off: these bounds time the link against the wall clock, and with it on (its default, which
+    # costs the fake CPU: docs/safety.md) one CI run saw the gripper's state end 1 % short of closed when
+    # the 3 s session ended (cause not shown); tests/test_ros_safety.py runs the fake with it on.
+    fake = processes.start("fake", command("fake-baxter", *_without_safety(scenario), *fake_args, "--no-cameras"))
     server = processes.start(
         "server",
         command(

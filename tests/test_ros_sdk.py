@@ -449,14 +449,19 @@ HELD_ANGLES = """
 """
 
 
-def test_joint_states_publish_the_sensed_angles_with_rethink_spec(fake, tmp_path):
+def test_joint_states_publish_the_sensed_angles_with_rethink_spec(tmp_path):
     """A real Baxter publishes what its encoders measure. The held right arm of diagrams/teleop_dual.yaml,
-    in 60 consecutive /robot/joint_states: exact (the module's fake), the same angles in every message;
-    with robot.joint_sensing: rethink_spec (a second fake on its own roscore), each joint scatters about
-    the exact fake's angles as the specification's +-0.10 deg uniform error does (standard deviation
-    0.10 / sqrt 3 = 0.058 deg; no joint of the held pose is within 0.1 rad of a limit), never beyond it."""
-    [exact] = client(fake, HELD_ANGLES)
-    with running_fake(tmp_path, SCENARIO, scenario_text="{robot: {joint_sensing: rethink_spec}}") as sensed_fake:
+    in 60 consecutive /robot/joint_states: exact (a fresh fake: the module's has been moved by other tests),
+    the same angles in every message; with robot.joint_sensing: rethink_spec (a second fresh fake), each
+    joint scatters about the exact fake's angles as the specification's +-0.10 deg uniform error does
+    (standard deviation 0.10 / sqrt 3 = 0.058 deg; no joint of the held pose is within 0.1 rad of a limit),
+    never beyond it."""
+    (tmp_path / "exact").mkdir()
+    (tmp_path / "sensed").mkdir()
+    with running_fake(tmp_path / "exact", SCENARIO) as exact_fake:
+        [exact] = client(exact_fake, HELD_ANGLES)
+    sensing = "{robot: {joint_sensing: rethink_spec}}"
+    with running_fake(tmp_path / "sensed", SCENARIO, scenario_text=sensing) as sensed_fake:
         [sensed] = client(sensed_fake, HELD_ANGLES)
     exact, sensed = np.degrees(exact["rows"]), np.degrees(sensed["rows"])
     assert np.ptp(exact, axis=0).max() < 1e-3  # the plant's angles of an arm at rest [deg]
