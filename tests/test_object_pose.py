@@ -9,6 +9,7 @@ from hypothesis import given
 from hypothesis import settings as hsettings
 from hypothesis import strategies as st
 from pydrake.common.value import AbstractValue
+from pydrake.geometry import Meshcat
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.perception import PointCloud
 
@@ -29,6 +30,8 @@ from drake_baxter.perception.object_pose import (
     update_tracks,
 )
 from drake_baxter.robot.model import READY_POSE
+from drake_baxter.ros.kinect import KinectTopicEstimator
+from drake_baxter.stations.visualization import KinectBoxesOverlay
 from drake_baxter.systems.collision_feedback import CollisionFeedbackEstimator
 from drake_baxter.systems.object_pose_estimator import (
     ObjectPoseEstimator,
@@ -37,6 +40,19 @@ from drake_baxter.systems.object_pose_estimator import (
 )
 
 SETTINGS = EstimatorSettings()
+
+
+class _NoRospy:
+    """Enough of rospy for KinectTopicEstimator to be built without a master (its subscriptions unused)."""
+
+    class Subscriber:
+        def __init__(self, *args, **kwargs):
+            pass
+
+        def unregister(self):
+            pass
+
+
 TABLE_Z = -0.10
 #: The stated errors of a box seen from above and one side with 3 mm noise (ours): centre and extents
 #: 1.5 cm, height 1 cm, yaw 3.5 degrees (over 400 random poses of the test below the yaw error was 0.6
@@ -398,3 +414,69 @@ def test_a_box_on_a_shelf_stands_on_its_own_plane():
         assert abs(_wrap_half_pi(box.yaw - longer_side)) < YAW_RAD
     _, one_plane = estimate_boxes(cloud, EstimatorSettings(max_planes=1), np.random.default_rng(0))
     assert not [b for b in one_plane if np.linalg.norm(b.p_WBo_W[:2] - on_shelf[0]) < CENTRE_M]
+
+
+def test_a_high_shelf_reaches_the_feedback_as_a_box_of_its_own():
+    """A 0.3 x 0.6 m board 0.7 m above the table (above max_height_m: no object of the table's) with a box on
+    it: the estimator's boxes port (and the ROS topic's estimator, and the Meshcat drawing) offers the
+    board's plane as ``kinect_plane_0`` in every frame (its top
+    within 5 mm of the board's, further_plane_box_depth_m thick, its footprint within 3 cm), and a
+    sphere 3 cm above the board's middle gets its distance from that box (the true board's distance within
+    5 mm); with one plane (the thesis's estimator) the feedback does not see the board."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+
+    rng = np.random.default_rng(3)
+    board_z = TABLE_Z + 0.7
+    board = _surface_samples(rng, [0.15, 0.3, 0.01], RigidTransform([0.95, 0.3, board_z - 0.01]), 0.008)
+    on_board = _box_points(rng, (0.95, 0.4), 0.3, (0.08, 0.06, 0.12)) + [0.0, 0.0, 0.7]
+    cloud = np.vstack([_table(rng), board + rng.normal(0, 0.003, board.shape), on_board])
+    point_cloud = PointCloud(len(cloud))
+    point_cloud.mutable_xyzs()[:] = cloud.T
+    p = np.array([0.95, 0.2, board_z + 0.03])
+    radius = 0.01
+
+    def run(settings):
+        builder = DiagramBuilder()
+        estimator = builder.AddSystem(ObjectPoseEstimator(settings, robot=None))
+        feedback = builder.AddSystem(CollisionFeedbackEstimator([], radius, "spring", stiffness_N_per_m=100.0))
+        builder.Connect(estimator.GetOutputPort("boxes"), feedback.get_boxes_input_port())
+        diagram = builder.Build()
+        context = diagram.CreateDefaultContext()
+        estimator.GetInputPort("point_cloud").FixValue(estimator.GetMyContextFromRoot(context), point_cloud)
+        feedback.get_position_input_port().FixValue(feedback.GetMyContextFromRoot(context), p)
+        simulator, names = Simulator(diagram, context), []
+        for frame in range(3):
+            simulator.AdvanceTo(0.1 * frame + 0.05)
+            names.append(
+                sorted(b.name for b in estimator.GetOutputPort("boxes").Eval(estimator.GetMyContextFromRoot(context)))
+            )
+        boxes = estimator.GetOutputPort("boxes").Eval(estimator.GetMyContextFromRoot(context))
+        distance = feedback.get_distance_output_port().Eval(feedback.GetMyContextFromRoot(context))[0]
+        return names, {b.name: b for b in boxes}, distance
+
+    names, boxes, distance = run(SETTINGS)
+    assert all(frame == ["kinect_0", "kinect_plane", "kinect_plane_0"] for frame in names)
+    shelf = boxes["kinect_plane_0"]
+    top = shelf.X_WB.translation()[2] + shelf.half_extents[2]
+    assert abs(top - board_z) < 0.005
+    assert 2 * shelf.half_extents[2] == pytest.approx(SETTINGS.further_plane_box_depth_m)
+    # The patch's rectangle holds the inliers' noise tails (3 sigma, 9 mm, either side): 3 cm.
+    assert np.all(np.abs(np.sort(2 * shelf.half_extents[:2]) - [0.3, 0.6]) < 0.03)
+    assert abs(distance - (p[2] - board_z - radius)) < 0.005  # the board's box is the nearest
+    # The ROS topic's estimator (its step on a checked cloud; rospy stubbed: no subscription) offers the same
+    # boxes, and the Meshcat overlay draws the board's.
+    topic = KinectTopicEstimator(_NoRospy(), np.eye(4), {}, robot=False)
+    for frame in range(3):
+        topic.estimate(cloud.astype(np.float32), 0.1 * frame)  # the PointCloud's precision
+    assert {b.name: (b.X_WB.GetAsMatrix4().tolist(), b.half_extents.tolist()) for b in topic.boxes()} == {
+        name: (b.X_WB.GetAsMatrix4().tolist(), b.half_extents.tolist()) for name, b in boxes.items()
+    }
+    meshcat = Meshcat()
+    overlay = KinectBoxesOverlay(meshcat)
+    overlay_context = overlay.CreateDefaultContext()
+    overlay.GetInputPort("boxes").FixValue(overlay_context, AbstractValue.Make(tuple(boxes.values())))
+    overlay.ForcedPublish(overlay_context)
+    assert meshcat.HasPath("/kinect/boxes/kinect_plane_0")
+    _, one_plane, far = run(EstimatorSettings(max_planes=1))
+    assert "kinect_plane_0" not in one_plane and far > 0.3

@@ -156,7 +156,7 @@ def measure(
         plant.GetJointByName("door_hinge").set_angle(plant_context, -math.pi / 2)
     Simulator(diagram, context).AdvanceTo(2.5 / scenario.kinect.estimator_rate_hz)
     boxes = station.GetOutputPort("kinect.boxes").Eval(station.GetMyContextFromRoot(context))
-    estimates = [b for b in boxes if b.name != "kinect_plane"]
+    estimates = [b for b in boxes if not b.name.startswith("kinect_plane")]  # the planes are no objects
     p_WK = np.asarray(scenario.kinect.X_WK.xyz, dtype=float)
     rows, used = [], set()
     truth = _truth(scenario, plant, plant_context)
@@ -213,6 +213,15 @@ def measure(
             (np.round(b.X_WB.translation(), 3).tolist(), np.round(2 * b.half_extents, 3).tolist()) for b in invented
         ],
         "plane_top_m": float(plane[0].X_WB.translation()[2] + plane[0].half_extents[2]) if plane else None,
+        "further_planes": [  # (name, top [m], size [m]) of each further plane's box offered to the feedback
+            (
+                b.name,
+                round(float(b.X_WB.translation()[2] + b.half_extents[2]), 4),
+                np.round(2 * b.half_extents, 3).tolist(),
+            )
+            for b in boxes
+            if b.name.startswith("kinect_plane_")
+        ],
     }
 
 
@@ -257,7 +266,8 @@ def main() -> None:
                 print(f"| {result['seed']} | {row['name']} | {row['distance_m']:.2f} | no | | | | | |")
         plane = "none" if result["plane_top_m"] is None else f"z = {result['plane_top_m']:.4f} m"
         print(
-            f"| {result['seed']} | (invented: {result['invented']} {result['invented_at']}; plane top {plane}) "
+            f"| {result['seed']} | (invented: {result['invented']} {result['invented_at']}; plane top {plane}; "
+            f"further planes {result['further_planes']}) "
             "| | | | | | | |"
         )
     if args.json is not None:

@@ -64,7 +64,7 @@ from drake_baxter.numerics.planner_kernel import CompiledPlanner, resolve_compil
 from drake_baxter.numerics.redundancy import RateResolver, RedundancyParams
 from drake_baxter.outputs import check_output_file, write_json
 from drake_baxter.perception.kinect_model import kinect_depth
-from drake_baxter.perception.object_pose import EstimatorSettings, estimate_boxes
+from drake_baxter.perception.object_pose import EstimatorSettings, estimate_boxes, one_blas_thread
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.collision_geometry import (
     filter_self_collision_capsules,
@@ -637,7 +637,8 @@ def bench_kinect(frames: int, duration: float = 2.0) -> dict:
         clouded = time.perf_counter()
         cpu = time.process_time()  # CPU time too: on a shared machine the wall time includes others' work
         shapes.set_arms(q)
-        _, boxes = estimate_boxes(cloud.xyzs(), settings, np.random.default_rng(k), shapes.primitives())
+        with one_blas_thread():  # as the estimator runs (estimate_frame)
+            _, boxes = estimate_boxes(cloud.xyzs(), settings, np.random.default_rng(k), shapes.primitives())
         estimated = time.perf_counter()
         if k > 0:
             times["estimator_cpu"].append(time.process_time() - cpu)

@@ -22,11 +22,14 @@ The steps, each a plain function of arrays (world frame W, metres):
    Hungarian assignment (``scipy.optimize.linear_sum_assignment``) on centre distance within a gate;
    an unmatched detection starts a new identity, a track unseen for ``track_max_missed`` frames ends.
 
-:func:`estimate_boxes` runs steps 1 to 5 on one frame; :func:`estimate_frame` adds the plane's box and step 6.
+:func:`estimate_boxes` runs steps 1 to 5 on one frame; :func:`estimate_frame` adds the planes' boxes and step 6
+(for the objects and for the further planes).
 """
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import math
 from dataclasses import dataclass, field, replace
 
@@ -36,6 +39,7 @@ from scipy.optimize import linear_sum_assignment
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import ConvexHull, QhullError, cKDTree
+from threadpoolctl import ThreadpoolController
 
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.validation import finite_vector, positive_finite, whole_number
@@ -56,10 +60,13 @@ __all__ = [
     "downsample",
     "estimate_boxes",
     "estimate_frame",
+    "estimate_planes_boxes",
     "fit_plane",
     "fit_planes",
+    "initial_state",
     "merge_clusters",
     "objects_on_planes",
+    "one_blas_thread",
     "plane_box",
     "remove_robot",
     "signed_distance",
@@ -114,6 +121,11 @@ class EstimatorSettings:
         track_gate_m: a detection farther than this from a track is another object [m], in (0, 1].
         track_max_missed: a track unseen for more frames ends, in [0, 1000].
         plane_box_depth_m: the supporting plane's box is this thick [m], in (0, 1].
+        further_plane_box_depth_m: a further plane's box (a shelf's top, a compartment's floor) is this thick
+            [m], in (0, plane_min_gap_m]: 2 cm (ours), a board's thickness (the cabinet's are 2 cm). The
+            Kinect sees only a board's top; a thicker box would fill what lies unseen under it (a
+            compartment, what stands on the plane below), and no thicker than the gap between planes, so it
+            never reaches the plane below.
     """
 
     roi_min_W: tuple = (0.2, -1.2, -0.5)
@@ -137,6 +149,7 @@ class EstimatorSettings:
     track_gate_m: float = 0.1
     track_max_missed: int = 5
     plane_box_depth_m: float = 0.1
+    further_plane_box_depth_m: float = 0.02
 
     def __post_init__(self):
         low = finite_vector(self.roi_min_W, "EstimatorSettings.roi_min_W")
@@ -161,6 +174,9 @@ class EstimatorSettings:
             ("plane_box_depth_m", 1.0),
         ):
             positive_finite(getattr(self, name), f"EstimatorSettings.{name}", maximum=maximum)
+        positive_finite(
+            self.further_plane_box_depth_m, "EstimatorSettings.further_plane_box_depth_m", maximum=self.plane_min_gap_m
+        )
         if self.max_height_m <= self.min_height_m:
             raise ConfigurationError("EstimatorSettings.max_height_m must exceed min_height_m")
         if not (isinstance(self.merge_gap_m, (int, float)) and 0.0 <= self.merge_gap_m <= 0.5):
@@ -375,7 +391,10 @@ def fit_plane(points: np.ndarray, settings: EstimatorSettings, rng: np.random.Ge
         return None
     normals, anchors = normals[ok], samples[ok, 0]
     offsets = np.einsum("ij,ij->i", normals, anchors)
-    counts = (np.abs(scored @ normals.T - offsets) < settings.plane_tolerance_m).sum(axis=0)
+    distances = scored @ normals.T  # in place from here: the 4000 x 200 temporaries cost as much as the product
+    distances -= offsets
+    np.abs(distances, out=distances)
+    counts = np.count_nonzero(distances < settings.plane_tolerance_m, axis=0)
     # The supporting plane is the lowest of the nearly best supported ones: a table holds a shelf whose top
     # may show as many points (place-a-basket-on-bookshelf), and the objects stand on the table.
     near_best = np.flatnonzero(counts >= settings.plane_support_ratio * counts.max())
@@ -476,7 +495,11 @@ def objects_on_planes(points: np.ndarray, planes: list[Plane], settings: Estimat
     shelf's) and what stands on it is its own."""
     if not planes:
         return []
+    # Only a point some plane has it in (min_height_m, max_height_m) above can stand on its nearest one: the
+    # rest (most of them: the planes' own surfaces) are dropped before the hull tests.
     heights = np.column_stack([plane.heights(points) for plane in planes])
+    candidates = np.flatnonzero(np.any((heights > settings.min_height_m) & (heights < settings.max_height_m), axis=1))
+    points, heights = points[candidates], heights[candidates]
     floors = np.full(len(planes), settings.min_height_m)
     floors[0] = -settings.plane_tolerance_m
     eligible = heights > floors
@@ -654,37 +677,69 @@ def plane_box(plane: Plane, depth_m: float) -> EstimatedBox:
 def estimate_boxes(
     points, settings: EstimatorSettings, rng: np.random.Generator, robot: list[Primitive] = ()
 ) -> tuple[Plane | None, list[EstimatedBox]]:
-    """One frame: (the dominant supporting plane or None, the boxes on every plane found, each standing on
-    its own; the dominant plane's first, then the further planes' in the order found, each plane's largest
-    cluster first) of ``points`` (N x 3 or 3 x N in W [m]; NaN rows are no return), the robot's ``robot``
-    primitives removed."""
+    """One frame: (the dominant supporting plane or None, the boxes on every plane found) as
+    :func:`estimate_planes_boxes` gives them."""
+    planes, boxes = estimate_planes_boxes(points, settings, rng, robot)
+    return (planes[0] if planes else None), boxes
+
+
+def estimate_planes_boxes(
+    points, settings: EstimatorSettings, rng: np.random.Generator, robot: list[Primitive] = ()
+) -> tuple[list[Plane], list[EstimatedBox]]:
+    """One frame: (the supporting planes, the dominant one first (:func:`fit_planes`; empty when none), the
+    boxes on every plane found, each standing on its own; the dominant plane's first, then the further
+    planes' in the order found, each plane's largest cluster first) of ``points`` (N x 3 or 3 x N in W [m];
+    NaN rows are no return), the robot's ``robot`` primitives removed."""
     cloud = crop(check_points(points), settings)  # float64 from here
     cloud = downsample(cloud, settings.voxel_m)
     if robot:  # before the plane: a torso or an arm's flat side is no table
         cloud = remove_robot(cloud, list(robot), settings.robot_margin_m)
     planes = fit_planes(cloud, settings, rng)
-    if not planes:
-        return None, []
     boxes = []
     for plane, objects in zip(planes, objects_on_planes(cloud, planes, settings)):
         groups = cluster(objects, settings.cluster_radius_m, settings.min_cluster_points)
         groups = merge_clusters(objects, groups, plane, settings.merge_gap_m)
         boxes += [box_on_plane(objects[group], plane, settings) for group in groups]
-    return planes[0], boxes
+    return planes, boxes
+
+
+@functools.cache
+def _blas() -> ThreadpoolController:
+    return ThreadpoolController()
+
+
+def one_blas_thread() -> contextlib.AbstractContextManager:
+    """A context in which numpy's BLAS (OpenBLAS) uses one thread. Its threads spin while they wait: on the
+    2-core machine they doubled the estimator's CPU time (80.9 against 41.1 ms a frame on the saved frames,
+    docs/kinect.md, Speed) and took the core the rest of the session needs; the estimator's products are
+    too small to gain from a second thread."""
+    return _blas().limit(limits=1, user_api="blas")
+
+
+def initial_state() -> tuple:
+    """The state of :func:`estimate_frame` before its first frame."""
+    return (TrackerState(), 0, None, TrackerState())
 
 
 def estimate_frame(
     state: tuple, points, settings: EstimatorSettings, seed: int, robot: list[Primitive] = ()
 ) -> tuple[tuple, Plane | None, list[EstimatedBox]]:
-    """One estimator frame: (the new state, this frame's plane, this frame's boxes) after the cloud ``points``
-    (W [m]), with ``state`` = (TrackerState, frames taken, the last plane's EstimatedBox or None; initially
-    ``(TrackerState(), 0, None)``) and RANSAC's draws seeded by (``seed``, frames taken). The one step of
-    both execution paths: the ObjectPoseEstimator system and the ROS topic's estimator."""
-    tracker, count, last_plane = state
-    plane, boxes = estimate_boxes(points, settings, np.random.default_rng([seed, count]), robot)
+    """One estimator frame: (the new state, this frame's dominant plane, this frame's boxes) after the cloud
+    ``points`` (W [m]), with ``state`` = (the objects' TrackerState, frames taken, the last dominant plane's
+    EstimatedBox or None, the further planes' TrackerState; initially :func:`initial_state`) and RANSAC's
+    draws seeded by (``seed``, frames taken). The further planes' boxes (:func:`plane_box`,
+    ``further_plane_box_depth_m`` thick) are tracked as the objects are (:func:`update_tracks`), so that
+    each keeps its identity. The one step of both execution paths: the ObjectPoseEstimator system and the
+    ROS topic's estimator."""
+    tracker, count, last_plane, further = state
+    with one_blas_thread():
+        planes, boxes = estimate_planes_boxes(points, settings, np.random.default_rng([seed, count]), robot)
+    plane = planes[0] if planes else None
     seen = plane is not None and len(plane.hull_P) >= 3  # a plane with an area to stand on
     plane_estimate = plane_box(plane, settings.plane_box_depth_m) if seen else last_plane
-    return (update_tracks(tracker, boxes, settings), count + 1, plane_estimate), plane, boxes
+    shelves = [plane_box(other, settings.further_plane_box_depth_m) for other in planes[1:] if len(other.hull_P) >= 3]
+    further = update_tracks(further, shelves, settings)
+    return (update_tracks(tracker, boxes, settings), count + 1, plane_estimate, further), plane, boxes
 
 
 def update_tracks(state: TrackerState, boxes: list[EstimatedBox], settings: EstimatorSettings) -> TrackerState:

@@ -25,11 +25,11 @@ import time
 
 import numpy as np
 
-from drake_baxter.perception.object_pose import EstimatorSettings, TrackerState, estimate_frame
+from drake_baxter.perception.object_pose import EstimatorSettings, estimate_frame, initial_state, one_blas_thread
 from drake_baxter.perception.pointcloud2 import FLOAT32, CloudRefused, cloud_from_pointcloud2
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.ros.messages import RejectCounter, RosMessageError, ensure_ros_python, pick_joints
-from drake_baxter.systems.object_pose_estimator import RobotShapes, tracked_boxes
+from drake_baxter.systems.object_pose_estimator import RobotShapes, frame_boxes
 
 __all__ = [
     "CAMERA_FRAME",
@@ -50,6 +50,9 @@ CAMERA_FRAME = "camera_rgb_optical_frame"
 JOINT_STATES = "/robot/joint_states"
 #: PCL's PointXYZRGB: x, y, z, a pad, rgb, 12 bytes of pad.
 POINT_STEP = 32
+#: rospy's socket read size for the clouds: each read allocates this much, so 16 MB (a message's size rounded
+#: up) cost the receiving 0.25 to 0.33 CPU-seconds per second at 30 Hz, 256 kB 0.12 to 0.13 (docs/kinect.md).
+_RECEIVE_BYTES = 2**18
 
 
 def organized_points_K(depth_m: np.ndarray, f_px: float, cx: float, cy: float) -> np.ndarray:
@@ -202,27 +205,30 @@ class KinectTopicEstimator:
         self.joints = JointStateReader({side: q for side, q in q0.items() if side in spec.SIDES})
         self.counter = RejectCounter()  #: clouds taken and refused (by reason)
         self._lock = threading.Lock()
-        self._state = (TrackerState(), 0, None)
+        self._state = initial_state()
         self.last = None  #: (stamp [s], frame number, plane, EstimatedBoxes) of the last frame estimated
-        self.frame_seconds: list[float] = []  #: CPU time of each frame's estimate [s]
+        #: CPU time of each frame's estimate [s], of the callback's thread only: a process clock would add
+        #: whatever else runs meanwhile in the process (rospy's transport, a publisher beside it).
+        self.frame_seconds: list[float] = []
         self._subscribers = [
-            rospy.Subscriber(topic, PointCloud2, self._on_cloud, queue_size=1, buff_size=2**24),
+            rospy.Subscriber(topic, PointCloud2, self._on_cloud, queue_size=1, buff_size=_RECEIVE_BYTES),
             self.joints.subscribe(rospy),
         ]
 
     def check(self, message) -> np.ndarray:
-        """The message's points in W (N x 3, NaN rows kept); CloudRefused naming the reason."""
+        """The message's points with a depth, in W (N x 3); CloudRefused naming the reason."""
         cloud = cloud_from_pointcloud2(message, TOPIC)
         frame = getattr(getattr(message, "header", None), "frame_id", None)
         if frame != self._frame:
             raise CloudRefused("wrong_frame", f"{TOPIC}: frame {frame!r}, expected {self._frame!r}")
         if not np.isfinite(cloud).all(axis=1).any():
             raise CloudRefused("no_points", f"{TOPIC}: no point has a depth ({len(cloud)} NaN points)")
-        return cloud_in_world(cloud, self._X_WK)
+        return cloud_in_world(cloud[np.isfinite(cloud).all(axis=1)], self._X_WK)  # crop drops them anyway
 
     def _on_cloud(self, message) -> None:
         try:
-            cloud = self.check(message)
+            with one_blas_thread():  # the transform to W's product too
+                cloud = self.check(message)
         except CloudRefused as error:
             self.counter.rejects[error.reason] += 1
             return
@@ -235,7 +241,7 @@ class KinectTopicEstimator:
     def estimate(self, cloud_W: np.ndarray, stamp_s: float) -> None:
         """One estimator frame on a checked cloud in W (what the callback does with an accepted message)."""
         with self._lock:
-            start = time.process_time()
+            start = time.thread_time()
             robot = []
             if self._robot is not None:
                 self._robot.set_arms(self.joints.angles())
@@ -243,14 +249,13 @@ class KinectTopicEstimator:
             count = self._state[1]
             self._state, plane, boxes = estimate_frame(self._state, cloud_W, self._settings, self._seed, robot)
             self.last = (stamp_s, count, plane, boxes)
-            self.frame_seconds.append(time.process_time() - start)
+            self.frame_seconds.append(time.thread_time() - start)
 
     def boxes(self) -> tuple:
-        """The tracked boxes (OrientedBox: ``kinect_plane`` and ``kinect_<identity>``), as the in-process
-        estimator's ``boxes`` port offers them."""
+        """The planes' and the tracked boxes (OrientedBox: ``kinect_plane``, ``kinect_plane_<identity>`` and
+        ``kinect_<identity>``), as the in-process estimator's ``boxes`` port offers them."""
         with self._lock:
-            tracker, _, plane = self._state
-            return tracked_boxes(tracker, plane)
+            return frame_boxes(self._state)
 
     def close(self) -> None:
         for subscriber in self._subscribers:

@@ -25,12 +25,13 @@ from drake_baxter.perception.object_pose import (
     Primitive,
     TrackerState,
     estimate_frame,
+    initial_state,
 )
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.model import READY_POSE, add_baxter
 from drake_baxter.validation import finite_vector, positive_finite, whole_number
 
-__all__ = ["ObjectPoseEstimator", "RobotShapes", "tracked_boxes"]
+__all__ = ["ObjectPoseEstimator", "RobotShapes", "frame_boxes", "tracked_boxes"]
 
 
 class RobotShapes:
@@ -80,11 +81,23 @@ def _oriented(name: str, box: EstimatedBox) -> OrientedBox:
     return OrientedBox(name, RigidTransform(RotationMatrix(box.R_WB), box.p_WBo_W), box.half_extents)
 
 
-def tracked_boxes(state: TrackerState, plane: EstimatedBox | None = None) -> tuple[OrientedBox, ...]:
-    """The tracks as collision-feedback boxes, named ``kinect_<identity>``, after the plane's box
-    ``kinect_plane`` (if given)."""
+def tracked_boxes(
+    state: TrackerState, plane: EstimatedBox | None = None, further: TrackerState | None = None
+) -> tuple[OrientedBox, ...]:
+    """The tracks as collision-feedback boxes, named ``kinect_<identity>``, after the dominant plane's box
+    ``kinect_plane`` (if given) and the further planes' tracked boxes ``kinect_plane_<identity>`` (if
+    given)."""
     head = (_oriented("kinect_plane", plane),) if plane is not None else ()
+    if further is not None:
+        head += tuple(_oriented(f"kinect_plane_{track.identity}", track.box) for track in further.tracks)
     return head + tuple(_oriented(f"kinect_{track.identity}", track.box) for track in state.tracks)
+
+
+def frame_boxes(state: tuple) -> tuple[OrientedBox, ...]:
+    """The boxes of an :func:`~drake_baxter.perception.object_pose.estimate_frame` state: every plane's
+    and every track's (:func:`tracked_boxes`)."""
+    tracker, _, plane, further = state
+    return tracked_boxes(tracker, plane, further)
 
 
 class ObjectPoseEstimator(LeafSystem):
@@ -103,8 +116,9 @@ class ObjectPoseEstimator(LeafSystem):
     Ports:
         point_cloud: a PointCloud in the world frame [m] (NaN where there is no return).
         right.q, left.q (7 each): the measured joint angles [rad] (unconnected: the ready pose).
-        boxes: a tuple of OrientedBox: the supporting plane's (``kinect_plane``, the last plane seen) and
-            the tracks after the last frame (``kinect_<identity>``).
+        boxes: a tuple of OrientedBox: the dominant supporting plane's (``kinect_plane``, the last one
+            seen), the further planes' tracked ones (``kinect_plane_<identity>``: a shelf's top, a
+            compartment's floor) and the tracks after the last frame (``kinect_<identity>``).
 
     Args:
         settings: the estimator's parameters (default: EstimatorSettings()).
@@ -133,8 +147,9 @@ class ObjectPoseEstimator(LeafSystem):
         self._robot = RobotShapes() if robot == "baxter" else robot
         self._cloud = self.DeclareAbstractInputPort("point_cloud", AbstractValue.Make(PointCloud()))
         self._arms = {side: self.DeclareVectorInputPort(f"{side}.q", 7) for side in spec.SIDES}
-        # The tracker, the number of frames taken and the last plane's box (None before one is seen).
-        self._tracker = self.DeclareAbstractState(AbstractValue.Make((TrackerState(), 0, None)))
+        # The tracker, the number of frames taken, the last dominant plane's box (None before one is seen)
+        # and the further planes' tracker (estimate_frame's state).
+        self._tracker = self.DeclareAbstractState(AbstractValue.Make(initial_state()))
         self.DeclarePeriodicUnrestrictedUpdateEvent(1.0 / rate_hz, 0.0, self._take_frame)
         self._boxes = self.DeclareAbstractOutputPort(
             "boxes",
@@ -162,5 +177,4 @@ class ObjectPoseEstimator(LeafSystem):
         )
 
     def _calc_boxes(self, context, output) -> None:
-        _, _, plane = context.get_abstract_state(self._tracker).get_value()
-        output.set_value(tracked_boxes(self.tracker(context), plane))
+        output.set_value(frame_boxes(context.get_abstract_state(self._tracker).get_value()))
