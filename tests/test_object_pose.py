@@ -480,3 +480,22 @@ def test_a_high_shelf_reaches_the_feedback_as_a_box_of_its_own():
     assert meshcat.HasPath("/kinect/boxes/kinect_plane_0")
     _, one_plane, far = run(EstimatorSettings(max_planes=1))
     assert "kinect_plane_0" not in one_plane and far > 0.3
+
+
+def test_an_object_inside_a_u_of_walls_is_its_own_box():
+    """Three 1 cm walls standing as a U (a compartment's sides and back, joined at its corners) and a bottle
+    inside it, 10 cm and more from every wall: two boxes, the bottle's within the stated errors of the known
+    one. The U's convex hull holds the bottle, so merging by the footprints' hulls (before) made them one
+    box; their points are farther apart than merge_gap_m."""
+    rng = np.random.default_rng(2)
+    walls = [((1.05, 0.0), 0.0, (0.01, 0.31, 0.25)), ((0.925, 0.15), 0.0, (0.26, 0.01, 0.25))]
+    walls.append(((0.925, -0.15), 0.0, (0.26, 0.01, 0.25)))
+    bottle = ((0.92, 0.0), 0.0, (0.04, 0.04, 0.2))
+    cloud = np.vstack([_table(rng), *[_box_points(rng, *wall) for wall in walls], _box_points(rng, *bottle)])
+    _, boxes = estimate_boxes(cloud, SETTINGS, np.random.default_rng(0))
+    assert len(boxes) == 2
+    found, u = sorted(boxes, key=lambda b: np.prod(b.half_extents))  # the U's box has the same centre
+    assert np.all(np.abs(2 * u.half_extents[:2] - [0.31, 0.26]) < EXTENT_M)
+    assert np.linalg.norm(found.p_WBo_W[:2] - bottle[0]) < CENTRE_M
+    assert abs(found.height - bottle[2][2]) < HEIGHT_M
+    assert np.all(np.abs(2 * found.half_extents[:2] - 0.04) < EXTENT_M)

@@ -14,7 +14,7 @@ The steps, each a plain function of arrays (world frame W, metres):
 4. :func:`objects_on_planes` gives each plane the points above it and over it (inside the convex hull of
    the largest connected patch of its inliers) up to the next plane, :func:`cluster` groups them by Euclidean distance
    (connected components of a SciPy cKDTree radius graph), and :func:`merge_clusters` joins the clusters
-   whose footprints nearly touch (one open container's walls).
+   whose footprints' points nearly touch (one open container's walls).
 5. :func:`box_on_plane` fits each cluster's box: the minimum-area rectangle of its projection onto the
    plane (rotating calipers over the SciPy ConvexHull), from the plane to its top: centre, yaw,
    extents, height.
@@ -113,10 +113,11 @@ class EstimatorSettings:
         max_height_m: and no higher than this [m], in (min_height_m, 3].
         cluster_radius_m: points nearer than this are one object [m], in (0, 0.2].
         min_cluster_points: smaller clusters are noise, in [1, 100000].
-        merge_gap_m: clusters whose footprints (convex hulls on the plane) come nearer than this are one
-            object [m], in [0, 0.5] (0: no merging): an open container's walls, whose corners and floor the
-            view misses. 6 cm (ours): the visible walls of the basket of place-a-basket-on-bookshelf are 5.6
-            cm apart at its hidden corners, the bottles of grip-a-bottle-obstacles 8 cm.
+        merge_gap_m: clusters whose footprints (their points projected onto the plane) come nearer than this
+            are one object [m], in [0, 0.5] (0: no merging): an open container's walls, whose corners and
+            floor the view misses. 6 cm (ours): the nearest points of the visible walls of the basket of
+            place-a-basket-on-bookshelf are 5.2 to 5.8 cm apart at its hidden corners, those of the bottles of
+            grip-a-bottle-obstacles 6.2 cm and more (the saved frames of tools/kinect_frames.py).
         min_half_extent_m: a box is at least this thick [m], in (0, 0.1].
         track_gate_m: a detection farther than this from a track is another object [m], in (0, 1].
         track_max_missed: a track unseen for more frames ends, in [0, 1000].
@@ -529,38 +530,19 @@ def cluster(points: np.ndarray, radius_m: float, min_points: int) -> list[np.nda
     return sorted(groups, key=lambda group: (-len(group), group[0]))
 
 
-def _segment_distances(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """Distance of each point (k x 2) to the nearest edge of the closed ``polygon`` (m x 2)."""
-    a, b = polygon, np.roll(polygon, -1, axis=0)
-    edge = b - a
-    length2 = np.maximum(np.einsum("ij,ij->i", edge, edge), 1e-18)
-    t = np.clip(np.einsum("kij,ij->ki", points[:, None, :] - a[None], edge) / length2, 0.0, 1.0)
-    nearest = a[None] + t[:, :, None] * edge[None]
-    return np.linalg.norm(points[:, None, :] - nearest, axis=2).min(axis=1)
-
-
-def _inside(points: np.ndarray, polygon: np.ndarray) -> np.ndarray:
-    """Whether each point (k x 2) is inside the convex counter-clockwise ``polygon`` (m x 2)."""
-    edge = np.roll(polygon, -1, axis=0) - polygon
-    rel = points[:, None, :] - polygon[None]
-    return np.all(edge[None, :, 0] * rel[:, :, 1] - edge[None, :, 1] * rel[:, :, 0] >= 0, axis=1)
-
-
-def _footprint_hull(xy: np.ndarray) -> np.ndarray:
-    try:
-        return xy[ConvexHull(xy).vertices]  # counter-clockwise
-    except (QhullError, ValueError):  # a cluster on a line: its points stand for the hull
-        return xy
-
-
 def merge_clusters(points: np.ndarray, groups: list[np.ndarray], plane: Plane, gap_m: float) -> list[np.ndarray]:
-    """The clusters ``groups`` (index arrays into ``points``) with those whose footprints (convex hulls of
-    their points projected onto the plane) overlap or come nearer than ``gap_m`` joined (transitively),
-    largest first (ties by lowest index)."""
+    """The clusters ``groups`` (index arrays into ``points``) with those whose footprints (their points
+    projected onto the plane) come nearer than ``gap_m`` joined (transitively), largest first (ties by
+    lowest index). The footprints' points, not their convex hulls: the hull of a concave cluster spans
+    empty space (the compartment's walls around the cabinet's bottle: their hull 2 mm from the bottle's,
+    their points 9.6 cm from its points)."""
     if gap_m <= 0 or len(groups) < 2:
         return groups
     R_WP = plane.R_WP()
-    hulls = [_footprint_hull(points[group] @ R_WP[:, :2]) for group in groups]
+    footprints = [points[group] @ R_WP[:, :2] for group in groups]
+    low = [xy.min(axis=0) for xy in footprints]
+    high = [xy.max(axis=0) for xy in footprints]
+    trees = [cKDTree(xy) for xy in footprints]
     parent = list(range(len(groups)))
 
     def root(i):
@@ -570,22 +552,10 @@ def merge_clusters(points: np.ndarray, groups: list[np.ndarray], plane: Plane, g
 
     for i in range(len(groups)):
         for j in range(i + 1, len(groups)):
-            a, b = hulls[i], hulls[j]
-            if (
-                np.linalg.norm(a.mean(axis=0) - b.mean(axis=0))
-                > gap_m + np.ptp(a, axis=0).max() + np.ptp(b, axis=0).max()
-            ):
-                continue  # too far apart to touch: skip the exact test
-            near = (
-                (len(a) >= 3 and np.any(_inside(b, a)))
-                or (len(b) >= 3 and np.any(_inside(a, b)))
-                or min(
-                    _segment_distances(a, b).min() if len(b) >= 2 else np.inf,
-                    _segment_distances(b, a).min() if len(a) >= 2 else np.inf,
-                )
-                < gap_m
-            )
-            if near:
+            if np.any(low[i] - high[j] >= gap_m) or np.any(low[j] - high[i] >= gap_m):
+                continue  # their bounding rectangles are too far apart: skip the exact test
+            nearest, _ = trees[j].query(footprints[i], distance_upper_bound=gap_m)
+            if nearest.min() < gap_m:
                 parent[root(j)] = root(i)
     merged: dict[int, list[np.ndarray]] = {}
     for i, group in enumerate(groups):
