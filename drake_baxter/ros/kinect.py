@@ -221,9 +221,10 @@ class KinectTopicEstimator:
         frame = getattr(getattr(message, "header", None), "frame_id", None)
         if frame != self._frame:
             raise CloudRefused("wrong_frame", f"{TOPIC}: frame {frame!r}, expected {self._frame!r}")
-        if not np.isfinite(cloud).all(axis=1).any():
+        finite = np.isfinite(cloud).all(axis=1)
+        if not finite.any():
             raise CloudRefused("no_points", f"{TOPIC}: no point has a depth ({len(cloud)} NaN points)")
-        return cloud_in_world(cloud[np.isfinite(cloud).all(axis=1)], self._X_WK)  # crop drops them anyway
+        return cloud_in_world(cloud[finite], self._X_WK)  # the NaN rows dropped first: crop would drop them
 
     def _on_cloud(self, message) -> None:
         try:
