@@ -1,15 +1,16 @@
 """Saved estimator frames: the in-process estimator's inputs, to time it and to check a change leaves its
 output bit-identical (docs/kinect.md, Speed).
 
-    PYTHONPATH=$PWD python tools/kinect_frames.py save DIR     # renders the ten frames (a few minutes)
+    PYTHONPATH=$PWD python tools/kinect_frames.py save DIR     # renders the 11 frames (23 s at a load below 2)
     PYTHONPATH=$PWD python tools/kinect_frames.py run DIR [--reference DIR/boxes.pkl] [--repeat 3]
 
 ``save`` runs the held robot station to t = 0.25 s on the scenes of the error study (the default,
 grip-a-bottle-obstacles, place-a-basket-on-bookshelf with seeds 0 to 2, the cabinet with its door open
 from the robot-side mount with seeds 0 and 1) and keeps the ObjectPoseEstimator's input of its third
 frame (t = 0.2 s): the cloud, the robot's primitives, the seed and the frame number. ``run`` runs
-:func:`estimate_boxes` on each, prints the CPU time per frame (the process's: BLAS's threads included) and
-writes DIR/boxes.pkl; with ``--reference`` it compares every plane and box with the reference's, to the bit.
+:func:`estimate_boxes` on each (in one_blas_thread, as estimate_frame does), prints the best CPU time per
+frame (the process's clock: BLAS's threads included) and writes DIR/boxes.pkl; with ``--reference`` it
+compares every plane and box with the reference's, to the bit.
 """
 
 from __future__ import annotations
