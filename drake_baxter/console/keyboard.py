@@ -26,7 +26,7 @@ from drake_baxter.devices.meshcat_input import KEY_MAPS, STOP_BUTTON, SWITCH_BUT
 from drake_baxter.devices.stylus import OMNI_WORKSPACE_HALF_EXTENTS_M
 from drake_baxter.robot.baxter_spec import HEAD_PAN_LIMITS
 
-__all__ = ["HEAD_KEYS", "HEAD_PAN_STEP_RAD", "ConsoleKeyboard", "ConsoleKeys", "HeadPan", "known_codes"]
+__all__ = ["HEAD_KEYS", "HEAD_PAN_STEP_RAD", "ConsoleKeyboard", "ConsoleKeys", "HeadPan", "half_codes", "known_codes"]
 
 #: Head pan keys: (left, right). The head turns left (+pan) on ArrowLeft.
 HEAD_KEYS = ("ArrowLeft", "ArrowRight")
@@ -38,7 +38,8 @@ _AXES = ("x", "y", "z", "roll", "pitch", "yaw")
 _MAX_QUEUED = 256
 
 
-def _half_codes(half: str) -> set[str]:
+def half_codes(half: str) -> set[str]:
+    """The key codes of one keyboard half (``"WASD"`` or ``"IJKL"``)."""
     keys = KEY_MAPS[half]
     return {code for axis in _AXES for code in keys[axis]} | {keys["clutch"], keys["gripper"], keys["recentre"]}
 
@@ -47,7 +48,7 @@ def known_codes() -> frozenset[str]:
     """Every key code the console acts on."""
     codes = set(HEAD_KEYS) | {STOP_BUTTON[1], SWITCH_BUTTON[1]}
     for half in KEY_MAPS:
-        codes |= _half_codes(half)
+        codes |= half_codes(half)
     return frozenset(codes)
 
 
@@ -58,7 +59,7 @@ class ConsoleKeys:
     def __init__(self, halves, on_ack=lambda page_ms, code: None):
         self._lock = threading.Lock()
         self._queues = {name: deque(maxlen=_MAX_QUEUED) for name in [*halves, "console"]}
-        self._route = {code: half for half in halves for code in _half_codes(half)}
+        self._route = {code: half for half in halves for code in half_codes(half)}
         self.on_ack = on_ack
         self.connected = 0  # open pages (the server counts them)
 

@@ -23,6 +23,7 @@ import json
 import secrets
 import threading
 from importlib import resources
+from typing import NamedTuple
 
 import numpy as np
 from aiohttp import WSMsgType, web
@@ -31,7 +32,7 @@ from drake_baxter.console.messages import ConsoleInputError, pack_frame, parse_p
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.validation import port_number
 
-__all__ = ["ConsoleServer", "encode_jpeg"]
+__all__ = ["ConsoleServer", "EncodedFrame", "encode_jpeg"]
 
 #: The largest websocket message aiohttp reads whole [bytes]; bigger closes that page's socket (counted).
 _WS_MAX_BYTES = 64 * 1024
@@ -45,6 +46,16 @@ def encode_jpeg(rgb, quality: int = JPEG_QUALITY) -> bytes:
     buffer = io.BytesIO()
     Image.fromarray(rgb, "RGB").save(buffer, "JPEG", quality=quality)
     return buffer.getvalue()
+
+
+class EncodedFrame(NamedTuple):
+    """A frame that came encoded (the two-process operator's, from the robot's views): sent as it is."""
+
+    jpeg: bytes
+    width: int
+    height: int
+    sim_t: float
+    epoch_ms: float
 
 
 def _static(name: str) -> bytes:
@@ -228,10 +239,15 @@ class ConsoleServer:
                 )
                 for index, rgb in frames:
                     last = self._last_sent.get(index)
-                    if last is not None and last.shape == rgb.shape and np.array_equal(last, rgb):
+                    if isinstance(rgb, EncodedFrame):
+                        if last is rgb:
+                            continue  # the view the page already shows
+                        message = pack_frame(index, rgb.width, rgb.height, rgb.sim_t, rgb.epoch_ms, rgb.jpeg)
+                    elif last is not None and last.shape == rgb.shape and np.array_equal(last, rgb):
                         continue  # a held frame the page already shows
-                    jpeg = await asyncio.to_thread(encode_jpeg, rgb)
-                    message = pack_frame(index, rgb.shape[1], rgb.shape[0], sim_t, epoch_ms, jpeg)
+                    else:
+                        jpeg = await asyncio.to_thread(encode_jpeg, rgb)
+                        message = pack_frame(index, rgb.shape[1], rgb.shape[0], sim_t, epoch_ms, jpeg)
                     for ws in list(self._clients):
                         try:
                             await ws.send_bytes(message)

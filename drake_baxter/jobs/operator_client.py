@@ -35,6 +35,12 @@ import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
 from drake_baxter.analysis.run_metrics import commanded_path, tracking_lag
+from drake_baxter.console.keyboard import HEAD_KEYS, ConsoleKeyboard, ConsoleKeys, half_codes
+from drake_baxter.console.link_views import NOT_ON_LINK, OperatorViews
+from drake_baxter.console.live import scenario_with_cameras
+from drake_baxter.console.server import ConsoleServer
+from drake_baxter.devices.live_input import LiveStylus
+from drake_baxter.devices.meshcat_input import KEY_MAPS
 from drake_baxter.errors import ConfigurationError, DrakeBaxterError, Interrupted, interruption, signals_deferred
 from drake_baxter.jobs.link_common import (
     DEFAULT_PORT,
@@ -68,7 +74,7 @@ from drake_baxter.stations.socket_ends import (
     operator_clock_phase,
 )
 from drake_baxter.stations.timing import plan_timing, styluses_in_batches
-from drake_baxter.validation import positive_finite
+from drake_baxter.validation import port_number, positive_finite
 
 __all__ = ["Q0_MISMATCH_RAD", "add_arguments", "operator_summary", "run"]
 
@@ -103,10 +109,23 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--input",
-        choices=["script", "omni-ros"],
+        choices=["script", "omni-ros", "console"],
         default="script",
         help="script: the scenario's scripted stylus (default); omni-ros: the Phantom Omni ROS "
-        "driver's topics (see docs/ros.md), force feedback published back",
+        "driver's topics (see docs/ros.md), force feedback published back; console: the console "
+        "page's keys (needs --console), as teleop --console's",
+    )
+    parser.add_argument(
+        "--console",
+        action="store_true",
+        help="serve the operator's console (docs/console.md) fed from the link: the robot's camera views "
+        "(robot-server --cameras), forces, clutch, gripper; its arrow keys pan the robot's head",
+    )
+    parser.add_argument(
+        "--console-port",
+        type=int,
+        default=0,
+        help="the console's port (default 0: any free one; it listens on 127.0.0.1 only)",
     )
     add_master_argument(parser, "with --input omni-ros: ")
     parser.add_argument(
@@ -138,9 +157,10 @@ def _operator_station(scenario: Scenario, styluses=None):
     return make_operator_station(scenario, timing, styluses), timing
 
 
-def _operator_diagram(scenario: Scenario, operator, timing, endpoint, omni_feedback=None):
-    """(diagram, the link end, side -> (logger, link logger), the PacingMonitor) of the operator process;
-    ``omni_feedback`` (an OmniFeedbackPublisher) gets each arm's rendered force."""
+def _operator_diagram(scenario: Scenario, operator, timing, endpoint, omni_feedback=None, console=None):
+    """(diagram, the link end, side -> (logger, link logger), the PacingMonitor, the OperatorViews or None)
+    of the operator process; ``omni_feedback`` (an OmniFeedbackPublisher) gets each arm's rendered force;
+    ``console`` (its ConsoleServer, ConsoleKeys and camera rate [Hz]) is fed from the link."""
     builder = DiagramBuilder()
     builder.AddSystem(operator)
     end = builder.AddSystem(make_operator_link_end(scenario, timing, endpoint))
@@ -152,6 +172,14 @@ def _operator_diagram(scenario: Scenario, operator, timing, endpoint, omni_feedb
             builder.Connect(
                 operator.GetOutputPort(f"{side}.rendered_force"), omni_feedback.GetInputPort(f"{side}.rendered_force")
             )
+    views = None
+    if console is not None:
+        server, keys, rate_hz = console
+        views = builder.AddNamedSystem("console_views", OperatorViews(endpoint, server, keys, sides, rate_hz))
+        for side in sides:
+            builder.Connect(end.GetOutputPort(f"{side}.force_W"), views.GetInputPort(f"{side}.force_W"))
+            for name in ("clutch", "gripper"):
+                builder.Connect(operator.GetOutputPort(f"{side}.{name}"), views.GetInputPort(f"{side}.{name}"))
     loggers = {}
     for side in sides:
         # The link end stands where the robot was: the robot's own signals (state, desired state)
@@ -168,7 +196,46 @@ def _operator_diagram(scenario: Scenario, operator, timing, endpoint, omni_feedb
     monitor = builder.AddNamedSystem("pacing", PacingMonitor(scenario.robot.command_rate_hz))
     diagram = builder.Build()
     diagram.set_name(f"operator[{scenario.name}]")
-    return diagram, end, loggers, monitor
+    return diagram, end, loggers, monitor, views
+
+
+def _console(args, scenario: Scenario):
+    """(the ConsoleServer, its ConsoleKeys, the cameras' rate [Hz], side -> LiveStylus of the page's keys
+    or None) of ``--console``, serving; (None, ...) without it."""
+    if args.input == "console" and not args.console:
+        raise ConfigurationError("--input console reads the console's keys: add --console")
+    if not args.console:
+        return None, None, None, None
+    port_number(args.console_port, "--console-port")
+    cameras = scenario_with_cameras(scenario).cameras  # what the robot's --cameras turns on, if it lists none
+    sides = [arm.side for arm in scenario.arms]
+    halves = []
+    if args.input == "console":
+        halves = ["WASD"] if len(sides) == 1 else ["IJKL" if side == "right" else "WASD" for side in sides]
+    keys = ConsoleKeys(halves)
+    codes = set(HEAD_KEYS).union(*(half_codes(half) for half in halves))
+    hello = {
+        "cameras": [{"name": c.name, "width": c.width, "height": c.height} for c in cameras],
+        "sides": sides,
+        "halves": halves,
+        "meshcat_url": "",
+        "key_codes": sorted(codes),
+        "key_map": {half: KEY_MAPS[half] for half in halves},
+        "head_keys": list(HEAD_KEYS),
+        "stop_key": None,
+        "switch_key": None,
+        "safety": {"collision_avoidance": False, "contact_safety": False},
+        "not_on_link": list(NOT_ON_LINK),
+    }
+    server = ConsoleServer(keys, hello, port=args.console_port)
+    keys.on_ack = server.ack
+    styluses = None
+    if halves:
+        timeout = scenario.planner.command_timeout_s
+        styluses = {
+            side: LiveStylus(ConsoleKeyboard(keys, half), timeout_s=timeout) for side, half in zip(sides, halves)
+        }
+    return server, keys, max(c.rate_hz for c in cameras), styluses
 
 
 def _precompute_stylus(scenario: Scenario, operator) -> None:
@@ -401,7 +468,9 @@ def _operate(args: argparse.Namespace) -> int:
     sides = [arm.side for arm in scenario.arms]
     address = f"{host}:{port}"
     security = link_security(args, scenario)  # a bad key file is refused before anything is written
+    server, keys, console_rate, console_styluses = _console(args, scenario)
     styluses, make_feedback, watch = _omni_ros_input(args, scenario)  # no master: refused before writing
+    styluses = console_styluses or styluses
     meta = {"scenario": scenario.name, "connect": address, "transport": args.transport}
     with RunFolder(out, COMMAND, force=args.force, meta=meta) as folder:
         # Everything slow comes before connecting: the robot's clock starts when we connect.
@@ -418,8 +487,14 @@ def _operate(args: argparse.Namespace) -> int:
         )
         client.on_notice = lambda notice: print(f"{COMMAND}: {notice}", flush=True)
         lost_at, cause, ros_lost = None, "", None
+        views = None
         try:
-            diagram, end, loggers, monitor = _operator_diagram(scenario, operator, timing, client, omni_feedback)
+            console = None if server is None else (server, keys, console_rate)
+            diagram, end, loggers, monitor, views = _operator_diagram(
+                scenario, operator, timing, client, omni_feedback, console
+            )
+            if server is not None:
+                print(f"drake-baxter {COMMAND}: the operator's console is at {server.start()}", flush=True)
             robot_origin = _reach_robot(client, host, port, scenario, wait_s)
             start = start_time(robot_origin, timing, time.monotonic() + _START_MARGIN_S)
             print(
@@ -492,11 +567,16 @@ def _operate(args: argparse.Namespace) -> int:
                 ) from None
         finally:
             client.close()  # before writing: the robot need not wait for our files
+            if server is not None:
+                server.stop()
             if omni_feedback is not None:
                 omni_feedback.release()  # the driver keeps rendering the last force it got
                 watch.close()
         summary = finish(complete=lost_at is None and ros_lost is None)
-        if styluses is not None:
+        if views is not None:
+            summary["console"] = {**views.summary(), "page_messages_refused": server.rejected}
+            write_json(folder.path / "summary.json", summary)
+        if styluses is not None and console_styluses is None:
             summary["omni_ros"] = {
                 side: {"rejects": stylus.rejects, "stale_episodes": stylus.stale_episodes}
                 for side, stylus in styluses.items()

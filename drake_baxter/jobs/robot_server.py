@@ -42,6 +42,8 @@ from pathlib import Path
 import numpy as np
 from pydrake.systems.framework import DiagramBuilder
 
+from drake_baxter.console.link_views import RobotViews, warm_up_cameras
+from drake_baxter.console.live import scenario_with_cameras
 from drake_baxter.errors import ConfigurationError, DrakeBaxterError, Interrupted, interruption, signals_deferred
 from drake_baxter.jobs.link_common import (
     DEFAULT_PORT,
@@ -128,6 +130,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         f"joint states (default {_DEFAULT_WAIT_S:g})",
     )
     parser.add_argument(
+        "--cameras",
+        action="store_true",
+        help="the scenario's cameras, or the three at their defaults if it lists none, as views for an "
+        "operator with --console (docs/console.md); a scenario that lists cameras has them without it",
+    )
+    parser.add_argument(
         "--out", help="output folder (default: out/<scenario name>_robot); new or empty, or see --force"
     )
     parser.add_argument("--force", action="store_true", help="replace the run the output folder holds")
@@ -135,24 +143,46 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _robot_diagram(scenario: Scenario, endpoint, rospy=None):
     """(diagram, the robot station, the link end, side -> logger, the PacingMonitor, the initial-state
-    setter, the ROS joint-state filter or None) of the robot process: the RobotStation, or with
-    ``rospy`` (the ros backend) the ROS station."""
+    setter, the ROS joint-state filter or None, the RobotViews or None) of the robot process: the
+    RobotStation, or with ``rospy`` (the ros backend) the ROS station; with the scenario's cameras, the
+    views for an operator's console (console/link_views.py)."""
     timing = plan_timing(scenario)
     builder = DiagramBuilder()
     sides = [arm.side for arm in scenario.arms]
+    views = (
+        RobotViews(
+            {c.name: (c.width, c.height) for c in scenario.cameras},
+            endpoint,
+            max(c.rate_hz for c in scenario.cameras),
+            scenario.robot.command_rate_hz,
+        )
+        if scenario.cameras
+        else None
+    )
     if rospy is None:
-        robot, plant, instances = make_robot_station(socket_robot_scenario(scenario), timing)
+        robot, plant, instances = make_robot_station(
+            socket_robot_scenario(scenario), timing, frame_wanted=None if views is None else views.frame_wanted
+        )
         joint_filter = None
 
         def set_state(context):
             set_initial_state({}, plant, instances, scenario, context)
+            if views is not None:
+                warm_up_cameras(robot, scenario.cameras, context)
     else:
-        robot, joint_filter = make_ros_robot_station(scenario, timing, rospy)
+        robot, joint_filter = make_ros_robot_station(scenario, timing, rospy, head=views is not None)
         set_state = None
     end = make_robot_link_end(scenario, timing, endpoint)
     builder.AddSystem(robot)
     builder.AddSystem(end)
     connect_robot_link_end(builder, end, robot, sides)
+    if views is not None:
+        builder.AddNamedSystem("views", views)
+        for c in scenario.cameras:
+            builder.Connect(robot.GetOutputPort(f"camera.{c.name}.rgb"), views.GetInputPort(f"camera.{c.name}.rgb"))
+        if robot.HasInputPort("head.pan_command"):
+            builder.Connect(views.GetOutputPort("head.pan_command"), robot.GetInputPort("head.pan_command"))
+            builder.Connect(robot.GetOutputPort("head.pan_state"), views.GetInputPort("head.pan_state"))
     loggers = {}
     for side in sides:
         # The ROS station has no avoidance_state: a real Baxter's own avoidance reports on its topics.
@@ -175,7 +205,7 @@ def _robot_diagram(scenario: Scenario, endpoint, rospy=None):
     monitor = builder.AddNamedSystem("pacing", PacingMonitor(scenario.robot.command_rate_hz))
     diagram = builder.Build()
     diagram.set_name(f"robot_server[{scenario.name}]")
-    return diagram, robot, end, loggers, monitor, set_state, joint_filter
+    return diagram, robot, end, loggers, monitor, set_state, joint_filter, views
 
 
 def _robot_silent(robot, context, sides, scenario: Scenario) -> bool:
@@ -345,6 +375,8 @@ def _serve(args: argparse.Namespace) -> int:
     scenario = load_scenario(args.scenario, overlay=args.scenario_text)
     security = link_security(args, scenario)  # a bad key file is refused before anything is written
     check_exposure(host, port, security, "listen on")
+    if getattr(args, "cameras", False):  # after the fingerprint: the operator's scenario need not list them
+        scenario = scenario_with_cameras(scenario)
     explicit = args.duration is not None
     if explicit:
         try:
@@ -372,8 +404,11 @@ def _serve(args: argparse.Namespace) -> int:
             else UdpEndpoint(host, port, security=security)
         )
         endpoint.on_notice = lambda notice: print(f"{COMMAND}: {notice}", flush=True)
+        views = None
         try:
-            diagram, robot, end, loggers, monitor, set_state, joint_filter = _robot_diagram(scenario, endpoint, rospy)
+            diagram, robot, end, loggers, monitor, set_state, joint_filter, views = _robot_diagram(
+                scenario, endpoint, rospy
+            )
             if ros:
                 print(f"{COMMAND}: waiting up to {wait_s:g} s for /robot/joint_states on {uri}", flush=True)
                 wait_for_robot(joint_filter, scenario, wait_s)
@@ -389,6 +424,8 @@ def _serve(args: argparse.Namespace) -> int:
             print(f"{COMMAND}: operator {operator} connected; running in real time", flush=True)
             run_log = _stream_log(folder.path, loggers)  # once the operator came: a refused run leaves no folder
             paced = PacedRun.start(diagram, scenario.simulator, "robot", COMMAND, set_state, monitor=monitor)
+            if views is not None:
+                views.origin = paced.wall_start  # views are shed while the loop is behind real time
             context = paced.simulator.get_context()
             until = duration + (0.0 if explicit else END_GRACE_S)
             left_at, silent, udp = None, False, args.transport == "udp"
@@ -408,6 +445,7 @@ def _serve(args: argparse.Namespace) -> int:
                     args,
                     complete=complete,
                     joint_filter=joint_filter,
+                    views=views,
                 )
 
             try:
@@ -462,6 +500,8 @@ def _serve(args: argparse.Namespace) -> int:
                 ) from None
         finally:
             endpoint.close()
+            if views is not None:
+                views.close()
             if watch is not None:
                 watch.close()
         summary = finish(complete=True)
@@ -518,6 +558,7 @@ def _finish(
     *,
     complete: bool,
     joint_filter=None,
+    views=None,
 ) -> dict:
     # A second Ctrl-C waits for the files (raised after them when the run was otherwise complete).
     with signals_deferred(raise_after=complete):
@@ -553,6 +594,8 @@ def _finish(
             "frames_rejected": endpoint.stats.rejected,
             "arms": robot_summary(scenario, logs, left_at) if logged else {},
         }
+        if views is not None:  # the console's views and head pan (console/link_views.py)
+            summary["views"] = views.summary()
         if joint_filter is not None:
             summary["ros_master"] = master_uri(args.ros_master)
             ros = _ros_summary(logs, joint_filter) if logged else {"arms": {}, "joint_states_rejected": {}}

@@ -5,7 +5,8 @@ A frame is a 32-byte header, a payload of per-arm entries and a CRC32, all littl
     offset size field
     0      4    magic           b"DBXT"
     4      1    version         1
-    5      1    type            1 = command (operator -> robot), 2 = feedback (robot -> operator)
+    5      1    type            1 = command (operator -> robot), 2 = feedback (robot -> operator),
+                                3 = camera view (robot -> operator), 4 = head pan (operator -> robot)
     6      2    flags           bit 0 right arm present, bit 1 left arm present,
                                 bit 2 right gripper command valid, bit 3 left (command frames only)
     8      4    payload_length  bytes of payload: arms x 64 (command) or arms x 96 (feedback)
@@ -18,6 +19,12 @@ A frame is a 32-byte header, a payload of per-arm entries and a CRC32, all littl
 Command arm entry (8 float64): q_command (7) [rad], gripper [-] (0 open .. 1 closed; 0.0 when its
 flag is clear). Feedback arm entry (12 float64): q measured (7) [rad], force_W (3) [N], distance [m]
 (signed, <= 0 in contact), contact (0 or 1).
+
+The console's two kinds (no arm; docs/protocol.md "Camera views and the head pan"): a camera view
+(type 3; flag bit 0: the head pan is known) is a 24-byte view header (camera index u8, 3 pad bytes,
+width, height u16, head pan [rad] f64, the robot's wall clock at the frame [ms since the epoch] f64)
+then one JPEG image, at most MAX_VIEW_PAYLOAD_BYTES in all; a head pan command (type 4, flags 0) is
+target [rad] and speed ratio (2 float64).
 
 :func:`decode` is strict: a frame is either returned whole and valid or refused with a
 :class:`ProtocolError` whose ``reason`` is one of :data:`REASONS`. :class:`FrameReader` cuts frames out
@@ -42,22 +49,30 @@ from drake_baxter.validation import finite_real, finite_vector, whole_number
 
 __all__ = [
     "ARM_BITS",
+    "CAMERA",
     "COMMAND",
     "FEEDBACK",
+    "HEAD",
     "HEADER",
     "MAGIC",
     "MAX_FRAME_BYTES",
+    "MAX_LINK_FRAME_BYTES",
     "MAX_PAYLOAD_BYTES",
+    "MAX_VIEW_PAYLOAD_BYTES",
     "MAX_V1_FRAME_BYTES",
     "MAX_JOINT_ANGLE_RAD",
     "REASONS",
     "VERSION",
+    "VIEW_HEADER",
     "ArmCommand",
     "ArmFeedback",
+    "CameraView",
     "CommandMessage",
     "FeedbackMessage",
+    "HeadCommand",
     "FrameReader",
     "GRIPPER_BITS",
+    "HEAD_PAN_BIT",
     "ProtocolError",
     "SequenceFilter",
     "decode",
@@ -67,18 +82,31 @@ __all__ = [
 
 MAGIC = b"DBXT"
 VERSION = 1
-COMMAND, FEEDBACK = 1, 2
+COMMAND, FEEDBACK, CAMERA, HEAD = 1, 2, 3, 4
 HEADER = struct.Struct("<4sBBHIIQd")
 _CRC = struct.Struct("<I")
 #: Header flag bits of each arm's presence, and of each arm's gripper command (command frames).
 ARM_BITS = {"right": 0x1, "left": 0x2}
 GRIPPER_BITS = {"right": 0x4, "left": 0x8}
-_KNOWN_FLAGS = {COMMAND: 0xF, FEEDBACK: 0x3}
+_KNOWN_FLAGS = {COMMAND: 0xF, FEEDBACK: 0x3, CAMERA: 0x1, HEAD: 0x0}
+#: A camera view's flag: its head pan is known (a robot without the head's state clears it, pan 0.0).
+HEAD_PAN_BIT = 0x1
 _ENTRY_FLOATS = {COMMAND: 8, FEEDBACK: 12}
 #: A payload longer than this is refused before it is waited for: no version of this protocol
 #: needs it, so such a length field is garbage (the "absurd length" case) [bytes].
 MAX_PAYLOAD_BYTES = 4096
 MAX_FRAME_BYTES = HEADER.size + MAX_PAYLOAD_BYTES + _CRC.size
+#: A camera view's payload may be longer (a JPEG), up to this: with its header, CRC and seal one
+#: view still fits one UDP datagram (65,507 bytes) [bytes].
+MAX_VIEW_PAYLOAD_BYTES = 65000
+#: The longest frame of any kind [bytes].
+MAX_LINK_FRAME_BYTES = HEADER.size + MAX_VIEW_PAYLOAD_BYTES + _CRC.size
+#: A camera view's own header: camera index, 3 pad bytes, width, height, head pan [rad], the robot's
+#: wall clock at the frame [ms since the epoch].
+VIEW_HEADER = struct.Struct("<B3xHHdd")
+#: Camera indices (the scenario's cameras, in order) and image sides a view may carry.
+MAX_CAMERAS, MAX_IMAGE_SIDE = 16, 4096
+_HEAD_FLOATS = 2
 #: The longest version-1 frame: a feedback frame with both arms (32 + 192 + 4) [bytes].
 MAX_V1_FRAME_BYTES = HEADER.size + 2 * 8 * _ENTRY_FLOATS[FEEDBACK] + _CRC.size
 #: Joint angles beyond a full turn either way are a corrupt frame, not a pose: every Baxter joint
@@ -91,7 +119,7 @@ REASONS = (
     "truncated",  # shorter than its header or its declared length
     "bad_magic",  # no magic where a frame must start (counted once per run of garbage)
     "bad_version",  # a version this build does not speak
-    "bad_type",  # not a command or feedback frame
+    "bad_type",  # not a command, feedback, camera view or head pan frame
     "bad_flags",  # unknown bits, no arm, or a gripper bit without its arm / on feedback
     "absurd_length",  # payload length above MAX_PAYLOAD_BYTES
     "wrong_length",  # payload length not what type and flags imply, or bytes past the CRC
@@ -203,7 +231,90 @@ class FeedbackMessage(_Message):
     arms: dict[str, ArmFeedback] = field(default_factory=dict)
 
 
-_TYPES = {COMMAND: CommandMessage, FEEDBACK: FeedbackMessage}
+@dataclass(frozen=True)
+class CameraView:
+    """Robot -> operator: one camera's frame as JPEG (``jpeg``: starts FF D8, ends FF D9), its
+    ``camera`` index, ``width`` x ``height`` [px], the head pan then [rad] (None: not known) and the robot's wall clock
+    at the frame [ms since the epoch]; ``stamp`` the robot's simulated time of the frame [s]."""
+
+    sequence: int
+    stamp: float
+    camera: int
+    width: int
+    height: int
+    head_pan_rad: float | None
+    taken_epoch_ms: float
+    jpeg: bytes
+    session: int = 0
+    arms = ()  # no arm: one stream of views per session (protocol.SequenceFilter)
+
+    def __post_init__(self):
+        _check_meta(self)
+        object.__setattr__(self, "camera", _uint(self.camera, "camera", MAX_CAMERAS - 1))
+        for name in ("width", "height"):
+            value = _uint(getattr(self, name), name, MAX_IMAGE_SIDE)
+            if value == 0:
+                raise ProtocolError("out_of_range", f"{name} must be at least 1 px, got 0")
+            object.__setattr__(self, name, value)
+        if self.head_pan_rad is not None:
+            pan = _finite(self.head_pan_rad, "head_pan_rad")
+            if abs(pan) > math.pi:
+                raise ProtocolError("out_of_range", f"head_pan_rad must be within +-pi, got {pan!r}")
+            object.__setattr__(self, "head_pan_rad", pan)
+        object.__setattr__(self, "taken_epoch_ms", _finite(self.taken_epoch_ms, "taken_epoch_ms"))
+        if not isinstance(self.jpeg, (bytes, bytearray)):
+            raise ProtocolError("bad_type", f"jpeg must be bytes, got {type(self.jpeg).__name__}")
+        object.__setattr__(self, "jpeg", bytes(self.jpeg))
+        _check_jpeg(self.jpeg)
+
+
+@dataclass(frozen=True)
+class HeadCommand:
+    """Operator -> robot: the head pan's HeadPanCommand, ``target_rad`` (within +-2 pi; the robot
+    clamps it to the joint's limits) and ``speed_ratio`` in [0, 1]."""
+
+    sequence: int
+    stamp: float
+    target_rad: float
+    speed_ratio: float
+    session: int = 0
+    arms = ()
+
+    def __post_init__(self):
+        _check_meta(self)
+        _check_head(_finite(self.target_rad, "target_rad"), _finite(self.speed_ratio, "speed_ratio"))
+        object.__setattr__(self, "target_rad", float(self.target_rad))
+        object.__setattr__(self, "speed_ratio", float(self.speed_ratio))
+
+
+def _check_meta(message) -> None:
+    object.__setattr__(message, "sequence", _uint(message.sequence, "sequence", _UINT64))
+    object.__setattr__(message, "session", _uint(message.session, "session", _UINT32))
+    stamp = _finite(message.stamp, "stamp")
+    if stamp < 0.0:
+        raise ProtocolError("out_of_range", f"stamp must be >= 0 s, got {stamp!r}")
+    object.__setattr__(message, "stamp", stamp)
+
+
+def _check_head(target: float, ratio: float) -> None:
+    if abs(target) > MAX_JOINT_ANGLE_RAD:
+        raise ProtocolError(
+            "out_of_range", f"head target must be within +-{MAX_JOINT_ANGLE_RAD:.4f} rad, got {target!r}"
+        )
+    if not 0.0 <= ratio <= 1.0:
+        raise ProtocolError("out_of_range", f"head speed_ratio must be in [0, 1], got {ratio!r}")
+
+
+def _check_jpeg(jpeg: bytes) -> None:
+    if len(jpeg) < 4 or jpeg[:2] != b"\xff\xd8" or jpeg[-2:] != b"\xff\xd9":
+        raise ProtocolError("out_of_range", f"a view's image must be one JPEG (FF D8 .. FF D9), got {len(jpeg)} bytes")
+    if VIEW_HEADER.size + len(jpeg) > MAX_VIEW_PAYLOAD_BYTES:
+        raise ProtocolError(
+            "absurd_length", f"a JPEG of {len(jpeg)} bytes exceeds the view's {MAX_VIEW_PAYLOAD_BYTES}-byte payload"
+        )
+
+
+_TYPES = {COMMAND: CommandMessage, FEEDBACK: FeedbackMessage, CAMERA: CameraView, HEAD: HeadCommand}
 
 
 class _Invalid(ValueError):
@@ -259,14 +370,30 @@ def _payload_length(kind: int, flags: int) -> int:
     return arms * 8 * _ENTRY_FLOATS[kind]
 
 
-def encode(message: CommandMessage | FeedbackMessage) -> bytes:
-    """The frame of ``message`` (a CommandMessage or a FeedbackMessage), ready to send."""
+def _frame(kind: int, flags: int, message, payload: bytes) -> bytes:
+    header = HEADER.pack(MAGIC, VERSION, kind, flags, len(payload), message.session, message.sequence, message.stamp)
+    body = header + payload
+    return body + _CRC.pack(zlib.crc32(body))
+
+
+def encode(message) -> bytes:
+    """The frame of ``message`` (a CommandMessage, FeedbackMessage, CameraView or HeadCommand), ready to send."""
+    if isinstance(message, CameraView):
+        pan = message.head_pan_rad
+        view = VIEW_HEADER.pack(
+            message.camera, message.width, message.height, 0.0 if pan is None else pan, message.taken_epoch_ms
+        )
+        return _frame(CAMERA, 0 if pan is None else HEAD_PAN_BIT, message, view + message.jpeg)
+    if isinstance(message, HeadCommand):
+        return _frame(HEAD, 0, message, struct.pack("<2d", message.target_rad, message.speed_ratio))
     if isinstance(message, CommandMessage):
         kind = COMMAND
     elif isinstance(message, FeedbackMessage):
         kind = FEEDBACK
     else:
-        raise ProtocolError("bad_type", f"can only encode CommandMessage or FeedbackMessage, got {message!r}")
+        raise ProtocolError(
+            "bad_type", f"can only encode CommandMessage, FeedbackMessage, CameraView or HeadCommand, got {message!r}"
+        )
     flags, values = 0, []
     for side, arm in message.arms.items():
         flags |= ARM_BITS[side]
@@ -279,10 +406,7 @@ def encode(message: CommandMessage | FeedbackMessage) -> bytes:
             values.extend(arm.q)
             values.extend(arm.force_W)
             values.extend((arm.distance, 1.0 if arm.contact else 0.0))
-    payload = np.asarray(values, dtype="<f8").tobytes()
-    header = HEADER.pack(MAGIC, VERSION, kind, flags, len(payload), message.session, message.sequence, message.stamp)
-    body = header + payload
-    return body + _CRC.pack(zlib.crc32(body))
+    return _frame(kind, flags, message, np.asarray(values, dtype="<f8").tobytes())
 
 
 def _check_header(header: bytes) -> tuple[int, int, int]:
@@ -292,10 +416,25 @@ def _check_header(header: bytes) -> tuple[int, int, int]:
         raise ProtocolError("bad_magic", f"frame must start with {MAGIC!r}, got {magic!r}")
     if version != VERSION:
         raise ProtocolError("bad_version", f"protocol version {version} is not supported (this is {VERSION})")
-    if length > MAX_PAYLOAD_BYTES:
-        raise ProtocolError("absurd_length", f"payload length {length} exceeds {MAX_PAYLOAD_BYTES} bytes")
+    limit = MAX_VIEW_PAYLOAD_BYTES if kind == CAMERA else MAX_PAYLOAD_BYTES
+    if length > limit:
+        raise ProtocolError("absurd_length", f"payload length {length} exceeds {limit} bytes")
     if kind not in _TYPES:
-        raise ProtocolError("bad_type", f"frame type must be {COMMAND} (command) or {FEEDBACK} (feedback), got {kind}")
+        raise ProtocolError(
+            "bad_type",
+            f"frame type must be {COMMAND} (command), {FEEDBACK} (feedback), {CAMERA} (camera view) or "
+            f"{HEAD} (head pan), got {kind}",
+        )
+    if kind in (CAMERA, HEAD):
+        if flags & ~_KNOWN_FLAGS[kind]:
+            raise ProtocolError("bad_flags", f"flags 0x{flags:04x} are not valid for a {_TYPES[kind].__name__}")
+        if kind == HEAD and length != 8 * _HEAD_FLOATS:
+            raise ProtocolError(
+                "wrong_length", f"payload length {length} bytes, a head pan command has {8 * _HEAD_FLOATS}"
+            )
+        if kind == CAMERA and length < VIEW_HEADER.size + 4:
+            raise ProtocolError("wrong_length", f"payload length {length} bytes is too short for a camera view")
+        return kind, flags, length
     arms = flags & 0x3
     grippers = (flags >> 2) & 0x3
     if flags & ~_KNOWN_FLAGS[kind] or not arms or grippers & ~arms:
@@ -337,8 +476,46 @@ def _trusted(cls, **fields):
     return instance
 
 
+def _parse_view(body: bytes, flags: int, session: int, sequence: int, stamp: float) -> CameraView:
+    camera, width, height, pan, epoch_ms = VIEW_HEADER.unpack_from(body, HEADER.size)
+    if not all(math.isfinite(x) for x in (stamp, pan, epoch_ms)):
+        raise ProtocolError("non_finite", "the view carries NaN or infinite values")
+    if stamp < 0.0 or camera >= MAX_CAMERAS or not (0 < width <= MAX_IMAGE_SIDE and 0 < height <= MAX_IMAGE_SIDE):
+        raise ProtocolError("out_of_range", f"a view of camera {camera}, {width} x {height} px at stamp {stamp!r}")
+    if abs(pan) > math.pi or (not flags & HEAD_PAN_BIT and pan != 0.0):
+        raise ProtocolError("out_of_range", f"head pan {pan!r} rad outside +-pi, or not 0 with its flag clear")
+    jpeg = body[HEADER.size + VIEW_HEADER.size :]
+    _check_jpeg(jpeg)
+    return _trusted(
+        CameraView,
+        sequence=sequence,
+        stamp=stamp,
+        camera=camera,
+        width=width,
+        height=height,
+        head_pan_rad=pan if flags & HEAD_PAN_BIT else None,
+        taken_epoch_ms=epoch_ms,
+        jpeg=jpeg,
+        session=session,
+    )
+
+
+def _parse_head(body: bytes, session: int, sequence: int, stamp: float) -> HeadCommand:
+    target, ratio = struct.unpack_from("<2d", body, HEADER.size)
+    if not all(math.isfinite(x) for x in (stamp, target, ratio)):
+        raise ProtocolError("non_finite", "the head pan command carries NaN or infinite values")
+    if stamp < 0.0:
+        raise ProtocolError("out_of_range", f"stamp must be >= 0 s, got {stamp!r}")
+    _check_head(target, ratio)
+    return _trusted(HeadCommand, sequence=sequence, stamp=stamp, target_rad=target, speed_ratio=ratio, session=session)
+
+
 def _parse(kind: int, flags: int, body: bytes):
     _magic, _version, _kind, _flags, _length, session, sequence, stamp = HEADER.unpack_from(body)
+    if kind == CAMERA:
+        return _parse_view(body, flags, session, sequence, stamp)
+    if kind == HEAD:
+        return _parse_head(body, session, sequence, stamp)
     values = np.frombuffer(body, dtype="<f8", offset=HEADER.size).astype(float)
     if not math.isfinite(stamp) or not np.all(np.isfinite(values)):
         raise ProtocolError("non_finite", "the frame carries NaN or infinite values")
@@ -380,7 +557,7 @@ class FrameReader:
     one byte after its magic, so a corrupt length can never make the reader wait for bytes that
     are not a frame; a plausible header whose claimed span already holds a whole valid frame is
     dropped for that frame (``truncated``). A frame with a good CRC and bad values is refused and
-    skipped whole. The buffer never holds more than one incomplete frame (at most MAX_V1_FRAME_BYTES).
+    skipped whole. The buffer never holds more than one incomplete frame (at most MAX_LINK_FRAME_BYTES).
     """
 
     def __init__(self):

@@ -48,8 +48,11 @@ from drake_baxter.errors import DrakeBaxterError
 from drake_baxter.network.protocol import (
     MAGIC,
     MAX_FRAME_BYTES,
+    MAX_LINK_FRAME_BYTES,
+    CameraView,
     CommandMessage,
     FeedbackMessage,
+    HeadCommand,
     ProtocolError,
     SequenceFilter,
 )
@@ -89,7 +92,7 @@ _MAX_READ_PER_POLL = 1 << 20
 _RECV_CHUNK = 65536
 # Messages received but not yet taken by a matching poll (bounded: nobody may be asking for them).
 _MAX_PENDING = 1024
-_KINDS = {"command": CommandMessage, "feedback": FeedbackMessage}
+_KINDS = {"command": CommandMessage, "feedback": FeedbackMessage, "camera": CameraView, "head": HeadCommand}
 #: A candidate must complete its handshake within this [s] (a silent client is refused after it).
 HANDSHAKE_TIMEOUT_S = 2.0
 #: Connections (TCP) or senders (UDP) in a handshake at once; more are refused as ``busy``.
@@ -244,6 +247,12 @@ class Endpoint(abc.ABC):
         """Sends one frame (sealed for the session) without blocking; False if it could not go
         (counted in ``stats``)."""
 
+    @property
+    def send_backlog_bytes(self) -> int:
+        """Sealed bytes queued here, not yet taken by the kernel (TCP; UDP queues nothing): a
+        sender of views waits for 0, so views never queue ahead of commands or feedback."""
+        return 0
+
     @abc.abstractmethod
     def fileno(self) -> int:
         """The socket to wait on with select() (a tool may sleep until data arrives); -1 if none."""
@@ -361,6 +370,10 @@ class _TcpStream:
             self._out_bytes -= len(dropped)
             stats.dropped_backlog += 1
 
+    @property
+    def backlog_bytes(self) -> int:
+        return self._out_bytes - self._head_sent
+
     def flush(self, stats: LinkStats) -> None:
         """Writes what the socket takes now; raises OSError if the connection is broken."""
         while self._out:
@@ -418,6 +431,10 @@ class _TcpEndpoint(Endpoint):
     def connected(self) -> bool:
         """Whether an authenticated peer is connected now."""
         return self._stream is not None
+
+    @property
+    def send_backlog_bytes(self) -> int:
+        return 0 if self._stream is None else self._stream.backlog_bytes
 
     def send(self, frame: bytes) -> bool:
         """Queues ``frame`` (sealed) for the peer and writes what the socket takes; False (counted) if
@@ -942,7 +959,7 @@ class UdpEndpoint(Endpoint):
         while total < _MAX_READ_PER_POLL:
             try:
                 # One byte more than the largest frame, so an oversized datagram shows as too long.
-                datagram, sender = self._sock.recvfrom(MAX_FRAME_BYTES + SEAL_BYTES + 1)
+                datagram, sender = self._sock.recvfrom(MAX_LINK_FRAME_BYTES + SEAL_BYTES + 1)
             except (BlockingIOError, InterruptedError):
                 break
             except OSError as error:  # an ICMP error from an earlier send: reported once, read on next poll

@@ -65,7 +65,9 @@ from drake_baxter.ros.head_bridge import (
     HEAD_STATE_TOPIC,
     HeadCommandReceiver,
     HeadInbox,
+    HeadPanPublisher,
     HeadStatePublisher,
+    HeadStateReceiver,
 )
 from drake_baxter.ros.ik_service import IkService, ik_service_name
 from drake_baxter.ros.joint_bridge import (
@@ -74,6 +76,7 @@ from drake_baxter.ros.joint_bridge import (
     JointStateFilter,
     JointStatePublisher,
     JointStateReceiver,
+    Latest,
     command_topic,
     max_difference,
 )
@@ -124,9 +127,14 @@ def _joint_state_class():
     return JointState
 
 
-def make_ros_robot_station(scenario: Scenario, timing: TimingPlan, rospy) -> tuple[Diagram, JointStateFilter]:
+def make_ros_robot_station(
+    scenario: Scenario, timing: TimingPlan, rospy, *, head: bool = False
+) -> tuple[Diagram, JointStateFilter]:
     """The robot-server's ROS station (named "robot"; ports in the module docstring) and the filter
-    its joint-state subscription feeds (for :func:`wait_for_robot` and the counters)."""
+    its joint-state subscription feeds (for :func:`wait_for_robot` and the counters). With ``head``
+    (the console's views), also the input ``head.pan_command`` (published on
+    ``/robot/head/command_head_pan`` when it changes) and the output ``head.pan_state`` (from
+    ``/robot/head/head_state``; NaN before the first)."""
     robot = socket_robot_scenario(scenario).robot
     sides = [arm.side for arm in scenario.arms]
     q0 = {arm.side: np.asarray(arm.q0, dtype=float) for arm in scenario.arms}
@@ -247,6 +255,19 @@ def make_ros_robot_station(scenario: Scenario, timing: TimingPlan, rospy) -> tup
         ):
             builder.ExportOutput(safety.GetOutputPort(port), f"{side}.{name}")
     add_camera_receiver(builder, scenario.cameras, rospy)
+    if head:
+        pan = rospy.Publisher(HEAD_PAN_TOPIC, messages.message_class("baxter_core_msgs/HeadPanCommand"), queue_size=1)
+        state = Latest()
+        rospy.Subscriber(
+            HEAD_STATE_TOPIC,
+            messages.message_class("baxter_core_msgs/HeadState"),
+            lambda message: state.put((float(message.pan), bool(message.isTurning))),
+            queue_size=_QUEUE,
+        )
+        commands = builder.AddNamedSystem("head_commands", HeadPanPublisher(pan.publish, rate_hz=robot.command_rate_hz))
+        states = builder.AddNamedSystem("head_states", HeadStateReceiver(state, rate_hz=robot.state_rate_hz))
+        builder.ExportInput(commands.GetInputPort("head.pan_command"), "head.pan_command")
+        builder.ExportOutput(states.GetOutputPort("head.pan_state"), "head.pan_state")
     station = builder.Build()
     station.set_name("robot")
     return station, joint_filter

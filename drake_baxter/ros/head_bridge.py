@@ -9,6 +9,10 @@
   NOD_DURATION_S (ours), no joint moves (our model's head_nod is fixed, as in the official description).
 - ``/robot/head/head_state`` (baxter_core_msgs/HeadState): pan [rad], isTurning, isNodding,
   isPanEnabled, at the robot's state rate (:class:`HeadStatePublisher`).
+
+The robot-server's side of the same topics (``--backend ros``, the console's head keys):
+:class:`HeadPanPublisher` sends ``head.pan_command`` as HeadPanCommand, :class:`HeadStateReceiver`
+reads HeadState back as ``head.pan_state``.
 """
 
 from __future__ import annotations
@@ -31,7 +35,9 @@ __all__ = [
     "NOD_DURATION_S",
     "HeadCommandReceiver",
     "HeadInbox",
+    "HeadPanPublisher",
     "HeadStatePublisher",
+    "HeadStateReceiver",
 ]
 
 HEAD_PAN_TOPIC = "/robot/head/command_head_pan"
@@ -142,3 +148,49 @@ class HeadStatePublisher(LeafSystem):
             )
         )
         return EventStatus.Succeeded()
+
+
+class HeadPanPublisher(LeafSystem):
+    """The robot-server's side (``--backend ros`` with the console's views): ``head.pan_command`` (2:
+    target [rad], speed_ratio) published as a ``baxter_core_msgs/HeadPanCommand`` (enable_pan_request 1)
+    with ``publish(message)`` at ``rate_hz``, each time it changes; nothing while the ratio is 0 (the
+    hold before the operator's first command). ``published`` counts the messages sent."""
+
+    def __init__(self, publish, *, rate_hz: float):
+        super().__init__()
+        self._publish = publish
+        self._command = self.DeclareVectorInputPort("head.pan_command", 2)
+        self.DeclarePeriodicPublishEvent(1.0 / positive_finite(rate_hz, "rate_hz"), 0.0, self._send)
+        self._last = None
+        self.published = 0
+
+    def _send(self, context):
+        target, ratio = (float(x) for x in self._command.Eval(context))
+        if ratio > 0.0 and (target, ratio) != self._last and math.isfinite(target) and math.isfinite(ratio):
+            self._publish(
+                message_class("baxter_core_msgs/HeadPanCommand")(target=target, speed_ratio=ratio, enable_pan_request=1)
+            )
+            self._last = (target, ratio)
+            self.published += 1
+        return EventStatus.Succeeded()
+
+
+class HeadStateReceiver(LeafSystem):
+    """``/robot/head/head_state`` as ``head.pan_state`` (2: pan [rad], is_turning), taken at ``rate_hz``
+    from ``latest`` (a Latest the subscription's callback puts (pan, isTurning) in); NaN before the
+    first, and for a non-finite pan."""
+
+    def __init__(self, latest: Latest, *, rate_hz: float):
+        super().__init__()
+        self._latest = latest
+        self._state = self.DeclareDiscreteState(np.array([np.nan, 0.0]))
+        self.DeclarePeriodicDiscreteUpdateEvent(1.0 / positive_finite(rate_hz, "rate_hz"), 0.0, self._take)
+        self.DeclareStateOutputPort("head.pan_state", self._state)
+
+    def _take(self, context, discrete_state):
+        _, value = self._latest.take()
+        if value is not None:
+            pan, turning = value
+            discrete_state.get_mutable_vector(self._state).SetFromVector(
+                [pan if math.isfinite(pan) else np.nan, 1.0 if turning else 0.0]
+            )

@@ -25,7 +25,9 @@ function crossSite(url) {
 
 function setup(message) {
   hello = message;
-  document.getElementById("model").src = crossSite(message.meshcat_url);
+  // The two-process operator has no Meshcat of its own (docs/console.md): the view's place says so.
+  if (message.meshcat_url) document.getElementById("model").src = crossSite(message.meshcat_url);
+  else document.getElementById("model").srcdoc = "<p style='font:13px sans-serif'>3D model: not on the link (the views are the robot's cameras)</p>";
   const cameras = document.getElementById("cameras");
   message.cameras.forEach((camera, i) => {
     const tile = document.createElement("div");
@@ -89,6 +91,7 @@ function drawForce(canvas, f) {
 // One arm's safety state as the SDK's states name it: CollisionAvoidanceState (held, other_arm, the
 // objects) with the closest checked distance once within the watched band, CollisionDetectionState.
 function safetyText(side, safety) {
+  if ((hello.not_on_link || []).includes("safety")) return 'safety state <span class="off">not on the link</span>';
   const on = hello.safety || {};
   let text = "avoidance ";
   if (!on.collision_avoidance) text += '<span class="off">off</span>';
@@ -121,7 +124,7 @@ function onStatus(s) {
     drawForce(box.querySelector("canvas"), arm.force_W);
     const norm = arm.force_W ? Math.hypot(...arm.force_W) : 0;
     // The wrist IR sensor's reading; null: no return (bar empty) or nearer than its minimum (bar full).
-    const distance = arm.distance_m !== null ? `${(100 * arm.distance_m).toFixed(0)} cm` : fraction >= 1 ? "too close" : "none";
+    const distance = arm.ir_fraction === null ? "not on the link" : arm.distance_m !== null ? `${(100 * arm.distance_m).toFixed(0)} cm` : fraction >= 1 ? "too close" : "none";
     box.querySelector(".text").innerHTML = `clutch <span class="${arm.clutch ? "on" : "off"}">${arm.clutch ? "ON" : "off"}</span><br>` +
       `gripper ${arm.gripper ? "shut" : "open"}<br>IR ${distance}<br>force ${norm.toFixed(2)} N`;
     const safety = safetyText(side, arm.safety), line = box.querySelector(".safety");
@@ -134,7 +137,7 @@ function onStatus(s) {
   const median = (a) => { if (!a.length) return NaN; const b = [...a].sort((x, y) => x - y); return b[Math.floor(b.length / 2)]; };
   document.getElementById("run").innerHTML = `t ${s.sim_t.toFixed(1)} s, real-time rate ${s.realtime_rate.toFixed(2)}` +
     (s.behind ? ' <span class="warn">NOT KEEPING UP</span>' : "") +
-    `<br>head pan ${(s.head_pan_rad * 180 / Math.PI).toFixed(0)}°<br>frame age ${median(stats.frameAges.slice(-60)).toFixed(0)} ms, ` +
+    `<br>head pan ${s.head_pan_rad === null ? "-" : (s.head_pan_rad * 180 / Math.PI).toFixed(0)}°<br>frame age ${median(stats.frameAges.slice(-60)).toFixed(0)} ms, ` +
     `key ${median(stats.keyLatencies.slice(-20)).toFixed(0)} ms, refused ${s.rejected}`;
 }
 

@@ -1,0 +1,445 @@
+"""The console over the two-process link (docs/console.md, "The two-process operator"): the camera view
+and head pan frame kinds (round trips, every malformed family refused with its reason, over TCP and
+UDP), the robot's head pan clamp, and a robot-server with --cameras and an operator with --console on
+127.0.0.1 whose console's websocket gets the robot's views, changing as the arm and the head move, while
+its keys drive the arm and pan the robot's head."""
+
+import asyncio
+import hashlib
+import json
+import math
+import re
+import struct
+import time
+import zlib
+
+import numpy as np
+import pytest
+
+from drake_baxter.console.link_views import RobotViews, clamp_head_target
+from drake_baxter.console.messages import FRAME_HEADER, unpack_frame_header
+from drake_baxter.console.server import encode_jpeg
+from drake_baxter.network.protocol import (
+    CAMERA,
+    HEAD,
+    HEADER,
+    MAGIC,
+    MAX_VIEW_PAYLOAD_BYTES,
+    VERSION,
+    VIEW_HEADER,
+    ArmCommand,
+    CameraView,
+    CommandMessage,
+    FrameReader,
+    HeadCommand,
+    ProtocolError,
+    decode,
+    encode,
+)
+from drake_baxter.network.session import SEAL_BYTES
+from drake_baxter.network.transport import TcpClient, TcpServer, UdpEndpoint
+from drake_baxter.robot.baxter_spec import HEAD_PAN_LIMITS
+
+HOST = "127.0.0.1"
+JPEG = encode_jpeg(np.full((20, 30, 3), 120, dtype=np.uint8))
+
+
+def view(sequence=1, camera=2, pan=0.25, jpeg=JPEG, **fields):
+    return CameraView(sequence, 1.5, camera, 30, 20, pan, 1.7e12, jpeg, **fields)
+
+
+def raw(kind, payload: bytes, flags=0, stamp=0.5):
+    body = HEADER.pack(MAGIC, VERSION, kind, flags, len(payload), 3, 1, stamp) + payload
+    return body + struct.pack("<I", zlib.crc32(body))
+
+
+def raw_view(camera=0, width=30, height=20, pan=0.0, epoch_ms=1.0, jpeg=JPEG, flags=1, **kw):
+    return raw(CAMERA, VIEW_HEADER.pack(camera, width, height, pan, epoch_ms) + jpeg, flags, **kw)
+
+
+def reason_of(frame) -> str:
+    with pytest.raises(ProtocolError) as info:
+        decode(frame)
+    return info.value.reason
+
+
+@pytest.mark.parametrize(
+    "message",
+    [
+        view(),
+        view(pan=None),
+        view(camera=15, session=2**32 - 1),
+        view(jpeg=b"\xff\xd8" + bytes(MAX_VIEW_PAYLOAD_BYTES - VIEW_HEADER.size - 4) + b"\xff\xd9"),
+        HeadCommand(7, 0.25, -1.2, 0.5),
+        HeadCommand(2**64 - 1, 1e6, 2 * math.pi, 1.0),
+    ],
+    ids=["view", "pan-unknown", "last-camera", "largest-view", "head", "head-extremes"],
+)
+def test_view_and_head_frames_round_trip_exactly(message):
+    frame = encode(message)
+    assert decode(frame) == message
+    assert FrameReader().feed(b"junk" + frame + frame[:10]) == [message]
+
+
+def test_malformed_views_and_head_commands_are_refused_with_their_reason():
+    assert decode(raw_view()).head_pan_rad == 0.0
+    assert reason_of(raw_view(flags=0x2)) == "bad_flags"
+    assert reason_of(raw_view(flags=0x0, pan=0.1)) == "out_of_range"  # a pan with its flag clear
+    assert reason_of(raw_view(camera=16)) == "out_of_range"
+    assert reason_of(raw_view(width=0)) == "out_of_range"
+    assert reason_of(raw_view(height=4097)) == "out_of_range"
+    assert reason_of(raw_view(pan=float("nan"))) == "non_finite"
+    assert reason_of(raw_view(epoch_ms=float("inf"))) == "non_finite"
+    assert reason_of(raw_view(pan=3.2)) == "out_of_range"
+    assert reason_of(raw_view(stamp=-1.0)) == "out_of_range"
+    assert reason_of(raw_view(jpeg=b"GIF89a" + JPEG)) == "out_of_range"  # not a JPEG
+    assert reason_of(raw_view(jpeg=JPEG[:-2])) == "out_of_range"  # cut short
+    assert reason_of(raw(CAMERA, b"\0" * 10)) == "wrong_length"  # shorter than a view header
+    big = raw_view(jpeg=b"\xff\xd8" + bytes(MAX_VIEW_PAYLOAD_BYTES) + b"\xff\xd9")
+    assert reason_of(big) == "absurd_length"
+    # The views' larger limit is theirs only: a command frame of 5000 bytes is still absurd.
+    command = raw(1, bytes(5000), flags=1)
+    assert reason_of(command) == "absurd_length"
+    assert reason_of(raw(HEAD, struct.pack("<2d", 0.1, 0.5), flags=1)) == "bad_flags"
+    assert reason_of(raw(HEAD, struct.pack("<3d", 0.1, 0.5, 0))) == "wrong_length"
+    assert reason_of(raw(HEAD, struct.pack("<2d", float("nan"), 0.5))) == "non_finite"
+    assert reason_of(raw(HEAD, struct.pack("<2d", 7.0, 0.5))) == "out_of_range"
+    assert reason_of(raw(HEAD, struct.pack("<2d", 0.1, 1.5))) == "out_of_range"
+    good = raw(HEAD, struct.pack("<2d", 0.1, 0.5))
+    assert reason_of(good[:-1] + bytes([good[-1] ^ 1])) == "bad_crc"
+    # The constructors refuse what the decoder refuses: a sender never makes a refused frame.
+    for make, reason in (
+        (lambda: view(camera=16), "out_of_range"),
+        (lambda: view(pan=float("nan")), "non_finite"),
+        (lambda: view(jpeg=b"not a jpeg"), "out_of_range"),
+        (lambda: view(jpeg=b"\xff\xd8" + bytes(MAX_VIEW_PAYLOAD_BYTES) + b"\xff\xd9"), "absurd_length"),
+        (lambda: HeadCommand(1, 0.0, 7.0, 0.5), "out_of_range"),
+        (lambda: HeadCommand(1, 0.0, 0.0, -0.1), "out_of_range"),
+    ):
+        with pytest.raises(ProtocolError) as info:
+            make()
+        assert info.value.reason == reason
+
+
+def _command(sequence):
+    return CommandMessage(sequence=sequence, stamp=0.01 * sequence, arms={"right": ArmCommand(np.zeros(7))})
+
+
+def _pair(transport):
+    if transport == "tcp":
+        robot = TcpServer(HOST, 0)
+        return robot, TcpClient(*robot.address)
+    robot = UdpEndpoint(HOST, 0)
+    return robot, UdpEndpoint(HOST, 0, remote=robot.address)
+
+
+@pytest.mark.parametrize("transport", ["tcp", "udp"])
+def test_views_and_head_commands_cross_a_sealed_link_beside_the_commands(transport):
+    """A view of the largest size in one sealed frame (over UDP one datagram), a head command and
+    commands on one session; each kind polled on its own; a forged datagram is refused."""
+    robot, operator = _pair(transport)
+    try:
+        deadline = time.monotonic() + 5.0
+        while not (robot.connected and operator.connected) and time.monotonic() < deadline:
+            robot.poll(kind="command")
+            operator.poll(kind="feedback")
+            time.sleep(0.001)
+        largest = view(jpeg=b"\xff\xd8" + bytes(MAX_VIEW_PAYLOAD_BYTES - VIEW_HEADER.size - 4) + b"\xff\xd9")
+        assert operator.send(encode(HeadCommand(1, 0.1, 0.3, 0.5)))
+        assert operator.send(encode(_command(1)))
+        assert robot.send(encode(largest)) and robot.send(encode(view(sequence=2)))
+        assert robot.send_backlog_bytes >= 0
+        views, commands, heads = [], [], []
+        while (len(views) < 2 or not commands or not heads) and time.monotonic() < deadline:
+            views += operator.poll(kind="camera")
+            heads += robot.poll(kind="head")
+            commands += robot.poll(kind="command")
+            time.sleep(0.001)
+        assert views == [largest, view(sequence=2)]
+        assert heads == [HeadCommand(1, 0.1, 0.3, 0.5)] and commands == [_command(1)]
+        assert len(encode(largest)) + SEAL_BYTES <= 65507  # one UDP datagram
+        if transport == "udp":
+            import socket
+
+            with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as forger:
+                forger.bind((HOST, 0))
+                forger.sendto(encode(view(sequence=9)) + bytes(SEAL_BYTES), robot.address)
+                while not robot.stats.refusals["stranger"] and time.monotonic() < deadline:
+                    assert robot.poll(kind="camera") == []
+                    time.sleep(0.001)
+            assert robot.stats.refusals["stranger"] == 1
+        assert robot.stats.rejected == 0 and operator.stats.rejected == 0
+    finally:
+        operator.close()
+        robot.close()
+
+
+class _Inbox:
+    """An endpoint stand-in: ``poll(kind="head")`` hands out the queued commands."""
+
+    connected = True
+    send_backlog_bytes = 0
+
+    def __init__(self, commands):
+        self.commands = list(commands)
+
+    def poll(self, kind=None, side=None):
+        taken, self.commands = self.commands, []
+        return taken
+
+    def send(self, frame):
+        return True
+
+
+def test_the_robot_clamps_a_head_target_past_the_joint_limit_and_counts_it():
+    from pydrake.systems.analysis import Simulator
+
+    assert clamp_head_target(0.3) == (0.3, False)
+    assert clamp_head_target(3.0) == (HEAD_PAN_LIMITS[1], True)
+    assert clamp_head_target(-6.0) == (HEAD_PAN_LIMITS[0], True)
+    views = RobotViews({}, _Inbox([HeadCommand(1, 0.0, 0.2, 0.5), HeadCommand(2, 0.0, 3.0, 0.7)]), 20.0, 100.0)
+    simulator = Simulator(views)
+    context = simulator.get_context()
+    assert list(views.GetOutputPort("head.pan_command").Eval(context)) == [0.0, 0.0]  # holds before any
+    simulator.AdvanceTo(0.02)
+    assert list(views.GetOutputPort("head.pan_command").Eval(context)) == [HEAD_PAN_LIMITS[1], 0.7]
+    assert views.summary()["head_clamped"] == 1 and views.summary()["head_commands"] == 2
+    assert views.operator_wants_views
+    views.close()
+
+
+# -- two processes -------------------------------------------------------------------------------
+
+
+async def _drive_console(url: str, presses, settle_s: float, budget_s: float) -> dict:
+    """Connects to the console at ``url`` as its page does, waits for a view of every camera, sends
+    ``presses`` (key codes, 60 ms apart), then reads ``settle_s`` more; returns what came."""
+    import aiohttp
+
+    ws_url = url.replace("/?t=", "/ws?t=")
+    got = {"first": {}, "last": {}, "frames": 0, "acks": [], "status": None, "frame_bytes": [], "ages": []}
+
+    async def press(ws):
+        for code in presses:
+            await ws.send_str(json.dumps({"type": "key", "code": code, "t": 1e3 * time.monotonic()}))
+            await asyncio.sleep(0.06)
+
+    pressing = None
+    async with aiohttp.ClientSession() as http, http.ws_connect(ws_url) as ws:
+        hello = json.loads((await ws.receive()).data)
+        assert hello["type"] == "hello" and hello["not_on_link"]
+        cameras = len(hello["cameras"])
+        sent, started = False, time.monotonic()
+        end = started + budget_s
+        while time.monotonic() < end:
+            try:
+                message = await ws.receive(timeout=max(0.01, end - time.monotonic()))
+            except asyncio.TimeoutError:
+                break
+            if message.type == aiohttp.WSMsgType.BINARY:
+                header = unpack_frame_header(message.data)
+                digest = hashlib.sha256(message.data[FRAME_HEADER.size :]).hexdigest()
+                got["first"].setdefault(header["camera"], digest)
+                got["last"][header["camera"]] = digest
+                got["frames"] += 1
+                got["frame_bytes"].append(header["jpeg_bytes"])
+                got["ages"].append(1e3 * time.time() - header["render_epoch_ms"])
+            elif message.type == aiohttp.WSMsgType.TEXT:
+                data = json.loads(message.data)
+                if data["type"] == "status":
+                    got["status"] = data
+                elif data["type"] == "ack":
+                    got["acks"].append((data["code"], 1e3 * time.monotonic() - data["t"]))
+            else:
+                break
+            if not sent and len(got["first"]) == cameras:
+                sent = True
+                pressing = asyncio.ensure_future(press(ws))  # beside the receiving: acks are read as they come
+                end = min(end, time.monotonic() + 0.06 * len(presses) + settle_s)
+        got["sent"] = sent
+        if pressing is not None:
+            await pressing
+    return got
+
+
+@pytest.mark.slow
+@pytest.mark.flaky(reruns=1, only_rerun=["machine is too busy"])
+def test_the_operators_console_shows_the_robots_views_and_its_keys_move_the_arm_and_pan_the_head(tmp_path):
+    from tests.test_two_processes import DEADLINE_S, _cli
+
+    scenario = ["--scenario-text", "{duration_s: 12}"]
+    robot = _cli(
+        ["robot-server", "--listen", "127.0.0.1:0", "--cameras", *scenario, "--out", tmp_path / "robot"],
+        tmp_path,
+        "robot",
+    )
+    operator = None
+    try:
+        deadline = time.monotonic() + DEADLINE_S
+        while "listening on 127.0.0.1:" not in (tmp_path / "robot.out").read_text():
+            assert robot.poll() is None, (tmp_path / "robot.err").read_text()
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        port = re.search(r"listening on 127\.0\.0\.1:(\d+)", (tmp_path / "robot.out").read_text()).group(1)
+        operator = _cli(
+            [
+                "operator",
+                "--connect",
+                f"127.0.0.1:{port}",
+                "--console",
+                "--input",
+                "console",
+                *scenario,
+                "--out",
+                tmp_path / "operator",
+            ],
+            tmp_path,
+            "operator",
+        )
+        while "console is at " not in (tmp_path / "operator.out").read_text():
+            assert operator.poll() is None, (tmp_path / "operator.err").read_text()
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
+        url = re.search(r"console is at (\S+)", (tmp_path / "operator.out").read_text()).group(1)
+        # The left arm (WASD): clutch on, 15 presses of 2 mm on z; then the head 6 steps left (0.522 rad).
+        presses = ["KeyF", *["KeyW"] * 15, *["ArrowLeft"] * 6]
+        got = asyncio.run(_drive_console(url, presses, settle_s=3.0, budget_s=10.0))
+        codes = {operator.wait(timeout=DEADLINE_S), robot.wait(timeout=DEADLINE_S)}
+    finally:
+        for process in (robot, operator):
+            if process is not None and process.poll() is None:
+                process.kill()
+    assert codes == {0}, (tmp_path / "operator.err").read_text() + (tmp_path / "robot.err").read_text()
+    robot_summary = json.loads((tmp_path / "robot" / "summary.json").read_text())
+    operator_summary = json.loads((tmp_path / "operator" / "summary.json").read_text())
+    if robot_summary["max_behind_real_time_s"] > 0.5 or operator_summary["max_behind_real_time_s"] > 0.5:
+        pytest.fail("the machine is too busy: a process fell more than 0.5 s behind real time")
+    assert got["sent"], "no view of every camera reached the console"
+    assert [code for code, _ in got["acks"]] == presses  # every press read, in order
+    # The views changed: the left hand's as its arm rose, the head's as it turned.
+    assert got["first"][1] != got["last"][1] and got["first"][2] != got["last"][2]
+    assert got["status"]["head_pan_rad"] > 0.3  # the robot's head, as its views report it
+    views = robot_summary["views"]
+    assert views["head_target_rad"] == pytest.approx(6 * 0.087)  # the robot's head.pan_command
+    assert views["head_clamped"] == 0 and robot_summary["frame_rejects"] == {}
+    assert operator_summary["console"]["views_received"] == views["views_sent"] > 0
+    log = np.load(tmp_path / "robot" / "log.npz")
+    # Rate control: the hand's speed is the gain times the keys' offset, so how far it went depends on how
+    # long the clutch stayed on (until the page closed); the undriven right hand stays put.
+    moved = {
+        side: np.linalg.norm(log[f"{side}/ee_pose"][:, :3] - log[f"{side}/ee_pose"][0, :3], axis=1).max()
+        for side in ("left", "right")
+    }
+    assert moved["left"] > 0.005 and moved["right"] < 1e-4, moved
+    print(
+        f"views: {views['views_sent']} in {robot_summary['duration_s']:.1f} s, "
+        f"{views['view_frame_bytes'] / max(1, views['views_sent']):.0f} B a frame (unsealed); JPEG "
+        f"median {np.median(got['frame_bytes']):.0f} B; frame age median {np.median(got['ages']):.0f} ms; "
+        f"key ack median {np.median([latency for _, latency in got['acks']]):.0f} ms"
+    )
+
+
+def test_over_ros_the_robot_server_publishes_the_head_command_when_it_changes_and_reads_the_head_state():
+    """(--backend ros) HeadPanPublisher sends a HeadPanCommand per change, none while holding (ratio 0);
+    HeadStateReceiver gives NaN until the first HeadState, then its pan."""
+    from pydrake.systems.analysis import Simulator
+
+    from drake_baxter.ros.head_bridge import HeadPanPublisher, HeadStateReceiver
+    from drake_baxter.ros.joint_bridge import Latest
+
+    sent = []
+    publisher = HeadPanPublisher(sent.append, rate_hz=100.0)
+    simulator = Simulator(publisher)
+    context = simulator.get_mutable_context()
+    port = publisher.GetInputPort("head.pan_command")
+    port.FixValue(context, [0.0, 0.0])
+    simulator.AdvanceTo(0.05)
+    assert sent == []  # the hold before the operator's first command
+    port.FixValue(context, [0.522, 0.5])
+    simulator.AdvanceTo(0.10)
+    port.FixValue(context, [-0.1, 1.0])
+    simulator.AdvanceTo(0.15)
+    assert [(m.target, m.speed_ratio, m.enable_pan_request) for m in sent] == [(0.522, 0.5, 1), (-0.1, 1.0, 1)]
+    assert sent[0]._type == "baxter_core_msgs/HeadPanCommand"
+
+    latest = Latest()
+    receiver = HeadStateReceiver(latest, rate_hz=100.0)
+    simulator = Simulator(receiver)
+    simulator.AdvanceTo(0.02)
+    assert np.isnan(receiver.GetOutputPort("head.pan_state").Eval(simulator.get_context())[0])
+    latest.put((0.3, True))
+    simulator.AdvanceTo(0.04)
+    assert list(receiver.GetOutputPort("head.pan_state").Eval(simulator.get_context())) == [0.3, 1.0]
+
+
+@pytest.mark.slow
+@pytest.mark.flaky(reruns=1, only_rerun=["machine is too busy"])
+def test_over_ros_the_console_shows_fake_baxters_cameras_and_its_head_keys_reach_command_head_pan(tmp_path):
+    """fake-baxter (its cameras on, as a real Baxter's), robot-server --backend ros --cameras, operator
+    --console: the views are fake-baxter's /cameras/{name}/image, the head keys reach
+    /robot/head/command_head_pan and the head's own /robot/head/head_state comes back in the views."""
+    import signal
+
+    from test_roscore import require_roscore
+
+    from drake_baxter.ros.roscore import free_port, start_roscore, stop_roscore
+    from tests.test_ros_end_to_end import SCENARIO, Processes, _without_safety, command
+
+    require_roscore()
+    core, _uri, env = start_roscore(tmp_path)
+    processes = Processes(dict(env, PYTHONUNBUFFERED="1"), tmp_path)
+    scenario = [*SCENARIO[:2], "--scenario-text", "{duration_s: 10}"]
+    try:
+        port = free_port()
+        fake = processes.start("fake", command("fake-baxter", *_without_safety(scenario), "--duration", "120"))
+        server = processes.start(
+            "server",
+            command(
+                "robot-server",
+                "--backend",
+                "ros",
+                "--cameras",
+                *scenario,
+                "--listen",
+                f"127.0.0.1:{port}",
+                "--wait",
+                "90",
+                "--out",
+                str(tmp_path / "robot"),
+            ),
+        )
+        operator = processes.start(
+            "operator",
+            command(
+                "operator",
+                "--console",
+                *scenario,
+                "--connect",
+                f"127.0.0.1:{port}",
+                "--wait",
+                "90",
+                "--out",
+                str(tmp_path / "operator"),
+            ),
+        )
+        deadline = time.monotonic() + 90
+        while "console is at " not in processes.output("operator"):
+            assert operator.poll() is None and time.monotonic() < deadline, processes.output("operator")[-2000:]
+            time.sleep(0.05)
+        url = re.search(r"console is at (\S+)", processes.output("operator")).group(1)
+        got = asyncio.run(_drive_console(url, ["ArrowLeft"] * 6, settle_s=3.0, budget_s=9.0))
+        codes = processes.wait(operator, 90), processes.wait(server, 30)
+        fake.send_signal(signal.SIGINT)
+        processes.wait(fake, 20)
+    finally:
+        processes.stop_all()
+        stop_roscore(core)
+    assert codes == (0, 0), processes.output("server")[-2000:] + processes.output("operator")[-2000:]
+    robot_summary = json.loads((tmp_path / "robot" / "summary.json").read_text())
+    if robot_summary["max_behind_real_time_s"] > 0.5 or "behind real time" in processes.output("fake"):
+        pytest.fail("the machine is too busy: a process fell behind real time")
+    assert got["sent"], "no view of every camera reached the console"
+    assert [code for code, _ in got["acks"]] == ["ArrowLeft"] * 6
+    assert robot_summary["views"]["head_target_rad"] == pytest.approx(6 * 0.087)
+    assert got["status"]["head_pan_rad"] > 0.3  # fake-baxter's head_state, through the robot-server's views
+    assert got["first"][2] != got["last"][2]  # the head camera's view turned with it
