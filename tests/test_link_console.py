@@ -436,10 +436,108 @@ def test_over_ros_the_console_shows_fake_baxters_cameras_and_its_head_keys_reach
         stop_roscore(core)
     assert codes == (0, 0), processes.output("server")[-2000:] + processes.output("operator")[-2000:]
     robot_summary = json.loads((tmp_path / "robot" / "summary.json").read_text())
-    if robot_summary["max_behind_real_time_s"] > 0.5 or "behind real time" in processes.output("fake"):
-        pytest.fail("the machine is too busy: a process fell behind real time")
+    # The robot-server's pacing only: fake-baxter with its cameras on warns of its first render (0.6 s at
+    # t = 0.05 s in one run), before the session; its images and head state come at their own pace anyway.
+    if robot_summary["max_behind_real_time_s"] > 0.5:
+        pytest.fail("the machine is too busy: the robot-server fell behind real time")
     assert got["sent"], "no view of every camera reached the console"
     assert [code for code, _ in got["acks"]] == ["ArrowLeft"] * 6
     assert robot_summary["views"]["head_target_rad"] == pytest.approx(6 * 0.087)
     assert got["status"]["head_pan_rad"] > 0.3  # fake-baxter's head_state, through the robot-server's views
     assert got["first"][2] != got["last"][2]  # the head camera's view turned with it
+
+
+@pytest.mark.slow
+@pytest.mark.flaky(reruns=1, only_rerun=["machine is too busy"])
+def test_the_operators_console_in_a_real_browser_shows_the_robots_views_and_pans_its_head(tmp_path):
+    """headless chromium on operator --console --input console: three tiles drawn from the robot's
+    views, the left hand's tile changes with the page's WASD keys, ArrowLeft pans the robot's head (the
+    status reads its angle), the page says what is not on the link."""
+    from test_teleop_browser import require_chromium
+
+    from tests.test_two_processes import DEADLINE_S, _cli
+
+    require_chromium()
+    scenario = ["--scenario-text", "{duration_s: 60}"]
+    robot = _cli(
+        ["robot-server", "--listen", "127.0.0.1:0", "--cameras", *scenario, "--out", tmp_path / "robot"],
+        tmp_path,
+        "robot",
+    )
+    operator = None
+    try:
+        deadline = time.monotonic() + DEADLINE_S
+        while "listening on 127.0.0.1:" not in (tmp_path / "robot.out").read_text():
+            assert robot.poll() is None and time.monotonic() < deadline, (tmp_path / "robot.err").read_text()
+            time.sleep(0.05)
+        port = re.search(r"listening on 127\.0\.0\.1:(\d+)", (tmp_path / "robot.out").read_text()).group(1)
+        operator = _cli(
+            ["operator", "--connect", f"127.0.0.1:{port}", "--console", "--input", "console", *scenario]
+            + ["--out", tmp_path / "operator"],
+            tmp_path,
+            "operator",
+        )
+        while "console is at " not in (tmp_path / "operator.out").read_text():
+            assert operator.poll() is None and time.monotonic() < deadline, (tmp_path / "operator.err").read_text()
+            time.sleep(0.05)
+        url = re.search(r"console is at (\S+)", (tmp_path / "operator.out").read_text()).group(1)
+        failure = None
+        try:
+            _in_the_browser(url, tmp_path)
+        except AssertionError as error:
+            failure = error
+    finally:
+        for process in (operator, robot):
+            if process is not None and process.poll() is None:
+                process.send_signal(2)
+        for process in (operator, robot):
+            if process is not None:
+                process.wait(timeout=DEADLINE_S)
+    behind = json.loads((tmp_path / "robot" / "summary.json").read_text())["max_behind_real_time_s"]
+    if behind > 0.5:
+        pytest.fail(f"the machine is too busy: the robot fell {behind:.2f} s behind real time ({failure})")
+    if failure is not None:
+        raise failure
+
+
+def _in_the_browser(url: str, tmp_path) -> None:
+    """The browser's half of the test above (its assertions: a failure is judged after the processes end)."""
+    from playwright.sync_api import sync_playwright
+    from test_console import _tile_pixels, _wait
+
+    from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS
+
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+        try:
+            page = browser.new_page(viewport={"width": 1280, "height": 800})
+            page.goto(url)
+            assert _wait(page, "consoleStats.frames.every((n) => n >= 1)", 60), "no view on some tile"
+            assert _wait(page, "consoleStats.lastStatus !== undefined", 30)
+            time.sleep(1.0)
+            still = [_tile_pixels(page, i) for i in range(3)]
+            assert all(tile.std() > 5.0 for tile in still), "a tile is blank"
+            assert "not on the link" in page.inner_text("#arms")
+            page.mouse.click(1100, 700)  # the panel takes the keys
+            page.keyboard.press("KeyF")  # WASD's clutch: the left arm
+            for _ in range(10):
+                page.keyboard.press("KeyS")
+            for _ in range(6):
+                page.keyboard.press("ArrowLeft")
+            assert _wait(page, "consoleStats.keyLatencies.length >= 17", 60), "key presses not acknowledged"
+            assert _wait(page, "consoleStats.lastStatus.head_pan_rad > 0.4", 60), "the robot's head did not pan"
+            time.sleep(3.0)
+            moved = [np.abs(_tile_pixels(page, i) - still[i]).mean() for i in range(3)]
+            assert moved[1] > 3.0 and moved[2] > 3.0, f"the left hand's or the head's tile did not change ({moved})"
+            page.screenshot(path=str(tmp_path / "operator_console.png"))
+            stats = page.evaluate("consoleStats")
+            print(
+                "key latencies [ms]",
+                sorted(round(x) for x in stats["keyLatencies"]),
+                "frame ages median [ms]",
+                sorted(stats["frameAges"])[len(stats["frameAges"]) // 2],
+                "frames per tile",
+                stats["frames"],
+            )
+        finally:
+            browser.close()

@@ -51,6 +51,9 @@ HEAD_RESEND_S = 0.5
 #: The robot renders no view while its loop runs more than this behind the wall clock [s] (ours: the
 #: robot's commands and feedback keep real time first; a view is shed, not late).
 VIEW_MAX_BEHIND_S = 0.02
+#: ... but after this many camera ticks shed in a row one is rendered anyway (ours: a robot that cannot
+#: keep real time still shows its operator a view every half second at 20 Hz).
+MAX_SHED_IN_A_ROW = 10
 #: What the console shows in one process that the link does not carry (the page says so).
 NOT_ON_LINK = ("ir_range", "safety", "meshcat")
 
@@ -104,6 +107,8 @@ class _Encoder:
                     last = self._last.get(index)
                     if last is not None and last.shape == rgb.shape and np.array_equal(last, rgb):
                         continue  # a held frame: the operator has it
+                    if not rgb.any():
+                        continue  # the blank before the camera's first render: nothing to show
                     jpeg = encode_jpeg(rgb)
                     self._last[index] = rgb
                     if VIEW_HEADER.size + len(jpeg) > MAX_VIEW_PAYLOAD_BYTES:
@@ -148,15 +153,19 @@ class RobotViews(LeafSystem):
         self.origin: float | None = None
         self._behind = 0.0
         self.frames_shed = 0  # camera ticks not rendered: the loop was behind the wall clock
+        self._shed_in_a_row = 0
 
     def frame_wanted(self) -> bool:
         """The camera gate (stations/cameras.py FrameOnDemand): render only when the operator asked for
-        views, the encoder is free and the loop keeps real time (within VIEW_MAX_BEHIND_S)."""
+        views, the encoder is free and the loop keeps real time (within VIEW_MAX_BEHIND_S; one tick in
+        MAX_SHED_IN_A_ROW + 1 even when it does not)."""
         if not self.operator_wants_views or self._encoder.busy:
             return False
-        if self._behind > VIEW_MAX_BEHIND_S:
+        if self._behind > VIEW_MAX_BEHIND_S and self._shed_in_a_row < MAX_SHED_IN_A_ROW:
             self.frames_shed += 1
+            self._shed_in_a_row += 1
             return False
+        self._shed_in_a_row = 0
         return True
 
     def close(self) -> None:
