@@ -52,8 +52,8 @@ HEAD_RESEND_S = 0.5
 #: robot's commands and feedback keep real time first; a view is shed, not late).
 VIEW_MAX_BEHIND_S = 0.02
 #: ... but after this many camera ticks shed in a row one is rendered anyway (ours: a robot that cannot
-#: keep real time still shows its operator a view every half second at 20 Hz).
-MAX_SHED_IN_A_ROW = 10
+#: keep real time still shows its operator a view a second at 20 Hz).
+MAX_SHED_IN_A_ROW = 20
 #: What the console shows in one process that the link does not carry (the page says so).
 NOT_ON_LINK = ("ir_range", "safety", "meshcat")
 
