@@ -518,6 +518,7 @@ def _in_the_browser(url: str, tmp_path) -> None:
             still = [_tile_pixels(page, i) for i in range(3)]
             assert all(tile.std() > 5.0 for tile in still), "a tile is blank"
             assert "not on the link" in page.inner_text("#arms")
+            assert "WASD: " in page.inner_text("#keymap") and "stop" not in page.inner_text("#keymap")
             page.mouse.click(1100, 700)  # the panel takes the keys
             page.keyboard.press("KeyF")  # WASD's clutch: the left arm
             for _ in range(10):
@@ -541,3 +542,25 @@ def _in_the_browser(url: str, tmp_path) -> None:
             )
         finally:
             browser.close()
+
+
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--input", "console"], "--input console reads the console's keys: add --console"),
+        (["--console", "--console-port", "70000"], "--console-port 70000: must be in [0, 65535]"),
+    ],
+)
+def test_bad_operator_console_flags_are_one_line_errors_before_anything_is_written(argv, message, tmp_path):
+    import subprocess
+    import sys
+
+    out = tmp_path / "operator"
+    run = subprocess.run(
+        [sys.executable, "-m", "drake_baxter.cli", "operator", *argv, "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 2 and message in run.stderr and "Traceback" not in run.stderr, run.stderr
+    assert not out.exists()

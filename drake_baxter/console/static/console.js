@@ -48,7 +48,9 @@ function setup(message) {
     text += `${half}: ` + ["x", "y", "z", "roll", "pitch", "yaw"].map((a) => `${a} ${keys(map[a][0])}/${keys(map[a][1])}`).join(", ") +
       `; clutch ${keys(map.clutch)}, gripper ${keys(map.gripper)}, re-centre ${keys(map.recentre)}\n`;
   }
-  text += `head pan ←/→, switch arm ${keys(message.switch_key)}, stop Esc`;
+  // The two-process operator has neither (null): its run ends at its duration.
+  text += "head pan ←/→" + (message.switch_key ? `, switch arm ${keys(message.switch_key)}` : "") +
+    (message.stop_key ? `, stop ${message.stop_key === "Escape" ? "Esc" : message.stop_key}` : "");
   document.getElementById("keymap").textContent = text;
 }
 
