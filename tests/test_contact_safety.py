@@ -17,7 +17,7 @@ from drake_baxter.scenario import ArmConfig, BoxConfig, SafetyConfig, Scenario, 
 from drake_baxter.stations.robot import add_robot_plant, make_robot_station
 from drake_baxter.stations.teleop import set_initial_state
 from drake_baxter.stations.timing import plan_timing
-from drake_baxter.systems.contact_safety import ContactSafety
+from drake_baxter.systems.contact_safety import ArmsMomentumTerms, ContactSafety, arm_momentum_terms
 from drake_baxter.systems.gripper_servo import finger_desired_state
 
 GAIN, STEP = 100.0, 0.002
@@ -219,3 +219,58 @@ def test_bench_row_times_one_observer_sample():
 
     result = bench_contact_safety(5)
     assert result["sample_us"]["median"] > 0 and result["sample_us"]["n"] == 5 and result["rate_hz"] == 500.0
+
+
+@pytest.fixture(scope="module")
+def two_arm_plant():
+    """The default scenario's plant (both arms, grippers and the scene's free objects) and its instances."""
+    builder = DiagramBuilder()
+    plant, _, instances, _ = add_robot_plant(builder, validate(Scenario()))
+    return plant, instances
+
+
+def _arm_indices(plant, instances, side):
+    joints = [plant.GetJointByName(name) for name in spec.arm_joint_names(side)]
+    moving = [
+        plant.get_joint(index)
+        for instance in (instances.arms[side], instances.grippers[side])
+        for index in plant.GetJointIndices(instance)
+    ]
+    moving = [joint for joint in moving if joint.num_positions() == 1 and joint.num_velocities() == 1]
+    return (
+        np.array([joint.velocity_start() for joint in joints]),
+        np.array([joint.position_start() for joint in moving], dtype=int),
+        np.array([joint.velocity_start() for joint in moving], dtype=int),
+    )
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_both_arms_terms_at_once_are_bit_identical_to_each_arms_own(two_arm_plant, seed):
+    """ArmsMomentumTerms (M, bias and gravity once, M(q +- delta) with both arms moved) gives each arm
+    exactly (bit for bit) what arm_momentum_terms gives it alone, at random states (every joint's
+    position and velocity random, free objects included)."""
+    plant, instances = two_arm_plant
+    rng = np.random.default_rng(seed)
+    context = plant.CreateDefaultContext()
+    q = plant.GetPositions(context) + rng.uniform(-0.5, 0.5, plant.num_positions())
+    plant.SetPositions(context, q)
+    plant.SetVelocities(context, rng.uniform(-2.0, 2.0, plant.num_velocities()))
+    state = plant.GetPositionsAndVelocities(context)
+    together = ArmsMomentumTerms(plant)
+    for side in spec.SIDES:
+        together.add_arm(side, *_arm_indices(plant, instances, side))
+    for side in spec.SIDES:
+        p, beta = together.terms(state, side)
+        p_own, beta_own = arm_momentum_terms(plant, context, *_arm_indices(plant, instances, side))
+        assert p.tobytes() == p_own.tobytes() and beta.tobytes() == beta_own.tobytes()
+    np.testing.assert_array_equal(plant.GetPositionsAndVelocities(context), state)  # the context left as it was
+
+
+def test_arms_momentum_terms_refuses_an_arm_twice(two_arm_plant):
+    """Registering one arm twice (its joints would be moved twice) is a clear error."""
+    plant, instances = two_arm_plant
+    together = ArmsMomentumTerms(plant)
+    together.add_arm("right", *_arm_indices(plant, instances, "right"))
+    with pytest.raises(ConfigurationError, match="already registered"):
+        together.add_arm("right", *_arm_indices(plant, instances, "right"))

@@ -7,6 +7,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from pydrake.math import RigidTransform, RollPitchYaw
 
 from drake_baxter.numerics.ir_range import (
@@ -21,6 +23,7 @@ from drake_baxter.numerics.ir_range import (
 from drake_baxter.numerics.kinematics import BaxterArm
 from drake_baxter.scenario import BoxConfig, load_scenario
 from drake_baxter.stations.robot import held_robot_station
+from drake_baxter.systems.ir_range_sensor import WristRangeSensor
 
 URDF = (
     Path(__file__).resolve().parents[1]
@@ -205,3 +208,36 @@ def test_range_inbox_refuses_garbage_and_the_receiver_holds_the_newest():
     inbox(publisher.message("right", -math.inf, 1.0))
     simulator.AdvanceTo(0.035)
     assert port.Eval(receiver.GetMyContextFromRoot(simulator.get_context()))[0] == -math.inf
+
+
+@pytest.fixture(scope="module")
+def held_default_station():
+    """The default scenario's robot standing still (both arms), with its obstacles: (station, plant, context)."""
+    scenario = load_scenario()
+    diagram, station, context = held_robot_station(scenario)
+    plant = station.GetSubsystemByName("plant")
+    return station, plant, context
+
+
+@settings(max_examples=20, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_sensor_reads_bit_for_bit_what_first_hit_gives_at_the_querys_poses(held_default_station, seed):
+    """At random arm configurations the station's reading (anchored boxes' poses kept from the first
+    query, stacked once) is bit for bit range_reading(first_hit(...)) with every shape's pose read from
+    the query now: the cache changes nothing."""
+    station, plant, root = held_default_station
+    context = root.Clone()
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    rng = np.random.default_rng(seed)
+    plant.SetPositions(plant_context, plant.GetPositions(plant_context) + rng.uniform(-0.6, 0.6, plant.num_positions()))
+    sub = station.GetMyContextFromRoot(context)
+    query = station.GetOutputPort("query_object").Eval(sub)
+    sensors = [s for s in station.GetSystems() if isinstance(s, WristRangeSensor)]
+    assert sensors and all(s._shapes and all(fixed for *_, fixed in s._shapes) for s in sensors)  # the fast path
+    for sensor in sensors:
+        reading = sensor.GetOutputPort("range").Eval(sensor.GetMyContextFromRoot(context))[0]
+        p, u = ray_in_world(query.GetPoseInWorld(sensor._hand).GetAsMatrix4())
+        shapes = [
+            (kind, parameters, query.GetPoseInWorld(g).GetAsMatrix4()) for g, kind, parameters, _ in sensor._shapes
+        ]
+        assert np.float64(reading).tobytes() == np.float64(range_reading(first_hit(p, u, shapes))).tobytes()

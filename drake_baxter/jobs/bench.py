@@ -762,8 +762,10 @@ def bench_contact_safety(ticks: int = 1000) -> dict:
     plant.SetPositions(context, instances.arms["right"], READY_POSE["right"])
     plant.SetVelocities(context, instances.arms["right"], np.full(7, 0.5))
     state, observer, actuation = plant.GetPositionsAndVelocities(context), np.zeros(22), np.zeros(7)
+    s0 = plant.num_positions() + plant.GetJointByName("right_s0").velocity_start()
     samples = []
-    for _ in range(ticks):
+    for tick in range(ticks):
+        state[s0] = 0.5 + 1e-9 * tick  # a new state each sample (the terms of the last one are remembered)
         start = time.perf_counter()
         observer = contact.residual_step(observer, state, actuation)
         samples.append(time.perf_counter() - start)

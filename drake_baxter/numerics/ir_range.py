@@ -32,6 +32,7 @@ __all__ = [
     "IR_RATE_HZ",
     "X_HAND_RANGE",
     "first_hit",
+    "nearest_box_hit",
     "range_reading",
     "ray_in_world",
 ]
@@ -86,12 +87,18 @@ def first_hit(p_WSo_W, u_W, shapes: Iterable[tuple[str, tuple, np.ndarray]]) -> 
         R_WG, p_WG = X_WG[:3, :3], X_WG[:3, 3]
         nearest = min(nearest, ray_hit(kind, parameters, R_WG.T @ (p - p_WG), R_WG.T @ u))
     if boxes:
-        X = np.array([X_WG for X_WG, _ in boxes])
-        R_GW = X[:, :3, :3].transpose(0, 2, 1)
-        p_G = np.einsum("nij,nj->ni", R_GW, p - X[:, :3, 3])
-        u_G = np.einsum("nij,j->ni", R_GW, u)
-        nearest = min(nearest, float(ray_boxes(p_G, u_G, np.array([h for _, h in boxes])).min()))
+        X_WG = np.array([X_WG for X_WG, _ in boxes])
+        nearest = min(nearest, nearest_box_hit(p, u, X_WG, np.array([h for _, h in boxes])))
     return nearest
+
+
+def nearest_box_hit(p: np.ndarray, u: np.ndarray, X_WG: np.ndarray, half_extents: np.ndarray) -> float:
+    """Distance [m] along the ray (origin ``p``, direction ``u`` in W) to the nearest of n boxes, their
+    poses X_WG (n, 4, 4) and half extents (n, 3), or inf: :func:`first_hit`'s vectorized slab test."""
+    R_GW = X_WG[:, :3, :3].transpose(0, 2, 1)
+    p_G = np.einsum("nij,nj->ni", R_GW, p - X_WG[:, :3, 3])
+    u_G = np.einsum("nij,j->ni", R_GW, u)
+    return float(ray_boxes(p_G, u_G, half_extents).min())
 
 
 def range_reading(distance_m: float, min_range_m: float = IR_MIN_RANGE_M, max_range_m: float = IR_MAX_RANGE_M) -> float:

@@ -49,4 +49,4 @@ def observer_step(
 
 def impact_ratio(r: np.ndarray, threshold: np.ndarray) -> float:
     """The largest |r_i| / threshold_i: an impact when above 1 [-]."""
-    return float(np.max(np.abs(r) / threshold))
+    return float((np.abs(r) / threshold).max())  # the method: np.max's dispatch costs more than the max

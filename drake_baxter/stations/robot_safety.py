@@ -22,7 +22,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.collision_geometry import self_collision_pairs
 from drake_baxter.scenario import Scenario
-from drake_baxter.systems.contact_safety import DETECTION_STATE_FIELDS, ContactSafety
+from drake_baxter.systems.contact_safety import DETECTION_STATE_FIELDS, ArmsMomentumTerms, ContactSafety
 from drake_baxter.systems.joint_speed_governor import (
     JointSpeedBarrier,
     JointSpeedGovernor,
@@ -53,9 +53,11 @@ BARRIER_ONSET = 0.9
 BARRIER_GAIN_FRACTION = 0.5
 
 
-def _add_contact_safety(builder: DiagramBuilder, scenario: Scenario, plant, instances, side: str, q0, desired_port):
-    """One arm's ContactSafety after ``desired_port``; exports its state, residual and suppress input.
-    Returns its desired-state output."""
+def _add_contact_safety(
+    builder: DiagramBuilder, scenario: Scenario, plant, instances, side: str, q0, desired_port, momentum
+):
+    """One arm's ContactSafety after ``desired_port`` (``momentum``: the ArmsMomentumTerms the arms
+    share); exports its state, residual and suppress input. Returns its desired-state output."""
     safety = scenario.safety
     contact = builder.AddNamedSystem(
         f"{side}.contact_safety",
@@ -71,6 +73,7 @@ def _add_contact_safety(builder: DiagramBuilder, scenario: Scenario, plant, inst
             hold_s=safety.impact_hold_s,
             return_acceleration=GOVERNOR_ACCELERATION_RAD_S2,
             suppressed=getattr(safety, f"suppress_contact_{side}"),
+            momentum=momentum,
         ),
     )
     builder.Connect(desired_port, contact.GetInputPort("desired_state_in"))
@@ -129,9 +132,10 @@ def add_robot_safety(
             )
             assert off.get_output_port().size() == len(AVOIDANCE_STATE_FIELDS)
             builder.ExportOutput(off.get_output_port(), f"{side}.avoidance_state")
+    momentum = ArmsMomentumTerms(plant)  # the arms' observers sample one state: its terms computed once
     for side, q0_side in q0.items():
         if safety.contact_safety:
-            ports[side] = _add_contact_safety(builder, scenario, plant, instances, side, q0_side, ports[side])
+            ports[side] = _add_contact_safety(builder, scenario, plant, instances, side, q0_side, ports[side], momentum)
         else:  # the same ports, reporting nothing
             builder.ExportOutput(
                 builder.AddNamedSystem(

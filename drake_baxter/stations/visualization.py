@@ -44,9 +44,16 @@ class TeleopOverlay(LeafSystem):
                 self.DeclareVectorInputPort(f"{side}.ee_pose", 7),
                 self.DeclareVectorInputPort(f"{side}.force_W", 3),
             )
-            for axis, color in enumerate((Rgba(1, 0, 0, 1), Rgba(0, 1, 0, 1), Rgba(0, 0, 1, 1))):
+            # Cylinders run along their z axis; each is turned onto its triad axis once (Meshcat keeps it).
+            rotations = (
+                RotationMatrix.MakeYRotation(np.pi / 2),
+                RotationMatrix.MakeXRotation(-np.pi / 2),
+                RotationMatrix(),
+            )
+            for axis, (color, R) in enumerate(zip((Rgba(1, 0, 0, 1), Rgba(0, 1, 0, 1), Rgba(0, 0, 1, 1)), rotations)):
                 path = f"/teleop/{side}/target/axis{axis}"
                 meshcat.SetObject(path, Cylinder(0.004, _AXIS_LENGTH_M), color)
+                meshcat.SetTransform(path, RigidTransform(R, np.eye(3)[axis] * _AXIS_LENGTH_M / 2))
             meshcat.SetObject(f"/teleop/{side}/target/origin", Sphere(0.01), Rgba(1, 0.8, 0, 0.8))
         self.DeclarePeriodicPublishEvent(publish_period, 0.0, self._draw)
         self.DeclareForcedPublishEvent(self._draw)
@@ -55,12 +62,6 @@ class TeleopOverlay(LeafSystem):
         for side, (target_port, ee_port, force_port) in self._ports.items():
             X_WT = _pose(target_port.Eval(context))
             self._meshcat.SetTransform(f"/teleop/{side}/target", X_WT)
-            # Cylinders run along their z axis; turn each onto its triad axis.
-            for axis, R in enumerate(
-                (RotationMatrix.MakeYRotation(np.pi / 2), RotationMatrix.MakeXRotation(-np.pi / 2), RotationMatrix())
-            ):
-                offset = np.eye(3)[axis] * _AXIS_LENGTH_M / 2
-                self._meshcat.SetTransform(f"/teleop/{side}/target/axis{axis}", RigidTransform(R, offset))
             p_WE = ee_port.Eval(context)[:3]
             force = force_port.Eval(context)
             tip = p_WE + _ARROW_M_PER_N * force
@@ -117,6 +118,7 @@ class SafetyOverlay(LeafSystem):
         super().__init__()
         self._meshcat, self._margin, self._show_within = meshcat, float(margin_m), float(show_within_m)
         self._closest = self.DeclareVectorInputPort("closest_pair", 7)
+        self._shown: dict[str, bool] = {}  # each path's visibility as last sent (Meshcat keeps it)
         self._ports = {
             side: (
                 self.DeclareVectorInputPort(f"{side}.X_WTool", 7),
@@ -139,12 +141,20 @@ class SafetyOverlay(LeafSystem):
             if near:
                 color = Rgba(1.0, 0.0, 0.0, 1.0) if closest[0] < self._margin else Rgba(1.0, 0.6, 0.0, 1.0)
                 meshcat.SetLine("/safety/closest", np.column_stack([closest[1:4], closest[4:7]]), 8.0, color)
-            meshcat.SetProperty("/safety/closest", "visible", bool(near))
+            self._show("/safety/closest", bool(near))
         for side, (tool, avoidance, detection) in self._ports.items():
-            X_WT = _pose(tool.Eval(context))
+            X_WT = None
             for name, on in (("held", avoidance.Eval(context)[0] > 0.5), ("impact", detection.Eval(context)[0] > 0.5)):
-                meshcat.SetTransform(f"/safety/{side}/{name}", X_WT)
-                meshcat.SetProperty(f"/safety/{side}/{name}", "visible", bool(on))
+                if on:  # a hidden ball's pose does not show: sent while it is visible
+                    X_WT = _pose(tool.Eval(context)) if X_WT is None else X_WT
+                    meshcat.SetTransform(f"/safety/{side}/{name}", X_WT)
+                self._show(f"/safety/{side}/{name}", bool(on))
+
+    def _show(self, path: str, visible: bool) -> None:
+        """Sets ``path``'s visibility, sending it only when it changes."""
+        if self._shown.get(path) != visible:
+            self._meshcat.SetProperty(path, "visible", visible)
+            self._shown[path] = visible
 
 
 def add_safety_overlay(builder, meshcat: Meshcat, robot, sides, safety) -> SafetyOverlay:

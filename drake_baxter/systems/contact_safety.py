@@ -32,7 +32,7 @@ from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.baxter_spec import ArmLimits
 from drake_baxter.systems.joint_speed_governor import govern_reference
 
-__all__ = ["DETECTION_STATE_FIELDS", "ContactSafety", "arm_momentum_terms"]
+__all__ = ["DETECTION_STATE_FIELDS", "ArmsMomentumTerms", "ContactSafety", "arm_momentum_terms"]
 
 #: The entries of ``collision_detection_state``: the arm stopped by an impact (Baxter's
 #: CollisionDetectionState.collision_state), impacts so far, this step's largest |r_i| /
@@ -74,6 +74,61 @@ def arm_momentum_terms(
     return rows @ v, M_dot_v - bias[velocity_index] + gravity[velocity_index]
 
 
+class ArmsMomentumTerms:
+    """:func:`arm_momentum_terms` of several arms of one plant at once, remembered for the last state.
+
+    The arms' ContactSafety systems sample the same plant state at the same step; computed together,
+    M, the bias and gravity are computed once, and M(q +- delta) once with every arm's joints moved:
+    the arms are separate chains from the fixed torso, so an arm's rows of M do not depend on another
+    arm's joints at all (the composite-body algorithm's entries of its rows involve only its own
+    bodies), and each arm's result is bit-identical to its own call (tests/test_contact_safety.py)."""
+
+    def __init__(self, plant):
+        self._plant, self._context = plant, plant.CreateDefaultContext()
+        self._nq = plant.num_positions()
+        self._arms: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._moving_q, self._moving_v = np.zeros(0, int), np.zeros(0, int)
+        self._key: bytes | None = None  # the bits of the state the terms are of
+        self._terms: dict = {}
+
+    def add_arm(self, side: str, velocity_index: np.ndarray, moving_q: np.ndarray, moving_v: np.ndarray) -> None:
+        """Registers an arm (its indices as :func:`arm_momentum_terms` takes them); their moving
+        joints must not overlap another arm's."""
+        if side in self._arms or np.intersect1d(moving_q, self._moving_q).size:
+            raise ConfigurationError(f"ArmsMomentumTerms: arm {side!r} is already registered or shares joints")
+        self._arms[side] = (np.asarray(velocity_index), np.asarray(moving_q), np.asarray(moving_v))
+        self._moving_q = np.concatenate([self._moving_q, moving_q]).astype(int)
+        self._moving_v = np.concatenate([self._moving_v, moving_v]).astype(int)
+        self._key = None
+
+    def terms(self, plant_state: np.ndarray, side: str) -> tuple[np.ndarray, np.ndarray]:
+        """(p, C^T v + tau_g) of ``side``'s joints at the plant's ``plant_state`` [q; v]."""
+        plant_state = np.asarray(plant_state, dtype=float)
+        key = plant_state.tobytes()
+        if key != self._key:
+            self._compute(plant_state.copy())
+            self._key = key
+        return self._terms[side]
+
+    def _compute(self, plant_state: np.ndarray) -> None:
+        plant, context = self._plant, self._context
+        plant.SetPositionsAndVelocities(context, plant_state)
+        q, v = plant_state[: self._nq], plant_state[self._nq :]
+        M = plant.CalcMassMatrix(context)
+        bias = plant.CalcBiasTerm(context)
+        gravity = plant.CalcGravityGeneralizedForces(context)
+        delta = np.zeros_like(q)
+        delta[self._moving_q] = _MDOT_STEP_S * v[self._moving_v]
+        plant.SetPositions(context, q + delta)
+        M_plus = plant.CalcMassMatrix(context)
+        plant.SetPositions(context, q - delta)
+        M_minus = plant.CalcMassMatrix(context)
+        self._terms = {}
+        for side, (index, _, _) in self._arms.items():
+            M_dot_v = (M_plus[index] - M_minus[index]) @ v / (2.0 * _MDOT_STEP_S)
+            self._terms[side] = (M[index] @ v, M_dot_v - bias[index] + gravity[index])
+
+
 class ContactSafety(LeafSystem):
     """One arm's impact detection (a momentum observer) and stop.
 
@@ -109,6 +164,7 @@ class ContactSafety(LeafSystem):
         return_acceleration: the bound on the reference's acceleration on its way back to the command
             [rad/s^2] (7, or one for all; the speed governor's).
         suppressed: the scenario's suppression of this arm.
+        momentum: the ArmsMomentumTerms this arm shares with the plant's other arms (None: its own).
     """
 
     def __init__(
@@ -125,6 +181,7 @@ class ContactSafety(LeafSystem):
         hold_s: float,
         return_acceleration,
         suppressed: bool = False,
+        momentum: ArmsMomentumTerms | None = None,
     ):
         super().__init__()
         if side not in spec.SIDES:
@@ -140,7 +197,7 @@ class ContactSafety(LeafSystem):
             raise ConfigurationError(f"ContactSafety threshold must be finite and > 0 [N m], got {threshold!r}")
         if not (np.isfinite(hold_s) and hold_s >= 0.0):
             raise ConfigurationError(f"ContactSafety hold_s must be finite and >= 0, got {hold_s!r}")
-        self._plant, self._plant_context = plant, plant.CreateDefaultContext()
+        self._side = side
         self._h, self._gain, self._hold_s, self._suppressed = float(time_step), float(gain), float(hold_s), suppressed
         self._v_max, self._lower, self._upper = limits.velocity.copy(), limits.lower.copy(), limits.upper.copy()
         self._a_max = np.broadcast_to(np.asarray(return_acceleration, dtype=float), (7,)).copy()
@@ -150,6 +207,7 @@ class ContactSafety(LeafSystem):
             )
         joints = [plant.GetJointByName(name) for name in spec.arm_joint_names(side)]
         self._v_index = np.array([joint.velocity_start() for joint in joints])
+        self._v_rows = plant.num_positions() + self._v_index  # the arm's velocities in the plant state
         self._damping = np.array([joint.default_damping_vector()[0] for joint in joints])
         self._q_index = np.array([joint.position_start() for joint in joints])
         # The net actuation's entries are the arm's actuators, in actuator order: which joint each drives.
@@ -165,8 +223,13 @@ class ContactSafety(LeafSystem):
             for index in plant.GetJointIndices(instance)
         ]
         moving = [joint for joint in moving if joint.num_positions() == 1 and joint.num_velocities() == 1]
-        self._moving_q = np.array([joint.position_start() for joint in moving], dtype=int)
-        self._moving_v = np.array([joint.velocity_start() for joint in moving], dtype=int)
+        self._momentum = ArmsMomentumTerms(plant) if momentum is None else momentum
+        self._momentum.add_arm(
+            side,
+            self._v_index,
+            np.array([joint.position_start() for joint in moving], dtype=int),
+            np.array([joint.velocity_start() for joint in moving], dtype=int),
+        )
         self._state_port = self.DeclareVectorInputPort("plant_state", plant.num_multibody_states())
         self._actuation_port = self.DeclareVectorInputPort("actuation", 7)
         self._in = self.DeclareVectorInputPort("desired_state_in", 14)
@@ -208,12 +271,10 @@ class ContactSafety(LeafSystem):
     def residual_step(self, observer: np.ndarray, plant_state: np.ndarray, actuation: np.ndarray) -> np.ndarray:
         """The observer's state [p_hat; r; beta; started] after one sample of ``plant_state`` and the
         arm's ``actuation`` applied over the sample (no Drake context of this system)."""
-        plant, context = self._plant, self._plant_context
-        plant.SetPositionsAndVelocities(context, plant_state)
-        p, beta = arm_momentum_terms(plant, context, self._v_index, self._moving_q, self._moving_v)
+        p, beta = self._momentum.terms(plant_state, self._side)
         if observer[21] < 0.5:  # the first sample: the integral starts at the measured momentum
             return np.concatenate([p, np.zeros(7), beta, [1.0]])
-        tau = actuation[self._actuation_rows] - self._damping * plant.GetVelocities(context)[self._v_index]
+        tau = actuation[self._actuation_rows] - self._damping * plant_state[self._v_rows]
         p_hat, r = observer_step(observer[:7], observer[7:14], observer[14:21], p, tau, beta, self._gain, self._h)
         return np.concatenate([p_hat, r, beta, [1.0]])
 

@@ -132,6 +132,7 @@ class JointSpeedBarrier(LeafSystem):
                 f"{onset!r}, {gain_fraction!r}"
             )
         self._v_max, self._onset = limits.velocity.copy(), float(onset)
+        self._v_onset = self._onset * self._v_max
         self._fraction, self._h = float(gain_fraction), float(time_step)
         self._plant, self._plant_context = plant, plant.CreateDefaultContext()
         joints = [plant.GetJointByName(name) for name in arm_joint_names(side)]
@@ -143,7 +144,7 @@ class JointSpeedBarrier(LeafSystem):
     def _calc(self, context, output):
         x = self._state.Eval(context)
         v = x[7:]
-        if np.all(np.abs(v) <= self._onset * self._v_max):
+        if (np.abs(v) <= self._v_onset).all():
             output.SetFromVector(np.zeros(7))
             return
         q = self._plant.GetPositions(self._plant_context)

@@ -151,6 +151,7 @@ class SelfCollisionAvoidance(LeafSystem):
         self._radius = np.array([radius for _, _, radius in capsules])
         self._rows_a = np.array([row[a] for _, a, _ in self._pairs], dtype=int)
         self._rows_b = np.array([row[b] for _, _, b in self._pairs], dtype=int)
+        self._radius_a, self._radius_b = self._radius[self._rows_a], self._radius[self._rows_b]
         self._of_side = {
             side: np.array([side in (_side(pair.body_a), _side(pair.body_b)) for pair, _, _ in self._pairs], dtype=bool)
             for side in spec.SIDES
@@ -337,11 +338,13 @@ class SelfCollisionAvoidance(LeafSystem):
             query.GetPoseInWorld(g) if X_GC is None else query.GetPoseInWorld(g).multiply(X_GC)
             for g, X_GC in zip(self._ids, self._X_GC)
         ]
-        centre = np.array([X.translation() for X in poses])
-        axis = np.array([X.rotation().col(2) for X in poses]) * self._half[:, None]
+        if not poses:
+            return np.zeros(0)
+        X_WC = np.array([X.GetAsMatrix34() for X in poses])  # one call per pose: [R | p]
+        centre, axis = X_WC[:, :, 3], X_WC[:, :, 2] * self._half[:, None]
         start, end = centre - axis, centre + axis
         a, b = self._rows_a, self._rows_b
-        return segment_pair_distances(start[a], end[a], start[b], end[b]) - self._radius[a] - self._radius[b]
+        return segment_pair_distances(start[a], end[a], start[b], end[b]) - self._radius_a - self._radius_b
 
     def _distance_gradient(self, result) -> np.ndarray:
         """dd/dv of one signed-distance pair (the witness points' Jacobians along its normal)."""
