@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from drake_baxter.devices.arm_modes import mirrored_joint_angles
 from drake_baxter.errors import ConfigurationError
+from drake_baxter.numerics.capsule_pairs import capsule_pair_distances
 from drake_baxter.numerics.self_collision_step import (
     distance_constraint_bounds,
     limit_step,
@@ -124,6 +125,34 @@ def test_fit_capsule_of_a_sampled_capsule_is_that_capsule():
     capsule = fit_capsule(points)
     assert capsule.radius == pytest.approx(r, abs=2e-3)
     assert capsule.length == pytest.approx(0.3, abs=4e-3)
+
+
+def _numpy_sums_as_the_kernel() -> bool:
+    """Whether this numpy sums 3-vectors as capsule_pair_distances does (its module docstring)."""
+    x, y = np.random.default_rng(0).normal(size=(2, 1000, 3))
+    dots = np.einsum("ij,ij->i", x, y) == (x[:, 0] * y[:, 0] + x[:, 2] * y[:, 2]) + x[:, 1] * y[:, 1]
+    norms = np.linalg.norm(x, axis=1) == np.sqrt((x[:, 0] * x[:, 0] + x[:, 1] * x[:, 1]) + x[:, 2] * x[:, 2])
+    return bool(dots.all() and norms.all())
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.integers(0, 2**32 - 1))
+def test_compiled_capsule_pair_distances_are_numpys_bit_for_bit(seed):
+    """The compiled broad phase is segment_pair_distances minus the radii: bit for bit where numpy sums
+    in the kernel's order (checked on this numpy; within 1e-12 m anywhere), on random segments with
+    points, near-points, shared end points and parallel pairs among them."""
+    rng = np.random.default_rng(seed)
+    m, n = 40, 500
+    start = rng.normal(size=(m, 3))
+    end = start + rng.normal(size=(m, 3)) * rng.choice([0.0, 1e-10, 1.0], size=(m, 1))
+    end[1], start[3], end[3] = start[1] + 3.0 * (end[2] - start[2]), start[2], 2.0 * end[2] - start[2]  # parallel
+    rows_a, rows_b = rng.integers(0, m, n), rng.integers(0, m, n)
+    radius_a, radius_b = rng.uniform(0.0, 0.1, n), rng.uniform(0.0, 0.1, n)
+    reference = segment_pair_distances(start[rows_a], end[rows_a], start[rows_b], end[rows_b]) - radius_a - radius_b
+    compiled = capsule_pair_distances(start, end, rows_a, rows_b, radius_a, radius_b)
+    np.testing.assert_allclose(compiled, reference, rtol=0.0, atol=1e-12)
+    if _numpy_sums_as_the_kernel():
+        assert compiled.tobytes() == reference.tobytes()
 
 
 def test_segment_pair_distances_match_a_bounded_least_squares():

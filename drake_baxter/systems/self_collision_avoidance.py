@@ -26,13 +26,13 @@ from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem
 
 from drake_baxter.errors import ConfigurationError
+from drake_baxter.numerics.capsule_pairs import capsule_pair_distances
 from drake_baxter.numerics.self_collision_step import (
     distance_constraint_bounds,
     limit_step,
 )
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.baxter_spec import ArmLimits
-from drake_baxter.robot.capsule_fit import segment_pair_distances
 from drake_baxter.robot.collision_geometry import SelfCollisionPair, broad_phase_capsule
 
 __all__ = ["AVOIDANCE_STATE_FIELDS", "CLOSEST_PAIR_FIELDS", "NOT_MEASURED_M", "AvoidanceTick", "SelfCollisionAvoidance"]
@@ -152,6 +152,10 @@ class SelfCollisionAvoidance(LeafSystem):
         self._rows_a = np.array([row[a] for _, a, _ in self._pairs], dtype=int)
         self._rows_b = np.array([row[b] for _, _, b in self._pairs], dtype=int)
         self._radius_a, self._radius_b = self._radius[self._rows_a], self._radius[self._rows_b]
+        # Compiled (or loaded from numba's cache) now, not at the first tick of a paced run.
+        capsule_pair_distances(
+            np.zeros((1, 3)), np.zeros((1, 3)), np.zeros(1, int), np.zeros(1, int), np.zeros(1), np.zeros(1)
+        )
         self._of_side = {
             side: np.array([side in (_side(pair.body_a), _side(pair.body_b)) for pair, _, _ in self._pairs], dtype=bool)
             for side in spec.SIDES
@@ -342,9 +346,10 @@ class SelfCollisionAvoidance(LeafSystem):
             return np.zeros(0)
         X_WC = np.array([X.GetAsMatrix34() for X in poses])  # one call per pose: [R | p]
         centre, axis = X_WC[:, :, 3], X_WC[:, :, 2] * self._half[:, None]
-        start, end = centre - axis, centre + axis
-        a, b = self._rows_a, self._rows_b
-        return segment_pair_distances(start[a], end[a], start[b], end[b]) - self._radius_a - self._radius_b
+        # segment_pair_distances minus the radii, compiled (bit for bit the same, tests/test_self_collision.py)
+        return capsule_pair_distances(
+            centre - axis, centre + axis, self._rows_a, self._rows_b, self._radius_a, self._radius_b
+        )
 
     def _distance_gradient(self, result) -> np.ndarray:
         """dd/dv of one signed-distance pair (the witness points' Jacobians along its normal)."""
