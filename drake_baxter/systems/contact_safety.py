@@ -57,7 +57,8 @@ def arm_momentum_terms(
 
     ``velocity_index`` the arm's joints' velocity indices; ``moving_q``/``moving_v`` the position and
     velocity indices of the one-dof joints whose motion changes the arm's rows of M (the arm's and its
-    gripper's: q_dot = v there). C^T v is M_dot v - C v, M_dot v by a central difference along v."""
+    gripper's: q_dot = v there). C^T v is M_dot v - C v, M_dot v by a central difference along v.
+    The one-arm reference that :class:`ArmsMomentumTerms` (what ContactSafety runs) is tested against."""
     q, v = plant.GetPositions(context), plant.GetVelocities(context)
     M = plant.CalcMassMatrix(context)
     bias = plant.CalcBiasTerm(context)  # C(q, v) v
@@ -90,6 +91,11 @@ class ArmsMomentumTerms:
         self._moving_q, self._moving_v = np.zeros(0, int), np.zeros(0, int)
         self._key: bytes | None = None  # the bits of the state the terms are of
         self._terms: dict = {}
+
+    @property
+    def plant(self):
+        """The plant whose terms these are."""
+        return self._plant
 
     def add_arm(self, side: str, velocity_index: np.ndarray, moving_q: np.ndarray, moving_v: np.ndarray) -> None:
         """Registers an arm (its indices as :func:`arm_momentum_terms` takes them); their moving
@@ -224,6 +230,8 @@ class ContactSafety(LeafSystem):
         ]
         moving = [joint for joint in moving if joint.num_positions() == 1 and joint.num_velocities() == 1]
         self._momentum = ArmsMomentumTerms(plant) if momentum is None else momentum
+        if self._momentum.plant is not plant:
+            raise ConfigurationError("ContactSafety momentum terms must be of the same plant")
         self._momentum.add_arm(
             side,
             self._v_index,
