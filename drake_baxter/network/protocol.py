@@ -201,12 +201,7 @@ class _Message:
     session: int = 0
 
     def __post_init__(self):
-        object.__setattr__(self, "sequence", _uint(self.sequence, "sequence", _UINT64))
-        object.__setattr__(self, "session", _uint(self.session, "session", _UINT32))
-        stamp = _finite(self.stamp, "stamp")
-        if stamp < 0.0:
-            raise ProtocolError("out_of_range", f"stamp must be >= 0 s, got {stamp!r}")
-        object.__setattr__(self, "stamp", stamp)
+        _check_meta(self)
         if not isinstance(self.arms, dict) or not self.arms or not set(self.arms) <= set(SIDES):
             raise ProtocolError("bad_flags", f"arms must map one or both of {SIDES} to entries, got {self.arms!r}")
         entry = ArmCommand if isinstance(self, CommandMessage) else ArmFeedback
@@ -288,6 +283,7 @@ class HeadCommand:
 
 
 def _check_meta(message) -> None:
+    """Every message's sequence, session and stamp, checked and normalised in place."""
     object.__setattr__(message, "sequence", _uint(message.sequence, "sequence", _UINT64))
     object.__setattr__(message, "session", _uint(message.session, "session", _UINT32))
     stamp = _finite(message.stamp, "stamp")
