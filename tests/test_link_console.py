@@ -493,10 +493,12 @@ def test_the_operators_console_in_a_real_browser_shows_the_robots_views_and_pans
         for process in (operator, robot):
             if process is not None:
                 process.wait(timeout=DEADLINE_S)
-    behind = json.loads((tmp_path / "robot" / "summary.json").read_text())["max_behind_real_time_s"]
-    if behind > 0.5:
-        pytest.fail(f"the machine is too busy: the robot fell {behind:.2f} s behind real time ({failure})")
     if failure is not None:
+        # Judged on what the page showed; the robot's lag with chromium's software WebGL on the same 2 cores is
+        # measured in docs/console.md (it fell 1.03 s behind in a CI run whose checks all passed), not tested.
+        behind = json.loads((tmp_path / "robot" / "summary.json").read_text())["max_behind_real_time_s"]
+        if behind > 0.5:
+            pytest.fail(f"the machine is too busy: the robot fell {behind:.2f} s behind real time ({failure})")
         raise failure
 
 
