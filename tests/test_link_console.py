@@ -262,6 +262,14 @@ async def _drive_console(url: str, presses, settle_s: float, budget_s: float) ->
     return got
 
 
+def _listening_port(robot, tmp_path, deadline: float) -> str:
+    """The port the robot-server (started by ``_cli`` as "robot") says it listens on, once it says so."""
+    while "listening on 127.0.0.1:" not in (tmp_path / "robot.out").read_text():
+        assert robot.poll() is None and time.monotonic() < deadline, (tmp_path / "robot.err").read_text()
+        time.sleep(0.05)
+    return re.search(r"listening on 127\.0\.0\.1:(\d+)", (tmp_path / "robot.out").read_text()).group(1)
+
+
 @pytest.mark.slow
 @pytest.mark.flaky(reruns=1, only_rerun=["machine is too busy"])
 def test_the_operators_console_shows_the_robots_views_and_its_keys_move_the_arm_and_pan_the_head(tmp_path):
@@ -276,11 +284,7 @@ def test_the_operators_console_shows_the_robots_views_and_its_keys_move_the_arm_
     operator = None
     try:
         deadline = time.monotonic() + DEADLINE_S
-        while "listening on 127.0.0.1:" not in (tmp_path / "robot.out").read_text():
-            assert robot.poll() is None, (tmp_path / "robot.err").read_text()
-            assert time.monotonic() < deadline
-            time.sleep(0.05)
-        port = re.search(r"listening on 127\.0\.0\.1:(\d+)", (tmp_path / "robot.out").read_text()).group(1)
+        port = _listening_port(robot, tmp_path, deadline)
         operator = _cli(
             [
                 "operator",
@@ -467,10 +471,7 @@ def test_the_operators_console_in_a_real_browser_shows_the_robots_views_and_pans
     operator = None
     try:
         deadline = time.monotonic() + DEADLINE_S
-        while "listening on 127.0.0.1:" not in (tmp_path / "robot.out").read_text():
-            assert robot.poll() is None and time.monotonic() < deadline, (tmp_path / "robot.err").read_text()
-            time.sleep(0.05)
-        port = re.search(r"listening on 127\.0\.0\.1:(\d+)", (tmp_path / "robot.out").read_text()).group(1)
+        port = _listening_port(robot, tmp_path, deadline)
         operator = _cli(
             ["operator", "--connect", f"127.0.0.1:{port}", "--console", "--input", "console", *scenario]
             + ["--out", tmp_path / "operator"],
