@@ -47,3 +47,21 @@ def test_bench_console_refuses_a_short_run_and_a_second_measurement(capsys):
     assert "bench --console 5: give at least 10 seconds" in capsys.readouterr().err
     assert main(["bench", "--console", "30", "--live", "30"]) == 2
     assert "--live and --console: give one measurement at a time" in capsys.readouterr().err
+
+
+def test_the_benchs_browser_runs_niced_and_as_root_cannot_raise_its_priority(monkeypatch):
+    """niced_chromium's wrapper starts the browser at the niceness asked and, as root (CI), without
+    CAP_SYS_NICE: chromium as root gives its display threads nice -8 otherwise. A shell in the
+    browser's place reads its niceness and tries what chromium does."""
+    import os
+    import subprocess
+
+    from drake_baxter.jobs import live_bench
+
+    monkeypatch.setattr(live_bench, "CHROMIUM", "/bin/sh")
+    wrapper = live_bench.niced_chromium(7)
+    script = "cut -d' ' -f19 /proc/$$/stat; renice -n -8 -p $$ >/dev/null 2>&1 && echo raised || echo refused"
+    out = subprocess.run([wrapper, "-c", script], capture_output=True, text=True, timeout=30, check=True).stdout
+    niceness, raised = out.split()
+    assert int(niceness) == os.nice(0) + 7
+    assert raised == "refused"

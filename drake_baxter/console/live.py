@@ -107,13 +107,26 @@ class LiveConsole:
     def add_to(self, builder, stations) -> None:
         """The tap, at the fastest camera's rate, reading the robot's and the operator's ports."""
         rate = max(c.rate_hz for c in self.cameras)
+        robot, operator = stations["robot"], stations["operator"]
+        # Frames rendered in a process of their own are asked for at the frame times and come back a
+        # render later: the tap reads them half a frame period after (ours), not a whole period later.
+        remote = any(robot.HasOutputPort(f"camera.{c.name}.rendered") for c in self.cameras)
         tap = builder.AddNamedSystem(
             "console_tap",
-            ConsoleTap({c.name: (c.width, c.height) for c in self.cameras}, self.sides, rate, self.server.offer),
+            ConsoleTap(
+                {c.name: (c.width, c.height) for c in self.cameras},
+                self.sides,
+                rate,
+                self.server.offer,
+                offset_s=0.5 / rate if remote else 0.0,
+            ),
         )
-        robot, operator = stations["robot"], stations["operator"]
         for c in self.cameras:
             builder.Connect(robot.GetOutputPort(f"camera.{c.name}.rgb"), tap.GetInputPort(f"camera.{c.name}.rgb"))
+            if robot.HasOutputPort(f"camera.{c.name}.rendered"):  # rendered in a process of its own
+                builder.Connect(
+                    robot.GetOutputPort(f"camera.{c.name}.rendered"), tap.GetInputPort(f"camera.{c.name}.rendered")
+                )
         for side in self.sides:
             for name, station in (
                 ("ir_range", robot),

@@ -1,7 +1,8 @@
 """The console's web server: aiohttp on its own thread, serving the page and one websocket.
 
 ``GET /`` is the page (static/index.html, console.js from the package); ``/ws`` sends ``hello``, then
-``status`` JSON and binary camera frames as the tap offers them (latest wins: a frame offered while
+``status`` JSON and binary camera frames as the tap offers them (``(index, rgb)`` or ``(index, rgb,
+stamp)``, stamp the frame's own (sim_t, epoch_ms) or None for the offer's) (latest wins: a frame offered while
 the last is still being encoded or sent replaces the one waiting; a camera's frame equal to the one
 last sent is not encoded again), ``wants_frames()`` tells the cameras whether a frame rendered now
 would be sent (a page is open and the sender is not still busy with the last), and an ``ack`` for each key press
@@ -237,7 +238,7 @@ class ConsoleServer:
                 await self._send_text(
                     status_message(sim_t, run["rate"], run["behind"], arms, run["head_pan_rad"], self.rejected)
                 )
-                for index, rgb in frames:
+                for index, rgb, *stamp in frames:
                     last = self._last_sent.get(index)
                     if isinstance(rgb, EncodedFrame):
                         if last is rgb:
@@ -247,7 +248,8 @@ class ConsoleServer:
                         continue  # a held frame the page already shows
                     else:
                         jpeg = await asyncio.to_thread(encode_jpeg, rgb)
-                        message = pack_frame(index, rgb.shape[1], rgb.shape[0], sim_t, epoch_ms, jpeg)
+                        frame_t, frame_ms = stamp[0] if stamp and stamp[0] is not None else (sim_t, epoch_ms)
+                        message = pack_frame(index, rgb.shape[1], rgb.shape[0], frame_t, frame_ms, jpeg)
                     for ws in list(self._clients):
                         try:
                             await ws.send_bytes(message)

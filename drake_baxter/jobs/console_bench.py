@@ -2,7 +2,8 @@
 
 Runs ``drake-baxter teleop --console --arms both`` (three cameras at their defaults) for ``S``
 simulated seconds in its own process, opens the console in Debian's headless chromium (software
-rendering, no GPU, Playwright) on the same machine, waits for the three camera tiles, then presses a
+rendering, no GPU, Playwright; at nice 10 and, as root, without CAP_SYS_NICE: ``niced_chromium``) on the
+same machine, waits for the three camera tiles, then presses a
 key every ``key_period_s`` wall seconds (the left arm's clutch, then the arm's moves and the head's
 arrows in turn) until the session ends. Reported:
 
@@ -30,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_baxter.errors import ConfigurationError
-from drake_baxter.jobs.live_bench import CHROMIUM, CHROMIUM_ARGS, console_session_command, wait_for_line
+from drake_baxter.jobs.live_bench import CHROMIUM_ARGS, console_session_command, niced_chromium, wait_for_line
 
 __all__ = ["KEYS", "bench_console", "format_console_table"]
 
@@ -45,10 +46,12 @@ def bench_console(
     screenshot_at_s: float = 90.0,
     *,
     every_frame: bool = False,
+    browser_nice: int = 10,
 ) -> dict:
     """Runs and measures one console session of ``seconds`` simulated seconds (at least 10); with
     ``screenshot`` (a PNG path) the page's screenshot ``screenshot_at_s`` wall seconds after the tiles show;
-    ``every_frame``: ``teleop --console-every-frame`` (every camera frame rendered, the gate off)."""
+    ``every_frame``: ``teleop --console-every-frame`` (every camera frame rendered, the gate off);
+    ``browser_nice``: chromium's niceness."""
     from playwright.sync_api import sync_playwright
 
     if not seconds >= 10.0:
@@ -71,7 +74,7 @@ def bench_console(
                 line.split(" at ")[-1].strip() for line in stdout.read_text().splitlines() if "console is at" in line
             )
             with sync_playwright() as playwright:
-                browser = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
+                browser = playwright.chromium.launch(executable_path=niced_chromium(browser_nice), args=CHROMIUM_ARGS)
                 page = browser.new_page(viewport={"width": 1280, "height": 800})
                 page.goto(url)
                 page.wait_for_function(

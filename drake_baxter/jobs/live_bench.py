@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import socket
 import subprocess
 import sys
@@ -94,11 +95,8 @@ def _drive(port: int, seconds: float, settle_s: float) -> tuple[list[tuple[str, 
     presses = []
     # The browser runs at a lower priority (nice 10): its software rendering would otherwise take the
     # simulation's core; with a GPU, as on a user's desk, it costs next to nothing.
-    nice = Path(tempfile.mkdtemp(prefix="drake-baxter-chromium.")) / "chromium"
-    nice.write_text(f'#!/bin/sh\nexec nice -n 10 {CHROMIUM} "$@"\n')
-    nice.chmod(0o755)
     with sync_playwright() as playwright:
-        browser = playwright.chromium.launch(executable_path=str(nice), args=CHROMIUM_ARGS)
+        browser = playwright.chromium.launch(executable_path=niced_chromium(10), args=CHROMIUM_ARGS)
         try:
             # A small page: this browser renders in software on the same 2 cores as the simulation.
             page = browser.new_page(viewport={"width": 800, "height": 500})
@@ -200,6 +198,22 @@ def bench_live(seconds: float = 60.0, settle_s: float = 20.0) -> dict:
             "samples": (1e3 * values).tolist(),
         },
     }
+
+
+def niced_chromium(nice: int) -> str:
+    """The path of a wrapper script (in a temporary folder) that runs Debian's chromium at niceness ``nice``
+    and, when we are root (CI is), without CAP_SYS_NICE, as a user's browser runs: as root chromium gives
+    its display and compositor threads nice -8 (seen in top, 2026-12-24), ahead of the simulation
+    whatever niceness it was started at. ``setpriv`` is util-linux's (Debian's essential packages)."""
+    drop = (
+        "setpriv --bounding-set -sys_nice --inh-caps -sys_nice "
+        if os.geteuid() == 0 and shutil.which("setpriv")
+        else ""
+    )
+    wrapper = Path(tempfile.mkdtemp(prefix="drake-baxter-chromium.")) / "chromium"
+    wrapper.write_text(f'#!/bin/sh\nexec {drop}nice -n {int(nice)} {CHROMIUM} "$@"\n')
+    wrapper.chmod(0o755)
+    return str(wrapper)
 
 
 def keyboard_session_command(arms: str, seconds: float, port: int, out, *extra: str) -> list[str]:

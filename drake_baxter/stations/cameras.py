@@ -11,11 +11,13 @@ whoever reads the image. Exported ports, per camera:
 - ``camera.{name}.depth``: ImageDepth32F [m] along the view axis, the last frame (only with
   ``depth: true``: it is a second render per frame).
 
-With ``frame_wanted`` (a live console's: a callable), the colour image is held by a
-:class:`FrameOnDemand` instead, which renders at a frame time only when ``frame_wanted()`` is true
-(someone will see the frame) and otherwise keeps the last one: the same frames where they are shown,
-none rendered for nobody. Before the first frame (t = 0) the held images are blank. Without cameras nothing is added: no
-renderer, no sensor, the station as before. Docs: docs/cameras.md.
+With ``frame_wanted`` (a live session's gate: a callable), the colour frames are rendered in a process
+of their own (stations/camera_process.py, which says why) and held by a RemoteCameras
+(systems/remote_cameras.py): a camera's frame is asked for at its frame time only when
+``frame_wanted()`` is true (someone will see it) and the process is free, none rendered for nobody, and
+this SceneGraph gets no renderer (unless a camera wants depth). Before the first frame the held images
+are blank. Without cameras nothing is added: no renderer, no sensor, the station as before. Docs:
+docs/cameras.md.
 """
 
 from __future__ import annotations
@@ -38,14 +40,16 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.multibody.plant import MultibodyPlant
-from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ZeroOrderHold
 from pydrake.systems.sensors import CameraInfo, ImageDepth32F, ImageRgba8U, RgbdSensor
 
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.scenario import CameraConfig
+from drake_baxter.stations.camera_process import CameraProcess
+from drake_baxter.systems.remote_cameras import RemoteCameras
 
-__all__ = ["RENDERER_NAME", "X_FC", "FrameOnDemand", "add_cameras", "camera_info", "fov_y_rad", "renderer_params"]
+__all__ = ["RENDERER_NAME", "X_FC", "add_cameras", "camera_info", "fov_y_rad", "renderer_params"]
 
 #: The SceneGraph renderer the cameras share.
 RENDERER_NAME = "baxter_vtk"
@@ -111,29 +115,6 @@ def _sensor(plant: MultibodyPlant, config: CameraConfig) -> RgbdSensor:
     )
 
 
-class FrameOnDemand(LeafSystem):
-    """A ZeroOrderHold of an image that samples (renders) its input only when ``wanted()`` is true at
-    the frame time (every ``period_s`` from t = 0); otherwise it keeps the frame it holds. Input
-    ``image``, output ``image`` (the held frame, ``blank`` before the first); ``frames`` counts the
-    frames sampled."""
-
-    def __init__(self, period_s: float, blank: AbstractValue, wanted):
-        super().__init__()
-        self._wanted = wanted
-        self._input = self.DeclareAbstractInputPort("image", blank)
-        self._frame = self.DeclareAbstractState(blank)
-        self._count = self.DeclareDiscreteState(1)
-        self.DeclarePeriodicUnrestrictedUpdateEvent(period_s, 0.0, self._sample)
-        self.DeclareStateOutputPort("image", self._frame)
-        self.DeclareStateOutputPort("frames", self._count)
-
-    def _sample(self, context, state):
-        if self._wanted():
-            state.get_mutable_abstract_state(self._frame).SetFrom(self._input.EvalAbstract(context))
-            count = state.get_mutable_discrete_state(self._count)
-            count.SetAtIndex(0, count.GetAtIndex(0) + 1.0)
-
-
 def add_cameras(
     builder: DiagramBuilder,
     plant: MultibodyPlant,
@@ -141,30 +122,57 @@ def add_cameras(
     cameras: list[CameraConfig],
     *,
     frame_wanted=None,
+    scenario=None,
 ) -> dict[str, RgbdSensor]:
     """Adds the renderer (once), and per camera its sensor ``camera.{name}`` and frame holds, and exports
     ``camera.{name}.rgb`` (and ``.depth``); returns the sensors by name. No cameras: adds nothing.
-    ``frame_wanted``: the colour frames are held by a FrameOnDemand asking it (the depth, a user's
-    request, is rendered every frame)."""
+    ``frame_wanted``: the colour frames are rendered by a CameraProcess of ``scenario`` (the station's,
+    which its plant was built from) and held by ``camera_frames``, a RemoteCameras asking
+    ``frame_wanted`` (the depth, a user's request, is rendered here every frame); no sensors are returned
+    for them."""
     sensors = {}
-    if cameras and not scene_graph.HasRenderer(RENDERER_NAME):
+    remote = frame_wanted is not None and bool(cameras)
+    if remote:
+        _add_remote_cameras(builder, plant, cameras, frame_wanted, scenario)
+    local = [c for c in cameras if c.depth or not remote]
+    if local and not scene_graph.HasRenderer(RENDERER_NAME):
         scene_graph.AddRenderer(RENDERER_NAME, MakeRenderEngineVtk(renderer_params()))
-    for config in cameras:
+    for config in local:
         name = config.name
         sensor = builder.AddNamedSystem(f"camera.{name}", _sensor(plant, config))
         builder.Connect(scene_graph.get_query_output_port(), sensor.query_object_input_port())
         period = 1.0 / config.rate_hz
-        images = [("rgb", sensor.color_image_output_port(), ImageRgba8U(config.width, config.height))]
+        images = [] if remote else [("rgb", sensor.color_image_output_port(), ImageRgba8U(config.width, config.height))]
         if config.depth:
             images.append(("depth", sensor.depth_image_32F_output_port(), ImageDepth32F(config.width, config.height)))
         for kind, port, blank in images:
             hold = builder.AddNamedSystem(
-                f"camera.{name}.{kind}_frame",
-                ZeroOrderHold(period, AbstractValue.Make(blank))
-                if frame_wanted is None or kind != "rgb"
-                else FrameOnDemand(period, AbstractValue.Make(blank), frame_wanted),
+                f"camera.{name}.{kind}_frame", ZeroOrderHold(period, AbstractValue.Make(blank))
             )
             builder.Connect(port, hold.get_input_port(0))
             builder.ExportOutput(hold.get_output_port(0), f"camera.{name}.{kind}")
-        sensors[name] = sensor
+        if not remote:
+            sensors[name] = sensor
     return sensors
+
+
+def _add_remote_cameras(builder, plant, cameras, frame_wanted, scenario) -> None:
+    """The colour frames of ``cameras`` from a CameraProcess, held by a RemoteCameras."""
+    if scenario is None:
+        raise ValueError("add_cameras: a gated camera is rendered from the scenario; pass scenario=")
+    renderer = CameraProcess(scenario, plant.GetPositionNames())
+    frames = builder.AddNamedSystem(
+        "camera_frames",
+        RemoteCameras(
+            [(c.name, c.width, c.height, c.rate_hz) for c in cameras],
+            plant.num_positions(),
+            plant.num_velocities(),
+            renderer,
+            frame_wanted,
+        ),
+    )
+    frames.renderer = renderer  # the session's handle on it (closed with the station, or by close())
+    builder.Connect(plant.get_state_output_port(), frames.GetInputPort("state"))
+    for c in cameras:
+        builder.ExportOutput(frames.GetOutputPort(f"camera.{c.name}.rgb"), f"camera.{c.name}.rgb")
+        builder.ExportOutput(frames.GetOutputPort(f"camera.{c.name}.rendered"), f"camera.{c.name}.rendered")

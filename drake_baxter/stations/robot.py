@@ -171,6 +171,7 @@ def make_robot_station(
         scene_graph,
         scenario.cameras,  # camera.{name}.rgb/.depth; none: no renderer
         frame_wanted=frame_wanted,
+        scenario=scenario,
     )
     if kinect is not None:  # the Kinect's image, cloud and boxes
         builder.ExportOutput(kinect.depth.GetOutputPort("depth_image"), "kinect.depth_image")
