@@ -83,7 +83,11 @@ def _serve(connection) -> None:
     except OSError:  # not allowed here: render at the parent's priority
         pass
     try:
-        renderer = CameraRenderer(connection.recv())
+        scenario = connection.recv()
+    except (EOFError, OSError) as error:  # no parent on the other end
+        sys.exit(f"drake-baxter camera process: no scenario came ({type(error).__name__})")
+    try:
+        renderer = CameraRenderer(scenario)
     except Exception as error:  # noqa: BLE001 - reported by the parent in one line
         connection.send(("error", f"{type(error).__name__}: {error}"))
         return
@@ -138,7 +142,7 @@ class CameraProcess:
         self.ready = False
         self.busy = False
         self.failed: str | None = None
-        self.requests = self.frames = 0
+        self.frames = 0  # frame sets received
         self._finalizer = weakref.finalize(self, _stop, self._connection, self._process)
 
     def request(self, sim_t: float, q, names) -> bool:
@@ -151,7 +155,7 @@ class CameraProcess:
         except OSError as error:
             self._fail(f"the pipe broke ({error})")
             return False
-        self.busy, self.requests = True, self.requests + 1
+        self.busy = True
         return True
 
     def take(self):
@@ -170,7 +174,7 @@ class CameraProcess:
                 return None
             message = self._connection.recv()
         except (EOFError, OSError):
-            self._fail(f"it ended (exit code {self._process.wait(_JOIN_S)})")
+            self._fail(f"it ended (exit code {self._process.poll()})")  # poll: never wait in the loop
             return None
         if not self.ready:
             kind, detail = message
@@ -195,4 +199,10 @@ class CameraProcess:
 
 
 if __name__ == "__main__":
+    if len(sys.argv) != 2 or not sys.argv[1].isdigit():
+        sys.exit("drake-baxter camera process: started by CameraProcess only (one argument: its socket's fd)")
+    try:
+        os.fstat(int(sys.argv[1]))
+    except OSError as error:
+        sys.exit(f"drake-baxter camera process: fd {sys.argv[1]} is not open ({error.strerror})")
     _serve(Connection(int(sys.argv[1])))
