@@ -82,6 +82,13 @@ def fake(tmp_path_factory):
         yield running
 
 
+def behind_during(log: Path, lines_before: int) -> float:
+    """The most fake-baxter fell behind real time [s] in the status lines it printed after the first
+    ``lines_before`` lines of ``log`` (each line: the most in its simulated second)."""
+    found = re.findall(r"at most (\d+) ms behind real time", "\n".join(log.read_text().splitlines()[lines_before:]))
+    return max((1e-3 * float(ms) for ms in found), default=0.0)
+
+
 def client(fake, code: str, timeout: float = 120.0) -> list[dict]:
     """Runs ``code`` after PRELUDE in a client process; the JSON lines it reported."""
     env, log, _ = fake
@@ -168,6 +175,7 @@ def test_the_sdks_limb_reads_the_joints_efforts_and_endpoint(fake):
 
 def test_move_to_joint_positions_and_set_joint_velocities_move_the_arm(fake):
     """The SDK's move_to_joint_positions reaches its 0.5 degree threshold; set_joint_velocities moves w0 at the rate."""
+    lines_before = len(fake[1].read_text().splitlines())
     [moved, spun] = client(
         fake,
         """
@@ -197,9 +205,13 @@ def test_move_to_joint_positions_and_set_joint_velocities_move_the_arm(fake):
     assert moved["error"] < 0.008726646 and moved["took_s"] < 20.0
     assert moved["effort"] > 0.1  # the joints' torques [N m] while they accelerate the arm (gravity is compensated)
     # 0.4 rad/s for 1 s of commands: the arm turns that way, then holds. The last command holds its rate
-    # until the SDK's 0.2 s joint_command_timeout, as on Baxter, so it turns at most 0.4 x 1.2 rad (less
-    # on a busy machine, where the simulator runs slower than the wall clock the client commands by).
-    assert 0.02 < spun["moved"] <= spun["total"] + 0.01 and spun["total"] <= 0.4 * (1.0 + 0.2) + 0.01, spun
+    # until the SDK's 0.2 s joint_command_timeout, as on Baxter, so it turns at most 0.4 x 1.2 rad of
+    # simulated time. The client commands by the wall clock: a fake that was L behind real time when the
+    # commands began and catches up runs up to L more simulated seconds in the window (a CI run turned
+    # 0.50 rad against 0.49), so L, the most the fake fell behind meanwhile, widens the bound.
+    late_s = behind_during(fake[1], lines_before)
+    assert 0.02 < spun["moved"] <= spun["total"] + 0.01, spun
+    assert spun["total"] <= 0.4 * (1.0 + 0.2 + late_s) + 0.01, (spun, late_s)
     assert abs(spun["drift"]) < 1e-3, spun
 
 

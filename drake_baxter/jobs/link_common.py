@@ -189,6 +189,8 @@ class PacedRun:
     wall_start: float = 0.0
     #: Largest (wall time since start - simulated time) seen at a slice's end [s].
     max_behind_s: float = 0.0
+    #: Largest (wall time since start - simulated time) at a slice's end since the last line [s].
+    line_behind_s: float = 0.0
     next_line_s: float = 1.0
     warned: bool = False
 
@@ -234,6 +236,7 @@ class PacedRun:
         self.simulator.AdvanceTo(min(until, self.time + SLICE_S))
         behind = self.wall_s - self.time
         self.max_behind_s = max(self.max_behind_s, behind)
+        self.line_behind_s = max(self.line_behind_s, behind)
         if behind > BEHIND_WARNING_S and not self.warned:
             self.warned = True
             print(
@@ -253,6 +256,7 @@ class PacedRun:
 
     def say(self, text: str) -> None:
         print(f"{self.name} t = {self.time:5.1f} s  {text}", flush=True)
+        self.line_behind_s = 0.0
 
 
 def missed_ticks(t: np.ndarray, delivered: np.ndarray, period_s: float) -> int:
