@@ -65,3 +65,23 @@ def test_the_benchs_browser_runs_niced_and_as_root_cannot_raise_its_priority(mon
     niceness, raised = out.split()
     assert int(niceness) == os.nice(0) + 7
     assert raised == "refused"
+
+
+def test_the_console_table_shows_the_loop_threads_cost_and_the_machines_speed():
+    """format_console_table writes the session's loop-thread CPU per simulated second and the fixed
+    loop's times beside the rates, from the fields bench_console returns; the loop's time grows with
+    its steps (a hundred times the steps takes longer)."""
+    from drake_baxter.jobs.console_bench import format_console_table
+    from drake_baxter.jobs.host_speed import python_loop_s
+
+    result = {
+        "key_ms_median": 15.2, "key_ms_p90": 62.7, "acked": 318, "presses": 337, "arm_key_ms_median": 11.2,
+        "head_key_ms_median": 51.2, "frame_age_ms_median": 82.0, "frame_age_ms_p99": 180.0,
+        "frames_drawn": [400, 475, 420], "frames_expected": 600, "realtime_rate": 0.5, "slowest_second_rate": 0.3,
+        "kept_up": False, "thread_cpu_s_per_simulated_s": 1.937, "load_average_1min": [1.5, 2.5],
+        "python_loop_s": [0.61, 1.23],
+    }  # fmt: skip
+    table = format_console_table(result)
+    assert "CPU seconds per simulated second | 1.937 |" in table
+    assert "before / after | 0.61 s / 1.23 s |" in table and "0.500 (0.300), did NOT keep up" in table
+    assert python_loop_s(10**6) > python_loop_s(10**4) > 0.0

@@ -232,7 +232,11 @@ def test_a_gamepad_session_with_no_pad_runs_holds_and_writes_its_outputs(tmp_pat
     result = _teleop("--input", "gamepad", "--arms", "both", "--duration", "1.5", "--port", "0", "--out", str(out))
     assert result.returncode == 0, result.stderr
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["live"]["input"] == "gamepad" and summary["live"]["stopped_by"] == "duration"
+    live = summary["live"]
+    assert live["input"] == "gamepad" and live["stopped_by"] == "duration"
+    # One thread's CPU time: more than nothing, never more than the wall time it ran for.
+    assert 0.0 < live["thread_cpu_s"] <= live["wall_s"] + 0.01
+    assert live["thread_cpu_s_per_simulated_s"] == pytest.approx(live["thread_cpu_s"] / summary["duration_s"])
     log = np.load(out / "log.npz")
     for side in ("right", "left"):
         assert np.ptp(log[f"{side}/q_command"], axis=0).max() < 1e-9  # never clutched: the arm holds

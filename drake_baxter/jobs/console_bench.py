@@ -12,8 +12,10 @@ arrows in turn) until the session ends. Reported:
   it includes the way back: an upper bound), median and p90, arm keys and head keys apart;
 - the frame age shown in the page: the page's ``Date.now()`` when a frame is drawn on its canvas
   minus the wall time the tap took it (same machine, same clock), median and p99;
-- frames drawn per tile, the session's real-time rate and its slowest second (summary.json), and the
-  1-minute load averages during the run (the machine may be shared).
+- frames drawn per tile, the session's real-time rate and its slowest second, its loop thread's CPU
+  seconds per simulated second (summary.json: over 1.0 it cannot keep real time on any core), the
+  1-minute load averages during the run (the machine may be shared), and a fixed Python loop's time
+  before and after (jobs/host_speed.py: the virtual machine's speed varies).
 
 ``tools/measure_console.py`` runs the same measurement and can also take the page's screenshot.
 """
@@ -31,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from drake_baxter.errors import ConfigurationError
+from drake_baxter.jobs.host_speed import python_loop_s
 from drake_baxter.jobs.live_bench import CHROMIUM_ARGS, console_session_command, niced_chromium, wait_for_line
 
 __all__ = ["KEYS", "bench_console", "format_console_table"]
@@ -56,6 +59,7 @@ def bench_console(
 
     if not seconds >= 10.0:
         raise ConfigurationError(f"bench --console {seconds:g}: give at least 10 seconds")
+    loop_before_s = python_loop_s()
     with tempfile.TemporaryDirectory(prefix="drake-baxter-console-bench.") as folder:
         work = Path(folder)
         stdout, stderr = work / "teleop.out", work / "teleop.err"
@@ -104,6 +108,7 @@ def bench_console(
         if teleop.returncode != 0:
             raise ConfigurationError(f"bench --console: teleop failed: {stderr.read_text()[-2000:]}")
         live = json.loads((work / "live" / "summary.json").read_text())["live"]
+    loop_after_s = python_loop_s()
     keys, ages = np.array(stats["keyLatencies"], dtype=float), np.array(stats["frameAges"], dtype=float)
     if len(keys) == 0 or len(ages) == 0:
         raise ConfigurationError("bench --console: no key was acknowledged or no frame drawn")
@@ -126,10 +131,12 @@ def bench_console(
         "frame_age_ms_median": median(ages),
         "frame_age_ms_p99": float(np.percentile(ages, 99)),
         "realtime_rate": live["realtime_rate"],
+        "thread_cpu_s_per_simulated_s": live["thread_cpu_s_per_simulated_s"],
         "slowest_second_rate": live["slowest_second_rate"],
         "kept_up": live["kept_up"],
         "wall_s": live["wall_s"],
         "load_average_1min": loads,
+        "python_loop_s": [loop_before_s, loop_after_s],
         "refused": stats["refused"],
     }
 
@@ -151,6 +158,11 @@ def format_console_table(result: dict) -> str:
             f"{result['frames_expected']} |",
             f"| session real-time rate (slowest second) | {result['realtime_rate']:.3f} "
             f"({result['slowest_second_rate']:.3f}), {'kept up' if result['kept_up'] else 'did NOT keep up'} |",
+            f"| the session's loop thread: CPU seconds per simulated second | "
+            f"{result['thread_cpu_s_per_simulated_s']:.3f} |",
             f"| 1-minute load average during the run | {load} |",
+            "| the machine's speed: 10^7 pure-Python steps before / after | "
+            + " / ".join(f"{s:.2f} s" for s in result["python_loop_s"])
+            + " |",
         ]
     )

@@ -445,6 +445,7 @@ class LiveSession:
         self.seconds: list[tuple[float, float, float]] = []  # per simulated second: (sim, wall, behind) [s]
         self.max_behind_s = 0.0
         self.paced = self.run_log = None
+        self.thread_cpu_s = 0.0  # the loop thread's CPU time over the run [s]
         self._next_check = 0.0  # the task detector's next check [s]
         self._second = (0.0, 0.0)  # (wall, simulated) time of the last status line [s]
 
@@ -468,6 +469,9 @@ class LiveSession:
             monitor=self.monitor,
         )
         self.paced = paced
+        # The loop's own thread runs the whole diagram: its CPU time per simulated second says what the
+        # session costs apart from what else shares the cores (a browser, the camera process).
+        cpu0 = time.thread_time()
         # The epoch time of simulated t = 0: another process (a benchmark's browser) times its key presses so.
         self.epoch0 = time.time() - (time.monotonic() - paced.wall_start)
         end = self.scenario.duration_s
@@ -486,6 +490,7 @@ class LiveSession:
             detail=lambda: self.judge.far_objects() if self.judge else "",
         )
         self.stopped_by = ended.interrupted or ended.diverged or ended.stopped_by or "duration"
+        self.thread_cpu_s = time.thread_time() - cpu0
         return ended.diverged
 
     def _after_step(self, t: float) -> str | None:
@@ -546,6 +551,8 @@ class LiveSession:
             "realtime_rate": realtime,
             "slowest_second_rate": slowest,
             "max_behind_s": self.max_behind_s,
+            "thread_cpu_s": self.thread_cpu_s,
+            "thread_cpu_s_per_simulated_s": self.thread_cpu_s / ran.duration_s if ran.duration_s > 0 else 0.0,
             "kept_up": bool(self.max_behind_s <= BEHIND_LIMIT_S),
             "device_ticks": lateness["ticks"],
             "late_ticks": lateness["late_ticks"],
