@@ -188,7 +188,7 @@ def test_head_pan_target_stays_in_its_limits(presses, ratio):
         assert head.target == pytest.approx(expected, abs=1e-9)
 
 
-def test_server_refuses_bad_messages_and_counts_them_and_takes_good_keys():
+def test_server_refuses_bad_messages_and_counts_them_takes_good_keys_and_sends_pushed_frames():
     """Garbage JSON, unknown codes, other origins and an over-size message are refused and counted;
     a good key reaches the device's queue; the page gets hello, then status and a frame with its header."""
     import aiohttp
@@ -224,6 +224,13 @@ def test_server_refuses_bad_messages_and_counts_them_and_takes_good_keys():
                 assert status["type"] == "status" and status["rejected"] == 4
                 header = unpack_frame_header(frame)
                 assert (header["camera"], header["width"], header["height"], header["sim_t"]) == (0, 16, 8, 0.05)
+                # A frame pushed as it came back (FrameGate: the RGB view of an RGBA render) goes out at
+                # once, with no status, stamped with its own render.
+                rgba = np.full((8, 16, 4), 200, np.uint8)
+                server.offer_frames([(1, rgba[:, :, :3], (0.42, 1234.5))])
+                header = unpack_frame_header(await ws.receive_bytes(timeout=5))
+                assert (header["camera"], header["width"], header["height"]) == (1, 16, 8)
+                assert (header["sim_t"], header["render_epoch_ms"]) == (0.42, 1234.5)
             async with http.ws_connect(server.ws_url) as ws:  # a huge message: aiohttp closes that socket
                 await ws.receive_json()
                 await ws.send_str("z" * 200_000)
@@ -316,7 +323,9 @@ def test_console_in_a_real_browser_shows_three_live_cameras_and_its_keys_move_th
                 assert page.locator("#cameras canvas").count() == 3 or _wait(
                     page, "document.querySelectorAll('#cameras canvas').length === 3", 30
                 )
-                assert _wait(page, "consoleStats.frames.every((n) => n >= 2)", 240), "no frames on some tile"
+                # A frame goes to the page as it comes back from the render (FrameGate), only when it changed:
+                # a still robot's tile gets one.
+                assert _wait(page, "consoleStats.frames.every((n) => n >= 1)", 240), "no frames on some tile"
                 # Meshcat's page (software WebGL) is another site, so a renderer process of its own (a CDP
                 # iframe target): on the console's main thread it held acks and frames for seconds.
                 meshcat_src = page.evaluate("document.getElementById('model').src")
@@ -429,7 +438,7 @@ def test_task_console_in_a_real_browser_shows_the_simulated_operator_at_work_and
                 page = browser.new_page(viewport={"width": 1280, "height": 800})
                 page.goto(url)
                 assert _wait(page, "document.querySelectorAll('#cameras canvas').length === 3", 30)
-                assert _wait(page, "consoleStats.frames.every((n) => n >= 2)", 240), "no frames on some tile"
+                assert _wait(page, "consoleStats.frames.every((n) => n >= 1)", 240), "no frames on some tile"
                 first = [_tile_pixels(page, i) for i in range(3)]
                 assert all(tile.std() > 5.0 for tile in first), "a tile is blank"
                 page.mouse.click(1100, 700)  # the panel, not the 3D view

@@ -179,6 +179,38 @@ def test_a_closed_gate_asks_for_nothing_and_a_due_camera_waits_for_it():
     assert [(round(t, 9), names) for t, _, names in renderer.requests] == [(0.33, ["fast", "slow"])]
 
 
+def test_a_gate_with_deliver_gets_each_frame_at_the_tick_it_came_back_stamped():
+    """The console's gate (console/live.py FrameGate): each frame that comes back is delivered at the
+    tick that takes it (the request's tick + 10 ms), its RGB view offered to the server in the hello's
+    tile order with the frame's own (sim_t, epoch_ms), not at a tap's tick."""
+    from drake_baxter.console.live import FrameGate
+
+    class Server:
+        def __init__(self):
+            self.offers, self.clock = [], None
+
+        def wants_frames(self):
+            return True
+
+        def offer_frames(self, frames):
+            self.offers.append((round(self.clock(), 9), frames))
+
+    server = Server()
+    renderer = StandIn({"fast": (4, 6), "slow": (2, 3)})
+    gate = FrameGate(server, ["slow", "fast"])  # the page's tiles: slow is tile 0
+    simulator, _ = _system([("fast", 6, 4, 20.0), ("slow", 3, 2, 10.0)], renderer, gate)
+    server.clock = simulator.get_context().get_time
+    before_ms = 1e3 * time.time()
+    simulator.AdvanceTo(0.105)
+    assert [t for t, _ in server.offers] == [0.01, 0.06]  # requested at 0 and 0.05 s, taken a tick later
+    first = {index: (rgb, stamp) for index, rgb, stamp in server.offers[0][1]}
+    assert set(first) == {0, 1} and first[1][0].shape == (4, 6, 3) and first[0][0].shape == (2, 3, 3)
+    assert first[1][0][0, 0, 0] == 1 and first[1][1][0] == 0.0  # the first request's pixels and time
+    assert before_ms <= first[1][1][1] <= 1e3 * time.time()  # rendered during the run (wall clock)
+    second = server.offers[1][1]
+    assert [(index, stamp[0]) for index, _, stamp in second] == [(1, pytest.approx(0.05))]  # fast only
+
+
 def test_a_busy_renderer_keeps_the_cameras_due_until_it_is_free():
     """A renderer that refuses (busy) is asked again at the next tick (100 Hz) for everything due since."""
 

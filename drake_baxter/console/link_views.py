@@ -156,7 +156,7 @@ class RobotViews(LeafSystem):
         self._shed_in_a_row = 0
 
     def frame_wanted(self) -> bool:
-        """The camera gate (stations/cameras.py FrameOnDemand): render only when the operator asked for
+        """The camera gate (stations/cameras.py, RemoteCameras): render only when the operator asked for
         views, the encoder is free and the loop keeps real time (within VIEW_MAX_BEHIND_S; one tick in
         MAX_SHED_IN_A_ROW + 1 even when it does not)."""
         if not self.operator_wants_views or self._encoder.busy:

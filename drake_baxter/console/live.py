@@ -17,7 +17,7 @@ from drake_baxter.devices.meshcat_input import KEY_MAPS, STOP_BUTTON, SWITCH_BUT
 from drake_baxter.robot.baxter_spec import SIDES
 from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, validate
 
-__all__ = ["LiveConsole", "scenario_with_cameras"]
+__all__ = ["FrameGate", "LiveConsole", "scenario_with_cameras"]
 
 
 def scenario_with_cameras(scenario):
@@ -46,6 +46,23 @@ def _safety_hello(safety) -> dict:
         "suppressed": [side for side in SIDES if getattr(safety, f"suppress_{side}")],
         "suppressed_contact": [side for side in SIDES if getattr(safety, f"suppress_contact_{side}")],
     }
+
+
+class FrameGate:
+    """The console's gate on a live session's camera process (systems/remote_cameras.py): called, whether
+    a frame rendered now would reach a page; ``deliver`` hands the frames to the server as they come back."""
+
+    def __init__(self, server, names):
+        self._server = server
+        self._index = {name: i for i, name in enumerate(names)}  # the page's tiles, in the hello's order
+
+    def __call__(self) -> bool:
+        return self._server.wants_frames()
+
+    def deliver(self, sim_t: float, epoch_ms: float, images) -> None:
+        """``images``: camera name -> RGBA frame; the RGB view of each goes to the server, stamped."""
+        frames = [(self._index[name], rgba[:, :, :3], (sim_t, epoch_ms)) for name, rgba in images.items()]
+        self._server.offer_frames(frames)
 
 
 class LiveConsole:
@@ -97,36 +114,28 @@ class LiveConsole:
 
     @property
     def frame_wanted(self):
-        """The robot station's camera gate (stations/cameras.py FrameOnDemand): None (render every frame)
-        with ``every_frame``, else the server's ``wants_frames`` (a page is open and ready for one)."""
-        return None if self.every_frame else self.server.wants_frames
+        """The robot station's camera gate (stations/cameras.py): None (render every frame in process)
+        with ``every_frame``, else a :class:`FrameGate` on the server (a page is open and ready for a
+        frame; the frames reach the server as they come back)."""
+        return None if self.every_frame else FrameGate(self.server, [c.name for c in self.cameras])
 
     def devices(self) -> list[ConsoleKeyboard]:
         return [ConsoleKeyboard(self.keys, half, lambda: self.switch_presses) for half in self.halves]
 
     def add_to(self, builder, stations) -> None:
-        """The tap, at the fastest camera's rate, reading the robot's and the operator's ports."""
+        """The tap, at the fastest camera's rate, reading the robot's and the operator's ports; the
+        camera frames too unless they render in a process of their own (they reach the server through
+        the gate as they come back: FrameGate)."""
         rate = max(c.rate_hz for c in self.cameras)
         robot, operator = stations["robot"], stations["operator"]
-        # Frames rendered in a process of their own are asked for at the frame times and come back a
-        # render later: the tap reads them half a frame period after (ours), not a whole period later.
         remote = any(robot.HasOutputPort(f"camera.{c.name}.rendered") for c in self.cameras)
+        tapped = [] if remote else self.cameras
         tap = builder.AddNamedSystem(
             "console_tap",
-            ConsoleTap(
-                {c.name: (c.width, c.height) for c in self.cameras},
-                self.sides,
-                rate,
-                self.server.offer,
-                offset_s=0.5 / rate if remote else 0.0,
-            ),
+            ConsoleTap({c.name: (c.width, c.height) for c in tapped}, self.sides, rate, self.server.offer),
         )
-        for c in self.cameras:
+        for c in tapped:
             builder.Connect(robot.GetOutputPort(f"camera.{c.name}.rgb"), tap.GetInputPort(f"camera.{c.name}.rgb"))
-            if robot.HasOutputPort(f"camera.{c.name}.rendered"):  # rendered in a process of its own
-                builder.Connect(
-                    robot.GetOutputPort(f"camera.{c.name}.rendered"), tap.GetInputPort(f"camera.{c.name}.rendered")
-                )
         for side in self.sides:
             for name, station in (
                 ("ir_range", robot),

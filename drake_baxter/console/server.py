@@ -2,7 +2,8 @@
 
 ``GET /`` is the page (static/index.html, console.js from the package); ``/ws`` sends ``hello``, then
 ``status`` JSON and binary camera frames as the tap offers them (``(index, rgb)`` or ``(index, rgb,
-stamp)``, stamp the frame's own (sim_t, epoch_ms) or None for the offer's) (latest wins: a frame offered while
+stamp)``, stamp the frame's own (sim_t, epoch_ms) or None for the offer's) or as a process of their own
+renders them (``offer_frames``, sent at once) (latest wins: a frame offered while
 the last is still being encoded or sent replaces the one waiting; a camera's frame equal to the one
 last sent is not encoded again), ``wants_frames()`` tells the cameras whether a frame rendered now
 would be sent (a page is open and the sender is not still busy with the last), and an ``ack`` for each key press
@@ -71,6 +72,7 @@ class ConsoleServer:
         self._keys, self._hello, self._host, self._port = keys, hello, host, port
         self._lock = threading.Lock()
         self._latest = None  # (sim_t, epoch_ms, frames, arms): the tap's last offer, not yet sent
+        self._pushed: dict[int, tuple] = {}  # camera index -> its newest pushed frame, not yet sent
         self._run = {"rate": 1.0, "behind": False, "head_pan_rad": 0.0}
         self.rejected = 0
         self.refusals: dict[str, int] = {}
@@ -96,6 +98,15 @@ class ConsoleServer:
         """The tap's latest frames and readings (never blocks: replaces any not yet sent)."""
         with self._lock:
             self._latest = (sim_t, epoch_ms, frames, arms)
+        self._call(self._wake.set)
+
+    def offer_frames(self, frames) -> None:
+        """Frames as they were rendered (``(index, rgb, (sim_t, epoch_ms))`` each, a process of their own's:
+        RemoteCameras), sent at once rather than at the tap's next offer (never blocks: per camera, the
+        newest replaces one not yet sent)."""
+        with self._lock:
+            for frame in frames:
+                self._pushed[frame[0]] = frame
         self._call(self._wake.set)
 
     def wants_frames(self) -> bool:
@@ -230,32 +241,40 @@ class ConsoleServer:
             self._wake.clear()
             with self._lock:
                 latest, self._latest, run = self._latest, None, dict(self._run)
-            if latest is None or not self._clients:
+                pushed, self._pushed = list(self._pushed.values()), {}
+            if (latest is None and not pushed) or not self._clients:
                 continue
-            sim_t, epoch_ms, frames, arms = latest
             self._sending = True
             try:
-                await self._send_text(
-                    status_message(sim_t, run["rate"], run["behind"], arms, run["head_pan_rad"], self.rejected)
-                )
-                for index, rgb, *stamp in frames:
-                    last = self._last_sent.get(index)
-                    if isinstance(rgb, EncodedFrame):
-                        if last is rgb:
-                            continue  # the view the page already shows
-                        message = pack_frame(index, rgb.width, rgb.height, rgb.sim_t, rgb.epoch_ms, rgb.jpeg)
-                    elif last is not None and last.shape == rgb.shape and np.array_equal(last, rgb):
-                        continue  # a held frame the page already shows
-                    else:
-                        jpeg = await asyncio.to_thread(encode_jpeg, rgb)
-                        frame_t, frame_ms = stamp[0] if stamp and stamp[0] is not None else (sim_t, epoch_ms)
-                        message = pack_frame(index, rgb.shape[1], rgb.shape[0], frame_t, frame_ms, jpeg)
-                    for ws in list(self._clients):
-                        try:
-                            await ws.send_bytes(message)
-                        except (ConnectionError, RuntimeError):
-                            self._clients.discard(ws)
-                    self._last_sent[index] = rgb
-                    self.frames_sent += 1
+                if latest is not None:
+                    sim_t, epoch_ms, frames, arms = latest
+                    await self._send_text(
+                        status_message(sim_t, run["rate"], run["behind"], arms, run["head_pan_rad"], self.rejected)
+                    )
+                    await self._send_frames(frames, sim_t, epoch_ms)
+                await self._send_frames(pushed, None, None)
             finally:
                 self._sending = False
+
+    async def _send_frames(self, frames, sim_t, epoch_ms) -> None:
+        """Encodes and sends ``frames`` (``(index, rgb)`` or ``(index, rgb, stamp)``; a frame without a
+        stamp is the offer's ``sim_t``, ``epoch_ms``), skipping any the page already shows."""
+        for index, rgb, *stamp in frames:
+            last = self._last_sent.get(index)
+            if isinstance(rgb, EncodedFrame):
+                if last is rgb:
+                    continue  # the view the page already shows
+                message = pack_frame(index, rgb.width, rgb.height, rgb.sim_t, rgb.epoch_ms, rgb.jpeg)
+            elif last is not None and last.shape == rgb.shape and np.array_equal(last, rgb):
+                continue  # a held frame the page already shows
+            else:
+                jpeg = await asyncio.to_thread(encode_jpeg, rgb)
+                frame_t, frame_ms = stamp[0] if stamp and stamp[0] is not None else (sim_t, epoch_ms)
+                message = pack_frame(index, rgb.shape[1], rgb.shape[0], frame_t, frame_ms, jpeg)
+            for ws in list(self._clients):
+                try:
+                    await ws.send_bytes(message)
+                except (ConnectionError, RuntimeError):
+                    self._clients.discard(ws)
+            self._last_sent[index] = rgb
+            self.frames_sent += 1

@@ -1,14 +1,13 @@
 """ConsoleTap: the LeafSystem that reads what the console shows from the stations' ports.
 
-A periodic publish at ``rate_hz`` (the cameras' frame rate, from ``offset_s``) reads each camera's last frame
+A periodic publish at ``rate_hz`` (the cameras' frame rate) reads each camera's last frame
 (``camera.{name}.rgb`` inputs, ImageRgba8U) and per arm the wrist IR range sensor's reading [m]
 (``{side}.ir_range``: +inf no return, -inf too close), the force [N, world], the clutch, the
 gripper and Baxter's own safety state (``{side}.avoidance_state``, ``{side}.collision_objects``,
 ``{side}.collision_detection_state``: docs/safety.md), and hands them to ``sink(sim_t, epoch_ms, frames,
-arms)``: per camera ``(index, rgb, stamp)``, a copy of its frame (RGB, height x width x 3 uint8) and, when
-its ``camera.{name}.rendered`` input is connected (frames rendered in another process: RemoteCameras),
-the frame's own (simulated time it shows [s], wall time it was rendered [ms since the epoch]), else None
-(the frame is the tap's time's); and the arms' readings. The sink must not
+arms)``: per camera ``(index, rgb)``, a copy of its frame (RGB, height x width x 3 uint8, the tap's
+time's), and the arms' readings. (Frames rendered in a process of their own reach the console's server
+as they come back, not through the tap: console/live.py FrameGate.) The sink must not
 block (the console's server keeps the latest and drops the older: latest wins); JPEG encoding
 happens on the server's thread, not in the simulation.
 """
@@ -36,14 +35,11 @@ class ConsoleTap(LeafSystem):
     and ``{side}.collision_objects`` (abstract tuple of body names; unconnected with the avoidance off)
     per arm; no outputs (a publish event feeds ``sink``)."""
 
-    def __init__(self, cameras: dict[str, tuple[int, int]], sides, rate_hz: float, sink, offset_s: float = 0.0):
+    def __init__(self, cameras: dict[str, tuple[int, int]], sides, rate_hz: float, sink):
         super().__init__()
         self._sink, self._sides = sink, list(sides)
         self._cameras = [
-            (
-                self.DeclareAbstractInputPort(f"camera.{name}.rgb", AbstractValue.Make(ImageRgba8U(width, height))),
-                self.DeclareVectorInputPort(f"camera.{name}.rendered", 2),
-            )
+            self.DeclareAbstractInputPort(f"camera.{name}.rgb", AbstractValue.Make(ImageRgba8U(width, height)))
             for name, (width, height) in cameras.items()
         ]
         self._arms = {
@@ -65,13 +61,10 @@ class ConsoleTap(LeafSystem):
                 f"{side}.collision_objects", AbstractValue.Make(())
             )
         period = 1.0 / positive_finite(rate_hz, "console rate_hz")
-        self.DeclarePeriodicPublishEvent(period, offset_s, self._publish)
+        self.DeclarePeriodicPublishEvent(period, 0.0, self._publish)
 
     def _publish(self, context) -> None:
-        frames = [
-            (i, port.Eval(context).data[:, :, :3].copy(), _stamp(context, rendered))
-            for i, (port, rendered) in enumerate(self._cameras)
-        ]
+        frames = [(i, port.Eval(context).data[:, :, :3].copy()) for i, port in enumerate(self._cameras)]
         arms = {}
         for side, ports in self._arms.items():
             distance = float(ports["ir_range"].Eval(context)[0])  # the status's distance_m: null unless finite
@@ -84,14 +77,6 @@ class ConsoleTap(LeafSystem):
                 "safety": _safety(context, ports),
             }
         self._sink(context.get_time(), 1e3 * time.time(), frames, arms)
-
-
-def _stamp(context, rendered):
-    """A remotely rendered frame's (sim_t, epoch_ms); None when not connected or before the first frame."""
-    if not rendered.HasValue(context):
-        return None
-    sim_t, epoch_ms = rendered.Eval(context)
-    return (float(sim_t), float(epoch_ms)) if sim_t >= 0.0 else None
 
 
 def _safety(context, ports) -> dict:

@@ -4,7 +4,9 @@ A live session's cameras are rendered by a child process (stations/camera_proces
 which this system is given as ``renderer``); this LeafSystem is their place in the robot station. A
 periodic unrestricted update at TICKS_PER_FRAME times the fastest camera's rate, from t = 0:
 
-1. takes the frames that came back, if any, into its state (the outputs);
+1. takes the frames that came back, if any, into its state (the outputs) and, when ``wanted`` has a
+   ``deliver(sim_t, epoch_ms, images)`` method (the console's gate), hands them to it at once (images:
+   name -> the frame's RGBA array, not to be written to), so a page need not wait for a tap's tick;
 2. marks the cameras whose frame time has come (each at its own rate: the first tick at or after
    k / rate_hz), and, if ``wanted()`` (someone will see a frame: the console's gate) and the renderer is
    free, sends the plant's positions now for those cameras (a busy renderer: again at the next tick).
@@ -38,11 +40,13 @@ TICKS_PER_FRAME = 5
 
 class RemoteCameras(LeafSystem):
     """``cameras``: (name, width, height, rate_hz) each; ``num_positions``, ``num_velocities``: the
-    plant's; ``renderer``: a CameraProcess (request, take); ``wanted``: a callable, or None (always)."""
+    plant's; ``renderer``: a CameraProcess (request, take); ``wanted``: a callable, or None (always),
+    with an optional ``deliver`` (above)."""
 
     def __init__(self, cameras, num_positions: int, num_velocities: int, renderer, wanted=None):
         super().__init__()
         self._renderer, self._wanted, self._nq = renderer, wanted, int(num_positions)
+        self._deliver = getattr(wanted, "deliver", None)
         self._rates = {name: positive_finite(rate, f"camera {name} rate_hz") for name, _, _, rate in cameras}
         self._state = self.DeclareVectorInputPort("state", self._nq + int(num_velocities))
         self._frames, self._stamps = {}, {}
@@ -63,6 +67,8 @@ class RemoteCameras(LeafSystem):
             for name, rgba in images.items():
                 state.get_mutable_abstract_state(self._frames[name]).get_mutable_value().mutable_data[:] = rgba
                 state.get_mutable_discrete_state(self._stamps[name]).SetFromVector([sim_t, epoch_ms])
+            if self._deliver is not None:
+                self._deliver(sim_t, epoch_ms, images)
         t = context.get_time()
         for name, rate in self._rates.items():
             if self._next[name] <= math.floor(t * rate + 1e-9):  # this camera's frame time has come
