@@ -198,6 +198,8 @@ def test_a_gate_with_deliver_gets_each_frame_at_the_tick_it_came_back_stamped():
     server = Server()
     renderer = StandIn({"fast": (4, 6), "slow": (2, 3)})
     gate = FrameGate(server, ["slow", "fast"])  # the page's tiles: slow is tile 0
+    gate.deliver(0.0, 0.0, {"head_camera": np.zeros((2, 2, 4), np.uint8)})  # no tile for it: nothing sent
+    assert server.offers == []
     simulator, _ = _system([("fast", 6, 4, 20.0), ("slow", 3, 2, 10.0)], renderer, gate)
     server.clock = simulator.get_context().get_time
     before_ms = 1e3 * time.time()

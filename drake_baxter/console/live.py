@@ -60,9 +60,12 @@ class FrameGate:
         return self._server.wants_frames()
 
     def deliver(self, sim_t: float, epoch_ms: float, images) -> None:
-        """``images``: camera name -> RGBA frame; the RGB view of each goes to the server, stamped."""
-        frames = [(self._index[name], rgba[:, :, :3], (sim_t, epoch_ms)) for name, rgba in images.items()]
-        self._server.offer_frames(frames)
+        """``images``: camera name -> RGBA frame; the RGB view of each goes to the server, stamped (a
+        camera the page has no tile for is not sent)."""
+        index = self._index
+        frames = [(index[name], rgba[:, :, :3], (sim_t, epoch_ms)) for name, rgba in images.items() if name in index]
+        if frames:
+            self._server.offer_frames(frames)
 
 
 class LiveConsole:
