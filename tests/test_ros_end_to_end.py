@@ -287,7 +287,9 @@ def assert_kept_real_time(processes, tmp_path) -> float:
         behind = summary(tmp_path / name)["max_behind_real_time_s"]
         assert behind < 0.1, f"the {name} fell {behind:.2f} s behind real time: the machine is too busy"
         late = max(late, behind)
-    assert "behind real time" not in processes.output("fake"), "fake-baxter fell behind: the machine is too busy"
+    # Its warning (a status line also says how far behind it fell in its second, which is no failure).
+    warned = "(the machine is too busy)" in processes.output("fake")
+    assert not warned, "fake-baxter fell behind: the machine is too busy"
     return late
 
 
