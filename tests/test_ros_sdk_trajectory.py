@@ -254,12 +254,17 @@ def test_joint_position_waypoints_runs_unchanged(fake, tmp_path):
         watcher = background(
             fake,
             """
-            limb = baxter_interface.Limb("right")
+            from sensor_msgs.msg import JointState
+            # Every joint state, not a poll: the SDK's playback turns to the next waypoint on the first
+            # state within its tolerance, and a poll at 50 Hz missed it by 0.1 mrad in a CI run.
             samples, end = [], rospy.get_time() + 10.0  # simulated seconds
+            def sample(message):
+                if "right_s0" in message.name:
+                    samples.append(message.position[message.name.index("right_s0")])
+            rospy.Subscriber("/robot/joint_states", JointState, sample, queue_size=1000)
             while rospy.get_time() < end:
-                samples.append(limb.joint_angle("right_s0"))
-                rospy.sleep(0.02)
-            report(s0=samples)
+                rospy.sleep(0.05)
+            report(s0=list(samples))
         """,
         )
         press(fake, "right", [False, False, True])  # Rethink: recording ends, playback loops
