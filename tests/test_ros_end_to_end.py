@@ -287,10 +287,27 @@ def assert_kept_real_time(processes, tmp_path) -> float:
         behind = summary(tmp_path / name)["max_behind_real_time_s"]
         assert behind < 0.1, f"the {name} fell {behind:.2f} s behind real time: the machine is too busy"
         late = max(late, behind)
-    # Its warning (a status line also says how far behind it fell in its second, which is no failure).
-    warned = "(the machine is too busy)" in processes.output("fake")
-    assert not warned, "fake-baxter fell behind: the machine is too busy"
+    fake = fake_behind_during_session(processes.output("fake"))
+    assert fake < 0.1, f"fake-baxter fell {fake:.2f} s behind real time in the session: the machine is too busy"
     return late
+
+
+def fake_behind_during_session(output: str) -> float:
+    """The most fake-baxter fell behind real time [s] in the seconds the session ran through (its status
+    lines: the commands so far, the most it fell behind in that second; a second counts when the commands
+    grew in it and in the next). The fake outlives the session: CI runs had it 0.16 to 0.41 s behind in
+    the second the session ended in, while the two sides wrote their plots, and not before."""
+    seconds = []
+    for line in output.splitlines():
+        behind = re.search(r"at most (\d+) ms behind real time", line)
+        if behind is not None:
+            commands = sum(int(n) for n in re.findall(r"(\d+) commands \(", line))
+            seconds.append((commands, 1e-3 * float(behind.group(1))))
+    counts = [0] + [commands for commands, _ in seconds]
+    return max(
+        (late for i, (_, late) in enumerate(seconds[:-1]) if counts[i] < counts[i + 1] < counts[i + 2]),
+        default=0.0,
+    )
 
 
 def test_operator_drives_the_fake_baxter_through_the_ros_robot_server_despite_garbage(ros, tmp_path):
