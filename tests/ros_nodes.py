@@ -1,6 +1,7 @@
 """A drake-baxter ROS node (fake-baxter, fake-kinect) on a roscore of its own, for the end-to-end tests."""
 
 import contextlib
+import re
 import subprocess
 import sys
 import time
@@ -13,6 +14,18 @@ from drake_baxter.ros.roscore import interrupt, start_roscore, stop_roscore
 ROOT = Path(__file__).resolve().parents[1]
 #: What fake-baxter's status line says once it has run a second.
 FAKE_BAXTER_RAN = "t =   1.0 s"
+
+
+def fake_seconds(output: str) -> list[tuple[int, float]]:
+    """fake-baxter's status lines in ``output``, one per simulated second: (the commands its arms took so
+    far, the most it fell behind real time in that second [s])."""
+    seconds = []
+    for line in output.splitlines():
+        behind = re.search(r"at most (\d+) ms behind real time", line)
+        if behind is not None:
+            commands = sum(int(n) for n in re.findall(r"(\d+) commands \(", line))
+            seconds.append((commands, 1e-3 * float(behind.group(1))))
+    return seconds
 
 
 @contextlib.contextmanager

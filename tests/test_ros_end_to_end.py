@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from pydrake.math import RollPitchYaw
+from ros_nodes import fake_seconds
 from test_roscore import require_roscore
 from test_two_processes import gripper_scenario
 
@@ -297,12 +298,7 @@ def fake_behind_during_session(output: str) -> float:
     lines: the commands so far, the most it fell behind in that second; a second counts when the commands
     grew in it and in the next). The fake outlives the session: CI runs had it 0.16 to 0.41 s behind in
     the second the session ended in, while the two sides wrote their plots, and not before."""
-    seconds = []
-    for line in output.splitlines():
-        behind = re.search(r"at most (\d+) ms behind real time", line)
-        if behind is not None:
-            commands = sum(int(n) for n in re.findall(r"(\d+) commands \(", line))
-            seconds.append((commands, 1e-3 * float(behind.group(1))))
+    seconds = fake_seconds(output)
     counts = [0] + [commands for commands, _ in seconds]
     return max(
         (late for i, (_, late) in enumerate(seconds[:-1]) if counts[i] < counts[i + 1] < counts[i + 2]),

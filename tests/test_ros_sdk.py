@@ -25,7 +25,7 @@ import pytest
 import sdk_client
 from pydrake.common.eigen_geometry import Quaternion
 from pydrake.math import RigidTransform, RotationMatrix
-from ros_nodes import FAKE_BAXTER_RAN, node_on_private_roscore
+from ros_nodes import FAKE_BAXTER_RAN, fake_seconds, node_on_private_roscore
 
 from drake_baxter.robot import baxter_spec as spec
 
@@ -85,8 +85,8 @@ def fake(tmp_path_factory):
 def behind_during(log: Path, lines_before: int) -> float:
     """The most fake-baxter fell behind real time [s] in the status lines it printed after the first
     ``lines_before`` lines of ``log`` (each line: the most in its simulated second)."""
-    found = re.findall(r"at most (\d+) ms behind real time", "\n".join(log.read_text().splitlines()[lines_before:]))
-    return max((1e-3 * float(ms) for ms in found), default=0.0)
+    seconds = fake_seconds("\n".join(log.read_text().splitlines()[lines_before:]))
+    return max((behind for _, behind in seconds), default=0.0)
 
 
 def client(fake, code: str, timeout: float = 120.0) -> list[dict]:

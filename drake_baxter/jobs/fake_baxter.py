@@ -148,7 +148,7 @@ def _serve(args: argparse.Namespace) -> int:
             watch.check()
             if paced.line_due():
                 # The most it fell behind this second: a client timing its motions by the wall clock needs it.
-                behind = f"  (at most {1e3 * max(0.0, paced.line_behind_s):.0f} ms behind real time)"
+                behind = f"  (at most {1e3 * paced.take_line_behind():.0f} ms behind real time)"
                 paced.say(_status(robot, commands, grippers, context, sides) + behind)
                 others = [] if warned else _other_robots(uri, rospy.get_name())
                 if others:

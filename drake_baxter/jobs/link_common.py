@@ -189,7 +189,7 @@ class PacedRun:
     wall_start: float = 0.0
     #: Largest (wall time since start - simulated time) seen at a slice's end [s].
     max_behind_s: float = 0.0
-    #: Largest (wall time since start - simulated time) at a slice's end since the last line [s].
+    #: Largest (wall time since start - simulated time) at a slice's end since take_line_behind [s].
     line_behind_s: float = 0.0
     next_line_s: float = 1.0
     warned: bool = False
@@ -256,7 +256,11 @@ class PacedRun:
 
     def say(self, text: str) -> None:
         print(f"{self.name} t = {self.time:5.1f} s  {text}", flush=True)
-        self.line_behind_s = 0.0
+
+    def take_line_behind(self) -> float:
+        """The most it fell behind real time since the last call [s, >= 0]; starts the next count."""
+        behind, self.line_behind_s = max(0.0, self.line_behind_s), 0.0
+        return behind
 
 
 def missed_ticks(t: np.ndarray, delivered: np.ndarray, period_s: float) -> int:
