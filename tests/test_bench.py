@@ -79,9 +79,14 @@ def test_the_console_table_shows_the_loop_threads_cost_and_the_machines_speed():
         "head_key_ms_median": 51.2, "frame_age_ms_median": 82.0, "frame_age_ms_p99": 180.0,
         "frames_drawn": [400, 475, 420], "frames_expected": 600, "realtime_rate": 0.5, "slowest_second_rate": 0.3,
         "kept_up": False, "thread_cpu_s_per_simulated_s": 1.937, "load_average_1min": [1.5, 2.5],
-        "python_loop_s": [0.61, 1.23],
+        "python_loop_s": [0.61, 1.23], "cores": 2,
+        "cpu_per_wall_s": {"loop_thread": 0.97, "session_process": 1.1, "camera_process": 0.3, "browser": 0.5,
+                           "benchmark": 0.05},
     }  # fmt: skip
     table = format_console_table(result)
     assert "CPU seconds per simulated second | 1.937 |" in table
+    assert "| 0.97 / 1.10 / 0.30 / 0.50 / 0.05 |" in table
+    # (1.1 + 0.3) / 0.5 for the session, which would run twice as fast, + 0.5 + 0.05 as measured.
+    assert "at real time (of 2) | 3.35 |" in table
     assert "before / after | 0.61 s / 1.23 s |" in table and "0.500 (0.300), did NOT keep up" in table
     assert python_loop_s(10**6) > python_loop_s(10**4) > 0.0

@@ -107,11 +107,13 @@ def client(fake, code: str, timeout: float = 120.0) -> list[dict]:
 
 def example(fake, name: str, *args, run_s: float | None = None, timeout: float = 120.0):
     """Runs the SDK's example program ``name`` as it is; with ``run_s``, Ctrl-C after that long (the
-    examples that run until Ctrl-C). (return code, output)."""
+    examples that run until Ctrl-C). (return code, output); a program still running after ``timeout``
+    gets SIGABRT, whose faulthandler dump of every thread's stack ends its output (a CI run saw the
+    velocity wobbler hang after its Ctrl-C once in nine runs: the next one says where)."""
     env, _, _ = fake
     process = subprocess.Popen(
         [sys.executable, str(sdk_client.EXAMPLES / name), *args],
-        env=env,
+        env={**env, "PYTHONFAULTHANDLER": "1"},
         cwd=ROOT,
         stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT,
@@ -124,7 +126,12 @@ def example(fake, name: str, *args, run_s: float | None = None, timeout: float =
                 process.wait(timeout=run_s)
             except subprocess.TimeoutExpired:
                 process.send_signal(signal.SIGINT)
-        output, _ = process.communicate(timeout=timeout)
+        try:
+            output, _ = process.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            process.send_signal(signal.SIGABRT)
+            output, _ = process.communicate(timeout=30)
+            output += f"\n[test: still running {timeout:g} s on: SIGABRT, the stacks above]"
     finally:
         if process.poll() is None:
             process.kill()
@@ -353,7 +360,7 @@ def test_joint_velocity_wobbler_runs_unchanged(fake):
     """The SDK's joint_velocity_wobbler.py runs as it is (velocity mode on both arms) until Ctrl-C, then ends
     cleanly."""
     code, output = example(fake, "joint_velocity_wobbler.py", run_s=12.0, timeout=60)
-    assert code == 0 and "Wobbling" in output and "Exiting example" in output, output[-2000:]
+    assert code == 0 and "Wobbling" in output and "Exiting example" in output, output[-8000:]
 
 
 def test_joint_position_file_playback_runs_unchanged(fake, tmp_path):

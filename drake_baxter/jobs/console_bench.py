@@ -35,8 +35,9 @@ import numpy as np
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.jobs.host_speed import python_loop_s
 from drake_baxter.jobs.live_bench import CHROMIUM_ARGS, console_session_command, niced_chromium, wait_for_line
+from drake_baxter.jobs.process_cpu import CpuSampler
 
-__all__ = ["KEYS", "bench_console", "format_console_table"]
+__all__ = ["KEYS", "bench_console", "cores_at_real_time", "format_console_table"]
 
 #: The keys pressed in turn after the left arm's clutch (KeyF): its moves and pitch, the head's arrows.
 KEYS = ["KeyS", "KeyW", "ArrowLeft", "KeyD", "KeyA", "ArrowRight", "Digit4", "Digit3"]
@@ -87,9 +88,14 @@ def bench_console(
                 page.mouse.click(1100, 700)  # the panel, not the 3D view: the page takes the keys
                 page.keyboard.press("KeyF")
                 opened, shot = time.monotonic(), False
+                # The session and its camera process, then the rest under this process: the browser.
+                cpu = CpuSampler({"session": teleop.pid, "here": os.getpid()})
+                cpu.sample()
                 while teleop.poll() is None:
                     page.keyboard.press(KEYS[presses % len(KEYS)])
                     presses += 1
+                    if presses % 4 == 0:
+                        cpu.sample()
                     if presses % 20 == 0:
                         loads.append(os.getloadavg()[0])
                     if screenshot and not shot and time.monotonic() - opened > screenshot_at_s:
@@ -109,6 +115,16 @@ def bench_console(
             raise ConfigurationError(f"bench --console: teleop failed: {stderr.read_text()[-2000:]}")
         live = json.loads((work / "live" / "summary.json").read_text())["live"]
     loop_after_s = python_loop_s()
+    # The window ends with the session's loop: its outputs and plots after it are not the session.
+    used = cpu.per_wall_s(until_epoch_s=live["started_epoch_s"] + live["wall_s"])
+    session_process = used.get(f"pid:{teleop.pid}", 0.0)
+    cpu_per_wall_s = {
+        "loop_thread": live["thread_cpu_s"] / live["wall_s"],
+        "session_process": session_process,
+        "camera_process": used["session"] - session_process,
+        "browser": used["here"] - used.get(f"pid:{os.getpid()}", 0.0),
+        "benchmark": used.get(f"pid:{os.getpid()}", 0.0),
+    }
     keys, ages = np.array(stats["keyLatencies"], dtype=float), np.array(stats["frameAges"], dtype=float)
     if len(keys) == 0 or len(ages) == 0:
         raise ConfigurationError("bench --console: no key was acknowledged or no frame drawn")
@@ -137,6 +153,8 @@ def bench_console(
         "wall_s": live["wall_s"],
         "load_average_1min": loads,
         "python_loop_s": [loop_before_s, loop_after_s],
+        "cpu_per_wall_s": cpu_per_wall_s,
+        "cores": os.cpu_count(),
         "refused": stats["refused"],
     }
 
@@ -160,9 +178,29 @@ def format_console_table(result: dict) -> str:
             f"({result['slowest_second_rate']:.3f}), {'kept up' if result['kept_up'] else 'did NOT keep up'} |",
             f"| the session's loop thread: CPU seconds per simulated second | "
             f"{result['thread_cpu_s_per_simulated_s']:.3f} |",
+            *_cpu_rows(result),
             f"| 1-minute load average during the run | {load} |",
             "| the machine's speed: 10^7 pure-Python steps before / after | "
             + " / ".join(f"{s:.2f} s" for s in result["python_loop_s"])
             + " |",
         ]
     )
+
+
+def cores_at_real_time(cpu: dict, realtime_rate: float) -> float:
+    """The cores the session and its page would need to keep real time: the session's processes scaled
+    from the measured rate to 1 (their work is per simulated second), the browser's and the
+    benchmark's as measured (ours: they draw and press per wall second, whatever the session's rate)."""
+    session = cpu["session_process"] + cpu["camera_process"]
+    return session / realtime_rate + cpu["browser"] + cpu["benchmark"]
+
+
+def _cpu_rows(result: dict) -> list[str]:
+    cpu = result["cpu_per_wall_s"]
+    return [
+        "| CPU seconds per wall second: loop thread / the session's process (all its threads) / its "
+        f"camera process / the browser / this benchmark | {cpu['loop_thread']:.2f} / {cpu['session_process']:.2f} / "
+        f"{cpu['camera_process']:.2f} / {cpu['browser']:.2f} / {cpu['benchmark']:.2f} |",
+        f"| cores they would need at real time (of {result['cores']}) | "
+        f"{cores_at_real_time(cpu, result['realtime_rate']):.2f} |",
+    ]
