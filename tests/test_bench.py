@@ -67,6 +67,28 @@ def test_the_benchs_browser_runs_niced_and_as_root_cannot_raise_its_priority(mon
     assert raised == "refused"
 
 
+def test_the_benchs_browser_group_is_niced_when_it_leads_a_session_and_the_callers_is_not(monkeypatch):
+    """With the kernel's autogroup scheduler (these machines have it) a process's niceness only counts
+    inside its session's group: Playwright starts the browser in a session of its own, so the wrapper
+    sets that group's niceness too; run inside the caller's session it leaves the caller's group alone."""
+    import subprocess
+    from pathlib import Path
+
+    from drake_baxter.jobs import live_bench
+
+    if not Path("/proc/self/autogroup").exists():
+        pytest.fail("this kernel has no autogroup scheduler: the wrapper's second niceness is moot here")
+    monkeypatch.setattr(live_bench, "CHROMIUM", "/bin/sh")
+    wrapper = live_bench.niced_chromium(7)
+    mine = Path("/proc/self/autogroup").read_text()
+    own = subprocess.run([wrapper, "-c", "cat /proc/$$/autogroup"], capture_output=True, text=True, timeout=30,
+                         check=True, start_new_session=True).stdout  # fmt: skip
+    assert own.split()[-2:] == ["nice", "7"] and own.split()[0] != mine.split()[0]
+    inside = subprocess.run([wrapper, "-c", "cat /proc/$$/autogroup"], capture_output=True, text=True, timeout=30,
+                            check=True).stdout  # fmt: skip
+    assert inside == mine == Path("/proc/self/autogroup").read_text()
+
+
 def test_the_console_table_shows_the_loop_threads_cost_and_the_machines_speed():
     """format_console_table writes the session's loop-thread CPU per simulated second and the fixed
     loop's times beside the rates, from the fields bench_console returns; the loop's time grows with

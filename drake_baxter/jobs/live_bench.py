@@ -202,7 +202,8 @@ def bench_live(seconds: float = 60.0, settle_s: float = 20.0) -> dict:
 
 def niced_chromium(nice: int) -> str:
     """The path of a wrapper script (in a temporary folder) that runs Debian's chromium at niceness ``nice``
-    and, when we are root (CI is), without CAP_SYS_NICE, as a user's browser runs: as root chromium gives
+    (the process and, when it leads a session as Playwright starts it, its scheduler autogroup) and,
+    when we are root (CI is), without CAP_SYS_NICE, as a user's browser runs: as root chromium gives
     its display and compositor threads nice -8 (seen in top, 2026-12-24), ahead of the simulation
     whatever niceness it was started at. ``setpriv`` is util-linux's (Debian's essential packages)."""
     drop = (
@@ -211,7 +212,15 @@ def niced_chromium(nice: int) -> str:
         else ""
     )
     wrapper = Path(tempfile.mkdtemp(prefix="drake-baxter-chromium.")) / "chromium"
-    wrapper.write_text(f'#!/bin/sh\nexec {drop}nice -n {int(nice)} {CHROMIUM} "$@"\n')
+    # Playwright starts the browser in a session of its own, so the kernel's autogroup scheduler gives
+    # it a group of its own, which shares the cores equally with the session's group whatever the
+    # processes' niceness (seen 2026-12-25: chromium at nice 10 took a core against the session's one):
+    # the group's own niceness is set as well (raising it needs no privilege), when the wrapper leads a
+    # session (field 6 of its stat): a caller's own group is left alone.
+    autogroup = (
+        f'[ "$(cut -d" " -f6 /proc/$$/stat)" = "$$" ] && echo {int(nice)} > /proc/$$/autogroup 2>/dev/null; '
+    )
+    wrapper.write_text(f'#!/bin/sh\n{autogroup}exec {drop}nice -n {int(nice)} {CHROMIUM} "$@"\n')
     wrapper.chmod(0o755)
     return str(wrapper)
 
