@@ -217,9 +217,7 @@ def niced_chromium(nice: int) -> str:
     # processes' niceness (seen 2026-12-25: chromium at nice 10 took a core against the session's one):
     # the group's own niceness is set as well (raising it needs no privilege), when the wrapper leads a
     # session (field 6 of its stat): a caller's own group is left alone.
-    autogroup = (
-        f'[ "$(cut -d" " -f6 /proc/$$/stat)" = "$$" ] && echo {int(nice)} > /proc/$$/autogroup 2>/dev/null; '
-    )
+    autogroup = f'[ "$(cut -d" " -f6 /proc/$$/stat)" = "$$" ] && echo {int(nice)} > /proc/$$/autogroup 2>/dev/null; '
     wrapper.write_text(f'#!/bin/sh\n{autogroup}exec {drop}nice -n {int(nice)} {CHROMIUM} "$@"\n')
     wrapper.chmod(0o755)
     return str(wrapper)
