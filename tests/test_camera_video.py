@@ -6,7 +6,6 @@ import errno
 import io
 import subprocess
 import sys
-from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -14,11 +13,12 @@ from pydrake.systems.analysis import ApplySimulatorConfig, Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from drake_baxter.console.live import LiveConsole
+from drake_baxter.console.head_keys import ConsoleHeadKeys
+from drake_baxter.console.keyboard import ConsoleKeys
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.robot import baxter_spec as spec
 from drake_baxter.robot.model import READY_POSE
-from drake_baxter.scenario import CameraConfig, load_scenario
+from drake_baxter.scenario import load_scenario
 from drake_baxter.stations.robot import make_robot_station
 from drake_baxter.stations.teleop import build_teleop_diagram
 from drake_baxter.stations.timing import plan_timing
@@ -119,10 +119,11 @@ def test_frames_out_of_order_or_of_another_size_are_refused(tmp_path):
 
 
 def test_console_head_commands_replay_the_same_head_motion():
-    """The head commands LiveConsole records (FixValue between slices) played by HeadPanScript turn the
-    head bit for bit as the live run did."""
+    """The head commands ConsoleHeadKeys records (its own tick, at the robot's command rate) played by
+    HeadPanScript turn the head bit for bit as the live run did; each press is acked once, when applied."""
     scenario = load_scenario(None, overlay=f"cameras: {CAMERAS}")
     presses = {0.05: 1, 0.1: 1, 0.3: -1, 0.45: 1}  # slice end [s] -> ArrowLeft (1) / ArrowRight (-1)
+    acks = []
 
     def run(commands=None):
         builder = DiagramBuilder()
@@ -132,30 +133,28 @@ def test_console_head_commands_replay_the_same_head_motion():
             for port, value in (("q_command", arm.q0), ("command_age", [0.0])):
                 source = builder.AddSystem(ConstantVectorSource(np.asarray(value, dtype=float)))
                 builder.Connect(source.get_output_port(), station.GetInputPort(f"{arm.side}.{port}"))
-        if commands is not None:
-            script = builder.AddSystem(HeadPanScript(commands))
-            builder.Connect(script.get_output_port(), station.GetInputPort("head.pan_command"))
+        keys = ConsoleKeys(["IJKL"], on_ack=lambda page_ms, code: acks.append((page_ms, code)))
+        head_keys = ConsoleHeadKeys(keys, scenario.robot.command_rate_hz)
+        head = builder.AddSystem(HeadPanScript(commands) if commands is not None else head_keys)
+        builder.Connect(head.get_output_port(), station.GetInputPort("head.pan_command"))
         simulator = Simulator(builder.Build())
         context = simulator.get_mutable_context()
         for arm in scenario.arms:
             plant.SetPositions(plant.GetMyMutableContextFromRoot(context), instances.arms[arm.side], arm.q0)
-        console = LiveConsole([CameraConfig(name="head_camera")], ["right"], ["IJKL"], meshcat_url="")
-        console.server.set_run_status = lambda *a: None
-        console.server.ack = lambda *a: None
-        handles = SimpleNamespace(stations={"robot": station})
         pans = []
         for k in range(1, 13):
             t = 0.05 * k
             simulator.AdvanceTo(t)
-            if commands is None:
-                if round(t, 9) in presses:
-                    console.keys.push("ArrowLeft" if presses[round(t, 9)] > 0 else "ArrowRight", 0.0)
-                console.update(handles, context, 1.0, False)
+            if commands is None and round(t, 9) in presses:
+                keys.push("ArrowLeft" if presses[round(t, 9)] > 0 else "ArrowRight", round(t, 9))
             pans.append(plant.GetPositions(plant.GetMyContextFromRoot(context), instances.torso).copy())
-        return np.array(pans), console.head_commands
+        return np.array(pans), head_keys.commands
 
     live, commands = run()
-    assert len(commands) >= 4 and commands[0][0] == pytest.approx(0.05)
+    assert [page_ms for page_ms, _ in acks] == sorted(presses)  # each press acked once, in order
+    assert len(commands) == 5 and commands[0] == [0.0, 0.0, 0.5]
+    # A press pushed at a slice's end is applied at the tick there (the slice ends on one) or the next.
+    assert all(t < commands[1 + i][0] <= t + 0.01 + 1e-9 for i, t in enumerate(sorted(presses)))
     replayed, _ = run(commands)
     assert np.ptp(live, axis=0).max() > 0.1  # the head did turn
     np.testing.assert_array_equal(replayed, live)

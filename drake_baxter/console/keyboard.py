@@ -53,13 +53,14 @@ def known_codes() -> frozenset[str]:
 
 
 class ConsoleKeys:
-    """The page's key events, queued per consumer (a keyboard half, or ``"console"`` for the head,
-    the switch and the stop keys). ``on_ack(page_ms, code)`` is called when a press is applied."""
+    """The page's key events, queued per consumer (a keyboard half, ``"head"`` for the head's arrows,
+    ``"console"`` for the switch and the stop keys). ``on_ack(page_ms, code)`` is called when a press
+    is applied."""
 
     def __init__(self, halves, on_ack=lambda page_ms, code: None):
         self._lock = threading.Lock()
-        self._queues = {name: deque(maxlen=_MAX_QUEUED) for name in [*halves, "console"]}
-        self._route = {code: half for half in halves for code in half_codes(half)}
+        self._queues = {name: deque(maxlen=_MAX_QUEUED) for name in [*halves, "head", "console"]}
+        self._route = {code: half for half in halves for code in half_codes(half)} | dict.fromkeys(HEAD_KEYS, "head")
         self.on_ack = on_ack
         self.connected = 0  # open pages (the server counts them)
 

@@ -257,7 +257,7 @@ class OperatorViews(LeafSystem):
 
     def _publish(self, context) -> None:
         t = context.get_time()
-        for code, page_ms in self._keys.take("console"):
+        for code, page_ms in self._keys.take("head") + self._keys.take("console"):
             if code in HEAD_KEYS:
                 self.head.step_target(1 if code == HEAD_KEYS[0] else -1)
             self._server.ack(page_ms, code)  # the command goes out below, in this same tick

@@ -3,14 +3,15 @@
 ``teleop --console`` builds one: ``devices()`` are the keyboard halves for the arms, ``frame_wanted`` the
 robot station's camera gate (frames are rendered only when a page will show them), ``add_to(builder,
 stations)`` wires the tap to the stations' ports, ``update(context, rate, behind)`` is called by the
-live loop between slices (head pan, stop and switch keys, the run's status). The head pan is commanded
-at the robot station's ``head.pan_command`` input (its HeadPanServo), fixed in the context between
-slices, and its angle read from ``head.pan_state``.
+live loop between slices (stop and switch keys, the run's status). The head's arrows are read at a
+tick of their own (console/head_keys.py: ConsoleHeadKeys, at ``head_rate_hz``), whose output is the
+robot station's ``head.pan_command`` (its HeadPanServo); the head's angle is read from ``head.pan_state``.
 """
 
 from __future__ import annotations
 
-from drake_baxter.console.keyboard import HEAD_KEYS, ConsoleKeyboard, ConsoleKeys, HeadPan, known_codes
+from drake_baxter.console.head_keys import ConsoleHeadKeys
+from drake_baxter.console.keyboard import HEAD_KEYS, ConsoleKeyboard, ConsoleKeys, known_codes
 from drake_baxter.console.server import ConsoleServer
 from drake_baxter.console.tap import ConsoleTap
 from drake_baxter.devices.meshcat_input import KEY_MAPS, STOP_BUTTON, SWITCH_BUTTON
@@ -84,12 +85,15 @@ class LiveConsole:
         mounts=(),
         every_frame: bool = False,
         safety=None,
+        head_rate_hz: float = 100.0,
     ):
         self.cameras, self.sides, self.halves = list(cameras), list(sides), list(halves)
         #: Render every camera frame (``teleop --console-every-frame``), not only those a page will see.
         self.every_frame = bool(every_frame)
         self.keys = ConsoleKeys(self.halves)
-        self.head = HeadPan()
+        #: The head's arrows at their own tick: a new one in each diagram add_to builds (a study's attempts).
+        self.head_keys: ConsoleHeadKeys | None = None
+        self._head_rate_hz = float(head_rate_hz)
         self.stop_requested = False
         self.switch_presses = 0
         hello = {
@@ -107,9 +111,6 @@ class LiveConsole:
         }
         self.server = ConsoleServer(self.keys, hello, host=host, port=port, mounts=mounts)
         self.keys.on_ack = self.server.ack
-        self._commanded = None
-        #: [t_s, target_rad, speed_ratio] each time the head's command changed (a replay's head_pan_commands).
-        self.head_commands: list[list[float]] = []
         self._second, self._rate = (0.0, 0.0), 1.0  # watch's last whole second (wall, simulated) [s] and its rate
 
     def start(self) -> str:
@@ -122,15 +123,24 @@ class LiveConsole:
         frame; the frames reach the server as they come back)."""
         return None if self.every_frame else FrameGate(self.server, [c.name for c in self.cameras])
 
+    @property
+    def head_commands(self) -> list[list[float]]:
+        """[t_s, target_rad, speed_ratio] each time the head's command changed in the last diagram
+        (a replay's head_pan_commands)."""
+        return [] if self.head_keys is None else self.head_keys.commands
+
     def devices(self) -> list[ConsoleKeyboard]:
         return [ConsoleKeyboard(self.keys, half, lambda: self.switch_presses) for half in self.halves]
 
     def add_to(self, builder, stations) -> None:
-        """The tap, at the fastest camera's rate, reading the robot's and the operator's ports; the
-        camera frames too unless they render in a process of their own (they reach the server through
-        the gate as they come back: FrameGate)."""
+        """The head keys' tick, commanding the robot's ``head.pan_command``; the tap, at the fastest
+        camera's rate, reading the robot's and the operator's ports; the camera frames too unless they
+        render in a process of their own (they reach the server through the gate as they come back:
+        FrameGate)."""
         rate = max(c.rate_hz for c in self.cameras)
         robot, operator = stations["robot"], stations["operator"]
+        self.head_keys = builder.AddNamedSystem("console_head_keys", ConsoleHeadKeys(self.keys, self._head_rate_hz))
+        builder.Connect(self.head_keys.GetOutputPort("pan_command"), robot.GetInputPort("head.pan_command"))
         remote = any(robot.HasOutputPort(f"camera.{c.name}.rendered") for c in self.cameras)
         tapped = [] if remote else self.cameras
         tap = builder.AddNamedSystem(
@@ -155,23 +165,15 @@ class LiveConsole:
                 )
 
     def update(self, handles, context, rate: float, behind: bool) -> None:
-        """Between slices: applies the console's own keys, commands the head pan, posts the run status."""
+        """Between slices: applies the stop and switch keys, posts the run status."""
         for code, page_ms in self.keys.take("console"):
-            if code in HEAD_KEYS:
-                self.head.step_target(1 if code == HEAD_KEYS[0] else -1)
-            elif code == STOP_BUTTON[1]:
+            if code == STOP_BUTTON[1]:
                 self.stop_requested = True
             elif code == SWITCH_BUTTON[1]:
                 self.switch_presses += 1
             self.server.ack(page_ms, code)
         robot = handles.stations["robot"]
-        robot_context = robot.GetMyContextFromRoot(context)
-        command = self.head.command()
-        if self._commanded is None or not (command == self._commanded).all():  # a new value only when it changes
-            robot.GetInputPort("head.pan_command").FixValue(robot_context, command)
-            self._commanded = command
-            self.head_commands.append([float(context.get_time()), *map(float, command)])
-        angle = float(robot.GetOutputPort("head.pan_state").Eval(robot_context)[0])
+        angle = float(robot.GetOutputPort("head.pan_state").Eval(robot.GetMyContextFromRoot(context))[0])
         self.server.set_run_status(rate, behind, angle)
 
     def watch(self, handles, context, wall_s: float) -> str | None:

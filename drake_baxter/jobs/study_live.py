@@ -425,6 +425,7 @@ def run_live(args) -> int:
             port=args.console_port,
             mounts=[channel.mount],
             safety=live_scenario(first_scenario, SIDES, "independent", None).safety,  # the first attempt's
+            head_rate_hz=first_scenario.robot.command_rate_hz,
         )
         console.start()
         try:

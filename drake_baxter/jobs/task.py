@@ -480,6 +480,7 @@ def run(args: argparse.Namespace) -> int:
             meshcat_url=meshcat.web_url(),
             port=args.console_port,
             safety=scenario.safety,
+            head_rate_hz=scenario.robot.command_rate_hz,
         )
         console.start()
         print(f"drake-baxter task: the operator's console is at {console.server.url}", flush=True)

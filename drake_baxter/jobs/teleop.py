@@ -245,6 +245,7 @@ def _console(args, scenario: Scenario, meshcat):
         port=args.console_port,
         every_frame=getattr(args, "console_every_frame", False),
         safety=scenario.safety,
+        head_rate_hz=scenario.robot.command_rate_hz,
     )
     console.start()
     return scenario, console
