@@ -598,3 +598,41 @@ def test_the_page_shows_the_held_state_in_a_real_browser(mirror_sweep, tmp_path)
                 browser.close()
     finally:
         console.stop()
+
+
+def test_head_keys_go_to_their_own_queue_and_their_tick_applies_them_within_the_limits():
+    """ConsoleKeys routes the arrows to "head" (not a half, not "console"); ConsoleHeadKeys applies them at
+    its tick only (between ticks the output holds), acks each once, stops at the joint's limit, keeps a
+    change only when the command changes, and refuses an absurd rate by name."""
+    from pydrake.systems.analysis import Simulator
+
+    from drake_baxter.console.head_keys import ConsoleHeadKeys
+    from drake_baxter.errors import ConfigurationError
+
+    acks = []
+    keys = ConsoleKeys(["IJKL"], on_ack=lambda page_ms, code: acks.append(code))
+    keys.push("ArrowLeft", 1.0)
+    keys.push("KeyI", 2.0)
+    keys.push("Escape", 3.0)
+    assert keys.take("head") == [("ArrowLeft", 1.0)] and keys.take("IJKL") == [("KeyI", 2.0)]
+    assert keys.take("console") == [("Escape", 3.0)]
+    head = ConsoleHeadKeys(keys, 100.0)
+    simulator = Simulator(head)
+    context = simulator.get_context()
+    simulator.AdvanceTo(0.015)
+    keys.push("ArrowLeft", 4.0)
+    assert head.get_output_port().Eval(context)[0] == 0.0  # not before its tick
+    simulator.AdvanceTo(0.025)
+    assert head.get_output_port().Eval(context)[0] == pytest.approx(HEAD_PAN_STEP_RAD)
+    assert acks == ["ArrowLeft"] and head.commands[-1][0] == math.nextafter(0.02, math.inf)
+    for k in range(60):  # far past the limit: held there, one change per step until it
+        keys.push("ArrowLeft", 5.0 + k)
+    simulator.AdvanceTo(0.035)
+    assert head.get_output_port().Eval(context)[0] == pytest.approx(HEAD_PAN_LIMITS[1])
+    assert len(acks) == 61 and len(head.commands) == 3
+    keys.push("ArrowLeft", 99.0)  # at the limit: acked, no new command kept
+    simulator.AdvanceTo(0.045)
+    assert len(acks) == 62 and len(head.commands) == 3
+    for rate in (0.0, float("nan"), -5.0):
+        with pytest.raises(ConfigurationError, match="head keys rate_hz"):
+            ConsoleHeadKeys(keys, rate)
