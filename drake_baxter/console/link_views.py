@@ -14,9 +14,10 @@ ratio; [0, 0] (hold) before the first.
 Operator side, :class:`OperatorViews` (in ``operator --console``'s diagram): a publish at the
 cameras' rate takes the views that came (newest per camera) and offers them, as they are, to the
 console's server with each arm's force and contact from the feedback frames and clutch and gripper
-from the operator's station; the console's head keys step a HeadPan whose command is sent as a
-head pan frame (on a change, and every ``HEAD_RESEND_S`` so a lost datagram heals and the robot
-knows a console is there). Both run in their simulation's thread, the thread that owns the endpoint.
+from the operator's station; at a tick of its own (the robot's command rate) the console's head keys
+step a HeadPan whose command is sent as a head pan frame (on a change, and every ``HEAD_RESEND_S`` so
+a lost datagram heals and the robot knows a console is there). Both run in their simulation's
+thread, the thread that owns the endpoint.
 """
 
 from __future__ import annotations
@@ -232,10 +233,11 @@ def warm_up_cameras(station, cameras, root_context) -> None:
 
 class OperatorViews(LeafSystem):
     """Inputs per arm ``{side}.force_W`` (3) (the link end's, from the feedback frames), ``{side}.clutch``
-    and ``{side}.gripper`` (the operator station's); no outputs. Feeds
-    ``server`` (a ConsoleServer) and takes the console's head keys from ``keys`` (a ConsoleKeys)."""
+    and ``{side}.gripper`` (the operator station's); no outputs. Feeds ``server`` (a ConsoleServer) at
+    ``rate_hz`` and takes the console's head keys from ``keys`` (a ConsoleKeys) at ``head_rate_hz`` (a
+    tick of their own, as in one process: console/head_keys.py)."""
 
-    def __init__(self, endpoint, server, keys, sides, rate_hz: float):
+    def __init__(self, endpoint, server, keys, sides, rate_hz: float, head_rate_hz: float = 100.0):
         super().__init__()
         self._endpoint, self._server, self._keys, self._sides = endpoint, server, keys, list(sides)
         self.head = HeadPan()
@@ -247,6 +249,7 @@ class OperatorViews(LeafSystem):
             for side in self._sides
         }
         self.DeclarePeriodicPublishEvent(1.0 / positive_finite(rate_hz, "console rate_hz"), 0.0, self._publish)
+        self.DeclarePeriodicPublishEvent(1.0 / positive_finite(head_rate_hz, "head keys rate_hz"), 0.0, self._head_tick)
         self._views: dict[int, EncodedFrame] = {}
         self._head_pan = None
         self._sent_command, self._sent_at, self._sequence = None, -np.inf, 0
@@ -255,7 +258,7 @@ class OperatorViews(LeafSystem):
         self.view_bytes = 0
         self.head_frames_sent = 0
 
-    def _publish(self, context) -> None:
+    def _head_tick(self, context) -> None:
         t = context.get_time()
         for code, page_ms in self._keys.take("head") + self._keys.take("console"):
             if code in HEAD_KEYS:
@@ -269,6 +272,9 @@ class OperatorViews(LeafSystem):
             if self._endpoint.send(encode(HeadCommand(self._sequence, t, float(command[0]), float(command[1])))):
                 self.head_frames_sent += 1
                 self._sent_command, self._sent_at = command, now
+
+    def _publish(self, context) -> None:
+        t, now = context.get_time(), time.monotonic()
         for view in self._endpoint.poll(kind="camera"):
             self.views_received += 1
             self.view_bytes += len(view.jpeg)

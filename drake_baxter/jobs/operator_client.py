@@ -175,7 +175,9 @@ def _operator_diagram(scenario: Scenario, operator, timing, endpoint, omni_feedb
     views = None
     if console is not None:
         server, keys, rate_hz = console
-        views = builder.AddNamedSystem("console_views", OperatorViews(endpoint, server, keys, sides, rate_hz))
+        views = builder.AddNamedSystem(
+            "console_views", OperatorViews(endpoint, server, keys, sides, rate_hz, scenario.robot.command_rate_hz)
+        )
         for side in sides:
             builder.Connect(end.GetOutputPort(f"{side}.force_W"), views.GetInputPort(f"{side}.force_W"))
             for name in ("clutch", "gripper"):
