@@ -567,3 +567,46 @@ def test_bad_operator_console_flags_are_one_line_errors_before_anything_is_writt
     )
     assert run.returncode == 2 and message in run.stderr and "Traceback" not in run.stderr, run.stderr
     assert not out.exists()
+
+
+class _Outbox(_Inbox):
+    """An endpoint stand-in that also keeps what is sent."""
+
+    def __init__(self, commands):
+        super().__init__(commands)
+        self.sent = []
+
+    def send(self, frame):
+        self.sent.append(frame)
+        return True
+
+
+def test_a_view_carries_its_renders_stamps_where_the_station_has_them_else_the_ticks():
+    """A camera whose ``camera.{name}.rendered`` holds a render's (simulated time, wall ms) sends its view
+    with them; one without (unconnected) or before its first render (-1) is stamped with the tick's."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.sensors import ImageRgba8U
+
+    outbox = _Outbox([HeadCommand(1, 0.0, 0.0, 0.5)])  # the operator asks for views
+    cameras = {"right_hand_camera": (32, 20), "left_hand_camera": (32, 20), "head_camera": (32, 20)}
+    views = RobotViews(cameras, outbox, 20.0, 100.0)
+    context = views.CreateDefaultContext()
+    for k, name in enumerate(cameras):
+        image = ImageRgba8U(32, 20)
+        image.mutable_data[:, :, :3] = 40 * (k + 1)  # not blank: a blank frame is not sent
+        views.GetInputPort(f"camera.{name}.rgb").FixValue(context, image)
+    views.GetInputPort("camera.right_hand_camera.rendered").FixValue(context, [0.125, 1.5e12])
+    views.GetInputPort("camera.left_hand_camera.rendered").FixValue(context, [-1.0, -1.0])
+    simulator = Simulator(views, context)
+    before_ms = 1e3 * time.time()
+    deadline = time.monotonic() + 10.0
+    while len(outbox.sent) < 3 and time.monotonic() < deadline:
+        simulator.AdvanceTo(context.get_time() + 0.05)
+        time.sleep(0.01)  # the encoder thread's turn
+    views.close()
+    sent = {view.camera: view for view in map(decode, outbox.sent)}
+    assert sorted(sent) == [0, 1, 2]
+    assert (sent[0].stamp, sent[0].taken_epoch_ms) == (0.125, 1.5e12)
+    for index in (1, 2):  # the tick's: a multiple of the 20 Hz period, the wall clock of this run
+        assert sent[index].stamp == pytest.approx(round(sent[index].stamp / 0.05) * 0.05)
+        assert before_ms <= sent[index].taken_epoch_ms <= 1e3 * time.time()

@@ -3,7 +3,8 @@
 Robot side, :class:`RobotViews` (in ``robot-server``'s diagram when its cameras are on): once the
 operator has asked for views (its first head pan frame: an operator without ``--console`` never
 sends one, so it is sent no view), a publish at the cameras' rate copies each ``camera.{name}.rgb``
-and hands the copies to an encoder thread (latest wins: a tick's frames not yet encoded are
+(stamped with its render's ``camera.{name}.rendered`` where the station has it) and hands the copies
+to an encoder thread (latest wins: a tick's frames not yet encoded are
 replaced); the JPEGs encoded since the last tick go out as camera view frames (protocol.py type 3)
 when the endpoint's own send queue is empty, so a view never queues ahead of a command or a
 feedback frame (a view waiting is replaced by the next of its camera). Its output
@@ -66,8 +67,9 @@ def clamp_head_target(target: float) -> tuple[float, bool]:
 
 
 class _Encoder:
-    """One worker thread: JPEG-encodes the newest tick's frames (an older tick not yet started is
-    replaced); ``take()`` returns the views encoded since the last call (camera index -> args)."""
+    """One worker thread: JPEG-encodes the newest tick's frames ``(pan, [(index, rgb, sim_t, epoch_ms)])``
+    (an older tick not yet started is replaced); ``take()`` returns the views encoded since the last
+    call (camera index -> args)."""
 
     def __init__(self):
         self._lock = threading.Condition()
@@ -101,10 +103,10 @@ class _Encoder:
                     self._lock.wait()
                 if self._closed:
                     return
-                (sim_t, epoch_ms, pan, frames), self._pending = self._pending, None
+                (pan, frames), self._pending = self._pending, None
                 self.busy = True
             try:
-                for index, rgb in frames:
+                for index, rgb, sim_t, epoch_ms in frames:
                     last = self._last.get(index)
                     if last is not None and last.shape == rgb.shape and np.array_equal(last, rgb):
                         continue  # a held frame: the operator has it
@@ -123,9 +125,11 @@ class _Encoder:
 
 class RobotViews(LeafSystem):
     """Inputs ``camera.{name}.rgb`` per camera (``cameras``: name -> (width, height), in the scenario's
-    order) and ``head.pan_state`` (2: pan [rad], is_turning; unconnected: the views say the pan is not
-    known, as it is while it reads NaN); output ``head.pan_command`` (2). ``endpoint``: the robot's link
-    endpoint."""
+    order), optionally ``camera.{name}.rendered`` (2: the simulated time of the positions the frame
+    shows [s] and the wall time it was rendered [ms since the epoch], RemoteCameras'; unconnected or
+    negative: the tick's time stamps the view) and ``head.pan_state`` (2: pan [rad], is_turning;
+    unconnected: the views say the pan is not known, as it is while it reads NaN); output
+    ``head.pan_command`` (2). ``endpoint``: the robot's link endpoint."""
 
     def __init__(self, cameras: dict[str, tuple[int, int]], endpoint, rate_hz: float, head_rate_hz: float):
         super().__init__()
@@ -135,6 +139,7 @@ class RobotViews(LeafSystem):
             self.DeclareAbstractInputPort(f"camera.{name}.rgb", AbstractValue.Make(ImageRgba8U(width, height)))
             for name, (width, height) in cameras.items()
         ]
+        self._rendered = [self.DeclareVectorInputPort(f"camera.{name}.rendered", 2) for name in cameras]
         self._pan = self.DeclareVectorInputPort("head.pan_state", 2)
         self._command = self.DeclareDiscreteState(np.zeros(2))
         self.DeclareStateOutputPort("head.pan_command", self._command)
@@ -192,8 +197,13 @@ class RobotViews(LeafSystem):
         if self._cameras and not self._encoder.busy:
             pan = float(self._pan.Eval(context)[0]) if self._pan.HasValue(context) else None
             pan = pan if pan is not None and math.isfinite(pan) else None  # (ros) no head state yet
-            frames = [(i, port.Eval(context).data[:, :, :3].copy()) for i, port in enumerate(self._cameras)]
-            self._encoder.offer((context.get_time(), 1e3 * time.time(), pan, frames))
+            tick = (context.get_time(), 1e3 * time.time())
+            frames = []
+            for i, (port, rendered) in enumerate(zip(self._cameras, self._rendered)):
+                stamp = rendered.Eval(context) if rendered.HasValue(context) else (-1.0, -1.0)
+                sim_t, epoch_ms = (float(stamp[0]), float(stamp[1])) if min(stamp) >= 0.0 else tick
+                frames.append((i, port.Eval(context).data[:, :, :3].copy(), sim_t, epoch_ms))
+            self._encoder.offer((pan, frames))
         done = self._encoder.take()
         self.views_replaced += len(set(done) & set(self._waiting))
         self._waiting.update(done)

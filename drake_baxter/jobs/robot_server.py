@@ -180,6 +180,10 @@ def _robot_diagram(scenario: Scenario, endpoint, rospy=None):
         builder.AddNamedSystem("views", views)
         for c in scenario.cameras:
             builder.Connect(robot.GetOutputPort(f"camera.{c.name}.rgb"), views.GetInputPort(f"camera.{c.name}.rgb"))
+            if robot.HasOutputPort(f"camera.{c.name}.rendered"):  # rendered in a process of its own: its stamps
+                builder.Connect(
+                    robot.GetOutputPort(f"camera.{c.name}.rendered"), views.GetInputPort(f"camera.{c.name}.rendered")
+                )
         if robot.HasInputPort("head.pan_command"):
             builder.Connect(views.GetOutputPort("head.pan_command"), robot.GetInputPort("head.pan_command"))
             builder.Connect(robot.GetOutputPort("head.pan_state"), views.GetInputPort("head.pan_state"))
