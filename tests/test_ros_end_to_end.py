@@ -9,9 +9,11 @@ up to 20 ms here). The ROS hop adds, at most, one robot command period T_r each:
 takes a published command at its next command tick, its guard acts one tick later, and the bridge
 takes a joint state at its next state tick (T_r = 10 ms each at 100 Hz): lag within 25 ms + 3 T_r +
 T_log + L = 80 ms, and the tracking error within the fastest commanded end-effector speed times that.
-L is taken as the larger of 20 ms and the lateness the robot and the operator measured (their
-largest fall behind real time): a loaded CI run had the operator's view 2.13 mm off against a 2.00
-mm bound built on 20 ms.
+L is taken as the larger of 20 ms and the lateness the robot, the operator and fake-baxter measured
+(their largest fall behind real time; fake-baxter's over the seconds the session ran through): a
+loaded CI run had the operator's view 2.13 mm off against a 2.00 mm bound built on 20 ms, and one
+(2026-12-25) 7.02 mm against 6.00 built on the two sides' lateness alone, with fake-baxter, whose
+joint states the operator sees, not counted.
 
 Every process is started with a bounded wait and stopped by its own id; a test fails, saying so,
 if any of them hangs.
@@ -282,7 +284,7 @@ def summary(path: Path) -> dict:
 
 def assert_kept_real_time(processes, tmp_path) -> float:
     """First of a run's timing checks: every process kept real time (else the machine is too busy).
-    Returns the largest lateness the robot and the operator measured [s]."""
+    Returns the largest lateness the robot, the operator and fake-baxter measured [s]."""
     late = 0.0
     for name in ("robot", "operator"):
         behind = summary(tmp_path / name)["max_behind_real_time_s"]
@@ -290,7 +292,7 @@ def assert_kept_real_time(processes, tmp_path) -> float:
         late = max(late, behind)
     fake = fake_behind_during_session(processes.output("fake"))
     assert fake < 0.1, f"fake-baxter fell {fake:.2f} s behind real time in the session: the machine is too busy"
-    return late
+    return max(late, fake)
 
 
 def fake_behind_during_session(output: str) -> float:
