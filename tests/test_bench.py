@@ -1,6 +1,7 @@
 """`drake-baxter bench --quick`: exit code and JSON shape only (timing belongs in the benchmark itself)."""
 
 import json
+import os
 
 import pytest
 
@@ -70,23 +71,34 @@ def test_the_benchs_browser_runs_niced_and_as_root_cannot_raise_its_priority(mon
 def test_the_benchs_browser_group_is_niced_when_it_leads_a_session_and_the_callers_is_not(monkeypatch):
     """With the kernel's autogroup scheduler (these machines have it) a process's niceness only counts
     inside its session's group: Playwright starts the browser in a session of its own, so the wrapper
-    sets that group's niceness too; run inside the caller's session it leaves the caller's group alone."""
+    sets that group's niceness too; run inside the caller's session it leaves the caller's group alone.
+    Where the scheduler is off (a CI run found /proc/PID/autogroup empty: the kernel prints no group
+    then) there is no group to set, and the process's own niceness is what counts."""
     import subprocess
     from pathlib import Path
 
     from drake_baxter.jobs import live_bench
 
-    if not Path("/proc/self/autogroup").exists():
-        pytest.fail("this kernel has no autogroup scheduler: the wrapper's second niceness is moot here")
     monkeypatch.setattr(live_bench, "CHROMIUM", "/bin/sh")
     wrapper = live_bench.niced_chromium(7)
-    mine = Path("/proc/self/autogroup").read_text()
-    own = subprocess.run([wrapper, "-c", "cat /proc/$$/autogroup"], capture_output=True, text=True, timeout=30,
-                         check=True, start_new_session=True).stdout  # fmt: skip
-    assert own.split()[-2:] == ["nice", "7"] and own.split()[0] != mine.split()[0]
-    inside = subprocess.run([wrapper, "-c", "cat /proc/$$/autogroup"], capture_output=True, text=True, timeout=30,
-                            check=True).stdout  # fmt: skip
-    assert inside == mine == Path("/proc/self/autogroup").read_text()
+    show = "echo \"$(cat /proc/$$/autogroup)|$(cut -d' ' -f19 /proc/$$/stat)\""  # group | nice field
+
+    def run(**session):
+        out = subprocess.run([wrapper, "-c", show], capture_output=True, text=True, timeout=30, check=True,
+                             **session).stdout  # fmt: skip
+        group, nice = out.strip().split("|")
+        return group.strip(), int(nice)
+
+    mine = Path("/proc/self/autogroup").read_text().strip() if Path("/proc/self/autogroup").exists() else ""
+    own, own_nice = run(start_new_session=True)
+    inside, inside_nice = run()
+    assert own_nice == inside_nice == os.nice(0) + 7  # the browser's own niceness, either way
+    enabled = Path("/proc/sys/kernel/sched_autogroup_enabled")
+    if enabled.exists() and enabled.read_text().strip() == "1":
+        assert own.split()[-2:] == ["nice", "7"] and own.split()[0] != mine.split()[0]
+        assert inside == mine == Path("/proc/self/autogroup").read_text().strip()
+    else:
+        assert own == inside == ""  # no group: nothing to set, and nothing was
 
 
 def test_the_console_table_shows_the_loop_threads_cost_and_the_machines_speed():

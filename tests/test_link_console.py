@@ -271,8 +271,9 @@ def _listening_port(robot, tmp_path, deadline: float) -> str:
 
 
 @pytest.mark.slow
-@pytest.mark.flaky(reruns=1, only_rerun=["machine is too busy"])
 def test_the_operators_console_shows_the_robots_views_and_its_keys_move_the_arm_and_pan_the_head(tmp_path):
+    """Nothing here needs real time: with CPU hogs beside it the robot fell 0.56 and 3.15 s behind
+    and every check held (2026-12-25), and a robot behind an operator that ran to its end exits 0."""
     from tests.test_two_processes import DEADLINE_S, _cli
 
     scenario = ["--scenario-text", "{duration_s: 12}"]
@@ -316,8 +317,6 @@ def test_the_operators_console_shows_the_robots_views_and_its_keys_move_the_arm_
     assert codes == {0}, (tmp_path / "operator.err").read_text() + (tmp_path / "robot.err").read_text()
     robot_summary = json.loads((tmp_path / "robot" / "summary.json").read_text())
     operator_summary = json.loads((tmp_path / "operator" / "summary.json").read_text())
-    if robot_summary["max_behind_real_time_s"] > 0.5 or operator_summary["max_behind_real_time_s"] > 0.5:
-        pytest.fail("the machine is too busy: a process fell more than 0.5 s behind real time")
     assert got["sent"], "no view of every camera reached the console"
     assert [code for code, _ in got["acks"]] == presses  # every press read, in order
     # The views changed: the left hand's as its arm rose, the head's as it turned.
@@ -339,7 +338,8 @@ def test_the_operators_console_shows_the_robots_views_and_its_keys_move_the_arm_
         f"views: {views['views_sent']} in {robot_summary['duration_s']:.1f} s, "
         f"{views['view_frame_bytes'] / max(1, views['views_sent']):.0f} B a frame (unsealed); JPEG "
         f"median {np.median(got['frame_bytes']):.0f} B; frame age median {np.median(got['ages']):.0f} ms; "
-        f"key ack median {np.median([latency for _, latency in got['acks']]):.0f} ms"
+        f"key ack median {np.median([latency for _, latency in got['acks']]):.0f} ms; behind real time: robot "
+        f"{robot_summary['max_behind_real_time_s']:.2f} s, operator {operator_summary['max_behind_real_time_s']:.2f} s"
     )
 
 

@@ -43,9 +43,12 @@ def test_a_spinning_child_counts_in_its_group_and_not_in_the_enclosing_one():
     """A child that spins for a known CPU time is in the group named before the enclosing one; the window
     is first to last sample; the groups' sum is at most the cores' time; ValueError on a single sample."""
     spin = "import time\nend = time.process_time() + 0.6\nwhile time.process_time() < end: pass\n"
-    child = subprocess.Popen([sys.executable, "-c", f"import sys; sys.stdin.read(); exec({spin!r})"],
-                             stdin=subprocess.PIPE)  # fmt: skip
+    # It says when its interpreter is up, so that its start (tens of ms of CPU on a busy machine: a CI
+    # run counted 0.63 s without this) is before the window.
+    child = subprocess.Popen([sys.executable, "-c", f"import sys; print(flush=True); sys.stdin.read(); exec({spin!r})"],
+                             stdin=subprocess.PIPE, stdout=subprocess.PIPE)  # fmt: skip
     try:
+        child.stdout.readline()
         sampler = CpuSampler({"child": child.pid, "here": os.getpid()})
         sampler.sample()
         with pytest.raises(ValueError):
@@ -60,6 +63,7 @@ def test_a_spinning_child_counts_in_its_group_and_not_in_the_enclosing_one():
     finally:
         child.kill()
         child.wait()
+        child.stdout.close()
     used = sampler.per_wall_s()
     # It ends within a sampling period (50 ms) of its last reading: 0.6 s of CPU, less up to that.
     assert 0.45 <= used["child"] * span <= 0.62

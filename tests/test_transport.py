@@ -341,6 +341,7 @@ def test_udp_newest_wins_late_datagrams_dropped_and_only_the_session_peer_heard(
     try:
         assert not robot.send(encode(feedback(0)))  # no operator yet: nowhere to send
         assert robot.peer is None and robot.last_received_at is None and operator.peer is None
+        assert robot.last_received_stamp is None
         raw.sendto(b"DBXT junk", robot.address)
         raw.sendto(encode(command(1)), robot.address)  # a valid frame, but no handshake
         assert poll_until(robot, 1, timeout_s=0.2) == [] and robot.peer is None  # teaches nothing
@@ -356,6 +357,8 @@ def test_udp_newest_wins_late_datagrams_dropped_and_only_the_session_peer_heard(
         assert wait_for(lambda: robot.stats.refusals["stranger"] == 1, robot)
         assert robot.stats.rejects == {"out_of_order": 1, "duplicate": 1}
         assert before <= robot.last_received_at <= time.monotonic()
+        # The newest accepted frame's stamp (5's): not the out-of-order 1's, nor the stranger's 9's.
+        assert robot.last_received_stamp == command(5).stamp
         assert robot.send(encode(feedback(1)))
         assert [m.sequence for m in poll_until(operator, 1)] == [1]
     finally:

@@ -266,6 +266,7 @@ def _assert_tracks_like_in_process_and_button_2_closes_the_fingers(tmp_path: Pat
         assert 0.05 < v < 0.2  # the scenario's stylus moves the tool at about 0.075 m/s
         operator, robot = session.summary("operator"), session.summary("robot")
         assert operator["complete"] and robot["operator_left_at_s"] >= scenario.duration_s - 0.25
+        assert scenario.duration_s - 0.25 <= robot["operator_last_stamp_s"] <= scenario.duration_s  # its clock
         robot_log, operator_log = session.log("robot"), session.log("operator")
         for side in SIDES:
             own = _robot_tracking(session, side)
@@ -340,6 +341,7 @@ def _assert_the_robot_held_after_the_operator_went(session: Session, scenario) -
     robot, log = session.summary("robot"), session.log("robot")
     t = log["t"]
     assert 1.0 < robot["operator_left_at_s"] < scenario.duration_s - 0.5
+    assert robot["operator_last_stamp_s"] < scenario.duration_s - 0.5  # early by its own clock too
     for side in SIDES:
         delivered = log[f"{side}/command_delivered"][:, 0]
         last = t[np.argmax(delivered == delivered[-1])]  # the log sample the last command came by
@@ -355,6 +357,18 @@ def _assert_the_robot_held_after_the_operator_went(session: Session, scenario) -
         assert np.abs(log[f"{side}/state"][-1, 7:]).max() < 1e-3  # at rest by the end
         assert robot["arms"][side]["hold_after_last_command_s"] <= timeout + T_log
         assert robot["arms"][side]["limit_violations"] == 0
+
+
+def test_an_operator_leaves_early_by_the_later_of_its_clock_and_ours():
+    """A robot that lagged 1.35 s behind an operator that ran to its end (a CI run of a busy machine,
+    2026-12-25) is not left early; an operator that went mid-run is, on either clock; no leave, no
+    early leave; a frameless operator is judged by our clock."""
+    from drake_baxter.jobs.robot_server import left_early
+
+    assert not left_early(10.65, 11.999, 12.0)  # it ran to its end while we lagged
+    assert left_early(5.0, 5.02, 12.0) and left_early(5.0, None, 12.0)
+    assert not left_early(None, None, 12.0) and not left_early(11.8, None, 12.0)
+    assert left_early(11.7, 11.74, 12.0)  # 0.25 s is the margin for the clocks' start
 
 
 def _stop_the_operator_mid_run(session: Session, signal_name: str) -> None:

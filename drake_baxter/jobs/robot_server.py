@@ -26,10 +26,10 @@ delivered ``q_command`` and its ``command_age``, the link's counters, and the re
 ``ee_pose``, ``force_W``, ``distance``, ``contact``) and ``summary.json`` (see :func:`robot_summary`)
 into ``--out`` (default ``out/<scenario name>_robot``), under the output-folder rule.
 
-Exit codes: 0 a run the operator ended at its end (or ``--duration`` reached), 1 the operator left
-early or never came (the arm held), or (ros) the master cannot be reached or went away, or the robot
-sent no usable joint states or is not at q0, 2 a refused input (a port in use, a bad address), 128 + N
-on a signal (the log so far is kept).
+Exit codes: 0 a run the operator ended at its end (by its own clock, even with this side behind real
+time; or ``--duration`` reached), 1 the operator left early or never came (the arm held), or (ros)
+the master cannot be reached or went away, or the robot sent no usable joint states or is not at q0,
+2 a refused input (a port in use, a bad address), 128 + N on a signal (the log so far is kept).
 """
 
 from __future__ import annotations
@@ -79,7 +79,7 @@ from drake_baxter.stations.teleop import set_initial_state
 from drake_baxter.stations.timing import plan_timing
 from drake_baxter.validation import positive_finite
 
-__all__ = ["END_GRACE_S", "HOLD_LOG_S", "add_arguments", "robot_summary", "run"]
+__all__ = ["END_GRACE_S", "HOLD_LOG_S", "add_arguments", "left_early", "robot_summary", "run"]
 
 COMMAND = "robot-server"
 #: Beyond the run's duration, so that an operator running the same scenario ends first [s].
@@ -523,13 +523,29 @@ def _serve(args: argparse.Namespace) -> int:
                 f"{arm['max_joint_speed_ratio']:.2f}"
             )
         print(f"wrote {folder.path}/summary.json and {folder.path}/log.npz")
-        if left_at is not None and left_at < duration - _EARLY_MARGIN_S:
+        ended_at = endpoint.last_received_stamp  # the operator's own clock at its last frame
+        if left_at is not None and ended_at is not None and left_at < ended_at - _EARLY_MARGIN_S:
+            print(
+                f"{COMMAND}: the operator ran to t = {ended_at:.2f} s on its clock while this side was at "
+                f"t = {left_at:.2f} s ({summary['max_behind_real_time_s']:.2f} s behind real time at most)",
+                flush=True,
+            )
+        if left_early(left_at, ended_at, duration):
             # Inside the folder's block: its run.json then says the session failed.
             raise LinkFailure(
                 f"the operator left at t = {left_at:.2f} s, before the run's end at {duration:g} s; "
                 "the arm held (give both sides the same scenario and --duration)"
             )
     return 0
+
+
+def left_early(left_at: float | None, ended_at: float | None, duration: float) -> bool:
+    """Whether an operator that went at ``left_at`` on our clock, its newest frame stamped ``ended_at``
+    on its own (None: none came), left before the run's ``duration``: judged by the later of the two,
+    so a robot behind real time (an operator that ran to its end while we lagged) is not an early leave."""
+    if left_at is None:
+        return False
+    return max(left_at, ended_at if ended_at is not None else 0.0) < duration - _EARLY_MARGIN_S
 
 
 def _ros_summary(logs: dict[str, ArmLog], joint_filter) -> dict:
@@ -586,6 +602,8 @@ def _finish(
             # How late on the wall clock each robot tick ran: the frames' timing the operator saw.
             "pacing_lateness": run.monitor.summary(),
             "operator_left_at_s": left_at,
+            # The operator's clock at its newest frame: how far its run went, whatever our lag.
+            "operator_last_stamp_s": endpoint.last_received_stamp,
             "command_timeout_s": scenario.robot.command_timeout_s,
             "refused_operators": endpoint.stats.refused_peers,
             # Peers refused before or instead of a session, by reason (transport.REFUSALS), and frames of

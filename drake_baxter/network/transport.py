@@ -237,6 +237,8 @@ class Endpoint(abc.ABC):
         #: Monotonic wall time [s] the newest valid frame was accepted, None before the first: over
         #: UDP, with no connection to lose, silence is how a peer's going shows.
         self.last_received_at: float | None = None
+        #: The newest valid frame's stamp: the peer's own clock [s], None before the first.
+        self.last_received_stamp: float | None = None
 
     @abc.abstractmethod
     def _pump(self) -> None:
@@ -285,6 +287,7 @@ class Endpoint(abc.ABC):
         if reason is None:
             self.stats.frames_received += 1
             self.last_received_at = time.monotonic()
+            self.last_received_stamp = message.stamp
             if len(self._pending) == self._pending.maxlen:
                 self.stats.dropped_unclaimed += 1  # nobody polls for that kind or arm
             self._pending.append(message)
