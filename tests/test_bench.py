@@ -72,8 +72,8 @@ def test_the_benchs_browser_group_is_niced_when_it_leads_a_session_and_the_calle
     """With the kernel's autogroup scheduler (these machines have it) a process's niceness only counts
     inside its session's group: Playwright starts the browser in a session of its own, so the wrapper
     sets that group's niceness too; run inside the caller's session it leaves the caller's group alone.
-    Where the scheduler is off (a CI run found /proc/PID/autogroup empty: the kernel prints no group
-    then) there is no group to set, and the process's own niceness is what counts."""
+    Where the kernel gives no groups (a CI run found /proc/PID/autogroup empty, as the kernel prints it
+    with the scheduler off) there is none to set, and the process's own niceness is what counts."""
     import subprocess
     from pathlib import Path
 
@@ -93,12 +93,11 @@ def test_the_benchs_browser_group_is_niced_when_it_leads_a_session_and_the_calle
     own, own_nice = run(start_new_session=True)
     inside, inside_nice = run()
     assert own_nice == inside_nice == os.nice(0) + 7  # the browser's own niceness, either way
-    enabled = Path("/proc/sys/kernel/sched_autogroup_enabled")
-    if enabled.exists() and enabled.read_text().strip() == "1":
+    if own:  # the kernel gave the new session a group of its own
         assert own.split()[-2:] == ["nice", "7"] and own.split()[0] != mine.split()[0]
         assert inside == mine == Path("/proc/self/autogroup").read_text().strip()
     else:
-        assert own == inside == ""  # no group: nothing to set, and nothing was
+        assert inside == mine == ""  # no groups here: nothing to set, and nothing was
 
 
 def test_the_console_table_shows_the_loop_threads_cost_and_the_machines_speed():
