@@ -135,3 +135,16 @@ def test_the_vectorized_box_cast_equals_the_scalar_one(rays):
     h = np.array([r[2] for r in rays])
     expected = [ray_box(p[i], u[i], h[i]) for i in range(len(rays))]
     np.testing.assert_array_equal(ray_boxes(p, u, h), expected)
+
+
+def test_a_tiny_direction_component_is_a_slab_never_left_without_a_warning():
+    """A direction component so small that its slab bounds overflow (5e-324) casts as the scalar cast
+    and the limit say (the slab's bounds at infinity), with no overflow warning."""
+    import warnings
+
+    from drake_baxter.numerics.ray_cast import ray_boxes
+
+    p, u, h = np.array([[-2.0, 0.1, 0.0]]), np.array([[1.0, 5e-324, 0.0]]), np.full((1, 3), 0.5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert ray_boxes(p, u, h)[0] == ray_box(p[0], u[0], h[0]) == 1.5

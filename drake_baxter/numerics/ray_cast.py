@@ -45,7 +45,8 @@ def ray_box(p_GoSo_G, u_G, half_extents) -> float:
 def ray_boxes(p_GoSo_G: np.ndarray, u_G: np.ndarray, half_extents: np.ndarray) -> np.ndarray:
     """:func:`ray_box` of n rays and boxes at once, each row in its own box's frame ((n, 3) arrays): (n,)."""
     p, u, h = (np.asarray(a, dtype=float).reshape(-1, 3) for a in (p_GoSo_G, u_G, half_extents))
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # A tiny u overflows to +-inf: the slab's bound at infinity, as the limit says.
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         a, b = (-h - p) / u, (h - p) / u
     parallel = u == 0.0  # inside the slab: no bound; outside: never
     inside = np.abs(p) <= h
