@@ -175,13 +175,19 @@ def test_console_keyboard_stops_at_the_workspace_edge_and_reads_nothing_without_
     assert device.read(0.001) is None
 
 
-@given(st.lists(st.sampled_from([-1, 1]), max_size=60), st.floats(0.0, 1.0))
-def test_head_pan_target_stays_in_its_limits(presses, ratio):
-    """The keys' head-pan target stays inside the joint limits; the command is [target, speed ratio]."""
+@given(st.lists(st.sampled_from(["ArrowLeft", "ArrowRight", "KeyW"]), max_size=60), st.floats(0.0, 1.0))
+def test_head_pan_target_stays_in_its_limits(codes, ratio):
+    """The keys' head-pan target stays inside the joint limits, a step left (+) or right per arrow key
+    and none for another key; the command is [target, speed ratio]."""
     head = HeadPan(ratio)
-    for direction in presses:
-        head.step_target(direction)
+    presses = []
+    for code in codes:
+        before = head.target
+        head.press(code)
+        direction = {"ArrowLeft": 1, "ArrowRight": -1}.get(code, 0)
+        assert head.target == pytest.approx(np.clip(before + direction * HEAD_PAN_STEP_RAD, *HEAD_PAN_LIMITS))
         assert HEAD_PAN_LIMITS[0] <= head.target <= HEAD_PAN_LIMITS[1]
+        presses += [direction] if direction else []
     assert head.command().tolist() == [head.target, head.speed_ratio]
     if presses and all(p == presses[0] for p in presses):  # one way: n steps, stopped at the limit
         expected = np.clip(HEAD_PAN_STEP_RAD * sum(presses), *HEAD_PAN_LIMITS)

@@ -1,6 +1,6 @@
 """ConsoleHeadKeys: the console page's head keys as the robot station's ``head.pan_command``, at a tick.
 
-The arrow keys (``HEAD_KEYS``) step a :class:`~drake_baxter.console.keyboard.HeadPan` at a periodic
+The arrow keys (``keyboard.HEAD_KEYS``) step a :class:`~drake_baxter.console.keyboard.HeadPan` at a periodic
 discrete update of their own, as the arm keys are read by their devices' ticks, so a head key waits
 at most one period for the diagram (between the live loop's 50 ms slices it waited up to a slice:
 50.0 to 51.2 ms median against 11.2 to 12.7 ms for arm keys, docs/console.md). Each press is
@@ -19,7 +19,7 @@ import math
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from drake_baxter.console.keyboard import HEAD_KEYS, HeadPan
+from drake_baxter.console.keyboard import HeadPan
 from drake_baxter.validation import positive_finite
 
 __all__ = ["ConsoleHeadKeys"]
@@ -43,7 +43,7 @@ class ConsoleHeadKeys(LeafSystem):
         if not events:
             return
         for code, page_ms in events:
-            self.head.step_target(1 if code == HEAD_KEYS[0] else -1)
+            self.head.press(code)
             self._keys.on_ack(page_ms, code)
         command = self.head.command()
         if not np.array_equal(command, context.get_discrete_state(self._command).get_value()):

@@ -137,6 +137,11 @@ class HeadPan:
     def step_target(self, direction: int) -> None:
         self.target = float(np.clip(self.target + direction * HEAD_PAN_STEP_RAD, *HEAD_PAN_LIMITS))
 
+    def press(self, code: str) -> None:
+        """A key press: the first of ``HEAD_KEYS`` pans left (+), the second right; any other does nothing."""
+        if code in HEAD_KEYS:
+            self.step_target(1 if code == HEAD_KEYS[0] else -1)
+
     def command(self) -> np.ndarray:
         """[target rad, speed ratio]: the value of ``head.pan_command``."""
         return np.array([self.target, self.speed_ratio])

@@ -32,7 +32,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 from pydrake.systems.sensors import ImageRgba8U
 
-from drake_baxter.console.keyboard import HEAD_KEYS, HeadPan
+from drake_baxter.console.keyboard import HeadPan
 from drake_baxter.console.server import EncodedFrame, encode_jpeg
 from drake_baxter.network.protocol import MAX_VIEW_PAYLOAD_BYTES, VIEW_HEADER, CameraView, HeadCommand, encode
 from drake_baxter.robot.baxter_spec import HEAD_PAN_LIMITS
@@ -271,8 +271,7 @@ class OperatorViews(LeafSystem):
     def _head_tick(self, context) -> None:
         t = context.get_time()
         for code, page_ms in self._keys.take("head") + self._keys.take("console"):
-            if code in HEAD_KEYS:
-                self.head.step_target(1 if code == HEAD_KEYS[0] else -1)
+            self.head.press(code)
             self._server.ack(page_ms, code)  # the command goes out below, in this same tick
         command = self.head.command()
         now = time.monotonic()
