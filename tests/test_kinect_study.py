@@ -33,3 +33,39 @@ def test_iou_is_symmetric_at_most_one_and_one_on_itself(x, y, yaw, w):
     forward, backward = upright_iou(*a, *b), upright_iou(*b, *a)
     assert forward == pytest.approx(backward, abs=1e-9) and -1e-12 <= forward <= 1 + 1e-12
     assert upright_iou(*b, *b) == pytest.approx(1.0)
+
+
+def test_greedy_match_pairs_nearest_first_within_the_radius_each_box_once():
+    """Two objects 3 cm and 5 cm from one box: the nearer gets it, the other the next box within 10 cm;
+    an object with no box within 10 cm gets none."""
+    from kinect_errors import greedy_match
+
+    centres = [(0.0, 0.0, 0.0), (0.08, 0.0, 0.0), (1.0, 1.0, 1.0)]
+    boxes = [("a", (0.03, 0.0, 0.0)), ("b", (0.08, 0.09, 0.0)), ("c", (1.2, 1.0, 1.0))]
+    # a is 3 cm from object 0 and 5 cm from object 1; b is 9 cm from object 1; c is 20 cm from object 2.
+    assert greedy_match(centres, boxes) == {0: "a", 1: "b"}
+    assert greedy_match(centres, boxes, within_m=0.25) == {0: "a", 1: "b", 2: "c"}
+    assert greedy_match(centres, []) == {}
+
+
+def test_tracking_keeps_each_objects_box_and_counts_the_checks_it_moved():
+    """tools/kinect_tracking.py on a made-up trace: a bottle that rises 5 cm from t = 0.2 s keeps box
+    kinect_3 until 0.3 s and has none after; the plane box is never an object's."""
+    from kinect_tracking import summarize, track_objects
+
+    heights = [0.0, 0.0, 0.05, 0.05, 0.05]
+    trace = [(0.1 * k, False, {"bottle": (0.5, 0.0, z)}, None) for k, z in enumerate(heights)]
+    samples = [
+        (
+            0.1 * k,
+            [("kinect_plane", (0.5, 0.0, 0.0), (1, 1, 0.1))]
+            + ([("kinect_3", (0.5, 0.01, z), (0.04,) * 3)] if k < 4 else []),
+        )
+        for k, z in enumerate(heights)
+    ]
+    tracks = track_objects(trace, samples, ["bottle"])
+    assert tracks["bottle"]["box"] == ["kinect_3"] * 4 + [None]
+    row = summarize(tracks)["bottle"]
+    assert row["checks"] == 5 and row["with_a_box"] == 4 and row["identities"] == ["kinect_3"]
+    assert row["centre_error_mm"]["median"] == pytest.approx(10.0) and row["checks_moved"] == 3
+    assert row["with_a_box_moved"] == 2 and row["moved_from_s"] == pytest.approx(0.2)

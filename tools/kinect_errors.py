@@ -93,6 +93,25 @@ def upright_iou(centre_a, yaw_a, size_a, centre_b, yaw_b, size_b) -> float:
     return intersection / union if union > 0 else 0.0
 
 
+def greedy_match(centres, boxes, within_m: float = 0.1) -> dict[int, str]:
+    """Each true centre's index -> the name of the nearest box whose centre is within ``within_m`` [m],
+    nearest pairs first, each box given once; ``boxes``: (name, centre) pairs."""
+    pairs = sorted(
+        (
+            (float(np.linalg.norm(np.asarray(q) - np.asarray(p))), i, name)
+            for i, p in enumerate(centres)
+            for name, q in boxes
+        ),
+        key=lambda pair: pair[0],
+    )
+    match, used = {}, set()
+    for distance, i, name in pairs:
+        if distance < within_m and i not in match and name not in used:
+            match[i] = name
+            used.add(name)
+    return match
+
+
 def _overlay(seed, sigma, mount_distance, mount=None, look_at=None):
     parts = ["enabled: true"]
     if mount is not None:
@@ -158,21 +177,10 @@ def measure(
     boxes = station.GetOutputPort("kinect.boxes").Eval(station.GetMyContextFromRoot(context))
     estimates = [b for b in boxes if not b.name.startswith("kinect_plane")]  # the planes are no objects
     p_WK = np.asarray(scenario.kinect.X_WK.xyz, dtype=float)
-    rows, used = [], set()
+    rows = []
     truth = _truth(scenario, plant, plant_context)
-    pairs = sorted(
-        (
-            (np.linalg.norm(b.X_WB.translation() - p), i, b.name)
-            for i, (_, p, _, _) in enumerate(truth)
-            for b in estimates
-        ),
-        key=lambda x: x[0],
-    )
-    match = {}
-    for distance, i, name in pairs:
-        if distance < 0.1 and i not in match and name not in used:
-            match[i] = name
-            used.add(name)
+    match = greedy_match([p for _, p, _, _ in truth], [(b.name, b.X_WB.translation()) for b in estimates])
+    used = set(match.values())
     by_name = {b.name: b for b in estimates}
     for i, (name, p, yaw, size) in enumerate(truth):
         row = {"name": name, "distance_m": float(np.linalg.norm(p - p_WK)), "found": i in match}
