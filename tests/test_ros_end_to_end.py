@@ -282,17 +282,17 @@ def summary(path: Path) -> dict:
     return json.loads((path / "summary.json").read_text())
 
 
-def assert_kept_real_time(processes, tmp_path) -> float:
+def assert_kept_real_time(processes, tmp_path) -> dict[str, float]:
     """First of a run's timing checks: every process kept real time (else the machine is too busy).
-    Returns the largest lateness the robot, the operator and fake-baxter measured [s]."""
-    late = 0.0
+    Returns the lateness the robot, the operator and fake-baxter measured [s], by name."""
+    late = {}
     for name in ("robot", "operator"):
         behind = summary(tmp_path / name)["max_behind_real_time_s"]
         assert behind < 0.1, f"the {name} fell {behind:.2f} s behind real time: the machine is too busy"
-        late = max(late, behind)
+        late[name] = behind
     fake = fake_behind_during_session(processes.output("fake"))
     assert fake < 0.1, f"fake-baxter fell {fake:.2f} s behind real time in the session: the machine is too busy"
-    return max(late, fake)
+    return {**late, "fake": fake}
 
 
 def fake_behind_during_session(output: str) -> float:
@@ -316,14 +316,16 @@ def test_operator_drives_the_fake_baxter_through_the_ros_robot_server_despite_ga
     codes = run_session(processes, tmp_path, scenario, extra_nodes=[garbage])
     assert codes == (0, 0), processes.output("operator")[-2000:] + processes.output("server")[-2000:]
     robot, operator = summary(tmp_path / "robot"), summary(tmp_path / "operator")
-    lag_bound = lag_bound_s(assert_kept_real_time(processes, tmp_path))
+    late = assert_kept_real_time(processes, tmp_path)
+    lag_bound = lag_bound_s(max(late.values()))
     assert robot["backend"] == "ros"
     arm = robot["arms"]["right"]
     # Garbage on /robot/joint_states refused and counted by reason, never forwarded.
     assert {"non_finite", "bad_names", "wrong_count", "stale"} <= set(robot["joint_states_rejected"])
-    # The good ones kept flowing: two unsynchronised 100 Hz clocks leave at most two periods (and the
-    # pacing lateness) between new states.
-    assert arm["max_state_age_s"] <= 2 * 0.010 + 0.020
+    # The good ones kept flowing: two unsynchronised 100 Hz clocks leave at most two periods between new
+    # states, and the pacing lateness of the publisher (fake-baxter) and of the reader (the robot) adds
+    # (a CI run had 45 ms against a fixed 20 ms for the lateness).
+    assert arm["max_state_age_s"] <= 2 * 0.010 + max(0.020, late["fake"] + late["robot"]), late
     assert arm["commands_published"] >= arm["commands_delivered"] >= 0.9 * 300
     assert arm["limit_violations"] == 0 and arm["command_limit_violations"] == 0
     # The SDK's contract: publishing stops with the guard's hold, 0.2 s after the last command arrived.
@@ -368,7 +370,7 @@ def test_omni_driver_topics_drive_an_arm(ros, tmp_path):
     omni = ("omni", [sys.executable, "-c", OMNI_NODE, "60"])
     codes = run_session(processes, tmp_path, OMNI_SCENARIO, ["--input", "omni-ros"], extra_nodes=[omni])
     assert codes == (0, 0), processes.output("operator")[-2000:]
-    lag_bound = lag_bound_s(assert_kept_real_time(processes, tmp_path))
+    lag_bound = lag_bound_s(max(assert_kept_real_time(processes, tmp_path).values()))
     operator = summary(tmp_path / "operator")
     assert operator["omni_ros"]["right"]["rejects"].get("non_finite", 0) >= 1  # the NaN burst, refused
     log = np.load(tmp_path / "operator" / "log.npz")
