@@ -16,6 +16,7 @@ import zlib
 import numpy as np
 import pytest
 
+from drake_baxter.console.keyboard import HEAD_KEYS
 from drake_baxter.console.link_views import RobotViews, clamp_head_target
 from drake_baxter.console.messages import FRAME_HEADER, unpack_frame_header
 from drake_baxter.console.server import encode_jpeg
@@ -25,6 +26,7 @@ from drake_baxter.network.protocol import (
     HEADER,
     MAGIC,
     MAX_VIEW_PAYLOAD_BYTES,
+    RANGE,
     VERSION,
     VIEW_HEADER,
     ArmCommand,
@@ -33,6 +35,7 @@ from drake_baxter.network.protocol import (
     FrameReader,
     HeadCommand,
     ProtocolError,
+    RangeMessage,
     decode,
     encode,
 )
@@ -72,8 +75,10 @@ def reason_of(frame) -> str:
         view(jpeg=b"\xff\xd8" + bytes(MAX_VIEW_PAYLOAD_BYTES - VIEW_HEADER.size - 4) + b"\xff\xd9"),
         HeadCommand(7, 0.25, -1.2, 0.5),
         HeadCommand(2**64 - 1, 1e6, 2 * math.pi, 1.0),
+        RangeMessage(4, 2.5, {"right": 0.213, "left": math.inf}),
+        RangeMessage(5, 2.5, {"left": -math.inf}),
     ],
-    ids=["view", "pan-unknown", "last-camera", "largest-view", "head", "head-extremes"],
+    ids=["view", "pan-unknown", "last-camera", "largest-view", "head", "head-extremes", "range", "range-too-close"],
 )
 def test_view_and_head_frames_round_trip_exactly(message):
     frame = encode(message)
@@ -115,6 +120,29 @@ def test_malformed_views_and_head_commands_are_refused_with_their_reason():
         (lambda: view(jpeg=b"\xff\xd8" + bytes(MAX_VIEW_PAYLOAD_BYTES) + b"\xff\xd9"), "absurd_length"),
         (lambda: HeadCommand(1, 0.0, 7.0, 0.5), "out_of_range"),
         (lambda: HeadCommand(1, 0.0, 0.0, -0.1), "out_of_range"),
+    ):
+        with pytest.raises(ProtocolError) as info:
+            make()
+        assert info.value.reason == reason
+
+
+def test_malformed_range_frames_are_refused_with_their_reason():
+    """A range frame carries per arm one reading [m]: >= 0, or +inf (no return), -inf (too close)."""
+    assert decode(raw(RANGE, struct.pack("<2d", 0.0, math.inf), flags=0x3)).arms == {"right": 0.0, "left": math.inf}
+    assert reason_of(raw(RANGE, struct.pack("<d", math.nan), flags=0x1)) == "non_finite"
+    assert reason_of(raw(RANGE, struct.pack("<d", -0.01), flags=0x2)) == "out_of_range"
+    assert reason_of(raw(RANGE, struct.pack("<d", 0.1), flags=0x1, stamp=math.inf)) == "non_finite"
+    assert reason_of(raw(RANGE, struct.pack("<d", 0.1), flags=0x1, stamp=-1.0)) == "out_of_range"
+    assert reason_of(raw(RANGE, struct.pack("<d", 0.1), flags=0x0)) == "bad_flags"  # no arm
+    assert reason_of(raw(RANGE, struct.pack("<d", 0.1), flags=0x5)) == "bad_flags"  # a gripper bit
+    assert reason_of(raw(RANGE, struct.pack("<d", 0.1), flags=0x3)) == "wrong_length"  # two arms, one value
+    assert reason_of(raw(6, struct.pack("<d", 0.1), flags=0x1)) == "bad_type"
+    for make, reason in (
+        (lambda: RangeMessage(1, 0.0, {"right": math.nan}), "non_finite"),
+        (lambda: RangeMessage(1, 0.0, {"right": -1.0}), "out_of_range"),
+        (lambda: RangeMessage(1, 0.0, {"right": "far"}), "bad_type"),
+        (lambda: RangeMessage(1, 0.0, {"middle": 0.1}), "bad_flags"),
+        (lambda: RangeMessage(1, 0.0, {}), "bad_flags"),
     ):
         with pytest.raises(ProtocolError) as info:
             make()
@@ -318,7 +346,12 @@ def test_the_operators_console_shows_the_robots_views_and_its_keys_move_the_arm_
     robot_summary = json.loads((tmp_path / "robot" / "summary.json").read_text())
     operator_summary = json.loads((tmp_path / "operator" / "summary.json").read_text())
     assert got["sent"], "no view of every camera reached the console"
-    assert [code for code, _ in got["acks"]] == presses  # every press read, in order
+    # Every press read, in order within its queue: the arm keys are acked by their device's tick, the
+    # head keys by the head tick, so a head press may be acked before an arm press made just before it
+    # (seen with the operator's loop behind).
+    acked = [code for code, _ in got["acks"]]
+    for queue in (lambda code: code in HEAD_KEYS, lambda code: code not in HEAD_KEYS):
+        assert [code for code in acked if queue(code)] == [code for code in presses if queue(code)], acked
     # The views changed: the left hand's as its arm rose, the head's as it turned.
     assert got["first"][1] != got["last"][1] and got["first"][2] != got["last"][2]
     assert got["status"]["head_pan_rad"] > 0.3  # the robot's head, as its views report it
@@ -334,6 +367,18 @@ def test_the_operators_console_shows_the_robots_views_and_its_keys_move_the_arm_
         for side in ("left", "right")
     }
     assert moved["left"] > 0.005 and moved["right"] < 1e-4, moved
+    # The wrist IR readings came as range frames: the page's last one per arm lies within the readings
+    # the robot logged (its log's ir_range, at 200 Hz, not at the views' ticks; +inf, no return, reaches
+    # the page as null with an empty bar).
+    assert operator_summary["console"]["ranges_received"] == views["ranges_sent"] > 0
+    for side in ("left", "right"):
+        shown, logged = got["status"]["arms"][side], log[f"{side}/ir_range"][:, 0]
+        assert shown["ir_fraction"] is not None, shown  # None: "not on the link"
+        if shown["distance_m"] is None:
+            assert shown["ir_fraction"] in (0.0, 1.0) and np.any(np.isinf(logged)), shown
+        else:
+            finite = logged[np.isfinite(logged)]
+            assert finite.min() <= shown["distance_m"] <= finite.max(), (shown, finite.min(), finite.max())
     print(
         f"views: {views['views_sent']} in {robot_summary['duration_s']:.1f} s, "
         f"{views['view_frame_bytes'] / max(1, views['views_sent']):.0f} B a frame (unsealed); JPEG "
@@ -449,6 +494,10 @@ def test_over_ros_the_console_shows_fake_baxters_cameras_and_its_head_keys_reach
     assert robot_summary["views"]["head_target_rad"] == pytest.approx(6 * 0.087)
     assert got["status"]["head_pan_rad"] > 0.3  # fake-baxter's head_state, through the robot-server's views
     assert got["first"][2] != got["last"][2]  # the head camera's view turned with it
+    # The ROS station's wrist IR readings (fake-baxter's /robot/range/{side}_hand_range/state) go out
+    # as range frames too: each arm's bar has a reading.
+    assert robot_summary["views"]["ranges_sent"] > 0
+    assert all(arm["ir_fraction"] is not None for arm in got["status"]["arms"].values()), got["status"]["arms"]
 
 
 @pytest.mark.slow
@@ -456,7 +505,7 @@ def test_over_ros_the_console_shows_fake_baxters_cameras_and_its_head_keys_reach
 def test_the_operators_console_in_a_real_browser_shows_the_robots_views_and_pans_its_head(tmp_path):
     """headless chromium on operator --console --input console: three tiles drawn from the robot's
     views, the left hand's tile changes with the page's WASD keys, ArrowLeft pans the robot's head (the
-    status reads its angle), the page says what is not on the link."""
+    status reads its angle), each arm's IR reading shows, the page says what is not on the link."""
     from test_teleop_browser import require_chromium
 
     from tests.test_two_processes import DEADLINE_S, _cli
@@ -520,7 +569,8 @@ def _in_the_browser(url: str, tmp_path) -> None:
             time.sleep(1.0)
             still = [_tile_pixels(page, i) for i in range(3)]
             assert all(tile.std() > 5.0 for tile in still), "a tile is blank"
-            assert "not on the link" in page.inner_text("#arms")
+            arms_text = page.inner_text("#arms")  # the IR readings come as range frames; safety does not
+            assert "safety state not on the link" in arms_text and "IR not on the link" not in arms_text, arms_text
             assert "WASD: " in page.inner_text("#keymap") and "stop" not in page.inner_text("#keymap")
             page.mouse.click(1100, 700)  # the panel takes the keys
             page.keyboard.press("KeyF")  # WASD's clutch: the left arm

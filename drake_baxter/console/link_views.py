@@ -10,12 +10,15 @@ when the endpoint's own send queue is empty, so a view never queues ahead of a c
 feedback frame (a view waiting is replaced by the next of its camera). Its output
 ``head.pan_command`` is the newest head pan frame's (type 4) target, clamped to the joint's limits
 as :class:`~drake_baxter.console.keyboard.HeadPan` clamps (counted in ``head_clamped``), and speed
-ratio; [0, 0] (hold) before the first.
+ratio; [0, 0] (hold) before the first. With the views, at the same publish, each arm's wrist IR
+reading (``{side}.ir_range``, where the station has it) goes out as a range frame (type 5), the
+thesis's IR bar on the operator's screen.
 
 Operator side, :class:`OperatorViews` (in ``operator --console``'s diagram): a publish at the
 cameras' rate takes the views that came (newest per camera) and offers them, as they are, to the
-console's server with each arm's force and contact from the feedback frames and clutch and gripper
-from the operator's station; at a tick of its own (the robot's command rate) the console's head keys
+console's server with each arm's force and contact from the feedback frames, its IR reading from the
+range frames (none came: the page says it is not on the link) and clutch and gripper from the
+operator's station; at a tick of its own (the robot's command rate) the console's head keys
 step a HeadPan whose command is sent as a head pan frame (on a change, and every ``HEAD_RESEND_S`` so
 a lost datagram heals and the robot knows a console is there). Both run in their simulation's
 thread, the thread that owns the endpoint.
@@ -34,8 +37,16 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from drake_baxter.console.keyboard import HeadPan
 from drake_baxter.console.server import EncodedFrame, encode_jpeg
-from drake_baxter.network.protocol import MAX_VIEW_PAYLOAD_BYTES, VIEW_HEADER, CameraView, HeadCommand, encode
+from drake_baxter.network.protocol import (
+    MAX_VIEW_PAYLOAD_BYTES,
+    VIEW_HEADER,
+    CameraView,
+    HeadCommand,
+    RangeMessage,
+    encode,
+)
 from drake_baxter.robot.baxter_spec import HEAD_PAN_LIMITS
+from drake_baxter.stations.live_display import ir_bar_fraction
 from drake_baxter.validation import positive_finite
 
 __all__ = [
@@ -57,7 +68,7 @@ VIEW_MAX_BEHIND_S = 0.02
 #: keep real time still shows its operator a view a second at 20 Hz).
 MAX_SHED_IN_A_ROW = 20
 #: What the console shows in one process that the link does not carry (the page says so).
-NOT_ON_LINK = ("ir_range", "safety", "meshcat")
+NOT_ON_LINK = ("safety", "meshcat")
 
 
 def clamp_head_target(target: float) -> tuple[float, bool]:
@@ -127,11 +138,12 @@ class RobotViews(LeafSystem):
     """Inputs ``camera.{name}.rgb`` per camera (``cameras``: name -> (width, height), in the scenario's
     order), optionally ``camera.{name}.rendered`` (2: the simulated time of the positions the frame
     shows [s] and the wall time it was rendered [ms since the epoch], RemoteCameras'; unconnected or
-    negative: the tick's time stamps the view) and ``head.pan_state`` (2: pan [rad], is_turning;
-    unconnected: the views say the pan is not known, as it is while it reads NaN); output
+    negative: the tick's time stamps the view), ``head.pan_state`` (2: pan [rad], is_turning;
+    unconnected: the views say the pan is not known, as it is while it reads NaN) and per arm of
+    ``sides`` ``{side}.ir_range`` (1 [m]; unconnected: no range frame for that arm); output
     ``head.pan_command`` (2). ``endpoint``: the robot's link endpoint."""
 
-    def __init__(self, cameras: dict[str, tuple[int, int]], endpoint, rate_hz: float, head_rate_hz: float):
+    def __init__(self, cameras: dict[str, tuple[int, int]], endpoint, rate_hz: float, head_rate_hz: float, sides=()):
         super().__init__()
         self._endpoint = endpoint
         self._encoder = _Encoder()
@@ -141,6 +153,8 @@ class RobotViews(LeafSystem):
         ]
         self._rendered = [self.DeclareVectorInputPort(f"camera.{name}.rendered", 2) for name in cameras]
         self._pan = self.DeclareVectorInputPort("head.pan_state", 2)
+        self._ranges = {side: self.DeclareVectorInputPort(f"{side}.ir_range", 1) for side in sides}
+        self.ranges_sent = 0
         self._command = self.DeclareDiscreteState(np.zeros(2))
         self.DeclareStateOutputPort("head.pan_command", self._command)
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / positive_finite(head_rate_hz, "head rate"), 0.0, self._head)
@@ -194,6 +208,12 @@ class RobotViews(LeafSystem):
     def _views(self, context) -> None:
         if not self.operator_wants_views or not self._endpoint.connected:
             return
+        ranges = {side: float(port.Eval(context)[0]) for side, port in self._ranges.items() if port.HasValue(context)}
+        ranges = {side: value for side, value in ranges.items() if not math.isnan(value)}  # NaN: no reading to show
+        if ranges:  # a few bytes: sent each tick, before the views
+            self._sequence += 1
+            if self._endpoint.send(encode(RangeMessage(self._sequence, context.get_time(), ranges))):
+                self.ranges_sent += 1
         if self._cameras and not self._encoder.busy:
             pan = float(self._pan.Eval(context)[0]) if self._pan.HasValue(context) else None
             pan = pan if pan is not None and math.isfinite(pan) else None  # (ros) no head state yet
@@ -221,6 +241,7 @@ class RobotViews(LeafSystem):
         return {
             "operator_asked_for_views": self.operator_wants_views,
             "views_sent": self.views_sent,
+            "ranges_sent": self.ranges_sent,
             "view_frame_bytes": self.view_bytes,
             "views_replaced_unsent": self.views_replaced,
             "views_too_big": self._encoder.too_big,
@@ -261,6 +282,8 @@ class OperatorViews(LeafSystem):
         self.DeclarePeriodicPublishEvent(1.0 / positive_finite(rate_hz, "console rate_hz"), 0.0, self._publish)
         self.DeclarePeriodicPublishEvent(1.0 / positive_finite(head_rate_hz, "head keys rate_hz"), 0.0, self._head_tick)
         self._views: dict[int, EncodedFrame] = {}
+        self._ranges: dict[str, float] = {}  # the newest IR reading per arm [m]
+        self.ranges_received = 0
         self._head_pan = None
         self._sent_command, self._sent_at, self._sequence = None, -np.inf, 0
         self._second, self._rate = (time.monotonic(), 0.0), 1.0
@@ -290,14 +313,18 @@ class OperatorViews(LeafSystem):
             self._views[view.camera] = EncodedFrame(view.jpeg, view.width, view.height, view.stamp, view.taken_epoch_ms)
             if view.head_pan_rad is not None:
                 self._head_pan = view.head_pan_rad
+        for reading in self._endpoint.poll(kind="range"):
+            self.ranges_received += 1
+            self._ranges.update(reading.arms)
         second_wall, second_t = self._second
         if now - second_wall >= 1.0:
             self._rate, self._second = (t - second_t) / (now - second_wall), (now, t)
         arms = {}
         for side, ports in self._arms.items():
+            distance = self._ranges.get(side, math.nan)  # none came (a ROS robot): the page says not on the link
             arms[side] = {
-                "distance_m": float("nan"),  # the IR range is not on the link: the page says so
-                "ir_fraction": float("nan"),
+                "distance_m": distance,
+                "ir_fraction": math.nan if math.isnan(distance) else ir_bar_fraction(distance),
                 "force_W": np.asarray(ports["force_W"].Eval(context), dtype=float).tolist(),
                 "clutch": bool(ports["clutch"].Eval(context)[0] > 0.5),
                 "gripper": bool(ports["gripper"].Eval(context)[0] > 0.5),
@@ -317,6 +344,7 @@ class OperatorViews(LeafSystem):
     def summary(self) -> dict:
         return {
             "views_received": self.views_received,
+            "ranges_received": self.ranges_received,
             "view_jpeg_bytes": self.view_bytes,
             "head_frames_sent": self.head_frames_sent,
             "head_target_rad": float(self.head.target),

@@ -155,6 +155,7 @@ def _robot_diagram(scenario: Scenario, endpoint, rospy=None):
             endpoint,
             max(c.rate_hz for c in scenario.cameras),
             scenario.robot.command_rate_hz,
+            sides,
         )
         if scenario.cameras
         else None
@@ -187,6 +188,9 @@ def _robot_diagram(scenario: Scenario, endpoint, rospy=None):
         if robot.HasInputPort("head.pan_command"):
             builder.Connect(views.GetOutputPort("head.pan_command"), robot.GetInputPort("head.pan_command"))
             builder.Connect(robot.GetOutputPort("head.pan_state"), views.GetInputPort("head.pan_state"))
+        for side in sides:  # the wrist IR sensors (the ROS station reads none: the page says so)
+            if robot.HasOutputPort(f"{side}.ir_range"):
+                builder.Connect(robot.GetOutputPort(f"{side}.ir_range"), views.GetInputPort(f"{side}.ir_range"))
     loggers = {}
     for side in sides:
         # The ROS station has no avoidance_state: a real Baxter's own avoidance reports on its topics.

@@ -6,10 +6,11 @@ A frame is a 32-byte header, a payload of per-arm entries and a CRC32, all littl
     0      4    magic           b"DBXT"
     4      1    version         1
     5      1    type            1 = command (operator -> robot), 2 = feedback (robot -> operator),
-                                3 = camera view (robot -> operator), 4 = head pan (operator -> robot)
+                                3 = camera view (robot -> operator), 4 = head pan (operator -> robot),
+                                5 = IR range (robot -> operator)
     6      2    flags           bit 0 right arm present, bit 1 left arm present,
                                 bit 2 right gripper command valid, bit 3 left (command frames only)
-    8      4    payload_length  bytes of payload: arms x 64 (command) or arms x 96 (feedback)
+    8      4    payload_length  bytes of payload: arms x 64 (command), arms x 96 (feedback), arms x 8 (range)
     12     4    session         the sender's run id: a new session resets the receiver's sequence filter
     16     8    sequence        the sender's tick count (uint64)
     24     8    stamp           the sender's clock at that tick [s] (float64, finite, >= 0)
@@ -18,13 +19,16 @@ A frame is a 32-byte header, a payload of per-arm entries and a CRC32, all littl
 
 Command arm entry (8 float64): q_command (7) [rad], gripper [-] (0 open .. 1 closed; 0.0 when its
 flag is clear). Feedback arm entry (12 float64): q measured (7) [rad], force_W (3) [N], distance [m]
-(signed, <= 0 in contact), contact (0 or 1).
+(signed, <= 0 in contact), contact (0 or 1). Range arm entry (1 float64): the wrist IR sensor's
+reading [m], >= 0, +inf with no return, -inf nearer than its minimum (the only infinities a frame
+may carry).
 
 The console's two kinds (no arm; docs/protocol.md "Camera views and the head pan"): a camera view
 (type 3; flag bit 0: the head pan is known) is a 24-byte view header (camera index u8, 3 pad bytes,
 width, height u16, head pan [rad] f64, the robot's wall clock at the frame [ms since the epoch] f64)
 then one JPEG image, at most MAX_VIEW_PAYLOAD_BYTES in all; a head pan command (type 4, flags 0) is
-target [rad] and speed ratio (2 float64).
+target [rad] and speed ratio (2 float64); an IR range frame (type 5, the arm bits) carries the range
+arm entries.
 
 :func:`decode` is strict: a frame is either returned whole and valid or refused with a
 :class:`ProtocolError` whose ``reason`` is one of :data:`REASONS`. :class:`FrameReader` cuts frames out
@@ -70,6 +74,7 @@ __all__ = [
     "CommandMessage",
     "FeedbackMessage",
     "HeadCommand",
+    "RangeMessage",
     "FrameReader",
     "GRIPPER_BITS",
     "HEAD_PAN_BIT",
@@ -82,16 +87,16 @@ __all__ = [
 
 MAGIC = b"DBXT"
 VERSION = 1
-COMMAND, FEEDBACK, CAMERA, HEAD = 1, 2, 3, 4
+COMMAND, FEEDBACK, CAMERA, HEAD, RANGE = 1, 2, 3, 4, 5
 HEADER = struct.Struct("<4sBBHIIQd")
 _CRC = struct.Struct("<I")
 #: Header flag bits of each arm's presence, and of each arm's gripper command (command frames).
 ARM_BITS = {"right": 0x1, "left": 0x2}
 GRIPPER_BITS = {"right": 0x4, "left": 0x8}
-_KNOWN_FLAGS = {COMMAND: 0xF, FEEDBACK: 0x3, CAMERA: 0x1, HEAD: 0x0}
+_KNOWN_FLAGS = {COMMAND: 0xF, FEEDBACK: 0x3, CAMERA: 0x1, HEAD: 0x0, RANGE: 0x3}
 #: A camera view's flag: its head pan is known (a robot without the head's state clears it, pan 0.0).
 HEAD_PAN_BIT = 0x1
-_ENTRY_FLOATS = {COMMAND: 8, FEEDBACK: 12}
+_ENTRY_FLOATS = {COMMAND: 8, FEEDBACK: 12, RANGE: 1}
 #: A payload longer than this is refused before it is waited for: no version of this protocol
 #: needs it, so such a length field is garbage (the "absurd length" case) [bytes].
 MAX_PAYLOAD_BYTES = 4096
@@ -119,7 +124,7 @@ REASONS = (
     "truncated",  # shorter than its header or its declared length
     "bad_magic",  # no magic where a frame must start (counted once per run of garbage)
     "bad_version",  # a version this build does not speak
-    "bad_type",  # not a command, feedback, camera view or head pan frame
+    "bad_type",  # not a command, feedback, camera view, head pan or range frame
     "bad_flags",  # unknown bits, no arm, or a gripper bit without its arm / on feedback
     "absurd_length",  # payload length above MAX_PAYLOAD_BYTES
     "wrong_length",  # payload length not what type and flags imply, or bytes past the CRC
@@ -204,7 +209,9 @@ class _Message:
         _check_meta(self)
         if not isinstance(self.arms, dict) or not self.arms or not set(self.arms) <= set(SIDES):
             raise ProtocolError("bad_flags", f"arms must map one or both of {SIDES} to entries, got {self.arms!r}")
-        entry = ArmCommand if isinstance(self, CommandMessage) else ArmFeedback
+        if isinstance(self, RangeMessage):
+            object.__setattr__(self, "arms", {side: _range(value, side) for side, value in self.arms.items()})
+        entry = {CommandMessage: ArmCommand, FeedbackMessage: ArmFeedback, RangeMessage: float}[type(self)]
         for side, value in self.arms.items():
             if not isinstance(value, entry):
                 raise ProtocolError("bad_type", f"arms[{side!r}] must be an {entry.__name__}, got {value!r}")
@@ -224,6 +231,26 @@ class FeedbackMessage(_Message):
     """Robot -> operator: per arm measured joints, force, distance, contact; the sender's tick and clock."""
 
     arms: dict[str, ArmFeedback] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class RangeMessage(_Message):
+    """Robot -> operator: per arm the wrist IR sensor's reading [m] (+inf no return, -inf nearer than its
+    minimum), for the operator's console (the thesis's IR bar); the robot's tick and clock."""
+
+    arms: dict[str, float] = field(default_factory=dict)
+
+
+def _range(value, side: str) -> float:
+    """An IR reading [m]: >= 0, or +-inf; NaN and negative finite values refused."""
+    if not isinstance(value, numbers.Real) or isinstance(value, bool):
+        raise ProtocolError("bad_type", f"{side} IR range must be a number, got {value!r}")
+    value = float(value)
+    if math.isnan(value):
+        raise ProtocolError("non_finite", f"{side} IR range must not be NaN")
+    if math.isfinite(value) and value < 0.0:
+        raise ProtocolError("out_of_range", f"{side} IR range must be >= 0 m or +-inf, got {value!r}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -310,7 +337,13 @@ def _check_jpeg(jpeg: bytes) -> None:
         )
 
 
-_TYPES = {COMMAND: CommandMessage, FEEDBACK: FeedbackMessage, CAMERA: CameraView, HEAD: HeadCommand}
+_TYPES = {
+    COMMAND: CommandMessage,
+    FEEDBACK: FeedbackMessage,
+    CAMERA: CameraView,
+    HEAD: HeadCommand,
+    RANGE: RangeMessage,
+}
 
 
 class _Invalid(ValueError):
@@ -373,7 +406,8 @@ def _frame(kind: int, flags: int, message, payload: bytes) -> bytes:
 
 
 def encode(message) -> bytes:
-    """The frame of ``message`` (a CommandMessage, FeedbackMessage, CameraView or HeadCommand), ready to send."""
+    """The frame of ``message`` (a CommandMessage, FeedbackMessage, CameraView, HeadCommand or RangeMessage),
+    ready to send."""
     if isinstance(message, CameraView):
         pan = message.head_pan_rad
         view = VIEW_HEADER.pack(
@@ -382,13 +416,18 @@ def encode(message) -> bytes:
         return _frame(CAMERA, 0 if pan is None else HEAD_PAN_BIT, message, view + message.jpeg)
     if isinstance(message, HeadCommand):
         return _frame(HEAD, 0, message, struct.pack("<2d", message.target_rad, message.speed_ratio))
+    if isinstance(message, RangeMessage):
+        flags = sum(ARM_BITS[side] for side in message.arms)
+        return _frame(RANGE, flags, message, np.asarray(list(message.arms.values()), dtype="<f8").tobytes())
     if isinstance(message, CommandMessage):
         kind = COMMAND
     elif isinstance(message, FeedbackMessage):
         kind = FEEDBACK
     else:
         raise ProtocolError(
-            "bad_type", f"can only encode CommandMessage, FeedbackMessage, CameraView or HeadCommand, got {message!r}"
+            "bad_type",
+            "can only encode CommandMessage, FeedbackMessage, CameraView, HeadCommand or RangeMessage, "
+            f"got {message!r}",
         )
     flags, values = 0, []
     for side, arm in message.arms.items():
@@ -418,8 +457,8 @@ def _check_header(header: bytes) -> tuple[int, int, int]:
     if kind not in _TYPES:
         raise ProtocolError(
             "bad_type",
-            f"frame type must be {COMMAND} (command), {FEEDBACK} (feedback), {CAMERA} (camera view) or "
-            f"{HEAD} (head pan), got {kind}",
+            f"frame type must be {COMMAND} (command), {FEEDBACK} (feedback), {CAMERA} (camera view), "
+            f"{HEAD} (head pan) or {RANGE} (IR range), got {kind}",
         )
     if kind in (CAMERA, HEAD):
         if flags & ~_KNOWN_FLAGS[kind]:
@@ -506,6 +545,18 @@ def _parse_head(body: bytes, session: int, sequence: int, stamp: float) -> HeadC
     return _trusted(HeadCommand, sequence=sequence, stamp=stamp, target_rad=target, speed_ratio=ratio, session=session)
 
 
+def _parse_range(values: np.ndarray, flags: int, session: int, sequence: int, stamp: float) -> RangeMessage:
+    if not math.isfinite(stamp) or np.any(np.isnan(values)):
+        raise ProtocolError("non_finite", "the range frame carries NaN, or a non-finite stamp")
+    if stamp < 0.0:
+        raise ProtocolError("out_of_range", f"stamp must be >= 0 s, got {stamp!r}")
+    if np.any(np.isfinite(values[values < 0.0])):  # below 0 only -inf (too close)
+        raise ProtocolError("out_of_range", f"IR ranges must be >= 0 m or +-inf, got {values.tolist()}")
+    present = [side for side in SIDES if flags & ARM_BITS[side]]
+    arms = {side: float(value) for side, value in zip(present, values)}
+    return _trusted(RangeMessage, sequence=sequence, stamp=stamp, arms=arms, session=session)
+
+
 def _parse(kind: int, flags: int, body: bytes):
     _magic, _version, _kind, _flags, _length, session, sequence, stamp = HEADER.unpack_from(body)
     if kind == CAMERA:
@@ -513,6 +564,8 @@ def _parse(kind: int, flags: int, body: bytes):
     if kind == HEAD:
         return _parse_head(body, session, sequence, stamp)
     values = np.frombuffer(body, dtype="<f8", offset=HEADER.size).astype(float)
+    if kind == RANGE:
+        return _parse_range(values, flags, session, sequence, stamp)
     if not math.isfinite(stamp) or not np.all(np.isfinite(values)):
         raise ProtocolError("non_finite", "the frame carries NaN or infinite values")
     if stamp < 0.0:

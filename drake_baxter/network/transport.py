@@ -54,6 +54,7 @@ from drake_baxter.network.protocol import (
     FeedbackMessage,
     HeadCommand,
     ProtocolError,
+    RangeMessage,
     SequenceFilter,
 )
 from drake_baxter.network.session import (
@@ -92,7 +93,13 @@ _MAX_READ_PER_POLL = 1 << 20
 _RECV_CHUNK = 65536
 # Messages received but not yet taken by a matching poll (bounded: nobody may be asking for them).
 _MAX_PENDING = 1024
-_KINDS = {"command": CommandMessage, "feedback": FeedbackMessage, "camera": CameraView, "head": HeadCommand}
+_KINDS = {
+    "command": CommandMessage,
+    "feedback": FeedbackMessage,
+    "camera": CameraView,
+    "head": HeadCommand,
+    "range": RangeMessage,
+}
 #: A candidate must complete its handshake within this [s] (a silent client is refused after it).
 HANDSHAKE_TIMEOUT_S = 2.0
 #: Connections (TCP) or senders (UDP) in a handshake at once; more are refused as ``busy``.
