@@ -321,7 +321,7 @@ class OperatorViews(LeafSystem):
             self._rate, self._second = (t - second_t) / (now - second_wall), (now, t)
         arms = {}
         for side, ports in self._arms.items():
-            distance = self._ranges.get(side, math.nan)  # none came (a ROS robot): the page says not on the link
+            distance = self._ranges.get(side, math.nan)  # none came yet: the page says not on the link
             arms[side] = {
                 "distance_m": distance,
                 "ir_fraction": math.nan if math.isnan(distance) else ir_bar_fraction(distance),
