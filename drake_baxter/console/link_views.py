@@ -208,8 +208,11 @@ class RobotViews(LeafSystem):
     def _views(self, context) -> None:
         if not self.operator_wants_views or not self._endpoint.connected:
             return
-        ranges = {side: float(port.Eval(context)[0]) for side, port in self._ranges.items() if port.HasValue(context)}
-        ranges = {side: value for side, value in ranges.items() if not math.isnan(value)}  # NaN: no reading to show
+        ranges = {}
+        for side, port in self._ranges.items():
+            reading = float(port.Eval(context)[0]) if port.HasValue(context) else math.nan
+            if not math.isnan(reading):  # NaN (or unconnected): no reading to show
+                ranges[side] = reading
         if ranges:  # a few bytes: sent each tick, before the views
             self._sequence += 1
             if self._endpoint.send(encode(RangeMessage(self._sequence, context.get_time(), ranges))):

@@ -188,7 +188,7 @@ def _robot_diagram(scenario: Scenario, endpoint, rospy=None):
         if robot.HasInputPort("head.pan_command"):
             builder.Connect(views.GetOutputPort("head.pan_command"), robot.GetInputPort("head.pan_command"))
             builder.Connect(robot.GetOutputPort("head.pan_state"), views.GetInputPort("head.pan_state"))
-        for side in sides:  # the wrist IR sensors (the ROS station reads none: the page says so)
+        for side in sides:  # the wrist IR sensors (the ray, or over ROS the robot's range topics)
             if robot.HasOutputPort(f"{side}.ir_range"):
                 builder.Connect(robot.GetOutputPort(f"{side}.ir_range"), views.GetInputPort(f"{side}.ir_range"))
     loggers = {}

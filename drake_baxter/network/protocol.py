@@ -209,7 +209,7 @@ class _Message:
         _check_meta(self)
         if not isinstance(self.arms, dict) or not self.arms or not set(self.arms) <= set(SIDES):
             raise ProtocolError("bad_flags", f"arms must map one or both of {SIDES} to entries, got {self.arms!r}")
-        if isinstance(self, RangeMessage):
+        if isinstance(self, RangeMessage):  # a reading per arm, checked and made a float
             object.__setattr__(self, "arms", {side: _range(value, side) for side, value in self.arms.items()})
         entry = {CommandMessage: ArmCommand, FeedbackMessage: ArmFeedback, RangeMessage: float}[type(self)]
         for side, value in self.arms.items():
@@ -546,14 +546,12 @@ def _parse_head(body: bytes, session: int, sequence: int, stamp: float) -> HeadC
 
 
 def _parse_range(values: np.ndarray, flags: int, session: int, sequence: int, stamp: float) -> RangeMessage:
-    if not math.isfinite(stamp) or np.any(np.isnan(values)):
-        raise ProtocolError("non_finite", "the range frame carries NaN, or a non-finite stamp")
+    if not math.isfinite(stamp):
+        raise ProtocolError("non_finite", "the range frame's stamp is not finite")
     if stamp < 0.0:
         raise ProtocolError("out_of_range", f"stamp must be >= 0 s, got {stamp!r}")
-    if np.any(np.isfinite(values[values < 0.0])):  # below 0 only -inf (too close)
-        raise ProtocolError("out_of_range", f"IR ranges must be >= 0 m or +-inf, got {values.tolist()}")
     present = [side for side in SIDES if flags & ARM_BITS[side]]
-    arms = {side: float(value) for side, value in zip(present, values)}
+    arms = {side: _range(float(value), side) for side, value in zip(present, values)}  # the constructor's rule
     return _trusted(RangeMessage, sequence=sequence, stamp=stamp, arms=arms, session=session)
 
 
