@@ -25,7 +25,9 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from kinect_errors import greedy_match  # noqa: E402
 
+from drake_baxter.errors import DrakeBaxterError, signals_deferred  # noqa: E402
 from drake_baxter.jobs.task import run_task, task_scenario  # noqa: E402
+from drake_baxter.outputs import check_output_file, write_json  # noqa: E402
 
 KINECT = "{kinect: {enabled: true}, collision: {estimator: sphere_box, obstacles_from: kinect}}"
 #: An object counts as moved once it is this far from where it stood at the start [m].
@@ -126,16 +128,26 @@ def plot(tracks: dict, path: Path, title: str) -> None:
     plt.close(fig)
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="grip-a-bottle-obstacles")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--json", type=Path)
     parser.add_argument("--png", type=Path)
+    parser.add_argument("--force", action="store_true", help="replace existing --json / --png files")
     args = parser.parse_args()
-    scenario = task_scenario(args.task, overlay=KINECT, seed=args.seed)
-    recorder = _BoxRecorder()
-    result = run_task(args.task, scenario, seed=args.seed, console=recorder)
+    try:
+        # Checked before the run (a quarter of an hour): an unwritable path must not lose its result.
+        for path, flag in ((args.json, "--json"), (args.png, "--png")):
+            if path is not None:
+                check_output_file(path, flag, force=args.force)
+        scenario = task_scenario(args.task, overlay=KINECT, seed=args.seed)
+        recorder = _BoxRecorder()
+        result = run_task(args.task, scenario, seed=args.seed, console=recorder)  # Ctrl-C: the run so far
+    except DrakeBaxterError as error:
+        parser.exit(2, f"kinect_tracking: error: {error}\n")
+    except KeyboardInterrupt:
+        parser.exit(130, "kinect_tracking: interrupted before the run started; nothing written\n")
     names = [entry.name for entry in scenario.scene.objects]
     tracks = track_objects(result["judge"].trace, recorder.samples, names)
     report = {
@@ -143,14 +155,17 @@ def main() -> None:
         "seed": args.seed,
         "success_t": result["judge"].success_t,
         "end_t": result["end_t"],
-        "objects": summarize(tracks),
+        "interrupted": result["interrupted"],  # a signal's name: the report covers the run up to end_t
+        "objects": summarize(tracks) if recorder.samples else {},
     }
-    print(json.dumps(report, indent=1))
-    if args.json:
-        args.json.write_text(json.dumps(report, indent=1))
-    if args.png:
-        plot(tracks, args.png, f"{args.task}, seed {args.seed}: true centres and the Kinect's boxes")
+    with signals_deferred():  # a second Ctrl-C waits for the files
+        print(json.dumps(report, indent=1))
+        if args.json:
+            write_json(args.json, report, indent=1)
+        if args.png and recorder.samples:
+            plot(tracks, args.png, f"{args.task}, seed {args.seed}: true centres and the Kinect's boxes")
+    return 130 if result["interrupted"] else 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())
