@@ -123,3 +123,31 @@ def test_the_console_table_shows_the_loop_threads_cost_and_the_machines_speed():
     assert "at real time (of 2) | 3.35 |" in table
     assert "before / after | 0.61 s / 1.23 s |" in table and "0.500 (0.300), did NOT keep up" in table
     assert python_loop_s(10**6) > python_loop_s(10**4) > 0.0
+
+
+def test_the_consoles_keys_are_pressed_in_turn_while_the_session_runs():
+    """console_bench.press_keys_while, against stand-ins: KEYS in order, the CPU sampled every 4th press,
+    the load every 20th, the callback after each, until the process ends."""
+    from drake_baxter.jobs.console_bench import KEYS, press_keys_while
+
+    class Page:
+        pressed = []
+        keyboard = type("Keyboard", (), {"press": lambda self, code: Page.pressed.append(code)})()
+
+    class Process:
+        polls = 0
+
+        def poll(self):
+            Process.polls += 1
+            return None if Process.polls <= 41 else 0
+
+    class Cpu:
+        samples = 0
+
+        def sample(self):
+            Cpu.samples += 1
+
+    loads, after = [], []
+    presses = press_keys_while(Page(), Process(), 0.0, Cpu(), loads, lambda: after.append(1))
+    assert presses == 41 and Page.pressed == [KEYS[i % len(KEYS)] for i in range(41)]
+    assert Cpu.samples == 10 and len(loads) == 2 and len(after) == 41

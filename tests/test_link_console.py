@@ -246,16 +246,33 @@ async def _drive_console(url: str, presses, settle_s: float, budget_s: float) ->
 
     ws_url = url.replace("/?t=", "/ws?t=")
     got = {"first": {}, "last": {}, "frames": 0, "acks": [], "status": None, "frame_bytes": [], "ages": []}
+    got["model"] = {}  # the 3D model's Meshcat: path -> [first, last] 4 x 4 pose of the wrists
 
     async def press(ws):
         for code in presses:
             await ws.send_str(json.dumps({"type": "key", "code": code, "t": 1e3 * time.monotonic()}))
             await asyncio.sleep(0.06)
 
+    async def watch_model(http, meshcat_url):
+        """Meshcat's own websocket, as its page reads it: the wrists' set_transform messages."""
+        import msgpack
+
+        async with http.ws_connect(meshcat_url.replace("http://", "ws://")) as model:
+            async for message in model:
+                if message.type != aiohttp.WSMsgType.BINARY:
+                    continue
+                data = msgpack.unpackb(message.data, raw=False)
+                if data.get("type") == "set_transform" and data["path"].endswith("_wrist"):
+                    pose = np.array(data["matrix"], dtype=float).reshape(4, 4, order="F")
+                    got["model"].setdefault(data["path"], [pose, pose])[1] = pose
+
     pressing = None
     async with aiohttp.ClientSession() as http, http.ws_connect(ws_url) as ws:
         hello = json.loads((await ws.receive()).data)
-        assert hello["type"] == "hello" and hello["not_on_link"]
+        assert hello["type"] == "hello" and hello["not_on_link"] == ["safety"] and hello["model_note"]
+        async with http.get(hello["meshcat_url"]) as page:  # the operator's Meshcat serves its page
+            got["model_page"] = page.status
+        watching = asyncio.ensure_future(watch_model(http, hello["meshcat_url"]))
         cameras = len(hello["cameras"])
         sent, started = False, time.monotonic()
         end = started + budget_s
@@ -287,7 +304,26 @@ async def _drive_console(url: str, presses, settle_s: float, budget_s: float) ->
         got["sent"] = sent
         if pressing is not None:
             await pressing
+        watching.cancel()
     return got
+
+
+def _wrist_poses(q_log, side: str):
+    """Drake's kinematics (a plant of its own, positions set per model instance) of each logged angle vector:
+    the ``{side}_wrist`` body's pose in the world."""
+    from pydrake.multibody.plant import MultibodyPlant
+
+    from drake_baxter.robot.model import add_baxter
+
+    plant = MultibodyPlant(time_step=0.001)
+    instances = add_baxter(plant)
+    plant.Finalize()
+    context, body = plant.CreateDefaultContext(), plant.GetBodyByName(f"{side}_wrist")
+    poses = []
+    for q in q_log:
+        plant.SetPositions(context, instances.arms[side], q)
+        poses.append(plant.EvalBodyPoseInWorld(context, body).GetAsMatrix4())
+    return poses
 
 
 def _listening_port(robot, tmp_path, deadline: float) -> str:
@@ -367,6 +403,19 @@ def test_the_operators_console_shows_the_robots_views_and_its_keys_move_the_arm_
         for side in ("left", "right")
     }
     assert moved["left"] > 0.005 and moved["right"] < 1e-4, moved
+    # The operator's 3D model: its Meshcat drew the left wrist where Drake's kinematics puts it for an angle
+    # vector the robot logged (the model shows the angles that came back), and it moved; the right stayed.
+    assert got["model_page"] == 200
+    model = {path.rsplit("/", 1)[1]: poses for path, poses in got["model"].items()}
+    assert set(model) == {"left_wrist", "right_wrist"}, sorted(got["model"])
+    reach = {}
+    for side in ("left", "right"):
+        logged = np.array([p[:3, 3] for p in _wrist_poses(log[f"{side}/state"][:, :7], side)])
+        first, last = model[f"{side}_wrist"]
+        reach[side] = np.linalg.norm(logged - last[:3, 3], axis=1).min(), np.linalg.norm(last[:3, 3] - first[:3, 3])
+    assert reach["left"][0] < 1e-3 and reach["right"][0] < 1e-3, reach
+    assert reach["left"][1] > 0.005 and reach["right"][1] < 1e-4, reach
+    print(f"model: wrist to the nearest logged pose [m], its travel [m]: {reach}")
     # The wrist IR readings came as range frames: the page's last one per arm lies within the readings
     # the robot logged (its log's ir_range, at 200 Hz, not at the views' ticks; +inf, no return, reaches
     # the page as null with an empty bar).
@@ -569,6 +618,11 @@ def _in_the_browser(url: str, tmp_path) -> None:
             time.sleep(1.0)
             still = [_tile_pixels(page, i) for i in range(3)]
             assert all(tile.std() > 5.0 for tile in still), "a tile is blank"
+            # The 3D model: the operator's own Meshcat, another site (a renderer process of its own), and its note.
+            meshcat_src = page.evaluate("document.getElementById('model').src")
+            targets = page.context.new_cdp_session(page).send("Target.getTargets")["targetInfos"]
+            assert any(t["type"] == "iframe" and t["url"] == meshcat_src for t in targets), (meshcat_src, targets)
+            assert "came back over the link" in page.inner_text("#model-note")
             arms_text = page.inner_text("#arms")  # the IR readings come as range frames; safety does not
             assert "safety state not on the link" in arms_text and "IR not on the link" not in arms_text, arms_text
             assert "WASD: " in page.inner_text("#keymap") and "stop" not in page.inner_text("#keymap")
@@ -602,6 +656,7 @@ def _in_the_browser(url: str, tmp_path) -> None:
     [
         (["--input", "console"], "--input console reads the console's keys: add --console"),
         (["--console", "--console-port", "70000"], "--console-port 70000: must be in [0, 65535]"),
+        (["--no-console-model"], "--no-console-model is an option of --console"),
     ],
 )
 def test_bad_operator_console_flags_are_one_line_errors_before_anything_is_written(argv, message, tmp_path):

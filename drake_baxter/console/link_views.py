@@ -68,7 +68,7 @@ VIEW_MAX_BEHIND_S = 0.02
 #: keep real time still shows its operator a view a second at 20 Hz).
 MAX_SHED_IN_A_ROW = 20
 #: What the console shows in one process that the link does not carry (the page says so).
-NOT_ON_LINK = ("safety", "meshcat")
+NOT_ON_LINK = ("safety",)
 
 
 def clamp_head_target(target: float) -> tuple[float, bool]:
@@ -267,9 +267,11 @@ def warm_up_cameras(station, cameras, root_context) -> None:
 
 class OperatorViews(LeafSystem):
     """Inputs per arm ``{side}.force_W`` (3) (the link end's, from the feedback frames), ``{side}.clutch``
-    and ``{side}.gripper`` (the operator station's); no outputs. Feeds ``server`` (a ConsoleServer) at
-    ``rate_hz`` and takes the console's head keys from ``keys`` (a ConsoleKeys) at ``head_rate_hz`` (a
-    tick of their own, as in one process: console/head_keys.py)."""
+    and ``{side}.gripper`` (the operator station's); output ``head.pan`` (1) [rad]: the head pan of the
+    newest camera view that carried one, NaN before (for the 3D model, stations/link_model.py; it is
+    what the last publish received, so it is recomputed at each new time). Feeds ``server`` (a
+    ConsoleServer) at ``rate_hz`` and takes the console's head keys from ``keys`` (a ConsoleKeys) at
+    ``head_rate_hz`` (a tick of their own, as in one process: console/head_keys.py)."""
 
     def __init__(self, endpoint, server, keys, sides, rate_hz: float, head_rate_hz: float = 100.0):
         super().__init__()
@@ -284,6 +286,7 @@ class OperatorViews(LeafSystem):
         }
         self.DeclarePeriodicPublishEvent(1.0 / positive_finite(rate_hz, "console rate_hz"), 0.0, self._publish)
         self.DeclarePeriodicPublishEvent(1.0 / positive_finite(head_rate_hz, "head keys rate_hz"), 0.0, self._head_tick)
+        self.DeclareVectorOutputPort("head.pan", 1, self._calc_head_pan)
         self._views: dict[int, EncodedFrame] = {}
         self._ranges: dict[str, float] = {}  # the newest IR reading per arm [m]
         self.ranges_received = 0
@@ -293,6 +296,9 @@ class OperatorViews(LeafSystem):
         self.views_received = 0
         self.view_bytes = 0
         self.head_frames_sent = 0
+
+    def _calc_head_pan(self, context, output) -> None:
+        output.SetAtIndex(0, math.nan if self._head_pan is None else self._head_pan)
 
     def _head_tick(self, context) -> None:
         t = context.get_time()

@@ -37,7 +37,7 @@ from drake_baxter.jobs.host_speed import python_loop_s
 from drake_baxter.jobs.live_bench import CHROMIUM_ARGS, console_session_command, niced_chromium, wait_for_line
 from drake_baxter.jobs.process_cpu import CpuSampler
 
-__all__ = ["KEYS", "bench_console", "cores_at_real_time", "format_console_table"]
+__all__ = ["KEYS", "bench_console", "cores_at_real_time", "format_console_table", "press_keys_while"]
 
 #: The keys pressed in turn after the left arm's clutch (KeyF): its moves and pitch, the head's arrows.
 KEYS = ["KeyS", "KeyW", "ArrowLeft", "KeyD", "KeyA", "ArrowRight", "Digit4", "Digit3"]
@@ -91,20 +91,17 @@ def bench_console(
                 # The session and its camera process, then the rest under this process: the browser.
                 cpu = CpuSampler({"session": teleop.pid, "here": os.getpid()})
                 cpu.sample()
-                while teleop.poll() is None:
-                    page.keyboard.press(KEYS[presses % len(KEYS)])
-                    presses += 1
-                    if presses % 4 == 0:
-                        cpu.sample()
-                    if presses % 20 == 0:
-                        loads.append(os.getloadavg()[0])
+
+                def take_screenshot():
+                    nonlocal shot
                     if screenshot and not shot and time.monotonic() - opened > screenshot_at_s:
                         shot = True
                         try:  # a busy page's compositor may not settle: the numbers matter more
                             page.screenshot(path=str(screenshot), timeout=120_000)
                         except Exception as error:  # noqa: BLE001 - Playwright's TimeoutError
                             print(f"no screenshot: {str(error).splitlines()[0]}", file=sys.stderr)
-                    time.sleep(key_period_s)
+
+                presses = press_keys_while(page, teleop, key_period_s, cpu, loads, take_screenshot)
                 stats = page.evaluate("consoleStats")
                 browser.close()
         finally:
@@ -157,6 +154,24 @@ def bench_console(
         "cores": os.cpu_count(),
         "refused": stats["refused"],
     }
+
+
+def press_keys_while(page, process, key_period_s: float, cpu, loads: list, after_press=None) -> int:
+    """Presses :data:`KEYS` in turn on ``page`` every ``key_period_s`` wall seconds while ``process`` runs,
+    sampling ``cpu`` (a CpuSampler) every 4th press and appending the 1-minute load to ``loads`` every
+    20th; ``after_press()`` after each. Returns the number of presses."""
+    presses = 0
+    while process.poll() is None:
+        page.keyboard.press(KEYS[presses % len(KEYS)])
+        presses += 1
+        if presses % 4 == 0:
+            cpu.sample()
+        if presses % 20 == 0:
+            loads.append(os.getloadavg()[0])
+        if after_press is not None:
+            after_press()
+        time.sleep(key_period_s)
+    return presses
 
 
 def format_console_table(result: dict) -> str:

@@ -65,6 +65,7 @@ from drake_baxter.ros.omni import OmniRosConfig, connect_omni_ros, parse_prefixe
 from drake_baxter.runs.log import PARTS_NAME, ChunkedRunLog, RunLogError
 from drake_baxter.scenario import Scenario, as_flag_error, load_scenario, with_overrides
 from drake_baxter.stations.arm_log import ArmLog, add_arm_logger, add_port_logger
+from drake_baxter.stations.link_model import LINK_MODEL_NOTE, add_linked_model
 from drake_baxter.stations.network import FEEDBACK_FIELDS
 from drake_baxter.stations.operator import make_operator_station, styluses_of
 from drake_baxter.stations.socket_ends import (
@@ -127,6 +128,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=0,
         help="the console's port (default 0: any free one; it listens on 127.0.0.1 only)",
     )
+    parser.add_argument(
+        "--no-console-model",
+        action="store_true",
+        help="with --console: no 3D model (by default the page shows Baxter at the joint angles that come "
+        "back over the link, in a Meshcat of this process on 127.0.0.1)",
+    )
     add_master_argument(parser, "with --input omni-ros: ")
     parser.add_argument(
         "--omni-topics",
@@ -160,7 +167,8 @@ def _operator_station(scenario: Scenario, styluses=None):
 def _operator_diagram(scenario: Scenario, operator, timing, endpoint, omni_feedback=None, console=None):
     """(diagram, the link end, side -> (logger, link logger), the PacingMonitor, the OperatorViews or None)
     of the operator process; ``omni_feedback`` (an OmniFeedbackPublisher) gets each arm's rendered force;
-    ``console`` (its ConsoleServer, ConsoleKeys and camera rate [Hz]) is fed from the link."""
+    ``console`` (its ConsoleServer, ConsoleKeys, camera rate [Hz] and Meshcat or None) is fed from the
+    link, and its Meshcat shows the robot as the link reports it (stations/link_model.py)."""
     builder = DiagramBuilder()
     builder.AddSystem(operator)
     end = builder.AddSystem(make_operator_link_end(scenario, timing, endpoint))
@@ -174,10 +182,12 @@ def _operator_diagram(scenario: Scenario, operator, timing, endpoint, omni_feedb
             )
     views = None
     if console is not None:
-        server, keys, rate_hz = console
+        server, keys, rate_hz, meshcat = console
         views = builder.AddNamedSystem(
             "console_views", OperatorViews(endpoint, server, keys, sides, rate_hz, scenario.robot.command_rate_hz)
         )
+        if meshcat is not None:
+            add_linked_model(builder, meshcat, scenario, operator, end, views.GetOutputPort("head.pan"))
         for side in sides:
             builder.Connect(end.GetOutputPort(f"{side}.force_W"), views.GetInputPort(f"{side}.force_W"))
             for name in ("clutch", "gripper"):
@@ -203,11 +213,13 @@ def _operator_diagram(scenario: Scenario, operator, timing, endpoint, omni_feedb
 
 def _console(args, scenario: Scenario):
     """(the ConsoleServer, its ConsoleKeys, the cameras' rate [Hz], side -> LiveStylus of the page's keys
-    or None) of ``--console``, serving; (None, ...) without it."""
+    or None, the 3D model's Meshcat or None) of ``--console``, serving; (None, ...) without it."""
     if args.input == "console" and not args.console:
         raise ConfigurationError("--input console reads the console's keys: add --console")
+    if args.no_console_model and not args.console:
+        raise ConfigurationError("--no-console-model is an option of --console: add --console or drop it")
     if not args.console:
-        return None, None, None, None
+        return None, None, None, None, None
     port_number(args.console_port, "--console-port")
     cameras = scenario_with_cameras(scenario).cameras  # what the robot's --cameras turns on, if it lists none
     sides = [arm.side for arm in scenario.arms]
@@ -221,6 +233,7 @@ def _console(args, scenario: Scenario):
         "sides": sides,
         "halves": halves,
         "meshcat_url": "",
+        "model_note": "",
         "key_codes": sorted(codes),
         "key_map": {half: KEY_MAPS[half] for half in halves},
         "head_keys": list(HEAD_KEYS),
@@ -229,6 +242,10 @@ def _console(args, scenario: Scenario):
         "safety": {"collision_avoidance": False, "contact_safety": False},
         "not_on_link": list(NOT_ON_LINK),
     }
+    meshcat = None
+    if not args.no_console_model:
+        meshcat = _start_meshcat()
+        hello["meshcat_url"], hello["model_note"] = meshcat.web_url(), LINK_MODEL_NOTE
     server = ConsoleServer(keys, hello, port=args.console_port)
     keys.on_ack = server.ack
     styluses = None
@@ -237,7 +254,19 @@ def _console(args, scenario: Scenario):
         styluses = {
             side: LiveStylus(ConsoleKeyboard(keys, half), timeout_s=timeout) for side, half in zip(sides, halves)
         }
-    return server, keys, max(c.rate_hz for c in cameras), styluses
+    return server, keys, max(c.rate_hz for c in cameras), styluses, meshcat
+
+
+def _start_meshcat():
+    """The 3D model's Meshcat, on 127.0.0.1 only, at the first free port from 7000 (Drake's rule)."""
+    from pydrake.geometry import Meshcat, MeshcatParams
+
+    try:
+        return Meshcat(MeshcatParams(host="127.0.0.1"))
+    except RuntimeError as error:
+        raise ConfigurationError(
+            f"--console: the 3D model's Meshcat cannot listen ({error}); try --no-console-model"
+        ) from None
 
 
 def _precompute_stylus(scenario: Scenario, operator) -> None:
@@ -470,7 +499,7 @@ def _operate(args: argparse.Namespace) -> int:
     sides = [arm.side for arm in scenario.arms]
     address = f"{host}:{port}"
     security = link_security(args, scenario)  # a bad key file is refused before anything is written
-    server, keys, console_rate, console_styluses = _console(args, scenario)
+    server, keys, console_rate, console_styluses, meshcat = _console(args, scenario)
     styluses, make_feedback, watch = _omni_ros_input(args, scenario)  # no master: refused before writing
     styluses = console_styluses or styluses
     meta = {"scenario": scenario.name, "connect": address, "transport": args.transport}
@@ -491,7 +520,7 @@ def _operate(args: argparse.Namespace) -> int:
         lost_at, cause, ros_lost = None, "", None
         views = None
         try:
-            console = None if server is None else (server, keys, console_rate)
+            console = None if server is None else (server, keys, console_rate, meshcat)
             diagram, end, loggers, monitor, views = _operator_diagram(
                 scenario, operator, timing, client, omni_feedback, console
             )

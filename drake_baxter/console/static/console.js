@@ -25,9 +25,11 @@ function crossSite(url) {
 
 function setup(message) {
   hello = message;
-  // The two-process operator has no Meshcat of its own (docs/console.md): the view's place says so.
+  // The two-process operator's model is its own Meshcat, posed from the link (model_note says what it
+  // shows), or none with --no-console-model (docs/console.md): the view's place says so.
   if (message.meshcat_url) document.getElementById("model").src = crossSite(message.meshcat_url);
-  else document.getElementById("model").srcdoc = "<p style='font:13px sans-serif'>3D model: not on the link (the views are the robot's cameras)</p>";
+  else document.getElementById("model").srcdoc = "<p style='font:13px sans-serif'>3D model: off (the views are the robot's cameras)</p>";
+  document.getElementById("model-note").textContent = message.model_note || "";
   const cameras = document.getElementById("cameras");
   message.cameras.forEach((camera, i) => {
     const tile = document.createElement("div");
