@@ -27,7 +27,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from drake_baxter.errors import ConfigurationError, signals_deferred  # noqa: E402
+from drake_baxter.errors import ConfigurationError, DrakeBaxterError, signals_deferred  # noqa: E402
 from drake_baxter.jobs.console_bench import press_keys_while  # noqa: E402
 from drake_baxter.jobs.live_bench import CHROMIUM_ARGS, niced_chromium, wait_for_line  # noqa: E402
 from drake_baxter.jobs.process_cpu import CpuSampler  # noqa: E402
@@ -44,8 +44,9 @@ def _start(argv, work: Path, name: str) -> subprocess.Popen:
         )
 
 
-def measure(seconds: float, key_period_s: float, model: bool) -> dict:
-    """One session of ``seconds`` simulated seconds; ``model``: the operator's page has its 3D view."""
+def measure(seconds: float, key_period_s: float, model: bool, screenshot=None, screenshot_at_s: float = 60.0) -> dict:
+    """One session of ``seconds`` simulated seconds; ``model``: the operator's page has its 3D view; with
+    ``screenshot`` (a PNG path) the page's screenshot ``screenshot_at_s`` wall seconds after its tiles show."""
     from playwright.sync_api import sync_playwright
 
     scenario = ["--scenario-text", f"{{duration_s: {seconds:g}}}"]
@@ -77,7 +78,17 @@ def measure(seconds: float, key_period_s: float, model: bool) -> dict:
                 cpu = CpuSampler({"robot": robot.pid, "operator": operator.pid, "here": os.getpid()})
                 cpu.sample()
                 started = time.time()
-                presses = press_keys_while(page, operator, key_period_s, cpu, loads)
+                shown, shot = time.monotonic(), []
+
+                def take_screenshot():
+                    if screenshot and not shot and time.monotonic() - shown > screenshot_at_s:
+                        shot.append(True)
+                        try:  # a busy page's compositor may not settle: the numbers matter more
+                            page.screenshot(path=str(screenshot), timeout=120_000)
+                        except Exception as error:  # noqa: BLE001 - Playwright's TimeoutError
+                            print(f"no screenshot: {str(error).splitlines()[0]}", file=sys.stderr)
+
+                presses = press_keys_while(page, operator, key_period_s, cpu, loads, take_screenshot)
                 stats = page.evaluate("consoleStats")
                 browser.close()
             ended = time.time()
@@ -127,14 +138,17 @@ def main() -> int:
     parser.add_argument("--no-model", action="store_true", help="the operator without its 3D model")
     parser.add_argument("--alternate", type=int, default=0, metavar="N", help="N pairs: with the model, then without")
     parser.add_argument("--json", type=Path, help="write the results here")
-    parser.add_argument("--force", action="store_true", help="replace an existing --json file")
+    parser.add_argument("--screenshot", type=Path, help="the first run's page as a PNG here")
+    parser.add_argument("--screenshot-at", type=float, default=60.0, help="wall seconds after the tiles show")
+    parser.add_argument("--force", action="store_true", help="replace an existing --json or --screenshot file")
     args = parser.parse_args()
     results, interrupted = [], False
     try:
         if not 10.0 <= args.duration <= 600.0 or not 0.05 <= args.key_period <= 5.0 or not 0 <= args.alternate <= 20:
             raise ConfigurationError("--duration in [10, 600] s, --key-period in [0.05, 5] s, --alternate in [0, 20]")
-        if args.json is not None:
-            check_output_file(args.json, "--json", force=args.force)
+        for path, flag in ((args.json, "--json"), (args.screenshot, "--screenshot")):
+            if path is not None:
+                check_output_file(path, flag, force=args.force)
         plan = [True, False] * args.alternate if args.alternate else [not args.no_model]
         for i, model in enumerate(plan):
             print(
@@ -142,9 +156,10 @@ def main() -> int:
                 file=sys.stderr,
                 flush=True,
             )
-            results.append(measure(args.duration, args.key_period, model))
+            shot = args.screenshot if i == 0 else None
+            results.append(measure(args.duration, args.key_period, model, shot, args.screenshot_at))
             print(json.dumps(results[-1]), flush=True)
-    except ConfigurationError as error:
+    except DrakeBaxterError as error:
         parser.exit(2, f"measure_link_console: error: {error}\n")
     except KeyboardInterrupt:
         print("measure_link_console: interrupted; the finished runs are kept", file=sys.stderr)
