@@ -20,6 +20,7 @@ from drake_baxter.console.keyboard import HEAD_KEYS
 from drake_baxter.console.link_views import RobotViews, clamp_head_target
 from drake_baxter.console.messages import FRAME_HEADER, unpack_frame_header
 from drake_baxter.console.server import encode_jpeg
+from drake_baxter.console.tap import arm_safety
 from drake_baxter.network.protocol import (
     CAMERA,
     HEAD,
@@ -27,15 +28,18 @@ from drake_baxter.network.protocol import (
     MAGIC,
     MAX_VIEW_PAYLOAD_BYTES,
     RANGE,
+    SAFETY,
     VERSION,
     VIEW_HEADER,
     ArmCommand,
+    ArmSafety,
     CameraView,
     CommandMessage,
     FrameReader,
     HeadCommand,
     ProtocolError,
     RangeMessage,
+    SafetyMessage,
     decode,
     encode,
 )
@@ -77,8 +81,21 @@ def reason_of(frame) -> str:
         HeadCommand(2**64 - 1, 1e6, 2 * math.pi, 1.0),
         RangeMessage(4, 2.5, {"right": 0.213, "left": math.inf}),
         RangeMessage(5, 2.5, {"left": -math.inf}),
+        SafetyMessage(6, 2.5, {"right": ArmSafety(True, True, 0.0123, False, 0), "left": ArmSafety(0, 0, None, 1, 7)}),
+        SafetyMessage(2**64 - 1, 1e6, {"left": ArmSafety(False, False, -1e-3, True, 2**53)}),
     ],
-    ids=["view", "pan-unknown", "last-camera", "largest-view", "head", "head-extremes", "range", "range-too-close"],
+    ids=[
+        "view",
+        "pan-unknown",
+        "last-camera",
+        "largest-view",
+        "head",
+        "head-extremes",
+        "range",
+        "range-too-close",
+        "safety",
+        "safety-extremes",
+    ],
 )
 def test_view_and_head_frames_round_trip_exactly(message):
     frame = encode(message)
@@ -136,13 +153,51 @@ def test_malformed_range_frames_are_refused_with_their_reason():
     assert reason_of(raw(RANGE, struct.pack("<d", 0.1), flags=0x0)) == "bad_flags"  # no arm
     assert reason_of(raw(RANGE, struct.pack("<d", 0.1), flags=0x5)) == "bad_flags"  # a gripper bit
     assert reason_of(raw(RANGE, struct.pack("<d", 0.1), flags=0x3)) == "wrong_length"  # two arms, one value
-    assert reason_of(raw(6, struct.pack("<d", 0.1), flags=0x1)) == "bad_type"
+    assert reason_of(raw(7, struct.pack("<d", 0.1), flags=0x1)) == "bad_type"
     for make, reason in (
         (lambda: RangeMessage(1, 0.0, {"right": math.nan}), "non_finite"),
         (lambda: RangeMessage(1, 0.0, {"right": -1.0}), "out_of_range"),
         (lambda: RangeMessage(1, 0.0, {"right": "far"}), "bad_type"),
         (lambda: RangeMessage(1, 0.0, {"middle": 0.1}), "bad_flags"),
         (lambda: RangeMessage(1, 0.0, {}), "bad_flags"),
+    ):
+        with pytest.raises(ProtocolError) as info:
+            make()
+        assert info.value.reason == reason
+
+
+def _safety_entry(held=0.0, other=0.0, distance=0.05, impact=0.0, impacts=0.0) -> bytes:
+    return struct.pack("<5d", held, other, distance, impact, impacts)
+
+
+def test_malformed_safety_frames_are_refused_with_their_reason():
+    """A safety frame carries per arm held, other_arm, min distance (+inf: nothing checked), impact and the
+    impacts so far: flags 0 or 1, the distance a number (negative: in penetration) or +inf, a whole count."""
+    both = decode(raw(SAFETY, _safety_entry(1.0, 1.0, -0.002, 0.0, 3.0) + _safety_entry(distance=math.inf), flags=0x3))
+    assert both.arms == {
+        "right": ArmSafety(True, True, -0.002, False, 3),
+        "left": ArmSafety(False, False, None, False, 0),
+    }
+    assert reason_of(raw(SAFETY, _safety_entry(distance=math.nan), flags=0x1)) == "non_finite"
+    assert reason_of(raw(SAFETY, _safety_entry(distance=-math.inf), flags=0x1)) == "non_finite"
+    assert reason_of(raw(SAFETY, _safety_entry(held=0.5), flags=0x1)) == "out_of_range"
+    assert reason_of(raw(SAFETY, _safety_entry(impact=math.inf), flags=0x2)) == "non_finite"
+    assert reason_of(raw(SAFETY, _safety_entry(impacts=-1.0), flags=0x1)) == "out_of_range"
+    assert reason_of(raw(SAFETY, _safety_entry(impacts=1.5), flags=0x1)) == "out_of_range"
+    assert reason_of(raw(SAFETY, _safety_entry(impacts=math.nan), flags=0x1)) == "non_finite"
+    assert reason_of(raw(SAFETY, _safety_entry(impacts=2.0**60), flags=0x1)) == "out_of_range"
+    assert reason_of(raw(SAFETY, _safety_entry(), flags=0x1, stamp=math.nan)) == "non_finite"
+    assert reason_of(raw(SAFETY, _safety_entry(), flags=0x0)) == "bad_flags"
+    assert reason_of(raw(SAFETY, _safety_entry(), flags=0x9)) == "bad_flags"
+    assert reason_of(raw(SAFETY, _safety_entry(), flags=0x3)) == "wrong_length"
+    assert reason_of(raw(SAFETY, _safety_entry()[:-8], flags=0x1)) == "wrong_length"
+    for make, reason in (
+        (lambda: ArmSafety(2, False, None, False, 0), "out_of_range"),
+        (lambda: ArmSafety(False, False, math.nan, False, 0), "non_finite"),
+        (lambda: ArmSafety(False, False, None, False, -3), "out_of_range"),
+        (lambda: ArmSafety(False, False, None, False, "two"), "out_of_range"),
+        (lambda: SafetyMessage(1, 0.0, {"right": 0.1}), "bad_type"),
+        (lambda: SafetyMessage(1, 0.0, {"middle": ArmSafety(False, False, None, False, 0)}), "bad_flags"),
     ):
         with pytest.raises(ProtocolError) as info:
             make()
@@ -269,7 +324,7 @@ async def _drive_console(url: str, presses, settle_s: float, budget_s: float) ->
     pressing = None
     async with aiohttp.ClientSession() as http, http.ws_connect(ws_url) as ws:
         hello = json.loads((await ws.receive()).data)
-        assert hello["type"] == "hello" and hello["not_on_link"] == ["safety"] and hello["model_note"]
+        assert hello["type"] == "hello" and hello["not_on_link"] == [] and hello["model_note"]
         async with http.get(hello["meshcat_url"]) as page:  # the operator's Meshcat serves its page
             got["model_page"] = page.status
         watching = asyncio.ensure_future(watch_model(http, hello["meshcat_url"]))
@@ -428,6 +483,17 @@ def test_the_operators_console_shows_the_robots_views_and_its_keys_move_the_arm_
         else:
             finite = logged[np.isfinite(logged)]
             assert finite.min() <= shown["distance_m"] <= finite.max(), (shown, finite.min(), finite.max())
+    # Baxter's own safety state came as safety frames: the page's last one per arm is a state the robot logged
+    # (its avoidance_state and collision_detection_state at 200 Hz).
+    assert operator_summary["console"]["safety_received"] == views["safety_sent"] > 0
+    for side in ("left", "right"):
+        shown = got["status"]["arms"][side]["safety"]
+        avoidance, detection = log[f"{side}/avoidance_state"], log[f"{side}/collision_detection_state"]
+        logged = [arm_safety(a, d) for a, d in zip(avoidance, detection)]
+        assert {**shown, "collision_objects": None} in [{**state, "collision_objects": None} for state in logged], (
+            shown,
+            logged[-1],
+        )
     print(
         f"views: {views['views_sent']} in {robot_summary['duration_s']:.1f} s, "
         f"{views['view_frame_bytes'] / max(1, views['views_sent']):.0f} B a frame (unsealed); JPEG "
@@ -547,6 +613,8 @@ def test_over_ros_the_console_shows_fake_baxters_cameras_and_its_head_keys_reach
     # as range frames too: each arm's bar has a reading.
     assert robot_summary["views"]["ranges_sent"] > 0
     assert all(arm["ir_fraction"] is not None for arm in got["status"]["arms"].values()), got["status"]["arms"]
+    # A real Baxter's safety state is on its own topics, not the ROS station's: none comes, the page says so.
+    assert all(arm["safety"] is None for arm in got["status"]["arms"].values()), got["status"]["arms"]
 
 
 @pytest.mark.slow
@@ -623,8 +691,8 @@ def _in_the_browser(url: str, tmp_path) -> None:
             targets = page.context.new_cdp_session(page).send("Target.getTargets")["targetInfos"]
             assert any(t["type"] == "iframe" and t["url"] == meshcat_src for t in targets), (meshcat_src, targets)
             assert "came back over the link" in page.inner_text("#model-note")
-            arms_text = page.inner_text("#arms")  # the IR readings come as range frames; safety does not
-            assert "safety state not on the link" in arms_text and "IR not on the link" not in arms_text, arms_text
+            arms_text = page.inner_text("#arms")  # the IR readings and the safety state come over the link
+            assert "not on the link" not in arms_text and "avoidance" in arms_text, arms_text
             assert "WASD: " in page.inner_text("#keymap") and "stop" not in page.inner_text("#keymap")
             page.mouse.click(1100, 700)  # the panel takes the keys
             page.keyboard.press("KeyF")  # WASD's clutch: the left arm
@@ -715,3 +783,13 @@ def test_a_view_carries_its_renders_stamps_where_the_station_has_them_else_the_t
     for index in (1, 2):  # the tick's: a multiple of the 20 Hz period, the wall clock of this run
         assert sent[index].stamp == pytest.approx(round(sent[index].stamp / 0.05) * 0.05)
         assert before_ms <= sent[index].taken_epoch_ms <= 1e3 * time.time()
+
+
+def test_a_safety_state_not_on_the_link_is_null_in_the_status():
+    """The operator's arms before the robot's first safety frame (or from a ROS robot): null, which the page
+    shows as "safety state not on the link" (an exception here once stopped every status and frame)."""
+    from drake_baxter.console.messages import status_message
+
+    arm = {"distance_m": 0.2, "ir_fraction": 0.5, "force_W": [0.0] * 3, "clutch": False, "gripper": False}
+    status = json.loads(status_message(1.0, 1.0, False, {"right": {**arm, "safety": None}}, 0.0, 0))
+    assert status["arms"]["right"]["safety"] is None

@@ -206,9 +206,8 @@ def test_wrong_version_magic_type_flags():
     assert reason_of(raw_frame(version=2)) == "bad_version"
     assert reason_of(raw_frame(magic=b"DBXU")) == "bad_magic"
     assert reason_of(raw_frame(kind=0)) == "bad_type"
-    assert (
-        reason_of(raw_frame(kind=6)) == "bad_type"
-    )  # 3 to 5: the console's views, head pan, IR range (test_link_console.py)
+    # 3 to 6: the console's views, head pan, IR range, safety state (test_link_console.py)
+    assert reason_of(raw_frame(kind=7)) == "bad_type"
     assert reason_of(raw_frame(flags=0x0, values=[])) == "bad_flags"  # no arm
     assert reason_of(raw_frame(flags=0x11)) == "bad_flags"  # unknown bit
     assert reason_of(raw_frame(flags=0x9)) == "bad_flags"  # left gripper, right arm

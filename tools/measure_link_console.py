@@ -28,7 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from drake_baxter.errors import ConfigurationError, DrakeBaxterError, signals_deferred  # noqa: E402
-from drake_baxter.jobs.console_bench import press_keys_while  # noqa: E402
+from drake_baxter.jobs.console_bench import press_keys_while, screenshot_once  # noqa: E402
 from drake_baxter.jobs.live_bench import CHROMIUM_ARGS, niced_chromium, wait_for_line  # noqa: E402
 from drake_baxter.jobs.process_cpu import CpuSampler  # noqa: E402
 from drake_baxter.outputs import check_output_file, write_json  # noqa: E402
@@ -78,17 +78,8 @@ def measure(seconds: float, key_period_s: float, model: bool, screenshot=None, s
                 cpu = CpuSampler({"robot": robot.pid, "operator": operator.pid, "here": os.getpid()})
                 cpu.sample()
                 started = time.time()
-                shown, shot = time.monotonic(), []
-
-                def take_screenshot():
-                    if screenshot and not shot and time.monotonic() - shown > screenshot_at_s:
-                        shot.append(True)
-                        try:  # a busy page's compositor may not settle: the numbers matter more
-                            page.screenshot(path=str(screenshot), timeout=120_000)
-                        except Exception as error:  # noqa: BLE001 - Playwright's TimeoutError
-                            print(f"no screenshot: {str(error).splitlines()[0]}", file=sys.stderr)
-
-                presses = press_keys_while(page, operator, key_period_s, cpu, loads, take_screenshot)
+                shoot = screenshot_once(page, screenshot, screenshot_at_s)
+                presses = press_keys_while(page, operator, key_period_s, cpu, loads, shoot)
                 stats = page.evaluate("consoleStats")
                 browser.close()
             ended = time.time()

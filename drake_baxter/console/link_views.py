@@ -37,16 +37,21 @@ from pydrake.systems.sensors import ImageRgba8U
 
 from drake_baxter.console.keyboard import HeadPan
 from drake_baxter.console.server import EncodedFrame, encode_jpeg
+from drake_baxter.console.tap import arm_safety
 from drake_baxter.network.protocol import (
     MAX_VIEW_PAYLOAD_BYTES,
     VIEW_HEADER,
+    ArmSafety,
     CameraView,
     HeadCommand,
     RangeMessage,
+    SafetyMessage,
     encode,
 )
 from drake_baxter.robot.baxter_spec import HEAD_PAN_LIMITS
 from drake_baxter.stations.live_display import ir_bar_fraction
+from drake_baxter.systems.contact_safety import DETECTION_STATE_FIELDS
+from drake_baxter.systems.self_collision_avoidance import AVOIDANCE_STATE_FIELDS
 from drake_baxter.validation import positive_finite
 
 __all__ = [
@@ -67,8 +72,9 @@ VIEW_MAX_BEHIND_S = 0.02
 #: ... but after this many camera ticks shed in a row one is rendered anyway (ours: a robot that cannot
 #: keep real time still shows its operator a view a second at 20 Hz).
 MAX_SHED_IN_A_ROW = 20
-#: What the console shows in one process that the link does not carry (the page says so).
-NOT_ON_LINK = ("safety",)
+#: What the console shows in one process that the link does not carry (the page says so): nothing since
+#: the safety frames (the names of what holds an arm excepted: the page shows "HELD" without them).
+NOT_ON_LINK = ()
 
 
 def clamp_head_target(target: float) -> tuple[float, bool]:
@@ -140,7 +146,9 @@ class RobotViews(LeafSystem):
     shows [s] and the wall time it was rendered [ms since the epoch], RemoteCameras'; unconnected or
     negative: the tick's time stamps the view), ``head.pan_state`` (2: pan [rad], is_turning;
     unconnected: the views say the pan is not known, as it is while it reads NaN) and per arm of
-    ``sides`` ``{side}.ir_range`` (1 [m]; unconnected: no range frame for that arm); output
+    ``sides`` ``{side}.ir_range`` (1 [m]; unconnected: no range frame for that arm), ``{side}.avoidance_state``
+    and ``{side}.collision_detection_state`` (Baxter's own safety: console/tap.arm_safety; unconnected:
+    no safety frame for that arm); output
     ``head.pan_command`` (2). ``endpoint``: the robot's link endpoint."""
 
     def __init__(self, cameras: dict[str, tuple[int, int]], endpoint, rate_hz: float, head_rate_hz: float, sides=()):
@@ -155,6 +163,14 @@ class RobotViews(LeafSystem):
         self._pan = self.DeclareVectorInputPort("head.pan_state", 2)
         self._ranges = {side: self.DeclareVectorInputPort(f"{side}.ir_range", 1) for side in sides}
         self.ranges_sent = 0
+        self._safety = {
+            side: (
+                self.DeclareVectorInputPort(f"{side}.avoidance_state", len(AVOIDANCE_STATE_FIELDS)),
+                self.DeclareVectorInputPort(f"{side}.collision_detection_state", len(DETECTION_STATE_FIELDS)),
+            )
+            for side in sides
+        }
+        self.safety_sent = 0
         self._command = self.DeclareDiscreteState(np.zeros(2))
         self.DeclareStateOutputPort("head.pan_command", self._command)
         self.DeclarePeriodicDiscreteUpdateEvent(1.0 / positive_finite(head_rate_hz, "head rate"), 0.0, self._head)
@@ -217,6 +233,15 @@ class RobotViews(LeafSystem):
             self._sequence += 1
             if self._endpoint.send(encode(RangeMessage(self._sequence, context.get_time(), ranges))):
                 self.ranges_sent += 1
+        safety = {
+            side: ArmSafety(**arm_safety(avoidance.Eval(context), detection.Eval(context)))
+            for side, (avoidance, detection) in self._safety.items()
+            if avoidance.HasValue(context) and detection.HasValue(context)
+        }
+        if safety:  # as the ranges
+            self._sequence += 1
+            if self._endpoint.send(encode(SafetyMessage(self._sequence, context.get_time(), safety))):
+                self.safety_sent += 1
         if self._cameras and not self._encoder.busy:
             pan = float(self._pan.Eval(context)[0]) if self._pan.HasValue(context) else None
             pan = pan if pan is not None and math.isfinite(pan) else None  # (ros) no head state yet
@@ -245,6 +270,7 @@ class RobotViews(LeafSystem):
             "operator_asked_for_views": self.operator_wants_views,
             "views_sent": self.views_sent,
             "ranges_sent": self.ranges_sent,
+            "safety_sent": self.safety_sent,
             "view_frame_bytes": self.view_bytes,
             "views_replaced_unsent": self.views_replaced,
             "views_too_big": self._encoder.too_big,
@@ -290,6 +316,8 @@ class OperatorViews(LeafSystem):
         self._views: dict[int, EncodedFrame] = {}
         self._ranges: dict[str, float] = {}  # the newest IR reading per arm [m]
         self.ranges_received = 0
+        self._safety: dict[str, ArmSafety] = {}  # the newest safety state per arm
+        self.safety_received = 0
         self._head_pan = None
         self._sent_command, self._sent_at, self._sequence = None, -np.inf, 0
         self._second, self._rate = (time.monotonic(), 0.0), 1.0
@@ -325,25 +353,31 @@ class OperatorViews(LeafSystem):
         for reading in self._endpoint.poll(kind="range"):
             self.ranges_received += 1
             self._ranges.update(reading.arms)
+        for state in self._endpoint.poll(kind="safety"):
+            self.safety_received += 1
+            self._safety.update(state.arms)
         second_wall, second_t = self._second
         if now - second_wall >= 1.0:
             self._rate, self._second = (t - second_t) / (now - second_wall), (now, t)
         arms = {}
         for side, ports in self._arms.items():
             distance = self._ranges.get(side, math.nan)  # none came yet: the page says not on the link
+            safety = self._safety.get(side)  # as the IR reading (the ROS station sends none)
             arms[side] = {
                 "distance_m": distance,
                 "ir_fraction": math.nan if math.isnan(distance) else ir_bar_fraction(distance),
                 "force_W": np.asarray(ports["force_W"].Eval(context), dtype=float).tolist(),
                 "clutch": bool(ports["clutch"].Eval(context)[0] > 0.5),
                 "gripper": bool(ports["gripper"].Eval(context)[0] > 0.5),
-                "safety": {
-                    "held": False,
-                    "other_arm": False,
-                    "collision_objects": [],
-                    "min_distance_m": None,
-                    "impact": False,
-                    "impacts": 0,
+                "safety": None
+                if safety is None
+                else {
+                    "held": safety.held,
+                    "other_arm": safety.other_arm,
+                    "collision_objects": [],  # the names are not on the link
+                    "min_distance_m": safety.min_distance_m,
+                    "impact": safety.impact,
+                    "impacts": safety.impacts,
                 },
             }
         pan = float("nan") if self._head_pan is None else self._head_pan
@@ -354,6 +388,7 @@ class OperatorViews(LeafSystem):
         return {
             "views_received": self.views_received,
             "ranges_received": self.ranges_received,
+            "safety_received": self.safety_received,
             "view_jpeg_bytes": self.view_bytes,
             "head_frames_sent": self.head_frames_sent,
             "head_target_rad": float(self.head.target),

@@ -18,7 +18,7 @@ from drake_baxter.devices.meshcat_input import KEY_MAPS, STOP_BUTTON, SWITCH_BUT
 from drake_baxter.robot.baxter_spec import SIDES
 from drake_baxter.scenario import CAMERA_NAMES, CameraConfig, validate
 
-__all__ = ["FrameGate", "LiveConsole", "scenario_with_cameras"]
+__all__ = ["FrameGate", "LiveConsole", "safety_hello", "scenario_with_cameras"]
 
 
 def scenario_with_cameras(scenario):
@@ -32,7 +32,7 @@ def scenario_with_cameras(scenario):
     return validate(scenario)
 
 
-def _safety_hello(safety) -> dict:
+def safety_hello(safety) -> dict:
     """What the page needs to show the arms' safety state: which parts run, the margin [m], the distance
     below which the closest pair is shown [m] (Meshcat's SafetyOverlay's), the suppressed sides.
     ``safety``: the scenario's SafetyConfig (None: both off)."""
@@ -107,7 +107,7 @@ class LiveConsole:
             "head_keys": list(HEAD_KEYS),
             "stop_key": STOP_BUTTON[1],
             "switch_key": SWITCH_BUTTON[1],
-            "safety": _safety_hello(safety),
+            "safety": safety_hello(safety),
         }
         self.server = ConsoleServer(self.keys, hello, host=host, port=port, mounts=mounts)
         self.keys.on_ack = self.server.ack

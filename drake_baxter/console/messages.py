@@ -102,8 +102,11 @@ def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _safety(safety: dict) -> dict:
-    """An arm's safety state as JSON values (docs/console.md)."""
+def _safety(safety: dict | None) -> dict | None:
+    """An arm's safety state as JSON values (docs/console.md); None (null: not on the link, the
+    two-process operator's before the robot's first safety frame or from a ROS robot) stays None."""
+    if safety is None:
+        return None
     distance = safety["min_distance_m"]
     return {
         "held": bool(safety["held"]),
@@ -118,7 +121,7 @@ def _safety(safety: dict) -> dict:
 def status_message(sim_t: float, rate: float, behind: bool, arms: dict, head_pan_rad: float, rejected: int) -> str:
     """The ``status`` JSON: ``arms`` is side -> dict(distance_m, ir_fraction, force_W (3,), clutch, gripper,
     safety: dict(held, other_arm, collision_objects (names), min_distance_m (None: not measured), impact,
-    impacts))."""
+    impacts) or None (not on the link))."""
     return json.dumps(
         {
             "type": "status",

@@ -79,19 +79,23 @@ class ConsoleTap(LeafSystem):
         self._sink(context.get_time(), 1e3 * time.time(), frames, arms)
 
 
-def _safety(context, ports) -> dict:
-    """One arm's safety state for the status: the avoidance's (held, the other arm among the objects,
-    their names, the smallest checked distance [m], None before the first tick or with nothing checked)
-    and contact safety's (stopped by an impact, impacts so far)."""
-    avoidance = ports["avoidance_state"].Eval(context)
-    detection = ports["collision_detection_state"].Eval(context)
-    objects = ports["collision_objects"]
+def arm_safety(avoidance, detection) -> dict:
+    """One arm's safety state from its ``avoidance_state`` (AVOIDANCE_STATE_FIELDS) and
+    ``collision_detection_state`` (DETECTION_STATE_FIELDS) vectors: held, the other arm among what holds
+    it, the smallest checked distance [m] (None before the first tick or with nothing checked), stopped
+    by an impact, impacts so far (as protocol.ArmSafety carries it over the link)."""
     distance = float(avoidance[AVOIDANCE_STATE_FIELDS.index("min_distance_m")])
     return {
         "held": bool(avoidance[AVOIDANCE_STATE_FIELDS.index("held")] > 0.5),
         "other_arm": bool(avoidance[AVOIDANCE_STATE_FIELDS.index("other_arm")] > 0.5),
-        "collision_objects": list(objects.Eval(context)) if objects.HasValue(context) else [],
         "min_distance_m": distance if distance < NOT_MEASURED_M else None,
         "impact": bool(detection[DETECTION_STATE_FIELDS.index("collision_state")] > 0.5),
         "impacts": int(detection[DETECTION_STATE_FIELDS.index("impacts")]),
     }
+
+
+def _safety(context, ports) -> dict:
+    """One arm's safety state for the status: :func:`arm_safety` and the names of what holds it."""
+    objects = ports["collision_objects"]
+    state = arm_safety(ports["avoidance_state"].Eval(context), ports["collision_detection_state"].Eval(context))
+    return {**state, "collision_objects": list(objects.Eval(context)) if objects.HasValue(context) else []}

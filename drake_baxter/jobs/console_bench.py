@@ -37,7 +37,7 @@ from drake_baxter.jobs.host_speed import python_loop_s
 from drake_baxter.jobs.live_bench import CHROMIUM_ARGS, console_session_command, niced_chromium, wait_for_line
 from drake_baxter.jobs.process_cpu import CpuSampler
 
-__all__ = ["KEYS", "bench_console", "cores_at_real_time", "format_console_table", "press_keys_while"]
+__all__ = ["KEYS", "bench_console", "cores_at_real_time", "format_console_table", "press_keys_while", "screenshot_once"]
 
 #: The keys pressed in turn after the left arm's clutch (KeyF): its moves and pitch, the head's arrows.
 KEYS = ["KeyS", "KeyW", "ArrowLeft", "KeyD", "KeyA", "ArrowRight", "Digit4", "Digit3"]
@@ -87,21 +87,11 @@ def bench_console(
                 )
                 page.mouse.click(1100, 700)  # the panel, not the 3D view: the page takes the keys
                 page.keyboard.press("KeyF")
-                opened, shot = time.monotonic(), False
                 # The session and its camera process, then the rest under this process: the browser.
                 cpu = CpuSampler({"session": teleop.pid, "here": os.getpid()})
                 cpu.sample()
-
-                def take_screenshot():
-                    nonlocal shot
-                    if screenshot and not shot and time.monotonic() - opened > screenshot_at_s:
-                        shot = True
-                        try:  # a busy page's compositor may not settle: the numbers matter more
-                            page.screenshot(path=str(screenshot), timeout=120_000)
-                        except Exception as error:  # noqa: BLE001 - Playwright's TimeoutError
-                            print(f"no screenshot: {str(error).splitlines()[0]}", file=sys.stderr)
-
-                presses = press_keys_while(page, teleop, key_period_s, cpu, loads, take_screenshot)
+                shoot = screenshot_once(page, screenshot, screenshot_at_s)
+                presses = press_keys_while(page, teleop, key_period_s, cpu, loads, shoot)
                 stats = page.evaluate("consoleStats")
                 browser.close()
         finally:
@@ -172,6 +162,23 @@ def press_keys_while(page, process, key_period_s: float, cpu, loads: list, after
             after_press()
         time.sleep(key_period_s)
     return presses
+
+
+def screenshot_once(page, path, after_s: float):
+    """A callable that, once ``after_s`` wall seconds have passed since this call, writes ``page``'s
+    screenshot to ``path`` (a PNG; None: never) the first time it is called; a page that will not settle
+    is said on stderr, not raised (the numbers matter more)."""
+    since, done = time.monotonic(), []
+
+    def shoot():
+        if path and not done and time.monotonic() - since > after_s:
+            done.append(True)
+            try:
+                page.screenshot(path=str(path), timeout=120_000)
+            except Exception as error:  # noqa: BLE001 - Playwright's TimeoutError
+                print(f"no screenshot: {str(error).splitlines()[0]}", file=sys.stderr)
+
+    return shoot
 
 
 def format_console_table(result: dict) -> str:

@@ -37,7 +37,7 @@ from pydrake.systems.framework import DiagramBuilder
 from drake_baxter.analysis.run_metrics import commanded_path, tracking_lag
 from drake_baxter.console.keyboard import HEAD_KEYS, ConsoleKeyboard, ConsoleKeys, half_codes
 from drake_baxter.console.link_views import NOT_ON_LINK, OperatorViews
-from drake_baxter.console.live import scenario_with_cameras
+from drake_baxter.console.live import safety_hello, scenario_with_cameras
 from drake_baxter.console.server import ConsoleServer
 from drake_baxter.devices.live_input import LiveStylus
 from drake_baxter.devices.meshcat_input import KEY_MAPS
@@ -239,7 +239,7 @@ def _console(args, scenario: Scenario):
         "head_keys": list(HEAD_KEYS),
         "stop_key": None,
         "switch_key": None,
-        "safety": {"collision_avoidance": False, "contact_safety": False},
+        "safety": safety_hello(scenario.safety),  # the robot's: the handshake checks both run one scenario
         "not_on_link": list(NOT_ON_LINK),
     }
     meshcat = None

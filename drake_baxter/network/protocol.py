@@ -7,10 +7,11 @@ A frame is a 32-byte header, a payload of per-arm entries and a CRC32, all littl
     4      1    version         1
     5      1    type            1 = command (operator -> robot), 2 = feedback (robot -> operator),
                                 3 = camera view (robot -> operator), 4 = head pan (operator -> robot),
-                                5 = IR range (robot -> operator)
+                                5 = IR range (robot -> operator), 6 = safety state (robot -> operator)
     6      2    flags           bit 0 right arm present, bit 1 left arm present,
                                 bit 2 right gripper command valid, bit 3 left (command frames only)
-    8      4    payload_length  bytes of payload: arms x 64 (command), arms x 96 (feedback), arms x 8 (range)
+    8      4    payload_length  bytes of payload: arms x 64 (command), arms x 96 (feedback), arms x 8 (range),
+                                arms x 40 (safety)
     12     4    session         the sender's run id: a new session resets the receiver's sequence filter
     16     8    sequence        the sender's tick count (uint64)
     24     8    stamp           the sender's clock at that tick [s] (float64, finite, >= 0)
@@ -20,15 +21,18 @@ A frame is a 32-byte header, a payload of per-arm entries and a CRC32, all littl
 Command arm entry (8 float64): q_command (7) [rad], gripper [-] (0 open .. 1 closed; 0.0 when its
 flag is clear). Feedback arm entry (12 float64): q measured (7) [rad], force_W (3) [N], distance [m]
 (signed, <= 0 in contact), contact (0 or 1). Range arm entry (1 float64): the wrist IR sensor's
-reading [m], >= 0, +inf with no return, -inf nearer than its minimum (the only infinities a frame
-may carry).
+reading [m], >= 0, +inf with no return, -inf nearer than its minimum. Safety arm entry (5 float64):
+held, other_arm (0 or 1: the self-collision avoidance holds the arm, the other arm among what holds
+it), min_distance [m] (the smallest checked signed distance, +inf with nothing checked), impact (0 or
+1: contact safety stopped the arm), impacts (a whole count >= 0). Those are the only infinities a frame
+may carry.
 
 The console's two kinds (no arm; docs/protocol.md "Camera views and the head pan"): a camera view
 (type 3; flag bit 0: the head pan is known) is a 24-byte view header (camera index u8, 3 pad bytes,
 width, height u16, head pan [rad] f64, the robot's wall clock at the frame [ms since the epoch] f64)
 then one JPEG image, at most MAX_VIEW_PAYLOAD_BYTES in all; a head pan command (type 4, flags 0) is
 target [rad] and speed ratio (2 float64); an IR range frame (type 5, the arm bits) carries the range
-arm entries.
+arm entries, a safety frame (type 6, the arm bits) the safety arm entries.
 
 :func:`decode` is strict: a frame is either returned whole and valid or refused with a
 :class:`ProtocolError` whose ``reason`` is one of :data:`REASONS`. :class:`FrameReader` cuts frames out
@@ -70,11 +74,13 @@ __all__ = [
     "VIEW_HEADER",
     "ArmCommand",
     "ArmFeedback",
+    "ArmSafety",
     "CameraView",
     "CommandMessage",
     "FeedbackMessage",
     "HeadCommand",
     "RangeMessage",
+    "SafetyMessage",
     "FrameReader",
     "GRIPPER_BITS",
     "HEAD_PAN_BIT",
@@ -87,16 +93,18 @@ __all__ = [
 
 MAGIC = b"DBXT"
 VERSION = 1
-COMMAND, FEEDBACK, CAMERA, HEAD, RANGE = 1, 2, 3, 4, 5
+COMMAND, FEEDBACK, CAMERA, HEAD, RANGE, SAFETY = 1, 2, 3, 4, 5, 6
 HEADER = struct.Struct("<4sBBHIIQd")
 _CRC = struct.Struct("<I")
 #: Header flag bits of each arm's presence, and of each arm's gripper command (command frames).
 ARM_BITS = {"right": 0x1, "left": 0x2}
 GRIPPER_BITS = {"right": 0x4, "left": 0x8}
-_KNOWN_FLAGS = {COMMAND: 0xF, FEEDBACK: 0x3, CAMERA: 0x1, HEAD: 0x0, RANGE: 0x3}
+_KNOWN_FLAGS = {COMMAND: 0xF, FEEDBACK: 0x3, CAMERA: 0x1, HEAD: 0x0, RANGE: 0x3, SAFETY: 0x3}
 #: A camera view's flag: its head pan is known (a robot without the head's state clears it, pan 0.0).
 HEAD_PAN_BIT = 0x1
-_ENTRY_FLOATS = {COMMAND: 8, FEEDBACK: 12, RANGE: 1}
+_ENTRY_FLOATS = {COMMAND: 8, FEEDBACK: 12, RANGE: 1, SAFETY: 5}
+#: A safety entry's impact count is at most this (a float64 holds every whole number up to it).
+MAX_IMPACTS = 2**53
 #: A payload longer than this is refused before it is waited for: no version of this protocol
 #: needs it, so such a length field is garbage (the "absurd length" case) [bytes].
 MAX_PAYLOAD_BYTES = 4096
@@ -124,7 +132,7 @@ REASONS = (
     "truncated",  # shorter than its header or its declared length
     "bad_magic",  # no magic where a frame must start (counted once per run of garbage)
     "bad_version",  # a version this build does not speak
-    "bad_type",  # not a command, feedback, camera view, head pan or range frame
+    "bad_type",  # not a command, feedback, camera view, head pan, range or safety frame
     "bad_flags",  # unknown bits, no arm, or a gripper bit without its arm / on feedback
     "absurd_length",  # payload length above MAX_PAYLOAD_BYTES
     "wrong_length",  # payload length not what type and flags imply, or bytes past the CRC
@@ -211,7 +219,12 @@ class _Message:
             raise ProtocolError("bad_flags", f"arms must map one or both of {SIDES} to entries, got {self.arms!r}")
         if isinstance(self, RangeMessage):  # a reading per arm, checked and made a float
             object.__setattr__(self, "arms", {side: _range(value, side) for side, value in self.arms.items()})
-        entry = {CommandMessage: ArmCommand, FeedbackMessage: ArmFeedback, RangeMessage: float}[type(self)]
+        entry = {
+            CommandMessage: ArmCommand,
+            FeedbackMessage: ArmFeedback,
+            RangeMessage: float,
+            SafetyMessage: ArmSafety,
+        }[type(self)]
         for side, value in self.arms.items():
             if not isinstance(value, entry):
                 raise ProtocolError("bad_type", f"arms[{side!r}] must be an {entry.__name__}, got {value!r}")
@@ -251,6 +264,55 @@ def _range(value, side: str) -> float:
     if math.isfinite(value) and value < 0.0:
         raise ProtocolError("out_of_range", f"{side} IR range must be >= 0 m or +-inf, got {value!r}")
     return value
+
+
+def _flag(value, name: str) -> bool:
+    """A 0-or-1 field (a bool, or the numbers 0 and 1)."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    number = _finite(value, name)
+    if number not in (0.0, 1.0):
+        raise ProtocolError("out_of_range", f"{name} must be 0 or 1, got {number!r}")
+    return number == 1.0
+
+
+@dataclass(frozen=True)
+class ArmSafety:
+    """One arm's safety state, as the robot's console shows it (docs/safety.md): the self-collision
+    avoidance holds the arm (``held``), the other arm among what holds it (``other_arm``), the smallest
+    checked signed distance [m] (``min_distance_m``; None with nothing checked), contact safety stopped the
+    arm (``impact``), its impacts so far (``impacts``). The names of what holds the arm are not carried."""
+
+    held: bool
+    other_arm: bool
+    min_distance_m: float | None
+    impact: bool
+    impacts: int
+
+    def __post_init__(self):
+        for name in ("held", "other_arm", "impact"):
+            object.__setattr__(self, name, _flag(getattr(self, name), name))
+        if self.min_distance_m is not None:
+            object.__setattr__(self, "min_distance_m", _finite(self.min_distance_m, "min_distance_m"))
+        impacts = self.impacts
+        if isinstance(impacts, float) and math.isfinite(impacts) and impacts == int(impacts):
+            impacts = int(impacts)  # the wire's float64
+        elif isinstance(impacts, float) and not math.isfinite(impacts):
+            raise ProtocolError("non_finite", f"impacts must be finite, got {impacts!r}")
+        object.__setattr__(self, "impacts", _uint(impacts, "impacts", MAX_IMPACTS))
+
+    def wire(self) -> list[float]:
+        """The entry's 5 float64 (+inf for a distance not measured)."""
+        distance = math.inf if self.min_distance_m is None else self.min_distance_m
+        return [float(self.held), float(self.other_arm), distance, float(self.impact), float(self.impacts)]
+
+
+@dataclass(frozen=True)
+class SafetyMessage(_Message):
+    """Robot -> operator: per arm Baxter's own safety state (:class:`ArmSafety`), for the operator's
+    console; the robot's tick and clock."""
+
+    arms: dict[str, ArmSafety] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -343,6 +405,7 @@ _TYPES = {
     CAMERA: CameraView,
     HEAD: HeadCommand,
     RANGE: RangeMessage,
+    SAFETY: SafetyMessage,
 }
 
 
@@ -406,8 +469,8 @@ def _frame(kind: int, flags: int, message, payload: bytes) -> bytes:
 
 
 def encode(message) -> bytes:
-    """The frame of ``message`` (a CommandMessage, FeedbackMessage, CameraView, HeadCommand or RangeMessage),
-    ready to send."""
+    """The frame of ``message`` (a CommandMessage, FeedbackMessage, CameraView, HeadCommand, RangeMessage or
+    SafetyMessage), ready to send."""
     if isinstance(message, CameraView):
         pan = message.head_pan_rad
         view = VIEW_HEADER.pack(
@@ -419,6 +482,10 @@ def encode(message) -> bytes:
     if isinstance(message, RangeMessage):
         flags = sum(ARM_BITS[side] for side in message.arms)
         return _frame(RANGE, flags, message, np.asarray(list(message.arms.values()), dtype="<f8").tobytes())
+    if isinstance(message, SafetyMessage):
+        flags = sum(ARM_BITS[side] for side in message.arms)
+        values = [value for arm in message.arms.values() for value in arm.wire()]
+        return _frame(SAFETY, flags, message, np.asarray(values, dtype="<f8").tobytes())
     if isinstance(message, CommandMessage):
         kind = COMMAND
     elif isinstance(message, FeedbackMessage):
@@ -426,7 +493,7 @@ def encode(message) -> bytes:
     else:
         raise ProtocolError(
             "bad_type",
-            "can only encode CommandMessage, FeedbackMessage, CameraView, HeadCommand or RangeMessage, "
+            "can only encode CommandMessage, FeedbackMessage, CameraView, HeadCommand, RangeMessage or SafetyMessage, "
             f"got {message!r}",
         )
     flags, values = 0, []
@@ -458,7 +525,7 @@ def _check_header(header: bytes) -> tuple[int, int, int]:
         raise ProtocolError(
             "bad_type",
             f"frame type must be {COMMAND} (command), {FEEDBACK} (feedback), {CAMERA} (camera view), "
-            f"{HEAD} (head pan) or {RANGE} (IR range), got {kind}",
+            f"{HEAD} (head pan), {RANGE} (IR range) or {SAFETY} (safety state), got {kind}",
         )
     if kind in (CAMERA, HEAD):
         if flags & ~_KNOWN_FLAGS[kind]:
@@ -545,14 +612,33 @@ def _parse_head(body: bytes, session: int, sequence: int, stamp: float) -> HeadC
     return _trusted(HeadCommand, sequence=sequence, stamp=stamp, target_rad=target, speed_ratio=ratio, session=session)
 
 
-def _parse_range(values: np.ndarray, flags: int, session: int, sequence: int, stamp: float) -> RangeMessage:
+def _check_stamp(stamp: float, what: str) -> None:
     if not math.isfinite(stamp):
-        raise ProtocolError("non_finite", "the range frame's stamp is not finite")
+        raise ProtocolError("non_finite", f"the {what} frame's stamp is not finite")
     if stamp < 0.0:
         raise ProtocolError("out_of_range", f"stamp must be >= 0 s, got {stamp!r}")
+
+
+def _parse_range(values: np.ndarray, flags: int, session: int, sequence: int, stamp: float) -> RangeMessage:
+    _check_stamp(stamp, "range")
     present = [side for side in SIDES if flags & ARM_BITS[side]]
     arms = {side: _range(float(value), side) for side, value in zip(present, values)}  # the constructor's rule
     return _trusted(RangeMessage, sequence=sequence, stamp=stamp, arms=arms, session=session)
+
+
+def _parse_safety(values: np.ndarray, flags: int, session: int, sequence: int, stamp: float) -> SafetyMessage:
+    _check_stamp(stamp, "safety")
+    present = [side for side in SIDES if flags & ARM_BITS[side]]
+    arms = {}
+    for side, entry in zip(present, values.reshape(-1, _ENTRY_FLOATS[SAFETY])):
+        held, other_arm, distance, impact, impacts = (float(x) for x in entry)
+        if math.isnan(distance) or distance == -math.inf:
+            raise ProtocolError("non_finite", f"{side} min_distance must be a number or +inf, got {distance!r}")
+        try:  # the constructor's rules, each field's error named with the arm
+            arms[side] = ArmSafety(held, other_arm, None if distance == math.inf else distance, impact, impacts)
+        except ProtocolError as error:
+            raise ProtocolError(error.reason, f"{side} arm: {str(error).split(': ', 1)[1]}") from None
+    return _trusted(SafetyMessage, sequence=sequence, stamp=stamp, arms=arms, session=session)
 
 
 def _parse(kind: int, flags: int, body: bytes):
@@ -564,6 +650,8 @@ def _parse(kind: int, flags: int, body: bytes):
     values = np.frombuffer(body, dtype="<f8", offset=HEADER.size).astype(float)
     if kind == RANGE:
         return _parse_range(values, flags, session, sequence, stamp)
+    if kind == SAFETY:
+        return _parse_safety(values, flags, session, sequence, stamp)
     if not math.isfinite(stamp) or not np.all(np.isfinite(values)):
         raise ProtocolError("non_finite", "the frame carries NaN or infinite values")
     if stamp < 0.0:

@@ -55,6 +55,7 @@ from drake_baxter.network.protocol import (
     HeadCommand,
     ProtocolError,
     RangeMessage,
+    SafetyMessage,
     SequenceFilter,
 )
 from drake_baxter.network.session import (
@@ -99,6 +100,7 @@ _KINDS = {
     "camera": CameraView,
     "head": HeadCommand,
     "range": RangeMessage,
+    "safety": SafetyMessage,
 }
 #: A candidate must complete its handshake within this [s] (a silent client is refused after it).
 HANDSHAKE_TIMEOUT_S = 2.0

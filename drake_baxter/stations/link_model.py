@@ -5,7 +5,7 @@ The arms stand at the joint angles of the feedback frames (the robot's measured 
 thesis's monitor showed the live Baxter model), the fingers as the operator commands them, the head at
 the pan of the newest camera view; the scene's fixed parts (its welded models, the scenario's
 obstacle boxes) where the operator's scenario puts them. What the link does not carry is not drawn:
-the free objects (a carried bottle) and the robot's safety state. The overlay is the one-process
+the free objects (a carried bottle). The overlay is the one-process
 console's: each arm's planner target (a triad) and the force that came back (an arrow at the tool of
 the measured angles).
 """
@@ -22,6 +22,7 @@ from drake_baxter.robot.model import READY_POSE, add_baxter
 from drake_baxter.robot.plant import add_obstacles
 from drake_baxter.robot.scene import add_scene
 from drake_baxter.scenario import Scenario, oriented_boxes
+from drake_baxter.stations.live_display import OPERATOR_VIEW
 from drake_baxter.stations.visualization import TeleopOverlay
 from drake_baxter.systems.arm_kinematics import ArmForwardKinematics
 from drake_baxter.systems.linked_positions import LinkedRobotPositions
@@ -31,7 +32,7 @@ __all__ = ["LINK_MODEL_NOTE", "MODEL_PUBLISH_PERIOD_S", "add_linked_model"]
 #: What the page says under the model.
 LINK_MODEL_NOTE = (
     "the arms at the angles that came back over the link, the fingers as commanded; "
-    "free objects and the safety state are not on the link"
+    "the free objects are not on the link"
 )
 
 #: The model's publish period [s] (ours: the overlay's 30 Hz; the page's view is no faster in software).
@@ -66,6 +67,7 @@ def add_linked_model(builder, meshcat, scenario: Scenario, operator, end, head_p
     builder.Connect(positions.GetOutputPort("positions"), to_pose.get_input_port())
     builder.Connect(to_pose.get_output_port(), scene_graph.get_source_pose_port(plant.get_source_id()))
     builder.Connect(head_pan_port, positions.GetInputPort("head.pan"))
+    meshcat.SetCameraPose(*OPERATOR_VIEW)  # the one-process console's view
     params = MeshcatVisualizerParams(role=Role.kIllustration, prefix="visual", publish_period=MODEL_PUBLISH_PERIOD_S)
     MeshcatVisualizer.AddToBuilder(builder, scene_graph.get_query_output_port(), meshcat, params)
     overlay = builder.AddNamedSystem("link_model.overlay", TeleopOverlay(meshcat, sides, MODEL_PUBLISH_PERIOD_S))

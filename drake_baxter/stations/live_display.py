@@ -26,7 +26,7 @@ from pydrake.math import RigidTransform, RotationMatrix
 from drake_baxter.devices.stylus import OMNI_WORKSPACE_HALF_EXTENTS_M
 from drake_baxter.numerics.ir_range import IR_MAX_RANGE_M
 
-__all__ = ["IR_RANGE_M", "LiveDisplay", "ir_bar_fraction", "ir_text"]
+__all__ = ["IR_RANGE_M", "OPERATOR_VIEW", "LiveDisplay", "ir_bar_fraction", "ir_text"]
 
 #: Baxter's wrist IR range sensor reads up to 0.4 m (numerics/ir_range.py says where from).
 IR_RANGE_M = IR_MAX_RANGE_M
@@ -54,13 +54,17 @@ def ir_text(distance_m: float) -> str:
     return f"{100 * distance_m:.0f} cm" if np.isfinite(distance_m) else "none"
 
 
+#: The operator's own view in Meshcat (camera position, target) [m]: from behind and above the robot, as the
+#: device axes are mapped.
+OPERATOR_VIEW = (np.array([-1.45, -0.35, 0.85]), np.array([0.35, 0.0, -0.05]))
+
+
 class LiveDisplay:
     """Draws the live run's operator display into ``meshcat`` (see the module docstring)."""
 
     def __init__(self, meshcat, handles, devices=()):
         self._meshcat, self._handles, self._devices = meshcat, handles, list(devices)
-        # The operator's own view: from behind and above the robot, as the device axes are mapped.
-        meshcat.SetCameraPose(np.array([-1.45, -0.35, 0.85]), np.array([0.35, 0.0, -0.05]))
+        meshcat.SetCameraPose(*OPERATOR_VIEW)
         self._sides = [arm.side for arm in handles.scenario.arms]
         R_BD = RotationMatrix(handles.scenario.omni.R_BD())
         origins = _DEVICE_ORIGINS[min(len(self._devices), 2)] if self._devices else []

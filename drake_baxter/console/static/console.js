@@ -95,13 +95,17 @@ function drawForce(canvas, f) {
 // One arm's safety state as the SDK's states name it: CollisionAvoidanceState (held, other_arm, the
 // objects) with the closest checked distance once within the watched band, CollisionDetectionState.
 function safetyText(side, safety) {
-  if ((hello.not_on_link || []).includes("safety")) return 'safety state <span class="off">not on the link</span>';
+  // null: none came over the link (a ROS robot sends none), as the IR reading's NaN.
+  if (safety === null) return 'safety state <span class="off">not on the link</span>';
   const on = hello.safety || {};
   let text = "avoidance ";
   if (!on.collision_avoidance) text += '<span class="off">off</span>';
   else if ((on.suppressed || []).includes(side)) text += '<span class="off">suppressed</span>';
   else if (safety.held) {
-    text += `<span class="warn">HELD</span> by ${safety.other_arm ? "the other arm: " : ""}${safety.collision_objects.join(", ")}`;
+    // Over the link the names are not carried: "HELD", "HELD by the other arm".
+    const names = safety.collision_objects.join(", ");
+    const by = safety.other_arm ? "the other arm" + (names ? ": " + names : "") : names;
+    text += `<span class="warn">HELD</span>${by ? " by " + by : ""}`;
   } else text += '<span class="on">free</span>';
   // Always one line (the box keeps its height): the distance once within the watched band.
   const d = safety.min_distance_m;
@@ -134,8 +138,8 @@ function onStatus(s) {
     const safety = safetyText(side, arm.safety), line = box.querySelector(".safety");
     if (line.dataset.shown !== safety) {  // the DOM is touched only when the state shown changes
       line.innerHTML = line.dataset.shown = safety;
-      box.classList.toggle("held", arm.safety.held);
-      box.classList.toggle("impact", arm.safety.impact);
+      box.classList.toggle("held", Boolean(arm.safety && arm.safety.held));
+      box.classList.toggle("impact", Boolean(arm.safety && arm.safety.impact));
     }
   }
   const median = (a) => { if (!a.length) return NaN; const b = [...a].sort((x, y) => x - y); return b[Math.floor(b.length / 2)]; };
