@@ -72,8 +72,10 @@ def test_the_benchs_browser_group_is_niced_when_it_leads_a_session_and_the_calle
     """With the kernel's autogroup scheduler (these machines have it) a process's niceness only counts
     inside its session's group: Playwright starts the browser in a session of its own, so the wrapper
     sets that group's niceness too; run inside the caller's session it leaves the caller's group alone.
-    Where the kernel gives no groups (a CI run found /proc/PID/autogroup empty, as the kernel prints it
-    with the scheduler off) there is none to set, and the process's own niceness is what counts."""
+    The kernel prints /proc/PID/autogroup empty for a process in its root group (CI's runner is there:
+    a CI run, 2026-12-25, found the caller's empty and a new session's set) or with the scheduler off;
+    where no group is printed for the new session there is none to set, and the process's own niceness
+    is what counts."""
     import subprocess
     from pathlib import Path
 
@@ -93,8 +95,9 @@ def test_the_benchs_browser_group_is_niced_when_it_leads_a_session_and_the_calle
     own, own_nice = run(start_new_session=True)
     inside, inside_nice = run()
     assert own_nice == inside_nice == os.nice(0) + 7  # the browser's own niceness, either way
+    mine_group = mine.split()[0] if mine else ""  # "": the caller is in the kernel's root group
     if own:  # the kernel gave the new session a group of its own
-        assert own.split()[-2:] == ["nice", "7"] and own.split()[0] != mine.split()[0]
+        assert own.split()[-2:] == ["nice", "7"] and own.split()[0] != mine_group
         assert inside == mine == Path("/proc/self/autogroup").read_text().strip()
     else:
         assert inside == mine == ""  # no groups here: nothing to set, and nothing was
