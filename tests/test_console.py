@@ -194,6 +194,34 @@ def test_head_pan_target_stays_in_its_limits(codes, ratio):
         assert head.target == pytest.approx(expected, abs=1e-9)
 
 
+def test_an_update_that_cannot_be_sent_is_counted_and_said_once_and_the_next_reaches_the_page(capfd):
+    """An offer status_message cannot encode (an arm without its fields) is skipped, counted and named
+    once on stderr; the page's updates go on (the sender once died there, and the page froze unseen)."""
+    import aiohttp
+
+    server = ConsoleServer(ConsoleKeys(["WASD"]), {"cameras": [], "key_codes": sorted(CODES)})
+    server.start()
+
+    async def talk():
+        async with aiohttp.ClientSession() as http, http.ws_connect(server.ws_url) as ws:
+            assert (await ws.receive_json())["type"] == "hello"
+            await asyncio.sleep(0.2)
+            for _ in range(2):
+                server.offer(0.05, 1e3 * time.time(), [], {"right": {"clutch": True}})  # no force, no range
+                await asyncio.sleep(0.2)
+            server.offer(0.1, 1e3 * time.time(), [], {"right": _arm()})
+            return await ws.receive_json(timeout=5)
+
+    try:
+        status = asyncio.run(talk())
+    finally:
+        server.stop()
+    assert status["type"] == "status" and status["sim_t"] == 0.1
+    assert server.updates_failed == 2
+    err = capfd.readouterr().err
+    assert err.count("console: an update could not be sent to the page (KeyError") == 1, err
+
+
 def test_server_refuses_bad_messages_and_counts_them_takes_good_keys_and_sends_pushed_frames():
     """Garbage JSON, unknown codes, other origins and an over-size message are refused and counted;
     a good key reaches the device's queue; the page gets hello, then status and a frame with its header."""

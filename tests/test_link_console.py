@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from drake_baxter.console.keyboard import HEAD_KEYS
-from drake_baxter.console.link_views import RobotViews, clamp_head_target
+from drake_baxter.console.link_views import OperatorViews, RobotViews, clamp_head_target
 from drake_baxter.console.messages import FRAME_HEADER, unpack_frame_header
 from drake_baxter.console.server import encode_jpeg
 from drake_baxter.console.tap import arm_safety
@@ -783,6 +783,85 @@ def test_a_view_carries_its_renders_stamps_where_the_station_has_them_else_the_t
     for index in (1, 2):  # the tick's: a multiple of the 20 Hz period, the wall clock of this run
         assert sent[index].stamp == pytest.approx(round(sent[index].stamp / 0.05) * 0.05)
         assert before_ms <= sent[index].taken_epoch_ms <= 1e3 * time.time()
+
+
+class _LinkEnd:
+    """An operator's link end stand-in: ``poll(kind)`` hands out what was queued for that kind, ``send``
+    keeps the frames."""
+
+    def __init__(self):
+        self.queued, self.sent = {}, []
+
+    def poll(self, kind=None, side=None):
+        return self.queued.pop(kind, [])
+
+    def send(self, frame):
+        self.sent.append(frame)
+        return True
+
+
+class _Page:
+    """A ConsoleServer stand-in: keeps each status and offer."""
+
+    def __init__(self):
+        self.statuses, self.offers, self.acks = [], [], []
+
+    def set_run_status(self, rate, behind, head_pan_rad):
+        self.statuses.append(head_pan_rad)
+
+    def offer(self, sim_t, epoch_ms, frames, arms):
+        self.offers.append((sim_t, dict(frames), arms))
+
+    def ack(self, page_ms, code):
+        self.acks.append(code)
+
+
+class _Keys:
+    def __init__(self, presses):
+        self.presses = list(presses)
+
+    def take(self, name):
+        taken, self.presses = (self.presses, []) if name == "head" else ([], self.presses)
+        return taken
+
+
+def test_operator_views_show_the_links_views_ranges_and_safety_and_keep_the_newest_head_pan_as_state():
+    """OperatorViews: head.pan is NaN before a view carried one, then the newest carried (a view without
+    one keeps it), a discrete state; the page gets the views by camera, the IR bar and the safety state
+    (null until the first safety frame); a head key goes out as a head pan frame with its ack."""
+    from pydrake.systems.analysis import Simulator
+
+    end, page = _LinkEnd(), _Page()
+    views = OperatorViews(end, page, _Keys([(HEAD_KEYS[0], 5.0)]), ["right"], 10.0, 100.0)
+    context = views.CreateDefaultContext()
+    for name, value in (("force_W", [0.0, 0.0, 1.5]), ("clutch", [1.0]), ("gripper", [0.0])):
+        views.GetInputPort(f"right.{name}").FixValue(context, value)
+    simulator = Simulator(views, context)
+    pan = views.GetOutputPort("head.pan")
+    simulator.AdvanceTo(0.05)
+    assert math.isnan(pan.Eval(context)[0]) and math.isnan(page.statuses[-1])
+    assert page.offers[-1][2]["right"]["safety"] is None and math.isnan(page.offers[-1][2]["right"]["distance_m"])
+    end.queued = {
+        "camera": [view(1, camera=0, pan=0.3), view(2, camera=2, pan=None)],
+        "range": [RangeMessage(1, 0.1, {"right": 0.25})],
+        "safety": [SafetyMessage(1, 0.1, {"right": ArmSafety(True, False, 0.04, False, 2)})],
+    }
+    simulator.AdvanceTo(0.15)
+    assert pan.Eval(context)[0] == 0.3 and page.statuses[-1] == 0.3
+    _, frames, arms = page.offers[-1]
+    assert sorted(frames) == [0, 2] and frames[2].jpeg == JPEG
+    assert arms["right"]["distance_m"] == 0.25 and arms["right"]["force_W"] == [0.0, 0.0, 1.5]
+    assert arms["right"]["clutch"] and not arms["right"]["gripper"]
+    assert arms["right"]["safety"] == {
+        "held": True, "other_arm": False, "collision_objects": [], "min_distance_m": 0.04, "impact": False,
+        "impacts": 2,
+    }  # fmt: skip
+    end.queued = {"camera": [view(3, camera=1, pan=None)]}
+    simulator.AdvanceTo(0.25)
+    assert pan.Eval(context)[0] == 0.3  # a view without a pan keeps the newest
+    assert views.summary()["views_received"] == 3 and views.summary()["safety_received"] == 1
+    heads = [decode(frame) for frame in end.sent]
+    assert page.acks == [HEAD_KEYS[0]] and heads and heads[-1].target_rad == views.head.target != 0.0
 
 
 def test_a_safety_state_not_on_the_link_is_null_in_the_status():

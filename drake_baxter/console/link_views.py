@@ -294,8 +294,9 @@ def warm_up_cameras(station, cameras, root_context) -> None:
 class OperatorViews(LeafSystem):
     """Inputs per arm ``{side}.force_W`` (3) (the link end's, from the feedback frames), ``{side}.clutch``
     and ``{side}.gripper`` (the operator station's); output ``head.pan`` (1) [rad]: the head pan of the
-    newest camera view that carried one, NaN before (for the 3D model, stations/link_model.py; it is
-    what the last publish received, so it is recomputed at each new time). Feeds ``server`` (a
+    newest camera view that carried one, NaN before (for the 3D model, stations/link_model.py), a
+    discrete state. Its update at ``rate_hz`` takes the link's views, IR readings and safety states and
+    feeds them to ``server`` (a
     ConsoleServer) at ``rate_hz`` and takes the console's head keys from ``keys`` (a ConsoleKeys) at
     ``head_rate_hz`` (a tick of their own, as in one process: console/head_keys.py)."""
 
@@ -310,23 +311,22 @@ class OperatorViews(LeafSystem):
             }
             for side in self._sides
         }
-        self.DeclarePeriodicPublishEvent(1.0 / positive_finite(rate_hz, "console rate_hz"), 0.0, self._publish)
+        self._pan_state = self.DeclareDiscreteState(np.array([math.nan]))
+        # One update both takes the link's frames and offers them to the page: a publish at t sees the
+        # state before the update at t, so a publish of its own would show the page a tick late.
+        self.DeclarePeriodicDiscreteUpdateEvent(1.0 / positive_finite(rate_hz, "console rate_hz"), 0.0, self._update)
         self.DeclarePeriodicPublishEvent(1.0 / positive_finite(head_rate_hz, "head keys rate_hz"), 0.0, self._head_tick)
-        self.DeclareVectorOutputPort("head.pan", 1, self._calc_head_pan)
+        self.DeclareStateOutputPort("head.pan", self._pan_state)
         self._views: dict[int, EncodedFrame] = {}
         self._ranges: dict[str, float] = {}  # the newest IR reading per arm [m]
         self.ranges_received = 0
         self._safety: dict[str, ArmSafety] = {}  # the newest safety state per arm
         self.safety_received = 0
-        self._head_pan = None
         self._sent_command, self._sent_at, self._sequence = None, -np.inf, 0
         self._second, self._rate = (time.monotonic(), 0.0), 1.0
         self.views_received = 0
         self.view_bytes = 0
         self.head_frames_sent = 0
-
-    def _calc_head_pan(self, context, output) -> None:
-        output.SetAtIndex(0, math.nan if self._head_pan is None else self._head_pan)
 
     def _head_tick(self, context) -> None:
         t = context.get_time()
@@ -342,14 +342,16 @@ class OperatorViews(LeafSystem):
                 self.head_frames_sent += 1
                 self._sent_command, self._sent_at = command, now
 
-    def _publish(self, context) -> None:
+    def _update(self, context, state) -> None:
         t, now = context.get_time(), time.monotonic()
+        pan = float(context.get_discrete_state(self._pan_state)[0])
         for view in self._endpoint.poll(kind="camera"):
             self.views_received += 1
             self.view_bytes += len(view.jpeg)
             self._views[view.camera] = EncodedFrame(view.jpeg, view.width, view.height, view.stamp, view.taken_epoch_ms)
             if view.head_pan_rad is not None:
-                self._head_pan = view.head_pan_rad
+                pan = view.head_pan_rad
+        state.get_mutable_vector().SetAtIndex(0, pan)
         for reading in self._endpoint.poll(kind="range"):
             self.ranges_received += 1
             self._ranges.update(reading.arms)
@@ -380,7 +382,6 @@ class OperatorViews(LeafSystem):
                     "impacts": safety.impacts,
                 },
             }
-        pan = float("nan") if self._head_pan is None else self._head_pan
         self._server.set_run_status(self._rate, False, pan)
         self._server.offer(t, 1e3 * time.time(), sorted(self._views.items()), arms)
 

@@ -23,6 +23,7 @@ import hmac
 import io
 import json
 import secrets
+import sys
 import threading
 from importlib import resources
 from typing import NamedTuple
@@ -77,6 +78,7 @@ class ConsoleServer:
         self.rejected = 0
         self.refusals: dict[str, int] = {}
         self.frames_sent = 0
+        self.updates_failed = 0  # the page's updates that raised (each skipped: _failed_update)
         self._sending = False  # the sender is encoding or sending a tap's offer
         self._last_sent: dict[int, object] = {}  # camera index -> the last frame sent
         self._clients: set[web.WebSocketResponse] = set()
@@ -253,8 +255,19 @@ class ConsoleServer:
                     )
                     await self._send_frames(frames, sim_t, epoch_ms)
                 await self._send_frames(pushed, None, None)
+            except Exception as error:  # noqa: BLE001 - one bad update must not end the page's updates
+                self._failed_update(error)
             finally:
                 self._sending = False
+
+    def _failed_update(self, error: Exception) -> None:
+        """Counts an update the page could not be sent (an exception here once stopped every later one,
+        unseen) and says so once on stderr."""
+        self.updates_failed += 1
+        if self.updates_failed == 1:
+            reason = f"{type(error).__name__}: {error}"
+            print(f"console: an update could not be sent to the page ({reason}); the page skips it, and any later "
+                  "one that fails is counted", file=sys.stderr, flush=True)  # fmt: skip
 
     async def _send_frames(self, frames, sim_t, epoch_ms) -> None:
         """Encodes and sends ``frames`` (``(index, rgb)`` or ``(index, rgb, stamp)``; a frame without a

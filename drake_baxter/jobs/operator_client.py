@@ -605,7 +605,11 @@ def _operate(args: argparse.Namespace) -> int:
                 watch.close()
         summary = finish(complete=lost_at is None and ros_lost is None)
         if views is not None:
-            summary["console"] = {**views.summary(), "page_messages_refused": server.rejected}
+            summary["console"] = {
+                **views.summary(),
+                "page_messages_refused": server.rejected,
+                "page_updates_failed": server.updates_failed,
+            }
             write_json(folder.path / "summary.json", summary)
         if styluses is not None and console_styluses is None:
             summary["omni_ros"] = {
