@@ -24,7 +24,9 @@ from drake_baxter.perception.object_pose import (
     check_points,
     downsample,
     estimate_boxes,
+    estimate_frame,
     fit_planes,
+    initial_state,
     plane_box,
     signed_distance,
     update_tracks,
@@ -215,6 +217,83 @@ def test_identities_stay_while_an_object_is_carried():
     assert [t.identity for t in state.tracks] == [0, 2]
 
 
+def _hand_at(x, y, z, half=(0.035, 0.035, 0.08)):
+    X_WG = np.eye(4)
+    X_WG[:3, 3] = [x, y, z]
+    return Primitive("box", X_WG, half)
+
+
+def test_a_track_lost_behind_the_robot_is_found_again_where_the_hand_took_it_or_where_it_stood():
+    """A box lost near a robot shape (within robot_margin_m plus its largest half extent) is kept past
+    track_max_missed, hidden (no collision box), and a detection where that shape took it (carried) or
+    where it stood (only hidden by an arm) gets its identity back; one lost in the open still ends after
+    track_max_missed frames, and a kept one after track_max_behind."""
+    far = _box_at(0.9, 0.5)
+    for carried in (True, False):
+        hand = _hand_at(0.8, 0.0, 0.15)  # 0.15 - 0.08 above the box's centre: within 0.06 + 0.1
+        state = update_tracks(TrackerState(), [_box_at(0.8, 0.0), far], SETTINGS, [hand])
+        for k in range(1, 21):  # the hand moves 2 cm a frame along y; neither box is seen
+            hand = _hand_at(0.8, 0.02 * k, 0.15)
+            state = update_tracks(state, [], SETTINGS, [hand])
+            names = [box.name for box in tracked_boxes(state)]
+            assert names == (["kinect_0", "kinect_1"] if k <= SETTINGS.track_max_missed else [])
+        assert [(t.identity, t.hidden) for t in state.tracks] == [(0, True)]  # the far one ended
+        found = _box_at(0.8, 0.4 + 0.03) if carried else _box_at(0.8, 0.0 + 0.03)
+        state = update_tracks(state, [found], SETTINGS, [_hand_at(0.8, 0.4, 0.6)])
+        assert [(t.identity, t.hidden, t.missed) for t in state.tracks] == [(0, False, 0)]
+    settings = EstimatorSettings(track_max_behind=8)
+    state = update_tracks(TrackerState(), [_box_at(0.8, 0.0)], settings, [_hand_at(0.8, 0.0, 0.15)])
+    for _ in range(8):
+        state = update_tracks(state, [], settings, [_hand_at(0.8, 0.0, 0.15)])
+    assert [t.identity for t in state.tracks] == [0]
+    state = update_tracks(state, [], settings, [_hand_at(0.8, 0.0, 0.15)])
+    assert state.tracks == ()
+
+
+def test_an_object_the_hand_grasps_carries_and_puts_down_keeps_its_identity():
+    """Through the whole estimator (estimate_frame, the robot's points removed): a 6 x 6 x 20 cm bottle the
+    hand closes on, lifts 15 cm, carries 35 cm and puts down is seen again as the same track, its points
+    taken with the hand's while carried (no box then), and the bottle beside it keeps its own; with no
+    track kept behind the robot (track_max_behind 0) the bottle comes back as a new identity."""
+
+    def run(settings):
+        rng = np.random.default_rng(3)
+        start, end, lift = np.array([0.8, -0.2]), np.array([0.8, 0.15]), 0.15
+        centre_z = TABLE_Z + 0.1
+        path = [(start, 0.0, 0.5)] * 4  # (bottle xy, bottle lift, the hand above the bottle's centre)
+        path += [(start, 0.0, 0.5 - 0.1 * k) for k in range(1, 6)]  # the hand comes down over it
+        path += [(start, lift * k / 5, 0.0) for k in range(1, 6)]
+        path += [(start + (end - start) * k / 10, lift, 0.0) for k in range(1, 11)]
+        path += [(end, lift * (1 - k / 5), 0.0) for k in range(1, 6)]
+        path += [(end, 0.0, 0.5)] * 4  # let go: the hand rises
+        state, seen = initial_state(), []
+        for frame, (xy, up, hand_z) in enumerate(path):
+            bottle = _box_points(rng, xy, 0.0, (0.06, 0.06, 0.2)) + [0.0, 0.0, up]
+            other = _box_points(rng, (0.95, 0.35), 0.3, (0.08, 0.08, 0.15))
+            hand = _hand_at(xy[0], xy[1], centre_z + up + max(hand_z, 0.0))
+            state, _, _ = estimate_frame(state, np.vstack([_table(rng), bottle, other]), settings, 11, [hand])
+            tracker = state[0]
+            boxes = {box.name: box for box in tracked_boxes(tracker)}
+            near = {
+                name: np.linalg.norm(box.X_WB.translation()[:2] - xy)
+                for name, box in boxes.items()
+                if np.linalg.norm(box.X_WB.translation()[:2] - xy) < 0.06
+            }
+            seen.append((frame, sorted(near), sorted(boxes)))
+        return seen
+
+    seen = run(SETTINGS)
+    first, last = seen[0], seen[-1]
+    assert len(first[1]) == 1 and first[1] == last[1], seen  # the bottle's identity at the start and the end
+    bottle = first[1][0]
+    other = [name for name in first[2] if name != bottle]
+    assert all(other == [name for name in names if name != bottle] for _, _, names in seen), seen
+    carried = [names for frame, _, names in seen if 14 <= frame <= 24]  # lifted and carried: no bottle box
+    assert carried and all(bottle not in names for names in carried), seen
+    again = run(EstimatorSettings(track_max_behind=0))
+    assert again[-1][1] and again[-1][1] != again[0][1], again
+
+
 def test_a_jump_beyond_the_gate_is_another_object():
     """A detection farther than track_gate_m from every track starts a new identity."""
     state = update_tracks(TrackerState(), [_box_at(0.8, 0.0)], SETTINGS)
@@ -268,7 +347,14 @@ def test_bad_input_is_refused_by_name():
         EstimatorSettings(voxel_m=0.0)
     with pytest.raises(ConfigurationError, match="roi_max_W"):
         EstimatorSettings(roi_max_W=(-1.0, 0.0, 0.0))
-    for bad in ({"max_planes": 0}, {"max_planes": 2.5}, {"min_plane_area_m2": -1.0}, {"min_plane_fill": 1.5}):
+    for bad in (
+        {"max_planes": 0},
+        {"max_planes": 2.5},
+        {"min_plane_area_m2": -1.0},
+        {"min_plane_fill": 1.5},
+        {"track_max_behind": -1},
+        {"track_max_behind": 10**6},
+    ):
         with pytest.raises(ConfigurationError, match=next(iter(bad))):
             EstimatorSettings(**bad)
     with pytest.raises(ConfigurationError, match="Primitive.kind"):

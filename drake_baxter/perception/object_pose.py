@@ -21,6 +21,11 @@ The steps, each a plain function of arrays (world frame W, metres):
 6. :func:`update_tracks` keeps identities across frames: detections are matched to the tracks by the
    Hungarian assignment (``scipy.optimize.linear_sum_assignment``) on centre distance within a gate;
    an unmatched detection starts a new identity, a track unseen for ``track_max_missed`` frames ends.
+   A track lost behind the robot (its box reaching into the robot's removal zone: a hand closing on
+   it, carrying it, an arm in front of it) is kept unseen for up to ``track_max_behind`` frames, with
+   the path its box took if the robot shape nearest it carried it, so that the object found again where
+   it stood or anywhere along that path (put down, let go) gets its identity back (ours: [12] and [31]
+   keep none).
 
 :func:`estimate_boxes` runs steps 1 to 5 on one frame; :func:`estimate_frame` adds the planes' boxes and step 6
 (for the objects and for the further planes).
@@ -121,6 +126,11 @@ class EstimatorSettings:
         min_half_extent_m: a box is at least this thick [m], in (0, 0.1].
         track_gate_m: a detection farther than this from a track is another object [m], in (0, 1].
         track_max_missed: a track unseen for more frames ends, in [0, 1000].
+        track_max_behind: a track lost behind the robot (its box within ``robot_margin_m`` plus its largest
+            half extent of the nearest robot shape: the removal took its points) is kept, unseen and not
+            offered once past ``track_max_missed``, for this many frames at most, in [0, 100000] (at least
+            ``track_max_missed`` count). 600 (ours): 60 s at the estimator's default 10 Hz; the simulated
+            operator carries the bottle of grip-a-bottle-obstacles for about 30 s.
         plane_box_depth_m: the supporting plane's box is this thick [m], in (0, 1].
         further_plane_box_depth_m: a further plane's box (a shelf's top, a compartment's floor) is this thick
             [m], in (0, plane_min_gap_m]: 2 cm (ours), a board's thickness (the cabinet's are 2 cm). The
@@ -149,6 +159,7 @@ class EstimatorSettings:
     min_half_extent_m: float = 0.005
     track_gate_m: float = 0.1
     track_max_missed: int = 5
+    track_max_behind: int = 600
     plane_box_depth_m: float = 0.1
     further_plane_box_depth_m: float = 0.02
 
@@ -190,6 +201,7 @@ class EstimatorSettings:
         whole_number(self.plane_iterations, "EstimatorSettings.plane_iterations", minimum=1, maximum=10_000)
         whole_number(self.min_cluster_points, "EstimatorSettings.min_cluster_points", minimum=1, maximum=100_000)
         whole_number(self.track_max_missed, "EstimatorSettings.track_max_missed", minimum=0, maximum=1000)
+        whole_number(self.track_max_behind, "EstimatorSettings.track_max_behind", minimum=0, maximum=100_000)
 
 
 @dataclass(frozen=True)
@@ -247,11 +259,16 @@ class EstimatedBox:
 
 @dataclass(frozen=True)
 class Track:
-    """A tracked object: its identity, its last box, the frames since it was last seen."""
+    """A tracked object: its identity, its last box, the frames since it was last seen; lost behind the
+    robot, ``behind`` = (the index of the robot shape nearest it then, its box in that shape's frame
+    G: X_GB, 4 x 4, the path of its centre had that shape carried it: k x 3 [m], from its last box's
+    centre, a point each 1 cm), and ``hidden`` once it is kept past ``track_max_missed`` (not offered)."""
 
     identity: int
     box: EstimatedBox
     missed: int = 0
+    behind: tuple | None = field(default=None, repr=False)
+    hidden: bool = False
 
 
 @dataclass(frozen=True)
@@ -709,34 +726,94 @@ def estimate_frame(
     plane_estimate = plane_box(plane, settings.plane_box_depth_m) if seen else last_plane
     shelves = [plane_box(other, settings.further_plane_box_depth_m) for other in planes[1:] if len(other.hull_P) >= 3]
     further = update_tracks(further, shelves, settings)
-    return (update_tracks(tracker, boxes, settings), count + 1, plane_estimate, further), plane, boxes
+    return (update_tracks(tracker, boxes, settings, robot), count + 1, plane_estimate, further), plane, boxes
 
 
-def update_tracks(state: TrackerState, boxes: list[EstimatedBox], settings: EstimatorSettings) -> TrackerState:
+def _assign(cost: np.ndarray, gate_m: float) -> list[tuple[int, int]]:
+    """The Hungarian assignment's (row, column) pairs of ``cost`` (tracks x detections) within ``gate_m``."""
+    if cost.size == 0:
+        return []
+    return [(row, col) for row, col in zip(*linear_sum_assignment(cost)) if cost[row, col] <= gate_m]
+
+
+def _distances(centres: list, boxes: list[EstimatedBox]) -> np.ndarray:
+    return np.linalg.norm(np.array(centres)[:, None, :] - np.array([b.p_WBo_W for b in boxes])[None, :, :], axis=2)
+
+
+#: A carried box's path gets a point each time it moved this far [m] (ours: a tenth of the 10 cm gate).
+_PATH_STEP_M = 0.01
+
+
+def _behind_robot(box: EstimatedBox, robot: list[Primitive], settings: EstimatorSettings) -> tuple | None:
+    """(the nearest robot shape's index, the box in its frame X_GB, its path: the box's centre) when the box
+    reaches into the robot's removal zone (its centre within ``robot_margin_m`` plus its largest half extent
+    of that shape), else None."""
+    if not robot:
+        return None
+    centre = box.p_WBo_W[None, :]
+    distances = [float(signed_distance(centre, primitive)[0]) for primitive in robot]
+    nearest = int(np.argmin(distances))
+    if distances[nearest] >= settings.robot_margin_m + float(np.max(box.half_extents)):
+        return None
+    X_WB = np.eye(4)
+    X_WB[:3, :3], X_WB[:3, 3] = box.R_WB, box.p_WBo_W
+    return nearest, np.linalg.solve(np.asarray(robot[nearest].X_WG, dtype=float), X_WB), box.p_WBo_W[None, :]
+
+
+def _carried(behind: tuple, robot: list[Primitive]) -> tuple:
+    """``behind`` with its path extended to where its robot shape, as posed in ``robot``, took the box
+    (unchanged if that shape is not in ``robot``)."""
+    index, X_GB, path = behind
+    if index >= len(robot):
+        return behind
+    centre = (np.asarray(robot[index].X_WG, dtype=float) @ X_GB)[:3, 3]
+    if np.linalg.norm(centre - path[-1]) >= _PATH_STEP_M:
+        path = np.vstack([path, centre])
+    return index, X_GB, path
+
+
+def update_tracks(
+    state: TrackerState, boxes: list[EstimatedBox], settings: EstimatorSettings, robot: list[Primitive] = ()
+) -> TrackerState:
     """The tracks after one frame's ``boxes``: each matched (Hungarian assignment on centre distance, at most
-    ``track_gate_m``) to at most one track, whose box it replaces; unmatched boxes start new tracks (in the
-    order given); a track unmatched for more than ``track_max_missed`` frames ends. Tracks stay ordered by
-    identity."""
-    tracks = list(state.tracks)
-    matched: dict[int, int] = {}
-    if tracks and boxes:
-        cost = np.linalg.norm(
-            np.array([t.box.p_WBo_W for t in tracks])[:, None, :] - np.array([b.p_WBo_W for b in boxes])[None, :, :],
-            axis=2,
-        )
-        for row, col in zip(*linear_sum_assignment(cost)):
-            if cost[row, col] <= settings.track_gate_m:
-                matched[col] = row
+    ``track_gate_m``) to at most one offered track, whose box it replaces; then the boxes left are matched
+    the same way to the tracks lost behind the ``robot`` (its shapes now, in the order of every frame), on
+    the nearest point of their path (from their last box, along where the shape they were lost behind took
+    it); the boxes still left start new tracks (in the order given). A track unmatched for more than
+    ``track_max_missed`` frames ends, unless it was lost behind the robot: then it is kept, hidden past
+    ``track_max_missed``, for up to ``track_max_behind`` frames. Tracks stay ordered by identity."""
+    tracks, robot = list(state.tracks), list(robot)
+    offered = [row for row, track in enumerate(tracks) if not track.hidden]
+    matched: dict[int, int] = {}  # row -> col
+    if offered and boxes:
+        cost = _distances([tracks[row].box.p_WBo_W for row in offered], boxes)
+        matched = {offered[i]: col for i, col in _assign(cost, settings.track_gate_m)}
+    left = [col for col in range(len(boxes)) if col not in matched.values()]
+    behind = {
+        row: _carried(track.behind, robot) if track.behind is not None else _behind_robot(track.box, robot, settings)
+        for row, track in enumerate(tracks)
+        if row not in matched
+    }
+    lost = [row for row, kept in behind.items() if kept is not None]
+    if lost and left:
+        centres = np.array([boxes[col].p_WBo_W for col in left])
+        paths = [behind[row][2] for row in lost]
+        cost = np.array([np.linalg.norm(path[:, None, :] - centres[None], axis=2).min(axis=0) for path in paths])
+        matched |= {lost[i]: left[j] for i, j in _assign(cost, settings.track_gate_m)}
     updated = []
     for row, track in enumerate(tracks):
-        col = next((c for c, r in matched.items() if r == row), None)
-        if col is not None:
-            updated.append(Track(track.identity, boxes[col], 0))
-        elif track.missed < settings.track_max_missed:
-            updated.append(Track(track.identity, track.box, track.missed + 1))
+        if row in matched:
+            updated.append(Track(track.identity, boxes[matched[row]]))
+            continue
+        behind_robot = behind[row]
+        missed = track.missed + 1
+        if behind_robot is not None and missed <= max(settings.track_max_behind, settings.track_max_missed):
+            updated.append(Track(track.identity, track.box, missed, behind_robot, missed > settings.track_max_missed))
+        elif missed <= settings.track_max_missed:
+            updated.append(Track(track.identity, track.box, missed))
     next_identity = state.next_identity
     for col, box in enumerate(boxes):
-        if col not in matched:
+        if col not in matched.values():
             updated.append(Track(next_identity, box, 0))
             next_identity += 1
     return TrackerState(tuple(sorted(updated, key=lambda t: t.identity)), next_identity)

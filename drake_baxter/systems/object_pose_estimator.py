@@ -84,13 +84,13 @@ def _oriented(name: str, box: EstimatedBox) -> OrientedBox:
 def tracked_boxes(
     state: TrackerState, plane: EstimatedBox | None = None, further: TrackerState | None = None
 ) -> tuple[OrientedBox, ...]:
-    """The tracks as collision-feedback boxes, named ``kinect_<identity>``, after the dominant plane's box
-    ``kinect_plane`` (if given) and the further planes' tracked boxes ``kinect_plane_<identity>`` (if
-    given)."""
+    """The tracks as collision-feedback boxes, named ``kinect_<identity>`` (a hidden one, kept unseen behind
+    the robot, is none), after the dominant plane's box ``kinect_plane`` (if given) and the further planes'
+    tracked boxes ``kinect_plane_<identity>`` (if given)."""
     head = (_oriented("kinect_plane", plane),) if plane is not None else ()
     if further is not None:
         head += tuple(_oriented(f"kinect_plane_{track.identity}", track.box) for track in further.tracks)
-    return head + tuple(_oriented(f"kinect_{track.identity}", track.box) for track in state.tracks)
+    return head + tuple(_oriented(f"kinect_{track.identity}", track.box) for track in state.tracks if not track.hidden)
 
 
 def frame_boxes(state: tuple) -> tuple[OrientedBox, ...]:
