@@ -26,6 +26,8 @@ from drake_baxter.network.protocol import (
     HEAD,
     HEADER,
     MAGIC,
+    MAX_HELD_BY,
+    MAX_NAME_BYTES,
     MAX_VIEW_PAYLOAD_BYTES,
     RANGE,
     SAFETY,
@@ -83,6 +85,14 @@ def reason_of(frame) -> str:
         RangeMessage(5, 2.5, {"left": -math.inf}),
         SafetyMessage(6, 2.5, {"right": ArmSafety(True, True, 0.0123, False, 0), "left": ArmSafety(0, 0, None, 1, 7)}),
         SafetyMessage(2**64 - 1, 1e6, {"left": ArmSafety(False, False, -1e-3, True, 2**53)}),
+        SafetyMessage(
+            7,
+            3.0,
+            {
+                "right": ArmSafety(True, True, 0.004, False, 0, ("left_lower_forearm", "left_wrist", "torso")),
+                "left": ArmSafety(True, False, 0.01, False, 1, ("é" * 24, *(f"b{k}" for k in range(MAX_HELD_BY - 1)))),
+            },
+        ),
     ],
     ids=[
         "view",
@@ -95,6 +105,7 @@ def reason_of(frame) -> str:
         "range-too-close",
         "safety",
         "safety-extremes",
+        "safety-names",
     ],
 )
 def test_view_and_head_frames_round_trip_exactly(message):
@@ -166,18 +177,34 @@ def test_malformed_range_frames_are_refused_with_their_reason():
         assert info.value.reason == reason
 
 
-def _safety_entry(held=0.0, other=0.0, distance=0.05, impact=0.0, impacts=0.0) -> bytes:
-    return struct.pack("<5d", held, other, distance, impact, impacts)
+def _safety_entry(held=0.0, other=0.0, distance=0.05, impact=0.0, impacts=0.0, names=b"\x00") -> bytes:
+    """One arm's entry (5 float64) then its names block (default: none; a frame of one arm only)."""
+    return struct.pack("<5d", held, other, distance, impact, impacts) + names
+
+
+def _names(*names: bytes) -> bytes:
+    return bytes([len(names)]) + b"".join(bytes([len(name)]) + name for name in names)
 
 
 def test_malformed_safety_frames_are_refused_with_their_reason():
     """A safety frame carries per arm held, other_arm, min distance (+inf: nothing checked), impact and the
-    impacts so far: flags 0 or 1, the distance a number (negative: in penetration) or +inf, a whole count."""
-    both = decode(raw(SAFETY, _safety_entry(1.0, 1.0, -0.002, 0.0, 3.0) + _safety_entry(distance=math.inf), flags=0x3))
+    impacts so far: flags 0 or 1, the distance a number (negative: in penetration) or +inf, a whole count;
+    then per arm the names of what holds it: at most MAX_HELD_BY, each 1 to MAX_NAME_BYTES bytes of
+    printable UTF-8, exactly filling the payload."""
+    entries = struct.pack("<5d", 1.0, 1.0, -0.002, 0.0, 3.0) + struct.pack("<5d", 0.0, 0.0, math.inf, 0.0, 0.0)
+    both = decode(raw(SAFETY, entries + _names(b"left_wrist", b"torso") + _names(), flags=0x3))
     assert both.arms == {
-        "right": ArmSafety(True, True, -0.002, False, 3),
+        "right": ArmSafety(True, True, -0.002, False, 3, ("left_wrist", "torso")),
         "left": ArmSafety(False, False, None, False, 0),
     }
+    assert reason_of(raw(SAFETY, entries + _names(b"torso"), flags=0x3)) == "wrong_length"  # no left count
+    assert reason_of(raw(SAFETY, entries + _names() + _names() + b"\x00", flags=0x3)) == "wrong_length"
+    assert reason_of(raw(SAFETY, _safety_entry(names=_names(b"torso")[:-2]), flags=0x1)) == "wrong_length"
+    assert reason_of(raw(SAFETY, _safety_entry(names=bytes([MAX_HELD_BY + 1])), flags=0x1)) == "out_of_range"
+    assert reason_of(raw(SAFETY, _safety_entry(names=_names(b"")), flags=0x1)) == "out_of_range"
+    assert reason_of(raw(SAFETY, _safety_entry(names=_names(b"x" * (MAX_NAME_BYTES + 1))), flags=0x1)) == "out_of_range"
+    assert reason_of(raw(SAFETY, _safety_entry(names=_names(b"\xff\xfe")), flags=0x1)) == "bad_text"
+    assert reason_of(raw(SAFETY, _safety_entry(names=_names(b"bell\x07")), flags=0x1)) == "bad_text"
     assert reason_of(raw(SAFETY, _safety_entry(distance=math.nan), flags=0x1)) == "non_finite"
     assert reason_of(raw(SAFETY, _safety_entry(distance=-math.inf), flags=0x1)) == "non_finite"
     assert reason_of(raw(SAFETY, _safety_entry(held=0.5), flags=0x1)) == "out_of_range"
@@ -190,12 +217,18 @@ def test_malformed_safety_frames_are_refused_with_their_reason():
     assert reason_of(raw(SAFETY, _safety_entry(), flags=0x0)) == "bad_flags"
     assert reason_of(raw(SAFETY, _safety_entry(), flags=0x9)) == "bad_flags"
     assert reason_of(raw(SAFETY, _safety_entry(), flags=0x3)) == "wrong_length"
-    assert reason_of(raw(SAFETY, _safety_entry()[:-8], flags=0x1)) == "wrong_length"
+    assert reason_of(raw(SAFETY, _safety_entry()[:-9], flags=0x1)) == "wrong_length"
     for make, reason in (
         (lambda: ArmSafety(2, False, None, False, 0), "out_of_range"),
         (lambda: ArmSafety(False, False, math.nan, False, 0), "non_finite"),
         (lambda: ArmSafety(False, False, None, False, -3), "out_of_range"),
         (lambda: ArmSafety(False, False, None, False, "two"), "out_of_range"),
+        (lambda: ArmSafety(True, False, None, False, 0, "torso"), "bad_type"),
+        (lambda: ArmSafety(True, False, None, False, 0, ("torso", 3)), "bad_type"),
+        (lambda: ArmSafety(True, False, None, False, 0, ("b",) * (MAX_HELD_BY + 1)), "out_of_range"),
+        (lambda: ArmSafety(True, False, None, False, 0, ("é" * 25,)), "out_of_range"),  # 50 bytes
+        (lambda: ArmSafety(True, False, None, False, 0, ("tab\there",)), "bad_text"),
+        (lambda: ArmSafety(True, False, None, False, 0, ("\ud800",)), "bad_text"),
         (lambda: SafetyMessage(1, 0.0, {"right": 0.1}), "bad_type"),
         (lambda: SafetyMessage(1, 0.0, {"middle": ArmSafety(False, False, None, False, 0)}), "bad_flags"),
     ):
@@ -844,7 +877,7 @@ def test_operator_views_show_the_links_views_ranges_and_safety_and_keep_the_newe
     end.queued = {
         "camera": [view(1, camera=0, pan=0.3), view(2, camera=2, pan=None)],
         "range": [RangeMessage(1, 0.1, {"right": 0.25})],
-        "safety": [SafetyMessage(1, 0.1, {"right": ArmSafety(True, False, 0.04, False, 2)})],
+        "safety": [SafetyMessage(1, 0.1, {"right": ArmSafety(True, False, 0.04, False, 2, ("torso",))})],
     }
     simulator.AdvanceTo(0.15)
     assert pan.Eval(context)[0] == 0.3 and page.statuses[-1] == 0.3
@@ -853,7 +886,7 @@ def test_operator_views_show_the_links_views_ranges_and_safety_and_keep_the_newe
     assert arms["right"]["distance_m"] == 0.25 and arms["right"]["force_W"] == [0.0, 0.0, 1.5]
     assert arms["right"]["clutch"] and not arms["right"]["gripper"]
     assert arms["right"]["safety"] == {
-        "held": True, "other_arm": False, "collision_objects": [], "min_distance_m": 0.04, "impact": False,
+        "held": True, "other_arm": False, "collision_objects": ["torso"], "min_distance_m": 0.04, "impact": False,
         "impacts": 2,
     }  # fmt: skip
     end.queued = {"camera": [view(3, camera=1, pan=None)]}
@@ -862,6 +895,32 @@ def test_operator_views_show_the_links_views_ranges_and_safety_and_keep_the_newe
     assert views.summary()["views_received"] == 3 and views.summary()["safety_received"] == 1
     heads = [decode(frame) for frame in end.sent]
     assert page.acks == [HEAD_KEYS[0]] and heads and heads[-1].target_rad == views.head.target != 0.0
+
+
+def test_the_robot_sends_its_safety_state_with_the_names_of_what_holds_each_arm():
+    """RobotViews sends a safety frame per view tick with each connected arm's avoidance and detection
+    state (console/tap.arm_safety) and the names on its collision_objects port; an arm whose names port
+    is unconnected is held by none named."""
+    from pydrake.common.value import AbstractValue
+    from pydrake.systems.analysis import Simulator
+
+    outbox = _Outbox([HeadCommand(1, 0.0, 0.0, 0.5)])  # the operator asks for views
+    views = RobotViews({}, outbox, 20.0, 100.0, sides=["right", "left"])
+    context = views.CreateDefaultContext()
+    views.GetInputPort("right.avoidance_state").FixValue(context, [1.0, 1.0, 0.003, 12.0, 0.0])
+    views.GetInputPort("right.collision_detection_state").FixValue(context, [0.0, 2.0, 0.1, 0.4])
+    views.GetInputPort("right.collision_objects").FixValue(context, AbstractValue.Make(("left_wrist", "torso")))
+    views.GetInputPort("left.avoidance_state").FixValue(context, [0.0, 0.0, 1e9, 0.0, 0.0])
+    views.GetInputPort("left.collision_detection_state").FixValue(context, [1.0, 1.0, 0.9, 1.2])
+    Simulator(views, context).AdvanceTo(0.12)
+    views.close()
+    frames = [decode(frame) for frame in outbox.sent]
+    safety = [message for message in frames if isinstance(message, SafetyMessage)]
+    assert safety and views.summary()["safety_sent"] == len(safety)
+    assert safety[-1].arms == {
+        "right": ArmSafety(True, True, 0.003, False, 2, ("left_wrist", "torso")),
+        "left": ArmSafety(False, False, None, True, 1),
+    }
 
 
 def test_a_safety_state_not_on_the_link_is_null_in_the_status():

@@ -39,6 +39,7 @@ from drake_baxter.console.keyboard import HeadPan
 from drake_baxter.console.server import EncodedFrame, encode_jpeg
 from drake_baxter.console.tap import arm_safety
 from drake_baxter.network.protocol import (
+    MAX_HELD_BY,
     MAX_VIEW_PAYLOAD_BYTES,
     VIEW_HEADER,
     ArmSafety,
@@ -73,7 +74,7 @@ VIEW_MAX_BEHIND_S = 0.02
 #: keep real time still shows its operator a view a second at 20 Hz).
 MAX_SHED_IN_A_ROW = 20
 #: What the console shows in one process that the link does not carry (the page says so): nothing since
-#: the safety frames (the names of what holds an arm excepted: the page shows "HELD" without them).
+#: the safety frames (with the names of what holds an arm).
 NOT_ON_LINK = ()
 
 
@@ -148,7 +149,8 @@ class RobotViews(LeafSystem):
     unconnected: the views say the pan is not known, as it is while it reads NaN) and per arm of
     ``sides`` ``{side}.ir_range`` (1 [m]; unconnected: no range frame for that arm), ``{side}.avoidance_state``
     and ``{side}.collision_detection_state`` (Baxter's own safety: console/tap.arm_safety; unconnected:
-    no safety frame for that arm); output
+    no safety frame for that arm) with ``{side}.collision_objects`` (the names of what holds the arm;
+    unconnected: none); output
     ``head.pan_command`` (2). ``endpoint``: the robot's link endpoint."""
 
     def __init__(self, cameras: dict[str, tuple[int, int]], endpoint, rate_hz: float, head_rate_hz: float, sides=()):
@@ -167,6 +169,7 @@ class RobotViews(LeafSystem):
             side: (
                 self.DeclareVectorInputPort(f"{side}.avoidance_state", len(AVOIDANCE_STATE_FIELDS)),
                 self.DeclareVectorInputPort(f"{side}.collision_detection_state", len(DETECTION_STATE_FIELDS)),
+                self.DeclareAbstractInputPort(f"{side}.collision_objects", AbstractValue.Make(())),
             )
             for side in sides
         }
@@ -234,8 +237,12 @@ class RobotViews(LeafSystem):
             if self._endpoint.send(encode(RangeMessage(self._sequence, context.get_time(), ranges))):
                 self.ranges_sent += 1
         safety = {
-            side: ArmSafety(**arm_safety(avoidance.Eval(context), detection.Eval(context)))
-            for side, (avoidance, detection) in self._safety.items()
+            side: ArmSafety(
+                **arm_safety(avoidance.Eval(context), detection.Eval(context)),
+                # Baxter has fewer bodies than MAX_HELD_BY: the cut never drops one.
+                held_by=tuple(objects.Eval(context))[:MAX_HELD_BY] if objects.HasValue(context) else (),
+            )
+            for side, (avoidance, detection, objects) in self._safety.items()
             if avoidance.HasValue(context) and detection.HasValue(context)
         }
         if safety:  # as the ranges
@@ -376,7 +383,7 @@ class OperatorViews(LeafSystem):
                 else {
                     "held": safety.held,
                     "other_arm": safety.other_arm,
-                    "collision_objects": [],  # the names are not on the link
+                    "collision_objects": list(safety.held_by),
                     "min_distance_m": safety.min_distance_m,
                     "impact": safety.impact,
                     "impacts": safety.impacts,

@@ -191,7 +191,7 @@ def _robot_diagram(scenario: Scenario, endpoint, rospy=None):
         for side in sides:  # the wrist IR sensors (the ray, or over ROS the robot's range topics)
             if robot.HasOutputPort(f"{side}.ir_range"):
                 builder.Connect(robot.GetOutputPort(f"{side}.ir_range"), views.GetInputPort(f"{side}.ir_range"))
-            for name in ("avoidance_state", "collision_detection_state"):  # Baxter's own safety (not over ROS)
+            for name in ("avoidance_state", "collision_detection_state", "collision_objects"):  # not over ROS
                 if robot.HasOutputPort(f"{side}.{name}"):
                     builder.Connect(robot.GetOutputPort(f"{side}.{name}"), views.GetInputPort(f"{side}.{name}"))
     loggers = {}

@@ -11,7 +11,7 @@ A frame is a 32-byte header, a payload of per-arm entries and a CRC32, all littl
     6      2    flags           bit 0 right arm present, bit 1 left arm present,
                                 bit 2 right gripper command valid, bit 3 left (command frames only)
     8      4    payload_length  bytes of payload: arms x 64 (command), arms x 96 (feedback), arms x 8 (range),
-                                arms x 40 (safety)
+                                arms x 40 + the names' bytes (safety)
     12     4    session         the sender's run id: a new session resets the receiver's sequence filter
     16     8    sequence        the sender's tick count (uint64)
     24     8    stamp           the sender's clock at that tick [s] (float64, finite, >= 0)
@@ -25,7 +25,9 @@ reading [m], >= 0, +inf with no return, -inf nearer than its minimum. Safety arm
 held, other_arm (0 or 1: the self-collision avoidance holds the arm, the other arm among what holds
 it), min_distance [m] (the smallest checked signed distance, +inf with nothing checked), impact (0 or
 1: contact safety stopped the arm), impacts (a whole count >= 0). Those are the only infinities a frame
-may carry.
+may carry. After a safety frame's entries, per arm in the same order: what holds it, a count (u8, at
+most MAX_HELD_BY) then each name as its length (u8, 1 to MAX_NAME_BYTES) and that many bytes of
+printable UTF-8 (the robot's body names).
 
 The console's two kinds (no arm; docs/protocol.md "Camera views and the head pan"): a camera view
 (type 3; flag bit 0: the head pan is known) is a 24-byte view header (camera index u8, 3 pad bytes,
@@ -64,7 +66,9 @@ __all__ = [
     "HEADER",
     "MAGIC",
     "MAX_FRAME_BYTES",
+    "MAX_HELD_BY",
     "MAX_LINK_FRAME_BYTES",
+    "MAX_NAME_BYTES",
     "MAX_PAYLOAD_BYTES",
     "MAX_VIEW_PAYLOAD_BYTES",
     "MAX_V1_FRAME_BYTES",
@@ -105,6 +109,10 @@ HEAD_PAN_BIT = 0x1
 _ENTRY_FLOATS = {COMMAND: 8, FEEDBACK: 12, RANGE: 1, SAFETY: 5}
 #: A safety entry's impact count is at most this (a float64 holds every whole number up to it).
 MAX_IMPACTS = 2**53
+#: A safety entry names at most this many bodies holding its arm (Baxter has fewer with collision
+#: geometry), each 1 to MAX_NAME_BYTES bytes of UTF-8 (its longest body name is 21): both arms' fit
+#: MAX_PAYLOAD_BYTES.
+MAX_HELD_BY, MAX_NAME_BYTES = 32, 48
 #: A payload longer than this is refused before it is waited for: no version of this protocol
 #: needs it, so such a length field is garbage (the "absurd length" case) [bytes].
 MAX_PAYLOAD_BYTES = 4096
@@ -138,6 +146,7 @@ REASONS = (
     "wrong_length",  # payload length not what type and flags imply, or bytes past the CRC
     "bad_crc",  # checksum mismatch
     "non_finite",  # NaN or infinity in a value or the stamp
+    "bad_text",  # a name that is not printable UTF-8
     "out_of_range",  # a finite value outside its domain (joint angle, gripper, contact, stamp)
     "duplicate",  # a sequence number already accepted on this stream
     "out_of_order",  # older than the newest accepted on this stream
@@ -281,13 +290,15 @@ class ArmSafety:
     """One arm's safety state, as the robot's console shows it (docs/safety.md): the self-collision
     avoidance holds the arm (``held``), the other arm among what holds it (``other_arm``), the smallest
     checked signed distance [m] (``min_distance_m``; None with nothing checked), contact safety stopped the
-    arm (``impact``), its impacts so far (``impacts``). The names of what holds the arm are not carried."""
+    arm (``impact``), its impacts so far (``impacts``), the names of the bodies that hold it (``held_by``:
+    at most MAX_HELD_BY, each printable and 1 to MAX_NAME_BYTES bytes of UTF-8)."""
 
     held: bool
     other_arm: bool
     min_distance_m: float | None
     impact: bool
     impacts: int
+    held_by: tuple = ()
 
     def __post_init__(self):
         for name in ("held", "other_arm", "impact"):
@@ -300,11 +311,39 @@ class ArmSafety:
         elif isinstance(impacts, float) and not math.isfinite(impacts):
             raise ProtocolError("non_finite", f"impacts must be finite, got {impacts!r}")
         object.__setattr__(self, "impacts", _uint(impacts, "impacts", MAX_IMPACTS))
+        if isinstance(self.held_by, (str, bytes)) or not isinstance(self.held_by, (tuple, list)):
+            raise ProtocolError("bad_type", f"held_by must be a sequence of names, got {self.held_by!r}")
+        if len(self.held_by) > MAX_HELD_BY:
+            raise ProtocolError("out_of_range", f"held_by names {len(self.held_by)} bodies, at most {MAX_HELD_BY}")
+        for name in self.held_by:
+            _name_bytes(name)
+        object.__setattr__(self, "held_by", tuple(self.held_by))
 
     def wire(self) -> list[float]:
         """The entry's 5 float64 (+inf for a distance not measured)."""
         distance = math.inf if self.min_distance_m is None else self.min_distance_m
         return [float(self.held), float(self.other_arm), distance, float(self.impact), float(self.impacts)]
+
+    def wire_names(self) -> bytes:
+        """``held_by`` as the frame's names block: the count, then each name's length and bytes."""
+        return bytes([len(self.held_by)]) + b"".join(
+            bytes([len(encoded)]) + encoded for encoded in map(_name_bytes, self.held_by)
+        )
+
+
+def _name_bytes(name) -> bytes:
+    """A body name's UTF-8 (refused: not a string, empty, over MAX_NAME_BYTES, not printable)."""
+    if not isinstance(name, str):
+        raise ProtocolError("bad_type", f"a held_by name must be a string, got {name!r}")
+    try:
+        encoded = name.encode("utf-8")
+    except UnicodeEncodeError:  # a lone surrogate
+        encoded = b""
+    if not name.isprintable() or (name and not encoded):
+        raise ProtocolError("bad_text", f"a held_by name must be printable UTF-8, got {name[:60]!r}")
+    if not name or len(encoded) > MAX_NAME_BYTES:
+        raise ProtocolError("out_of_range", f"a held_by name must be 1 to {MAX_NAME_BYTES} bytes, got {len(encoded)}")
+    return encoded
 
 
 @dataclass(frozen=True)
@@ -484,8 +523,8 @@ def encode(message) -> bytes:
         return _frame(RANGE, flags, message, np.asarray(list(message.arms.values()), dtype="<f8").tobytes())
     if isinstance(message, SafetyMessage):
         flags = sum(ARM_BITS[side] for side in message.arms)
-        values = [value for arm in message.arms.values() for value in arm.wire()]
-        return _frame(SAFETY, flags, message, np.asarray(values, dtype="<f8").tobytes())
+        values = np.asarray([value for arm in message.arms.values() for value in arm.wire()], dtype="<f8").tobytes()
+        return _frame(SAFETY, flags, message, values + b"".join(arm.wire_names() for arm in message.arms.values()))
     if isinstance(message, CommandMessage):
         kind = COMMAND
     elif isinstance(message, FeedbackMessage):
@@ -542,6 +581,13 @@ def _check_header(header: bytes) -> tuple[int, int, int]:
     if flags & ~_KNOWN_FLAGS[kind] or not arms or grippers & ~arms:
         raise ProtocolError("bad_flags", f"flags 0x{flags:04x} are not valid for a {_TYPES[kind].__name__}")
     expected = _payload_length(kind, flags)
+    if kind == SAFETY:  # the entries, then at least each arm's name count
+        minimum = expected + bin(arms).count("1")
+        if length < minimum:
+            raise ProtocolError(
+                "wrong_length", f"payload length {length} bytes, a safety frame of these arms has {minimum} or more"
+            )
+        return kind, flags, length
     if length != expected:
         raise ProtocolError("wrong_length", f"payload length {length} bytes, flags 0x{flags:04x} imply {expected}")
     return kind, flags, length
@@ -626,18 +672,46 @@ def _parse_range(values: np.ndarray, flags: int, session: int, sequence: int, st
     return _trusted(RangeMessage, sequence=sequence, stamp=stamp, arms=arms, session=session)
 
 
-def _parse_safety(values: np.ndarray, flags: int, session: int, sequence: int, stamp: float) -> SafetyMessage:
+def _parse_names(block: bytes, side: str, at: int) -> tuple[tuple[str, ...], int]:
+    """(the names of ``side``'s held_by block starting at byte ``at`` of ``block``, the byte after it)."""
+    count, at = block[at], at + 1
+    if count > MAX_HELD_BY:
+        raise ProtocolError("out_of_range", f"{side} arm: held_by names {count} bodies, at most {MAX_HELD_BY}")
+    names = []
+    for _ in range(count):
+        if at >= len(block) or at + 1 + block[at] > len(block):
+            raise ProtocolError("wrong_length", f"{side} arm: its held_by names run past the payload")
+        size, at = block[at], at + 1
+        try:
+            name = block[at : at + size].decode("utf-8")
+        except UnicodeDecodeError:
+            raise ProtocolError("bad_text", f"{side} arm: a held_by name is not UTF-8") from None
+        names.append(name)
+        at += size
+    return tuple(names), at
+
+
+def _parse_safety(body: bytes, flags: int, session: int, sequence: int, stamp: float) -> SafetyMessage:
     _check_stamp(stamp, "safety")
     present = [side for side in SIDES if flags & ARM_BITS[side]]
+    size = len(present) * _ENTRY_FLOATS[SAFETY]
+    values = np.frombuffer(body, dtype="<f8", count=size, offset=HEADER.size).astype(float)
+    block, at = body[HEADER.size + 8 * size :], 0
     arms = {}
     for side, entry in zip(present, values.reshape(-1, _ENTRY_FLOATS[SAFETY])):
         held, other_arm, distance, impact, impacts = (float(x) for x in entry)
         if math.isnan(distance) or distance == -math.inf:
             raise ProtocolError("non_finite", f"{side} min_distance must be a number or +inf, got {distance!r}")
+        if at >= len(block):
+            raise ProtocolError("wrong_length", f"{side} arm: its held_by count is past the payload")
+        held_by, at = _parse_names(block, side, at)
         try:  # the constructor's rules, each field's error named with the arm
-            arms[side] = ArmSafety(held, other_arm, None if distance == math.inf else distance, impact, impacts)
+            distance_m = None if distance == math.inf else distance
+            arms[side] = ArmSafety(held, other_arm, distance_m, impact, impacts, held_by)
         except ProtocolError as error:
             raise ProtocolError(error.reason, f"{side} arm: {str(error).split(': ', 1)[1]}") from None
+    if at != len(block):
+        raise ProtocolError("wrong_length", f"{len(block) - at} bytes past the safety frame's names")
     return _trusted(SafetyMessage, sequence=sequence, stamp=stamp, arms=arms, session=session)
 
 
@@ -647,11 +721,11 @@ def _parse(kind: int, flags: int, body: bytes):
         return _parse_view(body, flags, session, sequence, stamp)
     if kind == HEAD:
         return _parse_head(body, session, sequence, stamp)
+    if kind == SAFETY:
+        return _parse_safety(body, flags, session, sequence, stamp)
     values = np.frombuffer(body, dtype="<f8", offset=HEADER.size).astype(float)
     if kind == RANGE:
         return _parse_range(values, flags, session, sequence, stamp)
-    if kind == SAFETY:
-        return _parse_safety(values, flags, session, sequence, stamp)
     if not math.isfinite(stamp) or not np.all(np.isfinite(values)):
         raise ProtocolError("non_finite", "the frame carries NaN or infinite values")
     if stamp < 0.0:

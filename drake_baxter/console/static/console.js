@@ -102,7 +102,6 @@ function safetyText(side, safety) {
   if (!on.collision_avoidance) text += '<span class="off">off</span>';
   else if ((on.suppressed || []).includes(side)) text += '<span class="off">suppressed</span>';
   else if (safety.held) {
-    // Over the link the names are not carried: "HELD", "HELD by the other arm".
     const names = safety.collision_objects.join(", ");
     const by = safety.other_arm ? "the other arm" + (names ? ": " + names : "") : names;
     text += `<span class="warn">HELD</span>${by ? " by " + by : ""}`;
