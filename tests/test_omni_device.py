@@ -125,3 +125,99 @@ def test_device_model_is_off_by_default_and_takes_only_the_scenarios_styluses():
         load_scenario(overlay="omni: {device_model: 1}")
     with pytest.raises(ConfigurationError, match="HandSetpoint"):
         OmniDeviceSource(ScriptedStylus([(0.0, [0.0] * 3, [0.0] * 3)]))
+
+
+def _port_source(setpoints, force_W=(0.0, 0.0, 0.0)):
+    """A PortDeviceSource at 1 kHz (D = B) whose stylus port steps through ``setpoints`` ((t, p) from t on,
+    held), with a constant ``force_W``; returns (times, tip positions, rejected samples) at each tick."""
+    from pydrake.systems.framework import BasicVector
+
+    from drake_baxter.systems.omni_device import PortDeviceSource
+    from drake_baxter.systems.stylus_port import STYLUS_PORT_SIZE, PortStylus, stylus_vector
+
+    class _Steps(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.DeclareVectorOutputPort("stylus", BasicVector(STYLUS_PORT_SIZE), self._calc)
+
+        def _calc(self, context, output):
+            now = [p for t, p in setpoints if t <= context.get_time() + 1e-12]
+            p = now[-1] if now else np.full(3, np.nan)
+            output.SetFromVector(stylus_vector(p, np.eye(3), False, False))
+
+    builder = DiagramBuilder()
+    source = builder.AddSystem(
+        PortDeviceSource(PortStylus(), rate_hz=1000.0, R_BD=np.eye(3), max_force_N=3.0, force_rate_hz=1000.0)
+    )
+    steps = builder.AddSystem(_Steps())
+    builder.Connect(steps.get_output_port(), source.GetInputPort("stylus"))
+    builder.ExportInput(source.GetInputPort("force_W"), "force_W")
+    tip = builder.AddSystem(VectorLogSink(3, 1e-3))
+    rejected = builder.AddSystem(VectorLogSink(1, 1e-3))
+    builder.Connect(source.GetOutputPort("p_DS_D"), tip.get_input_port())
+    builder.Connect(source.GetOutputPort("rejected_samples"), rejected.get_input_port())
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    diagram.GetInputPort("force_W").FixValue(simulator.get_mutable_context(), list(force_W))
+    simulator.AdvanceTo(3.0)
+    context = simulator.get_context()
+    log = tip.FindLog(context)
+    return log.sample_times(), log.data().T, rejected.FindLog(context).data()[0]
+
+
+def test_a_port_set_point_drags_the_tip_as_the_held_stylus_model_says():
+    """PortDeviceSource (omni.device_model for the simulated operator): before the port's first position the
+    reading is rejected and the tip unknown; it starts at rest there; a 1 cm step of the set-point moves the
+    tip as the closed-form step response of m x'' + b x' + k x = k x_h (the device + hand model's mass,
+    damping and stiffness, to 1e-9 m at every tick); a steady force holds it F / k off the set-point."""
+    from drake_baxter.numerics.haptic_device import held_stylus
+
+    start, step = np.array([0.1, 0.0, 0.05]), np.array([0.01, 0.0, 0.0])
+    t, tip, rejected = _port_source([(0.2, start), (1.0, start + step)])
+    before = t < 0.2 - 1e-9
+    assert np.all(np.isnan(tip[before])) and rejected[np.searchsorted(t, 0.2) - 1] > 0
+    held = (t > 0.2 + 1e-9) & (t < 1.0 - 1e-9)
+    assert np.allclose(tip[held], start, atol=1e-12)  # at rest where the hand put it
+    device = held_stylus()
+    m, b, k = (
+        device.mass_kg,
+        device.device_damping_Ns_per_m + device.hand_damping_Ns_per_m,
+        device.hand_stiffness_N_per_m,
+    )
+    wn, zeta = np.sqrt(k / m), b / (2.0 * np.sqrt(k * m))
+    wd = wn * np.sqrt(1.0 - zeta**2)
+    # The tip moved at the tick after the step (the set-point is read at the tick, the tip moves after it).
+    after = t >= 1.001 - 1e-9
+    s = t[after] - 1.0
+    expected = 1.0 - np.exp(-zeta * wn * s) * (np.cos(wd * s) + zeta / np.sqrt(1.0 - zeta**2) * np.sin(wd * s))
+    assert np.max(np.abs(tip[after, 0] - (start[0] + step[0] * expected))) < 1e-9
+    assert np.allclose(tip[after, 1:], start[1:], atol=1e-12)
+    _, tip, _ = _port_source([(0.0, start)], force_W=(0.3, -0.15, 0.0))  # below the continuous force limit
+    assert tip[-1] == pytest.approx(start + np.array([0.3, -0.15, 0.0]) / k, abs=1e-9)
+
+
+def test_device_model_moves_a_simulated_operators_stylus_and_refuses_a_live_one():
+    """The station takes omni.device_model for a port's stylus (PortDeviceSource) as for a script's; a live
+    stylus (a person's) is refused by name."""
+    from drake_baxter.devices.stylus import StylusSample
+    from drake_baxter.stations.operator import haptic_source_class
+    from drake_baxter.systems.omni_device import PortDeviceSource
+    from drake_baxter.systems.stylus_port import PortStylus
+
+    assert haptic_source_class(PortStylus(0.01), device_model=True) is PortDeviceSource
+    assert haptic_source_class(PortStylus(), device_model=True) is PortDeviceSource
+
+    class _Live:
+        live = True
+
+        def sample(self, t):
+            return StylusSample(np.zeros(3), np.eye(3), False, False)
+
+    from drake_baxter.stations.operator import make_operator_station
+    from drake_baxter.stations.timing import plan_timing
+
+    scenario = load_scenario(overlay="omni: {device_model: true}")
+    with pytest.raises(ConfigurationError, match="a live one's cannot be moved"):
+        make_operator_station(scenario, plan_timing(scenario, precomputed_stylus=False), {"right": _Live()})
+    with pytest.raises(ConfigurationError, match="PortStylus"):
+        PortDeviceSource(_Live())

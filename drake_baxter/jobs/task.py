@@ -175,8 +175,9 @@ def run_task(
 
     # The operator's stylus changes every 1/OPERATOR_RATE_HZ: the Omni samples it in blocks when that is
     # a whole number of its ticks, else (an Omni slower than the operator, thesis_system's) at each tick.
+    # With omni.device_model the force moves the tip between the operator's updates: no blocks.
     held = 1.0 / OPERATOR_RATE_HZ
-    held = held if is_whole_multiple(held, 1.0 / scenario.omni.rate_hz) else None
+    held = held if is_whole_multiple(held, 1.0 / scenario.omni.rate_hz) and not scenario.omni.device_model else None
     handles = build_teleop_diagram(
         scenario,
         meshcat=meshcat,

@@ -66,7 +66,7 @@ from drake_baxter.systems.haptic_source import (
     HapticSourceBase,
     LiveBatchHapticSource,
 )
-from drake_baxter.systems.omni_device import HandSetpoint, OmniDeviceSource
+from drake_baxter.systems.omni_device import HandSetpoint, OmniDeviceSource, PortDeviceSource
 from drake_baxter.systems.stylus_port import HeldPortStylusSource, PortStylus, PortStylusSource
 from drake_baxter.validation import is_whole_multiple
 
@@ -104,9 +104,11 @@ def styluses_of(scenario: Scenario) -> dict[str, Stylus]:
 
 def haptic_source_class(stylus: Stylus, device_model: bool = False) -> type[HapticSourceBase]:
     """The Omni's source for ``stylus``: a port's (per tick, or in blocks of its held period), the
-    device model's (per tick, its tip moved by the force), a script's (batched), a live stylus's with
-    ``sample_many`` (live batches), else per tick."""
+    device model's (per tick, its tip moved by the force: a port's set-point or a script's), a script's
+    (batched), a live stylus's with ``sample_many`` (live batches), else per tick."""
     if isinstance(stylus, PortStylus):
+        if device_model:
+            return PortDeviceSource
         return PortStylusSource if stylus.held_period_s is None else HeldPortStylusSource
     if device_model:
         return OmniDeviceSource
@@ -117,9 +119,10 @@ def haptic_source_class(stylus: Stylus, device_model: bool = False) -> type[Hapt
 
 def _haptic_source(scenario: Scenario, timing: TimingPlan, stylus: Stylus) -> HapticSourceBase:
     omni = scenario.omni
-    if omni.device_model and not isinstance(stylus, HandSetpoint):
+    if omni.device_model and not isinstance(stylus, (HandSetpoint, PortStylus)):
         raise ConfigurationError(
-            "omni.device_model moves the scenario's own styluses; a live or simulated operator's cannot be moved"
+            "omni.device_model moves the scenario's own styluses and a simulated operator's; a live one's "
+            "cannot be moved"
         )
     return haptic_source_class(stylus, omni.device_model)(
         stylus,

@@ -11,6 +11,11 @@ Order at a device tick ``t``: HapticSource samples the tip at ``x(t)`` and rende
 ``t``; then (``DEVICE_SHIFT_S`` later, after both) the tip moves exactly over ``[t, t + dt]`` with
 that force and the set-point's own motion over the tick held. That is the study's loop, tick for
 tick (``drake_baxter.analysis.force_feedback_stability``).
+
+:class:`PortDeviceSource` is the same device for an operator that is a system of the diagram (the
+simulated operator of ``drake-baxter task``): its stylus port is where its hand wants the tip. Only
+the port's past is known, so the set-point is held over each tick (its velocity in the tick's step is
+0: the operator's 100 Hz staircase drags the tip through the hand's spring and damper).
 """
 
 from __future__ import annotations
@@ -21,9 +26,10 @@ from drake_baxter.devices.stylus import StylusSample
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.numerics.haptic_device import DeviceParams, discrete_device, held_stylus
 from drake_baxter.systems.haptic_source import HapticSource
+from drake_baxter.systems.stylus_port import STYLUS_PORT_SIZE, PortStylus, port_reading
 from drake_baxter.systems.tick_order import COMMIT_SHIFT_S
 
-__all__ = ["DEVICE_SHIFT_S", "HandSetpoint", "OmniDeviceSource"]
+__all__ = ["DEVICE_SHIFT_S", "HandSetpoint", "OmniDeviceSource", "PortDeviceSource"]
 
 #: The tip moves this long after the device tick [s]: after the tick's sample and force update.
 DEVICE_SHIFT_S = COMMIT_SHIFT_S / 2
@@ -98,4 +104,66 @@ class OmniDeviceSource(HapticSource):
         z_start = np.stack([z[0], z[1], start])  # the set-point as scripted, not integrated
         u = np.stack([force, (end - start) / self.period, np.zeros(3)])
         z_next = self._step.Ad @ z_start + self._step.Bd @ u
+        discrete_state.get_mutable_vector(self._tip).SetFromVector(z_next.reshape(-1))
+
+
+class _PortTip:
+    """The stylus HapticSource samples: the port's orientation and buttons at the tip the device holds."""
+
+    def __init__(self):
+        self.reading = StylusSample(np.full(3, np.nan), np.eye(3), False, False)
+
+    def sample(self, t: float) -> StylusSample:
+        return self.reading
+
+
+class PortDeviceSource(HapticSource):
+    """A HapticSource whose input port ``stylus`` (STYLUS_PORT_SIZE, as PortStylusSource's) is the hand's
+    set-point and whose tip the rendered force moves (the module docstring: OmniDeviceSource's model
+    and order, the set-point held over each tick). Until the port's first finite position the tip is
+    not known (the reading is rejected: the arm holds); there it starts at rest at that position.
+
+    Extra output ``p_DS_D`` (3): the tip in D [m] (NaN before). Extra state: per axis of D,
+    ``[x, x', x_h]``. ``stylus``: the PortStylus of the station's ``{side}.stylus`` input; other arguments
+    as :class:`HapticSource`.
+    """
+
+    def __init__(self, stylus: PortStylus, *, device: DeviceParams | None = None, **kwargs):
+        if not isinstance(stylus, PortStylus):
+            raise ConfigurationError(f"PortDeviceSource needs a PortStylus, got {type(stylus).__name__}")
+        self._reading = _PortTip()
+        super().__init__(self._reading, **kwargs)
+        self._stylus_port = self.DeclareVectorInputPort("stylus", STYLUS_PORT_SIZE)
+        self._device = held_stylus() if device is None else device
+        self._step = discrete_device(self._device, self.period)
+        self._tip = self.DeclareDiscreteState(np.full(9, np.nan))  # rows x, x', x_h; NaN: no reading yet
+        self.DeclarePeriodicDiscreteUpdateEvent(self.period, DEVICE_SHIFT_S, self._move_tip)
+        self.DeclareVectorOutputPort("p_DS_D", 3, self._calc_tip, prerequisites_of_calc={self.xd_ticket()})
+
+    @property
+    def device(self) -> DeviceParams:
+        """The stylus + hand model."""
+        return self._device
+
+    def _calc_tip(self, context, output):
+        output.SetFromVector(context.get_discrete_state(self._tip).get_value()[:3])
+
+    def _update_stylus(self, context, discrete_state):
+        x = port_reading(self._stylus_port, context)
+        tip = context.get_discrete_state(self._tip).get_value()[:3]
+        if not np.all(np.isfinite(tip)):  # the first reading: the tip is where the hand puts it
+            tip = x[:3]
+        self._reading.reading = StylusSample(tip.copy(), x[3:12].reshape(3, 3).copy(), x[12] > 0.5, x[13] > 0.5)
+        super()._update_stylus(context, discrete_state)
+
+    def _move_tip(self, context, discrete_state):
+        setpoint = port_reading(self._stylus_port, context)[:3]  # as at the tick: the port holds between
+        if not np.all(np.isfinite(setpoint)):
+            return  # no set-point: the tip stays (the arm holds on the rejected reading)
+        z = context.get_discrete_state(self._tip).get_value().reshape(3, 3)
+        if not np.all(np.isfinite(z)):
+            z = np.stack([setpoint, np.zeros(3), setpoint])
+        force = self.GetOutputPort("rendered_force").Eval(context)  # rendered at the tick (just before)
+        u = np.stack([force, np.zeros(3), np.zeros(3)])
+        z_next = self._step.Ad @ np.stack([z[0], z[1], setpoint]) + self._step.Bd @ u
         discrete_state.get_mutable_vector(self._tip).SetFromVector(z_next.reshape(-1))

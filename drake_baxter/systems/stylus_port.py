@@ -33,7 +33,14 @@ from drake_baxter.numerics.haptics import COMMAND_COLUMNS, NUM_COMMAND_COLUMNS, 
 from drake_baxter.systems.haptic_source import HapticSource, HapticSourceBase
 from drake_baxter.validation import is_whole_multiple, positive_finite
 
-__all__ = ["HeldPortStylusSource", "PortStylus", "PortStylusSource", "STYLUS_PORT_SIZE", "stylus_vector"]
+__all__ = [
+    "HeldPortStylusSource",
+    "PortStylus",
+    "PortStylusSource",
+    "STYLUS_PORT_SIZE",
+    "port_reading",
+    "stylus_vector",
+]
 
 STYLUS_PORT_SIZE = 14
 
@@ -80,7 +87,7 @@ def _unpack_carried(x: np.ndarray) -> HapticState:
     )
 
 
-def _port_reading(port, context) -> np.ndarray:
+def port_reading(port, context) -> np.ndarray:
     """The stylus port's reading; an unconnected port reads as no reading (rejected: the arm holds)."""
     return port.Eval(context) if port.HasValue(context) else np.full(STYLUS_PORT_SIZE, np.nan)
 
@@ -101,7 +108,7 @@ class PortStylusSource(HapticSource):
         self._last_index = self.DeclareDiscreteState(np.zeros(STYLUS_PORT_SIZE + 1))
 
     def _update_stylus(self, context, discrete_state):
-        x = _port_reading(self._stylus_port, context)
+        x = port_reading(self._stylus_port, context)
         last = context.get_discrete_state(self._last_index).get_value()
         if last[-1] == 1.0 and np.array_equal(x, last[:-1]):
             live = context.get_discrete_state(self._live_index).get_value().copy()
@@ -152,7 +159,7 @@ class HeldPortStylusSource(HapticSourceBase):
     def _sample_block(self, context, discrete_state):
         """At the start of a held period: this period's ticks from the one reading they all see."""
         x = context.get_discrete_state(self._blocks_index).get_value()
-        reading = _port_reading(self._stylus_port, context)
+        reading = port_reading(self._stylus_port, context)
         n = self._block_ticks
         first = round(context.get_time() / self._period)
         times = np.arange(first, first + n, dtype=float) * self._period
