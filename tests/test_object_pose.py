@@ -250,6 +250,35 @@ def test_a_track_lost_behind_the_robot_is_found_again_where_the_hand_took_it_or_
     assert state.tracks == ()
 
 
+def test_a_track_handed_over_to_the_other_hand_is_found_where_that_hand_took_it():
+    """A box lost behind hand A, carried 20 cm, then met by hand B, which leaves with it while A goes the other
+    way: found 2 cm from where B took it, it gets its identity back (B was anchored to the carried box while
+    it came nearer and kept that anchor from where the hands parted); with B's shape out of the list (no
+    hand-over seen) the same detection is another object."""
+
+    def run(with_b: bool):
+        a, b = [0.0], [0.6]
+
+        def shapes():
+            return [_hand_at(0.8, a[0], 0.15)] + ([_hand_at(0.8, b[0], 0.15)] if with_b else [])
+
+        state = update_tracks(TrackerState(), [_box_at(0.8, 0.0)], SETTINGS, shapes())
+        for _ in range(10):  # A carries it 20 cm
+            a[0] += 0.02
+            state = update_tracks(state, [], SETTINGS, shapes())
+        for _ in range(9):  # B comes to it: 0.6 -> 0.24
+            b[0] -= 0.04
+            state = update_tracks(state, [], SETTINGS, shapes())
+        for _ in range(15):  # they part: A to -0.3, B to 0.54 with the object
+            a[0], b[0] = a[0] - 0.5 / 15, b[0] + 0.02
+            state = update_tracks(state, [], SETTINGS, shapes())
+        assert [(t.identity, t.hidden) for t in state.tracks] == [(0, True)]
+        return update_tracks(state, [_box_at(0.8, b[0] - 0.04 + 0.02)], SETTINGS, shapes())
+
+    assert [(t.identity, t.hidden) for t in run(True).tracks] == [(0, False)]
+    assert [(t.identity, t.hidden) for t in run(False).tracks] == [(0, True), (1, False)]
+
+
 def test_an_object_the_hand_grasps_carries_and_puts_down_keeps_its_identity():
     """Through the whole estimator (estimate_frame, the robot's points removed): a 6 x 6 x 20 cm bottle the
     hand closes on, lifts 15 cm, carries 35 cm and puts down is seen again as the same track, its points

@@ -9,6 +9,9 @@ trajectories are the same (the simulated operator does not react to the force), 
 feedback compares sample by sample: per arm, the samples in contact in either, false contacts (Kinect only)
 and missed ones (true only), the force error |F_kinect - F_true| while either is in contact (mean, max),
 and the distance error where both see an obstacle nearer than 0.5 m (median, max; the IR range display).
+When they differ (``omni: {device_model: true}``: the force moves the simulated operator's hand), a second
+table gives per arm each run's samples in contact and peak force, and how far apart the two hands went
+(the tool's position, over the samples both runs have: median, max).
 """
 
 import json
@@ -49,6 +52,25 @@ def compare(true_run: Path, kinect_run: Path) -> list[str]:
     return rows
 
 
+def compare_moved(true_run: Path, kinect_run: Path) -> list[str]:
+    """The rows of the second table for a pair whose joint trajectories differ (none if they are the same)."""
+    a, b = np.load(true_run / "log.npz"), np.load(kinect_run / "log.npz")
+    task = json.loads((true_run / "task.json").read_text())
+    rows = []
+    for side in ("right", "left"):
+        if f"{side}/state" not in a.files or np.array_equal(a[f"{side}/state"], b[f"{side}/state"]):
+            continue
+        n = min(len(a["t"]), len(b["t"]))
+        apart = 1e3 * np.linalg.norm(a[f"{side}/ee_pose"][:n, :3] - b[f"{side}/ee_pose"][:n, :3], axis=1)
+        contact = [int((log[f"{side}/contact"][:, 0] > 0.5).sum()) for log in (a, b)]
+        peak = [float(np.linalg.norm(log[f"{side}/force_W"], axis=1).max()) for log in (a, b)]
+        rows.append(
+            f"| {task['task']} | {task['seed']} | {side} | {contact[0]} / {contact[1]} | {peak[0]:.3f} / {peak[1]:.3f} "
+            f"| {np.median(apart):.2f} / {apart.max():.2f} |"
+        )
+    return rows
+
+
 def main() -> int:
     runs = [Path(arg) for arg in sys.argv[1:]]
     print(
@@ -56,9 +78,19 @@ def main() -> int:
         "| distance error [mm], median / max |"
     )
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-    for true_run, kinect_run in zip(runs[::2], runs[1::2]):
+    pairs = list(zip(runs[::2], runs[1::2]))
+    for true_run, kinect_run in pairs:
         for row in compare(true_run, kinect_run):
             print(row)
+    moved = [row for true_run, kinect_run in pairs for row in compare_moved(true_run, kinect_run)]
+    if moved:
+        print()
+        print(
+            "| task | seed | arm | samples in contact, true / Kinect | peak force [N], true / Kinect "
+            "| hands apart [mm], median / max |"
+        )
+        print("| --- | --- | --- | --- | --- | --- |")
+        print("\n".join(moved))
     return 0
 
 

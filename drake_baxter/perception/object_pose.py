@@ -260,9 +260,10 @@ class EstimatedBox:
 @dataclass(frozen=True)
 class Track:
     """A tracked object: its identity, its last box, the frames since it was last seen; lost behind the
-    robot, ``behind`` = (the index of the robot shape nearest it then, its box in that shape's frame
-    G: X_GB, 4 x 4, the path of its centre had that shape carried it: k x 3 [m], from its last box's
-    centre, a point each 1 cm), and ``hidden`` once it is kept past ``track_max_missed`` (not offered)."""
+    robot, ``behind`` = (its carriers: (a robot shape's index, its box in that shape's frame G: X_GB, 4 x 4)
+    for each shape it was within reach of, or that came within reach of where a carrier took it; the path
+    of its centre had they carried it: k x 3 [m], from its last box's centre, a point each 1 cm), and
+    ``hidden`` once it is kept past ``track_max_missed`` (not offered)."""
 
     identity: int
     box: EstimatedBox
@@ -740,36 +741,67 @@ def _distances(centres: list, boxes: list[EstimatedBox]) -> np.ndarray:
     return np.linalg.norm(np.array(centres)[:, None, :] - np.array([b.p_WBo_W for b in boxes])[None, :, :], axis=2)
 
 
-#: A carried box's path gets a point each time it moved this far [m] (ours: a tenth of the 10 cm gate).
+#: A carried box's path gets a point where it is this far from every point it has [m] (ours: a tenth of
+#: the 10 cm gate).
 _PATH_STEP_M = 0.01
+#: A kept track follows at most this many robot shapes (ours: both grippers' and wrists' in a hand-over).
+MAX_CARRIERS = 24
+
+
+def _shape_distances(points: np.ndarray, robot: list[Primitive]) -> np.ndarray:
+    """points (k x 3) x shapes: each point's signed distance to each robot shape [m]."""
+    return np.column_stack([signed_distance(points, primitive) for primitive in robot])
+
+
+def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    X = np.eye(4)
+    X[:3, :3], X[:3, 3] = R, p
+    return X
 
 
 def _behind_robot(box: EstimatedBox, robot: list[Primitive], settings: EstimatorSettings) -> tuple | None:
-    """(the nearest robot shape's index, the box in its frame X_GB, its path: the box's centre) when the box
-    reaches into the robot's removal zone (its centre within ``robot_margin_m`` plus its largest half extent
-    of that shape), else None."""
+    """When the box reaches into the robot's removal zone (its centre within ``robot_margin_m`` plus its
+    largest half extent of a robot shape): (its carriers: (shape index, the box in that shape's frame X_GB)
+    for each such shape, its path: the box's centre, 1 x 3); else None."""
     if not robot:
         return None
-    centre = box.p_WBo_W[None, :]
-    distances = [float(signed_distance(centre, primitive)[0]) for primitive in robot]
-    nearest = int(np.argmin(distances))
-    if distances[nearest] >= settings.robot_margin_m + float(np.max(box.half_extents)):
+    near = np.flatnonzero(_shape_distances(box.p_WBo_W[None, :], robot)[0] < _reach_m(box, settings))
+    if len(near) == 0:
         return None
-    X_WB = np.eye(4)
-    X_WB[:3, :3], X_WB[:3, 3] = box.R_WB, box.p_WBo_W
-    return nearest, np.linalg.solve(np.asarray(robot[nearest].X_WG, dtype=float), X_WB), box.p_WBo_W[None, :]
+    X_WB = _pose(box.R_WB, box.p_WBo_W)
+    carriers = tuple((int(i), np.linalg.solve(np.asarray(robot[i].X_WG, dtype=float), X_WB)) for i in near)
+    return carriers[:MAX_CARRIERS], box.p_WBo_W[None, :]
 
 
-def _carried(behind: tuple, robot: list[Primitive]) -> tuple:
-    """``behind`` with its path extended to where its robot shape, as posed in ``robot``, took the box
-    (unchanged if that shape is not in ``robot``)."""
-    index, X_GB, path = behind
-    if index >= len(robot):
+def _reach_m(box: EstimatedBox, settings: EstimatorSettings) -> float:
+    return settings.robot_margin_m + float(np.max(box.half_extents))
+
+
+def _carried(behind: tuple, box: EstimatedBox, robot: list[Primitive], settings: EstimatorSettings) -> tuple:
+    """``behind`` after a frame: each carrier's box where its shape, as posed in ``robot``, took it added to
+    the path (a carrier whose shape ``robot`` lacks is dropped). A shape within reach of a carried box is
+    anchored anew to the carried box nearest it, unless its own is as near: a hand that comes to take the
+    object (a hand-over) is anchored to it while it comes nearer, and keeps that anchor from where the
+    hands part (its own box is then the nearer); the carriers of one hand move together and keep theirs."""
+    carriers, path = behind
+    carriers = [(i, X_GB) for i, X_GB in carriers if i < len(robot)]
+    if not carriers:
         return behind
-    centre = (np.asarray(robot[index].X_WG, dtype=float) @ X_GB)[:3, 3]
-    if np.linalg.norm(centre - path[-1]) >= _PATH_STEP_M:
-        path = np.vstack([path, centre])
-    return index, X_GB, path
+    X_WBs = [np.asarray(robot[i].X_WG, dtype=float) @ X_GB for i, X_GB in carriers]
+    centres = np.array([X_WB[:3, 3] for X_WB in X_WBs])
+    anchors = dict(carriers)  # shape index -> X_GB, oldest first
+    own = {i: k for k, (i, _) in enumerate(carriers)}
+    distances = _shape_distances(centres, robot)  # carriers x shapes
+    for j in np.flatnonzero(distances.min(axis=0) < _reach_m(box, settings)):
+        j, nearest = int(j), int(np.argmin(distances[:, j]))
+        if j in own and distances[own[j], j] <= distances[nearest, j]:
+            continue  # its own box is as near: it carries it (or leaves with it)
+        if j in anchors or len(anchors) < MAX_CARRIERS:
+            anchors[j] = np.linalg.solve(np.asarray(robot[j].X_WG, dtype=float), X_WBs[nearest])
+    for centre in centres:
+        if np.min(np.linalg.norm(path - centre, axis=1)) >= _PATH_STEP_M:
+            path = np.vstack([path, centre])
+    return tuple(anchors.items()), path
 
 
 def update_tracks(
@@ -790,14 +822,16 @@ def update_tracks(
         matched = {offered[i]: col for i, col in _assign(cost, settings.track_gate_m)}
     left = [col for col in range(len(boxes)) if col not in matched.values()]
     behind = {
-        row: _carried(track.behind, robot) if track.behind is not None else _behind_robot(track.box, robot, settings)
+        row: _carried(track.behind, track.box, robot, settings)
+        if track.behind is not None
+        else _behind_robot(track.box, robot, settings)
         for row, track in enumerate(tracks)
         if row not in matched
     }
     lost = [row for row, kept in behind.items() if kept is not None]
     if lost and left:
         centres = np.array([boxes[col].p_WBo_W for col in left])
-        paths = [behind[row][2] for row in lost]
+        paths = [behind[row][1] for row in lost]
         cost = np.array([np.linalg.norm(path[:, None, :] - centres[None], axis=2).min(axis=0) for path in paths])
         matched |= {lost[i]: left[j] for i, j in _assign(cost, settings.track_gate_m)}
     updated = []
