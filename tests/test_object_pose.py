@@ -224,7 +224,7 @@ def _hand_at(x, y, z, half=(0.035, 0.035, 0.08)):
 
 
 def test_a_track_lost_behind_the_robot_is_found_again_where_the_hand_took_it_or_where_it_stood():
-    """A box lost near a robot shape (within robot_margin_m plus its largest half extent) is kept past
+    """A box lost near a robot shape (within robot_margin_m plus cluster_radius_m of it) is kept past
     track_max_missed, hidden (no collision box), and a detection where that shape took it (carried) or
     where it stood (only hidden by an arm) gets its identity back; one lost in the open still ends after
     track_max_missed frames, and a kept one after track_max_behind."""

@@ -21,10 +21,11 @@ The steps, each a plain function of arrays (world frame W, metres):
 6. :func:`update_tracks` keeps identities across frames: detections are matched to the tracks by the
    Hungarian assignment (``scipy.optimize.linear_sum_assignment``) on centre distance within a gate;
    an unmatched detection starts a new identity, a track unseen for ``track_max_missed`` frames ends.
-   A track lost behind the robot (its box reaching into the robot's removal zone: a hand closing on
-   it, carrying it, an arm in front of it) is kept unseen for up to ``track_max_behind`` frames, with
-   the path its box took if the robot shape nearest it carried it, so that the object found again where
-   it stood or anywhere along that path (put down, let go) gets its identity back (ours: [12] and [31]
+   A track lost behind the robot (its box at the robot's removal zone: a hand closing on it, carrying
+   it, an arm in front of it) is kept unseen for up to ``track_max_behind`` frames, with the paths its
+   box would take with each robot shape near it (and with a hand that comes to take it from there), so
+   that the object found again where it stood or anywhere along those paths (put down, handed over, let
+   go) gets its identity back (ours: [12] and [31]
    keep none).
 
 :func:`estimate_boxes` runs steps 1 to 5 on one frame; :func:`estimate_frame` adds the planes' boxes and step 6
@@ -126,8 +127,9 @@ class EstimatorSettings:
         min_half_extent_m: a box is at least this thick [m], in (0, 0.1].
         track_gate_m: a detection farther than this from a track is another object [m], in (0, 1].
         track_max_missed: a track unseen for more frames ends, in [0, 1000].
-        track_max_behind: a track lost behind the robot (its box within ``robot_margin_m`` plus its largest
-            half extent of the nearest robot shape: the removal took its points) is kept, unseen and not
+        track_max_behind: a track lost behind the robot (its box, over its centre, face centres and corners,
+            within ``robot_margin_m`` plus ``cluster_radius_m`` of a robot shape: the removal may have taken
+            its points) is kept, unseen and not
             offered once past ``track_max_missed``, for this many frames at most, in [0, 100000] (at least
             ``track_max_missed`` count). 600 (ours): 60 s at the estimator's default 10 Hz; the simulated
             operator carries the bottle of grip-a-bottle-obstacles for about 30 s.
@@ -748,9 +750,20 @@ _PATH_STEP_M = 0.01
 MAX_CARRIERS = 24
 
 
-def _shape_distances(points: np.ndarray, robot: list[Primitive]) -> np.ndarray:
-    """points (k x 3) x shapes: each point's signed distance to each robot shape [m]."""
-    return np.column_stack([signed_distance(points, primitive) for primitive in robot])
+def _box_samples_B(half: np.ndarray) -> np.ndarray:
+    """A box's centre, face centres and corners in its frame B (15 x 3) [m]."""
+    signs = np.array([[x, y, z] for x in (-1, 0, 1) for y in (-1, 0, 1) for z in (-1, 0, 1)], dtype=float)
+    keep = np.count_nonzero(signs, axis=1) != 2  # no edge midpoints
+    return signs[keep] * half
+
+
+def _box_distances(X_WBs: list[np.ndarray], half: np.ndarray, robot: list[Primitive]) -> np.ndarray:
+    """boxes x shapes: the smallest signed distance from a box (posed at each X_WB, half extents ``half``) to
+    each robot shape, over its centre, face centres and corners [m]."""
+    samples = _box_samples_B(half)
+    points = np.vstack([samples @ X[:3, :3].T + X[:3, 3] for X in X_WBs])
+    distances = np.column_stack([signed_distance(points, primitive) for primitive in robot])
+    return distances.reshape(len(X_WBs), len(samples), len(robot)).min(axis=1)
 
 
 def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -759,22 +772,24 @@ def _pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
     return X
 
 
+def _reach_m(settings: EstimatorSettings) -> float:
+    """A box this near a robot shape may have lost points to the robot's removal: its margin and one
+    cluster radius (a gap the clustering would have bridged)."""
+    return settings.robot_margin_m + settings.cluster_radius_m
+
+
 def _behind_robot(box: EstimatedBox, robot: list[Primitive], settings: EstimatorSettings) -> tuple | None:
-    """When the box reaches into the robot's removal zone (its centre within ``robot_margin_m`` plus its
-    largest half extent of a robot shape): (its carriers: (shape index, the box in that shape's frame X_GB)
-    for each such shape, its path: the box's centre, 1 x 3); else None."""
+    """When the box comes within reach of a robot shape (:func:`_reach_m`, over its centre, face centres and
+    corners): (its carriers: (shape index, the box in that shape's frame X_GB) for each such shape, its
+    path: the box's centre, 1 x 3); else None."""
     if not robot:
         return None
-    near = np.flatnonzero(_shape_distances(box.p_WBo_W[None, :], robot)[0] < _reach_m(box, settings))
+    X_WB = _pose(box.R_WB, box.p_WBo_W)
+    near = np.flatnonzero(_box_distances([X_WB], box.half_extents, robot)[0] < _reach_m(settings))
     if len(near) == 0:
         return None
-    X_WB = _pose(box.R_WB, box.p_WBo_W)
     carriers = tuple((int(i), np.linalg.solve(np.asarray(robot[i].X_WG, dtype=float), X_WB)) for i in near)
     return carriers[:MAX_CARRIERS], box.p_WBo_W[None, :]
-
-
-def _reach_m(box: EstimatedBox, settings: EstimatorSettings) -> float:
-    return settings.robot_margin_m + float(np.max(box.half_extents))
 
 
 def _carried(behind: tuple, box: EstimatedBox, robot: list[Primitive], settings: EstimatorSettings) -> tuple:
@@ -788,19 +803,18 @@ def _carried(behind: tuple, box: EstimatedBox, robot: list[Primitive], settings:
     if not carriers:
         return behind
     X_WBs = [np.asarray(robot[i].X_WG, dtype=float) @ X_GB for i, X_GB in carriers]
-    centres = np.array([X_WB[:3, 3] for X_WB in X_WBs])
     anchors = dict(carriers)  # shape index -> X_GB, oldest first
     own = {i: k for k, (i, _) in enumerate(carriers)}
-    distances = _shape_distances(centres, robot)  # carriers x shapes
-    for j in np.flatnonzero(distances.min(axis=0) < _reach_m(box, settings)):
+    distances = _box_distances(X_WBs, box.half_extents, robot)  # carriers x shapes
+    for j in np.flatnonzero(distances.min(axis=0) < _reach_m(settings)):
         j, nearest = int(j), int(np.argmin(distances[:, j]))
         if j in own and distances[own[j], j] <= distances[nearest, j]:
             continue  # its own box is as near: it carries it (or leaves with it)
         if j in anchors or len(anchors) < MAX_CARRIERS:
             anchors[j] = np.linalg.solve(np.asarray(robot[j].X_WG, dtype=float), X_WBs[nearest])
-    for centre in centres:
-        if np.min(np.linalg.norm(path - centre, axis=1)) >= _PATH_STEP_M:
-            path = np.vstack([path, centre])
+    for X_WB in X_WBs:
+        if np.min(np.linalg.norm(path - X_WB[:3, 3], axis=1)) >= _PATH_STEP_M:
+            path = np.vstack([path, X_WB[:3, 3]])
     return tuple(anchors.items()), path
 
 
