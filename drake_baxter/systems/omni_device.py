@@ -62,24 +62,14 @@ class _TipReading:
         return StylusSample(self.tip, script.R_DS, script.button1, script.button2)
 
 
-class OmniDeviceSource(HapticSource):
-    """A HapticSource whose stylus tip is moved by the force it renders (see the module docstring).
+class _DeviceSource(HapticSource):
+    """What both device sources share: the stylus + hand model, its tip state ``[x, x', x_h]`` per axis of
+    D, moved at ``DEVICE_SHIFT_S`` after each tick (``_move_tip``), and the output ``p_DS_D``."""
 
-    Extra output ``p_DS_D`` (3): the tip in D [m]. Extra state: per axis of D, ``[x, x', x_h]``.
-    Other arguments as :class:`HapticSource` (the per-tick path: no ``frame_ticks``).
-    """
-
-    def __init__(self, hand: HandSetpoint, *, device: DeviceParams | None = None, **kwargs):
-        if not isinstance(hand, HandSetpoint):
-            raise ConfigurationError(f"OmniDeviceSource needs a HandSetpoint, got {type(hand).__name__}")
-        self._reading = _TipReading(hand)
-        super().__init__(self._reading, **kwargs)
+    def _declare_device(self, device: DeviceParams | None, tip0: np.ndarray) -> None:
         self._device = held_stylus() if device is None else device
         self._step = discrete_device(self._device, self.period)
-        p0 = hand.setpoint(0.0)
-        if not np.all(np.isfinite(p0)):
-            raise ConfigurationError(f"OmniDeviceSource: the stylus script starts at {p0!r}")
-        self._tip = self.DeclareDiscreteState(np.stack([p0, np.zeros(3), p0]).reshape(-1))  # rows x, x', x_h
+        self._tip = self.DeclareDiscreteState(tip0)  # rows x, x', x_h
         self.DeclarePeriodicDiscreteUpdateEvent(self.period, DEVICE_SHIFT_S, self._move_tip)
         self.DeclareVectorOutputPort("p_DS_D", 3, self._calc_tip, prerequisites_of_calc={self.xd_ticket()})
 
@@ -91,6 +81,32 @@ class OmniDeviceSource(HapticSource):
     def _calc_tip(self, context, output):
         output.SetFromVector(context.get_discrete_state(self._tip).get_value()[:3])
 
+    def _step_tip(self, context, discrete_state, z, setpoint, setpoint_velocity) -> None:
+        """One tick of the tip from ``z`` (3 x 3: rows x, x', x_h) with the set-point at ``setpoint`` moving
+        at ``setpoint_velocity`` and the force rendered at the tick (just before)."""
+        force = self.GetOutputPort("rendered_force").Eval(context)
+        u = np.stack([force, setpoint_velocity, np.zeros(3)])
+        z_next = self._step.Ad @ np.stack([z[0], z[1], setpoint]) + self._step.Bd @ u
+        discrete_state.get_mutable_vector(self._tip).SetFromVector(z_next.reshape(-1))
+
+
+class OmniDeviceSource(_DeviceSource):
+    """A HapticSource whose stylus tip is moved by the force it renders (see the module docstring).
+
+    Extra output ``p_DS_D`` (3): the tip in D [m]. Extra state: per axis of D, ``[x, x', x_h]``.
+    Other arguments as :class:`HapticSource` (the per-tick path: no ``frame_ticks``).
+    """
+
+    def __init__(self, hand: HandSetpoint, *, device: DeviceParams | None = None, **kwargs):
+        if not isinstance(hand, HandSetpoint):
+            raise ConfigurationError(f"OmniDeviceSource needs a HandSetpoint, got {type(hand).__name__}")
+        self._reading = _TipReading(hand)
+        super().__init__(self._reading, **kwargs)
+        p0 = hand.setpoint(0.0)
+        if not np.all(np.isfinite(p0)):
+            raise ConfigurationError(f"OmniDeviceSource: the stylus script starts at {p0!r}")
+        self._declare_device(device, np.stack([p0, np.zeros(3), p0]).reshape(-1))
+
     def _update_stylus(self, context, discrete_state):
         self._reading.tip = context.get_discrete_state(self._tip).get_value()[:3].copy()
         super()._update_stylus(context, discrete_state)
@@ -98,13 +114,9 @@ class OmniDeviceSource(HapticSource):
     def _move_tip(self, context, discrete_state):
         t = context.get_time() - DEVICE_SHIFT_S  # the device tick
         z = context.get_discrete_state(self._tip).get_value().reshape(3, 3)  # rows x, x', x_h; a column per axis
-        force = self.GetOutputPort("rendered_force").Eval(context)  # rendered at t (just before)
         hand = self._reading.hand
-        start, end = hand.setpoint(t), hand.setpoint(t + self.period)
-        z_start = np.stack([z[0], z[1], start])  # the set-point as scripted, not integrated
-        u = np.stack([force, (end - start) / self.period, np.zeros(3)])
-        z_next = self._step.Ad @ z_start + self._step.Bd @ u
-        discrete_state.get_mutable_vector(self._tip).SetFromVector(z_next.reshape(-1))
+        start, end = hand.setpoint(t), hand.setpoint(t + self.period)  # as scripted, not integrated
+        self._step_tip(context, discrete_state, z, start, (end - start) / self.period)
 
 
 class _PortTip:
@@ -117,7 +129,7 @@ class _PortTip:
         return self.reading
 
 
-class PortDeviceSource(HapticSource):
+class PortDeviceSource(_DeviceSource):
     """A HapticSource whose input port ``stylus`` (STYLUS_PORT_SIZE, as PortStylusSource's) is the hand's
     set-point and whose tip the rendered force moves (the module docstring: OmniDeviceSource's model
     and order, the set-point held over each tick). Until the port's first finite position the tip is
@@ -134,19 +146,7 @@ class PortDeviceSource(HapticSource):
         self._reading = _PortTip()
         super().__init__(self._reading, **kwargs)
         self._stylus_port = self.DeclareVectorInputPort("stylus", STYLUS_PORT_SIZE)
-        self._device = held_stylus() if device is None else device
-        self._step = discrete_device(self._device, self.period)
-        self._tip = self.DeclareDiscreteState(np.full(9, np.nan))  # rows x, x', x_h; NaN: no reading yet
-        self.DeclarePeriodicDiscreteUpdateEvent(self.period, DEVICE_SHIFT_S, self._move_tip)
-        self.DeclareVectorOutputPort("p_DS_D", 3, self._calc_tip, prerequisites_of_calc={self.xd_ticket()})
-
-    @property
-    def device(self) -> DeviceParams:
-        """The stylus + hand model."""
-        return self._device
-
-    def _calc_tip(self, context, output):
-        output.SetFromVector(context.get_discrete_state(self._tip).get_value()[:3])
+        self._declare_device(device, np.full(9, np.nan))  # NaN: no reading yet
 
     def _update_stylus(self, context, discrete_state):
         x = port_reading(self._stylus_port, context)
@@ -163,7 +163,4 @@ class PortDeviceSource(HapticSource):
         z = context.get_discrete_state(self._tip).get_value().reshape(3, 3)
         if not np.all(np.isfinite(z)):
             z = np.stack([setpoint, np.zeros(3), setpoint])
-        force = self.GetOutputPort("rendered_force").Eval(context)  # rendered at the tick (just before)
-        u = np.stack([force, np.zeros(3), np.zeros(3)])
-        z_next = self._step.Ad @ np.stack([z[0], z[1], setpoint]) + self._step.Bd @ u
-        discrete_state.get_mutable_vector(self._tip).SetFromVector(z_next.reshape(-1))
+        self._step_tip(context, discrete_state, z, setpoint, np.zeros(3))
