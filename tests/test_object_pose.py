@@ -16,7 +16,9 @@ from pydrake.perception import PointCloud
 from drake_baxter.errors import ConfigurationError
 from drake_baxter.numerics.collision import OrientedBox, feedback_force
 from drake_baxter.perception.object_pose import (
+    MAX_KEPT,
     MAX_POINTS,
+    MIN_SEEN_TO_KEEP,
     EstimatedBox,
     EstimatorSettings,
     Primitive,
@@ -231,7 +233,9 @@ def test_a_track_lost_behind_the_robot_is_found_again_where_the_hand_took_it_or_
     far = _box_at(0.9, 0.5)
     for carried in (True, False):
         hand = _hand_at(0.8, 0.0, 0.15)  # 0.15 - 0.08 above the box's centre: within 0.06 + 0.1
-        state = update_tracks(TrackerState(), [_box_at(0.8, 0.0), far], SETTINGS, [hand])
+        state = TrackerState()
+        for _ in range(MIN_SEEN_TO_KEEP):  # an object the tracker has seen, not a flicker
+            state = update_tracks(state, [_box_at(0.8, 0.0), far], SETTINGS, [hand])
         for k in range(1, 21):  # the hand moves 2 cm a frame along y; neither box is seen
             hand = _hand_at(0.8, 0.02 * k, 0.15)
             state = update_tracks(state, [], SETTINGS, [hand])
@@ -241,13 +245,37 @@ def test_a_track_lost_behind_the_robot_is_found_again_where_the_hand_took_it_or_
         found = _box_at(0.8, 0.4 + 0.03) if carried else _box_at(0.8, 0.0 + 0.03)
         state = update_tracks(state, [found], SETTINGS, [_hand_at(0.8, 0.4, 0.6)])
         assert [(t.identity, t.hidden, t.missed) for t in state.tracks] == [(0, False, 0)]
-    settings = EstimatorSettings(track_max_behind=8)
-    state = update_tracks(TrackerState(), [_box_at(0.8, 0.0)], settings, [_hand_at(0.8, 0.0, 0.15)])
+    settings, hand = EstimatorSettings(track_max_behind=8), [_hand_at(0.8, 0.0, 0.15)]
+    state = TrackerState()
+    for _ in range(MIN_SEEN_TO_KEEP):
+        state = update_tracks(state, [_box_at(0.8, 0.0)], settings, hand)
     for _ in range(8):
-        state = update_tracks(state, [], settings, [_hand_at(0.8, 0.0, 0.15)])
+        state = update_tracks(state, [], settings, hand)
     assert [t.identity for t in state.tracks] == [0]
-    state = update_tracks(state, [], settings, [_hand_at(0.8, 0.0, 0.15)])
+    state = update_tracks(state, [], settings, hand)
     assert state.tracks == ()
+
+
+def test_only_a_track_seen_in_a_few_frames_is_kept_and_only_the_most_recently_lost_few():
+    """A box found in fewer than MIN_SEEN_TO_KEEP frames and lost at the hand ends after track_max_missed
+    as in the open (a flicker is no object); of more than MAX_KEPT lost at once behind the robot the
+    MAX_KEPT most recently lost are kept hidden."""
+    hand = [_hand_at(0.8, 0.0, 0.15)]
+    state = update_tracks(TrackerState(), [_box_at(0.8, 0.0)], SETTINGS, hand)
+    for _ in range(SETTINGS.track_max_missed + 1):
+        state = update_tracks(state, [], SETTINGS, hand)
+    assert state.tracks == ()
+    row = [_hand_at(0.5 + 0.2 * k, 0.0, 0.15) for k in range(MAX_KEPT + 2)]  # a hand over each box
+    boxes = [_box_at(0.5 + 0.2 * k, 0.0) for k in range(MAX_KEPT + 2)]
+    state = TrackerState()
+    for _ in range(MIN_SEEN_TO_KEEP):
+        state = update_tracks(state, boxes, SETTINGS, row)
+    for k in range(MAX_KEPT + 2):  # lost one after the other, the first first
+        state = update_tracks(state, boxes[k + 1 :], SETTINGS, row)
+    for _ in range(SETTINGS.track_max_missed + 1):
+        state = update_tracks(state, [], SETTINGS, row)
+    assert [t.identity for t in state.tracks] == list(range(2, MAX_KEPT + 2))
+    assert all(t.hidden for t in state.tracks)
 
 
 def test_a_track_handed_over_to_the_other_hand_is_found_where_that_hand_took_it():
@@ -262,7 +290,9 @@ def test_a_track_handed_over_to_the_other_hand_is_found_where_that_hand_took_it(
         def shapes():
             return [_hand_at(0.8, a[0], 0.15)] + ([_hand_at(0.8, b[0], 0.15)] if with_b else [])
 
-        state = update_tracks(TrackerState(), [_box_at(0.8, 0.0)], SETTINGS, shapes())
+        state = TrackerState()
+        for _ in range(MIN_SEEN_TO_KEEP):
+            state = update_tracks(state, [_box_at(0.8, 0.0)], SETTINGS, shapes())
         for _ in range(10):  # A carries it 20 cm
             a[0] += 0.02
             state = update_tracks(state, [], SETTINGS, shapes())

@@ -51,7 +51,10 @@ from drake_baxter.errors import ConfigurationError
 from drake_baxter.validation import finite_vector, positive_finite, whole_number
 
 __all__ = [
+    "MAX_CARRIERS",
+    "MAX_KEPT",
     "MAX_POINTS",
+    "MIN_SEEN_TO_KEEP",
     "PRIMITIVE_KINDS",
     "EstimatedBox",
     "EstimatorSettings",
@@ -265,13 +268,14 @@ class Track:
     robot, ``behind`` = (its carriers: (a robot shape's index, its box in that shape's frame G: X_GB, 4 x 4)
     for each shape it was within reach of, or that came within reach of where a carrier took it; the path
     of its centre had they carried it: k x 3 [m], from its last box's centre, a point each 1 cm), and
-    ``hidden`` once it is kept past ``track_max_missed`` (not offered)."""
+    ``hidden`` once it is kept past ``track_max_missed`` (not offered); ``seen``: the frames it was found in."""
 
     identity: int
     box: EstimatedBox
     missed: int = 0
     behind: tuple | None = field(default=None, repr=False)
     hidden: bool = False
+    seen: int = 1
 
 
 @dataclass(frozen=True)
@@ -748,6 +752,12 @@ def _distances(centres: list, boxes: list[EstimatedBox]) -> np.ndarray:
 _PATH_STEP_M = 0.01
 #: A kept track follows at most this many robot shapes (ours: both grippers' and wrists' in a hand-over).
 MAX_CARRIERS = 24
+#: Only a track found in this many frames is kept behind the robot (ours: a cluster of a frame or two, an
+#: arm's edge the removal left, is no object to keep)...
+MIN_SEEN_TO_KEEP = 3
+#: ... and at most this many are kept hidden at once, the most recently lost (ours: each costs about a
+#: millisecond a frame; the tasks hold one object at a time in each hand).
+MAX_KEPT = 8
 
 
 def _box_samples_B(half: np.ndarray) -> np.ndarray:
@@ -839,6 +849,8 @@ def update_tracks(
         row: _carried(track.behind, track.box, robot, settings)
         if track.behind is not None
         else _behind_robot(track.box, robot, settings)
+        if track.seen >= MIN_SEEN_TO_KEEP
+        else None
         for row, track in enumerate(tracks)
         if row not in matched
     }
@@ -851,14 +863,18 @@ def update_tracks(
     updated = []
     for row, track in enumerate(tracks):
         if row in matched:
-            updated.append(Track(track.identity, boxes[matched[row]]))
+            updated.append(Track(track.identity, boxes[matched[row]], seen=track.seen + 1))
             continue
         behind_robot = behind[row]
         missed = track.missed + 1
         if behind_robot is not None and missed <= max(settings.track_max_behind, settings.track_max_missed):
-            updated.append(Track(track.identity, track.box, missed, behind_robot, missed > settings.track_max_missed))
+            hidden = missed > settings.track_max_missed
+            updated.append(Track(track.identity, track.box, missed, behind_robot, hidden, track.seen))
         elif missed <= settings.track_max_missed:
-            updated.append(Track(track.identity, track.box, missed))
+            updated.append(Track(track.identity, track.box, missed, seen=track.seen))
+    hidden = sorted((track for track in updated if track.hidden), key=lambda track: track.missed)
+    kept = {track.identity for track in hidden[:MAX_KEPT]}
+    updated = [track for track in updated if not track.hidden or track.identity in kept]
     next_identity = state.next_identity
     for col, box in enumerate(boxes):
         if col not in matched.values():
