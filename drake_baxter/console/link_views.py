@@ -349,22 +349,33 @@ class OperatorViews(LeafSystem):
                 self.head_frames_sent += 1
                 self._sent_command, self._sent_at = command, now
 
-    def _update(self, context, state) -> None:
-        t, now = context.get_time(), time.monotonic()
-        pan = float(context.get_discrete_state(self._pan_state)[0])
+    def _take(self) -> float | None:
+        """Takes the link's new views, IR readings and safety states; the newest head pan a view carried."""
+        pan = None
         for view in self._endpoint.poll(kind="camera"):
             self.views_received += 1
             self.view_bytes += len(view.jpeg)
             self._views[view.camera] = EncodedFrame(view.jpeg, view.width, view.height, view.stamp, view.taken_epoch_ms)
-            if view.head_pan_rad is not None:
-                pan = view.head_pan_rad
-        state.get_mutable_vector().SetAtIndex(0, pan)
+            pan = view.head_pan_rad if view.head_pan_rad is not None else pan
         for reading in self._endpoint.poll(kind="range"):
             self.ranges_received += 1
             self._ranges.update(reading.arms)
-        for state in self._endpoint.poll(kind="safety"):
+        for message in self._endpoint.poll(kind="safety"):
             self.safety_received += 1
-            self._safety.update(state.arms)
+            self._safety.update(message.arms)
+        return pan
+
+    def take_remaining(self) -> None:
+        """At the run's end: takes what came after the last update (the Simulator stops at the end time before
+        the updates due there), so the summary counts all that arrived."""
+        self._take()
+
+    def _update(self, context, state) -> None:
+        t, now = context.get_time(), time.monotonic()
+        pan = self._take()
+        if pan is None:
+            pan = float(context.get_discrete_state(self._pan_state)[0])
+        state.get_mutable_vector().SetAtIndex(0, pan)
         second_wall, second_t = self._second
         if now - second_wall >= 1.0:
             self._rate, self._second = (t - second_t) / (now - second_wall), (now, t)

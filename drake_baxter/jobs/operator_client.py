@@ -597,6 +597,8 @@ def _operate(args: argparse.Namespace) -> int:
                     f"kept the {summary['duration_s']:.2f} s run in {folder.path} (log.npz, summary.json)",
                 ) from None
         finally:
+            if views is not None:
+                views.take_remaining()
             client.close()  # before writing: the robot need not wait for our files
             if server is not None:
                 server.stop()
