@@ -21,9 +21,17 @@ from pathlib import Path
 import numpy as np
 
 
-def compare(true_run: Path, kinect_run: Path) -> list[str]:
-    a, b = np.load(true_run / "log.npz"), np.load(kinect_run / "log.npz")
-    task = json.loads((true_run / "task.json").read_text())
+def load(true_run: Path, kinect_run: Path) -> tuple:
+    """(the true run's log, the Kinect run's log, the true run's task.json) of one pair, read once."""
+    return (
+        np.load(true_run / "log.npz"),
+        np.load(kinect_run / "log.npz"),
+        json.loads((true_run / "task.json").read_text()),
+    )
+
+
+def compare(a, b, task) -> list[str]:
+    """The first table's rows of one pair (:func:`load`)."""
     rows = []
     for side in ("right", "left"):
         if f"{side}/state" not in a.files:
@@ -52,10 +60,8 @@ def compare(true_run: Path, kinect_run: Path) -> list[str]:
     return rows
 
 
-def compare_moved(true_run: Path, kinect_run: Path) -> list[str]:
-    """The rows of the second table for a pair whose joint trajectories differ (none if they are the same)."""
-    a, b = np.load(true_run / "log.npz"), np.load(kinect_run / "log.npz")
-    task = json.loads((true_run / "task.json").read_text())
+def compare_moved(a, b, task) -> list[str]:
+    """The rows of the second table for a pair (:func:`load`) whose joint trajectories differ (none if the same)."""
     rows = []
     for side in ("right", "left"):
         if f"{side}/state" not in a.files or np.array_equal(a[f"{side}/state"], b[f"{side}/state"]):
@@ -73,16 +79,20 @@ def compare_moved(true_run: Path, kinect_run: Path) -> list[str]:
 
 def main() -> int:
     runs = [Path(arg) for arg in sys.argv[1:]]
+    try:
+        pairs = [load(true_run, kinect_run) for true_run, kinect_run in zip(runs[::2], runs[1::2])]
+    except (OSError, ValueError, KeyError) as error:
+        print(f"kinect_feedback_compare: error: cannot read a run: {error}", file=sys.stderr)
+        return 2
     print(
         "| task | seed | arm | samples in contact, true / Kinect | false | missed | force error [N], mean / max "
         "| distance error [mm], median / max |"
     )
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-    pairs = list(zip(runs[::2], runs[1::2]))
-    for true_run, kinect_run in pairs:
-        for row in compare(true_run, kinect_run):
+    for pair in pairs:
+        for row in compare(*pair):
             print(row)
-    moved = [row for true_run, kinect_run in pairs for row in compare_moved(true_run, kinect_run)]
+    moved = [row for pair in pairs for row in compare_moved(*pair)]
     if moved:
         print()
         print(
